@@ -1,0 +1,1 @@
+//! Layer: async link + client over a transport trait. Pure: no web dependencies.

@@ -1,0 +1,1 @@
+//! Layer: Crazyflie protocol bytes <-> types. Pure, sans-IO.

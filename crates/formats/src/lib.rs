@@ -1,0 +1,1 @@
+//! Layer: file formats over lhgeo-geometry types. Pure: no web dependencies.

@@ -1,0 +1,135 @@
+//! Core data types shared by every layer: measurements, samples, poses,
+//! calibration. These are the vocabulary of the file formats, the worker
+//! boundary and the solver.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+/// Base-station id: the 0-based Lighthouse channel (0..=15). The UI shows `id + 1`.
+pub type BsId = u8;
+
+/// Highest number of base stations the wire formats can address (ids 0..=15).
+pub const MAX_BASE_STATIONS: usize = 16;
+
+/// A rigid transform `a_from_b` (rotation + translation, metres).
+pub type Pose = Isometry3<f64>;
+
+/// LH1-style angles of one sensor seen from one base station, radians, in
+/// the base-station frame: `horizontal = atan2(y, x)`, `vertical = atan2(z, x)`
+/// of the sensor position (x, y, z) in that frame. 0 is straight ahead;
+/// horizontal is positive to the left (+Y), vertical positive up (+Z).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Lh1Angles {
+    /// Horizontal angle, rad.
+    pub horizontal: f64,
+    /// Vertical angle, rad.
+    pub vertical: f64,
+}
+
+/// The four sensors' angles from one base station, sensor order 0..=3 as on
+/// the Lighthouse deck (see [`DeckGeometry`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BsVectors(pub [Lh1Angles; 4]);
+
+/// What a sample is for. Mirrors cflib's `LhCfPoseSampleType`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SampleRole {
+    /// The deck at the desired world origin; fixes the gauge.
+    Origin,
+    /// The deck on +X at the reference distance (default 1 m); fixes direction and scale.
+    XAxis,
+    /// The deck anywhere on the floor plane (z = 0), off the X axis.
+    XyPlane,
+    /// A free sample anywhere in the flight volume.
+    Space,
+    /// Recorded like a space sample but never used by the estimate; only evaluated.
+    Verification,
+}
+
+/// One physical position of the deck: per base station, the four sensors'
+/// calibrated LH1 angles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// What the sample is for.
+    pub role: SampleRole,
+    /// Calibrated angles keyed by base-station id (sorted, deterministic).
+    pub angles: BTreeMap<BsId, BsVectors>,
+    /// Receive time of the first packet of the sample, seconds, when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_s: Option<f64>,
+}
+
+/// Positions of the four sensors on the deck, in the cf frame, metres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DeckGeometry {
+    /// `sensor_in_cf` for sensors 0..=3.
+    pub sensors: [Point3<f64>; 4],
+}
+
+impl Default for DeckGeometry {
+    /// The Bitcraze Lighthouse deck: 30 mm along X, 15 mm along Y, in the
+    /// firmware's sensor order.
+    fn default() -> Self {
+        DeckGeometry {
+            sensors: [
+                Point3::new(-0.015, 0.0075, 0.0),
+                Point3::new(-0.015, -0.0075, 0.0),
+                Point3::new(0.015, 0.0075, 0.0),
+                Point3::new(0.015, -0.0075, 0.0),
+            ],
+        }
+    }
+}
+
+/// All samples of a calibration session plus the deck they were taken with.
+/// The order inside each role is the order the user recorded them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Session {
+    /// Deck sensor positions.
+    pub deck: DeckGeometry,
+    /// Samples in recording order; their `role` says what each is for.
+    pub samples: Vec<Sample>,
+}
+
+/// One sweep's LH2 calibration parameters (OOTX frame), as stored by the
+/// Crazyflie and in cflib's system-config YAML. Radians / unitless.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationSweep {
+    pub phase: f64,
+    pub tilt: f64,
+    pub curve: f64,
+    pub gibmag: f64,
+    pub gibphase: f64,
+    pub ogeemag: f64,
+    pub ogeephase: f64,
+}
+
+/// Calibration of one base station: two sweeps and the station's uid.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    pub sweeps: [CalibrationSweep; 2],
+    pub uid: u32,
+}
+
+/// Lighthouse generation of the whole system (`lighthouse.systemType`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SystemType {
+    /// Lighthouse V1 (value 1).
+    Lh1,
+    /// Lighthouse V2 (value 2), the default.
+    #[default]
+    Lh2,
+}
+
+/// A system configuration: what a Crazyflie needs to fly (cflib's
+/// `lighthouse_system_configuration` file, the Lighthouse memory).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SystemConfig {
+    pub system_type: SystemType,
+    /// `world_from_bs` of each base station.
+    pub geometries: BTreeMap<BsId, Pose>,
+    pub calibrations: BTreeMap<BsId, Calibration>,
+}

@@ -1,0 +1,1 @@
+//! lhgeo web app. Placeholder until the skeleton lands.
