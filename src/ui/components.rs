@@ -1,0 +1,250 @@
+//! Leaf components: data and `Callback` props only.
+
+use js_sys::Uint8Array;
+use wasm_bindgen::JsCast;
+use wasm_bindgen_futures::{spawn_local, JsFuture};
+use web_sys::{DragEvent, File, HtmlInputElement};
+use yew::prelude::*;
+
+use crate::messages::{JobResult, WorkerInfo};
+use crate::state::SolveState;
+
+/// Reads a `File` chosen or dropped by the user.
+pub async fn read_file(file: &File) -> Result<Vec<u8>, String> {
+    let buf = JsFuture::from(file.array_buffer())
+        .await
+        .map_err(|e| format!("{e:?}"))?;
+    Ok(Uint8Array::new(&buf).to_vec())
+}
+
+/// Fetches a file that ships with the app.
+pub async fn fetch_bytes(path: &str) -> Result<Vec<u8>, String> {
+    let window = web_sys::window().ok_or("no window")?;
+    let resp: web_sys::Response = JsFuture::from(window.fetch_with_str(path))
+        .await
+        .map_err(|e| format!("{e:?}"))?
+        .unchecked_into();
+    if !resp.ok() {
+        return Err(format!("HTTP {} for {path}", resp.status()));
+    }
+    let buf = JsFuture::from(resp.array_buffer().map_err(|e| format!("{e:?}"))?)
+        .await
+        .map_err(|e| format!("{e:?}"))?;
+    Ok(Uint8Array::new(&buf).to_vec())
+}
+
+#[function_component(Header)]
+pub fn header() -> Html {
+    html! {
+        <header>
+            <h1>{"lhgeo"}</h1>
+            <p class="tagline">{"Lighthouse base-station geometry for the Crazyflie — in your browser"}</p>
+        </header>
+    }
+}
+
+#[derive(Properties, PartialEq)]
+pub struct ErrorBannerProps {
+    pub message: Option<String>,
+    pub on_dismiss: Callback<()>,
+}
+
+#[function_component(ErrorBanner)]
+pub fn error_banner(p: &ErrorBannerProps) -> Html {
+    let Some(msg) = &p.message else {
+        return html! {};
+    };
+    let on_dismiss = p.on_dismiss.reform(|_: MouseEvent| ());
+    html! {
+        <div id="error" class="error" role="alert">
+            <span>{msg}</span>
+            <button onclick={on_dismiss}>{"Dismiss"}</button>
+        </div>
+    }
+}
+
+#[derive(Properties, PartialEq)]
+pub struct FileOpenProps {
+    /// (file name, bytes)
+    pub on_file: Callback<(String, Vec<u8>)>,
+    pub on_error: Callback<String>,
+    pub on_demo: Callback<()>,
+}
+
+fn emit_file(file: File, on_file: Callback<(String, Vec<u8>)>, on_error: Callback<String>) {
+    spawn_local(async move {
+        match read_file(&file).await {
+            Ok(bytes) => on_file.emit((file.name(), bytes)),
+            Err(e) => on_error.emit(format!("could not read {}: {e}", file.name())),
+        }
+    });
+}
+
+/// "Open file" (picker and drag-and-drop) plus the demo button.
+#[function_component(FileOpen)]
+pub fn file_open(p: &FileOpenProps) -> Html {
+    let dragging = use_state(|| false);
+    let onchange = {
+        let (on_file, on_error) = (p.on_file.clone(), p.on_error.clone());
+        Callback::from(move |e: Event| {
+            let input: HtmlInputElement = e.target_unchecked_into();
+            if let Some(file) = input.files().and_then(|l| l.get(0)) {
+                emit_file(file, on_file.clone(), on_error.clone());
+            }
+            input.set_value("");
+        })
+    };
+    let ondragover = {
+        let dragging = dragging.clone();
+        Callback::from(move |e: DragEvent| {
+            e.prevent_default();
+            dragging.set(true);
+        })
+    };
+    let ondragleave = {
+        let dragging = dragging.clone();
+        Callback::from(move |_: DragEvent| dragging.set(false))
+    };
+    let ondrop = {
+        let (on_file, on_error, dragging) =
+            (p.on_file.clone(), p.on_error.clone(), dragging.clone());
+        Callback::from(move |e: DragEvent| {
+            e.prevent_default();
+            dragging.set(false);
+            if let Some(file) = e
+                .data_transfer()
+                .and_then(|d| d.files())
+                .and_then(|l| l.get(0))
+            {
+                emit_file(file, on_file.clone(), on_error.clone());
+            }
+        })
+    };
+    let on_demo = p.on_demo.reform(|_: MouseEvent| ());
+    let class = classes!("dropzone", dragging.then_some("dragging"));
+    html! {
+        <div {class} {ondragover} {ondragleave} {ondrop}>
+            <label class="button">
+                {"Open file…"}
+                <input id="file-input" type="file" accept=".yaml,.yml,.jsonl,.json,.txt" {onchange} />
+            </label>
+            <button id="demo" onclick={on_demo}>{"Run the demo"}</button>
+            <p class="hint">{"or drop a cfclient session / config YAML or an lhgeo stream log here"}</p>
+        </div>
+    }
+}
+
+#[derive(Properties, PartialEq)]
+pub struct ProgressProps {
+    pub solve: SolveState,
+    pub on_cancel: Callback<()>,
+}
+
+/// Progress bar of the running job, with cancel.
+#[function_component(ProgressView)]
+pub fn progress_view(p: &ProgressProps) -> Html {
+    match &p.solve {
+        SolveState::Running {
+            file_name,
+            progress,
+            updates,
+            ..
+        } => {
+            let fraction = progress.as_ref().map_or(0.0, |p| p.fraction);
+            let label = progress.as_ref().map_or("Starting", |p| p.stage.label());
+            let detail = progress
+                .as_ref()
+                .and_then(|p| p.iteration.zip(p.cost))
+                .map(|(i, c)| format!(" — iteration {i}, cost {c:.3e}"))
+                .unwrap_or_default();
+            let on_cancel = p.on_cancel.reform(|_: MouseEvent| ());
+            html! {
+                <section class="panel" id="progress-panel">
+                    <p>{format!("{file_name}: {label}{detail}")}</p>
+                    <progress id="progress" max="1" value={fraction.to_string()}
+                        data-updates={updates.to_string()} />
+                    <button id="cancel" onclick={on_cancel}>{"Cancel"}</button>
+                </section>
+            }
+        }
+        SolveState::Cancelled { file_name } => html! {
+            <section class="panel"><p id="cancelled">{format!("{file_name}: cancelled")}</p></section>
+        },
+        _ => html! {},
+    }
+}
+
+#[derive(Properties, PartialEq)]
+pub struct ResultProps {
+    pub result: Option<(JobResult, WorkerInfo)>,
+    /// Progress events the page received for this result's job.
+    pub progress_updates: u32,
+}
+
+fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
+    v.map_or_else(|| "—".to_owned(), |x| format!("{:.*}", digits, x * scale))
+}
+
+/// Per-base-station result table.
+#[function_component(ResultTable)]
+pub fn result_table(p: &ResultProps) -> Html {
+    let Some((r, w)) = &p.result else {
+        return html! {};
+    };
+    let status = match (r.converged, &r.termination) {
+        (Some(true), _) => "converged".to_owned(),
+        (Some(false), Some(t)) => format!("not converged: {t}"),
+        _ => "no refinement".to_owned(),
+    };
+    html! {
+        <section class="panel" id="result" data-in-worker={w.in_worker.to_string()}
+            data-base-stations={r.base_stations.len().to_string()}
+            data-progress-updates={p.progress_updates.to_string()}>
+            <h2>{format!("{} — {status}", r.file_name)}</h2>
+            <p>{format!("{} samples used, {} rejected; {:.0} ms in the {}", r.samples_used,
+                r.samples_rejected, w.elapsed_ms, if w.in_worker { "solver worker" } else { "page" })}</p>
+            <table>
+                <thead><tr>
+                    <th>{"Base station"}</th><th>{"Samples"}</th><th>{"Linked to"}</th>
+                    <th>{"x (m)"}</th><th>{"y (m)"}</th><th>{"z (m)"}</th>
+                    <th>{"σ position (mm)"}</th><th>{"Residual RMS (µrad)"}</th>
+                </tr></thead>
+                <tbody>
+                { for r.base_stations.iter().map(|b| {
+                    let pos = |i: usize| b.position_m.map_or_else(|| "—".to_owned(), |p| format!("{:.3}", p[i]));
+                    html! { <tr>
+                        <td>{b.id + 1}</td><td>{b.samples}</td><td>{b.links}</td>
+                        <td>{pos(0)}</td><td>{pos(1)}</td><td>{pos(2)}</td>
+                        <td>{fmt_opt(b.position_sigma_m, 1e3, 2)}</td>
+                        <td>{fmt_opt(b.residual_rms_rad, 1e6, 1)}</td>
+                    </tr> }
+                }) }
+                </tbody>
+            </table>
+        </section>
+    }
+}
+
+#[derive(Properties, PartialEq)]
+pub struct RadioProbeProps {
+    pub status: Option<Result<String, String>>,
+    pub on_probe: Callback<()>,
+}
+
+/// Opens a Crazyradio over WebUSB and sends one packet.
+#[function_component(RadioProbe)]
+pub fn radio_probe(p: &RadioProbeProps) -> Html {
+    let on_probe = p.on_probe.reform(|_: MouseEvent| ());
+    let status = match &p.status {
+        None => html! {},
+        Some(Ok(s)) => html! { <p id="usb-status" class="ok">{s}</p> },
+        Some(Err(e)) => html! { <p id="usb-status" class="error">{e}</p> },
+    };
+    html! {
+        <section class="panel">
+            <h2>{"Crazyradio"}</h2>
+            <button id="usb-probe" onclick={on_probe}>{"Test a Crazyradio (WebUSB)"}</button>
+            {status}
+        </section>
+    }
+}

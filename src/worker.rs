@@ -1,0 +1,151 @@
+//! The solver worker: a gloo-worker actor that runs [`Job`]s in time slices.
+//!
+//! `received(Solve)` starts a job and schedules a slice; each slice runs
+//! `Job::step` for at most [`SLICE_MS`], responds with the latest progress,
+//! and schedules the next slice through a `setTimeout(0)` macrotask — so the
+//! worker's event loop delivers `Cancel` (or a newer `Solve`) between slices.
+
+use gloo_worker::{HandlerId, Worker, WorkerScope};
+use wasm_bindgen::JsCast;
+
+use crate::job::{Job, StepOutcome};
+use crate::messages::{JobId, Progress, SolverEvent, SolverRequest, Stage, WorkerInfo};
+
+/// Longest run of steps before the worker yields to its event loop.
+const SLICE_MS: f64 = 25.0;
+/// Progress is sent when the stage changes, or at most this often within one.
+const PROGRESS_EVERY_MS: f64 = 16.0;
+
+struct Running {
+    job_id: JobId,
+    job: Job,
+    requester: HandlerId,
+    started_ms: f64,
+    last_sent: Option<(Stage, f64)>,
+}
+
+impl Running {
+    /// Sends `p` if its stage is new or the last report is old enough.
+    fn report(&mut self, scope: &WorkerScope<SolverWorker>, p: Progress) {
+        let now = now_ms();
+        let due = match self.last_sent {
+            Some((stage, at)) => stage != p.stage || now - at >= PROGRESS_EVERY_MS,
+            None => true,
+        };
+        if due {
+            self.last_sent = Some((p.stage, now));
+            scope.respond(
+                self.requester,
+                SolverEvent::Progress {
+                    job: self.job_id,
+                    progress: p,
+                },
+            );
+        }
+    }
+}
+
+/// The solver worker.
+pub struct SolverWorker {
+    running: Option<Running>,
+}
+
+/// Internal messages of the worker.
+pub enum Tick {
+    /// Run the next slice of `job`.
+    Slice(JobId),
+}
+
+fn now_ms() -> f64 {
+    js_sys::Date::now()
+}
+
+fn in_dedicated_worker() -> bool {
+    js_sys::global()
+        .dyn_into::<web_sys::DedicatedWorkerGlobalScope>()
+        .is_ok()
+}
+
+fn schedule(scope: &WorkerScope<SolverWorker>, job: JobId) {
+    scope.send_future(async move {
+        gloo_timers::future::TimeoutFuture::new(0).await;
+        Tick::Slice(job)
+    });
+}
+
+impl Worker for SolverWorker {
+    type Message = Tick;
+    type Input = SolverRequest;
+    type Output = SolverEvent;
+
+    fn create(_scope: &WorkerScope<Self>) -> Self {
+        SolverWorker { running: None }
+    }
+
+    fn update(&mut self, scope: &WorkerScope<Self>, msg: Tick) {
+        let Tick::Slice(id) = msg;
+        let Some(run) = self.running.as_mut().filter(|r| r.job_id == id) else {
+            return; // cancelled or replaced
+        };
+        let slice_start = now_ms();
+        loop {
+            match run.job.step() {
+                StepOutcome::Progress(p) => run.report(scope, p),
+                StepOutcome::Done(result) => {
+                    let worker = WorkerInfo {
+                        in_worker: in_dedicated_worker(),
+                        elapsed_ms: now_ms() - run.started_ms,
+                    };
+                    scope.respond(
+                        run.requester,
+                        SolverEvent::Done {
+                            job: id,
+                            result,
+                            worker,
+                        },
+                    );
+                    self.running = None;
+                    return;
+                }
+            }
+            if now_ms() - slice_start >= SLICE_MS {
+                break;
+            }
+        }
+        schedule(scope, id);
+    }
+
+    fn received(&mut self, scope: &WorkerScope<Self>, msg: SolverRequest, who: HandlerId) {
+        match msg {
+            SolverRequest::Solve {
+                job,
+                file_name,
+                bytes,
+            } => {
+                let started_ms = now_ms();
+                match Job::start(&file_name, &bytes) {
+                    Ok(j) => {
+                        self.running = Some(Running {
+                            job_id: job,
+                            job: j,
+                            requester: who,
+                            started_ms,
+                            last_sent: None,
+                        });
+                        schedule(scope, job);
+                    }
+                    Err(error) => {
+                        self.running = None;
+                        scope.respond(who, SolverEvent::Failed { job, error });
+                    }
+                }
+            }
+            SolverRequest::Cancel { job } => {
+                if self.running.as_ref().is_some_and(|r| r.job_id == job) {
+                    self.running = None;
+                    scope.respond(who, SolverEvent::Cancelled { job });
+                }
+            }
+        }
+    }
+}

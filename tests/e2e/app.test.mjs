@@ -1,0 +1,98 @@
+// End-to-end: the release build in Debian's headless Chromium.
+// DIST (default ../../dist), CHROMIUM (default /usr/bin/chromium), BASE (use an
+// already running server instead of our own), ARTIFACTS (screenshots).
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { mkdir } from 'node:fs/promises';
+import { dirname, join } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+import { serve } from './server.mjs';
+
+const here = dirname(fileURLToPath(import.meta.url));
+const DIST = process.env.DIST ?? join(here, '..', '..', 'dist');
+const ARTIFACTS = process.env.ARTIFACTS ?? join(here, 'artifacts');
+const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
+
+let server, browser, base;
+
+before(async () => {
+  if (process.env.BASE) base = process.env.BASE; else { server = await serve(DIST); base = server.url; }
+  await mkdir(ARTIFACTS, { recursive: true });
+  browser = await chromium.launch({
+    executablePath: CHROMIUM, headless: true,
+    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+           '--disable-component-update', '--disable-sync'],
+  });
+});
+after(async () => { await browser?.close(); await server?.close(); });
+
+async function openPage() {
+  const context = await browser.newContext({ viewport: { width: 1100, height: 800 } });
+  await context.addInitScript({ path: join(here, 'fake-usb.js') });
+  const page = await context.newPage();
+  const problems = [];
+  page.on('pageerror', (e) => problems.push(`pageerror: ${e.message}`));
+  page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
+  const workers = [];
+  page.on('worker', (w) => workers.push(w.url()));
+  await page.goto(base);
+  await page.waitForSelector('#demo');
+  return { context, page, problems, workers };
+}
+
+// Largest gap between 10 ms timer ticks on the main thread, from now on.
+const startStallMonitor = (page) => page.evaluate(() => {
+  window.__maxGap = 0; let last = performance.now();
+  window.__gapTimer = setInterval(() => { const t = performance.now(); window.__maxGap = Math.max(window.__maxGap, t - last); last = t; }, 10);
+});
+
+test('the demo solves in the worker with progress, and the page stays responsive', { timeout: 120_000 }, async () => {
+  const { context, page, problems, workers } = await openPage();
+  await startStallMonitor(page);
+  await page.click('#demo');
+  const result = await page.waitForSelector('#result', { timeout: 90_000 });
+  assert.equal(await result.getAttribute('data-in-worker'), 'true', 'the job must run in the worker');
+  assert.ok(workers.some((u) => u.startsWith('blob:http://127.0.0.1')), `a blob: worker was created: ${workers}`);
+  const updates = Number(await result.getAttribute('data-progress-updates'));
+  assert.ok(updates >= 1, `progress events reached the page (${updates})`);
+  const rows = await page.$$eval('#result tbody tr', (trs) => trs.length);
+  assert.ok(rows >= 2, `a row per base station (${rows})`);
+  assert.equal(rows, Number(await result.getAttribute('data-base-stations')));
+  const maxGap = await page.evaluate(() => window.__maxGap);
+  assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms`);
+  await page.screenshot({ path: join(ARTIFACTS, 'demo.png'), fullPage: true });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('a broken file shows a clear message and keeps the previous result', { timeout: 120_000 }, async () => {
+  const { context, page, problems } = await openPage();
+  await page.click('#demo');
+  await page.waitForSelector('#result');
+  const before = await page.$eval('#result h2', (h) => h.textContent);
+  await page.setInputFiles('#file-input', { name: 'broken.yaml', mimeType: 'text/yaml', buffer: Buffer.from('\u0000\u0001 not a session {{{') });
+  const banner = await page.waitForSelector('#error');
+  const text = await banner.textContent();
+  assert.match(text, /broken\.yaml/, `the message names the file: ${text}`);
+  assert.equal(await page.$eval('#result h2', (h) => h.textContent), before, 'the previous result is still shown');
+  await page.screenshot({ path: join(ARTIFACTS, 'broken-file.png'), fullPage: true });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('Rust code in the page opens a (fake) Crazyradio over WebUSB and moves bytes', { timeout: 60_000 }, async () => {
+  const { context, page, problems } = await openPage();
+  await page.click('#usb-probe');
+  const status = await page.waitForSelector('#usb-status');
+  const text = await status.textContent();
+  assert.match(text, /1915:7777: null packet acked/, text);
+  const log = await page.evaluate(() => window.__usbLog);
+  assert.deepEqual(log.map((e) => e.op),
+    ['requestDevice', 'open', 'selectConfiguration', 'claimInterface', 'controlTransferOut', 'transferOut', 'transferIn', 'close']);
+  assert.deepEqual(log[0].filters, [{ vendorId: 0x1915, productId: 0x7777 }]);
+  assert.deepEqual(log[4].setup, { requestType: 'vendor', recipient: 'device', request: 1, value: 80, index: 0 });
+  assert.deepEqual(log[5], { op: 'transferOut', endpoint: 1, data: [0xff] });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
