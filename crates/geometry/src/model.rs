@@ -66,7 +66,10 @@ mod tests {
     #[test]
     fn lh2_round_trip() {
         for &(h, v) in &[(0.0, 0.0), (0.123, -0.987), (-0.6, 0.4), (1.0, 0.0)] {
-            let a = Lh1Angles { horizontal: h, vertical: v };
+            let a = Lh1Angles {
+                horizontal: h,
+                vertical: v,
+            };
             let b = lh1_of_lh2(&lh2_of_lh1(&a));
             assert!((a.horizontal - b.horizontal).abs() < 1e-12, "{a:?} {b:?}");
             assert!((a.vertical - b.vertical).abs() < 1e-12, "{a:?} {b:?}");
@@ -75,7 +78,10 @@ mod tests {
 
     #[test]
     fn zero_vertical_gives_equal_sweeps() {
-        let s = lh2_of_lh1(&Lh1Angles { horizontal: 1.0, vertical: 0.0 });
+        let s = lh2_of_lh1(&Lh1Angles {
+            horizontal: 1.0,
+            vertical: 0.0,
+        });
         assert_eq!(s.first, s.second);
     }
 
