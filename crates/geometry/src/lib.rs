@@ -21,3 +21,7 @@ pub mod model;
 pub mod types;
 
 pub use types::*;
+pub mod so3;
+pub mod residual;
+pub mod problem;
+pub mod refine;

@@ -1,0 +1,333 @@
+//! The calibration problem: parameter layout, observations, gauge.
+//!
+//! ## Objective
+//! ```text
+//! minimise  Σ_{samples c} Σ_{bs b ∈ c} Σ_{sensors k} Σ_{h,v}  ρ( r_{c,b,k} )
+//! r_{c,b,k} = α_meas − α(ᵇˢT_w · ʷT_cf(c) · s_k)        (crate::residual)
+//! ```
+//! over the poses `world_from_bs` (6 parameters each) and `world_from_cf`
+//! (6 per sample), tangent `[ω, ν]` with left rotation perturbation
+//! (crate::so3).
+//!
+//! ## Gauge
+//! Problem sample 0 is the gauge: its `world_from_cf` is held constant (the
+//! pipeline puts the origin sample there at the identity, so the raw world
+//! frame is the deck frame of the origin sample, as in cflib). That removes
+//! the 6 rigid degrees of freedom; the scale is (weakly) fixed by the deck's
+//! 30 mm × 15 mm sensor baseline and is set exactly afterwards by the
+//! x-axis sample (crate::align). Base stations may additionally be held
+//! constant (partial refine).
+//!
+//! ## Sparsity (one row block = one sensor of one (sample, bs) observation)
+//! ```text
+//!                 BS₀ … BS_b … BS_N   CF₁ … CF_c … CF_M
+//! r(c, b, k)  :        [2×6]                [2×6]          (nothing else)
+//! ```
+//! so the normal matrix is `[U W; Wᵀ V]` with `U`, `V` block diagonal and
+//! `W` non-zero only for observed (b, c) pairs; crate::refine eliminates
+//! `V` by Schur complement.
+
+use std::collections::BTreeMap;
+
+use thiserror::Error;
+
+use crate::residual::{PairGeometry, RobustLoss};
+use crate::types::{BsId, BsVectors, DeckGeometry, Lh1Angles, Pose, Session};
+
+/// Bad problem layout.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum ProblemError {
+    /// A problem needs at least one sample (the gauge).
+    #[error("the problem has no samples")]
+    NoSamples,
+    /// A sample has no observation of any of the problem's base stations.
+    #[error("sample {session_index} has no observation of the problem's base stations")]
+    SampleUnobserved { session_index: usize },
+    /// A base station of the problem is seen by no sample.
+    #[error("base station {0} is not observed by any sample")]
+    BaseStationUnobserved(BsId),
+    /// The same base station id is listed twice.
+    #[error("base station {0} listed twice")]
+    DuplicateBaseStation(BsId),
+    /// A sample index is out of range for the session.
+    #[error("sample index {index} out of range (session has {len} samples)")]
+    SampleIndexOutOfRange { index: usize, len: usize },
+    /// An angle is NaN or infinite.
+    #[error("sample {session_index}, base station {bs}: non-finite angle")]
+    NonFiniteAngle { session_index: usize, bs: BsId },
+    /// The state does not match the problem's dimensions.
+    #[error("state has {got_bs} bs / {got_cf} cf poses, problem needs {need_bs} / {need_cf}")]
+    StateMismatch { need_bs: usize, need_cf: usize, got_bs: usize, got_cf: usize },
+}
+
+/// One sample as given to a [`Problem`]: which session sample it is and
+/// which of its observations to use.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProblemSample {
+    /// Index into `Session::samples` (kept for reporting only).
+    pub session_index: usize,
+    /// The observations to use, by base-station id.
+    pub observations: Vec<(BsId, BsVectors)>,
+}
+
+/// Parameters of a [`Problem`], in its index order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct State {
+    /// `world_from_bs` for problem base station `i` (ids in [`Problem::bs_ids`] order).
+    pub world_from_bs: Vec<Pose>,
+    /// `world_from_cf` for problem sample `j`.
+    pub world_from_cf: Vec<Pose>,
+}
+
+/// The assembled least-squares problem (immutable layout, see module docs).
+#[derive(Clone, Debug)]
+pub struct Problem {
+    pub(crate) deck: DeckGeometry,
+    pub(crate) bs_ids: Vec<BsId>,
+    pub(crate) sample_session_index: Vec<usize>,
+    /// Observation `o`: base-station index.
+    pub(crate) obs_bs: Vec<usize>,
+    /// Observation `o`: measured angles of the 4 sensors.
+    pub(crate) obs_angles: Vec<[Lh1Angles; 4]>,
+    /// Observations of sample `j` are `sample_obs[j].0 .. sample_obs[j].1` (sorted by bs).
+    pub(crate) sample_obs: Vec<(usize, usize)>,
+    pub(crate) bs_fixed: Vec<bool>,
+    pub(crate) cf_fixed: Vec<bool>,
+}
+
+impl Problem {
+    /// Assemble a problem. `bs_ids` are the stations to estimate (sorted on
+    /// the way in); observations of other stations are ignored. Sample 0 is
+    /// the gauge (held constant).
+    pub fn new(deck: DeckGeometry, bs_ids: &[BsId], samples: &[ProblemSample]) -> Result<Self, ProblemError> {
+        if samples.is_empty() {
+            return Err(ProblemError::NoSamples);
+        }
+        let mut ids = bs_ids.to_vec();
+        ids.sort_unstable();
+        for w in ids.windows(2) {
+            if w[0] == w[1] {
+                return Err(ProblemError::DuplicateBaseStation(w[0]));
+            }
+        }
+        let index_of: BTreeMap<BsId, usize> = ids.iter().enumerate().map(|(i, &b)| (b, i)).collect();
+        let mut obs_bs = Vec::new();
+        let mut obs_angles = Vec::new();
+        let mut sample_obs = Vec::with_capacity(samples.len());
+        let mut seen = vec![false; ids.len()];
+        for s in samples {
+            let start = obs_bs.len();
+            let mut these: Vec<(usize, [Lh1Angles; 4])> = s
+                .observations
+                .iter()
+                .filter_map(|(b, v)| index_of.get(b).map(|&i| (i, v.0)))
+                .collect();
+            these.sort_by_key(|x| x.0);
+            these.dedup_by_key(|x| x.0);
+            if these.is_empty() {
+                return Err(ProblemError::SampleUnobserved { session_index: s.session_index });
+            }
+            for (i, a) in these {
+                if a.iter().any(|x| !x.horizontal.is_finite() || !x.vertical.is_finite()) {
+                    return Err(ProblemError::NonFiniteAngle { session_index: s.session_index, bs: ids[i] });
+                }
+                seen[i] = true;
+                obs_bs.push(i);
+                obs_angles.push(a);
+            }
+            sample_obs.push((start, obs_bs.len()));
+        }
+        if let Some(i) = seen.iter().position(|s| !s) {
+            return Err(ProblemError::BaseStationUnobserved(ids[i]));
+        }
+        let mut cf_fixed = vec![false; samples.len()];
+        cf_fixed[0] = true;
+        Ok(Problem {
+            deck,
+            bs_fixed: vec![false; ids.len()],
+            bs_ids: ids,
+            sample_session_index: samples.iter().map(|s| s.session_index).collect(),
+            obs_bs,
+            obs_angles,
+            sample_obs,
+            cf_fixed,
+        })
+    }
+
+    /// Convenience: the given session samples with all their observations;
+    /// the estimated stations are every station seen by them. `indices[0]`
+    /// is the gauge.
+    pub fn from_session(session: &Session, indices: &[usize]) -> Result<Self, ProblemError> {
+        let mut samples = Vec::with_capacity(indices.len());
+        let mut ids = std::collections::BTreeSet::new();
+        for &i in indices {
+            let s = session
+                .samples
+                .get(i)
+                .ok_or(ProblemError::SampleIndexOutOfRange { index: i, len: session.samples.len() })?;
+            ids.extend(s.angles.keys().copied());
+            samples.push(ProblemSample {
+                session_index: i,
+                observations: s.angles.iter().map(|(&b, v)| (b, *v)).collect(),
+            });
+        }
+        let ids: Vec<BsId> = ids.into_iter().collect();
+        Problem::new(session.deck, &ids, &samples)
+    }
+
+    /// Base-station ids, ascending; index `i` of the state is `bs_ids()[i]`.
+    pub fn bs_ids(&self) -> &[BsId] {
+        &self.bs_ids
+    }
+
+    /// Session index of each problem sample.
+    pub fn sample_session_indices(&self) -> &[usize] {
+        &self.sample_session_index
+    }
+
+    /// Deck geometry.
+    pub fn deck(&self) -> &DeckGeometry {
+        &self.deck
+    }
+
+    /// Number of samples.
+    pub fn sample_count(&self) -> usize {
+        self.sample_obs.len()
+    }
+
+    /// Number of (sample, bs) observations.
+    pub fn observation_count(&self) -> usize {
+        self.obs_bs.len()
+    }
+
+    /// Observations of problem sample `j`: `(bs index, angles)`.
+    pub fn observations_of(&self, j: usize) -> impl Iterator<Item = (usize, &[Lh1Angles; 4])> + '_ {
+        let (a, b) = self.sample_obs.get(j).copied().unwrap_or((0, 0));
+        (a..b).map(move |o| (self.obs_bs[o], &self.obs_angles[o]))
+    }
+
+    /// Hold base station `index` constant (or free it again).
+    pub fn set_bs_fixed(&mut self, index: usize, fixed: bool) {
+        if let Some(f) = self.bs_fixed.get_mut(index) {
+            *f = fixed;
+        }
+    }
+
+    /// Hold base station `id` constant; returns false if it is not in the problem.
+    pub fn fix_base_station(&mut self, id: BsId) -> bool {
+        match self.bs_ids.binary_search(&id) {
+            Ok(i) => {
+                self.bs_fixed[i] = true;
+                true
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Whether base station `index` is held constant.
+    pub fn is_bs_fixed(&self, index: usize) -> bool {
+        self.bs_fixed.get(index).copied().unwrap_or(false)
+    }
+
+    /// Number of scalar residuals (8 per observation).
+    pub fn residual_count(&self) -> usize {
+        8 * self.obs_bs.len()
+    }
+
+    /// Number of free parameters.
+    pub fn parameter_count(&self) -> usize {
+        6 * (self.bs_fixed.iter().filter(|f| !**f).count() + self.cf_fixed.iter().filter(|f| !**f).count())
+    }
+
+    /// Check that a state fits this problem.
+    pub fn check_state(&self, state: &State) -> Result<(), ProblemError> {
+        if state.world_from_bs.len() != self.bs_ids.len() || state.world_from_cf.len() != self.sample_obs.len() {
+            return Err(ProblemError::StateMismatch {
+                need_bs: self.bs_ids.len(),
+                need_cf: self.sample_obs.len(),
+                got_bs: state.world_from_bs.len(),
+                got_cf: state.world_from_cf.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The 8 residuals `[h₀, v₀, …, h₃, v₃]` of observation `o`.
+    #[inline]
+    pub(crate) fn observation_residuals(&self, state: &State, sample: usize, o: usize) -> [f64; 8] {
+        let pg = PairGeometry::new(&state.world_from_bs[self.obs_bs[o]], &state.world_from_cf[sample]);
+        let mut out = [0.0; 8];
+        for k in 0..4 {
+            let r = pg.residual(&self.deck.sensors[k], &self.obs_angles[o][k]);
+            out[2 * k] = r.x;
+            out[2 * k + 1] = r.y;
+        }
+        out
+    }
+
+    /// Robust cost Σ ρ(rᵢ) at `state` (state must fit, see [`Problem::check_state`]).
+    pub fn cost(&self, state: &State, loss: &RobustLoss) -> f64 {
+        let mut cost = 0.0;
+        for (j, &(a, b)) in self.sample_obs.iter().enumerate() {
+            for o in a..b {
+                for r in self.observation_residuals(state, j, o) {
+                    cost += loss.rho(r);
+                }
+            }
+        }
+        cost
+    }
+
+    /// Every residual in layout order (sample, bs ascending, sensor, h/v).
+    pub fn residuals(&self, state: &State) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.residual_count());
+        for (j, &(a, b)) in self.sample_obs.iter().enumerate() {
+            for o in a..b {
+                out.extend_from_slice(&self.observation_residuals(state, j, o));
+            }
+        }
+        out
+    }
+
+    /// Per observation: (sample index, bs index, RMS of its 8 residuals, max |r|).
+    pub fn observation_stats(&self, state: &State) -> Vec<ObservationStat> {
+        let mut out = Vec::with_capacity(self.obs_bs.len());
+        for (j, &(a, b)) in self.sample_obs.iter().enumerate() {
+            for o in a..b {
+                let r = self.observation_residuals(state, j, o);
+                let ss: f64 = r.iter().map(|x| x * x).sum();
+                let mx = r.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                out.push(ObservationStat { sample: j, bs: self.obs_bs[o], rms_rad: (ss / 8.0).sqrt(), max_abs_rad: mx });
+            }
+        }
+        out
+    }
+}
+
+/// Residual summary of one (sample, bs) observation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObservationStat {
+    /// Problem sample index.
+    pub sample: usize,
+    /// Problem base-station index.
+    pub bs: usize,
+    /// RMS of the 8 angle residuals, rad.
+    pub rms_rad: f64,
+    /// Largest |residual|, rad.
+    pub max_abs_rad: f64,
+}
+
+/// Robust noise estimate σ̂ = 1.4826 · median |rᵢ| over all residuals, rad
+/// (consistent for Gaussian noise, insensitive to < 50 % outliers).
+pub fn robust_sigma(residuals: &mut [f64]) -> f64 {
+    if residuals.is_empty() {
+        return 0.0;
+    }
+    for r in residuals.iter_mut() {
+        *r = r.abs();
+    }
+    let mid = residuals.len() / 2;
+    let (_, m, _) = residuals.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    1.4826 * *m
+}

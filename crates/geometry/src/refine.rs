@@ -1,0 +1,856 @@
+//! Sparse Levenberg–Marquardt refinement of a [`Problem`] (stepwise).
+//!
+//! ## Method
+//! Each iteration linearises the residuals (analytic Jacobians,
+//! crate::residual), weights them by the IRLS weights of the robust loss,
+//! and solves the damped normal equations
+//! ```text
+//! [U + λD_U   W      ] [δ_bs]   [g_bs]
+//! [Wᵀ         V + λD_V] [δ_cf] = [g_cf]        g = −Jᵀ·diag(w)·r,  D = diag(·) (Marquardt)
+//! ```
+//! `V` is block diagonal (one 6×6 block per sample), so it is eliminated by
+//! Schur complement:
+//! ```text
+//! S = (U + λD_U) − Σ_c W_c (V_c + λD_c)⁻¹ W_cᵀ,   S δ_bs = g_bs − Σ_c W_c (V_c + λD_c)⁻¹ g_c
+//! δ_cf(c) = (V_c + λD_c)⁻¹ (g_c − W_cᵀ δ_bs)
+//! ```
+//! Cost per iteration: O(Σ_c k_c²) for samples seeing k_c stations plus a
+//! dense Cholesky of the (6·N_free_bs)² matrix `S`. The step is applied with
+//! the pose ⊞ of crate::so3 (left rotation perturbation, `[ω, ν]`).
+//! The gain ratio ϱ = (actual decrease)/(predicted decrease) drives λ
+//! (Nielsen's rule: accept if ϱ > 0, λ ← λ·max(⅓, 1 − (2ϱ − 1)³); else
+//! λ ← λ·ν, ν ← 2ν).
+//!
+//! ## Stepwise use
+//! ```ignore
+//! let mut refiner = Refiner::new(problem, initial_state, RefineOptions::default())?;
+//! while refiner.termination().is_none() {
+//!     let info = refiner.step();          // one accepted LM iteration (or termination)
+//!     if cancel_requested() { refiner.cancel(); }
+//! }
+//! let (problem, state, report) = refiner.into_parts();
+//! ```
+//! or `refiner.run(&mut |info| ControlFlow::Continue(()))`. Not converging is
+//! a [`Termination`] in the report, never an error.
+
+use std::ops::ControlFlow;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Point3, Rotation3, UnitQuaternion, Vector3, Vector6};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::model::ray_of_lh1;
+use crate::problem::{Problem, ProblemError, State};
+use crate::residual::{PairGeometry, RobustLoss};
+use crate::so3;
+use crate::types::{BsId, BsVectors, DeckGeometry, Pose};
+
+/// Refinement errors: bad input only (non-convergence is a [`Termination`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum RefineError {
+    /// Problem / state mismatch.
+    #[error(transparent)]
+    Problem(#[from] ProblemError),
+    /// The initial state gives a non-finite cost (e.g. NaN poses).
+    #[error("the initial state gives a non-finite cost")]
+    NonFiniteInitialCost,
+    /// The normal matrix is singular at the solution (unobservable parameters).
+    #[error("the normal matrix is singular: some parameters are not observable")]
+    Singular,
+}
+
+/// LM options. Criteria follow Ceres conventions (`function_tolerance`:
+/// relative cost decrease; `parameter_tolerance`: step size).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RefineOptions {
+    /// Maximum number of accepted + rejected iterations.
+    pub max_iterations: usize,
+    /// Converged when an accepted step decreases the cost by less than this fraction.
+    pub function_tolerance: f64,
+    /// Converged when the largest step component (rad or m) is below this.
+    pub parameter_tolerance: f64,
+    /// Initial Marquardt damping λ.
+    pub initial_lambda: f64,
+    /// Loss applied to every scalar angle residual.
+    pub loss: RobustLoss,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            max_iterations: 100,
+            function_tolerance: 1e-10,
+            parameter_tolerance: 1e-10,
+            initial_lambda: 1e-4,
+            loss: RobustLoss::Squared,
+        }
+    }
+}
+
+/// Why a test of convergence passed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+#[non_exhaustive]
+pub enum ConvergenceCriterion {
+    /// Relative cost decrease `relative_decrease < threshold`.
+    FunctionTolerance { relative_decrease: f64, threshold: f64 },
+    /// Largest step component `step < threshold`.
+    ParameterTolerance { step: f64, threshold: f64 },
+    /// The cost is zero to rounding (noise-free data).
+    ZeroCost { cost: f64 },
+}
+
+/// How the refinement ended.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+#[non_exhaustive]
+pub enum Termination {
+    /// A convergence test passed.
+    Converged { criterion: ConvergenceCriterion },
+    /// The iteration limit was hit; the state is the best found.
+    MaxIterations { max: usize },
+    /// The caller cancelled; the state is the best found so far.
+    Cancelled,
+    /// No step decreased the cost even with large damping (at the
+    /// minimum to rounding, or a very flat valley); the state is the best found.
+    Stalled { lambda: f64 },
+    /// The cost or the linear system became non-finite.
+    NumericalFailure,
+}
+
+impl Termination {
+    /// The state is a usable estimate (everything but a numerical failure).
+    pub fn is_usable(&self) -> bool {
+        !matches!(self, Termination::NumericalFailure)
+    }
+    /// A convergence test passed.
+    pub fn is_converged(&self) -> bool {
+        matches!(self, Termination::Converged { .. })
+    }
+}
+
+/// What one [`Refiner::step`] did.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepInfo {
+    /// Iterations so far (accepted and rejected trial steps).
+    pub iteration: usize,
+    /// Cost Σρ after the step.
+    pub cost: f64,
+    /// Damping after the step.
+    pub lambda: f64,
+    /// Whether a step was accepted.
+    pub accepted: bool,
+    /// Largest component of the last accepted step (rad or m).
+    pub step_max: f64,
+    /// Set when the refinement has ended.
+    pub termination: Option<Termination>,
+}
+
+/// Summary of a refinement.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefineReport {
+    /// How it ended (None: still running).
+    pub termination: Option<Termination>,
+    /// Iterations (accepted and rejected trial steps).
+    pub iterations: usize,
+    /// Cost at the start.
+    pub initial_cost: f64,
+    /// Cost at the end.
+    pub final_cost: f64,
+    /// Number of scalar residuals.
+    pub residual_count: usize,
+    /// Number of free parameters.
+    pub parameter_count: usize,
+}
+
+/// Linearised, weighted normal equations in block form (reused buffers).
+#[derive(Clone, Debug)]
+struct NormalEquations {
+    /// Free index of each BS (None = fixed).
+    bs_free: Vec<Option<usize>>,
+    n_free_bs: usize,
+    u: Vec<Matrix6<f64>>,
+    g_bs: Vec<Vector6<f64>>,
+    v: Vec<Matrix6<f64>>,
+    g_cf: Vec<Vector6<f64>>,
+    w: Vec<Matrix6<f64>>,
+    v_inv: Vec<Matrix6<f64>>,
+    s: DMatrix<f64>,
+    rhs: DVector<f64>,
+    delta_bs: DVector<f64>,
+    delta_cf: Vec<Vector6<f64>>,
+    scratch_wv: Vec<Matrix6<f64>>,
+    cost: f64,
+}
+
+impl NormalEquations {
+    fn new(problem: &Problem) -> Self {
+        let mut n = 0;
+        let bs_free: Vec<Option<usize>> = problem
+            .bs_fixed
+            .iter()
+            .map(|&f| {
+                if f {
+                    None
+                } else {
+                    n += 1;
+                    Some(n - 1)
+                }
+            })
+            .collect();
+        let nb = problem.bs_ids.len();
+        let ns = problem.sample_count();
+        let no = problem.observation_count();
+        NormalEquations {
+            bs_free,
+            n_free_bs: n,
+            u: vec![Matrix6::zeros(); nb],
+            g_bs: vec![Vector6::zeros(); nb],
+            v: vec![Matrix6::zeros(); ns],
+            g_cf: vec![Vector6::zeros(); ns],
+            w: vec![Matrix6::zeros(); no],
+            v_inv: vec![Matrix6::zeros(); ns],
+            s: DMatrix::zeros(6 * n, 6 * n),
+            rhs: DVector::zeros(6 * n),
+            delta_bs: DVector::zeros(6 * n),
+            delta_cf: vec![Vector6::zeros(); ns],
+            scratch_wv: Vec::with_capacity(16),
+            cost: 0.0,
+        }
+    }
+
+    /// Linearise at `state`: fills U, V, W, g and the cost.
+    fn linearize(&mut self, problem: &Problem, state: &State, loss: &RobustLoss) {
+        for m in self.u.iter_mut() {
+            *m = Matrix6::zeros();
+        }
+        for g in self.g_bs.iter_mut() {
+            *g = Vector6::zeros();
+        }
+        let mut cost = 0.0;
+        for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
+            let cf_free = !problem.cf_fixed[j];
+            let mut v = Matrix6::zeros();
+            let mut g_c = Vector6::zeros();
+            for o in a..b {
+                let bi = problem.obs_bs[o];
+                let bs_free = !problem.bs_fixed[bi];
+                let pg = PairGeometry::new(&state.world_from_bs[bi], &state.world_from_cf[j]);
+                let mut u = Matrix6::zeros();
+                let mut w = Matrix6::zeros();
+                let mut g_b = Vector6::zeros();
+                for k in 0..4 {
+                    let sr = pg.residual_and_jacobians(&problem.deck.sensors[k], &problem.obs_angles[o][k]);
+                    let r = sr.residual;
+                    cost += loss.rho(r.x) + loss.rho(r.y);
+                    let w0 = loss.weight(r.x);
+                    let w1 = loss.weight(r.y);
+                    // rows of J scaled by the weights: diag(w)·J
+                    let mut jb_w = sr.d_r_d_bs;
+                    jb_w.row_mut(0).scale_mut(w0);
+                    jb_w.row_mut(1).scale_mut(w1);
+                    let mut jc_w = sr.d_r_d_cf;
+                    jc_w.row_mut(0).scale_mut(w0);
+                    jc_w.row_mut(1).scale_mut(w1);
+                    if bs_free {
+                        u += jb_w.transpose() * sr.d_r_d_bs;
+                        g_b -= jb_w.transpose() * r;
+                    }
+                    if cf_free {
+                        v += jc_w.transpose() * sr.d_r_d_cf;
+                        g_c -= jc_w.transpose() * r;
+                        if bs_free {
+                            w += jb_w.transpose() * sr.d_r_d_cf;
+                        }
+                    }
+                }
+                self.u[bi] += u;
+                self.g_bs[bi] += g_b;
+                self.w[o] = w;
+            }
+            self.v[j] = v;
+            self.g_cf[j] = g_c;
+        }
+        self.cost = cost;
+    }
+
+    /// Solve the damped system for δ. Returns the predicted cost decrease,
+    /// or None if a block or S is not positive definite.
+    fn solve(&mut self, problem: &Problem, lambda: f64) -> Option<f64> {
+        let nf = self.n_free_bs;
+        self.s.fill(0.0);
+        self.rhs.fill(0.0);
+        for (bi, fi) in self.bs_free.iter().enumerate() {
+            if let Some(f) = *fi {
+                let mut blk = self.u[bi];
+                for d in 0..6 {
+                    blk[(d, d)] += lambda * damping_diag(self.u[bi][(d, d)]);
+                }
+                self.s.fixed_view_mut::<6, 6>(6 * f, 6 * f).copy_from(&blk);
+                self.rhs.fixed_rows_mut::<6>(6 * f).copy_from(&self.g_bs[bi]);
+            }
+        }
+        for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
+            if problem.cf_fixed[j] {
+                continue;
+            }
+            let mut vd = self.v[j];
+            for d in 0..6 {
+                vd[(d, d)] += lambda * damping_diag(self.v[j][(d, d)]);
+            }
+            let v_inv = vd.cholesky()?.inverse();
+            self.v_inv[j] = v_inv;
+            if nf == 0 {
+                continue;
+            }
+            self.scratch_wv.clear();
+            for o in a..b {
+                self.scratch_wv.push(self.w[o] * v_inv);
+            }
+            let g_c = self.g_cf[j];
+            for (i1, o1) in (a..b).enumerate() {
+                let Some(f1) = self.bs_free[problem.obs_bs[o1]] else { continue };
+                let wv1 = self.scratch_wv[i1];
+                {
+                    let mut r = self.rhs.fixed_rows_mut::<6>(6 * f1);
+                    r -= wv1 * g_c;
+                }
+                for o2 in a..b {
+                    let Some(f2) = self.bs_free[problem.obs_bs[o2]] else { continue };
+                    let prod = wv1 * self.w[o2].transpose();
+                    let mut blk = self.s.fixed_view_mut::<6, 6>(6 * f1, 6 * f2);
+                    blk -= prod;
+                }
+            }
+        }
+        if nf > 0 {
+            let chol = self.s.clone().cholesky()?;
+            self.delta_bs.copy_from(&chol.solve(&self.rhs));
+        }
+        let mut predicted = 0.0;
+        for (bi, fi) in self.bs_free.iter().enumerate() {
+            if let Some(f) = *fi {
+                let d: Vector6<f64> = self.delta_bs.fixed_rows::<6>(6 * f).into_owned();
+                let mut ld = Vector6::zeros();
+                for k in 0..6 {
+                    ld[k] = lambda * damping_diag(self.u[bi][(k, k)]) * d[k];
+                }
+                predicted += 0.5 * d.dot(&(self.g_bs[bi] + ld));
+            }
+        }
+        for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
+            if problem.cf_fixed[j] {
+                self.delta_cf[j] = Vector6::zeros();
+                continue;
+            }
+            let mut rhs = self.g_cf[j];
+            for o in a..b {
+                if let Some(f) = self.bs_free[problem.obs_bs[o]] {
+                    rhs -= self.w[o].transpose() * self.delta_bs.fixed_rows::<6>(6 * f);
+                }
+            }
+            let d = self.v_inv[j] * rhs;
+            let mut ld = Vector6::zeros();
+            for k in 0..6 {
+                ld[k] = lambda * damping_diag(self.v[j][(k, k)]) * d[k];
+            }
+            predicted += 0.5 * d.dot(&(self.g_cf[j] + ld));
+            self.delta_cf[j] = d;
+        }
+        if predicted.is_finite() {
+            Some(predicted)
+        } else {
+            None
+        }
+    }
+
+    fn apply(&self, problem: &Problem, state: &State, out: &mut State) -> f64 {
+        let mut step_max = 0.0f64;
+        for (bi, fi) in self.bs_free.iter().enumerate() {
+            out.world_from_bs[bi] = match *fi {
+                Some(f) => {
+                    let d: Vector6<f64> = self.delta_bs.fixed_rows::<6>(6 * f).into_owned();
+                    step_max = step_max.max(d.amax());
+                    so3::oplus(&state.world_from_bs[bi], &d)
+                }
+                None => state.world_from_bs[bi],
+            };
+        }
+        for j in 0..problem.sample_count() {
+            out.world_from_cf[j] = if problem.cf_fixed[j] {
+                state.world_from_cf[j]
+            } else {
+                step_max = step_max.max(self.delta_cf[j].amax());
+                so3::oplus(&state.world_from_cf[j], &self.delta_cf[j])
+            };
+        }
+        step_max
+    }
+}
+
+/// Marquardt scaling with a floor so unobserved directions still get damped.
+#[inline]
+fn damping_diag(d: f64) -> f64 {
+    d.max(1e-9)
+}
+
+/// Stepwise LM refiner; owns the problem and the current state.
+#[derive(Clone, Debug)]
+pub struct Refiner {
+    problem: Problem,
+    state: State,
+    candidate: State,
+    options: RefineOptions,
+    normal: NormalEquations,
+    linearized: bool,
+    lambda: f64,
+    nu: f64,
+    iteration: usize,
+    initial_cost: f64,
+    cost: f64,
+    last_step_max: f64,
+    termination: Option<Termination>,
+}
+
+impl Refiner {
+    /// Prepare a refinement from `initial` (checked against the problem).
+    pub fn new(problem: Problem, initial: State, options: RefineOptions) -> Result<Self, RefineError> {
+        problem.check_state(&initial)?;
+        let cost = problem.cost(&initial, &options.loss);
+        if !cost.is_finite() {
+            return Err(RefineError::NonFiniteInitialCost);
+        }
+        let normal = NormalEquations::new(&problem);
+        Ok(Refiner {
+            candidate: initial.clone(),
+            state: initial,
+            normal,
+            linearized: false,
+            lambda: options.initial_lambda,
+            nu: 2.0,
+            iteration: 0,
+            initial_cost: cost,
+            cost,
+            last_step_max: 0.0,
+            termination: None,
+            options,
+            problem,
+        })
+    }
+
+    /// The problem being refined.
+    pub fn problem(&self) -> &Problem {
+        &self.problem
+    }
+
+    /// The current (best) state.
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+
+    /// Current cost.
+    pub fn cost(&self) -> f64 {
+        self.cost
+    }
+
+    /// Set once the refinement has ended.
+    pub fn termination(&self) -> Option<Termination> {
+        self.termination
+    }
+
+    /// Stop: the next [`Refiner::step`] returns at once with `Cancelled`.
+    pub fn cancel(&mut self) {
+        if self.termination.is_none() {
+            self.termination = Some(Termination::Cancelled);
+        }
+    }
+
+    /// Change the loss (e.g. a new robust scale) and continue from the
+    /// current state: clears the termination, keeps the iteration count.
+    pub fn set_loss(&mut self, loss: RobustLoss) {
+        self.options.loss = loss;
+        self.cost = self.problem.cost(&self.state, &loss);
+        self.linearized = false;
+        self.termination = None;
+        self.lambda = self.options.initial_lambda;
+        self.nu = 2.0;
+    }
+
+    /// Allow `more` further iterations beyond the current count.
+    pub fn extend_iterations(&mut self, more: usize) {
+        self.options.max_iterations = self.iteration + more;
+        if matches!(self.termination, Some(Termination::MaxIterations { .. })) {
+            self.termination = None;
+        }
+    }
+
+    /// Options in use.
+    pub fn options(&self) -> &RefineOptions {
+        &self.options
+    }
+
+    fn info(&self, accepted: bool) -> StepInfo {
+        StepInfo {
+            iteration: self.iteration,
+            cost: self.cost,
+            lambda: self.lambda,
+            accepted,
+            step_max: self.last_step_max,
+            termination: self.termination,
+        }
+    }
+
+    /// One LM iteration: trial steps with increasing damping until one is
+    /// accepted (at most 10 trials per call) or the refinement ends.
+    pub fn step(&mut self) -> StepInfo {
+        if self.termination.is_some() {
+            return self.info(false);
+        }
+        if self.cost <= 1e-28 {
+            self.termination = Some(Termination::Converged { criterion: ConvergenceCriterion::ZeroCost { cost: self.cost } });
+            return self.info(false);
+        }
+        if !self.linearized {
+            self.normal.linearize(&self.problem, &self.state, &self.options.loss);
+            self.cost = self.normal.cost;
+            self.linearized = true;
+        }
+        for _ in 0..10 {
+            if self.iteration >= self.options.max_iterations {
+                self.termination = Some(Termination::MaxIterations { max: self.options.max_iterations });
+                return self.info(false);
+            }
+            self.iteration += 1;
+            let Some(predicted) = self.normal.solve(&self.problem, self.lambda) else {
+                self.lambda *= self.nu;
+                self.nu *= 2.0;
+                if !self.lambda.is_finite() || self.lambda > 1e30 {
+                    self.termination = Some(Termination::NumericalFailure);
+                    return self.info(false);
+                }
+                continue;
+            };
+            let step_max = self.normal.apply(&self.problem, &self.state, &mut self.candidate);
+            let new_cost = self.problem.cost(&self.candidate, &self.options.loss);
+            let actual = self.cost - new_cost;
+            let rho = if predicted > 0.0 { actual / predicted } else { -1.0 };
+            if new_cost.is_finite() && actual > 0.0 && rho > 0.0 {
+                std::mem::swap(&mut self.state, &mut self.candidate);
+                let old_cost = self.cost;
+                self.cost = new_cost;
+                self.last_step_max = step_max;
+                self.lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                self.lambda = self.lambda.max(1e-15);
+                self.nu = 2.0;
+                self.linearized = false;
+                let rel = actual / old_cost.max(1e-300);
+                if rel < self.options.function_tolerance {
+                    self.termination = Some(Termination::Converged {
+                        criterion: ConvergenceCriterion::FunctionTolerance {
+                            relative_decrease: rel,
+                            threshold: self.options.function_tolerance,
+                        },
+                    });
+                } else if step_max < self.options.parameter_tolerance {
+                    self.termination = Some(Termination::Converged {
+                        criterion: ConvergenceCriterion::ParameterTolerance {
+                            step: step_max,
+                            threshold: self.options.parameter_tolerance,
+                        },
+                    });
+                } else if self.cost <= 1e-28 {
+                    self.termination =
+                        Some(Termination::Converged { criterion: ConvergenceCriterion::ZeroCost { cost: self.cost } });
+                }
+                return self.info(true);
+            }
+            // rejected: a tiny step that does not decrease the cost means we are at the minimum
+            if step_max < self.options.parameter_tolerance {
+                self.termination = Some(Termination::Converged {
+                    criterion: ConvergenceCriterion::ParameterTolerance {
+                        step: step_max,
+                        threshold: self.options.parameter_tolerance,
+                    },
+                });
+                return self.info(false);
+            }
+            self.lambda *= self.nu;
+            self.nu *= 2.0;
+            if self.lambda > 1e20 {
+                self.termination = Some(Termination::Stalled { lambda: self.lambda });
+                return self.info(false);
+            }
+        }
+        self.info(false)
+    }
+
+    /// Step until done; `progress` returning `Break` cancels.
+    pub fn run(&mut self, progress: &mut dyn FnMut(&StepInfo) -> ControlFlow<()>) -> RefineReport {
+        while self.termination.is_none() {
+            let info = self.step();
+            if progress(&info).is_break() {
+                self.cancel();
+            }
+        }
+        self.report()
+    }
+
+    /// Summary so far.
+    pub fn report(&self) -> RefineReport {
+        RefineReport {
+            termination: self.termination,
+            iterations: self.iteration,
+            initial_cost: self.initial_cost,
+            final_cost: self.cost,
+            residual_count: self.problem.residual_count(),
+            parameter_count: self.problem.parameter_count(),
+        }
+    }
+
+    /// Give back the problem, the state and the report.
+    pub fn into_parts(self) -> (Problem, State, RefineReport) {
+        let r = self.report();
+        (self.problem, self.state, r)
+    }
+}
+
+/// Refine to the end with default progress handling (convenience).
+pub fn refine(problem: Problem, initial: State, options: RefineOptions) -> Result<(Problem, State, RefineReport), RefineError> {
+    let mut r = Refiner::new(problem, initial, options)?;
+    r.run(&mut |_| ControlFlow::Continue(()));
+    Ok(r.into_parts())
+}
+
+/// Joint covariance (unscaled: `(JᵀWJ)⁻¹`, multiply by σ²) of the free base
+/// stations and of selected samples, from the Schur-reduced normal matrix.
+#[derive(Clone, Debug)]
+pub struct Covariance {
+    /// Row/column block of each BS (None = fixed, zero covariance).
+    pub bs_block: Vec<Option<usize>>,
+    /// Row/column block of each selected problem sample (None = fixed or not selected).
+    pub cf_block: Vec<Option<usize>>,
+    /// 6×6 blocks in `[ω, ν]` order.
+    pub matrix: DMatrix<f64>,
+}
+
+impl Covariance {
+    /// 6×6 block of BS `bi`, if free.
+    pub fn bs(&self, bi: usize) -> Option<Matrix6<f64>> {
+        let b = (*self.bs_block.get(bi)?)?;
+        Some(self.matrix.fixed_view::<6, 6>(6 * b, 6 * b).into_owned())
+    }
+}
+
+/// Covariance of the problem at `state` with `loss` weights; `samples`
+/// selects problem samples whose covariance (and cross terms with the
+/// stations) is also wanted (e.g. the alignment samples).
+///
+/// Σ_bs = S⁻¹, Σ_bs,c = −S⁻¹ W_c V_c⁻¹, Σ_c,c' = δ_cc' V_c⁻¹ + V_c⁻¹ W_cᵀ S⁻¹ W_c' V_c'⁻¹.
+pub fn covariance(problem: &Problem, state: &State, loss: &RobustLoss, samples: &[usize]) -> Result<Covariance, RefineError> {
+    problem.check_state(state)?;
+    let mut ne = NormalEquations::new(problem);
+    ne.linearize(problem, state, loss);
+    ne.solve(problem, 0.0).ok_or(RefineError::Singular)?;
+    let nf = ne.n_free_bs;
+    let s_inv = if nf > 0 {
+        ne.s.clone().cholesky().ok_or(RefineError::Singular)?.inverse()
+    } else {
+        DMatrix::zeros(0, 0)
+    };
+    let mut cf_block = vec![None; problem.sample_count()];
+    let mut sel = Vec::new();
+    for &j in samples {
+        if j < problem.sample_count() && !problem.cf_fixed[j] && cf_block[j].is_none() {
+            cf_block[j] = Some(nf + sel.len());
+            sel.push(j);
+        }
+    }
+    let n = 6 * (nf + sel.len());
+    let mut m = DMatrix::zeros(n, n);
+    m.view_mut((0, 0), (6 * nf, 6 * nf)).copy_from(&s_inv);
+    // B_c = W_c V_c⁻¹ stacked over free BS (6nf × 6); Σ_bs,c = −S⁻¹ B_c
+    let mut cross: Vec<DMatrix<f64>> = Vec::with_capacity(sel.len());
+    for &j in &sel {
+        let (a, b) = problem.sample_obs[j];
+        let mut bc = DMatrix::zeros(6 * nf, 6);
+        for o in a..b {
+            if let Some(f) = ne.bs_free[problem.obs_bs[o]] {
+                bc.fixed_view_mut::<6, 6>(6 * f, 0).copy_from(&(ne.w[o] * ne.v_inv[j]));
+            }
+        }
+        cross.push(bc);
+    }
+    for (x, &j) in sel.iter().enumerate() {
+        let cb = nf + x;
+        let sb = &s_inv * &cross[x]; // 6nf × 6
+        m.view_mut((0, 6 * cb), (6 * nf, 6)).copy_from(&(-&sb));
+        m.view_mut((6 * cb, 0), (6, 6 * nf)).copy_from(&(-sb.transpose()));
+        for (y, &j2) in sel.iter().enumerate() {
+            let cb2 = nf + y;
+            let mut blk = cross[x].transpose() * &s_inv * &cross[y];
+            if j == j2 {
+                let vi = ne.v_inv[j];
+                for r in 0..6 {
+                    for c in 0..6 {
+                        blk[(r, c)] += vi[(r, c)];
+                    }
+                }
+            }
+            m.view_mut((6 * cb, 6 * cb2), (6, 6)).copy_from(&blk);
+        }
+    }
+    Ok(Covariance { bs_block: ne.bs_free.clone(), cf_block, matrix: m })
+}
+
+/// Least-squares intersection of rays `origin + s·dir`: the point minimising
+/// the summed squared distances. None if fewer than 2 rays or parallel.
+pub fn intersect_rays(rays: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Point3<f64>> {
+    if rays.len() < 2 {
+        return None;
+    }
+    let mut a = Matrix3::zeros();
+    let mut b = Vector3::zeros();
+    for (o, d) in rays {
+        let d = d.normalize();
+        let p = Matrix3::identity() - d * d.transpose();
+        a += p;
+        b += p * o;
+    }
+    let x = a.cholesky()?.solve(&b);
+    x.iter().all(|v| v.is_finite()).then(|| Point3::from(x))
+}
+
+/// Rigid fit (Kabsch): the `world_from_cf` that best maps `sensor_in_cf`
+/// onto `sensor_in_world` in least squares. Works for the planar deck.
+pub fn fit_rigid(sensor_in_cf: &[Point3<f64>], sensor_in_world: &[Point3<f64>]) -> Option<Pose> {
+    let n = sensor_in_cf.len();
+    if n < 3 || n != sensor_in_world.len() {
+        return None;
+    }
+    let cs = sensor_in_cf.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n as f64;
+    let cw = sensor_in_world.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n as f64;
+    let mut h = Matrix3::zeros();
+    for (s, w) in sensor_in_cf.iter().zip(sensor_in_world) {
+        h += (w.coords - cw) * (s.coords - cs).transpose();
+    }
+    let svd = h.svd(true, true);
+    let u = svd.u?;
+    let vt = svd.v_t?;
+    let mut d = Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = Rotation3::from_matrix_unchecked(u * d * vt);
+    let t = cw - r * cs;
+    Some(Pose::from_parts(t.into(), UnitQuaternion::from_rotation_matrix(&r)))
+}
+
+/// Initial `world_from_cf` of a sample from known station poses: triangulate
+/// each sensor from its rays, then fit the deck rigidly. Needs ≥ 2 known stations.
+pub fn initial_cf_pose(world_from_bs: &[(Pose, BsVectors)], deck: &DeckGeometry) -> Option<Pose> {
+    if world_from_bs.len() < 2 {
+        return None;
+    }
+    let mut world = [Point3::origin(); 4];
+    for (k, w) in world.iter_mut().enumerate() {
+        let rays: Vec<(Vector3<f64>, Vector3<f64>)> = world_from_bs
+            .iter()
+            .map(|(p, v)| (p.translation.vector, p.rotation * ray_of_lh1(&v.0[k]).into_inner()))
+            .collect();
+        *w = intersect_rays(&rays)?;
+    }
+    fit_rigid(&deck.sensors, &world)
+}
+
+/// Result of solving one deck pose with the stations held fixed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CfPoseFit {
+    /// The solved `world_from_cf`.
+    pub world_from_cf: Pose,
+    /// RMS of its angle residuals, rad.
+    pub rms_rad: f64,
+    /// Gauss–Newton iterations used.
+    pub iterations: usize,
+}
+
+/// Solve one sample's `world_from_cf` with the stations fixed (damped
+/// Gauss–Newton on the 6×6 system, from `initial`).
+pub fn refine_cf_pose(world_from_bs: &[(Pose, BsVectors)], deck: &DeckGeometry, initial: &Pose, loss: &RobustLoss) -> CfPoseFit {
+    let eval = |cf: &Pose| -> f64 {
+        let mut c = 0.0;
+        for (b, v) in world_from_bs {
+            let pg = PairGeometry::new(b, cf);
+            for k in 0..4 {
+                let r = pg.residual(&deck.sensors[k], &v.0[k]);
+                c += loss.rho(r.x) + loss.rho(r.y);
+            }
+        }
+        c
+    };
+    let mut pose = *initial;
+    let mut cost = eval(&pose);
+    let mut lambda = 1e-6;
+    let mut it = 0;
+    let mut done = false;
+    while it < 50 && !done {
+        it += 1;
+        let mut h = Matrix6::zeros();
+        let mut g = Vector6::zeros();
+        for (b, v) in world_from_bs {
+            let pg = PairGeometry::new(b, &pose);
+            for k in 0..4 {
+                let sr = pg.residual_and_jacobians(&deck.sensors[k], &v.0[k]);
+                let mut jw = sr.d_r_d_cf;
+                jw.row_mut(0).scale_mut(loss.weight(sr.residual.x));
+                jw.row_mut(1).scale_mut(loss.weight(sr.residual.y));
+                h += jw.transpose() * sr.d_r_d_cf;
+                g -= jw.transpose() * sr.residual;
+            }
+        }
+        let mut accepted = false;
+        for _ in 0..8 {
+            let mut hd = h;
+            for d in 0..6 {
+                hd[(d, d)] += lambda * damping_diag(h[(d, d)]);
+            }
+            let Some(ch) = hd.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let delta = ch.solve(&g);
+            let cand = so3::oplus(&pose, &delta);
+            let c = eval(&cand);
+            if c.is_finite() && c <= cost {
+                done = cost - c <= 1e-12 * cost || delta.amax() < 1e-10;
+                pose = cand;
+                cost = c;
+                lambda = (lambda * 0.3).max(1e-12);
+                accepted = true;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    let n = 8 * world_from_bs.len();
+    let ss: f64 = world_from_bs
+        .iter()
+        .flat_map(|(b, v)| {
+            let pg = PairGeometry::new(b, &pose);
+            (0..4).map(move |k| pg.residual(&deck.sensors[k], &v.0[k]).norm_squared())
+        })
+        .sum();
+    CfPoseFit { world_from_cf: pose, rms_rad: (ss / n.max(1) as f64).sqrt(), iterations: it }
+}
+
+/// Look up the known stations of a sample: `(world_from_bs, angles)` pairs.
+pub fn known_stations(
+    geometry: &std::collections::BTreeMap<BsId, Pose>,
+    angles: &std::collections::BTreeMap<BsId, BsVectors>,
+) -> Vec<(Pose, BsVectors)> {
+    angles.iter().filter_map(|(b, v)| geometry.get(b).map(|p| (*p, *v))).collect()
+}

@@ -1,0 +1,196 @@
+//! The sweep residual: one sensor seen by one base station, in the angle
+//! domain, with analytic Jacobians; and the robust losses.
+//!
+//! ## Residual
+//! ```text
+//! r = α_meas − α(ᵇˢT_w · ʷT_cf · s_cf)        ∈ ℝ², rad, slots [h, v]
+//! α(x, y, z) = (atan2(y, x), atan2(z, x))     (LH1 angles, crate::model)
+//! ```
+//! with `ʷT_bs = (R_b, t_b)` (`world_from_bs`), `ʷT_cf = (R_c, t_c)`
+//! (`world_from_cf`) and `s_cf` the sensor position on the deck.
+//!
+//! **Why the angle domain.** The Lighthouse measurement noise is (to first
+//! order) independent Gaussian noise on each sweep angle, so
+//! minimising ½ Σ r² over angles is the maximum-likelihood estimate and
+//! `JᵀJ/σ²` is the Fisher information. cflib instead minimises
+//! `tan(Δα) · ‖t_b − t_cf‖`, a metric distance to the light plane: that
+//! weights far samples more (by distance²) although their angles are no
+//! more precise, which is not ML and biases toward far samples. For
+//! |Δα| ≪ 1 the two agree up to that distance weighting.
+//!
+//! Residuals are wrapped into (−π, π] so a prediction near ±π (a sensor
+//! behind the station, only possible from a wild initial guess) gives a
+//! finite residual.
+//!
+//! ## Jacobians (tangent `[ω, ν]`, left rotation perturbation, crate::so3)
+//! With `p_w = R_c s + t_c`, `d = p_w − t_b`, `q = R_bᵀ d` and
+//! `A = ∂α/∂q` (2×3), `M = A·R_bᵀ`:
+//! ```text
+//! ∂r/∂[ω_b, ν_b] = [ −M·d̂ ,  M ]      (2×6)   since ∂q/∂ω_b = R_bᵀ d̂, ∂q/∂ν_b = −R_bᵀ
+//! ∂r/∂[ω_c, ν_c] = [ M·(R_c s)^ , −M ] (2×6)  since ∂q/∂ω_c = −R_bᵀ (R_c s)^, ∂q/∂ν_c = R_bᵀ
+//! ```
+//! (the sign flip against ∂q comes from r = meas − prediction).
+
+use nalgebra::{Matrix2x3, Matrix2x6, Matrix3, Point3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::so3::hat;
+use crate::types::{Lh1Angles, Pose};
+
+/// Residual and Jacobian blocks of one sensor seen by one base station.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorResidual {
+    /// `[h, v]` measured minus predicted, rad.
+    pub residual: Vector2<f64>,
+    /// `∂r/∂[ω_b, ν_b]` of `world_from_bs` (2×6).
+    pub d_r_d_bs: Matrix2x6<f64>,
+    /// `∂r/∂[ω_c, ν_c]` of `world_from_cf` (2×6).
+    pub d_r_d_cf: Matrix2x6<f64>,
+}
+
+/// Wrap an angle difference into (−π, π].
+#[inline]
+pub fn wrap_angle(a: f64) -> f64 {
+    if a > -std::f64::consts::PI && a <= std::f64::consts::PI {
+        a
+    } else {
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let w = a.rem_euclid(two_pi);
+        if w > std::f64::consts::PI {
+            w - two_pi
+        } else {
+            w
+        }
+    }
+}
+
+/// A (base station, deck pose) pair prepared for evaluating its four
+/// sensors: rotations as matrices, `R_bᵀ` precomputed. Pure stack data; the
+/// refinement's hot loop builds one per observation.
+#[derive(Clone, Copy, Debug)]
+pub struct PairGeometry {
+    bs_from_world_rot: Matrix3<f64>,
+    bs_in_world: Vector3<f64>,
+    world_from_cf_rot: Matrix3<f64>,
+    cf_in_world: Vector3<f64>,
+}
+
+impl PairGeometry {
+    /// Prepare `world_from_bs`, `world_from_cf`.
+    #[inline]
+    pub fn new(world_from_bs: &Pose, world_from_cf: &Pose) -> Self {
+        PairGeometry {
+            bs_from_world_rot: world_from_bs.rotation.to_rotation_matrix().into_inner().transpose(),
+            bs_in_world: world_from_bs.translation.vector,
+            world_from_cf_rot: world_from_cf.rotation.to_rotation_matrix().into_inner(),
+            cf_in_world: world_from_cf.translation.vector,
+        }
+    }
+
+    /// Sensor position in the base-station frame.
+    #[inline]
+    pub fn sensor_in_bs(&self, sensor_in_cf: &Point3<f64>) -> Vector3<f64> {
+        let p_w = self.world_from_cf_rot * sensor_in_cf.coords + self.cf_in_world;
+        self.bs_from_world_rot * (p_w - self.bs_in_world)
+    }
+
+    /// Residual only (measured − predicted), rad.
+    #[inline]
+    pub fn residual(&self, sensor_in_cf: &Point3<f64>, measured: &Lh1Angles) -> Vector2<f64> {
+        let q = self.sensor_in_bs(sensor_in_cf);
+        Vector2::new(
+            wrap_angle(measured.horizontal - q.y.atan2(q.x)),
+            wrap_angle(measured.vertical - q.z.atan2(q.x)),
+        )
+    }
+
+    /// Residual and both 2×6 Jacobian blocks (see module docs).
+    #[inline]
+    pub fn residual_and_jacobians(&self, sensor_in_cf: &Point3<f64>, measured: &Lh1Angles) -> SensorResidual {
+        let s_w = self.world_from_cf_rot * sensor_in_cf.coords;
+        let d = s_w + self.cf_in_world - self.bs_in_world;
+        let q = self.bs_from_world_rot * d;
+        let residual = Vector2::new(
+            wrap_angle(measured.horizontal - q.y.atan2(q.x)),
+            wrap_angle(measured.vertical - q.z.atan2(q.x)),
+        );
+        // A = ∂(atan2(y,x), atan2(z,x))/∂(x,y,z)  (2×3); guarded at the BS centre.
+        let rh = (q.x * q.x + q.y * q.y).max(1e-300);
+        let rv = (q.x * q.x + q.z * q.z).max(1e-300);
+        let a = Matrix2x3::new(-q.y / rh, q.x / rh, 0.0, -q.z / rv, 0.0, q.x / rv);
+        let m = a * self.bs_from_world_rot; // 2×3
+        let m_d = -(m * hat(&d)); // 2×3
+        let m_s = m * hat(&s_w); // 2×3
+        let mut d_r_d_bs = Matrix2x6::zeros();
+        let mut d_r_d_cf = Matrix2x6::zeros();
+        d_r_d_bs.fixed_view_mut::<2, 3>(0, 0).copy_from(&m_d);
+        d_r_d_bs.fixed_view_mut::<2, 3>(0, 3).copy_from(&m);
+        d_r_d_cf.fixed_view_mut::<2, 3>(0, 0).copy_from(&m_s);
+        d_r_d_cf.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-m));
+        SensorResidual { residual, d_r_d_bs, d_r_d_cf }
+    }
+}
+
+/// Residual and Jacobians of one sensor (convenience over [`PairGeometry`]).
+pub fn sensor_residual(
+    world_from_bs: &Pose,
+    world_from_cf: &Pose,
+    sensor_in_cf: &Point3<f64>,
+    measured: &Lh1Angles,
+) -> SensorResidual {
+    PairGeometry::new(world_from_bs, world_from_cf).residual_and_jacobians(sensor_in_cf, measured)
+}
+
+/// Robust loss ρ applied to each scalar angle residual; the refinement
+/// minimises Σ ρ(rᵢ) by IRLS (weights `ρ'(r)/r` in the normal equations,
+/// the cost itself evaluated with ρ so LM stays monotone).
+///
+/// `scale_rad` is the kink: residuals below it are treated quadratically.
+/// The pipeline ties it to the robust noise estimate σ̂ (k · σ̂).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+#[non_exhaustive]
+pub enum RobustLoss {
+    /// ρ(r) = ½ r² (plain least squares, maximum likelihood for Gaussian noise).
+    Squared,
+    /// ρ(r) = ½ r² for |r| ≤ δ, δ(|r| − ½δ) beyond: convex, bounded influence.
+    Huber { scale_rad: f64 },
+    /// ρ(r) = ½ δ² ln(1 + (r/δ)²): redescending, suppresses gross outliers more.
+    Cauchy { scale_rad: f64 },
+}
+
+impl RobustLoss {
+    /// ρ(r).
+    #[inline]
+    pub fn rho(&self, r: f64) -> f64 {
+        match *self {
+            RobustLoss::Squared => 0.5 * r * r,
+            RobustLoss::Huber { scale_rad: d } => {
+                let a = r.abs();
+                if a <= d {
+                    0.5 * r * r
+                } else {
+                    d * (a - 0.5 * d)
+                }
+            }
+            RobustLoss::Cauchy { scale_rad: d } => 0.5 * d * d * (r * r / (d * d)).ln_1p(),
+        }
+    }
+
+    /// IRLS weight `ρ'(r)/r` ∈ (0, 1].
+    #[inline]
+    pub fn weight(&self, r: f64) -> f64 {
+        match *self {
+            RobustLoss::Squared => 1.0,
+            RobustLoss::Huber { scale_rad: d } => {
+                let a = r.abs();
+                if a <= d {
+                    1.0
+                } else {
+                    d / a
+                }
+            }
+            RobustLoss::Cauchy { scale_rad: d } => 1.0 / (1.0 + r * r / (d * d)),
+        }
+    }
+}
