@@ -25,3 +25,6 @@ pub mod so3;
 pub mod residual;
 pub mod problem;
 pub mod refine;
+pub mod align;
+pub mod diagnostics;
+pub mod estimate;

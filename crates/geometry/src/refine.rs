@@ -18,8 +18,13 @@
 //! dense Cholesky of the (6·N_free_bs)² matrix `S`. The step is applied with
 //! the pose ⊞ of crate::so3 (left rotation perturbation, `[ω, ν]`).
 //! The gain ratio ϱ = (actual decrease)/(predicted decrease) drives λ
-//! (Nielsen's rule: accept if ϱ > 0, λ ← λ·max(⅓, 1 − (2ϱ − 1)³); else
-//! λ ← λ·ν, ν ← 2ν).
+//! (Nielsen's rule with a faster decrease: accept if ϱ > 0,
+//! λ ← λ·max(1/10, 1 − (2ϱ − 1)³); else λ ← λ·ν, ν ← 2ν). The initial λ is
+//! small (1e-7, relative to diag of the normal matrix) because the start is
+//! an initial estimate close to the optimum: the weakly observed directions
+//! (the raw frame's metric scale rests on the 30 mm deck baseline) have
+//! eigenvalues ~1e-9 of the largest, and Marquardt damping above that level
+//! makes LM creep along them.
 //!
 //! ## Stepwise use
 //! ```ignore
@@ -83,7 +88,7 @@ impl Default for RefineOptions {
             max_iterations: 100,
             function_tolerance: 1e-10,
             parameter_tolerance: 1e-10,
-            initial_lambda: 1e-4,
+            initial_lambda: 1e-7,
             loss: RobustLoss::Squared,
         }
     }
@@ -541,7 +546,7 @@ impl Refiner {
                 let old_cost = self.cost;
                 self.cost = new_cost;
                 self.last_step_max = step_max;
-                self.lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                self.lambda *= 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3));
                 self.lambda = self.lambda.max(1e-15);
                 self.nu = 2.0;
                 self.linearized = false;

@@ -200,8 +200,7 @@ fn huber_loss_resists_gross_outliers() {
         let mut o = RefineOptions::default();
         o.loss = loss;
         let mut r = Refiner::new(problem, perturbed_state(&s, 11), o).unwrap();
-        let rep = r.run(&mut |_| ControlFlow::Continue(()));
-        eprintln!("{loss:?}: {rep:?}");
+        r.run(&mut |_| ControlFlow::Continue(()));
         max_bs_position_error_sim(r.state(), &s)
     };
     let plain = solve(RobustLoss::Squared);

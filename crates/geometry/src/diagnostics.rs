@@ -1,0 +1,508 @@
+//! Diagnostics of a solution and evaluation of a given geometry.
+//!
+//! * **Crossing-beam error** (cflib's definition, spec §5.4): for a sample and
+//!   a pair of stations, each sensor's two rays `t_b + s·R_b·ray(h, v)` are
+//!   intersected (closest points of two lines); the pair's error is the
+//!   largest closest-point distance over the 4 sensors, the pair's position
+//!   the mean of the 4 midpoints; the sample's error is the largest pair
+//!   error, its position the mean of the pair positions. Metres, world frame.
+//!   It is a geometric consistency measure, not an error against truth.
+//! * **Residual RMS**: RMS of the angle residuals (rad) of a sample or station.
+//! * **Standard deviations** of each station's position (m, `√tr Σ_pos`) and
+//!   rotation (rad, `√tr Σ_rot`) in the **aligned world frame**: the
+//!   Schur-reduced normal matrix is inverted (crate::refine::covariance),
+//!   propagated through the alignment and scale (Jacobian of
+//!   crate::align by central differences: the x-axis and xy-plane samples'
+//!   own uncertainty enters the stations' world uncertainty), and scaled by
+//!   the residual variance σ̂² = Σr²/(m − n).
+//! * [`evaluate`]: how well a given geometry explains samples, without
+//!   solving for the stations: each sample's deck pose is solved with the
+//!   stations held fixed (crate::refine::refine_cf_pose).
+
+use std::collections::BTreeMap;
+
+use nalgebra::{DMatrix, Matrix6, Point3, Vector3, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::align::{align_state, AlignError, Alignment};
+use crate::model::ray_of_lh1;
+use crate::problem::{Problem, State};
+use crate::refine::{covariance, initial_cf_pose, known_stations, refine_cf_pose, RefineError};
+use crate::residual::RobustLoss;
+use crate::so3;
+use crate::types::{BsId, BsVectors, Pose, Sample, SampleRole, Session};
+
+/// mean / max / population std of a set of values.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ErrorStats {
+    pub mean: f64,
+    pub max: f64,
+    pub std: f64,
+    pub count: usize,
+}
+
+impl ErrorStats {
+    /// Statistics of `values`; None if empty.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        if values.is_empty() {
+            return None;
+        }
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+        Some(ErrorStats { mean, max: values.iter().copied().fold(f64::MIN, f64::max), std: var.sqrt(), count: values.len() })
+    }
+}
+
+/// Crossing-beam estimate of one sample.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CrossingBeam {
+    /// ≈ deck centre, world frame, m.
+    pub position: Point3<f64>,
+    /// Largest ray-crossing distance, m.
+    pub error_m: f64,
+}
+
+/// Closest points of two lines `o₁ + s·d₁`, `o₂ + u·d₂`: (midpoint, distance).
+fn closest_points(o1: &Vector3<f64>, d1: &Vector3<f64>, o2: &Vector3<f64>, d2: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
+    let w = o1 - o2;
+    let a = d1.dot(d1);
+    let b = d1.dot(d2);
+    let c = d2.dot(d2);
+    let d = d1.dot(&w);
+    let e = d2.dot(&w);
+    let den = a * c - b * b;
+    if !(den.abs() > 1e-12 * a * c) {
+        return None;
+    }
+    let s = (b * e - c * d) / den;
+    let u = (a * e - b * d) / den;
+    let p1 = o1 + d1 * s;
+    let p2 = o2 + d2 * u;
+    Some(((p1 + p2) * 0.5, (p1 - p2).norm()))
+}
+
+/// Crossing-beam error of a sample's angles against known stations. None
+/// if fewer than two of its stations are known (or rays are parallel).
+pub fn crossing_beam(world_from_bs: &BTreeMap<BsId, Pose>, angles: &BTreeMap<BsId, BsVectors>) -> Option<CrossingBeam> {
+    let known: Vec<(&Pose, &BsVectors)> = angles.iter().filter_map(|(b, v)| world_from_bs.get(b).map(|p| (p, v))).collect();
+    let mut pos_sum = Vector3::zeros();
+    let mut pairs = 0usize;
+    let mut err = 0.0f64;
+    for i in 0..known.len() {
+        for j in (i + 1)..known.len() {
+            let (p1, v1) = known[i];
+            let (p2, v2) = known[j];
+            let mut mid = Vector3::zeros();
+            let mut e = 0.0f64;
+            for k in 0..4 {
+                let d1 = p1.rotation * ray_of_lh1(&v1.0[k]).into_inner();
+                let d2 = p2.rotation * ray_of_lh1(&v2.0[k]).into_inner();
+                let (m, dist) = closest_points(&p1.translation.vector, &d1, &p2.translation.vector, &d2)?;
+                mid += m;
+                e = e.max(dist);
+            }
+            pos_sum += mid / 4.0;
+            err = err.max(e);
+            pairs += 1;
+        }
+    }
+    (pairs > 0).then(|| CrossingBeam { position: Point3::from(pos_sum / pairs as f64), error_m: err })
+}
+
+/// Thresholds for flagging weakly observed stations.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DiagnosticsOptions {
+    /// A station seen by fewer samples is flagged.
+    pub weak_min_samples: usize,
+    /// A station whose position standard deviation exceeds this is flagged, m.
+    pub weak_max_position_sigma_m: f64,
+    /// A station whose residual RMS exceeds this multiple of the median
+    /// station's RMS is flagged (model error, reflections, bad calibration).
+    pub weak_residual_ratio: f64,
+    /// Compute the covariance-based standard deviations (O(samples) + dense (6·N_bs)³).
+    pub covariance: bool,
+}
+
+impl Default for DiagnosticsOptions {
+    fn default() -> Self {
+        DiagnosticsOptions { weak_min_samples: 10, weak_max_position_sigma_m: 0.01, weak_residual_ratio: 3.0, covariance: true }
+    }
+}
+
+/// Why a station is flagged as weakly observed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+#[non_exhaustive]
+pub enum Weakness {
+    /// Seen by `count` samples, fewer than `min`.
+    FewSamples { count: usize, min: usize },
+    /// Position standard deviation above the threshold.
+    LargePositionSigma { sigma_m: f64, max_m: f64 },
+    /// Residual RMS far above the median station's.
+    LargeResidual { rms_rad: f64, median_rms_rad: f64 },
+    /// The covariance could not be computed (unobservable parameters).
+    Unobservable,
+}
+
+/// Per-station diagnostics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BsDiagnostics {
+    /// Used samples that see the station.
+    pub sample_count: usize,
+    /// Per other station: used samples that see both.
+    pub links: BTreeMap<BsId, usize>,
+    /// RMS of the station's angle residuals, rad.
+    pub residual_rms_rad: f64,
+    /// √tr of the world-frame position covariance, m.
+    pub position_sigma_m: Option<f64>,
+    /// √tr of the world-frame rotation covariance, rad.
+    pub rotation_sigma_rad: Option<f64>,
+    /// Reasons the station is weakly observed (empty: fine).
+    pub weak: Vec<Weakness>,
+}
+
+/// Per-sample diagnostics (used, rejected or verification sample).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampleDiagnostics {
+    /// Index into `Session::samples`.
+    pub session_index: usize,
+    /// Its role.
+    pub role: SampleRole,
+    /// Crossing-beam error against the solution, m.
+    pub crossing_beam_error_m: Option<f64>,
+    /// RMS of its angle residuals, rad (for verification samples: with
+    /// the deck pose solved against the fixed stations).
+    pub residual_rms_rad: Option<f64>,
+}
+
+/// Diagnostics of a solution.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Diagnostics {
+    /// Estimation samples used in the solution.
+    pub samples: Vec<SampleDiagnostics>,
+    /// Verification samples (evaluated, never used).
+    pub verification: Vec<SampleDiagnostics>,
+    /// Per station.
+    pub base_stations: BTreeMap<BsId, BsDiagnostics>,
+    /// Crossing-beam error statistics over the used samples, m.
+    pub crossing_beam: Option<ErrorStats>,
+    /// Crossing-beam error statistics over the verification samples, m.
+    pub verification_crossing_beam: Option<ErrorStats>,
+    /// Residual RMS of the verification samples, rad.
+    pub verification_residual_rms_rad: Option<f64>,
+    /// RMS of all angle residuals of the used samples, rad.
+    pub residual_rms_rad: f64,
+    /// Noise estimate σ̂ = √(Σr²/(m − n)), rad.
+    pub sigma_rad: f64,
+}
+
+/// World-frame 6×6 covariance blocks (`[ω, ν]`, unscaled: multiply by σ²)
+/// of every problem station, including the alignment's uncertainty.
+pub fn world_bs_covariance(
+    problem: &Problem,
+    state: &State,
+    loss: &RobustLoss,
+    session: &Session,
+    reference_distance_m: f64,
+) -> Result<Vec<Matrix6<f64>>, CovarianceError> {
+    let roles: Vec<Option<SampleRole>> =
+        problem.sample_session_indices().iter().map(|&i| session.samples.get(i).map(|s| s.role)).collect();
+    let selected: Vec<usize> = roles
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| matches!(r, Some(SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane)))
+        .map(|(j, _)| j)
+        .collect();
+    let cov = covariance(problem, state, loss, &selected)?;
+    let n = cov.matrix.nrows();
+    // parameter block → what it perturbs
+    let mut params: Vec<(bool, usize)> = vec![(true, 0); n / 6];
+    for (bi, b) in cov.bs_block.iter().enumerate() {
+        if let Some(b) = b {
+            params[*b] = (true, bi);
+        }
+    }
+    for (j, b) in cov.cf_block.iter().enumerate() {
+        if let Some(b) = b {
+            params[*b] = (false, j);
+        }
+    }
+    let nb = problem.bs_ids().len();
+    let base = align_state(problem, state, session, reference_distance_m)?;
+    let world = |st: &State, al: &Alignment| -> Vec<Pose> { st.world_from_bs.iter().map(|p| al.pose(p)).collect() };
+    let base_world = world(state, &base);
+    let mut f = DMatrix::zeros(6 * nb, n);
+    let h = 1e-6;
+    let mut st = state.clone();
+    for (blk, &(is_bs, idx)) in params.iter().enumerate() {
+        for c in 0..6 {
+            let mut outs = [Vec::new(), Vec::new()];
+            for (side, sign) in [1.0, -1.0].iter().enumerate() {
+                let mut d = Vector6::zeros();
+                d[c] = h * sign;
+                if is_bs {
+                    st.world_from_bs[idx] = so3::oplus(&state.world_from_bs[idx], &d);
+                } else {
+                    st.world_from_cf[idx] = so3::oplus(&state.world_from_cf[idx], &d);
+                }
+                let al = align_state(problem, &st, session, reference_distance_m)?;
+                outs[side] = world(&st, &al);
+                if is_bs {
+                    st.world_from_bs[idx] = state.world_from_bs[idx];
+                } else {
+                    st.world_from_cf[idx] = state.world_from_cf[idx];
+                }
+            }
+            for b in 0..nb {
+                let dp = so3::ominus(&outs[0][b], &base_world[b]) - so3::ominus(&outs[1][b], &base_world[b]);
+                for r in 0..6 {
+                    f[(6 * b + r, 6 * blk + c)] = dp[r] / (2.0 * h);
+                }
+            }
+        }
+    }
+    let w = &f * &cov.matrix * f.transpose();
+    Ok((0..nb).map(|b| w.fixed_view::<6, 6>(6 * b, 6 * b).into_owned()).collect())
+}
+
+/// Why a covariance could not be computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CovarianceError {
+    #[error(transparent)]
+    Refine(#[from] RefineError),
+    #[error(transparent)]
+    Align(#[from] AlignError),
+}
+
+/// √trace of the rotation and position blocks of a `[ω, ν]` covariance.
+pub fn sigmas(c: &Matrix6<f64>) -> (f64, f64) {
+    ((c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).max(0.0).sqrt(), (c[(3, 3)] + c[(4, 4)] + c[(5, 5)]).max(0.0).sqrt())
+}
+
+/// Diagnostics of a refined raw `state` (see module docs).
+/// `world_from_bs` is the aligned geometry; `loss` the loss of the final refinement.
+#[allow(clippy::too_many_arguments)]
+pub fn diagnose(
+    problem: &Problem,
+    state: &State,
+    loss: &RobustLoss,
+    session: &Session,
+    world_from_bs: &BTreeMap<BsId, Pose>,
+    reference_distance_m: f64,
+    options: &DiagnosticsOptions,
+) -> Diagnostics {
+    let stats = problem.observation_stats(state);
+    let nb = problem.bs_ids().len();
+    let mut bs_ss = vec![0.0; nb];
+    let mut bs_n = vec![0usize; nb];
+    let mut sample_ss = vec![0.0; problem.sample_count()];
+    let mut sample_n = vec![0usize; problem.sample_count()];
+    let mut total_ss = 0.0;
+    for s in &stats {
+        let ss = s.rms_rad * s.rms_rad * 8.0;
+        bs_ss[s.bs] += ss;
+        bs_n[s.bs] += 8;
+        sample_ss[s.sample] += ss;
+        sample_n[s.sample] += 8;
+        total_ss += ss;
+    }
+    let m = problem.residual_count();
+    let dof = m.saturating_sub(problem.parameter_count()).max(1);
+    let sigma = (total_ss / dof as f64).sqrt();
+    let mut links: Vec<BTreeMap<BsId, usize>> = vec![BTreeMap::new(); nb];
+    for j in 0..problem.sample_count() {
+        let seen: Vec<usize> = problem.observations_of(j).map(|(b, _)| b).collect();
+        for &a in &seen {
+            for &b in &seen {
+                if a != b {
+                    *links[a].entry(problem.bs_ids()[b]).or_default() += 1;
+                }
+            }
+        }
+    }
+    let cov = if options.covariance {
+        world_bs_covariance(problem, state, loss, session, reference_distance_m).ok()
+    } else {
+        None
+    };
+    let rms: Vec<f64> = (0..nb).map(|b| (bs_ss[b] / bs_n[b].max(1) as f64).sqrt()).collect();
+    let mut sorted = rms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    let mut base_stations = BTreeMap::new();
+    for b in 0..nb {
+        let sample_count = bs_n[b] / 8;
+        let (rot_sigma, pos_sigma) = match &cov {
+            Some(c) => {
+                let (r, p) = sigmas(&c[b]);
+                (Some(r * sigma), Some(p * sigma))
+            }
+            None => (None, None),
+        };
+        let mut weak = Vec::new();
+        if sample_count < options.weak_min_samples {
+            weak.push(Weakness::FewSamples { count: sample_count, min: options.weak_min_samples });
+        }
+        if let Some(p) = pos_sigma {
+            if !(p <= options.weak_max_position_sigma_m) {
+                weak.push(Weakness::LargePositionSigma { sigma_m: p, max_m: options.weak_max_position_sigma_m });
+            }
+        } else if options.covariance {
+            weak.push(Weakness::Unobservable);
+        }
+        if nb > 2 && rms[b] > options.weak_residual_ratio * median {
+            weak.push(Weakness::LargeResidual { rms_rad: rms[b], median_rms_rad: median });
+        }
+        base_stations.insert(
+            problem.bs_ids()[b],
+            BsDiagnostics {
+                sample_count,
+                links: std::mem::take(&mut links[b]),
+                residual_rms_rad: rms[b],
+                position_sigma_m: pos_sigma,
+                rotation_sigma_rad: rot_sigma,
+                weak,
+            },
+        );
+    }
+    let mut samples = Vec::with_capacity(problem.sample_count());
+    let mut cb = Vec::new();
+    for (j, &si) in problem.sample_session_indices().iter().enumerate() {
+        let Some(smp) = session.samples.get(si) else { continue };
+        let e = crossing_beam(world_from_bs, &smp.angles).map(|c| c.error_m);
+        if let Some(e) = e {
+            cb.push(e);
+        }
+        samples.push(SampleDiagnostics {
+            session_index: si,
+            role: smp.role,
+            crossing_beam_error_m: e,
+            residual_rms_rad: Some((sample_ss[j] / sample_n[j].max(1) as f64).sqrt()),
+        });
+    }
+    let mut verification = Vec::new();
+    let mut vcb = Vec::new();
+    let (mut vss, mut vn) = (0.0, 0usize);
+    for (si, smp) in session.samples.iter().enumerate() {
+        if smp.role != SampleRole::Verification {
+            continue;
+        }
+        let ev = evaluate_sample(world_from_bs, session, si, smp);
+        if let Some(e) = ev.crossing_beam_error_m {
+            vcb.push(e);
+        }
+        if let Some(r) = ev.residual_rms_rad {
+            vss += r * r * ev.base_stations.len() as f64;
+            vn += ev.base_stations.len();
+        }
+        verification.push(SampleDiagnostics {
+            session_index: si,
+            role: smp.role,
+            crossing_beam_error_m: ev.crossing_beam_error_m,
+            residual_rms_rad: ev.residual_rms_rad,
+        });
+    }
+    Diagnostics {
+        samples,
+        verification,
+        base_stations,
+        crossing_beam: ErrorStats::of(&cb),
+        verification_crossing_beam: ErrorStats::of(&vcb),
+        verification_residual_rms_rad: (vn > 0).then(|| (vss / vn as f64).sqrt()),
+        residual_rms_rad: (total_ss / m.max(1) as f64).sqrt(),
+        sigma_rad: sigma,
+    }
+}
+
+/// How one sample is explained by a given geometry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampleEvaluation {
+    /// Index into `Session::samples`.
+    pub session_index: usize,
+    /// Its role.
+    pub role: SampleRole,
+    /// Its stations that are in the geometry.
+    pub base_stations: Vec<BsId>,
+    /// Its stations missing from the geometry (ignored).
+    pub unknown_base_stations: Vec<BsId>,
+    /// Deck pose solved with the stations fixed (needs ≥ 2 known stations).
+    pub world_from_cf: Option<Pose>,
+    /// RMS of its angle residuals at that pose, rad.
+    pub residual_rms_rad: Option<f64>,
+    /// Crossing-beam error, m.
+    pub crossing_beam_error_m: Option<f64>,
+}
+
+/// How a geometry explains a session ([`evaluate`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// Every sample of the session, in order.
+    pub samples: Vec<SampleEvaluation>,
+    /// Per station: (samples evaluated against it, residual RMS rad).
+    pub base_stations: BTreeMap<BsId, BsEvaluation>,
+    /// RMS of all residuals of evaluated samples, rad.
+    pub residual_rms_rad: Option<f64>,
+    /// Crossing-beam error statistics over evaluated samples, m.
+    pub crossing_beam: Option<ErrorStats>,
+}
+
+/// Per-station part of an [`Evaluation`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BsEvaluation {
+    /// Evaluated samples that see the station.
+    pub sample_count: usize,
+    /// RMS of the station's residuals over those samples, rad.
+    pub residual_rms_rad: f64,
+}
+
+fn evaluate_sample(geometry: &BTreeMap<BsId, Pose>, session: &Session, si: usize, smp: &Sample) -> SampleEvaluation {
+    let known = known_stations(geometry, &smp.angles);
+    let base_stations: Vec<BsId> = smp.angles.keys().filter(|b| geometry.contains_key(b)).copied().collect();
+    let unknown: Vec<BsId> = smp.angles.keys().filter(|b| !geometry.contains_key(b)).copied().collect();
+    let fit = initial_cf_pose(&known, &session.deck).map(|init| refine_cf_pose(&known, &session.deck, &init, &RobustLoss::Squared));
+    SampleEvaluation {
+        session_index: si,
+        role: smp.role,
+        base_stations,
+        unknown_base_stations: unknown,
+        world_from_cf: fit.map(|f| f.world_from_cf),
+        residual_rms_rad: fit.map(|f| f.rms_rad),
+        crossing_beam_error_m: crossing_beam(geometry, &smp.angles).map(|c| c.error_m),
+    }
+}
+
+/// Evaluate how well `geometry` (`world_from_bs` per station) explains every
+/// sample of `session`, without solving for the stations. Samples with fewer
+/// than two known stations get `None` pose and residual.
+pub fn evaluate(session: &Session, geometry: &BTreeMap<BsId, Pose>) -> Evaluation {
+    let samples: Vec<SampleEvaluation> =
+        session.samples.iter().enumerate().map(|(si, s)| evaluate_sample(geometry, session, si, s)).collect();
+    let mut per: BTreeMap<BsId, (usize, f64)> = BTreeMap::new();
+    let (mut ss, mut n) = (0.0, 0usize);
+    for (e, smp) in samples.iter().zip(&session.samples) {
+        let Some(cf) = e.world_from_cf else { continue };
+        for (b, v) in &smp.angles {
+            let Some(bs) = geometry.get(b) else { continue };
+            let pg = crate::residual::PairGeometry::new(bs, &cf);
+            let s: f64 = (0..4).map(|k| pg.residual(&session.deck.sensors[k], &v.0[k]).norm_squared()).sum();
+            let ent = per.entry(*b).or_default();
+            ent.0 += 1;
+            ent.1 += s;
+            ss += s;
+            n += 8;
+        }
+    }
+    let cb: Vec<f64> = samples.iter().filter_map(|e| e.crossing_beam_error_m).collect();
+    Evaluation {
+        base_stations: per
+            .into_iter()
+            .map(|(b, (c, s))| (b, BsEvaluation { sample_count: c, residual_rms_rad: (s / (8 * c).max(1) as f64).sqrt() }))
+            .collect(),
+        samples,
+        residual_rms_rad: (n > 0).then(|| (ss / n as f64).sqrt()),
+        crossing_beam: ErrorStats::of(&cb),
+    }
+}

@@ -1,0 +1,813 @@
+//! The geometry-estimation pipeline: validate → initial estimate → robust
+//! refinement → outlier rejection → final refinement → align → scale →
+//! diagnostics.
+//!
+//! ## API
+//! * One call: [`estimate`]`(&session, &options, &mut progress) -> Result<Solution, EstimateError>`;
+//!   `progress` gets a [`Progress`] after every step and may return
+//!   `ControlFlow::Break(())` to cancel (the refinement stops, the best
+//!   state so far is still aligned and reported with `Termination::Cancelled`).
+//! * Stepwise (for the web worker, which interleaves cancel messages):
+//!   ```ignore
+//!   let mut est = Estimator::new(session, options)?;     // validates, typed errors
+//!   while !est.is_done() {
+//!       let progress = est.step()?;                      // stage + iteration + cost
+//!       post(progress);
+//!       if cancel_requested() { est.cancel(); }
+//!   }
+//!   let solution = est.into_solution()?;
+//!   ```
+//!   One `step()` is one LM iteration while refining and one whole stage
+//!   otherwise.
+//! * Warm start when samples were appended: [`Estimator::warm_start`] reuses
+//!   a previous [`Solution`]'s station and deck poses and initialises the new
+//!   samples' poses from the stations (ray triangulation + rigid fit); it
+//!   falls back to the full initial estimate when a sample sees a station the
+//!   previous solution does not have.
+//! * [`Estimator::with_initial`] starts from a caller-provided
+//!   [`InitialGuess`] (raw frame).
+//! * `EstimateOptions::fixed_base_stations` holds chosen stations at their
+//!   initial poses (partial refine).
+//!
+//! ## Robust scheme
+//! Round 0 uses the chosen robust loss (Huber by default) with its kink at
+//! `k·σ̂`, σ̂ = 1.4826·median|r| at the initial estimate; each further round
+//! re-estimates σ̂ and continues while σ̂ shrinks by more than 30 % (at most
+//! `max_rounds`). Then every (sample, station) observation with a residual
+//! above `reject_sigmas·σ̂` is removed (a sample left with fewer than
+//! `min_base_stations` stations is rejected; the origin sample's
+//! observations are never removed, other mandatory samples keep at least
+//! one), and a last round with plain least squares gives the maximum-
+//! likelihood estimate on the inliers.
+//!
+//! ## Frames
+//! The raw solver frame is the deck frame of the origin sample (its pose is
+//! the gauge, held at the identity). [`Solution::alignment`] maps raw to
+//! world (crate::align); all poses in the [`Solution`] are world-frame.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::ops::ControlFlow;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::align::{align_state, AlignError, Alignment};
+use crate::diagnostics::{diagnose, Diagnostics, DiagnosticsOptions};
+use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
+use crate::refine::{initial_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
+use crate::residual::RobustLoss;
+use crate::types::{BsId, Pose, SampleRole, Session};
+
+/// Bad input to the pipeline (non-convergence is not an error).
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum EstimateError {
+    /// The session has no samples.
+    #[error("the session has no samples")]
+    NoSamples,
+    /// No origin sample.
+    #[error("no origin sample")]
+    MissingOrigin,
+    /// More than one origin sample.
+    #[error("{count} origin samples, expected exactly one")]
+    MultipleOrigins { count: usize },
+    /// No x-axis sample.
+    #[error("no x-axis sample")]
+    MissingXAxis,
+    /// No xy-plane sample.
+    #[error("no xy-plane sample")]
+    MissingXyPlane,
+    /// A mandatory sample sees too few stations.
+    #[error("{role:?} sample {session_index} sees {have} base station(s), needs {need}")]
+    TooFewBaseStations { session_index: usize, role: SampleRole, have: usize, need: usize },
+    /// A mandatory sample has a NaN / infinite angle.
+    #[error("{role:?} sample {session_index}: non-finite angle from base station {bs}")]
+    NonFiniteAngle { session_index: usize, role: SampleRole, bs: BsId },
+    /// An option is out of range.
+    #[error("invalid option {name}: {value}")]
+    InvalidOption { name: &'static str, value: f64 },
+    /// The initial estimate failed.
+    #[error("initial estimate failed: {0}")]
+    Initial(String),
+    /// The initial guess has no pose for a mandatory sample.
+    #[error("no initial pose for {role:?} sample {session_index}")]
+    MandatoryWithoutInitialPose { session_index: usize, role: SampleRole },
+    /// The problem could not be assembled.
+    #[error(transparent)]
+    Problem(#[from] ProblemError),
+    /// The refinement could not start.
+    #[error(transparent)]
+    Refine(#[from] RefineError),
+    /// Alignment is degenerate.
+    #[error(transparent)]
+    Align(#[from] AlignError),
+    /// `into_solution` called before the pipeline finished.
+    #[error("the estimation has not finished")]
+    NotFinished,
+}
+
+/// The kind of robust loss (its scale is tied to the noise estimate).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum LossKind {
+    Squared,
+    Huber,
+    Cauchy,
+}
+
+/// Robust refinement and outlier rejection (see module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RobustOptions {
+    /// Loss of the robust rounds.
+    pub loss: LossKind,
+    /// Loss kink = `scale_sigmas · σ̂`.
+    pub scale_sigmas: f64,
+    /// Maximum robust rounds (σ̂ re-estimation).
+    pub max_rounds: usize,
+    /// Remove observations with a residual above `reject_sigmas · σ̂` (None: keep all).
+    pub reject_sigmas: Option<f64>,
+    /// Finish with plain least squares (maximum likelihood on the inliers).
+    pub final_squared: bool,
+}
+
+impl Default for RobustOptions {
+    fn default() -> Self {
+        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 4, reject_sigmas: Some(5.0), final_squared: true }
+    }
+}
+
+/// Options of the whole pipeline.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EstimateOptions {
+    /// Distance of the x-axis sample from the origin sample, m (cflib: 1.0).
+    pub reference_distance_m: f64,
+    /// Minimum stations per estimation sample (cflib: 2).
+    pub min_base_stations: usize,
+    /// LM options of each refinement round (`loss` is set by the pipeline).
+    pub refine: RefineOptions,
+    /// Robust scheme.
+    pub robust: RobustOptions,
+    /// Stations held at their initial poses (partial refine).
+    pub fixed_base_stations: Vec<BsId>,
+    /// Diagnostics thresholds.
+    pub diagnostics: DiagnosticsOptions,
+}
+
+impl Default for EstimateOptions {
+    fn default() -> Self {
+        EstimateOptions {
+            reference_distance_m: 1.0,
+            min_base_stations: 2,
+            refine: RefineOptions::default(),
+            robust: RobustOptions::default(),
+            fixed_base_stations: Vec::new(),
+            diagnostics: DiagnosticsOptions::default(),
+        }
+    }
+}
+
+/// Initial poses in the raw frame (deck frame of the origin sample).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InitialGuess {
+    /// `raw_from_bs` per station.
+    pub world_from_bs: BTreeMap<BsId, Pose>,
+    /// `raw_from_cf` per session sample (None: no initial pose, the sample is rejected).
+    pub world_from_cf: Vec<Option<Pose>>,
+    /// Samples the initial estimate rejected.
+    pub rejected: Vec<RejectedSample>,
+}
+
+/// Why a sample is not in the solution.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+#[non_exhaustive]
+pub enum RejectReason {
+    /// Sees fewer stations than required.
+    TooFewBaseStations { have: usize, need: usize },
+    /// Has a NaN / infinite angle.
+    NonFiniteAngle { bs: BsId },
+    /// The initial estimate found it ambiguous or inconsistent.
+    Ambiguous,
+    /// The initial estimate gave it no pose.
+    NoInitialPose,
+    /// Too few stations left after removing outlier observations.
+    Outlier { remaining_base_stations: usize },
+}
+
+/// A sample that is not in the solution.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RejectedSample {
+    /// Index into `Session::samples`.
+    pub session_index: usize,
+    /// Why.
+    pub reason: RejectReason,
+}
+
+/// A (sample, station) observation removed as an outlier.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RejectedObservation {
+    /// Index into `Session::samples`.
+    pub session_index: usize,
+    /// The station.
+    pub bs: BsId,
+    /// Its largest |residual|, rad.
+    pub max_abs_residual_rad: f64,
+    /// The threshold it exceeded, rad.
+    pub threshold_rad: f64,
+}
+
+/// Pipeline stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum Stage {
+    InitialEstimate,
+    Refining,
+    Aligning,
+    Diagnostics,
+    Done,
+}
+
+/// Progress after one [`Estimator::step`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// The stage that the step ran.
+    pub stage: Stage,
+    /// Total LM iterations so far.
+    pub iteration: usize,
+    /// Robust round (0-based; the final least-squares round counts too).
+    pub round: usize,
+    /// Current cost of the refinement (None before it starts).
+    pub cost: Option<f64>,
+    /// Current noise estimate σ̂, rad (None before the refinement).
+    pub sigma_rad: Option<f64>,
+}
+
+/// Wall-clock seconds per stage (None where no clock exists, e.g. wasm).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    pub initial_s: Option<f64>,
+    pub refine_s: Option<f64>,
+    pub align_s: Option<f64>,
+    pub diagnostics_s: Option<f64>,
+    pub total_s: Option<f64>,
+}
+
+/// Result of the pipeline.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Solution {
+    /// `world_from_bs` of every estimated station.
+    pub world_from_bs: BTreeMap<BsId, Pose>,
+    /// `world_from_cf` of every used sample, by session index.
+    pub world_from_cf: BTreeMap<usize, Pose>,
+    /// Samples not used, with reasons.
+    pub rejected_samples: Vec<RejectedSample>,
+    /// Outlier observations removed.
+    pub rejected_observations: Vec<RejectedObservation>,
+    /// Stations seen by some sample but not estimated (no initial pose).
+    pub unestimated_base_stations: Vec<BsId>,
+    /// Raw → world transform and scale.
+    pub alignment: Alignment,
+    /// Termination and costs: iterations are the total over all rounds,
+    /// `initial_cost` is the first round's, `termination`/`final_cost` the last round's.
+    pub refine: RefineReport,
+    /// Number of refinement rounds run.
+    pub rounds: usize,
+    /// Diagnostics.
+    pub diagnostics: Diagnostics,
+    /// Timings.
+    pub timings: Timings,
+}
+
+impl Solution {
+    /// The termination of the last refinement round.
+    pub fn termination(&self) -> Option<Termination> {
+        self.refine.termination
+    }
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+#[derive(Clone, Copy, Debug)]
+struct Clock(std::time::Instant);
+#[cfg(not(target_arch = "wasm32"))]
+impl Clock {
+    fn now() -> Self {
+        Clock(std::time::Instant::now())
+    }
+    fn seconds(&self) -> Option<f64> {
+        Some(self.0.elapsed().as_secs_f64())
+    }
+}
+#[cfg(target_arch = "wasm32")]
+#[derive(Clone, Copy, Debug)]
+struct Clock;
+#[cfg(target_arch = "wasm32")]
+impl Clock {
+    fn now() -> Self {
+        Clock
+    }
+    fn seconds(&self) -> Option<f64> {
+        None
+    }
+}
+
+fn add(a: Option<f64>, b: Option<f64>) -> Option<f64> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(x + y),
+        (x, None) => x,
+        (None, y) => y,
+    }
+}
+
+#[derive(Debug)]
+enum Phase {
+    Initial,
+    Refine,
+    Align,
+    Diagnose,
+    Done,
+}
+
+/// Stepwise pipeline (see module docs).
+#[derive(Debug)]
+pub struct Estimator {
+    session: Session,
+    options: EstimateOptions,
+    phase: Phase,
+    /// Session indices of estimation candidates: origin, x-axis…, xy-plane…, space….
+    candidates: Vec<usize>,
+    guess: Option<InitialGuess>,
+    rejected: Vec<RejectedSample>,
+    rejected_obs: Vec<RejectedObservation>,
+    unestimated: Vec<BsId>,
+    refiner: Option<Refiner>,
+    round: usize,
+    final_round: bool,
+    sigma: Option<f64>,
+    iterations_before: usize,
+    first_cost: Option<f64>,
+    alignment: Option<Alignment>,
+    solution: Option<Solution>,
+    timings: Timings,
+    started: Clock,
+}
+
+fn loss_of(kind: LossKind, scale: f64) -> RobustLoss {
+    let scale = scale.max(1e-12);
+    match kind {
+        LossKind::Squared => RobustLoss::Squared,
+        LossKind::Huber => RobustLoss::Huber { scale_rad: scale },
+        LossKind::Cauchy => RobustLoss::Cauchy { scale_rad: scale },
+    }
+}
+
+impl Estimator {
+    /// Validate the session and prepare the pipeline (the initial estimate
+    /// runs in the first `step`).
+    pub fn new(session: Session, options: EstimateOptions) -> Result<Self, EstimateError> {
+        let started = Clock::now();
+        if !(options.reference_distance_m.is_finite() && options.reference_distance_m > 0.0) {
+            return Err(EstimateError::InvalidOption { name: "reference_distance_m", value: options.reference_distance_m });
+        }
+        if options.min_base_stations < 1 {
+            return Err(EstimateError::InvalidOption { name: "min_base_stations", value: 0.0 });
+        }
+        if !(options.robust.scale_sigmas.is_finite() && options.robust.scale_sigmas > 0.0) {
+            return Err(EstimateError::InvalidOption { name: "robust.scale_sigmas", value: options.robust.scale_sigmas });
+        }
+        if session.samples.is_empty() {
+            return Err(EstimateError::NoSamples);
+        }
+        let of_role = |r: SampleRole| -> Vec<usize> {
+            session.samples.iter().enumerate().filter(|(_, s)| s.role == r).map(|(i, _)| i).collect()
+        };
+        let origins = of_role(SampleRole::Origin);
+        match origins.len() {
+            0 => return Err(EstimateError::MissingOrigin),
+            1 => {}
+            n => return Err(EstimateError::MultipleOrigins { count: n }),
+        }
+        let x_axis = of_role(SampleRole::XAxis);
+        if x_axis.is_empty() {
+            return Err(EstimateError::MissingXAxis);
+        }
+        let xy = of_role(SampleRole::XyPlane);
+        if xy.is_empty() {
+            return Err(EstimateError::MissingXyPlane);
+        }
+        let need = options.min_base_stations.max(2);
+        let mut candidates = Vec::new();
+        let mut rejected = Vec::new();
+        for &i in origins.iter().chain(&x_axis).chain(&xy) {
+            let s = &session.samples[i];
+            if let Some((&bs, _)) = s.angles.iter().find(|(_, v)| v.0.iter().any(|a| !a.horizontal.is_finite() || !a.vertical.is_finite())) {
+                return Err(EstimateError::NonFiniteAngle { session_index: i, role: s.role, bs });
+            }
+            if s.angles.len() < need {
+                return Err(EstimateError::TooFewBaseStations { session_index: i, role: s.role, have: s.angles.len(), need });
+            }
+            candidates.push(i);
+        }
+        for i in of_role(SampleRole::Space) {
+            let s = &session.samples[i];
+            if let Some((&bs, _)) = s.angles.iter().find(|(_, v)| v.0.iter().any(|a| !a.horizontal.is_finite() || !a.vertical.is_finite())) {
+                rejected.push(RejectedSample { session_index: i, reason: RejectReason::NonFiniteAngle { bs } });
+            } else if s.angles.len() < need {
+                rejected.push(RejectedSample {
+                    session_index: i,
+                    reason: RejectReason::TooFewBaseStations { have: s.angles.len(), need },
+                });
+            } else {
+                candidates.push(i);
+            }
+        }
+        Ok(Estimator {
+            session,
+            options,
+            phase: Phase::Initial,
+            candidates,
+            guess: None,
+            rejected,
+            rejected_obs: Vec::new(),
+            unestimated: Vec::new(),
+            refiner: None,
+            round: 0,
+            final_round: false,
+            sigma: None,
+            iterations_before: 0,
+            first_cost: None,
+            alignment: None,
+            solution: None,
+            timings: Timings::default(),
+            started,
+        })
+    }
+
+    /// Start from a caller-provided initial guess (raw frame).
+    pub fn with_initial(session: Session, options: EstimateOptions, guess: InitialGuess) -> Result<Self, EstimateError> {
+        let mut e = Estimator::new(session, options)?;
+        e.guess = Some(guess);
+        Ok(e)
+    }
+
+    /// Warm start from a previous solution of (a prefix of) this session:
+    /// previous poses are reused, new samples are initialised from the
+    /// stations. Falls back to the full initial estimate when a candidate
+    /// sample sees a station the previous solution lacks.
+    pub fn warm_start(session: Session, options: EstimateOptions, previous: &Solution) -> Result<Self, EstimateError> {
+        let mut e = Estimator::new(session, options)?;
+        let al = previous.alignment;
+        let raw_bs: BTreeMap<BsId, Pose> = previous.world_from_bs.iter().map(|(b, p)| (*b, al.raw_pose(p))).collect();
+        let all_known = e.candidates.iter().all(|&i| e.session.samples[i].angles.keys().all(|b| raw_bs.contains_key(b)));
+        if !all_known {
+            return Ok(e);
+        }
+        let mut cf = vec![None; e.session.samples.len()];
+        for &i in &e.candidates {
+            cf[i] = match previous.world_from_cf.get(&i) {
+                Some(p) => Some(al.raw_pose(p)),
+                None => {
+                    let known = crate::refine::known_stations(&raw_bs, &e.session.samples[i].angles);
+                    initial_cf_pose(&known, &e.session.deck)
+                }
+            };
+        }
+        e.guess = Some(InitialGuess { world_from_bs: raw_bs, world_from_cf: cf, rejected: Vec::new() });
+        Ok(e)
+    }
+
+    /// The pipeline has finished (successfully or not).
+    pub fn is_done(&self) -> bool {
+        matches!(self.phase, Phase::Done)
+    }
+
+    /// Cancel: the refinement stops, the best state is aligned and reported.
+    pub fn cancel(&mut self) {
+        if let Some(r) = self.refiner.as_mut() {
+            r.cancel();
+            self.final_round = true;
+        }
+    }
+
+    fn progress(&self, stage: Stage) -> Progress {
+        Progress {
+            stage,
+            iteration: self.iterations_before + self.refiner.as_ref().map(|r| r.report().iterations).unwrap_or(0),
+            round: self.round,
+            cost: self.refiner.as_ref().map(|r| r.cost()),
+            sigma_rad: self.sigma,
+        }
+    }
+
+    /// Run one step (one LM iteration while refining, a whole stage otherwise).
+    pub fn step(&mut self) -> Result<Progress, EstimateError> {
+        match self.phase {
+            Phase::Initial => {
+                let t = Clock::now();
+                self.start_refinement()?;
+                self.timings.initial_s = t.seconds();
+                self.phase = Phase::Refine;
+                Ok(self.progress(Stage::InitialEstimate))
+            }
+            Phase::Refine => {
+                let t = Clock::now();
+                self.refine_step()?;
+                self.timings.refine_s = add(self.timings.refine_s, t.seconds());
+                Ok(self.progress(Stage::Refining))
+            }
+            Phase::Align => {
+                let t = Clock::now();
+                let r = self.refiner.as_ref().ok_or(EstimateError::NotFinished)?;
+                self.alignment =
+                    Some(align_state(r.problem(), r.state(), &self.session, self.options.reference_distance_m)?);
+                self.timings.align_s = t.seconds();
+                self.phase = Phase::Diagnose;
+                Ok(self.progress(Stage::Aligning))
+            }
+            Phase::Diagnose => {
+                let t = Clock::now();
+                self.finish()?;
+                self.phase = Phase::Done;
+                self.timings.diagnostics_s = t.seconds();
+                if let Some(s) = self.solution.as_mut() {
+                    s.timings = self.timings;
+                    s.timings.total_s = self.started.seconds();
+                }
+                Ok(self.progress(Stage::Diagnostics))
+            }
+            Phase::Done => Ok(self.progress(Stage::Done)),
+        }
+    }
+
+    /// The solution, once [`Estimator::is_done`].
+    pub fn into_solution(self) -> Result<Solution, EstimateError> {
+        self.solution.ok_or(EstimateError::NotFinished)
+    }
+
+    /// The solution so far, once done.
+    pub fn solution(&self) -> Option<&Solution> {
+        self.solution.as_ref()
+    }
+
+    fn start_refinement(&mut self) -> Result<(), EstimateError> {
+        let guess = match self.guess.take() {
+            Some(g) => g,
+            None => run_initial_estimate(&self.session)?,
+        };
+        let n = self.session.samples.len();
+        let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
+        self.rejected.extend(guess.rejected.iter().filter(|r| self.candidates.contains(&r.session_index)).copied());
+        let need = self.options.min_base_stations.max(2);
+        let mut samples = Vec::new();
+        let mut poses = Vec::new();
+        let mut unestimated = BTreeSet::new();
+        for &i in &self.candidates {
+            let s = &self.session.samples[i];
+            let mandatory = s.role != SampleRole::Space;
+            let pose = guess.world_from_cf.get(i).copied().flatten();
+            if rejected_by_initial.contains(&i) && !mandatory {
+                continue;
+            }
+            let Some(pose) = pose.filter(|_| i < n) else {
+                if mandatory {
+                    return Err(EstimateError::MandatoryWithoutInitialPose { session_index: i, role: s.role });
+                }
+                self.rejected.push(RejectedSample { session_index: i, reason: RejectReason::NoInitialPose });
+                continue;
+            };
+            let obs: Vec<_> = s
+                .angles
+                .iter()
+                .filter(|(b, _)| {
+                    let k = guess.world_from_bs.contains_key(b);
+                    if !k {
+                        unestimated.insert(**b);
+                    }
+                    k
+                })
+                .map(|(b, v)| (*b, *v))
+                .collect();
+            if obs.len() < need && !(mandatory && !obs.is_empty()) {
+                if mandatory {
+                    return Err(EstimateError::TooFewBaseStations { session_index: i, role: s.role, have: obs.len(), need });
+                }
+                self.rejected.push(RejectedSample {
+                    session_index: i,
+                    reason: RejectReason::TooFewBaseStations { have: obs.len(), need },
+                });
+                continue;
+            }
+            samples.push(ProblemSample { session_index: i, observations: obs });
+            // the origin (gauge, problem sample 0) is held at its guess pose
+            poses.push(pose);
+        }
+        let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
+        let ids: Vec<BsId> = seen.iter().copied().collect();
+        self.unestimated = unestimated.into_iter().collect();
+        let mut problem = Problem::new(self.session.deck, &ids, &samples)?;
+        for b in &self.options.fixed_base_stations {
+            problem.fix_base_station(*b);
+        }
+        let state = State {
+            world_from_bs: ids.iter().map(|b| guess.world_from_bs[b]).collect(),
+            world_from_cf: poses,
+        };
+        let mut res = problem.residuals(&state);
+        let sigma = robust_sigma(&mut res);
+        self.sigma = Some(sigma);
+        let mut ro = self.options.refine;
+        ro.loss = loss_of(self.options.robust.loss, self.options.robust.scale_sigmas * sigma);
+        let refiner = Refiner::new(problem, state, ro)?;
+        self.first_cost = Some(refiner.cost());
+        self.refiner = Some(refiner);
+        self.round = 0;
+        self.final_round = self.options.robust.loss == LossKind::Squared && self.options.robust.reject_sigmas.is_none();
+        Ok(())
+    }
+
+    fn refine_step(&mut self) -> Result<(), EstimateError> {
+        let Some(r) = self.refiner.as_mut() else { return Err(EstimateError::NotFinished) };
+        if r.termination().is_none() {
+            r.step();
+            return Ok(());
+        }
+        // a round has ended
+        if self.final_round || matches!(r.termination(), Some(Termination::Cancelled | Termination::NumericalFailure)) {
+            self.phase = Phase::Align;
+            return Ok(());
+        }
+        let mut res = r.problem().residuals(r.state());
+        let sigma = robust_sigma(&mut res);
+        let prev = self.sigma.unwrap_or(f64::INFINITY);
+        self.sigma = Some(sigma);
+        let robust = self.options.robust;
+        if robust.loss != LossKind::Squared && self.round + 1 < robust.max_rounds && sigma < 0.7 * prev {
+            self.round += 1;
+            r.set_loss(loss_of(robust.loss, robust.scale_sigmas * sigma));
+            r.extend_iterations(self.options.refine.max_iterations);
+            return Ok(());
+        }
+        // outlier rejection, then the final least-squares round
+        self.round += 1;
+        self.final_round = true;
+        let final_loss = if robust.final_squared { RobustLoss::Squared } else { loss_of(robust.loss, robust.scale_sigmas * sigma) };
+        let mut removed: BTreeSet<(usize, usize)> = BTreeSet::new();
+        if let Some(k) = robust.reject_sigmas {
+            let thr = k * sigma;
+            let stats = r.problem().observation_stats(r.state());
+            let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
+            for s in &stats {
+                if s.max_abs_rad > thr && s.sample != 0 {
+                    per_sample.entry(s.sample).or_default().push((s.bs, s.max_abs_rad));
+                }
+            }
+            for (j, mut bad) in per_sample {
+                let total = r.problem().observations_of(j).count();
+                let si = r.problem().sample_session_indices()[j];
+                let mandatory = self.session.samples[si].role != SampleRole::Space;
+                if mandatory && bad.len() >= total {
+                    // keep the best observation of a mandatory sample
+                    bad.sort_by(|a, b| a.1.total_cmp(&b.1));
+                    bad.remove(0);
+                }
+                for (b, m) in bad {
+                    removed.insert((j, b));
+                    self.rejected_obs.push(RejectedObservation {
+                        session_index: si,
+                        bs: r.problem().bs_ids()[b],
+                        max_abs_residual_rad: m,
+                        threshold_rad: thr,
+                    });
+                }
+            }
+        }
+        if removed.is_empty() {
+            if final_loss != r.options().loss {
+                r.set_loss(final_loss);
+                r.extend_iterations(self.options.refine.max_iterations);
+            } else {
+                self.phase = Phase::Align;
+            }
+            return Ok(());
+        }
+        // rebuild without the removed observations
+        let need = self.options.min_base_stations.max(2);
+        let (problem, state) = (r.problem(), r.state());
+        let mut samples = Vec::new();
+        let mut poses = Vec::new();
+        for j in 0..problem.sample_count() {
+            let si = problem.sample_session_indices()[j];
+            let obs: Vec<_> = problem
+                .observations_of(j)
+                .filter(|(b, _)| !removed.contains(&(j, *b)))
+                .map(|(b, a)| (problem.bs_ids()[b], crate::types::BsVectors(*a)))
+                .collect();
+            let mandatory = self.session.samples[si].role != SampleRole::Space;
+            if !mandatory && obs.len() < need {
+                self.rejected.push(RejectedSample {
+                    session_index: si,
+                    reason: RejectReason::Outlier { remaining_base_stations: obs.len() },
+                });
+                continue;
+            }
+            samples.push(ProblemSample { session_index: si, observations: obs });
+            poses.push(state.world_from_cf[j]);
+        }
+        let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
+        let ids: Vec<BsId> = seen.into_iter().collect();
+        let mut new_problem = Problem::new(self.session.deck, &ids, &samples)?;
+        let mut bs_poses = Vec::with_capacity(ids.len());
+        for b in &ids {
+            let old = problem.bs_ids().binary_search(b).map_err(|_| ProblemError::BaseStationUnobserved(*b))?;
+            bs_poses.push(state.world_from_bs[old]);
+            if problem.is_bs_fixed(old) {
+                new_problem.fix_base_station(*b);
+            }
+        }
+        for b in problem.bs_ids() {
+            if !ids.contains(b) {
+                self.unestimated.push(*b);
+            }
+        }
+        let mut ro = self.options.refine;
+        ro.loss = final_loss;
+        self.iterations_before += r.report().iterations;
+        let new_state = State { world_from_bs: bs_poses, world_from_cf: poses };
+        self.refiner = Some(Refiner::new(new_problem, new_state, ro)?);
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<(), EstimateError> {
+        let r = self.refiner.as_ref().ok_or(EstimateError::NotFinished)?;
+        let al = self.alignment.ok_or(EstimateError::NotFinished)?;
+        let problem = r.problem();
+        let state = r.state();
+        let world_from_bs: BTreeMap<BsId, Pose> =
+            problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, al.pose(p))).collect();
+        let world_from_cf: BTreeMap<usize, Pose> =
+            problem.sample_session_indices().iter().zip(&state.world_from_cf).map(|(i, p)| (*i, al.pose(p))).collect();
+        let diagnostics = diagnose(
+            problem,
+            state,
+            &r.options().loss,
+            &self.session,
+            &world_from_bs,
+            self.options.reference_distance_m,
+            &self.options.diagnostics,
+        );
+        let mut report = r.report();
+        report.iterations += self.iterations_before;
+        if let Some(c) = self.first_cost {
+            report.initial_cost = c;
+        }
+        let mut rejected = self.rejected.clone();
+        rejected.sort_by_key(|r| r.session_index);
+        let mut unest = self.unestimated.clone();
+        unest.sort_unstable();
+        unest.dedup();
+        self.solution = Some(Solution {
+            world_from_bs,
+            world_from_cf,
+            rejected_samples: rejected,
+            rejected_observations: self.rejected_obs.clone(),
+            unestimated_base_stations: unest,
+            alignment: al,
+            refine: report,
+            rounds: self.round + 1,
+            diagnostics,
+            timings: self.timings,
+        });
+        Ok(())
+    }
+}
+
+/// The initial estimate of crate::initial, as an [`InitialGuess`].
+fn run_initial_estimate(_session: &Session) -> Result<InitialGuess, EstimateError> {
+    Err(EstimateError::Initial("no initial estimator available".into()))
+}
+
+/// Run the whole pipeline. `progress` is called after every step; returning
+/// `Break` cancels (the best state so far is still aligned and returned).
+pub fn estimate(
+    session: &Session,
+    options: &EstimateOptions,
+    progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<Solution, EstimateError> {
+    let mut e = Estimator::new(session.clone(), options.clone())?;
+    drive(&mut e, progress)?;
+    e.into_solution()
+}
+
+/// Step an estimator to the end.
+pub fn drive(e: &mut Estimator, progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>) -> Result<(), EstimateError> {
+    while !e.is_done() {
+        let p = e.step()?;
+        if progress(&p).is_break() {
+            e.cancel();
+        }
+    }
+    Ok(())
+}
