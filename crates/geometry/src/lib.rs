@@ -17,6 +17,7 @@
 //! and the base station's position as its translation — exactly what the
 //! Crazyflie stores as `rotation_matrix` (rows of R) and `origin`.
 
+pub mod calibration;
 pub mod model;
 pub mod types;
 
