@@ -43,6 +43,8 @@
 //! 8. Reprojection error: RMS over the 8 LH1 angles (rad) of
 //!    `lh1(bs_from_cf · sensor) − measured`.
 
+#![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > 0.0)` deliberately also rejects NaN
+
 use nalgebra::{DMatrix, Matrix2, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use crate::model::lh1_of_point;
