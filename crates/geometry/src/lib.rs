@@ -18,8 +18,10 @@
 //! Crazyflie stores as `rotation_matrix` (rows of R) and `origin`.
 
 pub mod calibration;
+pub mod initial;
 pub mod ippe;
 pub mod model;
+pub mod sim;
 pub mod types;
 
 pub use types::*;

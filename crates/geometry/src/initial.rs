@@ -1,0 +1,870 @@
+//! Robust initial estimate of the base-station and sample poses from IPPE
+//! candidates: mirror disambiguation by consensus, chaining over the
+//! co-visibility graph, robust averaging.
+//!
+//! ## API (stable; the solver builds on it)
+//! ```text
+//! initial_estimate(&Session, &InitialOptions) -> Result<InitialEstimate, InitialError>
+//! single_bs_candidates(&Session) -> Result<Vec<SingleBsCandidate>, InitialError>
+//! ```
+//! * **Frame**: `world` is the *raw* solver frame = the cf frame of the
+//!   first origin sample, so `world_from_cf[origin] == identity` exactly.
+//!   Metres, radians; nothing is aligned or scaled here.
+//! * `InitialEstimate::world_from_cf[i]` belongs to `session.samples[i]`;
+//!   `None` = the sample is not usable (its reason is in `rejected`).
+//!   Verification samples are never used (`RejectReason::Verification`).
+//! * `rejected` also lists single (sample, BS) measurements
+//!   (`Rejection::bs = Some(id)`) that were dropped although the sample was
+//!   kept: the solver should skip those blocks.
+//!
+//! ## Noise model (what "relative to distance and noise" means)
+//! IPPE of a deck of radius ρ (RMS sensor distance from the deck centre,
+//! 16.8 mm for the Lighthouse deck) seen at distance d with angle noise σ has
+//! errors of roughly `σ_rot ≈ σ·d/ρ` (rad) and `σ_pos ≈ σ·d²/ρ` (m, mostly
+//! along the ray). σ is estimated from the data as
+//! `median(best IPPE reprojection RMS) / 0.42` (the median RMS of 8 residuals
+//! with 2 redundant degrees of freedom is ≈ 0.42 σ), floored at
+//! [`InitialOptions::min_angle_noise`]. Two pose hypotheses agree when both
+//! `Δθ ≤ n·σ_rot,comb` and `Δp ≤ n·σ_pos,comb` (combined in quadrature, with
+//! floors), n = [`InitialOptions::n_sigma`]. No absolute metre thresholds.
+//!
+//! ## Algorithm
+//! 1. Validate the mandatory samples (typed [`InitialError`]s).
+//! 2. IPPE per (sample, BS); drop degenerate blocks and blocks whose best
+//!    reprojection RMS exceeds `max_reprojection_sigma · σ` (reflections).
+//! 3. Per BS pair (i, j): every co-visible sample gives 4 hypotheses of
+//!    `bsi_from_bsj` (candidate combinations). Hypotheses of the most
+//!    confident samples (smallest predicted error) are seeds; each seed is
+//!    scored by the number of samples having a combination that agrees with
+//!    it. The best seed's agreeing combinations are averaged robustly.
+//! 4. Maximum spanning tree over the pair graph weighted by agreeing-sample
+//!    counts, rooted at a base station of the origin sample; base stations
+//!    outside the root's component are an [`InitialError::Island`].
+//! 5. Alternate (`refinement_passes` times): per sample choose one candidate
+//!    per BS by consensus of the per-BS hypotheses of `world_from_cf`, and
+//!    average; per BS average `world_from_cf · cf_from_bs` over its samples
+//!    (this closes loops, unlike one-pass chaining).
+//! 6. Re-express everything in the origin sample's cf frame.
+//!
+//! Averages are IRLS with Huber weights on the normalised residual; rotations
+//! are averaged as sign-aligned weighted quaternion means.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use nalgebra::{Quaternion, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::ippe::{ippe, IppeCandidate};
+use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
+
+/// Options of [`initial_estimate`]. Defaults are tuned on the simulator's
+/// benchmark scenes (see the tests).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub struct InitialOptions {
+    /// Agreement threshold in standard deviations of the predicted error.
+    pub n_sigma: f64,
+    /// Angle noise σ, rad; `None` = estimate it from the IPPE residuals.
+    pub angle_noise: Option<f64>,
+    /// Lower bound of the estimated σ, rad.
+    pub min_angle_noise: f64,
+    /// Floor of the rotation tolerance, rad.
+    pub min_rotation_tolerance: f64,
+    /// Floor of the position tolerance, m.
+    pub min_position_tolerance: f64,
+    /// A block whose best IPPE reprojection RMS exceeds this many σ is dropped.
+    pub max_reprojection_sigma: f64,
+    /// Number of seed samples tried per base-station pair.
+    pub max_seeds: usize,
+    /// Sample/base-station alternation passes (step 5).
+    pub refinement_passes: usize,
+    /// Require x-axis and xy-plane samples (errors if missing).
+    pub require_reference_samples: bool,
+}
+
+impl Default for InitialOptions {
+    fn default() -> Self {
+        InitialOptions {
+            n_sigma: 5.0,
+            angle_noise: None,
+            min_angle_noise: 1e-5,
+            min_rotation_tolerance: 0.01,
+            min_position_tolerance: 0.01,
+            max_reprojection_sigma: 10.0,
+            max_seeds: 16,
+            refinement_passes: 3,
+            require_reference_samples: true,
+        }
+    }
+}
+
+/// Why a sample or a single (sample, BS) measurement was not used.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum RejectReason {
+    /// Verification samples are only evaluated, never used.
+    Verification,
+    /// IPPE found no candidate (degenerate angles).
+    IppeDegenerate,
+    /// The best IPPE candidate reprojects badly (reflection / outlier).
+    LargeReprojection {
+        /// Its RMS, rad.
+        rms: f64,
+        /// The limit, rad.
+        limit: f64,
+    },
+    /// The base station is not in the estimate (no link to the others).
+    UnknownBaseStation,
+    /// Fewer than 2 usable base stations in the sample.
+    TooFewBaseStations {
+        /// Usable base stations.
+        usable: usize,
+    },
+    /// No two base stations of the sample agree on the deck pose.
+    Inconsistent {
+        /// Smallest normalised disagreement found (1 = at the threshold).
+        best_normalised_distance: f64,
+    },
+    /// This base station disagrees with the others in the sample.
+    DisagreesWithSample {
+        /// Its normalised disagreement (1 = at the threshold).
+        normalised_distance: f64,
+    },
+}
+
+impl std::fmt::Display for RejectReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RejectReason::Verification => write!(f, "verification sample (not used)"),
+            RejectReason::IppeDegenerate => write!(f, "degenerate angles (no IPPE solution)"),
+            RejectReason::LargeReprojection { rms, limit } => write!(f, "reprojection RMS {rms:.2e} rad > {limit:.2e} rad"),
+            RejectReason::UnknownBaseStation => write!(f, "base station not linked to the others"),
+            RejectReason::TooFewBaseStations { usable } => write!(f, "only {usable} usable base station(s)"),
+            RejectReason::Inconsistent { best_normalised_distance } => {
+                write!(f, "base stations disagree ({best_normalised_distance:.1}× the tolerance)")
+            }
+            RejectReason::DisagreesWithSample { normalised_distance } => {
+                write!(f, "disagrees with the other base stations ({normalised_distance:.1}× the tolerance)")
+            }
+        }
+    }
+}
+
+/// One rejected sample (`bs = None`) or one rejected measurement of a kept
+/// or rejected sample (`bs = Some(id)`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Rejection {
+    /// Index into `session.samples`.
+    pub sample: usize,
+    /// The base station, for a single measurement.
+    pub bs: Option<BsId>,
+    /// Why.
+    pub reason: RejectReason,
+}
+
+/// Co-visibility of one base-station pair (for the UI's link map).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PairLink {
+    /// Samples seeing both (after block rejection).
+    pub samples: usize,
+    /// Samples agreeing with the chosen relative pose.
+    pub agreeing: usize,
+}
+
+/// Result of [`initial_estimate`]. Frame: see the module docs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InitialEstimate {
+    /// Pose of every linked base station in the raw frame.
+    pub world_from_bs: BTreeMap<BsId, Pose>,
+    /// Per session sample; `None` = not used.
+    pub world_from_cf: Vec<Option<Pose>>,
+    /// Everything not used, with the reason.
+    pub rejected: Vec<Rejection>,
+    /// Angle noise σ used for the thresholds, rad.
+    pub angle_noise: f64,
+    /// Per base-station pair `(low id, high id)`.
+    pub links: BTreeMap<(BsId, BsId), PairLink>,
+}
+
+impl InitialEstimate {
+    /// Number of samples with a pose.
+    pub fn kept_samples(&self) -> usize {
+        self.world_from_cf.iter().filter(|p| p.is_some()).count()
+    }
+
+    /// Whether the (sample, BS) measurement was dropped on its own.
+    pub fn is_block_rejected(&self, sample: usize, bs: BsId) -> bool {
+        self.rejected.iter().any(|r| r.sample == sample && r.bs == Some(bs))
+    }
+}
+
+/// One of the two geometries of a single-base-station session.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SingleBsCandidate {
+    /// The base station.
+    pub bs: BsId,
+    /// Its pose in the raw frame (the origin sample's cf frame).
+    pub world_from_bs: Pose,
+    /// Per session sample (`None` = not usable); each sample takes the IPPE
+    /// candidate whose deck +Z is closer to the origin deck's +Z (decks are
+    /// rarely upside down).
+    pub world_from_cf: Vec<Option<Pose>>,
+    /// Reprojection RMS of the origin sample's candidate, rad.
+    pub origin_reprojection_rms: f64,
+}
+
+/// Why no initial estimate could be made. Each variant names the problem.
+#[derive(Clone, Debug, PartialEq, Error)]
+#[non_exhaustive]
+pub enum InitialError {
+    /// The session has no origin sample.
+    #[error("no origin sample: record one with the deck at the desired world origin")]
+    NoOriginSample,
+    /// The first origin sample sees fewer than two base stations.
+    #[error("the origin sample (#{sample}) sees {} base station(s) {seen:?}; at least 2 are needed", seen.len())]
+    OriginTooFewBaseStations {
+        /// Sample index.
+        sample: usize,
+        /// Ids it sees.
+        seen: Vec<BsId>,
+    },
+    /// No x-axis sample.
+    #[error("no x-axis sample")]
+    NoXAxisSample,
+    /// The x-axis sample sees fewer than two base stations.
+    #[error("the x-axis sample (#{sample}) sees {} base station(s) {seen:?}; at least 2 are needed", seen.len())]
+    XAxisTooFewBaseStations {
+        /// Sample index.
+        sample: usize,
+        /// Ids it sees.
+        seen: Vec<BsId>,
+    },
+    /// No xy-plane sample.
+    #[error("no xy-plane sample")]
+    NoXyPlaneSample,
+    /// No xy-plane sample sees two base stations.
+    #[error("no xy-plane sample sees 2 base stations (samples {samples:?})")]
+    XyPlaneTooFewBaseStations {
+        /// Indices of the xy-plane samples.
+        samples: Vec<usize>,
+    },
+    /// The whole session sees only one base station: use [`single_bs_candidates`].
+    #[error("the session sees only base station {bs}; use the single-base-station candidates")]
+    SingleBaseStation {
+        /// The only id.
+        bs: BsId,
+    },
+    /// [`single_bs_candidates`] was called on a session with several base stations.
+    #[error("the session sees base stations {seen:?}, not just one; use the full initial estimate")]
+    NotSingleBaseStation {
+        /// All ids seen.
+        seen: Vec<BsId>,
+    },
+    /// No base station at all.
+    #[error("no sample sees any base station")]
+    NoBaseStations,
+    /// Groups of base stations that share no sample with the origin's group.
+    #[error("base stations {} not linked to the origin's base stations {linked:?}", fmt_islands(.islands))]
+    Island {
+        /// Each island's ids.
+        islands: Vec<Vec<BsId>>,
+        /// The group linked to the origin.
+        linked: Vec<BsId>,
+    },
+    /// A mandatory sample could not be used.
+    #[error("the {role:?} sample (#{sample}) was rejected: {reason}")]
+    ReferenceSampleRejected {
+        /// Sample index.
+        sample: usize,
+        /// Its role.
+        role: SampleRole,
+        /// Why.
+        reason: RejectReason,
+    },
+}
+
+fn fmt_islands(islands: &[Vec<BsId>]) -> String {
+    islands
+        .iter()
+        .map(|i| {
+            let ids: Vec<String> = i.iter().map(|b| b.to_string()).collect();
+            format!("{{{}}} form{} an island", ids.join(", "), if i.len() == 1 { "s" } else { "" })
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+// ---------------------------------------------------------------------------
+// Internals
+
+/// One usable (sample, BS) measurement.
+#[derive(Clone, Debug)]
+struct Block {
+    bs: BsId,
+    /// IPPE candidates as `cf_from_bs` (best first, 1–2).
+    cf_from_bs: Vec<Pose>,
+    /// IPPE candidates as `bs_from_cf`.
+    bs_from_cf: Vec<Pose>,
+    /// Predicted rotation / position σ of a candidate (noise model).
+    sigma_rot: f64,
+    sigma_pos: f64,
+}
+
+/// Tolerances of one comparison.
+#[derive(Clone, Copy, Debug)]
+struct Tol {
+    rot: f64,
+    pos: f64,
+}
+
+struct Ctx<'a> {
+    opts: &'a InitialOptions,
+}
+
+impl Ctx<'_> {
+    fn tol(&self, sigma_rot_sq: f64, sigma_pos_sq: f64) -> Tol {
+        Tol {
+            rot: (self.opts.n_sigma * sigma_rot_sq.sqrt()).max(self.opts.min_rotation_tolerance),
+            pos: (self.opts.n_sigma * sigma_pos_sq.sqrt()).max(self.opts.min_position_tolerance),
+        }
+    }
+}
+
+/// Normalised distance of two poses (≤ 1 = agree).
+fn ndist(a: &Pose, b: &Pose, tol: Tol) -> f64 {
+    let dr = a.rotation.angle_to(&b.rotation) / tol.rot;
+    let dp = (a.translation.vector - b.translation.vector).norm() / tol.pos;
+    dr.max(dp)
+}
+
+/// Weighted robust (Huber IRLS) mean of poses; `w_rot`/`w_pos` are inverse
+/// variances; the normalised residual uses them. Empty input → `None`.
+fn robust_mean(items: &[(Pose, f64, f64)]) -> Option<Pose> {
+    if items.is_empty() {
+        return None;
+    }
+    let mut k = vec![1.0; items.len()];
+    let mut mean = items[0].0;
+    for _ in 0..5 {
+        let reference = mean.rotation;
+        let mut q = Vector3::zeros();
+        let mut qw = 0.0;
+        let mut p = Vector3::zeros();
+        let (mut sr, mut sp) = (0.0, 0.0);
+        for (&(pose, wr, wp), &ki) in items.iter().zip(&k) {
+            let mut qi = pose.rotation.into_inner();
+            if qi.dot(&reference.into_inner()) < 0.0 {
+                qi = -qi;
+            }
+            q += qi.imag() * wr * ki;
+            qw += qi.w * wr * ki;
+            sr += wr * ki;
+            p += pose.translation.vector * wp * ki;
+            sp += wp * ki;
+        }
+        if !(sr > 0.0 && sp > 0.0) {
+            return None;
+        }
+        let rot = UnitQuaternion::from_quaternion(Quaternion::from_parts(qw / sr, q / sr));
+        mean = Pose::from_parts(Translation3::from(p / sp), rot);
+        // Huber weights, threshold 2 (normalised residual).
+        for ((pose, wr, wp), ki) in items.iter().zip(k.iter_mut()) {
+            let z = (pose.rotation.angle_to(&mean.rotation).powi(2) * wr
+                + (pose.translation.vector - mean.translation.vector).norm_squared() * wp)
+                .sqrt();
+            *ki = if z <= 2.0 { 1.0 } else { 2.0 / z };
+        }
+    }
+    mean.translation.vector.iter().all(|x| x.is_finite()).then_some(mean)
+}
+
+/// RMS distance of the sensors from their centroid (ρ of the noise model).
+fn deck_radius(deck: &DeckGeometry) -> f64 {
+    let c = deck.sensors.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / 4.0;
+    (deck.sensors.iter().map(|p| (p.coords - c).norm_squared()).sum::<f64>() / 4.0).sqrt().max(1e-6)
+}
+
+fn first_of(session: &Session, role: SampleRole) -> Option<usize> {
+    session.samples.iter().position(|s| s.role == role)
+}
+
+/// Step 1: the typed errors about the mandatory samples.
+fn validate(session: &Session, opts: &InitialOptions) -> Result<usize, InitialError> {
+    let origin = first_of(session, SampleRole::Origin).ok_or(InitialError::NoOriginSample)?;
+    let all: BTreeSet<BsId> = session
+        .samples
+        .iter()
+        .filter(|s| s.role != SampleRole::Verification)
+        .flat_map(|s| s.angles.keys().copied())
+        .collect();
+    match all.len() {
+        0 => return Err(InitialError::NoBaseStations),
+        1 => return Err(InitialError::SingleBaseStation { bs: *all.iter().next().unwrap_or(&0) }),
+        _ => {}
+    }
+    let seen = |i: usize| session.samples[i].angles.keys().copied().collect::<Vec<_>>();
+    if session.samples[origin].angles.len() < 2 {
+        return Err(InitialError::OriginTooFewBaseStations { sample: origin, seen: seen(origin) });
+    }
+    if opts.require_reference_samples {
+        let x = first_of(session, SampleRole::XAxis).ok_or(InitialError::NoXAxisSample)?;
+        let xs: Vec<usize> = (0..session.samples.len()).filter(|&i| session.samples[i].role == SampleRole::XAxis).collect();
+        if xs.iter().all(|&i| session.samples[i].angles.len() < 2) {
+            return Err(InitialError::XAxisTooFewBaseStations { sample: x, seen: seen(x) });
+        }
+        let xy: Vec<usize> = (0..session.samples.len()).filter(|&i| session.samples[i].role == SampleRole::XyPlane).collect();
+        if xy.is_empty() {
+            return Err(InitialError::NoXyPlaneSample);
+        }
+        if xy.iter().all(|&i| session.samples[i].angles.len() < 2) {
+            return Err(InitialError::XyPlaneTooFewBaseStations { samples: xy });
+        }
+    }
+    Ok(origin)
+}
+
+/// Step 2: IPPE blocks per sample, with block rejections; returns σ too.
+fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rejection>) -> (Vec<Vec<Block>>, f64) {
+    let rho = deck_radius(&session.deck);
+    let mut raw: Vec<Vec<(BsId, Vec<IppeCandidate>)>> = Vec::with_capacity(session.samples.len());
+    let mut rms_all = Vec::new();
+    for (i, s) in session.samples.iter().enumerate() {
+        let mut v = Vec::new();
+        if s.role == SampleRole::Verification {
+            raw.push(v);
+            continue;
+        }
+        for (&bs, angles) in &s.angles {
+            let c = ippe(&session.deck, angles);
+            if c.is_empty() {
+                rejected.push(Rejection { sample: i, bs: Some(bs), reason: RejectReason::IppeDegenerate });
+                continue;
+            }
+            rms_all.push(c[0].reprojection_rms);
+            v.push((bs, c));
+        }
+        raw.push(v);
+    }
+    let sigma = opts.angle_noise.unwrap_or_else(|| {
+        rms_all.sort_by(f64::total_cmp);
+        let med = rms_all.get(rms_all.len() / 2).copied().unwrap_or(0.0);
+        (med / 0.42).max(opts.min_angle_noise)
+    });
+    let limit = opts.max_reprojection_sigma * sigma;
+    let blocks = raw
+        .into_iter()
+        .enumerate()
+        .map(|(i, v)| {
+            v.into_iter()
+                .filter_map(|(bs, c)| {
+                    if c[0].reprojection_rms > limit {
+                        rejected.push(Rejection {
+                            sample: i,
+                            bs: Some(bs),
+                            reason: RejectReason::LargeReprojection { rms: c[0].reprojection_rms, limit },
+                        });
+                        return None;
+                    }
+                    let d = c[0].bs_from_cf.translation.vector.norm();
+                    Some(Block {
+                        bs,
+                        cf_from_bs: c.iter().map(|k| k.bs_from_cf.inverse()).collect(),
+                        bs_from_cf: c.iter().map(|k| k.bs_from_cf).collect(),
+                        sigma_rot: sigma * d / rho,
+                        sigma_pos: sigma * d * d / rho,
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    (blocks, sigma)
+}
+
+/// Relative pose hypothesis of one pair in one sample.
+struct PairObs {
+    /// `bsi_from_bsj` for the candidate combinations.
+    hyps: Vec<Pose>,
+    sr2: f64,
+    sp2: f64,
+}
+
+/// Step 3: consensus relative pose of every co-visible pair.
+fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (Pose, PairLink)> {
+    let mut obs: BTreeMap<(BsId, BsId), Vec<PairObs>> = BTreeMap::new();
+    for sample in blocks {
+        for (a, bi) in sample.iter().enumerate() {
+            for bj in &sample[a + 1..] {
+                let mut hyps = Vec::with_capacity(4);
+                for ci in &bi.cf_from_bs {
+                    for cj in &bj.cf_from_bs {
+                        hyps.push(ci.inverse() * cj);
+                    }
+                }
+                let l = hyps[0].translation.vector.norm();
+                let sr2 = bi.sigma_rot.powi(2) + bj.sigma_rot.powi(2);
+                let sp2 = bi.sigma_pos.powi(2) + bj.sigma_pos.powi(2) + (bi.sigma_rot * l).powi(2);
+                obs.entry((bi.bs, bj.bs)).or_default().push(PairObs { hyps, sr2, sp2 });
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    for (key, list) in obs {
+        let mut order: Vec<usize> = (0..list.len()).collect();
+        order.sort_by(|&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)));
+        let mut best: Option<(usize, f64, Pose, f64, f64)> = None; // (count, cost, hyp, sr2, sp2)
+        for &s in order.iter().take(ctx.opts.max_seeds.max(1)) {
+            for h in &list[s].hyps {
+                let mut count = 0;
+                let mut cost = 0.0;
+                for o in &list {
+                    let tol = ctx.tol(o.sr2 + list[s].sr2, o.sp2 + list[s].sp2);
+                    let z = o.hyps.iter().map(|g| ndist(h, g, tol)).fold(f64::INFINITY, f64::min);
+                    if z <= 1.0 {
+                        count += 1;
+                        cost += z;
+                    }
+                }
+                let better = match &best {
+                    None => true,
+                    Some((c, k, ..)) => count > *c || (count == *c && cost < *k),
+                };
+                if better {
+                    best = Some((count, cost, *h, list[s].sr2, list[s].sp2));
+                }
+            }
+        }
+        let Some((_, _, seed, ssr2, ssp2)) = best else { continue };
+        let mut members = Vec::new();
+        for o in &list {
+            let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
+            if let Some(g) = o.hyps.iter().min_by(|a, b| ndist(&seed, a, tol).total_cmp(&ndist(&seed, b, tol))) {
+                if ndist(&seed, g, tol) <= 1.0 {
+                    members.push((*g, 1.0 / o.sr2.max(1e-18), 1.0 / o.sp2.max(1e-18)));
+                }
+            }
+        }
+        let agreeing = members.len();
+        if let Some(mean) = robust_mean(&members) {
+            out.insert(key, (mean, PairLink { samples: list.len(), agreeing }));
+        }
+    }
+    out
+}
+
+/// Step 4: maximum spanning tree from `root`; returns `root_from_bs` of the
+/// reachable stations, or the islands.
+fn spanning_tree(
+    root: BsId,
+    all: &BTreeSet<BsId>,
+    pairs: &BTreeMap<(BsId, BsId), (Pose, PairLink)>,
+) -> Result<BTreeMap<BsId, Pose>, InitialError> {
+    let mut known: BTreeMap<BsId, Pose> = BTreeMap::new();
+    known.insert(root, Pose::identity());
+    loop {
+        // Heaviest edge from a known to an unknown station (Prim).
+        let mut best: Option<(usize, BsId, Pose)> = None;
+        for (&(i, j), (i_from_j, link)) in pairs {
+            let cand = match (known.get(&i), known.get(&j)) {
+                (Some(r_from_i), None) => Some((j, r_from_i * i_from_j)),
+                (None, Some(r_from_j)) => Some((i, r_from_j * i_from_j.inverse())),
+                _ => None,
+            };
+            if let Some((id, pose)) = cand {
+                if best.as_ref().is_none_or(|(w, ..)| link.agreeing > *w) {
+                    best = Some((link.agreeing, id, pose));
+                }
+            }
+        }
+        match best {
+            Some((_, id, pose)) => {
+                known.insert(id, pose);
+            }
+            None => break,
+        }
+    }
+    let missing: BTreeSet<BsId> = all.iter().copied().filter(|b| !known.contains_key(b)).collect();
+    if missing.is_empty() {
+        return Ok(known);
+    }
+    // Group the missing stations into connected components.
+    let mut islands = Vec::new();
+    let mut left = missing;
+    while let Some(&start) = left.iter().next() {
+        let mut comp = BTreeSet::from([start]);
+        let mut grew = true;
+        while grew {
+            grew = false;
+            for &(i, j) in pairs.keys() {
+                if comp.contains(&i) != comp.contains(&j) && left.contains(&i) && left.contains(&j) {
+                    comp.insert(i);
+                    comp.insert(j);
+                    grew = true;
+                }
+            }
+        }
+        left.retain(|b| !comp.contains(b));
+        islands.push(comp.into_iter().collect());
+    }
+    Err(InitialError::Island { islands, linked: known.keys().copied().collect() })
+}
+
+/// Outcome of resolving one sample against known base-station poses.
+struct Resolved {
+    world_from_cf: Pose,
+    /// (block index, candidate index) used.
+    used: Vec<(usize, usize)>,
+    /// Blocks that disagree, with their normalised distance.
+    outliers: Vec<(usize, f64)>,
+}
+
+/// Step 5a: choose one candidate per BS by consensus on `world_from_cf`.
+fn resolve(ctx: &Ctx, blocks: &[Block], world_from_bs: &BTreeMap<BsId, Pose>) -> Result<Resolved, RejectReason> {
+    let known: Vec<(usize, &Block, &Pose)> =
+        blocks.iter().enumerate().filter_map(|(i, b)| world_from_bs.get(&b.bs).map(|w| (i, b, w))).collect();
+    if known.len() < 2 {
+        return Err(RejectReason::TooFewBaseStations { usable: known.len() });
+    }
+    let hyp = |b: &Block, w: &Pose, k: usize| w * b.bs_from_cf[k];
+    // (agreeing blocks, cost, matched (block, candidate) pairs)
+    let mut best: Option<(usize, f64, Vec<(usize, usize)>)> = None;
+    let mut closest = f64::INFINITY;
+    for &(bi, b, w) in &known {
+        for k in 0..b.bs_from_cf.len() {
+            let h = hyp(b, w, k);
+            let mut matches = vec![(bi, k)];
+            let mut cost = 0.0;
+            for &(oi, o, ow) in &known {
+                if oi == bi {
+                    continue;
+                }
+                let tol = ctx.tol(b.sigma_rot.powi(2) + o.sigma_rot.powi(2), b.sigma_pos.powi(2) + o.sigma_pos.powi(2));
+                let (z, kk) = (0..o.bs_from_cf.len())
+                    .map(|kk| (ndist(&h, &hyp(o, ow, kk), tol), kk))
+                    .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+                closest = closest.min(z);
+                if z <= 1.0 {
+                    matches.push((oi, kk));
+                    cost += z;
+                }
+            }
+            let n = matches.len();
+            let better = match &best {
+                None => true,
+                Some((c, k, ..)) => n > *c || (n == *c && cost < *k),
+            };
+            if better {
+                best = Some((n, cost, matches));
+            }
+        }
+    }
+    let Some((n, _, matches)) = best else {
+        return Err(RejectReason::TooFewBaseStations { usable: 0 });
+    };
+    if n < 2 {
+        return Err(RejectReason::Inconsistent { best_normalised_distance: closest });
+    }
+    let items: Vec<(Pose, f64, f64)> = matches
+        .iter()
+        .map(|&(bi, k)| {
+            let b = &blocks[bi];
+            (hyp(b, &world_from_bs[&b.bs], k), 1.0 / b.sigma_rot.powi(2).max(1e-18), 1.0 / b.sigma_pos.powi(2).max(1e-18))
+        })
+        .collect();
+    let mut world_from_cf = robust_mean(&items).ok_or(RejectReason::Inconsistent { best_normalised_distance: closest })?;
+    // Re-check every block against the mean (its best candidate), so the
+    // inlier set does not depend on which hypothesis won the vote.
+    let check = |mean: &Pose| -> Vec<(usize, usize, f64)> {
+        known
+            .iter()
+            .map(|&(i, b, w)| {
+                let tol = ctx.tol(2.0 * b.sigma_rot.powi(2), 2.0 * b.sigma_pos.powi(2));
+                (0..b.bs_from_cf.len())
+                    .map(|k| (i, k, ndist(mean, &hyp(b, w, k), tol)))
+                    .fold((i, 0, f64::INFINITY), |a, c| if c.2 < a.2 { c } else { a })
+            })
+            .collect()
+    };
+    let mut checked = check(&world_from_cf);
+    let inliers: Vec<(usize, usize)> = checked.iter().filter(|c| c.2 <= 1.0).map(|c| (c.0, c.1)).collect();
+    let used = if inliers.len() >= 2 {
+        let items: Vec<(Pose, f64, f64)> = inliers
+            .iter()
+            .map(|&(bi, k)| {
+                let b = &blocks[bi];
+                (hyp(b, &world_from_bs[&b.bs], k), 1.0 / b.sigma_rot.powi(2).max(1e-18), 1.0 / b.sigma_pos.powi(2).max(1e-18))
+            })
+            .collect();
+        if let Some(m) = robust_mean(&items) {
+            world_from_cf = m;
+            checked = check(&world_from_cf);
+        }
+        inliers
+    } else {
+        matches
+    };
+    let used_blocks: BTreeSet<usize> = used.iter().map(|m| m.0).collect();
+    let outliers = checked.iter().filter(|c| !used_blocks.contains(&c.0)).map(|c| (c.0, c.2)).collect();
+    Ok(Resolved { world_from_cf, used, outliers })
+}
+
+/// The initial estimate of the base-station and sample poses. See the module docs.
+pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<InitialEstimate, InitialError> {
+    let origin = validate(session, opts)?;
+    let mut rejected = Vec::new();
+    for (i, s) in session.samples.iter().enumerate() {
+        if s.role == SampleRole::Verification {
+            rejected.push(Rejection { sample: i, bs: None, reason: RejectReason::Verification });
+        }
+    }
+    let (blocks, sigma) = build_blocks(session, opts, &mut rejected);
+    let ctx = Ctx { opts };
+    if blocks[origin].len() < 2 {
+        let reason = RejectReason::TooFewBaseStations { usable: blocks[origin].len() };
+        return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason });
+    }
+    let pairs = pair_consensus(&ctx, &blocks);
+
+    // Root: the origin's station with the most agreeing links.
+    let weight = |b: BsId| pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>();
+    let root = blocks[origin].iter().map(|b| b.bs).max_by_key(|&b| (weight(b), std::cmp::Reverse(b))).unwrap_or(0);
+    let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
+    let mut world_from_bs = spanning_tree(root, &all, &pairs)?;
+
+    // Step 5: alternate sample resolution and base-station averaging.
+    let mut resolved: Vec<Option<Result<Resolved, RejectReason>>> = Vec::new();
+    for pass in 0..=opts.refinement_passes {
+        resolved = blocks
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                if session.samples[i].role == SampleRole::Verification {
+                    None
+                } else {
+                    Some(resolve(&ctx, b, &world_from_bs))
+                }
+            })
+            .collect();
+        if pass == opts.refinement_passes {
+            break;
+        }
+        let mut per_bs: BTreeMap<BsId, Vec<(Pose, f64, f64)>> = BTreeMap::new();
+        for (i, r) in resolved.iter().enumerate() {
+            let Some(Ok(r)) = r else { continue };
+            for &(bi, k) in &r.used {
+                let b = &blocks[i][bi];
+                per_bs.entry(b.bs).or_default().push((
+                    r.world_from_cf * b.cf_from_bs[k],
+                    1.0 / b.sigma_rot.powi(2).max(1e-18),
+                    1.0 / b.sigma_pos.powi(2).max(1e-18),
+                ));
+            }
+        }
+        for (bs, items) in per_bs {
+            if let Some(m) = robust_mean(&items) {
+                world_from_bs.insert(bs, m);
+            }
+        }
+    }
+
+    // Step 6: the origin sample's cf frame becomes the world frame.
+    let origin_pose = match &resolved[origin] {
+        Some(Ok(r)) => r.world_from_cf,
+        Some(Err(reason)) => {
+            return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason: reason.clone() })
+        }
+        None => return Err(InitialError::NoOriginSample),
+    };
+    let cf0_from_world = origin_pose.inverse();
+    let world_from_bs: BTreeMap<BsId, Pose> = world_from_bs.into_iter().map(|(b, p)| (b, cf0_from_world * p)).collect();
+    let mut world_from_cf = vec![None; session.samples.len()];
+    for (i, r) in resolved.into_iter().enumerate() {
+        match r {
+            None => {}
+            Some(Ok(r)) => {
+                world_from_cf[i] = Some(if i == origin { Pose::identity() } else { cf0_from_world * r.world_from_cf });
+                for (bi, z) in r.outliers {
+                    rejected.push(Rejection {
+                        sample: i,
+                        bs: Some(blocks[i][bi].bs),
+                        reason: RejectReason::DisagreesWithSample { normalised_distance: z },
+                    });
+                }
+            }
+            Some(Err(reason)) => rejected.push(Rejection { sample: i, bs: None, reason }),
+        }
+    }
+    if opts.require_reference_samples {
+        for role in [SampleRole::XAxis, SampleRole::XyPlane] {
+            let idx: Vec<usize> = (0..session.samples.len()).filter(|&i| session.samples[i].role == role).collect();
+            if !idx.is_empty() && idx.iter().all(|&i| world_from_cf[i].is_none()) {
+                let reason = rejected
+                    .iter()
+                    .find(|r| r.sample == idx[0] && r.bs.is_none())
+                    .map(|r| r.reason.clone())
+                    .unwrap_or(RejectReason::TooFewBaseStations { usable: 0 });
+                return Err(InitialError::ReferenceSampleRejected { sample: idx[0], role, reason });
+            }
+        }
+    }
+    rejected.sort_by_key(|r| (r.sample, r.bs));
+    let links = pairs.into_iter().map(|(k, (_, l))| (k, l)).collect();
+    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, links })
+}
+
+/// Both geometries of a session that sees only one base station (the
+/// planar mirror ambiguity cannot be resolved without a second one), best
+/// origin reprojection first. The frame is the origin sample's cf frame.
+/// Errors: no origin sample, no base station, more than one base station
+/// ([`InitialError::NotSingleBaseStation`]: use [`initial_estimate`]), the
+/// origin does not see the station, or its angles are degenerate.
+pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>, InitialError> {
+    let origin = first_of(session, SampleRole::Origin).ok_or(InitialError::NoOriginSample)?;
+    let all: BTreeSet<BsId> = session
+        .samples
+        .iter()
+        .filter(|s| s.role != SampleRole::Verification)
+        .flat_map(|s| s.angles.keys().copied())
+        .collect();
+    let bs = match all.len() {
+        0 => return Err(InitialError::NoBaseStations),
+        1 => *all.iter().next().unwrap_or(&0),
+        _ => return Err(InitialError::NotSingleBaseStation { seen: all.into_iter().collect() }),
+    };
+    let seen: Vec<BsId> = session.samples[origin].angles.keys().copied().collect();
+    let Some(origin_angles) = session.samples[origin].angles.get(&bs) else {
+        return Err(InitialError::OriginTooFewBaseStations { sample: origin, seen });
+    };
+    let origin_c = ippe(&session.deck, origin_angles);
+    if origin_c.is_empty() {
+        return Err(InitialError::ReferenceSampleRejected {
+            sample: origin,
+            role: SampleRole::Origin,
+            reason: RejectReason::IppeDegenerate,
+        });
+    }
+    let mut out = Vec::new();
+    for c in &origin_c {
+        let world_from_bs = c.bs_from_cf.inverse();
+        let world_from_cf = session
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                if i == origin {
+                    return Some(Pose::identity());
+                }
+                if s.role == SampleRole::Verification {
+                    return None;
+                }
+                let a = s.angles.get(&bs)?;
+                ippe(&session.deck, a)
+                    .into_iter()
+                    .map(|k| world_from_bs * k.bs_from_cf)
+                    .max_by(|p, q| (p.rotation * Vector3::z()).z.total_cmp(&(q.rotation * Vector3::z()).z))
+            })
+            .collect();
+        out.push(SingleBsCandidate { bs, world_from_bs, world_from_cf, origin_reprojection_rms: c.reprojection_rms });
+    }
+    Ok(out)
+}

@@ -1,0 +1,671 @@
+//! Seeded scene simulator: base stations, a Crazyflie trajectory and the
+//! calibrated angles the deck would measure — for tests, benchmarks and the
+//! classroom demo.
+//!
+//! Frames: **world** = room frame, floor at z = 0, the origin sample at the
+//! world origin, the x-axis sample on +X at [`SceneConfig::reference_distance`].
+//! Base-station and deck frames as in the crate docs. Units: metres, radians.
+//!
+//! Determinism: everything is drawn from one `ChaCha8Rng` seeded with
+//! [`SceneConfig::seed`]; the same config gives the same scene on every
+//! platform (native and wasm32).
+//!
+//! Measurement model of one (sample, base station):
+//! 1. visibility of the deck centre: in front (`x > 0`), `|h| ≤ h_fov`,
+//!    `|v| ≤ v_fov`, range in `[min_range, max_range]`, incidence (angle between
+//!    the deck normal and the direction to the base station) `≤ max_incidence`;
+//! 2. random dropout with probability `dropout`;
+//! 3. space / verification samples keep at most `max_bs_per_space_sample`
+//!    base stations (a random subset, like the firmware's matched stream);
+//! 4. exact LH1 angles of the four sensors, then Gaussian noise of σ
+//!    ([`NoiseModel`]) added to the LH1 angles or to the two LH2 sweep angles;
+//!    reference samples (origin, x-axis, xy-plane) are averages of
+//!    `reference_averaging` packets, so their σ is divided by its square root;
+//! 5. outliers (reflections): with probability `outliers.fraction` one sensor
+//!    of the block gets both angles offset by values uniform in
+//!    `±outliers.max_offset`.
+//!
+//! A sample needs ≥ 2 visible base stations (like the firmware's
+//! `minBsLhMtchStm = 2`); space samples that would see fewer are redrawn.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::seq::index::sample as sample_indices;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::calibration::raw_of_bs_vectors;
+use crate::model::{lh1_of_lh2, lh1_of_point, lh2_of_lh1, Lh2Sweeps};
+use crate::types::{BsId, BsVectors, Calibration, CalibrationSweep, DeckGeometry, Lh1Angles, Pose, Sample, SampleRole, Session};
+
+/// Base stations evenly spaced on a horizontal ring, all aimed at one point.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Ring {
+    /// Number of base stations (ids 0..count).
+    pub count: usize,
+    /// Ring radius, m.
+    pub radius: f64,
+    /// Mounting height above the floor, m.
+    pub height: f64,
+    /// Ring centre on the floor `(x, y)`, m.
+    pub center: [f64; 2],
+    /// Point every base station is aimed at (world), m.
+    pub aim_at: [f64; 3],
+    /// Uniform position jitter, ± m per axis.
+    pub jitter_position: f64,
+    /// Uniform aiming jitter, ± rad about each axis.
+    pub jitter_angle: f64,
+    /// Angle of base station 0 on the ring, rad (from +X, counter-clockwise).
+    pub phase: f64,
+}
+
+/// Where the base stations are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum BsLayout {
+    /// A ring, see [`Ring`].
+    Ring(Ring),
+    /// Explicit `world_from_bs` per id.
+    Custom(BTreeMap<BsId, Pose>),
+}
+
+/// Angle domain the measurement noise is added in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum NoiseDomain {
+    /// σ on each LH1 angle (h, v).
+    Lh1,
+    /// σ on each LH2 sweep angle (a₁, a₂), then converted to LH1.
+    Lh2,
+}
+
+/// Gaussian measurement noise.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NoiseModel {
+    /// Standard deviation, rad.
+    pub sigma: f64,
+    /// Domain it is added in.
+    pub domain: NoiseDomain,
+}
+
+/// Reflections: a fraction of the (sample, BS) blocks has one sensor off.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OutlierModel {
+    /// Probability per (sample, BS) block, 0..=1.
+    pub fraction: f64,
+    /// Maximum offset of each angle of the affected sensor, rad.
+    pub max_offset: f64,
+}
+
+/// Field of view and range of a base station.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Visibility {
+    /// Half field of view, horizontal, rad (default 75°).
+    pub h_fov: f64,
+    /// Half field of view, vertical, rad (default 55°).
+    pub v_fov: f64,
+    /// Minimum range, m.
+    pub min_range: f64,
+    /// Maximum range, m.
+    pub max_range: f64,
+    /// Maximum angle between the deck normal and the direction to the BS, rad (default 80°).
+    pub max_incidence: f64,
+}
+
+impl Default for Visibility {
+    fn default() -> Self {
+        Visibility {
+            h_fov: 75f64.to_radians(),
+            v_fov: 55f64.to_radians(),
+            min_range: 0.2,
+            max_range: 8.0,
+            max_incidence: 80f64.to_radians(),
+        }
+    }
+}
+
+/// Everything that defines a simulated calibration session.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneConfig {
+    /// RNG seed.
+    pub seed: u64,
+    /// Base stations.
+    pub layout: BsLayout,
+    /// Flight volume (world), lower corner, m.
+    pub volume_min: [f64; 3],
+    /// Flight volume (world), upper corner, m.
+    pub volume_max: [f64; 3],
+    /// Number of space samples.
+    pub space_samples: usize,
+    /// Number of verification samples.
+    pub verification_samples: usize,
+    /// Number of xy-plane samples (on z = 0, off the X axis).
+    pub xy_plane_samples: usize,
+    /// Distance of the x-axis sample from the origin, m (default 1).
+    pub reference_distance: f64,
+    /// Yaw of the deck at the origin sample, rad.
+    pub origin_yaw: f64,
+    /// Maximum roll/pitch of space samples, rad.
+    pub max_tilt: f64,
+    /// Measurement noise.
+    pub noise: NoiseModel,
+    /// Packets averaged per reference sample (σ / √n); 1 = single shot.
+    pub reference_averaging: usize,
+    /// Probability a visible BS is missing from a sample.
+    pub dropout: f64,
+    /// Reflections.
+    pub outliers: OutlierModel,
+    /// Field of view and range.
+    pub visibility: Visibility,
+    /// At most this many BS per space / verification sample (`None` = all).
+    pub max_bs_per_space_sample: Option<usize>,
+    /// Deck geometry.
+    pub deck: DeckGeometry,
+}
+
+impl Default for SceneConfig {
+    /// Scene A of the benchmark (see [`SceneConfig::preset_a`]).
+    fn default() -> Self {
+        SceneConfig::preset_a()
+    }
+}
+
+impl SceneConfig {
+    /// Benchmark scene A: 4 BS on a 2.9 m ring 3 m high over a 4×4×2 m
+    /// volume, 200 space + 20 verification samples, σ = 4e-5 rad in the LH2
+    /// domain, 5 % dropouts, ≤ 4 BS per sample.
+    pub fn preset_a() -> Self {
+        SceneConfig {
+            seed: 1,
+            layout: BsLayout::Ring(Ring {
+                count: 4,
+                radius: 2.9,
+                height: 3.0,
+                center: [0.0, 0.0],
+                aim_at: [0.0, 0.0, 0.5],
+                jitter_position: 0.2,
+                jitter_angle: 5f64.to_radians(),
+                phase: std::f64::consts::FRAC_PI_4,
+            }),
+            volume_min: [-2.0, -2.0, 0.0],
+            volume_max: [2.0, 2.0, 2.0],
+            space_samples: 200,
+            verification_samples: 20,
+            xy_plane_samples: 1,
+            reference_distance: 1.0,
+            origin_yaw: 0.0,
+            max_tilt: 20f64.to_radians(),
+            noise: NoiseModel { sigma: 4e-5, domain: NoiseDomain::Lh2 },
+            reference_averaging: 1,
+            dropout: 0.05,
+            outliers: OutlierModel::default(),
+            visibility: Visibility::default(),
+            max_bs_per_space_sample: Some(4),
+            deck: DeckGeometry::default(),
+        }
+    }
+
+    /// Benchmark scene B: 8 BS on a 5 m ring over an 8×8×2.5 m volume,
+    /// 400 space + 40 verification samples, ≤ 4 BS per sample.
+    pub fn preset_b() -> Self {
+        let mut c = SceneConfig::preset_a();
+        c.seed = 2;
+        c.layout = BsLayout::Ring(Ring {
+            count: 8,
+            radius: 5.0,
+            height: 3.0,
+            center: [0.0, 0.0],
+            aim_at: [0.0, 0.0, 0.5],
+            jitter_position: 0.2,
+            jitter_angle: 5f64.to_radians(),
+            phase: 0.0,
+        });
+        c.volume_min = [-4.0, -4.0, 0.0];
+        c.volume_max = [4.0, 4.0, 2.5];
+        c.space_samples = 400;
+        c.verification_samples = 40;
+        c
+    }
+
+    /// Benchmark scene C: as A with σ = 2e-4 rad in the LH1 domain.
+    pub fn preset_c() -> Self {
+        let mut c = SceneConfig::preset_a();
+        c.seed = 3;
+        c.noise = NoiseModel { sigma: 2e-4, domain: NoiseDomain::Lh1 };
+        c
+    }
+
+    /// Outlier scene: as A with 5 % of the (sample, BS) blocks having one
+    /// sensor off by up to 3°.
+    pub fn preset_outliers() -> Self {
+        let mut c = SceneConfig::preset_a();
+        c.seed = 4;
+        c.outliers = OutlierModel { fraction: 0.05, max_offset: 3f64.to_radians() };
+        c
+    }
+
+    /// Multi-room chain: 9 BS in three rooms along +X (12 × 4 m), 4 m range,
+    /// so the origin (in the first room) sees only its room's stations and the
+    /// others must be chained.
+    pub fn preset_multi_room() -> Self {
+        let mut c = SceneConfig::preset_a();
+        c.seed = 5;
+        let mut bs = BTreeMap::new();
+        let mut id: BsId = 0;
+        for room in 0..3 {
+            let x0 = 4.0 * room as f64;
+            for (dx, y) in [(-1.8, 1.8), (1.8, 1.8), (0.0, -1.8)] {
+                let pos = Point3::new(x0 + dx, y, 2.7);
+                bs.insert(id, aimed(&pos, &Point3::new(x0, 0.0, 0.5)));
+                id += 1;
+            }
+        }
+        c.layout = BsLayout::Custom(bs);
+        c.volume_min = [-1.5, -1.5, 0.0];
+        c.volume_max = [9.5, 1.5, 1.8];
+        c.space_samples = 300;
+        c.verification_samples = 20;
+        c.visibility.max_range = 4.0;
+        c
+    }
+
+    /// 16 base stations on a 6 m ring over a 12×12×2.5 m volume, `n` space
+    /// samples, ≤ 4 BS per sample, 7 m range.
+    pub fn preset_16_bs(n: usize) -> Self {
+        let mut c = SceneConfig::preset_a();
+        c.seed = 16;
+        c.layout = BsLayout::Ring(Ring {
+            count: 16,
+            radius: 6.0,
+            height: 3.0,
+            center: [0.0, 0.0],
+            aim_at: [0.0, 0.0, 0.5],
+            jitter_position: 0.3,
+            jitter_angle: 5f64.to_radians(),
+            phase: 0.1,
+        });
+        c.volume_min = [-5.0, -5.0, 0.0];
+        c.volume_max = [5.0, 5.0, 2.5];
+        c.space_samples = n;
+        c.verification_samples = n / 10;
+        c.visibility.max_range = 7.0;
+        c
+    }
+}
+
+/// The base stations of a scene (the part that stays when the deck moves).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scene {
+    /// True `world_from_bs`.
+    pub world_from_bs: BTreeMap<BsId, Pose>,
+    /// Plausible LH2 calibrations (magnitudes like real base stations), for raw sweeps.
+    pub calibrations: BTreeMap<BsId, Calibration>,
+    /// Field of view and range used for visibility.
+    pub visibility: Visibility,
+    /// Deck geometry.
+    pub deck: DeckGeometry,
+}
+
+/// A simulated session with its ground truth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimulatedSession {
+    /// What an estimator gets.
+    pub session: Session,
+    /// The base stations (truth).
+    pub scene: Scene,
+    /// True `world_from_cf` of every sample, same index as `session.samples`.
+    pub true_world_from_cf: Vec<Pose>,
+    /// (sample index, BS) blocks that got an outlier.
+    pub outlier_blocks: Vec<(usize, BsId)>,
+}
+
+/// `world_from_bs` of a base station at `pos` whose optical axis (+X)
+/// points at `target`, with +Y horizontal (no roll).
+pub fn aimed(pos: &Point3<f64>, target: &Point3<f64>) -> Pose {
+    let x = (target - pos).normalize();
+    let y = Vector3::z().cross(&x);
+    let y = if y.norm() < 1e-9 { Vector3::y() } else { y.normalize() };
+    let z = x.cross(&y);
+    let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Pose::from_parts(Translation3::from(pos.coords), UnitQuaternion::from_rotation_matrix(&rot))
+}
+
+impl Scene {
+    /// Place the base stations of `config` (uses its seed; independent of the samples).
+    pub fn new(config: &SceneConfig) -> Scene {
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x005e_edb5);
+        let world_from_bs = match &config.layout {
+            BsLayout::Custom(m) => m.clone(),
+            BsLayout::Ring(r) => {
+                let mut m = BTreeMap::new();
+                for i in 0..r.count.min(crate::types::MAX_BASE_STATIONS) {
+                    let phi = r.phase + std::f64::consts::TAU * i as f64 / r.count as f64;
+                    let j = |rng: &mut ChaCha8Rng, a: f64| if a > 0.0 { rng.random_range(-a..=a) } else { 0.0 };
+                    let pos = Point3::new(
+                        r.center[0] + r.radius * phi.cos() + j(&mut rng, r.jitter_position),
+                        r.center[1] + r.radius * phi.sin() + j(&mut rng, r.jitter_position),
+                        r.height + j(&mut rng, r.jitter_position),
+                    );
+                    let aim = aimed(&pos, &Point3::from(r.aim_at));
+                    let jit = UnitQuaternion::from_euler_angles(
+                        j(&mut rng, r.jitter_angle),
+                        j(&mut rng, r.jitter_angle),
+                        j(&mut rng, r.jitter_angle),
+                    );
+                    m.insert(i as BsId, Pose::from_parts(aim.translation, aim.rotation * jit));
+                }
+                m
+            }
+        };
+        let calibrations = world_from_bs.keys().map(|&id| (id, random_calibration(&mut rng))).collect();
+        Scene { world_from_bs, calibrations, visibility: config.visibility, deck: config.deck }
+    }
+
+    /// Exact (noise-free) calibrated angles of every base station that sees
+    /// the deck at `world_from_cf`, by [`Visibility`]. This is the live-stream
+    /// model of the simulated Crazyflie.
+    pub fn visible_angles(&self, world_from_cf: &Pose) -> BTreeMap<BsId, BsVectors> {
+        self.world_from_bs
+            .iter()
+            .filter(|(_, w_bs)| self.is_visible(w_bs, world_from_cf))
+            .map(|(&id, w_bs)| (id, angles_of(&self.deck, &(w_bs.inverse() * world_from_cf))))
+            .collect()
+    }
+
+    /// As [`Scene::visible_angles`], as raw (uncalibrated) LH2 sweeps of each
+    /// sensor via the scene's calibrations and the firmware model
+    /// ([`crate::calibration`]).
+    pub fn visible_raw_sweeps(&self, world_from_cf: &Pose) -> BTreeMap<BsId, [Lh2Sweeps; 4]> {
+        self.visible_angles(world_from_cf)
+            .into_iter()
+            .map(|(id, v)| {
+                let c = self.calibrations.get(&id).copied().unwrap_or_default();
+                (id, raw_of_bs_vectors(&c, &v))
+            })
+            .collect()
+    }
+
+    /// Visibility of the deck centre from one base station (module docs, item 1).
+    pub fn is_visible(&self, world_from_bs: &Pose, world_from_cf: &Pose) -> bool {
+        let vis = &self.visibility;
+        let p = world_from_bs.inverse() * Point3::from(world_from_cf.translation.vector);
+        let range = p.coords.norm();
+        if p.x <= 0.0 || range < vis.min_range || range > vis.max_range {
+            return false;
+        }
+        let a = lh1_of_point(&p);
+        if a.horizontal.abs() > vis.h_fov || a.vertical.abs() > vis.v_fov {
+            return false;
+        }
+        let normal = world_from_cf.rotation * Vector3::z();
+        let to_bs = (world_from_bs.translation.vector - world_from_cf.translation.vector).normalize();
+        normal.dot(&to_bs) >= vis.max_incidence.cos()
+    }
+}
+
+/// Exact LH1 angles of the deck sensors for a deck pose in a BS frame.
+pub fn angles_of(deck: &DeckGeometry, bs_from_cf: &Pose) -> BsVectors {
+    BsVectors(deck.sensors.map(|s| lh1_of_point(&(bs_from_cf * s))))
+}
+
+/// A calibration with the magnitudes of real LH2 base stations
+/// (tilt ≈ ±0.05 rad, gibmag ≈ ±0.007, phase of sweep 1 ≈ ±0.006 rad).
+pub fn random_calibration<R: Rng>(rng: &mut R) -> Calibration {
+    let mut sweep = |tilt_sign: f64, phase: bool| CalibrationSweep {
+        phase: if phase { rng.random_range(-0.006..0.006) } else { 0.0 },
+        tilt: tilt_sign * rng.random_range(0.04..0.055),
+        curve: rng.random_range(-0.1..0.3),
+        gibmag: rng.random_range(-0.007..0.007),
+        gibphase: rng.random_range(0.0..std::f64::consts::TAU),
+        ogeemag: rng.random_range(-0.1..0.0),
+        ogeephase: rng.random_range(0.0..1.6),
+    };
+    let s0 = sweep(-1.0, false);
+    let s1 = sweep(1.0, true);
+    Calibration { sweeps: [s0, s1], uid: rng.random() }
+}
+
+/// Simulate a whole session (module docs). Sample order: origin, x-axis,
+/// xy-plane(s), space, verification.
+pub fn simulate(config: &SceneConfig) -> SimulatedSession {
+    let scene = Scene::new(config);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut samples = Vec::new();
+    let mut truth = Vec::new();
+    let mut outlier_blocks = Vec::new();
+    let flat = |x: f64, y: f64, yaw: f64| {
+        Pose::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+    };
+
+    let mut refs = vec![
+        (SampleRole::Origin, flat(0.0, 0.0, config.origin_yaw)),
+        (SampleRole::XAxis, flat(config.reference_distance, 0.0, config.origin_yaw + rng.random_range(-0.3..0.3))),
+    ];
+    for k in 0..config.xy_plane_samples {
+        // Off the X axis: |y| ≥ 0.5 m, inside the volume.
+        let mut y = rng.random_range(0.5..config.volume_max[1].max(0.6));
+        if k % 2 == 1 {
+            y = -rng.random_range(0.5..(-config.volume_min[1]).max(0.6));
+        }
+        let x = rng.random_range(config.volume_min[0]..config.volume_max[0]) * 0.5;
+        refs.push((SampleRole::XyPlane, flat(x, y, rng.random_range(-3.1..3.1))));
+    }
+    let ref_scale = 1.0 / (config.reference_averaging.max(1) as f64).sqrt();
+    for (role, pose) in refs {
+        let angles = measure(&scene, config, &pose, ref_scale, None, &mut rng, &mut outlier_blocks, samples.len());
+        samples.push(Sample { role, angles, time_s: None });
+        truth.push(pose);
+    }
+
+    // A smooth random trajectory through the volume.
+    let lo = Vector3::from(config.volume_min);
+    let hi = Vector3::from(config.volume_max);
+    let mut pos = (lo + hi) * 0.5;
+    let mut yaw: f64 = 0.0;
+    let step = (hi - lo).norm() / 12.0;
+    for role in [SampleRole::Space, SampleRole::Verification] {
+        let n = if role == SampleRole::Space { config.space_samples } else { config.verification_samples };
+        let mut made = 0;
+        let mut attempts = 0;
+        while made < n && attempts < 100 * (n + 1) {
+            attempts += 1;
+            let d = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            pos += d * step;
+            for i in 0..3 {
+                // Reflect at the walls.
+                if pos[i] < lo[i] {
+                    pos[i] = (2.0 * lo[i] - pos[i]).min(hi[i]);
+                }
+                if pos[i] > hi[i] {
+                    pos[i] = (2.0 * hi[i] - pos[i]).max(lo[i]);
+                }
+            }
+            yaw += rng.random_range(-0.8..0.8);
+            let tilt = config.max_tilt;
+            let pose = Pose::from_parts(
+                Translation3::from(pos),
+                UnitQuaternion::from_euler_angles(rng.random_range(-tilt..=tilt), rng.random_range(-tilt..=tilt), yaw),
+            );
+            let mut local_outliers = Vec::new();
+            let angles = measure(&scene, config, &pose, 1.0, config.max_bs_per_space_sample, &mut rng, &mut local_outliers, samples.len());
+            if angles.len() < 2 {
+                continue;
+            }
+            outlier_blocks.extend(local_outliers);
+            samples.push(Sample { role, angles, time_s: None });
+            truth.push(pose);
+            made += 1;
+        }
+    }
+    SimulatedSession { session: Session { deck: config.deck, samples }, scene, true_world_from_cf: truth, outlier_blocks }
+}
+
+/// Noisy, possibly outlying angles of one sample (module docs, items 1–5).
+#[allow(clippy::too_many_arguments)]
+fn measure(
+    scene: &Scene,
+    config: &SceneConfig,
+    world_from_cf: &Pose,
+    noise_scale: f64,
+    max_bs: Option<usize>,
+    rng: &mut ChaCha8Rng,
+    outliers: &mut Vec<(usize, BsId)>,
+    sample_index: usize,
+) -> BTreeMap<BsId, BsVectors> {
+    let mut exact = scene.visible_angles(world_from_cf);
+    exact.retain(|_, _| !(config.dropout > 0.0 && rng.random_bool(config.dropout.clamp(0.0, 1.0))));
+    if let Some(m) = max_bs {
+        if exact.len() > m {
+            let keys: Vec<BsId> = exact.keys().copied().collect();
+            let keep: Vec<BsId> = sample_indices(rng, keys.len(), m).into_iter().map(|i| keys[i]).collect();
+            exact.retain(|k, _| keep.contains(k));
+        }
+    }
+    let sigma = config.noise.sigma * noise_scale;
+    let normal = Normal::new(0.0, sigma.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"));
+    let mut out = BTreeMap::new();
+    for (id, v) in exact {
+        let mut noisy = v.0.map(|a| {
+            if sigma <= 0.0 {
+                return a;
+            }
+            match config.noise.domain {
+                NoiseDomain::Lh1 => Lh1Angles {
+                    horizontal: a.horizontal + normal.sample(rng),
+                    vertical: a.vertical + normal.sample(rng),
+                },
+                NoiseDomain::Lh2 => {
+                    let s = lh2_of_lh1(&a);
+                    lh1_of_lh2(&Lh2Sweeps { first: s.first + normal.sample(rng), second: s.second + normal.sample(rng) })
+                }
+            }
+        });
+        let o = config.outliers;
+        if o.fraction > 0.0 && o.max_offset > 0.0 && rng.random_bool(o.fraction.clamp(0.0, 1.0)) {
+            let k = rng.random_range(0..4);
+            noisy[k].horizontal += rng.random_range(-o.max_offset..=o.max_offset);
+            noisy[k].vertical += rng.random_range(-o.max_offset..=o.max_offset);
+            outliers.push((sample_index, id));
+        }
+        out.insert(id, BsVectors(noisy));
+    }
+    out
+}
+
+/// Errors of an estimate against the truth, in the raw frame (the origin
+/// sample's cf frame), so no alignment is involved.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PoseErrors {
+    /// Base-station position error, mean / max, m.
+    pub bs_position_mean: f64,
+    /// See `bs_position_mean`.
+    pub bs_position_max: f64,
+    /// Base-station rotation error, mean / max, rad.
+    pub bs_rotation_mean: f64,
+    /// See `bs_rotation_mean`.
+    pub bs_rotation_max: f64,
+    /// Deck position error over the samples with a pose, mean / max, m.
+    pub cf_position_mean: f64,
+    /// See `cf_position_mean`.
+    pub cf_position_max: f64,
+    /// Base-station position error after the best rigid alignment of the
+    /// estimated positions onto the true ones (removes the gauge error of the
+    /// single origin sample), mean / max, m.
+    pub bs_position_aligned_mean: f64,
+    /// See `bs_position_aligned_mean`.
+    pub bs_position_aligned_max: f64,
+    /// Base stations compared.
+    pub bs_compared: usize,
+    /// Samples compared.
+    pub cf_compared: usize,
+    /// Base stations of the truth missing from the estimate.
+    pub bs_missing: usize,
+}
+
+impl SimulatedSession {
+    /// Index of the first origin sample.
+    fn origin_index(&self) -> usize {
+        self.session.samples.iter().position(|s| s.role == SampleRole::Origin).unwrap_or(0)
+    }
+
+    /// True `raw_from_bs`: base-station poses in the origin sample's cf frame.
+    pub fn true_raw_from_bs(&self) -> BTreeMap<BsId, Pose> {
+        let cf0_from_world = self.true_world_from_cf[self.origin_index()].inverse();
+        self.scene.world_from_bs.iter().map(|(&b, p)| (b, cf0_from_world * p)).collect()
+    }
+
+    /// True `raw_from_cf` of every sample.
+    pub fn true_raw_from_cf(&self) -> Vec<Pose> {
+        let cf0_from_world = self.true_world_from_cf[self.origin_index()].inverse();
+        self.true_world_from_cf.iter().map(|p| cf0_from_world * p).collect()
+    }
+
+    /// Errors of an estimate given in the raw frame.
+    pub fn errors_in_raw_frame(&self, raw_from_bs: &BTreeMap<BsId, Pose>, raw_from_cf: &[Option<Pose>]) -> PoseErrors {
+        let mut e = PoseErrors::default();
+        let truth = self.true_raw_from_bs();
+        for (b, t) in &truth {
+            let Some(p) = raw_from_bs.get(b) else {
+                e.bs_missing += 1;
+                continue;
+            };
+            let dp = (p.translation.vector - t.translation.vector).norm();
+            let dr = p.rotation.angle_to(&t.rotation);
+            e.bs_position_mean += dp;
+            e.bs_position_max = e.bs_position_max.max(dp);
+            e.bs_rotation_mean += dr;
+            e.bs_rotation_max = e.bs_rotation_max.max(dr);
+            e.bs_compared += 1;
+        }
+        if e.bs_compared > 0 {
+            e.bs_position_mean /= e.bs_compared as f64;
+            e.bs_rotation_mean /= e.bs_compared as f64;
+        }
+        let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = truth
+            .iter()
+            .filter_map(|(b, t)| raw_from_bs.get(b).map(|p| (p.translation.vector, t.translation.vector)))
+            .collect();
+        if let Some(t_from_e) = rigid_fit(&pairs) {
+            for (p, t) in &pairs {
+                let d = (t_from_e * Point3::from(*p) - Point3::from(*t)).norm();
+                e.bs_position_aligned_mean += d / pairs.len() as f64;
+                e.bs_position_aligned_max = e.bs_position_aligned_max.max(d);
+            }
+        }
+        for (p, t) in raw_from_cf.iter().zip(self.true_raw_from_cf()) {
+            if let Some(p) = p {
+                let dp = (p.translation.vector - t.translation.vector).norm();
+                e.cf_position_mean += dp;
+                e.cf_position_max = e.cf_position_max.max(dp);
+                e.cf_compared += 1;
+            }
+        }
+        if e.cf_compared > 0 {
+            e.cf_position_mean /= e.cf_compared as f64;
+        }
+        e
+    }
+}
+
+/// Least-squares rigid transform `b_from_a` with `b ≈ T·a` for point pairs
+/// `(a, b)` (Kabsch); `None` for fewer than 3 pairs.
+pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Pose> {
+    if pairs.len() < 3 {
+        return None;
+    }
+    let n = pairs.len() as f64;
+    let ca = pairs.iter().fold(Vector3::zeros(), |s, p| s + p.0) / n;
+    let cb = pairs.iter().fold(Vector3::zeros(), |s, p| s + p.1) / n;
+    let h = pairs.iter().fold(Matrix3::zeros(), |m, (a, b)| m + (a - ca) * (b - cb).transpose());
+    let svd = h.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let mut d = Matrix3::identity();
+    if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = v_t.transpose() * d * u.transpose();
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let t = cb - rot * ca;
+    Some(Pose::from_parts(Translation3::from(t), rot))
+}

@@ -1,0 +1,85 @@
+//! Initial estimate on seeded synthetic scenes with known truth.
+//!
+//! Errors are measured in the raw frame (the origin sample's cf frame, no
+//! alignment): `bs_position_*` includes the gauge error of the single-shot
+//! origin sample, `bs_position_aligned_*` removes it with a rigid fit.
+//! Run with `--nocapture` to see the numbers.
+
+use lhgeo_geometry::initial::{initial_estimate, InitialEstimate, InitialOptions, RejectReason};
+use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, PoseErrors, SceneConfig, SimulatedSession};
+use lhgeo_geometry::SampleRole;
+
+fn used_samples(sim: &SimulatedSession) -> usize {
+    sim.session.samples.iter().filter(|s| s.role != SampleRole::Verification).count()
+}
+
+fn run(name: &str, cfg: &SceneConfig) -> (SimulatedSession, InitialEstimate, PoseErrors) {
+    let sim = simulate(cfg);
+    let est = initial_estimate(&sim.session, &InitialOptions::default()).expect("initial estimate");
+    let e = sim.errors_in_raw_frame(&est.world_from_bs, &est.world_from_cf);
+    println!(
+        "{name}: σ̂ {:.2e} rad, kept {}/{} samples, BS pos raw mean/max {:.1}/{:.1} mm, aligned {:.1}/{:.1} mm, \
+         rot mean/max {:.3}/{:.3}°, cf pos mean/max {:.1}/{:.1} mm",
+        est.angle_noise,
+        est.kept_samples(),
+        used_samples(&sim),
+        e.bs_position_mean * 1e3,
+        e.bs_position_max * 1e3,
+        e.bs_position_aligned_mean * 1e3,
+        e.bs_position_aligned_max * 1e3,
+        e.bs_rotation_mean.to_degrees(),
+        e.bs_rotation_max.to_degrees(),
+        e.cf_position_mean * 1e3,
+        e.cf_position_max * 1e3,
+    );
+    (sim, est, e)
+}
+
+#[test]
+fn scene_a_is_close_to_truth_and_keeps_samples() {
+    let (sim, est, e) = run("A", &SceneConfig::preset_a());
+    assert_eq!(e.bs_missing, 0);
+    assert!(est.kept_samples() as f64 >= 0.95 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.01, "{e:?}");
+    assert!(e.bs_position_max < 0.2, "{e:?}");
+    assert!(e.bs_rotation_max < 2f64.to_radians(), "{e:?}");
+    // The origin sample defines the frame exactly.
+    let origin = sim.session.samples.iter().position(|s| s.role == SampleRole::Origin).unwrap();
+    assert_eq!(est.world_from_cf[origin], Some(lhgeo_geometry::Pose::identity()));
+}
+
+#[test]
+fn verification_samples_are_never_used() {
+    let (sim, est, _) = run("A/verification", &SceneConfig::preset_a());
+    for (i, s) in sim.session.samples.iter().enumerate() {
+        if s.role == SampleRole::Verification {
+            assert!(est.world_from_cf[i].is_none());
+            assert!(est.rejected.iter().any(|r| r.sample == i && r.reason == RejectReason::Verification));
+        }
+    }
+}
+
+#[test]
+fn noise_sweep_keeps_at_least_95_percent() {
+    // cflib 0.1.34 drops 37 / 149 / 187 of 196 samples at σ = 1e-4 / 2e-4 / 4e-4 (LH1 domain).
+    for (k, &sigma) in [0.0, 2e-5, 5e-5, 1e-4, 2e-4].iter().enumerate() {
+        let mut cfg = SceneConfig::preset_a();
+        cfg.seed = 100 + k as u64;
+        cfg.noise = NoiseModel { sigma, domain: NoiseDomain::Lh1 };
+        let (sim, est, e) = run(&format!("sweep σ={sigma:.0e}"), &cfg);
+        let n = used_samples(&sim);
+        assert!(est.kept_samples() as f64 >= 0.95 * n as f64, "σ {sigma}: kept {} of {n}", est.kept_samples());
+        assert_eq!(e.bs_missing, 0);
+        // Loose bounds proportional to σ. The shape (aligned) error follows
+        // the noise model σ·d²/ρ averaged over the samples (≈ 90 m/rad · σ
+        // here); the raw-frame error is dominated by the single-shot origin
+        // sample that defines the frame (≈ σ·d/ρ rad of gauge rotation).
+        assert!(e.bs_position_aligned_max < 1e-3 + 150.0 * sigma, "σ {sigma}: {e:?}");
+        assert!(e.bs_position_max < 1e-2 + 2000.0 * sigma, "σ {sigma}: {e:?}");
+        assert!(e.bs_rotation_max < 2e-3 + 500.0 * sigma, "σ {sigma}: {e:?}");
+        if sigma == 0.0 {
+            assert_eq!(est.kept_samples(), n);
+            assert!(e.bs_position_max < 1e-6 && e.bs_rotation_max < 1e-6, "noise free must be exact: {e:?}");
+        }
+    }
+}
