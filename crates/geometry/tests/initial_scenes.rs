@@ -1,0 +1,90 @@
+//! Initial estimate on the harder benchmark scenes: outliers, many base
+//! stations, a multi-room chain. Run with `--nocapture` for the numbers.
+
+use lhgeo_geometry::initial::{initial_estimate, InitialEstimate, InitialOptions, RejectReason};
+use lhgeo_geometry::sim::{simulate, PoseErrors, SceneConfig, SimulatedSession};
+use lhgeo_geometry::SampleRole;
+
+fn used_samples(sim: &SimulatedSession) -> usize {
+    sim.session.samples.iter().filter(|s| s.role != SampleRole::Verification).count()
+}
+
+fn run(name: &str, cfg: &SceneConfig) -> (SimulatedSession, InitialEstimate, PoseErrors) {
+    let sim = simulate(cfg);
+    let est = initial_estimate(&sim.session, &InitialOptions::default()).expect("initial estimate");
+    let e = sim.errors_in_raw_frame(&est.world_from_bs, &est.world_from_cf);
+    println!(
+        "{name}: {} BS, σ̂ {:.2e} rad, kept {}/{} samples, {} blocks dropped, BS pos raw mean/max {:.1}/{:.1} mm, \
+         aligned {:.1}/{:.1} mm, rot mean/max {:.3}/{:.3}°, cf pos mean/max {:.1}/{:.1} mm",
+        sim.scene.world_from_bs.len(),
+        est.angle_noise,
+        est.kept_samples(),
+        used_samples(&sim),
+        est.rejected.iter().filter(|r| r.bs.is_some()).count(),
+        e.bs_position_mean * 1e3,
+        e.bs_position_max * 1e3,
+        e.bs_position_aligned_mean * 1e3,
+        e.bs_position_aligned_max * 1e3,
+        e.bs_rotation_mean.to_degrees(),
+        e.bs_rotation_max.to_degrees(),
+        e.cf_position_mean * 1e3,
+        e.cf_position_max * 1e3,
+    );
+    (sim, est, e)
+}
+
+#[test]
+fn outliers_are_rejected_and_do_not_bias() {
+    let (sim, est, e) = run("outliers", &SceneConfig::preset_outliers());
+    assert!(!sim.outlier_blocks.is_empty());
+    // Outlier blocks that were not caught must not have been used in a kept sample … we can only
+    // check the observable part: most outlier blocks are rejected (block-wise or with their sample).
+    let caught = sim
+        .outlier_blocks
+        .iter()
+        .filter(|(i, b)| est.world_from_cf[*i].is_none() || est.is_block_rejected(*i, *b))
+        .count();
+    println!("outliers: {caught}/{} outlier blocks rejected", sim.outlier_blocks.len());
+    assert!(caught as f64 >= 0.9 * sim.outlier_blocks.len() as f64);
+    assert!(est.kept_samples() as f64 >= 0.9 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.01, "{e:?}");
+    assert!(e.bs_rotation_max < 2f64.to_radians(), "{e:?}");
+}
+
+#[test]
+fn scene_b_eight_stations() {
+    let (sim, est, e) = run("B", &SceneConfig::preset_b());
+    assert_eq!(e.bs_missing, 0);
+    assert!(est.kept_samples() as f64 >= 0.95 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.02, "{e:?}");
+    assert!(e.bs_rotation_max < 2f64.to_radians(), "{e:?}");
+}
+
+#[test]
+fn scene_c_noisy() {
+    let (sim, est, e) = run("C", &SceneConfig::preset_c());
+    assert!(est.kept_samples() as f64 >= 0.95 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.05, "{e:?}");
+}
+
+#[test]
+fn multi_room_chain() {
+    let cfg = SceneConfig::preset_multi_room();
+    let sim = simulate(&cfg);
+    let o = sim.session.samples.iter().position(|s| s.role == SampleRole::Origin).unwrap();
+    let origin_sees = sim.session.samples[o].angles.len();
+    let (sim, est, e) = run("multi-room", &cfg);
+    assert!(origin_sees < sim.scene.world_from_bs.len() / 2, "origin sees {origin_sees}");
+    assert_eq!(e.bs_missing, 0, "all rooms chained");
+    assert!(est.kept_samples() as f64 >= 0.9 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.05, "{e:?}");
+}
+
+#[test]
+fn sixteen_stations() {
+    let (sim, est, e) = run("16 BS", &SceneConfig::preset_16_bs(600));
+    assert_eq!(e.bs_missing, 0);
+    assert!(est.kept_samples() as f64 >= 0.95 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.05, "{e:?}");
+    assert!(!est.rejected.iter().any(|r| matches!(r.reason, RejectReason::UnknownBaseStation)));
+}
