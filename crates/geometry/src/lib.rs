@@ -17,7 +17,18 @@
 //! and the base station's position as its translation — exactly what the
 //! Crazyflie stores as `rotation_matrix` (rows of R) and `origin`.
 
+pub mod calibration;
+pub mod initial;
+pub mod ippe;
 pub mod model;
+pub mod sim;
 pub mod types;
 
 pub use types::*;
+pub mod so3;
+pub mod residual;
+pub mod problem;
+pub mod refine;
+pub mod align;
+pub mod diagnostics;
+pub mod estimate;
