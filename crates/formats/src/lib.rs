@@ -1,1 +1,34 @@
-//! Layer: file formats over lhgeo-geometry types. Pure: no web dependencies.
+//! Layer: file formats over lhgeo-geometry types. Pure: no web dependencies,
+//! no file system — every reader takes `&str` (use [`text_of`] for bytes),
+//! every writer returns a `String`; file I/O belongs to the caller (CLI, app).
+//! Compiles natively and for wasm32 (used by the web worker).
+//!
+//! | format | read | write | module |
+//! | --- | --- | --- | --- |
+//! | cflib/cfcli system config YAML (`lighthouse_system_configuration`, v1/v2) | [`SystemConfigFile::parse`], [`parse_system_config`] | [`SystemConfigFile::to_yaml`], [`write_system_config`] | [`config`] |
+//! | cflib session YAML (`!LhGeoInputContainerData`) | [`parse_session_yaml`] | [`write_session_yaml`] | [`session`] |
+//! | raw LH2 recordings (`full-rotation, …`) + calibrations | [`parse_raw_lh2`], [`import_raw`] | — | [`raw`] |
+//! | lhgeo stream log (JSON Lines) | [`StreamLog::parse`] | [`StreamLog::to_jsonl`], [`header_line`], [`record_line`] | [`stream_log`] |
+//!
+//! [`detect`] recognises a file from its content; [`read_session`] reads a
+//! session from either session format. [`grouping`] turns streamed packets
+//! into samples ([`GroupingOptions`]). All errors are [`FormatError`]; no
+//! input, however malformed, makes a parser panic (tested with proptest).
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod detect;
+pub mod error;
+pub mod grouping;
+pub mod raw;
+pub mod session;
+pub mod stream_log;
+mod yaml;
+
+pub use config::{parse_system_config, write_system_config, ConfigVersion, GeometryEntry, SystemConfigFile};
+pub use detect::{detect, read_session, FileKind};
+pub use error::{text_of, FormatError};
+pub use grouping::{AnglePacket, DuplicatePolicy, GroupingOptions, MatchedGroup};
+pub use raw::{import_raw, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
+pub use session::{parse_session_yaml, write_session_yaml};
+pub use stream_log::{header_line, record_line, SampleMark, StreamLog, StreamLogHeader, StreamRecord};

@@ -1,0 +1,78 @@
+//! Recognising a file from its content, and reading "a session" from any
+//! file that holds one (cflib session YAML or lhgeo stream log).
+
+use lhgeo_geometry::Session;
+use serde_yaml_ng::Value;
+
+use crate::config::CONFIG_TYPE;
+use crate::error::FormatError;
+use crate::grouping::GroupingOptions;
+use crate::raw::looks_like_raw_lh2;
+use crate::session::parse_session_yaml;
+use crate::stream_log::{looks_like_stream_log, StreamLog};
+use crate::yaml;
+
+/// The kinds of file this crate reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FileKind {
+    /// cflib / cfcli system configuration YAML.
+    SystemConfig,
+    /// cflib geometry-estimation session YAML.
+    CflibSession,
+    /// lhgeo stream log (JSON Lines).
+    StreamLog,
+    /// Raw LH2 recording (`full-rotation, …` lines).
+    RawLh2,
+}
+
+impl FileKind {
+    /// A name for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            FileKind::SystemConfig => "system configuration YAML",
+            FileKind::CflibSession => "cflib session YAML",
+            FileKind::StreamLog => "lhgeo stream log",
+            FileKind::RawLh2 => "raw LH2 recording",
+        }
+    }
+}
+
+/// Recognise a file from its content: a first line naming
+/// `lhgeo-stream-log` → stream log; `full-rotation` lines → raw LH2; a YAML
+/// mapping with `type: lighthouse_system_configuration` → system config; a
+/// YAML mapping with `file_type_version` or `data` → cflib session.
+pub fn detect(text: &str) -> Result<FileKind, FormatError> {
+    if looks_like_stream_log(text) {
+        return Ok(FileKind::StreamLog);
+    }
+    if looks_like_raw_lh2(text) {
+        return Ok(FileKind::RawLh2);
+    }
+    if text.trim().is_empty() {
+        return Err(FormatError::UnknownFormat { reason: "the file is empty".into() });
+    }
+    let doc = yaml::parse(text)?;
+    if let Value::Mapping(m) = yaml::untag(&doc) {
+        if m.get("type").and_then(Value::as_str) == Some(CONFIG_TYPE) {
+            return Ok(FileKind::SystemConfig);
+        }
+        if m.contains_key("file_type_version") || m.contains_key("data") {
+            return Ok(FileKind::CflibSession);
+        }
+    }
+    Err(FormatError::UnknownFormat {
+        reason: "neither a cflib session or system-config YAML, an lhgeo stream log nor a raw LH2 recording".into(),
+    })
+}
+
+/// Read a session from a cflib session YAML or an lhgeo stream log (the
+/// latter grouped with `opts`). Other kinds are an error.
+pub fn read_session(text: &str, opts: &GroupingOptions) -> Result<(Session, FileKind), FormatError> {
+    match detect(text)? {
+        FileKind::CflibSession => Ok((parse_session_yaml(text)?, FileKind::CflibSession)),
+        FileKind::StreamLog => Ok((StreamLog::parse(text)?.to_session(opts).0, FileKind::StreamLog)),
+        other => Err(FormatError::UnknownFormat {
+            reason: format!("this is a {}, expected a cflib session YAML or an lhgeo stream log", other.name()),
+        }),
+    }
+}

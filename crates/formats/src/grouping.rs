@@ -1,0 +1,377 @@
+//! Turning streamed per-base-station angle packets into [`Sample`]s.
+//!
+//! Input: [`AnglePacket`]s in receive order (from the radio via the stream
+//! log, or from a raw LH2 recording after calibration). Three rules:
+//!
+//! * **Static samples** (origin, x-axis, xy-plane; deck at rest):
+//!   [`average_static`] — per base station and per angle the median `m` and
+//!   the median absolute deviation `MAD`; a packet is an outlier when any of
+//!   its 8 angles is further than `max(outlier_mads · 1.4826 · MAD,
+//!   outlier_floor_rad)` from `m`; the sample is the **arithmetic mean of the
+//!   inliers** (cflib's averaging reader takes the plain mean of all packets).
+//!   Base stations with fewer than `static_min_packets_per_bs` inliers are
+//!   left out. With `static_max_packets = Some(50)` the input is cut the way
+//!   cflib's reader stops: at the packet where the first base station reaches 50.
+//! * **Firmware matched stream** (type-12 packets with group id/count):
+//!   [`group_matched`] — cflib's `LighthouseMatchedSweepAngleReader`: packets
+//!   of the current group id are collected; the group becomes a sample when
+//!   `count` packets have arrived, or, when a packet of another group arrives
+//!   first (a lost packet), if it already has ≥ `min_bs` base stations. A
+//!   trailing incomplete group with ≥ `min_bs` is kept too.
+//! * **Time window** for plain packets of a moving deck: [`group_by_time`] —
+//!   cflib's legacy `LighthouseSampleMatcher`: a group starts at a packet's
+//!   time; a packet more than `window_s` after the group start (or earlier than
+//!   it: clock reset) closes the group and starts the next; within a group a
+//!   later packet of the same base station replaces the earlier one
+//!   ([`DuplicatePolicy::KeepLast`], cflib) or is ignored (`KeepFirst`, firmware).
+//!
+//! Every rule drops samples with fewer than `min_bs` base stations (2 in cflib).
+
+use std::collections::BTreeMap;
+
+use lhgeo_geometry::{BsId, BsVectors, Lh1Angles, Sample, SampleRole};
+use serde::{Deserialize, Serialize};
+
+/// Firmware matched-stream group marker (type-12 byte 22).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MatchedGroup {
+    /// Group id, 0..=15 (wraps).
+    pub id: u8,
+    /// Number of packets (base stations) in the group, 1..=4.
+    pub count: u8,
+}
+
+/// One decoded angle-stream packet with its receive time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AnglePacket {
+    /// Receive (or recording) time, s.
+    pub time_s: f64,
+    /// Base-station id.
+    pub bs: BsId,
+    /// Calibrated LH1 angles of the four sensors.
+    pub angles: BsVectors,
+    /// Group of a matched-stream (type 12) packet; `None` for type 10.
+    pub matched: Option<MatchedGroup>,
+}
+
+/// What to do with a second packet of the same base station inside one time window.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DuplicatePolicy {
+    /// The later packet replaces the earlier (cflib's `LighthouseSampleMatcher`).
+    #[default]
+    KeepLast,
+    /// The first packet is kept (the firmware's matched stream).
+    KeepFirst,
+}
+
+/// Parameters of all grouping rules (module docs). Serde-friendly; missing
+/// fields take the defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GroupingOptions {
+    /// Time window of one pose for plain packets, s. Default 0.018 (the
+    /// `lighthouse16` branch: slightly less than one LH2 rotation, 20 ms;
+    /// cflib 0.1.32 used 0.020).
+    pub window_s: f64,
+    /// Minimum number of base stations in a sample. Default 2.
+    pub min_bs: usize,
+    /// Duplicates inside a time window. Default [`DuplicatePolicy::KeepLast`].
+    pub duplicate: DuplicatePolicy,
+    /// Use the firmware's matched groups for moving samples when the packets
+    /// carry them (else the time window). Default true.
+    pub prefer_matched: bool,
+    /// Static samples: cut the input where the first base station reaches this
+    /// many packets (cflib's reader: 50). Default `None` (use every packet).
+    pub static_max_packets: Option<usize>,
+    /// Static samples: minimum inlier packets for a base station to be used. Default 3.
+    pub static_min_packets_per_bs: usize,
+    /// Static samples: outlier threshold in robust standard deviations (1.4826·MAD). Default 4.
+    pub outlier_mads: f64,
+    /// Static samples: lower bound of the outlier threshold, rad. Default 2e-4
+    /// (the angles are quantised in ≈ 5.2e-5 rad steps, so MAD is often 0).
+    pub outlier_floor_rad: f64,
+}
+
+impl Default for GroupingOptions {
+    fn default() -> Self {
+        GroupingOptions {
+            window_s: 0.018,
+            min_bs: 2,
+            duplicate: DuplicatePolicy::KeepLast,
+            prefer_matched: true,
+            static_max_packets: None,
+            static_min_packets_per_bs: 3,
+            outlier_mads: 4.0,
+            outlier_floor_rad: 2e-4,
+        }
+    }
+}
+
+/// Per base station counts of a static average.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StaticBsStats {
+    /// Packets averaged.
+    pub used: usize,
+    /// Packets rejected as outliers.
+    pub rejected: usize,
+}
+
+/// Result of [`average_static`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct StaticAverage {
+    /// The averaged sample (may have fewer than `min_bs` base stations: check).
+    pub sample: Sample,
+    /// Counts for every base station seen (also those left out of the sample).
+    pub per_bs: BTreeMap<BsId, StaticBsStats>,
+}
+
+fn flat(v: &BsVectors) -> [f64; 8] {
+    let a = &v.0;
+    [
+        a[0].horizontal,
+        a[0].vertical,
+        a[1].horizontal,
+        a[1].vertical,
+        a[2].horizontal,
+        a[2].vertical,
+        a[3].horizontal,
+        a[3].vertical,
+    ]
+}
+
+fn unflat(x: &[f64; 8]) -> BsVectors {
+    BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x[2 * i], vertical: x[2 * i + 1] }))
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn finite(v: &BsVectors) -> bool {
+    v.0.iter().all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
+}
+
+/// Robust average of the packets of one static recording (module docs).
+/// Non-finite packets are ignored.
+pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> StaticAverage {
+    let mut cut = packets.len();
+    if let Some(max) = opts.static_max_packets {
+        let mut counts: BTreeMap<BsId, usize> = BTreeMap::new();
+        for (i, p) in packets.iter().enumerate() {
+            let c = counts.entry(p.bs).or_default();
+            *c += 1;
+            if *c >= max {
+                cut = i + 1;
+                break;
+            }
+        }
+    }
+    let mut by_bs: BTreeMap<BsId, Vec<[f64; 8]>> = BTreeMap::new();
+    for p in packets[..cut].iter().filter(|p| finite(&p.angles)) {
+        by_bs.entry(p.bs).or_default().push(flat(&p.angles));
+    }
+    let mut per_bs = BTreeMap::new();
+    let mut angles = BTreeMap::new();
+    for (bs, rows) in by_bs {
+        let mut med = [0.0; 8];
+        let mut thr = [0.0; 8];
+        for j in 0..8 {
+            let mut col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+            let m = median(&mut col);
+            let mut dev: Vec<f64> = col.iter().map(|x| (x - m).abs()).collect();
+            let mad = median(&mut dev);
+            med[j] = m;
+            thr[j] = (opts.outlier_mads * 1.4826 * mad).max(opts.outlier_floor_rad);
+        }
+        let inliers: Vec<&[f64; 8]> = rows.iter().filter(|r| (0..8).all(|j| (r[j] - med[j]).abs() <= thr[j])).collect();
+        let stats = StaticBsStats { used: inliers.len(), rejected: rows.len() - inliers.len() };
+        per_bs.insert(bs, stats);
+        if inliers.len() >= opts.static_min_packets_per_bs.max(1) {
+            // Mean as median + mean deviation: exact when all inliers are equal.
+            let mut mean = [0.0; 8];
+            for r in &inliers {
+                for j in 0..8 {
+                    mean[j] += r[j] - med[j];
+                }
+            }
+            for j in 0..8 {
+                mean[j] = med[j] + mean[j] / inliers.len() as f64;
+            }
+            angles.insert(bs, unflat(&mean));
+        }
+    }
+    let time_s = packets.first().map(|p| p.time_s);
+    StaticAverage { sample: Sample { role, angles, time_s }, per_bs }
+}
+
+/// Group plain packets of a moving deck by the time-window rule (module docs).
+pub fn group_by_time(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
+    let mut out = Vec::new();
+    let mut cur: Option<(f64, BTreeMap<BsId, BsVectors>)> = None;
+    let flush = |cur: Option<(f64, BTreeMap<BsId, BsVectors>)>, out: &mut Vec<Sample>| {
+        if let Some((t0, angles)) = cur {
+            if angles.len() >= opts.min_bs {
+                out.push(Sample { role, angles, time_s: Some(t0) });
+            }
+        }
+    };
+    for p in packets.iter().filter(|p| finite(&p.angles) && p.time_s.is_finite()) {
+        let starts_new = match &cur {
+            None => true,
+            Some((t0, _)) => p.time_s - t0 > opts.window_s || p.time_s < *t0,
+        };
+        if starts_new {
+            flush(cur.take(), &mut out);
+            cur = Some((p.time_s, BTreeMap::new()));
+        }
+        if let Some((_, angles)) = cur.as_mut() {
+            match opts.duplicate {
+                DuplicatePolicy::KeepLast => {
+                    angles.insert(p.bs, p.angles);
+                }
+                DuplicatePolicy::KeepFirst => {
+                    angles.entry(p.bs).or_insert(p.angles);
+                }
+            }
+        }
+    }
+    flush(cur, &mut out);
+    out
+}
+
+/// Group matched-stream packets by their firmware group (module docs).
+/// Packets without a group marker are ignored.
+pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
+    struct Cur {
+        id: u8,
+        count: u8,
+        t0: f64,
+        angles: BTreeMap<BsId, BsVectors>,
+    }
+    let mut out = Vec::new();
+    let mut cur: Option<Cur> = None;
+    let emit = |c: Cur, out: &mut Vec<Sample>| {
+        if c.angles.len() >= opts.min_bs {
+            out.push(Sample { role, angles: c.angles, time_s: Some(c.t0) });
+        }
+    };
+    for p in packets.iter().filter(|p| finite(&p.angles)) {
+        let Some(g) = p.matched else { continue };
+        if cur.as_ref().is_some_and(|c| c.id != g.id) {
+            if let Some(c) = cur.take() {
+                emit(c, &mut out);
+            }
+        }
+        let c = cur.get_or_insert_with(|| Cur { id: g.id, count: g.count, t0: p.time_s, angles: BTreeMap::new() });
+        c.angles.entry(p.bs).or_insert(p.angles);
+        if c.angles.len() >= usize::from(c.count.max(1)) {
+            if let Some(c) = cur.take() {
+                emit(c, &mut out);
+            }
+        }
+    }
+    if let Some(c) = cur {
+        emit(c, &mut out);
+    }
+    out
+}
+
+/// Samples of a moving recording: firmware groups when present and
+/// `prefer_matched`, else the time window.
+pub fn group_moving(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
+    if opts.prefer_matched && packets.iter().any(|p| p.matched.is_some()) {
+        group_matched(packets, role, opts)
+    } else {
+        let plain: Vec<AnglePacket> = packets.iter().filter(|p| p.matched.is_none() || !opts.prefer_matched).copied().collect();
+        group_by_time(&plain, role, opts)
+    }
+}
+
+/// Whether samples of this role are taken with the deck at rest and averaged.
+pub fn is_static_role(role: SampleRole) -> bool {
+    matches!(role, SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn vecs(x: f64) -> BsVectors {
+        BsVectors([Lh1Angles { horizontal: x, vertical: -x }; 4])
+    }
+    fn pkt(t: f64, bs: BsId, x: f64) -> AnglePacket {
+        AnglePacket { time_s: t, bs, angles: vecs(x), matched: None }
+    }
+
+    #[test]
+    fn time_window_matches_cflib_matcher_test() {
+        // cflib test_lighthouse_sample_matcher: window 10 ms.
+        let p = [pkt(1.000, 0, 0.1), pkt(1.015, 1, 0.2), pkt(1.020, 0, 0.3), pkt(1.035, 1, 0.4)];
+        let opts = GroupingOptions { window_s: 0.010, min_bs: 1, ..Default::default() };
+        let g = group_by_time(&p, SampleRole::Space, &opts);
+        let ids: Vec<Vec<BsId>> = g.iter().map(|s| s.angles.keys().copied().collect()).collect();
+        assert_eq!(ids, vec![vec![0], vec![0, 1], vec![1]]);
+        assert_eq!(g.iter().map(|s| s.time_s.unwrap()).collect::<Vec<_>>(), vec![1.000, 1.015, 1.035]);
+        let opts2 = GroupingOptions { min_bs: 2, ..opts };
+        assert_eq!(group_by_time(&p, SampleRole::Space, &opts2).len(), 1);
+        assert!(group_by_time(&[], SampleRole::Space, &opts2).is_empty());
+    }
+
+    #[test]
+    fn duplicate_policy() {
+        let p = [pkt(0.0, 0, 0.1), pkt(0.001, 1, 0.2), pkt(0.002, 0, 0.3)];
+        let last = group_by_time(&p, SampleRole::Space, &GroupingOptions::default());
+        assert_eq!(last[0].angles[&0], vecs(0.3));
+        let first = group_by_time(&p, SampleRole::Space, &GroupingOptions { duplicate: DuplicatePolicy::KeepFirst, ..Default::default() });
+        assert_eq!(first[0].angles[&0], vecs(0.1));
+    }
+
+    #[test]
+    fn matched_groups_complete_and_lost_packets() {
+        let m = |t, bs, id, count| AnglePacket { matched: Some(MatchedGroup { id, count }), ..pkt(t, bs, 0.1) };
+        let p = [
+            m(0.0, 0, 1, 3),
+            m(0.0, 1, 1, 3),
+            m(0.0, 2, 1, 3), // complete
+            m(0.1, 0, 2, 3),
+            m(0.1, 1, 2, 3), // lost third packet, still ≥ 2
+            m(0.2, 3, 3, 2), // only one of two: dropped at the end (1 < min_bs)
+        ];
+        let g = group_matched(&p, SampleRole::Space, &GroupingOptions::default());
+        assert_eq!(g.len(), 2);
+        assert_eq!(g[0].angles.len(), 3);
+        assert_eq!(g[1].angles.len(), 2);
+        assert_eq!(group_moving(&p, SampleRole::Space, &GroupingOptions::default()).len(), 2);
+    }
+
+    #[test]
+    fn static_average_rejects_outliers() {
+        let mut p: Vec<AnglePacket> = (0..20).map(|i| pkt(i as f64 * 0.02, 0, 0.1 + if i % 2 == 0 { 5e-5 } else { -5e-5 })).collect();
+        p.push(pkt(0.5, 0, 0.2)); // reflection
+        p.extend((0..5).map(|i| pkt(i as f64 * 0.02, 1, -0.3)));
+        p.push(pkt(0.1, 2, 0.0)); // single packet: left out
+        let a = average_static(&p, SampleRole::Origin, &GroupingOptions::default());
+        assert_eq!(a.per_bs[&0], StaticBsStats { used: 20, rejected: 1 });
+        assert!((a.sample.angles[&0].0[0].horizontal - 0.1).abs() < 1e-12);
+        assert_eq!(a.sample.angles.keys().copied().collect::<Vec<_>>(), vec![0, 1]);
+        assert_eq!(a.per_bs[&2].used, 1);
+    }
+
+    #[test]
+    fn static_cut_like_cflib_reader() {
+        let p: Vec<AnglePacket> = (0..10).flat_map(|i| [pkt(i as f64, 0, 0.1), pkt(i as f64, 1, 0.1)]).collect();
+        let opts = GroupingOptions { static_max_packets: Some(4), static_min_packets_per_bs: 1, ..Default::default() };
+        let a = average_static(&p, SampleRole::Origin, &opts);
+        assert_eq!(a.per_bs[&0].used, 4);
+        assert_eq!(a.per_bs[&1].used, 3);
+    }
+}
