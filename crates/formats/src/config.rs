@@ -28,6 +28,7 @@
 //! * Reading accepts `version` `'1'` (cflib) and `'2'` (cfcli), as string or
 //!   integer; `systemType` 1 or 2, default 2; missing `geos` / `calibs` are
 //!   empty; base-station ids must be integers 0..=15.
+//! * Empty `geos` / `calibs` are not written (cflib reads them as empty).
 //! * [`SystemConfigFile`] keeps the numbers exactly as read, so
 //!   text → file → text reproduces every number bit for bit. Writing uses
 //!   PyYAML's layout (block style, keys sorted, `version` quoted, floats as
@@ -312,13 +313,19 @@ impl SystemConfigFile {
             SystemType::Lh1 => "1",
             SystemType::Lh2 => "2",
         };
-        yaml::emit(&[
-            ("calibs".into(), Node::Map(calibs)),
-            ("geos".into(), Node::Map(geos)),
-            ("systemType".into(), Node::Scalar(system_type.into())),
-            ("type".into(), Node::Scalar(CONFIG_TYPE.into())),
-            ("version".into(), Node::Scalar(format!("'{}'", self.version.as_str()))),
-        ])
+        // Empty sections are left out (as in cflib's calibration-only files);
+        // cflib reads a missing section as empty.
+        let mut doc = Vec::new();
+        if !self.calibs.is_empty() {
+            doc.push(("calibs".to_string(), Node::Map(calibs)));
+        }
+        if !self.geos.is_empty() {
+            doc.push(("geos".to_string(), Node::Map(geos)));
+        }
+        doc.push(("systemType".into(), Node::Scalar(system_type.into())));
+        doc.push(("type".into(), Node::Scalar(CONFIG_TYPE.into())));
+        doc.push(("version".into(), Node::Scalar(format!("'{}'", self.version.as_str()))));
+        yaml::emit(&doc)
     }
 
     /// The configuration as shared types (rotations orthonormalised).

@@ -9,7 +9,8 @@ use std::collections::BTreeSet;
 
 use lhgeo_geometry::{BsId, BsVectors, DeckGeometry, Lh1Angles, SampleRole, Session, SystemType, MAX_BASE_STATIONS};
 use nalgebra::Point3;
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use serde_json::{Map, Value};
 
 use crate::error::FormatError;
 use crate::grouping::{average_static, group_moving, is_static_role, AnglePacket, GroupingOptions, MatchedGroup};
@@ -250,62 +251,95 @@ fn parse_record(v: &Value, line: usize) -> Result<Option<StreamRecord>, FormatEr
     }))
 }
 
-fn num(x: f64) -> Value {
-    // serde_json writes non-finite numbers as null, which the reader maps back to NaN.
-    json!(x)
+/// `Some(x)` for finite numbers; `None` is written as `null`, read back as NaN.
+fn num(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+// Writing goes through structs so that the key order is fixed (format first).
+#[derive(Serialize)]
+struct HeaderOut<'a> {
+    format: &'static str,
+    version: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    created: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    source: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    system_type: Option<u8>,
+    deck: [[Option<f64>; 3]; 4],
+}
+
+#[derive(Serialize)]
+struct AnglesOut {
+    kind: &'static str,
+    t: Option<f64>,
+    #[serde(rename = "type")]
+    ty: u8,
+    bs: BsId,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    group: Option<u8>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    count: Option<u8>,
+    h: [Option<f64>; 4],
+    v: [Option<f64>; 4],
+}
+
+#[derive(Serialize)]
+struct SampleOut {
+    kind: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    id: Option<u64>,
+    role: &'static str,
+    start: Option<f64>,
+    end: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct RemovedOut {
+    kind: &'static str,
+    id: u64,
+}
+
+fn to_line<T: Serialize>(v: &T) -> String {
+    // Serialising these plain structs cannot fail.
+    serde_json::to_string(v).unwrap_or_default()
 }
 
 /// The header line (without the trailing newline).
 pub fn header_line(h: &StreamLogHeader) -> String {
-    let mut m = Map::new();
-    m.insert("format".into(), json!(STREAM_LOG_FORMAT));
-    m.insert("version".into(), json!(STREAM_LOG_VERSION));
-    if let Some(c) = &h.created {
-        m.insert("created".into(), json!(c));
-    }
-    if let Some(s) = &h.source {
-        m.insert("source".into(), json!(s));
-    }
-    if let Some(t) = h.system_type {
-        m.insert("system_type".into(), json!(if t == SystemType::Lh1 { 1 } else { 2 }));
-    }
-    m.insert("deck".into(), Value::Array(h.deck.sensors.iter().map(|p| json!([num(p.x), num(p.y), num(p.z)])).collect()));
-    Value::Object(m).to_string()
+    to_line(&HeaderOut {
+        format: STREAM_LOG_FORMAT,
+        version: STREAM_LOG_VERSION,
+        created: h.created.as_deref(),
+        source: h.source.as_deref(),
+        system_type: h.system_type.map(|t| if t == SystemType::Lh1 { 1 } else { 2 }),
+        deck: h.deck.sensors.map(|p| [num(p.x), num(p.y), num(p.z)]),
+    })
 }
 
 /// One record line (without the trailing newline).
 pub fn record_line(r: &StreamRecord) -> String {
-    let v = match r {
-        StreamRecord::Angles(p) => {
-            let h: Vec<Value> = p.angles.0.iter().map(|a| num(a.horizontal)).collect();
-            let v: Vec<Value> = p.angles.0.iter().map(|a| num(a.vertical)).collect();
-            let mut m = Map::new();
-            m.insert("kind".into(), json!("angles"));
-            m.insert("t".into(), num(p.time_s));
-            m.insert("type".into(), json!(if p.matched.is_some() { 12 } else { 10 }));
-            m.insert("bs".into(), json!(p.bs));
-            if let Some(g) = p.matched {
-                m.insert("group".into(), json!(g.id));
-                m.insert("count".into(), json!(g.count));
-            }
-            m.insert("h".into(), Value::Array(h));
-            m.insert("v".into(), Value::Array(v));
-            Value::Object(m)
-        }
-        StreamRecord::Sample(s) => {
-            let mut m = Map::new();
-            m.insert("kind".into(), json!("sample"));
-            if let Some(id) = s.id {
-                m.insert("id".into(), json!(id));
-            }
-            m.insert("role".into(), json!(role_name(s.role)));
-            m.insert("start".into(), num(s.start_s));
-            m.insert("end".into(), num(s.end_s));
-            Value::Object(m)
-        }
-        StreamRecord::SampleRemoved { id } => json!({"kind": "sample-removed", "id": id}),
-    };
-    v.to_string()
+    match r {
+        StreamRecord::Angles(p) => to_line(&AnglesOut {
+            kind: "angles",
+            t: num(p.time_s),
+            ty: if p.matched.is_some() { 12 } else { 10 },
+            bs: p.bs,
+            group: p.matched.map(|g| g.id),
+            count: p.matched.map(|g| g.count),
+            h: p.angles.0.map(|a| num(a.horizontal)),
+            v: p.angles.0.map(|a| num(a.vertical)),
+        }),
+        StreamRecord::Sample(s) => to_line(&SampleOut {
+            kind: "sample",
+            id: s.id,
+            role: role_name(s.role),
+            start: num(s.start_s),
+            end: num(s.end_s),
+        }),
+        StreamRecord::SampleRemoved { id } => to_line(&RemovedOut { kind: "sample-removed", id: *id }),
+    }
 }
 
 /// Whether a text is (claims to be) a stream log: its first non-blank line
