@@ -10,8 +10,43 @@ use crate::error::FormatError;
 
 // ---------------------------------------------------------------- reading
 
+/// Deepest flow-collection nesting (`[`/`{`) accepted. Our formats need 2;
+/// the YAML parser is quadratic in flow depth, so hostile input is cut here.
+const MAX_FLOW_DEPTH: usize = 64;
+
+/// Reject flow nesting deeper than [`MAX_FLOW_DEPTH`] (quotes and comments
+/// are skipped roughly; a false alarm needs > 64 brackets inside strings).
+fn check_flow_depth(text: &str) -> Result<(), FormatError> {
+    let mut depth = 0usize;
+    for (i, line) in text.lines().enumerate() {
+        let mut quote: Option<char> = None;
+        for c in line.chars() {
+            match (quote, c) {
+                (Some(q), c) if c == q => quote = None,
+                (Some(_), _) => {}
+                (None, '\'' | '"') => quote = Some(c),
+                (None, '#') => break,
+                (None, '[' | '{') => {
+                    depth += 1;
+                    if depth > MAX_FLOW_DEPTH {
+                        return Err(FormatError::YamlSyntax {
+                            line: Some(i + 1),
+                            column: None,
+                            message: format!("nesting deeper than {MAX_FLOW_DEPTH} levels"),
+                        });
+                    }
+                }
+                (None, ']' | '}') => depth = depth.saturating_sub(1),
+                _ => {}
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Parse YAML text into a value tree (anchors resolved, tags kept).
 pub(crate) fn parse(text: &str) -> Result<Value, FormatError> {
+    check_flow_depth(text)?;
     serde_yaml_ng::from_str::<Value>(text).map_err(|e| {
         let loc = e.location();
         FormatError::YamlSyntax {
