@@ -1,5 +1,232 @@
 //! `lhgeo`: the command-line face of the lhgeo core.
-fn main() {
-    eprintln!("lhgeo: commands are not implemented yet");
-    std::process::exit(2);
+//!
+//! ```text
+//! lhgeo solve SESSION --out CONFIG.yaml [--report REPORT.json] [--calib CALIBS.yaml]
+//! lhgeo evaluate --config CONFIG.yaml SESSION [--report REPORT.json]
+//! lhgeo simulate [--preset a|b|c|outliers|multi-room|16bs] [scene options] --out SESSION --truth CONFIG.yaml
+//! lhgeo import-raw --calib CALIBS.yaml --origin F --x-axis F --xy-plane F... [--space F...] --out SESSION
+//! lhgeo convert IN OUT
+//! ```
+//!
+//! SESSION inputs are cflib session YAML or lhgeo stream logs, recognised
+//! from their content. Session outputs are written as an lhgeo stream log
+//! when the name ends in `.jsonl`, else as cflib session YAML.
+//!
+//! Exit status: 0 success (for solve/evaluate: a usable solution); 1 the
+//! estimate ran but is not usable (the report says why); 2 bad input or
+//! usage — one line on stderr naming the file, the line or field, and what
+//! is wrong. Outputs are written to a temporary file in the target directory
+//! and renamed, so a failed run never leaves a partial file.
+
+mod commands;
+mod output;
+mod report;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use lhgeo_formats::FormatError;
+
+/// Lighthouse base-station geometry for the Crazyflie.
+#[derive(Debug, Parser)]
+#[command(name = "lhgeo", version, about, long_about = None)]
+pub struct Cli {
+    /// No progress messages on stderr.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Sample-grouping parameters for stream logs and raw recordings.
+#[derive(Debug, Args, Clone)]
+pub struct GroupingArgs {
+    /// Time window of one pose when grouping plain angle packets, ms.
+    #[arg(long, default_value_t = 18.0)]
+    pub window_ms: f64,
+    /// Minimum number of base stations per sample.
+    #[arg(long, default_value_t = 2)]
+    pub min_bs: usize,
+}
+
+impl GroupingArgs {
+    fn options(&self) -> lhgeo_formats::GroupingOptions {
+        lhgeo_formats::GroupingOptions {
+            window_s: self.window_ms / 1000.0,
+            min_bs: self.min_bs,
+            ..Default::default()
+        }
+    }
+}
+
+/// Scene presets of the simulator.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Preset {
+    /// 4 BS, 4×4×2 m, 200 space + 20 verification samples, σ = 4e-5 rad (LH2).
+    A,
+    /// 8 BS, 8×8×2.5 m, 400 + 40 samples.
+    B,
+    /// As A with σ = 2e-4 rad (LH1).
+    C,
+    /// As A with 5 % reflections.
+    Outliers,
+    /// 9 BS in three rooms; the origin sees only the first room.
+    MultiRoom,
+    /// 16 BS on a 6 m ring.
+    #[value(name = "16bs")]
+    Bs16,
+}
+
+/// Noise domain of the simulator.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum NoiseDomainArg {
+    /// Noise on the LH1 angles.
+    Lh1,
+    /// Noise on the two LH2 sweep angles.
+    Lh2,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Estimate the base-station geometry of a session and write a system config.
+    Solve {
+        /// cflib session YAML or lhgeo stream log.
+        session: PathBuf,
+        /// System-config YAML to write (cflib format, version '1').
+        #[arg(long)]
+        out: PathBuf,
+        /// JSON report to write (schema: crates/cli/docs/report-schema.md).
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// System config whose calibrations are copied into the output.
+        #[arg(long)]
+        calib: Option<PathBuf>,
+        #[command(flatten)]
+        grouping: GroupingArgs,
+    },
+    /// Evaluate a given geometry against a session.
+    Evaluate {
+        /// System-config YAML with the geometry to evaluate.
+        #[arg(long)]
+        config: PathBuf,
+        /// cflib session YAML or lhgeo stream log.
+        session: PathBuf,
+        /// JSON report to write.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        #[command(flatten)]
+        grouping: GroupingArgs,
+    },
+    /// Simulate a session with known ground truth.
+    Simulate {
+        /// Scene preset.
+        #[arg(long, value_enum, default_value = "a")]
+        preset: Preset,
+        /// Random seed (default: the preset's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Number of space samples (default: the preset's).
+        #[arg(long)]
+        space_samples: Option<usize>,
+        /// Number of verification samples (default: the preset's).
+        #[arg(long)]
+        verification_samples: Option<usize>,
+        /// Noise σ, rad (default: the preset's).
+        #[arg(long)]
+        noise: Option<f64>,
+        /// Noise domain (default: the preset's).
+        #[arg(long, value_enum)]
+        noise_domain: Option<NoiseDomainArg>,
+        /// Session to write (`.jsonl` → stream log, else cflib session YAML).
+        #[arg(long)]
+        out: PathBuf,
+        /// System config with the true geometry and calibrations.
+        #[arg(long)]
+        truth: PathBuf,
+    },
+    /// Import raw LH2 recordings (`full-rotation, …` text files) into a session.
+    ImportRaw {
+        /// System config with the calibrations of the base stations.
+        #[arg(long)]
+        calib: PathBuf,
+        /// Static recording at the origin.
+        #[arg(long)]
+        origin: PathBuf,
+        /// Static recording(s) on the +X axis.
+        #[arg(long = "x-axis", num_args = 1..)]
+        x_axis: Vec<PathBuf>,
+        /// Static recordings on the floor plane.
+        #[arg(long = "xy-plane", num_args = 1..)]
+        xy_plane: Vec<PathBuf>,
+        /// Recordings of the moving deck (grouped by the time window).
+        #[arg(long, num_args = 1..)]
+        space: Vec<PathBuf>,
+        /// Recordings used only for verification.
+        #[arg(long, num_args = 1..)]
+        verification: Vec<PathBuf>,
+        /// Session to write (`.jsonl` → stream log, else cflib session YAML).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        grouping: GroupingArgs,
+    },
+    /// Convert between formats: session YAML ⇄ stream log, config v1/v2.
+    Convert {
+        /// Input (kind recognised from content).
+        input: PathBuf,
+        /// Output (`.jsonl` → stream log; `.yaml`/`.yml` → session or config YAML, as the input).
+        output: PathBuf,
+        /// Version of a written system config.
+        #[arg(long, default_value = "1", value_parser = ["1", "2"])]
+        config_version: String,
+        #[command(flatten)]
+        grouping: GroupingArgs,
+    },
+}
+
+/// Everything that ends a run with exit status 2.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// A file's content is wrong.
+    #[error("{}: {source}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong in it.
+        source: FormatError,
+    },
+    /// A file cannot be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A bad combination of arguments.
+    #[error("{0}")]
+    Usage(String),
+    /// The command needs code this build does not have.
+    #[error("`{command}` is not available in this build: {why}")]
+    NotAvailable {
+        /// The subcommand.
+        command: &'static str,
+        /// What is missing.
+        why: &'static str,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match commands::run(&cli) {
+        Ok(code) => code,
+        Err(e) => {
+            // One line, whatever the underlying messages contain.
+            let msg = e.to_string().replace(['\n', '\r'], " ");
+            eprintln!("lhgeo: error: {msg}");
+            ExitCode::from(2)
+        }
+    }
 }

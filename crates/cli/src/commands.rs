@@ -1,0 +1,229 @@
+//! The subcommands.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::ExitCode;
+
+use lhgeo_formats::{
+    detect, import_raw, read_session, write_session_yaml, ConfigVersion, FileKind, GroupingOptions, RawInput, StreamLog,
+    SystemConfigFile,
+};
+use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
+use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
+
+use crate::output::{read_text, write_atomic, Progress};
+use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
+
+pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
+    let progress = Progress::new(cli.quiet);
+    match &cli.command {
+        Command::Solve { .. } => Err(CliError::NotAvailable {
+            command: "solve",
+            why: "the estimation pipeline (geom-solver) is not merged yet",
+        }),
+        Command::Evaluate { .. } => Err(CliError::NotAvailable {
+            command: "evaluate",
+            why: "the estimation pipeline (geom-solver) is not merged yet",
+        }),
+        Command::Simulate { preset, seed, space_samples, verification_samples, noise, noise_domain, out, truth } => {
+            let mut cfg = match preset {
+                Preset::A => SceneConfig::preset_a(),
+                Preset::B => SceneConfig::preset_b(),
+                Preset::C => SceneConfig::preset_c(),
+                Preset::Outliers => SceneConfig::preset_outliers(),
+                Preset::MultiRoom => SceneConfig::preset_multi_room(),
+                Preset::Bs16 => SceneConfig::preset_16_bs(space_samples.unwrap_or(2000)),
+            };
+            if let Some(s) = seed {
+                cfg.seed = *s;
+            }
+            if let Some(n) = space_samples {
+                cfg.space_samples = *n;
+            }
+            if let Some(n) = verification_samples {
+                cfg.verification_samples = *n;
+            }
+            if let Some(sigma) = noise {
+                if !(sigma.is_finite() && *sigma >= 0.0) {
+                    return Err(CliError::Usage(format!("--noise must be a finite σ ≥ 0 rad, got {sigma}")));
+                }
+                cfg.noise.sigma = *sigma;
+            }
+            if let Some(d) = noise_domain {
+                cfg.noise = NoiseModel {
+                    sigma: cfg.noise.sigma,
+                    domain: match d {
+                        NoiseDomainArg::Lh1 => NoiseDomain::Lh1,
+                        NoiseDomainArg::Lh2 => NoiseDomain::Lh2,
+                    },
+                };
+            }
+            let (sim, _) = progress.step("simulating", false, || simulate(&cfg));
+            let truth_cfg = SystemConfig {
+                system_type: SystemType::Lh2,
+                geometries: sim.scene.world_from_bs.clone(),
+                calibrations: sim.scene.calibrations.clone(),
+            };
+            let session_text = session_text(&sim.session, out)?;
+            let truth_text = SystemConfigFile::from_system_config(&truth_cfg, ConfigVersion::V1).to_yaml();
+            write_atomic(out, &session_text)?;
+            write_atomic(truth, &truth_text)?;
+            progress.note(format!(
+                "simulated {} samples, {} base stations → {}, truth → {}",
+                sim.session.samples.len(),
+                truth_cfg.geometries.len(),
+                out.display(),
+                truth.display()
+            ));
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::ImportRaw { calib, origin, x_axis, xy_plane, space, verification, out, grouping } => {
+            if x_axis.is_empty() || xy_plane.is_empty() {
+                return Err(CliError::Usage("import-raw needs --x-axis and at least one --xy-plane file".into()));
+            }
+            let calibs = read_config(calib)?.calibs;
+            let mut files: Vec<(&Path, SampleRole)> = vec![(origin.as_path(), SampleRole::Origin)];
+            files.extend(x_axis.iter().map(|p| (p.as_path(), SampleRole::XAxis)));
+            files.extend(xy_plane.iter().map(|p| (p.as_path(), SampleRole::XyPlane)));
+            files.extend(space.iter().map(|p| (p.as_path(), SampleRole::Space)));
+            files.extend(verification.iter().map(|p| (p.as_path(), SampleRole::Verification)));
+            let mut texts = Vec::new();
+            for (p, _) in &files {
+                let t = read_text(p)?;
+                if !lhgeo_formats::raw::looks_like_raw_lh2(&t) {
+                    return Err(CliError::Format {
+                        path: p.to_path_buf(),
+                        source: lhgeo_formats::FormatError::UnknownFormat {
+                            reason: "no `full-rotation, …` data line in the first 50 lines: not a raw LH2 recording".into(),
+                        },
+                    });
+                }
+                texts.push(t);
+            }
+            let names: Vec<String> = files.iter().map(|(p, _)| p.display().to_string()).collect();
+            let inputs: Vec<RawInput> = files
+                .iter()
+                .zip(&texts)
+                .zip(&names)
+                .map(|(((_, role), text), name)| RawInput { name, text, role: *role })
+                .collect();
+            let opts = grouping.options();
+            let (result, _) = progress.step("importing raw recordings", true, || import_raw(&inputs, &calibs, &opts));
+            let (session, reports) = result.map_err(|source| {
+                // The message names the file; point the error at it too.
+                let path = files
+                    .iter()
+                    .zip(&names)
+                    .find(|(_, n)| source.to_string().contains(n.as_str()))
+                    .map_or_else(|| out.clone(), |((p, _), _)| p.to_path_buf());
+                CliError::Format { path, source }
+            })?;
+            for r in &reports {
+                let mut msg = format!(
+                    "{}: {} rotations, {} other lines skipped, {} sample(s)",
+                    r.name,
+                    r.rotations,
+                    r.skipped_lines,
+                    r.samples
+                );
+                if !r.malformed.is_empty() {
+                    msg += &format!(", {} malformed lines skipped (first: line {}: {})", r.malformed.len(), r.malformed[0].0, r.malformed[0].1);
+                }
+                if !r.uncalibrated_bs.is_empty() {
+                    msg += &format!(", no calibration for BS {:?} (unused)", r.uncalibrated_bs);
+                }
+                progress.note(msg);
+            }
+            write_atomic(out, &session_text(&session, out)?)?;
+            progress.note(format!("{} samples → {}", session.samples.len(), out.display()));
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Convert { input, output, config_version, grouping } => {
+            let text = read_text(input)?;
+            let kind = detect(&text).map_err(|source| CliError::Format { path: input.clone(), source })?;
+            let out_text = match kind {
+                FileKind::SystemConfig => {
+                    if is_jsonl(output) {
+                        return Err(CliError::Usage(format!(
+                            "{}: a system configuration converts only to YAML, not to a stream log",
+                            output.display()
+                        )));
+                    }
+                    let mut f = SystemConfigFile::parse(&text).map_err(|source| CliError::Format { path: input.clone(), source })?;
+                    f.version = if config_version == "2" { ConfigVersion::V2 } else { ConfigVersion::V1 };
+                    f.to_yaml()
+                }
+                FileKind::StreamLog if is_jsonl(output) => {
+                    StreamLog::parse(&text).map_err(|source| CliError::Format { path: input.clone(), source })?.to_jsonl()
+                }
+                FileKind::StreamLog | FileKind::CflibSession => {
+                    let session = read_session_text(input, &text, &grouping.options(), &progress)?;
+                    session_text(&session, output)?
+                }
+                FileKind::RawLh2 => {
+                    return Err(CliError::Usage(format!(
+                        "{}: raw LH2 recordings need calibrations and roles: use `lhgeo import-raw`",
+                        input.display()
+                    )))
+                }
+            };
+            write_atomic(output, &out_text)?;
+            progress.note(format!("{} ({}) → {}", input.display(), kind.name(), output.display()));
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn is_jsonl(p: &Path) -> bool {
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))
+}
+
+/// The text of a session for an output path (`.jsonl` → stream log, else cflib YAML).
+fn session_text(session: &Session, out: &Path) -> Result<String, CliError> {
+    if is_jsonl(out) {
+        Ok(StreamLog::from_session(session).to_jsonl())
+    } else {
+        write_session_yaml(session).map_err(|source| CliError::Format { path: out.to_path_buf(), source })
+    }
+}
+
+pub fn read_config(path: &Path) -> Result<SystemConfigFile, CliError> {
+    let text = read_text(path)?;
+    SystemConfigFile::parse(&text).map_err(|source| CliError::Format { path: path.to_path_buf(), source })
+}
+
+fn read_session_text(path: &Path, text: &str, opts: &GroupingOptions, progress: &Progress) -> Result<Session, CliError> {
+    let fmt = |source| CliError::Format { path: path.to_path_buf(), source };
+    if detect(text).map_err(fmt)? == FileKind::StreamLog {
+        let log = StreamLog::parse(text).map_err(fmt)?;
+        let (session, marks) = log.to_session(opts);
+        for m in marks.iter().filter(|m| m.problem.is_some()) {
+            progress.note(format!(
+                "{}: sample mark {:?} at {:.3}–{:.3} s gave no sample: {}",
+                path.display(),
+                m.mark.role,
+                m.mark.start_s,
+                m.mark.end_s,
+                m.problem.as_deref().unwrap_or_default()
+            ));
+        }
+        if log.skipped_records > 0 {
+            progress.note(format!("{}: {} records of unknown kind skipped", path.display(), log.skipped_records));
+        }
+        Ok(session)
+    } else {
+        read_session(text, opts).map(|(s, _)| s).map_err(fmt)
+    }
+}
+
+/// Read a session file (cflib YAML or stream log).
+#[allow(dead_code)]
+pub fn read_session_file(path: &Path, opts: &GroupingOptions, progress: &Progress) -> Result<Session, CliError> {
+    let text = read_text(path)?;
+    read_session_text(path, &text, opts, progress)
+}
+
+#[allow(dead_code)]
+fn calib_map(f: &SystemConfigFile) -> BTreeMap<u8, lhgeo_geometry::Calibration> {
+    f.calibs.clone()
+}

@@ -1,0 +1,1 @@
+//! JSON report (filled in when the pipeline lands).
