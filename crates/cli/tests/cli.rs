@@ -1,0 +1,230 @@
+//! End-to-end tests of the `lhgeo` binary: exit codes, one-line errors, no
+//! partial outputs, and the real lighthouse16 recording (read from
+//! `shared/data/lighthouse16` beside the repository, `LHGEO_DATA_DIR`
+//! overrides; skipped with a message when missing, a failure under `CI`).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use lhgeo_formats::{parse_session_yaml, FileKind, StreamLog, SystemConfigFile};
+
+fn lhgeo(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_lhgeo")).args(args).output().expect("run lhgeo")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The single `lhgeo: error:` line of a failed run.
+fn error_line(o: &Output) -> String {
+    let err = stderr(o);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("lhgeo: error:")).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got: {err}");
+    lines[0].to_string()
+}
+
+fn data_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("LHGEO_DATA_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"));
+    if dir.join("8_Calibs_2025-03-12.yaml").is_file() {
+        return Some(dir);
+    }
+    let msg = format!("lighthouse16 data not found in {} (set LHGEO_DATA_DIR)", dir.display());
+    if std::env::var_os("CI").is_some() {
+        panic!("{msg}; CI is set, so this is a failure");
+    }
+    eprintln!("SKIPPED: {msg}");
+    None
+}
+
+fn only_file(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    v.sort();
+    v
+}
+
+const SESSION: &str = include_str!("../../formats/tests/fixtures/cflib_session.yaml");
+const CONFIG: &str = include_str!("../../formats/tests/fixtures/cflib_example_config.yaml");
+
+#[test]
+fn convert_session_yaml_to_stream_log_and_back() {
+    let t = tempfile::tempdir().unwrap();
+    let a = t.path().join("a.yaml");
+    std::fs::write(&a, SESSION).unwrap();
+    let b = t.path().join("b.jsonl");
+    let o = lhgeo(&["convert", s(&a), s(&b)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = StreamLog::parse(&std::fs::read_to_string(&b).unwrap()).unwrap();
+    assert!(!log.records.is_empty());
+    let c = t.path().join("c.yaml");
+    let o = lhgeo(&["convert", "-q", s(&b), s(&c)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.stderr.is_empty(), "quiet: {}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&c).unwrap(), SESSION);
+}
+
+#[test]
+fn convert_config_between_versions() {
+    let t = tempfile::tempdir().unwrap();
+    let a = t.path().join("a.yaml");
+    std::fs::write(&a, CONFIG).unwrap();
+    let b = t.path().join("b.yaml");
+    let o = lhgeo(&["convert", "--config-version", "2", s(&a), s(&b)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&b).unwrap();
+    assert_eq!(text, CONFIG.replace("version: '1'", "version: '2'"));
+    let o = lhgeo(&["convert", s(&a), s(&t.path().join("x.jsonl"))]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line_and_no_output() {
+    let t = tempfile::tempdir().unwrap();
+    let bad = t.path().join("bad.yaml");
+    std::fs::write(&bad, SESSION.replacen("- - -0.0247737956", "- - nonsense", 1)).unwrap();
+    let out = t.path().join("out.jsonl");
+    let o = lhgeo(&["convert", s(&bad), s(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    let line = error_line(&o);
+    assert!(line.contains("bad.yaml"), "{line}");
+    assert!(line.contains("data.origin.angles_calibrated.0[0][0]") && line.contains("expected a number"), "{line}");
+    assert_eq!(only_file(t.path()), vec!["bad.yaml"], "no output, no temp file left");
+
+    // Syntax error: the line is named.
+    std::fs::write(&bad, "data: !LhGeoInputContainerData\n  origin: [1, 2\nfile_type_version: 1\n").unwrap();
+    let o = lhgeo(&["convert", s(&bad), s(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    let line = error_line(&o);
+    assert!(line.contains("bad.yaml") && line.contains("line "), "{line}");
+
+    // Missing file.
+    let o = lhgeo(&["convert", s(&t.path().join("nope.yaml")), s(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(error_line(&o).contains("nope.yaml"));
+
+    // A stream log with a bad record names the line.
+    let log = t.path().join("log.jsonl");
+    std::fs::write(&log, "{\"format\":\"lhgeo-stream-log\",\"version\":1}\n{\"kind\":\"angles\",\"t\":1}\n").unwrap();
+    let o = lhgeo(&["convert", s(&log), s(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    let line = error_line(&o);
+    assert!(line.contains("log.jsonl: line 2: missing field `bs`"), "{line}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn garbage_never_panics() {
+    let t = tempfile::tempdir().unwrap();
+    let f = t.path().join("g.bin");
+    let out = t.path().join("o.yaml");
+    let mut x: u32 = 12345;
+    for n in [0usize, 1, 17, 300, 5000] {
+        let bytes: Vec<u8> = (0..n)
+            .map(|_| {
+                x = x.wrapping_mul(1103515245).wrapping_add(12345);
+                (x >> 16) as u8
+            })
+            .collect();
+        std::fs::write(&f, &bytes).unwrap();
+        for cmd in [vec!["convert", s(&f), s(&out)], vec!["solve", s(&f), "--out", s(&out)]] {
+            let o = lhgeo(&cmd);
+            assert_eq!(o.status.code(), Some(2), "{cmd:?}: {}", stderr(&o));
+            error_line(&o);
+        }
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn raw_recording_is_not_a_session() {
+    let t = tempfile::tempdir().unwrap();
+    let f = t.path().join("r.txt");
+    std::fs::write(&f, "full-rotation, 2, 0.1, 0.1, 0.1, 0.1, 0.2, 0.2, 0.2, 0.2, 17.0\n").unwrap();
+    let o = lhgeo(&["convert", s(&f), s(&t.path().join("o.yaml"))]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(error_line(&o).contains("import-raw"));
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    let o = lhgeo(&["solve"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = lhgeo(&["frobnicate"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = lhgeo(&["--help"]);
+    assert!(o.status.success());
+}
+
+#[test]
+fn simulate_writes_session_and_truth() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("sim.yaml");
+    let truth = t.path().join("truth.yaml");
+    let o = lhgeo(&["simulate", "--preset", "a", "--space-samples", "30", "--verification-samples", "3", "--out", s(&out), "--truth", s(&truth)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let session = parse_session_yaml(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(session.samples.iter().filter(|x| x.role == lhgeo_geometry::SampleRole::Space).count(), 30);
+    let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+    assert_eq!(cfg.geos.len(), 4);
+    assert_eq!(cfg.calibs.len(), 4);
+    // Same seed, same files.
+    let out2 = t.path().join("sim2.yaml");
+    let o = lhgeo(&["simulate", "-q", "--space-samples", "30", "--verification-samples", "3", "--out", s(&out2), "--truth", s(&truth)]);
+    assert!(o.status.success());
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&out2).unwrap());
+    let o = lhgeo(&["simulate", "--noise", "-1", "--out", s(&out2), "--truth", s(&truth)]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+fn import_lighthouse16(dir: &Path, out: &Path) -> Output {
+    let f = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    let args = vec![
+        "import-raw".to_string(),
+        "--calib".into(),
+        f("8_Calibs_2025-03-12.yaml"),
+        "--origin".into(),
+        f("1_Origin_2025-03-12-rots.txt"),
+        "--x-axis".into(),
+        f("2_X-axis_2025-03-12-rots.txt"),
+        "--xy-plane".into(),
+        f("3_XY-plane_pointA_2025-03-12-rots.txt"),
+        f("4_XY-plane_pointB_2025-03-12-rots.txt"),
+        f("5_XY-plane_pointC_2025-03-12-rots.txt"),
+        f("6_XY-plane_pointD_2025-03-12-rots.txt"),
+        "--space".into(),
+        f("7_Samples_2025-03-12-rots.txt"),
+        "--out".into(),
+        out.to_str().unwrap().into(),
+    ];
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    lhgeo(&args)
+}
+
+#[test]
+fn imports_the_real_recording() {
+    let Some(dir) = data_dir() else { return };
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("lh16.yaml");
+    let o = import_lighthouse16(&dir, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(lhgeo_formats::detect(&text).unwrap(), FileKind::CflibSession);
+    let session = parse_session_yaml(&text).unwrap();
+    // cflib's own preprocessing of this recording: 2065 matched + 6 averaged samples.
+    assert_eq!(session.samples.len(), 2071);
+    let err = stderr(&o);
+    assert!(err.contains("1_Origin_2025-03-12-rots.txt: 1313 rotations, 5 other lines skipped"), "{err}");
+
+    // A wrong file among the inputs: exit 2, named, nothing written.
+    let out2 = t.path().join("x.yaml");
+    let o = lhgeo(&["import-raw", "--calib", s(&dir.join("1_Origin_2025-03-12-rots.txt")), "--origin", "a", "--x-axis", "b", "--xy-plane", "c", "--out", s(&out2)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(error_line(&o).contains("1_Origin_2025-03-12-rots.txt"));
+    assert!(!out2.exists());
+}
