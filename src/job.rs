@@ -3,10 +3,19 @@
 //! The worker calls [`Job::step`] repeatedly, yielding to its event loop
 //! between slices, so `Cancel` messages are seen while a solve runs and every
 //! step reports [`Progress`]. Portable: runs (and is tested) natively too.
+//!
+//! Steps: read the file (cflib session YAML, lhgeo stream log, or a system
+//! config, which is shown without solving) → the geometry crate's stepwise
+//! [`Estimator`] (one LM iteration per step while refining) → the result
+//! table, with the solved geometry as a cflib system-config YAML.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
-use lhgeo_geometry::{BsId, Session};
+use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
+use lhgeo_formats::GroupingOptions;
+use lhgeo_geometry::estimate::{EstimateOptions, Estimator, Solution, Stage as EstStage};
+use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
+use lhgeo_geometry::{SystemConfig, SystemType};
 
 use crate::messages::{BsRow, JobError, JobResult, Progress, Stage};
 
@@ -16,77 +25,210 @@ pub enum StepOutcome {
     /// More work to do.
     Progress(Progress),
     /// Finished.
-    Done(JobResult),
+    Done(Box<JobResult>),
+    /// The input cannot be used; nothing else happens.
+    Failed(JobError),
+}
+
+enum Phase {
+    Read(Vec<u8>),
+    Solve(Box<Estimator>),
+    Finished,
 }
 
 /// A running solve.
 pub struct Job {
     file_name: String,
-    session: Session,
-    next_sample: usize,
-    samples_per_bs: BTreeMap<BsId, usize>,
-    links: BTreeMap<BsId, BTreeSet<BsId>>,
+    phase: Phase,
+}
+
+/// A rough, monotone completion estimate for the progress bar.
+fn fraction(stage: Stage, iteration: usize) -> f32 {
+    match stage {
+        Stage::Read => 0.02,
+        Stage::Validate => 0.05,
+        Stage::InitialEstimate => 0.1,
+        Stage::Refine => 0.1 + 0.75 * (1.0 - (-(iteration as f32) / 12.0).exp()),
+        Stage::Align => 0.9,
+        Stage::Diagnostics => 0.97,
+    }
+}
+
+/// Human words for a termination.
+pub fn describe_termination(t: &Termination) -> String {
+    match t {
+        Termination::Converged { criterion } => match criterion {
+            ConvergenceCriterion::FunctionTolerance { relative_decrease, .. } => {
+                format!("converged (cost change {relative_decrease:.1e})")
+            }
+            ConvergenceCriterion::ParameterTolerance { step, .. } => format!("converged (step {step:.1e})"),
+            ConvergenceCriterion::ZeroCost { .. } => "converged (exact fit)".to_owned(),
+            _ => "converged".to_owned(),
+        },
+        Termination::MaxIterations { max } => format!("stopped at the iteration limit ({max})"),
+        Termination::Cancelled => "cancelled; best solution so far".to_owned(),
+        Termination::Stalled { .. } => "stopped: no further improvement possible".to_owned(),
+        Termination::NumericalFailure => "numerical failure".to_owned(),
+        _ => format!("{t:?}"),
+    }
 }
 
 impl Job {
-    /// Reads the file. Errors name the file and what is wrong; nothing panics
-    /// on arbitrary bytes.
-    pub fn start(file_name: &str, bytes: &[u8]) -> Result<Job, JobError> {
-        let session: Session =
-            serde_json::from_slice(bytes).map_err(|e| JobError::UnreadableFile {
-                file_name: file_name.to_owned(),
-                detail: format!("line {}, column {}: {e}", e.line(), e.column()),
-            })?;
-        if session.samples.is_empty() {
-            return Err(JobError::Unsolvable {
-                file_name: file_name.to_owned(),
-                detail: "the file contains no samples".to_owned(),
-            });
+    /// Queues `bytes` for reading; the first [`Job::step`] parses them.
+    pub fn start(file_name: &str, bytes: Vec<u8>) -> Job {
+        Job { file_name: file_name.to_owned(), phase: Phase::Read(bytes) }
+    }
+
+    fn unreadable(&self, detail: impl ToString) -> StepOutcome {
+        StepOutcome::Failed(JobError::UnreadableFile { file_name: self.file_name.clone(), detail: detail.to_string() })
+    }
+
+    /// Requests a stop. While solving, the refinement ends at its next step
+    /// and the best state so far is still aligned and reported (returns
+    /// true: keep stepping to get it); otherwise there is nothing worth
+    /// finishing (returns false: drop the job).
+    pub fn cancel(&mut self) -> bool {
+        match &mut self.phase {
+            Phase::Solve(est) => {
+                est.cancel();
+                true
+            }
+            _ => false,
         }
-        Ok(Job {
-            file_name: file_name.to_owned(),
-            session,
-            next_sample: 0,
-            samples_per_bs: BTreeMap::new(),
-            links: BTreeMap::new(),
-        })
     }
 
     /// Does one bounded unit of work.
     pub fn step(&mut self) -> StepOutcome {
-        if let Some(sample) = self.session.samples.get(self.next_sample) {
-            for (&a, _) in &sample.angles {
-                *self.samples_per_bs.entry(a).or_default() += 1;
-                let others = sample.angles.keys().copied().filter(|&b| b != a);
-                self.links.entry(a).or_default().extend(others);
+        match std::mem::replace(&mut self.phase, Phase::Finished) {
+            Phase::Read(bytes) => self.read(&bytes),
+            Phase::Solve(mut est) => {
+                if est.is_done() {
+                    return match est.into_solution() {
+                        Ok(solution) => StepOutcome::Done(Box::new(self.result(&solution))),
+                        Err(e) => self.unsolvable(e),
+                    };
+                }
+                match est.step() {
+                    Ok(p) => {
+                        let stage = match p.stage {
+                            EstStage::InitialEstimate => Stage::InitialEstimate,
+                            EstStage::Refining => Stage::Refine,
+                            EstStage::Aligning => Stage::Align,
+                            _ => Stage::Diagnostics,
+                        };
+                        self.phase = Phase::Solve(est);
+                        StepOutcome::Progress(Progress {
+                            stage,
+                            fraction: fraction(stage, p.iteration),
+                            iteration: Some(p.iteration as u32),
+                            cost: p.cost,
+                        })
+                    }
+                    Err(e) => self.unsolvable(e),
+                }
             }
-            self.next_sample += 1;
-            return StepOutcome::Progress(Progress {
-                stage: Stage::Validate,
-                fraction: self.next_sample as f32 / self.session.samples.len() as f32,
-                iteration: None,
-                cost: None,
-            });
+            Phase::Finished => self.unreadable("the job has already finished"),
         }
-        let base_stations = self
-            .samples_per_bs
-            .iter()
-            .map(|(&id, &samples)| BsRow {
-                id,
-                samples,
-                links: self.links.get(&id).map_or(0, BTreeSet::len),
-                position_m: None,
-                residual_rms_rad: None,
-                position_sigma_m: None,
-            })
-            .collect();
-        StepOutcome::Done(JobResult {
+    }
+
+    fn unsolvable(&self, e: impl ToString) -> StepOutcome {
+        StepOutcome::Failed(JobError::Unsolvable { file_name: self.file_name.clone(), detail: e.to_string() })
+    }
+
+    fn read(&mut self, bytes: &[u8]) -> StepOutcome {
+        let text = match text_of(bytes) {
+            Ok(t) => t,
+            Err(e) => return self.unreadable(e),
+        };
+        let kind = match detect(text) {
+            Ok(k) => k,
+            Err(e) => return self.unreadable(e),
+        };
+        match kind {
+            FileKind::SystemConfig => match parse_system_config(text) {
+                Ok(config) => StepOutcome::Done(Box::new(self.config_result(&config))),
+                Err(e) => self.unreadable(e),
+            },
+            FileKind::RawLh2 => self.unreadable(
+                "this is a raw LH2 recording, which needs its calibration file: convert it with \
+                 `lhgeo import-raw --calib CALIBS.yaml …` and open the session it writes",
+            ),
+            FileKind::CflibSession | FileKind::StreamLog => {
+                let session = match read_session(text, &GroupingOptions::default()) {
+                    Ok((s, _)) => s,
+                    Err(e) => return self.unreadable(e),
+                };
+                match Estimator::new(session, EstimateOptions::default()) {
+                    Ok(est) => {
+                        self.phase = Phase::Solve(Box::new(est));
+                        StepOutcome::Progress(Progress {
+                            stage: Stage::Validate,
+                            fraction: fraction(Stage::Validate, 0),
+                            iteration: None,
+                            cost: None,
+                        })
+                    }
+                    Err(e) => self.unsolvable(e),
+                }
+            }
+        }
+    }
+
+    fn config_result(&self, config: &SystemConfig) -> JobResult {
+        JobResult {
             file_name: self.file_name.clone(),
             termination: None,
             converged: None,
-            samples_used: self.session.samples.len(),
+            samples_used: 0,
             samples_rejected: 0,
+            base_stations: config
+                .geometries
+                .iter()
+                .map(|(&id, p)| BsRow {
+                    id,
+                    samples: 0,
+                    links: 0,
+                    position_m: Some(p.translation.vector.into()),
+                    residual_rms_rad: None,
+                    position_sigma_m: None,
+                })
+                .collect(),
+            world_from_bs: config.geometries.clone(),
+            config_yaml: Some(write_system_config(config)),
+        }
+    }
+
+    fn result(&self, s: &Solution) -> JobResult {
+        let d = &s.diagnostics;
+        let base_stations = s
+            .world_from_bs
+            .iter()
+            .map(|(&id, p)| {
+                let bd = d.base_stations.get(&id);
+                BsRow {
+                    id,
+                    samples: bd.map_or(0, |b| b.sample_count),
+                    links: bd.map_or(0, |b| b.links.len()),
+                    position_m: Some(p.translation.vector.into()),
+                    residual_rms_rad: bd.map(|b| b.residual_rms_rad),
+                    position_sigma_m: bd.and_then(|b| b.position_sigma_m),
+                }
+            })
+            .collect();
+        let config = SystemConfig {
+            system_type: SystemType::Lh2,
+            geometries: s.world_from_bs.clone(),
+            calibrations: BTreeMap::new(),
+        };
+        JobResult {
+            file_name: self.file_name.clone(),
+            termination: s.termination().map(|t| describe_termination(&t)),
+            converged: s.termination().map(|t| t.is_converged()),
+            samples_used: s.world_from_cf.len(),
+            samples_rejected: s.rejected_samples.len(),
             base_stations,
-        })
+            world_from_bs: s.world_from_bs.clone(),
+            config_yaml: Some(write_system_config(&config)),
+        }
     }
 }

@@ -2,6 +2,9 @@
 //! worker, [`SolverEvent`] comes back. Nothing else crosses it. Both are
 //! serde types (gloo-worker's bincode codec).
 
+use std::collections::BTreeMap;
+
+use lhgeo_geometry::Pose;
 use serde::{Deserialize, Serialize};
 
 /// Identifies one solve so that late events of a cancelled job are ignored.
@@ -93,6 +96,10 @@ pub struct JobResult {
     pub samples_used: usize,
     pub samples_rejected: usize,
     pub base_stations: Vec<BsRow>,
+    /// The solved (or loaded) `world_from_bs` of every base station.
+    pub world_from_bs: BTreeMap<u8, Pose>,
+    /// The geometry as a cflib system-config YAML, ready to download.
+    pub config_yaml: Option<String>,
 }
 
 /// One row of the per-base-station table.

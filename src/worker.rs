@@ -100,10 +100,15 @@ impl Worker for SolverWorker {
                         run.requester,
                         SolverEvent::Done {
                             job: id,
-                            result,
+                            result: *result,
                             worker,
                         },
                     );
+                    self.running = None;
+                    return;
+                }
+                StepOutcome::Failed(error) => {
+                    scope.respond(run.requester, SolverEvent::Failed { job: id, error });
                     self.running = None;
                     return;
                 }
@@ -123,25 +128,15 @@ impl Worker for SolverWorker {
                 bytes,
             } => {
                 let started_ms = now_ms();
-                match Job::start(&file_name, &bytes) {
-                    Ok(j) => {
-                        self.running = Some(Running {
-                            job_id: job,
-                            job: j,
-                            requester: who,
-                            started_ms,
-                            last_sent: None,
-                        });
-                        schedule(scope, job);
-                    }
-                    Err(error) => {
-                        self.running = None;
-                        scope.respond(who, SolverEvent::Failed { job, error });
-                    }
-                }
+                let j = Job::start(&file_name, bytes);
+                self.running = Some(Running { job_id: job, job: j, requester: who, started_ms, last_sent: None });
+                schedule(scope, job);
             }
             SolverRequest::Cancel { job } => {
-                if self.running.as_ref().is_some_and(|r| r.job_id == job) {
+                let Some(run) = self.running.as_mut().filter(|r| r.job_id == job) else { return };
+                // While refining, cancelling still yields the best solution so
+                // far (its termination says "cancelled"); before that, drop it.
+                if !run.job.cancel() {
                     self.running = None;
                     scope.respond(who, SolverEvent::Cancelled { job });
                 }

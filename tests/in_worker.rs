@@ -7,21 +7,21 @@ use wasm_bindgen_test::*;
 
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
-const DEMO: &[u8] = include_bytes!("../static/demo/session.json");
+const DEMO: &[u8] = include_bytes!("../static/demo/session.yaml");
 
 #[wasm_bindgen_test]
-fn the_demo_job_runs_to_completion_in_a_dedicated_worker() {
-    assert!(js_sys::global()
-        .dyn_into::<web_sys::DedicatedWorkerGlobalScope>()
-        .is_ok());
-    let mut job = Job::start("demo", DEMO).expect("demo is readable");
+fn the_demo_solves_in_a_dedicated_worker() {
+    assert!(js_sys::global().dyn_into::<web_sys::DedicatedWorkerGlobalScope>().is_ok());
+    let mut job = Job::start("demo", DEMO.to_vec());
     let mut progress = 0;
     let result = loop {
         match job.step() {
             StepOutcome::Progress(_) => progress += 1,
             StepOutcome::Done(r) => break r,
+            StepOutcome::Failed(e) => panic!("{e}"),
         }
     };
-    assert!(progress > 0);
-    assert!(result.base_stations.len() >= 2);
+    assert!(progress > 3);
+    assert_eq!(result.converged, Some(true), "{:?}", result.termination);
+    assert_eq!(result.world_from_bs.len(), 8);
 }

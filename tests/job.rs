@@ -1,41 +1,104 @@
-//! Host tests of the worker's job: progress, results, and errors on bad bytes.
+//! Host tests of the worker's job: progress, results against the demo's
+//! known truth, cancel, and typed errors on bad bytes.
 
 use lhgeo_app::job::{Job, StepOutcome};
-use lhgeo_app::messages::JobError;
+use lhgeo_app::messages::{JobError, JobResult, Stage};
 
-const DEMO: &[u8] = include_bytes!("../static/demo/session.json");
+const DEMO: &[u8] = include_bytes!("../static/demo/session.yaml");
+const DEMO_TRUTH: &str = include_str!("../static/demo/truth.yaml");
+
+fn run(job: &mut Job, mut on_progress: impl FnMut(&lhgeo_app::messages::Progress)) -> Result<JobResult, JobError> {
+    for _ in 0..10_000 {
+        match job.step() {
+            StepOutcome::Progress(p) => on_progress(&p),
+            StepOutcome::Done(r) => return Ok(*r),
+            StepOutcome::Failed(e) => return Err(e),
+        }
+    }
+    panic!("the job never finished");
+}
 
 #[test]
-fn demo_runs_with_progress_to_a_result() {
-    let mut job = Job::start("demo", DEMO).expect("demo is readable");
-    let mut fractions = vec![];
+fn demo_solves_to_its_truth_with_monotone_progress() {
+    let mut job = Job::start("demo", DEMO.to_vec());
+    let mut seen = vec![];
+    let result = run(&mut job, |p| seen.push((p.stage, p.fraction))).expect("demo solves");
+    assert!(seen.windows(2).all(|w| w[0].1 <= w[1].1), "progress never goes back: {seen:?}");
+    for stage in [Stage::Validate, Stage::InitialEstimate, Stage::Refine, Stage::Align] {
+        assert!(seen.iter().any(|(s, _)| *s == stage), "no {stage:?} progress");
+    }
+    assert_eq!(result.converged, Some(true), "{:?}", result.termination);
+    let truth = lhgeo_formats::parse_system_config(DEMO_TRUTH).expect("truth");
+    assert_eq!(result.world_from_bs.len(), truth.geometries.len());
+    for (id, t) in &truth.geometries {
+        let got = &result.world_from_bs[id];
+        let err = (got.translation.vector - t.translation.vector).norm();
+        assert!(err < 2e-3, "BS {id} is {err} m from the truth");
+    }
+    // The downloadable YAML reads back as the same geometry.
+    let yaml = result.config_yaml.as_deref().expect("config yaml");
+    let back = lhgeo_formats::parse_system_config(yaml).expect("our YAML reads back");
+    assert_eq!(back.geometries.keys().collect::<Vec<_>>(), result.world_from_bs.keys().collect::<Vec<_>>());
+}
+
+#[test]
+fn cancel_while_refining_still_gives_the_best_solution_so_far() {
+    let mut job = Job::start("demo", DEMO.to_vec());
+    let mut cancelled = false;
     let result = loop {
         match job.step() {
-            StepOutcome::Progress(p) => fractions.push(p.fraction),
-            StepOutcome::Done(r) => break r,
+            StepOutcome::Progress(p) if p.stage == Stage::Refine && !cancelled => {
+                cancelled = job.cancel();
+                assert!(cancelled, "a refining job can be wound down");
+            }
+            StepOutcome::Progress(_) => {}
+            StepOutcome::Done(r) => break *r,
+            StepOutcome::Failed(e) => panic!("{e}"),
         }
     };
-    assert!(!fractions.is_empty());
-    assert!(
-        fractions.windows(2).all(|w| w[0] <= w[1]),
-        "progress never goes back"
-    );
-    assert!(result.base_stations.len() >= 2);
-    assert!(result.base_stations.iter().all(|b| b.samples > 0));
+    assert!(cancelled);
+    assert_eq!(result.converged, Some(false));
+    assert!(result.termination.as_deref().unwrap_or("").contains("cancelled"), "{:?}", result.termination);
+}
+
+#[test]
+fn a_job_that_has_not_started_solving_cannot_be_wound_down() {
+    let mut job = Job::start("demo", DEMO.to_vec());
+    assert!(!job.cancel());
 }
 
 #[test]
 fn garbage_is_a_typed_error_naming_the_file() {
-    for bytes in [
-        &b""[..],
-        b"\x00\x01\x02",
-        b"{\"samples\": 3}",
-        b"data: !LhGeo",
-    ] {
-        match Job::start("x.yaml", bytes) {
-            Err(JobError::UnreadableFile { file_name, .. }) => assert_eq!(file_name, "x.yaml"),
-            Err(e) => panic!("unexpected error {e:?}"),
-            Ok(_) => panic!("garbage accepted"),
+    for bytes in [&b""[..], b"\x00\x01\x02", b"{\"samples\": 3}", b"data: !LhGeo", b"\xff\xfe not utf-8"] {
+        let mut job = Job::start("x.yaml", bytes.to_vec());
+        match run(&mut job, |_| {}) {
+            Err(JobError::UnreadableFile { file_name, detail }) => {
+                assert_eq!(file_name, "x.yaml");
+                assert!(!detail.is_empty());
+            }
+            other => panic!("garbage gave {other:?}"),
         }
     }
+}
+
+#[test]
+fn a_session_without_an_origin_is_unsolvable_with_the_reason() {
+    let text = std::str::from_utf8(DEMO).expect("utf-8");
+    let mut session = lhgeo_formats::parse_session_yaml(text).expect("demo");
+    session.samples.retain(|s| s.role != lhgeo_geometry::SampleRole::Origin);
+    let yaml = lhgeo_formats::write_session_yaml(&session).expect("write");
+    let mut job = Job::start("no-origin.yaml", yaml.into_bytes());
+    match run(&mut job, |_| {}) {
+        Err(JobError::Unsolvable { detail, .. }) => assert!(detail.contains("origin"), "{detail}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_system_config_is_shown_without_solving() {
+    let mut job = Job::start("truth.yaml", DEMO_TRUTH.as_bytes().to_vec());
+    let r = run(&mut job, |_| {}).expect("config reads");
+    assert_eq!(r.converged, None);
+    assert!(r.base_stations.iter().all(|b| b.position_m.is_some()));
+    assert!(r.base_stations.len() >= 2);
 }

@@ -10,6 +10,8 @@ fn result(name: &str) -> JobResult {
         converged: Some(true),
         samples_used: 3,
         samples_rejected: 0,
+        world_from_bs: Default::default(),
+        config_yaml: None,
         base_stations: vec![BsRow {
             id: 0,
             samples: 3,

@@ -27,7 +27,7 @@ impl Reducible for Store {
 }
 
 /// Path of the embedded demo session, relative to the page.
-pub const DEMO_PATH: &str = "demo/session.json";
+pub const DEMO_PATH: &str = "demo/session.yaml";
 
 /// The root component.
 #[function_component(App)]
