@@ -130,7 +130,9 @@ fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
 fn check_rotation(m: &Matrix3<f64>, field: &str) -> Result<(), FormatError> {
     let err = (m.transpose() * m - Matrix3::identity()).abs().max();
     let det = m.determinant();
-    if !(err <= ROTATION_TOLERANCE) || !(det > 0.0) {
+    // Written so that NaN fails too.
+    let ok = err <= ROTATION_TOLERANCE && det > 0.0;
+    if !ok {
         return Err(FormatError::NotARotation {
             field: field.to_string(),
             orthogonality_error: err,

@@ -24,7 +24,7 @@ pub const STREAM_LOG_VERSION: u64 = 1;
 pub const SYNTHETIC_COPIES: usize = 3;
 
 /// The header (first line) of a stream log.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct StreamLogHeader {
     /// When recording started (free text, RFC 3339 recommended).
     pub created: Option<String>,
@@ -36,11 +36,6 @@ pub struct StreamLogHeader {
     pub deck: DeckGeometry,
 }
 
-impl Default for StreamLogHeader {
-    fn default() -> Self {
-        StreamLogHeader { created: None, source: None, system_type: None, deck: DeckGeometry::default() }
-    }
-}
 
 /// A sample boundary the user set: packets received in `start_s..=end_s`
 /// make up a sample (static roles) or samples (moving roles).

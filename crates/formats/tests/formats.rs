@@ -53,7 +53,7 @@ fn rotation_is_orthonormalised_from_4_decimals() {
     let c = parse_system_config(EXAMPLE).unwrap();
     let r = c.geometries[&0].rotation.to_rotation_matrix().into_inner();
     assert!((r.transpose() * r - nalgebra::Matrix3::identity()).abs().max() < 1e-14);
-    assert!((r[(0, 0)] - 0.7071).abs() < 1e-3);
+    assert!((r[(0, 0)] - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-3);
 }
 
 #[test]
