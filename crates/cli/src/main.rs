@@ -48,15 +48,20 @@ pub struct GroupingArgs {
     /// Minimum number of base stations per sample.
     #[arg(long, default_value_t = 2)]
     pub min_bs: usize,
+    /// Static samples as cflib's averaging reader: plain mean of the first
+    /// 50 packets, no outlier rejection (default: median/MAD rejection, then mean).
+    #[arg(long)]
+    pub cflib_averaging: bool,
 }
 
 impl GroupingArgs {
     fn options(&self) -> lhgeo_formats::GroupingOptions {
-        lhgeo_formats::GroupingOptions {
-            window_s: self.window_ms / 1000.0,
-            min_bs: self.min_bs,
-            ..Default::default()
-        }
+        let base = if self.cflib_averaging {
+            lhgeo_formats::GroupingOptions::cflib()
+        } else {
+            lhgeo_formats::GroupingOptions::default()
+        };
+        lhgeo_formats::GroupingOptions { window_s: self.window_ms / 1000.0, min_bs: self.min_bs, ..base }
     }
 }
 

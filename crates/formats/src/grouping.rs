@@ -86,7 +86,8 @@ pub struct GroupingOptions {
     pub static_max_packets: Option<usize>,
     /// Static samples: minimum inlier packets for a base station to be used. Default 3.
     pub static_min_packets_per_bs: usize,
-    /// Static samples: outlier threshold in robust standard deviations (1.4826·MAD). Default 4.
+    /// Static samples: outlier threshold in robust standard deviations
+    /// (1.4826·MAD). Default 4. Infinite: no rejection (cflib's plain mean).
     pub outlier_mads: f64,
     /// Static samples: lower bound of the outlier threshold, rad. Default 2e-4
     /// (the angles are quantised in ≈ 5.2e-5 rad steps, so MAD is often 0).
@@ -104,6 +105,22 @@ impl Default for GroupingOptions {
             static_min_packets_per_bs: 3,
             outlier_mads: 4.0,
             outlier_floor_rad: 2e-4,
+        }
+    }
+}
+
+impl GroupingOptions {
+    /// cflib 0.1.34's readers as they are: static samples are the plain mean
+    /// of every packet until the first base station has 50 (no outlier
+    /// rejection, a base station with 1 packet counts), 20 ms window for
+    /// plain packets (0.1.32's matcher), cflib's matched reader for type 12.
+    pub fn cflib() -> Self {
+        GroupingOptions {
+            window_s: 0.020,
+            static_max_packets: Some(50),
+            static_min_packets_per_bs: 1,
+            outlier_mads: f64::INFINITY,
+            ..Default::default()
         }
     }
 }
@@ -190,7 +207,12 @@ pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &Grouping
             let mut dev: Vec<f64> = col.iter().map(|x| (x - m).abs()).collect();
             let mad = median(&mut dev);
             med[j] = m;
-            thr[j] = (opts.outlier_mads * 1.4826 * mad).max(opts.outlier_floor_rad);
+            // An infinite (or NaN) `outlier_mads` switches rejection off.
+            thr[j] = if opts.outlier_mads.is_finite() {
+                (opts.outlier_mads * 1.4826 * mad).max(opts.outlier_floor_rad)
+            } else {
+                f64::INFINITY
+            };
         }
         let inliers: Vec<&[f64; 8]> = rows.iter().filter(|r| (0..8).all(|j| (r[j] - med[j]).abs() <= thr[j])).collect();
         let stats = StaticBsStats { used: inliers.len(), rejected: rows.len() - inliers.len() };
@@ -364,6 +386,17 @@ mod tests {
         assert!((a.sample.angles[&0].0[0].horizontal - 0.1).abs() < 1e-12);
         assert_eq!(a.sample.angles.keys().copied().collect::<Vec<_>>(), vec![0, 1]);
         assert_eq!(a.per_bs[&2].used, 1);
+    }
+
+    #[test]
+    fn cflib_preset_is_the_plain_mean() {
+        let mut p: Vec<AnglePacket> = (0..20).map(|i| pkt(i as f64 * 0.02, 0, 0.1)).collect();
+        p.push(pkt(0.5, 0, 0.31));
+        p.push(pkt(0.1, 2, 0.0));
+        let a = average_static(&p, SampleRole::Origin, &GroupingOptions::cflib());
+        assert_eq!(a.per_bs[&0], StaticBsStats { used: 21, rejected: 0 });
+        assert!((a.sample.angles[&0].0[0].horizontal - 0.11).abs() < 1e-12);
+        assert_eq!(a.sample.angles.len(), 2, "a BS with one packet counts in cflib");
     }
 
     #[test]
