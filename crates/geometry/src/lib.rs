@@ -25,3 +25,10 @@ pub mod sim;
 pub mod types;
 
 pub use types::*;
+pub mod so3;
+pub mod residual;
+pub mod problem;
+pub mod refine;
+pub mod align;
+pub mod diagnostics;
+pub mod estimate;
