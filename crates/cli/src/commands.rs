@@ -1,30 +1,132 @@
 //! The subcommands.
 
-use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::process::ExitCode;
+use std::time::Instant;
 
 use lhgeo_formats::{
     detect, import_raw, read_session, write_session_yaml, ConfigVersion, FileKind, GroupingOptions, RawInput, StreamLog,
     SystemConfigFile,
 };
+use lhgeo_geometry::diagnostics::evaluate;
+use lhgeo_geometry::estimate::{EstimateOptions, Progress as EstimateProgress};
 use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
 use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
 
 use crate::output::{read_text, write_atomic, Progress};
+use crate::{pipeline, report};
 use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
 
 pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     let progress = Progress::new(cli.quiet);
     match &cli.command {
-        Command::Solve { .. } => Err(CliError::NotAvailable {
-            command: "solve",
-            why: "the estimation pipeline (geom-solver) is not merged yet",
-        }),
-        Command::Evaluate { .. } => Err(CliError::NotAvailable {
-            command: "evaluate",
-            why: "the estimation pipeline (geom-solver) is not merged yet",
-        }),
+        Command::Solve { session, out, report, calib, grouping } => {
+            let calib_file = calib.as_deref().map(read_config).transpose()?;
+            let t = Instant::now();
+            let (sess, kind) = read_session_file(session, &grouping.options(), &progress)?;
+            let parse_ms = t.elapsed().as_secs_f64() * 1000.0;
+            progress.note(format!(
+                "{}: {} samples ({}), {} base stations",
+                session.display(),
+                sess.samples.len(),
+                kind.name(),
+                count_bs(&sess)
+            ));
+            let t = Instant::now();
+            let mut last_print = Instant::now();
+            let mut last_stage = None;
+            let mut on_progress = |p: &EstimateProgress| {
+                let slow = t.elapsed().as_secs_f64() > 1.0;
+                if slow && (last_stage != Some(p.stage) || last_print.elapsed().as_secs_f64() > 1.0) {
+                    let mut msg = format!("{:?}: iteration {}, round {}", p.stage, p.iteration, p.round);
+                    if let Some(c) = p.cost {
+                        msg += &format!(", cost {c:.4e}");
+                    }
+                    if let Some(sg) = p.sigma_rad {
+                        msg += &format!(", σ̂ {sg:.2e} rad");
+                    }
+                    progress.note(format!("{msg} ({:.1} s)", t.elapsed().as_secs_f64()));
+                    last_print = Instant::now();
+                    last_stage = Some(p.stage);
+                }
+                ControlFlow::Continue(())
+            };
+            let solution = pipeline::solve(&sess, &EstimateOptions::default(), &mut on_progress)
+                .map_err(|e| CliError::Estimate { path: session.clone(), source: e })?;
+            let total_ms = t.elapsed().as_secs_f64() * 1000.0;
+            let rep = report::of_solution(&sess, &session.display().to_string(), kind.name(), &solution, parse_ms, total_ms);
+            let config = SystemConfig {
+                system_type: calib_file.as_ref().map_or(SystemType::Lh2, |c| c.system_type),
+                geometries: solution.world_from_bs.clone(),
+                calibrations: calib_file.map(|c| c.calibs).unwrap_or_default(),
+            };
+            let report_text = serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n";
+            if rep.usable {
+                write_atomic(out, &lhgeo_formats::write_system_config(&config))?;
+            }
+            if let Some(r) = report {
+                write_atomic(r, &report_text)?;
+            }
+            progress.note(format!(
+                "{} base stations, {} of {} samples used, {} — {:.0} ms{}",
+                rep.base_stations.len(),
+                rep.samples.used,
+                rep.samples.total,
+                rep.termination,
+                total_ms,
+                if rep.usable { format!(" → {}", out.display()) } else { String::new() }
+            ));
+            for w in &rep.warnings {
+                progress.note(format!("warning: {w}"));
+            }
+            if rep.usable {
+                Ok(ExitCode::SUCCESS)
+            } else {
+                eprintln!("lhgeo: the solution is not usable ({}); {} not written", rep.termination, out.display());
+                Ok(ExitCode::from(1))
+            }
+        }
+        Command::Evaluate { config, session, report, grouping } => {
+            let t = Instant::now();
+            let cfg = read_config(config)?.to_system_config();
+            let (sess, kind) = read_session_file(session, &grouping.options(), &progress)?;
+            let parse_ms = t.elapsed().as_secs_f64() * 1000.0;
+            if cfg.geometries.is_empty() {
+                return Err(CliError::Format {
+                    path: config.clone(),
+                    source: lhgeo_formats::FormatError::NoData { what: "no `geos` in the configuration".into() },
+                });
+            }
+            let t = Instant::now();
+            let (ev, _) = progress.step("evaluating", sess.samples.len() > 5000, || evaluate(&sess, &cfg.geometries));
+            let total_ms = t.elapsed().as_secs_f64() * 1000.0;
+            let rep = report::of_evaluation(
+                &sess,
+                &session.display().to_string(),
+                &config.display().to_string(),
+                kind.name(),
+                &cfg.geometries,
+                &ev,
+                parse_ms,
+                total_ms,
+            );
+            if let Some(r) = report {
+                write_atomic(r, &(serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n"))?;
+            }
+            let fmt_opt = |x: Option<f64>, unit: &str| x.map_or("n/a".to_string(), |v| format!("{v:.3e} {unit}"));
+            progress.note(format!(
+                "{} of {} samples evaluated; residual RMS {}; crossing-beam mean {}",
+                rep.samples.used,
+                rep.samples.total,
+                fmt_opt(rep.residual_rms_rad, "rad"),
+                fmt_opt(rep.crossing_beam_m.as_ref().map(|s| s.mean), "m")
+            ));
+            for w in &rep.warnings {
+                progress.note(format!("warning: {w}"));
+            }
+            Ok(if rep.usable { ExitCode::SUCCESS } else { ExitCode::from(1) })
+        }
         Command::Simulate { preset, seed, space_samples, verification_samples, noise, noise_domain, out, truth } => {
             let mut cfg = match preset {
                 Preset::A => SceneConfig::preset_a(),
@@ -217,13 +319,12 @@ fn read_session_text(path: &Path, text: &str, opts: &GroupingOptions, progress: 
 }
 
 /// Read a session file (cflib YAML or stream log).
-#[allow(dead_code)]
-pub fn read_session_file(path: &Path, opts: &GroupingOptions, progress: &Progress) -> Result<Session, CliError> {
+pub fn read_session_file(path: &Path, opts: &GroupingOptions, progress: &Progress) -> Result<(Session, FileKind), CliError> {
     let text = read_text(path)?;
-    read_session_text(path, &text, opts, progress)
+    let kind = detect(&text).map_err(|source| CliError::Format { path: path.to_path_buf(), source })?;
+    Ok((read_session_text(path, &text, opts, progress)?, kind))
 }
 
-#[allow(dead_code)]
-fn calib_map(f: &SystemConfigFile) -> BTreeMap<u8, lhgeo_geometry::Calibration> {
-    f.calibs.clone()
+fn count_bs(s: &Session) -> usize {
+    s.samples.iter().flat_map(|x| x.angles.keys()).collect::<std::collections::BTreeSet<_>>().len()
 }

@@ -20,6 +20,7 @@
 
 mod commands;
 mod output;
+mod pipeline;
 mod report;
 
 use std::path::PathBuf;
@@ -209,6 +210,14 @@ pub enum CliError {
         path: PathBuf,
         /// The OS error.
         source: std::io::Error,
+    },
+    /// The session cannot be estimated (missing mandatory samples, …).
+    #[error("{}: {source}", path.display())]
+    Estimate {
+        /// The session file.
+        path: PathBuf,
+        /// Why.
+        source: pipeline::PipelineError,
     },
     /// A bad combination of arguments.
     #[error("{0}")]

@@ -1,1 +1,378 @@
-//! JSON report (filled in when the pipeline lands).
+//! The JSON report of `solve` and `evaluate`; schema in `docs/report-schema.md`.
+
+use std::collections::BTreeMap;
+
+use lhgeo_geometry::diagnostics::{ErrorStats, Evaluation, Weakness};
+use lhgeo_geometry::estimate::{RejectReason, Solution};
+use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
+use lhgeo_geometry::{BsId, Pose, SampleRole, Session};
+use serde::Serialize;
+
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub schema: &'static str,
+    pub schema_version: u32,
+    pub command: &'static str,
+    pub lhgeo_version: &'static str,
+    pub input: InputInfo,
+    pub converged: bool,
+    pub usable: bool,
+    pub termination: String,
+    pub timings_ms: Timings,
+    pub samples: SampleCounts,
+    pub base_stations: BTreeMap<String, BsReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<Refinement>,
+    pub residual_rms_rad: Option<f64>,
+    pub crossing_beam_m: Option<Stats>,
+    pub verification: Option<Verification>,
+    pub warnings: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct InputInfo {
+    pub session: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub config: Option<String>,
+    pub kind: String,
+    pub samples: usize,
+    pub base_stations: Vec<BsId>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Timings {
+    pub total: f64,
+    pub parse: f64,
+    pub stages: BTreeMap<String, f64>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct SampleCounts {
+    pub total: usize,
+    pub used: usize,
+    pub verification: usize,
+    pub rejected: Vec<Rejected>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rejected_observations: Option<usize>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Rejected {
+    pub index: usize,
+    pub role: &'static str,
+    pub reason: String,
+}
+
+#[derive(Debug, Serialize)]
+pub struct BsReport {
+    pub origin: [f64; 3],
+    pub rotation: [[f64; 3]; 3],
+    pub samples: usize,
+    pub links: BTreeMap<String, usize>,
+    pub residual_rms_rad: Option<f64>,
+    pub position_sigma_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotation_sigma_rad: Option<f64>,
+    pub weak: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Refinement {
+    pub iterations: usize,
+    pub rounds: usize,
+    pub initial_cost: f64,
+    pub final_cost: f64,
+    pub residuals: usize,
+    pub parameters: usize,
+    pub sigma_rad: f64,
+    pub scale: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Stats {
+    pub mean: f64,
+    pub max: f64,
+    pub std: f64,
+    pub count: usize,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Verification {
+    pub samples: usize,
+    pub crossing_beam_m: Option<Stats>,
+    pub residual_rms_rad: Option<f64>,
+}
+
+fn stats(s: &Option<ErrorStats>) -> Option<Stats> {
+    s.as_ref().map(|e| Stats { mean: e.mean, max: e.max, std: e.std, count: e.count })
+}
+
+pub fn role_name(r: SampleRole) -> &'static str {
+    match r {
+        SampleRole::Origin => "origin",
+        SampleRole::XAxis => "x-axis",
+        SampleRole::XyPlane => "xy-plane",
+        SampleRole::Space => "space",
+        SampleRole::Verification => "verification",
+    }
+}
+
+fn pose_parts(p: &Pose) -> ([f64; 3], [[f64; 3]; 3]) {
+    let e = lhgeo_formats::GeometryEntry::from_pose(p);
+    (e.origin, e.rotation)
+}
+
+pub fn termination_text(t: Option<Termination>) -> String {
+    match t {
+        None => "not run".into(),
+        Some(Termination::Converged { criterion }) => match criterion {
+            ConvergenceCriterion::FunctionTolerance { relative_decrease, threshold } => {
+                format!("converged: relative cost decrease {relative_decrease:.2e} < {threshold:.0e}")
+            }
+            ConvergenceCriterion::ParameterTolerance { step, threshold } => {
+                format!("converged: largest step {step:.2e} < {threshold:.0e}")
+            }
+            ConvergenceCriterion::ZeroCost { cost } => format!("converged: zero cost ({cost:.2e})"),
+            _ => "converged".into(),
+        },
+        Some(Termination::MaxIterations { max }) => format!("stopped at the iteration limit ({max})"),
+        Some(Termination::Cancelled) => "cancelled".into(),
+        Some(Termination::Stalled { lambda }) => format!("stalled: no decreasing step (λ = {lambda:.1e}); best state kept"),
+        Some(Termination::NumericalFailure) => "numerical failure".into(),
+        Some(_) => "ended".into(),
+    }
+}
+
+pub fn reject_text(r: &RejectReason) -> String {
+    match r {
+        RejectReason::TooFewBaseStations { have, need } => format!("sees {have} base station(s), needs {need}"),
+        RejectReason::NonFiniteAngle { bs } => format!("non-finite angle from base station {bs}"),
+        RejectReason::Ambiguous => "ambiguous or inconsistent in the initial estimate".into(),
+        RejectReason::NoInitialPose => "no initial pose".into(),
+        RejectReason::Outlier { remaining_base_stations } => {
+            format!("outlier: {remaining_base_stations} base station(s) left after removing outlier observations")
+        }
+        _ => "rejected".into(),
+    }
+}
+
+fn weak_text(w: &Weakness) -> String {
+    match w {
+        Weakness::FewSamples { count, min } => format!("seen in {count} samples (< {min})"),
+        Weakness::LargePositionSigma { sigma_m, max_m } => format!("position σ {sigma_m:.3} m > {max_m} m"),
+        Weakness::LargeResidual { rms_rad, median_rms_rad } => {
+            format!("residual RMS {rms_rad:.1e} rad vs median {median_rms_rad:.1e} rad")
+        }
+        Weakness::Unobservable => "unobservable (covariance singular)".into(),
+        _ => "weak".into(),
+    }
+}
+
+fn base_station_ids(session: &Session) -> Vec<BsId> {
+    let mut ids: Vec<BsId> = session.samples.iter().flat_map(|s| s.angles.keys().copied()).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids
+}
+
+fn ms(s: Option<f64>) -> Option<f64> {
+    s.map(|x| x * 1000.0)
+}
+
+/// Report of `solve`.
+pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solution, parse_ms: f64, total_ms: f64) -> Report {
+    let term = sol.termination();
+    let d = &sol.diagnostics;
+    let mut warnings = Vec::new();
+    let base_stations = sol
+        .world_from_bs
+        .iter()
+        .map(|(id, p)| {
+            let (origin, rotation) = pose_parts(p);
+            let bd = d.base_stations.get(id);
+            let weak: Vec<String> = bd.map(|b| b.weak.iter().map(weak_text).collect()).unwrap_or_default();
+            for w in &weak {
+                warnings.push(format!("base station {id}: {w}"));
+            }
+            (
+                id.to_string(),
+                BsReport {
+                    origin,
+                    rotation,
+                    samples: bd.map_or(0, |b| b.sample_count),
+                    links: bd.map(|b| b.links.iter().map(|(k, v)| (k.to_string(), *v)).collect()).unwrap_or_default(),
+                    residual_rms_rad: bd.map(|b| b.residual_rms_rad),
+                    position_sigma_m: bd.and_then(|b| b.position_sigma_m),
+                    rotation_sigma_rad: bd.and_then(|b| b.rotation_sigma_rad),
+                    weak,
+                },
+            )
+        })
+        .collect();
+    for b in &sol.unestimated_base_stations {
+        warnings.push(format!("base station {b} is seen but could not be estimated (no link to the others)"));
+    }
+    let stages = [
+        ("initial", sol.timings.initial_s),
+        ("refine", sol.timings.refine_s),
+        ("align", sol.timings.align_s),
+        ("diagnostics", sol.timings.diagnostics_s),
+    ]
+    .into_iter()
+    .filter_map(|(k, v)| ms(v).map(|v| (k.to_string(), v)))
+    .collect();
+    let verification_count = session.samples.iter().filter(|s| s.role == SampleRole::Verification).count();
+    Report {
+        schema: "lhgeo-report",
+        schema_version: 1,
+        command: "solve",
+        lhgeo_version: env!("CARGO_PKG_VERSION"),
+        input: InputInfo {
+            session: session_path.to_string(),
+            config: None,
+            kind: kind.to_string(),
+            samples: session.samples.len(),
+            base_stations: base_station_ids(session),
+        },
+        converged: term.is_some_and(|t| t.is_converged()),
+        usable: term.is_some_and(|t| t.is_usable()),
+        termination: termination_text(term),
+        timings_ms: Timings { total: total_ms, parse: parse_ms, stages },
+        samples: SampleCounts {
+            total: session.samples.len(),
+            used: sol.world_from_cf.len(),
+            verification: verification_count,
+            rejected: sol
+                .rejected_samples
+                .iter()
+                .map(|r| Rejected {
+                    index: r.session_index,
+                    role: session.samples.get(r.session_index).map_or("?", |s| role_name(s.role)),
+                    reason: reject_text(&r.reason),
+                })
+                .collect(),
+            rejected_observations: Some(sol.rejected_observations.len()),
+        },
+        base_stations,
+        refinement: Some(Refinement {
+            iterations: sol.refine.iterations,
+            rounds: sol.rounds,
+            initial_cost: sol.refine.initial_cost,
+            final_cost: sol.refine.final_cost,
+            residuals: sol.refine.residual_count,
+            parameters: sol.refine.parameter_count,
+            sigma_rad: d.sigma_rad,
+            scale: sol.alignment.scale,
+        }),
+        residual_rms_rad: Some(d.residual_rms_rad),
+        crossing_beam_m: stats(&d.crossing_beam),
+        verification: (!d.verification.is_empty()).then(|| Verification {
+            samples: d.verification.len(),
+            crossing_beam_m: stats(&d.verification_crossing_beam),
+            residual_rms_rad: d.verification_residual_rms_rad,
+        }),
+        warnings,
+    }
+}
+
+/// Report of `evaluate`.
+pub fn of_evaluation(
+    session: &Session,
+    session_path: &str,
+    config_path: &str,
+    kind: &str,
+    geometry: &BTreeMap<BsId, Pose>,
+    ev: &Evaluation,
+    parse_ms: f64,
+    total_ms: f64,
+) -> Report {
+    let mut links: BTreeMap<BsId, BTreeMap<BsId, usize>> = BTreeMap::new();
+    let mut rejected = Vec::new();
+    let mut used = 0;
+    let mut unknown: Vec<BsId> = Vec::new();
+    for e in &ev.samples {
+        unknown.extend(&e.unknown_base_stations);
+        if e.world_from_cf.is_none() {
+            rejected.push(Rejected {
+                index: e.session_index,
+                role: role_name(e.role),
+                reason: format!("sees {} base station(s) of the configuration, needs 2", e.base_stations.len()),
+            });
+            continue;
+        }
+        used += 1;
+        for a in &e.base_stations {
+            for b in &e.base_stations {
+                if a != b {
+                    *links.entry(*a).or_default().entry(*b).or_default() += 1;
+                }
+            }
+        }
+    }
+    unknown.sort_unstable();
+    unknown.dedup();
+    let mut warnings: Vec<String> =
+        unknown.iter().map(|b| format!("base station {b} is in the session but not in the configuration (ignored)")).collect();
+    let base_stations = geometry
+        .iter()
+        .map(|(id, p)| {
+            let (origin, rotation) = pose_parts(p);
+            let be = ev.base_stations.get(id);
+            if be.is_none() {
+                warnings.push(format!("base station {id} of the configuration is not seen by any evaluated sample"));
+            }
+            (
+                id.to_string(),
+                BsReport {
+                    origin,
+                    rotation,
+                    samples: be.map_or(0, |b| b.sample_count),
+                    links: links.get(id).map(|l| l.iter().map(|(k, v)| (k.to_string(), *v)).collect()).unwrap_or_default(),
+                    residual_rms_rad: be.map(|b| b.residual_rms_rad),
+                    position_sigma_m: None,
+                    rotation_sigma_rad: None,
+                    weak: Vec::new(),
+                },
+            )
+        })
+        .collect();
+    let ver: Vec<&lhgeo_geometry::diagnostics::SampleEvaluation> =
+        ev.samples.iter().filter(|e| e.role == SampleRole::Verification && e.world_from_cf.is_some()).collect();
+    let ver_cb: Vec<f64> = ver.iter().filter_map(|e| e.crossing_beam_error_m).collect();
+    let ver_rms: Vec<f64> = ver.iter().filter_map(|e| e.residual_rms_rad).collect();
+    Report {
+        schema: "lhgeo-report",
+        schema_version: 1,
+        command: "evaluate",
+        lhgeo_version: env!("CARGO_PKG_VERSION"),
+        input: InputInfo {
+            session: session_path.to_string(),
+            config: Some(config_path.to_string()),
+            kind: kind.to_string(),
+            samples: session.samples.len(),
+            base_stations: base_station_ids(session),
+        },
+        converged: true,
+        usable: ev.residual_rms_rad.is_some(),
+        termination: "evaluation only (no refinement)".into(),
+        timings_ms: Timings { total: total_ms, parse: parse_ms, stages: BTreeMap::new() },
+        samples: SampleCounts {
+            total: session.samples.len(),
+            used,
+            verification: session.samples.iter().filter(|s| s.role == SampleRole::Verification).count(),
+            rejected,
+            rejected_observations: None,
+        },
+        base_stations,
+        refinement: None,
+        residual_rms_rad: ev.residual_rms_rad,
+        crossing_beam_m: stats(&ev.crossing_beam),
+        verification: (!ver.is_empty()).then(|| Verification {
+            samples: ver.len(),
+            crossing_beam_m: stats(&ErrorStats::of(&ver_cb)),
+            residual_rms_rad: (!ver_rms.is_empty())
+                .then(|| (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()),
+        }),
+        warnings,
+    }
+}

@@ -51,6 +51,17 @@ pub fn detect(text: &str) -> Result<FileKind, FormatError> {
     if text.trim().is_empty() {
         return Err(FormatError::UnknownFormat { reason: "the file is empty".into() });
     }
+    // Cheap look at the top-level keys of block-style YAML first (what cflib
+    // writes), so big files are not parsed twice; anything else is parsed.
+    for line in text.lines().filter(|l| !l.starts_with([' ', '\t', '#', '-'])) {
+        let Some((key, value)) = line.split_once(':') else { continue };
+        let value = value.trim().trim_matches(['\'', '"']);
+        match key.trim_matches(['\'', '"']) {
+            "type" if value == CONFIG_TYPE => return Ok(FileKind::SystemConfig),
+            "file_type_version" | "data" => return Ok(FileKind::CflibSession),
+            _ => {}
+        }
+    }
     let doc = yaml::parse(text)?;
     if let Value::Mapping(m) = yaml::untag(&doc) {
         if m.get("type").and_then(Value::as_str) == Some(CONFIG_TYPE) {
