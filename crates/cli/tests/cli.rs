@@ -132,7 +132,11 @@ fn garbage_never_panics() {
             })
             .collect();
         std::fs::write(&f, &bytes).unwrap();
-        for cmd in [vec!["convert", s(&f), s(&out)], vec!["solve", s(&f), "--out", s(&out)]] {
+        for cmd in [
+            vec!["convert", s(&f), s(&out)],
+            vec!["solve", s(&f), "--out", s(&out)],
+            vec!["evaluate", "--config", s(&f), s(&f)],
+        ] {
             let o = lhgeo(&cmd);
             assert_eq!(o.status.code(), Some(2), "{cmd:?}: {}", stderr(&o));
             error_line(&o);
@@ -227,4 +231,113 @@ fn imports_the_real_recording() {
     assert_eq!(o.status.code(), Some(2));
     assert!(error_line(&o).contains("1_Origin_2025-03-12-rots.txt"));
     assert!(!out2.exists());
+}
+
+fn report_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// The documented report keys (docs/report-schema.md).
+fn check_report_schema(r: &serde_json::Value, command: &str) {
+    assert_eq!(r["schema"], "lhgeo-report");
+    assert_eq!(r["schema_version"], 1);
+    assert_eq!(r["command"], command);
+    assert!(r["converged"].is_boolean() && r["usable"].is_boolean());
+    assert!(r["timings_ms"]["total"].as_f64().unwrap() > 0.0);
+    assert!(r["timings_ms"]["parse"].as_f64().unwrap() > 0.0);
+    assert!(r["samples"]["used"].is_u64() && r["samples"]["total"].is_u64());
+    assert!(r["samples"]["rejected"].is_array());
+    let bs = r["base_stations"].as_object().unwrap();
+    assert!(!bs.is_empty());
+    for (_, b) in bs {
+        assert_eq!(b["origin"].as_array().unwrap().len(), 3);
+        assert_eq!(b["rotation"].as_array().unwrap().len(), 3);
+        assert!(b["samples"].is_u64());
+        assert!(b["links"].is_object());
+        assert!(b["residual_rms_rad"].is_number());
+        assert!(b.get("position_sigma_m").is_some());
+    }
+}
+
+#[test]
+fn solve_and_evaluate_a_simulated_session() {
+    let t = tempfile::tempdir().unwrap();
+    let sim = t.path().join("sim.jsonl");
+    let truth = t.path().join("truth.yaml");
+    let o = lhgeo(&["simulate", "-q", "--space-samples", "80", "--verification-samples", "8", "--out", s(&sim), "--truth", s(&truth)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = t.path().join("out.yaml");
+    let rep = t.path().join("rep.json");
+    let o = lhgeo(&["solve", s(&sim), "--out", s(&out), "--report", s(&rep), "--calib", s(&truth)]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = report_json(&rep);
+    check_report_schema(&r, "solve");
+    assert_eq!(r["converged"], true);
+    assert!(r["base_stations"]["0"]["position_sigma_m"].as_f64().unwrap() < 0.01);
+    // The written config is cflib's format with the truth's calibrations, and close to the truth.
+    let got = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let want = SystemConfigFile::parse(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+    assert_eq!(got.calibs, want.calibs);
+    for (id, g) in &want.geos {
+        let e = got.geos[id].origin.iter().zip(&g.origin).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        assert!(e < 0.01, "BS {id} off by {e} m");
+    }
+    // Evaluate the truth against the session.
+    let ev = t.path().join("ev.json");
+    let o = lhgeo(&["evaluate", "--config", s(&truth), s(&sim), "--report", s(&ev)]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = report_json(&ev);
+    check_report_schema(&r, "evaluate");
+    assert!(r["residual_rms_rad"].as_f64().unwrap() < 1e-4);
+}
+
+#[test]
+fn solve_without_mandatory_samples_exits_2() {
+    let t = tempfile::tempdir().unwrap();
+    let f = t.path().join("s.yaml");
+    let text = SESSION.replace("  x_axis:\n  - !LhCfPoseSample\n", "  x_axis: []\n  unused:\n  - !LhCfPoseSample\n");
+    std::fs::write(&f, text).unwrap();
+    let out = t.path().join("o.yaml");
+    let o = lhgeo(&["solve", s(&f), "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let line = error_line(&o);
+    assert!(line.contains("s.yaml") && line.contains("x-axis"), "{line}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn solves_the_real_recording() {
+    let Some(dir) = data_dir() else { return };
+    let t = tempfile::tempdir().unwrap();
+    let session = t.path().join("lh16.yaml");
+    let o = import_lighthouse16(&dir, &session);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = t.path().join("lh16-config.yaml");
+    let rep = t.path().join("lh16.json");
+    let calib = dir.join("8_Calibs_2025-03-12.yaml");
+    let o = lhgeo(&["solve", s(&session), "--out", s(&out), "--report", s(&rep), "--calib", s(&calib)]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = report_json(&rep);
+    check_report_schema(&r, "solve");
+    assert_eq!(r["base_stations"].as_object().unwrap().len(), 16);
+    eprintln!(
+        "lighthouse16: converged {}, {} of {} samples used, total {:.0} ms (parse {:.0} ms)",
+        r["converged"], r["samples"]["used"], r["samples"]["total"], r["timings_ms"]["total"], r["timings_ms"]["parse"]
+    );
+    // BS 14 (9 samples) is flagged, as cflib's reference run suggests it should be.
+    assert!(r["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().starts_with("base station 14")));
+    // The result is a valid cflib config with all 16 geometries and calibrations.
+    let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!((cfg.geos.len(), cfg.calibs.len()), (16, 16));
+    // Compared with the geometry Bitcraze used in that hall (a reference, not truth):
+    // same layout within a few decimetres.
+    let reference = SystemConfigFile::parse(&std::fs::read_to_string(dir.join("Lighthouse_x16.yaml")).unwrap()).unwrap();
+    let mut d: Vec<f64> = cfg
+        .geos
+        .iter()
+        .map(|(id, g)| g.origin.iter().zip(&reference.geos[id].origin).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt())
+        .collect();
+    d.sort_by(f64::total_cmp);
+    eprintln!("distance to Lighthouse_x16.yaml: median {:.3} m, max {:.3} m", d[8], d[15]);
+    assert!(d[8] < 0.5, "median {} m", d[8]);
 }
