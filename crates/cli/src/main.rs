@@ -13,10 +13,13 @@
 //! when the name ends in `.jsonl`, else as cflib session YAML.
 //!
 //! Exit status: 0 success (for solve/evaluate: a usable solution); 1 the
-//! estimate ran but is not usable (the report says why); 2 bad input or
+//! estimate ran but is not usable (the report says why; `solve` then writes
+//! no configuration); 2 bad input or
 //! usage — one line on stderr naming the file, the line or field, and what
 //! is wrong. Outputs are written to a temporary file in the target directory
-//! and renamed, so a failed run never leaves a partial file.
+//! and renamed, so a failed run never leaves a partial file. Progress goes
+//! to stderr (`-q` silences it); steps over a second report their time.
+//! The report format is documented in `crates/cli/docs/report-schema.md`.
 
 mod commands;
 mod output;

@@ -95,15 +95,6 @@ pub enum FormatError {
         /// The largest orthogonality error accepted.
         tolerance: f64,
     },
-    /// A malformed data line in a raw LH2 recording (only reported when
-    /// strict parsing is asked for; normally such lines are skipped and counted).
-    #[error("line {line}: {reason}")]
-    RawLine {
-        /// 1-based line.
-        line: usize,
-        /// What is wrong.
-        reason: String,
-    },
     /// The content is not any format this crate knows, or not the one needed.
     #[error("unrecognised content: {reason}")]
     UnknownFormat {
@@ -142,7 +133,7 @@ impl FormatError {
             | FormatError::InvalidField { line, .. }
             | FormatError::WrongFileType { line, .. }
             | FormatError::UnsupportedVersion { line, .. } => *line,
-            FormatError::Json { line, .. } | FormatError::RawLine { line, .. } => Some(*line),
+            FormatError::Json { line, .. } => Some(*line),
             _ => None,
         }
     }

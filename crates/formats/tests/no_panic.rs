@@ -138,3 +138,78 @@ fn hostile_yaml_is_an_error_not_a_hang() {
     exercise(deep_json.as_bytes());
     assert!(t.elapsed().as_secs() < 30, "hostile inputs took {:?}", t.elapsed());
 }
+
+// ---------------------------------------------------------------- exact round trips of random content
+
+use lhgeo_geometry::{BsVectors, Lh1Angles, Sample, SampleRole, Session};
+
+fn any_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        -4.0f64..4.0,
+        any::<f64>().prop_filter("finite", |x| x.is_finite()),
+        Just(0.0),
+        Just(-0.0),
+        Just(5e-324),
+    ]
+}
+
+fn any_vectors() -> impl Strategy<Value = BsVectors> {
+    proptest::array::uniform8(any_f64())
+        .prop_map(|a| BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: a[2 * i], vertical: a[2 * i + 1] })))
+}
+
+fn any_role() -> impl Strategy<Value = SampleRole> {
+    proptest::sample::select(vec![SampleRole::XAxis, SampleRole::XyPlane, SampleRole::Space, SampleRole::Verification])
+}
+
+fn any_session() -> impl Strategy<Value = Session> {
+    let sample = (any_role(), proptest::collection::btree_map(0u8..16, any_vectors(), 0..5))
+        .prop_map(|(role, angles)| Sample { role, angles, time_s: None });
+    (proptest::collection::btree_map(0u8..16, any_vectors(), 0..4), proptest::collection::vec(sample, 0..6)).prop_map(
+        |(origin, rest)| {
+            let mut samples = vec![Sample { role: SampleRole::Origin, angles: origin, time_s: None }];
+            // cflib's file keeps the samples grouped by role.
+            for role in [SampleRole::XAxis, SampleRole::XyPlane, SampleRole::Space, SampleRole::Verification] {
+                samples.extend(rest.iter().filter(|s| s.role == role).cloned());
+            }
+            Session { deck: Default::default(), samples }
+        },
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, .. ProptestConfig::default() })]
+
+    #[test]
+    fn session_yaml_round_trips_any_floats(session in any_session()) {
+        let text = write_session_yaml(&session).unwrap();
+        prop_assert_eq!(parse_session_yaml(&text).unwrap(), session);
+    }
+
+    #[test]
+    fn stream_log_round_trips_any_packets(
+        packets in proptest::collection::vec((any_f64(), 0u8..16, any_vectors(), proptest::option::of((0u8..16, 1u8..5))), 0..20)
+    ) {
+        let records = packets
+            .into_iter()
+            .map(|(t, bs, angles, g)| StreamRecord::Angles(AnglePacket { time_s: t, bs, angles, matched: g.map(|(id, count)| MatchedGroup { id, count }) }))
+            .collect();
+        let log = StreamLog { header: Default::default(), records, skipped_records: 0 };
+        prop_assert_eq!(StreamLog::parse(&log.to_jsonl()).unwrap(), log);
+    }
+
+    #[test]
+    fn config_file_round_trips_any_floats(
+        origin in proptest::array::uniform3(any_f64()),
+        sweep in proptest::array::uniform7(any_f64()),
+        uid in any::<u32>(),
+        id in 0u8..16,
+    ) {
+        let mut f = SystemConfigFile::default();
+        f.geos.insert(id, GeometryEntry { origin, rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] });
+        let [curve, gibmag, gibphase, ogeemag, ogeephase, phase, tilt] = sweep;
+        let s = lhgeo_geometry::CalibrationSweep { phase, tilt, curve, gibmag, gibphase, ogeemag, ogeephase };
+        f.calibs.insert(id, lhgeo_geometry::Calibration { sweeps: [s, s], uid });
+        prop_assert_eq!(SystemConfigFile::parse(&f.to_yaml()).unwrap(), f);
+    }
+}
