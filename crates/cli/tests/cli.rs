@@ -341,3 +341,37 @@ fn solves_the_real_recording() {
     eprintln!("distance to Lighthouse_x16.yaml: median {:.3} m, max {:.3} m", d[8], d[15]);
     assert!(d[8] < 0.5, "median {} m", d[8]);
 }
+
+#[test]
+fn solve_survives_extreme_angles() {
+    // Seeded mutations of a valid simulated session: angles replaced by
+    // extreme or random values. Every run must end in 0, 1 or 2 — never a panic.
+    let t = tempfile::tempdir().unwrap();
+    let sim = t.path().join("sim.yaml");
+    let truth = t.path().join("truth.yaml");
+    let o = lhgeo(&["simulate", "-q", "--space-samples", "20", "--verification-samples", "2", "--out", s(&sim), "--truth", s(&truth)]);
+    assert!(o.status.success());
+    let text = std::fs::read_to_string(&sim).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let numeric: Vec<usize> = (0..lines.len()).filter(|&i| lines[i].trim_start().starts_with("- ") && lines[i].trim_start()[2..].parse::<f64>().is_ok()).collect();
+    let values = ["0.0", "1.0e+300", "-1.0e+300", "1.5707963267948966", "3.141592653589793", "-3.0", "1.0e-300", "100.0", "0.7"];
+    let mut x: u64 = 7;
+    let mut next = |n: usize| {
+        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((x >> 33) as usize) % n
+    };
+    let mutated = t.path().join("m.yaml");
+    let out = t.path().join("o.yaml");
+    for trial in 0..16 {
+        let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+        let count = [1, 3, 20, 200][trial % 4];
+        for _ in 0..count {
+            let i = numeric[next(numeric.len())];
+            let indent = &l[i][..l[i].find('-').unwrap()];
+            l[i] = format!("{indent}- {}", values[next(values.len())]);
+        }
+        std::fs::write(&mutated, l.join("\n") + "\n").unwrap();
+        let o = lhgeo(&["solve", "-q", s(&mutated), "--out", s(&out)]);
+        assert!(matches!(o.status.code(), Some(0..=2)), "trial {trial}: {:?} {}", o.status, stderr(&o));
+    }
+}
