@@ -194,7 +194,7 @@ pub struct Diagnostics {
     pub verification_residual_rms_rad: Option<f64>,
     /// RMS of all angle residuals of the used samples, rad.
     pub residual_rms_rad: f64,
-    /// Noise estimate σ̂ = √(Σr²/(m − n)), rad.
+    /// Noise estimate σ̂ = √(Σ w·r²/(m − n)) of a weight-1 (space) sample, rad.
     pub sigma_rad: f64,
 }
 
@@ -301,13 +301,15 @@ pub fn diagnose(
     let mut sample_ss = vec![0.0; problem.sample_count()];
     let mut sample_n = vec![0usize; problem.sample_count()];
     let mut total_ss = 0.0;
+    let mut total_raw_ss = 0.0;
     for s in &stats {
         let ss = s.rms_rad * s.rms_rad * 8.0;
         bs_ss[s.bs] += ss;
         bs_n[s.bs] += 8;
         sample_ss[s.sample] += ss;
         sample_n[s.sample] += 8;
-        total_ss += ss;
+        total_ss += s.sum_sq_whitened;
+        total_raw_ss += ss;
     }
     let m = problem.residual_count();
     let dof = m.saturating_sub(problem.parameter_count()).max(1);
@@ -412,7 +414,7 @@ pub fn diagnose(
         crossing_beam: ErrorStats::of(&cb),
         verification_crossing_beam: ErrorStats::of(&vcb),
         verification_residual_rms_rad: (vn > 0).then(|| (vss / vn as f64).sqrt()),
-        residual_rms_rad: (total_ss / m.max(1) as f64).sqrt(),
+        residual_rms_rad: (total_raw_ss / m.max(1) as f64).sqrt(),
         sigma_rad: sigma,
     }
 }

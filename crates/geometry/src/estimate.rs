@@ -34,7 +34,7 @@
 //! `k·σ̂`, σ̂ = 1.4826·median|r| at the initial estimate; each further round
 //! re-estimates σ̂ and continues while σ̂ shrinks by more than 30 % (at most
 //! `max_rounds`). Then every (sample, station) observation with a residual
-//! above `reject_sigmas·σ̂` is removed (a sample left with fewer than
+//! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of freedom) is removed (a sample left with fewer than
 //! `min_base_stations` stations is rejected; the origin sample's
 //! observations are never removed, other mandatory samples keep at least
 //! one), and a last round with plain least squares gives the maximum-
@@ -53,6 +53,7 @@ use thiserror::Error;
 
 use crate::align::{align_state, AlignError, Alignment};
 use crate::diagnostics::{diagnose, Diagnostics, DiagnosticsOptions};
+use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
 use crate::refine::{initial_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
 use crate::residual::RobustLoss;
@@ -88,7 +89,7 @@ pub enum EstimateError {
     InvalidOption { name: &'static str, value: f64 },
     /// The initial estimate failed.
     #[error("initial estimate failed: {0}")]
-    Initial(String),
+    Initial(#[from] InitialError),
     /// The initial guess has no pose for a mandatory sample.
     #[error("no initial pose for {role:?} sample {session_index}")]
     MandatoryWithoutInitialPose { session_index: usize, role: SampleRole },
@@ -134,7 +135,7 @@ pub struct RobustOptions {
 
 impl Default for RobustOptions {
     fn default() -> Self {
-        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 4, reject_sigmas: Some(5.0), final_squared: true }
+        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 4, reject_sigmas: Some(6.0), final_squared: true }
     }
 }
 
@@ -146,6 +147,11 @@ pub struct EstimateOptions {
     pub reference_distance_m: f64,
     /// Minimum stations per estimation sample (cflib: 2).
     pub min_base_stations: usize,
+    /// Weight of the reference samples (origin, x-axis, xy-plane) relative
+    /// to space samples: the ratio of their angle variances, i.e. the number
+    /// of packets averaged into each reference sample when space samples are
+    /// single packets (cflib's averaging reader: up to 50). 1 = no assumption.
+    pub reference_sample_weight: f64,
     /// LM options of each refinement round (`loss` is set by the pipeline).
     pub refine: RefineOptions,
     /// Robust scheme.
@@ -154,6 +160,8 @@ pub struct EstimateOptions {
     pub fixed_base_stations: Vec<BsId>,
     /// Diagnostics thresholds.
     pub diagnostics: DiagnosticsOptions,
+    /// Options of the initial estimate (crate::initial).
+    pub initial: InitialOptions,
 }
 
 impl Default for EstimateOptions {
@@ -161,10 +169,12 @@ impl Default for EstimateOptions {
         EstimateOptions {
             reference_distance_m: 1.0,
             min_base_stations: 2,
+            reference_sample_weight: 1.0,
             refine: RefineOptions::default(),
             robust: RobustOptions::default(),
             fixed_base_stations: Vec::new(),
             diagnostics: DiagnosticsOptions::default(),
+            initial: InitialOptions::default(),
         }
     }
 }
@@ -178,10 +188,33 @@ pub struct InitialGuess {
     pub world_from_cf: Vec<Option<Pose>>,
     /// Samples the initial estimate rejected.
     pub rejected: Vec<RejectedSample>,
+    /// Single (sample, station) observations the initial estimate rejected.
+    pub rejected_observations: Vec<RejectedObservation>,
+}
+
+impl From<crate::initial::InitialEstimate> for InitialGuess {
+    fn from(e: crate::initial::InitialEstimate) -> Self {
+        let mut rejected = Vec::new();
+        let mut rejected_observations = Vec::new();
+        for r in e.rejected {
+            if matches!(r.reason, crate::initial::RejectReason::Verification) {
+                continue;
+            }
+            match r.bs {
+                None => rejected.push(RejectedSample { session_index: r.sample, reason: RejectReason::Initial { reason: r.reason } }),
+                Some(bs) => rejected_observations.push(RejectedObservation {
+                    session_index: r.sample,
+                    bs,
+                    reason: ObservationRejectReason::Initial { reason: r.reason },
+                }),
+            }
+        }
+        InitialGuess { world_from_bs: e.world_from_bs, world_from_cf: e.world_from_cf, rejected, rejected_observations }
+    }
 }
 
 /// Why a sample is not in the solution.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "kind")]
 #[non_exhaustive]
 pub enum RejectReason {
@@ -189,8 +222,8 @@ pub enum RejectReason {
     TooFewBaseStations { have: usize, need: usize },
     /// Has a NaN / infinite angle.
     NonFiniteAngle { bs: BsId },
-    /// The initial estimate found it ambiguous or inconsistent.
-    Ambiguous,
+    /// The initial estimate rejected it.
+    Initial { reason: crate::initial::RejectReason },
     /// The initial estimate gave it no pose.
     NoInitialPose,
     /// Too few stations left after removing outlier observations.
@@ -198,7 +231,7 @@ pub enum RejectReason {
 }
 
 /// A sample that is not in the solution.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RejectedSample {
     /// Index into `Session::samples`.
     pub session_index: usize,
@@ -206,17 +239,31 @@ pub struct RejectedSample {
     pub reason: RejectReason,
 }
 
-/// A (sample, station) observation removed as an outlier.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// A (sample, station) observation that is not used.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RejectedObservation {
     /// Index into `Session::samples`.
     pub session_index: usize,
     /// The station.
     pub bs: BsId,
-    /// Its largest |residual|, rad.
-    pub max_abs_residual_rad: f64,
-    /// The threshold it exceeded, rad.
-    pub threshold_rad: f64,
+    /// Why.
+    pub reason: ObservationRejectReason,
+}
+
+/// Why a (sample, station) observation is not used.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+#[non_exhaustive]
+pub enum ObservationRejectReason {
+    /// A residual above the threshold after the robust refinement.
+    Residual {
+        /// Its largest |residual|, rad.
+        max_abs_residual_rad: f64,
+        /// The threshold it exceeded, rad.
+        threshold_rad: f64,
+    },
+    /// The initial estimate rejected it.
+    Initial { reason: crate::initial::RejectReason },
 }
 
 /// Pipeline stage.
@@ -372,6 +419,9 @@ impl Estimator {
         if !(options.reference_distance_m.is_finite() && options.reference_distance_m > 0.0) {
             return Err(EstimateError::InvalidOption { name: "reference_distance_m", value: options.reference_distance_m });
         }
+        if !(options.reference_sample_weight.is_finite() && options.reference_sample_weight > 0.0) {
+            return Err(EstimateError::InvalidOption { name: "reference_sample_weight", value: options.reference_sample_weight });
+        }
         if options.min_base_stations < 1 {
             return Err(EstimateError::InvalidOption { name: "min_base_stations", value: 0.0 });
         }
@@ -475,7 +525,7 @@ impl Estimator {
                 }
             };
         }
-        e.guess = Some(InitialGuess { world_from_bs: raw_bs, world_from_cf: cf, rejected: Vec::new() });
+        e.guess = Some(InitialGuess { world_from_bs: raw_bs, world_from_cf: cf, ..Default::default() });
         Ok(e)
     }
 
@@ -555,11 +605,13 @@ impl Estimator {
     fn start_refinement(&mut self) -> Result<(), EstimateError> {
         let guess = match self.guess.take() {
             Some(g) => g,
-            None => run_initial_estimate(&self.session)?,
+            None => initial_estimate(&self.session, &self.options.initial)?.into(),
         };
+        let dropped: BTreeSet<(usize, BsId)> = guess.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
+        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
         let n = self.session.samples.len();
         let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
-        self.rejected.extend(guess.rejected.iter().filter(|r| self.candidates.contains(&r.session_index)).copied());
+        self.rejected.extend(guess.rejected.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
         let need = self.options.min_base_stations.max(2);
         let mut samples = Vec::new();
         let mut poses = Vec::new();
@@ -581,6 +633,7 @@ impl Estimator {
             let obs: Vec<_> = s
                 .angles
                 .iter()
+                .filter(|(b, _)| !dropped.contains(&(i, **b)))
                 .filter(|(b, _)| {
                     let k = guess.world_from_bs.contains_key(b);
                     if !k {
@@ -610,6 +663,11 @@ impl Estimator {
         let mut problem = Problem::new(self.session.deck, &ids, &samples)?;
         for b in &self.options.fixed_base_stations {
             problem.fix_base_station(*b);
+        }
+        for (j, smp) in samples.iter().enumerate() {
+            if self.session.samples[smp.session_index].role != SampleRole::Space {
+                problem.set_sample_weight(j, self.options.reference_sample_weight);
+            }
         }
         let state = State {
             world_from_bs: ids.iter().map(|b| guess.world_from_bs[b]).collect(),
@@ -656,17 +714,20 @@ impl Estimator {
         let final_loss = if robust.final_squared { RobustLoss::Squared } else { loss_of(robust.loss, robust.scale_sigmas * sigma) };
         let mut removed: BTreeSet<(usize, usize)> = BTreeSet::new();
         if let Some(k) = robust.reject_sigmas {
-            let thr = k * sigma;
+            // the MAD of fitted residuals underestimates σ by √((m − n)/m)
+            let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
+            let thr = k * sigma * (m / (m - n).max(1.0)).sqrt();
             let stats = r.problem().observation_stats(r.state());
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
             for s in &stats {
-                if s.max_abs_rad > thr && s.sample != 0 {
-                    per_sample.entry(s.sample).or_default().push((s.bs, s.max_abs_rad));
+                if s.max_abs_whitened > thr && s.sample != 0 {
+                    per_sample.entry(s.sample).or_default().push((s.bs, s.max_abs_whitened));
                 }
             }
             for (j, mut bad) in per_sample {
                 let total = r.problem().observations_of(j).count();
                 let si = r.problem().sample_session_indices()[j];
+                let sw = r.problem().sample_weight(j).sqrt();
                 let mandatory = self.session.samples[si].role != SampleRole::Space;
                 if mandatory && bad.len() >= total {
                     // keep the best observation of a mandatory sample
@@ -678,8 +739,7 @@ impl Estimator {
                     self.rejected_obs.push(RejectedObservation {
                         session_index: si,
                         bs: r.problem().bs_ids()[b],
-                        max_abs_residual_rad: m,
-                        threshold_rad: thr,
+                        reason: ObservationRejectReason::Residual { max_abs_residual_rad: m / sw, threshold_rad: thr / sw },
                     });
                 }
             }
@@ -696,6 +756,7 @@ impl Estimator {
         // rebuild without the removed observations
         let need = self.options.min_base_stations.max(2);
         let (problem, state) = (r.problem(), r.state());
+        let mut weights = Vec::new();
         let mut samples = Vec::new();
         let mut poses = Vec::new();
         for j in 0..problem.sample_count() {
@@ -715,10 +776,14 @@ impl Estimator {
             }
             samples.push(ProblemSample { session_index: si, observations: obs });
             poses.push(state.world_from_cf[j]);
+            weights.push(problem.sample_weight(j));
         }
         let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
         let ids: Vec<BsId> = seen.into_iter().collect();
         let mut new_problem = Problem::new(self.session.deck, &ids, &samples)?;
+        for (j, w) in weights.iter().enumerate() {
+            new_problem.set_sample_weight(j, *w);
+        }
         let mut bs_poses = Vec::with_capacity(ids.len());
         for b in &ids {
             let old = problem.bs_ids().binary_search(b).map_err(|_| ProblemError::BaseStationUnobserved(*b))?;
@@ -782,11 +847,6 @@ impl Estimator {
         });
         Ok(())
     }
-}
-
-/// The initial estimate of crate::initial, as an [`InitialGuess`].
-fn run_initial_estimate(_session: &Session) -> Result<InitialGuess, EstimateError> {
-    Err(EstimateError::Initial("no initial estimator available".into()))
 }
 
 /// Run the whole pipeline. `progress` is called after every step; returning

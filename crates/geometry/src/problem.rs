@@ -94,6 +94,8 @@ pub struct Problem {
     pub(crate) sample_obs: Vec<(usize, usize)>,
     pub(crate) bs_fixed: Vec<bool>,
     pub(crate) cf_fixed: Vec<bool>,
+    /// √weight of each sample's residuals (whitening; 1 by default).
+    pub(crate) sample_sqrt_weight: Vec<f64>,
 }
 
 impl Problem {
@@ -151,6 +153,7 @@ impl Problem {
             obs_bs,
             obs_angles,
             sample_obs,
+            sample_sqrt_weight: vec![1.0; samples.len()],
             cf_fixed,
         })
     }
@@ -225,6 +228,23 @@ impl Problem {
         }
     }
 
+    /// Weight the residuals of problem sample `j` by `weight` (> 0): the
+    /// ratio of the reference angle variance to this sample's, e.g. the
+    /// number of packets averaged into it. Residuals, costs and robust
+    /// scales are then in whitened units (`√w · r`, the noise of a weight-1 sample).
+    pub fn set_sample_weight(&mut self, j: usize, weight: f64) {
+        if let Some(w) = self.sample_sqrt_weight.get_mut(j) {
+            if weight.is_finite() && weight > 0.0 {
+                *w = weight.sqrt();
+            }
+        }
+    }
+
+    /// Weight of problem sample `j`.
+    pub fn sample_weight(&self, j: usize) -> f64 {
+        self.sample_sqrt_weight.get(j).map(|w| w * w).unwrap_or(1.0)
+    }
+
     /// Whether base station `index` is held constant.
     pub fn is_bs_fixed(&self, index: usize) -> bool {
         self.bs_fixed.get(index).copied().unwrap_or(false)
@@ -253,15 +273,16 @@ impl Problem {
         Ok(())
     }
 
-    /// The 8 residuals `[h₀, v₀, …, h₃, v₃]` of observation `o`.
+    /// The 8 whitened residuals `√w·[h₀, v₀, …, h₃, v₃]` of observation `o`.
     #[inline]
     pub(crate) fn observation_residuals(&self, state: &State, sample: usize, o: usize) -> [f64; 8] {
         let pg = PairGeometry::new(&state.world_from_bs[self.obs_bs[o]], &state.world_from_cf[sample]);
+        let sw = self.sample_sqrt_weight[sample];
         let mut out = [0.0; 8];
         for k in 0..4 {
             let r = pg.residual(&self.deck.sensors[k], &self.obs_angles[o][k]);
-            out[2 * k] = r.x;
-            out[2 * k + 1] = r.y;
+            out[2 * k] = sw * r.x;
+            out[2 * k + 1] = sw * r.y;
         }
         out
     }
@@ -279,7 +300,7 @@ impl Problem {
         cost
     }
 
-    /// Every residual in layout order (sample, bs ascending, sensor, h/v).
+    /// Every (whitened) residual in layout order (sample, bs ascending, sensor, h/v).
     pub fn residuals(&self, state: &State) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.residual_count());
         for (j, &(a, b)) in self.sample_obs.iter().enumerate() {
@@ -298,7 +319,15 @@ impl Problem {
                 let r = self.observation_residuals(state, j, o);
                 let ss: f64 = r.iter().map(|x| x * x).sum();
                 let mx = r.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                out.push(ObservationStat { sample: j, bs: self.obs_bs[o], rms_rad: (ss / 8.0).sqrt(), max_abs_rad: mx });
+                let sw = self.sample_sqrt_weight[j];
+                out.push(ObservationStat {
+                    sample: j,
+                    bs: self.obs_bs[o],
+                    rms_rad: (ss / 8.0).sqrt() / sw,
+                    max_abs_rad: mx / sw,
+                    sum_sq_whitened: ss,
+                    max_abs_whitened: mx,
+                });
             }
         }
         out
@@ -316,6 +345,10 @@ pub struct ObservationStat {
     pub rms_rad: f64,
     /// Largest |residual|, rad.
     pub max_abs_rad: f64,
+    /// Σ of the squared whitened residuals (`w·r²`).
+    pub sum_sq_whitened: f64,
+    /// Largest whitened |residual| (`√w·|r|`).
+    pub max_abs_whitened: f64,
 }
 
 /// Robust noise estimate σ̂ = 1.4826 · median |rᵢ| over all residuals, rad

@@ -237,6 +237,7 @@ impl NormalEquations {
         let mut cost = 0.0;
         for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
             let cf_free = !problem.cf_fixed[j];
+            let sw = problem.sample_sqrt_weight[j];
             let mut v = Matrix6::zeros();
             let mut g_c = Vector6::zeros();
             for o in a..b {
@@ -247,7 +248,12 @@ impl NormalEquations {
                 let mut w = Matrix6::zeros();
                 let mut g_b = Vector6::zeros();
                 for k in 0..4 {
-                    let sr = pg.residual_and_jacobians(&problem.deck.sensors[k], &problem.obs_angles[o][k]);
+                    let mut sr = pg.residual_and_jacobians(&problem.deck.sensors[k], &problem.obs_angles[o][k]);
+                    if sw != 1.0 {
+                        sr.residual *= sw;
+                        sr.d_r_d_bs *= sw;
+                        sr.d_r_d_cf *= sw;
+                    }
                     let r = sr.residual;
                     cost += loss.rho(r.x) + loss.rho(r.y);
                     let w0 = loss.weight(r.x);

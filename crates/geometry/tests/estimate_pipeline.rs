@@ -97,7 +97,7 @@ fn guess(t: &Truth, seed: u64, rot: f64, pos: f64) -> InitialGuess {
             .enumerate()
             .map(|(i, p)| Some(if i == 0 { Pose::identity() } else { pert(raw_from_world * p, &mut rng) }))
             .collect(),
-        rejected: Vec::new(),
+        ..Default::default()
     }
 }
 

@@ -1,0 +1,127 @@
+//! The whole pipeline (crate::initial → refine → align → diagnostics) on the
+//! simulator's seeded benchmark scenes, against the truth in the world frame.
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+
+use lhgeo_geometry::estimate::{estimate, EstimateOptions, Solution};
+use lhgeo_geometry::sim::{simulate, SceneConfig, SimulatedSession};
+use lhgeo_geometry::{BsId, Pose};
+
+struct Errors {
+    pos_mean: f64,
+    pos_max: f64,
+    rot_max: f64,
+}
+
+fn errors(world_from_bs: &BTreeMap<BsId, Pose>, sim: &SimulatedSession) -> Errors {
+    let mut e = Errors { pos_mean: 0.0, pos_max: 0.0, rot_max: 0.0 };
+    for (b, t) in &sim.scene.world_from_bs {
+        let p = world_from_bs.get(b).expect("every station estimated");
+        let d = (p.translation.vector - t.translation.vector).norm();
+        e.pos_mean += d / sim.scene.world_from_bs.len() as f64;
+        e.pos_max = e.pos_max.max(d);
+        e.rot_max = e.rot_max.max(p.rotation.angle_to(&t.rotation));
+    }
+    e
+}
+
+/// Reference samples are averages of `reference_averaging` packets: weight them so.
+fn opts(config: &SceneConfig) -> EstimateOptions {
+    EstimateOptions { reference_sample_weight: config.reference_averaging as f64, ..Default::default() }
+}
+
+fn solve(sim: &SimulatedSession, opts: &EstimateOptions) -> Solution {
+    estimate(&sim.session, opts, &mut |_| ControlFlow::Continue(())).expect("estimate")
+}
+
+/// The initial estimate alone, aligned and scaled the same way (0 LM iterations).
+fn initial_only(sim: &SimulatedSession, config: &SceneConfig) -> Solution {
+    let mut o = opts(config);
+    o.refine.max_iterations = 0;
+    o.robust.reject_sigmas = None;
+    solve(sim, &o)
+}
+
+/// Solve a scene (reference samples averaged like cflib's reader, 50 packets)
+/// and check it against the truth and against the initial estimate alone.
+fn check_scene(mut config: SceneConfig, max_pos_m: f64, min_kept: f64) -> (Solution, Errors) {
+    config.reference_averaging = 50;
+    let sim = simulate(&config);
+    let s = solve(&sim, &opts(&config));
+    let e = errors(&s.world_from_bs, &sim);
+    let e0 = errors(&initial_only(&sim, &config).world_from_bs, &sim);
+    assert!(s.termination().unwrap().is_converged(), "{:?}", s.refine);
+    assert!(e.pos_max < max_pos_m, "max position error {} m (mean {})", e.pos_max, e.pos_mean);
+    assert!(e0.pos_max > 3.0 * e.pos_max && e0.pos_max > max_pos_m, "initial {} vs solved {}", e0.pos_max, e.pos_max);
+    let estimation = sim
+        .session
+        .samples
+        .iter()
+        .filter(|x| x.role != lhgeo_geometry::SampleRole::Verification)
+        .count();
+    let kept = s.world_from_cf.len() as f64 / estimation as f64;
+    assert!(kept >= min_kept, "kept {kept}");
+    (s, e)
+}
+
+#[test]
+fn scene_a_four_stations() {
+    let (s, e) = check_scene(SceneConfig::preset_a(), 3e-4, 0.99);
+    assert!(e.rot_max < 1e-4, "rotation {}", e.rot_max);
+    assert!(s.diagnostics.verification_crossing_beam.is_some());
+    for d in s.diagnostics.base_stations.values() {
+        assert!(d.weak.is_empty(), "{:?}", d.weak);
+    }
+}
+
+#[test]
+fn scene_c_noisy_keeps_samples() {
+    // σ = 2e-4 rad: cflib rejects 76 % of the samples here; we keep ≥ 95 %
+    check_scene(SceneConfig::preset_c(), 1.5e-3, 0.95);
+}
+
+#[test]
+fn outlier_scene_is_close_to_the_clean_one() {
+    let mut clean = SceneConfig::preset_outliers();
+    clean.outliers.fraction = 0.0;
+    let (_, e_clean) = check_scene(clean, 3e-4, 0.99);
+    let (s, e) = check_scene(SceneConfig::preset_outliers(), 3e-4, 0.95);
+    assert!(!s.rejected_observations.is_empty());
+    assert!(e.pos_mean < 1.5 * e_clean.pos_mean.max(2e-5), "outliers {} clean {}", e.pos_mean, e_clean.pos_mean);
+}
+
+#[test]
+fn multi_room_chain() {
+    check_scene(SceneConfig::preset_multi_room(), 2e-3, 0.95);
+}
+
+#[test]
+fn scene_b_eight_stations_at_most_four_visible() {
+    check_scene(SceneConfig::preset_b(), 6e-4, 0.98);
+}
+
+#[test]
+fn weakly_observed_station_is_flagged() {
+    // drop almost every observation of station 3
+    let mut config = SceneConfig::preset_a();
+    config.reference_averaging = 50;
+    let mut sim = simulate(&config);
+    let mut kept = 0;
+    for smp in sim.session.samples.iter_mut() {
+        if smp.role == lhgeo_geometry::SampleRole::Space && smp.angles.contains_key(&3) {
+            kept += 1;
+            if kept > 4 {
+                smp.angles.remove(&3);
+                if smp.angles.len() < 2 {
+                    smp.role = lhgeo_geometry::SampleRole::Verification;
+                }
+            }
+        }
+    }
+    let s = solve(&sim, &opts(&config));
+    let d = &s.diagnostics.base_stations[&3];
+    assert!(d.weak.iter().any(|w| matches!(w, lhgeo_geometry::diagnostics::Weakness::FewSamples { .. })), "{d:?}");
+    assert!(s.diagnostics.base_stations[&0].weak.is_empty());
+    assert!(d.position_sigma_m.unwrap() > s.diagnostics.base_stations[&0].position_sigma_m.unwrap());
+}
