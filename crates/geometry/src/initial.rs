@@ -80,6 +80,9 @@ pub struct InitialOptions {
     pub refinement_passes: usize,
     /// Require x-axis and xy-plane samples (errors if missing).
     pub require_reference_samples: bool,
+    /// Origin, x-axis and xy-plane samples that fail the consensus are
+    /// retried with all tolerances multiplied by this (they cannot be dropped).
+    pub reference_tolerance_factor: f64,
 }
 
 impl Default for InitialOptions {
@@ -94,6 +97,7 @@ impl Default for InitialOptions {
             max_seeds: 16,
             refinement_passes: 3,
             require_reference_samples: true,
+            reference_tolerance_factor: 3.0,
         }
     }
 }
@@ -319,13 +323,15 @@ struct Tol {
 
 struct Ctx<'a> {
     opts: &'a InitialOptions,
+    /// Multiplier of all tolerances (1, or `reference_tolerance_factor`).
+    scale: f64,
 }
 
 impl Ctx<'_> {
     fn tol(&self, sigma_rot_sq: f64, sigma_pos_sq: f64) -> Tol {
         Tol {
-            rot: (self.opts.n_sigma * sigma_rot_sq.sqrt()).max(self.opts.min_rotation_tolerance),
-            pos: (self.opts.n_sigma * sigma_pos_sq.sqrt()).max(self.opts.min_position_tolerance),
+            rot: self.scale * (self.opts.n_sigma * sigma_rot_sq.sqrt()).max(self.opts.min_rotation_tolerance),
+            pos: self.scale * (self.opts.n_sigma * sigma_pos_sq.sqrt()).max(self.opts.min_position_tolerance),
         }
     }
 }
@@ -717,7 +723,8 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
         }
     }
     let (blocks, sigma) = build_blocks(session, opts, &mut rejected);
-    let ctx = Ctx { opts };
+    let ctx = Ctx { opts, scale: 1.0 };
+    let ref_ctx = Ctx { opts, scale: opts.reference_tolerance_factor.max(1.0) };
     if blocks[origin].len() < 2 {
         let reason = RejectReason::TooFewBaseStations { usable: blocks[origin].len() };
         return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason });
@@ -737,10 +744,11 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
             .iter()
             .enumerate()
             .map(|(i, b)| {
-                if session.samples[i].role == SampleRole::Verification {
-                    None
-                } else {
-                    Some(resolve(&ctx, b, &world_from_bs))
+                match session.samples[i].role {
+                    SampleRole::Verification => None,
+                    SampleRole::Space => Some(resolve(&ctx, b, &world_from_bs)),
+                    // Mandatory samples: retry with wider tolerances before giving up.
+                    _ => Some(resolve(&ctx, b, &world_from_bs).or_else(|_| resolve(&ref_ctx, b, &world_from_bs))),
                 }
             })
             .collect();

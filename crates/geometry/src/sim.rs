@@ -443,43 +443,55 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
         (SampleRole::XAxis, flat(config.reference_distance, 0.0, config.origin_yaw + rng.random_range(-0.3..0.3))),
     ];
     for k in 0..config.xy_plane_samples {
-        // Off the X axis: |y| ≥ 0.5 m, inside the volume.
-        let mut y = rng.random_range(0.5..config.volume_max[1].max(0.6));
-        if k % 2 == 1 {
-            y = -rng.random_range(0.5..(-config.volume_min[1]).max(0.6));
+        // Near the origin, off the X axis (0.5 ≤ |y| ≤ 1.5 m), inside the
+        // volume; redrawn (≤ 50 times) until ≥ 2 base stations see it.
+        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let y_max = if sign > 0.0 { config.volume_max[1] } else { -config.volume_min[1] };
+        let mut pose = flat(0.0, sign * 0.5, 0.0);
+        for _ in 0..50 {
+            let y = sign * rng.random_range(0.5..y_max.clamp(0.6, 1.5));
+            let x = rng.random_range(config.volume_min[0].max(-1.5)..config.volume_max[0].min(1.5).max(config.volume_min[0].max(-1.5) + 0.1));
+            pose = flat(x, y, rng.random_range(-3.1..3.1));
+            if scene.visible_angles(&pose).len() >= 2 {
+                break;
+            }
         }
-        let x = rng.random_range(config.volume_min[0]..config.volume_max[0]) * 0.5;
-        refs.push((SampleRole::XyPlane, flat(x, y, rng.random_range(-3.1..3.1))));
+        refs.push((SampleRole::XyPlane, pose));
     }
+    // Reference samples are averages of many packets: no dropouts, less noise.
+    let ref_config = SceneConfig { dropout: 0.0, ..config.clone() };
     let ref_scale = 1.0 / (config.reference_averaging.max(1) as f64).sqrt();
     for (role, pose) in refs {
-        let angles = measure(&scene, config, &pose, ref_scale, None, &mut rng, &mut outlier_blocks, samples.len());
+        let angles = measure(&scene, &ref_config, &pose, ref_scale, None, &mut rng, &mut outlier_blocks, samples.len());
         samples.push(Sample { role, angles, time_s: None });
         truth.push(pose);
     }
 
-    // A smooth random trajectory through the volume.
+    // A smooth random trajectory through the volume: straight legs of
+    // `step` long moves (with jitter) between uniformly drawn waypoints, so
+    // every part of a long volume is visited.
     let lo = Vector3::from(config.volume_min);
     let hi = Vector3::from(config.volume_max);
+    let draw = |rng: &mut ChaCha8Rng| Vector3::from_fn(|i, _| if hi[i] > lo[i] { rng.random_range(lo[i]..hi[i]) } else { lo[i] });
     let mut pos = (lo + hi) * 0.5;
+    let mut waypoint = draw(&mut rng);
     let mut yaw: f64 = 0.0;
-    let step = (hi - lo).norm() / 12.0;
+    let step = 0.4;
     for role in [SampleRole::Space, SampleRole::Verification] {
         let n = if role == SampleRole::Space { config.space_samples } else { config.verification_samples };
         let mut made = 0;
         let mut attempts = 0;
         while made < n && attempts < 100 * (n + 1) {
             attempts += 1;
-            let d = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-            pos += d * step;
+            let to = waypoint - pos;
+            if to.norm() < step {
+                waypoint = draw(&mut rng);
+            }
+            let dir = if to.norm() > 1e-9 { to.normalize() } else { Vector3::x() };
+            let jitter = Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
+            pos += (dir + jitter) * step.min(to.norm().max(0.05));
             for i in 0..3 {
-                // Reflect at the walls.
-                if pos[i] < lo[i] {
-                    pos[i] = (2.0 * lo[i] - pos[i]).min(hi[i]);
-                }
-                if pos[i] > hi[i] {
-                    pos[i] = (2.0 * hi[i] - pos[i]).max(lo[i]);
-                }
+                pos[i] = pos[i].clamp(lo[i], hi[i]);
             }
             yaw += rng.random_range(-0.8..0.8);
             let tilt = config.max_tilt;
