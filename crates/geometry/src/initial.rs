@@ -80,6 +80,13 @@ pub struct InitialOptions {
     pub refinement_passes: usize,
     /// Require x-axis and xy-plane samples (errors if missing).
     pub require_reference_samples: bool,
+    /// Break ties the data cannot decide (a pair seen in one sample, a
+    /// station seen with others in one sample only) in favour of the
+    /// candidate whose base station is more upright relative to the deck
+    /// (+Z of the station towards +Z of the deck), as base stations are
+    /// normally mounted upright and decks flown level. Never overrides a
+    /// consensus.
+    pub upright_prior: bool,
     /// Origin, x-axis and xy-plane samples that fail the consensus are
     /// retried with all tolerances multiplied by this (they cannot be dropped).
     pub reference_tolerance_factor: f64,
@@ -98,6 +105,7 @@ impl Default for InitialOptions {
             refinement_passes: 3,
             require_reference_samples: true,
             reference_tolerance_factor: 3.0,
+            upright_prior: true,
         }
     }
 }
@@ -188,6 +196,11 @@ pub struct InitialEstimate {
     pub angle_noise: f64,
     /// Per base-station pair `(low id, high id)`.
     pub links: BTreeMap<(BsId, BsId), PairLink>,
+    /// Base stations seen together with another station in only one sample:
+    /// their mirror ambiguity cannot be resolved by consensus (their pose
+    /// follows that sample's best-matching IPPE candidate and may be the
+    /// mirror). The UI should ask for more samples where they are visible.
+    pub single_sample_bs: Vec<BsId>,
 }
 
 impl InitialEstimate {
@@ -312,6 +325,9 @@ struct Block {
     /// Predicted rotation / position σ of a candidate (noise model).
     sigma_rot: f64,
     sigma_pos: f64,
+    /// Per candidate: z-component of the station's +Z axis in the cf frame
+    /// (the upright prior; 0 for all when the prior is off).
+    upright: Vec<f64>,
 }
 
 /// Tolerances of one comparison.
@@ -478,6 +494,10 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
                         bs_from_cf: c.iter().map(|k| k.bs_from_cf).collect(),
                         sigma_rot: sigma * d / rho,
                         sigma_pos: sigma * d * d / rho,
+                        upright: c
+                            .iter()
+                            .map(|k| if opts.upright_prior { (k.bs_from_cf.rotation.inverse() * Vector3::z()).z } else { 0.0 })
+                            .collect(),
                     })
                 })
                 .collect()
@@ -490,6 +510,8 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
 struct PairObs {
     /// `bsi_from_bsj` for the candidate combinations.
     hyps: Vec<Pose>,
+    /// Upright prior of each combination (sum of both stations').
+    upright: Vec<f64>,
     sr2: f64,
     sp2: f64,
 }
@@ -501,15 +523,17 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
         for (a, bi) in sample.iter().enumerate() {
             for bj in &sample[a + 1..] {
                 let mut hyps = Vec::with_capacity(4);
-                for ci in &bi.cf_from_bs {
-                    for cj in &bj.cf_from_bs {
+                let mut upright = Vec::with_capacity(4);
+                for (ci, ui) in bi.cf_from_bs.iter().zip(&bi.upright) {
+                    for (cj, uj) in bj.cf_from_bs.iter().zip(&bj.upright) {
                         hyps.push(ci.inverse() * cj);
+                        upright.push(ui + uj);
                     }
                 }
                 let l = hyps[0].translation.vector.norm();
                 let sr2 = bi.sigma_rot.powi(2) + bj.sigma_rot.powi(2);
                 let sp2 = bi.sigma_pos.powi(2) + bj.sigma_pos.powi(2) + (bi.sigma_rot * l).powi(2);
-                obs.entry((bi.bs, bj.bs)).or_default().push(PairObs { hyps, sr2, sp2 });
+                obs.entry((bi.bs, bj.bs)).or_default().push(PairObs { hyps, upright, sr2, sp2 });
             }
         }
     }
@@ -517,29 +541,38 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
     for (key, list) in obs {
         let mut order: Vec<usize> = (0..list.len()).collect();
         order.sort_by(|&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)));
-        let mut best: Option<(usize, f64, Pose, f64, f64)> = None; // (count, cost, hyp, sr2, sp2)
+        // (count, upright votes, cost, hyp, sr2, sp2): most agreeing samples;
+        // on a tie the more upright explanation; then the tighter one.
+        let mut best: Option<(usize, f64, f64, Pose, f64, f64)> = None;
         for &s in order.iter().take(ctx.opts.max_seeds.max(1)) {
             for h in &list[s].hyps {
                 let mut count = 0;
                 let mut cost = 0.0;
+                let mut up = 0.0;
                 for o in &list {
                     let tol = ctx.tol(o.sr2 + list[s].sr2, o.sp2 + list[s].sp2);
-                    let z = o.hyps.iter().map(|g| ndist(h, g, tol)).fold(f64::INFINITY, f64::min);
+                    let (z, u) = o
+                        .hyps
+                        .iter()
+                        .zip(&o.upright)
+                        .map(|(g, u)| (ndist(h, g, tol), *u))
+                        .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
                     if z <= 1.0 {
                         count += 1;
                         cost += z;
+                        up += u;
                     }
                 }
                 let better = match &best {
                     None => true,
-                    Some((c, k, ..)) => count > *c || (count == *c && cost < *k),
+                    Some((c, u, k, ..)) => count > *c || (count == *c && (up > *u + 1e-9 || ((up - *u).abs() <= 1e-9 && cost < *k))),
                 };
                 if better {
-                    best = Some((count, cost, *h, list[s].sr2, list[s].sp2));
+                    best = Some((count, up, cost, *h, list[s].sr2, list[s].sp2));
                 }
             }
         }
-        let Some((_, _, seed, ssr2, ssp2)) = best else { continue };
+        let Some((_, _, _, seed, ssr2, ssp2)) = best else { continue };
         let mut members = Vec::new();
         for o in &list {
             let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
@@ -624,12 +657,23 @@ struct Resolved {
 }
 
 /// Step 5a: choose one candidate per BS by consensus on `world_from_cf`.
-fn resolve(ctx: &Ctx, blocks: &[Block], world_from_bs: &BTreeMap<BsId, Pose>) -> Result<Resolved, RejectReason> {
-    let known: Vec<(usize, &Block, &Pose)> =
+fn resolve(
+    ctx: &Ctx,
+    blocks: &[Block],
+    world_from_bs: &BTreeMap<BsId, Pose>,
+    unsupported: &BTreeSet<BsId>,
+) -> Result<Resolved, RejectReason> {
+    let all_known: Vec<(usize, &Block, &Pose)> =
         blocks.iter().enumerate().filter_map(|(i, b)| world_from_bs.get(&b.bs).map(|w| (i, b, w))).collect();
-    if known.len() < 2 {
-        return Err(RejectReason::TooFewBaseStations { usable: known.len() });
+    if all_known.len() < 2 {
+        return Err(RejectReason::TooFewBaseStations { usable: all_known.len() });
     }
+    // Stations whose pose rests on this very sample only would confirm
+    // themselves: they do not vote (unless nothing else is left).
+    let voters: Vec<(usize, &Block, &Pose)> = all_known.iter().copied().filter(|(_, b, _)| !unsupported.contains(&b.bs)).collect();
+    let known = if voters.len() >= 2 { voters } else { all_known.clone() };
+    let non_voters: Vec<(usize, &Block, &Pose)> =
+        all_known.iter().copied().filter(|(i, ..)| !known.iter().any(|(j, ..)| j == i)).collect();
     let hyp = |b: &Block, w: &Pose, k: usize| w * b.bs_from_cf[k];
     // (agreeing blocks, cost, matched (block, candidate) pairs)
     let mut best: Option<(usize, f64, Vec<(usize, usize)>)> = None;
@@ -710,6 +754,21 @@ fn resolve(ctx: &Ctx, blocks: &[Block], world_from_bs: &BTreeMap<BsId, Pose>) ->
     };
     let used_blocks: BTreeSet<usize> = used.iter().map(|m| m.0).collect();
     let outliers = checked.iter().filter(|c| !used_blocks.contains(&c.0)).map(|c| (c.0, c.2)).collect();
+    // Non-voters follow the sample (this updates their pose in step 5b):
+    // nothing else can tell their mirror apart, so the upright prior
+    // decides; without it, the candidate closest to their current pose.
+    let mut used = used;
+    for &(i, b, w) in &non_voters {
+        let tol = ctx.tol(2.0 * b.sigma_rot.powi(2), 2.0 * b.sigma_pos.powi(2));
+        let k = if ctx.opts.upright_prior {
+            (0..b.upright.len()).max_by(|&x, &y| b.upright[x].total_cmp(&b.upright[y])).unwrap_or(0)
+        } else {
+            (0..b.bs_from_cf.len())
+                .min_by(|&x, &y| ndist(&world_from_cf, &hyp(b, w, x), tol).total_cmp(&ndist(&world_from_cf, &hyp(b, w, y), tol)))
+                .unwrap_or(0)
+        };
+        used.push((i, k));
+    }
     Ok(Resolved { world_from_cf, used, outliers })
 }
 
@@ -737,6 +796,24 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
     let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
     let mut world_from_bs = spanning_tree(root, &all, &pairs)?;
 
+    // Per sample: its stations that share no *other* sample with another
+    // station (their pose can only come from this sample).
+    let mut cooccur: BTreeMap<BsId, Vec<usize>> = BTreeMap::new();
+    for (i, b) in blocks.iter().enumerate() {
+        if b.len() >= 2 {
+            for blk in b {
+                cooccur.entry(blk.bs).or_default().push(i);
+            }
+        }
+    }
+    let unsupported: Vec<BTreeSet<BsId>> = blocks
+        .iter()
+        .enumerate()
+        .map(|(i, b)| b.iter().map(|k| k.bs).filter(|bs| cooccur.get(bs).is_none_or(|v| v.iter().all(|&j| j == i))).collect())
+        .collect();
+    let single_sample_bs: Vec<BsId> =
+        cooccur.iter().filter(|(_, v)| v.len() == 1).map(|(&b, _)| b).collect();
+
     // Step 5: alternate sample resolution and base-station averaging.
     let mut resolved: Vec<Option<Result<Resolved, RejectReason>>> = Vec::new();
     for pass in 0..=opts.refinement_passes {
@@ -744,11 +821,12 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
             .iter()
             .enumerate()
             .map(|(i, b)| {
+                let uns = &unsupported[i];
                 match session.samples[i].role {
                     SampleRole::Verification => None,
-                    SampleRole::Space => Some(resolve(&ctx, b, &world_from_bs)),
+                    SampleRole::Space => Some(resolve(&ctx, b, &world_from_bs, uns)),
                     // Mandatory samples: retry with wider tolerances before giving up.
-                    _ => Some(resolve(&ctx, b, &world_from_bs).or_else(|_| resolve(&ref_ctx, b, &world_from_bs))),
+                    _ => Some(resolve(&ctx, b, &world_from_bs, uns).or_else(|_| resolve(&ref_ctx, b, &world_from_bs, uns))),
                 }
             })
             .collect();
@@ -816,7 +894,7 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
     }
     rejected.sort_by_key(|r| (r.sample, r.bs));
     let links = pairs.into_iter().map(|(k, (_, l))| (k, l)).collect();
-    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, links })
+    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, links, single_sample_bs })
 }
 
 /// Both geometries of a session that sees only one base station (the

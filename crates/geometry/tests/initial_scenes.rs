@@ -88,3 +88,25 @@ fn sixteen_stations() {
     assert!(e.bs_position_aligned_max < 0.05, "{e:?}");
     assert!(!est.rejected.iter().any(|r| matches!(r.reason, RejectReason::UnknownBaseStation)));
 }
+
+#[test]
+fn sparsely_visited_origin_room_does_not_flip_the_frame() {
+    // Regression (found with the seed sweep): when the origin's room is
+    // hardly visited, its stations are linked to each other only by the
+    // origin sample. They used to confirm their own (mirror) candidates and
+    // rotate the whole estimate by ≈ 86°. Now such stations do not vote and
+    // are reported in `single_sample_bs`.
+    let mut flagged = 0;
+    for seed in [3u64, 5, 11, 13] {
+        let mut cfg = SceneConfig::preset_multi_room();
+        cfg.seed = 1000 + seed;
+        cfg.origin_yaw = seed as f64 * 0.7;
+        cfg.volume_min[0] = 1.5; // space samples only from the edge of room 1 on
+        let (_, est, e) = run(&format!("sparse room 1, seed {seed}"), &cfg);
+        assert_eq!(e.bs_missing, 0);
+        assert!(e.bs_rotation_max < 5f64.to_radians(), "seed {seed}: {e:?}");
+        assert!(e.bs_position_max < 0.5, "seed {seed}: {e:?}");
+        flagged += est.single_sample_bs.len();
+    }
+    assert!(flagged > 0, "the weakly linked stations are reported");
+}
