@@ -676,7 +676,8 @@ fn resolve(
         all_known.iter().copied().filter(|(i, ..)| !known.iter().any(|(j, ..)| j == i)).collect();
     let hyp = |b: &Block, w: &Pose, k: usize| w * b.bs_from_cf[k];
     // (agreeing blocks, cost, matched (block, candidate) pairs)
-    let mut best: Option<(usize, f64, Vec<(usize, usize)>)> = None;
+    type Vote = (usize, f64, Vec<(usize, usize)>);
+    let mut best: Option<Vote> = None;
     let mut closest = f64::INFINITY;
     for &(bi, b, w) in &known {
         for k in 0..b.bs_from_cf.len() {

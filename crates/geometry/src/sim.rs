@@ -373,6 +373,18 @@ impl Scene {
             .collect()
     }
 
+    /// As [`Scene::visible_angles`] with Gaussian noise (single shot, no
+    /// dropouts or outliers): the live angle stream of a simulated deck.
+    pub fn noisy_visible_angles<R: Rng>(&self, world_from_cf: &Pose, noise: &NoiseModel, rng: &mut R) -> BTreeMap<BsId, BsVectors> {
+        let mut out = self.visible_angles(world_from_cf);
+        if noise.sigma > 0.0 && noise.sigma.is_finite() {
+            for v in out.values_mut() {
+                *v = BsVectors(v.0.map(|a| add_noise(&a, noise, rng)));
+            }
+        }
+        out
+    }
+
     /// As [`Scene::visible_angles`], as raw (uncalibrated) LH2 sweeps of each
     /// sensor via the scene's calibrations and the firmware model
     /// ([`crate::calibration`]).
@@ -513,6 +525,23 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
     SimulatedSession { session: Session { deck: config.deck, samples }, scene, true_world_from_cf: truth, outlier_blocks }
 }
 
+/// One sensor's angles with Gaussian noise in the given domain.
+fn add_noise<R: Rng>(a: &Lh1Angles, noise: &NoiseModel, rng: &mut R) -> Lh1Angles {
+    let Ok(normal) = Normal::new(0.0, noise.sigma) else {
+        return *a;
+    };
+    if noise.sigma <= 0.0 {
+        return *a;
+    }
+    match noise.domain {
+        NoiseDomain::Lh1 => Lh1Angles { horizontal: a.horizontal + normal.sample(rng), vertical: a.vertical + normal.sample(rng) },
+        NoiseDomain::Lh2 => {
+            let s = lh2_of_lh1(a);
+            lh1_of_lh2(&Lh2Sweeps { first: s.first + normal.sample(rng), second: s.second + normal.sample(rng) })
+        }
+    }
+}
+
 /// Noisy, possibly outlying angles of one sample (module docs, items 1–5).
 #[allow(clippy::too_many_arguments)]
 fn measure(
@@ -534,25 +563,10 @@ fn measure(
             exact.retain(|k, _| keep.contains(k));
         }
     }
-    let sigma = config.noise.sigma * noise_scale;
-    let normal = Normal::new(0.0, sigma.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"));
+    let noise = NoiseModel { sigma: config.noise.sigma * noise_scale, domain: config.noise.domain };
     let mut out = BTreeMap::new();
     for (id, v) in exact {
-        let mut noisy = v.0.map(|a| {
-            if sigma <= 0.0 {
-                return a;
-            }
-            match config.noise.domain {
-                NoiseDomain::Lh1 => Lh1Angles {
-                    horizontal: a.horizontal + normal.sample(rng),
-                    vertical: a.vertical + normal.sample(rng),
-                },
-                NoiseDomain::Lh2 => {
-                    let s = lh2_of_lh1(&a);
-                    lh1_of_lh2(&Lh2Sweeps { first: s.first + normal.sample(rng), second: s.second + normal.sample(rng) })
-                }
-            }
-        });
+        let mut noisy = v.0.map(|a| add_noise(&a, &noise, rng));
         let o = config.outliers;
         if o.fraction > 0.0 && o.max_offset > 0.0 && rng.random_bool(o.fraction.clamp(0.0, 1.0)) {
             let k = rng.random_range(0..4);
