@@ -16,6 +16,13 @@
 //! * `rejected` also lists single (sample, BS) measurements
 //!   (`Rejection::bs = Some(id)`) that were dropped although the sample was
 //!   kept: the solver should skip those blocks.
+//! * `single_sample_bs` lists stations whose mirror ambiguity no consensus
+//!   could resolve (seen together with another station in one sample only);
+//!   their pose comes from the upright prior and may be the mirror.
+//! * Mandatory samples (origin, x-axis, xy-plane) that fail the consensus
+//!   are retried with wider tolerances; if all x-axis (or all xy-plane)
+//!   samples still fail, or the origin does, the result is an error
+//!   ([`InitialError::ReferenceSampleRejected`]), never a silent drop.
 //!
 //! ## Noise model (what "relative to distance and noise" means)
 //! IPPE of a deck of radius ρ (RMS sensor distance from the deck centre,
@@ -43,7 +50,14 @@
 //! 5. Alternate (`refinement_passes` times): per sample choose one candidate
 //!    per BS by consensus of the per-BS hypotheses of `world_from_cf`, and
 //!    average; per BS average `world_from_cf · cf_from_bs` over its samples
-//!    (this closes loops, unlike one-pass chaining).
+//!    (this closes loops, unlike one-pass chaining). A station that shares
+//!    no *other* sample with another station does not vote in the sample
+//!    (it would only confirm its own, possibly mirrored, candidate).
+//!
+//! Ties the data cannot decide (a pair seen in one sample only, a
+//! non-voting station) go to the candidate whose station +Z points more
+//! along the deck's +Z ([`InitialOptions::upright_prior`]; base stations are
+//! mounted upright and decks flown level — the rule cflib used before 2022).
 //! 6. Re-express everything in the origin sample's cf frame.
 //!
 //! Averages are IRLS with Huber weights on the normalised residual; rotations

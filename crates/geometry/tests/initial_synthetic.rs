@@ -83,3 +83,26 @@ fn noise_sweep_keeps_at_least_95_percent() {
         }
     }
 }
+
+#[test]
+fn origin_yawed_170_degrees() {
+    // cflib's case D: the deck at the origin rotated by 170°.
+    let mut cfg = SceneConfig::preset_a();
+    cfg.seed = 44;
+    cfg.origin_yaw = 170f64.to_radians();
+    let (sim, est, e) = run("D yaw 170°", &cfg);
+    assert!(est.kept_samples() as f64 >= 0.95 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.01 && e.bs_rotation_max < 2f64.to_radians(), "{e:?}");
+}
+
+#[test]
+fn lh2_domain_noise_with_averaged_reference_samples() {
+    // Reference samples averaged over 50 packets (as cflib's reader does):
+    // the frame (origin) error shrinks accordingly.
+    let mut cfg = SceneConfig::preset_a();
+    cfg.reference_averaging = 50;
+    let (_, _, e_avg) = run("A, averaged refs", &cfg);
+    let (_, _, e_single) = run("A, single-shot refs", &SceneConfig::preset_a());
+    assert!(e_avg.bs_rotation_max < e_single.bs_rotation_max, "{e_avg:?} vs {e_single:?}");
+    assert!(e_avg.bs_position_max < 0.05, "{e_avg:?}");
+}
