@@ -75,6 +75,7 @@ use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
 /// Options of [`initial_estimate`]. Defaults are tuned on the simulator's
 /// benchmark scenes (see the tests).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct InitialOptions {
     /// Agreement threshold in standard deviations of the predicted error.
     pub n_sigma: f64,

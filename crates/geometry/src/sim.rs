@@ -398,6 +398,23 @@ impl Scene {
             .collect()
     }
 
+    /// As [`Scene::visible_raw_sweeps`] with Gaussian noise of σ on each raw
+    /// sweep angle (the domain of `noise` is ignored: raw sweeps are LH2).
+    pub fn noisy_visible_raw_sweeps<R: Rng>(&self, world_from_cf: &Pose, noise: &NoiseModel, rng: &mut R) -> BTreeMap<BsId, [Lh2Sweeps; 4]> {
+        let mut out = self.visible_raw_sweeps(world_from_cf);
+        if let Ok(normal) = Normal::new(0.0, noise.sigma) {
+            if noise.sigma > 0.0 {
+                for v in out.values_mut() {
+                    for s in v.iter_mut() {
+                        s.first += normal.sample(rng);
+                        s.second += normal.sample(rng);
+                    }
+                }
+            }
+        }
+        out
+    }
+
     /// Visibility of the deck centre from one base station (module docs, item 1).
     pub fn is_visible(&self, world_from_bs: &Pose, world_from_cf: &Pose) -> bool {
         let vis = &self.visibility;

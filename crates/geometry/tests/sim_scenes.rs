@@ -144,3 +144,20 @@ fn multi_room_origin_sees_only_its_room() {
     let seen: std::collections::BTreeSet<_> = s.session.samples.iter().flat_map(|x| x.angles.keys().copied()).collect();
     assert_eq!(seen.len(), 9, "every room is visited");
 }
+
+#[test]
+fn noisy_raw_sweeps_calibrate_to_noisy_angles() {
+    let s = simulate(&SceneConfig::preset_a());
+    let pose = s.true_world_from_cf[20];
+    let exact = s.scene.visible_angles(&pose);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let raw = s.scene.noisy_visible_raw_sweeps(&pose, &NoiseModel { sigma: 4e-5, domain: NoiseDomain::Lh2 }, &mut rng);
+    let mut worst: f64 = 0.0;
+    for (id, r) in &raw {
+        let back = calibrated_bs_vectors(&s.scene.calibrations[id], r, &InversionOptions::default());
+        for (a, b) in back.0.iter().zip(exact[id].0.iter()) {
+            worst = worst.max((a.horizontal - b.horizontal).abs()).max((a.vertical - b.vertical).abs());
+        }
+    }
+    assert!(worst > 0.0 && worst < 10.0 * 4e-5 * 2.0, "{worst}");
+}
