@@ -10,12 +10,12 @@ use lhgeo_formats::{
     SystemConfigFile,
 };
 use lhgeo_geometry::diagnostics::evaluate;
-use lhgeo_geometry::estimate::{EstimateOptions, Progress as EstimateProgress};
+use lhgeo_geometry::estimate::{estimate, EstimateOptions, Progress as EstimateProgress};
 use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
 use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
 
 use crate::output::{read_text, write_atomic, Progress};
-use crate::{pipeline, report};
+use crate::report;
 use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
 
 pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
@@ -52,7 +52,11 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 }
                 ControlFlow::Continue(())
             };
-            let solution = pipeline::solve(&sess, &EstimateOptions::default(), &mut on_progress)
+            if !(grouping.reference_weight.is_finite() && grouping.reference_weight > 0.0) {
+                return Err(CliError::Usage(format!("--reference-weight must be > 0, got {}", grouping.reference_weight)));
+            }
+            let options = EstimateOptions { reference_sample_weight: grouping.reference_weight, ..Default::default() };
+            let solution = estimate(&sess, &options, &mut on_progress)
                 .map_err(|e| CliError::Estimate { path: session.clone(), source: e })?;
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;
             let rep = report::of_solution(&sess, &session.display().to_string(), kind.name(), &solution, parse_ms, total_ms);

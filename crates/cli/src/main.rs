@@ -23,7 +23,6 @@
 
 mod commands;
 mod output;
-mod pipeline;
 mod report;
 
 use std::path::PathBuf;
@@ -52,6 +51,11 @@ pub struct GroupingArgs {
     /// Minimum number of base stations per sample.
     #[arg(long, default_value_t = 2)]
     pub min_bs: usize,
+    /// Weight of the reference samples (origin, x-axis, xy-plane) relative to
+    /// space samples in the solve: about the number of packets averaged into
+    /// each (cflib's averaging reader: 50). 1 = no assumption.
+    #[arg(long, default_value_t = 1.0)]
+    pub reference_weight: f64,
     /// Static samples as cflib's averaging reader: plain mean of the first
     /// 50 packets, no outlier rejection (default: median/MAD rejection, then mean).
     #[arg(long)]
@@ -220,7 +224,7 @@ pub enum CliError {
         /// The session file.
         path: PathBuf,
         /// Why.
-        source: pipeline::PipelineError,
+        source: lhgeo_geometry::estimate::EstimateError,
     },
     /// A bad combination of arguments.
     #[error("{0}")]

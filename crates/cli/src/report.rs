@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 
 use lhgeo_geometry::diagnostics::{ErrorStats, Evaluation, Weakness};
 use lhgeo_geometry::estimate::{RejectReason, Solution};
+use lhgeo_geometry::initial::RejectReason as InitialReject;
 use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
 use lhgeo_geometry::{BsId, Pose, SampleRole, Session};
 use serde::Serialize;
@@ -147,10 +148,27 @@ pub fn reject_text(r: &RejectReason) -> String {
     match r {
         RejectReason::TooFewBaseStations { have, need } => format!("sees {have} base station(s), needs {need}"),
         RejectReason::NonFiniteAngle { bs } => format!("non-finite angle from base station {bs}"),
-        RejectReason::Ambiguous => "ambiguous or inconsistent in the initial estimate".into(),
+        RejectReason::Initial { reason } => format!("initial estimate: {}", initial_reject_text(reason)),
         RejectReason::NoInitialPose => "no initial pose".into(),
         RejectReason::Outlier { remaining_base_stations } => {
             format!("outlier: {remaining_base_stations} base station(s) left after removing outlier observations")
+        }
+        _ => "rejected".into(),
+    }
+}
+
+fn initial_reject_text(r: &InitialReject) -> String {
+    match r {
+        InitialReject::Verification => "verification sample".into(),
+        InitialReject::IppeDegenerate => "degenerate angles (no IPPE candidate)".into(),
+        InitialReject::LargeReprojection { rms, limit } => format!("reprojects badly (RMS {rms:.1e} rad > {limit:.1e} rad)"),
+        InitialReject::UnknownBaseStation => "base station not linked to the others".into(),
+        InitialReject::TooFewBaseStations { usable } => format!("{usable} usable base station(s), needs 2"),
+        InitialReject::Inconsistent { best_normalised_distance } => {
+            format!("base stations disagree on the deck pose ({best_normalised_distance:.1}× the threshold)")
+        }
+        InitialReject::DisagreesWithSample { normalised_distance } => {
+            format!("a base station disagrees with the others ({normalised_distance:.1}× the threshold)")
         }
         _ => "rejected".into(),
     }

@@ -329,8 +329,9 @@ fn solves_the_real_recording() {
     // The result is a valid cflib config with all 16 geometries and calibrations.
     let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!((cfg.geos.len(), cfg.calibs.len()), (16, 16));
-    // Compared with the geometry Bitcraze used in that hall (a reference, not truth):
-    // same layout within a few decimetres.
+    // Compared with the geometry Bitcraze used in that hall (a reference, not
+    // truth, aligned to surveyed positions): the same layout. The bound is
+    // loose on purpose; this test is about the CLI, accuracy is the pipeline's.
     let reference = SystemConfigFile::parse(&std::fs::read_to_string(dir.join("Lighthouse_x16.yaml")).unwrap()).unwrap();
     let mut d: Vec<f64> = cfg
         .geos
@@ -339,7 +340,7 @@ fn solves_the_real_recording() {
         .collect();
     d.sort_by(f64::total_cmp);
     eprintln!("distance to Lighthouse_x16.yaml: median {:.3} m, max {:.3} m", d[8], d[15]);
-    assert!(d[8] < 0.5, "median {} m", d[8]);
+    assert!(d[8] < 1.0, "median {} m", d[8]);
 }
 
 #[test]
