@@ -13,10 +13,13 @@
 //! when the name ends in `.jsonl`, else as cflib session YAML.
 //!
 //! Exit status: 0 success (for solve/evaluate: a usable solution); 1 the
-//! estimate ran but is not usable (the report says why); 2 bad input or
+//! estimate ran but is not usable (the report says why; `solve` then writes
+//! no configuration); 2 bad input or
 //! usage — one line on stderr naming the file, the line or field, and what
 //! is wrong. Outputs are written to a temporary file in the target directory
-//! and renamed, so a failed run never leaves a partial file.
+//! and renamed, so a failed run never leaves a partial file. Progress goes
+//! to stderr (`-q` silences it); steps over a second report their time.
+//! The report format is documented in `crates/cli/docs/report-schema.md`.
 
 mod commands;
 mod output;
@@ -48,15 +51,25 @@ pub struct GroupingArgs {
     /// Minimum number of base stations per sample.
     #[arg(long, default_value_t = 2)]
     pub min_bs: usize,
+    /// Weight of the reference samples (origin, x-axis, xy-plane) relative to
+    /// space samples in the solve: about the number of packets averaged into
+    /// each (cflib's averaging reader: 50). 1 = no assumption.
+    #[arg(long, default_value_t = 1.0)]
+    pub reference_weight: f64,
+    /// Static samples as cflib's averaging reader: plain mean of the first
+    /// 50 packets, no outlier rejection (default: median/MAD rejection, then mean).
+    #[arg(long)]
+    pub cflib_averaging: bool,
 }
 
 impl GroupingArgs {
     fn options(&self) -> lhgeo_formats::GroupingOptions {
-        lhgeo_formats::GroupingOptions {
-            window_s: self.window_ms / 1000.0,
-            min_bs: self.min_bs,
-            ..Default::default()
-        }
+        let base = if self.cflib_averaging {
+            lhgeo_formats::GroupingOptions::cflib()
+        } else {
+            lhgeo_formats::GroupingOptions::default()
+        };
+        lhgeo_formats::GroupingOptions { window_s: self.window_ms / 1000.0, min_bs: self.min_bs, ..base }
     }
 }
 
@@ -204,6 +217,14 @@ pub enum CliError {
         path: PathBuf,
         /// The OS error.
         source: std::io::Error,
+    },
+    /// The session cannot be estimated (missing mandatory samples, …).
+    #[error("{}: {source}", path.display())]
+    Estimate {
+        /// The session file.
+        path: PathBuf,
+        /// Why.
+        source: lhgeo_geometry::estimate::EstimateError,
     },
     /// A bad combination of arguments.
     #[error("{0}")]
