@@ -1,0 +1,834 @@
+//! Layers 4–5: the Crazyflie client — CRTP dispatch by port/channel with
+//! reply matching by prefix, and the param, log, memory and Lighthouse
+//! subsystems. Every method takes `&self` (single-threaded; share with `Rc`).
+//!
+//! ```text
+//! let parts = connection::open(&uri, transport, clock.clone(), LinkOptions::default()).await?;
+//! let (cf, driver) = Crazyflie::new(parts, clock);
+//! spawn_local(driver);                       // or select/join it in a test
+//! cf.init().await?;                          // protocol version gate
+//! let toc = cf.param_toc(&mut |p| ui(p)).await?;
+//! ```
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::rc::Rc;
+use std::time::Duration;
+
+use futures::channel::mpsc::{unbounded, UnboundedSender};
+use futures::channel::oneshot;
+use futures::future::LocalBoxFuture;
+use futures::stream::LocalBoxStream;
+use futures::{FutureExt, StreamExt};
+use lhgeo_geometry::SystemType;
+
+use crate::clock::{timeout, SharedClock};
+use crate::connection::{Connection, LinkParts, LinkStats, LinkStatus};
+use crate::error::{ClientError, LinkError};
+use crate::proto::{
+    self, crc32_update, loc, param_flags, parse_toc_item, port, AnglePacket, CalibrationRecord, GeometryRecord, Packet,
+    Value, ValueType, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_SIZE, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
+    MEM_WRITE_CHUNK,
+};
+
+/// Supported CRTP protocol versions (TOC v2 needs ≥ 4).
+pub const MIN_PROTOCOL_VERSION: u8 = 4;
+/// Highest protocol version this client knows.
+pub const MAX_PROTOCOL_VERSION: u8 = 13;
+
+/// Request timing.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ClientOptions {
+    /// Wait for one reply.
+    pub request_timeout: Duration,
+    /// Attempts for idempotent requests.
+    pub attempts: u32,
+    /// Wait for the persist reply (flash writes can be slow).
+    pub persist_timeout: Duration,
+    /// Wait after changing `lighthouse.systemType` before verifying.
+    pub system_type_settle: Duration,
+}
+
+impl Default for ClientOptions {
+    fn default() -> Self {
+        ClientOptions {
+            request_timeout: Duration::from_millis(500),
+            attempts: 4,
+            persist_timeout: Duration::from_secs(5),
+            system_type_settle: Duration::from_millis(1000),
+        }
+    }
+}
+
+struct Waiter {
+    port: u8,
+    channel: u8,
+    prefix: Vec<u8>,
+    tx: Option<oneshot::Sender<Packet>>,
+}
+
+struct Subscriber {
+    port: u8,
+    channel: u8,
+    first: Option<u8>,
+    tx: UnboundedSender<Packet>,
+}
+
+#[derive(Default)]
+struct Dispatch {
+    waiters: Vec<Waiter>,
+    subscribers: Vec<Subscriber>,
+    closed: bool,
+}
+
+impl Dispatch {
+    fn deliver(&mut self, p: Packet) {
+        if let Some(i) = self
+            .waiters
+            .iter()
+            .position(|w| w.port == p.port && w.channel == p.channel && p.data.starts_with(&w.prefix))
+        {
+            let mut w = self.waiters.remove(i);
+            if let Some(tx) = w.tx.take() {
+                let _ = tx.send(p);
+            }
+            return;
+        }
+        self.subscribers.retain(|s| !s.tx.is_closed());
+        for s in &self.subscribers {
+            if s.port == p.port && s.channel == p.channel && s.first.is_none_or(|f| p.data.first() == Some(&f)) {
+                let _ = s.tx.unbounded_send(p.clone());
+            }
+        }
+    }
+}
+
+/// One entry of a TOC.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TocItem {
+    /// Id on this firmware build.
+    pub id: u16,
+    /// Raw type byte (flags included).
+    pub type_byte: u8,
+    /// Decoded value type.
+    pub value_type: ValueType,
+}
+
+impl TocItem {
+    /// Read-only param?
+    pub fn read_only(&self) -> bool {
+        self.type_byte & param_flags::READ_ONLY != 0
+    }
+}
+
+/// A param or log TOC, keyed by `group.name`.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct Toc {
+    /// CRC reported by the firmware.
+    pub crc: u32,
+    /// Items by `group.name` (sorted).
+    pub items: BTreeMap<String, TocItem>,
+}
+
+/// Format version of [`Toc::to_cache_bytes`]; part of the cache key.
+pub const TOC_CACHE_VERSION: u8 = 1;
+
+impl Toc {
+    /// Look an item up by `group.name`.
+    pub fn get(&self, name: &str) -> Option<&TocItem> {
+        self.items.get(name)
+    }
+    /// Serialise for a [`TocCache`]: `[version, crc:u32, count:u16, (id:u16, type, "group.name"\0)…]`.
+    pub fn to_cache_bytes(&self) -> Vec<u8> {
+        let mut v = vec![TOC_CACHE_VERSION];
+        v.extend_from_slice(&self.crc.to_le_bytes());
+        v.extend_from_slice(&(self.items.len() as u16).to_le_bytes());
+        for (name, it) in &self.items {
+            v.extend_from_slice(&it.id.to_le_bytes());
+            v.push(it.type_byte);
+            v.extend_from_slice(name.as_bytes());
+            v.push(0);
+        }
+        v
+    }
+    /// Parse [`Toc::to_cache_bytes`]; `None` if malformed or another version.
+    pub fn from_cache_bytes(b: &[u8], log: bool) -> Option<Toc> {
+        if *b.first()? != TOC_CACHE_VERSION {
+            return None;
+        }
+        let crc = u32::from_le_bytes(b.get(1..5)?.try_into().ok()?);
+        let n = u16::from_le_bytes(b.get(5..7)?.try_into().ok()?);
+        let mut rest = b.get(7..)?;
+        let mut items = BTreeMap::new();
+        for _ in 0..n {
+            let id = u16::from_le_bytes(rest.get(0..2)?.try_into().ok()?);
+            let type_byte = *rest.get(2)?;
+            let end = rest.get(3..)?.iter().position(|&c| c == 0)? + 3;
+            let name = std::str::from_utf8(&rest[3..end]).ok()?.to_string();
+            let value_type = if log { ValueType::from_log_code(type_byte)? } else { ValueType::from_param_code(type_byte)? };
+            items.insert(name, TocItem { id, type_byte, value_type });
+            rest = rest.get(end + 1..)?;
+        }
+        Some(Toc { crc, items })
+    }
+}
+
+/// Which TOC a cache entry is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum TocKind {
+    /// Param TOC.
+    Param,
+    /// Log TOC.
+    Log,
+}
+
+/// Cache key: kind + firmware CRC + [`TOC_CACHE_VERSION`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct TocKey {
+    /// Which TOC.
+    pub kind: TocKind,
+    /// TOC CRC.
+    pub crc: u32,
+}
+
+impl TocKey {
+    /// A stable string form, e.g. for localStorage: `lhgeo-toc-v1-param-1A2B3C4D`.
+    pub fn storage_key(&self) -> String {
+        let k = match self.kind {
+            TocKind::Param => "param",
+            TocKind::Log => "log",
+        };
+        format!("lhgeo-toc-v{TOC_CACHE_VERSION}-{k}-{:08X}", self.crc)
+    }
+}
+
+/// A TOC cache (the app implements it with localStorage).
+pub trait TocCache {
+    /// Cached bytes for `key`.
+    fn get(&self, key: &TocKey) -> Option<Vec<u8>>;
+    /// Store bytes for `key`.
+    fn put(&self, key: &TocKey, bytes: &[u8]);
+}
+
+/// No caching.
+pub struct NoTocCache;
+impl TocCache for NoTocCache {
+    fn get(&self, _: &TocKey) -> Option<Vec<u8>> {
+        None
+    }
+    fn put(&self, _: &TocKey, _: &[u8]) {}
+}
+
+/// An in-memory cache (tests, native CLI).
+#[derive(Default)]
+pub struct MemoryTocCache {
+    /// Entries by [`TocKey::storage_key`].
+    pub entries: RefCell<BTreeMap<String, Vec<u8>>>,
+}
+impl TocCache for MemoryTocCache {
+    fn get(&self, key: &TocKey) -> Option<Vec<u8>> {
+        self.entries.borrow().get(&key.storage_key()).cloned()
+    }
+    fn put(&self, key: &TocKey, bytes: &[u8]) {
+        self.entries.borrow_mut().insert(key.storage_key(), bytes.to_vec());
+    }
+}
+
+/// Progress of a long operation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Progress {
+    /// Units done.
+    pub done: usize,
+    /// Units in total.
+    pub total: usize,
+    /// Served from the cache.
+    pub cached: bool,
+}
+
+/// A memory of the Crazyflie.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MemoryInfo {
+    /// Id for read/write.
+    pub id: u8,
+    /// Type code.
+    pub mem_type: u8,
+    /// Size in bytes.
+    pub size: u32,
+}
+
+/// A decoded angle-stream packet with its receive time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AngleSample {
+    /// Clock time when the packet arrived.
+    pub time: Duration,
+    /// The packet.
+    pub packet: AnglePacket,
+}
+
+/// Lighthouse status bitmaps (bit i = slot i), from a log block.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BsStatus {
+    /// Clock time of arrival.
+    pub time: Duration,
+    /// Firmware timestamp, ms.
+    pub timestamp_ms: u32,
+    /// Slots supported.
+    pub available: u16,
+    /// Base stations received.
+    pub receive: u16,
+    /// Used by the estimator.
+    pub active: u16,
+    /// Valid calibration.
+    pub cal_valid: u16,
+    /// Valid geometry.
+    pub geo_valid: u16,
+    /// Calibration confirmed over the air.
+    pub cal_confirmed: u16,
+    /// Calibration updated (differs from stored).
+    pub cal_updated: u16,
+    /// 0 not receiving, 1 missing data, 2 estimating.
+    pub status: u8,
+}
+
+const STATUS_VARS: [&str; 8] = [
+    "lighthouse.bsAvailable",
+    "lighthouse.bsReceive",
+    "lighthouse.bsActive",
+    "lighthouse.bsCalVal",
+    "lighthouse.bsGeoVal",
+    "lighthouse.bsCalCon",
+    "lighthouse.bsCalUd",
+    "lighthouse.status",
+];
+
+/// Proof that the caller knows changing the system type erases the
+/// geometry and calibration in the Crazyflie's RAM (radio spec §6.5).
+#[derive(Debug)]
+pub struct WipeAcknowledged(());
+
+impl WipeAcknowledged {
+    /// "I know this erases every geometry and calibration record in RAM; I will re-write them."
+    pub fn erases_geometry_and_calibration() -> Self {
+        WipeAcknowledged(())
+    }
+}
+
+/// What [`Crazyflie::set_system_type`] did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SystemTypeChange {
+    /// Already that type; nothing written, nothing wiped.
+    Unchanged,
+    /// Changed and verified; `wiped` says the firmware cleared RAM geometry (as expected).
+    Changed {
+        /// Every geometry record read back invalid.
+        wiped: bool,
+    },
+}
+
+/// Wire value of a system type.
+pub fn system_type_value(t: SystemType) -> u8 {
+    match t {
+        SystemType::Lh1 => 1,
+        SystemType::Lh2 => 2,
+    }
+}
+
+/// The Crazyflie client.
+pub struct Crazyflie {
+    conn: Connection,
+    clock: SharedClock,
+    dispatch: Rc<RefCell<Dispatch>>,
+    opts: ClientOptions,
+    param_toc: RefCell<Option<Rc<Toc>>>,
+    log_toc: RefCell<Option<Rc<Toc>>>,
+    memories: RefCell<Option<Vec<MemoryInfo>>>,
+    protocol_version: RefCell<Option<u8>>,
+    next_block: RefCell<u8>,
+}
+
+impl Crazyflie {
+    /// Wrap an open link. Returns the client and the driver future (link +
+    /// dispatcher) which must be run; it resolves with the reason the link ended.
+    pub fn new(parts: LinkParts, clock: SharedClock, opts: ClientOptions) -> (Crazyflie, LocalBoxFuture<'static, LinkError>) {
+        let dispatch = Rc::new(RefCell::new(Dispatch::default()));
+        let d = dispatch.clone();
+        let mut downlink = parts.downlink;
+        let dispatch_loop = async move {
+            while let Some(p) = downlink.next().await {
+                d.borrow_mut().deliver(p);
+            }
+            let mut d = d.borrow_mut();
+            d.closed = true;
+            d.waiters.clear();
+            d.subscribers.clear();
+        };
+        let link = parts.driver;
+        let driver = async move { futures::join!(link, dispatch_loop).0 }.boxed_local();
+        let cf = Crazyflie {
+            conn: parts.connection,
+            clock,
+            dispatch,
+            opts,
+            param_toc: RefCell::new(None),
+            log_toc: RefCell::new(None),
+            memories: RefCell::new(None),
+            protocol_version: RefCell::new(None),
+            next_block: RefCell::new(0),
+        };
+        (cf, driver)
+    }
+
+    /// The link handle (stats, status, close).
+    pub fn connection(&self) -> &Connection {
+        &self.conn
+    }
+
+    /// Link counters.
+    pub fn link_stats(&self) -> LinkStats {
+        self.conn.stats()
+    }
+
+    fn link_error(&self) -> ClientError {
+        match self.conn.status() {
+            LinkStatus::Disconnected(e) => ClientError::Link(e),
+            LinkStatus::Connected => ClientError::Link(LinkError::Closed),
+        }
+    }
+
+    /// Send `data` on `port:channel` and wait for a reply starting with `prefix`,
+    /// resending after each timeout (only for idempotent requests).
+    pub async fn request(&self, port: u8, channel: u8, data: Vec<u8>, prefix: &[u8], wait: Duration, attempts: u32) -> Result<Packet, ClientError> {
+        for _ in 0..attempts {
+            let (tx, rx) = oneshot::channel();
+            {
+                let mut d = self.dispatch.borrow_mut();
+                if d.closed {
+                    return Err(self.link_error());
+                }
+                d.waiters.push(Waiter { port, channel, prefix: prefix.to_vec(), tx: Some(tx) });
+            }
+            self.conn.send(Packet::new(port, channel, data.clone()))?;
+            match timeout(&*self.clock, wait, rx).await {
+                Some(Ok(p)) => return Ok(p),
+                Some(Err(_canceled)) => return Err(self.link_error()),
+                None => self.dispatch.borrow_mut().waiters.retain(|w| w.tx.as_ref().is_some_and(|t| !t.is_canceled())),
+            }
+        }
+        Err(ClientError::Timeout { port, channel, attempts })
+    }
+
+    async fn req(&self, port: u8, channel: u8, data: Vec<u8>, prefix_len: usize) -> Result<Packet, ClientError> {
+        let prefix = data[..prefix_len.min(data.len())].to_vec();
+        self.request(port, channel, data, &prefix, self.opts.request_timeout, self.opts.attempts).await
+    }
+
+    /// Subscribe to unsolicited packets on `port:channel` (optionally only those whose first byte is `first`).
+    pub fn subscribe(&self, port: u8, channel: u8, first: Option<u8>) -> futures::channel::mpsc::UnboundedReceiver<Packet> {
+        let (tx, rx) = unbounded();
+        self.dispatch.borrow_mut().subscribers.push(Subscriber { port, channel, first, tx });
+        rx
+    }
+
+    /// Ask the protocol version and check it (Appendix A.1 step 3).
+    pub async fn init(&self) -> Result<u8, ClientError> {
+        let r = self.req(port::PLATFORM, 1, vec![0x00], 1).await?;
+        let v = *r.data.get(1).ok_or(ClientError::Malformed("protocol version"))?;
+        if !(MIN_PROTOCOL_VERSION..=MAX_PROTOCOL_VERSION).contains(&v) {
+            return Err(ClientError::ProtocolVersionNotSupported { min: MIN_PROTOCOL_VERSION, max: MAX_PROTOCOL_VERSION, found: v });
+        }
+        *self.protocol_version.borrow_mut() = Some(v);
+        Ok(v)
+    }
+
+    // ------------------------------------------------------------ TOCs ---
+
+    async fn fetch_toc(&self, kind: TocKind, cache: &dyn TocCache, progress: &mut dyn FnMut(Progress)) -> Result<Toc, ClientError> {
+        let (p, log) = match kind {
+            TocKind::Param => (port::PARAM, false),
+            TocKind::Log => (port::LOG, true),
+        };
+        let info = self.req(p, 0, vec![0x03], 1).await?;
+        let count = u16::from_le_bytes(info.data.get(1..3).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("TOC info"))?);
+        let crc = u32::from_le_bytes(info.data.get(3..7).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("TOC info"))?);
+        let key = TocKey { kind, crc };
+        if let Some(toc) = cache.get(&key).and_then(|b| Toc::from_cache_bytes(&b, log)) {
+            if toc.items.len() == count as usize {
+                progress(Progress { done: count as usize, total: count as usize, cached: true });
+                return Ok(toc);
+            }
+        }
+        let mut toc = Toc { crc, items: BTreeMap::new() };
+        progress(Progress { done: 0, total: count as usize, cached: false });
+        for id in 0..count {
+            let mut req = vec![0x02];
+            req.extend_from_slice(&id.to_le_bytes());
+            let r = self.req(p, 0, req, 3).await?;
+            let (type_byte, group, name) = r.data.get(3..).and_then(parse_toc_item).ok_or(ClientError::Malformed("TOC item"))?;
+            let value_type = if log { ValueType::from_log_code(type_byte) } else { ValueType::from_param_code(type_byte) }
+                .ok_or(ClientError::Malformed("TOC item type"))?;
+            toc.items.insert(format!("{group}.{name}"), TocItem { id, type_byte, value_type });
+            progress(Progress { done: id as usize + 1, total: count as usize, cached: false });
+        }
+        cache.put(&key, &toc.to_cache_bytes());
+        Ok(toc)
+    }
+
+    /// The param TOC (downloaded once per connection, cached by CRC).
+    pub async fn param_toc(&self, cache: &dyn TocCache, progress: &mut dyn FnMut(Progress)) -> Result<Rc<Toc>, ClientError> {
+        if let Some(t) = self.param_toc.borrow().clone() {
+            return Ok(t);
+        }
+        let t = Rc::new(self.fetch_toc(TocKind::Param, cache, progress).await?);
+        *self.param_toc.borrow_mut() = Some(t.clone());
+        Ok(t)
+    }
+
+    /// The log TOC (cached by CRC).
+    pub async fn log_toc(&self, cache: &dyn TocCache, progress: &mut dyn FnMut(Progress)) -> Result<Rc<Toc>, ClientError> {
+        if let Some(t) = self.log_toc.borrow().clone() {
+            return Ok(t);
+        }
+        let t = Rc::new(self.fetch_toc(TocKind::Log, cache, progress).await?);
+        *self.log_toc.borrow_mut() = Some(t.clone());
+        Ok(t)
+    }
+
+    async fn param_item(&self, name: &str) -> Result<TocItem, ClientError> {
+        let toc = self.param_toc(&NoTocCache, &mut |_| {}).await?;
+        toc.get(name).cloned().ok_or_else(|| ClientError::NotFound(name.to_string()))
+    }
+
+    // ---------------------------------------------------------- params ---
+
+    /// Read a param by `group.name`.
+    pub async fn param_get(&self, name: &str) -> Result<Value, ClientError> {
+        let it = self.param_item(name).await?;
+        let r = self.req(port::PARAM, 1, it.id.to_le_bytes().to_vec(), 2).await?;
+        match r.data.get(2) {
+            Some(0) => Value::from_le_bytes(it.value_type, &r.data[3..]).ok_or(ClientError::Malformed("param read")),
+            Some(&e) => Err(ClientError::Device { op: "param read", errno: e }),
+            None => Err(ClientError::Malformed("param read")),
+        }
+    }
+
+    /// Write a param by `group.name` (value converted to the param's type), checking the echo.
+    pub async fn param_set(&self, name: &str, value: Value) -> Result<(), ClientError> {
+        let it = self.param_item(name).await?;
+        if it.read_only() {
+            return Err(ClientError::ReadOnly(name.to_string()));
+        }
+        let v = value.cast(it.value_type).to_le_bytes();
+        let mut req = it.id.to_le_bytes().to_vec();
+        req.extend_from_slice(&v);
+        let r = self.req(port::PARAM, 2, req.clone(), 2).await?;
+        if r.data == req {
+            Ok(())
+        } else if r.data.len() == 3 {
+            Err(ClientError::Device { op: "param write", errno: r.data[2] })
+        } else {
+            Err(ClientError::Malformed("param write echo"))
+        }
+    }
+
+    /// SET_BY_NAME (needs no TOC): `value`'s own type is sent.
+    pub async fn param_set_by_name(&self, group: &str, name: &str, value: Value) -> Result<(), ClientError> {
+        let mut prefix = vec![0x00];
+        prefix.extend_from_slice(group.as_bytes());
+        prefix.push(0);
+        prefix.extend_from_slice(name.as_bytes());
+        prefix.push(0);
+        let mut req = prefix.clone();
+        req.push(value.value_type().param_code());
+        req.extend_from_slice(&value.to_le_bytes());
+        let r = self.request(port::PARAM, 3, req, &prefix, self.opts.request_timeout, self.opts.attempts).await?;
+        match r.data.get(prefix.len()) {
+            Some(0) => Ok(()),
+            Some(2) => Err(ClientError::NotFound(format!("{group}.{name}"))),
+            Some(13) => Err(ClientError::ReadOnly(format!("{group}.{name}"))),
+            Some(&e) => Err(ClientError::Device { op: "param set by name", errno: e }),
+            None => Err(ClientError::Malformed("set by name")),
+        }
+    }
+
+    // ---------------------------------------------------------- memory ---
+
+    /// Enumerate memories (once per connection).
+    pub async fn memories(&self) -> Result<Vec<MemoryInfo>, ClientError> {
+        if let Some(m) = self.memories.borrow().clone() {
+            return Ok(m);
+        }
+        let r = self.req(port::MEM, 0, vec![0x01], 1).await?;
+        let n = *r.data.get(1).ok_or(ClientError::Malformed("mem count"))?;
+        let mut v = Vec::new();
+        for id in 0..n {
+            let r = self.req(port::MEM, 0, vec![0x02, id], 2).await?;
+            let t = *r.data.get(2).ok_or(ClientError::Malformed("mem info"))?;
+            let size = u32::from_le_bytes(r.data.get(3..7).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("mem info"))?);
+            v.push(MemoryInfo { id, mem_type: t, size });
+        }
+        *self.memories.borrow_mut() = Some(v.clone());
+        Ok(v)
+    }
+
+    async fn known_mem(&self, id: u8) -> Result<(), ClientError> {
+        // Never send an id ≥ count: the firmware asserts (radio spec §5.1).
+        if self.memories().await?.iter().any(|m| m.id == id) {
+            Ok(())
+        } else {
+            Err(ClientError::NotFound(format!("memory {id}")))
+        }
+    }
+
+    /// Read `len` bytes at `addr` in 24-byte chunks, in address order.
+    pub async fn mem_read(&self, id: u8, addr: u32, len: usize, progress: &mut dyn FnMut(Progress)) -> Result<Vec<u8>, ClientError> {
+        self.known_mem(id).await?;
+        let mut out = Vec::with_capacity(len);
+        while out.len() < len {
+            let a = addr + out.len() as u32;
+            let n = (len - out.len()).min(MEM_MAX_READ);
+            let mut req = vec![id];
+            req.extend_from_slice(&a.to_le_bytes());
+            req.push(n as u8);
+            let r = self.req(port::MEM, 1, req, 5).await?;
+            match r.data.get(5) {
+                Some(0) => {
+                    let d = r.data.get(6..6 + n).ok_or(ClientError::Malformed("mem read"))?;
+                    out.extend_from_slice(d);
+                }
+                Some(&e) => return Err(ClientError::Device { op: "mem read", errno: e }),
+                None => return Err(ClientError::Malformed("mem read")),
+            }
+            progress(Progress { done: out.len(), total: len, cached: false });
+        }
+        Ok(out)
+    }
+
+    /// Write `data` at `addr` in 24-byte chunks, in address order, each acknowledged.
+    pub async fn mem_write(&self, id: u8, addr: u32, data: &[u8], progress: &mut dyn FnMut(Progress)) -> Result<(), ClientError> {
+        self.known_mem(id).await?;
+        for (i, chunk) in data.chunks(MEM_WRITE_CHUNK).enumerate() {
+            let a = addr + (i * MEM_WRITE_CHUNK) as u32;
+            let mut req = vec![id];
+            req.extend_from_slice(&a.to_le_bytes());
+            req.extend_from_slice(chunk);
+            let r = self.req(port::MEM, 2, req, 5).await?;
+            match r.data.get(5) {
+                Some(0) => {}
+                Some(&e) => return Err(ClientError::Device { op: "mem write", errno: e }),
+                None => return Err(ClientError::Malformed("mem write")),
+            }
+            progress(Progress { done: (i * MEM_WRITE_CHUNK + chunk.len()), total: data.len(), cached: false });
+        }
+        Ok(())
+    }
+
+    // ------------------------------------------------------ lighthouse ---
+
+    /// The Lighthouse memory and its number of base-station slots N.
+    pub async fn lighthouse_memory(&self) -> Result<(MemoryInfo, u8), ClientError> {
+        let m = self.memories().await?.into_iter().find(|m| m.mem_type == MEM_TYPE_LIGHTHOUSE).ok_or(ClientError::NoLighthouseDeck)?;
+        let n = (m.size.saturating_sub(LH_CALIB_BASE) / LH_CALIB_SIZE as u32) as u8;
+        Ok((m, n))
+    }
+
+    /// Geometry of every slot (valid or not), index = slot.
+    pub async fn read_geometries(&self) -> Result<Vec<GeometryRecord>, ClientError> {
+        let (m, n) = self.lighthouse_memory().await?;
+        let mut v = Vec::new();
+        for i in 0..n {
+            let b = self.mem_read(m.id, i as u32 * LH_PAGE, LH_GEO_SIZE, &mut |_| {}).await?;
+            v.push(GeometryRecord::from_bytes(&b).ok_or(ClientError::Malformed("geometry record"))?);
+        }
+        Ok(v)
+    }
+
+    /// Calibration of every slot (valid or not), index = slot.
+    pub async fn read_calibrations(&self) -> Result<Vec<CalibrationRecord>, ClientError> {
+        let (m, n) = self.lighthouse_memory().await?;
+        let mut v = Vec::new();
+        for i in 0..n {
+            let b = self.mem_read(m.id, LH_CALIB_BASE + i as u32 * LH_PAGE, LH_CALIB_SIZE, &mut |_| {}).await?;
+            v.push(CalibrationRecord::from_bytes(&b).ok_or(ClientError::Malformed("calibration record"))?);
+        }
+        Ok(v)
+    }
+
+    async fn write_records(&self, what: &'static str, base: u32, records: &BTreeMap<u8, Vec<u8>>) -> Result<u16, ClientError> {
+        let (m, n) = self.lighthouse_memory().await?;
+        let mut mask = 0u16;
+        for (&slot, bytes) in records {
+            if slot >= n {
+                return Err(ClientError::SlotOutOfRange { slot, slots: n });
+            }
+            self.mem_write(m.id, base + slot as u32 * LH_PAGE, bytes, &mut |_| {}).await?;
+            mask |= 1 << slot;
+        }
+        for (&slot, bytes) in records {
+            let back = self.mem_read(m.id, base + slot as u32 * LH_PAGE, bytes.len(), &mut |_| {}).await?;
+            if &back != bytes {
+                return Err(ClientError::VerifyFailed { what, slot });
+            }
+        }
+        Ok(mask)
+    }
+
+    /// Write geometry records (RAM only) and verify each by read-back.
+    /// Returns the slot mask written. A record with `valid = false` clears a slot.
+    pub async fn write_geometries(&self, records: &BTreeMap<u8, GeometryRecord>) -> Result<u16, ClientError> {
+        let bytes = records.iter().map(|(&k, r)| (k, r.to_bytes().to_vec())).collect();
+        self.write_records("geometry", 0, &bytes).await
+    }
+
+    /// Write calibration records (RAM only) and verify each by read-back.
+    pub async fn write_calibrations(&self, records: &BTreeMap<u8, CalibrationRecord>) -> Result<u16, ClientError> {
+        let bytes = records.iter().map(|(&k, r)| (k, r.to_bytes().to_vec())).collect();
+        self.write_records("calibration", LH_CALIB_BASE, &bytes).await
+    }
+
+    /// Store the current RAM records of the masked slots to flash.
+    pub async fn persist(&self, geo_mask: u16, calib_mask: u16) -> Result<(), ClientError> {
+        // Not resent: one request, long wait (flash may need defragmentation).
+        let r = self
+            .request(port::LOCALIZATION, loc::GENERIC_CHANNEL, proto::persist_request(geo_mask, calib_mask), &[loc::LH_PERSIST_DATA], self.opts.persist_timeout, 1)
+            .await?;
+        match r.data.get(1) {
+            Some(1) => Ok(()),
+            Some(_) => Err(ClientError::PersistFailed),
+            None => Err(ClientError::Malformed("persist reply")),
+        }
+    }
+
+    /// Write geometry (and optionally calibration), verify by read-back, and only then persist.
+    pub async fn store_system(&self, geometries: &BTreeMap<u8, GeometryRecord>, calibrations: &BTreeMap<u8, CalibrationRecord>) -> Result<(), ClientError> {
+        let geo_mask = self.write_geometries(geometries).await?;
+        let cal_mask = if calibrations.is_empty() { 0 } else { self.write_calibrations(calibrations).await? };
+        self.persist(geo_mask, cal_mask).await
+    }
+
+    /// Current `lighthouse.systemType`.
+    pub async fn system_type(&self) -> Result<u8, ClientError> {
+        Ok(self.param_get("lighthouse.systemType").await?.as_f64() as u8)
+    }
+
+    /// Change `lighthouse.systemType` (wipes RAM geometry/calibration when it
+    /// changes): writes only if different, waits, verifies the param and reports the wipe.
+    pub async fn set_system_type(&self, t: SystemType, _ack: WipeAcknowledged) -> Result<SystemTypeChange, ClientError> {
+        let wanted = system_type_value(t);
+        if self.system_type().await? == wanted {
+            return Ok(SystemTypeChange::Unchanged);
+        }
+        self.param_set("lighthouse.systemType", Value::U8(wanted)).await?;
+        self.clock.sleep(self.opts.system_type_settle).await;
+        let found = self.system_type().await?;
+        if found != wanted {
+            return Err(ClientError::SystemTypeNotApplied { wanted, found });
+        }
+        let wiped = self.read_geometries().await?.iter().all(|g| !g.valid);
+        Ok(SystemTypeChange::Changed { wiped })
+    }
+
+    // --------------------------------------------------------- streams ---
+
+    /// Turn the angle stream on/off (`locSrv.enLhAngleStream`); polls at full rate while on.
+    pub async fn set_angle_stream(&self, on: bool) -> Result<(), ClientError> {
+        self.param_set("locSrv.enLhAngleStream", Value::U8(on as u8)).await?;
+        self.conn.set_fast_poll(on);
+        Ok(())
+    }
+
+    /// Decoded angle-stream packets from now on.
+    pub fn angle_stream(&self) -> LocalBoxStream<'static, AngleSample> {
+        let clock = self.clock.clone();
+        self.subscribe(port::LOCALIZATION, loc::GENERIC_CHANNEL, Some(loc::LH_ANGLE_STREAM))
+            .filter_map(move |p| {
+                let s = AnglePacket::decode(&p.data).map(|packet| AngleSample { time: clock.now(), packet });
+                futures::future::ready(s)
+            })
+            .boxed_local()
+    }
+
+    /// Create and start a log block with the Lighthouse status bitmaps
+    /// (radio spec §6.6), sending one [`BsStatus`] per `period`.
+    pub async fn bs_status_stream(&self, period: Duration) -> Result<LocalBoxStream<'static, BsStatus>, ClientError> {
+        let toc = self.log_toc(&NoTocCache, &mut |_| {}).await?;
+        let block = {
+            let mut b = self.next_block.borrow_mut();
+            *b = b.wrapping_add(1);
+            *b
+        };
+        let mut create = vec![0x06, block];
+        let mut types = Vec::new();
+        for name in STATUS_VARS {
+            let it = toc.get(name).ok_or_else(|| ClientError::NotFound(name.to_string()))?;
+            create.push(it.value_type.log_code().ok_or(ClientError::Malformed("log type"))?);
+            create.extend_from_slice(&it.id.to_le_bytes());
+            types.push(it.value_type);
+        }
+        let r = self.req(port::LOG, 1, create, 2).await?;
+        match r.data.get(2) {
+            Some(0) | Some(17) => {} // 17 EEXIST: created by an earlier attempt
+            Some(&e) => return Err(ClientError::LogBlock(e)),
+            None => return Err(ClientError::Malformed("log create")),
+        }
+        let rx = self.subscribe(port::LOG, 2, Some(block));
+        let mut start = vec![0x08, block];
+        start.extend_from_slice(&(period.as_millis().min(u16::MAX as u128) as u16).to_le_bytes());
+        let r = self.req(port::LOG, 1, start, 2).await?;
+        if let Some(&e) = r.data.get(2).filter(|&&e| e != 0) {
+            return Err(ClientError::LogBlock(e));
+        }
+        let clock = self.clock.clone();
+        Ok(rx
+            .filter_map(move |p| {
+                let d = &p.data;
+                let s = (|| {
+                    let ts = u32::from_le_bytes([*d.get(1)?, *d.get(2)?, *d.get(3)?, 0]);
+                    let mut off = 4;
+                    let mut vals = Vec::new();
+                    for t in &types {
+                        vals.push(Value::from_le_bytes(*t, d.get(off..)?)?.as_f64() as u16);
+                        off += t.size();
+                    }
+                    Some(BsStatus {
+                        time: clock.now(),
+                        timestamp_ms: ts,
+                        available: vals[0],
+                        receive: vals[1],
+                        active: vals[2],
+                        cal_valid: vals[3],
+                        geo_valid: vals[4],
+                        cal_confirmed: vals[5],
+                        cal_updated: vals[6],
+                        status: vals[7] as u8,
+                    })
+                })();
+                futures::future::ready(s)
+            })
+            .boxed_local())
+    }
+
+    /// Reset all log blocks (blocks survive link loss; do this once after connecting).
+    pub async fn log_reset(&self) -> Result<(), ClientError> {
+        self.req(port::LOG, 1, vec![0x05], 1).await.map(|_| ())
+    }
+}
+
+/// Chained TOC CRC as the simulator computes it (type byte, group, name of every item in id order).
+pub fn toc_crc<'a>(items: impl IntoIterator<Item = (u8, &'a str, &'a str)>) -> u32 {
+    items.into_iter().fold(0, |crc, (t, g, n)| crc32_update(crc32_update(crc32_update(crc, &[t]), g.as_bytes()), n.as_bytes()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toc_cache_format_is_stable() {
+        let mut toc = Toc { crc: 0x1234_5678, items: BTreeMap::new() };
+        toc.items.insert("a.b".into(), TocItem { id: 1, type_byte: 0x48, value_type: ValueType::U8 });
+        let b = toc.to_cache_bytes();
+        assert_eq!(b, vec![1, 0x78, 0x56, 0x34, 0x12, 1, 0, 1, 0, 0x48, b'a', b'.', b'b', 0]);
+        assert_eq!(Toc::from_cache_bytes(&b, false), Some(toc));
+        assert_eq!(TocKey { kind: TocKind::Param, crc: 0xAB }.storage_key(), "lhgeo-toc-v1-param-000000AB");
+    }
+}

@@ -1,0 +1,414 @@
+//! Layer 2b: a CRTP packet link, over a Crazyradio (polling + safelink,
+//! radio spec §2) or the Crazyflie's USB port (spec §7).
+//!
+//! Opening returns [`LinkParts`]: a [`Connection`] handle to send with, the
+//! downlink packet stream, and the **driver** future that runs the link. The
+//! caller runs the driver (browser: `spawn_local`; tests: `join`/`select` it
+//! with the test body) — so the crate needs no executor of its own.
+
+use std::cell::{Cell, RefCell};
+use std::rc::Rc;
+use std::time::Duration;
+
+use futures::channel::mpsc::{unbounded, TryRecvError, UnboundedReceiver, UnboundedSender};
+use futures::future::{select, Either, LocalBoxFuture};
+use futures::{FutureExt, StreamExt};
+
+use crate::clock::{timeout, SharedClock};
+use crate::error::LinkError;
+use crate::proto::Packet;
+use crate::radio::{Crazyradio, RadioConfig};
+use crate::transport::{TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID};
+use crate::uri::{LinkUri, RadioUri};
+
+/// Host side of safelink (radio spec §2.3): two 1-bit sequence numbers
+/// carried in header bits 3 (up) and 2 (down).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Safelink {
+    /// Host→Crazyflie bit.
+    pub up: bool,
+    /// Crazyflie→host bit expected next.
+    pub down: bool,
+}
+
+impl Safelink {
+    /// The safelink enable packet, echoed back in the ack by the nRF51.
+    pub const ENABLE: [u8; 3] = [0xFF, 0x05, 0x01];
+
+    /// Put the sequence bits into `packet[0]` (a resend gets the same bits).
+    pub fn stamp(&self, packet: &mut [u8]) {
+        if let Some(h) = packet.first_mut() {
+            *h = (*h & 0xF3) | ((self.up as u8) << 3) | ((self.down as u8) << 2);
+        }
+    }
+
+    /// Process an acked transaction; returns the payload if it is new
+    /// (possibly a null packet), `None` for a repeat or an empty ack.
+    pub fn on_ack<'a>(&mut self, payload: &'a [u8]) -> Option<&'a [u8]> {
+        self.up = !self.up;
+        let &h = payload.first()?;
+        if ((h >> 2) & 1 != 0) == self.down {
+            self.down = !self.down;
+            Some(payload)
+        } else {
+            None
+        }
+    }
+}
+
+/// Link tuning.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LinkOptions {
+    /// Declare the link lost when nothing was acked for this long (radio spec §2.5).
+    pub link_timeout: Duration,
+    /// After this many consecutive empty polls, slow down…
+    pub idle_after_empty: u32,
+    /// …to one poll per this interval (unless fast polling is on or uplink data arrives).
+    pub idle_poll_interval: Duration,
+    /// Safelink on radio links.
+    pub safelink: bool,
+    /// Radio settings beyond channel/rate/address.
+    pub radio: RadioConfig,
+}
+
+impl Default for LinkOptions {
+    fn default() -> Self {
+        LinkOptions {
+            link_timeout: Duration::from_millis(1000),
+            idle_after_empty: 10,
+            idle_poll_interval: Duration::from_millis(10),
+            safelink: true,
+            radio: RadioConfig::default(),
+        }
+    }
+}
+
+/// State of a link.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum LinkStatus {
+    /// Running.
+    Connected,
+    /// Ended, with the reason.
+    Disconnected(LinkError),
+}
+
+/// Counters since the link opened.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    /// Radio transactions (or USB transfers) attempted.
+    pub transactions: u64,
+    /// Transactions acked.
+    pub acked: u64,
+    /// Sum of dongle-reported retransmissions over acked transactions.
+    pub retries: u64,
+    /// Non-null uplink CRTP packets confirmed sent (each exactly once).
+    pub uplink_packets: u64,
+    /// Re-sends of an unacked packet.
+    pub resends: u64,
+    /// Non-null downlink CRTP packets delivered (each exactly once).
+    pub downlink_packets: u64,
+    /// Downlink repeats suppressed by safelink.
+    pub duplicates_dropped: u64,
+}
+
+struct Shared {
+    status: RefCell<LinkStatus>,
+    stats: Cell<LinkStats>,
+    fast_poll: Cell<bool>,
+    kind: LinkKind,
+}
+
+/// Which physical link.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LinkKind {
+    /// Crazyradio with safelink.
+    RadioSafelink,
+    /// Crazyradio without safelink (duplicates and losses possible).
+    RadioUnsafe,
+    /// USB cable.
+    Usb,
+}
+
+/// Handle to a running link. Cheap to clone; all methods take `&self`.
+#[derive(Clone)]
+pub struct Connection {
+    uplink: UnboundedSender<Packet>,
+    shared: Rc<Shared>,
+}
+
+impl Connection {
+    /// Queue a packet for sending.
+    pub fn send(&self, packet: Packet) -> Result<(), LinkError> {
+        if let LinkStatus::Disconnected(e) = &*self.shared.status.borrow() {
+            return Err(e.clone());
+        }
+        self.uplink.unbounded_send(packet).map_err(|_| LinkError::Closed)
+    }
+    /// Current status.
+    pub fn status(&self) -> LinkStatus {
+        self.shared.status.borrow().clone()
+    }
+    /// Counters.
+    pub fn stats(&self) -> LinkStats {
+        self.shared.stats.get()
+    }
+    /// Poll at full rate even when idle (while a stream is on).
+    pub fn set_fast_poll(&self, on: bool) {
+        self.shared.fast_poll.set(on);
+    }
+    /// Which link this is.
+    pub fn kind(&self) -> LinkKind {
+        self.shared.kind
+    }
+    /// Stop the link: the driver finishes with [`LinkError::Closed`].
+    pub fn close(&self) {
+        self.uplink.close_channel();
+    }
+}
+
+/// What opening a link yields.
+pub struct LinkParts {
+    /// Send handle.
+    pub connection: Connection,
+    /// Downlink CRTP packets (link bits stripped, null packets removed). Ends when the link ends.
+    pub downlink: UnboundedReceiver<Packet>,
+    /// Runs the link until it ends; returns why. Must be polled (spawned) for anything to happen.
+    pub driver: LocalBoxFuture<'static, LinkError>,
+}
+
+fn update(shared: &Shared, f: impl FnOnce(&mut LinkStats)) {
+    let mut s = shared.stats.get();
+    f(&mut s);
+    shared.stats.set(s);
+}
+
+/// Open any URI over `transport` (which must be the matching device).
+pub async fn open(uri: &LinkUri, transport: Rc<dyn UsbTransport>, clock: SharedClock, opts: LinkOptions) -> Result<LinkParts, LinkError> {
+    match uri {
+        LinkUri::Radio(r) => open_radio(r, transport, clock, opts).await,
+        LinkUri::Usb { .. } => open_usb(transport, clock).await,
+    }
+}
+
+/// Open a Crazyradio link: reset the dongle, check the Crazyflie answers, enable safelink.
+pub async fn open_radio(uri: &RadioUri, transport: Rc<dyn UsbTransport>, clock: SharedClock, mut opts: LinkOptions) -> Result<LinkParts, LinkError> {
+    opts.radio.channel = uri.channel;
+    opts.radio.datarate = uri.datarate;
+    opts.radio.address = uri.address;
+    opts.safelink &= uri.safelink;
+    if uri.timeout != RadioUri::default().timeout {
+        opts.link_timeout = uri.timeout;
+    }
+    let radio = Crazyradio::open(transport, clock.clone(), &opts.radio).await?;
+    let safelink = if opts.safelink { enable_safelink(&radio, &clock, opts.link_timeout, uri).await? } else { false };
+    let (tx, rx) = unbounded();
+    let (dtx, drx) = unbounded();
+    let shared = Rc::new(Shared {
+        status: RefCell::new(LinkStatus::Connected),
+        stats: Cell::new(LinkStats::default()),
+        fast_poll: Cell::new(false),
+        kind: if safelink { LinkKind::RadioSafelink } else { LinkKind::RadioUnsafe },
+    });
+    let driver = radio_driver(radio, clock, opts, safelink, rx, dtx, shared.clone()).boxed_local();
+    Ok(LinkParts { connection: Connection { uplink: tx, shared }, downlink: drx, driver })
+}
+
+/// Returns whether safelink is on; `Err(NoCrazyflie)` if nothing acks within `link_timeout`.
+async fn enable_safelink(radio: &Crazyradio, clock: &SharedClock, link_timeout: Duration, uri: &RadioUri) -> Result<bool, LinkError> {
+    let start = clock.now();
+    let mut acked = 0;
+    while acked < 10 {
+        let ack = match radio.send_packet(&Safelink::ENABLE).await {
+            Ok(a) => a,
+            Err(LinkError::TransferTimeout(_)) => continue,
+            Err(e) => return Err(e),
+        };
+        if ack.received {
+            if ack.payload == Safelink::ENABLE {
+                return Ok(true);
+            }
+            acked += 1;
+        } else if clock.now() - start > link_timeout {
+            return Err(LinkError::NoCrazyflie(uri.to_string()));
+        }
+    }
+    Ok(false)
+}
+
+async fn radio_driver(
+    radio: Crazyradio,
+    clock: SharedClock,
+    opts: LinkOptions,
+    safe: bool,
+    mut uplink: UnboundedReceiver<Packet>,
+    downlink: UnboundedSender<Packet>,
+    shared: Rc<Shared>,
+) -> LinkError {
+    let mut safelink = Safelink::default();
+    let mut pending: Option<Vec<u8>> = None;
+    let mut last_ack = clock.now();
+    let mut empty = 0u32;
+    let mut resend = false;
+    let end = loop {
+        if pending.is_none() {
+            match uplink.try_recv() {
+                Ok(p) => pending = Some(p.to_bytes()),
+                Err(TryRecvError::Closed) => break LinkError::Closed,
+                Err(TryRecvError::Empty) if empty >= opts.idle_after_empty && !shared.fast_poll.get() => {
+                    match timeout(&*clock, opts.idle_poll_interval, uplink.next()).await {
+                        Some(Some(p)) => pending = Some(p.to_bytes()),
+                        Some(None) => break LinkError::Closed,
+                        None => {}
+                    }
+                }
+                Err(TryRecvError::Empty) => {}
+            }
+        }
+        let is_null = pending.is_none();
+        let mut bytes = pending.clone().unwrap_or_else(|| vec![0xFF]);
+        if safe {
+            safelink.stamp(&mut bytes);
+        }
+        update(&shared, |s| {
+            s.transactions += 1;
+            if resend {
+                s.resends += 1;
+            }
+        });
+        let ack = match radio.send_packet(&bytes).await {
+            Ok(a) => a,
+            Err(LinkError::TransferTimeout(_)) | Err(LinkError::MalformedAck(_)) => Default::default(),
+            Err(e) => break e,
+        };
+        let now = clock.now();
+        if !ack.received {
+            resend = !is_null;
+            if now - last_ack > opts.link_timeout {
+                break LinkError::LinkLost(opts.link_timeout);
+            }
+            continue;
+        }
+        resend = false;
+        last_ack = now;
+        pending = None;
+        update(&shared, |s| {
+            s.acked += 1;
+            s.retries += ack.retry as u64;
+            if !is_null {
+                s.uplink_packets += 1;
+            }
+        });
+        let accepted = if safe {
+            let a = safelink.on_ack(&ack.payload);
+            if a.is_none() && !ack.payload.is_empty() {
+                update(&shared, |s| s.duplicates_dropped += 1);
+            }
+            a
+        } else {
+            Some(&ack.payload[..]).filter(|p| !p.is_empty())
+        };
+        match accepted {
+            Some(p) if !Packet::is_null_header(p[0]) => {
+                empty = 0;
+                if let Some(pkt) = Packet::from_bytes(p) {
+                    update(&shared, |s| s.downlink_packets += 1);
+                    let _ = downlink.unbounded_send(pkt);
+                }
+            }
+            _ => {
+                if is_null {
+                    empty = empty.saturating_add(1);
+                } else {
+                    empty = 0;
+                }
+            }
+        }
+    };
+    *shared.status.borrow_mut() = LinkStatus::Disconnected(end.clone());
+    end
+}
+
+/// Open the Crazyflie's own USB port: switch CRTP to USB (mode request
+/// `0x01`, wValue 1, **wIndex 1** — never 2, which reboots to DFU).
+pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Result<LinkParts, LinkError> {
+    let info = transport.device_info();
+    if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID {
+        return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
+    }
+    transport.control_out(0x01, 1, 1, &[]).await?;
+    let _ = clock;
+    let (tx, rx) = unbounded();
+    let (dtx, drx) = unbounded();
+    let shared = Rc::new(Shared {
+        status: RefCell::new(LinkStatus::Connected),
+        stats: Cell::new(LinkStats::default()),
+        fast_poll: Cell::new(false),
+        kind: LinkKind::Usb,
+    });
+    let driver = usb_driver(transport, rx, dtx, shared.clone()).boxed_local();
+    Ok(LinkParts { connection: Connection { uplink: tx, shared }, downlink: drx, driver })
+}
+
+async fn usb_driver(t: Rc<dyn UsbTransport>, mut uplink: UnboundedReceiver<Packet>, downlink: UnboundedSender<Packet>, shared: Rc<Shared>) -> LinkError {
+    let end = {
+        // One IN permanently pending; each completion is one CRTP packet.
+        let mut in_fut = t.bulk_in(1, 64);
+        loop {
+            match select(in_fut, uplink.next()).await {
+                Either::Left((Ok(data), _)) => {
+                    if let Some(p) = Packet::from_bytes(&data) {
+                        if !(p.port == 15 && p.channel == 3) {
+                            update(&shared, |s| s.downlink_packets += 1);
+                            let _ = downlink.unbounded_send(p);
+                        }
+                    }
+                    in_fut = t.bulk_in(1, 64);
+                }
+                Either::Left((Err(e), _)) => break LinkError::Transport(e),
+                Either::Right((None, _)) => {
+                    let _ = t.abort_pending().await;
+                    // Route CRTP back to the radio.
+                    let _ = t.control_out(0x01, 1, 0, &[]).await;
+                    break LinkError::Closed;
+                }
+                Either::Right((Some(p), back)) => {
+                    in_fut = back;
+                    update(&shared, |s| s.transactions += 1);
+                    match t.bulk_out(1, &p.to_bytes()).await {
+                        Ok(()) => update(&shared, |s| {
+                            s.acked += 1;
+                            s.uplink_packets += 1
+                        }),
+                        Err(TransportError::Disconnected) => break LinkError::Transport(TransportError::Disconnected),
+                        Err(e) => break LinkError::Transport(e),
+                    }
+                }
+            }
+        }
+    };
+    *shared.status.borrow_mut() = LinkStatus::Disconnected(end.clone());
+    end
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn safelink_bits_and_duplicate_suppression() {
+        let mut s = Safelink::default();
+        let mut p = vec![0xFF];
+        s.stamp(&mut p);
+        assert_eq!(p, vec![0xF3]);
+        // First downlink carries bit2 = 0 → new.
+        assert_eq!(s.on_ack(&[0x21, 7]), Some(&[0x21u8, 7][..]));
+        assert_eq!((s.up, s.down), (true, true));
+        let mut p = vec![0x20];
+        s.stamp(&mut p);
+        assert_eq!(p, vec![0x2C]);
+        // A repeat of the previous downlink (bit2 = 0) is dropped.
+        assert_eq!(s.on_ack(&[0x21, 7]), None);
+        assert_eq!(s.on_ack(&[]), None);
+        assert_eq!(s.up, true);
+    }
+}

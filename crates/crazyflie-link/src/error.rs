@@ -1,0 +1,126 @@
+//! Typed errors of the link (layer 2) and the client (layers 4–5).
+
+use std::time::Duration;
+
+use crate::transport::TransportError;
+
+/// Errors of the radio/USB link.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum LinkError {
+    /// A USB operation failed.
+    #[error("transport: {0}")]
+    Transport(#[from] TransportError),
+    /// A bulk IN did not complete within the transfer timeout (the transfer was aborted).
+    #[error("USB transfer timed out after {0:?}")]
+    TransferTimeout(Duration),
+    /// Nothing was acked for the link-loss timeout.
+    #[error("link lost: nothing acked for {0:?}")]
+    LinkLost(Duration),
+    /// The device is not the expected kind.
+    #[error("unexpected USB device {vendor_id:04x}:{product_id:04x}")]
+    WrongDevice {
+        /// idVendor.
+        vendor_id: u16,
+        /// idProduct.
+        product_id: u16,
+    },
+    /// Crazyradio firmware too old (< 0.5).
+    #[error("Crazyradio firmware {0:#06x} too old (need ≥ 0.5)")]
+    DongleTooOld(u16),
+    /// The dongle returned something that is not a valid ack.
+    #[error("malformed ack of {0} bytes")]
+    MalformedAck(usize),
+    /// The link was closed (handle dropped or `close` called).
+    #[error("link closed")]
+    Closed,
+    /// Nothing answered on this URI.
+    #[error("no Crazyflie answers on {0}")]
+    NoCrazyflie(String),
+}
+
+impl LinkError {
+    /// Is this the device going away (as opposed to a radio problem)?
+    pub fn is_disconnect(&self) -> bool {
+        matches!(self, LinkError::Transport(TransportError::Disconnected))
+    }
+}
+
+/// Errors of the Crazyflie client.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ClientError {
+    /// The link failed or went away.
+    #[error("link: {0}")]
+    Link(#[from] LinkError),
+    /// No reply to a request on `port:channel` after all retries.
+    #[error("no reply on port {port} channel {channel} after {attempts} attempts")]
+    Timeout {
+        /// CRTP port.
+        port: u8,
+        /// CRTP channel.
+        channel: u8,
+        /// Attempts made.
+        attempts: u32,
+    },
+    /// CRTP protocol version outside the supported range.
+    #[error("CRTP protocol version {found} not supported (need {min}..={max})")]
+    ProtocolVersionNotSupported {
+        /// Lowest supported.
+        min: u8,
+        /// Highest supported.
+        max: u8,
+        /// Reported by the Crazyflie.
+        found: u8,
+    },
+    /// No such parameter or log variable in the TOC.
+    #[error("no variable {0:?} in the TOC")]
+    NotFound(String),
+    /// Parameter is read-only.
+    #[error("parameter {0:?} is read-only")]
+    ReadOnly(String),
+    /// The Crazyflie answered with an errno.
+    #[error("{op} failed with errno {errno}")]
+    Device {
+        /// What was attempted.
+        op: &'static str,
+        /// C errno from the firmware.
+        errno: u8,
+    },
+    /// A reply could not be decoded.
+    #[error("malformed reply to {0}")]
+    Malformed(&'static str),
+    /// The Crazyflie has no Lighthouse memory (no deck detected at boot).
+    #[error("no Lighthouse deck (no Lighthouse memory)")]
+    NoLighthouseDeck,
+    /// Base-station slot outside the firmware's N.
+    #[error("base-station slot {slot} out of range (firmware has {slots})")]
+    SlotOutOfRange {
+        /// Requested slot.
+        slot: u8,
+        /// Slots available.
+        slots: u8,
+    },
+    /// Read-back after a write differed.
+    #[error("verification of {what} slot {slot} failed")]
+    VerifyFailed {
+        /// "geometry" or "calibration".
+        what: &'static str,
+        /// Slot.
+        slot: u8,
+    },
+    /// The persist command answered failure.
+    #[error("persisting to flash failed")]
+    PersistFailed,
+    /// The system type did not take effect (still `found` after the wait).
+    #[error("system type still {found} after setting {wanted}")]
+    SystemTypeNotApplied {
+        /// Requested value.
+        wanted: u8,
+        /// Read back.
+        found: u8,
+    },
+    /// The log block could not be created.
+    #[error("log block: errno {0}")]
+    LogBlock(u8),
+}

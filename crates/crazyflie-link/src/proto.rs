@@ -1,0 +1,738 @@
+//! Wire codecs the link and client need.
+//!
+//! TODO(protocol): every item here belongs in `lhgeo-crazyflie-protocol`
+//! (branch `radio-protocol`), which was still an empty skeleton when this
+//! crate was written. They are kept minimal, pure and tested so they can be
+//! swapped for the protocol crate's versions with a `use` change.
+
+use lhgeo_geometry::{Calibration, CalibrationSweep};
+
+/// CRTP ports used here (radio spec §3).
+pub mod port {
+    /// Console.
+    pub const CONSOLE: u8 = 0;
+    /// Parameters.
+    pub const PARAM: u8 = 2;
+    /// Memory.
+    pub const MEM: u8 = 4;
+    /// Log.
+    pub const LOG: u8 = 5;
+    /// Localization.
+    pub const LOCALIZATION: u8 = 6;
+    /// Platform.
+    pub const PLATFORM: u8 = 13;
+    /// Link (null packets on channel 3).
+    pub const LINK: u8 = 15;
+}
+
+/// Maximum CRTP payload.
+pub const CRTP_MAX_DATA: usize = 30;
+
+/// A CRTP packet without link bits.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Packet {
+    /// Port 0–15.
+    pub port: u8,
+    /// Channel 0–3.
+    pub channel: u8,
+    /// Payload, ≤ 30 bytes.
+    pub data: Vec<u8>,
+}
+
+impl Packet {
+    /// New packet (port and channel are masked to their bit widths).
+    pub fn new(port: u8, channel: u8, data: Vec<u8>) -> Self {
+        Packet { port: port & 0x0F, channel: channel & 0x03, data }
+    }
+    /// Header byte `pppp00cc`.
+    pub fn header(&self) -> u8 {
+        (self.port << 4) | self.channel
+    }
+    /// Header + payload.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut v = Vec::with_capacity(1 + self.data.len());
+        v.push(self.header());
+        v.extend_from_slice(&self.data);
+        v
+    }
+    /// Parse header + payload (link bits ignored); `None` on empty input.
+    pub fn from_bytes(b: &[u8]) -> Option<Self> {
+        let (&h, rest) = b.split_first()?;
+        Some(Packet::new(h >> 4, h & 0x03, rest.to_vec()))
+    }
+    /// Is this header a null packet (port 15, channel 3, any link bits)?
+    pub fn is_null_header(h: u8) -> bool {
+        h & 0xF3 == 0xF3
+    }
+}
+
+/// Crazyradio vendor requests (radio spec §1.3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+#[allow(missing_docs)]
+pub enum RadioRequest {
+    SetRadioChannel = 0x01,
+    SetRadioAddress = 0x02,
+    SetDataRate = 0x03,
+    SetRadioPower = 0x04,
+    SetRadioArd = 0x05,
+    SetRadioArc = 0x06,
+    AckEnable = 0x10,
+    SetContCarrier = 0x20,
+    ScanChannels = 0x21,
+    SetInlineMode = 0x23,
+    SetRadioMode = 0x24,
+    LaunchBootloader = 0xFF,
+}
+
+/// Crazyradio data rate (wire value 0/1/2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub enum Datarate {
+    /// 250 kbit/s (PA only).
+    R250K = 0,
+    /// 1 Mbit/s.
+    R1M = 1,
+    /// 2 Mbit/s (default).
+    #[default]
+    R2M = 2,
+}
+
+impl Datarate {
+    /// URI spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Datarate::R250K => "250K",
+            Datarate::R1M => "1M",
+            Datarate::R2M => "2M",
+        }
+    }
+    /// From the wire value.
+    pub fn from_wire(v: u8) -> Option<Self> {
+        match v {
+            0 => Some(Datarate::R250K),
+            1 => Some(Datarate::R1M),
+            2 => Some(Datarate::R2M),
+            _ => None,
+        }
+    }
+}
+
+/// Outcome of one radio transaction.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct Ack {
+    /// An ack was received.
+    pub received: bool,
+    /// Received power above ≈ −64 dBm.
+    pub power_detector: bool,
+    /// Retransmissions before success (0–15; meaningless when not received).
+    pub retry: u8,
+    /// RSSI of the ack in dBm (inline mode 2 only).
+    pub rssi_dbm: Option<i16>,
+    /// Ack payload (the downlink ESB packet), possibly empty.
+    pub payload: Vec<u8>,
+}
+
+impl Ack {
+    /// Decode a legacy-mode IN transfer `[status, payload…]`.
+    pub fn from_legacy(b: &[u8]) -> Option<Ack> {
+        let (&s, rest) = b.split_first()?;
+        Some(Ack {
+            received: s & 1 != 0,
+            power_detector: s & 2 != 0,
+            retry: s >> 4,
+            rssi_dbm: None,
+            payload: rest.to_vec(),
+        })
+    }
+    /// Decode an inline-mode IN transfer (mode 1: `[len, status, payload…]`, mode 2: `[len, status, rssi, payload…]`).
+    /// `None` if the length byte does not match or bit 2 (invalid settings) is set.
+    pub fn from_inline(b: &[u8], rssi: bool) -> Option<Ack> {
+        let hdr = if rssi { 3 } else { 2 };
+        if b.len() < hdr || b[0] as usize != b.len() || b[1] & 0x04 != 0 {
+            return None;
+        }
+        let s = b[1];
+        Some(Ack {
+            received: s & 1 != 0,
+            power_detector: s & 2 != 0,
+            retry: s >> 4,
+            rssi_dbm: if rssi && s & 1 != 0 { Some(-(b[2] as i16)) } else { None },
+            payload: b[hdr..].to_vec(),
+        })
+    }
+}
+
+/// Build an inline-mode OUT transfer (radio spec §1.5).
+pub fn inline_out(rate: Datarate, ack: bool, channel: u8, address: &[u8; 5], payload: &[u8]) -> Vec<u8> {
+    let mut v = Vec::with_capacity(8 + payload.len());
+    v.push((8 + payload.len()) as u8);
+    v.push(rate as u8 | if ack { 0x10 } else { 0 });
+    v.push(channel);
+    v.extend_from_slice(address);
+    v.extend_from_slice(payload);
+    v
+}
+
+// ---------------------------------------------------------------- params ---
+
+/// A parameter / log value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[allow(missing_docs)]
+pub enum Value {
+    U8(u8),
+    U16(u16),
+    U32(u32),
+    U64(u64),
+    I8(i8),
+    I16(i16),
+    I32(i32),
+    I64(i64),
+    F16(u16),
+    F32(f32),
+    F64(f64),
+}
+
+/// Value type of a param (type byte & 0x0F).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[allow(missing_docs)]
+pub enum ValueType {
+    U8,
+    U16,
+    U32,
+    U64,
+    I8,
+    I16,
+    I32,
+    I64,
+    F16,
+    F32,
+    F64,
+}
+
+impl ValueType {
+    /// From a param TOC type code (`type & 0x0F`).
+    pub fn from_param_code(c: u8) -> Option<Self> {
+        Some(match c & 0x0F {
+            0x08 => ValueType::U8,
+            0x09 => ValueType::U16,
+            0x0A => ValueType::U32,
+            0x0B => ValueType::U64,
+            0x00 => ValueType::I8,
+            0x01 => ValueType::I16,
+            0x02 => ValueType::I32,
+            0x03 => ValueType::I64,
+            0x05 => ValueType::F16,
+            0x06 => ValueType::F32,
+            0x07 => ValueType::F64,
+            _ => return None,
+        })
+    }
+    /// The param TOC type code.
+    pub fn param_code(self) -> u8 {
+        match self {
+            ValueType::U8 => 0x08,
+            ValueType::U16 => 0x09,
+            ValueType::U32 => 0x0A,
+            ValueType::U64 => 0x0B,
+            ValueType::I8 => 0x00,
+            ValueType::I16 => 0x01,
+            ValueType::I32 => 0x02,
+            ValueType::I64 => 0x03,
+            ValueType::F16 => 0x05,
+            ValueType::F32 => 0x06,
+            ValueType::F64 => 0x07,
+        }
+    }
+    /// From a log TOC type code.
+    pub fn from_log_code(c: u8) -> Option<Self> {
+        Some(match c & 0x0F {
+            1 => ValueType::U8,
+            2 => ValueType::U16,
+            3 => ValueType::U32,
+            4 => ValueType::I8,
+            5 => ValueType::I16,
+            6 => ValueType::I32,
+            7 => ValueType::F32,
+            8 => ValueType::F16,
+            _ => return None,
+        })
+    }
+    /// The log TOC type code (`None` for 64-bit types, not loggable).
+    pub fn log_code(self) -> Option<u8> {
+        Some(match self {
+            ValueType::U8 => 1,
+            ValueType::U16 => 2,
+            ValueType::U32 => 3,
+            ValueType::I8 => 4,
+            ValueType::I16 => 5,
+            ValueType::I32 => 6,
+            ValueType::F32 => 7,
+            ValueType::F16 => 8,
+            _ => return None,
+        })
+    }
+    /// Size in bytes.
+    pub fn size(self) -> usize {
+        match self {
+            ValueType::U8 | ValueType::I8 => 1,
+            ValueType::U16 | ValueType::I16 | ValueType::F16 => 2,
+            ValueType::U32 | ValueType::I32 | ValueType::F32 => 4,
+            ValueType::U64 | ValueType::I64 | ValueType::F64 => 8,
+        }
+    }
+}
+
+impl Value {
+    /// The value's type.
+    pub fn value_type(&self) -> ValueType {
+        match self {
+            Value::U8(_) => ValueType::U8,
+            Value::U16(_) => ValueType::U16,
+            Value::U32(_) => ValueType::U32,
+            Value::U64(_) => ValueType::U64,
+            Value::I8(_) => ValueType::I8,
+            Value::I16(_) => ValueType::I16,
+            Value::I32(_) => ValueType::I32,
+            Value::I64(_) => ValueType::I64,
+            Value::F16(_) => ValueType::F16,
+            Value::F32(_) => ValueType::F32,
+            Value::F64(_) => ValueType::F64,
+        }
+    }
+    /// Little-endian bytes.
+    pub fn to_le_bytes(&self) -> Vec<u8> {
+        match *self {
+            Value::U8(v) => v.to_le_bytes().to_vec(),
+            Value::U16(v) => v.to_le_bytes().to_vec(),
+            Value::U32(v) => v.to_le_bytes().to_vec(),
+            Value::U64(v) => v.to_le_bytes().to_vec(),
+            Value::I8(v) => v.to_le_bytes().to_vec(),
+            Value::I16(v) => v.to_le_bytes().to_vec(),
+            Value::I32(v) => v.to_le_bytes().to_vec(),
+            Value::I64(v) => v.to_le_bytes().to_vec(),
+            Value::F16(v) => v.to_le_bytes().to_vec(),
+            Value::F32(v) => v.to_le_bytes().to_vec(),
+            Value::F64(v) => v.to_le_bytes().to_vec(),
+        }
+    }
+    /// Decode `t` from the start of `b`; `None` if too short.
+    pub fn from_le_bytes(t: ValueType, b: &[u8]) -> Option<Value> {
+        let b = b.get(..t.size())?;
+        Some(match t {
+            ValueType::U8 => Value::U8(b[0]),
+            ValueType::I8 => Value::I8(b[0] as i8),
+            ValueType::U16 => Value::U16(u16::from_le_bytes(b.try_into().ok()?)),
+            ValueType::I16 => Value::I16(i16::from_le_bytes(b.try_into().ok()?)),
+            ValueType::F16 => Value::F16(u16::from_le_bytes(b.try_into().ok()?)),
+            ValueType::U32 => Value::U32(u32::from_le_bytes(b.try_into().ok()?)),
+            ValueType::I32 => Value::I32(i32::from_le_bytes(b.try_into().ok()?)),
+            ValueType::F32 => Value::F32(f32::from_le_bytes(b.try_into().ok()?)),
+            ValueType::U64 => Value::U64(u64::from_le_bytes(b.try_into().ok()?)),
+            ValueType::I64 => Value::I64(i64::from_le_bytes(b.try_into().ok()?)),
+            ValueType::F64 => Value::F64(f64::from_le_bytes(b.try_into().ok()?)),
+        })
+    }
+    /// Convert to `t` (numeric cast; for writing a user value in the param's own type).
+    pub fn cast(&self, t: ValueType) -> Value {
+        let f = self.as_f64();
+        match t {
+            ValueType::U8 => Value::U8(f as u8),
+            ValueType::U16 => Value::U16(f as u16),
+            ValueType::U32 => Value::U32(f as u32),
+            ValueType::U64 => Value::U64(f as u64),
+            ValueType::I8 => Value::I8(f as i8),
+            ValueType::I16 => Value::I16(f as i16),
+            ValueType::I32 => Value::I32(f as i32),
+            ValueType::I64 => Value::I64(f as i64),
+            ValueType::F16 => Value::F16(f32_to_f16_firmware(f as f32)),
+            ValueType::F32 => Value::F32(f as f32),
+            ValueType::F64 => Value::F64(f),
+        }
+    }
+    /// Numeric value as f64.
+    pub fn as_f64(&self) -> f64 {
+        match *self {
+            Value::U8(v) => v as f64,
+            Value::U16(v) => v as f64,
+            Value::U32(v) => v as f64,
+            Value::U64(v) => v as f64,
+            Value::I8(v) => v as f64,
+            Value::I16(v) => v as f64,
+            Value::I32(v) => v as f64,
+            Value::I64(v) => v as f64,
+            Value::F16(v) => f16_to_f32(v) as f64,
+            Value::F32(v) => v as f64,
+            Value::F64(v) => v,
+        }
+    }
+}
+
+/// Param type byte flags.
+pub mod param_flags {
+    /// Has an extended type.
+    pub const EXTENDED: u8 = 0x10;
+    /// Part of the stable API.
+    pub const CORE: u8 = 0x20;
+    /// Read-only.
+    pub const READ_ONLY: u8 = 0x40;
+}
+
+/// CRC-32 (IEEE 802.3, reflected, poly 0xEDB88320) continuing from `crc`
+/// (start with 0). Used for the TOC CRC chaining.
+pub fn crc32_update(crc: u32, data: &[u8]) -> u32 {
+    let mut c = !crc;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// Parse a TOC item reply payload after `[0x02, id:u16]`: `type, group\0, name\0`.
+pub fn parse_toc_item(b: &[u8]) -> Option<(u8, String, String)> {
+    let (&t, rest) = b.split_first()?;
+    let mut parts = rest.split(|&c| c == 0);
+    let group = std::str::from_utf8(parts.next()?).ok()?.to_string();
+    let name = std::str::from_utf8(parts.next()?).ok()?.to_string();
+    Some((t, group, name))
+}
+
+// ------------------------------------------------------------- lighthouse ---
+
+/// Lighthouse memory type code.
+pub const MEM_TYPE_LIGHTHOUSE: u8 = 0x14;
+/// Memory tester type code.
+pub const MEM_TYPE_TESTER: u8 = 0x15;
+/// Max bytes per memory read.
+pub const MEM_MAX_READ: usize = 24;
+/// Bytes per memory write chunk (firmware max 25; both libraries use 24).
+pub const MEM_WRITE_CHUNK: usize = 24;
+/// Lighthouse memory: geometry of slot i at `i * LH_PAGE`.
+pub const LH_PAGE: u32 = 0x100;
+/// Lighthouse memory: calibration base address.
+pub const LH_CALIB_BASE: u32 = 0x1000;
+/// Bytes of a geometry record (incl. valid).
+pub const LH_GEO_SIZE: usize = 49;
+/// Bytes of the padded geometry C struct (reads ending ≤ 52 accepted).
+pub const LH_GEO_STRUCT: usize = 52;
+/// Bytes of a calibration record (incl. uid and valid).
+pub const LH_CALIB_SIZE: usize = 61;
+
+/// A base-station geometry record as stored by the Crazyflie.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct GeometryRecord {
+    /// Base-station position in the world frame, m.
+    pub origin: [f32; 3],
+    /// `world_from_bs` rotation, row-major.
+    pub rotation: [[f32; 3]; 3],
+    /// Valid flag.
+    pub valid: bool,
+}
+
+fn f32_at(b: &[u8], off: usize) -> Option<f32> {
+    Some(f32::from_le_bytes(b.get(off..off + 4)?.try_into().ok()?))
+}
+
+impl GeometryRecord {
+    /// 49-byte encoding.
+    pub fn to_bytes(&self) -> [u8; LH_GEO_SIZE] {
+        let mut b = [0u8; LH_GEO_SIZE];
+        for (i, v) in self.origin.iter().enumerate() {
+            b[i * 4..i * 4 + 4].copy_from_slice(&v.to_le_bytes());
+        }
+        for r in 0..3 {
+            for c in 0..3 {
+                let o = 12 + (r * 3 + c) * 4;
+                b[o..o + 4].copy_from_slice(&self.rotation[r][c].to_le_bytes());
+            }
+        }
+        b[48] = self.valid as u8;
+        b
+    }
+    /// Decode ≥ 49 bytes.
+    pub fn from_bytes(b: &[u8]) -> Option<Self> {
+        let mut g = GeometryRecord::default();
+        for i in 0..3 {
+            g.origin[i] = f32_at(b, i * 4)?;
+        }
+        for r in 0..3 {
+            for c in 0..3 {
+                g.rotation[r][c] = f32_at(b, 12 + (r * 3 + c) * 4)?;
+            }
+        }
+        g.valid = *b.get(48)? != 0;
+        Some(g)
+    }
+    /// From a `world_from_bs` pose.
+    pub fn from_pose(p: &lhgeo_geometry::Pose) -> Self {
+        let m = p.rotation.to_rotation_matrix();
+        let m = m.matrix();
+        let mut rotation = [[0f32; 3]; 3];
+        for (r, row) in rotation.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = m[(r, c)] as f32;
+            }
+        }
+        let t = p.translation.vector;
+        GeometryRecord { origin: [t.x as f32, t.y as f32, t.z as f32], rotation, valid: true }
+    }
+    /// To a `world_from_bs` pose (rotation re-orthonormalised).
+    pub fn to_pose(&self) -> lhgeo_geometry::Pose {
+        use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+        let r = &self.rotation;
+        let m = Matrix3::new(
+            r[0][0] as f64, r[0][1] as f64, r[0][2] as f64,
+            r[1][0] as f64, r[1][1] as f64, r[1][2] as f64,
+            r[2][0] as f64, r[2][1] as f64, r[2][2] as f64,
+        );
+        let rot = Rotation3::from_matrix(&m);
+        lhgeo_geometry::Pose::from_parts(
+            Translation3::new(self.origin[0] as f64, self.origin[1] as f64, self.origin[2] as f64),
+            UnitQuaternion::from_rotation_matrix(&rot),
+        )
+    }
+}
+
+/// A base-station calibration record as stored by the Crazyflie.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct CalibrationRecord {
+    /// Two sweeps × (phase, tilt, curve, gibmag, gibphase, ogeemag, ogeephase).
+    pub sweeps: [[f32; 7]; 2],
+    /// Base-station UID.
+    pub uid: u32,
+    /// Valid flag.
+    pub valid: bool,
+}
+
+impl CalibrationRecord {
+    /// 61-byte encoding.
+    pub fn to_bytes(&self) -> [u8; LH_CALIB_SIZE] {
+        let mut b = [0u8; LH_CALIB_SIZE];
+        for s in 0..2 {
+            for k in 0..7 {
+                let o = s * 28 + k * 4;
+                b[o..o + 4].copy_from_slice(&self.sweeps[s][k].to_le_bytes());
+            }
+        }
+        b[56..60].copy_from_slice(&self.uid.to_le_bytes());
+        b[60] = self.valid as u8;
+        b
+    }
+    /// Decode ≥ 61 bytes.
+    pub fn from_bytes(b: &[u8]) -> Option<Self> {
+        let mut c = CalibrationRecord::default();
+        for s in 0..2 {
+            for k in 0..7 {
+                c.sweeps[s][k] = f32_at(b, s * 28 + k * 4)?;
+            }
+        }
+        c.uid = u32::from_le_bytes(b.get(56..60)?.try_into().ok()?);
+        c.valid = *b.get(60)? != 0;
+        Some(c)
+    }
+    /// To the geometry crate's type.
+    pub fn to_calibration(&self) -> Calibration {
+        let sw = |s: &[f32; 7]| CalibrationSweep {
+            phase: s[0] as f64,
+            tilt: s[1] as f64,
+            curve: s[2] as f64,
+            gibmag: s[3] as f64,
+            gibphase: s[4] as f64,
+            ogeemag: s[5] as f64,
+            ogeephase: s[6] as f64,
+        };
+        Calibration { sweeps: [sw(&self.sweeps[0]), sw(&self.sweeps[1])], uid: self.uid }
+    }
+    /// From the geometry crate's type (valid = true).
+    pub fn from_calibration(c: &Calibration) -> Self {
+        let sw = |s: &CalibrationSweep| {
+            [s.phase, s.tilt, s.curve, s.gibmag, s.gibphase, s.ogeemag, s.ogeephase].map(|v| v as f32)
+        };
+        CalibrationRecord { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid, valid: true }
+    }
+}
+
+/// Localization generic-channel types (port 6, channel 1).
+pub mod loc {
+    /// Localization channel for generic commands.
+    pub const GENERIC_CHANNEL: u8 = 1;
+    /// Angle stream packet.
+    pub const LH_ANGLE_STREAM: u8 = 0x0A;
+    /// Persist geometry/calibration.
+    pub const LH_PERSIST_DATA: u8 = 0x0B;
+}
+
+/// Persist request payload `[0x0B, geo_mask, calib_mask]`.
+pub fn persist_request(geo_mask: u16, calib_mask: u16) -> Vec<u8> {
+    let mut v = vec![loc::LH_PERSIST_DATA];
+    v.extend_from_slice(&geo_mask.to_le_bytes());
+    v.extend_from_slice(&calib_mask.to_le_bytes());
+    v
+}
+
+/// One decoded angle-stream packet: LH1-equivalent angles of the 4 sensors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AnglePacket {
+    /// Base-station slot (0-based).
+    pub bs: u8,
+    /// `[sweep][sensor]` angles, rad (sweep 0 horizontal, 1 vertical).
+    pub angles: [[f32; 4]; 2],
+}
+
+impl AnglePacket {
+    /// Decode the 22-byte payload (starting with 0x0A).
+    pub fn decode(b: &[u8]) -> Option<Self> {
+        if b.len() < 22 || b[0] != loc::LH_ANGLE_STREAM {
+            return None;
+        }
+        let mut angles = [[0f32; 4]; 2];
+        for (s, base) in [2usize, 12].into_iter().enumerate() {
+            let a0 = f32_at(b, base)?;
+            angles[s][0] = a0;
+            for k in 1..4 {
+                let o = base + 4 + (k - 1) * 2;
+                let d = u16::from_le_bytes(b.get(o..o + 2)?.try_into().ok()?);
+                angles[s][k] = a0 - f16_to_f32(d);
+            }
+        }
+        Some(AnglePacket { bs: b[1], angles })
+    }
+    /// Encode as the firmware does (fp16 differences).
+    pub fn encode(&self) -> Vec<u8> {
+        let mut v = vec![loc::LH_ANGLE_STREAM, self.bs];
+        for s in 0..2 {
+            let a0 = self.angles[s][0];
+            v.extend_from_slice(&a0.to_le_bytes());
+            for k in 1..4 {
+                v.extend_from_slice(&f32_to_f16_firmware(a0 - self.angles[s][k]).to_le_bytes());
+            }
+        }
+        v
+    }
+    /// As the geometry crate's per-sensor LH1 angles.
+    pub fn to_vectors(&self) -> lhgeo_geometry::BsVectors {
+        lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles {
+            horizontal: self.angles[0][k] as f64,
+            vertical: self.angles[1][k] as f64,
+        }))
+    }
+}
+
+/// IEEE binary16 → f32 (standard decoder, subnormals included).
+pub fn f16_to_f32(h: u16) -> f32 {
+    let sign = if h & 0x8000 != 0 { -1.0f32 } else { 1.0 };
+    let e = ((h >> 10) & 0x1F) as i32;
+    let m = (h & 0x3FF) as f32;
+    match e {
+        0 => sign * m * 2f32.powi(-24),
+        31 => {
+            if m == 0.0 {
+                sign * f32::INFINITY
+            } else {
+                f32::NAN
+            }
+        }
+        _ => sign * (1.0 + m / 1024.0) * 2f32.powi(e - 15),
+    }
+}
+
+/// f32 → binary16 like the firmware's converter (radio spec §6.3): tiny → 0,
+/// no proper subnormals, round half-up, overflow → ±inf, NaN → 0x7E00.
+pub fn f32_to_f16_firmware(x: f32) -> u16 {
+    let bits = x.to_bits();
+    let sign = ((bits >> 16) & 0x8000) as u16;
+    if x.is_nan() {
+        return 0x7E00;
+    }
+    let e = ((bits >> 23) & 0xFF) as i32 - 127;
+    let mut mant = bits & 0x007F_FFFF;
+    if e < -15 {
+        return sign;
+    }
+    if e >= 16 {
+        return sign | 0x7C00;
+    }
+    // Round half-up on the first dropped bit.
+    let mut exp = e + 15;
+    mant += 0x1000;
+    if mant & 0x0080_0000 != 0 {
+        mant = 0;
+        exp += 1;
+        if exp >= 31 {
+            return sign | 0x7C00;
+        }
+    }
+    let exp_field = exp.max(0) as u16;
+    sign | (exp_field << 10) | ((mant >> 13) as u16 & 0x3FF)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packet_header_and_null() {
+        let p = Packet::new(6, 1, vec![0x0A]);
+        assert_eq!(p.to_bytes(), vec![0x61, 0x0A]);
+        assert_eq!(Packet::from_bytes(&[0x6D, 1]).unwrap(), Packet::new(6, 1, vec![1]));
+        assert!(Packet::is_null_header(0xFF) && Packet::is_null_header(0xF7) && !Packet::is_null_header(0xF2));
+        assert_eq!(Packet::from_bytes(&[]), None);
+    }
+
+    #[test]
+    fn ack_decoding() {
+        assert_eq!(Ack::from_legacy(&[0x31, 0xF3]).unwrap(), Ack { received: true, power_detector: false, retry: 3, rssi_dbm: None, payload: vec![0xF3] });
+        assert!(!Ack::from_legacy(&[0x00]).unwrap().received);
+        let a = Ack::from_inline(&[4, 0x03, 60, 0xF3], true).unwrap();
+        assert_eq!((a.received, a.power_detector, a.rssi_dbm, a.payload), (true, true, Some(-60), vec![0xF3]));
+        assert_eq!(Ack::from_inline(&[5, 0x01, 0xF3], false), None);
+        assert_eq!(inline_out(Datarate::R2M, true, 80, &[0xE7; 5], &[0xFF]), vec![9, 0x12, 80, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]);
+    }
+
+    #[test]
+    fn crc32_known_vector() {
+        assert_eq!(crc32_update(0, b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32_update(crc32_update(0, b"1234"), b"56789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn fp16_firmware_encoder_round_trips() {
+        for &x in &[0.0f32, 1.0, -2.5, 0.001, -0.0123, 65504.0] {
+            let y = f16_to_f32(f32_to_f16_firmware(x));
+            assert!((x - y).abs() <= x.abs() * 1e-3 + 1e-7, "{x} -> {y}");
+        }
+        assert_eq!(f32_to_f16_firmware(1e-6), 0);
+        assert_eq!(f32_to_f16_firmware(-1e-6), 0x8000);
+        assert_eq!(f32_to_f16_firmware(1e6), 0x7C00);
+        assert_eq!(f32_to_f16_firmware(f32::NAN), 0x7E00);
+        assert_eq!(f32_to_f16_firmware(1.0), 0x3C00);
+    }
+
+    #[test]
+    fn lighthouse_records_round_trip() {
+        let g = GeometryRecord { origin: [1.0, -2.0, 3.0], rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], valid: true };
+        let b = g.to_bytes();
+        assert_eq!(b[48], 1);
+        assert_eq!(&b[12..16], &1.0f32.to_le_bytes());
+        assert_eq!(GeometryRecord::from_bytes(&b).unwrap(), g);
+        let c = CalibrationRecord { sweeps: [[0.1; 7], [0.2; 7]], uid: 0xDEADBEEF, valid: true };
+        assert_eq!(CalibrationRecord::from_bytes(&c.to_bytes()).unwrap(), c);
+        assert_eq!(GeometryRecord::from_bytes(&b[..48]), None);
+    }
+
+    #[test]
+    fn angle_packet_round_trip() {
+        let p = AnglePacket { bs: 3, angles: [[0.1, 0.101, 0.099, 0.1005], [-0.2, -0.201, -0.199, -0.2]] };
+        let b = p.encode();
+        assert_eq!(b.len(), 22);
+        let q = AnglePacket::decode(&b).unwrap();
+        assert_eq!(q.bs, 3);
+        for s in 0..2 {
+            for k in 0..4 {
+                assert!((p.angles[s][k] - q.angles[s][k]).abs() < 1e-5);
+            }
+        }
+    }
+}

@@ -1,0 +1,300 @@
+//! Layer 2a: the Crazyradio PA / 2.0 dongle over a [`UsbTransport`].
+//!
+//! Opening drains stale IN data and re-sends the **full** configuration
+//! (radio spec §1.7), because the dongle keeps its settings across programs.
+//! Settings are cached afterwards; with inline mode (Crazyradio 2.0 ≥ 5.1)
+//! channel/rate/address travel in every OUT transfer and cost no control
+//! transfer at all.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+use std::time::Duration;
+
+use crate::clock::{timeout, SharedClock};
+use crate::error::LinkError;
+use crate::proto::{inline_out, Ack, Datarate, RadioRequest};
+use crate::transport::{TransportError, UsbTransport, CRAZYRADIO_VID_PID};
+use crate::uri::RadioUri;
+
+/// Inline-settings mode of the dongle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InlineMode {
+    /// Legacy framing: settings by control transfer, IN = `[status, payload]`.
+    Off,
+    /// Inline header, IN = `[len, status, payload]`.
+    On,
+    /// Inline header with RSSI, IN = `[len, status, rssi, payload]`.
+    Rssi,
+}
+
+/// Radio settings applied on open.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RadioConfig {
+    /// Channel 0–125.
+    pub channel: u8,
+    /// Data rate.
+    pub datarate: Datarate,
+    /// Address.
+    pub address: [u8; 5],
+    /// Power 0–3 (3 = 0 dBm).
+    pub power: u8,
+    /// Auto-retransmit count 0–15.
+    pub arc: u8,
+    /// ARD value (`0x80 | ack payload length` or a delay step).
+    pub ard: u8,
+    /// Try inline mode (Crazyradio 2.0).
+    pub try_inline: bool,
+    /// How long a bulk IN may take before the transaction is declared failed and aborted.
+    pub transfer_timeout: Duration,
+    /// How long to wait for stale data while draining.
+    pub drain_wait: Duration,
+}
+
+impl Default for RadioConfig {
+    fn default() -> Self {
+        RadioConfig {
+            channel: 80,
+            datarate: Datarate::R2M,
+            address: [0xE7; 5],
+            power: 3,
+            arc: 3,
+            ard: 0xA0,
+            try_inline: true,
+            transfer_timeout: Duration::from_millis(250),
+            drain_wait: Duration::from_millis(20),
+        }
+    }
+}
+
+impl RadioConfig {
+    /// Channel, rate and address from a URI, the rest default.
+    pub fn from_uri(uri: &RadioUri) -> Self {
+        RadioConfig { channel: uri.channel, datarate: uri.datarate, address: uri.address, ..Default::default() }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Settings {
+    channel: u8,
+    datarate: Datarate,
+    address: [u8; 5],
+    arc: u8,
+    ack: bool,
+    inline: InlineMode,
+}
+
+/// An opened, configured Crazyradio. Transactions are strictly sequential
+/// (`&self` methods; the single-threaded caller awaits each one).
+pub struct Crazyradio {
+    transport: Rc<dyn UsbTransport>,
+    clock: SharedClock,
+    settings: RefCell<Settings>,
+    transfer_timeout: Duration,
+    drain_wait: Duration,
+}
+
+const EP: u8 = 1;
+const IN_LEN: usize = 64;
+
+impl Crazyradio {
+    /// Check the device, drain it and apply `config` (the §1.7 sequence).
+    pub async fn open(transport: Rc<dyn UsbTransport>, clock: SharedClock, config: &RadioConfig) -> Result<Self, LinkError> {
+        let info = transport.device_info();
+        if (info.vendor_id, info.product_id) != CRAZYRADIO_VID_PID {
+            return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
+        }
+        if info.bcd_device < 0x0050 {
+            return Err(LinkError::DongleTooOld(info.bcd_device));
+        }
+        let radio = Crazyradio {
+            transport,
+            clock,
+            settings: RefCell::new(Settings {
+                channel: config.channel,
+                datarate: config.datarate,
+                address: config.address,
+                arc: config.arc,
+                ack: true,
+                inline: InlineMode::Off,
+            }),
+            transfer_timeout: config.transfer_timeout,
+            drain_wait: config.drain_wait,
+        };
+        radio.drain().await?;
+        // Leave sniffer mode; a PA or an older 2.0 STALLs, which is fine.
+        radio.control_ignoring_stall(RadioRequest::SetRadioMode, 0, &[]).await?;
+        radio.control(RadioRequest::SetDataRate, config.datarate as u16, &[]).await?;
+        radio.control(RadioRequest::SetRadioChannel, config.channel as u16, &[]).await?;
+        radio.control(RadioRequest::SetContCarrier, 0, &[]).await?;
+        radio.control(RadioRequest::SetRadioAddress, 0, &config.address).await?;
+        radio.control(RadioRequest::SetRadioPower, config.power as u16, &[]).await?;
+        radio.control(RadioRequest::SetRadioArc, config.arc as u16, &[]).await?;
+        radio.control(RadioRequest::SetRadioArd, config.ard as u16, &[]).await?;
+        radio.control(RadioRequest::AckEnable, 1, &[]).await?;
+        if config.try_inline {
+            let mode = if radio.control_ignoring_stall(RadioRequest::SetInlineMode, 2, &[]).await? {
+                InlineMode::Rssi
+            } else if radio.control_ignoring_stall(RadioRequest::SetInlineMode, 1, &[]).await? {
+                InlineMode::On
+            } else {
+                InlineMode::Off
+            };
+            radio.settings.borrow_mut().inline = mode;
+        }
+        radio.drain().await?;
+        Ok(radio)
+    }
+
+    /// The inline mode the dongle ended up in.
+    pub fn inline_mode(&self) -> InlineMode {
+        self.settings.borrow().inline
+    }
+
+    /// Current channel.
+    pub fn channel(&self) -> u8 {
+        self.settings.borrow().channel
+    }
+
+    /// The clock this radio was opened with.
+    pub fn clock(&self) -> SharedClock {
+        self.clock.clone()
+    }
+
+    async fn control(&self, req: RadioRequest, value: u16, data: &[u8]) -> Result<(), LinkError> {
+        self.transport.control_out(req as u8, value, 0, data).await.map_err(LinkError::Transport)
+    }
+
+    /// `Ok(true)` if accepted, `Ok(false)` on STALL.
+    async fn control_ignoring_stall(&self, req: RadioRequest, value: u16, data: &[u8]) -> Result<bool, LinkError> {
+        match self.transport.control_out(req as u8, value, 0, data).await {
+            Ok(()) => Ok(true),
+            Err(TransportError::Stall) => Ok(false),
+            Err(e) => Err(LinkError::Transport(e)),
+        }
+    }
+
+    /// Read and discard stale IN data (≤ 64 packets); a read that does not
+    /// complete within `drain_wait` is aborted. Returns how many were dropped.
+    pub async fn drain(&self) -> Result<usize, LinkError> {
+        for n in 0..64 {
+            match timeout(&*self.clock, self.drain_wait, self.transport.bulk_in(EP, IN_LEN)).await {
+                Some(Ok(_stale)) => continue,
+                Some(Err(e)) => return Err(LinkError::Transport(e)),
+                None => {
+                    self.transport.abort_pending().await?;
+                    return Ok(n);
+                }
+            }
+        }
+        Ok(64)
+    }
+
+    /// Set the channel (cached; free in inline mode).
+    pub async fn set_channel(&self, channel: u8) -> Result<(), LinkError> {
+        let (cur, inline) = {
+            let s = self.settings.borrow();
+            (s.channel, s.inline)
+        };
+        if cur != channel && inline == InlineMode::Off {
+            self.control(RadioRequest::SetRadioChannel, channel as u16, &[]).await?;
+        }
+        self.settings.borrow_mut().channel = channel;
+        Ok(())
+    }
+
+    /// Set the data rate (cached; free in inline mode).
+    pub async fn set_datarate(&self, rate: Datarate) -> Result<(), LinkError> {
+        let (cur, inline) = {
+            let s = self.settings.borrow();
+            (s.datarate, s.inline)
+        };
+        if cur != rate && inline == InlineMode::Off {
+            self.control(RadioRequest::SetDataRate, rate as u16, &[]).await?;
+        }
+        self.settings.borrow_mut().datarate = rate;
+        Ok(())
+    }
+
+    /// Set the address (cached; free in inline mode).
+    pub async fn set_address(&self, address: [u8; 5]) -> Result<(), LinkError> {
+        let (cur, inline) = {
+            let s = self.settings.borrow();
+            (s.address, s.inline)
+        };
+        if cur != address && inline == InlineMode::Off {
+            self.control(RadioRequest::SetRadioAddress, 0, &address).await?;
+        }
+        self.settings.borrow_mut().address = address;
+        Ok(())
+    }
+
+    /// Set the auto-retransmit count (cached).
+    pub async fn set_arc(&self, arc: u8) -> Result<(), LinkError> {
+        if self.settings.borrow().arc != arc {
+            self.control(RadioRequest::SetRadioArc, arc as u16, &[]).await?;
+            self.settings.borrow_mut().arc = arc;
+        }
+        Ok(())
+    }
+
+    /// One radio transaction: send `payload` (≤ 32 bytes), return the ack.
+    pub async fn send_packet(&self, payload: &[u8]) -> Result<Ack, LinkError> {
+        let s = self.settings.borrow().clone();
+        let payload = &payload[..payload.len().min(32)];
+        let out = match s.inline {
+            InlineMode::Off => payload.to_vec(),
+            _ => inline_out(s.datarate, s.ack, s.channel, &s.address, payload),
+        };
+        self.transport.bulk_out(EP, &out).await?;
+        for _ in 0..8 {
+            let r = timeout(&*self.clock, self.transfer_timeout, self.transport.bulk_in(EP, IN_LEN)).await;
+            let data = match r {
+                Some(r) => r?,
+                None => {
+                    self.transport.abort_pending().await?;
+                    return Err(LinkError::TransferTimeout(self.transfer_timeout));
+                }
+            };
+            let ack = match s.inline {
+                InlineMode::Off => Ack::from_legacy(&data),
+                // Longer than any inline reply: a stale sniffer packet; read again.
+                _ if data.len() > 35 => continue,
+                InlineMode::On => Ack::from_inline(&data, false),
+                InlineMode::Rssi => Ack::from_inline(&data, true),
+            };
+            return ack.ok_or(LinkError::MalformedAck(data.len()));
+        }
+        Err(LinkError::MalformedAck(IN_LEN))
+    }
+
+    /// Host scan (radio spec §1.6/§2.6): for each rate and channel send
+    /// `[0xFF]` with ARC 1, return the URIs that acked. Restores the settings.
+    pub async fn scan(&self, address: [u8; 5], rates: &[Datarate], channels: std::ops::RangeInclusive<u8>) -> Result<Vec<RadioUri>, LinkError> {
+        let saved = self.settings.borrow().clone();
+        self.set_arc(1).await?;
+        self.set_address(address).await?;
+        let mut found = Vec::new();
+        for &rate in rates {
+            self.set_datarate(rate).await?;
+            for ch in channels.clone() {
+                self.set_channel(ch).await?;
+                if self.send_packet(&[0xFF]).await?.received {
+                    found.push(RadioUri { channel: ch, datarate: rate, address, ..RadioUri::default() });
+                }
+            }
+        }
+        self.set_arc(saved.arc).await?;
+        self.set_address(saved.address).await?;
+        self.set_datarate(saved.datarate).await?;
+        self.set_channel(saved.channel).await?;
+        Ok(found)
+    }
+
+    /// Does a Crazyflie answer on `uri`? Sends `[0xFF, 0xFF, 0xFF]` once (radio spec §2.6).
+    pub async fn probe(&self, uri: &RadioUri) -> Result<bool, LinkError> {
+        self.set_address(uri.address).await?;
+        self.set_datarate(uri.datarate).await?;
+        self.set_channel(uri.channel).await?;
+        Ok(self.send_packet(&[0xFF, 0xFF, 0xFF]).await?.received)
+    }
+}
