@@ -182,6 +182,16 @@ fn update(shared: &Shared, f: impl FnOnce(&mut LinkStats)) {
     shared.stats.set(s);
 }
 
+/// Run `body` while driving the link `driver`; `Err` if the link ended first.
+/// When `body` finishes the driver is dropped, which stops the link.
+pub async fn run_until<T>(driver: LocalBoxFuture<'static, LinkError>, body: impl std::future::Future<Output = T>) -> Result<T, LinkError> {
+    futures::pin_mut!(body);
+    match select(driver, body).await {
+        Either::Left((e, _)) => Err(e),
+        Either::Right((v, _)) => Ok(v),
+    }
+}
+
 /// Open any URI over `transport` (which must be the matching device).
 pub async fn open(uri: &LinkUri, transport: Rc<dyn UsbTransport>, clock: SharedClock, opts: LinkOptions) -> Result<LinkParts, LinkError> {
     match uri {

@@ -1,0 +1,836 @@
+//! The simulated Crazyflie: nRF51 radio side (safelink, TX queue) and STM32
+//! services (platform, param, log, memory, Lighthouse, angle stream), after
+//! radio spec §10.2. Time is passed in by the transports (`now`); the model
+//! catches up lazily (angle stream, log blocks, delayed persist replies).
+
+use std::collections::{BTreeMap, VecDeque};
+use std::time::Duration;
+
+use lhgeo_geometry::model::lh1_of_point;
+use lhgeo_geometry::{DeckGeometry, Pose};
+use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::client::toc_crc;
+use crate::proto::{
+    loc, param_flags, port, AnglePacket, CalibrationRecord, Datarate, Packet, Value, ValueType, LH_CALIB_BASE,
+    LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE, MEM_TYPE_TESTER,
+};
+
+/// Where the deck is over time.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DeckPath {
+    /// Always at this `world_from_cf`.
+    Fixed(Pose),
+    /// Level, on a horizontal circle.
+    Circle {
+        /// Centre, m.
+        center: [f64; 3],
+        /// Radius, m.
+        radius: f64,
+        /// One lap, s.
+        period_s: f64,
+    },
+}
+
+impl DeckPath {
+    /// `world_from_cf` at time `t`.
+    pub fn pose_at(&self, t: Duration) -> Pose {
+        match self {
+            DeckPath::Fixed(p) => *p,
+            DeckPath::Circle { center, radius, period_s } => {
+                let a = std::f64::consts::TAU * t.as_secs_f64() / period_s;
+                Pose::from_parts(
+                    Translation3::new(center[0] + radius * a.cos(), center[1] + radius * a.sin(), center[2]),
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a),
+                )
+            }
+        }
+    }
+}
+
+/// The real (simulated) room: base stations by slot and the moving deck.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    /// True `world_from_bs` of each base station, by slot.
+    pub base_stations: BTreeMap<u8, Pose>,
+    /// Deck trajectory.
+    pub deck: DeckPath,
+}
+
+/// `world_from_bs` for a base station at `position` whose optical axis (+x) points at `target`.
+pub fn looking_at(position: Point3<f64>, target: Point3<f64>) -> Pose {
+    let x = (target - position).normalize();
+    let y = Vector3::z().cross(&x).normalize();
+    let z = x.cross(&y);
+    let rot = Rotation3::from_basis_unchecked(&[x, y, z]);
+    Pose::from_parts(Translation3::from(position.coords), UnitQuaternion::from_rotation_matrix(&rot))
+}
+
+impl Scene {
+    /// `n` base stations evenly on a circle (radius 3 m, height 2.5 m, alternating ±0.3 m),
+    /// all aimed at the room centre; the deck circles slowly at 0.5 m height.
+    pub fn ring(n: u8) -> Scene {
+        let target = Point3::new(0.0, 0.0, 0.5);
+        let base_stations = (0..n)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / n as f64 + 0.3;
+                let h = 2.5 + if i % 2 == 0 { 0.3 } else { -0.3 };
+                (i, looking_at(Point3::new(3.0 * a.cos(), 3.0 * a.sin(), h), target))
+            })
+            .collect();
+        Scene { base_stations, deck: DeckPath::Circle { center: [0.0, 0.0, 0.5], radius: 0.4, period_s: 20.0 } }
+    }
+}
+
+/// Configuration of the simulated Crazyflie.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CrazyflieOptions {
+    /// Radio channel it listens on.
+    pub channel: u8,
+    /// Data rate it listens on.
+    pub datarate: Datarate,
+    /// Address it listens on.
+    pub address: [u8; 5],
+    /// CRTP protocol version reported.
+    pub protocol_version: u8,
+    /// Lighthouse deck present (else no Lighthouse memory, no angles).
+    pub lighthouse_deck: bool,
+    /// Base-station slots N (firmware `CONFIG_DECK_LIGHTHOUSE_MAX_N_BS`, 2–16).
+    pub slots: u8,
+    /// Capacity of the downlink queue for best-effort packets (angle stream, log data).
+    pub tx_queue: usize,
+    /// Delay before the persist reply.
+    pub persist_delay: Duration,
+    /// Persist answers failure.
+    pub persist_fails: bool,
+    /// Angle packets per second per visible, calibrated base station.
+    pub stream_rate_hz: f64,
+    /// Uniform angle noise amplitude, rad.
+    pub angle_noise: f64,
+    /// The room.
+    pub scene: Scene,
+    /// Scene base stations arrive calibrated at boot (as if OOTX was decoded).
+    pub calibrated_at_boot: bool,
+    /// Extra filler params (makes the TOC realistic in size).
+    pub filler_params: usize,
+    /// RNG seed (noise, stream phases).
+    pub seed: u64,
+}
+
+impl Default for CrazyflieOptions {
+    fn default() -> Self {
+        CrazyflieOptions {
+            channel: 80,
+            datarate: Datarate::R2M,
+            address: [0xE7; 5],
+            protocol_version: 12,
+            lighthouse_deck: true,
+            slots: 4,
+            tx_queue: 16,
+            persist_delay: Duration::from_millis(80),
+            persist_fails: false,
+            stream_rate_hz: 50.0,
+            angle_noise: 0.0,
+            scene: Scene::ring(2),
+            calibrated_at_boot: true,
+            filler_params: 40,
+            seed: 1,
+        }
+    }
+}
+
+/// Counters for tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CrazyflieStats {
+    /// Non-null CRTP packets delivered to the STM32 (each once).
+    pub uplink_delivered: u64,
+    /// Retransmitted uplink packets dropped by safelink.
+    pub uplink_duplicates: u64,
+    /// Non-null packets popped from the TX queue into an ack (first time).
+    pub downlink_popped: u64,
+    /// Best-effort packets dropped because the TX queue was full.
+    pub downlink_dropped: u64,
+    /// Angle packets generated (queued or dropped).
+    pub angles_generated: u64,
+    /// Memory writes handled.
+    pub mem_writes: u64,
+    /// Persist commands executed.
+    pub persists: u64,
+}
+
+struct Param {
+    group: &'static str,
+    name: String,
+    type_byte: u8,
+    value: Value,
+}
+
+struct LogVar {
+    group: &'static str,
+    name: &'static str,
+    code: u8,
+}
+
+struct Block {
+    vars: Vec<u16>,
+    period: Option<Duration>,
+    due: Duration,
+}
+
+/// The simulated Crazyflie.
+pub struct SimCrazyflie {
+    /// Configuration (scene may be changed between calls).
+    pub opts: CrazyflieOptions,
+    /// Counters.
+    pub stats: CrazyflieStats,
+    rng: ChaCha8Rng,
+    params: Vec<Param>,
+    log_vars: Vec<LogVar>,
+    blocks: BTreeMap<u8, Block>,
+    /// RAM geometry records (52-byte C structs), by slot.
+    geo_ram: Vec<[u8; LH_GEO_STRUCT]>,
+    /// RAM calibration records, by slot.
+    cal_ram: Vec<[u8; LH_CALIB_SIZE]>,
+    /// Flash copies.
+    geo_flash: Vec<Option<[u8; LH_GEO_STRUCT]>>,
+    cal_flash: Vec<Option<[u8; LH_CALIB_SIZE]>>,
+    cal_confirmed: u16,
+    cal_updated: u16,
+    tx: VecDeque<Vec<u8>>,
+    // nRF51 safelink state
+    safelink: bool,
+    curr_up: bool,
+    curr_down: bool,
+    last_ack: Vec<u8>,
+    next_angle: BTreeMap<u8, Duration>,
+    persist_due: Vec<(Duration, Vec<u8>)>,
+    now: Duration,
+    /// After this many more memory writes, request a disconnect (test hook).
+    pub disconnect_after_mem_writes: Option<u32>,
+    /// Set when a test hook wants the transport to drop off the bus.
+    pub disconnect_requested: bool,
+}
+
+const PARAM_U8: u8 = 0x08 | param_flags::CORE;
+
+impl SimCrazyflie {
+    /// Boot a Crazyflie (loads flash, which starts empty).
+    pub fn new(opts: CrazyflieOptions) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        let n = opts.slots as usize;
+        let mut params = vec![
+            Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) },
+            Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
+            Param { group: "lighthouse", name: "systemType".into(), type_byte: PARAM_U8, value: Value::U8(2) },
+            Param { group: "lighthouse", name: "bsCalibReset".into(), type_byte: PARAM_U8, value: Value::U8(0) },
+            Param {
+                group: "lighthouse",
+                name: "bsAvailable".into(),
+                type_byte: 0x09 | param_flags::CORE | param_flags::READ_ONLY,
+                value: Value::U16(((1u32 << n) - 1) as u16),
+            },
+            Param {
+                group: "deck",
+                name: "bcLighthouse4".into(),
+                type_byte: PARAM_U8 | param_flags::READ_ONLY,
+                value: Value::U8(opts.lighthouse_deck as u8),
+            },
+            Param { group: "firmware", name: "revision0".into(), type_byte: 0x0A | param_flags::READ_ONLY, value: Value::U32(0x2a18_fc2) },
+            Param { group: "firmware", name: "revision1".into(), type_byte: 0x09 | param_flags::READ_ONLY, value: Value::U16(0) },
+        ];
+        for i in 0..opts.filler_params {
+            params.push(Param { group: "sim", name: format!("gain{i:02}"), type_byte: 0x06, value: Value::F32(i as f32 * 0.5) });
+        }
+        let log_vars = ["bsAvailable", "bsReceive", "bsActive", "bsCalVal", "bsGeoVal", "bsCalCon", "bsCalUd"]
+            .into_iter()
+            .map(|name| LogVar { group: "lighthouse", name, code: 2 | 0x20 })
+            .chain([LogVar { group: "lighthouse", name: "status", code: 1 | 0x20 }, LogVar { group: "pm", name: "vbat", code: 7 }])
+            .collect();
+        let mut cf = SimCrazyflie {
+            stats: CrazyflieStats::default(),
+            params,
+            log_vars,
+            blocks: BTreeMap::new(),
+            geo_ram: vec![[0; LH_GEO_STRUCT]; n],
+            cal_ram: vec![[0; LH_CALIB_SIZE]; n],
+            geo_flash: vec![None; n],
+            cal_flash: vec![None; n],
+            cal_confirmed: 0,
+            cal_updated: 0,
+            tx: VecDeque::new(),
+            safelink: false,
+            curr_up: true,
+            curr_down: true,
+            last_ack: Vec::new(),
+            next_angle: BTreeMap::new(),
+            persist_due: Vec::new(),
+            now: Duration::ZERO,
+            disconnect_after_mem_writes: None,
+            disconnect_requested: false,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            opts,
+        };
+        let slots: Vec<u8> = cf.opts.scene.base_stations.keys().copied().filter(|&s| (s as usize) < n).collect();
+        for s in slots {
+            if cf.opts.calibrated_at_boot {
+                let rec = CalibrationRecord { sweeps: [[0.0; 7]; 2], uid: 0x1000 + s as u32, valid: true };
+                cf.cal_ram[s as usize] = rec.to_bytes();
+                cf.cal_flash[s as usize] = Some(rec.to_bytes());
+                cf.cal_confirmed |= 1 << s;
+            }
+            let period = 1.0 / cf.opts.stream_rate_hz;
+            cf.next_angle.insert(s, Duration::from_secs_f64(rng.random::<f64>() * period));
+        }
+        cf.rng = rng;
+        cf
+    }
+
+    /// Power-cycle: RAM state lost, flash reloaded, link state reset.
+    pub fn reboot(&mut self) {
+        let n = self.opts.slots as usize;
+        for i in 0..n {
+            self.geo_ram[i] = self.geo_flash[i].unwrap_or([0; LH_GEO_STRUCT]);
+            self.cal_ram[i] = self.cal_flash[i].unwrap_or([0; LH_CALIB_SIZE]);
+        }
+        self.blocks.clear();
+        self.tx.clear();
+        self.safelink = false;
+        self.param_mut("locSrv", "enLhAngleStream").map(|p| p.value = Value::U8(0));
+    }
+
+    // ---------------------------------------------------- inspection ---
+
+    /// RAM geometry record of `slot` (52 bytes).
+    pub fn geometry_ram(&self, slot: u8) -> Option<[u8; LH_GEO_STRUCT]> {
+        self.geo_ram.get(slot as usize).copied()
+    }
+    /// Flash geometry record of `slot`, if ever persisted.
+    pub fn geometry_flash(&self, slot: u8) -> Option<[u8; LH_GEO_STRUCT]> {
+        self.geo_flash.get(slot as usize).copied().flatten()
+    }
+    /// Flash calibration record of `slot`, if ever persisted.
+    pub fn calibration_flash(&self, slot: u8) -> Option<[u8; LH_CALIB_SIZE]> {
+        self.cal_flash.get(slot as usize).copied().flatten()
+    }
+    /// A param's current value by group and name.
+    pub fn param(&self, group: &str, name: &str) -> Option<Value> {
+        self.params.iter().find(|p| p.group == group && p.name == name).map(|p| p.value)
+    }
+    fn param_mut(&mut self, group: &str, name: &str) -> Option<&mut Param> {
+        self.params.iter_mut().find(|p| p.group == group && p.name == name)
+    }
+    /// Packets waiting in the TX queue.
+    pub fn tx_len(&self) -> usize {
+        self.tx.len()
+    }
+
+    // ----------------------------------------------------- nRF51 side ---
+
+    /// One unicast ESB packet received over the air; returns the ack payload.
+    pub fn radio_packet(&mut self, now: Duration, payload: &[u8]) -> Vec<u8> {
+        self.advance(now);
+        let Some(&h) = payload.first() else { return Vec::new() };
+        if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 {
+            self.safelink = payload[2] == 1;
+            self.curr_up = true;
+            self.curr_down = true;
+            self.last_ack = Vec::new();
+            return payload.to_vec();
+        }
+        // Special null packets (bootloader, P2P, radio control) are ignored, not delivered.
+        let is_null = Packet::is_null_header(h);
+        if !self.safelink {
+            if !is_null {
+                self.deliver(payload);
+            }
+            return self.pop_tx().unwrap_or_else(|| vec![0xF3]);
+        }
+        let up = h & 0x08 != 0;
+        if up != self.curr_up {
+            self.curr_up = up;
+            if !is_null {
+                self.deliver(payload);
+            }
+        } else if !is_null {
+            self.stats.uplink_duplicates += 1;
+        }
+        let down = h & 0x04 != 0;
+        if down != self.curr_down {
+            self.curr_down = down;
+            let bit = (self.curr_down as u8) << 2;
+            self.last_ack = match self.pop_tx() {
+                Some(mut p) => {
+                    p[0] = (p[0] & 0xF3) | bit;
+                    p
+                }
+                None => vec![0xF3 | bit],
+            };
+        }
+        self.last_ack.clone()
+    }
+
+    fn pop_tx(&mut self) -> Option<Vec<u8>> {
+        let p = self.tx.pop_front()?;
+        self.stats.downlink_popped += 1;
+        Some(p)
+    }
+
+    /// A packet received over the USB link (no safelink).
+    pub fn usb_packet(&mut self, now: Duration, bytes: &[u8]) {
+        self.advance(now);
+        if bytes.len() <= 31 && bytes.first().is_some_and(|&h| !Packet::is_null_header(h)) {
+            self.deliver(bytes);
+        }
+    }
+
+    /// Next downlink packet for the USB link.
+    pub fn usb_pop(&mut self, now: Duration) -> Option<Vec<u8>> {
+        self.advance(now);
+        self.pop_tx()
+    }
+
+    fn deliver(&mut self, bytes: &[u8]) {
+        self.stats.uplink_delivered += 1;
+        if let Some(p) = Packet::from_bytes(bytes) {
+            self.handle(p);
+        }
+    }
+
+    fn reply(&mut self, port: u8, channel: u8, data: Vec<u8>) {
+        self.tx.push_back(Packet::new(port, channel, data).to_bytes());
+    }
+
+    fn best_effort(&mut self, port: u8, channel: u8, data: Vec<u8>) {
+        if self.tx.len() >= self.opts.tx_queue {
+            self.stats.downlink_dropped += 1;
+        } else {
+            self.reply(port, channel, data);
+        }
+    }
+
+    // ----------------------------------------------------- STM32 side ---
+
+    fn handle(&mut self, p: Packet) {
+        let d = p.data.clone();
+        match (p.port, p.channel) {
+            (port::PLATFORM, 1) => match d.first() {
+                Some(0) => self.reply(13, 1, vec![0, self.opts.protocol_version]),
+                Some(1) => self.reply(13, 1, [&[1u8][..], b"2026.08"].concat()),
+                Some(2) => self.reply(13, 1, [&[2u8][..], b"CF21"].concat()),
+                _ => {}
+            },
+            (port::LINK, 0) => self.reply(15, 0, d),
+            (port::PARAM, c) => self.handle_param(c, &d),
+            (port::LOG, c) => self.handle_log(c, &d),
+            (port::MEM, c) => self.handle_mem(c, &d),
+            (port::LOCALIZATION, 1) if d.first() == Some(&loc::LH_PERSIST_DATA) && d.len() >= 5 => {
+                let geo = u16::from_le_bytes([d[1], d[2]]);
+                let cal = u16::from_le_bytes([d[3], d[4]]);
+                let ok = !self.opts.persist_fails && self.opts.lighthouse_deck;
+                if ok {
+                    for i in 0..self.opts.slots as usize {
+                        if geo & (1 << i) != 0 {
+                            self.geo_flash[i] = Some(self.geo_ram[i]);
+                        }
+                        if cal & (1 << i) != 0 {
+                            self.cal_flash[i] = Some(self.cal_ram[i]);
+                        }
+                    }
+                    self.stats.persists += 1;
+                }
+                self.persist_due.push((self.now + self.opts.persist_delay, vec![loc::LH_PERSIST_DATA, ok as u8]));
+            }
+            _ => {}
+        }
+    }
+
+    fn param_crc(&self) -> u32 {
+        toc_crc(self.params.iter().map(|p| (p.type_byte, p.group, p.name.as_str())))
+    }
+
+    fn handle_param(&mut self, ch: u8, d: &[u8]) {
+        let id_at = |d: &[u8], o: usize| d.get(o..o + 2).map(|b| u16::from_le_bytes([b[0], b[1]]));
+        match ch {
+            0 => match d.first() {
+                Some(0x03) => {
+                    let mut r = vec![0x03];
+                    r.extend_from_slice(&(self.params.len() as u16).to_le_bytes());
+                    r.extend_from_slice(&self.param_crc().to_le_bytes());
+                    self.reply(2, 0, r);
+                }
+                Some(0x02) => {
+                    let Some(id) = id_at(d, 1) else { return };
+                    let mut r = vec![0x02];
+                    if let Some(p) = self.params.get(id as usize) {
+                        r.extend_from_slice(&id.to_le_bytes());
+                        r.push(p.type_byte);
+                        r.extend_from_slice(p.group.as_bytes());
+                        r.push(0);
+                        r.extend_from_slice(p.name.as_bytes());
+                        r.push(0);
+                    }
+                    self.reply(2, 0, r);
+                }
+                _ => {}
+            },
+            1 => {
+                let Some(id) = id_at(d, 0) else { return };
+                let mut r = id.to_le_bytes().to_vec();
+                match self.params.get(id as usize) {
+                    Some(p) => {
+                        r.push(0);
+                        r.extend_from_slice(&p.value.to_le_bytes());
+                    }
+                    None => r.push(2),
+                }
+                self.reply(2, 1, r);
+            }
+            2 => {
+                let Some(id) = id_at(d, 0) else { return };
+                let Some(p) = self.params.get(id as usize) else {
+                    let mut r = id.to_le_bytes().to_vec();
+                    r.push(2);
+                    return self.reply(2, 2, r);
+                };
+                if p.type_byte & param_flags::READ_ONLY != 0 {
+                    return; // the firmware sends no reply at all
+                }
+                let t = p.value.value_type();
+                if let Some(v) = Value::from_le_bytes(t, &d[2..]) {
+                    self.set_param(id as usize, v);
+                }
+                self.reply(2, 2, d.to_vec());
+            }
+            3 if d.first() == Some(&0x00) => {
+                let mut parts = d[1..].splitn(3, |&c| c == 0);
+                let (Some(g), Some(n), Some(rest)) = (parts.next(), parts.next(), parts.next()) else { return };
+                let (g, n) = (String::from_utf8_lossy(g).to_string(), String::from_utf8_lossy(n).to_string());
+                let prefix_len = 1 + g.len() + 1 + n.len() + 1;
+                let result = match self.params.iter().position(|p| p.group == g && p.name == n) {
+                    None => 2,
+                    Some(i) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => 13,
+                    Some(i) => {
+                        let t = self.params[i].value.value_type();
+                        match rest.split_first() {
+                            Some((&code, val)) if code == t.param_code() => match Value::from_le_bytes(t, val) {
+                                Some(v) => {
+                                    self.set_param(i, v);
+                                    0
+                                }
+                                None => 22,
+                            },
+                            _ => 22,
+                        }
+                    }
+                };
+                let mut r = d[..prefix_len].to_vec();
+                r.push(result);
+                self.reply(2, 3, r);
+            }
+            _ => {}
+        }
+    }
+
+    fn set_param(&mut self, i: usize, v: Value) {
+        let (group, name) = (self.params[i].group, self.params[i].name.clone());
+        let old = self.params[i].value;
+        self.params[i].value = v;
+        match (group, name.as_str()) {
+            ("lighthouse", "systemType") if old != v => {
+                // Applied while light is received (always, here): wipe RAM records.
+                for r in &mut self.geo_ram {
+                    *r = [0; LH_GEO_STRUCT];
+                }
+                for r in &mut self.cal_ram {
+                    *r = [0; LH_CALIB_SIZE];
+                }
+            }
+            ("lighthouse", "bsCalibReset") if v.as_f64() != 0.0 => self.cal_updated = 0,
+            _ => {}
+        }
+    }
+
+    fn log_crc(&self) -> u32 {
+        toc_crc(self.log_vars.iter().map(|v| (v.code, v.group, v.name)))
+    }
+
+    fn handle_log(&mut self, ch: u8, d: &[u8]) {
+        match (ch, d.first()) {
+            (0, Some(0x03)) => {
+                let mut r = vec![0x03];
+                r.extend_from_slice(&(self.log_vars.len() as u16).to_le_bytes());
+                r.extend_from_slice(&self.log_crc().to_le_bytes());
+                r.extend_from_slice(&[16, 128]);
+                self.reply(5, 0, r);
+            }
+            (0, Some(0x02)) if d.len() >= 3 => {
+                let id = u16::from_le_bytes([d[1], d[2]]);
+                let mut r = vec![0x02];
+                if let Some(v) = self.log_vars.get(id as usize) {
+                    r.extend_from_slice(&id.to_le_bytes());
+                    r.push(v.code);
+                    r.extend_from_slice(v.group.as_bytes());
+                    r.push(0);
+                    r.extend_from_slice(v.name.as_bytes());
+                    r.push(0);
+                }
+                self.reply(5, 0, r);
+            }
+            (1, Some(&cmd)) => {
+                let block = d.get(1).copied().unwrap_or(0);
+                let res = match cmd {
+                    0x05 => {
+                        self.blocks.clear();
+                        0
+                    }
+                    0x06 | 0x07 => {
+                        let mut vars = Vec::new();
+                        let mut size = 0;
+                        let mut res = 0;
+                        for op in d[2..].chunks(3) {
+                            let (Some(&t), Some(id)) = (op.first(), op.get(1..3).map(|b| u16::from_le_bytes([b[0], b[1]]))) else {
+                                res = 22;
+                                break;
+                            };
+                            if self.log_vars.get(id as usize).is_none() {
+                                res = 2;
+                                break;
+                            }
+                            size += ValueType::from_log_code(t).map_or(4, |v| v.size());
+                            vars.push(id);
+                        }
+                        let existing = self.blocks.get(&block).map_or(0, |b| b.vars.len());
+                        if res == 0 && cmd == 0x06 && existing > 0 {
+                            17
+                        } else if res == 0 && size > 26 {
+                            7
+                        } else if res == 0 {
+                            let b = self.blocks.entry(block).or_insert(Block { vars: Vec::new(), period: None, due: Duration::ZERO });
+                            b.vars.extend(vars);
+                            0
+                        } else {
+                            res
+                        }
+                    }
+                    0x08 | 0x03 => match self.blocks.get_mut(&block) {
+                        Some(b) => {
+                            let ms = d.get(2..4).map_or(100, |p| u16::from_le_bytes([p[0], p[1]]) as u64).max(1);
+                            b.period = Some(Duration::from_millis(ms));
+                            b.due = self.now;
+                            0
+                        }
+                        None => 2,
+                    },
+                    0x04 => self.blocks.get_mut(&block).map_or(2, |b| {
+                        b.period = None;
+                        0
+                    }),
+                    0x02 => self.blocks.remove(&block).map_or(2, |_| 0),
+                    _ => return,
+                };
+                self.reply(5, 1, vec![cmd, block, res]);
+            }
+            _ => {}
+        }
+    }
+
+    fn mem_count(&self) -> u8 {
+        1 + self.opts.lighthouse_deck as u8
+    }
+
+    fn lh_size(&self) -> u32 {
+        LH_CALIB_BASE + self.opts.slots as u32 * LH_CALIB_SIZE as u32
+    }
+
+    fn handle_mem(&mut self, ch: u8, d: &[u8]) {
+        match ch {
+            0 => match d.first() {
+                Some(0x01) => self.reply(4, 0, vec![0x01, self.mem_count()]),
+                Some(0x02) => {
+                    let id = d[1];
+                    assert!(id < self.mem_count(), "mem info for id {id} ≥ count: the firmware would assert");
+                    let (t, size) = if id == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (MEM_TYPE_LIGHTHOUSE, self.lh_size()) };
+                    let mut r = vec![0x02, id, t];
+                    r.extend_from_slice(&size.to_le_bytes());
+                    r.extend_from_slice(&[0; 8]);
+                    self.reply(4, 0, r);
+                }
+                _ => {}
+            },
+            1 => {
+                let (id, addr, len) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]), d[5] as usize);
+                assert!(id < self.mem_count(), "mem read on id {id} ≥ count: the firmware would assert");
+                assert!(len <= MEM_MAX_READ, "mem read of {len} > 24 bytes would overflow the firmware buffer");
+                let mut r = d[..5].to_vec();
+                match self.mem_read(id, addr, len) {
+                    Some(data) => {
+                        r.push(0);
+                        r.extend_from_slice(&data);
+                    }
+                    None => r.push(5),
+                }
+                self.reply(4, 1, r);
+            }
+            2 => {
+                let (id, addr) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]));
+                let data = &d[5..];
+                assert!(id < self.mem_count(), "mem write on id {id} ≥ count: the firmware would assert");
+                assert!(data.len() <= 25, "mem write of {} > 25 bytes", data.len());
+                self.stats.mem_writes += 1;
+                let ok = self.mem_write(id, addr, data);
+                let mut r = d[..5].to_vec();
+                r.push(if ok { 0 } else { 5 });
+                self.reply(4, 2, r);
+                if let Some(n) = self.disconnect_after_mem_writes.as_mut() {
+                    *n = n.saturating_sub(1);
+                    if *n == 0 {
+                        self.disconnect_after_mem_writes = None;
+                        self.disconnect_requested = true;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// (slot, offset, is_calibration) of a Lighthouse address range, if allowed.
+    fn lh_range(&self, addr: u32, len: usize) -> Option<(usize, usize, bool)> {
+        let cal = addr >= LH_CALIB_BASE;
+        let rel = if cal { addr - LH_CALIB_BASE } else { addr };
+        let (slot, off) = ((rel / LH_PAGE) as usize, (rel % LH_PAGE) as usize);
+        let limit = if cal { LH_CALIB_SIZE } else { LH_GEO_STRUCT };
+        (slot < self.opts.slots as usize && off + len <= limit).then_some((slot, off, cal))
+    }
+
+    fn mem_read(&self, id: u8, addr: u32, len: usize) -> Option<Vec<u8>> {
+        if id == 0 {
+            return (addr as usize + len <= 0x1000).then(|| (0..len).map(|i| ((addr as usize + i) & 0xFF) as u8).collect());
+        }
+        let (slot, off, cal) = self.lh_range(addr, len)?;
+        Some(if cal { self.cal_ram[slot][off..off + len].to_vec() } else { self.geo_ram[slot][off..off + len].to_vec() })
+    }
+
+    fn mem_write(&mut self, id: u8, addr: u32, data: &[u8]) -> bool {
+        if id == 0 {
+            return addr as usize + data.len() <= 0x1000;
+        }
+        let Some((slot, off, cal)) = self.lh_range(addr, data.len()) else { return false };
+        // Any write first clears the record's valid flag, then copies.
+        if cal {
+            self.cal_ram[slot][60] = 0;
+            self.cal_ram[slot][off..off + data.len()].copy_from_slice(data);
+        } else {
+            self.geo_ram[slot][48] = 0;
+            self.geo_ram[slot][off..off + data.len()].copy_from_slice(data);
+        }
+        true
+    }
+
+    fn valid_mask(&self, cal: bool) -> u16 {
+        (0..self.opts.slots as usize)
+            .filter(|&i| if cal { self.cal_ram[i][60] != 0 } else { self.geo_ram[i][48] != 0 })
+            .fold(0, |m, i| m | (1 << i))
+    }
+
+    /// Angles of the deck's sensors from base station `slot` at time `t`, if in view.
+    pub fn angles_at(&self, slot: u8, t: Duration) -> Option<[[f32; 4]; 2]> {
+        let world_from_bs = self.opts.scene.base_stations.get(&slot)?;
+        let world_from_cf = self.opts.scene.deck.pose_at(t);
+        let bs_from_world = world_from_bs.inverse();
+        let mut out = [[0f32; 4]; 2];
+        for (k, s) in DeckGeometry::default().sensors.iter().enumerate() {
+            let p = bs_from_world * (world_from_cf * s);
+            if p.x <= 0.0 {
+                return None;
+            }
+            let a = lh1_of_point(&p);
+            if a.horizontal.abs() > 1.05 || a.vertical.abs() > 1.05 {
+                return None;
+            }
+            out[0][k] = a.horizontal as f32;
+            out[1][k] = a.vertical as f32;
+        }
+        Some(out)
+    }
+
+    fn receive_mask(&self, t: Duration) -> u16 {
+        self.opts.scene.base_stations.keys().filter(|&&s| s < self.opts.slots && self.angles_at(s, t).is_some()).fold(0, |m, &s| m | (1 << s))
+    }
+
+    fn log_value(&self, id: u16) -> Vec<u8> {
+        let cal = self.valid_mask(true);
+        let geo = self.valid_mask(false);
+        let rx = if self.opts.lighthouse_deck { self.receive_mask(self.now) } else { 0 };
+        let active = rx & cal & geo;
+        let v: u16 = match id {
+            0 => ((1u32 << self.opts.slots) - 1) as u16,
+            1 => rx,
+            2 => active,
+            3 => cal,
+            4 => geo,
+            5 => self.cal_confirmed,
+            6 => self.cal_updated,
+            7 => return vec![if active != 0 { 2 } else if rx != 0 { 1 } else { 0 }],
+            _ => return 3.7f32.to_le_bytes().to_vec(),
+        };
+        v.to_le_bytes().to_vec()
+    }
+
+    /// Catch up with time: angle stream, log blocks, delayed replies.
+    pub fn advance(&mut self, now: Duration) {
+        if now < self.now {
+            return;
+        }
+        let streaming = self.opts.lighthouse_deck && self.param("locSrv", "enLhAngleStream").is_some_and(|v| v.as_f64() != 0.0);
+        let period = Duration::from_secs_f64(1.0 / self.opts.stream_rate_hz);
+        // Emit events in time order across base stations.
+        loop {
+            let Some((&slot, &t)) = self.next_angle.iter().min_by_key(|(_, &t)| t) else { break };
+            if t > now {
+                break;
+            }
+            self.next_angle.insert(slot, t + period);
+            self.now = t;
+            if !streaming || self.cal_ram.get(slot as usize).is_none_or(|c| c[60] == 0) {
+                continue;
+            }
+            if let Some(mut angles) = self.angles_at(slot, t) {
+                let amp = self.opts.angle_noise;
+                if amp > 0.0 {
+                    for a in angles.iter_mut().flatten() {
+                        *a += (self.rng.random::<f64>() * 2.0 - 1.0) as f32 * amp as f32;
+                    }
+                }
+                self.stats.angles_generated += 1;
+                self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, AnglePacket { bs: slot, angles }.encode());
+            }
+        }
+        self.now = now;
+        let due: Vec<u8> = self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
+        for k in due {
+            let (vars, period) = {
+                let b = &self.blocks[&k];
+                (b.vars.clone(), b.period.unwrap_or(Duration::from_millis(100)))
+            };
+            let ts = (now.as_millis() as u32) & 0x00FF_FFFF;
+            let mut data = vec![k];
+            data.extend_from_slice(&ts.to_le_bytes()[..3]);
+            for v in vars {
+                data.extend_from_slice(&self.log_value(v));
+            }
+            self.best_effort(port::LOG, 2, data);
+            if let Some(b) = self.blocks.get_mut(&k) {
+                while b.due <= now {
+                    b.due += period;
+                }
+            }
+        }
+        let (ready, waiting): (Vec<_>, Vec<_>) = std::mem::take(&mut self.persist_due).into_iter().partition(|(t, _)| *t <= now);
+        self.persist_due = waiting;
+        for (_, r) in ready {
+            self.reply(port::LOCALIZATION, loc::GENERIC_CHANNEL, r);
+        }
+    }
+}

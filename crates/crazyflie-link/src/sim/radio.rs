@@ -1,0 +1,417 @@
+//! Simulated Crazyradio PA / 2.0 at the USB level (radio spec §1, §10.2),
+//! implementing [`UsbTransport`], with the simulated Crazyflies "in the air".
+
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::rc::Rc;
+use std::task::{Poll, Waker};
+use std::time::Duration;
+
+use futures::future::LocalBoxFuture;
+use futures::FutureExt;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::crazyflie::SimCrazyflie;
+use crate::clock::SharedClock;
+use crate::proto::Datarate;
+use crate::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
+
+/// Which dongle to imitate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RadioPersonality {
+    /// Crazyradio PA, firmware 0.53: no inline mode, STALLs 0x23/0x24.
+    Pa,
+    /// Crazyradio 2.0, firmware 5.4: inline modes 1–2, radio mode, 0–100 channels, no 250K.
+    Radio2,
+}
+
+/// Faults and timing of the simulated radio link.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkFaults {
+    /// Probability a transaction's packet never reaches the Crazyflie.
+    pub uplink_loss: f64,
+    /// Probability the Crazyflie got it but the ack is lost.
+    pub ack_loss: f64,
+    /// Virtual time each bulk transfer takes (an OUT+IN transaction takes twice this).
+    pub transfer_time: Duration,
+    /// IN packets waiting at open (left over by "a previous program").
+    pub stale_in: Vec<Vec<u8>>,
+    /// Start in sniffer mode (floods IN until SET_RADIO_MODE 0).
+    pub start_in_sniffer_mode: bool,
+    /// RNG seed.
+    pub seed: u64,
+}
+
+impl Default for LinkFaults {
+    fn default() -> Self {
+        LinkFaults {
+            uplink_loss: 0.0,
+            ack_loss: 0.0,
+            transfer_time: Duration::from_micros(400),
+            stale_in: Vec::new(),
+            start_in_sniffer_mode: false,
+            seed: 7,
+        }
+    }
+}
+
+/// Counters of the simulated dongle.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RadioStats {
+    /// Bulk OUT transactions.
+    pub transactions: u64,
+    /// Packets lost on the way up.
+    pub uplink_lost: u64,
+    /// Acks lost on the way down.
+    pub acks_lost: u64,
+    /// Control requests received.
+    pub control_requests: u64,
+}
+
+#[derive(Clone, Debug)]
+struct Dongle {
+    channel: u8,
+    datarate: u8,
+    address: [u8; 5],
+    power: u8,
+    arc: u8,
+    ard: u8,
+    ack: bool,
+    carrier: bool,
+    inline: u8,
+    sniffer: bool,
+}
+
+impl Default for Dongle {
+    fn default() -> Self {
+        Dongle { channel: 2, datarate: 2, address: [0xE7; 5], power: 3, arc: 3, ard: 0xA0, ack: true, carrier: false, inline: 0, sniffer: false }
+    }
+}
+
+struct State {
+    personality: RadioPersonality,
+    dongle: Dongle,
+    faults: LinkFaults,
+    rng: ChaCha8Rng,
+    in_queue: VecDeque<Vec<u8>>,
+    in_waker: Option<Waker>,
+    abort_gen: u64,
+    connected: bool,
+    stats: RadioStats,
+    log: Vec<UsbOp>,
+    crazyflies: Vec<Rc<RefCell<SimCrazyflie>>>,
+}
+
+/// A simulated Crazyradio. Clone shares the device.
+#[derive(Clone)]
+pub struct SimCrazyradio {
+    state: Rc<RefCell<State>>,
+    clock: SharedClock,
+}
+
+impl SimCrazyradio {
+    /// A dongle with power-on defaults, hearing `crazyflies`.
+    pub fn new(clock: SharedClock, personality: RadioPersonality, faults: LinkFaults, crazyflies: Vec<Rc<RefCell<SimCrazyflie>>>) -> Self {
+        let mut dongle = Dongle::default();
+        dongle.sniffer = faults.start_in_sniffer_mode;
+        let state = State {
+            personality,
+            dongle,
+            rng: ChaCha8Rng::seed_from_u64(faults.seed),
+            in_queue: faults.stale_in.iter().cloned().collect(),
+            faults,
+            in_waker: None,
+            abort_gen: 0,
+            connected: true,
+            stats: RadioStats::default(),
+            log: Vec::new(),
+            crazyflies,
+        };
+        SimCrazyradio { state: Rc::new(RefCell::new(state)), clock }
+    }
+    /// Change loss probabilities on the fly.
+    pub fn set_loss(&self, uplink: f64, ack: f64) {
+        let mut s = self.state.borrow_mut();
+        s.faults.uplink_loss = uplink;
+        s.faults.ack_loss = ack;
+    }
+    /// Pull the dongle out: every operation fails with `Disconnected`.
+    pub fn unplug(&self) {
+        let mut s = self.state.borrow_mut();
+        s.connected = false;
+        if let Some(w) = s.in_waker.take() {
+            w.wake();
+        }
+    }
+    /// Plug it back in: power-on defaults, nothing pending.
+    pub fn replug(&self) {
+        let mut s = self.state.borrow_mut();
+        s.connected = true;
+        s.dongle = Dongle::default();
+        s.in_queue.clear();
+    }
+    /// Counters.
+    pub fn stats(&self) -> RadioStats {
+        self.state.borrow().stats
+    }
+    /// Every USB operation so far (control requests as literals for tests).
+    pub fn usb_log(&self) -> Vec<UsbOp> {
+        self.state.borrow().log.clone()
+    }
+    /// Current channel of the dongle.
+    pub fn channel(&self) -> u8 {
+        self.state.borrow().dongle.channel
+    }
+    /// Inline mode of the dongle (0, 1, 2).
+    pub fn inline_mode(&self) -> u8 {
+        self.state.borrow().dongle.inline
+    }
+
+    fn check_disconnect(&self) -> Result<(), TransportError> {
+        let mut s = self.state.borrow_mut();
+        let requested = s.crazyflies.iter().any(|cf| std::mem::take(&mut cf.borrow_mut().disconnect_requested));
+        if requested {
+            s.connected = false;
+        }
+        if s.connected {
+            Ok(())
+        } else {
+            Err(TransportError::Disconnected)
+        }
+    }
+
+    fn control(&self, r: u8, v: u16, data: &[u8]) -> Result<(), TransportError> {
+        let mut s = self.state.borrow_mut();
+        s.stats.control_requests += 1;
+        let cr2 = s.personality == RadioPersonality::Radio2;
+        let d = &mut s.dongle;
+        match r {
+            0x01 => {
+                if cr2 || v <= 125 {
+                    d.channel = v as u8;
+                }
+                if cr2 {
+                    d.inline = 0;
+                }
+            }
+            0x02 => {
+                let ok = if cr2 { data.len() == 5 } else { (3..=5).contains(&data.len()) };
+                if !ok {
+                    return Err(TransportError::Stall);
+                }
+                let mut a = [0u8; 5];
+                a[5 - data.len()..].copy_from_slice(data);
+                d.address = a;
+                if cr2 {
+                    d.inline = 0;
+                }
+            }
+            0x03 => {
+                if v <= 2 {
+                    d.datarate = v as u8;
+                }
+                if cr2 {
+                    d.inline = 0;
+                }
+            }
+            0x04 => d.power = (v as u8).min(3),
+            0x05 => d.ard = v as u8,
+            0x06 => d.arc = (v & 0x0F) as u8,
+            0x10 => {
+                d.ack = v != 0;
+                if cr2 {
+                    d.inline = 0;
+                }
+            }
+            0x20 => d.carrier = v != 0,
+            0x21 => {}
+            0x23 if cr2 && v <= 2 => d.inline = v as u8,
+            0x24 if cr2 && v < 2 => d.sniffer = v == 1,
+            0x30 if cr2 && data.len() == 2 => {
+                s.faults.uplink_loss = data[0] as f64 / 100.0;
+                s.faults.ack_loss = data[1] as f64 / 100.0;
+            }
+            0xFF => {
+                s.connected = false;
+            }
+            _ => return Err(TransportError::Stall),
+        }
+        Ok(())
+    }
+
+    /// One radio transaction for an OUT transfer; queues the IN answer.
+    fn transaction(&self, out: &[u8]) {
+        let now = self.clock.now();
+        let mut s = self.state.borrow_mut();
+        s.stats.transactions += 1;
+        let cr2 = s.personality == RadioPersonality::Radio2;
+        let inline = s.dongle.inline;
+        let payload: Vec<u8> = if inline != 0 {
+            if out.len() < 8 || out[0] as usize != out.len() {
+                return; // garbage: the firmware drops it
+            }
+            s.dongle.datarate = out[1] & 0x03;
+            s.dongle.ack = out[1] & 0x10 != 0;
+            s.dongle.channel = out[2];
+            s.dongle.address.copy_from_slice(&out[3..8]);
+            out[8..].iter().take(32).copied().collect()
+        } else {
+            out.iter().take(32).copied().collect()
+        };
+        let d = s.dongle.clone();
+        let invalid = cr2 && (d.channel > 100 || d.datarate == 0);
+        let rate = Datarate::from_wire(d.datarate);
+        let target = s
+            .crazyflies
+            .iter()
+            .find(|cf| {
+                let o = &cf.borrow().opts;
+                o.channel == d.channel && Some(o.datarate) == rate && o.address == d.address
+            })
+            .cloned();
+        let mut ack: Option<Vec<u8>> = None;
+        if let (false, Some(cf), false, false) = (invalid, target, d.carrier, d.sniffer) {
+            if s.rng.random::<f64>() < s.faults.uplink_loss {
+                s.stats.uplink_lost += 1;
+            } else {
+                let a = cf.borrow_mut().radio_packet(now, &payload);
+                if d.ack && s.rng.random::<f64>() < s.faults.ack_loss {
+                    s.stats.acks_lost += 1;
+                } else {
+                    ack = Some(a);
+                }
+            }
+        }
+        let retry = if ack.is_some() { s.rng.random_range(0..=d.arc.min(2)) } else { 0 };
+        let status = |ack: &Option<Vec<u8>>| if ack.is_some() { 0x01 | 0x02 | (retry << 4) } else { 0 };
+        let answer = match inline {
+            0 if !d.ack => None,
+            0 => Some(match &ack {
+                Some(p) => [&[status(&ack)][..], p].concat(),
+                None => vec![0x00],
+            }),
+            1 => {
+                let p = ack.clone().unwrap_or_default();
+                Some([&[(2 + p.len()) as u8, status(&ack) | if invalid { 4 } else { 0 }][..], &p].concat())
+            }
+            _ => {
+                let p = ack.clone().unwrap_or_default();
+                Some([&[(3 + p.len()) as u8, status(&ack) | if invalid { 4 } else { 0 }, 45][..], &p].concat())
+            }
+        };
+        if let Some(a) = answer {
+            s.in_queue.push_back(a);
+            if let Some(w) = s.in_waker.take() {
+                w.wake();
+            }
+        }
+    }
+}
+
+impl UsbTransport for SimCrazyradio {
+    fn device_info(&self) -> DeviceInfo {
+        match self.state.borrow().personality {
+            RadioPersonality::Pa => DeviceInfo {
+                vendor_id: 0x1915,
+                product_id: 0x7777,
+                bcd_device: 0x0053,
+                product: "Crazyradio PA USB Dongle".into(),
+                manufacturer: "Bitcraze".into(),
+                serial: "E7E7E7E701".into(),
+            },
+            RadioPersonality::Radio2 => DeviceInfo {
+                vendor_id: 0x1915,
+                product_id: 0x7777,
+                bcd_device: 0x0504,
+                product: "Crazyradio 2.0".into(),
+                manufacturer: "Bitcraze AB".into(),
+                serial: "CR2SIM0001".into(),
+            },
+        }
+    }
+
+    fn control_out<'a>(&'a self, r: u8, v: u16, i: u16, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+        async move {
+            self.state.borrow_mut().log.push(UsbOp::ControlOut(r, v, i, data.to_vec()));
+            self.check_disconnect()?;
+            self.control(r, v, data)
+        }
+        .boxed_local()
+    }
+
+    fn control_in<'a>(&'a self, r: u8, v: u16, i: u16, l: u16) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
+        async move {
+            self.state.borrow_mut().log.push(UsbOp::ControlIn(r, v, i, l));
+            self.check_disconnect()?;
+            match r {
+                0x21 => Ok(Vec::new()), // firmware scan: not simulated, "nothing found"
+                _ => Err(TransportError::Stall),
+            }
+        }
+        .boxed_local()
+    }
+
+    fn bulk_out<'a>(&'a self, e: u8, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+        async move {
+            self.state.borrow_mut().log.push(UsbOp::BulkOut(e, data.to_vec()));
+            let t = self.state.borrow().faults.transfer_time;
+            self.clock.sleep(t).await;
+            self.check_disconnect()?;
+            self.transaction(data);
+            self.check_disconnect()
+        }
+        .boxed_local()
+    }
+
+    fn bulk_in<'a>(&'a self, e: u8, l: usize) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
+        async move {
+            let generation = {
+                let mut s = self.state.borrow_mut();
+                s.log.push(UsbOp::BulkIn(e, l));
+                s.abort_gen
+            };
+            let data = futures::future::poll_fn(|cx| {
+                let mut s = self.state.borrow_mut();
+                if !s.connected {
+                    return Poll::Ready(Err(TransportError::Disconnected));
+                }
+                if s.abort_gen != generation {
+                    return Poll::Ready(Err(TransportError::Aborted));
+                }
+                if s.dongle.sniffer {
+                    return Poll::Ready(Ok(vec![0xAA; 40]));
+                }
+                if let Some(d) = s.in_queue.pop_front() {
+                    return Poll::Ready(Ok(d));
+                }
+                s.in_waker = Some(cx.waker().clone());
+                Poll::Pending
+            })
+            .await?;
+            let t = self.state.borrow().faults.transfer_time;
+            self.clock.sleep(t).await;
+            let mut data = data;
+            data.truncate(l);
+            Ok(data)
+        }
+        .boxed_local()
+    }
+
+    fn abort_pending(&self) -> LocalBoxFuture<'_, Result<(), TransportError>> {
+        async move {
+            let mut s = self.state.borrow_mut();
+            s.log.push(UsbOp::Abort);
+            s.abort_gen += 1;
+            if let Some(w) = s.in_waker.take() {
+                w.wake();
+            }
+            if s.connected {
+                Ok(())
+            } else {
+                Err(TransportError::Disconnected)
+            }
+        }
+        .boxed_local()
+    }
+}

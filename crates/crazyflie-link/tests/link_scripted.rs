@@ -1,0 +1,129 @@
+//! Scripted-transport tests: the exact USB requests of the open/reset
+//! sequence (radio spec §1.7), the settings cache, inline framing, timeouts.
+
+use std::rc::Rc;
+use std::time::Duration;
+
+use lhgeo_crazyflie_link::connection::open_usb;
+use lhgeo_crazyflie_link::radio::{Crazyradio, InlineMode, RadioConfig};
+use lhgeo_crazyflie_link::transport::{DeviceInfo, ScriptedIn, UsbOp};
+use lhgeo_crazyflie_link::{LinkError, ScriptedTransport, VirtualClock};
+
+const E7: [u8; 5] = [0xE7; 5];
+
+fn radio_info(bcd: u16) -> DeviceInfo {
+    DeviceInfo { vendor_id: 0x1915, product_id: 0x7777, bcd_device: bcd, ..Default::default() }
+}
+
+fn co(r: u8, v: u16, d: &[u8]) -> UsbOp {
+    UsbOp::ControlOut(r, v, 0, d.to_vec())
+}
+
+/// The configuration part of the sequence, common to both radios.
+fn configure(channel: u16) -> Vec<UsbOp> {
+    vec![
+        co(0x24, 0, &[]),    // SET_RADIO_MODE 0: leave sniffer mode
+        co(0x03, 2, &[]),    // SET_DATA_RATE 2M
+        co(0x01, channel, &[]), // SET_RADIO_CHANNEL
+        co(0x20, 0, &[]),    // SET_CONT_CARRIER off
+        co(0x02, 0, &E7),    // SET_RADIO_ADDRESS
+        co(0x04, 3, &[]),    // SET_RADIO_POWER 0 dBm
+        co(0x06, 3, &[]),    // SET_RADIO_ARC 3
+        co(0x05, 0xA0, &[]), // SET_RADIO_ARD 32-byte ack
+        co(0x10, 1, &[]),    // ACK_ENABLE
+    ]
+}
+
+#[test]
+fn crazyradio2_open_drains_configures_and_enables_inline_rssi() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(radio_info(0x0504)));
+    // A stale ack left by a previous program, then silence.
+    t.push_bulk_in(ScriptedIn::Data(vec![0x01, 0xF3]));
+    let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &RadioConfig::default())).unwrap();
+    let mut want = vec![UsbOp::BulkIn(1, 64), UsbOp::BulkIn(1, 64), UsbOp::Abort];
+    want.extend(configure(80));
+    want.extend([co(0x23, 2, &[]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
+    assert_eq!(t.log(), want);
+    assert_eq!(radio.inline_mode(), InlineMode::Rssi);
+    // Both drains waited 20 ms of virtual time.
+    use lhgeo_crazyflie_link::Clock;
+    assert_eq!(clock.now(), Duration::from_millis(40));
+}
+
+#[test]
+fn crazyradio_pa_stalls_are_ignored_and_legacy_mode_is_kept() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(radio_info(0x0053)));
+    t.stall(0x24, None);
+    t.stall(0x23, None);
+    let cfg = RadioConfig { channel: 10, ..Default::default() };
+    let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &cfg)).unwrap();
+    let mut want = vec![UsbOp::BulkIn(1, 64), UsbOp::Abort];
+    want.extend(configure(10));
+    want.extend([co(0x23, 2, &[]), co(0x23, 1, &[]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
+    assert_eq!(t.log(), want);
+    assert_eq!(radio.inline_mode(), InlineMode::Off);
+
+    // Legacy transaction: OUT raw payload, IN [status, payload].
+    t.clear_log();
+    t.push_bulk_in(ScriptedIn::Data(vec![0x23, 0x2C, 0x01]));
+    let ack = clock.run(radio.send_packet(&[0xFF])).unwrap();
+    assert_eq!(t.log(), vec![UsbOp::BulkOut(1, vec![0xFF]), UsbOp::BulkIn(1, 64)]);
+    assert!(ack.received && ack.power_detector);
+    assert_eq!((ack.retry, ack.payload), (2, vec![0x2C, 0x01]));
+
+    // Settings cache: same channel → nothing; new channel → one request.
+    t.clear_log();
+    clock.run(radio.set_channel(10)).unwrap();
+    clock.run(radio.set_channel(11)).unwrap();
+    assert_eq!(t.log(), vec![co(0x01, 11, &[])]);
+}
+
+#[test]
+fn inline_mode_1_fallback_carries_settings_in_every_packet() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(radio_info(0x0501)));
+    t.stall(0x23, Some(2)); // firmware 5.1/5.2: no RSSI variant
+    let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &RadioConfig::default())).unwrap();
+    assert_eq!(radio.inline_mode(), InlineMode::On);
+    t.clear_log();
+    clock.run(radio.set_channel(42)).unwrap(); // free in inline mode
+    t.push_bulk_in(ScriptedIn::Data(vec![3, 0x01, 0xF3]));
+    let ack = clock.run(radio.send_packet(&[0xFF])).unwrap();
+    assert_eq!(t.log(), vec![UsbOp::BulkOut(1, vec![9, 0x12, 42, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]), UsbOp::BulkIn(1, 64)]);
+    assert_eq!((ack.received, ack.payload), (true, vec![0xF3]));
+}
+
+#[test]
+fn a_bulk_in_that_never_completes_times_out_and_is_aborted() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(radio_info(0x0053)));
+    let cfg = RadioConfig { try_inline: false, ..Default::default() };
+    let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &cfg)).unwrap();
+    t.clear_log();
+    let r = clock.run(radio.send_packet(&[0xFF]));
+    assert_eq!(r, Err(LinkError::TransferTimeout(cfg.transfer_timeout)));
+    assert_eq!(t.log(), vec![UsbOp::BulkOut(1, vec![0xFF]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
+}
+
+#[test]
+fn wrong_or_too_old_devices_are_refused_before_any_request() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, ..Default::default() }));
+    let r = clock.run(Crazyradio::open(t.clone(), clock.shared(), &RadioConfig::default()));
+    assert!(matches!(r, Err(LinkError::WrongDevice { vendor_id: 0x0483, product_id: 0x5740 })));
+    let old = Rc::new(ScriptedTransport::new(radio_info(0x0040)));
+    let r = clock.run(Crazyradio::open(old.clone(), clock.shared(), &RadioConfig::default()));
+    assert!(matches!(r, Err(LinkError::DongleTooOld(0x0040))));
+    assert!(t.log().is_empty() && old.log().is_empty());
+}
+
+#[test]
+fn usb_link_switches_crtp_to_usb_with_windex_1() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, ..Default::default() }));
+    let parts = clock.run(open_usb(t.clone(), clock.shared())).unwrap();
+    assert_eq!(t.log(), vec![UsbOp::ControlOut(0x01, 1, 1, vec![])]);
+    drop(parts);
+}
