@@ -103,7 +103,7 @@ pub struct LinkStats {
     pub retries: u64,
     /// Non-null uplink CRTP packets confirmed sent (each exactly once).
     pub uplink_packets: u64,
-    /// Re-sends of an unacked packet.
+    /// Re-sends of an unacked transaction (null polls included).
     pub resends: u64,
     /// Non-null downlink CRTP packets delivered (each exactly once).
     pub downlink_packets: u64,
@@ -255,18 +255,21 @@ async fn radio_driver(
     shared: Rc<Shared>,
 ) -> LinkError {
     let mut safelink = Safelink::default();
-    let mut pending: Option<Vec<u8>> = None;
+    // The bytes of the current transaction (a null poll included): after a
+    // missing ack exactly these are sent again, with the same safelink bits,
+    // because the Crazyflie may have received them (only the ack was lost).
+    let mut pending: Option<(Vec<u8>, bool)> = None;
     let mut last_ack = clock.now();
     let mut empty = 0u32;
     let mut resend = false;
     let end = loop {
         if pending.is_none() {
             match uplink.try_recv() {
-                Ok(p) => pending = Some(p.to_bytes()),
+                Ok(p) => pending = Some((p.to_bytes(), false)),
                 Err(TryRecvError::Closed) => break LinkError::Closed,
                 Err(TryRecvError::Empty) if empty >= opts.idle_after_empty && !shared.fast_poll.get() => {
                     match timeout(&*clock, opts.idle_poll_interval, uplink.next()).await {
-                        Some(Some(p)) => pending = Some(p.to_bytes()),
+                        Some(Some(p)) => pending = Some((p.to_bytes(), false)),
                         Some(None) => break LinkError::Closed,
                         None => {}
                     }
@@ -274,8 +277,7 @@ async fn radio_driver(
                 Err(TryRecvError::Empty) => {}
             }
         }
-        let is_null = pending.is_none();
-        let mut bytes = pending.clone().unwrap_or_else(|| vec![0xFF]);
+        let (mut bytes, is_null) = pending.take().unwrap_or_else(|| (vec![0xFF], true));
         if safe {
             safelink.stamp(&mut bytes);
         }
@@ -292,7 +294,8 @@ async fn radio_driver(
         };
         let now = clock.now();
         if !ack.received {
-            resend = !is_null;
+            resend = true;
+            pending = Some((bytes, is_null));
             if now - last_ack > opts.link_timeout {
                 break LinkError::LinkLost(opts.link_timeout);
             }
@@ -300,7 +303,6 @@ async fn radio_driver(
         }
         resend = false;
         last_ack = now;
-        pending = None;
         update(&shared, |s| {
             s.acked += 1;
             s.retries += ack.retry as u64;
