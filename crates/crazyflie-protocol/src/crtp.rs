@@ -1,0 +1,417 @@
+//! CRTP: the Crazyflie packet format, identical over radio and USB.
+//!
+//! ```text
+//! byte 0 (header):  p p p p l l c c
+//!                   │       │   └── channel 0..=3
+//!                   │       └────── link bits: safelink sequence bits on radio
+//!                   │               (bit 3 up, bit 2 down), 0 on USB
+//!                   └────────────── port 0..=15
+//! bytes 1..       : payload, at most 30 bytes (CRTP_MAX_DATA_SIZE)
+//! ```
+//!
+//! Port 15 channel 3 is the *null packet*: `(header & 0xF3) == 0xF3`. The host
+//! polls the radio with `[0xFF]` and enables safelink with `FF 05 01`; the
+//! Crazyflie answers empty acks with `0xF3 | down << 2`.
+//!
+//! [`CrtpPacket`] never stores link bits: decoding strips them, encoding writes 0
+//! (the [`crate::safelink`] state machine stamps them on the radio).
+
+use crate::error::{ProtocolError, Result};
+
+/// Maximum CRTP payload length (`CRTP_MAX_DATA_SIZE`).
+pub const MAX_PAYLOAD: usize = 30;
+/// Maximum CRTP packet length (header + payload).
+pub const MAX_PACKET: usize = MAX_PAYLOAD + 1;
+/// Mask of the header bits that carry port and channel (link bits cleared).
+pub const HEADER_MASK: u8 = 0xF3;
+/// The null packet the host sends to poll the Crazyflie.
+pub const NULL_PACKET: [u8; 1] = [0xFF];
+/// Null packet that enables safelink (echoed by the Crazyflie nRF51 in the same ack).
+pub const SAFELINK_ENABLE: [u8; 3] = [0xFF, 0x05, 0x01];
+/// Null packet that disables safelink.
+pub const SAFELINK_DISABLE: [u8; 3] = [0xFF, 0x05, 0x00];
+/// Probe sent once to check a chosen URI before connecting.
+pub const URI_PROBE: [u8; 3] = [0xFF, 0xFF, 0xFF];
+
+/// CRTP protocol version of current firmware (2026.x).
+pub const CURRENT_PROTOCOL_VERSION: u8 = 12;
+/// Lowest protocol version with the v2 (16-bit id) TOC commands this crate uses.
+pub const MIN_PROTOCOL_VERSION: u8 = 4;
+
+/// `true` if `header` is a null packet header (port 15, channel 3, any link bits).
+pub fn is_null_header(header: u8) -> bool {
+    header & HEADER_MASK == HEADER_MASK
+}
+
+/// A CRTP port, 0..=15. Named ports are associated constants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Port(u8);
+
+impl Port {
+    /// 0: console text from the Crazyflie.
+    pub const CONSOLE: Port = Port(0);
+    /// 2: parameters.
+    pub const PARAM: Port = Port(2);
+    /// 3: legacy RPYT commander.
+    pub const COMMANDER: Port = Port(3);
+    /// 4: memory.
+    pub const MEM: Port = Port(4);
+    /// 5: log.
+    pub const LOG: Port = Port(5);
+    /// 6: localization (angle stream, persist).
+    pub const LOCALIZATION: Port = Port(6);
+    /// 7: generic setpoint.
+    pub const GENERIC_SETPOINT: Port = Port(7);
+    /// 8: high-level commander.
+    pub const HIGH_LEVEL_COMMANDER: Port = Port(8);
+    /// 9: supervisor.
+    pub const SUPERVISOR: Port = Port(9);
+    /// 13: platform (version, device type).
+    pub const PLATFORM: Port = Port(13);
+    /// 14: reserved for client-side debug, never on the wire.
+    pub const CLIENT_DEBUG: Port = Port(14);
+    /// 15: link layer (echo, source, sink, null).
+    pub const LINK: Port = Port(15);
+
+    /// A port number; `Err` above 15.
+    pub fn new(port: u8) -> Result<Port> {
+        if port <= 15 {
+            Ok(Port(port))
+        } else {
+            Err(ProtocolError::OutOfRange { what: "CRTP port", value: port.into(), min: 0, max: 15 })
+        }
+    }
+
+    /// The port number.
+    pub fn get(self) -> u8 {
+        self.0
+    }
+}
+
+impl From<Port> for u8 {
+    fn from(p: Port) -> u8 {
+        p.0
+    }
+}
+
+/// A CRTP channel, 0..=3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Channel(u8);
+
+impl Channel {
+    /// Channel 0.
+    pub const C0: Channel = Channel(0);
+    /// Channel 1.
+    pub const C1: Channel = Channel(1);
+    /// Channel 2.
+    pub const C2: Channel = Channel(2);
+    /// Channel 3.
+    pub const C3: Channel = Channel(3);
+
+    /// A channel number; `Err` above 3.
+    pub fn new(channel: u8) -> Result<Channel> {
+        if channel <= 3 {
+            Ok(Channel(channel))
+        } else {
+            Err(ProtocolError::OutOfRange { what: "CRTP channel", value: channel.into(), min: 0, max: 3 })
+        }
+    }
+
+    /// The channel number.
+    pub fn get(self) -> u8 {
+        self.0
+    }
+}
+
+impl From<Channel> for u8 {
+    fn from(c: Channel) -> u8 {
+        c.0
+    }
+}
+
+/// Port and channel of a CRTP header (link bits excluded).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Header {
+    /// Port 0..=15.
+    pub port: Port,
+    /// Channel 0..=3.
+    pub channel: Channel,
+}
+
+impl Header {
+    /// The null-packet header (15:3).
+    pub const NULL: Header = Header { port: Port::LINK, channel: Channel::C3 };
+
+    /// A header for `port:channel`.
+    pub fn new(port: Port, channel: Channel) -> Header {
+        Header { port, channel }
+    }
+
+    /// Decodes a header byte, ignoring the link bits (every byte is a valid header).
+    pub fn from_byte(b: u8) -> Header {
+        Header { port: Port(b >> 4), channel: Channel(b & 0x03) }
+    }
+
+    /// The header byte with link bits 0.
+    pub fn to_byte(self) -> u8 {
+        (self.port.0 << 4) | self.channel.0
+    }
+
+    /// `true` for port 15 channel 3.
+    pub fn is_null(self) -> bool {
+        self == Header::NULL
+    }
+}
+
+/// One CRTP packet: header plus at most 30 payload bytes, link bits stripped.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct CrtpPacket {
+    header: Header,
+    data: Vec<u8>,
+}
+
+impl CrtpPacket {
+    /// A packet on `port:channel`; `Err` if `data` is longer than 30 bytes.
+    pub fn new(port: Port, channel: Channel, data: Vec<u8>) -> Result<CrtpPacket> {
+        crate::wire::check_max("CRTP payload", MAX_PAYLOAD, data.len())?;
+        Ok(CrtpPacket { header: Header::new(port, channel), data })
+    }
+
+    /// The null packet `[0xFF]` with link bits 0, i.e. `[0xF3]` (a poll once stamped).
+    pub fn null() -> CrtpPacket {
+        CrtpPacket { header: Header::NULL, data: Vec::new() }
+    }
+
+    /// A packet with the given header; `Err` if `data` is longer than 30 bytes.
+    pub fn with_header(header: Header, data: Vec<u8>) -> Result<CrtpPacket> {
+        CrtpPacket::new(header.port, header.channel, data)
+    }
+
+    /// The header (port and channel).
+    pub fn header(&self) -> Header {
+        self.header
+    }
+
+    /// The port.
+    pub fn port(&self) -> Port {
+        self.header.port
+    }
+
+    /// The channel.
+    pub fn channel(&self) -> Channel {
+        self.header.channel
+    }
+
+    /// The payload (0..=30 bytes).
+    pub fn data(&self) -> &[u8] {
+        &self.data
+    }
+
+    /// Consumes the packet and returns its payload.
+    pub fn into_data(self) -> Vec<u8> {
+        self.data
+    }
+
+    /// `true` for a null packet (15:3).
+    pub fn is_null(&self) -> bool {
+        self.header.is_null()
+    }
+
+    /// Wire bytes: header with link bits 0, then the payload.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut v = Vec::with_capacity(1 + self.data.len());
+        v.push(self.header.to_byte());
+        v.extend_from_slice(&self.data);
+        v
+    }
+}
+
+impl TryFrom<&[u8]> for CrtpPacket {
+    type Error = ProtocolError;
+
+    /// Decodes wire bytes; link bits are ignored. `Err` if empty or longer than 31 bytes.
+    fn try_from(bytes: &[u8]) -> Result<CrtpPacket> {
+        let (&h, data) = bytes
+            .split_first()
+            .ok_or(ProtocolError::Truncated { what: "CRTP packet", expected: 1, got: 0 })?;
+        crate::wire::check_max("CRTP packet", MAX_PACKET, bytes.len())?;
+        Ok(CrtpPacket { header: Header::from_byte(h), data: data.to_vec() })
+    }
+}
+
+/// Platform port (13) version channel (1) requests.
+pub mod platform {
+    use super::{Channel, CrtpPacket, Port};
+    use crate::error::{ProtocolError, Result};
+    use crate::wire::Reader;
+
+    /// The version channel of the platform port.
+    pub const VERSION_CHANNEL: Channel = Channel::C1;
+
+    /// Commands on 13:1.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+    #[repr(u8)]
+    pub enum VersionCommand {
+        /// `[0x00]` → `[0x00, protocol_version]`.
+        GetProtocolVersion = 0x00,
+        /// `[0x01]` → `[0x01, ASCII firmware version]`.
+        GetFirmwareVersion = 0x01,
+        /// `[0x02]` → `[0x02, ASCII device type]`.
+        GetDeviceType = 0x02,
+    }
+
+    impl VersionCommand {
+        /// The request packet (13:1 `[cmd]`).
+        pub fn request(self) -> CrtpPacket {
+            CrtpPacket { header: super::Header::new(Port::PLATFORM, VERSION_CHANNEL), data: vec![self as u8] }
+        }
+
+        /// Decodes a request payload (simulator side).
+        pub fn decode_request(data: &[u8]) -> Result<VersionCommand> {
+            let mut r = Reader::new("platform version request", data);
+            let b = r.u8()?;
+            r.finish()?;
+            Ok(match b {
+                0x00 => VersionCommand::GetProtocolVersion,
+                0x01 => VersionCommand::GetFirmwareVersion,
+                0x02 => VersionCommand::GetDeviceType,
+                found => {
+                    return Err(ProtocolError::UnexpectedByte { what: "platform version request", offset: 0, found })
+                }
+            })
+        }
+    }
+
+    /// A reply on 13:1.
+    #[derive(Debug, Clone, PartialEq, Eq, Hash)]
+    pub enum VersionReply {
+        /// CRTP protocol version.
+        ProtocolVersion(u8),
+        /// Firmware version string, e.g. "2026.08".
+        FirmwareVersion(String),
+        /// Device type string, e.g. "CF21".
+        DeviceType(String),
+    }
+
+    impl VersionReply {
+        /// Decodes a reply payload.
+        pub fn decode(data: &[u8]) -> Result<VersionReply> {
+            let mut r = Reader::new("platform version reply", data);
+            let cmd = r.u8()?;
+            let text = |r: &mut Reader| -> Result<String> {
+                let s = r.rest();
+                let s = s.split(|&b| b == 0).next().unwrap_or(&[]);
+                if s.is_ascii() {
+                    Ok(s.iter().map(|&b| b as char).collect())
+                } else {
+                    Err(ProtocolError::InvalidString { what: "platform version reply" })
+                }
+            };
+            match cmd {
+                0x00 => {
+                    let v = r.u8()?;
+                    Ok(VersionReply::ProtocolVersion(v))
+                }
+                0x01 => Ok(VersionReply::FirmwareVersion(text(&mut r)?)),
+                0x02 => Ok(VersionReply::DeviceType(text(&mut r)?)),
+                found => Err(ProtocolError::UnexpectedByte { what: "platform version reply", offset: 0, found }),
+            }
+        }
+
+        /// Encodes the reply payload (simulator side); strings are cut to fit 30 bytes.
+        pub fn encode(&self) -> Vec<u8> {
+            match self {
+                VersionReply::ProtocolVersion(v) => vec![0x00, *v],
+                VersionReply::FirmwareVersion(s) | VersionReply::DeviceType(s) => {
+                    let cmd = if matches!(self, VersionReply::FirmwareVersion(_)) { 0x01 } else { 0x02 };
+                    let mut v = vec![cmd];
+                    v.extend(s.bytes().filter(u8::is_ascii).take(super::MAX_PAYLOAD - 1));
+                    v
+                }
+            }
+        }
+
+        /// The reply as a packet on 13:1.
+        pub fn to_packet(&self) -> CrtpPacket {
+            CrtpPacket { header: super::Header::new(Port::PLATFORM, VERSION_CHANNEL), data: self.encode() }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::platform::*;
+    use super::*;
+
+    #[test]
+    fn header_byte_layout() {
+        // pppp llcc: param port 2, channel 1 -> 0x21
+        let h = Header::new(Port::PARAM, Channel::C1);
+        assert_eq!(h.to_byte(), 0x21);
+        assert_eq!(Header::from_byte(0x21), h);
+        // link bits ignored
+        assert_eq!(Header::from_byte(0x2D), h);
+        assert_eq!(Header::new(Port::LOCALIZATION, Channel::C1).to_byte(), 0x61);
+        assert_eq!(Header::new(Port::MEM, Channel::C2).to_byte(), 0x42);
+        assert_eq!(Header::NULL.to_byte(), 0xF3);
+        assert_eq!(Header::new(Port::PLATFORM, Channel::C1).to_byte(), 0xD1);
+    }
+
+    #[test]
+    fn null_detection() {
+        for b in [0xF3u8, 0xF7, 0xFB, 0xFF] {
+            assert!(is_null_header(b));
+            assert!(Header::from_byte(b).is_null());
+        }
+        assert!(!is_null_header(0xF2));
+        assert!(!is_null_header(0xE3));
+        assert!(CrtpPacket::try_from(&NULL_PACKET[..]).unwrap().is_null());
+    }
+
+    #[test]
+    fn packet_round_trip_and_limits() {
+        let p = CrtpPacket::new(Port::MEM, Channel::C1, vec![1, 2, 3]).unwrap();
+        assert_eq!(p.to_bytes(), vec![0x41, 1, 2, 3]);
+        assert_eq!(CrtpPacket::try_from(&p.to_bytes()[..]).unwrap(), p);
+        // link bits stripped
+        let q = CrtpPacket::try_from(&[0x4D, 1, 2, 3][..]).unwrap();
+        assert_eq!(q, p);
+        assert!(CrtpPacket::new(Port::MEM, Channel::C1, vec![0; 30]).is_ok());
+        assert!(matches!(
+            CrtpPacket::new(Port::MEM, Channel::C1, vec![0; 31]),
+            Err(ProtocolError::TooLong { max: 30, got: 31, .. })
+        ));
+        assert!(CrtpPacket::try_from(&[][..]).is_err());
+        assert!(CrtpPacket::try_from(&[0u8; 32][..]).is_err());
+        assert!(CrtpPacket::try_from(&[0u8; 31][..]).is_ok());
+    }
+
+    #[test]
+    fn port_channel_validation() {
+        assert!(Port::new(15).is_ok());
+        assert!(Port::new(16).is_err());
+        assert!(Channel::new(3).is_ok());
+        assert!(Channel::new(4).is_err());
+    }
+
+    #[test]
+    fn platform_version_vectors() {
+        assert_eq!(VersionCommand::GetProtocolVersion.request().to_bytes(), vec![0xD1, 0x00]);
+        assert_eq!(VersionReply::decode(&[0x00, 12]).unwrap(), VersionReply::ProtocolVersion(12));
+        assert_eq!(
+            VersionReply::decode(b"\x012026.08").unwrap(),
+            VersionReply::FirmwareVersion("2026.08".into())
+        );
+        assert_eq!(VersionReply::decode(b"\x02CF21").unwrap(), VersionReply::DeviceType("CF21".into()));
+        for r in [
+            VersionReply::ProtocolVersion(7),
+            VersionReply::FirmwareVersion("2025.12".into()),
+            VersionReply::DeviceType("C21B".into()),
+        ] {
+            assert_eq!(VersionReply::decode(&r.encode()).unwrap(), r);
+        }
+        assert_eq!(VersionCommand::decode_request(&[0x02]).unwrap(), VersionCommand::GetDeviceType);
+        assert!(VersionCommand::decode_request(&[0x03]).is_err());
+        assert!(VersionReply::decode(&[0x00]).is_err());
+    }
+}
