@@ -10,6 +10,9 @@
 //! | [`usb`] | Crazyradio vendor requests, ack status, inline mode; Crazyflie USB mode request |
 //! | [`crtp`] | CRTP header `pppp llcc`, null packet, platform version channel |
 //! | [`safelink`] | safelink sequence bits (host and device state machines) |
+//! | [`mem`] | memory subsystem: count, info, ≤ 24-byte reads, ≤ 25-byte writes, chunk planner |
+//! | [`lighthouse`] | Lighthouse memory records (geometry 49 B, calibration 61 B), slots, bitmaps |
+//! | [`localization`] | angle stream (type 10), matched stream (12), persist (11), fp16 |
 //!
 //! Invariants: decoders never panic on any input (fuzzed with proptest); requests that
 //! would halt or reflash the Crazyflie cannot be built (see [`usb::CrazyflieUsbRoute`]).
@@ -17,6 +20,9 @@
 
 pub mod crtp;
 pub mod error;
+pub mod lighthouse;
+pub mod localization;
+pub mod mem;
 pub mod safelink;
 pub mod usb;
 #[allow(dead_code)] // some helpers are only used by later modules
