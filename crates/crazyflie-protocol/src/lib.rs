@@ -10,6 +10,8 @@
 //! | [`usb`] | Crazyradio vendor requests, ack status, inline mode; Crazyflie USB mode request |
 //! | [`crtp`] | CRTP header `pppp llcc`, null packet, platform version channel |
 //! | [`safelink`] | safelink sequence bits (host and device state machines) |
+//! | [`param`] | param TOC v2, read, write, SET_BY_NAME, VALUE_UPDATED; values of all types |
+//! | [`toc`] | TOC cache key, CRC |
 //! | [`mem`] | memory subsystem: count, info, ≤ 24-byte reads, ≤ 25-byte writes, chunk planner |
 //! | [`lighthouse`] | Lighthouse memory records (geometry 49 B, calibration 61 B), slots, bitmaps |
 //! | [`localization`] | angle stream (type 10), matched stream (12), persist (11), fp16 |
@@ -23,9 +25,10 @@ pub mod error;
 pub mod lighthouse;
 pub mod localization;
 pub mod mem;
+pub mod param;
 pub mod safelink;
+pub mod toc;
 pub mod usb;
-#[allow(dead_code)] // some helpers are only used by later modules
 mod wire;
 
 pub use error::{Errno, ProtocolError, Result};
