@@ -11,6 +11,7 @@
 //! | [`crtp`] | CRTP header `pppp llcc`, null packet, platform version channel |
 //! | [`safelink`] | safelink sequence bits (host and device state machines) |
 //! | [`param`] | param TOC v2, read, write, SET_BY_NAME, VALUE_UPDATED; values of all types |
+//! | [`log`] | log TOC, block create/start/stop/delete, data decoding, Lighthouse status block |
 //! | [`toc`] | TOC cache key, CRC |
 //! | [`mem`] | memory subsystem: count, info, ≤ 24-byte reads, ≤ 25-byte writes, chunk planner |
 //! | [`lighthouse`] | Lighthouse memory records (geometry 49 B, calibration 61 B), slots, bitmaps |
@@ -24,6 +25,7 @@ pub mod crtp;
 pub mod error;
 pub mod lighthouse;
 pub mod localization;
+pub mod log;
 pub mod mem;
 pub mod param;
 pub mod safelink;

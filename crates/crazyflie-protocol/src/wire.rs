@@ -14,10 +14,6 @@ impl<'a> Reader<'a> {
         Reader { what, data, pos: 0 }
     }
 
-    pub(crate) fn pos(&self) -> usize {
-        self.pos
-    }
-
     pub(crate) fn remaining(&self) -> usize {
         self.data.len().saturating_sub(self.pos)
     }
