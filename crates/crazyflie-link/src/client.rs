@@ -26,7 +26,7 @@ use crate::clock::{timeout, SharedClock};
 use crate::connection::{Connection, LinkParts, LinkStats, LinkStatus};
 use crate::error::{ClientError, LinkError};
 use crate::proto::{
-    self, crc32_update, loc, param_flags, parse_toc_item, port, AnglePacket, CalibrationRecord, GeometryRecord, Packet,
+    self, loc, param_flags, parse_toc_item, port, AnglePacket, CalibrationRecord, GeometryRecord, Packet,
     Value, ValueType, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_SIZE, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
     MEM_WRITE_CHUNK,
 };
@@ -637,7 +637,7 @@ impl Crazyflie {
         let mut v = Vec::new();
         for i in 0..n {
             let b = self.mem_read(m.id, i as u32 * LH_PAGE, LH_GEO_SIZE, &mut |_| {}).await?;
-            v.push(GeometryRecord::from_bytes(&b).ok_or(ClientError::Malformed("geometry record"))?);
+            v.push(proto::geometry_from_bytes(&b).ok_or(ClientError::Malformed("geometry record"))?);
         }
         Ok(v)
     }
@@ -648,7 +648,7 @@ impl Crazyflie {
         let mut v = Vec::new();
         for i in 0..n {
             let b = self.mem_read(m.id, LH_CALIB_BASE + i as u32 * LH_PAGE, LH_CALIB_SIZE, &mut |_| {}).await?;
-            v.push(CalibrationRecord::from_bytes(&b).ok_or(ClientError::Malformed("calibration record"))?);
+            v.push(proto::calibration_from_bytes(&b).ok_or(ClientError::Malformed("calibration record"))?);
         }
         Ok(v)
     }
@@ -811,11 +811,6 @@ impl Crazyflie {
     pub async fn log_reset(&self) -> Result<(), ClientError> {
         self.req(port::LOG, 1, vec![0x05], 1).await.map(|_| ())
     }
-}
-
-/// Chained TOC CRC as the simulator computes it (type byte, group, name of every item in id order).
-pub fn toc_crc<'a>(items: impl IntoIterator<Item = (u8, &'a str, &'a str)>) -> u32 {
-    items.into_iter().fold(0, |crc, (t, g, n)| crc32_update(crc32_update(crc32_update(crc, &[t]), g.as_bytes()), n.as_bytes()))
 }
 
 #[cfg(test)]

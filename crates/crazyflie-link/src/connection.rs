@@ -21,40 +21,10 @@ use crate::radio::{Crazyradio, RadioConfig};
 use crate::transport::{TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID};
 use crate::uri::{LinkUri, RadioUri};
 
-/// Host side of safelink (radio spec §2.3): two 1-bit sequence numbers
-/// carried in header bits 3 (up) and 2 (down).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Safelink {
-    /// Host→Crazyflie bit.
-    pub up: bool,
-    /// Crazyflie→host bit expected next.
-    pub down: bool,
-}
+pub use lhgeo_crazyflie_protocol::safelink::{Downlink, SafelinkHost};
 
-impl Safelink {
-    /// The safelink enable packet, echoed back in the ack by the nRF51.
-    pub const ENABLE: [u8; 3] = [0xFF, 0x05, 0x01];
-
-    /// Put the sequence bits into `packet[0]` (a resend gets the same bits).
-    pub fn stamp(&self, packet: &mut [u8]) {
-        if let Some(h) = packet.first_mut() {
-            *h = (*h & 0xF3) | ((self.up as u8) << 3) | ((self.down as u8) << 2);
-        }
-    }
-
-    /// Process an acked transaction; returns the payload if it is new
-    /// (possibly a null packet), `None` for a repeat or an empty ack.
-    pub fn on_ack<'a>(&mut self, payload: &'a [u8]) -> Option<&'a [u8]> {
-        self.up = !self.up;
-        let &h = payload.first()?;
-        if ((h >> 2) & 1 != 0) == self.down {
-            self.down = !self.down;
-            Some(payload)
-        } else {
-            None
-        }
-    }
-}
+/// The safelink enable packet, echoed back in the ack by the nRF51.
+pub const SAFELINK_ENABLE: [u8; 3] = lhgeo_crazyflie_protocol::crtp::SAFELINK_ENABLE;
 
 /// Link tuning.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -228,13 +198,13 @@ async fn enable_safelink(radio: &Crazyradio, clock: &SharedClock, link_timeout: 
     let start = clock.now();
     let mut acked = 0;
     while acked < 10 {
-        let ack = match radio.send_packet(&Safelink::ENABLE).await {
+        let ack = match radio.send_packet(&SAFELINK_ENABLE).await {
             Ok(a) => a,
             Err(LinkError::TransferTimeout(_)) => continue,
             Err(e) => return Err(e),
         };
         if ack.received {
-            if ack.payload == Safelink::ENABLE {
+            if ack.payload == SAFELINK_ENABLE {
                 return Ok(true);
             }
             acked += 1;
@@ -254,7 +224,7 @@ async fn radio_driver(
     downlink: UnboundedSender<Packet>,
     shared: Rc<Shared>,
 ) -> LinkError {
-    let mut safelink = Safelink::default();
+    let mut safelink = SafelinkHost::new();
     // The bytes of the current transaction (a null poll included): after a
     // missing ack exactly these are sent again, with the same safelink bits,
     // because the Crazyflie may have received them (only the ack was lost).
@@ -279,7 +249,9 @@ async fn radio_driver(
         }
         let (mut bytes, is_null) = pending.take().unwrap_or_else(|| (vec![0xFF], true));
         if safe {
-            safelink.stamp(&mut bytes);
+            if let Some(h) = bytes.first_mut() {
+                *h = safelink.stamp_header(*h);
+            }
         }
         update(&shared, |s| {
             s.transactions += 1;
@@ -310,24 +282,25 @@ async fn radio_driver(
                 s.uplink_packets += 1;
             }
         });
-        let accepted = if safe {
-            let a = safelink.on_ack(&ack.payload);
-            if a.is_none() && !ack.payload.is_empty() {
-                update(&shared, |s| s.duplicates_dropped += 1);
-            }
-            a
-        } else {
-            Some(&ack.payload[..]).filter(|p| !p.is_empty())
-        };
-        match accepted {
-            Some(p) if !Packet::is_null_header(p[0]) => {
-                empty = 0;
-                if let Some(pkt) = Packet::from_bytes(p) {
-                    update(&shared, |s| s.downlink_packets += 1);
-                    let _ = downlink.unbounded_send(pkt);
+        let delivered = if safe {
+            match safelink.on_ack(true, &ack.payload) {
+                Downlink::Packet(p) => Some(Packet::new(p.port().get(), p.channel().get(), p.into_data())),
+                Downlink::Duplicate => {
+                    update(&shared, |s| s.duplicates_dropped += 1);
+                    None
                 }
+                _ => None,
             }
-            _ => {
+        } else {
+            Packet::from_bytes(&ack.payload).filter(|_| !Packet::is_null_header(ack.payload[0]))
+        };
+        match delivered {
+            Some(pkt) => {
+                empty = 0;
+                update(&shared, |s| s.downlink_packets += 1);
+                let _ = downlink.unbounded_send(pkt);
+            }
+            None => {
                 if is_null {
                     empty = empty.saturating_add(1);
                 } else {
@@ -400,27 +373,4 @@ async fn usb_driver(t: Rc<dyn UsbTransport>, mut uplink: UnboundedReceiver<Packe
     };
     *shared.status.borrow_mut() = LinkStatus::Disconnected(end.clone());
     end
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn safelink_bits_and_duplicate_suppression() {
-        let mut s = Safelink::default();
-        let mut p = vec![0xFF];
-        s.stamp(&mut p);
-        assert_eq!(p, vec![0xF3]);
-        // First downlink carries bit2 = 0 → new.
-        assert_eq!(s.on_ack(&[0x21, 7]), Some(&[0x21u8, 7][..]));
-        assert_eq!((s.up, s.down), (true, true));
-        let mut p = vec![0x20];
-        s.stamp(&mut p);
-        assert_eq!(p, vec![0x2C]);
-        // A repeat of the previous downlink (bit2 = 0) is dropped.
-        assert_eq!(s.on_ack(&[0x21, 7]), None);
-        assert_eq!(s.on_ack(&[]), None);
-        assert_eq!(s.up, true);
-    }
 }

@@ -1,11 +1,20 @@
-//! Wire codecs the link and client need.
+//! Wire codecs the link and client use.
 //!
-//! TODO(protocol): every item here belongs in `lhgeo-crazyflie-protocol`
-//! (branch `radio-protocol`), which was still an empty skeleton when this
-//! crate was written. They are kept minimal, pure and tested so they can be
-//! swapped for the protocol crate's versions with a `use` change.
+//! The Lighthouse records, angle-stream fp16 codec, TOC CRC, vendor request
+//! numbers and the host safelink state come from `lhgeo-crazyflie-protocol`
+//! (re-exported here). The rest was written before that crate landed and is
+//! still local — TODO(protocol): move the CRTP `Packet`, `Ack`/inline
+//! framing, `Value`/`ValueType` and TOC-item parsing onto the protocol
+//! crate's `CrtpPacket`, `usb::Ack`, `usb::InlineSettings` and `param` types.
 
+use lhgeo_crazyflie_protocol::lighthouse::CalibSweep;
+use lhgeo_crazyflie_protocol::localization::AngleStreamPacket;
 use lhgeo_geometry::{Calibration, CalibrationSweep};
+
+pub use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration as CalibrationRecord, BsGeometry as GeometryRecord};
+pub use lhgeo_crazyflie_protocol::localization::{f16_to_f32, f32_to_f16_firmware};
+pub use lhgeo_crazyflie_protocol::toc::{crc32_update, toc_crc};
+pub use lhgeo_crazyflie_protocol::usb::RadioRequest;
 
 /// CRTP ports used here (radio spec §3).
 pub mod port {
@@ -64,25 +73,6 @@ impl Packet {
     pub fn is_null_header(h: u8) -> bool {
         h & 0xF3 == 0xF3
     }
-}
-
-/// Crazyradio vendor requests (radio spec §1.3).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[repr(u8)]
-#[allow(missing_docs)]
-pub enum RadioRequest {
-    SetRadioChannel = 0x01,
-    SetRadioAddress = 0x02,
-    SetDataRate = 0x03,
-    SetRadioPower = 0x04,
-    SetRadioArd = 0x05,
-    SetRadioArc = 0x06,
-    AckEnable = 0x10,
-    SetContCarrier = 0x20,
-    ScanChannels = 0x21,
-    SetInlineMode = 0x23,
-    SetRadioMode = 0x24,
-    LaunchBootloader = 0xFF,
 }
 
 /// Crazyradio data rate (wire value 0/1/2).
@@ -377,19 +367,6 @@ pub mod param_flags {
     pub const READ_ONLY: u8 = 0x40;
 }
 
-/// CRC-32 (IEEE 802.3, reflected, poly 0xEDB88320) continuing from `crc`
-/// (start with 0). Used for the TOC CRC chaining.
-pub fn crc32_update(crc: u32, data: &[u8]) -> u32 {
-    let mut c = !crc;
-    for &b in data {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
-        }
-    }
-    !c
-}
-
 /// Parse a TOC item reply payload after `[0x02, id:u16]`: `type, group\0, name\0`.
 pub fn parse_toc_item(b: &[u8]) -> Option<(u8, String, String)> {
     let (&t, rest) = b.split_first()?;
@@ -420,138 +397,68 @@ pub const LH_GEO_STRUCT: usize = 52;
 /// Bytes of a calibration record (incl. uid and valid).
 pub const LH_CALIB_SIZE: usize = 61;
 
-/// A base-station geometry record as stored by the Crazyflie.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct GeometryRecord {
-    /// Base-station position in the world frame, m.
-    pub origin: [f32; 3],
-    /// `world_from_bs` rotation, row-major.
-    pub rotation: [[f32; 3]; 3],
-    /// Valid flag.
-    pub valid: bool,
+/// Decode a geometry record (49–52 bytes).
+pub fn geometry_from_bytes(b: &[u8]) -> Option<GeometryRecord> {
+    GeometryRecord::try_from(b).ok()
 }
 
-fn f32_at(b: &[u8], off: usize) -> Option<f32> {
-    Some(f32::from_le_bytes(b.get(off..off + 4)?.try_into().ok()?))
+/// Decode a calibration record (61 bytes).
+pub fn calibration_from_bytes(b: &[u8]) -> Option<CalibrationRecord> {
+    CalibrationRecord::try_from(b).ok()
 }
 
-impl GeometryRecord {
-    /// 49-byte encoding.
-    pub fn to_bytes(&self) -> [u8; LH_GEO_SIZE] {
-        let mut b = [0u8; LH_GEO_SIZE];
-        for (i, v) in self.origin.iter().enumerate() {
-            b[i * 4..i * 4 + 4].copy_from_slice(&v.to_le_bytes());
+/// A valid geometry record from a `world_from_bs` pose.
+pub fn geometry_from_pose(p: &lhgeo_geometry::Pose) -> GeometryRecord {
+    let m = p.rotation.to_rotation_matrix();
+    let m = m.matrix();
+    let mut rotation = [[0f32; 3]; 3];
+    for (r, row) in rotation.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = m[(r, c)] as f32;
         }
-        for r in 0..3 {
-            for c in 0..3 {
-                let o = 12 + (r * 3 + c) * 4;
-                b[o..o + 4].copy_from_slice(&self.rotation[r][c].to_le_bytes());
-            }
-        }
-        b[48] = self.valid as u8;
-        b
     }
-    /// Decode ≥ 49 bytes.
-    pub fn from_bytes(b: &[u8]) -> Option<Self> {
-        let mut g = GeometryRecord::default();
-        for i in 0..3 {
-            g.origin[i] = f32_at(b, i * 4)?;
-        }
-        for r in 0..3 {
-            for c in 0..3 {
-                g.rotation[r][c] = f32_at(b, 12 + (r * 3 + c) * 4)?;
-            }
-        }
-        g.valid = *b.get(48)? != 0;
-        Some(g)
-    }
-    /// From a `world_from_bs` pose.
-    pub fn from_pose(p: &lhgeo_geometry::Pose) -> Self {
-        let m = p.rotation.to_rotation_matrix();
-        let m = m.matrix();
-        let mut rotation = [[0f32; 3]; 3];
-        for (r, row) in rotation.iter_mut().enumerate() {
-            for (c, v) in row.iter_mut().enumerate() {
-                *v = m[(r, c)] as f32;
-            }
-        }
-        let t = p.translation.vector;
-        GeometryRecord { origin: [t.x as f32, t.y as f32, t.z as f32], rotation, valid: true }
-    }
-    /// To a `world_from_bs` pose (rotation re-orthonormalised).
-    pub fn to_pose(&self) -> lhgeo_geometry::Pose {
-        use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
-        let r = &self.rotation;
-        let m = Matrix3::new(
-            r[0][0] as f64, r[0][1] as f64, r[0][2] as f64,
-            r[1][0] as f64, r[1][1] as f64, r[1][2] as f64,
-            r[2][0] as f64, r[2][1] as f64, r[2][2] as f64,
-        );
-        let rot = Rotation3::from_matrix(&m);
-        lhgeo_geometry::Pose::from_parts(
-            Translation3::new(self.origin[0] as f64, self.origin[1] as f64, self.origin[2] as f64),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        )
-    }
+    let t = p.translation.vector;
+    GeometryRecord { origin: [t.x as f32, t.y as f32, t.z as f32], rotation, valid: true }
 }
 
-/// A base-station calibration record as stored by the Crazyflie.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct CalibrationRecord {
-    /// Two sweeps × (phase, tilt, curve, gibmag, gibphase, ogeemag, ogeephase).
-    pub sweeps: [[f32; 7]; 2],
-    /// Base-station UID.
-    pub uid: u32,
-    /// Valid flag.
-    pub valid: bool,
+/// The `world_from_bs` pose of a geometry record (rotation re-orthonormalised).
+pub fn pose_from_geometry(g: &GeometryRecord) -> lhgeo_geometry::Pose {
+    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+    let r = &g.rotation;
+    let m = Matrix3::from_fn(|i, j| r[i][j] as f64);
+    let rot = Rotation3::from_matrix(&m);
+    lhgeo_geometry::Pose::from_parts(
+        Translation3::new(g.origin[0] as f64, g.origin[1] as f64, g.origin[2] as f64),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
 }
 
-impl CalibrationRecord {
-    /// 61-byte encoding.
-    pub fn to_bytes(&self) -> [u8; LH_CALIB_SIZE] {
-        let mut b = [0u8; LH_CALIB_SIZE];
-        for s in 0..2 {
-            for k in 0..7 {
-                let o = s * 28 + k * 4;
-                b[o..o + 4].copy_from_slice(&self.sweeps[s][k].to_le_bytes());
-            }
-        }
-        b[56..60].copy_from_slice(&self.uid.to_le_bytes());
-        b[60] = self.valid as u8;
-        b
-    }
-    /// Decode ≥ 61 bytes.
-    pub fn from_bytes(b: &[u8]) -> Option<Self> {
-        let mut c = CalibrationRecord::default();
-        for s in 0..2 {
-            for k in 0..7 {
-                c.sweeps[s][k] = f32_at(b, s * 28 + k * 4)?;
-            }
-        }
-        c.uid = u32::from_le_bytes(b.get(56..60)?.try_into().ok()?);
-        c.valid = *b.get(60)? != 0;
-        Some(c)
-    }
-    /// To the geometry crate's type.
-    pub fn to_calibration(&self) -> Calibration {
-        let sw = |s: &[f32; 7]| CalibrationSweep {
-            phase: s[0] as f64,
-            tilt: s[1] as f64,
-            curve: s[2] as f64,
-            gibmag: s[3] as f64,
-            gibphase: s[4] as f64,
-            ogeemag: s[5] as f64,
-            ogeephase: s[6] as f64,
-        };
-        Calibration { sweeps: [sw(&self.sweeps[0]), sw(&self.sweeps[1])], uid: self.uid }
-    }
-    /// From the geometry crate's type (valid = true).
-    pub fn from_calibration(c: &Calibration) -> Self {
-        let sw = |s: &CalibrationSweep| {
-            [s.phase, s.tilt, s.curve, s.gibmag, s.gibphase, s.ogeemag, s.ogeephase].map(|v| v as f32)
-        };
-        CalibrationRecord { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid, valid: true }
-    }
+/// A calibration record as the geometry crate's type.
+pub fn calibration_to_geometry(c: &CalibrationRecord) -> Calibration {
+    let sw = |s: &CalibSweep| CalibrationSweep {
+        phase: s.phase as f64,
+        tilt: s.tilt as f64,
+        curve: s.curve as f64,
+        gibmag: s.gibmag as f64,
+        gibphase: s.gibphase as f64,
+        ogeemag: s.ogeemag as f64,
+        ogeephase: s.ogeephase as f64,
+    };
+    Calibration { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid }
+}
+
+/// A valid calibration record from the geometry crate's type.
+pub fn calibration_from_geometry(c: &Calibration) -> CalibrationRecord {
+    let sw = |s: &CalibrationSweep| CalibSweep {
+        phase: s.phase as f32,
+        tilt: s.tilt as f32,
+        curve: s.curve as f32,
+        gibmag: s.gibmag as f32,
+        gibphase: s.gibphase as f32,
+        ogeemag: s.ogeemag as f32,
+        ogeephase: s.ogeephase as f32,
+    };
+    CalibrationRecord { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid, valid: true }
 }
 
 /// Localization generic-channel types (port 6, channel 1).
@@ -584,32 +491,12 @@ pub struct AnglePacket {
 impl AnglePacket {
     /// Decode the 22-byte payload (starting with 0x0A).
     pub fn decode(b: &[u8]) -> Option<Self> {
-        if b.len() < 22 || b[0] != loc::LH_ANGLE_STREAM {
-            return None;
-        }
-        let mut angles = [[0f32; 4]; 2];
-        for (s, base) in [2usize, 12].into_iter().enumerate() {
-            let a0 = f32_at(b, base)?;
-            angles[s][0] = a0;
-            for k in 1..4 {
-                let o = base + 4 + (k - 1) * 2;
-                let d = u16::from_le_bytes(b.get(o..o + 2)?.try_into().ok()?);
-                angles[s][k] = a0 - f16_to_f32(d);
-            }
-        }
-        Some(AnglePacket { bs: b[1], angles })
+        let p = AngleStreamPacket::decode(b).ok()?;
+        Some(AnglePacket { bs: p.base_station, angles: p.angles() })
     }
     /// Encode as the firmware does (fp16 differences).
     pub fn encode(&self) -> Vec<u8> {
-        let mut v = vec![loc::LH_ANGLE_STREAM, self.bs];
-        for s in 0..2 {
-            let a0 = self.angles[s][0];
-            v.extend_from_slice(&a0.to_le_bytes());
-            for k in 1..4 {
-                v.extend_from_slice(&f32_to_f16_firmware(a0 - self.angles[s][k]).to_le_bytes());
-            }
-        }
-        v
+        AngleStreamPacket::from_angles(self.bs, self.angles).encode()
     }
     /// As the geometry crate's per-sensor LH1 angles.
     pub fn to_vectors(&self) -> lhgeo_geometry::BsVectors {
@@ -618,54 +505,6 @@ impl AnglePacket {
             vertical: self.angles[1][k] as f64,
         }))
     }
-}
-
-/// IEEE binary16 → f32 (standard decoder, subnormals included).
-pub fn f16_to_f32(h: u16) -> f32 {
-    let sign = if h & 0x8000 != 0 { -1.0f32 } else { 1.0 };
-    let e = ((h >> 10) & 0x1F) as i32;
-    let m = (h & 0x3FF) as f32;
-    match e {
-        0 => sign * m * 2f32.powi(-24),
-        31 => {
-            if m == 0.0 {
-                sign * f32::INFINITY
-            } else {
-                f32::NAN
-            }
-        }
-        _ => sign * (1.0 + m / 1024.0) * 2f32.powi(e - 15),
-    }
-}
-
-/// f32 → binary16 like the firmware's converter (radio spec §6.3): tiny → 0,
-/// no proper subnormals, round half-up, overflow → ±inf, NaN → 0x7E00.
-pub fn f32_to_f16_firmware(x: f32) -> u16 {
-    let bits = x.to_bits();
-    let sign = ((bits >> 16) & 0x8000) as u16;
-    if x.is_nan() {
-        return 0x7E00;
-    }
-    let e = ((bits >> 23) & 0xFF) as i32 - 127;
-    let mut mant = bits & 0x007F_FFFF;
-    if e < -15 {
-        return sign;
-    }
-    if e >= 16 {
-        return sign | 0x7C00;
-    }
-    // Round half-up on the first dropped bit.
-    let mut exp = e + 15;
-    mant += 0x1000;
-    if mant & 0x0080_0000 != 0 {
-        mant = 0;
-        exp += 1;
-        if exp >= 31 {
-            return sign | 0x7C00;
-        }
-    }
-    let exp_field = exp.max(0) as u16;
-    sign | (exp_field << 10) | ((mant >> 13) as u16 & 0x3FF)
 }
 
 #[cfg(test)]
@@ -692,34 +531,24 @@ mod tests {
     }
 
     #[test]
-    fn crc32_known_vector() {
-        assert_eq!(crc32_update(0, b"123456789"), 0xCBF4_3926);
-        assert_eq!(crc32_update(crc32_update(0, b"1234"), b"56789"), 0xCBF4_3926);
-    }
-
-    #[test]
-    fn fp16_firmware_encoder_round_trips() {
-        for &x in &[0.0f32, 1.0, -2.5, 0.001, -0.0123, 65504.0] {
-            let y = f16_to_f32(f32_to_f16_firmware(x));
-            assert!((x - y).abs() <= x.abs() * 1e-3 + 1e-7, "{x} -> {y}");
-        }
-        assert_eq!(f32_to_f16_firmware(1e-6), 0);
-        assert_eq!(f32_to_f16_firmware(-1e-6), 0x8000);
-        assert_eq!(f32_to_f16_firmware(1e6), 0x7C00);
-        assert_eq!(f32_to_f16_firmware(f32::NAN), 0x7E00);
-        assert_eq!(f32_to_f16_firmware(1.0), 0x3C00);
-    }
-
-    #[test]
     fn lighthouse_records_round_trip() {
         let g = GeometryRecord { origin: [1.0, -2.0, 3.0], rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], valid: true };
         let b = g.to_bytes();
         assert_eq!(b[48], 1);
         assert_eq!(&b[12..16], &1.0f32.to_le_bytes());
-        assert_eq!(GeometryRecord::from_bytes(&b).unwrap(), g);
-        let c = CalibrationRecord { sweeps: [[0.1; 7], [0.2; 7]], uid: 0xDEADBEEF, valid: true };
-        assert_eq!(CalibrationRecord::from_bytes(&c.to_bytes()).unwrap(), c);
-        assert_eq!(GeometryRecord::from_bytes(&b[..48]), None);
+        assert_eq!(geometry_from_bytes(&b).unwrap(), g);
+        let pose = pose_from_geometry(&g);
+        let g2 = geometry_from_pose(&pose);
+        for i in 0..3 {
+            assert_eq!(g2.origin[i], g.origin[i]);
+            for j in 0..3 {
+                assert!((g2.rotation[i][j] - g.rotation[i][j]).abs() < 1e-6);
+            }
+        }
+        let cal = Calibration { uid: 0xDEADBEEF, ..Default::default() };
+        let c = calibration_from_geometry(&cal);
+        assert_eq!(calibration_from_bytes(&c.to_bytes()).map(|c| calibration_to_geometry(&c)), Some(cal));
+        assert_eq!(geometry_from_bytes(&b[..48]), None);
     }
 
     #[test]

@@ -12,9 +12,8 @@ use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::client::toc_crc;
 use crate::proto::{
-    loc, param_flags, port, AnglePacket, CalibrationRecord, Datarate, Packet, Value, ValueType, LH_CALIB_BASE,
+    loc, param_flags, port, toc_crc, AnglePacket, CalibrationRecord, Datarate, Packet, Value, ValueType, LH_CALIB_BASE,
     LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE, MEM_TYPE_TESTER,
 };
 
@@ -275,7 +274,7 @@ impl SimCrazyflie {
         let slots: Vec<u8> = cf.opts.scene.base_stations.keys().copied().filter(|&s| (s as usize) < n).collect();
         for s in slots {
             if cf.opts.calibrated_at_boot {
-                let rec = CalibrationRecord { sweeps: [[0.0; 7]; 2], uid: 0x1000 + s as u32, valid: true };
+                let rec = CalibrationRecord { uid: 0x1000 + s as u32, valid: true, ..Default::default() };
                 cf.cal_ram[s as usize] = rec.to_bytes();
                 cf.cal_flash[s as usize] = Some(rec.to_bytes());
                 cf.cal_confirmed |= 1 << s;
