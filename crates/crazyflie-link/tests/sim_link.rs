@@ -221,7 +221,8 @@ fn read_calibrations_status_log_and_system_type_wipe_is_acknowledged_and_verifie
             assert_eq!(n, 4);
             let cals = cf.read_calibrations().await.unwrap();
             assert_eq!(cals.iter().map(|c| c.valid).collect::<Vec<_>>(), vec![true, true, false, false]);
-            assert_eq!(cals[1].uid, 0x1001);
+            let truth = lhgeo_crazyflie_link::proto::calibration_from_geometry(&sim.crazyflie.borrow().opts.scene.room.calibrations[&1]);
+            assert_eq!(cals[1], truth);
             cf.write_geometries(&[(0, geometry(0))].into_iter().collect()).await.unwrap();
             cf.log_reset().await.unwrap();
             let mut status = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();

@@ -6,14 +6,14 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 
-use lhgeo_geometry::model::lh1_of_point;
-use lhgeo_geometry::{DeckGeometry, Pose};
-use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use lhgeo_geometry::sim::{angles_of, BsLayout, SceneConfig};
+use lhgeo_geometry::Pose;
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::proto::{
-    loc, param_flags, port, toc_crc, AnglePacket, CalibrationRecord, Datarate, Packet, Value, ValueType, LH_CALIB_BASE,
+    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueType, LH_CALIB_BASE,
     LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE, MEM_TYPE_TESTER,
 };
 
@@ -49,37 +49,42 @@ impl DeckPath {
     }
 }
 
-/// The real (simulated) room: base stations by slot and the moving deck.
+/// The real (simulated) room — base stations, their calibrations and
+/// visibility, from the geometry crate's scene simulator — and the moving deck.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
-    /// True `world_from_bs` of each base station, by slot.
-    pub base_stations: BTreeMap<u8, Pose>,
+    /// True `world_from_bs`, calibrations and visibility model (ids = slots).
+    pub room: lhgeo_geometry::sim::Scene,
     /// Deck trajectory.
     pub deck: DeckPath,
 }
 
-/// `world_from_bs` for a base station at `position` whose optical axis (+x) points at `target`.
-pub fn looking_at(position: Point3<f64>, target: Point3<f64>) -> Pose {
-    let x = (target - position).normalize();
-    let y = Vector3::z().cross(&x).normalize();
-    let z = x.cross(&y);
-    let rot = Rotation3::from_basis_unchecked(&[x, y, z]);
-    Pose::from_parts(Translation3::from(position.coords), UnitQuaternion::from_rotation_matrix(&rot))
-}
-
 impl Scene {
-    /// `n` base stations evenly on a circle (radius 3 m, height 2.5 m, alternating ±0.3 m),
-    /// all aimed at the room centre; the deck circles slowly at 0.5 m height.
+    /// The base stations of `config` with the deck on `deck`.
+    pub fn from_config(config: &SceneConfig, deck: DeckPath) -> Scene {
+        Scene { room: lhgeo_geometry::sim::Scene::new(config), deck }
+    }
+
+    /// `n` base stations on a ring (geometry presets: scene A's 2.9 m ring
+    /// for n ≤ 8, the 6 m 16-BS ring above, without jitter and with 8 m
+    /// range so every station sees the deck), the deck circling the centre
+    /// at 0.5 m height.
     pub fn ring(n: u8) -> Scene {
-        let target = Point3::new(0.0, 0.0, 0.5);
-        let base_stations = (0..n)
-            .map(|i| {
-                let a = std::f64::consts::TAU * i as f64 / n as f64 + 0.3;
-                let h = 2.5 + if i % 2 == 0 { 0.3 } else { -0.3 };
-                (i, looking_at(Point3::new(3.0 * a.cos(), 3.0 * a.sin(), h), target))
-            })
-            .collect();
-        Scene { base_stations, deck: DeckPath::Circle { center: [0.0, 0.0, 0.5], radius: 0.4, period_s: 20.0 } }
+        let mut cfg = if n <= 8 { SceneConfig::preset_a() } else { SceneConfig::preset_16_bs(0) };
+        if let BsLayout::Ring(r) = &mut cfg.layout {
+            r.count = n as usize;
+            if n > 8 {
+                r.jitter_angle = 0.0;
+                r.jitter_position = 0.0;
+            }
+        }
+        cfg.visibility.max_range = 8.0;
+        Scene::from_config(&cfg, DeckPath::Circle { center: [0.0, 0.0, 0.5], radius: 0.4, period_s: 20.0 })
+    }
+
+    /// Slots of the scene's base stations.
+    pub fn slots(&self) -> impl Iterator<Item = u8> + '_ {
+        self.room.world_from_bs.keys().copied()
     }
 }
 
@@ -271,10 +276,10 @@ impl SimCrazyflie {
             rng: ChaCha8Rng::seed_from_u64(0),
             opts,
         };
-        let slots: Vec<u8> = cf.opts.scene.base_stations.keys().copied().filter(|&s| (s as usize) < n).collect();
+        let slots: Vec<u8> = cf.opts.scene.slots().filter(|&s| (s as usize) < n).collect();
         for s in slots {
             if cf.opts.calibrated_at_boot {
-                let rec = CalibrationRecord { uid: 0x1000 + s as u32, valid: true, ..Default::default() };
+                let rec = calibration_from_geometry(&cf.opts.scene.room.calibrations[&s]);
                 cf.cal_ram[s as usize] = rec.to_bytes();
                 cf.cal_flash[s as usize] = Some(rec.to_bytes());
                 cf.cal_confirmed |= 1 << s;
@@ -735,27 +740,18 @@ impl SimCrazyflie {
 
     /// Angles of the deck's sensors from base station `slot` at time `t`, if in view.
     pub fn angles_at(&self, slot: u8, t: Duration) -> Option<[[f32; 4]; 2]> {
-        let world_from_bs = self.opts.scene.base_stations.get(&slot)?;
+        let room = &self.opts.scene.room;
+        let world_from_bs = room.world_from_bs.get(&slot)?;
         let world_from_cf = self.opts.scene.deck.pose_at(t);
-        let bs_from_world = world_from_bs.inverse();
-        let mut out = [[0f32; 4]; 2];
-        for (k, s) in DeckGeometry::default().sensors.iter().enumerate() {
-            let p = bs_from_world * (world_from_cf * s);
-            if p.x <= 0.0 {
-                return None;
-            }
-            let a = lh1_of_point(&p);
-            if a.horizontal.abs() > 1.05 || a.vertical.abs() > 1.05 {
-                return None;
-            }
-            out[0][k] = a.horizontal as f32;
-            out[1][k] = a.vertical as f32;
+        if !room.is_visible(world_from_bs, &world_from_cf) {
+            return None;
         }
-        Some(out)
+        let v = angles_of(&room.deck, &(world_from_bs.inverse() * world_from_cf));
+        Some([v.0.map(|a| a.horizontal as f32), v.0.map(|a| a.vertical as f32)])
     }
 
     fn receive_mask(&self, t: Duration) -> u16 {
-        self.opts.scene.base_stations.keys().filter(|&&s| s < self.opts.slots && self.angles_at(s, t).is_some()).fold(0, |m, &s| m | (1 << s))
+        self.opts.scene.slots().filter(|&s| s < self.opts.slots && self.angles_at(s, t).is_some()).fold(0, |m, s| m | (1 << s))
     }
 
     fn log_value(&self, id: u16) -> Vec<u8> {
