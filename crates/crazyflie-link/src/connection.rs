@@ -180,6 +180,10 @@ pub async fn open_radio(uri: &RadioUri, transport: Rc<dyn UsbTransport>, clock: 
         opts.link_timeout = uri.timeout;
     }
     let radio = Crazyradio::open(transport, clock.clone(), &opts.radio).await?;
+    let (rates, max_channel) = radio.scan_plan();
+    if uri.channel > max_channel || !rates.contains(&uri.datarate) {
+        return Err(LinkError::UnsupportedSetting { channel: uri.channel, datarate: uri.datarate.as_str() });
+    }
     let safelink = if opts.safelink { enable_safelink(&radio, &clock, opts.link_timeout, uri).await? } else { false };
     let (tx, rx) = unbounded();
     let (dtx, drx) = unbounded();

@@ -28,6 +28,14 @@ pub enum LinkError {
     /// Crazyradio firmware too old (< 0.5).
     #[error("Crazyradio firmware {0:#06x} too old (need ≥ 0.5)")]
     DongleTooOld(u16),
+    /// This dongle cannot use the requested channel / data rate (Crazyradio 2.0: channels 0–100, no 250K).
+    #[error("this Crazyradio cannot use channel {channel} at {datarate}")]
+    UnsupportedSetting {
+        /// Requested channel.
+        channel: u8,
+        /// Requested data rate ("250K", "1M", "2M").
+        datarate: &'static str,
+    },
     /// The dongle returned something that is not a valid ack.
     #[error("malformed ack of {0} bytes")]
     MalformedAck(usize),

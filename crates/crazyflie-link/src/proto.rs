@@ -135,11 +135,15 @@ impl Ack {
         })
     }
     /// Decode an inline-mode IN transfer (mode 1: `[len, status, payload…]`, mode 2: `[len, status, rssi, payload…]`).
-    /// `None` if the length byte does not match or bit 2 (invalid settings) is set.
+    /// `None` if the length byte does not match. Bit 2 (invalid settings:
+    /// channel > 100 or 250K on a Crazyradio 2.0) decodes as "not acked".
     pub fn from_inline(b: &[u8], rssi: bool) -> Option<Ack> {
         let hdr = if rssi { 3 } else { 2 };
-        if b.len() < hdr || b[0] as usize != b.len() || b[1] & 0x04 != 0 {
+        if b.len() < hdr || b[0] as usize != b.len() {
             return None;
+        }
+        if b[1] & 0x04 != 0 {
+            return Some(Ack::default());
         }
         let s = b[1];
         Some(Ack {
@@ -527,6 +531,7 @@ mod tests {
         let a = Ack::from_inline(&[4, 0x03, 60, 0xF3], true).unwrap();
         assert_eq!((a.received, a.power_detector, a.rssi_dbm, a.payload), (true, true, Some(-60), vec![0xF3]));
         assert_eq!(Ack::from_inline(&[5, 0x01, 0xF3], false), None);
+        assert!(!Ack::from_inline(&[2, 0x05], false).unwrap().received);
         assert_eq!(inline_out(Datarate::R2M, true, 80, &[0xE7; 5], &[0xFF]), vec![9, 0x12, 80, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]);
     }
 

@@ -15,6 +15,7 @@ use crate::error::LinkError;
 use crate::proto::{inline_out, Ack, Datarate, RadioRequest};
 use crate::transport::{TransportError, UsbTransport, CRAZYRADIO_VID_PID};
 use crate::uri::RadioUri;
+use lhgeo_crazyflie_protocol::usb::{DataRate, RadioKind};
 
 /// Inline-settings mode of the dongle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -297,4 +298,32 @@ impl Crazyradio {
         self.set_channel(uri.channel).await?;
         Ok(self.send_packet(&[0xFF, 0xFF, 0xFF]).await?.received)
     }
+}
+
+impl Crazyradio {
+    /// Which dongle this is (PA or 2.0), from its descriptors.
+    pub fn kind(&self) -> RadioKind {
+        let info = self.transport.device_info();
+        RadioKind::from_descriptors(Some(&info.product), info.bcd_device)
+    }
+
+    /// Data rates and highest channel this dongle can use for scanning.
+    pub fn scan_plan(&self) -> (Vec<Datarate>, u8) {
+        let kind = self.kind();
+        let rates = [(Datarate::R250K, DataRate::Rate250K), (Datarate::R1M, DataRate::Rate1M), (Datarate::R2M, DataRate::Rate2M)]
+            .into_iter()
+            .filter(|(_, r)| kind.supports_data_rate(*r))
+            .map(|(d, _)| d)
+            .collect();
+        (rates, kind.max_channel())
+    }
+}
+
+/// Open the dongle and scan every channel and data rate it supports for
+/// Crazyflies on `address` (radio spec §2.6). Returns the URIs that acked,
+/// sorted by rate then channel.
+pub async fn scan_for_crazyflies(transport: Rc<dyn UsbTransport>, clock: SharedClock, address: [u8; 5]) -> Result<Vec<RadioUri>, LinkError> {
+    let radio = Crazyradio::open(transport, clock, &RadioConfig { address, ..Default::default() }).await?;
+    let (rates, max_channel) = radio.scan_plan();
+    radio.scan(address, &rates, 0..=max_channel).await
 }

@@ -306,3 +306,57 @@ fn stale_in_and_sniffer_mode_are_cleared_on_open() {
     assert_eq!(sim.radio.inline_mode(), 2);
     let _ = Rc::new(());
 }
+
+#[test]
+fn scanning_finds_the_crazyflie_on_its_channel_and_rate() {
+    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
+    use lhgeo_crazyflie_link::sim::RadioPersonality;
+    for (personality, channel, rate, expect) in [
+        (RadioPersonality::Radio2, 80, Datarate::R2M, "radio://0/80/2M/E7E7E7E7E7"),
+        (RadioPersonality::Pa, 110, Datarate::R250K, "radio://0/110/250K/E7E7E7E7E7"),
+        // A Crazyradio 2.0 cannot reach channel 110 (> 100) or 250K.
+        (RadioPersonality::Radio2, 110, Datarate::R2M, ""),
+    ] {
+        let clock = VirtualClock::new();
+        let cf = CrazyflieOptions { channel, datarate: rate, ..Default::default() };
+        let sim = Sim::new(clock.shared(), SimOptions { radio: personality, crazyflie: cf, ..Default::default() });
+        let found = clock.run(scan_for_crazyflies(sim.radio_transport(), clock.shared(), [0xE7; 5])).unwrap();
+        let found: Vec<String> = found.iter().map(|u| u.to_string()).collect();
+        let want: Vec<String> = if expect.is_empty() { vec![] } else { vec![expect.to_string()] };
+        assert_eq!(found, want, "{personality:?}");
+    }
+}
+
+#[test]
+fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
+    let clock = VirtualClock::new();
+    let cf = CrazyflieOptions { channel: 110, ..Default::default() };
+    let sim = Sim::new(clock.shared(), SimOptions { crazyflie: cf, ..Default::default() });
+    let uri: LinkUri = "radio://0/110/2M/E7E7E7E7E7".parse().unwrap();
+    let r = clock.run(connection::open(&uri, sim.radio_transport(), clock.shared(), LinkOptions::default()));
+    assert!(matches!(r, Err(LinkError::UnsupportedSetting { channel: 110, datarate: "2M" })));
+    // A PA reaches it.
+    let clock = VirtualClock::new();
+    let sim = Sim::new(clock.shared(), SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, crazyflie: CrazyflieOptions { channel: 110, ..Default::default() }, ..Default::default() });
+    let c = clock.clone();
+    let v = clock.run(async {
+        let (cf, driver) = connect_uri(&sim, &c, "radio://0/110/2M/E7E7E7E7E7").await.unwrap();
+        run_until(driver, cf.init()).await
+    });
+    assert_eq!(v, Ok(Ok(12)));
+}
+
+async fn connect_uri(sim: &Sim, clock: &VirtualClock, uri: &str) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
+    let parts = connection::open(&uri.parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
+    Ok(Crazyflie::new(parts, clock.shared(), ClientOptions::default()))
+}
+
+#[test]
+fn nothing_on_the_channel_is_no_crazyflie_after_the_link_timeout() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let r = clock.run(connection::open(&"radio://0/42/2M/E7E7E7E7E7".parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()));
+    assert!(matches!(r, Err(LinkError::NoCrazyflie(ref u)) if u == "radio://0/42/2M/E7E7E7E7E7"));
+    assert!(clock.now() >= Duration::from_secs(1) && clock.now() < Duration::from_millis(1100));
+}
