@@ -360,3 +360,70 @@ fn nothing_on_the_channel_is_no_crazyflie_after_the_link_timeout() {
     assert!(matches!(r, Err(LinkError::NoCrazyflie(ref u)) if u == "radio://0/42/2M/E7E7E7E7E7"));
     assert!(clock.now() >= Duration::from_secs(1) && clock.now() < Duration::from_millis(1100));
 }
+
+#[test]
+fn a_write_that_reads_back_wrong_is_not_persisted() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    sim.crazyflie.borrow_mut().corrupt_mem_writes = 1;
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, cf.store_system(&[(1, geometry(1))].into_iter().collect(), &BTreeMap::new())).await
+    });
+    assert_eq!(r, Ok(Err(ClientError::VerifyFailed { what: "geometry", slot: 1 })));
+    assert_eq!(sim.crazyflie.borrow().stats.persists, 0);
+    assert!(sim.crazyflie.borrow().geometry_flash(1).is_none());
+}
+
+#[test]
+fn calibration_is_written_verified_and_persisted_with_its_own_mask() {
+    use lhgeo_crazyflie_link::proto::calibration_from_geometry;
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.2, 0.2, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    let mut cal = calibration_from_geometry(&lhgeo_geometry::Calibration { uid: 0xCAFE, ..Default::default() });
+    cal.sweeps[1].tilt = 0.05;
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.store_system(&[(3, geometry(3))].into_iter().collect(), &[(3, cal)].into_iter().collect()).await?;
+            cf.read_calibrations().await
+        })
+        .await
+    });
+    let cals = r.unwrap().unwrap();
+    assert_eq!(cals[3], cal);
+    let cfm = sim.crazyflie.borrow();
+    assert_eq!(cfm.calibration_flash(3), Some(cal.to_bytes()));
+    assert!(cfm.geometry_flash(3).is_some() && cfm.geometry_flash(0).is_none());
+}
+
+#[test]
+fn typed_errors_persist_failure_slot_range_no_deck_and_protocol_version() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { persist_fails: true, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let a = cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new()).await;
+            let b = cf.write_geometries(&[(4, geometry(4))].into_iter().collect()).await;
+            (a, b)
+        })
+        .await
+    });
+    assert_eq!(r, Ok((Err(ClientError::PersistFailed), Err(ClientError::SlotOutOfRange { slot: 4, slots: 4 }))));
+
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { lighthouse_deck: false, protocol_version: 3, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async { (cf.init().await, cf.read_geometries().await.map(|_| ())) }).await
+    });
+    assert_eq!(
+        r,
+        Ok((Err(ClientError::ProtocolVersionNotSupported { min: 4, max: 13, found: 3 }), Err(ClientError::NoLighthouseDeck)))
+    );
+}

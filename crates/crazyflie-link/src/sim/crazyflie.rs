@@ -215,6 +215,8 @@ pub struct SimCrazyflie {
     pub disconnect_after_mem_writes: Option<u32>,
     /// Set when a test hook wants the transport to drop off the bus.
     pub disconnect_requested: bool,
+    /// Flip a bit in the next this-many Lighthouse memory writes (acknowledged as OK) — a verify test hook.
+    pub corrupt_mem_writes: u32,
 }
 
 const PARAM_U8: u8 = 0x08 | param_flags::CORE;
@@ -273,6 +275,7 @@ impl SimCrazyflie {
             now: Duration::ZERO,
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
+            corrupt_mem_writes: 0,
             rng: ChaCha8Rng::seed_from_u64(0),
             opts,
         };
@@ -721,6 +724,12 @@ impl SimCrazyflie {
             return addr as usize + data.len() <= 0x1000;
         }
         let Some((slot, off, cal)) = self.lh_range(addr, data.len()) else { return false };
+        let mut data = data.to_vec();
+        if self.corrupt_mem_writes > 0 {
+            self.corrupt_mem_writes -= 1;
+            data[0] ^= 0x40;
+        }
+        let data = &data[..];
         // Any write first clears the record's valid flag, then copies.
         if cal {
             self.cal_ram[slot][60] = 0;
