@@ -9,6 +9,28 @@
 //!
 //! Futures are boxed ([`LocalBoxFuture`]) so the trait stays object-safe and
 //! `Rc<dyn UsbTransport>` works; they need not be `Send`.
+//!
+//! # Implementing it over WebUSB (the app's `WebUsbTransport`)
+//! * Before handing the device over: `open()`, `selectConfiguration(1)` if
+//!   `configuration` is null, `claimInterface(0)`; fill [`DeviceInfo`] from
+//!   `vendorId`, `productId`, `deviceVersionMajor/Minor/Subminor` (bcdDevice =
+//!   `major << 8 | minor << 4 | subminor`), `productName`, `manufacturerName`,
+//!   `serialNumber`.
+//! * `control_out` / `control_in`: `controlTransferOut/In({requestType:
+//!   "vendor", recipient: "device", request, value, index}, data / length)`.
+//! * `bulk_out(1, d)`: `transferOut(1, d)`; `bulk_in(1, 64)`: `transferIn(1, 64)`
+//!   and copy the `DataView` (honour `byteOffset`/`byteLength`).
+//! * Map outcomes: `status "stall"` → [`TransportError::Stall`] (and
+//!   `clearHalt` for bulk endpoints), `"babble"` → `Babble`, `NotFoundError`
+//!   → `Disconnected` (also on the `navigator.usb` `disconnect` event),
+//!   `AbortError` → `Aborted`, `SecurityError` → `PermissionDenied`,
+//!   `NetworkError` on claim → `Busy`, user cancelled `requestDevice` → `NotFound`.
+//! * WebUSB transfers have no timeout: never time out inside the transport —
+//!   the link races `bulk_in` against [`crate::Clock::sleep`] and then calls
+//!   [`UsbTransport::abort_pending`], which must `close()` (rejecting the
+//!   pending transfer), `open()` and `claimInterface(0)` again.
+//! * Keep `JsValue` inside the transport (STYLE §5.3); the futures are `!Send`
+//!   (`wasm_bindgen_futures::JsFuture`), which this trait allows.
 
 use std::cell::RefCell;
 use std::collections::VecDeque;
