@@ -106,11 +106,11 @@ impl std::str::FromStr for LinkUri {
         let rest = s.strip_prefix("radio://").ok_or_else(|| UriError::UnknownScheme(s.to_string()))?;
         let (path, query) = rest.split_once('?').unwrap_or((rest, ""));
         let mut seg = path.split('/');
-        let mut uri = RadioUri::default();
-        uri.dongle = match seg.next() {
+        let dongle = match seg.next() {
             Some(d) if !d.is_empty() => selector(d),
             _ => return Err(UriError::Missing("dongle")),
         };
+        let mut uri = RadioUri { dongle, ..RadioUri::default() };
         let ch = seg.next().filter(|c| !c.is_empty()).ok_or(UriError::Missing("channel"))?;
         uri.channel = ch.parse::<u8>().ok().filter(|&c| c <= 125).ok_or_else(|| UriError::Channel(ch.to_string()))?;
         if let Some(r) = seg.next().filter(|r| !r.is_empty()) {

@@ -243,7 +243,7 @@ impl SimCrazyflie {
                 type_byte: PARAM_U8 | param_flags::READ_ONLY,
                 value: Value::U8(opts.lighthouse_deck as u8),
             },
-            Param { group: "firmware", name: "revision0".into(), type_byte: 0x0A | param_flags::READ_ONLY, value: Value::U32(0x2a18_fc2) },
+            Param { group: "firmware", name: "revision0".into(), type_byte: 0x0A | param_flags::READ_ONLY, value: Value::U32(0x02a1_8fc2) },
             Param { group: "firmware", name: "revision1".into(), type_byte: 0x09 | param_flags::READ_ONLY, value: Value::U16(0) },
         ];
         for i in 0..opts.filler_params {
@@ -304,7 +304,9 @@ impl SimCrazyflie {
         self.blocks.clear();
         self.tx.clear();
         self.safelink = false;
-        self.param_mut("locSrv", "enLhAngleStream").map(|p| p.value = Value::U8(0));
+        if let Some(p) = self.param_mut("locSrv", "enLhAngleStream") {
+            p.value = Value::U8(0);
+        }
     }
 
     // ---------------------------------------------------- inspection ---
@@ -655,7 +657,7 @@ impl SimCrazyflie {
         match ch {
             0 => match d.first() {
                 Some(0x01) => self.reply(4, 0, vec![0x01, self.mem_count()]),
-                Some(0x02) => {
+                Some(0x02) if d.len() >= 2 => {
                     let id = d[1];
                     assert!(id < self.mem_count(), "mem info for id {id} ≥ count: the firmware would assert");
                     let (t, size) = if id == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (MEM_TYPE_LIGHTHOUSE, self.lh_size()) };
@@ -666,7 +668,7 @@ impl SimCrazyflie {
                 }
                 _ => {}
             },
-            1 => {
+            1 if d.len() >= 6 => {
                 let (id, addr, len) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]), d[5] as usize);
                 assert!(id < self.mem_count(), "mem read on id {id} ≥ count: the firmware would assert");
                 assert!(len <= MEM_MAX_READ, "mem read of {len} > 24 bytes would overflow the firmware buffer");
@@ -680,7 +682,7 @@ impl SimCrazyflie {
                 }
                 self.reply(4, 1, r);
             }
-            2 => {
+            2 if d.len() >= 5 => {
                 let (id, addr) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]));
                 let data = &d[5..];
                 assert!(id < self.mem_count(), "mem write on id {id} ≥ count: the firmware would assert");
@@ -790,8 +792,7 @@ impl SimCrazyflie {
         let streaming = self.opts.lighthouse_deck && self.param("locSrv", "enLhAngleStream").is_some_and(|v| v.as_f64() != 0.0);
         let period = Duration::from_secs_f64(1.0 / self.opts.stream_rate_hz);
         // Emit events in time order across base stations.
-        loop {
-            let Some((&slot, &t)) = self.next_angle.iter().min_by_key(|(_, &t)| t) else { break };
+        while let Some((&slot, &t)) = self.next_angle.iter().min_by_key(|(_, &t)| t) {
             if t > now {
                 break;
             }

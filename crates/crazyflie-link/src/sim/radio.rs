@@ -113,8 +113,7 @@ pub struct SimCrazyradio {
 impl SimCrazyradio {
     /// A dongle with power-on defaults, hearing `crazyflies`.
     pub fn new(clock: SharedClock, personality: RadioPersonality, faults: LinkFaults, crazyflies: Vec<Rc<RefCell<SimCrazyflie>>>) -> Self {
-        let mut dongle = Dongle::default();
-        dongle.sniffer = faults.start_in_sniffer_mode;
+        let dongle = Dongle { sniffer: faults.start_in_sniffer_mode, ..Default::default() };
         let state = State {
             personality,
             dongle,
