@@ -289,6 +289,15 @@ mod tests {
         (up_sent, up_recv, down_sent, down_recv)
     }
 
+    proptest::proptest! {
+        #[test]
+        fn any_loss_pattern_is_exactly_once_in_order(pattern in proptest::collection::vec((proptest::bool::weighted(0.3), proptest::bool::weighted(0.3)), 0..200)) {
+            let (us, ur, ds, dr) = exchange(&pattern);
+            proptest::prop_assert_eq!(us, ur);
+            proptest::prop_assert_eq!(ds, dr);
+        }
+    }
+
     #[test]
     fn lossy_link_is_exactly_once_in_order() {
         let pattern: Vec<(bool, bool)> = (0..300u32).map(|i| (i % 7 == 3, i % 5 == 1)).collect();
