@@ -171,10 +171,18 @@ pub struct CrtpPacket {
 }
 
 impl CrtpPacket {
-    /// A packet on `port:channel`; `Err` if `data` is longer than 30 bytes.
+    /// A packet on `port:channel`; `Err` if `data` is longer than 30 bytes, and
+    /// `Err(Forbidden)` for a null packet (15:3) with a payload: the Crazyflie's nRF51
+    /// interprets those itself (`FF FE …` power off / reset to bootloader, `FF 03 …` radio
+    /// control, …). The only null packets a client sends are the poll
+    /// ([`CrtpPacket::null`]) and the constants [`SAFELINK_ENABLE`] / [`URI_PROBE`].
     pub fn new(port: Port, channel: Channel, data: Vec<u8>) -> Result<CrtpPacket> {
         crate::wire::check_max("CRTP payload", MAX_PAYLOAD, data.len())?;
-        Ok(CrtpPacket { header: Header::new(port, channel), data })
+        let header = Header::new(port, channel);
+        if header.is_null() && !data.is_empty() {
+            return Err(ProtocolError::Forbidden { what: "null packet with payload (nRF51 side-channel command)" });
+        }
+        Ok(CrtpPacket { header, data })
     }
 
     /// The null packet `[0xFF]` with link bits 0, i.e. `[0xF3]` (a poll once stamped).
@@ -384,6 +392,20 @@ mod tests {
         assert!(CrtpPacket::try_from(&[][..]).is_err());
         assert!(CrtpPacket::try_from(&[0u8; 32][..]).is_err());
         assert!(CrtpPacket::try_from(&[0u8; 31][..]).is_ok());
+    }
+
+    #[test]
+    fn nrf_side_channel_commands_cannot_be_built() {
+        for data in [vec![0xFE, 0x01], vec![0x05, 0x01], vec![0x03, 0x00], vec![0x80]] {
+            assert!(matches!(
+                CrtpPacket::new(Port::LINK, Channel::C3, data),
+                Err(ProtocolError::Forbidden { .. })
+            ));
+        }
+        assert!(CrtpPacket::new(Port::LINK, Channel::C3, vec![]).unwrap().is_null());
+        assert!(CrtpPacket::new(Port::LINK, Channel::C0, vec![1, 2]).is_ok()); // link echo is fine
+        // received null packets with data still decode (e.g. RSSI in special nRF builds)
+        assert!(CrtpPacket::try_from(&[0xF7, 0x01][..]).unwrap().is_null());
     }
 
     #[test]

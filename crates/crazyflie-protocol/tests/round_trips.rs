@@ -26,7 +26,12 @@ fn f32_bits() -> impl Strategy<Value = f32> {
 proptest! {
     #[test]
     fn crtp_packet(port in 0u8..16, ch in 0u8..4, data in prop::collection::vec(any::<u8>(), 0..=30), link in 0u8..4) {
-        let p = CrtpPacket::new(Port::new(port).unwrap(), Channel::new(ch).unwrap(), data).unwrap();
+        let built = CrtpPacket::new(Port::new(port).unwrap(), Channel::new(ch).unwrap(), data.clone());
+        if port == 15 && ch == 3 && !data.is_empty() {
+            prop_assert!(built.is_err()); // nRF51 side-channel commands are not buildable
+            return Ok(());
+        }
+        let p = built.unwrap();
         let mut bytes = p.to_bytes();
         prop_assert_eq!(CrtpPacket::try_from(&bytes[..]).unwrap(), p.clone());
         bytes[0] |= link << 2; // link bits never reach the packet
