@@ -10,6 +10,7 @@
 //! | [`usb`] | Crazyradio vendor requests, ack status, inline mode; Crazyflie USB mode request |
 //! | [`crtp`] | CRTP header `pppp llcc`, null packet, platform version channel |
 //! | [`safelink`] | safelink sequence bits (host and device state machines) |
+//! | [`incoming`] | routing of any downlink packet to its decoder |
 //! | [`param`] | param TOC v2, read, write, SET_BY_NAME, VALUE_UPDATED; values of all types |
 //! | [`log`] | log TOC, block create/start/stop/delete, data decoding, Lighthouse status block |
 //! | [`toc`] | TOC cache key, CRC |
@@ -23,6 +24,7 @@
 
 pub mod crtp;
 pub mod error;
+pub mod incoming;
 pub mod lighthouse;
 pub mod localization;
 pub mod log;

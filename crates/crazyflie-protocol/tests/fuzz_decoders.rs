@@ -52,7 +52,9 @@ proptest! {
 
     #[test]
     fn crtp_and_platform(data in bytes()) {
-        let _ = CrtpPacket::try_from(&data[..]);
+        if let Ok(p) = CrtpPacket::try_from(&data[..]) {
+            let _ = lhgeo_crazyflie_protocol::incoming::Incoming::decode(&p);
+        }
         let _ = VersionReply::decode(&data);
         let _ = VersionCommand::decode_request(&data);
     }
