@@ -322,6 +322,7 @@ impl PersistReply {
 
 /// A packet the Crazyflie sends on 6:1.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum LocPacket {
     /// Type 10.
     AngleStream(AngleStreamPacket),

@@ -772,14 +772,155 @@ impl ValueUpdated {
     }
 }
 
+const MISC_PERSISTENT_STORE: u8 = 0x03;
+const MISC_PERSISTENT_GET_STATE: u8 = 0x04;
+const MISC_PERSISTENT_CLEAR: u8 = 0x05;
+const MISC_GET_EXTENDED_TYPE_V2: u8 = 0x07;
+const MISC_GET_DEFAULT_VALUE_V2: u8 = 0x08;
+
+/// Id-based misc requests (channel 3); SET_BY_NAME is [`SetByName`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum MiscRequest {
+    /// `[0x03, id]`: store the current value to flash (params whose extended type has bit 0).
+    PersistentStore(u16),
+    /// `[0x04, id]`: stored/default state.
+    PersistentGetState(u16),
+    /// `[0x05, id]`: remove the stored value.
+    PersistentClear(u16),
+    /// `[0x07, id]`: extended type (bit 0 = persistent).
+    GetExtendedType(u16),
+    /// `[0x08, id]`: default value.
+    GetDefaultValue(u16),
+}
+
+impl MiscRequest {
+    fn parts(self) -> (u8, u16) {
+        match self {
+            MiscRequest::PersistentStore(id) => (MISC_PERSISTENT_STORE, id),
+            MiscRequest::PersistentGetState(id) => (MISC_PERSISTENT_GET_STATE, id),
+            MiscRequest::PersistentClear(id) => (MISC_PERSISTENT_CLEAR, id),
+            MiscRequest::GetExtendedType(id) => (MISC_GET_EXTENDED_TYPE_V2, id),
+            MiscRequest::GetDefaultValue(id) => (MISC_GET_DEFAULT_VALUE_V2, id),
+        }
+    }
+
+    /// `[cmd, id:u16]`.
+    pub fn encode(self) -> Vec<u8> {
+        let (c, id) = self.parts();
+        let [a, b] = id.to_le_bytes();
+        vec![c, a, b]
+    }
+
+    /// The request on 2:3.
+    pub fn to_packet(self) -> CrtpPacket {
+        packet(MISC_CHANNEL, self.encode()).unwrap_or_else(|_| CrtpPacket::null())
+    }
+
+    /// Device side: decodes an id-based misc request (`Err` for SET_BY_NAME, deprecated
+    /// v1 commands and malformed input).
+    pub fn decode(data: &[u8]) -> Result<MiscRequest> {
+        let mut r = Reader::new("param misc request", data);
+        let c = r.u8()?;
+        let id = r.u16()?;
+        r.finish()?;
+        Ok(match c {
+            MISC_PERSISTENT_STORE => MiscRequest::PersistentStore(id),
+            MISC_PERSISTENT_GET_STATE => MiscRequest::PersistentGetState(id),
+            MISC_PERSISTENT_CLEAR => MiscRequest::PersistentClear(id),
+            MISC_GET_EXTENDED_TYPE_V2 => MiscRequest::GetExtendedType(id),
+            MISC_GET_DEFAULT_VALUE_V2 => MiscRequest::GetDefaultValue(id),
+            found => return Err(ProtocolError::UnexpectedByte { what: "param misc command", offset: 0, found }),
+        })
+    }
+}
+
+/// An id-based misc reply: `[cmd, id:u16, rest…]` (meaning of `rest` per command, see
+/// the helper methods).
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct MiscIdReply {
+    /// Command byte (0x03, 0x04, 0x05, 0x07, 0x08).
+    pub command: u8,
+    /// Id.
+    pub id: u16,
+    /// Bytes after the id.
+    pub rest: Vec<u8>,
+}
+
+impl MiscIdReply {
+    fn first(&self) -> Result<u8> {
+        self.rest.first().copied().ok_or(ProtocolError::Truncated { what: "param misc reply", expected: 4, got: 3 })
+    }
+
+    /// `true` if it answers `req` (same command and id).
+    pub fn answers(&self, req: MiscRequest) -> bool {
+        req.parts() == (self.command, self.id)
+    }
+
+    /// PERSISTENT_STORE / PERSISTENT_CLEAR: the result byte (0 ok).
+    pub fn result(&self) -> Result<u8> {
+        self.first()
+    }
+
+    /// GET_EXTENDED_TYPE_V2: `Ok(ext)` for `[0, ext]`, `Err` carrying the errno otherwise.
+    pub fn extended_type(&self) -> Result<u8> {
+        match self.rest.as_slice() {
+            [0, ext] => Ok(*ext),
+            [e, ..] => Err(ProtocolError::UnexpectedByte { what: "extended type status", offset: 3, found: *e }),
+            [] => Err(ProtocolError::Truncated { what: "extended type reply", expected: 4, got: 3 }),
+        }
+    }
+
+    /// GET_DEFAULT_VALUE_V2: the default value for a param of type `ty`.
+    pub fn default_value(&self, ty: ParamType) -> Result<ParamValue> {
+        match self.rest.split_first() {
+            Some((0, v)) => ParamValue::from_le_bytes(ty, v),
+            Some((&e, _)) => Err(ProtocolError::UnexpectedByte { what: "default value status", offset: 3, found: e }),
+            None => Err(ProtocolError::Truncated { what: "default value reply", expected: 4, got: 3 }),
+        }
+    }
+
+    /// PERSISTENT_GET_STATE: `(stored?, default, stored value)`; state 2 (not found) is `Err`.
+    pub fn persistent_state(&self, ty: ParamType) -> Result<(bool, ParamValue, Option<ParamValue>)> {
+        let mut r = Reader::new("persistent state reply", &self.rest);
+        let state = r.u8()?;
+        let n = ty.size();
+        match state {
+            0 | 1 => {
+                let default = ParamValue::from_le_bytes(ty, r.bytes(n)?)?;
+                let stored = if state == 1 { Some(ParamValue::from_le_bytes(ty, r.bytes(n)?)?) } else { None };
+                r.finish()?;
+                Ok((state == 1, default, stored))
+            }
+            found => Err(ProtocolError::UnexpectedByte { what: "persistent state", offset: 3, found }),
+        }
+    }
+
+    /// Encodes `[cmd, id, rest…]` (device side).
+    pub fn encode(&self) -> Vec<u8> {
+        let mut v = vec![self.command];
+        v.extend_from_slice(&self.id.to_le_bytes());
+        v.extend_from_slice(&self.rest);
+        v
+    }
+
+    /// The reply on 2:3 (device side).
+    pub fn to_packet(&self) -> Result<CrtpPacket> {
+        packet(MISC_CHANNEL, self.encode())
+    }
+}
+
 /// What the Crazyflie sends on the misc channel.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum MiscReply {
     /// SET_BY_NAME result.
     SetByName(SetByNameReply),
     /// VALUE_UPDATED.
     ValueUpdated(ValueUpdated),
-    /// Another misc command (persistent store/get/clear, extended type, default value).
+    /// Reply to a [`MiscRequest`].
+    Id(MiscIdReply),
+    /// Another misc command (deprecated v1 forms).
     Other {
         /// Command byte.
         command: u8,
@@ -793,6 +934,16 @@ impl MiscReply {
         Ok(match c {
             MISC_SET_BY_NAME => MiscReply::SetByName(SetByNameReply::decode(data)?),
             MISC_VALUE_UPDATED => MiscReply::ValueUpdated(ValueUpdated::decode(data)?),
+            MISC_PERSISTENT_STORE
+            | MISC_PERSISTENT_GET_STATE
+            | MISC_PERSISTENT_CLEAR
+            | MISC_GET_EXTENDED_TYPE_V2
+            | MISC_GET_DEFAULT_VALUE_V2 => {
+                let mut r = Reader::new("param misc reply", data);
+                let command = r.u8()?;
+                let id = r.u16()?;
+                MiscReply::Id(MiscIdReply { command, id, rest: r.rest().to_vec() })
+            }
             command => MiscReply::Other { command },
         })
     }
@@ -977,12 +1128,52 @@ mod tests {
     }
 
     #[test]
+    fn misc_id_requests_and_replies() {
+        let cases = [
+            (MiscRequest::PersistentStore(0x0102), [0x03, 0x02, 0x01]),
+            (MiscRequest::PersistentGetState(5), [0x04, 5, 0]),
+            (MiscRequest::PersistentClear(5), [0x05, 5, 0]),
+            (MiscRequest::GetExtendedType(5), [0x07, 5, 0]),
+            (MiscRequest::GetDefaultValue(5), [0x08, 5, 0]),
+        ];
+        for (req, bytes) in cases {
+            assert_eq!(req.encode(), bytes.to_vec());
+            assert_eq!(req.to_packet().to_bytes()[0], 0x23);
+            assert_eq!(MiscRequest::decode(&bytes).unwrap(), req);
+        }
+        assert!(MiscRequest::decode(&[0x00, 5, 0]).is_err());
+        assert!(MiscRequest::decode(&[0x03, 5]).is_err());
+
+        let id = |b: &[u8]| match MiscReply::decode(b).unwrap() {
+            MiscReply::Id(r) => r,
+            other => panic!("{other:?}"),
+        };
+        let store = id(&[0x03, 5, 0, 0]);
+        assert!(store.answers(MiscRequest::PersistentStore(5)));
+        assert!(!store.answers(MiscRequest::PersistentClear(5)));
+        assert_eq!(store.result().unwrap(), 0);
+        assert_eq!(store.encode(), vec![0x03, 5, 0, 0]);
+        assert_eq!(id(&[0x07, 5, 0, 0, 1]).extended_type().unwrap(), 1);
+        assert!(id(&[0x07, 5, 0, 2]).extended_type().is_err());
+        assert_eq!(id(&[0x08, 5, 0, 0, 0x10, 0x00]).default_value(ParamType::U16).unwrap(), ParamValue::U16(16));
+        assert!(id(&[0x08, 5, 0, 2]).default_value(ParamType::U16).is_err());
+        // [0x04, id, state, default, stored]
+        let st = id(&[0x04, 5, 0, 1, 7, 9]);
+        assert_eq!(st.persistent_state(ParamType::U8).unwrap(), (true, ParamValue::U8(7), Some(ParamValue::U8(9))));
+        let st = id(&[0x04, 5, 0, 0, 7]);
+        assert_eq!(st.persistent_state(ParamType::U8).unwrap(), (false, ParamValue::U8(7), None));
+        assert!(id(&[0x04, 5, 0, 2]).persistent_state(ParamType::U8).is_err());
+        assert!(id(&[0x04, 5, 0, 1, 7]).persistent_state(ParamType::U8).is_err());
+        assert!(MiscReply::decode(&[0x03, 5]).is_err());
+    }
+
+    #[test]
     fn value_updated_vector() {
         let v = ValueUpdated::decode(&[0x01, 0x10, 0x00, 0x00]).unwrap();
         assert_eq!(v, ValueUpdated { id: 0x10, value: vec![0] });
         assert_eq!(ValueUpdated::new(0x10, &ParamValue::U8(0)).to_packet().unwrap().to_bytes(), vec![0x23, 0x01, 0x10, 0x00, 0x00]);
         assert_eq!(MiscReply::decode(&[0x01, 0x10, 0x00, 0x00]).unwrap(), MiscReply::ValueUpdated(v));
-        assert_eq!(MiscReply::decode(&[0x07, 1, 0, 0, 1]).unwrap(), MiscReply::Other { command: 7 });
+        assert_eq!(MiscReply::decode(&[0x06, 1, 0, 0, 1]).unwrap(), MiscReply::Other { command: 6 });
         assert!(MiscReply::decode(&[]).is_err());
     }
 }

@@ -144,7 +144,13 @@ proptest! {
         let _ = SetByName::decode(&data);
         let _ = SetByNameReply::decode(&data);
         let _ = ValueUpdated::decode(&data);
-        let _ = MiscReply::decode(&data);
+        if let Ok(MiscReply::Id(r)) = MiscReply::decode(&data) {
+            let _ = r.result();
+            let _ = r.extended_type();
+            let _ = r.default_value(ty);
+            let _ = r.persistent_state(ty);
+        }
+        let _ = lhgeo_crazyflie_protocol::param::MiscRequest::decode(&data);
         let mut cache = vec![1u8];
         cache.extend(&data);
         let _ = ParamToc::from_cache_bytes(&cache);
