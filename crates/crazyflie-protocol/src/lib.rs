@@ -20,7 +20,43 @@
 //!
 //! Invariants: decoders never panic on any input (fuzzed with proptest); requests that
 //! would halt or reflash the Crazyflie cannot be built (see [`usb::CrazyflieUsbRoute`]).
+//!
+//! Typical client flow (reading a base station's geometry):
+//!
+//! ```
+//! use lhgeo_crazyflie_protocol::crtp::CrtpPacket;
+//! use lhgeo_crazyflie_protocol::lighthouse::{BsGeometry, LighthouseLayout};
+//! use lhgeo_crazyflie_protocol::mem::{MemReply, MemRequest};
+//!
+//! # fn main() -> Result<(), lhgeo_crazyflie_protocol::ProtocolError> {
+//! // 1. GET_NBR_OF_MEMS: the reply is the only source of valid memory ids.
+//! assert_eq!(MemRequest::GetCount.to_packet().to_bytes(), [0x40, 0x01]);
+//! let reply = CrtpPacket::try_from(&[0x40, 0x01, 2][..])?;
+//! let MemReply::Count(count) = MemReply::decode(&reply)? else { unreachable!() };
+//! assert!(count.id(2).is_err()); // id >= count would halt the firmware: not constructible
+//! let lh = count.id(1)?;
+//!
+//! // 2. GET_MEM_INFO said type 0x14, size 4340 => 4 slots.
+//! let layout = LighthouseLayout::from_mem_size(4340)?;
+//! let slot = layout.slot(0)?;
+//!
+//! // 3. Read the 49-byte record in 24-byte chunks, stop-and-wait per chunk.
+//! let reads = BsGeometry::read_requests(lh, slot)?;
+//! assert_eq!(reads.len(), 3);
+//! let mut record = Vec::new();
+//! for req in &reads {
+//!     let _bytes = req.to_packet().to_bytes(); // send, then await the matching reply
+//!     # let MemRequest::Read { len, .. } = req else { unreachable!() };
+//!     # record.extend(std::iter::repeat(0u8).take(len.get().into()));
+//! }
+//! let geometry = BsGeometry::try_from(&record[..])?;
+//! assert!(!geometry.valid);
+//! # Ok(())
+//! # }
+//! ```
 #![warn(missing_docs)]
+#![forbid(unsafe_code)]
+#![cfg_attr(not(test), warn(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
 pub mod crtp;
 pub mod error;
