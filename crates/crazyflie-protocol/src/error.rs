@@ -91,6 +91,15 @@ pub enum ProtocolError {
         /// Why it is refused.
         what: &'static str,
     },
+    /// The Crazyflie answered with a non-zero status/result byte (usually an errno, see
+    /// [`Errno::from_code`]).
+    #[error("{what}: device status {status}")]
+    DeviceStatus {
+        /// Which operation.
+        what: &'static str,
+        /// The status byte.
+        status: u8,
+    },
     /// A request the addressed radio does not support (and might misinterpret).
     #[error("{what} is not supported by this radio")]
     Unsupported {

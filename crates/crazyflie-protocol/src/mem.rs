@@ -447,6 +447,159 @@ pub fn write_chunks(id: MemId, addr: u32, data: &[u8]) -> Result<Vec<MemRequest>
         .collect())
 }
 
+/// Progress of a [`ReadTransfer`] / [`WriteTransfer`] after a reply.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TransferStep {
+    /// The reply does not answer the outstanding chunk (other memory/address, or a late
+    /// duplicate): ignore it and keep waiting.
+    NotMine,
+    /// Chunk accepted; send [`ReadTransfer::request`] / [`WriteTransfer::request`] next.
+    Continue {
+        /// Bytes transferred so far.
+        done: u32,
+        /// Total bytes.
+        total: u32,
+    },
+    /// All chunks accepted.
+    Done,
+}
+
+/// A chunked read as a sans-IO state machine: send [`ReadTransfer::request`], feed every
+/// memory reply to [`ReadTransfer::on_reply`], resend the same request on timeout
+/// (reads are idempotent). Chunks go in increasing address order, one at a time.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReadTransfer {
+    chunks: Vec<MemRequest>,
+    next: usize,
+    data: Vec<u8>,
+    total: u32,
+}
+
+impl ReadTransfer {
+    /// A read of `len` bytes at `addr` of memory `id`.
+    pub fn new(id: MemId, addr: u32, len: u32) -> Result<ReadTransfer> {
+        Ok(ReadTransfer { chunks: read_chunks(id, addr, len)?, next: 0, data: Vec::new(), total: len })
+    }
+
+    /// The chunk to send now (or resend after a timeout); `None` when done.
+    pub fn request(&self) -> Option<&MemRequest> {
+        self.chunks.get(self.next)
+    }
+
+    /// `(done, total)` bytes.
+    pub fn progress(&self) -> (u32, u32) {
+        (self.data.len() as u32, self.total)
+    }
+
+    /// `true` when all chunks were read.
+    pub fn is_done(&self) -> bool {
+        self.next >= self.chunks.len()
+    }
+
+    /// The bytes read so far (all of them once done).
+    pub fn data(&self) -> &[u8] {
+        &self.data
+    }
+
+    /// Consumes the transfer, returning the data.
+    pub fn into_data(self) -> Vec<u8> {
+        self.data
+    }
+
+    /// Feeds a memory reply. `Err(DeviceStatus)` if the Crazyflie refused the chunk
+    /// (EIO: out of range / unsupported), `Err` if it returned the wrong number of bytes.
+    pub fn on_reply(&mut self, reply: &MemReply) -> Result<TransferStep> {
+        let Some(req) = self.chunks.get(self.next) else {
+            return Ok(TransferStep::NotMine);
+        };
+        if !req.is_answered_by(reply) {
+            return Ok(TransferStep::NotMine);
+        }
+        let (MemRequest::Read { len, .. }, MemReply::Read(r)) = (req, reply) else {
+            return Ok(TransferStep::NotMine);
+        };
+        if r.status != STATUS_OK {
+            return Err(ProtocolError::DeviceStatus { what: "memory read", status: r.status });
+        }
+        let want = usize::from(len.get());
+        if r.data.len() < want {
+            return Err(ProtocolError::Truncated { what: "memory read reply data", expected: want, got: r.data.len() });
+        }
+        check_max("memory read reply data", want, r.data.len())?;
+        self.data.extend_from_slice(&r.data);
+        self.next += 1;
+        Ok(if self.is_done() {
+            TransferStep::Done
+        } else {
+            TransferStep::Continue { done: self.data.len() as u32, total: self.total }
+        })
+    }
+}
+
+/// A chunked write as a sans-IO state machine (same protocol as [`ReadTransfer`]; LH
+/// record writes are idempotent, so resending the outstanding chunk on timeout is safe).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WriteTransfer {
+    chunks: Vec<MemRequest>,
+    next: usize,
+    done: u32,
+    total: u32,
+}
+
+impl WriteTransfer {
+    /// A write of `data` at `addr` of memory `id`, in 24-byte chunks.
+    pub fn new(id: MemId, addr: u32, data: &[u8]) -> Result<WriteTransfer> {
+        Ok(WriteTransfer { chunks: write_chunks(id, addr, data)?, next: 0, done: 0, total: data.len() as u32 })
+    }
+
+    /// From an explicit chunk list (e.g. [`crate::lighthouse::BsGeometry::write_requests`]);
+    /// `Err` if any entry is not a write.
+    pub fn from_requests(chunks: Vec<MemRequest>) -> Result<WriteTransfer> {
+        let mut total = 0u32;
+        for c in &chunks {
+            match c {
+                MemRequest::Write { data, .. } => total += data.0.len() as u32,
+                _ => return Err(ProtocolError::UnexpectedByte { what: "write transfer chunk kind", offset: 0, found: 0 }),
+            }
+        }
+        Ok(WriteTransfer { chunks, next: 0, done: 0, total })
+    }
+
+    /// The chunk to send now (or resend after a timeout); `None` when done.
+    pub fn request(&self) -> Option<&MemRequest> {
+        self.chunks.get(self.next)
+    }
+
+    /// `(done, total)` bytes.
+    pub fn progress(&self) -> (u32, u32) {
+        (self.done, self.total)
+    }
+
+    /// `true` when all chunks were acknowledged.
+    pub fn is_done(&self) -> bool {
+        self.next >= self.chunks.len()
+    }
+
+    /// Feeds a memory reply. `Err(DeviceStatus)` if the Crazyflie refused the chunk.
+    pub fn on_reply(&mut self, reply: &MemReply) -> Result<TransferStep> {
+        let Some(req) = self.chunks.get(self.next) else {
+            return Ok(TransferStep::NotMine);
+        };
+        if !req.is_answered_by(reply) {
+            return Ok(TransferStep::NotMine);
+        }
+        let (MemRequest::Write { data, .. }, MemReply::Write(w)) = (req, reply) else {
+            return Ok(TransferStep::NotMine);
+        };
+        if w.status != STATUS_OK {
+            return Err(ProtocolError::DeviceStatus { what: "memory write", status: w.status });
+        }
+        self.done += data.0.len() as u32;
+        self.next += 1;
+        Ok(if self.is_done() { TransferStep::Done } else { TransferStep::Continue { done: self.done, total: self.total } })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -540,6 +693,74 @@ mod tests {
         assert!(req.is_answered_by(&ok));
         assert!(!req.is_answered_by(&other));
         assert!(!MemRequest::GetCount.is_answered_by(&ok));
+    }
+
+    /// The memory tester: every byte reads as `addr & 0xFF`.
+    fn tester_reply(req: &MemRequest) -> MemReply {
+        match req {
+            MemRequest::Read { id, addr, len } => MemReply::Read(ReadReply {
+                id: id.get(),
+                addr: *addr,
+                status: 0,
+                data: (0..u32::from(len.get())).map(|i| ((addr + i) & 0xFF) as u8).collect(),
+            }),
+            MemRequest::Write { id, addr, .. } => MemReply::Write(WriteReply { id: id.get(), addr: *addr, status: 0 }),
+            _ => unreachable!(),
+        }
+    }
+
+    #[test]
+    fn read_transfer_against_memory_tester() {
+        let id = MemCount::new(2).id(1).unwrap();
+        let mut t = ReadTransfer::new(id, 0xF0, 61).unwrap();
+        let mut steps = Vec::new();
+        while let Some(req) = t.request().cloned() {
+            // a stale reply for another address is ignored
+            let stale = MemReply::Read(ReadReply { id: 1, addr: 0x10, status: 0, data: vec![0; 24] });
+            assert_eq!(t.on_reply(&stale).unwrap(), TransferStep::NotMine);
+            steps.push(t.on_reply(&tester_reply(&req)).unwrap());
+        }
+        assert_eq!(
+            steps,
+            vec![
+                TransferStep::Continue { done: 24, total: 61 },
+                TransferStep::Continue { done: 48, total: 61 },
+                TransferStep::Done
+            ]
+        );
+        let expected: Vec<u8> = (0xF0u32..0xF0 + 61).map(|a| (a & 0xFF) as u8).collect();
+        assert_eq!(t.data(), &expected[..]);
+        // once done, every reply is NotMine
+        let late = MemReply::Read(ReadReply { id: 1, addr: 0xF0, status: 0, data: vec![0; 24] });
+        assert_eq!(t.on_reply(&late).unwrap(), TransferStep::NotMine);
+    }
+
+    #[test]
+    fn transfer_errors() {
+        let id = MemCount::new(1).id(0).unwrap();
+        let mut t = ReadTransfer::new(id, 0, 10).unwrap();
+        let eio = MemReply::Read(ReadReply { id: 0, addr: 0, status: STATUS_EIO, data: vec![] });
+        assert_eq!(t.on_reply(&eio), Err(ProtocolError::DeviceStatus { what: "memory read", status: 5 }));
+        let short = MemReply::Read(ReadReply { id: 0, addr: 0, status: 0, data: vec![0; 9] });
+        assert!(t.on_reply(&short).is_err());
+        let long = MemReply::Read(ReadReply { id: 0, addr: 0, status: 0, data: vec![0; 11] });
+        assert!(t.on_reply(&long).is_err());
+        assert!(!t.is_done());
+
+        let mut w = WriteTransfer::new(id, 0x30, &[1; 30]).unwrap();
+        assert_eq!(w.progress(), (0, 30));
+        let first = w.request().cloned().unwrap();
+        assert_eq!(w.on_reply(&tester_reply(&first)).unwrap(), TransferStep::Continue { done: 24, total: 30 });
+        // a duplicate reply for the first chunk (after a resend) no longer matches
+        assert_eq!(w.on_reply(&tester_reply(&first)).unwrap(), TransferStep::NotMine);
+        let bad = MemReply::Write(WriteReply { id: 0, addr: 0x48, status: 5 });
+        assert!(matches!(w.on_reply(&bad), Err(ProtocolError::DeviceStatus { status: 5, .. })));
+        let second = w.request().cloned().unwrap();
+        assert_eq!(w.on_reply(&tester_reply(&second)).unwrap(), TransferStep::Done);
+        assert!(w.is_done() && w.request().is_none());
+        assert!(WriteTransfer::from_requests(vec![MemRequest::GetCount]).is_err());
+        let w = WriteTransfer::from_requests(write_chunks(id, 0, &[0; 49]).unwrap()).unwrap();
+        assert_eq!(w.progress(), (0, 49));
     }
 
     #[test]

@@ -94,6 +94,12 @@ proptest! {
         let _ = MemRequest::decode(&p, MemCount::new(count));
         if let Ok(r) = MemReply::decode(&p) {
             let _ = r.to_packet();
+            if let Ok(id) = MemCount::new(count).id(data[0]) {
+                let mut rt = lhgeo_crazyflie_protocol::mem::ReadTransfer::new(id, 0, 30).unwrap();
+                let _ = rt.on_reply(&r);
+                let mut wt = lhgeo_crazyflie_protocol::mem::WriteTransfer::new(id, 0, &[0; 30]).unwrap();
+                let _ = wt.on_reply(&r);
+            }
         }
         let other = CrtpPacket::new(Port::LOG, Channel::C1, p.data().to_vec()).unwrap();
         let _ = MemRequest::decode(&other, MemCount::new(count));
