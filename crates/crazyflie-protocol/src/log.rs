@@ -222,6 +222,139 @@ impl LogTocReply {
     }
 }
 
+/// A complete log TOC (ids `0..count`).
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct LogToc {
+    info: LogTocInfo,
+    items: Vec<LogTocItem>,
+}
+
+impl LogToc {
+    /// Assembles a TOC; `Err` unless the items are exactly ids `0..info.count`.
+    pub fn new(info: LogTocInfo, mut items: Vec<LogTocItem>) -> Result<LogToc> {
+        items.sort_by_key(|i| i.id);
+        let ok = items.len() == usize::from(info.count) && items.iter().enumerate().all(|(i, it)| usize::from(it.id) == i);
+        if !ok {
+            return Err(ProtocolError::OutOfRange {
+                what: "log TOC items",
+                value: items.len() as u64,
+                min: info.count.into(),
+                max: info.count.into(),
+            });
+        }
+        Ok(LogToc { info, items })
+    }
+
+    /// The info.
+    pub fn info(&self) -> LogTocInfo {
+        self.info
+    }
+
+    /// Items in id order.
+    pub fn items(&self) -> &[LogTocItem] {
+        &self.items
+    }
+
+    /// Item by `group.name`.
+    pub fn find(&self, group: &str, name: &str) -> Option<&LogTocItem> {
+        self.items.iter().find(|i| i.group == group && i.name == name)
+    }
+
+    /// Cache bytes: `[version, crc:u32, count:u16, max_blocks, max_ops, (type, group, 0, name, 0)…]`.
+    pub fn to_cache_bytes(&self) -> Vec<u8> {
+        let mut v = self.info.cache_key().to_bytes().to_vec();
+        v.extend_from_slice(&self.info.count.to_le_bytes());
+        v.extend([self.info.max_blocks, self.info.max_ops]);
+        for it in &self.items {
+            v.push(it.item_type.to_byte());
+            put_names(&mut v, &it.group, &it.name);
+        }
+        v
+    }
+
+    /// Decodes [`LogToc::to_cache_bytes`].
+    pub fn from_cache_bytes(b: &[u8]) -> Result<LogToc> {
+        let mut r = Reader::new("log TOC cache", b);
+        r.expect(crate::toc::TOC_CACHE_VERSION)?;
+        let crc = r.u32()?;
+        let count = r.u16()?;
+        let max_blocks = r.u8()?;
+        let max_ops = r.u8()?;
+        let mut items = Vec::new();
+        for id in 0..count {
+            let item_type = LogItemType::from_byte(r.u8()?)?;
+            let (group, name) = read_names(&mut r)?;
+            items.push(LogTocItem { id, item_type, group, name });
+        }
+        r.finish()?;
+        LogToc::new(LogTocInfo { count, crc, max_blocks, max_ops }, items)
+    }
+}
+
+/// Log TOC download as a sans-IO state machine (requests are
+/// [`crate::param::TocRequest`] sent with `to_packet_on(Port::LOG)`).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct LogTocDownload {
+    info: Option<LogTocInfo>,
+    items: Vec<LogTocItem>,
+}
+
+impl LogTocDownload {
+    /// Starts with GET_INFO.
+    pub fn new() -> LogTocDownload {
+        LogTocDownload::default()
+    }
+
+    /// The request to send now; `None` when complete.
+    pub fn request(&self) -> Option<crate::param::TocRequest> {
+        use crate::param::TocRequest;
+        match self.info {
+            None => Some(TocRequest::GetInfo),
+            Some(i) if self.items.len() < usize::from(i.count) => Some(TocRequest::GetItem(self.items.len() as u16)),
+            Some(_) => None,
+        }
+    }
+
+    /// The info, once received.
+    pub fn info(&self) -> Option<LogTocInfo> {
+        self.info
+    }
+
+    /// Feeds a reply (same steps as the param TOC; [`LogTocDownload::info`] has the
+    /// block limits). `Err` if an id below the count is reported out of range.
+    pub fn on_reply(&mut self, reply: &LogTocReply) -> Result<crate::param::TocStep> {
+        use crate::param::{TocInfo, TocRequest, TocStep};
+        match (self.request(), reply) {
+            (Some(TocRequest::GetInfo), LogTocReply::Info(i)) => {
+                self.info = Some(*i);
+                Ok(if i.count == 0 { TocStep::Done } else { TocStep::Info(TocInfo { count: i.count, crc: i.crc }) })
+            }
+            (Some(TocRequest::GetItem(id)), LogTocReply::Item(it)) if it.id == id => {
+                self.items.push(it.clone());
+                let total = self.info.map_or(0, |i| i.count);
+                Ok(if self.items.len() == usize::from(total) {
+                    TocStep::Done
+                } else {
+                    TocStep::Continue { done: self.items.len() as u16, total }
+                })
+            }
+            (Some(TocRequest::GetItem(id)), LogTocReply::ItemOutOfRange) => Err(ProtocolError::OutOfRange {
+                what: "log TOC item reported out of range",
+                value: id.into(),
+                min: 0,
+                max: self.info.map_or(0, |i| i.count).into(),
+            }),
+            _ => Ok(TocStep::NotMine),
+        }
+    }
+
+    /// The complete TOC; `Err` if not done yet.
+    pub fn into_toc(self) -> Result<LogToc> {
+        let info = self.info.ok_or(ProtocolError::Truncated { what: "log TOC download", expected: 1, got: 0 })?;
+        LogToc::new(info, self.items)
+    }
+}
+
 /// A variable in a block: TOC id and type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct LogVar {
@@ -673,6 +806,35 @@ mod tests {
         assert_eq!(LogTocReply::decode(&[0x02]).unwrap(), LogTocReply::ItemOutOfRange);
         assert!(LogTocReply::decode(&[0x02, 0x07, 0x00, 0x0F, b'a', 0, b'b', 0]).is_err());
         assert!(LogTocReply::decode(&info[..8]).is_err());
+    }
+
+    #[test]
+    fn toc_download_and_cache() {
+        let item = |id: u16, n: &str| LogTocItem {
+            id,
+            item_type: LogItemType::from_byte(0x22).unwrap(),
+            group: "lighthouse".into(),
+            name: n.into(),
+        };
+        let mut d = LogTocDownload::new();
+        let info = LogTocInfo { count: 2, crc: 0xAABB_CCDD, max_blocks: 16, max_ops: 128 };
+        use crate::param::{TocInfo, TocStep};
+        assert_eq!(d.on_reply(&LogTocReply::Item(item(0, "x"))).unwrap(), TocStep::NotMine);
+        assert_eq!(d.on_reply(&LogTocReply::Info(info)).unwrap(), TocStep::Info(TocInfo { count: 2, crc: 0xAABB_CCDD }));
+        assert_eq!(d.info(), Some(info));
+        assert_eq!(d.on_reply(&LogTocReply::Item(item(0, "bsGeoVal"))).unwrap(), TocStep::Continue { done: 1, total: 2 });
+        assert_eq!(d.on_reply(&LogTocReply::Item(item(1, "bsCalVal"))).unwrap(), TocStep::Done);
+        assert_eq!(d.request(), None);
+        let toc = d.into_toc().unwrap();
+        assert_eq!(toc.find("lighthouse", "bsCalVal").unwrap().var(), LogVar { id: 1, ty: LogType::U16 });
+        let bytes = toc.to_cache_bytes();
+        assert_eq!(&bytes[..9], &[1, 0xDD, 0xCC, 0xBB, 0xAA, 2, 0, 16, 128]);
+        assert_eq!(LogToc::from_cache_bytes(&bytes).unwrap(), toc);
+        assert!(LogToc::from_cache_bytes(&bytes[..bytes.len() - 2]).is_err());
+        let mut e = LogTocDownload::new();
+        e.on_reply(&LogTocReply::Info(info)).unwrap();
+        assert!(e.on_reply(&LogTocReply::ItemOutOfRange).is_err());
+        assert!(LogToc::new(info, vec![item(1, "a"), item(1, "b")]).is_err());
     }
 
     #[test]

@@ -480,6 +480,86 @@ impl ParamToc {
     }
 }
 
+/// Progress of a TOC download after a reply.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TocStep {
+    /// The reply does not answer the outstanding request: ignore it.
+    NotMine,
+    /// The info arrived: check the cache for [`TocInfo::cache_key`] (and stop downloading
+    /// on a hit), otherwise keep sending requests.
+    Info(TocInfo),
+    /// An item arrived.
+    Continue {
+        /// Items received.
+        done: u16,
+        /// Items in the TOC.
+        total: u16,
+    },
+    /// All items received.
+    Done,
+}
+
+/// Parameter TOC download as a sans-IO state machine: send [`ParamTocDownload::request`]
+/// (again on timeout), feed channel-0 replies to [`ParamTocDownload::on_reply`].
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ParamTocDownload {
+    info: Option<TocInfo>,
+    items: Vec<ParamTocItem>,
+}
+
+impl ParamTocDownload {
+    /// Starts with GET_INFO.
+    pub fn new() -> ParamTocDownload {
+        ParamTocDownload::default()
+    }
+
+    /// The request to send now; `None` when complete.
+    pub fn request(&self) -> Option<TocRequest> {
+        match self.info {
+            None => Some(TocRequest::GetInfo),
+            Some(i) if self.items.len() < usize::from(i.count) => Some(TocRequest::GetItem(self.items.len() as u16)),
+            Some(_) => None,
+        }
+    }
+
+    /// The info, once received.
+    pub fn info(&self) -> Option<TocInfo> {
+        self.info
+    }
+
+    /// Feeds a reply. `Err` if the Crazyflie says an id below its own count is out of range.
+    pub fn on_reply(&mut self, reply: &TocReply) -> Result<TocStep> {
+        match (self.request(), reply) {
+            (Some(TocRequest::GetInfo), TocReply::Info(i)) => {
+                self.info = Some(*i);
+                Ok(if i.count == 0 { TocStep::Done } else { TocStep::Info(*i) })
+            }
+            (Some(TocRequest::GetItem(id)), TocReply::Item(it)) if it.id == id => {
+                self.items.push(it.clone());
+                let total = self.info.map_or(0, |i| i.count);
+                Ok(if self.items.len() == usize::from(total) {
+                    TocStep::Done
+                } else {
+                    TocStep::Continue { done: self.items.len() as u16, total }
+                })
+            }
+            (Some(TocRequest::GetItem(id)), TocReply::ItemOutOfRange) => Err(ProtocolError::OutOfRange {
+                what: "param TOC item reported out of range",
+                value: id.into(),
+                min: 0,
+                max: self.info.map_or(0, |i| i.count).into(),
+            }),
+            _ => Ok(TocStep::NotMine),
+        }
+    }
+
+    /// The complete TOC; `Err` if not done yet.
+    pub fn into_toc(self) -> Result<ParamToc> {
+        let info = self.info.ok_or(ProtocolError::Truncated { what: "param TOC download", expected: 1, got: 0 })?;
+        ParamToc::new(info, self.items)
+    }
+}
+
 /// Read request `[id:u16]` on channel 1.
 pub fn read_request(id: u16) -> CrtpPacket {
     CrtpPacket::with_header(Header::new(Port::PARAM, READ_CHANNEL), id.to_le_bytes().to_vec())
@@ -1055,6 +1135,30 @@ mod tests {
         assert!(ParamToc::from_cache_bytes(&v2).is_err());
         assert!(ParamToc::new(TocInfo { count: 3, crc: 0 }, items.clone()).is_err());
         assert!(ParamToc::new(TocInfo { count: 2, crc: 0 }, vec![items[0].clone(), items[0].clone()]).is_err());
+    }
+
+    #[test]
+    fn toc_download() {
+        let mut d = ParamTocDownload::new();
+        assert_eq!(d.request(), Some(TocRequest::GetInfo));
+        assert_eq!(d.on_reply(&TocReply::ItemOutOfRange).unwrap(), TocStep::NotMine);
+        let info = TocInfo { count: 2, crc: 7 };
+        assert_eq!(d.on_reply(&TocReply::Info(info)).unwrap(), TocStep::Info(info));
+        assert_eq!(d.request(), Some(TocRequest::GetItem(0)));
+        assert_eq!(d.on_reply(&TocReply::Item(item(1, 0x08, "a", "b"))).unwrap(), TocStep::NotMine);
+        assert_eq!(d.on_reply(&TocReply::Item(item(0, 0x08, "a", "b"))).unwrap(), TocStep::Continue { done: 1, total: 2 });
+        assert_eq!(d.on_reply(&TocReply::Item(item(0, 0x08, "a", "b"))).unwrap(), TocStep::NotMine); // duplicate
+        assert!(d.clone().into_toc().is_err());
+        assert_eq!(d.on_reply(&TocReply::Item(item(1, 0x09, "a", "c"))).unwrap(), TocStep::Done);
+        assert_eq!(d.request(), None);
+        let toc = d.into_toc().unwrap();
+        assert_eq!(toc.find("a", "c").unwrap().item_type.value_type, ParamType::U16);
+        let mut e = ParamTocDownload::new();
+        e.on_reply(&TocReply::Info(info)).unwrap();
+        assert!(e.on_reply(&TocReply::ItemOutOfRange).is_err());
+        let mut empty = ParamTocDownload::new();
+        assert_eq!(empty.on_reply(&TocReply::Info(TocInfo { count: 0, crc: 0 })).unwrap(), TocStep::Done);
+        assert!(empty.into_toc().unwrap().items().is_empty());
     }
 
     #[test]

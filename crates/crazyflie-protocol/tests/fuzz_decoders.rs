@@ -137,7 +137,11 @@ proptest! {
         let _ = ParamItemType::from_byte(b);
         let _ = ParamType::from_code(b);
         let _ = TocRequest::decode(&data);
-        let _ = TocReply::decode(&data);
+        if let Ok(r) = TocReply::decode(&data) {
+            let mut d = lhgeo_crazyflie_protocol::param::ParamTocDownload::new();
+            let _ = d.on_reply(&r);
+            let _ = d.on_reply(&r);
+        }
         let _ = ParamValue::from_le_bytes(ty, &data);
         let _ = decode_read_request(&data);
         if let Ok(r) = ReadReply::decode(&data) {
@@ -166,7 +170,12 @@ proptest! {
 
     #[test]
     fn log(data in biased_bytes(), types in prop::collection::vec(1u8..9, 1..9)) {
-        let _ = LogTocReply::decode(&data);
+        if let Ok(r) = LogTocReply::decode(&data) {
+            let mut d = lhgeo_crazyflie_protocol::log::LogTocDownload::new();
+            let _ = d.on_reply(&r);
+            let _ = d.on_reply(&r);
+        }
+        let _ = lhgeo_crazyflie_protocol::log::LogToc::from_cache_bytes(&data);
         let _ = LogControl::decode(&data);
         let _ = LogControlReply::decode(&data);
         if let Ok(d) = LogData::decode(&data) {
