@@ -33,6 +33,15 @@ pub const SAFELINK_DISABLE: [u8; 3] = [0xFF, 0x05, 0x00];
 /// Probe sent once to check a chosen URI before connecting.
 pub const URI_PROBE: [u8; 3] = [0xFF, 0xFF, 0xFF];
 
+/// Link port (15) channel 0: echo (the Crazyflie sends the packet back).
+pub const LINK_ECHO_CHANNEL: Channel = Channel(0);
+/// Link port (15) channel 1: source (the Crazyflie sends data, for bandwidth tests).
+pub const LINK_SOURCE_CHANNEL: Channel = Channel(1);
+/// Link port (15) channel 2: sink (the Crazyflie drops the packet).
+pub const LINK_SINK_CHANNEL: Channel = Channel(2);
+/// Link port (15) channel 3: null packet.
+pub const NULL_CHANNEL: Channel = Channel(3);
+
 /// CRTP protocol version of current firmware (2026.x).
 pub const CURRENT_PROTOCOL_VERSION: u8 = 12;
 /// Lowest protocol version with the v2 (16-bit id) TOC commands this crate uses.

@@ -153,6 +153,13 @@ impl AngleStreamPacket {
         self.sweeps.map(|s| s.angles())
     }
 
+    /// Per sensor `(horizontal, vertical)` angles, radians, sensor order 0..=3
+    /// (the layout of the geometry crate's `BsVectors`).
+    pub fn sensor_angles(&self) -> [(f32, f32); 4] {
+        let [h, v] = self.angles();
+        [(h[0], v[0]), (h[1], v[1]), (h[2], v[2]), (h[3], v[3])]
+    }
+
     /// Decodes a 6:1 payload of type 10.
     pub fn decode(data: &[u8]) -> Result<AngleStreamPacket> {
         let mut r = Reader::new("angle stream packet", data);
@@ -439,6 +446,7 @@ mod tests {
         let p = AngleStreamPacket::decode(&ANGLE_VECTOR).unwrap();
         assert_eq!(p.base_station, 1);
         assert_eq!(p.angles(), [[0.5, 0.4375, 0.53125, 0.0], [-0.25, -1.25, -0.25, 1.75]]);
+        assert_eq!(p.sensor_angles()[1], (0.4375, -1.25));
         assert_eq!(p.encode(), ANGLE_VECTOR.to_vec());
         let q = AngleStreamPacket::from_angles(1, p.angles());
         assert_eq!(q, p);

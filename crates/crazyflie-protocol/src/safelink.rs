@@ -37,6 +37,48 @@ pub fn is_enable_ack(payload: &[u8]) -> bool {
     payload == SAFELINK_ENABLE
 }
 
+/// The enable handshake: send [`SAFELINK_ENABLE`] until the ack payload echoes it, at most
+/// [`ENABLE_ATTEMPTS`] times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SafelinkEnable {
+    attempts: usize,
+}
+
+/// State of a [`SafelinkEnable`] handshake after an attempt.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EnableStep {
+    /// Send [`SAFELINK_ENABLE`] again.
+    Retry,
+    /// Enabled: use [`SafelinkHost::new`].
+    Enabled,
+    /// No echo after [`ENABLE_ATTEMPTS`]: fall back to the unsafe link (very old nRF firmware).
+    Unsupported,
+}
+
+impl SafelinkEnable {
+    /// A new handshake.
+    pub fn new() -> SafelinkEnable {
+        SafelinkEnable::default()
+    }
+
+    /// The bytes to send for the next attempt.
+    pub fn packet(&self) -> [u8; 3] {
+        SAFELINK_ENABLE
+    }
+
+    /// Records the outcome of one attempt.
+    pub fn on_ack(&mut self, received: bool, payload: &[u8]) -> EnableStep {
+        self.attempts += 1;
+        if received && is_enable_ack(payload) {
+            EnableStep::Enabled
+        } else if self.attempts >= ENABLE_ATTEMPTS {
+            EnableStep::Unsupported
+        } else {
+            EnableStep::Retry
+        }
+    }
+}
+
 /// What one transaction delivered to the host.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Downlink {
@@ -217,6 +259,19 @@ mod tests {
         assert_eq!(h.bits(), (true, false));
         assert_eq!(h.on_ack(true, &[]), Downlink::Empty);
         assert!(matches!(h.on_ack(true, &[0x20; 32]), Downlink::Invalid(_)));
+    }
+
+    #[test]
+    fn enable_handshake() {
+        let mut e = SafelinkEnable::new();
+        assert_eq!(e.packet(), [0xFF, 0x05, 0x01]);
+        assert_eq!(e.on_ack(false, &[]), EnableStep::Retry);
+        assert_eq!(e.on_ack(true, &[0xF3]), EnableStep::Retry);
+        assert_eq!(e.on_ack(true, &[0xFF, 0x05, 0x01]), EnableStep::Enabled);
+        let mut e = SafelinkEnable::new();
+        let steps: Vec<EnableStep> = (0..ENABLE_ATTEMPTS).map(|_| e.on_ack(true, &[0xF3])).collect();
+        assert_eq!(steps.last(), Some(&EnableStep::Unsupported));
+        assert!(steps[..ENABLE_ATTEMPTS - 1].iter().all(|s| *s == EnableStep::Retry));
     }
 
     #[test]
