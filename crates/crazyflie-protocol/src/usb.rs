@@ -204,6 +204,27 @@ pub enum DataRate {
     Rate2M = 2,
 }
 
+impl DataRate {
+    /// URI spelling: `250K`, `1M`, `2M`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DataRate::Rate250K => "250K",
+            DataRate::Rate1M => "1M",
+            DataRate::Rate2M => "2M",
+        }
+    }
+
+    /// Parses the URI spelling (case-insensitive).
+    pub fn from_uri(s: &str) -> Result<DataRate> {
+        match s.to_ascii_uppercase().as_str() {
+            "250K" => Ok(DataRate::Rate250K),
+            "1M" => Ok(DataRate::Rate1M),
+            "2M" => Ok(DataRate::Rate2M),
+            _ => Err(ProtocolError::InvalidString { what: "data rate" }),
+        }
+    }
+}
+
 impl TryFrom<u16> for DataRate {
     type Error = ProtocolError;
     fn try_from(v: u16) -> Result<DataRate> {
@@ -926,6 +947,15 @@ mod tests {
         let seq = RadioCommand::reset_sequence(RadioChannel::CRAZYFLIE_DEFAULT, RadioAddress::DEFAULT);
         let reqs: Vec<u8> = seq.iter().map(|c| c.to_control(PA).unwrap().request).collect();
         assert_eq!(reqs, vec![0x24, 0x03, 0x01, 0x20, 0x02, 0x04, 0x06, 0x05, 0x10]);
+    }
+
+    #[test]
+    fn data_rate_uri() {
+        for r in [DataRate::Rate250K, DataRate::Rate1M, DataRate::Rate2M] {
+            assert_eq!(DataRate::from_uri(r.as_str()).unwrap(), r);
+        }
+        assert_eq!(DataRate::from_uri("2m").unwrap(), DataRate::Rate2M);
+        assert!(DataRate::from_uri("3M").is_err());
     }
 
     #[test]
