@@ -299,6 +299,16 @@ pub mod platform {
         }
     }
 
+    /// Checks a reported CRTP protocol version against [`super::MIN_PROTOCOL_VERSION`]
+    /// (v2 TOC commands); newer versions are accepted.
+    pub fn check_protocol_version(found: u8) -> Result<u8> {
+        if found >= super::MIN_PROTOCOL_VERSION {
+            Ok(found)
+        } else {
+            Err(ProtocolError::ProtocolVersionNotSupported { min: super::MIN_PROTOCOL_VERSION, found })
+        }
+    }
+
     /// A reply on 13:1.
     #[derive(Debug, Clone, PartialEq, Eq, Hash)]
     pub enum VersionReply {
@@ -444,5 +454,11 @@ mod tests {
         assert_eq!(VersionCommand::decode_request(&[0x02]).unwrap(), VersionCommand::GetDeviceType);
         assert!(VersionCommand::decode_request(&[0x03]).is_err());
         assert!(VersionReply::decode(&[0x00]).is_err());
+        assert_eq!(check_protocol_version(12), Ok(12));
+        assert_eq!(check_protocol_version(4), Ok(4));
+        assert_eq!(
+            check_protocol_version(3),
+            Err(ProtocolError::ProtocolVersionNotSupported { min: 4, found: 3 })
+        );
     }
 }

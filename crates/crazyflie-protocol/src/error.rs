@@ -100,6 +100,14 @@ pub enum ProtocolError {
         /// The status byte.
         status: u8,
     },
+    /// The Crazyflie's CRTP protocol version is older than this crate needs (TOC v2).
+    #[error("CRTP protocol version {found} not supported (need at least {min})")]
+    ProtocolVersionNotSupported {
+        /// Lowest supported version.
+        min: u8,
+        /// Version reported by the Crazyflie.
+        found: u8,
+    },
     /// A request the addressed radio does not support (and might misinterpret).
     #[error("{what} is not supported by this radio")]
     Unsupported {
