@@ -31,10 +31,8 @@ use crate::proto::{
     MEM_WRITE_CHUNK,
 };
 
-/// Supported CRTP protocol versions (TOC v2 needs ≥ 4).
-pub const MIN_PROTOCOL_VERSION: u8 = 4;
-/// Highest protocol version this client knows.
-pub const MAX_PROTOCOL_VERSION: u8 = 13;
+/// Lowest supported CRTP protocol version (TOC v2 needs ≥ 4); newer ones are accepted.
+pub use lhgeo_crazyflie_protocol::crtp::MIN_PROTOCOL_VERSION;
 
 /// Request timing.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -433,8 +431,8 @@ impl Crazyflie {
     pub async fn init(&self) -> Result<u8, ClientError> {
         let r = self.req(port::PLATFORM, 1, vec![0x00], 1).await?;
         let v = *r.data.get(1).ok_or(ClientError::Malformed("protocol version"))?;
-        if !(MIN_PROTOCOL_VERSION..=MAX_PROTOCOL_VERSION).contains(&v) {
-            return Err(ClientError::ProtocolVersionNotSupported { min: MIN_PROTOCOL_VERSION, max: MAX_PROTOCOL_VERSION, found: v });
+        if lhgeo_crazyflie_protocol::crtp::platform::check_protocol_version(v).is_err() {
+            return Err(ClientError::ProtocolVersionNotSupported { min: MIN_PROTOCOL_VERSION, found: v });
         }
         *self.protocol_version.borrow_mut() = Some(v);
         Ok(v)

@@ -71,13 +71,11 @@ pub enum ClientError {
         /// Attempts made.
         attempts: u32,
     },
-    /// CRTP protocol version outside the supported range.
-    #[error("CRTP protocol version {found} not supported (need {min}..={max})")]
+    /// CRTP protocol version too old (the v2 TOC commands are needed).
+    #[error("CRTP protocol version {found} not supported (need ≥ {min})")]
     ProtocolVersionNotSupported {
         /// Lowest supported.
         min: u8,
-        /// Highest supported.
-        max: u8,
         /// Reported by the Crazyflie.
         found: u8,
     },

@@ -424,6 +424,6 @@ fn typed_errors_persist_failure_slot_range_no_deck_and_protocol_version() {
     });
     assert_eq!(
         r,
-        Ok((Err(ClientError::ProtocolVersionNotSupported { min: 4, max: 13, found: 3 }), Err(ClientError::NoLighthouseDeck)))
+        Ok((Err(ClientError::ProtocolVersionNotSupported { min: 4, found: 3 }), Err(ClientError::NoLighthouseDeck)))
     );
 }
