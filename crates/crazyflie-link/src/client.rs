@@ -20,6 +20,7 @@ use futures::channel::oneshot;
 use futures::future::LocalBoxFuture;
 use futures::stream::LocalBoxStream;
 use futures::{FutureExt, StreamExt};
+use lhgeo_crazyflie_protocol::localization::MatchedAngleStreamPacket;
 use lhgeo_geometry::SystemType;
 
 use crate::clock::{timeout, SharedClock};
@@ -261,6 +262,33 @@ pub struct AngleSample {
     pub time: Duration,
     /// The packet.
     pub packet: AnglePacket,
+}
+
+/// One matched-stream group: simultaneous angles of several base stations.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MatchedGroup {
+    /// Clock time the group completed.
+    pub time: Duration,
+    /// Firmware group id (wraps mod 16).
+    pub group_id: u8,
+    /// Angles by base-station slot.
+    pub angles: BTreeMap<u8, AnglePacket>,
+}
+
+impl MatchedGroup {
+    /// As the geometry crate's per-base-station sensor angles (a sample's `angles`).
+    pub fn to_vectors(&self) -> BTreeMap<lhgeo_geometry::BsId, lhgeo_geometry::BsVectors> {
+        self.angles.iter().map(|(&k, p)| (k, p.to_vectors())).collect()
+    }
+}
+
+/// A param the firmware changed itself.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamUpdate {
+    /// `group.name`.
+    pub name: String,
+    /// New value.
+    pub value: Value,
 }
 
 /// Lighthouse status bitmaps (bit i = slot i), from a log block.
@@ -743,6 +771,65 @@ impl Crazyflie {
                 futures::future::ready(s)
             })
             .boxed_local()
+    }
+
+    /// Set `locSrv.enLhMtchStm`: 0 off, 1–254 that many groups then off
+    /// (the firmware sends VALUE_UPDATED when it reaches 0), 255 continuous.
+    /// Polls at full rate while on.
+    pub async fn set_matched_stream(&self, groups: u8) -> Result<(), ClientError> {
+        self.param_set("locSrv.enLhMtchStm", Value::U8(groups)).await?;
+        self.conn.set_fast_poll(groups != 0);
+        Ok(())
+    }
+
+    /// Matched-stream groups (type 12, firmware ≥ 2025.09): angles of ≥ 2
+    /// base stations captured within a few ms — simultaneous samples for
+    /// geometry estimation. A group is yielded when all its `bs_count`
+    /// packets arrived; an incomplete group (the firmware drops best-effort
+    /// packets when its queue is full) is discarded.
+    pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedGroup> {
+        let clock = self.clock.clone();
+        let mut current: Option<(u8, u8, BTreeMap<u8, AnglePacket>)> = None;
+        self.subscribe(port::LOCALIZATION, loc::GENERIC_CHANNEL, Some(0x0C))
+            .filter_map(move |p| {
+                let out = (|| {
+                    let m = MatchedAngleStreamPacket::decode(&p.data).ok()?;
+                    let pkt = AnglePacket { bs: m.angles.base_station, angles: m.angles.angles() };
+                    match &mut current {
+                        Some((g, _, map)) if *g == m.group_id => {
+                            map.insert(pkt.bs, pkt);
+                        }
+                        _ => current = Some((m.group_id, m.bs_count, [(pkt.bs, pkt)].into_iter().collect())),
+                    }
+                    let (g, n, map) = current.as_ref()?;
+                    if map.len() >= *n as usize {
+                        let group = MatchedGroup { time: clock.now(), group_id: *g, angles: map.clone() };
+                        current = None;
+                        Some(group)
+                    } else {
+                        None
+                    }
+                })();
+                futures::future::ready(out)
+            })
+            .boxed_local()
+    }
+
+    /// Params the firmware changed by itself (VALUE_UPDATED), resolved through the param TOC.
+    pub async fn param_updates(&self) -> Result<LocalBoxStream<'static, ParamUpdate>, ClientError> {
+        let toc = self.param_toc(&NoTocCache, &mut |_| {}).await?;
+        let by_id: BTreeMap<u16, (String, ValueType)> = toc.items.iter().map(|(n, it)| (it.id, (n.clone(), it.value_type))).collect();
+        Ok(self
+            .subscribe(port::PARAM, 3, Some(0x01))
+            .filter_map(move |p| {
+                let u = (|| {
+                    let id = u16::from_le_bytes([*p.data.get(1)?, *p.data.get(2)?]);
+                    let (name, t) = by_id.get(&id)?;
+                    Some(ParamUpdate { name: name.clone(), value: Value::from_le_bytes(*t, p.data.get(3..)?)? })
+                })();
+                futures::future::ready(u)
+            })
+            .boxed_local())
     }
 
     /// Create and start a log block with the Lighthouse status bitmaps

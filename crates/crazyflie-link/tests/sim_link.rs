@@ -80,8 +80,8 @@ fn thirty_percent_loss_both_ways_toc_angles_geometry_persist_without_dup_or_loss
     assert_eq!(host_stats.uplink_packets, sim_stats.uplink_delivered, "{host_stats:?} {sim_stats:?}");
     assert_eq!(host_stats.downlink_packets, sim_stats.downlink_popped, "{host_stats:?} {sim_stats:?}");
     // TOC complete with progress.
-    assert_eq!(toc_len, 8 + 40);
-    assert_eq!(progress_calls.last().map(|p| (p.done, p.total)), Some((48, 48)));
+    assert_eq!(toc_len, 10 + 40);
+    assert_eq!(progress_calls.last().map(|p| (p.done, p.total)), Some((50, 50)));
     // Angle stream: 4 base stations × 50 Hz, nothing dropped in the Crazyflie.
     assert_eq!(sim_stats.downlink_dropped, 0);
     assert_eq!(angles.len() as u64, sim_stats.angles_generated);
@@ -426,4 +426,37 @@ fn typed_errors_persist_failure_slot_range_no_deck_and_protocol_version() {
         r,
         Ok((Err(ClientError::ProtocolVersionNotSupported { min: 4, found: 3 }), Err(ClientError::NoLighthouseDeck)))
     );
+}
+
+#[test]
+fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.2, 0.2, CrazyflieOptions { scene: Scene::ring(4), ..Default::default() }, &clock);
+    let c = clock.clone();
+    let (groups, update, stream_param) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let mut updates = cf.param_updates().await.unwrap();
+            let mut stream = cf.matched_stream();
+            cf.set_matched_stream(5).await.unwrap();
+            let mut groups = Vec::new();
+            for _ in 0..5 {
+                groups.push(stream.next().await.unwrap());
+            }
+            let update = updates.next().await.unwrap();
+            (groups, update, cf.param_get("locSrv.enLhMtchStm").await.unwrap())
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(groups.len(), 5);
+    for g in &groups {
+        assert!(g.angles.len() >= 2 && g.angles.len() <= 4, "{g:?}");
+        assert_eq!(g.to_vectors().len(), g.angles.len());
+    }
+    let ids: Vec<u8> = groups.iter().map(|g| g.group_id).collect();
+    assert_eq!(ids, vec![0, 1, 2, 3, 4]);
+    assert_eq!(update, lhgeo_crazyflie_link::client::ParamUpdate { name: "locSrv.enLhMtchStm".into(), value: Value::U8(0) });
+    assert_eq!(stream_param, Value::U8(0));
+    assert_eq!(sim.stats().matched_groups, 5);
 }

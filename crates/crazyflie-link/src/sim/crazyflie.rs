@@ -162,6 +162,8 @@ pub struct CrazyflieStats {
     pub mem_writes: u64,
     /// Persist commands executed.
     pub persists: u64,
+    /// Matched-stream groups sent.
+    pub matched_groups: u64,
 }
 
 struct Param {
@@ -210,6 +212,8 @@ pub struct SimCrazyflie {
     last_ack: Vec<u8>,
     next_angle: BTreeMap<u8, Duration>,
     persist_due: Vec<(Duration, Vec<u8>)>,
+    matched: Vec<(u8, Duration, [[f32; 4]; 2])>,
+    matched_group_id: u8,
     now: Duration,
     /// After this many more memory writes, request a disconnect (test hook).
     pub disconnect_after_mem_writes: Option<u32>,
@@ -229,6 +233,8 @@ impl SimCrazyflie {
         let mut params = vec![
             Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) },
             Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
+            Param { group: "locSrv", name: "maxTimeLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(25) },
+            Param { group: "locSrv", name: "minBsLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(2) },
             Param { group: "lighthouse", name: "systemType".into(), type_byte: PARAM_U8, value: Value::U8(2) },
             Param { group: "lighthouse", name: "bsCalibReset".into(), type_byte: PARAM_U8, value: Value::U8(0) },
             Param {
@@ -272,6 +278,8 @@ impl SimCrazyflie {
             last_ack: Vec::new(),
             next_angle: BTreeMap::new(),
             persist_due: Vec::new(),
+            matched: Vec::new(),
+            matched_group_id: 0,
             now: Duration::ZERO,
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
@@ -784,6 +792,56 @@ impl SimCrazyflie {
         v.to_le_bytes().to_vec()
     }
 
+    fn param_u8(&self, group: &str, name: &str) -> u8 {
+        self.param(group, name).map_or(0, |v| v.as_f64() as u8)
+    }
+
+    /// Matched stream (type 12): group packets captured within
+    /// `maxTimeLhMtchStm` ms, at most one per base station and 4 per group,
+    /// send groups of ≥ `minBsLhMtchStm`; count `enLhMtchStm` down to 0.
+    fn matched_add(&mut self, slot: u8, t: Duration, angles: [[f32; 4]; 2]) {
+        let window = Duration::from_millis(self.param_u8("locSrv", "maxTimeLhMtchStm") as u64);
+        let close = self.matched.first().is_some_and(|(_, t0, _)| t - *t0 > window)
+            || self.matched.iter().any(|(s, _, _)| *s == slot)
+            || self.matched.len() >= 4;
+        if close {
+            self.matched_flush();
+        }
+        if self.param_u8("locSrv", "enLhMtchStm") != 0 {
+            self.matched.push((slot, t, angles));
+        }
+    }
+
+    fn matched_flush(&mut self) {
+        let group = std::mem::take(&mut self.matched);
+        let remaining = self.param_u8("locSrv", "enLhMtchStm");
+        if remaining == 0 || group.len() < self.param_u8("locSrv", "minBsLhMtchStm").max(1) as usize {
+            return;
+        }
+        let id = self.matched_group_id;
+        self.matched_group_id = (id + 1) % 16;
+        for (slot, _, angles) in &group {
+            let mut data = AnglePacket { bs: *slot, angles: *angles }.encode();
+            data[0] = 0x0C;
+            data.push(id << 4 | group.len() as u8);
+            self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, data);
+        }
+        self.stats.matched_groups += 1;
+        if (1..=254).contains(&remaining) {
+            let left = remaining - 1;
+            if let Some(i) = self.params.iter().position(|p| p.group == "locSrv" && p.name == "enLhMtchStm") {
+                self.params[i].value = Value::U8(left);
+                if left == 0 {
+                    // The firmware changed a param itself: VALUE_UPDATED [0x01, id, value].
+                    let mut r = vec![0x01];
+                    r.extend_from_slice(&(i as u16).to_le_bytes());
+                    r.push(0);
+                    self.reply(port::PARAM, 3, r);
+                }
+            }
+        }
+    }
+
     /// Catch up with time: angle stream, log blocks, delayed replies.
     pub fn advance(&mut self, now: Duration) {
         if now < self.now {
@@ -798,7 +856,8 @@ impl SimCrazyflie {
             }
             self.next_angle.insert(slot, t + period);
             self.now = t;
-            if !streaming || self.cal_ram.get(slot as usize).is_none_or(|c| c[60] == 0) {
+            let matched = self.opts.lighthouse_deck && self.param("locSrv", "enLhMtchStm").is_some_and(|v| v.as_f64() != 0.0);
+            if !(streaming || matched) || self.cal_ram.get(slot as usize).is_none_or(|c| c[60] == 0) {
                 continue;
             }
             if let Some(mut angles) = self.angles_at(slot, t) {
@@ -808,8 +867,13 @@ impl SimCrazyflie {
                         *a += (self.rng.random::<f64>() * 2.0 - 1.0) as f32 * amp as f32;
                     }
                 }
-                self.stats.angles_generated += 1;
-                self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, AnglePacket { bs: slot, angles }.encode());
+                if streaming {
+                    self.stats.angles_generated += 1;
+                    self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, AnglePacket { bs: slot, angles }.encode());
+                }
+                if matched {
+                    self.matched_add(slot, t, angles);
+                }
             }
         }
         self.now = now;
