@@ -404,6 +404,19 @@ impl Crazyflie {
         (cf, driver)
     }
 
+    /// Open `uri` over `transport` (radio: reset + safelink; USB: mode
+    /// request) and wrap it; the driver future must then be run.
+    pub async fn connect(
+        uri: &crate::uri::LinkUri,
+        transport: Rc<dyn crate::transport::UsbTransport>,
+        clock: SharedClock,
+        link: crate::connection::LinkOptions,
+        opts: ClientOptions,
+    ) -> Result<(Crazyflie, LocalBoxFuture<'static, LinkError>), LinkError> {
+        let parts = crate::connection::open(uri, transport, clock.clone(), link).await?;
+        Ok(Crazyflie::new(parts, clock, opts))
+    }
+
     /// The link handle (stats, status, close).
     pub fn connection(&self) -> &Connection {
         &self.conn

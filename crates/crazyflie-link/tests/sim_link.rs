@@ -460,3 +460,87 @@ fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
     assert_eq!(stream_param, Value::U8(0));
     assert_eq!(sim.stats().matched_groups, 5);
 }
+
+#[test]
+fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured() {
+    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::radio::{Crazyradio, RadioConfig};
+    use lhgeo_crazyflie_link::UsbTransport;
+    let clock = VirtualClock::new();
+    let sim = Sim::new(clock.shared(), SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, ..Default::default() });
+    let c = clock.clone();
+    let v = clock.run(async {
+        // "cfclient" leaves the dongle on channel 5 at 250K with acks off and ARC 0.
+        let t = sim.radio_transport();
+        let cfg = RadioConfig { channel: 5, datarate: Datarate::R250K, arc: 0, ..Default::default() };
+        drop(Crazyradio::open(t.clone(), c.shared(), &cfg).await.unwrap());
+        t.control_out(0x10, 0, 0, &[]).await.unwrap();
+        let (cf, driver) = Crazyflie::connect(&URI.parse().unwrap(), t, c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        run_until(driver, cf.init()).await
+    });
+    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(sim.radio.channel(), 80);
+}
+
+#[test]
+fn persisted_geometry_survives_a_reboot_and_ram_only_writes_do_not() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new()).await.unwrap();
+            cf.write_geometries(&[(1, geometry(1))].into_iter().collect()).await.unwrap(); // RAM only
+        })
+        .await
+        .unwrap();
+    });
+    sim.crazyflie.borrow_mut().reboot();
+    let back = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, cf.read_geometries()).await.unwrap().unwrap()
+    });
+    assert_eq!(back[0], geometry(0));
+    assert!(!back[1].valid);
+}
+
+#[test]
+fn usb_unplug_in_the_middle_of_a_write_is_a_typed_error_and_nothing_is_persisted() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    sim.crazyflie.borrow_mut().disconnect_after_mem_writes = Some(2);
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        run_until(driver, cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new())).await
+    });
+    match r {
+        Ok(Err(ClientError::Link(e))) | Err(e) => assert!(e.is_disconnect(), "{e:?}"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(sim.stats().persists, 0);
+}
+
+#[test]
+fn calibration_arrives_over_the_air_after_a_system_type_wipe() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { calibrated_at_boot: false, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let (before, after, status) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let before: Vec<bool> = cf.read_calibrations().await.unwrap().iter().map(|c| c.valid).collect();
+            c.sleep(Duration::from_secs(3)).await;
+            let after: Vec<bool> = cf.read_calibrations().await.unwrap().iter().map(|c| c.valid).collect();
+            let mut st = cf.bs_status_stream(Duration::from_millis(200)).await.unwrap();
+            (before, after, st.next().await.unwrap())
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(before, vec![false; 4]);
+    assert_eq!(after, vec![true, true, false, false]);
+    assert_eq!((status.cal_valid, status.cal_confirmed, status.cal_updated), (0b11, 0b11, 0));
+    assert!(sim.crazyflie.borrow().calibration_flash(0).is_some(), "the firmware stores new calibration itself");
+}

@@ -117,6 +117,10 @@ pub struct CrazyflieOptions {
     pub scene: Scene,
     /// Scene base stations arrive calibrated at boot (as if OOTX was decoded).
     pub calibrated_at_boot: bool,
+    /// Otherwise (or after a system-type wipe) calibration arrives over the
+    /// air this long after light is first seen: stored to flash by the
+    /// firmware itself, `bsCalCon` set, `bsCalUd` set if it differs from flash.
+    pub ootx_delay: Option<Duration>,
     /// Extra filler params (makes the TOC realistic in size).
     pub filler_params: usize,
     /// RNG seed (noise, stream phases).
@@ -139,6 +143,7 @@ impl Default for CrazyflieOptions {
             angle_noise: 0.0,
             scene: Scene::ring(2),
             calibrated_at_boot: true,
+            ootx_delay: Some(Duration::from_secs(2)),
             filler_params: 40,
             seed: 1,
         }
@@ -214,6 +219,7 @@ pub struct SimCrazyflie {
     persist_due: Vec<(Duration, Vec<u8>)>,
     matched: Vec<(u8, Duration, [[f32; 4]; 2])>,
     matched_group_id: u8,
+    light_since: BTreeMap<u8, Duration>,
     now: Duration,
     /// After this many more memory writes, request a disconnect (test hook).
     pub disconnect_after_mem_writes: Option<u32>,
@@ -280,6 +286,7 @@ impl SimCrazyflie {
             persist_due: Vec::new(),
             matched: Vec::new(),
             matched_group_id: 0,
+            light_since: BTreeMap::new(),
             now: Duration::ZERO,
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
@@ -312,6 +319,7 @@ impl SimCrazyflie {
         self.blocks.clear();
         self.tx.clear();
         self.safelink = false;
+        self.light_since.clear();
         if let Some(p) = self.param_mut("locSrv", "enLhAngleStream") {
             p.value = Value::U8(0);
         }
@@ -563,6 +571,7 @@ impl SimCrazyflie {
                 for r in &mut self.cal_ram {
                     *r = [0; LH_CALIB_SIZE];
                 }
+                self.light_since.clear();
             }
             ("lighthouse", "bsCalibReset") if v.as_f64() != 0.0 => self.cal_updated = 0,
             _ => {}
@@ -877,6 +886,24 @@ impl SimCrazyflie {
             }
         }
         self.now = now;
+        if let Some(d) = self.opts.ootx_delay.filter(|_| self.opts.lighthouse_deck) {
+            let slots: Vec<u8> = self.opts.scene.slots().filter(|&s| s < self.opts.slots).collect();
+            for s in slots {
+                let i = s as usize;
+                let seen = *self.light_since.entry(s).or_insert(now);
+                if self.cal_ram[i][60] == 0 && now >= seen + d && self.angles_at(s, now).is_some() {
+                    let rec = calibration_from_geometry(&self.opts.scene.room.calibrations[&s]).to_bytes();
+                    if self.cal_flash[i] != Some(rec) {
+                        if self.cal_flash[i].is_some() {
+                            self.cal_updated |= 1 << s;
+                        }
+                        self.cal_flash[i] = Some(rec);
+                    }
+                    self.cal_ram[i] = rec;
+                    self.cal_confirmed |= 1 << s;
+                }
+            }
+        }
         let due: Vec<u8> = self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
         for k in due {
             let (vars, period) = {
