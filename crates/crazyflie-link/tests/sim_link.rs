@@ -544,3 +544,30 @@ fn calibration_arrives_over_the_air_after_a_system_type_wipe() {
     assert_eq!((status.cal_valid, status.cal_confirmed, status.cal_updated), (0b11, 0b11, 0));
     assert!(sim.crazyflie.borrow().calibration_flash(0).is_some(), "the firmware stores new calibration itself");
 }
+
+#[test]
+fn batched_simulator_sleeps_keep_the_nominal_rate() {
+    // As the app's browser demo would run it: transfer time accumulated, slept in 4 ms steps.
+    let clock = VirtualClock::new();
+    let faults = LinkFaults { min_sleep: Duration::from_millis(4), ..Default::default() };
+    let sim = Sim::new(clock.shared(), SimOptions { faults, crazyflie: CrazyflieOptions { scene: Scene::ring(4), ..Default::default() }, ..Default::default() });
+    let c = clock.clone();
+    let n = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let mut s = cf.angle_stream();
+            cf.set_angle_stream(true).await.unwrap();
+            let t0 = c.now();
+            let mut n = 0;
+            while c.now() - t0 < Duration::from_secs(2) {
+                s.next().await.unwrap();
+                n += 1;
+            }
+            n
+        })
+        .await
+        .unwrap()
+    });
+    assert!((395..=405).contains(&n), "{n} packets from 4 BS in 2 s");
+    assert_eq!(sim.stats().downlink_dropped, 0);
+}

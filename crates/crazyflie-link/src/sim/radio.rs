@@ -35,6 +35,11 @@ pub struct LinkFaults {
     pub ack_loss: f64,
     /// Virtual time each bulk transfer takes (an OUT+IN transaction takes twice this).
     pub transfer_time: Duration,
+    /// Accumulate transfer time and only sleep once it reaches this much
+    /// (0 = sleep every transfer). With a real browser clock, whose
+    /// `setTimeout` is clamped to ≈ 4 ms, use ≈ 4 ms so the simulated link
+    /// still runs at its nominal rate and the page stays responsive.
+    pub min_sleep: Duration,
     /// IN packets waiting at open (left over by "a previous program").
     pub stale_in: Vec<Vec<u8>>,
     /// Start in sniffer mode (floods IN until SET_RADIO_MODE 0).
@@ -49,6 +54,7 @@ impl Default for LinkFaults {
             uplink_loss: 0.0,
             ack_loss: 0.0,
             transfer_time: Duration::from_micros(400),
+            min_sleep: Duration::ZERO,
             stale_in: Vec::new(),
             start_in_sniffer_mode: false,
             seed: 7,
@@ -98,6 +104,7 @@ struct State {
     in_waker: Option<Waker>,
     abort_gen: u64,
     connected: bool,
+    sleep_debt: Duration,
     stats: RadioStats,
     log: Vec<UsbOp>,
     crazyflies: Vec<Rc<RefCell<SimCrazyflie>>>,
@@ -123,6 +130,7 @@ impl SimCrazyradio {
             in_waker: None,
             abort_gen: 0,
             connected: true,
+            sleep_debt: Duration::ZERO,
             stats: RadioStats::default(),
             log: Vec::new(),
             crazyflies,
@@ -165,6 +173,20 @@ impl SimCrazyradio {
     /// Inline mode of the dongle (0, 1, 2).
     pub fn inline_mode(&self) -> u8 {
         self.state.borrow().dongle.inline
+    }
+
+    /// Spend one transfer time (batched by `min_sleep`).
+    async fn transfer_delay(&self) {
+        let d = {
+            let mut s = self.state.borrow_mut();
+            let t = s.faults.transfer_time;
+            s.sleep_debt += t;
+            if s.sleep_debt < s.faults.min_sleep {
+                return;
+            }
+            std::mem::take(&mut s.sleep_debt)
+        };
+        self.clock.sleep(d).await;
     }
 
     fn check_disconnect(&self) -> Result<(), TransportError> {
@@ -354,8 +376,7 @@ impl UsbTransport for SimCrazyradio {
     fn bulk_out<'a>(&'a self, e: u8, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         async move {
             self.state.borrow_mut().log.push(UsbOp::BulkOut(e, data.to_vec()));
-            let t = self.state.borrow().faults.transfer_time;
-            self.clock.sleep(t).await;
+            self.transfer_delay().await;
             self.check_disconnect()?;
             self.transaction(data);
             self.check_disconnect()
@@ -388,8 +409,7 @@ impl UsbTransport for SimCrazyradio {
                 Poll::Pending
             })
             .await?;
-            let t = self.state.borrow().faults.transfer_time;
-            self.clock.sleep(t).await;
+            self.transfer_delay().await;
             let mut data = data;
             data.truncate(l);
             Ok(data)
