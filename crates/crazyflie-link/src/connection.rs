@@ -109,6 +109,9 @@ pub struct Connection {
 impl Connection {
     /// Queue a packet for sending.
     pub fn send(&self, packet: Packet) -> Result<(), LinkError> {
+        if packet.data.len() > crate::proto::CRTP_MAX_DATA {
+            return Err(LinkError::PacketTooLong(packet.data.len()));
+        }
         if let LinkStatus::Disconnected(e) = &*self.shared.status.borrow() {
             return Err(e.clone());
         }

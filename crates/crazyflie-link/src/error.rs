@@ -39,6 +39,9 @@ pub enum LinkError {
     /// The dongle returned something that is not a valid ack.
     #[error("malformed ack of {0} bytes")]
     MalformedAck(usize),
+    /// A CRTP payload longer than 30 bytes cannot be sent.
+    #[error("CRTP payload of {0} bytes exceeds 30")]
+    PacketTooLong(usize),
     /// The link was closed (handle dropped or `close` called).
     #[error("link closed")]
     Closed,

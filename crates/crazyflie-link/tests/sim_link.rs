@@ -571,3 +571,30 @@ fn batched_simulator_sleeps_keep_the_nominal_rate() {
     assert!((395..=405).contains(&n), "{n} packets from 4 BS in 2 s");
     assert_eq!(sim.stats().downlink_dropped, 0);
 }
+
+#[test]
+fn idle_link_backs_off_to_about_100_polls_per_second_and_streams_at_full_rate() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    let (idle, streaming, too_long) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.init().await.unwrap();
+            let t0 = cf.link_stats().transactions;
+            c.sleep(Duration::from_secs(1)).await;
+            let idle = cf.link_stats().transactions - t0;
+            cf.set_angle_stream(true).await.unwrap();
+            let t1 = cf.link_stats().transactions;
+            c.sleep(Duration::from_secs(1)).await;
+            let streaming = cf.link_stats().transactions - t1;
+            let too_long = cf.connection().send(lhgeo_crazyflie_link::proto::Packet::new(2, 3, vec![0; 31]));
+            (idle, streaming, too_long)
+        })
+        .await
+        .unwrap()
+    });
+    assert!((80..=130).contains(&idle), "idle polls/s: {idle}");
+    assert!(streaming > 1000, "streaming polls/s: {streaming}");
+    assert_eq!(too_long, Err(LinkError::PacketTooLong(31)));
+}
