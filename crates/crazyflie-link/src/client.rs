@@ -27,7 +27,7 @@ use crate::clock::{timeout, SharedClock};
 use crate::connection::{Connection, LinkParts, LinkStats, LinkStatus};
 use crate::error::{ClientError, LinkError};
 use crate::proto::{
-    self, loc, param_flags, parse_toc_item, port, AnglePacket, CalibrationRecord, GeometryRecord, Packet,
+    self, loc, param_flags, parse_toc_item, port, AnglePacket, ValueExt, ValueTypeExt, CalibrationRecord, GeometryRecord, Packet,
     Value, ValueType, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_SIZE, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
     MEM_WRITE_CHUNK,
 };
@@ -544,7 +544,7 @@ impl Crazyflie {
         let it = self.param_item(name).await?;
         let r = self.req(port::PARAM, 1, it.id.to_le_bytes().to_vec(), 2).await?;
         match r.data.get(2) {
-            Some(0) => Value::from_le_bytes(it.value_type, &r.data[3..]).ok_or(ClientError::Malformed("param read")),
+            Some(0) => Value::decode_prefix(it.value_type, &r.data[3..]).ok_or(ClientError::Malformed("param read")),
             Some(&e) => Err(ClientError::Device { op: "param read", errno: e }),
             None => Err(ClientError::Malformed("param read")),
         }
@@ -838,7 +838,7 @@ impl Crazyflie {
                 let u = (|| {
                     let id = u16::from_le_bytes([*p.data.get(1)?, *p.data.get(2)?]);
                     let (name, t) = by_id.get(&id)?;
-                    Some(ParamUpdate { name: name.clone(), value: Value::from_le_bytes(*t, p.data.get(3..)?)? })
+                    Some(ParamUpdate { name: name.clone(), value: Value::decode_prefix(*t, p.data.get(3..)?)? })
                 })();
                 futures::future::ready(u)
             })
@@ -884,7 +884,7 @@ impl Crazyflie {
                     let mut off = 4;
                     let mut vals = Vec::new();
                     for t in &types {
-                        vals.push(Value::from_le_bytes(*t, d.get(off..)?)?.as_f64() as u16);
+                        vals.push(Value::decode_prefix(*t, d.get(off..)?)?.as_f64() as u16);
                         off += t.size();
                     }
                     Some(BsStatus {

@@ -1,10 +1,10 @@
 //! Wire codecs the link and client use.
 //!
-//! The Lighthouse records, angle-stream fp16 codec, TOC CRC, vendor request
-//! numbers and the host safelink state come from `lhgeo-crazyflie-protocol`
-//! (re-exported here). The rest was written before that crate landed and is
-//! still local — TODO(protocol): move the CRTP `Packet`, `Ack`/inline
-//! framing, `Value`/`ValueType` and TOC-item parsing onto the protocol
+//! The Lighthouse records, angle-stream fp16 codec, param values and types,
+//! TOC CRC, vendor request numbers and the host safelink state come from
+//! `lhgeo-crazyflie-protocol` (re-exported here). The rest was written before
+//! that crate landed and is still local — TODO(protocol): move the CRTP
+//! `Packet`, `Ack`/inline framing and TOC-item parsing onto the protocol
 //! crate's `CrtpPacket`, `usb::Ack`, `usb::InlineSettings` and `param` types.
 
 use lhgeo_crazyflie_protocol::lighthouse::CalibSweep;
@@ -169,76 +169,28 @@ pub fn inline_out(rate: Datarate, ack: bool, channel: u8, address: &[u8; 5], pay
 
 // ---------------------------------------------------------------- params ---
 
-/// A parameter / log value.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[allow(missing_docs)]
-pub enum Value {
-    U8(u8),
-    U16(u16),
-    U32(u32),
-    U64(u64),
-    I8(i8),
-    I16(i16),
-    I32(i32),
-    I64(i64),
-    F16(u16),
-    F32(f32),
-    F64(f64),
+pub use lhgeo_crazyflie_protocol::param::{ParamType as ValueType, ParamValue as Value};
+
+/// Param/log type-code helpers on [`ValueType`] (the protocol crate's `ParamType`).
+pub trait ValueTypeExt: Sized {
+    /// From a param TOC type byte (`type & 0x0F`; flags ignored).
+    fn from_param_code(c: u8) -> Option<Self>;
+    /// The param type code.
+    fn param_code(self) -> u8;
+    /// From a log TOC type code (1 u8 … 7 f32, 8 fp16).
+    fn from_log_code(c: u8) -> Option<Self>;
+    /// The log type code (`None` for 64-bit types, which cannot be logged).
+    fn log_code(self) -> Option<u8>;
 }
 
-/// Value type of a param (type byte & 0x0F).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[allow(missing_docs)]
-pub enum ValueType {
-    U8,
-    U16,
-    U32,
-    U64,
-    I8,
-    I16,
-    I32,
-    I64,
-    F16,
-    F32,
-    F64,
-}
-
-impl ValueType {
-    /// From a param TOC type code (`type & 0x0F`).
-    pub fn from_param_code(c: u8) -> Option<Self> {
-        Some(match c & 0x0F {
-            0x08 => ValueType::U8,
-            0x09 => ValueType::U16,
-            0x0A => ValueType::U32,
-            0x0B => ValueType::U64,
-            0x00 => ValueType::I8,
-            0x01 => ValueType::I16,
-            0x02 => ValueType::I32,
-            0x03 => ValueType::I64,
-            0x05 => ValueType::F16,
-            0x06 => ValueType::F32,
-            0x07 => ValueType::F64,
-            _ => return None,
-        })
+impl ValueTypeExt for ValueType {
+    fn from_param_code(c: u8) -> Option<Self> {
+        ValueType::from_code(c & 0x0F).ok()
     }
-    /// The param TOC type code.
-    pub fn param_code(self) -> u8 {
-        match self {
-            ValueType::U8 => 0x08,
-            ValueType::U16 => 0x09,
-            ValueType::U32 => 0x0A,
-            ValueType::U64 => 0x0B,
-            ValueType::I8 => 0x00,
-            ValueType::I16 => 0x01,
-            ValueType::I32 => 0x02,
-            ValueType::I64 => 0x03,
-            ValueType::F16 => 0x05,
-            ValueType::F32 => 0x06,
-            ValueType::F64 => 0x07,
-        }
+    fn param_code(self) -> u8 {
+        self.code()
     }
-    /// From a log TOC type code.
-    pub fn from_log_code(c: u8) -> Option<Self> {
+    fn from_log_code(c: u8) -> Option<Self> {
         Some(match c & 0x0F {
             1 => ValueType::U8,
             2 => ValueType::U16,
@@ -251,8 +203,7 @@ impl ValueType {
             _ => return None,
         })
     }
-    /// The log TOC type code (`None` for 64-bit types, not loggable).
-    pub fn log_code(self) -> Option<u8> {
+    fn log_code(self) -> Option<u8> {
         Some(match self {
             ValueType::U8 => 1,
             ValueType::U16 => 2,
@@ -265,69 +216,26 @@ impl ValueType {
             _ => return None,
         })
     }
-    /// Size in bytes.
-    pub fn size(self) -> usize {
-        match self {
-            ValueType::U8 | ValueType::I8 => 1,
-            ValueType::U16 | ValueType::I16 | ValueType::F16 => 2,
-            ValueType::U32 | ValueType::I32 | ValueType::F32 => 4,
-            ValueType::U64 | ValueType::I64 | ValueType::F64 => 8,
-        }
-    }
 }
 
-impl Value {
+/// Helpers on [`Value`] (the protocol crate's `ParamValue`).
+pub trait ValueExt: Sized {
     /// The value's type.
-    pub fn value_type(&self) -> ValueType {
-        match self {
-            Value::U8(_) => ValueType::U8,
-            Value::U16(_) => ValueType::U16,
-            Value::U32(_) => ValueType::U32,
-            Value::U64(_) => ValueType::U64,
-            Value::I8(_) => ValueType::I8,
-            Value::I16(_) => ValueType::I16,
-            Value::I32(_) => ValueType::I32,
-            Value::I64(_) => ValueType::I64,
-            Value::F16(_) => ValueType::F16,
-            Value::F32(_) => ValueType::F32,
-            Value::F64(_) => ValueType::F64,
-        }
+    fn value_type(&self) -> ValueType;
+    /// Decode `t` from the **start** of `b` (trailing bytes allowed); `None` if too short.
+    fn decode_prefix(t: ValueType, b: &[u8]) -> Option<Self>;
+    /// Numeric conversion to `t` (to write a user value in the param's own type).
+    fn cast(&self, t: ValueType) -> Self;
+}
+
+impl ValueExt for Value {
+    fn value_type(&self) -> ValueType {
+        self.param_type()
     }
-    /// Little-endian bytes.
-    pub fn to_le_bytes(&self) -> Vec<u8> {
-        match *self {
-            Value::U8(v) => v.to_le_bytes().to_vec(),
-            Value::U16(v) => v.to_le_bytes().to_vec(),
-            Value::U32(v) => v.to_le_bytes().to_vec(),
-            Value::U64(v) => v.to_le_bytes().to_vec(),
-            Value::I8(v) => v.to_le_bytes().to_vec(),
-            Value::I16(v) => v.to_le_bytes().to_vec(),
-            Value::I32(v) => v.to_le_bytes().to_vec(),
-            Value::I64(v) => v.to_le_bytes().to_vec(),
-            Value::F16(v) => v.to_le_bytes().to_vec(),
-            Value::F32(v) => v.to_le_bytes().to_vec(),
-            Value::F64(v) => v.to_le_bytes().to_vec(),
-        }
+    fn decode_prefix(t: ValueType, b: &[u8]) -> Option<Self> {
+        Value::from_le_bytes(t, b.get(..t.size())?).ok()
     }
-    /// Decode `t` from the start of `b`; `None` if too short.
-    pub fn from_le_bytes(t: ValueType, b: &[u8]) -> Option<Value> {
-        let b = b.get(..t.size())?;
-        Some(match t {
-            ValueType::U8 => Value::U8(b[0]),
-            ValueType::I8 => Value::I8(b[0] as i8),
-            ValueType::U16 => Value::U16(u16::from_le_bytes(b.try_into().ok()?)),
-            ValueType::I16 => Value::I16(i16::from_le_bytes(b.try_into().ok()?)),
-            ValueType::F16 => Value::F16(u16::from_le_bytes(b.try_into().ok()?)),
-            ValueType::U32 => Value::U32(u32::from_le_bytes(b.try_into().ok()?)),
-            ValueType::I32 => Value::I32(i32::from_le_bytes(b.try_into().ok()?)),
-            ValueType::F32 => Value::F32(f32::from_le_bytes(b.try_into().ok()?)),
-            ValueType::U64 => Value::U64(u64::from_le_bytes(b.try_into().ok()?)),
-            ValueType::I64 => Value::I64(i64::from_le_bytes(b.try_into().ok()?)),
-            ValueType::F64 => Value::F64(f64::from_le_bytes(b.try_into().ok()?)),
-        })
-    }
-    /// Convert to `t` (numeric cast; for writing a user value in the param's own type).
-    pub fn cast(&self, t: ValueType) -> Value {
+    fn cast(&self, t: ValueType) -> Self {
         let f = self.as_f64();
         match t {
             ValueType::U8 => Value::U8(f as u8),
@@ -338,25 +246,9 @@ impl Value {
             ValueType::I16 => Value::I16(f as i16),
             ValueType::I32 => Value::I32(f as i32),
             ValueType::I64 => Value::I64(f as i64),
-            ValueType::F16 => Value::F16(f32_to_f16_firmware(f as f32)),
+            ValueType::F16 => Value::F16(f as f32),
             ValueType::F32 => Value::F32(f as f32),
             ValueType::F64 => Value::F64(f),
-        }
-    }
-    /// Numeric value as f64.
-    pub fn as_f64(&self) -> f64 {
-        match *self {
-            Value::U8(v) => v as f64,
-            Value::U16(v) => v as f64,
-            Value::U32(v) => v as f64,
-            Value::U64(v) => v as f64,
-            Value::I8(v) => v as f64,
-            Value::I16(v) => v as f64,
-            Value::I32(v) => v as f64,
-            Value::I64(v) => v as f64,
-            Value::F16(v) => f16_to_f32(v) as f64,
-            Value::F32(v) => v as f64,
-            Value::F64(v) => v,
         }
     }
 }

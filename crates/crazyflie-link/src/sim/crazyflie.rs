@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::proto::{
-    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueType, LH_CALIB_BASE,
+    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt, ValueType, ValueTypeExt, LH_CALIB_BASE,
     LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE, MEM_TYPE_TESTER,
 };
 
@@ -523,7 +523,7 @@ impl SimCrazyflie {
                     return; // the firmware sends no reply at all
                 }
                 let t = p.value.value_type();
-                if let Some(v) = Value::from_le_bytes(t, &d[2..]) {
+                if let Some(v) = Value::decode_prefix(t, &d[2..]) {
                     self.set_param(id as usize, v);
                 }
                 self.reply(2, 2, d.to_vec());
@@ -539,7 +539,7 @@ impl SimCrazyflie {
                     Some(i) => {
                         let t = self.params[i].value.value_type();
                         match rest.split_first() {
-                            Some((&code, val)) if code == t.param_code() => match Value::from_le_bytes(t, val) {
+                            Some((&code, val)) if code == t.param_code() => match Value::decode_prefix(t, val) {
                                 Some(v) => {
                                     self.set_param(i, v);
                                     0
