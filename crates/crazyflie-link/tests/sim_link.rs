@@ -598,3 +598,31 @@ fn idle_link_backs_off_to_about_100_polls_per_second_and_streams_at_full_rate() 
     assert!(streaming > 1000, "streaming polls/s: {streaming}");
     assert_eq!(too_long, Err(LinkError::PacketTooLong(31)));
 }
+
+#[test]
+fn safelink_holds_for_many_seeds_and_loss_rates() {
+    for (seed, up, down) in [(1u64, 0.5, 0.1), (2, 0.1, 0.5), (3, 0.4, 0.4), (4, 0.6, 0.2), (5, 0.2, 0.6)] {
+        let clock = VirtualClock::new();
+        let faults = LinkFaults { uplink_loss: up, ack_loss: down, seed, ..Default::default() };
+        let sim = Sim::new(clock.shared(), SimOptions { faults, crazyflie: CrazyflieOptions { seed, ..Default::default() }, ..Default::default() });
+        let c = clock.clone();
+        let pattern: Vec<u8> = (0..200u32).map(|i| (i * 7 + seed as u32) as u8).collect();
+        let stats = clock.run(async {
+            let (cf, driver) = connect(&sim, &c).await.unwrap();
+            run_until(driver, async {
+                // Memory tester: reads return addr & 0xFF; the link must not reorder, drop or repeat chunks.
+                let data = cf.mem_read(0, 0x100, 200, &mut |_| {}).await.unwrap();
+                assert_eq!(data, (0x100..0x100 + 200u32).map(|a| (a & 0xFF) as u8).collect::<Vec<_>>());
+                cf.mem_write(0, 0x200, &pattern, &mut |_| {}).await.unwrap();
+                cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
+                c.sleep(Duration::from_millis(300)).await;
+                cf.link_stats()
+            })
+            .await
+            .unwrap()
+        });
+        let s = sim.stats();
+        assert_eq!((stats.uplink_packets, stats.downlink_packets), (s.uplink_delivered, s.downlink_popped), "seed {seed}: {stats:?} {s:?}");
+        assert_eq!(s.mem_writes, 9, "seed {seed}: each 24-byte chunk written exactly once");
+    }
+}
