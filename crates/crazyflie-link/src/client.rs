@@ -264,6 +264,15 @@ pub struct AngleSample {
     pub packet: AnglePacket,
 }
 
+/// Mean sensor angles of one base station over a window.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AngleAverage {
+    /// Mean LH1 angles of the four sensors.
+    pub vectors: lhgeo_geometry::BsVectors,
+    /// Packets averaged.
+    pub packets: u32,
+}
+
 /// One matched-stream group: simultaneous angles of several base stations.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MatchedGroup {
@@ -784,6 +793,40 @@ impl Crazyflie {
                 futures::future::ready(s)
             })
             .boxed_local()
+    }
+
+    /// Average the angle stream over `window` (the stream must be on, see
+    /// [`Crazyflie::set_angle_stream`]): per base station, the mean angle of
+    /// each sensor and the number of packets — one sample for geometry estimation.
+    pub async fn average_angles(&self, window: Duration) -> BTreeMap<u8, AngleAverage> {
+        let mut stream = self.angle_stream();
+        let end = self.clock.now() + window;
+        let mut sums: BTreeMap<u8, ([[f64; 4]; 2], u32)> = BTreeMap::new();
+        loop {
+            let now = self.clock.now();
+            if now >= end {
+                break;
+            }
+            match timeout(&*self.clock, end - now, stream.next()).await {
+                Some(Some(a)) => {
+                    let e = sums.entry(a.packet.bs).or_insert(([[0.0; 4]; 2], 0));
+                    for (sweep, sum) in e.0.iter_mut().enumerate() {
+                        for (k, v) in sum.iter_mut().enumerate() {
+                            *v += a.packet.angles[sweep][k] as f64;
+                        }
+                    }
+                    e.1 += 1;
+                }
+                _ => break,
+            }
+        }
+        sums.into_iter()
+            .map(|(bs, (sum, n))| {
+                let m = |sweep: usize, k: usize| sum[sweep][k] / n as f64;
+                let vectors = lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles { horizontal: m(0, k), vertical: m(1, k) }));
+                (bs, AngleAverage { vectors, packets: n })
+            })
+            .collect()
     }
 
     /// Set `locSrv.enLhMtchStm`: 0 off, 1–254 that many groups then off

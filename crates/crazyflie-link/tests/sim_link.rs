@@ -626,3 +626,35 @@ fn safelink_holds_for_many_seeds_and_loss_rates() {
         assert_eq!(s.mem_writes, 9, "seed {seed}: each 24-byte chunk written exactly once");
     }
 }
+
+#[test]
+fn averaged_angles_of_a_still_deck_match_the_scene() {
+    use lhgeo_crazyflie_link::sim::DeckPath;
+    let clock = VirtualClock::new();
+    let pose = lhgeo_geometry::Pose::translation(0.3, -0.2, 0.0);
+    let mut scene = Scene::ring(4);
+    scene.deck = DeckPath::Fixed(pose);
+    let sim = sim_with(0.1, 0.1, CrazyflieOptions { scene, angle_noise: 2e-3, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let avg = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.set_angle_stream(true).await.unwrap();
+            cf.average_angles(Duration::from_millis(500)).await
+        })
+        .await
+        .unwrap()
+    });
+    let cfm = sim.crazyflie.borrow();
+    let visible: Vec<u8> = (0..4).filter(|&s| cfm.angles_at(s, Duration::ZERO).is_some() && cfm.geometry_ram(s).is_some()).collect();
+    assert!(avg.len() >= 2, "{avg:?}");
+    for (bs, a) in &avg {
+        assert!(visible.contains(bs));
+        assert!((24..=26).contains(&a.packets), "bs {bs}: {} packets in 0.5 s", a.packets);
+        let truth = cfm.angles_at(*bs, Duration::ZERO).unwrap();
+        for k in 0..4 {
+            assert!((a.vectors.0[k].horizontal - truth[0][k] as f64).abs() < 1e-3);
+            assert!((a.vectors.0[k].vertical - truth[1][k] as f64).abs() < 1e-3);
+        }
+    }
+}
