@@ -4,8 +4,9 @@
 //! TOC CRC, vendor request numbers and the host safelink state come from
 //! `lhgeo-crazyflie-protocol` (re-exported here). The rest was written before
 //! that crate landed and is still local — TODO(protocol): move the CRTP
-//! `Packet`, `Ack`/inline framing and TOC-item parsing onto the protocol
-//! crate's `CrtpPacket`, `usb::Ack`, `usb::InlineSettings` and `param` types.
+//! `Packet`, the inline OUT header and TOC-item parsing onto the protocol
+//! crate's `CrtpPacket`, `usb::InlineSettings` and `param` types. (`Ack`
+//! decodes through `usb::Ack` but stays a flat struct with the payload.)
 
 use lhgeo_crazyflie_protocol::lighthouse::CalibSweep;
 use lhgeo_crazyflie_protocol::localization::AngleStreamPacket;
@@ -123,36 +124,30 @@ pub struct Ack {
 }
 
 impl Ack {
-    /// Decode a legacy-mode IN transfer `[status, payload…]`.
+    fn from_protocol(a: lhgeo_crazyflie_protocol::usb::Ack) -> Ack {
+        if a.status.invalid_settings {
+            // Crazyradio 2.0 with channel > 100 or 250K: reported as not acked.
+            return Ack::default();
+        }
+        Ack {
+            received: a.status.received,
+            power_detector: a.status.power_detector,
+            retry: a.status.retry,
+            rssi_dbm: a.rssi_dbm,
+            payload: a.payload,
+        }
+    }
+    /// Decode a legacy-mode IN transfer `[status, payload…]` (protocol crate's `usb::Ack`).
     pub fn from_legacy(b: &[u8]) -> Option<Ack> {
-        let (&s, rest) = b.split_first()?;
-        Some(Ack {
-            received: s & 1 != 0,
-            power_detector: s & 2 != 0,
-            retry: s >> 4,
-            rssi_dbm: None,
-            payload: rest.to_vec(),
-        })
+        lhgeo_crazyflie_protocol::usb::Ack::decode_legacy(b).ok().map(Ack::from_protocol)
     }
     /// Decode an inline-mode IN transfer (mode 1: `[len, status, payload…]`, mode 2: `[len, status, rssi, payload…]`).
-    /// `None` if the length byte does not match. Bit 2 (invalid settings:
-    /// channel > 100 or 250K on a Crazyradio 2.0) decodes as "not acked".
+    /// `None` if the length byte does not match (or it is a > 35-byte stale sniffer packet).
+    /// Bit 2 (invalid settings: channel > 100 or 250K on a Crazyradio 2.0) decodes as "not acked".
     pub fn from_inline(b: &[u8], rssi: bool) -> Option<Ack> {
-        let hdr = if rssi { 3 } else { 2 };
-        if b.len() < hdr || b[0] as usize != b.len() {
-            return None;
-        }
-        if b[1] & 0x04 != 0 {
-            return Some(Ack::default());
-        }
-        let s = b[1];
-        Some(Ack {
-            received: s & 1 != 0,
-            power_detector: s & 2 != 0,
-            retry: s >> 4,
-            rssi_dbm: if rssi && s & 1 != 0 { Some(-(b[2] as i16)) } else { None },
-            payload: b[hdr..].to_vec(),
-        })
+        use lhgeo_crazyflie_protocol::usb::InlineMode;
+        let mode = if rssi { InlineMode::OnWithRssi } else { InlineMode::On };
+        lhgeo_crazyflie_protocol::usb::Ack::decode_inline(b, mode).ok().map(Ack::from_protocol)
     }
 }
 

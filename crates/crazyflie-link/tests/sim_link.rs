@@ -652,9 +652,9 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
         assert!(visible.contains(bs));
         assert!((24..=26).contains(&a.packets), "bs {bs}: {} packets in 0.5 s", a.packets);
         let truth = cfm.angles_at(*bs, Duration::ZERO).unwrap();
-        for k in 0..4 {
-            assert!((a.vectors.0[k].horizontal - truth[0][k] as f64).abs() < 1e-3);
-            assert!((a.vectors.0[k].vertical - truth[1][k] as f64).abs() < 1e-3);
+        for (k, got) in a.vectors.0.iter().enumerate() {
+            assert!((got.horizontal - truth[0][k] as f64).abs() < 1e-3);
+            assert!((got.vertical - truth[1][k] as f64).abs() < 1e-3);
         }
     }
 }
