@@ -149,6 +149,18 @@ pub struct LinkParts {
     pub driver: LocalBoxFuture<'static, LinkError>,
 }
 
+/// Marks the link closed if its driver is dropped without finishing.
+struct DriverGuard(Rc<Shared>);
+
+impl Drop for DriverGuard {
+    fn drop(&mut self) {
+        let mut st = self.0.status.borrow_mut();
+        if *st == LinkStatus::Connected {
+            *st = LinkStatus::Disconnected(LinkError::Closed);
+        }
+    }
+}
+
 fn update(shared: &Shared, f: impl FnOnce(&mut LinkStats)) {
     let mut s = shared.stats.get();
     f(&mut s);
@@ -231,6 +243,7 @@ async fn radio_driver(
     downlink: UnboundedSender<Packet>,
     shared: Rc<Shared>,
 ) -> LinkError {
+    let _guard = DriverGuard(shared.clone());
     let mut safelink = SafelinkHost::new();
     // The bytes of the current transaction (a null poll included): after a
     // missing ack exactly these are sent again, with the same safelink bits,
@@ -342,6 +355,7 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
 }
 
 async fn usb_driver(t: Rc<dyn UsbTransport>, mut uplink: UnboundedReceiver<Packet>, downlink: UnboundedSender<Packet>, shared: Rc<Shared>) -> LinkError {
+    let _guard = DriverGuard(shared.clone());
     let end = {
         // One IN permanently pending; each completion is one CRTP packet.
         let mut in_fut = t.bulk_in(1, 64);

@@ -658,3 +658,30 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
         }
     }
 }
+
+#[test]
+fn closing_or_dropping_the_driver_ends_the_link_cleanly() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    // USB: close() routes CRTP back to the radio (mode request wIndex 0).
+    let end = clock.run(async {
+        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        let body = async {
+            cf.init().await.unwrap();
+            cf.connection().close();
+            futures::future::pending::<()>().await
+        };
+        run_until(driver, body).await
+    });
+    assert_eq!(end, Err(LinkError::Closed));
+    assert!(!sim.usb.crtp_on_usb());
+    // Radio: a dropped driver leaves a handle that fails fast instead of timing out.
+    let cf = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, cf.init()).await.unwrap().unwrap();
+        cf
+    });
+    assert_eq!(cf.connection().status(), lhgeo_crazyflie_link::connection::LinkStatus::Disconnected(LinkError::Closed));
+    assert_eq!(clock.run(cf.init()), Err(ClientError::Link(LinkError::Closed)));
+}
