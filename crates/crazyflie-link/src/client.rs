@@ -488,6 +488,18 @@ impl Crazyflie {
         Ok(v)
     }
 
+    /// Firmware version string, e.g. "2026.08" (platform 13:1 `[0x01]`).
+    pub async fn firmware_version(&self) -> Result<String, ClientError> {
+        let r = self.req(port::PLATFORM, 1, vec![0x01], 1).await?;
+        Ok(String::from_utf8_lossy(r.data.get(1..).unwrap_or_default()).trim_end_matches('\0').to_string())
+    }
+
+    /// Device type string, e.g. "CF21", "C21B" (platform 13:1 `[0x02]`).
+    pub async fn device_type(&self) -> Result<String, ClientError> {
+        let r = self.req(port::PLATFORM, 1, vec![0x02], 1).await?;
+        Ok(String::from_utf8_lossy(r.data.get(1..).unwrap_or_default()).trim_end_matches('\0').to_string())
+    }
+
     // ------------------------------------------------------------ TOCs ---
 
     async fn fetch_toc(&self, kind: TocKind, cache: &dyn TocCache, progress: &mut dyn FnMut(Progress)) -> Result<Toc, ClientError> {

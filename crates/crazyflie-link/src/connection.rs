@@ -81,6 +81,30 @@ pub struct LinkStats {
     pub duplicates_dropped: u64,
 }
 
+impl LinkStats {
+    /// Fraction of transactions acked, 0–1 (1 for USB). For a windowed value
+    /// (crazyflie-link's 1 s statistics) diff two snapshots with [`LinkStats::since`].
+    pub fn link_quality(&self) -> f64 {
+        if self.transactions == 0 {
+            1.0
+        } else {
+            self.acked as f64 / self.transactions as f64
+        }
+    }
+    /// Counters accumulated since the `earlier` snapshot.
+    pub fn since(&self, earlier: &LinkStats) -> LinkStats {
+        LinkStats {
+            transactions: self.transactions - earlier.transactions,
+            acked: self.acked - earlier.acked,
+            retries: self.retries - earlier.retries,
+            uplink_packets: self.uplink_packets - earlier.uplink_packets,
+            resends: self.resends - earlier.resends,
+            downlink_packets: self.downlink_packets - earlier.downlink_packets,
+            duplicates_dropped: self.duplicates_dropped - earlier.duplicates_dropped,
+        }
+    }
+}
+
 struct Shared {
     status: RefCell<LinkStatus>,
     stats: Cell<LinkStats>,

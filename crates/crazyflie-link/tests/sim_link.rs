@@ -685,3 +685,34 @@ fn closing_or_dropping_the_driver_ends_the_link_cleanly() {
     assert_eq!(cf.connection().status(), lhgeo_crazyflie_link::connection::LinkStatus::Disconnected(LinkError::Closed));
     assert_eq!(clock.run(cf.init()), Err(ClientError::Link(LinkError::Closed)));
 }
+
+#[test]
+fn platform_strings_link_quality_and_log_block_limits() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.25, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    let (fw, dev, quality, e2big) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let s0 = cf.link_stats();
+            let fw = cf.firmware_version().await.unwrap();
+            let dev = cf.device_type().await.unwrap();
+            c.sleep(Duration::from_millis(500)).await;
+            let q = cf.link_stats().since(&s0).link_quality();
+            // 8 × f32 = 32 bytes > the 26-byte block limit: E2BIG (7).
+            let toc = cf.log_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
+            let vbat = toc.get("pm.vbat").unwrap().id.to_le_bytes();
+            let mut create = vec![0x06, 9];
+            for _ in 0..8 {
+                create.extend_from_slice(&[7, vbat[0], vbat[1]]);
+            }
+            let r = cf.request(5, 1, create, &[0x06, 9], Duration::from_millis(500), 3).await.unwrap();
+            (fw, dev, q, r.data)
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!((fw.as_str(), dev.as_str()), ("2026.08", "CF21"));
+    assert!((0.65..0.85).contains(&quality), "{quality}");
+    assert_eq!(e2big, vec![0x06, 9, 7]);
+}
