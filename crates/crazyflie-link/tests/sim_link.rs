@@ -716,3 +716,25 @@ fn platform_strings_link_quality_and_log_block_limits() {
     assert!((0.65..0.85).contains(&quality), "{quality}");
     assert_eq!(e2big, vec![0x06, 9, 7]);
 }
+
+#[test]
+fn without_safelink_support_the_link_falls_back_and_requests_are_retried() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.1, 0.1, CrazyflieOptions { safelink_supported: false, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let (kind, toc_len, mem) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let toc = cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
+            let mem = cf.mem_read(0, 0, 48, &mut |_| {}).await.unwrap();
+            (cf.connection().kind(), toc.items.len(), mem)
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(kind, LinkKind::RadioUnsafe);
+    assert_eq!(toc_len, 50);
+    assert_eq!(mem, (0..48).collect::<Vec<u8>>());
+    // Without safelink, lost acks do duplicate uplink packets (requests are idempotent, replies matched by prefix).
+    assert!(sim.stats().uplink_delivered > 50);
+}

@@ -121,6 +121,8 @@ pub struct CrazyflieOptions {
     /// air this long after light is first seen: stored to flash by the
     /// firmware itself, `bsCalCon` set, `bsCalUd` set if it differs from flash.
     pub ootx_delay: Option<Duration>,
+    /// The nRF51 firmware knows safelink (very old builds do not echo `FF 05 01`).
+    pub safelink_supported: bool,
     /// Extra filler params (makes the TOC realistic in size).
     pub filler_params: usize,
     /// RNG seed (noise, stream phases).
@@ -144,6 +146,7 @@ impl Default for CrazyflieOptions {
             scene: Scene::ring(2),
             calibrated_at_boot: true,
             ootx_delay: Some(Duration::from_secs(2)),
+            safelink_supported: true,
             filler_params: 40,
             seed: 1,
         }
@@ -357,7 +360,7 @@ impl SimCrazyflie {
     pub fn radio_packet(&mut self, now: Duration, payload: &[u8]) -> Vec<u8> {
         self.advance(now);
         let Some(&h) = payload.first() else { return Vec::new() };
-        if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 {
+        if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 && self.opts.safelink_supported {
             self.safelink = payload[2] == 1;
             self.curr_up = true;
             self.curr_down = true;
