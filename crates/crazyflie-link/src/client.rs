@@ -46,6 +46,8 @@ pub struct ClientOptions {
     pub persist_timeout: Duration,
     /// Wait after changing `lighthouse.systemType` before verifying.
     pub system_type_settle: Duration,
+    /// TOC items requested ahead (1 = strictly one at a time, as cflib).
+    pub toc_window: usize,
 }
 
 impl Default for ClientOptions {
@@ -55,6 +57,7 @@ impl Default for ClientOptions {
             attempts: 4,
             persist_timeout: Duration::from_secs(5),
             system_type_settle: Duration::from_millis(1000),
+            toc_window: 4,
         }
     }
 }
@@ -519,10 +522,16 @@ impl Crazyflie {
         }
         let mut toc = Toc { crc, items: BTreeMap::new() };
         progress(Progress { done: 0, total: count as usize, cached: false });
-        for id in 0..count {
-            let mut req = vec![0x02];
-            req.extend_from_slice(&id.to_le_bytes());
-            let r = self.req(p, 0, req, 3).await?;
+        // Pipelined: up to `toc_window` GET_ITEMs in flight (replies carry the id), results in id order.
+        let mut replies = futures::stream::iter(0..count)
+            .map(|id| {
+                let mut req = vec![0x02];
+                req.extend_from_slice(&id.to_le_bytes());
+                async move { (id, self.req(p, 0, req, 3).await) }
+            })
+            .buffered(self.opts.toc_window.max(1));
+        while let Some((id, r)) = replies.next().await {
+            let r = r?;
             let (type_byte, group, name) = r.data.get(3..).and_then(parse_toc_item).ok_or(ClientError::Malformed("TOC item"))?;
             let value_type = if log { ValueType::from_log_code(type_byte) } else { ValueType::from_param_code(type_byte) }
                 .ok_or(ClientError::Malformed("TOC item type"))?;

@@ -738,3 +738,33 @@ fn without_safelink_support_the_link_falls_back_and_requests_are_retried() {
     // Without safelink, lost acks do duplicate uplink packets (requests are idempotent, replies matched by prefix).
     assert!(sim.stats().uplink_delivered > 50);
 }
+
+#[test]
+fn pipelined_toc_download_is_faster_and_identical() {
+    let mut results = Vec::new();
+    for window in [1usize, 4] {
+        let clock = VirtualClock::new();
+        let sim = sim_with(0.1, 0.1, CrazyflieOptions { filler_params: 300, ..Default::default() }, &clock);
+        let c = clock.clone();
+        let r = clock.run(async {
+            let parts = connection::open(&URI.parse().unwrap(), sim.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions { toc_window: window, ..Default::default() });
+            run_until(driver, async {
+                let t0 = c.now();
+                let mut last = None;
+                let toc = cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |p| last = Some(p)).await.unwrap();
+                (toc, c.now() - t0, last)
+            })
+            .await
+            .unwrap()
+        });
+        results.push(r);
+    }
+    let (slow, fast) = (&results[0], &results[1]);
+    assert_eq!(slow.0, fast.0);
+    assert_eq!(fast.0.items.len(), 310);
+    assert_eq!(fast.2.map(|p| (p.done, p.total)), Some((310, 310)));
+    // One uplink and one downlink per transaction: overlapping them can at most halve the time.
+    assert!(fast.1 * 3 < slow.1 * 2, "window 4: {:?}, window 1: {:?}", fast.1, slow.1);
+    println!("310-item TOC at 10 % loss: window 1 {:?}, window 4 {:?}", slow.1, fast.1);
+}
