@@ -926,9 +926,11 @@ impl Crazyflie {
             create.extend_from_slice(&it.id.to_le_bytes());
             types.push(it.value_type);
         }
+        // Blocks survive link loss: a block with this id may be left from an earlier session.
+        self.req(port::LOG, 1, vec![0x02, block], 2).await?;
         let r = self.req(port::LOG, 1, create, 2).await?;
         match r.data.get(2) {
-            Some(0) | Some(17) => {} // 17 EEXIST: created by an earlier attempt
+            Some(0) | Some(17) => {} // 17 EEXIST: our own earlier attempt (reply lost on an unsafe link)
             Some(&e) => return Err(ClientError::LogBlock(e)),
             None => return Err(ClientError::Malformed("log create")),
         }
