@@ -328,7 +328,7 @@ async fn radio_driver(
         });
         let delivered = if safe {
             match safelink.on_ack(true, &ack.payload) {
-                Downlink::Packet(p) => Some(Packet::new(p.port().get(), p.channel().get(), p.into_data())),
+                Downlink::Packet(p) => Some(Packet::from(p)),
                 Downlink::Duplicate => {
                     update(&shared, |s| s.duplicates_dropped += 1);
                     None

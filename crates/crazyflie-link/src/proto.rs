@@ -76,6 +76,20 @@ impl Packet {
     }
 }
 
+impl From<lhgeo_crazyflie_protocol::crtp::CrtpPacket> for Packet {
+    fn from(p: lhgeo_crazyflie_protocol::crtp::CrtpPacket) -> Self {
+        Packet::new(p.port().get(), p.channel().get(), p.into_data())
+    }
+}
+
+impl TryFrom<&Packet> for lhgeo_crazyflie_protocol::crtp::CrtpPacket {
+    type Error = lhgeo_crazyflie_protocol::ProtocolError;
+    /// Fails for a payload longer than 30 bytes.
+    fn try_from(p: &Packet) -> Result<Self, Self::Error> {
+        lhgeo_crazyflie_protocol::crtp::CrtpPacket::try_from(&p.to_bytes()[..])
+    }
+}
+
 /// Crazyradio data rate (wire value 0/1/2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
 pub enum Datarate {
@@ -409,6 +423,8 @@ mod tests {
         assert_eq!(Packet::from_bytes(&[0x6D, 1]).unwrap(), Packet::new(6, 1, vec![1]));
         assert!(Packet::is_null_header(0xFF) && Packet::is_null_header(0xF7) && !Packet::is_null_header(0xF2));
         assert_eq!(Packet::from_bytes(&[]), None);
+        let c = lhgeo_crazyflie_protocol::crtp::CrtpPacket::try_from(&p).unwrap();
+        assert_eq!(Packet::from(c), p);
     }
 
     #[test]
