@@ -58,6 +58,32 @@ fn run(bs: u8, rate_hz: f64, transfer: Duration, loss: f64, secs: u64) -> Outcom
     Outcome { received, virtual_s, wall_s: wall.elapsed().as_secs_f64(), dropped: sim.stats().downlink_dropped, transactions }
 }
 
+/// Virtual seconds to download a `n`-item param TOC with `window` requests in flight.
+fn toc_time(n: usize, window: usize, transfer: Duration, loss: f64) -> f64 {
+    let clock = VirtualClock::new();
+    let sim = Sim::new(
+        clock.shared(),
+        SimOptions {
+            faults: LinkFaults { uplink_loss: loss, ack_loss: loss, transfer_time: transfer, seed: 5, ..Default::default() },
+            crazyflie: CrazyflieOptions { filler_params: n.saturating_sub(10), ..Default::default() },
+            ..Default::default()
+        },
+    );
+    let c = clock.clone();
+    clock.run(async {
+        let uri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+        let parts = connection::open(&uri, sim.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions { toc_window: window, ..Default::default() });
+        run_until(driver, async {
+            let t0 = c.now();
+            cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
+            (c.now() - t0).as_secs_f64()
+        })
+        .await
+        .unwrap()
+    })
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; ignore arguments.
     println!("{:<44} {:>9} {:>10} {:>9} {:>11} {:>12}", "scenario", "packets", "virt pkt/s", "dropped", "tx/s (virt)", "wall pkt/s");
@@ -81,5 +107,11 @@ fn main() {
             o.transactions as f64 / o.virtual_s,
             o.received as f64 / o.wall_s
         );
+    }
+    println!();
+    println!("{:<44} {:>10} {:>10}", "uncached 300-item param TOC (virtual s)", "window 1", "window 4");
+    for (name, us, loss) in [("400 us/transfer", 400, 0.0), ("1 ms/transfer", 1000, 0.0), ("400 us/transfer, 30 % loss", 400, 0.3)] {
+        let t = Duration::from_micros(us);
+        println!("{:<44} {:>10.3} {:>10.3}", name, toc_time(300, 1, t, loss), toc_time(300, 4, t, loss));
     }
 }
