@@ -361,7 +361,8 @@ async fn radio_driver(
 /// `0x01`, wValue 1, **wIndex 1** — never 2, which reboots to DFU).
 pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Result<LinkParts, LinkError> {
     let info = transport.device_info();
-    if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID {
+    // 0483:5740 is ST's generic VCP id: also require Bitcraze as manufacturer (as cflib does).
+    if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != "Bitcraze AB" {
         return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
     }
     transport.control_out(0x01, 1, 1, &[]).await?;

@@ -120,9 +120,12 @@ fn wrong_or_too_old_devices_are_refused_before_any_request() {
 }
 
 #[test]
-fn usb_link_switches_crtp_to_usb_with_windex_1() {
+fn usb_link_switches_crtp_to_usb_with_windex_1_and_only_for_bitcraze() {
     let clock = VirtualClock::new();
-    let t = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, ..Default::default() }));
+    let other = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, manufacturer: "STMicroelectronics".into(), ..Default::default() }));
+    assert!(matches!(clock.run(open_usb(other.clone(), clock.shared())), Err(LinkError::WrongDevice { .. })));
+    assert!(other.log().is_empty());
+    let t = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, manufacturer: "Bitcraze AB".into(), ..Default::default() }));
     let parts = clock.run(open_usb(t.clone(), clock.shared())).unwrap();
     assert_eq!(t.log(), vec![UsbOp::ControlOut(0x01, 1, 1, vec![])]);
     drop(parts);
