@@ -768,3 +768,29 @@ fn pipelined_toc_download_is_faster_and_identical() {
     assert!(fast.1 * 3 < slow.1 * 2, "window 4: {:?}, window 1: {:?}", fast.1, slow.1);
     println!("310-item TOC at 10 % loss: window 1 {:?}, window 4 {:?}", slow.1, fast.1);
 }
+
+#[test]
+fn usb_sim_with_browser_timing_still_carries_sixteen_stations() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { slots: 16, scene: Scene::ring(16), ..Default::default() }, &clock);
+    sim.usb.set_timing(Duration::ZERO, Duration::from_millis(4));
+    let c = clock.clone();
+    let n = clock.run(async {
+        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        run_until(driver, async {
+            let mut s = cf.angle_stream();
+            cf.set_angle_stream(true).await.unwrap();
+            let t0 = c.now();
+            let mut n = 0u32;
+            while c.now() - t0 < Duration::from_secs(1) {
+                s.next().await.unwrap();
+                n += 1;
+            }
+            n
+        })
+        .await
+        .unwrap()
+    });
+    assert!((790..=810).contains(&n), "{n}");
+    assert_eq!(sim.stats().downlink_dropped, 0);
+}

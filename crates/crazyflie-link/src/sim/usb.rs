@@ -20,22 +20,38 @@ pub struct SimCrazyflieUsb {
     state: Rc<RefCell<UsbState>>,
 }
 
-#[derive(Default)]
 struct UsbState {
     crtp_on_usb: bool,
     abort_gen: u64,
     unplugged: bool,
+    transfer: Duration,
+    in_poll: Duration,
 }
 
-/// How often a pending IN checks for new downlink data (virtual time).
-const IN_POLL: Duration = Duration::from_micros(500);
-/// Virtual time one USB transfer takes.
-const TRANSFER: Duration = Duration::from_micros(125);
+impl Default for UsbState {
+    fn default() -> Self {
+        UsbState { crtp_on_usb: false, abort_gen: 0, unplugged: false, transfer: Duration::from_micros(125), in_poll: Duration::from_micros(500) }
+    }
+}
 
 impl SimCrazyflieUsb {
     /// USB port of `cf`.
     pub fn new(clock: SharedClock, cf: Rc<RefCell<SimCrazyflie>>) -> Self {
         SimCrazyflieUsb { cf, clock, state: Rc::default() }
+    }
+    /// Time one transfer takes (default 125 µs; zero = no sleep at all) and how
+    /// often a pending IN looks for new data (default 500 µs). With a browser
+    /// clock (`setTimeout` ≥ 4 ms) use a zero transfer time and ≈ 4 ms polling.
+    pub fn set_timing(&self, transfer: Duration, in_poll: Duration) {
+        let mut s = self.state.borrow_mut();
+        s.transfer = transfer;
+        s.in_poll = in_poll;
+    }
+    async fn transfer_delay(&self) {
+        let t = self.state.borrow().transfer;
+        if !t.is_zero() {
+            self.clock.sleep(t).await;
+        }
     }
     /// Pull the cable.
     pub fn unplug(&self) {
@@ -83,7 +99,7 @@ impl UsbTransport for SimCrazyflieUsb {
     }
     fn bulk_out<'a>(&'a self, _e: u8, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         async move {
-            self.clock.sleep(TRANSFER).await;
+            self.transfer_delay().await;
             self.check()?;
             if self.state.borrow().crtp_on_usb {
                 self.cf.borrow_mut().usb_packet(self.clock.now(), data);
@@ -103,11 +119,12 @@ impl UsbTransport for SimCrazyflieUsb {
                 if self.state.borrow().crtp_on_usb {
                     let p = self.cf.borrow_mut().usb_pop(self.clock.now());
                     if let Some(p) = p {
-                        self.clock.sleep(TRANSFER).await;
+                        self.transfer_delay().await;
                         return Ok(p);
                     }
                 }
-                self.clock.sleep(IN_POLL).await;
+                let poll = self.state.borrow().in_poll;
+                self.clock.sleep(poll).await;
             }
         }
         .boxed_local()
