@@ -27,6 +27,12 @@ pub enum RadioPersonality {
 }
 
 /// Faults and timing of the simulated radio link.
+///
+/// Losses apply per **transaction**, after the dongle's own ARC retries (as
+/// the Crazyradio 2.0's SET_PACKET_LOSS_SIMULATION does), so every loss is
+/// visible to the host: an uplink loss means the Crazyflie never saw the
+/// packet, an ack loss means it processed the packet but the host got no ack.
+/// Both draw from one seeded ChaCha8 RNG, so runs are reproducible.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinkFaults {
     /// Probability a transaction's packet never reaches the Crazyflie.
