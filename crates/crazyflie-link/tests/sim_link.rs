@@ -72,6 +72,7 @@ fn thirty_percent_loss_both_ways_toc_angles_geometry_persist_without_dup_or_loss
     });
     let sim_stats = sim.stats();
     let radio = sim.radio.stats();
+    println!("host {host_stats:?}\nsim {sim_stats:?}\nradio {radio:?}\nangles {}", angles.len());
     // The loss really happened.
     assert!(radio.uplink_lost > 100 && radio.acks_lost > 100, "{radio:?}");
     assert!(host_stats.resends > 100, "{host_stats:?}");
