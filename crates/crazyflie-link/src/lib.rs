@@ -1,1 +1,57 @@
 //! Layer: async link + client over a transport trait. Pure: no web dependencies.
+//!
+//! # Layers (STYLE.md §5.8)
+//! * [`transport`]: the USB seam ([`UsbTransport`]) — WebUSB in the app,
+//!   [`ScriptedTransport`] in tests, [`sim`] for the simulator — and
+//!   [`clock`]: injectable time ([`Clock`], [`VirtualClock`]).
+//! * [`radio`]: the Crazyradio PA / 2.0 (open/reset sequence, settings cache, inline mode, scan).
+//! * [`connection`]: the CRTP link — radio polling with safelink, retries and
+//!   link-loss detection, or direct USB — run by a driver future.
+//! * [`client`]: the Crazyflie client (dispatch, param, log, memory, Lighthouse).
+//! * [`sim`]: a simulated Crazyradio + Crazyflie behind the same transport trait.
+//!
+//! Everything is single-threaded (`!Send` futures, `Rc`, `futures` channels),
+//! uses no OS clock and no threads, and so runs in `wasm32-unknown-unknown`.
+//!
+//! # Example (simulator, virtual time)
+//! ```
+//! use lhgeo_crazyflie_link::{connection::run_until, sim::{Sim, SimOptions}};
+//! use lhgeo_crazyflie_link::{client::NoTocCache, ClientOptions, Crazyflie, LinkOptions, VirtualClock};
+//!
+//! let clock = VirtualClock::new();
+//! let sim = Sim::new(clock.shared(), SimOptions::default());
+//! let c = clock.clone();
+//! let geometries = clock.run(async move {
+//!     let uri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+//!     let (cf, driver) = Crazyflie::connect(&uri, sim.radio_transport(), c.shared(), LinkOptions::default(), ClientOptions::default())
+//!         .await?;
+//!     // The driver runs the link; in the browser: `wasm_bindgen_futures::spawn_local`.
+//!     run_until(driver, async {
+//!         cf.init().await?;
+//!         cf.param_toc(&NoTocCache, &mut |p| println!("TOC {}/{}", p.done, p.total)).await?;
+//!         cf.read_geometries().await
+//!     })
+//!     .await?
+//!     .map_err(Into::into)
+//! });
+//! let geometries: Result<_, lhgeo_crazyflie_link::ClientError> = geometries;
+//! assert_eq!(geometries.unwrap().len(), 4);
+//! ```
+#![warn(missing_docs)]
+
+pub mod client;
+pub mod clock;
+pub mod connection;
+pub mod error;
+pub mod proto;
+pub mod radio;
+pub mod sim;
+pub mod transport;
+pub mod uri;
+
+pub use client::{ClientOptions, Crazyflie};
+pub use clock::{Clock, SharedClock, VirtualClock};
+pub use connection::{Connection, LinkOptions, LinkParts};
+pub use error::{ClientError, LinkError};
+pub use transport::{ScriptedTransport, TransportError, UsbTransport};
+pub use uri::LinkUri;

@@ -1,0 +1,475 @@
+//! Wire codecs the link and client use.
+//!
+//! The Lighthouse records, angle-stream fp16 codec, param values and types,
+//! TOC CRC, vendor request numbers and the host safelink state come from
+//! `lhgeo-crazyflie-protocol` (re-exported here). The rest was written before
+//! that crate landed and is still local — TODO(protocol): move the CRTP
+//! `Packet`, the inline OUT header and TOC-item parsing onto the protocol
+//! crate's `CrtpPacket`, `usb::InlineSettings` and `param` types. (`Ack`
+//! decodes through `usb::Ack` but stays a flat struct with the payload.)
+
+use lhgeo_crazyflie_protocol::lighthouse::CalibSweep;
+use lhgeo_crazyflie_protocol::localization::AngleStreamPacket;
+use lhgeo_geometry::{Calibration, CalibrationSweep};
+
+pub use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration as CalibrationRecord, BsGeometry as GeometryRecord};
+pub use lhgeo_crazyflie_protocol::localization::{f16_to_f32, f32_to_f16_firmware};
+pub use lhgeo_crazyflie_protocol::toc::{crc32_update, toc_crc};
+pub use lhgeo_crazyflie_protocol::usb::RadioRequest;
+
+/// CRTP ports used here (radio spec §3).
+pub mod port {
+    /// Console.
+    pub const CONSOLE: u8 = 0;
+    /// Parameters.
+    pub const PARAM: u8 = 2;
+    /// Memory.
+    pub const MEM: u8 = 4;
+    /// Log.
+    pub const LOG: u8 = 5;
+    /// Localization.
+    pub const LOCALIZATION: u8 = 6;
+    /// Platform.
+    pub const PLATFORM: u8 = 13;
+    /// Link (null packets on channel 3).
+    pub const LINK: u8 = 15;
+}
+
+/// Maximum CRTP payload.
+pub const CRTP_MAX_DATA: usize = 30;
+
+/// A CRTP packet without link bits.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Packet {
+    /// Port 0–15.
+    pub port: u8,
+    /// Channel 0–3.
+    pub channel: u8,
+    /// Payload, ≤ 30 bytes.
+    pub data: Vec<u8>,
+}
+
+impl Packet {
+    /// New packet (port and channel are masked to their bit widths).
+    pub fn new(port: u8, channel: u8, data: Vec<u8>) -> Self {
+        Packet { port: port & 0x0F, channel: channel & 0x03, data }
+    }
+    /// Header byte `pppp00cc`.
+    pub fn header(&self) -> u8 {
+        (self.port << 4) | self.channel
+    }
+    /// Header + payload.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut v = Vec::with_capacity(1 + self.data.len());
+        v.push(self.header());
+        v.extend_from_slice(&self.data);
+        v
+    }
+    /// Parse header + payload (link bits ignored); `None` on empty input.
+    pub fn from_bytes(b: &[u8]) -> Option<Self> {
+        let (&h, rest) = b.split_first()?;
+        Some(Packet::new(h >> 4, h & 0x03, rest.to_vec()))
+    }
+    /// Is this header a null packet (port 15, channel 3, any link bits)?
+    pub fn is_null_header(h: u8) -> bool {
+        h & 0xF3 == 0xF3
+    }
+}
+
+impl From<lhgeo_crazyflie_protocol::crtp::CrtpPacket> for Packet {
+    fn from(p: lhgeo_crazyflie_protocol::crtp::CrtpPacket) -> Self {
+        Packet::new(p.port().get(), p.channel().get(), p.into_data())
+    }
+}
+
+impl TryFrom<&Packet> for lhgeo_crazyflie_protocol::crtp::CrtpPacket {
+    type Error = lhgeo_crazyflie_protocol::ProtocolError;
+    /// Fails for a payload longer than 30 bytes.
+    fn try_from(p: &Packet) -> Result<Self, Self::Error> {
+        lhgeo_crazyflie_protocol::crtp::CrtpPacket::try_from(&p.to_bytes()[..])
+    }
+}
+
+/// Crazyradio data rate (wire value 0/1/2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub enum Datarate {
+    /// 250 kbit/s (PA only).
+    R250K = 0,
+    /// 1 Mbit/s.
+    R1M = 1,
+    /// 2 Mbit/s (default).
+    #[default]
+    R2M = 2,
+}
+
+impl Datarate {
+    /// URI spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Datarate::R250K => "250K",
+            Datarate::R1M => "1M",
+            Datarate::R2M => "2M",
+        }
+    }
+    /// From the wire value.
+    pub fn from_wire(v: u8) -> Option<Self> {
+        match v {
+            0 => Some(Datarate::R250K),
+            1 => Some(Datarate::R1M),
+            2 => Some(Datarate::R2M),
+            _ => None,
+        }
+    }
+}
+
+/// Outcome of one radio transaction.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct Ack {
+    /// An ack was received.
+    pub received: bool,
+    /// Received power above ≈ −64 dBm.
+    pub power_detector: bool,
+    /// Retransmissions before success (0–15; meaningless when not received).
+    pub retry: u8,
+    /// RSSI of the ack in dBm (inline mode 2 only).
+    pub rssi_dbm: Option<i16>,
+    /// Ack payload (the downlink ESB packet), possibly empty.
+    pub payload: Vec<u8>,
+}
+
+impl Ack {
+    fn from_protocol(a: lhgeo_crazyflie_protocol::usb::Ack) -> Ack {
+        if a.status.invalid_settings {
+            // Crazyradio 2.0 with channel > 100 or 250K: reported as not acked.
+            return Ack::default();
+        }
+        Ack {
+            received: a.status.received,
+            power_detector: a.status.power_detector,
+            retry: a.status.retry,
+            rssi_dbm: a.rssi_dbm,
+            payload: a.payload,
+        }
+    }
+    /// Decode a legacy-mode IN transfer `[status, payload…]` (protocol crate's `usb::Ack`).
+    pub fn from_legacy(b: &[u8]) -> Option<Ack> {
+        lhgeo_crazyflie_protocol::usb::Ack::decode_legacy(b).ok().map(Ack::from_protocol)
+    }
+    /// Decode an inline-mode IN transfer (mode 1: `[len, status, payload…]`, mode 2: `[len, status, rssi, payload…]`).
+    /// `None` if the length byte does not match (or it is a > 35-byte stale sniffer packet).
+    /// Bit 2 (invalid settings: channel > 100 or 250K on a Crazyradio 2.0) decodes as "not acked".
+    pub fn from_inline(b: &[u8], rssi: bool) -> Option<Ack> {
+        use lhgeo_crazyflie_protocol::usb::InlineMode;
+        let mode = if rssi { InlineMode::OnWithRssi } else { InlineMode::On };
+        lhgeo_crazyflie_protocol::usb::Ack::decode_inline(b, mode).ok().map(Ack::from_protocol)
+    }
+}
+
+/// Build an inline-mode OUT transfer (radio spec §1.5).
+pub fn inline_out(rate: Datarate, ack: bool, channel: u8, address: &[u8; 5], payload: &[u8]) -> Vec<u8> {
+    let mut v = Vec::with_capacity(8 + payload.len());
+    v.push((8 + payload.len()) as u8);
+    v.push(rate as u8 | if ack { 0x10 } else { 0 });
+    v.push(channel);
+    v.extend_from_slice(address);
+    v.extend_from_slice(payload);
+    v
+}
+
+// ---------------------------------------------------------------- params ---
+
+pub use lhgeo_crazyflie_protocol::param::{ParamType as ValueType, ParamValue as Value};
+
+/// Param/log type-code helpers on [`ValueType`] (the protocol crate's `ParamType`).
+pub trait ValueTypeExt: Sized {
+    /// From a param TOC type byte (`type & 0x0F`; flags ignored).
+    fn from_param_code(c: u8) -> Option<Self>;
+    /// The param type code.
+    fn param_code(self) -> u8;
+    /// From a log TOC type code (1 u8 … 7 f32, 8 fp16).
+    fn from_log_code(c: u8) -> Option<Self>;
+    /// The log type code (`None` for 64-bit types, which cannot be logged).
+    fn log_code(self) -> Option<u8>;
+}
+
+impl ValueTypeExt for ValueType {
+    fn from_param_code(c: u8) -> Option<Self> {
+        ValueType::from_code(c & 0x0F).ok()
+    }
+    fn param_code(self) -> u8 {
+        self.code()
+    }
+    fn from_log_code(c: u8) -> Option<Self> {
+        Some(match c & 0x0F {
+            1 => ValueType::U8,
+            2 => ValueType::U16,
+            3 => ValueType::U32,
+            4 => ValueType::I8,
+            5 => ValueType::I16,
+            6 => ValueType::I32,
+            7 => ValueType::F32,
+            8 => ValueType::F16,
+            _ => return None,
+        })
+    }
+    fn log_code(self) -> Option<u8> {
+        Some(match self {
+            ValueType::U8 => 1,
+            ValueType::U16 => 2,
+            ValueType::U32 => 3,
+            ValueType::I8 => 4,
+            ValueType::I16 => 5,
+            ValueType::I32 => 6,
+            ValueType::F32 => 7,
+            ValueType::F16 => 8,
+            _ => return None,
+        })
+    }
+}
+
+/// Helpers on [`Value`] (the protocol crate's `ParamValue`).
+pub trait ValueExt: Sized {
+    /// The value's type.
+    fn value_type(&self) -> ValueType;
+    /// Decode `t` from the **start** of `b` (trailing bytes allowed); `None` if too short.
+    fn decode_prefix(t: ValueType, b: &[u8]) -> Option<Self>;
+    /// Numeric conversion to `t` (to write a user value in the param's own type).
+    fn cast(&self, t: ValueType) -> Self;
+}
+
+impl ValueExt for Value {
+    fn value_type(&self) -> ValueType {
+        self.param_type()
+    }
+    fn decode_prefix(t: ValueType, b: &[u8]) -> Option<Self> {
+        Value::from_le_bytes(t, b.get(..t.size())?).ok()
+    }
+    fn cast(&self, t: ValueType) -> Self {
+        let f = self.as_f64();
+        match t {
+            ValueType::U8 => Value::U8(f as u8),
+            ValueType::U16 => Value::U16(f as u16),
+            ValueType::U32 => Value::U32(f as u32),
+            ValueType::U64 => Value::U64(f as u64),
+            ValueType::I8 => Value::I8(f as i8),
+            ValueType::I16 => Value::I16(f as i16),
+            ValueType::I32 => Value::I32(f as i32),
+            ValueType::I64 => Value::I64(f as i64),
+            ValueType::F16 => Value::F16(f as f32),
+            ValueType::F32 => Value::F32(f as f32),
+            ValueType::F64 => Value::F64(f),
+        }
+    }
+}
+
+/// Param type byte flags.
+pub mod param_flags {
+    /// Has an extended type.
+    pub const EXTENDED: u8 = 0x10;
+    /// Part of the stable API.
+    pub const CORE: u8 = 0x20;
+    /// Read-only.
+    pub const READ_ONLY: u8 = 0x40;
+}
+
+/// Parse a TOC item reply payload after `[0x02, id:u16]`: `type, group\0, name\0`.
+pub fn parse_toc_item(b: &[u8]) -> Option<(u8, String, String)> {
+    let (&t, rest) = b.split_first()?;
+    let mut parts = rest.split(|&c| c == 0);
+    let group = std::str::from_utf8(parts.next()?).ok()?.to_string();
+    let name = std::str::from_utf8(parts.next()?).ok()?.to_string();
+    Some((t, group, name))
+}
+
+// ------------------------------------------------------------- lighthouse ---
+
+/// Lighthouse memory type code.
+pub const MEM_TYPE_LIGHTHOUSE: u8 = 0x14;
+/// Memory tester type code.
+pub const MEM_TYPE_TESTER: u8 = 0x15;
+/// Max bytes per memory read.
+pub const MEM_MAX_READ: usize = 24;
+/// Bytes per memory write chunk (firmware max 25; both libraries use 24).
+pub const MEM_WRITE_CHUNK: usize = 24;
+/// Lighthouse memory: geometry of slot i at `i * LH_PAGE`.
+pub const LH_PAGE: u32 = 0x100;
+/// Lighthouse memory: calibration base address.
+pub const LH_CALIB_BASE: u32 = 0x1000;
+/// Bytes of a geometry record (incl. valid).
+pub const LH_GEO_SIZE: usize = 49;
+/// Bytes of the padded geometry C struct (reads ending ≤ 52 accepted).
+pub const LH_GEO_STRUCT: usize = 52;
+/// Bytes of a calibration record (incl. uid and valid).
+pub const LH_CALIB_SIZE: usize = 61;
+
+/// Decode a geometry record (49–52 bytes).
+pub fn geometry_from_bytes(b: &[u8]) -> Option<GeometryRecord> {
+    GeometryRecord::try_from(b).ok()
+}
+
+/// Decode a calibration record (61 bytes).
+pub fn calibration_from_bytes(b: &[u8]) -> Option<CalibrationRecord> {
+    CalibrationRecord::try_from(b).ok()
+}
+
+/// A valid geometry record from a `world_from_bs` pose.
+pub fn geometry_from_pose(p: &lhgeo_geometry::Pose) -> GeometryRecord {
+    let m = p.rotation.to_rotation_matrix();
+    let m = m.matrix();
+    let mut rotation = [[0f32; 3]; 3];
+    for (r, row) in rotation.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = m[(r, c)] as f32;
+        }
+    }
+    let t = p.translation.vector;
+    GeometryRecord { origin: [t.x as f32, t.y as f32, t.z as f32], rotation, valid: true }
+}
+
+/// The `world_from_bs` pose of a geometry record (rotation re-orthonormalised).
+pub fn pose_from_geometry(g: &GeometryRecord) -> lhgeo_geometry::Pose {
+    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+    let r = &g.rotation;
+    let m = Matrix3::from_fn(|i, j| r[i][j] as f64);
+    let rot = Rotation3::from_matrix(&m);
+    lhgeo_geometry::Pose::from_parts(
+        Translation3::new(g.origin[0] as f64, g.origin[1] as f64, g.origin[2] as f64),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
+}
+
+/// A calibration record as the geometry crate's type.
+pub fn calibration_to_geometry(c: &CalibrationRecord) -> Calibration {
+    let sw = |s: &CalibSweep| CalibrationSweep {
+        phase: s.phase as f64,
+        tilt: s.tilt as f64,
+        curve: s.curve as f64,
+        gibmag: s.gibmag as f64,
+        gibphase: s.gibphase as f64,
+        ogeemag: s.ogeemag as f64,
+        ogeephase: s.ogeephase as f64,
+    };
+    Calibration { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid }
+}
+
+/// A valid calibration record from the geometry crate's type.
+pub fn calibration_from_geometry(c: &Calibration) -> CalibrationRecord {
+    let sw = |s: &CalibrationSweep| CalibSweep {
+        phase: s.phase as f32,
+        tilt: s.tilt as f32,
+        curve: s.curve as f32,
+        gibmag: s.gibmag as f32,
+        gibphase: s.gibphase as f32,
+        ogeemag: s.ogeemag as f32,
+        ogeephase: s.ogeephase as f32,
+    };
+    CalibrationRecord { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid, valid: true }
+}
+
+/// Localization generic-channel types (port 6, channel 1).
+pub mod loc {
+    /// Localization channel for generic commands.
+    pub const GENERIC_CHANNEL: u8 = 1;
+    /// Angle stream packet.
+    pub const LH_ANGLE_STREAM: u8 = 0x0A;
+    /// Persist geometry/calibration.
+    pub const LH_PERSIST_DATA: u8 = 0x0B;
+}
+
+/// Persist request payload `[0x0B, geo_mask, calib_mask]`.
+pub fn persist_request(geo_mask: u16, calib_mask: u16) -> Vec<u8> {
+    let mut v = vec![loc::LH_PERSIST_DATA];
+    v.extend_from_slice(&geo_mask.to_le_bytes());
+    v.extend_from_slice(&calib_mask.to_le_bytes());
+    v
+}
+
+/// One decoded angle-stream packet: LH1-equivalent angles of the 4 sensors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AnglePacket {
+    /// Base-station slot (0-based).
+    pub bs: u8,
+    /// `[sweep][sensor]` angles, rad (sweep 0 horizontal, 1 vertical).
+    pub angles: [[f32; 4]; 2],
+}
+
+impl AnglePacket {
+    /// Decode the 22-byte payload (starting with 0x0A).
+    pub fn decode(b: &[u8]) -> Option<Self> {
+        let p = AngleStreamPacket::decode(b).ok()?;
+        Some(AnglePacket { bs: p.base_station, angles: p.angles() })
+    }
+    /// Encode as the firmware does (fp16 differences).
+    pub fn encode(&self) -> Vec<u8> {
+        AngleStreamPacket::from_angles(self.bs, self.angles).encode()
+    }
+    /// As the geometry crate's per-sensor LH1 angles.
+    pub fn to_vectors(&self) -> lhgeo_geometry::BsVectors {
+        lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles {
+            horizontal: self.angles[0][k] as f64,
+            vertical: self.angles[1][k] as f64,
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packet_header_and_null() {
+        let p = Packet::new(6, 1, vec![0x0A]);
+        assert_eq!(p.to_bytes(), vec![0x61, 0x0A]);
+        assert_eq!(Packet::from_bytes(&[0x6D, 1]).unwrap(), Packet::new(6, 1, vec![1]));
+        assert!(Packet::is_null_header(0xFF) && Packet::is_null_header(0xF7) && !Packet::is_null_header(0xF2));
+        assert_eq!(Packet::from_bytes(&[]), None);
+        let c = lhgeo_crazyflie_protocol::crtp::CrtpPacket::try_from(&p).unwrap();
+        assert_eq!(Packet::from(c), p);
+    }
+
+    #[test]
+    fn ack_decoding() {
+        assert_eq!(Ack::from_legacy(&[0x31, 0xF3]).unwrap(), Ack { received: true, power_detector: false, retry: 3, rssi_dbm: None, payload: vec![0xF3] });
+        assert!(!Ack::from_legacy(&[0x00]).unwrap().received);
+        let a = Ack::from_inline(&[4, 0x03, 60, 0xF3], true).unwrap();
+        assert_eq!((a.received, a.power_detector, a.rssi_dbm, a.payload), (true, true, Some(-60), vec![0xF3]));
+        assert_eq!(Ack::from_inline(&[5, 0x01, 0xF3], false), None);
+        assert!(!Ack::from_inline(&[2, 0x05], false).unwrap().received);
+        assert_eq!(inline_out(Datarate::R2M, true, 80, &[0xE7; 5], &[0xFF]), vec![9, 0x12, 80, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]);
+    }
+
+    #[test]
+    fn lighthouse_records_round_trip() {
+        let g = GeometryRecord { origin: [1.0, -2.0, 3.0], rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], valid: true };
+        let b = g.to_bytes();
+        assert_eq!(b[48], 1);
+        assert_eq!(&b[12..16], &1.0f32.to_le_bytes());
+        assert_eq!(geometry_from_bytes(&b).unwrap(), g);
+        let pose = pose_from_geometry(&g);
+        let g2 = geometry_from_pose(&pose);
+        for i in 0..3 {
+            assert_eq!(g2.origin[i], g.origin[i]);
+            for j in 0..3 {
+                assert!((g2.rotation[i][j] - g.rotation[i][j]).abs() < 1e-6);
+            }
+        }
+        let cal = Calibration { uid: 0xDEADBEEF, ..Default::default() };
+        let c = calibration_from_geometry(&cal);
+        assert_eq!(calibration_from_bytes(&c.to_bytes()).map(|c| calibration_to_geometry(&c)), Some(cal));
+        assert_eq!(geometry_from_bytes(&b[..48]), None);
+    }
+
+    #[test]
+    fn angle_packet_round_trip() {
+        let p = AnglePacket { bs: 3, angles: [[0.1, 0.101, 0.099, 0.1005], [-0.2, -0.201, -0.199, -0.2]] };
+        let b = p.encode();
+        assert_eq!(b.len(), 22);
+        let q = AnglePacket::decode(&b).unwrap();
+        assert_eq!(q.bs, 3);
+        for s in 0..2 {
+            for k in 0..4 {
+                assert!((p.angles[s][k] - q.angles[s][k]).abs() < 1e-5);
+            }
+        }
+    }
+}
