@@ -15,9 +15,11 @@ use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_sy
 use lhgeo_formats::GroupingOptions;
 use lhgeo_geometry::estimate::{EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
-use lhgeo_geometry::{SystemConfig, SystemType};
+use lhgeo_geometry::diagnostics::Weakness;
+use nalgebra::Vector3;
+use lhgeo_geometry::{Session, SystemConfig, SystemType};
 
-use crate::messages::{BsRow, JobError, JobResult, Progress, Stage};
+use crate::messages::{BsRow, JobError, JobResult, Progress, SamplePoint, Stage};
 
 /// What one call of [`Job::step`] produced.
 #[derive(Debug)]
@@ -32,7 +34,8 @@ pub enum StepOutcome {
 
 enum Phase {
     Read(Vec<u8>),
-    Solve(Box<Estimator>),
+    /// The estimator, and the session it solves (kept to label its samples).
+    Solve(Box<Estimator>, Box<Session>),
     Finished,
 }
 
@@ -51,6 +54,21 @@ fn fraction(stage: Stage, iteration: usize) -> f32 {
         Stage::Refine => 0.1 + 0.75 * (1.0 - (-(iteration as f32) / 12.0).exp()),
         Stage::Align => 0.9,
         Stage::Diagnostics => 0.97,
+    }
+}
+
+/// Human words for a weakly observed station.
+pub fn describe_weakness(w: &Weakness) -> String {
+    match w {
+        Weakness::FewSamples { count, min } => format!("seen in only {count} samples (want ≥ {min})"),
+        Weakness::LargePositionSigma { sigma_m, .. } => {
+            format!("position uncertain by {:.0} mm", sigma_m * 1e3)
+        }
+        Weakness::LargeResidual { rms_rad, median_rms_rad } => {
+            format!("residuals {:.0}× the other stations'", rms_rad / median_rms_rad.max(f64::MIN_POSITIVE))
+        }
+        Weakness::Unobservable => "not determined by the samples".to_owned(),
+        _ => format!("{w:?}"),
     }
 }
 
@@ -89,7 +107,7 @@ impl Job {
     /// finishing (returns false: drop the job).
     pub fn cancel(&mut self) -> bool {
         match &mut self.phase {
-            Phase::Solve(est) => {
+            Phase::Solve(est, _) => {
                 est.cancel();
                 true
             }
@@ -101,11 +119,11 @@ impl Job {
     pub fn step(&mut self) -> StepOutcome {
         match std::mem::replace(&mut self.phase, Phase::Finished) {
             Phase::Read(bytes) => self.read(&bytes),
-            Phase::Solve(mut est) => {
+            Phase::Solve(mut est, session) => {
                 if est.is_done() {
-                    return match est.into_solution() {
-                        Ok(solution) => StepOutcome::Done(Box::new(self.result(&solution))),
-                        Err(e) => self.unsolvable(e),
+                    return match est.solution() {
+                        Some(solution) => StepOutcome::Done(Box::new(self.result(solution, &session))),
+                        None => self.unsolvable("the estimator finished without a solution"),
                     };
                 }
                 match est.step() {
@@ -116,7 +134,7 @@ impl Job {
                             EstStage::Aligning => Stage::Align,
                             _ => Stage::Diagnostics,
                         };
-                        self.phase = Phase::Solve(est);
+                        self.phase = Phase::Solve(est, session);
                         StepOutcome::Progress(Progress {
                             stage,
                             fraction: fraction(stage, p.iteration),
@@ -158,9 +176,9 @@ impl Job {
                     Ok((s, _)) => s,
                     Err(e) => return self.unreadable(e),
                 };
-                match Estimator::new(session, EstimateOptions::default()) {
+                match Estimator::new(session.clone(), EstimateOptions::default()) {
                     Ok(est) => {
-                        self.phase = Phase::Solve(Box::new(est));
+                        self.phase = Phase::Solve(Box::new(est), Box::new(session));
                         StepOutcome::Progress(Progress {
                             stage: Stage::Validate,
                             fraction: fraction(Stage::Validate, 0),
@@ -191,14 +209,19 @@ impl Job {
                     position_m: Some(p.translation.vector.into()),
                     residual_rms_rad: None,
                     position_sigma_m: None,
+                    facing: Some((p.rotation * Vector3::x()).into()),
+                    warnings: vec![],
                 })
                 .collect(),
             world_from_bs: config.geometries.clone(),
             config_yaml: Some(write_system_config(config)),
+            samples: vec![],
+            crossing_beam_m: None,
+            verification_m: None,
         }
     }
 
-    fn result(&self, s: &Solution) -> JobResult {
+    fn result(&self, s: &Solution, session: &Session) -> JobResult {
         let d = &s.diagnostics;
         let base_stations = s
             .world_from_bs
@@ -212,6 +235,8 @@ impl Job {
                     position_m: Some(p.translation.vector.into()),
                     residual_rms_rad: bd.map(|b| b.residual_rms_rad),
                     position_sigma_m: bd.and_then(|b| b.position_sigma_m),
+                    facing: Some((p.rotation * Vector3::x()).into()),
+                    warnings: bd.map_or_else(Vec::new, |b| b.weak.iter().map(describe_weakness).collect()),
                 }
             })
             .collect();
@@ -229,6 +254,16 @@ impl Job {
             base_stations,
             world_from_bs: s.world_from_bs.clone(),
             config_yaml: Some(write_system_config(&config)),
+            samples: s
+                .world_from_cf
+                .iter()
+                .filter_map(|(&i, p)| {
+                    let role = session.samples.get(i)?.role;
+                    Some(SamplePoint { role, position_m: p.translation.vector.into() })
+                })
+                .collect(),
+            crossing_beam_m: d.crossing_beam.map(|e| (e.mean, e.max)),
+            verification_m: d.verification_crossing_beam.map(|e| (e.mean, e.max)),
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use lhgeo_geometry::Pose;
+use lhgeo_geometry::{Pose, SampleRole};
 use serde::{Deserialize, Serialize};
 
 /// Identifies one solve so that late events of a cancelled job are ignored.
@@ -100,6 +100,20 @@ pub struct JobResult {
     pub world_from_bs: BTreeMap<u8, Pose>,
     /// The geometry as a cflib system-config YAML, ready to download.
     pub config_yaml: Option<String>,
+    /// Deck positions of the used samples, for the picture.
+    pub samples: Vec<SamplePoint>,
+    /// Crossing-beam error of the used samples (mean, max), metres.
+    pub crossing_beam_m: Option<(f64, f64)>,
+    /// Crossing-beam error of the verification samples (mean, max), metres.
+    pub verification_m: Option<(f64, f64)>,
+}
+
+/// Where a used sample put the deck.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SamplePoint {
+    pub role: SampleRole,
+    /// `world_from_cf` translation, metres.
+    pub position_m: [f64; 3],
 }
 
 /// One row of the per-base-station table.
@@ -114,6 +128,10 @@ pub struct BsRow {
     pub position_m: Option<[f64; 3]>,
     pub residual_rms_rad: Option<f64>,
     pub position_sigma_m: Option<f64>,
+    /// The station's optical axis (+X of its frame) in the world, for the picture.
+    pub facing: Option<[f64; 3]>,
+    /// Why the station is weakly observed, in words (empty: fine).
+    pub warnings: Vec<String>,
 }
 
 /// Why a job could not produce a result. `Display` is the message the page shows.

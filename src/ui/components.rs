@@ -185,42 +185,86 @@ fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
     v.map_or_else(|| "—".to_owned(), |x| format!("{:.*}", digits, x * scale))
 }
 
-/// Per-base-station result table.
+/// Offers `text` as a file download.
+fn download(file_name: &str, text: &str) -> Result<(), String> {
+    let parts = js_sys::Array::of1(&wasm_bindgen::JsValue::from_str(text));
+    let opts = web_sys::BlobPropertyBag::new();
+    opts.set_type("text/yaml");
+    let blob = web_sys::Blob::new_with_str_sequence_and_options(&parts, &opts).map_err(|e| format!("{e:?}"))?;
+    let url = web_sys::Url::create_object_url_with_blob(&blob).map_err(|e| format!("{e:?}"))?;
+    let doc = web_sys::window().and_then(|w| w.document()).ok_or("no document")?;
+    let a: web_sys::HtmlAnchorElement = doc.create_element("a").map_err(|e| format!("{e:?}"))?.unchecked_into();
+    a.set_href(&url);
+    a.set_download(file_name);
+    a.click();
+    let _ = web_sys::Url::revoke_object_url(&url);
+    Ok(())
+}
+
+fn mm_pair(v: Option<(f64, f64)>) -> String {
+    v.map_or_else(|| "—".to_owned(), |(mean, max)| format!("{:.1} mm mean, {:.1} mm max", mean * 1e3, max * 1e3))
+}
+
+/// Per-base-station result table, the top view, and the download.
 #[function_component(ResultTable)]
 pub fn result_table(p: &ResultProps) -> Html {
-    let Some((r, w)) = &p.result else {
-        return html! {};
-    };
+    let Some((r, w)) = &p.result else { return html! {} };
     let status = match (r.converged, &r.termination) {
-        (Some(true), _) => "converged".to_owned(),
+        (Some(true), Some(t)) => t.clone(),
         (Some(false), Some(t)) => format!("not converged: {t}"),
+        (None, _) => "geometry loaded (not solved)".to_owned(),
         _ => "no refinement".to_owned(),
     };
+    let on_download = {
+        let yaml = r.config_yaml.clone();
+        let name = format!("{}-geometry.yaml", r.file_name.trim_end_matches(".yaml").replace(' ', "-"));
+        Callback::from(move |_: MouseEvent| {
+            if let Some(y) = &yaml {
+                if let Err(e) = download(&name, y) {
+                    web_sys::console::warn_1(&format!("download failed: {e}").into());
+                }
+            }
+        })
+    };
+    let weak = r.base_stations.iter().filter(|b| !b.warnings.is_empty()).count();
     html! {
         <section class="panel" id="result" data-in-worker={w.in_worker.to_string()}
             data-base-stations={r.base_stations.len().to_string()}
+            data-converged={r.converged.map_or("none".to_owned(), |c| c.to_string())}
             data-progress-updates={p.progress_updates.to_string()}>
             <h2>{format!("{} — {status}", r.file_name)}</h2>
-            <p>{format!("{} samples used, {} rejected; {:.0} ms in the {}", r.samples_used,
-                r.samples_rejected, w.elapsed_ms, if w.in_worker { "solver worker" } else { "page" })}</p>
+            <p>{format!("{} samples used, {} rejected; {:.0} ms in the {}.", r.samples_used,
+                r.samples_rejected, w.elapsed_ms, if w.in_worker { "solver worker" } else { "page" })}
+               {" Crossing-beam error: "}{mm_pair(r.crossing_beam_m)}
+               {if r.verification_m.is_some() { format!("; verification samples: {}", mm_pair(r.verification_m)) } else { String::new() }}
+               {if weak > 0 { format!(". {weak} base station(s) weakly observed — record more samples where they are seen.") } else { String::new() }}
+            </p>
+            if r.config_yaml.is_some() {
+                <p><button id="download-geometry" onclick={on_download}>{"Download geometry (cfclient YAML)"}</button></p>
+            }
+            <div class="result-grid">
             <table>
                 <thead><tr>
                     <th>{"Base station"}</th><th>{"Samples"}</th><th>{"Linked to"}</th>
                     <th>{"x (m)"}</th><th>{"y (m)"}</th><th>{"z (m)"}</th>
-                    <th>{"σ position (mm)"}</th><th>{"Residual RMS (µrad)"}</th>
+                    <th>{"σ position (mm)"}</th><th>{"Residual RMS (µrad)"}</th><th>{"Notes"}</th>
                 </tr></thead>
                 <tbody>
                 { for r.base_stations.iter().map(|b| {
                     let pos = |i: usize| b.position_m.map_or_else(|| "—".to_owned(), |p| format!("{:.3}", p[i]));
-                    html! { <tr>
+                    let class = if b.warnings.is_empty() { "" } else { "weak" };
+                    html! { <tr class={class}>
                         <td>{b.id + 1}</td><td>{b.samples}</td><td>{b.links}</td>
                         <td>{pos(0)}</td><td>{pos(1)}</td><td>{pos(2)}</td>
                         <td>{fmt_opt(b.position_sigma_m, 1e3, 2)}</td>
                         <td>{fmt_opt(b.residual_rms_rad, 1e6, 1)}</td>
+                        <td class="notes">{b.warnings.join("; ")}</td>
                     </tr> }
                 }) }
                 </tbody>
             </table>
+            <super::plot::TopView result={r.clone()} />
+            </div>
         </section>
     }
 }

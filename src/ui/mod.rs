@@ -3,6 +3,7 @@
 //! report back as [`Action`]s.
 
 mod components;
+mod plot;
 
 use std::rc::Rc;
 

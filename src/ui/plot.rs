@@ -1,0 +1,102 @@
+//! A top view (x–y plane, metres) of the solved geometry: base stations with
+//! the direction they face, the samples that were used, and the room axes.
+//! Plain SVG: no canvas, no JavaScript.
+
+use lhgeo_geometry::SampleRole;
+use yew::prelude::*;
+
+use crate::messages::JobResult;
+
+const W: f64 = 640.0;
+const H: f64 = 420.0;
+const PAD: f64 = 36.0;
+
+#[derive(Properties, PartialEq)]
+pub struct TopViewProps {
+    pub result: JobResult,
+}
+
+fn role_class(role: SampleRole) -> &'static str {
+    match role {
+        SampleRole::Origin => "s-origin",
+        SampleRole::XAxis => "s-xaxis",
+        SampleRole::XyPlane => "s-xy",
+        SampleRole::Space => "s-space",
+        SampleRole::Verification => "s-verif",
+    }
+}
+
+/// Top view of base stations and samples.
+#[function_component(TopView)]
+pub fn top_view(p: &TopViewProps) -> Html {
+    let r = &p.result;
+    let bs: Vec<_> = r.base_stations.iter().filter_map(|b| b.position_m.map(|q| (b, q))).collect();
+    if bs.is_empty() {
+        return html! {};
+    }
+    // Bounds over everything drawn, with the origin always in view.
+    let xs = bs.iter().map(|(_, q)| q[0]).chain(r.samples.iter().map(|s| s.position_m[0])).chain([0.0]);
+    let ys = bs.iter().map(|(_, q)| q[1]).chain(r.samples.iter().map(|s| s.position_m[1])).chain([0.0]);
+    let (x0, x1) = xs.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    let scale = ((W - 2.0 * PAD) / (x1 - x0).max(1.0)).min((H - 2.0 * PAD) / (y1 - y0).max(1.0));
+    // World +X points right, +Y up (a map seen from above).
+    let sx = |x: f64| PAD + (x - x0) * scale + ((W - 2.0 * PAD) - (x1 - x0) * scale) / 2.0;
+    let sy = |y: f64| H - PAD - (y - y0) * scale - ((H - 2.0 * PAD) - (y1 - y0) * scale) / 2.0;
+    let grid: Html = {
+        let mut lines = vec![];
+        for gx in (x0.floor() as i64)..=(x1.ceil() as i64) {
+            let x = sx(gx as f64);
+            lines.push(html! { <line class="grid" x1={x.to_string()} x2={x.to_string()} y1="0" y2={H.to_string()} /> });
+        }
+        for gy in (y0.floor() as i64)..=(y1.ceil() as i64) {
+            let y = sy(gy as f64);
+            lines.push(html! { <line class="grid" y1={y.to_string()} y2={y.to_string()} x1="0" x2={W.to_string()} /> });
+        }
+        lines.into_iter().collect()
+    };
+    let (ox, oy) = (sx(0.0), sy(0.0));
+    let samples: Html = r
+        .samples
+        .iter()
+        .map(|s| {
+            html! { <circle class={role_class(s.role)} cx={sx(s.position_m[0]).to_string()}
+                cy={sy(s.position_m[1]).to_string()} r={if s.role == SampleRole::Space { "1.8" } else { "4" }} /> }
+        })
+        .collect();
+    let stations: Html = bs
+        .iter()
+        .map(|(b, q)| {
+            let (cx, cy) = (sx(q[0]), sy(q[1]));
+            let arrow = b.facing.map(|f| {
+                let n = (f[0] * f[0] + f[1] * f[1]).sqrt().max(1e-9);
+                let (dx, dy) = (f[0] / n * 22.0, -f[1] / n * 22.0);
+                html! { <line class="facing" x1={cx.to_string()} y1={cy.to_string()}
+                    x2={(cx + dx).to_string()} y2={(cy + dy).to_string()} /> }
+            });
+            let class = if b.warnings.is_empty() { "bs" } else { "bs weak" };
+            html! {
+                <g class={class}>
+                    { for arrow }
+                    <circle cx={cx.to_string()} cy={cy.to_string()} r="9" />
+                    <text x={cx.to_string()} y={(cy + 4.0).to_string()} text-anchor="middle">{b.id + 1}</text>
+                    <title>{format!("Base station {} at ({:.2}, {:.2}, {:.2}) m{}", b.id + 1, q[0], q[1], q[2],
+                        if b.warnings.is_empty() { String::new() } else { format!(" — {}", b.warnings.join("; ")) })}</title>
+                </g>
+            }
+        })
+        .collect();
+    html! {
+        <figure class="topview">
+            <svg id="topview" viewBox={format!("0 0 {W} {H}")} role="img"
+                aria-label="Top view of the base stations and samples">
+                {grid}
+                <line class="axis-x" x1={ox.to_string()} y1={oy.to_string()} x2={(ox + scale).to_string()} y2={oy.to_string()} />
+                <line class="axis-y" x1={ox.to_string()} y1={oy.to_string()} x2={ox.to_string()} y2={(oy - scale).to_string()} />
+                {samples}
+                {stations}
+            </svg>
+            <figcaption>{"Seen from above; grid 1 m. Red: +X (1 m), green: +Y. Dots: samples (origin black, x-axis red, floor green). Numbers: base stations, the line shows where each faces; orange = weakly observed."}</figcaption>
+        </figure>
+    }
+}
