@@ -14,7 +14,7 @@ use lhgeo_geometry::estimate::{estimate, EstimateOptions, Progress as EstimatePr
 use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
 use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
 
-use crate::output::{read_text, write_atomic, Progress};
+use crate::output::{check_output_dir, read_text, write_all_atomic, write_atomic, Progress};
 use crate::report;
 use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
 
@@ -22,6 +22,10 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     let progress = Progress::new(cli.quiet);
     match &cli.command {
         Command::Solve { session, out, report, calib, grouping } => {
+            check_output_dir(out)?;
+            if let Some(r) = report {
+                check_output_dir(r)?;
+            }
             let calib_file = calib.as_deref().map(read_config).transpose()?;
             let t = Instant::now();
             let (sess, kind) = read_session_file(session, &grouping.options(), &progress)?;
@@ -66,12 +70,15 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 calibrations: calib_file.map(|c| c.calibs).unwrap_or_default(),
             };
             let report_text = serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n";
+            let config_text = lhgeo_formats::write_system_config(&config);
+            let mut outputs: Vec<(&Path, &str)> = Vec::new();
             if rep.usable {
-                write_atomic(out, &lhgeo_formats::write_system_config(&config))?;
+                outputs.push((out, &config_text));
             }
             if let Some(r) = report {
-                write_atomic(r, &report_text)?;
+                outputs.push((r, &report_text));
             }
+            write_all_atomic(&outputs)?;
             progress.note(format!(
                 "{} base stations, {} of {} samples used, {} — {:.0} ms{}",
                 rep.base_stations.len(),
@@ -172,8 +179,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             };
             let session_text = session_text(&sim.session, out)?;
             let truth_text = SystemConfigFile::from_system_config(&truth_cfg, ConfigVersion::V1).to_yaml();
-            write_atomic(out, &session_text)?;
-            write_atomic(truth, &truth_text)?;
+            write_all_atomic(&[(out.as_path(), session_text.as_str()), (truth.as_path(), truth_text.as_str())])?;
             progress.note(format!(
                 "simulated {} samples, {} base stations → {}, truth → {}",
                 sim.session.samples.len(),

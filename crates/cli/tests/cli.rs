@@ -376,3 +376,23 @@ fn solve_survives_extreme_angles() {
         assert!(matches!(o.status.code(), Some(0..=2)), "trial {trial}: {:?} {}", o.status, stderr(&o));
     }
 }
+
+#[test]
+fn missing_output_directory_fails_before_solving_and_writes_nothing() {
+    let t = tempfile::tempdir().unwrap();
+    let sim = t.path().join("sim.yaml");
+    let truth = t.path().join("truth.yaml");
+    // simulate: the truth's directory is missing → neither file is written.
+    let o = lhgeo(&["simulate", "-q", "--space-samples", "10", "--out", s(&sim), "--truth", s(&t.path().join("no/truth.yaml"))]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(error_line(&o).contains("no/truth.yaml"));
+    assert!(!sim.exists(), "all-or-nothing");
+    let o = lhgeo(&["simulate", "-q", "--space-samples", "10", "--out", s(&sim), "--truth", s(&truth)]);
+    assert!(o.status.success());
+    let out = t.path().join("out.yaml");
+    let o = lhgeo(&["solve", s(&sim), "--out", s(&out), "--report", s(&t.path().join("missing/r.json"))]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(error_line(&o).contains("does not exist"));
+    assert!(!out.exists());
+    assert_eq!(only_file(t.path()), vec!["sim.yaml", "truth.yaml"]);
+}
