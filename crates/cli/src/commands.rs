@@ -21,7 +21,7 @@ use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
 pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     let progress = Progress::new(cli.quiet);
     match &cli.command {
-        Command::Solve { session, out, report, calib, grouping } => {
+        Command::Solve { session, out, report, calib, reference_weight, grouping } => {
             check_output_dir(out)?;
             if let Some(r) = report {
                 check_output_dir(r)?;
@@ -56,10 +56,11 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 }
                 ControlFlow::Continue(())
             };
-            if !(grouping.reference_weight.is_finite() && grouping.reference_weight > 0.0) {
-                return Err(CliError::Usage(format!("--reference-weight must be > 0, got {}", grouping.reference_weight)));
+            let reference_weight = *reference_weight;
+            if !(reference_weight.is_finite() && reference_weight > 0.0) {
+                return Err(CliError::Usage(format!("--reference-weight must be > 0, got {reference_weight}")));
             }
-            let options = EstimateOptions { reference_sample_weight: grouping.reference_weight, ..Default::default() };
+            let options = EstimateOptions { reference_sample_weight: reference_weight, ..Default::default() };
             let solution = estimate(&sess, &options, &mut on_progress)
                 .map_err(|e| CliError::Estimate { path: session.clone(), source: e })?;
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;

@@ -51,11 +51,6 @@ pub struct GroupingArgs {
     /// Minimum number of base stations per sample.
     #[arg(long, default_value_t = 2)]
     pub min_bs: usize,
-    /// Weight of the reference samples (origin, x-axis, xy-plane) relative to
-    /// space samples in the solve: about the number of packets averaged into
-    /// each (cflib's averaging reader: 50). 1 = no assumption.
-    #[arg(long, default_value_t = 1.0)]
-    pub reference_weight: f64,
     /// Static samples as cflib's averaging reader: plain mean of the first
     /// 50 packets, no outlier rejection (default: median/MAD rejection, then mean).
     #[arg(long)]
@@ -116,6 +111,11 @@ pub enum Command {
         /// System config whose calibrations are copied into the output.
         #[arg(long)]
         calib: Option<PathBuf>,
+        /// Weight of the reference samples (origin, x-axis, xy-plane) relative
+        /// to space samples: about the number of packets averaged into each
+        /// (cflib's averaging reader: 50). 1 = no assumption.
+        #[arg(long, default_value_t = 1.0)]
+        reference_weight: f64,
         #[command(flatten)]
         grouping: GroupingArgs,
     },
