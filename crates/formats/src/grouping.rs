@@ -42,7 +42,7 @@ pub struct MatchedGroup {
 }
 
 /// One decoded angle-stream packet with its receive time.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AnglePacket {
     /// Receive (or recording) time, s.
     pub time_s: f64,
@@ -52,6 +52,15 @@ pub struct AnglePacket {
     pub angles: BsVectors,
     /// Group of a matched-stream (type 12) packet; `None` for type 10.
     pub matched: Option<MatchedGroup>,
+}
+
+impl AnglePacket {
+    /// From a decoded packet's per-sensor `(horizontal, vertical)` angles
+    /// (e.g. `AngleStreamPacket::sensor_angles()` of the protocol crate), rad.
+    pub fn from_sensor_angles(time_s: f64, bs: BsId, sensors: [(f32, f32); 4], matched: Option<MatchedGroup>) -> Self {
+        let angles = BsVectors(sensors.map(|(h, v)| Lh1Angles { horizontal: f64::from(h), vertical: f64::from(v) }));
+        AnglePacket { time_s, bs, angles, matched }
+    }
 }
 
 /// What to do with a second packet of the same base station inside one time window.
