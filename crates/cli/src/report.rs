@@ -105,7 +105,12 @@ pub struct Verification {
 }
 
 fn stats(s: &Option<ErrorStats>) -> Option<Stats> {
-    s.as_ref().map(|e| Stats { mean: e.mean, max: e.max, std: e.std, count: e.count })
+    s.as_ref().map(|e| Stats {
+        mean: e.mean,
+        max: e.max,
+        std: e.std,
+        count: e.count,
+    })
 }
 
 pub fn role_name(r: SampleRole) -> &'static str {
@@ -127,8 +132,13 @@ pub fn termination_text(t: Option<Termination>) -> String {
     match t {
         None => "not run".into(),
         Some(Termination::Converged { criterion }) => match criterion {
-            ConvergenceCriterion::FunctionTolerance { relative_decrease, threshold } => {
-                format!("converged: relative cost decrease {relative_decrease:.2e} < {threshold:.0e}")
+            ConvergenceCriterion::FunctionTolerance {
+                relative_decrease,
+                threshold,
+            } => {
+                format!(
+                    "converged: relative cost decrease {relative_decrease:.2e} < {threshold:.0e}"
+                )
             }
             ConvergenceCriterion::ParameterTolerance { step, threshold } => {
                 format!("converged: largest step {step:.2e} < {threshold:.0e}")
@@ -136,9 +146,13 @@ pub fn termination_text(t: Option<Termination>) -> String {
             ConvergenceCriterion::ZeroCost { cost } => format!("converged: zero cost ({cost:.2e})"),
             _ => "converged".into(),
         },
-        Some(Termination::MaxIterations { max }) => format!("stopped at the iteration limit ({max})"),
+        Some(Termination::MaxIterations { max }) => {
+            format!("stopped at the iteration limit ({max})")
+        }
         Some(Termination::Cancelled) => "cancelled".into(),
-        Some(Termination::Stalled { lambda }) => format!("stalled: no decreasing step (λ = {lambda:.1e}); best state kept"),
+        Some(Termination::Stalled { lambda }) => {
+            format!("stalled: no decreasing step (λ = {lambda:.1e}); best state kept")
+        }
         Some(Termination::NumericalFailure) => "numerical failure".into(),
         Some(_) => "ended".into(),
     }
@@ -146,11 +160,17 @@ pub fn termination_text(t: Option<Termination>) -> String {
 
 pub fn reject_text(r: &RejectReason) -> String {
     match r {
-        RejectReason::TooFewBaseStations { have, need } => format!("sees {have} base station(s), needs {need}"),
+        RejectReason::TooFewBaseStations { have, need } => {
+            format!("sees {have} base station(s), needs {need}")
+        }
         RejectReason::NonFiniteAngle { bs } => format!("non-finite angle from base station {bs}"),
-        RejectReason::Initial { reason } => format!("initial estimate: {}", initial_reject_text(reason)),
+        RejectReason::Initial { reason } => {
+            format!("initial estimate: {}", initial_reject_text(reason))
+        }
         RejectReason::NoInitialPose => "no initial pose".into(),
-        RejectReason::Outlier { remaining_base_stations } => {
+        RejectReason::Outlier {
+            remaining_base_stations,
+        } => {
             format!("outlier: {remaining_base_stations} base station(s) left after removing outlier observations")
         }
         _ => "rejected".into(),
@@ -161,13 +181,21 @@ fn initial_reject_text(r: &InitialReject) -> String {
     match r {
         InitialReject::Verification => "verification sample".into(),
         InitialReject::IppeDegenerate => "degenerate angles (no IPPE candidate)".into(),
-        InitialReject::LargeReprojection { rms, limit } => format!("reprojects badly (RMS {rms:.1e} rad > {limit:.1e} rad)"),
+        InitialReject::LargeReprojection { rms, limit } => {
+            format!("reprojects badly (RMS {rms:.1e} rad > {limit:.1e} rad)")
+        }
         InitialReject::UnknownBaseStation => "base station not linked to the others".into(),
-        InitialReject::TooFewBaseStations { usable } => format!("{usable} usable base station(s), needs 2"),
-        InitialReject::Inconsistent { best_normalised_distance } => {
+        InitialReject::TooFewBaseStations { usable } => {
+            format!("{usable} usable base station(s), needs 2")
+        }
+        InitialReject::Inconsistent {
+            best_normalised_distance,
+        } => {
             format!("base stations disagree on the deck pose ({best_normalised_distance:.1}× the threshold)")
         }
-        InitialReject::DisagreesWithSample { normalised_distance } => {
+        InitialReject::DisagreesWithSample {
+            normalised_distance,
+        } => {
             format!("a base station disagrees with the others ({normalised_distance:.1}× the threshold)")
         }
         _ => "rejected".into(),
@@ -177,8 +205,13 @@ fn initial_reject_text(r: &InitialReject) -> String {
 fn weak_text(w: &Weakness) -> String {
     match w {
         Weakness::FewSamples { count, min } => format!("seen in {count} samples (< {min})"),
-        Weakness::LargePositionSigma { sigma_m, max_m } => format!("position σ {sigma_m:.3} m > {max_m} m"),
-        Weakness::LargeResidual { rms_rad, median_rms_rad } => {
+        Weakness::LargePositionSigma { sigma_m, max_m } => {
+            format!("position σ {sigma_m:.3} m > {max_m} m")
+        }
+        Weakness::LargeResidual {
+            rms_rad,
+            median_rms_rad,
+        } => {
             format!("residual RMS {rms_rad:.1e} rad vs median {median_rms_rad:.1e} rad")
         }
         Weakness::Unobservable => "unobservable (covariance singular)".into(),
@@ -187,7 +220,11 @@ fn weak_text(w: &Weakness) -> String {
 }
 
 fn base_station_ids(session: &Session) -> Vec<BsId> {
-    let mut ids: Vec<BsId> = session.samples.iter().flat_map(|s| s.angles.keys().copied()).collect();
+    let mut ids: Vec<BsId> = session
+        .samples
+        .iter()
+        .flat_map(|s| s.angles.keys().copied())
+        .collect();
     ids.sort_unstable();
     ids.dedup();
     ids
@@ -198,7 +235,14 @@ fn ms(s: Option<f64>) -> Option<f64> {
 }
 
 /// Report of `solve`.
-pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solution, parse_ms: f64, total_ms: f64) -> Report {
+pub fn of_solution(
+    session: &Session,
+    session_path: &str,
+    kind: &str,
+    sol: &Solution,
+    parse_ms: f64,
+    total_ms: f64,
+) -> Report {
     let term = sol.termination();
     let d = &sol.diagnostics;
     let mut warnings = Vec::new();
@@ -208,7 +252,9 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
         .map(|(id, p)| {
             let (origin, rotation) = pose_parts(p);
             let bd = d.base_stations.get(id);
-            let weak: Vec<String> = bd.map(|b| b.weak.iter().map(weak_text).collect()).unwrap_or_default();
+            let weak: Vec<String> = bd
+                .map(|b| b.weak.iter().map(weak_text).collect())
+                .unwrap_or_default();
             for w in &weak {
                 warnings.push(format!("base station {id}: {w}"));
             }
@@ -218,7 +264,9 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
                     origin,
                     rotation,
                     samples: bd.map_or(0, |b| b.sample_count),
-                    links: bd.map(|b| b.links.iter().map(|(k, v)| (k.to_string(), *v)).collect()).unwrap_or_default(),
+                    links: bd
+                        .map(|b| b.links.iter().map(|(k, v)| (k.to_string(), *v)).collect())
+                        .unwrap_or_default(),
                     residual_rms_rad: bd.map(|b| b.residual_rms_rad),
                     position_sigma_m: bd.and_then(|b| b.position_sigma_m),
                     rotation_sigma_rad: bd.and_then(|b| b.rotation_sigma_rad),
@@ -228,7 +276,9 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
         })
         .collect();
     for b in &sol.unestimated_base_stations {
-        warnings.push(format!("base station {b} is seen but could not be estimated (no link to the others)"));
+        warnings.push(format!(
+            "base station {b} is seen but could not be estimated (no link to the others)"
+        ));
     }
     let stages = [
         ("initial", sol.timings.initial_s),
@@ -239,7 +289,11 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
     .into_iter()
     .filter_map(|(k, v)| ms(v).map(|v| (k.to_string(), v)))
     .collect();
-    let verification_count = session.samples.iter().filter(|s| s.role == SampleRole::Verification).count();
+    let verification_count = session
+        .samples
+        .iter()
+        .filter(|s| s.role == SampleRole::Verification)
+        .count();
     Report {
         schema: "lhgeo-report",
         schema_version: 1,
@@ -255,7 +309,11 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
         converged: term.is_some_and(|t| t.is_converged()),
         usable: term.is_some_and(|t| t.is_usable()),
         termination: termination_text(term),
-        timings_ms: Timings { total: total_ms, parse: parse_ms, stages },
+        timings_ms: Timings {
+            total: total_ms,
+            parse: parse_ms,
+            stages,
+        },
         samples: SampleCounts {
             total: session.samples.len(),
             used: sol.world_from_cf.len(),
@@ -265,7 +323,10 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
                 .iter()
                 .map(|r| Rejected {
                     index: r.session_index,
-                    role: session.samples.get(r.session_index).map_or("?", |s| role_name(s.role)),
+                    role: session
+                        .samples
+                        .get(r.session_index)
+                        .map_or("?", |s| role_name(s.role)),
                     reason: reject_text(&r.reason),
                 })
                 .collect(),
@@ -314,7 +375,10 @@ pub fn of_evaluation(
             rejected.push(Rejected {
                 index: e.session_index,
                 role: role_name(e.role),
-                reason: format!("sees {} base station(s) of the configuration, needs 2", e.base_stations.len()),
+                reason: format!(
+                    "sees {} base station(s) of the configuration, needs 2",
+                    e.base_stations.len()
+                ),
             });
             continue;
         }
@@ -329,15 +393,21 @@ pub fn of_evaluation(
     }
     unknown.sort_unstable();
     unknown.dedup();
-    let mut warnings: Vec<String> =
-        unknown.iter().map(|b| format!("base station {b} is in the session but not in the configuration (ignored)")).collect();
+    let mut warnings: Vec<String> = unknown
+        .iter()
+        .map(|b| {
+            format!("base station {b} is in the session but not in the configuration (ignored)")
+        })
+        .collect();
     let base_stations = geometry
         .iter()
         .map(|(id, p)| {
             let (origin, rotation) = pose_parts(p);
             let be = ev.base_stations.get(id);
             if be.is_none() {
-                warnings.push(format!("base station {id} of the configuration is not seen by any evaluated sample"));
+                warnings.push(format!(
+                    "base station {id} of the configuration is not seen by any evaluated sample"
+                ));
             }
             (
                 id.to_string(),
@@ -345,7 +415,10 @@ pub fn of_evaluation(
                     origin,
                     rotation,
                     samples: be.map_or(0, |b| b.sample_count),
-                    links: links.get(id).map(|l| l.iter().map(|(k, v)| (k.to_string(), *v)).collect()).unwrap_or_default(),
+                    links: links
+                        .get(id)
+                        .map(|l| l.iter().map(|(k, v)| (k.to_string(), *v)).collect())
+                        .unwrap_or_default(),
                     residual_rms_rad: be.map(|b| b.residual_rms_rad),
                     position_sigma_m: None,
                     rotation_sigma_rad: None,
@@ -354,8 +427,11 @@ pub fn of_evaluation(
             )
         })
         .collect();
-    let ver: Vec<&lhgeo_geometry::diagnostics::SampleEvaluation> =
-        ev.samples.iter().filter(|e| e.role == SampleRole::Verification && e.world_from_cf.is_some()).collect();
+    let ver: Vec<&lhgeo_geometry::diagnostics::SampleEvaluation> = ev
+        .samples
+        .iter()
+        .filter(|e| e.role == SampleRole::Verification && e.world_from_cf.is_some())
+        .collect();
     let ver_cb: Vec<f64> = ver.iter().filter_map(|e| e.crossing_beam_error_m).collect();
     let ver_rms: Vec<f64> = ver.iter().filter_map(|e| e.residual_rms_rad).collect();
     Report {
@@ -373,11 +449,19 @@ pub fn of_evaluation(
         converged: true,
         usable: ev.residual_rms_rad.is_some(),
         termination: "evaluation only (no refinement)".into(),
-        timings_ms: Timings { total: total_ms, parse: parse_ms, stages: BTreeMap::new() },
+        timings_ms: Timings {
+            total: total_ms,
+            parse: parse_ms,
+            stages: BTreeMap::new(),
+        },
         samples: SampleCounts {
             total: session.samples.len(),
             used,
-            verification: session.samples.iter().filter(|s| s.role == SampleRole::Verification).count(),
+            verification: session
+                .samples
+                .iter()
+                .filter(|s| s.role == SampleRole::Verification)
+                .count(),
             rejected,
             rejected_observations: None,
         },
@@ -388,8 +472,9 @@ pub fn of_evaluation(
         verification: (!ver.is_empty()).then(|| Verification {
             samples: ver.len(),
             crossing_beam_m: stats(&ErrorStats::of(&ver_cb)),
-            residual_rms_rad: (!ver_rms.is_empty())
-                .then(|| (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()),
+            residual_rms_rad: (!ver_rms.is_empty()).then(|| {
+                (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()
+            }),
         }),
         warnings,
     }

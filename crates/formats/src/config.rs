@@ -156,7 +156,15 @@ pub struct SystemConfigFile {
     pub calibs: BTreeMap<BsId, Calibration>,
 }
 
-const SWEEP_KEYS: [&str; 7] = ["curve", "gibmag", "gibphase", "ogeemag", "ogeephase", "phase", "tilt"];
+const SWEEP_KEYS: [&str; 7] = [
+    "curve",
+    "gibmag",
+    "gibphase",
+    "ogeemag",
+    "ogeephase",
+    "phase",
+    "tilt",
+];
 
 impl SystemConfigFile {
     /// Parse a system-config YAML text.
@@ -217,7 +225,13 @@ impl SystemConfigFile {
             Some(v) => match yaml::as_u64(v, "systemType")? {
                 1 => SystemType::Lh1,
                 2 => SystemType::Lh2,
-                n => return Err(FormatError::invalid("systemType", "1 (LH1) or 2 (LH2)", n.to_string())),
+                n => {
+                    return Err(FormatError::invalid(
+                        "systemType",
+                        "1 (LH1) or 2 (LH2)",
+                        n.to_string(),
+                    ))
+                }
             },
         };
 
@@ -228,13 +242,23 @@ impl SystemConfigFile {
                 let id = yaml::as_bs_id(k, &kname)?;
                 let m = yaml::as_map(v, &kname)?;
                 let f = format!("{kname}.origin");
-                let o = yaml::as_seq_n(yaml::get(m, "origin").ok_or_else(|| FormatError::missing(&f))?, 3, &f, "a list of 3 numbers")?;
+                let o = yaml::as_seq_n(
+                    yaml::get(m, "origin").ok_or_else(|| FormatError::missing(&f))?,
+                    3,
+                    &f,
+                    "a list of 3 numbers",
+                )?;
                 let mut origin = [0.0; 3];
                 for (i, x) in o.iter().enumerate() {
                     origin[i] = yaml::as_f64(x, &format!("{f}[{i}]"))?;
                 }
                 let f = format!("{kname}.rotation");
-                let rows = yaml::as_seq_n(yaml::get(m, "rotation").ok_or_else(|| FormatError::missing(&f))?, 3, &f, "3 rows of 3 numbers")?;
+                let rows = yaml::as_seq_n(
+                    yaml::get(m, "rotation").ok_or_else(|| FormatError::missing(&f))?,
+                    3,
+                    &f,
+                    "3 rows of 3 numbers",
+                )?;
                 let mut rotation = [[0.0; 3]; 3];
                 for (r, row) in rows.iter().enumerate() {
                     let fr = format!("{f}[{r}]");
@@ -256,7 +280,12 @@ impl SystemConfigFile {
                 let id = yaml::as_bs_id(k, &kname)?;
                 let m = yaml::as_map(v, &kname)?;
                 let f = format!("{kname}.sweeps");
-                let sweeps_v = yaml::as_seq_n(yaml::get(m, "sweeps").ok_or_else(|| FormatError::missing(&f))?, 2, &f, "a list of 2 sweeps")?;
+                let sweeps_v = yaml::as_seq_n(
+                    yaml::get(m, "sweeps").ok_or_else(|| FormatError::missing(&f))?,
+                    2,
+                    &f,
+                    "a list of 2 sweeps",
+                )?;
                 let mut sweeps = [CalibrationSweep::default(); 2];
                 for (i, sv) in sweeps_v.iter().enumerate() {
                     let fs = format!("{f}[{i}]");
@@ -264,18 +293,39 @@ impl SystemConfigFile {
                     let mut vals = [0.0; 7];
                     for (j, key) in SWEEP_KEYS.iter().enumerate() {
                         let fk = format!("{fs}.{key}");
-                        vals[j] = yaml::as_f64(yaml::get(sm, key).ok_or_else(|| FormatError::missing(&fk))?, &fk)?;
+                        vals[j] = yaml::as_f64(
+                            yaml::get(sm, key).ok_or_else(|| FormatError::missing(&fk))?,
+                            &fk,
+                        )?;
                     }
                     let [curve, gibmag, gibphase, ogeemag, ogeephase, phase, tilt] = vals;
-                    sweeps[i] = CalibrationSweep { phase, tilt, curve, gibmag, gibphase, ogeemag, ogeephase };
+                    sweeps[i] = CalibrationSweep {
+                        phase,
+                        tilt,
+                        curve,
+                        gibmag,
+                        gibphase,
+                        ogeemag,
+                        ogeephase,
+                    };
                 }
                 let fu = format!("{kname}.uid");
-                let uid = yaml::as_u64(yaml::get(m, "uid").ok_or_else(|| FormatError::missing(&fu))?, &fu)?;
-                let uid = u32::try_from(uid).map_err(|_| FormatError::invalid(&fu, "a 32-bit unsigned integer", uid.to_string()))?;
+                let uid = yaml::as_u64(
+                    yaml::get(m, "uid").ok_or_else(|| FormatError::missing(&fu))?,
+                    &fu,
+                )?;
+                let uid = u32::try_from(uid).map_err(|_| {
+                    FormatError::invalid(&fu, "a 32-bit unsigned integer", uid.to_string())
+                })?;
                 calibs.insert(id, Calibration { sweeps, uid });
             }
         }
-        Ok(SystemConfigFile { version, system_type, geos, calibs })
+        Ok(SystemConfigFile {
+            version,
+            system_type,
+            geos,
+            calibs,
+        })
     }
 
     /// The YAML text, in PyYAML's layout (see the module docs).
@@ -288,13 +338,30 @@ impl SystemConfigFile {
                     .sweeps
                     .iter()
                     .map(|s| {
-                        let vals = [s.curve, s.gibmag, s.gibphase, s.ogeemag, s.ogeephase, s.phase, s.tilt];
-                        Node::Map(SWEEP_KEYS.iter().zip(vals).map(|(k, v)| (k.to_string(), Node::float(v))).collect())
+                        let vals = [
+                            s.curve,
+                            s.gibmag,
+                            s.gibphase,
+                            s.ogeemag,
+                            s.ogeephase,
+                            s.phase,
+                            s.tilt,
+                        ];
+                        Node::Map(
+                            SWEEP_KEYS
+                                .iter()
+                                .zip(vals)
+                                .map(|(k, v)| (k.to_string(), Node::float(v)))
+                                .collect(),
+                        )
                     })
                     .collect();
                 (
                     id.to_string(),
-                    Node::Map(vec![("sweeps".into(), Node::Seq(sweeps)), ("uid".into(), Node::Scalar(c.uid.to_string()))]),
+                    Node::Map(vec![
+                        ("sweeps".into(), Node::Seq(sweeps)),
+                        ("uid".into(), Node::Scalar(c.uid.to_string())),
+                    ]),
                 )
             })
             .collect();
@@ -306,7 +373,10 @@ impl SystemConfigFile {
                     id.to_string(),
                     Node::Map(vec![
                         ("origin".into(), Node::floats(&g.origin)),
-                        ("rotation".into(), Node::Seq(g.rotation.iter().map(|r| Node::floats(r)).collect())),
+                        (
+                            "rotation".into(),
+                            Node::Seq(g.rotation.iter().map(|r| Node::floats(r)).collect()),
+                        ),
                     ]),
                 )
             })
@@ -326,7 +396,10 @@ impl SystemConfigFile {
         }
         doc.push(("systemType".into(), Node::Scalar(system_type.into())));
         doc.push(("type".into(), Node::Scalar(CONFIG_TYPE.into())));
-        doc.push(("version".into(), Node::Scalar(format!("'{}'", self.version.as_str()))));
+        doc.push((
+            "version".into(),
+            Node::Scalar(format!("'{}'", self.version.as_str())),
+        ));
         yaml::emit(&doc)
     }
 
@@ -344,7 +417,11 @@ impl SystemConfigFile {
         SystemConfigFile {
             version,
             system_type: config.system_type,
-            geos: config.geometries.iter().map(|(&id, p)| (id, GeometryEntry::from_pose(p))).collect(),
+            geos: config
+                .geometries
+                .iter()
+                .map(|(&id, p)| (id, GeometryEntry::from_pose(p)))
+                .collect(),
             calibs: config.calibrations.clone(),
         }
     }
