@@ -35,7 +35,10 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             }
             let calib_file = calib.as_deref().map(read_config).transpose()?;
             let t = Instant::now();
-            let (sess, kind) = read_session_file(session, &grouping.options(), &progress)?;
+            let (read, _) = progress.step(&format!("reading {}", session.display()), false, || {
+                read_session_file(session, &grouping.options(), &progress)
+            });
+            let (sess, kind) = read?;
             let parse_ms = t.elapsed().as_secs_f64() * 1000.0;
             progress.note(format!(
                 "{}: {} samples ({}), {} base stations",
@@ -143,7 +146,10 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
         } => {
             let t = Instant::now();
             let cfg = read_config(config)?.to_system_config();
-            let (sess, kind) = read_session_file(session, &grouping.options(), &progress)?;
+            let (read, _) = progress.step(&format!("reading {}", session.display()), false, || {
+                read_session_file(session, &grouping.options(), &progress)
+            });
+            let (sess, kind) = read?;
             let parse_ms = t.elapsed().as_secs_f64() * 1000.0;
             if cfg.geometries.is_empty() {
                 return Err(CliError::Format {
