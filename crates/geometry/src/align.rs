@@ -149,6 +149,45 @@ pub fn compute_alignment(
     })
 }
 
+/// Problem-sample indices of the reference samples (by session role).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ReferenceSamples {
+    /// The first `Origin` sample (problem sample 0 in the pipeline).
+    pub origin: Option<usize>,
+    /// `XAxis` samples.
+    pub x_axis: Vec<usize>,
+    /// `XyPlane` samples.
+    pub xy_plane: Vec<usize>,
+}
+
+impl ReferenceSamples {
+    /// Find them in a problem by the roles of its session samples.
+    pub fn find(problem: &crate::problem::Problem, session: &crate::types::Session) -> Self {
+        use crate::types::SampleRole;
+        let mut r = ReferenceSamples::default();
+        for (j, &si) in problem.sample_session_indices().iter().enumerate() {
+            match session.samples.get(si).map(|s| s.role) {
+                Some(SampleRole::Origin) if r.origin.is_none() => r.origin = Some(j),
+                Some(SampleRole::XAxis) => r.x_axis.push(j),
+                Some(SampleRole::XyPlane) => r.xy_plane.push(j),
+                _ => {}
+            }
+        }
+        r
+    }
+
+    /// The alignment of a raw state from these samples' positions.
+    pub fn align(&self, state: &crate::problem::State, reference_distance_m: f64) -> Result<Alignment, AlignError> {
+        let pos = |j: usize| Point3::from(state.world_from_cf[j].translation.vector);
+        // without an origin sample the raw origin (the gauge sample's frame) is used
+        let origin = self.origin.map(pos).unwrap_or_else(Point3::origin);
+        let x: Vec<Point3<f64>> = self.x_axis.iter().map(|&j| pos(j)).collect();
+        let xy: Vec<Point3<f64>> = self.xy_plane.iter().map(|&j| pos(j)).collect();
+        let bs: Vec<Point3<f64>> = state.world_from_bs.iter().map(|p| Point3::from(p.translation.vector)).collect();
+        compute_alignment(&origin, &x, &xy, &bs, reference_distance_m)
+    }
+}
+
 /// Collect the reference positions of a raw state and compute its
 /// alignment: problem samples whose session role is `Origin`, `XAxis`,
 /// `XyPlane` (the first `Origin` is used; it is problem sample 0 in the pipeline).
@@ -158,21 +197,5 @@ pub fn align_state(
     session: &crate::types::Session,
     reference_distance_m: f64,
 ) -> Result<Alignment, AlignError> {
-    use crate::types::SampleRole;
-    let mut origin = None;
-    let mut x_axis = Vec::new();
-    let mut xy = Vec::new();
-    for (j, &si) in problem.sample_session_indices().iter().enumerate() {
-        let p = Point3::from(state.world_from_cf[j].translation.vector);
-        match session.samples.get(si).map(|s| s.role) {
-            Some(SampleRole::Origin) if origin.is_none() => origin = Some(p),
-            Some(SampleRole::XAxis) => x_axis.push(p),
-            Some(SampleRole::XyPlane) => xy.push(p),
-            _ => {}
-        }
-    }
-    // without an origin sample in the problem the raw origin is the gauge sample's frame
-    let origin = origin.unwrap_or_else(Point3::origin);
-    let bs: Vec<Point3<f64>> = state.world_from_bs.iter().map(|p| Point3::from(p.translation.vector)).collect();
-    compute_alignment(&origin, &x_axis, &xy, &bs, reference_distance_m)
+    ReferenceSamples::find(problem, session).align(state, reference_distance_m)
 }

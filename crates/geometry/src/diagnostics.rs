@@ -7,6 +7,8 @@
 //!   the mean of the 4 midpoints; the sample's error is the largest pair
 //!   error, its position the mean of the pair positions. Metres, world frame.
 //!   It is a geometric consistency measure, not an error against truth.
+//!   For used samples only the observations the solution kept are used
+//!   (cflib also uses rejected ones); verification samples use all.
 //! * **Residual RMS**: RMS of the angle residuals (rad) of a sample or station.
 //! * **Standard deviations** of each station's position (m, `√tr Σ_pos`) and
 //!   rotation (rad, `√tr Σ_rot`) in the **aligned world frame**: the
@@ -24,7 +26,7 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, Matrix6, Point3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
-use crate::align::{align_state, AlignError, Alignment};
+use crate::align::{AlignError, Alignment, ReferenceSamples};
 use crate::model::ray_of_lh1;
 use crate::problem::{Problem, State};
 use crate::refine::{covariance, initial_cf_pose, known_stations, refine_cf_pose, RefineError};
@@ -207,14 +209,8 @@ pub fn world_bs_covariance(
     session: &Session,
     reference_distance_m: f64,
 ) -> Result<Vec<Matrix6<f64>>, CovarianceError> {
-    let roles: Vec<Option<SampleRole>> =
-        problem.sample_session_indices().iter().map(|&i| session.samples.get(i).map(|s| s.role)).collect();
-    let selected: Vec<usize> = roles
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| matches!(r, Some(SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane)))
-        .map(|(j, _)| j)
-        .collect();
+    let refs = ReferenceSamples::find(problem, session);
+    let selected: Vec<usize> = refs.origin.iter().chain(&refs.x_axis).chain(&refs.xy_plane).copied().collect();
     let cov = covariance(problem, state, loss, &selected)?;
     let n = cov.matrix.nrows();
     // parameter block → what it perturbs
@@ -230,7 +226,7 @@ pub fn world_bs_covariance(
         }
     }
     let nb = problem.bs_ids().len();
-    let base = align_state(problem, state, session, reference_distance_m)?;
+    let base = refs.align(state, reference_distance_m)?;
     let world = |st: &State, al: &Alignment| -> Vec<Pose> { st.world_from_bs.iter().map(|p| al.pose(p)).collect() };
     let base_world = world(state, &base);
     let mut f = DMatrix::zeros(6 * nb, n);
@@ -247,7 +243,7 @@ pub fn world_bs_covariance(
                 } else {
                     st.world_from_cf[idx] = so3::oplus(&state.world_from_cf[idx], &d);
                 }
-                let al = align_state(problem, &st, session, reference_distance_m)?;
+                let al = refs.align(&st, reference_distance_m)?;
                 outs[side] = world(&st, &al);
                 if is_bs {
                     st.world_from_bs[idx] = state.world_from_bs[idx];
@@ -374,7 +370,10 @@ pub fn diagnose(
     let mut cb = Vec::new();
     for (j, &si) in problem.sample_session_indices().iter().enumerate() {
         let Some(smp) = session.samples.get(si) else { continue };
-        let e = crossing_beam(world_from_bs, &smp.angles).map(|c| c.error_m);
+        // only the observations the solution used (rejected outliers excluded)
+        let used: BTreeMap<BsId, BsVectors> =
+            problem.observations_of(j).map(|(b, a)| (problem.bs_ids()[b], BsVectors(*a))).collect();
+        let e = crossing_beam(world_from_bs, &used).map(|c| c.error_m);
         if let Some(e) = e {
             cb.push(e);
         }

@@ -125,17 +125,23 @@ pub struct RobustOptions {
     pub loss: LossKind,
     /// Loss kink = `scale_sigmas · σ̂`.
     pub scale_sigmas: f64,
-    /// Maximum robust rounds (σ̂ re-estimation).
+    /// Maximum robust rounds before the rejection: round r + 1 re-estimates
+    /// σ̂ and runs again if σ̂ shrank by more than 30 %. Default 1 (no
+    /// re-estimation: the rejection at `reject_sigmas·σ̂` and the final
+    /// least-squares round already remove what a lenient first round let in).
     pub max_rounds: usize,
     /// Remove observations with a residual above `reject_sigmas · σ̂` (None: keep all).
     pub reject_sigmas: Option<f64>,
     /// Finish with plain least squares (maximum likelihood on the inliers).
     pub final_squared: bool,
+    /// Relative-cost tolerance of the intermediate robust rounds (the final
+    /// round uses `EstimateOptions::refine`'s tolerances).
+    pub round_function_tolerance: f64,
 }
 
 impl Default for RobustOptions {
     fn default() -> Self {
-        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 4, reject_sigmas: Some(6.0), final_squared: true }
+        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, round_function_tolerance: 1e-6 }
     }
 }
 
@@ -678,11 +684,14 @@ impl Estimator {
         self.sigma = Some(sigma);
         let mut ro = self.options.refine;
         ro.loss = loss_of(self.options.robust.loss, self.options.robust.scale_sigmas * sigma);
+        self.round = 0;
+        self.final_round = self.options.robust.loss == LossKind::Squared && self.options.robust.reject_sigmas.is_none();
+        if !self.final_round {
+            ro.function_tolerance = ro.function_tolerance.max(self.options.robust.round_function_tolerance);
+        }
         let refiner = Refiner::new(problem, state, ro)?;
         self.first_cost = Some(refiner.cost());
         self.refiner = Some(refiner);
-        self.round = 0;
-        self.final_round = self.options.robust.loss == LossKind::Squared && self.options.robust.reject_sigmas.is_none();
         Ok(())
     }
 
@@ -745,12 +754,10 @@ impl Estimator {
             }
         }
         if removed.is_empty() {
-            if final_loss != r.options().loss {
-                r.set_loss(final_loss);
-                r.extend_iterations(self.options.refine.max_iterations);
-            } else {
-                self.phase = Phase::Align;
-            }
+            // continue from the current state with the final loss and tolerance
+            r.set_loss(final_loss);
+            r.set_function_tolerance(self.options.refine.function_tolerance);
+            r.extend_iterations(self.options.refine.max_iterations);
             return Ok(());
         }
         // rebuild without the removed observations

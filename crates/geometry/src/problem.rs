@@ -31,7 +31,7 @@ use std::collections::BTreeMap;
 
 use thiserror::Error;
 
-use crate::residual::{PairGeometry, RobustLoss};
+use crate::residual::{MeasuredAngles, PairGeometry, RobustLoss};
 use crate::types::{BsId, BsVectors, DeckGeometry, Lh1Angles, Pose, Session};
 
 /// Bad problem layout.
@@ -90,6 +90,8 @@ pub struct Problem {
     pub(crate) obs_bs: Vec<usize>,
     /// Observation `o`: measured angles of the 4 sensors.
     pub(crate) obs_angles: Vec<[Lh1Angles; 4]>,
+    /// Observation `o`: their cosines and sines.
+    pub(crate) obs_trig: Vec<[MeasuredAngles; 4]>,
     /// Observations of sample `j` are `sample_obs[j].0 .. sample_obs[j].1` (sorted by bs).
     pub(crate) sample_obs: Vec<(usize, usize)>,
     pub(crate) bs_fixed: Vec<bool>,
@@ -143,6 +145,7 @@ impl Problem {
         if let Some(i) = seen.iter().position(|s| !s) {
             return Err(ProblemError::BaseStationUnobserved(ids[i]));
         }
+        let obs_trig = obs_angles.iter().map(|a: &[Lh1Angles; 4]| [0, 1, 2, 3].map(|k| MeasuredAngles::from(&a[k]))).collect();
         let mut cf_fixed = vec![false; samples.len()];
         cf_fixed[0] = true;
         Ok(Problem {
@@ -154,6 +157,7 @@ impl Problem {
             obs_angles,
             sample_obs,
             sample_sqrt_weight: vec![1.0; samples.len()],
+            obs_trig,
             cf_fixed,
         })
     }
@@ -280,7 +284,7 @@ impl Problem {
         let sw = self.sample_sqrt_weight[sample];
         let mut out = [0.0; 8];
         for k in 0..4 {
-            let r = pg.residual(&self.deck.sensors[k], &self.obs_angles[o][k]);
+            let r = pg.residual_fast(&self.deck.sensors[k], &self.obs_trig[o][k]);
             out[2 * k] = sw * r.x;
             out[2 * k + 1] = sw * r.y;
         }

@@ -248,7 +248,7 @@ impl NormalEquations {
                 let mut w = Matrix6::zeros();
                 let mut g_b = Vector6::zeros();
                 for k in 0..4 {
-                    let mut sr = pg.residual_and_jacobians(&problem.deck.sensors[k], &problem.obs_angles[o][k]);
+                    let mut sr = pg.residual_and_jacobians_fast(&problem.deck.sensors[k], &problem.obs_trig[o][k]);
                     if sw != 1.0 {
                         sr.residual *= sw;
                         sr.d_r_d_bs *= sw;
@@ -328,10 +328,12 @@ impl NormalEquations {
                     let mut r = self.rhs.fixed_rows_mut::<6>(6 * f1);
                     r -= wv1 * g_c;
                 }
-                for o2 in a..b {
+                // observations are sorted by station, so o2 ≥ o1 ⇒ f2 ≥ f1: fill the
+                // lower block triangle only (Cholesky reads the lower triangle)
+                for (i2, o2) in (o1..b).enumerate() {
                     let Some(f2) = self.bs_free[problem.obs_bs[o2]] else { continue };
-                    let prod = wv1 * self.w[o2].transpose();
-                    let mut blk = self.s.fixed_view_mut::<6, 6>(6 * f1, 6 * f2);
+                    let prod = self.scratch_wv[i1 + i2] * self.w[o1].transpose();
+                    let mut blk = self.s.fixed_view_mut::<6, 6>(6 * f2, 6 * f1);
                     blk -= prod;
                 }
             }
@@ -487,6 +489,11 @@ impl Refiner {
         self.termination = None;
         self.lambda = self.options.initial_lambda;
         self.nu = 2.0;
+    }
+
+    /// Change the relative-cost-decrease tolerance (e.g. tighter for the last round).
+    pub fn set_function_tolerance(&mut self, tol: f64) {
+        self.options.function_tolerance = tol;
     }
 
     /// Allow `more` further iterations beyond the current count.

@@ -64,6 +64,43 @@ pub fn wrap_angle(a: f64) -> f64 {
     }
 }
 
+/// A measured LH1 angle pair with its cosines and sines precomputed, so the
+/// residual needs no `atan2` in the common case (see [`angle_residual`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeasuredAngles {
+    pub cos_h: f64,
+    pub sin_h: f64,
+    pub cos_v: f64,
+    pub sin_v: f64,
+}
+
+impl From<&Lh1Angles> for MeasuredAngles {
+    #[inline]
+    fn from(a: &Lh1Angles) -> Self {
+        let (sin_h, cos_h) = a.horizontal.sin_cos();
+        let (sin_v, cos_v) = a.vertical.sin_cos();
+        MeasuredAngles { cos_h, sin_h, cos_v, sin_v }
+    }
+}
+
+/// `wrap(m − atan2(y, x))` for a measured angle `m` given as `(cos m, sin m)`:
+/// rotate `(x, y)` by `−m` and take the angle of the result. For
+/// |tan| < 0.02 (every inlier) an odd Taylor series of atan to t⁷ is used
+/// (truncation < 6e-17 rad), otherwise `atan2`. Same value as
+/// `wrap_angle(m − y.atan2(x))` to rounding, several times cheaper.
+#[inline]
+pub fn angle_residual(x: f64, y: f64, cos_m: f64, sin_m: f64) -> f64 {
+    let xr = x * cos_m + y * sin_m;
+    let yr = y * cos_m - x * sin_m;
+    if xr > 0.0 && yr.abs() < 0.02 * xr {
+        let t = yr / xr;
+        let t2 = t * t;
+        -(t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0)))))
+    } else {
+        -yr.atan2(xr)
+    }
+}
+
 /// A (base station, deck pose) pair prepared for evaluating its four
 /// sensors: rotations as matrices, `R_bᵀ` precomputed. Pure stack data; the
 /// refinement's hot loop builds one per observation.
@@ -97,23 +134,29 @@ impl PairGeometry {
     /// Residual only (measured − predicted), rad.
     #[inline]
     pub fn residual(&self, sensor_in_cf: &Point3<f64>, measured: &Lh1Angles) -> Vector2<f64> {
+        self.residual_fast(sensor_in_cf, &MeasuredAngles::from(measured))
+    }
+
+    /// [`PairGeometry::residual`] with precomputed trigonometry (hot loop).
+    #[inline]
+    pub fn residual_fast(&self, sensor_in_cf: &Point3<f64>, m: &MeasuredAngles) -> Vector2<f64> {
         let q = self.sensor_in_bs(sensor_in_cf);
-        Vector2::new(
-            wrap_angle(measured.horizontal - q.y.atan2(q.x)),
-            wrap_angle(measured.vertical - q.z.atan2(q.x)),
-        )
+        Vector2::new(angle_residual(q.x, q.y, m.cos_h, m.sin_h), angle_residual(q.x, q.z, m.cos_v, m.sin_v))
     }
 
     /// Residual and both 2×6 Jacobian blocks (see module docs).
     #[inline]
     pub fn residual_and_jacobians(&self, sensor_in_cf: &Point3<f64>, measured: &Lh1Angles) -> SensorResidual {
+        self.residual_and_jacobians_fast(sensor_in_cf, &MeasuredAngles::from(measured))
+    }
+
+    /// [`PairGeometry::residual_and_jacobians`] with precomputed trigonometry (hot loop).
+    #[inline]
+    pub fn residual_and_jacobians_fast(&self, sensor_in_cf: &Point3<f64>, ma: &MeasuredAngles) -> SensorResidual {
         let s_w = self.world_from_cf_rot * sensor_in_cf.coords;
         let d = s_w + self.cf_in_world - self.bs_in_world;
         let q = self.bs_from_world_rot * d;
-        let residual = Vector2::new(
-            wrap_angle(measured.horizontal - q.y.atan2(q.x)),
-            wrap_angle(measured.vertical - q.z.atan2(q.x)),
-        );
+        let residual = Vector2::new(angle_residual(q.x, q.y, ma.cos_h, ma.sin_h), angle_residual(q.x, q.z, ma.cos_v, ma.sin_v));
         // A = ∂(atan2(y,x), atan2(z,x))/∂(x,y,z)  (2×3); guarded at the BS centre.
         let rh = (q.x * q.x + q.y * q.y).max(1e-300);
         let rv = (q.x * q.x + q.z * q.z).max(1e-300);

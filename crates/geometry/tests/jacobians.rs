@@ -86,3 +86,19 @@ fn residual_is_zero_at_the_projection() {
     let r = sensor_residual(&bs, &cf, &s, &m).residual;
     assert!(r.amax() < 1e-14, "{r}");
 }
+
+#[test]
+fn fast_angle_residual_matches_atan2() {
+    use lhgeo_geometry::residual::{angle_residual, wrap_angle};
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    for i in 0..20000 {
+        let m: f64 = rng.random_range(-3.2..3.2);
+        // near the measurement (series branch) and anywhere (atan2 branch)
+        let phi = if i % 2 == 0 { m + rng.random_range(-0.03..0.03) } else { rng.random_range(-3.2..3.2) };
+        let r: f64 = rng.random_range(0.1..10.0);
+        let (x, y) = (r * phi.cos(), r * phi.sin());
+        let exact = wrap_angle(m - y.atan2(x));
+        let fast = angle_residual(x, y, m.cos(), m.sin());
+        assert!((exact - fast).abs() < 1e-14, "m {m} phi {phi}: {exact} vs {fast}");
+    }
+}

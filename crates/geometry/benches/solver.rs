@@ -1,0 +1,255 @@
+//! Benchmark scenes of issue 3: timing, accuracy against the truth, and the
+//! Cramér–Rao bound. Plain binary (harness = false):
+//!
+//! ```text
+//! cargo bench -p lhgeo-geometry --bench solver             # all scenes
+//! cargo bench -p lhgeo-geometry --bench solver -- a crb    # only some
+//! ```
+//!
+//! Scenes are the simulator presets (crate::sim). Reference samples are
+//! averaged over 50 packets (`reference_averaging = 50`, as cflib's averaging
+//! reader does) and weighted accordingly (`reference_sample_weight = 50`).
+//!
+//! **Cramér–Rao bound**: for a scene with LH1-domain Gaussian noise σ, the
+//! Fisher information at the true parameters is `JᵀWJ/σ²` (W = reference
+//! weights), gauge-fixed by the origin sample; the Schur-reduced inverse is
+//! propagated through the alignment and scale (delta method, the same code
+//! as the diagnostics: `diagnostics::world_bs_covariance`). The bound on the
+//! world-frame position error of station b is `E‖e_b‖² ≥ tr Σ_pos,b`. Over
+//! many seeds we compare `√mean‖e‖²` with `√mean tr Σ_pos`.
+
+use std::collections::BTreeMap;
+use std::hint::black_box;
+use std::ops::ControlFlow;
+use std::time::Instant;
+
+use lhgeo_geometry::diagnostics::world_bs_covariance;
+use lhgeo_geometry::estimate::{estimate, EstimateOptions, Solution};
+use lhgeo_geometry::problem::{Problem, ProblemSample, State};
+use lhgeo_geometry::residual::RobustLoss;
+use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig, SimulatedSession};
+use lhgeo_geometry::{BsId, Pose, SampleRole};
+
+fn opts(c: &SceneConfig) -> EstimateOptions {
+    EstimateOptions { reference_sample_weight: c.reference_averaging as f64, ..Default::default() }
+}
+
+fn averaged(mut c: SceneConfig) -> SceneConfig {
+    c.reference_averaging = 50;
+    c
+}
+
+struct Errs {
+    mean: f64,
+    max: f64,
+    sq: Vec<f64>,
+}
+
+fn errs(w: &BTreeMap<BsId, Pose>, sim: &SimulatedSession) -> Errs {
+    let mut e = Errs { mean: 0.0, max: 0.0, sq: Vec::new() };
+    for (b, t) in &sim.scene.world_from_bs {
+        let d = w.get(b).map(|p| (p.translation.vector - t.translation.vector).norm()).unwrap_or(f64::INFINITY);
+        e.mean += d / sim.scene.world_from_bs.len() as f64;
+        e.max = e.max.max(d);
+        e.sq.push(d * d);
+    }
+    e
+}
+
+fn run(sim: &SimulatedSession, o: &EstimateOptions) -> (Solution, f64) {
+    let t = Instant::now();
+    let s = estimate(&sim.session, o, &mut |_| ControlFlow::Continue(())).expect("estimate");
+    (black_box(s), t.elapsed().as_secs_f64())
+}
+
+fn ms(x: Option<f64>) -> String {
+    x.map(|v| format!("{:.2}", v * 1e3)).unwrap_or_else(|| "-".into())
+}
+
+fn report(name: &str, c: &SceneConfig, reps: usize) -> (Solution, Errs) {
+    let sim = simulate(c);
+    let o = opts(c);
+    let mut best = f64::INFINITY;
+    let mut sol = None;
+    for _ in 0..reps {
+        let (s, t) = run(&sim, &o);
+        if t < best {
+            best = t;
+            sol = Some(s);
+        }
+    }
+    let s = sol.expect("reps > 0");
+    let e = errs(&s.world_from_bs, &sim);
+    let used = s.world_from_cf.len();
+    let est = sim.session.samples.iter().filter(|x| x.role != SampleRole::Verification).count();
+    let t = s.timings;
+    println!(
+        "{name:<14} bs {:>2} samples {:>6} kept {:>5.1}% | total {:>8.2} ms (initial {} refine {} align {} diag {}) | iters {:>3} rounds {} converged {} | \
+         BS pos err mean {:.4} max {:.4} mm | rot max {:.5}° | crossing beam mean {:.3} mm | σ̂ {:.2e} rad",
+        sim.scene.world_from_bs.len(),
+        est,
+        100.0 * used as f64 / est as f64,
+        best * 1e3,
+        ms(t.initial_s),
+        ms(t.refine_s),
+        ms(t.align_s),
+        ms(t.diagnostics_s),
+        s.refine.iterations,
+        s.rounds,
+        s.termination().map(|x| x.is_converged()).unwrap_or(false),
+        e.mean * 1e3,
+        e.max * 1e3,
+        s.world_from_bs
+            .iter()
+            .map(|(b, p)| p.rotation.angle_to(&sim.scene.world_from_bs[b].rotation).to_degrees())
+            .fold(0.0, f64::max),
+        s.diagnostics.crossing_beam.map(|x| x.mean * 1e3).unwrap_or(f64::NAN),
+        s.diagnostics.sigma_rad,
+    );
+    (s, e)
+}
+
+/// CRB position trace per station at the truth, for the samples/observations the solution used.
+fn crb_traces(sim: &SimulatedSession, s: &Solution, sigma: f64, weight: f64) -> Vec<f64> {
+    let rejected: std::collections::BTreeSet<(usize, BsId)> =
+        s.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
+    let origin = sim.session.samples.iter().position(|x| x.role == SampleRole::Origin).expect("origin");
+    let mut order: Vec<usize> = s.world_from_cf.keys().copied().filter(|&i| i != origin).collect();
+    order.insert(0, origin);
+    let samples: Vec<ProblemSample> = order
+        .iter()
+        .map(|&i| ProblemSample {
+            session_index: i,
+            observations: sim.session.samples[i]
+                .angles
+                .iter()
+                .filter(|(b, _)| !rejected.contains(&(i, **b)) && s.world_from_bs.contains_key(b))
+                .map(|(b, v)| (*b, *v))
+                .collect(),
+        })
+        .collect();
+    let ids: Vec<BsId> = s.world_from_bs.keys().copied().collect();
+    let mut p = Problem::new(sim.session.deck, &ids, &samples).expect("problem");
+    for (j, &i) in order.iter().enumerate() {
+        if sim.session.samples[i].role != SampleRole::Space {
+            p.set_sample_weight(j, weight);
+        }
+    }
+    let raw_bs = sim.true_raw_from_bs();
+    let raw_cf = sim.true_raw_from_cf();
+    let truth = State {
+        world_from_bs: ids.iter().map(|b| raw_bs[b]).collect(),
+        world_from_cf: order.iter().map(|&i| raw_cf[i]).collect(),
+    };
+    let cov = world_bs_covariance(&p, &truth, &RobustLoss::Squared, &sim.session, 1.0).expect("covariance");
+    cov.iter().map(|c| sigma * sigma * (c[(3, 3)] + c[(4, 4)] + c[(5, 5)])).collect()
+}
+
+fn crb(name: &str, base: SceneConfig, sigma: f64, seeds: u64) {
+    // LH1-domain noise, so the Gaussian model of the bound is exact
+    let mut num = 0.0;
+    let mut den = 0.0;
+    let mut n = 0usize;
+    let mut mean_err = 0.0;
+    for seed in 0..seeds {
+        let mut c = averaged(base.clone());
+        c.seed = 1000 + seed;
+        c.noise = NoiseModel { sigma, domain: NoiseDomain::Lh1 };
+        let sim = simulate(&c);
+        let (s, _) = run(&sim, &opts(&c));
+        let e = errs(&s.world_from_bs, &sim);
+        let tr = crb_traces(&sim, &s, sigma, c.reference_averaging as f64);
+        num += e.sq.iter().sum::<f64>();
+        den += tr.iter().sum::<f64>();
+        mean_err += e.mean;
+        n += e.sq.len();
+    }
+    let rms = (num / n as f64).sqrt();
+    let bound = (den / n as f64).sqrt();
+    println!(
+        "crb {name:<10} σ = {sigma:.0e} LH1, {seeds} seeds: BS position error RMS {:.4} mm, mean {:.4} mm; CRB √tr {:.4} mm; ratio {:.3}",
+        rms * 1e3,
+        mean_err / seeds as f64 * 1e3,
+        bound * 1e3,
+        rms / bound
+    );
+}
+
+/// Cost of one LM iteration (linearise + Schur solve + trial cost) on scene A,
+/// from the initial estimate, min over repetitions.
+fn iteration_cost(name: &str, c: SceneConfig, reps: usize) {
+    use lhgeo_geometry::refine::{RefineOptions, Refiner};
+    let c = averaged(c);
+    let sim = simulate(&c);
+    let (s, _) = run(&sim, &opts(&c));
+    let origin = 0usize;
+    let mut order: Vec<usize> = s.world_from_cf.keys().copied().filter(|&i| i != origin).collect();
+    order.insert(0, origin);
+    let samples: Vec<ProblemSample> = order
+        .iter()
+        .map(|&i| ProblemSample { session_index: i, observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect() })
+        .collect();
+    let ids: Vec<BsId> = s.world_from_bs.keys().copied().collect();
+    let p = Problem::new(sim.session.deck, &ids, &samples).expect("problem");
+    let al = s.alignment;
+    let st = State {
+        world_from_bs: ids.iter().map(|b| al.raw_pose(&s.world_from_bs[b])).collect(),
+        world_from_cf: order.iter().map(|i| al.raw_pose(&s.world_from_cf[i])).collect(),
+    };
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let mut o = RefineOptions::default();
+        o.function_tolerance = 0.0;
+        o.parameter_tolerance = 0.0;
+        o.max_iterations = 10;
+        let mut r = Refiner::new(p.clone(), st.clone(), o).expect("refiner");
+        let t = Instant::now();
+        let mut n = 0;
+        while r.termination().is_none() {
+            r.step();
+            n += 1;
+        }
+        best = best.min(t.elapsed().as_secs_f64() / n as f64);
+    }
+    println!("iteration {name:<8} ({} obs): {:.3} ms per LM step, {:.3} µs per observation", p.observation_count(), best * 1e3, best * 1e6 / p.observation_count() as f64);
+}
+
+fn main() {
+    let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
+    if want("a") {
+        report("A 4x200", &averaged(SceneConfig::preset_a()), 20);
+    }
+    if want("b") {
+        report("B 8x400", &averaged(SceneConfig::preset_b()), 10);
+    }
+    if want("c") {
+        report("C σ=2e-4", &averaged(SceneConfig::preset_c()), 10);
+    }
+    if want("outliers") {
+        let mut clean = averaged(SceneConfig::preset_outliers());
+        clean.outliers.fraction = 0.0;
+        let (_, ec) = report("outl. clean", &clean, 5);
+        let (_, eo) = report("outliers 5%", &averaged(SceneConfig::preset_outliers()), 5);
+        println!("outliers       error ratio vs clean: mean {:.3} max {:.3}", eo.mean / ec.mean, eo.max / ec.max);
+    }
+    if want("multi") {
+        report("multi-room", &averaged(SceneConfig::preset_multi_room()), 5);
+    }
+    if want("iter") {
+        iteration_cost("A", SceneConfig::preset_a(), 50);
+        iteration_cost("16x10k", SceneConfig::preset_16_bs(10_000), 3);
+    }
+    if want("crb") {
+        crb("A", SceneConfig::preset_a(), 4e-5, 30);
+        crb("C", SceneConfig::preset_c(), 2e-4, 30);
+    }
+    if want("big10k") {
+        report("16x10000", &averaged(SceneConfig::preset_16_bs(10_000)), 1);
+    }
+    if want("big") {
+        for n in [10_000usize, 30_000, 100_000] {
+            report(&format!("16x{n}"), &averaged(SceneConfig::preset_16_bs(n)), 1);
+        }
+    }
+}
