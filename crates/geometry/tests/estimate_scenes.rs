@@ -125,3 +125,78 @@ fn weakly_observed_station_is_flagged() {
     assert!(s.diagnostics.base_stations[&0].weak.is_empty());
     assert!(d.position_sigma_m.unwrap() > s.diagnostics.base_stations[&0].position_sigma_m.unwrap());
 }
+
+#[test]
+fn noise_sweep_errors_follow_the_predicted_sigma() {
+    use lhgeo_geometry::sim::{NoiseDomain, NoiseModel};
+    let mut prev_err = 0.0;
+    for sigma in [0.0, 1e-5, 4e-5, 1e-4, 2e-4] {
+        let mut c = SceneConfig::preset_a();
+        c.reference_averaging = 50;
+        c.noise = NoiseModel { sigma, domain: NoiseDomain::Lh1 };
+        let sim = simulate(&c);
+        let s = solve(&sim, &opts(&c));
+        assert!(s.termination().unwrap().is_converged(), "σ {sigma}: {:?}", s.refine);
+        let e = errors(&s.world_from_bs, &sim);
+        if sigma == 0.0 {
+            assert!(e.pos_max < 1e-7, "noise-free error {}", e.pos_max);
+            continue;
+        }
+        // the covariance-predicted σ of every station bounds its error (5σ), and errors grow with σ
+        for (b, d) in &s.diagnostics.base_stations {
+            let err = (s.world_from_bs[b].translation.vector - sim.scene.world_from_bs[b].translation.vector).norm();
+            let sd = d.position_sigma_m.unwrap();
+            assert!(err < 5.0 * sd, "σ {sigma} bs {b}: err {err} sd {sd}");
+        }
+        assert!((s.diagnostics.sigma_rad / sigma - 1.0).abs() < 0.15, "σ̂ {} vs {sigma}", s.diagnostics.sigma_rad);
+        assert!(e.pos_mean > prev_err, "σ {sigma}: {} not above {}", e.pos_mean, prev_err);
+        prev_err = e.pos_mean;
+    }
+}
+
+#[test]
+fn evaluate_explains_the_truth_and_spots_a_moved_station() {
+    use lhgeo_geometry::diagnostics::evaluate;
+    let mut c = SceneConfig::preset_a();
+    c.noise = lhgeo_geometry::sim::NoiseModel { sigma: 4e-5, domain: lhgeo_geometry::sim::NoiseDomain::Lh1 };
+    let sim = simulate(&c);
+    let good = evaluate(&sim.session, &sim.scene.world_from_bs);
+    let rms = good.residual_rms_rad.unwrap();
+    assert!(rms < 4e-5 && rms > 2e-5, "rms {rms}");
+    assert!(good.crossing_beam.unwrap().mean < 2e-3);
+    assert_eq!(good.samples.len(), sim.session.samples.len());
+    let mut moved = sim.scene.world_from_bs.clone();
+    moved.get_mut(&2).unwrap().translation.vector.x += 0.05;
+    let bad = evaluate(&sim.session, &moved);
+    let r2 = bad.base_stations[&2].residual_rms_rad;
+    let r0 = bad.base_stations[&0].residual_rms_rad;
+    assert!(r2 > 5.0 * good.base_stations[&2].residual_rms_rad, "moved {r2}");
+    assert!(r2 > r0, "moved {r2} other {r0}");
+    // a geometry missing a station: its observations are ignored and listed
+    let mut partial = sim.scene.world_from_bs.clone();
+    partial.remove(&1);
+    let ev = evaluate(&sim.session, &partial);
+    assert!(ev.samples.iter().any(|s| s.unknown_base_stations == vec![1]));
+    assert!(!ev.base_stations.contains_key(&1));
+}
+
+#[test]
+fn partial_refine_holds_chosen_stations() {
+    let mut c = SceneConfig::preset_a();
+    c.reference_averaging = 50;
+    let sim = simulate(&c);
+    let mut o = opts(&c);
+    o.fixed_base_stations = vec![1];
+    let s = solve(&sim, &o);
+    let free = solve(&sim, &opts(&c));
+    // the held station keeps its initial raw pose; the others still converge near the truth
+    let init = initial_only(&sim, &c);
+    let raw = |sol: &Solution, b: BsId| sol.alignment.raw_pose(&sol.world_from_bs[&b]);
+    let d = (raw(&s, 1).translation.vector - raw(&init, 1).translation.vector).norm();
+    assert!(d < 1e-9, "held station moved {d}");
+    assert!(s.termination().unwrap().is_usable());
+    let e = errors(&s.world_from_bs, &sim);
+    let e_free = errors(&free.world_from_bs, &sim);
+    assert!(e.pos_max > e_free.pos_max, "holding a station at its initial pose costs accuracy");
+    assert!(e.pos_max < 0.05);
+}
