@@ -95,6 +95,14 @@ pub struct InitialOptions {
     pub refinement_passes: usize,
     /// Require x-axis and xy-plane samples (errors if missing).
     pub require_reference_samples: bool,
+    /// Measure how well the stations agree (median over samples of the
+    /// closest normalised distance between two stations' hypotheses) and, if
+    /// it is worse than the noise model predicts, widen all tolerances by
+    /// the ratio and redo steps 3–5 (real data: deck motion within the
+    /// matching window and calibration residuals add to σ).
+    pub adaptive_tolerance: bool,
+    /// Upper bound of that widening.
+    pub max_tolerance_scale: f64,
     /// Break ties the data cannot decide (a pair seen in one sample, a
     /// station seen with others in one sample only) in favour of the
     /// candidate whose base station is more upright relative to the deck
@@ -121,6 +129,8 @@ impl Default for InitialOptions {
             require_reference_samples: true,
             reference_tolerance_factor: 3.0,
             upright_prior: true,
+            adaptive_tolerance: true,
+            max_tolerance_scale: 4.0,
         }
     }
 }
@@ -209,6 +219,9 @@ pub struct InitialEstimate {
     pub rejected: Vec<Rejection>,
     /// Angle noise σ used for the thresholds, rad.
     pub angle_noise: f64,
+    /// Factor (≥ 1) the tolerances were widened by because the stations
+    /// agreed less well than σ predicts (1 = the noise model fitted).
+    pub consistency_scale: f64,
     /// Per base-station pair `(low id, high id)`.
     pub links: BTreeMap<(BsId, BsId), PairLink>,
     /// Base stations seen together with another station in only one sample:
@@ -344,6 +357,13 @@ struct Block {
     /// (the upright prior; 0 for all when the prior is off).
     upright: Vec<f64>,
 }
+
+/// Median over samples of the closest normalised distance between two
+/// stations' hypotheses when the noise model holds: 0.19–0.25 on the
+/// simulator's scenes (A, B, C, outliers, multi-room, 16 BS; n_sigma = 5),
+/// so the upper end triggers no widening there. The real 16-BS recording
+/// measures 0.49 (widening ×1.9).
+const EXPECTED_MEDIAN_CLOSEST: f64 = 0.25;
 
 /// Tolerances of one comparison.
 #[derive(Clone, Copy, Debug)]
@@ -669,6 +689,8 @@ struct Resolved {
     used: Vec<(usize, usize)>,
     /// Blocks that disagree, with their normalised distance.
     outliers: Vec<(usize, f64)>,
+    /// Smallest normalised distance between two stations' hypotheses.
+    closest: f64,
 }
 
 /// Step 5a: choose one candidate per BS by consensus on `world_from_cf`.
@@ -785,26 +807,20 @@ fn resolve(
         };
         used.push((i, k));
     }
-    Ok(Resolved { world_from_cf, used, outliers })
+    Ok(Resolved { world_from_cf, used, outliers, closest })
 }
 
-/// The initial estimate of the base-station and sample poses. See the module docs.
-pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<InitialEstimate, InitialError> {
-    let origin = validate(session, opts)?;
-    let mut rejected = Vec::new();
-    for (i, s) in session.samples.iter().enumerate() {
-        if s.role == SampleRole::Verification {
-            rejected.push(Rejection { sample: i, bs: None, reason: RejectReason::Verification });
-        }
-    }
-    let (blocks, sigma) = build_blocks(session, opts, &mut rejected);
-    let ctx = Ctx { opts, scale: 1.0 };
-    let ref_ctx = Ctx { opts, scale: opts.reference_tolerance_factor.max(1.0) };
-    if blocks[origin].len() < 2 {
-        let reason = RejectReason::TooFewBaseStations { usable: blocks[origin].len() };
-        return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason });
-    }
-    let pairs = pair_consensus(&ctx, &blocks);
+/// Steps 3–5 with the given tolerances.
+struct Chained {
+    world_from_bs: BTreeMap<BsId, Pose>,
+    resolved: Vec<Option<Result<Resolved, RejectReason>>>,
+    pairs: BTreeMap<(BsId, BsId), (Pose, PairLink)>,
+    single_sample_bs: Vec<BsId>,
+}
+
+fn chain(session: &Session, blocks: &[Vec<Block>], origin: usize, ctx: &Ctx, ref_ctx: &Ctx) -> Result<Chained, InitialError> {
+    let opts = ctx.opts;
+    let pairs = pair_consensus(ctx, blocks);
 
     // Root: the origin's station with the most agreeing links.
     let weight = |b: BsId| pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>();
@@ -840,9 +856,9 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
                 let uns = &unsupported[i];
                 match session.samples[i].role {
                     SampleRole::Verification => None,
-                    SampleRole::Space => Some(resolve(&ctx, b, &world_from_bs, uns)),
+                    SampleRole::Space => Some(resolve(ctx, b, &world_from_bs, uns)),
                     // Mandatory samples: retry with wider tolerances before giving up.
-                    _ => Some(resolve(&ctx, b, &world_from_bs, uns).or_else(|_| resolve(&ref_ctx, b, &world_from_bs, uns))),
+                    _ => Some(resolve(ctx, b, &world_from_bs, uns).or_else(|_| resolve(ref_ctx, b, &world_from_bs, uns))),
                 }
             })
             .collect();
@@ -867,6 +883,53 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
             }
         }
     }
+
+    Ok(Chained { world_from_bs, resolved, pairs, single_sample_bs })
+}
+
+/// The initial estimate of the base-station and sample poses. See the module docs.
+pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<InitialEstimate, InitialError> {
+    let origin = validate(session, opts)?;
+    let mut rejected = Vec::new();
+    for (i, s) in session.samples.iter().enumerate() {
+        if s.role == SampleRole::Verification {
+            rejected.push(Rejection { sample: i, bs: None, reason: RejectReason::Verification });
+        }
+    }
+    let (blocks, sigma) = build_blocks(session, opts, &mut rejected);
+    let ctx = Ctx { opts, scale: 1.0 };
+    let ref_ctx = Ctx { opts, scale: opts.reference_tolerance_factor.max(1.0) };
+    if blocks[origin].len() < 2 {
+        let reason = RejectReason::TooFewBaseStations { usable: blocks[origin].len() };
+        return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason });
+    }
+    // Steps 3–5, then again with tolerances widened by the measured
+    // consistency scale if the data is less consistent than the noise model.
+    let mut chained = chain(session, &blocks, origin, &ctx, &ref_ctx)?;
+    let mut consistency_scale = 1.0;
+    if opts.adaptive_tolerance {
+        let mut z: Vec<f64> = chained
+            .resolved
+            .iter()
+            .filter_map(|r| match r {
+                Some(Ok(r)) => Some(r.closest),
+                Some(Err(RejectReason::Inconsistent { best_normalised_distance })) => Some(*best_normalised_distance),
+                _ => None,
+            })
+            .filter(|z| z.is_finite())
+            .collect();
+        z.sort_by(f64::total_cmp);
+        if let Some(&median) = z.get(z.len() / 2) {
+            let scale = (median / EXPECTED_MEDIAN_CLOSEST).clamp(1.0, opts.max_tolerance_scale.max(1.0));
+            if scale > 1.05 {
+                consistency_scale = scale;
+                let ctx = Ctx { opts, scale };
+                let ref_ctx = Ctx { opts, scale: scale * opts.reference_tolerance_factor.max(1.0) };
+                chained = chain(session, &blocks, origin, &ctx, &ref_ctx)?;
+            }
+        }
+    }
+    let Chained { world_from_bs, resolved, pairs, single_sample_bs } = chained;
 
     // Step 6: the origin sample's cf frame becomes the world frame.
     let origin_pose = match &resolved[origin] {
@@ -910,7 +973,7 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
     }
     rejected.sort_by_key(|r| (r.sample, r.bs));
     let links = pairs.into_iter().map(|(k, (_, l))| (k, l)).collect();
-    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, links, single_sample_bs })
+    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, consistency_scale, links, single_sample_bs })
 }
 
 /// Both geometries of a session that sees only one base station (the

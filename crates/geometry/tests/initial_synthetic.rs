@@ -106,3 +106,56 @@ fn lh2_domain_noise_with_averaged_reference_samples() {
     assert!(e_avg.bs_rotation_max < e_single.bs_rotation_max, "{e_avg:?} vs {e_single:?}");
     assert!(e_avg.bs_position_max < 0.05, "{e_avg:?}");
 }
+
+#[test]
+fn adaptive_tolerance_absorbs_motion_between_stations() {
+    // Emulate a moving deck: within a 18 ms matching window each station
+    // sees a slightly different pose (σ 2 cm, 1°), which IPPE's per-station
+    // residual cannot reveal. The measured consistency scale widens the
+    // tolerances (the real 16-BS recording needs ×1.9).
+    use lhgeo_geometry::sim::angles_of;
+    use nalgebra::{Translation3, UnitQuaternion};
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut cfg = SceneConfig::preset_a();
+    cfg.seed = 77;
+    let mut sim = simulate(&cfg);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let dp = Normal::new(0.0, 0.02).unwrap();
+    let dr = Normal::new(0.0, 1f64.to_radians()).unwrap();
+    for (i, smp) in sim.session.samples.iter_mut().enumerate() {
+        if smp.role != SampleRole::Space {
+            continue;
+        }
+        for (id, v) in smp.angles.iter_mut() {
+            let jitter = lhgeo_geometry::Pose::from_parts(
+                Translation3::new(dp.sample(&mut rng), dp.sample(&mut rng), dp.sample(&mut rng)),
+                UnitQuaternion::from_euler_angles(dr.sample(&mut rng), dr.sample(&mut rng), dr.sample(&mut rng)),
+            );
+            let moved = jitter * sim.true_world_from_cf[i];
+            let exact_now = angles_of(&sim.session.deck, &(sim.scene.world_from_bs[id].inverse() * sim.true_world_from_cf[i]));
+            let exact_moved = angles_of(&sim.session.deck, &(sim.scene.world_from_bs[id].inverse() * moved));
+            // Keep the simulated noise, move the pose.
+            for k in 0..4 {
+                v.0[k].horizontal += exact_moved.0[k].horizontal - exact_now.0[k].horizontal;
+                v.0[k].vertical += exact_moved.0[k].vertical - exact_now.0[k].vertical;
+            }
+        }
+    }
+    let n = used_samples(&sim);
+    let fixed = initial_estimate(&sim.session, &InitialOptions { adaptive_tolerance: false, ..InitialOptions::default() }).unwrap();
+    let adaptive = initial_estimate(&sim.session, &InitialOptions::default()).unwrap();
+    let e = sim.errors_in_raw_frame(&adaptive.world_from_bs, &adaptive.world_from_cf);
+    println!(
+        "moving deck: fixed tolerances keep {}/{n}, adaptive (×{:.2}) keeps {}/{n}, aligned max {:.1} mm",
+        fixed.kept_samples(),
+        adaptive.consistency_scale,
+        adaptive.kept_samples(),
+        e.bs_position_aligned_max * 1e3
+    );
+    assert_eq!(fixed.consistency_scale, 1.0);
+    assert!(adaptive.consistency_scale > 1.2, "{}", adaptive.consistency_scale);
+    assert!(adaptive.kept_samples() > fixed.kept_samples());
+    assert!(adaptive.kept_samples() as f64 >= 0.95 * n as f64);
+    assert!(e.bs_position_aligned_max < 0.02, "{e:?}");
+}
