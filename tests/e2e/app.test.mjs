@@ -3,7 +3,7 @@
 // already running server instead of our own), ARTIFACTS (screenshots).
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdir } from 'node:fs/promises';
+import { mkdir, readFile } from 'node:fs/promises';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
@@ -28,7 +28,7 @@ before(async () => {
 after(async () => { await browser?.close(); await server?.close(); });
 
 async function openPage() {
-  const context = await browser.newContext({ viewport: { width: 1100, height: 800 } });
+  const context = await browser.newContext({ viewport: { width: 1100, height: 800 }, acceptDownloads: true });
   await context.addInitScript({ path: join(here, 'fake-usb.js') });
   const page = await context.newPage();
   const problems = [];
@@ -61,6 +61,13 @@ test('the demo solves in the worker with progress, and the page stays responsive
   assert.equal(rows, Number(await result.getAttribute('data-base-stations')));
   const maxGap = await page.evaluate(() => window.__maxGap);
   assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms`);
+  assert.equal(await result.getAttribute('data-converged'), 'true');
+  const drawn = await page.$$eval('#topview g.bs', (g) => g.length);
+  assert.equal(drawn, rows, 'every base station is in the top view');
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#download-geometry')]);
+  const yaml = await readFile(await download.path(), 'utf8');
+  assert.match(yaml, /^type: lighthouse_system_configuration$/m, 'the download is a cfclient system config');
+  assert.match(yaml, /^version: '1'$/m);
   await page.screenshot({ path: join(ARTIFACTS, 'demo.png'), fullPage: true });
   assert.deepEqual(problems, []);
   await context.close();
