@@ -17,7 +17,11 @@
 //! and the base station's position as its translation — exactly what the
 //! Crazyflie stores as `rotation_matrix` (rows of R) and `origin`.
 
+pub mod calibration;
+pub mod initial;
+pub mod ippe;
 pub mod model;
+pub mod sim;
 pub mod types;
 
 pub use types::*;
