@@ -5,7 +5,8 @@
 //! ```text
 //! bin/app ──► ui (Yew components, one reducer) ──► state ──► messages
 //!                 │                                              ▲
-//!                 └─► usb (WebUSB, the only place JsValue errors are mapped)
+//!                 ├─► radio (connection panel state, session glue, clock, TOC cache)
+//!                 └─► usb (WebUSB transport, the only place JsValue errors are mapped)
 //! bin/worker ──► worker (gloo-worker actor) ──► job ──► lhgeo-geometry / lhgeo-formats
 //! ```
 //!
@@ -19,6 +20,8 @@ pub mod job;
 pub mod messages;
 pub mod state;
 
+#[cfg(target_arch = "wasm32")]
+pub mod radio;
 #[cfg(target_arch = "wasm32")]
 pub mod ui;
 #[cfg(target_arch = "wasm32")]

@@ -1,42 +1,102 @@
-//! WebUSB access from the page. For now a probe that opens a Crazyradio and
-//! sends one null CRTP packet; the full transport (issue 5) implements the
-//! link crate's transport trait here. This module is the one place where
-//! JavaScript errors become typed errors ([`UsbError`]).
+//! WebUSB access from the page: the link crate's [`UsbTransport`] over a
+//! `web_sys::UsbDevice` (Crazyradio PA, Crazyradio 2.0, Crazyflie USB port).
+//!
+//! This module is the one place where JavaScript errors become typed errors:
+//! every rejected WebUSB promise goes through [`map_js_error`] into a
+//! [`UsbError`], which the transport turns into the link crate's
+//! [`TransportError`].
+//!
+//! WebUSB transfers have no timeout; the link races them with its
+//! [`lhgeo_crazyflie_link::Clock`] and aborts with
+//! [`UsbTransport::abort_pending`], which here is `close()` (pending transfers
+//! reject with `AbortError`) followed by `open()`, `selectConfiguration(1)` if
+//! needed and `claimInterface(0)`.
 
+use std::cell::Cell;
+use std::rc::Rc;
+
+use futures::future::LocalBoxFuture;
+use futures::FutureExt;
 use js_sys::{Reflect, Uint8Array};
+use lhgeo_crazyflie_link::transport::{
+    DeviceInfo, TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID, CRAZYRADIO_VID_PID,
+};
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_futures::JsFuture;
 use web_sys::{
     UsbControlTransferParameters, UsbDevice, UsbDeviceFilter, UsbDeviceRequestOptions,
-    UsbInTransferResult, UsbRecipient, UsbRequestType, UsbTransferStatus,
+    UsbInTransferResult, UsbOutTransferResult, UsbRecipient, UsbRequestType, UsbTransferStatus,
 };
 
 /// Crazyradio PA and Crazyradio 2.0 (legacy USB protocol) share this id.
-pub const CRAZYRADIO_VID: u16 = 0x1915;
-pub const CRAZYRADIO_PID: u16 = 0x7777;
-/// `SET_RADIO_CHANNEL` vendor request (wValue = channel).
-const SET_RADIO_CHANNEL: u8 = 0x01;
-/// The CRTP null packet: header 0xFF, no payload.
-const CRTP_NULL: [u8; 1] = [0xFF];
+pub const CRAZYRADIO_VID: u16 = CRAZYRADIO_VID_PID.0;
+/// Product id of the Crazyradio PA / 2.0.
+pub const CRAZYRADIO_PID: u16 = CRAZYRADIO_VID_PID.1;
+
+/// Where the user finds the udev rule and the WinUSB instructions.
+pub const HELP_REF: &str =
+    "README.md, section \"Browser requirements\" (also under \"USB help\" below)";
 
 /// What can go wrong talking to a USB device from the browser.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum UsbError {
+    /// No `navigator.usb` (Firefox, Safari, insecure page).
     #[error(
         "this browser has no WebUSB: use Chrome or Edge on a secure (https or localhost) page"
     )]
     Unavailable,
+    /// `requestDevice` rejected with `NotFoundError`.
     #[error("no device chosen (the chooser was closed or no matching device is plugged in)")]
     NoDeviceChosen,
-    #[error("access to the device was denied: on Linux install the udev rule from README.md; on Windows the device needs the WinUSB driver")]
+    /// `SecurityError` / `NotAllowedError`.
+    #[error("access to the device was denied: on Linux install the udev rule, on Windows the device needs the WinUSB driver (see {HELP_REF})")]
     AccessDenied,
+    /// The device went away.
     #[error("the device was unplugged or the link was lost")]
     Disconnected,
+    /// `claimInterface` failed: another program or tab owns the device.
+    #[error("the device is in use by another program or tab (close cfclient or the other lhgeo tab); on Windows check the WinUSB driver (see {HELP_REF})")]
+    Busy,
+    /// Transfer status `stall`.
     #[error("the device refused the request (USB stall)")]
     Stall,
+    /// Transfer status `babble`.
+    #[error("the device sent more data than expected (USB babble)")]
+    Babble,
+    /// A pending transfer was cancelled by `close()` (`AbortError`).
+    #[error("the USB transfer was aborted")]
+    Aborted,
+    /// The chosen device is not what was asked for.
+    #[error("unexpected USB device {vendor_id:04x}:{product_id:04x} ({product})")]
+    WrongDevice {
+        /// idVendor.
+        vendor_id: u16,
+        /// idProduct.
+        product_id: u16,
+        /// Product string.
+        product: String,
+    },
+    /// Anything else, with the browser's error class and message.
     #[error("USB error {name}: {message}")]
-    Other { name: String, message: String },
+    Other {
+        /// DOMException name.
+        name: String,
+        /// DOMException message.
+        message: String,
+    },
+}
+
+impl UsbError {
+    /// Extra advice for the user, if this error usually has a known fix.
+    pub fn advice(&self) -> Option<&'static str> {
+        match self {
+            UsbError::Unavailable => Some("WebUSB works in Chrome, Edge or Opera on desktop and Chrome on Android, on an https:// or http://localhost page. Firefox and Safari can still open and solve files."),
+            UsbError::AccessDenied | UsbError::Busy => Some("Linux: install the udev rule for 1915:7777 and 0483:5740 and replug. Windows: install the WinUSB driver with Zadig (cfclient then needs libusb-win32 back). Only one program can use a radio at a time."),
+            UsbError::NoDeviceChosen => Some("Plug the Crazyradio (or the Crazyflie's USB cable) in and choose it in the browser's chooser. If it is not listed, see the udev / WinUSB notes."),
+            _ => None,
+        }
+    }
 }
 
 /// Maps a rejected WebUSB promise (a `DOMException`) to a [`UsbError`].
@@ -53,7 +113,24 @@ pub fn map_js_error(err: &JsValue) -> UsbError {
         "NotFoundError" => UsbError::NoDeviceChosen,
         "SecurityError" | "NotAllowedError" => UsbError::AccessDenied,
         "NetworkError" => UsbError::Disconnected,
+        "AbortError" => UsbError::Aborted,
         _ => UsbError::Other { name, message },
+    }
+}
+
+/// The link crate's view of a [`UsbError`].
+pub fn to_transport_error(e: &UsbError) -> TransportError {
+    match e {
+        UsbError::Unavailable => TransportError::Other("WebUSB unavailable"),
+        UsbError::NoDeviceChosen => TransportError::NotFound,
+        UsbError::AccessDenied => TransportError::PermissionDenied,
+        UsbError::Disconnected => TransportError::Disconnected,
+        UsbError::Busy => TransportError::Busy,
+        UsbError::Stall => TransportError::Stall,
+        UsbError::Babble => TransportError::Babble,
+        UsbError::Aborted => TransportError::Aborted,
+        UsbError::WrongDevice { .. } => TransportError::Other("wrong device"),
+        UsbError::Other { .. } => TransportError::Other("WebUSB error"),
     }
 }
 
@@ -70,43 +147,152 @@ fn usb() -> Result<web_sys::Usb, UsbError> {
     Ok(nav.usb())
 }
 
-/// Asks the user for a Crazyradio, opens it, tunes channel 80 and sends one
-/// null packet. Returns a human-readable line with the ack status.
-pub async fn probe_crazyradio() -> Result<String, UsbError> {
+/// Which device to ask the user for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeviceKind {
+    /// Crazyradio PA / 2.0 (`1915:7777`).
+    Crazyradio,
+    /// The Crazyflie's own USB port (`0483:5740`).
+    CrazyflieUsb,
+}
+
+impl DeviceKind {
+    /// `(vendor id, product id)`.
+    pub fn vid_pid(self) -> (u16, u16) {
+        match self {
+            DeviceKind::Crazyradio => CRAZYRADIO_VID_PID,
+            DeviceKind::CrazyflieUsb => CRAZYFLIE_USB_VID_PID,
+        }
+    }
+}
+
+/// Shows the browser's device chooser for `kind`. Must be the **first await**
+/// of the future spawned by the click handler (transient user activation).
+pub async fn request_device(kind: DeviceKind) -> Result<UsbDevice, UsbError> {
     let usb = usb()?;
+    let (vid, pid) = kind.vid_pid();
     let filter = UsbDeviceFilter::new();
-    filter.set_vendor_id(CRAZYRADIO_VID);
-    filter.set_product_id(CRAZYRADIO_PID);
+    filter.set_vendor_id(vid);
+    filter.set_product_id(pid);
     let opts = UsbDeviceRequestOptions::new(&[filter]);
     // A test double need not be `instanceof USBDevice`: every call below is structural.
-    let device: UsbDevice = wait(usb.request_device(&opts).unchecked_into())
+    Ok(wait(usb.request_device(&opts).unchecked_into())
         .await?
-        .unchecked_into();
-    wait(device.open().unchecked_into()).await?;
-    wait(device.select_configuration(1).unchecked_into()).await?;
-    wait(device.claim_interface(0).unchecked_into()).await?;
-    let setup = UsbControlTransferParameters::new(
-        0,
-        UsbRecipient::Device,
-        SET_RADIO_CHANNEL,
-        UsbRequestType::Vendor,
-        80,
-    );
-    wait(device.control_transfer_out(&setup).unchecked_into()).await?;
-    wait(
-        device
-            .transfer_out_with_u8_slice(1, &CRTP_NULL)
-            .map_err(|e| map_js_error(&e))?
-            .unchecked_into(),
-    )
-    .await?;
-    let res: UsbInTransferResult = wait(device.transfer_in(1, 64).unchecked_into())
-        .await?
-        .unchecked_into();
-    if res.status() == UsbTransferStatus::Stall {
-        return Err(UsbError::Stall);
+        .unchecked_into())
+}
+
+fn device_info(d: &UsbDevice) -> DeviceInfo {
+    DeviceInfo {
+        vendor_id: d.vendor_id(),
+        product_id: d.product_id(),
+        bcd_device: (u16::from(d.device_version_major()) << 8)
+            | (u16::from(d.device_version_minor() & 0x0F) << 4)
+            | u16::from(d.device_version_subminor() & 0x0F),
+        product: d.product_name().unwrap_or_default(),
+        manufacturer: d.manufacturer_name().unwrap_or_default(),
+        serial: d.serial_number().unwrap_or_default(),
     }
-    let bytes = res
+}
+
+/// `open()`, `selectConfiguration(1)` if none is selected, `claimInterface(0)`.
+async fn open_and_claim(device: &UsbDevice) -> Result<(), UsbError> {
+    if !device.opened() {
+        wait(device.open().unchecked_into()).await?;
+    }
+    // Structural read that cannot throw (a test double may lack the getter).
+    let configured = Reflect::get(device, &JsValue::from_str("configuration"))
+        .map(|c| !c.is_null() && !c.is_undefined())
+        .unwrap_or(false);
+    if !configured {
+        wait(device.select_configuration(1).unchecked_into()).await?;
+    }
+    wait(device.claim_interface(0).unchecked_into())
+        .await
+        .map_err(|e| match e {
+            // On claimInterface a NetworkError means someone else owns it.
+            UsbError::Disconnected => UsbError::Busy,
+            e => e,
+        })
+        .map(|_| ())
+}
+
+/// A claimed WebUSB device as the link crate's transport.
+pub struct WebUsbTransport {
+    device: UsbDevice,
+    info: DeviceInfo,
+    closed: Cell<bool>,
+}
+
+impl WebUsbTransport {
+    /// Opens and claims `device`, checking it is a `kind`.
+    pub async fn open(device: UsbDevice, kind: DeviceKind) -> Result<Rc<Self>, UsbError> {
+        let info = device_info(&device);
+        if (info.vendor_id, info.product_id) != kind.vid_pid()
+            || (kind == DeviceKind::CrazyflieUsb
+                && !info.manufacturer.is_empty()
+                && !info.manufacturer.starts_with("Bitcraze"))
+        {
+            return Err(UsbError::WrongDevice {
+                vendor_id: info.vendor_id,
+                product_id: info.product_id,
+                product: info.product,
+            });
+        }
+        open_and_claim(&device).await?;
+        Ok(Rc::new(WebUsbTransport {
+            device,
+            info,
+            closed: Cell::new(false),
+        }))
+    }
+
+    /// Release the interface and close the device (best effort, idempotent).
+    pub async fn close(&self) {
+        if self.closed.replace(true) {
+            return;
+        }
+        let _ = wait(self.device.release_interface(0).unchecked_into()).await;
+        let _ = wait(self.device.close().unchecked_into()).await;
+    }
+
+    fn check_open(&self) -> Result<(), TransportError> {
+        if self.closed.get() {
+            Err(TransportError::Disconnected)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn setup(request: u8, value: u16, index: u16) -> UsbControlTransferParameters {
+        UsbControlTransferParameters::new(
+            index,
+            UsbRecipient::Device,
+            request,
+            UsbRequestType::Vendor,
+            value,
+        )
+    }
+}
+
+fn status_error(s: UsbTransferStatus) -> Option<UsbError> {
+    match s {
+        UsbTransferStatus::Ok => None,
+        UsbTransferStatus::Stall => Some(UsbError::Stall),
+        UsbTransferStatus::Babble => Some(UsbError::Babble),
+        _ => Some(UsbError::Other {
+            name: "status".into(),
+            message: format!("{s:?}"),
+        }),
+    }
+}
+
+fn in_result(v: JsValue) -> Result<Vec<u8>, UsbError> {
+    let res: UsbInTransferResult = v.unchecked_into();
+    if let Some(e) = status_error(res.status()) {
+        return Err(e);
+    }
+    // Copy out of the DataView now: it may alias memory that changes later.
+    Ok(res
         .data()
         .map(|dv| {
             Uint8Array::new_with_byte_offset_and_length(
@@ -116,18 +302,107 @@ pub async fn probe_crazyradio() -> Result<String, UsbError> {
             )
             .to_vec()
         })
-        .unwrap_or_default();
-    let status = bytes.first().copied().unwrap_or(0);
-    let acked = status & 1 == 1;
-    let retries = status >> 4;
-    let _ = wait(device.close().unchecked_into()).await;
-    let product = Reflect::get(&device, &JsValue::from_str("productName"))
-        .ok()
-        .and_then(|v| v.as_string())
-        .unwrap_or_else(|| "Crazyradio".to_owned());
-    Ok(format!(
-        "{product} {CRAZYRADIO_VID:04x}:{CRAZYRADIO_PID:04x}: null packet {} (retries {retries}, ack payload {} bytes)",
-        if acked { "acked" } else { "not acked" },
-        bytes.len().saturating_sub(1)
-    ))
+        .unwrap_or_default())
+}
+
+fn out_result(v: JsValue) -> Result<(), UsbError> {
+    let res: UsbOutTransferResult = v.unchecked_into();
+    status_error(res.status()).map_or(Ok(()), Err)
+}
+
+fn t<T>(r: Result<T, UsbError>) -> Result<T, TransportError> {
+    r.map_err(|e| to_transport_error(&e))
+}
+
+impl UsbTransport for WebUsbTransport {
+    fn device_info(&self) -> DeviceInfo {
+        self.info.clone()
+    }
+
+    fn control_out<'a>(
+        &'a self,
+        request: u8,
+        value: u16,
+        index: u16,
+        data: &'a [u8],
+    ) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+        async move {
+            self.check_open()?;
+            let setup = Self::setup(request, value, index);
+            // The buffer is copied at call time, so a view into wasm memory is fine.
+            let p = if data.is_empty() {
+                self.device.control_transfer_out(&setup).unchecked_into()
+            } else {
+                t(self
+                    .device
+                    .control_transfer_out_with_u8_slice(&setup, data)
+                    .map_err(|e| map_js_error(&e)))?
+                .unchecked_into()
+            };
+            t(async { out_result(wait(p).await?) }.await)
+        }
+        .boxed_local()
+    }
+
+    fn control_in<'a>(
+        &'a self,
+        request: u8,
+        value: u16,
+        index: u16,
+        length: u16,
+    ) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
+        async move {
+            self.check_open()?;
+            let setup = Self::setup(request, value, index);
+            let p = self
+                .device
+                .control_transfer_in(&setup, length)
+                .unchecked_into();
+            t(async { in_result(wait(p).await?) }.await)
+        }
+        .boxed_local()
+    }
+
+    fn bulk_out<'a>(
+        &'a self,
+        endpoint: u8,
+        data: &'a [u8],
+    ) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+        async move {
+            self.check_open()?;
+            let p = t(self
+                .device
+                .transfer_out_with_u8_slice(endpoint, data)
+                .map_err(|e| map_js_error(&e)))?
+            .unchecked_into();
+            t(async { out_result(wait(p).await?) }.await)
+        }
+        .boxed_local()
+    }
+
+    fn bulk_in<'a>(
+        &'a self,
+        endpoint: u8,
+        length: usize,
+    ) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
+        async move {
+            self.check_open()?;
+            let p = self
+                .device
+                .transfer_in(endpoint, length as u32)
+                .unchecked_into();
+            t(async { in_result(wait(p).await?) }.await)
+        }
+        .boxed_local()
+    }
+
+    fn abort_pending(&self) -> LocalBoxFuture<'_, Result<(), TransportError>> {
+        async move {
+            self.check_open()?;
+            // close() makes every pending transfer reject with AbortError.
+            t(wait(self.device.close().unchecked_into()).await.map(|_| ()))?;
+            t(open_and_claim(&self.device).await)
+        }
+        .boxed_local()
+    }
 }

@@ -56,3 +56,79 @@ fn dom_exceptions_map_to_typed_usb_errors() {
         UsbError::Other { .. }
     ));
 }
+
+#[wasm_bindgen_test]
+fn abort_errors_and_typed_usb_errors_reach_the_link_layer() {
+    use lhgeo_app::usb::to_transport_error;
+    use lhgeo_crazyflie_link::TransportError;
+    let aborted = map_js_error(&dom_exception("The transfer was cancelled.", "AbortError"));
+    assert_eq!(aborted, UsbError::Aborted);
+    assert_eq!(to_transport_error(&aborted), TransportError::Aborted);
+    assert_eq!(
+        to_transport_error(&UsbError::AccessDenied),
+        TransportError::PermissionDenied
+    );
+    // Permission problems explain udev and WinUSB.
+    let advice = UsbError::AccessDenied.advice().expect("advice");
+    assert!(
+        advice.contains("udev") && advice.contains("WinUSB"),
+        "{advice}"
+    );
+}
+
+#[wasm_bindgen_test]
+async fn browser_clock_sleeps_at_least_the_requested_time() {
+    use lhgeo_crazyflie_link::Clock;
+    use std::time::Duration;
+    let clock = lhgeo_app::radio::clock::BrowserClock::new();
+    let t0 = clock.now();
+    clock.sleep(Duration::from_millis(20)).await;
+    let dt = clock.now() - t0;
+    assert!(dt >= Duration::from_millis(19), "{dt:?}");
+    // Racing a transfer with the clock: the timer wins over a never-ending future.
+    let r = lhgeo_crazyflie_link::clock::timeout(
+        &clock,
+        Duration::from_millis(5),
+        futures::future::pending::<()>(),
+    )
+    .await;
+    assert_eq!(r, None);
+}
+
+#[wasm_bindgen_test]
+fn toc_cache_round_trips_through_local_storage() {
+    use lhgeo_crazyflie_link::client::{TocCache, TocKey, TocKind};
+    let cache = lhgeo_app::radio::toc_cache::LocalStorageTocCache::new();
+    let key = TocKey {
+        kind: TocKind::Param,
+        crc: 0xDEAD_BEEF,
+    };
+    cache.put(&key, &[1, 2, 0xFF, 0]);
+    assert_eq!(cache.get(&key), Some(vec![1, 2, 0xFF, 0]));
+    let other = TocKey {
+        kind: TocKind::Log,
+        crc: 0xDEAD_BEEF,
+    };
+    assert_eq!(cache.get(&other), None);
+}
+
+#[wasm_bindgen_test]
+fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
+    use lhgeo_app::radio::sim_backend::{ControlStatus, SimDeviceKind, SimUsbDevice};
+    use std::time::Duration;
+    let dev = SimUsbDevice::new(SimDeviceKind::RadioPa, Box::new(|| Duration::ZERO));
+    assert_eq!(dev.info().bcd_device, 0x0053);
+    // The PA has no radio mode: STALL, like the real dongle.
+    assert_eq!(dev.control_out(0x24, 0, 0, &[]), ControlStatus::Stall);
+    assert_eq!(dev.control_out(0x01, 80, 0, &[]), ControlStatus::Ok);
+    assert_eq!(dev.bulk_in(1, 64), None, "nothing to read before a packet");
+    dev.bulk_out(1, &[0xFF]);
+    let ack = dev.bulk_in(1, 64).expect("ack");
+    assert_eq!(
+        ack[0] & 1,
+        1,
+        "the simulated Crazyflie acks a null packet: {ack:?}"
+    );
+    let geo = lhgeo_app::radio::parse_geometry_json(&dev.true_geometry_json()).expect("json");
+    assert_eq!(geo.len(), 2);
+}

@@ -1,4 +1,146 @@
 //! Entry point of the web app (wasm32 only).
+//!
+//! Also exports `SimUsbBackend` (trunk puts it on `window.wasmBindings`): the
+//! link crate's simulated Crazyradio / Crazyflie USB port with the synchronous
+//! `controlOut/controlIn/bulkOut/bulkIn` verbs that the fake `navigator.usb`
+//! of the browser tests (`tests/e2e/fake-usb.js`) forwards to, so the real
+//! WebUSB code of the app runs against the simulator.
+
+#[cfg(target_arch = "wasm32")]
+mod sim_usb_backend {
+    use std::time::Duration;
+
+    use js_sys::Reflect;
+    use lhgeo_app::radio::sim_backend::{ControlStatus, SimDeviceKind, SimUsbDevice};
+    use wasm_bindgen::prelude::*;
+
+    fn page_now() -> Duration {
+        let ms = web_sys::window()
+            .and_then(|w| w.performance())
+            .map(|p| p.now())
+            .unwrap_or(0.0);
+        Duration::from_secs_f64(ms.max(0.0) / 1000.0)
+    }
+
+    fn field(setup: &JsValue, k: &str) -> u16 {
+        Reflect::get(setup, &JsValue::from_str(k))
+            .ok()
+            .and_then(|v| v.as_f64())
+            .unwrap_or(0.0) as u16
+    }
+
+    /// A simulated USB device for `window.__fakeUsbBackend`.
+    #[wasm_bindgen]
+    pub struct SimUsbBackend {
+        dev: SimUsbDevice,
+    }
+
+    #[wasm_bindgen]
+    impl SimUsbBackend {
+        /// `kind`: `"radio-pa"` (default), `"radio2"` or `"usb"`.
+        #[wasm_bindgen(constructor)]
+        pub fn new(kind: Option<String>) -> Result<SimUsbBackend, JsError> {
+            let k = kind.unwrap_or_else(|| "radio-pa".into());
+            let kind = SimDeviceKind::parse(&k)
+                .ok_or_else(|| JsError::new(&format!("unknown simulated device {k:?}")))?;
+            Ok(SimUsbBackend {
+                dev: SimUsbDevice::new(kind, Box::new(page_now)),
+            })
+        }
+        #[wasm_bindgen(getter, js_name = vendorId)]
+        pub fn vendor_id(&self) -> u16 {
+            self.dev.info().vendor_id
+        }
+        #[wasm_bindgen(getter, js_name = productId)]
+        pub fn product_id(&self) -> u16 {
+            self.dev.info().product_id
+        }
+        #[wasm_bindgen(getter, js_name = productName)]
+        pub fn product_name(&self) -> String {
+            self.dev.info().product
+        }
+        #[wasm_bindgen(getter, js_name = manufacturerName)]
+        pub fn manufacturer_name(&self) -> String {
+            self.dev.info().manufacturer
+        }
+        #[wasm_bindgen(getter, js_name = serialNumber)]
+        pub fn serial_number(&self) -> String {
+            self.dev.info().serial
+        }
+        #[wasm_bindgen(getter, js_name = deviceVersionMajor)]
+        pub fn device_version_major(&self) -> u8 {
+            (self.dev.info().bcd_device >> 8) as u8
+        }
+        #[wasm_bindgen(getter, js_name = deviceVersionMinor)]
+        pub fn device_version_minor(&self) -> u8 {
+            ((self.dev.info().bcd_device >> 4) & 0x0F) as u8
+        }
+        #[wasm_bindgen(getter, js_name = deviceVersionSubminor)]
+        pub fn device_version_subminor(&self) -> u8 {
+            (self.dev.info().bcd_device & 0x0F) as u8
+        }
+        /// `setup` = `{requestType, recipient, request, value, index}`; returns `"ok"` or `"stall"`.
+        #[wasm_bindgen(js_name = controlOut)]
+        pub fn control_out(&self, setup: JsValue, bytes: Vec<u8>) -> String {
+            let r = self.dev.control_out(
+                field(&setup, "request") as u8,
+                field(&setup, "value"),
+                field(&setup, "index"),
+                &bytes,
+            );
+            match r {
+                ControlStatus::Ok => "ok".into(),
+                ControlStatus::Stall => "stall".into(),
+            }
+        }
+        /// Returns the bytes, or `"stall"`.
+        #[wasm_bindgen(js_name = controlIn)]
+        pub fn control_in(&self, setup: JsValue, length: u16) -> JsValue {
+            match self.dev.control_in(
+                field(&setup, "request") as u8,
+                field(&setup, "value"),
+                field(&setup, "index"),
+                length,
+            ) {
+                Some(b) => js_sys::Uint8Array::from(b.as_slice()).into(),
+                None => JsValue::from_str("stall"),
+            }
+        }
+        #[wasm_bindgen(js_name = bulkOut)]
+        pub fn bulk_out(&self, endpoint: u8, bytes: Vec<u8>) {
+            self.dev.bulk_out(endpoint, &bytes)
+        }
+        /// The next IN packet, or `undefined` while there is none.
+        #[wasm_bindgen(js_name = bulkIn)]
+        pub fn bulk_in(&self, endpoint: u8, length: usize) -> Option<Vec<u8>> {
+            self.dev.bulk_in(endpoint, length)
+        }
+        /// The fake device was closed: cancel pending transfers.
+        pub fn abort(&self) {
+            self.dev.abort()
+        }
+        /// True geometry of the simulated room, as the panel's test hook JSON.
+        #[wasm_bindgen(js_name = trueGeometryJson)]
+        pub fn true_geometry_json(&self) -> String {
+            self.dev.true_geometry_json()
+        }
+        /// Persist commands the simulated Crazyflie executed.
+        #[wasm_bindgen(js_name = persists)]
+        pub fn persists(&self) -> f64 {
+            self.dev.sim().stats().persists as f64
+        }
+        /// Is slot `slot`'s geometry in the simulated flash?
+        #[wasm_bindgen(js_name = geometryInFlash)]
+        pub fn geometry_in_flash(&self, slot: u8) -> bool {
+            self.dev
+                .sim()
+                .crazyflie
+                .borrow()
+                .geometry_flash(slot)
+                .is_some()
+        }
+    }
+}
 
 #[cfg(target_arch = "wasm32")]
 fn main() {

@@ -224,27 +224,3 @@ pub fn result_table(p: &ResultProps) -> Html {
         </section>
     }
 }
-
-#[derive(Properties, PartialEq)]
-pub struct RadioProbeProps {
-    pub status: Option<Result<String, String>>,
-    pub on_probe: Callback<()>,
-}
-
-/// Opens a Crazyradio over WebUSB and sends one packet.
-#[function_component(RadioProbe)]
-pub fn radio_probe(p: &RadioProbeProps) -> Html {
-    let on_probe = p.on_probe.reform(|_: MouseEvent| ());
-    let status = match &p.status {
-        None => html! {},
-        Some(Ok(s)) => html! { <p id="usb-status" class="ok">{s}</p> },
-        Some(Err(e)) => html! { <p id="usb-status" class="error">{e}</p> },
-    };
-    html! {
-        <section class="panel">
-            <h2>{"Crazyradio"}</h2>
-            <button id="usb-probe" onclick={on_probe}>{"Test a Crazyradio (WebUSB)"}</button>
-            {status}
-        </section>
-    }
-}

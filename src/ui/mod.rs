@@ -3,6 +3,7 @@
 //! report back as [`Action`]s.
 
 mod components;
+pub mod connection;
 
 use std::rc::Rc;
 
@@ -13,7 +14,7 @@ use yew::prelude::*;
 use crate::messages::SolverRequest;
 use crate::state::{Action, AppState};
 use crate::worker::SolverWorker;
-use components::{ErrorBanner, FileOpen, Header, ProgressView, RadioProbe, ResultTable};
+use components::{ErrorBanner, FileOpen, Header, ProgressView, ResultTable};
 
 /// Yew's reducer glue over the pure [`AppState::reduce`].
 #[derive(Default, PartialEq)]
@@ -92,18 +93,6 @@ pub fn app() -> Html {
         let d = store.dispatcher();
         Callback::from(move |_| d.dispatch(Action::DismissError))
     };
-    let on_probe = {
-        let d = store.dispatcher();
-        Callback::from(move |_| {
-            let d = d.clone();
-            spawn_local(async move {
-                let r = crate::usb::probe_crazyradio()
-                    .await
-                    .map_err(|e| e.to_string());
-                d.dispatch(Action::UsbProbed(r));
-            });
-        })
-    };
 
     let updates = match &state.solve {
         crate::state::SolveState::Done { updates, .. } => *updates,
@@ -119,7 +108,7 @@ pub fn app() -> Html {
                 </section>
                 <ProgressView solve={state.solve.clone()} on_cancel={on_cancel} />
                 <ResultTable result={state.last_result.clone()} progress_updates={updates} />
-                <RadioProbe status={state.usb_status.clone()} on_probe={on_probe} />
+                <connection::ConnectionPanel solved_geometry={None} />
             </main>
         </>
     }

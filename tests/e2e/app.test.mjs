@@ -81,18 +81,23 @@ test('a broken file shows a clear message and keeps the previous result', { time
   await context.close();
 });
 
-test('Rust code in the page opens a (fake) Crazyradio over WebUSB and moves bytes', { timeout: 60_000 }, async () => {
+test('the Simulated Crazyflie button connects in the page: TOC, angle stream, geometry table', { timeout: 90_000 }, async () => {
   const { context, page, problems } = await openPage();
-  await page.click('#usb-probe');
-  const status = await page.waitForSelector('#usb-status');
-  const text = await status.textContent();
-  assert.match(text, /1915:7777: null packet acked/, text);
-  const log = await page.evaluate(() => window.__usbLog);
-  assert.deepEqual(log.map((e) => e.op),
-    ['requestDevice', 'open', 'selectConfiguration', 'claimInterface', 'controlTransferOut', 'transferOut', 'transferIn', 'close']);
-  assert.deepEqual(log[0].filters, [{ vendorId: 0x1915, productId: 0x7777 }]);
-  assert.deepEqual(log[4].setup, { requestType: 'vendor', recipient: 'device', request: 1, value: 80, index: 0 });
-  assert.deepEqual(log[5], { op: 'transferOut', endpoint: 1, data: [0xff] });
+  await page.click('#connect-sim');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  await page.waitForSelector('#bs-table tbody tr');
+  assert.match(await page.textContent('#link-status'), /Connected via Simulated Crazyflie/);
+  const rows = await page.$$eval('#bs-table tbody tr', (trs) => trs.map((t) => t.dataset.calibrationValid));
+  assert.ok(rows.length >= 2, `a row per base-station slot (${rows})`);
+  await startStallMonitor(page);
+  await page.click('#angle-stream');
+  await page.waitForFunction(() => document.querySelectorAll('#bs-status li').length >= 2, null, { timeout: 20_000 });
+  const maxGap = await page.evaluate(() => window.__maxGap);
+  assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms while streaming`);
+  // No WebUSB was touched.
+  assert.deepEqual(await page.evaluate(() => window.__usbLog.length), 0);
+  await page.click('#disconnect');
+  await page.waitForSelector('#link-status[data-state="idle"]');
   assert.deepEqual(problems, []);
   await context.close();
 });

@@ -3,7 +3,8 @@
 // pluggable backend, `window.__fakeUsbBackend`, which speaks the device's USB
 // protocol. The default backend is a minimal Crazyradio PA double (vendor
 // requests accepted, every OUT packet answered with an ack). The radio tests
-// replace it with the simulated Crazyradio + Crazyflie.
+// replace it with the simulated Crazyradio + Crazyflie (the app bin's
+// `wasmBindings.SimUsbBackend`); an optional `abort()` is called on close().
 // Every call is recorded in window.__usbLog as {op, ...args}.
 (() => {
   const log = [];
@@ -27,6 +28,14 @@
   const invalid = (what) => new DOMException(`${what}: the device must be opened first.`, 'InvalidStateError');
 
   let opened = false;
+  let configuration = null; // selected by selectConfiguration(1); kept across close/open
+  // close() cancels pending transfers (they reject with AbortError), like WebUSB.
+  let generation = 0;
+  const aborted = () => new DOMException('The transfer was cancelled.', 'AbortError');
+  // A USB transaction takes real time: every 4th IN completes after a
+  // macrotask, so a link polling at full rate never starves the event loop.
+  let inCount = 0;
+  const pace = () => (++inCount % 4 === 0) ? new Promise((ok) => setTimeout(ok, 0)) : Promise.resolve();
   const props = {};
   for (const k of ['vendorId', 'productId', 'productName', 'manufacturerName', 'deviceVersionMajor',
                    'deviceVersionMinor', 'deviceVersionSubminor', 'serialNumber']) {
@@ -34,10 +43,18 @@
   }
   Object.assign(props, {
     opened: { get: () => opened },
+    configuration: { get: () => configuration },
     open: { value: async () => { log.push({ op: 'open' }); opened = true; } },
-    close: { value: async () => { log.push({ op: 'close' }); opened = false; } },
+    close: { value: async () => {
+      log.push({ op: 'close' }); opened = false; generation += 1;
+      backend().abort?.();
+    } },
     reset: { value: async () => { log.push({ op: 'reset' }); } },
-    selectConfiguration: { value: async (v) => { log.push({ op: 'selectConfiguration', value: v }); if (!opened) throw invalid('selectConfiguration'); } },
+    selectConfiguration: { value: async (v) => {
+      log.push({ op: 'selectConfiguration', value: v });
+      if (!opened) throw invalid('selectConfiguration');
+      configuration = { configurationValue: v };
+    } },
     claimInterface: { value: async (n) => { log.push({ op: 'claimInterface', value: n }); if (!opened) throw invalid('claimInterface'); } },
     releaseInterface: { value: async (n) => { log.push({ op: 'releaseInterface', value: n }); } },
     controlTransferOut: { value: async (setup, data) => {
@@ -67,7 +84,10 @@
       if (!opened) throw invalid('transferIn');
       // Real WebUSB transfers never time out; a double that has nothing to
       // say waits a little and retries, like a device that NAKs.
+      const gen = generation;
+      await pace();
       for (;;) {
+        if (gen !== generation) throw aborted();
         const out = backend().bulkIn(endpoint, length);
         if (out) return new USBInTransferResult('ok', new DataView(new Uint8Array(out).buffer));
         await new Promise((ok) => setTimeout(ok, 1));
@@ -76,7 +96,13 @@
   });
   const device = Object.create(USBDevice.prototype, props);
   const usb = {
-    requestDevice: async (options) => { log.push({ op: 'requestDevice', filters: options?.filters ?? [] }); return device; },
+    requestDevice: async (options) => {
+      log.push({ op: 'requestDevice', filters: options?.filters ?? [] });
+      // Tests set window.__fakeUsbRequestError = 'NotFoundError' | 'SecurityError' | … to reject.
+      const err = window.__fakeUsbRequestError;
+      if (err) throw new DOMException(`fake requestDevice failure (${err})`, err);
+      return device;
+    },
     getDevices: async () => [device],
     addEventListener() {}, removeEventListener() {},
     onconnect: null, ondisconnect: null,

@@ -1,0 +1,146 @@
+// End-to-end: the app's real WebUSB transport (src/usb.rs) and link code
+// (src/radio, crates/crazyflie-link) against the link crate's simulated
+// Crazyradio / Crazyflie, compiled into the app and exported as
+// wasmBindings.SimUsbBackend, behind the fake navigator.usb (fake-usb.js).
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { mkdir } from 'node:fs/promises';
+import { dirname, join } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+import { serve } from './server.mjs';
+
+const here = dirname(fileURLToPath(import.meta.url));
+const DIST = process.env.DIST ?? join(here, '..', '..', 'dist');
+const ARTIFACTS = process.env.ARTIFACTS ?? join(here, 'artifacts');
+const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
+
+let server, browser, base;
+
+before(async () => {
+  if (process.env.BASE) base = process.env.BASE; else { server = await serve(DIST); base = server.url; }
+  await mkdir(ARTIFACTS, { recursive: true });
+  browser = await chromium.launch({
+    executablePath: CHROMIUM, headless: true,
+    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+           '--disable-component-update', '--disable-sync'],
+  });
+});
+after(async () => { await browser?.close(); await server?.close(); });
+
+// A page whose fake navigator.usb is backed by the simulator (`kind`: radio-pa, radio2, usb).
+async function openPage(kind) {
+  const context = await browser.newContext({ viewport: { width: 1100, height: 900 } });
+  await context.addInitScript({ path: join(here, 'fake-usb.js') });
+  const page = await context.newPage();
+  const problems = [];
+  page.on('pageerror', (e) => problems.push(`pageerror: ${e.message}`));
+  page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
+  await page.goto(base);
+  await page.waitForSelector('#connect-radio');
+  if (kind) {
+    await page.waitForFunction(() => window.wasmBindings?.SimUsbBackend);
+    await page.evaluate((k) => {
+      window.__fakeUsbBackend = new window.wasmBindings.SimUsbBackend(k);
+      // The lead's solver result is not wired yet: write the simulator's true room.
+      window.__lhgeoTestGeometry = window.__fakeUsbBackend.trueGeometryJson();
+    }, kind);
+  }
+  return { context, page, problems };
+}
+
+// The USB log without the (many) bulk transfers, plus counts of those.
+const usbLog = (page) => page.evaluate(() => ({
+  ops: window.__usbLog.filter((e) => e.op !== 'transferOut' && e.op !== 'transferIn'),
+  bulkOut: window.__usbLog.filter((e) => e.op === 'transferOut').length,
+  bulkIn: window.__usbLog.filter((e) => e.op === 'transferIn').length,
+}));
+
+test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify + persist, disconnect', { timeout: 180_000 }, async () => {
+  const { context, page, problems } = await openPage('radio-pa');
+  await page.click('#connect-radio');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 90_000 });
+  await page.waitForSelector('#bs-table tbody tr');
+  assert.match(await page.textContent('#link-status'), /Connected via Crazyradio \(Crazyradio PA USB Dongle\) on radio:\/\/0\/80\/2M\/E7E7E7E7E7/);
+
+  const { ops, bulkOut, bulkIn } = await usbLog(page);
+  assert.deepEqual(ops[0], { op: 'requestDevice', filters: [{ vendorId: 0x1915, productId: 0x7777 }] },
+    'the chooser is the first thing and filters on the Crazyradio');
+  assert.deepEqual(ops.slice(1, 4).map((e) => e.op), ['open', 'selectConfiguration', 'claimInterface']);
+  // Drain: the idle IN is cancelled by close() and the device re-opened and re-claimed.
+  assert.deepEqual(ops.slice(4, 7).map((e) => e.op), ['close', 'open', 'claimInterface']);
+  const control = ops.filter((e) => e.op === 'controlTransferOut');
+  for (const c of control) assert.deepEqual([c.setup.requestType, c.setup.recipient], ['vendor', 'device']);
+  // §1.7: radio mode (PA stalls), rate, channel, carrier off, address, power, ARC, ARD, ack on, inline (PA stalls 2 and 1).
+  assert.deepEqual(control.slice(0, 11).map((c) => [c.setup.request, c.setup.value]),
+    [[0x24, 0], [0x03, 2], [0x01, 80], [0x20, 0], [0x02, 0], [0x04, 3], [0x06, 3], [0x05, 0xA0], [0x10, 1], [0x23, 2], [0x23, 1]]);
+  assert.deepEqual(control[4].data, [0xE7, 0xE7, 0xE7, 0xE7, 0xE7]);
+  assert.ok(bulkOut > 50 && bulkIn >= bulkOut, `radio traffic went through WebUSB transfers (${bulkOut} out, ${bulkIn} in)`);
+  assert.ok(!ops.some((e) => e.op === 'reset'), 'no USB reset needed');
+
+  // Every slot of the simulated firmware is listed; calibrations arrived over the air.
+  const rows = await page.$$eval('#bs-table tbody tr', (trs) => trs.map((t) => ({ slot: t.dataset.slot, cal: t.dataset.calibrationValid })));
+  assert.equal(rows.length, 4, JSON.stringify(rows));
+  assert.deepEqual(rows.slice(0, 2).map((r) => r.cal), ['true', 'true']);
+
+  // Angle stream: per-base-station packet rates appear.
+  await page.click('#angle-stream');
+  await page.waitForFunction(() => [...document.querySelectorAll('#bs-status li')].filter((li) => Number(li.dataset.rate) > 5).length >= 2,
+    null, { timeout: 30_000 });
+  const rates = await page.$$eval('#bs-status li', (lis) => lis.map((li) => [li.dataset.slot, Number(li.dataset.rate)]));
+  assert.deepEqual(rates.map((r) => r[0]), ['0', '1'], `rates per BS: ${JSON.stringify(rates)}`);
+
+  // Write the geometry: RAM write, read-back verify, persist, re-read table.
+  await page.click('#write-geometry');
+  await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
+  assert.match(await page.textContent('#write-status'), /verified and stored in flash \(slots 0, 1\)/);
+  const geo = await page.$$eval('#bs-table tbody tr', (trs) => trs.map((t) => t.dataset.geometryValid));
+  assert.deepEqual(geo, ['true', 'true', 'false', 'false']);
+  const flash = await page.evaluate(() => [window.__fakeUsbBackend.persists(), window.__fakeUsbBackend.geometryInFlash(0), window.__fakeUsbBackend.geometryInFlash(1)]);
+  assert.deepEqual(flash, [1, true, true], 'one persist, both geometries in the simulated flash');
+  await page.screenshot({ path: join(ARTIFACTS, 'radio.png'), fullPage: true });
+
+  await page.click('#disconnect');
+  await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
+  const end = (await usbLog(page)).ops.slice(-2).map((e) => e.op);
+  assert.deepEqual(end, ['releaseInterface', 'close']);
+  assert.equal(await page.$('#radio-error'), null, 'a user disconnect is not an error');
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('Crazyflie USB cable over WebUSB: CRTP switched to USB (wIndex 1, never 2), TOC, table, back to radio on close', { timeout: 120_000 }, async () => {
+  const { context, page, problems } = await openPage('usb');
+  await page.click('#connect-usb');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  await page.waitForSelector('#bs-table tbody tr');
+  assert.match(await page.textContent('#link-status'), /Connected via USB cable \(Crazyflie 2\.x\) on usb:\/\/0/);
+  await page.click('#disconnect');
+  await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
+  const { ops } = await usbLog(page);
+  assert.deepEqual(ops[0].filters, [{ vendorId: 0x0483, productId: 0x5740 }]);
+  const control = ops.filter((e) => e.op === 'controlTransferOut').map((c) => [c.setup.request, c.setup.value, c.setup.index]);
+  assert.deepEqual(control, [[1, 1, 1], [1, 1, 0]], 'CRTP to USB on open, back to the radio on close');
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('a refused device permission is a typed error with udev/WinUSB advice, and the page stays usable', { timeout: 60_000 }, async () => {
+  const { context, page, problems } = await openPage(null);
+  await page.evaluate(() => { window.__fakeUsbRequestError = 'SecurityError'; });
+  await page.click('#connect-radio');
+  const err = await page.waitForSelector('#radio-error');
+  const text = await err.textContent();
+  assert.match(text, /access to the device was denied/);
+  assert.match(text, /udev/);
+  assert.match(text, /WinUSB/);
+  assert.equal(await page.getAttribute('#link-status', 'data-state'), 'idle');
+  // A bad URI never opens the chooser.
+  await page.evaluate(() => { window.__fakeUsbRequestError = null; window.__usbLog.length = 0; });
+  await page.fill('#radio-uri', 'radio://0/200/2M');
+  await page.click('#connect-radio');
+  await page.waitForFunction(() => /invalid URI/.test(document.querySelector('#radio-error')?.textContent ?? ''));
+  assert.equal(await page.evaluate(() => window.__usbLog.length), 0);
+  assert.deepEqual(problems, []);
+  await context.close();
+});
