@@ -132,3 +132,58 @@ fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
     let geo = lhgeo_app::radio::parse_geometry_json(&dev.true_geometry_json()).expect("json");
     assert_eq!(geo.len(), 2);
 }
+
+#[wasm_bindgen_test]
+fn panel_reducer_tracks_connect_stream_write_and_errors() {
+    use lhgeo_app::radio::panel::{
+        LinkChoice, PanelAction as A, PanelState, Phase, StreamState, WriteState,
+    };
+    use lhgeo_app::radio::session::PanelError;
+    use lhgeo_crazyflie_link::{LinkError, TransportError};
+    let s = PanelState::default().reduce(A::SetUri("radio://0/10/2M".into()));
+    let s = s.reduce(A::Connecting(LinkChoice::Radio));
+    assert_eq!(s.uri, "radio://0/10/2M", "the URI survives a connect");
+    assert_eq!(s.phase, Phase::Connecting(LinkChoice::Radio));
+    let s = s
+        .reduce(A::Connected {
+            choice: LinkChoice::Radio,
+            device: "Crazyradio 2.0".into(),
+            uri: "radio://0/10/2M/E7E7E7E7E7".into(),
+        })
+        .reduce(A::TocReady)
+        .reduce(A::Records(vec![
+            (None, Some(7)),
+            (Some([1.0, 2.0, 3.0]), None),
+        ]))
+        .reduce(A::Stream(true))
+        .reduce(A::Rates([(0u8, 50.0)].into_iter().collect()));
+    assert_eq!(s.bs.len(), 2);
+    assert_eq!(s.bs[&0].rate_hz, Some(50.0));
+    assert_eq!(
+        s.bs[&1].rate_hz,
+        Some(0.0),
+        "a silent BS shows 0, not a stale rate"
+    );
+    // Re-reading the records after a write keeps the rates.
+    let s = s
+        .reduce(A::WriteStarted(2))
+        .reduce(A::WriteVerified(0b11))
+        .reduce(A::WritePersisted(0b11))
+        .reduce(A::Records(vec![
+            (Some([0.0; 3]), Some(7)),
+            (Some([1.0, 2.0, 3.0]), None),
+        ]));
+    assert_eq!(s.write, WriteState::Persisted(0b11));
+    assert_eq!(s.bs[&0].rate_hz, Some(50.0));
+    // Link loss: idle, stream off, rates cleared, typed error kept.
+    let lost = PanelError::Link(LinkError::Transport(TransportError::Disconnected));
+    let s = s.reduce(A::Ended(Some(lost.clone())));
+    assert_eq!(s.phase, Phase::Idle);
+    assert_eq!(s.stream, StreamState::Off);
+    assert!(s.bs.values().all(|r| r.rate_hz.is_none()));
+    assert_eq!(s.error, Some(lost.clone()));
+    assert!(lost.advice().is_some_and(|a| a.contains("replug")));
+    // A user disconnect is not an error.
+    let s = s.reduce(A::DismissError).reduce(A::Ended(None));
+    assert_eq!(s.error, None);
+}

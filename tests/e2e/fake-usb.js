@@ -35,6 +35,11 @@
   // A USB transaction takes real time: every 4th IN completes after a
   // macrotask, so a link polling at full rate never starves the event loop.
   let inCount = 0;
+  // window.__fakeUsbUnplug() pulls the device: every transfer then rejects
+  // with NotFoundError, as WebUSB does for a disconnected device.
+  let unplugged = false;
+  const gone = () => new DOMException('The device was disconnected.', 'NotFoundError');
+  window.__fakeUsbUnplug = () => { unplugged = true; log.push({ op: 'unplug' }); };
   const pace = () => (++inCount % 4 === 0) ? new Promise((ok) => setTimeout(ok, 0)) : Promise.resolve();
   const props = {};
   for (const k of ['vendorId', 'productId', 'productName', 'manufacturerName', 'deviceVersionMajor',
@@ -60,6 +65,7 @@
     controlTransferOut: { value: async (setup, data) => {
       const bytes = data ? copy(data) : [];
       log.push({ op: 'controlTransferOut', setup: { ...setup }, data: bytes });
+      if (unplugged) throw gone();
       if (!opened) throw invalid('controlTransferOut');
       const status = backend().controlOut({ ...setup }, bytes) ?? 'ok';
       if (status === 'stall') return new USBOutTransferResult('stall', 0);
@@ -67,6 +73,7 @@
     } },
     controlTransferIn: { value: async (setup, length) => {
       log.push({ op: 'controlTransferIn', setup: { ...setup }, length });
+      if (unplugged) throw gone();
       if (!opened) throw invalid('controlTransferIn');
       const out = backend().controlIn({ ...setup }, length);
       if (out === 'stall') return new USBInTransferResult('stall');
@@ -75,6 +82,7 @@
     transferOut: { value: async (endpoint, data) => {
       const bytes = copy(data);
       log.push({ op: 'transferOut', endpoint, data: bytes });
+      if (unplugged) throw gone();
       if (!opened) throw invalid('transferOut');
       backend().bulkOut(endpoint, bytes);
       return new USBOutTransferResult('ok', bytes.length);
@@ -88,6 +96,7 @@
       await pace();
       for (;;) {
         if (gen !== generation) throw aborted();
+        if (unplugged) throw gone();
         const out = backend().bulkIn(endpoint, length);
         if (out) return new USBInTransferResult('ok', new DataView(new Uint8Array(out).buffer));
         await new Promise((ok) => setTimeout(ok, 1));

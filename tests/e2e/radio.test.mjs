@@ -94,6 +94,8 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
   await page.click('#write-geometry');
   await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
   assert.match(await page.textContent('#write-status'), /verified and stored in flash \(slots 0, 1\)/);
+  // The table is re-read from the Crazyflie after the persist.
+  await page.waitForFunction(() => document.querySelectorAll('#bs-table tr[data-geometry-valid="true"]').length >= 2, null, { timeout: 10_000 });
   const geo = await page.$$eval('#bs-table tbody tr', (trs) => trs.map((t) => t.dataset.geometryValid));
   assert.deepEqual(geo, ['true', 'true', 'false', 'false']);
   const flash = await page.evaluate(() => [window.__fakeUsbBackend.persists(), window.__fakeUsbBackend.geometryInFlash(0), window.__fakeUsbBackend.geometryInFlash(1)]);
@@ -141,6 +143,25 @@ test('a refused device permission is a typed error with udev/WinUSB advice, and 
   await page.click('#connect-radio');
   await page.waitForFunction(() => /invalid URI/.test(document.querySelector('#radio-error')?.textContent ?? ''));
   assert.equal(await page.evaluate(() => window.__usbLog.length), 0);
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('pulling the Crazyradio mid-stream ends the link with a typed "disconnected" error and advice', { timeout: 120_000 }, async () => {
+  const { context, page, problems } = await openPage('radio2');
+  await page.click('#connect-radio');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  assert.match(await page.textContent('#link-status'), /Crazyradio 2\.0/);
+  await page.click('#angle-stream');
+  await page.waitForSelector('#bs-status li', { timeout: 30_000 });
+  await page.evaluate(() => window.__fakeUsbUnplug());
+  await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
+  const text = await page.textContent('#radio-error');
+  assert.match(text, /disconnected/i);
+  assert.match(text, /replug/);
+  assert.equal(await page.$('#bs-status'), null, 'no stale rates after the link ended');
+  // The panel can connect again (the chooser opens again).
+  assert.equal(await page.isEnabled('#connect-radio'), true);
   assert.deepEqual(problems, []);
   await context.close();
 });
