@@ -20,21 +20,20 @@ use futures::channel::oneshot;
 use futures::future::LocalBoxFuture;
 use futures::stream::LocalBoxStream;
 use futures::{FutureExt, StreamExt};
+use lhgeo_crazyflie_protocol::localization::MatchedAngleStreamPacket;
 use lhgeo_geometry::SystemType;
 
 use crate::clock::{timeout, SharedClock};
 use crate::connection::{Connection, LinkParts, LinkStats, LinkStatus};
 use crate::error::{ClientError, LinkError};
 use crate::proto::{
-    self, loc, param_flags, parse_toc_item, port, AnglePacket, CalibrationRecord, GeometryRecord, Packet,
+    self, loc, param_flags, parse_toc_item, port, AnglePacket, ValueExt, ValueTypeExt, CalibrationRecord, GeometryRecord, Packet,
     Value, ValueType, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_SIZE, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
     MEM_WRITE_CHUNK,
 };
 
-/// Supported CRTP protocol versions (TOC v2 needs ≥ 4).
-pub const MIN_PROTOCOL_VERSION: u8 = 4;
-/// Highest protocol version this client knows.
-pub const MAX_PROTOCOL_VERSION: u8 = 13;
+/// Lowest supported CRTP protocol version (TOC v2 needs ≥ 4); newer ones are accepted.
+pub use lhgeo_crazyflie_protocol::crtp::MIN_PROTOCOL_VERSION;
 
 /// Request timing.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -47,6 +46,8 @@ pub struct ClientOptions {
     pub persist_timeout: Duration,
     /// Wait after changing `lighthouse.systemType` before verifying.
     pub system_type_settle: Duration,
+    /// TOC items requested ahead (1 = strictly one at a time, as cflib).
+    pub toc_window: usize,
 }
 
 impl Default for ClientOptions {
@@ -56,6 +57,7 @@ impl Default for ClientOptions {
             attempts: 4,
             persist_timeout: Duration::from_secs(5),
             system_type_settle: Duration::from_millis(1000),
+            toc_window: 4,
         }
     }
 }
@@ -265,6 +267,42 @@ pub struct AngleSample {
     pub packet: AnglePacket,
 }
 
+/// Mean sensor angles of one base station over a window.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AngleAverage {
+    /// Mean LH1 angles of the four sensors.
+    pub vectors: lhgeo_geometry::BsVectors,
+    /// Packets averaged.
+    pub packets: u32,
+}
+
+/// One matched-stream group: simultaneous angles of several base stations.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MatchedGroup {
+    /// Clock time the group completed.
+    pub time: Duration,
+    /// Firmware group id (wraps mod 16).
+    pub group_id: u8,
+    /// Angles by base-station slot.
+    pub angles: BTreeMap<u8, AnglePacket>,
+}
+
+impl MatchedGroup {
+    /// As the geometry crate's per-base-station sensor angles (a sample's `angles`).
+    pub fn to_vectors(&self) -> BTreeMap<lhgeo_geometry::BsId, lhgeo_geometry::BsVectors> {
+        self.angles.iter().map(|(&k, p)| (k, p.to_vectors())).collect()
+    }
+}
+
+/// A param the firmware changed itself.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamUpdate {
+    /// `group.name`.
+    pub name: String,
+    /// New value.
+    pub value: Value,
+}
+
 /// Lighthouse status bitmaps (bit i = slot i), from a log block.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BsStatus {
@@ -378,6 +416,19 @@ impl Crazyflie {
         (cf, driver)
     }
 
+    /// Open `uri` over `transport` (radio: reset + safelink; USB: mode
+    /// request) and wrap it; the driver future must then be run.
+    pub async fn connect(
+        uri: &crate::uri::LinkUri,
+        transport: Rc<dyn crate::transport::UsbTransport>,
+        clock: SharedClock,
+        link: crate::connection::LinkOptions,
+        opts: ClientOptions,
+    ) -> Result<(Crazyflie, LocalBoxFuture<'static, LinkError>), LinkError> {
+        let parts = crate::connection::open(uri, transport, clock.clone(), link).await?;
+        Ok(Crazyflie::new(parts, clock, opts))
+    }
+
     /// The link handle (stats, status, close).
     pub fn connection(&self) -> &Connection {
         &self.conn
@@ -433,11 +484,23 @@ impl Crazyflie {
     pub async fn init(&self) -> Result<u8, ClientError> {
         let r = self.req(port::PLATFORM, 1, vec![0x00], 1).await?;
         let v = *r.data.get(1).ok_or(ClientError::Malformed("protocol version"))?;
-        if !(MIN_PROTOCOL_VERSION..=MAX_PROTOCOL_VERSION).contains(&v) {
-            return Err(ClientError::ProtocolVersionNotSupported { min: MIN_PROTOCOL_VERSION, max: MAX_PROTOCOL_VERSION, found: v });
+        if lhgeo_crazyflie_protocol::crtp::platform::check_protocol_version(v).is_err() {
+            return Err(ClientError::ProtocolVersionNotSupported { min: MIN_PROTOCOL_VERSION, found: v });
         }
         *self.protocol_version.borrow_mut() = Some(v);
         Ok(v)
+    }
+
+    /// Firmware version string, e.g. "2026.08" (platform 13:1 `[0x01]`).
+    pub async fn firmware_version(&self) -> Result<String, ClientError> {
+        let r = self.req(port::PLATFORM, 1, vec![0x01], 1).await?;
+        Ok(String::from_utf8_lossy(r.data.get(1..).unwrap_or_default()).trim_end_matches('\0').to_string())
+    }
+
+    /// Device type string, e.g. "CF21", "C21B" (platform 13:1 `[0x02]`).
+    pub async fn device_type(&self) -> Result<String, ClientError> {
+        let r = self.req(port::PLATFORM, 1, vec![0x02], 1).await?;
+        Ok(String::from_utf8_lossy(r.data.get(1..).unwrap_or_default()).trim_end_matches('\0').to_string())
     }
 
     // ------------------------------------------------------------ TOCs ---
@@ -459,10 +522,16 @@ impl Crazyflie {
         }
         let mut toc = Toc { crc, items: BTreeMap::new() };
         progress(Progress { done: 0, total: count as usize, cached: false });
-        for id in 0..count {
-            let mut req = vec![0x02];
-            req.extend_from_slice(&id.to_le_bytes());
-            let r = self.req(p, 0, req, 3).await?;
+        // Pipelined: up to `toc_window` GET_ITEMs in flight (replies carry the id), results in id order.
+        let mut replies = futures::stream::iter(0..count)
+            .map(|id| {
+                let mut req = vec![0x02];
+                req.extend_from_slice(&id.to_le_bytes());
+                async move { (id, self.req(p, 0, req, 3).await) }
+            })
+            .buffered(self.opts.toc_window.max(1));
+        while let Some((id, r)) = replies.next().await {
+            let r = r?;
             let (type_byte, group, name) = r.data.get(3..).and_then(parse_toc_item).ok_or(ClientError::Malformed("TOC item"))?;
             let value_type = if log { ValueType::from_log_code(type_byte) } else { ValueType::from_param_code(type_byte) }
                 .ok_or(ClientError::Malformed("TOC item type"))?;
@@ -505,7 +574,7 @@ impl Crazyflie {
         let it = self.param_item(name).await?;
         let r = self.req(port::PARAM, 1, it.id.to_le_bytes().to_vec(), 2).await?;
         match r.data.get(2) {
-            Some(0) => Value::from_le_bytes(it.value_type, &r.data[3..]).ok_or(ClientError::Malformed("param read")),
+            Some(0) => Value::decode_prefix(it.value_type, &r.data[3..]).ok_or(ClientError::Malformed("param read")),
             Some(&e) => Err(ClientError::Device { op: "param read", errno: e }),
             None => Err(ClientError::Malformed("param read")),
         }
@@ -747,6 +816,99 @@ impl Crazyflie {
             .boxed_local()
     }
 
+    /// Average the angle stream over `window` (the stream must be on, see
+    /// [`Crazyflie::set_angle_stream`]): per base station, the mean angle of
+    /// each sensor and the number of packets — one sample for geometry estimation.
+    pub async fn average_angles(&self, window: Duration) -> BTreeMap<u8, AngleAverage> {
+        let mut stream = self.angle_stream();
+        let end = self.clock.now() + window;
+        let mut sums: BTreeMap<u8, ([[f64; 4]; 2], u32)> = BTreeMap::new();
+        loop {
+            let now = self.clock.now();
+            if now >= end {
+                break;
+            }
+            match timeout(&*self.clock, end - now, stream.next()).await {
+                Some(Some(a)) => {
+                    let e = sums.entry(a.packet.bs).or_insert(([[0.0; 4]; 2], 0));
+                    for (sweep, sum) in e.0.iter_mut().enumerate() {
+                        for (k, v) in sum.iter_mut().enumerate() {
+                            *v += a.packet.angles[sweep][k] as f64;
+                        }
+                    }
+                    e.1 += 1;
+                }
+                _ => break,
+            }
+        }
+        sums.into_iter()
+            .map(|(bs, (sum, n))| {
+                let m = |sweep: usize, k: usize| sum[sweep][k] / n as f64;
+                let vectors = lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles { horizontal: m(0, k), vertical: m(1, k) }));
+                (bs, AngleAverage { vectors, packets: n })
+            })
+            .collect()
+    }
+
+    /// Set `locSrv.enLhMtchStm`: 0 off, 1–254 that many groups then off
+    /// (the firmware sends VALUE_UPDATED when it reaches 0), 255 continuous.
+    /// Polls at full rate while on.
+    pub async fn set_matched_stream(&self, groups: u8) -> Result<(), ClientError> {
+        self.param_set("locSrv.enLhMtchStm", Value::U8(groups)).await?;
+        self.conn.set_fast_poll(groups != 0);
+        Ok(())
+    }
+
+    /// Matched-stream groups (type 12, firmware ≥ 2025.09): angles of ≥ 2
+    /// base stations captured within a few ms — simultaneous samples for
+    /// geometry estimation. A group is yielded when all its `bs_count`
+    /// packets arrived; an incomplete group (the firmware drops best-effort
+    /// packets when its queue is full) is discarded.
+    pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedGroup> {
+        let clock = self.clock.clone();
+        let mut current: Option<(u8, u8, BTreeMap<u8, AnglePacket>)> = None;
+        self.subscribe(port::LOCALIZATION, loc::GENERIC_CHANNEL, Some(0x0C))
+            .filter_map(move |p| {
+                let out = (|| {
+                    let m = MatchedAngleStreamPacket::decode(&p.data).ok()?;
+                    let pkt = AnglePacket { bs: m.angles.base_station, angles: m.angles.angles() };
+                    match &mut current {
+                        Some((g, _, map)) if *g == m.group_id => {
+                            map.insert(pkt.bs, pkt);
+                        }
+                        _ => current = Some((m.group_id, m.bs_count, [(pkt.bs, pkt)].into_iter().collect())),
+                    }
+                    let (g, n, map) = current.as_ref()?;
+                    if map.len() >= *n as usize {
+                        let group = MatchedGroup { time: clock.now(), group_id: *g, angles: map.clone() };
+                        current = None;
+                        Some(group)
+                    } else {
+                        None
+                    }
+                })();
+                futures::future::ready(out)
+            })
+            .boxed_local()
+    }
+
+    /// Params the firmware changed by itself (VALUE_UPDATED), resolved through the param TOC.
+    pub async fn param_updates(&self) -> Result<LocalBoxStream<'static, ParamUpdate>, ClientError> {
+        let toc = self.param_toc(&NoTocCache, &mut |_| {}).await?;
+        let by_id: BTreeMap<u16, (String, ValueType)> = toc.items.iter().map(|(n, it)| (it.id, (n.clone(), it.value_type))).collect();
+        Ok(self
+            .subscribe(port::PARAM, 3, Some(0x01))
+            .filter_map(move |p| {
+                let u = (|| {
+                    let id = u16::from_le_bytes([*p.data.get(1)?, *p.data.get(2)?]);
+                    let (name, t) = by_id.get(&id)?;
+                    Some(ParamUpdate { name: name.clone(), value: Value::decode_prefix(*t, p.data.get(3..)?)? })
+                })();
+                futures::future::ready(u)
+            })
+            .boxed_local())
+    }
+
     /// Create and start a log block with the Lighthouse status bitmaps
     /// (radio spec §6.6), sending one [`BsStatus`] per `period`.
     pub async fn bs_status_stream(&self, period: Duration) -> Result<LocalBoxStream<'static, BsStatus>, ClientError> {
@@ -764,9 +926,11 @@ impl Crazyflie {
             create.extend_from_slice(&it.id.to_le_bytes());
             types.push(it.value_type);
         }
+        // Blocks survive link loss: a block with this id may be left from an earlier session.
+        self.req(port::LOG, 1, vec![0x02, block], 2).await?;
         let r = self.req(port::LOG, 1, create, 2).await?;
         match r.data.get(2) {
-            Some(0) | Some(17) => {} // 17 EEXIST: created by an earlier attempt
+            Some(0) | Some(17) => {} // 17 EEXIST: our own earlier attempt (reply lost on an unsafe link)
             Some(&e) => return Err(ClientError::LogBlock(e)),
             None => return Err(ClientError::Malformed("log create")),
         }
@@ -786,7 +950,7 @@ impl Crazyflie {
                     let mut off = 4;
                     let mut vals = Vec::new();
                     for t in &types {
-                        vals.push(Value::from_le_bytes(*t, d.get(off..)?)?.as_f64() as u16);
+                        vals.push(Value::decode_prefix(*t, d.get(off..)?)?.as_f64() as u16);
                         off += t.size();
                     }
                     Some(BsStatus {

@@ -81,6 +81,30 @@ pub struct LinkStats {
     pub duplicates_dropped: u64,
 }
 
+impl LinkStats {
+    /// Fraction of transactions acked, 0–1 (1 for USB). For a windowed value
+    /// (crazyflie-link's 1 s statistics) diff two snapshots with [`LinkStats::since`].
+    pub fn link_quality(&self) -> f64 {
+        if self.transactions == 0 {
+            1.0
+        } else {
+            self.acked as f64 / self.transactions as f64
+        }
+    }
+    /// Counters accumulated since the `earlier` snapshot.
+    pub fn since(&self, earlier: &LinkStats) -> LinkStats {
+        LinkStats {
+            transactions: self.transactions - earlier.transactions,
+            acked: self.acked - earlier.acked,
+            retries: self.retries - earlier.retries,
+            uplink_packets: self.uplink_packets - earlier.uplink_packets,
+            resends: self.resends - earlier.resends,
+            downlink_packets: self.downlink_packets - earlier.downlink_packets,
+            duplicates_dropped: self.duplicates_dropped - earlier.duplicates_dropped,
+        }
+    }
+}
+
 struct Shared {
     status: RefCell<LinkStatus>,
     stats: Cell<LinkStats>,
@@ -109,6 +133,9 @@ pub struct Connection {
 impl Connection {
     /// Queue a packet for sending.
     pub fn send(&self, packet: Packet) -> Result<(), LinkError> {
+        if packet.data.len() > crate::proto::CRTP_MAX_DATA {
+            return Err(LinkError::PacketTooLong(packet.data.len()));
+        }
         if let LinkStatus::Disconnected(e) = &*self.shared.status.borrow() {
             return Err(e.clone());
         }
@@ -146,6 +173,18 @@ pub struct LinkParts {
     pub driver: LocalBoxFuture<'static, LinkError>,
 }
 
+/// Marks the link closed if its driver is dropped without finishing.
+struct DriverGuard(Rc<Shared>);
+
+impl Drop for DriverGuard {
+    fn drop(&mut self) {
+        let mut st = self.0.status.borrow_mut();
+        if *st == LinkStatus::Connected {
+            *st = LinkStatus::Disconnected(LinkError::Closed);
+        }
+    }
+}
+
 fn update(shared: &Shared, f: impl FnOnce(&mut LinkStats)) {
     let mut s = shared.stats.get();
     f(&mut s);
@@ -180,6 +219,10 @@ pub async fn open_radio(uri: &RadioUri, transport: Rc<dyn UsbTransport>, clock: 
         opts.link_timeout = uri.timeout;
     }
     let radio = Crazyradio::open(transport, clock.clone(), &opts.radio).await?;
+    let (rates, max_channel) = radio.scan_plan();
+    if uri.channel > max_channel || !rates.contains(&uri.datarate) {
+        return Err(LinkError::UnsupportedSetting { channel: uri.channel, datarate: uri.datarate.as_str() });
+    }
     let safelink = if opts.safelink { enable_safelink(&radio, &clock, opts.link_timeout, uri).await? } else { false };
     let (tx, rx) = unbounded();
     let (dtx, drx) = unbounded();
@@ -224,6 +267,7 @@ async fn radio_driver(
     downlink: UnboundedSender<Packet>,
     shared: Rc<Shared>,
 ) -> LinkError {
+    let _guard = DriverGuard(shared.clone());
     let mut safelink = SafelinkHost::new();
     // The bytes of the current transaction (a null poll included): after a
     // missing ack exactly these are sent again, with the same safelink bits,
@@ -284,7 +328,7 @@ async fn radio_driver(
         });
         let delivered = if safe {
             match safelink.on_ack(true, &ack.payload) {
-                Downlink::Packet(p) => Some(Packet::new(p.port().get(), p.channel().get(), p.into_data())),
+                Downlink::Packet(p) => Some(Packet::from(p)),
                 Downlink::Duplicate => {
                     update(&shared, |s| s.duplicates_dropped += 1);
                     None
@@ -317,7 +361,8 @@ async fn radio_driver(
 /// `0x01`, wValue 1, **wIndex 1** — never 2, which reboots to DFU).
 pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Result<LinkParts, LinkError> {
     let info = transport.device_info();
-    if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID {
+    // 0483:5740 is ST's generic VCP id: also require Bitcraze as manufacturer (as cflib does).
+    if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != "Bitcraze AB" {
         return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
     }
     transport.control_out(0x01, 1, 1, &[]).await?;
@@ -335,6 +380,7 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
 }
 
 async fn usb_driver(t: Rc<dyn UsbTransport>, mut uplink: UnboundedReceiver<Packet>, downlink: UnboundedSender<Packet>, shared: Rc<Shared>) -> LinkError {
+    let _guard = DriverGuard(shared.clone());
     let end = {
         // One IN permanently pending; each completion is one CRTP packet.
         let mut in_fut = t.bulk_in(1, 64);

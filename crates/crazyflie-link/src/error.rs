@@ -28,9 +28,20 @@ pub enum LinkError {
     /// Crazyradio firmware too old (< 0.5).
     #[error("Crazyradio firmware {0:#06x} too old (need ≥ 0.5)")]
     DongleTooOld(u16),
+    /// This dongle cannot use the requested channel / data rate (Crazyradio 2.0: channels 0–100, no 250K).
+    #[error("this Crazyradio cannot use channel {channel} at {datarate}")]
+    UnsupportedSetting {
+        /// Requested channel.
+        channel: u8,
+        /// Requested data rate ("250K", "1M", "2M").
+        datarate: &'static str,
+    },
     /// The dongle returned something that is not a valid ack.
     #[error("malformed ack of {0} bytes")]
     MalformedAck(usize),
+    /// A CRTP payload longer than 30 bytes cannot be sent.
+    #[error("CRTP payload of {0} bytes exceeds 30")]
+    PacketTooLong(usize),
     /// The link was closed (handle dropped or `close` called).
     #[error("link closed")]
     Closed,
@@ -63,13 +74,11 @@ pub enum ClientError {
         /// Attempts made.
         attempts: u32,
     },
-    /// CRTP protocol version outside the supported range.
-    #[error("CRTP protocol version {found} not supported (need {min}..={max})")]
+    /// CRTP protocol version too old (the v2 TOC commands are needed).
+    #[error("CRTP protocol version {found} not supported (need ≥ {min})")]
     ProtocolVersionNotSupported {
         /// Lowest supported.
         min: u8,
-        /// Highest supported.
-        max: u8,
         /// Reported by the Crazyflie.
         found: u8,
     },

@@ -72,6 +72,7 @@ fn thirty_percent_loss_both_ways_toc_angles_geometry_persist_without_dup_or_loss
     });
     let sim_stats = sim.stats();
     let radio = sim.radio.stats();
+    println!("host {host_stats:?}\nsim {sim_stats:?}\nradio {radio:?}\nangles {}", angles.len());
     // The loss really happened.
     assert!(radio.uplink_lost > 100 && radio.acks_lost > 100, "{radio:?}");
     assert!(host_stats.resends > 100, "{host_stats:?}");
@@ -80,8 +81,8 @@ fn thirty_percent_loss_both_ways_toc_angles_geometry_persist_without_dup_or_loss
     assert_eq!(host_stats.uplink_packets, sim_stats.uplink_delivered, "{host_stats:?} {sim_stats:?}");
     assert_eq!(host_stats.downlink_packets, sim_stats.downlink_popped, "{host_stats:?} {sim_stats:?}");
     // TOC complete with progress.
-    assert_eq!(toc_len, 8 + 40);
-    assert_eq!(progress_calls.last().map(|p| (p.done, p.total)), Some((48, 48)));
+    assert_eq!(toc_len, 10 + 40);
+    assert_eq!(progress_calls.last().map(|p| (p.done, p.total)), Some((50, 50)));
     // Angle stream: 4 base stations × 50 Hz, nothing dropped in the Crazyflie.
     assert_eq!(sim_stats.downlink_dropped, 0);
     assert_eq!(angles.len() as u64, sim_stats.angles_generated);
@@ -305,4 +306,492 @@ fn stale_in_and_sniffer_mode_are_cleared_on_open() {
     assert_eq!(v, Ok(Ok(12)));
     assert_eq!(sim.radio.inline_mode(), 2);
     let _ = Rc::new(());
+}
+
+#[test]
+fn scanning_finds_the_crazyflie_on_its_channel_and_rate() {
+    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
+    use lhgeo_crazyflie_link::sim::RadioPersonality;
+    for (personality, channel, rate, expect) in [
+        (RadioPersonality::Radio2, 80, Datarate::R2M, "radio://0/80/2M/E7E7E7E7E7"),
+        (RadioPersonality::Pa, 110, Datarate::R250K, "radio://0/110/250K/E7E7E7E7E7"),
+        // A Crazyradio 2.0 cannot reach channel 110 (> 100) or 250K.
+        (RadioPersonality::Radio2, 110, Datarate::R2M, ""),
+    ] {
+        let clock = VirtualClock::new();
+        let cf = CrazyflieOptions { channel, datarate: rate, ..Default::default() };
+        let sim = Sim::new(clock.shared(), SimOptions { radio: personality, crazyflie: cf, ..Default::default() });
+        let found = clock.run(scan_for_crazyflies(sim.radio_transport(), clock.shared(), [0xE7; 5])).unwrap();
+        let found: Vec<String> = found.iter().map(|u| u.to_string()).collect();
+        let want: Vec<String> = if expect.is_empty() { vec![] } else { vec![expect.to_string()] };
+        assert_eq!(found, want, "{personality:?}");
+    }
+}
+
+#[test]
+fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
+    let clock = VirtualClock::new();
+    let cf = CrazyflieOptions { channel: 110, ..Default::default() };
+    let sim = Sim::new(clock.shared(), SimOptions { crazyflie: cf, ..Default::default() });
+    let uri: LinkUri = "radio://0/110/2M/E7E7E7E7E7".parse().unwrap();
+    let r = clock.run(connection::open(&uri, sim.radio_transport(), clock.shared(), LinkOptions::default()));
+    assert!(matches!(r, Err(LinkError::UnsupportedSetting { channel: 110, datarate: "2M" })));
+    // A PA reaches it.
+    let clock = VirtualClock::new();
+    let sim = Sim::new(clock.shared(), SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, crazyflie: CrazyflieOptions { channel: 110, ..Default::default() }, ..Default::default() });
+    let c = clock.clone();
+    let v = clock.run(async {
+        let (cf, driver) = connect_uri(&sim, &c, "radio://0/110/2M/E7E7E7E7E7").await.unwrap();
+        run_until(driver, cf.init()).await
+    });
+    assert_eq!(v, Ok(Ok(12)));
+}
+
+async fn connect_uri(sim: &Sim, clock: &VirtualClock, uri: &str) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
+    let parts = connection::open(&uri.parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
+    Ok(Crazyflie::new(parts, clock.shared(), ClientOptions::default()))
+}
+
+#[test]
+fn nothing_on_the_channel_is_no_crazyflie_after_the_link_timeout() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let r = clock.run(connection::open(&"radio://0/42/2M/E7E7E7E7E7".parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()));
+    assert!(matches!(r, Err(LinkError::NoCrazyflie(ref u)) if u == "radio://0/42/2M/E7E7E7E7E7"));
+    assert!(clock.now() >= Duration::from_secs(1) && clock.now() < Duration::from_millis(1100));
+}
+
+#[test]
+fn a_write_that_reads_back_wrong_is_not_persisted() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    sim.crazyflie.borrow_mut().corrupt_mem_writes = 1;
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, cf.store_system(&[(1, geometry(1))].into_iter().collect(), &BTreeMap::new())).await
+    });
+    assert_eq!(r, Ok(Err(ClientError::VerifyFailed { what: "geometry", slot: 1 })));
+    assert_eq!(sim.crazyflie.borrow().stats.persists, 0);
+    assert!(sim.crazyflie.borrow().geometry_flash(1).is_none());
+}
+
+#[test]
+fn calibration_is_written_verified_and_persisted_with_its_own_mask() {
+    use lhgeo_crazyflie_link::proto::calibration_from_geometry;
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.2, 0.2, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    let mut cal = calibration_from_geometry(&lhgeo_geometry::Calibration { uid: 0xCAFE, ..Default::default() });
+    cal.sweeps[1].tilt = 0.05;
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.store_system(&[(3, geometry(3))].into_iter().collect(), &[(3, cal)].into_iter().collect()).await?;
+            cf.read_calibrations().await
+        })
+        .await
+    });
+    let cals = r.unwrap().unwrap();
+    assert_eq!(cals[3], cal);
+    let cfm = sim.crazyflie.borrow();
+    assert_eq!(cfm.calibration_flash(3), Some(cal.to_bytes()));
+    assert!(cfm.geometry_flash(3).is_some() && cfm.geometry_flash(0).is_none());
+}
+
+#[test]
+fn typed_errors_persist_failure_slot_range_no_deck_and_protocol_version() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { persist_fails: true, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let a = cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new()).await;
+            let b = cf.write_geometries(&[(4, geometry(4))].into_iter().collect()).await;
+            (a, b)
+        })
+        .await
+    });
+    assert_eq!(r, Ok((Err(ClientError::PersistFailed), Err(ClientError::SlotOutOfRange { slot: 4, slots: 4 }))));
+
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { lighthouse_deck: false, protocol_version: 3, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async { (cf.init().await, cf.read_geometries().await.map(|_| ())) }).await
+    });
+    assert_eq!(
+        r,
+        Ok((Err(ClientError::ProtocolVersionNotSupported { min: 4, found: 3 }), Err(ClientError::NoLighthouseDeck)))
+    );
+}
+
+#[test]
+fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.2, 0.2, CrazyflieOptions { scene: Scene::ring(4), ..Default::default() }, &clock);
+    let c = clock.clone();
+    let (groups, update, stream_param) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let mut updates = cf.param_updates().await.unwrap();
+            let mut stream = cf.matched_stream();
+            cf.set_matched_stream(5).await.unwrap();
+            let mut groups = Vec::new();
+            for _ in 0..5 {
+                groups.push(stream.next().await.unwrap());
+            }
+            let update = updates.next().await.unwrap();
+            (groups, update, cf.param_get("locSrv.enLhMtchStm").await.unwrap())
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(groups.len(), 5);
+    for g in &groups {
+        assert!(g.angles.len() >= 2 && g.angles.len() <= 4, "{g:?}");
+        assert_eq!(g.to_vectors().len(), g.angles.len());
+    }
+    let ids: Vec<u8> = groups.iter().map(|g| g.group_id).collect();
+    assert_eq!(ids, vec![0, 1, 2, 3, 4]);
+    assert_eq!(update, lhgeo_crazyflie_link::client::ParamUpdate { name: "locSrv.enLhMtchStm".into(), value: Value::U8(0) });
+    assert_eq!(stream_param, Value::U8(0));
+    assert_eq!(sim.stats().matched_groups, 5);
+}
+
+#[test]
+fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured() {
+    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::radio::{Crazyradio, RadioConfig};
+    use lhgeo_crazyflie_link::UsbTransport;
+    let clock = VirtualClock::new();
+    let sim = Sim::new(clock.shared(), SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, ..Default::default() });
+    let c = clock.clone();
+    let v = clock.run(async {
+        // "cfclient" leaves the dongle on channel 5 at 250K with acks off and ARC 0.
+        let t = sim.radio_transport();
+        let cfg = RadioConfig { channel: 5, datarate: Datarate::R250K, arc: 0, ..Default::default() };
+        drop(Crazyradio::open(t.clone(), c.shared(), &cfg).await.unwrap());
+        t.control_out(0x10, 0, 0, &[]).await.unwrap();
+        let (cf, driver) = Crazyflie::connect(&URI.parse().unwrap(), t, c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        run_until(driver, cf.init()).await
+    });
+    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(sim.radio.channel(), 80);
+}
+
+#[test]
+fn persisted_geometry_survives_a_reboot_and_ram_only_writes_do_not() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new()).await.unwrap();
+            cf.write_geometries(&[(1, geometry(1))].into_iter().collect()).await.unwrap(); // RAM only
+        })
+        .await
+        .unwrap();
+    });
+    sim.crazyflie.borrow_mut().reboot();
+    let back = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, cf.read_geometries()).await.unwrap().unwrap()
+    });
+    assert_eq!(back[0], geometry(0));
+    assert!(!back[1].valid);
+}
+
+#[test]
+fn usb_unplug_in_the_middle_of_a_write_is_a_typed_error_and_nothing_is_persisted() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    sim.crazyflie.borrow_mut().disconnect_after_mem_writes = Some(2);
+    let c = clock.clone();
+    let r = clock.run(async {
+        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        run_until(driver, cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new())).await
+    });
+    match r {
+        Ok(Err(ClientError::Link(e))) | Err(e) => assert!(e.is_disconnect(), "{e:?}"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(sim.stats().persists, 0);
+}
+
+#[test]
+fn calibration_arrives_over_the_air_after_a_system_type_wipe() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { calibrated_at_boot: false, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let (before, after, status) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let before: Vec<bool> = cf.read_calibrations().await.unwrap().iter().map(|c| c.valid).collect();
+            c.sleep(Duration::from_secs(3)).await;
+            let after: Vec<bool> = cf.read_calibrations().await.unwrap().iter().map(|c| c.valid).collect();
+            let mut st = cf.bs_status_stream(Duration::from_millis(200)).await.unwrap();
+            (before, after, st.next().await.unwrap())
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(before, vec![false; 4]);
+    assert_eq!(after, vec![true, true, false, false]);
+    assert_eq!((status.cal_valid, status.cal_confirmed, status.cal_updated), (0b11, 0b11, 0));
+    assert!(sim.crazyflie.borrow().calibration_flash(0).is_some(), "the firmware stores new calibration itself");
+}
+
+#[test]
+fn batched_simulator_sleeps_keep_the_nominal_rate() {
+    // As the app's browser demo would run it: transfer time accumulated, slept in 4 ms steps.
+    let clock = VirtualClock::new();
+    let faults = LinkFaults { min_sleep: Duration::from_millis(4), ..Default::default() };
+    let sim = Sim::new(clock.shared(), SimOptions { faults, crazyflie: CrazyflieOptions { scene: Scene::ring(4), ..Default::default() }, ..Default::default() });
+    let c = clock.clone();
+    let n = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let mut s = cf.angle_stream();
+            cf.set_angle_stream(true).await.unwrap();
+            let t0 = c.now();
+            let mut n = 0;
+            while c.now() - t0 < Duration::from_secs(2) {
+                s.next().await.unwrap();
+                n += 1;
+            }
+            n
+        })
+        .await
+        .unwrap()
+    });
+    assert!((395..=405).contains(&n), "{n} packets from 4 BS in 2 s");
+    assert_eq!(sim.stats().downlink_dropped, 0);
+}
+
+#[test]
+fn idle_link_backs_off_to_about_100_polls_per_second_and_streams_at_full_rate() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    let (idle, streaming, too_long) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.init().await.unwrap();
+            let t0 = cf.link_stats().transactions;
+            c.sleep(Duration::from_secs(1)).await;
+            let idle = cf.link_stats().transactions - t0;
+            cf.set_angle_stream(true).await.unwrap();
+            let t1 = cf.link_stats().transactions;
+            c.sleep(Duration::from_secs(1)).await;
+            let streaming = cf.link_stats().transactions - t1;
+            let too_long = cf.connection().send(lhgeo_crazyflie_link::proto::Packet::new(2, 3, vec![0; 31]));
+            (idle, streaming, too_long)
+        })
+        .await
+        .unwrap()
+    });
+    assert!((80..=130).contains(&idle), "idle polls/s: {idle}");
+    assert!(streaming > 1000, "streaming polls/s: {streaming}");
+    assert_eq!(too_long, Err(LinkError::PacketTooLong(31)));
+}
+
+#[test]
+fn safelink_holds_for_many_seeds_and_loss_rates() {
+    for (seed, up, down) in [(1u64, 0.5, 0.1), (2, 0.1, 0.5), (3, 0.4, 0.4), (4, 0.6, 0.2), (5, 0.2, 0.6)] {
+        let clock = VirtualClock::new();
+        let faults = LinkFaults { uplink_loss: up, ack_loss: down, seed, ..Default::default() };
+        let sim = Sim::new(clock.shared(), SimOptions { faults, crazyflie: CrazyflieOptions { seed, ..Default::default() }, ..Default::default() });
+        let c = clock.clone();
+        let pattern: Vec<u8> = (0..200u32).map(|i| (i * 7 + seed as u32) as u8).collect();
+        let stats = clock.run(async {
+            let (cf, driver) = connect(&sim, &c).await.unwrap();
+            run_until(driver, async {
+                // Memory tester: reads return addr & 0xFF; the link must not reorder, drop or repeat chunks.
+                let data = cf.mem_read(0, 0x100, 200, &mut |_| {}).await.unwrap();
+                assert_eq!(data, (0x100..0x100 + 200u32).map(|a| (a & 0xFF) as u8).collect::<Vec<_>>());
+                cf.mem_write(0, 0x200, &pattern, &mut |_| {}).await.unwrap();
+                cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
+                c.sleep(Duration::from_millis(300)).await;
+                cf.link_stats()
+            })
+            .await
+            .unwrap()
+        });
+        let s = sim.stats();
+        assert_eq!((stats.uplink_packets, stats.downlink_packets), (s.uplink_delivered, s.downlink_popped), "seed {seed}: {stats:?} {s:?}");
+        assert_eq!(s.mem_writes, 9, "seed {seed}: each 24-byte chunk written exactly once");
+    }
+}
+
+#[test]
+fn averaged_angles_of_a_still_deck_match_the_scene() {
+    use lhgeo_crazyflie_link::sim::DeckPath;
+    let clock = VirtualClock::new();
+    let pose = lhgeo_geometry::Pose::translation(0.3, -0.2, 0.0);
+    let mut scene = Scene::ring(4);
+    scene.deck = DeckPath::Fixed(pose);
+    let sim = sim_with(0.1, 0.1, CrazyflieOptions { scene, angle_noise: 2e-3, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let avg = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            cf.set_angle_stream(true).await.unwrap();
+            cf.average_angles(Duration::from_millis(500)).await
+        })
+        .await
+        .unwrap()
+    });
+    let cfm = sim.crazyflie.borrow();
+    let visible: Vec<u8> = (0..4).filter(|&s| cfm.angles_at(s, Duration::ZERO).is_some() && cfm.geometry_ram(s).is_some()).collect();
+    assert!(avg.len() >= 2, "{avg:?}");
+    for (bs, a) in &avg {
+        assert!(visible.contains(bs));
+        assert!((24..=26).contains(&a.packets), "bs {bs}: {} packets in 0.5 s", a.packets);
+        let truth = cfm.angles_at(*bs, Duration::ZERO).unwrap();
+        for (k, got) in a.vectors.0.iter().enumerate() {
+            assert!((got.horizontal - truth[0][k] as f64).abs() < 1e-3);
+            assert!((got.vertical - truth[1][k] as f64).abs() < 1e-3);
+        }
+    }
+}
+
+#[test]
+fn closing_or_dropping_the_driver_ends_the_link_cleanly() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    // USB: close() routes CRTP back to the radio (mode request wIndex 0).
+    let end = clock.run(async {
+        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        let body = async {
+            cf.init().await.unwrap();
+            cf.connection().close();
+            futures::future::pending::<()>().await
+        };
+        run_until(driver, body).await
+    });
+    assert_eq!(end, Err(LinkError::Closed));
+    assert!(!sim.usb.crtp_on_usb());
+    // Radio: a dropped driver leaves a handle that fails fast instead of timing out.
+    let cf = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, cf.init()).await.unwrap().unwrap();
+        cf
+    });
+    assert_eq!(cf.connection().status(), lhgeo_crazyflie_link::connection::LinkStatus::Disconnected(LinkError::Closed));
+    assert_eq!(clock.run(cf.init()), Err(ClientError::Link(LinkError::Closed)));
+}
+
+#[test]
+fn platform_strings_link_quality_and_log_block_limits() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.25, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    let (fw, dev, quality, e2big) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let s0 = cf.link_stats();
+            let fw = cf.firmware_version().await.unwrap();
+            let dev = cf.device_type().await.unwrap();
+            c.sleep(Duration::from_millis(500)).await;
+            let q = cf.link_stats().since(&s0).link_quality();
+            // 8 × f32 = 32 bytes > the 26-byte block limit: E2BIG (7).
+            let toc = cf.log_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
+            let vbat = toc.get("pm.vbat").unwrap().id.to_le_bytes();
+            let mut create = vec![0x06, 9];
+            for _ in 0..8 {
+                create.extend_from_slice(&[7, vbat[0], vbat[1]]);
+            }
+            let r = cf.request(5, 1, create, &[0x06, 9], Duration::from_millis(500), 3).await.unwrap();
+            (fw, dev, q, r.data)
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!((fw.as_str(), dev.as_str()), ("2026.08", "CF21"));
+    assert!((0.65..0.85).contains(&quality), "{quality}");
+    assert_eq!(e2big, vec![0x06, 9, 7]);
+}
+
+#[test]
+fn without_safelink_support_the_link_falls_back_and_requests_are_retried() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.1, 0.1, CrazyflieOptions { safelink_supported: false, ..Default::default() }, &clock);
+    let c = clock.clone();
+    let (kind, toc_len, mem) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let toc = cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
+            let mem = cf.mem_read(0, 0, 48, &mut |_| {}).await.unwrap();
+            (cf.connection().kind(), toc.items.len(), mem)
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(kind, LinkKind::RadioUnsafe);
+    assert_eq!(toc_len, 50);
+    assert_eq!(mem, (0..48).collect::<Vec<u8>>());
+    // Without safelink, lost acks do duplicate uplink packets (requests are idempotent, replies matched by prefix).
+    assert!(sim.stats().uplink_delivered > 50);
+}
+
+#[test]
+fn pipelined_toc_download_is_faster_and_identical() {
+    let mut results = Vec::new();
+    for window in [1usize, 4] {
+        let clock = VirtualClock::new();
+        let sim = sim_with(0.1, 0.1, CrazyflieOptions { filler_params: 300, ..Default::default() }, &clock);
+        let c = clock.clone();
+        let r = clock.run(async {
+            let parts = connection::open(&URI.parse().unwrap(), sim.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions { toc_window: window, ..Default::default() });
+            run_until(driver, async {
+                let t0 = c.now();
+                let mut last = None;
+                let toc = cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |p| last = Some(p)).await.unwrap();
+                (toc, c.now() - t0, last)
+            })
+            .await
+            .unwrap()
+        });
+        results.push(r);
+    }
+    let (slow, fast) = (&results[0], &results[1]);
+    assert_eq!(slow.0, fast.0);
+    assert_eq!(fast.0.items.len(), 310);
+    assert_eq!(fast.2.map(|p| (p.done, p.total)), Some((310, 310)));
+    // One uplink and one downlink per transaction: overlapping them can at most halve the time.
+    assert!(fast.1 * 3 < slow.1 * 2, "window 4: {:?}, window 1: {:?}", fast.1, slow.1);
+    println!("310-item TOC at 10 % loss: window 1 {:?}, window 4 {:?}", slow.1, fast.1);
+}
+
+#[test]
+fn usb_sim_with_browser_timing_still_carries_sixteen_stations() {
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions { slots: 16, scene: Scene::ring(16), ..Default::default() }, &clock);
+    sim.usb.set_timing(Duration::ZERO, Duration::from_millis(4));
+    let c = clock.clone();
+    let n = clock.run(async {
+        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        run_until(driver, async {
+            let mut s = cf.angle_stream();
+            cf.set_angle_stream(true).await.unwrap();
+            let t0 = c.now();
+            let mut n = 0u32;
+            while c.now() - t0 < Duration::from_secs(1) {
+                s.next().await.unwrap();
+                n += 1;
+            }
+            n
+        })
+        .await
+        .unwrap()
+    });
+    assert!((790..=810).contains(&n), "{n}");
+    assert_eq!(sim.stats().downlink_dropped, 0);
 }

@@ -33,6 +33,15 @@ pub const SAFELINK_DISABLE: [u8; 3] = [0xFF, 0x05, 0x00];
 /// Probe sent once to check a chosen URI before connecting.
 pub const URI_PROBE: [u8; 3] = [0xFF, 0xFF, 0xFF];
 
+/// Link port (15) channel 0: echo (the Crazyflie sends the packet back).
+pub const LINK_ECHO_CHANNEL: Channel = Channel(0);
+/// Link port (15) channel 1: source (the Crazyflie sends data, for bandwidth tests).
+pub const LINK_SOURCE_CHANNEL: Channel = Channel(1);
+/// Link port (15) channel 2: sink (the Crazyflie drops the packet).
+pub const LINK_SINK_CHANNEL: Channel = Channel(2);
+/// Link port (15) channel 3: null packet.
+pub const NULL_CHANNEL: Channel = Channel(3);
+
 /// CRTP protocol version of current firmware (2026.x).
 pub const CURRENT_PROTOCOL_VERSION: u8 = 12;
 /// Lowest protocol version with the v2 (16-bit id) TOC commands this crate uses.
@@ -171,10 +180,18 @@ pub struct CrtpPacket {
 }
 
 impl CrtpPacket {
-    /// A packet on `port:channel`; `Err` if `data` is longer than 30 bytes.
+    /// A packet on `port:channel`; `Err` if `data` is longer than 30 bytes, and
+    /// `Err(Forbidden)` for a null packet (15:3) with a payload: the Crazyflie's nRF51
+    /// interprets those itself (`FF FE …` power off / reset to bootloader, `FF 03 …` radio
+    /// control, …). The only null packets a client sends are the poll
+    /// ([`CrtpPacket::null`]) and the constants [`SAFELINK_ENABLE`] / [`URI_PROBE`].
     pub fn new(port: Port, channel: Channel, data: Vec<u8>) -> Result<CrtpPacket> {
         crate::wire::check_max("CRTP payload", MAX_PAYLOAD, data.len())?;
-        Ok(CrtpPacket { header: Header::new(port, channel), data })
+        let header = Header::new(port, channel);
+        if header.is_null() && !data.is_empty() {
+            return Err(ProtocolError::Forbidden { what: "null packet with payload (nRF51 side-channel command)" });
+        }
+        Ok(CrtpPacket { header, data })
     }
 
     /// The null packet `[0xFF]` with link bits 0, i.e. `[0xF3]` (a poll once stamped).
@@ -279,6 +296,16 @@ pub mod platform {
                     return Err(ProtocolError::UnexpectedByte { what: "platform version request", offset: 0, found })
                 }
             })
+        }
+    }
+
+    /// Checks a reported CRTP protocol version against [`super::MIN_PROTOCOL_VERSION`]
+    /// (v2 TOC commands); newer versions are accepted.
+    pub fn check_protocol_version(found: u8) -> Result<u8> {
+        if found >= super::MIN_PROTOCOL_VERSION {
+            Ok(found)
+        } else {
+            Err(ProtocolError::ProtocolVersionNotSupported { min: super::MIN_PROTOCOL_VERSION, found })
         }
     }
 
@@ -387,6 +414,20 @@ mod tests {
     }
 
     #[test]
+    fn nrf_side_channel_commands_cannot_be_built() {
+        for data in [vec![0xFE, 0x01], vec![0x05, 0x01], vec![0x03, 0x00], vec![0x80]] {
+            assert!(matches!(
+                CrtpPacket::new(Port::LINK, Channel::C3, data),
+                Err(ProtocolError::Forbidden { .. })
+            ));
+        }
+        assert!(CrtpPacket::new(Port::LINK, Channel::C3, vec![]).unwrap().is_null());
+        assert!(CrtpPacket::new(Port::LINK, Channel::C0, vec![1, 2]).is_ok()); // link echo is fine
+        // received null packets with data still decode (e.g. RSSI in special nRF builds)
+        assert!(CrtpPacket::try_from(&[0xF7, 0x01][..]).unwrap().is_null());
+    }
+
+    #[test]
     fn port_channel_validation() {
         assert!(Port::new(15).is_ok());
         assert!(Port::new(16).is_err());
@@ -413,5 +454,11 @@ mod tests {
         assert_eq!(VersionCommand::decode_request(&[0x02]).unwrap(), VersionCommand::GetDeviceType);
         assert!(VersionCommand::decode_request(&[0x03]).is_err());
         assert!(VersionReply::decode(&[0x00]).is_err());
+        assert_eq!(check_protocol_version(12), Ok(12));
+        assert_eq!(check_protocol_version(4), Ok(4));
+        assert_eq!(
+            check_protocol_version(3),
+            Err(ProtocolError::ProtocolVersionNotSupported { min: 4, found: 3 })
+        );
     }
 }

@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::proto::{
-    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueType, LH_CALIB_BASE,
+    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt, ValueType, ValueTypeExt, LH_CALIB_BASE,
     LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE, MEM_TYPE_TESTER,
 };
 
@@ -117,6 +117,12 @@ pub struct CrazyflieOptions {
     pub scene: Scene,
     /// Scene base stations arrive calibrated at boot (as if OOTX was decoded).
     pub calibrated_at_boot: bool,
+    /// Otherwise (or after a system-type wipe) calibration arrives over the
+    /// air this long after light is first seen: stored to flash by the
+    /// firmware itself, `bsCalCon` set, `bsCalUd` set if it differs from flash.
+    pub ootx_delay: Option<Duration>,
+    /// The nRF51 firmware knows safelink (very old builds do not echo `FF 05 01`).
+    pub safelink_supported: bool,
     /// Extra filler params (makes the TOC realistic in size).
     pub filler_params: usize,
     /// RNG seed (noise, stream phases).
@@ -139,6 +145,8 @@ impl Default for CrazyflieOptions {
             angle_noise: 0.0,
             scene: Scene::ring(2),
             calibrated_at_boot: true,
+            ootx_delay: Some(Duration::from_secs(2)),
+            safelink_supported: true,
             filler_params: 40,
             seed: 1,
         }
@@ -162,6 +170,8 @@ pub struct CrazyflieStats {
     pub mem_writes: u64,
     /// Persist commands executed.
     pub persists: u64,
+    /// Matched-stream groups sent.
+    pub matched_groups: u64,
 }
 
 struct Param {
@@ -210,11 +220,16 @@ pub struct SimCrazyflie {
     last_ack: Vec<u8>,
     next_angle: BTreeMap<u8, Duration>,
     persist_due: Vec<(Duration, Vec<u8>)>,
+    matched: Vec<(u8, Duration, [[f32; 4]; 2])>,
+    matched_group_id: u8,
+    light_since: BTreeMap<u8, Duration>,
     now: Duration,
     /// After this many more memory writes, request a disconnect (test hook).
     pub disconnect_after_mem_writes: Option<u32>,
     /// Set when a test hook wants the transport to drop off the bus.
     pub disconnect_requested: bool,
+    /// Flip a bit in the next this-many Lighthouse memory writes (acknowledged as OK) — a verify test hook.
+    pub corrupt_mem_writes: u32,
 }
 
 const PARAM_U8: u8 = 0x08 | param_flags::CORE;
@@ -227,6 +242,8 @@ impl SimCrazyflie {
         let mut params = vec![
             Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) },
             Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
+            Param { group: "locSrv", name: "maxTimeLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(25) },
+            Param { group: "locSrv", name: "minBsLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(2) },
             Param { group: "lighthouse", name: "systemType".into(), type_byte: PARAM_U8, value: Value::U8(2) },
             Param { group: "lighthouse", name: "bsCalibReset".into(), type_byte: PARAM_U8, value: Value::U8(0) },
             Param {
@@ -241,7 +258,7 @@ impl SimCrazyflie {
                 type_byte: PARAM_U8 | param_flags::READ_ONLY,
                 value: Value::U8(opts.lighthouse_deck as u8),
             },
-            Param { group: "firmware", name: "revision0".into(), type_byte: 0x0A | param_flags::READ_ONLY, value: Value::U32(0x2a18_fc2) },
+            Param { group: "firmware", name: "revision0".into(), type_byte: 0x0A | param_flags::READ_ONLY, value: Value::U32(0x02a1_8fc2) },
             Param { group: "firmware", name: "revision1".into(), type_byte: 0x09 | param_flags::READ_ONLY, value: Value::U16(0) },
         ];
         for i in 0..opts.filler_params {
@@ -270,9 +287,13 @@ impl SimCrazyflie {
             last_ack: Vec::new(),
             next_angle: BTreeMap::new(),
             persist_due: Vec::new(),
+            matched: Vec::new(),
+            matched_group_id: 0,
+            light_since: BTreeMap::new(),
             now: Duration::ZERO,
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
+            corrupt_mem_writes: 0,
             rng: ChaCha8Rng::seed_from_u64(0),
             opts,
         };
@@ -301,7 +322,10 @@ impl SimCrazyflie {
         self.blocks.clear();
         self.tx.clear();
         self.safelink = false;
-        self.param_mut("locSrv", "enLhAngleStream").map(|p| p.value = Value::U8(0));
+        self.light_since.clear();
+        if let Some(p) = self.param_mut("locSrv", "enLhAngleStream") {
+            p.value = Value::U8(0);
+        }
     }
 
     // ---------------------------------------------------- inspection ---
@@ -336,7 +360,7 @@ impl SimCrazyflie {
     pub fn radio_packet(&mut self, now: Duration, payload: &[u8]) -> Vec<u8> {
         self.advance(now);
         let Some(&h) = payload.first() else { return Vec::new() };
-        if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 {
+        if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 && self.opts.safelink_supported {
             self.safelink = payload[2] == 1;
             self.curr_up = true;
             self.curr_down = true;
@@ -502,7 +526,7 @@ impl SimCrazyflie {
                     return; // the firmware sends no reply at all
                 }
                 let t = p.value.value_type();
-                if let Some(v) = Value::from_le_bytes(t, &d[2..]) {
+                if let Some(v) = Value::decode_prefix(t, &d[2..]) {
                     self.set_param(id as usize, v);
                 }
                 self.reply(2, 2, d.to_vec());
@@ -518,7 +542,7 @@ impl SimCrazyflie {
                     Some(i) => {
                         let t = self.params[i].value.value_type();
                         match rest.split_first() {
-                            Some((&code, val)) if code == t.param_code() => match Value::from_le_bytes(t, val) {
+                            Some((&code, val)) if code == t.param_code() => match Value::decode_prefix(t, val) {
                                 Some(v) => {
                                     self.set_param(i, v);
                                     0
@@ -550,6 +574,7 @@ impl SimCrazyflie {
                 for r in &mut self.cal_ram {
                     *r = [0; LH_CALIB_SIZE];
                 }
+                self.light_since.clear();
             }
             ("lighthouse", "bsCalibReset") if v.as_f64() != 0.0 => self.cal_updated = 0,
             _ => {}
@@ -652,7 +677,7 @@ impl SimCrazyflie {
         match ch {
             0 => match d.first() {
                 Some(0x01) => self.reply(4, 0, vec![0x01, self.mem_count()]),
-                Some(0x02) => {
+                Some(0x02) if d.len() >= 2 => {
                     let id = d[1];
                     assert!(id < self.mem_count(), "mem info for id {id} ≥ count: the firmware would assert");
                     let (t, size) = if id == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (MEM_TYPE_LIGHTHOUSE, self.lh_size()) };
@@ -663,7 +688,7 @@ impl SimCrazyflie {
                 }
                 _ => {}
             },
-            1 => {
+            1 if d.len() >= 6 => {
                 let (id, addr, len) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]), d[5] as usize);
                 assert!(id < self.mem_count(), "mem read on id {id} ≥ count: the firmware would assert");
                 assert!(len <= MEM_MAX_READ, "mem read of {len} > 24 bytes would overflow the firmware buffer");
@@ -677,7 +702,7 @@ impl SimCrazyflie {
                 }
                 self.reply(4, 1, r);
             }
-            2 => {
+            2 if d.len() >= 5 => {
                 let (id, addr) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]));
                 let data = &d[5..];
                 assert!(id < self.mem_count(), "mem write on id {id} ≥ count: the firmware would assert");
@@ -721,6 +746,12 @@ impl SimCrazyflie {
             return addr as usize + data.len() <= 0x1000;
         }
         let Some((slot, off, cal)) = self.lh_range(addr, data.len()) else { return false };
+        let mut data = data.to_vec();
+        if self.corrupt_mem_writes > 0 {
+            self.corrupt_mem_writes -= 1;
+            data[0] ^= 0x40;
+        }
+        let data = &data[..];
         // Any write first clears the record's valid flag, then copies.
         if cal {
             self.cal_ram[slot][60] = 0;
@@ -773,6 +804,56 @@ impl SimCrazyflie {
         v.to_le_bytes().to_vec()
     }
 
+    fn param_u8(&self, group: &str, name: &str) -> u8 {
+        self.param(group, name).map_or(0, |v| v.as_f64() as u8)
+    }
+
+    /// Matched stream (type 12): group packets captured within
+    /// `maxTimeLhMtchStm` ms, at most one per base station and 4 per group,
+    /// send groups of ≥ `minBsLhMtchStm`; count `enLhMtchStm` down to 0.
+    fn matched_add(&mut self, slot: u8, t: Duration, angles: [[f32; 4]; 2]) {
+        let window = Duration::from_millis(self.param_u8("locSrv", "maxTimeLhMtchStm") as u64);
+        let close = self.matched.first().is_some_and(|(_, t0, _)| t - *t0 > window)
+            || self.matched.iter().any(|(s, _, _)| *s == slot)
+            || self.matched.len() >= 4;
+        if close {
+            self.matched_flush();
+        }
+        if self.param_u8("locSrv", "enLhMtchStm") != 0 {
+            self.matched.push((slot, t, angles));
+        }
+    }
+
+    fn matched_flush(&mut self) {
+        let group = std::mem::take(&mut self.matched);
+        let remaining = self.param_u8("locSrv", "enLhMtchStm");
+        if remaining == 0 || group.len() < self.param_u8("locSrv", "minBsLhMtchStm").max(1) as usize {
+            return;
+        }
+        let id = self.matched_group_id;
+        self.matched_group_id = (id + 1) % 16;
+        for (slot, _, angles) in &group {
+            let mut data = AnglePacket { bs: *slot, angles: *angles }.encode();
+            data[0] = 0x0C;
+            data.push(id << 4 | group.len() as u8);
+            self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, data);
+        }
+        self.stats.matched_groups += 1;
+        if (1..=254).contains(&remaining) {
+            let left = remaining - 1;
+            if let Some(i) = self.params.iter().position(|p| p.group == "locSrv" && p.name == "enLhMtchStm") {
+                self.params[i].value = Value::U8(left);
+                if left == 0 {
+                    // The firmware changed a param itself: VALUE_UPDATED [0x01, id, value].
+                    let mut r = vec![0x01];
+                    r.extend_from_slice(&(i as u16).to_le_bytes());
+                    r.push(0);
+                    self.reply(port::PARAM, 3, r);
+                }
+            }
+        }
+    }
+
     /// Catch up with time: angle stream, log blocks, delayed replies.
     pub fn advance(&mut self, now: Duration) {
         if now < self.now {
@@ -781,14 +862,14 @@ impl SimCrazyflie {
         let streaming = self.opts.lighthouse_deck && self.param("locSrv", "enLhAngleStream").is_some_and(|v| v.as_f64() != 0.0);
         let period = Duration::from_secs_f64(1.0 / self.opts.stream_rate_hz);
         // Emit events in time order across base stations.
-        loop {
-            let Some((&slot, &t)) = self.next_angle.iter().min_by_key(|(_, &t)| t) else { break };
+        while let Some((&slot, &t)) = self.next_angle.iter().min_by_key(|(_, &t)| t) {
             if t > now {
                 break;
             }
             self.next_angle.insert(slot, t + period);
             self.now = t;
-            if !streaming || self.cal_ram.get(slot as usize).is_none_or(|c| c[60] == 0) {
+            let matched = self.opts.lighthouse_deck && self.param("locSrv", "enLhMtchStm").is_some_and(|v| v.as_f64() != 0.0);
+            if !(streaming || matched) || self.cal_ram.get(slot as usize).is_none_or(|c| c[60] == 0) {
                 continue;
             }
             if let Some(mut angles) = self.angles_at(slot, t) {
@@ -798,11 +879,34 @@ impl SimCrazyflie {
                         *a += (self.rng.random::<f64>() * 2.0 - 1.0) as f32 * amp as f32;
                     }
                 }
-                self.stats.angles_generated += 1;
-                self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, AnglePacket { bs: slot, angles }.encode());
+                if streaming {
+                    self.stats.angles_generated += 1;
+                    self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, AnglePacket { bs: slot, angles }.encode());
+                }
+                if matched {
+                    self.matched_add(slot, t, angles);
+                }
             }
         }
         self.now = now;
+        if let Some(d) = self.opts.ootx_delay.filter(|_| self.opts.lighthouse_deck) {
+            let slots: Vec<u8> = self.opts.scene.slots().filter(|&s| s < self.opts.slots).collect();
+            for s in slots {
+                let i = s as usize;
+                let seen = *self.light_since.entry(s).or_insert(now);
+                if self.cal_ram[i][60] == 0 && now >= seen + d && self.angles_at(s, now).is_some() {
+                    let rec = calibration_from_geometry(&self.opts.scene.room.calibrations[&s]).to_bytes();
+                    if self.cal_flash[i] != Some(rec) {
+                        if self.cal_flash[i].is_some() {
+                            self.cal_updated |= 1 << s;
+                        }
+                        self.cal_flash[i] = Some(rec);
+                    }
+                    self.cal_ram[i] = rec;
+                    self.cal_confirmed |= 1 << s;
+                }
+            }
+        }
         let due: Vec<u8> = self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
         for k in due {
             let (vars, period) = {
