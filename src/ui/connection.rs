@@ -115,12 +115,14 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         .clone()
         .or_else(crate::radio::test_geometry);
     let on_write = {
-        let (report, slot, geometry) = (report.clone(), slot.clone(), geometry.clone());
+        let (report, slot, solved) = (report.clone(), slot.clone(), p.solved_geometry.clone());
         Callback::from(move |_: MouseEvent| {
             let Some(s) = slot.borrow().clone() else {
                 return;
             };
-            let (report, geometry) = (report.clone(), geometry.clone());
+            // Read at click time: the test hook may change without a re-render.
+            let geometry = solved.clone().or_else(crate::radio::test_geometry);
+            let report = report.clone();
             spawn_local(async move {
                 let r = match &geometry {
                     Some(g) => s.write_geometry(g, &report).await,
@@ -162,7 +164,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             <p class="toc">
                 <label for="toc-progress">{format!("{} TOC{}: ", t.which, if t.cached { " (cached)" } else { "" })}</label>
                 <progress id="toc-progress" max={t.total.max(1).to_string()} value={t.done.to_string()}
-                    data-which={t.which} data-done={t.done.to_string()} data-total={t.total.to_string()}
+                    data-which={t.which} data-done={t.done.to_string()} data-total={t.total.to_string()} data-cached={t.cached.to_string()}
                     data-ready={st.toc_ready.to_string()} />
                 {format!(" {}/{}", t.done, t.total)}
             </p>

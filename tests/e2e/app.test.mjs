@@ -94,8 +94,16 @@ test('the Simulated Crazyflie button connects in the page: TOC, angle stream, ge
   await page.waitForFunction(() => document.querySelectorAll('#bs-status li').length >= 2, null, { timeout: 20_000 });
   const maxGap = await page.evaluate(() => window.__maxGap);
   assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms while streaming`);
+  await page.click('#angle-stream');
+  await page.waitForSelector('#bs-status', { state: 'detached' });
   // No WebUSB was touched.
   assert.deepEqual(await page.evaluate(() => window.__usbLog.length), 0);
+  await page.click('#disconnect');
+  await page.waitForSelector('#link-status[data-state="idle"]');
+  // Reconnecting to the same firmware serves the TOCs from localStorage.
+  await page.click('#connect-sim');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  assert.equal(await page.getAttribute('#toc-progress', 'data-cached'), 'true');
   await page.click('#disconnect');
   await page.waitForSelector('#link-status[data-state="idle"]');
   assert.deepEqual(problems, []);

@@ -117,6 +117,15 @@ test('Crazyflie USB cable over WebUSB: CRTP switched to USB (wIndex 1, never 2),
   await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
   await page.waitForSelector('#bs-table tbody tr');
   assert.match(await page.textContent('#link-status'), /Connected via USB cable \(Crazyflie 2\.x\) on usb:\/\/0/);
+  // A geometry for a slot the firmware does not have is a typed error, and nothing is persisted.
+  await page.evaluate(() => {
+    const g = JSON.parse(window.__lhgeoTestGeometry);
+    window.__lhgeoTestGeometry = JSON.stringify({ ...g, 9: g[0] });
+  });
+  await page.click('#write-geometry');
+  await page.waitForSelector('#write-status[data-state="failed"]', { timeout: 30_000 });
+  assert.match(await page.textContent('#write-status'), /slot 9 out of range \(firmware has 4\)/);
+  assert.equal(await page.evaluate(() => window.__fakeUsbBackend.persists()), 0);
   await page.click('#disconnect');
   await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
   const { ops } = await usbLog(page);
