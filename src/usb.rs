@@ -181,6 +181,33 @@ pub async fn request_device(kind: DeviceKind) -> Result<UsbDevice, UsbError> {
         .unchecked_into())
 }
 
+/// Devices this origin was granted before and that are plugged in
+/// (`navigator.usb.getDevices()`, no user activation needed), with their kind:
+/// used to reconnect without the chooser.
+pub async fn granted_devices() -> Result<Vec<(DeviceKind, UsbDevice)>, UsbError> {
+    let usb = usb()?;
+    let list: js_sys::Array = wait(usb.get_devices().unchecked_into())
+        .await?
+        .unchecked_into();
+    Ok(list
+        .iter()
+        .filter_map(|d| {
+            let d: UsbDevice = d.unchecked_into();
+            let id = (d.vendor_id(), d.product_id());
+            [DeviceKind::Crazyradio, DeviceKind::CrazyflieUsb]
+                .into_iter()
+                .find(|k| k.vid_pid() == id)
+                .map(|k| (k, d))
+        })
+        .collect())
+}
+
+/// Product string of a device (for "Reconnect …" labels).
+pub fn product_name(d: &UsbDevice) -> String {
+    d.product_name()
+        .unwrap_or_else(|| format!("{:04x}:{:04x}", d.vendor_id(), d.product_id()))
+}
+
 fn device_info(d: &UsbDevice) -> DeviceInfo {
     DeviceInfo {
         vendor_id: d.vendor_id(),
@@ -244,6 +271,11 @@ impl WebUsbTransport {
             info,
             closed: Cell::new(false),
         }))
+    }
+
+    /// The underlying WebUSB device (to reconnect to it later).
+    pub fn device(&self) -> &UsbDevice {
+        &self.device
     }
 
     /// Release the interface and close the device (best effort, idempotent).

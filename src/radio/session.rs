@@ -19,6 +19,7 @@ use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
 use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkError, SharedClock};
 use lhgeo_geometry::Pose;
 use wasm_bindgen_futures::spawn_local;
+use web_sys::UsbDevice;
 
 use super::clock::{BrowserClock, PacedClock};
 use super::panel::{LinkChoice, PanelAction, TocProgress};
@@ -105,9 +106,13 @@ fn valid_records(
 /// the session as soon as the link is up (so Disconnect works during the TOC).
 ///
 /// For the WebUSB choices, the device chooser is the **first await**.
+///
+/// `known`: a device granted earlier (from `getDevices()` or the last
+/// connection): then no chooser is shown.
 pub async fn connect(
     choice: LinkChoice,
     uri_text: String,
+    known: Option<UsbDevice>,
     report: Report,
     store: impl FnOnce(Rc<Session>),
 ) -> Result<(), PanelError> {
@@ -118,12 +123,18 @@ pub async fn connect(
             if !matches!(uri, LinkUri::Radio(_)) {
                 return Err(UriError::UnknownScheme(uri_text).into());
             }
-            let device = usb::request_device(DeviceKind::Crazyradio).await?;
+            let device = match known {
+                Some(d) => d,
+                None => usb::request_device(DeviceKind::Crazyradio).await?,
+            };
             let t = WebUsbTransport::open(device, DeviceKind::Crazyradio).await?;
             (t.clone(), Some(t), None, uri)
         }
         LinkChoice::Usb => {
-            let device = usb::request_device(DeviceKind::CrazyflieUsb).await?;
+            let device = match known {
+                Some(d) => d,
+                None => usb::request_device(DeviceKind::CrazyflieUsb).await?,
+            };
             let t = WebUsbTransport::open(device, DeviceKind::CrazyflieUsb).await?;
             let uri = "usb://0".parse()?;
             (t.clone(), Some(t), None, uri)
@@ -220,6 +231,11 @@ pub async fn read_records(s: &Session, report: &Report) -> Result<(), PanelError
 }
 
 impl Session {
+    /// The WebUSB device of this session (none for the simulator).
+    pub fn usb_device(&self) -> Option<UsbDevice> {
+        self.usb.as_ref().map(|u| u.device().clone())
+    }
+
     /// Stop the link (the driver task then reports [`PanelAction::Ended`]).
     pub fn close(&self) {
         self.closing.set(true);

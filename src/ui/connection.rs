@@ -10,7 +10,7 @@ use std::rc::Rc;
 
 use lhgeo_geometry::Pose;
 use wasm_bindgen_futures::spawn_local;
-use web_sys::HtmlInputElement;
+use web_sys::{HtmlInputElement, UsbDevice};
 use yew::prelude::*;
 
 use crate::radio::panel::{LinkChoice, PanelAction, PanelState, Phase, StreamState, WriteState};
@@ -36,6 +36,13 @@ impl Reducible for Store {
 
 type Slot = Rc<RefCell<Option<Rc<Session>>>>;
 
+fn choice_of(kind: crate::usb::DeviceKind) -> LinkChoice {
+    match kind {
+        crate::usb::DeviceKind::Crazyradio => LinkChoice::Radio,
+        crate::usb::DeviceKind::CrazyflieUsb => LinkChoice::Usb,
+    }
+}
+
 fn mask_slots(mask: u16) -> String {
     (0..16)
         .filter(|i| mask & (1 << i) != 0)
@@ -54,16 +61,35 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         Rc::new(move |a| d.dispatch(a))
     };
     let st = &store.0;
+    // A device granted earlier, to reconnect without the chooser.
+    let known: UseStateHandle<Option<(LinkChoice, UsbDevice)>> = use_state(|| None);
+    {
+        let known = known.clone();
+        use_effect_with((), move |_| {
+            spawn_local(async move {
+                if let Ok(devices) = crate::usb::granted_devices().await {
+                    if let Some((kind, d)) = devices.into_iter().next() {
+                        known.set(Some((choice_of(kind), d)));
+                    }
+                }
+            });
+        });
+    }
 
-    let connect = |choice: LinkChoice| {
-        let (report, slot, uri) = (report.clone(), slot.clone(), st.uri.clone());
-        Callback::from(move |_: MouseEvent| {
+    let start = {
+        let (report, slot, uri, known) =
+            (report.clone(), slot.clone(), st.uri.clone(), known.clone());
+        move |choice: LinkChoice, device: Option<UsbDevice>| {
             report(PanelAction::Connecting(choice));
-            let (report, slot, uri) = (report.clone(), slot.clone(), uri.clone());
+            let (report, slot, uri, known) =
+                (report.clone(), slot.clone(), uri.clone(), known.clone());
             // session::connect awaits requestDevice first (user activation).
             spawn_local(async move {
                 let store_slot = slot.clone();
-                let r = session::connect(choice, uri, report.clone(), move |s| {
+                let r = session::connect(choice, uri, device, report.clone(), move |s| {
+                    if let Some(d) = s.usb_device() {
+                        known.set(Some((choice, d)));
+                    }
                     *store_slot.borrow_mut() = Some(s)
                 })
                 .await;
@@ -71,6 +97,18 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                     report(PanelAction::Failed(e));
                 }
             });
+        }
+    };
+    let connect = |choice: LinkChoice| {
+        let start = start.clone();
+        Callback::from(move |_: MouseEvent| start(choice, None))
+    };
+    let on_reconnect = {
+        let (start, known) = (start.clone(), (*known).clone());
+        Callback::from(move |_: MouseEvent| {
+            if let Some((choice, d)) = known.clone() {
+                start(choice, Some(d));
+            }
         })
     };
     let on_uri = {
@@ -268,6 +306,12 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 <button id="connect-radio" onclick={connect(LinkChoice::Radio)} disabled={busy}>{"Connect (Crazyradio)"}</button>
                 <button id="connect-usb" onclick={connect(LinkChoice::Usb)} disabled={busy}>{"Connect (USB cable)"}</button>
                 <button id="connect-sim" onclick={connect(LinkChoice::Sim)} disabled={busy}>{"Simulated Crazyflie"}</button>
+                if let Some((_, d)) = &*known {
+                    <button id="reconnect" onclick={on_reconnect} disabled={busy}
+                        title="A device this page was allowed to use before: no chooser">
+                        {format!("Reconnect {}", crate::usb::product_name(d))}
+                    </button>
+                }
                 <button id="disconnect" onclick={on_disconnect} disabled={!connected}>{"Disconnect"}</button>
             </p>
             <p id="link-status" data-state={link_state}>{link_text}

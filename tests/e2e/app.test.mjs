@@ -96,8 +96,8 @@ test('the Simulated Crazyflie button connects in the page: TOC, angle stream, ge
   assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms while streaming`);
   await page.click('#angle-stream');
   await page.waitForSelector('#bs-status', { state: 'detached' });
-  // No WebUSB was touched.
-  assert.deepEqual(await page.evaluate(() => window.__usbLog.length), 0);
+  // No USB device was touched (the panel only asked getDevices() for a reconnect candidate).
+  assert.deepEqual(await page.evaluate(() => window.__usbLog.filter((e) => e.op !== 'getDevices')), []);
   await page.click('#disconnect');
   await page.waitForSelector('#link-status[data-state="idle"]');
   // Reconnecting to the same firmware serves the TOCs from localStorage.

@@ -28,6 +28,7 @@
   const invalid = (what) => new DOMException(`${what}: the device must be opened first.`, 'InvalidStateError');
 
   let opened = false;
+  let granted = false;
   let configuration = null; // selected by selectConfiguration(1); kept across close/open
   // close() cancels pending transfers (they reject with AbortError), like WebUSB.
   let generation = 0;
@@ -110,9 +111,11 @@
       // Tests set window.__fakeUsbRequestError = 'NotFoundError' | 'SecurityError' | … to reject.
       const err = window.__fakeUsbRequestError;
       if (err) throw new DOMException(`fake requestDevice failure (${err})`, err);
+      granted = true;
       return device;
     },
-    getDevices: async () => [device],
+    // Like WebUSB: only devices the user chose before on this origin.
+    getDevices: async () => { log.push({ op: 'getDevices' }); return granted ? [device] : []; },
     addEventListener() {}, removeEventListener() {},
     onconnect: null, ondisconnect: null,
   };

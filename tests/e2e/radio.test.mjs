@@ -51,7 +51,7 @@ async function openPage(kind) {
 
 // The USB log without the (many) bulk transfers, plus counts of those.
 const usbLog = (page) => page.evaluate(() => ({
-  ops: window.__usbLog.filter((e) => e.op !== 'transferOut' && e.op !== 'transferIn'),
+  ops: window.__usbLog.filter((e) => !['transferOut', 'transferIn', 'getDevices'].includes(e.op)),
   bulkOut: window.__usbLog.filter((e) => e.op === 'transferOut').length,
   bulkIn: window.__usbLog.filter((e) => e.op === 'transferIn').length,
 }));
@@ -107,6 +107,16 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
   const end = (await usbLog(page)).ops.slice(-2).map((e) => e.op);
   assert.deepEqual(end, ['releaseInterface', 'close']);
   assert.equal(await page.$('#radio-error'), null, 'a user disconnect is not an error');
+
+  // Reconnect to the granted device without the chooser; the TOCs come from localStorage.
+  assert.match(await page.textContent('#reconnect'), /Reconnect Crazyradio PA USB Dongle/);
+  await page.click('#reconnect');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  assert.equal(await page.getAttribute('#toc-progress', 'data-cached'), 'true');
+  const again = (await usbLog(page)).ops;
+  assert.equal(again.filter((e) => e.op === 'requestDevice').length, 1, 'no second chooser');
+  await page.click('#disconnect');
+  await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
   assert.deepEqual(problems, []);
   await context.close();
 });
