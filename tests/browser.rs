@@ -186,4 +186,15 @@ fn panel_reducer_tracks_connect_stream_write_and_errors() {
     // A user disconnect is not an error.
     let s = s.reduce(A::DismissError).reduce(A::Ended(None));
     assert_eq!(s.error, None);
+    // An operation error while connected keeps the link state.
+    let up = PanelState::default()
+        .reduce(A::Connecting(LinkChoice::Sim))
+        .reduce(A::Connected {
+            choice: LinkChoice::Sim,
+            device: "sim".into(),
+            uri: "radio://0/80/2M/E7E7E7E7E7".into(),
+        })
+        .reduce(A::Error(PanelError::NoGeometry));
+    assert!(matches!(up.phase, Phase::Connected { .. }));
+    assert_eq!(up.error, Some(PanelError::NoGeometry));
 }

@@ -189,8 +189,10 @@ pub enum PanelAction {
     WritePersisted(u16),
     /// Write failed.
     WriteFailed(PanelError),
-    /// Something failed during connect or while connected (the link is closed).
+    /// Something failed during connect (the link is closed).
     Failed(PanelError),
+    /// An operation failed while the link stays up (e.g. switching the stream).
+    Error(PanelError),
     /// User pressed disconnect.
     Disconnecting,
     /// The link ended (after a user disconnect, or lost: then `Some(error)`).
@@ -280,6 +282,7 @@ impl PanelState {
                 self.phase = Phase::Idle;
                 self.stream = StreamState::Off;
             }
+            PanelAction::Error(e) => self.error = Some(e),
             PanelAction::Disconnecting => self.phase = Phase::Disconnecting,
             PanelAction::Ended(e) => {
                 if let Some(e) = e {

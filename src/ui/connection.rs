@@ -143,7 +143,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 };
                 if let Err(e) = r {
                     report(PanelAction::Stream(false));
-                    report(PanelAction::Failed(e));
+                    report(PanelAction::Error(e));
                 }
             });
         })
