@@ -83,12 +83,21 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
   assert.equal(rows.length, 4, JSON.stringify(rows));
   assert.deepEqual(rows.slice(0, 2).map((r) => r.cal), ['true', 'true']);
 
-  // Angle stream: per-base-station packet rates appear.
+  // Angle stream: per-base-station packet rates appear, and the page stays responsive.
+  await page.evaluate(() => {
+    window.__maxGap = 0; let last = performance.now();
+    setInterval(() => { const t = performance.now(); window.__maxGap = Math.max(window.__maxGap, t - last); last = t; }, 10);
+  });
   await page.click('#angle-stream');
   await page.waitForFunction(() => [...document.querySelectorAll('#bs-status li')].filter((li) => Number(li.dataset.rate) > 5).length >= 2,
     null, { timeout: 30_000 });
   const rates = await page.$$eval('#bs-status li', (lis) => lis.map((li) => [li.dataset.slot, Number(li.dataset.rate)]));
   assert.deepEqual(rates.map((r) => r[0]), ['0', '1'], `rates per BS: ${JSON.stringify(rates)}`);
+  // The Lighthouse status log block reports both stations as received.
+  await page.waitForFunction(() => [...document.querySelectorAll('#bs-status li')].every((li) => /receiving/.test(li.textContent)),
+    null, { timeout: 10_000 });
+  const maxGap = await page.evaluate(() => window.__maxGap);
+  assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms while streaming over (fake) WebUSB`);
 
   // Write the geometry: RAM write, read-back verify, persist, re-read table.
   await page.click('#write-geometry');
