@@ -188,6 +188,10 @@ pub async fn connect(
     });
     let r = load(&session, &report).await;
     if r.is_err() {
+        if session.closing.get() {
+            // The user pressed Disconnect during the TOC: not an error.
+            return Ok(());
+        }
         session.close();
     }
     r
