@@ -21,6 +21,7 @@ use js_sys::{Reflect, Uint8Array};
 use lhgeo_crazyflie_link::transport::{
     DeviceInfo, TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID, CRAZYRADIO_VID_PID,
 };
+use wasm_bindgen::closure::Closure;
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_futures::JsFuture;
 use web_sys::{
@@ -193,13 +194,65 @@ pub async fn granted_devices() -> Result<Vec<(DeviceKind, UsbDevice)>, UsbError>
         .iter()
         .filter_map(|d| {
             let d: UsbDevice = d.unchecked_into();
-            let id = (d.vendor_id(), d.product_id());
-            [DeviceKind::Crazyradio, DeviceKind::CrazyflieUsb]
-                .into_iter()
-                .find(|k| k.vid_pid() == id)
-                .map(|k| (k, d))
+            kind_of(&d).map(|k| (k, d))
         })
         .collect())
+}
+
+/// The kind of a device, from its ids.
+pub fn kind_of(d: &UsbDevice) -> Option<DeviceKind> {
+    let id = (d.vendor_id(), d.product_id());
+    [DeviceKind::Crazyradio, DeviceKind::CrazyflieUsb]
+        .into_iter()
+        .find(|k| k.vid_pid() == id)
+}
+
+/// Listens to `navigator.usb` `connect` / `disconnect` events (granted
+/// devices only) until dropped.
+pub struct Hotplug {
+    usb: web_sys::Usb,
+    on_connect: Closure<dyn FnMut(web_sys::UsbConnectionEvent)>,
+    on_disconnect: Closure<dyn FnMut(web_sys::UsbConnectionEvent)>,
+}
+
+impl Drop for Hotplug {
+    fn drop(&mut self) {
+        let _ = self.usb.remove_event_listener_with_callback(
+            "connect",
+            self.on_connect.as_ref().unchecked_ref(),
+        );
+        let _ = self.usb.remove_event_listener_with_callback(
+            "disconnect",
+            self.on_disconnect.as_ref().unchecked_ref(),
+        );
+    }
+}
+
+/// Calls `f(plugged, device)` on hot-plug of a Crazyradio / Crazyflie;
+/// `None` without WebUSB.
+pub fn watch_hotplug(f: Rc<dyn Fn(bool, DeviceKind, UsbDevice)>) -> Option<Hotplug> {
+    let usb = usb().ok()?;
+    let handler = |plugged: bool| {
+        let f = f.clone();
+        Closure::<dyn FnMut(web_sys::UsbConnectionEvent)>::new(
+            move |e: web_sys::UsbConnectionEvent| {
+                let d = e.device();
+                if let Some(k) = kind_of(&d) {
+                    f(plugged, k, d);
+                }
+            },
+        )
+    };
+    let (on_connect, on_disconnect) = (handler(true), handler(false));
+    usb.add_event_listener_with_callback("connect", on_connect.as_ref().unchecked_ref())
+        .ok()?;
+    usb.add_event_listener_with_callback("disconnect", on_disconnect.as_ref().unchecked_ref())
+        .ok()?;
+    Some(Hotplug {
+        usb,
+        on_connect,
+        on_disconnect,
+    })
 }
 
 /// Product string of a device (for "Reconnect …" labels).

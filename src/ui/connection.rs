@@ -66,13 +66,19 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     {
         let known = known.clone();
         use_effect_with((), move |_| {
+            let k = known.clone();
             spawn_local(async move {
                 if let Ok(devices) = crate::usb::granted_devices().await {
                     if let Some((kind, d)) = devices.into_iter().next() {
-                        known.set(Some((choice_of(kind), d)));
+                        k.set(Some((choice_of(kind), d)));
                     }
                 }
             });
+            // Plugging a granted device in offers Reconnect; unplugging withdraws it.
+            let guard = crate::usb::watch_hotplug(Rc::new(move |plugged, kind, d| {
+                known.set(plugged.then(|| (choice_of(kind), d)));
+            }));
+            move || drop(guard)
         });
     }
 

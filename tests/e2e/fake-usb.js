@@ -40,7 +40,12 @@
   // with NotFoundError, as WebUSB does for a disconnected device.
   let unplugged = false;
   const gone = () => new DOMException('The device was disconnected.', 'NotFoundError');
-  window.__fakeUsbUnplug = () => { unplugged = true; log.push({ op: 'unplug' }); };
+  const listeners = { connect: [], disconnect: [] };
+  window.__fakeUsbUnplug = () => {
+    unplugged = true; log.push({ op: 'unplug' });
+    // A USBConnectionEvent cannot wrap a fake device: a plain {device} object.
+    for (const f of listeners.disconnect) f({ type: 'disconnect', device });
+  };
   const pace = () => (++inCount % 4 === 0) ? new Promise((ok) => setTimeout(ok, 0)) : Promise.resolve();
   const props = {};
   for (const k of ['vendorId', 'productId', 'productName', 'manufacturerName', 'deviceVersionMajor',
@@ -116,7 +121,8 @@
     },
     // Like WebUSB: only devices the user chose before on this origin.
     getDevices: async () => { log.push({ op: 'getDevices' }); return granted ? [device] : []; },
-    addEventListener() {}, removeEventListener() {},
+    addEventListener(type, f) { listeners[type]?.push(f); },
+    removeEventListener(type, f) { if (listeners[type]) listeners[type] = listeners[type].filter((g) => g !== f); },
     onconnect: null, ondisconnect: null,
   };
   Object.defineProperty(Navigator.prototype, 'usb', { get: () => usb, configurable: true });

@@ -182,8 +182,10 @@ test('pulling the Crazyradio mid-stream ends the link with a typed "disconnected
   assert.match(await page.textContent('#link-status'), /Crazyradio 2\.0/);
   await page.click('#angle-stream');
   await page.waitForSelector('#bs-status li', { timeout: 30_000 });
+  assert.ok(await page.$('#reconnect'), 'the connected dongle is remembered for a reconnect');
   await page.evaluate(() => window.__fakeUsbUnplug());
   await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
+  assert.equal(await page.$('#reconnect'), null, 'the disconnect event withdraws Reconnect for the unplugged dongle');
   const text = await page.textContent('#radio-error');
   assert.match(text, /disconnected/i);
   assert.match(text, /replug/);
