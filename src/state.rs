@@ -37,8 +37,6 @@ pub struct AppState {
     pub last_result: Option<(JobResult, WorkerInfo)>,
     /// Last id handed out; the next job gets `next_job_id + 1`.
     pub next_job_id: JobId,
-    /// Outcome of the WebUSB probe, when run.
-    pub usb_status: Option<Result<String, String>>,
 }
 
 /// Everything that can happen to the page.
@@ -56,7 +54,6 @@ pub enum Action {
     /// Reading the file in the page failed before it reached the worker.
     FileFailed(String),
     DismissError,
-    UsbProbed(Result<String, String>),
 }
 
 impl AppState {
@@ -89,7 +86,6 @@ impl AppState {
             Action::Solver(event) => self.apply_event(event),
             Action::FileFailed(message) => self.error = Some(message),
             Action::DismissError => self.error = None,
-            Action::UsbProbed(status) => self.usb_status = Some(status),
         }
         self
     }

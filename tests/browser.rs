@@ -56,3 +56,145 @@ fn dom_exceptions_map_to_typed_usb_errors() {
         UsbError::Other { .. }
     ));
 }
+
+#[wasm_bindgen_test]
+fn abort_errors_and_typed_usb_errors_reach_the_link_layer() {
+    use lhgeo_app::usb::to_transport_error;
+    use lhgeo_crazyflie_link::TransportError;
+    let aborted = map_js_error(&dom_exception("The transfer was cancelled.", "AbortError"));
+    assert_eq!(aborted, UsbError::Aborted);
+    assert_eq!(to_transport_error(&aborted), TransportError::Aborted);
+    assert_eq!(
+        to_transport_error(&UsbError::AccessDenied),
+        TransportError::PermissionDenied
+    );
+    // Permission problems explain udev and WinUSB.
+    let advice = UsbError::AccessDenied.advice().expect("advice");
+    assert!(
+        advice.contains("udev") && advice.contains("WinUSB"),
+        "{advice}"
+    );
+}
+
+#[wasm_bindgen_test]
+async fn browser_clock_sleeps_at_least_the_requested_time() {
+    use lhgeo_crazyflie_link::Clock;
+    use std::time::Duration;
+    let clock = lhgeo_app::radio::clock::BrowserClock::new();
+    let t0 = clock.now();
+    clock.sleep(Duration::from_millis(20)).await;
+    let dt = clock.now() - t0;
+    assert!(dt >= Duration::from_millis(19), "{dt:?}");
+    // Racing a transfer with the clock: the timer wins over a never-ending future.
+    let r = lhgeo_crazyflie_link::clock::timeout(
+        &clock,
+        Duration::from_millis(5),
+        futures::future::pending::<()>(),
+    )
+    .await;
+    assert_eq!(r, None);
+}
+
+#[wasm_bindgen_test]
+fn toc_cache_round_trips_through_local_storage() {
+    use lhgeo_crazyflie_link::client::{TocCache, TocKey, TocKind};
+    let cache = lhgeo_app::radio::toc_cache::LocalStorageTocCache::new();
+    let key = TocKey {
+        kind: TocKind::Param,
+        crc: 0xDEAD_BEEF,
+    };
+    cache.put(&key, &[1, 2, 0xFF, 0]);
+    assert_eq!(cache.get(&key), Some(vec![1, 2, 0xFF, 0]));
+    let other = TocKey {
+        kind: TocKind::Log,
+        crc: 0xDEAD_BEEF,
+    };
+    assert_eq!(cache.get(&other), None);
+}
+
+#[wasm_bindgen_test]
+fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
+    use lhgeo_app::radio::sim_backend::{ControlStatus, SimDeviceKind, SimUsbDevice};
+    use std::time::Duration;
+    let dev = SimUsbDevice::new(SimDeviceKind::RadioPa, Box::new(|| Duration::ZERO));
+    assert_eq!(dev.info().bcd_device, 0x0053);
+    // The PA has no radio mode: STALL, like the real dongle.
+    assert_eq!(dev.control_out(0x24, 0, 0, &[]), ControlStatus::Stall);
+    assert_eq!(dev.control_out(0x01, 80, 0, &[]), ControlStatus::Ok);
+    assert_eq!(dev.bulk_in(1, 64), None, "nothing to read before a packet");
+    dev.bulk_out(1, &[0xFF]);
+    let ack = dev.bulk_in(1, 64).expect("ack");
+    assert_eq!(
+        ack[0] & 1,
+        1,
+        "the simulated Crazyflie acks a null packet: {ack:?}"
+    );
+    let geo = lhgeo_app::radio::parse_geometry_json(&dev.true_geometry_json()).expect("json");
+    assert_eq!(geo.len(), 2);
+}
+
+#[wasm_bindgen_test]
+fn panel_reducer_tracks_connect_stream_write_and_errors() {
+    use lhgeo_app::radio::panel::{
+        LinkChoice, PanelAction as A, PanelState, Phase, StreamState, WriteState,
+    };
+    use lhgeo_app::radio::session::PanelError;
+    use lhgeo_crazyflie_link::{LinkError, TransportError};
+    let s = PanelState::default().reduce(A::SetUri("radio://0/10/2M".into()));
+    let s = s.reduce(A::Connecting(LinkChoice::Radio));
+    assert_eq!(s.uri, "radio://0/10/2M", "the URI survives a connect");
+    assert_eq!(s.phase, Phase::Connecting(LinkChoice::Radio));
+    let s = s
+        .reduce(A::Connected {
+            choice: LinkChoice::Radio,
+            device: "Crazyradio 2.0".into(),
+            uri: "radio://0/10/2M/E7E7E7E7E7".into(),
+        })
+        .reduce(A::TocReady)
+        .reduce(A::Records(vec![
+            (None, Some(7)),
+            (Some([1.0, 2.0, 3.0]), None),
+        ]))
+        .reduce(A::Stream(true))
+        .reduce(A::Rates([(0u8, 50.0)].into_iter().collect()));
+    assert_eq!(s.bs.len(), 2);
+    assert_eq!(s.bs[&0].rate_hz, Some(50.0));
+    assert_eq!(
+        s.bs[&1].rate_hz,
+        Some(0.0),
+        "a silent BS shows 0, not a stale rate"
+    );
+    // Re-reading the records after a write keeps the rates.
+    let s = s
+        .reduce(A::WriteStarted(2))
+        .reduce(A::WriteVerified(0b11))
+        .reduce(A::WritePersisted(0b11))
+        .reduce(A::Records(vec![
+            (Some([0.0; 3]), Some(7)),
+            (Some([1.0, 2.0, 3.0]), None),
+        ]));
+    assert_eq!(s.write, WriteState::Persisted(0b11));
+    assert_eq!(s.bs[&0].rate_hz, Some(50.0));
+    // Link loss: idle, stream off, rates cleared, typed error kept.
+    let lost = PanelError::Link(LinkError::Transport(TransportError::Disconnected));
+    let s = s.reduce(A::Ended(Some(lost.clone())));
+    assert_eq!(s.phase, Phase::Idle);
+    assert_eq!(s.stream, StreamState::Off);
+    assert!(s.bs.values().all(|r| r.rate_hz.is_none()));
+    assert_eq!(s.error, Some(lost.clone()));
+    assert!(lost.advice().is_some_and(|a| a.contains("replug")));
+    // A user disconnect is not an error.
+    let s = s.reduce(A::DismissError).reduce(A::Ended(None));
+    assert_eq!(s.error, None);
+    // An operation error while connected keeps the link state.
+    let up = PanelState::default()
+        .reduce(A::Connecting(LinkChoice::Sim))
+        .reduce(A::Connected {
+            choice: LinkChoice::Sim,
+            device: "sim".into(),
+            uri: "radio://0/80/2M/E7E7E7E7E7".into(),
+        })
+        .reduce(A::Error(PanelError::NoGeometry));
+    assert!(matches!(up.phase, Phase::Connected { .. }));
+    assert_eq!(up.error, Some(PanelError::NoGeometry));
+}
