@@ -12,6 +12,9 @@ fn result(name: &str) -> JobResult {
         samples_rejected: 0,
         world_from_bs: Default::default(),
         config_yaml: None,
+        samples: vec![],
+        crossing_beam_m: None,
+        verification_m: None,
         base_stations: vec![BsRow {
             id: 0,
             samples: 3,
@@ -19,6 +22,8 @@ fn result(name: &str) -> JobResult {
             position_m: None,
             residual_rms_rad: None,
             position_sigma_m: None,
+            facing: None,
+            warnings: vec![],
         }],
     }
 }
