@@ -158,6 +158,13 @@ pub struct EstimateOptions {
     /// of packets averaged into each reference sample when space samples are
     /// single packets (cflib's averaging reader: up to 50). 1 = no assumption.
     pub reference_sample_weight: f64,
+    /// Estimate the reference weight from the data instead (variance
+    /// components): after the final round, σ̂² of the reference and of the
+    /// space samples are computed from their residuals, each corrected for
+    /// the samples' 6 pose parameters, and the weight is set to
+    /// σ̂²_space/σ̂²_ref (clamped to [0.01, 1e6]); repeated until it changes by
+    /// less than 10 % (at most 4 times). `reference_sample_weight` is the start.
+    pub reference_sample_weight_auto: bool,
     /// LM options of each refinement round (`loss` is set by the pipeline).
     pub refine: RefineOptions,
     /// Robust scheme.
@@ -176,6 +183,7 @@ impl Default for EstimateOptions {
             reference_distance_m: 1.0,
             min_base_stations: 2,
             reference_sample_weight: 1.0,
+            reference_sample_weight_auto: false,
             refine: RefineOptions::default(),
             robust: RobustOptions::default(),
             fixed_base_stations: Vec::new(),
@@ -329,6 +337,9 @@ pub struct Solution {
     pub refine: RefineReport,
     /// Number of refinement rounds run.
     pub rounds: usize,
+    /// Weight of the reference samples used in the end (estimated when
+    /// `reference_sample_weight_auto`).
+    pub reference_sample_weight: f64,
     /// Diagnostics.
     pub diagnostics: Diagnostics,
     /// Timings.
@@ -404,6 +415,8 @@ pub struct Estimator {
     first_cost: Option<f64>,
     alignment: Option<Alignment>,
     solution: Option<Solution>,
+    reference_weight: f64,
+    weight_rounds: usize,
     timings: Timings,
     started: Clock,
 }
@@ -480,6 +493,7 @@ impl Estimator {
                 candidates.push(i);
             }
         }
+        let reference_weight = options.reference_sample_weight;
         Ok(Estimator {
             session,
             options,
@@ -497,6 +511,8 @@ impl Estimator {
             first_cost: None,
             alignment: None,
             solution: None,
+            reference_weight,
+            weight_rounds: 0,
             timings: Timings::default(),
             started,
         })
@@ -702,7 +718,28 @@ impl Estimator {
             return Ok(());
         }
         // a round has ended
-        if self.final_round || matches!(r.termination(), Some(Termination::Cancelled | Termination::NumericalFailure)) {
+        if matches!(r.termination(), Some(Termination::Cancelled | Termination::NumericalFailure)) {
+            self.phase = Phase::Align;
+            return Ok(());
+        }
+        if self.final_round {
+            if self.options.reference_sample_weight_auto && self.weight_rounds < 4 {
+                if let Some(w) = reference_weight_estimate(r.problem(), r.state(), &self.session) {
+                    let cur = self.reference_weight;
+                    if (w / cur).ln().abs() > 0.1_f64.ln_1p() {
+                        self.weight_rounds += 1;
+                        self.reference_weight = w;
+                        for j in 0..r.problem().sample_count() {
+                            let si = r.problem().sample_session_indices()[j];
+                            if self.session.samples[si].role != SampleRole::Space {
+                                r.set_sample_weight(j, w);
+                            }
+                        }
+                        r.extend_iterations(self.options.refine.max_iterations);
+                        return Ok(());
+                    }
+                }
+            }
             self.phase = Phase::Align;
             return Ok(());
         }
@@ -848,12 +885,40 @@ impl Estimator {
             unestimated_base_stations: unest,
             alignment: al,
             refine: report,
-            rounds: self.round + 1,
+            rounds: self.round + 1 + self.weight_rounds,
+            reference_sample_weight: self.reference_weight,
             diagnostics,
             timings: self.timings,
         });
         Ok(())
     }
+}
+
+/// σ̂²_space / σ̂²_reference from the residuals (each class corrected for its
+/// samples' free pose parameters); None if a class has too few degrees of freedom.
+fn reference_weight_estimate(problem: &Problem, state: &State, session: &Session) -> Option<f64> {
+    let mut ss = [0.0f64; 2];
+    let mut n = [0usize; 2];
+    let mut dof = [0usize; 2];
+    let mut seen = vec![false; problem.sample_count()];
+    for s in problem.observation_stats(state) {
+        let si = problem.sample_session_indices()[s.sample];
+        let class = usize::from(session.samples.get(si).map(|x| x.role) != Some(SampleRole::Space));
+        ss[class] += 8.0 * s.rms_rad * s.rms_rad;
+        n[class] += 8;
+        if !seen[s.sample] {
+            seen[s.sample] = true;
+            if s.sample != 0 {
+                dof[class] += 6;
+            }
+        }
+    }
+    if n[0] < dof[0] + 8 || n[1] < dof[1] + 8 {
+        return None;
+    }
+    let var_space = ss[0] / (n[0] - dof[0]) as f64;
+    let var_ref = ss[1] / (n[1] - dof[1]) as f64;
+    (var_ref > 0.0 && var_space > 0.0).then(|| (var_space / var_ref).clamp(0.01, 1e6))
 }
 
 /// Run the whole pipeline. `progress` is called after every step; returning

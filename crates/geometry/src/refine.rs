@@ -491,6 +491,17 @@ impl Refiner {
         self.nu = 2.0;
     }
 
+    /// Re-weight problem sample `j` (see [`Problem::set_sample_weight`]) and
+    /// continue from the current state (clears the termination).
+    pub fn set_sample_weight(&mut self, j: usize, weight: f64) {
+        self.problem.set_sample_weight(j, weight);
+        self.cost = self.problem.cost(&self.state, &self.options.loss);
+        self.linearized = false;
+        self.termination = None;
+        self.lambda = self.options.initial_lambda;
+        self.nu = 2.0;
+    }
+
     /// Change the relative-cost-decrease tolerance (e.g. tighter for the last round).
     pub fn set_function_tolerance(&mut self, tol: f64) {
         self.options.function_tolerance = tol;

@@ -200,3 +200,21 @@ fn partial_refine_holds_chosen_stations() {
     assert!(e.pos_max > e_free.pos_max, "holding a station at its initial pose costs accuracy");
     assert!(e.pos_max < 0.05);
 }
+
+#[test]
+fn reference_weight_is_estimated_from_the_residuals() {
+    let mut c = SceneConfig::preset_a();
+    c.reference_averaging = 50;
+    c.xy_plane_samples = 6;
+    c.noise = lhgeo_geometry::sim::NoiseModel { sigma: 4e-5, domain: lhgeo_geometry::sim::NoiseDomain::Lh1 };
+    let sim = simulate(&c);
+    let mut o = EstimateOptions::default();
+    o.reference_sample_weight_auto = true;
+    let s = solve(&sim, &o);
+    let w = s.reference_sample_weight;
+    // 9 reference samples: the variance ratio is estimated to a few tens of percent
+    assert!(w > 25.0 && w < 100.0, "estimated weight {w}");
+    let e = errors(&s.world_from_bs, &sim);
+    let e_fixed = errors(&solve(&sim, &opts(&c)).world_from_bs, &sim);
+    assert!(e.pos_max < 1.5 * e_fixed.pos_max, "auto {} vs known weight {}", e.pos_max, e_fixed.pos_max);
+}
