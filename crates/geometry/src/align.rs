@@ -28,6 +28,8 @@
 //! The world point of a raw point is `p_w = s · (world_from_raw · p_raw)`,
 //! a pose maps to `(R_align·R, s·(R_align·t + t_align))`.
 
+#![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > t)` deliberately also rejects NaN
+
 use nalgebra::{Matrix2, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;

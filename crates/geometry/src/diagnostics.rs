@@ -21,6 +21,8 @@
 //!   solving for the stations: each sample's deck pose is solved with the
 //!   stations held fixed (crate::refine::refine_cf_pose).
 
+#![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > t)` deliberately also rejects NaN
+
 use std::collections::BTreeMap;
 
 use nalgebra::{DMatrix, Matrix6, Point3, Vector3, Vector6};

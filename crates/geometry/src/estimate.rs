@@ -665,7 +665,7 @@ impl Estimator {
                 })
                 .map(|(b, v)| (*b, *v))
                 .collect();
-            if obs.len() < need && !(mandatory && !obs.is_empty()) {
+            if obs.len() < need && (!mandatory || obs.is_empty()) {
                 if mandatory {
                     return Err(EstimateError::TooFewBaseStations { session_index: i, role: s.role, have: obs.len(), need });
                 }

@@ -25,10 +25,17 @@ pub mod sim;
 pub mod types;
 
 pub use types::*;
-pub mod so3;
-pub mod residual;
-pub mod problem;
-pub mod refine;
+
+// Estimation pipeline (geom-solver): `estimate` is the entry point
+// (validate → `initial` → `refine` → `align` → `diagnostics`); `problem`
+// holds the parameter layout and gauge, `residual` the angle-domain sweep
+// residual with analytic Jacobians, `so3` the pose manifold.
 pub mod align;
 pub mod diagnostics;
 pub mod estimate;
+pub mod problem;
+pub mod refine;
+pub mod residual;
+pub mod so3;
+
+pub use estimate::{estimate, EstimateError, EstimateOptions, Estimator, Progress, Solution, Stage};

@@ -241,3 +241,32 @@ fn degenerate_sessions_give_typed_errors() {
     drop(e);
     let _ = estimate;
 }
+
+#[test]
+fn options_and_progress_cross_the_worker_boundary_as_json() {
+    // options: partial JSON fills the rest with defaults; full round trip is lossless
+    let o: EstimateOptions = serde_json::from_str(r#"{"reference_distance_m": 2.0, "robust": {"loss": "cauchy"}}"#).unwrap();
+    assert_eq!(o.reference_distance_m, 2.0);
+    assert_eq!(o.robust.loss, lhgeo_geometry::estimate::LossKind::Cauchy);
+    assert_eq!(o.refine, EstimateOptions::default().refine);
+    let back: EstimateOptions = serde_json::from_str(&serde_json::to_string(&o).unwrap()).unwrap();
+    assert_eq!(back, o);
+    // progress values of a real run round-trip too
+    let t = session(11, 3, 20, 4e-5, 0.0);
+    let mut e = Estimator::with_initial(t.session.clone(), EstimateOptions::default(), guess(&t, 12, 0.01, 0.02)).unwrap();
+    while !e.is_done() {
+        let p = e.step().unwrap();
+        let q: lhgeo_geometry::estimate::Progress = serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
+        // (serde_json's default float parsing may differ in the last bit)
+        assert_eq!((p.stage, p.iteration, p.round), (q.stage, q.iteration, q.round));
+        let close = |a: Option<f64>, b: Option<f64>| match (a, b) {
+            (Some(x), Some(y)) => (x - y).abs() <= 1e-14 * x.abs().max(1e-300),
+            (None, None) => true,
+            _ => false,
+        };
+        assert!(close(p.cost, q.cost) && close(p.sigma_rad, q.sigma_rad), "{p:?} {q:?}");
+    }
+    // after the end, step keeps reporting Done and the solution is there
+    assert_eq!(e.step().unwrap().stage, Stage::Done);
+    assert!(e.solution().is_some());
+}
