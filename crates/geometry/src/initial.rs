@@ -977,8 +977,11 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
 }
 
 /// Both geometries of a session that sees only one base station (the
-/// planar mirror ambiguity cannot be resolved without a second one), best
-/// origin reprojection first. The frame is the origin sample's cf frame.
+/// planar mirror ambiguity cannot be resolved without a second one). The
+/// frame is the origin sample's cf frame. Order: the more plausible first —
+/// the one whose station +Z points more upwards in the (flat) origin deck's
+/// frame (stations are mounted upright), ties by origin reprojection RMS;
+/// the UI should still let the user pick.
 /// Errors: no origin sample, no base station, more than one base station
 /// ([`InitialError::NotSingleBaseStation`]: use [`initial_estimate`]), the
 /// origin does not see the station, or its angles are degenerate.
@@ -1030,5 +1033,7 @@ pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>,
             .collect();
         out.push(SingleBsCandidate { bs, world_from_bs, world_from_cf, origin_reprojection_rms: c.reprojection_rms });
     }
+    let up = |c: &SingleBsCandidate| (c.world_from_bs.rotation * Vector3::z()).z;
+    out.sort_by(|a, b| up(b).total_cmp(&up(a)).then(a.origin_reprojection_rms.total_cmp(&b.origin_reprojection_rms)));
     Ok(out)
 }

@@ -21,6 +21,8 @@
 //! `bs_from_c` maps `(c_x, c_y, c_z) ↦ (c_z, c_x, c_y)`.
 //!
 //! ## Algorithm (symbols are the paper's; only used as locals)
+//! Steps 3–6 are the paper's Algorithm 1 (the two rotations from the
+//! homography Jacobian `J` at the model origin and the image point `v`).
 //! 1. Model: the sensors in a plane frame (centroid at 0, plane z = 0):
 //!    `mᵢ ∈ ℝ²`. `cf_from_plane` comes from the scatter matrix's eigenvectors.
 //! 2. Homography `H` (model plane → image) by the normalised DLT (Hartley),

@@ -123,12 +123,15 @@ fn single_base_station_gives_both_candidates() {
     assert!(matches!(est(&s), Err(InitialError::SingleBaseStation { bs: b }) if b == bs));
     let c = single_bs_candidates(&s).expect("candidates");
     assert_eq!(c.len(), 2);
-    assert!(c[0].origin_reprojection_rms <= c[1].origin_reprojection_rms);
     let truth = sim.true_raw_from_bs()[&bs];
     let err = |p: &lhgeo_geometry::Pose| (p.translation.vector - truth.translation.vector).norm();
-    let best = err(&c[0].world_from_bs).min(err(&c[1].world_from_bs));
-    // One of the two is the truth (up to the single-shot origin's noise).
-    assert!(best < 0.1, "{best}");
+    // The first (more upright) is the truth up to the single-shot origin's
+    // noise; the second is its mirror, far away.
+    assert!(err(&c[0].world_from_bs) < 0.1, "{}", err(&c[0].world_from_bs));
+    assert!(err(&c[1].world_from_bs) > 1.0, "{}", err(&c[1].world_from_bs));
+    // Most samples' decks come out level in the true geometry.
+    let level = c[0].world_from_cf.iter().flatten().filter(|p| (p.rotation * nalgebra::Vector3::z()).z > 0.9).count();
+    assert!(level as f64 > 0.9 * c[0].world_from_cf.iter().flatten().count() as f64);
     assert!(c.iter().all(|k| k.world_from_cf[o] == Some(lhgeo_geometry::Pose::identity())));
     // And the full session is not a single-BS session.
     assert!(matches!(single_bs_candidates(&sim.session), Err(InitialError::NotSingleBaseStation { .. })));
