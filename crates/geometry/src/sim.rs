@@ -27,6 +27,20 @@
 //!
 //! A sample needs ≥ 2 visible base stations (like the firmware's
 //! `minBsLhMtchStm = 2`); space samples that would see fewer are redrawn.
+//!
+//! ## Entry points
+//! * [`simulate`]`(&SceneConfig) -> SimulatedSession`: a [`Session`] plus the
+//!   truth (`scene.world_from_bs`, `true_world_from_cf` per sample, outlier
+//!   blocks) and [`SimulatedSession::errors_in_raw_frame`] to score an
+//!   estimate in the raw (origin cf) frame.
+//! * Presets (the benchmark scenes): [`SceneConfig::preset_a`],
+//!   [`SceneConfig::preset_b`], [`SceneConfig::preset_c`],
+//!   [`SceneConfig::preset_outliers`], [`SceneConfig::preset_multi_room`],
+//!   [`SceneConfig::preset_16_bs`].
+//! * Live stream of a simulated deck: [`Scene::visible_angles`] (exact),
+//!   [`Scene::noisy_visible_angles`], [`Scene::visible_raw_sweeps`] /
+//!   [`Scene::noisy_visible_raw_sweeps`] (raw LH2 sweeps through each
+//!   station's calibration, [`crate::calibration`]).
 
 use std::collections::BTreeMap;
 
