@@ -16,6 +16,13 @@
 //! * `rejected` also lists single (sample, BS) measurements
 //!   (`Rejection::bs = Some(id)`) that were dropped although the sample was
 //!   kept: the solver should skip those blocks.
+//! * `single_sample_bs` lists stations whose mirror ambiguity no consensus
+//!   could resolve (seen together with another station in one sample only);
+//!   their pose comes from the upright prior and may be the mirror.
+//! * Mandatory samples (origin, x-axis, xy-plane) that fail the consensus
+//!   are retried with wider tolerances; if all x-axis (or all xy-plane)
+//!   samples still fail, or the origin does, the result is an error
+//!   ([`InitialError::ReferenceSampleRejected`]), never a silent drop.
 //!
 //! ## Noise model (what "relative to distance and noise" means)
 //! IPPE of a deck of radius ρ (RMS sensor distance from the deck centre,
@@ -43,7 +50,14 @@
 //! 5. Alternate (`refinement_passes` times): per sample choose one candidate
 //!    per BS by consensus of the per-BS hypotheses of `world_from_cf`, and
 //!    average; per BS average `world_from_cf · cf_from_bs` over its samples
-//!    (this closes loops, unlike one-pass chaining).
+//!    (this closes loops, unlike one-pass chaining). A station that shares
+//!    no *other* sample with another station does not vote in the sample
+//!    (it would only confirm its own, possibly mirrored, candidate).
+//!
+//! Ties the data cannot decide (a pair seen in one sample only, a
+//! non-voting station) go to the candidate whose station +Z points more
+//! along the deck's +Z ([`InitialOptions::upright_prior`]; base stations are
+//! mounted upright and decks flown level — the rule cflib used before 2022).
 //! 6. Re-express everything in the origin sample's cf frame.
 //!
 //! Averages are IRLS with Huber weights on the normalised residual; rotations
@@ -61,6 +75,7 @@ use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
 /// Options of [`initial_estimate`]. Defaults are tuned on the simulator's
 /// benchmark scenes (see the tests).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct InitialOptions {
     /// Agreement threshold in standard deviations of the predicted error.
     pub n_sigma: f64,
@@ -80,6 +95,24 @@ pub struct InitialOptions {
     pub refinement_passes: usize,
     /// Require x-axis and xy-plane samples (errors if missing).
     pub require_reference_samples: bool,
+    /// Measure how well the stations agree (median over samples of the
+    /// closest normalised distance between two stations' hypotheses) and, if
+    /// it is worse than the noise model predicts, widen all tolerances by
+    /// the ratio and redo steps 3–5 (real data: deck motion within the
+    /// matching window and calibration residuals add to σ).
+    pub adaptive_tolerance: bool,
+    /// Upper bound of that widening.
+    pub max_tolerance_scale: f64,
+    /// Break ties the data cannot decide (a pair seen in one sample, a
+    /// station seen with others in one sample only) in favour of the
+    /// candidate whose base station is more upright relative to the deck
+    /// (+Z of the station towards +Z of the deck), as base stations are
+    /// normally mounted upright and decks flown level. Never overrides a
+    /// consensus.
+    pub upright_prior: bool,
+    /// Origin, x-axis and xy-plane samples that fail the consensus are
+    /// retried with all tolerances multiplied by this (they cannot be dropped).
+    pub reference_tolerance_factor: f64,
 }
 
 impl Default for InitialOptions {
@@ -94,6 +127,10 @@ impl Default for InitialOptions {
             max_seeds: 16,
             refinement_passes: 3,
             require_reference_samples: true,
+            reference_tolerance_factor: 3.0,
+            upright_prior: true,
+            adaptive_tolerance: true,
+            max_tolerance_scale: 4.0,
         }
     }
 }
@@ -182,8 +219,16 @@ pub struct InitialEstimate {
     pub rejected: Vec<Rejection>,
     /// Angle noise σ used for the thresholds, rad.
     pub angle_noise: f64,
+    /// Factor (≥ 1) the tolerances were widened by because the stations
+    /// agreed less well than σ predicts (1 = the noise model fitted).
+    pub consistency_scale: f64,
     /// Per base-station pair `(low id, high id)`.
     pub links: BTreeMap<(BsId, BsId), PairLink>,
+    /// Base stations seen together with another station in only one sample:
+    /// their mirror ambiguity cannot be resolved by consensus (their pose
+    /// follows that sample's best-matching IPPE candidate and may be the
+    /// mirror). The UI should ask for more samples where they are visible.
+    pub single_sample_bs: Vec<BsId>,
 }
 
 impl InitialEstimate {
@@ -308,7 +353,17 @@ struct Block {
     /// Predicted rotation / position σ of a candidate (noise model).
     sigma_rot: f64,
     sigma_pos: f64,
+    /// Per candidate: z-component of the station's +Z axis in the cf frame
+    /// (the upright prior; 0 for all when the prior is off).
+    upright: Vec<f64>,
 }
+
+/// Median over samples of the closest normalised distance between two
+/// stations' hypotheses when the noise model holds: 0.19–0.25 on the
+/// simulator's scenes (A, B, C, outliers, multi-room, 16 BS; n_sigma = 5),
+/// so the upper end triggers no widening there. The real 16-BS recording
+/// measures 0.49 (widening ×1.9).
+const EXPECTED_MEDIAN_CLOSEST: f64 = 0.25;
 
 /// Tolerances of one comparison.
 #[derive(Clone, Copy, Debug)]
@@ -319,13 +374,15 @@ struct Tol {
 
 struct Ctx<'a> {
     opts: &'a InitialOptions,
+    /// Multiplier of all tolerances (1, or `reference_tolerance_factor`).
+    scale: f64,
 }
 
 impl Ctx<'_> {
     fn tol(&self, sigma_rot_sq: f64, sigma_pos_sq: f64) -> Tol {
         Tol {
-            rot: (self.opts.n_sigma * sigma_rot_sq.sqrt()).max(self.opts.min_rotation_tolerance),
-            pos: (self.opts.n_sigma * sigma_pos_sq.sqrt()).max(self.opts.min_position_tolerance),
+            rot: self.scale * (self.opts.n_sigma * sigma_rot_sq.sqrt()).max(self.opts.min_rotation_tolerance),
+            pos: self.scale * (self.opts.n_sigma * sigma_pos_sq.sqrt()).max(self.opts.min_position_tolerance),
         }
     }
 }
@@ -472,6 +529,10 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
                         bs_from_cf: c.iter().map(|k| k.bs_from_cf).collect(),
                         sigma_rot: sigma * d / rho,
                         sigma_pos: sigma * d * d / rho,
+                        upright: c
+                            .iter()
+                            .map(|k| if opts.upright_prior { (k.bs_from_cf.rotation.inverse() * Vector3::z()).z } else { 0.0 })
+                            .collect(),
                     })
                 })
                 .collect()
@@ -484,6 +545,8 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
 struct PairObs {
     /// `bsi_from_bsj` for the candidate combinations.
     hyps: Vec<Pose>,
+    /// Upright prior of each combination (sum of both stations').
+    upright: Vec<f64>,
     sr2: f64,
     sp2: f64,
 }
@@ -495,15 +558,17 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
         for (a, bi) in sample.iter().enumerate() {
             for bj in &sample[a + 1..] {
                 let mut hyps = Vec::with_capacity(4);
-                for ci in &bi.cf_from_bs {
-                    for cj in &bj.cf_from_bs {
+                let mut upright = Vec::with_capacity(4);
+                for (ci, ui) in bi.cf_from_bs.iter().zip(&bi.upright) {
+                    for (cj, uj) in bj.cf_from_bs.iter().zip(&bj.upright) {
                         hyps.push(ci.inverse() * cj);
+                        upright.push(ui + uj);
                     }
                 }
                 let l = hyps[0].translation.vector.norm();
                 let sr2 = bi.sigma_rot.powi(2) + bj.sigma_rot.powi(2);
                 let sp2 = bi.sigma_pos.powi(2) + bj.sigma_pos.powi(2) + (bi.sigma_rot * l).powi(2);
-                obs.entry((bi.bs, bj.bs)).or_default().push(PairObs { hyps, sr2, sp2 });
+                obs.entry((bi.bs, bj.bs)).or_default().push(PairObs { hyps, upright, sr2, sp2 });
             }
         }
     }
@@ -511,29 +576,38 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
     for (key, list) in obs {
         let mut order: Vec<usize> = (0..list.len()).collect();
         order.sort_by(|&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)));
-        let mut best: Option<(usize, f64, Pose, f64, f64)> = None; // (count, cost, hyp, sr2, sp2)
+        // (count, upright votes, cost, hyp, sr2, sp2): most agreeing samples;
+        // on a tie the more upright explanation; then the tighter one.
+        let mut best: Option<(usize, f64, f64, Pose, f64, f64)> = None;
         for &s in order.iter().take(ctx.opts.max_seeds.max(1)) {
             for h in &list[s].hyps {
                 let mut count = 0;
                 let mut cost = 0.0;
+                let mut up = 0.0;
                 for o in &list {
                     let tol = ctx.tol(o.sr2 + list[s].sr2, o.sp2 + list[s].sp2);
-                    let z = o.hyps.iter().map(|g| ndist(h, g, tol)).fold(f64::INFINITY, f64::min);
+                    let (z, u) = o
+                        .hyps
+                        .iter()
+                        .zip(&o.upright)
+                        .map(|(g, u)| (ndist(h, g, tol), *u))
+                        .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
                     if z <= 1.0 {
                         count += 1;
                         cost += z;
+                        up += u;
                     }
                 }
                 let better = match &best {
                     None => true,
-                    Some((c, k, ..)) => count > *c || (count == *c && cost < *k),
+                    Some((c, u, k, ..)) => count > *c || (count == *c && (up > *u + 1e-9 || ((up - *u).abs() <= 1e-9 && cost < *k))),
                 };
                 if better {
-                    best = Some((count, cost, *h, list[s].sr2, list[s].sp2));
+                    best = Some((count, up, cost, *h, list[s].sr2, list[s].sp2));
                 }
             }
         }
-        let Some((_, _, seed, ssr2, ssp2)) = best else { continue };
+        let Some((_, _, _, seed, ssr2, ssp2)) = best else { continue };
         let mut members = Vec::new();
         for o in &list {
             let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
@@ -615,18 +689,32 @@ struct Resolved {
     used: Vec<(usize, usize)>,
     /// Blocks that disagree, with their normalised distance.
     outliers: Vec<(usize, f64)>,
+    /// Smallest normalised distance between two stations' hypotheses.
+    closest: f64,
 }
 
 /// Step 5a: choose one candidate per BS by consensus on `world_from_cf`.
-fn resolve(ctx: &Ctx, blocks: &[Block], world_from_bs: &BTreeMap<BsId, Pose>) -> Result<Resolved, RejectReason> {
-    let known: Vec<(usize, &Block, &Pose)> =
+fn resolve(
+    ctx: &Ctx,
+    blocks: &[Block],
+    world_from_bs: &BTreeMap<BsId, Pose>,
+    unsupported: &BTreeSet<BsId>,
+) -> Result<Resolved, RejectReason> {
+    let all_known: Vec<(usize, &Block, &Pose)> =
         blocks.iter().enumerate().filter_map(|(i, b)| world_from_bs.get(&b.bs).map(|w| (i, b, w))).collect();
-    if known.len() < 2 {
-        return Err(RejectReason::TooFewBaseStations { usable: known.len() });
+    if all_known.len() < 2 {
+        return Err(RejectReason::TooFewBaseStations { usable: all_known.len() });
     }
+    // Stations whose pose rests on this very sample only would confirm
+    // themselves: they do not vote (unless nothing else is left).
+    let voters: Vec<(usize, &Block, &Pose)> = all_known.iter().copied().filter(|(_, b, _)| !unsupported.contains(&b.bs)).collect();
+    let known = if voters.len() >= 2 { voters } else { all_known.clone() };
+    let non_voters: Vec<(usize, &Block, &Pose)> =
+        all_known.iter().copied().filter(|(i, ..)| !known.iter().any(|(j, ..)| j == i)).collect();
     let hyp = |b: &Block, w: &Pose, k: usize| w * b.bs_from_cf[k];
     // (agreeing blocks, cost, matched (block, candidate) pairs)
-    let mut best: Option<(usize, f64, Vec<(usize, usize)>)> = None;
+    type Vote = (usize, f64, Vec<(usize, usize)>);
+    let mut best: Option<Vote> = None;
     let mut closest = f64::INFINITY;
     for &(bi, b, w) in &known {
         for k in 0..b.bs_from_cf.len() {
@@ -704,31 +792,59 @@ fn resolve(ctx: &Ctx, blocks: &[Block], world_from_bs: &BTreeMap<BsId, Pose>) ->
     };
     let used_blocks: BTreeSet<usize> = used.iter().map(|m| m.0).collect();
     let outliers = checked.iter().filter(|c| !used_blocks.contains(&c.0)).map(|c| (c.0, c.2)).collect();
-    Ok(Resolved { world_from_cf, used, outliers })
+    // Non-voters follow the sample (this updates their pose in step 5b):
+    // nothing else can tell their mirror apart, so the upright prior
+    // decides; without it, the candidate closest to their current pose.
+    let mut used = used;
+    for &(i, b, w) in &non_voters {
+        let tol = ctx.tol(2.0 * b.sigma_rot.powi(2), 2.0 * b.sigma_pos.powi(2));
+        let k = if ctx.opts.upright_prior {
+            (0..b.upright.len()).max_by(|&x, &y| b.upright[x].total_cmp(&b.upright[y])).unwrap_or(0)
+        } else {
+            (0..b.bs_from_cf.len())
+                .min_by(|&x, &y| ndist(&world_from_cf, &hyp(b, w, x), tol).total_cmp(&ndist(&world_from_cf, &hyp(b, w, y), tol)))
+                .unwrap_or(0)
+        };
+        used.push((i, k));
+    }
+    Ok(Resolved { world_from_cf, used, outliers, closest })
 }
 
-/// The initial estimate of the base-station and sample poses. See the module docs.
-pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<InitialEstimate, InitialError> {
-    let origin = validate(session, opts)?;
-    let mut rejected = Vec::new();
-    for (i, s) in session.samples.iter().enumerate() {
-        if s.role == SampleRole::Verification {
-            rejected.push(Rejection { sample: i, bs: None, reason: RejectReason::Verification });
-        }
-    }
-    let (blocks, sigma) = build_blocks(session, opts, &mut rejected);
-    let ctx = Ctx { opts };
-    if blocks[origin].len() < 2 {
-        let reason = RejectReason::TooFewBaseStations { usable: blocks[origin].len() };
-        return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason });
-    }
-    let pairs = pair_consensus(&ctx, &blocks);
+/// Steps 3–5 with the given tolerances.
+struct Chained {
+    world_from_bs: BTreeMap<BsId, Pose>,
+    resolved: Vec<Option<Result<Resolved, RejectReason>>>,
+    pairs: BTreeMap<(BsId, BsId), (Pose, PairLink)>,
+    single_sample_bs: Vec<BsId>,
+}
+
+fn chain(session: &Session, blocks: &[Vec<Block>], origin: usize, ctx: &Ctx, ref_ctx: &Ctx) -> Result<Chained, InitialError> {
+    let opts = ctx.opts;
+    let pairs = pair_consensus(ctx, blocks);
 
     // Root: the origin's station with the most agreeing links.
     let weight = |b: BsId| pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>();
     let root = blocks[origin].iter().map(|b| b.bs).max_by_key(|&b| (weight(b), std::cmp::Reverse(b))).unwrap_or(0);
     let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
     let mut world_from_bs = spanning_tree(root, &all, &pairs)?;
+
+    // Per sample: its stations that share no *other* sample with another
+    // station (their pose can only come from this sample).
+    let mut cooccur: BTreeMap<BsId, Vec<usize>> = BTreeMap::new();
+    for (i, b) in blocks.iter().enumerate() {
+        if b.len() >= 2 {
+            for blk in b {
+                cooccur.entry(blk.bs).or_default().push(i);
+            }
+        }
+    }
+    let unsupported: Vec<BTreeSet<BsId>> = blocks
+        .iter()
+        .enumerate()
+        .map(|(i, b)| b.iter().map(|k| k.bs).filter(|bs| cooccur.get(bs).is_none_or(|v| v.iter().all(|&j| j == i))).collect())
+        .collect();
+    let single_sample_bs: Vec<BsId> =
+        cooccur.iter().filter(|(_, v)| v.len() == 1).map(|(&b, _)| b).collect();
 
     // Step 5: alternate sample resolution and base-station averaging.
     let mut resolved: Vec<Option<Result<Resolved, RejectReason>>> = Vec::new();
@@ -737,10 +853,12 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
             .iter()
             .enumerate()
             .map(|(i, b)| {
-                if session.samples[i].role == SampleRole::Verification {
-                    None
-                } else {
-                    Some(resolve(&ctx, b, &world_from_bs))
+                let uns = &unsupported[i];
+                match session.samples[i].role {
+                    SampleRole::Verification => None,
+                    SampleRole::Space => Some(resolve(ctx, b, &world_from_bs, uns)),
+                    // Mandatory samples: retry with wider tolerances before giving up.
+                    _ => Some(resolve(ctx, b, &world_from_bs, uns).or_else(|_| resolve(ref_ctx, b, &world_from_bs, uns))),
                 }
             })
             .collect();
@@ -765,6 +883,53 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
             }
         }
     }
+
+    Ok(Chained { world_from_bs, resolved, pairs, single_sample_bs })
+}
+
+/// The initial estimate of the base-station and sample poses. See the module docs.
+pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<InitialEstimate, InitialError> {
+    let origin = validate(session, opts)?;
+    let mut rejected = Vec::new();
+    for (i, s) in session.samples.iter().enumerate() {
+        if s.role == SampleRole::Verification {
+            rejected.push(Rejection { sample: i, bs: None, reason: RejectReason::Verification });
+        }
+    }
+    let (blocks, sigma) = build_blocks(session, opts, &mut rejected);
+    let ctx = Ctx { opts, scale: 1.0 };
+    let ref_ctx = Ctx { opts, scale: opts.reference_tolerance_factor.max(1.0) };
+    if blocks[origin].len() < 2 {
+        let reason = RejectReason::TooFewBaseStations { usable: blocks[origin].len() };
+        return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason });
+    }
+    // Steps 3–5, then again with tolerances widened by the measured
+    // consistency scale if the data is less consistent than the noise model.
+    let mut chained = chain(session, &blocks, origin, &ctx, &ref_ctx)?;
+    let mut consistency_scale = 1.0;
+    if opts.adaptive_tolerance {
+        let mut z: Vec<f64> = chained
+            .resolved
+            .iter()
+            .filter_map(|r| match r {
+                Some(Ok(r)) => Some(r.closest),
+                Some(Err(RejectReason::Inconsistent { best_normalised_distance })) => Some(*best_normalised_distance),
+                _ => None,
+            })
+            .filter(|z| z.is_finite())
+            .collect();
+        z.sort_by(f64::total_cmp);
+        if let Some(&median) = z.get(z.len() / 2) {
+            let scale = (median / EXPECTED_MEDIAN_CLOSEST).clamp(1.0, opts.max_tolerance_scale.max(1.0));
+            if scale > 1.05 {
+                consistency_scale = scale;
+                let ctx = Ctx { opts, scale };
+                let ref_ctx = Ctx { opts, scale: scale * opts.reference_tolerance_factor.max(1.0) };
+                chained = chain(session, &blocks, origin, &ctx, &ref_ctx)?;
+            }
+        }
+    }
+    let Chained { world_from_bs, resolved, pairs, single_sample_bs } = chained;
 
     // Step 6: the origin sample's cf frame becomes the world frame.
     let origin_pose = match &resolved[origin] {
@@ -808,12 +973,15 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
     }
     rejected.sort_by_key(|r| (r.sample, r.bs));
     let links = pairs.into_iter().map(|(k, (_, l))| (k, l)).collect();
-    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, links })
+    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, consistency_scale, links, single_sample_bs })
 }
 
 /// Both geometries of a session that sees only one base station (the
-/// planar mirror ambiguity cannot be resolved without a second one), best
-/// origin reprojection first. The frame is the origin sample's cf frame.
+/// planar mirror ambiguity cannot be resolved without a second one). The
+/// frame is the origin sample's cf frame. Order: the more plausible first —
+/// the one whose station +Z points more upwards in the (flat) origin deck's
+/// frame (stations are mounted upright), ties by origin reprojection RMS;
+/// the UI should still let the user pick.
 /// Errors: no origin sample, no base station, more than one base station
 /// ([`InitialError::NotSingleBaseStation`]: use [`initial_estimate`]), the
 /// origin does not see the station, or its angles are degenerate.
@@ -865,5 +1033,7 @@ pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>,
             .collect();
         out.push(SingleBsCandidate { bs, world_from_bs, world_from_cf, origin_reprojection_rms: c.reprojection_rms });
     }
+    let up = |c: &SingleBsCandidate| (c.world_from_bs.rotation * Vector3::z()).z;
+    out.sort_by(|a, b| up(b).total_cmp(&up(a)).then(a.origin_reprojection_rms.total_cmp(&b.origin_reprojection_rms)));
     Ok(out)
 }

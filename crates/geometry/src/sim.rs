@@ -27,6 +27,20 @@
 //!
 //! A sample needs ≥ 2 visible base stations (like the firmware's
 //! `minBsLhMtchStm = 2`); space samples that would see fewer are redrawn.
+//!
+//! ## Entry points
+//! * [`simulate`]`(&SceneConfig) -> SimulatedSession`: a [`Session`] plus the
+//!   truth (`scene.world_from_bs`, `true_world_from_cf` per sample, outlier
+//!   blocks) and [`SimulatedSession::errors_in_raw_frame`] to score an
+//!   estimate in the raw (origin cf) frame.
+//! * Presets (the benchmark scenes): [`SceneConfig::preset_a`],
+//!   [`SceneConfig::preset_b`], [`SceneConfig::preset_c`],
+//!   [`SceneConfig::preset_outliers`], [`SceneConfig::preset_multi_room`],
+//!   [`SceneConfig::preset_16_bs`].
+//! * Live stream of a simulated deck: [`Scene::visible_angles`] (exact),
+//!   [`Scene::noisy_visible_angles`], [`Scene::visible_raw_sweeps`] /
+//!   [`Scene::noisy_visible_raw_sweeps`] (raw LH2 sweeps through each
+//!   station's calibration, [`crate::calibration`]).
 
 use std::collections::BTreeMap;
 
@@ -373,6 +387,18 @@ impl Scene {
             .collect()
     }
 
+    /// As [`Scene::visible_angles`] with Gaussian noise (single shot, no
+    /// dropouts or outliers): the live angle stream of a simulated deck.
+    pub fn noisy_visible_angles<R: Rng>(&self, world_from_cf: &Pose, noise: &NoiseModel, rng: &mut R) -> BTreeMap<BsId, BsVectors> {
+        let mut out = self.visible_angles(world_from_cf);
+        if noise.sigma > 0.0 && noise.sigma.is_finite() {
+            for v in out.values_mut() {
+                *v = BsVectors(v.0.map(|a| add_noise(&a, noise, rng)));
+            }
+        }
+        out
+    }
+
     /// As [`Scene::visible_angles`], as raw (uncalibrated) LH2 sweeps of each
     /// sensor via the scene's calibrations and the firmware model
     /// ([`crate::calibration`]).
@@ -384,6 +410,23 @@ impl Scene {
                 (id, raw_of_bs_vectors(&c, &v))
             })
             .collect()
+    }
+
+    /// As [`Scene::visible_raw_sweeps`] with Gaussian noise of σ on each raw
+    /// sweep angle (the domain of `noise` is ignored: raw sweeps are LH2).
+    pub fn noisy_visible_raw_sweeps<R: Rng>(&self, world_from_cf: &Pose, noise: &NoiseModel, rng: &mut R) -> BTreeMap<BsId, [Lh2Sweeps; 4]> {
+        let mut out = self.visible_raw_sweeps(world_from_cf);
+        if let Ok(normal) = Normal::new(0.0, noise.sigma) {
+            if noise.sigma > 0.0 {
+                for v in out.values_mut() {
+                    for s in v.iter_mut() {
+                        s.first += normal.sample(rng);
+                        s.second += normal.sample(rng);
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Visibility of the deck centre from one base station (module docs, item 1).
@@ -443,43 +486,55 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
         (SampleRole::XAxis, flat(config.reference_distance, 0.0, config.origin_yaw + rng.random_range(-0.3..0.3))),
     ];
     for k in 0..config.xy_plane_samples {
-        // Off the X axis: |y| ≥ 0.5 m, inside the volume.
-        let mut y = rng.random_range(0.5..config.volume_max[1].max(0.6));
-        if k % 2 == 1 {
-            y = -rng.random_range(0.5..(-config.volume_min[1]).max(0.6));
+        // Near the origin, off the X axis (0.5 ≤ |y| ≤ 1.5 m), inside the
+        // volume; redrawn (≤ 50 times) until ≥ 2 base stations see it.
+        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let y_max = if sign > 0.0 { config.volume_max[1] } else { -config.volume_min[1] };
+        let mut pose = flat(0.0, sign * 0.5, 0.0);
+        for _ in 0..50 {
+            let y = sign * rng.random_range(0.5..y_max.clamp(0.6, 1.5));
+            let x = rng.random_range(config.volume_min[0].max(-1.5)..config.volume_max[0].min(1.5).max(config.volume_min[0].max(-1.5) + 0.1));
+            pose = flat(x, y, rng.random_range(-3.1..3.1));
+            if scene.visible_angles(&pose).len() >= 2 {
+                break;
+            }
         }
-        let x = rng.random_range(config.volume_min[0]..config.volume_max[0]) * 0.5;
-        refs.push((SampleRole::XyPlane, flat(x, y, rng.random_range(-3.1..3.1))));
+        refs.push((SampleRole::XyPlane, pose));
     }
+    // Reference samples are averages of many packets: no dropouts, less noise.
+    let ref_config = SceneConfig { dropout: 0.0, ..config.clone() };
     let ref_scale = 1.0 / (config.reference_averaging.max(1) as f64).sqrt();
     for (role, pose) in refs {
-        let angles = measure(&scene, config, &pose, ref_scale, None, &mut rng, &mut outlier_blocks, samples.len());
+        let angles = measure(&scene, &ref_config, &pose, ref_scale, None, &mut rng, &mut outlier_blocks, samples.len());
         samples.push(Sample { role, angles, time_s: None });
         truth.push(pose);
     }
 
-    // A smooth random trajectory through the volume.
+    // A smooth random trajectory through the volume: straight legs of
+    // `step` long moves (with jitter) between uniformly drawn waypoints, so
+    // every part of a long volume is visited.
     let lo = Vector3::from(config.volume_min);
     let hi = Vector3::from(config.volume_max);
+    let draw = |rng: &mut ChaCha8Rng| Vector3::from_fn(|i, _| if hi[i] > lo[i] { rng.random_range(lo[i]..hi[i]) } else { lo[i] });
     let mut pos = (lo + hi) * 0.5;
+    let mut waypoint = draw(&mut rng);
     let mut yaw: f64 = 0.0;
-    let step = (hi - lo).norm() / 12.0;
+    let step = 0.4;
     for role in [SampleRole::Space, SampleRole::Verification] {
         let n = if role == SampleRole::Space { config.space_samples } else { config.verification_samples };
         let mut made = 0;
         let mut attempts = 0;
         while made < n && attempts < 100 * (n + 1) {
             attempts += 1;
-            let d = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-            pos += d * step;
+            let to = waypoint - pos;
+            if to.norm() < step {
+                waypoint = draw(&mut rng);
+            }
+            let dir = if to.norm() > 1e-9 { to.normalize() } else { Vector3::x() };
+            let jitter = Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
+            pos += (dir + jitter) * step.min(to.norm().max(0.05));
             for i in 0..3 {
-                // Reflect at the walls.
-                if pos[i] < lo[i] {
-                    pos[i] = (2.0 * lo[i] - pos[i]).min(hi[i]);
-                }
-                if pos[i] > hi[i] {
-                    pos[i] = (2.0 * hi[i] - pos[i]).max(lo[i]);
-                }
+                pos[i] = pos[i].clamp(lo[i], hi[i]);
             }
             yaw += rng.random_range(-0.8..0.8);
             let tilt = config.max_tilt;
@@ -499,6 +554,23 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
         }
     }
     SimulatedSession { session: Session { deck: config.deck, samples }, scene, true_world_from_cf: truth, outlier_blocks }
+}
+
+/// One sensor's angles with Gaussian noise in the given domain.
+fn add_noise<R: Rng>(a: &Lh1Angles, noise: &NoiseModel, rng: &mut R) -> Lh1Angles {
+    let Ok(normal) = Normal::new(0.0, noise.sigma) else {
+        return *a;
+    };
+    if noise.sigma <= 0.0 {
+        return *a;
+    }
+    match noise.domain {
+        NoiseDomain::Lh1 => Lh1Angles { horizontal: a.horizontal + normal.sample(rng), vertical: a.vertical + normal.sample(rng) },
+        NoiseDomain::Lh2 => {
+            let s = lh2_of_lh1(a);
+            lh1_of_lh2(&Lh2Sweeps { first: s.first + normal.sample(rng), second: s.second + normal.sample(rng) })
+        }
+    }
 }
 
 /// Noisy, possibly outlying angles of one sample (module docs, items 1–5).
@@ -522,25 +594,10 @@ fn measure(
             exact.retain(|k, _| keep.contains(k));
         }
     }
-    let sigma = config.noise.sigma * noise_scale;
-    let normal = Normal::new(0.0, sigma.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"));
+    let noise = NoiseModel { sigma: config.noise.sigma * noise_scale, domain: config.noise.domain };
     let mut out = BTreeMap::new();
     for (id, v) in exact {
-        let mut noisy = v.0.map(|a| {
-            if sigma <= 0.0 {
-                return a;
-            }
-            match config.noise.domain {
-                NoiseDomain::Lh1 => Lh1Angles {
-                    horizontal: a.horizontal + normal.sample(rng),
-                    vertical: a.vertical + normal.sample(rng),
-                },
-                NoiseDomain::Lh2 => {
-                    let s = lh2_of_lh1(&a);
-                    lh1_of_lh2(&Lh2Sweeps { first: s.first + normal.sample(rng), second: s.second + normal.sample(rng) })
-                }
-            }
-        });
+        let mut noisy = v.0.map(|a| add_noise(&a, &noise, rng));
         let o = config.outliers;
         if o.fraction > 0.0 && o.max_offset > 0.0 && rng.random_bool(o.fraction.clamp(0.0, 1.0)) {
             let k = rng.random_range(0..4);
