@@ -55,7 +55,7 @@ use crate::align::{align_state, AlignError, Alignment};
 use crate::diagnostics::{diagnose, Diagnostics, DiagnosticsOptions};
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
-use crate::refine::{initial_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
+use crate::refine::{initial_cf_pose, refine_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
 use crate::residual::RobustLoss;
 use crate::types::{BsId, Pose, SampleRole, Session};
 
@@ -134,6 +134,10 @@ pub struct RobustOptions {
     pub reject_sigmas: Option<f64>,
     /// Finish with plain least squares (maximum likelihood on the inliers).
     pub final_squared: bool,
+    /// After the robust rounds, re-admit samples and observations that the
+    /// initial estimate rejected if the refined stations explain them (every
+    /// residual below the rejection threshold; needs `reject_sigmas`).
+    pub readmit: bool,
     /// Relative-cost tolerance of the intermediate robust rounds (the final
     /// round uses `EstimateOptions::refine`'s tolerances).
     pub round_function_tolerance: f64,
@@ -141,7 +145,7 @@ pub struct RobustOptions {
 
 impl Default for RobustOptions {
     fn default() -> Self {
-        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, round_function_tolerance: 1e-6 }
+        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, readmit: true, round_function_tolerance: 1e-6 }
     }
 }
 
@@ -759,10 +763,10 @@ impl Estimator {
         self.final_round = true;
         let final_loss = if robust.final_squared { RobustLoss::Squared } else { loss_of(robust.loss, robust.scale_sigmas * sigma) };
         let mut removed: BTreeSet<(usize, usize)> = BTreeSet::new();
-        if let Some(k) = robust.reject_sigmas {
-            // the MAD of fitted residuals underestimates σ by √((m − n)/m)
-            let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
-            let thr = k * sigma * (m / (m - n).max(1.0)).sqrt();
+        // the MAD of fitted residuals underestimates σ by √((m − n)/m)
+        let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
+        let thr_opt = robust.reject_sigmas.map(|k| k * sigma * (m / (m - n).max(1.0)).sqrt());
+        if let Some(thr) = thr_opt {
             let stats = r.problem().observation_stats(r.state());
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
             for s in &stats {
@@ -790,26 +794,75 @@ impl Estimator {
                 }
             }
         }
-        if removed.is_empty() {
+        // re-admit what the initial estimate dropped but the refined geometry explains
+        let need = self.options.min_base_stations.max(2);
+        let mut readd_obs: BTreeMap<usize, Vec<(BsId, crate::types::BsVectors)>> = BTreeMap::new();
+        let mut readmit: Vec<(usize, Pose, Vec<(BsId, crate::types::BsVectors)>)> = Vec::new();
+        if let (Some(thr), true) = (thr_opt, robust.readmit) {
+            let (problem, state) = (r.problem(), r.state());
+            let deck = &self.session.deck;
+            let raw_bs: BTreeMap<BsId, Pose> = problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
+            let in_problem: BTreeMap<usize, usize> =
+                problem.sample_session_indices().iter().enumerate().map(|(j, &si)| (si, j)).collect();
+            self.rejected_obs.retain(|ro| {
+                if !matches!(ro.reason, ObservationRejectReason::Initial { .. }) {
+                    return true;
+                }
+                let (Some(&j), Some(bs)) = (in_problem.get(&ro.session_index), raw_bs.get(&ro.bs)) else { return true };
+                let Some(v) = self.session.samples.get(ro.session_index).and_then(|x| x.angles.get(&ro.bs)) else { return true };
+                let sw = problem.sample_weight(j).sqrt();
+                if sw * max_abs_residual(bs, &state.world_from_cf[j], deck, v) < thr {
+                    readd_obs.entry(j).or_default().push((ro.bs, *v));
+                    false
+                } else {
+                    true
+                }
+            });
+            self.rejected.retain(|rs| {
+                if !matches!(rs.reason, RejectReason::Initial { .. } | RejectReason::NoInitialPose) {
+                    return true;
+                }
+                let Some(smp) = self.session.samples.get(rs.session_index) else { return true };
+                if smp.role != SampleRole::Space {
+                    return true;
+                }
+                let known = crate::refine::known_stations(&raw_bs, &smp.angles);
+                let Some(init) = initial_cf_pose(&known, deck) else { return true };
+                let fit = refine_cf_pose(&known, deck, &init, &loss_of(LossKind::Huber, robust.scale_sigmas * sigma));
+                let good: Vec<(BsId, crate::types::BsVectors)> = smp
+                    .angles
+                    .iter()
+                    .filter(|(b, v)| raw_bs.get(b).is_some_and(|bs| max_abs_residual(bs, &fit.world_from_cf, deck, v) < thr))
+                    .map(|(b, v)| (*b, *v))
+                    .collect();
+                if good.len() >= need {
+                    readmit.push((rs.session_index, fit.world_from_cf, good));
+                    false
+                } else {
+                    true
+                }
+            });
+        }
+        if removed.is_empty() && readd_obs.is_empty() && readmit.is_empty() {
             // continue from the current state with the final loss and tolerance
             r.set_loss(final_loss);
             r.set_function_tolerance(self.options.refine.function_tolerance);
             r.extend_iterations(self.options.refine.max_iterations);
             return Ok(());
         }
-        // rebuild without the removed observations
-        let need = self.options.min_base_stations.max(2);
+        // rebuild without the removed observations, with the re-admitted ones
         let (problem, state) = (r.problem(), r.state());
         let mut weights = Vec::new();
         let mut samples = Vec::new();
         let mut poses = Vec::new();
         for j in 0..problem.sample_count() {
             let si = problem.sample_session_indices()[j];
-            let obs: Vec<_> = problem
+            let mut obs: Vec<_> = problem
                 .observations_of(j)
                 .filter(|(b, _)| !removed.contains(&(j, *b)))
                 .map(|(b, a)| (problem.bs_ids()[b], crate::types::BsVectors(*a)))
                 .collect();
+            obs.extend(readd_obs.remove(&j).unwrap_or_default());
             let mandatory = self.session.samples[si].role != SampleRole::Space;
             if !mandatory && obs.len() < need {
                 self.rejected.push(RejectedSample {
@@ -821,6 +874,11 @@ impl Estimator {
             samples.push(ProblemSample { session_index: si, observations: obs });
             poses.push(state.world_from_cf[j]);
             weights.push(problem.sample_weight(j));
+        }
+        for (si, pose, obs) in readmit {
+            samples.push(ProblemSample { session_index: si, observations: obs });
+            poses.push(pose);
+            weights.push(1.0);
         }
         let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
         let ids: Vec<BsId> = seen.into_iter().collect();
@@ -892,6 +950,12 @@ impl Estimator {
         });
         Ok(())
     }
+}
+
+/// Largest |residual| of one observation, rad.
+fn max_abs_residual(world_from_bs: &Pose, world_from_cf: &Pose, deck: &crate::types::DeckGeometry, v: &crate::types::BsVectors) -> f64 {
+    let pg = crate::residual::PairGeometry::new(world_from_bs, world_from_cf);
+    (0..4).map(|k| pg.residual(&deck.sensors[k], &v.0[k]).amax()).fold(0.0, f64::max)
 }
 
 /// σ̂²_space / σ̂²_reference from the residuals (each class corrected for its

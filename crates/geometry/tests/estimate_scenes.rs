@@ -218,3 +218,26 @@ fn reference_weight_is_estimated_from_the_residuals() {
     let e_fixed = errors(&solve(&sim, &opts(&c)).world_from_bs, &sim);
     assert!(e.pos_max < 1.5 * e_fixed.pos_max, "auto {} vs known weight {}", e.pos_max, e_fixed.pos_max);
 }
+
+#[test]
+fn samples_the_initial_estimate_dropped_are_readmitted_when_consistent() {
+    let mut c = SceneConfig::preset_c(); // σ = 2e-4: the initial estimate is conservative here
+    c.reference_averaging = 50;
+    let sim = simulate(&c);
+    let mut off = opts(&c);
+    off.robust.readmit = false;
+    let s_off = solve(&sim, &off);
+    let s_on = solve(&sim, &opts(&c));
+    let dropped_by_initial = |s: &Solution| {
+        s.rejected_samples.iter().filter(|r| matches!(r.reason, lhgeo_geometry::estimate::RejectReason::Initial { .. })).count()
+            + s.rejected_observations
+                .iter()
+                .filter(|r| matches!(r.reason, lhgeo_geometry::estimate::ObservationRejectReason::Initial { .. }))
+                .count()
+    };
+    assert!(dropped_by_initial(&s_off) > 0, "the scene should exercise re-admission");
+    assert!(dropped_by_initial(&s_on) < dropped_by_initial(&s_off));
+    assert!(s_on.world_from_cf.len() >= s_off.world_from_cf.len());
+    let (e_on, e_off) = (errors(&s_on.world_from_bs, &sim), errors(&s_off.world_from_bs, &sim));
+    assert!(e_on.pos_mean < 1.2 * e_off.pos_mean, "on {} off {}", e_on.pos_mean, e_off.pos_mean);
+}
