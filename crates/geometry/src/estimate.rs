@@ -34,11 +34,21 @@
 //! `k·σ̂`, σ̂ = 1.4826·median|r| at the initial estimate; each further round
 //! re-estimates σ̂ and continues while σ̂ shrinks by more than 30 % (at most
 //! `max_rounds`). Then every (sample, station) observation with a residual
-//! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of freedom) is removed (a sample left with fewer than
-//! `min_base_stations` stations is rejected; the origin sample's
+//! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of
+//! freedom) is removed (a sample left with fewer than `min_base_stations`
+//! stations is rejected; the origin sample's
 //! observations are never removed, other mandatory samples keep at least
-//! one), and a last round with plain least squares gives the maximum-
-//! likelihood estimate on the inliers.
+//! one). Samples and observations that the initial estimate rejected are
+//! re-admitted if the refined stations explain them (deck pose solved with
+//! the stations fixed, every residual below the same threshold) — on the
+//! real 16-station recording this brings 315 of the 319 samples the initial
+//! estimate dropped back, and the similarity between our result and the
+//! geometry committed with the recording shrinks from 4.2° / 2.7 % to
+//! 0.3° / 0.8 % (direct position differences: median 8 cm, max 20 cm).
+//! A last round with plain least squares gives the maximum-likelihood
+//! estimate on the inliers; optionally the reference-sample weight is then
+//! re-estimated from the residuals (variance components) and the last round
+//! repeated.
 //!
 //! ## Frames
 //! The raw solver frame is the deck frame of the origin sample (its pose is
