@@ -241,3 +241,24 @@ fn samples_the_initial_estimate_dropped_are_readmitted_when_consistent() {
     let (e_on, e_off) = (errors(&s_on.world_from_bs, &sim), errors(&s_off.world_from_bs, &sim));
     assert!(e_on.pos_mean < 1.2 * e_off.pos_mean, "on {} off {}", e_on.pos_mean, e_off.pos_mean);
 }
+
+#[test]
+fn warm_start_with_a_new_station_falls_back_to_the_initial_estimate() {
+    use lhgeo_geometry::estimate::{drive, Estimator};
+    let mut c = SceneConfig::preset_a();
+    c.reference_averaging = 50;
+    let sim = simulate(&c);
+    // the previous session never saw station 3
+    let mut before = sim.session.clone();
+    for s in before.samples.iter_mut() {
+        s.angles.remove(&3);
+    }
+    before.samples.retain(|s| s.angles.len() >= 2);
+    let prev = solve(&SimulatedSession { session: before, ..sim.clone() }, &opts(&c));
+    assert!(!prev.world_from_bs.contains_key(&3));
+    let mut e = Estimator::warm_start(sim.session.clone(), opts(&c), &prev).unwrap();
+    drive(&mut e, &mut |_| ControlFlow::Continue(())).unwrap();
+    let s = e.into_solution().unwrap();
+    assert!(s.world_from_bs.contains_key(&3));
+    assert!(errors(&s.world_from_bs, &sim).pos_max < 3e-4);
+}
