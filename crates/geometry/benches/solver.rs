@@ -5,6 +5,12 @@
 //! cargo bench -p lhgeo-geometry --bench solver             # all scenes
 //! cargo bench -p lhgeo-geometry --bench solver -- a crb    # only some
 //! ```
+//! Filters: `a` (4 BS × 200), `b` (8 × 400, ≤ 4 visible), `c` (σ = 2e-4),
+//! `outliers` (5 % up to 3°, with its clean twin), `multi` (multi-room
+//! chain), `iter` (cost of one LM step), `crb` (30 seeds each of A and C),
+//! `big10k`, `big` (16 BS × 10k / 30k / 100k samples).
+//! Times are wall clock of `estimate` (best of the repetitions), split by
+//! stage from `Solution::timings`.
 //!
 //! Scenes are the simulator presets (crate::sim). Reference samples are
 //! averaged over 50 packets (`reference_averaging = 50`, as cflib's averaging
