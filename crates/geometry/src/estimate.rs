@@ -644,10 +644,11 @@ impl Estimator {
             None => initial_estimate(&self.session, &self.options.initial)?.into(),
         };
         let dropped: BTreeSet<(usize, BsId)> = guess.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
-        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
+        let is_candidate: BTreeSet<usize> = self.candidates.iter().copied().collect();
+        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let n = self.session.samples.len();
         let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
-        self.rejected.extend(guess.rejected.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
+        self.rejected.extend(guess.rejected.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let need = self.options.min_base_stations.max(2);
         let mut samples = Vec::new();
         let mut poses = Vec::new();
