@@ -62,6 +62,20 @@
 //!
 //! Averages are IRLS with Huber weights on the normalised residual; rotations
 //! are averaged as sign-aligned weighted quaternion means.
+//!
+//! ## Measured (tests `initial_*`, seeded simulator scenes)
+//! * Samples kept: ≥ 99 % on scenes A/B/C and for σ = 0…2e-4 rad (LH1),
+//!   where cflib 0.1.34 rejects 76 % at 2e-4; all 42 outlier blocks (3°
+//!   reflections) of the outlier scene rejected; real 16-BS recording
+//!   2041 / 2071 (tolerance widened ×1.9 by the measured consistency).
+//! * Shape (BS positions after a rigid fit to the truth): 2–3 mm (A),
+//!   6–9 mm (B), 14–28 mm at σ = 2e-4, 7–14 mm multi-room; real data
+//!   median 7 cm / max 12 cm vs the committed `Lighthouse_x16.yaml`
+//!   (BS 14: 10 cm; cflib: 4.8 m).
+//! * Raw-frame error is larger (A: ≈ 0.1 m, 1.5°): the frame is the single
+//!   origin sample's deck pose, known only to that sample's precision
+//!   (≈ σ·d/ρ rad). It shrinks with averaged reference samples (17 mm at
+//!   50 packets) and is a gauge choice the refinement keeps, not a shape error.
 
 use std::collections::{BTreeMap, BTreeSet};
 
