@@ -110,3 +110,32 @@ fn sparsely_visited_origin_room_does_not_flip_the_frame() {
     }
     assert!(flagged > 0, "the weakly linked stations are reported");
 }
+
+#[test]
+fn large_hall_far_stations_keep_samples() {
+    // Distance-relative thresholds: 8 stations on a 7.5 m ring, 4.5 m high,
+    // up to 12 m away, σ = 1e-4 rad. IPPE errors grow as d² here (≈ 0.5 m
+    // per sample at 10 m), far beyond cflib's absolute 0.5 m / 0.8 m limits.
+    use lhgeo_geometry::sim::{BsLayout, NoiseDomain, NoiseModel, Ring};
+    let mut cfg = SceneConfig::preset_b();
+    cfg.seed = 21;
+    cfg.layout = BsLayout::Ring(Ring {
+        count: 8,
+        radius: 7.5,
+        height: 4.5,
+        center: [0.0, 0.0],
+        aim_at: [0.0, 0.0, 0.5],
+        jitter_position: 0.3,
+        jitter_angle: 5f64.to_radians(),
+        phase: 0.2,
+    });
+    cfg.volume_min = [-6.0, -6.0, 0.0];
+    cfg.volume_max = [6.0, 6.0, 2.5];
+    cfg.visibility.max_range = 12.0;
+    cfg.noise = NoiseModel { sigma: 1e-4, domain: NoiseDomain::Lh1 };
+    let (sim, est, e) = run("large hall", &cfg);
+    assert_eq!(e.bs_missing, 0);
+    assert!(est.kept_samples() as f64 >= 0.95 * used_samples(&sim) as f64);
+    assert!(e.bs_position_aligned_max < 0.15, "{e:?}");
+    assert!(e.bs_rotation_max < 5f64.to_radians(), "{e:?}");
+}
