@@ -34,11 +34,21 @@
 //! `k·σ̂`, σ̂ = 1.4826·median|r| at the initial estimate; each further round
 //! re-estimates σ̂ and continues while σ̂ shrinks by more than 30 % (at most
 //! `max_rounds`). Then every (sample, station) observation with a residual
-//! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of freedom) is removed (a sample left with fewer than
-//! `min_base_stations` stations is rejected; the origin sample's
+//! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of
+//! freedom) is removed (a sample left with fewer than `min_base_stations`
+//! stations is rejected; the origin sample's
 //! observations are never removed, other mandatory samples keep at least
-//! one), and a last round with plain least squares gives the maximum-
-//! likelihood estimate on the inliers.
+//! one). Samples and observations that the initial estimate rejected are
+//! re-admitted if the refined stations explain them (deck pose solved with
+//! the stations fixed, every residual below the same threshold) — on the
+//! real 16-station recording this brings 315 of the 319 samples the initial
+//! estimate dropped back, and the similarity between our result and the
+//! geometry committed with the recording shrinks from 4.2° / 2.7 % to
+//! 0.3° / 0.8 % (direct position differences: median 8 cm, max 20 cm).
+//! A last round with plain least squares gives the maximum-likelihood
+//! estimate on the inliers; optionally the reference-sample weight is then
+//! re-estimated from the residuals (variance components) and the last round
+//! repeated.
 //!
 //! ## Frames
 //! The raw solver frame is the deck frame of the origin sample (its pose is
@@ -55,7 +65,7 @@ use crate::align::{align_state, AlignError, Alignment};
 use crate::diagnostics::{diagnose, Diagnostics, DiagnosticsOptions};
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
-use crate::refine::{initial_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
+use crate::refine::{initial_cf_pose, refine_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
 use crate::residual::RobustLoss;
 use crate::types::{BsId, Pose, SampleRole, Session};
 
@@ -134,6 +144,10 @@ pub struct RobustOptions {
     pub reject_sigmas: Option<f64>,
     /// Finish with plain least squares (maximum likelihood on the inliers).
     pub final_squared: bool,
+    /// After the robust rounds, re-admit samples and observations that the
+    /// initial estimate rejected if the refined stations explain them (every
+    /// residual below the rejection threshold; needs `reject_sigmas`).
+    pub readmit: bool,
     /// Relative-cost tolerance of the intermediate robust rounds (the final
     /// round uses `EstimateOptions::refine`'s tolerances).
     pub round_function_tolerance: f64,
@@ -141,7 +155,7 @@ pub struct RobustOptions {
 
 impl Default for RobustOptions {
     fn default() -> Self {
-        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, round_function_tolerance: 1e-6 }
+        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, readmit: true, round_function_tolerance: 1e-6 }
     }
 }
 
@@ -158,6 +172,13 @@ pub struct EstimateOptions {
     /// of packets averaged into each reference sample when space samples are
     /// single packets (cflib's averaging reader: up to 50). 1 = no assumption.
     pub reference_sample_weight: f64,
+    /// Estimate the reference weight from the data instead (variance
+    /// components): after the final round, σ̂² of the reference and of the
+    /// space samples are computed from their residuals, each corrected for
+    /// the samples' 6 pose parameters, and the weight is set to
+    /// σ̂²_space/σ̂²_ref (clamped to [0.01, 1e6]); repeated until it changes by
+    /// less than 10 % (at most 4 times). `reference_sample_weight` is the start.
+    pub reference_sample_weight_auto: bool,
     /// LM options of each refinement round (`loss` is set by the pipeline).
     pub refine: RefineOptions,
     /// Robust scheme.
@@ -176,6 +197,7 @@ impl Default for EstimateOptions {
             reference_distance_m: 1.0,
             min_base_stations: 2,
             reference_sample_weight: 1.0,
+            reference_sample_weight_auto: false,
             refine: RefineOptions::default(),
             robust: RobustOptions::default(),
             fixed_base_stations: Vec::new(),
@@ -329,6 +351,9 @@ pub struct Solution {
     pub refine: RefineReport,
     /// Number of refinement rounds run.
     pub rounds: usize,
+    /// Weight of the reference samples used in the end (estimated when
+    /// `reference_sample_weight_auto`).
+    pub reference_sample_weight: f64,
     /// Diagnostics.
     pub diagnostics: Diagnostics,
     /// Timings.
@@ -404,6 +429,8 @@ pub struct Estimator {
     first_cost: Option<f64>,
     alignment: Option<Alignment>,
     solution: Option<Solution>,
+    reference_weight: f64,
+    weight_rounds: usize,
     timings: Timings,
     started: Clock,
 }
@@ -480,6 +507,7 @@ impl Estimator {
                 candidates.push(i);
             }
         }
+        let reference_weight = options.reference_sample_weight;
         Ok(Estimator {
             session,
             options,
@@ -497,6 +525,8 @@ impl Estimator {
             first_cost: None,
             alignment: None,
             solution: None,
+            reference_weight,
+            weight_rounds: 0,
             timings: Timings::default(),
             started,
         })
@@ -614,10 +644,11 @@ impl Estimator {
             None => initial_estimate(&self.session, &self.options.initial)?.into(),
         };
         let dropped: BTreeSet<(usize, BsId)> = guess.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
-        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
+        let is_candidate: BTreeSet<usize> = self.candidates.iter().copied().collect();
+        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let n = self.session.samples.len();
         let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
-        self.rejected.extend(guess.rejected.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
+        self.rejected.extend(guess.rejected.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let need = self.options.min_base_stations.max(2);
         let mut samples = Vec::new();
         let mut poses = Vec::new();
@@ -649,7 +680,7 @@ impl Estimator {
                 })
                 .map(|(b, v)| (*b, *v))
                 .collect();
-            if obs.len() < need && !(mandatory && !obs.is_empty()) {
+            if obs.len() < need && (!mandatory || obs.is_empty()) {
                 if mandatory {
                     return Err(EstimateError::TooFewBaseStations { session_index: i, role: s.role, have: obs.len(), need });
                 }
@@ -702,7 +733,28 @@ impl Estimator {
             return Ok(());
         }
         // a round has ended
-        if self.final_round || matches!(r.termination(), Some(Termination::Cancelled | Termination::NumericalFailure)) {
+        if matches!(r.termination(), Some(Termination::Cancelled | Termination::NumericalFailure)) {
+            self.phase = Phase::Align;
+            return Ok(());
+        }
+        if self.final_round {
+            if self.options.reference_sample_weight_auto && self.weight_rounds < 4 {
+                if let Some(w) = reference_weight_estimate(r.problem(), r.state(), &self.session) {
+                    let cur = self.reference_weight;
+                    if (w / cur).ln().abs() > 0.1_f64.ln_1p() {
+                        self.weight_rounds += 1;
+                        self.reference_weight = w;
+                        for j in 0..r.problem().sample_count() {
+                            let si = r.problem().sample_session_indices()[j];
+                            if self.session.samples[si].role != SampleRole::Space {
+                                r.set_sample_weight(j, w);
+                            }
+                        }
+                        r.extend_iterations(self.options.refine.max_iterations);
+                        return Ok(());
+                    }
+                }
+            }
             self.phase = Phase::Align;
             return Ok(());
         }
@@ -722,10 +774,10 @@ impl Estimator {
         self.final_round = true;
         let final_loss = if robust.final_squared { RobustLoss::Squared } else { loss_of(robust.loss, robust.scale_sigmas * sigma) };
         let mut removed: BTreeSet<(usize, usize)> = BTreeSet::new();
-        if let Some(k) = robust.reject_sigmas {
-            // the MAD of fitted residuals underestimates σ by √((m − n)/m)
-            let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
-            let thr = k * sigma * (m / (m - n).max(1.0)).sqrt();
+        // the MAD of fitted residuals underestimates σ by √((m − n)/m)
+        let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
+        let thr_opt = robust.reject_sigmas.map(|k| k * sigma * (m / (m - n).max(1.0)).sqrt());
+        if let Some(thr) = thr_opt {
             let stats = r.problem().observation_stats(r.state());
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
             for s in &stats {
@@ -753,26 +805,75 @@ impl Estimator {
                 }
             }
         }
-        if removed.is_empty() {
+        // re-admit what the initial estimate dropped but the refined geometry explains
+        let need = self.options.min_base_stations.max(2);
+        let mut readd_obs: BTreeMap<usize, Vec<(BsId, crate::types::BsVectors)>> = BTreeMap::new();
+        let mut readmit: Vec<(usize, Pose, Vec<(BsId, crate::types::BsVectors)>)> = Vec::new();
+        if let (Some(thr), true) = (thr_opt, robust.readmit) {
+            let (problem, state) = (r.problem(), r.state());
+            let deck = &self.session.deck;
+            let raw_bs: BTreeMap<BsId, Pose> = problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
+            let in_problem: BTreeMap<usize, usize> =
+                problem.sample_session_indices().iter().enumerate().map(|(j, &si)| (si, j)).collect();
+            self.rejected_obs.retain(|ro| {
+                if !matches!(ro.reason, ObservationRejectReason::Initial { .. }) {
+                    return true;
+                }
+                let (Some(&j), Some(bs)) = (in_problem.get(&ro.session_index), raw_bs.get(&ro.bs)) else { return true };
+                let Some(v) = self.session.samples.get(ro.session_index).and_then(|x| x.angles.get(&ro.bs)) else { return true };
+                let sw = problem.sample_weight(j).sqrt();
+                if sw * max_abs_residual(bs, &state.world_from_cf[j], deck, v) < thr {
+                    readd_obs.entry(j).or_default().push((ro.bs, *v));
+                    false
+                } else {
+                    true
+                }
+            });
+            self.rejected.retain(|rs| {
+                if !matches!(rs.reason, RejectReason::Initial { .. } | RejectReason::NoInitialPose) {
+                    return true;
+                }
+                let Some(smp) = self.session.samples.get(rs.session_index) else { return true };
+                if smp.role != SampleRole::Space {
+                    return true;
+                }
+                let known = crate::refine::known_stations(&raw_bs, &smp.angles);
+                let Some(init) = initial_cf_pose(&known, deck) else { return true };
+                let fit = refine_cf_pose(&known, deck, &init, &loss_of(LossKind::Huber, robust.scale_sigmas * sigma));
+                let good: Vec<(BsId, crate::types::BsVectors)> = smp
+                    .angles
+                    .iter()
+                    .filter(|(b, v)| raw_bs.get(b).is_some_and(|bs| max_abs_residual(bs, &fit.world_from_cf, deck, v) < thr))
+                    .map(|(b, v)| (*b, *v))
+                    .collect();
+                if good.len() >= need {
+                    readmit.push((rs.session_index, fit.world_from_cf, good));
+                    false
+                } else {
+                    true
+                }
+            });
+        }
+        if removed.is_empty() && readd_obs.is_empty() && readmit.is_empty() {
             // continue from the current state with the final loss and tolerance
             r.set_loss(final_loss);
             r.set_function_tolerance(self.options.refine.function_tolerance);
             r.extend_iterations(self.options.refine.max_iterations);
             return Ok(());
         }
-        // rebuild without the removed observations
-        let need = self.options.min_base_stations.max(2);
+        // rebuild without the removed observations, with the re-admitted ones
         let (problem, state) = (r.problem(), r.state());
         let mut weights = Vec::new();
         let mut samples = Vec::new();
         let mut poses = Vec::new();
         for j in 0..problem.sample_count() {
             let si = problem.sample_session_indices()[j];
-            let obs: Vec<_> = problem
+            let mut obs: Vec<_> = problem
                 .observations_of(j)
                 .filter(|(b, _)| !removed.contains(&(j, *b)))
                 .map(|(b, a)| (problem.bs_ids()[b], crate::types::BsVectors(*a)))
                 .collect();
+            obs.extend(readd_obs.remove(&j).unwrap_or_default());
             let mandatory = self.session.samples[si].role != SampleRole::Space;
             if !mandatory && obs.len() < need {
                 self.rejected.push(RejectedSample {
@@ -784,6 +885,11 @@ impl Estimator {
             samples.push(ProblemSample { session_index: si, observations: obs });
             poses.push(state.world_from_cf[j]);
             weights.push(problem.sample_weight(j));
+        }
+        for (si, pose, obs) in readmit {
+            samples.push(ProblemSample { session_index: si, observations: obs });
+            poses.push(pose);
+            weights.push(1.0);
         }
         let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
         let ids: Vec<BsId> = seen.into_iter().collect();
@@ -848,12 +954,46 @@ impl Estimator {
             unestimated_base_stations: unest,
             alignment: al,
             refine: report,
-            rounds: self.round + 1,
+            rounds: self.round + 1 + self.weight_rounds,
+            reference_sample_weight: self.reference_weight,
             diagnostics,
             timings: self.timings,
         });
         Ok(())
     }
+}
+
+/// Largest |residual| of one observation, rad.
+fn max_abs_residual(world_from_bs: &Pose, world_from_cf: &Pose, deck: &crate::types::DeckGeometry, v: &crate::types::BsVectors) -> f64 {
+    let pg = crate::residual::PairGeometry::new(world_from_bs, world_from_cf);
+    (0..4).map(|k| pg.residual(&deck.sensors[k], &v.0[k]).amax()).fold(0.0, f64::max)
+}
+
+/// σ̂²_space / σ̂²_reference from the residuals (each class corrected for its
+/// samples' free pose parameters); None if a class has too few degrees of freedom.
+fn reference_weight_estimate(problem: &Problem, state: &State, session: &Session) -> Option<f64> {
+    let mut ss = [0.0f64; 2];
+    let mut n = [0usize; 2];
+    let mut dof = [0usize; 2];
+    let mut seen = vec![false; problem.sample_count()];
+    for s in problem.observation_stats(state) {
+        let si = problem.sample_session_indices()[s.sample];
+        let class = usize::from(session.samples.get(si).map(|x| x.role) != Some(SampleRole::Space));
+        ss[class] += 8.0 * s.rms_rad * s.rms_rad;
+        n[class] += 8;
+        if !seen[s.sample] {
+            seen[s.sample] = true;
+            if s.sample != 0 {
+                dof[class] += 6;
+            }
+        }
+    }
+    if n[0] < dof[0] + 8 || n[1] < dof[1] + 8 {
+        return None;
+    }
+    let var_space = ss[0] / (n[0] - dof[0]) as f64;
+    let var_ref = ss[1] / (n[1] - dof[1]) as f64;
+    (var_ref > 0.0 && var_space > 0.0).then(|| (var_space / var_ref).clamp(0.01, 1e6))
 }
 
 /// Run the whole pipeline. `progress` is called after every step; returning

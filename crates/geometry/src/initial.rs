@@ -62,6 +62,20 @@
 //!
 //! Averages are IRLS with Huber weights on the normalised residual; rotations
 //! are averaged as sign-aligned weighted quaternion means.
+//!
+//! ## Measured (tests `initial_*`, seeded simulator scenes)
+//! * Samples kept: ≥ 99 % on scenes A/B/C and for σ = 0…2e-4 rad (LH1),
+//!   where cflib 0.1.34 rejects 76 % at 2e-4; all 42 outlier blocks (3°
+//!   reflections) of the outlier scene rejected; real 16-BS recording
+//!   2041 / 2071 (tolerance widened ×1.9 by the measured consistency).
+//! * Shape (BS positions after a rigid fit to the truth): 2–3 mm (A),
+//!   6–9 mm (B), 14–28 mm at σ = 2e-4, 7–14 mm multi-room; real data
+//!   median 7 cm / max 12 cm vs the committed `Lighthouse_x16.yaml`
+//!   (BS 14: 10 cm; cflib: 4.8 m).
+//! * Raw-frame error is larger (A: ≈ 0.1 m, 1.5°): the frame is the single
+//!   origin sample's deck pose, known only to that sample's precision
+//!   (≈ σ·d/ρ rad). It shrinks with averaged reference samples (17 mm at
+//!   50 packets) and is a gauge choice the refinement keeps, not a shape error.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -977,8 +991,11 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
 }
 
 /// Both geometries of a session that sees only one base station (the
-/// planar mirror ambiguity cannot be resolved without a second one), best
-/// origin reprojection first. The frame is the origin sample's cf frame.
+/// planar mirror ambiguity cannot be resolved without a second one). The
+/// frame is the origin sample's cf frame. Order: the more plausible first —
+/// the one whose station +Z points more upwards in the (flat) origin deck's
+/// frame (stations are mounted upright), ties by origin reprojection RMS;
+/// the UI should still let the user pick.
 /// Errors: no origin sample, no base station, more than one base station
 /// ([`InitialError::NotSingleBaseStation`]: use [`initial_estimate`]), the
 /// origin does not see the station, or its angles are degenerate.
@@ -1030,5 +1047,7 @@ pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>,
             .collect();
         out.push(SingleBsCandidate { bs, world_from_bs, world_from_cf, origin_reprojection_rms: c.reprojection_rms });
     }
+    let up = |c: &SingleBsCandidate| (c.world_from_bs.rotation * Vector3::z()).z;
+    out.sort_by(|a, b| up(b).total_cmp(&up(a)).then(a.origin_reprojection_rms.total_cmp(&b.origin_reprojection_rms)));
     Ok(out)
 }
