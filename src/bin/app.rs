@@ -6,6 +6,19 @@
 //! of the browser tests (`tests/e2e/fake-usb.js`) forwards to, so the real
 //! WebUSB code of the app runs against the simulator.
 
+/// Control run for the end-to-end test: the same job the worker runs, but on
+/// the page's main thread. Returns the milliseconds it blocked the page, so
+/// the test can show that the worker run blocked far less.
+#[cfg(target_arch = "wasm32")]
+#[wasm_bindgen::prelude::wasm_bindgen]
+pub fn solve_on_main_thread(bytes: &[u8]) -> f64 {
+    use lhgeo_app::job::{Job, StepOutcome};
+    let t0 = js_sys::Date::now();
+    let mut job = Job::start("control", bytes.to_vec());
+    while let StepOutcome::Progress(_) = job.step() {}
+    js_sys::Date::now() - t0
+}
+
 #[cfg(target_arch = "wasm32")]
 mod sim_usb_backend {
     use std::time::Duration;
