@@ -65,6 +65,8 @@ test('the demo solves in the worker with progress, and the page stays responsive
     const bytes = new Uint8Array(await (await fetch('demo/session.yaml')).arrayBuffer());
     return window.wasmBindings.solve_on_main_thread(bytes);
   });
+  const workerMs = Number((await page.$eval('#result p', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]);
+  console.log(`demo: ${workerMs} ms in the worker, ${controlMs.toFixed(0)} ms on the main thread (control), largest main-thread gap ${maxGap.toFixed(0)} ms, ${updates} progress events`);
   assert.ok(maxGap < 250 || maxGap < controlMs / 2,
     `main thread stalled ${maxGap.toFixed(0)} ms during the worker solve (the same solve on the main thread: ${controlMs.toFixed(0)} ms)`);
   assert.equal(await result.getAttribute('data-converged'), 'true');
