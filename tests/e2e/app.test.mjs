@@ -1,45 +1,14 @@
-// End-to-end: the release build in Debian's headless Chromium.
-// DIST (default ../../dist), CHROMIUM (default /usr/bin/chromium), BASE (use an
-// already running server instead of our own), ARTIFACTS (screenshots).
-import { test, before, after } from 'node:test';
+// End-to-end: the release build in Debian's headless Chromium (set-up and
+// environment variables: harness.mjs).
+import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdir, readFile } from 'node:fs/promises';
-import { dirname, join } from 'node:path';
-import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
-import { serve } from './server.mjs';
+import { readFile } from 'node:fs/promises';
+import { join } from 'node:path';
+import { ARTIFACTS, openApp, useBrowser } from './harness.mjs';
 
-const here = dirname(fileURLToPath(import.meta.url));
-const DIST = process.env.DIST ?? join(here, '..', '..', 'dist');
-const ARTIFACTS = process.env.ARTIFACTS ?? join(here, 'artifacts');
-const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
+useBrowser();
 
-let server, browser, base;
-
-before(async () => {
-  if (process.env.BASE) base = process.env.BASE; else { server = await serve(DIST); base = server.url; }
-  await mkdir(ARTIFACTS, { recursive: true });
-  browser = await chromium.launch({
-    executablePath: CHROMIUM, headless: true,
-    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
-           '--disable-component-update', '--disable-sync'],
-  });
-});
-after(async () => { await browser?.close(); await server?.close(); });
-
-async function openPage() {
-  const context = await browser.newContext({ viewport: { width: 1100, height: 800 }, acceptDownloads: true });
-  await context.addInitScript({ path: join(here, 'fake-usb.js') });
-  const page = await context.newPage();
-  const problems = [];
-  page.on('pageerror', (e) => problems.push(`pageerror: ${e.message}`));
-  page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
-  const workers = [];
-  page.on('worker', (w) => workers.push(w.url()));
-  await page.goto(base);
-  await page.waitForSelector('#demo');
-  return { context, page, problems, workers };
-}
+const openPage = () => openApp({ readySelector: '#demo', viewport: { width: 1100, height: 800 }, acceptDownloads: true });
 
 // Largest gap between 10 ms timer ticks on the main thread, from now on.
 const startStallMonitor = (page) => page.evaluate(() => {

@@ -2,47 +2,21 @@
 // (src/radio, crates/crazyflie-link) against the link crate's simulated
 // Crazyradio / Crazyflie, compiled into the app and exported as
 // wasmBindings.SimUsbBackend, behind the fake navigator.usb (fake-usb.js).
-import { test, before, after } from 'node:test';
+import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdir } from 'node:fs/promises';
-import { dirname, join } from 'node:path';
-import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
-import { serve } from './server.mjs';
+import { join } from 'node:path';
+import { ARTIFACTS, openApp, useBrowser } from './harness.mjs';
 
-const here = dirname(fileURLToPath(import.meta.url));
-const DIST = process.env.DIST ?? join(here, '..', '..', 'dist');
-const ARTIFACTS = process.env.ARTIFACTS ?? join(here, 'artifacts');
-const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
-
-let server, browser, base;
-
-before(async () => {
-  if (process.env.BASE) base = process.env.BASE; else { server = await serve(DIST); base = server.url; }
-  await mkdir(ARTIFACTS, { recursive: true });
-  browser = await chromium.launch({
-    executablePath: CHROMIUM, headless: true,
-    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
-           '--disable-component-update', '--disable-sync'],
-  });
-});
-after(async () => { await browser?.close(); await server?.close(); });
+useBrowser();
 
 // A page whose fake navigator.usb is backed by the simulator (`kind`: radio-pa, radio2, usb).
 async function openPage(kind) {
-  const context = await browser.newContext({ viewport: { width: 1100, height: 900 } });
-  await context.addInitScript({ path: join(here, 'fake-usb.js') });
-  const page = await context.newPage();
-  const problems = [];
-  page.on('pageerror', (e) => problems.push(`pageerror: ${e.message}`));
-  page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
-  await page.goto(base);
-  await page.waitForSelector('#connect-radio');
+  const { context, page, problems } = await openApp({ readySelector: '#connect-radio', viewport: { width: 1100, height: 900 } });
   if (kind) {
     await page.waitForFunction(() => window.wasmBindings?.SimUsbBackend);
     await page.evaluate((k) => {
       window.__fakeUsbBackend = new window.wasmBindings.SimUsbBackend(k);
-      // The lead's solver result is not wired yet: write the simulator's true room.
+      // No solve ran in this page, so the panel writes the simulator's true room (test hook).
       window.__lhgeoTestGeometry = window.__fakeUsbBackend.trueGeometryJson();
     }, kind);
   }
