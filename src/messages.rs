@@ -32,7 +32,7 @@ pub enum SolverEvent {
     /// The job finished; `result` says whether the solution converged.
     Done {
         job: JobId,
-        result: JobResult,
+        result: Box<JobResult>,
         worker: WorkerInfo,
     },
     /// The input could not be used. The page shows `error` and keeps what it had.

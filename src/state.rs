@@ -16,9 +16,9 @@ pub enum SolveState {
         progress: Option<Progress>,
         updates: u32,
     },
+    /// The job finished; its result is `AppState::last_result`.
     Done {
-        result: JobResult,
-        worker: WorkerInfo,
+        /// Progress events received while it ran.
         updates: u32,
     },
     Cancelled {
@@ -114,23 +114,12 @@ impl AppState {
                     SolveState::Running { updates, .. } => *updates,
                     _ => 0,
                 };
-                self.last_result = Some((result.clone(), worker));
-                self.solve = SolveState::Done {
-                    result,
-                    worker,
-                    updates,
-                };
+                self.last_result = Some((*result, worker));
+                self.solve = SolveState::Done { updates };
             }
             SolverEvent::Failed { job, error } if is_current(job) => {
                 self.error = Some(error.to_string());
-                self.solve = match self.last_result.clone() {
-                    Some((result, worker)) => SolveState::Done {
-                        result,
-                        worker,
-                        updates: 0,
-                    },
-                    None => SolveState::Idle,
-                };
+                self.solve = SolveState::Idle;
             }
             SolverEvent::Cancelled { job } if is_current(job) => {
                 let file_name = match &self.solve {

@@ -100,7 +100,7 @@ impl Worker for SolverWorker {
                         run.requester,
                         SolverEvent::Done {
                             job: id,
-                            result: *result,
+                            result,
                             worker,
                         },
                     );

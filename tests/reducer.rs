@@ -58,7 +58,7 @@ fn progress_then_done_counts_updates_and_keeps_result() {
     }));
     let s = s.reduce(Action::Solver(SolverEvent::Done {
         job,
-        result: result("a"),
+        result: Box::new(result("a")),
         worker: W,
     }));
     assert!(
@@ -82,7 +82,7 @@ fn failure_shows_error_and_keeps_previous_result() {
     });
     let s = s.reduce(Action::Solver(SolverEvent::Done {
         job: j1,
-        result: result("good"),
+        result: Box::new(result("good")),
         worker: W,
     }));
     let j2 = s.new_job_id();
@@ -103,7 +103,8 @@ fn failure_shows_error_and_keeps_previous_result() {
         s.error.as_deref(),
         Some("cannot read bad: line 3: not YAML")
     );
-    assert!(matches!(&s.solve, SolveState::Done { result, .. } if result.file_name == "good"));
+    assert_eq!(s.solve, SolveState::Idle);
+    assert_eq!(s.last_result.as_ref().map(|(r, _)| r.file_name.as_str()), Some("good"));
 }
 
 #[test]
@@ -121,7 +122,7 @@ fn events_of_a_replaced_job_are_ignored() {
     });
     let s = s.reduce(Action::Solver(SolverEvent::Done {
         job: j1,
-        result: result("old"),
+        result: Box::new(result("old")),
         worker: W,
     }));
     assert!(matches!(&s.solve, SolveState::Running { file_name, .. } if file_name == "new"));

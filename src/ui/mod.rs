@@ -24,7 +24,7 @@ struct Store(AppState);
 impl Reducible for Store {
     type Action = Action;
     fn reduce(self: Rc<Self>, action: Action) -> Rc<Self> {
-        Rc::new(Store((*self).0.clone().reduce(action)))
+        Rc::new(Store(self.0.clone().reduce(action)))
     }
 }
 
