@@ -11,13 +11,13 @@
 
 use std::collections::BTreeMap;
 
-use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
 use lhgeo_formats::GroupingOptions;
+use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
+use lhgeo_geometry::diagnostics::Weakness;
 use lhgeo_geometry::estimate::{EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
-use lhgeo_geometry::diagnostics::Weakness;
-use nalgebra::Vector3;
 use lhgeo_geometry::{Session, SystemConfig, SystemType};
+use nalgebra::Vector3;
 
 use crate::messages::{BsRow, JobError, JobResult, Progress, SamplePoint, Stage};
 

@@ -15,11 +15,7 @@ pub type JobId = u32;
 pub enum SolverRequest {
     /// Read `bytes` (an uploaded file or the embedded demo) and solve it.
     /// A new `Solve` replaces a running one.
-    Solve {
-        job: JobId,
-        file_name: String,
-        bytes: Vec<u8>,
-    },
+    Solve { job: JobId, file_name: String, bytes: Vec<u8> },
     /// Stop the job as soon as the current step ends.
     Cancel { job: JobId },
 }
@@ -30,11 +26,7 @@ pub enum SolverEvent {
     /// Sent after every step of a running job.
     Progress { job: JobId, progress: Progress },
     /// The job finished; `result` says whether the solution converged.
-    Done {
-        job: JobId,
-        result: Box<JobResult>,
-        worker: WorkerInfo,
-    },
+    Done { job: JobId, result: Box<JobResult>, worker: WorkerInfo },
     /// The input could not be used. The page shows `error` and keeps what it had.
     Failed { job: JobId, error: JobError },
     /// The job stopped on request.

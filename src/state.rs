@@ -75,12 +75,7 @@ impl AppState {
             Action::Started { job, file_name } => {
                 self.next_job_id = job;
                 self.error = None;
-                self.solve = SolveState::Running {
-                    job,
-                    file_name,
-                    progress: None,
-                    updates: 0,
-                };
+                self.solve = SolveState::Running { job, file_name, progress: None, updates: 0 };
             }
             Action::CancelRequested => {}
             Action::Solver(event) => self.apply_event(event),
@@ -95,21 +90,12 @@ impl AppState {
         let is_current = |job: JobId| current == Some(job);
         match event {
             SolverEvent::Progress { job, progress } if is_current(job) => {
-                if let SolveState::Running {
-                    progress: p,
-                    updates,
-                    ..
-                } = &mut self.solve
-                {
+                if let SolveState::Running { progress: p, updates, .. } = &mut self.solve {
                     *p = Some(progress);
                     *updates += 1;
                 }
             }
-            SolverEvent::Done {
-                job,
-                result,
-                worker,
-            } if is_current(job) => {
+            SolverEvent::Done { job, result, worker } if is_current(job) => {
                 let updates = match &self.solve {
                     SolveState::Running { updates, .. } => *updates,
                     _ => 0,

@@ -25,8 +25,8 @@ use wasm_bindgen::closure::Closure;
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_futures::JsFuture;
 use web_sys::{
-    UsbControlTransferParameters, UsbDevice, UsbDeviceFilter, UsbDeviceRequestOptions,
-    UsbInTransferResult, UsbOutTransferResult, UsbRecipient, UsbRequestType, UsbTransferStatus,
+    UsbControlTransferParameters, UsbDevice, UsbDeviceFilter, UsbDeviceRequestOptions, UsbInTransferResult,
+    UsbOutTransferResult, UsbRecipient, UsbRequestType, UsbTransferStatus,
 };
 
 /// Crazyradio PA and Crazyradio 2.0 (legacy USB protocol) share this id.
@@ -35,17 +35,14 @@ pub const CRAZYRADIO_VID: u16 = CRAZYRADIO_VID_PID.0;
 pub const CRAZYRADIO_PID: u16 = CRAZYRADIO_VID_PID.1;
 
 /// Where the user finds the udev rule and the WinUSB instructions.
-pub const HELP_REF: &str =
-    "README.md, section \"Browser requirements\" (also under \"USB help\" below)";
+pub const HELP_REF: &str = "README.md, section \"Browser requirements\" (also under \"USB help\" below)";
 
 /// What can go wrong talking to a USB device from the browser.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum UsbError {
     /// No `navigator.usb` (Firefox, Safari, insecure page).
-    #[error(
-        "this browser has no WebUSB: use Chrome or Edge on a secure (https or localhost) page"
-    )]
+    #[error("this browser has no WebUSB: use Chrome or Edge on a secure (https or localhost) page")]
     Unavailable,
     /// `requestDevice` rejected with `NotFoundError`.
     #[error("no device chosen (the chooser was closed or no matching device is plugged in)")]
@@ -102,12 +99,7 @@ impl UsbError {
 
 /// Maps a rejected WebUSB promise (a `DOMException`) to a [`UsbError`].
 pub fn map_js_error(err: &JsValue) -> UsbError {
-    let get = |k: &str| {
-        Reflect::get(err, &JsValue::from_str(k))
-            .ok()
-            .and_then(|v| v.as_string())
-            .unwrap_or_default()
-    };
+    let get = |k: &str| Reflect::get(err, &JsValue::from_str(k)).ok().and_then(|v| v.as_string()).unwrap_or_default();
     let (name, message) = (get("name"), get("message"));
     match name.as_str() {
         "NotFoundError" if message.contains("disconnected") => UsbError::Disconnected,
@@ -177,9 +169,7 @@ pub async fn request_device(kind: DeviceKind) -> Result<UsbDevice, UsbError> {
     filter.set_product_id(pid);
     let opts = UsbDeviceRequestOptions::new(&[filter]);
     // A test double need not be `instanceof USBDevice`: every call below is structural.
-    Ok(wait(usb.request_device(&opts).unchecked_into())
-        .await?
-        .unchecked_into())
+    Ok(wait(usb.request_device(&opts).unchecked_into()).await?.unchecked_into())
 }
 
 /// Devices this origin was granted before and that are plugged in
@@ -187,9 +177,7 @@ pub async fn request_device(kind: DeviceKind) -> Result<UsbDevice, UsbError> {
 /// used to reconnect without the chooser.
 pub async fn granted_devices() -> Result<Vec<(DeviceKind, UsbDevice)>, UsbError> {
     let usb = usb()?;
-    let list: js_sys::Array = wait(usb.get_devices().unchecked_into())
-        .await?
-        .unchecked_into();
+    let list: js_sys::Array = wait(usb.get_devices().unchecked_into()).await?.unchecked_into();
     Ok(list
         .iter()
         .filter_map(|d| {
@@ -202,9 +190,7 @@ pub async fn granted_devices() -> Result<Vec<(DeviceKind, UsbDevice)>, UsbError>
 /// The kind of a device, from its ids.
 pub fn kind_of(d: &UsbDevice) -> Option<DeviceKind> {
     let id = (d.vendor_id(), d.product_id());
-    [DeviceKind::Crazyradio, DeviceKind::CrazyflieUsb]
-        .into_iter()
-        .find(|k| k.vid_pid() == id)
+    [DeviceKind::Crazyradio, DeviceKind::CrazyflieUsb].into_iter().find(|k| k.vid_pid() == id)
 }
 
 /// Listens to `navigator.usb` `connect` / `disconnect` events (granted
@@ -217,14 +203,8 @@ pub struct Hotplug {
 
 impl Drop for Hotplug {
     fn drop(&mut self) {
-        let _ = self.usb.remove_event_listener_with_callback(
-            "connect",
-            self.on_connect.as_ref().unchecked_ref(),
-        );
-        let _ = self.usb.remove_event_listener_with_callback(
-            "disconnect",
-            self.on_disconnect.as_ref().unchecked_ref(),
-        );
+        let _ = self.usb.remove_event_listener_with_callback("connect", self.on_connect.as_ref().unchecked_ref());
+        let _ = self.usb.remove_event_listener_with_callback("disconnect", self.on_disconnect.as_ref().unchecked_ref());
     }
 }
 
@@ -234,31 +214,22 @@ pub fn watch_hotplug(f: Rc<dyn Fn(bool, DeviceKind, UsbDevice)>) -> Option<Hotpl
     let usb = usb().ok()?;
     let handler = |plugged: bool| {
         let f = f.clone();
-        Closure::<dyn FnMut(web_sys::UsbConnectionEvent)>::new(
-            move |e: web_sys::UsbConnectionEvent| {
-                let d = e.device();
-                if let Some(k) = kind_of(&d) {
-                    f(plugged, k, d);
-                }
-            },
-        )
+        Closure::<dyn FnMut(web_sys::UsbConnectionEvent)>::new(move |e: web_sys::UsbConnectionEvent| {
+            let d = e.device();
+            if let Some(k) = kind_of(&d) {
+                f(plugged, k, d);
+            }
+        })
     };
     let (on_connect, on_disconnect) = (handler(true), handler(false));
-    usb.add_event_listener_with_callback("connect", on_connect.as_ref().unchecked_ref())
-        .ok()?;
-    usb.add_event_listener_with_callback("disconnect", on_disconnect.as_ref().unchecked_ref())
-        .ok()?;
-    Some(Hotplug {
-        usb,
-        on_connect,
-        on_disconnect,
-    })
+    usb.add_event_listener_with_callback("connect", on_connect.as_ref().unchecked_ref()).ok()?;
+    usb.add_event_listener_with_callback("disconnect", on_disconnect.as_ref().unchecked_ref()).ok()?;
+    Some(Hotplug { usb, on_connect, on_disconnect })
 }
 
 /// Product string of a device (for "Reconnect …" labels).
 pub fn product_name(d: &UsbDevice) -> String {
-    d.product_name()
-        .unwrap_or_else(|| format!("{:04x}:{:04x}", d.vendor_id(), d.product_id()))
+    d.product_name().unwrap_or_else(|| format!("{:04x}:{:04x}", d.vendor_id(), d.product_id()))
 }
 
 fn device_info(d: &UsbDevice) -> DeviceInfo {
@@ -319,11 +290,7 @@ impl WebUsbTransport {
             });
         }
         open_and_claim(&device).await?;
-        Ok(Rc::new(WebUsbTransport {
-            device,
-            info,
-            closed: Cell::new(false),
-        }))
+        Ok(Rc::new(WebUsbTransport { device, info, closed: Cell::new(false) }))
     }
 
     /// The underlying WebUSB device (to reconnect to it later).
@@ -349,13 +316,7 @@ impl WebUsbTransport {
     }
 
     fn setup(request: u8, value: u16, index: u16) -> UsbControlTransferParameters {
-        UsbControlTransferParameters::new(
-            index,
-            UsbRecipient::Device,
-            request,
-            UsbRequestType::Vendor,
-            value,
-        )
+        UsbControlTransferParameters::new(index, UsbRecipient::Device, request, UsbRequestType::Vendor, value)
     }
 }
 
@@ -364,10 +325,7 @@ fn status_error(s: UsbTransferStatus) -> Option<UsbError> {
         UsbTransferStatus::Ok => None,
         UsbTransferStatus::Stall => Some(UsbError::Stall),
         UsbTransferStatus::Babble => Some(UsbError::Babble),
-        _ => Some(UsbError::Other {
-            name: "status".into(),
-            message: format!("{s:?}"),
-        }),
+        _ => Some(UsbError::Other { name: "status".into(), message: format!("{s:?}") }),
     }
 }
 
@@ -380,12 +338,8 @@ fn in_result(v: JsValue) -> Result<Vec<u8>, UsbError> {
     Ok(res
         .data()
         .map(|dv| {
-            Uint8Array::new_with_byte_offset_and_length(
-                &dv.buffer(),
-                dv.byte_offset() as u32,
-                dv.byte_length() as u32,
-            )
-            .to_vec()
+            Uint8Array::new_with_byte_offset_and_length(&dv.buffer(), dv.byte_offset() as u32, dv.byte_length() as u32)
+                .to_vec()
         })
         .unwrap_or_default())
 }
@@ -418,11 +372,8 @@ impl UsbTransport for WebUsbTransport {
             let p = if data.is_empty() {
                 self.device.control_transfer_out(&setup).unchecked_into()
             } else {
-                t(self
-                    .device
-                    .control_transfer_out_with_u8_slice(&setup, data)
-                    .map_err(|e| map_js_error(&e)))?
-                .unchecked_into()
+                t(self.device.control_transfer_out_with_u8_slice(&setup, data).map_err(|e| map_js_error(&e)))?
+                    .unchecked_into()
             };
             t(async { out_result(wait(p).await?) }.await)
         }
@@ -439,43 +390,26 @@ impl UsbTransport for WebUsbTransport {
         async move {
             self.check_open()?;
             let setup = Self::setup(request, value, index);
-            let p = self
-                .device
-                .control_transfer_in(&setup, length)
-                .unchecked_into();
+            let p = self.device.control_transfer_in(&setup, length).unchecked_into();
             t(async { in_result(wait(p).await?) }.await)
         }
         .boxed_local()
     }
 
-    fn bulk_out<'a>(
-        &'a self,
-        endpoint: u8,
-        data: &'a [u8],
-    ) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+    fn bulk_out<'a>(&'a self, endpoint: u8, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         async move {
             self.check_open()?;
-            let p = t(self
-                .device
-                .transfer_out_with_u8_slice(endpoint, data)
-                .map_err(|e| map_js_error(&e)))?
-            .unchecked_into();
+            let p = t(self.device.transfer_out_with_u8_slice(endpoint, data).map_err(|e| map_js_error(&e)))?
+                .unchecked_into();
             t(async { out_result(wait(p).await?) }.await)
         }
         .boxed_local()
     }
 
-    fn bulk_in<'a>(
-        &'a self,
-        endpoint: u8,
-        length: usize,
-    ) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
+    fn bulk_in<'a>(&'a self, endpoint: u8, length: usize) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
         async move {
             self.check_open()?;
-            let p = self
-                .device
-                .transfer_in(endpoint, length as u32)
-                .unchecked_into();
+            let p = self.device.transfer_in(endpoint, length as u32).unchecked_into();
             t(async { in_result(wait(p).await?) }.await)
         }
         .boxed_local()

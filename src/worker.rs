@@ -34,13 +34,7 @@ impl Running {
         };
         if due {
             self.last_sent = Some((p.stage, now));
-            scope.respond(
-                self.requester,
-                SolverEvent::Progress {
-                    job: self.job_id,
-                    progress: p,
-                },
-            );
+            scope.respond(self.requester, SolverEvent::Progress { job: self.job_id, progress: p });
         }
     }
 }
@@ -61,9 +55,7 @@ fn now_ms() -> f64 {
 }
 
 fn in_dedicated_worker() -> bool {
-    js_sys::global()
-        .dyn_into::<web_sys::DedicatedWorkerGlobalScope>()
-        .is_ok()
+    js_sys::global().dyn_into::<web_sys::DedicatedWorkerGlobalScope>().is_ok()
 }
 
 fn schedule(scope: &WorkerScope<SolverWorker>, job: JobId) {
@@ -92,18 +84,8 @@ impl Worker for SolverWorker {
             match run.job.step() {
                 StepOutcome::Progress(p) => run.report(scope, p),
                 StepOutcome::Done(result) => {
-                    let worker = WorkerInfo {
-                        in_worker: in_dedicated_worker(),
-                        elapsed_ms: now_ms() - run.started_ms,
-                    };
-                    scope.respond(
-                        run.requester,
-                        SolverEvent::Done {
-                            job: id,
-                            result,
-                            worker,
-                        },
-                    );
+                    let worker = WorkerInfo { in_worker: in_dedicated_worker(), elapsed_ms: now_ms() - run.started_ms };
+                    scope.respond(run.requester, SolverEvent::Done { job: id, result, worker });
                     self.running = None;
                     return;
                 }
@@ -122,11 +104,7 @@ impl Worker for SolverWorker {
 
     fn received(&mut self, scope: &WorkerScope<Self>, msg: SolverRequest, who: HandlerId) {
         match msg {
-            SolverRequest::Solve {
-                job,
-                file_name,
-                bytes,
-            } => {
+            SolverRequest::Solve { job, file_name, bytes } => {
                 let started_ms = now_ms();
                 let j = Job::start(&file_name, bytes);
                 self.running = Some(Running { job_id: job, job: j, requester: who, started_ms, last_sent: None });

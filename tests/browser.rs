@@ -8,9 +8,7 @@ use wasm_bindgen_test::*;
 wasm_bindgen_test_configure!(run_in_browser);
 
 fn dom_exception(message: &str, name: &str) -> JsValue {
-    web_sys::DomException::new_with_message_and_name(message, name)
-        .expect("DOMException")
-        .into()
+    web_sys::DomException::new_with_message_and_name(message, name).expect("DOMException").into()
 }
 
 #[wasm_bindgen_test]
@@ -21,40 +19,16 @@ fn webusb_is_present_on_a_secure_page() {
 
 #[wasm_bindgen_test]
 fn dom_exceptions_map_to_typed_usb_errors() {
-    assert_eq!(
-        map_js_error(&dom_exception("No device selected.", "NotFoundError")),
-        UsbError::NoDeviceChosen
-    );
-    assert_eq!(
-        map_js_error(&dom_exception(
-            "The device was disconnected.",
-            "NotFoundError"
-        )),
-        UsbError::Disconnected
-    );
-    assert_eq!(
-        map_js_error(&dom_exception("Access denied.", "SecurityError")),
-        UsbError::AccessDenied
-    );
-    assert_eq!(
-        map_js_error(&dom_exception(
-            "A transfer error has occurred.",
-            "NetworkError"
-        )),
-        UsbError::Disconnected
-    );
+    assert_eq!(map_js_error(&dom_exception("No device selected.", "NotFoundError")), UsbError::NoDeviceChosen);
+    assert_eq!(map_js_error(&dom_exception("The device was disconnected.", "NotFoundError")), UsbError::Disconnected);
+    assert_eq!(map_js_error(&dom_exception("Access denied.", "SecurityError")), UsbError::AccessDenied);
+    assert_eq!(map_js_error(&dom_exception("A transfer error has occurred.", "NetworkError")), UsbError::Disconnected);
     assert_eq!(
         map_js_error(&dom_exception("boom", "InvalidStateError")),
-        UsbError::Other {
-            name: "InvalidStateError".into(),
-            message: "boom".into()
-        }
+        UsbError::Other { name: "InvalidStateError".into(), message: "boom".into() }
     );
     // Not an exception at all: still a typed error, never a panic.
-    assert!(matches!(
-        map_js_error(&JsValue::from_f64(3.0)),
-        UsbError::Other { .. }
-    ));
+    assert!(matches!(map_js_error(&JsValue::from_f64(3.0)), UsbError::Other { .. }));
 }
 
 #[wasm_bindgen_test]
@@ -64,16 +38,10 @@ fn abort_errors_and_typed_usb_errors_reach_the_link_layer() {
     let aborted = map_js_error(&dom_exception("The transfer was cancelled.", "AbortError"));
     assert_eq!(aborted, UsbError::Aborted);
     assert_eq!(to_transport_error(&aborted), TransportError::Aborted);
-    assert_eq!(
-        to_transport_error(&UsbError::AccessDenied),
-        TransportError::PermissionDenied
-    );
+    assert_eq!(to_transport_error(&UsbError::AccessDenied), TransportError::PermissionDenied);
     // Permission problems explain udev and WinUSB.
     let advice = UsbError::AccessDenied.advice().expect("advice");
-    assert!(
-        advice.contains("udev") && advice.contains("WinUSB"),
-        "{advice}"
-    );
+    assert!(advice.contains("udev") && advice.contains("WinUSB"), "{advice}");
 }
 
 #[wasm_bindgen_test]
@@ -86,12 +54,8 @@ async fn browser_clock_sleeps_at_least_the_requested_time() {
     let dt = clock.now() - t0;
     assert!(dt >= Duration::from_millis(19), "{dt:?}");
     // Racing a transfer with the clock: the timer wins over a never-ending future.
-    let r = lhgeo_crazyflie_link::clock::timeout(
-        &clock,
-        Duration::from_millis(5),
-        futures::future::pending::<()>(),
-    )
-    .await;
+    let r =
+        lhgeo_crazyflie_link::clock::timeout(&clock, Duration::from_millis(5), futures::future::pending::<()>()).await;
     assert_eq!(r, None);
 }
 
@@ -99,16 +63,10 @@ async fn browser_clock_sleeps_at_least_the_requested_time() {
 fn toc_cache_round_trips_through_local_storage() {
     use lhgeo_crazyflie_link::client::{TocCache, TocKey, TocKind};
     let cache = lhgeo_app::radio::toc_cache::LocalStorageTocCache::new();
-    let key = TocKey {
-        kind: TocKind::Param,
-        crc: 0xDEAD_BEEF,
-    };
+    let key = TocKey { kind: TocKind::Param, crc: 0xDEAD_BEEF };
     cache.put(&key, &[1, 2, 0xFF, 0]);
     assert_eq!(cache.get(&key), Some(vec![1, 2, 0xFF, 0]));
-    let other = TocKey {
-        kind: TocKind::Log,
-        crc: 0xDEAD_BEEF,
-    };
+    let other = TocKey { kind: TocKind::Log, crc: 0xDEAD_BEEF };
     assert_eq!(cache.get(&other), None);
 }
 
@@ -124,20 +82,14 @@ fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
     assert_eq!(dev.bulk_in(1, 64), None, "nothing to read before a packet");
     dev.bulk_out(1, &[0xFF]);
     let ack = dev.bulk_in(1, 64).expect("ack");
-    assert_eq!(
-        ack[0] & 1,
-        1,
-        "the simulated Crazyflie acks a null packet: {ack:?}"
-    );
+    assert_eq!(ack[0] & 1, 1, "the simulated Crazyflie acks a null packet: {ack:?}");
     let geo = lhgeo_app::radio::parse_geometry_json(&dev.true_geometry_json()).expect("json");
     assert_eq!(geo.len(), 2);
 }
 
 #[wasm_bindgen_test]
 fn panel_reducer_tracks_connect_stream_write_and_errors() {
-    use lhgeo_app::radio::panel::{
-        LinkChoice, PanelAction as A, PanelState, Phase, StreamState, WriteState,
-    };
+    use lhgeo_app::radio::panel::{LinkChoice, PanelAction as A, PanelState, Phase, StreamState, WriteState};
     use lhgeo_app::radio::session::PanelError;
     use lhgeo_crazyflie_link::{LinkError, TransportError};
     let s = PanelState::default().reduce(A::SetUri("radio://0/10/2M".into()));
@@ -151,28 +103,18 @@ fn panel_reducer_tracks_connect_stream_write_and_errors() {
             uri: "radio://0/10/2M/E7E7E7E7E7".into(),
         })
         .reduce(A::TocReady)
-        .reduce(A::Records(vec![
-            (None, Some(7)),
-            (Some([1.0, 2.0, 3.0]), None),
-        ]))
+        .reduce(A::Records(vec![(None, Some(7)), (Some([1.0, 2.0, 3.0]), None)]))
         .reduce(A::Stream(true))
         .reduce(A::Rates([(0u8, 50.0)].into_iter().collect()));
     assert_eq!(s.bs.len(), 2);
     assert_eq!(s.bs[&0].rate_hz, Some(50.0));
-    assert_eq!(
-        s.bs[&1].rate_hz,
-        Some(0.0),
-        "a silent BS shows 0, not a stale rate"
-    );
+    assert_eq!(s.bs[&1].rate_hz, Some(0.0), "a silent BS shows 0, not a stale rate");
     // Re-reading the records after a write keeps the rates.
     let s = s
         .reduce(A::WriteStarted(2))
         .reduce(A::WriteVerified(0b11))
         .reduce(A::WritePersisted(0b11))
-        .reduce(A::Records(vec![
-            (Some([0.0; 3]), Some(7)),
-            (Some([1.0, 2.0, 3.0]), None),
-        ]));
+        .reduce(A::Records(vec![(Some([0.0; 3]), Some(7)), (Some([1.0, 2.0, 3.0]), None)]));
     assert_eq!(s.write, WriteState::Persisted(0b11));
     assert_eq!(s.bs[&0].rate_hz, Some(50.0));
     // Link loss: idle, stream off, rates cleared, typed error kept.

@@ -28,18 +28,12 @@ mod sim_usb_backend {
     use wasm_bindgen::prelude::*;
 
     fn page_now() -> Duration {
-        let ms = web_sys::window()
-            .and_then(|w| w.performance())
-            .map(|p| p.now())
-            .unwrap_or(0.0);
+        let ms = web_sys::window().and_then(|w| w.performance()).map(|p| p.now()).unwrap_or(0.0);
         Duration::from_secs_f64(ms.max(0.0) / 1000.0)
     }
 
     fn field(setup: &JsValue, k: &str) -> u16 {
-        Reflect::get(setup, &JsValue::from_str(k))
-            .ok()
-            .and_then(|v| v.as_f64())
-            .unwrap_or(0.0) as u16
+        Reflect::get(setup, &JsValue::from_str(k)).ok().and_then(|v| v.as_f64()).unwrap_or(0.0) as u16
     }
 
     /// A simulated USB device for `window.__fakeUsbBackend`.
@@ -54,11 +48,9 @@ mod sim_usb_backend {
         #[wasm_bindgen(constructor)]
         pub fn new(kind: Option<String>) -> Result<SimUsbBackend, JsError> {
             let k = kind.unwrap_or_else(|| "radio-pa".into());
-            let kind = SimDeviceKind::parse(&k)
-                .ok_or_else(|| JsError::new(&format!("unknown simulated device {k:?}")))?;
-            Ok(SimUsbBackend {
-                dev: SimUsbDevice::new(kind, Box::new(page_now)),
-            })
+            let kind =
+                SimDeviceKind::parse(&k).ok_or_else(|| JsError::new(&format!("unknown simulated device {k:?}")))?;
+            Ok(SimUsbBackend { dev: SimUsbDevice::new(kind, Box::new(page_now)) })
         }
         #[wasm_bindgen(getter, js_name = vendorId)]
         pub fn vendor_id(&self) -> u16 {
@@ -145,12 +137,7 @@ mod sim_usb_backend {
         /// Is slot `slot`'s geometry in the simulated flash?
         #[wasm_bindgen(js_name = geometryInFlash)]
         pub fn geometry_in_flash(&self, slot: u8) -> bool {
-            self.dev
-                .sim()
-                .crazyflie
-                .borrow()
-                .geometry_flash(slot)
-                .is_some()
+            self.dev.sim().crazyflie.borrow().geometry_flash(slot).is_some()
         }
     }
 }
@@ -162,7 +149,5 @@ fn main() {
 
 #[cfg(not(target_arch = "wasm32"))]
 fn main() {
-    eprintln!(
-        "the lhgeo web app runs in the browser; build and serve it with trunk (see README.md)"
-    );
+    eprintln!("the lhgeo web app runs in the browser; build and serve it with trunk (see README.md)");
 }

@@ -15,9 +15,7 @@ pub struct BrowserClock {
 impl BrowserClock {
     /// The page's clock.
     pub fn new() -> Self {
-        BrowserClock {
-            performance: web_sys::window().and_then(|w| w.performance()),
-        }
+        BrowserClock { performance: web_sys::window().and_then(|w| w.performance()) }
     }
 
     /// As the link crate's shared handle.
@@ -34,11 +32,7 @@ impl Default for BrowserClock {
 
 impl Clock for BrowserClock {
     fn now(&self) -> Duration {
-        let ms = self
-            .performance
-            .as_ref()
-            .map(|p| p.now())
-            .unwrap_or_else(js_sys::Date::now);
+        let ms = self.performance.as_ref().map(|p| p.now()).unwrap_or_else(js_sys::Date::now);
         Duration::from_secs_f64(ms.max(0.0) / 1000.0)
     }
 
@@ -62,10 +56,7 @@ pub struct PacedClock {
 impl PacedClock {
     /// A paced clock on the page's time base.
     pub fn new() -> Self {
-        PacedClock {
-            inner: BrowserClock::new(),
-            count: std::cell::Cell::new(0),
-        }
+        PacedClock { inner: BrowserClock::new(), count: std::cell::Cell::new(0) }
     }
 }
 

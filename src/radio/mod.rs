@@ -38,13 +38,7 @@ pub fn geometry_json(poses: impl Iterator<Item = (u8, Pose)>) -> String {
     let m: BTreeMap<String, GeoJson> = poses
         .map(|(k, p)| {
             let g = geometry_from_pose(&p);
-            (
-                k.to_string(),
-                GeoJson {
-                    origin: g.origin,
-                    rotation: g.rotation,
-                },
-            )
+            (k.to_string(), GeoJson { origin: g.origin, rotation: g.rotation })
         })
         .collect();
     serde_json::to_string(&m).unwrap_or_default()
@@ -55,11 +49,7 @@ pub fn parse_geometry_json(s: &str) -> Option<BTreeMap<u8, Pose>> {
     let m: BTreeMap<String, GeoJson> = serde_json::from_str(s).ok()?;
     m.into_iter()
         .map(|(k, g)| {
-            let rec = GeometryRecord {
-                origin: g.origin,
-                rotation: g.rotation,
-                valid: true,
-            };
+            let rec = GeometryRecord { origin: g.origin, rotation: g.rotation, valid: true };
             Some((k.parse().ok()?, pose_from_geometry(&rec)))
         })
         .collect()
@@ -68,7 +58,6 @@ pub fn parse_geometry_json(s: &str) -> Option<BTreeMap<u8, Pose>> {
 /// The geometry in [`TEST_GEOMETRY_GLOBAL`], if the page set one.
 pub fn test_geometry() -> Option<BTreeMap<u8, Pose>> {
     let w = web_sys::window()?;
-    let v =
-        js_sys::Reflect::get(&w, &wasm_bindgen::JsValue::from_str(TEST_GEOMETRY_GLOBAL)).ok()?;
+    let v = js_sys::Reflect::get(&w, &wasm_bindgen::JsValue::from_str(TEST_GEOMETRY_GLOBAL)).ok()?;
     parse_geometry_json(&v.as_string()?)
 }

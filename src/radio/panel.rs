@@ -213,23 +213,9 @@ impl PanelState {
             PanelAction::SetUri(u) => self.uri = u,
             PanelAction::Connecting(c) => {
                 let uri = std::mem::take(&mut self.uri);
-                self = PanelState {
-                    uri,
-                    phase: Phase::Connecting(c),
-                    ..PanelState::default()
-                };
+                self = PanelState { uri, phase: Phase::Connecting(c), ..PanelState::default() };
             }
-            PanelAction::Connected {
-                choice,
-                device,
-                uri,
-            } => {
-                self.phase = Phase::Connected {
-                    choice,
-                    device,
-                    uri,
-                }
-            }
+            PanelAction::Connected { choice, device, uri } => self.phase = Phase::Connected { choice, device, uri },
             PanelAction::Protocol(v) => self.protocol = Some(v),
             PanelAction::Toc(p) => self.toc = Some(p),
             PanelAction::TocReady => self.toc_ready = true,
@@ -241,24 +227,13 @@ impl PanelState {
                     .map(|(slot, (origin, calibration_uid))| {
                         let slot = slot as u8;
                         let rate_hz = old.get(&slot).and_then(|r| r.rate_hz);
-                        (
-                            slot,
-                            BsRow {
-                                origin,
-                                calibration_uid,
-                                rate_hz,
-                            },
-                        )
+                        (slot, BsRow { origin, calibration_uid, rate_hz })
                     })
                     .collect();
             }
             PanelAction::StreamSwitching => self.stream = StreamState::Switching,
             PanelAction::Stream(on) => {
-                self.stream = if on {
-                    StreamState::On
-                } else {
-                    StreamState::Off
-                };
+                self.stream = if on { StreamState::On } else { StreamState::Off };
                 if !on {
                     self.bs.values_mut().for_each(|r| r.rate_hz = None);
                 }

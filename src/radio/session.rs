@@ -53,9 +53,7 @@ impl PanelError {
         let transport = |t: &TransportError| match t {
             TransportError::PermissionDenied => UsbError::AccessDenied.advice(),
             TransportError::Busy => UsbError::Busy.advice(),
-            TransportError::Disconnected => {
-                Some("The device went away: check the cable, replug and connect again.")
-            }
+            TransportError::Disconnected => Some("The device went away: check the cable, replug and connect again."),
             _ => None,
         };
         match self {
@@ -93,12 +91,7 @@ fn valid_records(
     cal: &[lhgeo_crazyflie_link::proto::CalibrationRecord],
 ) -> Vec<(Option<[f32; 3]>, Option<u32>)> {
     (0..geo.len().max(cal.len()))
-        .map(|i| {
-            (
-                geo.get(i).filter(|g| g.valid).map(|g| g.origin),
-                cal.get(i).filter(|c| c.valid).map(|c| c.uid),
-            )
-        })
+        .map(|i| (geo.get(i).filter(|g| g.valid).map(|g| g.origin), cal.get(i).filter(|c| c.valid).map(|c| c.uid)))
         .collect()
 }
 
@@ -148,8 +141,7 @@ pub async fn connect(
         }
     };
     let device = transport.device_info().product;
-    let parts = match connection::open(&uri, transport, clock.clone(), LinkOptions::default()).await
-    {
+    let parts = match connection::open(&uri, transport, clock.clone(), LinkOptions::default()).await {
         Ok(p) => p,
         Err(e) => {
             if let Some(u) = &usb_dev {
@@ -181,11 +173,7 @@ pub async fn connect(
         });
     }
     store(session.clone());
-    report(PanelAction::Connected {
-        choice,
-        device,
-        uri: uri.to_string(),
-    });
+    report(PanelAction::Connected { choice, device, uri: uri.to_string() });
     let r = load(&session, &report).await;
     if r.is_err() {
         if session.closing.get() {
@@ -206,12 +194,7 @@ async fn load(s: &Session, report: &Report) -> Result<(), PanelError> {
     for (which, log) in [("param", false), ("log", true)] {
         let r = report.clone();
         let mut progress = move |p: Progress| {
-            r(PanelAction::Toc(TocProgress {
-                which,
-                done: p.done,
-                total: p.total,
-                cached: p.cached,
-            }))
+            r(PanelAction::Toc(TocProgress { which, done: p.done, total: p.total, cached: p.cached }))
         };
         let c: &dyn TocCache = &cache;
         if log {
@@ -284,10 +267,7 @@ impl Session {
                         }
                         let now = s.clock.now();
                         let dt = (now - start).as_secs_f64().max(1e-3);
-                        let rates = std::mem::take(&mut counts)
-                            .into_iter()
-                            .map(|(k, n)| (k, n as f64 / dt))
-                            .collect();
+                        let rates = std::mem::take(&mut counts).into_iter().map(|(k, n)| (k, n as f64 / dt)).collect();
                         r(PanelAction::Rates(rates));
                         let st = s.cf.link_stats();
                         r(PanelAction::Stats(st.transactions, st.acked));
@@ -312,18 +292,11 @@ impl Session {
 
     /// Write `world_from_bs` of each slot, verify by read-back, then persist;
     /// finally re-read the table.
-    pub async fn write_geometry(
-        &self,
-        geometry: &BTreeMap<u8, Pose>,
-        report: &Report,
-    ) -> Result<(), PanelError> {
+    pub async fn write_geometry(&self, geometry: &BTreeMap<u8, Pose>, report: &Report) -> Result<(), PanelError> {
         if geometry.is_empty() {
             return Err(PanelError::NoGeometry);
         }
-        let records = geometry
-            .iter()
-            .map(|(&k, p)| (k, geometry_from_pose(p)))
-            .collect();
+        let records = geometry.iter().map(|(&k, p)| (k, geometry_from_pose(p))).collect();
         report(PanelAction::WriteStarted(geometry.len()));
         // write_geometries reads every record back and fails on a mismatch.
         let mask = self.cf.write_geometries(&records).await?;

@@ -67,17 +67,10 @@ impl SimUsbDevice {
     /// A device of `kind` whose simulated time follows `page_now`.
     pub fn new(kind: SimDeviceKind, page_now: Box<dyn Fn() -> Duration>) -> Self {
         let clock = VirtualClock::new();
-        let radio = if kind == SimDeviceKind::Radio2 {
-            RadioPersonality::Radio2
-        } else {
-            RadioPersonality::Pa
-        };
+        let radio = if kind == SimDeviceKind::Radio2 { RadioPersonality::Radio2 } else { RadioPersonality::Pa };
         let opts = SimOptions {
             radio,
-            faults: LinkFaults {
-                transfer_time: Duration::ZERO,
-                ..LinkFaults::default()
-            },
+            faults: LinkFaults { transfer_time: Duration::ZERO, ..LinkFaults::default() },
             ..SimOptions::default()
         };
         let sim = Sim::new(clock.shared(), opts);
@@ -183,8 +176,7 @@ impl SimUsbDevice {
         }
         let mut slot = self.pending_in.borrow_mut();
         let radio = self.sim.radio.clone();
-        let fut = slot
-            .get_or_insert_with(|| Box::pin(async move { radio.bulk_in(endpoint, length).await }));
+        let fut = slot.get_or_insert_with(|| Box::pin(async move { radio.bulk_in(endpoint, length).await }));
         match self.drive(fut) {
             Some(r) => {
                 *slot = None;

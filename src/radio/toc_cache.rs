@@ -12,9 +12,7 @@ pub struct LocalStorageTocCache {
 impl LocalStorageTocCache {
     /// The page's localStorage.
     pub fn new() -> Self {
-        LocalStorageTocCache {
-            storage: web_sys::window().and_then(|w| w.local_storage().ok().flatten()),
-        }
+        LocalStorageTocCache { storage: web_sys::window().and_then(|w| w.local_storage().ok().flatten()) }
     }
 }
 
@@ -32,10 +30,7 @@ fn from_hex(s: &str) -> Option<Vec<u8>> {
     if s.len() % 2 != 0 {
         return None;
     }
-    (0..s.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
-        .collect()
+    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok()).collect()
 }
 
 impl TocCache for LocalStorageTocCache {

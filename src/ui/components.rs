@@ -11,25 +11,19 @@ use crate::state::SolveState;
 
 /// Reads a `File` chosen or dropped by the user.
 pub async fn read_file(file: &File) -> Result<Vec<u8>, String> {
-    let buf = JsFuture::from(file.array_buffer())
-        .await
-        .map_err(|e| format!("{e:?}"))?;
+    let buf = JsFuture::from(file.array_buffer()).await.map_err(|e| format!("{e:?}"))?;
     Ok(Uint8Array::new(&buf).to_vec())
 }
 
 /// Fetches a file that ships with the app.
 pub async fn fetch_bytes(path: &str) -> Result<Vec<u8>, String> {
     let window = web_sys::window().ok_or("no window")?;
-    let resp: web_sys::Response = JsFuture::from(window.fetch_with_str(path))
-        .await
-        .map_err(|e| format!("{e:?}"))?
-        .unchecked_into();
+    let resp: web_sys::Response =
+        JsFuture::from(window.fetch_with_str(path)).await.map_err(|e| format!("{e:?}"))?.unchecked_into();
     if !resp.ok() {
         return Err(format!("HTTP {} for {path}", resp.status()));
     }
-    let buf = JsFuture::from(resp.array_buffer().map_err(|e| format!("{e:?}"))?)
-        .await
-        .map_err(|e| format!("{e:?}"))?;
+    let buf = JsFuture::from(resp.array_buffer().map_err(|e| format!("{e:?}"))?).await.map_err(|e| format!("{e:?}"))?;
     Ok(Uint8Array::new(&buf).to_vec())
 }
 
@@ -106,16 +100,11 @@ pub fn file_open(p: &FileOpenProps) -> Html {
         Callback::from(move |_: DragEvent| dragging.set(false))
     };
     let ondrop = {
-        let (on_file, on_error, dragging) =
-            (p.on_file.clone(), p.on_error.clone(), dragging.clone());
+        let (on_file, on_error, dragging) = (p.on_file.clone(), p.on_error.clone(), dragging.clone());
         Callback::from(move |e: DragEvent| {
             e.prevent_default();
             dragging.set(false);
-            if let Some(file) = e
-                .data_transfer()
-                .and_then(|d| d.files())
-                .and_then(|l| l.get(0))
-            {
+            if let Some(file) = e.data_transfer().and_then(|d| d.files()).and_then(|l| l.get(0)) {
                 emit_file(file, on_file.clone(), on_error.clone());
             }
         })
@@ -144,12 +133,7 @@ pub struct ProgressProps {
 #[function_component(ProgressView)]
 pub fn progress_view(p: &ProgressProps) -> Html {
     match &p.solve {
-        SolveState::Running {
-            file_name,
-            progress,
-            updates,
-            ..
-        } => {
+        SolveState::Running { file_name, progress, updates, .. } => {
             let fraction = progress.as_ref().map_or(0.0, |p| p.fraction);
             let label = progress.as_ref().map_or("Starting", |p| p.stage.label());
             let detail = progress

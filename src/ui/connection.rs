@@ -44,11 +44,7 @@ fn choice_of(kind: crate::usb::DeviceKind) -> LinkChoice {
 }
 
 fn mask_slots(mask: u16) -> String {
-    (0..16)
-        .filter(|i| mask & (1 << i) != 0)
-        .map(|i| i.to_string())
-        .collect::<Vec<_>>()
-        .join(", ")
+    (0..16).filter(|i| mask & (1 << i) != 0).map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
 }
 
 /// The panel.
@@ -83,12 +79,10 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     }
 
     let start = {
-        let (report, slot, uri, known) =
-            (report.clone(), slot.clone(), st.uri.clone(), known.clone());
+        let (report, slot, uri, known) = (report.clone(), slot.clone(), st.uri.clone(), known.clone());
         move |choice: LinkChoice, device: Option<UsbDevice>| {
             report(PanelAction::Connecting(choice));
-            let (report, slot, uri, known) =
-                (report.clone(), slot.clone(), uri.clone(), known.clone());
+            let (report, slot, uri, known) = (report.clone(), slot.clone(), uri.clone(), known.clone());
             // session::connect awaits requestDevice first (user activation).
             spawn_local(async move {
                 let store_slot = slot.clone();
@@ -142,11 +136,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             };
             let report = report.clone();
             spawn_local(async move {
-                let r = if streaming {
-                    s.stop_stream(&report).await
-                } else {
-                    s.start_stream(&report).await
-                };
+                let r = if streaming { s.stop_stream(&report).await } else { s.start_stream(&report).await };
                 if let Err(e) = r {
                     report(PanelAction::Stream(false));
                     report(PanelAction::Error(e));
@@ -154,10 +144,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             });
         })
     };
-    let geometry = p
-        .solved_geometry
-        .clone()
-        .or_else(crate::radio::test_geometry);
+    let geometry = p.solved_geometry.clone().or_else(crate::radio::test_geometry);
     let on_write = {
         let (report, slot, solved) = (report.clone(), slot.clone(), p.solved_geometry.clone());
         Callback::from(move |_: MouseEvent| {
@@ -187,18 +174,12 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     let (link_state, link_text) = match &st.phase {
         Phase::Idle => ("idle", "Not connected.".to_owned()),
         Phase::Connecting(c) => ("connecting", format!("Connecting ({})…", c.label())),
-        Phase::Connected {
-            choice,
-            device,
-            uri,
-        } => (
+        Phase::Connected { choice, device, uri } => (
             "connected",
             format!(
                 "Connected via {} ({device}) on {uri}{}",
                 choice.label(),
-                st.protocol
-                    .map(|v| format!(", CRTP protocol {v}"))
-                    .unwrap_or_default()
+                st.protocol.map(|v| format!(", CRTP protocol {v}")).unwrap_or_default()
             ),
         ),
         Phase::Disconnecting => ("disconnecting", "Disconnecting…".to_owned()),
@@ -271,24 +252,13 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     };
     let (write_state, write_text) = match &st.write {
         WriteState::Idle => ("idle", String::new()),
-        WriteState::Writing(n) => (
-            "writing",
-            format!("Writing {n} geometries and reading them back…"),
-        ),
-        WriteState::Persisting(m) => (
-            "verified",
-            format!(
-                "Read-back verified (slots {}); storing to flash…",
-                mask_slots(*m)
-            ),
-        ),
-        WriteState::Persisted(m) => (
-            "persisted",
-            format!(
-                "Geometry written, verified and stored in flash (slots {}).",
-                mask_slots(*m)
-            ),
-        ),
+        WriteState::Writing(n) => ("writing", format!("Writing {n} geometries and reading them back…")),
+        WriteState::Persisting(m) => {
+            ("verified", format!("Read-back verified (slots {}); storing to flash…", mask_slots(*m)))
+        }
+        WriteState::Persisted(m) => {
+            ("persisted", format!("Geometry written, verified and stored in flash (slots {}).", mask_slots(*m)))
+        }
         WriteState::Failed(e) => ("failed", format!("Writing failed, nothing stored: {e}")),
     };
     let writing = matches!(st.write, WriteState::Writing(_) | WriteState::Persisting(_));

@@ -3,8 +3,8 @@
 //! report back as [`Action`]s.
 
 mod components;
-mod plot;
 pub mod connection;
+mod plot;
 
 use std::rc::Rc;
 
@@ -39,9 +39,7 @@ pub fn app() -> Html {
     let bridge: Rc<WorkerBridge<SolverWorker>> = {
         let dispatch = store.dispatcher();
         use_memo((), move |_| {
-            SolverWorker::spawner()
-                .callback(move |event| dispatch.dispatch(Action::Solver(event)))
-                .spawn("./worker.js")
+            SolverWorker::spawner().callback(move |event| dispatch.dispatch(Action::Solver(event))).spawn("./worker.js")
         })
     };
     let state = &store.0;
@@ -51,15 +49,8 @@ pub fn app() -> Html {
         let bridge = bridge.clone();
         Callback::from(move |(file_name, bytes): (String, Vec<u8>)| {
             let job = store.0.new_job_id();
-            store.dispatch(Action::Started {
-                job,
-                file_name: file_name.clone(),
-            });
-            bridge.send(SolverRequest::Solve {
-                job,
-                file_name,
-                bytes,
-            });
+            store.dispatch(Action::Started { job, file_name: file_name.clone() });
+            bridge.send(SolverRequest::Solve { job, file_name, bytes });
         })
     };
     let on_file_error = {

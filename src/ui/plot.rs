@@ -61,7 +61,7 @@ pub fn top_view(p: &TopViewProps) -> Html {
         .iter()
         .map(|s| {
             html! { <circle class={role_class(s.role)} cx={sx(s.position_m[0]).to_string()}
-                cy={sy(s.position_m[1]).to_string()} r={if s.role == SampleRole::Space { "1.8" } else { "4" }} /> }
+            cy={sy(s.position_m[1]).to_string()} r={if s.role == SampleRole::Space { "1.8" } else { "4" }} /> }
         })
         .collect();
     let stations: Html = bs

@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use lhgeo_formats::{
-    detect, import_raw, read_session, write_session_yaml, ConfigVersion, FileKind, GroupingOptions,
-    RawInput, StreamLog, SystemConfigFile,
+    detect, import_raw, read_session, write_session_yaml, ConfigVersion, FileKind, GroupingOptions, RawInput,
+    StreamLog, SystemConfigFile,
 };
 use lhgeo_geometry::diagnostics::evaluate;
 use lhgeo_geometry::estimate::{estimate, EstimateOptions, Progress as EstimateProgress};
@@ -21,14 +21,7 @@ use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
 pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     let progress = Progress::new(cli.quiet);
     match &cli.command {
-        Command::Solve {
-            session,
-            out,
-            report,
-            calib,
-            reference_weight,
-            grouping,
-        } => {
+        Command::Solve { session, out, report, calib, reference_weight, grouping } => {
             check_output_dir(out)?;
             if let Some(r) = report {
                 check_output_dir(r)?;
@@ -52,12 +45,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             let mut last_stage = None;
             let mut on_progress = |p: &EstimateProgress| {
                 let slow = t.elapsed().as_secs_f64() > 1.0;
-                if slow && (last_stage != Some(p.stage) || last_print.elapsed().as_secs_f64() > 1.0)
-                {
-                    let mut msg = format!(
-                        "{:?}: iteration {}, round {}",
-                        p.stage, p.iteration, p.round
-                    );
+                if slow && (last_stage != Some(p.stage) || last_print.elapsed().as_secs_f64() > 1.0) {
+                    let mut msg = format!("{:?}: iteration {}, round {}", p.stage, p.iteration, p.round);
                     if let Some(c) = p.cost {
                         msg += &format!(", cost {c:.4e}");
                     }
@@ -72,32 +61,16 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             };
             let reference_weight = *reference_weight;
             if !(reference_weight.is_finite() && reference_weight > 0.0) {
-                return Err(CliError::Usage(format!(
-                    "--reference-weight must be > 0, got {reference_weight}"
-                )));
+                return Err(CliError::Usage(format!("--reference-weight must be > 0, got {reference_weight}")));
             }
-            let options = EstimateOptions {
-                reference_sample_weight: reference_weight,
-                ..Default::default()
-            };
-            let solution =
-                estimate(&sess, &options, &mut on_progress).map_err(|e| CliError::Estimate {
-                    path: session.clone(),
-                    source: e,
-                })?;
+            let options = EstimateOptions { reference_sample_weight: reference_weight, ..Default::default() };
+            let solution = estimate(&sess, &options, &mut on_progress)
+                .map_err(|e| CliError::Estimate { path: session.clone(), source: e })?;
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;
-            let rep = report::of_solution(
-                &sess,
-                &session.display().to_string(),
-                kind.name(),
-                &solution,
-                parse_ms,
-                total_ms,
-            );
+            let rep =
+                report::of_solution(&sess, &session.display().to_string(), kind.name(), &solution, parse_ms, total_ms);
             let config = SystemConfig {
-                system_type: calib_file
-                    .as_ref()
-                    .map_or(SystemType::Lh2, |c| c.system_type),
+                system_type: calib_file.as_ref().map_or(SystemType::Lh2, |c| c.system_type),
                 geometries: solution.world_from_bs.clone(),
                 calibrations: calib_file.map(|c| c.calibs).unwrap_or_default(),
             };
@@ -118,11 +91,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 rep.samples.total,
                 rep.termination,
                 total_ms,
-                if rep.usable {
-                    format!(" → {}", out.display())
-                } else {
-                    String::new()
-                }
+                if rep.usable { format!(" → {}", out.display()) } else { String::new() }
             ));
             for w in &rep.warnings {
                 progress.note(format!("warning: {w}"));
@@ -130,20 +99,11 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             if rep.usable {
                 Ok(ExitCode::SUCCESS)
             } else {
-                eprintln!(
-                    "lhgeo: the solution is not usable ({}); {} not written",
-                    rep.termination,
-                    out.display()
-                );
+                eprintln!("lhgeo: the solution is not usable ({}); {} not written", rep.termination, out.display());
                 Ok(ExitCode::from(1))
             }
         }
-        Command::Evaluate {
-            config,
-            session,
-            report,
-            grouping,
-        } => {
+        Command::Evaluate { config, session, report, grouping } => {
             let t = Instant::now();
             let cfg = read_config(config)?.to_system_config();
             let (read, _) = progress.step(&format!("reading {}", session.display()), false, || {
@@ -154,15 +114,11 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             if cfg.geometries.is_empty() {
                 return Err(CliError::Format {
                     path: config.clone(),
-                    source: lhgeo_formats::FormatError::NoData {
-                        what: "no `geos` in the configuration".into(),
-                    },
+                    source: lhgeo_formats::FormatError::NoData { what: "no `geos` in the configuration".into() },
                 });
             }
             let t = Instant::now();
-            let (ev, _) = progress.step("evaluating", sess.samples.len() > 5000, || {
-                evaluate(&sess, &cfg.geometries)
-            });
+            let (ev, _) = progress.step("evaluating", sess.samples.len() > 5000, || evaluate(&sess, &cfg.geometries));
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;
             let rep = report::of_evaluation(
                 &sess,
@@ -175,14 +131,9 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 total_ms,
             );
             if let Some(r) = report {
-                write_atomic(
-                    r,
-                    &(serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n"),
-                )?;
+                write_atomic(r, &(serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n"))?;
             }
-            let fmt_opt = |x: Option<f64>, unit: &str| {
-                x.map_or("n/a".to_string(), |v| format!("{v:.3e} {unit}"))
-            };
+            let fmt_opt = |x: Option<f64>, unit: &str| x.map_or("n/a".to_string(), |v| format!("{v:.3e} {unit}"));
             progress.note(format!(
                 "{} of {} samples evaluated; residual RMS {}; crossing-beam mean {}",
                 rep.samples.used,
@@ -193,22 +144,9 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             for w in &rep.warnings {
                 progress.note(format!("warning: {w}"));
             }
-            Ok(if rep.usable {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            })
+            Ok(if rep.usable { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
-        Command::Simulate {
-            preset,
-            seed,
-            space_samples,
-            verification_samples,
-            noise,
-            noise_domain,
-            out,
-            truth,
-        } => {
+        Command::Simulate { preset, seed, space_samples, verification_samples, noise, noise_domain, out, truth } => {
             let mut cfg = match preset {
                 Preset::A => SceneConfig::preset_a(),
                 Preset::B => SceneConfig::preset_b(),
@@ -228,9 +166,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             }
             if let Some(sigma) = noise {
                 if !(sigma.is_finite() && *sigma >= 0.0) {
-                    return Err(CliError::Usage(format!(
-                        "--noise must be a finite σ ≥ 0 rad, got {sigma}"
-                    )));
+                    return Err(CliError::Usage(format!("--noise must be a finite σ ≥ 0 rad, got {sigma}")));
                 }
                 cfg.noise.sigma = *sigma;
             }
@@ -250,12 +186,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 calibrations: sim.scene.calibrations.clone(),
             };
             let session_text = session_text(&sim.session, out)?;
-            let truth_text =
-                SystemConfigFile::from_system_config(&truth_cfg, ConfigVersion::V1).to_yaml();
-            write_all_atomic(&[
-                (out.as_path(), session_text.as_str()),
-                (truth.as_path(), truth_text.as_str()),
-            ])?;
+            let truth_text = SystemConfigFile::from_system_config(&truth_cfg, ConfigVersion::V1).to_yaml();
+            write_all_atomic(&[(out.as_path(), session_text.as_str()), (truth.as_path(), truth_text.as_str())])?;
             progress.note(format!(
                 "simulated {} samples, {} base stations → {}, truth → {}",
                 sim.session.samples.len(),
@@ -265,31 +197,16 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             ));
             Ok(ExitCode::SUCCESS)
         }
-        Command::ImportRaw {
-            calib,
-            origin,
-            x_axis,
-            xy_plane,
-            space,
-            verification,
-            out,
-            grouping,
-        } => {
+        Command::ImportRaw { calib, origin, x_axis, xy_plane, space, verification, out, grouping } => {
             if x_axis.is_empty() || xy_plane.is_empty() {
-                return Err(CliError::Usage(
-                    "import-raw needs --x-axis and at least one --xy-plane file".into(),
-                ));
+                return Err(CliError::Usage("import-raw needs --x-axis and at least one --xy-plane file".into()));
             }
             let calibs = read_config(calib)?.calibs;
             let mut files: Vec<(&Path, SampleRole)> = vec![(origin.as_path(), SampleRole::Origin)];
             files.extend(x_axis.iter().map(|p| (p.as_path(), SampleRole::XAxis)));
             files.extend(xy_plane.iter().map(|p| (p.as_path(), SampleRole::XyPlane)));
             files.extend(space.iter().map(|p| (p.as_path(), SampleRole::Space)));
-            files.extend(
-                verification
-                    .iter()
-                    .map(|p| (p.as_path(), SampleRole::Verification)),
-            );
+            files.extend(verification.iter().map(|p| (p.as_path(), SampleRole::Verification)));
             let mut texts = Vec::new();
             for (p, _) in &files {
                 let t = read_text(p)?;
@@ -297,7 +214,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                     return Err(CliError::Format {
                         path: p.to_path_buf(),
                         source: lhgeo_formats::FormatError::UnknownFormat {
-                            reason: "no `full-rotation, …` data line in the first 50 lines: not a raw LH2 recording".into(),
+                            reason: "no `full-rotation, …` data line in the first 50 lines: not a raw LH2 recording"
+                                .into(),
                         },
                     });
                 }
@@ -308,16 +226,10 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 .iter()
                 .zip(&texts)
                 .zip(&names)
-                .map(|(((_, role), text), name)| RawInput {
-                    name,
-                    text,
-                    role: *role,
-                })
+                .map(|(((_, role), text), name)| RawInput { name, text, role: *role })
                 .collect();
             let opts = grouping.options();
-            let (result, _) = progress.step("importing raw recordings", true, || {
-                import_raw(&inputs, &calibs, &opts)
-            });
+            let (result, _) = progress.step("importing raw recordings", true, || import_raw(&inputs, &calibs, &opts));
             let (session, reports) = result.map_err(|source| {
                 // The message names the file; point the error at it too.
                 let path = files
@@ -346,24 +258,12 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 progress.note(msg);
             }
             write_atomic(out, &session_text(&session, out)?)?;
-            progress.note(format!(
-                "{} samples → {}",
-                session.samples.len(),
-                out.display()
-            ));
+            progress.note(format!("{} samples → {}", session.samples.len(), out.display()));
             Ok(ExitCode::SUCCESS)
         }
-        Command::Convert {
-            input,
-            output,
-            config_version,
-            grouping,
-        } => {
+        Command::Convert { input, output, config_version, grouping } => {
             let text = read_text(input)?;
-            let kind = detect(&text).map_err(|source| CliError::Format {
-                path: input.clone(),
-                source,
-            })?;
+            let kind = detect(&text).map_err(|source| CliError::Format { path: input.clone(), source })?;
             let out_text = match kind {
                 FileKind::SystemConfig => {
                     if is_jsonl(output) {
@@ -372,23 +272,13 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                             output.display()
                         )));
                     }
-                    let mut f =
-                        SystemConfigFile::parse(&text).map_err(|source| CliError::Format {
-                            path: input.clone(),
-                            source,
-                        })?;
-                    f.version = if config_version == "2" {
-                        ConfigVersion::V2
-                    } else {
-                        ConfigVersion::V1
-                    };
+                    let mut f = SystemConfigFile::parse(&text)
+                        .map_err(|source| CliError::Format { path: input.clone(), source })?;
+                    f.version = if config_version == "2" { ConfigVersion::V2 } else { ConfigVersion::V1 };
                     f.to_yaml()
                 }
                 FileKind::StreamLog if is_jsonl(output) => StreamLog::parse(&text)
-                    .map_err(|source| CliError::Format {
-                        path: input.clone(),
-                        source,
-                    })?
+                    .map_err(|source| CliError::Format { path: input.clone(), source })?
                     .to_jsonl(),
                 FileKind::StreamLog | FileKind::CflibSession => {
                     let session = read_session_text(input, &text, &grouping.options(), &progress)?;
@@ -396,27 +286,20 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 }
                 FileKind::RawLh2 => {
                     return Err(CliError::Usage(format!(
-                    "{}: raw LH2 recordings need calibrations and roles: use `lhgeo import-raw`",
-                    input.display()
-                )))
+                        "{}: raw LH2 recordings need calibrations and roles: use `lhgeo import-raw`",
+                        input.display()
+                    )))
                 }
             };
             write_atomic(output, &out_text)?;
-            progress.note(format!(
-                "{} ({}) → {}",
-                input.display(),
-                kind.name(),
-                output.display()
-            ));
+            progress.note(format!("{} ({}) → {}", input.display(), kind.name(), output.display()));
             Ok(ExitCode::SUCCESS)
         }
     }
 }
 
 fn is_jsonl(p: &Path) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))
 }
 
 /// The text of a session for an output path (`.jsonl` → stream log, else cflib YAML).
@@ -424,19 +307,13 @@ fn session_text(session: &Session, out: &Path) -> Result<String, CliError> {
     if is_jsonl(out) {
         Ok(StreamLog::from_session(session).to_jsonl())
     } else {
-        write_session_yaml(session).map_err(|source| CliError::Format {
-            path: out.to_path_buf(),
-            source,
-        })
+        write_session_yaml(session).map_err(|source| CliError::Format { path: out.to_path_buf(), source })
     }
 }
 
 pub fn read_config(path: &Path) -> Result<SystemConfigFile, CliError> {
     let text = read_text(path)?;
-    SystemConfigFile::parse(&text).map_err(|source| CliError::Format {
-        path: path.to_path_buf(),
-        source,
-    })
+    SystemConfigFile::parse(&text).map_err(|source| CliError::Format { path: path.to_path_buf(), source })
 }
 
 fn read_session_text(
@@ -445,10 +322,7 @@ fn read_session_text(
     opts: &GroupingOptions,
     progress: &Progress,
 ) -> Result<Session, CliError> {
-    let fmt = |source| CliError::Format {
-        path: path.to_path_buf(),
-        source,
-    };
+    let fmt = |source| CliError::Format { path: path.to_path_buf(), source };
     if detect(text).map_err(fmt)? == FileKind::StreamLog {
         let log = StreamLog::parse(text).map_err(fmt)?;
         let (session, marks) = log.to_session(opts);
@@ -463,11 +337,7 @@ fn read_session_text(
             ));
         }
         if log.skipped_records > 0 {
-            progress.note(format!(
-                "{}: {} records of unknown kind skipped",
-                path.display(),
-                log.skipped_records
-            ));
+            progress.note(format!("{}: {} records of unknown kind skipped", path.display(), log.skipped_records));
         }
         Ok(session)
     } else {
@@ -482,17 +352,10 @@ pub fn read_session_file(
     progress: &Progress,
 ) -> Result<(Session, FileKind), CliError> {
     let text = read_text(path)?;
-    let kind = detect(&text).map_err(|source| CliError::Format {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let kind = detect(&text).map_err(|source| CliError::Format { path: path.to_path_buf(), source })?;
     Ok((read_session_text(path, &text, opts, progress)?, kind))
 }
 
 fn count_bs(s: &Session) -> usize {
-    s.samples
-        .iter()
-        .flat_map(|x| x.angles.keys())
-        .collect::<std::collections::BTreeSet<_>>()
-        .len()
+    s.samples.iter().flat_map(|x| x.angles.keys()).collect::<std::collections::BTreeSet<_>>().len()
 }

@@ -64,11 +64,7 @@ impl GroupingArgs {
         } else {
             lhgeo_formats::GroupingOptions::default()
         };
-        lhgeo_formats::GroupingOptions {
-            window_s: self.window_ms / 1000.0,
-            min_bs: self.min_bs,
-            ..base
-        }
+        lhgeo_formats::GroupingOptions { window_s: self.window_ms / 1000.0, min_bs: self.min_bs, ..base }
     }
 }
 

@@ -10,16 +10,8 @@ use crate::CliError;
 
 /// Read a file as UTF-8 text.
 pub fn read_text(path: &Path) -> Result<String, CliError> {
-    let bytes = std::fs::read(path).map_err(|source| CliError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    text_of(&bytes)
-        .map(str::to_string)
-        .map_err(|source| CliError::Format {
-            path: path.to_path_buf(),
-            source,
-        })
+    let bytes = std::fs::read(path).map_err(|source| CliError::Io { path: path.to_path_buf(), source })?;
+    text_of(&bytes).map(str::to_string).map_err(|source| CliError::Format { path: path.to_path_buf(), source })
 }
 
 fn dir_of(path: &Path) -> PathBuf {
@@ -61,19 +53,13 @@ pub fn write_all_atomic(outputs: &[(&Path, &str)]) -> Result<(), CliError> {
         staged.push((*path, stage(path, contents)?));
     }
     for (path, tmp) in staged {
-        tmp.persist(path).map_err(|e| CliError::Io {
-            path: path.to_path_buf(),
-            source: e.error,
-        })?;
+        tmp.persist(path).map_err(|e| CliError::Io { path: path.to_path_buf(), source: e.error })?;
     }
     Ok(())
 }
 
 fn stage(path: &Path, contents: &str) -> Result<tempfile::NamedTempFile, CliError> {
-    let io = |source| CliError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
+    let io = |source| CliError::Io { path: path.to_path_buf(), source };
     let dir = dir_of(path);
     let mut builder = tempfile::Builder::new();
     builder.prefix(".lhgeo-").suffix(".tmp");

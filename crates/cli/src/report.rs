@@ -105,12 +105,7 @@ pub struct Verification {
 }
 
 fn stats(s: &Option<ErrorStats>) -> Option<Stats> {
-    s.as_ref().map(|e| Stats {
-        mean: e.mean,
-        max: e.max,
-        std: e.std,
-        count: e.count,
-    })
+    s.as_ref().map(|e| Stats { mean: e.mean, max: e.max, std: e.std, count: e.count })
 }
 
 pub fn role_name(r: SampleRole) -> &'static str {
@@ -132,13 +127,8 @@ pub fn termination_text(t: Option<Termination>) -> String {
     match t {
         None => "not run".into(),
         Some(Termination::Converged { criterion }) => match criterion {
-            ConvergenceCriterion::FunctionTolerance {
-                relative_decrease,
-                threshold,
-            } => {
-                format!(
-                    "converged: relative cost decrease {relative_decrease:.2e} < {threshold:.0e}"
-                )
+            ConvergenceCriterion::FunctionTolerance { relative_decrease, threshold } => {
+                format!("converged: relative cost decrease {relative_decrease:.2e} < {threshold:.0e}")
             }
             ConvergenceCriterion::ParameterTolerance { step, threshold } => {
                 format!("converged: largest step {step:.2e} < {threshold:.0e}")
@@ -168,9 +158,7 @@ pub fn reject_text(r: &RejectReason) -> String {
             format!("initial estimate: {}", initial_reject_text(reason))
         }
         RejectReason::NoInitialPose => "no initial pose".into(),
-        RejectReason::Outlier {
-            remaining_base_stations,
-        } => {
+        RejectReason::Outlier { remaining_base_stations } => {
             format!("outlier: {remaining_base_stations} base station(s) left after removing outlier observations")
         }
         _ => "rejected".into(),
@@ -188,14 +176,10 @@ fn initial_reject_text(r: &InitialReject) -> String {
         InitialReject::TooFewBaseStations { usable } => {
             format!("{usable} usable base station(s), needs 2")
         }
-        InitialReject::Inconsistent {
-            best_normalised_distance,
-        } => {
+        InitialReject::Inconsistent { best_normalised_distance } => {
             format!("base stations disagree on the deck pose ({best_normalised_distance:.1}× the threshold)")
         }
-        InitialReject::DisagreesWithSample {
-            normalised_distance,
-        } => {
+        InitialReject::DisagreesWithSample { normalised_distance } => {
             format!("a base station disagrees with the others ({normalised_distance:.1}× the threshold)")
         }
         _ => "rejected".into(),
@@ -208,10 +192,7 @@ fn weak_text(w: &Weakness) -> String {
         Weakness::LargePositionSigma { sigma_m, max_m } => {
             format!("position σ {sigma_m:.3} m > {max_m} m")
         }
-        Weakness::LargeResidual {
-            rms_rad,
-            median_rms_rad,
-        } => {
+        Weakness::LargeResidual { rms_rad, median_rms_rad } => {
             format!("residual RMS {rms_rad:.1e} rad vs median {median_rms_rad:.1e} rad")
         }
         Weakness::Unobservable => "unobservable (covariance singular)".into(),
@@ -220,11 +201,7 @@ fn weak_text(w: &Weakness) -> String {
 }
 
 fn base_station_ids(session: &Session) -> Vec<BsId> {
-    let mut ids: Vec<BsId> = session
-        .samples
-        .iter()
-        .flat_map(|s| s.angles.keys().copied())
-        .collect();
+    let mut ids: Vec<BsId> = session.samples.iter().flat_map(|s| s.angles.keys().copied()).collect();
     ids.sort_unstable();
     ids.dedup();
     ids
@@ -252,9 +229,7 @@ pub fn of_solution(
         .map(|(id, p)| {
             let (origin, rotation) = pose_parts(p);
             let bd = d.base_stations.get(id);
-            let weak: Vec<String> = bd
-                .map(|b| b.weak.iter().map(weak_text).collect())
-                .unwrap_or_default();
+            let weak: Vec<String> = bd.map(|b| b.weak.iter().map(weak_text).collect()).unwrap_or_default();
             for w in &weak {
                 warnings.push(format!("base station {id}: {w}"));
             }
@@ -264,9 +239,7 @@ pub fn of_solution(
                     origin,
                     rotation,
                     samples: bd.map_or(0, |b| b.sample_count),
-                    links: bd
-                        .map(|b| b.links.iter().map(|(k, v)| (k.to_string(), *v)).collect())
-                        .unwrap_or_default(),
+                    links: bd.map(|b| b.links.iter().map(|(k, v)| (k.to_string(), *v)).collect()).unwrap_or_default(),
                     residual_rms_rad: bd.map(|b| b.residual_rms_rad),
                     position_sigma_m: bd.and_then(|b| b.position_sigma_m),
                     rotation_sigma_rad: bd.and_then(|b| b.rotation_sigma_rad),
@@ -276,9 +249,7 @@ pub fn of_solution(
         })
         .collect();
     for b in &sol.unestimated_base_stations {
-        warnings.push(format!(
-            "base station {b} is seen but could not be estimated (no link to the others)"
-        ));
+        warnings.push(format!("base station {b} is seen but could not be estimated (no link to the others)"));
     }
     let stages = [
         ("initial", sol.timings.initial_s),
@@ -289,11 +260,7 @@ pub fn of_solution(
     .into_iter()
     .filter_map(|(k, v)| ms(v).map(|v| (k.to_string(), v)))
     .collect();
-    let verification_count = session
-        .samples
-        .iter()
-        .filter(|s| s.role == SampleRole::Verification)
-        .count();
+    let verification_count = session.samples.iter().filter(|s| s.role == SampleRole::Verification).count();
     Report {
         schema: "lhgeo-report",
         schema_version: 1,
@@ -309,11 +276,7 @@ pub fn of_solution(
         converged: term.is_some_and(|t| t.is_converged()),
         usable: term.is_some_and(|t| t.is_usable()),
         termination: termination_text(term),
-        timings_ms: Timings {
-            total: total_ms,
-            parse: parse_ms,
-            stages,
-        },
+        timings_ms: Timings { total: total_ms, parse: parse_ms, stages },
         samples: SampleCounts {
             total: session.samples.len(),
             used: sol.world_from_cf.len(),
@@ -323,10 +286,7 @@ pub fn of_solution(
                 .iter()
                 .map(|r| Rejected {
                     index: r.session_index,
-                    role: session
-                        .samples
-                        .get(r.session_index)
-                        .map_or("?", |s| role_name(s.role)),
+                    role: session.samples.get(r.session_index).map_or("?", |s| role_name(s.role)),
                     reason: reject_text(&r.reason),
                 })
                 .collect(),
@@ -375,10 +335,7 @@ pub fn of_evaluation(
             rejected.push(Rejected {
                 index: e.session_index,
                 role: role_name(e.role),
-                reason: format!(
-                    "sees {} base station(s) of the configuration, needs 2",
-                    e.base_stations.len()
-                ),
+                reason: format!("sees {} base station(s) of the configuration, needs 2", e.base_stations.len()),
             });
             continue;
         }
@@ -395,9 +352,7 @@ pub fn of_evaluation(
     unknown.dedup();
     let mut warnings: Vec<String> = unknown
         .iter()
-        .map(|b| {
-            format!("base station {b} is in the session but not in the configuration (ignored)")
-        })
+        .map(|b| format!("base station {b} is in the session but not in the configuration (ignored)"))
         .collect();
     let base_stations = geometry
         .iter()
@@ -405,9 +360,7 @@ pub fn of_evaluation(
             let (origin, rotation) = pose_parts(p);
             let be = ev.base_stations.get(id);
             if be.is_none() {
-                warnings.push(format!(
-                    "base station {id} of the configuration is not seen by any evaluated sample"
-                ));
+                warnings.push(format!("base station {id} of the configuration is not seen by any evaluated sample"));
             }
             (
                 id.to_string(),
@@ -427,11 +380,8 @@ pub fn of_evaluation(
             )
         })
         .collect();
-    let ver: Vec<&lhgeo_geometry::diagnostics::SampleEvaluation> = ev
-        .samples
-        .iter()
-        .filter(|e| e.role == SampleRole::Verification && e.world_from_cf.is_some())
-        .collect();
+    let ver: Vec<&lhgeo_geometry::diagnostics::SampleEvaluation> =
+        ev.samples.iter().filter(|e| e.role == SampleRole::Verification && e.world_from_cf.is_some()).collect();
     let ver_cb: Vec<f64> = ver.iter().filter_map(|e| e.crossing_beam_error_m).collect();
     let ver_rms: Vec<f64> = ver.iter().filter_map(|e| e.residual_rms_rad).collect();
     Report {
@@ -449,19 +399,11 @@ pub fn of_evaluation(
         converged: true,
         usable: ev.residual_rms_rad.is_some(),
         termination: "evaluation only (no refinement)".into(),
-        timings_ms: Timings {
-            total: total_ms,
-            parse: parse_ms,
-            stages: BTreeMap::new(),
-        },
+        timings_ms: Timings { total: total_ms, parse: parse_ms, stages: BTreeMap::new() },
         samples: SampleCounts {
             total: session.samples.len(),
             used,
-            verification: session
-                .samples
-                .iter()
-                .filter(|s| s.role == SampleRole::Verification)
-                .count(),
+            verification: session.samples.iter().filter(|s| s.role == SampleRole::Verification).count(),
             rejected,
             rejected_observations: None,
         },
@@ -472,9 +414,8 @@ pub fn of_evaluation(
         verification: (!ver.is_empty()).then(|| Verification {
             samples: ver.len(),
             crossing_beam_m: stats(&ErrorStats::of(&ver_cb)),
-            residual_rms_rad: (!ver_rms.is_empty()).then(|| {
-                (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()
-            }),
+            residual_rms_rad: (!ver_rms.is_empty())
+                .then(|| (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()),
         }),
         warnings,
     }

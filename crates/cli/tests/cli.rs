@@ -9,10 +9,7 @@ use std::process::{Command, Output};
 use lhgeo_formats::{parse_session_yaml, FileKind, StreamLog, SystemConfigFile};
 
 fn lhgeo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lhgeo"))
-        .args(args)
-        .output()
-        .expect("run lhgeo")
+    Command::new(env!("CARGO_BIN_EXE_lhgeo")).args(args).output().expect("run lhgeo")
 }
 
 fn s(p: &Path) -> &str {
@@ -26,10 +23,7 @@ fn stderr(o: &Output) -> String {
 /// The single `lhgeo: error:` line of a failed run.
 fn error_line(o: &Output) -> String {
     let err = stderr(o);
-    let lines: Vec<&str> = err
-        .lines()
-        .filter(|l| l.starts_with("lhgeo: error:"))
-        .collect();
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("lhgeo: error:")).collect();
     assert_eq!(lines.len(), 1, "expected one error line, got: {err}");
     lines[0].to_string()
 }
@@ -37,16 +31,11 @@ fn error_line(o: &Output) -> String {
 fn data_dir() -> Option<PathBuf> {
     let dir = std::env::var_os("LHGEO_DATA_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16")
-        });
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"));
     if dir.join("8_Calibs_2025-03-12.yaml").is_file() {
         return Some(dir);
     }
-    let msg = format!(
-        "lighthouse16 data not found in {} (set LHGEO_DATA_DIR)",
-        dir.display()
-    );
+    let msg = format!("lighthouse16 data not found in {} (set LHGEO_DATA_DIR)", dir.display());
     if std::env::var_os("CI").is_some() {
         panic!("{msg}; CI is set, so this is a failure");
     }
@@ -55,10 +44,8 @@ fn data_dir() -> Option<PathBuf> {
 }
 
 fn only_file(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
+    let mut v: Vec<String> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     v.sort();
     v
 }
@@ -101,40 +88,21 @@ fn convert_config_between_versions() {
 fn bad_input_exits_2_with_one_line_and_no_output() {
     let t = tempfile::tempdir().unwrap();
     let bad = t.path().join("bad.yaml");
-    std::fs::write(
-        &bad,
-        SESSION.replacen("- - -0.0247737956", "- - nonsense", 1),
-    )
-    .unwrap();
+    std::fs::write(&bad, SESSION.replacen("- - -0.0247737956", "- - nonsense", 1)).unwrap();
     let out = t.path().join("out.jsonl");
     let o = lhgeo(&["convert", s(&bad), s(&out)]);
     assert_eq!(o.status.code(), Some(2));
     let line = error_line(&o);
     assert!(line.contains("bad.yaml"), "{line}");
-    assert!(
-        line.contains("data.origin.angles_calibrated.0[0][0]")
-            && line.contains("expected a number"),
-        "{line}"
-    );
-    assert_eq!(
-        only_file(t.path()),
-        vec!["bad.yaml"],
-        "no output, no temp file left"
-    );
+    assert!(line.contains("data.origin.angles_calibrated.0[0][0]") && line.contains("expected a number"), "{line}");
+    assert_eq!(only_file(t.path()), vec!["bad.yaml"], "no output, no temp file left");
 
     // Syntax error: the line is named.
-    std::fs::write(
-        &bad,
-        "data: !LhGeoInputContainerData\n  origin: [1, 2\nfile_type_version: 1\n",
-    )
-    .unwrap();
+    std::fs::write(&bad, "data: !LhGeoInputContainerData\n  origin: [1, 2\nfile_type_version: 1\n").unwrap();
     let o = lhgeo(&["convert", s(&bad), s(&out)]);
     assert_eq!(o.status.code(), Some(2));
     let line = error_line(&o);
-    assert!(
-        line.contains("bad.yaml") && line.contains("line "),
-        "{line}"
-    );
+    assert!(line.contains("bad.yaml") && line.contains("line "), "{line}");
 
     // Missing file.
     let o = lhgeo(&["convert", s(&t.path().join("nope.yaml")), s(&out)]);
@@ -143,18 +111,11 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
 
     // A stream log with a bad record names the line.
     let log = t.path().join("log.jsonl");
-    std::fs::write(
-        &log,
-        "{\"format\":\"lhgeo-stream-log\",\"version\":1}\n{\"kind\":\"angles\",\"t\":1}\n",
-    )
-    .unwrap();
+    std::fs::write(&log, "{\"format\":\"lhgeo-stream-log\",\"version\":1}\n{\"kind\":\"angles\",\"t\":1}\n").unwrap();
     let o = lhgeo(&["convert", s(&log), s(&out)]);
     assert_eq!(o.status.code(), Some(2));
     let line = error_line(&o);
-    assert!(
-        line.contains("log.jsonl: line 2: missing field `bs`"),
-        "{line}"
-    );
+    assert!(line.contains("log.jsonl: line 2: missing field `bs`"), "{line}");
     assert!(!out.exists());
 }
 
@@ -189,11 +150,7 @@ fn garbage_never_panics() {
 fn raw_recording_is_not_a_session() {
     let t = tempfile::tempdir().unwrap();
     let f = t.path().join("r.txt");
-    std::fs::write(
-        &f,
-        "full-rotation, 2, 0.1, 0.1, 0.1, 0.1, 0.2, 0.2, 0.2, 0.2, 17.0\n",
-    )
-    .unwrap();
+    std::fs::write(&f, "full-rotation, 2, 0.1, 0.1, 0.1, 0.1, 0.2, 0.2, 0.2, 0.2, 17.0\n").unwrap();
     let o = lhgeo(&["convert", s(&f), s(&t.path().join("o.yaml"))]);
     assert_eq!(o.status.code(), Some(2));
     assert!(error_line(&o).contains("import-raw"));
@@ -229,14 +186,7 @@ fn simulate_writes_session_and_truth() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let session = parse_session_yaml(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    assert_eq!(
-        session
-            .samples
-            .iter()
-            .filter(|x| x.role == lhgeo_geometry::SampleRole::Space)
-            .count(),
-        30
-    );
+    assert_eq!(session.samples.iter().filter(|x| x.role == lhgeo_geometry::SampleRole::Space).count(), 30);
     let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&truth).unwrap()).unwrap();
     assert_eq!(cfg.geos.len(), 4);
     assert_eq!(cfg.calibs.len(), 4);
@@ -256,15 +206,7 @@ fn simulate_writes_session_and_truth() {
     ]);
     assert!(o.status.success());
     assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&out2).unwrap());
-    let o = lhgeo(&[
-        "simulate",
-        "--noise",
-        "-1",
-        "--out",
-        s(&out2),
-        "--truth",
-        s(&truth),
-    ]);
+    let o = lhgeo(&["simulate", "--noise", "-1", "--out", s(&out2), "--truth", s(&truth)]);
     assert_eq!(o.status.code(), Some(2));
 }
 
@@ -300,18 +242,12 @@ fn imports_the_real_recording() {
     let o = import_lighthouse16(&dir, &out);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&out).unwrap();
-    assert_eq!(
-        lhgeo_formats::detect(&text).unwrap(),
-        FileKind::CflibSession
-    );
+    assert_eq!(lhgeo_formats::detect(&text).unwrap(), FileKind::CflibSession);
     let session = parse_session_yaml(&text).unwrap();
     // cflib's own preprocessing of this recording: 2065 matched + 6 averaged samples.
     assert_eq!(session.samples.len(), 2071);
     let err = stderr(&o);
-    assert!(
-        err.contains("1_Origin_2025-03-12-rots.txt: 1313 rotations, 5 other lines skipped"),
-        "{err}"
-    );
+    assert!(err.contains("1_Origin_2025-03-12-rots.txt: 1313 rotations, 5 other lines skipped"), "{err}");
 
     // A wrong file among the inputs: exit 2, named, nothing written.
     let out2 = t.path().join("x.yaml");
@@ -379,50 +315,23 @@ fn solve_and_evaluate_a_simulated_session() {
     assert!(o.status.success(), "{}", stderr(&o));
     let out = t.path().join("out.yaml");
     let rep = t.path().join("rep.json");
-    let o = lhgeo(&[
-        "solve",
-        s(&sim),
-        "--out",
-        s(&out),
-        "--report",
-        s(&rep),
-        "--calib",
-        s(&truth),
-    ]);
+    let o = lhgeo(&["solve", s(&sim), "--out", s(&out), "--report", s(&rep), "--calib", s(&truth)]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let r = report_json(&rep);
     check_report_schema(&r, "solve");
     assert_eq!(r["converged"], true);
-    assert!(
-        r["base_stations"]["0"]["position_sigma_m"]
-            .as_f64()
-            .unwrap()
-            < 0.01
-    );
+    assert!(r["base_stations"]["0"]["position_sigma_m"].as_f64().unwrap() < 0.01);
     // The written config is cflib's format with the truth's calibrations, and close to the truth.
     let got = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let want = SystemConfigFile::parse(&std::fs::read_to_string(&truth).unwrap()).unwrap();
     assert_eq!(got.calibs, want.calibs);
     for (id, g) in &want.geos {
-        let e = got.geos[id]
-            .origin
-            .iter()
-            .zip(&g.origin)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let e = got.geos[id].origin.iter().zip(&g.origin).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
         assert!(e < 0.01, "BS {id} off by {e} m");
     }
     // Evaluate the truth against the session.
     let ev = t.path().join("ev.json");
-    let o = lhgeo(&[
-        "evaluate",
-        "--config",
-        s(&truth),
-        s(&sim),
-        "--report",
-        s(&ev),
-    ]);
+    let o = lhgeo(&["evaluate", "--config", s(&truth), s(&sim), "--report", s(&ev)]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let r = report_json(&ev);
     check_report_schema(&r, "evaluate");
@@ -433,10 +342,7 @@ fn solve_and_evaluate_a_simulated_session() {
 fn solve_without_mandatory_samples_exits_2() {
     let t = tempfile::tempdir().unwrap();
     let f = t.path().join("s.yaml");
-    let text = SESSION.replace(
-        "  x_axis:\n  - !LhCfPoseSample\n",
-        "  x_axis: []\n  unused:\n  - !LhCfPoseSample\n",
-    );
+    let text = SESSION.replace("  x_axis:\n  - !LhCfPoseSample\n", "  x_axis: []\n  unused:\n  - !LhCfPoseSample\n");
     std::fs::write(&f, text).unwrap();
     let out = t.path().join("o.yaml");
     let o = lhgeo(&["solve", s(&f), "--out", s(&out)]);
@@ -456,34 +362,17 @@ fn solves_the_real_recording() {
     let out = t.path().join("lh16-config.yaml");
     let rep = t.path().join("lh16.json");
     let calib = dir.join("8_Calibs_2025-03-12.yaml");
-    let o = lhgeo(&[
-        "solve",
-        s(&session),
-        "--out",
-        s(&out),
-        "--report",
-        s(&rep),
-        "--calib",
-        s(&calib),
-    ]);
+    let o = lhgeo(&["solve", s(&session), "--out", s(&out), "--report", s(&rep), "--calib", s(&calib)]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let r = report_json(&rep);
     check_report_schema(&r, "solve");
     assert_eq!(r["base_stations"].as_object().unwrap().len(), 16);
     eprintln!(
         "lighthouse16: converged {}, {} of {} samples used, total {:.0} ms (parse {:.0} ms)",
-        r["converged"],
-        r["samples"]["used"],
-        r["samples"]["total"],
-        r["timings_ms"]["total"],
-        r["timings_ms"]["parse"]
+        r["converged"], r["samples"]["used"], r["samples"]["total"], r["timings_ms"]["total"], r["timings_ms"]["parse"]
     );
     // BS 14 (9 samples) is flagged, as cflib's reference run suggests it should be.
-    assert!(r["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|w| w.as_str().unwrap().starts_with("base station 14")));
+    assert!(r["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().starts_with("base station 14")));
     // The result is a valid cflib config with all 16 geometries and calibrations.
     let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!((cfg.geos.len(), cfg.calibs.len()), (16, 16));
@@ -491,25 +380,16 @@ fn solves_the_real_recording() {
     // truth, aligned to surveyed positions): the same layout. The bound is
     // loose on purpose; this test is about the CLI, accuracy is the pipeline's.
     let reference =
-        SystemConfigFile::parse(&std::fs::read_to_string(dir.join("Lighthouse_x16.yaml")).unwrap())
-            .unwrap();
+        SystemConfigFile::parse(&std::fs::read_to_string(dir.join("Lighthouse_x16.yaml")).unwrap()).unwrap();
     let mut d: Vec<f64> = cfg
         .geos
         .iter()
         .map(|(id, g)| {
-            g.origin
-                .iter()
-                .zip(&reference.geos[id].origin)
-                .map(|(a, b)| (a - b).powi(2))
-                .sum::<f64>()
-                .sqrt()
+            g.origin.iter().zip(&reference.geos[id].origin).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt()
         })
         .collect();
     d.sort_by(f64::total_cmp);
-    eprintln!(
-        "distance to Lighthouse_x16.yaml: median {:.3} m, max {:.3} m",
-        d[8], d[15]
-    );
+    eprintln!("distance to Lighthouse_x16.yaml: median {:.3} m, max {:.3} m", d[8], d[15]);
     assert!(d[8] < 1.0, "median {} m", d[8]);
 }
 
@@ -536,27 +416,13 @@ fn solve_survives_extreme_angles() {
     let text = std::fs::read_to_string(&sim).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     let numeric: Vec<usize> = (0..lines.len())
-        .filter(|&i| {
-            lines[i].trim_start().starts_with("- ")
-                && lines[i].trim_start()[2..].parse::<f64>().is_ok()
-        })
+        .filter(|&i| lines[i].trim_start().starts_with("- ") && lines[i].trim_start()[2..].parse::<f64>().is_ok())
         .collect();
-    let values = [
-        "0.0",
-        "1.0e+300",
-        "-1.0e+300",
-        "1.5707963267948966",
-        "3.141592653589793",
-        "-3.0",
-        "1.0e-300",
-        "100.0",
-        "0.7",
-    ];
+    let values =
+        ["0.0", "1.0e+300", "-1.0e+300", "1.5707963267948966", "3.141592653589793", "-3.0", "1.0e-300", "100.0", "0.7"];
     let mut x: u64 = 7;
     let mut next = |n: usize| {
-        x = x
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((x >> 33) as usize) % n
     };
     let mutated = t.path().join("m.yaml");
@@ -571,12 +437,7 @@ fn solve_survives_extreme_angles() {
         }
         std::fs::write(&mutated, l.join("\n") + "\n").unwrap();
         let o = lhgeo(&["solve", "-q", s(&mutated), "--out", s(&out)]);
-        assert!(
-            matches!(o.status.code(), Some(0..=2)),
-            "trial {trial}: {:?} {}",
-            o.status,
-            stderr(&o)
-        );
+        assert!(matches!(o.status.code(), Some(0..=2)), "trial {trial}: {:?} {}", o.status, stderr(&o));
     }
 }
 
@@ -599,26 +460,10 @@ fn missing_output_directory_fails_before_solving_and_writes_nothing() {
     assert_eq!(o.status.code(), Some(2));
     assert!(error_line(&o).contains("no/truth.yaml"));
     assert!(!sim.exists(), "all-or-nothing");
-    let o = lhgeo(&[
-        "simulate",
-        "-q",
-        "--space-samples",
-        "10",
-        "--out",
-        s(&sim),
-        "--truth",
-        s(&truth),
-    ]);
+    let o = lhgeo(&["simulate", "-q", "--space-samples", "10", "--out", s(&sim), "--truth", s(&truth)]);
     assert!(o.status.success());
     let out = t.path().join("out.yaml");
-    let o = lhgeo(&[
-        "solve",
-        s(&sim),
-        "--out",
-        s(&out),
-        "--report",
-        s(&t.path().join("missing/r.json")),
-    ]);
+    let o = lhgeo(&["solve", s(&sim), "--out", s(&out), "--report", s(&t.path().join("missing/r.json"))]);
     assert_eq!(o.status.code(), Some(2));
     assert!(error_line(&o).contains("does not exist"));
     assert!(!out.exists());

@@ -29,8 +29,19 @@ fn run(bs: u8, rate_hz: f64, transfer: Duration, loss: f64, secs: u64) -> Outcom
     let sim = Sim::new(
         clock.shared(),
         SimOptions {
-            faults: LinkFaults { uplink_loss: loss, ack_loss: loss, transfer_time: transfer, seed: 3, ..Default::default() },
-            crazyflie: CrazyflieOptions { slots: bs.max(2), scene: Scene::ring(bs), stream_rate_hz: rate_hz, ..Default::default() },
+            faults: LinkFaults {
+                uplink_loss: loss,
+                ack_loss: loss,
+                transfer_time: transfer,
+                seed: 3,
+                ..Default::default()
+            },
+            crazyflie: CrazyflieOptions {
+                slots: bs.max(2),
+                scene: Scene::ring(bs),
+                stream_rate_hz: rate_hz,
+                ..Default::default()
+            },
             ..Default::default()
         },
     );
@@ -55,7 +66,13 @@ fn run(bs: u8, rate_hz: f64, transfer: Duration, loss: f64, secs: u64) -> Outcom
         .await
         .unwrap()
     });
-    Outcome { received, virtual_s, wall_s: wall.elapsed().as_secs_f64(), dropped: sim.stats().downlink_dropped, transactions }
+    Outcome {
+        received,
+        virtual_s,
+        wall_s: wall.elapsed().as_secs_f64(),
+        dropped: sim.stats().downlink_dropped,
+        transactions,
+    }
 }
 
 /// Virtual seconds to download a `n`-item param TOC with `window` requests in flight.
@@ -64,7 +81,13 @@ fn toc_time(n: usize, window: usize, transfer: Duration, loss: f64) -> f64 {
     let sim = Sim::new(
         clock.shared(),
         SimOptions {
-            faults: LinkFaults { uplink_loss: loss, ack_loss: loss, transfer_time: transfer, seed: 5, ..Default::default() },
+            faults: LinkFaults {
+                uplink_loss: loss,
+                ack_loss: loss,
+                transfer_time: transfer,
+                seed: 5,
+                ..Default::default()
+            },
             crazyflie: CrazyflieOptions { filler_params: n.saturating_sub(10), ..Default::default() },
             ..Default::default()
         },
@@ -73,7 +96,8 @@ fn toc_time(n: usize, window: usize, transfer: Duration, loss: f64) -> f64 {
     clock.run(async {
         let uri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
         let parts = connection::open(&uri, sim.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions { toc_window: window, ..Default::default() });
+        let (cf, driver) =
+            Crazyflie::new(parts, c.shared(), ClientOptions { toc_window: window, ..Default::default() });
         run_until(driver, async {
             let t0 = c.now();
             cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
@@ -86,7 +110,10 @@ fn toc_time(n: usize, window: usize, transfer: Duration, loss: f64) -> f64 {
 
 fn main() {
     // `cargo bench` passes `--bench`; ignore arguments.
-    println!("{:<44} {:>9} {:>10} {:>9} {:>11} {:>12}", "scenario", "packets", "virt pkt/s", "dropped", "tx/s (virt)", "wall pkt/s");
+    println!(
+        "{:<44} {:>9} {:>10} {:>9} {:>11} {:>12}",
+        "scenario", "packets", "virt pkt/s", "dropped", "tx/s (virt)", "wall pkt/s"
+    );
     let cases: &[(&str, u8, f64, u64, f64)] = &[
         ("16 BS x 50 Hz, 400 us/transfer (native-like)", 16, 50.0, 400, 0.0),
         ("16 BS x 50 Hz, 1 ms/transfer (slow browser)", 16, 50.0, 1000, 0.0),
@@ -110,7 +137,9 @@ fn main() {
     }
     println!();
     println!("{:<44} {:>10} {:>10}", "uncached 300-item param TOC (virtual s)", "window 1", "window 4");
-    for (name, us, loss) in [("400 us/transfer", 400, 0.0), ("1 ms/transfer", 1000, 0.0), ("400 us/transfer, 30 % loss", 400, 0.3)] {
+    for (name, us, loss) in
+        [("400 us/transfer", 400, 0.0), ("1 ms/transfer", 1000, 0.0), ("400 us/transfer, 30 % loss", 400, 0.3)]
+    {
         let t = Duration::from_micros(us);
         println!("{:<44} {:>10.3} {:>10.3}", name, toc_time(300, 1, t, loss), toc_time(300, 4, t, loss));
     }

@@ -27,9 +27,9 @@ use crate::clock::{timeout, SharedClock};
 use crate::connection::{Connection, LinkParts, LinkStats, LinkStatus};
 use crate::error::{ClientError, LinkError};
 use crate::proto::{
-    self, loc, param_flags, parse_toc_item, port, AnglePacket, ValueExt, ValueTypeExt, CalibrationRecord, GeometryRecord, Packet,
-    Value, ValueType, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_SIZE, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
-    MEM_WRITE_CHUNK,
+    self, loc, param_flags, parse_toc_item, port, AnglePacket, CalibrationRecord, GeometryRecord, Packet, Value,
+    ValueExt, ValueType, ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_SIZE, LH_PAGE, MEM_MAX_READ,
+    MEM_TYPE_LIGHTHOUSE, MEM_WRITE_CHUNK,
 };
 
 /// Lowest supported CRTP protocol version (TOC v2 needs ≥ 4); newer ones are accepted.
@@ -167,7 +167,8 @@ impl Toc {
             let type_byte = *rest.get(2)?;
             let end = rest.get(3..)?.iter().position(|&c| c == 0)? + 3;
             let name = std::str::from_utf8(&rest[3..end]).ok()?.to_string();
-            let value_type = if log { ValueType::from_log_code(type_byte)? } else { ValueType::from_param_code(type_byte)? };
+            let value_type =
+                if log { ValueType::from_log_code(type_byte)? } else { ValueType::from_param_code(type_byte)? };
             items.insert(name, TocItem { id, type_byte, value_type });
             rest = rest.get(end + 1..)?;
         }
@@ -387,7 +388,11 @@ pub struct Crazyflie {
 impl Crazyflie {
     /// Wrap an open link. Returns the client and the driver future (link +
     /// dispatcher) which must be run; it resolves with the reason the link ended.
-    pub fn new(parts: LinkParts, clock: SharedClock, opts: ClientOptions) -> (Crazyflie, LocalBoxFuture<'static, LinkError>) {
+    pub fn new(
+        parts: LinkParts,
+        clock: SharedClock,
+        opts: ClientOptions,
+    ) -> (Crazyflie, LocalBoxFuture<'static, LinkError>) {
         let dispatch = Rc::new(RefCell::new(Dispatch::default()));
         let d = dispatch.clone();
         let mut downlink = parts.downlink;
@@ -448,7 +453,15 @@ impl Crazyflie {
 
     /// Send `data` on `port:channel` and wait for a reply starting with `prefix`,
     /// resending after each timeout (only for idempotent requests).
-    pub async fn request(&self, port: u8, channel: u8, data: Vec<u8>, prefix: &[u8], wait: Duration, attempts: u32) -> Result<Packet, ClientError> {
+    pub async fn request(
+        &self,
+        port: u8,
+        channel: u8,
+        data: Vec<u8>,
+        prefix: &[u8],
+        wait: Duration,
+        attempts: u32,
+    ) -> Result<Packet, ClientError> {
         for _ in 0..attempts {
             let (tx, rx) = oneshot::channel();
             {
@@ -474,7 +487,12 @@ impl Crazyflie {
     }
 
     /// Subscribe to unsolicited packets on `port:channel` (optionally only those whose first byte is `first`).
-    pub fn subscribe(&self, port: u8, channel: u8, first: Option<u8>) -> futures::channel::mpsc::UnboundedReceiver<Packet> {
+    pub fn subscribe(
+        &self,
+        port: u8,
+        channel: u8,
+        first: Option<u8>,
+    ) -> futures::channel::mpsc::UnboundedReceiver<Packet> {
         let (tx, rx) = unbounded();
         self.dispatch.borrow_mut().subscribers.push(Subscriber { port, channel, first, tx });
         rx
@@ -505,14 +523,23 @@ impl Crazyflie {
 
     // ------------------------------------------------------------ TOCs ---
 
-    async fn fetch_toc(&self, kind: TocKind, cache: &dyn TocCache, progress: &mut dyn FnMut(Progress)) -> Result<Toc, ClientError> {
+    async fn fetch_toc(
+        &self,
+        kind: TocKind,
+        cache: &dyn TocCache,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Toc, ClientError> {
         let (p, log) = match kind {
             TocKind::Param => (port::PARAM, false),
             TocKind::Log => (port::LOG, true),
         };
         let info = self.req(p, 0, vec![0x03], 1).await?;
-        let count = u16::from_le_bytes(info.data.get(1..3).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("TOC info"))?);
-        let crc = u32::from_le_bytes(info.data.get(3..7).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("TOC info"))?);
+        let count = u16::from_le_bytes(
+            info.data.get(1..3).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("TOC info"))?,
+        );
+        let crc = u32::from_le_bytes(
+            info.data.get(3..7).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("TOC info"))?,
+        );
         let key = TocKey { kind, crc };
         if let Some(toc) = cache.get(&key).and_then(|b| Toc::from_cache_bytes(&b, log)) {
             if toc.items.len() == count as usize {
@@ -532,9 +559,11 @@ impl Crazyflie {
             .buffered(self.opts.toc_window.max(1));
         while let Some((id, r)) = replies.next().await {
             let r = r?;
-            let (type_byte, group, name) = r.data.get(3..).and_then(parse_toc_item).ok_or(ClientError::Malformed("TOC item"))?;
-            let value_type = if log { ValueType::from_log_code(type_byte) } else { ValueType::from_param_code(type_byte) }
-                .ok_or(ClientError::Malformed("TOC item type"))?;
+            let (type_byte, group, name) =
+                r.data.get(3..).and_then(parse_toc_item).ok_or(ClientError::Malformed("TOC item"))?;
+            let value_type =
+                if log { ValueType::from_log_code(type_byte) } else { ValueType::from_param_code(type_byte) }
+                    .ok_or(ClientError::Malformed("TOC item type"))?;
             toc.items.insert(format!("{group}.{name}"), TocItem { id, type_byte, value_type });
             progress(Progress { done: id as usize + 1, total: count as usize, cached: false });
         }
@@ -543,7 +572,11 @@ impl Crazyflie {
     }
 
     /// The param TOC (downloaded once per connection, cached by CRC).
-    pub async fn param_toc(&self, cache: &dyn TocCache, progress: &mut dyn FnMut(Progress)) -> Result<Rc<Toc>, ClientError> {
+    pub async fn param_toc(
+        &self,
+        cache: &dyn TocCache,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Rc<Toc>, ClientError> {
         if let Some(t) = self.param_toc.borrow().clone() {
             return Ok(t);
         }
@@ -553,7 +586,11 @@ impl Crazyflie {
     }
 
     /// The log TOC (cached by CRC).
-    pub async fn log_toc(&self, cache: &dyn TocCache, progress: &mut dyn FnMut(Progress)) -> Result<Rc<Toc>, ClientError> {
+    pub async fn log_toc(
+        &self,
+        cache: &dyn TocCache,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Rc<Toc>, ClientError> {
         if let Some(t) = self.log_toc.borrow().clone() {
             return Ok(t);
         }
@@ -632,7 +669,9 @@ impl Crazyflie {
         for id in 0..n {
             let r = self.req(port::MEM, 0, vec![0x02, id], 2).await?;
             let t = *r.data.get(2).ok_or(ClientError::Malformed("mem info"))?;
-            let size = u32::from_le_bytes(r.data.get(3..7).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("mem info"))?);
+            let size = u32::from_le_bytes(
+                r.data.get(3..7).and_then(|b| b.try_into().ok()).ok_or(ClientError::Malformed("mem info"))?,
+            );
             v.push(MemoryInfo { id, mem_type: t, size });
         }
         *self.memories.borrow_mut() = Some(v.clone());
@@ -649,7 +688,13 @@ impl Crazyflie {
     }
 
     /// Read `len` bytes at `addr` in 24-byte chunks, in address order.
-    pub async fn mem_read(&self, id: u8, addr: u32, len: usize, progress: &mut dyn FnMut(Progress)) -> Result<Vec<u8>, ClientError> {
+    pub async fn mem_read(
+        &self,
+        id: u8,
+        addr: u32,
+        len: usize,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Vec<u8>, ClientError> {
         self.known_mem(id).await?;
         let mut out = Vec::with_capacity(len);
         while out.len() < len {
@@ -673,7 +718,13 @@ impl Crazyflie {
     }
 
     /// Write `data` at `addr` in 24-byte chunks, in address order, each acknowledged.
-    pub async fn mem_write(&self, id: u8, addr: u32, data: &[u8], progress: &mut dyn FnMut(Progress)) -> Result<(), ClientError> {
+    pub async fn mem_write(
+        &self,
+        id: u8,
+        addr: u32,
+        data: &[u8],
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<(), ClientError> {
         self.known_mem(id).await?;
         for (i, chunk) in data.chunks(MEM_WRITE_CHUNK).enumerate() {
             let a = addr + (i * MEM_WRITE_CHUNK) as u32;
@@ -695,7 +746,12 @@ impl Crazyflie {
 
     /// The Lighthouse memory and its number of base-station slots N.
     pub async fn lighthouse_memory(&self) -> Result<(MemoryInfo, u8), ClientError> {
-        let m = self.memories().await?.into_iter().find(|m| m.mem_type == MEM_TYPE_LIGHTHOUSE).ok_or(ClientError::NoLighthouseDeck)?;
+        let m = self
+            .memories()
+            .await?
+            .into_iter()
+            .find(|m| m.mem_type == MEM_TYPE_LIGHTHOUSE)
+            .ok_or(ClientError::NoLighthouseDeck)?;
         let n = (m.size.saturating_sub(LH_CALIB_BASE) / LH_CALIB_SIZE as u32) as u8;
         Ok((m, n))
     }
@@ -722,7 +778,12 @@ impl Crazyflie {
         Ok(v)
     }
 
-    async fn write_records(&self, what: &'static str, base: u32, records: &BTreeMap<u8, Vec<u8>>) -> Result<u16, ClientError> {
+    async fn write_records(
+        &self,
+        what: &'static str,
+        base: u32,
+        records: &BTreeMap<u8, Vec<u8>>,
+    ) -> Result<u16, ClientError> {
         let (m, n) = self.lighthouse_memory().await?;
         let mut mask = 0u16;
         for (&slot, bytes) in records {
@@ -758,7 +819,14 @@ impl Crazyflie {
     pub async fn persist(&self, geo_mask: u16, calib_mask: u16) -> Result<(), ClientError> {
         // Not resent: one request, long wait (flash may need defragmentation).
         let r = self
-            .request(port::LOCALIZATION, loc::GENERIC_CHANNEL, proto::persist_request(geo_mask, calib_mask), &[loc::LH_PERSIST_DATA], self.opts.persist_timeout, 1)
+            .request(
+                port::LOCALIZATION,
+                loc::GENERIC_CHANNEL,
+                proto::persist_request(geo_mask, calib_mask),
+                &[loc::LH_PERSIST_DATA],
+                self.opts.persist_timeout,
+                1,
+            )
             .await?;
         match r.data.get(1) {
             Some(1) => Ok(()),
@@ -768,7 +836,11 @@ impl Crazyflie {
     }
 
     /// Write geometry (and optionally calibration), verify by read-back, and only then persist.
-    pub async fn store_system(&self, geometries: &BTreeMap<u8, GeometryRecord>, calibrations: &BTreeMap<u8, CalibrationRecord>) -> Result<(), ClientError> {
+    pub async fn store_system(
+        &self,
+        geometries: &BTreeMap<u8, GeometryRecord>,
+        calibrations: &BTreeMap<u8, CalibrationRecord>,
+    ) -> Result<(), ClientError> {
         let geo_mask = self.write_geometries(geometries).await?;
         let cal_mask = if calibrations.is_empty() { 0 } else { self.write_calibrations(calibrations).await? };
         self.persist(geo_mask, cal_mask).await
@@ -781,7 +853,11 @@ impl Crazyflie {
 
     /// Change `lighthouse.systemType` (wipes RAM geometry/calibration when it
     /// changes): writes only if different, waits, verifies the param and reports the wipe.
-    pub async fn set_system_type(&self, t: SystemType, _ack: WipeAcknowledged) -> Result<SystemTypeChange, ClientError> {
+    pub async fn set_system_type(
+        &self,
+        t: SystemType,
+        _ack: WipeAcknowledged,
+    ) -> Result<SystemTypeChange, ClientError> {
         let wanted = system_type_value(t);
         if self.system_type().await? == wanted {
             return Ok(SystemTypeChange::Unchanged);
@@ -844,7 +920,10 @@ impl Crazyflie {
         sums.into_iter()
             .map(|(bs, (sum, n))| {
                 let m = |sweep: usize, k: usize| sum[sweep][k] / n as f64;
-                let vectors = lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles { horizontal: m(0, k), vertical: m(1, k) }));
+                let vectors = lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles {
+                    horizontal: m(0, k),
+                    vertical: m(1, k),
+                }));
                 (bs, AngleAverage { vectors, packets: n })
             })
             .collect()
@@ -895,7 +974,8 @@ impl Crazyflie {
     /// Params the firmware changed by itself (VALUE_UPDATED), resolved through the param TOC.
     pub async fn param_updates(&self) -> Result<LocalBoxStream<'static, ParamUpdate>, ClientError> {
         let toc = self.param_toc(&NoTocCache, &mut |_| {}).await?;
-        let by_id: BTreeMap<u16, (String, ValueType)> = toc.items.iter().map(|(n, it)| (it.id, (n.clone(), it.value_type))).collect();
+        let by_id: BTreeMap<u16, (String, ValueType)> =
+            toc.items.iter().map(|(n, it)| (it.id, (n.clone(), it.value_type))).collect();
         Ok(self
             .subscribe(port::PARAM, 3, Some(0x01))
             .filter_map(move |p| {

@@ -193,7 +193,10 @@ fn update(shared: &Shared, f: impl FnOnce(&mut LinkStats)) {
 
 /// Run `body` while driving the link `driver`; `Err` if the link ended first.
 /// When `body` finishes the driver is dropped, which stops the link.
-pub async fn run_until<T>(driver: LocalBoxFuture<'static, LinkError>, body: impl std::future::Future<Output = T>) -> Result<T, LinkError> {
+pub async fn run_until<T>(
+    driver: LocalBoxFuture<'static, LinkError>,
+    body: impl std::future::Future<Output = T>,
+) -> Result<T, LinkError> {
     futures::pin_mut!(body);
     match select(driver, body).await {
         Either::Left((e, _)) => Err(e),
@@ -202,7 +205,12 @@ pub async fn run_until<T>(driver: LocalBoxFuture<'static, LinkError>, body: impl
 }
 
 /// Open any URI over `transport` (which must be the matching device).
-pub async fn open(uri: &LinkUri, transport: Rc<dyn UsbTransport>, clock: SharedClock, opts: LinkOptions) -> Result<LinkParts, LinkError> {
+pub async fn open(
+    uri: &LinkUri,
+    transport: Rc<dyn UsbTransport>,
+    clock: SharedClock,
+    opts: LinkOptions,
+) -> Result<LinkParts, LinkError> {
     match uri {
         LinkUri::Radio(r) => open_radio(r, transport, clock, opts).await,
         LinkUri::Usb { .. } => open_usb(transport, clock).await,
@@ -210,7 +218,12 @@ pub async fn open(uri: &LinkUri, transport: Rc<dyn UsbTransport>, clock: SharedC
 }
 
 /// Open a Crazyradio link: reset the dongle, check the Crazyflie answers, enable safelink.
-pub async fn open_radio(uri: &RadioUri, transport: Rc<dyn UsbTransport>, clock: SharedClock, mut opts: LinkOptions) -> Result<LinkParts, LinkError> {
+pub async fn open_radio(
+    uri: &RadioUri,
+    transport: Rc<dyn UsbTransport>,
+    clock: SharedClock,
+    mut opts: LinkOptions,
+) -> Result<LinkParts, LinkError> {
     opts.radio.channel = uri.channel;
     opts.radio.datarate = uri.datarate;
     opts.radio.address = uri.address;
@@ -237,7 +250,12 @@ pub async fn open_radio(uri: &RadioUri, transport: Rc<dyn UsbTransport>, clock: 
 }
 
 /// Returns whether safelink is on; `Err(NoCrazyflie)` if nothing acks within `link_timeout`.
-async fn enable_safelink(radio: &Crazyradio, clock: &SharedClock, link_timeout: Duration, uri: &RadioUri) -> Result<bool, LinkError> {
+async fn enable_safelink(
+    radio: &Crazyradio,
+    clock: &SharedClock,
+    link_timeout: Duration,
+    uri: &RadioUri,
+) -> Result<bool, LinkError> {
     let start = clock.now();
     let mut acked = 0;
     while acked < 10 {
@@ -379,7 +397,12 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
     Ok(LinkParts { connection: Connection { uplink: tx, shared }, downlink: drx, driver })
 }
 
-async fn usb_driver(t: Rc<dyn UsbTransport>, mut uplink: UnboundedReceiver<Packet>, downlink: UnboundedSender<Packet>, shared: Rc<Shared>) -> LinkError {
+async fn usb_driver(
+    t: Rc<dyn UsbTransport>,
+    mut uplink: UnboundedReceiver<Packet>,
+    downlink: UnboundedSender<Packet>,
+    shared: Rc<Shared>,
+) -> LinkError {
     let _guard = DriverGuard(shared.clone());
     let end = {
         // One IN permanently pending; each completion is one CRTP packet.

@@ -429,18 +429,28 @@ mod tests {
 
     #[test]
     fn ack_decoding() {
-        assert_eq!(Ack::from_legacy(&[0x31, 0xF3]).unwrap(), Ack { received: true, power_detector: false, retry: 3, rssi_dbm: None, payload: vec![0xF3] });
+        assert_eq!(
+            Ack::from_legacy(&[0x31, 0xF3]).unwrap(),
+            Ack { received: true, power_detector: false, retry: 3, rssi_dbm: None, payload: vec![0xF3] }
+        );
         assert!(!Ack::from_legacy(&[0x00]).unwrap().received);
         let a = Ack::from_inline(&[4, 0x03, 60, 0xF3], true).unwrap();
         assert_eq!((a.received, a.power_detector, a.rssi_dbm, a.payload), (true, true, Some(-60), vec![0xF3]));
         assert_eq!(Ack::from_inline(&[5, 0x01, 0xF3], false), None);
         assert!(!Ack::from_inline(&[2, 0x05], false).unwrap().received);
-        assert_eq!(inline_out(Datarate::R2M, true, 80, &[0xE7; 5], &[0xFF]), vec![9, 0x12, 80, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]);
+        assert_eq!(
+            inline_out(Datarate::R2M, true, 80, &[0xE7; 5], &[0xFF]),
+            vec![9, 0x12, 80, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]
+        );
     }
 
     #[test]
     fn lighthouse_records_round_trip() {
-        let g = GeometryRecord { origin: [1.0, -2.0, 3.0], rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], valid: true };
+        let g = GeometryRecord {
+            origin: [1.0, -2.0, 3.0],
+            rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]],
+            valid: true,
+        };
         let b = g.to_bytes();
         assert_eq!(b[48], 1);
         assert_eq!(&b[12..16], &1.0f32.to_le_bytes());

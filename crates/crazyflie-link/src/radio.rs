@@ -99,7 +99,11 @@ const IN_LEN: usize = 64;
 
 impl Crazyradio {
     /// Check the device, drain it and apply `config` (the §1.7 sequence).
-    pub async fn open(transport: Rc<dyn UsbTransport>, clock: SharedClock, config: &RadioConfig) -> Result<Self, LinkError> {
+    pub async fn open(
+        transport: Rc<dyn UsbTransport>,
+        clock: SharedClock,
+        config: &RadioConfig,
+    ) -> Result<Self, LinkError> {
         let info = transport.device_info();
         if (info.vendor_id, info.product_id) != CRAZYRADIO_VID_PID {
             return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
@@ -270,7 +274,12 @@ impl Crazyradio {
 
     /// Host scan (radio spec §1.6/§2.6): for each rate and channel send
     /// `[0xFF]` with ARC 1, return the URIs that acked. Restores the settings.
-    pub async fn scan(&self, address: [u8; 5], rates: &[Datarate], channels: std::ops::RangeInclusive<u8>) -> Result<Vec<RadioUri>, LinkError> {
+    pub async fn scan(
+        &self,
+        address: [u8; 5],
+        rates: &[Datarate],
+        channels: std::ops::RangeInclusive<u8>,
+    ) -> Result<Vec<RadioUri>, LinkError> {
         let saved = self.settings.borrow().clone();
         self.set_arc(1).await?;
         self.set_address(address).await?;
@@ -310,11 +319,15 @@ impl Crazyradio {
     /// Data rates and highest channel this dongle can use for scanning.
     pub fn scan_plan(&self) -> (Vec<Datarate>, u8) {
         let kind = self.kind();
-        let rates = [(Datarate::R250K, DataRate::Rate250K), (Datarate::R1M, DataRate::Rate1M), (Datarate::R2M, DataRate::Rate2M)]
-            .into_iter()
-            .filter(|(_, r)| kind.supports_data_rate(*r))
-            .map(|(d, _)| d)
-            .collect();
+        let rates = [
+            (Datarate::R250K, DataRate::Rate250K),
+            (Datarate::R1M, DataRate::Rate1M),
+            (Datarate::R2M, DataRate::Rate2M),
+        ]
+        .into_iter()
+        .filter(|(_, r)| kind.supports_data_rate(*r))
+        .map(|(d, _)| d)
+        .collect();
         (rates, kind.max_channel())
     }
 }
@@ -322,7 +335,11 @@ impl Crazyradio {
 /// Open the dongle and scan every channel and data rate it supports for
 /// Crazyflies on `address` (radio spec §2.6). Returns the URIs that acked,
 /// sorted by rate then channel.
-pub async fn scan_for_crazyflies(transport: Rc<dyn UsbTransport>, clock: SharedClock, address: [u8; 5]) -> Result<Vec<RadioUri>, LinkError> {
+pub async fn scan_for_crazyflies(
+    transport: Rc<dyn UsbTransport>,
+    clock: SharedClock,
+    address: [u8; 5],
+) -> Result<Vec<RadioUri>, LinkError> {
     let radio = Crazyradio::open(transport, clock, &RadioConfig { address, ..Default::default() }).await?;
     let (rates, max_channel) = radio.scan_plan();
     radio.scan(address, &rates, 0..=max_channel).await

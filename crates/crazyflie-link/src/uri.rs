@@ -211,7 +211,10 @@ mod tests {
     fn pads_address_and_parses_options() {
         let LinkUri::Radio(u) = "radio://1/10/250k/1?safelink=0&timeout=250".parse().unwrap() else { panic!() };
         assert_eq!(u.address, [0, 0, 0, 0, 1]);
-        assert_eq!((u.channel, u.datarate, u.safelink, u.timeout), (10, Datarate::R250K, false, Duration::from_millis(250)));
+        assert_eq!(
+            (u.channel, u.datarate, u.safelink, u.timeout),
+            (10, Datarate::R250K, false, Duration::from_millis(250))
+        );
         assert_eq!(u.dongle, DeviceSelector::Index(1));
         assert_eq!(u.to_string(), "radio://1/10/250K/0000000001?safelink=0&timeout=250");
     }

@@ -11,7 +11,9 @@ use futures::{FutureExt, StreamExt};
 use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::run_until;
 use lhgeo_crazyflie_link::transport::DeviceInfo;
-use lhgeo_crazyflie_link::{ClientOptions, Clock, Crazyflie, LinkOptions, SharedClock, TransportError, UsbTransport, VirtualClock};
+use lhgeo_crazyflie_link::{
+    ClientOptions, Clock, Crazyflie, LinkOptions, SharedClock, TransportError, UsbTransport, VirtualClock,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -22,12 +24,30 @@ struct Garbage {
 
 impl UsbTransport for Garbage {
     fn device_info(&self) -> DeviceInfo {
-        DeviceInfo { vendor_id: 0x1915, product_id: 0x7777, bcd_device: 0x0053, product: "Crazyradio PA USB Dongle".into(), ..Default::default() }
+        DeviceInfo {
+            vendor_id: 0x1915,
+            product_id: 0x7777,
+            bcd_device: 0x0053,
+            product: "Crazyradio PA USB Dongle".into(),
+            ..Default::default()
+        }
     }
-    fn control_out<'a>(&'a self, r: u8, _v: u16, _i: u16, _d: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+    fn control_out<'a>(
+        &'a self,
+        r: u8,
+        _v: u16,
+        _i: u16,
+        _d: &'a [u8],
+    ) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         futures::future::ready(if r == 0x23 || r == 0x24 { Err(TransportError::Stall) } else { Ok(()) }).boxed_local()
     }
-    fn control_in<'a>(&'a self, _r: u8, _v: u16, _i: u16, _l: u16) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
+    fn control_in<'a>(
+        &'a self,
+        _r: u8,
+        _v: u16,
+        _i: u16,
+        _l: u16,
+    ) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
         futures::future::ready(Err(TransportError::Stall)).boxed_local()
     }
     fn bulk_out<'a>(&'a self, _e: u8, _d: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
@@ -42,8 +62,8 @@ impl UsbTransport for Garbage {
         let mut rng = self.rng.borrow_mut();
         let mut v = Vec::new();
         match rng.random_range(0..10) {
-            0 => {}                                   // empty transfer
-            1 => v.push(0x00),                        // not acked
+            0 => {}                                                                  // empty transfer
+            1 => v.push(0x00),                                                       // not acked
             2 => v.extend((0..rng.random_range(1..64)).map(|_| rng.random::<u8>())), // pure noise
             _ => {
                 v.push(0x01 | rng.random_range(0..16u8) << 4);
@@ -65,11 +85,20 @@ impl UsbTransport for Garbage {
 fn random_acks_never_panic_the_link_or_the_client() {
     for seed in 0..8u64 {
         let clock = VirtualClock::new();
-        let t: Rc<dyn UsbTransport> = Rc::new(Garbage { rng: RefCell::new(ChaCha8Rng::seed_from_u64(seed)), clock: clock.shared() });
+        let t: Rc<dyn UsbTransport> =
+            Rc::new(Garbage { rng: RefCell::new(ChaCha8Rng::seed_from_u64(seed)), clock: clock.shared() });
         let c = clock.clone();
         clock.run(async {
             let opts = ClientOptions { request_timeout: Duration::from_millis(20), attempts: 2, ..Default::default() };
-            let Ok((cf, driver)) = Crazyflie::connect(&"radio://0/80/2M/E7E7E7E7E7".parse().unwrap(), t, c.shared(), LinkOptions::default(), opts).await else {
+            let Ok((cf, driver)) = Crazyflie::connect(
+                &"radio://0/80/2M/E7E7E7E7E7".parse().unwrap(),
+                t,
+                c.shared(),
+                LinkOptions::default(),
+                opts,
+            )
+            .await
+            else {
                 return;
             };
             let _ = run_until(driver, async {

@@ -22,15 +22,15 @@ fn co(r: u8, v: u16, d: &[u8]) -> UsbOp {
 /// The configuration part of the sequence, common to both radios.
 fn configure(channel: u16) -> Vec<UsbOp> {
     vec![
-        co(0x24, 0, &[]),    // SET_RADIO_MODE 0: leave sniffer mode
-        co(0x03, 2, &[]),    // SET_DATA_RATE 2M
+        co(0x24, 0, &[]),       // SET_RADIO_MODE 0: leave sniffer mode
+        co(0x03, 2, &[]),       // SET_DATA_RATE 2M
         co(0x01, channel, &[]), // SET_RADIO_CHANNEL
-        co(0x20, 0, &[]),    // SET_CONT_CARRIER off
-        co(0x02, 0, &E7),    // SET_RADIO_ADDRESS
-        co(0x04, 3, &[]),    // SET_RADIO_POWER 0 dBm
-        co(0x06, 3, &[]),    // SET_RADIO_ARC 3
-        co(0x05, 0xA0, &[]), // SET_RADIO_ARD 32-byte ack
-        co(0x10, 1, &[]),    // ACK_ENABLE
+        co(0x20, 0, &[]),       // SET_CONT_CARRIER off
+        co(0x02, 0, &E7),       // SET_RADIO_ADDRESS
+        co(0x04, 3, &[]),       // SET_RADIO_POWER 0 dBm
+        co(0x06, 3, &[]),       // SET_RADIO_ARC 3
+        co(0x05, 0xA0, &[]),    // SET_RADIO_ARD 32-byte ack
+        co(0x10, 1, &[]),       // ACK_ENABLE
     ]
 }
 
@@ -91,7 +91,10 @@ fn inline_mode_1_fallback_carries_settings_in_every_packet() {
     clock.run(radio.set_channel(42)).unwrap(); // free in inline mode
     t.push_bulk_in(ScriptedIn::Data(vec![3, 0x01, 0xF3]));
     let ack = clock.run(radio.send_packet(&[0xFF])).unwrap();
-    assert_eq!(t.log(), vec![UsbOp::BulkOut(1, vec![9, 0x12, 42, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]), UsbOp::BulkIn(1, 64)]);
+    assert_eq!(
+        t.log(),
+        vec![UsbOp::BulkOut(1, vec![9, 0x12, 42, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]), UsbOp::BulkIn(1, 64)]
+    );
     assert_eq!((ack.received, ack.payload), (true, vec![0xF3]));
 }
 
@@ -122,10 +125,20 @@ fn wrong_or_too_old_devices_are_refused_before_any_request() {
 #[test]
 fn usb_link_switches_crtp_to_usb_with_windex_1_and_only_for_bitcraze() {
     let clock = VirtualClock::new();
-    let other = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, manufacturer: "STMicroelectronics".into(), ..Default::default() }));
+    let other = Rc::new(ScriptedTransport::new(DeviceInfo {
+        vendor_id: 0x0483,
+        product_id: 0x5740,
+        manufacturer: "STMicroelectronics".into(),
+        ..Default::default()
+    }));
     assert!(matches!(clock.run(open_usb(other.clone(), clock.shared())), Err(LinkError::WrongDevice { .. })));
     assert!(other.log().is_empty());
-    let t = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, manufacturer: "Bitcraze AB".into(), ..Default::default() }));
+    let t = Rc::new(ScriptedTransport::new(DeviceInfo {
+        vendor_id: 0x0483,
+        product_id: 0x5740,
+        manufacturer: "Bitcraze AB".into(),
+        ..Default::default()
+    }));
     let parts = clock.run(open_usb(t.clone(), clock.shared())).unwrap();
     assert_eq!(t.log(), vec![UsbOp::ControlOut(0x01, 1, 1, vec![])]);
     drop(parts);

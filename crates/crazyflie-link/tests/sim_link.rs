@@ -11,20 +11,36 @@ use lhgeo_crazyflie_link::connection::{self, run_until, LinkKind};
 use lhgeo_crazyflie_link::proto::{GeometryRecord, Value};
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::TransportError;
-use lhgeo_crazyflie_link::{ClientError, ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock};
+use lhgeo_crazyflie_link::{
+    ClientError, ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock,
+};
 
 const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
 
 fn geometry(slot: u8) -> GeometryRecord {
     let s = slot as f32;
-    GeometryRecord { origin: [1.0 + s, -2.0, 2.5], rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], valid: true }
+    GeometryRecord {
+        origin: [1.0 + s, -2.0, 2.5],
+        rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+        valid: true,
+    }
 }
 
 fn sim_with(uplink_loss: f64, ack_loss: f64, cf: CrazyflieOptions, clock: &VirtualClock) -> Sim {
-    Sim::new(clock.shared(), SimOptions { faults: LinkFaults { uplink_loss, ack_loss, seed: 11, ..Default::default() }, crazyflie: cf, ..Default::default() })
+    Sim::new(
+        clock.shared(),
+        SimOptions {
+            faults: LinkFaults { uplink_loss, ack_loss, seed: 11, ..Default::default() },
+            crazyflie: cf,
+            ..Default::default()
+        },
+    )
 }
 
-async fn connect(sim: &Sim, clock: &VirtualClock) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
+async fn connect(
+    sim: &Sim,
+    clock: &VirtualClock,
+) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
     let uri: LinkUri = URI.parse().unwrap();
     let parts = connection::open(&uri, sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
     Ok(Crazyflie::new(parts, clock.shared(), ClientOptions::default()))
@@ -57,7 +73,13 @@ fn thirty_percent_loss_both_ways_toc_angles_geometry_persist_without_dup_or_loss
             cf.store_system(&geos, &BTreeMap::new()).await.unwrap();
             let back = match cf.read_geometries().await {
                 Ok(b) => b,
-                Err(e) => panic!("{e:?} host {:?} sim {:?} txq {} t {:?}", cf.link_stats(), sim.stats(), sim.crazyflie.borrow().tx_len(), c.now()),
+                Err(e) => panic!(
+                    "{e:?} host {:?} sim {:?} txq {} t {:?}",
+                    cf.link_stats(),
+                    sim.stats(),
+                    sim.crazyflie.borrow().tx_len(),
+                    c.now()
+                ),
             };
             assert_eq!(back, (0..4).map(geometry).collect::<Vec<_>>());
             // Quiesce: let in-flight packets and stragglers of the stream settle.
@@ -109,7 +131,9 @@ fn disconnect_in_the_middle_of_a_write_persists_nothing_and_a_retry_succeeds() {
         (r, cf.connection().status())
     });
     match first {
-        (Ok(Err(ClientError::Link(e))), _) | (Err(e), _) => assert_eq!(e, LinkError::Transport(TransportError::Disconnected)),
+        (Ok(Err(ClientError::Link(e))), _) | (Err(e), _) => {
+            assert_eq!(e, LinkError::Transport(TransportError::Disconnected))
+        }
         other => panic!("expected a disconnect, got {other:?}"),
     }
     {
@@ -182,11 +206,17 @@ fn params_set_get_by_name_and_read_only_and_cache() {
             assert_eq!(cf.param_get("lighthouse.systemType").await.unwrap(), Value::U8(2));
             cf.param_set("sim.gain03", Value::F32(4.25)).await.unwrap();
             assert_eq!(cf.param_get("sim.gain03").await.unwrap(), Value::F32(4.25));
-            assert_eq!(cf.param_set("deck.bcLighthouse4", Value::U8(0)).await, Err(ClientError::ReadOnly("deck.bcLighthouse4".into())));
+            assert_eq!(
+                cf.param_set("deck.bcLighthouse4", Value::U8(0)).await,
+                Err(ClientError::ReadOnly("deck.bcLighthouse4".into()))
+            );
             assert_eq!(cf.param_get("no.such").await, Err(ClientError::NotFound("no.such".into())));
             cf.param_set_by_name("locSrv", "enLhAngleStream", Value::U8(1)).await.unwrap();
             assert_eq!(cf.param_get("locSrv.enLhAngleStream").await.unwrap(), Value::U8(1));
-            assert_eq!(cf.param_set_by_name("locSrv", "nope", Value::U8(1)).await, Err(ClientError::NotFound("locSrv.nope".into())));
+            assert_eq!(
+                cf.param_set_by_name("locSrv", "nope", Value::U8(1)).await,
+                Err(ClientError::NotFound("locSrv.nope".into()))
+            );
             assert_eq!(
                 cf.param_set_by_name("lighthouse", "systemType", Value::U16(1)).await,
                 Err(ClientError::Device { op: "param set by name", errno: 22 })
@@ -222,7 +252,9 @@ fn read_calibrations_status_log_and_system_type_wipe_is_acknowledged_and_verifie
             assert_eq!(n, 4);
             let cals = cf.read_calibrations().await.unwrap();
             assert_eq!(cals.iter().map(|c| c.valid).collect::<Vec<_>>(), vec![true, true, false, false]);
-            let truth = lhgeo_crazyflie_link::proto::calibration_from_geometry(&sim.crazyflie.borrow().opts.scene.room.calibrations[&1]);
+            let truth = lhgeo_crazyflie_link::proto::calibration_from_geometry(
+                &sim.crazyflie.borrow().opts.scene.room.calibrations[&1],
+            );
             assert_eq!(cals[1], truth);
             cf.write_geometries(&[(0, geometry(0))].into_iter().collect()).await.unwrap();
             cf.log_reset().await.unwrap();
@@ -230,10 +262,19 @@ fn read_calibrations_status_log_and_system_type_wipe_is_acknowledged_and_verifie
             let s = status.next().await.unwrap();
             assert_eq!((s.available, s.cal_valid, s.geo_valid, s.active), (0x000F, 0b11, 0b01, s.receive & 0b01));
             // Same type: nothing happens.
-            assert_eq!(cf.set_system_type(lhgeo_geometry::SystemType::Lh2, WipeAcknowledged::erases_geometry_and_calibration()).await, Ok(SystemTypeChange::Unchanged));
+            assert_eq!(
+                cf.set_system_type(
+                    lhgeo_geometry::SystemType::Lh2,
+                    WipeAcknowledged::erases_geometry_and_calibration()
+                )
+                .await,
+                Ok(SystemTypeChange::Unchanged)
+            );
             assert!(cf.read_geometries().await.unwrap()[0].valid);
             // Changing it wipes RAM geometry; the call reports it.
-            let r = cf.set_system_type(lhgeo_geometry::SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration()).await;
+            let r = cf
+                .set_system_type(lhgeo_geometry::SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration())
+                .await;
             assert_eq!(r, Ok(SystemTypeChange::Changed { wiped: true }));
             assert_eq!(cf.system_type().await.unwrap(), 1);
         })
@@ -249,7 +290,10 @@ fn direct_usb_link_runs_the_same_client() {
     let c = clock.clone();
     let usb = sim.usb.clone();
     clock.run(async {
-        let parts = connection::open(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let parts =
+            connection::open(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default())
+                .await
+                .unwrap();
         let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
         run_until(driver, async {
             assert_eq!(cf.init().await.unwrap(), 12);
@@ -296,7 +340,8 @@ fn link_loss_is_detected_and_reported() {
 #[test]
 fn stale_in_and_sniffer_mode_are_cleared_on_open() {
     let clock = VirtualClock::new();
-    let faults = LinkFaults { stale_in: vec![vec![0x01, 0x21, 0x99]], start_in_sniffer_mode: true, ..Default::default() };
+    let faults =
+        LinkFaults { stale_in: vec![vec![0x01, 0x21, 0x99]], start_in_sniffer_mode: true, ..Default::default() };
     let sim = Sim::new(clock.shared(), SimOptions { faults, ..Default::default() });
     let c = clock.clone();
     let v = clock.run(async {
@@ -339,7 +384,14 @@ fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
     assert!(matches!(r, Err(LinkError::UnsupportedSetting { channel: 110, datarate: "2M" })));
     // A PA reaches it.
     let clock = VirtualClock::new();
-    let sim = Sim::new(clock.shared(), SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, crazyflie: CrazyflieOptions { channel: 110, ..Default::default() }, ..Default::default() });
+    let sim = Sim::new(
+        clock.shared(),
+        SimOptions {
+            radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa,
+            crazyflie: CrazyflieOptions { channel: 110, ..Default::default() },
+            ..Default::default()
+        },
+    );
     let c = clock.clone();
     let v = clock.run(async {
         let (cf, driver) = connect_uri(&sim, &c, "radio://0/110/2M/E7E7E7E7E7").await.unwrap();
@@ -348,8 +400,13 @@ fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
     assert_eq!(v, Ok(Ok(12)));
 }
 
-async fn connect_uri(sim: &Sim, clock: &VirtualClock, uri: &str) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
-    let parts = connection::open(&uri.parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
+async fn connect_uri(
+    sim: &Sim,
+    clock: &VirtualClock,
+    uri: &str,
+) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
+    let parts =
+        connection::open(&uri.parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
     Ok(Crazyflie::new(parts, clock.shared(), ClientOptions::default()))
 }
 
@@ -357,7 +414,12 @@ async fn connect_uri(sim: &Sim, clock: &VirtualClock, uri: &str) -> Result<(Craz
 fn nothing_on_the_channel_is_no_crazyflie_after_the_link_timeout() {
     let clock = VirtualClock::new();
     let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
-    let r = clock.run(connection::open(&"radio://0/42/2M/E7E7E7E7E7".parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()));
+    let r = clock.run(connection::open(
+        &"radio://0/42/2M/E7E7E7E7E7".parse().unwrap(),
+        sim.radio_transport(),
+        clock.shared(),
+        LinkOptions::default(),
+    ));
     assert!(matches!(r, Err(LinkError::NoCrazyflie(ref u)) if u == "radio://0/42/2M/E7E7E7E7E7"));
     assert!(clock.now() >= Duration::from_secs(1) && clock.now() < Duration::from_millis(1100));
 }
@@ -417,7 +479,12 @@ fn typed_errors_persist_failure_slot_range_no_deck_and_protocol_version() {
     assert_eq!(r, Ok((Err(ClientError::PersistFailed), Err(ClientError::SlotOutOfRange { slot: 4, slots: 4 }))));
 
     let clock = VirtualClock::new();
-    let sim = sim_with(0.0, 0.0, CrazyflieOptions { lighthouse_deck: false, protocol_version: 3, ..Default::default() }, &clock);
+    let sim = sim_with(
+        0.0,
+        0.0,
+        CrazyflieOptions { lighthouse_deck: false, protocol_version: 3, ..Default::default() },
+        &clock,
+    );
     let c = clock.clone();
     let r = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
@@ -457,7 +524,10 @@ fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
     }
     let ids: Vec<u8> = groups.iter().map(|g| g.group_id).collect();
     assert_eq!(ids, vec![0, 1, 2, 3, 4]);
-    assert_eq!(update, lhgeo_crazyflie_link::client::ParamUpdate { name: "locSrv.enLhMtchStm".into(), value: Value::U8(0) });
+    assert_eq!(
+        update,
+        lhgeo_crazyflie_link::client::ParamUpdate { name: "locSrv.enLhMtchStm".into(), value: Value::U8(0) }
+    );
     assert_eq!(stream_param, Value::U8(0));
     assert_eq!(sim.stats().matched_groups, 5);
 }
@@ -468,7 +538,10 @@ fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured()
     use lhgeo_crazyflie_link::radio::{Crazyradio, RadioConfig};
     use lhgeo_crazyflie_link::UsbTransport;
     let clock = VirtualClock::new();
-    let sim = Sim::new(clock.shared(), SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, ..Default::default() });
+    let sim = Sim::new(
+        clock.shared(),
+        SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, ..Default::default() },
+    );
     let c = clock.clone();
     let v = clock.run(async {
         // "cfclient" leaves the dongle on channel 5 at 250K with acks off and ARC 0.
@@ -476,7 +549,10 @@ fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured()
         let cfg = RadioConfig { channel: 5, datarate: Datarate::R250K, arc: 0, ..Default::default() };
         drop(Crazyradio::open(t.clone(), c.shared(), &cfg).await.unwrap());
         t.control_out(0x10, 0, 0, &[]).await.unwrap();
-        let (cf, driver) = Crazyflie::connect(&URI.parse().unwrap(), t, c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        let (cf, driver) =
+            Crazyflie::connect(&URI.parse().unwrap(), t, c.shared(), LinkOptions::default(), ClientOptions::default())
+                .await
+                .unwrap();
         run_until(driver, cf.init()).await
     });
     assert_eq!(v, Ok(Ok(12)));
@@ -492,7 +568,8 @@ fn persisted_geometry_survives_a_reboot_and_ram_only_writes_do_not() {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new()).await.unwrap();
-            cf.write_geometries(&[(1, geometry(1))].into_iter().collect()).await.unwrap(); // RAM only
+            cf.write_geometries(&[(1, geometry(1))].into_iter().collect()).await.unwrap();
+            // RAM only
         })
         .await
         .unwrap();
@@ -513,7 +590,15 @@ fn usb_unplug_in_the_middle_of_a_write_is_a_typed_error_and_nothing_is_persisted
     sim.crazyflie.borrow_mut().disconnect_after_mem_writes = Some(2);
     let c = clock.clone();
     let r = clock.run(async {
-        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::connect(
+            &"usb://0".parse().unwrap(),
+            sim.usb_transport(),
+            c.shared(),
+            LinkOptions::default(),
+            ClientOptions::default(),
+        )
+        .await
+        .unwrap();
         run_until(driver, cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new())).await
     });
     match r {
@@ -551,7 +636,14 @@ fn batched_simulator_sleeps_keep_the_nominal_rate() {
     // As the app's browser demo would run it: transfer time accumulated, slept in 4 ms steps.
     let clock = VirtualClock::new();
     let faults = LinkFaults { min_sleep: Duration::from_millis(4), ..Default::default() };
-    let sim = Sim::new(clock.shared(), SimOptions { faults, crazyflie: CrazyflieOptions { scene: Scene::ring(4), ..Default::default() }, ..Default::default() });
+    let sim = Sim::new(
+        clock.shared(),
+        SimOptions {
+            faults,
+            crazyflie: CrazyflieOptions { scene: Scene::ring(4), ..Default::default() },
+            ..Default::default()
+        },
+    );
     let c = clock.clone();
     let n = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
@@ -605,7 +697,10 @@ fn safelink_holds_for_many_seeds_and_loss_rates() {
     for (seed, up, down) in [(1u64, 0.5, 0.1), (2, 0.1, 0.5), (3, 0.4, 0.4), (4, 0.6, 0.2), (5, 0.2, 0.6)] {
         let clock = VirtualClock::new();
         let faults = LinkFaults { uplink_loss: up, ack_loss: down, seed, ..Default::default() };
-        let sim = Sim::new(clock.shared(), SimOptions { faults, crazyflie: CrazyflieOptions { seed, ..Default::default() }, ..Default::default() });
+        let sim = Sim::new(
+            clock.shared(),
+            SimOptions { faults, crazyflie: CrazyflieOptions { seed, ..Default::default() }, ..Default::default() },
+        );
         let c = clock.clone();
         let pattern: Vec<u8> = (0..200u32).map(|i| (i * 7 + seed as u32) as u8).collect();
         let stats = clock.run(async {
@@ -623,7 +718,11 @@ fn safelink_holds_for_many_seeds_and_loss_rates() {
             .unwrap()
         });
         let s = sim.stats();
-        assert_eq!((stats.uplink_packets, stats.downlink_packets), (s.uplink_delivered, s.downlink_popped), "seed {seed}: {stats:?} {s:?}");
+        assert_eq!(
+            (stats.uplink_packets, stats.downlink_packets),
+            (s.uplink_delivered, s.downlink_popped),
+            "seed {seed}: {stats:?} {s:?}"
+        );
         assert_eq!(s.mem_writes, 9, "seed {seed}: each 24-byte chunk written exactly once");
     }
 }
@@ -647,7 +746,8 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
         .unwrap()
     });
     let cfm = sim.crazyflie.borrow();
-    let visible: Vec<u8> = (0..4).filter(|&s| cfm.angles_at(s, Duration::ZERO).is_some() && cfm.geometry_ram(s).is_some()).collect();
+    let visible: Vec<u8> =
+        (0..4).filter(|&s| cfm.angles_at(s, Duration::ZERO).is_some() && cfm.geometry_ram(s).is_some()).collect();
     assert!(avg.len() >= 2, "{avg:?}");
     for (bs, a) in &avg {
         assert!(visible.contains(bs));
@@ -667,7 +767,15 @@ fn closing_or_dropping_the_driver_ends_the_link_cleanly() {
     let c = clock.clone();
     // USB: close() routes CRTP back to the radio (mode request wIndex 0).
     let end = clock.run(async {
-        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::connect(
+            &"usb://0".parse().unwrap(),
+            sim.usb_transport(),
+            c.shared(),
+            LinkOptions::default(),
+            ClientOptions::default(),
+        )
+        .await
+        .unwrap();
         let body = async {
             cf.init().await.unwrap();
             cf.connection().close();
@@ -748,12 +856,17 @@ fn pipelined_toc_download_is_faster_and_identical() {
         let sim = sim_with(0.1, 0.1, CrazyflieOptions { filler_params: 300, ..Default::default() }, &clock);
         let c = clock.clone();
         let r = clock.run(async {
-            let parts = connection::open(&URI.parse().unwrap(), sim.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions { toc_window: window, ..Default::default() });
+            let parts =
+                connection::open(&URI.parse().unwrap(), sim.radio_transport(), c.shared(), LinkOptions::default())
+                    .await
+                    .unwrap();
+            let (cf, driver) =
+                Crazyflie::new(parts, c.shared(), ClientOptions { toc_window: window, ..Default::default() });
             run_until(driver, async {
                 let t0 = c.now();
                 let mut last = None;
-                let toc = cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |p| last = Some(p)).await.unwrap();
+                let toc =
+                    cf.param_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |p| last = Some(p)).await.unwrap();
                 (toc, c.now() - t0, last)
             })
             .await
@@ -777,7 +890,15 @@ fn usb_sim_with_browser_timing_still_carries_sixteen_stations() {
     sim.usb.set_timing(Duration::ZERO, Duration::from_millis(4));
     let c = clock.clone();
     let n = clock.run(async {
-        let (cf, driver) = Crazyflie::connect(&"usb://0".parse().unwrap(), sim.usb_transport(), c.shared(), LinkOptions::default(), ClientOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::connect(
+            &"usb://0".parse().unwrap(),
+            sim.usb_transport(),
+            c.shared(),
+            LinkOptions::default(),
+            ClientOptions::default(),
+        )
+        .await
+        .unwrap();
         run_until(driver, async {
             let mut s = cf.angle_stream();
             cf.set_angle_stream(true).await.unwrap();

@@ -248,9 +248,8 @@ impl TryFrom<&[u8]> for CrtpPacket {
 
     /// Decodes wire bytes; link bits are ignored. `Err` if empty or longer than 31 bytes.
     fn try_from(bytes: &[u8]) -> Result<CrtpPacket> {
-        let (&h, data) = bytes
-            .split_first()
-            .ok_or(ProtocolError::Truncated { what: "CRTP packet", expected: 1, got: 0 })?;
+        let (&h, data) =
+            bytes.split_first().ok_or(ProtocolError::Truncated { what: "CRTP packet", expected: 1, got: 0 })?;
         crate::wire::check_max("CRTP packet", MAX_PACKET, bytes.len())?;
         Ok(CrtpPacket { header: Header::from_byte(h), data: data.to_vec() })
     }
@@ -416,14 +415,11 @@ mod tests {
     #[test]
     fn nrf_side_channel_commands_cannot_be_built() {
         for data in [vec![0xFE, 0x01], vec![0x05, 0x01], vec![0x03, 0x00], vec![0x80]] {
-            assert!(matches!(
-                CrtpPacket::new(Port::LINK, Channel::C3, data),
-                Err(ProtocolError::Forbidden { .. })
-            ));
+            assert!(matches!(CrtpPacket::new(Port::LINK, Channel::C3, data), Err(ProtocolError::Forbidden { .. })));
         }
         assert!(CrtpPacket::new(Port::LINK, Channel::C3, vec![]).unwrap().is_null());
         assert!(CrtpPacket::new(Port::LINK, Channel::C0, vec![1, 2]).is_ok()); // link echo is fine
-        // received null packets with data still decode (e.g. RSSI in special nRF builds)
+                                                                               // received null packets with data still decode (e.g. RSSI in special nRF builds)
         assert!(CrtpPacket::try_from(&[0xF7, 0x01][..]).unwrap().is_null());
     }
 
@@ -439,10 +435,7 @@ mod tests {
     fn platform_version_vectors() {
         assert_eq!(VersionCommand::GetProtocolVersion.request().to_bytes(), vec![0xD1, 0x00]);
         assert_eq!(VersionReply::decode(&[0x00, 12]).unwrap(), VersionReply::ProtocolVersion(12));
-        assert_eq!(
-            VersionReply::decode(b"\x012026.08").unwrap(),
-            VersionReply::FirmwareVersion("2026.08".into())
-        );
+        assert_eq!(VersionReply::decode(b"\x012026.08").unwrap(), VersionReply::FirmwareVersion("2026.08".into()));
         assert_eq!(VersionReply::decode(b"\x02CF21").unwrap(), VersionReply::DeviceType("CF21".into()));
         for r in [
             VersionReply::ProtocolVersion(7),
@@ -456,9 +449,6 @@ mod tests {
         assert!(VersionReply::decode(&[0x00]).is_err());
         assert_eq!(check_protocol_version(12), Ok(12));
         assert_eq!(check_protocol_version(4), Ok(4));
-        assert_eq!(
-            check_protocol_version(3),
-            Err(ProtocolError::ProtocolVersionNotSupported { min: 4, found: 3 })
-        );
+        assert_eq!(check_protocol_version(3), Err(ProtocolError::ProtocolVersionNotSupported { min: 4, found: 3 }));
     }
 }

@@ -106,7 +106,12 @@ impl LighthouseLayout {
         if (1..=u32::from(MAX_SLOTS)).contains(&n) {
             Ok(LighthouseLayout { slots: n as u8 })
         } else {
-            Err(ProtocolError::OutOfRange { what: "Lighthouse slot count", value: n.into(), min: 1, max: MAX_SLOTS.into() })
+            Err(ProtocolError::OutOfRange {
+                what: "Lighthouse slot count",
+                value: n.into(),
+                min: 1,
+                max: MAX_SLOTS.into(),
+            })
         }
     }
 
@@ -115,7 +120,12 @@ impl LighthouseLayout {
         if (1..=MAX_SLOTS).contains(&slots) {
             Ok(LighthouseLayout { slots })
         } else {
-            Err(ProtocolError::OutOfRange { what: "Lighthouse slot count", value: slots.into(), min: 1, max: MAX_SLOTS.into() })
+            Err(ProtocolError::OutOfRange {
+                what: "Lighthouse slot count",
+                value: slots.into(),
+                min: 1,
+                max: MAX_SLOTS.into(),
+            })
         }
     }
 
@@ -134,7 +144,12 @@ impl LighthouseLayout {
         if i < self.slots {
             Ok(BsSlot(i))
         } else {
-            Err(ProtocolError::OutOfRange { what: "base-station slot", value: i.into(), min: 0, max: u64::from(self.slots) - 1 })
+            Err(ProtocolError::OutOfRange {
+                what: "base-station slot",
+                value: i.into(),
+                min: 0,
+                max: u64::from(self.slots) - 1,
+            })
         }
     }
 
@@ -372,12 +387,10 @@ mod tests {
             rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             valid: true,
         };
-        let expected = hex(
-            "00000040 0000c0bf 00003040
+        let expected = hex("00000040 0000c0bf 00003040
              0000803f 00000000 00000000
              00000000 0000803f 00000000
-             00000000 00000000 0000803f 01",
-        );
+             00000000 00000000 0000803f 01");
         assert_eq!(g.to_bytes().to_vec(), expected);
         assert_eq!(BsGeometry::try_from(&expected[..]).unwrap(), g);
         // the 52-byte padded read decodes too
@@ -393,17 +406,31 @@ mod tests {
     fn calibration_vector() {
         let c = BsCalibration {
             sweeps: [
-                CalibSweep { phase: 1.0, tilt: -0.5, curve: 0.0, gibmag: 0.0, gibphase: 0.0, ogeemag: 0.0, ogeephase: 2.0 },
-                CalibSweep { phase: 0.0, tilt: 0.5, curve: 0.0, gibmag: 0.0, gibphase: 0.0, ogeemag: 0.0, ogeephase: 0.0 },
+                CalibSweep {
+                    phase: 1.0,
+                    tilt: -0.5,
+                    curve: 0.0,
+                    gibmag: 0.0,
+                    gibphase: 0.0,
+                    ogeemag: 0.0,
+                    ogeephase: 2.0,
+                },
+                CalibSweep {
+                    phase: 0.0,
+                    tilt: 0.5,
+                    curve: 0.0,
+                    gibmag: 0.0,
+                    gibphase: 0.0,
+                    ogeemag: 0.0,
+                    ogeephase: 0.0,
+                },
             ],
             uid: 0x1234_5678,
             valid: true,
         };
-        let expected = hex(
-            "0000803f 000000bf 00000000 00000000 00000000 00000000 00000040
+        let expected = hex("0000803f 000000bf 00000000 00000000 00000000 00000000 00000040
              00000000 0000003f 00000000 00000000 00000000 00000000 00000000
-             78563412 01",
-        );
+             78563412 01");
         assert_eq!(c.to_bytes().to_vec(), expected);
         assert_eq!(BsCalibration::try_from(&expected[..]).unwrap(), c);
         assert_eq!(expected[BsCalibration::UID_OFFSET], 0x78);
@@ -443,7 +470,10 @@ mod tests {
                 _ => unreachable!(),
             })
             .collect();
-        assert_eq!(layout.iter().map(|(a, d)| (*a, d.len())).collect::<Vec<_>>(), vec![(0x200, 24), (0x218, 24), (0x230, 1)]);
+        assert_eq!(
+            layout.iter().map(|(a, d)| (*a, d.len())).collect::<Vec<_>>(),
+            vec![(0x200, 24), (0x218, 24), (0x230, 1)]
+        );
         assert_eq!(layout[2].1, vec![1]);
         let c = BsCalibration { valid: true, ..Default::default() };
         let w = c.write_requests(mem, slot).unwrap();

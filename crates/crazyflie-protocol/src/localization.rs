@@ -105,10 +105,7 @@ pub struct SweepDiffs {
 impl SweepDiffs {
     /// Encodes four sensor angles with the firmware's fp16 converter.
     pub fn from_angles(a: [f32; 4]) -> SweepDiffs {
-        SweepDiffs {
-            angle0: a[0],
-            diffs: [1, 2, 3].map(|k| f32_to_f16_firmware(a[0] - a[k])),
-        }
+        SweepDiffs { angle0: a[0], diffs: [1, 2, 3].map(|k| f32_to_f16_firmware(a[0] - a[k])) }
     }
 
     /// The four sensor angles: `angle_k = angle0 − f16(diff_k)`.
@@ -252,10 +249,11 @@ impl PersistRequest {
     /// Bits ≥ N are ignored by the firmware and allowed (cflib sends all 16); bits of
     /// existing slots above 9 are refused because the firmware's key generation asserts.
     pub fn new(geo_mask: u16, calib_mask: u16, layout: LighthouseLayout) -> Result<PersistRequest> {
-        let dangerous: u16 = (u32::from(MAX_PERSIST_SLOT) + 1..u32::from(layout.slots()))
-            .fold(0, |m, i| m | (1 << i));
+        let dangerous: u16 = (u32::from(MAX_PERSIST_SLOT) + 1..u32::from(layout.slots())).fold(0, |m, i| m | (1 << i));
         if (geo_mask | calib_mask) & dangerous != 0 {
-            return Err(ProtocolError::Forbidden { what: "persist of a slot above 9 (firmware key generation asserts)" });
+            return Err(ProtocolError::Forbidden {
+                what: "persist of a slot above 9 (firmware key generation asserts)",
+            });
         }
         Ok(PersistRequest { geo: BsBitmap(geo_mask), calib: BsBitmap(calib_mask) })
     }
@@ -367,7 +365,8 @@ impl LocPacket {
 
 fn loc_packet(data: Vec<u8>) -> CrtpPacket {
     // every payload built here is at most 23 bytes
-    CrtpPacket::with_header(Header::new(Port::LOCALIZATION, GENERIC_CHANNEL), data).unwrap_or_else(|_| CrtpPacket::null())
+    CrtpPacket::with_header(Header::new(Port::LOCALIZATION, GENERIC_CHANNEL), data)
+        .unwrap_or_else(|_| CrtpPacket::null())
 }
 
 #[cfg(test)]

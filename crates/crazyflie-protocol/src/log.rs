@@ -233,7 +233,8 @@ impl LogToc {
     /// Assembles a TOC; `Err` unless the items are exactly ids `0..info.count`.
     pub fn new(info: LogTocInfo, mut items: Vec<LogTocItem>) -> Result<LogToc> {
         items.sort_by_key(|i| i.id);
-        let ok = items.len() == usize::from(info.count) && items.iter().enumerate().all(|(i, it)| usize::from(it.id) == i);
+        let ok =
+            items.len() == usize::from(info.count) && items.iter().enumerate().all(|(i, it)| usize::from(it.id) == i);
         if !ok {
             return Err(ProtocolError::OutOfRange {
                 what: "log TOC items",
@@ -733,7 +734,11 @@ impl LogBlock {
         let mut out = Vec::new();
         for (var, val) in self.vars.iter().zip(values) {
             if var.ty != val.log_type() {
-                return Err(ProtocolError::TypeMismatch { what: "log value", expected: "block variable type", got: "other" });
+                return Err(ProtocolError::TypeMismatch {
+                    what: "log value",
+                    expected: "block variable type",
+                    got: "other",
+                });
             }
             out.extend(val.to_le_bytes());
         }
@@ -820,9 +825,15 @@ mod tests {
         let info = LogTocInfo { count: 2, crc: 0xAABB_CCDD, max_blocks: 16, max_ops: 128 };
         use crate::param::{TocInfo, TocStep};
         assert_eq!(d.on_reply(&LogTocReply::Item(item(0, "x"))).unwrap(), TocStep::NotMine);
-        assert_eq!(d.on_reply(&LogTocReply::Info(info)).unwrap(), TocStep::Info(TocInfo { count: 2, crc: 0xAABB_CCDD }));
+        assert_eq!(
+            d.on_reply(&LogTocReply::Info(info)).unwrap(),
+            TocStep::Info(TocInfo { count: 2, crc: 0xAABB_CCDD })
+        );
         assert_eq!(d.info(), Some(info));
-        assert_eq!(d.on_reply(&LogTocReply::Item(item(0, "bsGeoVal"))).unwrap(), TocStep::Continue { done: 1, total: 2 });
+        assert_eq!(
+            d.on_reply(&LogTocReply::Item(item(0, "bsGeoVal"))).unwrap(),
+            TocStep::Continue { done: 1, total: 2 }
+        );
         assert_eq!(d.on_reply(&LogTocReply::Item(item(1, "bsCalVal"))).unwrap(), TocStep::Done);
         assert_eq!(d.request(), None);
         let toc = d.into_toc().unwrap();
@@ -842,7 +853,10 @@ mod tests {
         let vars = vec![LogVar { id: 0x0102, ty: LogType::U16 }, LogVar { id: 3, ty: LogType::F32 }];
         let cases = vec![
             (LogControl::Reset, vec![0x05]),
-            (LogControl::CreateBlock { block: 1, vars: vars.clone() }, vec![0x06, 1, 0x02, 0x02, 0x01, 0x07, 0x03, 0x00]),
+            (
+                LogControl::CreateBlock { block: 1, vars: vars.clone() },
+                vec![0x06, 1, 0x02, 0x02, 0x01, 0x07, 0x03, 0x00],
+            ),
             (LogControl::AppendBlock { block: 1, vars: vars[..1].to_vec() }, vec![0x07, 1, 0x02, 0x02, 0x01]),
             (LogControl::StartBlock { block: 1, period_ms: 200 }, vec![0x08, 1, 200, 0]),
             (LogControl::StopBlock { block: 1 }, vec![0x04, 1]),
@@ -911,7 +925,8 @@ mod tests {
 
     #[test]
     fn gyro_and_data_round_trip() {
-        let block = LogBlock::new(3, vec![LogVar { id: 42, ty: LogType::F32 }, LogVar { id: 43, ty: LogType::F16 }]).unwrap();
+        let block =
+            LogBlock::new(3, vec![LogVar { id: 42, ty: LogType::F32 }, LogVar { id: 43, ty: LogType::F16 }]).unwrap();
         let d = block.encode_values(0x0100_0001, &[LogValue::F32(-12.5), LogValue::F16(0.5)]).unwrap();
         assert_eq!(d.encode(), vec![3, 0x01, 0x00, 0x00, 0x00, 0x00, 0x48, 0xC1, 0x00, 0x38]);
         let back = LogData::decode(&d.encode()).unwrap();

@@ -160,7 +160,12 @@ impl ReadLen {
         if (1..=MAX_READ_LEN).contains(&len) {
             Ok(ReadLen(len))
         } else {
-            Err(ProtocolError::OutOfRange { what: "memory read length", value: len.into(), min: 1, max: MAX_READ_LEN.into() })
+            Err(ProtocolError::OutOfRange {
+                what: "memory read length",
+                value: len.into(),
+                min: 1,
+                max: MAX_READ_LEN.into(),
+            })
         }
     }
 
@@ -265,7 +270,11 @@ impl MemRequest {
     /// Crazyflie (or is malformed).
     pub fn decode(packet: &CrtpPacket, count: MemCount) -> Result<MemRequest> {
         if packet.port() != Port::MEM {
-            return Err(ProtocolError::UnexpectedByte { what: "memory request port", offset: 0, found: packet.header().to_byte() });
+            return Err(ProtocolError::UnexpectedByte {
+                what: "memory request port",
+                offset: 0,
+                found: packet.header().to_byte(),
+            });
         }
         let mut r = Reader::new("memory request", packet.data());
         match packet.channel().get() {
@@ -351,7 +360,11 @@ impl MemReply {
     /// Decodes a reply packet on port 4.
     pub fn decode(packet: &CrtpPacket) -> Result<MemReply> {
         if packet.port() != Port::MEM {
-            return Err(ProtocolError::UnexpectedByte { what: "memory reply port", offset: 0, found: packet.header().to_byte() });
+            return Err(ProtocolError::UnexpectedByte {
+                what: "memory reply port",
+                offset: 0,
+                found: packet.header().to_byte(),
+            });
         }
         let mut r = Reader::new("memory reply", packet.data());
         match packet.channel().get() {
@@ -559,7 +572,13 @@ impl WriteTransfer {
         for c in &chunks {
             match c {
                 MemRequest::Write { data, .. } => total += data.0.len() as u32,
-                _ => return Err(ProtocolError::UnexpectedByte { what: "write transfer chunk kind", offset: 0, found: 0 }),
+                _ => {
+                    return Err(ProtocolError::UnexpectedByte {
+                        what: "write transfer chunk kind",
+                        offset: 0,
+                        found: 0,
+                    })
+                }
             }
         }
         Ok(WriteTransfer { chunks, next: 0, done: 0, total })
@@ -596,7 +615,11 @@ impl WriteTransfer {
         }
         self.done += data.0.len() as u32;
         self.next += 1;
-        Ok(if self.is_done() { TransferStep::Done } else { TransferStep::Continue { done: self.done, total: self.total } })
+        Ok(if self.is_done() {
+            TransferStep::Done
+        } else {
+            TransferStep::Continue { done: self.done, total: self.total }
+        })
     }
 }
 
@@ -647,7 +670,10 @@ mod tests {
         let count = MemCount::new(2);
         let p = |ch: u8, d: &[u8]| CrtpPacket::new(Port::MEM, Channel::new(ch).unwrap(), d.to_vec()).unwrap();
         assert!(matches!(MemRequest::decode(&p(0, &[0x02, 2]), count), Err(ProtocolError::MemIdOutOfRange { .. })));
-        assert!(matches!(MemRequest::decode(&p(1, &[2, 0, 0, 0, 0, 1]), count), Err(ProtocolError::MemIdOutOfRange { .. })));
+        assert!(matches!(
+            MemRequest::decode(&p(1, &[2, 0, 0, 0, 0, 1]), count),
+            Err(ProtocolError::MemIdOutOfRange { .. })
+        ));
         assert!(MemRequest::decode(&p(1, &[1, 0, 0, 0, 0, 25]), count).is_err());
         assert!(MemRequest::decode(&p(1, &[1, 0, 0, 0, 0, 24]), count).is_ok());
         assert!(MemRequest::decode(&p(2, &[1, 0, 0, 0, 0]), count).is_err());

@@ -426,7 +426,12 @@ impl ParamToc {
         }
         for (i, it) in items.iter().enumerate() {
             if usize::from(it.id) != i {
-                return Err(ProtocolError::OutOfRange { what: "param TOC id", value: it.id.into(), min: i as u64, max: i as u64 });
+                return Err(ProtocolError::OutOfRange {
+                    what: "param TOC id",
+                    value: it.id.into(),
+                    min: i as u64,
+                    max: i as u64,
+                });
             }
         }
         Ok(ParamToc { crc: info.crc, items })
@@ -685,7 +690,11 @@ impl ParamWrite {
         let mut r = Reader::new("param write reply", data);
         let id = r.u16()?;
         if id != self.id {
-            return Err(ProtocolError::UnexpectedByte { what: "param write reply id", offset: 0, found: data.first().copied().unwrap_or(0) });
+            return Err(ProtocolError::UnexpectedByte {
+                what: "param write reply id",
+                offset: 0,
+                found: data.first().copied().unwrap_or(0),
+            });
         }
         let status = r.u8()?;
         r.finish()?;
@@ -1146,7 +1155,10 @@ mod tests {
         assert_eq!(d.on_reply(&TocReply::Info(info)).unwrap(), TocStep::Info(info));
         assert_eq!(d.request(), Some(TocRequest::GetItem(0)));
         assert_eq!(d.on_reply(&TocReply::Item(item(1, 0x08, "a", "b"))).unwrap(), TocStep::NotMine);
-        assert_eq!(d.on_reply(&TocReply::Item(item(0, 0x08, "a", "b"))).unwrap(), TocStep::Continue { done: 1, total: 2 });
+        assert_eq!(
+            d.on_reply(&TocReply::Item(item(0, 0x08, "a", "b"))).unwrap(),
+            TocStep::Continue { done: 1, total: 2 }
+        );
         assert_eq!(d.on_reply(&TocReply::Item(item(0, 0x08, "a", "b"))).unwrap(), TocStep::NotMine); // duplicate
         assert!(d.clone().into_toc().is_err());
         assert_eq!(d.on_reply(&TocReply::Item(item(1, 0x09, "a", "c"))).unwrap(), TocStep::Done);
@@ -1275,7 +1287,10 @@ mod tests {
     fn value_updated_vector() {
         let v = ValueUpdated::decode(&[0x01, 0x10, 0x00, 0x00]).unwrap();
         assert_eq!(v, ValueUpdated { id: 0x10, value: vec![0] });
-        assert_eq!(ValueUpdated::new(0x10, &ParamValue::U8(0)).to_packet().unwrap().to_bytes(), vec![0x23, 0x01, 0x10, 0x00, 0x00]);
+        assert_eq!(
+            ValueUpdated::new(0x10, &ParamValue::U8(0)).to_packet().unwrap().to_bytes(),
+            vec![0x23, 0x01, 0x10, 0x00, 0x00]
+        );
         assert_eq!(MiscReply::decode(&[0x01, 0x10, 0x00, 0x00]).unwrap(), MiscReply::ValueUpdated(v));
         assert_eq!(MiscReply::decode(&[0x06, 1, 0, 0, 1]).unwrap(), MiscReply::Other { command: 6 });
         assert!(MiscReply::decode(&[]).is_err());

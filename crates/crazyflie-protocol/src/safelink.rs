@@ -310,7 +310,9 @@ mod tests {
     }
 
     /// Runs host and device over a lossy channel; `loss` yields (drop packet, drop ack).
-    pub(crate) fn exchange(loss: &[(bool, bool)]) -> (Vec<CrtpPacket>, Vec<CrtpPacket>, Vec<CrtpPacket>, Vec<CrtpPacket>) {
+    pub(crate) fn exchange(
+        loss: &[(bool, bool)],
+    ) -> (Vec<CrtpPacket>, Vec<CrtpPacket>, Vec<CrtpPacket>, Vec<CrtpPacket>) {
         let up_sent: Vec<CrtpPacket> = (0..20u8).map(|i| pkt(Port::PARAM, &[i])).collect();
         let down_sent: Vec<CrtpPacket> = (0..20u8).map(|i| pkt(Port::LOG, &[i, 0xAA])).collect();
         let mut up_queue: VecDeque<CrtpPacket> = up_sent.iter().cloned().collect();

@@ -285,7 +285,9 @@ impl Ard {
     fn value(self) -> Result<u16> {
         match self {
             Ard::Delay(s) if s <= 15 => Ok(s.into()),
-            Ard::Delay(s) => Err(ProtocolError::OutOfRange { what: "ARD delay step", value: s.into(), min: 0, max: 15 }),
+            Ard::Delay(s) => {
+                Err(ProtocolError::OutOfRange { what: "ARD delay step", value: s.into(), min: 0, max: 15 })
+            }
             Ard::AckPayload(n) if n <= 32 => Ok(0x80 | u16::from(n)),
             Ard::AckPayload(n) => {
                 Err(ProtocolError::OutOfRange { what: "ARD ack payload", value: n.into(), min: 0, max: 32 })
@@ -298,7 +300,11 @@ impl Ard {
         let b = u8::try_from(v).map_err(|_| err.clone())?;
         if b & 0x80 != 0 {
             let n = b & 0x7F;
-            if n <= 32 { Ok(Ard::AckPayload(n)) } else { Err(err) }
+            if n <= 32 {
+                Ok(Ard::AckPayload(n))
+            } else {
+                Err(err)
+            }
         } else if b <= 15 {
             Ok(Ard::Delay(b))
         } else {
@@ -502,12 +508,9 @@ impl RadioCommand {
         let simple = |r: RadioRequest, value: u16| ControlOut { request: r as u8, value, index: 0, data: Vec::new() };
         Ok(match self {
             RadioCommand::SetChannel(c) => simple(RadioRequest::SetRadioChannel, c.0.into()),
-            RadioCommand::SetAddress(a) => ControlOut {
-                request: RadioRequest::SetRadioAddress as u8,
-                value: 0,
-                index: 0,
-                data: a.0.to_vec(),
-            },
+            RadioCommand::SetAddress(a) => {
+                ControlOut { request: RadioRequest::SetRadioAddress as u8, value: 0, index: 0, data: a.0.to_vec() }
+            }
             RadioCommand::SetDataRate(r) => simple(RadioRequest::SetDataRate, *r as u16),
             RadioCommand::SetPower(p) => simple(RadioRequest::SetRadioPower, *p as u16),
             RadioCommand::SetArd(a) => simple(RadioRequest::SetRadioArd, a.value()?),
@@ -617,7 +620,11 @@ impl RadioCommand {
             }
             0x24 if !is_pa => {
                 no_data()?;
-                RadioCommand::SetRadioMode(if byte("radio mode", 1)? == 0 { RadioMode::Normal } else { RadioMode::Sniffer })
+                RadioCommand::SetRadioMode(if byte("radio mode", 1)? == 0 {
+                    RadioMode::Normal
+                } else {
+                    RadioMode::Sniffer
+                })
             }
             0x30 if !is_pa => {
                 let [p, a]: [u8; 2] = c.data.as_slice().try_into().map_err(|_| ProtocolError::OutOfRange {
@@ -733,11 +740,7 @@ impl Ack {
         };
         let payload = r.rest();
         check_max("inline ack payload", MAX_ESB_PAYLOAD, payload.len())?;
-        Ok(Ack {
-            status,
-            rssi_dbm: rssi.filter(|_| status.received).map(|d| -i16::from(d)),
-            payload: payload.to_vec(),
-        })
+        Ok(Ack { status, rssi_dbm: rssi.filter(|_| status.received).map(|d| -i16::from(d)), payload: payload.to_vec() })
     }
 
     /// Encodes an inline-mode bulk IN (device side).
@@ -978,10 +981,7 @@ mod tests {
         assert_eq!(a.payload, vec![0xF3]);
         assert_eq!(a.status.retry, 0);
         let a = Ack::decode_legacy(&[0x33, 0x21, 0x05]).unwrap();
-        assert_eq!(
-            a.status,
-            AckStatus { received: true, power_detector: true, invalid_settings: false, retry: 3 }
-        );
+        assert_eq!(a.status, AckStatus { received: true, power_detector: true, invalid_settings: false, retry: 3 });
         assert_eq!(a.encode_legacy().unwrap(), vec![0x33, 0x21, 0x05]);
         let none = Ack::decode_legacy(&[0x00]).unwrap();
         assert!(!none.received());
@@ -1028,10 +1028,7 @@ mod tests {
 
     #[test]
     fn scan_results() {
-        assert_eq!(
-            decode_scan_channels(&[2, 80]),
-            vec![RadioChannel::new(2).unwrap(), RadioChannel::new(80).unwrap()]
-        );
+        assert_eq!(decode_scan_channels(&[2, 80]), vec![RadioChannel::new(2).unwrap(), RadioChannel::new(80).unwrap()]);
         assert!(decode_scan_channels(&[0x55; 64]).is_empty());
         assert_eq!(get_scan_channels_request(), ControlIn { request: 0x21, value: 0, index: 0, length: 64 });
     }

@@ -82,10 +82,7 @@ impl<'a> Reader<'a> {
     /// A NUL-terminated ASCII string (the NUL is consumed, not returned).
     pub(crate) fn cstr(&mut self) -> Result<String> {
         let rest = self.data.get(self.pos..).unwrap_or(&[]);
-        let nul = rest
-            .iter()
-            .position(|&b| b == 0)
-            .ok_or(ProtocolError::InvalidString { what: self.what })?;
+        let nul = rest.iter().position(|&b| b == 0).ok_or(ProtocolError::InvalidString { what: self.what })?;
         let s = rest.get(..nul).unwrap_or(&[]);
         if !s.is_ascii() {
             return Err(ProtocolError::InvalidString { what: self.what });

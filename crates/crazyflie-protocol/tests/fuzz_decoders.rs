@@ -12,8 +12,8 @@ use lhgeo_crazyflie_protocol::log::{
 };
 use lhgeo_crazyflie_protocol::mem::{MemCount, MemReply, MemRequest};
 use lhgeo_crazyflie_protocol::param::{
-    decode_read_request, MiscReply, ParamItemType, ParamToc, ParamType, ParamValue, ParamWrite, ReadReply,
-    SetByName, SetByNameReply, TocReply, TocRequest, ValueUpdated,
+    decode_read_request, MiscReply, ParamItemType, ParamToc, ParamType, ParamValue, ParamWrite, ReadReply, SetByName,
+    SetByNameReply, TocReply, TocRequest, ValueUpdated,
 };
 use lhgeo_crazyflie_protocol::safelink::{SafelinkDevice, SafelinkHost};
 use lhgeo_crazyflie_protocol::usb::{

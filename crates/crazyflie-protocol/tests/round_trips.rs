@@ -6,13 +6,13 @@ use lhgeo_crazyflie_protocol::localization::{
     f16_to_f32, f32_to_f16_firmware, AngleStreamPacket, LocPacket, MatchedAngleStreamPacket, PersistReply, SweepDiffs,
 };
 use lhgeo_crazyflie_protocol::log::{LogControl, LogData, LogType, LogVar};
-use lhgeo_crazyflie_protocol::mem::{read_chunks, write_chunks, MemCount, MemInfo, MemReply, MemRequest, ReadReply, WriteReply};
+use lhgeo_crazyflie_protocol::mem::{
+    read_chunks, write_chunks, MemCount, MemInfo, MemReply, MemRequest, ReadReply, WriteReply,
+};
 use lhgeo_crazyflie_protocol::param::{
     ParamItemType, ParamTocItem, ParamType, ParamValue, SetByName, SetByNameReply, TocReply,
 };
-use lhgeo_crazyflie_protocol::usb::{
-    Ack, AckStatus, DataRate, InlineMode, InlineSettings, RadioAddress, RadioChannel,
-};
+use lhgeo_crazyflie_protocol::usb::{Ack, AckStatus, DataRate, InlineMode, InlineSettings, RadioAddress, RadioChannel};
 use proptest::prelude::*;
 
 fn name() -> impl Strategy<Value = String> {

@@ -89,10 +89,7 @@ impl GeometryEntry {
     pub fn from_pose(world_from_bs: &Pose) -> Self {
         let m = world_from_bs.rotation.to_rotation_matrix().into_inner();
         let t = world_from_bs.translation.vector;
-        GeometryEntry {
-            origin: [t.x, t.y, t.z],
-            rotation: [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]),
-        }
+        GeometryEntry { origin: [t.x, t.y, t.z], rotation: [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]) }
     }
 
     /// The pose, with the rotation replaced by the nearest proper rotation.
@@ -156,15 +153,7 @@ pub struct SystemConfigFile {
     pub calibs: BTreeMap<BsId, Calibration>,
 }
 
-const SWEEP_KEYS: [&str; 7] = [
-    "curve",
-    "gibmag",
-    "gibphase",
-    "ogeemag",
-    "ogeephase",
-    "phase",
-    "tilt",
-];
+const SWEEP_KEYS: [&str; 7] = ["curve", "gibmag", "gibphase", "ogeemag", "ogeephase", "phase", "tilt"];
 
 impl SystemConfigFile {
     /// Parse a system-config YAML text.
@@ -225,13 +214,7 @@ impl SystemConfigFile {
             Some(v) => match yaml::as_u64(v, "systemType")? {
                 1 => SystemType::Lh1,
                 2 => SystemType::Lh2,
-                n => {
-                    return Err(FormatError::invalid(
-                        "systemType",
-                        "1 (LH1) or 2 (LH2)",
-                        n.to_string(),
-                    ))
-                }
+                n => return Err(FormatError::invalid("systemType", "1 (LH1) or 2 (LH2)", n.to_string())),
             },
         };
 
@@ -293,39 +276,19 @@ impl SystemConfigFile {
                     let mut vals = [0.0; 7];
                     for (j, key) in SWEEP_KEYS.iter().enumerate() {
                         let fk = format!("{fs}.{key}");
-                        vals[j] = yaml::as_f64(
-                            yaml::get(sm, key).ok_or_else(|| FormatError::missing(&fk))?,
-                            &fk,
-                        )?;
+                        vals[j] = yaml::as_f64(yaml::get(sm, key).ok_or_else(|| FormatError::missing(&fk))?, &fk)?;
                     }
                     let [curve, gibmag, gibphase, ogeemag, ogeephase, phase, tilt] = vals;
-                    sweeps[i] = CalibrationSweep {
-                        phase,
-                        tilt,
-                        curve,
-                        gibmag,
-                        gibphase,
-                        ogeemag,
-                        ogeephase,
-                    };
+                    sweeps[i] = CalibrationSweep { phase, tilt, curve, gibmag, gibphase, ogeemag, ogeephase };
                 }
                 let fu = format!("{kname}.uid");
-                let uid = yaml::as_u64(
-                    yaml::get(m, "uid").ok_or_else(|| FormatError::missing(&fu))?,
-                    &fu,
-                )?;
-                let uid = u32::try_from(uid).map_err(|_| {
-                    FormatError::invalid(&fu, "a 32-bit unsigned integer", uid.to_string())
-                })?;
+                let uid = yaml::as_u64(yaml::get(m, "uid").ok_or_else(|| FormatError::missing(&fu))?, &fu)?;
+                let uid = u32::try_from(uid)
+                    .map_err(|_| FormatError::invalid(&fu, "a 32-bit unsigned integer", uid.to_string()))?;
                 calibs.insert(id, Calibration { sweeps, uid });
             }
         }
-        Ok(SystemConfigFile {
-            version,
-            system_type,
-            geos,
-            calibs,
-        })
+        Ok(SystemConfigFile { version, system_type, geos, calibs })
     }
 
     /// The YAML text, in PyYAML's layout (see the module docs).
@@ -338,22 +301,8 @@ impl SystemConfigFile {
                     .sweeps
                     .iter()
                     .map(|s| {
-                        let vals = [
-                            s.curve,
-                            s.gibmag,
-                            s.gibphase,
-                            s.ogeemag,
-                            s.ogeephase,
-                            s.phase,
-                            s.tilt,
-                        ];
-                        Node::Map(
-                            SWEEP_KEYS
-                                .iter()
-                                .zip(vals)
-                                .map(|(k, v)| (k.to_string(), Node::float(v)))
-                                .collect(),
-                        )
+                        let vals = [s.curve, s.gibmag, s.gibphase, s.ogeemag, s.ogeephase, s.phase, s.tilt];
+                        Node::Map(SWEEP_KEYS.iter().zip(vals).map(|(k, v)| (k.to_string(), Node::float(v))).collect())
                     })
                     .collect();
                 (
@@ -373,10 +322,7 @@ impl SystemConfigFile {
                     id.to_string(),
                     Node::Map(vec![
                         ("origin".into(), Node::floats(&g.origin)),
-                        (
-                            "rotation".into(),
-                            Node::Seq(g.rotation.iter().map(|r| Node::floats(r)).collect()),
-                        ),
+                        ("rotation".into(), Node::Seq(g.rotation.iter().map(|r| Node::floats(r)).collect())),
                     ]),
                 )
             })
@@ -396,10 +342,7 @@ impl SystemConfigFile {
         }
         doc.push(("systemType".into(), Node::Scalar(system_type.into())));
         doc.push(("type".into(), Node::Scalar(CONFIG_TYPE.into())));
-        doc.push((
-            "version".into(),
-            Node::Scalar(format!("'{}'", self.version.as_str())),
-        ));
+        doc.push(("version".into(), Node::Scalar(format!("'{}'", self.version.as_str()))));
         yaml::emit(&doc)
     }
 
@@ -417,11 +360,7 @@ impl SystemConfigFile {
         SystemConfigFile {
             version,
             system_type: config.system_type,
-            geos: config
-                .geometries
-                .iter()
-                .map(|(&id, p)| (id, GeometryEntry::from_pose(p)))
-                .collect(),
+            geos: config.geometries.iter().map(|(&id, p)| (id, GeometryEntry::from_pose(p))).collect(),
             calibs: config.calibrations.clone(),
         }
     }

@@ -49,16 +49,11 @@ pub fn detect(text: &str) -> Result<FileKind, FormatError> {
         return Ok(FileKind::RawLh2);
     }
     if text.trim().is_empty() {
-        return Err(FormatError::UnknownFormat {
-            reason: "the file is empty".into(),
-        });
+        return Err(FormatError::UnknownFormat { reason: "the file is empty".into() });
     }
     // Cheap look at the top-level keys of block-style YAML first (what cflib
     // writes), so big files are not parsed twice; anything else is parsed.
-    for line in text
-        .lines()
-        .filter(|l| !l.starts_with([' ', '\t', '#', '-']))
-    {
+    for line in text.lines().filter(|l| !l.starts_with([' ', '\t', '#', '-'])) {
         let Some((key, value)) = line.split_once(':') else {
             continue;
         };
@@ -85,21 +80,12 @@ pub fn detect(text: &str) -> Result<FileKind, FormatError> {
 
 /// Read a session from a cflib session YAML or an lhgeo stream log (the
 /// latter grouped with `opts`). Other kinds are an error.
-pub fn read_session(
-    text: &str,
-    opts: &GroupingOptions,
-) -> Result<(Session, FileKind), FormatError> {
+pub fn read_session(text: &str, opts: &GroupingOptions) -> Result<(Session, FileKind), FormatError> {
     match detect(text)? {
         FileKind::CflibSession => Ok((parse_session_yaml(text)?, FileKind::CflibSession)),
-        FileKind::StreamLog => Ok((
-            StreamLog::parse(text)?.to_session(opts).0,
-            FileKind::StreamLog,
-        )),
+        FileKind::StreamLog => Ok((StreamLog::parse(text)?.to_session(opts).0, FileKind::StreamLog)),
         other => Err(FormatError::UnknownFormat {
-            reason: format!(
-                "this is a {}, expected a cflib session YAML or an lhgeo stream log",
-                other.name()
-            ),
+            reason: format!("this is a {}, expected a cflib session YAML or an lhgeo stream log", other.name()),
         }),
     }
 }

@@ -138,24 +138,12 @@ impl FormatError {
         }
     }
 
-    pub(crate) fn invalid(
-        field: impl Into<String>,
-        expected: &'static str,
-        found: impl Into<String>,
-    ) -> Self {
-        FormatError::InvalidField {
-            field: field.into(),
-            expected,
-            found: found.into(),
-            line: None,
-        }
+    pub(crate) fn invalid(field: impl Into<String>, expected: &'static str, found: impl Into<String>) -> Self {
+        FormatError::InvalidField { field: field.into(), expected, found: found.into(), line: None }
     }
 
     pub(crate) fn missing(field: impl Into<String>) -> Self {
-        FormatError::MissingField {
-            field: field.into(),
-            line: None,
-        }
+        FormatError::MissingField { field: field.into(), line: None }
     }
 }
 
@@ -163,7 +151,5 @@ impl FormatError {
 /// [`FormatError::NotUtf8`].
 pub fn text_of(bytes: &[u8]) -> Result<&str, FormatError> {
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
-    std::str::from_utf8(bytes).map_err(|e| FormatError::NotUtf8 {
-        offset: e.valid_up_to(),
-    })
+    std::str::from_utf8(bytes).map_err(|e| FormatError::NotUtf8 { offset: e.valid_up_to() })
 }

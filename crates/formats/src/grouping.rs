@@ -57,22 +57,9 @@ pub struct AnglePacket {
 impl AnglePacket {
     /// From a decoded packet's per-sensor `(horizontal, vertical)` angles
     /// (e.g. `AngleStreamPacket::sensor_angles()` of the protocol crate), rad.
-    pub fn from_sensor_angles(
-        time_s: f64,
-        bs: BsId,
-        sensors: [(f32, f32); 4],
-        matched: Option<MatchedGroup>,
-    ) -> Self {
-        let angles = BsVectors(sensors.map(|(h, v)| Lh1Angles {
-            horizontal: f64::from(h),
-            vertical: f64::from(v),
-        }));
-        AnglePacket {
-            time_s,
-            bs,
-            angles,
-            matched,
-        }
+    pub fn from_sensor_angles(time_s: f64, bs: BsId, sensors: [(f32, f32); 4], matched: Option<MatchedGroup>) -> Self {
+        let angles = BsVectors(sensors.map(|(h, v)| Lh1Angles { horizontal: f64::from(h), vertical: f64::from(v) }));
+        AnglePacket { time_s, bs, angles, matched }
     }
 }
 
@@ -180,10 +167,7 @@ fn flat(v: &BsVectors) -> [f64; 8] {
 }
 
 fn unflat(x: &[f64; 8]) -> BsVectors {
-    BsVectors([0, 1, 2, 3].map(|i| Lh1Angles {
-        horizontal: x[2 * i],
-        vertical: x[2 * i + 1],
-    }))
+    BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x[2 * i], vertical: x[2 * i + 1] }))
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -199,17 +183,12 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn finite(v: &BsVectors) -> bool {
-    v.0.iter()
-        .all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
+    v.0.iter().all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
 }
 
 /// Robust average of the packets of one static recording (module docs).
 /// Non-finite packets are ignored.
-pub fn average_static(
-    packets: &[AnglePacket],
-    role: SampleRole,
-    opts: &GroupingOptions,
-) -> StaticAverage {
+pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> StaticAverage {
     let mut cut = packets.len();
     if let Some(max) = opts.static_max_packets {
         let mut counts: BTreeMap<BsId, usize> = BTreeMap::new();
@@ -244,14 +223,8 @@ pub fn average_static(
                 f64::INFINITY
             };
         }
-        let inliers: Vec<&[f64; 8]> = rows
-            .iter()
-            .filter(|r| (0..8).all(|j| (r[j] - med[j]).abs() <= thr[j]))
-            .collect();
-        let stats = StaticBsStats {
-            used: inliers.len(),
-            rejected: rows.len() - inliers.len(),
-        };
+        let inliers: Vec<&[f64; 8]> = rows.iter().filter(|r| (0..8).all(|j| (r[j] - med[j]).abs() <= thr[j])).collect();
+        let stats = StaticBsStats { used: inliers.len(), rejected: rows.len() - inliers.len() };
         per_bs.insert(bs, stats);
         if inliers.len() >= opts.static_min_packets_per_bs.max(1) {
             // Mean as median + mean deviation: exact when all inliers are equal.
@@ -268,39 +241,21 @@ pub fn average_static(
         }
     }
     let time_s = packets.first().map(|p| p.time_s);
-    StaticAverage {
-        sample: Sample {
-            role,
-            angles,
-            time_s,
-        },
-        per_bs,
-    }
+    StaticAverage { sample: Sample { role, angles, time_s }, per_bs }
 }
 
 /// Group plain packets of a moving deck by the time-window rule (module docs).
-pub fn group_by_time(
-    packets: &[AnglePacket],
-    role: SampleRole,
-    opts: &GroupingOptions,
-) -> Vec<Sample> {
+pub fn group_by_time(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
     let mut out = Vec::new();
     let mut cur: Option<(f64, BTreeMap<BsId, BsVectors>)> = None;
     let flush = |cur: Option<(f64, BTreeMap<BsId, BsVectors>)>, out: &mut Vec<Sample>| {
         if let Some((t0, angles)) = cur {
             if angles.len() >= opts.min_bs {
-                out.push(Sample {
-                    role,
-                    angles,
-                    time_s: Some(t0),
-                });
+                out.push(Sample { role, angles, time_s: Some(t0) });
             }
         }
     };
-    for p in packets
-        .iter()
-        .filter(|p| finite(&p.angles) && p.time_s.is_finite())
-    {
+    for p in packets.iter().filter(|p| finite(&p.angles) && p.time_s.is_finite()) {
         let starts_new = match &cur {
             None => true,
             Some((t0, _)) => p.time_s - t0 > opts.window_s || p.time_s < *t0,
@@ -326,11 +281,7 @@ pub fn group_by_time(
 
 /// Group matched-stream packets by their firmware group (module docs).
 /// Packets without a group marker are ignored.
-pub fn group_matched(
-    packets: &[AnglePacket],
-    role: SampleRole,
-    opts: &GroupingOptions,
-) -> Vec<Sample> {
+pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
     struct Cur {
         id: u8,
         count: u8,
@@ -341,11 +292,7 @@ pub fn group_matched(
     let mut cur: Option<Cur> = None;
     let emit = |c: Cur, out: &mut Vec<Sample>| {
         if c.angles.len() >= opts.min_bs {
-            out.push(Sample {
-                role,
-                angles: c.angles,
-                time_s: Some(c.t0),
-            });
+            out.push(Sample { role, angles: c.angles, time_s: Some(c.t0) });
         }
     };
     for p in packets.iter().filter(|p| finite(&p.angles)) {
@@ -355,12 +302,7 @@ pub fn group_matched(
                 emit(c, &mut out);
             }
         }
-        let c = cur.get_or_insert_with(|| Cur {
-            id: g.id,
-            count: g.count,
-            t0: p.time_s,
-            angles: BTreeMap::new(),
-        });
+        let c = cur.get_or_insert_with(|| Cur { id: g.id, count: g.count, t0: p.time_s, angles: BTreeMap::new() });
         c.angles.entry(p.bs).or_insert(p.angles);
         if c.angles.len() >= usize::from(c.count.max(1)) {
             if let Some(c) = cur.take() {
@@ -376,29 +318,19 @@ pub fn group_matched(
 
 /// Samples of a moving recording: firmware groups when present and
 /// `prefer_matched`, else the time window.
-pub fn group_moving(
-    packets: &[AnglePacket],
-    role: SampleRole,
-    opts: &GroupingOptions,
-) -> Vec<Sample> {
+pub fn group_moving(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
     if opts.prefer_matched && packets.iter().any(|p| p.matched.is_some()) {
         group_matched(packets, role, opts)
     } else {
-        let plain: Vec<AnglePacket> = packets
-            .iter()
-            .filter(|p| p.matched.is_none() || !opts.prefer_matched)
-            .copied()
-            .collect();
+        let plain: Vec<AnglePacket> =
+            packets.iter().filter(|p| p.matched.is_none() || !opts.prefer_matched).copied().collect();
         group_by_time(&plain, role, opts)
     }
 }
 
 /// Whether samples of this role are taken with the deck at rest and averaged.
 pub fn is_static_role(role: SampleRole) -> bool {
-    matches!(
-        role,
-        SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane
-    )
+    matches!(role, SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane)
 }
 
 #[cfg(test)]
@@ -406,46 +338,21 @@ mod tests {
     use super::*;
 
     fn vecs(x: f64) -> BsVectors {
-        BsVectors(
-            [Lh1Angles {
-                horizontal: x,
-                vertical: -x,
-            }; 4],
-        )
+        BsVectors([Lh1Angles { horizontal: x, vertical: -x }; 4])
     }
     fn pkt(t: f64, bs: BsId, x: f64) -> AnglePacket {
-        AnglePacket {
-            time_s: t,
-            bs,
-            angles: vecs(x),
-            matched: None,
-        }
+        AnglePacket { time_s: t, bs, angles: vecs(x), matched: None }
     }
 
     #[test]
     fn time_window_matches_cflib_matcher_test() {
         // cflib test_lighthouse_sample_matcher: window 10 ms.
-        let p = [
-            pkt(1.000, 0, 0.1),
-            pkt(1.015, 1, 0.2),
-            pkt(1.020, 0, 0.3),
-            pkt(1.035, 1, 0.4),
-        ];
-        let opts = GroupingOptions {
-            window_s: 0.010,
-            min_bs: 1,
-            ..Default::default()
-        };
+        let p = [pkt(1.000, 0, 0.1), pkt(1.015, 1, 0.2), pkt(1.020, 0, 0.3), pkt(1.035, 1, 0.4)];
+        let opts = GroupingOptions { window_s: 0.010, min_bs: 1, ..Default::default() };
         let g = group_by_time(&p, SampleRole::Space, &opts);
-        let ids: Vec<Vec<BsId>> = g
-            .iter()
-            .map(|s| s.angles.keys().copied().collect())
-            .collect();
+        let ids: Vec<Vec<BsId>> = g.iter().map(|s| s.angles.keys().copied().collect()).collect();
         assert_eq!(ids, vec![vec![0], vec![0, 1], vec![1]]);
-        assert_eq!(
-            g.iter().map(|s| s.time_s.unwrap()).collect::<Vec<_>>(),
-            vec![1.000, 1.015, 1.035]
-        );
+        assert_eq!(g.iter().map(|s| s.time_s.unwrap()).collect::<Vec<_>>(), vec![1.000, 1.015, 1.035]);
         let opts2 = GroupingOptions { min_bs: 2, ..opts };
         assert_eq!(group_by_time(&p, SampleRole::Space, &opts2).len(), 1);
         assert!(group_by_time(&[], SampleRole::Space, &opts2).is_empty());
@@ -459,20 +366,14 @@ mod tests {
         let first = group_by_time(
             &p,
             SampleRole::Space,
-            &GroupingOptions {
-                duplicate: DuplicatePolicy::KeepFirst,
-                ..Default::default()
-            },
+            &GroupingOptions { duplicate: DuplicatePolicy::KeepFirst, ..Default::default() },
         );
         assert_eq!(first[0].angles[&0], vecs(0.1));
     }
 
     #[test]
     fn matched_groups_complete_and_lost_packets() {
-        let m = |t, bs, id, count| AnglePacket {
-            matched: Some(MatchedGroup { id, count }),
-            ..pkt(t, bs, 0.1)
-        };
+        let m = |t, bs, id, count| AnglePacket { matched: Some(MatchedGroup { id, count }), ..pkt(t, bs, 0.1) };
         let p = [
             m(0.0, 0, 1, 3),
             m(0.0, 1, 1, 3),
@@ -485,39 +386,20 @@ mod tests {
         assert_eq!(g.len(), 2);
         assert_eq!(g[0].angles.len(), 3);
         assert_eq!(g[1].angles.len(), 2);
-        assert_eq!(
-            group_moving(&p, SampleRole::Space, &GroupingOptions::default()).len(),
-            2
-        );
+        assert_eq!(group_moving(&p, SampleRole::Space, &GroupingOptions::default()).len(), 2);
     }
 
     #[test]
     fn static_average_rejects_outliers() {
-        let mut p: Vec<AnglePacket> = (0..20)
-            .map(|i| {
-                pkt(
-                    i as f64 * 0.02,
-                    0,
-                    0.1 + if i % 2 == 0 { 5e-5 } else { -5e-5 },
-                )
-            })
-            .collect();
+        let mut p: Vec<AnglePacket> =
+            (0..20).map(|i| pkt(i as f64 * 0.02, 0, 0.1 + if i % 2 == 0 { 5e-5 } else { -5e-5 })).collect();
         p.push(pkt(0.5, 0, 0.2)); // reflection
         p.extend((0..5).map(|i| pkt(i as f64 * 0.02, 1, -0.3)));
         p.push(pkt(0.1, 2, 0.0)); // single packet: left out
         let a = average_static(&p, SampleRole::Origin, &GroupingOptions::default());
-        assert_eq!(
-            a.per_bs[&0],
-            StaticBsStats {
-                used: 20,
-                rejected: 1
-            }
-        );
+        assert_eq!(a.per_bs[&0], StaticBsStats { used: 20, rejected: 1 });
         assert!((a.sample.angles[&0].0[0].horizontal - 0.1).abs() < 1e-12);
-        assert_eq!(
-            a.sample.angles.keys().copied().collect::<Vec<_>>(),
-            vec![0, 1]
-        );
+        assert_eq!(a.sample.angles.keys().copied().collect::<Vec<_>>(), vec![0, 1]);
         assert_eq!(a.per_bs[&2].used, 1);
     }
 
@@ -527,31 +409,15 @@ mod tests {
         p.push(pkt(0.5, 0, 0.31));
         p.push(pkt(0.1, 2, 0.0));
         let a = average_static(&p, SampleRole::Origin, &GroupingOptions::cflib());
-        assert_eq!(
-            a.per_bs[&0],
-            StaticBsStats {
-                used: 21,
-                rejected: 0
-            }
-        );
+        assert_eq!(a.per_bs[&0], StaticBsStats { used: 21, rejected: 0 });
         assert!((a.sample.angles[&0].0[0].horizontal - 0.11).abs() < 1e-12);
-        assert_eq!(
-            a.sample.angles.len(),
-            2,
-            "a BS with one packet counts in cflib"
-        );
+        assert_eq!(a.sample.angles.len(), 2, "a BS with one packet counts in cflib");
     }
 
     #[test]
     fn static_cut_like_cflib_reader() {
-        let p: Vec<AnglePacket> = (0..10)
-            .flat_map(|i| [pkt(i as f64, 0, 0.1), pkt(i as f64, 1, 0.1)])
-            .collect();
-        let opts = GroupingOptions {
-            static_max_packets: Some(4),
-            static_min_packets_per_bs: 1,
-            ..Default::default()
-        };
+        let p: Vec<AnglePacket> = (0..10).flat_map(|i| [pkt(i as f64, 0, 0.1), pkt(i as f64, 1, 0.1)]).collect();
+        let opts = GroupingOptions { static_max_packets: Some(4), static_min_packets_per_bs: 1, ..Default::default() };
         let a = average_static(&p, SampleRole::Origin, &opts);
         assert_eq!(a.per_bs[&0].used, 4);
         assert_eq!(a.per_bs[&1].used, 3);

@@ -25,9 +25,7 @@ use lhgeo_geometry::model::Lh2Sweeps;
 use lhgeo_geometry::{BsId, Calibration, DeckGeometry, SampleRole, Session, MAX_BASE_STATIONS};
 
 use crate::error::FormatError;
-use crate::grouping::{
-    average_static, group_by_time, is_static_role, AnglePacket, GroupingOptions, StaticBsStats,
-};
+use crate::grouping::{average_static, group_by_time, is_static_role, AnglePacket, GroupingOptions, StaticBsStats};
 
 /// The marker starting every data line.
 pub const RAW_DATA_PREFIX: &str = "full-rotation";
@@ -59,22 +57,15 @@ pub struct RawRecording {
 fn parse_line(line: &str, lineno: usize) -> Result<RawRotation, String> {
     let fields: Vec<&str> = line.split(',').map(str::trim).collect();
     if fields.len() != 11 {
-        return Err(format!(
-            "expected 11 comma-separated fields, found {}",
-            fields.len()
-        ));
+        return Err(format!("expected 11 comma-separated fields, found {}", fields.len()));
     }
-    let bs: u64 = fields[1]
-        .parse()
-        .map_err(|_| format!("base-station id {:?} is not an integer", fields[1]))?;
+    let bs: u64 = fields[1].parse().map_err(|_| format!("base-station id {:?} is not an integer", fields[1]))?;
     if bs as usize >= MAX_BASE_STATIONS {
         return Err(format!("base-station id {bs} out of range 0..=15"));
     }
     let mut v = [0.0f64; 9];
     for (i, f) in fields[2..].iter().enumerate() {
-        let x: f64 = f
-            .parse()
-            .map_err(|_| format!("field {} ({f:?}) is not a number", i + 3))?;
+        let x: f64 = f.parse().map_err(|_| format!("field {} ({f:?}) is not a number", i + 3))?;
         if !x.is_finite() {
             return Err(format!("field {} ({f:?}) is not finite", i + 3));
         }
@@ -108,9 +99,7 @@ pub fn parse_raw_lh2(text: &str) -> RawRecording {
 
 /// Whether a text looks like a raw LH2 recording (a data line within the first 50 lines).
 pub fn looks_like_raw_lh2(text: &str) -> bool {
-    text.lines()
-        .take(50)
-        .any(|l| l.trim_start().starts_with(RAW_DATA_PREFIX))
+    text.lines().take(50).any(|l| l.trim_start().starts_with(RAW_DATA_PREFIX))
 }
 
 /// Calibrated packets of a recording, plus the ids that had no calibration
@@ -128,10 +117,7 @@ pub fn calibrate_recording(
             missing.insert(r.bs);
             continue;
         };
-        let raw = [0, 1, 2, 3].map(|s| Lh2Sweeps {
-            first: r.sweeps[0][s],
-            second: r.sweeps[1][s],
-        });
+        let raw = [0, 1, 2, 3].map(|s| Lh2Sweeps { first: r.sweeps[0][s], second: r.sweeps[1][s] });
         out.push(AnglePacket {
             time_s: r.time_s,
             bs: r.bs,
@@ -184,10 +170,7 @@ pub fn import_raw(
     opts: &GroupingOptions,
 ) -> Result<(Session, Vec<RawFileReport>), FormatError> {
     let inversion = InversionOptions::default();
-    let mut session = Session {
-        deck: DeckGeometry::default(),
-        samples: Vec::new(),
-    };
+    let mut session = Session { deck: DeckGeometry::default(), samples: Vec::new() };
     let mut reports = Vec::new();
     for inp in inputs {
         let rec = parse_raw_lh2(inp.text);

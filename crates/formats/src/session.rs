@@ -55,11 +55,7 @@ const ROLE_KEYS: [(&str, SampleRole); 4] = [
 
 fn check_tag(v: &Value, expected: &'static str, field: &str) -> Result<(), FormatError> {
     match yaml::tag_of(v) {
-        Some(t) if t != expected => Err(FormatError::invalid(
-            field,
-            tag_expectation(expected),
-            format!("tag !{t}"),
-        )),
+        Some(t) if t != expected => Err(FormatError::invalid(field, tag_expectation(expected), format!("tag !{t}"))),
         _ => Ok(()),
     }
 }
@@ -75,20 +71,14 @@ fn tag_expectation(tag: &'static str) -> &'static str {
 fn parse_vectors(v: &Value, field: &str) -> Result<BsVectors, FormatError> {
     check_tag(v, "LighthouseBsVectors", field)?;
     let items = yaml::as_seq_n(v, 4, field, "4 sensors of [horizontal, vertical]")?;
-    let mut out = [Lh1Angles {
-        horizontal: 0.0,
-        vertical: 0.0,
-    }; 4];
+    let mut out = [Lh1Angles { horizontal: 0.0, vertical: 0.0 }; 4];
     for (i, it) in items.iter().enumerate() {
         let fi = format!("{field}[{i}]");
         // cflib writes a pair; a single `!LighthouseBsVector {lh_v1_angles: [h, v]}` is accepted too.
         let pair_v = match yaml::untag(it) {
             Value::Mapping(m) => {
                 let f2 = format!("{fi}.lh_v1_angles");
-                (
-                    yaml::get(m, "lh_v1_angles").ok_or_else(|| FormatError::missing(&f2))?,
-                    f2,
-                )
+                (yaml::get(m, "lh_v1_angles").ok_or_else(|| FormatError::missing(&f2))?, f2)
             }
             _ => (it, fi),
         };
@@ -117,19 +107,14 @@ fn parse_sample(v: &Value, role: SampleRole, field: &str) -> Result<Sample, Form
             }
         }
     }
-    Ok(Sample {
-        role,
-        angles,
-        time_s: None,
-    })
+    Ok(Sample { role, angles, time_s: None })
 }
 
 /// Parse a cflib session YAML.
 pub fn parse_session_yaml(text: &str) -> Result<Session, FormatError> {
     let doc = yaml::parse(text)?;
     let top = yaml::as_map(&doc, "(top level)")?;
-    let version = yaml::get(top, "file_type_version")
-        .ok_or_else(|| FormatError::missing("file_type_version"))?;
+    let version = yaml::get(top, "file_type_version").ok_or_else(|| FormatError::missing("file_type_version"))?;
     match yaml::untag(version) {
         Value::Number(n) if n.as_u64() == Some(SESSION_FILE_TYPE_VERSION) => {}
         other => {
@@ -152,12 +137,7 @@ pub fn parse_session_yaml(text: &str) -> Result<Session, FormatError> {
     let deck = match yaml::get(data, "sensor_positions").filter(|v| !v.is_null()) {
         None => DeckGeometry::default(),
         Some(sp) => {
-            let rows = yaml::as_seq_n(
-                sp,
-                4,
-                "data.sensor_positions",
-                "4 sensor positions [x, y, z]",
-            )?;
+            let rows = yaml::as_seq_n(sp, 4, "data.sensor_positions", "4 sensor positions [x, y, z]")?;
             let mut sensors = [Point3::origin(); 4];
             for (i, r) in rows.iter().enumerate() {
                 let f = format!("data.sensor_positions[{i}]");
@@ -189,63 +169,27 @@ fn sample_node(s: &Sample) -> Node {
         .angles
         .iter()
         .map(|(id, v)| {
-            let pairs =
-                v.0.iter()
-                    .map(|a| Node::floats(&[a.horizontal, a.vertical]))
-                    .collect();
-            (
-                id.to_string(),
-                Node::Tagged("LighthouseBsVectors", Box::new(Node::Seq(pairs))),
-            )
+            let pairs = v.0.iter().map(|a| Node::floats(&[a.horizontal, a.vertical])).collect();
+            (id.to_string(), Node::Tagged("LighthouseBsVectors", Box::new(Node::Seq(pairs))))
         })
         .collect();
-    Node::Tagged(
-        "LhCfPoseSample",
-        Box::new(Node::Map(vec![(
-            "angles_calibrated".into(),
-            Node::Map(angles),
-        )])),
-    )
+    Node::Tagged("LhCfPoseSample", Box::new(Node::Map(vec![("angles_calibrated".into(), Node::Map(angles))])))
 }
 
 /// Write a session as cflib's session YAML (fails if it has several origin samples).
 pub fn write_session_yaml(session: &Session) -> Result<String, FormatError> {
-    let origins: Vec<&Sample> = session
-        .samples
-        .iter()
-        .filter(|s| s.role == SampleRole::Origin)
-        .collect();
+    let origins: Vec<&Sample> = session.samples.iter().filter(|s| s.role == SampleRole::Origin).collect();
     if origins.len() > 1 {
         return Err(FormatError::Unrepresentable {
             format: "cflib session YAML",
             reason: format!("{} origin samples, cflib stores exactly one", origins.len()),
         });
     }
-    let list = |role: SampleRole| {
-        Node::Seq(
-            session
-                .samples
-                .iter()
-                .filter(|s| s.role == role)
-                .map(sample_node)
-                .collect(),
-        )
-    };
-    let sensors = Node::Seq(
-        session
-            .deck
-            .sensors
-            .iter()
-            .map(|p| Node::floats(&[p.x, p.y, p.z]))
-            .collect(),
-    );
+    let list =
+        |role: SampleRole| Node::Seq(session.samples.iter().filter(|s| s.role == role).map(sample_node).collect());
+    let sensors = Node::Seq(session.deck.sensors.iter().map(|p| Node::floats(&[p.x, p.y, p.z])).collect());
     let data = Node::Map(vec![
-        (
-            "origin".into(),
-            origins
-                .first()
-                .map_or(Node::Scalar("null".into()), |s| sample_node(s)),
-        ),
+        ("origin".into(), origins.first().map_or(Node::Scalar("null".into()), |s| sample_node(s))),
         ("sensor_positions".into(), sensors),
         ("verification".into(), list(SampleRole::Verification)),
         ("x_axis".into(), list(SampleRole::XAxis)),
@@ -253,13 +197,7 @@ pub fn write_session_yaml(session: &Session) -> Result<String, FormatError> {
         ("xyz_space".into(), list(SampleRole::Space)),
     ]);
     Ok(yaml::emit(&[
-        (
-            "data".into(),
-            Node::Tagged("LhGeoInputContainerData", Box::new(data)),
-        ),
-        (
-            "file_type_version".into(),
-            Node::Scalar(SESSION_FILE_TYPE_VERSION.to_string()),
-        ),
+        ("data".into(), Node::Tagged("LhGeoInputContainerData", Box::new(data))),
+        ("file_type_version".into(), Node::Scalar(SESSION_FILE_TYPE_VERSION.to_string())),
     ]))
 }

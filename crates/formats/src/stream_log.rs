@@ -7,17 +7,13 @@
 
 use std::collections::BTreeSet;
 
-use lhgeo_geometry::{
-    BsId, BsVectors, DeckGeometry, Lh1Angles, SampleRole, Session, SystemType, MAX_BASE_STATIONS,
-};
+use lhgeo_geometry::{BsId, BsVectors, DeckGeometry, Lh1Angles, SampleRole, Session, SystemType, MAX_BASE_STATIONS};
 use nalgebra::Point3;
 use serde::Serialize;
 use serde_json::{Map, Value};
 
 use crate::error::FormatError;
-use crate::grouping::{
-    average_static, group_moving, is_static_role, AnglePacket, GroupingOptions, MatchedGroup,
-};
+use crate::grouping::{average_static, group_moving, is_static_role, AnglePacket, GroupingOptions, MatchedGroup};
 
 /// Value of the header's `format` field.
 pub const STREAM_LOG_FORMAT: &str = "lhgeo-stream-log";
@@ -114,17 +110,11 @@ fn role_of(name: &str) -> Option<SampleRole> {
 }
 
 fn jerr(line: usize, message: impl Into<String>) -> FormatError {
-    FormatError::Json {
-        line,
-        message: message.into(),
-    }
+    FormatError::Json { line, message: message.into() }
 }
 
 fn field<'a>(m: &'a Map<String, Value>, key: &str, line: usize) -> Result<&'a Value, FormatError> {
-    m.get(key).ok_or_else(|| FormatError::MissingField {
-        field: key.to_string(),
-        line: Some(line),
-    })
+    m.get(key).ok_or_else(|| FormatError::MissingField { field: key.to_string(), line: Some(line) })
 }
 
 fn invalid(key: &str, expected: &'static str, v: &Value, line: usize) -> FormatError {
@@ -132,51 +122,35 @@ fn invalid(key: &str, expected: &'static str, v: &Value, line: usize) -> FormatE
     if found.len() > 40 {
         found = found.chars().take(40).collect::<String>() + "…";
     }
-    FormatError::InvalidField {
-        field: key.to_string(),
-        expected,
-        found,
-        line: Some(line),
-    }
+    FormatError::InvalidField { field: key.to_string(), expected, found, line: Some(line) }
 }
 
 fn finite_f64(m: &Map<String, Value>, key: &str, line: usize) -> Result<f64, FormatError> {
     let v = field(m, key, line)?;
-    v.as_f64()
-        .filter(|x| x.is_finite())
-        .ok_or_else(|| invalid(key, "a finite number", v, line))
+    v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| invalid(key, "a finite number", v, line))
 }
 
 fn uint(m: &Map<String, Value>, key: &str, max: u64, line: usize) -> Result<u64, FormatError> {
     let v = field(m, key, line)?;
-    v.as_u64()
-        .filter(|&x| x <= max)
-        .ok_or_else(|| invalid(key, "an integer in range", v, line))
+    v.as_u64().filter(|&x| x <= max).ok_or_else(|| invalid(key, "an integer in range", v, line))
 }
 
 /// Four angles; `null` stands for a non-finite value.
 fn angles4(m: &Map<String, Value>, key: &str, line: usize) -> Result<[f64; 4], FormatError> {
     let v = field(m, key, line)?;
-    let a = v
-        .as_array()
-        .filter(|a| a.len() == 4)
-        .ok_or_else(|| invalid(key, "a list of 4 numbers", v, line))?;
+    let a = v.as_array().filter(|a| a.len() == 4).ok_or_else(|| invalid(key, "a list of 4 numbers", v, line))?;
     let mut out = [0.0; 4];
     for (i, x) in a.iter().enumerate() {
         out[i] = match x {
             Value::Null => f64::NAN,
-            x => x
-                .as_f64()
-                .ok_or_else(|| invalid(key, "a list of 4 numbers", v, line))?,
+            x => x.as_f64().ok_or_else(|| invalid(key, "a list of 4 numbers", v, line))?,
         };
     }
     Ok(out)
 }
 
 fn parse_header(v: &Value, line: usize) -> Result<StreamLogHeader, FormatError> {
-    let m = v
-        .as_object()
-        .ok_or_else(|| jerr(line, "header is not a JSON object"))?;
+    let m = v.as_object().ok_or_else(|| jerr(line, "header is not a JSON object"))?;
     match m.get("format").and_then(Value::as_str) {
         Some(STREAM_LOG_FORMAT) => {}
         other => {
@@ -219,12 +193,7 @@ fn parse_header(v: &Value, line: usize) -> Result<StreamLogHeader, FormatError> 
                 let xyz: Vec<f64> = r
                     .as_array()
                     .filter(|a| a.len() == 3)
-                    .map(|a| {
-                        a.iter()
-                            .filter_map(Value::as_f64)
-                            .filter(|x| x.is_finite())
-                            .collect()
-                    })
+                    .map(|a| a.iter().filter_map(Value::as_f64).filter(|x| x.is_finite()).collect())
                     .unwrap_or_default();
                 if xyz.len() != 3 {
                     return Err(invalid("deck", "4 sensor positions [x, y, z]", v, line));
@@ -234,33 +203,21 @@ fn parse_header(v: &Value, line: usize) -> Result<StreamLogHeader, FormatError> 
             DeckGeometry { sensors }
         }
     };
-    Ok(StreamLogHeader {
-        created: text("created"),
-        source: text("source"),
-        system_type,
-        deck,
-    })
+    Ok(StreamLogHeader { created: text("created"), source: text("source"), system_type, deck })
 }
 
 /// Parse one record line; `Ok(None)` for an unknown `kind`.
 fn parse_record(v: &Value, line: usize) -> Result<Option<StreamRecord>, FormatError> {
-    let m = v
-        .as_object()
-        .ok_or_else(|| jerr(line, "record is not a JSON object"))?;
+    let m = v.as_object().ok_or_else(|| jerr(line, "record is not a JSON object"))?;
     let kind = field(m, "kind", line)?;
-    let kind = kind
-        .as_str()
-        .ok_or_else(|| invalid("kind", "a string", kind, line))?;
+    let kind = kind.as_str().ok_or_else(|| invalid("kind", "a string", kind, line))?;
     Ok(Some(match kind {
         "angles" => {
             let bs = uint(m, "bs", MAX_BASE_STATIONS as u64 - 1, line)? as BsId;
             let time_s = finite_f64(m, "t", line)?;
             let h = angles4(m, "h", line)?;
             let vv = angles4(m, "v", line)?;
-            let angles = BsVectors([0, 1, 2, 3].map(|i| Lh1Angles {
-                horizontal: h[i],
-                vertical: vv[i],
-            }));
+            let angles = BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: h[i], vertical: vv[i] }));
             let ty = uint(m, "type", 255, line)?;
             let matched = match ty {
                 10 => None,
@@ -277,50 +234,26 @@ fn parse_record(v: &Value, line: usize) -> Result<Option<StreamRecord>, FormatEr
                     ))
                 }
             };
-            StreamRecord::Angles(AnglePacket {
-                time_s,
-                bs,
-                angles,
-                matched,
-            })
+            StreamRecord::Angles(AnglePacket { time_s, bs, angles, matched })
         }
         "sample" => {
             let rv = field(m, "role", line)?;
-            let role = rv.as_str().and_then(role_of).ok_or_else(|| {
-                invalid(
-                    "role",
-                    "origin, x-axis, xy-plane, space or verification",
-                    rv,
-                    line,
-                )
-            })?;
+            let role = rv
+                .as_str()
+                .and_then(role_of)
+                .ok_or_else(|| invalid("role", "origin, x-axis, xy-plane, space or verification", rv, line))?;
             let start_s = finite_f64(m, "start", line)?;
             let end_s = finite_f64(m, "end", line)?;
             if end_s < start_s {
-                return Err(invalid(
-                    "end",
-                    "a time not before `start`",
-                    m.get("end").unwrap_or(&Value::Null),
-                    line,
-                ));
+                return Err(invalid("end", "a time not before `start`", m.get("end").unwrap_or(&Value::Null), line));
             }
             let id = match m.get("id") {
                 None | Some(Value::Null) => None,
-                Some(v) => Some(
-                    v.as_u64()
-                        .ok_or_else(|| invalid("id", "a non-negative integer", v, line))?,
-                ),
+                Some(v) => Some(v.as_u64().ok_or_else(|| invalid("id", "a non-negative integer", v, line))?),
             };
-            StreamRecord::Sample(SampleMark {
-                id,
-                role,
-                start_s,
-                end_s,
-            })
+            StreamRecord::Sample(SampleMark { id, role, start_s, end_s })
         }
-        "sample-removed" => StreamRecord::SampleRemoved {
-            id: uint(m, "id", u64::MAX, line)?,
-        },
+        "sample-removed" => StreamRecord::SampleRemoved { id: uint(m, "id", u64::MAX, line)? },
         _ => return Ok(None),
     }))
 }
@@ -387,9 +320,7 @@ pub fn header_line(h: &StreamLogHeader) -> String {
         version: STREAM_LOG_VERSION,
         created: h.created.as_deref(),
         source: h.source.as_deref(),
-        system_type: h
-            .system_type
-            .map(|t| if t == SystemType::Lh1 { 1 } else { 2 }),
+        system_type: h.system_type.map(|t| if t == SystemType::Lh1 { 1 } else { 2 }),
         deck: h.deck.sensors.map(|p| [num(p.x), num(p.y), num(p.z)]),
     })
 }
@@ -414,10 +345,7 @@ pub fn record_line(r: &StreamRecord) -> String {
             start: num(s.start_s),
             end: num(s.end_s),
         }),
-        StreamRecord::SampleRemoved { id } => to_line(&RemovedOut {
-            kind: "sample-removed",
-            id: *id,
-        }),
+        StreamRecord::SampleRemoved { id } => to_line(&RemovedOut { kind: "sample-removed", id: *id }),
     }
 }
 
@@ -444,8 +372,7 @@ impl StreamLog {
             if t.is_empty() {
                 continue;
             }
-            let v: Value =
-                serde_json::from_str(t).map_err(|e| jerr(lineno, format!("invalid JSON: {e}")))?;
+            let v: Value = serde_json::from_str(t).map_err(|e| jerr(lineno, format!("invalid JSON: {e}")))?;
             if header.is_none() {
                 header = Some(parse_header(&v, lineno)?);
                 continue;
@@ -455,14 +382,8 @@ impl StreamLog {
                 None => skipped_records += 1,
             }
         }
-        let header = header.ok_or_else(|| FormatError::NoData {
-            what: "empty stream log (no header line)".into(),
-        })?;
-        Ok(StreamLog {
-            header,
-            records,
-            skipped_records,
-        })
+        let header = header.ok_or_else(|| FormatError::NoData { what: "empty stream log (no header line)".into() })?;
+        Ok(StreamLog { header, records, skipped_records })
     }
 
     /// The whole log as text (header, then one line per record, each ending in `\n`).
@@ -511,23 +432,12 @@ impl StreamLog {
     /// [`crate::grouping`].
     pub fn to_session(&self, opts: &GroupingOptions) -> (Session, Vec<MarkReport>) {
         let packets = self.packets();
-        let mut session = Session {
-            deck: self.header.deck,
-            samples: Vec::new(),
-        };
+        let mut session = Session { deck: self.header.deck, samples: Vec::new() };
         let mut reports = Vec::new();
         for mark in self.active_marks() {
-            let inside: Vec<AnglePacket> = packets
-                .iter()
-                .filter(|p| p.time_s >= mark.start_s && p.time_s <= mark.end_s)
-                .copied()
-                .collect();
-            let mut report = MarkReport {
-                mark,
-                packets: inside.len(),
-                samples: 0,
-                problem: None,
-            };
+            let inside: Vec<AnglePacket> =
+                packets.iter().filter(|p| p.time_s >= mark.start_s && p.time_s <= mark.end_s).copied().collect();
+            let mut report = MarkReport { mark, packets: inside.len(), samples: 0, problem: None };
             if inside.is_empty() {
                 report.problem = Some("no packets in its time range".into());
             } else if is_static_role(mark.role) {
@@ -574,22 +484,10 @@ impl StreamLog {
             for k in 0..SYNTHETIC_COPIES {
                 for (&bs, v) in &s.angles {
                     let time_s = t + 1e-4 * k as f64;
-                    records.push(StreamRecord::Angles(AnglePacket {
-                        time_s,
-                        bs,
-                        angles: *v,
-                        matched: None,
-                    }));
+                    records.push(StreamRecord::Angles(AnglePacket { time_s, bs, angles: *v, matched: None }));
                 }
             }
         }
-        StreamLog {
-            header: StreamLogHeader {
-                deck: session.deck,
-                ..Default::default()
-            },
-            records,
-            skipped_records: 0,
-        }
+        StreamLog { header: StreamLogHeader { deck: session.deck, ..Default::default() }, records, skipped_records: 0 }
     }
 }

@@ -125,11 +125,7 @@ pub(crate) fn as_f64(v: &Value, field: &str) -> Result<f64, FormatError> {
     match untag(v) {
         Value::Number(n) => match n.as_f64() {
             Some(x) if x.is_finite() => Ok(x),
-            _ => Err(FormatError::invalid(
-                field,
-                "a finite number",
-                format!("number {n}"),
-            )),
+            _ => Err(FormatError::invalid(field, "a finite number", format!("number {n}"))),
         },
         other => Err(FormatError::invalid(field, "a number", describe(other))),
     }
@@ -137,14 +133,10 @@ pub(crate) fn as_f64(v: &Value, field: &str) -> Result<f64, FormatError> {
 
 pub(crate) fn as_u64(v: &Value, field: &str) -> Result<u64, FormatError> {
     match untag(v) {
-        Value::Number(n) => n.as_u64().ok_or_else(|| {
-            FormatError::invalid(field, "a non-negative integer", format!("number {n}"))
-        }),
-        other => Err(FormatError::invalid(
-            field,
-            "a non-negative integer",
-            describe(other),
-        )),
+        Value::Number(n) => {
+            n.as_u64().ok_or_else(|| FormatError::invalid(field, "a non-negative integer", format!("number {n}")))
+        }
+        other => Err(FormatError::invalid(field, "a non-negative integer", describe(other))),
     }
 }
 
@@ -153,17 +145,9 @@ pub(crate) fn as_bs_id(key: &Value, field: &str) -> Result<lhgeo_geometry::BsId,
     match untag(key) {
         Value::Number(n) => match n.as_u64() {
             Some(id) if (id as usize) < lhgeo_geometry::MAX_BASE_STATIONS => Ok(id as u8),
-            _ => Err(FormatError::invalid(
-                field,
-                "a base-station id (integer 0..=15)",
-                format!("number {n}"),
-            )),
+            _ => Err(FormatError::invalid(field, "a base-station id (integer 0..=15)", format!("number {n}"))),
         },
-        other => Err(FormatError::invalid(
-            field,
-            "a base-station id (integer 0..=15)",
-            describe(other),
-        )),
+        other => Err(FormatError::invalid(field, "a base-station id (integer 0..=15)", describe(other))),
     }
 }
 
@@ -212,11 +196,7 @@ pub(crate) fn float(x: f64) -> String {
         return ".nan".into();
     }
     if x.is_infinite() {
-        return if x > 0.0 {
-            ".inf".into()
-        } else {
-            "-.inf".into()
-        };
+        return if x > 0.0 { ".inf".into() } else { "-.inf".into() };
     }
     let sci = format!("{x:e}");
     let (mant, exp) = sci.split_once('e').unwrap_or((sci.as_str(), "0"));
@@ -373,15 +353,7 @@ mod tests {
 
     #[test]
     fn floats_round_trip_through_the_parser() {
-        for x in [
-            0.1,
-            1.0 / 3.0,
-            -2.5e-300,
-            5e-324,
-            f64::MAX,
-            3.415756070034937,
-            -0.02403117307543961,
-        ] {
+        for x in [0.1, 1.0 / 3.0, -2.5e-300, 5e-324, f64::MAX, 3.415756070034937, -0.02403117307543961] {
             let v = parse(&format!("x: {}\n", float(x))).unwrap();
             let got = as_f64(v.get("x").unwrap(), "x").unwrap();
             assert_eq!(got.to_bits(), x.to_bits(), "{x:e}");
@@ -396,28 +368,16 @@ mod tests {
                 "m".to_string(),
                 Node::Map(vec![(
                     "0".into(),
-                    Node::Tagged(
-                        "T",
-                        Box::new(Node::Seq(vec![
-                            Node::floats(&[1.0, 2.0]),
-                            Node::floats(&[3.0, 4.0]),
-                        ])),
-                    ),
+                    Node::Tagged("T", Box::new(Node::Seq(vec![Node::floats(&[1.0, 2.0]), Node::floats(&[3.0, 4.0])]))),
                 )]),
             ),
             (
                 "s".to_string(),
-                Node::Seq(vec![Node::Map(vec![
-                    ("k".into(), Node::float(1.0)),
-                    ("l".into(), Node::float(2.0)),
-                ])]),
+                Node::Seq(vec![Node::Map(vec![("k".into(), Node::float(1.0)), ("l".into(), Node::float(2.0))])]),
             ),
             (
                 "t".to_string(),
-                Node::Seq(vec![Node::Tagged(
-                    "S",
-                    Box::new(Node::Map(vec![("x".into(), Node::float(1.0))])),
-                )]),
+                Node::Seq(vec![Node::Tagged("S", Box::new(Node::Map(vec![("x".into(), Node::float(1.0))])))]),
             ),
         ];
         let expected = "a: {}\nm:\n  0: !T\n  - - 1.0\n    - 2.0\n  - - 3.0\n    - 4.0\ns:\n- k: 1.0\n  l: 2.0\nt:\n- !S\n  x: 1.0\n";

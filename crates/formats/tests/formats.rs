@@ -45,22 +45,14 @@ fn reads_the_cflib_test_fixture_layout() {
     assert_eq!(f.to_yaml(), TEST_FIXTURE);
     let c = f.to_system_config();
     let p = c.geometries[&1];
-    assert!(
-        (p * nalgebra::Point3::new(1.0, 0.0, 0.0) - nalgebra::Point3::new(4.0, 6.0, 6.0)).norm()
-            < 1e-15
-    );
+    assert!((p * nalgebra::Point3::new(1.0, 0.0, 0.0) - nalgebra::Point3::new(4.0, 6.0, 6.0)).norm() < 1e-15);
 }
 
 #[test]
 fn rotation_is_orthonormalised_from_4_decimals() {
     let c = parse_system_config(EXAMPLE).unwrap();
     let r = c.geometries[&0].rotation.to_rotation_matrix().into_inner();
-    assert!(
-        (r.transpose() * r - nalgebra::Matrix3::identity())
-            .abs()
-            .max()
-            < 1e-14
-    );
+    assert!((r.transpose() * r - nalgebra::Matrix3::identity()).abs().max() < 1e-14);
     assert!((r[(0, 0)] - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-3);
 }
 
@@ -68,18 +60,10 @@ fn rotation_is_orthonormalised_from_4_decimals() {
 fn far_from_rotation_is_rejected_with_field() {
     let bad = EXAMPLE.replace("- - 0.7071\n      - 0.7071", "- - 0.9\n      - 0.7071");
     let e = SystemConfigFile::parse(&bad).unwrap_err();
-    assert!(
-        matches!(&e, FormatError::NotARotation { field, .. } if field == "geos.0.rotation"),
-        "{e}"
-    );
-    let mirror = EXAMPLE.replace(
-        "- - -0.3536\n      - 0.3536\n      - 0.866",
-        "- - 0.3536\n      - -0.3536\n      - -0.866",
-    );
-    assert!(matches!(
-        SystemConfigFile::parse(&mirror),
-        Err(FormatError::NotARotation { .. })
-    ));
+    assert!(matches!(&e, FormatError::NotARotation { field, .. } if field == "geos.0.rotation"), "{e}");
+    let mirror =
+        EXAMPLE.replace("- - -0.3536\n      - 0.3536\n      - 0.866", "- - 0.3536\n      - -0.3536\n      - -0.866");
+    assert!(matches!(SystemConfigFile::parse(&mirror), Err(FormatError::NotARotation { .. })));
 }
 
 #[test]
@@ -88,10 +72,7 @@ fn config_header_checks_like_cflib() {
     let f = SystemConfigFile::parse(only).unwrap();
     assert!(f.geos.is_empty() && f.calibs.is_empty());
     assert_eq!(f.system_type, SystemType::Lh2);
-    assert!(matches!(
-        SystemConfigFile::parse("version: '1'\n"),
-        Err(FormatError::MissingField { .. })
-    ));
+    assert!(matches!(SystemConfigFile::parse("version: '1'\n"), Err(FormatError::MissingField { .. })));
     assert!(matches!(
         SystemConfigFile::parse("type: something_else\nversion: '1'\n"),
         Err(FormatError::WrongFileType { .. })
@@ -109,9 +90,7 @@ fn config_header_checks_like_cflib() {
     assert_eq!(v2.version, ConfigVersion::V2);
     assert!(v2.to_yaml().ends_with("version: '2'\n"));
     assert_eq!(
-        SystemConfigFile::parse(&EXAMPLE.replace("version: '1'", "version: 2"))
-            .unwrap()
-            .version,
+        SystemConfigFile::parse(&EXAMPLE.replace("version: '1'", "version: 2")).unwrap().version,
         ConfigVersion::V2
     );
 }
@@ -119,22 +98,15 @@ fn config_header_checks_like_cflib() {
 #[test]
 fn config_field_errors_name_the_field() {
     let e = SystemConfigFile::parse(&EXAMPLE.replace("tilt: 0.048", "tilt: abc")).unwrap_err();
-    assert_eq!(
-        e.to_string(),
-        "field `calibs.0.sweeps[1].tilt`: expected a number, found string \"abc\""
-    );
-    let e =
-        SystemConfigFile::parse(&EXAMPLE.replace("geos:\n  0:", "geos:\n  first:")).unwrap_err();
+    assert_eq!(e.to_string(), "field `calibs.0.sweeps[1].tilt`: expected a number, found string \"abc\"");
+    let e = SystemConfigFile::parse(&EXAMPLE.replace("geos:\n  0:", "geos:\n  first:")).unwrap_err();
     assert!(e.to_string().contains("geos.first"), "{e}");
     let e = SystemConfigFile::parse(&EXAMPLE.replace("geos:\n  0:", "geos:\n  16:")).unwrap_err();
     assert!(e.to_string().contains("0..=15"), "{e}");
     let e = SystemConfigFile::parse(&EXAMPLE.replace("    uid: 305419896\n", "")).unwrap_err();
     assert_eq!(e.to_string(), "missing field `calibs.0.uid`");
     let e = SystemConfigFile::parse("type: [unclosed\n").unwrap_err();
-    assert!(
-        e.line().is_some() && e.to_string().contains("YAML syntax error"),
-        "{e}"
-    );
+    assert!(e.line().is_some() && e.to_string().contains("YAML syntax error"), "{e}");
 }
 
 #[test]
@@ -170,17 +142,8 @@ fn reads_a_cflib_session_file() {
     let roles: Vec<SampleRole> = s.samples.iter().map(|x| x.role).collect();
     use SampleRole::*;
     assert_eq!(roles, vec![Origin, XAxis, XyPlane, XyPlane, Space]);
-    assert_eq!(
-        s.samples[0].angles[&0].0[0],
-        Lh1Angles {
-            horizontal: -0.0247737956,
-            vertical: -0.1172033372
-        }
-    );
-    assert_eq!(
-        s.samples[4].angles.keys().copied().collect::<Vec<_>>(),
-        vec![0, 1, 3]
-    );
+    assert_eq!(s.samples[0].angles[&0].0[0], Lh1Angles { horizontal: -0.0247737956, vertical: -0.1172033372 });
+    assert_eq!(s.samples[4].angles.keys().copied().collect::<Vec<_>>(), vec![0, 1, 3]);
     assert_eq!(s.deck, lhgeo_geometry::DeckGeometry::default());
     // Our writer reproduces PyYAML's layout byte for byte.
     assert_eq!(write_session_yaml(&s).unwrap(), SESSION);
@@ -188,16 +151,9 @@ fn reads_a_cflib_session_file() {
 
 fn sample(role: SampleRole, ids: &[u8], x: f64) -> Sample {
     let v = |k: f64| {
-        BsVectors([0, 1, 2, 3].map(|i| Lh1Angles {
-            horizontal: x * k + i as f64 * 1e-3,
-            vertical: -x / 3.0 + k,
-        }))
+        BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x * k + i as f64 * 1e-3, vertical: -x / 3.0 + k }))
     };
-    Sample {
-        role,
-        angles: ids.iter().map(|&id| (id, v(id as f64 + 1.0))).collect(),
-        time_s: None,
-    }
+    Sample { role, angles: ids.iter().map(|&id| (id, v(id as f64 + 1.0))).collect(), time_s: None }
 }
 
 fn demo_session() -> Session {
@@ -222,10 +178,7 @@ fn session_yaml_round_trip_is_exact() {
     assert_eq!(parse_session_yaml(&text).unwrap(), s);
     let mut two = s.clone();
     two.samples.push(sample(SampleRole::Origin, &[0, 1], 0.0));
-    assert!(matches!(
-        write_session_yaml(&two),
-        Err(FormatError::Unrepresentable { .. })
-    ));
+    assert!(matches!(write_session_yaml(&two), Err(FormatError::Unrepresentable { .. })));
 }
 
 #[test]
@@ -241,19 +194,15 @@ fn session_checks() {
         .replace(" !LighthouseBsVectors", "")
         .replace(" !LhCfPoseSample", "")
         .replace("- !LhCfPoseSample\n    ", "- ");
-    assert_eq!(
-        parse_session_yaml(&untagged).unwrap(),
-        parse_session_yaml(SESSION).unwrap()
-    );
+    assert_eq!(parse_session_yaml(&untagged).unwrap(), parse_session_yaml(SESSION).unwrap());
     let e = parse_session_yaml(&SESSION.replacen("!LhCfPoseSample", "!Pose", 1)).unwrap_err();
     assert!(e.to_string().contains("data.origin"), "{e}");
-    let e = parse_session_yaml(&SESSION.replacen(
-        "- - -0.0247737956\n",
-        "- - -0.0247737956\n        - 1.0\n",
-        1,
-    ))
-    .unwrap_err();
-    assert_eq!(e.to_string(), "field `data.origin.angles_calibrated.0[0]`: expected [horizontal, vertical], found a list of 3 items");
+    let e = parse_session_yaml(&SESSION.replacen("- - -0.0247737956\n", "- - -0.0247737956\n        - 1.0\n", 1))
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "field `data.origin.angles_calibrated.0[0]`: expected [horizontal, vertical], found a list of 3 items"
+    );
     // Missing lists are empty; no origin is allowed.
     let minimal = "data: !LhGeoInputContainerData\n  origin: null\nfile_type_version: 1\n";
     assert!(parse_session_yaml(minimal).unwrap().samples.is_empty());
@@ -262,19 +211,9 @@ fn session_checks() {
 // ---------------------------------------------------------------- stream log
 
 fn demo_log() -> StreamLog {
-    let v = |x: f64| {
-        BsVectors([0, 1, 2, 3].map(|i| Lh1Angles {
-            horizontal: x + i as f64 * 1e-3,
-            vertical: -x,
-        }))
-    };
+    let v = |x: f64| BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x + i as f64 * 1e-3, vertical: -x }));
     let mut records = Vec::new();
-    records.push(StreamRecord::Sample(SampleMark {
-        id: Some(0),
-        role: SampleRole::Origin,
-        start_s: 0.0,
-        end_s: 1.0,
-    }));
+    records.push(StreamRecord::Sample(SampleMark { id: Some(0), role: SampleRole::Origin, start_s: 0.0, end_s: 1.0 }));
     for k in 0..10 {
         for bs in [0u8, 1, 2] {
             let t = k as f64 * 0.02 + bs as f64 * 0.001;
@@ -293,19 +232,11 @@ fn demo_log() -> StreamLog {
                 time_s: t,
                 bs,
                 angles: v(0.01 * k as f64 + bs as f64),
-                matched: Some(MatchedGroup {
-                    id: k % 16,
-                    count: 2,
-                }),
+                matched: Some(MatchedGroup { id: k % 16, count: 2 }),
             }));
         }
     }
-    records.push(StreamRecord::Sample(SampleMark {
-        id: Some(1),
-        role: SampleRole::Space,
-        start_s: 2.0,
-        end_s: 3.0,
-    }));
+    records.push(StreamRecord::Sample(SampleMark { id: Some(1), role: SampleRole::Space, start_s: 2.0, end_s: 3.0 }));
     records.push(StreamRecord::Sample(SampleMark {
         id: Some(2),
         role: SampleRole::Verification,
@@ -338,9 +269,7 @@ fn stream_log_round_trip_and_samples() {
     assert_eq!(session.samples.len(), 1 + 6);
     assert_eq!(session.samples[0].role, SampleRole::Origin);
     assert_eq!(session.samples[0].angles.len(), 3);
-    assert!(session.samples[1..]
-        .iter()
-        .all(|s| s.role == SampleRole::Space && s.angles.len() == 2));
+    assert!(session.samples[1..].iter().all(|s| s.role == SampleRole::Space && s.angles.len() == 2));
     let (s2, _) = read_session(&text, &GroupingOptions::default()).unwrap();
     assert_eq!(s2, session);
 }
@@ -354,21 +283,12 @@ fn stream_log_errors_name_the_line() {
     assert_eq!(e.line(), Some(4), "{e}");
     assert!(e.to_string().starts_with("line 4: field `bs`"), "{e}");
     lines[3] = "{not json".into();
-    assert_eq!(
-        StreamLog::parse(&lines.join("\n")).unwrap_err().line(),
-        Some(4)
-    );
+    assert_eq!(StreamLog::parse(&lines.join("\n")).unwrap_err().line(), Some(4));
     lines[3] = r#"{"kind":"future-thing","x":1}"#.into();
-    assert_eq!(
-        StreamLog::parse(&lines.join("\n")).unwrap().skipped_records,
-        1
-    );
+    assert_eq!(StreamLog::parse(&lines.join("\n")).unwrap().skipped_records, 1);
     let e = StreamLog::parse(r#"{"format":"lhgeo-stream-log","version":2}"#).unwrap_err();
     assert!(matches!(e, FormatError::UnsupportedVersion { .. }));
-    assert!(matches!(
-        StreamLog::parse("\n\n"),
-        Err(FormatError::NoData { .. })
-    ));
+    assert!(matches!(StreamLog::parse("\n\n"), Err(FormatError::NoData { .. })));
 }
 
 #[test]
@@ -376,16 +296,9 @@ fn session_to_stream_log_and_back_is_exact() {
     let s = demo_session();
     let log = StreamLog::from_session(&s);
     let text = log.to_jsonl();
-    let (back, reports) = StreamLog::parse(&text)
-        .unwrap()
-        .to_session(&GroupingOptions::default());
+    let (back, reports) = StreamLog::parse(&text).unwrap().to_session(&GroupingOptions::default());
     assert!(reports.iter().all(|r| r.problem.is_none()), "{reports:?}");
-    let strip = |s: &Session| {
-        s.samples
-            .iter()
-            .map(|x| (x.role, x.angles.clone()))
-            .collect::<Vec<_>>()
-    };
+    let strip = |s: &Session| s.samples.iter().map(|x| (x.role, x.angles.clone())).collect::<Vec<_>>();
     assert_eq!(strip(&back), strip(&s));
 }
 
@@ -396,9 +309,7 @@ fn non_finite_angles_survive_as_null() {
         p.angles.0[2].vertical = f64::INFINITY;
     }
     let back = StreamLog::parse(&log.to_jsonl()).unwrap();
-    let StreamRecord::Angles(p) = back.records[1] else {
-        panic!()
-    };
+    let StreamRecord::Angles(p) = back.records[1] else { panic!() };
     assert!(p.angles.0[2].vertical.is_nan());
 }
 
@@ -409,14 +320,10 @@ fn detects_every_kind_from_content() {
     assert_eq!(detect(EXAMPLE).unwrap(), FileKind::SystemConfig);
     assert_eq!(detect(SESSION).unwrap(), FileKind::CflibSession);
     assert_eq!(
-        detect("File size: 1\nfull-rotation, 2, 0.1, 0.1, 0.1, 0.1, 0.2, 0.2, 0.2, 0.2, 17.0\n")
-            .unwrap(),
+        detect("File size: 1\nfull-rotation, 2, 0.1, 0.1, 0.1, 0.1, 0.2, 0.2, 0.2, 0.2, 17.0\n").unwrap(),
         FileKind::RawLh2
     );
-    assert!(matches!(
-        detect("hello: world\n"),
-        Err(FormatError::UnknownFormat { .. })
-    ));
+    assert!(matches!(detect("hello: world\n"), Err(FormatError::UnknownFormat { .. })));
     assert!(matches!(detect(""), Err(FormatError::UnknownFormat { .. })));
     let e = read_session(EXAMPLE, &GroupingOptions::default()).unwrap_err();
     assert!(e.to_string().contains("system configuration"), "{e}");
@@ -437,13 +344,9 @@ fn raw_lines_are_parsed_skipped_and_counted() {
     assert_eq!(r.rotations[0].sweeps[1][3], 0.064787865);
     assert_eq!(r.rotations[0].time_s, 17.048752);
     assert_eq!(r.skipped_lines, 3);
-    assert_eq!(
-        r.malformed.iter().map(|m| m.0).collect::<Vec<_>>(),
-        vec![4, 5, 6]
-    );
+    assert_eq!(r.malformed.iter().map(|m| m.0).collect::<Vec<_>>(), vec![4, 5, 6]);
     // Without calibration the base station is reported, not used.
-    let (p, missing) =
-        lhgeo_formats::raw::calibrate_recording(&r, &BTreeMap::new(), &Default::default());
+    let (p, missing) = lhgeo_formats::raw::calibrate_recording(&r, &BTreeMap::new(), &Default::default());
     assert!(p.is_empty());
     assert_eq!(missing.into_iter().collect::<Vec<_>>(), vec![2]);
 }

@@ -23,11 +23,7 @@ const RAW: &str = "File size: 1\nfull-rotation, 2, 0.030785084, 0.031945467, 0.0
 /// Every entry point that takes text; results are ignored, only panics matter.
 fn exercise(bytes: &[u8]) {
     let Ok(text) = text_of(bytes) else { return };
-    let opts = GroupingOptions {
-        min_bs: 1,
-        static_min_packets_per_bs: 1,
-        ..Default::default()
-    };
+    let opts = GroupingOptions { min_bs: 1, static_min_packets_per_bs: 1, ..Default::default() };
     let _ = detect(text);
     let _ = read_session(text, &opts);
     if let Ok(f) = SystemConfigFile::parse(text) {
@@ -46,20 +42,11 @@ fn exercise(bytes: &[u8]) {
         assert_eq!(again.records.len(), log.records.len());
     }
     let rec = parse_raw_lh2(text);
-    let calibs =
-        std::collections::BTreeMap::from([(2u8, Default::default()), (3u8, Default::default())]);
+    let calibs = std::collections::BTreeMap::from([(2u8, Default::default()), (3u8, Default::default())]);
     let _ = import_raw(
         &[
-            RawInput {
-                name: "a",
-                text,
-                role: lhgeo_geometry::SampleRole::Origin,
-            },
-            RawInput {
-                name: "b",
-                text,
-                role: lhgeo_geometry::SampleRole::Space,
-            },
+            RawInput { name: "a", text, role: lhgeo_geometry::SampleRole::Origin },
+            RawInput { name: "b", text, role: lhgeo_geometry::SampleRole::Space },
         ],
         &calibs,
         &opts,
@@ -92,11 +79,7 @@ fn mutated(seed: &'static str) -> impl Strategy<Value = Vec<u8>> {
 fn mutated_text(seed: String) -> impl Strategy<Value = Vec<u8>> {
     let n = seed.len();
     let alphabet: Vec<u8> = b"0123456789-.e:,[]{}!\" \n-x".to_vec();
-    proptest::collection::vec(
-        (0..n, proptest::sample::select(alphabet), any::<bool>()),
-        1..6,
-    )
-    .prop_map(move |edits| {
+    proptest::collection::vec((0..n, proptest::sample::select(alphabet), any::<bool>()), 1..6).prop_map(move |edits| {
         let mut b = seed.clone().into_bytes();
         for (pos, c, replace) in edits {
             let pos = pos.min(b.len() - 1);
@@ -152,22 +135,11 @@ fn hostile_yaml_is_an_error_not_a_hang() {
     exercise(bomb.as_bytes());
     let deep = "[".repeat(100_000);
     exercise(deep.as_bytes());
-    assert!(parse_session_yaml(&deep)
-        .unwrap_err()
-        .to_string()
-        .contains("nesting deeper"));
+    assert!(parse_session_yaml(&deep).unwrap_err().to_string().contains("nesting deeper"));
     exercise("- ".repeat(100_000).as_bytes());
-    let deep_json = format!(
-        "{}\n{}",
-        "{\"format\":\"lhgeo-stream-log\",\"version\":1}",
-        "[".repeat(100_000)
-    );
+    let deep_json = format!("{}\n{}", "{\"format\":\"lhgeo-stream-log\",\"version\":1}", "[".repeat(100_000));
     exercise(deep_json.as_bytes());
-    assert!(
-        t.elapsed().as_secs() < 30,
-        "hostile inputs took {:?}",
-        t.elapsed()
-    );
+    assert!(t.elapsed().as_secs() < 30, "hostile inputs took {:?}", t.elapsed());
 }
 
 // ---------------------------------------------------------------- exact round trips of random content
@@ -185,57 +157,27 @@ fn any_f64() -> impl Strategy<Value = f64> {
 }
 
 fn any_vectors() -> impl Strategy<Value = BsVectors> {
-    proptest::array::uniform8(any_f64()).prop_map(|a| {
-        BsVectors([0, 1, 2, 3].map(|i| Lh1Angles {
-            horizontal: a[2 * i],
-            vertical: a[2 * i + 1],
-        }))
-    })
+    proptest::array::uniform8(any_f64())
+        .prop_map(|a| BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: a[2 * i], vertical: a[2 * i + 1] })))
 }
 
 fn any_role() -> impl Strategy<Value = SampleRole> {
-    proptest::sample::select(vec![
-        SampleRole::XAxis,
-        SampleRole::XyPlane,
-        SampleRole::Space,
-        SampleRole::Verification,
-    ])
+    proptest::sample::select(vec![SampleRole::XAxis, SampleRole::XyPlane, SampleRole::Space, SampleRole::Verification])
 }
 
 fn any_session() -> impl Strategy<Value = Session> {
-    let sample = (
-        any_role(),
-        proptest::collection::btree_map(0u8..16, any_vectors(), 0..5),
-    )
-        .prop_map(|(role, angles)| Sample {
-            role,
-            angles,
-            time_s: None,
-        });
-    (
-        proptest::collection::btree_map(0u8..16, any_vectors(), 0..4),
-        proptest::collection::vec(sample, 0..6),
-    )
-        .prop_map(|(origin, rest)| {
-            let mut samples = vec![Sample {
-                role: SampleRole::Origin,
-                angles: origin,
-                time_s: None,
-            }];
+    let sample = (any_role(), proptest::collection::btree_map(0u8..16, any_vectors(), 0..5))
+        .prop_map(|(role, angles)| Sample { role, angles, time_s: None });
+    (proptest::collection::btree_map(0u8..16, any_vectors(), 0..4), proptest::collection::vec(sample, 0..6)).prop_map(
+        |(origin, rest)| {
+            let mut samples = vec![Sample { role: SampleRole::Origin, angles: origin, time_s: None }];
             // cflib's file keeps the samples grouped by role.
-            for role in [
-                SampleRole::XAxis,
-                SampleRole::XyPlane,
-                SampleRole::Space,
-                SampleRole::Verification,
-            ] {
+            for role in [SampleRole::XAxis, SampleRole::XyPlane, SampleRole::Space, SampleRole::Verification] {
                 samples.extend(rest.iter().filter(|s| s.role == role).cloned());
             }
-            Session {
-                deck: Default::default(),
-                samples,
-            }
-        })
+            Session { deck: Default::default(), samples }
+        },
+    )
 }
 
 proptest! {

@@ -13,10 +13,7 @@ use lhgeo_geometry::{BsVectors, Lh1Angles, Pose, Sample, SampleRole, Session, Sy
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
 fn python_with_yaml() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import yaml"])
-        .output()
-        .is_ok_and(|o| o.status.success());
+    let ok = Command::new("python3").args(["-c", "import yaml"]).output().is_ok_and(|o| o.status.success());
     if !ok {
         eprintln!("SKIPPED: python3 with PyYAML not available");
     }
@@ -24,15 +21,8 @@ fn python_with_yaml() -> bool {
 }
 
 fn run_python(script: &str, file: &std::path::Path) -> String {
-    let o = Command::new("python3")
-        .args(["-c", script, file.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "python failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let o = Command::new("python3").args(["-c", script, file.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "python failed: {}", String::from_utf8_lossy(&o.stderr));
     String::from_utf8(o.stdout).unwrap()
 }
 
@@ -49,13 +39,7 @@ fn pyyaml_safe_load_reads_our_config() {
             UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, -2.0)),
         ),
     );
-    cfg.calibrations.insert(
-        3,
-        lhgeo_geometry::Calibration {
-            uid: 3900185618,
-            ..Default::default()
-        },
-    );
+    cfg.calibrations.insert(3, lhgeo_geometry::Calibration { uid: 3900185618, ..Default::default() });
     cfg.calibrations.get_mut(&3).unwrap().sweeps[1].tilt = -0.005336761474609375;
     let text = write_system_config(&cfg);
     let dir = tempfile_dir();
@@ -78,17 +62,15 @@ print(c['uid'], float(c['sweeps'][1]['tilt']).hex(), sorted(c['sweeps'][0].keys(
     );
     let f = SystemConfigFile::parse(&text).unwrap();
     let g = f.geos[&3];
-    let ours: Vec<String> = g
-        .origin
-        .iter()
-        .chain(g.rotation.iter().flatten())
-        .map(|x| hex(*x))
-        .collect();
+    let ours: Vec<String> = g.origin.iter().chain(g.rotation.iter().flatten()).map(|x| hex(*x)).collect();
     let mut lines = out.lines();
     assert_eq!(lines.next().unwrap(), ours.join(" "));
     assert_eq!(
         lines.next().unwrap(),
-        format!("3900185618 {} ['curve', 'gibmag', 'gibphase', 'ogeemag', 'ogeephase', 'phase', 'tilt']", hex(-0.005336761474609375))
+        format!(
+            "3900185618 {} ['curve', 'gibmag', 'gibphase', 'ogeemag', 'ogeephase', 'phase', 'tilt']",
+            hex(-0.005336761474609375)
+        )
     );
 }
 
@@ -97,17 +79,8 @@ fn pyyaml_full_loader_reads_our_session() {
     if !python_with_yaml() {
         return;
     }
-    let v = |x: f64| {
-        BsVectors([0, 1, 2, 3].map(|i| Lh1Angles {
-            horizontal: x + i as f64 / 7.0,
-            vertical: -x * 1e-5,
-        }))
-    };
-    let sample = |role, x: f64| Sample {
-        role,
-        angles: BTreeMap::from([(0, v(x)), (11, v(x + 0.5))]),
-        time_s: None,
-    };
+    let v = |x: f64| BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x + i as f64 / 7.0, vertical: -x * 1e-5 }));
+    let sample = |role, x: f64| Sample { role, angles: BTreeMap::from([(0, v(x)), (11, v(x + 0.5))]), time_s: None };
     let session = Session {
         deck: Default::default(),
         samples: vec![
@@ -150,31 +123,19 @@ print(float(data.xyz_space[1].angles_calibrated[11][3][1]).hex())
 /// Python's `float.hex()` of a value.
 fn hex(x: f64) -> String {
     if x == 0.0 {
-        return if x.is_sign_negative() {
-            "-0x0.0p+0".into()
-        } else {
-            "0x0.0p+0".into()
-        };
+        return if x.is_sign_negative() { "-0x0.0p+0".into() } else { "0x0.0p+0".into() };
     }
     let bits = x.to_bits();
     let sign = if bits >> 63 == 1 { "-" } else { "" };
     let exp = ((bits >> 52) & 0x7ff) as i64;
     let mant = bits & ((1u64 << 52) - 1);
-    let (lead, e) = if exp == 0 {
-        (0, -1022)
-    } else {
-        (1, exp - 1023)
-    };
+    let (lead, e) = if exp == 0 { (0, -1022) } else { (1, exp - 1023) };
     let m = format!("{mant:013x}");
     format!("{sign}0x{lead}.{m}p{}{e}", if e >= 0 { "+" } else { "" })
 }
 
 fn tempfile_dir() -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "lhgeo-pyyaml-{}-{:?}",
-        std::process::id(),
-        std::thread::current().id()
-    ));
+    let d = std::env::temp_dir().join(format!("lhgeo-pyyaml-{}-{:?}", std::process::id(), std::thread::current().id()));
     std::fs::create_dir_all(&d).unwrap();
     d
 }

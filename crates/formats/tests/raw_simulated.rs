@@ -9,13 +9,7 @@ use lhgeo_formats::*;
 use lhgeo_geometry::sim::{simulate, SceneConfig};
 use lhgeo_geometry::{BsVectors, SampleRole};
 
-fn line(
-    out: &mut String,
-    bs: u8,
-    raw: &[lhgeo_geometry::model::Lh2Sweeps; 4],
-    t: f64,
-    jitter: f64,
-) {
+fn line(out: &mut String, bs: u8, raw: &[lhgeo_geometry::model::Lh2Sweeps; 4], t: f64, jitter: f64) {
     write!(out, "full-rotation, {bs}").unwrap();
     for s in raw {
         write!(out, ", {:?}", s.first + jitter).unwrap();
@@ -29,11 +23,7 @@ fn line(
 fn max_diff(a: &BsVectors, b: &BsVectors) -> f64 {
     a.0.iter()
         .zip(&b.0)
-        .map(|(x, y)| {
-            (x.horizontal - y.horizontal)
-                .abs()
-                .max((x.vertical - y.vertical).abs())
-        })
+        .map(|(x, y)| (x.horizontal - y.horizontal).abs().max((x.vertical - y.vertical).abs()))
         .fold(0.0, f64::max)
 }
 
@@ -65,14 +55,8 @@ fn raw_import_recovers_the_simulated_angles() {
 
     // Moving file: one rotation per station and pose, stations 2 ms apart,
     // poses 100 ms apart.
-    let space: Vec<usize> = sim
-        .session
-        .samples
-        .iter()
-        .enumerate()
-        .filter(|(_, s)| s.role == SampleRole::Space)
-        .map(|(i, _)| i)
-        .collect();
+    let space: Vec<usize> =
+        sim.session.samples.iter().enumerate().filter(|(_, s)| s.role == SampleRole::Space).map(|(i, _)| i).collect();
     let mut moving_txt = String::new();
     let mut expected = Vec::new();
     for (n, &i) in space.iter().enumerate() {
@@ -82,48 +66,23 @@ fn raw_import_recovers_the_simulated_angles() {
             continue;
         }
         for (k, (bs, raw)) in scene.visible_raw_sweeps(&pose).iter().enumerate() {
-            line(
-                &mut moving_txt,
-                *bs,
-                raw,
-                100.0 + n as f64 * 0.1 + k as f64 * 0.002,
-                0.0,
-            );
+            line(&mut moving_txt, *bs, raw, 100.0 + n as f64 * 0.1 + k as f64 * 0.002, 0.0);
         }
         expected.push(vis);
     }
 
     let inputs = [
-        RawInput {
-            name: "origin",
-            text: &origin_txt,
-            role: SampleRole::Origin,
-        },
-        RawInput {
-            name: "moving",
-            text: &moving_txt,
-            role: SampleRole::Space,
-        },
+        RawInput { name: "origin", text: &origin_txt, role: SampleRole::Origin },
+        RawInput { name: "moving", text: &moving_txt, role: SampleRole::Space },
     ];
-    let (session, reports) =
-        import_raw(&inputs, &scene.calibrations, &GroupingOptions::default()).unwrap();
+    let (session, reports) = import_raw(&inputs, &scene.calibrations, &GroupingOptions::default()).unwrap();
     assert_eq!(reports[0].skipped_lines, 3);
-    assert_eq!(
-        reports[0]
-            .static_stats
-            .values()
-            .map(|s| s.rejected)
-            .collect::<Vec<_>>(),
-        vec![1; raw0.len()]
-    );
+    assert_eq!(reports[0].static_stats.values().map(|s| s.rejected).collect::<Vec<_>>(), vec![1; raw0.len()]);
 
     // Origin: the robust mean removes the reflection and the jitter averages out
     // (the calibration model is slightly non-linear: allow 1e-8 rad).
     let origin = &session.samples[0];
-    assert_eq!(
-        origin.angles.keys().collect::<Vec<_>>(),
-        truth_origin.keys().collect::<Vec<_>>()
-    );
+    assert_eq!(origin.angles.keys().collect::<Vec<_>>(), truth_origin.keys().collect::<Vec<_>>());
     for (bs, v) in &truth_origin {
         let d = max_diff(&origin.angles[bs], v);
         assert!(d < 1e-8, "origin BS {bs}: {d:e} rad");
@@ -132,10 +91,7 @@ fn raw_import_recovers_the_simulated_angles() {
     // printed precision of the raw file and the inversion's 1e-12 rad).
     assert_eq!(session.samples.len() - 1, expected.len());
     for (s, vis) in session.samples[1..].iter().zip(&expected) {
-        assert_eq!(
-            s.angles.keys().collect::<Vec<_>>(),
-            vis.keys().collect::<Vec<_>>()
-        );
+        assert_eq!(s.angles.keys().collect::<Vec<_>>(), vis.keys().collect::<Vec<_>>());
         for (bs, v) in vis {
             let d = max_diff(&s.angles[bs], v);
             assert!(d < 1e-10, "space BS {bs}: {d:e} rad");

@@ -193,7 +193,10 @@ fn iteration_cost(name: &str, c: SceneConfig, reps: usize) {
     order.insert(0, origin);
     let samples: Vec<ProblemSample> = order
         .iter()
-        .map(|&i| ProblemSample { session_index: i, observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect() })
+        .map(|&i| ProblemSample {
+            session_index: i,
+            observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect(),
+        })
         .collect();
     let ids: Vec<BsId> = s.world_from_bs.keys().copied().collect();
     let p = Problem::new(sim.session.deck, &ids, &samples).expect("problem");
@@ -217,7 +220,12 @@ fn iteration_cost(name: &str, c: SceneConfig, reps: usize) {
         }
         best = best.min(t.elapsed().as_secs_f64() / n as f64);
     }
-    println!("iteration {name:<8} ({} obs): {:.3} ms per LM step, {:.3} µs per observation", p.observation_count(), best * 1e3, best * 1e6 / p.observation_count() as f64);
+    println!(
+        "iteration {name:<8} ({} obs): {:.3} ms per LM step, {:.3} µs per observation",
+        p.observation_count(),
+        best * 1e3,
+        best * 1e6 / p.observation_count() as f64
+    );
 }
 
 fn main() {

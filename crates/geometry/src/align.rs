@@ -85,7 +85,8 @@ impl Alignment {
 
     /// Inverse map of [`Alignment::pose`]: a world pose back into the raw frame.
     pub fn raw_pose(&self, world_from_x: &Pose) -> Pose {
-        let unscaled = Pose::from_parts(Translation3::from(world_from_x.translation.vector / self.scale), world_from_x.rotation);
+        let unscaled =
+            Pose::from_parts(Translation3::from(world_from_x.translation.vector / self.scale), world_from_x.rotation);
         self.world_from_raw.inverse() * unscaled
     }
 }

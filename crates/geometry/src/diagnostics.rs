@@ -54,7 +54,12 @@ impl ErrorStats {
         let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n;
         let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
-        Some(ErrorStats { mean, max: values.iter().copied().fold(f64::MIN, f64::max), std: var.sqrt(), count: values.len() })
+        Some(ErrorStats {
+            mean,
+            max: values.iter().copied().fold(f64::MIN, f64::max),
+            std: var.sqrt(),
+            count: values.len(),
+        })
     }
 }
 
@@ -68,7 +73,12 @@ pub struct CrossingBeam {
 }
 
 /// Closest points of two lines `o₁ + s·d₁`, `o₂ + u·d₂`: (midpoint, distance).
-fn closest_points(o1: &Vector3<f64>, d1: &Vector3<f64>, o2: &Vector3<f64>, d2: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
+fn closest_points(
+    o1: &Vector3<f64>,
+    d1: &Vector3<f64>,
+    o2: &Vector3<f64>,
+    d2: &Vector3<f64>,
+) -> Option<(Vector3<f64>, f64)> {
     let w = o1 - o2;
     let a = d1.dot(d1);
     let b = d1.dot(d2);
@@ -89,7 +99,8 @@ fn closest_points(o1: &Vector3<f64>, d1: &Vector3<f64>, o2: &Vector3<f64>, d2: &
 /// Crossing-beam error of a sample's angles against known stations. None
 /// if fewer than two of its stations are known (or rays are parallel).
 pub fn crossing_beam(world_from_bs: &BTreeMap<BsId, Pose>, angles: &BTreeMap<BsId, BsVectors>) -> Option<CrossingBeam> {
-    let known: Vec<(&Pose, &BsVectors)> = angles.iter().filter_map(|(b, v)| world_from_bs.get(b).map(|p| (p, v))).collect();
+    let known: Vec<(&Pose, &BsVectors)> =
+        angles.iter().filter_map(|(b, v)| world_from_bs.get(b).map(|p| (p, v))).collect();
     let mut pos_sum = Vector3::zeros();
     let mut pairs = 0usize;
     let mut err = 0.0f64;
@@ -131,7 +142,12 @@ pub struct DiagnosticsOptions {
 
 impl Default for DiagnosticsOptions {
     fn default() -> Self {
-        DiagnosticsOptions { weak_min_samples: 10, weak_max_position_sigma_m: 0.01, weak_residual_ratio: 3.0, covariance: true }
+        DiagnosticsOptions {
+            weak_min_samples: 10,
+            weak_max_position_sigma_m: 0.01,
+            weak_residual_ratio: 3.0,
+            covariance: true,
+        }
     }
 }
 
@@ -465,7 +481,8 @@ fn evaluate_sample(geometry: &BTreeMap<BsId, Pose>, session: &Session, si: usize
     let known = known_stations(geometry, &smp.angles);
     let base_stations: Vec<BsId> = smp.angles.keys().filter(|b| geometry.contains_key(b)).copied().collect();
     let unknown: Vec<BsId> = smp.angles.keys().filter(|b| !geometry.contains_key(b)).copied().collect();
-    let fit = initial_cf_pose(&known, &session.deck).map(|init| refine_cf_pose(&known, &session.deck, &init, &RobustLoss::Squared));
+    let fit = initial_cf_pose(&known, &session.deck)
+        .map(|init| refine_cf_pose(&known, &session.deck, &init, &RobustLoss::Squared));
     SampleEvaluation {
         session_index: si,
         role: smp.role,
@@ -502,7 +519,9 @@ pub fn evaluate(session: &Session, geometry: &BTreeMap<BsId, Pose>) -> Evaluatio
     Evaluation {
         base_stations: per
             .into_iter()
-            .map(|(b, (c, s))| (b, BsEvaluation { sample_count: c, residual_rms_rad: (s / (8 * c).max(1) as f64).sqrt() }))
+            .map(|(b, (c, s))| {
+                (b, BsEvaluation { sample_count: c, residual_rms_rad: (s / (8 * c).max(1) as f64).sqrt() })
+            })
             .collect(),
         samples,
         residual_rms_rad: (n > 0).then(|| (ss / n as f64).sqrt()),

@@ -155,7 +155,15 @@ pub struct RobustOptions {
 
 impl Default for RobustOptions {
     fn default() -> Self {
-        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, readmit: true, round_function_tolerance: 1e-6 }
+        RobustOptions {
+            loss: LossKind::Huber,
+            scale_sigmas: 2.0,
+            max_rounds: 1,
+            reject_sigmas: Some(6.0),
+            final_squared: true,
+            readmit: true,
+            round_function_tolerance: 1e-6,
+        }
     }
 }
 
@@ -229,7 +237,10 @@ impl From<crate::initial::InitialEstimate> for InitialGuess {
                 continue;
             }
             match r.bs {
-                None => rejected.push(RejectedSample { session_index: r.sample, reason: RejectReason::Initial { reason: r.reason } }),
+                None => rejected.push(RejectedSample {
+                    session_index: r.sample,
+                    reason: RejectReason::Initial { reason: r.reason },
+                }),
                 Some(bs) => rejected_observations.push(RejectedObservation {
                     session_index: r.sample,
                     bs,
@@ -450,16 +461,25 @@ impl Estimator {
     pub fn new(session: Session, options: EstimateOptions) -> Result<Self, EstimateError> {
         let started = Clock::now();
         if !(options.reference_distance_m.is_finite() && options.reference_distance_m > 0.0) {
-            return Err(EstimateError::InvalidOption { name: "reference_distance_m", value: options.reference_distance_m });
+            return Err(EstimateError::InvalidOption {
+                name: "reference_distance_m",
+                value: options.reference_distance_m,
+            });
         }
         if !(options.reference_sample_weight.is_finite() && options.reference_sample_weight > 0.0) {
-            return Err(EstimateError::InvalidOption { name: "reference_sample_weight", value: options.reference_sample_weight });
+            return Err(EstimateError::InvalidOption {
+                name: "reference_sample_weight",
+                value: options.reference_sample_weight,
+            });
         }
         if options.min_base_stations < 1 {
             return Err(EstimateError::InvalidOption { name: "min_base_stations", value: 0.0 });
         }
         if !(options.robust.scale_sigmas.is_finite() && options.robust.scale_sigmas > 0.0) {
-            return Err(EstimateError::InvalidOption { name: "robust.scale_sigmas", value: options.robust.scale_sigmas });
+            return Err(EstimateError::InvalidOption {
+                name: "robust.scale_sigmas",
+                value: options.robust.scale_sigmas,
+            });
         }
         if session.samples.is_empty() {
             return Err(EstimateError::NoSamples);
@@ -486,17 +506,26 @@ impl Estimator {
         let mut rejected = Vec::new();
         for &i in origins.iter().chain(&x_axis).chain(&xy) {
             let s = &session.samples[i];
-            if let Some((&bs, _)) = s.angles.iter().find(|(_, v)| v.0.iter().any(|a| !a.horizontal.is_finite() || !a.vertical.is_finite())) {
+            if let Some((&bs, _)) =
+                s.angles.iter().find(|(_, v)| v.0.iter().any(|a| !a.horizontal.is_finite() || !a.vertical.is_finite()))
+            {
                 return Err(EstimateError::NonFiniteAngle { session_index: i, role: s.role, bs });
             }
             if s.angles.len() < need {
-                return Err(EstimateError::TooFewBaseStations { session_index: i, role: s.role, have: s.angles.len(), need });
+                return Err(EstimateError::TooFewBaseStations {
+                    session_index: i,
+                    role: s.role,
+                    have: s.angles.len(),
+                    need,
+                });
             }
             candidates.push(i);
         }
         for i in of_role(SampleRole::Space) {
             let s = &session.samples[i];
-            if let Some((&bs, _)) = s.angles.iter().find(|(_, v)| v.0.iter().any(|a| !a.horizontal.is_finite() || !a.vertical.is_finite())) {
+            if let Some((&bs, _)) =
+                s.angles.iter().find(|(_, v)| v.0.iter().any(|a| !a.horizontal.is_finite() || !a.vertical.is_finite()))
+            {
                 rejected.push(RejectedSample { session_index: i, reason: RejectReason::NonFiniteAngle { bs } });
             } else if s.angles.len() < need {
                 rejected.push(RejectedSample {
@@ -533,7 +562,11 @@ impl Estimator {
     }
 
     /// Start from a caller-provided initial guess (raw frame).
-    pub fn with_initial(session: Session, options: EstimateOptions, guess: InitialGuess) -> Result<Self, EstimateError> {
+    pub fn with_initial(
+        session: Session,
+        options: EstimateOptions,
+        guess: InitialGuess,
+    ) -> Result<Self, EstimateError> {
         let mut e = Estimator::new(session, options)?;
         e.guess = Some(guess);
         Ok(e)
@@ -547,7 +580,8 @@ impl Estimator {
         let mut e = Estimator::new(session, options)?;
         let al = previous.alignment;
         let raw_bs: BTreeMap<BsId, Pose> = previous.world_from_bs.iter().map(|(b, p)| (*b, al.raw_pose(p))).collect();
-        let all_known = e.candidates.iter().all(|&i| e.session.samples[i].angles.keys().all(|b| raw_bs.contains_key(b)));
+        let all_known =
+            e.candidates.iter().all(|&i| e.session.samples[i].angles.keys().all(|b| raw_bs.contains_key(b)));
         if !all_known {
             return Ok(e);
         }
@@ -643,9 +677,11 @@ impl Estimator {
             Some(g) => g,
             None => initial_estimate(&self.session, &self.options.initial)?.into(),
         };
-        let dropped: BTreeSet<(usize, BsId)> = guess.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
+        let dropped: BTreeSet<(usize, BsId)> =
+            guess.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
         let is_candidate: BTreeSet<usize> = self.candidates.iter().copied().collect();
-        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
+        self.rejected_obs
+            .extend(guess.rejected_observations.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let n = self.session.samples.len();
         let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
         self.rejected.extend(guess.rejected.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
@@ -682,7 +718,12 @@ impl Estimator {
                 .collect();
             if obs.len() < need && (!mandatory || obs.is_empty()) {
                 if mandatory {
-                    return Err(EstimateError::TooFewBaseStations { session_index: i, role: s.role, have: obs.len(), need });
+                    return Err(EstimateError::TooFewBaseStations {
+                        session_index: i,
+                        role: s.role,
+                        have: obs.len(),
+                        need,
+                    });
                 }
                 self.rejected.push(RejectedSample {
                     session_index: i,
@@ -706,10 +747,7 @@ impl Estimator {
                 problem.set_sample_weight(j, self.options.reference_sample_weight);
             }
         }
-        let state = State {
-            world_from_bs: ids.iter().map(|b| guess.world_from_bs[b]).collect(),
-            world_from_cf: poses,
-        };
+        let state = State { world_from_bs: ids.iter().map(|b| guess.world_from_bs[b]).collect(), world_from_cf: poses };
         let mut res = problem.residuals(&state);
         let sigma = robust_sigma(&mut res);
         self.sigma = Some(sigma);
@@ -772,7 +810,8 @@ impl Estimator {
         // outlier rejection, then the final least-squares round
         self.round += 1;
         self.final_round = true;
-        let final_loss = if robust.final_squared { RobustLoss::Squared } else { loss_of(robust.loss, robust.scale_sigmas * sigma) };
+        let final_loss =
+            if robust.final_squared { RobustLoss::Squared } else { loss_of(robust.loss, robust.scale_sigmas * sigma) };
         let mut removed: BTreeSet<(usize, usize)> = BTreeSet::new();
         // the MAD of fitted residuals underestimates σ by √((m − n)/m)
         let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
@@ -800,7 +839,10 @@ impl Estimator {
                     self.rejected_obs.push(RejectedObservation {
                         session_index: si,
                         bs: r.problem().bs_ids()[b],
-                        reason: ObservationRejectReason::Residual { max_abs_residual_rad: m / sw, threshold_rad: thr / sw },
+                        reason: ObservationRejectReason::Residual {
+                            max_abs_residual_rad: m / sw,
+                            threshold_rad: thr / sw,
+                        },
                     });
                 }
             }
@@ -812,7 +854,8 @@ impl Estimator {
         if let (Some(thr), true) = (thr_opt, robust.readmit) {
             let (problem, state) = (r.problem(), r.state());
             let deck = &self.session.deck;
-            let raw_bs: BTreeMap<BsId, Pose> = problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
+            let raw_bs: BTreeMap<BsId, Pose> =
+                problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
             let in_problem: BTreeMap<usize, usize> =
                 problem.sample_session_indices().iter().enumerate().map(|(j, &si)| (si, j)).collect();
             self.rejected_obs.retain(|ro| {
@@ -820,7 +863,9 @@ impl Estimator {
                     return true;
                 }
                 let (Some(&j), Some(bs)) = (in_problem.get(&ro.session_index), raw_bs.get(&ro.bs)) else { return true };
-                let Some(v) = self.session.samples.get(ro.session_index).and_then(|x| x.angles.get(&ro.bs)) else { return true };
+                let Some(v) = self.session.samples.get(ro.session_index).and_then(|x| x.angles.get(&ro.bs)) else {
+                    return true;
+                };
                 let sw = problem.sample_weight(j).sqrt();
                 if sw * max_abs_residual(bs, &state.world_from_cf[j], deck, v) < thr {
                     readd_obs.entry(j).or_default().push((ro.bs, *v));
@@ -843,7 +888,9 @@ impl Estimator {
                 let good: Vec<(BsId, crate::types::BsVectors)> = smp
                     .angles
                     .iter()
-                    .filter(|(b, v)| raw_bs.get(b).is_some_and(|bs| max_abs_residual(bs, &fit.world_from_cf, deck, v) < thr))
+                    .filter(|(b, v)| {
+                        raw_bs.get(b).is_some_and(|bs| max_abs_residual(bs, &fit.world_from_cf, deck, v) < thr)
+                    })
                     .map(|(b, v)| (*b, *v))
                     .collect();
                 if good.len() >= need {
@@ -964,7 +1011,12 @@ impl Estimator {
 }
 
 /// Largest |residual| of one observation, rad.
-fn max_abs_residual(world_from_bs: &Pose, world_from_cf: &Pose, deck: &crate::types::DeckGeometry, v: &crate::types::BsVectors) -> f64 {
+fn max_abs_residual(
+    world_from_bs: &Pose,
+    world_from_cf: &Pose,
+    deck: &crate::types::DeckGeometry,
+    v: &crate::types::BsVectors,
+) -> f64 {
     let pg = crate::residual::PairGeometry::new(world_from_bs, world_from_cf);
     (0..4).map(|k| pg.residual(&deck.sensors[k], &v.0[k]).amax()).fold(0.0, f64::max)
 }

@@ -188,7 +188,9 @@ impl std::fmt::Display for RejectReason {
         match self {
             RejectReason::Verification => write!(f, "verification sample (not used)"),
             RejectReason::IppeDegenerate => write!(f, "degenerate angles (no IPPE solution)"),
-            RejectReason::LargeReprojection { rms, limit } => write!(f, "reprojection RMS {rms:.2e} rad > {limit:.2e} rad"),
+            RejectReason::LargeReprojection { rms, limit } => {
+                write!(f, "reprojection RMS {rms:.2e} rad > {limit:.2e} rad")
+            }
             RejectReason::UnknownBaseStation => write!(f, "base station not linked to the others"),
             RejectReason::TooFewBaseStations { usable } => write!(f, "only {usable} usable base station(s)"),
             RejectReason::Inconsistent { best_normalised_distance } => {
@@ -479,11 +481,13 @@ fn validate(session: &Session, opts: &InitialOptions) -> Result<usize, InitialEr
     }
     if opts.require_reference_samples {
         let x = first_of(session, SampleRole::XAxis).ok_or(InitialError::NoXAxisSample)?;
-        let xs: Vec<usize> = (0..session.samples.len()).filter(|&i| session.samples[i].role == SampleRole::XAxis).collect();
+        let xs: Vec<usize> =
+            (0..session.samples.len()).filter(|&i| session.samples[i].role == SampleRole::XAxis).collect();
         if xs.iter().all(|&i| session.samples[i].angles.len() < 2) {
             return Err(InitialError::XAxisTooFewBaseStations { sample: x, seen: seen(x) });
         }
-        let xy: Vec<usize> = (0..session.samples.len()).filter(|&i| session.samples[i].role == SampleRole::XyPlane).collect();
+        let xy: Vec<usize> =
+            (0..session.samples.len()).filter(|&i| session.samples[i].role == SampleRole::XyPlane).collect();
         if xy.is_empty() {
             return Err(InitialError::NoXyPlaneSample);
         }
@@ -545,7 +549,13 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
                         sigma_pos: sigma * d * d / rho,
                         upright: c
                             .iter()
-                            .map(|k| if opts.upright_prior { (k.bs_from_cf.rotation.inverse() * Vector3::z()).z } else { 0.0 })
+                            .map(|k| {
+                                if opts.upright_prior {
+                                    (k.bs_from_cf.rotation.inverse() * Vector3::z()).z
+                                } else {
+                                    0.0
+                                }
+                            })
                             .collect(),
                     })
                 })
@@ -614,7 +624,9 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
                 }
                 let better = match &best {
                     None => true,
-                    Some((c, u, k, ..)) => count > *c || (count == *c && (up > *u + 1e-9 || ((up - *u).abs() <= 1e-9 && cost < *k))),
+                    Some((c, u, k, ..)) => {
+                        count > *c || (count == *c && (up > *u + 1e-9 || ((up - *u).abs() <= 1e-9 && cost < *k)))
+                    }
                 };
                 if better {
                     best = Some((count, up, cost, *h, list[s].sr2, list[s].sp2));
@@ -721,7 +733,8 @@ fn resolve(
     }
     // Stations whose pose rests on this very sample only would confirm
     // themselves: they do not vote (unless nothing else is left).
-    let voters: Vec<(usize, &Block, &Pose)> = all_known.iter().copied().filter(|(_, b, _)| !unsupported.contains(&b.bs)).collect();
+    let voters: Vec<(usize, &Block, &Pose)> =
+        all_known.iter().copied().filter(|(_, b, _)| !unsupported.contains(&b.bs)).collect();
     let known = if voters.len() >= 2 { voters } else { all_known.clone() };
     let non_voters: Vec<(usize, &Block, &Pose)> =
         all_known.iter().copied().filter(|(i, ..)| !known.iter().any(|(j, ..)| j == i)).collect();
@@ -769,10 +782,15 @@ fn resolve(
         .iter()
         .map(|&(bi, k)| {
             let b = &blocks[bi];
-            (hyp(b, &world_from_bs[&b.bs], k), 1.0 / b.sigma_rot.powi(2).max(1e-18), 1.0 / b.sigma_pos.powi(2).max(1e-18))
+            (
+                hyp(b, &world_from_bs[&b.bs], k),
+                1.0 / b.sigma_rot.powi(2).max(1e-18),
+                1.0 / b.sigma_pos.powi(2).max(1e-18),
+            )
         })
         .collect();
-    let mut world_from_cf = robust_mean(&items).ok_or(RejectReason::Inconsistent { best_normalised_distance: closest })?;
+    let mut world_from_cf =
+        robust_mean(&items).ok_or(RejectReason::Inconsistent { best_normalised_distance: closest })?;
     // Re-check every block against the mean (its best candidate), so the
     // inlier set does not depend on which hypothesis won the vote.
     let check = |mean: &Pose| -> Vec<(usize, usize, f64)> {
@@ -793,7 +811,11 @@ fn resolve(
             .iter()
             .map(|&(bi, k)| {
                 let b = &blocks[bi];
-                (hyp(b, &world_from_bs[&b.bs], k), 1.0 / b.sigma_rot.powi(2).max(1e-18), 1.0 / b.sigma_pos.powi(2).max(1e-18))
+                (
+                    hyp(b, &world_from_bs[&b.bs], k),
+                    1.0 / b.sigma_rot.powi(2).max(1e-18),
+                    1.0 / b.sigma_pos.powi(2).max(1e-18),
+                )
             })
             .collect();
         if let Some(m) = robust_mean(&items) {
@@ -816,7 +838,9 @@ fn resolve(
             (0..b.upright.len()).max_by(|&x, &y| b.upright[x].total_cmp(&b.upright[y])).unwrap_or(0)
         } else {
             (0..b.bs_from_cf.len())
-                .min_by(|&x, &y| ndist(&world_from_cf, &hyp(b, w, x), tol).total_cmp(&ndist(&world_from_cf, &hyp(b, w, y), tol)))
+                .min_by(|&x, &y| {
+                    ndist(&world_from_cf, &hyp(b, w, x), tol).total_cmp(&ndist(&world_from_cf, &hyp(b, w, y), tol))
+                })
                 .unwrap_or(0)
         };
         used.push((i, k));
@@ -832,12 +856,19 @@ struct Chained {
     single_sample_bs: Vec<BsId>,
 }
 
-fn chain(session: &Session, blocks: &[Vec<Block>], origin: usize, ctx: &Ctx, ref_ctx: &Ctx) -> Result<Chained, InitialError> {
+fn chain(
+    session: &Session,
+    blocks: &[Vec<Block>],
+    origin: usize,
+    ctx: &Ctx,
+    ref_ctx: &Ctx,
+) -> Result<Chained, InitialError> {
     let opts = ctx.opts;
     let pairs = pair_consensus(ctx, blocks);
 
     // Root: the origin's station with the most agreeing links.
-    let weight = |b: BsId| pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>();
+    let weight =
+        |b: BsId| pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>();
     let root = blocks[origin].iter().map(|b| b.bs).max_by_key(|&b| (weight(b), std::cmp::Reverse(b))).unwrap_or(0);
     let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
     let mut world_from_bs = spanning_tree(root, &all, &pairs)?;
@@ -855,10 +886,11 @@ fn chain(session: &Session, blocks: &[Vec<Block>], origin: usize, ctx: &Ctx, ref
     let unsupported: Vec<BTreeSet<BsId>> = blocks
         .iter()
         .enumerate()
-        .map(|(i, b)| b.iter().map(|k| k.bs).filter(|bs| cooccur.get(bs).is_none_or(|v| v.iter().all(|&j| j == i))).collect())
+        .map(|(i, b)| {
+            b.iter().map(|k| k.bs).filter(|bs| cooccur.get(bs).is_none_or(|v| v.iter().all(|&j| j == i))).collect()
+        })
         .collect();
-    let single_sample_bs: Vec<BsId> =
-        cooccur.iter().filter(|(_, v)| v.len() == 1).map(|(&b, _)| b).collect();
+    let single_sample_bs: Vec<BsId> = cooccur.iter().filter(|(_, v)| v.len() == 1).map(|(&b, _)| b).collect();
 
     // Step 5: alternate sample resolution and base-station averaging.
     let mut resolved: Vec<Option<Result<Resolved, RejectReason>>> = Vec::new();
@@ -872,7 +904,9 @@ fn chain(session: &Session, blocks: &[Vec<Block>], origin: usize, ctx: &Ctx, ref
                     SampleRole::Verification => None,
                     SampleRole::Space => Some(resolve(ctx, b, &world_from_bs, uns)),
                     // Mandatory samples: retry with wider tolerances before giving up.
-                    _ => Some(resolve(ctx, b, &world_from_bs, uns).or_else(|_| resolve(ref_ctx, b, &world_from_bs, uns))),
+                    _ => {
+                        Some(resolve(ctx, b, &world_from_bs, uns).or_else(|_| resolve(ref_ctx, b, &world_from_bs, uns)))
+                    }
                 }
             })
             .collect();
@@ -949,7 +983,11 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
     let origin_pose = match &resolved[origin] {
         Some(Ok(r)) => r.world_from_cf,
         Some(Err(reason)) => {
-            return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason: reason.clone() })
+            return Err(InitialError::ReferenceSampleRejected {
+                sample: origin,
+                role: SampleRole::Origin,
+                reason: reason.clone(),
+            })
         }
         None => return Err(InitialError::NoOriginSample),
     };
@@ -987,7 +1025,15 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
     }
     rejected.sort_by_key(|r| (r.sample, r.bs));
     let links = pairs.into_iter().map(|(k, (_, l))| (k, l)).collect();
-    Ok(InitialEstimate { world_from_bs, world_from_cf, rejected, angle_noise: sigma, consistency_scale, links, single_sample_bs })
+    Ok(InitialEstimate {
+        world_from_bs,
+        world_from_cf,
+        rejected,
+        angle_noise: sigma,
+        consistency_scale,
+        links,
+        single_sample_bs,
+    })
 }
 
 /// Both geometries of a session that sees only one base station (the

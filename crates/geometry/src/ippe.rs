@@ -94,7 +94,8 @@ pub fn ippe(deck: &DeckGeometry, angles: &BsVectors) -> Vec<IppeCandidate> {
         .into_iter()
         .filter_map(|(r, t)| {
             let c_from_plane = Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
-            let bs_from_c = Pose::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&bs_from_c));
+            let bs_from_c =
+                Pose::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&bs_from_c));
             let bs_from_cf = bs_from_c * c_from_plane * plane_from_cf;
             let rms = reprojection_rms(deck, angles, &bs_from_cf)?;
             Some(IppeCandidate { bs_from_cf, reprojection_rms: rms })
@@ -196,11 +197,7 @@ fn homography(model: &[Point2<f64>], image: &[Point2<f64>]) -> Option<Matrix3<f6
     }
     let svd = a.svd(false, true);
     let v_t = svd.v_t?;
-    let (imin, _) = svd
-        .singular_values
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
     let h = v_t.row(imin);
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let h = ti.try_inverse()? * hn * tm;
@@ -288,16 +285,19 @@ fn largest_singular_value_2x2(a: &Matrix2<f64>) -> f64 {
 }
 
 /// Step 7: `t` minimising Σ of the 2N linear perspective equations.
-fn translation_least_squares(rot: &Rotation3<f64>, model: &[Point2<f64>], image: &[Point2<f64>]) -> Option<Vector3<f64>> {
+fn translation_least_squares(
+    rot: &Rotation3<f64>,
+    model: &[Point2<f64>],
+    image: &[Point2<f64>],
+) -> Option<Vector3<f64>> {
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
     for (m, q) in model.iter().zip(image) {
         let p = rot * Vector3::new(m.x, m.y, 0.0);
         // −t_x + u t_z = p_x − u p_z ;  −t_y + w t_z = p_y − w p_z
-        for (row, rhs) in [
-            (Vector3::new(-1.0, 0.0, q.x), p.x - q.x * p.z),
-            (Vector3::new(0.0, -1.0, q.y), p.y - q.y * p.z),
-        ] {
+        for (row, rhs) in
+            [(Vector3::new(-1.0, 0.0, q.x), p.x - q.x * p.z), (Vector3::new(0.0, -1.0, q.y), p.y - q.y * p.z)]
+        {
             ata += row * row.transpose();
             atb += row * rhs;
         }

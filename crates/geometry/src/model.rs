@@ -26,10 +26,7 @@ pub struct Lh2Sweeps {
 
 /// LH1 angles of a point given in the base-station frame.
 pub fn lh1_of_point(p_in_bs: &Point3<f64>) -> Lh1Angles {
-    Lh1Angles {
-        horizontal: p_in_bs.y.atan2(p_in_bs.x),
-        vertical: p_in_bs.z.atan2(p_in_bs.x),
-    }
+    Lh1Angles { horizontal: p_in_bs.y.atan2(p_in_bs.x), vertical: p_in_bs.z.atan2(p_in_bs.x) }
 }
 
 /// Unit ray in the base-station frame along which a sensor with these LH1
@@ -53,9 +50,7 @@ pub fn lh2_of_lh1(a: &Lh1Angles) -> Lh2Sweeps {
 pub fn lh1_of_lh2(s: &Lh2Sweeps) -> Lh1Angles {
     Lh1Angles {
         horizontal: 0.5 * (s.first + s.second),
-        vertical: (s.second - s.first)
-            .sin()
-            .atan2(LH2_TILT.tan() * (s.first.cos() + s.second.cos())),
+        vertical: (s.second - s.first).sin().atan2(LH2_TILT.tan() * (s.first.cos() + s.second.cos())),
     }
 }
 
@@ -66,10 +61,7 @@ mod tests {
     #[test]
     fn lh2_round_trip() {
         for &(h, v) in &[(0.0, 0.0), (0.123, -0.987), (-0.6, 0.4), (1.0, 0.0)] {
-            let a = Lh1Angles {
-                horizontal: h,
-                vertical: v,
-            };
+            let a = Lh1Angles { horizontal: h, vertical: v };
             let b = lh1_of_lh2(&lh2_of_lh1(&a));
             assert!((a.horizontal - b.horizontal).abs() < 1e-12, "{a:?} {b:?}");
             assert!((a.vertical - b.vertical).abs() < 1e-12, "{a:?} {b:?}");
@@ -78,10 +70,7 @@ mod tests {
 
     #[test]
     fn zero_vertical_gives_equal_sweeps() {
-        let s = lh2_of_lh1(&Lh1Angles {
-            horizontal: 1.0,
-            vertical: 0.0,
-        });
+        let s = lh2_of_lh1(&Lh1Angles { horizontal: 1.0, vertical: 0.0 });
         assert_eq!(s.first, s.second);
     }
 

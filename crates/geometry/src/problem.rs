@@ -122,11 +122,8 @@ impl Problem {
         let mut seen = vec![false; ids.len()];
         for s in samples {
             let start = obs_bs.len();
-            let mut these: Vec<(usize, [Lh1Angles; 4])> = s
-                .observations
-                .iter()
-                .filter_map(|(b, v)| index_of.get(b).map(|&i| (i, v.0)))
-                .collect();
+            let mut these: Vec<(usize, [Lh1Angles; 4])> =
+                s.observations.iter().filter_map(|(b, v)| index_of.get(b).map(|&i| (i, v.0))).collect();
             these.sort_by_key(|x| x.0);
             these.dedup_by_key(|x| x.0);
             if these.is_empty() {
@@ -145,7 +142,8 @@ impl Problem {
         if let Some(i) = seen.iter().position(|s| !s) {
             return Err(ProblemError::BaseStationUnobserved(ids[i]));
         }
-        let obs_trig = obs_angles.iter().map(|a: &[Lh1Angles; 4]| [0, 1, 2, 3].map(|k| MeasuredAngles::from(&a[k]))).collect();
+        let obs_trig =
+            obs_angles.iter().map(|a: &[Lh1Angles; 4]| [0, 1, 2, 3].map(|k| MeasuredAngles::from(&a[k]))).collect();
         let mut cf_fixed = vec![false; samples.len()];
         cf_fixed[0] = true;
         Ok(Problem {

@@ -538,7 +538,8 @@ impl Refiner {
             return self.info(false);
         }
         if self.cost <= 1e-28 {
-            self.termination = Some(Termination::Converged { criterion: ConvergenceCriterion::ZeroCost { cost: self.cost } });
+            self.termination =
+                Some(Termination::Converged { criterion: ConvergenceCriterion::ZeroCost { cost: self.cost } });
             return self.info(false);
         }
         if !self.linearized {
@@ -646,7 +647,11 @@ impl Refiner {
 }
 
 /// Refine to the end with default progress handling (convenience).
-pub fn refine(problem: Problem, initial: State, options: RefineOptions) -> Result<(Problem, State, RefineReport), RefineError> {
+pub fn refine(
+    problem: Problem,
+    initial: State,
+    options: RefineOptions,
+) -> Result<(Problem, State, RefineReport), RefineError> {
     let mut r = Refiner::new(problem, initial, options)?;
     r.run(&mut |_| ControlFlow::Continue(()));
     Ok(r.into_parts())
@@ -677,17 +682,19 @@ impl Covariance {
 /// stations) is also wanted (e.g. the alignment samples).
 ///
 /// Σ_bs = S⁻¹, Σ_bs,c = −S⁻¹ W_c V_c⁻¹, Σ_c,c' = δ_cc' V_c⁻¹ + V_c⁻¹ W_cᵀ S⁻¹ W_c' V_c'⁻¹.
-pub fn covariance(problem: &Problem, state: &State, loss: &RobustLoss, samples: &[usize]) -> Result<Covariance, RefineError> {
+pub fn covariance(
+    problem: &Problem,
+    state: &State,
+    loss: &RobustLoss,
+    samples: &[usize],
+) -> Result<Covariance, RefineError> {
     problem.check_state(state)?;
     let mut ne = NormalEquations::new(problem);
     ne.linearize(problem, state, loss);
     ne.solve(problem, 0.0).ok_or(RefineError::Singular)?;
     let nf = ne.n_free_bs;
-    let s_inv = if nf > 0 {
-        ne.s.clone().cholesky().ok_or(RefineError::Singular)?.inverse()
-    } else {
-        DMatrix::zeros(0, 0)
-    };
+    let s_inv =
+        if nf > 0 { ne.s.clone().cholesky().ok_or(RefineError::Singular)?.inverse() } else { DMatrix::zeros(0, 0) };
     let mut cf_block = vec![None; problem.sample_count()];
     let mut sel = Vec::new();
     for &j in samples {
@@ -806,7 +813,12 @@ pub struct CfPoseFit {
 
 /// Solve one sample's `world_from_cf` with the stations fixed (damped
 /// Gauss–Newton on the 6×6 system, from `initial`).
-pub fn refine_cf_pose(world_from_bs: &[(Pose, BsVectors)], deck: &DeckGeometry, initial: &Pose, loss: &RobustLoss) -> CfPoseFit {
+pub fn refine_cf_pose(
+    world_from_bs: &[(Pose, BsVectors)],
+    deck: &DeckGeometry,
+    initial: &Pose,
+    loss: &RobustLoss,
+) -> CfPoseFit {
     let eval = |cf: &Pose| -> f64 {
         let mut c = 0.0;
         for (b, v) in world_from_bs {

@@ -156,7 +156,8 @@ impl PairGeometry {
         let s_w = self.world_from_cf_rot * sensor_in_cf.coords;
         let d = s_w + self.cf_in_world - self.bs_in_world;
         let q = self.bs_from_world_rot * d;
-        let residual = Vector2::new(angle_residual(q.x, q.y, ma.cos_h, ma.sin_h), angle_residual(q.x, q.z, ma.cos_v, ma.sin_v));
+        let residual =
+            Vector2::new(angle_residual(q.x, q.y, ma.cos_h, ma.sin_h), angle_residual(q.x, q.z, ma.cos_v, ma.sin_v));
         // A = ∂(atan2(y,x), atan2(z,x))/∂(x,y,z)  (2×3); guarded at the BS centre.
         let rh = (q.x * q.x + q.y * q.y).max(1e-300);
         let rv = (q.x * q.x + q.z * q.z).max(1e-300);

@@ -53,7 +53,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::raw_of_bs_vectors;
 use crate::model::{lh1_of_lh2, lh1_of_point, lh2_of_lh1, Lh2Sweeps};
-use crate::types::{BsId, BsVectors, Calibration, CalibrationSweep, DeckGeometry, Lh1Angles, Pose, Sample, SampleRole, Session};
+use crate::types::{
+    BsId, BsVectors, Calibration, CalibrationSweep, DeckGeometry, Lh1Angles, Pose, Sample, SampleRole, Session,
+};
 
 /// Base stations evenly spaced on a horizontal ring, all aimed at one point.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -389,7 +391,12 @@ impl Scene {
 
     /// As [`Scene::visible_angles`] with Gaussian noise (single shot, no
     /// dropouts or outliers): the live angle stream of a simulated deck.
-    pub fn noisy_visible_angles<R: Rng>(&self, world_from_cf: &Pose, noise: &NoiseModel, rng: &mut R) -> BTreeMap<BsId, BsVectors> {
+    pub fn noisy_visible_angles<R: Rng>(
+        &self,
+        world_from_cf: &Pose,
+        noise: &NoiseModel,
+        rng: &mut R,
+    ) -> BTreeMap<BsId, BsVectors> {
         let mut out = self.visible_angles(world_from_cf);
         if noise.sigma > 0.0 && noise.sigma.is_finite() {
             for v in out.values_mut() {
@@ -414,7 +421,12 @@ impl Scene {
 
     /// As [`Scene::visible_raw_sweeps`] with Gaussian noise of σ on each raw
     /// sweep angle (the domain of `noise` is ignored: raw sweeps are LH2).
-    pub fn noisy_visible_raw_sweeps<R: Rng>(&self, world_from_cf: &Pose, noise: &NoiseModel, rng: &mut R) -> BTreeMap<BsId, [Lh2Sweeps; 4]> {
+    pub fn noisy_visible_raw_sweeps<R: Rng>(
+        &self,
+        world_from_cf: &Pose,
+        noise: &NoiseModel,
+        rng: &mut R,
+    ) -> BTreeMap<BsId, [Lh2Sweeps; 4]> {
         let mut out = self.visible_raw_sweeps(world_from_cf);
         if let Ok(normal) = Normal::new(0.0, noise.sigma) {
             if noise.sigma > 0.0 {
@@ -493,7 +505,9 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
         let mut pose = flat(0.0, sign * 0.5, 0.0);
         for _ in 0..50 {
             let y = sign * rng.random_range(0.5..y_max.clamp(0.6, 1.5));
-            let x = rng.random_range(config.volume_min[0].max(-1.5)..config.volume_max[0].min(1.5).max(config.volume_min[0].max(-1.5) + 0.1));
+            let x = rng.random_range(
+                config.volume_min[0].max(-1.5)..config.volume_max[0].min(1.5).max(config.volume_min[0].max(-1.5) + 0.1),
+            );
             pose = flat(x, y, rng.random_range(-3.1..3.1));
             if scene.visible_angles(&pose).len() >= 2 {
                 break;
@@ -515,7 +529,9 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
     // every part of a long volume is visited.
     let lo = Vector3::from(config.volume_min);
     let hi = Vector3::from(config.volume_max);
-    let draw = |rng: &mut ChaCha8Rng| Vector3::from_fn(|i, _| if hi[i] > lo[i] { rng.random_range(lo[i]..hi[i]) } else { lo[i] });
+    let draw = |rng: &mut ChaCha8Rng| {
+        Vector3::from_fn(|i, _| if hi[i] > lo[i] { rng.random_range(lo[i]..hi[i]) } else { lo[i] })
+    };
     let mut pos = (lo + hi) * 0.5;
     let mut waypoint = draw(&mut rng);
     let mut yaw: f64 = 0.0;
@@ -531,7 +547,8 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
                 waypoint = draw(&mut rng);
             }
             let dir = if to.norm() > 1e-9 { to.normalize() } else { Vector3::x() };
-            let jitter = Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
+            let jitter =
+                Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
             pos += (dir + jitter) * step.min(to.norm().max(0.05));
             for i in 0..3 {
                 pos[i] = pos[i].clamp(lo[i], hi[i]);
@@ -543,7 +560,16 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
                 UnitQuaternion::from_euler_angles(rng.random_range(-tilt..=tilt), rng.random_range(-tilt..=tilt), yaw),
             );
             let mut local_outliers = Vec::new();
-            let angles = measure(&scene, config, &pose, 1.0, config.max_bs_per_space_sample, &mut rng, &mut local_outliers, samples.len());
+            let angles = measure(
+                &scene,
+                config,
+                &pose,
+                1.0,
+                config.max_bs_per_space_sample,
+                &mut rng,
+                &mut local_outliers,
+                samples.len(),
+            );
             if angles.len() < 2 {
                 continue;
             }
@@ -553,7 +579,12 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
             made += 1;
         }
     }
-    SimulatedSession { session: Session { deck: config.deck, samples }, scene, true_world_from_cf: truth, outlier_blocks }
+    SimulatedSession {
+        session: Session { deck: config.deck, samples },
+        scene,
+        true_world_from_cf: truth,
+        outlier_blocks,
+    }
 }
 
 /// One sensor's angles with Gaussian noise in the given domain.
@@ -565,7 +596,9 @@ fn add_noise<R: Rng>(a: &Lh1Angles, noise: &NoiseModel, rng: &mut R) -> Lh1Angle
         return *a;
     }
     match noise.domain {
-        NoiseDomain::Lh1 => Lh1Angles { horizontal: a.horizontal + normal.sample(rng), vertical: a.vertical + normal.sample(rng) },
+        NoiseDomain::Lh1 => {
+            Lh1Angles { horizontal: a.horizontal + normal.sample(rng), vertical: a.vertical + normal.sample(rng) }
+        }
         NoiseDomain::Lh2 => {
             let s = lh2_of_lh1(a);
             lh1_of_lh2(&Lh2Sweeps { first: s.first + normal.sample(rng), second: s.second + normal.sample(rng) })

@@ -72,10 +72,7 @@ pub fn oplus(pose: &Pose, delta: &Vector6<f64>) -> Pose {
     let w = Vector3::new(delta[0], delta[1], delta[2]);
     let nu = Vector3::new(delta[3], delta[4], delta[5]);
     let r = exp(&w) * pose.rotation.to_rotation_matrix();
-    Pose::from_parts(
-        Translation3::from(pose.translation.vector + nu),
-        UnitQuaternion::from_rotation_matrix(&r),
-    )
+    Pose::from_parts(Translation3::from(pose.translation.vector + nu), UnitQuaternion::from_rotation_matrix(&r))
 }
 
 /// `b ⊟ a`: the tangent δ with `a ⊞ δ = b` (|ω| < π).

@@ -49,7 +49,14 @@ fn stations_below_the_floor_flip_the_z_axis() {
     let (o, x, xy, bs) = world(1.0);
     // mirror everything through the floor: stations below z = 0 in the raw frame
     let flip = |p: &Point3<f64>| Point3::new(p.x, -p.y, -p.z);
-    let al = compute_alignment(&flip(&o), &[flip(&x)], &xy.iter().map(flip).collect::<Vec<_>>(), &bs.iter().map(flip).collect::<Vec<_>>(), 1.0).unwrap();
+    let al = compute_alignment(
+        &flip(&o),
+        &[flip(&x)],
+        &xy.iter().map(flip).collect::<Vec<_>>(),
+        &bs.iter().map(flip).collect::<Vec<_>>(),
+        1.0,
+    )
+    .unwrap();
     for p in &bs {
         assert!((al.point(&flip(p)) - p).norm() < 1e-9);
     }
@@ -74,7 +81,10 @@ fn degenerate_references_are_typed_errors() {
     assert_eq!(compute_alignment(&o, &[], &xy, &bs, 1.0), Err(AlignError::NoXAxis));
     assert_eq!(compute_alignment(&o, &[x], &[], &bs, 1.0), Err(AlignError::NoXyPlane));
     assert!(matches!(compute_alignment(&o, &[o], &xy, &bs, 1.0), Err(AlignError::XAxisAtOrigin { .. })));
-    assert!(matches!(compute_alignment(&o, &[x], &[Point3::new(2.5, 0.0, 0.0)], &bs, 1.0), Err(AlignError::XyPlaneOnAxis { .. })));
+    assert!(matches!(
+        compute_alignment(&o, &[x], &[Point3::new(2.5, 0.0, 0.0)], &bs, 1.0),
+        Err(AlignError::XyPlaneOnAxis { .. })
+    ));
     assert!(matches!(compute_alignment(&o, &[x], &xy, &bs, 0.0), Err(AlignError::InvalidReferenceDistance(_))));
     assert!(matches!(compute_alignment(&o, &[x], &xy, &bs, f64::NAN), Err(AlignError::InvalidReferenceDistance(_))));
 }

@@ -9,8 +9,24 @@ use lhgeo_geometry::{Calibration, CalibrationSweep, Lh1Angles};
 fn calib_bs0() -> Calibration {
     Calibration {
         sweeps: [
-            CalibrationSweep { curve: 0.052215576171875, gibmag: -0.00391387939453125, gibphase: 2.087890625, ogeemag: -0.049285888671875, ogeephase: 0.43310546875, phase: 0.0, tilt: -0.04705810546875 },
-            CalibrationSweep { curve: 0.12237548828125, gibmag: -0.00388336181640625, gibphase: 2.09765625, ogeemag: -0.03485107421875, ogeephase: 0.6318359375, phase: -0.005336761474609375, tilt: 0.048065185546875 },
+            CalibrationSweep {
+                curve: 0.052215576171875,
+                gibmag: -0.00391387939453125,
+                gibphase: 2.087890625,
+                ogeemag: -0.049285888671875,
+                ogeephase: 0.43310546875,
+                phase: 0.0,
+                tilt: -0.04705810546875,
+            },
+            CalibrationSweep {
+                curve: 0.12237548828125,
+                gibmag: -0.00388336181640625,
+                gibphase: 2.09765625,
+                ogeemag: -0.03485107421875,
+                ogeephase: 0.6318359375,
+                phase: -0.005336761474609375,
+                tilt: 0.048065185546875,
+            },
         ],
         uid: 3900185618,
     }
@@ -20,8 +36,20 @@ fn calib_bs0() -> Calibration {
 fn calib_bs3() -> Calibration {
     Calibration {
         sweeps: [
-            CalibrationSweep { gibmag: 0.006561279296875, gibphase: 0.89306640625, phase: 0.0, tilt: -0.05108642578125, ..Default::default() },
-            CalibrationSweep { gibmag: 0.0052642822265625, phase: -0.0021, tilt: 0.0452, gibphase: 1.9, ..Default::default() },
+            CalibrationSweep {
+                gibmag: 0.006561279296875,
+                gibphase: 0.89306640625,
+                phase: 0.0,
+                tilt: -0.05108642578125,
+                ..Default::default()
+            },
+            CalibrationSweep {
+                gibmag: 0.0052642822265625,
+                phase: -0.0021,
+                tilt: 0.0452,
+                gibphase: 1.9,
+                ..Default::default()
+            },
         ],
         uid: 1,
     }
@@ -110,4 +138,3 @@ fn bs_vectors_round_trip_and_non_finite_input_does_not_panic() {
     let bad = calibrate_lh2(&c, &Lh2Sweeps { first: f64::NAN, second: 0.1 }, &InversionOptions::default());
     assert!(!bad.converged);
 }
-

@@ -30,7 +30,10 @@ fn random_sessions_do_not_panic() {
                     for x in a.iter_mut() {
                         // sometimes identical sensors (degenerate), sometimes jitter
                         let j = if rng.random_bool(0.3) { 0.0 } else { 0.01 };
-                        *x = Lh1Angles { horizontal: h + rng.random_range(-1.0..1.0) * j, vertical: v + rng.random_range(-1.0..1.0) * j };
+                        *x = Lh1Angles {
+                            horizontal: h + rng.random_range(-1.0..1.0) * j,
+                            vertical: v + rng.random_range(-1.0..1.0) * j,
+                        };
                     }
                     angles.insert(b, BsVectors(a));
                 }

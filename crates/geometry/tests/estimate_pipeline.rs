@@ -63,14 +63,20 @@ fn session(seed: u64, n_bs: usize, n_space: usize, sigma: f64, outlier_rate: f64
         samples.push(Sample { role, angles: map, time_s: None });
         true_world_from_cf.push(cf);
     };
-    let yaw = |y: f64, p: Vector3<f64>| Pose::from_parts(Translation3::from(p), UnitQuaternion::from_euler_angles(0.0, 0.0, y));
+    let yaw = |y: f64, p: Vector3<f64>| {
+        Pose::from_parts(Translation3::from(p), UnitQuaternion::from_euler_angles(0.0, 0.0, y))
+    };
     add(SampleRole::Origin, yaw(0.3, Vector3::zeros()), &mut rng);
     add(SampleRole::XAxis, yaw(-0.2, Vector3::new(1.0, 0.0, 0.0)), &mut rng);
     add(SampleRole::XyPlane, yaw(1.0, Vector3::new(0.4, 1.3, 0.0)), &mut rng);
     add(SampleRole::XyPlane, yaw(2.0, Vector3::new(-1.1, -0.6, 0.0)), &mut rng);
     for i in 0..n_space + 10 {
         let t = Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.0..2.0));
-        let r = UnitQuaternion::from_euler_angles(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-3.1..3.1));
+        let r = UnitQuaternion::from_euler_angles(
+            rng.random_range(-0.3..0.3),
+            rng.random_range(-0.3..0.3),
+            rng.random_range(-3.1..3.1),
+        );
         let role = if i < n_space { SampleRole::Space } else { SampleRole::Verification };
         add(role, Pose::from_parts(Translation3::from(t), r), &mut rng);
     }
@@ -157,7 +163,8 @@ fn clean_scene_is_solved_well_beyond_the_initial_guess() {
 fn outliers_are_rejected_and_do_not_drag_the_solution() {
     let clean = session(3, 4, 200, 4e-5, 0.0);
     let dirty = session(3, 4, 200, 4e-5, 0.05);
-    let e_clean = max_error(&run(&clean, guess(&clean, 4, 0.01, 0.02), EstimateOptions::default()).world_from_bs, &clean);
+    let e_clean =
+        max_error(&run(&clean, guess(&clean, 4, 0.01, 0.02), EstimateOptions::default()).world_from_bs, &clean);
     let s = run(&dirty, guess(&dirty, 4, 0.01, 0.02), EstimateOptions::default());
     let e = max_error(&s.world_from_bs, &dirty);
     assert!(!s.rejected_observations.is_empty());
@@ -192,11 +199,16 @@ fn warm_start_after_adding_samples() {
 #[test]
 fn cancel_returns_a_cancelled_solution() {
     let t = session(7, 4, 100, 1e-4, 0.0);
-    let mut e = Estimator::with_initial(t.session.clone(), EstimateOptions::default(), guess(&t, 8, 0.02, 0.05)).unwrap();
+    let mut e =
+        Estimator::with_initial(t.session.clone(), EstimateOptions::default(), guess(&t, 8, 0.02, 0.05)).unwrap();
     let mut n = 0;
     lhgeo_geometry::estimate::drive(&mut e, &mut |_| {
         n += 1;
-        if n == 3 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        if n == 3 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     })
     .unwrap();
     let s = e.into_solution().unwrap();
@@ -216,12 +228,18 @@ fn degenerate_sessions_give_typed_errors() {
     assert_eq!(with(&|s| s.samples.retain(|x| x.role != SampleRole::Origin)), Some(EstimateError::MissingOrigin));
     assert_eq!(with(&|s| s.samples.retain(|x| x.role != SampleRole::XAxis)), Some(EstimateError::MissingXAxis));
     assert_eq!(with(&|s| s.samples.retain(|x| x.role != SampleRole::XyPlane)), Some(EstimateError::MissingXyPlane));
-    assert!(matches!(with(&|s| s.samples[1].angles.retain(|b, _| *b == 0)), Some(EstimateError::TooFewBaseStations { session_index: 1, .. })));
+    assert!(matches!(
+        with(&|s| s.samples[1].angles.retain(|b, _| *b == 0)),
+        Some(EstimateError::TooFewBaseStations { session_index: 1, .. })
+    ));
     assert!(matches!(
         with(&|s| s.samples[0].angles.get_mut(&0).unwrap().0[2].vertical = f64::NAN),
         Some(EstimateError::NonFiniteAngle { session_index: 0, .. })
     ));
-    assert!(matches!(with(&|s| s.samples[2].role = SampleRole::Origin), Some(EstimateError::MultipleOrigins { count: 2 })));
+    assert!(matches!(
+        with(&|s| s.samples[2].role = SampleRole::Origin),
+        Some(EstimateError::MultipleOrigins { count: 2 })
+    ));
     let mut bad = opts.clone();
     bad.reference_distance_m = -1.0;
     assert!(matches!(Estimator::new(t.session.clone(), bad), Err(EstimateError::InvalidOption { .. })));
@@ -245,7 +263,8 @@ fn degenerate_sessions_give_typed_errors() {
 #[test]
 fn options_and_progress_cross_the_worker_boundary_as_json() {
     // options: partial JSON fills the rest with defaults; full round trip is lossless
-    let o: EstimateOptions = serde_json::from_str(r#"{"reference_distance_m": 2.0, "robust": {"loss": "cauchy"}}"#).unwrap();
+    let o: EstimateOptions =
+        serde_json::from_str(r#"{"reference_distance_m": 2.0, "robust": {"loss": "cauchy"}}"#).unwrap();
     assert_eq!(o.reference_distance_m, 2.0);
     assert_eq!(o.robust.loss, lhgeo_geometry::estimate::LossKind::Cauchy);
     assert_eq!(o.refine, EstimateOptions::default().refine);
@@ -253,7 +272,8 @@ fn options_and_progress_cross_the_worker_boundary_as_json() {
     assert_eq!(back, o);
     // progress values of a real run round-trip too
     let t = session(11, 3, 20, 4e-5, 0.0);
-    let mut e = Estimator::with_initial(t.session.clone(), EstimateOptions::default(), guess(&t, 12, 0.01, 0.02)).unwrap();
+    let mut e =
+        Estimator::with_initial(t.session.clone(), EstimateOptions::default(), guess(&t, 12, 0.01, 0.02)).unwrap();
     while !e.is_done() {
         let p = e.step().unwrap();
         let q: lhgeo_geometry::estimate::Progress = serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();

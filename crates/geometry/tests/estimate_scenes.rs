@@ -54,12 +54,7 @@ fn check_scene(mut config: SceneConfig, max_pos_m: f64, min_kept: f64) -> (Solut
     assert!(s.termination().unwrap().is_converged(), "{:?}", s.refine);
     assert!(e.pos_max < max_pos_m, "max position error {} m (mean {})", e.pos_max, e.pos_mean);
     assert!(e0.pos_max > 3.0 * e.pos_max && e0.pos_max > max_pos_m, "initial {} vs solved {}", e0.pos_max, e.pos_max);
-    let estimation = sim
-        .session
-        .samples
-        .iter()
-        .filter(|x| x.role != lhgeo_geometry::SampleRole::Verification)
-        .count();
+    let estimation = sim.session.samples.iter().filter(|x| x.role != lhgeo_geometry::SampleRole::Verification).count();
     let kept = s.world_from_cf.len() as f64 / estimation as f64;
     assert!(kept >= min_kept, "kept {kept}");
     (s, e)
@@ -229,7 +224,10 @@ fn samples_the_initial_estimate_dropped_are_readmitted_when_consistent() {
     let s_off = solve(&sim, &off);
     let s_on = solve(&sim, &opts(&c));
     let dropped_by_initial = |s: &Solution| {
-        s.rejected_samples.iter().filter(|r| matches!(r.reason, lhgeo_geometry::estimate::RejectReason::Initial { .. })).count()
+        s.rejected_samples
+            .iter()
+            .filter(|r| matches!(r.reason, lhgeo_geometry::estimate::RejectReason::Initial { .. }))
+            .count()
             + s.rejected_observations
                 .iter()
                 .filter(|r| matches!(r.reason, lhgeo_geometry::estimate::ObservationRejectReason::Initial { .. }))

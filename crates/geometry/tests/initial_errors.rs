@@ -36,7 +36,10 @@ fn origin_sees_one_base_station() {
     let keep = *s.samples[o].angles.keys().next().unwrap();
     s.samples[o].angles.retain(|k, _| *k == keep);
     let e = est(&s);
-    assert!(matches!(&e, Err(InitialError::OriginTooFewBaseStations { sample, seen }) if *sample == o && seen == &vec![keep]), "{e:?}");
+    assert!(
+        matches!(&e, Err(InitialError::OriginTooFewBaseStations { sample, seen }) if *sample == o && seen == &vec![keep]),
+        "{e:?}"
+    );
 }
 
 #[test]
@@ -93,7 +96,17 @@ fn degenerate_origin_angles_are_a_typed_error() {
         v.0 = [Lh1Angles { horizontal: f64::NAN, vertical: 0.0 }; 4];
     }
     let e = est(&s);
-    assert!(matches!(&e, Err(InitialError::ReferenceSampleRejected { role: SampleRole::Origin, reason: RejectReason::TooFewBaseStations { usable: 0 }, .. })), "{e:?}");
+    assert!(
+        matches!(
+            &e,
+            Err(InitialError::ReferenceSampleRejected {
+                role: SampleRole::Origin,
+                reason: RejectReason::TooFewBaseStations { usable: 0 },
+                ..
+            })
+        ),
+        "{e:?}"
+    );
 }
 
 #[test]

@@ -20,7 +20,8 @@ fn angle() -> impl Strategy<Value = f64> {
 }
 
 fn bs_vectors() -> impl Strategy<Value = BsVectors> {
-    prop::array::uniform4((angle(), angle())).prop_map(|a| BsVectors(a.map(|(h, v)| Lh1Angles { horizontal: h, vertical: v })))
+    prop::array::uniform4((angle(), angle()))
+        .prop_map(|a| BsVectors(a.map(|(h, v)| Lh1Angles { horizontal: h, vertical: v })))
 }
 
 fn role() -> impl Strategy<Value = SampleRole> {
@@ -34,9 +35,11 @@ fn role() -> impl Strategy<Value = SampleRole> {
 }
 
 fn session() -> impl Strategy<Value = Session> {
-    prop::collection::vec((role(), prop::collection::btree_map(0u8..16, bs_vectors(), 0..5)), 0..12).prop_map(|v| Session {
-        deck: DeckGeometry::default(),
-        samples: v.into_iter().map(|(role, angles)| Sample { role, angles, time_s: None }).collect(),
+    prop::collection::vec((role(), prop::collection::btree_map(0u8..16, bs_vectors(), 0..5)), 0..12).prop_map(|v| {
+        Session {
+            deck: DeckGeometry::default(),
+            samples: v.into_iter().map(|(role, angles)| Sample { role, angles, time_s: None }).collect(),
+        }
     })
 }
 

@@ -17,7 +17,9 @@ use lhgeo_geometry::calibration::{calibrated_lh1_of_raw, InversionOptions};
 use lhgeo_geometry::initial::{initial_estimate, InitialOptions};
 use lhgeo_geometry::model::Lh2Sweeps;
 use lhgeo_geometry::sim::rigid_fit;
-use lhgeo_geometry::{BsId, BsVectors, Calibration, CalibrationSweep, DeckGeometry, Lh1Angles, Sample, SampleRole, Session};
+use lhgeo_geometry::{
+    BsId, BsVectors, Calibration, CalibrationSweep, DeckGeometry, Lh1Angles, Sample, SampleRole, Session,
+};
 use nalgebra::{Point3, Vector3};
 
 fn folder() -> PathBuf {
@@ -92,7 +94,13 @@ fn calibrations() -> BTreeMap<BsId, Calibration> {
                     ogeephase: g("ogeephase"),
                 }
             };
-            (id, Calibration { sweeps: [sweep(&kv[0..7]), sweep(&kv[7..14])], uid: kv.get(14).map(|x| x.1 as u32).unwrap_or(0) })
+            (
+                id,
+                Calibration {
+                    sweeps: [sweep(&kv[0..7]), sweep(&kv[7..14])],
+                    uid: kv.get(14).map(|x| x.1 as u32).unwrap_or(0),
+                },
+            )
         })
         .collect()
 }
@@ -103,7 +111,8 @@ fn real_sixteen_station_recording() {
     let cal = calibrations();
     assert_eq!(cal.len(), 16);
     let opts = InversionOptions::default();
-    let calibrate = |bs: BsId, raw: &[Lh2Sweeps; 4]| BsVectors(raw.map(|r| calibrated_lh1_of_raw(&cal[&bs], &r, &opts)));
+    let calibrate =
+        |bs: BsId, raw: &[Lh2Sweeps; 4]| BsVectors(raw.map(|r| calibrated_lh1_of_raw(&cal[&bs], &r, &opts)));
     let mut samples = Vec::new();
     for (file, role) in [
         ("1_", SampleRole::Origin),
@@ -125,7 +134,15 @@ fn real_sixteen_station_recording() {
         }
         let angles = acc
             .into_iter()
-            .map(|(b, (n, s))| (b, BsVectors(std::array::from_fn(|i| Lh1Angles { horizontal: s[2 * i] / n, vertical: s[2 * i + 1] / n }))))
+            .map(|(b, (n, s))| {
+                (
+                    b,
+                    BsVectors(std::array::from_fn(|i| Lh1Angles {
+                        horizontal: s[2 * i] / n,
+                        vertical: s[2 * i + 1] / n,
+                    })),
+                )
+            })
             .collect();
         samples.push(Sample { role, angles, time_s: None });
     }
@@ -137,7 +154,11 @@ fn real_sixteen_station_recording() {
     for (bs, raw, t) in rows("7_") {
         if t > start + 0.018 || t < start {
             if group.len() >= 2 {
-                samples.push(Sample { role: SampleRole::Space, angles: std::mem::take(&mut group), time_s: Some(start) });
+                samples.push(Sample {
+                    role: SampleRole::Space,
+                    angles: std::mem::take(&mut group),
+                    time_s: Some(start),
+                });
             }
             group.clear();
             start = t;
@@ -157,7 +178,12 @@ fn real_sixteen_station_recording() {
         .into_iter()
         .map(|(id, kv)| (id, Vector3::new(kv[0].1, kv[1].1, kv[2].1)))
         .collect();
-    let pairs: Vec<_> = est.world_from_bs.iter().filter(|(b, _)| **b != 14).map(|(b, p)| (p.translation.vector, reference[b])).collect();
+    let pairs: Vec<_> = est
+        .world_from_bs
+        .iter()
+        .filter(|(b, _)| **b != 14)
+        .map(|(b, p)| (p.translation.vector, reference[b]))
+        .collect();
     let fit = rigid_fit(&pairs).expect("fit");
     let d: BTreeMap<BsId, f64> = est
         .world_from_bs

@@ -133,7 +133,8 @@ fn adaptive_tolerance_absorbs_motion_between_stations() {
                 UnitQuaternion::from_euler_angles(dr.sample(&mut rng), dr.sample(&mut rng), dr.sample(&mut rng)),
             );
             let moved = jitter * sim.true_world_from_cf[i];
-            let exact_now = angles_of(&sim.session.deck, &(sim.scene.world_from_bs[id].inverse() * sim.true_world_from_cf[i]));
+            let exact_now =
+                angles_of(&sim.session.deck, &(sim.scene.world_from_bs[id].inverse() * sim.true_world_from_cf[i]));
             let exact_moved = angles_of(&sim.session.deck, &(sim.scene.world_from_bs[id].inverse() * moved));
             // Keep the simulated noise, move the pose.
             for k in 0..4 {
@@ -143,7 +144,9 @@ fn adaptive_tolerance_absorbs_motion_between_stations() {
         }
     }
     let n = used_samples(&sim);
-    let fixed = initial_estimate(&sim.session, &InitialOptions { adaptive_tolerance: false, ..InitialOptions::default() }).unwrap();
+    let fixed =
+        initial_estimate(&sim.session, &InitialOptions { adaptive_tolerance: false, ..InitialOptions::default() })
+            .unwrap();
     let adaptive = initial_estimate(&sim.session, &InitialOptions::default()).unwrap();
     let e = sim.errors_in_raw_frame(&adaptive.world_from_bs, &adaptive.world_from_cf);
     println!(

@@ -56,7 +56,9 @@ fn mirror_candidate_has_same_position_and_flipped_tilt() {
     assert!((n_mirror - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-3, "{n_mirror}");
     // Noise free, the mirror does not reproject exactly (finite deck).
     assert!(c[1].reprojection_rms > c[0].reprojection_rms);
-    assert!((reprojection_rms(&deck, &angles_of(&deck, &truth), mirror).unwrap() - c[1].reprojection_rms).abs() < 1e-15);
+    assert!(
+        (reprojection_rms(&deck, &angles_of(&deck, &truth), mirror).unwrap() - c[1].reprojection_rms).abs() < 1e-15
+    );
 }
 
 #[test]
@@ -69,11 +71,17 @@ fn noisy_input_error_scales_with_noise() {
     let mut worst_pos: f64 = 0.0;
     for _ in 0..50 {
         let n = Normal::new(0.0, 4e-5).unwrap();
-        let noisy = BsVectors(clean.0.map(|a| Lh1Angles { horizontal: a.horizontal + n.sample(&mut rng), vertical: a.vertical + n.sample(&mut rng) }));
+        let noisy = BsVectors(clean.0.map(|a| Lh1Angles {
+            horizontal: a.horizontal + n.sample(&mut rng),
+            vertical: a.vertical + n.sample(&mut rng),
+        }));
         let c = ippe(&deck, &noisy);
         assert!(!c.is_empty());
         // The best or the mirror is close to the truth (with noise the order may swap).
-        let e = c.iter().map(|k| (k.bs_from_cf.translation.vector - truth.translation.vector).norm()).fold(f64::INFINITY, f64::min);
+        let e = c
+            .iter()
+            .map(|k| (k.bs_from_cf.translation.vector - truth.translation.vector).norm())
+            .fold(f64::INFINITY, f64::min);
         worst_pos = worst_pos.max(e);
     }
     // Depth error ≈ σ·d²/deck size: 4e-5 · 12 / 0.017 ≈ 3 cm.

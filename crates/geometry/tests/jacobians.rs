@@ -58,8 +58,11 @@ fn random_states_match_finite_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let deck = lhgeo_geometry::DeckGeometry::default();
     for _ in 0..200 {
-        let v = |rng: &mut ChaCha8Rng, a: f64| Vector3::new(rng.random_range(-a..a), rng.random_range(-a..a), rng.random_range(-a..a));
-        let (bs, cf) = scene(v(&mut rng, 0.5), v(&mut rng, 3.0), v(&mut rng, 3.0) + Vector3::new(0.0, 0.0, 2.0), v(&mut rng, 1.0));
+        let v = |rng: &mut ChaCha8Rng, a: f64| {
+            Vector3::new(rng.random_range(-a..a), rng.random_range(-a..a), rng.random_range(-a..a))
+        };
+        let (bs, cf) =
+            scene(v(&mut rng, 0.5), v(&mut rng, 3.0), v(&mut rng, 3.0) + Vector3::new(0.0, 0.0, 2.0), v(&mut rng, 1.0));
         let s = deck.sensors[rng.random_range(0..4)];
         check(&bs, &cf, &s);
     }
@@ -71,7 +74,8 @@ fn edge_case_rotations_match_finite_differences() {
     let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
     for angle in [0.0, 1e-4, 1.0, 2.5, std::f64::consts::PI - 1e-3] {
         for s in deck.sensors {
-            let (bs, cf) = scene(axis * angle.min(0.4), axis * angle, Vector3::new(-2.0, 1.0, 2.5), Vector3::new(0.3, 0.2, 0.1));
+            let (bs, cf) =
+                scene(axis * angle.min(0.4), axis * angle, Vector3::new(-2.0, 1.0, 2.5), Vector3::new(0.3, 0.2, 0.1));
             check(&bs, &cf, &s);
         }
     }
@@ -79,7 +83,8 @@ fn edge_case_rotations_match_finite_differences() {
 
 #[test]
 fn residual_is_zero_at_the_projection() {
-    let (bs, cf) = scene(Vector3::new(0.1, 0.0, 0.2), Vector3::new(0.0, 0.3, 1.0), Vector3::new(2.0, -1.0, 2.0), Vector3::zeros());
+    let (bs, cf) =
+        scene(Vector3::new(0.1, 0.0, 0.2), Vector3::new(0.0, 0.3, 1.0), Vector3::new(2.0, -1.0, 2.0), Vector3::zeros());
     let s = Point3::new(0.015, 0.0075, 0.0);
     let p_in_bs = bs.inverse() * (cf * s);
     let m = lhgeo_geometry::model::lh1_of_point(&p_in_bs);

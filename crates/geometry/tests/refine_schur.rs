@@ -18,15 +18,22 @@ fn schur_covariance_equals_dense_inverse() {
     let sim = simulate(&c);
     let raw_bs = sim.true_raw_from_bs();
     let raw_cf = sim.true_raw_from_cf();
-    let idx: Vec<usize> = (0..sim.session.samples.len()).filter(|&i| sim.session.samples[i].role != SampleRole::Verification).collect();
+    let idx: Vec<usize> =
+        (0..sim.session.samples.len()).filter(|&i| sim.session.samples[i].role != SampleRole::Verification).collect();
     let samples: Vec<ProblemSample> = idx
         .iter()
-        .map(|&i| ProblemSample { session_index: i, observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect() })
+        .map(|&i| ProblemSample {
+            session_index: i,
+            observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect(),
+        })
         .collect();
     let ids: Vec<BsId> = raw_bs.keys().copied().collect();
     let mut p = Problem::new(sim.session.deck, &ids, &samples).unwrap();
     p.set_sample_weight(2, 7.0); // whitening must enter both paths the same way
-    let state = State { world_from_bs: ids.iter().map(|b| raw_bs[b]).collect(), world_from_cf: idx.iter().map(|&i| raw_cf[i]).collect() };
+    let state = State {
+        world_from_bs: ids.iter().map(|b| raw_bs[b]).collect(),
+        world_from_cf: idx.iter().map(|&i| raw_cf[i]).collect(),
+    };
     let all: Vec<usize> = (0..idx.len()).collect();
     let cov = covariance(&p, &state, &RobustLoss::Squared, &all).unwrap();
 
@@ -40,7 +47,12 @@ fn schur_covariance_equals_dense_inverse() {
         for (b, v) in &s.observations {
             let bi = ids.iter().position(|x| x == b).unwrap();
             for k in 0..4 {
-                let r = sensor_residual(&state.world_from_bs[bi], &state.world_from_cf[j], &sim.session.deck.sensors[k], &v.0[k]);
+                let r = sensor_residual(
+                    &state.world_from_bs[bi],
+                    &state.world_from_cf[j],
+                    &sim.session.deck.sensors[k],
+                    &v.0[k],
+                );
                 let mut jrow = DMatrix::<f64>::zeros(2, n);
                 jrow.view_mut((0, 6 * bi), (2, 6)).copy_from(&r.d_r_d_bs);
                 if j > 0 {
@@ -53,7 +65,11 @@ fn schur_covariance_equals_dense_inverse() {
     let dense = h.cholesky().unwrap().inverse();
     // map the Schur covariance's blocks onto the dense layout
     let block_of = |dense_block: usize| -> usize {
-        if dense_block < nb { cov.bs_block[dense_block].unwrap() } else { cov.cf_block[dense_block - nb + 1].unwrap() }
+        if dense_block < nb {
+            cov.bs_block[dense_block].unwrap()
+        } else {
+            cov.cf_block[dense_block - nb + 1].unwrap()
+        }
     };
     let mut max_rel = 0.0f64;
     for a in 0..(nb + ns - 1) {

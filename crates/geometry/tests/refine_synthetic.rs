@@ -46,7 +46,11 @@ fn scene(seed: u64, n_bs: usize, n: usize, sigma: f64, max_bs: usize) -> Scene {
             Pose::identity()
         } else {
             let t = Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.0..2.0));
-            let r = UnitQuaternion::from_euler_angles(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-3.1..3.1));
+            let r = UnitQuaternion::from_euler_angles(
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-3.1..3.1),
+            );
             Pose::from_parts(Translation3::from(t), r)
         };
         let mut obs: Vec<(BsId, BsVectors)> = Vec::new();
@@ -87,7 +91,8 @@ fn perturb(p: &Pose, rng: &mut ChaCha8Rng, rot: f64, pos: f64) -> Pose {
 /// pipeline fixes afterwards by alignment.
 fn max_bs_position_error_sim(a: &State, s: &Scene) -> f64 {
     let est: Vec<Vector3<f64>> = a.world_from_bs.iter().chain(&a.world_from_cf).map(|p| p.translation.vector).collect();
-    let tru: Vec<Vector3<f64>> = s.true_world_from_bs.iter().chain(&s.true_world_from_cf).map(|p| p.translation.vector).collect();
+    let tru: Vec<Vector3<f64>> =
+        s.true_world_from_bs.iter().chain(&s.true_world_from_cf).map(|p| p.translation.vector).collect();
     let n = est.len() as f64;
     let ce = est.iter().sum::<Vector3<f64>>() / n;
     let ct = tru.iter().sum::<Vector3<f64>>() / n;
@@ -175,7 +180,11 @@ fn cancel_stops_with_a_report() {
     let mut n = 0;
     let report = r.run(&mut |_| {
         n += 1;
-        if n >= 2 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        if n >= 2 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     });
     assert_eq!(report.termination, Some(lhgeo_geometry::refine::Termination::Cancelled));
     assert!(report.final_cost < report.initial_cost);

@@ -81,7 +81,8 @@ fn noise_has_the_requested_size_in_both_domains() {
         let (mut sum, mut n) = (0.0, 0usize);
         for (i, smp) in s.session.samples.iter().enumerate().skip(3) {
             for (id, v) in &smp.angles {
-                let exact = angles_of(&s.session.deck, &(s.scene.world_from_bs[id].inverse() * s.true_world_from_cf[i]));
+                let exact =
+                    angles_of(&s.session.deck, &(s.scene.world_from_bs[id].inverse() * s.true_world_from_cf[i]));
                 for (a, b) in v.0.iter().zip(exact.0.iter()) {
                     sum += (a.horizontal - b.horizontal).powi(2) + (a.vertical - b.vertical).powi(2);
                     n += 2;

@@ -11,16 +11,12 @@ fn vec3(max: f64) -> impl Strategy<Value = Vector3<f64>> {
 
 /// Rotation vectors with |ω| < π − 1e-3 (where log is unique), including tiny ones.
 fn rotvec() -> impl Strategy<Value = Vector3<f64>> {
-    prop_oneof![
-        vec3(1e-5),
-        vec3(1.8).prop_filter("|w| < pi", |w| w.norm() < std::f64::consts::PI - 1e-3),
-    ]
+    prop_oneof![vec3(1e-5), vec3(1.8).prop_filter("|w| < pi", |w| w.norm() < std::f64::consts::PI - 1e-3),]
 }
 
 fn pose() -> impl Strategy<Value = Pose> {
-    (rotvec(), vec3(10.0)).prop_map(|(w, t)| {
-        Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&so3::exp(&w)))
-    })
+    (rotvec(), vec3(10.0))
+        .prop_map(|(w, t)| Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&so3::exp(&w))))
 }
 
 proptest! {

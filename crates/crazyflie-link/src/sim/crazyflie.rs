@@ -13,8 +13,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::proto::{
-    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt, ValueType, ValueTypeExt, LH_CALIB_BASE,
-    LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE, MEM_TYPE_TESTER,
+    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt,
+    ValueType, ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
+    MEM_TYPE_TESTER,
 };
 
 /// Where the deck is over time.
@@ -258,16 +259,34 @@ impl SimCrazyflie {
                 type_byte: PARAM_U8 | param_flags::READ_ONLY,
                 value: Value::U8(opts.lighthouse_deck as u8),
             },
-            Param { group: "firmware", name: "revision0".into(), type_byte: 0x0A | param_flags::READ_ONLY, value: Value::U32(0x02a1_8fc2) },
-            Param { group: "firmware", name: "revision1".into(), type_byte: 0x09 | param_flags::READ_ONLY, value: Value::U16(0) },
+            Param {
+                group: "firmware",
+                name: "revision0".into(),
+                type_byte: 0x0A | param_flags::READ_ONLY,
+                value: Value::U32(0x02a1_8fc2),
+            },
+            Param {
+                group: "firmware",
+                name: "revision1".into(),
+                type_byte: 0x09 | param_flags::READ_ONLY,
+                value: Value::U16(0),
+            },
         ];
         for i in 0..opts.filler_params {
-            params.push(Param { group: "sim", name: format!("gain{i:02}"), type_byte: 0x06, value: Value::F32(i as f32 * 0.5) });
+            params.push(Param {
+                group: "sim",
+                name: format!("gain{i:02}"),
+                type_byte: 0x06,
+                value: Value::F32(i as f32 * 0.5),
+            });
         }
         let log_vars = ["bsAvailable", "bsReceive", "bsActive", "bsCalVal", "bsGeoVal", "bsCalCon", "bsCalUd"]
             .into_iter()
             .map(|name| LogVar { group: "lighthouse", name, code: 2 | 0x20 })
-            .chain([LogVar { group: "lighthouse", name: "status", code: 1 | 0x20 }, LogVar { group: "pm", name: "vbat", code: 7 }])
+            .chain([
+                LogVar { group: "lighthouse", name: "status", code: 1 | 0x20 },
+                LogVar { group: "pm", name: "vbat", code: 7 },
+            ])
             .collect();
         let mut cf = SimCrazyflie {
             stats: CrazyflieStats::default(),
@@ -619,7 +638,9 @@ impl SimCrazyflie {
                         let mut size = 0;
                         let mut res = 0;
                         for op in d[2..].chunks(3) {
-                            let (Some(&t), Some(id)) = (op.first(), op.get(1..3).map(|b| u16::from_le_bytes([b[0], b[1]]))) else {
+                            let (Some(&t), Some(id)) =
+                                (op.first(), op.get(1..3).map(|b| u16::from_le_bytes([b[0], b[1]])))
+                            else {
                                 res = 22;
                                 break;
                             };
@@ -636,7 +657,11 @@ impl SimCrazyflie {
                         } else if res == 0 && size > 26 {
                             7
                         } else if res == 0 {
-                            let b = self.blocks.entry(block).or_insert(Block { vars: Vec::new(), period: None, due: Duration::ZERO });
+                            let b = self.blocks.entry(block).or_insert(Block {
+                                vars: Vec::new(),
+                                period: None,
+                                due: Duration::ZERO,
+                            });
                             b.vars.extend(vars);
                             0
                         } else {
@@ -680,7 +705,8 @@ impl SimCrazyflie {
                 Some(0x02) if d.len() >= 2 => {
                     let id = d[1];
                     assert!(id < self.mem_count(), "mem info for id {id} ≥ count: the firmware would assert");
-                    let (t, size) = if id == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (MEM_TYPE_LIGHTHOUSE, self.lh_size()) };
+                    let (t, size) =
+                        if id == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (MEM_TYPE_LIGHTHOUSE, self.lh_size()) };
                     let mut r = vec![0x02, id, t];
                     r.extend_from_slice(&size.to_le_bytes());
                     r.extend_from_slice(&[0; 8]);
@@ -735,10 +761,15 @@ impl SimCrazyflie {
 
     fn mem_read(&self, id: u8, addr: u32, len: usize) -> Option<Vec<u8>> {
         if id == 0 {
-            return (addr as usize + len <= 0x1000).then(|| (0..len).map(|i| ((addr as usize + i) & 0xFF) as u8).collect());
+            return (addr as usize + len <= 0x1000)
+                .then(|| (0..len).map(|i| ((addr as usize + i) & 0xFF) as u8).collect());
         }
         let (slot, off, cal) = self.lh_range(addr, len)?;
-        Some(if cal { self.cal_ram[slot][off..off + len].to_vec() } else { self.geo_ram[slot][off..off + len].to_vec() })
+        Some(if cal {
+            self.cal_ram[slot][off..off + len].to_vec()
+        } else {
+            self.geo_ram[slot][off..off + len].to_vec()
+        })
     }
 
     fn mem_write(&mut self, id: u8, addr: u32, data: &[u8]) -> bool {
@@ -782,7 +813,11 @@ impl SimCrazyflie {
     }
 
     fn receive_mask(&self, t: Duration) -> u16 {
-        self.opts.scene.slots().filter(|&s| s < self.opts.slots && self.angles_at(s, t).is_some()).fold(0, |m, s| m | (1 << s))
+        self.opts
+            .scene
+            .slots()
+            .filter(|&s| s < self.opts.slots && self.angles_at(s, t).is_some())
+            .fold(0, |m, s| m | (1 << s))
     }
 
     fn log_value(&self, id: u16) -> Vec<u8> {
@@ -798,7 +833,15 @@ impl SimCrazyflie {
             4 => geo,
             5 => self.cal_confirmed,
             6 => self.cal_updated,
-            7 => return vec![if active != 0 { 2 } else if rx != 0 { 1 } else { 0 }],
+            7 => {
+                return vec![if active != 0 {
+                    2
+                } else if rx != 0 {
+                    1
+                } else {
+                    0
+                }]
+            }
             _ => return 3.7f32.to_le_bytes().to_vec(),
         };
         v.to_le_bytes().to_vec()
@@ -859,7 +902,8 @@ impl SimCrazyflie {
         if now < self.now {
             return;
         }
-        let streaming = self.opts.lighthouse_deck && self.param("locSrv", "enLhAngleStream").is_some_and(|v| v.as_f64() != 0.0);
+        let streaming =
+            self.opts.lighthouse_deck && self.param("locSrv", "enLhAngleStream").is_some_and(|v| v.as_f64() != 0.0);
         let period = Duration::from_secs_f64(1.0 / self.opts.stream_rate_hz);
         // Emit events in time order across base stations.
         while let Some((&slot, &t)) = self.next_angle.iter().min_by_key(|(_, &t)| t) {
@@ -868,7 +912,8 @@ impl SimCrazyflie {
             }
             self.next_angle.insert(slot, t + period);
             self.now = t;
-            let matched = self.opts.lighthouse_deck && self.param("locSrv", "enLhMtchStm").is_some_and(|v| v.as_f64() != 0.0);
+            let matched =
+                self.opts.lighthouse_deck && self.param("locSrv", "enLhMtchStm").is_some_and(|v| v.as_f64() != 0.0);
             if !(streaming || matched) || self.cal_ram.get(slot as usize).is_none_or(|c| c[60] == 0) {
                 continue;
             }
@@ -881,7 +926,11 @@ impl SimCrazyflie {
                 }
                 if streaming {
                     self.stats.angles_generated += 1;
-                    self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, AnglePacket { bs: slot, angles }.encode());
+                    self.best_effort(
+                        port::LOCALIZATION,
+                        loc::GENERIC_CHANNEL,
+                        AnglePacket { bs: slot, angles }.encode(),
+                    );
                 }
                 if matched {
                     self.matched_add(slot, t, angles);
@@ -907,7 +956,8 @@ impl SimCrazyflie {
                 }
             }
         }
-        let due: Vec<u8> = self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
+        let due: Vec<u8> =
+            self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
         for k in due {
             let (vars, period) = {
                 let b = &self.blocks[&k];
@@ -926,7 +976,8 @@ impl SimCrazyflie {
                 }
             }
         }
-        let (ready, waiting): (Vec<_>, Vec<_>) = std::mem::take(&mut self.persist_due).into_iter().partition(|(t, _)| *t <= now);
+        let (ready, waiting): (Vec<_>, Vec<_>) =
+            std::mem::take(&mut self.persist_due).into_iter().partition(|(t, _)| *t <= now);
         self.persist_due = waiting;
         for (_, r) in ready {
             self.reply(port::LOCALIZATION, loc::GENERIC_CHANNEL, r);

@@ -38,7 +38,11 @@ pub struct SimOptions {
 
 impl Default for SimOptions {
     fn default() -> Self {
-        SimOptions { radio: RadioPersonality::Radio2, faults: LinkFaults::default(), crazyflie: CrazyflieOptions::default() }
+        SimOptions {
+            radio: RadioPersonality::Radio2,
+            faults: LinkFaults::default(),
+            crazyflie: CrazyflieOptions::default(),
+        }
     }
 }
 

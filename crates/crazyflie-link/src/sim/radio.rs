@@ -97,7 +97,18 @@ struct Dongle {
 
 impl Default for Dongle {
     fn default() -> Self {
-        Dongle { channel: 2, datarate: 2, address: [0xE7; 5], power: 3, arc: 3, ard: 0xA0, ack: true, carrier: false, inline: 0, sniffer: false }
+        Dongle {
+            channel: 2,
+            datarate: 2,
+            address: [0xE7; 5],
+            power: 3,
+            arc: 3,
+            ard: 0xA0,
+            ack: true,
+            carrier: false,
+            inline: 0,
+            sniffer: false,
+        }
     }
 }
 
@@ -125,7 +136,12 @@ pub struct SimCrazyradio {
 
 impl SimCrazyradio {
     /// A dongle with power-on defaults, hearing `crazyflies`.
-    pub fn new(clock: SharedClock, personality: RadioPersonality, faults: LinkFaults, crazyflies: Vec<Rc<RefCell<SimCrazyflie>>>) -> Self {
+    pub fn new(
+        clock: SharedClock,
+        personality: RadioPersonality,
+        faults: LinkFaults,
+        crazyflies: Vec<Rc<RefCell<SimCrazyflie>>>,
+    ) -> Self {
         let dongle = Dongle { sniffer: faults.start_in_sniffer_mode, ..Default::default() };
         let state = State {
             personality,
@@ -358,7 +374,13 @@ impl UsbTransport for SimCrazyradio {
         }
     }
 
-    fn control_out<'a>(&'a self, r: u8, v: u16, i: u16, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+    fn control_out<'a>(
+        &'a self,
+        r: u8,
+        v: u16,
+        i: u16,
+        data: &'a [u8],
+    ) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         async move {
             self.state.borrow_mut().log.push(UsbOp::ControlOut(r, v, i, data.to_vec()));
             self.check_disconnect()?;

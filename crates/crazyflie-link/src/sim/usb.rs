@@ -30,7 +30,13 @@ struct UsbState {
 
 impl Default for UsbState {
     fn default() -> Self {
-        UsbState { crtp_on_usb: false, abort_gen: 0, unplugged: false, transfer: Duration::from_micros(125), in_poll: Duration::from_micros(500) }
+        UsbState {
+            crtp_on_usb: false,
+            abort_gen: 0,
+            unplugged: false,
+            transfer: Duration::from_micros(125),
+            in_poll: Duration::from_micros(500),
+        }
     }
 }
 
@@ -65,7 +71,11 @@ impl SimCrazyflieUsb {
         if std::mem::take(&mut self.cf.borrow_mut().disconnect_requested) {
             self.state.borrow_mut().unplugged = true;
         }
-        if self.state.borrow().unplugged { Err(TransportError::Disconnected) } else { Ok(()) }
+        if self.state.borrow().unplugged {
+            Err(TransportError::Disconnected)
+        } else {
+            Ok(())
+        }
     }
 }
 
@@ -80,7 +90,13 @@ impl UsbTransport for SimCrazyflieUsb {
             serial: "SIM000000000000000000001".into(),
         }
     }
-    fn control_out<'a>(&'a self, r: u8, _v: u16, index: u16, _d: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
+    fn control_out<'a>(
+        &'a self,
+        r: u8,
+        _v: u16,
+        index: u16,
+        _d: &'a [u8],
+    ) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         async move {
             self.check()?;
             match r {
@@ -94,7 +110,13 @@ impl UsbTransport for SimCrazyflieUsb {
         }
         .boxed_local()
     }
-    fn control_in<'a>(&'a self, _r: u8, _v: u16, _i: u16, _l: u16) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
+    fn control_in<'a>(
+        &'a self,
+        _r: u8,
+        _v: u16,
+        _i: u16,
+        _l: u16,
+    ) -> LocalBoxFuture<'a, Result<Vec<u8>, TransportError>> {
         futures::future::ready(Err(TransportError::Stall)).boxed_local()
     }
     fn bulk_out<'a>(&'a self, _e: u8, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
