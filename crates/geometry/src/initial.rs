@@ -83,7 +83,7 @@ use nalgebra::{Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::ippe::{ippe, IppeCandidate};
+use crate::ippe::{ippe, IppeCandidate, IppeDeck};
 use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
 
 /// Options of [`initial_estimate`]. Defaults are tuned on the simulator's
@@ -499,6 +499,8 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
     let rho = deck_radius(&session.deck);
     let mut raw: Vec<Vec<(BsId, Vec<IppeCandidate>)>> = Vec::with_capacity(session.samples.len());
     let mut rms_all = Vec::new();
+    // The deck's plane frame once (exactly what every `ippe` call computes).
+    let prepared = IppeDeck::new(&session.deck);
     for (i, s) in session.samples.iter().enumerate() {
         let mut v = Vec::new();
         if s.role == SampleRole::Verification {
@@ -506,7 +508,7 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
             continue;
         }
         for (&bs, angles) in &s.angles {
-            let c = ippe(&session.deck, angles);
+            let c = prepared.as_ref().map(|p| p.ippe(&session.deck, angles)).unwrap_or_default();
             if c.is_empty() {
                 rejected.push(Rejection { sample: i, bs: Some(bs), reason: RejectReason::IppeDegenerate });
                 continue;

@@ -47,7 +47,7 @@
 
 #![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > 0.0)` deliberately also rejects NaN
 
-use nalgebra::{DMatrix, Matrix2, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix2, SMatrix, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use crate::model::lh1_of_point;
 use crate::types::{BsVectors, DeckGeometry, Pose};
@@ -68,40 +68,61 @@ const MAX_ANGLE: f64 = 1.55;
 /// best (smallest reprojection RMS) first. See the module docs for the
 /// contract: 0–2 candidates, empty if degenerate.
 pub fn ippe(deck: &DeckGeometry, angles: &BsVectors) -> Vec<IppeCandidate> {
-    let mut image = [Point2::origin(); 4];
-    for (i, a) in angles.0.iter().enumerate() {
-        if !(a.horizontal.is_finite() && a.vertical.is_finite())
-            || a.horizontal.abs() > MAX_ANGLE
-            || a.vertical.abs() > MAX_ANGLE
-        {
-            return Vec::new();
+    match IppeDeck::new(deck) {
+        Some(prepared) => prepared.ippe(deck, angles),
+        None => Vec::new(),
+    }
+}
+
+/// The deck-only part of [`ippe`] (its plane frame), computed once for many
+/// measurements of the same deck: `IppeDeck::new(deck)?.ippe(deck, angles)`
+/// is exactly `ippe(deck, angles)` (`None` = every `ippe` call is empty).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct IppeDeck {
+    model: [Point2<f64>; 4],
+    plane_from_cf: Pose,
+    bs_from_c: Pose,
+}
+
+impl IppeDeck {
+    pub(crate) fn new(deck: &DeckGeometry) -> Option<Self> {
+        if deck.sensors.iter().any(|p| !p.coords.iter().all(|c| c.is_finite())) {
+            return None;
         }
-        image[i] = Point2::new(a.horizontal.tan(), a.vertical.tan());
+        let (cf_from_plane, model) = plane_frame(&deck.sensors)?;
+        let bs_from_c = Rotation3::from_matrix_unchecked(Matrix3::new(
+            0.0, 0.0, 1.0, //
+            1.0, 0.0, 0.0, //
+            0.0, 1.0, 0.0,
+        ));
+        let bs_from_c = Pose::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&bs_from_c));
+        Some(IppeDeck { model, plane_from_cf: cf_from_plane.inverse(), bs_from_c })
     }
-    if deck.sensors.iter().any(|p| !p.coords.iter().all(|c| c.is_finite())) {
-        return Vec::new();
+
+    /// [`ippe`] for the deck this was made from.
+    pub(crate) fn ippe(&self, deck: &DeckGeometry, angles: &BsVectors) -> Vec<IppeCandidate> {
+        let mut image = [Point2::origin(); 4];
+        for (i, a) in angles.0.iter().enumerate() {
+            if !(a.horizontal.is_finite() && a.vertical.is_finite())
+                || a.horizontal.abs() > MAX_ANGLE
+                || a.vertical.abs() > MAX_ANGLE
+            {
+                return Vec::new();
+            }
+            image[i] = Point2::new(a.horizontal.tan(), a.vertical.tan());
+        }
+        let mut out: Vec<IppeCandidate> = ippe_planar(&self.model, &image)
+            .into_iter()
+            .filter_map(|(r, t)| {
+                let c_from_plane = Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
+                let bs_from_cf = self.bs_from_c * c_from_plane * self.plane_from_cf;
+                let rms = reprojection_rms(deck, angles, &bs_from_cf)?;
+                Some(IppeCandidate { bs_from_cf, reprojection_rms: rms })
+            })
+            .collect();
+        out.sort_by(|a, b| a.reprojection_rms.total_cmp(&b.reprojection_rms));
+        out
     }
-    let Some((cf_from_plane, model)) = plane_frame(&deck.sensors) else {
-        return Vec::new();
-    };
-    let bs_from_c = Rotation3::from_matrix_unchecked(Matrix3::new(
-        0.0, 0.0, 1.0, //
-        1.0, 0.0, 0.0, //
-        0.0, 1.0, 0.0,
-    ));
-    let plane_from_cf = cf_from_plane.inverse();
-    let mut out: Vec<IppeCandidate> = ippe_planar(&model, &image)
-        .into_iter()
-        .filter_map(|(r, t)| {
-            let c_from_plane = Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
-            let bs_from_c = Pose::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&bs_from_c));
-            let bs_from_cf = bs_from_c * c_from_plane * plane_from_cf;
-            let rms = reprojection_rms(deck, angles, &bs_from_cf)?;
-            Some(IppeCandidate { bs_from_cf, reprojection_rms: rms })
-        })
-        .collect();
-    out.sort_by(|a, b| a.reprojection_rms.total_cmp(&b.reprojection_rms));
-    out
 }
 
 /// RMS over the 8 angles of (reprojected − measured) for a deck pose, rad;
@@ -177,32 +198,48 @@ fn normalising_transform(pts: &[Point2<f64>]) -> Option<Matrix3<f64>> {
 
 /// Normalised DLT homography `image ≃ H · model`, scaled to `H₃₃ = 1`.
 fn homography(model: &[Point2<f64>], image: &[Point2<f64>]) -> Option<Matrix3<f64>> {
+    homography_with(model, image, true)
+}
+
+/// [`homography`]; `allow_fixed = false` forces the heap-allocated SVD (tests).
+fn homography_with(model: &[Point2<f64>], image: &[Point2<f64>], allow_fixed: bool) -> Option<Matrix3<f64>> {
     let tm = normalising_transform(model)?;
     let ti = normalising_transform(image)?;
     let n = model.len();
     let rows = (2 * n).max(9);
-    let mut a = DMatrix::<f64>::zeros(rows, 9);
-    for (k, (m, q)) in model.iter().zip(image).enumerate() {
-        let m = tm * m.to_homogeneous();
-        let q = ti * q.to_homogeneous();
-        let (x, y) = (m.x / m.z, m.y / m.z);
-        let (u, w) = (q.x / q.z, q.y / q.z);
-        let r0 = [0.0, 0.0, 0.0, -x, -y, -1.0, w * x, w * y, w];
-        let r1 = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, -u];
-        for j in 0..9 {
-            a[(2 * k, j)] = r0[j];
-            a[(2 * k + 1, j)] = r1[j];
+    let fill = |a: &mut dyn FnMut(usize, usize, f64)| {
+        for (k, (m, q)) in model.iter().zip(image).enumerate() {
+            let m = tm * m.to_homogeneous();
+            let q = ti * q.to_homogeneous();
+            let (x, y) = (m.x / m.z, m.y / m.z);
+            let (u, w) = (q.x / q.z, q.y / q.z);
+            let r0 = [0.0, 0.0, 0.0, -x, -y, -1.0, w * x, w * y, w];
+            let r1 = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, -u];
+            for j in 0..9 {
+                a(2 * k, j, r0[j]);
+                a(2 * k + 1, j, r1[j]);
+            }
         }
-    }
-    let svd = a.svd(false, true);
-    let v_t = svd.v_t?;
-    let (imin, _) = svd
-        .singular_values
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))?;
-    let h = v_t.row(imin);
-    let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
+    };
+    // The same SVD either way; the fixed-size one (the deck's 4 sensors,
+    // padded to 9 rows) avoids the heap.
+    let hn = if rows == 9 && allow_fixed {
+        let mut a = SMatrix::<f64, 9, 9>::zeros();
+        fill(&mut |r, c, v| a[(r, c)] = v);
+        let svd = a.svd(false, true);
+        let v_t = svd.v_t?;
+        let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+        let h = v_t.row(imin);
+        Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
+    } else {
+        let mut a = DMatrix::<f64>::zeros(rows, 9);
+        fill(&mut |r, c, v| a[(r, c)] = v);
+        let svd = a.svd(false, true);
+        let v_t = svd.v_t?;
+        let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+        let h = v_t.row(imin);
+        Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
+    };
     let h = ti.try_inverse()? * hn * tm;
     if !(h[(2, 2)].abs() > 1e-12 * h.norm()) {
         return None;
@@ -304,4 +341,27 @@ fn translation_least_squares(rot: &Rotation3<f64>, model: &[Point2<f64>], image:
     }
     let t = ata.cholesky()?.solve(&atb);
     t.iter().all(|x| x.is_finite()).then_some(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fixed-size SVD path gives bit-identical homographies.
+    #[test]
+    fn fixed_size_homography_is_identical() {
+        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let bits = |m: Option<Matrix3<f64>>| m.map(|m| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+        for _ in 0..2000 {
+            let model: Vec<Point2<f64>> = (0..4).map(|_| Point2::new(0.03 * rnd(), 0.03 * rnd())).collect();
+            let image: Vec<Point2<f64>> = (0..4).map(|_| Point2::new(rnd(), rnd())).collect();
+            assert_eq!(bits(homography_with(&model, &image, true)), bits(homography_with(&model, &image, false)));
+        }
+    }
 }
