@@ -559,61 +559,127 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
 
 /// Relative pose hypothesis of one pair in one sample.
 struct PairObs {
-    /// `bsi_from_bsj` for the candidate combinations.
-    hyps: Vec<Pose>,
+    /// `bsi_from_bsj` for the candidate combinations (the first `n`).
+    hyps: [Pose; 4],
     /// Upright prior of each combination (sum of both stations').
-    upright: Vec<f64>,
+    upright: [f64; 4],
+    n: usize,
     sr2: f64,
     sp2: f64,
 }
 
+impl PairObs {
+    fn hyps(&self) -> &[Pose] {
+        &self.hyps[..self.n]
+    }
+}
+
+/// Relative margin of the cheap rejection tests in [`Prefilter`]: far above
+/// the rounding of either test, so a rejected comparison always has
+/// `ndist > 1` exactly.
+const PREFILTER_MARGIN: f64 = 1e-6;
+
+/// Cheap conservative test of `ndist(a, b, tol) > 1` (no trig, no sqrt):
+/// `rejects` implies `ndist > 1`; otherwise call [`ndist`].
+#[derive(Clone, Copy)]
+struct Prefilter {
+    /// `1 − |⟨q_a, q_b⟩|` above this ⇒ the angle exceeds `tol.rot`
+    /// (`1 − cos x ≤ x²/2`, plus a rounding margin).
+    max_one_minus_dot: f64,
+    /// `‖Δt‖²` above this ⇒ the distance exceeds `tol.pos`.
+    max_dist_sq: f64,
+}
+
+impl Prefilter {
+    /// NaN or infinite tolerances never reject (the exact test decides).
+    #[inline]
+    fn new(tol: Tol) -> Self {
+        let half = 0.5 * tol.rot * (1.0 + PREFILTER_MARGIN);
+        let pos = tol.pos * (1.0 + PREFILTER_MARGIN);
+        Prefilter { max_one_minus_dot: 0.5 * half * half + 1e-15, max_dist_sq: pos * pos }
+    }
+
+    #[inline]
+    fn rejects(&self, a: &Pose, b: &Pose) -> bool {
+        let d = (a.translation.vector - b.translation.vector).norm_squared();
+        if d > self.max_dist_sq {
+            return true;
+        }
+        let dot = a.rotation.as_ref().coords.dot(&b.rotation.as_ref().coords).abs();
+        1.0 - dot > self.max_one_minus_dot
+    }
+}
+
 /// Step 3: consensus relative pose of every co-visible pair.
 fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (Pose, PairLink)> {
-    let mut obs: BTreeMap<(BsId, BsId), Vec<PairObs>> = BTreeMap::new();
-    for sample in blocks {
+    // Co-visible (sample, block, block) per pair, in sample order; the
+    // hypotheses are built one pair at a time (bounded memory).
+    let mut members_of: BTreeMap<(BsId, BsId), Vec<(u32, u16, u16)>> = BTreeMap::new();
+    for (si, sample) in blocks.iter().enumerate() {
         for (a, bi) in sample.iter().enumerate() {
-            for bj in &sample[a + 1..] {
-                let mut hyps = Vec::with_capacity(4);
-                let mut upright = Vec::with_capacity(4);
-                for (ci, ui) in bi.cf_from_bs.iter().zip(&bi.upright) {
-                    for (cj, uj) in bj.cf_from_bs.iter().zip(&bj.upright) {
-                        hyps.push(ci.inverse() * cj);
-                        upright.push(ui + uj);
-                    }
-                }
-                let l = hyps[0].translation.vector.norm();
-                let sr2 = bi.sigma_rot.powi(2) + bj.sigma_rot.powi(2);
-                let sp2 = bi.sigma_pos.powi(2) + bj.sigma_pos.powi(2) + (bi.sigma_rot * l).powi(2);
-                obs.entry((bi.bs, bj.bs)).or_default().push(PairObs { hyps, upright, sr2, sp2 });
+            for (b, bj) in sample.iter().enumerate().skip(a + 1) {
+                members_of.entry((bi.bs, bj.bs)).or_default().push((si as u32, a as u16, b as u16));
             }
         }
     }
     let mut out = BTreeMap::new();
-    for (key, list) in obs {
+    let mut list: Vec<PairObs> = Vec::new();
+    for (key, idx) in members_of {
+        list.clear();
+        list.extend(idx.iter().map(|&(si, a, b)| {
+            let bi = &blocks[si as usize][a as usize];
+            let bj = &blocks[si as usize][b as usize];
+            let mut o = PairObs { hyps: [Pose::identity(); 4], upright: [0.0; 4], n: 0, sr2: 0.0, sp2: 0.0 };
+            for (ci, ui) in bi.cf_from_bs.iter().zip(&bi.upright) {
+                for (cj, uj) in bj.cf_from_bs.iter().zip(&bj.upright) {
+                    o.hyps[o.n] = ci.inverse() * cj;
+                    o.upright[o.n] = ui + uj;
+                    o.n += 1;
+                }
+            }
+            let l = o.hyps[0].translation.vector.norm();
+            o.sr2 = bi.sigma_rot.powi(2) + bj.sigma_rot.powi(2);
+            o.sp2 = bi.sigma_pos.powi(2) + bj.sigma_pos.powi(2) + (bi.sigma_rot * l).powi(2);
+            o
+        }));
         let mut order: Vec<usize> = (0..list.len()).collect();
         order.sort_by(|&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)));
-        // (count, upright votes, cost, hyp, sr2, sp2): most agreeing samples;
-        // on a tie the more upright explanation; then the tighter one.
-        let mut best: Option<(usize, f64, f64, Pose, f64, f64)> = None;
-        for &s in order.iter().take(ctx.opts.max_seeds.max(1)) {
-            for h in &list[s].hyps {
-                let mut count = 0;
-                let mut cost = 0.0;
-                let mut up = 0.0;
-                for o in &list {
-                    let tol = ctx.tol(o.sr2 + list[s].sr2, o.sp2 + list[s].sp2);
-                    let (z, u) = o
-                        .hyps
-                        .iter()
-                        .zip(&o.upright)
-                        .map(|(g, u)| (ndist(h, g, tol), *u))
-                        .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
+        // Score every seed hypothesis in one pass over the samples (the
+        // per-hypothesis sums accumulate in sample order, as one pass per
+        // hypothesis would): (count, upright votes, cost).
+        let seeds: Vec<usize> = order.iter().take(ctx.opts.max_seeds.max(1)).copied().collect();
+        let mut score: Vec<[(usize, f64, f64); 4]> = vec![[(0, 0.0, 0.0); 4]; seeds.len()];
+        for o in &list {
+            for (&s, sc) in seeds.iter().zip(score.iter_mut()) {
+                let seed = &list[s];
+                let tol = ctx.tol(o.sr2 + seed.sr2, o.sp2 + seed.sp2);
+                let pre = Prefilter::new(tol);
+                for (h, acc) in seed.hyps().iter().zip(sc.iter_mut()) {
+                    // Closest combination of `o` (first on ties); only one
+                    // within the tolerance counts, so skip the rest cheaply.
+                    let (mut z, mut u) = (f64::INFINITY, 0.0);
+                    for (g, &ug) in o.hyps().iter().zip(&o.upright) {
+                        if pre.rejects(h, g) {
+                            continue;
+                        }
+                        let zg = ndist(h, g, tol);
+                        if zg < z {
+                            (z, u) = (zg, ug);
+                        }
+                    }
                     if z <= 1.0 {
-                        count += 1;
-                        cost += z;
-                        up += u;
+                        acc.0 += 1;
+                        acc.2 += z;
+                        acc.1 += u;
                     }
                 }
+            }
+        }
+        // Most agreeing samples; on a tie the more upright explanation;
+        // then the tighter one (first in seed order on a full tie).
+        let mut best: Option<(usize, f64, f64, Pose, f64, f64)> = None;
+        for (&s, sc) in seeds.iter().zip(&score) {
+            for (h, &(count, up, cost)) in list[s].hyps().iter().zip(sc) {
                 let better = match &best {
                     None => true,
                     Some((c, u, k, ..)) => count > *c || (count == *c && (up > *u + 1e-9 || ((up - *u).abs() <= 1e-9 && cost < *k))),
@@ -627,8 +693,16 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
         let mut members = Vec::new();
         for o in &list {
             let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
-            if let Some(g) = o.hyps.iter().min_by(|a, b| ndist(&seed, a, tol).total_cmp(&ndist(&seed, b, tol))) {
-                if ndist(&seed, g, tol) <= 1.0 {
+            // First closest combination (as `Iterator::min_by`).
+            let mut closest: Option<(f64, &Pose)> = None;
+            for g in o.hyps() {
+                let z = ndist(&seed, g, tol);
+                if closest.is_none_or(|(c, _)| z.total_cmp(&c).is_lt()) {
+                    closest = Some((z, g));
+                }
+            }
+            if let Some((z, g)) = closest {
+                if z <= 1.0 {
                     members.push((*g, 1.0 / o.sr2.max(1e-18), 1.0 / o.sp2.max(1e-18)));
                 }
             }
@@ -728,23 +802,44 @@ fn resolve(
     let non_voters: Vec<(usize, &Block, &Pose)> =
         all_known.iter().copied().filter(|(i, ..)| !known.iter().any(|(j, ..)| j == i)).collect();
     let hyp = |b: &Block, w: &Pose, k: usize| w * b.bs_from_cf[k];
+    // Every voter's hypotheses once: `hyps[start[a]..start[a + 1]]`.
+    let mut start = Vec::with_capacity(known.len() + 1);
+    let mut hyps = Vec::with_capacity(2 * known.len());
+    for &(_, b, w) in &known {
+        start.push(hyps.len());
+        hyps.extend((0..b.bs_from_cf.len()).map(|k| hyp(b, w, k)));
+    }
+    start.push(hyps.len());
     // (agreeing blocks, cost, matched (block, candidate) pairs)
     type Vote = (usize, f64, Vec<(usize, usize)>);
     let mut best: Option<Vote> = None;
     let mut closest = f64::INFINITY;
-    for &(bi, b, w) in &known {
+    let mut matches = Vec::with_capacity(known.len());
+    for (a, &(bi, b, _)) in known.iter().enumerate() {
         for k in 0..b.bs_from_cf.len() {
-            let h = hyp(b, w, k);
-            let mut matches = vec![(bi, k)];
+            let h = &hyps[start[a] + k];
+            matches.clear();
+            matches.push((bi, k));
             let mut cost = 0.0;
-            for &(oi, o, ow) in &known {
+            for (c, &(oi, o, _)) in known.iter().enumerate() {
                 if oi == bi {
                     continue;
                 }
                 let tol = ctx.tol(b.sigma_rot.powi(2) + o.sigma_rot.powi(2), b.sigma_pos.powi(2) + o.sigma_pos.powi(2));
-                let (z, kk) = (0..o.bs_from_cf.len())
-                    .map(|kk| (ndist(&h, &hyp(o, ow, kk), tol), kk))
-                    .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+                // A candidate farther than both 1 and `closest` changes
+                // neither the match nor `closest`: skip it cheaply.
+                let t = closest.max(1.0);
+                let pre = Prefilter::new(Tol { rot: tol.rot * t, pos: tol.pos * t });
+                let (mut z, mut kk) = (f64::INFINITY, 0);
+                for (j, g) in hyps[start[c]..start[c + 1]].iter().enumerate() {
+                    if pre.rejects(h, g) {
+                        continue;
+                    }
+                    let zj = ndist(h, g, tol);
+                    if zj < z {
+                        (z, kk) = (zj, j);
+                    }
+                }
                 closest = closest.min(z);
                 if z <= 1.0 {
                     matches.push((oi, kk));
@@ -757,7 +852,7 @@ fn resolve(
                 Some((c, k, ..)) => n > *c || (n == *c && cost < *k),
             };
             if better {
-                best = Some((n, cost, matches));
+                best = Some((n, cost, matches.clone()));
             }
         }
     }
