@@ -306,7 +306,11 @@ pub fn ippe_planar(model: &[Point2<f64>], image: &[Point2<f64>]) -> Vec<(Rotatio
     let m2 = flip * m1 * flip;
     let mut out = Vec::with_capacity(2);
     for m in [m1, m2] {
-        let rot = Rotation3::from_matrix_eps(&(rv * m), 1e-12, 100, Rotation3::identity());
+        let rm = rv * m;
+        // Start the projection onto SO(3) from the Gram–Schmidt rotation of
+        // `rm` (a few iterations instead of dozens from the identity; the
+        // same fixed point to the 1e-12 tolerance).
+        let rot = Rotation3::from_matrix_eps(&rm, 1e-12, 100, gram_schmidt(&rm).unwrap_or_else(Rotation3::identity));
         if let Some(tr) = translation_least_squares(&rot, model, image) {
             if tr.z > 0.0 {
                 out.push((rot, tr));
@@ -314,6 +318,26 @@ pub fn ippe_planar(model: &[Point2<f64>], image: &[Point2<f64>]) -> Vec<(Rotatio
         }
     }
     out
+}
+
+/// The proper rotation from orthonormalising the first two columns of `m`
+/// (third = their cross product); `None` if they are (nearly) dependent.
+fn gram_schmidt(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
+    let c0 = m.column(0).into_owned();
+    let c1 = m.column(1).into_owned();
+    let n0 = c0.norm();
+    if !(n0 > 1e-9) {
+        return None;
+    }
+    let e0 = c0 / n0;
+    let c1 = c1 - e0 * e0.dot(&c1);
+    let n1 = c1.norm();
+    if !(n1 > 1e-9) {
+        return None;
+    }
+    let e1 = c1 / n1;
+    let r = Matrix3::from_columns(&[e0, e1, e0.cross(&e1)]);
+    r.iter().all(|x| x.is_finite()).then(|| Rotation3::from_matrix_unchecked(r))
 }
 
 /// Largest singular value of a 2×2 matrix (closed form).
