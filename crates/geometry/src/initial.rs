@@ -361,15 +361,46 @@ fn fmt_islands(islands: &[Vec<BsId>]) -> String {
 struct Block {
     bs: BsId,
     /// IPPE candidates as `cf_from_bs` (best first, 1–2).
-    cf_from_bs: Vec<Pose>,
+    cf_from_bs: Cands<Pose>,
     /// IPPE candidates as `bs_from_cf`.
-    bs_from_cf: Vec<Pose>,
+    bs_from_cf: Cands<Pose>,
     /// Predicted rotation / position σ of a candidate (noise model).
     sigma_rot: f64,
     sigma_pos: f64,
     /// Per candidate: z-component of the station's +Z axis in the cf frame
     /// (the upright prior; 0 for all when the prior is off).
-    upright: Vec<f64>,
+    upright: Cands<f64>,
+}
+
+/// The 1–2 per-candidate values of a block, stored inline (no heap: the
+/// blocks of a sample stay contiguous for the passes over all samples).
+/// Derefs to the slice of the first `n`.
+#[derive(Clone, Copy, Debug)]
+struct Cands<T> {
+    v: [T; 2],
+    n: usize,
+}
+
+impl<T: Copy> Cands<T> {
+    /// The first two items of `it` (IPPE gives at most 2 candidates).
+    fn collect_from(it: impl IntoIterator<Item = T>, fill: T) -> Self {
+        let mut c = Cands { v: [fill; 2], n: 0 };
+        for x in it {
+            debug_assert!(c.n < 2, "IPPE gives at most 2 candidates");
+            if c.n < 2 {
+                c.v[c.n] = x;
+                c.n += 1;
+            }
+        }
+        c
+    }
+}
+
+impl<T> std::ops::Deref for Cands<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        &self.v[..self.n]
+    }
 }
 
 /// Median over samples of the closest normalised distance between two
@@ -541,14 +572,15 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
                     let d = c[0].bs_from_cf.translation.vector.norm();
                     Some(Block {
                         bs,
-                        cf_from_bs: c.iter().map(|k| k.bs_from_cf.inverse()).collect(),
-                        bs_from_cf: c.iter().map(|k| k.bs_from_cf).collect(),
+                        cf_from_bs: Cands::collect_from(c.iter().map(|k| k.bs_from_cf.inverse()), Pose::identity()),
+                        bs_from_cf: Cands::collect_from(c.iter().map(|k| k.bs_from_cf), Pose::identity()),
                         sigma_rot: sigma * d / rho,
                         sigma_pos: sigma * d * d / rho,
-                        upright: c
-                            .iter()
-                            .map(|k| if opts.upright_prior { (k.bs_from_cf.rotation.inverse() * Vector3::z()).z } else { 0.0 })
-                            .collect(),
+                        upright: Cands::collect_from(
+                            c.iter()
+                                .map(|k| if opts.upright_prior { (k.bs_from_cf.rotation.inverse() * Vector3::z()).z } else { 0.0 }),
+                            0.0,
+                        ),
                     })
                 })
                 .collect()
@@ -630,8 +662,8 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
             let bi = &blocks[si as usize][a as usize];
             let bj = &blocks[si as usize][b as usize];
             let mut o = PairObs { hyps: [Pose::identity(); 4], upright: [0.0; 4], n: 0, sr2: 0.0, sp2: 0.0 };
-            for (ci, ui) in bi.cf_from_bs.iter().zip(&bi.upright) {
-                for (cj, uj) in bj.cf_from_bs.iter().zip(&bj.upright) {
+            for (ci, ui) in bi.cf_from_bs.iter().zip(bi.upright.iter()) {
+                for (cj, uj) in bj.cf_from_bs.iter().zip(bj.upright.iter()) {
                     o.hyps[o.n] = ci.inverse() * cj;
                     o.upright[o.n] = ui + uj;
                     o.n += 1;
