@@ -35,9 +35,10 @@
 //! re-estimates σ̂ and continues while σ̂ shrinks by more than 30 % (at most
 //! `max_rounds`). Then every (sample, station) observation with a residual
 //! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of freedom) is removed (a sample left with fewer than
-//! `min_base_stations` stations is rejected; the origin sample's
-//! observations are never removed, other mandatory samples keep at least
-//! one), and a last round with plain least squares gives the maximum-
+//! `min_base_stations` stations is rejected; observations of the origin,
+//! x-axis and xy-plane samples are never removed: they define the frame and
+//! the scale, and they are averages whose bad packets the import already
+//! dropped), and a last round with plain least squares gives the maximum-
 //! likelihood estimate on the inliers.
 //!
 //! ## Frames
@@ -765,21 +766,16 @@ impl Estimator {
             let thr = k * sigma * (m / (m - n).max(1.0)).sqrt();
             let stats = r.problem().observation_stats(r.state());
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
+            let sessions = r.problem().sample_session_indices();
             for s in &stats {
-                if s.max_abs_whitened > thr && s.sample != 0 {
+                // only space samples: the reference samples define the frame and the scale
+                if s.max_abs_whitened > thr && self.session.samples[sessions[s.sample]].role == SampleRole::Space {
                     per_sample.entry(s.sample).or_default().push((s.bs, s.max_abs_whitened));
                 }
             }
-            for (j, mut bad) in per_sample {
-                let total = r.problem().observations_of(j).count();
+            for (j, bad) in per_sample {
                 let si = r.problem().sample_session_indices()[j];
                 let sw = r.problem().sample_weight(j).sqrt();
-                let mandatory = self.session.samples[si].role != SampleRole::Space;
-                if mandatory && bad.len() >= total {
-                    // keep the best observation of a mandatory sample
-                    bad.sort_by(|a, b| a.1.total_cmp(&b.1));
-                    bad.remove(0);
-                }
                 for (b, m) in bad {
                     removed.insert((j, b));
                     self.rejected_obs.push(RejectedObservation {
