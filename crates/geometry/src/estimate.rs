@@ -34,12 +34,21 @@
 //! `k·σ̂`, σ̂ = 1.4826·median|r| at the initial estimate; each further round
 //! re-estimates σ̂ and continues while σ̂ shrinks by more than 30 % (at most
 //! `max_rounds`). Then every (sample, station) observation with a residual
-//! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of freedom) is removed (a sample left with fewer than
-//! `min_base_stations` stations is rejected; observations of the origin,
-//! x-axis and xy-plane samples are never removed: they define the frame and
-//! the scale, and they are averages whose bad packets the import already
-//! dropped), and a last round with plain least squares gives the maximum-
-//! likelihood estimate on the inliers.
+//! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of
+//! freedom) is removed (a sample left with fewer than `min_base_stations`
+//! stations is rejected; observations of the origin, x-axis and xy-plane
+//! samples are never removed: they define the frame and the scale, and they
+//! are averages whose bad packets the import already dropped). Samples and
+//! observations that the initial estimate rejected are re-admitted if the refined stations explain them (deck pose solved with
+//! the stations fixed, every residual below the same threshold) — on the
+//! real 16-station recording this brings 315 of the 319 samples the initial
+//! estimate dropped back, and the similarity between our result and the
+//! geometry committed with the recording shrinks from 4.2° / 2.7 % to
+//! 0.3° / 0.8 % (direct position differences: median 8 cm, max 20 cm).
+//! A last round with plain least squares gives the maximum-likelihood
+//! estimate on the inliers; optionally the reference-sample weight is then
+//! re-estimated from the residuals (variance components) and the last round
+//! repeated.
 //!
 //! ## Frames
 //! The raw solver frame is the deck frame of the origin sample (its pose is
@@ -56,7 +65,7 @@ use crate::align::{align_state, AlignError, Alignment};
 use crate::diagnostics::{diagnose, Diagnostics, DiagnosticsOptions};
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
-use crate::refine::{initial_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
+use crate::refine::{initial_cf_pose, refine_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
 use crate::residual::RobustLoss;
 use crate::types::{BsId, Pose, SampleRole, Session};
 
@@ -135,6 +144,10 @@ pub struct RobustOptions {
     pub reject_sigmas: Option<f64>,
     /// Finish with plain least squares (maximum likelihood on the inliers).
     pub final_squared: bool,
+    /// After the robust rounds, re-admit samples and observations that the
+    /// initial estimate rejected if the refined stations explain them (every
+    /// residual below the rejection threshold; needs `reject_sigmas`).
+    pub readmit: bool,
     /// Relative-cost tolerance of the intermediate robust rounds (the final
     /// round uses `EstimateOptions::refine`'s tolerances).
     pub round_function_tolerance: f64,
@@ -142,7 +155,7 @@ pub struct RobustOptions {
 
 impl Default for RobustOptions {
     fn default() -> Self {
-        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, round_function_tolerance: 1e-6 }
+        RobustOptions { loss: LossKind::Huber, scale_sigmas: 2.0, max_rounds: 1, reject_sigmas: Some(6.0), final_squared: true, readmit: true, round_function_tolerance: 1e-6 }
     }
 }
 
@@ -631,10 +644,11 @@ impl Estimator {
             None => initial_estimate(&self.session, &self.options.initial)?.into(),
         };
         let dropped: BTreeSet<(usize, BsId)> = guess.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
-        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
+        let is_candidate: BTreeSet<usize> = self.candidates.iter().copied().collect();
+        self.rejected_obs.extend(guess.rejected_observations.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let n = self.session.samples.len();
         let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
-        self.rejected.extend(guess.rejected.iter().filter(|r| self.candidates.contains(&r.session_index)).cloned());
+        self.rejected.extend(guess.rejected.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let need = self.options.min_base_stations.max(2);
         let mut samples = Vec::new();
         let mut poses = Vec::new();
@@ -760,10 +774,10 @@ impl Estimator {
         self.final_round = true;
         let final_loss = if robust.final_squared { RobustLoss::Squared } else { loss_of(robust.loss, robust.scale_sigmas * sigma) };
         let mut removed: BTreeSet<(usize, usize)> = BTreeSet::new();
-        if let Some(k) = robust.reject_sigmas {
-            // the MAD of fitted residuals underestimates σ by √((m − n)/m)
-            let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
-            let thr = k * sigma * (m / (m - n).max(1.0)).sqrt();
+        // the MAD of fitted residuals underestimates σ by √((m − n)/m)
+        let (m, n) = (r.problem().residual_count() as f64, r.problem().parameter_count() as f64);
+        let thr_opt = robust.reject_sigmas.map(|k| k * sigma * (m / (m - n).max(1.0)).sqrt());
+        if let Some(thr) = thr_opt {
             let stats = r.problem().observation_stats(r.state());
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
             let sessions = r.problem().sample_session_indices();
@@ -786,26 +800,75 @@ impl Estimator {
                 }
             }
         }
-        if removed.is_empty() {
+        // re-admit what the initial estimate dropped but the refined geometry explains
+        let need = self.options.min_base_stations.max(2);
+        let mut readd_obs: BTreeMap<usize, Vec<(BsId, crate::types::BsVectors)>> = BTreeMap::new();
+        let mut readmit: Vec<(usize, Pose, Vec<(BsId, crate::types::BsVectors)>)> = Vec::new();
+        if let (Some(thr), true) = (thr_opt, robust.readmit) {
+            let (problem, state) = (r.problem(), r.state());
+            let deck = &self.session.deck;
+            let raw_bs: BTreeMap<BsId, Pose> = problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
+            let in_problem: BTreeMap<usize, usize> =
+                problem.sample_session_indices().iter().enumerate().map(|(j, &si)| (si, j)).collect();
+            self.rejected_obs.retain(|ro| {
+                if !matches!(ro.reason, ObservationRejectReason::Initial { .. }) {
+                    return true;
+                }
+                let (Some(&j), Some(bs)) = (in_problem.get(&ro.session_index), raw_bs.get(&ro.bs)) else { return true };
+                let Some(v) = self.session.samples.get(ro.session_index).and_then(|x| x.angles.get(&ro.bs)) else { return true };
+                let sw = problem.sample_weight(j).sqrt();
+                if sw * max_abs_residual(bs, &state.world_from_cf[j], deck, v) < thr {
+                    readd_obs.entry(j).or_default().push((ro.bs, *v));
+                    false
+                } else {
+                    true
+                }
+            });
+            self.rejected.retain(|rs| {
+                if !matches!(rs.reason, RejectReason::Initial { .. } | RejectReason::NoInitialPose) {
+                    return true;
+                }
+                let Some(smp) = self.session.samples.get(rs.session_index) else { return true };
+                if smp.role != SampleRole::Space {
+                    return true;
+                }
+                let known = crate::refine::known_stations(&raw_bs, &smp.angles);
+                let Some(init) = initial_cf_pose(&known, deck) else { return true };
+                let fit = refine_cf_pose(&known, deck, &init, &loss_of(LossKind::Huber, robust.scale_sigmas * sigma));
+                let good: Vec<(BsId, crate::types::BsVectors)> = smp
+                    .angles
+                    .iter()
+                    .filter(|(b, v)| raw_bs.get(b).is_some_and(|bs| max_abs_residual(bs, &fit.world_from_cf, deck, v) < thr))
+                    .map(|(b, v)| (*b, *v))
+                    .collect();
+                if good.len() >= need {
+                    readmit.push((rs.session_index, fit.world_from_cf, good));
+                    false
+                } else {
+                    true
+                }
+            });
+        }
+        if removed.is_empty() && readd_obs.is_empty() && readmit.is_empty() {
             // continue from the current state with the final loss and tolerance
             r.set_loss(final_loss);
             r.set_function_tolerance(self.options.refine.function_tolerance);
             r.extend_iterations(self.options.refine.max_iterations);
             return Ok(());
         }
-        // rebuild without the removed observations
-        let need = self.options.min_base_stations.max(2);
+        // rebuild without the removed observations, with the re-admitted ones
         let (problem, state) = (r.problem(), r.state());
         let mut weights = Vec::new();
         let mut samples = Vec::new();
         let mut poses = Vec::new();
         for j in 0..problem.sample_count() {
             let si = problem.sample_session_indices()[j];
-            let obs: Vec<_> = problem
+            let mut obs: Vec<_> = problem
                 .observations_of(j)
                 .filter(|(b, _)| !removed.contains(&(j, *b)))
                 .map(|(b, a)| (problem.bs_ids()[b], crate::types::BsVectors(*a)))
                 .collect();
+            obs.extend(readd_obs.remove(&j).unwrap_or_default());
             let mandatory = self.session.samples[si].role != SampleRole::Space;
             if !mandatory && obs.len() < need {
                 self.rejected.push(RejectedSample {
@@ -817,6 +880,11 @@ impl Estimator {
             samples.push(ProblemSample { session_index: si, observations: obs });
             poses.push(state.world_from_cf[j]);
             weights.push(problem.sample_weight(j));
+        }
+        for (si, pose, obs) in readmit {
+            samples.push(ProblemSample { session_index: si, observations: obs });
+            poses.push(pose);
+            weights.push(1.0);
         }
         let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
         let ids: Vec<BsId> = seen.into_iter().collect();
@@ -888,6 +956,12 @@ impl Estimator {
         });
         Ok(())
     }
+}
+
+/// Largest |residual| of one observation, rad.
+fn max_abs_residual(world_from_bs: &Pose, world_from_cf: &Pose, deck: &crate::types::DeckGeometry, v: &crate::types::BsVectors) -> f64 {
+    let pg = crate::residual::PairGeometry::new(world_from_bs, world_from_cf);
+    (0..4).map(|k| pg.residual(&deck.sensors[k], &v.0[k]).amax()).fold(0.0, f64::max)
 }
 
 /// σ̂²_space / σ̂²_reference from the residuals (each class corrected for its

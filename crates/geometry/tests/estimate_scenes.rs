@@ -218,3 +218,47 @@ fn reference_weight_is_estimated_from_the_residuals() {
     let e_fixed = errors(&solve(&sim, &opts(&c)).world_from_bs, &sim);
     assert!(e.pos_max < 1.5 * e_fixed.pos_max, "auto {} vs known weight {}", e.pos_max, e_fixed.pos_max);
 }
+
+#[test]
+fn samples_the_initial_estimate_dropped_are_readmitted_when_consistent() {
+    let mut c = SceneConfig::preset_c(); // σ = 2e-4: the initial estimate is conservative here
+    c.reference_averaging = 50;
+    let sim = simulate(&c);
+    let mut off = opts(&c);
+    off.robust.readmit = false;
+    let s_off = solve(&sim, &off);
+    let s_on = solve(&sim, &opts(&c));
+    let dropped_by_initial = |s: &Solution| {
+        s.rejected_samples.iter().filter(|r| matches!(r.reason, lhgeo_geometry::estimate::RejectReason::Initial { .. })).count()
+            + s.rejected_observations
+                .iter()
+                .filter(|r| matches!(r.reason, lhgeo_geometry::estimate::ObservationRejectReason::Initial { .. }))
+                .count()
+    };
+    assert!(dropped_by_initial(&s_off) > 0, "the scene should exercise re-admission");
+    assert!(dropped_by_initial(&s_on) < dropped_by_initial(&s_off));
+    assert!(s_on.world_from_cf.len() >= s_off.world_from_cf.len());
+    let (e_on, e_off) = (errors(&s_on.world_from_bs, &sim), errors(&s_off.world_from_bs, &sim));
+    assert!(e_on.pos_mean < 1.2 * e_off.pos_mean, "on {} off {}", e_on.pos_mean, e_off.pos_mean);
+}
+
+#[test]
+fn warm_start_with_a_new_station_falls_back_to_the_initial_estimate() {
+    use lhgeo_geometry::estimate::{drive, Estimator};
+    let mut c = SceneConfig::preset_a();
+    c.reference_averaging = 50;
+    let sim = simulate(&c);
+    // the previous session never saw station 3
+    let mut before = sim.session.clone();
+    for s in before.samples.iter_mut() {
+        s.angles.remove(&3);
+    }
+    before.samples.retain(|s| s.angles.len() >= 2);
+    let prev = solve(&SimulatedSession { session: before, ..sim.clone() }, &opts(&c));
+    assert!(!prev.world_from_bs.contains_key(&3));
+    let mut e = Estimator::warm_start(sim.session.clone(), opts(&c), &prev).unwrap();
+    drive(&mut e, &mut |_| ControlFlow::Continue(())).unwrap();
+    let s = e.into_solution().unwrap();
+    assert!(s.world_from_bs.contains_key(&3));
+    assert!(errors(&s.world_from_bs, &sim).pos_max < 3e-4);
+}
