@@ -28,16 +28,11 @@ use lhgeo_geometry::{BsId, Pose, SampleRole, Session};
 fn data_dir() -> Option<PathBuf> {
     let dir = std::env::var_os("LHGEO_DATA_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16")
-        });
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"));
     if dir.join("8_Calibs_2025-03-12.yaml").is_file() {
         return Some(dir);
     }
-    let msg = format!(
-        "lighthouse16 data not found in {} (set LHGEO_DATA_DIR)",
-        dir.display()
-    );
+    let msg = format!("lighthouse16 data not found in {} (set LHGEO_DATA_DIR)", dir.display());
     if std::env::var_os("CI").is_some() {
         panic!("{msg}; CI is set, so this is a failure");
     }
@@ -48,10 +43,8 @@ fn data_dir() -> Option<PathBuf> {
 /// The recording as `lhgeo import-raw` reads it (default grouping: 18 ms
 /// window, median/MAD-filtered static averages) and the reference geometry.
 fn load(dir: &Path) -> (Session, BTreeMap<BsId, Pose>) {
-    let read = |n: &str| {
-        std::fs::read_to_string(dir.join(n))
-            .unwrap_or_else(|e| panic!("{}: {e}", dir.join(n).display()))
-    };
+    let read =
+        |n: &str| std::fs::read_to_string(dir.join(n)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(n).display()));
     let calib = SystemConfigFile::parse(&read("8_Calibs_2025-03-12.yaml")).unwrap();
     let files = [
         ("1_Origin_2025-03-12-rots.txt", SampleRole::Origin),
@@ -63,27 +56,15 @@ fn load(dir: &Path) -> (Session, BTreeMap<BsId, Pose>) {
         ("7_Samples_2025-03-12-rots.txt", SampleRole::Space),
     ];
     let texts: Vec<String> = files.iter().map(|(n, _)| read(n)).collect();
-    let inputs: Vec<RawInput> = files
-        .iter()
-        .zip(&texts)
-        .map(|((name, role), text)| RawInput {
-            name,
-            text,
-            role: *role,
-        })
-        .collect();
+    let inputs: Vec<RawInput> =
+        files.iter().zip(&texts).map(|((name, role), text)| RawInput { name, text, role: *role }).collect();
     let (session, _) = import_raw(&inputs, &calib.calibs, &GroupingOptions::default()).unwrap();
-    let reference = SystemConfigFile::parse(&read("Lighthouse_x16.yaml"))
-        .unwrap()
-        .to_system_config();
+    let reference = SystemConfigFile::parse(&read("Lighthouse_x16.yaml")).unwrap().to_system_config();
     (session, reference.geometries)
 }
 
 fn solve(session: &Session) -> Solution {
-    estimate(session, &EstimateOptions::default(), &mut |_| {
-        ControlFlow::Continue(())
-    })
-    .unwrap()
+    estimate(session, &EstimateOptions::default(), &mut |_| ControlFlow::Continue(())).unwrap()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -114,11 +95,7 @@ fn well_observed(sol: &Solution) -> Vec<BsId> {
     sol.diagnostics
         .base_stations
         .iter()
-        .filter(|(_, d)| {
-            !d.weak
-                .iter()
-                .any(|w| matches!(w, Weakness::FewSamples { .. }))
-        })
+        .filter(|(_, d)| !d.weak.iter().any(|w| matches!(w, Weakness::FewSamples { .. })))
         .map(|(b, _)| *b)
         .collect()
 }
@@ -131,33 +108,17 @@ fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
 
     // ---- the whole recording ----
     let sol = solve(&session);
-    assert!(
-        sol.termination().is_some_and(|t| t.is_converged()),
-        "{:?}",
-        sol.refine
-    );
+    assert!(sol.termination().is_some_and(|t| t.is_converged()), "{:?}", sol.refine);
     let used = sol.world_from_cf.len();
     let dist: BTreeMap<BsId, f64> = sol
         .world_from_bs
         .iter()
-        .map(|(b, p)| {
-            (
-                *b,
-                (p.translation.vector - reference[b].translation.vector).norm(),
-            )
-        })
+        .map(|(b, p)| (*b, (p.translation.vector - reference[b].translation.vector).norm()))
         .collect();
-    let sigma = |b: &BsId| {
-        sol.diagnostics.base_stations[b]
-            .position_sigma_m
-            .unwrap_or(f64::INFINITY)
-    };
+    let sigma = |b: &BsId| sol.diagnostics.base_stations[b].position_sigma_m.unwrap_or(f64::INFINITY);
     let well = well_observed(&sol);
     let d_well: Vec<f64> = well.iter().map(|b| dist[b]).collect();
-    let (d_med, d_max) = (
-        median(d_well.clone()),
-        d_well.iter().cloned().fold(0.0, f64::max),
-    );
+    let (d_med, d_max) = (median(d_well.clone()), d_well.iter().cloned().fold(0.0, f64::max));
     eprintln!(
         "lighthouse16: {used} of {total} samples used, {} iterations, {:.0} ms; \
          well-observed {well:?}: distance to Lighthouse_x16 median {:.3} m, max {:.3} m; per BS {:?}",
@@ -172,10 +133,7 @@ fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
     // reflections, a few per cent at most. (When the initial estimate's
     // fixed tolerances discarded the 15 % of samples its own crude geometry
     // could not explain, the solution drifted 0.5 m from the reference.)
-    assert!(
-        used as f64 >= 0.95 * total as f64,
-        "{used} of {total} samples used"
-    );
+    assert!(used as f64 >= 0.95 * total as f64, "{used} of {total} samples used");
     // The README: every station but BS 14 (~9 rows) is seen many times.
     assert!(well.len() >= 15, "well-observed stations {well:?}");
     // cflib 0.1.34 on this recording lands 3.0 cm (median) from the committed
@@ -183,16 +141,10 @@ fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
     // position σ of 1–3 cm here (our covariance), cannot agree much better.
     // 2× cflib's figure: a genuine regression (the pipeline drifted to
     // 0.2–0.6 m before, 8 cm with the x-axis sample trimmed) fails.
-    assert!(
-        d_med <= 0.06,
-        "median distance of the well-observed stations {d_med} m"
-    );
+    assert!(d_med <= 0.06, "median distance of the well-observed stations {d_med} m");
     // No well-observed station off by more than ~5σ of the weakest of them
     // (σ up to ≈ 3 cm): 0.15 m. cflib: all 15 within 8.5 cm.
-    assert!(
-        d_max <= 0.15,
-        "max distance of the well-observed stations {d_max} m"
-    );
+    assert!(d_max <= 0.15, "max distance of the well-observed stations {d_max} m");
     // BS 14 (and any other rarely seen station) must be flagged with an
     // uncertainty well above the well-observed ones' (cflib put it 4.8 m off
     // without a word).
@@ -200,52 +152,27 @@ fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
     for (b, d) in &sol.diagnostics.base_stations {
         if !well.contains(b) {
             assert!(!d.weak.is_empty(), "bs {b} not flagged");
-            assert!(
-                sigma(b) > 2.0 * sigma_well,
-                "bs {b}: σ {} vs well-observed {sigma_well}",
-                sigma(b)
-            );
+            assert!(sigma(b) > 2.0 * sigma_well, "bs {b}: σ {} vs well-observed {sigma_well}", sigma(b));
         }
     }
 
     // ---- held-back samples ----
     let mut rnd = uniform(2);
-    let test_mask: Vec<bool> = session
-        .samples
-        .iter()
-        .map(|s| s.role == SampleRole::Space && rnd() < 0.2)
-        .collect();
+    let test_mask: Vec<bool> = session.samples.iter().map(|s| s.role == SampleRole::Space && rnd() < 0.2).collect();
     let pick = |want: bool| Session {
         deck: session.deck,
-        samples: session
-            .samples
-            .iter()
-            .zip(&test_mask)
-            .filter(|(_, t)| **t == want)
-            .map(|(s, _)| s.clone())
-            .collect(),
+        samples: session.samples.iter().zip(&test_mask).filter(|(_, t)| **t == want).map(|(s, _)| s.clone()).collect(),
     };
     let (fit, held) = (pick(false), pick(true));
     let sol = solve(&fit);
-    assert!(
-        sol.termination().is_some_and(|t| t.is_converged()),
-        "{:?}",
-        sol.refine
-    );
+    assert!(sol.termination().is_some_and(|t| t.is_converged()), "{:?}", sol.refine);
     let ours = evaluate(&held, &sol.world_from_bs);
     let theirs = evaluate(&held, &reference);
     let per_sample = |e: &lhgeo_geometry::diagnostics::Evaluation| -> Vec<f64> {
-        e.samples
-            .iter()
-            .filter_map(|s| s.residual_rms_rad)
-            .collect()
+        e.samples.iter().filter_map(|s| s.residual_rms_rad).collect()
     };
     let (a, b) = (per_sample(&ours), per_sample(&theirs));
-    assert!(
-        a.len() as f64 >= 0.99 * held.samples.len() as f64,
-        "held-back samples evaluated: {}",
-        a.len()
-    );
+    assert!(a.len() as f64 >= 0.99 * held.samples.len() as f64, "held-back samples evaluated: {}", a.len());
     let median_ratio = median(a) / median(b);
     let rms_ratio = ours.residual_rms_rad.unwrap() / theirs.residual_rms_rad.unwrap();
     eprintln!(
@@ -260,9 +187,6 @@ fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
     // the RMS is not: a geometry that is right where most samples are but
     // wrong in a corner of the hall fails the RMS (the drifted pipeline gave
     // ≈ 1.2).
-    assert!(
-        median_ratio <= 1.0,
-        "held-back median residual ratio {median_ratio}"
-    );
+    assert!(median_ratio <= 1.0, "held-back median residual ratio {median_ratio}");
     assert!(rms_ratio <= 1.0, "held-back residual RMS ratio {rms_ratio}");
 }
