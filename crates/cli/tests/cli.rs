@@ -3,10 +3,13 @@
 //! `shared/data/lighthouse16` beside the repository, `LHGEO_DATA_DIR`
 //! overrides; skipped with a message when missing, a failure under `CI`).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 use lhgeo_formats::{parse_session_yaml, FileKind, StreamLog, SystemConfigFile};
+
+mod common;
+use common::data_dir;
 
 fn lhgeo(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_lhgeo")).args(args).output().expect("run lhgeo")
@@ -26,21 +29,6 @@ fn error_line(o: &Output) -> String {
     let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("lhgeo: error:")).collect();
     assert_eq!(lines.len(), 1, "expected one error line, got: {err}");
     lines[0].to_string()
-}
-
-fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("LHGEO_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"));
-    if dir.join("8_Calibs_2025-03-12.yaml").is_file() {
-        return Some(dir);
-    }
-    let msg = format!("lighthouse16 data not found in {} (set LHGEO_DATA_DIR)", dir.display());
-    if std::env::var_os("CI").is_some() {
-        panic!("{msg}; CI is set, so this is a failure");
-    }
-    eprintln!("SKIPPED: {msg}");
-    None
 }
 
 fn only_file(dir: &Path) -> Vec<String> {

@@ -18,27 +18,15 @@
 
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use lhgeo_formats::{import_raw, GroupingOptions, RawInput, SystemConfigFile};
 use lhgeo_geometry::diagnostics::{evaluate, Weakness};
 use lhgeo_geometry::estimate::{estimate, EstimateOptions, Solution};
 use lhgeo_geometry::{BsId, Pose, SampleRole, Session};
 
-fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("LHGEO_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"));
-    if dir.join("8_Calibs_2025-03-12.yaml").is_file() {
-        return Some(dir);
-    }
-    let msg = format!("lighthouse16 data not found in {} (set LHGEO_DATA_DIR)", dir.display());
-    if std::env::var_os("CI").is_some() {
-        panic!("{msg}; CI is set, so this is a failure");
-    }
-    eprintln!("SKIPPED: {msg}");
-    None
-}
+mod common;
+use common::data_dir;
 
 /// The recording as `lhgeo import-raw` reads it (default grouping: 18 ms
 /// window, median/MAD-filtered static averages) and the reference geometry.
