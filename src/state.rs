@@ -2,7 +2,7 @@
 //! (worker sends, file reads, USB) live in the UI's hooks and report back
 //! as [`Action`]s. Host-tested in `tests/reducer.rs`.
 
-use crate::messages::{JobError, JobId, JobResult, Progress, SolverEvent, WorkerInfo};
+use crate::messages::{JobId, JobResult, Progress, SolverEvent, WorkerInfo};
 
 /// State of the solver as the page sees it.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -48,7 +48,6 @@ pub enum Action {
         file_name: String,
     },
     /// The user asked to stop the running job.
-    CancelRequested,
     /// An event from the worker, unchanged.
     Solver(SolverEvent),
     /// Reading the file in the page failed before it reached the worker.
@@ -77,7 +76,6 @@ impl AppState {
                 self.error = None;
                 self.solve = SolveState::Running { job, file_name, progress: None, updates: 0 };
             }
-            Action::CancelRequested => {}
             Action::Solver(event) => self.apply_event(event),
             Action::FileFailed(message) => self.error = Some(message),
             Action::DismissError => self.error = None,
@@ -116,16 +114,6 @@ impl AppState {
             }
             // Late events of a replaced or cancelled job.
             _ => {}
-        }
-    }
-}
-
-impl JobError {
-    /// Short label for the error banner.
-    pub fn title(&self) -> &'static str {
-        match self {
-            JobError::UnreadableFile { .. } => "File not readable",
-            JobError::Unsolvable { .. } => "Cannot solve",
         }
     }
 }

@@ -77,7 +77,6 @@ pub fn app() -> Html {
         Callback::from(move |_| {
             if let crate::state::SolveState::Running { job, .. } = &store.0.solve {
                 bridge.send(SolverRequest::Cancel { job: *job });
-                store.dispatch(Action::CancelRequested);
             }
         })
     };
