@@ -6,9 +6,11 @@
 //! world origin, the x-axis sample on +X at [`SceneConfig::reference_distance`].
 //! Base-station and deck frames as in the crate docs. Units: metres, radians.
 //!
-//! Determinism: everything is drawn from one `ChaCha8Rng` seeded with
+//! Determinism: everything is drawn from `ChaCha8Rng`s seeded with
 //! [`SceneConfig::seed`]; the same config gives the same scene on every
-//! platform (native and wasm32).
+//! platform (native and wasm32). The outliers (item 5) come from their own
+//! stream of that seed, so a scene and its twin without outliers share the
+//! trajectory and every noise draw: their errors compare pairwise.
 //!
 //! Measurement model of one (sample, base station):
 //! 1. visibility of the deck centre: in front (`x > 0`), `|h| ≤ h_fov`,
@@ -21,9 +23,11 @@
 //!    ([`NoiseModel`]) added to the LH1 angles or to the two LH2 sweep angles;
 //!    reference samples (origin, x-axis, xy-plane) are averages of
 //!    `reference_averaging` packets, so their σ is divided by its square root;
-//! 5. outliers (reflections): with probability `outliers.fraction` one sensor
-//!    of the block gets both angles offset by values uniform in
-//!    `±outliers.max_offset`.
+//! 5. outliers (reflections) in space and verification samples: with
+//!    probability `outliers.fraction` one sensor of the block gets both
+//!    angles offset by values uniform in `±outliers.max_offset`. Reference
+//!    samples get none: a reflected packet of a static recording is dropped
+//!    by the import's median/MAD filter before averaging.
 //!
 //! A sample needs ≥ 2 visible base stations (like the firmware's
 //! `minBsLhMtchStm = 2`); space samples that would see fewer are redrawn.
@@ -486,6 +490,8 @@ pub fn random_calibration<R: Rng>(rng: &mut R) -> Calibration {
 pub fn simulate(config: &SceneConfig) -> SimulatedSession {
     let scene = Scene::new(config);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut orng = ChaCha8Rng::seed_from_u64(config.seed);
+    orng.set_stream(1);
     let mut samples = Vec::new();
     let mut truth = Vec::new();
     let mut outlier_blocks = Vec::new();
@@ -515,11 +521,15 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
         }
         refs.push((SampleRole::XyPlane, pose));
     }
-    // Reference samples are averages of many packets: no dropouts, less noise.
-    let ref_config = SceneConfig { dropout: 0.0, ..config.clone() };
+    // Reference samples are averages of many packets: no dropouts, less
+    // noise, and no reflections (the import's median/MAD filter drops a
+    // reflected packet from a static recording).
+    let ref_config = SceneConfig { dropout: 0.0, outliers: OutlierModel::default(), ..config.clone() };
     let ref_scale = 1.0 / (config.reference_averaging.max(1) as f64).sqrt();
     for (role, pose) in refs {
-        let angles = measure(&scene, &ref_config, &pose, ref_scale, None, &mut rng, &mut outlier_blocks, samples.len());
+        let mut draws = Draws { rng: &mut rng, outliers: &mut orng };
+        let angles =
+            measure(&scene, &ref_config, &pose, ref_scale, None, &mut draws, &mut outlier_blocks, samples.len());
         samples.push(Sample { role, angles, time_s: None });
         truth.push(pose);
     }
@@ -566,7 +576,7 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
                 &pose,
                 1.0,
                 config.max_bs_per_space_sample,
-                &mut rng,
+                &mut Draws { rng: &mut rng, outliers: &mut orng },
                 &mut local_outliers,
                 samples.len(),
             );
@@ -606,6 +616,13 @@ fn add_noise<R: Rng>(a: &Lh1Angles, noise: &NoiseModel, rng: &mut R) -> Lh1Angle
     }
 }
 
+/// The two random streams of a simulation: everything but the outliers, and
+/// the outliers (module docs, determinism).
+struct Draws<'a> {
+    rng: &'a mut ChaCha8Rng,
+    outliers: &'a mut ChaCha8Rng,
+}
+
 /// Noisy, possibly outlying angles of one sample (module docs, items 1–5).
 #[allow(clippy::too_many_arguments)]
 fn measure(
@@ -614,10 +631,11 @@ fn measure(
     world_from_cf: &Pose,
     noise_scale: f64,
     max_bs: Option<usize>,
-    rng: &mut ChaCha8Rng,
+    draws: &mut Draws<'_>,
     outliers: &mut Vec<(usize, BsId)>,
     sample_index: usize,
 ) -> BTreeMap<BsId, BsVectors> {
+    let rng = &mut *draws.rng;
     let mut exact = scene.visible_angles(world_from_cf);
     exact.retain(|_, _| !(config.dropout > 0.0 && rng.random_bool(config.dropout.clamp(0.0, 1.0))));
     if let Some(m) = max_bs {
@@ -632,10 +650,11 @@ fn measure(
     for (id, v) in exact {
         let mut noisy = v.0.map(|a| add_noise(&a, &noise, rng));
         let o = config.outliers;
-        if o.fraction > 0.0 && o.max_offset > 0.0 && rng.random_bool(o.fraction.clamp(0.0, 1.0)) {
-            let k = rng.random_range(0..4);
-            noisy[k].horizontal += rng.random_range(-o.max_offset..=o.max_offset);
-            noisy[k].vertical += rng.random_range(-o.max_offset..=o.max_offset);
+        let orng = &mut *draws.outliers;
+        if o.fraction > 0.0 && o.max_offset > 0.0 && orng.random_bool(o.fraction.clamp(0.0, 1.0)) {
+            let k = orng.random_range(0..4);
+            noisy[k].horizontal += orng.random_range(-o.max_offset..=o.max_offset);
+            noisy[k].vertical += orng.random_range(-o.max_offset..=o.max_offset);
             outliers.push((sample_index, id));
         }
         out.insert(id, BsVectors(noisy));

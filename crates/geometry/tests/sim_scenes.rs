@@ -103,12 +103,33 @@ fn dropouts_and_outliers_are_applied() {
     let n_blocks: usize = s.session.samples.iter().map(|x| x.angles.len()).sum();
     let frac = s.outlier_blocks.len() as f64 / n_blocks as f64;
     assert!(frac > 0.02 && frac < 0.09, "outlier fraction {frac}");
-    // An outlier block reprojects badly against its true pose.
-    for (i, id) in &s.outlier_blocks {
-        let bs_from_cf = s.scene.world_from_bs[id].inverse() * s.true_world_from_cf[*i];
-        let rms = reprojection_rms(&s.session.deck, &s.session.samples[*i].angles[id], &bs_from_cf).unwrap();
-        assert!(rms > 1e-3 || rms > 20.0 * cfg.noise.sigma, "{rms}");
+    // Outlier blocks reproject badly against their true pose (offsets are
+    // uniform in ±3°, so a few are small: most, not all).
+    let bad = s
+        .outlier_blocks
+        .iter()
+        .filter(|(i, id)| {
+            let bs_from_cf = s.scene.world_from_bs[id].inverse() * s.true_world_from_cf[*i];
+            reprojection_rms(&s.session.deck, &s.session.samples[*i].angles[id], &bs_from_cf).unwrap()
+                > 20.0 * cfg.noise.sigma
+        })
+        .count();
+    assert!(bad as f64 >= 0.9 * s.outlier_blocks.len() as f64, "{bad} of {}", s.outlier_blocks.len());
+    // Outliers come from their own random stream: the twin without them has
+    // the same trajectory and noise, and differs exactly in the outlier blocks.
+    let mut clean_cfg = cfg.clone();
+    clean_cfg.outliers.fraction = 0.0;
+    let clean = simulate(&clean_cfg);
+    assert_eq!(clean.true_world_from_cf, s.true_world_from_cf);
+    for (i, (a, b)) in s.session.samples.iter().zip(&clean.session.samples).enumerate() {
+        assert_eq!(a.angles.keys().collect::<Vec<_>>(), b.angles.keys().collect::<Vec<_>>(), "sample {i}");
+        for (id, v) in &a.angles {
+            assert_eq!(v != &b.angles[id], s.outlier_blocks.contains(&(i, *id)), "sample {i} bs {id}");
+        }
     }
+    // Reference samples are averages: no outliers there.
+    use lhgeo_geometry::SampleRole::{Space, Verification};
+    assert!(s.outlier_blocks.iter().all(|(i, _)| matches!(s.session.samples[*i].role, Space | Verification)));
     let mut no_drop = cfg.clone();
     no_drop.dropout = 0.0;
     no_drop.outliers.fraction = 0.0;
