@@ -36,9 +36,11 @@
 //! `max_rounds`). Then every (sample, station) observation with a residual
 //! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of
 //! freedom) is removed (a sample left with fewer than `min_base_stations`
-//! stations is rejected; observations of the origin, x-axis and xy-plane
-//! samples are never removed: they define the frame and the scale, and they
-//! are averages whose bad packets the import already dropped). Samples and
+//! stations is rejected; the origin, x-axis and xy-plane samples define the
+//! frame and the scale, so they lose their worst stations only while
+//! `min_base_stations` remain: a persistent reflection in a static
+//! recording, which the import's packet filter cannot see, is removed, the
+//! sample itself never). Samples and
 //! observations that the initial estimate rejected are re-admitted if the refined stations explain them (deck pose solved with
 //! the stations fixed, every residual below the same threshold) — on the
 //! real 16-station recording this brings 315 of the 319 samples the initial
@@ -821,13 +823,20 @@ impl Estimator {
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
             let sessions = r.problem().sample_session_indices();
             for s in &stats {
-                // only space samples: the reference samples define the frame and the scale
-                if s.max_abs_whitened > thr && self.session.samples[sessions[s.sample]].role == SampleRole::Space {
+                if s.max_abs_whitened > thr {
                     per_sample.entry(s.sample).or_default().push((s.bs, s.max_abs_whitened));
                 }
             }
-            for (j, bad) in per_sample {
+            let need = self.options.min_base_stations.max(2);
+            for (j, mut bad) in per_sample {
                 let si = r.problem().sample_session_indices()[j];
+                if self.session.samples[sessions[j]].role != SampleRole::Space {
+                    // a reference sample defines the frame or the scale: it
+                    // loses its worst stations only while `need` remain
+                    let spare = r.problem().observations_of(j).count().saturating_sub(need);
+                    bad.sort_by(|a, b| b.1.total_cmp(&a.1));
+                    bad.truncate(spare);
+                }
                 let sw = r.problem().sample_weight(j).sqrt();
                 for (b, m) in bad {
                     removed.insert((j, b));

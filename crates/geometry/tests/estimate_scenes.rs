@@ -83,7 +83,9 @@ fn outlier_scene_is_close_to_the_clean_one() {
     let (_, e_clean) = check_scene(clean, 3e-4, 0.99);
     let (s, e) = check_scene(SceneConfig::preset_outliers(), 3e-4, 0.95);
     assert!(!s.rejected_observations.is_empty());
-    assert!(e.pos_mean < 1.5 * e_clean.pos_mean.max(2e-5), "outliers {} clean {}", e.pos_mean, e_clean.pos_mean);
+    // the twin shares every noise draw (sim docs), so the ratio is the
+    // outliers' own effect; issue 3 asks ≤ 1.2
+    assert!(e.pos_mean < 1.2 * e_clean.pos_mean, "outliers {} clean {}", e.pos_mean, e_clean.pos_mean);
 }
 
 #[test]
@@ -259,4 +261,44 @@ fn warm_start_with_a_new_station_falls_back_to_the_initial_estimate() {
     let s = e.into_solution().unwrap();
     assert!(s.world_from_bs.contains_key(&3));
     assert!(errors(&s.world_from_bs, &sim).pos_max < 3e-4);
+}
+
+/// A persistent reflection in a static reference sample (one sensor of one
+/// station off for the whole recording, so the import's packet filter cannot
+/// drop it) must not drag the frame: the estimator removes that observation
+/// and keeps the sample.
+#[test]
+fn reflection_in_a_reference_sample_is_removed_not_fitted() {
+    use lhgeo_geometry::estimate::ObservationRejectReason;
+    use lhgeo_geometry::SampleRole;
+    let mut config = SceneConfig::preset_a();
+    config.reference_averaging = 50;
+    let clean = simulate(&config);
+    for role in [SampleRole::Origin, SampleRole::XAxis, SampleRole::XyPlane] {
+        let i = clean.session.samples.iter().position(|s| s.role == role).unwrap();
+        assert!(clean.session.samples[i].angles.len() >= 3, "{role:?} sees {}", clean.session.samples[i].angles.len());
+        let mut sim = clean.clone();
+        let (&bs, v) = sim.session.samples[i].angles.iter_mut().next().unwrap();
+        // 0.01°: ~25 σ of an averaged sample, too small for the initial
+        // estimate's consensus to notice; fitted, it doubles the error
+        v.0[2].horizontal += 0.01f64.to_radians();
+        let s = solve(&sim, &opts(&config));
+        let (e, e_clean) =
+            (errors(&s.world_from_bs, &sim), errors(&solve(&clean, &opts(&config)).world_from_bs, &clean));
+        assert!(s.termination().unwrap().is_converged(), "{role:?}: {:?}", s.refine);
+        assert!(s.world_from_cf.contains_key(&i), "{role:?} sample kept");
+        assert!(
+            s.rejected_observations.iter().any(|r| r.session_index == i
+                && r.bs == bs
+                && matches!(r.reason, ObservationRejectReason::Residual { .. })),
+            "{role:?}: the reflected observation is listed as rejected: {:?}",
+            s.rejected_observations.iter().filter(|r| r.session_index == i).collect::<Vec<_>>()
+        );
+        assert!(
+            e.pos_mean < 1.15 * e_clean.pos_mean,
+            "{role:?}: error {} m vs clean {} m",
+            e.pos_mean,
+            e_clean.pos_mean
+        );
+    }
 }
