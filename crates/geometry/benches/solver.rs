@@ -8,7 +8,9 @@
 //! Filters: `a` (4 BS × 200), `b` (8 × 400, ≤ 4 visible), `c` (σ = 2e-4),
 //! `outliers` (5 % up to 3°, with its clean twin), `multi` (multi-room
 //! chain), `iter` (cost of one LM step), `crb` (30 seeds each of A and C),
-//! `big10k`, `big` (16 BS × 10k / 30k / 100k samples).
+//! `big10k`, `big` (16 BS × 10k / 30k / 100k samples), `seeds` (A, B, C and
+//! the outlier scene over 10–30 seeds each: means of the errors, the figure
+//! to compare, since one seed is one draw of the gauge noise).
 //! Times are wall clock of `estimate` (best of the repetitions), split by
 //! stage from `Solution::timings`.
 //!
@@ -228,6 +230,39 @@ fn iteration_cost(name: &str, c: SceneConfig, reps: usize) {
     );
 }
 
+/// One scene over `seeds` seeds: the mean over seeds of the per-seed mean
+/// and max station error, how many converged, the fraction of samples kept
+/// and the median time. A single seed is one draw of the gauge (the
+/// origin, x-axis and xy-plane samples' noise dominates the world-frame
+/// error) and swings by 2× between seeds; the mean over seeds is the figure
+/// to compare.
+fn seeds(name: &str, base: SceneConfig, seeds: u64) -> f64 {
+    let (mut mean, mut max, mut kept, mut conv) = (0.0, 0.0, 0.0, 0usize);
+    let mut times = Vec::new();
+    for k in 0..seeds {
+        let mut c = averaged(base.clone());
+        c.seed = 2000 + k;
+        let sim = simulate(&c);
+        let (s, t) = run(&sim, &opts(&c));
+        let e = errs(&s.world_from_bs, &sim);
+        let est = sim.session.samples.iter().filter(|x| x.role != SampleRole::Verification).count();
+        mean += e.mean / seeds as f64;
+        max += e.max / seeds as f64;
+        kept += s.world_from_cf.len() as f64 / est as f64 / seeds as f64;
+        conv += usize::from(s.termination().is_some_and(|x| x.is_converged()));
+        times.push(t);
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "seeds {name:<16} {seeds} seeds: BS pos err mean {:.4} mm, max {:.4} mm (means over seeds) | converged {conv}/{seeds} | kept {:.1}% | median time {:.2} ms",
+        mean * 1e3,
+        max * 1e3,
+        kept * 100.0,
+        times[times.len() / 2] * 1e3
+    );
+    mean
+}
+
 fn main() {
     let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
@@ -257,6 +292,21 @@ fn main() {
     if want("crb") {
         crb("A", SceneConfig::preset_a(), 4e-5, 30);
         crb("C", SceneConfig::preset_c(), 2e-4, 30);
+    }
+    if want("seeds") {
+        seeds("A", SceneConfig::preset_a(), 30);
+        seeds("B", SceneConfig::preset_b(), 10);
+        seeds("C", SceneConfig::preset_c(), 30);
+        let mut clean = SceneConfig::preset_outliers();
+        clean.outliers.fraction = 0.0;
+        let ec = seeds("outliers clean", clean, 30);
+        let eo = seeds("outliers 5%", SceneConfig::preset_outliers(), 30);
+        println!("seeds outliers     error ratio vs clean twin (means over seeds): {:.3}", eo / ec);
+        // What more floor samples buy: four xy-plane samples instead of one.
+        for (n, mut c) in [("A 4 xy-plane", SceneConfig::preset_a()), ("C 4 xy-plane", SceneConfig::preset_c())] {
+            c.xy_plane_samples = 4;
+            seeds(n, c, 30);
+        }
     }
     if want("big10k") {
         report("16x10000", &averaged(SceneConfig::preset_16_bs(10_000)), 1);
