@@ -37,7 +37,8 @@
 //! above `reject_sigmas·σ̂` (σ̂ corrected for the fitted degrees of
 //! freedom) is removed (a sample left with fewer than `min_base_stations`
 //! stations is rejected; the origin, x-axis and xy-plane samples define the
-//! frame and the scale, so they lose their worst stations only while
+//! frame and the scale, so they lose their worst stations only above
+//! `reference_reject_factor` (3) times the threshold and only while
 //! `min_base_stations` remain: a persistent reflection in a static
 //! recording, which the import's packet filter cannot see, is removed, the
 //! sample itself never). Samples and
@@ -144,6 +145,13 @@ pub struct RobustOptions {
     pub max_rounds: usize,
     /// Remove observations with a residual above `reject_sigmas · σ̂` (None: keep all).
     pub reject_sigmas: Option<f64>,
+    /// Reference samples (origin, x-axis, xy-plane) lose an observation only
+    /// above `reference_reject_factor` times that threshold (whitened by
+    /// their weight). They define the frame: on a 19 m hall one station less
+    /// in the x-axis sample turns its yaw by centimetres at the far wall, so
+    /// only a clear reflection is worth it, not a marginal residual of an
+    /// imperfect model. Default 3.
+    pub reference_reject_factor: f64,
     /// Finish with plain least squares (maximum likelihood on the inliers).
     pub final_squared: bool,
     /// After the robust rounds, re-admit samples and observations that the
@@ -162,6 +170,7 @@ impl Default for RobustOptions {
             scale_sigmas: 2.0,
             max_rounds: 1,
             reject_sigmas: Some(6.0),
+            reference_reject_factor: 3.0,
             final_squared: true,
             readmit: true,
             round_function_tolerance: 1e-6,
@@ -503,6 +512,14 @@ impl Estimator {
         if xy.is_empty() {
             return Err(EstimateError::MissingXyPlane);
         }
+        // one station: cflib refuses; the caller can offer both candidates (crate::single)
+        let mut seen =
+            session.samples.iter().filter(|s| s.role != SampleRole::Verification).flat_map(|s| s.angles.keys());
+        if let Some(&first) = seen.next() {
+            if seen.all(|b| *b == first) {
+                return Err(EstimateError::Initial(InitialError::SingleBaseStation { bs: first }));
+            }
+        }
         let need = options.min_base_stations.max(2);
         let mut candidates = Vec::new();
         let mut rejected = Vec::new();
@@ -822,17 +839,22 @@ impl Estimator {
             let stats = r.problem().observation_stats(r.state());
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
             let sessions = r.problem().sample_session_indices();
+            let ref_thr = thr * robust.reference_reject_factor.max(1.0);
             for s in &stats {
-                if s.max_abs_whitened > thr {
+                let limit =
+                    if self.session.samples[sessions[s.sample]].role == SampleRole::Space { thr } else { ref_thr };
+                if s.max_abs_whitened > limit {
                     per_sample.entry(s.sample).or_default().push((s.bs, s.max_abs_whitened));
                 }
             }
             let need = self.options.min_base_stations.max(2);
             for (j, mut bad) in per_sample {
                 let si = r.problem().sample_session_indices()[j];
+                let mut limit = thr;
                 if self.session.samples[sessions[j]].role != SampleRole::Space {
                     // a reference sample defines the frame or the scale: it
                     // loses its worst stations only while `need` remain
+                    limit = ref_thr;
                     let spare = r.problem().observations_of(j).count().saturating_sub(need);
                     bad.sort_by(|a, b| b.1.total_cmp(&a.1));
                     bad.truncate(spare);
@@ -845,7 +867,7 @@ impl Estimator {
                         bs: r.problem().bs_ids()[b],
                         reason: ObservationRejectReason::Residual {
                             max_abs_residual_rad: m / sw,
-                            threshold_rad: thr / sw,
+                            threshold_rad: limit / sw,
                         },
                     });
                 }
