@@ -310,7 +310,7 @@ pub enum InitialError {
         samples: Vec<usize>,
     },
     /// The whole session sees only one base station: use [`single_bs_candidates`].
-    #[error("the session sees only base station {bs}; use the single-base-station candidates")]
+    #[error("only base station {bs} is seen: one station has two candidate geometries (`lhgeo solve` writes both); add a second station to solve normally")]
     SingleBaseStation {
         /// The only id.
         bs: BsId,

@@ -22,6 +22,7 @@ pub mod initial;
 pub mod ippe;
 pub mod model;
 pub mod sim;
+pub mod single;
 pub mod types;
 
 pub use types::*;
