@@ -10,8 +10,10 @@ use lhgeo_formats::{
     StreamLog, SystemConfigFile,
 };
 use lhgeo_geometry::diagnostics::evaluate;
-use lhgeo_geometry::estimate::{estimate, EstimateOptions, Progress as EstimateProgress};
+use lhgeo_geometry::estimate::{estimate, EstimateError, EstimateOptions, Progress as EstimateProgress};
+use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
+use lhgeo_geometry::single::single_bs_geometries;
 use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
 
 use crate::output::{check_output_dir, read_text, write_all_atomic, write_atomic, Progress};
@@ -64,8 +66,15 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 return Err(CliError::Usage(format!("--reference-weight must be > 0, got {reference_weight}")));
             }
             let options = EstimateOptions { reference_sample_weight: reference_weight, ..Default::default() };
-            let solution = estimate(&sess, &options, &mut on_progress)
-                .map_err(|e| CliError::Estimate { path: session.clone(), source: e })?;
+            let solution = match estimate(&sess, &options, &mut on_progress) {
+                Ok(s) => s,
+                Err(EstimateError::Initial(InitialError::SingleBaseStation { .. })) => {
+                    let system_type = calib_file.as_ref().map_or(SystemType::Lh2, |c| c.system_type);
+                    let calibrations = calib_file.map(|c| c.calibs).unwrap_or_default();
+                    return solve_single_station(&sess, session, out, &options, system_type, calibrations, &progress);
+                }
+                Err(e) => return Err(CliError::Estimate { path: session.clone(), source: e }),
+            };
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;
             let rep =
                 report::of_solution(&sess, &session.display().to_string(), kind.name(), &solution, parse_ms, total_ms);
@@ -309,6 +318,58 @@ fn session_text(session: &Session, out: &Path) -> Result<String, CliError> {
     } else {
         write_session_yaml(session).map_err(|source| CliError::Format { path: out.to_path_buf(), source })
     }
+}
+
+/// A session that sees one base station: cflib refuses it, we write both
+/// candidate geometries (crate docs of `lhgeo_geometry::single`): the more
+/// plausible one to `out`, the other beside it as `<stem>.candidate-2.yaml`.
+fn solve_single_station(
+    sess: &Session,
+    session: &Path,
+    out: &Path,
+    options: &EstimateOptions,
+    system_type: SystemType,
+    calibrations: std::collections::BTreeMap<lhgeo_geometry::BsId, lhgeo_geometry::Calibration>,
+    progress: &Progress,
+) -> Result<ExitCode, CliError> {
+    let geos = single_bs_geometries(sess, options.reference_distance_m)
+        .map_err(|e| CliError::Usage(format!("{}: single base station: {e}", session.display())))?;
+    let second = out.with_file_name(format!(
+        "{}.candidate-2.{}",
+        out.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default(),
+        out.extension().map(|s| s.to_string_lossy()).unwrap_or("yaml".into())
+    ));
+    let texts: Vec<String> = geos
+        .iter()
+        .map(|g| {
+            lhgeo_formats::write_system_config(&SystemConfig {
+                system_type,
+                geometries: [(g.bs, g.world_from_bs)].into_iter().collect(),
+                calibrations: calibrations.clone(),
+            })
+        })
+        .collect();
+    let paths = [out, second.as_path()];
+    let outputs: Vec<(&Path, &str)> = paths.iter().copied().zip(texts.iter().map(|t| t.as_str())).collect();
+    write_all_atomic(&outputs)?;
+    progress.note(format!(
+        "only base station {} is seen: {} candidate geometries (one station cannot resolve the mirror ambiguity)",
+        geos.first().map_or(0, |g| g.bs),
+        geos.len()
+    ));
+    for (g, p) in geos.iter().zip(paths) {
+        let t = g.world_from_bs.translation.vector;
+        progress.note(format!(
+            "  {}: position ({:.3}, {:.3}, {:.3}) m, reference decks tilted up to {:.2}° from the floor → {}",
+            if std::ptr::eq(p, out) { "more plausible" } else { "alternative" },
+            t.x,
+            t.y,
+            t.z,
+            g.floor_tilt_rad.to_degrees(),
+            p.display()
+        ));
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 pub fn read_config(path: &Path) -> Result<SystemConfigFile, CliError> {

@@ -457,3 +457,40 @@ fn missing_output_directory_fails_before_solving_and_writes_nothing() {
     assert!(!out.exists());
     assert_eq!(only_file(t.path()), vec!["sim.yaml", "truth.yaml"]);
 }
+
+/// One base station: cflib refuses; `solve` writes both candidate
+/// geometries, the plausible one (right on a noise-free scene) to `--out`.
+#[test]
+fn solve_single_station_writes_both_candidates() {
+    use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
+    use lhgeo_geometry::SampleRole;
+    let mut c = SceneConfig::preset_a();
+    c.noise = NoiseModel { sigma: 0.0, domain: NoiseDomain::Lh2 };
+    let mut sim = simulate(&c);
+    let bs = *sim
+        .scene
+        .world_from_bs
+        .keys()
+        .find(|b| sim.session.samples.iter().filter(|s| s.role != SampleRole::Space).all(|s| s.angles.contains_key(b)))
+        .expect("a station every reference sample sees");
+    for smp in &mut sim.session.samples {
+        smp.angles.retain(|b, _| *b == bs);
+    }
+    sim.session.samples.retain(|smp| !smp.angles.is_empty());
+    let t = tempfile::tempdir().unwrap();
+    let session = t.path().join("one.yaml");
+    std::fs::write(&session, lhgeo_formats::write_session_yaml(&sim.session).unwrap()).unwrap();
+    let out = t.path().join("geo.yaml");
+    let o = lhgeo(&["solve", s(&session), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 candidate geometries"), "{}", stderr(&o));
+    assert_eq!(only_file(t.path()), ["geo.candidate-2.yaml", "geo.yaml", "one.yaml"]);
+    let truth = sim.scene.world_from_bs[&bs].translation.vector;
+    for (name, tol) in [("geo.yaml", 1e-6), ("geo.candidate-2.yaml", 0.01)] {
+        let text = std::fs::read_to_string(t.path().join(name)).unwrap();
+        let cfg = SystemConfigFile::parse(&text).unwrap().to_system_config();
+        assert_eq!(cfg.geometries.keys().copied().collect::<Vec<_>>(), [bs], "{name}");
+        let d = (cfg.geometries[&bs].translation.vector - truth).norm();
+        assert!(d < tol, "{name}: {d} m from the truth");
+    }
+}
