@@ -146,7 +146,17 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             }
             Ok(if rep.usable { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
-        Command::Simulate { preset, seed, space_samples, verification_samples, noise, noise_domain, out, truth } => {
+        Command::Simulate {
+            preset,
+            seed,
+            space_samples,
+            verification_samples,
+            noise,
+            noise_domain,
+            reference_averaging,
+            out,
+            truth,
+        } => {
             let mut cfg = match preset {
                 Preset::A => SceneConfig::preset_a(),
                 Preset::B => SceneConfig::preset_b(),
@@ -169,6 +179,9 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                     return Err(CliError::Usage(format!("--noise must be a finite σ ≥ 0 rad, got {sigma}")));
                 }
                 cfg.noise.sigma = *sigma;
+            }
+            if let Some(n) = reference_averaging {
+                cfg.reference_averaging = *n as usize;
             }
             if let Some(d) = noise_domain {
                 cfg.noise = NoiseModel {

@@ -152,6 +152,11 @@ pub enum Command {
         /// Noise domain (default: the preset's).
         #[arg(long, value_enum)]
         noise_domain: Option<NoiseDomainArg>,
+        /// Packets averaged into each reference sample (origin, x-axis,
+        /// xy-plane): their noise σ is divided by √N (default: the preset's, 1
+        /// = single shot; cflib's averaging reader takes about 50).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+        reference_averaging: Option<u32>,
         /// Session to write (`.jsonl` → stream log, else cflib session YAML).
         #[arg(long)]
         out: PathBuf,

@@ -198,6 +198,56 @@ fn simulate_writes_session_and_truth() {
     assert_eq!(o.status.code(), Some(2));
 }
 
+#[test]
+fn simulate_reference_averaging_shrinks_reference_noise_only() {
+    let t = tempfile::tempdir().unwrap();
+    let truth = t.path().join("truth.yaml");
+    let run = |n: &str| {
+        let out = t.path().join(format!("sim-{n}.yaml"));
+        let o = lhgeo(&[
+            "simulate",
+            "-q",
+            "--space-samples",
+            "20",
+            "--verification-samples",
+            "0",
+            "--reference-averaging",
+            n,
+            "--out",
+            s(&out),
+            "--truth",
+            s(&truth),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        parse_session_yaml(&std::fs::read_to_string(&out).unwrap()).unwrap()
+    };
+    // Same seed: the noise draws are the same, only scaled by 1/√N on the
+    // reference samples. N = 10⁶ is the truth to within 4e-8 rad.
+    let (single, fifty, exact) = (run("1"), run("50"), run("1000000"));
+    let mut spread = [0.0f64; 2];
+    for ((a, b), c) in single.samples.iter().zip(&fifty.samples).zip(&exact.samples) {
+        let reference = a.role != lhgeo_geometry::SampleRole::Space;
+        for (id, va) in &a.angles {
+            let (vb, vc) = (&b.angles[id], &c.angles[id]);
+            for k in 0..4 {
+                let d1 = (va.0[k].horizontal - vc.0[k].horizontal).abs() + (va.0[k].vertical - vc.0[k].vertical).abs();
+                let d50 = (vb.0[k].horizontal - vc.0[k].horizontal).abs() + (vb.0[k].vertical - vc.0[k].vertical).abs();
+                if reference {
+                    spread[0] += d1;
+                    spread[1] += d50;
+                } else {
+                    assert_eq!(va.0[k], vb.0[k], "space samples must not change");
+                }
+            }
+        }
+    }
+    let ratio = spread[0] / spread[1];
+    assert!((6.0..8.5).contains(&ratio), "reference noise ratio 1 vs 50 packets: {ratio} (√50 ≈ 7.07)");
+    let o =
+        lhgeo(&["simulate", "--reference-averaging", "0", "--out", s(&t.path().join("x.yaml")), "--truth", s(&truth)]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
 fn import_lighthouse16(dir: &Path, out: &Path) -> Output {
     let f = |n: &str| dir.join(n).to_str().unwrap().to_string();
     let args = vec![
