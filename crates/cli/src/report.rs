@@ -25,6 +25,9 @@ pub struct Report {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refinement: Option<Refinement>,
     pub residual_rms_rad: Option<f64>,
+    /// `evaluate` only: median over the evaluated samples of each one's residual RMS.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sample_residual_median_rad: Option<f64>,
     pub crossing_beam_m: Option<Stats>,
     pub verification: Option<Verification>,
     pub warnings: Vec<String>,
@@ -304,6 +307,7 @@ pub fn of_solution(
             scale: sol.alignment.scale,
         }),
         residual_rms_rad: Some(d.residual_rms_rad),
+        sample_residual_median_rad: None,
         crossing_beam_m: stats(&d.crossing_beam),
         verification: (!d.verification.is_empty()).then(|| Verification {
             samples: d.verification.len(),
@@ -410,6 +414,7 @@ pub fn of_evaluation(
         base_stations,
         refinement: None,
         residual_rms_rad: ev.residual_rms_rad,
+        sample_residual_median_rad: median(ev.samples.iter().filter_map(|e| e.residual_rms_rad).collect()),
         crossing_beam_m: stats(&ev.crossing_beam),
         verification: (!ver.is_empty()).then(|| Verification {
             samples: ver.len(),
@@ -418,5 +423,15 @@ pub fn of_evaluation(
                 .then(|| (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()),
         }),
         warnings,
+    }
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
     }
 }

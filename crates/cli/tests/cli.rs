@@ -374,6 +374,8 @@ fn solve_and_evaluate_a_simulated_session() {
     let r = report_json(&ev);
     check_report_schema(&r, "evaluate");
     assert!(r["residual_rms_rad"].as_f64().unwrap() < 1e-4);
+    let median = r["sample_residual_median_rad"].as_f64().unwrap();
+    assert!(median > 0.0 && median < 1e-4, "per-sample residual median {median}");
 }
 
 #[test]
