@@ -5,7 +5,8 @@ Imports the recording with `lhgeo import-raw` (read from its folder, never copie
 split seed holds back a seeded random 20 % of the space samples (fit.yaml keeps every reference
 sample, held.yaml gets the held-back ones), solves fit.yaml with lhgeo and with cflib
 (run_cflib.py, ~90 s), and evaluates held.yaml with `lhgeo evaluate` against both solutions and
-the committed Lighthouse_x16.yaml. Prints markdown tables; runs are cached in --work.
+the committed Lighthouse_x16.yaml. Prints markdown tables; runs are cached in --work (delete
+a split's result.json to redo its lhgeo steps, its cflib.json to redo cflib).
 
     /work/venv-cflib/bin/python tools/cflib-compare/real.py --lhgeo $CARGO_TARGET_DIR/release/lhgeo \\
         --data /work/shared/data/lighthouse16 --seeds 1,2,3
@@ -104,8 +105,9 @@ def one(args, seed, session):
     r = json.loads((d / 'ours.json').read_text())
     res['ours'] = {'converged': r['converged'], 'usable': r['usable'], 'time_s': r['timings_ms']['total'] / 1e3,
                    'used': r['samples']['used'], 'total': r['samples']['total']}
-    p, _ = run([args.python, HERE / 'run_cflib.py', fit, '--out', d / 'cflib.yaml', '--report', d / 'cflib.json'])
-    check(p, 'run_cflib')
+    if not (d / 'cflib.json').exists():  # minutes: kept when only lhgeo changed (delete it to redo)
+        p, _ = run([args.python, HERE / 'run_cflib.py', fit, '--out', d / 'cflib.yaml', '--report', d / 'cflib.json'])
+        check(p, 'run_cflib')
     c = json.loads((d / 'cflib.json').read_text())
     res['cflib'] = {'converged': c['has_converged'], 'usable': c['progress_is_ok'], 'time_s': c['estimate_geometry_s'],
                     'load_ippe_s': c['load_and_ippe_s'], 'used': c['samples']['used'],
