@@ -14,8 +14,10 @@ use std::collections::BTreeMap;
 use lhgeo_formats::GroupingOptions;
 use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
 use lhgeo_geometry::diagnostics::Weakness;
-use lhgeo_geometry::estimate::{EstimateOptions, Estimator, Solution, Stage as EstStage};
+use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
+use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
+use lhgeo_geometry::single::single_bs_geometries;
 use lhgeo_geometry::{Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
@@ -186,10 +188,50 @@ impl Job {
                             cost: None,
                         })
                     }
+                    Err(EstimateError::Initial(InitialError::SingleBaseStation { .. })) => {
+                        self.single_station(&session)
+                    }
                     Err(e) => self.unsolvable(e),
                 }
             }
         }
+    }
+
+    /// One station: both candidate geometries (lhgeo_geometry::single); the
+    /// more plausible one is shown, the row says how far the other is.
+    fn single_station(&self, session: &Session) -> StepOutcome {
+        let geos = match single_bs_geometries(session, EstimateOptions::default().reference_distance_m) {
+            Ok(g) if !g.is_empty() => g,
+            Ok(_) => return self.unsolvable("one base station, but no candidate geometry"),
+            Err(e) => return self.unsolvable(e),
+        };
+        let best = &geos[0];
+        let config = SystemConfig {
+            system_type: SystemType::Lh2,
+            geometries: [(best.bs, best.world_from_bs)].into_iter().collect(),
+            calibrations: BTreeMap::new(),
+        };
+        let mut r = self.config_result(&config);
+        r.termination = Some("one base station: no refinement, the more plausible of its two geometries".into());
+        let mut note = format!(
+            "only one station: of its two candidate geometries this one lays the reference decks flat on the floor \
+             (within {:.2}°)",
+            best.floor_tilt_rad.to_degrees()
+        );
+        if let Some(alt) = geos.get(1) {
+            let d = (alt.world_from_bs.translation.vector - best.world_from_bs.translation.vector).norm();
+            note += &format!(
+                "; the other one is {:.1} mm away and tilts them by up to {:.1}°",
+                d * 1e3,
+                alt.floor_tilt_rad.to_degrees()
+            );
+        }
+        note += ". One station places itself only as well as single samples allow (centimetres to decimetres \
+                 at 3–5 m); a second station gives millimetres";
+        for row in &mut r.base_stations {
+            row.warnings.push(note.clone());
+        }
+        StepOutcome::Done(Box::new(r))
     }
 
     fn config_result(&self, config: &SystemConfig) -> JobResult {

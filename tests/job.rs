@@ -102,3 +102,31 @@ fn a_system_config_is_shown_without_solving() {
     assert!(r.base_stations.iter().all(|b| b.position_m.is_some()));
     assert!(r.base_stations.len() >= 2);
 }
+
+/// The demo reduced to one station: no solve (cflib refuses), the more
+/// plausible of its two geometries, with a note saying so.
+#[test]
+fn a_single_station_session_shows_its_more_plausible_geometry() {
+    let mut session = lhgeo_formats::parse_session_yaml(std::str::from_utf8(DEMO).unwrap()).expect("demo");
+    let bs = session
+        .samples
+        .iter()
+        .filter(|s| s.role != lhgeo_geometry::SampleRole::Space && s.role != lhgeo_geometry::SampleRole::Verification)
+        .map(|s| s.angles.keys().copied().collect::<std::collections::BTreeSet<_>>())
+        .reduce(|a, b| a.intersection(&b).copied().collect())
+        .and_then(|common| common.into_iter().next())
+        .expect("a station every reference sample sees");
+    for s in &mut session.samples {
+        s.angles.retain(|b, _| *b == bs);
+    }
+    session.samples.retain(|s| !s.angles.is_empty());
+    let bytes = lhgeo_formats::write_session_yaml(&session).unwrap().into_bytes();
+    let result = run(&mut Job::start("one.yaml", bytes), |_| {}).expect("a geometry, not an error");
+    assert_eq!(result.world_from_bs.keys().copied().collect::<Vec<_>>(), [bs]);
+    // the geometry crate's choice (its accuracy is tested there: one
+    // single-shot sample per reference role at 5 m is decimetres)
+    let want = lhgeo_geometry::single::single_bs_geometries(&session, 1.0).unwrap();
+    assert_eq!(result.world_from_bs[&bs], want[0].world_from_bs);
+    assert!(result.base_stations[0].warnings.iter().any(|w| w.contains("two candidate geometries")));
+    assert!(result.config_yaml.is_some());
+}
