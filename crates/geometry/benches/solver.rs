@@ -8,7 +8,8 @@
 //! Filters: `a` (4 BS × 200), `b` (8 × 400, ≤ 4 visible), `c` (σ = 2e-4),
 //! `outliers` (5 % up to 3°, with its clean twin), `multi` (multi-room
 //! chain), `iter` (cost of one LM step), `crb` (30 seeds each of A and C),
-//! `big10k`, `big` (16 BS × 10k / 30k / 100k samples), `seeds` (A, B, C and
+//! `big10k`, `big` (16 BS × 10k / 30k / 100k samples), `warm` (re-solve
+//! after adding samples, warm-started from the previous solution), `seeds` (A, B, C and
 //! the outlier scene over 10–30 seeds each: means of the errors, the figure
 //! to compare, since one seed is one draw of the gauge noise).
 //! Times are wall clock of `estimate` (best of the repetitions), split by
@@ -263,6 +264,42 @@ fn seeds(name: &str, base: SceneConfig, seeds: u64) -> f64 {
     mean
 }
 
+/// Incremental re-solve (the UI re-solves after every sample): solve the
+/// scene without its last `k` space samples, then re-solve with them added
+/// via `Estimator::warm_start`; compare with a cold solve of the whole scene.
+fn warm(name: &str, c: SceneConfig, k: usize, reps: usize) {
+    use lhgeo_geometry::estimate::{drive, Estimator};
+    let c = averaged(c);
+    let sim = simulate(&c);
+    let o = opts(&c);
+    let last_space = sim.session.samples.iter().rposition(|x| x.role == SampleRole::Space).expect("space samples");
+    let mut prefix = sim.session.clone();
+    for _ in 0..k {
+        prefix.samples.remove(last_space - k + 1);
+    }
+    let previous = estimate(&prefix, &o, &mut |_| ControlFlow::Continue(())).expect("prefix");
+    let (mut best_warm, mut best_cold, mut iters) = (f64::INFINITY, f64::INFINITY, 0);
+    let mut err = (0.0, 0.0);
+    for _ in 0..reps {
+        let t = Instant::now();
+        let mut e = Estimator::warm_start(sim.session.clone(), o.clone(), &previous).expect("warm");
+        drive(&mut e, &mut |_| ControlFlow::Continue(())).expect("drive");
+        let s = e.into_solution().expect("solution");
+        best_warm = best_warm.min(t.elapsed().as_secs_f64());
+        iters = s.refine.iterations;
+        let (sol, t_cold) = run(&sim, &o);
+        best_cold = best_cold.min(t_cold);
+        err = (errs(&s.world_from_bs, &sim).mean, errs(&sol.world_from_bs, &sim).mean);
+    }
+    println!(
+        "warm {name:<8} +{k} samples: warm start {:.2} ms ({iters} iterations) vs cold {:.2} ms | BS pos err mean warm {:.4} mm, cold {:.4} mm",
+        best_warm * 1e3,
+        best_cold * 1e3,
+        err.0 * 1e3,
+        err.1 * 1e3
+    );
+}
+
 fn main() {
     let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
@@ -288,6 +325,11 @@ fn main() {
     if want("iter") {
         iteration_cost("A", SceneConfig::preset_a(), 50);
         iteration_cost("16x10k", SceneConfig::preset_16_bs(10_000), 3);
+    }
+    if want("warm") {
+        warm("A", SceneConfig::preset_a(), 1, 20);
+        warm("B", SceneConfig::preset_b(), 1, 10);
+        warm("16x10k", SceneConfig::preset_16_bs(10_000), 10, 1);
     }
     if want("crb") {
         crb("A", SceneConfig::preset_a(), 4e-5, 30);
