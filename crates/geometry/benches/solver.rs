@@ -207,10 +207,12 @@ fn iteration_cost(name: &str, c: SceneConfig, reps: usize) {
     };
     let mut best = f64::INFINITY;
     for _ in 0..reps {
-        let mut o = RefineOptions::default();
-        o.function_tolerance = 0.0;
-        o.parameter_tolerance = 0.0;
-        o.max_iterations = 10;
+        let o = RefineOptions {
+            function_tolerance: 0.0,
+            parameter_tolerance: 0.0,
+            max_iterations: 10,
+            ..Default::default()
+        };
         let mut r = Refiner::new(p.clone(), st.clone(), o).expect("refiner");
         let t = Instant::now();
         let mut n = 0;

@@ -844,8 +844,9 @@ impl Estimator {
         }
         // re-admit what the initial estimate dropped but the refined geometry explains
         let need = self.options.min_base_stations.max(2);
-        let mut readd_obs: BTreeMap<usize, Vec<(BsId, crate::types::BsVectors)>> = BTreeMap::new();
-        let mut readmit: Vec<(usize, Pose, Vec<(BsId, crate::types::BsVectors)>)> = Vec::new();
+        type Observations = Vec<(BsId, crate::types::BsVectors)>;
+        let mut readd_obs: BTreeMap<usize, Observations> = BTreeMap::new();
+        let mut readmit: Vec<(usize, Pose, Observations)> = Vec::new();
         if let (Some(thr), true) = (thr_opt, robust.readmit) {
             let (problem, state) = (r.problem(), r.state());
             let deck = &self.session.deck;

@@ -655,7 +655,8 @@ impl Prefilter {
 fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (Pose, PairLink)> {
     // Co-visible (sample, block, block) per pair, in sample order; the
     // hypotheses are built one pair at a time (bounded memory).
-    let mut members_of: BTreeMap<(BsId, BsId), Vec<(u32, u16, u16)>> = BTreeMap::new();
+    type Members = Vec<(u32, u16, u16)>;
+    let mut members_of: BTreeMap<(BsId, BsId), Members> = BTreeMap::new();
     for (si, sample) in blocks.iter().enumerate() {
         for (a, bi) in sample.iter().enumerate() {
             for (b, bj) in sample.iter().enumerate().skip(a + 1) {

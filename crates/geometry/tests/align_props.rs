@@ -7,8 +7,11 @@ use lhgeo_geometry::Pose;
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 
+/// (origin, x-axis sample, floor samples, stations).
+type World = (Point3<f64>, Point3<f64>, Vec<Point3<f64>>, Vec<Point3<f64>>);
+
 /// A world configuration: origin, x-axis at `d` on +X, floor samples, stations above.
-fn world(d: f64) -> (Point3<f64>, Point3<f64>, Vec<Point3<f64>>, Vec<Point3<f64>>) {
+fn world(d: f64) -> World {
     (
         Point3::origin(),
         Point3::new(d, 0.0, 0.0),

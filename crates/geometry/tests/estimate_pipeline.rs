@@ -27,11 +27,11 @@ fn aim(bs: Vector3<f64>, target: Vector3<f64>) -> UnitQuaternion<f64> {
 
 fn angles(bs: &Pose, cf: &Pose, deck: &DeckGeometry, noise: &mut dyn FnMut() -> f64) -> BsVectors {
     let mut a = [Lh1Angles { horizontal: 0.0, vertical: 0.0 }; 4];
-    for k in 0..4 {
-        let mut l = lh1_of_point(&(bs.inverse() * (cf * deck.sensors[k])));
+    for (ak, sensor) in a.iter_mut().zip(&deck.sensors) {
+        let mut l = lh1_of_point(&(bs.inverse() * (cf * sensor)));
         l.horizontal += noise();
         l.vertical += noise();
-        a[k] = l;
+        *ak = l;
     }
     BsVectors(a)
 }

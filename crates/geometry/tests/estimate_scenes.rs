@@ -203,8 +203,7 @@ fn reference_weight_is_estimated_from_the_residuals() {
     c.xy_plane_samples = 6;
     c.noise = lhgeo_geometry::sim::NoiseModel { sigma: 4e-5, domain: lhgeo_geometry::sim::NoiseDomain::Lh1 };
     let sim = simulate(&c);
-    let mut o = EstimateOptions::default();
-    o.reference_sample_weight_auto = true;
+    let o = EstimateOptions { reference_sample_weight_auto: true, ..Default::default() };
     let s = solve(&sim, &o);
     let w = s.reference_sample_weight;
     // 9 reference samples: the variance ratio is estimated to a few tens of percent

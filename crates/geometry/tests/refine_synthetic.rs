@@ -56,14 +56,14 @@ fn scene(seed: u64, n_bs: usize, n: usize, sigma: f64, max_bs: usize) -> Scene {
         let mut obs: Vec<(BsId, BsVectors)> = Vec::new();
         for (b, bs) in true_world_from_bs.iter().enumerate() {
             let mut a = [Lh1Angles { horizontal: 0.0, vertical: 0.0 }; 4];
-            for k in 0..4 {
-                let p = bs.inverse() * (cf * deck.sensors[k]);
+            for (ak, sensor) in a.iter_mut().zip(&deck.sensors) {
+                let p = bs.inverse() * (cf * sensor);
                 let mut l = lh1_of_point(&p);
                 if sigma > 0.0 {
                     l.horizontal += noise.sample(&mut rng);
                     l.vertical += noise.sample(&mut rng);
                 }
-                a[k] = l;
+                *ak = l;
             }
             obs.push((b as BsId, BsVectors(a)));
         }
@@ -206,8 +206,7 @@ fn huber_loss_resists_gross_outliers() {
     }
     let solve = |loss: RobustLoss| {
         let problem = Problem::new(s.deck, &[0, 1, 2, 3], &s.samples).unwrap();
-        let mut o = RefineOptions::default();
-        o.loss = loss;
+        let o = RefineOptions { loss, ..Default::default() };
         let mut r = Refiner::new(problem, perturbed_state(&s, 11), o).unwrap();
         r.run(&mut |_| ControlFlow::Continue(()));
         max_bs_position_error_sim(r.state(), &s)
