@@ -25,8 +25,11 @@
 //! homography Jacobian `J` at the model origin and the image point `v`).
 //! 1. Model: the sensors in a plane frame (centroid at 0, plane z = 0):
 //!    `mᵢ ∈ ℝ²`. `cf_from_plane` comes from the scatter matrix's eigenvectors.
-//! 2. Homography `H` (model plane → image) by the normalised DLT (Hartley),
-//!    scaled so that `H₃₃ = 1`.
+//! 2. Homography `H` (model plane → image), scaled so that `H₃₃ = 1`. With
+//!    exactly 4 points (the deck) it is the exact interpolating homography,
+//!    in closed form through the unit square (see *Four-point homography*
+//!    below; the deck's half `M` is computed once per deck in [`IppeDeck`]);
+//!    with more points, the normalised DLT (Hartley) by an SVD.
 //! 3. Its Jacobian at the model origin (the paper's first-order expansion):
 //!    `J = [[H₁₁ − H₃₁H₁₃, H₁₂ − H₃₂H₁₃], [H₂₁ − H₃₁H₂₃, H₂₂ − H₃₂H₂₃]]`, and the
 //!    image of the origin `v = (H₁₃, H₂₃)`.
@@ -44,6 +47,22 @@
 //!    (the paper solves the same system in closed form).
 //! 8. Reprojection error: RMS over the 8 LH1 angles (rad) of
 //!    `lh1(bs_from_cf · sensor) − measured`.
+//!
+//! ## Four-point homography
+//! Four correspondences in general position (no three collinear) determine
+//! the homography exactly (8 equations, 8 unknowns), so the DLT's SVD only
+//! finds its exact null vector. Instead, `H = Q·M`: `M` maps the model points
+//! onto the unit square's corners `(0,0), (1,0), (1,1), (0,1)` and `Q` maps
+//! those corners onto the image points `q₀…q₃`. `Q` has a closed form (the
+//! square-to-quadrilateral map, Heckbert 1989, *Fundamentals of Texture
+//! Mapping and Image Warping*, §2.2.3), derived here as follows. With
+//! `Q = [[a, b, c], [d, e, f], [g, h, 1]]`, the corner `(0,0) ↦ q₀` gives
+//! `(c, f) = q₀`; `(1,0) ↦ q₁` and `(0,1) ↦ q₃` give
+//! `(a, d) = q₁ − q₀ + g·q₁` and `(b, e) = q₃ − q₀ + h·q₃`; then `(1,1) ↦ q₂`
+//! leaves the 2×2 linear system `g·(q₁ − q₂) + h·(q₃ − q₂) = q₀ − q₁ + q₂ − q₃`
+//! (Cramer's rule; `g = h = 0`, an affine map, when the quad is a
+//! parallelogram). Its determinant vanishes iff `q₁, q₂, q₃` are collinear.
+//! `M = P⁻¹` with `P` the same map onto the model points.
 
 #![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > 0.0)` deliberately also rejects NaN
 
@@ -82,6 +101,8 @@ pub fn ippe(deck: &DeckGeometry, angles: &BsVectors) -> Vec<IppeCandidate> {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct IppeDeck {
     model: [Point2<f64>; 4],
+    /// `M`: model plane → unit square (module docs, *Four-point homography*).
+    square_from_model: Matrix3<f64>,
     plane_from_cf: Pose,
     bs_from_c: Pose,
 }
@@ -98,7 +119,8 @@ impl IppeDeck {
             0.0, 1.0, 0.0,
         ));
         let bs_from_c = Pose::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&bs_from_c));
-        Some(IppeDeck { model, plane_from_cf: cf_from_plane.inverse(), bs_from_c })
+        let square_from_model = square_from_quad(&model)?;
+        Some(IppeDeck { model, square_from_model, plane_from_cf: cf_from_plane.inverse(), bs_from_c })
     }
 
     /// [`ippe`] for the deck this was made from.
@@ -113,8 +135,12 @@ impl IppeDeck {
             }
             image[i] = Point2::new(a.horizontal.tan(), a.vertical.tan());
         }
-        let mut out: Vec<IppeCandidate> = ippe_planar(&self.model, &image)
+        let Some(h) = homography4(&self.square_from_model, &image) else {
+            return Vec::new();
+        };
+        let mut out: Vec<IppeCandidate> = ippe_from_homography(&h, &self.model, &image)
             .into_iter()
+            .flatten()
             .filter_map(|(r, t)| {
                 let c_from_plane = Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
                 let bs_from_cf = self.bs_from_c * c_from_plane * self.plane_from_cf;
@@ -182,20 +208,73 @@ fn normalising_transform(pts: &[Point2<f64>]) -> Option<Matrix3<f64>> {
     let n = pts.len() as f64;
     let c = pts.iter().fold(Vector2::zeros(), |s, p| s + p.coords) / n;
     let mean_dist = pts.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
-    if !(mean_dist > 0.0) || !mean_dist.is_finite() {
+    if !(mean_dist > 0.0) || !mean_dist.is_finite() || !spread_in_2d(pts, &c) {
         return None;
     }
-    // Collinear points (e.g. a deck seen edge-on) have no homography.
+    let s = std::f64::consts::SQRT_2 / mean_dist;
+    Some(Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0))
+}
+
+/// Whether `pts` (centroid `c`) are not (nearly) collinear: collinear points
+/// (e.g. a deck seen edge-on) have no homography.
+fn spread_in_2d(pts: &[Point2<f64>], c: &Vector2<f64>) -> bool {
     let scatter = pts.iter().fold(Matrix2::zeros(), |m, p| {
         let d = p.coords - c;
         m + d * d.transpose()
     });
     let tr = scatter.trace();
-    if !(scatter.determinant() > 1e-12 * tr * tr) {
+    scatter.determinant() > 1e-12 * tr * tr
+}
+
+/// `Q`: the homography taking the unit square's corners `(0,0), (1,0), (1,1),
+/// (0,1)` onto `q[0..4]`, with `Q₃₃ = 1` (module docs, *Four-point
+/// homography*). Computed about the quad's centroid (better conditioned when
+/// the quad is small and far from the origin, as a deck's image is).
+/// `None` if `q₁, q₂, q₃` are (nearly) collinear or the input is not finite.
+fn square_to_quad(q: &[Point2<f64>; 4]) -> Option<Matrix3<f64>> {
+    let c = (q[0].coords + q[1].coords + q[2].coords + q[3].coords) / 4.0;
+    let [p0, p1, p2, p3] = q.map(|p| p.coords - c);
+    let d1 = p1 - p2;
+    let d3 = p3 - p2;
+    let sum = p0 - p1 + p2 - p3;
+    let det = d1.x * d3.y - d3.x * d1.y;
+    // Relative test: `det` scales with the square of the quad's size.
+    let size = d1.norm_squared().max(d3.norm_squared());
+    if !(det.abs() > 1e-12 * size) || !det.is_finite() {
         return None;
     }
-    let s = std::f64::consts::SQRT_2 / mean_dist;
-    Some(Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0))
+    let g = (sum.x * d3.y - d3.x * sum.y) / det;
+    let h = (d1.x * sum.y - sum.x * d1.y) / det;
+    let col0 = p1 - p0 + p1 * g;
+    let col1 = p3 - p0 + p3 * h;
+    // Centred map, then the translation back by `c` (pre-multiplication).
+    let (a, d) = (col0.x + c.x * g, col0.y + c.y * g);
+    let (b, e) = (col1.x + c.x * h, col1.y + c.y * h);
+    Some(Matrix3::new(a, b, p0.x + c.x, d, e, p0.y + c.y, g, h, 1.0))
+}
+
+/// `M`: the homography taking the four model points onto the unit square
+/// (the inverse of [`square_to_quad`]); `None` if degenerate.
+fn square_from_quad(model: &[Point2<f64>; 4]) -> Option<Matrix3<f64>> {
+    let m = square_to_quad(model)?.try_inverse()?;
+    m.iter().all(|x| x.is_finite()).then_some(m)
+}
+
+/// The exact 4-point homography `image ≃ H · model` as `Q·M`, with
+/// `M = square_from_model` (from [`square_from_quad`]), scaled to `H₃₃ = 1`.
+/// `None` for collinear or degenerate image points (the same collinearity
+/// test as the DLT path).
+fn homography4(square_from_model: &Matrix3<f64>, image: &[Point2<f64>; 4]) -> Option<Matrix3<f64>> {
+    let c = image.iter().fold(Vector2::zeros(), |s, p| s + p.coords) / 4.0;
+    if !spread_in_2d(image, &c) {
+        return None;
+    }
+    let h = square_to_quad(image)? * square_from_model;
+    if !(h[(2, 2)].abs() > 1e-12 * h.norm()) {
+        return None;
+    }
+    let h = h / h[(2, 2)];
+    h.iter().all(|x| x.is_finite()).then_some(h)
 }
 
 /// Normalised DLT homography `image ≃ H · model`, scaled to `H₃₃ = 1`.
@@ -253,14 +332,35 @@ fn homography_with(model: &[Point2<f64>], image: &[Point2<f64>], allow_fixed: bo
 /// IPPE in the paper's setting: planar model points (plane z = 0, centred on
 /// the origin for best conditioning) and normalised image points of a
 /// +z-looking camera. Returns 0–2 `(c_from_plane rotation, translation)`
-/// with the plane in front of the camera (`t_z > 0`), unsorted.
+/// with the plane in front of the camera (`t_z > 0`), unsorted. Exactly 4
+/// points use the closed-form homography, more the DLT (module docs).
 pub fn ippe_planar(model: &[Point2<f64>], image: &[Point2<f64>]) -> Vec<(Rotation3<f64>, Vector3<f64>)> {
     if model.len() < 4 || model.len() != image.len() {
         return Vec::new();
     }
-    let Some(h) = homography(model, image) else {
+    let h = match (<&[Point2<f64>; 4]>::try_from(model), <&[Point2<f64>; 4]>::try_from(image)) {
+        // Exactly 4 points: the closed-form homography (module docs). The
+        // model must be spread in 2-D too (the DLT path tests both).
+        (Ok(m), Ok(q)) if spread_in_2d(model, &(m.iter().fold(Vector2::zeros(), |s, p| s + p.coords) / 4.0)) => {
+            square_from_quad(m).and_then(|sm| homography4(&sm, q))
+        }
+        (Ok(_), Ok(_)) => None,
+        _ => homography(model, image),
+    };
+    let Some(h) = h else {
         return Vec::new();
     };
+    ippe_from_homography(&h, model, image).into_iter().flatten().collect()
+}
+
+/// Steps 3–7 from the homography `h` (`H₃₃ = 1`): the 0–2 solutions with
+/// the plane in front of the camera.
+fn ippe_from_homography(
+    h: &Matrix3<f64>,
+    model: &[Point2<f64>],
+    image: &[Point2<f64>],
+) -> [Option<(Rotation3<f64>, Vector3<f64>)>; 2] {
+    let none = [None, None];
     // Step 3: Jacobian of the homography at the model origin, image of the origin.
     let j = Matrix2::new(
         h[(0, 0)] - h[(2, 0)] * h[(0, 2)],
@@ -286,12 +386,12 @@ pub fn ippe_planar(model: &[Point2<f64>], image: &[Point2<f64>]) -> Vec<(Rotatio
         rv[(1, 1)] - v.y * rv[(2, 1)],
     );
     let Some(b_inv) = b.try_inverse() else {
-        return Vec::new();
+        return none;
     };
     let a = b_inv * j;
     let gamma = largest_singular_value_2x2(&a);
     if !(gamma > 0.0) || !gamma.is_finite() {
-        return Vec::new();
+        return none;
     }
     let r = a / gamma;
     let b1 = (1.0 - r[(0, 0)].powi(2) - r[(1, 0)].powi(2)).max(0.0).sqrt();
@@ -306,8 +406,8 @@ pub fn ippe_planar(model: &[Point2<f64>], image: &[Point2<f64>]) -> Vec<(Rotatio
     let m1 = Matrix3::from_columns(&[col1, col2, col3]);
     let flip = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1.0));
     let m2 = flip * m1 * flip;
-    let mut out = Vec::with_capacity(2);
-    for m in [m1, m2] {
+    let mut out = none;
+    for (m, slot) in [m1, m2].into_iter().zip(out.iter_mut()) {
         let rm = rv * m;
         // Start the projection onto SO(3) from the Gram–Schmidt rotation of
         // `rm` (a few iterations instead of dozens from the identity; the
@@ -315,7 +415,7 @@ pub fn ippe_planar(model: &[Point2<f64>], image: &[Point2<f64>]) -> Vec<(Rotatio
         let rot = Rotation3::from_matrix_eps(&rm, 1e-12, 100, gram_schmidt(&rm).unwrap_or_else(Rotation3::identity));
         if let Some(tr) = translation_least_squares(&rot, model, image) {
             if tr.z > 0.0 {
-                out.push((rot, tr));
+                *slot = Some((rot, tr));
             }
         }
     }
@@ -376,16 +476,174 @@ fn translation_least_squares(
 mod tests {
     use super::*;
 
-    /// The fixed-size SVD path gives bit-identical homographies.
-    #[test]
-    fn fixed_size_homography_is_identical() {
-        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
-        let mut rnd = move || {
+    type Quad = [Point2<f64>; 4];
+
+    fn rng(seed: u64) -> impl FnMut() -> f64 {
+        let mut x: u64 = seed;
+        move || {
             x ^= x << 13;
             x ^= x >> 7;
             x ^= x << 17;
             (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        }
+    }
+
+    /// Plane model of the default deck and the image of a random pose
+    /// (1–6 m in front, tilted up to ±0.6 rad, anywhere in a ±0.8 field):
+    /// (model, image, true rotation, true translation).
+    fn random_view(rnd: &mut impl FnMut() -> f64) -> (Quad, Quad, Rotation3<f64>, Vector3<f64>) {
+        let deck = IppeDeck::new(&DeckGeometry::default()).expect("deck");
+        let r = Rotation3::from_euler_angles(1.2 * rnd(), 1.2 * rnd(), 6.0 * rnd());
+        let z = 3.5 + 5.0 * rnd();
+        let t = Vector3::new(1.6 * rnd() * z, 1.6 * rnd() * z, z);
+        let image = deck.model.map(|m| {
+            let p = r * Vector3::new(m.x, m.y, 0.0) + t;
+            Point2::new(p.x / p.z, p.y / p.z)
+        });
+        (deck.model, image, r, t)
+    }
+
+    fn rel_diff(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+        (a - b).norm() / a.norm().max(b.norm())
+    }
+
+    /// The closed-form square-to-quad map interpolates its four corners.
+    #[test]
+    fn square_to_quad_maps_the_corners() {
+        let mut rnd = rng(0x1234_5678_9abc_def1);
+        let corners = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)];
+        for _ in 0..2000 {
+            let c = Vector2::new(3.0 * rnd(), 3.0 * rnd());
+            let s = 10f64.powf(4.0 * rnd());
+            let q: [Point2<f64>; 4] = std::array::from_fn(|_| Point2::from(c + Vector2::new(rnd(), rnd()) * s));
+            let Some(h) = square_to_quad(&q) else { continue };
+            for (k, (x, y)) in corners.iter().enumerate() {
+                let p = h * Vector3::new(*x, *y, 1.0);
+                let err = (Vector2::new(p.x / p.z, p.y / p.z) - q[k].coords).norm();
+                assert!(err <= 1e-9 * (s + c.norm()), "corner {k}: {err} (scale {s})");
+            }
+        }
+        // Collinear q₁, q₂, q₃: no homography.
+        let line = [Point2::new(0.0, 1.0), Point2::new(0.0, 0.0), Point2::new(1.0, 0.0), Point2::new(2.0, 0.0)];
+        assert!(square_to_quad(&line).is_none());
+    }
+
+    /// Noise-free exactness: `H·mᵢ ≃ qᵢ` for the deck's image under random poses.
+    #[test]
+    fn four_point_homography_is_exact() {
+        let mut rnd = rng(0x0bad_cafe_f00d_1234);
+        for _ in 0..2000 {
+            let (model, image, _, _) = random_view(&mut rnd);
+            let sm = square_from_quad(&model).expect("model");
+            let h = homography4(&sm, &image).expect("homography");
+            assert_eq!(h[(2, 2)], 1.0);
+            for (m, q) in model.iter().zip(&image) {
+                let p = h * m.to_homogeneous();
+                let err = (Vector2::new(p.x / p.z, p.y / p.z) - q.coords).norm();
+                assert!(err < 1e-13, "{err}");
+            }
+        }
+    }
+
+    /// The closed form equals the DLT's exact solution (4 points: the DLT
+    /// null vector is exact too), on deck views and on random quads.
+    #[test]
+    fn four_point_homography_matches_dlt() {
+        let mut rnd = rng(0x5eed_5eed_5eed_5eed);
+        let mut worst: f64 = 0.0;
+        for i in 0..4000 {
+            let (model, image) = if i % 2 == 0 {
+                let (m, q, _, _) = random_view(&mut rnd);
+                // noisy image: still exactly 4 points, still one exact homography
+                (m, q.map(|p| p + Vector2::new(rnd(), rnd()) * 2e-4))
+            } else {
+                let m: [Point2<f64>; 4] = std::array::from_fn(|_| Point2::new(0.03 * rnd(), 0.03 * rnd()));
+                (m, std::array::from_fn(|_| Point2::new(rnd(), rnd())))
+            };
+            let dlt = homography_with(&model, &image, false);
+            let fast = square_from_quad(&model).and_then(|sm| homography4(&sm, &image));
+            match (dlt, fast) {
+                (Some(a), Some(b)) => {
+                    let d = rel_diff(&a, &b);
+                    // random quads can be arbitrarily ill-conditioned (near-collinear triples)
+                    if i % 2 == 0 {
+                        assert!(d < 1e-9, "view {i}: {d}");
+                        worst = worst.max(d);
+                    }
+                }
+                (a, b) => assert!(i % 2 == 1, "view {i}: dlt {a:?} fast {b:?}"),
+            }
+        }
+        assert!(worst < 1e-9, "{worst}");
+    }
+
+    /// Angle between two rotations (quaternion form: `Rotation3::angle_to`
+    /// is NaN by `acos` rounding at 0).
+    fn ang(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
+        UnitQuaternion::from_rotation_matrix(a).angle_to(&UnitQuaternion::from_rotation_matrix(b))
+    }
+
+    /// The fast path of `ippe_planar` gives the SVD path's poses (noise-free:
+    /// the true pose, up to rounding; noisy: the same two candidates).
+    #[test]
+    fn ippe_fast_path_matches_svd_path() {
+        let mut rnd = rng(0xfeed_beef_dead_0042);
+        for i in 0..2000 {
+            let (model, image, r_true, t_true) = random_view(&mut rnd);
+            let image =
+                if i % 2 == 0 { image } else { image.map(|p| p + Vector2::new(rnd(), rnd()) * 1e-4 / t_true.z) };
+            let fast = ippe_planar(&model, &image);
+            let h = homography_with(&model, &image, false).expect("dlt");
+            let slow: Vec<_> = ippe_from_homography(&h, &model, &image).into_iter().flatten().collect();
+            assert_eq!(fast.len(), slow.len(), "view {i}");
+            for ((rf, tf), (rs, ts)) in fast.iter().zip(&slow) {
+                // both differ from the truth by up to ~1e-8 near fronto-parallel views (see below)
+                assert!(ang(rf, rs) < 1e-7, "view {i}: {}", ang(rf, rs));
+                assert!((tf - ts).norm() < 1e-7 * t_true.norm(), "view {i}: {}", (tf - ts).norm());
+            }
+            if i % 2 == 0 {
+                let best =
+                    fast.iter().min_by(|a, b| ang(&a.0, &r_true).total_cmp(&ang(&b.0, &r_true))).expect("a candidate");
+                assert!(ang(&best.0, &r_true) < 1e-7, "view {i}: {}", ang(&best.0, &r_true));
+                assert!((best.1 - t_true).norm() < 1e-7 * t_true.norm(), "view {i}");
+            }
+        }
+    }
+
+    /// Noise-free, the fast path is as accurate as the SVD path against the
+    /// truth (the rotation error of either is ~1e-10 typically and ~1e-8 at
+    /// worst: near views where the plane faces the camera ray, step 5's
+    /// `b = √(1 − ‖r‖²)` turns rounding ε into √ε).
+    #[test]
+    fn ippe_fast_path_is_as_accurate_as_svd_path() {
+        let mut rnd = rng(0x0123_4567_89ab_cdef);
+        let n = 4000;
+        let (mut sum_fast, mut sum_svd, mut max_fast) = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..n {
+            let (model, image, r_true, t_true) = random_view(&mut rnd);
+            let best = |c: Vec<(Rotation3<f64>, Vector3<f64>)>| {
+                c.iter()
+                    .map(|(r, t)| (ang(r, &r_true), (t - t_true).norm() / t_true.norm()))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .expect("a candidate")
+            };
+            let (rf, tf) = best(ippe_planar(&model, &image));
+            let h = homography_with(&model, &image, false).expect("dlt");
+            let (rs, _) = best(ippe_from_homography(&h, &model, &image).into_iter().flatten().collect());
+            assert!(tf < 1e-7, "{tf}");
+            sum_fast += rf * rf;
+            sum_svd += rs * rs;
+            max_fast = max_fast.max(rf);
+        }
+        let (rms_fast, rms_svd) = ((sum_fast / n as f64).sqrt(), (sum_svd / n as f64).sqrt());
+        assert!(rms_fast < 1e-9 && rms_fast < 2.0 * rms_svd, "rms fast {rms_fast:e} svd {rms_svd:e}");
+        assert!(max_fast < 1e-7, "{max_fast:e}");
+    }
+
+    /// The fixed-size SVD path gives bit-identical homographies.
+    #[test]
+    fn fixed_size_homography_is_identical() {
+        let mut rnd = rng(0x9e37_79b9_7f4a_7c15);
         let bits = |m: Option<Matrix3<f64>>| m.map(|m| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
         for _ in 0..2000 {
             let model: Vec<Point2<f64>> = (0..4).map(|_| Point2::new(0.03 * rnd(), 0.03 * rnd())).collect();
