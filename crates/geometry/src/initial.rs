@@ -441,6 +441,37 @@ fn ndist(a: &Pose, b: &Pose, tol: Tol) -> f64 {
     dr.max(dp)
 }
 
+/// Relative margin of the trig-free bounds below (far above their rounding).
+const BOUND_MARGIN: f64 = 1e-9;
+
+/// `(s, c) = (‖v‖, |w|)` of the relative rotation `(w, v) = a.rotation_to(b)`,
+/// as `UnitQuaternion::angle_to` computes it: the angle is `2·atan2(s, c)`.
+/// Bounds without trig: `2s/√(s² + c²) ≤ angle ≤ 2s/c` (`sin θ ≤ θ ≤ tan θ`
+/// for θ = atan2(s, c) ∈ [0, π/2]).
+#[inline]
+fn rel_rotation_sc(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> (f64, f64) {
+    let d = a.rotation_to(b);
+    (d.imag().norm(), d.w.abs())
+}
+
+/// [`ndist`], or `None` when it is certainly `≥ bound` (then the exact value
+/// is not needed: the caller keeps the smallest value below `bound`).
+#[inline]
+fn ndist_below(a: &Pose, b: &Pose, tol: Tol, bound: f64) -> Option<f64> {
+    let dp = (a.translation.vector - b.translation.vector).norm() / tol.pos;
+    if dp >= bound {
+        return None;
+    }
+    let (s, c) = rel_rotation_sc(&a.rotation, &b.rotation);
+    let lower = 2.0 * s / (s * s + c * c).sqrt() / tol.rot;
+    if lower * (1.0 - BOUND_MARGIN) >= bound {
+        return None;
+    }
+    // exactly `ndist`: the same operations as `angle_to`
+    let dr = s.atan2(c) * 2.0 / tol.rot;
+    Some(dr.max(dp))
+}
+
 /// Weighted robust (Huber IRLS) mean of poses; `w_rot`/`w_pos` are inverse
 /// variances; the normalised residual uses them. Empty input → `None`.
 fn robust_mean(items: &[(Pose, f64, f64)]) -> Option<Pose> {
@@ -449,15 +480,17 @@ fn robust_mean(items: &[(Pose, f64, f64)]) -> Option<Pose> {
     }
     let mut k = vec![1.0; items.len()];
     let mut mean = items[0].0;
+    let mut flip = vec![false; items.len()];
     for _ in 0..5 {
         let reference = mean.rotation;
         let mut q = Vector3::zeros();
         let mut qw = 0.0;
         let mut p = Vector3::zeros();
         let (mut sr, mut sp) = (0.0, 0.0);
-        for (&(pose, wr, wp), &ki) in items.iter().zip(&k) {
+        for ((&(pose, wr, wp), &ki), fi) in items.iter().zip(&k).zip(flip.iter_mut()) {
             let mut qi = pose.rotation.into_inner();
-            if qi.dot(&reference.into_inner()) < 0.0 {
+            *fi = qi.dot(&reference.into_inner()) < 0.0;
+            if *fi {
                 qi = -qi;
             }
             q += qi.imag() * wr * ki;
@@ -472,11 +505,30 @@ fn robust_mean(items: &[(Pose, f64, f64)]) -> Option<Pose> {
         let rot = UnitQuaternion::from_quaternion(Quaternion::from_parts(qw / sr, q / sr));
         mean = Pose::from_parts(Translation3::from(p / sp), rot);
         // Huber weights, threshold 2 (normalised residual).
-        for ((pose, wr, wp), ki) in items.iter().zip(k.iter_mut()) {
-            let z = (pose.rotation.angle_to(&mean.rotation).powi(2) * wr
-                + (pose.translation.vector - mean.translation.vector).norm_squared() * wp)
-                .sqrt();
-            *ki = if z <= 2.0 { 1.0 } else { 2.0 / z };
+        let mut same = true;
+        for (((pose, wr, wp), ki), &fi) in items.iter().zip(k.iter_mut()).zip(&flip) {
+            let dp2 = (pose.translation.vector - mean.translation.vector).norm_squared() * wp;
+            let (s, c) = rel_rotation_sc(&pose.rotation, &mean.rotation);
+            // Certainly z ≤ 2 (angle ≤ 2s/c): the weight is 1 without the trig.
+            let upper = 2.0 * s / c;
+            let new = if (upper * upper * wr + dp2) * (1.0 + BOUND_MARGIN) <= 4.0 {
+                1.0
+            } else {
+                // exactly `angle_to`'s operations
+                let z = ((s.atan2(c) * 2.0).powi(2) * wr + dp2).sqrt();
+                if z <= 2.0 {
+                    1.0
+                } else {
+                    2.0 / z
+                }
+            };
+            same &= new == *ki && (pose.rotation.into_inner().dot(mean.rotation.as_ref()) < 0.0) == fi;
+            *ki = new;
+        }
+        // Same weights and sign choices: every further iteration would
+        // reproduce this mean exactly.
+        if same {
+            break;
         }
     }
     mean.translation.vector.iter().all(|x| x.is_finite()).then_some(mean)
@@ -738,9 +790,11 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
         for o in &list {
             let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
             // First closest combination (as `Iterator::min_by`).
+            // (A combination that certainly cannot beat the closest so far is skipped.)
             let mut closest: Option<(f64, &Pose)> = None;
             for g in o.hyps() {
-                let z = ndist(&seed, g, tol);
+                let bound = closest.map_or(f64::INFINITY, |c| c.0);
+                let Some(z) = ndist_below(&seed, g, tol, bound) else { continue };
                 if closest.is_none_or(|(c, _)| z.total_cmp(&c).is_lt()) {
                     closest = Some((z, g));
                 }
@@ -927,9 +981,16 @@ fn resolve(
             .iter()
             .map(|&(i, b, w)| {
                 let tol = ctx.tol(2.0 * b.sigma_rot.powi(2), 2.0 * b.sigma_pos.powi(2));
-                (0..b.bs_from_cf.len())
-                    .map(|k| (i, k, ndist(mean, &hyp(b, w, k), tol)))
-                    .fold((i, 0, f64::INFINITY), |a, c| if c.2 < a.2 { c } else { a })
+                // the first smallest distance (candidates that cannot beat it are skipped)
+                let mut best = (i, 0, f64::INFINITY);
+                for k in 0..b.bs_from_cf.len() {
+                    if let Some(z) = ndist_below(mean, &hyp(b, w, k), tol, best.2) {
+                        if z < best.2 {
+                            best = (i, k, z);
+                        }
+                    }
+                }
+                best
             })
             .collect()
     };
