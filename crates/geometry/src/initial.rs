@@ -84,6 +84,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::ippe::{ippe, IppeCandidate, IppeDeck};
+use crate::residual::atan2_small;
 use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
 
 /// Options of [`initial_estimate`]. Defaults are tuned on the simulator's
@@ -436,16 +437,26 @@ impl Ctx<'_> {
 
 /// Normalised distance of two poses (≤ 1 = agree).
 fn ndist(a: &Pose, b: &Pose, tol: Tol) -> f64 {
-    let dr = a.rotation.angle_to(&b.rotation) / tol.rot;
+    let (s, c) = rel_rotation_sc(&a.rotation, &b.rotation);
+    let dr = angle_of_sc(s, c) / tol.rot;
     let dp = (a.translation.vector - b.translation.vector).norm() / tol.pos;
     dr.max(dp)
+}
+
+/// The rotation angle `2·atan2(s, c)` of [`rel_rotation_sc`]: the same as
+/// `UnitQuaternion::angle_to` to rounding, by a series for small angles
+/// (crate::residual::atan2_small).
+#[inline]
+fn angle_of_sc(s: f64, c: f64) -> f64 {
+    2.0 * atan2_small(s, c)
 }
 
 /// Relative margin of the trig-free bounds below (far above their rounding).
 const BOUND_MARGIN: f64 = 1e-9;
 
 /// `(s, c) = (‖v‖, |w|)` of the relative rotation `(w, v) = a.rotation_to(b)`,
-/// as `UnitQuaternion::angle_to` computes it: the angle is `2·atan2(s, c)`.
+/// as `UnitQuaternion::angle_to` computes it: the angle is `2·atan2(s, c)`
+/// ([`angle_of_sc`]).
 /// Bounds without trig: `2s/√(s² + c²) ≤ angle ≤ 2s/c` (`sin θ ≤ θ ≤ tan θ`
 /// for θ = atan2(s, c) ∈ [0, π/2]).
 #[inline]
@@ -467,8 +478,8 @@ fn ndist_below(a: &Pose, b: &Pose, tol: Tol, bound: f64) -> Option<f64> {
     if lower * (1.0 - BOUND_MARGIN) >= bound {
         return None;
     }
-    // exactly `ndist`: the same operations as `angle_to`
-    let dr = s.atan2(c) * 2.0 / tol.rot;
+    // exactly `ndist`
+    let dr = angle_of_sc(s, c) / tol.rot;
     Some(dr.max(dp))
 }
 
@@ -514,8 +525,7 @@ fn robust_mean(items: &[(Pose, f64, f64)]) -> Option<Pose> {
             let new = if (upper * upper * wr + dp2) * (1.0 + BOUND_MARGIN) <= 4.0 {
                 1.0
             } else {
-                // exactly `angle_to`'s operations
-                let z = ((s.atan2(c) * 2.0).powi(2) * wr + dp2).sqrt();
+                let z = (angle_of_sc(s, c).powi(2) * wr + dp2).sqrt();
                 if z <= 2.0 {
                     1.0
                 } else {
@@ -1286,4 +1296,37 @@ pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>,
     let up = |c: &SingleBsCandidate| (c.world_from_bs.rotation * Vector3::z()).z;
     out.sort_by(|a, b| up(b).total_cmp(&up(a)).then(a.origin_reprojection_rms.total_cmp(&b.origin_reprojection_rms)));
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The trig-free rotation distance is `angle_to` to rounding, and the
+    /// bounds of `ndist_below` / `robust_mean` hold.
+    #[test]
+    fn rotation_distance_and_bounds() {
+        let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for i in 0..20000 {
+            let a = UnitQuaternion::from_euler_angles(6.0 * rnd(), 3.0 * rnd(), 6.0 * rnd());
+            let size = [1e-6, 1e-3, 0.04, 0.5, 3.0][i % 5];
+            let b = a * UnitQuaternion::from_scaled_axis(Vector3::new(rnd(), rnd(), rnd()) * size);
+            let exact = a.angle_to(&b);
+            let (s, c) = rel_rotation_sc(&a, &b);
+            let fast = angle_of_sc(s, c);
+            assert!((exact - fast).abs() <= 1e-15 * (1.0 + exact), "{exact} vs {fast}");
+            let lower = 2.0 * s / (s * s + c * c).sqrt();
+            let upper = 2.0 * s / c;
+            assert!(
+                lower * (1.0 - BOUND_MARGIN) <= fast && fast <= upper * (1.0 + BOUND_MARGIN),
+                "{lower} {fast} {upper}"
+            );
+        }
+    }
 }

@@ -46,7 +46,8 @@
 //!    perspective equations `u·(Rm + t)_z = (Rm + t)_x`, `w·(Rm + t)_z = (Rm + t)_y`
 //!    (the paper solves the same system in closed form).
 //! 8. Reprojection error: RMS over the 8 LH1 angles (rad) of
-//!    `lh1(bs_from_cf · sensor) − measured`.
+//!    `lh1(bs_from_cf · sensor) − measured`, evaluated without trig from the
+//!    image points' tangents (`reprojection_rms_tan`).
 //!
 //! ## Four-point homography
 //! Four correspondences in general position (no three collinear) determine
@@ -71,6 +72,7 @@ use nalgebra::{
 };
 
 use crate::model::lh1_of_point;
+use crate::residual::atan2_small;
 use crate::types::{BsVectors, DeckGeometry, Pose};
 
 /// One IPPE solution.
@@ -144,7 +146,7 @@ impl IppeDeck {
             .filter_map(|(r, t)| {
                 let c_from_plane = Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
                 let bs_from_cf = self.bs_from_c * c_from_plane * self.plane_from_cf;
-                let rms = reprojection_rms(deck, angles, &bs_from_cf)?;
+                let rms = reprojection_rms_tan(deck, &image, &bs_from_cf)?;
                 Some(IppeCandidate { bs_from_cf, reprojection_rms: rms })
             })
             .collect();
@@ -164,6 +166,27 @@ pub fn reprojection_rms(deck: &DeckGeometry, angles: &BsVectors, bs_from_cf: &Po
         }
         let m = lh1_of_point(&p);
         sum += (m.horizontal - a.horizontal).powi(2) + (m.vertical - a.vertical).powi(2);
+    }
+    let rms = (sum / 8.0).sqrt();
+    rms.is_finite().then_some(rms)
+}
+
+/// [`reprojection_rms`] to rounding (more accurate: no difference of two
+/// large angles), given the measured angles' tangents `image` (the IPPE
+/// image points) — no trig in the common case: for `x > 0` and a measured
+/// angle `m` with `tan m = u`, `atan2(y, x) − m = atan2(y − u·x, x + u·y)`
+/// (rotate `(x, y)` by `−m` and divide by `cos m > 0`), evaluated by
+/// crate::residual::atan2_small.
+fn reprojection_rms_tan(deck: &DeckGeometry, image: &[Point2<f64>; 4], bs_from_cf: &Pose) -> Option<f64> {
+    let mut sum = 0.0;
+    for (s, q) in deck.sensors.iter().zip(image) {
+        let p = bs_from_cf * s;
+        if !(p.x > 0.0) {
+            return None;
+        }
+        let dh = atan2_small(p.y - q.x * p.x, p.x + q.x * p.y);
+        let dv = atan2_small(p.z - q.y * p.x, p.x + q.y * p.z);
+        sum += dh * dh + dv * dv;
     }
     let rms = (sum / 8.0).sqrt();
     rms.is_finite().then_some(rms)
@@ -638,6 +661,35 @@ mod tests {
         let (rms_fast, rms_svd) = ((sum_fast / n as f64).sqrt(), (sum_svd / n as f64).sqrt());
         assert!(rms_fast < 1e-9 && rms_fast < 2.0 * rms_svd, "rms fast {rms_fast:e} svd {rms_svd:e}");
         assert!(max_fast < 1e-7, "{max_fast:e}");
+    }
+
+    /// The trig-free reprojection RMS equals the definition to rounding.
+    #[test]
+    fn tangent_reprojection_matches_definition() {
+        let mut rnd = rng(0x7777_1234_abcd_0001);
+        let deck = DeckGeometry::default();
+        let prepared = IppeDeck::new(&deck).expect("deck");
+        for i in 0..2000 {
+            let r = UnitQuaternion::from_euler_angles(1.2 * rnd(), 1.2 * rnd(), 6.0 * rnd());
+            let x = 1.0 + 5.0 * (rnd() + 0.5);
+            let pose = Pose::from_parts(Translation3::new(x, 1.6 * rnd() * x, 1.6 * rnd() * x), r);
+            // measured: the true angles plus noise from 0 up to 0.1 rad (both branches)
+            let sigma = [0.0, 1e-5, 1e-3, 0.1][i % 4];
+            let mut angles = BsVectors(deck.sensors.map(|s| lh1_of_point(&(pose * s))));
+            for a in angles.0.iter_mut() {
+                a.horizontal += sigma * rnd();
+                a.vertical += sigma * rnd();
+            }
+            let image = angles.0.map(|a| Point2::new(a.horizontal.tan(), a.vertical.tan()));
+            let exact = reprojection_rms(&deck, &angles, &pose).expect("in front");
+            let fast = reprojection_rms_tan(&deck, &image, &pose).expect("in front");
+            assert!((exact - fast).abs() < 1e-14, "{i}: {exact} vs {fast}");
+            // and the candidates' RMS is that of their poses
+            for c in prepared.ippe(&deck, &angles) {
+                let e = reprojection_rms(&deck, &angles, &c.bs_from_cf).expect("in front");
+                assert!((e - c.reprojection_rms).abs() < 1e-14, "{i}: {e} vs {}", c.reprojection_rms);
+            }
+        }
     }
 
     /// The fixed-size SVD path gives bit-identical homographies.

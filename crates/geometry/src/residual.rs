@@ -92,12 +92,20 @@ impl From<&Lh1Angles> for MeasuredAngles {
 pub fn angle_residual(x: f64, y: f64, cos_m: f64, sin_m: f64) -> f64 {
     let xr = x * cos_m + y * sin_m;
     let yr = y * cos_m - x * sin_m;
-    if xr > 0.0 && yr.abs() < 0.02 * xr {
-        let t = yr / xr;
+    -atan2_small(yr, xr)
+}
+
+/// `y.atan2(x)` to rounding, without the libm call when the angle is small:
+/// for `x > 0` and `|y| < 0.02·x` the odd Taylor series of `atan(y/x)` to
+/// t⁷ (truncation < t⁹/9 < 6e-17 rad), otherwise `atan2`.
+#[inline]
+pub fn atan2_small(y: f64, x: f64) -> f64 {
+    if x > 0.0 && y.abs() < 0.02 * x {
+        let t = y / x;
         let t2 = t * t;
-        -(t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0)))))
+        t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0))))
     } else {
-        -yr.atan2(xr)
+        y.atan2(x)
     }
 }
 

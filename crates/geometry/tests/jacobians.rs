@@ -107,3 +107,18 @@ fn fast_angle_residual_matches_atan2() {
         assert!((exact - fast).abs() < 1e-14, "m {m} phi {phi}: {exact} vs {fast}");
     }
 }
+
+#[test]
+fn atan2_small_matches_atan2() {
+    use lhgeo_geometry::residual::atan2_small;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for i in 0..20000 {
+        // small angles (series branch, also at its 0.02 edge) and anywhere (atan2 branch)
+        let phi: f64 = if i % 2 == 0 { rng.random_range(-0.021..0.021) } else { rng.random_range(-3.2..3.2) };
+        let r: f64 = rng.random_range(1e-3..10.0);
+        let (x, y) = (r * phi.cos(), r * phi.sin());
+        let (exact, fast) = (y.atan2(x), atan2_small(y, x));
+        // the series' truncation (< 6e-17 rad, documented) plus rounding
+        assert!((exact - fast).abs() <= 6e-17 + 4.0 * f64::EPSILON * exact.abs(), "phi {phi}: {exact} vs {fast}");
+    }
+}
