@@ -84,6 +84,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::ippe::{ippe, IppeCandidate, IppeDeck};
+use crate::residual::atan2_small;
 use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
 
 /// Options of [`initial_estimate`]. Defaults are tuned on the simulator's
@@ -436,9 +437,50 @@ impl Ctx<'_> {
 
 /// Normalised distance of two poses (≤ 1 = agree).
 fn ndist(a: &Pose, b: &Pose, tol: Tol) -> f64 {
-    let dr = a.rotation.angle_to(&b.rotation) / tol.rot;
+    let (s, c) = rel_rotation_sc(&a.rotation, &b.rotation);
+    let dr = angle_of_sc(s, c) / tol.rot;
     let dp = (a.translation.vector - b.translation.vector).norm() / tol.pos;
     dr.max(dp)
+}
+
+/// The rotation angle `2·atan2(s, c)` of [`rel_rotation_sc`]: the same as
+/// `UnitQuaternion::angle_to` to rounding, by a series for small angles
+/// (crate::residual::atan2_small).
+#[inline]
+fn angle_of_sc(s: f64, c: f64) -> f64 {
+    2.0 * atan2_small(s, c)
+}
+
+/// Relative margin of the trig-free bounds below (far above their rounding).
+const BOUND_MARGIN: f64 = 1e-9;
+
+/// `(s, c) = (‖v‖, |w|)` of the relative rotation `(w, v) = a.rotation_to(b)`,
+/// as `UnitQuaternion::angle_to` computes it: the angle is `2·atan2(s, c)`
+/// ([`angle_of_sc`]).
+/// Bounds without trig: `2s/√(s² + c²) ≤ angle ≤ 2s/c` (`sin θ ≤ θ ≤ tan θ`
+/// for θ = atan2(s, c) ∈ [0, π/2]).
+#[inline]
+fn rel_rotation_sc(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> (f64, f64) {
+    let d = a.rotation_to(b);
+    (d.imag().norm(), d.w.abs())
+}
+
+/// [`ndist`], or `None` when it is certainly `≥ bound` (then the exact value
+/// is not needed: the caller keeps the smallest value below `bound`).
+#[inline]
+fn ndist_below(a: &Pose, b: &Pose, tol: Tol, bound: f64) -> Option<f64> {
+    let dp = (a.translation.vector - b.translation.vector).norm() / tol.pos;
+    if dp >= bound {
+        return None;
+    }
+    let (s, c) = rel_rotation_sc(&a.rotation, &b.rotation);
+    let lower = 2.0 * s / (s * s + c * c).sqrt() / tol.rot;
+    if lower * (1.0 - BOUND_MARGIN) >= bound {
+        return None;
+    }
+    // exactly `ndist`
+    let dr = angle_of_sc(s, c) / tol.rot;
+    Some(dr.max(dp))
 }
 
 /// Weighted robust (Huber IRLS) mean of poses; `w_rot`/`w_pos` are inverse
@@ -449,15 +491,17 @@ fn robust_mean(items: &[(Pose, f64, f64)]) -> Option<Pose> {
     }
     let mut k = vec![1.0; items.len()];
     let mut mean = items[0].0;
+    let mut flip = vec![false; items.len()];
     for _ in 0..5 {
         let reference = mean.rotation;
         let mut q = Vector3::zeros();
         let mut qw = 0.0;
         let mut p = Vector3::zeros();
         let (mut sr, mut sp) = (0.0, 0.0);
-        for (&(pose, wr, wp), &ki) in items.iter().zip(&k) {
+        for ((&(pose, wr, wp), &ki), fi) in items.iter().zip(&k).zip(flip.iter_mut()) {
             let mut qi = pose.rotation.into_inner();
-            if qi.dot(&reference.into_inner()) < 0.0 {
+            *fi = qi.dot(&reference.into_inner()) < 0.0;
+            if *fi {
                 qi = -qi;
             }
             q += qi.imag() * wr * ki;
@@ -472,11 +516,29 @@ fn robust_mean(items: &[(Pose, f64, f64)]) -> Option<Pose> {
         let rot = UnitQuaternion::from_quaternion(Quaternion::from_parts(qw / sr, q / sr));
         mean = Pose::from_parts(Translation3::from(p / sp), rot);
         // Huber weights, threshold 2 (normalised residual).
-        for ((pose, wr, wp), ki) in items.iter().zip(k.iter_mut()) {
-            let z = (pose.rotation.angle_to(&mean.rotation).powi(2) * wr
-                + (pose.translation.vector - mean.translation.vector).norm_squared() * wp)
-                .sqrt();
-            *ki = if z <= 2.0 { 1.0 } else { 2.0 / z };
+        let mut same = true;
+        for (((pose, wr, wp), ki), &fi) in items.iter().zip(k.iter_mut()).zip(&flip) {
+            let dp2 = (pose.translation.vector - mean.translation.vector).norm_squared() * wp;
+            let (s, c) = rel_rotation_sc(&pose.rotation, &mean.rotation);
+            // Certainly z ≤ 2 (angle ≤ 2s/c): the weight is 1 without the trig.
+            let upper = 2.0 * s / c;
+            let new = if (upper * upper * wr + dp2) * (1.0 + BOUND_MARGIN) <= 4.0 {
+                1.0
+            } else {
+                let z = (angle_of_sc(s, c).powi(2) * wr + dp2).sqrt();
+                if z <= 2.0 {
+                    1.0
+                } else {
+                    2.0 / z
+                }
+            };
+            same &= new == *ki && (pose.rotation.into_inner().dot(mean.rotation.as_ref()) < 0.0) == fi;
+            *ki = new;
+        }
+        // Same weights and sign choices: every further iteration would
+        // reproduce this mean exactly.
+        if same {
+            break;
         }
     }
     mean.translation.vector.iter().all(|x| x.is_finite()).then_some(mean)
@@ -655,7 +717,8 @@ impl Prefilter {
 fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (Pose, PairLink)> {
     // Co-visible (sample, block, block) per pair, in sample order; the
     // hypotheses are built one pair at a time (bounded memory).
-    let mut members_of: BTreeMap<(BsId, BsId), Vec<(u32, u16, u16)>> = BTreeMap::new();
+    type Members = Vec<(u32, u16, u16)>;
+    let mut members_of: BTreeMap<(BsId, BsId), Members> = BTreeMap::new();
     for (si, sample) in blocks.iter().enumerate() {
         for (a, bi) in sample.iter().enumerate() {
             for (b, bj) in sample.iter().enumerate().skip(a + 1) {
@@ -737,9 +800,11 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
         for o in &list {
             let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
             // First closest combination (as `Iterator::min_by`).
+            // (A combination that certainly cannot beat the closest so far is skipped.)
             let mut closest: Option<(f64, &Pose)> = None;
             for g in o.hyps() {
-                let z = ndist(&seed, g, tol);
+                let bound = closest.map_or(f64::INFINITY, |c| c.0);
+                let Some(z) = ndist_below(&seed, g, tol, bound) else { continue };
                 if closest.is_none_or(|(c, _)| z.total_cmp(&c).is_lt()) {
                     closest = Some((z, g));
                 }
@@ -926,9 +991,16 @@ fn resolve(
             .iter()
             .map(|&(i, b, w)| {
                 let tol = ctx.tol(2.0 * b.sigma_rot.powi(2), 2.0 * b.sigma_pos.powi(2));
-                (0..b.bs_from_cf.len())
-                    .map(|k| (i, k, ndist(mean, &hyp(b, w, k), tol)))
-                    .fold((i, 0, f64::INFINITY), |a, c| if c.2 < a.2 { c } else { a })
+                // the first smallest distance (candidates that cannot beat it are skipped)
+                let mut best = (i, 0, f64::INFINITY);
+                for k in 0..b.bs_from_cf.len() {
+                    if let Some(z) = ndist_below(mean, &hyp(b, w, k), tol, best.2) {
+                        if z < best.2 {
+                            best = (i, k, z);
+                        }
+                    }
+                }
+                best
             })
             .collect()
     };
@@ -1224,4 +1296,37 @@ pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>,
     let up = |c: &SingleBsCandidate| (c.world_from_bs.rotation * Vector3::z()).z;
     out.sort_by(|a, b| up(b).total_cmp(&up(a)).then(a.origin_reprojection_rms.total_cmp(&b.origin_reprojection_rms)));
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The trig-free rotation distance is `angle_to` to rounding, and the
+    /// bounds of `ndist_below` / `robust_mean` hold.
+    #[test]
+    fn rotation_distance_and_bounds() {
+        let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for i in 0..20000 {
+            let a = UnitQuaternion::from_euler_angles(6.0 * rnd(), 3.0 * rnd(), 6.0 * rnd());
+            let size = [1e-6, 1e-3, 0.04, 0.5, 3.0][i % 5];
+            let b = a * UnitQuaternion::from_scaled_axis(Vector3::new(rnd(), rnd(), rnd()) * size);
+            let exact = a.angle_to(&b);
+            let (s, c) = rel_rotation_sc(&a, &b);
+            let fast = angle_of_sc(s, c);
+            assert!((exact - fast).abs() <= 1e-15 * (1.0 + exact), "{exact} vs {fast}");
+            let lower = 2.0 * s / (s * s + c * c).sqrt();
+            let upper = 2.0 * s / c;
+            assert!(
+                lower * (1.0 - BOUND_MARGIN) <= fast && fast <= upper * (1.0 + BOUND_MARGIN),
+                "{lower} {fast} {upper}"
+            );
+        }
+    }
 }
