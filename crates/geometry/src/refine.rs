@@ -72,7 +72,12 @@ pub enum RefineError {
 pub struct RefineOptions {
     /// Maximum number of accepted + rejected iterations.
     pub max_iterations: usize,
-    /// Converged when an accepted step decreases the cost by less than this fraction.
+    /// Converged when an accepted step decreases the cost by less than this
+    /// fraction. Default 1e-8: the cost is ≈ σ²·m/2 at the optimum (m
+    /// residuals), so the last step changed χ² by less than 1e-8·m/2 (3e-5
+    /// for scene A, 4e-3 for 100 000 samples), far below what moves a
+    /// parameter by a visible fraction of its σ; 1e-10 only added a
+    /// confirming iteration.
     pub function_tolerance: f64,
     /// Converged when the largest step component (rad or m) is below this.
     pub parameter_tolerance: f64,
@@ -86,7 +91,7 @@ impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
             max_iterations: 100,
-            function_tolerance: 1e-10,
+            function_tolerance: 1e-8,
             parameter_tolerance: 1e-10,
             initial_lambda: 1e-7,
             loss: RobustLoss::Squared,
