@@ -8,7 +8,7 @@
 //!   `ControlFlow::Break(())` to cancel (the refinement stops, the best
 //!   state so far is still aligned and reported with `Termination::Cancelled`).
 //! * Stepwise (for the web worker, which interleaves cancel messages):
-//!   ```ignore
+//!   ```text
 //!   let mut est = Estimator::new(session, options)?;     // validates, typed errors
 //!   while !est.is_done() {
 //!       let progress = est.step()?;                      // stage + iteration + cost

@@ -27,7 +27,7 @@
 //! makes LM creep along them.
 //!
 //! ## Stepwise use
-//! ```ignore
+//! ```text
 //! let mut refiner = Refiner::new(problem, initial_state, RefineOptions::default())?;
 //! while refiner.termination().is_none() {
 //!     let info = refiner.step();          // one accepted LM iteration (or termination)
