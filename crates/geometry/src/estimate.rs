@@ -453,6 +453,8 @@ pub struct Estimator {
     solution: Option<Solution>,
     reference_weight: f64,
     weight_rounds: usize,
+    /// Started from a previous solution ([`Estimator::warm_start`]).
+    warm: bool,
     timings: Timings,
     started: Clock,
 }
@@ -575,6 +577,7 @@ impl Estimator {
             solution: None,
             reference_weight,
             weight_rounds: 0,
+            warm: false,
             timings: Timings::default(),
             started,
         })
@@ -615,6 +618,7 @@ impl Estimator {
             };
         }
         e.guess = Some(InitialGuess { world_from_bs: raw_bs, world_from_cf: cf, ..Default::default() });
+        e.warm = true;
         Ok(e)
     }
 
@@ -771,7 +775,15 @@ impl Estimator {
         let sigma = robust_sigma(&mut res);
         self.sigma = Some(sigma);
         let mut ro = self.options.refine;
-        ro.loss = loss_of(self.options.robust.loss, self.options.robust.scale_sigmas * sigma);
+        // From a previous solution the robust round would first walk to the
+        // Huber optimum and the final round walk back: least squares at once,
+        // then the same rejection (a new sample's reflection stays far above
+        // it: the stations are already pinned by the earlier samples).
+        ro.loss = if self.warm {
+            RobustLoss::Squared
+        } else {
+            loss_of(self.options.robust.loss, self.options.robust.scale_sigmas * sigma)
+        };
         self.round = 0;
         self.final_round = self.options.robust.loss == LossKind::Squared && self.options.robust.reject_sigmas.is_none();
         if !self.final_round {

@@ -301,3 +301,40 @@ fn reflection_in_a_reference_sample_is_removed_not_fitted() {
         );
     }
 }
+
+/// The page re-solves after every sample, warm-started: a reflection in the
+/// newly added samples is still removed (the warm start skips the robust
+/// round and goes to least squares and the rejection at once), and the
+/// result equals the cold solve of the same session.
+#[test]
+fn warm_start_rejects_a_reflection_in_the_new_samples() {
+    use lhgeo_geometry::estimate::{drive, Estimator};
+    use lhgeo_geometry::SampleRole;
+    let mut c = SceneConfig::preset_a();
+    c.reference_averaging = 50;
+    let mut sim = simulate(&c);
+    let space: Vec<usize> =
+        (0..sim.session.samples.len()).filter(|&i| sim.session.samples[i].role == SampleRole::Space).collect();
+    // the last 5 space samples are the new ones; one of them has a 1° reflection
+    let new = &space[space.len() - 5..];
+    let (&bs, v) = sim.session.samples[new[2]].angles.iter_mut().next().unwrap();
+    v.0[1].vertical += 1f64.to_radians();
+    let mut before = sim.session.clone();
+    before.samples.drain(new[0]..=new[4]);
+    let prev = solve(&SimulatedSession { session: before, ..sim.clone() }, &opts(&c));
+    let mut e = Estimator::warm_start(sim.session.clone(), opts(&c), &prev).unwrap();
+    drive(&mut e, &mut |_| ControlFlow::Continue(())).unwrap();
+    let warm = e.into_solution().unwrap();
+    assert!(warm.termination().unwrap().is_converged(), "{:?}", warm.refine);
+    assert!(
+        warm.rejected_observations.iter().any(|r| r.session_index == new[2] && r.bs == bs),
+        "the reflection is rejected: {:?}",
+        warm.rejected_observations
+    );
+    let cold = solve(&sim, &opts(&c));
+    for (b, p) in &cold.world_from_bs {
+        let d = (warm.world_from_bs[b].translation.vector - p.translation.vector).norm();
+        // same observations up to the rejection decisions: within a tenth of σ (~0.1 mm)
+        assert!(d < 1e-5, "station {b}: warm and cold differ by {d} m");
+    }
+}
