@@ -219,6 +219,10 @@ impl Job {
             best.floor_tilt_rad.to_degrees()
         );
         if let Some(alt) = geos.get(1) {
+            r.alternative_config_yaml = Some(write_system_config(&SystemConfig {
+                geometries: [(alt.bs, alt.world_from_bs)].into_iter().collect(),
+                ..config.clone()
+            }));
             let d = (alt.world_from_bs.translation.vector - best.world_from_bs.translation.vector).norm();
             note += &format!(
                 "; the other one is {:.1} mm away and tilts them by up to {:.1}°",
@@ -260,6 +264,7 @@ impl Job {
             samples: vec![],
             crossing_beam_m: None,
             verification_m: None,
+            alternative_config_yaml: None,
         }
     }
 
@@ -306,6 +311,7 @@ impl Job {
                 .collect(),
             crossing_beam_m: d.crossing_beam.map(|e| (e.mean, e.max)),
             verification_m: d.verification_crossing_beam.map(|e| (e.mean, e.max)),
+            alternative_config_yaml: None,
         }
     }
 }

@@ -98,6 +98,9 @@ pub struct JobResult {
     pub crossing_beam_m: Option<(f64, f64)>,
     /// Crossing-beam error of the verification samples (mean, max), metres.
     pub verification_m: Option<(f64, f64)>,
+    /// A one-station session's other candidate geometry (system-config
+    /// YAML), for the user to pick if the shown one is wrong.
+    pub alternative_config_yaml: Option<String>,
 }
 
 /// Where a used sample put the deck.

@@ -129,4 +129,11 @@ fn a_single_station_session_shows_its_more_plausible_geometry() {
     assert_eq!(result.world_from_bs[&bs], want[0].world_from_bs);
     assert!(result.base_stations[0].warnings.iter().any(|w| w.contains("two candidate geometries")));
     assert!(result.config_yaml.is_some());
+    let alt =
+        lhgeo_formats::parse_system_config(result.alternative_config_yaml.as_deref().expect("the other candidate"))
+            .expect("reads back");
+    // through the YAML's printed digits
+    let (got, want) = (alt.geometries[&bs], want[1].world_from_bs);
+    assert!((got.translation.vector - want.translation.vector).norm() < 1e-6);
+    assert!(got.rotation.angle_to(&want.rotation) < 1e-6);
 }

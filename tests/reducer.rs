@@ -15,6 +15,7 @@ fn result(name: &str) -> JobResult {
         samples: vec![],
         crossing_beam_m: None,
         verification_m: None,
+        alternative_config_yaml: None,
         base_stations: vec![BsRow {
             id: 0,
             samples: 3,

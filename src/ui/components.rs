@@ -199,9 +199,8 @@ pub fn result_table(p: &ResultProps) -> Html {
         (None, _) => "geometry loaded (not solved)".to_owned(),
         _ => "no refinement".to_owned(),
     };
-    let on_download = {
-        let yaml = r.config_yaml.clone();
-        let name = format!("{}-geometry.yaml", r.file_name.trim_end_matches(".yaml").replace(' ', "-"));
+    let stem = r.file_name.trim_end_matches(".yaml").replace(' ', "-");
+    let offer = |yaml: Option<String>, name: String| {
         Callback::from(move |_: MouseEvent| {
             if let Some(y) = &yaml {
                 if let Err(e) = download(&name, y) {
@@ -210,6 +209,8 @@ pub fn result_table(p: &ResultProps) -> Html {
             }
         })
     };
+    let on_download = offer(r.config_yaml.clone(), format!("{stem}-geometry.yaml"));
+    let on_download_alt = offer(r.alternative_config_yaml.clone(), format!("{stem}-geometry-candidate-2.yaml"));
     let weak = r.base_stations.iter().filter(|b| !b.warnings.is_empty()).count();
     html! {
         <section class="panel" id="result" data-in-worker={w.in_worker.to_string()}
@@ -224,7 +225,11 @@ pub fn result_table(p: &ResultProps) -> Html {
                {if weak > 0 { format!(". {weak} base station(s) weakly observed — record more samples where they are seen.") } else { String::new() }}
             </p>
             if r.config_yaml.is_some() {
-                <p><button id="download-geometry" onclick={on_download}>{"Download geometry (cfclient YAML)"}</button></p>
+                <p><button id="download-geometry" onclick={on_download}>{"Download geometry (cfclient YAML)"}</button>
+                if r.alternative_config_yaml.is_some() {
+                    {" "}<button id="download-alternative" onclick={on_download_alt}>{"Download the other candidate"}</button>
+                }
+                </p>
             }
             <div class="result-grid">
             <table>
