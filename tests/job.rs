@@ -107,19 +107,9 @@ fn a_system_config_is_shown_without_solving() {
 /// plausible of its two geometries, with a note saying so.
 #[test]
 fn a_single_station_session_shows_its_more_plausible_geometry() {
-    let mut session = lhgeo_formats::parse_session_yaml(std::str::from_utf8(DEMO).unwrap()).expect("demo");
-    let bs = session
-        .samples
-        .iter()
-        .filter(|s| s.role != lhgeo_geometry::SampleRole::Space && s.role != lhgeo_geometry::SampleRole::Verification)
-        .map(|s| s.angles.keys().copied().collect::<std::collections::BTreeSet<_>>())
-        .reduce(|a, b| a.intersection(&b).copied().collect())
-        .and_then(|common| common.into_iter().next())
-        .expect("a station every reference sample sees");
-    for s in &mut session.samples {
-        s.angles.retain(|b, _| *b == bs);
-    }
-    session.samples.retain(|s| !s.angles.is_empty());
+    let demo = lhgeo_formats::parse_session_yaml(std::str::from_utf8(DEMO).unwrap()).expect("demo");
+    let (session, bs) =
+        lhgeo_geometry::sim::single_station_session(&demo).expect("a station every reference sample sees");
     let bytes = lhgeo_formats::write_session_yaml(&session).unwrap().into_bytes();
     let result = run(&mut Job::start("one.yaml", bytes), |_| {}).expect("a geometry, not an error");
     assert_eq!(result.world_from_bs.keys().copied().collect::<Vec<_>>(), [bs]);

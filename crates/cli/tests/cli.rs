@@ -514,24 +514,14 @@ fn missing_output_directory_fails_before_solving_and_writes_nothing() {
 /// geometries, the plausible one (right on a noise-free scene) to `--out`.
 #[test]
 fn solve_single_station_writes_both_candidates() {
-    use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
-    use lhgeo_geometry::SampleRole;
+    use lhgeo_geometry::sim::{simulate, single_station_session, NoiseDomain, NoiseModel, SceneConfig};
     let mut c = SceneConfig::preset_a();
     c.noise = NoiseModel { sigma: 0.0, domain: NoiseDomain::Lh2 };
-    let mut sim = simulate(&c);
-    let bs = *sim
-        .scene
-        .world_from_bs
-        .keys()
-        .find(|b| sim.session.samples.iter().filter(|s| s.role != SampleRole::Space).all(|s| s.angles.contains_key(b)))
-        .expect("a station every reference sample sees");
-    for smp in &mut sim.session.samples {
-        smp.angles.retain(|b, _| *b == bs);
-    }
-    sim.session.samples.retain(|smp| !smp.angles.is_empty());
+    let sim = simulate(&c);
+    let (one, bs) = single_station_session(&sim.session).expect("a station every reference sample sees");
     let t = tempfile::tempdir().unwrap();
     let session = t.path().join("one.yaml");
-    std::fs::write(&session, lhgeo_formats::write_session_yaml(&sim.session).unwrap()).unwrap();
+    std::fs::write(&session, lhgeo_formats::write_session_yaml(&one).unwrap()).unwrap();
     let out = t.path().join("geo.yaml");
     let o = lhgeo(&["solve", s(&session), "--out", s(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -757,6 +757,24 @@ impl SimulatedSession {
     }
 }
 
+/// The session as one base station would have recorded it (single-station
+/// tests and demos): the lowest-id station that every origin, x-axis and
+/// xy-plane sample sees is kept, every other station's angles are dropped,
+/// and so are samples left without angles. `None` when no station is seen
+/// by all reference samples.
+pub fn single_station_session(session: &Session) -> Option<(Session, BsId)> {
+    let is_reference = |r: SampleRole| matches!(r, SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane);
+    let mut refs = session.samples.iter().filter(|s| is_reference(s.role));
+    let first = refs.next()?;
+    let bs = *first.angles.keys().find(|b| refs.clone().all(|s| s.angles.contains_key(b)))?;
+    let mut out = session.clone();
+    for s in &mut out.samples {
+        s.angles.retain(|b, _| *b == bs);
+    }
+    out.samples.retain(|s| !s.angles.is_empty());
+    Some((out, bs))
+}
+
 /// Least-squares rigid transform `b_from_a` with `b ≈ T·a` for point pairs
 /// `(a, b)` (Kabsch); `None` for fewer than 3 pairs.
 pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Pose> {

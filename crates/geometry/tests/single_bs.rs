@@ -2,7 +2,7 @@
 //! right one first (crate::single).
 
 use lhgeo_geometry::initial::InitialError;
-use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig, SimulatedSession};
+use lhgeo_geometry::sim::{simulate, single_station_session, NoiseDomain, NoiseModel, SceneConfig, SimulatedSession};
 use lhgeo_geometry::single::{single_bs_geometries, SingleBsError};
 use lhgeo_geometry::{BsId, SampleRole};
 
@@ -11,24 +11,9 @@ fn one_station(sigma: f64) -> (SimulatedSession, BsId) {
     let mut c = SceneConfig::preset_a();
     c.reference_averaging = 50;
     c.noise = NoiseModel { sigma, domain: NoiseDomain::Lh2 };
-    let mut sim = simulate(&c);
-    let refs: Vec<usize> =
-        (0..sim.session.samples.len()).filter(|&i| sim.session.samples[i].role != SampleRole::Space).collect();
-    let bs = *sim
-        .scene
-        .world_from_bs
-        .keys()
-        .find(|b| {
-            refs.iter()
-                .filter(|&&i| sim.session.samples[i].role != SampleRole::Verification)
-                .all(|&i| sim.session.samples[i].angles.contains_key(b))
-        })
-        .expect("a station every reference sample sees");
-    for s in &mut sim.session.samples {
-        s.angles.retain(|b, _| *b == bs);
-    }
-    sim.session.samples.retain(|s| !s.angles.is_empty());
-    (sim, bs)
+    let sim = simulate(&c);
+    let (session, bs) = single_station_session(&sim.session).expect("a station every reference sample sees");
+    (SimulatedSession { session, ..sim }, bs)
 }
 
 #[test]
