@@ -852,21 +852,20 @@ impl Estimator {
             let mut per_sample: BTreeMap<usize, Vec<(usize, f64)>> = BTreeMap::new();
             let sessions = r.problem().sample_session_indices();
             let ref_thr = thr * robust.reference_reject_factor.max(1.0);
+            let is_space = |j: usize| self.session.samples[sessions[j]].role == SampleRole::Space;
+            let limit_of = |j: usize| if is_space(j) { thr } else { ref_thr };
             for s in &stats {
-                let limit =
-                    if self.session.samples[sessions[s.sample]].role == SampleRole::Space { thr } else { ref_thr };
-                if s.max_abs_whitened > limit {
+                if s.max_abs_whitened > limit_of(s.sample) {
                     per_sample.entry(s.sample).or_default().push((s.bs, s.max_abs_whitened));
                 }
             }
             let need = self.options.min_base_stations.max(2);
             for (j, mut bad) in per_sample {
-                let si = r.problem().sample_session_indices()[j];
-                let mut limit = thr;
-                if self.session.samples[sessions[j]].role != SampleRole::Space {
+                let si = sessions[j];
+                let limit = limit_of(j);
+                if !is_space(j) {
                     // a reference sample defines the frame or the scale: it
                     // loses its worst stations only while `need` remain
-                    limit = ref_thr;
                     let spare = r.problem().observations_of(j).count().saturating_sub(need);
                     bad.sort_by(|a, b| b.1.total_cmp(&a.1));
                     bad.truncate(spare);
