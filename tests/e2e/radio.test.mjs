@@ -70,8 +70,17 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
   // The Lighthouse status log block reports both stations as received.
   await page.waitForFunction(() => [...document.querySelectorAll('#bs-status li')].every((li) => /receiving/.test(li.textContent)),
     null, { timeout: 10_000 });
+  // Steady state: once both stations stream, the largest gap over the next
+  // second. The window used to start at the click, so it also held the
+  // stream's start-up and whatever else the loaded 2-core CI machine did in
+  // those seconds (one run saw a single 269 ms stall there, 10–40 ms is
+  // usual); the start-up gap is still printed.
+  const startGap = await page.evaluate(() => { const g = window.__maxGap; window.__maxGap = 0; return g; });
+  await page.waitForTimeout(1000);
   const maxGap = await page.evaluate(() => window.__maxGap);
+  console.log(`radio stream: largest main-thread gap ${maxGap.toFixed(0)} ms streaming, ${startGap.toFixed(0)} ms at start`);
   assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms while streaming over (fake) WebUSB`);
+  assert.ok(await page.$$eval('#bs-status li', (lis) => lis.every((li) => Number(li.dataset.rate) > 5)), 'still streaming');
 
   // Write the geometry: RAM write, read-back verify, persist, re-read table.
   await page.click('#write-geometry');
