@@ -99,21 +99,24 @@ fn closest_points(
 /// Crossing-beam error of a sample's angles against known stations. None
 /// if fewer than two of its stations are known (or rays are parallel).
 pub fn crossing_beam(world_from_bs: &BTreeMap<BsId, Pose>, angles: &BTreeMap<BsId, BsVectors>) -> Option<CrossingBeam> {
-    let known: Vec<(&Pose, &BsVectors)> =
-        angles.iter().filter_map(|(b, v)| world_from_bs.get(b).map(|p| (p, v))).collect();
+    // each station's four world rays once (not once per pair)
+    let known: Vec<(Vector3<f64>, [Vector3<f64>; 4])> = angles
+        .iter()
+        .filter_map(|(b, v)| {
+            world_from_bs.get(b).map(|p| (p.translation.vector, v.0.map(|a| p.rotation * ray_of_lh1(&a).into_inner())))
+        })
+        .collect();
     let mut pos_sum = Vector3::zeros();
     let mut pairs = 0usize;
     let mut err = 0.0f64;
     for i in 0..known.len() {
         for j in (i + 1)..known.len() {
-            let (p1, v1) = known[i];
-            let (p2, v2) = known[j];
+            let (o1, r1) = &known[i];
+            let (o2, r2) = &known[j];
             let mut mid = Vector3::zeros();
             let mut e = 0.0f64;
             for k in 0..4 {
-                let d1 = p1.rotation * ray_of_lh1(&v1.0[k]).into_inner();
-                let d2 = p2.rotation * ray_of_lh1(&v2.0[k]).into_inner();
-                let (m, dist) = closest_points(&p1.translation.vector, &d1, &p2.translation.vector, &d2)?;
+                let (m, dist) = closest_points(o1, &r1[k], o2, &r2[k])?;
                 mid += m;
                 e = e.max(dist);
             }

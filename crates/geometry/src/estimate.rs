@@ -41,8 +41,10 @@
 //! `reference_reject_factor` (3) times the threshold and only while
 //! `min_base_stations` remain: a persistent reflection in a static
 //! recording, which the import's packet filter cannot see, is removed, the
-//! sample itself never). Samples and
-//! observations that the initial estimate rejected are re-admitted if the refined stations explain them (deck pose solved with
+//! sample itself never). Observations whose IPPE pose disagreed with their
+//! sample in the initial estimate take part in round 0 (the loss bounds
+//! their influence; the rejection decides by their residual). Samples and
+//! other observations that the initial estimate rejected are re-admitted if the refined stations explain them (deck pose solved with
 //! the stations fixed, every residual below the same threshold) — on the
 //! real 16-station recording this brings 315 of the 319 samples the initial
 //! estimate dropped back, and the similarity between our result and the
@@ -700,11 +702,28 @@ impl Estimator {
             Some(g) => g,
             None => initial_estimate(&self.session, &self.options.initial)?.into(),
         };
+        // An observation whose IPPE pose disagreed with its sample's
+        // consensus enters the robust round: its angles are compared with
+        // the sample's pose there, and the rejection after that round
+        // decides by its residual (on clean scenes these are noise-level
+        // observations the pose-distance model judged too strictly; keeping
+        // them out cost a rebuild and two more iterations on scene A).
+        let refit = |r: &&RejectedObservation| {
+            matches!(
+                r.reason,
+                ObservationRejectReason::Initial { reason: crate::initial::RejectReason::DisagreesWithSample { .. } }
+            )
+        };
         let dropped: BTreeSet<(usize, BsId)> =
-            guess.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
+            guess.rejected_observations.iter().filter(|r| !refit(r)).map(|r| (r.session_index, r.bs)).collect();
         let is_candidate: BTreeSet<usize> = self.candidates.iter().copied().collect();
-        self.rejected_obs
-            .extend(guess.rejected_observations.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
+        self.rejected_obs.extend(
+            guess
+                .rejected_observations
+                .iter()
+                .filter(|r| !refit(r) && is_candidate.contains(&r.session_index))
+                .cloned(),
+        );
         let n = self.session.samples.len();
         let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
         self.rejected.extend(guess.rejected.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());

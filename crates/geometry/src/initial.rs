@@ -1012,7 +1012,12 @@ fn resolve(
     };
     let mut checked = check(&world_from_cf);
     let inliers: Vec<(usize, usize)> = checked.iter().filter(|c| c.2 <= 1.0).map(|c| (c.0, c.1)).collect();
-    let used = if inliers.len() >= 2 {
+    // The usual case: the check confirms exactly the vote's matches, and a
+    // second mean over the same items would repeat the first.
+    let confirmed = inliers.len() == matches.len() && inliers.iter().all(|m| matches.contains(m));
+    let used = if confirmed {
+        inliers
+    } else if inliers.len() >= 2 {
         let items: Vec<(Pose, f64, f64)> = inliers
             .iter()
             .map(|&(bi, k)| {

@@ -232,6 +232,24 @@ impl NormalEquations {
     }
 
     /// Linearise at `state`: fills U, V, W, g and the cost.
+    ///
+    /// The blocks are accumulated from the point gradient of each sensor
+    /// (crate::residual::PointGradient) instead of its two 2×6 Jacobians.
+    /// With `g = ∂r/∂p_w` (2×3, rows scaled by √w of the loss and the sample
+    /// weight), `H = gᵀg` (3×3) and `β = gᵀr` per sensor, the deck block
+    /// is `P_cᵀ H P_c` with `P_c = [−ŝ, I]` (ŝ = hat of `R_c·s`), and the
+    /// station's lever `P_b = [d̂, −I]` differs from `−P_c` only by
+    /// `E = [ĉ, 0]`, `c = t_c − t_b`, the same for the four sensors of an
+    /// observation. So per observation, with `H_o = ΣH`, `N = ΣHŝ`,
+    /// `Q = Σŝᵀ(Hŝ)`, `X = ĉN`, `Y = −ĉH_o`, `Z = Yĉ`:
+    /// ```text
+    /// V_o = P_cᵀHP_c  = [[Q, −Nᵀ], [−N, H_o]]
+    /// W_o = P_bᵀHP_c  = [[X − Q, Nᵀ + Y], [N, −H_o]]
+    /// U_o = P_bᵀHP_b  = [[Q − X − Xᵀ + Z, −Nᵀ − Y], [−N − Yᵀ, H_o]]
+    /// Jᵀr: cf [Σ s×β, Σβ],  bs −[Σ s×β, Σβ] − [c × Σβ, 0]
+    /// ```
+    /// (about a third of the multiplications of the dense products; the
+    /// test `factored_normal_equations_match_dense` checks it against them).
     fn linearize(&mut self, problem: &Problem, state: &State, loss: &RobustLoss) {
         for m in self.u.iter_mut() {
             *m = Matrix6::zeros();
@@ -249,41 +267,67 @@ impl NormalEquations {
                 let bi = problem.obs_bs[o];
                 let bs_free = !problem.bs_fixed[bi];
                 let pg = PairGeometry::new(&state.world_from_bs[bi], &state.world_from_cf[j]);
-                let mut u = Matrix6::zeros();
-                let mut w = Matrix6::zeros();
-                let mut g_b = Vector6::zeros();
+                let c = state.world_from_cf[j].translation.vector - state.world_from_bs[bi].translation.vector;
+                let mut h_o = Matrix3::zeros();
+                let mut n_o = Matrix3::zeros();
+                let mut q_o = Matrix3::zeros();
+                let mut beta_o = Vector3::zeros();
+                let mut sxb_o = Vector3::zeros();
                 for k in 0..4 {
-                    let mut sr = pg.residual_and_jacobians_fast(&problem.deck.sensors[k], &problem.obs_trig[o][k]);
-                    if sw != 1.0 {
-                        sr.residual *= sw;
-                        sr.d_r_d_bs *= sw;
-                        sr.d_r_d_cf *= sw;
-                    }
-                    let r = sr.residual;
+                    let p = pg.residual_and_point_gradient_fast(&problem.deck.sensors[k], &problem.obs_trig[o][k]);
+                    let r = p.residual * sw;
                     cost += loss.rho(r.x) + loss.rho(r.y);
-                    let w0 = loss.weight(r.x);
-                    let w1 = loss.weight(r.y);
-                    // rows of J scaled by the weights: diag(w)·J
-                    let mut jb_w = sr.d_r_d_bs;
-                    jb_w.row_mut(0).scale_mut(w0);
-                    jb_w.row_mut(1).scale_mut(w1);
-                    let mut jc_w = sr.d_r_d_cf;
-                    jc_w.row_mut(0).scale_mut(w0);
-                    jc_w.row_mut(1).scale_mut(w1);
-                    if bs_free {
-                        u += jb_w.transpose() * sr.d_r_d_bs;
-                        g_b -= jb_w.transpose() * r;
+                    let (w0, w1) = (loss.weight(r.x), loss.weight(r.y));
+                    let g0: Vector3<f64> = p.d_r_d_point.row(0).transpose() * sw;
+                    let g1: Vector3<f64> = p.d_r_d_point.row(1).transpose() * sw;
+                    let h = g0 * (g0.transpose() * w0) + g1 * (g1.transpose() * w1);
+                    let beta = g0 * (w0 * r.x) + g1 * (w1 * r.y);
+                    let hs = h * so3::hat(&p.s_w);
+                    h_o += h;
+                    n_o += hs;
+                    q_o -= so3::hat(&p.s_w) * hs;
+                    beta_o += beta;
+                    sxb_o += p.s_w.cross(&beta);
+                }
+                let mut gamma = Vector6::zeros();
+                gamma.fixed_rows_mut::<3>(0).copy_from(&sxb_o);
+                gamma.fixed_rows_mut::<3>(3).copy_from(&beta_o);
+                let c_hat = so3::hat(&c);
+                let nt = n_o.transpose();
+                if cf_free {
+                    let mut k6 = Matrix6::zeros();
+                    k6.fixed_view_mut::<3, 3>(0, 0).copy_from(&q_o);
+                    k6.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-nt));
+                    k6.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-n_o));
+                    k6.fixed_view_mut::<3, 3>(3, 3).copy_from(&h_o);
+                    v += k6;
+                    g_c -= gamma;
+                }
+                let mut w = Matrix6::zeros();
+                if bs_free {
+                    let x = c_hat * n_o;
+                    let y = -(c_hat * h_o);
+                    let z = y * c_hat;
+                    let mut u = Matrix6::zeros();
+                    u.fixed_view_mut::<3, 3>(0, 0).copy_from(&(q_o - x - x.transpose() + z));
+                    u.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-nt - y));
+                    u.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-n_o - y.transpose()));
+                    u.fixed_view_mut::<3, 3>(3, 3).copy_from(&h_o);
+                    self.u[bi] += u;
+                    // g_bs −= P_bᵀβ summed = −γ − [c × Σβ, 0]
+                    let cxb = c.cross(&beta_o);
+                    let mut jtr = -gamma;
+                    for i in 0..3 {
+                        jtr[i] -= cxb[i];
                     }
+                    self.g_bs[bi] -= jtr;
                     if cf_free {
-                        v += jc_w.transpose() * sr.d_r_d_cf;
-                        g_c -= jc_w.transpose() * r;
-                        if bs_free {
-                            w += jb_w.transpose() * sr.d_r_d_cf;
-                        }
+                        w.fixed_view_mut::<3, 3>(0, 0).copy_from(&(x - q_o));
+                        w.fixed_view_mut::<3, 3>(0, 3).copy_from(&(nt + y));
+                        w.fixed_view_mut::<3, 3>(3, 0).copy_from(&n_o);
+                        w.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-h_o));
                     }
                 }
-                self.u[bi] += u;
-                self.g_bs[bi] += g_b;
                 self.w[o] = w;
             }
             self.v[j] = v;
@@ -899,4 +943,104 @@ pub fn known_stations(
     angles: &std::collections::BTreeMap<BsId, BsVectors>,
 ) -> Vec<(Pose, BsVectors)> {
     angles.iter().filter_map(|(b, v)| geometry.get(b).map(|p| (*p, *v))).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{simulate, SceneConfig};
+
+    /// The normal equations as the textbook products of the 2×6 sensor
+    /// Jacobians (`residual_and_jacobians`, checked by finite differences
+    /// in tests/jacobians.rs): `U = Σ J_bᵀ diag(w) J_b`, `V`, `W` alike,
+    /// `g = −Jᵀ diag(w) r`.
+    fn dense(problem: &Problem, state: &State, loss: &RobustLoss) -> NormalEquations {
+        let mut ne = NormalEquations::new(problem);
+        let mut cost = 0.0;
+        for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
+            let sw = problem.sample_sqrt_weight[j];
+            for o in a..b {
+                let bi = problem.obs_bs[o];
+                let pg = PairGeometry::new(&state.world_from_bs[bi], &state.world_from_cf[j]);
+                let mut w = Matrix6::zeros();
+                for k in 0..4 {
+                    let sr = pg.residual_and_jacobians(&problem.deck.sensors[k], &problem.obs_angles[o][k]);
+                    let (r, jb, jc) = (sr.residual * sw, sr.d_r_d_bs * sw, sr.d_r_d_cf * sw);
+                    cost += loss.rho(r.x) + loss.rho(r.y);
+                    let wd =
+                        nalgebra::Matrix2::from_diagonal(&nalgebra::Vector2::new(loss.weight(r.x), loss.weight(r.y)));
+                    if !problem.bs_fixed[bi] {
+                        ne.u[bi] += jb.transpose() * wd * jb;
+                        ne.g_bs[bi] -= jb.transpose() * wd * r;
+                    }
+                    if !problem.cf_fixed[j] {
+                        ne.v[j] += jc.transpose() * wd * jc;
+                        ne.g_cf[j] -= jc.transpose() * wd * r;
+                        if !problem.bs_fixed[bi] {
+                            w += jb.transpose() * wd * jc;
+                        }
+                    }
+                }
+                ne.w[o] = w;
+            }
+        }
+        ne.cost = cost;
+        ne
+    }
+
+    fn max_rel(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| (x - y).amax() / y.amax().max(1e-300)).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn factored_normal_equations_match_dense() {
+        let mut config = SceneConfig::preset_a();
+        config.space_samples = 30;
+        let sim = simulate(&config);
+        let indices: Vec<usize> = (0..sim.session.samples.len())
+            .filter(|&i| sim.session.samples[i].role != crate::types::SampleRole::Verification)
+            .collect();
+        let mut problem = Problem::from_session(&sim.session, &indices).unwrap();
+        problem.set_sample_weight(1, 7.0);
+        problem.set_bs_fixed(2, true);
+        // a perturbed state, so residuals are far from zero and some exceed the Huber kink
+        let perturb = |p: &Pose, i: usize| {
+            let f = i as f64;
+            let d = Vector6::new(0.01 * f.sin(), 0.02 * f.cos(), -0.01, 0.03 * (f * 0.7).sin(), -0.02, 0.01 * f.cos());
+            so3::oplus(p, &d)
+        };
+        let state = State {
+            world_from_bs: problem
+                .bs_ids()
+                .iter()
+                .enumerate()
+                .map(|(i, b)| perturb(&sim.scene.world_from_bs[b], i))
+                .collect(),
+            world_from_cf: indices
+                .iter()
+                .enumerate()
+                .map(|(i, &s)| perturb(&sim.true_world_from_cf[s], i + 10))
+                .collect(),
+        };
+        for loss in [RobustLoss::Squared, RobustLoss::Huber { scale_rad: 2e-3 }] {
+            if let RobustLoss::Huber { scale_rad } = loss {
+                let above = problem.residuals(&state).iter().filter(|r| r.abs() > scale_rad).count();
+                assert!(above > 10, "the Huber case must reach the linear part ({above} residuals beyond the kink)");
+            }
+            let mut fast = NormalEquations::new(&problem);
+            fast.linearize(&problem, &state, &loss);
+            let reference = dense(&problem, &state, &loss);
+            assert!((fast.cost - reference.cost).abs() <= 1e-12 * reference.cost);
+            assert!(max_rel(&fast.u, &reference.u) < 1e-9, "U {}", max_rel(&fast.u, &reference.u));
+            assert!(max_rel(&fast.v[1..], &reference.v[1..]) < 1e-9, "V {}", max_rel(&fast.v, &reference.v));
+            assert!(max_rel(&fast.w, &reference.w) < 1e-9, "W {}", max_rel(&fast.w, &reference.w));
+            let gmax = |g: &[Vector6<f64>]| g.iter().map(|x| x.amax()).fold(0.0, f64::max);
+            for (x, y) in fast.g_bs.iter().zip(&reference.g_bs).chain(fast.g_cf.iter().zip(&reference.g_cf)) {
+                assert!((x - y).amax() <= 1e-9 * gmax(&reference.g_bs).max(gmax(&reference.g_cf)));
+            }
+            // the fixed station and the gauge sample get nothing
+            assert_eq!(fast.u[2], Matrix6::zeros());
+            assert_eq!(fast.v[0], Matrix6::zeros());
+        }
+    }
 }

@@ -161,26 +161,54 @@ impl PairGeometry {
     /// [`PairGeometry::residual_and_jacobians`] with precomputed trigonometry (hot loop).
     #[inline]
     pub fn residual_and_jacobians_fast(&self, sensor_in_cf: &Point3<f64>, ma: &MeasuredAngles) -> SensorResidual {
-        let s_w = self.world_from_cf_rot * sensor_in_cf.coords;
-        let d = s_w + self.cf_in_world - self.bs_in_world;
-        let q = self.bs_from_world_rot * d;
-        let residual =
-            Vector2::new(angle_residual(q.x, q.y, ma.cos_h, ma.sin_h), angle_residual(q.x, q.z, ma.cos_v, ma.sin_v));
-        // A = ∂(atan2(y,x), atan2(z,x))/∂(x,y,z)  (2×3); guarded at the BS centre.
-        let rh = (q.x * q.x + q.y * q.y).max(1e-300);
-        let rv = (q.x * q.x + q.z * q.z).max(1e-300);
-        let a = Matrix2x3::new(-q.y / rh, q.x / rh, 0.0, -q.z / rv, 0.0, q.x / rv);
-        let m = a * self.bs_from_world_rot; // 2×3
-        let m_d = -(m * hat(&d)); // 2×3
-        let m_s = m * hat(&s_w); // 2×3
+        let p = self.residual_and_point_gradient_fast(sensor_in_cf, ma);
+        let g = p.d_r_d_point;
         let mut d_r_d_bs = Matrix2x6::zeros();
         let mut d_r_d_cf = Matrix2x6::zeros();
-        d_r_d_bs.fixed_view_mut::<2, 3>(0, 0).copy_from(&m_d);
-        d_r_d_bs.fixed_view_mut::<2, 3>(0, 3).copy_from(&m);
-        d_r_d_cf.fixed_view_mut::<2, 3>(0, 0).copy_from(&m_s);
-        d_r_d_cf.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-m));
-        SensorResidual { residual, d_r_d_bs, d_r_d_cf }
+        d_r_d_bs.fixed_view_mut::<2, 3>(0, 0).copy_from(&(g * hat(&p.d)));
+        d_r_d_bs.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-g));
+        d_r_d_cf.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(g * hat(&p.s_w))));
+        d_r_d_cf.fixed_view_mut::<2, 3>(0, 3).copy_from(&g);
+        SensorResidual { residual: p.residual, d_r_d_bs, d_r_d_cf }
     }
+
+    /// Residual and its gradient with respect to the sensor's world
+    /// position, `g = ∂r/∂p_w = −A·R_bᵀ` (2×3), with the lever arms the pose
+    /// Jacobians are made of (module docs: `∂r/∂[ω_b, ν_b] = [g·d̂, −g]`,
+    /// `∂r/∂[ω_c, ν_c] = [−g·(R_c s)^, g]`). The refinement accumulates its
+    /// normal equations from these factors (crate::refine).
+    #[inline]
+    pub fn residual_and_point_gradient_fast(&self, sensor_in_cf: &Point3<f64>, ma: &MeasuredAngles) -> PointGradient {
+        let s_w = self.world_from_cf_rot * sensor_in_cf.coords;
+        let d = s_w + self.cf_in_world - self.bs_in_world;
+        let r = &self.bs_from_world_rot;
+        let q = r * d;
+        let residual =
+            Vector2::new(angle_residual(q.x, q.y, ma.cos_h, ma.sin_h), angle_residual(q.x, q.z, ma.cos_v, ma.sin_v));
+        // A = ∂(atan2(y,x), atan2(z,x))/∂(x,y,z) = [[−y, x, 0]/ρ_h², [−z, 0, x]/ρ_v²]
+        // (guarded at the BS centre); g = −A·R_bᵀ row by row.
+        let rh = (q.x * q.x + q.y * q.y).max(1e-300);
+        let rv = (q.x * q.x + q.z * q.z).max(1e-300);
+        let (r0, r1, r2) = (r.row(0), r.row(1), r.row(2));
+        let g0 = (r0 * q.y - r1 * q.x) / rh;
+        let g1 = (r0 * q.z - r2 * q.x) / rv;
+        let d_r_d_point = Matrix2x3::from_rows(&[g0, g1]);
+        PointGradient { residual, d_r_d_point, s_w, d }
+    }
+}
+
+/// Residual of one sensor with its gradient in the sensor's world position
+/// ([`PairGeometry::residual_and_point_gradient_fast`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointGradient {
+    /// `[h, v]` measured minus predicted, rad.
+    pub residual: Vector2<f64>,
+    /// `∂r/∂p_w` (2×3), rad/m.
+    pub d_r_d_point: Matrix2x3<f64>,
+    /// The sensor's offset from the deck origin in world axes, `R_c·s`, m.
+    pub s_w: Vector3<f64>,
+    /// The sensor relative to the station in world axes, `p_w − t_b`, m.
+    pub d: Vector3<f64>,
 }
 
 /// Residual and Jacobians of one sensor (convenience over [`PairGeometry`]).

@@ -217,13 +217,19 @@ fn reference_weight_is_estimated_from_the_residuals() {
 
 #[test]
 fn samples_the_initial_estimate_dropped_are_readmitted_when_consistent() {
-    let mut c = SceneConfig::preset_c(); // σ = 2e-4: the initial estimate is conservative here
+    let mut c = SceneConfig::preset_c();
     c.reference_averaging = 50;
     let sim = simulate(&c);
-    let mut off = opts(&c);
+    // An initial estimate far stricter than the noise (as on real data,
+    // where the pose-distance model is optimistic): it rejects whole samples
+    // and observations that the refined stations explain.
+    let mut on = opts(&c);
+    on.initial.n_sigma = 1.0;
+    on.initial.adaptive_tolerance = false;
+    let mut off = on.clone();
     off.robust.readmit = false;
     let s_off = solve(&sim, &off);
-    let s_on = solve(&sim, &opts(&c));
+    let s_on = solve(&sim, &on);
     let dropped_by_initial = |s: &Solution| {
         s.rejected_samples
             .iter()
@@ -236,7 +242,7 @@ fn samples_the_initial_estimate_dropped_are_readmitted_when_consistent() {
     };
     assert!(dropped_by_initial(&s_off) > 0, "the scene should exercise re-admission");
     assert!(dropped_by_initial(&s_on) < dropped_by_initial(&s_off));
-    assert!(s_on.world_from_cf.len() >= s_off.world_from_cf.len());
+    assert!(s_on.world_from_cf.len() > s_off.world_from_cf.len(), "whole samples come back");
     let (e_on, e_off) = (errors(&s_on.world_from_bs, &sim), errors(&s_off.world_from_bs, &sim));
     assert!(e_on.pos_mean < 1.2 * e_off.pos_mean, "on {} off {}", e_on.pos_mean, e_off.pos_mean);
 }
