@@ -106,6 +106,13 @@ pub struct InitialOptions {
     pub max_reprojection_sigma: f64,
     /// Number of seed samples tried per base-station pair.
     pub max_seeds: usize,
+    /// The seeds' hypotheses are scored on at most this many of the pair's
+    /// samples, evenly spaced in sample order (all of them when fewer); the
+    /// pair's relative pose is then the mean over every sample that agrees
+    /// with the winner. The vote only has to tell the right combination of
+    /// mirror candidates from wrong ones, which are agreed by almost no
+    /// sample, so a subset decides it as well as all samples do.
+    pub max_voters: usize,
     /// Sample/base-station alternation passes (step 5). Default 1: the LM
     /// refinement starts from the result, and more passes changed no solved
     /// figure of the benchmark scenes (A, B, C, outliers, multi-room, 10–30
@@ -146,6 +153,7 @@ impl Default for InitialOptions {
             min_position_tolerance: 0.01,
             max_reprojection_sigma: 10.0,
             max_seeds: 16,
+            max_voters: 64,
             refinement_passes: 1,
             require_reference_samples: true,
             reference_tolerance_factor: 3.0,
@@ -759,7 +767,10 @@ fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (P
         // hypothesis would): (count, upright votes, cost).
         let seeds: Vec<usize> = order.iter().take(ctx.opts.max_seeds.max(1)).copied().collect();
         let mut score: Vec<[(usize, f64, f64); 4]> = vec![[(0, 0.0, 0.0); 4]; seeds.len()];
-        for o in &list {
+        // The vote runs on at most `max_voters` samples spread evenly over
+        // the list (all of them when fewer).
+        let stride = list.len().div_ceil(ctx.opts.max_voters.max(1)).max(1);
+        for o in list.iter().step_by(stride) {
             for (&s, sc) in seeds.iter().zip(score.iter_mut()) {
                 let seed = &list[s];
                 let tol = ctx.tol(o.sr2 + seed.sr2, o.sp2 + seed.sp2);
