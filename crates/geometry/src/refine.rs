@@ -241,7 +241,8 @@ impl NormalEquations {
     /// station's lever `P_b = [d̂, −I]` differs from `−P_c` only by
     /// `E = [ĉ, 0]`, `c = t_c − t_b`, the same for the four sensors of an
     /// observation. So per observation, with `H_o = ΣH`, `N = ΣHŝ`,
-    /// `Q = Σŝᵀ(Hŝ)`, `X = ĉN`, `Y = −ĉH_o`, `Z = Yĉ`:
+    /// `Q = Σŝᵀ(Hŝ)`, `X = ĉN`, `Y = −ĉH_o`, `Z = Yĉ` (per residual row
+    /// with `a = g × s`: `gᵀŝ = aᵀ`, so N gains `w·g aᵀ` and Q `w·a aᵀ`):
     /// ```text
     /// V_o = P_cᵀHP_c  = [[Q, −Nᵀ], [−N, H_o]]
     /// W_o = P_bᵀHP_c  = [[X − Q, Nᵀ + Y], [N, −H_o]]
@@ -268,27 +269,43 @@ impl NormalEquations {
                 let bs_free = !problem.bs_fixed[bi];
                 let pg = PairGeometry::new(&state.world_from_bs[bi], &state.world_from_cf[j]);
                 let c = state.world_from_cf[j].translation.vector - state.world_from_bs[bi].translation.vector;
-                let mut h_o = Matrix3::zeros();
+                // upper triangles of the symmetric H and Q, all of N
+                let mut hu = [0.0; 6];
+                let mut qu = [0.0; 6];
                 let mut n_o = Matrix3::zeros();
-                let mut q_o = Matrix3::zeros();
                 let mut beta_o = Vector3::zeros();
                 let mut sxb_o = Vector3::zeros();
                 for k in 0..4 {
                     let p = pg.residual_and_point_gradient_fast(&problem.deck.sensors[k], &problem.obs_trig[o][k]);
                     let r = p.residual * sw;
                     cost += loss.rho(r.x) + loss.rho(r.y);
-                    let (w0, w1) = (loss.weight(r.x), loss.weight(r.y));
-                    let g0: Vector3<f64> = p.d_r_d_point.row(0).transpose() * sw;
-                    let g1: Vector3<f64> = p.d_r_d_point.row(1).transpose() * sw;
-                    let h = g0 * (g0.transpose() * w0) + g1 * (g1.transpose() * w1);
-                    let beta = g0 * (w0 * r.x) + g1 * (w1 * r.y);
-                    let hs = h * so3::hat(&p.s_w);
-                    h_o += h;
-                    n_o += hs;
-                    q_o -= so3::hat(&p.s_w) * hs;
-                    beta_o += beta;
-                    sxb_o += p.s_w.cross(&beta);
+                    for (row, ri) in [(0, r.x), (1, r.y)] {
+                        // one residual row: H += w·g gᵀ, with a = g × s:
+                        // Hŝ gets w·g aᵀ and ŝᵀHŝ gets w·a aᵀ (gᵀŝ = aᵀ)
+                        let wt = loss.weight(ri);
+                        let g: Vector3<f64> = p.d_r_d_point.row(row).transpose() * sw;
+                        let a = g.cross(&p.s_w);
+                        let wg = g * wt;
+                        let wa = a * wt;
+                        hu[0] += wg.x * g.x;
+                        hu[1] += wg.x * g.y;
+                        hu[2] += wg.x * g.z;
+                        hu[3] += wg.y * g.y;
+                        hu[4] += wg.y * g.z;
+                        hu[5] += wg.z * g.z;
+                        qu[0] += wa.x * a.x;
+                        qu[1] += wa.x * a.y;
+                        qu[2] += wa.x * a.z;
+                        qu[3] += wa.y * a.y;
+                        qu[4] += wa.y * a.z;
+                        qu[5] += wa.z * a.z;
+                        n_o += wg * a.transpose();
+                        beta_o += wg * ri;
+                        sxb_o -= wa * ri; // s × (w·r·g) = −w·r·a
+                    }
                 }
+                let sym = |m: &[f64; 6]| Matrix3::new(m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]);
+                let (h_o, q_o) = (sym(&hu), sym(&qu));
                 let mut gamma = Vector6::zeros();
                 gamma.fixed_rows_mut::<3>(0).copy_from(&sxb_o);
                 gamma.fixed_rows_mut::<3>(3).copy_from(&beta_o);
@@ -480,16 +497,18 @@ impl Refiner {
     /// Prepare a refinement from `initial` (checked against the problem).
     pub fn new(problem: Problem, initial: State, options: RefineOptions) -> Result<Self, RefineError> {
         problem.check_state(&initial)?;
-        let cost = problem.cost(&initial, &options.loss);
+        // linearised at once: the first step needs it, and it gives the cost
+        let mut normal = NormalEquations::new(&problem);
+        normal.linearize(&problem, &initial, &options.loss);
+        let cost = normal.cost;
         if !cost.is_finite() {
             return Err(RefineError::NonFiniteInitialCost);
         }
-        let normal = NormalEquations::new(&problem);
         Ok(Refiner {
             candidate: initial.clone(),
             state: initial,
             normal,
-            linearized: false,
+            linearized: true,
             lambda: options.initial_lambda,
             nu: 2.0,
             iteration: 0,
@@ -533,8 +552,7 @@ impl Refiner {
     /// current state: clears the termination, keeps the iteration count.
     pub fn set_loss(&mut self, loss: RobustLoss) {
         self.options.loss = loss;
-        self.cost = self.problem.cost(&self.state, &loss);
-        self.linearized = false;
+        self.relinearize();
         self.termination = None;
         self.lambda = self.options.initial_lambda;
         self.nu = 2.0;
@@ -549,6 +567,13 @@ impl Refiner {
         self.termination = None;
         self.lambda = self.options.initial_lambda;
         self.nu = 2.0;
+    }
+
+    /// Linearise at the current state (after a change of the cost function).
+    fn relinearize(&mut self) {
+        self.normal.linearize(&self.problem, &self.state, &self.options.loss);
+        self.cost = self.normal.cost;
+        self.linearized = true;
     }
 
     /// Change the relative-cost-decrease tolerance (e.g. tighter for the last round).
