@@ -6,17 +6,43 @@
 //! of the browser tests (`tests/e2e/fake-usb.js`) forwards to, so the real
 //! WebUSB code of the app runs against the simulator.
 
+/// Runs the job the worker runs (parse + solve) to its end on this thread.
+#[cfg(target_arch = "wasm32")]
+fn run_job(bytes: &[u8]) {
+    use lhgeo_app::job::{Job, StepOutcome};
+    let mut job = Job::start("control", bytes.to_vec());
+    while let StepOutcome::Progress(_) = job.step() {}
+}
+
+#[cfg(target_arch = "wasm32")]
+fn now_ms() -> f64 {
+    web_sys::window().and_then(|w| w.performance()).map(|p| p.now()).unwrap_or_else(js_sys::Date::now)
+}
+
 /// Control run for the end-to-end test: the same job the worker runs, but on
 /// the page's main thread. Returns the milliseconds it blocked the page, so
 /// the test can show that the worker run blocked far less.
 #[cfg(target_arch = "wasm32")]
 #[wasm_bindgen::prelude::wasm_bindgen]
 pub fn solve_on_main_thread(bytes: &[u8]) -> f64 {
-    use lhgeo_app::job::{Job, StepOutcome};
-    let t0 = js_sys::Date::now();
-    let mut job = Job::start("control", bytes.to_vec());
-    while let StepOutcome::Progress(_) = job.step() {}
-    js_sys::Date::now() - t0
+    let t0 = now_ms();
+    run_job(bytes);
+    now_ms() - t0
+}
+
+/// The same job `runs` times in a row: milliseconds of each run. The wasm
+/// side of the wasm/native ratio; the native side is
+/// `cargo bench -p lhgeo-app --bench job` on the same file.
+#[cfg(target_arch = "wasm32")]
+#[wasm_bindgen::prelude::wasm_bindgen]
+pub fn time_jobs(bytes: &[u8], runs: u32) -> Vec<f64> {
+    (0..runs)
+        .map(|_| {
+            let t0 = now_ms();
+            run_job(bytes);
+            now_ms() - t0
+        })
+        .collect()
 }
 
 #[cfg(target_arch = "wasm32")]

@@ -36,6 +36,14 @@ test('the demo solves in the worker with progress, and the page stays responsive
   });
   const workerMs = Number((await page.$eval('#result p', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]);
   console.log(`demo: ${workerMs} ms in the worker, ${controlMs.toFixed(0)} ms on the main thread (control), largest main-thread gap ${maxGap.toFixed(0)} ms, ${updates} progress events`);
+  // wasm side of the wasm/native ratio (native: cargo bench -p lhgeo-app --bench job)
+  const runs = await page.evaluate(async () => {
+    const bytes = new Uint8Array(await (await fetch('demo/session.yaml')).arrayBuffer());
+    return Array.from(window.wasmBindings.time_jobs(bytes, 10));
+  });
+  assert.equal(runs.length, 10);
+  const sorted = [...runs].sort((a, b) => a - b);
+  console.log(`demo job in wasm (main thread): 10 runs, first ${runs[0].toFixed(1)} ms, best ${sorted[0].toFixed(1)} ms, median ${sorted[5].toFixed(1)} ms`);
   assert.ok(maxGap < 250 || maxGap < controlMs / 2,
     `main thread stalled ${maxGap.toFixed(0)} ms during the worker solve (the same solve on the main thread: ${controlMs.toFixed(0)} ms)`);
   assert.equal(await result.getAttribute('data-converged'), 'true');

@@ -1,0 +1,45 @@
+//! Native side of the wasm/native ratio: the page's job (parse + solve +
+//! result) on the embedded demo, run like `time_jobs` runs it in the
+//! browser (src/bin/app.rs; the e2e test prints the wasm figures).
+//!
+//! ```text
+//! cargo bench -p lhgeo-app --bench job            # static/demo/session.yaml, 10 runs
+//! cargo bench -p lhgeo-app --bench job -- FILE N
+//! ```
+
+use std::time::Instant;
+
+use lhgeo_app::job::{Job, StepOutcome};
+
+fn main() {
+    // cargo bench passes `--bench` first
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    let path = args
+        .first()
+        .cloned()
+        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/static/demo/session.yaml").into());
+    let runs: usize = args.get(1).and_then(|n| n.parse().ok()).unwrap_or(10);
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut ms: Vec<f64> = (0..runs)
+        .map(|_| {
+            let t0 = Instant::now();
+            let mut job = Job::start("bench", bytes.clone());
+            let result = loop {
+                match job.step() {
+                    StepOutcome::Progress(_) => {}
+                    StepOutcome::Done(r) => break r,
+                    StepOutcome::Failed(e) => panic!("{path}: {e}"),
+                }
+            };
+            std::hint::black_box(result);
+            t0.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    let first = ms[0];
+    ms.sort_by(f64::total_cmp);
+    println!(
+        "job {path}: {runs} runs, first {first:.1} ms, best {:.1} ms, median {:.1} ms (native)",
+        ms[0],
+        ms[ms.len() / 2]
+    );
+}
