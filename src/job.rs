@@ -18,7 +18,7 @@ use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Soluti
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
 use lhgeo_geometry::single::single_bs_geometries;
-use lhgeo_geometry::{Session, SystemConfig, SystemType};
+use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
 use crate::messages::{BsRow, JobError, JobResult, Progress, SamplePoint, Stage};
@@ -213,6 +213,9 @@ impl Job {
         };
         let mut r = self.config_result(&config);
         r.termination = Some("one base station: no refinement, the more plausible of its two geometries".into());
+        // every estimation sample sees the station (the others were dropped on reading)
+        let used = session.samples.iter().filter(|s| s.role != SampleRole::Verification).count();
+        r.samples_used = used;
         let mut note = format!(
             "only one station: of its two candidate geometries this one lays the reference decks flat on the floor \
              (within {:.2}°)",
@@ -233,6 +236,7 @@ impl Job {
         note += ". One station places itself only as well as single samples allow (centimetres to decimetres \
                  at 3–5 m); a second station gives millimetres";
         for row in &mut r.base_stations {
+            row.samples = used;
             row.warnings.push(note.clone());
         }
         StepOutcome::Done(Box::new(r))

@@ -196,7 +196,8 @@ pub fn result_table(p: &ResultProps) -> Html {
     let status = match (r.converged, &r.termination) {
         (Some(true), Some(t)) => t.clone(),
         (Some(false), Some(t)) => format!("not converged: {t}"),
-        (None, _) => "geometry loaded (not solved)".to_owned(),
+        (None, Some(t)) => t.clone(),
+        (None, None) => "geometry loaded (not solved)".to_owned(),
         _ => "no refinement".to_owned(),
     };
     let stem = r.file_name.trim_end_matches(".yaml").replace(' ', "-");

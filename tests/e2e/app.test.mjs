@@ -73,6 +73,33 @@ test('a broken file shows a clear message and keeps the previous result', { time
   await context.close();
 });
 
+test('a one-station session shows the more plausible geometry and offers the other candidate', { timeout: 120_000 }, async () => {
+  // tests/e2e/fixtures/single-station.yaml: lhgeo simulate --single-station (scripts/make-demo)
+  const { context, page, problems } = await openPage();
+  const fixture = await readFile(new URL('./fixtures/single-station.yaml', import.meta.url));
+  await page.setInputFiles('#file-input', { name: 'single-station.yaml', mimeType: 'text/yaml', buffer: fixture });
+  const result = await page.waitForSelector('#result', { timeout: 60_000 });
+  assert.equal(await result.getAttribute('data-base-stations'), '1');
+  assert.match(await page.$eval('#result h2', (h) => h.textContent), /one base station: no refinement/);
+  assert.match(await page.$eval('#result p', (p) => p.textContent), /^38 samples used/);
+  const notes = await page.$eval('#result td.notes', (td) => td.textContent);
+  assert.match(notes, /two candidate geometries/, `the note explains the choice: ${notes}`);
+  assert.match(notes, /the other one is [\d.]+ mm away/, notes);
+  const save = async (selector) => {
+    const [download] = await Promise.all([page.waitForEvent('download'), page.click(selector)]);
+    return { name: download.suggestedFilename(), yaml: await readFile(await download.path(), 'utf8') };
+  };
+  const best = await save('#download-geometry');
+  const other = await save('#download-alternative');
+  assert.equal(best.name, 'single-station-geometry.yaml');
+  assert.equal(other.name, 'single-station-geometry-candidate-2.yaml');
+  for (const d of [best, other]) assert.match(d.yaml, /^type: lighthouse_system_configuration$/m, d.name);
+  assert.notEqual(best.yaml, other.yaml, 'the two candidates are different geometries');
+  await page.screenshot({ path: join(ARTIFACTS, 'single-station.png'), fullPage: true });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
 test('the Simulated Crazyflie button connects in the page: TOC, angle stream, geometry table', { timeout: 90_000 }, async () => {
   const { context, page, problems } = await openPage();
   await page.click('#connect-sim');

@@ -36,11 +36,12 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             let (sess, kind) = read?;
             let parse_ms = t.elapsed().as_secs_f64() * 1000.0;
             progress.note(format!(
-                "{}: {} samples ({}), {} base stations",
+                "{}: {} samples ({}), {} base station{}",
                 session.display(),
                 sess.samples.len(),
                 kind.name(),
-                count_bs(&sess)
+                count_bs(&sess),
+                if count_bs(&sess) == 1 { "" } else { "s" }
             ));
             let t = Instant::now();
             let mut last_print = Instant::now();
@@ -163,6 +164,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             noise,
             noise_domain,
             reference_averaging,
+            single_station,
             out,
             truth,
         } => {
@@ -201,7 +203,15 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                     },
                 };
             }
-            let (sim, _) = progress.step("simulating", false, || simulate(&cfg));
+            let (mut sim, _) = progress.step("simulating", false, || simulate(&cfg));
+            if *single_station {
+                let (session, bs) = lhgeo_geometry::sim::single_station_session(&sim.session).ok_or_else(|| {
+                    CliError::Usage("--single-station: no base station sees every reference sample".into())
+                })?;
+                sim.session = session;
+                sim.scene.world_from_bs.retain(|b, _| *b == bs);
+                sim.scene.calibrations.retain(|b, _| *b == bs);
+            }
             let truth_cfg = SystemConfig {
                 system_type: SystemType::Lh2,
                 geometries: sim.scene.world_from_bs.clone(),

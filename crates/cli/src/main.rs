@@ -157,6 +157,10 @@ pub enum Command {
         /// = single shot; cflib's averaging reader takes about 50).
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
         reference_averaging: Option<u32>,
+        /// Keep one base station only (the lowest id that every reference
+        /// sample sees), as a one-station setup would record the scene.
+        #[arg(long)]
+        single_station: bool,
         /// Session to write (`.jsonl` → stream log, else cflib session YAML).
         #[arg(long)]
         out: PathBuf,
