@@ -75,11 +75,29 @@ fn ms(x: Option<f64>) -> String {
     x.map(|v| format!("{:.2}", v * 1e3)).unwrap_or_else(|| "-".into())
 }
 
+/// Resident memory of this process, MB: (now, peak since the last
+/// [`reset_peak_memory`]) from /proc/self/status (Linux; None elsewhere).
+fn memory_mb() -> Option<(f64, f64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb = |key: &str| -> Option<f64> {
+        let line = status.lines().find(|l| l.starts_with(key))?;
+        line.split_whitespace().nth(1)?.parse::<f64>().ok()
+    };
+    Some((kb("VmRSS:")? / 1024.0, kb("VmHWM:")? / 1024.0))
+}
+
+/// Restart the peak-RSS counter (`VmHWM`) at the current RSS.
+fn reset_peak_memory() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
 fn report(name: &str, c: &SceneConfig, reps: usize) -> (Solution, Errs) {
     let sim = simulate(c);
     let o = opts(c);
     let mut best = f64::INFINITY;
     let mut sol = None;
+    reset_peak_memory();
+    let before = memory_mb();
     for _ in 0..reps {
         let (s, t) = run(&sim, &o);
         if t < best {
@@ -115,6 +133,14 @@ fn report(name: &str, c: &SceneConfig, reps: usize) -> (Solution, Errs) {
         s.diagnostics.crossing_beam.map(|x| x.mean * 1e3).unwrap_or(f64::NAN),
         s.diagnostics.sigma_rad,
     );
+    if let (Some((rss, _)), Some((_, peak))) = (before, memory_mb()) {
+        // what the estimate added on top of the process with the session loaded
+        println!(
+            "{:<14} memory: {rss:.0} MB resident with the session, peak {peak:.0} MB during the estimate (+{:.0} MB)",
+            "",
+            peak - rss
+        );
+    }
     (s, e)
 }
 

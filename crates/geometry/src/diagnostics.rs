@@ -230,9 +230,28 @@ pub fn world_bs_covariance(
     session: &Session,
     reference_distance_m: f64,
 ) -> Result<Vec<Matrix6<f64>>, CovarianceError> {
+    let cov = covariance(problem, state, loss, &covariance_samples(problem, session))?;
+    world_bs_covariance_from(&cov, problem, state, session, reference_distance_m)
+}
+
+/// The problem samples whose joint covariance with the stations
+/// [`world_bs_covariance_from`] needs: the reference samples, which define
+/// the alignment.
+pub fn covariance_samples(problem: &Problem, session: &Session) -> Vec<usize> {
     let refs = ReferenceSamples::find(problem, session);
-    let selected: Vec<usize> = refs.origin.iter().chain(&refs.x_axis).chain(&refs.xy_plane).copied().collect();
-    let cov = covariance(problem, state, loss, &selected)?;
+    refs.origin.iter().chain(&refs.x_axis).chain(&refs.xy_plane).copied().collect()
+}
+
+/// [`world_bs_covariance`] from a raw covariance computed with
+/// [`covariance_samples`] selected (e.g. by `Refiner::covariance`).
+pub fn world_bs_covariance_from(
+    cov: &crate::refine::Covariance,
+    problem: &Problem,
+    state: &State,
+    session: &Session,
+    reference_distance_m: f64,
+) -> Result<Vec<Matrix6<f64>>, CovarianceError> {
+    let refs = ReferenceSamples::find(problem, session);
     let n = cov.matrix.nrows();
     // parameter block → what it perturbs
     let mut params: Vec<(bool, usize)> = vec![(true, 0); n / 6];
@@ -311,6 +330,22 @@ pub fn diagnose(
     reference_distance_m: f64,
     options: &DiagnosticsOptions,
 ) -> Diagnostics {
+    let cov = options.covariance.then(|| covariance(problem, state, loss, &covariance_samples(problem, session)));
+    diagnose_with_covariance(problem, state, session, world_from_bs, reference_distance_m, options, cov)
+}
+
+/// [`diagnose`] with the raw covariance already computed (with
+/// [`covariance_samples`] selected; `None` when `options.covariance` is off).
+#[allow(clippy::too_many_arguments)]
+pub fn diagnose_with_covariance(
+    problem: &Problem,
+    state: &State,
+    session: &Session,
+    world_from_bs: &BTreeMap<BsId, Pose>,
+    reference_distance_m: f64,
+    options: &DiagnosticsOptions,
+    raw_covariance: Option<Result<crate::refine::Covariance, RefineError>>,
+) -> Diagnostics {
     let stats = problem.observation_stats(state);
     let nb = problem.bs_ids().len();
     let mut bs_ss = vec![0.0; nb];
@@ -342,11 +377,9 @@ pub fn diagnose(
             }
         }
     }
-    let cov = if options.covariance {
-        world_bs_covariance(problem, state, loss, session, reference_distance_m).ok()
-    } else {
-        None
-    };
+    let cov = raw_covariance
+        .and_then(Result::ok)
+        .and_then(|c| world_bs_covariance_from(&c, problem, state, session, reference_distance_m).ok());
     let rms: Vec<f64> = (0..nb).map(|b| (bs_ss[b] / bs_n[b].max(1) as f64).sqrt()).collect();
     let mut sorted = rms.clone();
     sorted.sort_by(f64::total_cmp);

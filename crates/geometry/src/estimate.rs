@@ -67,7 +67,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::align::{align_state, AlignError, Alignment};
-use crate::diagnostics::{diagnose, Diagnostics, DiagnosticsOptions};
+use crate::diagnostics::{covariance_samples, diagnose_with_covariance, Diagnostics, DiagnosticsOptions};
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
 use crate::refine::{initial_cf_pose, refine_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
@@ -1018,27 +1018,34 @@ impl Estimator {
         ro.loss = final_loss;
         self.iterations_before += r.report().iterations;
         let new_state = State { world_from_bs: bs_poses, world_from_cf: poses };
+        // free the old problem and its normal equations before the new ones
+        // are allocated (the peak memory of a large session)
+        self.refiner = None;
         self.refiner = Some(Refiner::new(new_problem, new_state, ro)?);
         Ok(())
     }
 
     fn finish(&mut self) -> Result<(), EstimateError> {
-        let r = self.refiner.as_ref().ok_or(EstimateError::NotFinished)?;
+        let r = self.refiner.as_mut().ok_or(EstimateError::NotFinished)?;
         let al = self.alignment.ok_or(EstimateError::NotFinished)?;
+        // in the refiner's buffers (no second set of normal equations)
+        let raw_cov =
+            self.options.diagnostics.covariance.then(|| r.covariance(&covariance_samples(r.problem(), &self.session)));
+        let r = &*r;
         let problem = r.problem();
         let state = r.state();
         let world_from_bs: BTreeMap<BsId, Pose> =
             problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, al.pose(p))).collect();
         let world_from_cf: BTreeMap<usize, Pose> =
             problem.sample_session_indices().iter().zip(&state.world_from_cf).map(|(i, p)| (*i, al.pose(p))).collect();
-        let diagnostics = diagnose(
+        let diagnostics = diagnose_with_covariance(
             problem,
             state,
-            &r.options().loss,
             &self.session,
             &world_from_bs,
             self.options.reference_distance_m,
             &self.options.diagnostics,
+            raw_cov,
         );
         let mut report = r.report();
         report.iterations += self.iterations_before;

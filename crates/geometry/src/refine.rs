@@ -763,7 +763,28 @@ pub fn covariance(
     samples: &[usize],
 ) -> Result<Covariance, RefineError> {
     problem.check_state(state)?;
-    let mut ne = NormalEquations::new(problem);
+    covariance_in(&mut NormalEquations::new(problem), problem, state, loss, samples)
+}
+
+impl Refiner {
+    /// [`covariance`] at the current state with the current loss, computed
+    /// in the refiner's own buffers: a large problem needs no second set of
+    /// normal equations (on 30 000 samples they are about 50 MB).
+    pub fn covariance(&mut self, samples: &[usize]) -> Result<Covariance, RefineError> {
+        let c = covariance_in(&mut self.normal, &self.problem, &self.state, &self.options.loss, samples);
+        // the buffers hold the linearisation at the state; the next step re-solves them
+        self.linearized = true;
+        c
+    }
+}
+
+fn covariance_in(
+    ne: &mut NormalEquations,
+    problem: &Problem,
+    state: &State,
+    loss: &RobustLoss,
+    samples: &[usize],
+) -> Result<Covariance, RefineError> {
     ne.linearize(problem, state, loss);
     ne.solve(problem, 0.0).ok_or(RefineError::Singular)?;
     let nf = ne.n_free_bs;
