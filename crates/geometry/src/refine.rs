@@ -287,18 +287,8 @@ impl NormalEquations {
                         let a = g.cross(&p.s_w);
                         let wg = g * wt;
                         let wa = a * wt;
-                        hu[0] += wg.x * g.x;
-                        hu[1] += wg.x * g.y;
-                        hu[2] += wg.x * g.z;
-                        hu[3] += wg.y * g.y;
-                        hu[4] += wg.y * g.z;
-                        hu[5] += wg.z * g.z;
-                        qu[0] += wa.x * a.x;
-                        qu[1] += wa.x * a.y;
-                        qu[2] += wa.x * a.z;
-                        qu[3] += wa.y * a.y;
-                        qu[4] += wa.y * a.z;
-                        qu[5] += wa.z * a.z;
+                        add_outer_upper(&mut hu, &wg, &g);
+                        add_outer_upper(&mut qu, &wa, &a);
                         n_o += wg * a.transpose();
                         beta_o += wg * ri;
                         sxb_o -= wa * ri; // s × (w·r·g) = −w·r·a
@@ -467,6 +457,18 @@ impl NormalEquations {
         }
         step_max
     }
+}
+
+/// `m += x yᵀ` on the upper triangle `[00, 01, 02, 11, 12, 22]` of a
+/// symmetric 3×3 (x = w·y for the rank-one terms of the normal equations).
+#[inline]
+fn add_outer_upper(m: &mut [f64; 6], x: &Vector3<f64>, y: &Vector3<f64>) {
+    m[0] += x.x * y.x;
+    m[1] += x.x * y.y;
+    m[2] += x.x * y.z;
+    m[3] += x.y * y.y;
+    m[4] += x.y * y.z;
+    m[5] += x.z * y.z;
 }
 
 /// Marquardt scaling with a floor so unobserved directions still get damped.
