@@ -564,6 +564,16 @@ fn deck_radius(deck: &DeckGeometry) -> f64 {
     (deck.sensors.iter().map(|p| (p.coords - c).norm_squared()).sum::<f64>() / 4.0).sqrt().max(1e-6)
 }
 
+/// Every station some estimation (non-verification) sample sees.
+fn estimation_stations(session: &Session) -> BTreeSet<BsId> {
+    session
+        .samples
+        .iter()
+        .filter(|s| s.role != SampleRole::Verification)
+        .flat_map(|s| s.angles.keys().copied())
+        .collect()
+}
+
 fn first_of(session: &Session, role: SampleRole) -> Option<usize> {
     session.samples.iter().position(|s| s.role == role)
 }
@@ -571,12 +581,7 @@ fn first_of(session: &Session, role: SampleRole) -> Option<usize> {
 /// Step 1: the typed errors about the mandatory samples.
 fn validate(session: &Session, opts: &InitialOptions) -> Result<usize, InitialError> {
     let origin = first_of(session, SampleRole::Origin).ok_or(InitialError::NoOriginSample)?;
-    let all: BTreeSet<BsId> = session
-        .samples
-        .iter()
-        .filter(|s| s.role != SampleRole::Verification)
-        .flat_map(|s| s.angles.keys().copied())
-        .collect();
+    let all = estimation_stations(session);
     match all.len() {
         0 => return Err(InitialError::NoBaseStations),
         1 => return Err(InitialError::SingleBaseStation { bs: *all.iter().next().unwrap_or(&0) }),
@@ -988,19 +993,22 @@ fn resolve(
     if n < 2 {
         return Err(RejectReason::Inconsistent { best_normalised_distance: closest });
     }
-    let items: Vec<(Pose, f64, f64)> = matches
-        .iter()
-        .map(|&(bi, k)| {
-            let b = &blocks[bi];
-            (
-                hyp(b, &world_from_bs[&b.bs], k),
-                1.0 / b.sigma_rot.powi(2).max(1e-18),
-                1.0 / b.sigma_pos.powi(2).max(1e-18),
-            )
-        })
-        .collect();
+    // (hypothesis, rotation weight, position weight) of chosen (block, candidate) pairs
+    let weighted = |chosen: &[(usize, usize)]| -> Vec<(Pose, f64, f64)> {
+        chosen
+            .iter()
+            .map(|&(bi, k)| {
+                let b = &blocks[bi];
+                (
+                    hyp(b, &world_from_bs[&b.bs], k),
+                    1.0 / b.sigma_rot.powi(2).max(1e-18),
+                    1.0 / b.sigma_pos.powi(2).max(1e-18),
+                )
+            })
+            .collect()
+    };
     let mut world_from_cf =
-        robust_mean(&items).ok_or(RejectReason::Inconsistent { best_normalised_distance: closest })?;
+        robust_mean(&weighted(&matches)).ok_or(RejectReason::Inconsistent { best_normalised_distance: closest })?;
     // Re-check every block against the mean (its best candidate), so the
     // inlier set does not depend on which hypothesis won the vote.
     let check = |mean: &Pose| -> Vec<(usize, usize, f64)> {
@@ -1029,18 +1037,7 @@ fn resolve(
     let used = if confirmed {
         inliers
     } else if inliers.len() >= 2 {
-        let items: Vec<(Pose, f64, f64)> = inliers
-            .iter()
-            .map(|&(bi, k)| {
-                let b = &blocks[bi];
-                (
-                    hyp(b, &world_from_bs[&b.bs], k),
-                    1.0 / b.sigma_rot.powi(2).max(1e-18),
-                    1.0 / b.sigma_pos.powi(2).max(1e-18),
-                )
-            })
-            .collect();
-        if let Some(m) = robust_mean(&items) {
+        if let Some(m) = robust_mean(&weighted(&inliers)) {
             world_from_cf = m;
             checked = check(&world_from_cf);
         }
@@ -1269,12 +1266,7 @@ pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<Init
 /// origin does not see the station, or its angles are degenerate.
 pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>, InitialError> {
     let origin = first_of(session, SampleRole::Origin).ok_or(InitialError::NoOriginSample)?;
-    let all: BTreeSet<BsId> = session
-        .samples
-        .iter()
-        .filter(|s| s.role != SampleRole::Verification)
-        .flat_map(|s| s.angles.keys().copied())
-        .collect();
+    let all = estimation_stations(session);
     let bs = match all.len() {
         0 => return Err(InitialError::NoBaseStations),
         1 => *all.iter().next().unwrap_or(&0),

@@ -327,22 +327,24 @@ fn homography_with(model: &[Point2<f64>], image: &[Point2<f64>], allow_fixed: bo
     };
     // The same SVD either way; the fixed-size one (the deck's 4 sensors,
     // padded to 9 rows) avoids the heap.
+    // the right singular vector of the smallest singular value, as a 3×3
+    macro_rules! null_vector {
+        ($a:expr) => {{
+            let svd = $a.svd(false, true);
+            let v_t = svd.v_t?;
+            let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+            let h = v_t.row(imin);
+            Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
+        }};
+    }
     let hn = if rows == 9 && allow_fixed {
         let mut a = SMatrix::<f64, 9, 9>::zeros();
         fill(&mut |r, c, v| a[(r, c)] = v);
-        let svd = a.svd(false, true);
-        let v_t = svd.v_t?;
-        let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
-        let h = v_t.row(imin);
-        Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
+        null_vector!(a)
     } else {
         let mut a = DMatrix::<f64>::zeros(rows, 9);
         fill(&mut |r, c, v| a[(r, c)] = v);
-        let svd = a.svd(false, true);
-        let v_t = svd.v_t?;
-        let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
-        let h = v_t.row(imin);
-        Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
+        null_vector!(a)
     };
     let h = ti.try_inverse()? * hn * tm;
     if !(h[(2, 2)].abs() > 1e-12 * h.norm()) {
