@@ -83,6 +83,9 @@ pub fn describe_termination(t: &Termination) -> String {
             }
             ConvergenceCriterion::ParameterTolerance { step, .. } => format!("converged (step {step:.1e})"),
             ConvergenceCriterion::ZeroCost { .. } => "converged (exact fit)".to_owned(),
+            ConvergenceCriterion::AlignedGeometryTolerance { step, .. } => {
+                format!("converged (stations still moved {:.1} µm)", step * 1e6)
+            }
             _ => "converged".to_owned(),
         },
         Termination::MaxIterations { max } => format!("stopped at the iteration limit ({max})"),

@@ -137,6 +137,9 @@ pub fn termination_text(t: Option<Termination>) -> String {
                 format!("converged: largest step {step:.2e} < {threshold:.0e}")
             }
             ConvergenceCriterion::ZeroCost { cost } => format!("converged: zero cost ({cost:.2e})"),
+            ConvergenceCriterion::AlignedGeometryTolerance { step, threshold } => {
+                format!("converged: aligned stations moved {step:.2e} < {threshold:.0e} in the last step")
+            }
             _ => "converged".into(),
         },
         Some(Termination::MaxIterations { max }) => {

@@ -11,7 +11,9 @@
 //! `big10k`, `big` (16 BS × 10k / 30k / 100k samples), `warm` (re-solve
 //! after adding samples, warm-started from the previous solution), `seeds` (A, B, C and
 //! the outlier scene over 10–30 seeds each: means of the errors, the figure
-//! to compare, since one seed is one draw of the gauge noise).
+//! to compare, since one seed is one draw of the gauge noise), `stress` /
+//! `stress-harsh` (only when named: hundreds of random scenes, counts of
+//! typed errors, unconverged and grossly wrong solves).
 //! Times are wall clock of `estimate` (best of the repetitions), split by
 //! stage from `Solution::timings`.
 //!
@@ -328,9 +330,126 @@ fn warm(name: &str, c: SceneConfig, k: usize, reps: usize) {
     );
 }
 
+/// `n` random scenes (2–16 stations on rings of 1.5–8 m, noise 1e-5–3e-4
+/// rad in either domain, up to 20 % dropouts, up to 10 % reflections, ≤ 4
+/// or all stations per sample, any origin yaw, 60–600 samples; `harsh`:
+/// noise to 1e-3 rad, 15–600 samples, 40 % dropouts, 20 % reflections): how
+/// often the estimate is a typed error, does not converge, or is grossly
+/// wrong (a station > 5 cm or > 1° from the truth). Failing seeds are
+/// listed with their scene, which is also written to /tmp/stress-SEED.json.
+fn stress(n: u64, harsh: bool) {
+    use lhgeo_geometry::sim::{BsLayout, OutlierModel, Ring};
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(20261213);
+    let (mut errors, mut unconverged, mut gross, mut worst) = (0, 0, 0, (0.0f64, 0u64));
+    let mut secs = Vec::new();
+    for i in 0..n {
+        let mut c = SceneConfig::preset_a();
+        c.seed = 10_000 + i;
+        let count = rng.random_range(2..=16usize);
+        let radius: f64 = rng.random_range(1.5..8.0);
+        let half = radius * 0.7;
+        c.layout = BsLayout::Ring(Ring {
+            count,
+            radius,
+            height: rng.random_range(2.0..5.0),
+            center: [0.0, 0.0],
+            aim_at: [0.0, 0.0, 0.5],
+            jitter_position: 0.2,
+            jitter_angle: 5f64.to_radians(),
+            phase: rng.random_range(0.0..std::f64::consts::TAU),
+        });
+        c.volume_min = [-half, -half, 0.0];
+        c.volume_max = [half, half, 2.0];
+        c.visibility.max_range = (2.0 * radius + 2.0).min(12.0);
+        let sigma = 10f64.powf(rng.random_range(-5.0..if harsh { -3.0 } else { (3e-4f64).log10() }));
+        let domain = if rng.random_bool(0.5) { NoiseDomain::Lh1 } else { NoiseDomain::Lh2 };
+        c.noise = NoiseModel { sigma, domain };
+        c.dropout = rng.random_range(0.0..if harsh { 0.4 } else { 0.2 });
+        if rng.random_bool(0.5) {
+            c.outliers = OutlierModel {
+                fraction: rng.random_range(0.0..if harsh { 0.2 } else { 0.1 }),
+                max_offset: 3f64.to_radians(),
+            };
+        }
+        c.space_samples = rng.random_range(if harsh { 15 } else { 60 }..600);
+        c.verification_samples = 10;
+        c.max_bs_per_space_sample = if rng.random_bool(0.5) { Some(4) } else { None };
+        c.origin_yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        c.xy_plane_samples = rng.random_range(1..=4);
+        c.reference_averaging = if rng.random_bool(0.7) { 50 } else { 1 };
+        let sim = simulate(&c);
+        let describe = || {
+            format!(
+                "{count} BS, ring {radius:.1} m, σ {sigma:.1e} {domain:?}, {} samples, outliers {:.0} %, ≤4: {}, yaw {:.0}°",
+                c.space_samples,
+                100.0 * c.outliers.fraction,
+                c.max_bs_per_space_sample.is_some(),
+                c.origin_yaw.to_degrees()
+            )
+        };
+        let t = Instant::now();
+        let out = estimate(&sim.session, &opts(&c), &mut |_| ControlFlow::Continue(()));
+        secs.push(t.elapsed().as_secs_f64());
+        let s = match out {
+            Ok(s) => s,
+            Err(e) => {
+                errors += 1;
+                println!("stress seed {}: typed error \"{e}\" ({})", c.seed, describe());
+                continue;
+            }
+        };
+        let converged = s.termination().is_some_and(|t| t.is_converged());
+        let e = errs(&s.world_from_bs, &sim);
+        let rot = s
+            .world_from_bs
+            .iter()
+            .map(|(b, p)| p.rotation.angle_to(&sim.scene.world_from_bs[b].rotation).to_degrees())
+            .fold(0.0, f64::max);
+        if !converged {
+            unconverged += 1;
+        }
+        if e.max > 0.05 || rot > 1.0 {
+            gross += 1;
+        }
+        if e.max > worst.0 {
+            worst = (e.max, c.seed);
+        }
+        if !converged || e.max > 0.05 || rot > 1.0 {
+            let _ =
+                std::fs::write(format!("/tmp/stress-{}.json", c.seed), serde_json::to_string(&c).unwrap_or_default());
+            println!(
+                "stress seed {}: {:?} after {} iterations, station error max {:.1} mm, rotation max {rot:.3}°, {} of {} samples kept ({})",
+                c.seed,
+                s.termination(),
+                s.refine.iterations,
+                e.max * 1e3,
+                s.world_from_cf.len(),
+                c.space_samples + 2 + c.xy_plane_samples,
+                describe()
+            );
+        }
+    }
+    secs.sort_by(f64::total_cmp);
+    println!(
+        "stress {n} random scenes: {errors} typed errors, {unconverged} not converged, {gross} grossly wrong (> 5 cm or > 1°); \
+         worst station error {:.2} mm (seed {}); time median {:.1} ms, max {:.1} ms",
+        worst.0 * 1e3,
+        worst.1,
+        secs[secs.len() / 2] * 1e3,
+        secs[secs.len() - 1] * 1e3
+    );
+}
+
 fn main() {
     let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
+    if filters.iter().any(|f| f == "stress") {
+        stress(300, false);
+    }
+    if filters.iter().any(|f| f == "stress-harsh") {
+        stress(600, true);
+    }
     if want("a") {
         report("A 4x200", &averaged(SceneConfig::preset_a()), 20);
     }

@@ -70,7 +70,10 @@ use crate::align::{align_state, AlignError, Alignment};
 use crate::diagnostics::{covariance_samples, diagnose_with_covariance, Diagnostics, DiagnosticsOptions};
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
-use crate::refine::{initial_cf_pose, refine_cf_pose, RefineError, RefineOptions, RefineReport, Refiner, Termination};
+use crate::refine::{
+    initial_cf_pose, refine_cf_pose, ConvergenceCriterion, RefineError, RefineOptions, RefineReport, Refiner,
+    Termination,
+};
 use crate::residual::RobustLoss;
 use crate::types::{BsId, Pose, SampleRole, Session};
 
@@ -143,7 +146,11 @@ pub struct RobustOptions {
     /// Maximum robust rounds before the rejection: round r + 1 re-estimates
     /// σ̂ and runs again if σ̂ shrank by more than 30 %. Default 1 (no
     /// re-estimation: the rejection at `reject_sigmas·σ̂` and the final
-    /// least-squares round already remove what a lenient first round let in).
+    /// least-squares round already remove what a lenient first round let in;
+    /// on the real 16-station recording, further rounds at narrower kinks
+    /// (tried with up to 4 rounds) reject 65 more samples and move the
+    /// stations 10 cm median from the committed geometry instead of 3 cm:
+    /// its residuals are mostly deck motion within a sample, not noise).
     pub max_rounds: usize,
     /// Remove observations with a residual above `reject_sigmas · σ̂` (None: keep all).
     pub reject_sigmas: Option<f64>,
@@ -202,6 +209,14 @@ pub struct EstimateOptions {
     pub reference_sample_weight_auto: bool,
     /// LM options of each refinement round (`loss` is set by the pipeline).
     pub refine: RefineOptions,
+    /// A round also ends when no station pose of the aligned geometry
+    /// moved by more than this in the last step (m, and rad at a 1 m lever)
+    /// while the cost fell by less than 1e-5 relative
+    /// (refine::ConvergenceCriterion::AlignedGeometryTolerance); 0 = off.
+    /// Default 1e-7: far below any error that matters, and what stops the
+    /// slow drift of the raw frame's scale that high noise leaves
+    /// (σ ≳ 5e-4 rad: 100+ iterations without it).
+    pub aligned_step_tolerance: f64,
     /// Robust scheme.
     pub robust: RobustOptions,
     /// Stations held at their initial poses (partial refine).
@@ -220,6 +235,7 @@ impl Default for EstimateOptions {
             reference_sample_weight: 1.0,
             reference_sample_weight_auto: false,
             refine: RefineOptions::default(),
+            aligned_step_tolerance: 1e-7,
             robust: RobustOptions::default(),
             fixed_base_stations: Vec::new(),
             diagnostics: DiagnosticsOptions::default(),
@@ -457,6 +473,8 @@ pub struct Estimator {
     weight_rounds: usize,
     /// Started from a previous solution ([`Estimator::warm_start`]).
     warm: bool,
+    /// Aligned station poses after the last accepted step of this round.
+    last_aligned: Option<Vec<Pose>>,
     timings: Timings,
     started: Clock,
 }
@@ -580,6 +598,7 @@ impl Estimator {
             reference_weight,
             weight_rounds: 0,
             warm: false,
+            last_aligned: None,
             timings: Timings::default(),
             started,
         })
@@ -817,9 +836,33 @@ impl Estimator {
     fn refine_step(&mut self) -> Result<(), EstimateError> {
         let Some(r) = self.refiner.as_mut() else { return Err(EstimateError::NotFinished) };
         if r.termination().is_none() {
-            r.step();
+            let before = r.cost();
+            let info = r.step();
+            let tol = self.options.aligned_step_tolerance;
+            if info.accepted && info.termination.is_none() && tol > 0.0 {
+                // the world-frame geometry the caller gets (see ConvergenceCriterion::AlignedGeometryTolerance)
+                let aligned: Option<Vec<Pose>> =
+                    align_state(r.problem(), r.state(), &self.session, self.options.reference_distance_m)
+                        .ok()
+                        .map(|al| r.state().world_from_bs.iter().map(|p| al.pose(p)).collect());
+                if let (Some(now), Some(prev)) = (&aligned, &self.last_aligned) {
+                    let step = now
+                        .iter()
+                        .zip(prev)
+                        .map(|(a, b)| {
+                            (a.translation.vector - b.translation.vector).norm().max(a.rotation.angle_to(&b.rotation))
+                        })
+                        .fold(0.0, f64::max);
+                    if step < tol && (before - info.cost) < 1e-5 * before && now.len() == prev.len() {
+                        r.mark_converged(ConvergenceCriterion::AlignedGeometryTolerance { step, threshold: tol });
+                    }
+                }
+                self.last_aligned = aligned;
+            }
             return Ok(());
         }
+        // a new round (or the end) compares afresh
+        self.last_aligned = None;
         // a round has ended
         if matches!(r.termination(), Some(Termination::Cancelled | Termination::NumericalFailure)) {
             self.phase = Phase::Align;

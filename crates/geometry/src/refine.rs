@@ -110,6 +110,14 @@ pub enum ConvergenceCriterion {
     ParameterTolerance { step: f64, threshold: f64 },
     /// The cost is zero to rounding (noise-free data).
     ZeroCost { cost: f64 },
+    /// The result the caller keeps stopped moving: the largest change of a
+    /// station pose in the aligned world frame (position in m, rotation in
+    /// rad at a 1 m lever) in the last accepted step is below `threshold`,
+    /// with the cost decreasing by less than 1e-5 relative. The raw frame
+    /// can still drift along its scale, which only the deck's 30 mm
+    /// baseline observes and the alignment discards (set by the pipeline,
+    /// crate::estimate).
+    AlignedGeometryTolerance { step: f64, threshold: f64 },
 }
 
 /// How the refinement ended.
@@ -581,6 +589,14 @@ impl Refiner {
     /// Change the relative-cost-decrease tolerance (e.g. tighter for the last round).
     pub fn set_function_tolerance(&mut self, tol: f64) {
         self.options.function_tolerance = tol;
+    }
+
+    /// End the refinement as converged by a test the caller made (the
+    /// pipeline's aligned-geometry test); no effect once it has ended.
+    pub fn mark_converged(&mut self, criterion: ConvergenceCriterion) {
+        if self.termination.is_none() {
+            self.termination = Some(Termination::Converged { criterion });
+        }
     }
 
     /// Allow `more` further iterations beyond the current count.

@@ -344,3 +344,59 @@ fn warm_start_rejects_a_reflection_in_the_new_samples() {
         assert!(d < 1e-5, "station {b}: warm and cold differ by {d} m");
     }
 }
+
+/// A noisy hall (6 stations on a 5.9 m ring, σ = 5.6e-4 rad, 31 %
+/// dropouts, single-shot reference samples; scene 10193 of `cargo bench …
+/// -- stress-harsh`): the raw frame keeps drifting along a direction the
+/// alignment discards, so the plain LM tests never pass within 100
+/// iterations. The aligned-geometry test ends the round, with the same
+/// geometry as 300 iterations without it.
+#[test]
+fn a_drifting_raw_frame_ends_by_the_aligned_geometry_test() {
+    use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
+    use lhgeo_geometry::sim::{BsLayout, NoiseDomain, NoiseModel, OutlierModel, Ring};
+    let mut c = SceneConfig::preset_a();
+    c.seed = 10193;
+    c.layout = BsLayout::Ring(Ring {
+        count: 6,
+        radius: 5.85815756455761,
+        height: 2.972565992102477,
+        center: [0.0, 0.0],
+        aim_at: [0.0, 0.0, 0.5],
+        jitter_position: 0.2,
+        jitter_angle: 5f64.to_radians(),
+        phase: 0.2559663451720991,
+    });
+    c.volume_min = [-4.100710295190327, -4.100710295190327, 0.0];
+    c.volume_max = [4.100710295190327, 4.100710295190327, 2.0];
+    c.space_samples = 405;
+    c.verification_samples = 10;
+    c.xy_plane_samples = 3;
+    c.origin_yaw = -1.1297120667013925;
+    c.noise = NoiseModel { sigma: 0.000556035725202662, domain: NoiseDomain::Lh2 };
+    c.dropout = 0.3072967419515587;
+    c.outliers = OutlierModel { fraction: 0.03051869266957983, max_offset: 3f64.to_radians() };
+    c.visibility.max_range = 12.0;
+    let sim = simulate(&c);
+    let with = solve(&sim, &opts(&c));
+    assert!(
+        matches!(
+            with.termination(),
+            Some(Termination::Converged { criterion: ConvergenceCriterion::AlignedGeometryTolerance { .. } })
+        ),
+        "{:?} after {} iterations",
+        with.termination(),
+        with.refine.iterations
+    );
+    let mut off = opts(&c);
+    off.aligned_step_tolerance = 0.0;
+    off.refine.max_iterations = 300;
+    let without = solve(&sim, &off);
+    assert!(without.refine.iterations > with.refine.iterations);
+    let moved = with
+        .world_from_bs
+        .iter()
+        .map(|(b, p)| (p.translation.vector - without.world_from_bs[b].translation.vector).norm())
+        .fold(0.0, f64::max);
+    assert!(moved < 1e-4, "the stations differ by {moved} m");
+}
