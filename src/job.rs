@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 
 use lhgeo_formats::GroupingOptions;
 use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
-use lhgeo_geometry::diagnostics::Weakness;
+use lhgeo_geometry::diagnostics::{BsDiagnostics, PositionUncertainty, Weakness};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
@@ -93,6 +93,40 @@ pub fn describe_termination(t: &Termination) -> String {
         Termination::Stalled { .. } => "stopped: no further improvement possible".to_owned(),
         Termination::NumericalFailure => "numerical failure".to_owned(),
         _ => format!("{t:?}"),
+    }
+}
+
+/// The words for each reason a station is weak; a large position
+/// uncertainty also says which way it points (from the covariance's
+/// largest axis against the station's line of sight).
+pub fn describe_station(b: &BsDiagnostics) -> Vec<String> {
+    b.weak
+        .iter()
+        .map(|w| {
+            let mut text = describe_weakness(w);
+            if matches!(w, Weakness::LargePositionSigma { .. }) {
+                if let Some(dir) = b.position_uncertainty.as_ref().and_then(uncertainty_direction) {
+                    text += dir;
+                }
+            }
+            text
+        })
+        .collect()
+}
+
+/// ", mostly in its distance …" / ", mostly sideways …" (nothing in between).
+/// Words of fact only: the world-frame covariance includes the frame's own
+/// uncertainty (origin, x-axis, floor samples), which on the real 16-station
+/// hall makes most stations' largest axis sideways (55–88°), so the cause is
+/// not always the station's own samples.
+fn uncertainty_direction(u: &PositionUncertainty) -> Option<&'static str> {
+    let a = u.major_axis_to_line_of_sight_rad?.to_degrees();
+    if a < 30.0 {
+        Some(", mostly in its distance from the samples")
+    } else if a > 60.0 {
+        Some(", mostly sideways to its line of sight")
+    } else {
+        None
     }
 }
 
@@ -290,7 +324,7 @@ impl Job {
                     residual_rms_rad: bd.map(|b| b.residual_rms_rad),
                     position_sigma_m: bd.and_then(|b| b.position_sigma_m),
                     facing: Some((p.rotation * Vector3::x()).into()),
-                    warnings: bd.map_or_else(Vec::new, |b| b.weak.iter().map(describe_weakness).collect()),
+                    warnings: bd.map_or_else(Vec::new, describe_station),
                 }
             })
             .collect();

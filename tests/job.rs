@@ -131,3 +131,27 @@ fn a_single_station_session_shows_its_more_plausible_geometry() {
     assert!((got.translation.vector - want.translation.vector).norm() < 1e-6);
     assert!(got.rotation.angle_to(&want.rotation) < 1e-6);
 }
+
+/// A large position σ says which way it points: along the line of sight
+/// (distance), sideways, or nothing in between.
+#[test]
+fn a_weak_station_says_which_way_its_position_is_uncertain() {
+    use lhgeo_geometry::diagnostics::{BsDiagnostics, PositionUncertainty, Weakness};
+    let station = |angle_deg: f64| BsDiagnostics {
+        sample_count: 40,
+        links: Default::default(),
+        residual_rms_rad: 1e-4,
+        position_sigma_m: Some(0.05),
+        rotation_sigma_rad: Some(0.01),
+        position_uncertainty: Some(PositionUncertainty {
+            sigmas_m: [0.049, 0.008, 0.005],
+            axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            major_axis_to_line_of_sight_rad: Some(angle_deg.to_radians()),
+        }),
+        weak: vec![Weakness::LargePositionSigma { sigma_m: 0.05, max_m: 0.01 }],
+    };
+    let words = |a: f64| lhgeo_app::job::describe_station(&station(a)).join("; ");
+    assert_eq!(words(10.0), "position uncertain by 50 mm, mostly in its distance from the samples");
+    assert_eq!(words(80.0), "position uncertain by 50 mm, mostly sideways to its line of sight");
+    assert_eq!(words(45.0), "position uncertain by 50 mm");
+}

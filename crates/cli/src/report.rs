@@ -77,6 +77,12 @@ pub struct BsReport {
     pub position_sigma_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rotation_sigma_rad: Option<f64>,
+    /// σ along the principal axes of the position covariance, m, largest first.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_sigma_axes_m: Option<[f64; 3]>,
+    /// Angle of the largest axis from the station's line of sight to its samples, degrees.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_major_axis_to_line_of_sight_deg: Option<f64>,
     pub weak: Vec<String>,
 }
 
@@ -249,6 +255,10 @@ pub fn of_solution(
                     residual_rms_rad: bd.map(|b| b.residual_rms_rad),
                     position_sigma_m: bd.and_then(|b| b.position_sigma_m),
                     rotation_sigma_rad: bd.and_then(|b| b.rotation_sigma_rad),
+                    position_sigma_axes_m: bd.and_then(|b| b.position_uncertainty).map(|u| u.sigmas_m),
+                    position_major_axis_to_line_of_sight_deg: bd
+                        .and_then(|b| b.position_uncertainty?.major_axis_to_line_of_sight_rad)
+                        .map(f64::to_degrees),
                     weak,
                 },
             )
@@ -381,6 +391,8 @@ pub fn of_evaluation(
                         .unwrap_or_default(),
                     residual_rms_rad: be.map(|b| b.residual_rms_rad),
                     position_sigma_m: None,
+                    position_sigma_axes_m: None,
+                    position_major_axis_to_line_of_sight_deg: None,
                     rotation_sigma_rad: None,
                     weak: Vec::new(),
                 },

@@ -182,8 +182,47 @@ pub struct BsDiagnostics {
     pub position_sigma_m: Option<f64>,
     /// √tr of the world-frame rotation covariance, rad.
     pub rotation_sigma_rad: Option<f64>,
+    /// The shape of the position uncertainty (None without a covariance).
+    pub position_uncertainty: Option<PositionUncertainty>,
     /// Reasons the station is weakly observed (empty: fine).
     pub weak: Vec<Weakness>,
+}
+
+/// Principal axes of a station's world-frame position covariance: where
+/// it is uncertain, for words ("along its line of sight") and pictures
+/// (an ellipsoid).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PositionUncertainty {
+    /// Standard deviation along each principal axis, m, largest first
+    /// (their squares sum to `position_sigma_m²`).
+    pub sigmas_m: [f64; 3],
+    /// The principal axes, world-frame unit vectors, in the same order.
+    pub axes: [[f64; 3]; 3],
+    /// Angle between the largest axis and the station's mean line of sight
+    /// to the samples that see it, rad, in [0, π/2]: near 0 the distance to
+    /// the station is what is uncertain, near π/2 its sideways position.
+    pub major_axis_to_line_of_sight_rad: Option<f64>,
+}
+
+impl PositionUncertainty {
+    /// From a 3×3 position covariance (m²) and the line of sight (world).
+    pub fn of(cov: &nalgebra::Matrix3<f64>, line_of_sight: Option<Vector3<f64>>) -> Option<Self> {
+        let e = nalgebra::SymmetricEigen::new(*cov);
+        let mut order = [0usize, 1, 2];
+        order.sort_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]));
+        let sigmas_m = order.map(|i| e.eigenvalues[i].max(0.0).sqrt());
+        let axes = order.map(|i| {
+            let v = e.eigenvectors.column(i);
+            [v[0], v[1], v[2]]
+        });
+        if !sigmas_m.iter().chain(axes.iter().flatten()).all(|x| x.is_finite()) {
+            return None;
+        }
+        let major = Vector3::from(axes[0]);
+        let major_axis_to_line_of_sight_rad =
+            line_of_sight.and_then(|l| l.try_normalize(1e-12)).map(|l| major.dot(&l).abs().min(1.0).acos());
+        Some(PositionUncertainty { sigmas_m, axes, major_axis_to_line_of_sight_rad })
+    }
 }
 
 /// Per-sample diagnostics (used, rejected or verification sample).
@@ -303,6 +342,28 @@ pub fn world_bs_covariance_from(
     Ok((0..nb).map(|b| w.fixed_view::<6, 6>(6 * b, 6 * b).into_owned()).collect())
 }
 
+/// Mean direction (world frame) from problem station `b` to the samples
+/// that see it. The raw state's directions are turned into the world frame
+/// by the alignment's rotation, read off the station's two poses.
+fn line_of_sight(
+    problem: &Problem,
+    state: &State,
+    world_from_bs: &BTreeMap<BsId, Pose>,
+    b: usize,
+) -> Option<Vector3<f64>> {
+    let raw_bs = state.world_from_bs.get(b)?;
+    let world_bs = world_from_bs.get(problem.bs_ids().get(b)?)?;
+    let raw_to_world = world_bs.rotation * raw_bs.rotation.inverse();
+    let mut sum = Vector3::zeros();
+    for j in 0..problem.sample_count() {
+        if problem.observations_of(j).any(|(bi, _)| bi == b) {
+            let d = state.world_from_cf[j].translation.vector - raw_bs.translation.vector;
+            sum += d.try_normalize(1e-12).unwrap_or_else(Vector3::zeros);
+        }
+    }
+    sum.try_normalize(1e-12).map(|v| raw_to_world * v)
+}
+
 /// Why a covariance could not be computed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -408,6 +469,10 @@ pub fn diagnose_with_covariance(
         if nb > 2 && rms[b] > options.weak_residual_ratio * median {
             weak.push(Weakness::LargeResidual { rms_rad: rms[b], median_rms_rad: median });
         }
+        let position_uncertainty = cov.as_ref().and_then(|c| {
+            let pos: nalgebra::Matrix3<f64> = c[b].fixed_view::<3, 3>(3, 3).into_owned() * (sigma * sigma);
+            PositionUncertainty::of(&pos, line_of_sight(problem, state, world_from_bs, b))
+        });
         base_stations.insert(
             problem.bs_ids()[b],
             BsDiagnostics {
@@ -416,6 +481,7 @@ pub fn diagnose_with_covariance(
                 residual_rms_rad: rms[b],
                 position_sigma_m: pos_sigma,
                 rotation_sigma_rad: rot_sigma,
+                position_uncertainty,
                 weak,
             },
         );
@@ -562,5 +628,32 @@ pub fn evaluate(session: &Session, geometry: &BTreeMap<BsId, Pose>) -> Evaluatio
         samples,
         residual_rms_rad: (n > 0).then(|| (ss / n as f64).sqrt()),
         crossing_beam: ErrorStats::of(&cb),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Rotation3};
+
+    #[test]
+    fn principal_axes_of_a_rotated_covariance() {
+        // σ = 3, 2, 1 mm along a rotated frame's y, x, z
+        let r = Rotation3::from_euler_angles(0.3, -0.2, 1.1);
+        let d = Matrix3::from_diagonal(&Vector3::new(4e-6, 9e-6, 1e-6));
+        let cov = r * d * r.transpose();
+        let los = r * Vector3::new(1.0, 1.0, 0.0); // 45° from the largest axis (rotated y)
+        let u = PositionUncertainty::of(&cov, Some(los)).expect("finite");
+        for (got, want) in u.sigmas_m.iter().zip([3e-3, 2e-3, 1e-3]) {
+            assert!((got - want).abs() < 1e-12, "{u:?}");
+        }
+        let major = Vector3::from(u.axes[0]);
+        assert!((major.dot(&(r * Vector3::y())).abs() - 1.0).abs() < 1e-9, "{u:?}");
+        let a = u.major_axis_to_line_of_sight_rad.unwrap();
+        assert!((a - std::f64::consts::FRAC_PI_4).abs() < 1e-9, "{a}");
+        // the sign of the axis does not matter
+        let a2 = PositionUncertainty::of(&cov, Some(-los)).unwrap().major_axis_to_line_of_sight_rad.unwrap();
+        assert!((a2 - a).abs() < 1e-12);
+        assert_eq!(PositionUncertainty::of(&cov, None).unwrap().major_axis_to_line_of_sight_rad, None);
     }
 }

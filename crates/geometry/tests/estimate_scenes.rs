@@ -121,6 +121,25 @@ fn weakly_observed_station_is_flagged() {
     assert!(d.weak.iter().any(|w| matches!(w, lhgeo_geometry::diagnostics::Weakness::FewSamples { .. })), "{d:?}");
     assert!(s.diagnostics.base_stations[&0].weak.is_empty());
     assert!(d.position_sigma_m.unwrap() > s.diagnostics.base_stations[&0].position_sigma_m.unwrap());
+    // the shape of its uncertainty: principal σ's that make up the total,
+    // orthonormal axes, an angle to its line of sight
+    let u = d.position_uncertainty.expect("a covariance");
+    let total: f64 = u.sigmas_m.iter().map(|x| x * x).sum();
+    assert!((total.sqrt() - d.position_sigma_m.unwrap()).abs() < 1e-9 * total.sqrt(), "{u:?}");
+    assert!(u.sigmas_m[0] >= u.sigmas_m[1] && u.sigmas_m[1] >= u.sigmas_m[2]);
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| u.axes[i][k] * u.axes[j][k]).sum();
+            assert!((dot - if i == j { 1.0 } else { 0.0 }).abs() < 1e-9, "{u:?}");
+        }
+    }
+    let a = u.major_axis_to_line_of_sight_rad.expect("samples see it");
+    assert!((0.0..=std::f64::consts::FRAC_PI_2 + 1e-12).contains(&a));
+    println!(
+        "station 3: σ {:?} mm, largest {:.0}° from its line of sight",
+        u.sigmas_m.map(|x| x * 1e3),
+        a.to_degrees()
+    );
 }
 
 #[test]
