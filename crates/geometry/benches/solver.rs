@@ -13,7 +13,8 @@
 //! the outlier scene over 10–30 seeds each: means of the errors, the figure
 //! to compare, since one seed is one draw of the gauge noise), `stress` /
 //! `stress-harsh` (only when named: hundreds of random scenes, counts of
-//! typed errors, unconverged and grossly wrong solves).
+//! typed errors, unconverged and grossly wrong solves), `suggest` (ranking
+//! 100 candidate samples after a solve, crate::suggest).
 //! Times are wall clock of `estimate` (best of the repetitions), split by
 //! stage from `Solution::timings`.
 //!
@@ -148,30 +149,9 @@ fn report(name: &str, c: &SceneConfig, reps: usize) -> (Solution, Errs) {
 
 /// CRB position trace per station at the truth, for the samples/observations the solution used.
 fn crb_traces(sim: &SimulatedSession, s: &Solution, sigma: f64, weight: f64) -> Vec<f64> {
-    let rejected: std::collections::BTreeSet<(usize, BsId)> =
-        s.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
-    let origin = sim.session.samples.iter().position(|x| x.role == SampleRole::Origin).expect("origin");
-    let mut order: Vec<usize> = s.world_from_cf.keys().copied().filter(|&i| i != origin).collect();
-    order.insert(0, origin);
-    let samples: Vec<ProblemSample> = order
-        .iter()
-        .map(|&i| ProblemSample {
-            session_index: i,
-            observations: sim.session.samples[i]
-                .angles
-                .iter()
-                .filter(|(b, _)| !rejected.contains(&(i, **b)) && s.world_from_bs.contains_key(b))
-                .map(|(b, v)| (*b, *v))
-                .collect(),
-        })
-        .collect();
-    let ids: Vec<BsId> = s.world_from_bs.keys().copied().collect();
-    let mut p = Problem::new(sim.session.deck, &ids, &samples).expect("problem");
-    for (j, &i) in order.iter().enumerate() {
-        if sim.session.samples[i].role != SampleRole::Space {
-            p.set_sample_weight(j, weight);
-        }
-    }
+    assert_eq!(s.reference_sample_weight, weight, "the solution's own reference weight");
+    let (p, order) = s.problem(&sim.session).expect("problem");
+    let ids = p.bs_ids().to_vec();
     let raw_bs = sim.true_raw_from_bs();
     let raw_cf = sim.true_raw_from_cf();
     let truth = State {
@@ -441,6 +421,35 @@ fn stress(n: u64, harsh: bool) {
     );
 }
 
+/// `suggest`: ranking a 10 × 10 grid of candidate samples after a solve.
+fn suggest_timing(name: &str, c: SceneConfig) {
+    use lhgeo_geometry::estimate::{drive, Estimator};
+    use lhgeo_geometry::sim::Visibility;
+    let c = averaged(c);
+    let sim = simulate(&c);
+    let mut est = Estimator::new(sim.session.clone(), opts(&c)).expect("valid");
+    drive(&mut est, &mut |_| ControlFlow::Continue(())).expect("solves");
+    let (lo, hi) = (c.volume_min, c.volume_max);
+    let grid: Vec<Pose> = (0..100)
+        .map(|k| {
+            let (i, j) = ((k % 10) as f64 / 9.0, (k / 10) as f64 / 9.0);
+            Pose::translation(lo[0] + i * (hi[0] - lo[0]), lo[1] + j * (hi[1] - lo[1]), 1.0)
+        })
+        .collect();
+    let t = Instant::now();
+    let ranked = est.suggest_samples(&grid, &Visibility::default()).expect("suggestions");
+    let dt = t.elapsed().as_secs_f64();
+    let best = &ranked[0];
+    println!(
+        "suggest {name:<8} {} of 100 candidates seen by ≥ 2 stations ranked in {:.1} ms; best at {:.1?}: worst station σ {:.3} → {:.3} mm",
+        ranked.len(),
+        dt * 1e3,
+        best.world_from_cf.translation.vector.as_slice(),
+        best.position_sigma_now_m.values().copied().fold(0.0, f64::max) * 1e3,
+        best.worst_after_m() * 1e3
+    );
+}
+
 fn main() {
     let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
@@ -449,6 +458,10 @@ fn main() {
     }
     if filters.iter().any(|f| f == "stress-harsh") {
         stress(600, true);
+    }
+    if want("suggest") {
+        suggest_timing("A", SceneConfig::preset_a());
+        suggest_timing("16x2000", SceneConfig::preset_16_bs(2000));
     }
     if want("a") {
         report("A 4x200", &averaged(SceneConfig::preset_a()), 20);

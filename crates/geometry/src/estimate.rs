@@ -67,7 +67,9 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::align::{align_state, AlignError, Alignment};
-use crate::diagnostics::{covariance_samples, diagnose_with_covariance, Diagnostics, DiagnosticsOptions};
+use crate::diagnostics::{
+    covariance_samples, diagnose_with_covariance, world_bs_covariance_from, Diagnostics, DiagnosticsOptions,
+};
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
 use crate::refine::{
@@ -405,6 +407,51 @@ impl Solution {
     pub fn termination(&self) -> Option<Termination> {
         self.refine.termination
     }
+
+    /// The problem this solution solved, rebuilt from its session: the used
+    /// samples (the origin first: the gauge) with their observations that
+    /// were not rejected, the reference samples weighted by
+    /// `reference_sample_weight`; and the session index of each problem
+    /// sample (for [`Solution::raw_state`]).
+    pub fn problem(&self, session: &Session) -> Result<(Problem, Vec<usize>), ProblemError> {
+        let rejected: BTreeSet<(usize, BsId)> =
+            self.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
+        let origin = session.samples.iter().position(|x| x.role == SampleRole::Origin);
+        let mut order: Vec<usize> = self.world_from_cf.keys().copied().filter(|&i| Some(i) != origin).collect();
+        if let Some(o) = origin.filter(|o| self.world_from_cf.contains_key(o)) {
+            order.insert(0, o);
+        }
+        let samples: Vec<ProblemSample> = order
+            .iter()
+            .map(|&i| ProblemSample {
+                session_index: i,
+                observations: session.samples[i]
+                    .angles
+                    .iter()
+                    .filter(|(b, _)| !rejected.contains(&(i, **b)) && self.world_from_bs.contains_key(b))
+                    .map(|(b, v)| (*b, *v))
+                    .collect(),
+            })
+            .collect();
+        let ids: Vec<BsId> = self.world_from_bs.keys().copied().collect();
+        let mut problem = Problem::new(session.deck, &ids, &samples)?;
+        for (j, &i) in order.iter().enumerate() {
+            if session.samples[i].role != SampleRole::Space {
+                problem.set_sample_weight(j, self.reference_sample_weight);
+            }
+        }
+        Ok((problem, order))
+    }
+
+    /// The solution's poses in the raw frame, stations by id and samples in
+    /// `order` (the session indices [`Solution::problem`] returns).
+    pub fn raw_state(&self, order: &[usize]) -> State {
+        let al = self.alignment;
+        State {
+            world_from_bs: self.world_from_bs.values().map(|p| al.raw_pose(p)).collect(),
+            world_from_cf: order.iter().map(|i| al.raw_pose(&self.world_from_cf[i])).collect(),
+        }
+    }
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -709,6 +756,66 @@ impl Estimator {
     /// The solution, once [`Estimator::is_done`].
     pub fn into_solution(self) -> Result<Solution, EstimateError> {
         self.solution.ok_or(EstimateError::NotFinished)
+    }
+
+    /// What one more sample at each candidate deck pose (world frame)
+    /// would do to every station's position uncertainty, best first
+    /// (crate::suggest). The stations that see a candidate come from
+    /// `visibility` and the solved geometry; candidates no station pair
+    /// sees are left out. Needs the finished pipeline
+    /// ([`EstimateError::NotFinished`] before).
+    pub fn suggest_samples(
+        &mut self,
+        candidates: &[Pose],
+        visibility: &crate::sim::Visibility,
+    ) -> Result<Vec<crate::suggest::SampleSuggestion>, EstimateError> {
+        let (Some(sol), Some(r)) = (self.solution.as_ref(), self.refiner.as_mut()) else {
+            return Err(EstimateError::NotFinished);
+        };
+        let al = sol.alignment;
+        let ids = r.problem().bs_ids().to_vec();
+        let mut kept = Vec::new();
+        let mut raw = Vec::new();
+        for c in candidates {
+            let visible = crate::suggest::visible_stations(&sol.world_from_bs, c, visibility);
+            if visible.len() < 2 {
+                continue;
+            }
+            let idx: Vec<usize> = visible.iter().filter_map(|b| ids.binary_search(b).ok()).collect();
+            raw.push((al.raw_pose(c), idx));
+            kept.push((*c, visible));
+        }
+        let selected = covariance_samples(r.problem(), &self.session);
+        let (now, after) = r.predicted_covariances(&raw, &selected)?;
+        // through the alignment as the diagnostics do: world-frame metres (× σ̂²)
+        let (problem, state) = (r.problem(), r.state());
+        let sigma = sol.diagnostics.sigma_rad;
+        let d = self.options.reference_distance_m;
+        let sigmas = |c: &crate::refine::Covariance| -> Result<BTreeMap<BsId, f64>, EstimateError> {
+            let w = world_bs_covariance_from(c, problem, state, &self.session, d).map_err(|e| match e {
+                crate::diagnostics::CovarianceError::Align(a) => EstimateError::Align(a),
+                crate::diagnostics::CovarianceError::Refine(r) => EstimateError::Refine(r),
+            })?;
+            Ok(ids
+                .iter()
+                .zip(&w)
+                .enumerate()
+                .filter(|(bi, _)| !problem.is_bs_fixed(*bi))
+                .map(|(_, (b, m))| (*b, sigma * (m[(3, 3)] + m[(4, 4)] + m[(5, 5)]).max(0.0).sqrt()))
+                .collect())
+        };
+        let now = sigmas(&now)?;
+        let mut out = Vec::with_capacity(kept.len());
+        for ((world_from_cf, visible), a) in kept.into_iter().zip(&after) {
+            out.push(crate::suggest::SampleSuggestion {
+                world_from_cf,
+                visible,
+                position_sigma_now_m: now.clone(),
+                position_sigma_after_m: sigmas(a)?,
+            });
+        }
+        crate::suggest::rank(&mut out);
+        Ok(out)
     }
 
     /// The solution so far, once done.

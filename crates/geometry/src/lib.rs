@@ -38,5 +38,6 @@ pub mod problem;
 pub mod refine;
 pub mod residual;
 pub mod so3;
+pub mod suggest;
 
 pub use estimate::{estimate, EstimateError, EstimateOptions, Estimator, Progress, Solution, Stage};

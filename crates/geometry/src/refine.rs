@@ -796,6 +796,66 @@ impl Refiner {
     }
 }
 
+impl Refiner {
+    /// What one more sample would do: the [`covariance`] (unscaled, raw
+    /// frame, with `samples` selected) now and after adding a space sample
+    /// at each candidate `(raw_from_cf, problem indices of the stations that
+    /// see it)`. Uses the linearisation at the current state with the
+    /// current loss; a sample's information does not depend on what it
+    /// measures, and its own pose is eliminated like every other's
+    /// (crate::suggest has the formulas). A candidate whose pose the
+    /// stations cannot fix adds nothing (its covariance is today's).
+    pub fn predicted_covariances(
+        &mut self,
+        candidates: &[(Pose, Vec<usize>)],
+        samples: &[usize],
+    ) -> Result<(Covariance, Vec<Covariance>), RefineError> {
+        self.normal.linearize(&self.problem, &self.state, &self.options.loss);
+        self.normal.solve(&self.problem, 0.0).ok_or(RefineError::Singular)?;
+        self.linearized = true;
+        let ne = &self.normal;
+        let now = covariance_from_s(ne, &self.problem, samples, &ne.s)?;
+        let mut after = Vec::with_capacity(candidates.len());
+        for (raw_from_cf, visible) in candidates {
+            let mut v = Matrix6::zeros();
+            // (free index, U_b, W_b) of each visible free station
+            let mut blocks: Vec<(usize, Matrix6<f64>, Matrix6<f64>)> = Vec::new();
+            for &bi in visible {
+                let (Some(Some(f)), Some(bs)) = (ne.bs_free.get(bi), self.state.world_from_bs.get(bi)) else {
+                    continue;
+                };
+                let pg = PairGeometry::new(bs, raw_from_cf);
+                let (mut u, mut w) = (Matrix6::zeros(), Matrix6::zeros());
+                for sensor in &self.problem.deck.sensors {
+                    // Jacobians only: any measured angle gives the same ones
+                    let j =
+                        pg.residual_and_jacobians(sensor, &crate::types::Lh1Angles { horizontal: 0.0, vertical: 0.0 });
+                    u += j.d_r_d_bs.transpose() * j.d_r_d_bs;
+                    w += j.d_r_d_bs.transpose() * j.d_r_d_cf;
+                    v += j.d_r_d_cf.transpose() * j.d_r_d_cf;
+                }
+                blocks.push((*f, u, w));
+            }
+            let Some(v_inv) = v.cholesky().map(|c| c.inverse()) else {
+                after.push(now.clone());
+                continue;
+            };
+            // S + U_P − W_P V_P⁻¹ W_Pᵀ (full blocks; the Cholesky reads the lower triangle)
+            let mut s = ne.s.clone();
+            for (f1, u, w1) in &blocks {
+                let mut d = s.fixed_view_mut::<6, 6>(6 * f1, 6 * f1);
+                d += u;
+                for (f2, _, w2) in &blocks {
+                    let mut d = s.fixed_view_mut::<6, 6>(6 * f1, 6 * f2);
+                    d -= w1 * v_inv * w2.transpose();
+                }
+            }
+            after.push(covariance_from_s(ne, &self.problem, samples, &s)?);
+        }
+        Ok((now, after))
+    }
+}
+
 fn covariance_in(
     ne: &mut NormalEquations,
     problem: &Problem,
@@ -805,9 +865,21 @@ fn covariance_in(
 ) -> Result<Covariance, RefineError> {
     ne.linearize(problem, state, loss);
     ne.solve(problem, 0.0).ok_or(RefineError::Singular)?;
+    covariance_from_s(ne, problem, samples, &ne.s)
+}
+
+/// The covariance formulas of [`covariance`] on a solved (λ = 0) `ne`, with
+/// the stations' reduced information `s` given (`ne.s`, or it plus a
+/// candidate sample's contribution).
+fn covariance_from_s(
+    ne: &NormalEquations,
+    problem: &Problem,
+    samples: &[usize],
+    s: &DMatrix<f64>,
+) -> Result<Covariance, RefineError> {
     let nf = ne.n_free_bs;
     let s_inv =
-        if nf > 0 { ne.s.clone().cholesky().ok_or(RefineError::Singular)?.inverse() } else { DMatrix::zeros(0, 0) };
+        if nf > 0 { s.clone().cholesky().ok_or(RefineError::Singular)?.inverse() } else { DMatrix::zeros(0, 0) };
     let mut cf_block = vec![None; problem.sample_count()];
     let mut sel = Vec::new();
     for &j in samples {

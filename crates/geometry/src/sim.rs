@@ -447,7 +447,15 @@ impl Scene {
 
     /// Visibility of the deck centre from one base station (module docs, item 1).
     pub fn is_visible(&self, world_from_bs: &Pose, world_from_cf: &Pose) -> bool {
-        let vis = &self.visibility;
+        self.visibility.sees(world_from_bs, world_from_cf)
+    }
+}
+
+impl Visibility {
+    /// Does the station at `world_from_bs` see a deck at `world_from_cf`
+    /// (range, field of view, incidence on the deck; module docs, item 1)?
+    pub fn sees(&self, world_from_bs: &Pose, world_from_cf: &Pose) -> bool {
+        let vis = self;
         let p = world_from_bs.inverse() * Point3::from(world_from_cf.translation.vector);
         let range = p.coords.norm();
         if p.x <= 0.0 || range < vis.min_range || range > vis.max_range {
@@ -754,6 +762,25 @@ impl SimulatedSession {
             e.cf_position_mean /= e.cf_compared as f64;
         }
         e
+    }
+}
+
+/// A weakly observed station (tests and demos): station `bs` keeps its
+/// observations in the first `keep` space samples that see it and loses
+/// them in the others; a space sample left with fewer than 2 stations
+/// becomes a verification sample (evaluated, not used).
+pub fn thin_station(session: &mut Session, bs: BsId, keep: usize) {
+    let mut kept = 0;
+    for smp in session.samples.iter_mut() {
+        if smp.role == SampleRole::Space && smp.angles.contains_key(&bs) {
+            kept += 1;
+            if kept > keep {
+                smp.angles.remove(&bs);
+                if smp.angles.len() < 2 {
+                    smp.role = SampleRole::Verification;
+                }
+            }
+        }
     }
 }
 

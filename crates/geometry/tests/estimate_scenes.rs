@@ -104,18 +104,7 @@ fn weakly_observed_station_is_flagged() {
     let mut config = SceneConfig::preset_a();
     config.reference_averaging = 50;
     let mut sim = simulate(&config);
-    let mut kept = 0;
-    for smp in sim.session.samples.iter_mut() {
-        if smp.role == lhgeo_geometry::SampleRole::Space && smp.angles.contains_key(&3) {
-            kept += 1;
-            if kept > 4 {
-                smp.angles.remove(&3);
-                if smp.angles.len() < 2 {
-                    smp.role = lhgeo_geometry::SampleRole::Verification;
-                }
-            }
-        }
-    }
+    lhgeo_geometry::sim::thin_station(&mut sim.session, 3, 4);
     let s = solve(&sim, &opts(&config));
     let d = &s.diagnostics.base_stations[&3];
     assert!(d.weak.iter().any(|w| matches!(w, lhgeo_geometry::diagnostics::Weakness::FewSamples { .. })), "{d:?}");
