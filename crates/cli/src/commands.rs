@@ -77,8 +77,13 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 Err(e) => return Err(CliError::Estimate { path: session.clone(), source: e }),
             };
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;
-            let rep =
-                report::of_solution(&sess, &session.display().to_string(), kind.name(), &solution, parse_ms, total_ms);
+            let rep = report::of_solution(
+                &sess,
+                &session.display().to_string(),
+                kind.name(),
+                &solution,
+                report::Millis { parse: parse_ms, total: total_ms },
+            );
             let config = SystemConfig {
                 system_type: calib_file.as_ref().map_or(SystemType::Lh2, |c| c.system_type),
                 geometries: solution.world_from_bs.clone(),
@@ -137,8 +142,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 kind.name(),
                 &cfg.geometries,
                 &ev,
-                parse_ms,
-                total_ms,
+                report::Millis { parse: parse_ms, total: total_ms },
             );
             if let Some(r) = report {
                 write_atomic(r, &(serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n"))?;

@@ -43,6 +43,13 @@ pub struct InputInfo {
     pub base_stations: Vec<BsId>,
 }
 
+/// Wall-clock milliseconds of a command: reading the input, and the work after it.
+#[derive(Clone, Copy, Debug)]
+pub struct Millis {
+    pub parse: f64,
+    pub total: f64,
+}
+
 #[derive(Debug, Serialize)]
 pub struct Timings {
     pub total: f64,
@@ -224,14 +231,7 @@ fn ms(s: Option<f64>) -> Option<f64> {
 }
 
 /// Report of `solve`.
-pub fn of_solution(
-    session: &Session,
-    session_path: &str,
-    kind: &str,
-    sol: &Solution,
-    parse_ms: f64,
-    total_ms: f64,
-) -> Report {
+pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solution, millis: Millis) -> Report {
     let term = sol.termination();
     let d = &sol.diagnostics;
     let mut warnings = Vec::new();
@@ -292,7 +292,7 @@ pub fn of_solution(
         converged: term.is_some_and(|t| t.is_converged()),
         usable: term.is_some_and(|t| t.is_usable()),
         termination: termination_text(term),
-        timings_ms: Timings { total: total_ms, parse: parse_ms, stages },
+        timings_ms: Timings { total: millis.total, parse: millis.parse, stages },
         samples: SampleCounts {
             total: session.samples.len(),
             used: sol.world_from_cf.len(),
@@ -339,8 +339,7 @@ pub fn of_evaluation(
     kind: &str,
     geometry: &BTreeMap<BsId, Pose>,
     ev: &Evaluation,
-    parse_ms: f64,
-    total_ms: f64,
+    millis: Millis,
 ) -> Report {
     let mut links: BTreeMap<BsId, BTreeMap<BsId, usize>> = BTreeMap::new();
     let mut rejected = Vec::new();
@@ -418,7 +417,7 @@ pub fn of_evaluation(
         converged: true,
         usable: ev.residual_rms_rad.is_some(),
         termination: "evaluation only (no refinement)".into(),
-        timings_ms: Timings { total: total_ms, parse: parse_ms, stages: BTreeMap::new() },
+        timings_ms: Timings { total: millis.total, parse: millis.parse, stages: BTreeMap::new() },
         samples: SampleCounts {
             total: session.samples.len(),
             used,
