@@ -10,7 +10,9 @@ use lhgeo_formats::{
     StreamLog, SystemConfigFile,
 };
 use lhgeo_geometry::diagnostics::evaluate;
-use lhgeo_geometry::estimate::{estimate, EstimateError, EstimateOptions, Progress as EstimateProgress};
+use lhgeo_geometry::estimate::{
+    drive, estimate, EstimateError, EstimateOptions, Estimator, Progress as EstimateProgress,
+};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
 use lhgeo_geometry::single::single_bs_geometries;
@@ -117,6 +119,68 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 eprintln!("lhgeo: the solution is not usable ({}); {} not written", rep.termination, out.display());
                 Ok(ExitCode::from(1))
             }
+        }
+        Command::Suggest { session, spacing, height, top, reference_weight, grouping } => {
+            if !(spacing.is_finite() && *spacing >= 0.05) {
+                return Err(CliError::Usage(format!("--spacing must be at least 0.05 m, got {spacing}")));
+            }
+            if !(reference_weight.is_finite() && *reference_weight > 0.0) {
+                return Err(CliError::Usage(format!("--reference-weight must be > 0, got {reference_weight}")));
+            }
+            let (read, _) = progress.step(&format!("reading {}", session.display()), false, || {
+                read_session_file(session, &grouping.options(), &progress)
+            });
+            let (sess, _) = read?;
+            let options = EstimateOptions { reference_sample_weight: *reference_weight, ..Default::default() };
+            let estimate_error = |e| CliError::Estimate { path: session.clone(), source: e };
+            let mut est = Estimator::new(sess, options).map_err(estimate_error)?;
+            let (solved, _) = progress.step("solving", true, || drive(&mut est, &mut |_| ControlFlow::Continue(())));
+            solved.map_err(estimate_error)?;
+            let Some(sol) = est.solution() else { return Err(estimate_error(EstimateError::NotFinished)) };
+            // the area the samples cover, half a metre around it
+            let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+            for p in sol.world_from_cf.values() {
+                for k in 0..2 {
+                    lo[k] = lo[k].min(p.translation.vector[k] - 0.5);
+                    hi[k] = hi[k].max(p.translation.vector[k] + 0.5);
+                }
+            }
+            let steps = |k: usize| ((hi[k] - lo[k]) / spacing).floor().clamp(0.0, 400.0) as usize;
+            let grid: Vec<lhgeo_geometry::Pose> = (0..=steps(0))
+                .flat_map(|i| (0..=steps(1)).map(move |j| (i, j)))
+                .map(|(i, j)| {
+                    lhgeo_geometry::Pose::translation(lo[0] + i as f64 * spacing, lo[1] + j as f64 * spacing, *height)
+                })
+                .collect();
+            let (ranked, _) = progress.step("ranking candidate samples", grid.len() > 400, || {
+                est.suggest_samples(&grid, &lhgeo_geometry::sim::Visibility::default())
+            });
+            let ranked = ranked.map_err(estimate_error)?;
+            let Some(first) = ranked.first() else {
+                println!("no position on the grid is seen by two stations");
+                return Ok(ExitCode::from(1));
+            };
+            let worst = |m: &std::collections::BTreeMap<lhgeo_geometry::BsId, f64>| {
+                m.iter().map(|(b, s)| (*b, *s)).max_by(|a, b| a.1.total_cmp(&b.1))
+            };
+            if let Some((b, s)) = worst(&first.position_sigma_now_m) {
+                println!("weakest station now: {b} (position σ {:.3} mm)", s * 1e3);
+            }
+            for (k, r) in ranked.iter().take(*top).enumerate() {
+                let p = r.world_from_cf.translation.vector;
+                let seen: Vec<String> = r.visible.iter().map(|b| b.to_string()).collect();
+                let (b, after) = worst(&r.position_sigma_after_m).unwrap_or((0, 0.0));
+                println!(
+                    "{:>2}. x {:.2} y {:.2} z {:.2} m: weakest station {b} at {:.3} mm after it (seen by {})",
+                    k + 1,
+                    p.x,
+                    p.y,
+                    p.z,
+                    after * 1e3,
+                    seen.join(" ")
+                );
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Evaluate { config, session, report, grouping } => {
             let t = Instant::now();

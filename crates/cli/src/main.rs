@@ -119,6 +119,27 @@ pub enum Command {
         #[command(flatten)]
         grouping: GroupingArgs,
     },
+    /// Where one more sample would help most: solves the session, then ranks
+    /// a grid of deck positions (upright, at one height, over the area the
+    /// samples cover) by the worst station's predicted position σ.
+    Suggest {
+        /// cflib session YAML or lhgeo stream log.
+        session: PathBuf,
+        /// Grid spacing, m.
+        #[arg(long, default_value_t = 0.5)]
+        spacing: f64,
+        /// Height of the deck above the floor, m.
+        #[arg(long, default_value_t = 1.0)]
+        height: f64,
+        /// How many positions to print.
+        #[arg(long, default_value_t = 5)]
+        top: usize,
+        /// Weight of the reference samples (as for `solve`).
+        #[arg(long, default_value_t = 1.0)]
+        reference_weight: f64,
+        #[command(flatten)]
+        grouping: GroupingArgs,
+    },
     /// Evaluate a given geometry against a session.
     Evaluate {
         /// System-config YAML with the geometry to evaluate.

@@ -536,3 +536,41 @@ fn solve_single_station_writes_both_candidates() {
         assert!(d < tol, "{name}: {d} m from the truth");
     }
 }
+
+/// `suggest` names the weakest station and ranks positions: the first one
+/// leaves it no worse than any other listed (and no worse than now).
+#[test]
+fn suggest_ranks_positions_by_the_weakest_station() {
+    let t = tempfile::tempdir().unwrap();
+    let (session, truth) = (t.path().join("sim.yaml"), t.path().join("truth.yaml"));
+    let o = lhgeo(&[
+        "-q",
+        "simulate",
+        "--preset",
+        "a",
+        "--space-samples",
+        "60",
+        "--out",
+        s(&session),
+        "--truth",
+        s(&truth),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = lhgeo(&["-q", "suggest", s(&session), "--top", "4", "--spacing", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let mut lines = text.lines();
+    let head = lines.next().expect("a first line");
+    let mm = |l: &str, after: &str| -> f64 {
+        l.split(after).nth(1).and_then(|r| r.split_whitespace().next()).and_then(|x| x.parse().ok()).expect(l)
+    };
+    assert!(head.starts_with("weakest station now: "), "{text}");
+    let now = mm(head, "position σ ");
+    let ranked: Vec<f64> = lines.map(|l| mm(l, " at ")).collect();
+    assert_eq!(ranked.len(), 4, "{text}");
+    assert!(ranked.windows(2).all(|w| w[0] <= w[1]), "{text}");
+    assert!(ranked[0] <= now, "{text}");
+    let o = lhgeo(&["suggest", s(&session), "--spacing", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(error_line(&o).contains("--spacing"), "{}", stderr(&o));
+}
