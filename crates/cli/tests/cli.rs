@@ -3,7 +3,7 @@
 //! `shared/data/lighthouse16` beside the repository, `LHGEO_DATA_DIR`
 //! overrides; skipped with a message when missing, a failure under `CI`).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use lhgeo_formats::{parse_session_yaml, FileKind, StreamLog, SystemConfigFile};
@@ -29,6 +29,27 @@ fn error_line(o: &Output) -> String {
     let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("lhgeo: error:")).collect();
     assert_eq!(lines.len(), 1, "expected one error line, got: {err}");
     lines[0].to_string()
+}
+
+/// `lhgeo simulate` (preset a) into `dir`: the session `name` and
+/// `truth.yaml`, with the given numbers of space and verification samples.
+fn simulated(dir: &Path, name: &str, space: u32, verification: u32) -> (PathBuf, PathBuf) {
+    let (session, truth) = (dir.join(name), dir.join("truth.yaml"));
+    let (space, verification) = (space.to_string(), verification.to_string());
+    let o = lhgeo(&[
+        "simulate",
+        "-q",
+        "--space-samples",
+        &space,
+        "--verification-samples",
+        &verification,
+        "--out",
+        s(&session),
+        "--truth",
+        s(&truth),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (session, truth)
 }
 
 fn only_file(dir: &Path) -> Vec<String> {
@@ -336,21 +357,7 @@ fn check_report_schema(r: &serde_json::Value, command: &str) {
 #[test]
 fn solve_and_evaluate_a_simulated_session() {
     let t = tempfile::tempdir().unwrap();
-    let sim = t.path().join("sim.jsonl");
-    let truth = t.path().join("truth.yaml");
-    let o = lhgeo(&[
-        "simulate",
-        "-q",
-        "--space-samples",
-        "80",
-        "--verification-samples",
-        "8",
-        "--out",
-        s(&sim),
-        "--truth",
-        s(&truth),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (sim, truth) = simulated(t.path(), "sim.jsonl", 80, 8);
     let out = t.path().join("out.yaml");
     let rep = t.path().join("rep.json");
     let o = lhgeo(&["solve", s(&sim), "--out", s(&out), "--report", s(&rep), "--calib", s(&truth)]);
@@ -438,21 +445,7 @@ fn solve_survives_extreme_angles() {
     // Seeded mutations of a valid simulated session: angles replaced by
     // extreme or random values. Every run must end in 0, 1 or 2 — never a panic.
     let t = tempfile::tempdir().unwrap();
-    let sim = t.path().join("sim.yaml");
-    let truth = t.path().join("truth.yaml");
-    let o = lhgeo(&[
-        "simulate",
-        "-q",
-        "--space-samples",
-        "20",
-        "--verification-samples",
-        "2",
-        "--out",
-        s(&sim),
-        "--truth",
-        s(&truth),
-    ]);
-    assert!(o.status.success());
+    let (sim, _) = simulated(t.path(), "sim.yaml", 20, 2);
     let text = std::fs::read_to_string(&sim).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     let numeric: Vec<usize> = (0..lines.len())
@@ -542,20 +535,7 @@ fn solve_single_station_writes_both_candidates() {
 #[test]
 fn suggest_ranks_positions_by_the_weakest_station() {
     let t = tempfile::tempdir().unwrap();
-    let (session, truth) = (t.path().join("sim.yaml"), t.path().join("truth.yaml"));
-    let o = lhgeo(&[
-        "-q",
-        "simulate",
-        "--preset",
-        "a",
-        "--space-samples",
-        "60",
-        "--out",
-        s(&session),
-        "--truth",
-        s(&truth),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (session, _) = simulated(t.path(), "sim.yaml", 60, 20);
     let o = lhgeo(&["-q", "suggest", s(&session), "--top", "4", "--spacing", "1"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
