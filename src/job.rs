@@ -249,9 +249,17 @@ impl Job {
             calibrations: BTreeMap::new(),
         };
         let mut r = self.config_result(&config);
-        r.termination = Some("one base station: no refinement, the more plausible of its two geometries".into());
-        // every estimation sample sees the station (the others were dropped on reading)
-        let used = session.samples.iter().filter(|s| s.role != SampleRole::Verification).count();
+        // the geometry rests on the reference samples that see the station
+        // (lhgeo_geometry::single: space samples cannot tell the mirror images apart)
+        let used = session
+            .samples
+            .iter()
+            .filter(|s| matches!(s.role, SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane))
+            .filter(|s| s.angles.contains_key(&best.bs))
+            .count();
+        r.termination = Some(format!(
+            "one base station: no refinement, the more plausible of its two geometries from the {used} reference samples"
+        ));
         r.samples_used = used;
         let mut note = format!(
             "only one station: of its two candidate geometries this one lays the reference decks flat on the floor \

@@ -120,8 +120,9 @@ fn a_single_station_session_shows_its_more_plausible_geometry() {
     assert!(result.base_stations[0].warnings.iter().any(|w| w.contains("two candidate geometries")));
     assert!(result.config_yaml.is_some());
     // the page's heading and counts: what was done and on how many samples
-    let estimation = session.samples.iter().filter(|s| s.role != lhgeo_geometry::SampleRole::Verification).count();
-    assert_eq!((result.samples_used, result.base_stations[0].samples), (estimation, estimation));
+    use lhgeo_geometry::SampleRole::{Origin, XAxis, XyPlane};
+    let reference = session.samples.iter().filter(|s| matches!(s.role, Origin | XAxis | XyPlane)).count();
+    assert_eq!((result.samples_used, result.base_stations[0].samples), (reference, reference));
     assert!(result.termination.as_deref().is_some_and(|t| t.starts_with("one base station")));
     let alt =
         lhgeo_formats::parse_system_config(result.alternative_config_yaml.as_deref().expect("the other candidate"))

@@ -81,7 +81,8 @@ test('a one-station session shows the more plausible geometry and offers the oth
   const result = await page.waitForSelector('#result', { timeout: 60_000 });
   assert.equal(await result.getAttribute('data-base-stations'), '1');
   assert.match(await page.$eval('#result h2', (h) => h.textContent), /one base station: no refinement/);
-  assert.match(await page.$eval('#result p', (p) => p.textContent), /^38 samples used/);
+  // the geometry rests on the origin, x-axis and xy-plane samples
+  assert.match(await page.$eval('#result p', (p) => p.textContent), /^3 samples used/);
   const notes = await page.$eval('#result td.notes', (td) => td.textContent);
   assert.match(notes, /two candidate geometries/, `the note explains the choice: ${notes}`);
   assert.match(notes, /the other one is [\d.]+ mm away/, notes);

@@ -145,7 +145,15 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                     hi[k] = hi[k].max(p.translation.vector[k] + 0.5);
                 }
             }
-            let steps = |k: usize| ((hi[k] - lo[k]) / spacing).floor().clamp(0.0, 400.0) as usize;
+            let steps = |k: usize| ((hi[k] - lo[k]) / spacing).floor().max(0.0) as usize;
+            let points = (steps(0) + 1).saturating_mul(steps(1) + 1);
+            if points > 40_000 {
+                return Err(CliError::Usage(format!(
+                    "--spacing {spacing} m gives {points} grid points over {:.1} × {:.1} m (at most 40000): use a larger spacing",
+                    hi[0] - lo[0],
+                    hi[1] - lo[1]
+                )));
+            }
             let grid: Vec<lhgeo_geometry::Pose> = (0..=steps(0))
                 .flat_map(|i| (0..=steps(1)).map(move |j| (i, j)))
                 .map(|(i, j)| {

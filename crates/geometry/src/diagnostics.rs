@@ -290,6 +290,28 @@ pub fn world_bs_covariance_from(
     session: &Session,
     reference_distance_m: f64,
 ) -> Result<Vec<Matrix6<f64>>, CovarianceError> {
+    let f = alignment_jacobian(cov, problem, state, session, reference_distance_m)?;
+    Ok(world_bs_blocks(cov, &f))
+}
+
+/// The world-frame station blocks `F Σ Fᵀ` of a raw covariance, with `F`
+/// from [`alignment_jacobian`] for the same block layout (many covariances
+/// of one problem share it: crate::suggest).
+pub fn world_bs_blocks(cov: &crate::refine::Covariance, f: &DMatrix<f64>) -> Vec<Matrix6<f64>> {
+    let w = f * &cov.matrix * f.transpose();
+    (0..f.nrows() / 6).map(|b| w.fixed_view::<6, 6>(6 * b, 6 * b).into_owned()).collect()
+}
+
+/// `F = ∂(world station poses)/∂(raw parameters of cov's blocks)`: the
+/// stations' own poses and, through the alignment, the reference samples'
+/// (central differences, step 1e-6).
+pub fn alignment_jacobian(
+    cov: &crate::refine::Covariance,
+    problem: &Problem,
+    state: &State,
+    session: &Session,
+    reference_distance_m: f64,
+) -> Result<DMatrix<f64>, CovarianceError> {
     let refs = ReferenceSamples::find(problem, session);
     let n = cov.matrix.nrows();
     // parameter block → what it perturbs
@@ -338,8 +360,7 @@ pub fn world_bs_covariance_from(
             }
         }
     }
-    let w = &f * &cov.matrix * f.transpose();
-    Ok((0..nb).map(|b| w.fixed_view::<6, 6>(6 * b, 6 * b).into_owned()).collect())
+    Ok(f)
 }
 
 /// Mean direction (world frame) from problem station `b` to the samples

@@ -68,7 +68,7 @@ use thiserror::Error;
 
 use crate::align::{align_state, AlignError, Alignment};
 use crate::diagnostics::{
-    covariance_samples, diagnose_with_covariance, world_bs_covariance_from, Diagnostics, DiagnosticsOptions,
+    alignment_jacobian, covariance_samples, diagnose_with_covariance, world_bs_blocks, Diagnostics, DiagnosticsOptions,
 };
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
@@ -786,34 +786,37 @@ impl Estimator {
             kept.push((*c, visible));
         }
         let selected = covariance_samples(r.problem(), &self.session);
-        let (now, after) = r.predicted_covariances(&raw, &selected)?;
-        // through the alignment as the diagnostics do: world-frame metres (× σ̂²)
-        let (problem, state) = (r.problem(), r.state());
-        let sigma = sol.diagnostics.sigma_rad;
-        let d = self.options.reference_distance_m;
-        let sigmas = |c: &crate::refine::Covariance| -> Result<BTreeMap<BsId, f64>, EstimateError> {
-            let w = world_bs_covariance_from(c, problem, state, &self.session, d).map_err(|e| match e {
+        // world-frame metres (× σ̂²) through the alignment, as the diagnostics
+        // do; its Jacobian F is the same for every candidate
+        let now = r.covariance(&selected)?;
+        let f = alignment_jacobian(&now, r.problem(), r.state(), &self.session, self.options.reference_distance_m)
+            .map_err(|e| match e {
                 crate::diagnostics::CovarianceError::Align(a) => EstimateError::Align(a),
                 crate::diagnostics::CovarianceError::Refine(r) => EstimateError::Refine(r),
             })?;
-            Ok(ids
-                .iter()
-                .zip(&w)
-                .enumerate()
-                .filter(|(bi, _)| !problem.is_bs_fixed(*bi))
-                .map(|(_, (b, m))| (*b, sigma * (m[(3, 3)] + m[(4, 4)] + m[(5, 5)]).max(0.0).sqrt()))
-                .collect())
+        let free: Vec<bool> = (0..ids.len()).map(|bi| !r.problem().is_bs_fixed(bi)).collect();
+        let sigma = sol.diagnostics.sigma_rad;
+        let sigmas = |c: &crate::refine::Covariance| -> BTreeMap<BsId, f64> {
+            ids.iter()
+                .zip(world_bs_blocks(c, &f))
+                .zip(&free)
+                .filter(|(_, free)| **free)
+                .map(|((b, m), _)| (*b, sigma * (m[(3, 3)] + m[(4, 4)] + m[(5, 5)]).max(0.0).sqrt()))
+                .collect()
         };
-        let now = sigmas(&now)?;
+        let now = sigmas(&now);
         let mut out = Vec::with_capacity(kept.len());
-        for ((world_from_cf, visible), a) in kept.into_iter().zip(&after) {
-            out.push(crate::suggest::SampleSuggestion {
-                world_from_cf,
-                visible,
-                position_sigma_now_m: now.clone(),
-                position_sigma_after_m: sigmas(a)?,
-            });
-        }
+        let mut kept = kept.into_iter();
+        r.predicted_covariances(&raw, &selected, |c| {
+            if let Some((world_from_cf, visible)) = kept.next() {
+                out.push(crate::suggest::SampleSuggestion {
+                    world_from_cf,
+                    visible,
+                    position_sigma_now_m: now.clone(),
+                    position_sigma_after_m: sigmas(c),
+                });
+            }
+        })?;
         crate::suggest::rank(&mut out);
         Ok(out)
     }
@@ -834,11 +837,21 @@ impl Estimator {
         // decides by its residual (on clean scenes these are noise-level
         // observations the pose-distance model judged too strictly; keeping
         // them out cost a rebuild and two more iterations on scene A).
+        // Only where the rejection can still remove it: with rejection on, and
+        // in space samples (a reference sample keeps its stations down to
+        // `min_base_stations` and its observations otherwise come back only
+        // through the re-admission test).
+        let rejection_on = self.options.robust.reject_sigmas.is_some();
+        let session = &self.session;
         let refit = |r: &&RejectedObservation| {
-            matches!(
-                r.reason,
-                ObservationRejectReason::Initial { reason: crate::initial::RejectReason::DisagreesWithSample { .. } }
-            )
+            rejection_on
+                && session.samples.get(r.session_index).is_some_and(|s| s.role == SampleRole::Space)
+                && matches!(
+                    r.reason,
+                    ObservationRejectReason::Initial {
+                        reason: crate::initial::RejectReason::DisagreesWithSample { .. }
+                    }
+                )
         };
         let dropped: BTreeSet<(usize, BsId)> =
             guess.rejected_observations.iter().filter(|r| !refit(r)).map(|r| (r.session_index, r.bs)).collect();
@@ -1168,6 +1181,11 @@ impl Estimator {
         ro.loss = final_loss;
         self.iterations_before += r.report().iterations;
         let new_state = State { world_from_bs: bs_poses, world_from_cf: poses };
+        // what Refiner::new can refuse, checked while the old refiner still
+        // stands (a failed step leaves the estimator as it was)
+        if !new_problem.cost(&new_state, &ro.loss).is_finite() {
+            return Err(EstimateError::Refine(RefineError::NonFiniteInitialCost));
+        }
         // free the old problem and its normal equations before the new ones
         // are allocated (the peak memory of a large session)
         self.refiner = None;

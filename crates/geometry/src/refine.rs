@@ -797,31 +797,33 @@ impl Refiner {
 }
 
 impl Refiner {
-    /// What one more sample would do: the [`covariance`] (unscaled, raw
-    /// frame, with `samples` selected) now and after adding a space sample
-    /// at each candidate `(raw_from_cf, problem indices of the stations that
-    /// see it)`. Uses the linearisation at the current state with the
-    /// current loss; a sample's information does not depend on what it
-    /// measures, and its own pose is eliminated like every other's
-    /// (crate::suggest has the formulas). A candidate whose pose the
-    /// stations cannot fix adds nothing (its covariance is today's).
+    /// What one more sample would do: returns the [`covariance`] (unscaled,
+    /// raw frame, with `samples` selected) now, and hands `visit` the one
+    /// after adding a space sample at each candidate `(raw_from_cf, problem
+    /// indices of the stations that see it)`, in order, one at a time (a
+    /// large grid never holds more than one). Uses the linearisation at the
+    /// current state with the current loss; a sample's information does not
+    /// depend on what it measures, and its own pose is eliminated like every
+    /// other's (crate::suggest has the formulas). Fixed stations fix the
+    /// candidate's pose too but gain nothing. A candidate whose pose the
+    /// stations cannot fix adds nothing (`visit` gets today's covariance).
     pub fn predicted_covariances(
         &mut self,
         candidates: &[(Pose, Vec<usize>)],
         samples: &[usize],
-    ) -> Result<(Covariance, Vec<Covariance>), RefineError> {
+        mut visit: impl FnMut(&Covariance),
+    ) -> Result<Covariance, RefineError> {
         self.normal.linearize(&self.problem, &self.state, &self.options.loss);
         self.normal.solve(&self.problem, 0.0).ok_or(RefineError::Singular)?;
         self.linearized = true;
         let ne = &self.normal;
         let now = covariance_from_s(ne, &self.problem, samples, &ne.s)?;
-        let mut after = Vec::with_capacity(candidates.len());
         for (raw_from_cf, visible) in candidates {
             let mut v = Matrix6::zeros();
             // (free index, U_b, W_b) of each visible free station
             let mut blocks: Vec<(usize, Matrix6<f64>, Matrix6<f64>)> = Vec::new();
             for &bi in visible {
-                let (Some(Some(f)), Some(bs)) = (ne.bs_free.get(bi), self.state.world_from_bs.get(bi)) else {
+                let (Some(free), Some(bs)) = (ne.bs_free.get(bi), self.state.world_from_bs.get(bi)) else {
                     continue;
                 };
                 let pg = PairGeometry::new(bs, raw_from_cf);
@@ -830,14 +832,18 @@ impl Refiner {
                     // Jacobians only: any measured angle gives the same ones
                     let j =
                         pg.residual_and_jacobians(sensor, &crate::types::Lh1Angles { horizontal: 0.0, vertical: 0.0 });
-                    u += j.d_r_d_bs.transpose() * j.d_r_d_bs;
-                    w += j.d_r_d_bs.transpose() * j.d_r_d_cf;
                     v += j.d_r_d_cf.transpose() * j.d_r_d_cf;
+                    if free.is_some() {
+                        u += j.d_r_d_bs.transpose() * j.d_r_d_bs;
+                        w += j.d_r_d_bs.transpose() * j.d_r_d_cf;
+                    }
                 }
-                blocks.push((*f, u, w));
+                if let Some(f) = free {
+                    blocks.push((*f, u, w));
+                }
             }
             let Some(v_inv) = v.cholesky().map(|c| c.inverse()) else {
-                after.push(now.clone());
+                visit(&now);
                 continue;
             };
             // S + U_P − W_P V_P⁻¹ W_Pᵀ (full blocks; the Cholesky reads the lower triangle)
@@ -850,9 +856,9 @@ impl Refiner {
                     d -= w1 * v_inv * w2.transpose();
                 }
             }
-            after.push(covariance_from_s(ne, &self.problem, samples, &s)?);
+            visit(&covariance_from_s(ne, &self.problem, samples, &s)?);
         }
-        Ok((now, after))
+        Ok(now)
     }
 }
 

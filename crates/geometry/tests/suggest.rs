@@ -12,8 +12,9 @@ use lhgeo_geometry::sim::{angles_of, simulate, SceneConfig, SimulatedSession, Vi
 use lhgeo_geometry::{BsId, BsVectors, Pose};
 use nalgebra::{Translation3, UnitQuaternion};
 
-fn solved(sim: &SimulatedSession, weight: f64) -> Estimator {
-    let o = EstimateOptions { reference_sample_weight: weight, ..Default::default() };
+fn solved(sim: &SimulatedSession, weight: f64, fixed: &[BsId]) -> Estimator {
+    let o =
+        EstimateOptions { reference_sample_weight: weight, fixed_base_stations: fixed.to_vec(), ..Default::default() };
     let mut est = Estimator::new(sim.session.clone(), o).expect("valid");
     drive(&mut est, &mut |_| std::ops::ControlFlow::Continue(())).expect("solves");
     est
@@ -22,8 +23,11 @@ fn solved(sim: &SimulatedSession, weight: f64) -> Estimator {
 /// √tr of the world-frame position covariance (the diagnostics' σ) of every
 /// station of the solution's own problem (rebuilt from the session),
 /// optionally with one more noise-free sample at `extra` (world frame), m.
-fn direct_sigmas(sim: &SimulatedSession, s: &Solution, extra: Option<&Pose>) -> BTreeMap<BsId, f64> {
-    let (problem, order) = s.problem(&sim.session).unwrap();
+fn direct_sigmas(sim: &SimulatedSession, s: &Solution, fixed: &[BsId], extra: Option<&Pose>) -> BTreeMap<BsId, f64> {
+    let (mut problem, order) = s.problem(&sim.session).unwrap();
+    for b in fixed {
+        problem.fix_base_station(*b);
+    }
     let mut state = s.raw_state(&order);
     let ids = problem.bs_ids().to_vec();
     let problem = match extra {
@@ -48,6 +52,9 @@ fn direct_sigmas(sim: &SimulatedSession, s: &Solution, extra: Option<&Pose>) -> 
             for j in 0..problem.sample_count() {
                 q.set_sample_weight(j, problem.sample_weight(j));
             }
+            for b in fixed {
+                q.fix_base_station(*b);
+            }
             q
         }
     };
@@ -62,22 +69,33 @@ fn upright(x: f64, y: f64, z: f64, yaw: f64) -> Pose {
 
 #[test]
 fn the_prediction_is_the_covariance_with_the_sample_added() {
+    prediction_matches(&[]);
+}
+
+/// A fixed station gains nothing but still fixes the candidate's pose.
+#[test]
+fn the_prediction_holds_with_a_station_held_fixed() {
+    prediction_matches(&[0]);
+}
+
+fn prediction_matches(fixed: &[BsId]) {
     let mut c = SceneConfig::preset_a();
     c.reference_averaging = 50;
     let sim = simulate(&c);
-    let mut est = solved(&sim, 50.0);
+    let mut est = solved(&sim, 50.0, fixed);
     let s = est.solution().unwrap().clone();
     let candidates = [upright(0.3, -0.4, 1.0, 0.2), upright(-1.2, 1.1, 0.5, 2.0), upright(1.5, 1.5, 1.8, -1.0)];
     let got = est.suggest_samples(&candidates, &Visibility::default()).unwrap();
     assert_eq!(got.len(), 3, "every candidate is seen by ≥ 2 stations");
-    let now = direct_sigmas(&sim, &s, None);
-    for (b, n) in &now {
+    let now = direct_sigmas(&sim, &s, fixed, None);
+    for (b, n) in now.iter().filter(|(b, _)| !fixed.contains(b)) {
         let diag = s.diagnostics.base_stations[b].position_sigma_m.unwrap();
         assert!((n - diag).abs() < 1e-6 * diag, "bs {b}: the diagnostics' σ {diag} vs {n}");
     }
     for g in &got {
-        let want = direct_sigmas(&sim, &s, Some(&g.world_from_cf));
-        for (b, w) in &want {
+        let want = direct_sigmas(&sim, &s, fixed, Some(&g.world_from_cf));
+        assert_eq!(g.position_sigma_after_m.len(), want.len() - fixed.len(), "fixed stations are left out");
+        for (b, w) in want.iter().filter(|(b, _)| !fixed.contains(b)) {
             let (n, a) = (g.position_sigma_now_m[b], g.position_sigma_after_m[b]);
             assert!((n - now[b]).abs() < 1e-6 * now[b], "bs {b} now: {n} vs {}", now[b]);
             assert!((a - w).abs() < 1e-6 * w, "bs {b} after: {a} vs {w}");
@@ -97,7 +115,7 @@ fn the_best_suggestion_is_where_the_weak_station_is_seen() {
     c.reference_averaging = 50;
     let mut sim = simulate(&c);
     lhgeo_geometry::sim::thin_station(&mut sim.session, 3, 6);
-    let mut est = solved(&sim, 50.0);
+    let mut est = solved(&sim, 50.0, &[]);
     let mut grid = Vec::new();
     for ix in -3..=3 {
         for iy in -3..=3 {
