@@ -786,37 +786,36 @@ impl Estimator {
             kept.push((*c, visible));
         }
         let selected = covariance_samples(r.problem(), &self.session);
+        let now = r.covariance(&selected)?;
+        let r = &*r;
         // world-frame metres (× σ̂²) through the alignment, as the diagnostics
         // do; its Jacobian F is the same for every candidate
-        let now = r.covariance(&selected)?;
         let f = alignment_jacobian(&now, r.problem(), r.state(), &self.session, self.options.reference_distance_m)
             .map_err(|e| match e {
                 crate::diagnostics::CovarianceError::Align(a) => EstimateError::Align(a),
                 crate::diagnostics::CovarianceError::Refine(r) => EstimateError::Refine(r),
             })?;
-        let free: Vec<bool> = (0..ids.len()).map(|bi| !r.problem().is_bs_fixed(bi)).collect();
         let sigma = sol.diagnostics.sigma_rad;
         let sigmas = |c: &crate::refine::Covariance| -> BTreeMap<BsId, f64> {
             ids.iter()
+                .enumerate()
                 .zip(world_bs_blocks(c, &f))
-                .zip(&free)
-                .filter(|(_, free)| **free)
-                .map(|((b, m), _)| (*b, sigma * (m[(3, 3)] + m[(4, 4)] + m[(5, 5)]).max(0.0).sqrt()))
+                .filter(|((bi, _), _)| !r.problem().is_bs_fixed(*bi))
+                .map(|((_, b), m)| (*b, sigma * (m[(3, 3)] + m[(4, 4)] + m[(5, 5)]).max(0.0).sqrt()))
                 .collect()
         };
         let now = sigmas(&now);
         let mut out = Vec::with_capacity(kept.len());
-        let mut kept = kept.into_iter();
-        r.predicted_covariances(&raw, &selected, |c| {
-            if let Some((world_from_cf, visible)) = kept.next() {
-                out.push(crate::suggest::SampleSuggestion {
-                    world_from_cf,
-                    visible,
-                    position_sigma_now_m: now.clone(),
-                    position_sigma_after_m: sigmas(c),
-                });
-            }
-        })?;
+        for ((world_from_cf, visible), (raw_from_cf, idx)) in kept.into_iter().zip(&raw) {
+            // one covariance at a time: a large grid never holds more
+            let after = r.predicted_covariance(raw_from_cf, idx, &selected)?;
+            out.push(crate::suggest::SampleSuggestion {
+                world_from_cf,
+                visible,
+                position_sigma_now_m: now.clone(),
+                position_sigma_after_m: sigmas(&after),
+            });
+        }
         crate::suggest::rank(&mut out);
         Ok(out)
     }

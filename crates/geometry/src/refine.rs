@@ -787,7 +787,8 @@ pub fn covariance(
 impl Refiner {
     /// [`covariance`] at the current state with the current loss, computed
     /// in the refiner's own buffers: a large problem needs no second set of
-    /// normal equations (on 30 000 samples they are about 50 MB).
+    /// normal equations (on 30 000 samples they are about 50 MB). The
+    /// buffers keep that linearisation for [`Refiner::predicted_covariance`].
     pub fn covariance(&mut self, samples: &[usize]) -> Result<Covariance, RefineError> {
         let c = covariance_in(&mut self.normal, &self.problem, &self.state, &self.options.loss, samples);
         // the buffers hold the linearisation at the state; the next step re-solves them
@@ -797,68 +798,60 @@ impl Refiner {
 }
 
 impl Refiner {
-    /// What one more sample would do: returns the [`covariance`] (unscaled,
-    /// raw frame, with `samples` selected) now, and hands `visit` the one
-    /// after adding a space sample at each candidate `(raw_from_cf, problem
-    /// indices of the stations that see it)`, in order, one at a time (a
-    /// large grid never holds more than one). Uses the linearisation at the
-    /// current state with the current loss; a sample's information does not
-    /// depend on what it measures, and its own pose is eliminated like every
-    /// other's (crate::suggest has the formulas). Fixed stations fix the
-    /// candidate's pose too but gain nothing. A candidate whose pose the
-    /// stations cannot fix adds nothing (`visit` gets today's covariance).
-    pub fn predicted_covariances(
-        &mut self,
-        candidates: &[(Pose, Vec<usize>)],
+    /// What one more sample would do: the [`covariance`] (unscaled, raw
+    /// frame, with `samples` selected) after adding a space sample at
+    /// `raw_from_cf` seen by the problem stations `visible`. Reads the
+    /// buffers of the last [`Refiner::covariance`] call (the linearisation at
+    /// the current state, solved with λ = 0), so call that first; then any
+    /// number of candidates cost no further linearisation. A sample's
+    /// information does not depend on what it measures, and its own pose is
+    /// eliminated like every other's (crate::suggest has the formulas).
+    /// Fixed stations fix the candidate's pose too but gain nothing. A
+    /// candidate whose pose the stations cannot fix adds nothing (today's
+    /// covariance comes back).
+    pub fn predicted_covariance(
+        &self,
+        raw_from_cf: &Pose,
+        visible: &[usize],
         samples: &[usize],
-        mut visit: impl FnMut(&Covariance),
     ) -> Result<Covariance, RefineError> {
-        self.normal.linearize(&self.problem, &self.state, &self.options.loss);
-        self.normal.solve(&self.problem, 0.0).ok_or(RefineError::Singular)?;
-        self.linearized = true;
         let ne = &self.normal;
-        let now = covariance_from_s(ne, &self.problem, samples, &ne.s)?;
-        for (raw_from_cf, visible) in candidates {
-            let mut v = Matrix6::zeros();
-            // (free index, U_b, W_b) of each visible free station
-            let mut blocks: Vec<(usize, Matrix6<f64>, Matrix6<f64>)> = Vec::new();
-            for &bi in visible {
-                let (Some(free), Some(bs)) = (ne.bs_free.get(bi), self.state.world_from_bs.get(bi)) else {
-                    continue;
-                };
-                let pg = PairGeometry::new(bs, raw_from_cf);
-                let (mut u, mut w) = (Matrix6::zeros(), Matrix6::zeros());
-                for sensor in &self.problem.deck.sensors {
-                    // Jacobians only: any measured angle gives the same ones
-                    let j =
-                        pg.residual_and_jacobians(sensor, &crate::types::Lh1Angles { horizontal: 0.0, vertical: 0.0 });
-                    v += j.d_r_d_cf.transpose() * j.d_r_d_cf;
-                    if free.is_some() {
-                        u += j.d_r_d_bs.transpose() * j.d_r_d_bs;
-                        w += j.d_r_d_bs.transpose() * j.d_r_d_cf;
-                    }
-                }
-                if let Some(f) = free {
-                    blocks.push((*f, u, w));
-                }
-            }
-            let Some(v_inv) = v.cholesky().map(|c| c.inverse()) else {
-                visit(&now);
+        let mut v = Matrix6::zeros();
+        // (free index, U_b, W_b) of each visible free station
+        let mut blocks: Vec<(usize, Matrix6<f64>, Matrix6<f64>)> = Vec::new();
+        for &bi in visible {
+            let (Some(free), Some(bs)) = (ne.bs_free.get(bi), self.state.world_from_bs.get(bi)) else {
                 continue;
             };
-            // S + U_P − W_P V_P⁻¹ W_Pᵀ (full blocks; the Cholesky reads the lower triangle)
-            let mut s = ne.s.clone();
-            for (f1, u, w1) in &blocks {
-                let mut d = s.fixed_view_mut::<6, 6>(6 * f1, 6 * f1);
-                d += u;
-                for (f2, _, w2) in &blocks {
-                    let mut d = s.fixed_view_mut::<6, 6>(6 * f1, 6 * f2);
-                    d -= w1 * v_inv * w2.transpose();
+            let pg = PairGeometry::new(bs, raw_from_cf);
+            let (mut u, mut w) = (Matrix6::zeros(), Matrix6::zeros());
+            for sensor in &self.problem.deck.sensors {
+                // Jacobians only: any measured angle gives the same ones
+                let j = pg.residual_and_jacobians(sensor, &crate::types::Lh1Angles { horizontal: 0.0, vertical: 0.0 });
+                v += j.d_r_d_cf.transpose() * j.d_r_d_cf;
+                if free.is_some() {
+                    u += j.d_r_d_bs.transpose() * j.d_r_d_bs;
+                    w += j.d_r_d_bs.transpose() * j.d_r_d_cf;
                 }
             }
-            visit(&covariance_from_s(ne, &self.problem, samples, &s)?);
+            if let Some(f) = free {
+                blocks.push((*f, u, w));
+            }
         }
-        Ok(now)
+        let Some(v_inv) = v.cholesky().map(|c| c.inverse()) else {
+            return covariance_from_s(ne, &self.problem, samples, &ne.s);
+        };
+        // S + U_P − W_P V_P⁻¹ W_Pᵀ (full blocks; the Cholesky reads the lower triangle)
+        let mut s = ne.s.clone();
+        for (f1, u, w1) in &blocks {
+            let mut d = s.fixed_view_mut::<6, 6>(6 * f1, 6 * f1);
+            d += u;
+            for (f2, _, w2) in &blocks {
+                let mut d = s.fixed_view_mut::<6, 6>(6 * f1, 6 * f2);
+                d -= w1 * v_inv * w2.transpose();
+            }
+        }
+        covariance_from_s(ne, &self.problem, samples, &s)
     }
 }
 
