@@ -28,15 +28,21 @@
 
 #![warn(missing_docs)]
 
+pub mod continuous;
 pub mod doc;
+pub mod gesture;
 pub mod outcome;
+pub mod space;
 pub mod static_capture;
 mod stats;
 
+pub use continuous::{ContinuousCapture, ContinuousOptions};
 pub use doc::{
     CalibrationDoc, CaptureSource, DocSample, Edit, EditError, EditOutcome, Exclusions, GeometryInput, NewSample,
     SampleId,
 };
+pub use gesture::{GestureDetector, GestureOptions, Trigger};
 pub use lhgeo_formats::AnglePacket;
 pub use outcome::{check_stations, role_label, station_label, CaptureWarning, Captured, Refusal, StationCount};
+pub use space::{SpaceBuffer, SpaceOptions};
 pub use static_capture::{StaticCapture, StaticOptions};
