@@ -9,8 +9,9 @@
 //! rather than the host's wall clock:
 //!
 //! * a **twist** one way: the rate goes beyond `twist_deg_s` (300 °/s) within
-//!   `reversal_s` (0.1 s) of having had the opposite sign — a flick, not a
-//!   steady turn; a twist **each way**, within `pair_s` (0.3 s) of each other;
+//!   `reversal_s` (0.1 s) of having been below `still_deg_s` (30 °/s) in that
+//!   direction — a flick, not a steady turn; a twist **each way**, within
+//!   `pair_s` (0.3 s) of each other;
 //! * **still**: `|rate| < still_deg_s` (30 °/s) with no `|rate| >
 //!   moving_deg_s` (50 °/s) for at least `still_s` (0.5 s);
 //! * the trigger fires when the still condition is met less than
@@ -19,6 +20,13 @@
 //!
 //! A slow turn never passes 300 °/s; a twist followed by more handling never
 //! becomes still in time; neither triggers.
+//!
+//! One deliberate difference: cflib starts a twist's 0.1 s from the last
+//! reading of the *opposite sign*, so a gyro with a small bias (always a few
+//! °/s one way at rest) never registers the first twist of a flick from
+//! rest. Counting from the last reading below the still rate in that
+//! direction keeps the "quick" requirement (0 to 300 °/s in 0.1 s) and
+//! works with a biased gyro.
 
 use serde::{Deserialize, Serialize};
 
@@ -69,9 +77,10 @@ pub struct Trigger {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct GestureDetector {
     opts: GestureOptions,
-    /// Last time the rate was positive / negative.
-    last_positive_s: Option<f64>,
-    last_negative_s: Option<f64>,
+    /// Last time the rate was not fast the negative / positive way
+    /// (`> -still_deg_s` / `< still_deg_s`).
+    last_not_negative_s: Option<f64>,
+    last_not_positive_s: Option<f64>,
     /// Last twist to negative / positive rates.
     twist_negative_s: Option<f64>,
     twist_positive_s: Option<f64>,
@@ -103,17 +112,17 @@ impl GestureDetector {
         }
         let o = &self.opts;
         let within = |since: Option<f64>, limit: f64| since.is_some_and(|s| t_s - s < limit);
-        if rate_deg_s > 0.0 {
-            self.last_positive_s = Some(t_s);
-        }
-        if rate_deg_s < 0.0 {
-            self.last_negative_s = Some(t_s);
-        }
-        if rate_deg_s < -o.twist_deg_s && within(self.last_positive_s, o.reversal_s) {
+        if rate_deg_s < -o.twist_deg_s && within(self.last_not_negative_s, o.reversal_s) {
             self.twist_negative_s = Some(t_s);
         }
-        if rate_deg_s > o.twist_deg_s && within(self.last_negative_s, o.reversal_s) {
+        if rate_deg_s > o.twist_deg_s && within(self.last_not_positive_s, o.reversal_s) {
             self.twist_positive_s = Some(t_s);
+        }
+        if rate_deg_s > -o.still_deg_s {
+            self.last_not_negative_s = Some(t_s);
+        }
+        if rate_deg_s < o.still_deg_s {
+            self.last_not_positive_s = Some(t_s);
         }
         let first = *self.first_s.get_or_insert(t_s);
         if rate_deg_s.abs() > o.moving_deg_s {

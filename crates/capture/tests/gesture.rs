@@ -105,3 +105,12 @@ fn detector_state_round_trips_through_serde() {
     let back: GestureDetector = serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap();
     assert_eq!(back, d);
 }
+
+#[test]
+fn a_biased_gyro_still_sees_the_flick() {
+    // At rest this gyro reads a steady +4 or −4 °/s; the flick must still count.
+    for bias in [4.0, -4.0] {
+        let trace = move |t: f64, _: &mut ChaCha8Rng| flick(t, 1.0).unwrap_or(bias);
+        assert_eq!(run(trace, 3.0, 0.0, 5).len(), 1, "bias {bias}");
+    }
+}

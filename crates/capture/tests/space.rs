@@ -155,7 +155,7 @@ fn the_buffer_stays_bounded_and_survives_a_clock_restart() {
         b.push(p);
     }
     let n = b.packets().count();
-    assert!(n <= 4 * 102 && n >= 4 * 98, "{n}");
+    assert!((4 * 98..=4 * 102).contains(&n), "{n}");
     let newest = packets.last().unwrap().time_s;
     assert!(b.packets().all(|p| p.time_s >= newest - 2.0));
     // A new connection restarts the clock near zero.
