@@ -370,6 +370,27 @@ impl CalibrationDoc {
         self.samples.iter().find(|s| s.role == role)
     }
 
+    /// The step the guided capture is at: the first missing reference role
+    /// (origin, then x-axis, then xy-plane), else [`SampleRole::Space`].
+    pub fn next_role(&self) -> SampleRole {
+        [SampleRole::Origin, SampleRole::XAxis, SampleRole::XyPlane]
+            .into_iter()
+            .find(|r| self.sample_of_role(*r).is_none())
+            .unwrap_or(SampleRole::Space)
+    }
+
+    /// Per station, how many samples observe it (all roles, exclusions not
+    /// applied): the "samples seen" count of the station table.
+    pub fn station_sample_counts(&self) -> BTreeMap<BsId, usize> {
+        let mut out = BTreeMap::new();
+        for s in &self.samples {
+            for bs in s.angles.keys() {
+                *out.entry(*bs).or_default() += 1;
+            }
+        }
+        out
+    }
+
     /// Stations left out of the solve.
     pub fn excluded_stations(&self) -> &BTreeSet<BsId> {
         &self.excluded_stations

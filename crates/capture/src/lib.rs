@@ -18,7 +18,7 @@
 //! | the session: samples with ids, edits, undo/redo, export/import | [`CalibrationDoc`], [`Edit`] | [`doc`] |
 //!
 //! Base stations appear in messages as cfclient shows them: channel + 1
-//! (`BsId` 0 is "base station 1"); data keeps the 0-based [`BsId`].
+//! (`BsId` 0 is "base station 1"); data keeps the 0-based [`BsId`](lhgeo_geometry::BsId).
 //!
 //! Typical flow (the page's reducer): push every packet into the active
 //! capture, call `poll(now_s)` on a timer (≥ 2 Hz), hand a [`Captured`] to

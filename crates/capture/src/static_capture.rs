@@ -10,7 +10,7 @@
 //! others may have a handful) and takes the plain mean; here the capture
 //! waits until *every* station seen has 50 (or the timeout), keeps the first
 //! 50 of each, rejects outliers, and reports each station that delivered
-//! fewer as a [`CaptureWarning::FewPackets`].
+//! fewer as a [`CaptureWarning::FewPackets`](crate::CaptureWarning::FewPackets).
 //!
 //! ```text
 //! let mut cap = StaticCapture::new(SampleRole::Origin, StaticOptions::default(), now_s);

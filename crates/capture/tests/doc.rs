@@ -282,3 +282,51 @@ fn stream_log_export_reimports_the_same_samples_and_packets() {
     assert_eq!(back.samples()[2].angles.len(), doc.samples()[2].angles.len() - 1);
     assert!(back.samples()[0].angles.contains_key(&0));
 }
+
+#[test]
+fn guided_steps_and_station_counts_follow_the_samples() {
+    let mut doc = CalibrationDoc::default();
+    assert_eq!(doc.next_role(), SampleRole::Origin);
+    doc.apply(Edit::AddSample(bare(SampleRole::Origin, &[0, 1], 0.1))).unwrap();
+    assert_eq!(doc.next_role(), SampleRole::XAxis);
+    let x = doc.apply(Edit::AddSample(bare(SampleRole::XAxis, &[1, 2], 0.2))).unwrap().added.unwrap();
+    assert_eq!(doc.next_role(), SampleRole::XyPlane);
+    doc.apply(Edit::AddSample(bare(SampleRole::XyPlane, &[0, 1, 2], 0.3))).unwrap();
+    assert_eq!(doc.next_role(), SampleRole::Space);
+    assert_eq!(doc.station_sample_counts(), BTreeMap::from([(0, 2), (1, 3), (2, 2)]));
+    doc.apply(Edit::DeleteSample(x)).unwrap();
+    assert_eq!(doc.next_role(), SampleRole::XAxis);
+    assert_eq!(doc.station_sample_counts(), BTreeMap::from([(0, 2), (1, 2), (2, 1)]));
+}
+
+#[test]
+fn edits_refusals_and_errors_cross_a_json_boundary() {
+    let edits = vec![
+        Edit::AddSample(bare(SampleRole::Space, &[0, 3], 0.25)),
+        Edit::DeleteSample(SampleId(4)),
+        Edit::ChangeRole { id: SampleId(2), role: SampleRole::Verification },
+        Edit::ExcludeStation(5),
+        Edit::RestoreObservation { id: SampleId(1), bs: 2 },
+        Edit::SetXAxisDistance(1.25),
+    ];
+    let back: Vec<Edit> = serde_json::from_str(&serde_json::to_string(&edits).unwrap()).unwrap();
+    assert_eq!(back, edits);
+    let refusals = vec![
+        Refusal::TooFewStations { role: SampleRole::XAxis, seen: vec![1], need: 2 },
+        Refusal::XAxisNotLinked { x_axis: vec![2, 3], origin: vec![0, 1] },
+        Refusal::NothingReceived { role: SampleRole::Origin, waited_s: 2.0 },
+        Refusal::LinkLost { role: SampleRole::Space },
+        Refusal::Moved { role: SampleRole::XyPlane, bs: 1, spread_rad: 3e-3, limit_rad: 2e-3 },
+    ];
+    let back: Vec<Refusal> = serde_json::from_str(&serde_json::to_string(&refusals).unwrap()).unwrap();
+    assert_eq!(back, refusals);
+    // Every refusal's text names what to do.
+    for r in &refusals {
+        let t = r.to_string();
+        assert!(["again", "Capture", "Reconnect"].iter().any(|w| t.contains(w)), "{t}");
+    }
+    let e = EditError::RoleTaken { role: SampleRole::Origin, by: SampleId(3) };
+    let back: EditError = serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap();
+    assert_eq!(back, e);
+    assert_eq!(e.to_string(), "sample #3 is already the origin sample; delete it or change its role first");
+}

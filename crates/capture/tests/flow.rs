@@ -9,9 +9,10 @@ use std::ops::ControlFlow;
 
 use common::{pose, Stream};
 use lhgeo_capture::{
-    AnglePacket, CalibrationDoc, CaptureSource, ContinuousCapture, ContinuousOptions, Edit, GestureDetector, NewSample,
-    SpaceBuffer, SpaceOptions, StaticCapture, StaticOptions,
+    AnglePacket, CalibrationDoc, CaptureSource, ContinuousCapture, ContinuousOptions, Edit, Exclusions,
+    GestureDetector, NewSample, SpaceBuffer, SpaceOptions, StaticCapture, StaticOptions,
 };
+use lhgeo_formats::{GroupingOptions, StreamLog};
 use lhgeo_geometry::estimate::{estimate, EstimateOptions};
 use lhgeo_geometry::{DeckGeometry, Pose, SampleRole, SystemType};
 use rand::{Rng, SeedableRng};
@@ -137,4 +138,11 @@ fn captured_session_solves_to_the_rooms_truth() {
     assert_eq!(doc.to_geometry_input().index_of(victim), None);
     doc.undo();
     assert_eq!(doc.to_geometry_input(), before);
+
+    // The whole capture as a stream log reads back as the same samples.
+    let log = StreamLog::parse(&doc.to_stream_log(Exclusions::Keep).to_jsonl()).unwrap();
+    let (back, reports) = CalibrationDoc::from_stream_log(&log, &GroupingOptions::default());
+    assert!(reports.iter().all(|r| r.samples == 1), "{reports:?}");
+    let roles_angles = |d: &CalibrationDoc| d.samples().iter().map(|s| (s.role, s.angles.clone())).collect::<Vec<_>>();
+    assert_eq!(roles_angles(&back), roles_angles(&doc));
 }
