@@ -109,14 +109,19 @@ impl fmt::Display for Refusal {
                         "The {role} sample sees no base station. Check that nothing covers the Lighthouse deck and \
                          that the base stations are on and face this spot, then capture again."
                     ),
-                    n => write!(
-                        f,
-                        "The {role} sample sees only {n} base station{} ({}); at least {need} are needed to place it. \
-                         Move the drone where the live view shows {need} or more stations receiving (or turn a \
-                         station towards this spot), then capture again.",
-                        if n == 1 { "" } else { "s" },
-                        list(seen)
-                    ),
+                    n => {
+                        let what = if n == 1 {
+                            format!("only base station {}", list(seen))
+                        } else {
+                            format!("only {n} base stations ({})", list(seen))
+                        };
+                        write!(
+                            f,
+                            "The {role} sample sees {what}; at least {need} are needed to place it. Move the drone \
+                             where the live view shows {need} or more stations receiving (or turn a station towards \
+                             this spot), then capture again."
+                        )
+                    }
                 }
             }
             Refusal::XAxisNotLinked { x_axis, origin } => write!(

@@ -136,7 +136,7 @@ fn refusals_nothing_one_station_link_lost() {
     }
     let e = b.take(0.9, SampleRole::Space).unwrap_err();
     assert_eq!(e, Refusal::TooFewStations { role: SampleRole::Space, seen: vec![3], need: 2 });
-    assert!(e.to_string().contains("only 1 base station (4)"), "{e}");
+    assert!(e.to_string().contains("only base station 4;"), "{e}");
     assert_eq!(b.stations_now(0.9), BTreeSet::from([3]));
     b.link_lost();
     assert_eq!(b.take(0.9, SampleRole::Space), Err(Refusal::LinkLost { role: SampleRole::Space }));

@@ -154,7 +154,7 @@ fn refused_with_one_station() {
     let e = r.unwrap_err();
     assert_eq!(e, Refusal::TooFewStations { role: SampleRole::XAxis, seen: vec![1], need: 2 });
     let text = e.to_string();
-    assert!(text.contains("x-axis") && text.contains("base station (2)") && text.contains("at least 2"), "{text}");
+    assert!(text.contains("x-axis") && text.contains("only base station 2;") && text.contains("at least 2"), "{text}");
 }
 
 #[test]
