@@ -4,24 +4,27 @@
 //! between slices, so `Cancel` messages are seen while a solve runs and every
 //! step reports [`Progress`]. Portable: runs (and is tested) natively too.
 //!
-//! Steps: read the file (cflib session YAML, lhgeo stream log, or a system
-//! config, which is shown without solving) → the geometry crate's stepwise
-//! [`Estimator`] (one LM iteration per step while refining) → the result
-//! table, with the solved geometry as a cflib system-config YAML.
+//! A job either reads a file (cflib session YAML, lhgeo stream log, or a
+//! system config, which is shown without solving) or takes a session as
+//! data (the live capture), then runs the geometry crate's stepwise
+//! [`Estimator`] (one LM iteration per step while refining). When it is done
+//! the estimator is kept ([`Kept`]) so that the next solve of the same
+//! session, with samples added or edited, warm-starts, and so that
+//! suggestions come from the same linearisation.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_formats::GroupingOptions;
 use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
-use lhgeo_geometry::diagnostics::{BsDiagnostics, PositionUncertainty, Weakness};
-use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
+use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, RejectReason, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
-use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
 use lhgeo_geometry::single::single_bs_geometries;
-use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
+use lhgeo_geometry::{Pose, SampleRole, Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
-use crate::messages::{BsRow, JobError, JobResult, Progress, SamplePoint, Stage};
+use crate::messages::{
+    BsRow, JobError, JobResult, Outcome, Progress, SampleRow, SessionInput, Stage, StationNote, Suggestion,
+};
 
 /// What one call of [`Job::step`] produced.
 #[derive(Debug)]
@@ -36,15 +39,26 @@ pub enum StepOutcome {
 
 enum Phase {
     Read(Vec<u8>),
-    /// The estimator, and the session it solves (kept to label its samples).
-    Solve(Box<Estimator>, Box<Session>),
+    /// The session is known; the estimator starts on the next step.
+    Start(Option<Box<Solution>>),
+    Solve(Box<Estimator>),
     Finished,
 }
 
 /// A running solve.
 pub struct Job {
-    file_name: String,
+    input: SessionInput,
     phase: Phase,
+    warm: bool,
+    /// The estimator of a finished solve, for [`Job::take_kept`].
+    kept: Option<Box<Estimator>>,
+}
+
+/// A finished solve, kept by the worker between requests.
+pub struct Kept {
+    /// What was solved.
+    pub input: SessionInput,
+    estimator: Box<Estimator>,
 }
 
 /// A rough, monotone completion estimate for the progress bar.
@@ -59,85 +73,57 @@ fn fraction(stage: Stage, iteration: usize) -> f32 {
     }
 }
 
-/// Human words for a weakly observed station.
-pub fn describe_weakness(w: &Weakness) -> String {
-    match w {
-        Weakness::FewSamples { count, min } => format!("seen in only {count} samples (want ≥ {min})"),
-        Weakness::LargePositionSigma { sigma_m, .. } => {
-            format!("position uncertain by {:.0} mm", sigma_m * 1e3)
+fn options(input: &SessionInput) -> EstimateOptions {
+    EstimateOptions { reference_distance_m: input.reference_distance_m, ..EstimateOptions::default() }
+}
+
+/// Words for why a sample was not used.
+pub fn describe_rejection(r: &RejectReason) -> String {
+    match r {
+        RejectReason::TooFewBaseStations { have, need } => format!("sees {have} stations, needs {need}"),
+        RejectReason::NonFiniteAngle { bs } => {
+            format!("an angle of {} is not a number", lhgeo_geometry::describe::station_label(*bs))
         }
-        Weakness::LargeResidual { rms_rad, median_rms_rad } => {
-            format!("residuals {:.0}× the other stations'", rms_rad / median_rms_rad.max(f64::MIN_POSITIVE))
+        RejectReason::Initial { reason } => format!("the initial estimate could not place it ({reason:?})"),
+        RejectReason::NoInitialPose => "the initial estimate could not place it".to_owned(),
+        RejectReason::Outlier { remaining_base_stations } => {
+            format!("an outlier: {remaining_base_stations} stations left after removing bad observations")
         }
-        Weakness::Unobservable => "not determined by the samples".to_owned(),
-        _ => format!("{w:?}"),
-    }
-}
-
-/// Human words for a termination.
-pub fn describe_termination(t: &Termination) -> String {
-    match t {
-        Termination::Converged { criterion } => match criterion {
-            ConvergenceCriterion::FunctionTolerance { relative_decrease, .. } => {
-                format!("converged (cost change {relative_decrease:.1e})")
-            }
-            ConvergenceCriterion::ParameterTolerance { step, .. } => format!("converged (step {step:.1e})"),
-            ConvergenceCriterion::ZeroCost { .. } => "converged (exact fit)".to_owned(),
-            ConvergenceCriterion::AlignedGeometryTolerance { step, .. } => {
-                format!("converged (stations still moved {:.1} µm)", step * 1e6)
-            }
-            _ => "converged".to_owned(),
-        },
-        Termination::MaxIterations { max } => format!("stopped at the iteration limit ({max})"),
-        Termination::Cancelled => "cancelled; best solution so far".to_owned(),
-        Termination::Stalled { .. } => "stopped: no further improvement possible".to_owned(),
-        Termination::NumericalFailure => "numerical failure".to_owned(),
-        _ => format!("{t:?}"),
-    }
-}
-
-/// The words for each reason a station is weak; a large position
-/// uncertainty also says which way it points (from the covariance's
-/// largest axis against the station's line of sight).
-pub fn describe_station(b: &BsDiagnostics) -> Vec<String> {
-    b.weak
-        .iter()
-        .map(|w| {
-            let mut text = describe_weakness(w);
-            if matches!(w, Weakness::LargePositionSigma { .. }) {
-                if let Some(dir) = b.position_uncertainty.as_ref().and_then(uncertainty_direction) {
-                    text += dir;
-                }
-            }
-            text
-        })
-        .collect()
-}
-
-/// ", mostly in its distance …" / ", mostly sideways …" (nothing in between).
-/// Words of fact only: the world-frame covariance includes the frame's own
-/// uncertainty (origin, x-axis, floor samples), which on the real 16-station
-/// hall makes most stations' largest axis sideways (55–88°), so the cause is
-/// not always the station's own samples.
-fn uncertainty_direction(u: &PositionUncertainty) -> Option<&'static str> {
-    let a = u.major_axis_to_line_of_sight_rad?.to_degrees();
-    if a < 30.0 {
-        Some(", mostly in its distance from the samples")
-    } else if a > 60.0 {
-        Some(", mostly sideways to its line of sight")
-    } else {
-        None
+        _ => format!("{r:?}"),
     }
 }
 
 impl Job {
     /// Queues `bytes` for reading; the first [`Job::step`] parses them.
     pub fn start(file_name: &str, bytes: Vec<u8>) -> Job {
-        Job { file_name: file_name.to_owned(), phase: Phase::Read(bytes) }
+        let input = SessionInput {
+            name: file_name.to_owned(),
+            session: Session::default(),
+            system_type: SystemType::Lh2,
+            reference_distance_m: EstimateOptions::default().reference_distance_m,
+            sample_ids: Vec::new(),
+        };
+        Job { input, phase: Phase::Read(bytes), warm: false, kept: None }
+    }
+
+    /// Solves `input`; with `previous` (a solution whose sample indices are
+    /// this session's), warm-started from it.
+    pub fn solve(input: SessionInput, previous: Option<Solution>) -> Job {
+        let warm = previous.is_some();
+        Job { input, phase: Phase::Start(previous.map(Box::new)), warm, kept: None }
+    }
+
+    /// The solve started from a previous solution.
+    pub fn is_warm(&self) -> bool {
+        self.warm
     }
 
     fn unreadable(&self, detail: impl ToString) -> StepOutcome {
-        StepOutcome::Failed(JobError::UnreadableFile { file_name: self.file_name.clone(), detail: detail.to_string() })
+        StepOutcome::Failed(JobError::UnreadableFile { file_name: self.input.name.clone(), detail: detail.to_string() })
+    }
+
+    fn unsolvable(&self, e: impl ToString) -> StepOutcome {
+        StepOutcome::Failed(JobError::Unsolvable { file_name: self.input.name.clone(), detail: e.to_string() })
     }
 
     /// Requests a stop. While solving, the refinement ends at its next step
@@ -146,7 +132,7 @@ impl Job {
     /// finishing (returns false: drop the job).
     pub fn cancel(&mut self) -> bool {
         match &mut self.phase {
-            Phase::Solve(est, _) => {
+            Phase::Solve(est) => {
                 est.cancel();
                 true
             }
@@ -154,16 +140,26 @@ impl Job {
         }
     }
 
+    /// After [`StepOutcome::Done`] of a solve: the session and its
+    /// estimator, for a warm re-solve or suggestions.
+    pub fn take_kept(&mut self) -> Option<Kept> {
+        let estimator = self.kept.take()?;
+        Some(Kept { input: self.input.clone(), estimator })
+    }
+
     /// Does one bounded unit of work.
     pub fn step(&mut self) -> StepOutcome {
         match std::mem::replace(&mut self.phase, Phase::Finished) {
             Phase::Read(bytes) => self.read(&bytes),
-            Phase::Solve(mut est, session) => {
+            Phase::Start(previous) => self.start_estimator(previous.as_deref()),
+            Phase::Solve(mut est) => {
                 if est.is_done() {
-                    return match est.solution() {
-                        Some(solution) => StepOutcome::Done(Box::new(self.result(solution, &session))),
-                        None => self.unsolvable("the estimator finished without a solution"),
+                    let result = match est.solution() {
+                        Some(solution) => StepOutcome::Done(Box::new(self.result(solution))),
+                        None => return self.unsolvable("the estimator finished without a solution"),
                     };
+                    self.kept = Some(est);
+                    return result;
                 }
                 match est.step() {
                     Ok(p) => {
@@ -173,7 +169,7 @@ impl Job {
                             EstStage::Aligning => Stage::Align,
                             _ => Stage::Diagnostics,
                         };
-                        self.phase = Phase::Solve(est, session);
+                        self.phase = Phase::Solve(est);
                         StepOutcome::Progress(Progress {
                             stage,
                             fraction: fraction(stage, p.iteration),
@@ -188,10 +184,6 @@ impl Job {
         }
     }
 
-    fn unsolvable(&self, e: impl ToString) -> StepOutcome {
-        StepOutcome::Failed(JobError::Unsolvable { file_name: self.file_name.clone(), detail: e.to_string() })
-    }
-
     fn read(&mut self, bytes: &[u8]) -> StepOutcome {
         let text = match text_of(bytes) {
             Ok(t) => t,
@@ -203,52 +195,59 @@ impl Job {
         };
         match kind {
             FileKind::SystemConfig => match parse_system_config(text) {
-                Ok(config) => StepOutcome::Done(Box::new(self.config_result(&config))),
+                Ok(config) => StepOutcome::Done(Box::new(self.config_result(&config, Outcome::Loaded))),
                 Err(e) => self.unreadable(e),
             },
             FileKind::RawLh2 => self.unreadable(
                 "this is a raw LH2 recording, which needs its calibration file: convert it with \
                  `lhgeo import-raw --calib CALIBS.yaml …` and open the session it writes",
             ),
-            FileKind::CflibSession | FileKind::StreamLog => {
-                let session = match read_session(text, &GroupingOptions::default()) {
-                    Ok((s, _)) => s,
-                    Err(e) => return self.unreadable(e),
-                };
-                match Estimator::new(session.clone(), EstimateOptions::default()) {
-                    Ok(est) => {
-                        self.phase = Phase::Solve(Box::new(est), Box::new(session));
-                        StepOutcome::Progress(Progress {
-                            stage: Stage::Validate,
-                            fraction: fraction(Stage::Validate, 0),
-                            iteration: None,
-                            cost: None,
-                        })
-                    }
-                    Err(EstimateError::Initial(InitialError::SingleBaseStation { .. })) => {
-                        self.single_station(&session)
-                    }
-                    Err(e) => self.unsolvable(e),
+            FileKind::CflibSession | FileKind::StreamLog => match read_session(text, &GroupingOptions::default()) {
+                Ok((s, _)) => {
+                    self.input.session = s;
+                    self.start_estimator(None)
                 }
+                Err(e) => self.unreadable(e),
+            },
+        }
+    }
+
+    fn start_estimator(&mut self, previous: Option<&Solution>) -> StepOutcome {
+        let session = self.input.session.clone();
+        let est = match previous {
+            Some(p) => Estimator::warm_start(session, options(&self.input), p),
+            None => Estimator::new(session, options(&self.input)),
+        };
+        match est {
+            Ok(est) => {
+                self.phase = Phase::Solve(Box::new(est));
+                StepOutcome::Progress(Progress {
+                    stage: Stage::Validate,
+                    fraction: fraction(Stage::Validate, 0),
+                    iteration: None,
+                    cost: None,
+                })
             }
+            Err(EstimateError::Initial(InitialError::SingleBaseStation { .. })) => self.single_station(),
+            Err(e) => self.unsolvable(e),
         }
     }
 
     /// One station: both candidate geometries (lhgeo_geometry::single); the
     /// more plausible one is shown, the row says how far the other is.
-    fn single_station(&self, session: &Session) -> StepOutcome {
-        let geos = match single_bs_geometries(session, EstimateOptions::default().reference_distance_m) {
+    fn single_station(&self) -> StepOutcome {
+        let session = &self.input.session;
+        let geos = match single_bs_geometries(session, self.input.reference_distance_m) {
             Ok(g) if !g.is_empty() => g,
             Ok(_) => return self.unsolvable("one base station, but no candidate geometry"),
             Err(e) => return self.unsolvable(e),
         };
         let best = &geos[0];
         let config = SystemConfig {
-            system_type: SystemType::Lh2,
+            system_type: self.input.system_type,
             geometries: [(best.bs, best.world_from_bs)].into_iter().collect(),
             calibrations: BTreeMap::new(),
         };
-        let mut r = self.config_result(&config);
         // the geometry rests on the reference samples that see the station
         // (lhgeo_geometry::single: space samples cannot tell the mirror images apart)
         let used = session
@@ -257,41 +256,29 @@ impl Job {
             .filter(|s| matches!(s.role, SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane))
             .filter(|s| s.angles.contains_key(&best.bs))
             .count();
-        r.termination = Some(format!(
-            "one base station: no refinement, the more plausible of its two geometries from the {used} reference samples"
-        ));
+        let mut r = self.config_result(&config, Outcome::SingleStation { reference_samples: used });
         r.samples_used = used;
-        let mut note = format!(
-            "only one station: of its two candidate geometries this one lays the reference decks flat on the floor \
-             (within {:.2}°)",
-            best.floor_tilt_rad.to_degrees()
-        );
         if let Some(alt) = geos.get(1) {
             r.alternative_config_yaml = Some(write_system_config(&SystemConfig {
                 geometries: [(alt.bs, alt.world_from_bs)].into_iter().collect(),
                 ..config.clone()
             }));
-            let d = (alt.world_from_bs.translation.vector - best.world_from_bs.translation.vector).norm();
-            note += &format!(
-                "; the other one is {:.1} mm away and tilts them by up to {:.1}°",
-                d * 1e3,
-                alt.floor_tilt_rad.to_degrees()
-            );
         }
-        note += ". One station places itself only as well as single samples allow (centimetres to decimetres \
-                 at 3–5 m); a second station gives millimetres";
+        let other = geos.get(1).map(|alt| {
+            ((alt.world_from_bs.translation.vector - best.world_from_bs.translation.vector).norm(), alt.floor_tilt_rad)
+        });
         for row in &mut r.base_stations {
             row.samples = used;
-            row.warnings.push(note.clone());
+            row.notes.push(StationNote::SingleStation { floor_tilt_rad: best.floor_tilt_rad, other });
         }
         StepOutcome::Done(Box::new(r))
     }
 
-    fn config_result(&self, config: &SystemConfig) -> JobResult {
+    fn config_result(&self, config: &SystemConfig, outcome: Outcome) -> JobResult {
         JobResult {
-            file_name: self.file_name.clone(),
-            termination: None,
-            converged: None,
+            file_name: self.input.name.clone(),
+            sample_ids: self.input.sample_ids.clone(),
+            outcome,
             samples_used: 0,
             samples_rejected: 0,
             base_stations: config
@@ -305,10 +292,11 @@ impl Job {
                     residual_rms_rad: None,
                     position_sigma_m: None,
                     facing: Some((p.rotation * Vector3::x()).into()),
-                    warnings: vec![],
+                    notes: vec![],
                 })
                 .collect(),
             world_from_bs: config.geometries.clone(),
+            system_type: config.system_type,
             config_yaml: Some(write_system_config(config)),
             samples: vec![],
             crossing_beam_m: None,
@@ -317,13 +305,15 @@ impl Job {
         }
     }
 
-    fn result(&self, s: &Solution, session: &Session) -> JobResult {
+    fn result(&self, s: &Solution) -> JobResult {
         let d = &s.diagnostics;
         let base_stations = s
             .world_from_bs
             .iter()
             .map(|(&id, p)| {
                 let bd = d.base_stations.get(&id);
+                let axis =
+                    bd.and_then(|b| b.position_uncertainty.as_ref()).and_then(|u| u.major_axis_to_line_of_sight_rad);
                 BsRow {
                     id,
                     samples: bd.map_or(0, |b| b.sample_count),
@@ -332,35 +322,130 @@ impl Job {
                     residual_rms_rad: bd.map(|b| b.residual_rms_rad),
                     position_sigma_m: bd.and_then(|b| b.position_sigma_m),
                     facing: Some((p.rotation * Vector3::x()).into()),
-                    warnings: bd.map_or_else(Vec::new, describe_station),
+                    notes: bd.map_or_else(Vec::new, |b| {
+                        b.weak
+                            .iter()
+                            .map(|w| StationNote::Weak { weakness: *w, major_axis_to_line_of_sight_rad: axis })
+                            .collect()
+                    }),
                 }
             })
             .collect();
         let config = SystemConfig {
-            system_type: SystemType::Lh2,
+            system_type: self.input.system_type,
             geometries: s.world_from_bs.clone(),
             calibrations: BTreeMap::new(),
         };
+        let rejected: BTreeMap<usize, String> =
+            s.rejected_samples.iter().map(|r| (r.session_index, describe_rejection(&r.reason))).collect();
+        let mut outliers: BTreeMap<usize, BTreeSet<u8>> = BTreeMap::new();
+        for o in &s.rejected_observations {
+            outliers.entry(o.session_index).or_default().insert(o.bs);
+        }
+        let samples = self
+            .input
+            .session
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(index, sample)| SampleRow {
+                index,
+                role: sample.role,
+                position_m: s.world_from_cf.get(&index).map(|p| p.translation.vector.into()),
+                stations: sample.angles.keys().copied().collect(),
+                rejected: rejected.get(&index).cloned(),
+                rejected_stations: outliers.get(&index).map(|b| b.iter().copied().collect()).unwrap_or_default(),
+            })
+            .collect();
         JobResult {
-            file_name: self.file_name.clone(),
-            termination: s.termination().map(|t| describe_termination(&t)),
-            converged: s.termination().map(|t| t.is_converged()),
+            file_name: self.input.name.clone(),
+            sample_ids: self.input.sample_ids.clone(),
+            outcome: Outcome::Solved { termination: s.termination() },
             samples_used: s.world_from_cf.len(),
             samples_rejected: s.rejected_samples.len(),
             base_stations,
             world_from_bs: s.world_from_bs.clone(),
+            system_type: self.input.system_type,
             config_yaml: Some(write_system_config(&config)),
-            samples: s
-                .world_from_cf
-                .iter()
-                .filter_map(|(&i, p)| {
-                    let role = session.samples.get(i)?.role;
-                    Some(SamplePoint { role, position_m: p.translation.vector.into() })
-                })
-                .collect(),
+            samples,
             crossing_beam_m: d.crossing_beam.map(|e| (e.mean, e.max)),
             verification_m: d.verification_crossing_beam.map(|e| (e.mean, e.max)),
             alternative_config_yaml: None,
         }
+    }
+}
+
+impl Kept {
+    /// The kept solution.
+    pub fn solution(&self) -> Option<&Solution> {
+        self.estimator.solution()
+    }
+
+    /// The kept solution re-keyed for `input`: samples matched by id when
+    /// both sessions carry ids, else by index (`input` extends the kept one).
+    pub fn previous_matching(&self, input: &SessionInput) -> Option<Solution> {
+        let n = input.session.samples.len();
+        let old = &self.input;
+        let by_id = !input.sample_ids.is_empty()
+            && input.sample_ids.len() == n
+            && old.sample_ids.len() == old.session.samples.len();
+        let map: Vec<Option<usize>> = if by_id {
+            let index: BTreeMap<u64, usize> = old.sample_ids.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+            input.sample_ids.iter().map(|id| index.get(id).copied()).collect()
+        } else {
+            let kept = old.session.samples.len();
+            (0..n).map(|i| (i < kept).then_some(i)).collect()
+        };
+        self.previous_for(&map)
+    }
+
+    /// The kept solution with its samples re-keyed for a new session:
+    /// `previous_index[i]` is sample i's index in the kept session (None for
+    /// a new sample). A warm start needs the indices of the new session.
+    pub fn previous_for(&self, previous_index: &[Option<usize>]) -> Option<Solution> {
+        let mut s = self.solution()?.clone();
+        let old = std::mem::take(&mut s.world_from_cf);
+        s.world_from_cf =
+            previous_index.iter().enumerate().filter_map(|(new, o)| Some((new, *old.get(&(*o)?)?))).collect();
+        Some(s)
+    }
+
+    /// Where one more sample at deck height `height_m` would help the
+    /// weakest station most: a 0.5 m grid over the area the samples cover
+    /// (half a metre around it), best first, at most `top`.
+    pub fn suggest(&mut self, height_m: f64, top: usize) -> Result<Vec<Suggestion>, JobError> {
+        let nothing = || JobError::NothingSolved { what: "a suggestion".to_owned() };
+        let sol = self.estimator.solution().ok_or_else(nothing)?;
+        const SPACING: f64 = 0.5;
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in sol.world_from_cf.values() {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p.translation.vector[k] - 0.5);
+                hi[k] = hi[k].max(p.translation.vector[k] + 0.5);
+            }
+        }
+        if !(lo[0].is_finite() && hi[0].is_finite()) {
+            return Err(nothing());
+        }
+        // bounded: a 40 m hall at 0.5 m is 6400 candidates
+        let steps = |k: usize| (((hi[k] - lo[k]) / SPACING).floor().max(0.0) as usize).min(80);
+        let grid: Vec<Pose> = (0..=steps(0))
+            .flat_map(|i| (0..=steps(1)).map(move |j| (i, j)))
+            .map(|(i, j)| Pose::translation(lo[0] + i as f64 * SPACING, lo[1] + j as f64 * SPACING, height_m))
+            .collect();
+        let ranked = self
+            .estimator
+            .suggest_samples(&grid, &lhgeo_geometry::sim::Visibility::default())
+            .map_err(|e| JobError::Unsolvable { file_name: self.input.name.clone(), detail: e.to_string() })?;
+        Ok(ranked
+            .iter()
+            .take(top)
+            .map(|r| Suggestion {
+                position_m: r.world_from_cf.translation.vector.into(),
+                visible: r.visible.clone(),
+                worst_now_m: r.position_sigma_now_m.values().copied().fold(0.0, f64::max),
+                worst_after_m: r.worst_after_m(),
+            })
+            .collect())
     }
 }

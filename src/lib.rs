@@ -1,27 +1,32 @@
 //! # lhgeo web app
 //!
-//! Layer map (dependencies point downwards only):
+//! Layer map. Dependencies point downwards only, and no module imports one
+//! that imports it back (no import circles):
 //!
 //! ```text
-//! bin/app ──► ui (Yew components, one reducer) ──► state ──► messages
-//!                 │                                              ▲
-//!                 ├─► radio (connection panel state, session glue, clock, TOC cache)
-//!                 └─► usb (WebUSB transport, the only place JsValue errors are mapped)
+//! bin/app ──► ui (App: store + context; hooks; leaf components)
+//!               ├─► hooks ──► radio::service ──► usb ──► usb_error
+//!               │        └──► worker (spawned as bin/worker)
+//!               └─► state (AppState + one pure reducer) ──► messages, radio::event
 //! bin/worker ──► worker (gloo-worker actor) ──► job ──► lhgeo-geometry / lhgeo-formats
 //! ```
 //!
-//! * [`messages`] — the only types that cross the worker boundary.
+//! * [`messages`] — the only types that cross the worker boundary, in domain terms.
 //! * [`job`] — a solve as a resumable state machine (`step()`), so the worker
 //!   can stream progress and react to `Cancel` between steps. Portable: host-tested.
-//! * [`state`] — `AppState` + `Action` + a pure `reduce`. Portable: host-tested.
-//! * `ui`, `worker`, `usb` — wasm32 only.
+//! * [`state`] — `AppState` + `Action` + the one pure `reduce`. Portable: host-tested.
+//! * [`radio::event`] — the radio service's commands, events and errors. Portable.
+//! * `ui`, `worker`, `usb`, `radio::service` — wasm32 only.
+//! * `testing` — test-only controls, with the `e2e` feature only.
 
 pub mod job;
 pub mod messages;
-pub mod state;
-
-#[cfg(target_arch = "wasm32")]
 pub mod radio;
+pub mod state;
+pub mod usb_error;
+
+#[cfg(all(target_arch = "wasm32", feature = "e2e"))]
+pub mod testing;
 #[cfg(target_arch = "wasm32")]
 pub mod ui;
 #[cfg(target_arch = "wasm32")]

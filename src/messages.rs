@@ -1,23 +1,75 @@
 //! The worker boundary: [`SolverRequest`] goes from the page to the solver
 //! worker, [`SolverEvent`] comes back. Nothing else crosses it. Both are
-//! serde types (gloo-worker's bincode codec).
+//! serde types (gloo-worker's bincode codec) in domain terms: sessions,
+//! samples, terminations and weaknesses as data. The words a user reads are
+//! written once, as `Display` impls (the core's in `lhgeo_geometry::describe`,
+//! the page's own below).
 
 use std::collections::BTreeMap;
+use std::fmt;
 
-use lhgeo_geometry::{Pose, SampleRole};
+use lhgeo_geometry::diagnostics::Weakness;
+use lhgeo_geometry::refine::Termination;
+use lhgeo_geometry::{BsId, Pose, Sample, SampleRole, Session, SystemType};
 use serde::{Deserialize, Serialize};
 
-/// Identifies one solve so that late events of a cancelled job are ignored.
+/// Identifies one request so that late events of a replaced or cancelled
+/// job are ignored. Minted by the page's reducer.
 pub type JobId = u32;
+
+/// A session to solve, with what the solve needs beside the samples.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SessionInput {
+    /// What the user calls it (file name, "live capture", …).
+    pub name: String,
+    /// The samples, in recording order.
+    pub session: Session,
+    /// Lighthouse generation the written config says.
+    pub system_type: SystemType,
+    /// Distance of the x-axis sample from the origin, m (cflib: 1 m).
+    pub reference_distance_m: f64,
+    /// A stable id per sample (the capture document's), so a re-solve after
+    /// an edit starts each sample where it was. Empty: samples are matched
+    /// by index.
+    #[serde(default)]
+    pub sample_ids: Vec<u64>,
+}
 
 /// Page → worker.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum SolverRequest {
-    /// Read `bytes` (an uploaded file or the embedded demo) and solve it.
-    /// A new `Solve` replaces a running one.
-    Solve { job: JobId, file_name: String, bytes: Vec<u8> },
+    /// Read `bytes` (an uploaded file or the embedded demo) and solve it, or
+    /// show it as it is when it is a system config. Forgets the kept session.
+    OpenFile { job: JobId, file_name: String, bytes: Vec<u8> },
+    /// Solve `input`. With `previous`, start from the worker's last solution
+    /// (a warm start: the stations it knows start where they were).
+    SolveSession { job: JobId, input: Box<SessionInput>, previous: bool },
+    /// Append samples (with their ids) to the kept session and re-solve,
+    /// warm-started.
+    AddSamples { job: JobId, ids: Vec<u64>, samples: Vec<Sample> },
+    /// The user edited the session (deleted a sample, changed a role,
+    /// excluded a station or an observation): this is the edited session;
+    /// re-solve it warm-started (samples matched to the kept ones by id).
+    Edit { job: JobId, input: Box<SessionInput> },
+    /// Where one more sample would help the weakest station most, at deck
+    /// height `height_m`, from the kept solution.
+    Suggest { job: JobId, height_m: f64 },
     /// Stop the job as soon as the current step ends.
     Cancel { job: JobId },
+}
+
+impl SolverRequest {
+    /// The job this request starts or addresses.
+    pub fn job(&self) -> JobId {
+        match self {
+            SolverRequest::OpenFile { job, .. }
+            | SolverRequest::SolveSession { job, .. }
+            | SolverRequest::AddSamples { job, .. }
+            | SolverRequest::Edit { job, .. }
+            | SolverRequest::Suggest { job, .. }
+            | SolverRequest::Cancel { job } => *job,
+        }
+    }
 }
 
 /// Worker → page.
@@ -25,12 +77,14 @@ pub enum SolverRequest {
 pub enum SolverEvent {
     /// Sent after every step of a running job.
     Progress { job: JobId, progress: Progress },
-    /// The job finished; `result` says whether the solution converged.
+    /// The job finished; `result.outcome` says how.
     Done { job: JobId, result: Box<JobResult>, worker: WorkerInfo },
     /// The input could not be used. The page shows `error` and keeps what it had.
     Failed { job: JobId, error: JobError },
     /// The job stopped on request.
     Cancelled { job: JobId },
+    /// Answer to [`SolverRequest::Suggest`], best first.
+    Suggestions { job: JobId, suggestions: Vec<Suggestion> },
 }
 
 /// Which part of the pipeline a job is in.
@@ -44,17 +98,16 @@ pub enum Stage {
     Diagnostics,
 }
 
-impl Stage {
-    /// What the page shows for the stage.
-    pub fn label(self) -> &'static str {
-        match self {
+impl fmt::Display for Stage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
             Stage::Read => "Reading file",
             Stage::Validate => "Checking samples",
             Stage::InitialEstimate => "Initial estimate",
             Stage::Refine => "Refining geometry",
             Stage::Align => "Aligning to the room",
             Stage::Diagnostics => "Computing statistics",
-        }
+        })
     }
 }
 
@@ -76,24 +129,67 @@ pub struct WorkerInfo {
     /// True when the code ran in a `DedicatedWorkerGlobalScope`.
     pub in_worker: bool,
     pub elapsed_ms: f64,
+    /// The solve started from the previous solution.
+    #[serde(default)]
+    pub warm_start: bool,
 }
 
-/// What a finished job shows in the result table.
+/// How a job produced its geometry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Outcome {
+    /// The estimator ran; how its refinement ended.
+    Solved { termination: Option<Termination> },
+    /// A system config, shown as it is (nothing solved).
+    Loaded,
+    /// One base station: no refinement, the more plausible of its two
+    /// candidate geometries from `reference_samples` reference samples.
+    SingleStation { reference_samples: usize },
+}
+
+impl Outcome {
+    /// A refinement converged (`None`: no refinement ran).
+    pub fn converged(&self) -> Option<bool> {
+        match self {
+            Outcome::Solved { termination } => Some(termination.is_some_and(|t| t.is_converged())),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for Outcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Outcome::Solved { termination: Some(t) } => write!(f, "{t}"),
+            Outcome::Solved { termination: None } => f.write_str("solved"),
+            Outcome::Loaded => f.write_str("system config, shown as it is"),
+            Outcome::SingleStation { reference_samples } => write!(
+                f,
+                "one base station: no refinement, the more plausible of its two geometries from the \
+                 {reference_samples} reference samples"
+            ),
+        }
+    }
+}
+
+/// What a finished job shows.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct JobResult {
     pub file_name: String,
-    /// Converged, or the reason it did not; `None` if no refinement ran.
-    pub termination: Option<String>,
-    pub converged: Option<bool>,
+    /// The ids of the solved session's samples (`SessionInput::sample_ids`).
+    #[serde(default)]
+    pub sample_ids: Vec<u64>,
+    pub outcome: Outcome,
     pub samples_used: usize,
     pub samples_rejected: usize,
     pub base_stations: Vec<BsRow>,
     /// The solved (or loaded) `world_from_bs` of every base station.
-    pub world_from_bs: BTreeMap<u8, Pose>,
+    pub world_from_bs: BTreeMap<BsId, Pose>,
+    /// Lighthouse generation of the geometry.
+    pub system_type: SystemType,
     /// The geometry as a cflib system-config YAML, ready to download.
     pub config_yaml: Option<String>,
-    /// Deck positions of the used samples, for the picture.
-    pub samples: Vec<SamplePoint>,
+    /// Per sample of the session (by session index), what the solve made of it.
+    pub samples: Vec<SampleRow>,
     /// Crossing-beam error of the used samples (mean, max), metres.
     pub crossing_beam_m: Option<(f64, f64)>,
     /// Crossing-beam error of the verification samples (mean, max), metres.
@@ -103,19 +199,34 @@ pub struct JobResult {
     pub alternative_config_yaml: Option<String>,
 }
 
-/// Where a used sample put the deck.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SamplePoint {
+impl JobResult {
+    /// A refinement converged (`None`: no refinement ran).
+    pub fn converged(&self) -> Option<bool> {
+        self.outcome.converged()
+    }
+}
+
+/// One sample of the solved session.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampleRow {
+    /// Index in the session that was solved.
+    pub index: usize,
     pub role: SampleRole,
-    /// `world_from_cf` translation, metres.
-    pub position_m: [f64; 3],
+    /// `world_from_cf` translation, metres, when the sample was used.
+    pub position_m: Option<[f64; 3]>,
+    /// Stations that saw it.
+    pub stations: Vec<BsId>,
+    /// Why the estimator did not use it, in words (None: used).
+    pub rejected: Option<String>,
+    /// Observations (stations) the estimator removed as outliers.
+    pub rejected_stations: Vec<BsId>,
 }
 
 /// One row of the per-base-station table.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BsRow {
-    /// 0-based channel (the page shows id + 1).
-    pub id: u8,
+    /// 0-based id, as in files and the Crazyflie (shown as its number, id + 1).
+    pub id: BsId,
     pub samples: usize,
     /// Number of other base stations seen in the same sample at least once.
     pub links: usize,
@@ -125,8 +236,76 @@ pub struct BsRow {
     pub position_sigma_m: Option<f64>,
     /// The station's optical axis (+X of its frame) in the world, for the picture.
     pub facing: Option<[f64; 3]>,
-    /// Why the station is weakly observed, in words (empty: fine).
-    pub warnings: Vec<String>,
+    /// Why the station is weakly observed (empty: fine).
+    pub notes: Vec<StationNote>,
+}
+
+/// Something a user should know about one station.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum StationNote {
+    /// The estimator's diagnosis; `major_axis_to_line_of_sight_rad` says
+    /// which way a large position uncertainty points.
+    Weak { weakness: Weakness, major_axis_to_line_of_sight_rad: Option<f64> },
+    /// Only one station in the session.
+    SingleStation {
+        /// Largest tilt of the reference decks off the floor with this geometry, rad.
+        floor_tilt_rad: f64,
+        /// The other candidate: its distance from this one (m) and its tilt (rad).
+        other: Option<(f64, f64)>,
+    },
+}
+
+impl fmt::Display for StationNote {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StationNote::Weak { weakness, major_axis_to_line_of_sight_rad } => {
+                write!(f, "{weakness}")?;
+                if matches!(weakness, Weakness::LargePositionSigma { .. }) {
+                    // Words of fact only: the world-frame covariance includes
+                    // the frame's own uncertainty (origin, x-axis, floor
+                    // samples), so the cause is not always the station's samples.
+                    match major_axis_to_line_of_sight_rad.map(f64::to_degrees) {
+                        Some(a) if a < 30.0 => f.write_str(", mostly in its distance from the samples")?,
+                        Some(a) if a > 60.0 => f.write_str(", mostly sideways to its line of sight")?,
+                        _ => {}
+                    }
+                }
+                Ok(())
+            }
+            StationNote::SingleStation { floor_tilt_rad, other } => {
+                write!(
+                    f,
+                    "only one station: of its two candidate geometries this one lays the reference decks flat \
+                     on the floor (within {:.2}°)",
+                    floor_tilt_rad.to_degrees()
+                )?;
+                if let Some((d, tilt)) = other {
+                    write!(
+                        f,
+                        "; the other one is {:.1} mm away and tilts them by up to {:.1}°",
+                        d * 1e3,
+                        tilt.to_degrees()
+                    )?;
+                }
+                f.write_str(
+                    ". One station places itself only as well as single samples allow (centimetres to \
+                     decimetres at 3–5 m); a second station gives millimetres",
+                )
+            }
+        }
+    }
+}
+
+/// Where one more sample would help.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Suggestion {
+    /// Deck position, world frame, m.
+    pub position_m: [f64; 3],
+    /// Stations that would see it.
+    pub visible: Vec<BsId>,
+    /// The weakest station's position σ now and after the sample, m.
+    pub worst_now_m: f64,
+    pub worst_after_m: f64,
 }
 
 /// Why a job could not produce a result. `Display` is the message the page shows.
@@ -139,4 +318,7 @@ pub enum JobError {
     /// The file was read but its samples cannot be solved.
     #[error("cannot solve {file_name}: {detail}")]
     Unsolvable { file_name: String, detail: String },
+    /// A request that needs a solved session arrived before one.
+    #[error("nothing solved yet: {what} needs a solved session")]
+    NothingSolved { what: String },
 }

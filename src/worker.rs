@@ -1,20 +1,25 @@
-//! The solver worker: a gloo-worker actor that runs [`Job`]s in time slices.
+//! The solver worker: a gloo-worker actor that runs [`Job`]s in time slices
+//! and keeps the last solved session ([`Kept`]) between requests.
 //!
-//! `received(Solve)` starts a job and schedules a slice; each slice runs
-//! `Job::step` for at most [`SLICE_MS`], responds with the latest progress,
-//! and schedules the next slice through a `setTimeout(0)` macrotask — so the
-//! worker's event loop delivers `Cancel` (or a newer `Solve`) between slices.
+//! A request starts a job and schedules a slice; each slice runs `Job::step`
+//! for at most [`SLICE_MS`], responds with the latest progress, and
+//! schedules the next slice through a `setTimeout(0)` macrotask — so the
+//! worker's event loop delivers `Cancel` (or a newer request) between slices.
+//! Adding samples, editing and suggesting work on the kept session, so a
+//! re-solve warm-starts from the previous solution.
 
 use gloo_worker::{HandlerId, Worker, WorkerScope};
 use wasm_bindgen::JsCast;
 
-use crate::job::{Job, StepOutcome};
-use crate::messages::{JobId, Progress, SolverEvent, SolverRequest, Stage, WorkerInfo};
+use crate::job::{Job, Kept, StepOutcome};
+use crate::messages::{JobError, JobId, Progress, SessionInput, SolverEvent, SolverRequest, Stage, WorkerInfo};
 
 /// Longest run of steps before the worker yields to its event loop.
 const SLICE_MS: f64 = 25.0;
 /// Progress is sent when the stage changes, or at most this often within one.
 const PROGRESS_EVERY_MS: f64 = 16.0;
+/// Suggestions sent per request.
+const SUGGESTIONS: usize = 5;
 
 struct Running {
     job_id: JobId,
@@ -42,6 +47,7 @@ impl Running {
 /// The solver worker.
 pub struct SolverWorker {
     running: Option<Running>,
+    kept: Option<Kept>,
 }
 
 /// Internal messages of the worker.
@@ -65,13 +71,29 @@ fn schedule(scope: &WorkerScope<SolverWorker>, job: JobId) {
     });
 }
 
+impl SolverWorker {
+    fn run(&mut self, scope: &WorkerScope<Self>, job_id: JobId, job: Job, who: HandlerId) {
+        self.running = Some(Running { job_id, job, requester: who, started_ms: now_ms(), last_sent: None });
+        schedule(scope, job_id);
+    }
+
+    /// The kept solution re-keyed for `input`, if any.
+    fn warm(&self, input: &SessionInput) -> Option<lhgeo_geometry::Solution> {
+        self.kept.as_ref()?.previous_matching(input)
+    }
+
+    fn nothing_solved(scope: &WorkerScope<Self>, who: HandlerId, job: JobId, what: &str) {
+        scope.respond(who, SolverEvent::Failed { job, error: JobError::NothingSolved { what: what.to_owned() } });
+    }
+}
+
 impl Worker for SolverWorker {
     type Message = Tick;
     type Input = SolverRequest;
     type Output = SolverEvent;
 
     fn create(_scope: &WorkerScope<Self>) -> Self {
-        SolverWorker { running: None }
+        SolverWorker { running: None, kept: None }
     }
 
     fn update(&mut self, scope: &WorkerScope<Self>, msg: Tick) {
@@ -84,7 +106,12 @@ impl Worker for SolverWorker {
             match run.job.step() {
                 StepOutcome::Progress(p) => run.report(scope, p),
                 StepOutcome::Done(result) => {
-                    let worker = WorkerInfo { in_worker: in_dedicated_worker(), elapsed_ms: now_ms() - run.started_ms };
+                    let worker = WorkerInfo {
+                        in_worker: in_dedicated_worker(),
+                        elapsed_ms: now_ms() - run.started_ms,
+                        warm_start: run.job.is_warm(),
+                    };
+                    self.kept = run.job.take_kept();
                     scope.respond(run.requester, SolverEvent::Done { job: id, result, worker });
                     self.running = None;
                     return;
@@ -104,12 +131,39 @@ impl Worker for SolverWorker {
 
     fn received(&mut self, scope: &WorkerScope<Self>, msg: SolverRequest, who: HandlerId) {
         match msg {
-            SolverRequest::Solve { job, file_name, bytes } => {
-                let started_ms = now_ms();
-                let j = Job::start(&file_name, bytes);
-                self.running = Some(Running { job_id: job, job: j, requester: who, started_ms, last_sent: None });
-                schedule(scope, job);
+            SolverRequest::OpenFile { job, file_name, bytes } => {
+                self.kept = None;
+                self.run(scope, job, Job::start(&file_name, bytes), who);
             }
+            SolverRequest::SolveSession { job, input, previous } => {
+                let warm = if previous { self.warm(&input) } else { None };
+                self.run(scope, job, Job::solve(*input, warm), who);
+            }
+            SolverRequest::AddSamples { job, ids, samples } => {
+                let Some(kept) = &self.kept else {
+                    return Self::nothing_solved(scope, who, job, "adding samples");
+                };
+                let mut input: SessionInput = kept.input.clone();
+                if input.sample_ids.len() == input.session.samples.len() && ids.len() == samples.len() {
+                    input.sample_ids.extend(ids);
+                } else {
+                    input.sample_ids.clear();
+                }
+                input.session.samples.extend(samples);
+                let warm = self.warm(&input);
+                self.run(scope, job, Job::solve(input, warm), who);
+            }
+            SolverRequest::Edit { job, input } => {
+                let warm = self.warm(&input);
+                self.run(scope, job, Job::solve(*input, warm), who);
+            }
+            SolverRequest::Suggest { job, height_m } => match self.kept.as_mut() {
+                Some(kept) => match kept.suggest(height_m, SUGGESTIONS) {
+                    Ok(suggestions) => scope.respond(who, SolverEvent::Suggestions { job, suggestions }),
+                    Err(error) => scope.respond(who, SolverEvent::Failed { job, error }),
+                },
+                None => Self::nothing_solved(scope, who, job, "a suggestion"),
+            },
             SolverRequest::Cancel { job } => {
                 let Some(run) = self.running.as_mut().filter(|r| r.job_id == job) else { return };
                 // While refining, cancelling still yields the best solution so

@@ -70,9 +70,12 @@ fn toc_cache_round_trips_through_local_storage() {
     assert_eq!(cache.get(&other), None);
 }
 
+// The simulated USB device is test-only code (the `e2e` feature, which
+// scripts/test enables for this suite).
+#[cfg(feature = "e2e")]
 #[wasm_bindgen_test]
 fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
-    use lhgeo_app::radio::sim_backend::{ControlStatus, SimDeviceKind, SimUsbDevice};
+    use lhgeo_app::testing::sim_backend::{ControlStatus, SimDeviceKind, SimUsbDevice};
     use std::time::Duration;
     let dev = SimUsbDevice::new(SimDeviceKind::RadioPa, Box::new(|| Duration::ZERO));
     assert_eq!(dev.info().bcd_device, 0x0053);
@@ -83,60 +86,6 @@ fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
     dev.bulk_out(1, &[0xFF]);
     let ack = dev.bulk_in(1, 64).expect("ack");
     assert_eq!(ack[0] & 1, 1, "the simulated Crazyflie acks a null packet: {ack:?}");
-    let geo = lhgeo_app::radio::parse_geometry_json(&dev.true_geometry_json()).expect("json");
-    assert_eq!(geo.len(), 2);
-}
-
-#[wasm_bindgen_test]
-fn panel_reducer_tracks_connect_stream_write_and_errors() {
-    use lhgeo_app::radio::panel::{LinkChoice, PanelAction as A, PanelState, Phase, StreamState, WriteState};
-    use lhgeo_app::radio::session::PanelError;
-    use lhgeo_crazyflie_link::{LinkError, TransportError};
-    let s = PanelState::default().reduce(A::SetUri("radio://0/10/2M".into()));
-    let s = s.reduce(A::Connecting(LinkChoice::Radio));
-    assert_eq!(s.uri, "radio://0/10/2M", "the URI survives a connect");
-    assert_eq!(s.phase, Phase::Connecting(LinkChoice::Radio));
-    let s = s
-        .reduce(A::Connected {
-            choice: LinkChoice::Radio,
-            device: "Crazyradio 2.0".into(),
-            uri: "radio://0/10/2M/E7E7E7E7E7".into(),
-        })
-        .reduce(A::TocReady)
-        .reduce(A::Records(vec![(None, Some(7)), (Some([1.0, 2.0, 3.0]), None)]))
-        .reduce(A::Stream(true))
-        .reduce(A::Rates([(0u8, 50.0)].into_iter().collect()));
-    assert_eq!(s.bs.len(), 2);
-    assert_eq!(s.bs[&0].rate_hz, Some(50.0));
-    assert_eq!(s.bs[&1].rate_hz, Some(0.0), "a silent BS shows 0, not a stale rate");
-    // Re-reading the records after a write keeps the rates.
-    let s = s
-        .reduce(A::WriteStarted(2))
-        .reduce(A::WriteVerified(0b11))
-        .reduce(A::WritePersisted(0b11))
-        .reduce(A::Records(vec![(Some([0.0; 3]), Some(7)), (Some([1.0, 2.0, 3.0]), None)]));
-    assert_eq!(s.write, WriteState::Persisted(0b11));
-    assert_eq!(s.bs[&0].rate_hz, Some(50.0));
-    // Link loss: idle, stream off, rates cleared, typed error kept.
-    let lost = PanelError::Link(LinkError::Transport(TransportError::Disconnected));
-    let s = s.reduce(A::Ended(Some(lost.clone())));
-    assert_eq!(s.phase, Phase::Idle);
-    assert_eq!(s.stream, StreamState::Off);
-    assert!(s.bs.values().all(|r| r.rate_hz.is_none()));
-    assert_eq!(s.error, Some(lost.clone()));
-    assert!(lost.advice().is_some_and(|a| a.contains("replug")));
-    // A user disconnect is not an error.
-    let s = s.reduce(A::DismissError).reduce(A::Ended(None));
-    assert_eq!(s.error, None);
-    // An operation error while connected keeps the link state.
-    let up = PanelState::default()
-        .reduce(A::Connecting(LinkChoice::Sim))
-        .reduce(A::Connected {
-            choice: LinkChoice::Sim,
-            device: "sim".into(),
-            uri: "radio://0/80/2M/E7E7E7E7E7".into(),
-        })
-        .reduce(A::Error(PanelError::NoGeometry));
-    assert!(matches!(up.phase, Phase::Connected { .. }));
-    assert_eq!(up.error, Some(PanelError::NoGeometry));
+    let geo = lhgeo_formats::parse_system_config(&dev.true_geometry_yaml(None)).expect("a system config");
+    assert_eq!(geo.geometries.len(), 2);
 }

@@ -22,6 +22,6 @@ fn the_demo_solves_in_a_dedicated_worker() {
         }
     };
     assert!(progress > 3);
-    assert_eq!(result.converged, Some(true), "{:?}", result.termination);
+    assert_eq!(result.converged(), Some(true), "{}", result.outcome);
     assert_eq!(result.world_from_bs.len(), 8);
 }

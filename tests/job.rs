@@ -2,7 +2,10 @@
 //! known truth, cancel, and typed errors on bad bytes.
 
 use lhgeo_app::job::{Job, StepOutcome};
-use lhgeo_app::messages::{JobError, JobResult, Stage};
+use lhgeo_app::messages::SessionInput;
+use lhgeo_app::messages::{JobError, JobResult, Outcome, Stage, StationNote};
+use lhgeo_geometry::refine::Termination;
+use lhgeo_geometry::SystemType;
 
 const DEMO: &[u8] = include_bytes!("../static/demo/session.yaml");
 const DEMO_TRUTH: &str = include_str!("../static/demo/truth.yaml");
@@ -27,7 +30,7 @@ fn demo_solves_to_its_truth_with_monotone_progress() {
     for stage in [Stage::Validate, Stage::InitialEstimate, Stage::Refine, Stage::Align] {
         assert!(seen.iter().any(|(s, _)| *s == stage), "no {stage:?} progress");
     }
-    assert_eq!(result.converged, Some(true), "{:?}", result.termination);
+    assert_eq!(result.converged(), Some(true), "{}", result.outcome);
     let truth = lhgeo_formats::parse_system_config(DEMO_TRUTH).expect("truth");
     assert_eq!(result.world_from_bs.len(), truth.geometries.len());
     for (id, t) in &truth.geometries {
@@ -57,8 +60,9 @@ fn cancel_while_refining_still_gives_the_best_solution_so_far() {
         }
     };
     assert!(cancelled);
-    assert_eq!(result.converged, Some(false));
-    assert!(result.termination.as_deref().unwrap_or("").contains("cancelled"), "{:?}", result.termination);
+    assert_eq!(result.converged(), Some(false));
+    assert_eq!(result.outcome, Outcome::Solved { termination: Some(Termination::Cancelled) });
+    assert!(result.outcome.to_string().contains("cancelled"), "{}", result.outcome);
 }
 
 #[test]
@@ -98,7 +102,8 @@ fn a_session_without_an_origin_is_unsolvable_with_the_reason() {
 fn a_system_config_is_shown_without_solving() {
     let mut job = Job::start("truth.yaml", DEMO_TRUTH.as_bytes().to_vec());
     let r = run(&mut job, |_| {}).expect("config reads");
-    assert_eq!(r.converged, None);
+    assert_eq!(r.converged(), None);
+    assert_eq!(r.outcome, Outcome::Loaded);
     assert!(r.base_stations.iter().all(|b| b.position_m.is_some()));
     assert!(r.base_stations.len() >= 2);
 }
@@ -117,13 +122,14 @@ fn a_single_station_session_shows_its_more_plausible_geometry() {
     // single-shot sample per reference role at 5 m is decimetres)
     let want = lhgeo_geometry::single::single_bs_geometries(&session, 1.0).unwrap();
     assert_eq!(result.world_from_bs[&bs], want[0].world_from_bs);
-    assert!(result.base_stations[0].warnings.iter().any(|w| w.contains("two candidate geometries")));
+    assert!(result.base_stations[0].notes.iter().any(|w| w.to_string().contains("two candidate geometries")));
     assert!(result.config_yaml.is_some());
     // the page's heading and counts: what was done and on how many samples
     use lhgeo_geometry::SampleRole::{Origin, XAxis, XyPlane};
     let reference = session.samples.iter().filter(|s| matches!(s.role, Origin | XAxis | XyPlane)).count();
     assert_eq!((result.samples_used, result.base_stations[0].samples), (reference, reference));
-    assert!(result.termination.as_deref().is_some_and(|t| t.starts_with("one base station")));
+    assert_eq!(result.outcome, Outcome::SingleStation { reference_samples: reference });
+    assert!(result.outcome.to_string().starts_with("one base station"));
     let alt =
         lhgeo_formats::parse_system_config(result.alternative_config_yaml.as_deref().expect("the other candidate"))
             .expect("reads back");
@@ -137,22 +143,109 @@ fn a_single_station_session_shows_its_more_plausible_geometry() {
 /// (distance), sideways, or nothing in between.
 #[test]
 fn a_weak_station_says_which_way_its_position_is_uncertain() {
-    use lhgeo_geometry::diagnostics::{BsDiagnostics, PositionUncertainty, Weakness};
-    let station = |angle_deg: f64| BsDiagnostics {
-        sample_count: 40,
-        links: Default::default(),
-        residual_rms_rad: 1e-4,
-        position_sigma_m: Some(0.05),
-        rotation_sigma_rad: Some(0.01),
-        position_uncertainty: Some(PositionUncertainty {
-            sigmas_m: [0.049, 0.008, 0.005],
-            axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-            major_axis_to_line_of_sight_rad: Some(angle_deg.to_radians()),
-        }),
-        weak: vec![Weakness::LargePositionSigma { sigma_m: 0.05, max_m: 0.01 }],
+    use lhgeo_geometry::diagnostics::Weakness;
+    let words = |a: f64| {
+        StationNote::Weak {
+            weakness: Weakness::LargePositionSigma { sigma_m: 0.05, max_m: 0.01 },
+            major_axis_to_line_of_sight_rad: Some(a.to_radians()),
+        }
+        .to_string()
     };
-    let words = |a: f64| lhgeo_app::job::describe_station(&station(a)).join("; ");
     assert_eq!(words(10.0), "position uncertain by 50 mm, mostly in its distance from the samples");
     assert_eq!(words(80.0), "position uncertain by 50 mm, mostly sideways to its line of sight");
     assert_eq!(words(45.0), "position uncertain by 50 mm");
+}
+
+fn demo_input() -> SessionInput {
+    let session = lhgeo_formats::parse_session_yaml(std::str::from_utf8(DEMO).unwrap()).expect("demo");
+    SessionInput {
+        name: "live".into(),
+        session,
+        system_type: SystemType::Lh2,
+        reference_distance_m: 1.0,
+        sample_ids: vec![],
+    }
+}
+
+/// A session given as data (the live capture) solves like the file, and the
+/// kept estimator warm-starts the next solve with one more sample: same
+/// geometry, fewer iterations.
+#[test]
+fn a_kept_solve_warm_starts_the_next_one() {
+    let mut input = demo_input();
+    let extra = input.session.samples.pop().expect("a sample");
+    let mut cold = Job::solve(input.clone(), None);
+    let first = run(&mut cold, |_| {}).expect("solves");
+    assert_eq!(first.converged(), Some(true));
+    assert_eq!(first.samples.len(), input.session.samples.len(), "one row per session sample");
+    let kept = cold.take_kept().expect("a solve keeps its estimator");
+    input.session.samples.push(extra);
+    let n = input.session.samples.len();
+    let previous = kept.previous_for(&(0..n).map(|i| (i + 1 < n).then_some(i)).collect::<Vec<_>>());
+    let mut warm = Job::solve(input.clone(), previous);
+    assert!(warm.is_warm());
+    let mut warm_iterations = 0;
+    let second = run(&mut warm, |p| warm_iterations = warm_iterations.max(p.iteration.unwrap_or(0))).expect("solves");
+    let mut cold_iterations = 0;
+    run(&mut Job::solve(input, None), |p| cold_iterations = cold_iterations.max(p.iteration.unwrap_or(0))).unwrap();
+    assert!(warm_iterations <= cold_iterations, "warm {warm_iterations} vs cold {cold_iterations} iterations");
+    for (id, p) in &second.world_from_bs {
+        let d = (p.translation.vector - first.world_from_bs[id].translation.vector).norm();
+        assert!(d < 5e-3, "BS {id} moved {d} m with one more sample");
+    }
+}
+
+/// Deleting a sample re-keys the kept poses: sample i of the new session
+/// starts where sample previous_index[i] was.
+#[test]
+fn previous_poses_follow_their_samples_through_an_edit() {
+    let input = demo_input();
+    let mut job = Job::solve(input.clone(), None);
+    run(&mut job, |_| {}).expect("solves");
+    let kept = job.take_kept().unwrap();
+    let old = kept.solution().unwrap().world_from_cf.clone();
+    // drop sample 5
+    let map: Vec<Option<usize>> = (0..input.session.samples.len()).filter(|&i| i != 5).map(Some).collect();
+    let re = kept.previous_for(&map).unwrap();
+    for (new, o) in map.iter().enumerate() {
+        assert_eq!(re.world_from_cf.get(&new), old.get(&o.unwrap()), "sample {new}");
+    }
+}
+
+/// With ids on both sides the worker needs no map: an edited session's
+/// samples find their kept poses by id, whatever their new order.
+#[test]
+fn kept_poses_are_matched_by_sample_id() {
+    let mut input = demo_input();
+    let n = input.session.samples.len();
+    input.sample_ids = (100..100 + n as u64).collect();
+    let mut job = Job::solve(input.clone(), None);
+    run(&mut job, |_| {}).expect("solves");
+    let kept = job.take_kept().unwrap();
+    let old = kept.solution().unwrap().world_from_cf.clone();
+    // delete the sample with id 103 and move the last one to the front
+    let mut edited = input.clone();
+    edited.session.samples.remove(3);
+    edited.sample_ids.remove(3);
+    let last = edited.session.samples.pop().unwrap();
+    let last_id = edited.sample_ids.pop().unwrap();
+    edited.session.samples.insert(0, last);
+    edited.sample_ids.insert(0, last_id);
+    let re = kept.previous_matching(&edited).unwrap();
+    for (i, id) in edited.sample_ids.iter().enumerate() {
+        let was = (*id - 100) as usize;
+        assert_eq!(re.world_from_cf.get(&i), old.get(&was), "sample id {id}");
+    }
+}
+
+#[test]
+fn suggestions_come_from_the_kept_solve() {
+    let mut job = Job::solve(demo_input(), None);
+    run(&mut job, |_| {}).expect("solves");
+    let mut kept = job.take_kept().unwrap();
+    let s = kept.suggest(1.0, 5).expect("suggestions");
+    assert!(!s.is_empty() && s.len() <= 5);
+    assert!(s.windows(2).all(|w| w[0].worst_after_m <= w[1].worst_after_m), "best first");
+    assert!(s.iter().all(|x| x.worst_after_m <= x.worst_now_m + 1e-12 && x.visible.len() >= 2));
+    assert!(s.iter().all(|x| (x.position_m[2] - 1.0).abs() < 1e-12));
 }

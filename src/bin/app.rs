@@ -1,20 +1,22 @@
 //! Entry point of the web app (wasm32 only).
 //!
-//! Also exports `SimUsbBackend` (trunk puts it on `window.wasmBindings`): the
-//! link crate's simulated Crazyradio / Crazyflie USB port with the synchronous
-//! `controlOut/controlIn/bulkOut/bulkIn` verbs that the fake `navigator.usb`
-//! of the browser tests (`tests/e2e/fake-usb.js`) forwards to, so the real
-//! WebUSB code of the app runs against the simulator.
+//! With the `e2e` feature (the end-to-end tests' build only) it also exports
+//! test controls (trunk puts them on `window.wasmBindings`): `SimUsbBackend`,
+//! the link crate's simulated Crazyradio / Crazyflie USB port with the
+//! synchronous `controlOut/controlIn/bulkOut/bulkIn` verbs that the fake
+//! `navigator.usb` of the browser tests (`tests/e2e/fake-usb.js`) forwards
+//! to, so the real WebUSB code of the app runs against the simulator; and
+//! control runs of the solver on the main thread.
 
 /// Runs the job the worker runs (parse + solve) to its end on this thread.
-#[cfg(target_arch = "wasm32")]
+#[cfg(all(target_arch = "wasm32", feature = "e2e"))]
 fn run_job(bytes: &[u8]) {
     use lhgeo_app::job::{Job, StepOutcome};
     let mut job = Job::start("control", bytes.to_vec());
     while let StepOutcome::Progress(_) = job.step() {}
 }
 
-#[cfg(target_arch = "wasm32")]
+#[cfg(all(target_arch = "wasm32", feature = "e2e"))]
 fn now_ms() -> f64 {
     web_sys::window().and_then(|w| w.performance()).map(|p| p.now()).unwrap_or_else(js_sys::Date::now)
 }
@@ -22,7 +24,7 @@ fn now_ms() -> f64 {
 /// Control run for the end-to-end test: the same job the worker runs, but on
 /// the page's main thread. Returns the milliseconds it blocked the page, so
 /// the test can show that the worker run blocked far less.
-#[cfg(target_arch = "wasm32")]
+#[cfg(all(target_arch = "wasm32", feature = "e2e"))]
 #[wasm_bindgen::prelude::wasm_bindgen]
 pub fn solve_on_main_thread(bytes: &[u8]) -> f64 {
     let t0 = now_ms();
@@ -33,7 +35,7 @@ pub fn solve_on_main_thread(bytes: &[u8]) -> f64 {
 /// The same job `runs` times in a row: milliseconds of each run. The wasm
 /// side of the wasm/native ratio; the native side is
 /// `cargo bench -p lhgeo-app --bench job` on the same file.
-#[cfg(target_arch = "wasm32")]
+#[cfg(all(target_arch = "wasm32", feature = "e2e"))]
 #[wasm_bindgen::prelude::wasm_bindgen]
 pub fn time_jobs(bytes: &[u8], runs: u32) -> Vec<f64> {
     (0..runs)
@@ -45,12 +47,12 @@ pub fn time_jobs(bytes: &[u8], runs: u32) -> Vec<f64> {
         .collect()
 }
 
-#[cfg(target_arch = "wasm32")]
+#[cfg(all(target_arch = "wasm32", feature = "e2e"))]
 mod sim_usb_backend {
     use std::time::Duration;
 
     use js_sys::Reflect;
-    use lhgeo_app::radio::sim_backend::{ControlStatus, SimDeviceKind, SimUsbDevice};
+    use lhgeo_app::testing::sim_backend::{ControlStatus, SimDeviceKind, SimUsbDevice};
     use wasm_bindgen::prelude::*;
 
     fn page_now() -> Duration {
@@ -150,10 +152,10 @@ mod sim_usb_backend {
         pub fn abort(&self) {
             self.dev.abort()
         }
-        /// True geometry of the simulated room, as the panel's test hook JSON.
-        #[wasm_bindgen(js_name = trueGeometryJson)]
-        pub fn true_geometry_json(&self) -> String {
-            self.dev.true_geometry_json()
+        /// True geometry of the simulated room, as a cflib system-config YAML.
+        #[wasm_bindgen(js_name = trueGeometryYaml)]
+        pub fn true_geometry_yaml(&self, extra: Option<u8>) -> String {
+            self.dev.true_geometry_yaml(extra)
         }
         /// Persist commands the simulated Crazyflie executed.
         #[wasm_bindgen(js_name = persists)]

@@ -6,8 +6,11 @@ use wasm_bindgen_futures::{spawn_local, JsFuture};
 use web_sys::{DragEvent, File, HtmlInputElement};
 use yew::prelude::*;
 
-use crate::messages::{JobResult, WorkerInfo};
-use crate::state::SolveState;
+use std::rc::Rc;
+
+use lhgeo_geometry::describe::station_number;
+
+use crate::state::{Shown, SolveState};
 
 /// Reads a `File` chosen or dropped by the user.
 pub async fn read_file(file: &File) -> Result<Vec<u8>, String> {
@@ -133,9 +136,9 @@ pub struct ProgressProps {
 #[function_component(ProgressView)]
 pub fn progress_view(p: &ProgressProps) -> Html {
     match &p.solve {
-        SolveState::Running { file_name, progress, updates, .. } => {
+        SolveState::Running { name, progress, updates, .. } => {
             let fraction = progress.as_ref().map_or(0.0, |p| p.fraction);
-            let label = progress.as_ref().map_or("Starting", |p| p.stage.label());
+            let label = progress.as_ref().map_or_else(|| "Starting".to_owned(), |p| p.stage.to_string());
             let detail = progress
                 .as_ref()
                 .and_then(|p| p.iteration.zip(p.cost))
@@ -144,15 +147,15 @@ pub fn progress_view(p: &ProgressProps) -> Html {
             let on_cancel = p.on_cancel.reform(|_: MouseEvent| ());
             html! {
                 <section class="panel" id="progress-panel">
-                    <p>{format!("{file_name}: {label}{detail}")}</p>
+                    <p>{format!("{name}: {label}{detail}")}</p>
                     <progress id="progress" max="1" value={fraction.to_string()}
                         data-updates={updates.to_string()} />
                     <button id="cancel" onclick={on_cancel}>{"Cancel"}</button>
                 </section>
             }
         }
-        SolveState::Cancelled { file_name } => html! {
-            <section class="panel"><p id="cancelled">{format!("{file_name}: cancelled")}</p></section>
+        SolveState::Cancelled { name } => html! {
+            <section class="panel"><p id="cancelled">{format!("{name}: cancelled")}</p></section>
         },
         _ => html! {},
     }
@@ -160,7 +163,7 @@ pub fn progress_view(p: &ProgressProps) -> Html {
 
 #[derive(Properties, PartialEq)]
 pub struct ResultProps {
-    pub result: Option<(JobResult, WorkerInfo)>,
+    pub result: Option<Rc<Shown>>,
     /// Progress events the page received for this result's job.
     pub progress_updates: u32,
 }
@@ -192,13 +195,11 @@ fn mm_pair(v: Option<(f64, f64)>) -> String {
 /// Per-base-station result table, the top view, and the download.
 #[function_component(ResultTable)]
 pub fn result_table(p: &ResultProps) -> Html {
-    let Some((r, w)) = &p.result else { return html! {} };
-    let status = match (r.converged, &r.termination) {
-        (Some(true), Some(t)) => t.clone(),
-        (Some(false), Some(t)) => format!("not converged: {t}"),
-        (None, Some(t)) => t.clone(),
-        (None, None) => "geometry loaded (not solved)".to_owned(),
-        _ => "no refinement".to_owned(),
+    let Some(shown) = &p.result else { return html! {} };
+    let (r, w) = (&shown.result, &shown.worker);
+    let status = match r.converged() {
+        Some(false) => format!("not converged: {}", r.outcome),
+        _ => r.outcome.to_string(),
     };
     let stem = r.file_name.trim_end_matches(".yaml").replace(' ', "-");
     let offer = |yaml: Option<String>, name: String| {
@@ -212,11 +213,11 @@ pub fn result_table(p: &ResultProps) -> Html {
     };
     let on_download = offer(r.config_yaml.clone(), format!("{stem}-geometry.yaml"));
     let on_download_alt = offer(r.alternative_config_yaml.clone(), format!("{stem}-geometry-candidate-2.yaml"));
-    let weak = r.base_stations.iter().filter(|b| !b.warnings.is_empty()).count();
+    let weak = r.base_stations.iter().filter(|b| !b.notes.is_empty()).count();
     html! {
         <section class="panel" id="result" data-in-worker={w.in_worker.to_string()}
             data-base-stations={r.base_stations.len().to_string()}
-            data-converged={r.converged.map_or("none".to_owned(), |c| c.to_string())}
+            data-converged={r.converged().map_or("none".to_owned(), |c| c.to_string())}
             data-progress-updates={p.progress_updates.to_string()}>
             <h2>{format!("{} — {status}", r.file_name)}</h2>
             <p>{format!("{} samples used, {} rejected; {:.0} ms in the {}.", r.samples_used,
@@ -242,18 +243,18 @@ pub fn result_table(p: &ResultProps) -> Html {
                 <tbody>
                 { for r.base_stations.iter().map(|b| {
                     let pos = |i: usize| b.position_m.map_or_else(|| "—".to_owned(), |p| format!("{:.3}", p[i]));
-                    let class = if b.warnings.is_empty() { "" } else { "weak" };
+                    let class = if b.notes.is_empty() { "" } else { "weak" };
                     html! { <tr class={class}>
-                        <td>{b.id + 1}</td><td>{b.samples}</td><td>{b.links}</td>
+                        <td>{station_number(b.id)}</td><td>{b.samples}</td><td>{b.links}</td>
                         <td>{pos(0)}</td><td>{pos(1)}</td><td>{pos(2)}</td>
                         <td>{fmt_opt(b.position_sigma_m, 1e3, 2)}</td>
                         <td>{fmt_opt(b.residual_rms_rad, 1e6, 1)}</td>
-                        <td class="notes">{b.warnings.join("; ")}</td>
+                        <td class="notes">{b.notes.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")}</td>
                     </tr> }
                 }) }
                 </tbody>
             </table>
-            <super::plot::TopView result={r.clone()} />
+            <super::plot::TopView result={shown.clone()} />
             </div>
         </section>
     }

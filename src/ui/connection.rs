@@ -1,176 +1,59 @@
-//! The connection panel: connect over a Crazyradio, the USB cable or the
-//! in-page simulator; TOC progress; angle stream with per-base-station rates
-//! and status; geometry/calibration table; write + verify + persist the
-//! solved geometry; disconnect. Keeps its own state (a local reducer over
-//! [`PanelState`]); all I/O runs in `spawn_local` tasks, so nothing blocks.
+//! The connection panel (a leaf): connect over a Crazyradio, the USB cable
+//! or the simulated Crazyflie; TOC progress; angle stream with per-station
+//! rates and status; the slots' geometry and calibration; write + verify +
+//! persist the solved geometry; disconnect. Data and callbacks only: what a
+//! button does is a [`RadioCommand`] for the radio service.
 
-use std::cell::RefCell;
 use std::collections::BTreeMap;
-use std::rc::Rc;
 
-use lhgeo_geometry::Pose;
-use wasm_bindgen_futures::spawn_local;
-use web_sys::{HtmlInputElement, UsbDevice};
+use lhgeo_geometry::describe::{station_label, station_number};
+use lhgeo_geometry::{BsId, Pose};
+use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
-use crate::radio::panel::{LinkChoice, PanelAction, PanelState, Phase, StreamState, WriteState};
-use crate::radio::session::{self, PanelError, Report, Session};
+use crate::radio::event::{LinkChoice, RadioCommand, WriteProgress};
+use crate::state::radio::{Phase, RadioState, StreamState, WriteState};
 
-/// Props: the solved geometry to write (`world_from_bs` by slot), if any.
+/// Props of [`ConnectionPanel`].
 #[derive(Properties, PartialEq, Clone)]
 pub struct ConnectionPanelProps {
-    /// From the solver; `None` until a session is solved.
+    /// The connection.
+    pub radio: RadioState,
+    /// The geometry "Write" would write (`world_from_bs` by id); `None`
+    /// until something is solved or loaded.
     #[prop_or_default]
-    pub solved_geometry: Option<BTreeMap<u8, Pose>>,
+    pub geometry: Option<BTreeMap<BsId, Pose>>,
+    /// Commands for the radio service.
+    pub on_command: Callback<RadioCommand>,
+    /// The URI field changed.
+    pub on_uri: Callback<String>,
+    /// The error was dismissed.
+    pub on_dismiss: Callback<()>,
 }
 
-#[derive(Default, PartialEq)]
-struct Store(PanelState);
-
-impl Reducible for Store {
-    type Action = PanelAction;
-    fn reduce(self: Rc<Self>, action: PanelAction) -> Rc<Self> {
-        Rc::new(Store(self.0.clone().reduce(action)))
-    }
-}
-
-type Slot = Rc<RefCell<Option<Rc<Session>>>>;
-
-fn choice_of(kind: crate::usb::DeviceKind) -> LinkChoice {
-    match kind {
-        crate::usb::DeviceKind::Crazyradio => LinkChoice::Radio,
-        crate::usb::DeviceKind::CrazyflieUsb => LinkChoice::Usb,
-    }
-}
-
-fn mask_slots(mask: u16) -> String {
-    (0..16).filter(|i| mask & (1 << i) != 0).map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
+fn mask_stations(mask: u32) -> String {
+    (0..32u8).filter(|i| mask & (1 << i) != 0).map(station_label).collect::<Vec<_>>().join(", ")
 }
 
 /// The panel.
 #[function_component(ConnectionPanel)]
 pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
-    let store = use_reducer(Store::default);
-    let slot: Slot = use_mut_ref(|| None);
-    let report: Report = {
-        let d = store.dispatcher();
-        Rc::new(move |a| d.dispatch(a))
-    };
-    let st = &store.0;
-    // A device granted earlier, to reconnect without the chooser.
-    let known: UseStateHandle<Option<(LinkChoice, UsbDevice)>> = use_state(|| None);
-    {
-        let known = known.clone();
-        use_effect_with((), move |_| {
-            let k = known.clone();
-            spawn_local(async move {
-                if let Ok(devices) = crate::usb::granted_devices().await {
-                    if let Some((kind, d)) = devices.into_iter().next() {
-                        k.set(Some((choice_of(kind), d)));
-                    }
-                }
-            });
-            // Plugging a granted device in offers Reconnect; unplugging withdraws it.
-            let guard = crate::usb::watch_hotplug(Rc::new(move |plugged, kind, d| {
-                known.set(plugged.then(|| (choice_of(kind), d)));
-            }));
-            move || drop(guard)
-        });
-    }
-
-    let start = {
-        let (report, slot, uri, known) = (report.clone(), slot.clone(), st.uri.clone(), known.clone());
-        move |choice: LinkChoice, device: Option<UsbDevice>| {
-            report(PanelAction::Connecting(choice));
-            let (report, slot, uri, known) = (report.clone(), slot.clone(), uri.clone(), known.clone());
-            // session::connect awaits requestDevice first (user activation).
-            spawn_local(async move {
-                let store_slot = slot.clone();
-                let r = session::connect(choice, uri, device, report.clone(), move |s| {
-                    if let Some(d) = s.usb_device() {
-                        known.set(Some((choice, d)));
-                    }
-                    *store_slot.borrow_mut() = Some(s)
-                })
-                .await;
-                if let Err(e) = r {
-                    report(PanelAction::Failed(e));
-                }
-            });
-        }
-    };
-    let connect = |choice: LinkChoice| {
-        let start = start.clone();
-        Callback::from(move |_: MouseEvent| start(choice, None))
-    };
-    let on_reconnect = {
-        let (start, known) = (start.clone(), (*known).clone());
-        Callback::from(move |_: MouseEvent| {
-            if let Some((choice, d)) = known.clone() {
-                start(choice, Some(d));
-            }
-        })
-    };
-    let on_uri = {
-        let report = report.clone();
-        Callback::from(move |e: InputEvent| {
-            let input: HtmlInputElement = e.target_unchecked_into();
-            report(PanelAction::SetUri(input.value()));
-        })
-    };
-    let on_disconnect = {
-        let (report, slot) = (report.clone(), slot.clone());
-        Callback::from(move |_: MouseEvent| {
-            if let Some(s) = slot.borrow_mut().take() {
-                report(PanelAction::Disconnecting);
-                s.close();
-            }
-        })
-    };
+    let st = &p.radio;
+    let cmd = |c: RadioCommand| p.on_command.reform(move |_: MouseEvent| c.clone());
+    let connect = |choice: LinkChoice| cmd(RadioCommand::Connect { choice, uri: st.uri.clone() });
+    let on_uri = p.on_uri.reform(|e: InputEvent| e.target_unchecked_into::<HtmlInputElement>().value());
     let streaming = st.stream == StreamState::On;
-    let on_stream = {
-        let (report, slot) = (report.clone(), slot.clone());
-        Callback::from(move |_: MouseEvent| {
-            let Some(s) = slot.borrow().clone() else {
-                return;
-            };
-            let report = report.clone();
-            spawn_local(async move {
-                let r = if streaming { s.stop_stream(&report).await } else { s.start_stream(&report).await };
-                if let Err(e) = r {
-                    report(PanelAction::Stream(false));
-                    report(PanelAction::Error(e));
-                }
-            });
-        })
-    };
-    let geometry = p.solved_geometry.clone().or_else(crate::radio::test_geometry);
     let on_write = {
-        let (report, slot, solved) = (report.clone(), slot.clone(), p.solved_geometry.clone());
+        let (on_command, geometry) = (p.on_command.clone(), p.geometry.clone());
         Callback::from(move |_: MouseEvent| {
-            let Some(s) = slot.borrow().clone() else {
-                return;
-            };
-            // Read at click time: the test hook may change without a re-render.
-            let geometry = solved.clone().or_else(crate::radio::test_geometry);
-            let report = report.clone();
-            spawn_local(async move {
-                let r = match &geometry {
-                    Some(g) => s.write_geometry(g, &report).await,
-                    None => Err(PanelError::NoGeometry),
-                };
-                if let Err(e) = r {
-                    report(PanelAction::WriteFailed(e));
-                }
-            });
+            if let Some(g) = &geometry {
+                on_command.emit(RadioCommand::WriteGeometry(g.clone()));
+            }
         })
     };
-    let on_dismiss = {
-        let report = report.clone();
-        Callback::from(move |_: MouseEvent| report(PanelAction::DismissError))
-    };
+    let on_dismiss = p.on_dismiss.reform(|_: MouseEvent| ());
 
-    let connected = matches!(st.phase, Phase::Connected { .. });
+    let connected = st.connected();
     let (link_state, link_text) = match &st.phase {
         Phase::Idle => ("idle", "Not connected.".to_owned()),
         Phase::Connecting(c) => ("connecting", format!("Connecting ({})…", c.label())),
@@ -185,19 +68,19 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         Phase::Disconnecting => ("disconnecting", "Disconnecting…".to_owned()),
     };
     let toc = match st.toc {
-        Some(t) if connected || st.toc_ready => html! {
+        Some(t) if connected || st.ready => html! {
             <p class="toc">
                 <label for="toc-progress">{format!("{} TOC{}: ", t.which, if t.cached { " (cached)" } else { "" })}</label>
                 <progress id="toc-progress" max={t.total.max(1).to_string()} value={t.done.to_string()}
                     data-which={t.which} data-done={t.done.to_string()} data-total={t.total.to_string()} data-cached={t.cached.to_string()}
-                    data-ready={st.toc_ready.to_string()} />
+                    data-ready={st.ready.to_string()} />
                 {format!(" {}/{}", t.done, t.total)}
             </p>
         },
         _ => html! {},
     };
-    let bit = |m: u16, slot: u8| m & (1 << slot) != 0;
-    let status_of = |slot: u8| match st.status {
+    let bit = |m: u16, slot: BsId| slot < 16 && m & (1 << slot) != 0;
+    let status_of = |slot: BsId| match st.status {
         Some(s) => {
             let mut v = Vec::new();
             if bit(s.receive, slot) {
@@ -220,31 +103,34 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         }
         None => "—".to_owned(),
     };
-    let rows = st.bs.iter().map(|(&slot, r)| {
-        let geo = r.origin.map_or("—".to_owned(), |o| format!("({:.3}, {:.3}, {:.3})", o[0], o[1], o[2]));
-        let cal = r.calibration_uid.map_or("—".to_owned(), |u| format!("{u:08X}"));
+    let rows = st.slots.iter().map(|(&slot, r)| {
+        let geo = r.record.geometry.map_or("—".to_owned(), |g| {
+            let o = g.translation.vector;
+            format!("({:.3}, {:.3}, {:.3})", o[0], o[1], o[2])
+        });
+        let cal = r.record.calibration_uid.map_or("—".to_owned(), |u| format!("{u:08X}"));
         let rate = r.rate_hz.map_or("—".to_owned(), |h| format!("{h:.1}"));
         html! {
-            <tr data-slot={slot.to_string()} data-geometry-valid={r.origin.is_some().to_string()}
-                data-calibration-valid={r.calibration_uid.is_some().to_string()}>
-                <td>{slot}</td><td class="geo">{geo}</td><td>{cal}</td><td class="rate">{rate}</td><td>{status_of(slot)}</td>
+            <tr data-slot={slot.to_string()} data-geometry-valid={r.record.geometry.is_some().to_string()}
+                data-calibration-valid={r.record.calibration_uid.is_some().to_string()}>
+                <td>{station_number(slot)}</td><td class="geo">{geo}</td><td>{cal}</td><td class="rate">{rate}</td><td>{status_of(slot)}</td>
             </tr>
         }
     });
-    let table = if st.bs.is_empty() {
+    let table = if st.slots.is_empty() {
         html! {}
     } else {
         html! {
             <table id="bs-table">
-                <thead><tr><th>{"Slot"}</th><th>{"Geometry origin (m)"}</th><th>{"Calibration UID"}</th><th>{"Angles/s"}</th><th>{"Status"}</th></tr></thead>
+                <thead><tr><th>{"Base station"}</th><th>{"Geometry origin (m)"}</th><th>{"Calibration UID"}</th><th>{"Angles/s"}</th><th>{"Status"}</th></tr></thead>
                 <tbody>{for rows}</tbody>
             </table>
         }
     };
     let bs_status = if streaming {
-        let items = st.bs.iter().filter(|(_, r)| r.rate_hz.is_some_and(|h| h > 0.0)).map(|(&slot, r)| {
+        let items = st.slots.iter().filter(|(_, r)| r.rate_hz.is_some_and(|h| h > 0.0)).map(|(&slot, r)| {
             let h = r.rate_hz.unwrap_or(0.0);
-            html! { <li data-slot={slot.to_string()} data-rate={format!("{h:.1}")}>{format!("BS {slot}: {h:.1} angles/s, {}", status_of(slot))}</li> }
+            html! { <li data-slot={slot.to_string()} data-rate={format!("{h:.1}")}>{format!("{}: {h:.1} angles/s, {}", station_label(slot), status_of(slot))}</li> }
         });
         html! { <ul id="bs-status" data-lh-status={st.status.map(|s| s.status.to_string()).unwrap_or_default()}>{for items}</ul> }
     } else {
@@ -252,16 +138,17 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     };
     let (write_state, write_text) = match &st.write {
         WriteState::Idle => ("idle", String::new()),
-        WriteState::Writing(n) => ("writing", format!("Writing {n} geometries and reading them back…")),
-        WriteState::Persisting(m) => {
-            ("verified", format!("Read-back verified (slots {}); storing to flash…", mask_slots(*m)))
+        WriteState::Progress(WriteProgress::Writing(n)) => {
+            ("writing", format!("Writing {n} geometries and reading them back…"))
         }
-        WriteState::Persisted(m) => {
-            ("persisted", format!("Geometry written, verified and stored in flash (slots {}).", mask_slots(*m)))
+        WriteState::Progress(WriteProgress::Verified(m)) => {
+            ("verified", format!("Read-back verified ({}); storing to flash…", mask_stations(*m)))
         }
-        WriteState::Failed(e) => ("failed", format!("Writing failed, nothing stored: {e}")),
+        WriteState::Progress(WriteProgress::Persisted(m)) => {
+            ("persisted", format!("Geometry written, verified and stored in flash ({}).", mask_stations(*m)))
+        }
+        WriteState::Progress(WriteProgress::Failed(e)) => ("failed", format!("Writing failed, nothing stored: {e}")),
     };
-    let writing = matches!(st.write, WriteState::Writing(_) | WriteState::Persisting(_));
     let error = match &st.error {
         Some(e) => html! {
             <div id="radio-error" class="error" role="alert">
@@ -282,26 +169,26 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 <button id="connect-radio" onclick={connect(LinkChoice::Radio)} disabled={busy}>{"Connect (Crazyradio)"}</button>
                 <button id="connect-usb" onclick={connect(LinkChoice::Usb)} disabled={busy}>{"Connect (USB cable)"}</button>
                 <button id="connect-sim" onclick={connect(LinkChoice::Sim)} disabled={busy}>{"Simulated Crazyflie"}</button>
-                if let Some((_, d)) = &*known {
-                    <button id="reconnect" onclick={on_reconnect} disabled={busy}
+                if let Some((_, name)) = &st.known_device {
+                    <button id="reconnect" onclick={cmd(RadioCommand::Reconnect)} disabled={busy}
                         title="A device this page was allowed to use before: no chooser">
-                        {format!("Reconnect {}", crate::usb::product_name(d))}
+                        {format!("Reconnect {name}")}
                     </button>
                 }
-                <button id="disconnect" onclick={on_disconnect} disabled={!connected}>{"Disconnect"}</button>
+                <button id="disconnect" onclick={cmd(RadioCommand::Disconnect)} disabled={!connected}>{"Disconnect"}</button>
             </p>
             <p id="link-status" data-state={link_state}>{link_text}
                 if connected { <span class="stats">{format!(" — {} transactions, {} acked", st.stats.0, st.stats.1)}</span> }
             </p>
             {error}
             {toc}
-            if connected && st.toc_ready {
+            if connected && st.ready {
                 <p class="actions">
-                    <button id="angle-stream" onclick={on_stream} disabled={st.stream == StreamState::Switching}>
+                    <button id="angle-stream" onclick={cmd(RadioCommand::SetStream(!streaming))} disabled={st.stream == StreamState::Switching}>
                         {if streaming { "Stop angle stream" } else { "Start angle stream" }}
                     </button>
-                    <button id="write-geometry" onclick={on_write} disabled={writing || geometry.is_none()}
-                        title={if geometry.is_none() { "Solve a session first" } else { "Write, verify by read-back, then store in flash" }}>
+                    <button id="write-geometry" onclick={on_write} disabled={st.writing() || p.geometry.is_none()}
+                        title={if p.geometry.is_none() { "Solve a session first" } else { "Write, verify by read-back, then store in flash" }}>
                         {"Write solved geometry"}
                     </button>
                 </p>

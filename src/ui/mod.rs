@@ -1,68 +1,81 @@
-//! The page: small components around one reducer ([`crate::state`]).
-//! Side effects (worker, file reads, USB) live in [`App`]'s callbacks and
-//! report back as [`Action`]s.
+//! The page: one state ([`AppState`]) with one reducer, provided to the
+//! tree through a Yew context; side effects in [`hooks`]; small leaf
+//! components that take data and callbacks.
 
 mod components;
 pub mod connection;
+mod hooks;
 mod plot;
 
 use std::rc::Rc;
 
-use gloo_worker::{Spawnable, WorkerBridge};
 use wasm_bindgen_futures::spawn_local;
 use yew::prelude::*;
 
-use crate::messages::SolverRequest;
-use crate::state::{Action, AppState};
-use crate::worker::SolverWorker;
+use crate::radio::event::RadioCommand;
+use crate::state::{Action, AppState, SolveState};
 use components::{ErrorBanner, FileOpen, Header, ProgressView, ResultTable};
 
 /// Yew's reducer glue over the pure [`AppState::reduce`].
+/// It holds the state behind an `Rc`, so the context hands it out without
+/// copying; each action copies it once.
 #[derive(Default, PartialEq)]
-struct Store(AppState);
+struct Store(Rc<AppState>);
 
 impl Reducible for Store {
     type Action = Action;
     fn reduce(self: Rc<Self>, action: Action) -> Rc<Self> {
-        Rc::new(Store(self.0.clone().reduce(action)))
+        Rc::new(Store(Rc::new(AppState::clone(&self.0).reduce(action))))
     }
+}
+
+/// What every part of the page can reach: the state and the two ways to
+/// change the world.
+#[derive(Clone, PartialEq)]
+pub struct AppContext {
+    /// The page's state, as of this render.
+    pub state: Rc<AppState>,
+    /// Change the state.
+    pub dispatch: Callback<Action>,
+    /// Tell the radio service.
+    pub radio: Callback<RadioCommand>,
 }
 
 /// Path of the embedded demo session, relative to the page.
 pub const DEMO_PATH: &str = "demo/session.yaml";
 
-/// The root component.
+/// The root component: the store, the hooks, the context.
 #[function_component(App)]
 pub fn app() -> Html {
     let store = use_reducer(Store::default);
-    // One worker for the page's lifetime; `use_memo` runs the spawn once.
-    let bridge: Rc<WorkerBridge<SolverWorker>> = {
-        let dispatch = store.dispatcher();
-        use_memo((), move |_| {
-            SolverWorker::spawner().callback(move |event| dispatch.dispatch(Action::Solver(event))).spawn("./worker.js")
-        })
-    };
-    let state = &store.0;
-
-    let submit = {
-        let store = store.clone();
-        let bridge = bridge.clone();
-        Callback::from(move |(file_name, bytes): (String, Vec<u8>)| {
-            let job = store.0.new_job_id();
-            store.dispatch(Action::Started { job, file_name: file_name.clone() });
-            bridge.send(SolverRequest::Solve { job, file_name, bytes });
-        })
-    };
-    let on_file_error = {
+    let dispatch = {
         let d = store.dispatcher();
-        Callback::from(move |msg: String| d.dispatch(Action::FileFailed(msg)))
+        Callback::from(move |a: Action| d.dispatch(a))
     };
+    hooks::use_solver(&store.0.outbox, dispatch.clone());
+    let radio = hooks::use_radio(dispatch.clone());
+    let state = store.0.clone();
+    let ctx = AppContext { state, dispatch, radio };
+    html! {
+        <ContextProvider<AppContext> context={ctx}>
+            <Page />
+        </ContextProvider<AppContext>>
+    }
+}
+
+/// The page's sections, wired to the context.
+#[function_component(Page)]
+fn page() -> Html {
+    let ctx = use_context::<AppContext>().expect("Page is rendered inside App's context");
+    let state = &ctx.state;
+    let d = ctx.dispatch.clone();
+    let submit =
+        d.reform(|(file_name, bytes): (String, Vec<u8>)| Action::OpenFile { file_name, bytes: Rc::new(bytes) });
+    let on_file_error = d.reform(Action::FileFailed);
     let on_demo = {
-        let submit = submit.clone();
-        let on_err = on_file_error.clone();
+        let (submit, on_err) = (submit.clone(), on_file_error.clone());
         Callback::from(move |_| {
-            let submit = submit.clone();
-            let on_err = on_err.clone();
+            let (submit, on_err) = (submit.clone(), on_err.clone());
             spawn_local(async move {
                 match components::fetch_bytes(DEMO_PATH).await {
                     Ok(bytes) => submit.emit(("demo session".to_owned(), bytes)),
@@ -71,35 +84,24 @@ pub fn app() -> Html {
             });
         })
     };
-    let on_cancel = {
-        let store = store.clone();
-        let bridge = bridge.clone();
-        Callback::from(move |_| {
-            if let crate::state::SolveState::Running { job, .. } = &store.0.solve {
-                bridge.send(SolverRequest::Cancel { job: *job });
-            }
-        })
-    };
-    let on_dismiss = {
-        let d = store.dispatcher();
-        Callback::from(move |_| d.dispatch(Action::DismissError))
-    };
-
     let updates = match &state.solve {
-        crate::state::SolveState::Done { updates, .. } => *updates,
+        SolveState::Done { updates, .. } => *updates,
         _ => 0,
     };
+    let geometry = state.result.as_ref().map(|s| s.result.world_from_bs.clone()).filter(|g| !g.is_empty());
     html! {
         <>
             <Header />
             <main>
-                <ErrorBanner message={state.error.clone()} on_dismiss={on_dismiss} />
+                <ErrorBanner message={state.error.as_ref().map(ToString::to_string)} on_dismiss={d.reform(|_| Action::DismissError)} />
                 <section class="panel">
                     <FileOpen on_file={submit} on_error={on_file_error} on_demo={on_demo} />
                 </section>
-                <ProgressView solve={state.solve.clone()} on_cancel={on_cancel} />
-                <ResultTable result={state.last_result.clone()} progress_updates={updates} />
-                <connection::ConnectionPanel solved_geometry={state.last_result.as_ref().map(|(r, _)| r.world_from_bs.clone())} />
+                <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)} />
+                <ResultTable result={state.result.clone()} progress_updates={updates} />
+                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry}
+                    on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
+                    on_dismiss={d.reform(|_| Action::DismissRadioError)} />
             </main>
         </>
     }

@@ -2,10 +2,13 @@
 //! the direction they face, the samples that were used, and the room axes.
 //! Plain SVG: no canvas, no JavaScript.
 
+use std::rc::Rc;
+
+use lhgeo_geometry::describe::station_number;
 use lhgeo_geometry::SampleRole;
 use yew::prelude::*;
 
-use crate::messages::JobResult;
+use crate::state::Shown;
 
 const W: f64 = 640.0;
 const H: f64 = 420.0;
@@ -13,7 +16,7 @@ const PAD: f64 = 36.0;
 
 #[derive(Properties, PartialEq)]
 pub struct TopViewProps {
-    pub result: JobResult,
+    pub result: Rc<Shown>,
 }
 
 fn role_class(role: SampleRole) -> &'static str {
@@ -29,14 +32,15 @@ fn role_class(role: SampleRole) -> &'static str {
 /// Top view of base stations and samples.
 #[function_component(TopView)]
 pub fn top_view(p: &TopViewProps) -> Html {
-    let r = &p.result;
+    let r = &p.result.result;
+    let used: Vec<(SampleRole, [f64; 3])> = r.samples.iter().filter_map(|s| Some((s.role, s.position_m?))).collect();
     let bs: Vec<_> = r.base_stations.iter().filter_map(|b| b.position_m.map(|q| (b, q))).collect();
     if bs.is_empty() {
         return html! {};
     }
     // Bounds over everything drawn, with the origin always in view.
-    let xs = bs.iter().map(|(_, q)| q[0]).chain(r.samples.iter().map(|s| s.position_m[0])).chain([0.0]);
-    let ys = bs.iter().map(|(_, q)| q[1]).chain(r.samples.iter().map(|s| s.position_m[1])).chain([0.0]);
+    let xs = bs.iter().map(|(_, q)| q[0]).chain(used.iter().map(|s| s.1[0])).chain([0.0]);
+    let ys = bs.iter().map(|(_, q)| q[1]).chain(used.iter().map(|s| s.1[1])).chain([0.0]);
     let (x0, x1) = xs.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
     let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
     let scale = ((W - 2.0 * PAD) / (x1 - x0).max(1.0)).min((H - 2.0 * PAD) / (y1 - y0).max(1.0));
@@ -56,12 +60,11 @@ pub fn top_view(p: &TopViewProps) -> Html {
         lines.into_iter().collect()
     };
     let (ox, oy) = (sx(0.0), sy(0.0));
-    let samples: Html = r
-        .samples
+    let samples: Html = used
         .iter()
-        .map(|s| {
-            html! { <circle class={role_class(s.role)} cx={sx(s.position_m[0]).to_string()}
-            cy={sy(s.position_m[1]).to_string()} r={if s.role == SampleRole::Space { "1.8" } else { "4" }} /> }
+        .map(|(role, q)| {
+            html! { <circle class={role_class(*role)} cx={sx(q[0]).to_string()}
+            cy={sy(q[1]).to_string()} r={if *role == SampleRole::Space { "1.8" } else { "4" }} /> }
         })
         .collect();
     let stations: Html = bs
@@ -74,14 +77,14 @@ pub fn top_view(p: &TopViewProps) -> Html {
                 html! { <line class="facing" x1={cx.to_string()} y1={cy.to_string()}
                     x2={(cx + dx).to_string()} y2={(cy + dy).to_string()} /> }
             });
-            let class = if b.warnings.is_empty() { "bs" } else { "bs weak" };
+            let class = if b.notes.is_empty() { "bs" } else { "bs weak" };
             html! {
                 <g class={class}>
                     { for arrow }
                     <circle cx={cx.to_string()} cy={cy.to_string()} r="9" />
-                    <text x={cx.to_string()} y={(cy + 4.0).to_string()} text-anchor="middle">{b.id + 1}</text>
-                    <title>{format!("Base station {} at ({:.2}, {:.2}, {:.2}) m{}", b.id + 1, q[0], q[1], q[2],
-                        if b.warnings.is_empty() { String::new() } else { format!(" — {}", b.warnings.join("; ")) })}</title>
+                    <text x={cx.to_string()} y={(cy + 4.0).to_string()} text-anchor="middle">{station_number(b.id)}</text>
+                    <title>{format!("Base station {} at ({:.2}, {:.2}, {:.2}) m{}", station_number(b.id), q[0], q[1], q[2],
+                        if b.notes.is_empty() { String::new() } else { format!(" — {}", b.notes.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")) })}</title>
                 </g>
             }
         })

@@ -1,6 +1,6 @@
 // Shared set-up of the end-to-end tests: our static server over dist/ (or
 // BASE), Debian's headless Chromium, and pages with the fake navigator.usb.
-// DIST (default ../../dist), CHROMIUM (default /usr/bin/chromium), BASE (use an
+// DIST (default ../../dist-e2e, the build with the test controls), CHROMIUM (default /usr/bin/chromium), BASE (use an
 // already running server instead of our own), ARTIFACTS (screenshots).
 import { before, after } from 'node:test';
 import { mkdir } from 'node:fs/promises';
@@ -10,7 +10,7 @@ import { chromium } from 'playwright-core';
 import { serve } from './server.mjs';
 
 const here = dirname(fileURLToPath(import.meta.url));
-const DIST = process.env.DIST ?? join(here, '..', '..', 'dist');
+const DIST = process.env.DIST ?? join(here, '..', '..', 'dist-e2e');
 export const ARTIFACTS = process.env.ARTIFACTS ?? join(here, 'artifacts');
 const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
 

@@ -14,13 +14,19 @@ async function openPage(kind) {
   const { context, page, problems } = await openApp({ readySelector: '#connect-radio', viewport: { width: 1100, height: 900 } });
   if (kind) {
     await page.waitForFunction(() => window.wasmBindings?.SimUsbBackend);
-    await page.evaluate((k) => {
-      window.__fakeUsbBackend = new window.wasmBindings.SimUsbBackend(k);
-      // No solve ran in this page, so the panel writes the simulator's true room (test hook).
-      window.__lhgeoTestGeometry = window.__fakeUsbBackend.trueGeometryJson();
-    }, kind);
+    await page.evaluate((k) => { window.__fakeUsbBackend = new window.wasmBindings.SimUsbBackend(k); }, kind);
+    // A geometry to write without solving: the simulated room's truth, opened as a system config.
+    await openGeometry(page);
   }
   return { context, page, problems };
+}
+
+// Opens the simulated room's true geometry (plus `extraSlot`, a copy of the first station) as a file.
+async function openGeometry(page, extraSlot) {
+  const yaml = await page.evaluate((x) => window.__fakeUsbBackend.trueGeometryYaml(x), extraSlot);
+  await page.setInputFiles('#file-input', { name: 'room.yaml', mimeType: 'text/yaml', buffer: Buffer.from(yaml) });
+  await page.waitForFunction((n) => document.querySelector('#result')?.dataset.baseStations === String(n),
+    extraSlot === undefined ? 2 : 3, { timeout: 30_000 });
 }
 
 // The USB log without the (many) bulk transfers, plus counts of those.
@@ -85,7 +91,7 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
   // Write the geometry: RAM write, read-back verify, persist, re-read table.
   await page.click('#write-geometry');
   await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
-  assert.match(await page.textContent('#write-status'), /verified and stored in flash \(slots 0, 1\)/);
+  assert.match(await page.textContent('#write-status'), /verified and stored in flash \(BS 1, BS 2\)/);
   // The table is re-read from the Crazyflie after the persist.
   await page.waitForFunction(() => document.querySelectorAll('#bs-table tr[data-geometry-valid="true"]').length >= 2, null, { timeout: 10_000 });
   const geo = await page.$$eval('#bs-table tbody tr', (trs) => trs.map((t) => t.dataset.geometryValid));
@@ -120,10 +126,7 @@ test('Crazyflie USB cable over WebUSB: CRTP switched to USB (wIndex 1, never 2),
   await page.waitForSelector('#bs-table tbody tr');
   assert.match(await page.textContent('#link-status'), /Connected via USB cable \(Crazyflie 2\.x\) on usb:\/\/0/);
   // A geometry for a slot the firmware does not have is a typed error, and nothing is persisted.
-  await page.evaluate(() => {
-    const g = JSON.parse(window.__lhgeoTestGeometry);
-    window.__lhgeoTestGeometry = JSON.stringify({ ...g, 9: g[0] });
-  });
+  await openGeometry(page, 9);
   await page.click('#write-geometry');
   await page.waitForSelector('#write-status[data-state="failed"]', { timeout: 30_000 });
   assert.match(await page.textContent('#write-status'), /slot 9 out of range \(firmware has 4\)/);

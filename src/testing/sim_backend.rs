@@ -195,11 +195,17 @@ impl SimUsbDevice {
         }
     }
 
-    /// The true `world_from_bs` of the simulated room as the JSON the panel's
-    /// test hook reads (`{"0": {"origin": [..], "rotation": [[..],..]}, ..}`).
-    pub fn true_geometry_json(&self) -> String {
+    /// The true `world_from_bs` of the simulated room as a cflib
+    /// system-config YAML, which a test opens as a file to have a geometry
+    /// to write without solving. `extra`: also put the first station's pose
+    /// on this id (to try a slot the firmware lacks).
+    pub fn true_geometry_yaml(&self, extra: Option<u8>) -> String {
         let cf = self.sim.crazyflie.borrow();
-        let poses = &cf.opts.scene.room.world_from_bs;
-        super::geometry_json(poses.iter().map(|(&k, p)| (k, *p)))
+        let mut geometries = cf.opts.scene.room.world_from_bs.clone();
+        if let (Some(id), Some(first)) = (extra, geometries.values().next().copied()) {
+            geometries.insert(id, first);
+        }
+        let config = lhgeo_geometry::SystemConfig { geometries, ..Default::default() };
+        lhgeo_formats::write_system_config(&config)
     }
 }

@@ -1,0 +1,205 @@
+//! What the radio service says and what it is told: [`RadioEvent`]s out,
+//! [`RadioCommand`]s in. Domain terms only (no UI action is named here), and
+//! portable, so the page's reducer that folds these events is host-tested.
+
+use std::collections::BTreeMap;
+
+use lhgeo_crazyflie_link::client::BsStatus;
+use lhgeo_crazyflie_link::transport::TransportError;
+use lhgeo_crazyflie_link::uri::UriError;
+use lhgeo_crazyflie_link::{ClientError, LinkError};
+use lhgeo_formats::AnglePacket;
+use lhgeo_geometry::{BsId, Pose};
+
+use crate::usb_error::UsbError;
+
+/// How to reach the Crazyflie.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LinkChoice {
+    /// Over a Crazyradio PA / 2.0 (editable `radio://` URI).
+    Radio,
+    /// The Crazyflie's USB cable (`usb://0`).
+    Usb,
+    /// The in-page simulated Crazyflie in a simulated room (no hardware).
+    Sim,
+}
+
+impl LinkChoice {
+    /// Short name for the UI.
+    pub fn label(self) -> &'static str {
+        match self {
+            LinkChoice::Radio => "Crazyradio",
+            LinkChoice::Usb => "USB cable",
+            LinkChoice::Sim => "Simulated Crazyflie",
+        }
+    }
+}
+
+/// TOC download progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TocProgress {
+    /// "param" or "log".
+    pub which: &'static str,
+    /// Items done.
+    pub done: usize,
+    /// Items in total.
+    pub total: usize,
+    /// Served from the page's TOC cache.
+    pub cached: bool,
+}
+
+/// What the Crazyflie holds for one base-station slot.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SlotRecord {
+    /// `world_from_bs` if the geometry record is valid.
+    pub geometry: Option<Pose>,
+    /// Calibration uid if the calibration record is valid.
+    pub calibration_uid: Option<u32>,
+}
+
+/// Where a geometry write is.
+#[derive(Clone, Debug, PartialEq)]
+pub enum WriteProgress {
+    /// Writing `n` records to RAM and reading them back.
+    Writing(usize),
+    /// Read-back matched (slot mask); storing to flash.
+    Verified(u32),
+    /// Stored in flash (slot mask).
+    Persisted(u32),
+    /// Failed; nothing was stored in flash.
+    Failed(RadioError),
+}
+
+/// Everything the radio service reports, in the order it happens.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RadioEvent {
+    /// A connection attempt started (the chooser may be open).
+    Connecting(LinkChoice),
+    /// The link is up (TOC and records still to come).
+    Connected {
+        /// How.
+        choice: LinkChoice,
+        /// Product string of the device.
+        device: String,
+        /// URI in use.
+        uri: String,
+    },
+    /// CRTP protocol version of the Crazyflie.
+    Protocol(u8),
+    /// TOC download progress.
+    Toc(TocProgress),
+    /// Both TOCs are loaded: the Crazyflie is ready.
+    Ready,
+    /// Geometry and calibration of every slot, as read from the Crazyflie.
+    Records(Vec<SlotRecord>),
+    /// The angle stream is being switched.
+    StreamSwitching,
+    /// The angle stream is on or off.
+    Stream(bool),
+    /// Angle packets received since the last batch (time order; receive time
+    /// on the page's clock, seconds).
+    Angles(Vec<AnglePacket>),
+    /// Packets per second per base station over the last window.
+    Rates(BTreeMap<BsId, f64>),
+    /// New Lighthouse status bitmaps.
+    Status(BsStatus),
+    /// Link counters.
+    Stats {
+        /// Radio transactions.
+        transactions: u64,
+        /// Of which acknowledged.
+        acked: u64,
+    },
+    /// Geometry write progress.
+    Write(WriteProgress),
+    /// A device this page may use without the chooser (or none any more).
+    KnownDevice(Option<(LinkChoice, String)>),
+    /// An operation failed while the link stays up.
+    Error(RadioError),
+    /// The link is being closed on request.
+    Disconnecting,
+    /// Connecting failed; the link is closed.
+    Failed(RadioError),
+    /// The link ended: by request (`None`) or lost (`Some`).
+    Disconnected(Option<RadioError>),
+}
+
+/// What the radio service is asked to do.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RadioCommand {
+    /// Connect as `choice`; `uri` is used for the Crazyradio.
+    Connect {
+        /// How.
+        choice: LinkChoice,
+        /// The `radio://` URI (ignored for USB and the simulator).
+        uri: String,
+    },
+    /// Connect to the device granted earlier, without the chooser.
+    Reconnect,
+    /// Close the link.
+    Disconnect,
+    /// Switch the angle stream on or off.
+    SetStream(bool),
+    /// Write `world_from_bs` per slot, verify by read-back, persist, re-read.
+    WriteGeometry(BTreeMap<BsId, Pose>),
+}
+
+/// Why a radio operation failed. `Display` is what the page shows;
+/// [`RadioError::advice`] adds the known fix.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RadioError {
+    /// WebUSB (chooser, permissions, open/claim).
+    #[error("{0}")]
+    Usb(#[from] UsbError),
+    /// The link.
+    #[error("link: {0}")]
+    Link(#[from] LinkError),
+    /// The Crazyflie client.
+    #[error("{0}")]
+    Client(#[from] ClientError),
+    /// The URI field.
+    #[error("invalid URI: {0}")]
+    Uri(#[from] UriError),
+    /// Write asked for without a geometry.
+    #[error("no solved geometry to write yet: solve a session first")]
+    NoGeometry,
+    /// A command that needs a link arrived without one.
+    #[error("not connected to a Crazyflie")]
+    NotConnected,
+}
+
+impl RadioError {
+    /// Advice for the user, when there is a known fix.
+    pub fn advice(&self) -> Option<&'static str> {
+        let transport = |t: &TransportError| match t {
+            TransportError::PermissionDenied => UsbError::AccessDenied.advice(),
+            TransportError::Busy => UsbError::Busy.advice(),
+            TransportError::Disconnected => Some("The device went away: check the cable, replug and connect again."),
+            _ => None,
+        };
+        match self {
+            RadioError::Usb(u) => u.advice(),
+            RadioError::Link(LinkError::Transport(t))
+            | RadioError::Client(ClientError::Link(LinkError::Transport(t))) => transport(t),
+            RadioError::Link(LinkError::NoCrazyflie(_)) => Some(
+                "Is the Crazyflie switched on? Check channel, data rate and address in the URI (cfclient shows them \
+                 under Connect → Configure 2.x).",
+            ),
+            RadioError::Link(LinkError::DongleTooOld(_)) => {
+                Some("Update the Crazyradio firmware (≥ 0.5) with cfclient's bootloader.")
+            }
+            RadioError::Link(LinkError::LinkLost(_))
+            | RadioError::Client(ClientError::Link(LinkError::LinkLost(_))) => {
+                Some("The Crazyflie stopped answering: out of range, battery, or rebooted. Connect again.")
+            }
+            RadioError::Client(ClientError::NoLighthouseDeck) => {
+                Some("No Lighthouse deck detected: check the deck is seated and restart the Crazyflie.")
+            }
+            RadioError::Client(ClientError::ProtocolVersionNotSupported { .. }) => {
+                Some("Update the Crazyflie firmware.")
+            }
+            _ => None,
+        }
+    }
+}

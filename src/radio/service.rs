@@ -1,0 +1,381 @@
+//! The radio service: takes [`RadioCommand`]s, runs the link (WebUSB
+//! Crazyradio, WebUSB Crazyflie cable, or the in-page simulated Crazyflie)
+//! with `spawn_local`, and reports everything as [`RadioEvent`]s through one
+//! callback. It knows nothing of the page's state or actions.
+
+use std::cell::{Cell, RefCell};
+use std::collections::BTreeMap;
+use std::rc::Rc;
+use std::time::Duration;
+
+use futures::future::{select, Either};
+use futures::StreamExt;
+use lhgeo_crazyflie_link::client::{Progress, TocCache};
+use lhgeo_crazyflie_link::connection::{self, LinkOptions};
+use lhgeo_crazyflie_link::proto::{geometry_from_pose, pose_from_geometry};
+use lhgeo_crazyflie_link::sim::{Sim, SimOptions};
+use lhgeo_crazyflie_link::transport::UsbTransport;
+use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
+use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, SharedClock};
+use lhgeo_formats::AnglePacket;
+use lhgeo_geometry::{BsId, Pose};
+use wasm_bindgen_futures::spawn_local;
+use web_sys::UsbDevice;
+
+use super::clock::{BrowserClock, PacedClock};
+use super::event::{LinkChoice, RadioCommand, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
+use super::toc_cache::LocalStorageTocCache;
+use crate::usb::{self, DeviceKind, WebUsbTransport};
+
+/// Where events go.
+pub type Emit = Rc<dyn Fn(RadioEvent)>;
+
+/// How often received angle packets are handed on (a batch per event keeps
+/// the page at ≤ 10 renders a second for the stream).
+const ANGLE_BATCH: Duration = Duration::from_millis(100);
+/// Rates are counted over this many batches (0.5 s).
+const RATE_BATCHES: u32 = 5;
+
+/// An open connection.
+struct Link {
+    cf: Rc<Crazyflie>,
+    clock: SharedClock,
+    usb: Option<Rc<WebUsbTransport>>,
+    _sim: Option<Sim>,
+    stream_gen: Cell<u32>,
+    closing: Cell<bool>,
+}
+
+/// The page's radio: one per page.
+pub struct RadioService {
+    emit: Emit,
+    link: RefCell<Option<Rc<Link>>>,
+    known: RefCell<Option<(LinkChoice, UsbDevice)>>,
+    hotplug: RefCell<Option<usb::Hotplug>>,
+}
+
+fn choice_of(kind: DeviceKind) -> LinkChoice {
+    match kind {
+        DeviceKind::Crazyradio => LinkChoice::Radio,
+        DeviceKind::CrazyflieUsb => LinkChoice::Usb,
+    }
+}
+
+impl RadioService {
+    /// A service reporting to `emit`. Looks for devices granted earlier and
+    /// watches hot-plugging, so a known device can be reconnected without
+    /// the chooser.
+    pub fn new(emit: Emit) -> Rc<Self> {
+        let s = Rc::new(RadioService {
+            emit,
+            link: RefCell::new(None),
+            known: RefCell::new(None),
+            hotplug: RefCell::new(None),
+        });
+        {
+            let s = s.clone();
+            spawn_local(async move {
+                if let Ok(devices) = usb::granted_devices().await {
+                    if let Some((kind, d)) = devices.into_iter().next() {
+                        s.set_known(Some((choice_of(kind), d)));
+                    }
+                }
+            });
+        }
+        let weak = Rc::downgrade(&s);
+        let guard = usb::watch_hotplug(Rc::new(move |plugged, kind, d| {
+            if let Some(s) = weak.upgrade() {
+                s.set_known(plugged.then(|| (choice_of(kind), d)));
+            }
+        }));
+        *s.hotplug.borrow_mut() = guard;
+        s
+    }
+
+    fn set_known(&self, known: Option<(LinkChoice, UsbDevice)>) {
+        (self.emit)(RadioEvent::KnownDevice(known.as_ref().map(|(c, d)| (*c, usb::product_name(d)))));
+        *self.known.borrow_mut() = known;
+    }
+
+    /// Carry out `cmd`; what happens is reported as events.
+    pub fn command(self: &Rc<Self>, cmd: RadioCommand) {
+        match cmd {
+            RadioCommand::Connect { choice, uri } => self.connect(choice, uri, None),
+            RadioCommand::Reconnect => {
+                let known = self.known.borrow().clone();
+                if let Some((choice, d)) = known {
+                    self.connect(choice, String::new(), Some(d));
+                }
+            }
+            RadioCommand::Disconnect => {
+                if let Some(l) = self.link.borrow_mut().take() {
+                    (self.emit)(RadioEvent::Disconnecting);
+                    l.close();
+                }
+            }
+            RadioCommand::SetStream(on) => {
+                let Some(l) = self.link.borrow().clone() else {
+                    return (self.emit)(RadioEvent::Error(RadioError::NotConnected));
+                };
+                let emit = self.emit.clone();
+                spawn_local(async move {
+                    let r = if on { l.start_stream(&emit).await } else { l.stop_stream(&emit).await };
+                    if let Err(e) = r {
+                        emit(RadioEvent::Stream(false));
+                        emit(RadioEvent::Error(e));
+                    }
+                });
+            }
+            RadioCommand::WriteGeometry(geometry) => {
+                let Some(l) = self.link.borrow().clone() else {
+                    return (self.emit)(RadioEvent::Write(WriteProgress::Failed(RadioError::NotConnected)));
+                };
+                let emit = self.emit.clone();
+                spawn_local(async move {
+                    if let Err(e) = l.write_geometry(&geometry, &emit).await {
+                        emit(RadioEvent::Write(WriteProgress::Failed(e)));
+                    }
+                });
+            }
+        }
+    }
+
+    /// For the WebUSB choices, the device chooser is the **first await**
+    /// (it needs the click's user activation).
+    fn connect(self: &Rc<Self>, choice: LinkChoice, uri_text: String, known: Option<UsbDevice>) {
+        (self.emit)(RadioEvent::Connecting(choice));
+        let s = self.clone();
+        spawn_local(async move {
+            if let Err(e) = s.open(choice, uri_text, known).await {
+                (s.emit)(RadioEvent::Failed(e));
+            }
+        });
+    }
+
+    async fn open(
+        self: &Rc<Self>,
+        choice: LinkChoice,
+        uri_text: String,
+        known: Option<UsbDevice>,
+    ) -> Result<(), RadioError> {
+        let clock = BrowserClock::shared();
+        let (transport, usb_dev, sim, uri): (Rc<dyn UsbTransport>, _, _, LinkUri) = match choice {
+            LinkChoice::Radio => {
+                let device = match known {
+                    Some(d) => d,
+                    None => usb::request_device(DeviceKind::Crazyradio).await?,
+                };
+                let uri: LinkUri =
+                    if uri_text.trim().is_empty() { super::DEFAULT_URI.parse()? } else { uri_text.trim().parse()? };
+                if !matches!(uri, LinkUri::Radio(_)) {
+                    return Err(UriError::UnknownScheme(uri_text).into());
+                }
+                let t = WebUsbTransport::open(device, DeviceKind::Crazyradio).await?;
+                (t.clone(), Some(t), None, uri)
+            }
+            LinkChoice::Usb => {
+                let device = match known {
+                    Some(d) => d,
+                    None => usb::request_device(DeviceKind::CrazyflieUsb).await?,
+                };
+                let t = WebUsbTransport::open(device, DeviceKind::CrazyflieUsb).await?;
+                (t.clone(), Some(t), None, "usb://0".parse()?)
+            }
+            LinkChoice::Sim => {
+                // The simulator's transfer times yield to the event loop
+                // without setTimeout's 4 ms clamp (see PacedClock).
+                let sim = Sim::new(Rc::new(PacedClock::new()), SimOptions::default());
+                (sim.radio_transport(), None, Some(sim), super::DEFAULT_URI.parse()?)
+            }
+        };
+        if let Some(u) = &usb_dev {
+            self.set_known(Some((choice, u.device().clone())));
+        }
+        let device = transport.device_info().product;
+        let parts = match connection::open(&uri, transport, clock.clone(), LinkOptions::default()).await {
+            Ok(p) => p,
+            Err(e) => {
+                if let Some(u) = &usb_dev {
+                    u.close().await;
+                }
+                return Err(e.into());
+            }
+        };
+        let (cf, driver) = Crazyflie::new(parts, clock.clone(), ClientOptions::default());
+        let link = Rc::new(Link {
+            cf: Rc::new(cf),
+            clock,
+            usb: usb_dev,
+            _sim: sim,
+            stream_gen: Cell::new(0),
+            closing: Cell::new(false),
+        });
+        {
+            let (l, emit) = (link.clone(), self.emit.clone());
+            spawn_local(async move {
+                let end = driver.await;
+                l.stream_gen.set(l.stream_gen.get().wrapping_add(1));
+                if let Some(u) = &l.usb {
+                    u.close().await;
+                }
+                let user = l.closing.get() || end == LinkError::Closed;
+                emit(RadioEvent::Disconnected((!user).then(|| end.into())));
+            });
+        }
+        *self.link.borrow_mut() = Some(link.clone());
+        (self.emit)(RadioEvent::Connected { choice, device, uri: uri.to_string() });
+        let r = link.load(&self.emit).await;
+        if r.is_err() {
+            if link.closing.get() {
+                // The user pressed Disconnect during the TOC: not an error.
+                return Ok(());
+            }
+            self.link.borrow_mut().take();
+            link.close();
+        }
+        r
+    }
+}
+
+impl Link {
+    fn close(&self) {
+        self.closing.set(true);
+        self.stream_gen.set(self.stream_gen.get().wrapping_add(1));
+        self.cf.connection().close();
+    }
+
+    async fn load(&self, emit: &Emit) -> Result<(), RadioError> {
+        let cf = &self.cf;
+        emit(RadioEvent::Protocol(cf.init().await?));
+        // Log blocks survive link loss: start clean.
+        cf.log_reset().await?;
+        let cache = LocalStorageTocCache::new();
+        for (which, log) in [("param", false), ("log", true)] {
+            let e = emit.clone();
+            let mut progress = move |p: Progress| {
+                e(RadioEvent::Toc(TocProgress { which, done: p.done, total: p.total, cached: p.cached }))
+            };
+            let c: &dyn TocCache = &cache;
+            if log {
+                cf.log_toc(c, &mut progress).await?;
+            } else {
+                cf.param_toc(c, &mut progress).await?;
+            }
+        }
+        emit(RadioEvent::Ready);
+        self.read_records(emit).await
+    }
+
+    /// Read geometry and calibration of every slot.
+    async fn read_records(&self, emit: &Emit) -> Result<(), RadioError> {
+        let geo = self.cf.read_geometries().await?;
+        let cal = self.cf.read_calibrations().await?;
+        let records = (0..geo.len().max(cal.len()))
+            .map(|i| SlotRecord {
+                geometry: geo.get(i).filter(|g| g.valid).map(pose_from_geometry),
+                calibration_uid: cal.get(i).filter(|c| c.valid).map(|c| c.uid),
+            })
+            .collect();
+        emit(RadioEvent::Records(records));
+        self.emit_stats(emit);
+        Ok(())
+    }
+
+    fn emit_stats(&self, emit: &Emit) {
+        let st = self.cf.link_stats();
+        emit(RadioEvent::Stats { transactions: st.transactions, acked: st.acked });
+    }
+
+    /// Switch the angle stream on; hand the packets on in batches with
+    /// per-station rates, plus the Lighthouse status log block.
+    async fn start_stream(self: &Rc<Self>, emit: &Emit) -> Result<(), RadioError> {
+        emit(RadioEvent::StreamSwitching);
+        let generation = self.stream_gen.get().wrapping_add(1);
+        self.stream_gen.set(generation);
+        let mut angles = self.cf.angle_stream();
+        self.cf.set_angle_stream(true).await?;
+        let status = self.cf.bs_status_stream(Duration::from_millis(500)).await;
+        emit(RadioEvent::Stream(true));
+        match status {
+            Ok(mut status) => {
+                let (l, e) = (self.clone(), emit.clone());
+                spawn_local(async move {
+                    while let Some(st) = status.next().await {
+                        if l.stream_gen.get() != generation {
+                            break;
+                        }
+                        e(RadioEvent::Status(st));
+                    }
+                });
+            }
+            // The angles still flow; the page says what is missing.
+            Err(e) => emit(RadioEvent::Error(e.into())),
+        }
+        let (l, e) = (self.clone(), emit.clone());
+        spawn_local(async move {
+            let mut batch: Vec<AnglePacket> = Vec::new();
+            let mut counts: BTreeMap<BsId, u32> = BTreeMap::new();
+            let mut batches = 0;
+            let mut start = l.clock.now();
+            let mut tick = l.clock.sleep(ANGLE_BATCH);
+            loop {
+                match select(angles.next(), &mut tick).await {
+                    Either::Left((Some(a), _)) => {
+                        let p = a.packet;
+                        *counts.entry(p.bs).or_default() += 1;
+                        let sensors = std::array::from_fn(|k| (p.angles[0][k], p.angles[1][k]));
+                        batch.push(AnglePacket::from_sensor_angles(a.time.as_secs_f64(), p.bs, sensors, None));
+                    }
+                    Either::Left((None, _)) => break,
+                    Either::Right(((), _)) => {
+                        if l.stream_gen.get() != generation {
+                            break;
+                        }
+                        if !batch.is_empty() {
+                            e(RadioEvent::Angles(std::mem::take(&mut batch)));
+                        }
+                        batches += 1;
+                        if batches == RATE_BATCHES {
+                            batches = 0;
+                            let now = l.clock.now();
+                            let dt = (now - start).as_secs_f64().max(1e-3);
+                            let rates =
+                                std::mem::take(&mut counts).into_iter().map(|(k, n)| (k, n as f64 / dt)).collect();
+                            e(RadioEvent::Rates(rates));
+                            l.emit_stats(&e);
+                            start = now;
+                        }
+                        tick = l.clock.sleep(ANGLE_BATCH);
+                    }
+                }
+            }
+        });
+        Ok(())
+    }
+
+    /// Switch the angle stream and the status block off.
+    async fn stop_stream(&self, emit: &Emit) -> Result<(), RadioError> {
+        emit(RadioEvent::StreamSwitching);
+        self.stream_gen.set(self.stream_gen.get().wrapping_add(1));
+        self.cf.set_angle_stream(false).await?;
+        self.cf.log_reset().await?;
+        emit(RadioEvent::Stream(false));
+        Ok(())
+    }
+
+    /// Write `world_from_bs` of each slot, verify by read-back, then persist;
+    /// finally re-read the slots.
+    async fn write_geometry(&self, geometry: &BTreeMap<BsId, Pose>, emit: &Emit) -> Result<(), RadioError> {
+        if geometry.is_empty() {
+            return Err(RadioError::NoGeometry);
+        }
+        let records = geometry.iter().map(|(&k, p)| (k, geometry_from_pose(p))).collect();
+        emit(RadioEvent::Write(WriteProgress::Writing(geometry.len())));
+        // write_geometries reads every record back and fails on a mismatch.
+        let mask = self.cf.write_geometries(&records).await?;
+        emit(RadioEvent::Write(WriteProgress::Verified(u32::from(mask))));
+        self.cf.persist(mask, 0).await?;
+        emit(RadioEvent::Write(WriteProgress::Persisted(u32::from(mask))));
+        self.read_records(emit).await
+    }
+}

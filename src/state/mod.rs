@@ -1,0 +1,197 @@
+//! The page's one state and its one reducer. [`AppState::reduce`] is pure:
+//! side effects (worker sends, file reads, USB, storage) live in the UI's
+//! hooks, which carry out what the state asks for (the solver
+//! [`Outbox`]) and report back as [`Action`]s. Host-tested in
+//! `tests/reducer.rs`; nothing under this module touches a web API.
+
+pub mod radio;
+
+use std::fmt;
+use std::rc::Rc;
+
+use crate::messages::{JobError, JobId, JobResult, Progress, SolverEvent, SolverRequest, WorkerInfo};
+use crate::radio::event::RadioEvent;
+pub use radio::RadioState;
+
+/// State of the solver as the page sees it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum SolveState {
+    #[default]
+    Idle,
+    /// A file or session is being read or solved.
+    Running {
+        job: JobId,
+        name: String,
+        progress: Option<Progress>,
+        updates: u32,
+    },
+    /// The job finished; its result is [`AppState::result`].
+    Done {
+        /// Progress events received while it ran.
+        updates: u32,
+    },
+    Cancelled {
+        name: String,
+    },
+}
+
+/// A finished result and where it was computed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Shown {
+    pub result: JobResult,
+    pub worker: WorkerInfo,
+}
+
+/// What went wrong, as the page's banner shows it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PageError {
+    /// Reading a file in the page failed before it reached the worker.
+    File(String),
+    /// The worker could not use the input.
+    Job(JobError),
+}
+
+impl fmt::Display for PageError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PageError::File(m) => f.write_str(m),
+            PageError::Job(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+/// Requests the reducer wants sent to the solver worker, numbered; the
+/// solver hook sends each once, in order, and acknowledges with
+/// [`Action::Sent`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Outbox {
+    /// Number of the last request queued.
+    pub last: u64,
+    /// Queued and not yet acknowledged.
+    pub pending: Vec<(u64, Rc<SolverRequest>)>,
+}
+
+impl Outbox {
+    fn push(&mut self, r: SolverRequest) {
+        self.last += 1;
+        self.pending.push((self.last, Rc::new(r)));
+    }
+}
+
+/// Everything the page shows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AppState {
+    /// The Crazyflie connection.
+    pub radio: RadioState,
+    /// The solver.
+    pub solve: SolveState,
+    /// The last error, shown in a banner until dismissed. A failed job never
+    /// discards the previous result: `result` keeps it.
+    pub error: Option<PageError>,
+    /// The most recent finished result (kept across failed and cancelled jobs).
+    pub result: Option<Rc<Shown>>,
+    /// Last job id handed out.
+    pub last_job: JobId,
+    /// Requests for the solver worker.
+    pub outbox: Outbox,
+}
+
+/// Everything that can happen to the page.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Action {
+    /// The user opened a file (or the demo): read and solve it.
+    OpenFile {
+        file_name: String,
+        bytes: Rc<Vec<u8>>,
+    },
+    /// The user asked to stop the running job.
+    CancelSolve,
+    /// An event from the worker, unchanged.
+    Solver(SolverEvent),
+    /// The solver hook sent the outbox up to this number.
+    Sent(u64),
+    /// Reading a file in the page failed before it reached the worker.
+    FileFailed(String),
+    DismissError,
+    /// The radio URI was edited.
+    SetUri(String),
+    /// An event from the radio service, unchanged.
+    Radio(RadioEvent),
+    DismissRadioError,
+}
+
+impl AppState {
+    /// The running job, if any.
+    pub fn running_job(&self) -> Option<JobId> {
+        match &self.solve {
+            SolveState::Running { job, .. } => Some(*job),
+            _ => None,
+        }
+    }
+
+    fn mint_job(&mut self, name: String) -> JobId {
+        self.last_job = self.last_job.wrapping_add(1);
+        let job = self.last_job;
+        self.error = None;
+        self.solve = SolveState::Running { job, name, progress: None, updates: 0 };
+        job
+    }
+
+    /// Pure state transition.
+    pub fn reduce(mut self, action: Action) -> AppState {
+        match action {
+            Action::OpenFile { file_name, bytes } => {
+                let job = self.mint_job(file_name.clone());
+                self.outbox.push(SolverRequest::OpenFile { job, file_name, bytes: bytes.as_ref().clone() });
+            }
+            Action::CancelSolve => {
+                if let Some(job) = self.running_job() {
+                    self.outbox.push(SolverRequest::Cancel { job });
+                }
+            }
+            Action::Solver(event) => self.apply_event(event),
+            Action::Sent(n) => self.outbox.pending.retain(|(k, _)| *k > n),
+            Action::FileFailed(message) => self.error = Some(PageError::File(message)),
+            Action::DismissError => self.error = None,
+            Action::SetUri(u) => self.radio.uri = u,
+            Action::Radio(e) => self.radio.apply(e),
+            Action::DismissRadioError => self.radio.error = None,
+        }
+        self
+    }
+
+    fn apply_event(&mut self, event: SolverEvent) {
+        let current = self.running_job();
+        let is_current = |job: JobId| current == Some(job);
+        match event {
+            SolverEvent::Progress { job, progress } if is_current(job) => {
+                if let SolveState::Running { progress: p, updates, .. } = &mut self.solve {
+                    *p = Some(progress);
+                    *updates += 1;
+                }
+            }
+            SolverEvent::Done { job, result, worker } if is_current(job) => {
+                let updates = match &self.solve {
+                    SolveState::Running { updates, .. } => *updates,
+                    _ => 0,
+                };
+                self.result = Some(Rc::new(Shown { result: *result, worker }));
+                self.solve = SolveState::Done { updates };
+            }
+            SolverEvent::Failed { job, error } if is_current(job) => {
+                self.error = Some(PageError::Job(error));
+                self.solve = SolveState::Idle;
+            }
+            SolverEvent::Cancelled { job } if is_current(job) => {
+                let name = match &self.solve {
+                    SolveState::Running { name, .. } => name.clone(),
+                    _ => String::new(),
+                };
+                self.solve = SolveState::Cancelled { name };
+            }
+            // Late events of a replaced or cancelled job, and suggestions
+            // (shown by the capture flow).
+            _ => {}
+        }
+    }
+}
