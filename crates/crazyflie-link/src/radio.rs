@@ -136,7 +136,12 @@ impl Crazyradio {
         radio.control(RadioRequest::SetRadioArc, config.arc as u16, &[]).await?;
         radio.control(RadioRequest::SetRadioArd, config.ard as u16, &[]).await?;
         radio.control(RadioRequest::AckEnable, 1, &[]).await?;
-        if config.try_inline {
+        // Inline framing only at 2M: the 2.0's inline path hands the rate byte to its
+        // radio driver unmapped (crazyradio2-firmware src/legacy_usb.c, inline branch of the
+        // radio thread, and src/esb.h esbBitrate_t: 1M = 0, 2M = 1), so inline "1" means 2M
+        // and inline "2" leaves the rate that SET_DATA_RATE 2 set above. Every released
+        // inline firmware (5.1-5.4) does this; cflib never uses inline mode at all.
+        if config.try_inline && config.datarate == Datarate::R2M {
             let mode = if radio.control_ignoring_stall(RadioRequest::SetInlineMode, 2, &[]).await? {
                 InlineMode::Rssi
             } else if radio.control_ignoring_stall(RadioRequest::SetInlineMode, 1, &[]).await? {
@@ -207,13 +212,18 @@ impl Crazyradio {
         Ok(())
     }
 
-    /// Set the data rate (cached; free in inline mode).
+    /// Set the data rate (cached). Any rate but 2M leaves inline mode (see [`Crazyradio::open`]):
+    /// SET_DATA_RATE turns it off in the dongle, and channel, address and ack are sent again by
+    /// control request because in inline mode they only lived in the OUT headers.
     pub async fn set_datarate(&self, rate: Datarate) -> Result<(), LinkError> {
-        let (cur, inline) = {
-            let s = self.settings.borrow();
-            (s.datarate, s.inline)
-        };
-        if cur != rate && inline == InlineMode::Off {
+        let s = self.settings.borrow().clone();
+        if s.inline != InlineMode::Off && rate != Datarate::R2M {
+            self.control(RadioRequest::SetDataRate, rate as u16, &[]).await?;
+            self.control(RadioRequest::SetRadioChannel, s.channel as u16, &[]).await?;
+            self.control(RadioRequest::SetRadioAddress, 0, &s.address).await?;
+            self.control(RadioRequest::AckEnable, s.ack as u16, &[]).await?;
+            self.settings.borrow_mut().inline = InlineMode::Off;
+        } else if s.datarate != rate && s.inline == InlineMode::Off {
             self.control(RadioRequest::SetDataRate, rate as u16, &[]).await?;
         }
         self.settings.borrow_mut().datarate = rate;

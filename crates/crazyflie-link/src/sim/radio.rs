@@ -84,7 +84,11 @@ pub struct RadioStats {
 #[derive(Clone, Debug)]
 struct Dongle {
     channel: u8,
+    /// The data-rate setting as the firmware stores it (0/1/2).
     datarate: u8,
+    /// The rate the radio really transmits at (wire value 0/1/2). The PA always
+    /// follows `datarate`; the 2.0 does not in inline mode (see `transaction`).
+    air_rate: u8,
     address: [u8; 5],
     power: u8,
     arc: u8,
@@ -100,6 +104,7 @@ impl Default for Dongle {
         Dongle {
             channel: 2,
             datarate: 2,
+            air_rate: 2,
             address: [0xE7; 5],
             power: 3,
             arc: 3,
@@ -251,8 +256,14 @@ impl SimCrazyradio {
                 }
             }
             0x03 => {
+                // crazyradio2-firmware src/legacy_usb.c, the SET_DATA_RATE branch of the
+                // control handler: 1 -> esb 1M, 2 -> esb 2M, 0 (250K) keeps the radio's rate
+                // but is remembered, so packets are then not sent ("invalid settings").
                 if v <= 2 {
                     d.datarate = v as u8;
+                    if !cr2 || v != 0 {
+                        d.air_rate = v as u8;
+                    }
                 }
                 if cr2 {
                     d.inline = 0;
@@ -294,7 +305,18 @@ impl SimCrazyradio {
             if out.len() < 8 || out[0] as usize != out.len() {
                 return; // garbage: the firmware drops it
             }
-            s.dongle.datarate = out[1] & 0x03;
+            let dr = out[1] & 0x03;
+            s.dongle.datarate = dr;
+            // crazyradio2-firmware src/legacy_usb.c (radio thread, inline branch) passes the
+            // header's rate byte straight to esb_set_bitrate(), whose enum (src/esb.h
+            // esbBitrate_t) is 1M = 0, 2M = 1; src/esb.c esb_set_bitrate() ignores any
+            // other value. So inline 0 transmits at 1M, 1 at 2M, 2 leaves the rate alone.
+            // Every release with inline mode (5.1-5.4) does this.
+            match dr {
+                0 => s.dongle.air_rate = 1,
+                1 => s.dongle.air_rate = 2,
+                _ => {}
+            }
             s.dongle.ack = out[1] & 0x10 != 0;
             s.dongle.channel = out[2];
             s.dongle.address.copy_from_slice(&out[3..8]);
@@ -304,7 +326,7 @@ impl SimCrazyradio {
         };
         let d = s.dongle.clone();
         let invalid = cr2 && (d.channel > 100 || d.datarate == 0);
-        let rate = Datarate::from_wire(d.datarate);
+        let rate = Datarate::from_wire(d.air_rate);
         let target = s
             .crazyflies
             .iter()
