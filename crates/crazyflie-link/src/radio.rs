@@ -46,7 +46,15 @@ pub struct RadioConfig {
     /// Try inline mode (Crazyradio 2.0).
     pub try_inline: bool,
     /// How long a bulk IN may take before the transaction is declared failed and aborted.
+    /// cflib uses 1 s (cflib/drivers/crazyradio.py, `_send_packet` read timeout); the 2.0 can
+    /// legitimately take 200 ms for one packet when it resets a stuck radio
+    /// (crazyradio2-firmware src/esb.c esb_send_packet()).
     pub transfer_timeout: Duration,
+    /// After an abort, how long to wait for the aborted transaction's answer. Both dongles
+    /// answer every OUT eventually (crazyradio-firmware firmware/src/main.c main loop;
+    /// crazyradio2-firmware src/legacy_usb.c radio thread), so a late answer must be read
+    /// and dropped here, or every later transaction would read its predecessor's ack.
+    pub late_answer_wait: Duration,
     /// How long to wait for stale data while draining.
     pub drain_wait: Duration,
 }
@@ -61,7 +69,8 @@ impl Default for RadioConfig {
             arc: 3,
             ard: 0xA0,
             try_inline: true,
-            transfer_timeout: Duration::from_millis(250),
+            transfer_timeout: Duration::from_millis(1000),
+            late_answer_wait: Duration::from_millis(500),
             drain_wait: Duration::from_millis(20),
         }
     }
@@ -91,6 +100,7 @@ pub struct Crazyradio {
     clock: SharedClock,
     settings: RefCell<Settings>,
     transfer_timeout: Duration,
+    late_answer_wait: Duration,
     drain_wait: Duration,
 }
 
@@ -123,6 +133,7 @@ impl Crazyradio {
                 inline: InlineMode::Off,
             }),
             transfer_timeout: config.transfer_timeout,
+            late_answer_wait: config.late_answer_wait,
             drain_wait: config.drain_wait,
         };
         radio.drain().await?;
@@ -199,6 +210,16 @@ impl Crazyradio {
         Ok(64)
     }
 
+    /// After an aborted IN: wait up to `late_answer_wait` for the answer the dongle still owes,
+    /// drop it and anything after it, so the next transaction reads its own answer.
+    async fn drop_late_answer(&self) -> Result<(), LinkError> {
+        match timeout(&*self.clock, self.late_answer_wait, self.transport.bulk_in(EP, IN_LEN)).await {
+            Some(Ok(_late)) => self.drain().await.map(|_| ()),
+            Some(Err(e)) => Err(LinkError::Transport(e)),
+            None => self.transport.abort_pending().await.map_err(LinkError::Transport),
+        }
+    }
+
     /// Set the channel (cached; free in inline mode).
     pub async fn set_channel(&self, channel: u8) -> Result<(), LinkError> {
         let (cur, inline) = {
@@ -267,6 +288,7 @@ impl Crazyradio {
                 Some(r) => r?,
                 None => {
                     self.transport.abort_pending().await?;
+                    self.drop_late_answer().await?;
                     return Err(LinkError::TransferTimeout(self.transfer_timeout));
                 }
             };

@@ -5,9 +5,9 @@
 use std::time::Duration;
 
 use lhgeo_crazyflie_link::connection::{self, run_until};
-use lhgeo_crazyflie_link::proto::Datarate;
+use lhgeo_crazyflie_link::proto::{Datarate, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, RadioPersonality, Sim, SimOptions};
+use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, RadioPersonality, Sim, SimOptions};
 use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkOptions, LinkUri, VirtualClock};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
@@ -42,5 +42,52 @@ fn crazyradio2_inline_rate_byte_bug_1m_crazyflie_is_reachable_and_scans_report_t
         let found: Vec<String> = found.iter().map(|u| u.to_string()).collect();
         assert_eq!(found, vec![uri.clone()], "scan over a Crazyradio 2.0");
     }
-    let _ = Duration::ZERO;
+}
+
+/// Connect through a dongle with `faults`, set 30 params to distinct values and
+/// return (host-confirmed uplink packets, packets the Crazyflie really got, values ok).
+fn write_params_through(faults: LinkFaults, link: LinkOptions) -> (u64, u64, bool) {
+    let clock = VirtualClock::new();
+    let s = Sim::new(clock.shared(), SimOptions { faults, ..Default::default() });
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let host = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), link).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, async {
+            cf.init().await.unwrap();
+            for i in 0..30u8 {
+                cf.param_set(&format!("sim.gain{i:02}"), Value::F32(100.0 + i as f32)).await.unwrap();
+            }
+            cf.link_stats().uplink_packets
+        })
+        .await
+        .unwrap()
+    });
+    let cf = s.crazyflie.borrow();
+    let ok = (0..30u8).all(|i| cf.param("sim", &format!("gain{i:02}")) == Some(Value::F32(100.0 + i as f32)));
+    (host, cf.stats.uplink_delivered, ok)
+}
+
+#[test]
+fn slow_bulk_in_desync_late_dongle_answers_neither_lose_nor_duplicate_uplink_packets() {
+    // Answers 400 ms late (longer than the old 250 ms abort) and 1.3 s late (past the
+    // transfer timeout: aborted, and the late answer must then be drained, not read as the
+    // next transaction's ack). With loss both ways, an off-by-one ack makes safelink
+    // advance on the wrong packet. (A 1.3 s silence is more than the default 1 s link
+    // timeout, so that case runs with a longer one.)
+    for (delay, link_timeout) in [(400, 1000), (1300, 3000)] {
+        let delay = Duration::from_millis(delay);
+        let link = LinkOptions { link_timeout: Duration::from_millis(link_timeout), ..Default::default() };
+        let faults = LinkFaults {
+            uplink_loss: 0.2,
+            ack_loss: 0.2,
+            late_answers: (1..8).map(|k| (k * 150, delay)).collect(),
+            seed: 5,
+            ..Default::default()
+        };
+        let (host, delivered, ok) = write_params_through(faults, link);
+        assert_eq!(host, delivered, "uplink packets confirmed vs received, answers {delay:?} late");
+        assert!(ok, "param values after late answers of {delay:?}");
+    }
 }

@@ -105,9 +105,16 @@ fn a_bulk_in_that_never_completes_times_out_and_is_aborted() {
     let cfg = RadioConfig { try_inline: false, ..Default::default() };
     let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &cfg)).unwrap();
     t.clear_log();
+    let t0 = lhgeo_crazyflie_link::Clock::now(&clock);
     let r = clock.run(radio.send_packet(&[0xFF]));
     assert_eq!(r, Err(LinkError::TransferTimeout(cfg.transfer_timeout)));
-    assert_eq!(t.log(), vec![UsbOp::BulkOut(1, vec![0xFF]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
+    // The timed-out IN is aborted, then one more IN waits for the answer the dongle still
+    // owes (none comes here) and is aborted too.
+    assert_eq!(
+        t.log(),
+        vec![UsbOp::BulkOut(1, vec![0xFF]), UsbOp::BulkIn(1, 64), UsbOp::Abort, UsbOp::BulkIn(1, 64), UsbOp::Abort]
+    );
+    assert_eq!(lhgeo_crazyflie_link::Clock::now(&clock) - t0, cfg.transfer_timeout + cfg.late_answer_wait);
 }
 
 #[test]

@@ -50,6 +50,15 @@ pub struct LinkFaults {
     pub stale_in: Vec<Vec<u8>>,
     /// Start in sniffer mode (floods IN until SET_RADIO_MODE 0).
     pub start_in_sniffer_mode: bool,
+    /// The IN answers of these bulk OUT transactions (1-based count since the dongle was
+    /// created) arrive this much later. The dongle still answers every OUT, in order: the
+    /// 2.0's radio thread can stall up to 200 ms per packet when its radio state machine is
+    /// stuck (crazyradio2-firmware src/esb.c esb_send_packet(), the 200 ms k_sem_take), and
+    /// it writes the IN after that (src/legacy_usb.c radio thread); so does the PA
+    /// (crazyradio-firmware firmware/src/main.c main loop).
+    pub late_answers: Vec<(u64, Duration)>,
+    /// The dongle takes OUT transfers but never answers with an IN (a hung dongle).
+    pub silent: bool,
     /// RNG seed.
     pub seed: u64,
 }
@@ -63,6 +72,8 @@ impl Default for LinkFaults {
             min_sleep: Duration::ZERO,
             stale_in: Vec::new(),
             start_in_sniffer_mode: false,
+            late_answers: Vec::new(),
+            silent: false,
             seed: 7,
         }
     }
@@ -122,7 +133,8 @@ struct State {
     dongle: Dongle,
     faults: LinkFaults,
     rng: ChaCha8Rng,
-    in_queue: VecDeque<Vec<u8>>,
+    /// IN answers and when they become readable.
+    in_queue: VecDeque<(Duration, Vec<u8>)>,
     in_waker: Option<Waker>,
     abort_gen: u64,
     connected: bool,
@@ -152,7 +164,7 @@ impl SimCrazyradio {
             personality,
             dongle,
             rng: ChaCha8Rng::seed_from_u64(faults.seed),
-            in_queue: faults.stale_in.iter().cloned().collect(),
+            in_queue: faults.stale_in.iter().map(|d| (Duration::ZERO, d.clone())).collect(),
             faults,
             in_waker: None,
             abort_gen: 0,
@@ -365,8 +377,9 @@ impl SimCrazyradio {
                 Some([&[(3 + p.len()) as u8, status(&ack) | if invalid { 4 } else { 0 }, 45][..], &p].concat())
             }
         };
-        if let Some(a) = answer {
-            s.in_queue.push_back(a);
+        let delay = s.faults.late_answers.iter().find(|(n, _)| *n == s.stats.transactions).map(|(_, d)| *d);
+        if let Some(a) = answer.filter(|_| !s.faults.silent) {
+            s.in_queue.push_back((now + delay.unwrap_or_default(), a));
             if let Some(w) = s.in_waker.take() {
                 w.wake();
             }
@@ -441,24 +454,34 @@ impl UsbTransport for SimCrazyradio {
                 s.log.push(UsbOp::BulkIn(e, l));
                 s.abort_gen
             };
-            let data = futures::future::poll_fn(|cx| {
-                let mut s = self.state.borrow_mut();
-                if !s.connected {
-                    return Poll::Ready(Err(TransportError::Disconnected));
+            let data = loop {
+                // Ok(data) when an answer is readable, Err(t) when the next one is readable at t.
+                let next = futures::future::poll_fn(|cx| {
+                    let mut s = self.state.borrow_mut();
+                    if !s.connected {
+                        return Poll::Ready(Err(TransportError::Disconnected));
+                    }
+                    if s.abort_gen != generation {
+                        return Poll::Ready(Err(TransportError::Aborted));
+                    }
+                    if s.dongle.sniffer {
+                        return Poll::Ready(Ok(Ok(vec![0xAA; 40])));
+                    }
+                    match s.in_queue.front() {
+                        Some((t, _)) if *t > self.clock.now() => Poll::Ready(Ok(Err(*t))),
+                        Some(_) => Poll::Ready(Ok(s.in_queue.pop_front().map(|(_, d)| d).ok_or(Duration::ZERO))),
+                        None => {
+                            s.in_waker = Some(cx.waker().clone());
+                            Poll::Pending
+                        }
+                    }
+                })
+                .await?;
+                match next {
+                    Ok(d) => break d,
+                    Err(t) => self.clock.sleep(t.saturating_sub(self.clock.now())).await,
                 }
-                if s.abort_gen != generation {
-                    return Poll::Ready(Err(TransportError::Aborted));
-                }
-                if s.dongle.sniffer {
-                    return Poll::Ready(Ok(vec![0xAA; 40]));
-                }
-                if let Some(d) = s.in_queue.pop_front() {
-                    return Poll::Ready(Ok(d));
-                }
-                s.in_waker = Some(cx.waker().clone());
-                Poll::Pending
-            })
-            .await?;
+            };
             self.transfer_delay().await;
             let mut data = data;
             data.truncate(l);
