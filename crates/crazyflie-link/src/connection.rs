@@ -26,6 +26,9 @@ pub use lhgeo_crazyflie_protocol::safelink::{Downlink, SafelinkHost};
 /// The safelink enable packet, echoed back in the ack by the nRF51.
 pub const SAFELINK_ENABLE: [u8; 3] = lhgeo_crazyflie_protocol::crtp::SAFELINK_ENABLE;
 
+/// Safelink handshake attempts before falling back to the unsafe link (as cflib).
+pub const SAFELINK_TRIES: u32 = 10;
+
 /// Link tuning.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct LinkOptions {
@@ -257,21 +260,30 @@ async fn enable_safelink(
     uri: &RadioUri,
 ) -> Result<bool, LinkError> {
     let start = clock.now();
+    // cflib (cflib/crtp/radiodriver.py, `_enable_safelink` loop) tries exactly 10 times and
+    // then uses the unsafe link. Here acked tries and USB timeouts count towards the 10;
+    // unacked tries (the dongle already retried ARC times) go on until the link timeout,
+    // so an empty channel is "no Crazyflie" rather than an unsafe link to nobody.
     let mut acked = 0;
-    while acked < 10 {
-        let ack = match radio.send_packet(&SAFELINK_ENABLE).await {
-            Ok(a) => a,
-            Err(LinkError::TransferTimeout(_)) => continue,
-            Err(e) => return Err(e),
-        };
-        if ack.received {
-            if ack.payload == SAFELINK_ENABLE {
-                return Ok(true);
+    let mut timeouts = 0;
+    while acked + timeouts < SAFELINK_TRIES {
+        match radio.send_packet(&SAFELINK_ENABLE).await {
+            Ok(ack) if ack.received => {
+                if ack.payload == SAFELINK_ENABLE {
+                    return Ok(true);
+                }
+                acked += 1;
             }
-            acked += 1;
-        } else if clock.now() - start > link_timeout {
-            return Err(LinkError::NoCrazyflie(uri.to_string()));
+            Ok(_) if acked == 0 && clock.now() - start > link_timeout => {
+                return Err(LinkError::NoCrazyflie(uri.to_string()));
+            }
+            Ok(_) => {}
+            Err(LinkError::TransferTimeout(_)) => timeouts += 1,
+            Err(e) => return Err(e),
         }
+    }
+    if acked == 0 {
+        return Err(LinkError::DongleNotAnswering { attempts: timeouts });
     }
     Ok(false)
 }

@@ -45,6 +45,13 @@ pub enum LinkError {
     /// The link was closed (handle dropped or `close` called).
     #[error("link closed")]
     Closed,
+    /// The dongle took every OUT transfer of the safelink handshake but answered none of them
+    /// (each IN timed out): a hung or wedged Crazyradio. Replug it.
+    #[error("the Crazyradio answered none of {attempts} transfers (replug it)")]
+    DongleNotAnswering {
+        /// Transfers tried.
+        attempts: u32,
+    },
     /// Nothing answered on this URI.
     #[error("no Crazyflie answers on {0}")]
     NoCrazyflie(String),

@@ -4,11 +4,12 @@
 
 use std::time::Duration;
 
+use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
 use lhgeo_crazyflie_link::proto::{Datarate, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, RadioPersonality, Sim, SimOptions};
-use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkOptions, LinkUri, VirtualClock};
+use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -89,5 +90,24 @@ fn slow_bulk_in_desync_late_dongle_answers_neither_lose_nor_duplicate_uplink_pac
         let (host, delivered, ok) = write_params_through(faults, link);
         assert_eq!(host, delivered, "uplink packets confirmed vs received, answers {delay:?} late");
         assert!(ok, "param values after late answers of {delay:?}");
+    }
+}
+
+#[test]
+fn unbounded_safelink_enable_a_silent_dongle_fails_after_ten_tries() {
+    let clock = VirtualClock::new();
+    let faults = LinkFaults { silent: true, ..Default::default() };
+    let s = Sim::new(clock.shared(), SimOptions { faults, ..Default::default() });
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let c = clock.clone();
+    let r = clock.run(async move {
+        let open = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default());
+        timeout(&c, Duration::from_secs(120), open).await
+    });
+    match r {
+        Some(Err(LinkError::DongleNotAnswering { attempts })) => assert_eq!(attempts, 10),
+        Some(Err(e)) => panic!("wrong error {e}"),
+        Some(Ok(_)) => panic!("opened a link through a silent dongle"),
+        None => panic!("open still running after 120 s"),
     }
 }
