@@ -20,7 +20,11 @@ use futures::channel::oneshot;
 use futures::future::LocalBoxFuture;
 use futures::stream::LocalBoxStream;
 use futures::{FutureExt, StreamExt};
+use lhgeo_crazyflie_protocol::crtp::platform::{self, VersionCommand, VersionReply};
+use lhgeo_crazyflie_protocol::crtp::CrtpPacket;
+pub use lhgeo_crazyflie_protocol::crtp::{Feature, ProtocolVersion};
 use lhgeo_crazyflie_protocol::localization::MatchedAngleStreamPacket;
+use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogData, LogType, LogVar};
 use lhgeo_geometry::SystemType;
 
 use crate::clock::{timeout, SharedClock};
@@ -304,6 +308,38 @@ pub struct ParamUpdate {
     pub value: Value,
 }
 
+/// One data packet of a [`Crazyflie::log_stream`] block.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogRecord {
+    /// Clock time of arrival.
+    pub time: Duration,
+    /// Firmware timestamp, ms (24 bits, wraps after about 4.7 h).
+    pub timestamp_ms: u32,
+    /// The variables' values, in the order asked for.
+    pub values: Vec<f64>,
+}
+
+/// Deletes its log block when the stream that owns it is dropped, so finished streams do not
+/// use up the firmware's 16 blocks (crazyflie-firmware log.c `LOG_MAX_BLOCKS`).
+struct LogBlockGuard {
+    conn: Connection,
+    block: u8,
+}
+
+impl Drop for LogBlockGuard {
+    fn drop(&mut self) {
+        if let Ok(p) = (LogControl::DeleteBlock { block: self.block }).to_packet() {
+            // Best effort: if the link is gone, so is the need.
+            let _ = self.conn.send(Packet::from(p));
+        }
+    }
+}
+
+// Firmware errno values in log-control replies (newlib errno.h).
+const E2BIG: u8 = 7;
+const ENOEXEC: u8 = 8;
+const EEXIST: u8 = 17;
+
 /// Lighthouse status bitmaps (bit i = slot i), from a log block.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BsStatus {
@@ -381,7 +417,7 @@ pub struct Crazyflie {
     param_toc: RefCell<Option<Rc<Toc>>>,
     log_toc: RefCell<Option<Rc<Toc>>>,
     memories: RefCell<Option<Vec<MemoryInfo>>>,
-    protocol_version: RefCell<Option<u8>>,
+    protocol_version: RefCell<Option<ProtocolVersion>>,
     next_block: RefCell<u8>,
 }
 
@@ -498,15 +534,47 @@ impl Crazyflie {
         rx
     }
 
-    /// Ask the protocol version and check it (Appendix A.1 step 3).
-    pub async fn init(&self) -> Result<u8, ClientError> {
-        let r = self.req(port::PLATFORM, 1, vec![0x00], 1).await?;
-        let v = *r.data.get(1).ok_or(ClientError::Malformed("protocol version"))?;
-        if lhgeo_crazyflie_protocol::crtp::platform::check_protocol_version(v).is_err() {
+    /// Ask the CRTP protocol version and check it (Appendix A.1 step 3). The version gates
+    /// the features that came later ([`ProtocolVersion::supports`]); the client picks the
+    /// message each firmware understands.
+    pub async fn init(&self) -> Result<ProtocolVersion, ClientError> {
+        let r = self.request_packet(VersionCommand::GetProtocolVersion.request(), 1).await?;
+        let VersionReply::ProtocolVersion(v) =
+            VersionReply::decode(&r.data).map_err(|_| ClientError::Malformed("protocol version"))?
+        else {
+            return Err(ClientError::Malformed("protocol version"));
+        };
+        if platform::check_protocol_version(v).is_err() {
             return Err(ClientError::ProtocolVersionNotSupported { min: MIN_PROTOCOL_VERSION, found: v });
         }
-        *self.protocol_version.borrow_mut() = Some(v);
-        Ok(v)
+        *self.protocol_version.borrow_mut() = Some(ProtocolVersion(v));
+        Ok(ProtocolVersion(v))
+    }
+
+    /// The protocol version, asking the Crazyflie if [`Crazyflie::init`] was not called yet.
+    pub async fn protocol(&self) -> Result<ProtocolVersion, ClientError> {
+        let known = *self.protocol_version.borrow();
+        match known {
+            Some(v) => Ok(v),
+            None => self.init().await,
+        }
+    }
+
+    /// `Err(Unsupported)` unless this firmware has `feature`.
+    pub async fn require(&self, feature: Feature) -> Result<(), ClientError> {
+        let v = self.protocol().await?;
+        if v.supports(feature) {
+            Ok(())
+        } else {
+            Err(ClientError::Unsupported { feature, found: v.get() })
+        }
+    }
+
+    /// Send a codec-built packet, wait for the reply on the same port and channel that starts
+    /// with the request's first `prefix_len` bytes (resent as configured).
+    async fn request_packet(&self, p: CrtpPacket, prefix_len: usize) -> Result<Packet, ClientError> {
+        let (port, channel) = (p.port().get(), p.channel().get());
+        self.req(port, channel, p.into_data(), prefix_len).await
     }
 
     /// Firmware version string, e.g. "2026.08" (platform 13:1 `[0x01]`).
@@ -989,64 +1057,91 @@ impl Crazyflie {
             .boxed_local())
     }
 
-    /// Create and start a log block with the Lighthouse status bitmaps
-    /// (radio spec §6.6), sending one [`BsStatus`] per `period`.
-    pub async fn bs_status_stream(&self, period: Duration) -> Result<LocalBoxStream<'static, BsStatus>, ClientError> {
+    /// One log-control request (5:1) and its `[cmd, block, result]` reply.
+    async fn log_control(&self, c: &LogControl) -> Result<LogControlReply, ClientError> {
+        let p = c.to_packet().map_err(|_| ClientError::Malformed("log control request"))?;
+        let prefix = if matches!(c, LogControl::Reset) { 1 } else { 2 };
+        let r = self.request_packet(p, prefix).await?;
+        LogControlReply::decode(&r.data).map_err(|_| ClientError::Malformed("log control reply"))
+    }
+
+    /// Log `vars` (`group.name`, from the log TOC) every `period`: creates a log block, starts
+    /// it and yields one [`LogRecord`] per data packet. The block is deleted when the stream is
+    /// dropped. The start request is the one the firmware knows: START_BLOCK_V2 (ms) from
+    /// protocol 8, else START_BLOCK (10 ms units, 10 ms..2.55 s); an ENOEXEC answer to V2 is
+    /// retried as V1 (crazyflie-firmware log.c logControlProcess() answers unknown commands so).
+    pub async fn log_stream(
+        &self,
+        vars: &[&str],
+        period: Duration,
+    ) -> Result<LocalBoxStream<'static, LogRecord>, ClientError> {
         let toc = self.log_toc(&NoTocCache, &mut |_| {}).await?;
-        let block = {
+        let mut block_vars = Vec::with_capacity(vars.len());
+        for &name in vars {
+            let it = toc.get(name).ok_or_else(|| ClientError::NotFound(name.to_string()))?;
+            let ty = LogType::from_code(it.type_byte & 0x0F).map_err(|_| ClientError::Malformed("log type"))?;
+            block_vars.push(LogVar { id: it.id, ty });
+        }
+        let id = {
             let mut b = self.next_block.borrow_mut();
-            *b = b.wrapping_add(1);
+            *b = b.wrapping_add(1).max(1);
             *b
         };
-        let mut create = vec![0x06, block];
-        let mut types = Vec::new();
-        for name in STATUS_VARS {
-            let it = toc.get(name).ok_or_else(|| ClientError::NotFound(name.to_string()))?;
-            create.push(it.value_type.log_code().ok_or(ClientError::Malformed("log type"))?);
-            create.extend_from_slice(&it.id.to_le_bytes());
-            types.push(it.value_type);
+        let block = LogBlock::new(id, block_vars).map_err(|_| ClientError::LogBlock(E2BIG))?;
+        // A block with this id may be left from an earlier session (ENOENT if not: fine).
+        self.log_control(&LogControl::DeleteBlock { block: id }).await?;
+        for c in block.create_requests() {
+            match self.log_control(&c).await?.result {
+                // EEXIST: our own earlier attempt (its reply was lost on an unsafe link).
+                0 | EEXIST => {}
+                e => return Err(ClientError::LogBlock(e)),
+            }
         }
-        // Blocks survive link loss: a block with this id may be left from an earlier session.
-        self.req(port::LOG, 1, vec![0x02, block], 2).await?;
-        let r = self.req(port::LOG, 1, create, 2).await?;
-        match r.data.get(2) {
-            Some(0) | Some(17) => {} // 17 EEXIST: our own earlier attempt (reply lost on an unsafe link)
-            Some(&e) => return Err(ClientError::LogBlock(e)),
-            None => return Err(ClientError::Malformed("log create")),
+        let rx = self.subscribe(port::LOG, 2, Some(id));
+        let start = LogControl::start(id, period, self.protocol().await?);
+        let mut r = self.log_control(&start).await?;
+        if r.result == ENOEXEC && matches!(start, LogControl::StartBlock { .. }) {
+            r = self.log_control(&LogControl::start_v1(id, period)).await?;
         }
-        let rx = self.subscribe(port::LOG, 2, Some(block));
-        let mut start = vec![0x08, block];
-        start.extend_from_slice(&(period.as_millis().min(u16::MAX as u128) as u16).to_le_bytes());
-        let r = self.req(port::LOG, 1, start, 2).await?;
-        if let Some(&e) = r.data.get(2).filter(|&&e| e != 0) {
-            return Err(ClientError::LogBlock(e));
+        if r.result != 0 {
+            return Err(ClientError::LogBlock(r.result));
         }
         let clock = self.clock.clone();
+        let guard = LogBlockGuard { conn: self.conn.clone(), block: id };
         Ok(rx
             .filter_map(move |p| {
-                let d = &p.data;
-                let s = (|| {
-                    let ts = u32::from_le_bytes([*d.get(1)?, *d.get(2)?, *d.get(3)?, 0]);
-                    let mut off = 4;
-                    let mut vals = Vec::new();
-                    for t in &types {
-                        vals.push(Value::decode_prefix(*t, d.get(off..)?)?.as_f64() as u16);
-                        off += t.size();
-                    }
-                    Some(BsStatus {
+                let _keep = &guard;
+                let rec = LogData::decode(&p.data).ok().and_then(|d| {
+                    let values = block.decode_values(&d).ok()?;
+                    Some(LogRecord {
                         time: clock.now(),
-                        timestamp_ms: ts,
-                        available: vals[0],
-                        receive: vals[1],
-                        active: vals[2],
-                        cal_valid: vals[3],
-                        geo_valid: vals[4],
-                        cal_confirmed: vals[5],
-                        cal_updated: vals[6],
-                        status: vals[7] as u8,
+                        timestamp_ms: d.timestamp_ms,
+                        values: values.iter().map(|v| v.as_f64()).collect(),
                     })
-                })();
-                futures::future::ready(s)
+                });
+                futures::future::ready(rec)
+            })
+            .boxed_local())
+    }
+
+    /// The Lighthouse status bitmaps (radio spec §6.6) every `period`, on [`Crazyflie::log_stream`].
+    pub async fn bs_status_stream(&self, period: Duration) -> Result<LocalBoxStream<'static, BsStatus>, ClientError> {
+        let records = self.log_stream(&STATUS_VARS, period).await?;
+        Ok(records
+            .map(|r| {
+                let v = |i: usize| r.values.get(i).copied().unwrap_or(0.0) as u16;
+                BsStatus {
+                    time: r.time,
+                    timestamp_ms: r.timestamp_ms,
+                    available: v(0),
+                    receive: v(1),
+                    active: v(2),
+                    cal_valid: v(3),
+                    geo_valid: v(4),
+                    cal_confirmed: v(5),
+                    cal_updated: v(6),
+                    status: v(7) as u8,
+                }
             })
             .boxed_local())
     }

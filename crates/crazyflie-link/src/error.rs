@@ -136,6 +136,14 @@ pub enum ClientError {
         /// Read back.
         found: u8,
     },
+    /// This firmware does not have `feature` (its protocol version is older).
+    #[error("{} needs Crazyflie firmware {} or newer (protocol {}); this one has protocol {found}", feature.name(), feature.first_release(), feature.min_protocol())]
+    Unsupported {
+        /// What was asked for.
+        feature: lhgeo_crazyflie_protocol::crtp::Feature,
+        /// Protocol version of the Crazyflie.
+        found: u8,
+    },
     /// The log block could not be created.
     #[error("log block: errno {0}")]
     LogBlock(u8),

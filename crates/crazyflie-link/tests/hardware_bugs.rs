@@ -4,11 +4,12 @@
 
 use std::time::Duration;
 
+use futures::StreamExt;
 use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
 use lhgeo_crazyflie_link::proto::{Datarate, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, RadioPersonality, Sim, SimOptions};
+use lhgeo_crazyflie_link::sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
 use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
@@ -25,7 +26,7 @@ fn connect_and_init(sim: &Sim, clock: &VirtualClock, uri: &str) -> Result<u8, St
             .map_err(|e| e.to_string())?;
         let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
         let v = run_until(driver, cf.init()).await.map_err(|e| e.to_string())?.map_err(|e| e.to_string())?;
-        Ok(v)
+        Ok(v.get())
     })
 }
 
@@ -109,5 +110,32 @@ fn unbounded_safelink_enable_a_silent_dongle_fails_after_ten_tries() {
         Some(Err(e)) => panic!("wrong error {e}"),
         Some(Ok(_)) => panic!("opened a link through a silent dongle"),
         None => panic!("open still running after 120 s"),
+    }
+}
+
+#[test]
+fn log_start_v2_on_old_firmware_status_stream_falls_back_to_v1_with_10ms_units() {
+    for release in FirmwareRelease::ALL {
+        let clock = VirtualClock::new();
+        let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::release(release));
+        let c = clock.clone();
+        let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+        let (version, times) = clock.run(async {
+            let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+            run_until(driver, async {
+                let v = cf.init().await.unwrap();
+                let stream = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();
+                let statuses: Vec<_> = stream.take(5).collect().await;
+                (v, statuses.iter().map(|s| s.timestamp_ms).collect::<Vec<_>>())
+            })
+            .await
+            .unwrap()
+        });
+        assert_eq!(version.get(), release.protocol(), "the [0x00, i32] reply of {release:?}");
+        assert_eq!(times.len(), 5, "{release:?}");
+        for w in times.windows(2) {
+            assert_eq!(w[1] - w[0], 100, "status period on {release:?}: {times:?}");
+        }
     }
 }

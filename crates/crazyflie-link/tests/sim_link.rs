@@ -6,7 +6,7 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use futures::StreamExt;
-use lhgeo_crazyflie_link::client::{MemoryTocCache, Progress, SystemTypeChange, WipeAcknowledged};
+use lhgeo_crazyflie_link::client::{MemoryTocCache, Progress, ProtocolVersion, SystemTypeChange, WipeAcknowledged};
 use lhgeo_crazyflie_link::connection::{self, run_until, LinkKind};
 use lhgeo_crazyflie_link::proto::{GeometryRecord, Value};
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
@@ -56,7 +56,7 @@ fn thirty_percent_loss_both_ways_toc_angles_geometry_persist_without_dup_or_loss
         let (cf, driver) = connect(&sim, &c).await.expect("connect");
         assert_eq!(cf.connection().kind(), LinkKind::RadioSafelink);
         run_until(driver, async {
-            assert_eq!(cf.init().await.unwrap(), 12);
+            assert_eq!(cf.init().await.unwrap().get(), 12);
             let mut calls = Vec::new();
             let toc = cf.param_toc(&cache, &mut |p: Progress| calls.push(p)).await.unwrap();
             // Angle stream for one virtual second.
@@ -296,7 +296,7 @@ fn direct_usb_link_runs_the_same_client() {
                 .unwrap();
         let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
         run_until(driver, async {
-            assert_eq!(cf.init().await.unwrap(), 12);
+            assert_eq!(cf.init().await.unwrap().get(), 12);
             let data = cf.mem_read(0, 0x0F0, 40, &mut |_| {}).await.unwrap();
             assert_eq!(data, (0xF0..0x118u32).map(|a| (a & 0xFF) as u8).collect::<Vec<_>>());
             cf.store_system(&[(2, geometry(2))].into_iter().collect(), &BTreeMap::new()).await.unwrap();
@@ -348,7 +348,7 @@ fn stale_in_and_sniffer_mode_are_cleared_on_open() {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, cf.init()).await
     });
-    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(v, Ok(Ok(ProtocolVersion(12))));
     assert_eq!(sim.radio.inline_mode(), 2);
     let _ = Rc::new(());
 }
@@ -397,7 +397,7 @@ fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
         let (cf, driver) = connect_uri(&sim, &c, "radio://0/110/2M/E7E7E7E7E7").await.unwrap();
         run_until(driver, cf.init()).await
     });
-    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(v, Ok(Ok(ProtocolVersion(12))));
 }
 
 async fn connect_uri(
@@ -555,7 +555,7 @@ fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured()
                 .unwrap();
         run_until(driver, cf.init()).await
     });
-    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(v, Ok(Ok(ProtocolVersion(12))));
     assert_eq!(sim.radio.channel(), 80);
 }
 

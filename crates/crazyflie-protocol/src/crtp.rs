@@ -255,6 +255,73 @@ impl TryFrom<&[u8]> for CrtpPacket {
     }
 }
 
+/// A Crazyflie's CRTP protocol version (from [`platform::VersionReply::ProtocolVersion`]) and
+/// the features it gates. Each feature needs the version that added it to the firmware.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct ProtocolVersion(pub u8);
+
+impl ProtocolVersion {
+    /// The number.
+    pub fn get(self) -> u8 {
+        self.0
+    }
+
+    /// `true` if this firmware has `feature`.
+    pub fn supports(self, feature: Feature) -> bool {
+        self.0 >= feature.min_protocol()
+    }
+}
+
+/// Messages that not every supported firmware understands.
+///
+/// | Feature | Protocol | First release | Firmware |
+/// |---|---|---|---|
+/// | [`Feature::LogStartV2`] | 8 | 2024.10 | `log.c` logControlProcess(), `CONTROL_START_BLOCK_V2` |
+/// | [`Feature::MatchedAngleStream`] | 10 | 2025.09 | `crtp_localization_service.c`, `LH_MATCHED_ANGLE_STREAM` |
+/// | [`Feature::ParamMiscGetSet`] | 11 | 2026.04 | `param_logic.c`, misc commands 0x07/0x08 |
+///
+/// Everything else this crate builds works from protocol [`MIN_PROTOCOL_VERSION`] (TOC v2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum Feature {
+    /// Log START_BLOCK_V2 (0x08, period as u16 ms); older firmware answers ENOEXEC and only
+    /// knows START_BLOCK (0x03, period in 10 ms units as u8).
+    LogStartV2,
+    /// The Lighthouse matched angle stream (localization type 12, `locSrv.enLhMtchStm`).
+    MatchedAngleStream,
+    /// Param misc GET/SET by id with extended types (0x07/0x08).
+    ParamMiscGetSet,
+}
+
+impl Feature {
+    /// The first CRTP protocol version with this feature.
+    pub fn min_protocol(self) -> u8 {
+        match self {
+            Feature::LogStartV2 => 8,
+            Feature::MatchedAngleStream => 10,
+            Feature::ParamMiscGetSet => 11,
+        }
+    }
+
+    /// The first crazyflie-firmware release with this feature.
+    pub fn first_release(self) -> &'static str {
+        match self {
+            Feature::LogStartV2 => "2024.10",
+            Feature::MatchedAngleStream => "2025.09",
+            Feature::ParamMiscGetSet => "2026.04",
+        }
+    }
+
+    /// A short description for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Feature::LogStartV2 => "log blocks with ms periods",
+            Feature::MatchedAngleStream => "the matched angle stream",
+            Feature::ParamMiscGetSet => "extended param get/set",
+        }
+    }
+}
+
 /// Platform port (13) version channel (1) requests.
 pub mod platform {
     use super::{Channel, CrtpPacket, Port};
@@ -268,7 +335,8 @@ pub mod platform {
     #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
     #[repr(u8)]
     pub enum VersionCommand {
-        /// `[0x00]` → `[0x00, protocol_version]`.
+        /// `[0x00]` → `[0x00, protocol_version: i32 LE]` (5 bytes; crazyflie-firmware
+        /// src/modules/src/platformservice.c versionCommandProcess() writes an `int`).
         GetProtocolVersion = 0x00,
         /// `[0x01]` → `[0x01, ASCII firmware version]`.
         GetFirmwareVersion = 0x01,
@@ -335,7 +403,14 @@ pub mod platform {
             };
             match cmd {
                 0x00 => {
-                    let v = r.u8()?;
+                    let raw = r.u32()?;
+                    r.finish()?;
+                    let v = u8::try_from(raw as i32).map_err(|_| ProtocolError::OutOfRange {
+                        what: "CRTP protocol version",
+                        value: u64::from(raw),
+                        min: 0,
+                        max: 255,
+                    })?;
                     Ok(VersionReply::ProtocolVersion(v))
                 }
                 0x01 => Ok(VersionReply::FirmwareVersion(text(&mut r)?)),
@@ -347,7 +422,11 @@ pub mod platform {
         /// Encodes the reply payload (simulator side); strings are cut to fit 30 bytes.
         pub fn encode(&self) -> Vec<u8> {
             match self {
-                VersionReply::ProtocolVersion(v) => vec![0x00, *v],
+                VersionReply::ProtocolVersion(v) => {
+                    let mut b = vec![0x00];
+                    b.extend_from_slice(&i32::from(*v).to_le_bytes());
+                    b
+                }
                 VersionReply::FirmwareVersion(s) | VersionReply::DeviceType(s) => {
                     let cmd = if matches!(self, VersionReply::FirmwareVersion(_)) { 0x01 } else { 0x02 };
                     let mut v = vec![cmd];
@@ -424,6 +503,16 @@ mod tests {
     }
 
     #[test]
+    fn feature_gates_follow_the_firmware_releases() {
+        // 2023.11 = protocol 7, 2024.10 = 8, 2025.09 = 10, 2026.04 = 12 (crtp.h CRTP_PROTOCOL_VERSION).
+        let (v7, v8, v10, v12) = (ProtocolVersion(7), ProtocolVersion(8), ProtocolVersion(10), ProtocolVersion(12));
+        assert!(!v7.supports(Feature::LogStartV2) && v8.supports(Feature::LogStartV2));
+        assert!(!v8.supports(Feature::MatchedAngleStream) && v10.supports(Feature::MatchedAngleStream));
+        assert!(!v10.supports(Feature::ParamMiscGetSet) && v12.supports(Feature::ParamMiscGetSet));
+        assert_eq!(Feature::MatchedAngleStream.first_release(), "2025.09");
+    }
+
+    #[test]
     fn port_channel_validation() {
         assert!(Port::new(15).is_ok());
         assert!(Port::new(16).is_err());
@@ -434,7 +523,11 @@ mod tests {
     #[test]
     fn platform_version_vectors() {
         assert_eq!(VersionCommand::GetProtocolVersion.request().to_bytes(), vec![0xD1, 0x00]);
-        assert_eq!(VersionReply::decode(&[0x00, 12]).unwrap(), VersionReply::ProtocolVersion(12));
+        // The firmware's reply is [0x00, int32 LE].
+        assert_eq!(VersionReply::decode(&[0x00, 12, 0, 0, 0]).unwrap(), VersionReply::ProtocolVersion(12));
+        assert_eq!(VersionReply::ProtocolVersion(7).encode(), vec![0x00, 7, 0, 0, 0]);
+        assert!(VersionReply::decode(&[0x00, 12]).is_err());
+        assert!(VersionReply::decode(&[0x00, 0xFF, 0xFF, 0xFF, 0xFF]).is_err());
         assert_eq!(VersionReply::decode(b"\x012026.08").unwrap(), VersionReply::FirmwareVersion("2026.08".into()));
         assert_eq!(VersionReply::decode(b"\x02CF21").unwrap(), VersionReply::DeviceType("CF21".into()));
         for r in [

@@ -98,7 +98,7 @@ mod tests {
         assert!(matches!(dec(&[0x51, 0x05, 0, 0]), Incoming::LogControl(_)));
         assert!(matches!(dec(&[0x52, 1, 0, 0, 0, 7]), Incoming::LogData(LogData { block: 1, .. })));
         assert_eq!(dec(&[0x61, 0x0B, 1]), Incoming::Localization(LocPacket::PersistReply(PersistReply { result: 1 })));
-        assert_eq!(dec(&[0xD1, 0x00, 12]), Incoming::Platform(VersionReply::ProtocolVersion(12)));
+        assert_eq!(dec(&[0xD1, 0x00, 12, 0, 0, 0]), Incoming::Platform(VersionReply::ProtocolVersion(12)));
         assert!(matches!(dec(&[0xF3]), Incoming::Other(_)));
         assert!(matches!(dec(&[0x60, 1, 2]), Incoming::Other(_)));
         assert!(Incoming::decode(&CrtpPacket::try_from(&[0x61][..]).unwrap()).is_err());

@@ -8,7 +8,8 @@
 //! | 1 | `[0x05]` RESET | `[0x05, 0, result]` |
 //! | 1 | `[0x06, block, (type:u8, id:u16)…]` CREATE_BLOCK_V2 | `[0x06, block, result]` |
 //! | 1 | `[0x07, block, (type:u8, id:u16)…]` APPEND_BLOCK_V2 | `[0x07, block, result]` |
-//! | 1 | `[0x08, block, period_ms:u16]` START_BLOCK_V2 | `[0x08, block, result]` |
+//! | 1 | `[0x08, block, period_ms:u16]` START_BLOCK_V2 (protocol ≥ 8) | `[0x08, block, result]` |
+//! | 1 | `[0x03, block, period_10ms:u8]` START_BLOCK (all versions) | `[0x03, block, result]` |
 //! | 1 | `[0x04, block]` STOP_BLOCK | `[0x04, block, result]` |
 //! | 1 | `[0x02, block]` DELETE_BLOCK | `[0x02, block, result]` |
 //! | 2 | — | `[block, timestamp_ms:u24, values…]` in variable order |
@@ -372,6 +373,8 @@ pub struct LogVar {
 pub enum LogCommand {
     /// 0x02 DELETE_BLOCK.
     DeleteBlock = 0x02,
+    /// 0x03 START_BLOCK (period in 10 ms units, u8): the only start before protocol 8.
+    StartBlockV1 = 0x03,
     /// 0x04 STOP_BLOCK.
     StopBlock = 0x04,
     /// 0x05 RESET (delete all blocks).
@@ -403,7 +406,16 @@ pub enum LogControl {
         /// Variables.
         vars: Vec<LogVar>,
     },
-    /// Start `block` with a period in ms.
+    /// START_BLOCK (0x03): start `block` with a period in 10 ms units (firmware log.c
+    /// logControlProcess(): `p.data[2]*10`). Every firmware knows it.
+    StartBlockV1 {
+        /// Block id.
+        block: u8,
+        /// Period in units of 10 ms (0 is not a valid period).
+        period_10ms: u8,
+    },
+    /// START_BLOCK_V2 (0x08): start `block` with a period in ms (protocol ≥ 8,
+    /// [`crate::crtp::Feature::LogStartV2`]).
     StartBlock {
         /// Block id.
         block: u8,
@@ -423,6 +435,27 @@ pub enum LogControl {
 }
 
 impl LogControl {
+    /// The start request this firmware understands: START_BLOCK_V2 with the period in ms from
+    /// protocol 8, else START_BLOCK with the period rounded to 10 ms units (1..=255, i.e.
+    /// 10 ms to 2.55 s), as cflib does for every firmware (cflib/crazyflie/log.py).
+    pub fn start(block: u8, period: std::time::Duration, protocol: crate::crtp::ProtocolVersion) -> LogControl {
+        if protocol.supports(crate::crtp::Feature::LogStartV2) {
+            Self::start_v2(block, period)
+        } else {
+            Self::start_v1(block, period)
+        }
+    }
+
+    /// START_BLOCK_V2 with the period in ms (1..=65535).
+    pub fn start_v2(block: u8, period: std::time::Duration) -> LogControl {
+        LogControl::StartBlock { block, period_ms: period.as_millis().clamp(1, u128::from(u16::MAX)) as u16 }
+    }
+
+    /// START_BLOCK with the period in 10 ms units, rounded (1..=255).
+    pub fn start_v1(block: u8, period: std::time::Duration) -> LogControl {
+        LogControl::StartBlockV1 { block, period_10ms: ((period.as_millis() + 5) / 10).clamp(1, 255) as u8 }
+    }
+
     /// The command code.
     pub fn command(&self) -> LogCommand {
         match self {
@@ -430,6 +463,7 @@ impl LogControl {
             LogControl::CreateBlock { .. } => LogCommand::CreateBlock,
             LogControl::AppendBlock { .. } => LogCommand::AppendBlock,
             LogControl::StartBlock { .. } => LogCommand::StartBlock,
+            LogControl::StartBlockV1 { .. } => LogCommand::StartBlockV1,
             LogControl::StopBlock { .. } => LogCommand::StopBlock,
             LogControl::DeleteBlock { .. } => LogCommand::DeleteBlock,
         }
@@ -456,6 +490,7 @@ impl LogControl {
                 let [a, b] = period_ms.to_le_bytes();
                 vec![cmd, *block, a, b]
             }
+            LogControl::StartBlockV1 { block, period_10ms } => vec![cmd, *block, *period_10ms],
             LogControl::StopBlock { block } | LogControl::DeleteBlock { block } => vec![cmd, *block],
         })
     }
@@ -491,6 +526,10 @@ impl LogControl {
             0x08 => {
                 let block = r.u8()?;
                 LogControl::StartBlock { block, period_ms: r.u16()? }
+            }
+            0x03 => {
+                let block = r.u8()?;
+                LogControl::StartBlockV1 { block, period_10ms: r.u8()? }
             }
             0x04 => LogControl::StopBlock { block: r.u8()? },
             0x02 => LogControl::DeleteBlock { block: r.u8()? },
@@ -540,6 +579,7 @@ impl LogControlReply {
             LogControl::CreateBlock { block, .. }
             | LogControl::AppendBlock { block, .. }
             | LogControl::StartBlock { block, .. }
+            | LogControl::StartBlockV1 { block, .. }
             | LogControl::StopBlock { block }
             | LogControl::DeleteBlock { block } => *block,
         };
@@ -794,6 +834,23 @@ impl LighthouseStatus {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn start_request_follows_the_protocol_version() {
+        use crate::crtp::ProtocolVersion;
+        use std::time::Duration;
+        let p = |c: LogControl| c.encode().unwrap();
+        // 2023.11 (protocol 7) only knows 0x03 with the period in 10 ms units.
+        assert_eq!(p(LogControl::start(4, Duration::from_millis(100), ProtocolVersion(7))), vec![0x03, 4, 10]);
+        assert_eq!(p(LogControl::start(4, Duration::from_millis(25), ProtocolVersion(7))), vec![0x03, 4, 3]);
+        assert_eq!(p(LogControl::start(4, Duration::from_secs(10), ProtocolVersion(7))), vec![0x03, 4, 255]);
+        assert_eq!(p(LogControl::start(4, Duration::from_millis(1), ProtocolVersion(7))), vec![0x03, 4, 1]);
+        // 2024.10 (protocol 8) and later: 0x08 with u16 ms.
+        assert_eq!(p(LogControl::start(4, Duration::from_millis(25), ProtocolVersion(8))), vec![0x08, 4, 25, 0]);
+        assert_eq!(LogControl::decode(&[0x03, 4, 10]).unwrap(), LogControl::StartBlockV1 { block: 4, period_10ms: 10 });
+        assert!(LogControlReply { command: 0x03, block: 4, result: 0 }
+            .answers(&LogControl::StartBlockV1 { block: 4, period_10ms: 10 }));
+    }
     use crate::lighthouse::STATUS_LOG_VARS;
 
     #[test]
@@ -859,6 +916,7 @@ mod tests {
             ),
             (LogControl::AppendBlock { block: 1, vars: vars[..1].to_vec() }, vec![0x07, 1, 0x02, 0x02, 0x01]),
             (LogControl::StartBlock { block: 1, period_ms: 200 }, vec![0x08, 1, 200, 0]),
+            (LogControl::StartBlockV1 { block: 1, period_10ms: 10 }, vec![0x03, 1, 10]),
             (LogControl::StopBlock { block: 1 }, vec![0x04, 1]),
             (LogControl::DeleteBlock { block: 1 }, vec![0x02, 1]),
         ];

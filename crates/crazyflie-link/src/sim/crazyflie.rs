@@ -12,9 +12,13 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use lhgeo_crazyflie_protocol::crtp::platform::{VersionCommand, VersionReply};
+use lhgeo_crazyflie_protocol::crtp::{Feature, ProtocolVersion};
+use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogType, LogValue, LogVar};
+
 use crate::proto::{
     calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt,
-    ValueType, ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
+    ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
     MEM_TYPE_TESTER,
 };
 
@@ -89,6 +93,62 @@ impl Scene {
     }
 }
 
+/// A crazyflie-firmware release the simulated Crazyflie behaves as: its CRTP protocol
+/// version (src/modules/interface/crtp.h `CRTP_PROTOCOL_VERSION` at each tag) decides which
+/// messages it understands (see [`lhgeo_crazyflie_protocol::crtp::Feature`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum FirmwareRelease {
+    /// 2023.11, protocol 7: no START_BLOCK_V2, no matched stream.
+    R2023_11,
+    /// 2024.10, protocol 8: START_BLOCK_V2, no matched stream.
+    R2024_10,
+    /// 2025.09, protocol 10: matched stream.
+    R2025_09,
+    /// 2026.08, protocol 12 (the default).
+    R2026_08,
+}
+
+impl FirmwareRelease {
+    /// Every release, oldest first.
+    pub const ALL: [FirmwareRelease; 4] =
+        [FirmwareRelease::R2023_11, FirmwareRelease::R2024_10, FirmwareRelease::R2025_09, FirmwareRelease::R2026_08];
+
+    /// CRTP protocol version of the release.
+    pub fn protocol(self) -> u8 {
+        match self {
+            FirmwareRelease::R2023_11 => 7,
+            FirmwareRelease::R2024_10 => 8,
+            FirmwareRelease::R2025_09 => 10,
+            FirmwareRelease::R2026_08 => 12,
+        }
+    }
+
+    /// The version string the platform port reports.
+    pub fn version(self) -> &'static str {
+        match self {
+            FirmwareRelease::R2023_11 => "2023.11",
+            FirmwareRelease::R2024_10 => "2024.10",
+            FirmwareRelease::R2025_09 => "2025.09",
+            FirmwareRelease::R2026_08 => "2026.08",
+        }
+    }
+}
+
+impl CrazyflieOptions {
+    /// The default Crazyflie running `release`.
+    pub fn release(release: FirmwareRelease) -> CrazyflieOptions {
+        CrazyflieOptions {
+            protocol_version: release.protocol(),
+            firmware_version: release.version().to_string(),
+            ..Default::default()
+        }
+    }
+
+    fn supports(&self, feature: Feature) -> bool {
+        ProtocolVersion(self.protocol_version).supports(feature)
+    }
+}
+
 /// Configuration of the simulated Crazyflie.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CrazyflieOptions {
@@ -98,8 +158,11 @@ pub struct CrazyflieOptions {
     pub datarate: Datarate,
     /// Address it listens on.
     pub address: [u8; 5],
-    /// CRTP protocol version reported.
+    /// CRTP protocol version reported; it also gates the messages understood (START_BLOCK_V2
+    /// from 8, the matched stream from 10). See [`CrazyflieOptions::release`].
     pub protocol_version: u8,
+    /// Firmware version string reported.
+    pub firmware_version: String,
     /// Lighthouse deck present (else no Lighthouse memory, no angles).
     pub lighthouse_deck: bool,
     /// Base-station slots N (firmware `CONFIG_DECK_LIGHTHOUSE_MAX_N_BS`, 2–16).
@@ -137,6 +200,7 @@ impl Default for CrazyflieOptions {
             datarate: Datarate::R2M,
             address: [0xE7; 5],
             protocol_version: 12,
+            firmware_version: "2026.08".to_string(),
             lighthouse_deck: true,
             slots: 4,
             tx_queue: 16,
@@ -182,14 +246,14 @@ struct Param {
     value: Value,
 }
 
-struct LogVar {
+struct LogTocVar {
     group: &'static str,
     name: &'static str,
     code: u8,
 }
 
 struct Block {
-    vars: Vec<u16>,
+    def: LogBlock,
     period: Option<Duration>,
     due: Duration,
 }
@@ -202,7 +266,7 @@ pub struct SimCrazyflie {
     pub stats: CrazyflieStats,
     rng: ChaCha8Rng,
     params: Vec<Param>,
-    log_vars: Vec<LogVar>,
+    log_vars: Vec<LogTocVar>,
     blocks: BTreeMap<u8, Block>,
     /// RAM geometry records (52-byte C structs), by slot.
     geo_ram: Vec<[u8; LH_GEO_STRUCT]>,
@@ -235,16 +299,28 @@ pub struct SimCrazyflie {
 
 const PARAM_U8: u8 = 0x08 | param_flags::CORE;
 
+// Firmware errno values (newlib errno.h) used in replies.
+const ENOENT: u8 = 2;
+const E2BIG: u8 = 7;
+const ENOEXEC: u8 = 8;
+const EEXIST: u8 = 17;
+
 impl SimCrazyflie {
     /// Boot a Crazyflie (loads flash, which starts empty).
     pub fn new(opts: CrazyflieOptions) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
         let n = opts.slots as usize;
-        let mut params = vec![
-            Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) },
-            Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
-            Param { group: "locSrv", name: "maxTimeLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(25) },
-            Param { group: "locSrv", name: "minBsLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(2) },
+        let mut params =
+            vec![Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) }];
+        if opts.supports(Feature::MatchedAngleStream) {
+            // crtp_localization_service.c: the params and their defaults (25 ms, 2 stations).
+            params.extend([
+                Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
+                Param { group: "locSrv", name: "maxTimeLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(25) },
+                Param { group: "locSrv", name: "minBsLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(2) },
+            ]);
+        }
+        params.extend([
             Param { group: "lighthouse", name: "systemType".into(), type_byte: PARAM_U8, value: Value::U8(2) },
             Param { group: "lighthouse", name: "bsCalibReset".into(), type_byte: PARAM_U8, value: Value::U8(0) },
             Param {
@@ -271,7 +347,7 @@ impl SimCrazyflie {
                 type_byte: 0x09 | param_flags::READ_ONLY,
                 value: Value::U16(0),
             },
-        ];
+        ]);
         for i in 0..opts.filler_params {
             params.push(Param {
                 group: "sim",
@@ -282,10 +358,10 @@ impl SimCrazyflie {
         }
         let log_vars = ["bsAvailable", "bsReceive", "bsActive", "bsCalVal", "bsGeoVal", "bsCalCon", "bsCalUd"]
             .into_iter()
-            .map(|name| LogVar { group: "lighthouse", name, code: 2 | 0x20 })
+            .map(|name| LogTocVar { group: "lighthouse", name, code: 2 | 0x20 })
             .chain([
-                LogVar { group: "lighthouse", name: "status", code: 1 | 0x20 },
-                LogVar { group: "pm", name: "vbat", code: 7 },
+                LogTocVar { group: "lighthouse", name: "status", code: 1 | 0x20 },
+                LogTocVar { group: "pm", name: "vbat", code: 7 },
             ])
             .collect();
         let mut cf = SimCrazyflie {
@@ -462,12 +538,18 @@ impl SimCrazyflie {
     fn handle(&mut self, p: Packet) {
         let d = p.data.clone();
         match (p.port, p.channel) {
-            (port::PLATFORM, 1) => match d.first() {
-                Some(0) => self.reply(13, 1, vec![0, self.opts.protocol_version]),
-                Some(1) => self.reply(13, 1, [&[1u8][..], b"2026.08"].concat()),
-                Some(2) => self.reply(13, 1, [&[2u8][..], b"CF21"].concat()),
-                _ => {}
-            },
+            (port::PLATFORM, 1) => {
+                // platformservice.c versionCommandProcess(): the protocol version as an int32.
+                let reply = match VersionCommand::decode_request(&d) {
+                    Ok(VersionCommand::GetProtocolVersion) => VersionReply::ProtocolVersion(self.opts.protocol_version),
+                    Ok(VersionCommand::GetFirmwareVersion) => {
+                        VersionReply::FirmwareVersion(self.opts.firmware_version.clone())
+                    }
+                    Ok(VersionCommand::GetDeviceType) => VersionReply::DeviceType("CF21".into()),
+                    Err(_) => return,
+                };
+                self.tx.push_back(reply.to_packet().to_bytes());
+            }
             (port::LINK, 0) => self.reply(15, 0, d),
             (port::PARAM, c) => self.handle_param(c, &d),
             (port::LOG, c) => self.handle_log(c, &d),
@@ -627,66 +709,73 @@ impl SimCrazyflie {
                 self.reply(5, 0, r);
             }
             (1, Some(&cmd)) => {
+                // log.c logControlProcess(): every command is answered [cmd, block, ret], an
+                // unknown one with ENOEXEC.
                 let block = d.get(1).copied().unwrap_or(0);
-                let res = match cmd {
-                    0x05 => {
+                let res = match LogControl::decode(d) {
+                    Ok(LogControl::Reset) => {
                         self.blocks.clear();
                         0
                     }
-                    0x06 | 0x07 => {
-                        let mut vars = Vec::new();
-                        let mut size = 0;
-                        let mut res = 0;
-                        for op in d[2..].chunks(3) {
-                            let (Some(&t), Some(id)) =
-                                (op.first(), op.get(1..3).map(|b| u16::from_le_bytes([b[0], b[1]])))
-                            else {
-                                res = 22;
-                                break;
-                            };
-                            if self.log_vars.get(id as usize).is_none() {
-                                res = 2;
-                                break;
-                            }
-                            size += ValueType::from_log_code(t).map_or(4, |v| v.size());
-                            vars.push(id);
-                        }
-                        let existing = self.blocks.get(&block).map_or(0, |b| b.vars.len());
-                        if res == 0 && cmd == 0x06 && existing > 0 {
-                            17
-                        } else if res == 0 && size > 26 {
-                            7
-                        } else if res == 0 {
-                            let b = self.blocks.entry(block).or_insert(Block {
-                                vars: Vec::new(),
-                                period: None,
-                                due: Duration::ZERO,
-                            });
-                            b.vars.extend(vars);
-                            0
-                        } else {
-                            res
-                        }
+                    Ok(LogControl::CreateBlock { block, vars }) => self.log_append(block, &vars, true),
+                    Ok(LogControl::AppendBlock { block, vars }) => self.log_append(block, &vars, false),
+                    // START_BLOCK_V2 only exists from protocol 8 (2024.10); older builds fall
+                    // through to ENOEXEC.
+                    Ok(LogControl::StartBlock { .. }) if !self.opts.supports(Feature::LogStartV2) => ENOEXEC,
+                    Ok(LogControl::StartBlock { block, period_ms }) => self.log_start(block, period_ms as u64),
+                    // START_BLOCK: the period byte is in 10 ms units (`p.data[2]*10`).
+                    Ok(LogControl::StartBlockV1 { block, period_10ms }) => {
+                        self.log_start(block, period_10ms as u64 * 10)
                     }
-                    0x08 | 0x03 => match self.blocks.get_mut(&block) {
-                        Some(b) => {
-                            let ms = d.get(2..4).map_or(100, |p| u16::from_le_bytes([p[0], p[1]]) as u64).max(1);
-                            b.period = Some(Duration::from_millis(ms));
-                            b.due = self.now;
-                            0
-                        }
-                        None => 2,
-                    },
-                    0x04 => self.blocks.get_mut(&block).map_or(2, |b| {
+                    Ok(LogControl::StopBlock { block }) => self.blocks.get_mut(&block).map_or(ENOENT, |b| {
                         b.period = None;
                         0
                     }),
-                    0x02 => self.blocks.remove(&block).map_or(2, |_| 0),
-                    _ => return,
+                    Ok(LogControl::DeleteBlock { block }) => self.blocks.remove(&block).map_or(ENOENT, |_| 0),
+                    Err(_) => ENOEXEC,
                 };
-                self.reply(5, 1, vec![cmd, block, res]);
+                self.tx.push_back(LogControlReply { command: cmd, block, result: res }.to_packet().to_bytes());
             }
             _ => {}
+        }
+    }
+
+    /// log.c logCreateBlockV2() / logAppendBlockV2(): ENOENT for an unknown variable, EEXIST
+    /// for creating an existing block, E2BIG past 26 value bytes.
+    fn log_append(&mut self, block: u8, vars: &[LogVar], create: bool) -> u8 {
+        if vars.iter().any(|v| self.log_vars.get(v.id as usize).is_none()) {
+            return ENOENT;
+        }
+        let existing = self.blocks.get(&block).map(|b| b.def.vars().to_vec());
+        if create && existing.is_some() {
+            return EEXIST;
+        }
+        if !create && existing.is_none() {
+            return ENOENT;
+        }
+        let mut all = existing.unwrap_or_default();
+        all.extend(vars.iter().copied());
+        match LogBlock::new(block, all) {
+            Ok(b) => {
+                let entry =
+                    self.blocks.entry(block).or_insert(Block { def: b.clone(), period: None, due: Duration::ZERO });
+                entry.def = b;
+                0
+            }
+            Err(_) => E2BIG,
+        }
+    }
+
+    /// log.c logStartBlock(): ENOENT for an unknown block.
+    fn log_start(&mut self, block: u8, period_ms: u64) -> u8 {
+        let now = self.now;
+        match self.blocks.get_mut(&block) {
+            Some(b) => {
+                b.period = Some(Duration::from_millis(period_ms.max(1)));
+                b.due = now;
+                0
+            }
+            None => ENOENT,
         }
     }
 
@@ -820,31 +909,42 @@ impl SimCrazyflie {
             .fold(0, |m, s| m | (1 << s))
     }
 
-    fn log_value(&self, id: u16) -> Vec<u8> {
+    /// The value of log variable `id` now, in the variable's type.
+    fn log_value(&self, id: u16, ty: LogType) -> LogValue {
         let cal = self.valid_mask(true);
         let geo = self.valid_mask(false);
         let rx = if self.opts.lighthouse_deck { self.receive_mask(self.now) } else { 0 };
         let active = rx & cal & geo;
-        let v: u16 = match id {
-            0 => ((1u32 << self.opts.slots) - 1) as u16,
-            1 => rx,
-            2 => active,
-            3 => cal,
-            4 => geo,
-            5 => self.cal_confirmed,
-            6 => self.cal_updated,
+        let v: f64 = match id {
+            0 => ((1u32 << self.opts.slots) - 1) as f64,
+            1 => rx.into(),
+            2 => active.into(),
+            3 => cal.into(),
+            4 => geo.into(),
+            5 => self.cal_confirmed.into(),
+            6 => self.cal_updated.into(),
+            // lighthouse_position_est.c: 0 not receiving, 1 missing data, 2 estimating.
             7 => {
-                return vec![if active != 0 {
-                    2
+                if active != 0 {
+                    2.0
                 } else if rx != 0 {
-                    1
+                    1.0
                 } else {
-                    0
-                }]
+                    0.0
+                }
             }
-            _ => return 3.7f32.to_le_bytes().to_vec(),
+            _ => 3.7,
         };
-        v.to_le_bytes().to_vec()
+        match ty {
+            LogType::U8 => LogValue::U8(v as u8),
+            LogType::U16 => LogValue::U16(v as u16),
+            LogType::U32 => LogValue::U32(v as u32),
+            LogType::I8 => LogValue::I8(v as i8),
+            LogType::I16 => LogValue::I16(v as i16),
+            LogType::I32 => LogValue::I32(v as i32),
+            LogType::F32 => LogValue::F32(v as f32),
+            LogType::F16 => LogValue::F16(v as f32),
+        }
     }
 
     fn param_u8(&self, group: &str, name: &str) -> u8 {
@@ -959,17 +1059,15 @@ impl SimCrazyflie {
         let due: Vec<u8> =
             self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
         for k in due {
-            let (vars, period) = {
+            let (def, period, due) = {
                 let b = &self.blocks[&k];
-                (b.vars.clone(), b.period.unwrap_or(Duration::from_millis(100)))
+                (b.def.clone(), b.period.unwrap_or(Duration::from_millis(100)), b.due)
             };
-            let ts = (now.as_millis() as u32) & 0x00FF_FFFF;
-            let mut data = vec![k];
-            data.extend_from_slice(&ts.to_le_bytes()[..3]);
-            for v in vars {
-                data.extend_from_slice(&self.log_value(v));
+            // Stamped with the firmware timer's tick (log.c logRunBlock() runs from a timer).
+            let values: Vec<LogValue> = def.vars().iter().map(|v| self.log_value(v.id, v.ty)).collect();
+            if let Ok(data) = def.encode_values(due.as_millis() as u32, &values) {
+                self.best_effort(port::LOG, 2, data.encode());
             }
-            self.best_effort(port::LOG, 2, data);
             if let Some(b) = self.blocks.get_mut(&k) {
                 while b.due <= now {
                     b.due += period;

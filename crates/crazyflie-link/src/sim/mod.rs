@@ -18,7 +18,7 @@ pub mod usb;
 use std::cell::RefCell;
 use std::rc::Rc;
 
-pub use crazyflie::{CrazyflieOptions, CrazyflieStats, DeckPath, Scene, SimCrazyflie};
+pub use crazyflie::{CrazyflieOptions, CrazyflieStats, DeckPath, FirmwareRelease, Scene, SimCrazyflie};
 pub use radio::{LinkFaults, RadioPersonality, RadioStats, SimCrazyradio};
 pub use usb::SimCrazyflieUsb;
 
