@@ -30,6 +30,7 @@ use lhgeo_geometry::SystemType;
 use crate::clock::{timeout, SharedClock};
 use crate::connection::{Connection, LinkParts, LinkStats, LinkStatus};
 use crate::error::{ClientError, LinkError};
+use crate::plan::{GeometryWritePlan, PlanError};
 use crate::proto::{
     self, loc, param_flags, parse_toc_item, port, AnglePacket, CalibrationRecord, GeometryRecord, Packet, Value,
     ValueExt, ValueType, ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_SIZE, LH_PAGE, MEM_MAX_READ,
@@ -903,14 +904,62 @@ impl Crazyflie {
         }
     }
 
-    /// Write geometry (and optionally calibration), verify by read-back, and only then persist.
+    /// What writing `geometries` as the whole system would do, slot by slot, against what the
+    /// Crazyflie has now (reads every geometry). Nothing is written.
+    pub async fn plan_geometry_write(
+        &self,
+        geometries: &BTreeMap<u8, GeometryRecord>,
+    ) -> Result<GeometryWritePlan, ClientError> {
+        let current = self.read_geometries().await?;
+        Ok(GeometryWritePlan::new(&current, geometries)?)
+    }
+
+    /// Write a whole system's geometry as cflib does: every slot of `plan` (unsolved ones as
+    /// the invalid record), verify all by read-back, then persist every persistable slot.
+    /// Returns the persist mask. Fails before writing anything if the plan was made for a
+    /// different slot count.
+    pub async fn write_system_geometry(&self, plan: &GeometryWritePlan) -> Result<u16, ClientError> {
+        let (_, n) = self.lighthouse_memory().await?;
+        if plan.slots.len() != n as usize {
+            return Err(ClientError::Plan(PlanError::SlotOutOfRange { slot: plan.slots.len() as u8, slots: n }));
+        }
+        self.write_geometries(&plan.records()).await?;
+        let mask = plan.persist_mask();
+        self.persist(mask, 0).await?;
+        Ok(mask)
+    }
+
+    /// Write geometry (and optionally calibration) as the whole system, cflib's
+    /// `write_and_store_config`: every slot is written, those not given as invalid (a given
+    /// empty calibration map means "leave calibrations alone"), all verified by read-back,
+    /// and only then every persistable slot is persisted.
     pub async fn store_system(
         &self,
         geometries: &BTreeMap<u8, GeometryRecord>,
         calibrations: &BTreeMap<u8, CalibrationRecord>,
     ) -> Result<(), ClientError> {
-        let geo_mask = self.write_geometries(geometries).await?;
-        let cal_mask = if calibrations.is_empty() { 0 } else { self.write_calibrations(calibrations).await? };
+        // Everything is validated before the first write.
+        let plan = self.plan_geometry_write(geometries).await?;
+        let calibrations = if calibrations.is_empty() {
+            None
+        } else {
+            let (_, n) = self.lighthouse_memory().await?;
+            if let Some(&slot) = calibrations.keys().find(|&&s| s >= n) {
+                return Err(ClientError::SlotOutOfRange { slot, slots: n });
+            }
+            let invalid = CalibrationRecord::try_from(&[0u8; LH_CALIB_SIZE][..])
+                .map_err(|_| ClientError::Malformed("calibration record"))?;
+            Some((0..n).map(|i| (i, calibrations.get(&i).copied().unwrap_or(invalid))).collect::<BTreeMap<_, _>>())
+        };
+        self.write_geometries(&plan.records()).await?;
+        let geo_mask = plan.persist_mask();
+        let cal_mask = match calibrations {
+            Some(all) => {
+                self.write_calibrations(&all).await?;
+                geo_mask
+            }
+            None => 0,
+        };
         self.persist(geo_mask, cal_mask).await
     }
 

@@ -144,6 +144,9 @@ pub enum ClientError {
         /// Protocol version of the Crazyflie.
         found: u8,
     },
+    /// A geometry write plan is not valid for this Crazyflie.
+    #[error("geometry write: {0}")]
+    Plan(#[from] crate::plan::PlanError),
     /// The log block could not be created.
     #[error("log block: errno {0}")]
     LogBlock(u8),

@@ -2,15 +2,16 @@
 //! dongle. Each runs the whole stack against the simulator, which follows the
 //! upstream sources cited in `src/sim/*.rs`; each failed before its fix.
 
+use std::collections::BTreeMap;
 use std::time::Duration;
 
 use futures::StreamExt;
 use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
-use lhgeo_crazyflie_link::proto::{Datarate, Value};
+use lhgeo_crazyflie_link::proto::{Datarate, GeometryRecord, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
-use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock};
+use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, LinkOptions, LinkUri, SlotChange, VirtualClock};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -138,4 +139,49 @@ fn log_start_v2_on_old_firmware_status_stream_falls_back_to_v1_with_10ms_units()
             assert_eq!(w[1] - w[0], 100, "status period on {release:?}: {times:?}");
         }
     }
+}
+
+fn geometry(x: f32) -> GeometryRecord {
+    GeometryRecord {
+        origin: [x, -2.0, 2.5],
+        rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+        valid: true,
+    }
+}
+
+#[test]
+fn writing_a_geometry_leaves_stale_slots_valid_now_every_slot_is_written_and_persisted() {
+    let clock = VirtualClock::new();
+    let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let plan = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, async {
+            // An earlier set-up used channel 4 (slot 3).
+            let old: BTreeMap<u8, GeometryRecord> = [(0, geometry(9.0)), (3, geometry(7.0))].into();
+            let mask = cf.write_geometries(&old).await.unwrap();
+            cf.persist(mask, 0).await.unwrap();
+            // Today's solve has slots 0 and 1.
+            let new: BTreeMap<u8, GeometryRecord> = [(0, geometry(1.0)), (1, geometry(2.0))].into();
+            let plan = cf.plan_geometry_write(&new).await.unwrap();
+            cf.store_system(&new, &BTreeMap::new()).await.unwrap();
+            plan
+        })
+        .await
+        .unwrap()
+    });
+    let changes: Vec<SlotChange> = plan.slots.iter().map(|s| s.change).collect();
+    assert!(
+        matches!(changes[0], SlotChange::Changed { position_delta_m, .. } if (position_delta_m - 8.0).abs() < 1e-6)
+    );
+    assert_eq!(changes[1..], [SlotChange::New, SlotChange::Empty, SlotChange::Cleared]);
+    let mut cf = s.crazyflie.borrow_mut();
+    let valid = |b: Option<[u8; 52]>| b.is_some_and(|b| b[48] != 0);
+    assert!(!valid(cf.geometry_ram(3)), "stale slot 3 still valid in RAM");
+    assert!(!valid(cf.geometry_flash(3)), "stale slot 3 still valid in flash");
+    cf.reboot();
+    let after: Vec<bool> = (0..4).map(|i| valid(cf.geometry_ram(i))).collect();
+    assert_eq!(after, vec![true, true, false, false], "valid slots after a reboot");
 }

@@ -434,7 +434,8 @@ fn a_write_that_reads_back_wrong_is_not_persisted() {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, cf.store_system(&[(1, geometry(1))].into_iter().collect(), &BTreeMap::new())).await
     });
-    assert_eq!(r, Ok(Err(ClientError::VerifyFailed { what: "geometry", slot: 1 })));
+    // Every slot is written (slot 0 first, as the invalid record), so slot 0 reads back wrong.
+    assert_eq!(r, Ok(Err(ClientError::VerifyFailed { what: "geometry", slot: 0 })));
     assert_eq!(sim.crazyflie.borrow().stats.persists, 0);
     assert!(sim.crazyflie.borrow().geometry_flash(1).is_none());
 }
@@ -459,7 +460,10 @@ fn calibration_is_written_verified_and_persisted_with_its_own_mask() {
     assert_eq!(cals[3], cal);
     let cfm = sim.crazyflie.borrow();
     assert_eq!(cfm.calibration_flash(3), Some(cal.to_bytes()));
-    assert!(cfm.geometry_flash(3).is_some() && cfm.geometry_flash(0).is_none());
+    // Every slot is persisted, the ones not given as invalid records.
+    assert!(cfm.geometry_flash(3).is_some_and(|g| g[48] == 1));
+    assert!(cfm.geometry_flash(0).is_some_and(|g| g[48] == 0));
+    assert!(cfm.calibration_flash(0).is_some_and(|c| c[60] == 0));
 }
 
 #[test]

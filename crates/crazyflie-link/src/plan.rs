@@ -1,0 +1,231 @@
+//! Planning a full-system geometry write, as cflib does it
+//! (cflib/localization/lighthouse_config_manager.py `write_and_store_config`): every slot
+//! the firmware has is written — the solved ones with their geometry, all others with the
+//! invalid all-zero record — and every slot is persisted. Slots left alone would keep a
+//! base station from an earlier set-up valid in RAM and flash, and the estimator uses any
+//! valid geometry of a station it receives (crazyflie-firmware lighthouse_core.c,
+//! `bsActive`), again after every reboot (lighthouse_storage.c
+//! lighthouseStorageInitializeGeoDataFromStorage()).
+//!
+//! The plan is pure: it compares what the Crazyflie has now with the new geometry and is
+//! validated completely before the first byte is sent.
+
+use std::collections::BTreeMap;
+
+use lhgeo_crazyflie_protocol::lighthouse::MAX_SLOTS;
+
+use crate::proto::GeometryRecord;
+
+/// Highest slot whose record can be persisted: the firmware's storage key has one digit and
+/// asserts above 9 (crazyflie-firmware lighthouse_storage.c generateStorageKey()), so on a
+/// build with more than 10 slots, slots 10.. can only be written to RAM.
+pub const MAX_PERSIST_SLOT: u8 = 9;
+
+/// What writing the plan does to one slot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SlotChange {
+    /// The same record is written again.
+    Unchanged,
+    /// A geometry where there was none.
+    New,
+    /// A different geometry replaces a valid one.
+    Changed {
+        /// Distance between the old and new base-station origins, m.
+        position_delta_m: f64,
+        /// Angle of the rotation between the old and new orientations, rad.
+        rotation_delta_rad: f64,
+    },
+    /// A valid geometry (from an earlier set-up) is invalidated.
+    Cleared,
+    /// Nothing there, nothing new: stays invalid.
+    Empty,
+}
+
+/// One slot of a [`GeometryWritePlan`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlotPlan {
+    /// Slot (base-station channel − 1).
+    pub slot: u8,
+    /// What changes.
+    pub change: SlotChange,
+    /// The record that will be written (invalid all-zero for cleared and empty slots).
+    pub record: GeometryRecord,
+    /// Also stored to flash (false only for slots above [`MAX_PERSIST_SLOT`]).
+    pub persisted: bool,
+}
+
+/// Why a plan cannot be made.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlanError {
+    /// The firmware reports more slots than a persist mask (u16) can hold.
+    #[error("the Crazyflie reports {0} base-station slots, more than the 16 a mask holds")]
+    TooManySlots(usize),
+    /// A new geometry for a slot the firmware does not have.
+    #[error("base-station slot {slot} out of range (firmware has {slots})")]
+    SlotOutOfRange {
+        /// Requested slot.
+        slot: u8,
+        /// Slots available.
+        slots: u8,
+    },
+    /// A new record is marked invalid (use "clear" by leaving the slot out).
+    #[error("the new geometry of slot {0} is marked invalid")]
+    InvalidRecord(u8),
+    /// A new record has a NaN/infinite number or a rotation that is not a rotation.
+    #[error("the new geometry of slot {0} is not a finite pose with an orthonormal rotation")]
+    NotAPose(u8),
+    /// Nothing to write.
+    #[error("no geometry to write")]
+    Empty,
+}
+
+/// Every slot of the Crazyflie, old versus new, in slot order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeometryWritePlan {
+    /// One entry per firmware slot.
+    pub slots: Vec<SlotPlan>,
+}
+
+impl GeometryWritePlan {
+    /// Plan writing `new` (by slot) over `current` (what [`crate::Crazyflie::read_geometries`]
+    /// returned: one record per firmware slot).
+    pub fn new(current: &[GeometryRecord], new: &BTreeMap<u8, GeometryRecord>) -> Result<Self, PlanError> {
+        if current.len() > MAX_SLOTS as usize {
+            return Err(PlanError::TooManySlots(current.len()));
+        }
+        if new.is_empty() {
+            return Err(PlanError::Empty);
+        }
+        let n = current.len() as u8;
+        for (&slot, rec) in new {
+            if slot >= n {
+                return Err(PlanError::SlotOutOfRange { slot, slots: n });
+            }
+            if !rec.valid {
+                return Err(PlanError::InvalidRecord(slot));
+            }
+            if !is_pose(rec) {
+                return Err(PlanError::NotAPose(slot));
+            }
+        }
+        let empty = GeometryRecord { origin: [0.0; 3], rotation: [[0.0; 3]; 3], valid: false };
+        let slots = current
+            .iter()
+            .enumerate()
+            .map(|(i, old)| {
+                let slot = i as u8;
+                let (change, record) = match new.get(&slot) {
+                    Some(rec) if old.valid && old == rec => (SlotChange::Unchanged, *rec),
+                    Some(rec) if old.valid => (
+                        SlotChange::Changed {
+                            position_delta_m: distance(&old.origin, &rec.origin),
+                            rotation_delta_rad: rotation_angle_between(&old.rotation, &rec.rotation),
+                        },
+                        *rec,
+                    ),
+                    Some(rec) => (SlotChange::New, *rec),
+                    None if old.valid => (SlotChange::Cleared, empty),
+                    None => (SlotChange::Empty, empty),
+                };
+                SlotPlan { slot, change, record, persisted: slot <= MAX_PERSIST_SLOT }
+            })
+            .collect();
+        Ok(GeometryWritePlan { slots })
+    }
+
+    /// Slots whose valid geometry will be invalidated.
+    pub fn cleared(&self) -> impl Iterator<Item = u8> + '_ {
+        self.slots.iter().filter(|s| s.change == SlotChange::Cleared).map(|s| s.slot)
+    }
+
+    /// The geometry persist mask: every slot that can be persisted.
+    pub fn persist_mask(&self) -> u16 {
+        self.slots.iter().filter(|s| s.persisted).fold(0, |m, s| m | 1 << s.slot)
+    }
+
+    /// The records to write, by slot (all of them).
+    pub fn records(&self) -> BTreeMap<u8, GeometryRecord> {
+        self.slots.iter().map(|s| (s.slot, s.record)).collect()
+    }
+}
+
+fn distance(a: &[f32; 3], b: &[f32; 3]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (*x as f64 - *y as f64).powi(2)).sum::<f64>().sqrt()
+}
+
+/// Angle of `aᵀ·b`: acos((trace − 1) / 2), clamped against rounding.
+fn rotation_angle_between(a: &[[f32; 3]; 3], b: &[[f32; 3]; 3]) -> f64 {
+    let trace: f64 = (0..3).map(|i| (0..3).map(|k| a[k][i] as f64 * b[k][i] as f64).sum::<f64>()).sum();
+    ((trace - 1.0) / 2.0).clamp(-1.0, 1.0).acos()
+}
+
+/// Finite numbers and `RᵀR ≈ I`, `det R ≈ 1` (within f32 storage precision).
+fn is_pose(g: &GeometryRecord) -> bool {
+    let r = &g.rotation;
+    if !g.origin.iter().chain(r.iter().flatten()).all(|v| v.is_finite()) {
+        return false;
+    }
+    let m = |i: usize, j: usize| r[i][j] as f64;
+    let orthonormal = (0..3).all(|i| {
+        (0..3).all(|j| {
+            let dot: f64 = (0..3).map(|k| m(k, i) * m(k, j)).sum();
+            (dot - if i == j { 1.0 } else { 0.0 }).abs() < 1e-3
+        })
+    });
+    let det = m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0))
+        + m(0, 2) * (m(1, 0) * m(2, 1) - m(1, 1) * m(2, 0));
+    orthonormal && (det - 1.0).abs() < 1e-3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn geo(x: f32, yaw: f32) -> GeometryRecord {
+        let (s, c) = yaw.sin_cos();
+        GeometryRecord { origin: [x, 0.0, 2.0], rotation: [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], valid: true }
+    }
+
+    #[test]
+    fn every_slot_is_planned_and_stale_ones_are_cleared() {
+        let invalid = GeometryRecord { origin: [0.0; 3], rotation: [[0.0; 3]; 3], valid: false };
+        let current = vec![geo(1.0, 0.0), geo(2.0, 0.0), invalid, geo(4.0, 0.0)];
+        let new: BTreeMap<u8, GeometryRecord> = [(0, geo(1.0, 0.0)), (1, geo(2.5, 0.1)), (2, geo(3.0, 0.0))].into();
+        let plan = GeometryWritePlan::new(&current, &new).unwrap();
+        let changes: Vec<SlotChange> = plan.slots.iter().map(|s| s.change).collect();
+        assert_eq!(changes[0], SlotChange::Unchanged);
+        let SlotChange::Changed { position_delta_m, rotation_delta_rad } = changes[1] else { panic!("{changes:?}") };
+        assert!((position_delta_m - 0.5).abs() < 1e-6 && (rotation_delta_rad - 0.1).abs() < 1e-4);
+        assert_eq!(changes[2], SlotChange::New);
+        assert_eq!(changes[3], SlotChange::Cleared);
+        assert_eq!(plan.cleared().collect::<Vec<_>>(), vec![3]);
+        assert!(!plan.slots[3].record.valid);
+        assert_eq!(plan.persist_mask(), 0b1111);
+        assert_eq!(plan.records().len(), 4);
+    }
+
+    #[test]
+    fn plans_are_validated_before_anything_is_sent() {
+        let current = vec![geo(1.0, 0.0); 4];
+        let one = |slot: u8, g: GeometryRecord| GeometryWritePlan::new(&current, &[(slot, g)].into());
+        assert_eq!(one(4, geo(1.0, 0.0)), Err(PlanError::SlotOutOfRange { slot: 4, slots: 4 }));
+        assert_eq!(one(0, GeometryRecord { valid: false, ..geo(1.0, 0.0) }), Err(PlanError::InvalidRecord(0)));
+        assert_eq!(
+            one(0, GeometryRecord { origin: [f32::NAN, 0.0, 0.0], ..geo(1.0, 0.0) }),
+            Err(PlanError::NotAPose(0))
+        );
+        let mut mirrored = geo(1.0, 0.0);
+        mirrored.rotation[2][2] = -1.0;
+        assert_eq!(one(0, mirrored), Err(PlanError::NotAPose(0)));
+        assert_eq!(GeometryWritePlan::new(&current, &BTreeMap::new()), Err(PlanError::Empty));
+        assert_eq!(
+            GeometryWritePlan::new(&vec![geo(1.0, 0.0); 17], &[(0, geo(1.0, 0.0))].into()),
+            Err(PlanError::TooManySlots(17))
+        );
+        // A 16-slot build: slots 10.. are written but cannot be persisted.
+        let plan = GeometryWritePlan::new(&vec![geo(1.0, 0.0); 16], &[(12, geo(1.0, 0.0))].into()).unwrap();
+        assert_eq!(plan.persist_mask(), 0x03FF);
+        assert!(!plan.slots[12].persisted);
+    }
+}
