@@ -10,7 +10,7 @@
 //! let toc = cf.param_toc(&mut |p| ui(p)).await?;
 //! ```
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::collections::BTreeMap;
 use std::rc::Rc;
 use std::time::Duration;
@@ -49,7 +49,8 @@ pub struct ClientOptions {
     pub attempts: u32,
     /// Wait for the persist reply (flash writes can be slow).
     pub persist_timeout: Duration,
-    /// Wait after changing `lighthouse.systemType` before verifying.
+    /// How long to wait for a new `lighthouse.systemType` to be applied (it needs base-station
+    /// light) before reporting it pending.
     pub system_type_settle: Duration,
     /// TOC items requested ahead (1 = strictly one at a time, as cflib).
     pub toc_window: usize,
@@ -336,6 +337,9 @@ impl Drop for LogBlockGuard {
     }
 }
 
+/// How often [`Crazyflie::set_system_type`] looks whether the switch was applied.
+const SYSTEM_TYPE_POLL: Duration = Duration::from_millis(100);
+
 // Firmware errno values in log-control replies (newlib errno.h).
 const E2BIG: u8 = 7;
 const ENOEXEC: u8 = 8;
@@ -419,6 +423,7 @@ pub struct Crazyflie {
     log_toc: RefCell<Option<Rc<Toc>>>,
     memories: RefCell<Option<Vec<MemoryInfo>>>,
     protocol_version: RefCell<Option<ProtocolVersion>>,
+    pending_system_type: Cell<Option<u8>>,
     next_block: RefCell<u8>,
 }
 
@@ -453,6 +458,7 @@ impl Crazyflie {
             log_toc: RefCell::new(None),
             memories: RefCell::new(None),
             protocol_version: RefCell::new(None),
+            pending_system_type: Cell::new(None),
             next_block: RefCell::new(0),
         };
         (cf, driver)
@@ -853,6 +859,7 @@ impl Crazyflie {
         base: u32,
         records: &BTreeMap<u8, Vec<u8>>,
     ) -> Result<u16, ClientError> {
+        self.check_system_type_settled().await?;
         let (m, n) = self.lighthouse_memory().await?;
         let mut mask = 0u16;
         for (&slot, bytes) in records {
@@ -968,8 +975,21 @@ impl Crazyflie {
         Ok(self.param_get("lighthouse.systemType").await?.as_f64() as u8)
     }
 
-    /// Change `lighthouse.systemType` (wipes RAM geometry/calibration when it
-    /// changes): writes only if different, waits, verifies the param and reports the wipe.
+    /// A system type written but not yet applied by the firmware (see
+    /// [`Crazyflie::set_system_type`]); writes are refused while there is one.
+    pub fn pending_system_type(&self) -> Option<u8> {
+        self.pending_system_type.get()
+    }
+
+    /// Change `lighthouse.systemType` (1 LH1, 2 LH2), which erases every geometry and
+    /// calibration in RAM. The firmware applies the new type only when its Lighthouse task
+    /// processes a non-sync deck frame (crazyflie-firmware lighthouse_core.c
+    /// lighthouseUpdateSystemType(), called from the frame loop), not when the param is
+    /// written, so this waits until the switch is visible: `lighthouse.bsAvailable` becomes
+    /// the new type's map (LH1: 2 stations, LH2: every slot). If that does not happen within
+    /// [`ClientOptions::system_type_settle`] (no base station in view), it returns
+    /// [`ClientError::SystemTypePending`] and every write is refused until the switch shows,
+    /// because the late wipe would erase it. (cflib just sleeps 0.8 s.)
     pub async fn set_system_type(
         &self,
         t: SystemType,
@@ -977,16 +997,52 @@ impl Crazyflie {
     ) -> Result<SystemTypeChange, ClientError> {
         let wanted = system_type_value(t);
         if self.system_type().await? == wanted {
-            return Ok(SystemTypeChange::Unchanged);
+            if self.pending_system_type.get().is_none() {
+                return Ok(SystemTypeChange::Unchanged);
+            }
+        } else {
+            self.param_set("lighthouse.systemType", Value::U8(wanted)).await?;
         }
-        self.param_set("lighthouse.systemType", Value::U8(wanted)).await?;
-        self.clock.sleep(self.opts.system_type_settle).await;
-        let found = self.system_type().await?;
-        if found != wanted {
-            return Err(ClientError::SystemTypeNotApplied { wanted, found });
+        self.pending_system_type.set(Some(wanted));
+        let deadline = self.clock.now() + self.opts.system_type_settle;
+        loop {
+            if self.system_type_applied(wanted).await? {
+                self.pending_system_type.set(None);
+                let wiped = self.read_geometries().await?.iter().all(|g| !g.valid);
+                return Ok(SystemTypeChange::Changed { wiped });
+            }
+            if self.clock.now() >= deadline {
+                return Err(ClientError::SystemTypePending { wanted });
+            }
+            self.clock.sleep(SYSTEM_TYPE_POLL).await;
         }
-        let wiped = self.read_geometries().await?.iter().all(|g| !g.valid);
-        Ok(SystemTypeChange::Changed { wiped })
+    }
+
+    /// Has the Lighthouse task switched to `wanted`? `bsAvailable` tells LH1 (3) from LH2
+    /// (all slots) when the build has more than 2 slots; with 2 slots only the wipe itself
+    /// (no valid geometry or calibration left) can show it.
+    async fn system_type_applied(&self, wanted: u8) -> Result<bool, ClientError> {
+        let (_, n) = self.lighthouse_memory().await?;
+        if n > 2 {
+            let map = self.param_get("lighthouse.bsAvailable").await?.as_f64() as u16;
+            let expected = if wanted == 1 { 0b11 } else { ((1u32 << n) - 1) as u16 };
+            Ok(map == expected)
+        } else {
+            let geo = self.read_geometries().await?;
+            let cal = self.read_calibrations().await?;
+            Ok(geo.iter().all(|g| !g.valid) && cal.iter().all(|c| !c.valid))
+        }
+    }
+
+    /// `Err(SystemTypePending)` while a system-type switch has not been applied yet.
+    async fn check_system_type_settled(&self) -> Result<(), ClientError> {
+        if let Some(wanted) = self.pending_system_type.get() {
+            if !self.system_type_applied(wanted).await? {
+                return Err(ClientError::SystemTypePending { wanted });
+            }
+            self.pending_system_type.set(None);
+        }
+        Ok(())
     }
 
     // --------------------------------------------------------- streams ---

@@ -128,13 +128,13 @@ pub enum ClientError {
     /// The persist command answered failure.
     #[error("persisting to flash failed")]
     PersistFailed,
-    /// The system type did not take effect (still `found` after the wait).
-    #[error("system type still {found} after setting {wanted}")]
-    SystemTypeNotApplied {
+    /// A new `lighthouse.systemType` was written but the Crazyflie has not applied it yet: it
+    /// does so (and erases geometry and calibration) only once a base station's light
+    /// reaches the deck. Writing now would be erased then, so writes are refused.
+    #[error("the Crazyflie has not switched to system type {wanted} yet: it does when it sees a base station; nothing can be written until then")]
+    SystemTypePending {
         /// Requested value.
         wanted: u8,
-        /// Read back.
-        found: u8,
     },
     /// This firmware does not have `feature` (its protocol version is older).
     #[error("{} needs Crazyflie firmware {} or newer (protocol {}); this one has protocol {found}", feature.name(), feature.first_release(), feature.min_protocol())]

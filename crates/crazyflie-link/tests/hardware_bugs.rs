@@ -11,7 +11,9 @@ use lhgeo_crazyflie_link::connection::{self, run_until};
 use lhgeo_crazyflie_link::proto::{Datarate, GeometryRecord, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
-use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, LinkOptions, LinkUri, SlotChange, VirtualClock};
+use lhgeo_crazyflie_link::{
+    ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, SlotChange, VirtualClock,
+};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -184,4 +186,43 @@ fn writing_a_geometry_leaves_stale_slots_valid_now_every_slot_is_written_and_per
     cf.reboot();
     let after: Vec<bool> = (0..4).map(|i| valid(cf.geometry_ram(i))).collect();
     assert_eq!(after, vec![true, true, false, false], "valid slots after a reboot");
+}
+
+#[test]
+fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe_is_visible() {
+    use lhgeo_crazyflie_link::client::WipeAcknowledged;
+    use lhgeo_crazyflie_link::sim::DeckPath;
+    use lhgeo_crazyflie_link::ClientError;
+    use lhgeo_geometry::{Pose, SystemType};
+    let clock = VirtualClock::new();
+    let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
+    // The deck is far from every base station: no light, no deck frames.
+    let away = DeckPath::Fixed(Pose::translation(100.0, 0.0, 0.0));
+    let home = s.crazyflie.borrow().opts.scene.deck.clone();
+    s.crazyflie.borrow_mut().set_deck_path(away);
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let cf_model = s.crazyflie.clone();
+    let (switch, early_write, late_write) = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, async {
+            let switch = cf.set_system_type(SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration()).await;
+            let early = cf.write_geometries(&[(0, geometry(1.0))].into()).await.map(|_| ());
+            // Light again: the firmware applies the new type and wipes.
+            cf_model.borrow_mut().set_deck_path(home);
+            c.sleep(Duration::from_millis(300)).await;
+            let late = cf.write_geometries(&[(0, geometry(1.0))].into()).await.map(|_| ());
+            c.sleep(Duration::from_secs(2)).await;
+            (switch, early, late)
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(switch, Err(ClientError::SystemTypePending { wanted: 1 }));
+    assert_eq!(early_write, Err(ClientError::SystemTypePending { wanted: 1 }));
+    assert_eq!(late_write, Ok(()));
+    let cf = s.crazyflie.borrow();
+    assert_eq!(cf.applied_system_type(), 1);
+    assert!(cf.geometry_ram(0).is_some_and(|g| g[48] == 1), "the geometry written after the switch survives");
 }

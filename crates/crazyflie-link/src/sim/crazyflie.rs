@@ -288,6 +288,7 @@ pub struct SimCrazyflie {
     matched: Vec<(u8, Duration, [[f32; 4]; 2])>,
     matched_group_id: u8,
     light_since: BTreeMap<u8, Duration>,
+    applied_system_type: u8,
     now: Duration,
     /// After this many more memory writes, request a disconnect (test hook).
     pub disconnect_after_mem_writes: Option<u32>,
@@ -385,6 +386,7 @@ impl SimCrazyflie {
             matched: Vec::new(),
             matched_group_id: 0,
             light_since: BTreeMap::new(),
+            applied_system_type: 2,
             now: Duration::ZERO,
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
@@ -420,6 +422,12 @@ impl SimCrazyflie {
         self.light_since.clear();
         if let Some(p) = self.param_mut("locSrv", "enLhAngleStream") {
             p.value = Value::U8(0);
+        }
+        // The applied type was stored to flash (lighthouse_storage.c
+        // lighthouseStoragePersistSystemType()) and is restored at boot.
+        let applied = self.applied_system_type;
+        if let Some(p) = self.param_mut("lighthouse", "systemType") {
+            p.value = Value::U8(applied);
         }
     }
 
@@ -664,19 +672,10 @@ impl SimCrazyflie {
 
     fn set_param(&mut self, i: usize, v: Value) {
         let (group, name) = (self.params[i].group, self.params[i].name.clone());
-        let old = self.params[i].value;
         self.params[i].value = v;
         match (group, name.as_str()) {
-            ("lighthouse", "systemType") if old != v => {
-                // Applied while light is received (always, here): wipe RAM records.
-                for r in &mut self.geo_ram {
-                    *r = [0; LH_GEO_STRUCT];
-                }
-                for r in &mut self.cal_ram {
-                    *r = [0; LH_CALIB_SIZE];
-                }
-                self.light_since.clear();
-            }
+            // Writing lighthouse.systemType only changes the variable (param_logic.c paramSet());
+            // the Lighthouse task applies it later, see `apply_system_type`.
             ("lighthouse", "bsCalibReset") if v.as_f64() != 0.0 => self.cal_updated = 0,
             _ => {}
         }
@@ -883,14 +882,73 @@ impl SimCrazyflie {
         true
     }
 
+    /// Does any base station's light reach the deck at `t` (the deck then sends non-sync
+    /// frames, whatever the pulse processor makes of them)?
+    fn light_at(&self, t: Duration) -> bool {
+        let room = &self.opts.scene.room;
+        let world_from_cf = self.opts.scene.deck.pose_at(t);
+        self.opts.lighthouse_deck
+            && room.world_from_bs.iter().any(|(&s, bs)| s < self.opts.slots && room.is_visible(bs, &world_from_cf))
+    }
+
+    /// lighthouse_core.c lighthouseUpdateSystemType(), called for every non-sync deck frame:
+    /// a changed `systemType` switches the pulse processor, sets the available map (LH1: 2
+    /// stations, LH2: all slots), clears geometry and calibration in RAM
+    /// (`memset(&lighthouseCoreState, 0, …)`) and stores the type. Without light nothing
+    /// happens, however long ago the param was written.
+    fn apply_system_type(&mut self, now: Duration) {
+        let wanted = self.param_u8("lighthouse", "systemType");
+        if wanted == self.applied_system_type || !matches!(wanted, 1 | 2) || !self.light_at(now) {
+            return;
+        }
+        self.applied_system_type = wanted;
+        for r in &mut self.geo_ram {
+            *r = [0; LH_GEO_STRUCT];
+        }
+        for r in &mut self.cal_ram {
+            *r = [0; LH_CALIB_SIZE];
+        }
+        self.cal_confirmed = 0;
+        self.light_since.clear();
+        let available = self.available_map();
+        if let Some(p) = self.param_mut("lighthouse", "bsAvailable") {
+            p.value = Value::U16(available);
+        }
+    }
+
+    /// `bsAvailable` for the applied system type (lighthouse_core.c
+    /// lighthouseUpdateSystemType(): 3 for LH1, every slot for LH2).
+    fn available_map(&self) -> u16 {
+        if self.applied_system_type == 1 {
+            0b11
+        } else {
+            ((1u32 << self.opts.slots) - 1) as u16
+        }
+    }
+
+    /// The system type the Lighthouse task runs (1 LH1, 2 LH2); the param may differ until
+    /// the deck sees light.
+    pub fn applied_system_type(&self) -> u8 {
+        self.applied_system_type
+    }
+
+    /// Move the deck along `path` from now on (the page's classroom mode does this).
+    pub fn set_deck_path(&mut self, path: DeckPath) {
+        self.opts.scene.deck = path;
+    }
+
     fn valid_mask(&self, cal: bool) -> u16 {
         (0..self.opts.slots as usize)
             .filter(|&i| if cal { self.cal_ram[i][60] != 0 } else { self.geo_ram[i][48] != 0 })
             .fold(0, |m, i| m | (1 << i))
     }
 
-    /// Angles of the deck's sensors from base station `slot` at time `t`, if in view.
+    /// Angles of the deck's sensors from base station `slot` at time `t`, if in view. The
+    /// scene's stations are LH2: in LH1 mode the pulse processor decodes none of them.
     pub fn angles_at(&self, slot: u8, t: Duration) -> Option<[[f32; 4]; 2]> {
+        if self.applied_system_type != 2 {
+            return None;
+        }
         let room = &self.opts.scene.room;
         let world_from_bs = room.world_from_bs.get(&slot)?;
         let world_from_cf = self.opts.scene.deck.pose_at(t);
@@ -916,7 +974,7 @@ impl SimCrazyflie {
         let rx = if self.opts.lighthouse_deck { self.receive_mask(self.now) } else { 0 };
         let active = rx & cal & geo;
         let v: f64 = match id {
-            0 => ((1u32 << self.opts.slots) - 1) as f64,
+            0 => self.available_map().into(),
             1 => rx.into(),
             2 => active.into(),
             3 => cal.into(),
@@ -1002,6 +1060,7 @@ impl SimCrazyflie {
         if now < self.now {
             return;
         }
+        self.apply_system_type(now);
         let streaming =
             self.opts.lighthouse_deck && self.param("locSrv", "enLhAngleStream").is_some_and(|v| v.as_f64() != 0.0);
         let period = Duration::from_secs_f64(1.0 / self.opts.stream_rate_hz);
