@@ -23,7 +23,7 @@ use futures::{FutureExt, StreamExt};
 use lhgeo_crazyflie_protocol::crtp::platform::{self, VersionCommand, VersionReply};
 use lhgeo_crazyflie_protocol::crtp::CrtpPacket;
 pub use lhgeo_crazyflie_protocol::crtp::{Feature, ProtocolVersion};
-use lhgeo_crazyflie_protocol::localization::MatchedAngleStreamPacket;
+use lhgeo_crazyflie_protocol::localization::{LocPacketType, MatchedAngleStreamPacket};
 use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogData, LogType, LogVar};
 use lhgeo_geometry::SystemType;
 
@@ -54,6 +54,11 @@ pub struct ClientOptions {
     pub system_type_settle: Duration,
     /// TOC items requested ahead (1 = strictly one at a time, as cflib).
     pub toc_window: usize,
+    /// Matched stream: fewest base stations in a group (`locSrv.minBsLhMtchStm`; firmware
+    /// default 2); also the least an incomplete group must have to be yielded.
+    pub matched_min_bs: u8,
+    /// Matched stream: group window, ms (`locSrv.maxTimeLhMtchStm`; firmware default 25).
+    pub matched_max_time_ms: u8,
 }
 
 impl Default for ClientOptions {
@@ -64,6 +69,8 @@ impl Default for ClientOptions {
             persist_timeout: Duration::from_secs(5),
             system_type_settle: Duration::from_millis(1000),
             toc_window: 4,
+            matched_min_bs: 2,
+            matched_max_time_ms: 25,
         }
     }
 }
@@ -1102,44 +1109,66 @@ impl Crazyflie {
             .collect()
     }
 
-    /// Set `locSrv.enLhMtchStm`: 0 off, 1–254 that many groups then off
-    /// (the firmware sends VALUE_UPDATED when it reaches 0), 255 continuous.
-    /// Polls at full rate while on.
+    /// Set `locSrv.enLhMtchStm`: 0 off, 1–254 that many groups then off (the firmware sends
+    /// VALUE_UPDATED when it reaches 0), 255 continuous. Starting also writes
+    /// `minBsLhMtchStm` and `maxTimeLhMtchStm` ([`ClientOptions::matched_min_bs`],
+    /// [`ClientOptions::matched_max_time_ms`]; firmware defaults 2 and 25 ms) every time, as
+    /// cflib's sweep-angle reader does, so values left by an earlier session cannot linger —
+    /// but before the enable, so the first group already uses them. Needs firmware 2025.09
+    /// (protocol 10): else [`ClientError::Unsupported`]. Polls at full rate while on.
     pub async fn set_matched_stream(&self, groups: u8) -> Result<(), ClientError> {
+        self.require(Feature::MatchedAngleStream).await?;
+        if groups != 0 {
+            self.param_set("locSrv.minBsLhMtchStm", Value::U8(self.opts.matched_min_bs)).await?;
+            self.param_set("locSrv.maxTimeLhMtchStm", Value::U8(self.opts.matched_max_time_ms)).await?;
+        }
         self.param_set("locSrv.enLhMtchStm", Value::U8(groups)).await?;
         self.conn.set_fast_poll(groups != 0);
         Ok(())
     }
 
-    /// Matched-stream groups (type 12, firmware ≥ 2025.09): angles of ≥ 2
-    /// base stations captured within a few ms — simultaneous samples for
-    /// geometry estimation. A group is yielded when all its `bs_count`
-    /// packets arrived; an incomplete group (the firmware drops best-effort
-    /// packets when its queue is full) is discarded.
+    /// Matched-stream groups (type 12, firmware ≥ 2025.09): angles of ≥ 2 base stations
+    /// captured within a few ms — simultaneous samples for geometry estimation. As cflib's
+    /// sweep-angle reader: a group is yielded when all its `bs_count` packets arrived, or —
+    /// when the next group starts — if it has at least [`ClientOptions::matched_min_bs`]
+    /// stations (the firmware drops best-effort packets when its queue is full).
     pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedGroup> {
         let clock = self.clock.clone();
-        let mut current: Option<(u8, u8, BTreeMap<u8, AnglePacket>)> = None;
-        self.subscribe(port::LOCALIZATION, loc::GENERIC_CHANNEL, Some(0x0C))
-            .filter_map(move |p| {
-                let out = (|| {
-                    let m = MatchedAngleStreamPacket::decode(&p.data).ok()?;
+        let min_bs = self.opts.matched_min_bs.max(1) as usize;
+        // (group id, its packets, already yielded)
+        let mut current: Option<(u8, BTreeMap<u8, AnglePacket>, bool)> = None;
+        self.subscribe(port::LOCALIZATION, loc::GENERIC_CHANNEL, Some(LocPacketType::MatchedAngleStream as u8))
+            .flat_map(move |p| {
+                let mut out = Vec::new();
+                if let Ok(m) = MatchedAngleStreamPacket::decode(&p.data) {
                     let pkt = AnglePacket { bs: m.angles.base_station, angles: m.angles.angles() };
+                    let now = clock.now();
+                    let group = |id: u8, angles: &BTreeMap<u8, AnglePacket>| MatchedGroup {
+                        time: now,
+                        group_id: id,
+                        angles: angles.clone(),
+                    };
                     match &mut current {
-                        Some((g, _, map)) if *g == m.group_id => {
+                        Some((g, map, _)) if *g == m.group_id => {
                             map.insert(pkt.bs, pkt);
                         }
-                        _ => current = Some((m.group_id, m.bs_count, [(pkt.bs, pkt)].into_iter().collect())),
+                        _ => {
+                            if let Some((g, map, false)) = &current {
+                                if map.len() >= min_bs {
+                                    out.push(group(*g, map));
+                                }
+                            }
+                            current = Some((m.group_id, [(pkt.bs, pkt)].into(), false));
+                        }
                     }
-                    let (g, n, map) = current.as_ref()?;
-                    if map.len() >= *n as usize {
-                        let group = MatchedGroup { time: clock.now(), group_id: *g, angles: map.clone() };
-                        current = None;
-                        Some(group)
-                    } else {
-                        None
+                    if let Some((g, map, done)) = &mut current {
+                        if !*done && map.len() >= m.bs_count as usize {
+                            out.push(group(*g, map));
+                            *done = true;
+                        }
                     }
-                })();
-                futures::future::ready(out)
+                }
+                futures::stream::iter(out)
             })
             .boxed_local()
     }

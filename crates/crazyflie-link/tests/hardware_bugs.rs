@@ -226,3 +226,68 @@ fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe
     assert_eq!(cf.applied_system_type(), 1);
     assert!(cf.geometry_ram(0).is_some_and(|g| g[48] == 1), "the geometry written after the switch survives");
 }
+
+#[test]
+fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_start() {
+    use lhgeo_crazyflie_link::sim::Scene;
+    let clock = VirtualClock::new();
+    // Four stations in view, but the Crazyflie's queue only takes three best-effort packets:
+    // the fourth packet of every group is dropped, as the firmware's crtpSendPacket() does.
+    let opts = CrazyflieOptions { scene: Scene::ring(4), tx_queue: 3, ..Default::default() };
+    let s = sim(&clock, RadioPersonality::Radio2, opts);
+    {
+        // An earlier session left other settings behind.
+        let mut cf = s.crazyflie.borrow_mut();
+        cf.set_param_by_name("locSrv", "minBsLhMtchStm", Value::U8(3));
+        cf.set_param_by_name("locSrv", "maxTimeLhMtchStm", Value::U8(5));
+    }
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let groups = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, async {
+            let stream = cf.matched_stream();
+            cf.set_matched_stream(255).await.unwrap();
+            timeout(&c, Duration::from_secs(5), stream.take(5).collect::<Vec<_>>()).await.unwrap_or_default()
+        })
+        .await
+        .unwrap()
+    });
+    let cf = s.crazyflie.borrow();
+    assert_eq!(cf.param("locSrv", "minBsLhMtchStm"), Some(Value::U8(2)));
+    assert_eq!(cf.param("locSrv", "maxTimeLhMtchStm"), Some(Value::U8(25)));
+    assert!(cf.stats.downlink_dropped > 0, "the scenario drops packets");
+    assert_eq!(groups.len(), 5, "incomplete groups of 3 of 4 stations are delivered");
+    assert!(
+        groups.iter().all(|g| g.angles.len() == 3),
+        "{:?}",
+        groups.iter().map(|g| g.angles.len()).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn matched_stream_is_offered_only_from_firmware_2025_09() {
+    use lhgeo_crazyflie_link::client::Feature;
+    use lhgeo_crazyflie_link::ClientError;
+    for release in FirmwareRelease::ALL {
+        let clock = VirtualClock::new();
+        let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::release(release));
+        let c = clock.clone();
+        let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+        let r = clock.run(async {
+            let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+            run_until(driver, cf.set_matched_stream(1)).await.unwrap()
+        });
+        if release.protocol() >= 10 {
+            assert_eq!(r, Ok(()), "{release:?}");
+        } else {
+            assert_eq!(
+                r,
+                Err(ClientError::Unsupported { feature: Feature::MatchedAngleStream, found: release.protocol() }),
+                "{release:?}"
+            );
+        }
+    }
+}

@@ -14,7 +14,9 @@ use rand_chacha::ChaCha8Rng;
 
 use lhgeo_crazyflie_protocol::crtp::platform::{VersionCommand, VersionReply};
 use lhgeo_crazyflie_protocol::crtp::{Feature, ProtocolVersion};
+use lhgeo_crazyflie_protocol::localization::{AngleStreamPacket, MatchedAngleStreamPacket};
 use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogType, LogValue, LogVar};
+use lhgeo_crazyflie_protocol::param::ValueUpdated;
 
 use crate::proto::{
     calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt,
@@ -285,7 +287,8 @@ pub struct SimCrazyflie {
     last_ack: Vec<u8>,
     next_angle: BTreeMap<u8, Duration>,
     persist_due: Vec<(Duration, Vec<u8>)>,
-    matched: Vec<(u8, Duration, [[f32; 4]; 2])>,
+    matched: Vec<(u8, [[f32; 4]; 2])>,
+    matched_end: Duration,
     matched_group_id: u8,
     light_since: BTreeMap<u8, Duration>,
     applied_system_type: u8,
@@ -384,6 +387,7 @@ impl SimCrazyflie {
             next_angle: BTreeMap::new(),
             persist_due: Vec::new(),
             matched: Vec::new(),
+            matched_end: Duration::ZERO,
             matched_group_id: 0,
             light_since: BTreeMap::new(),
             applied_system_type: 2,
@@ -448,6 +452,16 @@ impl SimCrazyflie {
     /// A param's current value by group and name.
     pub fn param(&self, group: &str, name: &str) -> Option<Value> {
         self.params.iter().find(|p| p.group == group && p.name == name).map(|p| p.value)
+    }
+    /// Set a param as the firmware itself would (no reply is sent); `false` if it does not exist.
+    pub fn set_param_by_name(&mut self, group: &str, name: &str, value: Value) -> bool {
+        match self.params.iter().position(|p| p.group == group && p.name == name) {
+            Some(i) => {
+                self.set_param(i, value);
+                true
+            }
+            None => false,
+        }
     }
     fn param_mut(&mut self, group: &str, name: &str) -> Option<&mut Param> {
         self.params.iter_mut().find(|p| p.group == group && p.name == name)
@@ -1009,47 +1023,56 @@ impl SimCrazyflie {
         self.param(group, name).map_or(0, |v| v.as_f64() as u8)
     }
 
-    /// Matched stream (type 12): group packets captured within
-    /// `maxTimeLhMtchStm` ms, at most one per base station and 4 per group,
-    /// send groups of ≥ `minBsLhMtchStm`; count `enLhMtchStm` down to 0.
+    /// Matched stream (type 12), as crazyflie-firmware crtp_localization_service.c
+    /// locSrvSendLighthouseAngleMatchedBs() does it for every decoded base station: a group
+    /// closes only on time — the first angle after `maxTimeLhMtchStm` ms past the group's
+    /// start sends it, if it has at least `minBsLhMtchStm` stations and ended less than
+    /// 500 ms ago (`LH_MATCHED_STREAM_MAX_PENDING_TIME_MS`); a station already in the group
+    /// is ignored, and a group holds at most 4 (`LH_MATCHED_STREAM_MAX_BS_COUNT`).
     fn matched_add(&mut self, slot: u8, t: Duration, angles: [[f32; 4]; 2]) {
-        let window = Duration::from_millis(self.param_u8("locSrv", "maxTimeLhMtchStm") as u64);
-        let close = self.matched.first().is_some_and(|(_, t0, _)| t - *t0 > window)
-            || self.matched.iter().any(|(s, _, _)| *s == slot)
-            || self.matched.len() >= 4;
-        if close {
-            self.matched_flush();
+        if t > self.matched_end {
+            let min_bs = self.param_u8("locSrv", "minBsLhMtchStm") as usize;
+            let age = t - self.matched_end;
+            if !self.matched.is_empty() && self.matched.len() >= min_bs && age < Duration::from_millis(500) {
+                self.matched_send();
+            }
+            self.matched.clear();
+            self.matched_end = t + Duration::from_millis(self.param_u8("locSrv", "maxTimeLhMtchStm") as u64);
         }
-        if self.param_u8("locSrv", "enLhMtchStm") != 0 {
-            self.matched.push((slot, t, angles));
+        if self.matched.iter().any(|(s, _)| *s == slot) {
+            return;
+        }
+        if self.matched.len() < 4 {
+            self.matched.push((slot, angles));
         }
     }
 
-    fn matched_flush(&mut self) {
+    fn matched_send(&mut self) {
         let group = std::mem::take(&mut self.matched);
-        let remaining = self.param_u8("locSrv", "enLhMtchStm");
-        if remaining == 0 || group.len() < self.param_u8("locSrv", "minBsLhMtchStm").max(1) as usize {
-            return;
-        }
         let id = self.matched_group_id;
-        self.matched_group_id = (id + 1) % 16;
-        for (slot, _, angles) in &group {
-            let mut data = AnglePacket { bs: *slot, angles: *angles }.encode();
-            data[0] = 0x0C;
-            data.push(id << 4 | group.len() as u8);
-            self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, data);
+        self.matched_group_id = id.wrapping_add(1);
+        for (slot, angles) in &group {
+            let packet = MatchedAngleStreamPacket {
+                angles: AngleStreamPacket::from_angles(*slot, *angles),
+                group_id: id % 16,
+                bs_count: group.len() as u8,
+            };
+            if let Ok(data) = packet.encode() {
+                // Best effort (crtpSendPacket, not the blocking variant).
+                self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, data);
+            }
         }
         self.stats.matched_groups += 1;
+        let remaining = self.param_u8("locSrv", "enLhMtchStm");
         if (1..=254).contains(&remaining) {
             let left = remaining - 1;
             if let Some(i) = self.params.iter().position(|p| p.group == "locSrv" && p.name == "enLhMtchStm") {
                 self.params[i].value = Value::U8(left);
                 if left == 0 {
-                    // The firmware changed a param itself: VALUE_UPDATED [0x01, id, value].
-                    let mut r = vec![0x01];
-                    r.extend_from_slice(&(i as u16).to_le_bytes());
-                    r.push(0);
-                    self.reply(port::PARAM, 3, r);
+                    // paramSetInt() tells the host: VALUE_UPDATED [0x01, id, value].
+                    if let Ok(p) = ValueUpdated::new(i as u16, &Value::U8(0)).to_packet() {
+                        self.tx.push_back(p.to_bytes());
+                    }
                 }
             }
         }
@@ -1139,5 +1162,26 @@ impl SimCrazyflie {
         for (_, r) in ready {
             self.reply(port::LOCALIZATION, loc::GENERIC_CHANNEL, r);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matched_groups_close_on_time_only_ignore_repeats_and_drop_stale_ones() {
+        let mut cf = SimCrazyflie::new(CrazyflieOptions::default());
+        assert!(cf.set_param_by_name("locSrv", "enLhMtchStm", Value::U8(255)));
+        let (a, ms) = ([[0.1f32; 4]; 2], Duration::from_millis);
+        cf.matched_add(0, ms(1), a); // opens a group ending at 26 ms
+        cf.matched_add(0, ms(5), a); // the same station again: ignored, the group stays open
+        cf.matched_add(1, ms(10), a);
+        assert_eq!(cf.stats.matched_groups, 0);
+        cf.matched_add(0, ms(30), a); // past the window: the group {0, 1} is sent
+        assert_eq!((cf.stats.matched_groups, cf.tx_len()), (1, 2));
+        cf.matched_add(1, ms(40), a); // {0, 1} again, ending at 55 ms …
+        cf.matched_add(0, ms(700), a); // … but 645 ms old when it would be sent: dropped
+        assert_eq!((cf.stats.matched_groups, cf.tx_len()), (1, 2));
     }
 }
