@@ -291,3 +291,32 @@ fn matched_stream_is_offered_only_from_firmware_2025_09() {
         }
     }
 }
+
+#[test]
+fn simulator_follows_the_firmware_log_blocks_reset_on_link_loss_and_einval_before_eacces() {
+    use lhgeo_crazyflie_link::ClientError;
+    let clock = VirtualClock::new();
+    let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let (blocks, set_by_name) = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, async {
+            let _status = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();
+            // A read-only u16 written as a u8: the firmware checks the type first.
+            let r = cf.param_set_by_name("lighthouse", "bsAvailable", Value::U8(1)).await;
+            (s.crazyflie.borrow().log_blocks(), r)
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(blocks, 1);
+    assert_eq!(set_by_name, Err(ClientError::Device { op: "param set by name", errno: 22 }));
+    // The host went away (driver dropped): the first block tick after 1 s of silence resets.
+    let mut cf = s.crazyflie.borrow_mut();
+    let now = clock.now();
+    cf.advance(now + Duration::from_millis(1500));
+    assert_eq!(cf.log_blocks(), 0, "log blocks reset after link loss");
+    assert_eq!(cf.tx_len(), 0, "CRTP queues flushed");
+}

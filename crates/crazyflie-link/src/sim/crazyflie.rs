@@ -292,6 +292,11 @@ pub struct SimCrazyflie {
     matched_group_id: u8,
     light_since: BTreeMap<u8, Duration>,
     applied_system_type: u8,
+    /// When the last radio packet from the host arrived (the firmware's link activity).
+    last_packet: Option<Duration>,
+    /// CRTP runs over USB, which has no activity timeout (usblink.c sets no isConnected, so
+    /// crtp.c crtpIsConnected() is always true).
+    on_usb: bool,
     now: Duration,
     /// After this many more memory writes, request a disconnect (test hook).
     pub disconnect_after_mem_writes: Option<u32>,
@@ -307,7 +312,9 @@ const PARAM_U8: u8 = 0x08 | param_flags::CORE;
 const ENOENT: u8 = 2;
 const E2BIG: u8 = 7;
 const ENOEXEC: u8 = 8;
+const EACCES: u8 = 13;
 const EEXIST: u8 = 17;
+const EINVAL: u8 = 22;
 
 impl SimCrazyflie {
     /// Boot a Crazyflie (loads flash, which starts empty).
@@ -391,6 +398,8 @@ impl SimCrazyflie {
             matched_group_id: 0,
             light_since: BTreeMap::new(),
             applied_system_type: 2,
+            last_packet: None,
+            on_usb: false,
             now: Duration::ZERO,
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
@@ -476,6 +485,8 @@ impl SimCrazyflie {
     /// One unicast ESB packet received over the air; returns the ack payload.
     pub fn radio_packet(&mut self, now: Duration, payload: &[u8]) -> Vec<u8> {
         self.advance(now);
+        self.last_packet = Some(now);
+        self.on_usb = false;
         let Some(&h) = payload.first() else { return Vec::new() };
         if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 && self.opts.safelink_supported {
             self.safelink = payload[2] == 1;
@@ -525,6 +536,7 @@ impl SimCrazyflie {
     /// A packet received over the USB link (no safelink).
     pub fn usb_packet(&mut self, now: Duration, bytes: &[u8]) {
         self.advance(now);
+        self.on_usb = true;
         if bytes.len() <= 31 && bytes.first().is_some_and(|&h| !Packet::is_null_header(h)) {
             self.deliver(bytes);
         }
@@ -659,20 +671,23 @@ impl SimCrazyflie {
                 let (Some(g), Some(n), Some(rest)) = (parts.next(), parts.next(), parts.next()) else { return };
                 let (g, n) = (String::from_utf8_lossy(g).to_string(), String::from_utf8_lossy(n).to_string());
                 let prefix_len = 1 + g.len() + 1 + n.len() + 1;
+                // param_logic.c paramSetByName(): ENOENT, then EINVAL for a type mismatch, and
+                // only then EACCES for a read-only param.
                 let result = match self.params.iter().position(|p| p.group == g && p.name == n) {
-                    None => 2,
-                    Some(i) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => 13,
+                    None => ENOENT,
                     Some(i) => {
                         let t = self.params[i].value.value_type();
                         match rest.split_first() {
-                            Some((&code, val)) if code == t.param_code() => match Value::decode_prefix(t, val) {
+                            Some((&code, _)) if code != t.param_code() => EINVAL,
+                            None => EINVAL,
+                            Some(_) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => EACCES,
+                            Some((_, val)) => match Value::decode_prefix(t, val) {
                                 Some(v) => {
                                     self.set_param(i, v);
                                     0
                                 }
-                                None => 22,
+                                None => EINVAL,
                             },
-                            _ => 22,
                         }
                     }
                 };
@@ -1140,6 +1155,16 @@ impl SimCrazyflie {
         }
         let due: Vec<u8> =
             self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
+        // log.c logRunBlock(): a block that fires while !crtpIsConnected() — no packet for
+        // RADIO_ACTIVITY_TIMEOUT_MS (1000 ms, radiolink.c radiolinkIsConnected()) — resets
+        // every block and flushes the CRTP queues.
+        let silent =
+            !self.on_usb && self.last_packet.is_none_or(|t| now.saturating_sub(t) >= Duration::from_millis(1000));
+        if !due.is_empty() && silent {
+            self.blocks.clear();
+            self.tx.clear();
+            return self.advance_persist(now);
+        }
         for k in due {
             let (def, period, due) = {
                 let b = &self.blocks[&k];
@@ -1156,12 +1181,22 @@ impl SimCrazyflie {
                 }
             }
         }
+        self.advance_persist(now);
+    }
+
+    /// Persist replies that are due.
+    fn advance_persist(&mut self, now: Duration) {
         let (ready, waiting): (Vec<_>, Vec<_>) =
             std::mem::take(&mut self.persist_due).into_iter().partition(|(t, _)| *t <= now);
         self.persist_due = waiting;
         for (_, r) in ready {
             self.reply(port::LOCALIZATION, loc::GENERIC_CHANNEL, r);
         }
+    }
+
+    /// Log blocks defined (running or not).
+    pub fn log_blocks(&self) -> usize {
+        self.blocks.len()
     }
 }
 
