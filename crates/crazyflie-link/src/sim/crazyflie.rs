@@ -38,6 +38,10 @@ pub enum DeckPath {
         /// One lap, s.
         period_s: f64,
     },
+    /// Through `world_from_cf` keyframes at the given times (sorted by time), linearly
+    /// interpolated in between (position linearly, orientation by slerp); before the first
+    /// and after the last keyframe the deck rests there.
+    Keyframes(Vec<(Duration, Pose)>),
 }
 
 impl DeckPath {
@@ -52,7 +56,31 @@ impl DeckPath {
                     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a),
                 )
             }
+            DeckPath::Keyframes(keys) => {
+                let Some(first) = keys.first() else { return Pose::identity() };
+                let i = keys.partition_point(|(k, _)| *k <= t);
+                if i == 0 {
+                    return first.1;
+                }
+                let (t0, p0) = keys[i - 1];
+                let Some(&(t1, p1)) = keys.get(i) else { return p0 };
+                let span = (t1 - t0).as_secs_f64();
+                let f = if span > 0.0 { (t - t0).as_secs_f64() / span } else { 1.0 };
+                let translation = p0.translation.vector.lerp(&p1.translation.vector, f);
+                let rotation = p0.rotation.try_slerp(&p1.rotation, f, 1e-9).unwrap_or(p1.rotation);
+                Pose::from_parts(Translation3::from(translation), rotation)
+            }
         }
+    }
+
+    /// Angular velocity of the deck in its own frame at `t`, rad/s (what its gyro measures),
+    /// by a central difference of the orientation over ±5 ms.
+    pub fn angular_velocity_in_cf(&self, t: Duration) -> Vector3<f64> {
+        let h = Duration::from_millis(5);
+        let (a, b) = (t.saturating_sub(h), t + h);
+        let span = (b - a).as_secs_f64();
+        let cf0_from_cf1 = self.pose_at(a).rotation.inverse() * self.pose_at(b).rotation;
+        cf0_from_cf1.scaled_axis() / span
     }
 }
 
@@ -373,6 +401,10 @@ impl SimCrazyflie {
             .chain([
                 LogTocVar { group: "lighthouse", name: "status", code: 1 | 0x20 },
                 LogTocVar { group: "pm", name: "vbat", code: 7 },
+                // sensors.c: gyro.x/y/z, float deg/s in the body frame.
+                LogTocVar { group: "gyro", name: "x", code: 7 | 0x20 },
+                LogTocVar { group: "gyro", name: "y", code: 7 | 0x20 },
+                LogTocVar { group: "gyro", name: "z", code: 7 | 0x20 },
             ])
             .collect();
         let mut cf = SimCrazyflie {
@@ -1020,6 +1052,7 @@ impl SimCrazyflie {
                     0.0
                 }
             }
+            9..=11 => self.opts.scene.deck.angular_velocity_in_cf(self.now)[id as usize - 9].to_degrees(),
             _ => 3.7,
         };
         match ty {
