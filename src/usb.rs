@@ -11,6 +11,13 @@
 //! [`UsbTransport::abort_pending`], which here is `close()` (pending transfers
 //! reject with `AbortError`) followed by `open()`, `selectConfiguration(1)` if
 //! needed and `claimInterface(0)`.
+//!
+//! Aborting does not take back the OUT: the Crazyradio still sends the IN answer
+//! for it later, and it waits in the device for the next `transferIn` after the
+//! reopen. The link therefore waits 1 s (as cflib) before aborting — the
+//! Crazyradio 2.0 can take 200 ms for one packet — and after an abort reads and
+//! drops that late answer before the next transaction, so no transaction reads
+//! its predecessor's ack (crazyflie-link `radio.rs`, `drop_late_answer`).
 
 use std::cell::Cell;
 use std::rc::Rc;

@@ -16,10 +16,10 @@ use futures::{FutureExt, StreamExt};
 
 use crate::clock::{timeout, SharedClock};
 use crate::error::LinkError;
-use crate::proto::Packet;
 use crate::radio::{Crazyradio, RadioConfig};
 use crate::transport::{TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID};
 use crate::uri::{LinkUri, RadioUri};
+use lhgeo_crazyflie_protocol::crtp::CrtpPacket;
 
 pub use lhgeo_crazyflie_protocol::safelink::{Downlink, SafelinkHost};
 
@@ -129,16 +129,13 @@ pub enum LinkKind {
 /// Handle to a running link. Cheap to clone; all methods take `&self`.
 #[derive(Clone)]
 pub struct Connection {
-    uplink: UnboundedSender<Packet>,
+    uplink: UnboundedSender<CrtpPacket>,
     shared: Rc<Shared>,
 }
 
 impl Connection {
-    /// Queue a packet for sending.
-    pub fn send(&self, packet: Packet) -> Result<(), LinkError> {
-        if packet.data.len() > crate::proto::CRTP_MAX_DATA {
-            return Err(LinkError::PacketTooLong(packet.data.len()));
-        }
+    /// Queue a packet for sending (the codec already bounds it to 30 bytes).
+    pub fn send(&self, packet: CrtpPacket) -> Result<(), LinkError> {
         if let LinkStatus::Disconnected(e) = &*self.shared.status.borrow() {
             return Err(e.clone());
         }
@@ -171,7 +168,7 @@ pub struct LinkParts {
     /// Send handle.
     pub connection: Connection,
     /// Downlink CRTP packets (link bits stripped, null packets removed). Ends when the link ends.
-    pub downlink: UnboundedReceiver<Packet>,
+    pub downlink: UnboundedReceiver<CrtpPacket>,
     /// Runs the link until it ends; returns why. Must be polled (spawned) for anything to happen.
     pub driver: LocalBoxFuture<'static, LinkError>,
 }
@@ -293,8 +290,8 @@ async fn radio_driver(
     clock: SharedClock,
     opts: LinkOptions,
     safe: bool,
-    mut uplink: UnboundedReceiver<Packet>,
-    downlink: UnboundedSender<Packet>,
+    mut uplink: UnboundedReceiver<CrtpPacket>,
+    downlink: UnboundedSender<CrtpPacket>,
     shared: Rc<Shared>,
 ) -> LinkError {
     let _guard = DriverGuard(shared.clone());
@@ -358,7 +355,7 @@ async fn radio_driver(
         });
         let delivered = if safe {
             match safelink.on_ack(true, &ack.payload) {
-                Downlink::Packet(p) => Some(Packet::from(p)),
+                Downlink::Packet(p) => Some(p),
                 Downlink::Duplicate => {
                     update(&shared, |s| s.duplicates_dropped += 1);
                     None
@@ -366,7 +363,7 @@ async fn radio_driver(
                 _ => None,
             }
         } else {
-            Packet::from_bytes(&ack.payload).filter(|_| !Packet::is_null_header(ack.payload[0]))
+            CrtpPacket::try_from(&ack.payload[..]).ok().filter(|p| !p.is_null())
         };
         match delivered {
             Some(pkt) => {
@@ -411,8 +408,8 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
 
 async fn usb_driver(
     t: Rc<dyn UsbTransport>,
-    mut uplink: UnboundedReceiver<Packet>,
-    downlink: UnboundedSender<Packet>,
+    mut uplink: UnboundedReceiver<CrtpPacket>,
+    downlink: UnboundedSender<CrtpPacket>,
     shared: Rc<Shared>,
 ) -> LinkError {
     let _guard = DriverGuard(shared.clone());
@@ -422,8 +419,8 @@ async fn usb_driver(
         loop {
             match select(in_fut, uplink.next()).await {
                 Either::Left((Ok(data), _)) => {
-                    if let Some(p) = Packet::from_bytes(&data) {
-                        if !(p.port == 15 && p.channel == 3) {
+                    if let Ok(p) = CrtpPacket::try_from(&data[..]) {
+                        if !p.is_null() {
                             update(&shared, |s| s.downlink_packets += 1);
                             let _ = downlink.unbounded_send(p);
                         }

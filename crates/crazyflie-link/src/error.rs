@@ -2,6 +2,8 @@
 
 use std::time::Duration;
 
+use lhgeo_crazyflie_protocol::ProtocolError;
+
 use crate::transport::TransportError;
 
 /// Errors of the radio/USB link.
@@ -39,9 +41,6 @@ pub enum LinkError {
     /// The dongle returned something that is not a valid ack.
     #[error("malformed ack of {0} bytes")]
     MalformedAck(usize),
-    /// A CRTP payload longer than 30 bytes cannot be sent.
-    #[error("CRTP payload of {0} bytes exceeds 30")]
-    PacketTooLong(usize),
     /// The link was closed (handle dropped or `close` called).
     #[error("link closed")]
     Closed,
@@ -104,8 +103,20 @@ pub enum ClientError {
         errno: u8,
     },
     /// A reply could not be decoded.
-    #[error("malformed reply to {0}")]
-    Malformed(&'static str),
+    #[error("malformed {what}: {error}")]
+    Malformed {
+        /// What was being decoded.
+        what: &'static str,
+        /// Why the codec refused it.
+        error: ProtocolError,
+    },
+    /// A reply decoded but is not the kind that answers the request.
+    #[error("unexpected reply: {0}")]
+    UnexpectedReply(&'static str),
+    /// The codec refused to build a request (it would be refused or would halt the
+    /// Crazyflie, e.g. a persist of a slot the firmware cannot store).
+    #[error("request refused by the codec: {0}")]
+    Protocol(#[from] ProtocolError),
     /// The Crazyflie has no Lighthouse memory (no deck detected at boot).
     #[error("no Lighthouse deck (no Lighthouse memory)")]
     NoLighthouseDeck,

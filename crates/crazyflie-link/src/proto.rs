@@ -12,6 +12,7 @@ use lhgeo_crazyflie_protocol::lighthouse::CalibSweep;
 use lhgeo_crazyflie_protocol::localization::AngleStreamPacket;
 use lhgeo_geometry::{Calibration, CalibrationSweep};
 
+pub use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port};
 pub use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration as CalibrationRecord, BsGeometry as GeometryRecord};
 pub use lhgeo_crazyflie_protocol::localization::{f16_to_f32, f32_to_f16_firmware};
 pub use lhgeo_crazyflie_protocol::toc::{crc32_update, toc_crc};

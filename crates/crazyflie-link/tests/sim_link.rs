@@ -14,6 +14,8 @@ use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::{
     ClientError, ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock,
 };
+use lhgeo_formats::grouping::{average_static, AnglePacket, GroupingOptions};
+use lhgeo_geometry::SampleRole;
 
 const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
 
@@ -674,7 +676,7 @@ fn idle_link_backs_off_to_about_100_polls_per_second_and_streams_at_full_rate() 
     let clock = VirtualClock::new();
     let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
     let c = clock.clone();
-    let (idle, streaming, too_long) = clock.run(async {
+    let (idle, streaming) = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             cf.init().await.unwrap();
@@ -685,15 +687,16 @@ fn idle_link_backs_off_to_about_100_polls_per_second_and_streams_at_full_rate() 
             let t1 = cf.link_stats().transactions;
             c.sleep(Duration::from_secs(1)).await;
             let streaming = cf.link_stats().transactions - t1;
-            let too_long = cf.connection().send(lhgeo_crazyflie_link::proto::Packet::new(2, 3, vec![0; 31]));
-            (idle, streaming, too_long)
+            (idle, streaming)
         })
         .await
         .unwrap()
     });
     assert!((80..=130).contains(&idle), "idle polls/s: {idle}");
     assert!(streaming > 1000, "streaming polls/s: {streaming}");
-    assert_eq!(too_long, Err(LinkError::PacketTooLong(31)));
+    // A payload over 30 bytes cannot even be built, so it can never reach the link.
+    use lhgeo_crazyflie_link::proto::{Channel, CrtpPacket, Port};
+    assert!(CrtpPacket::new(Port::PARAM, Channel::C3, vec![0; 31]).is_err());
 }
 
 #[test]
@@ -743,8 +746,20 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
     let avg = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
+            let stream = cf.angle_stream();
             cf.set_angle_stream(true).await.unwrap();
-            cf.average_angles(Duration::from_millis(500)).await
+            let end = lhgeo_crazyflie_link::Clock::now(&c) + Duration::from_millis(500);
+            let packets: Vec<AnglePacket> = stream
+                .take_while(|a| futures::future::ready(a.time < end))
+                .map(|a| AnglePacket {
+                    time_s: a.time.as_secs_f64(),
+                    bs: a.packet.bs,
+                    angles: a.packet.to_vectors(),
+                    matched: None,
+                })
+                .collect()
+                .await;
+            average_static(&packets, SampleRole::Space, &GroupingOptions::default())
         })
         .await
         .unwrap()
@@ -752,12 +767,14 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
     let cfm = sim.crazyflie.borrow();
     let visible: Vec<u8> =
         (0..4).filter(|&s| cfm.angles_at(s, Duration::ZERO).is_some() && cfm.geometry_ram(s).is_some()).collect();
-    assert!(avg.len() >= 2, "{avg:?}");
-    for (bs, a) in &avg {
+    // The link's angles averaged by the one robust average of the app (formats::grouping).
+    assert!(avg.sample.angles.len() >= 2, "{avg:?}");
+    for (bs, a) in &avg.sample.angles {
         assert!(visible.contains(bs));
-        assert!((24..=26).contains(&a.packets), "bs {bs}: {} packets in 0.5 s", a.packets);
+        let used = avg.per_bs[bs].used + avg.per_bs[bs].rejected;
+        assert!((23..=26).contains(&used), "bs {bs}: {used} packets in 0.5 s");
         let truth = cfm.angles_at(*bs, Duration::ZERO).unwrap();
-        for (k, got) in a.vectors.0.iter().enumerate() {
+        for (k, got) in a.0.iter().enumerate() {
             assert!((got.horizontal - truth[0][k] as f64).abs() < 1e-3);
             assert!((got.vertical - truth[1][k] as f64).abs() < 1e-3);
         }
@@ -815,12 +832,11 @@ fn platform_strings_link_quality_and_log_block_limits() {
             // 8 × f32 = 32 bytes > the 26-byte block limit: E2BIG (7).
             let toc = cf.log_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
             let vbat = toc.get("pm.vbat").unwrap().id.to_le_bytes();
-            let mut create = vec![0x06, 9];
-            for _ in 0..8 {
-                create.extend_from_slice(&[7, vbat[0], vbat[1]]);
-            }
-            let r = cf.request(5, 1, create, &[0x06, 9], Duration::from_millis(500), 3).await.unwrap();
-            (fw, dev, q, r.data)
+            use lhgeo_crazyflie_protocol::log::{LogControl, LogType, LogVar};
+            let vars = vec![LogVar { id: u16::from_le_bytes(vbat), ty: LogType::F32 }; 8];
+            let create = LogControl::CreateBlock { block: 9, vars }.to_packet().unwrap();
+            let r = cf.request(create, &[0x06, 9], Duration::from_millis(500), 3).await.unwrap();
+            (fw, dev, q, r.data().to_vec())
         })
         .await
         .unwrap()

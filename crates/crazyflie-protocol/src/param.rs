@@ -33,7 +33,8 @@ pub const MISC_CHANNEL: Channel = Channel::C3;
 const CMD_GET_ITEM_V2: u8 = 0x02;
 const CMD_GET_INFO_V2: u8 = 0x03;
 const MISC_SET_BY_NAME: u8 = 0x00;
-const MISC_VALUE_UPDATED: u8 = 0x01;
+/// First byte of a VALUE_UPDATED packet on the misc channel (firmware → host).
+pub const MISC_VALUE_UPDATED: u8 = 0x01;
 
 fn packet(channel: Channel, data: Vec<u8>) -> Result<CrtpPacket> {
     CrtpPacket::with_header(Header::new(Port::PARAM, channel), data)

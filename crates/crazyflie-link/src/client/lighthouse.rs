@@ -1,0 +1,286 @@
+//! The Lighthouse deck: geometry and calibration records in the Lighthouse memory, persist
+//! to flash, the full-system write ([`crate::plan`]) and the system type. Wire formats:
+//! `lhgeo_crazyflie_protocol::{lighthouse, localization}`.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration, BsGeometry, BsSlot, LighthouseLayout, MEM_TYPE};
+use lhgeo_crazyflie_protocol::localization::{LocPacketType, PersistReply, PersistRequest};
+use lhgeo_geometry::SystemType;
+
+use super::mem::MemoryInfo;
+use super::Crazyflie;
+use crate::error::ClientError;
+use crate::plan::{GeometryWritePlan, PlanError};
+use crate::proto::{CalibrationRecord, GeometryRecord, Value};
+
+/// How often [`Crazyflie::set_system_type`] looks whether the switch was applied.
+const SYSTEM_TYPE_POLL: Duration = Duration::from_millis(100);
+
+/// Proof that the caller knows changing the system type erases the
+/// geometry and calibration in the Crazyflie's RAM (radio spec §6.5).
+#[derive(Debug)]
+pub struct WipeAcknowledged(());
+
+impl WipeAcknowledged {
+    /// "I know this erases every geometry and calibration record in RAM; I will re-write them."
+    pub fn erases_geometry_and_calibration() -> Self {
+        WipeAcknowledged(())
+    }
+}
+
+/// What [`Crazyflie::set_system_type`] did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SystemTypeChange {
+    /// Already that type; nothing written, nothing wiped.
+    Unchanged,
+    /// Changed and verified; `wiped` says the firmware cleared RAM geometry (as expected).
+    Changed {
+        /// Every geometry record read back invalid.
+        wiped: bool,
+    },
+}
+
+/// Wire value of a system type.
+pub fn system_type_value(t: SystemType) -> u8 {
+    match t {
+        SystemType::Lh1 => 1,
+        SystemType::Lh2 => 2,
+    }
+}
+
+impl Crazyflie {
+    /// The Lighthouse memory and its slot layout (N = (size − 0x1000) / 61).
+    pub async fn lighthouse_layout(&self) -> Result<(MemoryInfo, LighthouseLayout), ClientError> {
+        let m =
+            self.memories().await?.into_iter().find(|m| m.mem_type == MEM_TYPE).ok_or(ClientError::NoLighthouseDeck)?;
+        Ok((m, LighthouseLayout::from_mem_size(m.size)?))
+    }
+
+    /// The Lighthouse memory and its number of base-station slots N.
+    pub async fn lighthouse_memory(&self) -> Result<(MemoryInfo, u8), ClientError> {
+        let (m, layout) = self.lighthouse_layout().await?;
+        Ok((m, layout.slots()))
+    }
+
+    /// Geometry of every slot (valid or not), index = slot.
+    pub async fn read_geometries(&self) -> Result<Vec<GeometryRecord>, ClientError> {
+        let (m, layout) = self.lighthouse_layout().await?;
+        let mut v = Vec::new();
+        for slot in layout.all_slots() {
+            let b = self.mem_read(m.id, slot.geometry_addr(), BsGeometry::SIZE, &mut |_| {}).await?;
+            v.push(
+                BsGeometry::try_from(&b[..])
+                    .map_err(|error| ClientError::Malformed { what: "geometry record", error })?,
+            );
+        }
+        Ok(v)
+    }
+
+    /// Calibration of every slot (valid or not), index = slot.
+    pub async fn read_calibrations(&self) -> Result<Vec<CalibrationRecord>, ClientError> {
+        let (m, layout) = self.lighthouse_layout().await?;
+        let mut v = Vec::new();
+        for slot in layout.all_slots() {
+            let b = self.mem_read(m.id, slot.calibration_addr(), BsCalibration::SIZE, &mut |_| {}).await?;
+            v.push(
+                BsCalibration::try_from(&b[..])
+                    .map_err(|error| ClientError::Malformed { what: "calibration record", error })?,
+            );
+        }
+        Ok(v)
+    }
+
+    /// Write records (RAM only), all before reading any back, then verify each.
+    async fn write_records(
+        &self,
+        what: &'static str,
+        addr: fn(BsSlot) -> u32,
+        records: &BTreeMap<u8, Vec<u8>>,
+    ) -> Result<u16, ClientError> {
+        self.check_system_type_settled().await?;
+        let (m, layout) = self.lighthouse_layout().await?;
+        let slots = records
+            .keys()
+            .map(|&i| layout.slot(i).map_err(|_| ClientError::SlotOutOfRange { slot: i, slots: layout.slots() }))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut mask = 0u16;
+        for (slot, bytes) in slots.iter().zip(records.values()) {
+            self.mem_write(m.id, addr(*slot), bytes, &mut |_| {}).await?;
+            mask |= 1 << slot.get();
+        }
+        for (slot, bytes) in slots.iter().zip(records.values()) {
+            let back = self.mem_read(m.id, addr(*slot), bytes.len(), &mut |_| {}).await?;
+            if &back != bytes {
+                return Err(ClientError::VerifyFailed { what, slot: slot.get() });
+            }
+        }
+        Ok(mask)
+    }
+
+    /// Write geometry records (RAM only) and verify each by read-back.
+    /// Returns the slot mask written. A record with `valid = false` clears a slot.
+    pub async fn write_geometries(&self, records: &BTreeMap<u8, GeometryRecord>) -> Result<u16, ClientError> {
+        let bytes = records.iter().map(|(&k, r)| (k, r.to_bytes().to_vec())).collect();
+        self.write_records("geometry", BsSlot::geometry_addr, &bytes).await
+    }
+
+    /// Write calibration records (RAM only) and verify each by read-back.
+    pub async fn write_calibrations(&self, records: &BTreeMap<u8, CalibrationRecord>) -> Result<u16, ClientError> {
+        let bytes = records.iter().map(|(&k, r)| (k, r.to_bytes().to_vec())).collect();
+        self.write_records("calibration", BsSlot::calibration_addr, &bytes).await
+    }
+
+    /// Store the current RAM records of the masked slots to flash. The codec refuses slots
+    /// the firmware cannot persist (above 9 on a build with more than 10 slots).
+    pub async fn persist(&self, geo_mask: u16, calib_mask: u16) -> Result<(), ClientError> {
+        let (_, layout) = self.lighthouse_layout().await?;
+        let req = PersistRequest::new(geo_mask, calib_mask, layout)?;
+        // Not resent: one request, long wait (flash may need defragmentation).
+        let r =
+            self.request(req.to_packet(), &[LocPacketType::PersistData as u8], self.opts.persist_timeout, 1).await?;
+        let reply =
+            PersistReply::decode(r.data()).map_err(|error| ClientError::Malformed { what: "persist reply", error })?;
+        if reply.is_success() {
+            Ok(())
+        } else {
+            Err(ClientError::PersistFailed)
+        }
+    }
+
+    /// What writing `geometries` as the whole system would do, slot by slot, against what the
+    /// Crazyflie has now (reads every geometry). Nothing is written.
+    pub async fn plan_geometry_write(
+        &self,
+        geometries: &BTreeMap<u8, GeometryRecord>,
+    ) -> Result<GeometryWritePlan, ClientError> {
+        let current = self.read_geometries().await?;
+        Ok(GeometryWritePlan::new(&current, geometries)?)
+    }
+
+    /// Write a whole system's geometry as cflib does: every slot of `plan` (unsolved ones as
+    /// the invalid record), verify all by read-back, then persist every persistable slot.
+    /// Returns the persist mask. Fails before writing anything if the plan was made for a
+    /// different slot count.
+    pub async fn write_system_geometry(&self, plan: &GeometryWritePlan) -> Result<u16, ClientError> {
+        let (_, n) = self.lighthouse_memory().await?;
+        if plan.slots.len() != n as usize {
+            return Err(ClientError::Plan(PlanError::SlotOutOfRange { slot: plan.slots.len() as u8, slots: n }));
+        }
+        self.write_geometries(&plan.records()).await?;
+        let mask = plan.persist_mask();
+        self.persist(mask, 0).await?;
+        Ok(mask)
+    }
+
+    /// Write geometry (and optionally calibration) as the whole system, cflib's
+    /// `write_and_store_config`: every slot is written, those not given as invalid (a given
+    /// empty calibration map means "leave calibrations alone"), all verified by read-back,
+    /// and only then every persistable slot is persisted.
+    pub async fn store_system(
+        &self,
+        geometries: &BTreeMap<u8, GeometryRecord>,
+        calibrations: &BTreeMap<u8, CalibrationRecord>,
+    ) -> Result<(), ClientError> {
+        // Everything is validated before the first write.
+        let plan = self.plan_geometry_write(geometries).await?;
+        let calibrations = if calibrations.is_empty() {
+            None
+        } else {
+            let (_, n) = self.lighthouse_memory().await?;
+            if let Some(&slot) = calibrations.keys().find(|&&s| s >= n) {
+                return Err(ClientError::SlotOutOfRange { slot, slots: n });
+            }
+            let invalid = CalibrationRecord::try_from(&[0u8; BsCalibration::SIZE][..])
+                .map_err(|error| ClientError::Malformed { what: "calibration record", error })?;
+            Some((0..n).map(|i| (i, calibrations.get(&i).copied().unwrap_or(invalid))).collect::<BTreeMap<_, _>>())
+        };
+        self.write_geometries(&plan.records()).await?;
+        let geo_mask = plan.persist_mask();
+        let cal_mask = match calibrations {
+            Some(all) => {
+                self.write_calibrations(&all).await?;
+                geo_mask
+            }
+            None => 0,
+        };
+        self.persist(geo_mask, cal_mask).await
+    }
+
+    /// Current `lighthouse.systemType` (1 LH1, 2 LH2) as the param reads; see
+    /// [`Crazyflie::pending_system_type`] for whether the firmware runs it yet.
+    pub async fn system_type(&self) -> Result<u8, ClientError> {
+        Ok(self.param_get("lighthouse.systemType").await?.as_f64() as u8)
+    }
+
+    /// A system type written but not yet applied by the firmware (see
+    /// [`Crazyflie::set_system_type`]); writes are refused while there is one.
+    pub fn pending_system_type(&self) -> Option<u8> {
+        self.pending_system_type.get()
+    }
+
+    /// Change `lighthouse.systemType` (1 LH1, 2 LH2), which erases every geometry and
+    /// calibration in RAM. The firmware applies the new type only when its Lighthouse task
+    /// processes a non-sync deck frame (crazyflie-firmware lighthouse_core.c
+    /// lighthouseUpdateSystemType(), called from the frame loop), not when the param is
+    /// written, so this waits until the switch is visible: `lighthouse.bsAvailable` becomes
+    /// the new type's map (LH1: 2 stations, LH2: every slot). If that does not happen within
+    /// [`ClientOptions::system_type_settle`] (no base station in view), it returns
+    /// [`ClientError::SystemTypePending`] and every write is refused until the switch shows,
+    /// because the late wipe would erase it. (cflib just sleeps 0.8 s.)
+    pub async fn set_system_type(
+        &self,
+        t: SystemType,
+        _ack: WipeAcknowledged,
+    ) -> Result<SystemTypeChange, ClientError> {
+        let wanted = system_type_value(t);
+        if self.system_type().await? == wanted {
+            if self.pending_system_type.get().is_none() {
+                return Ok(SystemTypeChange::Unchanged);
+            }
+        } else {
+            self.param_set("lighthouse.systemType", Value::U8(wanted)).await?;
+        }
+        self.pending_system_type.set(Some(wanted));
+        let deadline = self.clock.now() + self.opts.system_type_settle;
+        loop {
+            if self.system_type_applied(wanted).await? {
+                self.pending_system_type.set(None);
+                let wiped = self.read_geometries().await?.iter().all(|g| !g.valid);
+                return Ok(SystemTypeChange::Changed { wiped });
+            }
+            if self.clock.now() >= deadline {
+                return Err(ClientError::SystemTypePending { wanted });
+            }
+            self.clock.sleep(SYSTEM_TYPE_POLL).await;
+        }
+    }
+
+    /// Has the Lighthouse task switched to `wanted`? `bsAvailable` tells LH1 (3) from LH2
+    /// (all slots) when the build has more than 2 slots; with 2 slots only the wipe itself
+    /// (no valid geometry or calibration left) can show it.
+    async fn system_type_applied(&self, wanted: u8) -> Result<bool, ClientError> {
+        let (_, n) = self.lighthouse_memory().await?;
+        if n > 2 {
+            let map = self.param_get("lighthouse.bsAvailable").await?.as_f64() as u16;
+            let expected = if wanted == 1 { 0b11 } else { ((1u32 << n) - 1) as u16 };
+            Ok(map == expected)
+        } else {
+            let geo = self.read_geometries().await?;
+            let cal = self.read_calibrations().await?;
+            Ok(geo.iter().all(|g| !g.valid) && cal.iter().all(|c| !c.valid))
+        }
+    }
+
+    /// `Err(SystemTypePending)` while a system-type switch has not been applied yet.
+    async fn check_system_type_settled(&self) -> Result<(), ClientError> {
+        if let Some(wanted) = self.pending_system_type.get() {
+            if !self.system_type_applied(wanted).await? {
+                return Err(ClientError::SystemTypePending { wanted });
+            }
+            self.pending_system_type.set(None);
+        }
+        Ok(())
+    }
+}
