@@ -41,6 +41,9 @@ pub enum LinkError {
     /// The dongle returned something that is not a valid ack.
     #[error("malformed ack of {0} bytes")]
     MalformedAck(usize),
+    /// The codec refused to build a request (a setting out of range for this dongle).
+    #[error("radio request refused by the codec: {0}")]
+    Protocol(#[from] ProtocolError),
     /// The link was closed (handle dropped or `close` called).
     #[error("link closed")]
     Closed,

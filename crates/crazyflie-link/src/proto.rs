@@ -91,37 +91,7 @@ impl TryFrom<&Packet> for lhgeo_crazyflie_protocol::crtp::CrtpPacket {
     }
 }
 
-/// Crazyradio data rate (wire value 0/1/2).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
-pub enum Datarate {
-    /// 250 kbit/s (PA only).
-    R250K = 0,
-    /// 1 Mbit/s.
-    R1M = 1,
-    /// 2 Mbit/s (default).
-    #[default]
-    R2M = 2,
-}
-
-impl Datarate {
-    /// URI spelling.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Datarate::R250K => "250K",
-            Datarate::R1M => "1M",
-            Datarate::R2M => "2M",
-        }
-    }
-    /// From the wire value.
-    pub fn from_wire(v: u8) -> Option<Self> {
-        match v {
-            0 => Some(Datarate::R250K),
-            1 => Some(Datarate::R1M),
-            2 => Some(Datarate::R2M),
-            _ => None,
-        }
-    }
-}
+pub use lhgeo_crazyflie_protocol::usb::DataRate;
 
 /// Outcome of one radio transaction.
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
@@ -156,25 +126,13 @@ impl Ack {
     pub fn from_legacy(b: &[u8]) -> Option<Ack> {
         lhgeo_crazyflie_protocol::usb::Ack::decode_legacy(b).ok().map(Ack::from_protocol)
     }
-    /// Decode an inline-mode IN transfer (mode 1: `[len, status, payload…]`, mode 2: `[len, status, rssi, payload…]`).
-    /// `None` if the length byte does not match (or it is a > 35-byte stale sniffer packet).
-    /// Bit 2 (invalid settings: channel > 100 or 250K on a Crazyradio 2.0) decodes as "not acked".
-    pub fn from_inline(b: &[u8], rssi: bool) -> Option<Ack> {
-        use lhgeo_crazyflie_protocol::usb::InlineMode;
-        let mode = if rssi { InlineMode::OnWithRssi } else { InlineMode::On };
+    /// Decode an inline-mode IN transfer in `mode` (1: `[len, status, payload…]`, 2: `[len,
+    /// status, rssi, payload…]`). `None` if the length byte does not match (or it is a
+    /// > 35-byte stale sniffer packet). Bit 2 (invalid settings: channel > 100 or 250K on a
+    /// Crazyradio 2.0) decodes as "not acked".
+    pub fn from_inline(b: &[u8], mode: lhgeo_crazyflie_protocol::usb::InlineMode) -> Option<Ack> {
         lhgeo_crazyflie_protocol::usb::Ack::decode_inline(b, mode).ok().map(Ack::from_protocol)
     }
-}
-
-/// Build an inline-mode OUT transfer (radio spec §1.5).
-pub fn inline_out(rate: Datarate, ack: bool, channel: u8, address: &[u8; 5], payload: &[u8]) -> Vec<u8> {
-    let mut v = Vec::with_capacity(8 + payload.len());
-    v.push((8 + payload.len()) as u8);
-    v.push(rate as u8 | if ack { 0x10 } else { 0 });
-    v.push(channel);
-    v.extend_from_slice(address);
-    v.extend_from_slice(payload);
-    v
 }
 
 // ---------------------------------------------------------------- params ---
@@ -435,14 +393,12 @@ mod tests {
             Ack { received: true, power_detector: false, retry: 3, rssi_dbm: None, payload: vec![0xF3] }
         );
         assert!(!Ack::from_legacy(&[0x00]).unwrap().received);
-        let a = Ack::from_inline(&[4, 0x03, 60, 0xF3], true).unwrap();
+        use lhgeo_crazyflie_protocol::usb::InlineMode;
+        let a = Ack::from_inline(&[4, 0x03, 60, 0xF3], InlineMode::OnWithRssi).unwrap();
         assert_eq!((a.received, a.power_detector, a.rssi_dbm, a.payload), (true, true, Some(-60), vec![0xF3]));
-        assert_eq!(Ack::from_inline(&[5, 0x01, 0xF3], false), None);
-        assert!(!Ack::from_inline(&[2, 0x05], false).unwrap().received);
-        assert_eq!(
-            inline_out(Datarate::R2M, true, 80, &[0xE7; 5], &[0xFF]),
-            vec![9, 0x12, 80, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]
-        );
+        assert_eq!(Ack::from_inline(&[5, 0x01, 0xF3], InlineMode::On), None);
+        // Bit 2 (invalid settings) is "not acked".
+        assert!(!Ack::from_inline(&[2, 0x05], InlineMode::On).unwrap().received);
     }
 
     #[test]

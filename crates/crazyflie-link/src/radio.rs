@@ -12,21 +12,14 @@ use std::time::Duration;
 
 use crate::clock::{timeout, SharedClock};
 use crate::error::LinkError;
-use crate::proto::{inline_out, Ack, Datarate, RadioRequest};
+use lhgeo_crazyflie_protocol::usb::{
+    Arc, Ard, InlineSettings, Power, RadioAddress, RadioChannel, RadioCommand, RadioKind, RadioMode,
+};
+pub use lhgeo_crazyflie_protocol::usb::{DataRate, InlineMode};
+
+use crate::proto::Ack;
 use crate::transport::{TransportError, UsbTransport, CRAZYRADIO_VID_PID};
 use crate::uri::RadioUri;
-use lhgeo_crazyflie_protocol::usb::{DataRate, RadioKind};
-
-/// Inline-settings mode of the dongle.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum InlineMode {
-    /// Legacy framing: settings by control transfer, IN = `[status, payload]`.
-    Off,
-    /// Inline header, IN = `[len, status, payload]`.
-    On,
-    /// Inline header with RSSI, IN = `[len, status, rssi, payload]`.
-    Rssi,
-}
 
 /// Radio settings applied on open.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -34,15 +27,15 @@ pub struct RadioConfig {
     /// Channel 0–125.
     pub channel: u8,
     /// Data rate.
-    pub datarate: Datarate,
+    pub datarate: DataRate,
     /// Address.
     pub address: [u8; 5],
-    /// Power 0–3 (3 = 0 dBm).
-    pub power: u8,
+    /// Transmit power.
+    pub power: Power,
     /// Auto-retransmit count 0–15.
-    pub arc: u8,
-    /// ARD value (`0x80 | ack payload length` or a delay step).
-    pub ard: u8,
+    pub arc: Arc,
+    /// Auto-retransmit delay.
+    pub ard: Ard,
     /// Try inline mode (Crazyradio 2.0).
     pub try_inline: bool,
     /// How long a bulk IN may take before the transaction is declared failed and aborted.
@@ -63,11 +56,11 @@ impl Default for RadioConfig {
     fn default() -> Self {
         RadioConfig {
             channel: 80,
-            datarate: Datarate::R2M,
+            datarate: DataRate::Rate2M,
             address: [0xE7; 5],
-            power: 3,
-            arc: 3,
-            ard: 0xA0,
+            power: Power::ZeroDbm,
+            arc: Arc::default(),
+            ard: Ard::default(),
             try_inline: true,
             transfer_timeout: Duration::from_millis(1000),
             late_answer_wait: Duration::from_millis(500),
@@ -86,9 +79,9 @@ impl RadioConfig {
 #[derive(Clone, Debug)]
 struct Settings {
     channel: u8,
-    datarate: Datarate,
+    datarate: DataRate,
     address: [u8; 5],
-    arc: u8,
+    arc: Arc,
     ack: bool,
     inline: InlineMode,
 }
@@ -138,24 +131,29 @@ impl Crazyradio {
         };
         radio.drain().await?;
         // Leave sniffer mode; a PA or an older 2.0 STALLs, which is fine.
-        radio.control_ignoring_stall(RadioRequest::SetRadioMode, 0, &[]).await?;
-        radio.control(RadioRequest::SetDataRate, config.datarate as u16, &[]).await?;
-        radio.control(RadioRequest::SetRadioChannel, config.channel as u16, &[]).await?;
-        radio.control(RadioRequest::SetContCarrier, 0, &[]).await?;
-        radio.control(RadioRequest::SetRadioAddress, 0, &config.address).await?;
-        radio.control(RadioRequest::SetRadioPower, config.power as u16, &[]).await?;
-        radio.control(RadioRequest::SetRadioArc, config.arc as u16, &[]).await?;
-        radio.control(RadioRequest::SetRadioArd, config.ard as u16, &[]).await?;
-        radio.control(RadioRequest::AckEnable, 1, &[]).await?;
+        radio.command_ignoring_stall(RadioCommand::SetRadioMode(RadioMode::Normal)).await?;
+        let channel = RadioChannel::new(config.channel)?;
+        for c in [
+            RadioCommand::SetDataRate(config.datarate),
+            RadioCommand::SetChannel(channel),
+            RadioCommand::SetContCarrier(false),
+            RadioCommand::SetAddress(RadioAddress(config.address)),
+            RadioCommand::SetPower(config.power),
+            RadioCommand::SetArc(config.arc),
+            RadioCommand::SetArd(config.ard),
+            RadioCommand::SetAckEnable(true),
+        ] {
+            radio.command(c).await?;
+        }
         // Inline framing only at 2M: the 2.0's inline path hands the rate byte to its
         // radio driver unmapped (crazyradio2-firmware src/legacy_usb.c, inline branch of the
         // radio thread, and src/esb.h esbBitrate_t: 1M = 0, 2M = 1), so inline "1" means 2M
         // and inline "2" leaves the rate that SET_DATA_RATE 2 set above. Every released
         // inline firmware (5.1-5.4) does this; cflib never uses inline mode at all.
-        if config.try_inline && config.datarate == Datarate::R2M {
-            let mode = if radio.control_ignoring_stall(RadioRequest::SetInlineMode, 2, &[]).await? {
-                InlineMode::Rssi
-            } else if radio.control_ignoring_stall(RadioRequest::SetInlineMode, 1, &[]).await? {
+        if config.try_inline && config.datarate == DataRate::Rate2M {
+            let mode = if radio.command_ignoring_stall(RadioCommand::SetInlineMode(InlineMode::OnWithRssi)).await? {
+                InlineMode::OnWithRssi
+            } else if radio.command_ignoring_stall(RadioCommand::SetInlineMode(InlineMode::On)).await? {
                 InlineMode::On
             } else {
                 InlineMode::Off
@@ -181,16 +179,18 @@ impl Crazyradio {
         self.clock.clone()
     }
 
-    async fn control(&self, req: RadioRequest, value: u16, data: &[u8]) -> Result<(), LinkError> {
-        self.transport.control_out(req as u8, value, 0, data).await.map_err(LinkError::Transport)
+    /// Send a configuration request, built by the codec for this dongle.
+    async fn command(&self, c: RadioCommand) -> Result<(), LinkError> {
+        let ctl = c.to_control(self.kind())?;
+        self.transport.control_out(ctl.request, ctl.value, ctl.index, &ctl.data).await.map_err(LinkError::Transport)
     }
 
     /// `Ok(true)` if accepted, `Ok(false)` on STALL.
-    async fn control_ignoring_stall(&self, req: RadioRequest, value: u16, data: &[u8]) -> Result<bool, LinkError> {
-        match self.transport.control_out(req as u8, value, 0, data).await {
+    async fn command_ignoring_stall(&self, c: RadioCommand) -> Result<bool, LinkError> {
+        match self.command(c).await {
             Ok(()) => Ok(true),
-            Err(TransportError::Stall) => Ok(false),
-            Err(e) => Err(LinkError::Transport(e)),
+            Err(LinkError::Transport(TransportError::Stall)) => Ok(false),
+            Err(e) => Err(e),
         }
     }
 
@@ -227,7 +227,7 @@ impl Crazyradio {
             (s.channel, s.inline)
         };
         if cur != channel && inline == InlineMode::Off {
-            self.control(RadioRequest::SetRadioChannel, channel as u16, &[]).await?;
+            self.command(RadioCommand::SetChannel(RadioChannel::new(channel)?)).await?;
         }
         self.settings.borrow_mut().channel = channel;
         Ok(())
@@ -236,16 +236,16 @@ impl Crazyradio {
     /// Set the data rate (cached). Any rate but 2M leaves inline mode (see [`Crazyradio::open`]):
     /// SET_DATA_RATE turns it off in the dongle, and channel, address and ack are sent again by
     /// control request because in inline mode they only lived in the OUT headers.
-    pub async fn set_datarate(&self, rate: Datarate) -> Result<(), LinkError> {
+    pub async fn set_datarate(&self, rate: DataRate) -> Result<(), LinkError> {
         let s = self.settings.borrow().clone();
-        if s.inline != InlineMode::Off && rate != Datarate::R2M {
-            self.control(RadioRequest::SetDataRate, rate as u16, &[]).await?;
-            self.control(RadioRequest::SetRadioChannel, s.channel as u16, &[]).await?;
-            self.control(RadioRequest::SetRadioAddress, 0, &s.address).await?;
-            self.control(RadioRequest::AckEnable, s.ack as u16, &[]).await?;
+        if s.inline != InlineMode::Off && rate != DataRate::Rate2M {
+            self.command(RadioCommand::SetDataRate(rate)).await?;
+            self.command(RadioCommand::SetChannel(RadioChannel::new(s.channel)?)).await?;
+            self.command(RadioCommand::SetAddress(RadioAddress(s.address))).await?;
+            self.command(RadioCommand::SetAckEnable(s.ack)).await?;
             self.settings.borrow_mut().inline = InlineMode::Off;
         } else if s.datarate != rate && s.inline == InlineMode::Off {
-            self.control(RadioRequest::SetDataRate, rate as u16, &[]).await?;
+            self.command(RadioCommand::SetDataRate(rate)).await?;
         }
         self.settings.borrow_mut().datarate = rate;
         Ok(())
@@ -258,16 +258,16 @@ impl Crazyradio {
             (s.address, s.inline)
         };
         if cur != address && inline == InlineMode::Off {
-            self.control(RadioRequest::SetRadioAddress, 0, &address).await?;
+            self.command(RadioCommand::SetAddress(RadioAddress(address))).await?;
         }
         self.settings.borrow_mut().address = address;
         Ok(())
     }
 
     /// Set the auto-retransmit count (cached).
-    pub async fn set_arc(&self, arc: u8) -> Result<(), LinkError> {
+    pub async fn set_arc(&self, arc: Arc) -> Result<(), LinkError> {
         if self.settings.borrow().arc != arc {
-            self.control(RadioRequest::SetRadioArc, arc as u16, &[]).await?;
+            self.command(RadioCommand::SetArc(arc)).await?;
             self.settings.borrow_mut().arc = arc;
         }
         Ok(())
@@ -279,7 +279,13 @@ impl Crazyradio {
         let payload = &payload[..payload.len().min(32)];
         let out = match s.inline {
             InlineMode::Off => payload.to_vec(),
-            _ => inline_out(s.datarate, s.ack, s.channel, &s.address, payload),
+            _ => InlineSettings {
+                datarate: s.datarate,
+                ack_enable: s.ack,
+                channel: RadioChannel::new(s.channel)?,
+                address: RadioAddress(s.address),
+            }
+            .encode_out(payload)?,
         };
         self.transport.bulk_out(EP, &out).await?;
         for _ in 0..8 {
@@ -296,8 +302,7 @@ impl Crazyradio {
                 InlineMode::Off => Ack::from_legacy(&data),
                 // Longer than any inline reply: a stale sniffer packet; read again.
                 _ if data.len() > 35 => continue,
-                InlineMode::On => Ack::from_inline(&data, false),
-                InlineMode::Rssi => Ack::from_inline(&data, true),
+                mode => Ack::from_inline(&data, mode),
             };
             return ack.ok_or(LinkError::MalformedAck(data.len()));
         }
@@ -309,11 +314,11 @@ impl Crazyradio {
     pub async fn scan(
         &self,
         address: [u8; 5],
-        rates: &[Datarate],
+        rates: &[DataRate],
         channels: std::ops::RangeInclusive<u8>,
     ) -> Result<Vec<RadioUri>, LinkError> {
         let saved = self.settings.borrow().clone();
-        self.set_arc(1).await?;
+        self.set_arc(Arc::new(1)?).await?;
         self.set_address(address).await?;
         let mut found = Vec::new();
         for &rate in rates {
@@ -349,12 +354,12 @@ impl Crazyradio {
     }
 
     /// Data rates and highest channel this dongle can use for scanning.
-    pub fn scan_plan(&self) -> (Vec<Datarate>, u8) {
+    pub fn scan_plan(&self) -> (Vec<DataRate>, u8) {
         let kind = self.kind();
         let rates = [
-            (Datarate::R250K, DataRate::Rate250K),
-            (Datarate::R1M, DataRate::Rate1M),
-            (Datarate::R2M, DataRate::Rate2M),
+            (DataRate::Rate250K, DataRate::Rate250K),
+            (DataRate::Rate1M, DataRate::Rate1M),
+            (DataRate::Rate2M, DataRate::Rate2M),
         ]
         .into_iter()
         .filter(|(_, r)| kind.supports_data_rate(*r))

@@ -4,7 +4,7 @@
 use std::fmt;
 use std::time::Duration;
 
-use crate::proto::Datarate;
+use crate::proto::DataRate;
 
 /// A parsed link URI.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -35,7 +35,7 @@ pub struct RadioUri {
     /// Channel 0–125 (Crazyradio 2.0: 0–100).
     pub channel: u8,
     /// Data rate.
-    pub datarate: Datarate,
+    pub datarate: DataRate,
     /// 5-byte address in written order.
     pub address: [u8; 5],
     /// Safelink (default on).
@@ -51,7 +51,7 @@ impl Default for RadioUri {
         RadioUri {
             dongle: DeviceSelector::Index(0),
             channel: 80,
-            datarate: Datarate::R2M,
+            datarate: DataRate::Rate2M,
             address: [0xE7; 5],
             safelink: true,
             ack_filter: true,
@@ -75,7 +75,7 @@ pub enum UriError {
     Channel(String),
     /// Not 250K/1M/2M.
     #[error("invalid data rate {0:?}")]
-    Datarate(String),
+    DataRate(String),
     /// Not ≤ 10 hex digits.
     #[error("invalid address {0:?}")]
     Address(String),
@@ -115,10 +115,10 @@ impl std::str::FromStr for LinkUri {
         uri.channel = ch.parse::<u8>().ok().filter(|&c| c <= 125).ok_or_else(|| UriError::Channel(ch.to_string()))?;
         if let Some(r) = seg.next().filter(|r| !r.is_empty()) {
             uri.datarate = match r.to_ascii_uppercase().as_str() {
-                "250K" => Datarate::R250K,
-                "1M" => Datarate::R1M,
-                "2M" => Datarate::R2M,
-                _ => return Err(UriError::Datarate(r.to_string())),
+                "250K" => DataRate::Rate250K,
+                "1M" => DataRate::Rate1M,
+                "2M" => DataRate::Rate2M,
+                _ => return Err(UriError::DataRate(r.to_string())),
             };
         }
         if let Some(a) = seg.next().filter(|a| !a.is_empty()) {
@@ -213,7 +213,7 @@ mod tests {
         assert_eq!(u.address, [0, 0, 0, 0, 1]);
         assert_eq!(
             (u.channel, u.datarate, u.safelink, u.timeout),
-            (10, Datarate::R250K, false, Duration::from_millis(250))
+            (10, DataRate::Rate250K, false, Duration::from_millis(250))
         );
         assert_eq!(u.dongle, DeviceSelector::Index(1));
         assert_eq!(u.to_string(), "radio://1/10/250K/0000000001?safelink=0&timeout=250");
@@ -223,7 +223,7 @@ mod tests {
     fn usb_and_errors() {
         assert_eq!("usb://0".parse::<LinkUri>().unwrap(), LinkUri::Usb { device: DeviceSelector::Index(0) });
         assert_eq!("radio://0/126/2M".parse::<LinkUri>(), Err(UriError::Channel("126".into())));
-        assert_eq!("radio://0/80/3M".parse::<LinkUri>(), Err(UriError::Datarate("3M".into())));
+        assert_eq!("radio://0/80/3M".parse::<LinkUri>(), Err(UriError::DataRate("3M".into())));
         assert_eq!("radio://0/80/2M/E7E7E7E7E7E7".parse::<LinkUri>(), Err(UriError::Address("E7E7E7E7E7E7".into())));
         assert!(matches!("tcp://x".parse::<LinkUri>(), Err(UriError::UnknownScheme(_))));
         assert!(matches!("radio://0/80/2M/E7?foo=1".parse::<LinkUri>(), Err(UriError::Option(_))));

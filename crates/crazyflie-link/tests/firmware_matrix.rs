@@ -8,7 +8,7 @@ use futures::StreamExt;
 use lhgeo_crazyflie_link::client::{Feature, NoTocCache};
 use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
-use lhgeo_crazyflie_link::proto::{Datarate, GeometryRecord};
+use lhgeo_crazyflie_link::proto::{DataRate, GeometryRecord};
 use lhgeo_crazyflie_link::sim::{
     CrazyflieOptions, DeckPath, FirmwareRelease, RadioPersonality, Scene, Sim, SimOptions,
 };
@@ -74,7 +74,7 @@ fn every_release_connects_downloads_tocs_streams_and_writes_and_matched_only_fro
 #[test]
 fn both_dongles_connect_at_every_rate_they_have() {
     for radio in [RadioPersonality::Pa, RadioPersonality::Radio2] {
-        for rate in [Datarate::R250K, Datarate::R1M, Datarate::R2M] {
+        for rate in [DataRate::Rate250K, DataRate::Rate1M, DataRate::Rate2M] {
             let clock = VirtualClock::new();
             let opts = CrazyflieOptions { datarate: rate, ..Default::default() };
             let s = Sim::new(clock.shared(), SimOptions { radio, crazyflie: opts, ..Default::default() });
@@ -86,7 +86,7 @@ fn both_dongles_connect_at_every_rate_they_have() {
                 Ok::<_, lhgeo_crazyflie_link::LinkError>(run_until(driver, cf.init()).await?.map(|v| v.get()))
             });
             // The 2.0 has no 250K (crazyradio2-firmware legacy_usb.c: packets are not sent).
-            if radio == RadioPersonality::Radio2 && rate == Datarate::R250K {
+            if radio == RadioPersonality::Radio2 && rate == DataRate::Rate250K {
                 assert!(
                     matches!(r, Err(lhgeo_crazyflie_link::LinkError::UnsupportedSetting { .. })),
                     "{radio:?} {rate:?}: {r:?}"

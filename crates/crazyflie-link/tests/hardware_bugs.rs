@@ -8,7 +8,7 @@ use std::time::Duration;
 use futures::StreamExt;
 use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
-use lhgeo_crazyflie_link::proto::{Datarate, GeometryRecord, Value};
+use lhgeo_crazyflie_link::proto::{DataRate, GeometryRecord, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
 use lhgeo_crazyflie_link::{
@@ -35,7 +35,7 @@ fn connect_and_init(sim: &Sim, clock: &VirtualClock, uri: &str) -> Result<u8, St
 
 #[test]
 fn crazyradio2_inline_rate_byte_bug_1m_crazyflie_is_reachable_and_scans_report_the_true_rate() {
-    for rate in [Datarate::R1M, Datarate::R2M] {
+    for rate in [DataRate::Rate1M, DataRate::Rate2M] {
         let clock = VirtualClock::new();
         let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions { datarate: rate, ..Default::default() });
         let uri = format!("radio://0/80/{}/E7E7E7E7E7", rate.as_str());

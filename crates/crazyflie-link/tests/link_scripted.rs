@@ -45,7 +45,7 @@ fn crazyradio2_open_drains_configures_and_enables_inline_rssi() {
     want.extend(configure(80));
     want.extend([co(0x23, 2, &[]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
     assert_eq!(t.log(), want);
-    assert_eq!(radio.inline_mode(), InlineMode::Rssi);
+    assert_eq!(radio.inline_mode(), InlineMode::OnWithRssi);
     // Both drains waited 20 ms of virtual time.
     use lhgeo_crazyflie_link::Clock;
     assert_eq!(clock.now(), Duration::from_millis(40));

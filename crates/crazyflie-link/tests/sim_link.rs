@@ -357,14 +357,14 @@ fn stale_in_and_sniffer_mode_are_cleared_on_open() {
 
 #[test]
 fn scanning_finds_the_crazyflie_on_its_channel_and_rate() {
-    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::proto::DataRate;
     use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
     use lhgeo_crazyflie_link::sim::RadioPersonality;
     for (personality, channel, rate, expect) in [
-        (RadioPersonality::Radio2, 80, Datarate::R2M, "radio://0/80/2M/E7E7E7E7E7"),
-        (RadioPersonality::Pa, 110, Datarate::R250K, "radio://0/110/250K/E7E7E7E7E7"),
+        (RadioPersonality::Radio2, 80, DataRate::Rate2M, "radio://0/80/2M/E7E7E7E7E7"),
+        (RadioPersonality::Pa, 110, DataRate::Rate250K, "radio://0/110/250K/E7E7E7E7E7"),
         // A Crazyradio 2.0 cannot reach channel 110 (> 100) or 250K.
-        (RadioPersonality::Radio2, 110, Datarate::R2M, ""),
+        (RadioPersonality::Radio2, 110, DataRate::Rate2M, ""),
     ] {
         let clock = VirtualClock::new();
         let cf = CrazyflieOptions { channel, datarate: rate, ..Default::default() };
@@ -540,7 +540,7 @@ fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
 
 #[test]
 fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured() {
-    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::proto::DataRate;
     use lhgeo_crazyflie_link::radio::{Crazyradio, RadioConfig};
     use lhgeo_crazyflie_link::UsbTransport;
     let clock = VirtualClock::new();
@@ -552,7 +552,12 @@ fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured()
     let v = clock.run(async {
         // "cfclient" leaves the dongle on channel 5 at 250K with acks off and ARC 0.
         let t = sim.radio_transport();
-        let cfg = RadioConfig { channel: 5, datarate: Datarate::R250K, arc: 0, ..Default::default() };
+        let cfg = RadioConfig {
+            channel: 5,
+            datarate: DataRate::Rate250K,
+            arc: lhgeo_crazyflie_protocol::usb::Arc::new(0).unwrap(),
+            ..Default::default()
+        };
         drop(Crazyradio::open(t.clone(), c.shared(), &cfg).await.unwrap());
         t.control_out(0x10, 0, 0, &[]).await.unwrap();
         let (cf, driver) =

@@ -19,7 +19,7 @@ use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogTy
 use lhgeo_crazyflie_protocol::param::ValueUpdated;
 
 use crate::proto::{
-    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt,
+    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, DataRate, Packet, Value, ValueExt,
     ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
     MEM_TYPE_TESTER,
 };
@@ -185,7 +185,7 @@ pub struct CrazyflieOptions {
     /// Radio channel it listens on.
     pub channel: u8,
     /// Data rate it listens on.
-    pub datarate: Datarate,
+    pub datarate: DataRate,
     /// Address it listens on.
     pub address: [u8; 5],
     /// CRTP protocol version reported; it also gates the messages understood (START_BLOCK_V2
@@ -227,7 +227,7 @@ impl Default for CrazyflieOptions {
     fn default() -> Self {
         CrazyflieOptions {
             channel: 80,
-            datarate: Datarate::R2M,
+            datarate: DataRate::Rate2M,
             address: [0xE7; 5],
             protocol_version: 12,
             firmware_version: "2026.08".to_string(),

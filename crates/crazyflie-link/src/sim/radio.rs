@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::crazyflie::SimCrazyflie;
 use crate::clock::SharedClock;
-use crate::proto::Datarate;
+use crate::proto::DataRate;
 use crate::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
 
 /// Which dongle to imitate.
@@ -338,7 +338,7 @@ impl SimCrazyradio {
         };
         let d = s.dongle.clone();
         let invalid = cr2 && (d.channel > 100 || d.datarate == 0);
-        let rate = Datarate::from_wire(d.air_rate);
+        let rate = DataRate::try_from(u16::from(d.air_rate)).ok();
         let target = s
             .crazyflies
             .iter()
