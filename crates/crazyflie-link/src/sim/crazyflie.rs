@@ -18,11 +18,32 @@ use lhgeo_crazyflie_protocol::localization::{AngleStreamPacket, MatchedAngleStre
 use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogType, LogValue, LogVar};
 use lhgeo_crazyflie_protocol::param::ValueUpdated;
 
-use crate::proto::{
-    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, DataRate, Packet, Value, ValueExt,
-    ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
-    MEM_TYPE_TESTER,
+use lhgeo_crazyflie_protocol::crtp::{is_null_header, Channel, CrtpPacket, Port, HEADER_MASK, SAFELINK_ENABLE};
+use lhgeo_crazyflie_protocol::lighthouse::{
+    BsCalibration, BsGeometry, CALIBRATION_BASE, MEM_TYPE as LH_MEM_TYPE, PAGE_SIZE,
 };
+use lhgeo_crazyflie_protocol::localization::{PersistReply, PersistRequest};
+use lhgeo_crazyflie_protocol::log::{LogItemType, LogTocInfo, LogTocItem, LogTocReply};
+use lhgeo_crazyflie_protocol::mem::{
+    MemCount, MemInfo, MemReply, MemRequest, ReadReply as MemReadReply, WriteReply as MemWriteReply,
+};
+use lhgeo_crazyflie_protocol::param::{
+    self as param_codec, ParamItemType, ParamTocItem, ParamWrite, ReadReply as ParamReadReply, SetByName,
+    SetByNameReply, TocInfo, TocReply, TocRequest,
+};
+use lhgeo_crazyflie_protocol::safelink::SafelinkDevice;
+use lhgeo_crazyflie_protocol::toc::toc_crc;
+use lhgeo_crazyflie_protocol::Errno;
+
+use crate::proto::{calibration_from_geometry, param_flags, DataRate, Value};
+
+/// Memory type code of the memory tester (crazyflie-firmware mem.h `MEM_TYPE_TESTER`).
+const MEM_TYPE_TESTER: u8 = 0x15;
+/// Bytes of the padded geometry C struct the firmware reads from (lighthouse_geometry.h).
+const LH_GEO_STRUCT: usize = BsGeometry::STRUCT_SIZE;
+const LH_CALIB_SIZE: usize = BsCalibration::SIZE;
+const LH_CALIB_BASE: u32 = CALIBRATION_BASE;
+const LH_PAGE: u32 = PAGE_SIZE;
 
 /// Where the deck is over time.
 #[derive(Clone, Debug, PartialEq)]
@@ -307,14 +328,11 @@ pub struct SimCrazyflie {
     cal_flash: Vec<Option<[u8; LH_CALIB_SIZE]>>,
     cal_confirmed: u16,
     cal_updated: u16,
-    tx: VecDeque<Vec<u8>>,
+    tx: VecDeque<CrtpPacket>,
     // nRF51 safelink state
-    safelink: bool,
-    curr_up: bool,
-    curr_down: bool,
-    last_ack: Vec<u8>,
+    safelink: SafelinkDevice,
     next_angle: BTreeMap<u8, Duration>,
-    persist_due: Vec<(Duration, Vec<u8>)>,
+    persist_due: Vec<(Duration, PersistReply)>,
     matched: Vec<(u8, [[f32; 4]; 2])>,
     matched_end: Duration,
     matched_group_id: u8,
@@ -336,13 +354,11 @@ pub struct SimCrazyflie {
 
 const PARAM_U8: u8 = 0x08 | param_flags::CORE;
 
-// Firmware errno values (newlib errno.h) used in replies.
-const ENOENT: u8 = 2;
-const E2BIG: u8 = 7;
-const ENOEXEC: u8 = 8;
-const EACCES: u8 = 13;
-const EEXIST: u8 = 17;
-const EINVAL: u8 = 22;
+// Firmware errno values used in log-control replies.
+const ENOENT: u8 = Errno::Enoent as u8;
+const E2BIG: u8 = Errno::E2big as u8;
+const ENOEXEC: u8 = Errno::Enoexec as u8;
+const EEXIST: u8 = Errno::Eexist as u8;
 
 impl SimCrazyflie {
     /// Boot a Crazyflie (loads flash, which starts empty).
@@ -419,10 +435,8 @@ impl SimCrazyflie {
             cal_confirmed: 0,
             cal_updated: 0,
             tx: VecDeque::new(),
-            safelink: false,
-            curr_up: true,
-            curr_down: true,
-            last_ack: Vec::new(),
+            safelink: SafelinkDevice::new(),
+
             next_angle: BTreeMap::new(),
             persist_due: Vec::new(),
             matched: Vec::new(),
@@ -463,7 +477,7 @@ impl SimCrazyflie {
         }
         self.blocks.clear();
         self.tx.clear();
-        self.safelink = false;
+        self.safelink = SafelinkDevice::new();
         self.light_since.clear();
         if let Some(p) = self.param_mut("locSrv", "enLhAngleStream") {
             p.value = Value::U8(0);
@@ -514,97 +528,97 @@ impl SimCrazyflie {
 
     // ----------------------------------------------------- nRF51 side ---
 
-    /// One unicast ESB packet received over the air; returns the ack payload.
+    /// One unicast ESB packet received over the air; returns the ack payload. Safelink is the
+    /// codec's device state machine (crazyflie2-nrf-firmware src/esb.c); a build without
+    /// safelink treats `FF 05 01` as any null packet.
     pub fn radio_packet(&mut self, now: Duration, payload: &[u8]) -> Vec<u8> {
         self.advance(now);
         self.last_packet = Some(now);
         self.on_usb = false;
         let Some(&h) = payload.first() else { return Vec::new() };
-        if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 && self.opts.safelink_supported {
-            self.safelink = payload[2] == 1;
-            self.curr_up = true;
-            self.curr_down = true;
-            self.last_ack = Vec::new();
-            return payload.to_vec();
+        let tx = &mut self.tx;
+        let stats = &mut self.stats;
+        let mut pop = || {
+            let p = tx.pop_front()?;
+            stats.downlink_popped += 1;
+            Some(p)
+        };
+        if !self.opts.safelink_supported && payload == SAFELINK_ENABLE {
+            return pop().map_or_else(|| vec![HEADER_MASK], |p| p.to_bytes());
         }
-        // Special null packets (bootloader, P2P, radio control) are ignored, not delivered.
-        let is_null = Packet::is_null_header(h);
-        if !self.safelink {
-            if !is_null {
-                self.deliver(payload);
-            }
-            return self.pop_tx().unwrap_or_else(|| vec![0xF3]);
+        let enabled = self.safelink.is_enabled();
+        let Ok(out) = self.safelink.on_packet(payload, pop) else { return Vec::new() };
+        match out.uplink {
+            Some(p) => self.deliver(p),
+            // A repeat of an uplink packet: the host did not see the ack.
+            None if enabled && !is_null_header(h) => self.stats.uplink_duplicates += 1,
+            None => {}
         }
-        let up = h & 0x08 != 0;
-        if up != self.curr_up {
-            self.curr_up = up;
-            if !is_null {
-                self.deliver(payload);
-            }
-        } else if !is_null {
-            self.stats.uplink_duplicates += 1;
+        // Without safelink an empty ack is still a null packet (esb.c).
+        if out.ack_payload.is_empty() {
+            vec![HEADER_MASK]
+        } else {
+            out.ack_payload
         }
-        let down = h & 0x04 != 0;
-        if down != self.curr_down {
-            self.curr_down = down;
-            let bit = (self.curr_down as u8) << 2;
-            self.last_ack = match self.pop_tx() {
-                Some(mut p) => {
-                    p[0] = (p[0] & 0xF3) | bit;
-                    p
-                }
-                None => vec![0xF3 | bit],
-            };
-        }
-        self.last_ack.clone()
     }
 
-    fn pop_tx(&mut self) -> Option<Vec<u8>> {
+    fn pop_tx(&mut self) -> Option<CrtpPacket> {
         let p = self.tx.pop_front()?;
         self.stats.downlink_popped += 1;
         Some(p)
     }
 
-    /// A packet received over the USB link (no safelink).
+    /// A packet received over the USB link (no safelink; hal/src/usb.c drops OUTs over 31
+    /// bytes).
     pub fn usb_packet(&mut self, now: Duration, bytes: &[u8]) {
         self.advance(now);
         self.on_usb = true;
-        if bytes.len() <= 31 && bytes.first().is_some_and(|&h| !Packet::is_null_header(h)) {
-            self.deliver(bytes);
+        if let Ok(p) = CrtpPacket::try_from(bytes) {
+            if !p.is_null() {
+                self.deliver(p);
+            }
         }
     }
 
     /// Next downlink packet for the USB link.
     pub fn usb_pop(&mut self, now: Duration) -> Option<Vec<u8>> {
         self.advance(now);
-        self.pop_tx()
+        self.pop_tx().map(|p| p.to_bytes())
     }
 
-    fn deliver(&mut self, bytes: &[u8]) {
+    fn deliver(&mut self, p: CrtpPacket) {
         self.stats.uplink_delivered += 1;
-        if let Some(p) = Packet::from_bytes(bytes) {
-            self.handle(p);
+        self.handle(p);
+    }
+
+    /// Queue a reply (blocking send in the firmware: never dropped).
+    fn reply(&mut self, p: CrtpPacket) {
+        self.tx.push_back(p);
+    }
+
+    /// Queue a reply the codec built; one it cannot build is a simulator bug.
+    fn reply_built(&mut self, p: lhgeo_crazyflie_protocol::Result<CrtpPacket>) {
+        match p {
+            Ok(p) => self.reply(p),
+            Err(e) => debug_assert!(false, "simulator built an invalid reply: {e}"),
         }
     }
 
-    fn reply(&mut self, port: u8, channel: u8, data: Vec<u8>) {
-        self.tx.push_back(Packet::new(port, channel, data).to_bytes());
-    }
-
-    fn best_effort(&mut self, port: u8, channel: u8, data: Vec<u8>) {
+    /// Queue a best-effort packet (crtpSendPacket(): dropped when the queue is full).
+    fn best_effort(&mut self, p: CrtpPacket) {
         if self.tx.len() >= self.opts.tx_queue {
             self.stats.downlink_dropped += 1;
         } else {
-            self.reply(port, channel, data);
+            self.reply(p);
         }
     }
 
     // ----------------------------------------------------- STM32 side ---
 
-    fn handle(&mut self, p: Packet) {
-        let d = p.data.clone();
-        match (p.port, p.channel) {
-            (port::PLATFORM, 1) => {
+    fn handle(&mut self, p: CrtpPacket) {
+        let d = p.data().to_vec();
+        match (p.port(), p.channel().get()) {
+            (Port::PLATFORM, 1) => {
                 // platformservice.c versionCommandProcess(): the protocol version as an int32.
                 let reply = match VersionCommand::decode_request(&d) {
                     Ok(VersionCommand::GetProtocolVersion) => VersionReply::ProtocolVersion(self.opts.protocol_version),
@@ -614,28 +628,30 @@ impl SimCrazyflie {
                     Ok(VersionCommand::GetDeviceType) => VersionReply::DeviceType("CF21".into()),
                     Err(_) => return,
                 };
-                self.tx.push_back(reply.to_packet().to_bytes());
+                self.reply(reply.to_packet());
             }
-            (port::LINK, 0) => self.reply(15, 0, d),
-            (port::PARAM, c) => self.handle_param(c, &d),
-            (port::LOG, c) => self.handle_log(c, &d),
-            (port::MEM, c) => self.handle_mem(c, &d),
-            (port::LOCALIZATION, 1) if d.first() == Some(&loc::LH_PERSIST_DATA) && d.len() >= 5 => {
-                let geo = u16::from_le_bytes([d[1], d[2]]);
-                let cal = u16::from_le_bytes([d[3], d[4]]);
+            // The link echo channel sends the packet back.
+            (Port::LINK, 0) => self.reply_built(CrtpPacket::new(Port::LINK, Channel::C0, d)),
+            (Port::PARAM, c) => self.handle_param(c, &d),
+            (Port::LOG, c) => self.handle_log(c, &d),
+            (Port::MEM, _) => self.handle_mem(&p),
+            (Port::LOCALIZATION, 1) => {
+                // crtp_localization_service.c, LH_PERSIST_DATA: store the masked records, then
+                // answer [0x0B, 1|0] once flash is written.
+                let Ok(req) = PersistRequest::decode(&d) else { return };
                 let ok = !self.opts.persist_fails && self.opts.lighthouse_deck;
                 if ok {
-                    for i in 0..self.opts.slots as usize {
-                        if geo & (1 << i) != 0 {
-                            self.geo_flash[i] = Some(self.geo_ram[i]);
+                    for i in 0..self.opts.slots {
+                        if req.geo_mask().contains(i) {
+                            self.geo_flash[i as usize] = Some(self.geo_ram[i as usize]);
                         }
-                        if cal & (1 << i) != 0 {
-                            self.cal_flash[i] = Some(self.cal_ram[i]);
+                        if req.calib_mask().contains(i) {
+                            self.cal_flash[i as usize] = Some(self.cal_ram[i as usize]);
                         }
                     }
                     self.stats.persists += 1;
                 }
-                self.persist_due.push((self.now + self.opts.persist_delay, vec![loc::LH_PERSIST_DATA, ok as u8]));
+                self.persist_due.push((self.now + self.opts.persist_delay, PersistReply { result: ok as u8 }));
             }
             _ => {}
         }
@@ -645,87 +661,70 @@ impl SimCrazyflie {
         toc_crc(self.params.iter().map(|p| (p.type_byte, p.group, p.name.as_str())))
     }
 
+    /// param_logic.c: TOC (paramTOCProcess), read (paramReadProcess), write
+    /// (paramWriteProcess: echo, ENOENT, no reply at all for a read-only param) and
+    /// SET_BY_NAME (paramSetByName).
     fn handle_param(&mut self, ch: u8, d: &[u8]) {
-        let id_at = |d: &[u8], o: usize| d.get(o..o + 2).map(|b| u16::from_le_bytes([b[0], b[1]]));
         match ch {
-            0 => match d.first() {
-                Some(0x03) => {
-                    let mut r = vec![0x03];
-                    r.extend_from_slice(&(self.params.len() as u16).to_le_bytes());
-                    r.extend_from_slice(&self.param_crc().to_le_bytes());
-                    self.reply(2, 0, r);
+            0 => match TocRequest::decode(d) {
+                Ok(TocRequest::GetInfo) => {
+                    let info = TocInfo { count: self.params.len() as u16, crc: self.param_crc() };
+                    self.reply_built(TocReply::Info(info).to_packet());
                 }
-                Some(0x02) => {
-                    let Some(id) = id_at(d, 1) else { return };
-                    let mut r = vec![0x02];
-                    if let Some(p) = self.params.get(id as usize) {
-                        r.extend_from_slice(&id.to_le_bytes());
-                        r.push(p.type_byte);
-                        r.extend_from_slice(p.group.as_bytes());
-                        r.push(0);
-                        r.extend_from_slice(p.name.as_bytes());
-                        r.push(0);
-                    }
-                    self.reply(2, 0, r);
+                Ok(TocRequest::GetItem(id)) => {
+                    let reply = match self.params.get(id as usize) {
+                        Some(p) => match ParamItemType::from_byte(p.type_byte) {
+                            Ok(item_type) => TocReply::Item(ParamTocItem {
+                                id,
+                                item_type,
+                                group: p.group.to_string(),
+                                name: p.name.clone(),
+                            }),
+                            Err(_) => return,
+                        },
+                        None => TocReply::ItemOutOfRange,
+                    };
+                    self.reply_built(reply.to_packet());
                 }
-                _ => {}
+                Err(_) => {}
             },
             1 => {
-                let Some(id) = id_at(d, 0) else { return };
-                let mut r = id.to_le_bytes().to_vec();
-                match self.params.get(id as usize) {
-                    Some(p) => {
-                        r.push(0);
-                        r.extend_from_slice(&p.value.to_le_bytes());
-                    }
-                    None => r.push(2),
-                }
-                self.reply(2, 1, r);
+                let Ok(id) = param_codec::decode_read_request(d) else { return };
+                let reply = match self.params.get(id as usize) {
+                    Some(p) => ParamReadReply::ok(id, &p.value),
+                    None => ParamReadReply::not_found(id),
+                };
+                self.reply_built(reply.to_packet());
             }
             2 => {
-                let Some(id) = id_at(d, 0) else { return };
+                let Ok(w) = ParamWrite::decode(d) else { return };
+                let id = w.id();
                 let Some(p) = self.params.get(id as usize) else {
-                    let mut r = id.to_le_bytes().to_vec();
-                    r.push(2);
-                    return self.reply(2, 2, r);
+                    return self.reply(ParamWrite::not_found_reply(id));
                 };
                 if p.type_byte & param_flags::READ_ONLY != 0 {
                     return; // the firmware sends no reply at all
                 }
-                let t = p.value.value_type();
-                if let Some(v) = Value::decode_prefix(t, &d[2..]) {
+                if let Ok(v) = w.value(p.value.param_type()) {
                     self.set_param(id as usize, v);
                 }
-                self.reply(2, 2, d.to_vec());
+                self.reply(w.to_packet());
             }
-            3 if d.first() == Some(&0x00) => {
-                let mut parts = d[1..].splitn(3, |&c| c == 0);
-                let (Some(g), Some(n), Some(rest)) = (parts.next(), parts.next(), parts.next()) else { return };
-                let (g, n) = (String::from_utf8_lossy(g).to_string(), String::from_utf8_lossy(n).to_string());
-                let prefix_len = 1 + g.len() + 1 + n.len() + 1;
-                // param_logic.c paramSetByName(): ENOENT, then EINVAL for a type mismatch, and
-                // only then EACCES for a read-only param.
-                let result = match self.params.iter().position(|p| p.group == g && p.name == n) {
-                    None => ENOENT,
+            3 => {
+                let Ok(req) = SetByName::decode(d) else { return };
+                // paramSetByName(): ENOENT, then EINVAL for a type mismatch, and only then
+                // EACCES for a read-only param.
+                let result = match self.params.iter().position(|p| p.group == req.group() && p.name == req.name()) {
+                    None => Errno::Enoent.code(),
+                    Some(i) if self.params[i].value.param_type() != req.value().param_type() => Errno::Einval.code(),
+                    Some(i) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => Errno::Eacces.code(),
                     Some(i) => {
-                        let t = self.params[i].value.value_type();
-                        match rest.split_first() {
-                            Some((&code, _)) if code != t.param_code() => EINVAL,
-                            None => EINVAL,
-                            Some(_) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => EACCES,
-                            Some((_, val)) => match Value::decode_prefix(t, val) {
-                                Some(v) => {
-                                    self.set_param(i, v);
-                                    0
-                                }
-                                None => EINVAL,
-                            },
-                        }
+                        self.set_param(i, req.value());
+                        0
                     }
                 };
-                let mut r = d[..prefix_len].to_vec();
-                r.push(result);
-                self.reply(2, 3, r);
+                let reply = SetByNameReply { group: req.group().to_string(), name: req.name().to_string(), result };
+                self.reply_built(reply.to_packet());
             }
             _ => {}
         }
@@ -748,26 +747,34 @@ impl SimCrazyflie {
 
     fn handle_log(&mut self, ch: u8, d: &[u8]) {
         match (ch, d.first()) {
-            (0, Some(0x03)) => {
-                let mut r = vec![0x03];
-                r.extend_from_slice(&(self.log_vars.len() as u16).to_le_bytes());
-                r.extend_from_slice(&self.log_crc().to_le_bytes());
-                r.extend_from_slice(&[16, 128]);
-                self.reply(5, 0, r);
-            }
-            (0, Some(0x02)) if d.len() >= 3 => {
-                let id = u16::from_le_bytes([d[1], d[2]]);
-                let mut r = vec![0x02];
-                if let Some(v) = self.log_vars.get(id as usize) {
-                    r.extend_from_slice(&id.to_le_bytes());
-                    r.push(v.code);
-                    r.extend_from_slice(v.group.as_bytes());
-                    r.push(0);
-                    r.extend_from_slice(v.name.as_bytes());
-                    r.push(0);
+            // log.c logTOCProcess(): 16 blocks, 128 variables in all.
+            (0, Some(_)) => match TocRequest::decode(d) {
+                Ok(TocRequest::GetInfo) => {
+                    let info = LogTocInfo {
+                        count: self.log_vars.len() as u16,
+                        crc: self.log_crc(),
+                        max_blocks: 16,
+                        max_ops: 128,
+                    };
+                    self.reply_built(LogTocReply::Info(info).to_packet());
                 }
-                self.reply(5, 0, r);
-            }
+                Ok(TocRequest::GetItem(id)) => {
+                    let reply = match self.log_vars.get(id as usize) {
+                        Some(v) => match LogItemType::from_byte(v.code) {
+                            Ok(item_type) => LogTocReply::Item(LogTocItem {
+                                id,
+                                item_type,
+                                group: v.group.to_string(),
+                                name: v.name.to_string(),
+                            }),
+                            Err(_) => return,
+                        },
+                        None => LogTocReply::ItemOutOfRange,
+                    };
+                    self.reply_built(reply.to_packet());
+                }
+                Err(_) => {}
+            },
             (1, Some(&cmd)) => {
                 // log.c logControlProcess(): every command is answered [cmd, block, ret], an
                 // unknown one with ENOEXEC.
@@ -794,7 +801,7 @@ impl SimCrazyflie {
                     Ok(LogControl::DeleteBlock { block }) => self.blocks.remove(&block).map_or(ENOENT, |_| 0),
                     Err(_) => ENOEXEC,
                 };
-                self.tx.push_back(LogControlReply { command: cmd, block, result: res }.to_packet().to_bytes());
+                self.reply(LogControlReply { command: cmd, block, result: res }.to_packet());
             }
             _ => {}
         }
@@ -847,46 +854,31 @@ impl SimCrazyflie {
         LH_CALIB_BASE + self.opts.slots as u32 * LH_CALIB_SIZE as u32
     }
 
-    fn handle_mem(&mut self, ch: u8, d: &[u8]) {
-        match ch {
-            0 => match d.first() {
-                Some(0x01) => self.reply(4, 0, vec![0x01, self.mem_count()]),
-                Some(0x02) if d.len() >= 2 => {
-                    let id = d[1];
-                    assert!(id < self.mem_count(), "mem info for id {id} ≥ count: the firmware would assert");
-                    let (t, size) =
-                        if id == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (MEM_TYPE_LIGHTHOUSE, self.lh_size()) };
-                    let mut r = vec![0x02, id, t];
-                    r.extend_from_slice(&size.to_le_bytes());
-                    r.extend_from_slice(&[0; 8]);
-                    self.reply(4, 0, r);
-                }
-                _ => {}
-            },
-            1 if d.len() >= 6 => {
-                let (id, addr, len) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]), d[5] as usize);
-                assert!(id < self.mem_count(), "mem read on id {id} ≥ count: the firmware would assert");
-                assert!(len <= MEM_MAX_READ, "mem read of {len} > 24 bytes would overflow the firmware buffer");
-                let mut r = d[..5].to_vec();
-                match self.mem_read(id, addr, len) {
-                    Some(data) => {
-                        r.push(0);
-                        r.extend_from_slice(&data);
-                    }
-                    None => r.push(5),
-                }
-                self.reply(4, 1, r);
+    /// crtp_mem.c: count, info, read, write. A request for an id at or above the count, a read
+    /// over 24 bytes or a write over 25 halts or corrupts the real firmware (mem.c asserts):
+    /// the codec's device-side decoder refuses it, and so does the simulator, loudly.
+    fn handle_mem(&mut self, p: &CrtpPacket) {
+        let count = MemCount::new(self.mem_count());
+        let req = match MemRequest::decode(p, count) {
+            Ok(r) => r,
+            Err(e) => panic!("memory request the firmware would halt or corrupt on: {e}"),
+        };
+        let reply = match req {
+            MemRequest::GetCount => MemReply::Count(count),
+            MemRequest::GetInfo(id) => {
+                let (type_code, size) =
+                    if id.get() == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (LH_MEM_TYPE, self.lh_size()) };
+                MemReply::Info(MemInfo { id: id.get(), type_code, size, serial: vec![0; 8] })
             }
-            2 if d.len() >= 5 => {
-                let (id, addr) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]));
-                let data = &d[5..];
-                assert!(id < self.mem_count(), "mem write on id {id} ≥ count: the firmware would assert");
-                assert!(data.len() <= 25, "mem write of {} > 25 bytes", data.len());
+            MemRequest::Read { id, addr, len } => match self.mem_read(id.get(), addr, usize::from(len.get())) {
+                Some(data) => MemReply::Read(MemReadReply { id: id.get(), addr, status: 0, data }),
+                None => {
+                    MemReply::Read(MemReadReply { id: id.get(), addr, status: Errno::Eio.code(), data: Vec::new() })
+                }
+            },
+            MemRequest::Write { id, addr, data } => {
                 self.stats.mem_writes += 1;
-                let ok = self.mem_write(id, addr, data);
-                let mut r = d[..5].to_vec();
-                r.push(if ok { 0 } else { 5 });
-                self.reply(4, 2, r);
+                let ok = self.mem_write(id.get(), addr, data.as_bytes());
                 if let Some(n) = self.disconnect_after_mem_writes.as_mut() {
                     *n = n.saturating_sub(1);
                     if *n == 0 {
@@ -894,9 +886,10 @@ impl SimCrazyflie {
                         self.disconnect_requested = true;
                     }
                 }
+                MemReply::Write(MemWriteReply { id: id.get(), addr, status: if ok { 0 } else { Errno::Eio.code() } })
             }
-            _ => {}
-        }
+        };
+        self.reply_built(reply.to_packet());
     }
 
     /// (slot, offset, is_calibration) of a Lighthouse address range, if allowed.
@@ -1105,9 +1098,9 @@ impl SimCrazyflie {
                 group_id: id % 16,
                 bs_count: group.len() as u8,
             };
-            if let Ok(data) = packet.encode() {
-                // Best effort (crtpSendPacket, not the blocking variant).
-                self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, data);
+            // Best effort (crtpSendPacket, not the blocking variant).
+            if let Ok(p) = packet.to_packet() {
+                self.best_effort(p);
             }
         }
         self.stats.matched_groups += 1;
@@ -1118,9 +1111,7 @@ impl SimCrazyflie {
                 self.params[i].value = Value::U8(left);
                 if left == 0 {
                     // paramSetInt() tells the host: VALUE_UPDATED [0x01, id, value].
-                    if let Ok(p) = ValueUpdated::new(i as u16, &Value::U8(0)).to_packet() {
-                        self.tx.push_back(p.to_bytes());
-                    }
+                    self.reply_built(ValueUpdated::new(i as u16, &Value::U8(0)).to_packet());
                 }
             }
         }
@@ -1156,11 +1147,8 @@ impl SimCrazyflie {
                 }
                 if streaming {
                     self.stats.angles_generated += 1;
-                    self.best_effort(
-                        port::LOCALIZATION,
-                        loc::GENERIC_CHANNEL,
-                        AnglePacket { bs: slot, angles }.encode(),
-                    );
+                    // crtp_localization_service.c locSrvSendLighthouseAngleSingleBs(): best effort.
+                    self.best_effort(AngleStreamPacket::from_angles(slot, angles).to_packet());
                 }
                 if matched {
                     self.matched_add(slot, t, angles);
@@ -1205,8 +1193,8 @@ impl SimCrazyflie {
             };
             // Stamped with the firmware timer's tick (log.c logRunBlock() runs from a timer).
             let values: Vec<LogValue> = def.vars().iter().map(|v| self.log_value(v.id, v.ty)).collect();
-            if let Ok(data) = def.encode_values(due.as_millis() as u32, &values) {
-                self.best_effort(port::LOG, 2, data.encode());
+            if let Ok(p) = def.encode_values(due.as_millis() as u32, &values).and_then(|d| d.to_packet()) {
+                self.best_effort(p);
             }
             if let Some(b) = self.blocks.get_mut(&k) {
                 while b.due <= now {
@@ -1223,7 +1211,7 @@ impl SimCrazyflie {
             std::mem::take(&mut self.persist_due).into_iter().partition(|(t, _)| *t <= now);
         self.persist_due = waiting;
         for (_, r) in ready {
-            self.reply(port::LOCALIZATION, loc::GENERIC_CHANNEL, r);
+            self.reply(r.to_packet());
         }
     }
 
