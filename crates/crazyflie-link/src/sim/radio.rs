@@ -14,7 +14,11 @@ use rand_chacha::ChaCha8Rng;
 
 use super::crazyflie::SimCrazyflie;
 use crate::clock::SharedClock;
-use crate::proto::DataRate;
+use lhgeo_crazyflie_protocol::usb::{
+    Ack as ProtoAck, AckStatus, ControlOut, DataRate, InlineMode, InlineSettings, RadioCommand, RadioKind, RadioMode,
+    RadioRequest,
+};
+
 use crate::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
 
 /// Which dongle to imitate.
@@ -241,67 +245,60 @@ impl SimCrazyradio {
         }
     }
 
+    fn kind(&self) -> RadioKind {
+        let info = self.device_info();
+        RadioKind::from_descriptors(Some(&info.product), info.bcd_device)
+    }
+
+    /// A vendor request as the dongle decodes it (the codec's device side: what it STALLs
+    /// is `Err`). On the 2.0, channel, address, rate and ack requests turn inline mode off
+    /// (crazyradio2-firmware src/legacy_usb.c, the control handler).
     fn control(&self, r: u8, v: u16, data: &[u8]) -> Result<(), TransportError> {
+        let kind = self.kind();
         let mut s = self.state.borrow_mut();
         s.stats.control_requests += 1;
+        if r == RadioRequest::LaunchBootloader as u8 {
+            // The dongle reboots into its bootloader: gone from the bus.
+            s.connected = false;
+            return Ok(());
+        }
         let cr2 = s.personality == RadioPersonality::Radio2;
+        let ctl = ControlOut { request: r, value: v, index: 0, data: data.to_vec() };
+        let cmd = RadioCommand::decode(&ctl, kind).map_err(|_| TransportError::Stall)?;
         let d = &mut s.dongle;
-        match r {
-            0x01 => {
-                if cr2 || v <= 125 {
-                    d.channel = v as u8;
-                }
-                if cr2 {
-                    d.inline = 0;
-                }
-            }
-            0x02 => {
-                let ok = if cr2 { data.len() == 5 } else { (3..=5).contains(&data.len()) };
-                if !ok {
-                    return Err(TransportError::Stall);
-                }
-                let mut a = [0u8; 5];
-                a[5 - data.len()..].copy_from_slice(data);
-                d.address = a;
-                if cr2 {
-                    d.inline = 0;
+        match cmd {
+            RadioCommand::SetChannel(c) => d.channel = c.get(),
+            RadioCommand::SetAddress(a) => d.address = a.0,
+            RadioCommand::SetDataRate(rate) => {
+                // The control path maps 1 -> 1M and 2 -> 2M; 0 (250K) keeps the radio's rate
+                // on the 2.0 but is remembered, so packets are then not sent.
+                d.datarate = rate as u8;
+                if !cr2 || rate != DataRate::Rate250K {
+                    d.air_rate = rate as u8;
                 }
             }
-            0x03 => {
-                // crazyradio2-firmware src/legacy_usb.c, the SET_DATA_RATE branch of the
-                // control handler: 1 -> esb 1M, 2 -> esb 2M, 0 (250K) keeps the radio's rate
-                // but is remembered, so packets are then not sent ("invalid settings").
-                if v <= 2 {
-                    d.datarate = v as u8;
-                    if !cr2 || v != 0 {
-                        d.air_rate = v as u8;
-                    }
-                }
-                if cr2 {
-                    d.inline = 0;
-                }
+            RadioCommand::SetPower(p) => d.power = p as u8,
+            RadioCommand::SetArd(_) => d.ard = v as u8,
+            RadioCommand::SetArc(a) => d.arc = a.get(),
+            RadioCommand::SetAckEnable(on) => d.ack = on,
+            RadioCommand::SetContCarrier(on) => d.carrier = on,
+            RadioCommand::SetInlineMode(m) => d.inline = m as u8,
+            RadioCommand::SetRadioMode(m) => d.sniffer = m == RadioMode::Sniffer,
+            RadioCommand::SetPacketLossSimulation { packet_loss_percent, ack_loss_percent } => {
+                s.faults.uplink_loss = f64::from(packet_loss_percent) / 100.0;
+                s.faults.ack_loss = f64::from(ack_loss_percent) / 100.0;
             }
-            0x04 => d.power = (v as u8).min(3),
-            0x05 => d.ard = v as u8,
-            0x06 => d.arc = (v & 0x0F) as u8,
-            0x10 => {
-                d.ack = v != 0;
-                if cr2 {
-                    d.inline = 0;
-                }
-            }
-            0x20 => d.carrier = v != 0,
-            0x21 => {}
-            0x23 if cr2 && v <= 2 => d.inline = v as u8,
-            0x24 if cr2 && v < 2 => d.sniffer = v == 1,
-            0x30 if cr2 && data.len() == 2 => {
-                s.faults.uplink_loss = data[0] as f64 / 100.0;
-                s.faults.ack_loss = data[1] as f64 / 100.0;
-            }
-            0xFF => {
-                s.connected = false;
-            }
-            _ => return Err(TransportError::Stall),
+            _ => {}
+        }
+        let turns_inline_off = matches!(
+            cmd,
+            RadioCommand::SetChannel(_)
+                | RadioCommand::SetAddress(_)
+                | RadioCommand::SetDataRate(_)
+                | RadioCommand::SetAckEnable(_)
+        );
+        if cr2 && turns_inline_off {
+            s.dongle.inline = 0;
         }
         Ok(())
     }
@@ -314,25 +311,23 @@ impl SimCrazyradio {
         let cr2 = s.personality == RadioPersonality::Radio2;
         let inline = s.dongle.inline;
         let payload: Vec<u8> = if inline != 0 {
-            if out.len() < 8 || out[0] as usize != out.len() {
-                return; // garbage: the firmware drops it
-            }
-            let dr = out[1] & 0x03;
-            s.dongle.datarate = dr;
+            // A malformed inline OUT is dropped by the firmware.
+            let Ok((settings, payload)) = InlineSettings::decode_out(out) else { return };
+            s.dongle.datarate = settings.datarate as u8;
             // crazyradio2-firmware src/legacy_usb.c (radio thread, inline branch) passes the
             // header's rate byte straight to esb_set_bitrate(), whose enum (src/esb.h
             // esbBitrate_t) is 1M = 0, 2M = 1; src/esb.c esb_set_bitrate() ignores any
             // other value. So inline 0 transmits at 1M, 1 at 2M, 2 leaves the rate alone.
             // Every release with inline mode (5.1-5.4) does this.
-            match dr {
-                0 => s.dongle.air_rate = 1,
-                1 => s.dongle.air_rate = 2,
-                _ => {}
+            match settings.datarate {
+                DataRate::Rate250K => s.dongle.air_rate = 1,
+                DataRate::Rate1M => s.dongle.air_rate = 2,
+                DataRate::Rate2M => {}
             }
-            s.dongle.ack = out[1] & 0x10 != 0;
-            s.dongle.channel = out[2];
-            s.dongle.address.copy_from_slice(&out[3..8]);
-            out[8..].iter().take(32).copied().collect()
+            s.dongle.ack = settings.ack_enable;
+            s.dongle.channel = settings.channel.get();
+            s.dongle.address = settings.address.0;
+            payload.to_vec()
         } else {
             out.iter().take(32).copied().collect()
         };
@@ -361,21 +356,22 @@ impl SimCrazyradio {
             }
         }
         let retry = if ack.is_some() { s.rng.random_range(0..=d.arc.min(2)) } else { 0 };
-        let status = |ack: &Option<Vec<u8>>| if ack.is_some() { 0x01 | 0x02 | (retry << 4) } else { 0 };
+        let answer = ProtoAck {
+            status: AckStatus {
+                received: ack.is_some(),
+                power_detector: ack.is_some(),
+                invalid_settings: invalid && inline != 0,
+                retry,
+            },
+            rssi_dbm: ack.as_ref().map(|_| -45),
+            payload: ack.unwrap_or_default(),
+        };
+        // Legacy mode without acks answers nothing (PA firmware/src/main.c, 2.0 legacy_usb.c).
         let answer = match inline {
             0 if !d.ack => None,
-            0 => Some(match &ack {
-                Some(p) => [&[status(&ack)][..], p].concat(),
-                None => vec![0x00],
-            }),
-            1 => {
-                let p = ack.clone().unwrap_or_default();
-                Some([&[(2 + p.len()) as u8, status(&ack) | if invalid { 4 } else { 0 }][..], &p].concat())
-            }
-            _ => {
-                let p = ack.clone().unwrap_or_default();
-                Some([&[(3 + p.len()) as u8, status(&ack) | if invalid { 4 } else { 0 }, 45][..], &p].concat())
-            }
+            0 => answer.encode_legacy().ok(),
+            1 => answer.encode_inline(InlineMode::On).ok(),
+            _ => answer.encode_inline(InlineMode::OnWithRssi).ok(),
         };
         let delay = s.faults.late_answers.iter().find(|(n, _)| *n == s.stats.transactions).map(|(_, d)| *d);
         if let Some(a) = answer.filter(|_| !s.faults.silent) {
