@@ -19,7 +19,7 @@ use crate::error::LinkError;
 use crate::radio::{Crazyradio, RadioConfig};
 use crate::transport::{TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID};
 use crate::uri::{LinkUri, RadioUri};
-use lhgeo_crazyflie_protocol::crtp::CrtpPacket;
+use lhgeo_crazyflie_protocol::crtp::{CrtpPacket, NULL_PACKET};
 
 pub use lhgeo_crazyflie_protocol::safelink::{Downlink, SafelinkHost};
 
@@ -318,7 +318,7 @@ async fn radio_driver(
                 Err(TryRecvError::Empty) => {}
             }
         }
-        let (mut bytes, is_null) = pending.take().unwrap_or_else(|| (vec![0xFF], true));
+        let (mut bytes, is_null) = pending.take().unwrap_or_else(|| (NULL_PACKET.to_vec(), true));
         if safe {
             if let Some(h) = bytes.first_mut() {
                 *h = safelink.stamp_header(*h);

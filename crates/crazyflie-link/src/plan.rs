@@ -19,7 +19,7 @@ use crate::proto::GeometryRecord;
 /// Highest slot whose record can be persisted: the firmware's storage key has one digit and
 /// asserts above 9 (crazyflie-firmware lighthouse_storage.c generateStorageKey()), so on a
 /// build with more than 10 slots, slots 10.. can only be written to RAM.
-pub const MAX_PERSIST_SLOT: u8 = 9;
+pub use lhgeo_crazyflie_protocol::lighthouse::MAX_PERSIST_SLOT;
 
 /// What writing the plan does to one slot.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,12 +1,7 @@
-//! Wire codecs the link and client use.
-//!
-//! The Lighthouse records, angle-stream fp16 codec, param values and types,
-//! TOC CRC, vendor request numbers and the host safelink state come from
-//! `lhgeo-crazyflie-protocol` (re-exported here). The rest was written before
-//! that crate landed and is still local — TODO(protocol): move the CRTP
-//! `Packet`, the inline OUT header and TOC-item parsing onto the protocol
-//! crate's `CrtpPacket`, `usb::InlineSettings` and `param` types. (`Ack`
-//! decodes through `usb::Ack` but stays a flat struct with the payload.)
+//! The link's view of the wire types: re-exports of the protocol crate's codec types under
+//! the names the client uses, the dongle ack as the link sees it, and the conversions
+//! between wire records (f32, as stored in the Crazyflie) and the geometry crate's types.
+//! Nothing here builds or parses bytes itself; that is `lhgeo-crazyflie-protocol`'s job.
 
 use lhgeo_crazyflie_protocol::lighthouse::CalibSweep;
 use lhgeo_crazyflie_protocol::localization::AngleStreamPacket;
@@ -15,81 +10,6 @@ use lhgeo_geometry::{Calibration, CalibrationSweep};
 pub use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port};
 pub use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration as CalibrationRecord, BsGeometry as GeometryRecord};
 pub use lhgeo_crazyflie_protocol::localization::{f16_to_f32, f32_to_f16_firmware};
-pub use lhgeo_crazyflie_protocol::toc::{crc32_update, toc_crc};
-pub use lhgeo_crazyflie_protocol::usb::RadioRequest;
-
-/// CRTP ports used here (radio spec §3).
-pub mod port {
-    /// Console.
-    pub const CONSOLE: u8 = 0;
-    /// Parameters.
-    pub const PARAM: u8 = 2;
-    /// Memory.
-    pub const MEM: u8 = 4;
-    /// Log.
-    pub const LOG: u8 = 5;
-    /// Localization.
-    pub const LOCALIZATION: u8 = 6;
-    /// Platform.
-    pub const PLATFORM: u8 = 13;
-    /// Link (null packets on channel 3).
-    pub const LINK: u8 = 15;
-}
-
-/// Maximum CRTP payload.
-pub const CRTP_MAX_DATA: usize = 30;
-
-/// A CRTP packet without link bits.
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub struct Packet {
-    /// Port 0–15.
-    pub port: u8,
-    /// Channel 0–3.
-    pub channel: u8,
-    /// Payload, ≤ 30 bytes.
-    pub data: Vec<u8>,
-}
-
-impl Packet {
-    /// New packet (port and channel are masked to their bit widths).
-    pub fn new(port: u8, channel: u8, data: Vec<u8>) -> Self {
-        Packet { port: port & 0x0F, channel: channel & 0x03, data }
-    }
-    /// Header byte `pppp00cc`.
-    pub fn header(&self) -> u8 {
-        (self.port << 4) | self.channel
-    }
-    /// Header + payload.
-    pub fn to_bytes(&self) -> Vec<u8> {
-        let mut v = Vec::with_capacity(1 + self.data.len());
-        v.push(self.header());
-        v.extend_from_slice(&self.data);
-        v
-    }
-    /// Parse header + payload (link bits ignored); `None` on empty input.
-    pub fn from_bytes(b: &[u8]) -> Option<Self> {
-        let (&h, rest) = b.split_first()?;
-        Some(Packet::new(h >> 4, h & 0x03, rest.to_vec()))
-    }
-    /// Is this header a null packet (port 15, channel 3, any link bits)?
-    pub fn is_null_header(h: u8) -> bool {
-        h & 0xF3 == 0xF3
-    }
-}
-
-impl From<lhgeo_crazyflie_protocol::crtp::CrtpPacket> for Packet {
-    fn from(p: lhgeo_crazyflie_protocol::crtp::CrtpPacket) -> Self {
-        Packet::new(p.port().get(), p.channel().get(), p.into_data())
-    }
-}
-
-impl TryFrom<&Packet> for lhgeo_crazyflie_protocol::crtp::CrtpPacket {
-    type Error = lhgeo_crazyflie_protocol::ProtocolError;
-    /// Fails for a payload longer than 30 bytes.
-    fn try_from(p: &Packet) -> Result<Self, Self::Error> {
-        lhgeo_crazyflie_protocol::crtp::CrtpPacket::try_from(&p.to_bytes()[..])
-    }
-}
 
 pub use lhgeo_crazyflie_protocol::usb::DataRate;
 
@@ -231,46 +151,6 @@ pub mod param_flags {
     pub const READ_ONLY: u8 = 0x40;
 }
 
-/// Parse a TOC item reply payload after `[0x02, id:u16]`: `type, group\0, name\0`.
-pub fn parse_toc_item(b: &[u8]) -> Option<(u8, String, String)> {
-    let (&t, rest) = b.split_first()?;
-    let mut parts = rest.split(|&c| c == 0);
-    let group = std::str::from_utf8(parts.next()?).ok()?.to_string();
-    let name = std::str::from_utf8(parts.next()?).ok()?.to_string();
-    Some((t, group, name))
-}
-
-// ------------------------------------------------------------- lighthouse ---
-
-/// Lighthouse memory type code.
-pub const MEM_TYPE_LIGHTHOUSE: u8 = 0x14;
-/// Memory tester type code.
-pub const MEM_TYPE_TESTER: u8 = 0x15;
-/// Max bytes per memory read.
-pub const MEM_MAX_READ: usize = 24;
-/// Bytes per memory write chunk (firmware max 25; both libraries use 24).
-pub const MEM_WRITE_CHUNK: usize = 24;
-/// Lighthouse memory: geometry of slot i at `i * LH_PAGE`.
-pub const LH_PAGE: u32 = 0x100;
-/// Lighthouse memory: calibration base address.
-pub const LH_CALIB_BASE: u32 = 0x1000;
-/// Bytes of a geometry record (incl. valid).
-pub const LH_GEO_SIZE: usize = 49;
-/// Bytes of the padded geometry C struct (reads ending ≤ 52 accepted).
-pub const LH_GEO_STRUCT: usize = 52;
-/// Bytes of a calibration record (incl. uid and valid).
-pub const LH_CALIB_SIZE: usize = 61;
-
-/// Decode a geometry record (49–52 bytes).
-pub fn geometry_from_bytes(b: &[u8]) -> Option<GeometryRecord> {
-    GeometryRecord::try_from(b).ok()
-}
-
-/// Decode a calibration record (61 bytes).
-pub fn calibration_from_bytes(b: &[u8]) -> Option<CalibrationRecord> {
-    CalibrationRecord::try_from(b).ok()
-}
-
 /// A valid geometry record from a `world_from_bs` pose.
 pub fn geometry_from_pose(p: &lhgeo_geometry::Pose) -> GeometryRecord {
     let m = p.rotation.to_rotation_matrix();
@@ -325,24 +205,6 @@ pub fn calibration_from_geometry(c: &Calibration) -> CalibrationRecord {
     CalibrationRecord { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid, valid: true }
 }
 
-/// Localization generic-channel types (port 6, channel 1).
-pub mod loc {
-    /// Localization channel for generic commands.
-    pub const GENERIC_CHANNEL: u8 = 1;
-    /// Angle stream packet.
-    pub const LH_ANGLE_STREAM: u8 = 0x0A;
-    /// Persist geometry/calibration.
-    pub const LH_PERSIST_DATA: u8 = 0x0B;
-}
-
-/// Persist request payload `[0x0B, geo_mask, calib_mask]`.
-pub fn persist_request(geo_mask: u16, calib_mask: u16) -> Vec<u8> {
-    let mut v = vec![loc::LH_PERSIST_DATA];
-    v.extend_from_slice(&geo_mask.to_le_bytes());
-    v.extend_from_slice(&calib_mask.to_le_bytes());
-    v
-}
-
 /// One decoded angle-stream packet: LH1-equivalent angles of the 4 sensors.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AnglePacket {
@@ -362,6 +224,10 @@ impl AnglePacket {
     pub fn encode(&self) -> Vec<u8> {
         AngleStreamPacket::from_angles(self.bs, self.angles).encode()
     }
+    /// The per-sensor `(horizontal, vertical)` angles.
+    pub fn sensor_angles(&self) -> [(f32, f32); 4] {
+        std::array::from_fn(|k| (self.angles[0][k], self.angles[1][k]))
+    }
     /// As the geometry crate's per-sensor LH1 angles.
     pub fn to_vectors(&self) -> lhgeo_geometry::BsVectors {
         lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles {
@@ -374,17 +240,6 @@ impl AnglePacket {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn packet_header_and_null() {
-        let p = Packet::new(6, 1, vec![0x0A]);
-        assert_eq!(p.to_bytes(), vec![0x61, 0x0A]);
-        assert_eq!(Packet::from_bytes(&[0x6D, 1]).unwrap(), Packet::new(6, 1, vec![1]));
-        assert!(Packet::is_null_header(0xFF) && Packet::is_null_header(0xF7) && !Packet::is_null_header(0xF2));
-        assert_eq!(Packet::from_bytes(&[]), None);
-        let c = lhgeo_crazyflie_protocol::crtp::CrtpPacket::try_from(&p).unwrap();
-        assert_eq!(Packet::from(c), p);
-    }
 
     #[test]
     fn ack_decoding() {
@@ -411,7 +266,7 @@ mod tests {
         let b = g.to_bytes();
         assert_eq!(b[48], 1);
         assert_eq!(&b[12..16], &1.0f32.to_le_bytes());
-        assert_eq!(geometry_from_bytes(&b).unwrap(), g);
+        assert_eq!(GeometryRecord::try_from(&b[..]).unwrap(), g);
         let pose = pose_from_geometry(&g);
         let g2 = geometry_from_pose(&pose);
         for i in 0..3 {
@@ -422,8 +277,8 @@ mod tests {
         }
         let cal = Calibration { uid: 0xDEADBEEF, ..Default::default() };
         let c = calibration_from_geometry(&cal);
-        assert_eq!(calibration_from_bytes(&c.to_bytes()).map(|c| calibration_to_geometry(&c)), Some(cal));
-        assert_eq!(geometry_from_bytes(&b[..48]), None);
+        assert_eq!(CalibrationRecord::try_from(&c.to_bytes()[..]).map(|c| calibration_to_geometry(&c)), Ok(cal));
+        assert!(GeometryRecord::try_from(&b[..48]).is_err());
     }
 
     #[test]

@@ -17,6 +17,8 @@ use lhgeo_crazyflie_protocol::usb::{
 };
 pub use lhgeo_crazyflie_protocol::usb::{DataRate, InlineMode};
 
+use lhgeo_crazyflie_protocol::crtp::{NULL_PACKET, URI_PROBE};
+
 use crate::proto::Ack;
 use crate::transport::{TransportError, UsbTransport, CRAZYRADIO_VID_PID};
 use crate::uri::RadioUri;
@@ -325,7 +327,7 @@ impl Crazyradio {
             self.set_datarate(rate).await?;
             for ch in channels.clone() {
                 self.set_channel(ch).await?;
-                if self.send_packet(&[0xFF]).await?.received {
+                if self.send_packet(&NULL_PACKET).await?.received {
                     found.push(RadioUri { channel: ch, datarate: rate, address, ..RadioUri::default() });
                 }
             }
@@ -342,7 +344,7 @@ impl Crazyradio {
         self.set_address(uri.address).await?;
         self.set_datarate(uri.datarate).await?;
         self.set_channel(uri.channel).await?;
-        Ok(self.send_packet(&[0xFF, 0xFF, 0xFF]).await?.received)
+        Ok(self.send_packet(&URI_PROBE).await?.received)
     }
 }
 
