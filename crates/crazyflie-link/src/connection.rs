@@ -20,6 +20,7 @@ use crate::radio::{Crazyradio, RadioConfig};
 use crate::transport::{TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID};
 use crate::uri::{LinkUri, RadioUri};
 use lhgeo_crazyflie_protocol::crtp::{CrtpPacket, NULL_PACKET};
+use lhgeo_crazyflie_protocol::usb::CrazyflieUsbRoute;
 
 pub use lhgeo_crazyflie_protocol::safelink::{Downlink, SafelinkHost};
 
@@ -392,7 +393,8 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
     if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != "Bitcraze AB" {
         return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
     }
-    transport.control_out(0x01, 1, 1, &[]).await?;
+    let route = CrazyflieUsbRoute::Usb.to_control();
+    transport.control_out(route.request, route.value, route.index, &route.data).await?;
     let _ = clock;
     let (tx, rx) = unbounded();
     let (dtx, drx) = unbounded();
@@ -431,7 +433,8 @@ async fn usb_driver(
                 Either::Right((None, _)) => {
                     let _ = t.abort_pending().await;
                     // Route CRTP back to the radio.
-                    let _ = t.control_out(0x01, 1, 0, &[]).await;
+                    let back = CrazyflieUsbRoute::Radio.to_control();
+                    let _ = t.control_out(back.request, back.value, back.index, &back.data).await;
                     break LinkError::Closed;
                 }
                 Either::Right((Some(p), back)) => {

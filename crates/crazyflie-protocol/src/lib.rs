@@ -18,6 +18,26 @@
 //! | [`lighthouse`] | Lighthouse memory records (geometry 49 B, calibration 61 B), slots, bitmaps |
 //! | [`localization`] | angle stream (type 10), matched stream (12), persist (11), fp16 |
 //!
+//! # Which firmware understands what
+//!
+//! Everything here works from CRTP protocol 4 (TOC v2, [`crtp::MIN_PROTOCOL_VERSION`]) except
+//! what [`crtp::Feature`] lists; the client reads the version with
+//! [`crtp::platform::VersionCommand::GetProtocolVersion`] (reply `[0x00, i32 LE]`) and asks
+//! [`crtp::ProtocolVersion::supports`] before using one:
+//!
+//! | Message | Protocol | crazyflie-firmware release |
+//! |---|---|---|
+//! | log START_BLOCK (0x03, 10 ms units) and everything not below | ≥ 4 | all supported |
+//! | log START_BLOCK_V2 (0x08, ms) — older firmware answers ENOEXEC | ≥ 8 | 2024.10 |
+//! | matched angle stream (localization type 12, `locSrv.enLhMtchStm`, `…MtchStm` params) | ≥ 10 | 2025.09 |
+//! | param misc 0x07/0x08 (extended type, default value) | ≥ 11 | 2026.04 |
+//!
+//! (2023.11 reports protocol 7, 2024.10 8, 2025.02 9, 2025.09 and 2025.12 10, 2026.04 and
+//! 2026.08 12: `CRTP_PROTOCOL_VERSION` in src/modules/interface/crtp.h at each tag.) The
+//! Crazyradio side has its own gates in [`usb::RadioKind`]: inline mode on the 2.0 from 5.1
+//! (with RSSI from 5.3), and inline framing is only correct at 2M there (the 2.0 firmware
+//! passes the inline rate byte to its radio unmapped).
+//!
 //! Invariants: decoders never panic on any input (fuzzed with proptest); requests that
 //! would halt or reflash the Crazyflie cannot be built (see [`usb::CrazyflieUsbRoute`]).
 //!

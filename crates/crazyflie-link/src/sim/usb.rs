@@ -8,6 +8,8 @@ use std::time::Duration;
 use futures::future::LocalBoxFuture;
 use futures::FutureExt;
 
+use lhgeo_crazyflie_protocol::usb::{ControlOut, CrazyflieUsbRequest, CrazyflieUsbRoute};
+
 use super::crazyflie::SimCrazyflie;
 use crate::clock::SharedClock;
 use crate::transport::{DeviceInfo, TransportError, UsbTransport};
@@ -93,19 +95,21 @@ impl UsbTransport for SimCrazyflieUsb {
     fn control_out<'a>(
         &'a self,
         r: u8,
-        _v: u16,
+        v: u16,
         index: u16,
-        _d: &'a [u8],
+        d: &'a [u8],
     ) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         async move {
             self.check()?;
-            match r {
-                0x01 => {
-                    assert_ne!(index, 2, "wIndex 2 would reboot the Crazyflie into DFU");
-                    self.state.borrow_mut().crtp_on_usb = index == 1;
+            // hal/src/usb.c: the firmware looks only at wIndex (1 USB, 2 DFU, else radio).
+            let ctl = ControlOut { request: r, value: v, index, data: d.to_vec() };
+            match CrazyflieUsbRequest::decode(&ctl) {
+                Ok(CrazyflieUsbRequest::Route(route)) => {
+                    self.state.borrow_mut().crtp_on_usb = route == CrazyflieUsbRoute::Usb;
                     Ok(())
                 }
-                _ => Err(TransportError::Stall),
+                Ok(CrazyflieUsbRequest::DfuReboot) => panic!("wIndex 2 would reboot the Crazyflie into DFU"),
+                Err(_) => Err(TransportError::Stall),
             }
         }
         .boxed_local()
