@@ -7,8 +7,17 @@
 //! * [`radio`]: the Crazyradio PA / 2.0 (open/reset sequence, settings cache, inline mode, scan).
 //! * [`connection`]: the CRTP link — radio polling with safelink, retries and
 //!   link-loss detection, or direct USB — run by a driver future.
-//! * [`client`]: the Crazyflie client (dispatch, param, log, memory, Lighthouse).
-//! * [`sim`]: a simulated Crazyradio + Crazyflie behind the same transport trait.
+//! * [`client`]: the Crazyflie client — dispatch, then one module per subsystem
+//!   ([`client::toc`], [`client::param`], [`client::log`], [`client::mem`],
+//!   [`client::lighthouse`], [`client::streams`]); [`plan`]: the pure full-system
+//!   geometry-write plan.
+//! * [`sim`]: a simulated Crazyradio + Crazyflie behind the same transport trait, behaving
+//!   as the firmware does (each rule cites the upstream file and function), configurable as
+//!   each firmware release ([`sim::FirmwareRelease`]).
+//!
+//! Every byte sent or received — by the client, the dongle driver and the simulator alike —
+//! is built and parsed by `lhgeo-crazyflie-protocol`, the crate the byte-literal and fuzz
+//! tests cover; [`proto`] only re-exports its types and converts records to geometry types.
 //!
 //! Everything is single-threaded (`!Send` futures, `Rc`, `futures` channels),
 //! uses no OS clock and no threads, and so runs in `wasm32-unknown-unknown`.
@@ -50,7 +59,7 @@ pub mod sim;
 pub mod transport;
 pub mod uri;
 
-pub use client::{ClientOptions, Crazyflie};
+pub use client::{ClientOptions, Crazyflie, Feature, LogRecord, ProtocolVersion};
 pub use clock::{Clock, SharedClock, VirtualClock};
 pub use connection::{Connection, LinkOptions, LinkParts};
 pub use error::{ClientError, LinkError};

@@ -47,9 +47,9 @@ impl Ack {
         lhgeo_crazyflie_protocol::usb::Ack::decode_legacy(b).ok().map(Ack::from_protocol)
     }
     /// Decode an inline-mode IN transfer in `mode` (1: `[len, status, payload…]`, 2: `[len,
-    /// status, rssi, payload…]`). `None` if the length byte does not match (or it is a
-    /// > 35-byte stale sniffer packet). Bit 2 (invalid settings: channel > 100 or 250K on a
-    /// Crazyradio 2.0) decodes as "not acked".
+    /// status, rssi, payload…]`). `None` if the length byte does not match (or it is a stale
+    /// sniffer packet of more than 35 bytes). Bit 2 (invalid settings: channel > 100 or 250K
+    /// on a Crazyradio 2.0) decodes as "not acked".
     pub fn from_inline(b: &[u8], mode: lhgeo_crazyflie_protocol::usb::InlineMode) -> Option<Ack> {
         lhgeo_crazyflie_protocol::usb::Ack::decode_inline(b, mode).ok().map(Ack::from_protocol)
     }

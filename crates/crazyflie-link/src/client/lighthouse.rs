@@ -226,7 +226,7 @@ impl Crazyflie {
     /// lighthouseUpdateSystemType(), called from the frame loop), not when the param is
     /// written, so this waits until the switch is visible: `lighthouse.bsAvailable` becomes
     /// the new type's map (LH1: 2 stations, LH2: every slot). If that does not happen within
-    /// [`ClientOptions::system_type_settle`] (no base station in view), it returns
+    /// [`super::ClientOptions::system_type_settle`] (no base station in view), it returns
     /// [`ClientError::SystemTypePending`] and every write is refused until the switch shows,
     /// because the late wipe would erase it. (cflib just sleeps 0.8 s.)
     pub async fn set_system_type(

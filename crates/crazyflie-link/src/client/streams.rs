@@ -84,7 +84,7 @@ impl Crazyflie {
     /// Matched-stream groups (type 12, firmware ≥ 2025.09): angles of ≥ 2 base stations
     /// captured within a few ms — simultaneous samples for geometry estimation. As cflib's
     /// sweep-angle reader: a group is yielded when all its `bs_count` packets arrived, or —
-    /// when the next group starts — if it has at least [`ClientOptions::matched_min_bs`]
+    /// when the next group starts — if it has at least [`super::ClientOptions::matched_min_bs`]
     /// stations (the firmware drops best-effort packets when its queue is full).
     pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedGroup> {
         let clock = self.clock.clone();
