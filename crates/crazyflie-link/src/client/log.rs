@@ -6,7 +6,10 @@ use std::time::Duration;
 use futures::stream::LocalBoxStream;
 use futures::StreamExt;
 use lhgeo_crazyflie_protocol::crtp::Port;
-use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogData, LogType, LogVar, DATA_CHANNEL};
+use lhgeo_crazyflie_protocol::lighthouse::STATUS_LOG_VARS;
+use lhgeo_crazyflie_protocol::log::{
+    LighthouseStatus, LogBlock, LogControl, LogControlReply, LogData, LogType, LogValue, LogVar, DATA_CHANNEL,
+};
 use lhgeo_crazyflie_protocol::Errno;
 
 use super::toc::NoTocCache;
@@ -25,7 +28,8 @@ pub struct LogRecord {
     pub values: Vec<f64>,
 }
 
-/// Lighthouse status bitmaps (bit i = slot i), from a log block.
+/// Lighthouse status bitmaps (bit i = slot i), from a log block: the codec's
+/// `LighthouseStatus` with its arrival time, in the page's field names.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BsStatus {
     /// Clock time of arrival.
@@ -49,19 +53,6 @@ pub struct BsStatus {
     /// 0 not receiving, 1 missing data, 2 estimating.
     pub status: u8,
 }
-
-/// The status variables in [`BsStatus`] order (crazyflie-firmware lighthouse_core.c and
-/// lighthouse_position_est.c log groups).
-const STATUS_VARS: [&str; 8] = [
-    "lighthouse.bsAvailable",
-    "lighthouse.bsReceive",
-    "lighthouse.bsActive",
-    "lighthouse.bsCalVal",
-    "lighthouse.bsGeoVal",
-    "lighthouse.bsCalCon",
-    "lighthouse.bsCalUd",
-    "lighthouse.status",
-];
 
 /// Deletes its log block when the stream that owns it is dropped, so finished streams do not
 /// use up the firmware's 16 blocks (crazyflie-firmware log.c `LOG_MAX_BLOCKS`).
@@ -97,6 +88,22 @@ impl Crazyflie {
         vars: &[&str],
         period: Duration,
     ) -> Result<LocalBoxStream<'static, LogRecord>, ClientError> {
+        let values = self.log_values(vars, period).await?;
+        Ok(values
+            .map(|(time, timestamp_ms, values)| LogRecord {
+                time,
+                timestamp_ms,
+                values: values.iter().map(|v| v.as_f64()).collect(),
+            })
+            .boxed_local())
+    }
+
+    /// [`Crazyflie::log_stream`] with the values as the codec decoded them.
+    async fn log_values(
+        &self,
+        vars: &[&str],
+        period: Duration,
+    ) -> Result<LocalBoxStream<'static, (Duration, u32, Vec<LogValue>)>, ClientError> {
         let toc = self.log_toc(&NoTocCache, &mut |_| {}).await?;
         let mut block_vars = Vec::with_capacity(vars.len());
         for &name in vars {
@@ -129,37 +136,36 @@ impl Crazyflie {
         Ok(rx
             .filter_map(move |p| {
                 let _keep = &guard;
-                let rec = LogData::decode(p.data()).ok().and_then(|d| {
-                    let values = block.decode_values(&d).ok()?;
-                    Some(LogRecord {
-                        time: clock.now(),
-                        timestamp_ms: d.timestamp_ms,
-                        values: values.iter().map(|v| v.as_f64()).collect(),
-                    })
-                });
+                let rec = LogData::decode(p.data())
+                    .ok()
+                    .and_then(|d| Some((clock.now(), d.timestamp_ms, block.decode_values(&d).ok()?)));
                 futures::future::ready(rec)
             })
             .boxed_local())
     }
 
-    /// The Lighthouse status bitmaps (radio spec §6.6) every `period`, on [`Crazyflie::log_stream`].
+    /// The Lighthouse status bitmaps (radio spec §6.6) every `period`, on the same log block
+    /// machinery as [`Crazyflie::log_stream`]: the codec's `STATUS_LOG_VARS`, decoded by its
+    /// `LighthouseStatus`.
     pub async fn bs_status_stream(&self, period: Duration) -> Result<LocalBoxStream<'static, BsStatus>, ClientError> {
-        let records = self.log_stream(&STATUS_VARS, period).await?;
-        Ok(records
-            .map(|r| {
-                let v = |i: usize| r.values.get(i).copied().unwrap_or(0.0) as u16;
-                BsStatus {
-                    time: r.time,
-                    timestamp_ms: r.timestamp_ms,
-                    available: v(0),
-                    receive: v(1),
-                    active: v(2),
-                    cal_valid: v(3),
-                    geo_valid: v(4),
-                    cal_confirmed: v(5),
-                    cal_updated: v(6),
-                    status: v(7) as u8,
-                }
+        let names: Vec<String> = STATUS_LOG_VARS.iter().map(|(g, n, _)| format!("{g}.{n}")).collect();
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        let values = self.log_values(&names, period).await?;
+        Ok(values
+            .filter_map(|(time, timestamp_ms, v)| {
+                let s = LighthouseStatus::from_values(&v).ok().map(|s| BsStatus {
+                    time,
+                    timestamp_ms,
+                    available: s.bs_available.0,
+                    receive: s.bs_receive.0,
+                    active: s.bs_active.0,
+                    cal_valid: s.bs_cal_val.0,
+                    geo_valid: s.bs_geo_val.0,
+                    cal_confirmed: s.bs_cal_con.0,
+                    cal_updated: s.bs_cal_ud.0,
+                    status: s.status,
+                });
+                futures::future::ready(s)
             })
             .boxed_local())
     }
