@@ -78,6 +78,14 @@ pub enum PlanError {
     /// Nothing to write.
     #[error("no geometry to write")]
     Empty,
+    /// The plan was made for a Crazyflie with another slot count (re-plan after reconnecting).
+    #[error("the plan covers {planned} slots but this Crazyflie has {slots}")]
+    SlotCountChanged {
+        /// Slots in the plan.
+        planned: usize,
+        /// Slots the Crazyflie has.
+        slots: u8,
+    },
 }
 
 /// Every slot of the Crazyflie, old versus new, in slot order.

@@ -136,3 +136,34 @@ fn gyro_log_follows_the_deck_path_set_at_run_time() {
     assert!((turning.values[2] - 1f64.to_degrees()).abs() < 0.5, "{turning:?}");
     assert!(resting.values[2].abs() < 1e-6, "{resting:?}");
 }
+
+#[test]
+fn a_dropped_log_stream_deletes_its_block_so_blocks_do_not_run_out() {
+    let clock = VirtualClock::new();
+    let s = Sim::new(clock.shared(), SimOptions::default());
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let model = s.crazyflie.clone();
+    let counts = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, async {
+            let mut counts = Vec::new();
+            // More streams than the firmware's 16 blocks, one after the other (the twist
+            // gesture starts one each time).
+            for _ in 0..20 {
+                let mut gyro = cf.log_stream(&["gyro.z"], Duration::from_millis(25)).await.unwrap();
+                gyro.next().await.unwrap();
+                counts.push(model.borrow().log_blocks());
+                drop(gyro);
+                lhgeo_crazyflie_link::Clock::sleep(&c, Duration::from_millis(50)).await;
+            }
+            counts.push(model.borrow().log_blocks());
+            counts
+        })
+        .await
+        .unwrap()
+    });
+    assert!(counts[..20].iter().all(|&n| n == 1), "{counts:?}");
+    assert_eq!(counts[20], 0);
+}

@@ -166,7 +166,7 @@ impl Crazyflie {
     pub async fn write_system_geometry(&self, plan: &GeometryWritePlan) -> Result<u16, ClientError> {
         let (_, n) = self.lighthouse_memory().await?;
         if plan.slots.len() != n as usize {
-            return Err(ClientError::Plan(PlanError::SlotOutOfRange { slot: plan.slots.len() as u8, slots: n }));
+            return Err(ClientError::Plan(PlanError::SlotCountChanged { planned: plan.slots.len(), slots: n }));
         }
         self.write_geometries(&plan.records()).await?;
         let mask = plan.persist_mask();

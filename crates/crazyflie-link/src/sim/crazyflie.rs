@@ -808,7 +808,8 @@ impl SimCrazyflie {
     }
 
     /// log.c logCreateBlockV2() / logAppendBlockV2(): ENOENT for an unknown variable, EEXIST
-    /// for creating an existing block, E2BIG past 26 value bytes.
+    /// for creating an existing block, ENOMEM when all 16 blocks are used, E2BIG past 26
+    /// value bytes.
     fn log_append(&mut self, block: u8, vars: &[LogVar], create: bool) -> u8 {
         if vars.iter().any(|v| self.log_vars.get(v.id as usize).is_none()) {
             return ENOENT;
@@ -816,6 +817,10 @@ impl SimCrazyflie {
         let existing = self.blocks.get(&block).map(|b| b.def.vars().to_vec());
         if create && existing.is_some() {
             return EEXIST;
+        }
+        // LOG_MAX_BLOCKS: 16 block slots.
+        if create && self.blocks.len() >= 16 {
+            return Errno::Enomem as u8;
         }
         if !create && existing.is_none() {
             return ENOENT;
