@@ -320,3 +320,25 @@ fn simulator_follows_the_firmware_log_blocks_reset_on_link_loss_and_einval_befor
     assert_eq!(cf.log_blocks(), 0, "log blocks reset after link loss");
     assert_eq!(cf.tx_len(), 0, "CRTP queues flushed");
 }
+
+#[test]
+fn log_start_v2_answered_enoexec_is_retried_as_v1() {
+    // A build that reports protocol 12 but has no START_BLOCK_V2.
+    let clock = VirtualClock::new();
+    let opts = CrazyflieOptions { log_start_v2: Some(false), ..Default::default() };
+    let s = sim(&clock, RadioPersonality::Radio2, opts);
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let times = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, async {
+            let stream = cf.log_stream(&["gyro.z"], Duration::from_millis(30)).await.unwrap();
+            stream.take(3).map(|r| r.timestamp_ms).collect::<Vec<_>>().await
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(times.len(), 3);
+    assert!(times.windows(2).all(|w| w[1] - w[0] == 30), "{times:?}");
+}

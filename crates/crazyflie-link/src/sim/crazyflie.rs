@@ -214,6 +214,9 @@ pub struct CrazyflieOptions {
     pub protocol_version: u8,
     /// Firmware version string reported.
     pub firmware_version: String,
+    /// Override whether START_BLOCK_V2 is understood (`None`: from protocol 8, as released
+    /// firmware; `Some(false)`: a build that reports a newer protocol but answers ENOEXEC).
+    pub log_start_v2: Option<bool>,
     /// Lighthouse deck present (else no Lighthouse memory, no angles).
     pub lighthouse_deck: bool,
     /// Base-station slots N (firmware `CONFIG_DECK_LIGHTHOUSE_MAX_N_BS`, 2–16).
@@ -252,6 +255,7 @@ impl Default for CrazyflieOptions {
             address: [0xE7; 5],
             protocol_version: 12,
             firmware_version: "2026.08".to_string(),
+            log_start_v2: None,
             lighthouse_deck: true,
             slots: 4,
             tx_queue: 16,
@@ -788,7 +792,11 @@ impl SimCrazyflie {
                     Ok(LogControl::AppendBlock { block, vars }) => self.log_append(block, &vars, false),
                     // START_BLOCK_V2 only exists from protocol 8 (2024.10); older builds fall
                     // through to ENOEXEC.
-                    Ok(LogControl::StartBlock { .. }) if !self.opts.supports(Feature::LogStartV2) => ENOEXEC,
+                    Ok(LogControl::StartBlock { .. })
+                        if !self.opts.log_start_v2.unwrap_or(self.opts.supports(Feature::LogStartV2)) =>
+                    {
+                        ENOEXEC
+                    }
                     Ok(LogControl::StartBlock { block, period_ms }) => self.log_start(block, period_ms as u64),
                     // START_BLOCK: the period byte is in 10 ms units (`p.data[2]*10`).
                     Ok(LogControl::StartBlockV1 { block, period_10ms }) => {
