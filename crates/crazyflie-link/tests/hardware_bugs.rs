@@ -342,3 +342,30 @@ fn log_start_v2_answered_enoexec_is_retried_as_v1() {
     assert_eq!(times.len(), 3);
     assert!(times.windows(2).all(|w| w[1] - w[0] == 30), "{times:?}");
 }
+
+#[test]
+fn system_type_written_by_an_earlier_session_without_light_is_not_reported_unchanged() {
+    use lhgeo_crazyflie_link::client::WipeAcknowledged;
+    use lhgeo_crazyflie_link::sim::DeckPath;
+    use lhgeo_crazyflie_link::ClientError;
+    use lhgeo_geometry::{Pose, SystemType};
+    let clock = VirtualClock::new();
+    let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
+    {
+        let mut cf = s.crazyflie.borrow_mut();
+        cf.set_deck_path(DeckPath::Fixed(Pose::translation(100.0, 0.0, 0.0)));
+        // Written, never applied: the deck has seen no light since.
+        cf.set_param_by_name("lighthouse", "systemType", Value::U8(1));
+    }
+    let c = clock.clone();
+    let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+    let r = clock.run(async {
+        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
+        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        run_until(driver, cf.set_system_type(SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration()))
+            .await
+            .unwrap()
+    });
+    assert_eq!(r, Err(ClientError::SystemTypePending { wanted: 1 }));
+    assert_eq!(s.crazyflie.borrow().applied_system_type(), 2);
+}

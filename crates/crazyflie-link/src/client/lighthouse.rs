@@ -236,7 +236,11 @@ impl Crazyflie {
     ) -> Result<SystemTypeChange, ClientError> {
         let wanted = system_type_value(t);
         if self.system_type().await? == wanted {
-            if self.pending_system_type.get().is_none() {
+            // The param may have been written by an earlier session that never saw light:
+            // only "unchanged" if the firmware also runs that type.
+            let (_, n) = self.lighthouse_memory().await?;
+            let running = n <= 2 || self.system_type_applied(wanted).await?;
+            if self.pending_system_type.get().is_none() && running {
                 return Ok(SystemTypeChange::Unchanged);
             }
         } else {
