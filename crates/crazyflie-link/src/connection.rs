@@ -16,15 +16,19 @@ use futures::{FutureExt, StreamExt};
 
 use crate::clock::{timeout, SharedClock};
 use crate::error::LinkError;
-use crate::proto::Packet;
 use crate::radio::{Crazyradio, RadioConfig};
 use crate::transport::{TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID};
 use crate::uri::{LinkUri, RadioUri};
+use lhgeo_crazyflie_protocol::crtp::{CrtpPacket, NULL_PACKET};
+use lhgeo_crazyflie_protocol::usb::CrazyflieUsbRoute;
 
 pub use lhgeo_crazyflie_protocol::safelink::{Downlink, SafelinkHost};
 
 /// The safelink enable packet, echoed back in the ack by the nRF51.
 pub const SAFELINK_ENABLE: [u8; 3] = lhgeo_crazyflie_protocol::crtp::SAFELINK_ENABLE;
+
+/// Safelink handshake attempts before falling back to the unsafe link (as cflib).
+pub const SAFELINK_TRIES: u32 = 10;
 
 /// Link tuning.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -126,16 +130,13 @@ pub enum LinkKind {
 /// Handle to a running link. Cheap to clone; all methods take `&self`.
 #[derive(Clone)]
 pub struct Connection {
-    uplink: UnboundedSender<Packet>,
+    uplink: UnboundedSender<CrtpPacket>,
     shared: Rc<Shared>,
 }
 
 impl Connection {
-    /// Queue a packet for sending.
-    pub fn send(&self, packet: Packet) -> Result<(), LinkError> {
-        if packet.data.len() > crate::proto::CRTP_MAX_DATA {
-            return Err(LinkError::PacketTooLong(packet.data.len()));
-        }
+    /// Queue a packet for sending (the codec already bounds it to 30 bytes).
+    pub fn send(&self, packet: CrtpPacket) -> Result<(), LinkError> {
         if let LinkStatus::Disconnected(e) = &*self.shared.status.borrow() {
             return Err(e.clone());
         }
@@ -168,7 +169,7 @@ pub struct LinkParts {
     /// Send handle.
     pub connection: Connection,
     /// Downlink CRTP packets (link bits stripped, null packets removed). Ends when the link ends.
-    pub downlink: UnboundedReceiver<Packet>,
+    pub downlink: UnboundedReceiver<CrtpPacket>,
     /// Runs the link until it ends; returns why. Must be polled (spawned) for anything to happen.
     pub driver: LocalBoxFuture<'static, LinkError>,
 }
@@ -257,21 +258,30 @@ async fn enable_safelink(
     uri: &RadioUri,
 ) -> Result<bool, LinkError> {
     let start = clock.now();
+    // cflib (cflib/crtp/radiodriver.py, `_enable_safelink` loop) tries exactly 10 times and
+    // then uses the unsafe link. Here acked tries and USB timeouts count towards the 10;
+    // unacked tries (the dongle already retried ARC times) go on until the link timeout,
+    // so an empty channel is "no Crazyflie" rather than an unsafe link to nobody.
     let mut acked = 0;
-    while acked < 10 {
-        let ack = match radio.send_packet(&SAFELINK_ENABLE).await {
-            Ok(a) => a,
-            Err(LinkError::TransferTimeout(_)) => continue,
-            Err(e) => return Err(e),
-        };
-        if ack.received {
-            if ack.payload == SAFELINK_ENABLE {
-                return Ok(true);
+    let mut timeouts = 0;
+    while acked + timeouts < SAFELINK_TRIES {
+        match radio.send_packet(&SAFELINK_ENABLE).await {
+            Ok(ack) if ack.received => {
+                if ack.payload == SAFELINK_ENABLE {
+                    return Ok(true);
+                }
+                acked += 1;
             }
-            acked += 1;
-        } else if clock.now() - start > link_timeout {
-            return Err(LinkError::NoCrazyflie(uri.to_string()));
+            Ok(_) if acked == 0 && clock.now() - start > link_timeout => {
+                return Err(LinkError::NoCrazyflie(uri.to_string()));
+            }
+            Ok(_) => {}
+            Err(LinkError::TransferTimeout(_)) => timeouts += 1,
+            Err(e) => return Err(e),
         }
+    }
+    if acked == 0 {
+        return Err(LinkError::DongleNotAnswering { attempts: timeouts });
     }
     Ok(false)
 }
@@ -281,8 +291,8 @@ async fn radio_driver(
     clock: SharedClock,
     opts: LinkOptions,
     safe: bool,
-    mut uplink: UnboundedReceiver<Packet>,
-    downlink: UnboundedSender<Packet>,
+    mut uplink: UnboundedReceiver<CrtpPacket>,
+    downlink: UnboundedSender<CrtpPacket>,
     shared: Rc<Shared>,
 ) -> LinkError {
     let _guard = DriverGuard(shared.clone());
@@ -309,7 +319,7 @@ async fn radio_driver(
                 Err(TryRecvError::Empty) => {}
             }
         }
-        let (mut bytes, is_null) = pending.take().unwrap_or_else(|| (vec![0xFF], true));
+        let (mut bytes, is_null) = pending.take().unwrap_or_else(|| (NULL_PACKET.to_vec(), true));
         if safe {
             if let Some(h) = bytes.first_mut() {
                 *h = safelink.stamp_header(*h);
@@ -346,7 +356,7 @@ async fn radio_driver(
         });
         let delivered = if safe {
             match safelink.on_ack(true, &ack.payload) {
-                Downlink::Packet(p) => Some(Packet::from(p)),
+                Downlink::Packet(p) => Some(p),
                 Downlink::Duplicate => {
                     update(&shared, |s| s.duplicates_dropped += 1);
                     None
@@ -354,7 +364,7 @@ async fn radio_driver(
                 _ => None,
             }
         } else {
-            Packet::from_bytes(&ack.payload).filter(|_| !Packet::is_null_header(ack.payload[0]))
+            CrtpPacket::try_from(&ack.payload[..]).ok().filter(|p| !p.is_null())
         };
         match delivered {
             Some(pkt) => {
@@ -383,7 +393,8 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
     if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != "Bitcraze AB" {
         return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
     }
-    transport.control_out(0x01, 1, 1, &[]).await?;
+    let route = CrazyflieUsbRoute::Usb.to_control();
+    transport.control_out(route.request, route.value, route.index, &route.data).await?;
     let _ = clock;
     let (tx, rx) = unbounded();
     let (dtx, drx) = unbounded();
@@ -399,8 +410,8 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
 
 async fn usb_driver(
     t: Rc<dyn UsbTransport>,
-    mut uplink: UnboundedReceiver<Packet>,
-    downlink: UnboundedSender<Packet>,
+    mut uplink: UnboundedReceiver<CrtpPacket>,
+    downlink: UnboundedSender<CrtpPacket>,
     shared: Rc<Shared>,
 ) -> LinkError {
     let _guard = DriverGuard(shared.clone());
@@ -410,8 +421,8 @@ async fn usb_driver(
         loop {
             match select(in_fut, uplink.next()).await {
                 Either::Left((Ok(data), _)) => {
-                    if let Some(p) = Packet::from_bytes(&data) {
-                        if !(p.port == 15 && p.channel == 3) {
+                    if let Ok(p) = CrtpPacket::try_from(&data[..]) {
+                        if !p.is_null() {
                             update(&shared, |s| s.downlink_packets += 1);
                             let _ = downlink.unbounded_send(p);
                         }
@@ -422,7 +433,8 @@ async fn usb_driver(
                 Either::Right((None, _)) => {
                     let _ = t.abort_pending().await;
                     // Route CRTP back to the radio.
-                    let _ = t.control_out(0x01, 1, 0, &[]).await;
+                    let back = CrazyflieUsbRoute::Radio.to_control();
+                    let _ = t.control_out(back.request, back.value, back.index, &back.data).await;
                     break LinkError::Closed;
                 }
                 Either::Right((Some(p), back)) => {

@@ -2,6 +2,8 @@
 
 use std::time::Duration;
 
+use lhgeo_crazyflie_protocol::ProtocolError;
+
 use crate::transport::TransportError;
 
 /// Errors of the radio/USB link.
@@ -39,12 +41,19 @@ pub enum LinkError {
     /// The dongle returned something that is not a valid ack.
     #[error("malformed ack of {0} bytes")]
     MalformedAck(usize),
-    /// A CRTP payload longer than 30 bytes cannot be sent.
-    #[error("CRTP payload of {0} bytes exceeds 30")]
-    PacketTooLong(usize),
+    /// The codec refused to build a request (a setting out of range for this dongle).
+    #[error("radio request refused by the codec: {0}")]
+    Protocol(#[from] ProtocolError),
     /// The link was closed (handle dropped or `close` called).
     #[error("link closed")]
     Closed,
+    /// The dongle took every OUT transfer of the safelink handshake but answered none of them
+    /// (each IN timed out): a hung or wedged Crazyradio. Replug it.
+    #[error("the Crazyradio answered none of {attempts} transfers (replug it)")]
+    DongleNotAnswering {
+        /// Transfers tried.
+        attempts: u32,
+    },
     /// Nothing answered on this URI.
     #[error("no Crazyflie answers on {0}")]
     NoCrazyflie(String),
@@ -97,8 +106,20 @@ pub enum ClientError {
         errno: u8,
     },
     /// A reply could not be decoded.
-    #[error("malformed reply to {0}")]
-    Malformed(&'static str),
+    #[error("malformed {what}: {error}")]
+    Malformed {
+        /// What was being decoded.
+        what: &'static str,
+        /// Why the codec refused it.
+        error: ProtocolError,
+    },
+    /// A reply decoded but is not the kind that answers the request.
+    #[error("unexpected reply: {0}")]
+    UnexpectedReply(&'static str),
+    /// The codec refused to build a request (it would be refused or would halt the
+    /// Crazyflie, e.g. a persist of a slot the firmware cannot store).
+    #[error("request refused by the codec: {0}")]
+    Protocol(#[from] ProtocolError),
     /// The Crazyflie has no Lighthouse memory (no deck detected at boot).
     #[error("no Lighthouse deck (no Lighthouse memory)")]
     NoLighthouseDeck,
@@ -121,14 +142,25 @@ pub enum ClientError {
     /// The persist command answered failure.
     #[error("persisting to flash failed")]
     PersistFailed,
-    /// The system type did not take effect (still `found` after the wait).
-    #[error("system type still {found} after setting {wanted}")]
-    SystemTypeNotApplied {
+    /// A new `lighthouse.systemType` was written but the Crazyflie has not applied it yet: it
+    /// does so (and erases geometry and calibration) only once a base station's light
+    /// reaches the deck. Writing now would be erased then, so writes are refused.
+    #[error("the Crazyflie has not switched to system type {wanted} yet: it does when it sees a base station; nothing can be written until then")]
+    SystemTypePending {
         /// Requested value.
         wanted: u8,
-        /// Read back.
+    },
+    /// This firmware does not have `feature` (its protocol version is older).
+    #[error("{} needs Crazyflie firmware {} or newer (protocol {}); this one has protocol {found}", feature.name(), feature.first_release(), feature.min_protocol())]
+    Unsupported {
+        /// What was asked for.
+        feature: lhgeo_crazyflie_protocol::crtp::Feature,
+        /// Protocol version of the Crazyflie.
         found: u8,
     },
+    /// A geometry write plan is not valid for this Crazyflie.
+    #[error("geometry write: {0}")]
+    Plan(#[from] crate::plan::PlanError),
     /// The log block could not be created.
     #[error("log block: errno {0}")]
     LogBlock(u8),

@@ -45,7 +45,7 @@ fn crazyradio2_open_drains_configures_and_enables_inline_rssi() {
     want.extend(configure(80));
     want.extend([co(0x23, 2, &[]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
     assert_eq!(t.log(), want);
-    assert_eq!(radio.inline_mode(), InlineMode::Rssi);
+    assert_eq!(radio.inline_mode(), InlineMode::OnWithRssi);
     // Both drains waited 20 ms of virtual time.
     use lhgeo_crazyflie_link::Clock;
     assert_eq!(clock.now(), Duration::from_millis(40));
@@ -105,9 +105,16 @@ fn a_bulk_in_that_never_completes_times_out_and_is_aborted() {
     let cfg = RadioConfig { try_inline: false, ..Default::default() };
     let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &cfg)).unwrap();
     t.clear_log();
+    let t0 = lhgeo_crazyflie_link::Clock::now(&clock);
     let r = clock.run(radio.send_packet(&[0xFF]));
     assert_eq!(r, Err(LinkError::TransferTimeout(cfg.transfer_timeout)));
-    assert_eq!(t.log(), vec![UsbOp::BulkOut(1, vec![0xFF]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
+    // The timed-out IN is aborted, then one more IN waits for the answer the dongle still
+    // owes (none comes here) and is aborted too.
+    assert_eq!(
+        t.log(),
+        vec![UsbOp::BulkOut(1, vec![0xFF]), UsbOp::BulkIn(1, 64), UsbOp::Abort, UsbOp::BulkIn(1, 64), UsbOp::Abort]
+    );
+    assert_eq!(lhgeo_crazyflie_link::Clock::now(&clock) - t0, cfg.transfer_timeout + cfg.late_answer_wait);
 }
 
 #[test]

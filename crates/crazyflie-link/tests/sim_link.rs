@@ -6,7 +6,7 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use futures::StreamExt;
-use lhgeo_crazyflie_link::client::{MemoryTocCache, Progress, SystemTypeChange, WipeAcknowledged};
+use lhgeo_crazyflie_link::client::{MemoryTocCache, Progress, ProtocolVersion, SystemTypeChange, WipeAcknowledged};
 use lhgeo_crazyflie_link::connection::{self, run_until, LinkKind};
 use lhgeo_crazyflie_link::proto::{GeometryRecord, Value};
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
@@ -14,6 +14,8 @@ use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::{
     ClientError, ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock,
 };
+use lhgeo_formats::grouping::{average_static, AnglePacket, GroupingOptions};
+use lhgeo_geometry::SampleRole;
 
 const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
 
@@ -56,7 +58,7 @@ fn thirty_percent_loss_both_ways_toc_angles_geometry_persist_without_dup_or_loss
         let (cf, driver) = connect(&sim, &c).await.expect("connect");
         assert_eq!(cf.connection().kind(), LinkKind::RadioSafelink);
         run_until(driver, async {
-            assert_eq!(cf.init().await.unwrap(), 12);
+            assert_eq!(cf.init().await.unwrap().get(), 12);
             let mut calls = Vec::new();
             let toc = cf.param_toc(&cache, &mut |p: Progress| calls.push(p)).await.unwrap();
             // Angle stream for one virtual second.
@@ -296,7 +298,7 @@ fn direct_usb_link_runs_the_same_client() {
                 .unwrap();
         let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
         run_until(driver, async {
-            assert_eq!(cf.init().await.unwrap(), 12);
+            assert_eq!(cf.init().await.unwrap().get(), 12);
             let data = cf.mem_read(0, 0x0F0, 40, &mut |_| {}).await.unwrap();
             assert_eq!(data, (0xF0..0x118u32).map(|a| (a & 0xFF) as u8).collect::<Vec<_>>());
             cf.store_system(&[(2, geometry(2))].into_iter().collect(), &BTreeMap::new()).await.unwrap();
@@ -348,21 +350,21 @@ fn stale_in_and_sniffer_mode_are_cleared_on_open() {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, cf.init()).await
     });
-    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(v, Ok(Ok(ProtocolVersion(12))));
     assert_eq!(sim.radio.inline_mode(), 2);
     let _ = Rc::new(());
 }
 
 #[test]
 fn scanning_finds_the_crazyflie_on_its_channel_and_rate() {
-    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::proto::DataRate;
     use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
     use lhgeo_crazyflie_link::sim::RadioPersonality;
     for (personality, channel, rate, expect) in [
-        (RadioPersonality::Radio2, 80, Datarate::R2M, "radio://0/80/2M/E7E7E7E7E7"),
-        (RadioPersonality::Pa, 110, Datarate::R250K, "radio://0/110/250K/E7E7E7E7E7"),
+        (RadioPersonality::Radio2, 80, DataRate::Rate2M, "radio://0/80/2M/E7E7E7E7E7"),
+        (RadioPersonality::Pa, 110, DataRate::Rate250K, "radio://0/110/250K/E7E7E7E7E7"),
         // A Crazyradio 2.0 cannot reach channel 110 (> 100) or 250K.
-        (RadioPersonality::Radio2, 110, Datarate::R2M, ""),
+        (RadioPersonality::Radio2, 110, DataRate::Rate2M, ""),
     ] {
         let clock = VirtualClock::new();
         let cf = CrazyflieOptions { channel, datarate: rate, ..Default::default() };
@@ -397,7 +399,7 @@ fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
         let (cf, driver) = connect_uri(&sim, &c, "radio://0/110/2M/E7E7E7E7E7").await.unwrap();
         run_until(driver, cf.init()).await
     });
-    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(v, Ok(Ok(ProtocolVersion(12))));
 }
 
 async fn connect_uri(
@@ -434,7 +436,8 @@ fn a_write_that_reads_back_wrong_is_not_persisted() {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, cf.store_system(&[(1, geometry(1))].into_iter().collect(), &BTreeMap::new())).await
     });
-    assert_eq!(r, Ok(Err(ClientError::VerifyFailed { what: "geometry", slot: 1 })));
+    // Every slot is written (slot 0 first, as the invalid record), so slot 0 reads back wrong.
+    assert_eq!(r, Ok(Err(ClientError::VerifyFailed { what: "geometry", slot: 0 })));
     assert_eq!(sim.crazyflie.borrow().stats.persists, 0);
     assert!(sim.crazyflie.borrow().geometry_flash(1).is_none());
 }
@@ -459,7 +462,10 @@ fn calibration_is_written_verified_and_persisted_with_its_own_mask() {
     assert_eq!(cals[3], cal);
     let cfm = sim.crazyflie.borrow();
     assert_eq!(cfm.calibration_flash(3), Some(cal.to_bytes()));
-    assert!(cfm.geometry_flash(3).is_some() && cfm.geometry_flash(0).is_none());
+    // Every slot is persisted, the ones not given as invalid records.
+    assert!(cfm.geometry_flash(3).is_some_and(|g| g[48] == 1));
+    assert!(cfm.geometry_flash(0).is_some_and(|g| g[48] == 0));
+    assert!(cfm.calibration_flash(0).is_some_and(|c| c[60] == 0));
 }
 
 #[test]
@@ -534,7 +540,7 @@ fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
 
 #[test]
 fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured() {
-    use lhgeo_crazyflie_link::proto::Datarate;
+    use lhgeo_crazyflie_link::proto::DataRate;
     use lhgeo_crazyflie_link::radio::{Crazyradio, RadioConfig};
     use lhgeo_crazyflie_link::UsbTransport;
     let clock = VirtualClock::new();
@@ -546,7 +552,12 @@ fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured()
     let v = clock.run(async {
         // "cfclient" leaves the dongle on channel 5 at 250K with acks off and ARC 0.
         let t = sim.radio_transport();
-        let cfg = RadioConfig { channel: 5, datarate: Datarate::R250K, arc: 0, ..Default::default() };
+        let cfg = RadioConfig {
+            channel: 5,
+            datarate: DataRate::Rate250K,
+            arc: lhgeo_crazyflie_protocol::usb::Arc::new(0).unwrap(),
+            ..Default::default()
+        };
         drop(Crazyradio::open(t.clone(), c.shared(), &cfg).await.unwrap());
         t.control_out(0x10, 0, 0, &[]).await.unwrap();
         let (cf, driver) =
@@ -555,7 +566,7 @@ fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured()
                 .unwrap();
         run_until(driver, cf.init()).await
     });
-    assert_eq!(v, Ok(Ok(12)));
+    assert_eq!(v, Ok(Ok(ProtocolVersion(12))));
     assert_eq!(sim.radio.channel(), 80);
 }
 
@@ -670,7 +681,7 @@ fn idle_link_backs_off_to_about_100_polls_per_second_and_streams_at_full_rate() 
     let clock = VirtualClock::new();
     let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
     let c = clock.clone();
-    let (idle, streaming, too_long) = clock.run(async {
+    let (idle, streaming) = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             cf.init().await.unwrap();
@@ -681,15 +692,16 @@ fn idle_link_backs_off_to_about_100_polls_per_second_and_streams_at_full_rate() 
             let t1 = cf.link_stats().transactions;
             c.sleep(Duration::from_secs(1)).await;
             let streaming = cf.link_stats().transactions - t1;
-            let too_long = cf.connection().send(lhgeo_crazyflie_link::proto::Packet::new(2, 3, vec![0; 31]));
-            (idle, streaming, too_long)
+            (idle, streaming)
         })
         .await
         .unwrap()
     });
     assert!((80..=130).contains(&idle), "idle polls/s: {idle}");
     assert!(streaming > 1000, "streaming polls/s: {streaming}");
-    assert_eq!(too_long, Err(LinkError::PacketTooLong(31)));
+    // A payload over 30 bytes cannot even be built, so it can never reach the link.
+    use lhgeo_crazyflie_link::proto::{Channel, CrtpPacket, Port};
+    assert!(CrtpPacket::new(Port::PARAM, Channel::C3, vec![0; 31]).is_err());
 }
 
 #[test]
@@ -739,8 +751,20 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
     let avg = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
+            let stream = cf.angle_stream();
             cf.set_angle_stream(true).await.unwrap();
-            cf.average_angles(Duration::from_millis(500)).await
+            let end = lhgeo_crazyflie_link::Clock::now(&c) + Duration::from_millis(500);
+            let packets: Vec<AnglePacket> = stream
+                .take_while(|a| futures::future::ready(a.time < end))
+                .map(|a| AnglePacket {
+                    time_s: a.time.as_secs_f64(),
+                    bs: a.packet.bs,
+                    angles: a.packet.to_vectors(),
+                    matched: None,
+                })
+                .collect()
+                .await;
+            average_static(&packets, SampleRole::Space, &GroupingOptions::default())
         })
         .await
         .unwrap()
@@ -748,12 +772,14 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
     let cfm = sim.crazyflie.borrow();
     let visible: Vec<u8> =
         (0..4).filter(|&s| cfm.angles_at(s, Duration::ZERO).is_some() && cfm.geometry_ram(s).is_some()).collect();
-    assert!(avg.len() >= 2, "{avg:?}");
-    for (bs, a) in &avg {
+    // The link's angles averaged by the one robust average of the app (formats::grouping).
+    assert!(avg.sample.angles.len() >= 2, "{avg:?}");
+    for (bs, a) in &avg.sample.angles {
         assert!(visible.contains(bs));
-        assert!((24..=26).contains(&a.packets), "bs {bs}: {} packets in 0.5 s", a.packets);
+        let used = avg.per_bs[bs].used + avg.per_bs[bs].rejected;
+        assert!((23..=26).contains(&used), "bs {bs}: {used} packets in 0.5 s");
         let truth = cfm.angles_at(*bs, Duration::ZERO).unwrap();
-        for (k, got) in a.vectors.0.iter().enumerate() {
+        for (k, got) in a.0.iter().enumerate() {
             assert!((got.horizontal - truth[0][k] as f64).abs() < 1e-3);
             assert!((got.vertical - truth[1][k] as f64).abs() < 1e-3);
         }
@@ -811,12 +837,11 @@ fn platform_strings_link_quality_and_log_block_limits() {
             // 8 × f32 = 32 bytes > the 26-byte block limit: E2BIG (7).
             let toc = cf.log_toc(&lhgeo_crazyflie_link::client::NoTocCache, &mut |_| {}).await.unwrap();
             let vbat = toc.get("pm.vbat").unwrap().id.to_le_bytes();
-            let mut create = vec![0x06, 9];
-            for _ in 0..8 {
-                create.extend_from_slice(&[7, vbat[0], vbat[1]]);
-            }
-            let r = cf.request(5, 1, create, &[0x06, 9], Duration::from_millis(500), 3).await.unwrap();
-            (fw, dev, q, r.data)
+            use lhgeo_crazyflie_protocol::log::{LogControl, LogType, LogVar};
+            let vars = vec![LogVar { id: u16::from_le_bytes(vbat), ty: LogType::F32 }; 8];
+            let create = LogControl::CreateBlock { block: 9, vars }.to_packet().unwrap();
+            let r = cf.request(create, &[0x06, 9], Duration::from_millis(500), 3).await.unwrap();
+            (fw, dev, q, r.data().to_vec())
         })
         .await
         .unwrap()

@@ -12,11 +12,38 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::proto::{
-    calibration_from_geometry, loc, param_flags, port, toc_crc, AnglePacket, Datarate, Packet, Value, ValueExt,
-    ValueType, ValueTypeExt, LH_CALIB_BASE, LH_CALIB_SIZE, LH_GEO_STRUCT, LH_PAGE, MEM_MAX_READ, MEM_TYPE_LIGHTHOUSE,
-    MEM_TYPE_TESTER,
+use lhgeo_crazyflie_protocol::crtp::platform::{VersionCommand, VersionReply};
+use lhgeo_crazyflie_protocol::crtp::{Feature, ProtocolVersion};
+use lhgeo_crazyflie_protocol::localization::{AngleStreamPacket, MatchedAngleStreamPacket};
+use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogType, LogValue, LogVar};
+use lhgeo_crazyflie_protocol::param::ValueUpdated;
+
+use lhgeo_crazyflie_protocol::crtp::{is_null_header, Channel, CrtpPacket, Port, HEADER_MASK, SAFELINK_ENABLE};
+use lhgeo_crazyflie_protocol::lighthouse::{
+    BsCalibration, BsGeometry, CALIBRATION_BASE, MEM_TYPE as LH_MEM_TYPE, PAGE_SIZE,
 };
+use lhgeo_crazyflie_protocol::localization::{PersistReply, PersistRequest};
+use lhgeo_crazyflie_protocol::log::{LogItemType, LogTocInfo, LogTocItem, LogTocReply};
+use lhgeo_crazyflie_protocol::mem::{
+    MemCount, MemInfo, MemReply, MemRequest, ReadReply as MemReadReply, WriteReply as MemWriteReply,
+};
+use lhgeo_crazyflie_protocol::param::{
+    self as param_codec, ParamItemType, ParamTocItem, ParamWrite, ReadReply as ParamReadReply, SetByName,
+    SetByNameReply, TocInfo, TocReply, TocRequest,
+};
+use lhgeo_crazyflie_protocol::safelink::SafelinkDevice;
+use lhgeo_crazyflie_protocol::toc::toc_crc;
+use lhgeo_crazyflie_protocol::Errno;
+
+use crate::proto::{calibration_from_geometry, param_flags, DataRate, Value};
+
+/// Memory type code of the memory tester (crazyflie-firmware mem.h `MEM_TYPE_TESTER`).
+const MEM_TYPE_TESTER: u8 = 0x15;
+/// Bytes of the padded geometry C struct the firmware reads from (lighthouse_geometry.h).
+const LH_GEO_STRUCT: usize = BsGeometry::STRUCT_SIZE;
+const LH_CALIB_SIZE: usize = BsCalibration::SIZE;
+const LH_CALIB_BASE: u32 = CALIBRATION_BASE;
+const LH_PAGE: u32 = PAGE_SIZE;
 
 /// Where the deck is over time.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,6 +59,10 @@ pub enum DeckPath {
         /// One lap, s.
         period_s: f64,
     },
+    /// Through `world_from_cf` keyframes at the given times (sorted by time), linearly
+    /// interpolated in between (position linearly, orientation by slerp); before the first
+    /// and after the last keyframe the deck rests there.
+    Keyframes(Vec<(Duration, Pose)>),
 }
 
 impl DeckPath {
@@ -46,7 +77,31 @@ impl DeckPath {
                     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a),
                 )
             }
+            DeckPath::Keyframes(keys) => {
+                let Some(first) = keys.first() else { return Pose::identity() };
+                let i = keys.partition_point(|(k, _)| *k <= t);
+                if i == 0 {
+                    return first.1;
+                }
+                let (t0, p0) = keys[i - 1];
+                let Some(&(t1, p1)) = keys.get(i) else { return p0 };
+                let span = (t1 - t0).as_secs_f64();
+                let f = if span > 0.0 { (t - t0).as_secs_f64() / span } else { 1.0 };
+                let translation = p0.translation.vector.lerp(&p1.translation.vector, f);
+                let rotation = p0.rotation.try_slerp(&p1.rotation, f, 1e-9).unwrap_or(p1.rotation);
+                Pose::from_parts(Translation3::from(translation), rotation)
+            }
         }
+    }
+
+    /// Angular velocity of the deck in its own frame at `t`, rad/s (what its gyro measures),
+    /// by a central difference of the orientation over ±5 ms.
+    pub fn angular_velocity_in_cf(&self, t: Duration) -> Vector3<f64> {
+        let h = Duration::from_millis(5);
+        let (a, b) = (t.saturating_sub(h), t + h);
+        let span = (b - a).as_secs_f64();
+        let cf0_from_cf1 = self.pose_at(a).rotation.inverse() * self.pose_at(b).rotation;
+        cf0_from_cf1.scaled_axis() / span
     }
 }
 
@@ -89,17 +144,79 @@ impl Scene {
     }
 }
 
+/// A crazyflie-firmware release the simulated Crazyflie behaves as: its CRTP protocol
+/// version (src/modules/interface/crtp.h `CRTP_PROTOCOL_VERSION` at each tag) decides which
+/// messages it understands (see [`lhgeo_crazyflie_protocol::crtp::Feature`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum FirmwareRelease {
+    /// 2023.11, protocol 7: no START_BLOCK_V2, no matched stream.
+    R2023_11,
+    /// 2024.10, protocol 8: START_BLOCK_V2, no matched stream.
+    R2024_10,
+    /// 2025.09, protocol 10: matched stream.
+    R2025_09,
+    /// 2026.08, protocol 12 (the default).
+    R2026_08,
+}
+
+impl FirmwareRelease {
+    /// Every release, oldest first.
+    pub const ALL: [FirmwareRelease; 4] =
+        [FirmwareRelease::R2023_11, FirmwareRelease::R2024_10, FirmwareRelease::R2025_09, FirmwareRelease::R2026_08];
+
+    /// CRTP protocol version of the release.
+    pub fn protocol(self) -> u8 {
+        match self {
+            FirmwareRelease::R2023_11 => 7,
+            FirmwareRelease::R2024_10 => 8,
+            FirmwareRelease::R2025_09 => 10,
+            FirmwareRelease::R2026_08 => 12,
+        }
+    }
+
+    /// The version string the platform port reports.
+    pub fn version(self) -> &'static str {
+        match self {
+            FirmwareRelease::R2023_11 => "2023.11",
+            FirmwareRelease::R2024_10 => "2024.10",
+            FirmwareRelease::R2025_09 => "2025.09",
+            FirmwareRelease::R2026_08 => "2026.08",
+        }
+    }
+}
+
+impl CrazyflieOptions {
+    /// The default Crazyflie running `release`.
+    pub fn release(release: FirmwareRelease) -> CrazyflieOptions {
+        CrazyflieOptions {
+            protocol_version: release.protocol(),
+            firmware_version: release.version().to_string(),
+            ..Default::default()
+        }
+    }
+
+    fn supports(&self, feature: Feature) -> bool {
+        ProtocolVersion(self.protocol_version).supports(feature)
+    }
+}
+
 /// Configuration of the simulated Crazyflie.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CrazyflieOptions {
     /// Radio channel it listens on.
     pub channel: u8,
     /// Data rate it listens on.
-    pub datarate: Datarate,
+    pub datarate: DataRate,
     /// Address it listens on.
     pub address: [u8; 5],
-    /// CRTP protocol version reported.
+    /// CRTP protocol version reported; it also gates the messages understood (START_BLOCK_V2
+    /// from 8, the matched stream from 10). See [`CrazyflieOptions::release`].
     pub protocol_version: u8,
+    /// Firmware version string reported.
+    pub firmware_version: String,
+    /// Override whether START_BLOCK_V2 is understood (`None`: from protocol 8, as released
+    /// firmware; `Some(false)`: a build that reports a newer protocol but answers ENOEXEC).
+    pub log_start_v2: Option<bool>,
     /// Lighthouse deck present (else no Lighthouse memory, no angles).
     pub lighthouse_deck: bool,
     /// Base-station slots N (firmware `CONFIG_DECK_LIGHTHOUSE_MAX_N_BS`, 2–16).
@@ -134,9 +251,11 @@ impl Default for CrazyflieOptions {
     fn default() -> Self {
         CrazyflieOptions {
             channel: 80,
-            datarate: Datarate::R2M,
+            datarate: DataRate::Rate2M,
             address: [0xE7; 5],
             protocol_version: 12,
+            firmware_version: "2026.08".to_string(),
+            log_start_v2: None,
             lighthouse_deck: true,
             slots: 4,
             tx_queue: 16,
@@ -182,14 +301,14 @@ struct Param {
     value: Value,
 }
 
-struct LogVar {
+struct LogTocVar {
     group: &'static str,
     name: &'static str,
     code: u8,
 }
 
 struct Block {
-    vars: Vec<u16>,
+    def: LogBlock,
     period: Option<Duration>,
     due: Duration,
 }
@@ -202,7 +321,7 @@ pub struct SimCrazyflie {
     pub stats: CrazyflieStats,
     rng: ChaCha8Rng,
     params: Vec<Param>,
-    log_vars: Vec<LogVar>,
+    log_vars: Vec<LogTocVar>,
     blocks: BTreeMap<u8, Block>,
     /// RAM geometry records (52-byte C structs), by slot.
     geo_ram: Vec<[u8; LH_GEO_STRUCT]>,
@@ -213,17 +332,21 @@ pub struct SimCrazyflie {
     cal_flash: Vec<Option<[u8; LH_CALIB_SIZE]>>,
     cal_confirmed: u16,
     cal_updated: u16,
-    tx: VecDeque<Vec<u8>>,
+    tx: VecDeque<CrtpPacket>,
     // nRF51 safelink state
-    safelink: bool,
-    curr_up: bool,
-    curr_down: bool,
-    last_ack: Vec<u8>,
+    safelink: SafelinkDevice,
     next_angle: BTreeMap<u8, Duration>,
-    persist_due: Vec<(Duration, Vec<u8>)>,
-    matched: Vec<(u8, Duration, [[f32; 4]; 2])>,
+    persist_due: Vec<(Duration, PersistReply)>,
+    matched: Vec<(u8, [[f32; 4]; 2])>,
+    matched_end: Duration,
     matched_group_id: u8,
     light_since: BTreeMap<u8, Duration>,
+    applied_system_type: u8,
+    /// When the last radio packet from the host arrived (the firmware's link activity).
+    last_packet: Option<Duration>,
+    /// CRTP runs over USB, which has no activity timeout (usblink.c sets no isConnected, so
+    /// crtp.c crtpIsConnected() is always true).
+    on_usb: bool,
     now: Duration,
     /// After this many more memory writes, request a disconnect (test hook).
     pub disconnect_after_mem_writes: Option<u32>,
@@ -235,16 +358,28 @@ pub struct SimCrazyflie {
 
 const PARAM_U8: u8 = 0x08 | param_flags::CORE;
 
+// Firmware errno values used in log-control replies.
+const ENOENT: u8 = Errno::Enoent as u8;
+const E2BIG: u8 = Errno::E2big as u8;
+const ENOEXEC: u8 = Errno::Enoexec as u8;
+const EEXIST: u8 = Errno::Eexist as u8;
+
 impl SimCrazyflie {
     /// Boot a Crazyflie (loads flash, which starts empty).
     pub fn new(opts: CrazyflieOptions) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
         let n = opts.slots as usize;
-        let mut params = vec![
-            Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) },
-            Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
-            Param { group: "locSrv", name: "maxTimeLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(25) },
-            Param { group: "locSrv", name: "minBsLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(2) },
+        let mut params =
+            vec![Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) }];
+        if opts.supports(Feature::MatchedAngleStream) {
+            // crtp_localization_service.c: the params and their defaults (25 ms, 2 stations).
+            params.extend([
+                Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
+                Param { group: "locSrv", name: "maxTimeLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(25) },
+                Param { group: "locSrv", name: "minBsLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(2) },
+            ]);
+        }
+        params.extend([
             Param { group: "lighthouse", name: "systemType".into(), type_byte: PARAM_U8, value: Value::U8(2) },
             Param { group: "lighthouse", name: "bsCalibReset".into(), type_byte: PARAM_U8, value: Value::U8(0) },
             Param {
@@ -271,7 +406,7 @@ impl SimCrazyflie {
                 type_byte: 0x09 | param_flags::READ_ONLY,
                 value: Value::U16(0),
             },
-        ];
+        ]);
         for i in 0..opts.filler_params {
             params.push(Param {
                 group: "sim",
@@ -282,10 +417,14 @@ impl SimCrazyflie {
         }
         let log_vars = ["bsAvailable", "bsReceive", "bsActive", "bsCalVal", "bsGeoVal", "bsCalCon", "bsCalUd"]
             .into_iter()
-            .map(|name| LogVar { group: "lighthouse", name, code: 2 | 0x20 })
+            .map(|name| LogTocVar { group: "lighthouse", name, code: 2 | 0x20 })
             .chain([
-                LogVar { group: "lighthouse", name: "status", code: 1 | 0x20 },
-                LogVar { group: "pm", name: "vbat", code: 7 },
+                LogTocVar { group: "lighthouse", name: "status", code: 1 | 0x20 },
+                LogTocVar { group: "pm", name: "vbat", code: 7 },
+                // sensors.c: gyro.x/y/z, float deg/s in the body frame.
+                LogTocVar { group: "gyro", name: "x", code: 7 | 0x20 },
+                LogTocVar { group: "gyro", name: "y", code: 7 | 0x20 },
+                LogTocVar { group: "gyro", name: "z", code: 7 | 0x20 },
             ])
             .collect();
         let mut cf = SimCrazyflie {
@@ -300,15 +439,17 @@ impl SimCrazyflie {
             cal_confirmed: 0,
             cal_updated: 0,
             tx: VecDeque::new(),
-            safelink: false,
-            curr_up: true,
-            curr_down: true,
-            last_ack: Vec::new(),
+            safelink: SafelinkDevice::new(),
+
             next_angle: BTreeMap::new(),
             persist_due: Vec::new(),
             matched: Vec::new(),
+            matched_end: Duration::ZERO,
             matched_group_id: 0,
             light_since: BTreeMap::new(),
+            applied_system_type: 2,
+            last_packet: None,
+            on_usb: false,
             now: Duration::ZERO,
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
@@ -340,10 +481,16 @@ impl SimCrazyflie {
         }
         self.blocks.clear();
         self.tx.clear();
-        self.safelink = false;
+        self.safelink = SafelinkDevice::new();
         self.light_since.clear();
         if let Some(p) = self.param_mut("locSrv", "enLhAngleStream") {
             p.value = Value::U8(0);
+        }
+        // The applied type was stored to flash (lighthouse_storage.c
+        // lighthouseStoragePersistSystemType()) and is restored at boot.
+        let applied = self.applied_system_type;
+        if let Some(p) = self.param_mut("lighthouse", "systemType") {
+            p.value = Value::U8(applied);
         }
     }
 
@@ -365,6 +512,16 @@ impl SimCrazyflie {
     pub fn param(&self, group: &str, name: &str) -> Option<Value> {
         self.params.iter().find(|p| p.group == group && p.name == name).map(|p| p.value)
     }
+    /// Set a param as the firmware itself would (no reply is sent); `false` if it does not exist.
+    pub fn set_param_by_name(&mut self, group: &str, name: &str, value: Value) -> bool {
+        match self.params.iter().position(|p| p.group == group && p.name == name) {
+            Some(i) => {
+                self.set_param(i, value);
+                true
+            }
+            None => false,
+        }
+    }
     fn param_mut(&mut self, group: &str, name: &str) -> Option<&mut Param> {
         self.params.iter_mut().find(|p| p.group == group && p.name == name)
     }
@@ -375,119 +532,130 @@ impl SimCrazyflie {
 
     // ----------------------------------------------------- nRF51 side ---
 
-    /// One unicast ESB packet received over the air; returns the ack payload.
+    /// One unicast ESB packet received over the air; returns the ack payload. Safelink is the
+    /// codec's device state machine (crazyflie2-nrf-firmware src/esb.c); a build without
+    /// safelink treats `FF 05 01` as any null packet.
     pub fn radio_packet(&mut self, now: Duration, payload: &[u8]) -> Vec<u8> {
         self.advance(now);
+        self.last_packet = Some(now);
+        self.on_usb = false;
         let Some(&h) = payload.first() else { return Vec::new() };
-        if payload.len() == 3 && payload[0] == 0xFF && payload[1] == 0x05 && self.opts.safelink_supported {
-            self.safelink = payload[2] == 1;
-            self.curr_up = true;
-            self.curr_down = true;
-            self.last_ack = Vec::new();
-            return payload.to_vec();
+        let tx = &mut self.tx;
+        let stats = &mut self.stats;
+        let mut pop = || {
+            let p = tx.pop_front()?;
+            stats.downlink_popped += 1;
+            Some(p)
+        };
+        if !self.opts.safelink_supported && payload == SAFELINK_ENABLE {
+            return pop().map_or_else(|| vec![HEADER_MASK], |p| p.to_bytes());
         }
-        // Special null packets (bootloader, P2P, radio control) are ignored, not delivered.
-        let is_null = Packet::is_null_header(h);
-        if !self.safelink {
-            if !is_null {
-                self.deliver(payload);
-            }
-            return self.pop_tx().unwrap_or_else(|| vec![0xF3]);
+        let enabled = self.safelink.is_enabled();
+        let Ok(out) = self.safelink.on_packet(payload, pop) else { return Vec::new() };
+        match out.uplink {
+            Some(p) => self.deliver(p),
+            // A repeat of an uplink packet: the host did not see the ack.
+            None if enabled && !is_null_header(h) => self.stats.uplink_duplicates += 1,
+            None => {}
         }
-        let up = h & 0x08 != 0;
-        if up != self.curr_up {
-            self.curr_up = up;
-            if !is_null {
-                self.deliver(payload);
-            }
-        } else if !is_null {
-            self.stats.uplink_duplicates += 1;
+        // Without safelink an empty ack is still a null packet (esb.c).
+        if out.ack_payload.is_empty() {
+            vec![HEADER_MASK]
+        } else {
+            out.ack_payload
         }
-        let down = h & 0x04 != 0;
-        if down != self.curr_down {
-            self.curr_down = down;
-            let bit = (self.curr_down as u8) << 2;
-            self.last_ack = match self.pop_tx() {
-                Some(mut p) => {
-                    p[0] = (p[0] & 0xF3) | bit;
-                    p
-                }
-                None => vec![0xF3 | bit],
-            };
-        }
-        self.last_ack.clone()
     }
 
-    fn pop_tx(&mut self) -> Option<Vec<u8>> {
+    fn pop_tx(&mut self) -> Option<CrtpPacket> {
         let p = self.tx.pop_front()?;
         self.stats.downlink_popped += 1;
         Some(p)
     }
 
-    /// A packet received over the USB link (no safelink).
+    /// A packet received over the USB link (no safelink; hal/src/usb.c drops OUTs over 31
+    /// bytes).
     pub fn usb_packet(&mut self, now: Duration, bytes: &[u8]) {
         self.advance(now);
-        if bytes.len() <= 31 && bytes.first().is_some_and(|&h| !Packet::is_null_header(h)) {
-            self.deliver(bytes);
+        self.on_usb = true;
+        if let Ok(p) = CrtpPacket::try_from(bytes) {
+            if !p.is_null() {
+                self.deliver(p);
+            }
         }
     }
 
     /// Next downlink packet for the USB link.
     pub fn usb_pop(&mut self, now: Duration) -> Option<Vec<u8>> {
         self.advance(now);
-        self.pop_tx()
+        self.pop_tx().map(|p| p.to_bytes())
     }
 
-    fn deliver(&mut self, bytes: &[u8]) {
+    fn deliver(&mut self, p: CrtpPacket) {
         self.stats.uplink_delivered += 1;
-        if let Some(p) = Packet::from_bytes(bytes) {
-            self.handle(p);
+        self.handle(p);
+    }
+
+    /// Queue a reply (blocking send in the firmware: never dropped).
+    fn reply(&mut self, p: CrtpPacket) {
+        self.tx.push_back(p);
+    }
+
+    /// Queue a reply the codec built; one it cannot build is a simulator bug.
+    fn reply_built(&mut self, p: lhgeo_crazyflie_protocol::Result<CrtpPacket>) {
+        match p {
+            Ok(p) => self.reply(p),
+            Err(e) => debug_assert!(false, "simulator built an invalid reply: {e}"),
         }
     }
 
-    fn reply(&mut self, port: u8, channel: u8, data: Vec<u8>) {
-        self.tx.push_back(Packet::new(port, channel, data).to_bytes());
-    }
-
-    fn best_effort(&mut self, port: u8, channel: u8, data: Vec<u8>) {
+    /// Queue a best-effort packet (crtpSendPacket(): dropped when the queue is full).
+    fn best_effort(&mut self, p: CrtpPacket) {
         if self.tx.len() >= self.opts.tx_queue {
             self.stats.downlink_dropped += 1;
         } else {
-            self.reply(port, channel, data);
+            self.reply(p);
         }
     }
 
     // ----------------------------------------------------- STM32 side ---
 
-    fn handle(&mut self, p: Packet) {
-        let d = p.data.clone();
-        match (p.port, p.channel) {
-            (port::PLATFORM, 1) => match d.first() {
-                Some(0) => self.reply(13, 1, vec![0, self.opts.protocol_version]),
-                Some(1) => self.reply(13, 1, [&[1u8][..], b"2026.08"].concat()),
-                Some(2) => self.reply(13, 1, [&[2u8][..], b"CF21"].concat()),
-                _ => {}
-            },
-            (port::LINK, 0) => self.reply(15, 0, d),
-            (port::PARAM, c) => self.handle_param(c, &d),
-            (port::LOG, c) => self.handle_log(c, &d),
-            (port::MEM, c) => self.handle_mem(c, &d),
-            (port::LOCALIZATION, 1) if d.first() == Some(&loc::LH_PERSIST_DATA) && d.len() >= 5 => {
-                let geo = u16::from_le_bytes([d[1], d[2]]);
-                let cal = u16::from_le_bytes([d[3], d[4]]);
+    fn handle(&mut self, p: CrtpPacket) {
+        let d = p.data().to_vec();
+        match (p.port(), p.channel().get()) {
+            (Port::PLATFORM, 1) => {
+                // platformservice.c versionCommandProcess(): the protocol version as an int32.
+                let reply = match VersionCommand::decode_request(&d) {
+                    Ok(VersionCommand::GetProtocolVersion) => VersionReply::ProtocolVersion(self.opts.protocol_version),
+                    Ok(VersionCommand::GetFirmwareVersion) => {
+                        VersionReply::FirmwareVersion(self.opts.firmware_version.clone())
+                    }
+                    Ok(VersionCommand::GetDeviceType) => VersionReply::DeviceType("CF21".into()),
+                    Err(_) => return,
+                };
+                self.reply(reply.to_packet());
+            }
+            // The link echo channel sends the packet back.
+            (Port::LINK, 0) => self.reply_built(CrtpPacket::new(Port::LINK, Channel::C0, d)),
+            (Port::PARAM, c) => self.handle_param(c, &d),
+            (Port::LOG, c) => self.handle_log(c, &d),
+            (Port::MEM, _) => self.handle_mem(&p),
+            (Port::LOCALIZATION, 1) => {
+                // crtp_localization_service.c, LH_PERSIST_DATA: store the masked records, then
+                // answer [0x0B, 1|0] once flash is written.
+                let Ok(req) = PersistRequest::decode(&d) else { return };
                 let ok = !self.opts.persist_fails && self.opts.lighthouse_deck;
                 if ok {
-                    for i in 0..self.opts.slots as usize {
-                        if geo & (1 << i) != 0 {
-                            self.geo_flash[i] = Some(self.geo_ram[i]);
+                    for i in 0..self.opts.slots {
+                        if req.geo_mask().contains(i) {
+                            self.geo_flash[i as usize] = Some(self.geo_ram[i as usize]);
                         }
-                        if cal & (1 << i) != 0 {
-                            self.cal_flash[i] = Some(self.cal_ram[i]);
+                        if req.calib_mask().contains(i) {
+                            self.cal_flash[i as usize] = Some(self.cal_ram[i as usize]);
                         }
                     }
                     self.stats.persists += 1;
                 }
-                self.persist_due.push((self.now + self.opts.persist_delay, vec![loc::LH_PERSIST_DATA, ok as u8]));
+                self.persist_due.push((self.now + self.opts.persist_delay, PersistReply { result: ok as u8 }));
             }
             _ => {}
         }
@@ -497,84 +665,70 @@ impl SimCrazyflie {
         toc_crc(self.params.iter().map(|p| (p.type_byte, p.group, p.name.as_str())))
     }
 
+    /// param_logic.c: TOC (paramTOCProcess), read (paramReadProcess), write
+    /// (paramWriteProcess: echo, ENOENT, no reply at all for a read-only param) and
+    /// SET_BY_NAME (paramSetByName).
     fn handle_param(&mut self, ch: u8, d: &[u8]) {
-        let id_at = |d: &[u8], o: usize| d.get(o..o + 2).map(|b| u16::from_le_bytes([b[0], b[1]]));
         match ch {
-            0 => match d.first() {
-                Some(0x03) => {
-                    let mut r = vec![0x03];
-                    r.extend_from_slice(&(self.params.len() as u16).to_le_bytes());
-                    r.extend_from_slice(&self.param_crc().to_le_bytes());
-                    self.reply(2, 0, r);
+            0 => match TocRequest::decode(d) {
+                Ok(TocRequest::GetInfo) => {
+                    let info = TocInfo { count: self.params.len() as u16, crc: self.param_crc() };
+                    self.reply_built(TocReply::Info(info).to_packet());
                 }
-                Some(0x02) => {
-                    let Some(id) = id_at(d, 1) else { return };
-                    let mut r = vec![0x02];
-                    if let Some(p) = self.params.get(id as usize) {
-                        r.extend_from_slice(&id.to_le_bytes());
-                        r.push(p.type_byte);
-                        r.extend_from_slice(p.group.as_bytes());
-                        r.push(0);
-                        r.extend_from_slice(p.name.as_bytes());
-                        r.push(0);
-                    }
-                    self.reply(2, 0, r);
+                Ok(TocRequest::GetItem(id)) => {
+                    let reply = match self.params.get(id as usize) {
+                        Some(p) => match ParamItemType::from_byte(p.type_byte) {
+                            Ok(item_type) => TocReply::Item(ParamTocItem {
+                                id,
+                                item_type,
+                                group: p.group.to_string(),
+                                name: p.name.clone(),
+                            }),
+                            Err(_) => return,
+                        },
+                        None => TocReply::ItemOutOfRange,
+                    };
+                    self.reply_built(reply.to_packet());
                 }
-                _ => {}
+                Err(_) => {}
             },
             1 => {
-                let Some(id) = id_at(d, 0) else { return };
-                let mut r = id.to_le_bytes().to_vec();
-                match self.params.get(id as usize) {
-                    Some(p) => {
-                        r.push(0);
-                        r.extend_from_slice(&p.value.to_le_bytes());
-                    }
-                    None => r.push(2),
-                }
-                self.reply(2, 1, r);
+                let Ok(id) = param_codec::decode_read_request(d) else { return };
+                let reply = match self.params.get(id as usize) {
+                    Some(p) => ParamReadReply::ok(id, &p.value),
+                    None => ParamReadReply::not_found(id),
+                };
+                self.reply_built(reply.to_packet());
             }
             2 => {
-                let Some(id) = id_at(d, 0) else { return };
+                let Ok(w) = ParamWrite::decode(d) else { return };
+                let id = w.id();
                 let Some(p) = self.params.get(id as usize) else {
-                    let mut r = id.to_le_bytes().to_vec();
-                    r.push(2);
-                    return self.reply(2, 2, r);
+                    return self.reply(ParamWrite::not_found_reply(id));
                 };
                 if p.type_byte & param_flags::READ_ONLY != 0 {
                     return; // the firmware sends no reply at all
                 }
-                let t = p.value.value_type();
-                if let Some(v) = Value::decode_prefix(t, &d[2..]) {
+                if let Ok(v) = w.value(p.value.param_type()) {
                     self.set_param(id as usize, v);
                 }
-                self.reply(2, 2, d.to_vec());
+                self.reply(w.to_packet());
             }
-            3 if d.first() == Some(&0x00) => {
-                let mut parts = d[1..].splitn(3, |&c| c == 0);
-                let (Some(g), Some(n), Some(rest)) = (parts.next(), parts.next(), parts.next()) else { return };
-                let (g, n) = (String::from_utf8_lossy(g).to_string(), String::from_utf8_lossy(n).to_string());
-                let prefix_len = 1 + g.len() + 1 + n.len() + 1;
-                let result = match self.params.iter().position(|p| p.group == g && p.name == n) {
-                    None => 2,
-                    Some(i) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => 13,
+            3 => {
+                let Ok(req) = SetByName::decode(d) else { return };
+                // paramSetByName(): ENOENT, then EINVAL for a type mismatch, and only then
+                // EACCES for a read-only param.
+                let result = match self.params.iter().position(|p| p.group == req.group() && p.name == req.name()) {
+                    None => Errno::Enoent.code(),
+                    Some(i) if self.params[i].value.param_type() != req.value().param_type() => Errno::Einval.code(),
+                    Some(i) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => Errno::Eacces.code(),
                     Some(i) => {
-                        let t = self.params[i].value.value_type();
-                        match rest.split_first() {
-                            Some((&code, val)) if code == t.param_code() => match Value::decode_prefix(t, val) {
-                                Some(v) => {
-                                    self.set_param(i, v);
-                                    0
-                                }
-                                None => 22,
-                            },
-                            _ => 22,
-                        }
+                        self.set_param(i, req.value());
+                        0
                     }
                 };
-                let mut r = d[..prefix_len].to_vec();
-                r.push(result);
-                self.reply(2, 3, r);
+                let reply = SetByNameReply { group: req.group().to_string(), name: req.name().to_string(), result };
+                self.reply_built(reply.to_packet());
             }
             _ => {}
         }
@@ -582,19 +736,10 @@ impl SimCrazyflie {
 
     fn set_param(&mut self, i: usize, v: Value) {
         let (group, name) = (self.params[i].group, self.params[i].name.clone());
-        let old = self.params[i].value;
         self.params[i].value = v;
         match (group, name.as_str()) {
-            ("lighthouse", "systemType") if old != v => {
-                // Applied while light is received (always, here): wipe RAM records.
-                for r in &mut self.geo_ram {
-                    *r = [0; LH_GEO_STRUCT];
-                }
-                for r in &mut self.cal_ram {
-                    *r = [0; LH_CALIB_SIZE];
-                }
-                self.light_since.clear();
-            }
+            // Writing lighthouse.systemType only changes the variable (param_logic.c paramSet());
+            // the Lighthouse task applies it later, see `apply_system_type`.
             ("lighthouse", "bsCalibReset") if v.as_f64() != 0.0 => self.cal_updated = 0,
             _ => {}
         }
@@ -606,87 +751,111 @@ impl SimCrazyflie {
 
     fn handle_log(&mut self, ch: u8, d: &[u8]) {
         match (ch, d.first()) {
-            (0, Some(0x03)) => {
-                let mut r = vec![0x03];
-                r.extend_from_slice(&(self.log_vars.len() as u16).to_le_bytes());
-                r.extend_from_slice(&self.log_crc().to_le_bytes());
-                r.extend_from_slice(&[16, 128]);
-                self.reply(5, 0, r);
-            }
-            (0, Some(0x02)) if d.len() >= 3 => {
-                let id = u16::from_le_bytes([d[1], d[2]]);
-                let mut r = vec![0x02];
-                if let Some(v) = self.log_vars.get(id as usize) {
-                    r.extend_from_slice(&id.to_le_bytes());
-                    r.push(v.code);
-                    r.extend_from_slice(v.group.as_bytes());
-                    r.push(0);
-                    r.extend_from_slice(v.name.as_bytes());
-                    r.push(0);
+            // log.c logTOCProcess(): 16 blocks, 128 variables in all.
+            (0, Some(_)) => match TocRequest::decode(d) {
+                Ok(TocRequest::GetInfo) => {
+                    let info = LogTocInfo {
+                        count: self.log_vars.len() as u16,
+                        crc: self.log_crc(),
+                        max_blocks: 16,
+                        max_ops: 128,
+                    };
+                    self.reply_built(LogTocReply::Info(info).to_packet());
                 }
-                self.reply(5, 0, r);
-            }
+                Ok(TocRequest::GetItem(id)) => {
+                    let reply = match self.log_vars.get(id as usize) {
+                        Some(v) => match LogItemType::from_byte(v.code) {
+                            Ok(item_type) => LogTocReply::Item(LogTocItem {
+                                id,
+                                item_type,
+                                group: v.group.to_string(),
+                                name: v.name.to_string(),
+                            }),
+                            Err(_) => return,
+                        },
+                        None => LogTocReply::ItemOutOfRange,
+                    };
+                    self.reply_built(reply.to_packet());
+                }
+                Err(_) => {}
+            },
             (1, Some(&cmd)) => {
+                // log.c logControlProcess(): every command is answered [cmd, block, ret], an
+                // unknown one with ENOEXEC.
                 let block = d.get(1).copied().unwrap_or(0);
-                let res = match cmd {
-                    0x05 => {
+                let res = match LogControl::decode(d) {
+                    Ok(LogControl::Reset) => {
                         self.blocks.clear();
                         0
                     }
-                    0x06 | 0x07 => {
-                        let mut vars = Vec::new();
-                        let mut size = 0;
-                        let mut res = 0;
-                        for op in d[2..].chunks(3) {
-                            let (Some(&t), Some(id)) =
-                                (op.first(), op.get(1..3).map(|b| u16::from_le_bytes([b[0], b[1]])))
-                            else {
-                                res = 22;
-                                break;
-                            };
-                            if self.log_vars.get(id as usize).is_none() {
-                                res = 2;
-                                break;
-                            }
-                            size += ValueType::from_log_code(t).map_or(4, |v| v.size());
-                            vars.push(id);
-                        }
-                        let existing = self.blocks.get(&block).map_or(0, |b| b.vars.len());
-                        if res == 0 && cmd == 0x06 && existing > 0 {
-                            17
-                        } else if res == 0 && size > 26 {
-                            7
-                        } else if res == 0 {
-                            let b = self.blocks.entry(block).or_insert(Block {
-                                vars: Vec::new(),
-                                period: None,
-                                due: Duration::ZERO,
-                            });
-                            b.vars.extend(vars);
-                            0
-                        } else {
-                            res
-                        }
+                    Ok(LogControl::CreateBlock { block, vars }) => self.log_append(block, &vars, true),
+                    Ok(LogControl::AppendBlock { block, vars }) => self.log_append(block, &vars, false),
+                    // START_BLOCK_V2 only exists from protocol 8 (2024.10); older builds fall
+                    // through to ENOEXEC.
+                    Ok(LogControl::StartBlock { .. })
+                        if !self.opts.log_start_v2.unwrap_or(self.opts.supports(Feature::LogStartV2)) =>
+                    {
+                        ENOEXEC
                     }
-                    0x08 | 0x03 => match self.blocks.get_mut(&block) {
-                        Some(b) => {
-                            let ms = d.get(2..4).map_or(100, |p| u16::from_le_bytes([p[0], p[1]]) as u64).max(1);
-                            b.period = Some(Duration::from_millis(ms));
-                            b.due = self.now;
-                            0
-                        }
-                        None => 2,
-                    },
-                    0x04 => self.blocks.get_mut(&block).map_or(2, |b| {
+                    Ok(LogControl::StartBlock { block, period_ms }) => self.log_start(block, period_ms as u64),
+                    // START_BLOCK: the period byte is in 10 ms units (`p.data[2]*10`).
+                    Ok(LogControl::StartBlockV1 { block, period_10ms }) => {
+                        self.log_start(block, period_10ms as u64 * 10)
+                    }
+                    Ok(LogControl::StopBlock { block }) => self.blocks.get_mut(&block).map_or(ENOENT, |b| {
                         b.period = None;
                         0
                     }),
-                    0x02 => self.blocks.remove(&block).map_or(2, |_| 0),
-                    _ => return,
+                    Ok(LogControl::DeleteBlock { block }) => self.blocks.remove(&block).map_or(ENOENT, |_| 0),
+                    Err(_) => ENOEXEC,
                 };
-                self.reply(5, 1, vec![cmd, block, res]);
+                self.reply(LogControlReply { command: cmd, block, result: res }.to_packet());
             }
             _ => {}
+        }
+    }
+
+    /// log.c logCreateBlockV2() / logAppendBlockV2(): ENOENT for an unknown variable, EEXIST
+    /// for creating an existing block, ENOMEM when all 16 blocks are used, E2BIG past 26
+    /// value bytes.
+    fn log_append(&mut self, block: u8, vars: &[LogVar], create: bool) -> u8 {
+        if vars.iter().any(|v| self.log_vars.get(v.id as usize).is_none()) {
+            return ENOENT;
+        }
+        let existing = self.blocks.get(&block).map(|b| b.def.vars().to_vec());
+        if create && existing.is_some() {
+            return EEXIST;
+        }
+        // LOG_MAX_BLOCKS: 16 block slots.
+        if create && self.blocks.len() >= 16 {
+            return Errno::Enomem as u8;
+        }
+        if !create && existing.is_none() {
+            return ENOENT;
+        }
+        let mut all = existing.unwrap_or_default();
+        all.extend(vars.iter().copied());
+        match LogBlock::new(block, all) {
+            Ok(b) => {
+                let entry =
+                    self.blocks.entry(block).or_insert(Block { def: b.clone(), period: None, due: Duration::ZERO });
+                entry.def = b;
+                0
+            }
+            Err(_) => E2BIG,
+        }
+    }
+
+    /// log.c logStartBlock(): ENOENT for an unknown block.
+    fn log_start(&mut self, block: u8, period_ms: u64) -> u8 {
+        let now = self.now;
+        match self.blocks.get_mut(&block) {
+            Some(b) => {
+                b.period = Some(Duration::from_millis(period_ms.max(1)));
+                b.due = now;
+                0
+            }
+            None => ENOENT,
         }
     }
 
@@ -698,46 +867,31 @@ impl SimCrazyflie {
         LH_CALIB_BASE + self.opts.slots as u32 * LH_CALIB_SIZE as u32
     }
 
-    fn handle_mem(&mut self, ch: u8, d: &[u8]) {
-        match ch {
-            0 => match d.first() {
-                Some(0x01) => self.reply(4, 0, vec![0x01, self.mem_count()]),
-                Some(0x02) if d.len() >= 2 => {
-                    let id = d[1];
-                    assert!(id < self.mem_count(), "mem info for id {id} ≥ count: the firmware would assert");
-                    let (t, size) =
-                        if id == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (MEM_TYPE_LIGHTHOUSE, self.lh_size()) };
-                    let mut r = vec![0x02, id, t];
-                    r.extend_from_slice(&size.to_le_bytes());
-                    r.extend_from_slice(&[0; 8]);
-                    self.reply(4, 0, r);
-                }
-                _ => {}
-            },
-            1 if d.len() >= 6 => {
-                let (id, addr, len) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]), d[5] as usize);
-                assert!(id < self.mem_count(), "mem read on id {id} ≥ count: the firmware would assert");
-                assert!(len <= MEM_MAX_READ, "mem read of {len} > 24 bytes would overflow the firmware buffer");
-                let mut r = d[..5].to_vec();
-                match self.mem_read(id, addr, len) {
-                    Some(data) => {
-                        r.push(0);
-                        r.extend_from_slice(&data);
-                    }
-                    None => r.push(5),
-                }
-                self.reply(4, 1, r);
+    /// crtp_mem.c: count, info, read, write. A request for an id at or above the count, a read
+    /// over 24 bytes or a write over 25 halts or corrupts the real firmware (mem.c asserts):
+    /// the codec's device-side decoder refuses it, and so does the simulator, loudly.
+    fn handle_mem(&mut self, p: &CrtpPacket) {
+        let count = MemCount::new(self.mem_count());
+        let req = match MemRequest::decode(p, count) {
+            Ok(r) => r,
+            Err(e) => panic!("memory request the firmware would halt or corrupt on: {e}"),
+        };
+        let reply = match req {
+            MemRequest::GetCount => MemReply::Count(count),
+            MemRequest::GetInfo(id) => {
+                let (type_code, size) =
+                    if id.get() == 0 { (MEM_TYPE_TESTER, 0x1000) } else { (LH_MEM_TYPE, self.lh_size()) };
+                MemReply::Info(MemInfo { id: id.get(), type_code, size, serial: vec![0; 8] })
             }
-            2 if d.len() >= 5 => {
-                let (id, addr) = (d[0], u32::from_le_bytes([d[1], d[2], d[3], d[4]]));
-                let data = &d[5..];
-                assert!(id < self.mem_count(), "mem write on id {id} ≥ count: the firmware would assert");
-                assert!(data.len() <= 25, "mem write of {} > 25 bytes", data.len());
+            MemRequest::Read { id, addr, len } => match self.mem_read(id.get(), addr, usize::from(len.get())) {
+                Some(data) => MemReply::Read(MemReadReply { id: id.get(), addr, status: 0, data }),
+                None => {
+                    MemReply::Read(MemReadReply { id: id.get(), addr, status: Errno::Eio.code(), data: Vec::new() })
+                }
+            },
+            MemRequest::Write { id, addr, data } => {
                 self.stats.mem_writes += 1;
-                let ok = self.mem_write(id, addr, data);
-                let mut r = d[..5].to_vec();
-                r.push(if ok { 0 } else { 5 });
-                self.reply(4, 2, r);
+                let ok = self.mem_write(id.get(), addr, data.as_bytes());
                 if let Some(n) = self.disconnect_after_mem_writes.as_mut() {
                     *n = n.saturating_sub(1);
                     if *n == 0 {
@@ -745,9 +899,10 @@ impl SimCrazyflie {
                         self.disconnect_requested = true;
                     }
                 }
+                MemReply::Write(MemWriteReply { id: id.get(), addr, status: if ok { 0 } else { Errno::Eio.code() } })
             }
-            _ => {}
-        }
+        };
+        self.reply_built(reply.to_packet());
     }
 
     /// (slot, offset, is_calibration) of a Lighthouse address range, if allowed.
@@ -794,14 +949,73 @@ impl SimCrazyflie {
         true
     }
 
+    /// Does any base station's light reach the deck at `t` (the deck then sends non-sync
+    /// frames, whatever the pulse processor makes of them)?
+    fn light_at(&self, t: Duration) -> bool {
+        let room = &self.opts.scene.room;
+        let world_from_cf = self.opts.scene.deck.pose_at(t);
+        self.opts.lighthouse_deck
+            && room.world_from_bs.iter().any(|(&s, bs)| s < self.opts.slots && room.is_visible(bs, &world_from_cf))
+    }
+
+    /// lighthouse_core.c lighthouseUpdateSystemType(), called for every non-sync deck frame:
+    /// a changed `systemType` switches the pulse processor, sets the available map (LH1: 2
+    /// stations, LH2: all slots), clears geometry and calibration in RAM
+    /// (`memset(&lighthouseCoreState, 0, …)`) and stores the type. Without light nothing
+    /// happens, however long ago the param was written.
+    fn apply_system_type(&mut self, now: Duration) {
+        let wanted = self.param_u8("lighthouse", "systemType");
+        if wanted == self.applied_system_type || !matches!(wanted, 1 | 2) || !self.light_at(now) {
+            return;
+        }
+        self.applied_system_type = wanted;
+        for r in &mut self.geo_ram {
+            *r = [0; LH_GEO_STRUCT];
+        }
+        for r in &mut self.cal_ram {
+            *r = [0; LH_CALIB_SIZE];
+        }
+        self.cal_confirmed = 0;
+        self.light_since.clear();
+        let available = self.available_map();
+        if let Some(p) = self.param_mut("lighthouse", "bsAvailable") {
+            p.value = Value::U16(available);
+        }
+    }
+
+    /// `bsAvailable` for the applied system type (lighthouse_core.c
+    /// lighthouseUpdateSystemType(): 3 for LH1, every slot for LH2).
+    fn available_map(&self) -> u16 {
+        if self.applied_system_type == 1 {
+            0b11
+        } else {
+            ((1u32 << self.opts.slots) - 1) as u16
+        }
+    }
+
+    /// The system type the Lighthouse task runs (1 LH1, 2 LH2); the param may differ until
+    /// the deck sees light.
+    pub fn applied_system_type(&self) -> u8 {
+        self.applied_system_type
+    }
+
+    /// Move the deck along `path` from now on (the page's classroom mode does this).
+    pub fn set_deck_path(&mut self, path: DeckPath) {
+        self.opts.scene.deck = path;
+    }
+
     fn valid_mask(&self, cal: bool) -> u16 {
         (0..self.opts.slots as usize)
             .filter(|&i| if cal { self.cal_ram[i][60] != 0 } else { self.geo_ram[i][48] != 0 })
             .fold(0, |m, i| m | (1 << i))
     }
 
-    /// Angles of the deck's sensors from base station `slot` at time `t`, if in view.
+    /// Angles of the deck's sensors from base station `slot` at time `t`, if in view. The
+    /// scene's stations are LH2: in LH1 mode the pulse processor decodes none of them.
     pub fn angles_at(&self, slot: u8, t: Duration) -> Option<[[f32; 4]; 2]> {
+        if self.applied_system_type != 2 {
+            return None;
+        }
         let room = &self.opts.scene.room;
         let world_from_bs = room.world_from_bs.get(&slot)?;
         let world_from_cf = self.opts.scene.deck.pose_at(t);
@@ -820,78 +1034,97 @@ impl SimCrazyflie {
             .fold(0, |m, s| m | (1 << s))
     }
 
-    fn log_value(&self, id: u16) -> Vec<u8> {
+    /// The value of log variable `id` now, in the variable's type.
+    fn log_value(&self, id: u16, ty: LogType) -> LogValue {
         let cal = self.valid_mask(true);
         let geo = self.valid_mask(false);
         let rx = if self.opts.lighthouse_deck { self.receive_mask(self.now) } else { 0 };
         let active = rx & cal & geo;
-        let v: u16 = match id {
-            0 => ((1u32 << self.opts.slots) - 1) as u16,
-            1 => rx,
-            2 => active,
-            3 => cal,
-            4 => geo,
-            5 => self.cal_confirmed,
-            6 => self.cal_updated,
+        let v: f64 = match id {
+            0 => self.available_map().into(),
+            1 => rx.into(),
+            2 => active.into(),
+            3 => cal.into(),
+            4 => geo.into(),
+            5 => self.cal_confirmed.into(),
+            6 => self.cal_updated.into(),
+            // lighthouse_position_est.c: 0 not receiving, 1 missing data, 2 estimating.
             7 => {
-                return vec![if active != 0 {
-                    2
+                if active != 0 {
+                    2.0
                 } else if rx != 0 {
-                    1
+                    1.0
                 } else {
-                    0
-                }]
+                    0.0
+                }
             }
-            _ => return 3.7f32.to_le_bytes().to_vec(),
+            9..=11 => self.opts.scene.deck.angular_velocity_in_cf(self.now)[id as usize - 9].to_degrees(),
+            _ => 3.7,
         };
-        v.to_le_bytes().to_vec()
+        match ty {
+            LogType::U8 => LogValue::U8(v as u8),
+            LogType::U16 => LogValue::U16(v as u16),
+            LogType::U32 => LogValue::U32(v as u32),
+            LogType::I8 => LogValue::I8(v as i8),
+            LogType::I16 => LogValue::I16(v as i16),
+            LogType::I32 => LogValue::I32(v as i32),
+            LogType::F32 => LogValue::F32(v as f32),
+            LogType::F16 => LogValue::F16(v as f32),
+        }
     }
 
     fn param_u8(&self, group: &str, name: &str) -> u8 {
         self.param(group, name).map_or(0, |v| v.as_f64() as u8)
     }
 
-    /// Matched stream (type 12): group packets captured within
-    /// `maxTimeLhMtchStm` ms, at most one per base station and 4 per group,
-    /// send groups of ≥ `minBsLhMtchStm`; count `enLhMtchStm` down to 0.
+    /// Matched stream (type 12), as crazyflie-firmware crtp_localization_service.c
+    /// locSrvSendLighthouseAngleMatchedBs() does it for every decoded base station: a group
+    /// closes only on time — the first angle after `maxTimeLhMtchStm` ms past the group's
+    /// start sends it, if it has at least `minBsLhMtchStm` stations and ended less than
+    /// 500 ms ago (`LH_MATCHED_STREAM_MAX_PENDING_TIME_MS`); a station already in the group
+    /// is ignored, and a group holds at most 4 (`LH_MATCHED_STREAM_MAX_BS_COUNT`).
     fn matched_add(&mut self, slot: u8, t: Duration, angles: [[f32; 4]; 2]) {
-        let window = Duration::from_millis(self.param_u8("locSrv", "maxTimeLhMtchStm") as u64);
-        let close = self.matched.first().is_some_and(|(_, t0, _)| t - *t0 > window)
-            || self.matched.iter().any(|(s, _, _)| *s == slot)
-            || self.matched.len() >= 4;
-        if close {
-            self.matched_flush();
+        if t > self.matched_end {
+            let min_bs = self.param_u8("locSrv", "minBsLhMtchStm") as usize;
+            let age = t - self.matched_end;
+            if !self.matched.is_empty() && self.matched.len() >= min_bs && age < Duration::from_millis(500) {
+                self.matched_send();
+            }
+            self.matched.clear();
+            self.matched_end = t + Duration::from_millis(self.param_u8("locSrv", "maxTimeLhMtchStm") as u64);
         }
-        if self.param_u8("locSrv", "enLhMtchStm") != 0 {
-            self.matched.push((slot, t, angles));
+        if self.matched.iter().any(|(s, _)| *s == slot) {
+            return;
+        }
+        if self.matched.len() < 4 {
+            self.matched.push((slot, angles));
         }
     }
 
-    fn matched_flush(&mut self) {
+    fn matched_send(&mut self) {
         let group = std::mem::take(&mut self.matched);
-        let remaining = self.param_u8("locSrv", "enLhMtchStm");
-        if remaining == 0 || group.len() < self.param_u8("locSrv", "minBsLhMtchStm").max(1) as usize {
-            return;
-        }
         let id = self.matched_group_id;
-        self.matched_group_id = (id + 1) % 16;
-        for (slot, _, angles) in &group {
-            let mut data = AnglePacket { bs: *slot, angles: *angles }.encode();
-            data[0] = 0x0C;
-            data.push(id << 4 | group.len() as u8);
-            self.best_effort(port::LOCALIZATION, loc::GENERIC_CHANNEL, data);
+        self.matched_group_id = id.wrapping_add(1);
+        for (slot, angles) in &group {
+            let packet = MatchedAngleStreamPacket {
+                angles: AngleStreamPacket::from_angles(*slot, *angles),
+                group_id: id % 16,
+                bs_count: group.len() as u8,
+            };
+            // Best effort (crtpSendPacket, not the blocking variant).
+            if let Ok(p) = packet.to_packet() {
+                self.best_effort(p);
+            }
         }
         self.stats.matched_groups += 1;
+        let remaining = self.param_u8("locSrv", "enLhMtchStm");
         if (1..=254).contains(&remaining) {
             let left = remaining - 1;
             if let Some(i) = self.params.iter().position(|p| p.group == "locSrv" && p.name == "enLhMtchStm") {
                 self.params[i].value = Value::U8(left);
                 if left == 0 {
-                    // The firmware changed a param itself: VALUE_UPDATED [0x01, id, value].
-                    let mut r = vec![0x01];
-                    r.extend_from_slice(&(i as u16).to_le_bytes());
-                    r.push(0);
-                    self.reply(port::PARAM, 3, r);
+                    // paramSetInt() tells the host: VALUE_UPDATED [0x01, id, value].
+                    self.reply_built(ValueUpdated::new(i as u16, &Value::U8(0)).to_packet());
                 }
             }
         }
@@ -902,6 +1135,7 @@ impl SimCrazyflie {
         if now < self.now {
             return;
         }
+        self.apply_system_type(now);
         let streaming =
             self.opts.lighthouse_deck && self.param("locSrv", "enLhAngleStream").is_some_and(|v| v.as_f64() != 0.0);
         let period = Duration::from_secs_f64(1.0 / self.opts.stream_rate_hz);
@@ -926,11 +1160,8 @@ impl SimCrazyflie {
                 }
                 if streaming {
                     self.stats.angles_generated += 1;
-                    self.best_effort(
-                        port::LOCALIZATION,
-                        loc::GENERIC_CHANNEL,
-                        AnglePacket { bs: slot, angles }.encode(),
-                    );
+                    // crtp_localization_service.c locSrvSendLighthouseAngleSingleBs(): best effort.
+                    self.best_effort(AngleStreamPacket::from_angles(slot, angles).to_packet());
                 }
                 if matched {
                     self.matched_add(slot, t, angles);
@@ -958,29 +1189,68 @@ impl SimCrazyflie {
         }
         let due: Vec<u8> =
             self.blocks.iter().filter(|(_, b)| b.period.is_some() && b.due <= now).map(|(&k, _)| k).collect();
+        // log.c logRunBlock(): a block that fires while !crtpIsConnected() — no packet for
+        // RADIO_ACTIVITY_TIMEOUT_MS (1000 ms, radiolink.c radiolinkIsConnected()) — resets
+        // every block and flushes the CRTP queues.
+        let silent =
+            !self.on_usb && self.last_packet.is_none_or(|t| now.saturating_sub(t) >= Duration::from_millis(1000));
+        if !due.is_empty() && silent {
+            self.blocks.clear();
+            self.tx.clear();
+            return self.advance_persist(now);
+        }
         for k in due {
-            let (vars, period) = {
+            let (def, period, due) = {
                 let b = &self.blocks[&k];
-                (b.vars.clone(), b.period.unwrap_or(Duration::from_millis(100)))
+                (b.def.clone(), b.period.unwrap_or(Duration::from_millis(100)), b.due)
             };
-            let ts = (now.as_millis() as u32) & 0x00FF_FFFF;
-            let mut data = vec![k];
-            data.extend_from_slice(&ts.to_le_bytes()[..3]);
-            for v in vars {
-                data.extend_from_slice(&self.log_value(v));
+            // Stamped with the firmware timer's tick (log.c logRunBlock() runs from a timer).
+            let values: Vec<LogValue> = def.vars().iter().map(|v| self.log_value(v.id, v.ty)).collect();
+            if let Ok(p) = def.encode_values(due.as_millis() as u32, &values).and_then(|d| d.to_packet()) {
+                self.best_effort(p);
             }
-            self.best_effort(port::LOG, 2, data);
             if let Some(b) = self.blocks.get_mut(&k) {
                 while b.due <= now {
                     b.due += period;
                 }
             }
         }
+        self.advance_persist(now);
+    }
+
+    /// Persist replies that are due.
+    fn advance_persist(&mut self, now: Duration) {
         let (ready, waiting): (Vec<_>, Vec<_>) =
             std::mem::take(&mut self.persist_due).into_iter().partition(|(t, _)| *t <= now);
         self.persist_due = waiting;
         for (_, r) in ready {
-            self.reply(port::LOCALIZATION, loc::GENERIC_CHANNEL, r);
+            self.reply(r.to_packet());
         }
+    }
+
+    /// Log blocks defined (running or not).
+    pub fn log_blocks(&self) -> usize {
+        self.blocks.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matched_groups_close_on_time_only_ignore_repeats_and_drop_stale_ones() {
+        let mut cf = SimCrazyflie::new(CrazyflieOptions::default());
+        assert!(cf.set_param_by_name("locSrv", "enLhMtchStm", Value::U8(255)));
+        let (a, ms) = ([[0.1f32; 4]; 2], Duration::from_millis);
+        cf.matched_add(0, ms(1), a); // opens a group ending at 26 ms
+        cf.matched_add(0, ms(5), a); // the same station again: ignored, the group stays open
+        cf.matched_add(1, ms(10), a);
+        assert_eq!(cf.stats.matched_groups, 0);
+        cf.matched_add(0, ms(30), a); // past the window: the group {0, 1} is sent
+        assert_eq!((cf.stats.matched_groups, cf.tx_len()), (1, 2));
+        cf.matched_add(1, ms(40), a); // {0, 1} again, ending at 55 ms …
+        cf.matched_add(0, ms(700), a); // … but 645 ms old when it would be sent: dropped
+        assert_eq!((cf.stats.matched_groups, cf.tx_len()), (1, 2));
     }
 }

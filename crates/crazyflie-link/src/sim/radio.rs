@@ -14,7 +14,11 @@ use rand_chacha::ChaCha8Rng;
 
 use super::crazyflie::SimCrazyflie;
 use crate::clock::SharedClock;
-use crate::proto::Datarate;
+use lhgeo_crazyflie_protocol::usb::{
+    Ack as ProtoAck, AckStatus, ControlOut, DataRate, InlineMode, InlineSettings, RadioCommand, RadioKind, RadioMode,
+    RadioRequest,
+};
+
 use crate::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
 
 /// Which dongle to imitate.
@@ -50,6 +54,15 @@ pub struct LinkFaults {
     pub stale_in: Vec<Vec<u8>>,
     /// Start in sniffer mode (floods IN until SET_RADIO_MODE 0).
     pub start_in_sniffer_mode: bool,
+    /// The IN answers of these bulk OUT transactions (1-based count since the dongle was
+    /// created) arrive this much later. The dongle still answers every OUT, in order: the
+    /// 2.0's radio thread can stall up to 200 ms per packet when its radio state machine is
+    /// stuck (crazyradio2-firmware src/esb.c esb_send_packet(), the 200 ms k_sem_take), and
+    /// it writes the IN after that (src/legacy_usb.c radio thread); so does the PA
+    /// (crazyradio-firmware firmware/src/main.c main loop).
+    pub late_answers: Vec<(u64, Duration)>,
+    /// The dongle takes OUT transfers but never answers with an IN (a hung dongle).
+    pub silent: bool,
     /// RNG seed.
     pub seed: u64,
 }
@@ -63,6 +76,8 @@ impl Default for LinkFaults {
             min_sleep: Duration::ZERO,
             stale_in: Vec::new(),
             start_in_sniffer_mode: false,
+            late_answers: Vec::new(),
+            silent: false,
             seed: 7,
         }
     }
@@ -84,7 +99,11 @@ pub struct RadioStats {
 #[derive(Clone, Debug)]
 struct Dongle {
     channel: u8,
+    /// The data-rate setting as the firmware stores it (0/1/2).
     datarate: u8,
+    /// The rate the radio really transmits at (wire value 0/1/2). The PA always
+    /// follows `datarate`; the 2.0 does not in inline mode (see `transaction`).
+    air_rate: u8,
     address: [u8; 5],
     power: u8,
     arc: u8,
@@ -100,6 +119,7 @@ impl Default for Dongle {
         Dongle {
             channel: 2,
             datarate: 2,
+            air_rate: 2,
             address: [0xE7; 5],
             power: 3,
             arc: 3,
@@ -117,7 +137,8 @@ struct State {
     dongle: Dongle,
     faults: LinkFaults,
     rng: ChaCha8Rng,
-    in_queue: VecDeque<Vec<u8>>,
+    /// IN answers and when they become readable.
+    in_queue: VecDeque<(Duration, Vec<u8>)>,
     in_waker: Option<Waker>,
     abort_gen: u64,
     connected: bool,
@@ -147,7 +168,7 @@ impl SimCrazyradio {
             personality,
             dongle,
             rng: ChaCha8Rng::seed_from_u64(faults.seed),
-            in_queue: faults.stale_in.iter().cloned().collect(),
+            in_queue: faults.stale_in.iter().map(|d| (Duration::ZERO, d.clone())).collect(),
             faults,
             in_waker: None,
             abort_gen: 0,
@@ -224,61 +245,60 @@ impl SimCrazyradio {
         }
     }
 
+    fn kind(&self) -> RadioKind {
+        let info = self.device_info();
+        RadioKind::from_descriptors(Some(&info.product), info.bcd_device)
+    }
+
+    /// A vendor request as the dongle decodes it (the codec's device side: what it STALLs
+    /// is `Err`). On the 2.0, channel, address, rate and ack requests turn inline mode off
+    /// (crazyradio2-firmware src/legacy_usb.c, the control handler).
     fn control(&self, r: u8, v: u16, data: &[u8]) -> Result<(), TransportError> {
+        let kind = self.kind();
         let mut s = self.state.borrow_mut();
         s.stats.control_requests += 1;
+        if r == RadioRequest::LaunchBootloader as u8 {
+            // The dongle reboots into its bootloader: gone from the bus.
+            s.connected = false;
+            return Ok(());
+        }
         let cr2 = s.personality == RadioPersonality::Radio2;
+        let ctl = ControlOut { request: r, value: v, index: 0, data: data.to_vec() };
+        let cmd = RadioCommand::decode(&ctl, kind).map_err(|_| TransportError::Stall)?;
         let d = &mut s.dongle;
-        match r {
-            0x01 => {
-                if cr2 || v <= 125 {
-                    d.channel = v as u8;
-                }
-                if cr2 {
-                    d.inline = 0;
-                }
-            }
-            0x02 => {
-                let ok = if cr2 { data.len() == 5 } else { (3..=5).contains(&data.len()) };
-                if !ok {
-                    return Err(TransportError::Stall);
-                }
-                let mut a = [0u8; 5];
-                a[5 - data.len()..].copy_from_slice(data);
-                d.address = a;
-                if cr2 {
-                    d.inline = 0;
+        match cmd {
+            RadioCommand::SetChannel(c) => d.channel = c.get(),
+            RadioCommand::SetAddress(a) => d.address = a.0,
+            RadioCommand::SetDataRate(rate) => {
+                // The control path maps 1 -> 1M and 2 -> 2M; 0 (250K) keeps the radio's rate
+                // on the 2.0 but is remembered, so packets are then not sent.
+                d.datarate = rate as u8;
+                if !cr2 || rate != DataRate::Rate250K {
+                    d.air_rate = rate as u8;
                 }
             }
-            0x03 => {
-                if v <= 2 {
-                    d.datarate = v as u8;
-                }
-                if cr2 {
-                    d.inline = 0;
-                }
+            RadioCommand::SetPower(p) => d.power = p as u8,
+            RadioCommand::SetArd(_) => d.ard = v as u8,
+            RadioCommand::SetArc(a) => d.arc = a.get(),
+            RadioCommand::SetAckEnable(on) => d.ack = on,
+            RadioCommand::SetContCarrier(on) => d.carrier = on,
+            RadioCommand::SetInlineMode(m) => d.inline = m as u8,
+            RadioCommand::SetRadioMode(m) => d.sniffer = m == RadioMode::Sniffer,
+            RadioCommand::SetPacketLossSimulation { packet_loss_percent, ack_loss_percent } => {
+                s.faults.uplink_loss = f64::from(packet_loss_percent) / 100.0;
+                s.faults.ack_loss = f64::from(ack_loss_percent) / 100.0;
             }
-            0x04 => d.power = (v as u8).min(3),
-            0x05 => d.ard = v as u8,
-            0x06 => d.arc = (v & 0x0F) as u8,
-            0x10 => {
-                d.ack = v != 0;
-                if cr2 {
-                    d.inline = 0;
-                }
-            }
-            0x20 => d.carrier = v != 0,
-            0x21 => {}
-            0x23 if cr2 && v <= 2 => d.inline = v as u8,
-            0x24 if cr2 && v < 2 => d.sniffer = v == 1,
-            0x30 if cr2 && data.len() == 2 => {
-                s.faults.uplink_loss = data[0] as f64 / 100.0;
-                s.faults.ack_loss = data[1] as f64 / 100.0;
-            }
-            0xFF => {
-                s.connected = false;
-            }
-            _ => return Err(TransportError::Stall),
+            _ => {}
+        }
+        let turns_inline_off = matches!(
+            cmd,
+            RadioCommand::SetChannel(_)
+                | RadioCommand::SetAddress(_)
+                | RadioCommand::SetDataRate(_)
+                | RadioCommand::SetAckEnable(_)
+        );
+        if cr2 && turns_inline_off {
+            s.dongle.inline = 0;
         }
         Ok(())
     }
@@ -291,20 +311,29 @@ impl SimCrazyradio {
         let cr2 = s.personality == RadioPersonality::Radio2;
         let inline = s.dongle.inline;
         let payload: Vec<u8> = if inline != 0 {
-            if out.len() < 8 || out[0] as usize != out.len() {
-                return; // garbage: the firmware drops it
+            // A malformed inline OUT is dropped by the firmware.
+            let Ok((settings, payload)) = InlineSettings::decode_out(out) else { return };
+            s.dongle.datarate = settings.datarate as u8;
+            // crazyradio2-firmware src/legacy_usb.c (radio thread, inline branch) passes the
+            // header's rate byte straight to esb_set_bitrate(), whose enum (src/esb.h
+            // esbBitrate_t) is 1M = 0, 2M = 1; src/esb.c esb_set_bitrate() ignores any
+            // other value. So inline 0 transmits at 1M, 1 at 2M, 2 leaves the rate alone.
+            // Every release with inline mode (5.1-5.4) does this.
+            match settings.datarate {
+                DataRate::Rate250K => s.dongle.air_rate = 1,
+                DataRate::Rate1M => s.dongle.air_rate = 2,
+                DataRate::Rate2M => {}
             }
-            s.dongle.datarate = out[1] & 0x03;
-            s.dongle.ack = out[1] & 0x10 != 0;
-            s.dongle.channel = out[2];
-            s.dongle.address.copy_from_slice(&out[3..8]);
-            out[8..].iter().take(32).copied().collect()
+            s.dongle.ack = settings.ack_enable;
+            s.dongle.channel = settings.channel.get();
+            s.dongle.address = settings.address.0;
+            payload.to_vec()
         } else {
             out.iter().take(32).copied().collect()
         };
         let d = s.dongle.clone();
         let invalid = cr2 && (d.channel > 100 || d.datarate == 0);
-        let rate = Datarate::from_wire(d.datarate);
+        let rate = DataRate::try_from(u16::from(d.air_rate)).ok();
         let target = s
             .crazyflies
             .iter()
@@ -327,24 +356,26 @@ impl SimCrazyradio {
             }
         }
         let retry = if ack.is_some() { s.rng.random_range(0..=d.arc.min(2)) } else { 0 };
-        let status = |ack: &Option<Vec<u8>>| if ack.is_some() { 0x01 | 0x02 | (retry << 4) } else { 0 };
+        let answer = ProtoAck {
+            status: AckStatus {
+                received: ack.is_some(),
+                power_detector: ack.is_some(),
+                invalid_settings: invalid && inline != 0,
+                retry,
+            },
+            rssi_dbm: ack.as_ref().map(|_| -45),
+            payload: ack.unwrap_or_default(),
+        };
+        // Legacy mode without acks answers nothing (PA firmware/src/main.c, 2.0 legacy_usb.c).
         let answer = match inline {
             0 if !d.ack => None,
-            0 => Some(match &ack {
-                Some(p) => [&[status(&ack)][..], p].concat(),
-                None => vec![0x00],
-            }),
-            1 => {
-                let p = ack.clone().unwrap_or_default();
-                Some([&[(2 + p.len()) as u8, status(&ack) | if invalid { 4 } else { 0 }][..], &p].concat())
-            }
-            _ => {
-                let p = ack.clone().unwrap_or_default();
-                Some([&[(3 + p.len()) as u8, status(&ack) | if invalid { 4 } else { 0 }, 45][..], &p].concat())
-            }
+            0 => answer.encode_legacy().ok(),
+            1 => answer.encode_inline(InlineMode::On).ok(),
+            _ => answer.encode_inline(InlineMode::OnWithRssi).ok(),
         };
-        if let Some(a) = answer {
-            s.in_queue.push_back(a);
+        let delay = s.faults.late_answers.iter().find(|(n, _)| *n == s.stats.transactions).map(|(_, d)| *d);
+        if let Some(a) = answer.filter(|_| !s.faults.silent) {
+            s.in_queue.push_back((now + delay.unwrap_or_default(), a));
             if let Some(w) = s.in_waker.take() {
                 w.wake();
             }
@@ -419,24 +450,34 @@ impl UsbTransport for SimCrazyradio {
                 s.log.push(UsbOp::BulkIn(e, l));
                 s.abort_gen
             };
-            let data = futures::future::poll_fn(|cx| {
-                let mut s = self.state.borrow_mut();
-                if !s.connected {
-                    return Poll::Ready(Err(TransportError::Disconnected));
+            let data = loop {
+                // Ok(data) when an answer is readable, Err(t) when the next one is readable at t.
+                let next = futures::future::poll_fn(|cx| {
+                    let mut s = self.state.borrow_mut();
+                    if !s.connected {
+                        return Poll::Ready(Err(TransportError::Disconnected));
+                    }
+                    if s.abort_gen != generation {
+                        return Poll::Ready(Err(TransportError::Aborted));
+                    }
+                    if s.dongle.sniffer {
+                        return Poll::Ready(Ok(Ok(vec![0xAA; 40])));
+                    }
+                    match s.in_queue.front() {
+                        Some((t, _)) if *t > self.clock.now() => Poll::Ready(Ok(Err(*t))),
+                        Some(_) => Poll::Ready(Ok(s.in_queue.pop_front().map(|(_, d)| d).ok_or(Duration::ZERO))),
+                        None => {
+                            s.in_waker = Some(cx.waker().clone());
+                            Poll::Pending
+                        }
+                    }
+                })
+                .await?;
+                match next {
+                    Ok(d) => break d,
+                    Err(t) => self.clock.sleep(t.saturating_sub(self.clock.now())).await,
                 }
-                if s.abort_gen != generation {
-                    return Poll::Ready(Err(TransportError::Aborted));
-                }
-                if s.dongle.sniffer {
-                    return Poll::Ready(Ok(vec![0xAA; 40]));
-                }
-                if let Some(d) = s.in_queue.pop_front() {
-                    return Poll::Ready(Ok(d));
-                }
-                s.in_waker = Some(cx.waker().clone());
-                Poll::Pending
-            })
-            .await?;
+            };
             self.transfer_delay().await;
             let mut data = data;
             data.truncate(l);
