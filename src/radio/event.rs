@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::client::BsStatus;
+use lhgeo_crazyflie_link::plan::GeometryWritePlan;
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::uri::UriError;
 use lhgeo_crazyflie_link::{ClientError, LinkError};
@@ -64,8 +65,9 @@ pub enum WriteProgress {
     Writing(usize),
     /// Read-back matched (slot mask); storing to flash.
     Verified(u32),
-    /// Stored in flash (slot mask).
-    Persisted(u32),
+    /// Stored in flash: the slots that now hold a geometry, and those whose
+    /// earlier geometry was cleared (masks).
+    Persisted { written: u32, cleared: u32 },
     /// Failed; nothing was stored in flash.
     Failed(RadioError),
 }
@@ -110,6 +112,9 @@ pub enum RadioEvent {
         /// Of which acknowledged.
         acked: u64,
     },
+    /// What writing a geometry would do, slot by slot (nothing written yet),
+    /// or `None` when the preview is withdrawn.
+    WritePlan(Option<GeometryWritePlan>),
     /// Geometry write progress.
     Write(WriteProgress),
     /// A device this page may use without the chooser (or none any more).
@@ -140,7 +145,12 @@ pub enum RadioCommand {
     Disconnect,
     /// Switch the angle stream on or off.
     SetStream(bool),
-    /// Write `world_from_bs` per slot, verify by read-back, persist, re-read.
+    /// Show what writing this geometry would change on the Crazyflie.
+    PlanWrite(BTreeMap<BsId, Pose>),
+    /// Withdraw the preview.
+    CancelWrite,
+    /// Write the geometry as the whole system (slots it lacks are cleared,
+    /// as cflib does), verify by read-back, persist, re-read.
     WriteGeometry(BTreeMap<BsId, Pose>),
 }
 

@@ -12,7 +12,8 @@ use futures::future::{select, Either};
 use futures::StreamExt;
 use lhgeo_crazyflie_link::client::{Progress, TocCache};
 use lhgeo_crazyflie_link::connection::{self, LinkOptions};
-use lhgeo_crazyflie_link::proto::{geometry_from_pose, pose_from_geometry};
+use lhgeo_crazyflie_link::plan::SlotChange;
+use lhgeo_crazyflie_link::proto::{geometry_from_pose, pose_from_geometry, GeometryRecord};
 use lhgeo_crazyflie_link::sim::{Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::UsbTransport;
 use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
@@ -26,6 +27,10 @@ use super::clock::{BrowserClock, PacedClock};
 use super::event::{LinkChoice, RadioCommand, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
 use super::toc_cache::LocalStorageTocCache;
 use crate::usb::{self, DeviceKind, WebUsbTransport};
+
+fn records(geometry: &BTreeMap<BsId, Pose>) -> BTreeMap<u8, GeometryRecord> {
+    geometry.iter().map(|(&k, p)| (k, geometry_from_pose(p))).collect()
+}
 
 /// Where events go.
 pub type Emit = Rc<dyn Fn(RadioEvent)>;
@@ -126,6 +131,19 @@ impl RadioService {
                     }
                 });
             }
+            RadioCommand::PlanWrite(geometry) => {
+                let Some(l) = self.link.borrow().clone() else {
+                    return (self.emit)(RadioEvent::Error(RadioError::NotConnected));
+                };
+                let emit = self.emit.clone();
+                spawn_local(async move {
+                    match l.cf.plan_geometry_write(&records(&geometry)).await {
+                        Ok(plan) => emit(RadioEvent::WritePlan(Some(plan))),
+                        Err(e) => emit(RadioEvent::Write(WriteProgress::Failed(e.into()))),
+                    }
+                });
+            }
+            RadioCommand::CancelWrite => (self.emit)(RadioEvent::WritePlan(None)),
             RadioCommand::WriteGeometry(geometry) => {
                 let Some(l) = self.link.borrow().clone() else {
                     return (self.emit)(RadioEvent::Write(WriteProgress::Failed(RadioError::NotConnected)));
@@ -246,7 +264,7 @@ impl Link {
 
     async fn load(&self, emit: &Emit) -> Result<(), RadioError> {
         let cf = &self.cf;
-        emit(RadioEvent::Protocol(cf.init().await?));
+        emit(RadioEvent::Protocol(cf.init().await?.get()));
         // Log blocks survive link loss: start clean.
         cf.log_reset().await?;
         let cache = LocalStorageTocCache::new();
@@ -363,19 +381,30 @@ impl Link {
         Ok(())
     }
 
-    /// Write `world_from_bs` of each slot, verify by read-back, then persist;
-    /// finally re-read the slots.
+    /// Write `world_from_bs` as the whole system — every slot, the ones
+    /// `geometry` lacks as invalid, as cflib's lighthouse_config_manager
+    /// does, so a station of an earlier set-up cannot stay valid — verify by
+    /// read-back, persist; finally re-read the slots. The plan validates
+    /// every slot before the first byte is written.
     async fn write_geometry(&self, geometry: &BTreeMap<BsId, Pose>, emit: &Emit) -> Result<(), RadioError> {
         if geometry.is_empty() {
             return Err(RadioError::NoGeometry);
         }
-        let records = geometry.iter().map(|(&k, p)| (k, geometry_from_pose(p))).collect();
+        emit(RadioEvent::WritePlan(None));
+        let plan = self.cf.plan_geometry_write(&records(geometry)).await?;
+        let mask = |f: &dyn Fn(&SlotChange) -> bool| {
+            plan.slots
+                .iter()
+                .filter(|s| f(&s.change))
+                .fold(0u32, |m, s| m | 1u32.checked_shl(u32::from(s.slot)).unwrap_or(0))
+        };
+        let written = mask(&|c| !matches!(c, SlotChange::Cleared | SlotChange::Empty));
+        let cleared = mask(&|c| matches!(c, SlotChange::Cleared));
         emit(RadioEvent::Write(WriteProgress::Writing(geometry.len())));
-        // write_geometries reads every record back and fails on a mismatch.
-        let mask = self.cf.write_geometries(&records).await?;
-        emit(RadioEvent::Write(WriteProgress::Verified(u32::from(mask))));
-        self.cf.persist(mask, 0).await?;
-        emit(RadioEvent::Write(WriteProgress::Persisted(u32::from(mask))));
+        // write_system_geometry reads every record back and fails on a mismatch.
+        let persisted = self.cf.write_system_geometry(&plan).await?;
+        emit(RadioEvent::Write(WriteProgress::Verified(u32::from(persisted))));
+        emit(RadioEvent::Write(WriteProgress::Persisted { written, cleared }));
         self.read_records(emit).await
     }
 }

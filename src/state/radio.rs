@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::client::BsStatus;
+use lhgeo_crazyflie_link::plan::GeometryWritePlan;
 use lhgeo_geometry::BsId;
 
 use crate::radio::event::{LinkChoice, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
@@ -76,6 +77,8 @@ pub struct RadioState {
     pub status: Option<BsStatus>,
     /// Angle stream.
     pub stream: StreamState,
+    /// What a write would change, shown for the user to confirm.
+    pub write_plan: Option<GeometryWritePlan>,
     /// Geometry write.
     pub write: WriteState,
     /// Link counters `(transactions, acked)`.
@@ -100,6 +103,7 @@ impl Default for RadioState {
             slots: BTreeMap::new(),
             status: None,
             stream: StreamState::Off,
+            write_plan: None,
             write: WriteState::Idle,
             stats: (0, 0),
             known_device: None,
@@ -167,6 +171,7 @@ impl RadioState {
             }
             RadioEvent::Status(s) => self.status = Some(s),
             RadioEvent::Stats { transactions, acked } => self.stats = (transactions, acked),
+            RadioEvent::WritePlan(p) => self.write_plan = p,
             RadioEvent::Write(w) => self.write = WriteState::Progress(w),
             RadioEvent::KnownDevice(d) => self.known_device = d,
             RadioEvent::Error(e) => self.error = Some(e),
@@ -182,6 +187,7 @@ impl RadioState {
                 }
                 self.phase = Phase::Idle;
                 self.stream = StreamState::Off;
+                self.write_plan = None;
                 self.slots.values_mut().for_each(|r| r.rate_hz = None);
             }
         }

@@ -11,6 +11,8 @@ use lhgeo_geometry::{BsId, Pose};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
+use lhgeo_crazyflie_link::plan::SlotChange;
+
 use crate::radio::event::{LinkChoice, RadioCommand, WriteProgress};
 use crate::state::radio::{Phase, RadioState, StreamState, WriteState};
 
@@ -43,14 +45,47 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     let connect = |choice: LinkChoice| cmd(RadioCommand::Connect { choice, uri: st.uri.clone() });
     let on_uri = p.on_uri.reform(|e: InputEvent| e.target_unchecked_into::<HtmlInputElement>().value());
     let streaming = st.stream == StreamState::On;
-    let on_write = {
+    let with_geometry = |make: fn(BTreeMap<BsId, Pose>) -> RadioCommand| {
         let (on_command, geometry) = (p.on_command.clone(), p.geometry.clone());
         Callback::from(move |_: MouseEvent| {
             if let Some(g) = &geometry {
-                on_command.emit(RadioCommand::WriteGeometry(g.clone()));
+                on_command.emit(make(g.clone()));
             }
         })
     };
+    let on_write = with_geometry(RadioCommand::PlanWrite);
+    let on_confirm = with_geometry(RadioCommand::WriteGeometry);
+    let plan = st.write_plan.as_ref().map(|plan| {
+        let rows = plan.slots.iter().map(|s| {
+            let (class, what) = match s.change {
+                SlotChange::Unchanged => ("same", "unchanged".to_owned()),
+                SlotChange::New => ("new", "new geometry".to_owned()),
+                SlotChange::Changed { position_delta_m, rotation_delta_rad } => (
+                    "changed",
+                    format!("moves {:.1} mm, turns {:.2}°", position_delta_m * 1e3, rotation_delta_rad.to_degrees()),
+                ),
+                SlotChange::Cleared => ("cleared", "cleared (its old geometry is erased)".to_owned()),
+                SlotChange::Empty => ("empty", "stays empty".to_owned()),
+            };
+            html! {
+                <tr data-slot={s.slot.to_string()} class={class}>
+                    <td>{station_number(s.slot)}</td><td>{what}</td>
+                    <td>{if s.persisted { "RAM and flash" } else { "RAM only (the firmware stores slots 1–10)" }}</td>
+                </tr>
+            }
+        });
+        html! {
+            <div id="write-plan" role="region" aria-label="What writing changes on the Crazyflie">
+                <p>{"Writing replaces the whole system on the Crazyflie, as cfclient does: base stations not in this geometry are cleared."}</p>
+                <table>
+                    <thead><tr><th>{"Base station"}</th><th>{"Change"}</th><th>{"Stored in"}</th></tr></thead>
+                    <tbody>{for rows}</tbody>
+                </table>
+                <button id="write-confirm" onclick={on_confirm} disabled={st.writing()}>{"Write to the Crazyflie"}</button>
+                {" "}<button id="write-cancel" onclick={cmd(RadioCommand::CancelWrite)}>{"Cancel"}</button>
+            </div>
+        }
+    });
     let on_dismiss = p.on_dismiss.reform(|_: MouseEvent| ());
 
     let connected = st.connected();
@@ -144,9 +179,14 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         WriteState::Progress(WriteProgress::Verified(m)) => {
             ("verified", format!("Read-back verified ({}); storing to flash…", mask_stations(*m)))
         }
-        WriteState::Progress(WriteProgress::Persisted(m)) => {
-            ("persisted", format!("Geometry written, verified and stored in flash ({}).", mask_stations(*m)))
-        }
+        WriteState::Progress(WriteProgress::Persisted { written, cleared }) => (
+            "persisted",
+            format!(
+                "Geometry written, verified and stored in flash ({}).{}",
+                mask_stations(*written),
+                if *cleared == 0 { String::new() } else { format!(" Cleared: {}.", mask_stations(*cleared)) }
+            ),
+        ),
         WriteState::Progress(WriteProgress::Failed(e)) => ("failed", format!("Writing failed, nothing stored: {e}")),
     };
     let error = match &st.error {
@@ -188,11 +228,12 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                         {if streaming { "Stop angle stream" } else { "Start angle stream" }}
                     </button>
                     <button id="write-geometry" onclick={on_write} disabled={st.writing() || p.geometry.is_none()}
-                        title={if p.geometry.is_none() { "Solve a session first" } else { "Write, verify by read-back, then store in flash" }}>
-                        {"Write solved geometry"}
+                        title={if p.geometry.is_none() { "Solve a session first" } else { "Shows what changes on the Crazyflie, then writes, verifies by read-back and stores in flash" }}>
+                        {"Write solved geometry…"}
                     </button>
                 </p>
             }
+            { for plan }
             {bs_status}
             if !write_text.is_empty() { <p id="write-status" data-state={write_state}>{write_text}</p> }
             {table}

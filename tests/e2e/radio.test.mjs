@@ -90,6 +90,12 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
 
   // Write the geometry: RAM write, read-back verify, persist, re-read table.
   await page.click('#write-geometry');
+  // First what will change, slot by slot; nothing is written until confirmed.
+  await page.waitForSelector('#write-plan', { timeout: 30_000 });
+  const plan = await page.$$eval('#write-plan tbody tr', (trs) => trs.map((t) => [t.dataset.slot, t.className]));
+  assert.deepEqual(plan, [['0', 'new'], ['1', 'new'], ['2', 'empty'], ['3', 'empty']]);
+  assert.equal(await page.evaluate(() => window.__fakeUsbBackend.persists()), 0, 'the preview writes nothing');
+  await page.click('#write-confirm');
   await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
   assert.match(await page.textContent('#write-status'), /verified and stored in flash \(BS 1, BS 2\)/);
   // The table is re-read from the Crazyflie after the persist.
