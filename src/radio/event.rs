@@ -101,6 +101,12 @@ pub enum RadioEvent {
     /// Angle packets received since the last batch (time order; receive time
     /// on the page's clock, seconds).
     Angles(Vec<AnglePacket>),
+    /// Gyro readings since the last batch: `(time s, z rate °/s)` (the
+    /// `gyro.z` log variable, for the hands-free twist gesture).
+    Gyro(Vec<(f64, f64)>),
+    /// The simulated room's true geometry (the in-page simulator only), to
+    /// compare a solution with.
+    SimRoom(BTreeMap<BsId, Pose>),
     /// Packets per second per base station over the last window.
     Rates(BTreeMap<BsId, f64>),
     /// New Lighthouse status bitmaps.
@@ -138,6 +144,16 @@ pub enum RadioCommand {
         choice: LinkChoice,
         /// The `radio://` URI (ignored for USB and the simulator).
         uri: String,
+        /// Base stations in the simulated room (the simulator only).
+        sim_stations: u8,
+    },
+    /// Put the simulated drone at `world_from_cf` (classroom mode); with
+    /// `twist`, flick it about its z axis first (the hands-free gesture).
+    MoveSimDrone {
+        /// Where, world frame.
+        world_from_cf: Pose,
+        /// Twist it first.
+        twist: bool,
     },
     /// Connect to the device granted earlier, without the chooser.
     Reconnect,

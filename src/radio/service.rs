@@ -14,6 +14,7 @@ use lhgeo_crazyflie_link::client::{Progress, TocCache};
 use lhgeo_crazyflie_link::connection::{self, LinkOptions};
 use lhgeo_crazyflie_link::plan::SlotChange;
 use lhgeo_crazyflie_link::proto::{geometry_from_pose, pose_from_geometry, GeometryRecord};
+use lhgeo_crazyflie_link::sim::crazyflie::{DeckPath, Scene};
 use lhgeo_crazyflie_link::sim::{Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::UsbTransport;
 use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
@@ -46,7 +47,7 @@ struct Link {
     cf: Rc<Crazyflie>,
     clock: SharedClock,
     usb: Option<Rc<WebUsbTransport>>,
-    _sim: Option<Sim>,
+    sim: Option<Sim>,
     stream_gen: Cell<u32>,
     closing: Cell<bool>,
 }
@@ -105,11 +106,16 @@ impl RadioService {
     /// Carry out `cmd`; what happens is reported as events.
     pub fn command(self: &Rc<Self>, cmd: RadioCommand) {
         match cmd {
-            RadioCommand::Connect { choice, uri } => self.connect(choice, uri, None),
+            RadioCommand::Connect { choice, uri, sim_stations } => self.connect(choice, uri, sim_stations, None),
+            RadioCommand::MoveSimDrone { world_from_cf, twist } => {
+                if let Some(l) = self.link.borrow().as_ref() {
+                    l.move_sim_drone(world_from_cf, twist);
+                }
+            }
             RadioCommand::Reconnect => {
                 let known = self.known.borrow().clone();
                 if let Some((choice, d)) = known {
-                    self.connect(choice, String::new(), Some(d));
+                    self.connect(choice, String::new(), 0, Some(d));
                 }
             }
             RadioCommand::Disconnect => {
@@ -160,11 +166,11 @@ impl RadioService {
 
     /// For the WebUSB choices, the device chooser is the **first await**
     /// (it needs the click's user activation).
-    fn connect(self: &Rc<Self>, choice: LinkChoice, uri_text: String, known: Option<UsbDevice>) {
+    fn connect(self: &Rc<Self>, choice: LinkChoice, uri_text: String, sim_stations: u8, known: Option<UsbDevice>) {
         (self.emit)(RadioEvent::Connecting(choice));
         let s = self.clone();
         spawn_local(async move {
-            if let Err(e) = s.open(choice, uri_text, known).await {
+            if let Err(e) = s.open(choice, uri_text, sim_stations, known).await {
                 (s.emit)(RadioEvent::Failed(e));
             }
         });
@@ -174,6 +180,7 @@ impl RadioService {
         self: &Rc<Self>,
         choice: LinkChoice,
         uri_text: String,
+        sim_stations: u8,
         known: Option<UsbDevice>,
     ) -> Result<(), RadioError> {
         let clock = BrowserClock::shared();
@@ -202,7 +209,9 @@ impl RadioService {
             LinkChoice::Sim => {
                 // The simulator's transfer times yield to the event loop
                 // without setTimeout's 4 ms clamp (see PacedClock).
-                let sim = Sim::new(Rc::new(PacedClock::new()), SimOptions::default());
+                let sim = Sim::new(Rc::new(PacedClock::new()), classroom(sim_stations));
+                let room = sim.crazyflie.borrow().opts.scene.room.world_from_bs.clone();
+                (self.emit)(RadioEvent::SimRoom(room));
                 (sim.radio_transport(), None, Some(sim), super::DEFAULT_URI.parse()?)
             }
         };
@@ -224,7 +233,7 @@ impl RadioService {
             cf: Rc::new(cf),
             clock,
             usb: usb_dev,
-            _sim: sim,
+            sim,
             stream_gen: Cell::new(0),
             closing: Cell::new(false),
         });
@@ -255,7 +264,37 @@ impl RadioService {
     }
 }
 
+/// The classroom's simulated room: `stations` base stations on a ring
+/// (2 when unset), every slot the firmware has for them.
+fn classroom(stations: u8) -> SimOptions {
+    let n = if stations == 0 { 2 } else { stations.min(16) };
+    let mut opts = SimOptions::default();
+    opts.crazyflie.scene = Scene::ring(n);
+    opts.crazyflie.slots = opts.crazyflie.slots.max(n);
+    opts
+}
+
 impl Link {
+    /// Classroom mode: the simulated drone goes to `to`; a twist flicks it
+    /// ±40° about z over 0.2 s first (≈ 400 °/s, the gesture's trigger).
+    fn move_sim_drone(&self, to: Pose, twist: bool) {
+        let Some(sim) = &self.sim else { return };
+        let now = self.clock.now();
+        let path = if twist {
+            let turn = |deg: f64| {
+                to * Pose::from_parts(
+                    nalgebra::Translation3::identity(),
+                    nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), deg.to_radians()),
+                )
+            };
+            let ms = |m: u64| now + Duration::from_millis(m);
+            DeckPath::Keyframes(vec![(now, to), (ms(100), turn(40.0)), (ms(200), to), (ms(300), to)])
+        } else {
+            DeckPath::Fixed(to)
+        };
+        sim.crazyflie.borrow_mut().set_deck_path(path);
+    }
+
     fn close(&self) {
         self.closing.set(true);
         self.stream_gen.set(self.stream_gen.get().wrapping_add(1));
@@ -329,6 +368,25 @@ impl Link {
             // The angles still flow; the page says what is missing.
             Err(e) => emit(RadioEvent::Error(e.into())),
         }
+        // The twist gesture reads gyro.z every 25 ms (as cflib's detector);
+        // without it the buttons and continuous mode still work.
+        let gyro: Rc<RefCell<Vec<(f64, f64)>>> = Rc::default();
+        match self.cf.log_stream(&["gyro.z"], Duration::from_millis(25)).await {
+            Ok(mut readings) => {
+                let (l, g) = (self.clone(), gyro.clone());
+                spawn_local(async move {
+                    while let Some(r) = readings.next().await {
+                        if l.stream_gen.get() != generation {
+                            break;
+                        }
+                        if let Some(z) = r.values.first() {
+                            g.borrow_mut().push((r.time.as_secs_f64(), *z));
+                        }
+                    }
+                });
+            }
+            Err(e) => emit(RadioEvent::Error(e.into())),
+        }
         let (l, e) = (self.clone(), emit.clone());
         spawn_local(async move {
             let mut batch: Vec<AnglePacket> = Vec::new();
@@ -351,6 +409,10 @@ impl Link {
                         }
                         if !batch.is_empty() {
                             e(RadioEvent::Angles(std::mem::take(&mut batch)));
+                        }
+                        let readings = std::mem::take(&mut *gyro.borrow_mut());
+                        if !readings.is_empty() {
+                            e(RadioEvent::Gyro(readings));
                         }
                         batches += 1;
                         if batches == RATE_BATCHES {

@@ -4,6 +4,7 @@
 //! [`Outbox`]) and report back as [`Action`]s. Host-tested in
 //! `tests/reducer.rs`; nothing under this module touches a web API.
 
+pub mod capture;
 pub mod radio;
 
 use std::fmt;
@@ -11,6 +12,7 @@ use std::rc::Rc;
 
 use crate::messages::{JobError, JobId, JobResult, Progress, SolverEvent, SolverRequest, WorkerInfo};
 use crate::radio::event::RadioEvent;
+pub use capture::{CaptureAction, CaptureState};
 pub use radio::RadioState;
 
 /// State of the solver as the page sees it.
@@ -83,6 +85,12 @@ impl Outbox {
 pub struct AppState {
     /// The Crazyflie connection.
     pub radio: RadioState,
+    /// The live calibration.
+    pub capture: CaptureState,
+    /// The job solving the live capture, if one runs.
+    pub live_job: Option<JobId>,
+    /// The job asked for suggestions, if one is pending.
+    pub suggest_job: Option<JobId>,
     /// The solver.
     pub solve: SolveState,
     /// The last error, shown in a banner until dismissed. A failed job never
@@ -118,6 +126,10 @@ pub enum Action {
     /// An event from the radio service, unchanged.
     Radio(RadioEvent),
     DismissRadioError,
+    /// Base stations of the simulated room for the next connection.
+    SetSimStations(u8),
+    /// The live calibration.
+    Capture(CaptureAction),
 }
 
 impl AppState {
@@ -141,6 +153,7 @@ impl AppState {
     pub fn reduce(mut self, action: Action) -> AppState {
         match action {
             Action::OpenFile { file_name, bytes } => {
+                self.live_job = None;
                 let job = self.mint_job(file_name.clone());
                 self.outbox.push(SolverRequest::OpenFile { job, file_name, bytes: bytes.as_ref().clone() });
             }
@@ -154,10 +167,51 @@ impl AppState {
             Action::FileFailed(message) => self.error = Some(PageError::File(message)),
             Action::DismissError => self.error = None,
             Action::SetUri(u) => self.radio.uri = u,
-            Action::Radio(e) => self.radio.apply(e),
+            Action::Radio(e) => {
+                match &e {
+                    RadioEvent::Angles(batch) => self.capture.angles(batch),
+                    RadioEvent::Gyro(batch) => self.capture.gyro(batch),
+                    RadioEvent::Disconnected(_) | RadioEvent::Failed(_) => self.capture.link_lost(),
+                    _ => {}
+                }
+                self.radio.apply(e);
+                self.resolve_live();
+            }
             Action::DismissRadioError => self.radio.error = None,
+            Action::SetSimStations(n) => self.radio.sim_stations = n,
+            Action::Capture(CaptureAction::Suggest(height_m)) => self.suggest(height_m),
+            Action::Capture(a) => {
+                self.capture.apply(a);
+                self.resolve_live();
+            }
         }
         self
+    }
+
+    /// A changed capture session is re-solved, warm-started from the last
+    /// solution (the worker matches samples by id); one solve at a time
+    /// per revision.
+    fn resolve_live(&mut self) {
+        let revision = self.capture.doc.revision();
+        if self.capture.solved_revision == Some(revision) || !self.capture.solvable() {
+            return;
+        }
+        let first = self.capture.solved_revision.is_none();
+        self.capture.solved_revision = Some(revision);
+        let input = Box::new(self.capture.input());
+        let job = self.mint_job(input.name.clone());
+        self.live_job = Some(job);
+        self.outbox.push(if first {
+            SolverRequest::SolveSession { job, input, previous: false }
+        } else {
+            SolverRequest::Edit { job, input }
+        });
+    }
+
+    fn suggest(&mut self, height_m: f64) {
+        self.last_job = self.last_job.wrapping_add(1);
+        self.suggest_job = Some(self.last_job);
+        self.outbox.push(SolverRequest::Suggest { job: self.last_job, height_m });
     }
 
     fn apply_event(&mut self, event: SolverEvent) {
@@ -177,6 +231,10 @@ impl AppState {
                 };
                 self.result = Some(Rc::new(Shown { result: *result, worker }));
                 self.solve = SolveState::Done { updates };
+                if self.live_job == Some(job) {
+                    // where to go next, from this solution
+                    self.suggest(1.0);
+                }
             }
             SolverEvent::Failed { job, error } if is_current(job) => {
                 self.error = Some(PageError::Job(error));
@@ -189,8 +247,11 @@ impl AppState {
                 };
                 self.solve = SolveState::Cancelled { name };
             }
-            // Late events of a replaced or cancelled job, and suggestions
-            // (shown by the capture flow).
+            SolverEvent::Suggestions { job, suggestions } if self.suggest_job == Some(job) => {
+                self.capture.suggestions = suggestions;
+                self.suggest_job = None;
+            }
+            // Late events of a replaced or cancelled job.
             _ => {}
         }
     }

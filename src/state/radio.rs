@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::client::BsStatus;
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
-use lhgeo_geometry::BsId;
+use lhgeo_geometry::{BsId, Pose};
 
 use crate::radio::event::{LinkChoice, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
 
@@ -83,6 +83,10 @@ pub struct RadioState {
     pub write: WriteState,
     /// Link counters `(transactions, acked)`.
     pub stats: (u64, u64),
+    /// Base stations of the simulated room to connect to.
+    pub sim_stations: u8,
+    /// The simulated room's truth, while connected to the simulator.
+    pub sim_room: Option<BTreeMap<BsId, Pose>>,
     /// A device granted earlier: reconnect without the chooser.
     pub known_device: Option<(LinkChoice, String)>,
     /// The last error (connection-level), shown with advice.
@@ -106,6 +110,8 @@ impl Default for RadioState {
             write_plan: None,
             write: WriteState::Idle,
             stats: (0, 0),
+            sim_stations: 2,
+            sim_room: None,
             known_device: None,
             error: None,
         }
@@ -134,7 +140,14 @@ impl RadioState {
             RadioEvent::Connecting(c) => {
                 let uri = std::mem::take(&mut self.uri);
                 let known_device = self.known_device.take();
-                *self = RadioState { uri, known_device, phase: Phase::Connecting(c), ..RadioState::default() };
+                let sim_stations = self.sim_stations;
+                *self = RadioState {
+                    uri,
+                    known_device,
+                    sim_stations,
+                    phase: Phase::Connecting(c),
+                    ..RadioState::default()
+                };
             }
             RadioEvent::Connected { choice, device, uri } => self.phase = Phase::Connected { choice, device, uri },
             RadioEvent::Protocol(v) => self.protocol = Some(v),
@@ -160,7 +173,8 @@ impl RadioState {
                 }
             }
             // Samples are the capture's business; the panel shows rates.
-            RadioEvent::Angles(_) => {}
+            RadioEvent::Angles(_) | RadioEvent::Gyro(_) => {}
+            RadioEvent::SimRoom(room) => self.sim_room = Some(room),
             RadioEvent::Rates(rates) => {
                 for (slot, row) in self.slots.iter_mut() {
                     row.rate_hz = Some(rates.get(slot).copied().unwrap_or(0.0));

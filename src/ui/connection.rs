@@ -29,6 +29,8 @@ pub struct ConnectionPanelProps {
     pub on_command: Callback<RadioCommand>,
     /// The URI field changed.
     pub on_uri: Callback<String>,
+    /// Base stations of the simulated room chosen.
+    pub on_sim_stations: Callback<u8>,
     /// The error was dismissed.
     pub on_dismiss: Callback<()>,
 }
@@ -42,7 +44,8 @@ fn mask_stations(mask: u32) -> String {
 pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     let st = &p.radio;
     let cmd = |c: RadioCommand| p.on_command.reform(move |_: MouseEvent| c.clone());
-    let connect = |choice: LinkChoice| cmd(RadioCommand::Connect { choice, uri: st.uri.clone() });
+    let connect =
+        |choice: LinkChoice| cmd(RadioCommand::Connect { choice, uri: st.uri.clone(), sim_stations: st.sim_stations });
     let on_uri = p.on_uri.reform(|e: InputEvent| e.target_unchecked_into::<HtmlInputElement>().value());
     let streaming = st.stream == StreamState::On;
     let with_geometry = |make: fn(BTreeMap<BsId, Pose>) -> RadioCommand| {
@@ -209,6 +212,11 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 <button id="connect-radio" onclick={connect(LinkChoice::Radio)} disabled={busy}>{"Connect (Crazyradio)"}</button>
                 <button id="connect-usb" onclick={connect(LinkChoice::Usb)} disabled={busy}>{"Connect (USB cable)"}</button>
                 <button id="connect-sim" onclick={connect(LinkChoice::Sim)} disabled={busy}>{"Simulated Crazyflie"}</button>
+                <label>{" in a room with "}
+                    <select id="sim-stations" aria-label="Base stations in the simulated room" disabled={busy}
+                        onchange={p.on_sim_stations.reform(|e: Event| e.target_unchecked_into::<web_sys::HtmlSelectElement>().value().parse().unwrap_or(2))}>
+                        { for [2u8, 4, 8, 16].into_iter().map(|n| html! { <option value={n.to_string()} selected={n == st.sim_stations}>{n}</option> }) }
+                    </select>{" base stations"}</label>
                 if let Some((_, name)) = &st.known_device {
                     <button id="reconnect" onclick={cmd(RadioCommand::Reconnect)} disabled={busy}
                         title="A device this page was allowed to use before: no chooser">

@@ -8,9 +8,12 @@ use std::rc::Rc;
 use gloo_worker::{Spawnable, WorkerBridge};
 use yew::prelude::*;
 
+use wasm_bindgen::closure::Closure;
+use wasm_bindgen::JsCast;
+
 use crate::radio::event::RadioCommand;
 use crate::radio::service::RadioService;
-use crate::state::{Action, Outbox};
+use crate::state::{Action, CaptureAction, Outbox};
 use crate::worker::SolverWorker;
 
 /// One solver worker for the page's lifetime. Sends each queued request of
@@ -44,4 +47,59 @@ pub fn use_solver(outbox: &Outbox, dispatch: Callback<Action>) {
 pub fn use_radio(dispatch: Callback<Action>) -> Callback<RadioCommand> {
     let service = use_memo((), move |_| RadioService::new(Rc::new(move |e| dispatch.emit(Action::Radio(e)))));
     Callback::from(move |c| service.command(c))
+}
+
+/// The page's clock in seconds: the same time base as the angle packets'
+/// receive times (the radio's `BrowserClock`).
+pub fn page_seconds() -> f64 {
+    web_sys::window().and_then(|w| w.performance()).map_or(0.0, |p| p.now() / 1000.0)
+}
+
+/// While `running`, tells the capture the time four times a second, so a
+/// static capture ends at its timeout even when no packet arrives.
+#[hook]
+pub fn use_capture_clock(running: bool, dispatch: Callback<Action>) {
+    use_effect_with(running, move |&running| {
+        let interval = running.then(|| {
+            gloo_timers::callback::Interval::new(250, move || {
+                dispatch.emit(Action::Capture(CaptureAction::Tick(page_seconds())))
+            })
+        });
+        move || drop(interval)
+    });
+}
+
+/// Keyboard shortcuts of the capture: S space sample, V verification
+/// sample, Ctrl+Z / Ctrl+Shift+Z undo / redo (not while typing in a field).
+#[hook]
+pub fn use_capture_shortcuts(dispatch: Callback<Action>) {
+    use_effect_with((), move |_| {
+        let handler = Closure::<dyn Fn(web_sys::KeyboardEvent)>::new(move |e: web_sys::KeyboardEvent| {
+            let typing = e
+                .target()
+                .and_then(|t| t.dyn_into::<web_sys::Element>().ok())
+                .is_some_and(|el| matches!(el.tag_name().as_str(), "INPUT" | "SELECT" | "TEXTAREA"));
+            if typing || e.alt_key() || e.meta_key() {
+                return;
+            }
+            let action = match (e.key().as_str(), e.ctrl_key(), e.shift_key()) {
+                ("s" | "S", false, _) => CaptureAction::Take(lhgeo_geometry::SampleRole::Space),
+                ("v" | "V", false, _) => CaptureAction::Take(lhgeo_geometry::SampleRole::Verification),
+                ("z" | "Z", true, false) => CaptureAction::Undo,
+                ("z" | "Z", true, true) | ("y" | "Y", true, _) => CaptureAction::Redo,
+                _ => return,
+            };
+            e.prevent_default();
+            dispatch.emit(Action::Capture(action));
+        });
+        let doc = web_sys::window().and_then(|w| w.document());
+        if let Some(d) = &doc {
+            let _ = d.add_event_listener_with_callback("keydown", handler.as_ref().unchecked_ref());
+        }
+        move || {
+            if let Some(d) = &doc {
+                let _ = d.remove_event_listener_with_callback("keydown", handler.as_ref().unchecked_ref());
+            }
+        }
+    });
 }

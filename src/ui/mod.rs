@@ -2,6 +2,7 @@
 //! tree through a Yew context; side effects in [`hooks`]; small leaf
 //! components that take data and callbacks.
 
+mod capture;
 mod components;
 pub mod connection;
 mod hooks;
@@ -54,6 +55,9 @@ pub fn app() -> Html {
     };
     hooks::use_solver(&store.0.outbox, dispatch.clone());
     let radio = hooks::use_radio(dispatch.clone());
+    let c = &store.0.capture;
+    hooks::use_capture_clock(c.active.is_some() || c.continuous.is_some(), dispatch.clone());
+    hooks::use_capture_shortcuts(dispatch.clone());
     let state = store.0.clone();
     let ctx = AppContext { state, dispatch, radio };
     html! {
@@ -88,6 +92,9 @@ fn page() -> Html {
         SolveState::Done { updates, .. } => *updates,
         _ => 0,
     };
+    let connected_sim = state.radio.connected()
+        && matches!(&state.radio.phase, crate::state::radio::Phase::Connected { choice, .. }
+            if *choice == crate::radio::event::LinkChoice::Sim);
     let geometry = state.result.as_ref().map(|s| s.result.world_from_bs.clone()).filter(|g| !g.is_empty());
     html! {
         <>
@@ -101,7 +108,16 @@ fn page() -> Html {
                 <ResultTable result={state.result.clone()} progress_updates={updates} />
                 <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry}
                     on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
+                    on_sim_stations={d.reform(Action::SetSimStations)}
                     on_dismiss={d.reform(|_| Action::DismissRadioError)} />
+                if connected_sim {
+                    <section class="panel"><capture::ClassroomDrone on_radio={ctx.radio.clone()} /></section>
+                }
+                <capture::CapturePanel capture={state.capture.clone()} result={state.result.clone()}
+                    connected={state.radio.connected() && state.radio.ready}
+                    streaming={state.radio.stream == crate::state::radio::StreamState::On}
+                    sim_room={state.radio.sim_room.clone()}
+                    on_action={d.reform(Action::Capture)} on_radio={ctx.radio.clone()} />
             </main>
         </>
     }

@@ -1,0 +1,360 @@
+//! The calibration panel (a leaf): the guided capture — origin, x-axis,
+//! floor, space and verification samples — with what the drone sees now,
+//! hands-free triggers, the samples with their edits and undo, where to
+//! sample next, and, in the classroom, the simulated drone's controls and
+//! the solution against the room's truth. Data and callbacks only.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::rc::Rc;
+
+use lhgeo_capture::{role_label, Edit, SampleId};
+use lhgeo_geometry::describe::{station_label, station_number};
+use lhgeo_geometry::{BsId, Pose, SampleRole};
+use web_sys::HtmlInputElement;
+use yew::prelude::*;
+
+use crate::radio::event::RadioCommand;
+use crate::state::capture::{CaptureAction, CaptureState, Note};
+use crate::state::Shown;
+
+/// Props of [`CapturePanel`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct CapturePanelProps {
+    /// The live calibration.
+    pub capture: CaptureState,
+    /// The last result (a live solve shows per-sample outcomes).
+    pub result: Option<Rc<Shown>>,
+    /// A Crazyflie is connected and ready.
+    pub connected: bool,
+    /// Its angle stream is on.
+    pub streaming: bool,
+    /// The simulated room's truth (classroom mode).
+    pub sim_room: Option<BTreeMap<BsId, Pose>>,
+    /// Capture actions.
+    pub on_action: Callback<CaptureAction>,
+    /// Radio commands (stream on, the simulated drone).
+    pub on_radio: Callback<RadioCommand>,
+}
+
+fn stations(set: impl IntoIterator<Item = BsId>) -> String {
+    let v: Vec<String> = set.into_iter().map(station_label).collect();
+    if v.is_empty() {
+        "none".to_owned()
+    } else {
+        v.join(", ")
+    }
+}
+
+/// Where the guided step wants the drone, in words.
+fn instruction(role: SampleRole, x_distance_m: f64) -> String {
+    match role {
+        SampleRole::Origin => {
+            "Step 1 — origin: put the drone on the floor where the room's origin should be, pointing along +X.".into()
+        }
+        SampleRole::XAxis => format!(
+            "Step 2 — x-axis: put it on the floor on the +X axis, {x_distance_m:.2} m from the origin, pointing along +X."
+        ),
+        SampleRole::XyPlane => {
+            "Step 3 — floor: put it on the floor away from the X axis. More floor samples, spread out, level the room better."
+                .into()
+        }
+        _ => "Step 4 — space: move it anywhere in the flight volume, hold it still and capture; as many as you like."
+            .into(),
+    }
+}
+
+/// A small top view of where the step wants the drone.
+fn step_picture(role: SampleRole) -> Html {
+    let (cx, cy) = match role {
+        SampleRole::Origin => (30.0, 70.0),
+        SampleRole::XAxis => (90.0, 70.0),
+        SampleRole::XyPlane => (70.0, 30.0),
+        _ => (60.0, 45.0),
+    };
+    html! {
+        <svg class="step-picture" viewBox="0 0 120 90" width="120" height="90" role="img"
+            aria-label={format!("Where the drone goes for the {} sample", role_label(role))}>
+            <line class="axis-x" x1="30" y1="70" x2="110" y2="70" />
+            <line class="axis-y" x1="30" y1="70" x2="30" y2="5" />
+            <text x="104" y="84">{"X"}</text><text x="34" y="12">{"Y"}</text>
+            <circle cx="30" cy="70" r="3" class="s-origin" />
+            <circle cx="90" cy="70" r="3" class="s-xaxis" />
+            <rect class="drone" x={(cx - 6.0).to_string()} y={(cy - 6.0).to_string()} width="12" height="12" rx="3" />
+            <line class="facing" x1={cx.to_string()} y1={cy.to_string()} x2={(cx + 12.0).to_string()} y2={cy.to_string()} />
+        </svg>
+    }
+}
+
+/// The panel.
+#[function_component(CapturePanel)]
+pub fn capture_panel(p: &CapturePanelProps) -> Html {
+    let c = &p.capture;
+    let doc = &c.doc;
+    let act = |a: CaptureAction| p.on_action.reform(move |_: MouseEvent| a.clone());
+    let next = doc.next_role();
+    let capturing = c.capturing();
+    let can_take = p.connected && p.streaming && !capturing;
+    let take = |role: SampleRole, id: &'static str, label: &'static str| {
+        let class = classes!((next == role).then_some("next"));
+        html! { <button {id} {class} onclick={act(CaptureAction::Take(role))} disabled={!can_take}>{label}</button> }
+    };
+    let toggle = |id: &'static str, on: bool, make: fn(bool) -> CaptureAction, label: &'static str| {
+        let cb = p.on_action.reform(move |e: Event| make(e.target_unchecked_into::<HtmlInputElement>().checked()));
+        html! { <label class="toggle"><input type="checkbox" {id} checked={on} onchange={cb} disabled={!p.connected} />{label}</label> }
+    };
+    let on_distance = p.on_action.reform(|e: Event| {
+        let v = e.target_unchecked_into::<HtmlInputElement>().value_as_number();
+        CaptureAction::Edit(Edit::SetXAxisDistance(v))
+    });
+    let progress = c.active.as_ref().map(|a| {
+        let counts = a.counts().iter().map(|(b, n)| format!("{} {n}", station_label(*b))).collect::<Vec<_>>().join(", ");
+        html! {
+            <p class="capturing">
+                <label for="capture-progress">{format!("Capturing the {} sample — hold the drone still: ", role_label(a.role()))}</label>
+                <progress id="capture-progress" max="1" value={a.progress(c.now_s).to_string()} />
+                {format!(" packets: {}", if counts.is_empty() { "none yet".into() } else { counts })}
+                {" "}<button id="capture-abort" onclick={act(CaptureAction::Abort)}>{"Abort"}</button>
+            </p>
+        }
+    });
+    let note = c.note.as_ref().map(|n| {
+        let (kind, text) = match n {
+            Note::Added { id, role, how, stations, warnings } => (
+                "added",
+                format!(
+                    "Sample {id} ({}, {how}) added: {stations} stations.{}",
+                    role_label(*role),
+                    warnings.iter().map(|w| format!(" {w}.")).collect::<String>()
+                ),
+            ),
+            Note::Refused(r) => ("refused", format!("Not taken: {r}")),
+            Note::EditFailed(e) => ("failed", format!("Not changed: {e}")),
+        };
+        html! { <p id="capture-note" data-kind={kind} role="status">{text}</p> }
+    });
+    // per sample, what the last live solve made of it (by document id)
+    let outcome: BTreeMap<u64, &crate::messages::SampleRow> = p
+        .result
+        .as_ref()
+        .map(|s| {
+            let r = &s.result;
+            r.samples.iter().filter_map(|row| Some((*r.sample_ids.get(row.index)?, row))).collect()
+        })
+        .unwrap_or_default();
+    let rows = doc.samples().iter().map(|s| {
+        let id = s.id;
+        let solved = outcome.get(&id.0);
+        let used = match solved {
+            Some(row) => match (&row.rejected, row.position_m) {
+                (Some(why), _) => format!("not used: {why}"),
+                (None, Some(q)) => format!("at ({:.2}, {:.2}, {:.2}) m", q[0], q[1], q[2]),
+                (None, None) => "—".into(),
+            },
+            None => "—".into(),
+        };
+        let outliers = solved.map(|r| r.rejected_stations.clone()).unwrap_or_default();
+        let on_role = p.on_action.reform(move |e: Event| {
+            let v = e.target_unchecked_into::<web_sys::HtmlSelectElement>().value();
+            let role = match v.as_str() {
+                "origin" => SampleRole::Origin,
+                "x-axis" => SampleRole::XAxis,
+                "xy-plane" => SampleRole::XyPlane,
+                "verification" => SampleRole::Verification,
+                _ => SampleRole::Space,
+            };
+            CaptureAction::Edit(Edit::ChangeRole { id, role })
+        });
+        let roles = [
+            (SampleRole::Origin, "origin"),
+            (SampleRole::XAxis, "x-axis"),
+            (SampleRole::XyPlane, "xy-plane"),
+            (SampleRole::Space, "space"),
+            (SampleRole::Verification, "verification"),
+        ];
+        html! {
+            <tr data-id={id.0.to_string()} data-role={role_label(s.role)}>
+                <td>{id.to_string()}</td>
+                <td><select aria-label={format!("Role of sample {id}")} onchange={on_role}>
+                    { for roles.iter().map(|(r, v)| html! { <option value={*v} selected={*r == s.role}>{role_label(*r)}</option> }) }
+                </select></td>
+                <td>{stations(s.angles.keys().copied().filter(|b| !s.excluded.contains(b)))}</td>
+                <td>{used}{if outliers.is_empty() { String::new() } else { format!("; outliers removed: {}", stations(outliers)) }}</td>
+                <td><button class="delete" aria-label={format!("Delete sample {id}")}
+                    onclick={act(CaptureAction::Edit(Edit::DeleteSample(SampleId(id.0))))}>{"Delete"}</button></td>
+            </tr>
+        }
+    });
+    let counts = doc.station_sample_counts();
+    let excluded: BTreeSet<BsId> = doc.excluded_stations().clone();
+    let station_rows = counts.keys().chain(excluded.iter()).copied().collect::<BTreeSet<_>>().into_iter().map(|b| {
+        let n = counts.get(&b).copied().unwrap_or(0);
+        // a station is well observed from about 10 samples (green), weak below 4 (red)
+        let cover = if n >= 10 { "good" } else if n >= 4 { "fair" } else { "weak" };
+        let out = excluded.contains(&b);
+        let (label, edit) = if out {
+            ("Restore", Edit::RestoreStation(b))
+        } else {
+            ("Exclude", Edit::ExcludeStation(b))
+        };
+        html! {
+            <li data-bs={b.to_string()} class={classes!("coverage", cover, out.then_some("excluded"))}>
+                {format!("{}: {n} samples{} ", station_label(b), if out { " (excluded)" } else { "" })}
+                <button aria-label={format!("{label} {}", station_label(b))} onclick={act(CaptureAction::Edit(edit))}>{label}</button>
+            </li>
+        }
+    });
+    let suggestions = (!c.suggestions.is_empty()).then(|| {
+        html! {
+            <div id="suggestions">
+                <h3>{"Sample here next"}</h3>
+                <ol>{ for c.suggestions.iter().map(|s| html! {
+                    <li data-x={format!("{:.2}", s.position_m[0])} data-y={format!("{:.2}", s.position_m[1])}>
+                        {format!("x {:.2}, y {:.2}, z {:.2} m — seen by {}; weakest station {:.1} → {:.1} mm",
+                            s.position_m[0], s.position_m[1], s.position_m[2], stations(s.visible.iter().copied()),
+                            s.worst_now_m * 1e3, s.worst_after_m * 1e3)}
+                    </li>
+                }) }</ol>
+            </div>
+        }
+    });
+    let truth = match (&p.sim_room, &p.result) {
+        (Some(room), Some(shown)) if shown.result.file_name == "live capture" => {
+            let rows = shown.result.world_from_bs.iter().filter_map(|(b, got)| {
+                let t = room.get(b)?;
+                let d = (got.translation.vector - t.translation.vector).norm() * 1e3;
+                let a = got.rotation.angle_to(&t.rotation).to_degrees();
+                Some(html! { <tr data-bs={b.to_string()} data-error-mm={format!("{d:.2}")}>
+                <td>{station_number(*b)}</td><td>{format!("{d:.1}")}</td><td>{format!("{a:.2}")}</td></tr> })
+            });
+            Some(html! {
+                <details id="truth" open=true>
+                    <summary>{"The solution against the simulated room's truth"}</summary>
+                    <table><thead><tr><th>{"Base station"}</th><th>{"Position error (mm)"}</th><th>{"Rotation error (°)"}</th></tr></thead>
+                    <tbody>{for rows}</tbody></table>
+                </details>
+            })
+        }
+        _ => None,
+    };
+    let flash = classes!(
+        "panel",
+        (c.triggered % 2 == 1).then_some("flash-a"),
+        (c.triggered % 2 == 0 && c.triggered > 0).then_some("flash-b")
+    );
+    html! {
+        <section class={flash} id="capture-panel" aria-labelledby="capture-heading" data-samples={doc.samples().len().to_string()}
+            data-revision={doc.revision().to_string()} data-triggered={c.triggered.to_string()}>
+            <h2 id="capture-heading">{"Calibrate"}</h2>
+            if !p.connected {
+                <p class="hint">{"Connect a Crazyflie above — or the Simulated Crazyflie, no hardware needed — to capture samples."}</p>
+            } else if !p.streaming {
+                <p class="hint">{"The angle stream is off. "}
+                    <button id="capture-stream" onclick={p.on_radio.reform(|_: MouseEvent| RadioCommand::SetStream(true))}>{"Start the angle stream"}</button></p>
+            }
+            <div class="step">
+                {step_picture(next)}
+                <p id="step" data-role={role_label(next)}>{instruction(next, doc.x_axis_distance_m())}</p>
+            </div>
+            <p id="seeing" data-count={c.seeing.len().to_string()}>{format!("The drone sees now: {}", stations(c.seeing.iter().copied()))}</p>
+            <p class="take">
+                {take(SampleRole::Origin, "take-origin", "Capture origin")}
+                {take(SampleRole::XAxis, "take-x-axis", "Capture x-axis")}
+                {take(SampleRole::XyPlane, "take-xy-plane", "Capture floor sample")}
+                {take(SampleRole::Space, "take-space", "Capture space sample (S)")}
+                {take(SampleRole::Verification, "take-verification", "Capture verification sample (V)")}
+            </p>
+            <p class="modes">
+                {toggle("gesture", c.gesture.is_some(), CaptureAction::SetGesture, "Hands-free: twist the drone quickly, then hold it still")}
+                {toggle("continuous", c.continuous.is_some(), CaptureAction::SetContinuous, "Continuous: keep a sample whenever the drone is still")}
+                <label>{"x-axis distance (m) "}<input id="x-distance" type="number" min="0.1" step="0.05"
+                    value={format!("{}", doc.x_axis_distance_m())} onchange={on_distance} /></label>
+            </p>
+            { for progress }
+            { for note }
+            <p class="edit">
+                <button id="undo" onclick={act(CaptureAction::Undo)} disabled={!doc.can_undo()}>{"Undo"}</button>
+                <button id="redo" onclick={act(CaptureAction::Redo)} disabled={!doc.can_redo()}>{"Redo"}</button>
+                <button id="new-session" onclick={act(CaptureAction::New)}>{"New session"}</button>
+            </p>
+            if !doc.samples().is_empty() {
+                <ul id="stations" aria-label="Samples per base station">{for station_rows}</ul>
+                <table id="samples">
+                    <thead><tr><th>{"Sample"}</th><th>{"Role"}</th><th>{"Sees"}</th><th>{"In the solution"}</th><th></th></tr></thead>
+                    <tbody>{for rows}</tbody>
+                </table>
+            }
+            { for suggestions }
+            { for truth }
+        </section>
+    }
+}
+
+/// Props of [`ClassroomDrone`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct ClassroomDroneProps {
+    /// Radio commands.
+    pub on_radio: Callback<RadioCommand>,
+}
+
+/// Classroom mode: move the simulated drone (x, y, z, yaw), or twist it.
+#[function_component(ClassroomDrone)]
+pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
+    let pose = use_state(|| [0.0f64, 0.0, 0.0, 0.0]);
+    let send = {
+        let on_radio = p.on_radio.clone();
+        move |q: [f64; 4], twist: bool| {
+            let world_from_cf = Pose::from_parts(
+                nalgebra::Translation3::new(q[0], q[1], q[2]),
+                nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), q[3].to_radians()),
+            );
+            on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf, twist });
+        }
+    };
+    let field = |k: usize, id: &'static str, label: &'static str, step: &'static str| {
+        let value = format!("{}", pose[k]);
+        let (pose, send) = (pose.clone(), send.clone());
+        let onchange = Callback::from(move |e: Event| {
+            let v = e.target_unchecked_into::<HtmlInputElement>().value_as_number();
+            if v.is_finite() {
+                let mut q = *pose;
+                q[k] = v;
+                pose.set(q);
+                send(q, false);
+            }
+        });
+        html! { <label>{label}<input {id} type="number" {step} {value} {onchange} /></label> }
+    };
+    let onkeydown = {
+        let (pose, send) = (pose.clone(), send.clone());
+        Callback::from(move |e: KeyboardEvent| {
+            let mut q = *pose;
+            match e.key().as_str() {
+                "ArrowRight" => q[0] += 0.1,
+                "ArrowLeft" => q[0] -= 0.1,
+                "ArrowUp" => q[1] += 0.1,
+                "ArrowDown" => q[1] -= 0.1,
+                "PageUp" => q[2] += 0.1,
+                "PageDown" => q[2] = (q[2] - 0.1).max(0.0),
+                _ => return,
+            }
+            e.prevent_default();
+            pose.set(q);
+            send(q, false);
+        })
+    };
+    let on_twist = {
+        let (pose, send) = (pose.clone(), send.clone());
+        Callback::from(move |_: MouseEvent| send(*pose, true))
+    };
+    html! {
+        <div id="classroom-drone" class="classroom" tabindex="0" {onkeydown}
+            aria-label="Simulated drone: arrow keys move it 10 cm, Page Up/Down change its height">
+            <h3>{"Simulated drone"}</h3>
+            {field(0, "drone-x", "x (m) ", "0.1")}
+            {field(1, "drone-y", " y (m) ", "0.1")}
+            {field(2, "drone-z", " z (m) ", "0.1")}
+            {field(3, "drone-yaw", " yaw (°) ", "5")}
+            {" "}<button id="drone-twist" onclick={on_twist}>{"Twist (gesture)"}</button>
+        </div>
+    }
+}

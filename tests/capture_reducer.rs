@@ -1,0 +1,176 @@
+//! Host tests of the capture part of the page's reducer: angle batches from
+//! the radio and the user's capture actions in, samples, refusals and solve
+//! requests out. The stream is synthetic, from a known scene.
+
+use lhgeo_app::messages::SolverRequest;
+use lhgeo_app::radio::event::RadioEvent;
+use lhgeo_app::state::capture::Note;
+use lhgeo_app::state::{Action, AppState, CaptureAction};
+use lhgeo_capture::{AnglePacket, Edit, Refusal};
+use lhgeo_geometry::sim::{Scene, SceneConfig};
+use lhgeo_geometry::{Pose, SampleRole};
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+fn pose(x: f64, y: f64, z: f64) -> Pose {
+    Pose::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.0))
+}
+
+/// `seconds` of packets (every visible station every 20 ms, exact angles)
+/// of a deck resting at `at`, from `t0`, in 100 ms batches as the radio
+/// service sends them.
+fn still(scene: &Scene, at: &Pose, t0: f64, seconds: f64) -> Vec<Vec<AnglePacket>> {
+    let angles = scene.visible_angles(at);
+    let mut batches = vec![];
+    let mut t = t0;
+    while t < t0 + seconds {
+        let batch = (0..5)
+            .flat_map(|k| {
+                let tk = t + 0.02 * k as f64;
+                angles.iter().map(move |(&bs, v)| AnglePacket {
+                    time_s: tk + 0.001 * f64::from(bs),
+                    bs,
+                    angles: *v,
+                    matched: None,
+                })
+            })
+            .collect();
+        batches.push(batch);
+        t += 0.1;
+    }
+    batches
+}
+
+struct Room {
+    scene: Scene,
+    state: AppState,
+    t: f64,
+}
+
+impl Room {
+    fn new() -> Room {
+        Room { scene: Scene::new(&SceneConfig::preset_a()), state: AppState::default(), t: 10.0 }
+    }
+    fn act(&mut self, a: CaptureAction) {
+        self.state = std::mem::take(&mut self.state).reduce(Action::Capture(a));
+    }
+    /// The deck rests at `at` for `seconds`.
+    fn hold(&mut self, at: Pose, seconds: f64) {
+        for b in still(&self.scene, &at, self.t, seconds) {
+            self.state = std::mem::take(&mut self.state).reduce(Action::Radio(RadioEvent::Angles(b)));
+        }
+        self.t += seconds;
+    }
+    fn capture(&mut self, role: SampleRole, at: Pose) {
+        self.hold(at, 0.3);
+        self.act(CaptureAction::Take(role));
+        self.hold(at, 2.2);
+        self.act(CaptureAction::Tick(self.t));
+    }
+}
+
+#[test]
+fn a_guided_capture_fills_the_document_and_asks_for_a_solve_once_solvable() {
+    let mut r = Room::new();
+    assert_eq!(r.state.capture.doc.next_role(), SampleRole::Origin);
+    r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));
+    assert!(
+        matches!(r.state.capture.note, Some(Note::Added { role: SampleRole::Origin, .. })),
+        "{:?}",
+        r.state.capture.note
+    );
+    assert!(r.state.outbox.pending.is_empty(), "an origin alone is not solved");
+    r.capture(SampleRole::XAxis, pose(1.0, 0.0, 0.0));
+    r.capture(SampleRole::XyPlane, pose(0.4, 0.9, 0.0));
+    assert_eq!(r.state.capture.doc.samples().len(), 3);
+    assert_eq!(r.state.capture.doc.next_role(), SampleRole::Space);
+    // now the frame is fixed: the first solve is queued
+    let first = r.state.outbox.pending.last().map(|(_, q)| (**q).clone());
+    match first {
+        Some(SolverRequest::SolveSession { input, previous: false, .. }) => {
+            assert_eq!(input.session.samples.len(), 3);
+            assert_eq!(input.sample_ids.len(), 3, "the worker matches samples by id");
+        }
+        other => panic!("{other:?}"),
+    }
+    let job = r.state.running_job().expect("the live solve runs");
+    assert_eq!(r.state.live_job, Some(job));
+    // a space sample: the newest window, a warm re-solve of the edited session
+    r.hold(pose(0.2, 0.3, 1.0), 0.3);
+    r.act(CaptureAction::Take(SampleRole::Space));
+    assert_eq!(r.state.capture.doc.samples().len(), 4);
+    assert!(matches!(r.state.outbox.pending.last().map(|(_, q)| &**q), Some(SolverRequest::Edit { .. })));
+    assert_ne!(r.state.running_job(), Some(job), "a newer job replaces the running one");
+}
+
+#[test]
+fn edits_and_undo_re_solve_and_a_failed_edit_says_why() {
+    let mut r = Room::new();
+    r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));
+    r.capture(SampleRole::XAxis, pose(1.0, 0.0, 0.0));
+    r.capture(SampleRole::XyPlane, pose(0.4, 0.9, 0.0));
+    r.capture(SampleRole::XyPlane, pose(-0.5, 0.6, 0.0));
+    let n = r.state.outbox.pending.len();
+    let id = r.state.capture.doc.samples()[3].id;
+    r.act(CaptureAction::Edit(Edit::DeleteSample(id)));
+    assert_eq!(r.state.capture.doc.samples().len(), 3);
+    assert_eq!(r.state.outbox.pending.len(), n + 1, "a deletion re-solves");
+    r.act(CaptureAction::Undo);
+    assert_eq!(r.state.capture.doc.samples()[3].id, id, "undo brings the same sample back");
+    assert_eq!(r.state.outbox.pending.len(), n + 2);
+    // a second origin role is refused by the document, with the reason
+    r.act(CaptureAction::Edit(Edit::ChangeRole { id, role: SampleRole::Origin }));
+    assert!(matches!(r.state.capture.note, Some(Note::EditFailed(_))), "{:?}", r.state.capture.note);
+    assert_eq!(r.state.outbox.pending.len(), n + 2, "nothing changed, nothing solved");
+}
+
+#[test]
+fn a_sample_that_sees_one_station_is_refused_with_the_reason() {
+    let mut r = Room::new();
+    // keep only one station's packets
+    let at = pose(0.0, 0.0, 0.0);
+    for b in still(&r.scene, &at, r.t, 0.3) {
+        let one: Vec<AnglePacket> = b.into_iter().filter(|p| p.bs == 0).collect();
+        r.state = std::mem::take(&mut r.state).reduce(Action::Radio(RadioEvent::Angles(one)));
+    }
+    r.act(CaptureAction::Take(SampleRole::Space));
+    match &r.state.capture.note {
+        Some(Note::Refused(Refusal::TooFewStations { seen, need, .. })) => {
+            assert_eq!((seen.len(), *need), (1, 2));
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(r.state.capture.doc.samples().is_empty(), "nothing silently added");
+}
+
+#[test]
+fn a_lost_link_during_a_static_capture_refuses_it_and_keeps_the_session() {
+    let mut r = Room::new();
+    r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));
+    r.hold(pose(1.0, 0.0, 0.0), 0.3);
+    r.act(CaptureAction::Take(SampleRole::XAxis));
+    r.hold(pose(1.0, 0.0, 0.0), 0.2);
+    assert!(r.state.capture.capturing());
+    r.state = std::mem::take(&mut r.state).reduce(Action::Radio(RadioEvent::Disconnected(None)));
+    assert!(!r.state.capture.capturing());
+    assert!(
+        matches!(r.state.capture.note, Some(Note::Refused(Refusal::LinkLost { .. }))),
+        "{:?}",
+        r.state.capture.note
+    );
+    assert_eq!(r.state.capture.doc.samples().len(), 1, "the origin is still there");
+}
+
+#[test]
+fn continuous_mode_keeps_one_sample_per_still_period() {
+    let mut r = Room::new();
+    r.act(CaptureAction::SetContinuous(true));
+    r.hold(pose(0.2, 0.2, 1.0), 1.5);
+    // moving between the two rests
+    for k in 0..10 {
+        let f = k as f64 / 10.0;
+        r.hold(pose(0.2 + 0.6 * f, 0.2, 1.0), 0.1);
+    }
+    r.hold(pose(0.8, 0.2, 1.0), 1.5);
+    let kept = r.state.capture.doc.samples().len();
+    assert_eq!(kept, 2, "one sample per still period, {:?}", r.state.capture.note);
+}
