@@ -23,6 +23,7 @@ pub mod job;
 pub mod messages;
 pub mod radio;
 pub mod state;
+pub mod storage;
 pub mod usb_error;
 
 #[cfg(all(target_arch = "wasm32", feature = "e2e"))]
