@@ -150,6 +150,43 @@ pub fn new_session_id() -> String {
     format!("s{ms:x}-{tail:06x}")
 }
 
+/// How much of the browser's storage this site uses, as the browser tells.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StorageUse {
+    pub used_bytes: f64,
+    pub quota_bytes: f64,
+    /// Whether the browser promised not to evict this site's data when the
+    /// disk runs low (see [`request_persistent_storage`]).
+    pub persistent: bool,
+}
+
+fn storage_manager() -> Option<web_sys::StorageManager> {
+    Some(web_sys::window()?.navigator().storage())
+}
+
+/// Storage use of this site; `None` when the browser does not say.
+pub async fn storage_use() -> Option<StorageUse> {
+    let manager = storage_manager()?;
+    let estimate: web_sys::StorageEstimate =
+        wasm_bindgen_futures::JsFuture::from(manager.estimate().ok()?).await.ok()?.unchecked_into();
+    let persistent = match manager.persisted() {
+        Ok(p) => wasm_bindgen_futures::JsFuture::from(p).await.ok().and_then(|v| v.as_bool()).unwrap_or(false),
+        Err(_) => false,
+    };
+    Some(StorageUse { used_bytes: estimate.get_usage()?, quota_bytes: estimate.get_quota()?, persistent })
+}
+
+/// Asks the browser to keep saved sessions even when the disk runs low
+/// (without it, browsers may evict a site's IndexedDB under pressure).
+/// Chromium decides silently from how much the site is used; Firefox asks
+/// the user. Returns whether storage is now persistent.
+pub async fn request_persistent_storage() -> bool {
+    let Some(promise) = storage_manager().and_then(|m| m.persist().ok()) else {
+        return false;
+    };
+    wasm_bindgen_futures::JsFuture::from(promise).await.ok().and_then(|v| v.as_bool()).unwrap_or(false)
+}
+
 /// The metadata record as stored.
 #[derive(Serialize, Deserialize)]
 struct MetaRecord {

@@ -18,7 +18,9 @@ pub mod autosave;
 mod idb_store;
 
 #[cfg(target_arch = "wasm32")]
-pub use idb_store::{error_from_js, layout, new_session_id, SessionStore, StoreOp};
+pub use idb_store::{
+    error_from_js, layout, new_session_id, request_persistent_storage, storage_use, SessionStore, StorageUse, StoreOp,
+};
 
 use serde::{Deserialize, Serialize};
 
