@@ -43,7 +43,7 @@ pub struct SessionMeta {
     pub samples: u32,
 }
 
-/// One entry of [`SessionStore::list`](crate::storage::SessionStore): the
+/// One entry of `SessionStore::list`: the
 /// metadata saved with the session plus what the store measured.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SavedMeta {
