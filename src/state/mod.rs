@@ -12,6 +12,7 @@ use std::rc::Rc;
 
 use crate::messages::{JobError, JobId, JobResult, Progress, SolverEvent, SolverRequest, WorkerInfo};
 use crate::radio::event::RadioEvent;
+use crate::storage::{SavedMeta, StorageError};
 pub use capture::{CaptureAction, CaptureState};
 pub use radio::RadioState;
 
@@ -91,6 +92,8 @@ pub struct AppState {
     pub live_job: Option<JobId>,
     /// The job asked for suggestions, if one is pending.
     pub suggest_job: Option<JobId>,
+    /// Saved sessions in the browser.
+    pub storage: StorageState,
     /// The solver.
     pub solve: SolveState,
     /// The last error, shown in a banner until dismissed. A failed job never
@@ -102,6 +105,30 @@ pub struct AppState {
     pub last_job: JobId,
     /// Requests for the solver worker.
     pub outbox: Outbox,
+}
+
+/// The browser's saved sessions as the page knows them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StorageState {
+    /// Key under which the open capture session is saved (None: not yet).
+    pub session_id: Option<String>,
+    /// The saved sessions, newest first.
+    pub saved: Vec<SavedMeta>,
+    /// The last storage failure; the session stays in memory.
+    pub error: Option<StorageError>,
+}
+
+/// What the storage hook reports.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StorageEvent {
+    /// The saved sessions.
+    Listed(Vec<SavedMeta>),
+    /// A saved session was opened (the last one, on start).
+    Restored { id: String, doc: Rc<lhgeo_capture::CalibrationDoc> },
+    /// The open session now saves under this key.
+    SessionId(String),
+    /// Saving, loading or listing failed.
+    Failed(StorageError),
 }
 
 /// Everything that can happen to the page.
@@ -130,6 +157,9 @@ pub enum Action {
     SetSimStations(u8),
     /// The live calibration.
     Capture(CaptureAction),
+    /// The storage hook.
+    Storage(StorageEvent),
+    DismissStorageError,
 }
 
 impl AppState {
@@ -181,9 +211,23 @@ impl AppState {
             Action::SetSimStations(n) => self.radio.sim_stations = n,
             Action::Capture(CaptureAction::Suggest(height_m)) => self.suggest(height_m),
             Action::Capture(a) => {
+                if a == CaptureAction::New {
+                    self.storage.session_id = None;
+                }
                 self.capture.apply(a);
                 self.resolve_live();
             }
+            Action::Storage(e) => match e {
+                StorageEvent::Listed(saved) => self.storage.saved = saved,
+                StorageEvent::Restored { id, doc } => {
+                    self.storage.session_id = Some(id);
+                    self.capture.apply(CaptureAction::Restore(doc));
+                    self.resolve_live();
+                }
+                StorageEvent::SessionId(id) => self.storage.session_id = Some(id),
+                StorageEvent::Failed(e) => self.storage.error = Some(e),
+            },
+            Action::DismissStorageError => self.storage.error = None,
         }
         self
     }

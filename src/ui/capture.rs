@@ -13,9 +13,10 @@ use lhgeo_geometry::{BsId, Pose, SampleRole};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
+use super::hooks::StorageCommand;
 use crate::radio::event::RadioCommand;
 use crate::state::capture::{CaptureAction, CaptureState, Note};
-use crate::state::Shown;
+use crate::state::{Shown, StorageState};
 
 /// Props of [`CapturePanel`].
 #[derive(Properties, PartialEq, Clone)]
@@ -356,5 +357,75 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
             {field(3, "drone-yaw", " yaw (°) ", "5")}
             {" "}<button id="drone-twist" onclick={on_twist}>{"Twist (gesture)"}</button>
         </div>
+    }
+}
+
+/// Props of [`SavedSessions`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct SavedSessionsProps {
+    /// What the browser holds.
+    pub storage: StorageState,
+    /// The open session (for the downloads).
+    pub doc: Rc<lhgeo_capture::CalibrationDoc>,
+    /// Open / delete.
+    pub on_command: Callback<StorageCommand>,
+    /// The error was dismissed.
+    pub on_dismiss: Callback<()>,
+}
+
+/// Saved sessions (autosaved in this browser) and the open session's
+/// downloads: cflib session YAML (cfclient reads it) and the stream log.
+#[function_component(SavedSessions)]
+pub fn saved_sessions(p: &SavedSessionsProps) -> Html {
+    let st = &p.storage;
+    let error = st.error.as_ref().map(|e| {
+        html! {
+            <div id="storage-error" class="error" role="alert">
+                <p>{e.to_string()}</p>
+                <button onclick={p.on_dismiss.reform(|_: MouseEvent| ())}>{"Dismiss"}</button>
+            </div>
+        }
+    });
+    let rows = st.saved.iter().map(|m| {
+        let open = {
+            let (id, c) = (m.id.clone(), p.on_command.clone());
+            Callback::from(move |_: MouseEvent| c.emit(StorageCommand::Open(id.clone())))
+        };
+        let delete = {
+            let (id, c) = (m.id.clone(), p.on_command.clone());
+            Callback::from(move |_: MouseEvent| c.emit(StorageCommand::Delete(id.clone())))
+        };
+        let current = st.session_id.as_deref() == Some(m.id.as_str());
+        html! {
+            <li data-id={m.id.clone()} class={classes!(current.then_some("current"), m.problem.is_some().then_some("broken"))}>
+                {format!("{} — {} samples{}", m.label(), m.samples, if current { " (open)" } else { "" })}
+                if let Some(problem) = &m.problem { <span class="problem">{format!(" — {problem}")}</span> }
+                {" "}<button onclick={open} disabled={current || m.problem.is_some()} aria-label={format!("Open {}", m.label())}>{"Open"}</button>
+                {" "}<button onclick={delete} aria-label={format!("Delete {}", m.label())}>{"Delete"}</button>
+            </li>
+        }
+    });
+    let doc = p.doc.clone();
+    let yaml = Callback::from(move |_: MouseEvent| match doc.to_session_yaml() {
+        Ok(text) => super::components::offer_download("lhgeo-session.yaml", &text, "text/yaml"),
+        Err(e) => web_sys::console::warn_1(&format!("session export failed: {e}").into()),
+    });
+    let doc = p.doc.clone();
+    let log = Callback::from(move |_: MouseEvent| {
+        let text = doc.to_stream_log(lhgeo_capture::Exclusions::Keep).to_jsonl();
+        super::components::offer_download("lhgeo-stream.jsonl", &text, "application/jsonl");
+    });
+    let empty = p.doc.samples().is_empty();
+    html! {
+        <section class="panel" id="saved-sessions" aria-labelledby="saved-heading">
+            <h2 id="saved-heading">{"Sessions"}</h2>
+            {for error}
+            <p>{"Every change is saved in this browser; reloading the page reopens the last session."}</p>
+            <p>
+                <button id="download-session" onclick={yaml} disabled={empty}>{"Download session (cflib YAML)"}</button>
+                {" "}<button id="download-stream" onclick={log} disabled={empty}>{"Download stream log (raw angles)"}</button>
+            </p>
+            if !st.saved.is_empty() { <ul id="saved-list">{for rows}</ul> }
+        </section>
     }
 }

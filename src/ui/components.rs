@@ -172,11 +172,18 @@ fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
     v.map_or_else(|| "—".to_owned(), |x| format!("{:.*}", digits, x * scale))
 }
 
+/// Offers `text` as a file download (a failure is logged: the data stays in the page).
+pub fn offer_download(file_name: &str, text: &str, mime: &str) {
+    if let Err(e) = download(file_name, text, mime) {
+        web_sys::console::warn_1(&format!("download failed: {e}").into());
+    }
+}
+
 /// Offers `text` as a file download.
-fn download(file_name: &str, text: &str) -> Result<(), String> {
+fn download(file_name: &str, text: &str, mime: &str) -> Result<(), String> {
     let parts = js_sys::Array::of1(&wasm_bindgen::JsValue::from_str(text));
     let opts = web_sys::BlobPropertyBag::new();
-    opts.set_type("text/yaml");
+    opts.set_type(mime);
     let blob = web_sys::Blob::new_with_str_sequence_and_options(&parts, &opts).map_err(|e| format!("{e:?}"))?;
     let url = web_sys::Url::create_object_url_with_blob(&blob).map_err(|e| format!("{e:?}"))?;
     let doc = web_sys::window().and_then(|w| w.document()).ok_or("no document")?;
@@ -205,7 +212,7 @@ pub fn result_table(p: &ResultProps) -> Html {
     let offer = |yaml: Option<String>, name: String| {
         Callback::from(move |_: MouseEvent| {
             if let Some(y) = &yaml {
-                if let Err(e) = download(&name, y) {
+                if let Err(e) = download(&name, y, "text/yaml") {
                     web_sys::console::warn_1(&format!("download failed: {e}").into());
                 }
             }

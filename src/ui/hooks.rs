@@ -103,3 +103,117 @@ pub fn use_capture_shortcuts(dispatch: Callback<Action>) {
         }
     });
 }
+
+/// What the user asks of the saved sessions.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StorageCommand {
+    /// Open a saved session (it replaces the one in the page, which is saved).
+    Open(String),
+    /// Delete a saved session.
+    Delete(String),
+}
+
+async fn list_into(store: &crate::storage::SessionStore, dispatch: &Callback<Action>) {
+    use crate::state::StorageEvent;
+    match store.list().await {
+        Ok(saved) => dispatch.emit(Action::Storage(StorageEvent::Listed(saved))),
+        Err(e) => dispatch.emit(Action::Storage(StorageEvent::Failed(e))),
+    }
+}
+
+async fn open_into(store: &crate::storage::SessionStore, id: String, dispatch: &Callback<Action>) {
+    use crate::state::StorageEvent;
+    match store.load::<lhgeo_capture::CalibrationDoc>(&id).await {
+        Ok(doc) => {
+            let _ = store.set_last_session(Some(&id)).await;
+            dispatch.emit(Action::Storage(StorageEvent::Restored { id, doc: Rc::new(doc) }));
+        }
+        Err(e) => dispatch.emit(Action::Storage(StorageEvent::Failed(e))),
+    }
+}
+
+/// Autosave: on start, reopens the last session (and lists the saved
+/// ones); after every change of the capture document, saves it (changes
+/// within 300 ms are saved once, the last one always). A failure is
+/// reported and loses nothing: the session stays in the page.
+#[hook]
+pub fn use_autosave(
+    doc: Rc<lhgeo_capture::CalibrationDoc>,
+    session_id: Option<String>,
+    dispatch: Callback<Action>,
+) -> Callback<StorageCommand> {
+    use crate::state::StorageEvent;
+    use crate::storage::{new_session_id, SessionMeta, SessionStore};
+    use wasm_bindgen_futures::spawn_local;
+
+    let store = use_state(|| None::<SessionStore>);
+    {
+        let (store, dispatch) = (store.clone(), dispatch.clone());
+        use_effect_with((), move |_| {
+            spawn_local(async move {
+                let s = match SessionStore::open().await {
+                    Ok(s) => s,
+                    Err(e) => return dispatch.emit(Action::Storage(StorageEvent::Failed(e))),
+                };
+                list_into(&s, &dispatch).await;
+                if let Ok(Some(id)) = s.last_session().await {
+                    open_into(&s, id, &dispatch).await;
+                }
+                store.set(Some(s));
+            });
+        });
+    }
+    {
+        let (store, dispatch) = ((*store).clone(), dispatch.clone());
+        let key = (doc.revision(), session_id.clone(), store.is_some());
+        use_effect_with(key, move |_| {
+            let pending = store.filter(|_| session_id.is_some() || !doc.samples().is_empty()).map(|s| {
+                gloo_timers::callback::Timeout::new(300, move || {
+                    spawn_local(async move {
+                        let id = match session_id {
+                            Some(id) => id,
+                            None => {
+                                let id = new_session_id();
+                                dispatch.emit(Action::Storage(StorageEvent::SessionId(id.clone())));
+                                id
+                            }
+                        };
+                        let meta = SessionMeta {
+                            id: id.clone(),
+                            name: format!(
+                                "capture of {}",
+                                js_sys::Date::new_0().to_locale_string("en-GB", &wasm_bindgen::JsValue::UNDEFINED)
+                            ),
+                            updated_ms: js_sys::Date::now(),
+                            samples: doc.samples().len() as u32,
+                        };
+                        match s.save(&meta, &*doc).await {
+                            Ok(_) => {
+                                let _ = s.set_last_session(Some(&id)).await;
+                                list_into(&s, &dispatch).await;
+                            }
+                            Err(e) => dispatch.emit(Action::Storage(StorageEvent::Failed(e))),
+                        }
+                    });
+                })
+            });
+            move || drop(pending)
+        });
+    }
+    let store = (*store).clone();
+    Callback::from(move |c: StorageCommand| {
+        let Some(s) = store.clone() else { return };
+        let dispatch = dispatch.clone();
+        spawn_local(async move {
+            match c {
+                StorageCommand::Open(id) => open_into(&s, id, &dispatch).await,
+                StorageCommand::Delete(id) => {
+                    if let Err(e) = s.delete(&id).await {
+                        dispatch.emit(Action::Storage(StorageEvent::Failed(e)));
+                    }
+                    list_into(&s, &dispatch).await;
+                }
+            }
+        });
+    })
+}

@@ -40,6 +40,8 @@ pub struct AppContext {
     pub dispatch: Callback<Action>,
     /// Tell the radio service.
     pub radio: Callback<RadioCommand>,
+    /// The saved sessions.
+    pub storage: Callback<hooks::StorageCommand>,
 }
 
 /// Path of the embedded demo session, relative to the page.
@@ -58,8 +60,10 @@ pub fn app() -> Html {
     let c = &store.0.capture;
     hooks::use_capture_clock(c.active.is_some() || c.continuous.is_some(), dispatch.clone());
     hooks::use_capture_shortcuts(dispatch.clone());
+    let storage =
+        hooks::use_autosave(store.0.capture.doc.clone(), store.0.storage.session_id.clone(), dispatch.clone());
     let state = store.0.clone();
-    let ctx = AppContext { state, dispatch, radio };
+    let ctx = AppContext { state, dispatch, radio, storage };
     html! {
         <ContextProvider<AppContext> context={ctx}>
             <Page />
@@ -118,6 +122,8 @@ fn page() -> Html {
                     streaming={state.radio.stream == crate::state::radio::StreamState::On}
                     sim_room={state.radio.sim_room.clone()}
                     on_action={d.reform(Action::Capture)} on_radio={ctx.radio.clone()} />
+                <capture::SavedSessions storage={state.storage.clone()} doc={state.capture.doc.clone()}
+                    on_command={ctx.storage.clone()} on_dismiss={d.reform(|_| Action::DismissStorageError)} />
             </main>
         </>
     }

@@ -36,9 +36,9 @@ export function useBrowser() {
  * `readySelector`. `problems` collects page errors and console errors;
  * `workers` the URLs of workers the page starts.
  */
-export async function openApp({ readySelector, viewport = { width: 1100, height: 900 }, acceptDownloads = false }) {
+export async function openApp({ readySelector, viewport = { width: 1100, height: 900 }, acceptDownloads = false, fakeUsb = true }) {
   const context = await browser.newContext({ viewport, acceptDownloads });
-  await context.addInitScript({ path: join(here, 'fake-usb.js') });
+  if (fakeUsb) await context.addInitScript({ path: join(here, 'fake-usb.js') });
   const page = await context.newPage();
   const problems = [];
   page.on('pageerror', (e) => problems.push(`pageerror: ${e.message}`));
