@@ -342,6 +342,8 @@ impl Job {
         for o in &s.rejected_observations {
             outliers.entry(o.session_index).or_default().insert(o.bs);
         }
+        let per_sample: BTreeMap<usize, &lhgeo_geometry::diagnostics::SampleDiagnostics> =
+            d.samples.iter().chain(&d.verification).map(|x| (x.session_index, x)).collect();
         let samples = self
             .input
             .session
@@ -355,6 +357,8 @@ impl Job {
                 stations: sample.angles.keys().copied().collect(),
                 rejected: rejected.get(&index).cloned(),
                 rejected_stations: outliers.get(&index).map(|b| b.iter().copied().collect()).unwrap_or_default(),
+                crossing_beam_m: per_sample.get(&index).and_then(|x| x.crossing_beam_error_m),
+                residual_rms_rad: per_sample.get(&index).and_then(|x| x.residual_rms_rad),
             })
             .collect();
         JobResult {

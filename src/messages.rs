@@ -220,6 +220,13 @@ pub struct SampleRow {
     pub rejected: Option<String>,
     /// Observations (stations) the estimator removed as outliers.
     pub rejected_stations: Vec<BsId>,
+    /// Crossing-beam error against the solution, m (verification samples:
+    /// with the stations fixed).
+    #[serde(default)]
+    pub crossing_beam_m: Option<f64>,
+    /// RMS of its angle residuals, rad.
+    #[serde(default)]
+    pub residual_rms_rad: Option<f64>,
 }
 
 /// One row of the per-base-station table.

@@ -249,3 +249,17 @@ fn suggestions_come_from_the_kept_solve() {
     assert!(s.iter().all(|x| x.worst_after_m <= x.worst_now_m + 1e-12 && x.visible.len() >= 2));
     assert!(s.iter().all(|x| (x.position_m[2] - 1.0).abs() < 1e-12));
 }
+
+/// Every used sample of a solved session reports its crossing-beam error,
+/// as cfclient's per-sample list does.
+#[test]
+fn sample_rows_carry_their_crossing_beam_error() {
+    let mut job = Job::solve(demo_input(), None);
+    let r = run(&mut job, |_| {}).expect("solves");
+    let used: Vec<_> = r.samples.iter().filter(|s| s.position_m.is_some()).collect();
+    assert!(!used.is_empty());
+    assert!(used.iter().all(|s| s.crossing_beam_m.is_some_and(|b| b.is_finite() && b >= 0.0)));
+    let mean = used.iter().filter_map(|s| s.crossing_beam_m).sum::<f64>() / used.len() as f64;
+    let (reported, _) = r.crossing_beam_m.expect("a mean");
+    assert!((mean - reported).abs() < 0.5 * reported + 1e-6, "rows {mean} vs summary {reported}");
+}

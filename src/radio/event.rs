@@ -92,6 +92,8 @@ pub enum RadioEvent {
     Toc(TocProgress),
     /// Both TOCs are loaded: the Crazyflie is ready.
     Ready,
+    /// `lighthouse.systemType` as the Crazyflie has it (1 LH1, 2 LH2).
+    SystemType(u8),
     /// Geometry and calibration of every slot, as read from the Crazyflie.
     Records(Vec<SlotRecord>),
     /// The angle stream is being switched.

@@ -320,6 +320,10 @@ impl Link {
             }
         }
         emit(RadioEvent::Ready);
+        match cf.system_type().await {
+            Ok(t) => emit(RadioEvent::SystemType(t)),
+            Err(e) => emit(RadioEvent::Error(e.into())),
+        }
         self.read_records(emit).await
     }
 

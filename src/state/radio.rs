@@ -71,6 +71,8 @@ pub struct RadioState {
     pub toc: Option<TocProgress>,
     /// Both TOCs loaded.
     pub ready: bool,
+    /// `lighthouse.systemType` (1 LH1, 2 LH2), once read.
+    pub system_type: Option<u8>,
     /// Base-station slots read (slot → row); empty until read.
     pub slots: BTreeMap<BsId, SlotRow>,
     /// Latest Lighthouse status bitmaps.
@@ -104,6 +106,7 @@ impl Default for RadioState {
             protocol: None,
             toc: None,
             ready: false,
+            system_type: None,
             slots: BTreeMap::new(),
             status: None,
             stream: StreamState::Off,
@@ -153,6 +156,7 @@ impl RadioState {
             RadioEvent::Protocol(v) => self.protocol = Some(v),
             RadioEvent::Toc(p) => self.toc = Some(p),
             RadioEvent::Ready => self.ready = true,
+            RadioEvent::SystemType(t) => self.system_type = Some(t),
             RadioEvent::Records(records) => {
                 let old = std::mem::take(&mut self.slots);
                 self.slots = records

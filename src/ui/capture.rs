@@ -154,6 +154,12 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
             None => "—".into(),
         };
         let outliers = solved.map(|r| r.rejected_stations.clone()).unwrap_or_default();
+        // cfclient marks a crossing-beam error above 10 mm red
+        let beam = solved.and_then(|r| r.crossing_beam_m);
+        let beam_cell = html! {
+            <td class={classes!("beam", beam.is_some_and(|b| b > 0.010).then_some("bad"))}>
+                {beam.map_or("—".to_owned(), |b| format!("{:.1}", b * 1e3))}</td>
+        };
         let on_role = p.on_action.reform(move |e: Event| {
             let v = e.target_unchecked_into::<web_sys::HtmlSelectElement>().value();
             let role = match v.as_str() {
@@ -179,6 +185,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
                     { for roles.iter().map(|(r, v)| html! { <option value={*v} selected={*r == s.role}>{role_label(*r)}</option> }) }
                 </select></td>
                 <td>{stations(s.angles.keys().copied().filter(|b| !s.excluded.contains(b)))}</td>
+                {beam_cell}
                 <td>{used}{if outliers.is_empty() { String::new() } else { format!("; outliers removed: {}", stations(outliers)) }}</td>
                 <td><button class="delete" aria-label={format!("Delete sample {id}")}
                     onclick={act(CaptureAction::Edit(Edit::DeleteSample(SampleId(id.0))))}>{"Delete"}</button></td>
@@ -280,7 +287,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
             if !doc.samples().is_empty() {
                 <ul id="stations" aria-label="Samples per base station">{for station_rows}</ul>
                 <table id="samples">
-                    <thead><tr><th>{"Sample"}</th><th>{"Role"}</th><th>{"Sees"}</th><th>{"In the solution"}</th><th></th></tr></thead>
+                    <thead><tr><th>{"Sample"}</th><th>{"Role"}</th><th>{"Sees"}</th><th>{"Crossing-beam error (mm)"}</th><th>{"In the solution"}</th><th></th></tr></thead>
                     <tbody>{for rows}</tbody>
                 </table>
             }

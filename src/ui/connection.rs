@@ -192,6 +192,40 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         ),
         WriteState::Progress(WriteProgress::Failed(e)) => ("failed", format!("Writing failed, nothing stored: {e}")),
     };
+    // The live status matrix: every station id the deck can hear, what the
+    // Crazyflie knows of it (from the status log block, twice a second).
+    let matrix = st.status.map(|s| {
+        let n = if s.available == 0 { 16 } else { 16 - s.available.leading_zeros() as u8 };
+        let row = |label: &'static str, key: &'static str, mask: u16, warn: bool| {
+            html! {
+                <tr data-row={key}>
+                    <th scope="row">{label}</th>
+                    { for (0..n).map(|b| {
+                        let on = bit(mask, b);
+                        let class = match (on, warn) { (true, true) => "warn", (true, false) => "on", _ => "off" };
+                        html! { <td class={class} data-bs={b.to_string()} title={format!("{}: {}{}", station_label(b), label, if on { "" } else { " — no" })}>
+                            {if on { "●" } else { "·" }}</td> }
+                    }) }
+                </tr>
+            }
+        };
+        html! {
+            <table id="status-matrix" aria-label="Live status of every base station">
+                <thead><tr><th></th>{ for (0..n).map(|b| html! { <th scope="col">{station_number(b)}</th> }) }</tr></thead>
+                <tbody>
+                    {row("receiving", "receiving", s.receive, false)}
+                    {row("calibration valid", "calibrated", s.cal_valid, false)}
+                    {row("geometry valid", "geometry", s.geo_valid, false)}
+                    {row("calibration changed since the geometry", "changed", s.cal_updated & s.geo_valid, true)}
+                </tbody>
+            </table>
+        }
+    });
+    let system = st.system_type.map(|t| match t {
+        1 => "Lighthouse 1 (V1 base stations)".to_owned(),
+        2 => "Lighthouse 2 (V2 base stations)".to_owned(),
+        t => format!("unknown system type {t}"),
+    });
     let error = match &st.error {
         Some(e) => html! {
             <div id="radio-error" class="error" role="alert">
@@ -242,6 +276,8 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 </p>
             }
             { for plan }
+            if let Some(system) = system { <p id="system-type">{format!("System: {system}")}</p> }
+            { for matrix }
             {bs_status}
             if !write_text.is_empty() { <p id="write-status" data-state={write_state}>{write_text}</p> }
             {table}
