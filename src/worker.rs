@@ -44,6 +44,26 @@ impl Running {
     }
 }
 
+/// How requests and events cross the worker boundary: as structured-clone
+/// JavaScript values (serde-wasm-bindgen). gloo-worker's default, bincode,
+/// cannot read internally tagged enums back — the core's `Termination` and
+/// `Weakness`, whose JSON form the CLI's report documents — so a result
+/// carrying them would never arrive.
+pub struct WorkerCodec;
+
+impl gloo_worker::Codec for WorkerCodec {
+    fn encode<I: serde::Serialize>(input: I) -> wasm_bindgen::JsValue {
+        // Maps with number keys become JS Maps, so they read back as they were.
+        input
+            .serialize(&serde_wasm_bindgen::Serializer::new())
+            .unwrap_or_else(|e| panic!("a worker message does not encode: {e}"))
+    }
+
+    fn decode<O: for<'de> serde::Deserialize<'de>>(input: wasm_bindgen::JsValue) -> O {
+        serde_wasm_bindgen::from_value(input).unwrap_or_else(|e| panic!("a worker message does not decode: {e}"))
+    }
+}
+
 /// The solver worker.
 pub struct SolverWorker {
     running: Option<Running>,

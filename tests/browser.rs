@@ -89,3 +89,61 @@ fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
     let geo = lhgeo_formats::parse_system_config(&dev.true_geometry_yaml(None)).expect("a system config");
     assert_eq!(geo.geometries.len(), 2);
 }
+
+/// A result with the core's tagged enums (termination, weaknesses) crosses
+/// the worker boundary and reads back equal; bincode could not read them.
+#[wasm_bindgen_test]
+fn worker_messages_round_trip_through_the_codec() {
+    use gloo_worker::Codec;
+    use lhgeo_app::messages::{BsRow, JobResult, Outcome, SolverEvent, StationNote, WorkerInfo};
+    use lhgeo_app::worker::WorkerCodec;
+    use lhgeo_geometry::diagnostics::Weakness;
+    use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
+    let result = JobResult {
+        file_name: "live capture".into(),
+        sample_ids: vec![3, 1, 4],
+        outcome: Outcome::Solved {
+            termination: Some(Termination::Converged {
+                criterion: ConvergenceCriterion::FunctionTolerance { relative_decrease: 1e-9, threshold: 1e-8 },
+            }),
+        },
+        samples_used: 3,
+        samples_rejected: 0,
+        base_stations: vec![BsRow {
+            id: 2,
+            samples: 3,
+            links: 1,
+            position_m: Some([1.0, -2.0, 2.5]),
+            residual_rms_rad: Some(f64::NAN),
+            position_sigma_m: None,
+            facing: None,
+            notes: vec![StationNote::Weak {
+                weakness: Weakness::LargePositionSigma { sigma_m: 0.05, max_m: 0.02 },
+                major_axis_to_line_of_sight_rad: Some(0.3),
+            }],
+        }],
+        world_from_bs: [(2u8, lhgeo_geometry::Pose::identity())].into_iter().collect(),
+        system_type: lhgeo_geometry::SystemType::Lh2,
+        config_yaml: None,
+        samples: vec![],
+        crossing_beam_m: Some((0.001, 0.002)),
+        verification_m: None,
+        alternative_config_yaml: None,
+    };
+    let event = SolverEvent::Done {
+        job: 7,
+        result: Box::new(result),
+        worker: WorkerInfo { in_worker: true, elapsed_ms: 3.0, warm_start: true },
+    };
+    let back: SolverEvent = WorkerCodec::decode(WorkerCodec::encode(&event));
+    let SolverEvent::Done { result, .. } = &back else { panic!("{back:?}") };
+    assert!(result.base_stations[0].residual_rms_rad.is_some_and(f64::is_nan), "NaN survives");
+    let mut expected = event.clone();
+    let mut got = back.clone();
+    for e in [&mut expected, &mut got] {
+        if let SolverEvent::Done { result, .. } = e {
+            result.base_stations[0].residual_rms_rad = None;
+        }
+    }
+    assert_eq!(got, expected);
+}

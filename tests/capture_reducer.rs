@@ -174,3 +174,40 @@ fn continuous_mode_keeps_one_sample_per_still_period() {
     let kept = r.state.capture.doc.samples().len();
     assert_eq!(kept, 2, "one sample per still period, {:?}", r.state.capture.note);
 }
+
+/// The live session the capture builds solves to the room's truth in the
+/// worker's job (here natively, with noise-free angles).
+#[test]
+fn a_captured_session_solves_to_the_truth() {
+    solves_to_the_truth(Room::new());
+    // the classroom's room: two stations on a ring
+    let scene = lhgeo_crazyflie_link::sim::crazyflie::Scene::ring(2).room;
+    solves_to_the_truth(Room { scene, state: AppState::default(), t: 10.0 });
+}
+
+fn solves_to_the_truth(mut r: Room) {
+    use lhgeo_app::job::{Job, StepOutcome};
+    r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));
+    r.capture(SampleRole::XAxis, pose(1.0, 0.0, 0.0));
+    r.capture(SampleRole::XyPlane, pose(0.4, 0.9, 0.0));
+    r.capture(SampleRole::XyPlane, pose(-0.5, 0.6, 0.0));
+    for i in 0..12 {
+        let a = i as f64 / 12.0 * std::f64::consts::TAU;
+        r.hold(pose(0.8 * a.cos(), 0.8 * a.sin(), 0.5 + 0.05 * i as f64), 0.3);
+        r.act(CaptureAction::Take(SampleRole::Space));
+    }
+    assert_eq!(r.state.capture.doc.samples().len(), 16, "{:?}", r.state.capture.note);
+    let mut job = Job::solve(r.state.capture.input(), None);
+    let result = loop {
+        match job.step() {
+            StepOutcome::Progress(_) => {}
+            StepOutcome::Done(res) => break res,
+            StepOutcome::Failed(e) => panic!("{e}"),
+        }
+    };
+    assert_eq!(result.converged(), Some(true), "{}", result.outcome);
+    for (id, p) in &result.world_from_bs {
+        let d = (p.translation.vector - r.scene.world_from_bs[id].translation.vector).norm();
+        assert!(d < 1e-3, "BS {id} is {d} m off");
+    }
+}

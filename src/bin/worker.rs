@@ -3,7 +3,7 @@
 #[cfg(target_arch = "wasm32")]
 fn main() {
     use gloo_worker::Registrable;
-    lhgeo_app::worker::SolverWorker::registrar().register();
+    lhgeo_app::worker::SolverWorker::registrar().encoding::<lhgeo_app::worker::WorkerCodec>().register();
 }
 
 #[cfg(not(target_arch = "wasm32"))]

@@ -186,15 +186,17 @@ impl RadioService {
         let clock = BrowserClock::shared();
         let (transport, usb_dev, sim, uri): (Rc<dyn UsbTransport>, _, _, LinkUri) = match choice {
             LinkChoice::Radio => {
-                let device = match known {
-                    Some(d) => d,
-                    None => usb::request_device(DeviceKind::Crazyradio).await?,
-                };
+                // A bad URI never opens the chooser (parsing is synchronous,
+                // so the chooser is still the first await).
                 let uri: LinkUri =
                     if uri_text.trim().is_empty() { super::DEFAULT_URI.parse()? } else { uri_text.trim().parse()? };
                 if !matches!(uri, LinkUri::Radio(_)) {
                     return Err(UriError::UnknownScheme(uri_text).into());
                 }
+                let device = match known {
+                    Some(d) => d,
+                    None => usb::request_device(DeviceKind::Crazyradio).await?,
+                };
                 let t = WebUsbTransport::open(device, DeviceKind::Crazyradio).await?;
                 (t.clone(), Some(t), None, uri)
             }

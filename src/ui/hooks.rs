@@ -14,7 +14,7 @@ use wasm_bindgen::JsCast;
 use crate::radio::event::RadioCommand;
 use crate::radio::service::RadioService;
 use crate::state::{Action, CaptureAction, Outbox};
-use crate::worker::SolverWorker;
+use crate::worker::{SolverWorker, WorkerCodec};
 
 /// One solver worker for the page's lifetime. Sends each queued request of
 /// `outbox` once, in order, then acknowledges it.
@@ -23,7 +23,10 @@ pub fn use_solver(outbox: &Outbox, dispatch: Callback<Action>) {
     let bridge: Rc<WorkerBridge<SolverWorker>> = {
         let dispatch = dispatch.clone();
         use_memo((), move |_| {
-            SolverWorker::spawner().callback(move |event| dispatch.emit(Action::Solver(event))).spawn("./worker.js")
+            SolverWorker::spawner()
+                .callback(move |event| dispatch.emit(Action::Solver(event)))
+                .encoding::<WorkerCodec>()
+                .spawn("./worker.js")
         })
     };
     let sent = use_mut_ref(|| Cell::new(0u64));

@@ -40,7 +40,7 @@ async function connect(page) {
 }
 
 test('classroom: a whole calibration from the page, within 5 mm of the room, saved across a reload, written to the drone', { timeout: 600_000 }, async () => {
-  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false, acceptDownloads: true });
   await connect(page);
   assert.match(await page.textContent('#step'), /origin/);
 
@@ -56,8 +56,8 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
 
   // Space samples: by button, and by the keyboard shortcut.
   const spots = [];
-  for (let i = 0; i < 16; i++) {
-    const a = (i / 16) * 2 * Math.PI;
+  for (let i = 0; i < 18; i++) {
+    const a = (i / 18) * 2 * Math.PI;
     spots.push([+(0.8 * Math.cos(a)).toFixed(2), +(0.8 * Math.sin(a)).toFixed(2), +(0.4 + 0.08 * (i % 8)).toFixed(2)]);
   }
   for (const [i, spot] of spots.entries()) {
@@ -81,12 +81,13 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   assert.match(await page.textContent('#capture-note'), /gesture/);
   await page.uncheck('#gesture');
   await page.check('#continuous');
-  const beforeContinuous = await samples(page);
   for (const spot of [[-0.3, 0.3, 1.1], [0.4, 0.4, 0.7]]) {
+    const before = await samples(page);
     await moveTo(page, spot);
-    await page.waitForTimeout(1500);
+    // held still there: continuous mode keeps one sample
+    await page.waitForFunction((k) => Number(document.querySelector('#capture-panel').dataset.samples) > k, before, { timeout: 20_000 });
+    assert.match(await page.textContent('#capture-note'), /continuous/);
   }
-  await page.waitForFunction((n) => Number(document.querySelector('#capture-panel').dataset.samples) >= n + 2, beforeContinuous, { timeout: 20_000 });
   await page.uncheck('#continuous');
   const n = await samples(page);
   assert.ok(n >= 4 + 20, `origin, x-axis, 2 floor and at least 20 space samples (${n})`);
@@ -96,7 +97,17 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
     const r = document.querySelector('#result');
     return r && r.dataset.converged === 'true' && document.querySelectorAll('#samples tbody tr').length === k
       && document.querySelectorAll('#truth tbody tr').length >= 2;
-  }, n, { timeout: 60_000 });
+  }, n, { timeout: 60_000 }).catch(async (e) => {
+    const why = await page.evaluate(() => ({
+      result: { ...document.querySelector('#result')?.dataset }, heading: document.querySelector('#result h2')?.textContent,
+      rows: document.querySelectorAll('#samples tbody tr').length, truth: document.querySelectorAll('#truth tbody tr').length,
+      error: document.querySelector('#error')?.textContent, progress: document.querySelector('#progress-panel')?.textContent,
+    }));
+    await page.screenshot({ path: join(ARTIFACTS, 'capture-failed.png'), fullPage: true });
+    const [download] = await Promise.all([page.waitForEvent('download'), page.click('#download-session')]);
+    await download.saveAs(join(ARTIFACTS, 'capture-failed-session.yaml'));
+    throw new Error(`no converged live solve: ${JSON.stringify(why)} (${e.message})`);
+  });
   await page.waitForFunction(() => !document.querySelector('#progress-panel'), null, { timeout: 60_000 });
   const errors = await page.$$eval('#truth tbody tr', (trs) => trs.map((t) => Number(t.dataset.errorMm)));
   console.log(`classroom calibration: ${n} samples, station errors ${errors.map((e) => e.toFixed(2)).join(', ')} mm`);
