@@ -51,8 +51,18 @@ fn load(dir: &Path) -> (Session, BTreeMap<BsId, Pose>) {
     (session, reference.geometries)
 }
 
+/// The static model (cflib's): the comparison with Bitcraze's committed
+/// geometry, itself a static-model solution, is made like for like. The
+/// motion model's figures on this recording are printed by
+/// `motion_model_on_the_real_recording` (not asserted: see its doc).
 fn solve(session: &Session) -> Solution {
-    estimate(session, &EstimateOptions::default(), &mut |_| ControlFlow::Continue(())).unwrap()
+    solve_with(session, lhgeo_geometry::estimate::MotionChoice::Static)
+}
+
+fn solve_with(session: &Session, model: lhgeo_geometry::estimate::MotionChoice) -> Solution {
+    let mut o = EstimateOptions::default();
+    o.motion.model = model;
+    estimate(session, &o, &mut |_| ControlFlow::Continue(())).unwrap()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -177,4 +187,33 @@ fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
     // ≈ 1.2).
     assert!(median_ratio <= 1.0, "held-back median residual ratio {median_ratio}");
     assert!(rms_ratio <= 1.0, "held-back residual RMS ratio {rms_ratio}");
+}
+
+/// The recording through the default (data-driven) model choice: the
+/// decision, the speeds and the distance to the committed geometry are
+/// printed for the record. Not asserted against the reference: that is a
+/// static-model solution of the same blurred samples, so agreeing with it
+/// is no measure of a motion-aware estimate.
+#[test]
+fn motion_model_on_the_real_recording() {
+    let Some(dir) = data_dir() else { return };
+    let (session, reference) = load(&dir);
+    let sol = solve_with(&session, lhgeo_geometry::estimate::MotionChoice::Auto);
+    assert!(sol.termination().is_some_and(|t| t.is_usable()), "{:?}", sol.refine);
+    let mut speeds: Vec<f64> = sol.diagnostics.samples.iter().filter_map(|s| s.speed_m_s).collect();
+    speeds.sort_by(|a, b| a.total_cmp(b));
+    let dist: Vec<f64> = well_observed(&sol)
+        .iter()
+        .map(|b| (sol.world_from_bs[b].translation.vector - reference[b].translation.vector).norm())
+        .collect();
+    eprintln!(
+        "lighthouse16 (auto model): {:?}; speed median {:?} m/s; distance to Lighthouse_x16 median {:.3} m; σ̂ {:.2e} rad",
+        sol.motion,
+        speeds.get(speeds.len() / 2),
+        median(dist),
+        sol.diagnostics.sigma_rad
+    );
+    if sol.motion.moving {
+        assert!(!speeds.is_empty());
+    }
 }

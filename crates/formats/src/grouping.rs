@@ -29,7 +29,7 @@
 
 use std::collections::BTreeMap;
 
-use lhgeo_geometry::{BsId, BsVectors, Lh1Angles, Sample, SampleRole};
+use lhgeo_geometry::{BsId, BsVectors, Lh1Angles, Sample, SampleRole, TimedObservation};
 use serde::{Deserialize, Serialize};
 
 /// Firmware matched-stream group marker (type-12 byte 22).
@@ -241,38 +241,49 @@ pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &Grouping
         }
     }
     let time_s = packets.first().map(|p| p.time_s);
-    StaticAverage { sample: Sample { role, angles, time_s }, per_bs }
+    // an average has no single measurement time per packet: static model
+    StaticAverage { sample: Sample::new(role, angles, time_s), per_bs }
 }
 
 /// Group plain packets of a moving deck by the time-window rule (module docs).
+///
+/// Every packet of a window is also kept with its own time in
+/// [`Sample::observations`] (repeated stations included, time order), so
+/// the estimator can follow the deck through the window.
 pub fn group_by_time(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
+    struct Cur {
+        t0: f64,
+        angles: BTreeMap<BsId, BsVectors>,
+        observations: Vec<TimedObservation>,
+    }
     let mut out = Vec::new();
-    let mut cur: Option<(f64, BTreeMap<BsId, BsVectors>)> = None;
-    let flush = |cur: Option<(f64, BTreeMap<BsId, BsVectors>)>, out: &mut Vec<Sample>| {
-        if let Some((t0, angles)) = cur {
-            if angles.len() >= opts.min_bs {
-                out.push(Sample { role, angles, time_s: Some(t0) });
+    let mut cur: Option<Cur> = None;
+    let flush = |cur: Option<Cur>, out: &mut Vec<Sample>| {
+        if let Some(c) = cur {
+            if c.angles.len() >= opts.min_bs {
+                out.push(Sample { role, angles: c.angles, time_s: Some(c.t0), observations: c.observations });
             }
         }
     };
     for p in packets.iter().filter(|p| finite(&p.angles) && p.time_s.is_finite()) {
         let starts_new = match &cur {
             None => true,
-            Some((t0, _)) => p.time_s - t0 > opts.window_s || p.time_s < *t0,
+            Some(c) => p.time_s - c.t0 > opts.window_s || p.time_s < c.t0,
         };
         if starts_new {
             flush(cur.take(), &mut out);
-            cur = Some((p.time_s, BTreeMap::new()));
+            cur = Some(Cur { t0: p.time_s, angles: BTreeMap::new(), observations: Vec::new() });
         }
-        if let Some((_, angles)) = cur.as_mut() {
+        if let Some(c) = cur.as_mut() {
             match opts.duplicate {
                 DuplicatePolicy::KeepLast => {
-                    angles.insert(p.bs, p.angles);
+                    c.angles.insert(p.bs, p.angles);
                 }
                 DuplicatePolicy::KeepFirst => {
-                    angles.entry(p.bs).or_insert(p.angles);
+                    c.angles.entry(p.bs).or_insert(p.angles);
                 }
             }
+            c.observations.push(TimedObservation { bs: p.bs, time_s: p.time_s, angles: p.angles });
         }
     }
     flush(cur, &mut out);
@@ -287,12 +298,13 @@ pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
         count: u8,
         t0: f64,
         angles: BTreeMap<BsId, BsVectors>,
+        observations: Vec<TimedObservation>,
     }
     let mut out = Vec::new();
     let mut cur: Option<Cur> = None;
     let emit = |c: Cur, out: &mut Vec<Sample>| {
         if c.angles.len() >= opts.min_bs {
-            out.push(Sample { role, angles: c.angles, time_s: Some(c.t0) });
+            out.push(Sample { role, angles: c.angles, time_s: Some(c.t0), observations: c.observations });
         }
     };
     for p in packets.iter().filter(|p| finite(&p.angles)) {
@@ -302,8 +314,18 @@ pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
                 emit(c, &mut out);
             }
         }
-        let c = cur.get_or_insert_with(|| Cur { id: g.id, count: g.count, t0: p.time_s, angles: BTreeMap::new() });
-        c.angles.entry(p.bs).or_insert(p.angles);
+        let c = cur.get_or_insert_with(|| Cur {
+            id: g.id,
+            count: g.count,
+            t0: p.time_s,
+            angles: BTreeMap::new(),
+            observations: Vec::new(),
+        });
+        if !c.angles.contains_key(&p.bs) {
+            c.angles.insert(p.bs, p.angles);
+            // the arrival time: the firmware's own timestamp is not in the packet
+            c.observations.push(TimedObservation { bs: p.bs, time_s: p.time_s, angles: p.angles });
+        }
         if c.angles.len() >= usize::from(c.count.max(1)) {
             if let Some(c) = cur.take() {
                 emit(c, &mut out);
@@ -356,6 +378,23 @@ mod tests {
         let opts2 = GroupingOptions { min_bs: 2, ..opts };
         assert_eq!(group_by_time(&p, SampleRole::Space, &opts2).len(), 1);
         assert!(group_by_time(&[], SampleRole::Space, &opts2).is_empty());
+    }
+
+    #[test]
+    fn every_packet_keeps_its_time() {
+        let p = [pkt(1.000, 0, 0.1), pkt(1.004, 1, 0.2), pkt(1.008, 0, 0.3), pkt(1.030, 1, 0.4), pkt(1.032, 2, 0.5)];
+        let g = group_by_time(&p, SampleRole::Space, &GroupingOptions { window_s: 0.010, ..Default::default() });
+        assert_eq!(g.len(), 2);
+        let t: Vec<(BsId, f64)> = g[0].observations.iter().map(|o| (o.bs, o.time_s)).collect();
+        assert_eq!(t, vec![(0, 1.000), (1, 1.004), (0, 1.008)], "repeats kept, in time order");
+        assert_eq!(g[0].observations[2].angles, vecs(0.3));
+        assert!((g[0].time_span_s() - 0.008).abs() < 1e-12);
+        // matched groups keep the arrival time of each station's first packet
+        let m = |t, bs, x| AnglePacket { matched: Some(MatchedGroup { id: 1, count: 2 }), ..pkt(t, bs, x) };
+        let g = group_matched(&[m(2.0, 0, 0.1), m(2.005, 1, 0.2)], SampleRole::Space, &GroupingOptions::default());
+        assert_eq!(g[0].observations.iter().map(|o| o.time_s).collect::<Vec<_>>(), vec![2.0, 2.005]);
+        // an average has none: the static model
+        assert!(average_static(&p, SampleRole::Origin, &GroupingOptions::default()).sample.observations.is_empty());
     }
 
     #[test]

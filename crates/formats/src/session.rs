@@ -107,7 +107,7 @@ fn parse_sample(v: &Value, role: SampleRole, field: &str) -> Result<Sample, Form
             }
         }
     }
-    Ok(Sample { role, angles, time_s: None })
+    Ok(Sample { role, angles, time_s: None, observations: Vec::new() })
 }
 
 /// Parse a cflib session YAML.

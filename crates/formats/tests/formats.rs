@@ -153,7 +153,12 @@ fn sample(role: SampleRole, ids: &[u8], x: f64) -> Sample {
     let v = |k: f64| {
         BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x * k + i as f64 * 1e-3, vertical: -x / 3.0 + k }))
     };
-    Sample { role, angles: ids.iter().map(|&id| (id, v(id as f64 + 1.0))).collect(), time_s: None }
+    Sample {
+        role,
+        angles: ids.iter().map(|&id| (id, v(id as f64 + 1.0))).collect(),
+        time_s: None,
+        observations: Vec::new(),
+    }
 }
 
 fn demo_session() -> Session {

@@ -167,10 +167,11 @@ fn any_role() -> impl Strategy<Value = SampleRole> {
 
 fn any_session() -> impl Strategy<Value = Session> {
     let sample = (any_role(), proptest::collection::btree_map(0u8..16, any_vectors(), 0..5))
-        .prop_map(|(role, angles)| Sample { role, angles, time_s: None });
+        .prop_map(|(role, angles)| Sample { role, angles, time_s: None, observations: Vec::new() });
     (proptest::collection::btree_map(0u8..16, any_vectors(), 0..4), proptest::collection::vec(sample, 0..6)).prop_map(
         |(origin, rest)| {
-            let mut samples = vec![Sample { role: SampleRole::Origin, angles: origin, time_s: None }];
+            let mut samples =
+                vec![Sample { role: SampleRole::Origin, angles: origin, time_s: None, observations: Vec::new() }];
             // cflib's file keeps the samples grouped by role.
             for role in [SampleRole::XAxis, SampleRole::XyPlane, SampleRole::Space, SampleRole::Verification] {
                 samples.extend(rest.iter().filter(|s| s.role == role).cloned());

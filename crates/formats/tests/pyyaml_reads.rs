@@ -80,7 +80,12 @@ fn pyyaml_full_loader_reads_our_session() {
         return;
     }
     let v = |x: f64| BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x + i as f64 / 7.0, vertical: -x * 1e-5 }));
-    let sample = |role, x: f64| Sample { role, angles: BTreeMap::from([(0, v(x)), (11, v(x + 0.5))]), time_s: None };
+    let sample = |role, x: f64| Sample {
+        role,
+        angles: BTreeMap::from([(0, v(x)), (11, v(x + 0.5))]),
+        time_s: None,
+        observations: Vec::new(),
+    };
     let session = Session {
         deck: Default::default(),
         samples: vec![

@@ -154,10 +154,7 @@ fn crb_traces(sim: &SimulatedSession, s: &Solution, sigma: f64, weight: f64) -> 
     let ids = p.bs_ids().to_vec();
     let raw_bs = sim.true_raw_from_bs();
     let raw_cf = sim.true_raw_from_cf();
-    let truth = State {
-        world_from_bs: ids.iter().map(|b| raw_bs[b]).collect(),
-        world_from_cf: order.iter().map(|&i| raw_cf[i]).collect(),
-    };
+    let truth = State::new(ids.iter().map(|b| raw_bs[b]).collect(), order.iter().map(|&i| raw_cf[i]).collect());
     let cov = world_bs_covariance(&p, &truth, &RobustLoss::Squared, &sim.session, 1.0).expect("covariance");
     cov.iter().map(|c| sigma * sigma * (c[(3, 3)] + c[(4, 4)] + c[(5, 5)])).collect()
 }
@@ -207,15 +204,16 @@ fn iteration_cost(name: &str, c: SceneConfig, reps: usize) {
         .map(|&i| ProblemSample {
             session_index: i,
             observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect(),
+            times: Vec::new(),
         })
         .collect();
     let ids: Vec<BsId> = s.world_from_bs.keys().copied().collect();
     let p = Problem::new(sim.session.deck, &ids, &samples).expect("problem");
     let al = s.alignment;
-    let st = State {
-        world_from_bs: ids.iter().map(|b| al.raw_pose(&s.world_from_bs[b])).collect(),
-        world_from_cf: order.iter().map(|i| al.raw_pose(&s.world_from_cf[i])).collect(),
-    };
+    let st = State::new(
+        ids.iter().map(|b| al.raw_pose(&s.world_from_bs[b])).collect(),
+        order.iter().map(|i| al.raw_pose(&s.world_from_cf[i])).collect(),
+    );
     let mut best = f64::INFINITY;
     for _ in 0..reps {
         let o = RefineOptions {

@@ -237,6 +237,17 @@ pub struct SampleDiagnostics {
     /// RMS of its angle residuals, rad (for verification samples: with
     /// the deck pose solved against the fixed stations).
     pub residual_rms_rad: Option<f64>,
+    /// Estimated speed of the deck centre, m/s, when the sample was solved
+    /// with the motion model (crate::motion).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_m_s: Option<f64>,
+    /// Δχ² of the motion test (static pose vs pose + twist on its packets),
+    /// when it was tested (crate::estimate::MotionOptions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion_delta_chi2: Option<f64>,
+    /// Whether the test found that the static pose cannot explain its packets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion_needed: Option<bool>,
 }
 
 /// Diagnostics of a solution.
@@ -523,6 +534,9 @@ pub fn diagnose_with_covariance(
             role: smp.role,
             crossing_beam_error_m: e,
             residual_rms_rad: Some((sample_ss[j] / sample_n[j].max(1) as f64).sqrt()),
+            speed_m_s: None,
+            motion_delta_chi2: None,
+            motion_needed: None,
         });
     }
     let mut verification = Vec::new();
@@ -545,6 +559,9 @@ pub fn diagnose_with_covariance(
             role: smp.role,
             crossing_beam_error_m: ev.crossing_beam_error_m,
             residual_rms_rad: ev.residual_rms_rad,
+            speed_m_s: None,
+            motion_delta_chi2: None,
+            motion_needed: None,
         });
     }
     Diagnostics {

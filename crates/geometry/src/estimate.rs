@@ -71,6 +71,7 @@ use crate::diagnostics::{
     alignment_jacobian, covariance_samples, diagnose_with_covariance, world_bs_blocks, Diagnostics, DiagnosticsOptions,
 };
 use crate::initial::{initial_estimate, InitialError, InitialOptions};
+use crate::motion::Twist;
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
 use crate::refine::{
     initial_cf_pose, refine_cf_pose, ConvergenceCriterion, RefineError, RefineOptions, RefineReport, Refiner,
@@ -227,6 +228,70 @@ pub struct EstimateOptions {
     pub diagnostics: DiagnosticsOptions,
     /// Options of the initial estimate (crate::initial).
     pub initial: InitialOptions,
+    /// Which deck model the samples with per-packet times get (crate::motion).
+    pub motion: MotionOptions,
+}
+
+/// Which model a recording's timed samples get.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MotionChoice {
+    /// Decided from the data (see [`MotionOptions`]).
+    #[default]
+    Auto,
+    /// Every sample is one static pose (cflib's model).
+    Static,
+    /// Every space sample with per-packet times gets pose + twist.
+    Moving,
+}
+
+/// Choice of the deck model.
+///
+/// With [`MotionChoice::Auto`] the first refinement round uses the static
+/// model; then every space sample with per-packet times is refitted against
+/// the fixed stations twice, as one static pose and as pose + twist, on the
+/// same packets. With σ̂² the pooled variance of the moving fits, a sample
+/// needs the motion model when `Δχ² = 2(cost_static − cost_moving)/σ̂²`
+/// exceeds `sample_chi2` (default 22.46: the 99.9 % point of χ² with the
+/// twist's 6 degrees of freedom, so a deck at rest is flagged once in a
+/// thousand samples). The recording gets the motion model when more than
+/// `min_fraction` of its timed samples need it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MotionOptions {
+    /// The choice (default: from the data).
+    pub model: MotionChoice,
+    /// Per-sample test threshold on Δχ².
+    pub sample_chi2: f64,
+    /// Fraction of timed samples that must need motion. Default 0.1.
+    pub min_fraction: f64,
+}
+
+impl Default for MotionOptions {
+    fn default() -> Self {
+        MotionOptions { model: MotionChoice::Auto, sample_chi2: 22.46, min_fraction: 0.1 }
+    }
+}
+
+/// What the pipeline decided about motion, and on what evidence.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MotionReport {
+    /// The model the timed space samples got: true = pose + twist.
+    pub moving: bool,
+    /// Whether the choice came from the data (else from the options).
+    pub from_data: bool,
+    /// Space samples with per-packet times (the candidates).
+    pub timed_samples: usize,
+    /// Of those, the ones whose packets the static pose could not explain
+    /// (Δχ² above the threshold); 0 when not tested.
+    pub samples_needing_motion: usize,
+    /// Median Δχ² of the tested samples.
+    pub median_delta_chi2: Option<f64>,
+    /// Samples solved with the motion model.
+    pub moving_samples: usize,
+    /// Median packet-time span of the moving samples, s.
+    pub median_window_s: Option<f64>,
 }
 
 impl Default for EstimateOptions {
@@ -242,6 +307,7 @@ impl Default for EstimateOptions {
             fixed_base_stations: Vec::new(),
             diagnostics: DiagnosticsOptions::default(),
             initial: InitialOptions::default(),
+            motion: MotionOptions::default(),
         }
     }
 }
@@ -400,6 +466,14 @@ pub struct Solution {
     pub diagnostics: Diagnostics,
     /// Timings.
     pub timings: Timings,
+    /// The motion decision.
+    #[serde(default)]
+    pub motion: MotionReport,
+    /// Twist `[ω, v]` (world frame, rad/s and m/s) of every sample solved
+    /// with the motion model, by session index; its `world_from_cf` is the
+    /// pose at the mean time of its packets.
+    #[serde(default)]
+    pub sample_twist: BTreeMap<usize, [f64; 6]>,
 }
 
 impl Solution {
@@ -423,14 +497,22 @@ impl Solution {
         }
         let samples: Vec<ProblemSample> = order
             .iter()
-            .map(|&i| ProblemSample {
-                session_index: i,
-                observations: session.samples[i]
-                    .angles
-                    .iter()
-                    .filter(|(b, _)| !rejected.contains(&(i, **b)) && self.world_from_bs.contains_key(b))
-                    .map(|(b, v)| (*b, *v))
-                    .collect(),
+            .map(|&i| {
+                let keep = |b: BsId| !rejected.contains(&(i, b)) && self.world_from_bs.contains_key(&b);
+                if self.sample_twist.contains_key(&i) {
+                    if let Some(ps) = moving_problem_sample(session, i, keep) {
+                        return ps;
+                    }
+                }
+                ProblemSample::new(
+                    i,
+                    session.samples[i]
+                        .angles
+                        .iter()
+                        .filter(|(b, _)| !rejected.contains(&(i, **b)) && self.world_from_bs.contains_key(b))
+                        .map(|(b, v)| (*b, *v))
+                        .collect(),
+                )
             })
             .collect();
         let ids: Vec<BsId> = self.world_from_bs.keys().copied().collect();
@@ -447,11 +529,55 @@ impl Solution {
     /// `order` (the session indices [`Solution::problem`] returns).
     pub fn raw_state(&self, order: &[usize]) -> State {
         let al = self.alignment;
-        State {
-            world_from_bs: self.world_from_bs.values().map(|p| al.raw_pose(p)).collect(),
-            world_from_cf: order.iter().map(|i| al.raw_pose(&self.world_from_cf[i])).collect(),
+        let mut st = State::new(
+            self.world_from_bs.values().map(|p| al.raw_pose(p)).collect(),
+            order.iter().map(|i| al.raw_pose(&self.world_from_cf[i])).collect(),
+        );
+        for (j, i) in order.iter().enumerate() {
+            if let Some(t) = self.sample_twist.get(i) {
+                st.twist[j] = raw_twist(&al, t);
+            }
         }
+        st
     }
+
+    /// Speed of the deck centre of a sample solved with the motion model, m/s.
+    pub fn sample_speed_m_s(&self, session_index: usize) -> Option<f64> {
+        self.sample_twist.get(&session_index).map(|t| (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt())
+    }
+}
+
+/// A twist `[ω, v]` of the raw frame in the world frame of `al`.
+pub fn world_twist(al: &Alignment, t: &Twist) -> [f64; 6] {
+    let r = al.world_from_raw.rotation;
+    let w = r * nalgebra::Vector3::new(t[0], t[1], t[2]);
+    let v = r * nalgebra::Vector3::new(t[3], t[4], t[5]) * al.scale;
+    [w.x, w.y, w.z, v.x, v.y, v.z]
+}
+
+/// Inverse of [`world_twist`].
+pub fn raw_twist(al: &Alignment, t: &[f64; 6]) -> Twist {
+    let r = al.world_from_raw.rotation.inverse();
+    let w = r * nalgebra::Vector3::new(t[0], t[1], t[2]);
+    let v = r * nalgebra::Vector3::new(t[3], t[4], t[5]) / al.scale;
+    Twist::new(w.x, w.y, w.z, v.x, v.y, v.z)
+}
+
+/// Session sample `i` as a moving problem sample: every packet of a station
+/// `keep` accepts, at its own time. None when the sample has no per-packet
+/// times, or they span less than 1 µs (nothing to move over).
+pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) -> bool) -> Option<ProblemSample> {
+    let s = session.samples.get(i)?;
+    let obs: Vec<&crate::types::TimedObservation> = s.observations.iter().filter(|o| keep(o.bs)).collect();
+    let (lo, hi) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), o| (l.min(o.time_s), h.max(o.time_s)));
+    if obs.is_empty() || !(hi - lo >= 1e-6) || !hi.is_finite() {
+        return None;
+    }
+    Some(ProblemSample {
+        session_index: i,
+        observations: obs.iter().map(|o| (o.bs, o.angles)).collect(),
+        times: obs.iter().map(|o| o.time_s).collect(),
+    })
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -524,6 +650,11 @@ pub struct Estimator {
     last_aligned: Option<Vec<Pose>>,
     timings: Timings,
     started: Clock,
+    /// The motion test is still to run (after the first round, [`MotionChoice::Auto`]).
+    motion_pending: bool,
+    motion: MotionReport,
+    /// Per tested session sample: Δχ² of the motion test.
+    motion_delta_chi2: BTreeMap<usize, f64>,
 }
 
 fn loss_of(kind: LossKind, scale: f64) -> RobustLoss {
@@ -648,6 +779,9 @@ impl Estimator {
             last_aligned: None,
             timings: Timings::default(),
             started,
+            motion_pending: false,
+            motion: MotionReport::default(),
+            motion_delta_chi2: BTreeMap::new(),
         })
     }
 
@@ -911,13 +1045,25 @@ impl Estimator {
                 });
                 continue;
             }
-            samples.push(ProblemSample { session_index: i, observations: obs });
+            let moving = (self.options.motion.model == MotionChoice::Moving && s.role == SampleRole::Space)
+                .then(|| {
+                    let stations: BTreeSet<BsId> = obs.iter().map(|(b, _)| *b).collect();
+                    moving_problem_sample(&self.session, i, |b| stations.contains(&b))
+                })
+                .flatten();
+            if s.role == SampleRole::Space && !s.observations.is_empty() {
+                self.motion.timed_samples += 1;
+            }
+            samples.push(moving.unwrap_or_else(|| ProblemSample::new(i, obs)));
             // the origin (gauge, problem sample 0) is held at its guess pose
             poses.push(pose);
         }
         let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
         let ids: Vec<BsId> = seen.iter().copied().collect();
         self.unestimated = unestimated.into_iter().collect();
+        self.motion.from_data = self.options.motion.model == MotionChoice::Auto;
+        self.motion.moving = self.options.motion.model == MotionChoice::Moving;
+        self.motion_pending = self.motion.from_data && self.motion.timed_samples > 0;
         let mut problem = Problem::new(self.session.deck, &ids, &samples)?;
         for b in &self.options.fixed_base_stations {
             problem.fix_base_station(*b);
@@ -927,7 +1073,7 @@ impl Estimator {
                 problem.set_sample_weight(j, self.options.reference_sample_weight);
             }
         }
-        let state = State { world_from_bs: ids.iter().map(|b| guess.world_from_bs[b]).collect(), world_from_cf: poses };
+        let state = State::new(ids.iter().map(|b| guess.world_from_bs[b]).collect(), poses);
         let mut res = problem.residuals(&state);
         let sigma = robust_sigma(&mut res);
         self.sigma = Some(sigma);
@@ -987,6 +1133,13 @@ impl Estimator {
             self.phase = Phase::Align;
             return Ok(());
         }
+        if self.motion_pending {
+            self.motion_pending = false;
+            if self.motion_test()? {
+                return Ok(());
+            }
+        }
+        let r = self.refiner.as_mut().ok_or(EstimateError::NotFinished)?;
         if self.final_round {
             if self.options.reference_sample_weight_auto && self.weight_rounds < 4 {
                 if let Some(w) = reference_weight_estimate(r.problem(), r.state(), &self.session) {
@@ -1132,29 +1285,47 @@ impl Estimator {
         let mut weights = Vec::new();
         let mut samples = Vec::new();
         let mut poses = Vec::new();
+        let mut twists = Vec::new();
         for j in 0..problem.sample_count() {
             let si = problem.sample_session_indices()[j];
-            let mut obs: Vec<_> = problem
-                .observations_of(j)
-                .filter(|(b, _)| !removed.contains(&(j, *b)))
-                .map(|(b, a)| (problem.bs_ids()[b], crate::types::BsVectors(*a)))
-                .collect();
-            obs.extend(readd_obs.remove(&j).unwrap_or_default());
+            let mut ps = problem.problem_sample(j);
+            let keep: Vec<bool> = problem.observations_of(j).map(|(b, _)| !removed.contains(&(j, b))).collect();
+            let mut n = 0;
+            ps.observations.retain(|_| {
+                n += 1;
+                keep[n - 1]
+            });
+            if !ps.times.is_empty() {
+                let mut n = 0;
+                ps.times.retain(|_| {
+                    n += 1;
+                    keep[n - 1]
+                });
+            }
+            let readd = readd_obs.remove(&j).unwrap_or_default();
+            if !readd.is_empty() {
+                // a re-admitted observation has no time here: the sample goes static
+                ps.times.clear();
+                ps.observations.extend(readd);
+            }
+            let stations: BTreeSet<BsId> = ps.observations.iter().map(|(b, _)| *b).collect();
             let mandatory = self.session.samples[si].role != SampleRole::Space;
-            if !mandatory && obs.len() < need {
+            if !mandatory && stations.len() < need {
                 self.rejected.push(RejectedSample {
                     session_index: si,
-                    reason: RejectReason::Outlier { remaining_base_stations: obs.len() },
+                    reason: RejectReason::Outlier { remaining_base_stations: stations.len() },
                 });
                 continue;
             }
-            samples.push(ProblemSample { session_index: si, observations: obs });
+            twists.push(if ps.times.is_empty() { Twist::zeros() } else { state.twist[j] });
+            samples.push(ps);
             poses.push(state.world_from_cf[j]);
             weights.push(problem.sample_weight(j));
         }
         for (si, pose, obs) in readmit {
-            samples.push(ProblemSample { session_index: si, observations: obs });
+            samples.push(ProblemSample::new(si, obs));
             poses.push(pose);
+            twists.push(Twist::zeros());
             weights.push(1.0);
         }
         let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
@@ -1179,7 +1350,7 @@ impl Estimator {
         let mut ro = self.options.refine;
         ro.loss = final_loss;
         self.iterations_before += r.report().iterations;
-        let new_state = State { world_from_bs: bs_poses, world_from_cf: poses };
+        let new_state = State { world_from_bs: bs_poses, world_from_cf: poses, twist: twists };
         // what Refiner::new can refuse, checked while the old refiner still
         // stands (a failed step leaves the estimator as it was)
         if !new_problem.cost(&new_state, &ro.loss).is_finite() {
@@ -1190,6 +1361,111 @@ impl Estimator {
         self.refiner = None;
         self.refiner = Some(Refiner::new(new_problem, new_state, ro)?);
         Ok(())
+    }
+
+    /// The motion test of [`MotionOptions`] on the current (static)
+    /// solution; when the recording moves, the refinement continues with
+    /// the motion model (true).
+    fn motion_test(&mut self) -> Result<bool, EstimateError> {
+        let r = self.refiner.as_ref().ok_or(EstimateError::NotFinished)?;
+        let (problem, state) = (r.problem(), r.state());
+        let deck = self.session.deck;
+        let ids = problem.bs_ids();
+        let raw_bs: BTreeMap<BsId, Pose> = ids.iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
+        struct Tested {
+            j: usize,
+            sample: ProblemSample,
+            static_cost: f64,
+            fit: crate::motion::MovingCfFit,
+            residuals: usize,
+        }
+        let mut tested = Vec::new();
+        for j in 0..problem.sample_count() {
+            let si = problem.sample_session_indices()[j];
+            if self.session.samples[si].role != SampleRole::Space || problem.is_moving(j) {
+                continue;
+            }
+            let stations: BTreeSet<BsId> = problem.observations_of(j).map(|(b, _)| ids[b]).collect();
+            let Some(ps) = moving_problem_sample(&self.session, si, |b| stations.contains(&b)) else { continue };
+            let t_ref = ps.times.iter().sum::<f64>() / ps.times.len() as f64;
+            let timed: Vec<crate::motion::TimedStation> = ps
+                .observations
+                .iter()
+                .zip(&ps.times)
+                .map(|((b, v), t)| crate::motion::TimedStation { world_from_bs: raw_bs[b], tau: t - t_ref, angles: *v })
+                .collect();
+            // both models on the same packets
+            let pairs: Vec<(Pose, crate::types::BsVectors)> =
+                timed.iter().map(|o| (o.world_from_bs, o.angles)).collect();
+            let fs = refine_cf_pose(&pairs, &deck, &state.world_from_cf[j], &RobustLoss::Squared);
+            let fm = crate::motion::refine_moving_cf(&timed, &deck, &fs.world_from_cf, &RobustLoss::Squared);
+            let n = 8 * timed.len();
+            tested.push(Tested {
+                j,
+                sample: ps,
+                static_cost: 0.5 * fs.rms_rad * fs.rms_rad * n as f64,
+                fit: fm,
+                residuals: n,
+            });
+        }
+        if tested.is_empty() {
+            return Ok(false);
+        }
+        let (ss, dof) =
+            tested.iter().fold((0.0, 0usize), |(a, d), t| (a + 2.0 * t.fit.cost, d + t.residuals.saturating_sub(12)));
+        let var = if dof > 0 { ss / dof as f64 } else { 0.0 };
+        let mut chi: Vec<f64> = Vec::with_capacity(tested.len());
+        for t in &tested {
+            let d = if var > 0.0 { 2.0 * (t.static_cost - t.fit.cost).max(0.0) / var } else { 0.0 };
+            chi.push(d);
+            self.motion_delta_chi2.insert(t.sample.session_index, d);
+        }
+        let needed = chi.iter().filter(|d| **d > self.options.motion.sample_chi2).count();
+        self.motion.samples_needing_motion = needed;
+        let mut sorted = chi.clone();
+        sorted.sort_by(|a, b| a.total_cmp(b));
+        self.motion.median_delta_chi2 = sorted.get(sorted.len() / 2).copied();
+        let moving = needed as f64 > self.options.motion.min_fraction * tested.len() as f64;
+        self.motion.moving = moving;
+        if !moving {
+            return Ok(false);
+        }
+        // continue with the motion model, from the local fits
+        let mut samples = Vec::with_capacity(problem.sample_count());
+        let mut poses = Vec::with_capacity(problem.sample_count());
+        let mut twists = Vec::with_capacity(problem.sample_count());
+        let mut next = tested.into_iter().peekable();
+        for j in 0..problem.sample_count() {
+            if next.peek().is_some_and(|t| t.j == j) {
+                let Some(t) = next.next() else { break };
+                samples.push(t.sample);
+                poses.push(t.fit.world_from_cf);
+                twists.push(t.fit.twist);
+            } else {
+                samples.push(problem.problem_sample(j));
+                poses.push(state.world_from_cf[j]);
+                twists.push(state.twist[j]);
+            }
+        }
+        let mut new_problem = Problem::new(deck, ids, &samples)?;
+        for j in 0..problem.sample_count() {
+            new_problem.set_sample_weight(j, problem.sample_weight(j));
+        }
+        for (bi, b) in ids.iter().enumerate() {
+            if problem.is_bs_fixed(bi) {
+                new_problem.fix_base_station(*b);
+            }
+        }
+        let new_state = State { world_from_bs: state.world_from_bs.clone(), world_from_cf: poses, twist: twists };
+        let mut ro = *r.options();
+        ro.max_iterations = self.options.refine.max_iterations;
+        self.iterations_before += r.report().iterations;
+        if !new_problem.cost(&new_state, &ro.loss).is_finite() {
+            return Err(EstimateError::Refine(RefineError::NonFiniteInitialCost));
+        }
+        self.refiner = None;
+        self.refiner = Some(Refiner::new(new_problem, new_state, ro)?);
+        Ok(true)
     }
 
     fn finish(&mut self) -> Result<(), EstimateError> {
@@ -1219,6 +1495,26 @@ impl Estimator {
         if let Some(c) = self.first_cost {
             report.initial_cost = c;
         }
+        let mut sample_twist = BTreeMap::new();
+        let mut spans = Vec::new();
+        for j in 0..problem.sample_count() {
+            if problem.is_moving(j) {
+                let si = problem.sample_session_indices()[j];
+                sample_twist.insert(si, world_twist(&al, &state.twist[j]));
+                spans.push(self.session.samples[si].time_span_s());
+            }
+        }
+        let mut motion = self.motion.clone();
+        motion.moving_samples = sample_twist.len();
+        spans.sort_by(|a, b| a.total_cmp(b));
+        motion.median_window_s = spans.get(spans.len() / 2).copied();
+        let mut diagnostics = diagnostics;
+        for d in diagnostics.samples.iter_mut() {
+            d.speed_m_s =
+                sample_twist.get(&d.session_index).map(|t: &[f64; 6]| (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt());
+            d.motion_delta_chi2 = self.motion_delta_chi2.get(&d.session_index).copied();
+            d.motion_needed = d.motion_delta_chi2.map(|c| c > self.options.motion.sample_chi2);
+        }
         let mut rejected = self.rejected.clone();
         rejected.sort_by_key(|r| r.session_index);
         let mut unest = self.unestimated.clone();
@@ -1236,6 +1532,8 @@ impl Estimator {
             reference_sample_weight: self.reference_weight,
             diagnostics,
             timings: self.timings,
+            motion,
+            sample_twist,
         });
         Ok(())
     }
@@ -1267,7 +1565,7 @@ fn reference_weight_estimate(problem: &Problem, state: &State, session: &Session
         if !seen[s.sample] {
             seen[s.sample] = true;
             if s.sample != 0 {
-                dof[class] += 6;
+                dof[class] += if problem.is_moving(s.sample) { 12 } else { 6 };
             }
         }
     }

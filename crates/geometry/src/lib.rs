@@ -21,6 +21,7 @@ pub mod calibration;
 pub mod initial;
 pub mod ippe;
 pub mod model;
+pub mod motion;
 pub mod sim;
 pub mod single;
 pub mod types;

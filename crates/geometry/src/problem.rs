@@ -26,11 +26,23 @@
 //! so the normal matrix is `[U W; Wᵀ V]` with `U`, `V` block diagonal and
 //! `W` non-zero only for observed (b, c) pairs; crate::refine eliminates
 //! `V` by Schur complement.
+//!
+//! ## Moving samples (crate::motion)
+//! A sample given with per-observation times ([`ProblemSample::times`])
+//! has 12 parameters instead of 6 — its reference pose at the mean packet
+//! time and a twist `[ω, v]` — and every observation is evaluated at the
+//! pose of its own time. Its observations may repeat a station (one per
+//! packet). The sparsity stays the same with 6×12 `W` blocks and a 12×12
+//! `V` block, so the Schur elimination (and the O(samples) iteration) is
+//! unchanged. A weak prior on the twist (crate::motion) enters the cost.
 
 use std::collections::BTreeMap;
 
 use thiserror::Error;
 
+use nalgebra::Vector6;
+
+use crate::motion::{pose_at, prior_scales, Twist};
 use crate::residual::{MeasuredAngles, PairGeometry, RobustLoss};
 use crate::types::{BsId, BsVectors, DeckGeometry, Lh1Angles, Pose, Session};
 
@@ -69,6 +81,17 @@ pub struct ProblemSample {
     pub session_index: usize,
     /// The observations to use, by base-station id.
     pub observations: Vec<(BsId, BsVectors)>,
+    /// Empty: a static sample. Else the time of each observation (s, same
+    /// order as `observations`, which may then repeat a station): a moving
+    /// sample (module docs). Times spanning less than 1 µs count as static.
+    pub times: Vec<f64>,
+}
+
+impl ProblemSample {
+    /// A static sample.
+    pub fn new(session_index: usize, observations: Vec<(BsId, BsVectors)>) -> Self {
+        ProblemSample { session_index, observations, times: Vec::new() }
+    }
 }
 
 /// Parameters of a [`Problem`], in its index order.
@@ -76,8 +99,19 @@ pub struct ProblemSample {
 pub struct State {
     /// `world_from_bs` for problem base station `i` (ids in [`Problem::bs_ids`] order).
     pub world_from_bs: Vec<Pose>,
-    /// `world_from_cf` for problem sample `j`.
+    /// `world_from_cf` for problem sample `j` (a moving sample's at its reference time).
     pub world_from_cf: Vec<Pose>,
+    /// Twist `[ω, v]` of problem sample `j` (world frame, rad/s and m/s;
+    /// crate::motion); zero and unused for static samples.
+    pub twist: Vec<Twist>,
+}
+
+impl State {
+    /// A state with every sample at rest.
+    pub fn new(world_from_bs: Vec<Pose>, world_from_cf: Vec<Pose>) -> Self {
+        let twist = vec![Vector6::zeros(); world_from_cf.len()];
+        State { world_from_bs, world_from_cf, twist }
+    }
 }
 
 /// The assembled least-squares problem (immutable layout, see module docs).
@@ -98,6 +132,12 @@ pub struct Problem {
     pub(crate) cf_fixed: Vec<bool>,
     /// √weight of each sample's residuals (whitening; 1 by default).
     pub(crate) sample_sqrt_weight: Vec<f64>,
+    /// Whether sample `j` is moving (12 parameters, crate::motion).
+    pub(crate) sample_moving: Vec<bool>,
+    /// Observation `o`: time from its sample's reference time, s (0 when static).
+    pub(crate) obs_tau: Vec<f64>,
+    /// Reference time of sample `j` (mean packet time), s; 0 when static.
+    pub(crate) sample_time: Vec<f64>,
 }
 
 impl Problem {
@@ -118,26 +158,43 @@ impl Problem {
         let index_of: BTreeMap<BsId, usize> = ids.iter().enumerate().map(|(i, &b)| (b, i)).collect();
         let mut obs_bs = Vec::new();
         let mut obs_angles = Vec::new();
+        let mut obs_tau = Vec::new();
         let mut sample_obs = Vec::with_capacity(samples.len());
+        let mut sample_moving = Vec::with_capacity(samples.len());
+        let mut sample_time = Vec::with_capacity(samples.len());
         let mut seen = vec![false; ids.len()];
         for s in samples {
             let start = obs_bs.len();
-            let mut these: Vec<(usize, [Lh1Angles; 4])> =
-                s.observations.iter().filter_map(|(b, v)| index_of.get(b).map(|&i| (i, v.0))).collect();
-            these.sort_by_key(|x| x.0);
-            these.dedup_by_key(|x| x.0);
+            let timed = s.times.len() == s.observations.len() && !s.times.is_empty();
+            let mut these: Vec<(usize, f64, [Lh1Angles; 4])> = s
+                .observations
+                .iter()
+                .enumerate()
+                .filter_map(|(n, (b, v))| index_of.get(b).map(|&i| (i, if timed { s.times[n] } else { 0.0 }, v.0)))
+                .collect();
+            // by station, then time (the refinement relies on station order)
+            these.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+            let (lo, hi) = these.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(x.1), h.max(x.1)));
+            let moving = timed && hi - lo >= 1e-6 && lo.is_finite() && hi.is_finite();
+            if !moving {
+                these.dedup_by_key(|x| x.0);
+            }
             if these.is_empty() {
                 return Err(ProblemError::SampleUnobserved { session_index: s.session_index });
             }
-            for (i, a) in these {
+            let t_ref = if moving { these.iter().map(|x| x.1).sum::<f64>() / these.len() as f64 } else { 0.0 };
+            for (i, t, a) in these {
                 if a.iter().any(|x| !x.horizontal.is_finite() || !x.vertical.is_finite()) {
                     return Err(ProblemError::NonFiniteAngle { session_index: s.session_index, bs: ids[i] });
                 }
                 seen[i] = true;
                 obs_bs.push(i);
                 obs_angles.push(a);
+                obs_tau.push(if moving { t - t_ref } else { 0.0 });
             }
             sample_obs.push((start, obs_bs.len()));
+            sample_moving.push(moving);
+            sample_time.push(t_ref);
         }
         if let Some(i) = seen.iter().position(|s| !s) {
             return Err(ProblemError::BaseStationUnobserved(ids[i]));
@@ -157,6 +214,9 @@ impl Problem {
             sample_sqrt_weight: vec![1.0; samples.len()],
             obs_trig,
             cf_fixed,
+            sample_moving,
+            obs_tau,
+            sample_time,
         })
     }
 
@@ -172,10 +232,7 @@ impl Problem {
                 .get(i)
                 .ok_or(ProblemError::SampleIndexOutOfRange { index: i, len: session.samples.len() })?;
             ids.extend(s.angles.keys().copied());
-            samples.push(ProblemSample {
-                session_index: i,
-                observations: s.angles.iter().map(|(&b, v)| (b, *v)).collect(),
-            });
+            samples.push(ProblemSample::new(i, s.angles.iter().map(|(&b, v)| (b, *v)).collect()));
         }
         let ids: Vec<BsId> = ids.into_iter().collect();
         Problem::new(session.deck, &ids, &samples)
@@ -204,6 +261,38 @@ impl Problem {
     /// Number of (sample, bs) observations.
     pub fn observation_count(&self) -> usize {
         self.obs_bs.len()
+    }
+
+    /// Whether problem sample `j` is moving (12 parameters, module docs).
+    pub fn is_moving(&self, j: usize) -> bool {
+        self.sample_moving.get(j).copied().unwrap_or(false)
+    }
+
+    /// Number of moving samples.
+    pub fn moving_count(&self) -> usize {
+        self.sample_moving.iter().filter(|m| **m).count()
+    }
+
+    /// Reference time of problem sample `j` (mean packet time, s; 0 when static).
+    pub fn sample_time(&self, j: usize) -> f64 {
+        self.sample_time.get(j).copied().unwrap_or(0.0)
+    }
+
+    /// Problem sample `j` as a [`ProblemSample`] (bs ids, times of a moving sample).
+    pub fn problem_sample(&self, j: usize) -> ProblemSample {
+        let (a, b) = self.sample_obs.get(j).copied().unwrap_or((0, 0));
+        let observations = (a..b).map(|o| (self.bs_ids[self.obs_bs[o]], BsVectors(self.obs_angles[o]))).collect();
+        let times = if self.is_moving(j) {
+            (a..b).map(|o| self.sample_time[j] + self.obs_tau[o]).collect()
+        } else {
+            Vec::new()
+        };
+        ProblemSample { session_index: self.sample_session_index[j], observations, times }
+    }
+
+    /// Time of observation `o` from its sample's reference time, s.
+    pub fn observation_tau(&self, o: usize) -> f64 {
+        self.obs_tau.get(o).copied().unwrap_or(0.0)
     }
 
     /// Observations of problem sample `j`: `(bs index, angles)`.
@@ -257,14 +346,20 @@ impl Problem {
         8 * self.obs_bs.len()
     }
 
-    /// Number of free parameters.
+    /// Number of free parameters (a moving sample's twist counts 6 more).
     pub fn parameter_count(&self) -> usize {
-        6 * (self.bs_fixed.iter().filter(|f| !**f).count() + self.cf_fixed.iter().filter(|f| !**f).count())
+        let moving_free = self.sample_moving.iter().zip(&self.cf_fixed).filter(|(m, f)| **m && !**f).count();
+        6 * (self.bs_fixed.iter().filter(|f| !**f).count()
+            + self.cf_fixed.iter().filter(|f| !**f).count()
+            + moving_free)
     }
 
     /// Check that a state fits this problem.
     pub fn check_state(&self, state: &State) -> Result<(), ProblemError> {
-        if state.world_from_bs.len() != self.bs_ids.len() || state.world_from_cf.len() != self.sample_obs.len() {
+        if state.world_from_bs.len() != self.bs_ids.len()
+            || state.world_from_cf.len() != self.sample_obs.len()
+            || state.twist.len() != self.sample_obs.len()
+        {
             return Err(ProblemError::StateMismatch {
                 need_bs: self.bs_ids.len(),
                 need_cf: self.sample_obs.len(),
@@ -278,7 +373,12 @@ impl Problem {
     /// The 8 whitened residuals `√w·[h₀, v₀, …, h₃, v₃]` of observation `o`.
     #[inline]
     pub(crate) fn observation_residuals(&self, state: &State, sample: usize, o: usize) -> [f64; 8] {
-        let pg = PairGeometry::new(&state.world_from_bs[self.obs_bs[o]], &state.world_from_cf[sample]);
+        let cf = if self.sample_moving[sample] {
+            pose_at(&state.world_from_cf[sample], &state.twist[sample], self.obs_tau[o])
+        } else {
+            state.world_from_cf[sample]
+        };
+        let pg = PairGeometry::new(&state.world_from_bs[self.obs_bs[o]], &cf);
         let sw = self.sample_sqrt_weight[sample];
         let mut out = [0.0; 8];
         for k in 0..4 {
@@ -298,8 +398,18 @@ impl Problem {
                     cost += loss.rho(r);
                 }
             }
+            if self.sample_moving[j] {
+                cost += self.prior_cost(state, j);
+            }
         }
         cost
+    }
+
+    /// The twist prior's cost of a moving sample (crate::motion; never robust).
+    #[inline]
+    pub(crate) fn prior_cost(&self, state: &State, j: usize) -> f64 {
+        let sc = prior_scales();
+        (0..6).map(|i| 0.5 * (sc[i] * state.twist[j][i]).powi(2)).sum()
     }
 
     /// Every (whitened) residual in layout order (sample, bs ascending, sensor, h/v).

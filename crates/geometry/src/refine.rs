@@ -14,6 +14,9 @@
 //! S = (U + λD_U) − Σ_c W_c (V_c + λD_c)⁻¹ W_cᵀ,   S δ_bs = g_bs − Σ_c W_c (V_c + λD_c)⁻¹ g_c
 //! δ_cf(c) = (V_c + λD_c)⁻¹ (g_c − W_cᵀ δ_bs)
 //! ```
+//! A moving sample (crate::motion) has a 12×12 `V_c` and 6×12 `W` blocks
+//! (summed over its packets of the same station, so each station appears
+//! once in the elimination); the formulas are the same.
 //! Cost per iteration: O(Σ_c k_c²) for samples seeing k_c stations plus a
 //! dense Cholesky of the (6·N_free_bs)² matrix `S`. The step is applied with
 //! the pose ⊞ of crate::so3 (left rotation perturbation, `[ω, ν]`).
@@ -45,6 +48,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::model::ray_of_lh1;
+use crate::motion::{self, Matrix12, ObservationMotion, Vector12};
 use crate::problem::{Problem, ProblemError, State};
 use crate::residual::{PairGeometry, RobustLoss};
 use crate::so3;
@@ -201,7 +205,20 @@ struct NormalEquations {
     delta_cf: Vec<Vector6<f64>>,
     scratch_wv: Vec<Matrix6<f64>>,
     cost: f64,
+    /// Moving sample `j` → its index `m` in the `m…` arrays.
+    motion_index: Vec<Option<usize>>,
+    mv: Vec<Matrix12>,
+    mg: Vec<Vector12>,
+    mv_inv: Vec<Matrix12>,
+    mdelta: Vec<Vector12>,
+    /// Per moving sample, its range of `(station index, W)` entries (one per station).
+    mw_range: Vec<(usize, usize)>,
+    mw_bs: Vec<usize>,
+    mw: Vec<Matrix6x12>,
+    scratch_mwv: Vec<Matrix6x12>,
 }
+
+type Matrix6x12 = nalgebra::SMatrix<f64, 6, 12>;
 
 impl NormalEquations {
     fn new(problem: &Problem) -> Self {
@@ -221,7 +238,32 @@ impl NormalEquations {
         let nb = problem.bs_ids.len();
         let ns = problem.sample_count();
         let no = problem.observation_count();
+        let mut motion_index = vec![None; ns];
+        let mut mw_range = Vec::new();
+        let mut mw_bs = Vec::new();
+        for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
+            if problem.sample_moving[j] {
+                motion_index[j] = Some(mw_range.len());
+                let start = mw_bs.len();
+                for o in a..b {
+                    if mw_bs.len() == start || *mw_bs.last().unwrap_or(&usize::MAX) != problem.obs_bs[o] {
+                        mw_bs.push(problem.obs_bs[o]);
+                    }
+                }
+                mw_range.push((start, mw_bs.len()));
+            }
+        }
+        let nm = mw_range.len();
         NormalEquations {
+            motion_index,
+            mv: vec![Matrix12::zeros(); nm],
+            mg: vec![Vector12::zeros(); nm],
+            mv_inv: vec![Matrix12::zeros(); nm],
+            mdelta: vec![Vector12::zeros(); nm],
+            mw: vec![Matrix6x12::zeros(); mw_bs.len()],
+            mw_range,
+            mw_bs,
+            scratch_mwv: Vec::with_capacity(16),
             bs_free,
             n_free_bs: n,
             u: vec![Matrix6::zeros(); nb],
@@ -268,6 +310,10 @@ impl NormalEquations {
         }
         let mut cost = 0.0;
         for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
+            if let Some(m) = self.motion_index[j] {
+                cost += self.linearize_moving(problem, state, loss, j, m);
+                continue;
+            }
             let cf_free = !problem.cf_fixed[j];
             let sw = problem.sample_sqrt_weight[j];
             let mut v = Matrix6::zeros();
@@ -351,6 +397,126 @@ impl NormalEquations {
         self.cost = cost;
     }
 
+    /// The blocks of moving sample `j` (motion index `m`) from the dense
+    /// 2×6 / 2×12 sensor Jacobians (crate::motion); returns its cost.
+    fn linearize_moving(&mut self, problem: &Problem, state: &State, loss: &RobustLoss, j: usize, m: usize) -> f64 {
+        let (a, b) = problem.sample_obs[j];
+        let cf_free = !problem.cf_fixed[j];
+        let sw = problem.sample_sqrt_weight[j];
+        let (wa, wb) = self.mw_range[m];
+        for w in &mut self.mw[wa..wb] {
+            *w = Matrix6x12::zeros();
+        }
+        let mut v = Matrix12::zeros();
+        let mut g = Vector12::zeros();
+        let mut cost = 0.0;
+        let mut wi = wa;
+        for o in a..b {
+            let bi = problem.obs_bs[o];
+            while self.mw_bs[wi] != bi {
+                wi += 1;
+            }
+            let bs_free = !problem.bs_fixed[bi];
+            let om = ObservationMotion::new(&state.world_from_cf[j], &state.twist[j], problem.obs_tau[o]);
+            let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
+            let mut u = Matrix6::zeros();
+            let mut gb = Vector6::zeros();
+            let mut w = Matrix6x12::zeros();
+            for k in 0..4 {
+                let sr = om.sensor_in(&pg, &problem.deck.sensors[k], &problem.obs_trig[o][k]);
+                for row in 0..2 {
+                    let r = sr.residual[row] * sw;
+                    cost += loss.rho(r);
+                    let wt = loss.weight(r);
+                    let jm = sr.d_r_d_motion.row(row).transpose() * sw;
+                    let jb = sr.d_r_d_bs.row(row).transpose() * sw;
+                    if cf_free {
+                        v.ger(wt, &jm, &jm, 1.0);
+                        g -= jm * (wt * r);
+                    }
+                    if bs_free {
+                        u.ger(wt, &jb, &jb, 1.0);
+                        gb -= jb * (wt * r);
+                        if cf_free {
+                            w.ger(wt, &jb, &jm, 1.0);
+                        }
+                    }
+                }
+            }
+            if bs_free {
+                self.u[bi] += u;
+                self.g_bs[bi] += gb;
+                self.mw[wi] += w;
+            }
+            self.w[o] = Matrix6::zeros();
+        }
+        if cf_free {
+            let sc = motion::prior_scales();
+            for i in 0..6 {
+                v[(6 + i, 6 + i)] += sc[i] * sc[i];
+                g[6 + i] -= sc[i] * sc[i] * state.twist[j][i];
+            }
+        }
+        cost += problem.prior_cost(state, j);
+        self.mv[m] = v;
+        self.mg[m] = g;
+        cost
+    }
+
+    /// Schur elimination of moving sample `j` (motion index `m`) into `S`
+    /// and the reduced right-hand side; None if its block is not positive definite.
+    fn eliminate_moving(&mut self, lambda: f64, m: usize) -> Option<()> {
+        let mut vd = self.mv[m];
+        for d in 0..12 {
+            vd[(d, d)] += lambda * damping_diag(self.mv[m][(d, d)]);
+        }
+        let v_inv = vd.cholesky()?.inverse();
+        self.mv_inv[m] = v_inv;
+        if self.n_free_bs == 0 {
+            return Some(());
+        }
+        let (wa, wb) = self.mw_range[m];
+        self.scratch_mwv.clear();
+        for i in wa..wb {
+            self.scratch_mwv.push(self.mw[i] * v_inv);
+        }
+        let g = self.mg[m];
+        for i1 in wa..wb {
+            let Some(f1) = self.bs_free[self.mw_bs[i1]] else { continue };
+            let wv1 = self.scratch_mwv[i1 - wa];
+            {
+                let mut r = self.rhs.fixed_rows_mut::<6>(6 * f1);
+                r -= wv1 * g;
+            }
+            // one entry per station, ascending: the lower block triangle
+            for i2 in i1..wb {
+                let Some(f2) = self.bs_free[self.mw_bs[i2]] else { continue };
+                let prod = self.scratch_mwv[i2 - wa] * self.mw[i1].transpose();
+                let mut blk = self.s.fixed_view_mut::<6, 6>(6 * f2, 6 * f1);
+                blk -= prod;
+            }
+        }
+        Some(())
+    }
+
+    /// Back-substitution of moving sample `m`: its step and predicted decrease.
+    fn back_substitute_moving(&mut self, lambda: f64, m: usize) -> f64 {
+        let (wa, wb) = self.mw_range[m];
+        let mut rhs = self.mg[m];
+        for i in wa..wb {
+            if let Some(f) = self.bs_free[self.mw_bs[i]] {
+                rhs -= self.mw[i].transpose() * self.delta_bs.fixed_rows::<6>(6 * f);
+            }
+        }
+        let d = self.mv_inv[m] * rhs;
+        let mut ld = Vector12::zeros();
+        for k in 0..12 {
+            ld[k] = lambda * damping_diag(self.mv[m][(k, k)]) * d[k];
+        }
+        self.mdelta[m] = d;
+        0.5 * d.dot(&(self.mg[m] + ld))
+    }
+
     /// Solve the damped system for δ. Returns the predicted cost decrease,
     /// or None if a block or S is not positive definite.
     fn solve(&mut self, problem: &Problem, lambda: f64) -> Option<f64> {
@@ -369,6 +535,10 @@ impl NormalEquations {
         }
         for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
             if problem.cf_fixed[j] {
+                continue;
+            }
+            if let Some(m) = self.motion_index[j] {
+                self.eliminate_moving(lambda, m)?;
                 continue;
             }
             let mut vd = self.v[j];
@@ -420,6 +590,13 @@ impl NormalEquations {
         for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
             if problem.cf_fixed[j] {
                 self.delta_cf[j] = Vector6::zeros();
+                if let Some(m) = self.motion_index[j] {
+                    self.mdelta[m] = Vector12::zeros();
+                }
+                continue;
+            }
+            if let Some(m) = self.motion_index[j] {
+                predicted += self.back_substitute_moving(lambda, m);
                 continue;
             }
             let mut rhs = self.g_cf[j];
@@ -456,6 +633,18 @@ impl NormalEquations {
             };
         }
         for j in 0..problem.sample_count() {
+            out.twist[j] = state.twist[j];
+            if let (Some(m), false) = (self.motion_index[j], problem.cf_fixed[j]) {
+                let d = &self.mdelta[m];
+                // the twist's step counts by its effect over a 10 ms lever
+                let dm = (0..6).map(|i| d[i].abs()).fold(0.0, f64::max);
+                let dt = (6..12).map(|i| d[i].abs()).fold(0.0, f64::max);
+                step_max = step_max.max(dm).max(0.01 * dt);
+                let (p, t) = motion::oplus(&state.world_from_cf[j], &state.twist[j], d);
+                out.world_from_cf[j] = p;
+                out.twist[j] = t;
+                continue;
+            }
             out.world_from_cf[j] = if problem.cf_fixed[j] {
                 state.world_from_cf[j]
             } else {
@@ -895,6 +1084,18 @@ fn covariance_from_s(
     for &j in &sel {
         let (a, b) = problem.sample_obs[j];
         let mut bc = DMatrix::zeros(6 * nf, 6);
+        if let Some(m) = ne.motion_index[j] {
+            // the pose part of the 12-vector: its marginal is the leading 6×6
+            let (wa, wb) = ne.mw_range[m];
+            for i in wa..wb {
+                if let Some(f) = ne.bs_free[ne.mw_bs[i]] {
+                    let wv = ne.mw[i] * ne.mv_inv[m];
+                    bc.fixed_view_mut::<6, 6>(6 * f, 0).copy_from(&wv.fixed_view::<6, 6>(0, 0));
+                }
+            }
+            cross.push(bc);
+            continue;
+        }
         for o in a..b {
             if let Some(f) = ne.bs_free[problem.obs_bs[o]] {
                 bc.fixed_view_mut::<6, 6>(6 * f, 0).copy_from(&(ne.w[o] * ne.v_inv[j]));
@@ -911,7 +1112,10 @@ fn covariance_from_s(
             let cb2 = nf + y;
             let mut blk = cross[x].transpose() * &s_inv * &cross[y];
             if j == j2 {
-                let vi = ne.v_inv[j];
+                let vi: Matrix6<f64> = match ne.motion_index[j] {
+                    Some(m) => ne.mv_inv[m].fixed_view::<6, 6>(0, 0).into_owned(),
+                    None => ne.v_inv[j],
+                };
                 for r in 0..6 {
                     for c in 0..6 {
                         blk[(r, c)] += vi[(r, c)];
@@ -1156,6 +1360,7 @@ mod tests {
                 .enumerate()
                 .map(|(i, &s)| perturb(&sim.true_world_from_cf[s], i + 10))
                 .collect(),
+            twist: vec![Vector6::zeros(); indices.len()],
         };
         for loss in [RobustLoss::Squared, RobustLoss::Huber { scale_rad: 2e-3 }] {
             if let RobustLoss::Huber { scale_rad } = loss {

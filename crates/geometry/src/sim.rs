@@ -538,7 +538,7 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
         let mut draws = Draws { rng: &mut rng, outliers: &mut orng };
         let angles =
             measure(&scene, &ref_config, &pose, ref_scale, None, &mut draws, &mut outlier_blocks, samples.len());
-        samples.push(Sample { role, angles, time_s: None });
+        samples.push(Sample { role, angles, time_s: None, observations: Vec::new() });
         truth.push(pose);
     }
 
@@ -592,7 +592,7 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
                 continue;
             }
             outlier_blocks.extend(local_outliers);
-            samples.push(Sample { role, angles, time_s: None });
+            samples.push(Sample { role, angles, time_s: None, observations: Vec::new() });
             truth.push(pose);
             made += 1;
         }
@@ -822,4 +822,201 @@ pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Pose> {
     let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let t = cb - rot * ca;
     Some(Pose::from_parts(Translation3::from(t), rot))
+}
+
+/// A capture of a moving deck (see [`simulate_moving`]).
+///
+/// The deck follows a smooth closed curve through the volume (a Lissajous
+/// figure: every axis a sinusoid of its own frequency, so the path turns
+/// continually), scaled so that its mean speed is `speed_m_s`, while it
+/// yaws and tilts sinusoidally. Every base station reports one full
+/// rotation at its own rate (`sweep_rate_hz` × (1 ± `rate_spread`)) and
+/// phase, as LH2 stations do; a report exists when the station sees the
+/// deck at that instant (visibility and dropout as for static samples) and
+/// carries the LH2-domain noise of [`SceneConfig::noise`]. The reports are
+/// in time order, as the firmware streams them, and are grouped into
+/// samples by the time-window rule of the formats crate (a window starts at
+/// a packet and takes every packet up to `window_s` after it; a sample
+/// needs `min_bs` stations).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MotionConfig {
+    /// Mean speed of the deck centre, m/s.
+    pub speed_m_s: f64,
+    /// Amplitude of the yaw oscillation, rad (its rate follows the path's).
+    pub yaw_amplitude: f64,
+    /// Length of the capture, s.
+    pub duration_s: f64,
+    /// Nominal rotation rate of a base station, Hz (LH2: ≈ 50).
+    pub sweep_rate_hz: f64,
+    /// Relative spread of the stations' rates (each draws from ±this).
+    pub rate_spread: f64,
+    /// Grouping window, s.
+    pub window_s: f64,
+    /// Minimum number of stations in a sample.
+    pub min_bs: usize,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        MotionConfig {
+            speed_m_s: 0.5,
+            yaw_amplitude: 1.0,
+            duration_s: 20.0,
+            sweep_rate_hz: 50.0,
+            rate_spread: 0.02,
+            window_s: 0.010,
+            min_bs: 2,
+        }
+    }
+}
+
+/// A simulated moving capture: the session (static reference samples first,
+/// then the grouped moving samples), its truth, and the packet stream.
+#[derive(Clone, Debug)]
+pub struct MovingSimulation {
+    /// Session and truth; `true_world_from_cf` of a moving sample is the
+    /// pose at its reference time (the mean of its packet times).
+    pub sim: SimulatedSession,
+    /// Every report in time order (what a stream log holds).
+    pub packets: Vec<crate::types::TimedObservation>,
+    /// True twist `[ω, v]` (world frame) of each sample at its reference
+    /// time; zero for the static reference samples.
+    pub true_twist: Vec<crate::motion::Twist>,
+}
+
+/// The deck's trajectory of a [`MotionConfig`] in `config`'s volume.
+#[derive(Clone, Debug)]
+pub struct Trajectory {
+    center: Vector3<f64>,
+    amplitude: Vector3<f64>,
+    freq: Vector3<f64>,
+    phase: Vector3<f64>,
+    yaw_amplitude: f64,
+    tilt: f64,
+}
+
+impl Trajectory {
+    /// A path through the middle 70 % of the volume with mean speed `speed`.
+    pub fn new(config: &SceneConfig, motion: &MotionConfig) -> Self {
+        let lo = Vector3::from(config.volume_min);
+        let hi = Vector3::from(config.volume_max);
+        let center = (lo + hi) * 0.5 + Vector3::new(0.0, 0.0, 0.0);
+        let amplitude = (hi - lo) * 0.35;
+        // relative frequencies of a non-repeating figure, scaled to the speed
+        let rel = Vector3::new(1.0, 1.37, 0.61);
+        let phase = Vector3::new(0.0, 0.9, 2.1);
+        let mut t = Trajectory {
+            center,
+            amplitude,
+            freq: rel,
+            phase,
+            yaw_amplitude: motion.yaw_amplitude,
+            tilt: config.max_tilt.min(0.3),
+        };
+        // mean speed of the unscaled figure over a long span, then rescale
+        let n = 2000;
+        let span = 200.0;
+        let mean: f64 = (0..n).map(|k| t.velocity(span * k as f64 / n as f64).norm()).sum::<f64>() / n as f64;
+        if mean > 0.0 {
+            t.freq *= motion.speed_m_s / mean;
+        }
+        t
+    }
+
+    /// Position of the deck centre at time `t`, world, m.
+    pub fn position(&self, t: f64) -> Vector3<f64> {
+        self.center + Vector3::from_fn(|i, _| self.amplitude[i] * (self.freq[i] * t + self.phase[i]).sin())
+    }
+
+    /// Velocity at `t`, m/s.
+    pub fn velocity(&self, t: f64) -> Vector3<f64> {
+        Vector3::from_fn(|i, _| self.amplitude[i] * self.freq[i] * (self.freq[i] * t + self.phase[i]).cos())
+    }
+
+    /// `world_from_cf` at `t`.
+    pub fn pose(&self, t: f64) -> Pose {
+        let w = self.freq.x;
+        let yaw = self.yaw_amplitude * (0.7 * w * t).sin();
+        let roll = self.tilt * (1.3 * w * t + 0.4).sin();
+        let pitch = self.tilt * (0.9 * w * t + 1.1).sin();
+        Pose::from_parts(Translation3::from(self.position(t)), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
+    }
+
+    /// Twist `[ω, v]` at `t` (world frame; ω by a central difference).
+    pub fn twist(&self, t: f64) -> crate::motion::Twist {
+        let h = 1e-5;
+        let r = self.pose(t + h).rotation * self.pose(t - h).rotation.inverse();
+        let w = r.scaled_axis() / (2.0 * h);
+        let v = self.velocity(t);
+        crate::motion::Twist::new(w.x, w.y, w.z, v.x, v.y, v.z)
+    }
+}
+
+/// Simulate a moving capture (see [`MotionConfig`]): the reference samples
+/// of `config` (static, averaged over `reference_averaging` packets), then
+/// `motion.duration_s` of streamed reports grouped into space samples.
+/// `config.space_samples` and `verification_samples` are not used.
+pub fn simulate_moving(config: &SceneConfig, motion: &MotionConfig) -> MovingSimulation {
+    let refs = SceneConfig { space_samples: 0, verification_samples: 0, ..config.clone() };
+    let mut sim = simulate(&refs);
+    let mut true_twist = vec![crate::motion::Twist::zeros(); sim.session.samples.len()];
+    let traj = Trajectory::new(config, motion);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    rng.set_stream(2);
+    // every station's report times: own rate and phase
+    let mut packets = Vec::new();
+    let noise = config.noise;
+    let ids: Vec<BsId> = sim.scene.world_from_bs.keys().copied().collect();
+    let mut schedule: Vec<(f64, BsId)> = Vec::new();
+    for &b in &ids {
+        let rate = motion.sweep_rate_hz * (1.0 + rng.random_range(-1.0..=1.0) * motion.rate_spread);
+        let period = 1.0 / rate.max(1e-3);
+        let mut t = rng.random_range(0.0..period);
+        while t < motion.duration_s {
+            schedule.push((t, b));
+            t += period;
+        }
+    }
+    schedule.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    for (t, b) in schedule {
+        let pose = traj.pose(t);
+        let bs = &sim.scene.world_from_bs[&b];
+        if !sim.scene.is_visible(bs, &pose) {
+            continue;
+        }
+        if config.dropout > 0.0 && rng.random_bool(config.dropout.clamp(0.0, 1.0)) {
+            continue;
+        }
+        let exact = angles_of(&sim.scene.deck, &(bs.inverse() * pose));
+        let angles = BsVectors(exact.0.map(|a| add_noise(&a, &noise, &mut rng)));
+        packets.push(crate::types::TimedObservation { bs: b, time_s: t, angles });
+    }
+    // the time-window rule (formats::grouping::group_by_time, keep last)
+    let mut start = 0;
+    while start < packets.len() {
+        let t0 = packets[start].time_s;
+        let mut end = start;
+        while end < packets.len() && packets[end].time_s - t0 <= motion.window_s {
+            end += 1;
+        }
+        let obs = &packets[start..end];
+        let mut angles = BTreeMap::new();
+        for o in obs {
+            angles.insert(o.bs, o.angles);
+        }
+        if angles.len() >= motion.min_bs.max(1) {
+            let t_ref = obs.iter().map(|o| o.time_s).sum::<f64>() / obs.len() as f64;
+            sim.session.samples.push(Sample {
+                role: SampleRole::Space,
+                angles,
+                time_s: Some(t0),
+                observations: obs.to_vec(),
+            });
+            sim.true_world_from_cf.push(traj.pose(t_ref));
+            true_twist.push(traj.twist(t_ref));
+        }
+        start = end;
+    }
+    MovingSimulation { sim, packets, true_twist }
 }

@@ -49,8 +49,26 @@ pub enum SampleRole {
     Verification,
 }
 
+/// One angle packet of a sample with the time it was measured: the four
+/// sensors' calibrated LH1 angles from base station `bs` at `time_s`
+/// (seconds, the same clock as [`Sample::time_s`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TimedObservation {
+    /// Base-station id.
+    pub bs: BsId,
+    /// Measurement (or receive) time, s.
+    pub time_s: f64,
+    /// Calibrated angles of the four sensors.
+    pub angles: BsVectors,
+}
+
 /// One physical position of the deck: per base station, the four sensors'
 /// calibrated LH1 angles.
+///
+/// A sample grouped from a stream of a moving deck also keeps every packet
+/// it was made of with its own time ([`Sample::observations`]); the motion
+/// model of the estimator (crate::motion) uses them. `angles` stays the
+/// one-pose-per-sample view (one packet per station) everything else reads.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
     /// What the sample is for.
@@ -60,6 +78,30 @@ pub struct Sample {
     /// Receive time of the first packet of the sample, seconds, when known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time_s: Option<f64>,
+    /// Every packet of the sample in time order, repeated stations
+    /// included; empty when the times are unknown (cflib session files,
+    /// averaged static samples).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub observations: Vec<TimedObservation>,
+}
+
+impl Sample {
+    /// A sample without per-packet times.
+    pub fn new(role: SampleRole, angles: BTreeMap<BsId, BsVectors>, time_s: Option<f64>) -> Self {
+        Sample { role, angles, time_s, observations: Vec::new() }
+    }
+
+    /// Spread of the packet times (last − first), s; 0 without times.
+    pub fn time_span_s(&self) -> f64 {
+        let mut it = self.observations.iter().map(|o| o.time_s);
+        match it.next() {
+            None => 0.0,
+            Some(t0) => {
+                let (lo, hi) = it.fold((t0, t0), |(lo, hi), t| (lo.min(t), hi.max(t)));
+                hi - lo
+            }
+        }
+    }
 }
 
 /// Positions of the four sensors on the deck, in the cf frame, metres.

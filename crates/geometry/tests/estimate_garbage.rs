@@ -37,7 +37,7 @@ fn random_sessions_do_not_panic() {
                     }
                     angles.insert(b, BsVectors(a));
                 }
-                Sample { role, angles, time_s: None }
+                Sample { role, angles, time_s: None, observations: Vec::new() }
             })
             .collect();
         let session = Session { deck: DeckGeometry::default(), samples };

@@ -60,7 +60,7 @@ fn session(seed: u64, n_bs: usize, n_space: usize, sigma: f64, outlier_rate: f64
             }
             map.insert(*b, v);
         }
-        samples.push(Sample { role, angles: map, time_s: None });
+        samples.push(Sample { role, angles: map, time_s: None, observations: Vec::new() });
         true_world_from_cf.push(cf);
     };
     let yaw = |y: f64, p: Vector3<f64>| {

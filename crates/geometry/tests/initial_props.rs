@@ -38,7 +38,10 @@ fn session() -> impl Strategy<Value = Session> {
     prop::collection::vec((role(), prop::collection::btree_map(0u8..16, bs_vectors(), 0..5)), 0..12).prop_map(|v| {
         Session {
             deck: DeckGeometry::default(),
-            samples: v.into_iter().map(|(role, angles)| Sample { role, angles, time_s: None }).collect(),
+            samples: v
+                .into_iter()
+                .map(|(role, angles)| Sample { role, angles, time_s: None, observations: Vec::new() })
+                .collect(),
         }
     })
 }
@@ -93,7 +96,12 @@ proptest! {
 fn empty_maps_are_fine() {
     let s = Session {
         deck: DeckGeometry::default(),
-        samples: vec![Sample { role: SampleRole::Origin, angles: BTreeMap::new(), time_s: None }],
+        samples: vec![Sample {
+            role: SampleRole::Origin,
+            angles: BTreeMap::new(),
+            time_s: None,
+            observations: Vec::new(),
+        }],
     };
     assert!(initial_estimate(&s, &InitialOptions::default()).is_err());
 }

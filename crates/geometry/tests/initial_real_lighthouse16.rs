@@ -144,7 +144,7 @@ fn real_sixteen_station_recording() {
                 )
             })
             .collect();
-        samples.push(Sample { role, angles, time_s: None });
+        samples.push(Sample { role, angles, time_s: None, observations: Vec::new() });
     }
     // 18 ms matching: a group opens at its first packet; a later packet of
     // the same station overwrites; a packet after the window (or earlier
@@ -158,6 +158,7 @@ fn real_sixteen_station_recording() {
                     role: SampleRole::Space,
                     angles: std::mem::take(&mut group),
                     time_s: Some(start),
+                    observations: Vec::new(),
                 });
             }
             group.clear();
@@ -166,7 +167,7 @@ fn real_sixteen_station_recording() {
         group.insert(bs, calibrate(bs, &raw));
     }
     if group.len() >= 2 {
-        samples.push(Sample { role: SampleRole::Space, angles: group, time_s: Some(start) });
+        samples.push(Sample { role: SampleRole::Space, angles: group, time_s: Some(start), observations: Vec::new() });
     }
     let n_space = samples.iter().filter(|s| s.role == SampleRole::Space).count();
     assert_eq!(n_space, 2065, "same matching as the reference run");

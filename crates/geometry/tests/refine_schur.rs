@@ -25,15 +25,13 @@ fn schur_covariance_equals_dense_inverse() {
         .map(|&i| ProblemSample {
             session_index: i,
             observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect(),
+            times: Vec::new(),
         })
         .collect();
     let ids: Vec<BsId> = raw_bs.keys().copied().collect();
     let mut p = Problem::new(sim.session.deck, &ids, &samples).unwrap();
     p.set_sample_weight(2, 7.0); // whitening must enter both paths the same way
-    let state = State {
-        world_from_bs: ids.iter().map(|b| raw_bs[b]).collect(),
-        world_from_cf: idx.iter().map(|&i| raw_cf[i]).collect(),
-    };
+    let state = State::new(ids.iter().map(|b| raw_bs[b]).collect(), idx.iter().map(|&i| raw_cf[i]).collect());
     let all: Vec<usize> = (0..idx.len()).collect();
     let cov = covariance(&p, &state, &RobustLoss::Squared, &all).unwrap();
 

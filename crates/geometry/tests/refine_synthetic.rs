@@ -71,7 +71,7 @@ fn scene(seed: u64, n_bs: usize, n: usize, sigma: f64, max_bs: usize) -> Scene {
             obs.remove(rng.random_range(0..obs.len()));
         }
         true_world_from_cf.push(cf);
-        samples.push(ProblemSample { session_index: samples.len(), observations: obs });
+        samples.push(ProblemSample::new(samples.len(), obs));
     }
     Scene { true_world_from_bs, true_world_from_cf, samples, deck }
 }
@@ -106,15 +106,14 @@ fn max_bs_position_error_sim(a: &State, s: &Scene) -> f64 {
 
 fn perturbed_state(s: &Scene, seed: u64) -> State {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    State {
-        world_from_bs: s.true_world_from_bs.iter().map(|p| perturb(p, &mut rng, 0.03, 0.05)).collect(),
-        world_from_cf: s
-            .true_world_from_cf
+    State::new(
+        s.true_world_from_bs.iter().map(|p| perturb(p, &mut rng, 0.03, 0.05)).collect(),
+        s.true_world_from_cf
             .iter()
             .enumerate()
             .map(|(j, p)| if j == 0 { *p } else { perturb(p, &mut rng, 0.03, 0.02) })
             .collect(),
-    }
+    )
 }
 
 #[test]

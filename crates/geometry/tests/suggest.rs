@@ -38,6 +38,7 @@ fn direct_sigmas(sim: &SimulatedSession, s: &Solution, fixed: &[BsId], extra: Op
                 .map(|j| ProblemSample {
                     session_index: order[j],
                     observations: problem.observations_of(j).map(|(b, a)| (ids[b], BsVectors(*a))).collect(),
+                    times: Vec::new(),
                 })
                 .collect();
             let obs: Vec<(BsId, BsVectors)> = s
@@ -46,8 +47,9 @@ fn direct_sigmas(sim: &SimulatedSession, s: &Solution, fixed: &[BsId], extra: Op
                 .filter(|(_, bs)| Visibility::default().sees(bs, p))
                 .map(|(b, bs)| (*b, angles_of(&sim.session.deck, &(bs.inverse() * p))))
                 .collect();
-            samples.push(ProblemSample { session_index: usize::MAX, observations: obs });
+            samples.push(ProblemSample::new(usize::MAX, obs));
             state.world_from_cf.push(s.alignment.raw_pose(p));
+            state.twist.push(nalgebra::Vector6::zeros());
             let mut q = Problem::new(sim.session.deck, &ids, &samples).unwrap();
             for j in 0..problem.sample_count() {
                 q.set_sample_weight(j, problem.sample_weight(j));

@@ -1,0 +1,200 @@
+//! The moving-sample model (crate::motion): finite-difference checks of its
+//! 2×12 and 2×6 Jacobians, the local pose + twist fit, and the whole
+//! pipeline on a simulated moving capture against its truth.
+
+use lhgeo_geometry::estimate::{estimate, EstimateOptions, MotionChoice};
+use lhgeo_geometry::motion::{oplus, pose_at, refine_moving_cf, ObservationMotion, TimedStation, Twist, Vector12};
+use lhgeo_geometry::residual::{MeasuredAngles, PairGeometry, RobustLoss};
+use lhgeo_geometry::sim::{aimed, angles_of, simulate_moving, MotionConfig, SceneConfig};
+use lhgeo_geometry::so3;
+use lhgeo_geometry::{DeckGeometry, Lh1Angles, Pose, SampleRole};
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn residual(bs: &Pose, cf: &Pose, tw: &Twist, tau: f64, s: &Point3<f64>, m: &Lh1Angles) -> nalgebra::Vector2<f64> {
+    PairGeometry::new(bs, &pose_at(cf, tw, tau)).residual(s, m)
+}
+
+#[test]
+fn moving_jacobians_match_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let deck = DeckGeometry::default();
+    let mut worst: f64 = 0.0;
+    for case in 0..300 {
+        let cf_pos = Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.0..2.0));
+        let bs_pos = Vector3::new(rng.random_range(3.0..5.0), rng.random_range(-3.0..3.0), rng.random_range(2.0..3.0));
+        let bs = aimed(&Point3::from(bs_pos), &Point3::from(cf_pos));
+        let w = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-3.0..3.0));
+        let cf = Pose::from_parts(Translation3::from(cf_pos), UnitQuaternion::from_rotation_matrix(&so3::exp(&w)));
+        // fast turns (up to 5 rad/s) and long lever times, so every term matters
+        let tw = Twist::from_fn(|i, _| if i < 3 { rng.random_range(-5.0..5.0) } else { rng.random_range(-1.0..1.0) });
+        let tau = if case % 10 == 0 { 0.0 } else { rng.random_range(-0.05..0.05) };
+        let s = deck.sensors[case % 4];
+        let m = Lh1Angles { horizontal: 0.05, vertical: -0.02 };
+        let om = ObservationMotion::new(&cf, &tw, tau);
+        let a = om.sensor(&bs, &s, &MeasuredAngles::from(&m));
+        assert!((a.residual - residual(&bs, &cf, &tw, tau, &s, &m)).amax() < 1e-12);
+        let h = 1e-6;
+        for i in 0..12 {
+            let mut d = Vector12::zeros();
+            d[i] = h;
+            let (p1, t1) = oplus(&cf, &tw, &d);
+            let (p2, t2) = oplus(&cf, &tw, &(-d));
+            let n = (residual(&bs, &p1, &t1, tau, &s, &m) - residual(&bs, &p2, &t2, tau, &s, &m)) / (2.0 * h);
+            let col = a.d_r_d_motion.column(i);
+            let err = (col - n).amax() / n.amax().max(1e-3);
+            worst = worst.max(err);
+            assert!(err < 1e-5, "case {case} motion column {i}: analytic {col} numeric {n}");
+        }
+        for i in 0..6 {
+            let mut d = Vector6::zeros();
+            d[i] = h;
+            let n = (residual(&so3::oplus(&bs, &d), &cf, &tw, tau, &s, &m)
+                - residual(&so3::oplus(&bs, &(-d)), &cf, &tw, tau, &s, &m))
+                / (2.0 * h);
+            let col = a.d_r_d_bs.column(i);
+            let err = (col - n).amax() / n.amax().max(1e-3);
+            assert!(err < 1e-5, "case {case} station column {i}: analytic {col} numeric {n}");
+        }
+    }
+    assert!(worst > 0.0);
+}
+
+#[test]
+fn left_jacobian_is_the_derivative_of_exp() {
+    let phi = Vector3::new(0.4, -0.9, 0.3);
+    let jl = lhgeo_geometry::motion::left_jacobian(&phi);
+    let h = 1e-6;
+    for i in 0..3 {
+        let mut d = Vector3::zeros();
+        d[i] = h;
+        // exp(φ + d) exp(φ)ᵀ = exp(J_l d)
+        let r = so3::exp(&(phi + d)) * so3::exp(&phi).inverse();
+        let n = so3::log(&r) / h;
+        assert!((n - jl.column(i)).amax() < 1e-5, "{n} vs {}", jl.column(i));
+    }
+}
+
+/// Noise-free packets of a deck moving at 0.8 m/s and turning at 2 rad/s:
+/// the local fit recovers pose and twist exactly, the static fit cannot.
+#[test]
+fn local_fit_recovers_pose_and_twist() {
+    let deck = DeckGeometry::default();
+    let truth = Pose::from_parts(Translation3::new(0.3, -0.2, 1.0), UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7));
+    let tw = Twist::new(0.3, -0.5, 2.0, 0.8, -0.3, 0.1);
+    let stations = [
+        aimed(&Point3::new(3.0, 2.0, 2.5), &Point3::new(0.0, 0.0, 0.5)),
+        aimed(&Point3::new(-3.0, 2.5, 2.5), &Point3::new(0.0, 0.0, 0.5)),
+        aimed(&Point3::new(-2.0, -3.0, 2.5), &Point3::new(0.0, 0.0, 0.5)),
+        aimed(&Point3::new(2.5, -3.0, 2.5), &Point3::new(0.0, 0.0, 0.5)),
+    ];
+    let taus = [-0.008, -0.003, 0.002, 0.009];
+    let obs: Vec<TimedStation> = stations
+        .iter()
+        .zip(taus)
+        .map(|(bs, tau)| TimedStation {
+            world_from_bs: *bs,
+            tau,
+            angles: angles_of(&deck, &(bs.inverse() * pose_at(&truth, &tw, tau))),
+        })
+        .collect();
+    let start = Pose::from_parts(Translation3::new(0.31, -0.21, 1.0), truth.rotation);
+    let fit = refine_moving_cf(&obs, &deck, &start, &RobustLoss::Squared);
+    assert!((fit.world_from_cf.translation.vector - truth.translation.vector).norm() < 1e-7);
+    // the linear velocity is well observed, the rotation rate only through the 30 mm deck
+    assert!((fit.twist.fixed_rows::<3>(3) - tw.fixed_rows::<3>(3)).amax() < 1e-4, "twist {} vs {tw}", fit.twist);
+    assert!((fit.twist.fixed_rows::<3>(0) - tw.fixed_rows::<3>(0)).amax() < 0.05, "twist {} vs {tw}", fit.twist);
+    assert!(fit.rms_rad < 1e-7, "rms {}", fit.rms_rad);
+    let pairs: Vec<_> = obs.iter().map(|o| (o.world_from_bs, o.angles)).collect();
+    let st = lhgeo_geometry::refine::refine_cf_pose(&pairs, &deck, &start, &RobustLoss::Squared);
+    assert!(st.rms_rad > 1e-4, "a static pose cannot explain 7 mm of motion: rms {}", st.rms_rad);
+}
+
+fn moving_scene(seed: u64) -> lhgeo_geometry::sim::MovingSimulation {
+    let mut c = SceneConfig::preset_b();
+    c.seed = seed;
+    c.reference_averaging = 50;
+    c.xy_plane_samples = 2;
+    let m = MotionConfig { duration_s: 8.0, ..Default::default() };
+    simulate_moving(&c, &m)
+}
+
+/// Mean station position error (aligned, world frame) and the mean
+/// predicted σ of the solution.
+fn errors(sim: &lhgeo_geometry::sim::MovingSimulation, choice: MotionChoice) -> (f64, f64, bool) {
+    let opts = EstimateOptions {
+        motion: lhgeo_geometry::estimate::MotionOptions { model: choice, ..Default::default() },
+        // the reference samples average 50 packets: their true weight, so σ is the bound
+        reference_sample_weight: 50.0,
+        ..Default::default()
+    };
+    let sol = estimate(&sim.sim.session, &opts, &mut |_| std::ops::ControlFlow::Continue(())).expect("solves");
+    let mut e = 0.0;
+    let mut s = 0.0;
+    for (b, p) in &sol.world_from_bs {
+        e += (p.translation.vector - sim.sim.scene.world_from_bs[b].translation.vector).norm_squared();
+        s += sol.diagnostics.base_stations[b].position_sigma_m.unwrap_or(f64::NAN).powi(2);
+    }
+    let n = sol.world_from_bs.len() as f64;
+    println!(
+        "{choice:?}: σ̂ {:.3e}, {} samples ({} moving), motion {:?}, rounds {}, iterations {}, {:?}",
+        sol.diagnostics.sigma_rad,
+        sol.world_from_cf.len(),
+        sol.sample_twist.len(),
+        sol.motion,
+        sol.rounds,
+        sol.refine.iterations,
+        sol.refine.termination
+    );
+    ((e / n).sqrt(), (s / n).sqrt(), sol.motion.moving)
+}
+
+/// The simulator moves: packets in time order, each station at its own
+/// rate, samples made of packets at different times, and the truth follows.
+#[test]
+fn moving_simulator_streams_in_time_order() {
+    let sim = moving_scene(5);
+    assert!(sim.packets.windows(2).all(|w| w[0].time_s <= w[1].time_s));
+    let space: Vec<_> = sim.sim.session.samples.iter().filter(|s| s.role == SampleRole::Space).collect();
+    assert!(space.len() > 200, "{} samples", space.len());
+    assert!(space.iter().all(|s| s.observations.len() >= 2 && s.time_span_s() <= 0.010 + 1e-12));
+    let speeds: Vec<f64> = sim
+        .true_twist
+        .iter()
+        .zip(&sim.sim.session.samples)
+        .filter(|(_, s)| s.role == SampleRole::Space)
+        .map(|(t, _)| (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt())
+        .collect();
+    let mean = speeds.iter().sum::<f64>() / speeds.len() as f64;
+    assert!((0.35..0.65).contains(&mean), "mean speed {mean}");
+}
+
+/// On a moving capture the static model is biased far beyond its own σ;
+/// the motion model (chosen from the data) is at its σ.
+#[test]
+fn static_model_is_biased_on_a_moving_capture_and_the_motion_model_is_not() {
+    let sim = moving_scene(5);
+    let (e_static, s_static, m_static) = errors(&sim, MotionChoice::Static);
+    let (e_auto, s_auto, m_auto) = errors(&sim, MotionChoice::Auto);
+    println!("static: error {e_static:.5} σ {s_static:.5}; motion: error {e_auto:.5} σ {s_auto:.5}");
+    assert!(!m_static);
+    assert!(m_auto, "the data must select the motion model");
+    assert!(e_static > 3.0 * s_auto, "static: error {e_static} vs the motion model's σ {s_auto}");
+    assert!(e_auto < 2.0 * s_auto, "moving: error {e_auto} vs σ {s_auto}");
+    assert!(e_auto < 0.5 * e_static, "moving {e_auto} vs static {e_static}");
+}
+
+/// A deck at rest streamed with times keeps the static model.
+#[test]
+fn a_deck_at_rest_keeps_the_static_model() {
+    let mut c = SceneConfig::preset_b();
+    c.seed = 9;
+    c.reference_averaging = 50;
+    let m = MotionConfig { duration_s: 6.0, speed_m_s: 0.0, yaw_amplitude: 0.0, ..Default::default() };
+    // a resting deck at one place would be one sample: a slow crawl instead
+    let m = MotionConfig { speed_m_s: 0.002, ..m };
+    let sim = simulate_moving(&c, &m);
+    let (_, _, moving) = errors(&sim, MotionChoice::Auto);
+    assert!(!moving, "2 mm/s must not select the motion model");
+}
