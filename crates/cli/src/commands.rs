@@ -68,7 +68,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             if !(reference_weight.is_finite() && reference_weight > 0.0) {
                 return Err(CliError::Usage(format!("--reference-weight must be > 0, got {reference_weight}")));
             }
-            let options = EstimateOptions { reference_sample_weight: reference_weight, ..Default::default() };
+            let mut options = EstimateOptions { reference_sample_weight: reference_weight, ..Default::default() };
+            options.motion.model = grouping.motion_choice();
             let solution = match estimate(&sess, &options, &mut on_progress) {
                 Ok(s) => s,
                 Err(EstimateError::Initial(InitialError::SingleBaseStation { .. })) => {
@@ -110,6 +111,20 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 total_ms,
                 if rep.usable { format!(" → {}", out.display()) } else { String::new() }
             ));
+            if let Some(m) = &rep.motion {
+                if m.timed_samples > 0 {
+                    let speed = m
+                        .speed_m_s
+                        .as_ref()
+                        .map_or(String::new(), |s| format!(", deck speed mean {:.2} m/s (max {:.2})", s.mean, s.max));
+                    let window =
+                        m.median_window_s.map_or(String::new(), |w| format!(", samples span {:.1} ms", w * 1e3));
+                    progress.note(format!(
+                        "motion model: {} ({}: {} of {} timed samples not explained by a static pose){}{}; {} samples moving",
+                        m.model, m.decided_by, m.samples_needing_motion, m.timed_samples, speed, window, m.moving_samples
+                    ));
+                }
+            }
             for w in &rep.warnings {
                 progress.note(format!("warning: {w}"));
             }
@@ -131,7 +146,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 read_session_file(session, &grouping.options(), &progress)
             });
             let (sess, _) = read?;
-            let options = EstimateOptions { reference_sample_weight: *reference_weight, ..Default::default() };
+            let mut options = EstimateOptions { reference_sample_weight: *reference_weight, ..Default::default() };
+            options.motion.model = grouping.motion_choice();
             let estimate_error = |e| CliError::Estimate { path: session.clone(), source: e };
             let mut est = Estimator::new(sess, options).map_err(estimate_error)?;
             let (solved, _) = progress.step("solving", true, || drive(&mut est, &mut |_| ControlFlow::Continue(())));
@@ -337,6 +353,37 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 .map(|(((_, role), text), name)| RawInput { name, text, role: *role })
                 .collect();
             let opts = grouping.options();
+            if is_jsonl(out) {
+                // a stream log keeps every packet with its time: the reader groups them
+                let (result, _) = progress
+                    .step("importing raw recordings", true, || lhgeo_formats::import_raw_stream_log(&inputs, &calibs));
+                let (log, reports) = result.map_err(|source| {
+                    let path = files
+                        .iter()
+                        .zip(&names)
+                        .find(|(_, n)| source.to_string().contains(n.as_str()))
+                        .map_or_else(|| out.clone(), |((p, _), _)| p.to_path_buf());
+                    CliError::Format { path, source }
+                })?;
+                for r in &reports {
+                    progress.note(format!(
+                        "{}: {} rotations, {} other lines skipped",
+                        r.name, r.rotations, r.skipped_lines
+                    ));
+                }
+                let (session, _) = log.to_session(&opts);
+                write_atomic(out, &log.to_jsonl())?;
+                progress.note(format!(
+                    "{} packets, {} samples as grouped now → {}",
+                    log.packets().len(),
+                    session.samples.len(),
+                    out.display()
+                ));
+                return Ok(ExitCode::SUCCESS);
+            }
+            // a cflib session keeps no packet times (the static model), so its
+            // samples get the static model's window unless one is given
+            let opts = lhgeo_formats::GroupingOptions { auto_window: false, ..opts };
             let (result, _) = progress.step("importing raw recordings", true, || import_raw(&inputs, &calibs, &opts));
             let (session, reports) = result.map_err(|source| {
                 // The message names the file; point the error at it too.

@@ -45,9 +45,13 @@ pub struct Cli {
 /// Sample-grouping parameters for stream logs and raw recordings.
 #[derive(Debug, Args, Clone)]
 pub struct GroupingArgs {
-    /// Time window of one pose when grouping plain angle packets, ms.
-    #[arg(long, default_value_t = 18.0)]
-    pub window_ms: f64,
+    /// Time window of one sample when grouping plain angle packets, ms
+    /// (default: two rotation periods of the stations, from the packet times).
+    #[arg(long)]
+    pub window_ms: Option<f64>,
+    /// Deck model of the moving samples: chosen from the data, or forced.
+    #[arg(long, value_enum, default_value_t = MotionArg::Auto)]
+    pub motion: MotionArg,
     /// Minimum number of base stations per sample.
     #[arg(long, default_value_t = 2)]
     pub min_bs: usize,
@@ -64,8 +68,34 @@ impl GroupingArgs {
         } else {
             lhgeo_formats::GroupingOptions::default()
         };
-        lhgeo_formats::GroupingOptions { window_s: self.window_ms / 1000.0, min_bs: self.min_bs, ..base }
+        lhgeo_formats::GroupingOptions {
+            window_s: self.window_ms.map_or(base.window_s, |w| w / 1000.0),
+            auto_window: self.window_ms.is_none(),
+            min_bs: self.min_bs,
+            ..base
+        }
     }
+
+    /// The estimator's motion choice.
+    pub fn motion_choice(&self) -> lhgeo_geometry::estimate::MotionChoice {
+        use lhgeo_geometry::estimate::MotionChoice;
+        match self.motion {
+            MotionArg::Auto => MotionChoice::Auto,
+            MotionArg::Static => MotionChoice::Static,
+            MotionArg::Moving => MotionChoice::Moving,
+        }
+    }
+}
+
+/// `--motion`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MotionArg {
+    /// The Δχ² test decides (reported).
+    Auto,
+    /// One static pose per sample (cflib).
+    Static,
+    /// Pose + twist for every moving sample that has a station twice.
+    Moving,
 }
 
 /// Scene presets of the simulator.

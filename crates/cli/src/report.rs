@@ -30,7 +30,67 @@ pub struct Report {
     pub sample_residual_median_rad: Option<f64>,
     pub crossing_beam_m: Option<Stats>,
     pub verification: Option<Verification>,
+    /// `solve` only: which deck model the moving samples got, and why.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motion: Option<MotionInfo>,
     pub warnings: Vec<String>,
+}
+
+/// The motion decision and the estimated speeds (`solve`).
+#[derive(Debug, Serialize)]
+pub struct MotionInfo {
+    /// "moving" (pose + twist per sample) or "static".
+    pub model: &'static str,
+    /// "data" (the Δχ² test) or "option" (`--motion`).
+    pub decided_by: &'static str,
+    pub timed_samples: usize,
+    pub samples_needing_motion: usize,
+    pub median_delta_chi2: Option<f64>,
+    pub moving_samples: usize,
+    /// Median packet-time span of the moving samples, s.
+    pub median_window_s: Option<f64>,
+    /// Speed of the deck centre over the moving samples, m/s.
+    pub speed_m_s: Option<Stats>,
+    /// Per sample solved with the motion model or tested for it.
+    pub samples: Vec<SampleMotion>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct SampleMotion {
+    pub index: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub speed_m_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delta_chi2: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub needs_motion: Option<bool>,
+}
+
+fn motion_info(sol: &Solution) -> MotionInfo {
+    let m = &sol.motion;
+    let speeds: Vec<f64> = sol.diagnostics.samples.iter().filter_map(|s| s.speed_m_s).collect();
+    MotionInfo {
+        model: if m.moving && m.moving_samples > 0 { "moving" } else { "static" },
+        decided_by: if m.from_data { "data" } else { "option" },
+        timed_samples: m.timed_samples,
+        samples_needing_motion: m.samples_needing_motion,
+        median_delta_chi2: m.median_delta_chi2,
+        moving_samples: m.moving_samples,
+        median_window_s: m.median_window_s,
+        speed_m_s: stats(&ErrorStats::of(&speeds)),
+        samples: sol
+            .diagnostics
+            .samples
+            .iter()
+            .filter(|s| s.speed_m_s.is_some() || s.motion_delta_chi2.is_some())
+            .map(|s| SampleMotion {
+                index: s.session_index,
+                speed_m_s: s.speed_m_s,
+                delta_chi2: s.motion_delta_chi2,
+                needs_motion: s.motion_needed,
+            })
+            .collect(),
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -327,6 +387,7 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
             crossing_beam_m: stats(&d.verification_crossing_beam),
             residual_rms_rad: d.verification_residual_rms_rad,
         }),
+        motion: Some(motion_info(sol)),
         warnings,
     }
 }
@@ -436,6 +497,7 @@ pub fn of_evaluation(
             residual_rms_rad: (!ver_rms.is_empty())
                 .then(|| (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()),
         }),
+        motion: None,
         warnings,
     }
 }

@@ -101,6 +101,49 @@ pub struct GroupingOptions {
     /// Static samples: lower bound of the outlier threshold, rad. Default 2e-4
     /// (the angles are quantised in ≈ 5.2e-5 rad steps, so MAD is often 0).
     pub outlier_floor_rad: f64,
+    /// Choose the time window of plain packets from the data instead of
+    /// `window_s` ([`choose_window`]). Default false (the library keeps a
+    /// fixed window; the CLI turns this on unless `--window-ms` is given).
+    pub auto_window: bool,
+}
+
+/// The grouping window for a moving recording, from its packet times: two
+/// rotation periods of the stations (the median over stations of the
+/// median time between consecutive packets of the same station), clamped to
+/// 10–60 ms; None with too few packets.
+///
+/// Why two periods: the motion model (lhgeo_geometry::motion) needs a
+/// station reported twice in a sample to measure the motion independently
+/// of the geometry it estimates; with one period per sample it has none.
+/// On the `lighthouse16` hall (LH2, 19.7 ms per station) this gives 39 ms:
+/// 5.3 packets per sample, median speed 0.71 m/s (a walk).
+pub fn choose_window(packets: &[AnglePacket]) -> Option<f64> {
+    let mut last: BTreeMap<BsId, f64> = BTreeMap::new();
+    let mut gaps: BTreeMap<BsId, Vec<f64>> = BTreeMap::new();
+    for p in packets.iter().filter(|p| p.time_s.is_finite()) {
+        if let Some(t) = last.insert(p.bs, p.time_s) {
+            let d = p.time_s - t;
+            if d > 0.0 {
+                gaps.entry(p.bs).or_default().push(d);
+            }
+        }
+    }
+    let mut periods: Vec<f64> = gaps.into_values().filter(|g| g.len() >= 5).map(|mut g| median(&mut g)).collect();
+    if periods.is_empty() {
+        return None;
+    }
+    Some((2.0 * median(&mut periods)).clamp(0.010, 0.060))
+}
+
+/// `opts` with the window chosen from `packets` when `auto_window` is set.
+pub fn with_window_for(packets: &[AnglePacket], opts: &GroupingOptions) -> GroupingOptions {
+    let mut o = opts.clone();
+    if opts.auto_window {
+        if let Some(w) = choose_window(packets) {
+            o.window_s = w;
+        }
+    }
+    o
 }
 
 impl Default for GroupingOptions {
@@ -114,6 +157,7 @@ impl Default for GroupingOptions {
             static_min_packets_per_bs: 3,
             outlier_mads: 4.0,
             outlier_floor_rad: 2e-4,
+            auto_window: false,
         }
     }
 }
@@ -346,7 +390,7 @@ pub fn group_moving(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOp
     } else {
         let plain: Vec<AnglePacket> =
             packets.iter().filter(|p| p.matched.is_none() || !opts.prefer_matched).copied().collect();
-        group_by_time(&plain, role, opts)
+        group_by_time(&plain, role, &with_window_for(&plain, opts))
     }
 }
 
@@ -395,6 +439,20 @@ mod tests {
         assert_eq!(g[0].observations.iter().map(|o| o.time_s).collect::<Vec<_>>(), vec![2.0, 2.005]);
         // an average has none: the static model
         assert!(average_static(&p, SampleRole::Origin, &GroupingOptions::default()).sample.observations.is_empty());
+    }
+
+    #[test]
+    fn window_from_the_stations_rates() {
+        // two stations at 50 and 48 Hz: two periods of the median station
+        let mut p: Vec<AnglePacket> = (0..100).map(|i| pkt(i as f64 * 0.020, 0, 0.1)).collect();
+        p.extend((0..100).map(|i| pkt(0.003 + i as f64 / 48.0, 1, 0.2)));
+        p.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        let w = choose_window(&p).unwrap();
+        assert!((w - 2.0 * 0.5 * (0.020 + 1.0 / 48.0)).abs() < 1e-9, "{w}");
+        assert_eq!(choose_window(&p[..3]), None);
+        let g = group_moving(&p, SampleRole::Space, &GroupingOptions { auto_window: true, ..Default::default() });
+        assert!(g.iter().all(|s| s.time_span_s() <= w + 1e-12));
+        assert!(g.iter().filter(|s| s.observations.len() >= 4).count() > g.len() / 2, "repeats in most samples");
     }
 
     #[test]

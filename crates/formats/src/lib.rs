@@ -29,6 +29,6 @@ pub use config::{parse_system_config, write_system_config, ConfigVersion, Geomet
 pub use detect::{detect, read_session, FileKind};
 pub use error::{text_of, FormatError};
 pub use grouping::{AnglePacket, DuplicatePolicy, GroupingOptions, MatchedGroup};
-pub use raw::{import_raw, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
+pub use raw::{import_raw, import_raw_stream_log, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
 pub use session::{parse_session_yaml, write_session_yaml};
 pub use stream_log::{header_line, record_line, SampleMark, StreamLog, StreamLogHeader, StreamRecord};

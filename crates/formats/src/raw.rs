@@ -25,7 +25,10 @@ use lhgeo_geometry::model::Lh2Sweeps;
 use lhgeo_geometry::{BsId, Calibration, DeckGeometry, SampleRole, Session, MAX_BASE_STATIONS};
 
 use crate::error::FormatError;
-use crate::grouping::{average_static, group_by_time, is_static_role, AnglePacket, GroupingOptions, StaticBsStats};
+use crate::grouping::{
+    average_static, group_by_time, is_static_role, with_window_for, AnglePacket, GroupingOptions, StaticBsStats,
+};
+use crate::stream_log::{SampleMark, StreamLog, StreamLogHeader, StreamRecord};
 
 /// The marker starting every data line.
 pub const RAW_DATA_PREFIX: &str = "full-rotation";
@@ -211,11 +214,67 @@ pub fn import_raw(
             report.static_stats = avg.per_bs;
             session.samples.push(avg.sample);
         } else {
-            let samples = group_by_time(&packets, inp.role, opts);
+            let samples = group_by_time(&packets, inp.role, &with_window_for(&packets, opts));
             report.samples = samples.len();
             session.samples.extend(samples);
         }
         reports.push(report);
     }
     Ok((session, reports))
+}
+
+/// Raw recordings + calibrations → a stream log: every calibrated packet
+/// with its time, and one sample mark per file over its time range, so a
+/// reader groups them (static roles averaged, moving roles by the window it
+/// chooses) exactly as from a live capture. Each file has its own clock: a
+/// file's times are shifted to start 10 s after the previous file's end
+/// (differences within a file, all the motion model needs, are kept
+/// exactly). Reports as [`import_raw`] (`samples` = 0: not grouped yet).
+pub fn import_raw_stream_log(
+    inputs: &[RawInput<'_>],
+    calibs: &BTreeMap<BsId, Calibration>,
+) -> Result<(StreamLog, Vec<RawFileReport>), FormatError> {
+    let inversion = InversionOptions::default();
+    let mut records = Vec::new();
+    let mut reports = Vec::new();
+    let mut next_start = 0.0;
+    for (k, inp) in inputs.iter().enumerate() {
+        let rec = parse_raw_lh2(inp.text);
+        if rec.rotations.is_empty() {
+            return Err(FormatError::NoData {
+                what: format!(
+                    "{}: no `{RAW_DATA_PREFIX}` data line ({} other lines)",
+                    inp.name,
+                    rec.skipped_lines + rec.malformed.len()
+                ),
+            });
+        }
+        let (mut packets, missing) = calibrate_recording(&rec, calibs, &inversion);
+        packets.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        let (lo, hi) = match (packets.first(), packets.last()) {
+            (Some(a), Some(b)) => (a.time_s, b.time_s),
+            _ => (0.0, 0.0),
+        };
+        let shift = next_start - lo;
+        records.push(StreamRecord::Sample(SampleMark {
+            id: Some(k as u64),
+            role: inp.role,
+            start_s: lo + shift,
+            end_s: hi + shift,
+        }));
+        records.extend(packets.iter().map(|p| StreamRecord::Angles(AnglePacket { time_s: p.time_s + shift, ..*p })));
+        next_start = hi + shift + 10.0;
+        reports.push(RawFileReport {
+            name: inp.name.to_string(),
+            role: inp.role,
+            rotations: rec.rotations.len(),
+            skipped_lines: rec.skipped_lines,
+            malformed: rec.malformed,
+            uncalibrated_bs: missing,
+            samples: 0,
+            static_stats: BTreeMap::new(),
+        });
+    }
+    let header = StreamLogHeader { source: Some("raw LH2 recordings".into()), ..Default::default() };
+    Ok((StreamLog { header, records, skipped_records: 0 }, reports))
 }

@@ -565,12 +565,33 @@ pub fn raw_twist(al: &Alignment, t: &[f64; 6]) -> Twist {
 
 /// Session sample `i` as a moving problem sample: every packet of a station
 /// `keep` accepts, at its own time. None when the sample has no per-packet
-/// times, or they span less than 1 µs (nothing to move over).
+/// times, they span less than 1 µs (nothing to move over), or no station
+/// reports twice in it.
+///
+/// Why a repeat is required: with one packet per station the 12 unknowns
+/// fit any two stations' poses exactly, so the twist absorbs the very
+/// inter-station geometry the sample should measure. On the `lighthouse16`
+/// hall at 6–18 ms windows (2.2–2.4 packets per sample, rarely a repeat)
+/// the unrestricted model "fits" every sample at 3e-5 rad with median
+/// speeds of 4–9 m/s; from 30 ms on (4–6 packets, repeats) the speeds are
+/// a walk's, 0.7 m/s median. A station seen twice measures the motion by
+/// itself, whatever the geometry.
 pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) -> bool) -> Option<ProblemSample> {
     let s = session.samples.get(i)?;
     let obs: Vec<&crate::types::TimedObservation> = s.observations.iter().filter(|o| keep(o.bs)).collect();
     let (lo, hi) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), o| (l.min(o.time_s), h.max(o.time_s)));
     if obs.is_empty() || !(hi - lo >= 1e-6) || !hi.is_finite() {
+        return None;
+    }
+    let mut first_time: BTreeMap<BsId, f64> = BTreeMap::new();
+    let repeated = obs.iter().any(|o| match first_time.get(&o.bs) {
+        Some(t) => (o.time_s - t).abs() >= 1e-6,
+        None => {
+            first_time.insert(o.bs, o.time_s);
+            false
+        }
+    });
+    if !repeated {
         return None;
     }
     Some(ProblemSample {
