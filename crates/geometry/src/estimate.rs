@@ -265,11 +265,32 @@ pub struct MotionOptions {
     pub sample_chi2: f64,
     /// Fraction of timed samples that must need motion. Default 0.1.
     pub min_fraction: f64,
+    /// Weight the moving samples by a speed-dependent noise model estimated
+    /// from their residuals (default false: on the hall it only brings the
+    /// reference samples from 1.1e-3 to 7.8e-4 rad, see below): after the motion model has
+    /// converged, each moving sample's residual variance `s_j²` (corrected for
+    /// its 12 parameters) is regressed on its squared speed,
+    /// `s² ≈ σ₀² + c²v²`; when the speed term is significant (c²·median v²
+    /// above a quarter of σ₀²), sample j gets weight `σ₀²/(σ₀² + c²v_j²)`.
+    ///
+    /// Why: a packet is not one instant. The two LH2 light planes cross a
+    /// sensor at different rotor angles, so a packet's two sweeps (and its
+    /// four sensors) are measured milliseconds apart, and a fast deck moves
+    /// between them by more than the noise; pose + twist per packet cannot
+    /// follow that. On the `lighthouse16` hall the moving residual RMS grows
+    /// from 1.3e-4 (< 0.5 m/s) to 2.1e-4 rad (0.75–1 m/s), and a fit of the
+    /// samples below 0.3 m/s explains the static reference samples at 3e-5
+    /// rad where the fit of all samples leaves them at 1.1e-3. The weighting
+    /// finds σ₀ = 1.3e-4 rad, c = 2.0e-4 rad/(m/s) there, but the fast
+    /// samples' error is a bias shared along the walk more than noise, so
+    /// down-weighting helps little; modelling each sweep at its own instant
+    /// is the fix the data points to.
+    pub speed_weighting: bool,
 }
 
 impl Default for MotionOptions {
     fn default() -> Self {
-        MotionOptions { model: MotionChoice::Auto, sample_chi2: 22.46, min_fraction: 0.1 }
+        MotionOptions { model: MotionChoice::Auto, sample_chi2: 22.46, min_fraction: 0.1, speed_weighting: false }
     }
 }
 
@@ -292,6 +313,11 @@ pub struct MotionReport {
     pub moving_samples: usize,
     /// Median packet-time span of the moving samples, s.
     pub median_window_s: Option<f64>,
+    /// The speed-dependent noise found in the moving samples' residuals,
+    /// `σ²(v) = σ₀² + (c·v)²`: `[σ₀ rad, c rad/(m/s)]`, when it was
+    /// significant and the moving samples were weighted by `σ₀²/σ²(v)`
+    /// (see [`MotionOptions::speed_weighting`]).
+    pub speed_noise: Option<[f64; 2]>,
 }
 
 impl Default for EstimateOptions {
@@ -565,17 +591,16 @@ pub fn raw_twist(al: &Alignment, t: &[f64; 6]) -> Twist {
 
 /// Session sample `i` as a moving problem sample: every packet of a station
 /// `keep` accepts, at its own time. None when the sample has no per-packet
-/// times, they span less than 1 µs (nothing to move over), or no station
-/// reports twice in it.
+/// times, they span less than 1 µs (nothing to move over), or it has fewer
+/// than 3 packets.
 ///
-/// Why a repeat is required: with one packet per station the 12 unknowns
-/// fit any two stations' poses exactly, so the twist absorbs the very
-/// inter-station geometry the sample should measure. On the `lighthouse16`
-/// hall at 6–18 ms windows (2.2–2.4 packets per sample, rarely a repeat)
-/// the unrestricted model "fits" every sample at 3e-5 rad with median
-/// speeds of 4–9 m/s; from 30 ms on (4–6 packets, repeats) the speeds are
-/// a walk's, 0.7 m/s median. A station seen twice measures the motion by
-/// itself, whatever the geometry.
+/// Why 3: the 12 unknowns fit any two packets' poses exactly, so the twist
+/// of a two-packet sample absorbs the very inter-station geometry the
+/// sample should measure. On the `lighthouse16` hall at 6–18 ms windows
+/// (2.2–2.4 packets per sample) the unrestricted model "fits" every sample
+/// at 3e-5 rad with median speeds of 4–9 m/s; from 30 ms on (4–6 packets)
+/// the speeds are a walk's, 0.7 m/s median. With a third packet the
+/// motion is over-determined (a station seen twice measures it by itself).
 pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) -> bool) -> Option<ProblemSample> {
     let s = session.samples.get(i)?;
     let obs: Vec<&crate::types::TimedObservation> = s.observations.iter().filter(|o| keep(o.bs)).collect();
@@ -583,15 +608,7 @@ pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) ->
     if obs.is_empty() || !(hi - lo >= 1e-6) || !hi.is_finite() {
         return None;
     }
-    let mut first_time: BTreeMap<BsId, f64> = BTreeMap::new();
-    let repeated = obs.iter().any(|o| match first_time.get(&o.bs) {
-        Some(t) => (o.time_s - t).abs() >= 1e-6,
-        None => {
-            first_time.insert(o.bs, o.time_s);
-            false
-        }
-    });
-    if !repeated {
+    if obs.len() < 3 {
         return None;
     }
     Some(ProblemSample {
@@ -676,6 +693,8 @@ pub struct Estimator {
     motion: MotionReport,
     /// Per tested session sample: Δχ² of the motion test.
     motion_delta_chi2: BTreeMap<usize, f64>,
+    /// The speed weighting has been tried.
+    speed_weighted: bool,
 }
 
 fn loss_of(kind: LossKind, scale: f64) -> RobustLoss {
@@ -803,6 +822,7 @@ impl Estimator {
             motion_pending: false,
             motion: MotionReport::default(),
             motion_delta_chi2: BTreeMap::new(),
+            speed_weighted: false,
         })
     }
 
@@ -1159,6 +1179,11 @@ impl Estimator {
             if self.motion_test()? {
                 return Ok(());
             }
+        } else if self.options.motion.speed_weighting && !self.speed_weighted && self.motion.moving {
+            self.speed_weighted = true;
+            if self.speed_weighting() {
+                return Ok(());
+            }
         }
         let r = self.refiner.as_mut().ok_or(EstimateError::NotFinished)?;
         if self.final_round {
@@ -1487,6 +1512,70 @@ impl Estimator {
         self.refiner = None;
         self.refiner = Some(Refiner::new(new_problem, new_state, ro)?);
         Ok(true)
+    }
+
+    /// The speed-dependent weighting of [`MotionOptions::speed_weighting`];
+    /// true when the weights changed (the round continues with them).
+    fn speed_weighting(&mut self) -> bool {
+        let Some(r) = self.refiner.as_mut() else { return false };
+        let (problem, state) = (r.problem(), r.state());
+        let mut ss = vec![0.0; problem.sample_count()];
+        let mut n = vec![0usize; problem.sample_count()];
+        for o in problem.observation_stats(state) {
+            ss[o.sample] += 8.0 * o.rms_rad * o.rms_rad;
+            n[o.sample] += 8;
+        }
+        // (v², s²) of the moving samples with residual degrees of freedom left
+        let pts: Vec<(usize, f64, f64)> = (0..problem.sample_count())
+            .filter(|&j| problem.is_moving(j) && n[j] >= 12 + 8)
+            .map(|j| {
+                let t = &state.twist[j];
+                (j, t[3] * t[3] + t[4] * t[4] + t[5] * t[5], ss[j] / (n[j] - 12) as f64)
+            })
+            .collect();
+        if pts.len() < 20 {
+            return false;
+        }
+        // s² = a + b v² through the medians of five speed quintiles: the
+        // per-sample variances have a heavy tail (reflections) a plain fit
+        // follows; a common scale of the medians cancels in the weights
+        let mut sorted = pts.clone();
+        sorted.sort_by(|x, y| x.1.total_cmp(&y.1));
+        let bins = 5;
+        let med = |v: &mut Vec<f64>| {
+            v.sort_by(|x, y| x.total_cmp(y));
+            v[v.len() / 2]
+        };
+        let q: Vec<(f64, f64)> = (0..bins)
+            .map(|k| {
+                let part = &sorted[k * sorted.len() / bins..(k + 1) * sorted.len() / bins];
+                (med(&mut part.iter().map(|p| p.1).collect()), med(&mut part.iter().map(|p| p.2).collect()))
+            })
+            .collect();
+        let m = bins as f64;
+        let (mx, my) = q.iter().fold((0.0, 0.0), |(x, y), p| (x + p.0 / m, y + p.1 / m));
+        let (sxx, sxy) = q.iter().fold((0.0, 0.0), |(a, b), p| (a + (p.0 - mx).powi(2), b + (p.0 - mx) * (p.1 - my)));
+        if !(sxx > 0.0) {
+            return false;
+        }
+        let b = sxy / sxx;
+        let a = my - b * mx;
+        let v2_med = q[bins / 2].0;
+        if !(a > 0.0 && b > 0.0 && b * v2_med > 0.25 * a) {
+            return false;
+        }
+        let weights: Vec<(usize, f64)> = (0..problem.sample_count())
+            .filter(|&j| problem.is_moving(j))
+            .map(|j| {
+                let t = &state.twist[j];
+                let v2 = t[3] * t[3] + t[4] * t[4] + t[5] * t[5];
+                (j, a / (a + b * v2))
+            })
+            .collect();
+        self.motion.speed_noise = Some([a.sqrt(), b.sqrt()]);
+        r.set_sample_weights(&weights);
+        r.extend_iterations(self.options.refine.max_iterations);
+        true
     }
 
     fn finish(&mut self) -> Result<(), EstimateError> {

@@ -768,6 +768,19 @@ impl Refiner {
         self.nu = 2.0;
     }
 
+    /// Re-weight several samples at once (see [`Refiner::set_sample_weight`]):
+    /// one cost evaluation for all of them.
+    pub fn set_sample_weights(&mut self, weights: &[(usize, f64)]) {
+        for &(j, w) in weights {
+            self.problem.set_sample_weight(j, w);
+        }
+        self.cost = self.problem.cost(&self.state, &self.options.loss);
+        self.linearized = false;
+        self.termination = None;
+        self.lambda = self.options.initial_lambda;
+        self.nu = 2.0;
+    }
+
     /// Linearise at the current state (after a change of the cost function).
     fn relinearize(&mut self) {
         self.normal.linearize(&self.problem, &self.state, &self.options.loss);
