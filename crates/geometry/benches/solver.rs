@@ -448,6 +448,54 @@ fn suggest_timing(name: &str, c: SceneConfig) {
     );
 }
 
+/// A moving capture (8 stations of scene B, 0.5 m/s, 10 ms window,
+/// LH2 packets at each station's own rate and phase): RMS station position
+/// error of the static and of the motion model against the truth, beside
+/// the motion model's own predicted σ (its Cramér–Rao bound at σ̂; the
+/// reference samples average 50 packets and get that weight).
+fn moving(seeds: u64) {
+    use lhgeo_geometry::estimate::{MotionChoice, MotionOptions};
+    use lhgeo_geometry::sim::{simulate_moving, MotionConfig};
+    let mut sums = [(0.0f64, 0.0f64, 0usize); 2];
+    let mut t_sum = [0.0f64; 2];
+    for seed in 1..=seeds {
+        let mut c = SceneConfig::preset_b();
+        c.seed = seed;
+        c.reference_averaging = 50;
+        c.xy_plane_samples = 2;
+        let sim = simulate_moving(&c, &MotionConfig { duration_s: 8.0, ..Default::default() });
+        for (k, model) in [MotionChoice::Static, MotionChoice::Auto].into_iter().enumerate() {
+            let opts = EstimateOptions {
+                reference_sample_weight: 50.0,
+                motion: MotionOptions { model, ..Default::default() },
+                ..Default::default()
+            };
+            let t = Instant::now();
+            let Ok(sol) = estimate(&sim.sim.session, &opts, &mut |_| ControlFlow::Continue(())) else { continue };
+            t_sum[k] += t.elapsed().as_secs_f64();
+            for (b, p) in &sol.world_from_bs {
+                sums[k].0 += (p.translation.vector - sim.sim.scene.world_from_bs[b].translation.vector).norm_squared();
+                sums[k].1 += sol.diagnostics.base_stations[b].position_sigma_m.unwrap_or(f64::NAN).powi(2);
+                sums[k].2 += 1;
+            }
+            if seed == 1 {
+                println!("moving seed 1 {model:?}: {:?}", sol.motion);
+            }
+        }
+    }
+    for (k, name) in ["static", "motion"].iter().enumerate() {
+        let (e, s, n) = sums[k];
+        let (e, s) = ((e / n as f64).sqrt(), (s / n as f64).sqrt());
+        println!(
+            "moving 8 BS 0.5 m/s 10 ms, {seeds} seeds, {name:6} model: RMS position error {:.3} mm, predicted σ {:.3} mm, ratio {:.2}, {:.0} ms/solve",
+            1e3 * e,
+            1e3 * s,
+            e / s,
+            1e3 * t_sum[k] / seeds as f64
+        );
+    }
+}
+
 fn main() {
     let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
@@ -507,6 +555,9 @@ fn main() {
             c.xy_plane_samples = 4;
             seeds(n, c, 30);
         }
+    }
+    if filters.iter().any(|f| f == "moving") {
+        moving(10);
     }
     if want("big10k") {
         report("16x10000", &averaged(SceneConfig::preset_16_bs(10_000)), 1);

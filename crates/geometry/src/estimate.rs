@@ -591,16 +591,17 @@ pub fn raw_twist(al: &Alignment, t: &[f64; 6]) -> Twist {
 
 /// Session sample `i` as a moving problem sample: every packet of a station
 /// `keep` accepts, at its own time. None when the sample has no per-packet
-/// times, they span less than 1 µs (nothing to move over), or it has fewer
-/// than 3 packets.
+/// times, or they span less than 1 µs (nothing to move over).
 ///
-/// Why 3: the 12 unknowns fit any two packets' poses exactly, so the twist
-/// of a two-packet sample absorbs the very inter-station geometry the
-/// sample should measure. On the `lighthouse16` hall at 6–18 ms windows
-/// (2.2–2.4 packets per sample) the unrestricted model "fits" every sample
-/// at 3e-5 rad with median speeds of 4–9 m/s; from 30 ms on (4–6 packets)
-/// the speeds are a walk's, 0.7 m/s median. With a third packet the
-/// motion is over-determined (a station seen twice measures it by itself).
+/// A two-packet sample is kept moving although its 12 unknowns fit the two
+/// packets' poses exactly: its twist then absorbs the inter-station geometry
+/// it would measure at rest, so it adds (almost) nothing — the honest
+/// answer, where the static pose would add a bias (on the simulated 0.5 m/s
+/// capture keeping them static left the stations 2.5× their σ off). Its
+/// speed means nothing and is not reported. On the `lighthouse16` hall at
+/// 6–18 ms windows (2.2–2.4 packets per sample) most samples are such; from
+/// 30 ms on (4–6 packets) the speeds are a walk's, 0.7 m/s median: hence
+/// the grouping window of two station periods (formats `choose_window`).
 pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) -> bool) -> Option<ProblemSample> {
     let s = session.samples.get(i)?;
     let obs: Vec<&crate::types::TimedObservation> = s.observations.iter().filter(|o| keep(o.bs)).collect();
@@ -608,9 +609,7 @@ pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) ->
     if obs.is_empty() || !(hi - lo >= 1e-6) || !hi.is_finite() {
         return None;
     }
-    if obs.len() < 3 {
-        return None;
-    }
+
     Some(ProblemSample {
         session_index: i,
         observations: obs.iter().map(|o| (o.bs, o.angles)).collect(),
@@ -1619,9 +1618,15 @@ impl Estimator {
         spans.sort_by(|a, b| a.total_cmp(b));
         motion.median_window_s = spans.get(spans.len() / 2).copied();
         let mut diagnostics = diagnostics;
+        let packets: BTreeMap<usize, usize> = (0..problem.sample_count())
+            .map(|j| (problem.sample_session_indices()[j], problem.observations_of(j).count()))
+            .collect();
         for d in diagnostics.samples.iter_mut() {
-            d.speed_m_s =
-                sample_twist.get(&d.session_index).map(|t: &[f64; 6]| (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt());
+            // two packets fit any twist: no speed to report
+            d.speed_m_s = sample_twist
+                .get(&d.session_index)
+                .filter(|_| packets.get(&d.session_index).is_some_and(|n| *n >= 3))
+                .map(|t: &[f64; 6]| (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt());
             d.motion_delta_chi2 = self.motion_delta_chi2.get(&d.session_index).copied();
             d.motion_needed = d.motion_delta_chi2.map(|c| c > self.options.motion.sample_chi2);
         }
