@@ -31,7 +31,8 @@ pub use types::*;
 // Estimation pipeline (geom-solver): `estimate` is the entry point
 // (validate → `initial` → `refine` → `align` → `diagnostics`); `problem`
 // holds the parameter layout and gauge, `residual` the angle-domain sweep
-// residual with analytic Jacobians, `so3` the pose manifold.
+// residual with analytic Jacobians, `so3` the pose manifold, `motion` the
+// moving-sample model (pose + constant twist at each packet's own time).
 pub mod align;
 pub mod diagnostics;
 pub mod estimate;
