@@ -365,8 +365,8 @@ pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
             angles: BTreeMap::new(),
             observations: Vec::new(),
         });
-        if !c.angles.contains_key(&p.bs) {
-            c.angles.insert(p.bs, p.angles);
+        if let std::collections::btree_map::Entry::Vacant(e) = c.angles.entry(p.bs) {
+            e.insert(p.angles);
             // the arrival time: the firmware's own timestamp is not in the packet
             c.observations.push(TimedObservation { bs: p.bs, time_s: p.time_s, angles: p.angles });
         }

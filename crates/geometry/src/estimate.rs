@@ -606,7 +606,7 @@ pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) ->
     let s = session.samples.get(i)?;
     let obs: Vec<&crate::types::TimedObservation> = s.observations.iter().filter(|o| keep(o.bs)).collect();
     let (lo, hi) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), o| (l.min(o.time_s), h.max(o.time_s)));
-    if obs.is_empty() || !(hi - lo >= 1e-6) || !hi.is_finite() {
+    if obs.is_empty() || !hi.is_finite() || hi - lo < 1e-6 {
         return None;
     }
 
@@ -1554,7 +1554,7 @@ impl Estimator {
         let m = bins as f64;
         let (mx, my) = q.iter().fold((0.0, 0.0), |(x, y), p| (x + p.0 / m, y + p.1 / m));
         let (sxx, sxy) = q.iter().fold((0.0, 0.0), |(a, b), p| (a + (p.0 - mx).powi(2), b + (p.0 - mx) * (p.1 - my)));
-        if !(sxx > 0.0) {
+        if sxx.is_nan() || sxx <= 0.0 {
             return false;
         }
         let b = sxy / sxx;
