@@ -29,7 +29,7 @@
 
 use std::collections::BTreeMap;
 
-use lhgeo_geometry::{BsId, BsVectors, Lh1Angles, Sample, SampleRole};
+use lhgeo_geometry::{BsId, BsVectors, Lh1Angles, Sample, SampleRole, TimedObservation};
 use serde::{Deserialize, Serialize};
 
 /// Firmware matched-stream group marker (type-12 byte 22).
@@ -101,6 +101,49 @@ pub struct GroupingOptions {
     /// Static samples: lower bound of the outlier threshold, rad. Default 2e-4
     /// (the angles are quantised in ≈ 5.2e-5 rad steps, so MAD is often 0).
     pub outlier_floor_rad: f64,
+    /// Choose the time window of plain packets from the data instead of
+    /// `window_s` ([`choose_window`]). Default false (the library keeps a
+    /// fixed window; the CLI turns this on unless `--window-ms` is given).
+    pub auto_window: bool,
+}
+
+/// The grouping window for a moving recording, from its packet times: two
+/// rotation periods of the stations (the median over stations of the
+/// median time between consecutive packets of the same station), clamped to
+/// 10–60 ms; None with too few packets.
+///
+/// Why two periods: the motion model (lhgeo_geometry::motion) needs a
+/// station reported twice in a sample to measure the motion independently
+/// of the geometry it estimates; with one period per sample it has none.
+/// On the `lighthouse16` hall (LH2, 19.7 ms per station) this gives 39 ms:
+/// 5.3 packets per sample, median speed 0.71 m/s (a walk).
+pub fn choose_window(packets: &[AnglePacket]) -> Option<f64> {
+    let mut last: BTreeMap<BsId, f64> = BTreeMap::new();
+    let mut gaps: BTreeMap<BsId, Vec<f64>> = BTreeMap::new();
+    for p in packets.iter().filter(|p| p.time_s.is_finite()) {
+        if let Some(t) = last.insert(p.bs, p.time_s) {
+            let d = p.time_s - t;
+            if d > 0.0 {
+                gaps.entry(p.bs).or_default().push(d);
+            }
+        }
+    }
+    let mut periods: Vec<f64> = gaps.into_values().filter(|g| g.len() >= 5).map(|mut g| median(&mut g)).collect();
+    if periods.is_empty() {
+        return None;
+    }
+    Some((2.0 * median(&mut periods)).clamp(0.010, 0.060))
+}
+
+/// `opts` with the window chosen from `packets` when `auto_window` is set.
+pub fn with_window_for(packets: &[AnglePacket], opts: &GroupingOptions) -> GroupingOptions {
+    let mut o = opts.clone();
+    if opts.auto_window {
+        if let Some(w) = choose_window(packets) {
+            o.window_s = w;
+        }
+    }
+    o
 }
 
 impl Default for GroupingOptions {
@@ -114,6 +157,7 @@ impl Default for GroupingOptions {
             static_min_packets_per_bs: 3,
             outlier_mads: 4.0,
             outlier_floor_rad: 2e-4,
+            auto_window: false,
         }
     }
 }
@@ -241,38 +285,49 @@ pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &Grouping
         }
     }
     let time_s = packets.first().map(|p| p.time_s);
-    StaticAverage { sample: Sample { role, angles, time_s }, per_bs }
+    // an average has no single measurement time per packet: static model
+    StaticAverage { sample: Sample::new(role, angles, time_s), per_bs }
 }
 
 /// Group plain packets of a moving deck by the time-window rule (module docs).
+///
+/// Every packet of a window is also kept with its own time in
+/// [`Sample::observations`] (repeated stations included, time order), so
+/// the estimator can follow the deck through the window.
 pub fn group_by_time(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOptions) -> Vec<Sample> {
+    struct Cur {
+        t0: f64,
+        angles: BTreeMap<BsId, BsVectors>,
+        observations: Vec<TimedObservation>,
+    }
     let mut out = Vec::new();
-    let mut cur: Option<(f64, BTreeMap<BsId, BsVectors>)> = None;
-    let flush = |cur: Option<(f64, BTreeMap<BsId, BsVectors>)>, out: &mut Vec<Sample>| {
-        if let Some((t0, angles)) = cur {
-            if angles.len() >= opts.min_bs {
-                out.push(Sample { role, angles, time_s: Some(t0) });
+    let mut cur: Option<Cur> = None;
+    let flush = |cur: Option<Cur>, out: &mut Vec<Sample>| {
+        if let Some(c) = cur {
+            if c.angles.len() >= opts.min_bs {
+                out.push(Sample { role, angles: c.angles, time_s: Some(c.t0), observations: c.observations });
             }
         }
     };
     for p in packets.iter().filter(|p| finite(&p.angles) && p.time_s.is_finite()) {
         let starts_new = match &cur {
             None => true,
-            Some((t0, _)) => p.time_s - t0 > opts.window_s || p.time_s < *t0,
+            Some(c) => p.time_s - c.t0 > opts.window_s || p.time_s < c.t0,
         };
         if starts_new {
             flush(cur.take(), &mut out);
-            cur = Some((p.time_s, BTreeMap::new()));
+            cur = Some(Cur { t0: p.time_s, angles: BTreeMap::new(), observations: Vec::new() });
         }
-        if let Some((_, angles)) = cur.as_mut() {
+        if let Some(c) = cur.as_mut() {
             match opts.duplicate {
                 DuplicatePolicy::KeepLast => {
-                    angles.insert(p.bs, p.angles);
+                    c.angles.insert(p.bs, p.angles);
                 }
                 DuplicatePolicy::KeepFirst => {
-                    angles.entry(p.bs).or_insert(p.angles);
+                    c.angles.entry(p.bs).or_insert(p.angles);
                 }
             }
+            c.observations.push(TimedObservation { bs: p.bs, time_s: p.time_s, angles: p.angles });
         }
     }
     flush(cur, &mut out);
@@ -287,12 +342,13 @@ pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
         count: u8,
         t0: f64,
         angles: BTreeMap<BsId, BsVectors>,
+        observations: Vec<TimedObservation>,
     }
     let mut out = Vec::new();
     let mut cur: Option<Cur> = None;
     let emit = |c: Cur, out: &mut Vec<Sample>| {
         if c.angles.len() >= opts.min_bs {
-            out.push(Sample { role, angles: c.angles, time_s: Some(c.t0) });
+            out.push(Sample { role, angles: c.angles, time_s: Some(c.t0), observations: c.observations });
         }
     };
     for p in packets.iter().filter(|p| finite(&p.angles)) {
@@ -302,8 +358,18 @@ pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
                 emit(c, &mut out);
             }
         }
-        let c = cur.get_or_insert_with(|| Cur { id: g.id, count: g.count, t0: p.time_s, angles: BTreeMap::new() });
-        c.angles.entry(p.bs).or_insert(p.angles);
+        let c = cur.get_or_insert_with(|| Cur {
+            id: g.id,
+            count: g.count,
+            t0: p.time_s,
+            angles: BTreeMap::new(),
+            observations: Vec::new(),
+        });
+        if let std::collections::btree_map::Entry::Vacant(e) = c.angles.entry(p.bs) {
+            e.insert(p.angles);
+            // the arrival time: the firmware's own timestamp is not in the packet
+            c.observations.push(TimedObservation { bs: p.bs, time_s: p.time_s, angles: p.angles });
+        }
         if c.angles.len() >= usize::from(c.count.max(1)) {
             if let Some(c) = cur.take() {
                 emit(c, &mut out);
@@ -324,7 +390,7 @@ pub fn group_moving(packets: &[AnglePacket], role: SampleRole, opts: &GroupingOp
     } else {
         let plain: Vec<AnglePacket> =
             packets.iter().filter(|p| p.matched.is_none() || !opts.prefer_matched).copied().collect();
-        group_by_time(&plain, role, opts)
+        group_by_time(&plain, role, &with_window_for(&plain, opts))
     }
 }
 
@@ -356,6 +422,37 @@ mod tests {
         let opts2 = GroupingOptions { min_bs: 2, ..opts };
         assert_eq!(group_by_time(&p, SampleRole::Space, &opts2).len(), 1);
         assert!(group_by_time(&[], SampleRole::Space, &opts2).is_empty());
+    }
+
+    #[test]
+    fn every_packet_keeps_its_time() {
+        let p = [pkt(1.000, 0, 0.1), pkt(1.004, 1, 0.2), pkt(1.008, 0, 0.3), pkt(1.030, 1, 0.4), pkt(1.032, 2, 0.5)];
+        let g = group_by_time(&p, SampleRole::Space, &GroupingOptions { window_s: 0.010, ..Default::default() });
+        assert_eq!(g.len(), 2);
+        let t: Vec<(BsId, f64)> = g[0].observations.iter().map(|o| (o.bs, o.time_s)).collect();
+        assert_eq!(t, vec![(0, 1.000), (1, 1.004), (0, 1.008)], "repeats kept, in time order");
+        assert_eq!(g[0].observations[2].angles, vecs(0.3));
+        assert!((g[0].time_span_s() - 0.008).abs() < 1e-12);
+        // matched groups keep the arrival time of each station's first packet
+        let m = |t, bs, x| AnglePacket { matched: Some(MatchedGroup { id: 1, count: 2 }), ..pkt(t, bs, x) };
+        let g = group_matched(&[m(2.0, 0, 0.1), m(2.005, 1, 0.2)], SampleRole::Space, &GroupingOptions::default());
+        assert_eq!(g[0].observations.iter().map(|o| o.time_s).collect::<Vec<_>>(), vec![2.0, 2.005]);
+        // an average has none: the static model
+        assert!(average_static(&p, SampleRole::Origin, &GroupingOptions::default()).sample.observations.is_empty());
+    }
+
+    #[test]
+    fn window_from_the_stations_rates() {
+        // two stations at 50 and 48 Hz: two periods of the median station
+        let mut p: Vec<AnglePacket> = (0..100).map(|i| pkt(i as f64 * 0.020, 0, 0.1)).collect();
+        p.extend((0..100).map(|i| pkt(0.003 + i as f64 / 48.0, 1, 0.2)));
+        p.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        let w = choose_window(&p).unwrap();
+        assert!((w - 2.0 * 0.5 * (0.020 + 1.0 / 48.0)).abs() < 1e-9, "{w}");
+        assert_eq!(choose_window(&p[..3]), None);
+        let g = group_moving(&p, SampleRole::Space, &GroupingOptions { auto_window: true, ..Default::default() });
+        assert!(g.iter().all(|s| s.time_span_s() <= w + 1e-12));
+        assert!(g.iter().filter(|s| s.observations.len() >= 4).count() > g.len() / 2, "repeats in most samples");
     }
 
     #[test]
