@@ -16,7 +16,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_formats::GroupingOptions;
 use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
-use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, RejectReason, Solution, Stage as EstStage};
+use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::single::single_bs_geometries;
 use lhgeo_geometry::{Pose, SampleRole, Session, SystemConfig, SystemType};
@@ -75,22 +75,6 @@ fn fraction(stage: Stage, iteration: usize) -> f32 {
 
 fn options(input: &SessionInput) -> EstimateOptions {
     EstimateOptions { reference_distance_m: input.reference_distance_m, ..EstimateOptions::default() }
-}
-
-/// Words for why a sample was not used.
-pub fn describe_rejection(r: &RejectReason) -> String {
-    match r {
-        RejectReason::TooFewBaseStations { have, need } => format!("sees {have} stations, needs {need}"),
-        RejectReason::NonFiniteAngle { bs } => {
-            format!("an angle of {} is not a number", lhgeo_geometry::describe::station_label(*bs))
-        }
-        RejectReason::Initial { reason } => format!("the initial estimate could not place it ({reason:?})"),
-        RejectReason::NoInitialPose => "the initial estimate could not place it".to_owned(),
-        RejectReason::Outlier { remaining_base_stations } => {
-            format!("an outlier: {remaining_base_stations} stations left after removing bad observations")
-        }
-        _ => format!("{r:?}"),
-    }
 }
 
 impl Job {
@@ -337,7 +321,7 @@ impl Job {
             calibrations: BTreeMap::new(),
         };
         let rejected: BTreeMap<usize, String> =
-            s.rejected_samples.iter().map(|r| (r.session_index, describe_rejection(&r.reason))).collect();
+            s.rejected_samples.iter().map(|r| (r.session_index, r.reason.to_string())).collect();
         let mut outliers: BTreeMap<usize, BTreeSet<u8>> = BTreeMap::new();
         for o in &s.rejected_observations {
             outliers.entry(o.session_index).or_default().insert(o.bs);

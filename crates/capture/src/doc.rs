@@ -593,7 +593,7 @@ impl CalibrationDoc {
         let samples = self
             .samples
             .iter()
-            .map(|s| Sample { role: s.role, angles: s.used_angles(&self.excluded_stations), time_s: s.time_s })
+            .map(|s| Sample::new(s.role, s.used_angles(&self.excluded_stations), s.time_s))
             .collect();
         GeometryInput {
             session: Session { deck: self.deck, samples },

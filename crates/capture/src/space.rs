@@ -114,7 +114,9 @@ pub(crate) fn captured_of(w: Window, role: SampleRole) -> Captured {
         c.rejected = c.received - 1;
     }
     Captured {
-        sample: Sample { role, angles: w.angles, time_s: Some(w.start_s) },
+        // The drone is held still for a captured sample: the static model
+        // (no per-packet observations for the estimator's motion model).
+        sample: Sample::new(role, w.angles, Some(w.start_s)),
         packets: w.packets,
         per_bs,
         warnings: Vec::new(),

@@ -9,6 +9,7 @@ use lhgeo_formats::{
     detect, import_raw, read_session, write_session_yaml, ConfigVersion, FileKind, GroupingOptions, RawInput,
     StreamLog, SystemConfigFile,
 };
+use lhgeo_geometry::describe::station_label;
 use lhgeo_geometry::diagnostics::evaluate;
 use lhgeo_geometry::estimate::{
     drive, estimate, EstimateError, EstimateOptions, Estimator, Progress as EstimateProgress,
@@ -188,20 +189,21 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 m.iter().map(|(b, s)| (*b, *s)).max_by(|a, b| a.1.total_cmp(&b.1))
             };
             if let Some((b, s)) = worst(&first.position_sigma_now_m) {
-                println!("weakest station now: {b} (position σ {:.3} mm)", s * 1e3);
+                println!("weakest station now: {} (position σ {:.3} mm)", station_label(b), s * 1e3);
             }
             for (k, r) in ranked.iter().take(*top).enumerate() {
                 let p = r.world_from_cf.translation.vector;
-                let seen: Vec<String> = r.visible.iter().map(|b| b.to_string()).collect();
+                let seen: Vec<String> = r.visible.iter().map(|b| station_label(*b)).collect();
                 let (b, after) = worst(&r.position_sigma_after_m).unwrap_or((0, 0.0));
                 println!(
-                    "{:>2}. x {:.2} y {:.2} z {:.2} m: weakest station {b} at {:.3} mm after it (seen by {})",
+                    "{:>2}. x {:.2} y {:.2} z {:.2} m: weakest station {} at {:.3} mm after it (seen by {})",
                     k + 1,
                     p.x,
                     p.y,
                     p.z,
+                    station_label(b),
                     after * 1e3,
-                    seen.join(" ")
+                    seen.join(", ")
                 );
             }
             Ok(ExitCode::SUCCESS)
@@ -499,8 +501,8 @@ fn solve_single_station(
     let outputs: Vec<(&Path, &str)> = paths.iter().copied().zip(texts.iter().map(|t| t.as_str())).collect();
     write_all_atomic(&outputs)?;
     progress.note(format!(
-        "only base station {} is seen: {} candidate geometries (one station cannot resolve the mirror ambiguity)",
-        geos.first().map_or(0, |g| g.bs),
+        "only {} is seen: {} candidate geometries (one station cannot resolve the mirror ambiguity)",
+        station_label(geos.first().map_or(0, |g| g.bs)),
         geos.len()
     ));
     for (g, p) in geos.iter().zip(paths) {

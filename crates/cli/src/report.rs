@@ -2,10 +2,10 @@
 
 use std::collections::BTreeMap;
 
+use lhgeo_geometry::describe::station_label;
 use lhgeo_geometry::diagnostics::{ErrorStats, Evaluation, Weakness};
 use lhgeo_geometry::estimate::{RejectReason, Solution};
-use lhgeo_geometry::initial::RejectReason as InitialReject;
-use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
+use lhgeo_geometry::refine::Termination;
 use lhgeo_geometry::{BsId, Pose, SampleRole, Session};
 use serde::Serialize;
 
@@ -199,84 +199,18 @@ fn pose_parts(p: &Pose) -> ([f64; 3], [[f64; 3]; 3]) {
     (e.origin, e.rotation)
 }
 
+/// How the refinement ended, in the words the page shows too.
 pub fn termination_text(t: Option<Termination>) -> String {
-    match t {
-        None => "not run".into(),
-        Some(Termination::Converged { criterion }) => match criterion {
-            ConvergenceCriterion::FunctionTolerance { relative_decrease, threshold } => {
-                format!("converged: relative cost decrease {relative_decrease:.2e} < {threshold:.0e}")
-            }
-            ConvergenceCriterion::ParameterTolerance { step, threshold } => {
-                format!("converged: largest step {step:.2e} < {threshold:.0e}")
-            }
-            ConvergenceCriterion::ZeroCost { cost } => format!("converged: zero cost ({cost:.2e})"),
-            ConvergenceCriterion::AlignedGeometryTolerance { step, threshold } => {
-                format!("converged: aligned stations moved {step:.2e} < {threshold:.0e} in the last step")
-            }
-            _ => "converged".into(),
-        },
-        Some(Termination::MaxIterations { max }) => {
-            format!("stopped at the iteration limit ({max})")
-        }
-        Some(Termination::Cancelled) => "cancelled".into(),
-        Some(Termination::Stalled { lambda }) => {
-            format!("stalled: no decreasing step (λ = {lambda:.1e}); best state kept")
-        }
-        Some(Termination::NumericalFailure) => "numerical failure".into(),
-        Some(_) => "ended".into(),
-    }
+    t.map_or_else(|| "not run".into(), |t| t.to_string())
 }
 
+/// Why a sample was not used, in the words the page shows too.
 pub fn reject_text(r: &RejectReason) -> String {
-    match r {
-        RejectReason::TooFewBaseStations { have, need } => {
-            format!("sees {have} base station(s), needs {need}")
-        }
-        RejectReason::NonFiniteAngle { bs } => format!("non-finite angle from base station {bs}"),
-        RejectReason::Initial { reason } => {
-            format!("initial estimate: {}", initial_reject_text(reason))
-        }
-        RejectReason::NoInitialPose => "no initial pose".into(),
-        RejectReason::Outlier { remaining_base_stations } => {
-            format!("outlier: {remaining_base_stations} base station(s) left after removing outlier observations")
-        }
-        _ => "rejected".into(),
-    }
-}
-
-fn initial_reject_text(r: &InitialReject) -> String {
-    match r {
-        InitialReject::Verification => "verification sample".into(),
-        InitialReject::IppeDegenerate => "degenerate angles (no IPPE candidate)".into(),
-        InitialReject::LargeReprojection { rms, limit } => {
-            format!("reprojects badly (RMS {rms:.1e} rad > {limit:.1e} rad)")
-        }
-        InitialReject::UnknownBaseStation => "base station not linked to the others".into(),
-        InitialReject::TooFewBaseStations { usable } => {
-            format!("{usable} usable base station(s), needs 2")
-        }
-        InitialReject::Inconsistent { best_normalised_distance } => {
-            format!("base stations disagree on the deck pose ({best_normalised_distance:.1}× the threshold)")
-        }
-        InitialReject::DisagreesWithSample { normalised_distance } => {
-            format!("a base station disagrees with the others ({normalised_distance:.1}× the threshold)")
-        }
-        _ => "rejected".into(),
-    }
+    r.to_string()
 }
 
 fn weak_text(w: &Weakness) -> String {
-    match w {
-        Weakness::FewSamples { count, min } => format!("seen in {count} samples (< {min})"),
-        Weakness::LargePositionSigma { sigma_m, max_m } => {
-            format!("position σ {sigma_m:.3} m > {max_m} m")
-        }
-        Weakness::LargeResidual { rms_rad, median_rms_rad } => {
-            format!("residual RMS {rms_rad:.1e} rad vs median {median_rms_rad:.1e} rad")
-        }
-        Weakness::Unobservable => "unobservable (covariance singular)".into(),
-        _ => "weak".into(),
-    }
+    w.to_string()
 }
 
 fn base_station_ids(session: &Session) -> Vec<BsId> {
@@ -303,7 +237,7 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
             let bd = d.base_stations.get(id);
             let weak: Vec<String> = bd.map(|b| b.weak.iter().map(weak_text).collect()).unwrap_or_default();
             for w in &weak {
-                warnings.push(format!("base station {id}: {w}"));
+                warnings.push(format!("{}: {w}", station_label(*id)));
             }
             (
                 id.to_string(),
@@ -325,7 +259,7 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
         })
         .collect();
     for b in &sol.unestimated_base_stations {
-        warnings.push(format!("base station {b} is seen but could not be estimated (no link to the others)"));
+        warnings.push(format!("{} is seen but could not be estimated (no link to the others)", station_label(*b)));
     }
     let stages = [
         ("initial", sol.timings.initial_s),
@@ -429,7 +363,7 @@ pub fn of_evaluation(
     unknown.dedup();
     let mut warnings: Vec<String> = unknown
         .iter()
-        .map(|b| format!("base station {b} is in the session but not in the configuration (ignored)"))
+        .map(|b| format!("{} is in the session but not in the configuration (ignored)", station_label(*b)))
         .collect();
     let base_stations = geometry
         .iter()
@@ -437,7 +371,8 @@ pub fn of_evaluation(
             let (origin, rotation) = pose_parts(p);
             let be = ev.base_stations.get(id);
             if be.is_none() {
-                warnings.push(format!("base station {id} of the configuration is not seen by any evaluated sample"));
+                warnings
+                    .push(format!("{} of the configuration is not seen by any evaluated sample", station_label(*id)));
             }
             (
                 id.to_string(),

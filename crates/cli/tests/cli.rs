@@ -418,8 +418,8 @@ fn solves_the_real_recording() {
         "lighthouse16: converged {}, {} of {} samples used, total {:.0} ms (parse {:.0} ms)",
         r["converged"], r["samples"]["used"], r["samples"]["total"], r["timings_ms"]["total"], r["timings_ms"]["parse"]
     );
-    // BS 14 (9 samples) is flagged, as cflib's reference run suggests it should be.
-    assert!(r["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().starts_with("base station 14")));
+    // Id 14, "BS 15" to the user (9 samples), is flagged, as cflib's reference run suggests it should be.
+    assert!(r["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().starts_with("BS 15:")));
     // The result is a valid cflib config with all 16 geometries and calibrations.
     let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!((cfg.geos.len(), cfg.calibs.len()), (16, 16));

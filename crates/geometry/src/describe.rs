@@ -5,6 +5,7 @@
 use std::fmt;
 
 use crate::diagnostics::Weakness;
+use crate::estimate::RejectReason;
 use crate::refine::{ConvergenceCriterion, Termination};
 use crate::BsId;
 
@@ -23,13 +24,15 @@ pub fn station_label(id: BsId) -> String {
 impl fmt::Display for ConvergenceCriterion {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ConvergenceCriterion::FunctionTolerance { relative_decrease, .. } => {
-                write!(f, "cost change {relative_decrease:.1e}")
+            ConvergenceCriterion::FunctionTolerance { relative_decrease, threshold } => {
+                write!(f, "relative cost decrease {relative_decrease:.2e} < {threshold:.0e}")
             }
-            ConvergenceCriterion::ParameterTolerance { step, .. } => write!(f, "step {step:.1e}"),
-            ConvergenceCriterion::ZeroCost { .. } => f.write_str("exact fit"),
-            ConvergenceCriterion::AlignedGeometryTolerance { step, .. } => {
-                write!(f, "stations still moved {:.1} µm", step * 1e6)
+            ConvergenceCriterion::ParameterTolerance { step, threshold } => {
+                write!(f, "largest step {step:.2e} < {threshold:.0e}")
+            }
+            ConvergenceCriterion::ZeroCost { cost } => write!(f, "zero cost ({cost:.2e})"),
+            ConvergenceCriterion::AlignedGeometryTolerance { step, threshold } => {
+                write!(f, "aligned stations moved {step:.2e} < {threshold:.0e} in the last step")
             }
         }
     }
@@ -38,11 +41,27 @@ impl fmt::Display for ConvergenceCriterion {
 impl fmt::Display for Termination {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Termination::Converged { criterion } => write!(f, "converged ({criterion})"),
+            Termination::Converged { criterion } => write!(f, "converged: {criterion}"),
             Termination::MaxIterations { max } => write!(f, "stopped at the iteration limit ({max})"),
             Termination::Cancelled => f.write_str("cancelled; best solution so far"),
-            Termination::Stalled { .. } => f.write_str("stopped: no further improvement possible"),
+            Termination::Stalled { lambda } => {
+                write!(f, "stalled: no decreasing step (λ = {lambda:.1e}); best state kept")
+            }
             Termination::NumericalFailure => f.write_str("numerical failure"),
+        }
+    }
+}
+
+impl fmt::Display for RejectReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RejectReason::TooFewBaseStations { have, need } => write!(f, "sees {have} base station(s), needs {need}"),
+            RejectReason::NonFiniteAngle { bs } => write!(f, "non-finite angle from {}", station_label(*bs)),
+            RejectReason::Initial { reason } => write!(f, "initial estimate: {reason}"),
+            RejectReason::NoInitialPose => f.write_str("no initial pose"),
+            RejectReason::Outlier { remaining_base_stations } => {
+                write!(f, "outlier: {remaining_base_stations} base station(s) left after removing outlier observations")
+            }
         }
     }
 }
@@ -82,6 +101,6 @@ mod tests {
         let c = Termination::Converged {
             criterion: ConvergenceCriterion::AlignedGeometryTolerance { step: 2.5e-6, threshold: 1e-5 },
         };
-        assert_eq!(c.to_string(), "converged (stations still moved 2.5 µm)");
+        assert_eq!(c.to_string(), "converged: aligned stations moved 2.50e-6 < 1e-5 in the last step");
     }
 }
