@@ -14,20 +14,6 @@ pub(crate) fn finite(v: &BsVectors) -> bool {
     v.0.iter().all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
 }
 
-pub(crate) fn flat(v: &BsVectors) -> [f64; 8] {
-    let a = &v.0;
-    [
-        a[0].horizontal,
-        a[0].vertical,
-        a[1].horizontal,
-        a[1].vertical,
-        a[2].horizontal,
-        a[2].vertical,
-        a[3].horizontal,
-        a[3].vertical,
-    ]
-}
-
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
@@ -64,7 +50,7 @@ pub(crate) fn robust_spread(rows: &[[f64; 8]]) -> f64 {
 pub(crate) fn rows_by_bs<'a>(packets: impl IntoIterator<Item = &'a AnglePacket>) -> BTreeMap<BsId, Vec<[f64; 8]>> {
     let mut by_bs: BTreeMap<BsId, Vec<[f64; 8]>> = BTreeMap::new();
     for p in packets.into_iter().filter(|p| finite(&p.angles)) {
-        by_bs.entry(p.bs).or_default().push(flat(&p.angles));
+        by_bs.entry(p.bs).or_default().push(p.angles.to_array());
     }
     by_bs
 }

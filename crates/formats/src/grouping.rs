@@ -196,24 +196,6 @@ pub struct StaticAverage {
     pub per_bs: BTreeMap<BsId, StaticBsStats>,
 }
 
-fn flat(v: &BsVectors) -> [f64; 8] {
-    let a = &v.0;
-    [
-        a[0].horizontal,
-        a[0].vertical,
-        a[1].horizontal,
-        a[1].vertical,
-        a[2].horizontal,
-        a[2].vertical,
-        a[3].horizontal,
-        a[3].vertical,
-    ]
-}
-
-fn unflat(x: &[f64; 8]) -> BsVectors {
-    BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: x[2 * i], vertical: x[2 * i + 1] }))
-}
-
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
@@ -247,7 +229,7 @@ pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &Grouping
     }
     let mut by_bs: BTreeMap<BsId, Vec<[f64; 8]>> = BTreeMap::new();
     for p in packets[..cut].iter().filter(|p| finite(&p.angles)) {
-        by_bs.entry(p.bs).or_default().push(flat(&p.angles));
+        by_bs.entry(p.bs).or_default().push(p.angles.to_array());
     }
     let mut per_bs = BTreeMap::new();
     let mut angles = BTreeMap::new();
@@ -281,7 +263,7 @@ pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &Grouping
             for j in 0..8 {
                 mean[j] = med[j] + mean[j] / inliers.len() as f64;
             }
-            angles.insert(bs, unflat(&mean));
+            angles.insert(bs, BsVectors::from_array(&mean));
         }
     }
     let time_s = packets.first().map(|p| p.time_s);

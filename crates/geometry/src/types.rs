@@ -33,6 +33,19 @@ pub struct Lh1Angles {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BsVectors(pub [Lh1Angles; 4]);
 
+impl BsVectors {
+    /// The eight angles as `[h0, v0, h1, v1, h2, v2, h3, v3]`, rad.
+    pub fn to_array(&self) -> [f64; 8] {
+        let a = &self.0;
+        std::array::from_fn(|k| if k % 2 == 0 { a[k / 2].horizontal } else { a[k / 2].vertical })
+    }
+
+    /// From [`BsVectors::to_array`]'s layout.
+    pub fn from_array(x: &[f64; 8]) -> Self {
+        BsVectors(std::array::from_fn(|i| Lh1Angles { horizontal: x[2 * i], vertical: x[2 * i + 1] }))
+    }
+}
+
 /// What a sample is for. Mirrors cflib's `LhCfPoseSampleType`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -174,4 +187,17 @@ pub struct SystemConfig {
     /// `world_from_bs` of each base station.
     pub geometries: BTreeMap<BsId, Pose>,
     pub calibrations: BTreeMap<BsId, Calibration>,
+}
+
+#[cfg(test)]
+mod bs_vectors_tests {
+    use super::*;
+
+    #[test]
+    fn the_flat_layout_round_trips_and_interleaves_sweeps() {
+        let v = BsVectors(std::array::from_fn(|i| Lh1Angles { horizontal: i as f64, vertical: 10.0 + i as f64 }));
+        let a = v.to_array();
+        assert_eq!(a, [0.0, 10.0, 1.0, 11.0, 2.0, 12.0, 3.0, 13.0]);
+        assert_eq!(BsVectors::from_array(&a), v);
+    }
 }
