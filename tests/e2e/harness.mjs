@@ -49,3 +49,9 @@ export async function openApp({ readySelector, viewport = { width: 1100, height:
   await page.waitForSelector(readySelector);
   return { context, page, problems, workers };
 }
+
+/** The suite's browser and build directory, for tests that run their own server (e.g. under a sub-path). */
+export const getBrowser = () => browser;
+export const DIST_DIR = DIST;
+/** fake-usb.js, for contexts a test opens itself. */
+export const FAKE_USB = join(here, 'fake-usb.js');
