@@ -85,6 +85,10 @@ pub enum SolverEvent {
     Cancelled { job: JobId },
     /// Answer to [`SolverRequest::Suggest`], best first.
     Suggestions { job: JobId, suggestions: Vec<Suggestion> },
+    /// The worker hit a bug and stopped for good (a Rust panic aborts the
+    /// whole wasm instance); `job` is what it was working on, if anything.
+    /// The page starts a new worker.
+    Crashed { job: Option<JobId>, message: String },
 }
 
 /// Which part of the pipeline a job is in.

@@ -7,6 +7,13 @@
 //! worker's event loop delivers `Cancel` (or a newer request) between slices.
 //! Adding samples, editing and suggesting work on the kept session, so a
 //! re-solve warm-starts from the previous solution.
+//!
+//! A panic ends the wasm instance for good (panics abort on wasm32), and the
+//! page would wait forever for an answer: the panic hook installed at
+//! `create` first tells the page, as [`SolverEvent::Crashed`], which job died
+//! and why, so that the page can start a new worker.
+
+use std::cell::RefCell;
 
 use gloo_worker::{HandlerId, Worker, WorkerScope};
 use wasm_bindgen::JsCast;
@@ -64,6 +71,42 @@ impl gloo_worker::Codec for WorkerCodec {
     }
 }
 
+thread_local! {
+    /// What the panic hook needs: the scope to answer through, and the job
+    /// (and its requester) being worked on.
+    static LAST_WORDS: RefCell<Option<(WorkerScope<SolverWorker>, Option<(JobId, HandlerId)>)>> =
+        const { RefCell::new(None) };
+}
+
+/// Records the job the worker is busy with, for the panic hook.
+fn working_on(job: JobId, who: HandlerId) {
+    LAST_WORDS.with(|w| {
+        if let Some((_, current)) = w.borrow_mut().as_mut() {
+            *current = Some((job, who));
+        }
+    });
+}
+
+fn install_panic_hook(scope: &WorkerScope<SolverWorker>) {
+    LAST_WORDS.with(|w| *w.borrow_mut() = Some((scope.clone(), None)));
+    std::panic::set_hook(Box::new(|info| {
+        let message = info.to_string();
+        web_sys::console::error_1(&format!("lhgeo solver worker: {message}").into());
+        // try_borrow: a panic inside `working_on` must not panic again here.
+        LAST_WORDS.with(|w| {
+            if let Ok(words) = w.try_borrow() {
+                if let Some((scope, current)) = words.as_ref() {
+                    // The requester of the current job, else the page's only bridge.
+                    let job = current.map(|(job, _)| job);
+                    if let Some((_, who)) = current {
+                        scope.respond(*who, SolverEvent::Crashed { job, message });
+                    }
+                }
+            }
+        });
+    }));
+}
+
 /// The solver worker.
 pub struct SolverWorker {
     running: Option<Running>,
@@ -112,7 +155,8 @@ impl Worker for SolverWorker {
     type Input = SolverRequest;
     type Output = SolverEvent;
 
-    fn create(_scope: &WorkerScope<Self>) -> Self {
+    fn create(scope: &WorkerScope<Self>) -> Self {
+        install_panic_hook(scope);
         SolverWorker { running: None, kept: None }
     }
 
@@ -121,6 +165,7 @@ impl Worker for SolverWorker {
         let Some(run) = self.running.as_mut().filter(|r| r.job_id == id) else {
             return; // cancelled or replaced
         };
+        working_on(id, run.requester);
         let slice_start = now_ms();
         loop {
             match run.job.step() {
@@ -150,8 +195,11 @@ impl Worker for SolverWorker {
     }
 
     fn received(&mut self, scope: &WorkerScope<Self>, msg: SolverRequest, who: HandlerId) {
+        working_on(msg.job(), who);
         match msg {
             SolverRequest::OpenFile { job, file_name, bytes } => {
+                #[cfg(all(target_arch = "wasm32", feature = "e2e"))]
+                crate::testing::worker_controls(&file_name);
                 self.kept = None;
                 self.run(scope, job, Job::start(&file_name, bytes), who);
             }

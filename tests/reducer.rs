@@ -242,3 +242,45 @@ fn re_reading_the_slots_after_a_write_keeps_the_rates() {
     ));
     assert!(lost.advice().is_some_and(|a| a.contains("replug")));
 }
+
+#[test]
+fn a_crashed_worker_is_replaced_and_nothing_shown_is_lost() {
+    let s = open(AppState::default(), "a.yaml");
+    let a = s.running_job().unwrap();
+    let s = s.reduce(Action::Solver(SolverEvent::Done { job: a, result: Box::new(result("a.yaml")), worker: W }));
+    let s = open(s, "b.yaml");
+    let b = s.running_job().unwrap();
+    let generation = s.solver_generation;
+    let s = s.reduce(Action::Solver(SolverEvent::Crashed { job: Some(b), message: "index out of bounds".into() }));
+    assert_eq!(s.running_job(), None, "the dead worker's job is dropped");
+    assert_eq!(s.solver_generation, generation + 1, "a new worker is asked for");
+    assert_eq!(shown_name(&s), Some("a.yaml"), "the last result stays");
+    let Some(PageError::Solver(m)) = &s.error else { panic!("a solver error is shown: {:?}", s.error) };
+    assert!(m.contains("b.yaml") && m.contains("index out of bounds") && m.contains("new solver"), "{m}");
+    // the next file goes to the new worker as usual
+    let s = open(s, "c.yaml");
+    assert!(s.running_job().is_some_and(|c| c != b));
+    // a crash between jobs (no job) still replaces the worker
+    let s = AppState::default().reduce(Action::Solver(SolverEvent::Crashed { job: None, message: "x".into() }));
+    assert_eq!(s.solver_generation, 1);
+    assert!(matches!(&s.error, Some(PageError::Solver(m)) if m.contains("between jobs")));
+}
+
+#[test]
+fn a_quiet_worker_is_reported_and_restarted_only_when_the_user_asks() {
+    let s = open(AppState::default(), "big.yaml");
+    let job = s.running_job().unwrap();
+    let s = s.reduce(Action::SolverQuiet { job: job + 100, seconds: 30 });
+    assert_eq!(s.solver_quiet_s, None, "another job's watchdog is ignored");
+    let s = s.reduce(Action::SolverQuiet { job, seconds: 30 });
+    assert_eq!(s.solver_quiet_s, Some(30));
+    assert_eq!(s.running_job(), Some(job), "still running: only the user gives up on it");
+    // any word from the worker clears it
+    let s = s.reduce(Action::Solver(SolverEvent::Progress { job, progress: progress() }));
+    assert_eq!(s.solver_quiet_s, None);
+    let s = s.reduce(Action::SolverQuiet { job, seconds: 45 }).reduce(Action::RestartSolver);
+    assert_eq!(s.running_job(), None);
+    assert_eq!(s.solver_generation, 1);
+    assert_eq!(s.solver_quiet_s, None);
+    assert!(matches!(&s.error, Some(PageError::Solver(m)) if m.contains("restarted")));
+}

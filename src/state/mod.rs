@@ -52,6 +52,8 @@ pub enum PageError {
     File(String),
     /// The worker could not use the input.
     Job(JobError),
+    /// The worker stopped (a bug) or was restarted; a new one took its place.
+    Solver(String),
 }
 
 impl fmt::Display for PageError {
@@ -59,6 +61,7 @@ impl fmt::Display for PageError {
         match self {
             PageError::File(m) => f.write_str(m),
             PageError::Job(e) => write!(f, "{e}"),
+            PageError::Solver(m) => f.write_str(m),
         }
     }
 }
@@ -105,6 +108,12 @@ pub struct AppState {
     pub last_job: JobId,
     /// Requests for the solver worker.
     pub outbox: Outbox,
+    /// Which solver worker the page talks to: the solver hook starts a new
+    /// one whenever this changes (after a crash, or a restart the user asked
+    /// for when the worker stopped answering).
+    pub solver_generation: u32,
+    /// The running job has not been heard from for this many seconds.
+    pub solver_quiet_s: Option<u32>,
 }
 
 /// The browser's saved sessions as the page knows them.
@@ -160,6 +169,13 @@ pub enum Action {
     /// The storage hook.
     Storage(StorageEvent),
     DismissStorageError,
+    /// The solver watchdog: no word from the running job for `seconds`.
+    SolverQuiet {
+        job: JobId,
+        seconds: u32,
+    },
+    /// The user gave up on a worker that stopped answering.
+    RestartSolver,
 }
 
 impl AppState {
@@ -168,6 +184,13 @@ impl AppState {
         match &self.solve {
             SolveState::Running { job, .. } => Some(*job),
             _ => None,
+        }
+    }
+
+    fn solve_name(&self) -> String {
+        match &self.solve {
+            SolveState::Running { name, .. } | SolveState::Cancelled { name } => name.clone(),
+            _ => String::new(),
         }
     }
 
@@ -228,6 +251,14 @@ impl AppState {
                 StorageEvent::Failed(e) => self.storage.error = Some(e),
             },
             Action::DismissStorageError => self.storage.error = None,
+            Action::SolverQuiet { job, seconds } => {
+                if self.running_job() == Some(job) {
+                    self.solver_quiet_s = Some(seconds);
+                }
+            }
+            Action::RestartSolver => self.replace_solver(
+                "The solver was restarted; the job it was running was dropped. What was shown is kept.".to_owned(),
+            ),
         }
         self
     }
@@ -258,7 +289,33 @@ impl AppState {
         self.outbox.push(SolverRequest::Suggest { job: self.last_job, height_m });
     }
 
+    /// The worker is gone (or given up on): every job it had is dropped, a
+    /// new worker is started, and what the page shows is kept. The live
+    /// capture is solved again (cold) on its next change, not at once: the
+    /// same input would likely stop the new worker too.
+    fn replace_solver(&mut self, message: String) {
+        if let SolveState::Running { .. } = self.solve {
+            self.solve = SolveState::Idle;
+        }
+        self.live_job = None;
+        self.suggest_job = None;
+        self.solver_quiet_s = None;
+        self.solver_generation = self.solver_generation.wrapping_add(1);
+        self.error = Some(PageError::Solver(message));
+    }
+
     fn apply_event(&mut self, event: SolverEvent) {
+        self.solver_quiet_s = None;
+        if let SolverEvent::Crashed { job, message } = &event {
+            let what = match job.and_then(|j| (self.running_job() == Some(j)).then(|| self.solve_name())) {
+                Some(name) => format!("while working on {name}"),
+                None => "between jobs".to_owned(),
+            };
+            return self.replace_solver(format!(
+                "The solver stopped with an internal error {what} ({message}). A new solver was started; \
+                 nothing you had is lost. Please report this with the file that caused it."
+            ));
+        }
         let current = self.running_job();
         let is_current = |job: JobId| current == Some(job);
         match event {

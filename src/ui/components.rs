@@ -130,6 +130,10 @@ pub fn file_open(p: &FileOpenProps) -> Html {
 pub struct ProgressProps {
     pub solve: SolveState,
     pub on_cancel: Callback<()>,
+    /// Seconds the running job has not been heard from (the solver watchdog).
+    #[prop_or_default]
+    pub quiet_s: Option<u32>,
+    pub on_restart: Callback<()>,
 }
 
 /// Progress bar of the running job, with cancel.
@@ -151,6 +155,14 @@ pub fn progress_view(p: &ProgressProps) -> Html {
                     <progress id="progress" max="1" value={fraction.to_string()}
                         data-updates={updates.to_string()} />
                     <button id="cancel" onclick={on_cancel}>{"Cancel"}</button>
+                    if let Some(quiet) = p.quiet_s {
+                        <p id="solver-quiet" role="alert">
+                            {format!("No word from the solver for {quiet} s. It may be stuck on this input; \
+                                      restarting it drops this job and keeps everything shown. ")}
+                            <button id="restart-solver" onclick={p.on_restart.reform(|_: MouseEvent| ())}>
+                                {"Restart solver"}</button>
+                        </p>
+                    }
                 </section>
             }
         }

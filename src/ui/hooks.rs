@@ -11,27 +11,61 @@ use yew::prelude::*;
 use wasm_bindgen::closure::Closure;
 use wasm_bindgen::JsCast;
 
+use crate::messages::JobId;
 use crate::radio::event::RadioCommand;
 use crate::radio::service::RadioService;
 use crate::state::{Action, CaptureAction, Outbox};
 use crate::worker::{SolverWorker, WorkerCodec};
 
-/// One solver worker for the page's lifetime. Sends each queued request of
-/// `outbox` once, in order, then acknowledges it.
+/// How long a running job may go without a word before the page asks the
+/// user whether to restart the worker. Slices report progress many times a
+/// second; only one step that runs far too long (or a hung worker) is
+/// this quiet.
+const QUIET_S: f64 = 20.0;
+
+/// The solver worker: one per `generation` of the page state (a new one
+/// after a crash or a restart). Sends each queued request of `outbox` once,
+/// in order, then acknowledges it; while `running`, watches that the worker
+/// keeps talking.
 #[hook]
-pub fn use_solver(outbox: &Outbox, dispatch: Callback<Action>) {
+pub fn use_solver(outbox: &Outbox, generation: u32, running: Option<JobId>, dispatch: Callback<Action>) {
+    // When the worker last said anything, page seconds.
+    let heard = use_mut_ref(|| Rc::new(Cell::new(page_seconds())));
     let bridge: Rc<WorkerBridge<SolverWorker>> = {
         let dispatch = dispatch.clone();
-        use_memo((), move |_| {
+        let heard = heard.borrow().clone();
+        // A replaced bridge is dropped here, which tells its worker to close
+        // (gloo-worker keeps the Worker object to itself, so a worker that is
+        // stuck in a step closes when that step ends).
+        use_memo(generation, move |_| {
             SolverWorker::spawner()
-                .callback(move |event| dispatch.emit(Action::Solver(event)))
+                .callback(move |event| {
+                    heard.set(page_seconds());
+                    dispatch.emit(Action::Solver(event))
+                })
                 .encoding::<WorkerCodec>()
                 .spawn("./worker.js")
         })
     };
+    {
+        let heard = heard.borrow().clone();
+        let dispatch = dispatch.clone();
+        use_effect_with(running, move |&running| {
+            heard.set(page_seconds());
+            let interval = running.map(|job| {
+                gloo_timers::callback::Interval::new(1000, move || {
+                    let quiet = page_seconds() - heard.get();
+                    if quiet >= QUIET_S {
+                        dispatch.emit(Action::SolverQuiet { job, seconds: quiet as u32 });
+                    }
+                })
+            });
+            move || drop(interval)
+        });
+    }
     let sent = use_mut_ref(|| Cell::new(0u64));
     let pending = outbox.pending.clone();
-    use_effect_with(outbox.last, move |_| {
+    use_effect_with((outbox.last, generation), move |_| {
         let done = sent.borrow().get();
         let mut last = done;
         for (n, request) in pending.iter().filter(|(n, _)| *n > done) {

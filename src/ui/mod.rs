@@ -55,7 +55,7 @@ pub fn app() -> Html {
         let d = store.dispatcher();
         Callback::from(move |a: Action| d.dispatch(a))
     };
-    hooks::use_solver(&store.0.outbox, dispatch.clone());
+    hooks::use_solver(&store.0.outbox, store.0.solver_generation, store.0.running_job(), dispatch.clone());
     let radio = hooks::use_radio(dispatch.clone());
     let c = &store.0.capture;
     hooks::use_capture_clock(c.active.is_some() || c.continuous.is_some(), dispatch.clone());
@@ -108,7 +108,8 @@ fn page() -> Html {
                 <section class="panel">
                     <FileOpen on_file={submit} on_error={on_file_error} on_demo={on_demo} />
                 </section>
-                <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)} />
+                <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)}
+                    quiet_s={state.solver_quiet_s} on_restart={d.reform(|_| Action::RestartSolver)} />
                 <ResultTable result={state.result.clone()} progress_updates={updates} />
                 <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry}
                     on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
