@@ -8,13 +8,15 @@
 //! lighthouseStorageInitializeGeoDataFromStorage()).
 //!
 //! The plan is pure: it compares what the Crazyflie has now with the new geometry and is
-//! validated completely before the first byte is sent.
+//! validated completely before the first byte is sent. It keeps the records it was made
+//! against, so that a write that fails part-way can be undone
+//! ([`crate::Crazyflie::restore_system`]).
 
 use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_protocol::lighthouse::MAX_SLOTS;
 
-use crate::proto::GeometryRecord;
+use crate::proto::{CalibrationRecord, GeometryRecord};
 
 /// Highest slot whose record can be persisted: the firmware's storage key has one digit and
 /// asserts above 9 (crazyflie-firmware lighthouse_storage.c generateStorageKey()), so on a
@@ -50,8 +52,22 @@ pub struct SlotPlan {
     pub change: SlotChange,
     /// The record that will be written (invalid all-zero for cleared and empty slots).
     pub record: GeometryRecord,
+    /// The record the Crazyflie's RAM held when the plan was made (what a restore writes back).
+    pub old: GeometryRecord,
     /// Also stored to flash (false only for slots above [`MAX_PERSIST_SLOT`]).
     pub persisted: bool,
+    /// The calibration of this slot, when the plan also writes calibrations
+    /// ([`GeometryWritePlan::with_calibrations`]).
+    pub calibration: Option<CalibrationPlan>,
+}
+
+/// The calibration part of one [`SlotPlan`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CalibrationPlan {
+    /// The record that will be written (invalid all-zero for slots not given).
+    pub record: CalibrationRecord,
+    /// The record the Crazyflie's RAM held when the plan was made.
+    pub old: CalibrationRecord,
 }
 
 /// Why a plan cannot be made.
@@ -136,10 +152,46 @@ impl GeometryWritePlan {
                     None if old.valid => (SlotChange::Cleared, empty),
                     None => (SlotChange::Empty, empty),
                 };
-                SlotPlan { slot, change, record, persisted: slot <= MAX_PERSIST_SLOT }
+                SlotPlan { slot, change, record, old: *old, persisted: slot <= MAX_PERSIST_SLOT, calibration: None }
             })
             .collect();
         Ok(GeometryWritePlan { slots })
+    }
+
+    /// Also write calibrations, as cflib's `write_and_store_config` does when given some: every
+    /// slot, those not in `new` as the invalid all-zero record, persisted with the same mask as
+    /// the geometry. `current` is what [`crate::Crazyflie::read_calibrations`] returned.
+    pub fn with_calibrations(
+        mut self,
+        current: &[CalibrationRecord],
+        new: &BTreeMap<u8, CalibrationRecord>,
+    ) -> Result<Self, PlanError> {
+        if current.len() != self.slots.len() {
+            return Err(PlanError::SlotCountChanged { planned: self.slots.len(), slots: current.len() as u8 });
+        }
+        let n = current.len() as u8;
+        if let Some(&slot) = new.keys().find(|&&s| s >= n) {
+            return Err(PlanError::SlotOutOfRange { slot, slots: n });
+        }
+        for (s, old) in self.slots.iter_mut().zip(current) {
+            let record = new.get(&s.slot).copied().unwrap_or_default();
+            s.calibration = Some(CalibrationPlan { record, old: *old });
+        }
+        Ok(self)
+    }
+
+    /// Does the plan write calibrations too?
+    pub fn writes_calibrations(&self) -> bool {
+        self.slots.iter().any(|s| s.calibration.is_some())
+    }
+
+    /// The calibration persist mask: the geometry persist mask if calibrations are written, else 0.
+    pub fn calibration_persist_mask(&self) -> u16 {
+        if self.writes_calibrations() {
+            self.persist_mask()
+        } else {
+            0
+        }
     }
 
     /// Slots whose valid geometry will be invalidated.
@@ -155,6 +207,11 @@ impl GeometryWritePlan {
     /// The records to write, by slot (all of them).
     pub fn records(&self) -> BTreeMap<u8, GeometryRecord> {
         self.slots.iter().map(|s| (s.slot, s.record)).collect()
+    }
+
+    /// The records RAM held when the plan was made, by slot (all of them).
+    pub fn old_records(&self) -> BTreeMap<u8, GeometryRecord> {
+        self.slots.iter().map(|s| (s.slot, s.old)).collect()
     }
 }
 
@@ -235,5 +292,34 @@ mod tests {
         let plan = GeometryWritePlan::new(&vec![geo(1.0, 0.0); 16], &[(12, geo(1.0, 0.0))].into()).unwrap();
         assert_eq!(plan.persist_mask(), 0x03FF);
         assert!(!plan.slots[12].persisted);
+    }
+
+    #[test]
+    fn the_plan_keeps_what_ram_held_for_a_restore_and_plans_calibrations_for_every_slot() {
+        let invalid = GeometryRecord { origin: [0.0; 3], rotation: [[0.0; 3]; 3], valid: false };
+        let current = vec![geo(1.0, 0.0), invalid, geo(3.0, 0.2)];
+        let plan = GeometryWritePlan::new(&current, &[(1, geo(2.0, 0.0))].into()).unwrap();
+        assert_eq!(plan.slots.iter().map(|s| s.old).collect::<Vec<_>>(), current);
+        assert_eq!(plan.old_records(), current.iter().enumerate().map(|(i, g)| (i as u8, *g)).collect());
+        assert!(!plan.writes_calibrations() && plan.calibration_persist_mask() == 0);
+
+        let cal = |uid: u32| CalibrationRecord { uid, valid: true, ..Default::default() };
+        let old_cal = vec![cal(1), cal(2), CalibrationRecord::default()];
+        let with = plan.clone().with_calibrations(&old_cal, &[(2, cal(9))].into()).unwrap();
+        let planned: Vec<CalibrationPlan> = with.slots.iter().map(|s| s.calibration.unwrap()).collect();
+        assert_eq!(planned.iter().map(|c| c.old).collect::<Vec<_>>(), old_cal);
+        assert_eq!(
+            planned.iter().map(|c| c.record).collect::<Vec<_>>(),
+            vec![Default::default(), Default::default(), cal(9)]
+        );
+        assert_eq!(with.calibration_persist_mask(), 0b111);
+        assert_eq!(
+            plan.clone().with_calibrations(&old_cal, &[(3, cal(9))].into()),
+            Err(PlanError::SlotOutOfRange { slot: 3, slots: 3 })
+        );
+        assert_eq!(
+            plan.with_calibrations(&old_cal[..2], &[(0, cal(9))].into()),
+            Err(PlanError::SlotCountChanged { planned: 3, slots: 2 })
+        );
     }
 }
