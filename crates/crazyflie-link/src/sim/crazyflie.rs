@@ -354,6 +354,12 @@ pub struct SimCrazyflie {
     pub disconnect_requested: bool,
     /// Flip a bit in the next this-many Lighthouse memory writes (acknowledged as OK) — a verify test hook.
     pub corrupt_mem_writes: u32,
+    /// After this many more memory writes, flip a bit in the next one (acknowledged as OK):
+    /// a record in the middle of a write that reads back wrong (test hook).
+    pub corrupt_after_mem_writes: Option<u32>,
+    /// The persist command stores the masked slots below this one and then fails, as the
+    /// firmware's worker stops at the first slot it cannot store (test hook; see `handle`).
+    pub persist_fails_at_slot: Option<u8>,
 }
 
 const PARAM_U8: u8 = 0x08 | param_flags::CORE;
@@ -454,6 +460,8 @@ impl SimCrazyflie {
             disconnect_after_mem_writes: None,
             disconnect_requested: false,
             corrupt_mem_writes: 0,
+            corrupt_after_mem_writes: None,
+            persist_fails_at_slot: None,
             rng: ChaCha8Rng::seed_from_u64(0),
             opts,
         };
@@ -503,6 +511,10 @@ impl SimCrazyflie {
     /// Flash geometry record of `slot`, if ever persisted.
     pub fn geometry_flash(&self, slot: u8) -> Option<[u8; LH_GEO_STRUCT]> {
         self.geo_flash.get(slot as usize).copied().flatten()
+    }
+    /// RAM calibration record of `slot` (61 bytes).
+    pub fn calibration_ram(&self, slot: u8) -> Option<[u8; LH_CALIB_SIZE]> {
+        self.cal_ram.get(slot as usize).copied()
     }
     /// Flash calibration record of `slot`, if ever persisted.
     pub fn calibration_flash(&self, slot: u8) -> Option<[u8; LH_CALIB_SIZE]> {
@@ -640,12 +652,17 @@ impl SimCrazyflie {
             (Port::LOG, c) => self.handle_log(c, &d),
             (Port::MEM, _) => self.handle_mem(&p),
             (Port::LOCALIZATION, 1) => {
-                // crtp_localization_service.c, LH_PERSIST_DATA: store the masked records, then
-                // answer [0x0B, 1|0] once flash is written.
+                // crtp_localization_service.c, LH_PERSIST_DATA: lhPersistDataWorker() stores the
+                // masked records slot by slot and stops at the first slot that fails, then
+                // answers [0x0B, 1|0] once flash is written.
                 let Ok(req) = PersistRequest::decode(&d) else { return };
-                let ok = !self.opts.persist_fails && self.opts.lighthouse_deck;
+                let mut ok = !self.opts.persist_fails && self.opts.lighthouse_deck;
                 if ok {
                     for i in 0..self.opts.slots {
+                        if self.persist_fails_at_slot == Some(i) {
+                            ok = false;
+                            break;
+                        }
                         if req.geo_mask().contains(i) {
                             self.geo_flash[i as usize] = Some(self.geo_ram[i as usize]);
                         }
@@ -933,8 +950,22 @@ impl SimCrazyflie {
         }
         let Some((slot, off, cal)) = self.lh_range(addr, data.len()) else { return false };
         let mut data = data.to_vec();
-        if self.corrupt_mem_writes > 0 {
+        let scheduled = match self.corrupt_after_mem_writes {
+            Some(0) => {
+                self.corrupt_after_mem_writes = None;
+                true
+            }
+            Some(n) => {
+                self.corrupt_after_mem_writes = Some(n - 1);
+                false
+            }
+            None => false,
+        };
+        let next = self.corrupt_mem_writes > 0;
+        if next {
             self.corrupt_mem_writes -= 1;
+        }
+        if scheduled || next {
             data[0] ^= 0x40;
         }
         let data = &data[..];
