@@ -132,7 +132,7 @@ pub enum ClientError {
         slots: u8,
     },
     /// Read-back after a write differed.
-    #[error("verification of {what} slot {slot} failed")]
+    #[error("the {what} of BS {} read back different from what was written", u16::from(*slot) + 1)]
     VerifyFailed {
         /// "geometry" or "calibration".
         what: &'static str,
@@ -164,4 +164,166 @@ pub enum ClientError {
     /// The log block could not be created.
     #[error("log block: errno {0}")]
     LogBlock(u8),
+    /// A write of Lighthouse records failed after its first byte was sent: what the
+    /// Crazyflie holds now, slot by slot, and whether its flash was touched. A failure before
+    /// the first byte is the plain error instead (nothing changed).
+    /// [`crate::Crazyflie::restore_system`] writes the plan's old records back.
+    #[error("{}", partial_write_message(*.restoring, .slots, *.persisted, .cause))]
+    PartialWrite {
+        /// The records being written were the plan's old ones (a restore), not its new ones.
+        restoring: bool,
+        /// Every slot of the Crazyflie, in slot order.
+        slots: Vec<SlotState>,
+        /// Whether the persist command was sent.
+        persisted: PersistState,
+        /// What failed.
+        cause: Box<ClientError>,
+    },
+}
+
+/// What one Lighthouse record in the Crazyflie's RAM holds after a write failed part-way.
+/// Records are written one slot at a time and each is read back before the next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RamState {
+    /// No byte of it was sent: RAM holds the record it held before.
+    Untouched,
+    /// Every chunk of the record was acknowledged, but reading it back failed.
+    Written,
+    /// Written and read back identical.
+    Verified,
+    /// Written, and reads back as neither the record written nor (in general) the old one.
+    ReadBackDiffers,
+    /// The link failed while it was being written: some chunks may have landed. The firmware
+    /// clears a record's valid flag before copying each chunk (lighthouse_position_est.c
+    /// handleMemWrite()), so the estimator does not use a half-written record.
+    Unknown,
+}
+
+/// RAM state of one base-station slot after a write failed part-way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SlotState {
+    /// Slot, 0-based as in the firmware ("BS 1" is slot 0).
+    pub slot: u8,
+    /// Its geometry record.
+    pub geometry: RamState,
+    /// Its calibration record, when the write included calibrations.
+    pub calibration: Option<RamState>,
+}
+
+/// Whether a failed write reached the flash.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PersistState {
+    /// The persist command was not sent: the flash holds what it held before, and that is
+    /// what the firmware loads into RAM at the next boot (lighthouse_storage.c
+    /// lighthouseStorageInitializeGeoDataFromStorage()).
+    NotPersisted,
+    /// The persist command was sent and failed or was not answered in time. The firmware
+    /// stores slot by slot and stops at the first it cannot store
+    /// (crtp_localization_service.c lhPersistDataWorker()), so the flash may hold the new
+    /// records for some slots and the old ones for others.
+    Unknown,
+}
+
+/// How a user reads a [`RamState`]; `restoring` when the record being written was the old one.
+fn ram_state_words(state: RamState, restoring: bool) -> &'static str {
+    match (state, restoring) {
+        (RamState::Untouched, false) => "old record, untouched",
+        (RamState::Untouched, true) => "not restored",
+        (RamState::Written, false) => "new record written, not verified",
+        (RamState::Written, true) => "old record written back, not verified",
+        (RamState::Verified, false) => "new record, verified",
+        (RamState::Verified, true) => "old record, verified",
+        (RamState::ReadBackDiffers, _) => "reads back wrong",
+        (RamState::Unknown, _) => "unknown, it was being written when the write failed",
+    }
+}
+
+/// "BS 1–2 new record, verified; BS 3 unknown, …": runs of slots in the same state, numbered
+/// as cfclient numbers base stations (slot + 1).
+fn describe_records(states: &[(u8, RamState)], restoring: bool) -> String {
+    let mut runs: Vec<(u8, u8, RamState)> = Vec::new();
+    for &(slot, state) in states {
+        match runs.last_mut() {
+            Some((_, last, s)) if *s == state && *last + 1 == slot => *last = slot,
+            _ => runs.push((slot, slot, state)),
+        }
+    }
+    let runs: Vec<String> = runs
+        .iter()
+        .map(|&(first, last, state)| {
+            let (a, b) = (u16::from(first) + 1, u16::from(last) + 1);
+            let bs = if a == b { format!("BS {a}") } else { format!("BS {a}–{b}") };
+            format!("{bs} {}", ram_state_words(state, restoring))
+        })
+        .collect();
+    runs.join("; ")
+}
+
+fn partial_write_message(restoring: bool, slots: &[SlotState], persisted: PersistState, cause: &ClientError) -> String {
+    let what = if restoring { "restoring the previous records" } else { "writing" };
+    let geometry: Vec<(u8, RamState)> = slots.iter().map(|s| (s.slot, s.geometry)).collect();
+    let mut out = format!(
+        "{what} failed part-way ({cause}). Geometry in the Crazyflie's RAM now: {}.",
+        describe_records(&geometry, restoring)
+    );
+    let calibration: Vec<(u8, RamState)> = slots.iter().filter_map(|s| Some((s.slot, s.calibration?))).collect();
+    if !calibration.is_empty() {
+        out += &format!(" Calibration: {}.", describe_records(&calibration, restoring));
+    }
+    out += match (persisted, restoring) {
+        (PersistState::NotPersisted, false) => {
+            " Nothing was persisted: the flash still holds the previous records, which a reboot loads."
+        }
+        (PersistState::NotPersisted, true) => " A restore persists nothing.",
+        (PersistState::Unknown, _) => {
+            " Persisting was attempted: what the flash holds, and so what a reboot loads, is unknown."
+        }
+    };
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transport::TransportError;
+
+    #[test]
+    fn a_partial_write_says_per_base_station_what_ram_holds_and_what_the_flash_holds() {
+        let slot = |slot, geometry, calibration| SlotState { slot, geometry, calibration };
+        let e = ClientError::PartialWrite {
+            restoring: false,
+            slots: vec![
+                slot(0, RamState::Verified, None),
+                slot(1, RamState::Verified, None),
+                slot(2, RamState::Unknown, None),
+                slot(3, RamState::Untouched, None),
+            ],
+            persisted: PersistState::NotPersisted,
+            cause: Box::new(ClientError::Link(LinkError::Transport(TransportError::Disconnected))),
+        };
+        let text = e.to_string();
+        assert!(text.starts_with("writing failed part-way (link: transport: "), "{text}");
+        assert!(
+            text.contains(
+                "RAM now: BS 1–2 new record, verified; BS 3 unknown, it was being written when the write failed; \
+                 BS 4 old record, untouched. Nothing was persisted"
+            ),
+            "{text}"
+        );
+        assert!(!text.contains("Calibration"), "{text}");
+
+        let e = ClientError::PartialWrite {
+            restoring: false,
+            slots: vec![
+                slot(0, RamState::Verified, Some(RamState::Verified)),
+                slot(1, RamState::Verified, Some(RamState::ReadBackDiffers)),
+            ],
+            persisted: PersistState::Unknown,
+            cause: Box::new(ClientError::VerifyFailed { what: "calibration", slot: 1 }),
+        };
+        let text = e.to_string();
+        assert!(text.contains("(the calibration of BS 2 read back different from what was written)"), "{text}");
+        assert!(text.contains("Calibration: BS 1 new record, verified; BS 2 reads back wrong."), "{text}");
+        assert!(text.ends_with("what the flash holds, and so what a reboot loads, is unknown."), "{text}");
+    }
 }

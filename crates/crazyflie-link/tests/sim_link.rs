@@ -39,6 +39,19 @@ fn sim_with(uplink_loss: f64, ack_loss: f64, cf: CrazyflieOptions, clock: &Virtu
     )
 }
 
+/// Run `body` while driving the link, and to its end even when the link ends first (as the
+/// page runs its driver on its own), so the body's error is the one seen.
+async fn run_to_end<T>(
+    driver: futures::future::LocalBoxFuture<'static, LinkError>,
+    body: impl std::future::Future<Output = T>,
+) -> T {
+    futures::pin_mut!(body);
+    match futures::future::select(driver, body).await {
+        futures::future::Either::Left((_, body)) => body.await,
+        futures::future::Either::Right((v, _)) => v,
+    }
+}
+
 async fn connect(
     sim: &Sim,
     clock: &VirtualClock,
@@ -129,15 +142,19 @@ fn disconnect_in_the_middle_of_a_write_persists_nothing_and_a_retry_succeeds() {
     sim.crazyflie.borrow_mut().disconnect_after_mem_writes = Some(4);
     let first = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
-        let r = run_until(driver, async { cf.store_system(&geos, &BTreeMap::new()).await }).await;
-        (r, cf.connection().status())
+        run_to_end(driver, cf.store_system(&geos, &BTreeMap::new())).await
     });
-    match first {
-        (Ok(Err(ClientError::Link(e))), _) | (Err(e), _) => {
-            assert_eq!(e, LinkError::Transport(TransportError::Disconnected))
-        }
-        other => panic!("expected a disconnect, got {other:?}"),
-    }
+    use lhgeo_crazyflie_link::{PersistState, RamState, SlotState};
+    let states = [RamState::Verified, RamState::Unknown, RamState::Untouched, RamState::Untouched];
+    assert_eq!(
+        first,
+        Err(ClientError::PartialWrite {
+            restoring: false,
+            slots: (0..4).map(|i| SlotState { slot: i, geometry: states[i as usize], calibration: None }).collect(),
+            persisted: PersistState::NotPersisted,
+            cause: Box::new(ClientError::Link(LinkError::Transport(TransportError::Disconnected))),
+        })
+    );
     {
         let cfm = sim.crazyflie.borrow();
         assert_eq!(cfm.stats.persists, 0);
@@ -436,8 +453,19 @@ fn a_write_that_reads_back_wrong_is_not_persisted() {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, cf.store_system(&[(1, geometry(1))].into_iter().collect(), &BTreeMap::new())).await
     });
-    // Every slot is written (slot 0 first, as the invalid record), so slot 0 reads back wrong.
-    assert_eq!(r, Ok(Err(ClientError::VerifyFailed { what: "geometry", slot: 0 })));
+    // Every slot is written (slot 0 first, as the invalid record), so slot 0 reads back wrong,
+    // and the write stops there.
+    use lhgeo_crazyflie_link::{PersistState, RamState, SlotState};
+    let states = [RamState::ReadBackDiffers, RamState::Untouched, RamState::Untouched, RamState::Untouched];
+    assert_eq!(
+        r,
+        Ok(Err(ClientError::PartialWrite {
+            restoring: false,
+            slots: (0..4).map(|i| SlotState { slot: i, geometry: states[i as usize], calibration: None }).collect(),
+            persisted: PersistState::NotPersisted,
+            cause: Box::new(ClientError::VerifyFailed { what: "geometry", slot: 0 }),
+        }))
+    );
     assert_eq!(sim.crazyflie.borrow().stats.persists, 0);
     assert!(sim.crazyflie.borrow().geometry_flash(1).is_none());
 }
@@ -482,7 +510,14 @@ fn typed_errors_persist_failure_slot_range_no_deck_and_protocol_version() {
         })
         .await
     });
-    assert_eq!(r, Ok((Err(ClientError::PersistFailed), Err(ClientError::SlotOutOfRange { slot: 4, slots: 4 }))));
+    use lhgeo_crazyflie_link::{PersistState, RamState, SlotState};
+    let persist_failed = ClientError::PartialWrite {
+        restoring: false,
+        slots: (0..4).map(|slot| SlotState { slot, geometry: RamState::Verified, calibration: None }).collect(),
+        persisted: PersistState::Unknown,
+        cause: Box::new(ClientError::PersistFailed),
+    };
+    assert_eq!(r, Ok((Err(persist_failed), Err(ClientError::SlotOutOfRange { slot: 4, slots: 4 }))));
 
     let clock = VirtualClock::new();
     let sim = sim_with(
@@ -610,10 +645,17 @@ fn usb_unplug_in_the_middle_of_a_write_is_a_typed_error_and_nothing_is_persisted
         )
         .await
         .unwrap();
-        run_until(driver, cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new())).await
+        run_to_end(driver, cf.store_system(&[(0, geometry(0))].into_iter().collect(), &BTreeMap::new())).await
     });
+    // The link went on the second chunk of slot 0.
     match r {
-        Ok(Err(ClientError::Link(e))) | Err(e) => assert!(e.is_disconnect(), "{e:?}"),
+        Err(ClientError::PartialWrite { slots, persisted, cause, .. }) => {
+            assert!(matches!(*cause, ClientError::Link(ref e) if e.is_disconnect()), "{cause:?}");
+            assert_eq!(persisted, lhgeo_crazyflie_link::PersistState::NotPersisted);
+            let states: Vec<_> = slots.iter().map(|s| s.geometry).collect();
+            use lhgeo_crazyflie_link::RamState::{Unknown, Untouched};
+            assert_eq!(states, vec![Unknown, Untouched, Untouched, Untouched]);
+        }
         other => panic!("{other:?}"),
     }
     assert_eq!(sim.stats().persists, 0);

@@ -11,7 +11,7 @@ use lhgeo_geometry::SystemType;
 
 use super::mem::MemoryInfo;
 use super::Crazyflie;
-use crate::error::ClientError;
+use crate::error::{ClientError, PersistState, RamState, SlotState};
 use crate::plan::{GeometryWritePlan, PlanError};
 use crate::proto::{CalibrationRecord, GeometryRecord, Value};
 
@@ -92,7 +92,36 @@ impl Crazyflie {
         Ok(v)
     }
 
-    /// Write records (RAM only), all before reading any back, then verify each.
+    /// Write each record and read it back before writing the next, so that a failure leaves at
+    /// most one record in doubt and every earlier one verified. `states[slot]` follows what RAM
+    /// holds, for the error. Returns the mask of the slots written.
+    async fn write_verified(
+        &self,
+        m: &MemoryInfo,
+        what: &'static str,
+        addr: fn(BsSlot) -> u32,
+        records: &[(BsSlot, Vec<u8>)],
+        states: &mut [RamState],
+    ) -> Result<u16, ClientError> {
+        let mut mask = 0u16;
+        for (slot, bytes) in records {
+            let state = &mut states[usize::from(slot.get())];
+            *state = RamState::Unknown;
+            self.mem_write(m.id, addr(*slot), bytes, &mut |_| {}).await?;
+            *state = RamState::Written;
+            let back = self.mem_read(m.id, addr(*slot), bytes.len(), &mut |_| {}).await?;
+            if &back != bytes {
+                *state = RamState::ReadBackDiffers;
+                return Err(ClientError::VerifyFailed { what, slot: slot.get() });
+            }
+            *state = RamState::Verified;
+            mask |= 1 << slot.get();
+        }
+        Ok(mask)
+    }
+
+    /// Write records (RAM only), each verified by read-back; a failure after the first byte is
+    /// a [`ClientError::PartialWrite`] listing every slot.
     async fn write_records(
         &self,
         what: &'static str,
@@ -101,22 +130,24 @@ impl Crazyflie {
     ) -> Result<u16, ClientError> {
         self.check_system_type_settled().await?;
         let (m, layout) = self.lighthouse_layout().await?;
-        let slots = records
-            .keys()
-            .map(|&i| layout.slot(i).map_err(|_| ClientError::SlotOutOfRange { slot: i, slots: layout.slots() }))
-            .collect::<Result<Vec<_>, _>>()?;
-        let mut mask = 0u16;
-        for (slot, bytes) in slots.iter().zip(records.values()) {
-            self.mem_write(m.id, addr(*slot), bytes, &mut |_| {}).await?;
-            mask |= 1 << slot.get();
+        let records = records
+            .iter()
+            .map(|(&i, b)| {
+                let slot =
+                    layout.slot(i).map_err(|_| ClientError::SlotOutOfRange { slot: i, slots: layout.slots() })?;
+                Ok((slot, b.clone()))
+            })
+            .collect::<Result<Vec<_>, ClientError>>()?;
+        let calibration = what == "calibration";
+        let mut states = WriteStates::new(layout.slots(), calibration);
+        let target = match states.calibration.as_mut() {
+            Some(c) => c,
+            None => &mut states.geometry,
+        };
+        match self.write_verified(&m, what, addr, &records, target).await {
+            Ok(mask) => Ok(mask),
+            Err(cause) => Err(states.failed(false, PersistState::NotPersisted, cause)),
         }
-        for (slot, bytes) in slots.iter().zip(records.values()) {
-            let back = self.mem_read(m.id, addr(*slot), bytes.len(), &mut |_| {}).await?;
-            if &back != bytes {
-                return Err(ClientError::VerifyFailed { what, slot: slot.get() });
-            }
-        }
-        Ok(mask)
     }
 
     /// Write geometry records (RAM only) and verify each by read-back.
@@ -136,7 +167,10 @@ impl Crazyflie {
     /// the firmware cannot persist (above 9 on a build with more than 10 slots).
     pub async fn persist(&self, geo_mask: u16, calib_mask: u16) -> Result<(), ClientError> {
         let (_, layout) = self.lighthouse_layout().await?;
-        let req = PersistRequest::new(geo_mask, calib_mask, layout)?;
+        self.send_persist(PersistRequest::new(geo_mask, calib_mask, layout)?).await
+    }
+
+    async fn send_persist(&self, req: PersistRequest) -> Result<(), ClientError> {
         // Not resent: one request, long wait (flash may need defragmentation).
         let r =
             self.request(req.to_packet(), &[LocPacketType::PersistData as u8], self.opts.persist_timeout, 1).await?;
@@ -159,53 +193,132 @@ impl Crazyflie {
         Ok(GeometryWritePlan::new(&current, geometries)?)
     }
 
-    /// Write a whole system's geometry as cflib does: every slot of `plan` (unsolved ones as
-    /// the invalid record), verify all by read-back, then persist every persistable slot.
-    /// Returns the persist mask. Fails before writing anything if the plan was made for a
-    /// different slot count.
-    pub async fn write_system_geometry(&self, plan: &GeometryWritePlan) -> Result<u16, ClientError> {
-        let (_, n) = self.lighthouse_memory().await?;
-        if plan.slots.len() != n as usize {
-            return Err(ClientError::Plan(PlanError::SlotCountChanged { planned: plan.slots.len(), slots: n }));
+    /// [`Crazyflie::plan_geometry_write`], and when `calibrations` is not empty also every
+    /// calibration (reads them; see [`GeometryWritePlan::with_calibrations`]). An empty map
+    /// leaves calibrations alone. Nothing is written.
+    pub async fn plan_system_write(
+        &self,
+        geometries: &BTreeMap<u8, GeometryRecord>,
+        calibrations: &BTreeMap<u8, CalibrationRecord>,
+    ) -> Result<GeometryWritePlan, ClientError> {
+        let plan = self.plan_geometry_write(geometries).await?;
+        if calibrations.is_empty() {
+            return Ok(plan);
         }
-        self.write_geometries(&plan.records()).await?;
-        let mask = plan.persist_mask();
-        self.persist(mask, 0).await?;
+        let current = self.read_calibrations().await?;
+        Ok(plan.with_calibrations(&current, calibrations)?)
+    }
+
+    /// The Lighthouse memory, checked against the slot count `plan` was made for.
+    async fn layout_for(&self, plan: &GeometryWritePlan) -> Result<(MemoryInfo, LighthouseLayout), ClientError> {
+        let (m, layout) = self.lighthouse_layout().await?;
+        if plan.slots.len() != usize::from(layout.slots()) {
+            return Err(ClientError::Plan(PlanError::SlotCountChanged {
+                planned: plan.slots.len(),
+                slots: layout.slots(),
+            }));
+        }
+        Ok((m, layout))
+    }
+
+    /// Write a whole system as cflib does: every slot of `plan` (unsolved ones as the invalid
+    /// record), each read back before the next, then the calibrations if the plan has them,
+    /// and only then persist every persistable slot. Returns the geometry persist mask.
+    /// Fails before writing anything if the plan was made for a different slot count.
+    ///
+    /// A failure after the first byte is a [`ClientError::PartialWrite`]: what RAM holds per
+    /// slot and whether the persist command was sent; [`Crazyflie::restore_system`] with the
+    /// same plan puts the old records back.
+    pub async fn write_system_geometry(&self, plan: &GeometryWritePlan) -> Result<u16, ClientError> {
+        let (m, layout) = self.layout_for(plan).await?;
+        self.check_system_type_settled().await?;
+        let geo_mask = plan.persist_mask();
+        // Built before the first byte: a mask the codec refuses must not leave a half-done write.
+        let req = PersistRequest::new(geo_mask, plan.calibration_persist_mask(), layout)?;
+        let geometry = slot_bytes(&layout, plan, |s| Some(s.record.to_bytes().to_vec()))?;
+        let calibration = slot_bytes(&layout, plan, |s| s.calibration.map(|c| c.record.to_bytes().to_vec()))?;
+        let mut states = WriteStates::new(layout.slots(), plan.writes_calibrations());
+        if let Err(cause) =
+            self.write_verified(&m, "geometry", BsSlot::geometry_addr, &geometry, &mut states.geometry).await
+        {
+            return Err(states.failed(false, PersistState::NotPersisted, cause));
+        }
+        if let Some(cal) = states.calibration.as_mut() {
+            if let Err(cause) =
+                self.write_verified(&m, "calibration", BsSlot::calibration_addr, &calibration, cal).await
+            {
+                return Err(states.failed(false, PersistState::NotPersisted, cause));
+            }
+        }
+        match self.send_persist(req).await {
+            Ok(()) => Ok(geo_mask),
+            Err(cause) => Err(states.failed(false, PersistState::Unknown, cause)),
+        }
+    }
+
+    /// Put back what RAM held when `plan` was made — geometry, and calibration if the plan
+    /// writes it — after a write of that plan failed part-way: every slot is read, and those
+    /// that differ from the plan's old record are written back and verified. Nothing is
+    /// persisted: when the failed write persisted nothing, the flash still holds what it held
+    /// before, so RAM and flash are then as before the write (the firmware loads flash into
+    /// RAM only at boot, lighthouse_storage.c lighthouseStorageInitializeGeoDataFromStorage()).
+    /// Safe to repeat, also on a new connection. Returns the mask of the slots rewritten
+    /// (geometry or calibration). A failure part-way is a [`ClientError::PartialWrite`] with
+    /// `restoring` set.
+    pub async fn restore_system(&self, plan: &GeometryWritePlan) -> Result<u16, ClientError> {
+        let (m, layout) = self.layout_for(plan).await?;
+        self.check_system_type_settled().await?;
+        let mut states = WriteStates::new(layout.slots(), plan.writes_calibrations());
+        let geometry = slot_bytes(&layout, plan, |s| Some(s.old.to_bytes().to_vec()))?;
+        let calibration = slot_bytes(&layout, plan, |s| s.calibration.map(|c| c.old.to_bytes().to_vec()))?;
+        let mut mask =
+            match self.restore_records(&m, "geometry", BsSlot::geometry_addr, &geometry, &mut states.geometry).await {
+                Ok(mask) => mask,
+                Err(cause) => return Err(states.failed(true, PersistState::NotPersisted, cause)),
+            };
+        if let Some(cal) = states.calibration.as_mut() {
+            match self.restore_records(&m, "calibration", BsSlot::calibration_addr, &calibration, cal).await {
+                Ok(m) => mask |= m,
+                Err(cause) => return Err(states.failed(true, PersistState::NotPersisted, cause)),
+            }
+        }
+        Ok(mask)
+    }
+
+    /// Read each record; write back (verified) those that differ from `records`.
+    async fn restore_records(
+        &self,
+        m: &MemoryInfo,
+        what: &'static str,
+        addr: fn(BsSlot) -> u32,
+        records: &[(BsSlot, Vec<u8>)],
+        states: &mut [RamState],
+    ) -> Result<u16, ClientError> {
+        let mut mask = 0u16;
+        for (slot, bytes) in records {
+            let now = self.mem_read(m.id, addr(*slot), bytes.len(), &mut |_| {}).await?;
+            if &now == bytes {
+                states[usize::from(slot.get())] = RamState::Verified;
+            } else {
+                mask |=
+                    self.write_verified(m, what, addr, std::slice::from_ref(&(*slot, bytes.clone())), states).await?;
+            }
+        }
         Ok(mask)
     }
 
     /// Write geometry (and optionally calibration) as the whole system, cflib's
-    /// `write_and_store_config`: every slot is written, those not given as invalid (a given
-    /// empty calibration map means "leave calibrations alone"), all verified by read-back,
-    /// and only then every persistable slot is persisted.
+    /// `write_and_store_config`: [`Crazyflie::plan_system_write`] then
+    /// [`Crazyflie::write_system_geometry`]. To be able to restore after a
+    /// [`ClientError::PartialWrite`], call those two and keep the plan.
     pub async fn store_system(
         &self,
         geometries: &BTreeMap<u8, GeometryRecord>,
         calibrations: &BTreeMap<u8, CalibrationRecord>,
     ) -> Result<(), ClientError> {
         // Everything is validated before the first write.
-        let plan = self.plan_geometry_write(geometries).await?;
-        let calibrations = if calibrations.is_empty() {
-            None
-        } else {
-            let (_, n) = self.lighthouse_memory().await?;
-            if let Some(&slot) = calibrations.keys().find(|&&s| s >= n) {
-                return Err(ClientError::SlotOutOfRange { slot, slots: n });
-            }
-            let invalid = CalibrationRecord::try_from(&[0u8; BsCalibration::SIZE][..])
-                .map_err(|error| ClientError::Malformed { what: "calibration record", error })?;
-            Some((0..n).map(|i| (i, calibrations.get(&i).copied().unwrap_or(invalid))).collect::<BTreeMap<_, _>>())
-        };
-        self.write_geometries(&plan.records()).await?;
-        let geo_mask = plan.persist_mask();
-        let cal_mask = match calibrations {
-            Some(all) => {
-                self.write_calibrations(&all).await?;
-                geo_mask
-            }
-            None => 0,
-        };
-        self.persist(geo_mask, cal_mask).await
+        let plan = self.plan_system_write(geometries, calibrations).await?;
+        self.write_system_geometry(&plan).await.map(|_| ())
     }
 
     /// Current `lighthouse.systemType` (1 LH1, 2 LH2) as the param reads; see
@@ -287,4 +400,56 @@ impl Crazyflie {
         }
         Ok(())
     }
+}
+
+/// What RAM holds, per slot, while a write is under way.
+struct WriteStates {
+    geometry: Vec<RamState>,
+    calibration: Option<Vec<RamState>>,
+}
+
+impl WriteStates {
+    fn new(slots: u8, calibration: bool) -> Self {
+        let all = vec![RamState::Untouched; usize::from(slots)];
+        WriteStates { calibration: calibration.then(|| all.clone()), geometry: all }
+    }
+
+    /// `cause` as the caller sees it: the plain error when nothing was sent (nothing changed),
+    /// else a [`ClientError::PartialWrite`].
+    fn failed(self, restoring: bool, persisted: PersistState, cause: ClientError) -> ClientError {
+        let untouched = |v: &[RamState]| v.iter().all(|&s| s == RamState::Untouched);
+        if persisted == PersistState::NotPersisted
+            && untouched(&self.geometry)
+            && self.calibration.as_deref().is_none_or(untouched)
+        {
+            return cause;
+        }
+        let slots = self
+            .geometry
+            .iter()
+            .enumerate()
+            .map(|(i, &geometry)| SlotState {
+                slot: i as u8,
+                geometry,
+                calibration: self.calibration.as_ref().map(|c| c[i]),
+            })
+            .collect();
+        ClientError::PartialWrite { restoring, slots, persisted, cause: Box::new(cause) }
+    }
+}
+
+/// The bytes `record` gives for each slot of `plan` (slots it gives none for are skipped).
+fn slot_bytes(
+    layout: &LighthouseLayout,
+    plan: &GeometryWritePlan,
+    record: impl Fn(&crate::plan::SlotPlan) -> Option<Vec<u8>>,
+) -> Result<Vec<(BsSlot, Vec<u8>)>, ClientError> {
+    plan.slots
+        .iter()
+        .filter_map(|s| record(s).map(|b| (s.slot, b)))
+        .map(|(i, b)| {
+            let slot = layout.slot(i).map_err(|_| ClientError::SlotOutOfRange { slot: i, slots: layout.slots() })?;
+            Ok((slot, b))
+        })
+        .collect()
 }
