@@ -83,7 +83,13 @@ impl UsbTransport for Garbage {
 
 #[test]
 fn random_acks_never_panic_the_link_or_the_client() {
-    for seed in 0..8u64 {
+    // Only seeds whose garbage is taken for a Crazyflie exercise the client (most are refused
+    // while connecting): try seeds until eight have connected.
+    let mut connected = Vec::new();
+    for seed in 0..128u64 {
+        if connected.len() == 8 {
+            break;
+        }
         let clock = VirtualClock::new();
         let t: Rc<dyn UsbTransport> =
             Rc::new(Garbage { rng: RefCell::new(ChaCha8Rng::seed_from_u64(seed)), clock: clock.shared() });
@@ -101,6 +107,7 @@ fn random_acks_never_panic_the_link_or_the_client() {
             else {
                 return;
             };
+            connected.push(seed);
             let _ = run_until(driver, async {
                 let _ = cf.init().await;
                 let _ = cf.firmware_version().await;
@@ -120,4 +127,5 @@ fn random_acks_never_panic_the_link_or_the_client() {
             assert!(st.downlink_packets > 100, "seed {seed}: garbage reached the client: {st:?}");
         });
     }
+    assert_eq!(connected.len(), 8, "seeds whose garbage reached the client: {connected:?}");
 }
