@@ -98,11 +98,11 @@ impl Crazyflie {
     async fn write_verified(
         &self,
         m: &MemoryInfo,
-        what: &'static str,
-        addr: fn(BsSlot) -> u32,
+        kind: Record,
         records: &[(BsSlot, Vec<u8>)],
         states: &mut [RamState],
     ) -> Result<u16, ClientError> {
+        let (what, addr) = (kind.what(), kind.addr());
         let mut mask = 0u16;
         for (slot, bytes) in records {
             let state = &mut states[usize::from(slot.get())];
@@ -122,12 +122,7 @@ impl Crazyflie {
 
     /// Write records (RAM only), each verified by read-back; a failure after the first byte is
     /// a [`ClientError::PartialWrite`] listing every slot.
-    async fn write_records(
-        &self,
-        what: &'static str,
-        addr: fn(BsSlot) -> u32,
-        records: &BTreeMap<u8, Vec<u8>>,
-    ) -> Result<u16, ClientError> {
+    async fn write_records(&self, kind: Record, records: &BTreeMap<u8, Vec<u8>>) -> Result<u16, ClientError> {
         self.check_system_type_settled().await?;
         let (m, layout) = self.lighthouse_layout().await?;
         let records = records
@@ -138,13 +133,12 @@ impl Crazyflie {
                 Ok((slot, b.clone()))
             })
             .collect::<Result<Vec<_>, ClientError>>()?;
-        let calibration = what == "calibration";
-        let mut states = WriteStates::new(layout.slots(), calibration);
+        let mut states = WriteStates::new(layout.slots(), kind == Record::Calibration);
         let target = match states.calibration.as_mut() {
             Some(c) => c,
             None => &mut states.geometry,
         };
-        match self.write_verified(&m, what, addr, &records, target).await {
+        match self.write_verified(&m, kind, &records, target).await {
             Ok(mask) => Ok(mask),
             Err(cause) => Err(states.failed(false, PersistState::NotPersisted, cause)),
         }
@@ -154,13 +148,13 @@ impl Crazyflie {
     /// Returns the slot mask written. A record with `valid = false` clears a slot.
     pub async fn write_geometries(&self, records: &BTreeMap<u8, GeometryRecord>) -> Result<u16, ClientError> {
         let bytes = records.iter().map(|(&k, r)| (k, r.to_bytes().to_vec())).collect();
-        self.write_records("geometry", BsSlot::geometry_addr, &bytes).await
+        self.write_records(Record::Geometry, &bytes).await
     }
 
     /// Write calibration records (RAM only) and verify each by read-back.
     pub async fn write_calibrations(&self, records: &BTreeMap<u8, CalibrationRecord>) -> Result<u16, ClientError> {
         let bytes = records.iter().map(|(&k, r)| (k, r.to_bytes().to_vec())).collect();
-        self.write_records("calibration", BsSlot::calibration_addr, &bytes).await
+        self.write_records(Record::Calibration, &bytes).await
     }
 
     /// Store the current RAM records of the masked slots to flash. The codec refuses slots
@@ -238,15 +232,11 @@ impl Crazyflie {
         let geometry = slot_bytes(&layout, plan, |s| Some(s.record.to_bytes().to_vec()))?;
         let calibration = slot_bytes(&layout, plan, |s| s.calibration.map(|c| c.record.to_bytes().to_vec()))?;
         let mut states = WriteStates::new(layout.slots(), plan.writes_calibrations());
-        if let Err(cause) =
-            self.write_verified(&m, "geometry", BsSlot::geometry_addr, &geometry, &mut states.geometry).await
-        {
+        if let Err(cause) = self.write_verified(&m, Record::Geometry, &geometry, &mut states.geometry).await {
             return Err(states.failed(false, PersistState::NotPersisted, cause));
         }
         if let Some(cal) = states.calibration.as_mut() {
-            if let Err(cause) =
-                self.write_verified(&m, "calibration", BsSlot::calibration_addr, &calibration, cal).await
-            {
+            if let Err(cause) = self.write_verified(&m, Record::Calibration, &calibration, cal).await {
                 return Err(states.failed(false, PersistState::NotPersisted, cause));
             }
         }
@@ -262,22 +252,24 @@ impl Crazyflie {
     /// persisted: when the failed write persisted nothing, the flash still holds what it held
     /// before, so RAM and flash are then as before the write (the firmware loads flash into
     /// RAM only at boot, lighthouse_storage.c lighthouseStorageInitializeGeoDataFromStorage()).
-    /// Safe to repeat, also on a new connection. Returns the mask of the slots rewritten
-    /// (geometry or calibration). A failure part-way is a [`ClientError::PartialWrite`] with
-    /// `restoring` set.
+    /// When the persist was sent ([`PersistState::Unknown`]) the flash may hold new records
+    /// that a reboot would load; persisting after the restore
+    /// (`persist(plan.persist_mask(), plan.calibration_persist_mask())`) makes the old RAM
+    /// records the flash's too. Safe to repeat, also on a new connection. Returns the mask of
+    /// the slots rewritten (geometry or calibration). A failure part-way is a
+    /// [`ClientError::PartialWrite`] with `restoring` set.
     pub async fn restore_system(&self, plan: &GeometryWritePlan) -> Result<u16, ClientError> {
         let (m, layout) = self.layout_for(plan).await?;
         self.check_system_type_settled().await?;
         let mut states = WriteStates::new(layout.slots(), plan.writes_calibrations());
         let geometry = slot_bytes(&layout, plan, |s| Some(s.old.to_bytes().to_vec()))?;
         let calibration = slot_bytes(&layout, plan, |s| s.calibration.map(|c| c.old.to_bytes().to_vec()))?;
-        let mut mask =
-            match self.restore_records(&m, "geometry", BsSlot::geometry_addr, &geometry, &mut states.geometry).await {
-                Ok(mask) => mask,
-                Err(cause) => return Err(states.failed(true, PersistState::NotPersisted, cause)),
-            };
+        let mut mask = match self.restore_records(&m, Record::Geometry, &geometry, &mut states.geometry).await {
+            Ok(mask) => mask,
+            Err(cause) => return Err(states.failed(true, PersistState::NotPersisted, cause)),
+        };
         if let Some(cal) = states.calibration.as_mut() {
-            match self.restore_records(&m, "calibration", BsSlot::calibration_addr, &calibration, cal).await {
+            match self.restore_records(&m, Record::Calibration, &calibration, cal).await {
                 Ok(m) => mask |= m,
                 Err(cause) => return Err(states.failed(true, PersistState::NotPersisted, cause)),
             }
@@ -289,19 +281,17 @@ impl Crazyflie {
     async fn restore_records(
         &self,
         m: &MemoryInfo,
-        what: &'static str,
-        addr: fn(BsSlot) -> u32,
+        kind: Record,
         records: &[(BsSlot, Vec<u8>)],
         states: &mut [RamState],
     ) -> Result<u16, ClientError> {
         let mut mask = 0u16;
         for (slot, bytes) in records {
-            let now = self.mem_read(m.id, addr(*slot), bytes.len(), &mut |_| {}).await?;
+            let now = self.mem_read(m.id, kind.addr()(*slot), bytes.len(), &mut |_| {}).await?;
             if &now == bytes {
                 states[usize::from(slot.get())] = RamState::Verified;
             } else {
-                mask |=
-                    self.write_verified(m, what, addr, std::slice::from_ref(&(*slot, bytes.clone())), states).await?;
+                mask |= self.write_verified(m, kind, std::slice::from_ref(&(*slot, bytes.clone())), states).await?;
             }
         }
         Ok(mask)
@@ -399,6 +389,29 @@ impl Crazyflie {
             self.pending_system_type.set(None);
         }
         Ok(())
+    }
+}
+
+/// The two kinds of record in the Lighthouse memory.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Record {
+    Geometry,
+    Calibration,
+}
+
+impl Record {
+    fn what(self) -> &'static str {
+        match self {
+            Record::Geometry => "geometry",
+            Record::Calibration => "calibration",
+        }
+    }
+
+    fn addr(self) -> fn(BsSlot) -> u32 {
+        match self {
+            Record::Geometry => BsSlot::geometry_addr,
+            Record::Calibration => BsSlot::calibration_addr,
+        }
     }
 }
 
