@@ -295,3 +295,60 @@ fn a_system_write_with_calibrations_failing_in_the_calibrations_reports_both_and
     assert_eq!(cal_ram(&sim), cal_before, "calibrations as before");
     assert_eq!(sim.stats().persists, 1, "only the earlier set-up's");
 }
+
+#[test]
+fn a_restore_that_fails_part_way_says_so_and_can_be_repeated_on_a_new_link() {
+    let clock = VirtualClock::new();
+    let sim = sim(&clock);
+    let c = clock.clone();
+    let model = sim.crazyflie.clone();
+    let (plan, first, restore, ram_before) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await;
+        run_to_end(driver, async {
+            earlier_setup(&cf).await;
+            let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
+            let before = ram(&sim);
+            // The first two slots land and read back wrong at slot 2 …
+            model.borrow_mut().corrupt_after_mem_writes = Some(6);
+            let first = cf.write_system_geometry(&plan).await;
+            // … and the link goes while slot 1 is being put back.
+            model.borrow_mut().disconnect_after_mem_writes = Some(4);
+            let restore = cf.restore_system(&plan).await;
+            (plan, first, restore, before)
+        })
+        .await
+    });
+    assert!(matches!(first, Err(ClientError::PartialWrite { restoring: false, .. })), "{first:?}");
+    use RamState::*;
+    let e = ClientError::PartialWrite {
+        restoring: true,
+        slots: geometry_states(&[Verified, Unknown, Untouched, Untouched]),
+        persisted: PersistState::NotPersisted,
+        cause: Box::new(ClientError::Link(LinkError::Transport(TransportError::Disconnected))),
+    };
+    assert_eq!(restore, Err(e.clone()));
+    assert!(e.to_string().starts_with("restoring the previous records failed part-way"), "{e}");
+    assert!(e.to_string().contains("BS 1 old record, verified; BS 2 unknown"), "{e}");
+    assert!(e.to_string().contains("BS 3–4 not restored. A restore persists nothing."), "{e}");
+    let (mask, back) = restore_on_a_new_link(&sim, &clock, &plan);
+    assert_eq!(mask, 0b0110, "slot 0 was back already, slot 3 never touched");
+    assert_eq!(back.iter().map(|g| g.to_bytes().to_vec()).collect::<Vec<_>>(), ram_before);
+}
+
+#[test]
+fn a_failure_before_the_first_byte_is_the_plain_error() {
+    let clock = VirtualClock::new();
+    let sim = sim(&clock);
+    let c = clock.clone();
+    // A plan made for a Crazyflie with three slots; this one has four.
+    let plan = GeometryWritePlan::new(&[GeometryRecord::default(); 3], &[(0, geometry(1.0))].into()).unwrap();
+    let (write, restore) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await;
+        run_until(driver, async { (cf.write_system_geometry(&plan).await, cf.restore_system(&plan).await) })
+            .await
+            .unwrap()
+    });
+    let e = ClientError::Plan(lhgeo_crazyflie_link::PlanError::SlotCountChanged { planned: 3, slots: 4 });
+    assert_eq!((write, restore), (Err(e.clone()), Err(e)));
+    assert_eq!((sim.stats().mem_writes, sim.stats().persists), (0, 0));
+}
