@@ -162,6 +162,12 @@ mod sim_usb_backend {
         pub fn persists(&self) -> f64 {
             self.dev.sim().stats().persists as f64
         }
+        /// Fault: after `n` more memory writes, the next one is acknowledged
+        /// but stored with a flipped bit (it reads back different).
+        #[wasm_bindgen(js_name = corruptAfterMemWrites)]
+        pub fn corrupt_after_mem_writes(&self, n: u32) {
+            self.dev.sim().crazyflie.borrow_mut().corrupt_after_mem_writes = Some(n);
+        }
         /// Is slot `slot`'s geometry in the simulated flash?
         #[wasm_bindgen(js_name = geometryInFlash)]
         pub fn geometry_in_flash(&self, slot: u8) -> bool {

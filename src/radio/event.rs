@@ -68,8 +68,16 @@ pub enum WriteProgress {
     /// Stored in flash: the slots that now hold a geometry, and those whose
     /// earlier geometry was cleared (masks).
     Persisted { written: u32, cleared: u32 },
-    /// Failed; nothing was stored in flash.
+    /// Failed. A failure before the first byte left the drone as it was; one
+    /// part-way is a [`ClientError::PartialWrite`] saying, per slot, what
+    /// the drone's RAM holds now and whether flash was touched — the page
+    /// then offers [`RadioCommand::RestoreGeometry`].
     Failed(RadioError),
+    /// Writing back what the drone held before the failed write.
+    Restoring,
+    /// RAM holds the records it had before the write again (slot mask of
+    /// the slots rewritten); flash was not touched by the restore.
+    Restored(u32),
 }
 
 /// Everything the radio service reports, in the order it happens.
@@ -167,6 +175,9 @@ pub enum RadioCommand {
     PlanWrite(BTreeMap<BsId, Pose>),
     /// Withdraw the preview.
     CancelWrite,
+    /// After a write that failed part-way: put back what every slot held
+    /// before it (read before the write), verify, store nothing.
+    RestoreGeometry,
     /// Write the geometry as the whole system (slots it lacks are cleared,
     /// as cflib does), verify by read-back, persist, re-read.
     WriteGeometry(BTreeMap<BsId, Pose>),
@@ -195,6 +206,9 @@ pub enum RadioError {
     /// A command that needs a link arrived without one.
     #[error("not connected to a Crazyflie")]
     NotConnected,
+    /// Restore asked for, but no write has failed part-way since the page opened.
+    #[error("nothing to restore: no write failed part-way")]
+    NothingToRestore,
 }
 
 impl RadioError {
@@ -206,6 +220,9 @@ impl RadioError {
             TransportError::Disconnected => Some("The device went away: check the cable, replug and connect again."),
             _ => None,
         };
+        if let RadioError::Client(ClientError::PartialWrite { cause, .. }) = self {
+            return RadioError::Client((**cause).clone()).advice();
+        }
         match self {
             RadioError::Usb(u) => u.advice(),
             RadioError::Link(LinkError::Transport(t))

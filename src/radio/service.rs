@@ -12,13 +12,13 @@ use futures::future::{select, Either};
 use futures::StreamExt;
 use lhgeo_crazyflie_link::client::{Progress, TocCache};
 use lhgeo_crazyflie_link::connection::{self, LinkOptions};
-use lhgeo_crazyflie_link::plan::SlotChange;
+use lhgeo_crazyflie_link::plan::{GeometryWritePlan, SlotChange};
 use lhgeo_crazyflie_link::proto::{geometry_from_pose, pose_from_geometry, GeometryRecord};
 use lhgeo_crazyflie_link::sim::crazyflie::{DeckPath, Scene};
 use lhgeo_crazyflie_link::sim::{Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::UsbTransport;
 use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
-use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, SharedClock};
+use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkError, SharedClock};
 use lhgeo_formats::AnglePacket;
 use lhgeo_geometry::{BsId, Pose};
 use wasm_bindgen_futures::spawn_local;
@@ -58,6 +58,10 @@ pub struct RadioService {
     link: RefCell<Option<Rc<Link>>>,
     known: RefCell<Option<(LinkChoice, UsbDevice)>>,
     hotplug: RefCell<Option<usb::Hotplug>>,
+    /// The plan of the last write that failed part-way: it holds what every
+    /// slot had before, for [`RadioCommand::RestoreGeometry`] (also after a
+    /// reconnect, since the drone keeps its RAM while powered).
+    failed_write: Rc<RefCell<Option<GeometryWritePlan>>>,
 }
 
 fn choice_of(kind: DeviceKind) -> LinkChoice {
@@ -77,6 +81,7 @@ impl RadioService {
             link: RefCell::new(None),
             known: RefCell::new(None),
             hotplug: RefCell::new(None),
+            failed_write: Rc::new(RefCell::new(None)),
         });
         {
             let s = s.clone();
@@ -155,9 +160,39 @@ impl RadioService {
                     return (self.emit)(RadioEvent::Write(WriteProgress::Failed(RadioError::NotConnected)));
                 };
                 let emit = self.emit.clone();
+                let failed = self.failed_write.clone();
                 spawn_local(async move {
-                    if let Err(e) = l.write_geometry(&geometry, &emit).await {
+                    failed.borrow_mut().take();
+                    if let Err((e, plan)) = l.write_geometry(&geometry, &emit).await {
+                        if matches!(e, RadioError::Client(ClientError::PartialWrite { .. })) {
+                            *failed.borrow_mut() = plan;
+                        }
                         emit(RadioEvent::Write(WriteProgress::Failed(e)));
+                    }
+                });
+            }
+            RadioCommand::RestoreGeometry => {
+                let Some(l) = self.link.borrow().clone() else {
+                    return (self.emit)(RadioEvent::Write(WriteProgress::Failed(RadioError::NotConnected)));
+                };
+                let Some(plan) = self.failed_write.borrow().clone() else {
+                    return (self.emit)(RadioEvent::Write(WriteProgress::Failed(RadioError::NothingToRestore)));
+                };
+                let emit = self.emit.clone();
+                let failed = self.failed_write.clone();
+                spawn_local(async move {
+                    emit(RadioEvent::Write(WriteProgress::Restoring));
+                    // restore_system re-reads every slot and rewrites only those that differ
+                    // from what the plan read before the write, so repeating it is safe.
+                    match l.cf.restore_system(&plan).await {
+                        Ok(mask) => {
+                            failed.borrow_mut().take();
+                            emit(RadioEvent::Write(WriteProgress::Restored(u32::from(mask))));
+                            if let Err(e) = l.read_records(&emit).await {
+                                emit(RadioEvent::Error(e));
+                            }
+                        }
+                        Err(e) => emit(RadioEvent::Write(WriteProgress::Failed(e.into()))),
                     }
                 });
             }
@@ -454,12 +489,18 @@ impl Link {
     /// does, so a station of an earlier set-up cannot stay valid — verify by
     /// read-back, persist; finally re-read the slots. The plan validates
     /// every slot before the first byte is written.
-    async fn write_geometry(&self, geometry: &BTreeMap<BsId, Pose>, emit: &Emit) -> Result<(), RadioError> {
+    /// A failure comes with the plan when one was made (it knows what every
+    /// slot held before).
+    async fn write_geometry(
+        &self,
+        geometry: &BTreeMap<BsId, Pose>,
+        emit: &Emit,
+    ) -> Result<(), (RadioError, Option<GeometryWritePlan>)> {
         if geometry.is_empty() {
-            return Err(RadioError::NoGeometry);
+            return Err((RadioError::NoGeometry, None));
         }
         emit(RadioEvent::WritePlan(None));
-        let plan = self.cf.plan_geometry_write(&records(geometry)).await?;
+        let plan = self.cf.plan_geometry_write(&records(geometry)).await.map_err(|e| (e.into(), None))?;
         let mask = |f: &dyn Fn(&SlotChange) -> bool| {
             plan.slots
                 .iter()
@@ -470,9 +511,12 @@ impl Link {
         let cleared = mask(&|c| matches!(c, SlotChange::Cleared));
         emit(RadioEvent::Write(WriteProgress::Writing(geometry.len())));
         // write_system_geometry reads every record back and fails on a mismatch.
-        let persisted = self.cf.write_system_geometry(&plan).await?;
+        let persisted = match self.cf.write_system_geometry(&plan).await {
+            Ok(mask) => mask,
+            Err(e) => return Err((e.into(), Some(plan))),
+        };
         emit(RadioEvent::Write(WriteProgress::Verified(u32::from(persisted))));
         emit(RadioEvent::Write(WriteProgress::Persisted { written, cleared }));
-        self.read_records(emit).await
+        self.read_records(emit).await.map_err(|e| (e, None))
     }
 }

@@ -134,7 +134,10 @@ impl RadioState {
 
     /// Is a write running?
     pub fn writing(&self) -> bool {
-        matches!(self.write, WriteState::Progress(WriteProgress::Writing(_) | WriteProgress::Verified(_)))
+        matches!(
+            self.write,
+            WriteState::Progress(WriteProgress::Writing(_) | WriteProgress::Verified(_) | WriteProgress::Restoring)
+        )
     }
 
     /// Folds one event of the radio service.

@@ -13,7 +13,9 @@ use yew::prelude::*;
 
 use lhgeo_crazyflie_link::plan::SlotChange;
 
-use crate::radio::event::{LinkChoice, RadioCommand, WriteProgress};
+use lhgeo_crazyflie_link::ClientError;
+
+use crate::radio::event::{LinkChoice, RadioCommand, RadioError, WriteProgress};
 use crate::state::radio::{Phase, RadioState, StreamState, WriteState};
 
 /// Props of [`ConnectionPanel`].
@@ -190,8 +192,29 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 if *cleared == 0 { String::new() } else { format!(" Cleared: {}.", mask_stations(*cleared)) }
             ),
         ),
-        WriteState::Progress(WriteProgress::Failed(e)) => ("failed", format!("Writing failed, nothing stored: {e}")),
+        // A part-way failure says itself what RAM and flash hold now.
+        WriteState::Progress(WriteProgress::Failed(e @ RadioError::Client(ClientError::PartialWrite { .. }))) => {
+            ("partial", e.to_string())
+        }
+        WriteState::Progress(WriteProgress::Failed(e)) => {
+            ("failed", format!("Writing failed before anything was written; the Crazyflie is unchanged: {e}"))
+        }
+        WriteState::Progress(WriteProgress::Restoring) => {
+            ("restoring", "Putting back what the Crazyflie held before the write…".to_owned())
+        }
+        WriteState::Progress(WriteProgress::Restored(m)) => (
+            "restored",
+            format!(
+                "Restored: the Crazyflie's RAM holds what it had before the write again ({}); the restore stored \
+                 nothing in flash.",
+                if *m == 0 { "nothing needed rewriting".to_owned() } else { format!("rewrote {}", mask_stations(*m)) }
+            ),
+        ),
     };
+    let restorable = matches!(
+        &st.write,
+        WriteState::Progress(WriteProgress::Failed(RadioError::Client(ClientError::PartialWrite { .. })))
+    );
     // The live status matrix: every station id the deck can hear, what the
     // Crazyflie knows of it (from the status log block, twice a second).
     let matrix = st.status.map(|s| {
@@ -279,7 +302,14 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             if let Some(system) = system { <p id="system-type">{format!("System: {system}")}</p> }
             { for matrix }
             {bs_status}
-            if !write_text.is_empty() { <p id="write-status" data-state={write_state}>{write_text}</p> }
+            if !write_text.is_empty() {
+                <p id="write-status" data-state={write_state} role="status">{write_text}
+                    if restorable && connected {
+                        {" "}<button id="write-restore" onclick={cmd(RadioCommand::RestoreGeometry)}>
+                            {"Restore what was on the Crazyflie"}</button>
+                    }
+                </p>
+            }
             {table}
             <details id="usb-help">
                 <summary>{"USB help"}</summary>

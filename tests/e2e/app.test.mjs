@@ -73,6 +73,30 @@ test('a broken file shows a clear message and keeps the previous result', { time
   await context.close();
 });
 
+test('a solver worker that dies is replaced: the page says so, keeps its result and solves again', { timeout: 120_000 }, async () => {
+  const { context, page, problems, workers } = await openPage();
+  await page.click('#demo');
+  await page.waitForSelector('#result');
+  const before = await page.$eval('#result h2', (h) => h.textContent);
+  // The e2e build's worker panics on this file name (src/testing), as a bug would.
+  await page.setInputFiles('#file-input', { name: 'lhgeo-e2e-panic.yaml', mimeType: 'text/yaml', buffer: Buffer.from('x') });
+  const text = await (await page.waitForSelector('#error', { timeout: 30_000 })).textContent();
+  assert.match(text, /internal error while working on lhgeo-e2e-panic\.yaml/, text);
+  assert.match(text, /A new solver was started/, text);
+  assert.equal(await page.$eval('#result h2', (h) => h.textContent), before, 'the previous result is still shown');
+  assert.equal(await page.$('#progress-panel'), null, 'nothing is left running');
+  // The new worker takes the next job.
+  await page.getByRole('button', { name: 'Dismiss' }).first().click();
+  await page.click('#demo');
+  await page.waitForFunction(() => document.querySelector('#result')?.dataset.inWorker === 'true' && !document.querySelector('#progress-panel'),
+    null, { timeout: 90_000 });
+  assert.equal(await page.$('#error'), null);
+  assert.ok(workers.length >= 2, `a second worker was started: ${workers.length}`);
+  // The panic's own report (the worker logs it) is expected; nothing else.
+  assert.deepEqual(problems.filter((p) => !/lhgeo-e2e-panic|unreachable|RuntimeError/.test(p)), []);
+  await context.close();
+});
+
 test('a one-station session shows the more plausible geometry and offers the other candidate', { timeout: 120_000 }, async () => {
   // tests/e2e/fixtures/single-station.yaml: lhgeo simulate --single-station (scripts/make-demo)
   const { context, page, problems } = await openPage();

@@ -125,6 +125,44 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
   await context.close();
 });
 
+test('a write that fails part-way says what the drone holds now, and Restore puts back what was there', { timeout: 180_000 }, async () => {
+  const { context, page, problems } = await openPage('radio-pa');
+  await page.click('#connect-radio');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 90_000 });
+  // What the drone holds first: the room's two stations, written and stored.
+  await page.click('#write-geometry');
+  await page.waitForSelector('#write-plan', { timeout: 30_000 });
+  await page.click('#write-confirm');
+  await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
+  await page.waitForFunction(() => document.querySelectorAll('#bs-table tr[data-geometry-valid="true"]').length === 2, null, { timeout: 10_000 });
+  const before = await page.$$eval('#bs-table tbody tr', (trs) => trs.map((t) => [t.dataset.geometryValid, t.querySelector('.geo').textContent]));
+
+  // A new geometry (one more station), and a record that reads back wrong on the way.
+  await openGeometry(page, 2);
+  await page.evaluate(() => window.__fakeUsbBackend.corruptAfterMemWrites(1));
+  await page.click('#write-geometry');
+  await page.waitForSelector('#write-plan', { timeout: 30_000 });
+  await page.click('#write-confirm');
+  await page.waitForSelector('#write-status[data-state="partial"]', { timeout: 60_000 });
+  const said = await page.textContent('#write-status');
+  assert.match(said, /failed part-way/, said);
+  assert.match(said, /BS 1/, 'it says slot by slot, numbered as the page numbers them');
+  assert.match(said, /Nothing was persisted/, said);
+  assert.equal(await page.evaluate(() => window.__fakeUsbBackend.persists()), 1, 'no second persist');
+
+  await page.getByRole('button', { name: 'Restore what was on the Crazyflie' }).click();
+  await page.waitForSelector('#write-status[data-state="restored"]', { timeout: 60_000 });
+  assert.match(await page.textContent('#write-status'), /holds what it had before the write again/);
+  await page.waitForFunction((b) => JSON.stringify([...document.querySelectorAll('#bs-table tbody tr')]
+    .map((t) => [t.dataset.geometryValid, t.querySelector('.geo').textContent])) === b, JSON.stringify(before), { timeout: 10_000 });
+  assert.equal(await page.evaluate(() => window.__fakeUsbBackend.persists()), 1, 'the restore stores nothing in flash');
+  assert.equal(await page.$('#write-restore'), null, 'nothing left to restore');
+  await page.click('#disconnect');
+  await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
 test('Crazyflie USB cable over WebUSB: CRTP switched to USB (wIndex 1, never 2), TOC, table, back to radio on close', { timeout: 120_000 }, async () => {
   const { context, page, problems } = await openPage('usb');
   await page.click('#connect-usb');
