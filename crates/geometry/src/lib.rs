@@ -42,5 +42,7 @@ pub mod refine;
 pub mod residual;
 pub mod so3;
 pub mod suggest;
+// Whether a result can be flown with (the CLI's exit status, the page's verdict).
+pub mod usable;
 
 pub use estimate::{estimate, EstimateError, EstimateOptions, Estimator, Progress, Solution, Stage};
