@@ -16,7 +16,8 @@ use lhgeo_geometry::estimate::{
 };
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::sim::{simulate, NoiseDomain, NoiseModel, SceneConfig};
-use lhgeo_geometry::single::single_bs_geometries;
+use lhgeo_geometry::single::{single_bs_geometries, SingleBsGeometry};
+use lhgeo_geometry::usable::{assess, assess_single_station, UsableLimits, Verdict};
 use lhgeo_geometry::{SampleRole, Session, SystemConfig, SystemType};
 
 use crate::output::{check_output_dir, read_text, write_all_atomic, write_atomic, Progress};
@@ -26,17 +27,18 @@ use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
 pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     let progress = Progress::new(cli.quiet);
     match &cli.command {
-        Command::Solve { session, out, report, calib, reference_weight, grouping } => {
+        Command::Solve { session, out, report, calib, reference_weight, force, limits, grouping } => {
             check_output_dir(out)?;
             if let Some(r) = report {
                 check_output_dir(r)?;
             }
+            let limits = limits.limits()?;
             let calib_file = calib.as_deref().map(read_config).transpose()?;
             let t = Instant::now();
             let (read, _) = progress.step(&format!("reading {}", session.display()), false, || {
                 read_session_file(session, &grouping.options(), &progress)
             });
-            let (sess, kind) = read?;
+            let (sess, kind, recorded) = read?;
             let parse_ms = t.elapsed().as_secs_f64() * 1000.0;
             progress.note(format!(
                 "{}: {} samples ({}), {} base station{}",
@@ -46,6 +48,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 count_bs(&sess),
                 if count_bs(&sess) == 1 { "" } else { "s" }
             ));
+            let system = system_of(session, recorded, calib.as_deref().zip(calib_file.as_ref()))?;
             let t = Instant::now();
             let mut last_print = Instant::now();
             let mut last_stage = None;
@@ -71,32 +74,36 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             }
             let mut options = EstimateOptions { reference_sample_weight: reference_weight, ..Default::default() };
             options.motion.model = grouping.motion_choice();
+            let calibrations = calib_file.map(|c| c.calibs).unwrap_or_default();
             let solution = match estimate(&sess, &options, &mut on_progress) {
                 Ok(s) => s,
                 Err(EstimateError::Initial(InitialError::SingleBaseStation { .. })) => {
-                    let system_type = calib_file.as_ref().map_or(SystemType::Lh2, |c| c.system_type);
-                    let calibrations = calib_file.map(|c| c.calibs).unwrap_or_default();
-                    return solve_single_station(&sess, session, out, &options, system_type, calibrations, &progress);
+                    let single = SingleRun { session, kind, out, report: report.as_deref(), force: *force, parse_ms };
+                    return solve_single_station(&sess, &single, &options, &limits, system, calibrations, &progress);
                 }
                 Err(e) => return Err(CliError::Estimate { path: session.clone(), source: e }),
             };
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;
+            let verdict = assess(&solution, None, &limits);
             let rep = report::of_solution(
                 &sess,
                 &session.display().to_string(),
                 kind.name(),
                 &solution,
+                &verdict,
+                system.info(),
                 report::Millis { parse: parse_ms, total: total_ms },
             );
             let config = SystemConfig {
-                system_type: calib_file.as_ref().map_or(SystemType::Lh2, |c| c.system_type),
+                system_type: system.system_type,
                 geometries: solution.world_from_bs.clone(),
-                calibrations: calib_file.map(|c| c.calibs).unwrap_or_default(),
+                calibrations,
             };
             let report_text = serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n";
             let config_text = lhgeo_formats::write_system_config(&config);
+            let write_config = verdict.is_usable() || *force;
             let mut outputs: Vec<(&Path, &str)> = Vec::new();
-            if rep.usable {
+            if write_config {
                 outputs.push((out, &config_text));
             }
             if let Some(r) = report {
@@ -104,13 +111,14 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             }
             write_all_atomic(&outputs)?;
             progress.note(format!(
-                "{} base stations, {} of {} samples used, {} — {:.0} ms{}",
+                "{} base stations, {} of {} samples used, {}, {} — {:.0} ms{}",
                 rep.base_stations.len(),
                 rep.samples.used,
                 rep.samples.total,
+                system.describe(),
                 rep.termination,
                 total_ms,
-                if rep.usable { format!(" → {}", out.display()) } else { String::new() }
+                if write_config { format!(" → {}", out.display()) } else { String::new() }
             ));
             if let Some(m) = &rep.motion {
                 if m.timed_samples > 0 {
@@ -129,12 +137,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             for w in &rep.warnings {
                 progress.note(format!("warning: {w}"));
             }
-            if rep.usable {
-                Ok(ExitCode::SUCCESS)
-            } else {
-                eprintln!("lhgeo: the solution is not usable ({}); {} not written", rep.termination, out.display());
-                Ok(ExitCode::from(1))
-            }
+            Ok(verdict_exit(&verdict, out, *force))
         }
         Command::Suggest { session, spacing, height, top, reference_weight, grouping } => {
             if !(spacing.is_finite() && *spacing >= 0.05) {
@@ -146,7 +149,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             let (read, _) = progress.step(&format!("reading {}", session.display()), false, || {
                 read_session_file(session, &grouping.options(), &progress)
             });
-            let (sess, _) = read?;
+            let (sess, _, _) = read?;
             let mut options = EstimateOptions { reference_sample_weight: *reference_weight, ..Default::default() };
             options.motion.model = grouping.motion_choice();
             let estimate_error = |e| CliError::Estimate { path: session.clone(), source: e };
@@ -214,7 +217,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             let (read, _) = progress.step(&format!("reading {}", session.display()), false, || {
                 read_session_file(session, &grouping.options(), &progress)
             });
-            let (sess, kind) = read?;
+            let (sess, kind, recorded) = read?;
             let parse_ms = t.elapsed().as_secs_f64() * 1000.0;
             if cfg.geometries.is_empty() {
                 return Err(CliError::Format {
@@ -225,7 +228,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             let t = Instant::now();
             let (ev, _) = progress.step("evaluating", sess.samples.len() > 5000, || evaluate(&sess, &cfg.geometries));
             let total_ms = t.elapsed().as_secs_f64() * 1000.0;
-            let rep = report::of_evaluation(
+            let mut rep = report::of_evaluation(
                 &sess,
                 &session.display().to_string(),
                 &config.display().to_string(),
@@ -234,6 +237,13 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 &ev,
                 report::Millis { parse: parse_ms, total: total_ms },
             );
+            if let Some(r) = recorded.filter(|r| *r != cfg.system_type) {
+                rep.warnings.push(format!(
+                    "the session was recorded with {}, the configuration is for {}",
+                    report::system_type_name(r),
+                    report::system_type_name(cfg.system_type)
+                ));
+            }
             if let Some(r) = report {
                 write_atomic(r, &(serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n"))?;
             }
@@ -306,12 +316,24 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 sim.scene.world_from_bs.retain(|b, _| *b == bs);
                 sim.scene.calibrations.retain(|b, _| *b == bs);
             }
+            // noise on the LH1 angles is what an LH1 system measures (two
+            // perpendicular sweeps), on the two sweep angles an LH2 system's
+            let system_type = match cfg.noise.domain {
+                NoiseDomain::Lh1 => SystemType::Lh1,
+                _ => SystemType::Lh2,
+            };
             let truth_cfg = SystemConfig {
-                system_type: SystemType::Lh2,
+                system_type,
                 geometries: sim.scene.world_from_bs.clone(),
                 calibrations: sim.scene.calibrations.clone(),
             };
-            let session_text = session_text(&sim.session, out)?;
+            let session_text = if is_jsonl(out) {
+                let mut log = StreamLog::from_session(&sim.session);
+                log.header.system_type = Some(system_type);
+                log.to_jsonl()
+            } else {
+                session_text(&sim.session, out)?
+            };
             let truth_text = SystemConfigFile::from_system_config(&truth_cfg, ConfigVersion::V1).to_yaml();
             write_all_atomic(&[(out.as_path(), session_text.as_str()), (truth.as_path(), truth_text.as_str())])?;
             progress.note(format!(
@@ -359,7 +381,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 // a stream log keeps every packet with its time: the reader groups them
                 let (result, _) = progress
                     .step("importing raw recordings", true, || lhgeo_formats::import_raw_stream_log(&inputs, &calibs));
-                let (log, reports) = result.map_err(|source| {
+                let (mut log, reports) = result.map_err(|source| {
                     let path = files
                         .iter()
                         .zip(&names)
@@ -373,6 +395,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                         r.name, r.rotations, r.skipped_lines
                     ));
                 }
+                // raw `full-rotation` recordings are LH2 sweeps by definition
+                log.header.system_type.get_or_insert(SystemType::Lh2);
                 let (session, _) = log.to_session(&opts);
                 write_atomic(out, &log.to_jsonl())?;
                 progress.note(format!(
@@ -438,8 +462,22 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                     .map_err(|source| CliError::Format { path: input.clone(), source })?
                     .to_jsonl(),
                 FileKind::StreamLog | FileKind::CflibSession => {
-                    let session = read_session_text(input, &text, &grouping.options(), &progress)?;
-                    session_text(&session, output)?
+                    let (session, recorded) = read_session_text(input, &text, &grouping.options(), &progress)?;
+                    if is_jsonl(output) {
+                        let mut log = StreamLog::from_session(&session);
+                        log.header.system_type = recorded;
+                        log.to_jsonl()
+                    } else {
+                        if let Some(t) = recorded.filter(|t| *t != SystemType::Lh2) {
+                            progress.note(format!(
+                                "warning: {} was recorded with {}; cflib's session YAML has no system type, so `solve` of {} assumes LH2 unless --calib says otherwise",
+                                input.display(),
+                                report::system_type_name(t),
+                                output.display()
+                            ));
+                        }
+                        session_text(&session, output)?
+                    }
                 }
                 FileKind::RawLh2 => {
                     return Err(CliError::Usage(format!(
@@ -468,20 +506,34 @@ fn session_text(session: &Session, out: &Path) -> Result<String, CliError> {
     }
 }
 
-/// A session that sees one base station: cflib refuses it, we write both
+/// What `solve` needs to finish a one-station session.
+struct SingleRun<'a> {
+    session: &'a Path,
+    kind: FileKind,
+    out: &'a Path,
+    report: Option<&'a Path>,
+    force: bool,
+    parse_ms: f64,
+}
+
+/// A session that sees one base station: cflib refuses it, we compute both
 /// candidate geometries (crate docs of `lhgeo_geometry::single`): the more
-/// plausible one to `out`, the other beside it as `<stem>.candidate-2.yaml`.
+/// plausible one for `out`, the other for `<stem>.candidate-2.yaml` beside
+/// it. The pick is a guess, so the result is never usable: the report is
+/// written (with both candidates), the configurations only with `--force`.
 fn solve_single_station(
     sess: &Session,
-    session: &Path,
-    out: &Path,
+    run: &SingleRun<'_>,
     options: &EstimateOptions,
-    system_type: SystemType,
+    limits: &UsableLimits,
+    system: System,
     calibrations: std::collections::BTreeMap<lhgeo_geometry::BsId, lhgeo_geometry::Calibration>,
     progress: &Progress,
 ) -> Result<ExitCode, CliError> {
+    let t = Instant::now();
+    let out = run.out;
     let geos = single_bs_geometries(sess, options.reference_distance_m)
-        .map_err(|e| CliError::Usage(format!("{}: single base station: {e}", session.display())))?;
+        .map_err(|e| CliError::Usage(format!("{}: single base station: {e}", run.session.display())))?;
     let second = out.with_file_name(format!(
         "{}.candidate-2.{}",
         out.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default(),
@@ -491,19 +543,39 @@ fn solve_single_station(
         .iter()
         .map(|g| {
             lhgeo_formats::write_system_config(&SystemConfig {
-                system_type,
+                system_type: system.system_type,
                 geometries: [(g.bs, g.world_from_bs)].into_iter().collect(),
                 calibrations: calibrations.clone(),
             })
         })
         .collect();
     let paths = [out, second.as_path()];
-    let outputs: Vec<(&Path, &str)> = paths.iter().copied().zip(texts.iter().map(|t| t.as_str())).collect();
+    let verdict = assess_single_station(&geos, limits);
+    let candidates: Vec<(SingleBsGeometry, String)> =
+        geos.iter().cloned().zip(paths.iter().map(|p| p.display().to_string())).collect();
+    let rep = report::of_single_station(
+        sess,
+        &run.session.display().to_string(),
+        run.kind.name(),
+        &candidates,
+        &verdict,
+        system.info(),
+        report::Millis { parse: run.parse_ms, total: t.elapsed().as_secs_f64() * 1000.0 },
+    );
+    let report_text = serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n";
+    let mut outputs: Vec<(&Path, &str)> = Vec::new();
+    if verdict.is_usable() || run.force {
+        outputs.extend(paths.iter().copied().zip(texts.iter().map(|t| t.as_str())));
+    }
+    if let Some(r) = run.report {
+        outputs.push((r, &report_text));
+    }
     write_all_atomic(&outputs)?;
     progress.note(format!(
-        "only {} is seen: {} candidate geometries (one station cannot resolve the mirror ambiguity)",
+        "only {} is seen: {} candidate geometries (one station cannot resolve the mirror ambiguity), {}",
         station_label(geos.first().map_or(0, |g| g.bs)),
-        geos.len()
+        geos.len(),
+        system.describe()
     ));
     for (g, p) in geos.iter().zip(paths) {
         let t = g.world_from_bs.translation.vector;
@@ -517,7 +589,70 @@ fn solve_single_station(
             p.display()
         ));
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(verdict_exit(&verdict, out, run.force))
+}
+
+/// Exit 0 when usable; else one `lhgeo: not usable: …` line per reason,
+/// what became of `out`, and exit 1 (also with `--force`: the status says
+/// whether the result is usable, `--force` only whether it is written).
+fn verdict_exit(verdict: &Verdict, out: &Path, force: bool) -> ExitCode {
+    if verdict.is_usable() {
+        return ExitCode::SUCCESS;
+    }
+    for r in &verdict.reasons {
+        eprintln!("lhgeo: not usable: {r}");
+    }
+    if force {
+        eprintln!("lhgeo: --force: {} written although the result is not usable", out.display());
+    } else {
+        eprintln!("lhgeo: {} not written (use --force to write it anyway)", out.display());
+    }
+    ExitCode::from(1)
+}
+
+/// The Lighthouse system a configuration is written for.
+#[derive(Clone, Copy, Debug)]
+struct System {
+    system_type: SystemType,
+    from: &'static str,
+}
+
+impl System {
+    fn info(&self) -> report::SystemInfo {
+        report::SystemInfo { system_type: report::system_type_name(self.system_type), from: self.from }
+    }
+
+    fn describe(&self) -> String {
+        let why = match self.from {
+            "session" => "as recorded",
+            "calib" => "from --calib",
+            _ => "the session does not say; cflib's default",
+        };
+        format!("{} ({why})", report::system_type_name(self.system_type))
+    }
+}
+
+/// The system type: the session's (a stream log records it), else the
+/// `--calib` file's, else LH2 (cflib's default). A session and a `--calib`
+/// file that disagree are an error: the calibrations of one system are
+/// meaningless for the other.
+fn system_of(
+    session: &Path,
+    recorded: Option<SystemType>,
+    calib: Option<(&Path, &SystemConfigFile)>,
+) -> Result<System, CliError> {
+    match (recorded, calib) {
+        (Some(r), Some((path, c))) if r != c.system_type => Err(CliError::Usage(format!(
+            "{} was recorded with {}, but --calib {} is a {} configuration (systemType): use calibrations of the same system",
+            session.display(),
+            report::system_type_name(r),
+            path.display(),
+            report::system_type_name(c.system_type)
+        ))),
+        (Some(r), _) => Ok(System { system_type: r, from: "session" }),
+        (None, Some((_, c))) => Ok(System { system_type: c.system_type, from: "calib" }),
+        (None, None) => Ok(System { system_type: SystemType::Lh2, from: "default" }),
+    }
 }
 
 pub fn read_config(path: &Path) -> Result<SystemConfigFile, CliError> {
@@ -525,16 +660,37 @@ pub fn read_config(path: &Path) -> Result<SystemConfigFile, CliError> {
     SystemConfigFile::parse(&text).map_err(|source| CliError::Format { path: path.to_path_buf(), source })
 }
 
+/// A session from its text, and its system type when the format records it
+/// (a stream log's header; cflib's session YAML has none).
 fn read_session_text(
     path: &Path,
     text: &str,
     opts: &GroupingOptions,
     progress: &Progress,
-) -> Result<Session, CliError> {
+) -> Result<(Session, Option<SystemType>), CliError> {
     let fmt = |source| CliError::Format { path: path.to_path_buf(), source };
+    let no_samples = |what: String| fmt(lhgeo_formats::FormatError::NoData { what });
     if detect(text).map_err(fmt)? == FileKind::StreamLog {
         let log = StreamLog::parse(text).map_err(fmt)?;
         let (session, marks) = log.to_session(opts);
+        // an empty session is no session: every command would otherwise
+        // carry on with nothing (an empty conversion, an evaluation of nothing)
+        if session.samples.is_empty() {
+            let packets = log.packets().len();
+            return Err(no_samples(match marks.iter().find_map(|m| m.problem.as_ref().map(|p| (m, p))) {
+                None => format!(
+                    "no samples: the log has {} sample marks to group its {packets} angle packets into",
+                    marks.len()
+                ),
+                Some((m, p)) => format!(
+                    "no samples: none of its {} sample marks gave a sample (first: {} mark at {:.3}–{:.3} s: {p})",
+                    marks.len(),
+                    report::role_name(m.mark.role),
+                    m.mark.start_s,
+                    m.mark.end_s
+                ),
+            }));
+        }
         for m in marks.iter().filter(|m| m.problem.is_some()) {
             progress.note(format!(
                 "{}: sample mark {:?} at {:.3}–{:.3} s gave no sample: {}",
@@ -548,21 +704,29 @@ fn read_session_text(
         if log.skipped_records > 0 {
             progress.note(format!("{}: {} records of unknown kind skipped", path.display(), log.skipped_records));
         }
-        Ok(session)
+        Ok((session, log.header.system_type))
     } else {
-        read_session(text, opts).map(|(s, _)| s).map_err(fmt)
+        let (session, _) = read_session(text, opts).map_err(fmt)?;
+        if session.samples.is_empty() {
+            return Err(no_samples(
+                "no samples: the session has no origin, x-axis, xy-plane, space or verification sample".into(),
+            ));
+        }
+        Ok((session, None))
     }
 }
 
-/// Read a session file (cflib YAML or stream log).
+/// Read a session file (cflib YAML or stream log): the session, its kind
+/// and its system type if the file records one.
 pub fn read_session_file(
     path: &Path,
     opts: &GroupingOptions,
     progress: &Progress,
-) -> Result<(Session, FileKind), CliError> {
+) -> Result<(Session, FileKind, Option<SystemType>), CliError> {
     let text = read_text(path)?;
     let kind = detect(&text).map_err(|source| CliError::Format { path: path.to_path_buf(), source })?;
-    Ok((read_session_text(path, &text, opts, progress)?, kind))
+    let (session, system_type) = read_session_text(path, &text, opts, progress)?;
+    Ok((session, kind, system_type))
 }
 
 fn count_bs(s: &Session) -> usize {

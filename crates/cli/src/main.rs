@@ -1,7 +1,8 @@
 //! `lhgeo`: the command-line face of the lhgeo core.
 //!
 //! ```text
-//! lhgeo solve SESSION --out CONFIG.yaml [--report REPORT.json] [--calib CALIBS.yaml]
+//! lhgeo solve SESSION --out CONFIG.yaml [--report REPORT.json] [--calib CALIBS.yaml] [--force]
+//!             [--max-sigma-mm MM] [--max-verification-mm MM]
 //! lhgeo evaluate --config CONFIG.yaml SESSION [--report REPORT.json]
 //! lhgeo simulate [--preset a|b|c|outliers|multi-room|16bs] [scene options] --out SESSION --truth CONFIG.yaml
 //! lhgeo import-raw --calib CALIBS.yaml --origin F --x-axis F --xy-plane F... [--space F...] --out SESSION
@@ -12,9 +13,11 @@
 //! from their content. Session outputs are written as an lhgeo stream log
 //! when the name ends in `.jsonl`, else as cflib session YAML.
 //!
-//! Exit status: 0 success (for solve/evaluate: a usable solution); 1 the
-//! estimate ran but is not usable (the report says why; `solve` then writes
-//! no configuration); 2 bad input or
+//! Exit status: 0 success (for `solve`: a usable result, as
+//! `lhgeo_geometry::usable::assess` judges it with the `--max-…` limits); 1
+//! the estimate ran but is not usable (one line per reason on stderr, the
+//! report lists them; `solve` then writes no configuration unless `--force`
+//! is given); 2 bad input or
 //! usage — one line on stderr naming the file, the line or field, and what
 //! is wrong. Outputs are written to a temporary file in the target directory
 //! and renamed, so a failed run never leaves a partial file. Progress goes
@@ -30,6 +33,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use lhgeo_formats::FormatError;
+use lhgeo_geometry::usable::UsableLimits;
 
 /// Lighthouse base-station geometry for the Crazyflie.
 #[derive(Debug, Parser)]
@@ -84,6 +88,33 @@ impl GroupingArgs {
             MotionArg::Static => MotionChoice::Static,
             MotionArg::Moving => MotionChoice::Moving,
         }
+    }
+}
+
+/// What a usable result must stay within (lhgeo_geometry::usable).
+#[derive(Debug, Args, Clone)]
+pub struct LimitArgs {
+    /// Largest position σ of any base station, mm.
+    #[arg(long, default_value_t = UsableLimits::default().max_position_sigma_m * 1e3)]
+    pub max_sigma_mm: f64,
+    /// Largest crossing-beam error of any verification sample, mm (cfclient's line: 10).
+    #[arg(long, default_value_t = UsableLimits::default().max_verification_error_m * 1e3)]
+    pub max_verification_mm: f64,
+}
+
+impl LimitArgs {
+    /// The core's limits; a limit that is not a positive number is a usage error.
+    pub fn limits(&self) -> Result<UsableLimits, CliError> {
+        for (name, v) in [("--max-sigma-mm", self.max_sigma_mm), ("--max-verification-mm", self.max_verification_mm)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(CliError::Usage(format!("{name} must be a positive number of millimetres, got {v}")));
+            }
+        }
+        Ok(UsableLimits {
+            max_position_sigma_m: self.max_sigma_mm * 1e-3,
+            max_verification_error_m: self.max_verification_mm * 1e-3,
+            ..UsableLimits::default()
+        })
     }
 }
 
@@ -146,6 +177,12 @@ pub enum Command {
         /// (cflib's averaging reader: 50). 1 = no assumption.
         #[arg(long, default_value_t = 1.0)]
         reference_weight: f64,
+        /// Write the configuration even when the result is not usable (the
+        /// exit status stays 1).
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        limits: LimitArgs,
         #[command(flatten)]
         grouping: GroupingArgs,
     },

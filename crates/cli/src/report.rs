@@ -6,7 +6,9 @@ use lhgeo_geometry::describe::station_label;
 use lhgeo_geometry::diagnostics::{ErrorStats, Evaluation, Weakness};
 use lhgeo_geometry::estimate::{RejectReason, Solution};
 use lhgeo_geometry::refine::Termination;
-use lhgeo_geometry::{BsId, Pose, SampleRole, Session};
+use lhgeo_geometry::single::SingleBsGeometry;
+use lhgeo_geometry::usable::{NotUsable, UsableLimits, Verdict};
+use lhgeo_geometry::{BsId, Pose, SampleRole, Session, SystemType};
 use serde::Serialize;
 
 #[derive(Debug, Serialize)]
@@ -16,8 +18,19 @@ pub struct Report {
     pub command: &'static str,
     pub lhgeo_version: &'static str,
     pub input: InputInfo,
-    pub converged: bool,
+    /// Whether the refinement met a convergence test; `None` (null) when
+    /// nothing was refined (`evaluate`, a one-station session).
+    pub converged: Option<bool>,
     pub usable: bool,
+    /// `solve` only: why the result is (not) usable, as the core judges it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub verdict: Option<VerdictReport>,
+    /// `solve` only: the Lighthouse system written to the configuration.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub system: Option<SystemInfo>,
+    /// `solve` of a one-station session: both candidate geometries.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub single_station: Option<SingleStation>,
     pub termination: String,
     pub timings_ms: Timings,
     pub samples: SampleCounts,
@@ -34,6 +47,67 @@ pub struct Report {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub motion: Option<MotionInfo>,
     pub warnings: Vec<String>,
+}
+
+/// The usable verdict: `reasons` each carry the core's data (tagged by
+/// `kind`) and the words the page shows too (`text`).
+#[derive(Debug, Serialize)]
+pub struct VerdictReport {
+    pub usable: bool,
+    pub limits: UsableLimits,
+    pub reasons: Vec<ReasonReport>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ReasonReport {
+    #[serde(flatten)]
+    pub reason: NotUsable,
+    pub text: String,
+}
+
+impl VerdictReport {
+    pub fn of(v: &Verdict) -> Self {
+        VerdictReport {
+            usable: v.is_usable(),
+            limits: v.limits,
+            reasons: v.reasons.iter().map(|r| ReasonReport { reason: r.clone(), text: r.to_string() }).collect(),
+        }
+    }
+}
+
+/// Which Lighthouse system the configuration is for, and where that came from.
+#[derive(Debug, Serialize)]
+pub struct SystemInfo {
+    /// "LH1" or "LH2".
+    pub system_type: &'static str,
+    /// "session" (the stream log's header), "calib" (`--calib`'s
+    /// `systemType`) or "default" (neither says: LH2, as cflib assumes).
+    pub from: &'static str,
+}
+
+/// "LH1" / "LH2".
+pub fn system_type_name(t: SystemType) -> &'static str {
+    match t {
+        SystemType::Lh1 => "LH1",
+        SystemType::Lh2 => "LH2",
+    }
+}
+
+/// A one-station session's candidates, the more plausible first.
+#[derive(Debug, Serialize)]
+pub struct SingleStation {
+    pub base_station: BsId,
+    pub candidates: Vec<Candidate>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Candidate {
+    pub origin: [f64; 3],
+    pub rotation: [[f64; 3]; 3],
+    /// Largest tilt of a reference deck from the floor under this candidate, degrees (≈ 0: right).
+    pub floor_tilt_deg: f64,
+    /// The configuration file it goes to (written only with `--force`).
+    pub file: String,
 }
 
 /// The motion decision and the estimated speeds (`solve`).
@@ -224,8 +298,19 @@ fn ms(s: Option<f64>) -> Option<f64> {
     s.map(|x| x * 1000.0)
 }
 
+/// The version of the report schema (docs/report-schema.md).
+pub const SCHEMA_VERSION: u32 = 2;
+
 /// Report of `solve`.
-pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solution, millis: Millis) -> Report {
+pub fn of_solution(
+    session: &Session,
+    session_path: &str,
+    kind: &str,
+    sol: &Solution,
+    verdict: &Verdict,
+    system: SystemInfo,
+    millis: Millis,
+) -> Report {
     let term = sol.termination();
     let d = &sol.diagnostics;
     let mut warnings = Vec::new();
@@ -273,7 +358,7 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
     let verification_count = session.samples.iter().filter(|s| s.role == SampleRole::Verification).count();
     Report {
         schema: "lhgeo-report",
-        schema_version: 1,
+        schema_version: SCHEMA_VERSION,
         command: "solve",
         lhgeo_version: env!("CARGO_PKG_VERSION"),
         input: InputInfo {
@@ -283,8 +368,11 @@ pub fn of_solution(session: &Session, session_path: &str, kind: &str, sol: &Solu
             samples: session.samples.len(),
             base_stations: base_station_ids(session),
         },
-        converged: term.is_some_and(|t| t.is_converged()),
-        usable: term.is_some_and(|t| t.is_usable()),
+        converged: Some(term.is_some_and(|t| t.is_converged())),
+        usable: verdict.is_usable(),
+        verdict: Some(VerdictReport::of(verdict)),
+        system: Some(system),
+        single_station: None,
         termination: termination_text(term),
         timings_ms: Timings { total: millis.total, parse: millis.parse, stages },
         samples: SampleCounts {
@@ -400,7 +488,7 @@ pub fn of_evaluation(
     let ver_rms: Vec<f64> = ver.iter().filter_map(|e| e.residual_rms_rad).collect();
     Report {
         schema: "lhgeo-report",
-        schema_version: 1,
+        schema_version: SCHEMA_VERSION,
         command: "evaluate",
         lhgeo_version: env!("CARGO_PKG_VERSION"),
         input: InputInfo {
@@ -410,8 +498,11 @@ pub fn of_evaluation(
             samples: session.samples.len(),
             base_stations: base_station_ids(session),
         },
-        converged: true,
+        converged: None,
         usable: ev.residual_rms_rad.is_some(),
+        verdict: None,
+        system: None,
+        single_station: None,
         termination: "evaluation only (no refinement)".into(),
         timings_ms: Timings { total: millis.total, parse: millis.parse, stages: BTreeMap::new() },
         samples: SampleCounts {
@@ -434,6 +525,89 @@ pub fn of_evaluation(
         }),
         motion: None,
         warnings,
+    }
+}
+
+/// Report of `solve` on a one-station session: no refinement, the
+/// candidates (each with the file it goes to) and the verdict.
+pub fn of_single_station(
+    session: &Session,
+    session_path: &str,
+    kind: &str,
+    geos: &[(SingleBsGeometry, String)],
+    verdict: &Verdict,
+    system: SystemInfo,
+    millis: Millis,
+) -> Report {
+    let candidates: Vec<Candidate> = geos
+        .iter()
+        .map(|(g, f)| {
+            let (origin, rotation) = pose_parts(&g.world_from_bs);
+            Candidate { origin, rotation, floor_tilt_deg: g.floor_tilt_rad.to_degrees(), file: f.clone() }
+        })
+        .collect();
+    let base_stations = geos
+        .first()
+        .map(|(g, _)| {
+            let (origin, rotation) = pose_parts(&g.world_from_bs);
+            let samples = session.samples.iter().filter(|s| s.angles.contains_key(&g.bs)).count();
+            (
+                g.bs.to_string(),
+                BsReport {
+                    origin,
+                    rotation,
+                    samples,
+                    links: BTreeMap::new(),
+                    residual_rms_rad: None,
+                    position_sigma_m: None,
+                    rotation_sigma_rad: None,
+                    position_sigma_axes_m: None,
+                    position_major_axis_to_line_of_sight_deg: None,
+                    weak: Vec::new(),
+                },
+            )
+        })
+        .into_iter()
+        .collect();
+    Report {
+        schema: "lhgeo-report",
+        schema_version: SCHEMA_VERSION,
+        command: "solve",
+        lhgeo_version: env!("CARGO_PKG_VERSION"),
+        input: InputInfo {
+            session: session_path.to_string(),
+            config: None,
+            kind: kind.to_string(),
+            samples: session.samples.len(),
+            base_stations: base_station_ids(session),
+        },
+        converged: None,
+        usable: verdict.is_usable(),
+        verdict: Some(VerdictReport::of(verdict)),
+        system: Some(system),
+        single_station: geos.first().map(|(g, _)| SingleStation { base_station: g.bs, candidates }),
+        termination: "not run (one base station: candidates from the reference samples)".into(),
+        timings_ms: Timings { total: millis.total, parse: millis.parse, stages: BTreeMap::new() },
+        samples: SampleCounts {
+            total: session.samples.len(),
+            // the reference samples: space samples add nothing with one station
+            used: session
+                .samples
+                .iter()
+                .filter(|s| matches!(s.role, SampleRole::Origin | SampleRole::XAxis | SampleRole::XyPlane))
+                .count(),
+            verification: session.samples.iter().filter(|s| s.role == SampleRole::Verification).count(),
+            rejected: Vec::new(),
+            rejected_observations: None,
+        },
+        base_stations,
+        refinement: None,
+        residual_rms_rad: None,
+        sample_residual_median_rad: None,
+        crossing_beam_m: None,
+        verification: None,
+        motion: None,
+        warnings: Vec::new(),
     }
 }
 

@@ -1,7 +1,7 @@
 //! End-to-end tests of the `lhgeo` binary: exit codes, one-line errors, no
 //! partial outputs, and the real lighthouse16 recording (read from
 //! `shared/data/lighthouse16` beside the repository, `LHGEO_DATA_DIR`
-//! overrides; skipped with a message when missing, a failure under `CI`).
+//! overrides; missing data is a failure that says where it was looked for).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -295,7 +295,7 @@ fn import_lighthouse16(dir: &Path, out: &Path) -> Output {
 
 #[test]
 fn imports_the_real_recording() {
-    let Some(dir) = data_dir() else { return };
+    let dir = data_dir();
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("lh16.yaml");
     let o = import_lighthouse16(&dir, &out);
@@ -335,9 +335,28 @@ fn report_json(p: &Path) -> serde_json::Value {
 /// The documented report keys (docs/report-schema.md).
 fn check_report_schema(r: &serde_json::Value, command: &str) {
     assert_eq!(r["schema"], "lhgeo-report");
-    assert_eq!(r["schema_version"], 1);
+    assert_eq!(r["schema_version"], 2);
     assert_eq!(r["command"], command);
-    assert!(r["converged"].is_boolean() && r["usable"].is_boolean());
+    assert!(r["usable"].is_boolean());
+    // a one-station solve refines nothing
+    let refined = command == "solve" && r.get("single_station").is_none();
+    if command == "solve" {
+        assert_eq!(r["converged"].is_boolean(), refined, "{}", r["converged"]);
+        // the verdict: its reasons as data (`kind`) and words (`text`)
+        let v = &r["verdict"];
+        assert_eq!(v["usable"], r["usable"]);
+        let reasons = v["reasons"].as_array().unwrap();
+        assert_eq!(reasons.is_empty(), r["usable"] == true, "{v}");
+        for reason in reasons {
+            assert!(reason["kind"].is_string() && !reason["text"].as_str().unwrap().is_empty(), "{reason}");
+        }
+        assert!(v["limits"]["max_position_sigma_m"].as_f64().unwrap() > 0.0);
+        assert!(["LH1", "LH2"].contains(&r["system"]["system_type"].as_str().unwrap()));
+    } else {
+        // nothing was refined: neither converged nor not
+        assert!(r["converged"].is_null(), "{}", r["converged"]);
+        assert!(r.get("verdict").is_none());
+    }
     assert!(r["timings_ms"]["total"].as_f64().unwrap() > 0.0);
     assert!(r["timings_ms"]["parse"].as_f64().unwrap() > 0.0);
     assert!(r["samples"]["used"].is_u64() && r["samples"]["total"].is_u64());
@@ -349,7 +368,11 @@ fn check_report_schema(r: &serde_json::Value, command: &str) {
         assert_eq!(b["rotation"].as_array().unwrap().len(), 3);
         assert!(b["samples"].is_u64());
         assert!(b["links"].is_object());
-        assert!(b["residual_rms_rad"].is_number());
+        assert!(if refined || command == "evaluate" {
+            b["residual_rms_rad"].is_number()
+        } else {
+            b["residual_rms_rad"].is_null()
+        });
         assert!(b.get("position_sigma_m").is_some());
     }
 }
@@ -365,6 +388,9 @@ fn solve_and_evaluate_a_simulated_session() {
     let r = report_json(&rep);
     check_report_schema(&r, "solve");
     assert_eq!(r["converged"], true);
+    assert_eq!(r["usable"], true);
+    // the stream log the simulator wrote says LH2, and so does the --calib file
+    assert_eq!((r["system"]["system_type"].as_str(), r["system"]["from"].as_str()), (Some("LH2"), Some("session")));
     assert!(r["base_stations"]["0"]["position_sigma_m"].as_f64().unwrap() < 0.01);
     // The written config is cflib's format with the truth's calibrations, and close to the truth.
     let got = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
@@ -401,7 +427,7 @@ fn solve_without_mandatory_samples_exits_2() {
 
 #[test]
 fn solves_the_real_recording() {
-    let Some(dir) = data_dir() else { return };
+    let dir = data_dir();
     let t = tempfile::tempdir().unwrap();
     let session = t.path().join("lh16.yaml");
     let o = import_lighthouse16(&dir, &session);
@@ -409,10 +435,39 @@ fn solves_the_real_recording() {
     let out = t.path().join("lh16-config.yaml");
     let rep = t.path().join("lh16.json");
     let calib = dir.join("8_Calibs_2025-03-12.yaml");
-    let o = lhgeo(&["solve", s(&session), "--out", s(&out), "--report", s(&rep), "--calib", s(&calib)]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // The static recordings average over a thousand rotations each: weight
+    // them as cflib's 50-packet averages. Id 14 ("BS 15", seen in 9
+    // samples) is then the one station uncertain beyond the 10 mm limit —
+    // the one cflib put 4.8 m off without a word — so the result is not
+    // usable, and says so; `--force` writes it.
+    let solve = |extra: &[&str]| {
+        let mut args = vec![
+            "solve",
+            s(&session),
+            "--out",
+            s(&out),
+            "--report",
+            s(&rep),
+            "--calib",
+            s(&calib),
+            "--reference-weight",
+            "50",
+        ];
+        args.extend_from_slice(extra);
+        lhgeo(&args)
+    };
+    let o = solve(&[]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let r = report_json(&rep);
     check_report_schema(&r, "solve");
+    let reasons = r["verdict"]["reasons"].as_array().unwrap();
+    assert_eq!(reasons.len(), 1, "{reasons:?}");
+    assert_eq!((reasons[0]["kind"].as_str(), reasons[0]["bs"].as_u64()), (Some("station-sigma-too-large"), Some(14)));
+    assert!(stderr(&o).contains("lhgeo: not usable: BS 15: position uncertain by "), "{}", stderr(&o));
+    assert!(!out.exists());
+    let o = solve(&["--force"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let r = report_json(&rep);
     assert_eq!(r["base_stations"].as_object().unwrap().len(), 16);
     eprintln!(
         "lighthouse16: converged {}, {} of {} samples used, total {:.0} ms (parse {:.0} ms)",
@@ -460,6 +515,8 @@ fn solve_survives_extreme_angles() {
     };
     let mutated = t.path().join("m.yaml");
     let out = t.path().join("o.yaml");
+    let rep = t.path().join("r.json");
+    let mut seen = [0usize; 3];
     for trial in 0..16 {
         let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
         let count = [1, 3, 20, 200][trial % 4];
@@ -469,9 +526,48 @@ fn solve_survives_extreme_angles() {
             l[i] = format!("{indent}- {}", values[next(values.len())]);
         }
         std::fs::write(&mutated, l.join("\n") + "\n").unwrap();
-        let o = lhgeo(&["solve", "-q", s(&mutated), "--out", s(&out)]);
-        assert!(matches!(o.status.code(), Some(0..=2)), "trial {trial}: {:?} {}", o.status, stderr(&o));
+        let _ = std::fs::remove_file(&out);
+        let _ = std::fs::remove_file(&rep);
+        let o = lhgeo(&["solve", "-q", s(&mutated), "--out", s(&out), "--report", s(&rep)]);
+        let err = stderr(&o);
+        match o.status.code() {
+            // usable: a config with every station of the report, a report that says so
+            Some(0) => {
+                let r = report_json(&rep);
+                assert_eq!(
+                    (r["usable"].as_bool(), r["converged"].as_bool()),
+                    (Some(true), Some(true)),
+                    "trial {trial}"
+                );
+                let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
+                assert_eq!(cfg.geos.len(), r["base_stations"].as_object().unwrap().len(), "trial {trial}");
+                assert!(cfg.geos.values().all(|g| g.origin.iter().all(|x| x.is_finite())), "trial {trial}");
+                assert!(!err.contains("not usable"), "trial {trial}: {err}");
+            }
+            // not usable: one stderr line per reason of the report, no config
+            Some(1) => {
+                let r = report_json(&rep);
+                assert_eq!(r["usable"], false, "trial {trial}");
+                let texts: Vec<&str> =
+                    r["verdict"]["reasons"].as_array().unwrap().iter().map(|x| x["text"].as_str().unwrap()).collect();
+                assert!(!texts.is_empty(), "trial {trial}");
+                for t in &texts {
+                    assert!(err.contains(&format!("lhgeo: not usable: {t}\n")), "trial {trial}: {t} not in {err}");
+                }
+                assert!(err.contains("not written (use --force"), "trial {trial}: {err}");
+                assert!(!out.exists(), "trial {trial}: config written although not usable");
+            }
+            // bad input: one error line naming the file, nothing written
+            Some(2) => {
+                assert!(error_line(&o).contains("m.yaml"), "trial {trial}: {err}");
+                assert!(!out.exists() && !rep.exists(), "trial {trial}");
+            }
+            other => panic!("trial {trial}: {other:?} {err}"),
+        }
+        seen[o.status.code().unwrap() as usize] += 1;
     }
+    // the mutations are not all caught by the reader: the solver saw some
+    assert!(seen[0] + seen[1] > 0, "exit codes 0/1/2: {seen:?}");
 }
 
 #[test]
@@ -516,10 +612,27 @@ fn solve_single_station_writes_both_candidates() {
     let session = t.path().join("one.yaml");
     std::fs::write(&session, lhgeo_formats::write_session_yaml(&one).unwrap()).unwrap();
     let out = t.path().join("geo.yaml");
-    let o = lhgeo(&["solve", s(&session), "--out", s(&out)]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("2 candidate geometries"), "{}", stderr(&o));
-    assert_eq!(only_file(t.path()), ["geo.candidate-2.yaml", "geo.yaml", "one.yaml"]);
+    // a report from an earlier run at the same path is replaced, never left standing
+    let rep = t.path().join("rep.json");
+    std::fs::write(&rep, "stale").unwrap();
+    let o = lhgeo(&["solve", s(&session), "--out", s(&out), "--report", s(&rep)]);
+    assert_eq!(o.status.code(), Some(1), "a one-station guess is not usable: {}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("2 candidate geometries"), "{err}");
+    assert!(err.contains(&format!("lhgeo: not usable: only BS {} is seen", bs + 1)), "{err}");
+    assert!(err.contains("geo.yaml not written (use --force"), "{err}");
+    assert_eq!(only_file(t.path()), ["one.yaml", "rep.json"]);
+    let r = report_json(&rep);
+    check_report_schema(&r, "solve");
+    assert!(r["converged"].is_null());
+    assert_eq!(r["verdict"]["reasons"][0]["kind"], "one-station-guess");
+    assert_eq!(r["single_station"]["base_station"], bs);
+    assert_eq!(r["single_station"]["candidates"].as_array().unwrap().len(), 2);
+    // --force writes both candidates, and the status still says "not usable"
+    let o = lhgeo(&["solve", s(&session), "--out", s(&out), "--force"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--force: "), "{}", stderr(&o));
+    assert_eq!(only_file(t.path()), ["geo.candidate-2.yaml", "geo.yaml", "one.yaml", "rep.json"]);
     let truth = sim.scene.world_from_bs[&bs].translation.vector;
     for (name, tol) in [("geo.yaml", 1e-6), ("geo.candidate-2.yaml", 0.01)] {
         let text = std::fs::read_to_string(t.path().join(name)).unwrap();
@@ -553,4 +666,169 @@ fn suggest_ranks_positions_by_the_weakest_station() {
     let o = lhgeo(&["suggest", s(&session), "--spacing", "0"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(error_line(&o).contains("--spacing"), "{}", stderr(&o));
+}
+
+/// `simulate --preset a --noise 0.006` (150× scene A's noise): the solve
+/// runs, but its stations are uncertain by centimetres, so `solve` exits 1,
+/// prints why, writes no configuration, and with `--force` writes it.
+#[test]
+fn a_noisy_solve_is_not_usable_and_says_why() {
+    let t = tempfile::tempdir().unwrap();
+    let (sim, truth) = (t.path().join("noisy.yaml"), t.path().join("truth.yaml"));
+    let o = lhgeo(&["simulate", "-q", "--preset", "a", "--noise", "0.006", "--out", s(&sim), "--truth", s(&truth)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (out, rep) = (t.path().join("out.yaml"), t.path().join("rep.json"));
+    let o = lhgeo(&["solve", "-q", s(&sim), "--out", s(&out), "--report", s(&rep)]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    let r = report_json(&rep);
+    check_report_schema(&r, "solve");
+    assert_eq!(r["usable"], false);
+    let reasons = r["verdict"]["reasons"].as_array().unwrap();
+    let sigma: Vec<&serde_json::Value> = reasons.iter().filter(|x| x["kind"] == "station-sigma-too-large").collect();
+    assert!(!sigma.is_empty(), "{reasons:?}");
+    for x in &sigma {
+        assert!(x["sigma_m"].as_f64().unwrap() > 0.010 && x["limit_m"].as_f64().unwrap() == 0.010, "{x}");
+        // the same station σ as the report's base-station section
+        let id = x["bs"].as_u64().unwrap().to_string();
+        assert_eq!(x["sigma_m"], r["base_stations"][&id]["position_sigma_m"]);
+    }
+    for x in reasons {
+        let line = format!("lhgeo: not usable: {}\n", x["text"].as_str().unwrap());
+        assert!(err.contains(&line), "{line:?} not in {err}");
+    }
+    assert!(err.contains("position uncertain by") && err.contains("out.yaml not written (use --force"), "{err}");
+    assert!(!out.exists());
+
+    // --force: written, still exit 1, and the message says so
+    let o = lhgeo(&["solve", "-q", s(&sim), "--out", s(&out), "--force"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--force: ") && stderr(&o).contains("written although the result is not usable"));
+    let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(cfg.geos.len(), 4);
+
+    // limits loose enough for this noise make it usable; nonsense limits are usage errors
+    std::fs::remove_file(&out).unwrap();
+    let o = lhgeo(&[
+        "solve",
+        "-q",
+        s(&sim),
+        "--out",
+        s(&out),
+        "--report",
+        s(&rep),
+        "--max-sigma-mm",
+        "1000",
+        "--max-verification-mm",
+        "1000",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(out.exists());
+    assert_eq!(report_json(&rep)["verdict"]["limits"]["max_position_sigma_m"], 1.0);
+    for bad in ["0", "-3", "nan"] {
+        let o =
+            lhgeo(&["solve", "-q", s(&sim), "--out", s(&t.path().join("x.yaml")), &format!("--max-sigma-mm={bad}")]);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {}", stderr(&o));
+        assert!(error_line(&o).contains("--max-sigma-mm"), "{}", stderr(&o));
+    }
+}
+
+/// The system type travels with the data: an LH1 stream log (scene C, whose
+/// noise is on the LH1 angles; usable with 80 space samples) gives an LH1 configuration; a `--calib` file
+/// of the other system is refused; a session that does not say takes the
+/// `--calib` file's type, else LH2.
+#[test]
+fn an_lh1_log_gives_an_lh1_config() {
+    let t = tempfile::tempdir().unwrap();
+    let (log, truth) = (t.path().join("c.jsonl"), t.path().join("truth.yaml"));
+    let o =
+        lhgeo(&["simulate", "-q", "--preset", "c", "--space-samples", "80", "--out", s(&log), "--truth", s(&truth)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        StreamLog::parse(&std::fs::read_to_string(&log).unwrap()).unwrap().header.system_type,
+        Some(lhgeo_geometry::SystemType::Lh1)
+    );
+    let (out, rep) = (t.path().join("out.yaml"), t.path().join("rep.json"));
+    let o = lhgeo(&["solve", "-q", s(&log), "--out", s(&out), "--report", s(&rep)]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(cfg.system_type, lhgeo_geometry::SystemType::Lh1);
+    assert!(std::fs::read_to_string(&out).unwrap().contains("systemType: 1"));
+    let r = report_json(&rep);
+    assert_eq!((r["system"]["system_type"].as_str(), r["system"]["from"].as_str()), (Some("LH1"), Some("session")));
+    // the truth the simulator wrote is LH1 too: accepted as --calib
+    let o = lhgeo(&["solve", "-q", s(&log), "--out", s(&out), "--calib", s(&truth)]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // an LH2 --calib file contradicts the log: exit 2, both named, nothing written
+    let lh2 = t.path().join("lh2.yaml");
+    std::fs::write(&lh2, CONFIG).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let o = lhgeo(&["solve", "-q", s(&log), "--out", s(&out), "--calib", s(&lh2)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let line = error_line(&o);
+    assert!(
+        line.contains("c.jsonl was recorded with LH1") && line.contains("lh2.yaml is a LH2 configuration"),
+        "{line}"
+    );
+    assert!(!out.exists());
+    // session YAML has no system type: --calib decides, else LH2 (cflib's default)
+    let yaml = t.path().join("c.yaml");
+    let o = lhgeo(&["convert", s(&log), s(&yaml)]);
+    assert!(o.status.success());
+    assert!(stderr(&o).contains("was recorded with LH1; cflib's session YAML has no system type"), "{}", stderr(&o));
+    let o = lhgeo(&["solve", "-q", s(&yaml), "--out", s(&out), "--report", s(&rep), "--calib", s(&truth)]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(report_json(&rep)["system"]["from"], "calib");
+    assert_eq!(
+        SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap().system_type,
+        lhgeo_geometry::SystemType::Lh1
+    );
+    let o = lhgeo(&["solve", "-q", s(&yaml), "--out", s(&out), "--report", s(&rep)]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(
+        (report_json(&rep)["system"]["system_type"].as_str(), report_json(&rep)["system"]["from"].as_str()),
+        (Some("LH2"), Some("default"))
+    );
+}
+
+/// A stream log that gives no sample is not converted into an empty
+/// session: exit 2 with the reason, nothing written.
+#[test]
+fn converting_a_log_without_samples_fails() {
+    let t = tempfile::tempdir().unwrap();
+    let header = "{\"format\":\"lhgeo-stream-log\",\"version\":1}\n";
+    let packet =
+        "{\"kind\":\"angles\",\"t\":0.5,\"type\":10,\"bs\":0,\"h\":[0.1,0.1,0.1,0.1],\"v\":[0.2,0.2,0.2,0.2]}\n";
+    let out = t.path().join("out.yaml");
+    for (name, body, want) in [
+        ("no-marks.jsonl", packet.to_string(), "the log has 0 sample marks to group its 1 angle packets into"),
+        (
+            "empty-mark.jsonl",
+            format!("{packet}{{\"kind\":\"sample\",\"role\":\"origin\",\"start\":2.0,\"end\":3.0}}\n"),
+            "none of its 1 sample marks gave a sample (first: origin mark at 2.000–3.000 s: no packets in its time range)",
+        ),
+    ] {
+        let log = t.path().join(name);
+        std::fs::write(&log, format!("{header}{body}")).unwrap();
+        let o = lhgeo(&["convert", s(&log), s(&out)]);
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        let line = error_line(&o);
+        assert!(line.contains(name) && line.contains(want), "{line}");
+        assert!(!out.exists(), "{name}");
+    }
+}
+
+/// `evaluate` of an empty session is bad input (exit 2), not an evaluation of nothing.
+#[test]
+fn evaluating_an_empty_session_fails() {
+    let t = tempfile::tempdir().unwrap();
+    let (cfg, rep) = (t.path().join("cfg.yaml"), t.path().join("rep.json"));
+    std::fs::write(&cfg, CONFIG).unwrap();
+    let empty = t.path().join("empty.yaml");
+    std::fs::write(&empty, "data: !LhGeoInputContainerData\n  origin: null\n  x_axis: []\n  xy_plane: []\n  xyz_space: []\n  verification: []\nfile_type_version: 1\n").unwrap();
+    let o = lhgeo(&["evaluate", "--config", s(&cfg), s(&empty), "--report", s(&rep)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let line = error_line(&o);
+    assert!(line.contains("empty.yaml") && line.contains("no samples"), "{line}");
+    assert!(!rep.exists());
 }

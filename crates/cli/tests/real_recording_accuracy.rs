@@ -1,7 +1,7 @@
 //! Accuracy of the whole pipeline on the real 16-base-station recording
 //! (`shared/data/lighthouse16`, GPL data read at run time beside the
-//! repository; `LHGEO_DATA_DIR` overrides; skipped with a message when
-//! missing, a failure under `CI`).
+//! repository; `LHGEO_DATA_DIR` overrides; missing data is a failure that
+//! says where it was looked for).
 //!
 //! The committed `Lighthouse_x16.yaml` is Bitcraze's own solution of this
 //! recording, a reference and not ground truth. What the test pins down:
@@ -100,7 +100,7 @@ fn well_observed(sol: &Solution) -> Vec<BsId> {
 
 #[test]
 fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
-    let Some(dir) = data_dir() else { return };
+    let dir = data_dir();
     let (session, reference) = load(&dir);
     let total = session.samples.len();
 
@@ -196,7 +196,7 @@ fn real_recording_matches_the_reference_and_predicts_held_back_samples() {
 /// is no measure of a motion-aware estimate.
 #[test]
 fn motion_model_on_the_real_recording() {
-    let Some(dir) = data_dir() else { return };
+    let dir = data_dir();
     let (session, reference) = load(&dir);
     let sol = solve_with(&session, lhgeo_geometry::estimate::MotionChoice::Auto);
     assert!(sol.termination().is_some_and(|t| t.is_usable()), "{:?}", sol.refine);
@@ -213,7 +213,6 @@ fn motion_model_on_the_real_recording() {
         median(dist),
         sol.diagnostics.sigma_rad
     );
-    if sol.motion.moving {
-        assert!(!speeds.is_empty());
-    }
+    // speeds exist exactly for samples solved with the motion model
+    assert_eq!(sol.motion.moving && sol.motion.moving_samples > 0, !speeds.is_empty(), "{:?}", sol.motion);
 }
