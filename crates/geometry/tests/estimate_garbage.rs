@@ -46,7 +46,11 @@ fn random_sessions_do_not_panic() {
                 outcomes.0 += 1;
                 assert!(s.world_from_bs.values().all(|p| p.translation.vector.iter().all(|x| x.is_finite())));
             }
-            Err(_) => outcomes.1 += 1,
+            Err(e) => {
+                // a typed error with words for the user, not a bare failure
+                assert!(!e.to_string().is_empty(), "{e:?}");
+                outcomes.1 += 1
+            }
         }
     }
     // junk mostly fails with a typed error (and nothing panicked on the way)

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 
-use lhgeo_geometry::estimate::{estimate, EstimateError, EstimateOptions, Estimator, InitialGuess, Stage};
+use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, InitialGuess, Stage};
 use lhgeo_geometry::model::lh1_of_point;
 use lhgeo_geometry::so3;
 use lhgeo_geometry::{BsId, BsVectors, DeckGeometry, Lh1Angles, Pose, Sample, SampleRole, Session};
@@ -254,10 +254,18 @@ fn degenerate_sessions_give_typed_errors() {
     assert!(matches!(r, Err(EstimateError::Align(_))), "{r:?}");
     // space samples with one station are rejected, not fatal
     let mut s = t.session.clone();
+    assert_eq!(s.samples[5].role, SampleRole::Space);
     s.samples[5].angles.retain(|b, _| *b == 1);
-    let e = Estimator::with_initial(s, opts.clone(), guess(&t, 1, 0.0, 0.0)).unwrap();
-    drop(e);
-    let _ = estimate;
+    let mut e = Estimator::with_initial(s, opts.clone(), guess(&t, 1, 0.0, 0.0)).unwrap();
+    lhgeo_geometry::estimate::drive(&mut e, &mut |_| ControlFlow::Continue(())).unwrap();
+    let sol = e.into_solution().unwrap();
+    assert!(!sol.world_from_cf.contains_key(&5));
+    assert!(
+        sol.rejected_samples.iter().any(|r| r.session_index == 5
+            && matches!(r.reason, lhgeo_geometry::estimate::RejectReason::TooFewBaseStations { have: 1, need: 2 })),
+        "{:?}",
+        sol.rejected_samples
+    );
 }
 
 #[test]

@@ -1,8 +1,9 @@
 //! The real 16-base-station LH2 recording (Bitcraze, 2025-03-12), read at
-//! run time from `../shared/data/lighthouse16/` (GPL data: never copied into
-//! this repository; set `LHGEO_LIGHTHOUSE16` to another folder). Ignored by
-//! default because the data is not part of the repository; run with
-//! `cargo test -p lhgeo-geometry --release --test initial_real_lighthouse16 -- --ignored --nocapture`.
+//! run time from `../shared/data/lighthouse16/` beside the repository (GPL
+//! data: never copied into it; `LHGEO_DATA_DIR` or `LHGEO_LIGHTHOUSE16`
+//! name another folder). Runs by default (a few seconds: the geometry crate
+//! is optimised in the test profile); missing data is a failure that says
+//! where it was looked for.
 //!
 //! Pipeline as the `lighthouse16` branch did it: host-side LH2 calibration
 //! (our firmware model), static files averaged per station, the samples file
@@ -23,9 +24,17 @@ use lhgeo_geometry::{
 use nalgebra::{Point3, Vector3};
 
 fn folder() -> PathBuf {
-    std::env::var_os("LHGEO_LIGHTHOUSE16")
+    let dir = std::env::var_os("LHGEO_DATA_DIR")
+        .or_else(|| std::env::var_os("LHGEO_LIGHTHOUSE16"))
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"))
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"));
+    assert!(
+        dir.join("8_Calibs_2025-03-12.yaml").is_file(),
+        "the lighthouse16 recording is not in {} (expected `../shared/data/lighthouse16` beside the repository, \
+         or set LHGEO_DATA_DIR to its folder)",
+        dir.display()
+    );
+    dir
 }
 
 /// `full-rotation, bs, a0..a7, t` lines: (bs, first sweeps, second sweeps, t).
@@ -106,7 +115,6 @@ fn calibrations() -> BTreeMap<BsId, Calibration> {
 }
 
 #[test]
-#[ignore = "needs the lighthouse16 recording from ../shared/data (not in the repository)"]
 fn real_sixteen_station_recording() {
     let cal = calibrations();
     assert_eq!(cal.len(), 16);

@@ -224,9 +224,14 @@ fn singular_point_is_not_a_panic() {
     let problem = Problem::new(s.deck, &[0, 1], &s.samples).unwrap();
     let mut st = perturbed_state(&s, 13);
     st.world_from_cf[1] = s.true_world_from_bs[0];
-    if let Ok(mut r) = Refiner::new(problem, st, RefineOptions::default()) {
-        let rep = r.run(&mut |_| ControlFlow::Continue(()));
-        assert!(rep.termination.is_some());
-    }
-    let _ = Point3::<f64>::origin();
+    let mut r = Refiner::new(problem, st, RefineOptions::default()).expect("the residuals are finite there");
+    let rep = r.run(&mut |_| ControlFlow::Continue(()));
+    assert!(rep.termination.is_some(), "{rep:?}");
+    assert!(rep.final_cost.is_finite() && rep.final_cost <= rep.initial_cost, "{rep:?}");
+    let st = r.state();
+    assert!(st.world_from_bs.iter().chain(&st.world_from_cf).all(|p| p
+        .translation
+        .vector
+        .iter()
+        .all(|x| x.is_finite())));
 }

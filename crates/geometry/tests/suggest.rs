@@ -124,16 +124,19 @@ fn the_best_suggestion_is_where_the_weak_station_is_seen() {
             grid.push(upright(ix as f64 * 0.6, iy as f64 * 0.6, 1.0, 0.0));
         }
     }
+    // every grid position is in station 3's view; one behind it is not (the
+    // stations face the centre), but the stations across the room see it
+    let b3 = sim.scene.world_from_bs[&3].translation.vector;
+    grid.push(upright(1.3 * b3.x, 1.3 * b3.y, 1.0, 0.0));
     let ranked = est.suggest_samples(&grid, &Visibility::default()).unwrap();
     let best = &ranked[0];
     assert!(best.visible.contains(&3), "the best sample is seen by the weak station: {:?}", best.visible);
     let (now, after) = (best.position_sigma_now_m[&3], best.position_sigma_after_m[&3]);
     assert!(after < 0.95 * now, "station 3: {now} → {after} m");
     // a candidate it does not see helps it far less
-    if let Some(other) = ranked.iter().find(|r| !r.visible.contains(&3)) {
-        let gain = |r: &lhgeo_geometry::suggest::SampleSuggestion| now - r.position_sigma_after_m[&3];
-        assert!(gain(other) < 0.5 * gain(best), "{} vs {}", gain(other), gain(best));
-    }
+    let other = ranked.iter().find(|r| !r.visible.contains(&3)).expect("a grid position the weak station does not see");
+    let gain = |r: &lhgeo_geometry::suggest::SampleSuggestion| now - r.position_sigma_after_m[&3];
+    assert!(gain(other) < 0.5 * gain(best), "{} vs {}", gain(other), gain(best));
     println!(
         "station 3: σ {:.2} → {:.2} mm with a sample at {:?}",
         now * 1e3,
