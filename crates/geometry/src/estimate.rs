@@ -103,7 +103,7 @@ pub enum EstimateError {
     #[error("{role:?} sample {session_index} sees {have} base station(s), needs {need}")]
     TooFewBaseStations { session_index: usize, role: SampleRole, have: usize, need: usize },
     /// A mandatory sample has a NaN / infinite angle.
-    #[error("{role:?} sample {session_index}: non-finite angle from base station {bs}")]
+    #[error("{role:?} sample {session_index}: non-finite angle from {}", crate::describe::station_label(*.bs))]
     NonFiniteAngle { session_index: usize, role: SampleRole, bs: BsId },
     /// An option is out of range.
     #[error("invalid option {name}: {value}")]

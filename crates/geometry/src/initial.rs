@@ -325,7 +325,7 @@ pub enum InitialError {
         samples: Vec<usize>,
     },
     /// The whole session sees only one base station: use [`single_bs_candidates`].
-    #[error("only base station {bs} is seen: one station has two candidate geometries (`lhgeo solve` writes both); add a second station to solve normally")]
+    #[error("only {} is seen: one station has two candidate geometries (`lhgeo solve` writes both); add a second station to solve normally", crate::describe::station_label(*.bs))]
     SingleBaseStation {
         /// The only id.
         bs: BsId,
@@ -340,7 +340,7 @@ pub enum InitialError {
     #[error("no sample sees any base station")]
     NoBaseStations,
     /// Groups of base stations that share no sample with the origin's group.
-    #[error("base stations {} not linked to the origin's base stations {linked:?}", fmt_islands(.islands))]
+    #[error("base stations {} not linked to the origin's base stations {}", fmt_islands(.islands), labels(.linked))]
     Island {
         /// Each island's ids.
         islands: Vec<Vec<BsId>>,
@@ -359,13 +359,15 @@ pub enum InitialError {
     },
 }
 
+/// "BS 1, BS 2": the numbers users know the stations by (crate::describe).
+fn labels(ids: &[BsId]) -> String {
+    ids.iter().map(|b| crate::describe::station_label(*b)).collect::<Vec<_>>().join(", ")
+}
+
 fn fmt_islands(islands: &[Vec<BsId>]) -> String {
     islands
         .iter()
-        .map(|i| {
-            let ids: Vec<String> = i.iter().map(|b| b.to_string()).collect();
-            format!("{{{}}} form{} an island", ids.join(", "), if i.len() == 1 { "s" } else { "" })
-        })
+        .map(|i| format!("{{{}}} form{} an island", labels(i), if i.len() == 1 { "s" } else { "" }))
         .collect::<Vec<_>>()
         .join("; ")
 }

@@ -57,16 +57,16 @@ pub enum ProblemError {
     #[error("sample {session_index} has no observation of the problem's base stations")]
     SampleUnobserved { session_index: usize },
     /// A base station of the problem is seen by no sample.
-    #[error("base station {0} is not observed by any sample")]
+    #[error("{} is not observed by any sample", crate::describe::station_label(*.0))]
     BaseStationUnobserved(BsId),
     /// The same base station id is listed twice.
-    #[error("base station {0} listed twice")]
+    #[error("{} listed twice", crate::describe::station_label(*.0))]
     DuplicateBaseStation(BsId),
     /// A sample index is out of range for the session.
     #[error("sample index {index} out of range (session has {len} samples)")]
     SampleIndexOutOfRange { index: usize, len: usize },
     /// An angle is NaN or infinite.
-    #[error("sample {session_index}, base station {bs}: non-finite angle")]
+    #[error("sample {session_index}, {}: non-finite angle", crate::describe::station_label(*.bs))]
     NonFiniteAngle { session_index: usize, bs: BsId },
     /// The state does not match the problem's dimensions.
     #[error("state has {got_bs} bs / {got_cf} cf poses, problem needs {need_bs} / {need_cf}")]

@@ -67,7 +67,7 @@ pub enum SingleBsError {
     #[error(transparent)]
     Initial(#[from] InitialError),
     /// A reference sample does not see the station.
-    #[error("the {role:?} sample (#{sample}) does not see base station {bs}")]
+    #[error("the {role:?} sample (#{sample}) does not see {}", crate::describe::station_label(*.bs))]
     ReferenceNotSeen {
         /// Session index.
         sample: usize,

@@ -85,7 +85,10 @@ fn island_is_named() {
         other => panic!("expected an island, got {other:?}"),
     }
     let msg = e.unwrap_err().to_string();
-    assert!(msg.contains("{6, 7} form an island"), "{msg}");
+    assert!(
+        msg.contains("{BS 7, BS 8} form an island") && msg.ends_with("BS 1, BS 2, BS 3, BS 4, BS 5, BS 6"),
+        "{msg}"
+    );
 }
 
 #[test]
