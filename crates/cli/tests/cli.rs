@@ -566,8 +566,9 @@ fn solve_survives_extreme_angles() {
         }
         seen[o.status.code().unwrap() as usize] += 1;
     }
-    // the mutations are not all caught by the reader: the solver saw some
-    assert!(seen[0] + seen[1] > 0, "exit codes 0/1/2: {seen:?}");
+    // the seeded mutations reach every outcome (8, 4 and 4 of the 16), so
+    // each branch above is checked, not just written
+    assert!(seen.iter().all(|n| *n > 0), "exit codes 0/1/2: {seen:?}");
 }
 
 #[test]
@@ -759,6 +760,16 @@ fn an_lh1_log_gives_an_lh1_config() {
     // the truth the simulator wrote is LH1 too: accepted as --calib
     let o = lhgeo(&["solve", "-q", s(&log), "--out", s(&out), "--calib", s(&truth)]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // evaluating the log against a configuration of the other system warns
+    let as_lh2 = t.path().join("as-lh2.yaml");
+    std::fs::write(&as_lh2, std::fs::read_to_string(&out).unwrap().replace("systemType: 1", "systemType: 2")).unwrap();
+    let ev = t.path().join("ev.json");
+    for (cfg, warned) in [(&out, false), (&as_lh2, true)] {
+        let o = lhgeo(&["evaluate", "-q", "--config", s(cfg), s(&log), "--report", s(&ev)]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let warnings = report_json(&ev)["warnings"].to_string();
+        assert_eq!(warnings.contains("recorded with LH1, the configuration is for LH2"), warned, "{warnings}");
+    }
     // an LH2 --calib file contradicts the log: exit 2, both named, nothing written
     let lh2 = t.path().join("lh2.yaml");
     std::fs::write(&lh2, CONFIG).unwrap();
