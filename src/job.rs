@@ -14,11 +14,12 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use lhgeo_formats::GroupingOptions;
 use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
+use lhgeo_formats::{GroupingOptions, StreamLog};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::single::single_bs_geometries;
+use lhgeo_geometry::usable::{assess, assess_single_station, UsableLimits};
 use lhgeo_geometry::{Pose, SampleRole, Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
@@ -186,7 +187,19 @@ impl Job {
                 "this is a raw LH2 recording, which needs its calibration file: convert it with \
                  `lhgeo import-raw --calib CALIBS.yaml …` and open the session it writes",
             ),
-            FileKind::CflibSession | FileKind::StreamLog => match read_session(text, &GroupingOptions::default()) {
+            // A stream log says which system recorded it; a cflib session does
+            // not (LH2 then, as cfclient assumes).
+            FileKind::StreamLog => match StreamLog::parse(text) {
+                Ok(log) => {
+                    if let Some(t) = log.header.system_type {
+                        self.input.system_type = t;
+                    }
+                    self.input.session = log.to_session(&GroupingOptions::default()).0;
+                    self.start_estimator(None)
+                }
+                Err(e) => self.unreadable(e),
+            },
+            FileKind::CflibSession => match read_session(text, &GroupingOptions::default()) {
                 Ok((s, _)) => {
                     self.input.session = s;
                     self.start_estimator(None)
@@ -226,6 +239,7 @@ impl Job {
             Ok(_) => return self.unsolvable("one base station, but no candidate geometry"),
             Err(e) => return self.unsolvable(e),
         };
+        let verdict = assess_single_station(&geos, &UsableLimits::default());
         let best = &geos[0];
         let config = SystemConfig {
             system_type: self.input.system_type,
@@ -242,6 +256,7 @@ impl Job {
             .count();
         let mut r = self.config_result(&config, Outcome::SingleStation { reference_samples: used });
         r.samples_used = used;
+        r.verdict = Some(verdict);
         if let Some(alt) = geos.get(1) {
             r.alternative_config_yaml = Some(write_system_config(&SystemConfig {
                 geometries: [(alt.bs, alt.world_from_bs)].into_iter().collect(),
@@ -286,6 +301,8 @@ impl Job {
             crossing_beam_m: None,
             verification_m: None,
             alternative_config_yaml: None,
+            // A system config is shown as it is: nothing to judge it by.
+            verdict: None,
         }
     }
 
@@ -359,6 +376,7 @@ impl Job {
             crossing_beam_m: d.crossing_beam.map(|e| (e.mean, e.max)),
             verification_m: d.verification_crossing_beam.map(|e| (e.mean, e.max)),
             alternative_config_yaml: None,
+            verdict: Some(assess(s, None, &UsableLimits::default())),
         }
     }
 }

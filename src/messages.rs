@@ -10,6 +10,7 @@ use std::fmt;
 
 use lhgeo_geometry::diagnostics::Weakness;
 use lhgeo_geometry::refine::Termination;
+use lhgeo_geometry::usable::Verdict;
 use lhgeo_geometry::{BsId, Pose, Sample, SampleRole, Session, SystemType};
 use serde::{Deserialize, Serialize};
 
@@ -201,12 +202,21 @@ pub struct JobResult {
     /// A one-station session's other candidate geometry (system-config
     /// YAML), for the user to pick if the shown one is wrong.
     pub alternative_config_yaml: Option<String>,
+    /// Whether the geometry is fit to fly on, by the core's one definition
+    /// (`lhgeo_geometry::usable`); `None` for a system config shown as it is.
+    #[serde(default)]
+    pub verdict: Option<Verdict>,
 }
 
 impl JobResult {
     /// A refinement converged (`None`: no refinement ran).
     pub fn converged(&self) -> Option<bool> {
         self.outcome.converged()
+    }
+
+    /// Fit to fly on (`None`: not judged, a loaded system config).
+    pub fn usable(&self) -> Option<bool> {
+        self.verdict.as_ref().map(Verdict::is_usable)
     }
 }
 

@@ -129,6 +129,7 @@ fn worker_messages_round_trip_through_the_codec() {
         crossing_beam_m: Some((0.001, 0.002)),
         verification_m: None,
         alternative_config_yaml: None,
+        verdict: None,
     };
     let event = SolverEvent::Done {
         job: 7,

@@ -263,3 +263,40 @@ fn sample_rows_carry_their_crossing_beam_error() {
     let (reported, _) = r.crossing_beam_m.expect("a mean");
     assert!((mean - reported).abs() < 0.5 * reported + 1e-6, "rows {mean} vs summary {reported}");
 }
+
+/// The page judges a result by the core's one definition of "fit to fly":
+/// the demo is, a one-station guess is not (and says so), a loaded config
+/// is not judged.
+#[test]
+fn results_carry_the_cores_verdict() {
+    let demo = run(&mut Job::start("demo", DEMO.to_vec()), |_| {}).expect("demo solves");
+    assert_eq!(demo.usable(), Some(true), "{}", demo.verdict.as_ref().unwrap());
+
+    let session = lhgeo_formats::parse_session_yaml(std::str::from_utf8(DEMO).unwrap()).expect("demo");
+    let (one, _) = lhgeo_geometry::sim::single_station_session(&session).expect("one station");
+    let bytes = lhgeo_formats::write_session_yaml(&one).unwrap().into_bytes();
+    let guess = run(&mut Job::start("one.yaml", bytes), |_| {}).expect("a guess");
+    let verdict = guess.verdict.as_ref().expect("judged");
+    assert!(!verdict.is_usable());
+    assert!(
+        verdict.reasons.iter().any(|r| matches!(r, lhgeo_geometry::usable::NotUsable::OneStationGuess { .. })),
+        "{verdict}"
+    );
+
+    let loaded = run(&mut Job::start("truth.yaml", DEMO_TRUTH.as_bytes().to_vec()), |_| {}).expect("config");
+    assert_eq!(loaded.usable(), None);
+}
+
+/// A stream log recorded on a Lighthouse 1 system gives an LH1 geometry.
+#[test]
+fn a_stream_logs_system_type_reaches_the_config() {
+    let session = lhgeo_formats::parse_session_yaml(std::str::from_utf8(DEMO).unwrap()).expect("demo");
+    let mut log = lhgeo_formats::StreamLog::from_session(&session);
+    for (t, digit) in [(SystemType::Lh1, "1"), (SystemType::Lh2, "2")] {
+        log.header.system_type = Some(t);
+        let r = run(&mut Job::start("demo.jsonl", log.to_jsonl().into_bytes()), |_| {}).expect("the log solves");
+        assert_eq!(r.system_type, t);
+        let yaml = r.config_yaml.expect("a config");
+        assert!(yaml.contains(&format!("systemType: {digit}")), "{yaml}");
+    }
+}

@@ -25,6 +25,7 @@ fn result(name: &str) -> JobResult {
         crossing_beam_m: None,
         verification_m: None,
         alternative_config_yaml: None,
+        verdict: None,
         base_stations: vec![BsRow {
             id: 0,
             samples: 3,

@@ -211,6 +211,28 @@ fn mm_pair(v: Option<(f64, f64)>) -> String {
     v.map_or_else(|| "—".to_owned(), |(mean, max)| format!("{:.1} mm mean, {:.1} mm max", mean * 1e3, max * 1e3))
 }
 
+/// Whether the result is fit to fly on, and if not, why (the core's words).
+fn verdict_view(r: &crate::messages::JobResult) -> Html {
+    let Some(v) = &r.verdict else {
+        return html! { <p id="verdict" class="hint">{"A system config, shown as it is: not judged."}</p> };
+    };
+    let limits = format!(
+        "position σ ≤ {:.0} mm per station, verification samples ≤ {:.0} mm",
+        v.limits.max_position_sigma_m * 1e3,
+        v.limits.max_verification_error_m * 1e3
+    );
+    if v.is_usable() {
+        html! { <p id="verdict" class="usable">{format!("Fit to fly on ({limits}).")}</p> }
+    } else {
+        html! {
+            <div id="verdict" class="unusable" role="status">
+                <p>{format!("Not fit to fly on yet ({limits}):")}</p>
+                <ul>{ for v.reasons.iter().map(|x| html! { <li>{x.to_string()}</li> }) }</ul>
+            </div>
+        }
+    }
+}
+
 /// Per-base-station result table, the top view, and the download.
 #[function_component(ResultTable)]
 pub fn result_table(p: &ResultProps) -> Html {
@@ -237,8 +259,10 @@ pub fn result_table(p: &ResultProps) -> Html {
         <section class="panel" id="result" data-in-worker={w.in_worker.to_string()}
             data-base-stations={r.base_stations.len().to_string()}
             data-converged={r.converged().map_or("none".to_owned(), |c| c.to_string())}
-            data-progress-updates={p.progress_updates.to_string()}>
+            data-progress-updates={p.progress_updates.to_string()}
+            data-usable={r.usable().map_or("none".to_owned(), |u| u.to_string())}>
             <h2>{format!("{} — {status}", r.file_name)}</h2>
+            { verdict_view(r) }
             <p>{format!("{} samples used, {} rejected; {:.0} ms in the {}.", r.samples_used,
                 r.samples_rejected, w.elapsed_ms, if w.in_worker { "solver worker" } else { "page" })}
                {" Crossing-beam error: "}{mm_pair(r.crossing_beam_m)}

@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 
 use lhgeo_geometry::describe::{station_label, station_number};
+use lhgeo_geometry::usable::Verdict;
 use lhgeo_geometry::{BsId, Pose};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
@@ -27,6 +28,11 @@ pub struct ConnectionPanelProps {
     /// until something is solved or loaded.
     #[prop_or_default]
     pub geometry: Option<BTreeMap<BsId, Pose>>,
+    /// The core's verdict on that geometry (`None`: not judged, e.g. a
+    /// loaded system config). One that is not usable is written only after
+    /// the user confirms with the reasons in front of them.
+    #[prop_or_default]
+    pub verdict: Option<Verdict>,
     /// Commands for the radio service.
     pub on_command: Callback<RadioCommand>,
     /// The URI field changed.
@@ -60,6 +66,13 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     };
     let on_write = with_geometry(RadioCommand::PlanWrite);
     let on_confirm = with_geometry(RadioCommand::WriteGeometry);
+    // "Write it anyway", asked afresh for every preview.
+    let anyway = use_state_eq(|| false);
+    {
+        let anyway = anyway.clone();
+        use_effect_with(st.write_plan.is_some(), move |_| anyway.set(false));
+    }
+    let unfit = p.verdict.as_ref().filter(|v| !v.is_usable());
     let plan = st.write_plan.as_ref().map(|plan| {
         let rows = plan.slots.iter().map(|s| {
             let (class, what) = match s.change {
@@ -86,7 +99,17 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                     <thead><tr><th>{"Base station"}</th><th>{"Change"}</th><th>{"Stored in"}</th></tr></thead>
                     <tbody>{for rows}</tbody>
                 </table>
-                <button id="write-confirm" onclick={on_confirm} disabled={st.writing()}>{"Write to the Crazyflie"}</button>
+                if let Some(v) = unfit {
+                    <div id="write-unfit" class="error" role="alert">
+                        <p>{"This geometry is not fit to fly on:"}</p>
+                        <ul>{ for v.reasons.iter().map(|r| html! { <li>{r.to_string()}</li> }) }</ul>
+                        <label><input type="checkbox" id="write-anyway" checked={*anyway}
+                            onchange={let a = anyway.clone(); move |e: Event| a.set(e.target_unchecked_into::<HtmlInputElement>().checked())} />
+                            {" Write it anyway: I have read why it is not fit to fly"}</label>
+                    </div>
+                }
+                <button id="write-confirm" onclick={on_confirm} disabled={st.writing() || (unfit.is_some() && !*anyway)}>
+                    {"Write to the Crazyflie"}</button>
                 {" "}<button id="write-cancel" onclick={cmd(RadioCommand::CancelWrite)}>{"Cancel"}</button>
             </div>
         }

@@ -100,6 +100,7 @@ fn page() -> Html {
         && matches!(&state.radio.phase, crate::state::radio::Phase::Connected { choice, .. }
             if *choice == crate::radio::event::LinkChoice::Sim);
     let geometry = state.result.as_ref().map(|s| s.result.world_from_bs.clone()).filter(|g| !g.is_empty());
+    let verdict = state.result.as_ref().and_then(|s| s.result.verdict.clone());
     html! {
         <>
             <Header />
@@ -111,7 +112,7 @@ fn page() -> Html {
                 <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)}
                     quiet_s={state.solver_quiet_s} on_restart={d.reform(|_| Action::RestartSolver)} />
                 <ResultTable result={state.result.clone()} progress_updates={updates} />
-                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry}
+                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict}
                     on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
                     on_sim_stations={d.reform(Action::SetSimStations)}
                     on_dismiss={d.reform(|_| Action::DismissRadioError)} />
