@@ -42,12 +42,10 @@
 
 use std::collections::BTreeMap;
 
+use crate::error::FormatError;
+use crate::yaml::{self, Ev, Item, Keys, Kind, Node, Reader};
 use lhgeo_geometry::{BsId, Calibration, CalibrationSweep, Pose, SystemConfig, SystemType};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
-use serde_yaml_ng::Value;
-
-use crate::error::FormatError;
-use crate::yaml::{self, Node};
 
 /// The value of the `type` key.
 pub const CONFIG_TYPE: &str = "lighthouse_system_configuration";
@@ -140,6 +138,137 @@ fn check_rotation(m: &Matrix3<f64>, field: &str) -> Result<(), FormatError> {
     Ok(())
 }
 
+/// A string scalar's text, else a description of the value (for messages).
+fn text_or_describe<'a>(r: &mut Reader<'a>, v: Item<'a>) -> Result<String, FormatError> {
+    match v.as_str() {
+        Some(s) => Ok(s.to_string()),
+        None => r.describe(v),
+    }
+}
+
+/// `geos`: null (none) or a mapping of base-station ids to `origin` + `rotation`.
+fn read_geos<'a>(r: &mut Reader<'a>, v: Item<'a>) -> Result<BTreeMap<BsId, GeometryEntry>, FormatError> {
+    let mut geos = BTreeMap::new();
+    if v.is_null() {
+        return Ok(geos);
+    }
+    if !v.is_map() {
+        return Err(FormatError::invalid("geos", "a mapping", r.describe(v)?));
+    }
+    let mut keys = Keys::default();
+    while let Some(k) = r.key(&mut keys, &|| "geos".into())? {
+        let kname = format!("geos.{}", yaml::key_name(&k));
+        let id = yaml::bs_id(&k, &|| kname.clone())?;
+        let m = r.next()?;
+        if !m.is_map() {
+            return Err(FormatError::invalid(&kname, "a mapping", r.describe(m)?));
+        }
+        let (fo, fr) = (format!("{kname}.origin"), format!("{kname}.rotation"));
+        let (mut origin, mut rotation) = (None, None);
+        let mut keys = Keys::default();
+        while let Some(k) = r.key(&mut keys, &|| kname.clone())? {
+            match k.as_str().unwrap_or("") {
+                "origin" => {
+                    origin = Some(r.value(|r, o| {
+                        r.list_n::<f64, 3>(o, &|| fo.clone(), "a list of 3 numbers", |r, x, i| {
+                            r.number(x, &|| format!("{fo}[{i}]"))
+                        })
+                    })?)
+                }
+                "rotation" => {
+                    rotation = Some(r.value(|r, rows| {
+                        r.list_n::<[f64; 3], 3>(rows, &|| fr.clone(), "3 rows of 3 numbers", |r, row, i| {
+                            let frow = || format!("{fr}[{i}]");
+                            r.list_n::<f64, 3>(row, &frow, "a row of 3 numbers", |r, x, j| {
+                                r.number(x, &|| format!("{fr}[{i}][{j}]"))
+                            })
+                        })
+                    })?)
+                }
+                _ => {
+                    let x = r.next()?;
+                    r.skip(&x)?;
+                }
+            }
+        }
+        let origin = origin.ok_or_else(|| FormatError::missing(&fo))??;
+        let rotation = rotation.ok_or_else(|| FormatError::missing(&fr))??;
+        let entry = GeometryEntry { origin, rotation };
+        check_rotation(&entry.matrix(), &fr)?;
+        geos.insert(id, entry);
+    }
+    Ok(geos)
+}
+
+/// `calibs`: null (none) or a mapping of base-station ids to `sweeps` + `uid`.
+fn read_calibs<'a>(r: &mut Reader<'a>, v: Item<'a>) -> Result<BTreeMap<BsId, Calibration>, FormatError> {
+    let mut calibs = BTreeMap::new();
+    if v.is_null() {
+        return Ok(calibs);
+    }
+    if !v.is_map() {
+        return Err(FormatError::invalid("calibs", "a mapping", r.describe(v)?));
+    }
+    let mut keys = Keys::default();
+    while let Some(k) = r.key(&mut keys, &|| "calibs".into())? {
+        let kname = format!("calibs.{}", yaml::key_name(&k));
+        let id = yaml::bs_id(&k, &|| kname.clone())?;
+        let m = r.next()?;
+        if !m.is_map() {
+            return Err(FormatError::invalid(&kname, "a mapping", r.describe(m)?));
+        }
+        let (fs, fu) = (format!("{kname}.sweeps"), format!("{kname}.uid"));
+        let (mut sweeps, mut uid) = (None, None);
+        let mut keys = Keys::default();
+        while let Some(k) = r.key(&mut keys, &|| kname.clone())? {
+            match k.as_str().unwrap_or("") {
+                "sweeps" => {
+                    sweeps = Some(r.value(|r, s| {
+                        r.list_n::<CalibrationSweep, 2>(s, &|| fs.clone(), "a list of 2 sweeps", |r, sv, i| {
+                            read_sweep(r, sv, &format!("{fs}[{i}]"))
+                        })
+                    })?)
+                }
+                "uid" => uid = Some(r.value(|r, u| r.uint(u, &|| fu.clone()))?),
+                _ => {
+                    let x = r.next()?;
+                    r.skip(&x)?;
+                }
+            }
+        }
+        let sweeps = sweeps.ok_or_else(|| FormatError::missing(&fs))??;
+        let uid = uid.ok_or_else(|| FormatError::missing(&fu))??;
+        let uid =
+            u32::try_from(uid).map_err(|_| FormatError::invalid(&fu, "a 32-bit unsigned integer", uid.to_string()))?;
+        calibs.insert(id, Calibration { sweeps, uid });
+    }
+    Ok(calibs)
+}
+
+/// One sweep: a mapping with the 7 keys of [`SWEEP_KEYS`].
+fn read_sweep<'a>(r: &mut Reader<'a>, sv: Item<'a>, fs: &str) -> Result<CalibrationSweep, FormatError> {
+    if !sv.is_map() {
+        return Err(FormatError::invalid(fs, "a mapping", r.describe(sv)?));
+    }
+    let mut vals: [Option<Result<f64, FormatError>>; 7] = Default::default();
+    let mut keys = Keys::default();
+    while let Some(k) = r.key(&mut keys, &|| fs.to_string())? {
+        match SWEEP_KEYS.iter().position(|&s| Some(s) == k.as_str()) {
+            Some(j) => vals[j] = Some(r.value(|r, x| r.number(x, &|| format!("{fs}.{}", SWEEP_KEYS[j])))?),
+            None => {
+                let x = r.next()?;
+                r.skip(&x)?;
+            }
+        }
+    }
+    let mut out = [0.0; 7];
+    for (j, v) in vals.into_iter().enumerate() {
+        out[j] = v.ok_or_else(|| FormatError::missing(format!("{fs}.{}", SWEEP_KEYS[j])))??;
+    }
+    let [curve, gibmag, gibphase, ogeemag, ogeephase, phase, tilt] = out;
+    Ok(CalibrationSweep { phase, tilt, curve, gibmag, gibphase, ogeemag, ogeephase })
+}
+
 /// A system-config file with its numbers exactly as read or to be written.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SystemConfigFile {
@@ -158,137 +287,83 @@ const SWEEP_KEYS: [&str; 7] = ["curve", "gibmag", "gibphase", "ogeemag", "ogeeph
 impl SystemConfigFile {
     /// Parse a system-config YAML text.
     pub fn parse(text: &str) -> Result<Self, FormatError> {
-        let doc = yaml::parse(text)?;
-        let top = match yaml::untag(&doc) {
-            Value::Mapping(m) => m,
-            other => {
+        yaml::read(text, |r, top| {
+            if !top.is_map() {
                 return Err(FormatError::WrongFileType {
                     format: "system configuration",
                     field: "type",
                     expected: CONFIG_TYPE,
-                    found: yaml::describe(other),
+                    found: r.describe(top)?,
                     line: None,
-                })
+                });
             }
-        };
-        match yaml::get(top, "type").map(yaml::untag) {
-            Some(Value::String(s)) if s == CONFIG_TYPE => {}
-            Some(other) => {
-                return Err(FormatError::WrongFileType {
-                    format: "system configuration",
-                    field: "type",
-                    expected: CONFIG_TYPE,
-                    found: match other {
-                        Value::String(s) => s.clone(),
-                        v => yaml::describe(v),
-                    },
-                    line: None,
-                })
-            }
-            None => return Err(FormatError::missing("type")),
-        }
-        let version = match yaml::get(top, "version").map(yaml::untag) {
-            None => return Err(FormatError::missing("version")),
-            Some(v) => {
-                let s = match v {
-                    Value::String(s) => s.clone(),
-                    Value::Number(n) => n.to_string(),
-                    other => yaml::describe(other),
-                };
-                match s.as_str() {
-                    "1" => ConfigVersion::V1,
-                    "2" => ConfigVersion::V2,
+            // Every top-level value is read in file order; problems are
+            // reported in a fixed order (header first), as cflib checks.
+            let mut keys = Keys::default();
+            let (mut ty, mut version, mut system_type) = (None, None, None);
+            let (mut geos, mut calibs) = (Ok(BTreeMap::new()), Ok(BTreeMap::new()));
+            while let Some(k) = r.key(&mut keys, &|| "(top level)".into())? {
+                match k.as_str().unwrap_or("") {
+                    "type" => ty = Some(r.value(|r, v| text_or_describe(r, v))?),
+                    "version" => {
+                        version = Some(r.value(|r, v| match &v.ev {
+                            Ev::Scalar { text, kind: Kind::Str | Kind::Int | Kind::Float(_) } => Ok(text.to_string()),
+                            _ => r.describe(v),
+                        })?)
+                    }
+                    "systemType" => system_type = Some(r.value(|r, v| r.uint(v, &|| "systemType".into()))?),
+                    "geos" => geos = r.value(read_geos)?,
+                    "calibs" => calibs = r.value(read_calibs)?,
                     _ => {
-                        return Err(FormatError::UnsupportedVersion {
-                            format: "system configuration",
-                            found: s,
-                            supported: "'1', '2'",
-                            line: None,
-                        })
+                        let v = r.next()?;
+                        r.skip(&v)?;
                     }
                 }
             }
-        };
-        let system_type = match yaml::get(top, "systemType") {
-            None => SystemType::Lh2,
-            Some(v) => match yaml::as_u64(v, "systemType")? {
-                1 => SystemType::Lh1,
-                2 => SystemType::Lh2,
-                n => return Err(FormatError::invalid("systemType", "1 (LH1) or 2 (LH2)", n.to_string())),
-            },
-        };
-
-        let mut geos = BTreeMap::new();
-        if let Some(g) = yaml::get(top, "geos").filter(|v| !v.is_null()) {
-            for (k, v) in yaml::as_map(g, "geos")? {
-                let kname = format!("geos.{}", yaml::key_name(k));
-                let id = yaml::as_bs_id(k, &kname)?;
-                let m = yaml::as_map(v, &kname)?;
-                let f = format!("{kname}.origin");
-                let o = yaml::as_seq_n(
-                    yaml::get(m, "origin").ok_or_else(|| FormatError::missing(&f))?,
-                    3,
-                    &f,
-                    "a list of 3 numbers",
-                )?;
-                let mut origin = [0.0; 3];
-                for (i, x) in o.iter().enumerate() {
-                    origin[i] = yaml::as_f64(x, &format!("{f}[{i}]"))?;
-                }
-                let f = format!("{kname}.rotation");
-                let rows = yaml::as_seq_n(
-                    yaml::get(m, "rotation").ok_or_else(|| FormatError::missing(&f))?,
-                    3,
-                    &f,
-                    "3 rows of 3 numbers",
-                )?;
-                let mut rotation = [[0.0; 3]; 3];
-                for (r, row) in rows.iter().enumerate() {
-                    let fr = format!("{f}[{r}]");
-                    let row = yaml::as_seq_n(row, 3, &fr, "a row of 3 numbers")?;
-                    for (c, x) in row.iter().enumerate() {
-                        rotation[r][c] = yaml::as_f64(x, &format!("{fr}[{c}]"))?;
+            let wrong_type = |found: String| FormatError::WrongFileType {
+                format: "system configuration",
+                field: "type",
+                expected: CONFIG_TYPE,
+                found,
+                line: None,
+            };
+            match ty {
+                None => return Err(FormatError::missing("type")),
+                Some(t) => {
+                    let t = t?;
+                    if t != CONFIG_TYPE {
+                        return Err(wrong_type(t));
                     }
                 }
-                let entry = GeometryEntry { origin, rotation };
-                check_rotation(&entry.matrix(), &f)?;
-                geos.insert(id, entry);
             }
-        }
-
-        let mut calibs = BTreeMap::new();
-        if let Some(c) = yaml::get(top, "calibs").filter(|v| !v.is_null()) {
-            for (k, v) in yaml::as_map(c, "calibs")? {
-                let kname = format!("calibs.{}", yaml::key_name(k));
-                let id = yaml::as_bs_id(k, &kname)?;
-                let m = yaml::as_map(v, &kname)?;
-                let f = format!("{kname}.sweeps");
-                let sweeps_v = yaml::as_seq_n(
-                    yaml::get(m, "sweeps").ok_or_else(|| FormatError::missing(&f))?,
-                    2,
-                    &f,
-                    "a list of 2 sweeps",
-                )?;
-                let mut sweeps = [CalibrationSweep::default(); 2];
-                for (i, sv) in sweeps_v.iter().enumerate() {
-                    let fs = format!("{f}[{i}]");
-                    let sm = yaml::as_map(sv, &fs)?;
-                    let mut vals = [0.0; 7];
-                    for (j, key) in SWEEP_KEYS.iter().enumerate() {
-                        let fk = format!("{fs}.{key}");
-                        vals[j] = yaml::as_f64(yaml::get(sm, key).ok_or_else(|| FormatError::missing(&fk))?, &fk)?;
+            let version = match version {
+                None => return Err(FormatError::missing("version")),
+                Some(v) => {
+                    let s = v?;
+                    match s.as_str() {
+                        "1" => ConfigVersion::V1,
+                        "2" => ConfigVersion::V2,
+                        _ => {
+                            return Err(FormatError::UnsupportedVersion {
+                                format: "system configuration",
+                                found: s,
+                                supported: "'1', '2'",
+                                line: None,
+                            })
+                        }
                     }
-                    let [curve, gibmag, gibphase, ogeemag, ogeephase, phase, tilt] = vals;
-                    sweeps[i] = CalibrationSweep { phase, tilt, curve, gibmag, gibphase, ogeemag, ogeephase };
                 }
-                let fu = format!("{kname}.uid");
-                let uid = yaml::as_u64(yaml::get(m, "uid").ok_or_else(|| FormatError::missing(&fu))?, &fu)?;
-                let uid = u32::try_from(uid)
-                    .map_err(|_| FormatError::invalid(&fu, "a 32-bit unsigned integer", uid.to_string()))?;
-                calibs.insert(id, Calibration { sweeps, uid });
-            }
-        }
-        Ok(SystemConfigFile { version, system_type, geos, calibs })
+            };
+            let system_type = match system_type {
+                None => SystemType::Lh2,
+                Some(v) => match v? {
+                    1 => SystemType::Lh1,
+                    2 => SystemType::Lh2,
+                    n => return Err(FormatError::invalid("systemType", "1 (LH1) or 2 (LH2)", n.to_string())),
+                },
+            };
+            Ok(SystemConfigFile { version, system_type, geos: geos?, calibs: calibs? })
+        })
     }
 
     /// The YAML text, in PyYAML's layout (see the module docs).

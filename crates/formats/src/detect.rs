@@ -1,16 +1,14 @@
 //! Recognising a file from its content, and reading "a session" from any
 //! file that holds one (cflib session YAML or lhgeo stream log).
 
-use lhgeo_geometry::Session;
-use serde_yaml_ng::Value;
-
 use crate::config::CONFIG_TYPE;
-use crate::error::FormatError;
+use crate::error::{check_input_size, FormatError};
 use crate::grouping::GroupingOptions;
 use crate::raw::looks_like_raw_lh2;
 use crate::session::parse_session_yaml;
 use crate::stream_log::{looks_like_stream_log, StreamLog};
-use crate::yaml;
+use crate::yaml::{self, Keys};
+use lhgeo_geometry::Session;
 
 /// The kinds of file this crate reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,6 +40,7 @@ impl FileKind {
 /// mapping with `type: lighthouse_system_configuration` → system config; a
 /// YAML mapping with `file_type_version` or `data` → cflib session.
 pub fn detect(text: &str) -> Result<FileKind, FormatError> {
+    check_input_size(text.len())?;
     if looks_like_stream_log(text) {
         return Ok(FileKind::StreamLog);
     }
@@ -64,14 +63,29 @@ pub fn detect(text: &str) -> Result<FileKind, FormatError> {
             _ => {}
         }
     }
-    let doc = yaml::parse(text)?;
-    if let Value::Mapping(m) = yaml::untag(&doc) {
-        if m.get("type").and_then(Value::as_str) == Some(CONFIG_TYPE) {
-            return Ok(FileKind::SystemConfig);
+    // Anything else: the top-level keys of the document (values skipped).
+    let (mut config, mut session) = (false, false);
+    yaml::read(text, |r, top| {
+        if !top.is_map() {
+            return r.skip(&top);
         }
-        if m.contains_key("file_type_version") || m.contains_key("data") {
-            return Ok(FileKind::CflibSession);
+        let mut keys = Keys::default();
+        while let Some(k) = r.key(&mut keys, &|| "(top level)".into())? {
+            let v = r.next()?;
+            match k.as_str().unwrap_or("") {
+                "type" => config |= v.as_str() == Some(CONFIG_TYPE),
+                "file_type_version" | "data" => session = true,
+                _ => {}
+            }
+            r.skip(&v)?;
         }
+        Ok(())
+    })?;
+    if config {
+        return Ok(FileKind::SystemConfig);
+    }
+    if session {
+        return Ok(FileKind::CflibSession);
     }
     Err(FormatError::UnknownFormat {
         reason: "neither a cflib session or system-config YAML, an lhgeo stream log nor a raw LH2 recording".into(),

@@ -107,6 +107,33 @@ pub enum FormatError {
         /// What is missing.
         what: String,
     },
+    /// A key appears twice in one YAML mapping or JSON object: which value
+    /// was meant cannot be known, so neither is taken.
+    #[error("{}duplicate key `{key}` in `{field}`{}", line_prefix(*line), first_at(*first_line))]
+    DuplicateKey {
+        /// The key as written.
+        key: String,
+        /// The mapping or object holding it, e.g. `geos` or `(record)`.
+        field: String,
+        /// 1-based line of the second occurrence, when known.
+        line: Option<usize>,
+        /// 1-based line of the first occurrence, when known.
+        first_line: Option<usize>,
+    },
+    /// The input, or what it would make this crate allocate, is over a limit.
+    #[error("{what} is too large: {found} {unit}, the limit is {limit} {unit} ({why})")]
+    TooLarge {
+        /// What is too large.
+        what: &'static str,
+        /// Its size.
+        found: u64,
+        /// The limit.
+        limit: u64,
+        /// Unit of both.
+        unit: &'static str,
+        /// Why the limit is there.
+        why: &'static str,
+    },
     /// A value cannot be written in the target format.
     #[error("cannot write {format}: {reason}")]
     Unrepresentable {
@@ -124,6 +151,38 @@ fn line_prefix(line: Option<usize>) -> String {
     }
 }
 
+fn first_at(line: Option<usize>) -> String {
+    match line {
+        Some(l) => format!(" (first at line {l})"),
+        None => String::new(),
+    }
+}
+
+/// Largest input any reader accepts, bytes (256 MiB).
+///
+/// Why this number: the largest files this crate is for are stream logs,
+/// which grow by about 7 MB a minute with 16 base stations streaming at
+/// 50 Hz each (some 150 bytes a packet), so 256 MiB is over half an hour of
+/// recording, far more than a calibration session takes. Reading needs a
+/// few times the input in memory (the text plus what is kept of it), and
+/// the web app reads in a wasm32 worker, which cannot have more than 4 GiB.
+pub const MAX_INPUT_BYTES: usize = 256 * 1024 * 1024;
+
+/// Refuse inputs over [`MAX_INPUT_BYTES`], before anything is allocated for them.
+pub(crate) fn check_input_size(len: usize) -> Result<(), FormatError> {
+    if len > MAX_INPUT_BYTES {
+        return Err(FormatError::TooLarge {
+            what: "the input",
+            found: len as u64,
+            limit: MAX_INPUT_BYTES as u64,
+            unit: "bytes",
+            why: "256 MiB is over half an hour of a 16-station stream log; reading takes a few times \
+                  the input in memory, and the web app's worker has at most 4 GiB",
+        });
+    }
+    Ok(())
+}
+
 impl FormatError {
     /// The 1-based line the error refers to, if known.
     pub fn line(&self) -> Option<usize> {
@@ -132,7 +191,8 @@ impl FormatError {
             | FormatError::MissingField { line, .. }
             | FormatError::InvalidField { line, .. }
             | FormatError::WrongFileType { line, .. }
-            | FormatError::UnsupportedVersion { line, .. } => *line,
+            | FormatError::UnsupportedVersion { line, .. }
+            | FormatError::DuplicateKey { line, .. } => *line,
             FormatError::Json { line, .. } => Some(*line),
             _ => None,
         }
@@ -148,8 +208,10 @@ impl FormatError {
 }
 
 /// Decode bytes as UTF-8 (a leading BOM is dropped), mapping failure to
-/// [`FormatError::NotUtf8`].
+/// [`FormatError::NotUtf8`]; inputs over [`MAX_INPUT_BYTES`] are refused
+/// ([`FormatError::TooLarge`]) before they are looked at.
 pub fn text_of(bytes: &[u8]) -> Result<&str, FormatError> {
+    check_input_size(bytes.len())?;
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
     std::str::from_utf8(bytes).map_err(|e| FormatError::NotUtf8 { offset: e.valid_up_to() })
 }

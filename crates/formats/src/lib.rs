@@ -27,7 +27,7 @@ mod yaml;
 
 pub use config::{parse_system_config, write_system_config, ConfigVersion, GeometryEntry, SystemConfigFile};
 pub use detect::{detect, read_session, FileKind};
-pub use error::{text_of, FormatError};
+pub use error::{text_of, FormatError, MAX_INPUT_BYTES};
 pub use grouping::{AnglePacket, DuplicatePolicy, GroupingOptions, MatchedGroup};
 pub use raw::{import_raw, import_raw_stream_log, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
 pub use session::{parse_session_yaml, write_session_yaml};

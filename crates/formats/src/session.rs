@@ -36,12 +36,10 @@
 
 use std::collections::BTreeMap;
 
+use crate::error::FormatError;
+use crate::yaml::{self, Ev, Item, Keys, Kind, Node, Reader};
 use lhgeo_geometry::{BsVectors, DeckGeometry, Lh1Angles, Sample, SampleRole, Session};
 use nalgebra::Point3;
-use serde_yaml_ng::Value;
-
-use crate::error::FormatError;
-use crate::yaml::{self, Node};
 
 /// The only `file_type_version` cflib 0.1.34 reads and writes.
 pub const SESSION_FILE_TYPE_VERSION: u64 = 1;
@@ -53,11 +51,12 @@ const ROLE_KEYS: [(&str, SampleRole); 4] = [
     ("verification", SampleRole::Verification),
 ];
 
-fn check_tag(v: &Value, expected: &'static str, field: &str) -> Result<(), FormatError> {
-    match yaml::tag_of(v) {
-        Some(t) if t != expected => Err(FormatError::invalid(field, tag_expectation(expected), format!("tag !{t}"))),
-        _ => Ok(()),
+fn check_tag(v: &Item<'_>, expected: &'static str, field: &dyn Fn() -> String) -> Result<(), FormatError> {
+    if v.tag_is_absent_or(expected) {
+        return Ok(());
     }
+    let t = v.tag_name().unwrap_or_default();
+    Err(FormatError::invalid(field(), tag_expectation(expected), format!("tag !{t}")))
 }
 
 fn tag_expectation(tag: &'static str) -> &'static str {
@@ -68,100 +67,190 @@ fn tag_expectation(tag: &'static str) -> &'static str {
     }
 }
 
-fn parse_vectors(v: &Value, field: &str) -> Result<BsVectors, FormatError> {
-    check_tag(v, "LighthouseBsVectors", field)?;
-    let items = yaml::as_seq_n(v, 4, field, "4 sensors of [horizontal, vertical]")?;
-    let mut out = [Lh1Angles { horizontal: 0.0, vertical: 0.0 }; 4];
-    for (i, it) in items.iter().enumerate() {
-        let fi = format!("{field}[{i}]");
-        // cflib writes a pair; a single `!LighthouseBsVector {lh_v1_angles: [h, v]}` is accepted too.
-        let pair_v = match yaml::untag(it) {
-            Value::Mapping(m) => {
-                let f2 = format!("{fi}.lh_v1_angles");
-                (yaml::get(m, "lh_v1_angles").ok_or_else(|| FormatError::missing(&f2))?, f2)
-            }
-            _ => (it, fi),
-        };
-        let pair = yaml::as_seq_n(pair_v.0, 2, &pair_v.1, "[horizontal, vertical]")?;
-        out[i] = Lh1Angles {
-            horizontal: yaml::as_f64(&pair[0], &format!("{}[0]", pair_v.1))?,
-            vertical: yaml::as_f64(&pair[1], &format!("{}[1]", pair_v.1))?,
-        };
-    }
-    Ok(BsVectors(out))
+fn skip_value(r: &mut Reader<'_>) -> Result<(), FormatError> {
+    let x = r.next()?;
+    r.skip(&x)
 }
 
-fn parse_sample(v: &Value, role: SampleRole, field: &str) -> Result<Sample, FormatError> {
-    check_tag(v, "LhCfPoseSample", field)?;
-    let m = yaml::as_map(v, field)?;
-    let fa = format!("{field}.angles_calibrated");
-    let mut angles = BTreeMap::new();
-    match yaml::get(m, "angles_calibrated") {
-        None => return Err(FormatError::missing(fa)),
-        Some(a) if a.is_null() => {}
-        Some(a) => {
-            for (k, vv) in yaml::as_map(a, &fa)? {
-                let fk = format!("{fa}.{}", yaml::key_name(k));
-                let id = yaml::as_bs_id(k, &fk)?;
-                angles.insert(id, parse_vectors(vv, &fk)?);
+fn read_vectors<'a>(r: &mut Reader<'a>, v: Item<'a>, field: &str) -> Result<BsVectors, FormatError> {
+    check_tag(&v, "LighthouseBsVectors", &|| field.to_string())?;
+    let pairs =
+        r.list_n::<[f64; 2], 4>(v, &|| field.to_string(), "4 sensors of [horizontal, vertical]", |r, it, i| {
+            // cflib writes a pair; a single `!LighthouseBsVector {lh_v1_angles: [h, v]}` is accepted too.
+            if it.is_map() {
+                let f2 = || format!("{field}[{i}].lh_v1_angles");
+                let mut pair = None;
+                let mut keys = Keys::default();
+                while let Some(k) = r.key(&mut keys, &|| format!("{field}[{i}]"))? {
+                    if k.as_str() == Some("lh_v1_angles") {
+                        pair = Some(r.value(|r, p| read_pair(r, p, &f2))?);
+                    } else {
+                        skip_value(r)?;
+                    }
+                }
+                pair.ok_or_else(|| FormatError::missing(f2()))?
+            } else {
+                read_pair(r, it, &|| format!("{field}[{i}]"))
+            }
+        })?;
+    Ok(BsVectors(pairs.map(|[horizontal, vertical]| Lh1Angles { horizontal, vertical })))
+}
+
+fn read_pair<'a>(r: &mut Reader<'a>, p: Item<'a>, field: &dyn Fn() -> String) -> Result<[f64; 2], FormatError> {
+    r.list_n::<f64, 2>(p, field, "[horizontal, vertical]", |r, x, j| r.number(x, &|| format!("{}[{j}]", field())))
+}
+
+fn read_sample<'a>(
+    r: &mut Reader<'a>,
+    v: Item<'a>,
+    role: SampleRole,
+    field: &dyn Fn() -> String,
+) -> Result<Sample, FormatError> {
+    check_tag(&v, "LhCfPoseSample", field)?;
+    if !v.is_map() {
+        return Err(FormatError::invalid(field(), "a mapping", r.describe(v)?));
+    }
+    let mut angles = None;
+    let mut keys = Keys::default();
+    while let Some(k) = r.key(&mut keys, field)? {
+        if k.as_str() != Some("angles_calibrated") {
+            skip_value(r)?;
+            continue;
+        }
+        let a = r.next()?;
+        let mut map = BTreeMap::new();
+        if !a.is_null() {
+            let fa = format!("{}.angles_calibrated", field());
+            if !a.is_map() {
+                return Err(FormatError::invalid(&fa, "a mapping", r.describe(a)?));
+            }
+            let mut ids = Keys::default();
+            while let Some(k) = r.key(&mut ids, &|| fa.clone())? {
+                let fk = format!("{fa}.{}", yaml::key_name(&k));
+                let id = yaml::bs_id(&k, &|| fk.clone())?;
+                let vv = r.next()?;
+                map.insert(id, read_vectors(r, vv, &fk)?);
             }
         }
+        angles = Some(map);
     }
+    let angles = angles.ok_or_else(|| FormatError::missing(format!("{}.angles_calibrated", field())))?;
     Ok(Sample { role, angles, time_s: None, observations: Vec::new() })
+}
+
+/// `data.sensor_positions`: 4 rows `[x, y, z]`.
+fn read_deck<'a>(r: &mut Reader<'a>, sp: Item<'a>) -> Result<DeckGeometry, FormatError> {
+    if sp.is_null() {
+        return Ok(DeckGeometry::default());
+    }
+    let f = "data.sensor_positions";
+    let rows = r.list_n::<[f64; 3], 4>(sp, &|| f.into(), "4 sensor positions [x, y, z]", |r, row, i| {
+        r.list_n::<f64, 3>(row, &|| format!("{f}[{i}]"), "[x, y, z]", |r, x, j| {
+            r.number(x, &|| format!("{f}[{i}][{j}]"))
+        })
+    })?;
+    Ok(DeckGeometry { sensors: rows.map(|[x, y, z]| Point3::new(x, y, z)) })
+}
+
+/// A list of samples of one role (null: none).
+fn read_list<'a>(r: &mut Reader<'a>, list: Item<'a>, key: &str, role: SampleRole) -> Result<Vec<Sample>, FormatError> {
+    let mut out = Vec::new();
+    if list.is_null() {
+        return Ok(out);
+    }
+    if !matches!(list.ev, Ev::SeqStart) {
+        return Err(FormatError::invalid(format!("data.{key}"), "a list", r.describe(list)?));
+    }
+    loop {
+        let s = r.next()?;
+        if matches!(s.ev, Ev::SeqEnd) {
+            return Ok(out);
+        }
+        let i = out.len();
+        out.push(read_sample(r, s, role, &|| format!("data.{key}[{i}]"))?);
+    }
+}
+
+type Field<T> = Option<Result<T, FormatError>>;
+
+/// What `data` holds, each part as read (problems are reported in a fixed
+/// order once the whole mapping is read).
+#[derive(Default)]
+struct Data {
+    deck: Field<DeckGeometry>,
+    origin: Field<Option<Sample>>,
+    lists: [Field<Vec<Sample>>; 4],
+}
+
+fn read_data<'a>(r: &mut Reader<'a>, d: Item<'a>) -> Result<Data, FormatError> {
+    check_tag(&d, "LhGeoInputContainerData", &|| "data".into())?;
+    if !d.is_map() {
+        return Err(FormatError::invalid("data", "a mapping", r.describe(d)?));
+    }
+    let mut data = Data::default();
+    let mut keys = Keys::default();
+    while let Some(k) = r.key(&mut keys, &|| "data".into())? {
+        let name = k.as_str().unwrap_or("");
+        if name == "sensor_positions" {
+            data.deck = Some(r.value(read_deck)?);
+        } else if name == "origin" {
+            data.origin = Some(r.value(|r, o| {
+                if o.is_null() {
+                    return Ok(None);
+                }
+                read_sample(r, o, SampleRole::Origin, &|| "data.origin".into()).map(Some)
+            })?);
+        } else if let Some(j) = ROLE_KEYS.iter().position(|(key, _)| *key == name) {
+            let (key, role) = ROLE_KEYS[j];
+            data.lists[j] = Some(r.value(|r, l| read_list(r, l, key, role))?);
+        } else {
+            skip_value(r)?;
+        }
+    }
+    Ok(data)
 }
 
 /// Parse a cflib session YAML.
 pub fn parse_session_yaml(text: &str) -> Result<Session, FormatError> {
-    let doc = yaml::parse(text)?;
-    let top = yaml::as_map(&doc, "(top level)")?;
-    let version = yaml::get(top, "file_type_version").ok_or_else(|| FormatError::missing("file_type_version"))?;
-    match yaml::untag(version) {
-        Value::Number(n) if n.as_u64() == Some(SESSION_FILE_TYPE_VERSION) => {}
-        other => {
-            return Err(FormatError::UnsupportedVersion {
-                format: "cflib session",
-                found: match other {
-                    Value::Number(n) => n.to_string(),
-                    Value::String(s) => s.clone(),
-                    v => yaml::describe(v),
-                },
-                supported: "1",
-                line: None,
-            })
+    yaml::read(text, |r, top| {
+        if !top.is_map() {
+            return Err(FormatError::invalid("(top level)", "a mapping", r.describe(top)?));
         }
-    }
-    let data_v = yaml::get(top, "data").ok_or_else(|| FormatError::missing("data"))?;
-    check_tag(data_v, "LhGeoInputContainerData", "data")?;
-    let data = yaml::as_map(data_v, "data")?;
-
-    let deck = match yaml::get(data, "sensor_positions").filter(|v| !v.is_null()) {
-        None => DeckGeometry::default(),
-        Some(sp) => {
-            let rows = yaml::as_seq_n(sp, 4, "data.sensor_positions", "4 sensor positions [x, y, z]")?;
-            let mut sensors = [Point3::origin(); 4];
-            for (i, r) in rows.iter().enumerate() {
-                let f = format!("data.sensor_positions[{i}]");
-                let xyz = yaml::as_seq_n(r, 3, &f, "[x, y, z]")?;
-                let c = |j: usize| yaml::as_f64(&xyz[j], &format!("{f}[{j}]"));
-                sensors[i] = Point3::new(c(0)?, c(1)?, c(2)?);
-            }
-            DeckGeometry { sensors }
-        }
-    };
-
-    let mut samples = Vec::new();
-    if let Some(o) = yaml::get(data, "origin").filter(|v| !v.is_null()) {
-        samples.push(parse_sample(o, SampleRole::Origin, "data.origin")?);
-    }
-    for (key, role) in ROLE_KEYS {
-        let f = format!("data.{key}");
-        if let Some(list) = yaml::get(data, key).filter(|v| !v.is_null()) {
-            for (i, s) in yaml::as_seq(list, &f)?.iter().enumerate() {
-                samples.push(parse_sample(s, role, &format!("{f}[{i}]"))?);
+        let (mut version, mut data) = (None, None);
+        let mut keys = Keys::default();
+        while let Some(k) = r.key(&mut keys, &|| "(top level)".into())? {
+            match k.as_str().unwrap_or("") {
+                "file_type_version" => {
+                    version = Some(r.value(|r, v| {
+                        let found = match &v.ev {
+                            Ev::Scalar { text, kind: Kind::Int } if yaml::parse_int(text) == Some(1) => return Ok(()),
+                            Ev::Scalar { text, kind: Kind::Int | Kind::Float(_) | Kind::Str } => text.to_string(),
+                            _ => r.describe(v)?,
+                        };
+                        Err(FormatError::UnsupportedVersion {
+                            format: "cflib session",
+                            found,
+                            supported: "1",
+                            line: None,
+                        })
+                    })?)
+                }
+                "data" => data = Some(r.value(read_data)?),
+                _ => skip_value(r)?,
             }
         }
-    }
-    Ok(Session { deck, samples })
+        version.ok_or_else(|| FormatError::missing("file_type_version"))??;
+        let data = data.ok_or_else(|| FormatError::missing("data"))??;
+        let deck = data.deck.transpose()?.unwrap_or_default();
+        let mut samples = Vec::new();
+        if let Some(o) = data.origin.transpose()?.flatten() {
+            samples.push(o);
+        }
+        for list in data.lists {
+            samples.extend(list.transpose()?.unwrap_or_default());
+        }
+        Ok(Session { deck, samples })
+    })
 }
 
 fn sample_node(s: &Sample) -> Node {

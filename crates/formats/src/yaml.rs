@@ -1,166 +1,650 @@
-//! YAML plumbing shared by the config and session formats: reading through
-//! `serde_yaml_ng::Value` with field-path errors, and a small emitter that
-//! writes exactly the layout PyYAML's `yaml.dump` produces (block style,
-//! indentless sequences inside mappings, `- - ` for nested sequences, Python
-//! `repr` floats), so that cflib reads our files unchanged.
+//! YAML plumbing shared by the config and session formats.
+//!
+//! **Reading** is one pass over the events of `saphyr-parser` (a pure-Rust
+//! YAML 1.2 parser) straight into our types, without a generic value tree:
+//! memory stays near what is kept, and every check happens where the value
+//! is — duplicate keys, integer ranges, nesting depth and alias expansion
+//! are refused with the key or field and its line. Plain scalars are
+//! resolved with YAML's core schema, which covers what PyYAML writes for
+//! cflib (ints, Python-`repr` floats, `null`, quoted strings).
+//!
+//! **Writing** is a small emitter of exactly the layout PyYAML's `yaml.dump`
+//! produces (block style, indentless sequences inside mappings, `- - ` for
+//! nested sequences, Python `repr` floats), so that cflib reads our files
+//! unchanged.
 
-use serde_yaml_ng::{Mapping, Value};
+use std::borrow::Cow;
+use std::collections::HashMap;
+use std::rc::Rc;
 
-use crate::error::FormatError;
+use saphyr_parser::{Event, Parser, ScalarStyle, StrInput, Tag};
+
+use crate::error::{check_input_size, FormatError};
 
 // ---------------------------------------------------------------- reading
 
-/// Deepest flow-collection nesting (`[`/`{`) accepted. Our formats need 2;
-/// the YAML parser is quadratic in flow depth, so hostile input is cut here.
-const MAX_FLOW_DEPTH: usize = 64;
+/// Deepest nesting of lists and mappings accepted. Our formats need 6;
+/// deeper input is none of them and is refused before it costs anything.
+pub(crate) const MAX_DEPTH: usize = 64;
 
-/// Reject flow nesting deeper than [`MAX_FLOW_DEPTH`] (quotes and comments
-/// are skipped roughly; a false alarm needs > 64 brackets inside strings).
-fn check_flow_depth(text: &str) -> Result<(), FormatError> {
-    let mut depth = 0usize;
-    for (i, line) in text.lines().enumerate() {
-        let mut quote: Option<char> = None;
-        for c in line.chars() {
-            match (quote, c) {
-                (Some(q), c) if c == q => quote = None,
-                (Some(_), _) => {}
-                (None, '\'' | '"') => quote = Some(c),
-                (None, '#') => break,
-                (None, '[' | '{') => {
-                    depth += 1;
-                    if depth > MAX_FLOW_DEPTH {
-                        return Err(FormatError::YamlSyntax {
-                            line: Some(i + 1),
-                            column: None,
-                            message: format!("nesting deeper than {MAX_FLOW_DEPTH} levels"),
+/// Events an alias may replay, beyond the file's own size in bytes. Aliases
+/// let a small file stand for an exponentially large one ("billion
+/// laughs"); cflib's files use none, so the bound only has to be generous
+/// for hand-written ones.
+const ALIAS_EVENTS_SLACK: usize = 10_000;
+
+/// What a scalar is, under YAML's core schema for plain scalars; quoted and
+/// block scalars (and `!!str`) are strings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Kind {
+    Null,
+    Bool(bool),
+    /// An integer (decimal, `0x`, `0o` or `0b`); read from the text where
+    /// needed, so that no width is assumed here.
+    Int,
+    Float(f64),
+    Str,
+}
+
+/// One event of a node.
+#[derive(Clone, Debug)]
+pub(crate) enum Ev<'a> {
+    Scalar { text: Cow<'a, str>, kind: Kind },
+    SeqStart,
+    SeqEnd,
+    MapStart,
+    MapEnd,
+}
+
+/// An event with its tag and where it starts.
+#[derive(Clone, Debug)]
+pub(crate) struct Item<'a> {
+    pub ev: Ev<'a>,
+    pub tag: Option<Cow<'a, Tag>>,
+    /// 1-based line.
+    pub line: usize,
+}
+
+impl Item<'_> {
+    pub(crate) fn is_null(&self) -> bool {
+        matches!(self.ev, Ev::Scalar { kind: Kind::Null, .. })
+    }
+    pub(crate) fn is_map(&self) -> bool {
+        matches!(self.ev, Ev::MapStart)
+    }
+    /// The text of a string scalar.
+    pub(crate) fn as_str(&self) -> Option<&str> {
+        match &self.ev {
+            Ev::Scalar { text, kind: Kind::Str } => Some(text),
+            _ => None,
+        }
+    }
+    /// The tag, without the leading `!` of a local tag.
+    pub(crate) fn tag_name(&self) -> Option<String> {
+        self.tag.as_ref().map(|t| if t.handle == "!" { t.suffix.clone() } else { format!("{}{}", t.handle, t.suffix) })
+    }
+    /// Whether the node has no tag or exactly the local tag `!name`.
+    pub(crate) fn tag_is_absent_or(&self, name: &str) -> bool {
+        self.tag.as_ref().is_none_or(|t| t.handle == "!" && t.suffix == name)
+    }
+}
+
+/// Errors after which the event stream cannot be read on: the parser's own,
+/// and refusals of the input as a whole.
+pub(crate) fn is_fatal(e: &FormatError) -> bool {
+    matches!(e, FormatError::YamlSyntax { .. } | FormatError::DuplicateKey { .. } | FormatError::TooLarge { .. })
+}
+
+struct Recording<'a> {
+    id: usize,
+    /// Depth before the anchored node started: it is complete when the
+    /// depth is back there.
+    depth: usize,
+    items: Vec<Item<'a>>,
+}
+
+/// Pull reader over the events of one YAML document, with aliases expanded.
+pub(crate) struct Reader<'a> {
+    parser: Parser<'a, StrInput<'a>>,
+    /// Events of every anchored node seen, for its aliases.
+    anchors: HashMap<usize, Rc<[Item<'a>]>>,
+    /// Anchored nodes being read.
+    recording: Vec<Recording<'a>>,
+    /// Aliases being replayed: events and the next index.
+    replay: Vec<(Rc<[Item<'a>]>, usize)>,
+    replayed: usize,
+    replay_limit: usize,
+    depth: usize,
+    documents: usize,
+    root_started: bool,
+}
+
+fn syntax(line: usize, message: String) -> FormatError {
+    FormatError::YamlSyntax { line: Some(line), column: None, message }
+}
+
+impl<'a> Reader<'a> {
+    fn new(text: &'a str) -> Self {
+        Reader {
+            parser: Parser::new_from_str(text),
+            anchors: HashMap::new(),
+            recording: Vec::new(),
+            replay: Vec::new(),
+            replayed: 0,
+            replay_limit: text.len().saturating_add(ALIAS_EVENTS_SLACK),
+            depth: 0,
+            documents: 0,
+            root_started: false,
+        }
+    }
+
+    /// The next node event with its anchor id (0: none), or None at the end
+    /// of the stream.
+    fn pull(&mut self) -> Result<Option<(Item<'a>, usize)>, FormatError> {
+        loop {
+            if let Some((items, i)) = self.replay.last_mut() {
+                if let Some(it) = items.get(*i) {
+                    *i += 1;
+                    self.replayed += 1;
+                    if self.replayed > self.replay_limit {
+                        return Err(FormatError::TooLarge {
+                            what: "the YAML aliases' expansion",
+                            found: self.replayed as u64,
+                            limit: self.replay_limit as u64,
+                            unit: "events",
+                            why: "aliases may repeat at most as many events as the file has bytes (plus 10 000); \
+                                  cflib writes none",
                         });
                     }
+                    return Ok(Some((it.clone(), 0)));
                 }
-                (None, ']' | '}') => depth = depth.saturating_sub(1),
-                _ => {}
+                self.replay.pop();
+                continue;
+            }
+            let Some(next) = self.parser.next_event() else { return Ok(None) };
+            let (ev, span) = next.map_err(|e| {
+                let m = e.marker();
+                let info = match e.info() {
+                    // The scanner's own bound on flow nesting, met before ours.
+                    "recursion limit exceeded" => format!("nesting deeper than {MAX_DEPTH} levels"),
+                    info => info.to_string(),
+                };
+                FormatError::YamlSyntax {
+                    line: Some(m.line()),
+                    column: Some(m.col() + 1),
+                    message: format!("{info} (column {})", m.col() + 1),
+                }
+            })?;
+            let line = span.start.line();
+            let (ev, anchor, tag) = match ev {
+                Event::Nothing | Event::StreamStart | Event::DocumentEnd => continue,
+                Event::StreamEnd => return Ok(None),
+                Event::DocumentStart(_) => {
+                    self.documents += 1;
+                    if self.documents > 1 {
+                        return Err(syntax(line, "a second YAML document; these files hold exactly one".into()));
+                    }
+                    continue;
+                }
+                Event::Alias(id) => {
+                    let Some(items) = self.anchors.get(&id) else {
+                        return Err(syntax(
+                            line,
+                            "an alias to a node that is not complete yet (recursive alias)".into(),
+                        ));
+                    };
+                    self.replay.push((Rc::clone(items), 0));
+                    continue;
+                }
+                Event::Scalar(text, style, anchor, tag) => {
+                    let kind = resolve(&text, style, tag.as_deref());
+                    (Ev::Scalar { text, kind }, anchor, tag)
+                }
+                Event::SequenceStart(anchor, tag) => (Ev::SeqStart, anchor, tag),
+                Event::SequenceEnd => (Ev::SeqEnd, 0, None),
+                Event::MappingStart(anchor, tag) => (Ev::MapStart, anchor, tag),
+                Event::MappingEnd => (Ev::MapEnd, 0, None),
+            };
+            return Ok(Some((Item { ev, tag, line }, anchor)));
+        }
+    }
+
+    /// The next event of the document. An empty document reads as `null`.
+    pub(crate) fn next(&mut self) -> Result<Item<'a>, FormatError> {
+        let Some((item, anchor)) = self.pull()? else {
+            if !self.root_started {
+                self.root_started = true;
+                return Ok(Item { ev: Ev::Scalar { text: Cow::Borrowed(""), kind: Kind::Null }, tag: None, line: 1 });
+            }
+            return Err(syntax(0, "unexpected end of the YAML document".into()));
+        };
+        self.root_started = true;
+        if anchor != 0 {
+            self.recording.push(Recording { id: anchor, depth: self.depth, items: Vec::new() });
+        }
+        match item.ev {
+            Ev::SeqStart | Ev::MapStart => {
+                self.depth += 1;
+                if self.depth > MAX_DEPTH {
+                    return Err(syntax(item.line, format!("nesting deeper than {MAX_DEPTH} levels")));
+                }
+            }
+            Ev::SeqEnd | Ev::MapEnd => self.depth = self.depth.saturating_sub(1),
+            Ev::Scalar { .. } => {}
+        }
+        if !self.recording.is_empty() {
+            for r in &mut self.recording {
+                r.items.push(item.clone());
+            }
+            while self.recording.last().is_some_and(|r| r.depth == self.depth) {
+                if let Some(r) = self.recording.pop() {
+                    self.anchors.insert(r.id, r.items.into());
+                }
+            }
+        }
+        Ok(item)
+    }
+
+    /// After a start event: skip to its end; the number of direct children.
+    pub(crate) fn skip_rest(&mut self) -> Result<usize, FormatError> {
+        let stop = self.depth - 1;
+        let mut children = 0;
+        loop {
+            let before = self.depth;
+            let it = self.next()?;
+            if self.depth == stop {
+                return Ok(children);
+            }
+            if before == stop + 1 && !matches!(it.ev, Ev::SeqEnd | Ev::MapEnd) {
+                children += 1;
             }
         }
     }
-    Ok(())
-}
 
-/// Parse YAML text into a value tree (anchors resolved, tags kept).
-pub(crate) fn parse(text: &str) -> Result<Value, FormatError> {
-    check_flow_depth(text)?;
-    serde_yaml_ng::from_str::<Value>(text).map_err(|e| {
-        let loc = e.location();
-        FormatError::YamlSyntax {
-            line: loc.as_ref().map(|l| l.line()),
-            column: loc.as_ref().map(|l| l.column()),
-            message: e.to_string(),
+    /// Skip the rest of the node that `item` starts.
+    pub(crate) fn skip(&mut self, item: &Item<'a>) -> Result<(), FormatError> {
+        if matches!(item.ev, Ev::SeqStart | Ev::MapStart) {
+            self.skip_rest()?;
         }
-    })
-}
-
-/// The value without any tags (`!Foo x` → `x`).
-pub(crate) fn untag(mut v: &Value) -> &Value {
-    while let Value::Tagged(t) = v {
-        v = &t.value;
+        Ok(())
     }
-    v
-}
 
-/// The tag of a value, without the leading `!`, if it has one.
-pub(crate) fn tag_of(v: &Value) -> Option<String> {
-    match v {
-        Value::Tagged(t) => Some(t.tag.to_string().trim_start_matches('!').to_string()),
-        _ => None,
+    /// Read on until the depth is back to `depth` (after an error inside a node).
+    pub(crate) fn skip_to_depth(&mut self, depth: usize) -> Result<(), FormatError> {
+        while self.depth > depth {
+            self.next()?;
+        }
+        Ok(())
+    }
+
+    /// Short rendering of the node `item` starts, for messages (reads the rest of it).
+    pub(crate) fn describe(&mut self, item: Item<'a>) -> Result<String, FormatError> {
+        Ok(match item.ev {
+            Ev::Scalar { text, kind } => describe_scalar(&text, kind),
+            Ev::SeqStart => format!("a list of {} items", self.skip_rest()?),
+            Ev::MapStart => format!("a mapping with {} keys", self.skip_rest()? / 2),
+            Ev::SeqEnd | Ev::MapEnd => "nothing".into(),
+        })
+    }
+
+    /// Read one value with `f` (given its first event); a field error in it
+    /// is returned as the inner error after skipping the rest of the value,
+    /// so that the caller can read on and report errors in a fixed order.
+    pub(crate) fn value<T>(
+        &mut self,
+        f: impl FnOnce(&mut Self, Item<'a>) -> Result<T, FormatError>,
+    ) -> Result<Result<T, FormatError>, FormatError> {
+        let depth = self.depth;
+        let item = self.next()?;
+        match f(self, item) {
+            Ok(v) => Ok(Ok(v)),
+            Err(e) if is_fatal(&e) => Err(e),
+            Err(e) => {
+                self.skip_to_depth(depth)?;
+                Ok(Err(e))
+            }
+        }
+    }
+
+    /// The next key of the mapping being read, None at its end. Keys must be
+    /// scalars, each at most once (`field` names the mapping in messages).
+    pub(crate) fn key(
+        &mut self,
+        keys: &mut Keys<'a>,
+        field: &dyn Fn() -> String,
+    ) -> Result<Option<Item<'a>>, FormatError> {
+        let it = self.next()?;
+        let (text, kind) = match &it.ev {
+            Ev::MapEnd => return Ok(None),
+            Ev::Scalar { text, kind } => (text.clone(), *kind),
+            _ => {
+                let line = it.line;
+                let found = self.describe(it)?;
+                return Err(FormatError::InvalidField {
+                    field: field(),
+                    expected: "plain keys (a number or a name)",
+                    found: format!("{found} as a key"),
+                    line: Some(line),
+                });
+            }
+        };
+        let id = match kind {
+            Kind::Null => KeyId::Null,
+            Kind::Bool(b) => KeyId::Bool(b),
+            Kind::Int => parse_int(&text).map_or(KeyId::Text(text.clone()), KeyId::Int),
+            Kind::Float(x) => KeyId::Float(x.to_bits()),
+            Kind::Str => KeyId::Text(text.clone()),
+        };
+        if let Some(first) = keys.insert(id, it.line) {
+            return Err(FormatError::DuplicateKey {
+                key: text.into_owned(),
+                field: field(),
+                line: Some(it.line),
+                first_line: Some(first),
+            });
+        }
+        Ok(Some(it))
+    }
+
+    /// A list of exactly `N` elements read by `elem` (given each element's
+    /// first event and index). As a reader of the whole value would: a list
+    /// of another length is reported before a bad element.
+    pub(crate) fn list_n<T: Copy + Default, const N: usize>(
+        &mut self,
+        first: Item<'a>,
+        field: &dyn Fn() -> String,
+        expected: &'static str,
+        mut elem: impl FnMut(&mut Self, Item<'a>, usize) -> Result<T, FormatError>,
+    ) -> Result<[T; N], FormatError> {
+        if !matches!(first.ev, Ev::SeqStart) {
+            return Err(FormatError::invalid(field(), "a list", self.describe(first)?));
+        }
+        let inner = self.depth;
+        let mut out = [T::default(); N];
+        let mut n = 0;
+        let mut first_err = None;
+        loop {
+            let it = self.next()?;
+            if matches!(it.ev, Ev::SeqEnd) {
+                break;
+            }
+            if n < N && first_err.is_none() {
+                match elem(self, it, n) {
+                    Ok(v) => out[n] = v,
+                    Err(e) if is_fatal(&e) => return Err(e),
+                    Err(e) => {
+                        first_err = Some(e);
+                        self.skip_to_depth(inner)?;
+                    }
+                }
+            } else {
+                self.skip(&it)?;
+            }
+            n += 1;
+        }
+        if n != N {
+            return Err(FormatError::invalid(field(), expected, format!("a list of {n} items")));
+        }
+        first_err.map_or(Ok(out), Err)
+    }
+
+    /// A finite number (integers accepted where floats are expected).
+    pub(crate) fn number(&mut self, it: Item<'a>, field: &dyn Fn() -> String) -> Result<f64, FormatError> {
+        if let Ev::Scalar { text, kind } = &it.ev {
+            match kind {
+                Kind::Float(x) if x.is_finite() => return Ok(*x),
+                Kind::Float(_) => {
+                    return Err(FormatError::invalid(field(), "a finite number", format!("number {text}")))
+                }
+                Kind::Int => {
+                    if let Some(x) = int_as_f64(text) {
+                        return Ok(x);
+                    }
+                }
+                _ => {}
+            }
+        }
+        Err(FormatError::invalid(field(), "a number", self.describe(it)?))
+    }
+
+    /// A non-negative integer that fits 64 bits.
+    pub(crate) fn uint(&mut self, it: Item<'a>, field: &dyn Fn() -> String) -> Result<u64, FormatError> {
+        if let Ev::Scalar { text, kind: Kind::Int | Kind::Float(_) } = &it.ev {
+            return parse_int(text)
+                .and_then(|i| u64::try_from(i).ok())
+                .ok_or_else(|| FormatError::invalid(field(), "a non-negative integer", format!("number {text}")));
+        }
+        Err(FormatError::invalid(field(), "a non-negative integer", self.describe(it)?))
+    }
+
+    /// Read the rest of the document after its root node.
+    fn finish(&mut self) -> Result<(), FormatError> {
+        match self.pull()? {
+            // Only a second document can bring more nodes, and `pull` refuses it.
+            Some((it, _)) => Err(syntax(it.line, "content after the end of the YAML document".into())),
+            None => Ok(()),
+        }
     }
 }
 
-/// Short human rendering of a value for error messages.
-pub(crate) fn describe(v: &Value) -> String {
-    match untag(v) {
-        Value::Null => "null".into(),
-        Value::Bool(b) => format!("boolean {b}"),
-        Value::Number(n) => format!("number {n}"),
-        Value::String(s) => {
-            let mut s: String = s.chars().take(40).collect();
+/// Keys seen in one mapping (first line of each), for duplicates.
+#[derive(Default)]
+pub(crate) struct Keys<'a> {
+    /// Linear search while small (the usual case: a handful of keys)…
+    few: Vec<(KeyId<'a>, usize)>,
+    /// …and a hash map beyond, so that a hostile mapping stays linear.
+    many: Option<HashMap<KeyId<'a>, usize>>,
+}
+
+/// A key by its value: `0` and `00`, or `1.0` and `1.00`, are the same key.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum KeyId<'a> {
+    Null,
+    Bool(bool),
+    Int(i128),
+    Float(u64),
+    Text(Cow<'a, str>),
+}
+
+impl<'a> Keys<'a> {
+    /// Record a key; the line of its first occurrence if it was seen before.
+    fn insert(&mut self, id: KeyId<'a>, line: usize) -> Option<usize> {
+        const FEW: usize = 32;
+        if let Some(m) = &mut self.many {
+            if let Some(&first) = m.get(&id) {
+                return Some(first);
+            }
+            m.insert(id, line);
+            return None;
+        }
+        if let Some((_, first)) = self.few.iter().find(|(k, _)| *k == id) {
+            return Some(*first);
+        }
+        self.few.push((id, line));
+        if self.few.len() > FEW {
+            self.many = Some(self.few.drain(..).collect());
+        }
+        None
+    }
+}
+
+/// Read a YAML document: `f` reads the root node from its first event. A
+/// syntax error anywhere in the text outranks a field error, as it would
+/// with a reader of the whole text.
+pub(crate) fn read<'a, T>(
+    text: &'a str,
+    f: impl FnOnce(&mut Reader<'a>, Item<'a>) -> Result<T, FormatError>,
+) -> Result<T, FormatError> {
+    check_input_size(text.len())?;
+    let mut r = Reader::new(text);
+    let root = r.next()?;
+    match f(&mut r, root) {
+        Ok(v) => {
+            r.skip_to_depth(0)?;
+            r.finish()?;
+            Ok(v)
+        }
+        Err(e) if is_fatal(&e) => Err(e),
+        Err(e) => {
+            r.skip_to_depth(0)?;
+            r.finish()?;
+            Err(e)
+        }
+    }
+}
+
+/// Core-schema resolution of a scalar.
+fn resolve(text: &str, style: ScalarStyle, tag: Option<&Tag>) -> Kind {
+    if style != ScalarStyle::Plain || tag.is_some_and(|t| t.is_yaml_core_schema() && t.suffix == "str") {
+        return Kind::Str;
+    }
+    match text.as_bytes().first() {
+        None => Kind::Null,
+        Some(b'0'..=b'9' | b'-' | b'+' | b'.') => number_kind(text),
+        _ => match text {
+            "~" | "null" | "Null" | "NULL" => Kind::Null,
+            "true" | "True" | "TRUE" => Kind::Bool(true),
+            "false" | "False" | "FALSE" => Kind::Bool(false),
+            _ => Kind::Str,
+        },
+    }
+}
+
+fn number_kind(t: &str) -> Kind {
+    let (neg, u) = match t.as_bytes()[0] {
+        b'-' => (true, &t[1..]),
+        b'+' => (false, &t[1..]),
+        _ => (false, t),
+    };
+    if is_digits(u) || radix_digits(u).is_some() {
+        return Kind::Int;
+    }
+    match u {
+        ".inf" | ".Inf" | ".INF" => return Kind::Float(if neg { f64::NEG_INFINITY } else { f64::INFINITY }),
+        ".nan" | ".NaN" | ".NAN" if u.len() == t.len() => return Kind::Float(f64::NAN),
+        _ => {}
+    }
+    if is_float_syntax(u) {
+        if let Ok(x) = t.parse::<f64>() {
+            return Kind::Float(x);
+        }
+    }
+    Kind::Str
+}
+
+fn is_digits(s: &str) -> bool {
+    !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit())
+}
+
+/// `0x…`, `0o…`, `0b…`: the digits and their radix.
+fn radix_digits(u: &str) -> Option<(&str, u32)> {
+    let radix = match u.get(..2)? {
+        "0x" => 16,
+        "0o" => 8,
+        "0b" => 2,
+        _ => return None,
+    };
+    let d = &u[2..];
+    (!d.is_empty() && d.chars().all(|c| c.is_digit(radix))).then_some((d, radix))
+}
+
+/// `(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?` (core schema, sign removed).
+fn is_float_syntax(u: &str) -> bool {
+    let b = u.as_bytes();
+    let mut i = 0;
+    let int_digits = b.iter().take_while(|c| c.is_ascii_digit()).count();
+    i += int_digits;
+    let mut frac_digits = 0;
+    if b.get(i) == Some(&b'.') {
+        i += 1;
+        frac_digits = b[i..].iter().take_while(|c| c.is_ascii_digit()).count();
+        i += frac_digits;
+    }
+    if int_digits + frac_digits == 0 {
+        return false;
+    }
+    if matches!(b.get(i), Some(b'e' | b'E')) {
+        i += 1;
+        if matches!(b.get(i), Some(b'-' | b'+')) {
+            i += 1;
+        }
+        let e = b[i..].iter().take_while(|c| c.is_ascii_digit()).count();
+        if e == 0 {
+            return false;
+        }
+        i += e;
+    }
+    i == b.len()
+}
+
+/// The value of an integer scalar, if it fits 128 bits (every width this
+/// crate reads is checked against it, on every target).
+pub(crate) fn parse_int(t: &str) -> Option<i128> {
+    let (neg, u) = match t.as_bytes().first()? {
+        b'-' => (true, &t[1..]),
+        b'+' => (false, &t[1..]),
+        _ => (false, t),
+    };
+    let (digits, radix) = radix_digits(u).unwrap_or((u, 10));
+    if !digits.bytes().all(|b| b.is_ascii_alphanumeric()) {
+        return None;
+    }
+    let v = i128::from_str_radix(digits, radix).ok()?;
+    Some(if neg { -v } else { v })
+}
+
+/// An integer scalar as a float (decimal ones correctly rounded at any size).
+fn int_as_f64(t: &str) -> Option<f64> {
+    match radix_digits(t.trim_start_matches(['-', '+'])) {
+        None => t.parse::<f64>().ok(),
+        Some(_) => parse_int(t).map(|i| i as f64),
+    }
+}
+
+fn describe_scalar(text: &str, kind: Kind) -> String {
+    match kind {
+        Kind::Null => "null".into(),
+        Kind::Bool(b) => format!("boolean {b}"),
+        Kind::Int | Kind::Float(_) => format!("number {text}"),
+        Kind::Str => {
+            let mut s: String = text.chars().take(40).collect();
             if s.len() >= 40 {
                 s.push('…');
             }
             format!("string {s:?}")
         }
-        Value::Sequence(s) => format!("a list of {} items", s.len()),
-        Value::Mapping(m) => format!("a mapping with {} keys", m.len()),
-        Value::Tagged(_) => "a tagged value".into(),
     }
 }
 
-pub(crate) fn as_map<'a>(v: &'a Value, field: &str) -> Result<&'a Mapping, FormatError> {
-    match untag(v) {
-        Value::Mapping(m) => Ok(m),
-        other => Err(FormatError::invalid(field, "a mapping", describe(other))),
-    }
-}
-
-pub(crate) fn as_seq<'a>(v: &'a Value, field: &str) -> Result<&'a [Value], FormatError> {
-    match untag(v) {
-        Value::Sequence(s) => Ok(s),
-        other => Err(FormatError::invalid(field, "a list", describe(other))),
-    }
-}
-
-/// A list of exactly `n` items.
-pub(crate) fn as_seq_n<'a>(
-    v: &'a Value,
-    n: usize,
-    field: &str,
-    expected: &'static str,
-) -> Result<&'a [Value], FormatError> {
-    let s = as_seq(v, field)?;
-    if s.len() != n {
-        return Err(FormatError::invalid(field, expected, describe(v)));
-    }
-    Ok(s)
-}
-
-/// A finite number (integers accepted where floats are expected).
-pub(crate) fn as_f64(v: &Value, field: &str) -> Result<f64, FormatError> {
-    match untag(v) {
-        Value::Number(n) => match n.as_f64() {
-            Some(x) if x.is_finite() => Ok(x),
-            _ => Err(FormatError::invalid(field, "a finite number", format!("number {n}"))),
+/// A base-station id key: an integer 0..=15, compared as an integer of its
+/// full width (never narrowed first).
+pub(crate) fn bs_id(key: &Item<'_>, field: &dyn Fn() -> String) -> Result<lhgeo_geometry::BsId, FormatError> {
+    const EXPECTED: &str = "a base-station id (integer 0..=15)";
+    match &key.ev {
+        Ev::Scalar { text, kind } => match (kind, parse_int(text)) {
+            (Kind::Int, Some(id)) if (0..lhgeo_geometry::MAX_BASE_STATIONS as i128).contains(&id) => Ok(id as u8),
+            (Kind::Int | Kind::Float(_), _) => Err(FormatError::InvalidField {
+                field: field(),
+                expected: EXPECTED,
+                found: format!("number {text}"),
+                line: Some(key.line),
+            }),
+            (k, _) => Err(FormatError::InvalidField {
+                field: field(),
+                expected: EXPECTED,
+                found: describe_scalar(text, *k),
+                line: Some(key.line),
+            }),
         },
-        other => Err(FormatError::invalid(field, "a number", describe(other))),
+        _ => Err(FormatError::invalid(field(), EXPECTED, "a list or mapping")),
     }
-}
-
-pub(crate) fn as_u64(v: &Value, field: &str) -> Result<u64, FormatError> {
-    match untag(v) {
-        Value::Number(n) => {
-            n.as_u64().ok_or_else(|| FormatError::invalid(field, "a non-negative integer", format!("number {n}")))
-        }
-        other => Err(FormatError::invalid(field, "a non-negative integer", describe(other))),
-    }
-}
-
-/// A base-station id key: an integer 0..=15.
-pub(crate) fn as_bs_id(key: &Value, field: &str) -> Result<lhgeo_geometry::BsId, FormatError> {
-    match untag(key) {
-        Value::Number(n) => match n.as_u64() {
-            Some(id) if (id as usize) < lhgeo_geometry::MAX_BASE_STATIONS => Ok(id as u8),
-            _ => Err(FormatError::invalid(field, "a base-station id (integer 0..=15)", format!("number {n}"))),
-        },
-        other => Err(FormatError::invalid(field, "a base-station id (integer 0..=15)", describe(other))),
-    }
-}
-
-pub(crate) fn get<'a>(m: &'a Mapping, key: &str) -> Option<&'a Value> {
-    m.get(key)
 }
 
 /// Rendering of a mapping key for field paths.
-pub(crate) fn key_name(k: &Value) -> String {
-    match untag(k) {
-        Value::String(s) => s.clone(),
-        Value::Number(n) => n.to_string(),
-        other => describe(other),
+pub(crate) fn key_name(k: &Item<'_>) -> String {
+    match &k.ev {
+        Ev::Scalar { text, .. } => text.to_string(),
+        _ => "?".into(),
     }
 }
 
@@ -354,8 +838,11 @@ mod tests {
     #[test]
     fn floats_round_trip_through_the_parser() {
         for x in [0.1, 1.0 / 3.0, -2.5e-300, 5e-324, f64::MAX, 3.415756070034937, -0.02403117307543961] {
-            let v = parse(&format!("x: {}\n", float(x))).unwrap();
-            let got = as_f64(v.get("x").unwrap(), "x").unwrap();
+            let text = format!("- {}\n", float(x));
+            let got = read(&text, |r, list| {
+                r.list_n::<f64, 1>(list, &|| "x".into(), "1", |r, v, _| r.number(v, &|| "x".into()))
+            })
+            .unwrap()[0];
             assert_eq!(got.to_bits(), x.to_bits(), "{x:e}");
         }
     }
