@@ -12,13 +12,18 @@ use nalgebra::Point3;
 use serde::Serialize;
 use serde_json::{Map, Value};
 
-use crate::error::FormatError;
+use crate::error::{check_input_size, FormatError};
 use crate::grouping::{average_static, group_moving, is_static_role, AnglePacket, GroupingOptions, MatchedGroup};
 
 /// Value of the header's `format` field.
 pub const STREAM_LOG_FORMAT: &str = "lhgeo-stream-log";
 /// The version this crate writes and reads.
 pub const STREAM_LOG_VERSION: u64 = 1;
+
+/// Bound on the packets of all marks together in [`StreamLog::to_session`],
+/// as a multiple of the log's packets: marks of a recording do not overlap
+/// (1×); 8× leaves room for marks drawn over each other by hand.
+pub const MAX_GROUPED_PACKETS_PER_PACKET: usize = 8;
 
 /// Packets per base station written per sample by [`StreamLog::from_session`].
 pub const SYNTHETIC_COPIES: usize = 3;
@@ -130,9 +135,11 @@ fn finite_f64(m: &Map<String, Value>, key: &str, line: usize) -> Result<f64, For
     v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| invalid(key, "a finite number", v, line))
 }
 
-fn uint(m: &Map<String, Value>, key: &str, max: u64, line: usize) -> Result<u64, FormatError> {
+/// An integer `0..=max`, compared at full width (JSON integers beyond
+/// 64 bits, negative ones and fractions are refused, never narrowed).
+fn uint(m: &Map<String, Value>, key: &str, max: u64, expected: &'static str, line: usize) -> Result<u64, FormatError> {
     let v = field(m, key, line)?;
-    v.as_u64().filter(|&x| x <= max).ok_or_else(|| invalid(key, "an integer in range", v, line))
+    v.as_u64().filter(|&x| x <= max).ok_or_else(|| invalid(key, expected, v, line))
 }
 
 /// Four angles; `null` stands for a non-finite value.
@@ -213,17 +220,17 @@ fn parse_record(v: &Value, line: usize) -> Result<Option<StreamRecord>, FormatEr
     let kind = kind.as_str().ok_or_else(|| invalid("kind", "a string", kind, line))?;
     Ok(Some(match kind {
         "angles" => {
-            let bs = uint(m, "bs", MAX_BASE_STATIONS as u64 - 1, line)? as BsId;
+            let bs = uint(m, "bs", MAX_BASE_STATIONS as u64 - 1, "a base-station id (integer 0..=15)", line)? as BsId;
             let time_s = finite_f64(m, "t", line)?;
             let h = angles4(m, "h", line)?;
             let vv = angles4(m, "v", line)?;
             let angles = BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: h[i], vertical: vv[i] }));
-            let ty = uint(m, "type", 255, line)?;
+            let ty = uint(m, "type", 255, "10 (angle stream) or 12 (matched stream)", line)?;
             let matched = match ty {
                 10 => None,
                 12 => Some(MatchedGroup {
-                    id: uint(m, "group", 15, line)? as u8,
-                    count: uint(m, "count", 15, line)? as u8,
+                    id: uint(m, "group", 15, "a group id (integer 0..=15)", line)? as u8,
+                    count: uint(m, "count", 15, "a group size (integer 0..=15)", line)? as u8,
                 }),
                 _ => {
                     return Err(invalid(
@@ -253,9 +260,269 @@ fn parse_record(v: &Value, line: usize) -> Result<Option<StreamRecord>, FormatEr
             };
             StreamRecord::Sample(SampleMark { id, role, start_s, end_s })
         }
-        "sample-removed" => StreamRecord::SampleRemoved { id: uint(m, "id", u64::MAX, line)? },
+        "sample-removed" => {
+            StreamRecord::SampleRemoved { id: uint(m, "id", u64::MAX, "a non-negative integer", line)? }
+        }
         _ => return Ok(None),
     }))
+}
+
+/// A line as a generic JSON value, after refusing duplicate keys anywhere in it.
+fn checked_value(t: &str, line: usize) -> Result<Value, FormatError> {
+    let json_err = |e: serde_json::Error| jerr(line, format!("invalid JSON: {e}"));
+    let checked: fast::Checked = serde_json::from_str(t).map_err(json_err)?;
+    if let Some((key, field)) = checked.duplicate {
+        return Err(FormatError::DuplicateKey { key, field, line: Some(line), first_line: Some(line) });
+    }
+    serde_json::from_str(t).map_err(json_err)
+}
+
+/// Reading a record line without a generic value: the known fields typed,
+/// others skipped, every key of every object checked for duplicates. A line
+/// this path cannot take as it is (any error, or a value out of range) is
+/// read again through [`checked_value`] and [`parse_record`], which accept
+/// exactly the same records and give the message; so both paths agree and
+/// only the rare bad line pays twice.
+mod fast {
+    use std::borrow::Cow;
+    use std::fmt;
+
+    use lhgeo_geometry::{BsVectors, Lh1Angles, MAX_BASE_STATIONS};
+    use serde::de::{self, Deserialize, Deserializer, IgnoredAny, MapAccess, SeqAccess, Visitor};
+
+    use super::{checked_value, parse_record, role_of, AnglePacket, MatchedGroup, SampleMark, StreamRecord};
+    use crate::error::FormatError;
+
+    /// A string, borrowed from the line when it has no escapes.
+    struct Str<'a>(Cow<'a, str>);
+
+    impl<'de> Deserialize<'de> for Str<'de> {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct V;
+            impl<'de> Visitor<'de> for V {
+                type Value = Str<'de>;
+                fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                    f.write_str("a string")
+                }
+                fn visit_borrowed_str<E: de::Error>(self, v: &'de str) -> Result<Self::Value, E> {
+                    Ok(Str(Cow::Borrowed(v)))
+                }
+                fn visit_str<E: de::Error>(self, v: &str) -> Result<Self::Value, E> {
+                    Ok(Str(Cow::Owned(v.to_string())))
+                }
+            }
+            d.deserialize_str(V)
+        }
+    }
+
+    /// Any JSON value, kept only as the first duplicate key found in it
+    /// (the key and the object's own key, or `(record)` at the top).
+    #[derive(Default)]
+    pub(super) struct Checked {
+        pub(super) duplicate: Option<(String, String)>,
+    }
+
+    impl<'de> Deserialize<'de> for Checked {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            d.deserialize_any(CheckedVisitor("(record)"))
+        }
+    }
+
+    struct CheckedVisitor<'k>(&'k str);
+
+    impl<'de> Visitor<'de> for CheckedVisitor<'_> {
+        type Value = Checked;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("any JSON value")
+        }
+        fn visit_bool<E>(self, _: bool) -> Result<Checked, E> {
+            Ok(Checked::default())
+        }
+        fn visit_i64<E>(self, _: i64) -> Result<Checked, E> {
+            Ok(Checked::default())
+        }
+        fn visit_u64<E>(self, _: u64) -> Result<Checked, E> {
+            Ok(Checked::default())
+        }
+        fn visit_f64<E>(self, _: f64) -> Result<Checked, E> {
+            Ok(Checked::default())
+        }
+        fn visit_str<E>(self, _: &str) -> Result<Checked, E> {
+            Ok(Checked::default())
+        }
+        fn visit_unit<E>(self) -> Result<Checked, E> {
+            Ok(Checked::default())
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Checked, A::Error> {
+            let mut out = Checked::default();
+            while let Some(c) = seq.next_element_seed(Nested(self.0))? {
+                out.duplicate = out.duplicate.or(c.duplicate);
+            }
+            Ok(out)
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Checked, A::Error> {
+            let mut out = Checked::default();
+            let mut seen: Vec<Str<'de>> = Vec::new();
+            while let Some(k) = map.next_key::<Str<'de>>()? {
+                let c = map.next_value_seed(Nested(&k.0))?;
+                if out.duplicate.is_none() {
+                    if seen.iter().any(|s| s.0 == k.0) {
+                        out.duplicate = Some((k.0.to_string(), self.0.to_string()));
+                    } else {
+                        out.duplicate = c.duplicate;
+                    }
+                }
+                // Objects of our records have a handful of keys; a hostile one
+                // with many is still bounded by the line's length.
+                seen.push(k);
+            }
+            Ok(out)
+        }
+    }
+
+    struct Nested<'k>(&'k str);
+
+    impl<'de> de::DeserializeSeed<'de> for Nested<'_> {
+        type Value = Checked;
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Checked, D::Error> {
+            d.deserialize_any(CheckedVisitor(self.0))
+        }
+    }
+
+    /// The known fields of any record kind.
+    #[derive(Default)]
+    struct Fields<'a> {
+        kind: Option<Str<'a>>,
+        t: Option<f64>,
+        ty: Option<u64>,
+        bs: Option<u64>,
+        group: Option<u64>,
+        count: Option<u64>,
+        h: Option<[Option<f64>; 4]>,
+        v: Option<[Option<f64>; 4]>,
+        role: Option<Str<'a>>,
+        start: Option<f64>,
+        end: Option<f64>,
+        id: Option<Option<u64>>,
+        duplicate: Option<(String, String)>,
+    }
+
+    impl<'de> Deserialize<'de> for Fields<'de> {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct V;
+            impl<'de> Visitor<'de> for V {
+                type Value = Fields<'de>;
+                fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                    f.write_str("a record object")
+                }
+                fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Fields<'de>, A::Error> {
+                    let mut f = Fields::default();
+                    let mut seen: [bool; 12] = [false; 12];
+                    let mut others: Vec<Str<'de>> = Vec::new();
+                    while let Some(k) = map.next_key::<Str<'de>>()? {
+                        let slot = match k.0.as_ref() {
+                            "kind" => 0,
+                            "t" => 1,
+                            "type" => 2,
+                            "bs" => 3,
+                            "group" => 4,
+                            "count" => 5,
+                            "h" => 6,
+                            "v" => 7,
+                            "role" => 8,
+                            "start" => 9,
+                            "end" => 10,
+                            "id" => 11,
+                            _ => {
+                                let c = map.next_value_seed(Nested(&k.0))?;
+                                if f.duplicate.is_none() {
+                                    if others.iter().any(|o| o.0 == k.0) {
+                                        f.duplicate = Some((k.0.to_string(), "(record)".into()));
+                                    } else {
+                                        f.duplicate = c.duplicate;
+                                    }
+                                }
+                                others.push(k);
+                                continue;
+                            }
+                        };
+                        if seen[slot] {
+                            if f.duplicate.is_none() {
+                                f.duplicate = Some((k.0.to_string(), "(record)".into()));
+                            }
+                            map.next_value::<IgnoredAny>()?;
+                            continue;
+                        }
+                        seen[slot] = true;
+                        match slot {
+                            0 => f.kind = Some(map.next_value()?),
+                            1 => f.t = Some(map.next_value()?),
+                            2 => f.ty = Some(map.next_value()?),
+                            3 => f.bs = Some(map.next_value()?),
+                            4 => f.group = Some(map.next_value()?),
+                            5 => f.count = Some(map.next_value()?),
+                            6 => f.h = Some(map.next_value()?),
+                            7 => f.v = Some(map.next_value()?),
+                            8 => f.role = Some(map.next_value()?),
+                            9 => f.start = Some(map.next_value()?),
+                            10 => f.end = Some(map.next_value()?),
+                            _ => f.id = Some(map.next_value()?),
+                        }
+                    }
+                    Ok(f)
+                }
+            }
+            d.deserialize_map(V)
+        }
+    }
+
+    /// The record of `f` if it is a valid one; None sends the line to the
+    /// generic path (which then reports what is wrong).
+    fn record_of(f: &Fields<'_>) -> Option<Option<StreamRecord>> {
+        let finite = |x: Option<f64>| x.filter(|x| x.is_finite());
+        let angle = |a: Option<f64>| a.unwrap_or(f64::NAN);
+        Some(Some(match f.kind.as_ref()?.0.as_ref() {
+            "angles" => {
+                let bs = f.bs.filter(|&b| b < MAX_BASE_STATIONS as u64)? as u8;
+                let time_s = finite(f.t)?;
+                let (h, v) = (f.h?, f.v?);
+                let angles =
+                    BsVectors([0, 1, 2, 3].map(|i| Lh1Angles { horizontal: angle(h[i]), vertical: angle(v[i]) }));
+                let matched = match f.ty? {
+                    10 => None,
+                    12 => Some(MatchedGroup {
+                        id: f.group.filter(|&g| g <= 15)? as u8,
+                        count: f.count.filter(|&c| c <= 15)? as u8,
+                    }),
+                    _ => return None,
+                };
+                StreamRecord::Angles(AnglePacket { time_s, bs, angles, matched })
+            }
+            "sample" => {
+                let role = role_of(&f.role.as_ref()?.0)?;
+                let (start_s, end_s) = (finite(f.start)?, finite(f.end)?);
+                if end_s < start_s {
+                    return None;
+                }
+                StreamRecord::Sample(SampleMark { id: f.id.flatten(), role, start_s, end_s })
+            }
+            "sample-removed" => StreamRecord::SampleRemoved { id: f.id.flatten()? },
+            _ => return Some(None),
+        }))
+    }
+
+    /// One record line; `Ok(None)` for an unknown `kind`.
+    pub(super) fn record(t: &str, line: usize) -> Result<Option<StreamRecord>, FormatError> {
+        if let Ok(f) = serde_json::from_str::<Fields<'_>>(t) {
+            if let Some((key, field)) = f.duplicate {
+                return Err(FormatError::DuplicateKey { key, field, line: Some(line), first_line: Some(line) });
+            }
+            if let Some(r) = record_of(&f) {
+                return Ok(r);
+            }
+        }
+        parse_record(&checked_value(t, line)?, line)
+    }
 }
 
 /// `Some(x)` for finite numbers; `None` is written as `null`, read back as NaN.
@@ -363,6 +630,7 @@ impl StreamLog {
     /// `kind` are skipped and counted; anything else wrong is an error
     /// naming the line.
     pub fn parse(text: &str) -> Result<Self, FormatError> {
+        check_input_size(text.len())?;
         let mut header = None;
         let mut records = Vec::new();
         let mut skipped_records = 0;
@@ -372,12 +640,11 @@ impl StreamLog {
             if t.is_empty() {
                 continue;
             }
-            let v: Value = serde_json::from_str(t).map_err(|e| jerr(lineno, format!("invalid JSON: {e}")))?;
             if header.is_none() {
-                header = Some(parse_header(&v, lineno)?);
+                header = Some(parse_header(&checked_value(t, lineno)?, lineno)?);
                 continue;
             }
-            match parse_record(&v, lineno)? {
+            match fast::record(t, lineno)? {
                 Some(r) => records.push(r),
                 None => skipped_records += 1,
             }
@@ -428,20 +695,61 @@ impl StreamLog {
     }
 
     /// Samples of the log: per active mark, the packets received in its
-    /// time range, averaged (static roles) or grouped (moving roles), see
-    /// [`crate::grouping`].
+    /// time range (in file order), averaged (static roles) or grouped
+    /// (moving roles), see [`crate::grouping`].
+    ///
+    /// Each mark finds its packets by binary search over the packets in time
+    /// order, so a log of `n` packets and `m` marks takes O((n + m) log n)
+    /// plus the packets inside the marks. The marks' packets together may
+    /// be at most [`MAX_GROUPED_PACKETS_PER_PACKET`] times the log's (at
+    /// least 2²⁰): marks over that are skipped with a problem in their
+    /// report, since overlapping marks would otherwise copy the log without
+    /// bound.
     pub fn to_session(&self, opts: &GroupingOptions) -> (Session, Vec<MarkReport>) {
         let packets = self.packets();
+        let in_time_order = packets.windows(2).all(|w| w[0].time_s <= w[1].time_s);
+        // When the file is not in time order (a clock reset, or records
+        // appended late), search an index sorted by time, then restore file order.
+        let by_time: Vec<usize> = if in_time_order {
+            Vec::new()
+        } else {
+            let mut idx: Vec<usize> = (0..packets.len()).filter(|&i| !packets[i].time_s.is_nan()).collect();
+            idx.sort_by(|&a, &b| packets[a].time_s.total_cmp(&packets[b].time_s).then(a.cmp(&b)));
+            idx
+        };
+        let budget = packets.len().saturating_mul(MAX_GROUPED_PACKETS_PER_PACKET).max(1 << 20);
+        let mut used = 0usize;
         let mut session = Session { deck: self.header.deck, samples: Vec::new() };
         let mut reports = Vec::new();
+        let mut scratch: Vec<AnglePacket> = Vec::new();
         for mark in self.active_marks() {
-            let inside: Vec<AnglePacket> =
-                packets.iter().filter(|p| p.time_s >= mark.start_s && p.time_s <= mark.end_s).copied().collect();
+            // `t < start` and `t <= end` are monotone over times sorted with
+            // total_cmp (NaN left out), which is what partition_point needs.
+            let inside: &[AnglePacket] = if in_time_order {
+                let lo = packets.partition_point(|p| p.time_s < mark.start_s);
+                let hi = packets.partition_point(|p| p.time_s <= mark.end_s);
+                &packets[lo..hi.max(lo)]
+            } else {
+                let lo = by_time.partition_point(|&i| packets[i].time_s < mark.start_s);
+                let hi = by_time.partition_point(|&i| packets[i].time_s <= mark.end_s);
+                let mut idx = by_time[lo..hi.max(lo)].to_vec();
+                idx.sort_unstable();
+                scratch.clear();
+                scratch.extend(idx.iter().map(|&i| packets[i]));
+                &scratch
+            };
             let mut report = MarkReport { mark, packets: inside.len(), samples: 0, problem: None };
-            if inside.is_empty() {
+            used = used.saturating_add(inside.len());
+            if used > budget {
+                report.problem = Some(format!(
+                    "skipped: the marks overlap so much that their packets add up to more than {budget} \
+                     ({MAX_GROUPED_PACKETS_PER_PACKET} times the log's {} packets)",
+                    packets.len()
+                ));
+            } else if inside.is_empty() {
                 report.problem = Some("no packets in its time range".into());
             } else if is_static_role(mark.role) {
-                let avg = average_static(&inside, mark.role, opts);
+                let avg = average_static(inside, mark.role, opts);
                 if avg.sample.angles.len() >= opts.min_bs {
                     report.samples = 1;
                     session.samples.push(avg.sample);
@@ -454,7 +762,7 @@ impl StreamLog {
                     ));
                 }
             } else {
-                let samples = group_moving(&inside, mark.role, opts);
+                let samples = group_moving(inside, mark.role, opts);
                 report.samples = samples.len();
                 if samples.is_empty() {
                     report.problem = Some(format!("no group with ≥ {} base stations", opts.min_bs));
