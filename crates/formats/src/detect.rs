@@ -64,10 +64,11 @@ pub fn detect(text: &str) -> Result<FileKind, FormatError> {
         }
     }
     // Anything else: the top-level keys of the document (values skipped).
-    let (mut config, mut session) = (false, false);
-    yaml::read(text, |r, top| {
+    let (config, session) = yaml::read(text, |r, top| {
+        let (mut config, mut session) = (false, false);
         if !top.is_map() {
-            return r.skip(&top);
+            r.skip(&top)?;
+            return Ok((config, session));
         }
         let mut keys = Keys::default();
         while let Some(k) = r.key(&mut keys, &|| "(top level)".into())? {
@@ -79,7 +80,7 @@ pub fn detect(text: &str) -> Result<FileKind, FormatError> {
             }
             r.skip(&v)?;
         }
-        Ok(())
+        Ok((config, session))
     })?;
     if config {
         return Ok(FileKind::SystemConfig);

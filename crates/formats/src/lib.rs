@@ -24,6 +24,7 @@ pub mod raw;
 pub mod session;
 pub mod stream_log;
 mod yaml;
+mod yaml_block;
 
 pub use config::{parse_system_config, write_system_config, ConfigVersion, GeometryEntry, SystemConfigFile};
 pub use detect::{detect, read_session, FileKind};

@@ -20,6 +20,7 @@ use std::rc::Rc;
 use saphyr_parser::{Event, Parser, ScalarStyle, StrInput, Tag};
 
 use crate::error::{check_input_size, FormatError};
+use crate::yaml_block::{may_be_block_subset, BlockScanner};
 
 // ---------------------------------------------------------------- reading
 
@@ -103,9 +104,19 @@ struct Recording<'a> {
     items: Vec<Item<'a>>,
 }
 
+/// Where events come from.
+enum Source<'a> {
+    /// The block layout PyYAML writes (crate::yaml_block), fast.
+    Block(BlockScanner<'a>),
+    /// Any YAML.
+    Parser(Box<Parser<'a, StrInput<'a>>>),
+}
+
 /// Pull reader over the events of one YAML document, with aliases expanded.
 pub(crate) struct Reader<'a> {
-    parser: Parser<'a, StrInput<'a>>,
+    source: Source<'a>,
+    /// The block scanner gave up: the text must be read with the parser.
+    gave_up: bool,
     /// Events of every anchored node seen, for its aliases.
     anchors: HashMap<usize, Rc<[Item<'a>]>>,
     /// Anchored nodes being read.
@@ -124,9 +135,14 @@ fn syntax(line: usize, message: String) -> FormatError {
 }
 
 impl<'a> Reader<'a> {
-    fn new(text: &'a str) -> Self {
+    fn new(text: &'a str, block: bool) -> Self {
         Reader {
-            parser: Parser::new_from_str(text),
+            source: if block {
+                Source::Block(BlockScanner::new(text))
+            } else {
+                Source::Parser(Box::new(Parser::new_from_str(text)))
+            },
+            gave_up: false,
             anchors: HashMap::new(),
             recording: Vec::new(),
             replay: Vec::new(),
@@ -161,7 +177,19 @@ impl<'a> Reader<'a> {
                 self.replay.pop();
                 continue;
             }
-            let Some(next) = self.parser.next_event() else { return Ok(None) };
+            let parser = match &mut self.source {
+                Source::Parser(p) => p,
+                Source::Block(b) => {
+                    return match b.next_item() {
+                        Ok(it) => Ok(it.map(|it| (it, 0))),
+                        Err(_) => {
+                            self.gave_up = true;
+                            Err(syntax(0, "outside the block layout (read again with the YAML parser)".into()))
+                        }
+                    }
+                }
+            };
+            let Some(next) = parser.next_event() else { return Ok(None) };
             let (ev, span) = next.map_err(|e| {
                 let m = e.marker();
                 let info = match e.info() {
@@ -470,31 +498,40 @@ impl<'a> Keys<'a> {
 
 /// Read a YAML document: `f` reads the root node from its first event. A
 /// syntax error anywhere in the text outranks a field error, as it would
-/// with a reader of the whole text.
+/// with a reader of the whole text. Texts in PyYAML's block layout are read
+/// by the fast scanner; if it gives up (at any point), `f` runs again on
+/// the parser's events.
 pub(crate) fn read<'a, T>(
     text: &'a str,
-    f: impl FnOnce(&mut Reader<'a>, Item<'a>) -> Result<T, FormatError>,
+    mut f: impl FnMut(&mut Reader<'a>, Item<'a>) -> Result<T, FormatError>,
 ) -> Result<T, FormatError> {
     check_input_size(text.len())?;
-    let mut r = Reader::new(text);
-    let root = r.next()?;
-    match f(&mut r, root) {
-        Ok(v) => {
-            r.skip_to_depth(0)?;
-            r.finish()?;
-            Ok(v)
-        }
-        Err(e) if is_fatal(&e) => Err(e),
-        Err(e) => {
-            r.skip_to_depth(0)?;
-            r.finish()?;
-            Err(e)
+    if may_be_block_subset(text) {
+        let mut r = Reader::new(text, true);
+        let out = run(&mut r, &mut f);
+        if !r.gave_up {
+            return out;
         }
     }
+    run(&mut Reader::new(text, false), &mut f)
+}
+
+fn run<'a, T>(
+    r: &mut Reader<'a>,
+    f: &mut impl FnMut(&mut Reader<'a>, Item<'a>) -> Result<T, FormatError>,
+) -> Result<T, FormatError> {
+    let root = r.next()?;
+    let out = f(r, root);
+    if matches!(&out, Err(e) if is_fatal(e)) {
+        return out;
+    }
+    r.skip_to_depth(0)?;
+    r.finish()?;
+    out
 }
 
 /// Core-schema resolution of a scalar.
-fn resolve(text: &str, style: ScalarStyle, tag: Option<&Tag>) -> Kind {
+pub(crate) fn resolve(text: &str, style: ScalarStyle, tag: Option<&Tag>) -> Kind {
     if style != ScalarStyle::Plain || tag.is_some_and(|t| t.is_yaml_core_schema() && t.suffix == "str") {
         return Kind::Str;
     }
@@ -812,6 +849,104 @@ fn after_dash(out: &mut String, v: &Node, col: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every event of a text from one source (None: the block scanner gave up;
+    /// Some(Err): the parser found an error).
+    fn events(text: &str, block: bool) -> Option<Result<Vec<String>, String>> {
+        if block && !may_be_block_subset(text) {
+            return None;
+        }
+        let mut r = Reader::new(text, block);
+        let mut out = Vec::new();
+        loop {
+            match r.pull() {
+                Ok(Some((it, _))) => {
+                    let tag = it.tag_name().unwrap_or_default();
+                    out.push(match it.ev {
+                        Ev::Scalar { text, kind } => format!("scalar {text:?} {kind:?} !{tag} line {}", it.line),
+                        ev => format!("{ev:?} !{tag}"),
+                    });
+                }
+                Ok(None) => return Some(Ok(out)),
+                Err(_) if r.gave_up => return None,
+                Err(e) => return Some(Err(e.to_string())),
+            }
+        }
+    }
+
+    /// The block scanner, where it does not give up, sees what the parser sees.
+    pub(crate) fn assert_same_events(text: &str) -> bool {
+        let Some(block) = events(text, true) else { return false };
+        let parser = events(text, false).unwrap();
+        assert_eq!(block, parser, "{text}");
+        true
+    }
+
+    const FIXTURES: [&str; 3] = [
+        include_str!("../tests/fixtures/cflib_example_config.yaml"),
+        include_str!("../tests/fixtures/cflib_test_system_config.yaml"),
+        include_str!("../tests/fixtures/cflib_session.yaml"),
+    ];
+
+    #[test]
+    fn block_scanner_reads_cflib_files_as_the_parser() {
+        for f in FIXTURES {
+            assert!(assert_same_events(f), "the block scanner gave up on a file in PyYAML's layout:\n{f}");
+        }
+        for text in
+            ["a: 1\n", "- 1\n- - 2\n  - 3\n", "k:\n- x\nj: 'it''s'\n", "a:\n  b:\n  c: []\nd: {}\n", "x: !T\n  y: 1\n"]
+        {
+            assert!(assert_same_events(text), "{text}");
+        }
+        for text in ["a: 1 # c\n", "a: &x 1\nb: *x\n", "a: \"q\"\n", "a: [1, 2]\n", "a:\n  b\n  c\n", "a:\r\n", ""] {
+            assert!(!assert_same_events(text), "should give up: {text:?}");
+        }
+    }
+
+    /// Lines deleted, duplicated, re-indented or with a character put in:
+    /// wherever the block scanner reads on, it agrees with the parser (and
+    /// it does read on for a good share of them, else this tests nothing).
+    #[test]
+    fn block_scanner_agrees_with_the_parser_on_mutations() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rand = move |n: usize| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % n as u64) as usize
+        };
+        let chars = b" -:!'0a.[]{}\n";
+        let (mut tried, mut read) = (0, 0);
+        for round in 0..1500 {
+            let mut lines: Vec<String> = FIXTURES[round % 3].lines().map(String::from).collect();
+            for _ in 0..1 + rand(4) {
+                let i = rand(lines.len());
+                match rand(5) {
+                    0 => {
+                        lines.remove(i);
+                    }
+                    1 => lines.insert(i, lines[i].clone()),
+                    2 => lines[i].insert(0, ' '),
+                    3 => {
+                        let at = rand(lines[i].len() + 1);
+                        lines[i].insert(at, chars[rand(chars.len())] as char);
+                    }
+                    _ => {
+                        if lines[i].starts_with(' ') {
+                            lines[i].remove(0);
+                        }
+                    }
+                }
+                if lines.is_empty() {
+                    break;
+                }
+            }
+            let text = lines.join("\n") + "\n";
+            tried += 1;
+            read += usize::from(assert_same_events(&text));
+        }
+        assert!(read * 5 > tried, "the block scanner read only {read} of {tried} mutated files");
+    }
 
     #[test]
     fn floats_like_python_repr() {
