@@ -1,6 +1,6 @@
-//! Cross-check with PyYAML (the library cflib reads its files with), when a
-//! `python3` with the `yaml` module is on the machine; skipped with a
-//! message otherwise. Our system config must load with `yaml.safe_load`
+//! Cross-check with PyYAML (the library cflib reads its files with), which
+//! scripts/setup installs: without `python3` and its `yaml` module these
+//! tests fail (a skipped check would pass unnoticed). Our system config must load with `yaml.safe_load`
 //! exactly as cflib's reader expects (string version, int ids, floats equal
 //! to ours bit for bit); our session file must load with `FullLoader` once
 //! the three cflib tags are registered, as cflib does on import.
@@ -14,9 +14,7 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
 fn python_with_yaml() -> bool {
     let ok = Command::new("python3").args(["-c", "import yaml"]).output().is_ok_and(|o| o.status.success());
-    if !ok {
-        eprintln!("SKIPPED: python3 with PyYAML not available");
-    }
+    assert!(ok, "python3 with PyYAML is needed for this test: run scripts/setup (it installs PyYAML)");
     ok
 }
 
