@@ -24,7 +24,7 @@ use lhgeo_geometry::calibration::{calibrated_bs_vectors, InversionOptions};
 use lhgeo_geometry::model::Lh2Sweeps;
 use lhgeo_geometry::{BsId, Calibration, DeckGeometry, SampleRole, Session, MAX_BASE_STATIONS};
 
-use crate::error::FormatError;
+use crate::error::{check_input_size, FormatError};
 use crate::grouping::{
     average_static, group_by_time, is_static_role, with_window_for, AnglePacket, GroupingOptions, StaticBsStats,
 };
@@ -62,10 +62,17 @@ fn parse_line(line: &str, lineno: usize) -> Result<RawRotation, String> {
     if fields.len() != 11 {
         return Err(format!("expected 11 comma-separated fields, found {}", fields.len()));
     }
-    let bs: u64 = fields[1].parse().map_err(|_| format!("base-station id {:?} is not an integer", fields[1]))?;
-    if bs as usize >= MAX_BASE_STATIONS {
-        return Err(format!("base-station id {bs} out of range 0..=15"));
+    // Compared as written, at full width: narrowing first (`as usize` is
+    // 32 bits on wasm32) would turn 4294967297 into 1.
+    let id = fields[1];
+    let digits = id.strip_prefix('-').unwrap_or(id);
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(format!("base-station id {id:?} is not an integer"));
     }
+    let bs = match id.parse::<u64>() {
+        Ok(bs) if bs < MAX_BASE_STATIONS as u64 => bs,
+        _ => return Err(format!("base-station id {id} out of range 0..=15")),
+    };
     let mut v = [0.0f64; 9];
     for (i, f) in fields[2..].iter().enumerate() {
         let x: f64 = f.parse().map_err(|_| format!("field {} ({f:?}) is not a number", i + 3))?;
@@ -176,6 +183,7 @@ pub fn import_raw(
     let mut session = Session { deck: DeckGeometry::default(), samples: Vec::new() };
     let mut reports = Vec::new();
     for inp in inputs {
+        check_input_size(inp.text.len())?;
         let rec = parse_raw_lh2(inp.text);
         if rec.rotations.is_empty() {
             return Err(FormatError::NoData {
@@ -239,6 +247,7 @@ pub fn import_raw_stream_log(
     let mut reports = Vec::new();
     let mut next_start = 0.0;
     for (k, inp) in inputs.iter().enumerate() {
+        check_input_size(inp.text.len())?;
         let rec = parse_raw_lh2(inp.text);
         if rec.rotations.is_empty() {
             return Err(FormatError::NoData {
