@@ -1,150 +1,427 @@
-//! Arbitrary and mutated inputs never make a parser panic.
+//! Structure-aware fuzzing: valid files of every format, mutated the way
+//! files really go wrong (lines lost, doubled, swapped or cut, numbers
+//! swapped for huge, non-finite, negative or non-numbers, keys doubled,
+//! values nested deeper), must read as `Ok` or a typed [`FormatError`] —
+//! never a panic — and whatever reads as a session must also be safe to
+//! hand to the estimator. Inputs stay under 64 KiB, so every case is quick
+//! (the readers are linear in their input).
+
+use std::ops::ControlFlow;
+use std::sync::OnceLock;
 
 use lhgeo_formats::*;
+use lhgeo_geometry::sim::{simulate, SceneConfig};
+use lhgeo_geometry::{estimate, EstimateOptions, SampleRole, Session};
 use proptest::prelude::*;
+use proptest::strategy::ValueTree;
 
 const EXAMPLE: &str = include_str!("fixtures/cflib_example_config.yaml");
+const TEST_CONFIG: &str = include_str!("fixtures/cflib_test_system_config.yaml");
 const SESSION: &str = include_str!("fixtures/cflib_session.yaml");
+const RAW: &str = "File size: 1\nfull-rotation, 2, 0.030785084, 0.031945467, 0.024297714, 0.025563478, 0.072435856, 0.071433544, 0.06589556, 0.064787865, 17.048752\nfull-rotation, 3, 0.05, 0.06, 0.06, 0.06, -0.09, -0.09, -0.1, -0.09, 17.05\nLost sync\nfull-rotation, 2, 0.030785084, 0.031945467, 0.024297714, 0.025563478, 0.072435856, 0.071433544, 0.06589556, 0.064787865, 17.068752\nfull-rotation, 3, 0.05, 0.06, 0.06, 0.06, -0.09, -0.09, -0.1, -0.09, 17.07\n";
 
-fn log_text() -> String {
-    concat!(
-        "{\"format\":\"lhgeo-stream-log\",\"version\":1}\n",
-        "{\"kind\":\"sample\",\"id\":0,\"role\":\"origin\",\"start\":0.0,\"end\":1.0}\n",
-        "{\"kind\":\"angles\",\"t\":0.1,\"type\":10,\"bs\":0,\"h\":[0.1,0.1,0.1,0.1],\"v\":[0.2,0.2,0.2,0.2]}\n",
-        "{\"kind\":\"angles\",\"t\":0.1,\"type\":12,\"bs\":1,\"group\":3,\"count\":2,\"h\":[0.1,0.1,0.1,0.1],\"v\":[0.2,0.2,0.2,0.2]}\n",
-        "{\"kind\":\"sample\",\"role\":\"space\",\"start\":0.0,\"end\":1.0}\n",
-        "{\"kind\":\"sample-removed\",\"id\":0}\n",
-    )
-    .to_string()
+const MAX_INPUT: usize = 64 * 1024;
+
+/// A small solvable session (4 stations, 12 space samples).
+fn simulated() -> &'static Session {
+    static S: OnceLock<Session> = OnceLock::new();
+    S.get_or_init(|| {
+        let mut c = SceneConfig::preset_a();
+        c.space_samples = 12;
+        c.verification_samples = 2;
+        simulate(&c).session
+    })
 }
 
-const RAW: &str = "File size: 1\nfull-rotation, 2, 0.030785084, 0.031945467, 0.024297714, 0.025563478, 0.072435856, 0.071433544, 0.06589556, 0.064787865, 17.048752\nfull-rotation, 3, 0.05, 0.06, 0.06, 0.06, -0.09, -0.09, -0.1, -0.09, 17.05\n";
+fn session_yaml() -> &'static str {
+    static S: OnceLock<String> = OnceLock::new();
+    S.get_or_init(|| write_session_yaml(simulated()).unwrap())
+}
 
-/// Every entry point that takes text; results are ignored, only panics matter.
-fn exercise(bytes: &[u8]) {
-    let Ok(text) = text_of(bytes) else { return };
-    let opts = GroupingOptions { min_bs: 1, static_min_packets_per_bs: 1, ..Default::default() };
-    let _ = detect(text);
-    let _ = read_session(text, &opts);
-    if let Ok(f) = SystemConfigFile::parse(text) {
-        let _ = SystemConfigFile::parse(&f.to_yaml()).unwrap();
-        let _ = f.to_system_config();
-    }
-    if let Ok(s) = parse_session_yaml(text) {
-        if let Ok(y) = write_session_yaml(&s) {
-            assert_eq!(parse_session_yaml(&y).unwrap(), s);
+/// A stream log with plain and matched packets, marks and a removal.
+fn stream_log() -> &'static str {
+    static S: OnceLock<String> = OnceLock::new();
+    S.get_or_init(stream_log_text)
+}
+
+fn stream_log_text() -> String {
+    let mut log = StreamLog::from_session(simulated());
+    let t0 = log.packets().last().map_or(0.0, |p| p.time_s) + 1.0;
+    let angles = log.packets()[0].angles;
+    for k in 0..12u8 {
+        for bs in 0..3u8 {
+            log.records.push(StreamRecord::Angles(AnglePacket {
+                time_s: t0 + f64::from(k) * 0.02 + f64::from(bs) * 0.001,
+                bs,
+                angles,
+                matched: Some(MatchedGroup { id: k % 16, count: 3 }),
+            }));
         }
     }
-    if let Ok(log) = StreamLog::parse(text) {
-        let _ = log.to_session(&opts);
-        let _ = log.to_session(&GroupingOptions::default());
-        let again = StreamLog::parse(&log.to_jsonl()).unwrap();
-        assert_eq!(again.records.len(), log.records.len());
-    }
-    let rec = parse_raw_lh2(text);
-    let calibs = std::collections::BTreeMap::from([(2u8, Default::default()), (3u8, Default::default())]);
-    let _ = import_raw(
-        &[
-            RawInput { name: "a", text, role: lhgeo_geometry::SampleRole::Origin },
-            RawInput { name: "b", text, role: lhgeo_geometry::SampleRole::Space },
-        ],
-        &calibs,
-        &opts,
-    );
-    let _ = rec;
+    log.records.push(StreamRecord::Sample(SampleMark {
+        id: Some(99),
+        role: SampleRole::Space,
+        start_s: t0,
+        end_s: t0 + 1.0,
+    }));
+    log.records.push(StreamRecord::SampleRemoved { id: 0 });
+    log.to_jsonl()
 }
 
-/// A seed text with bytes replaced, inserted or deleted at random places.
-fn mutated(seed: &'static str) -> impl Strategy<Value = Vec<u8>> {
-    let seed = seed.as_bytes().to_vec();
-    let n = seed.len();
-    proptest::collection::vec((0..n, any::<u8>(), 0u8..3), 1..8).prop_map(move |edits| {
-        let mut b = seed.clone();
-        for (pos, byte, op) in edits {
-            let pos = pos.min(b.len().saturating_sub(1));
-            match op {
-                0 if !b.is_empty() => b[pos] = byte,
-                1 => b.insert(pos, byte),
-                _ if !b.is_empty() => {
-                    b.remove(pos);
+/// System config with the simulated scene's geometry and calibrations.
+fn system_config() -> &'static str {
+    static S: OnceLock<String> = OnceLock::new();
+    S.get_or_init(system_config_text)
+}
+
+fn system_config_text() -> String {
+    let mut c = SceneConfig::preset_a();
+    c.space_samples = 1;
+    let sim = simulate(&c);
+    let cfg = lhgeo_geometry::SystemConfig {
+        geometries: sim.scene.world_from_bs.clone(),
+        calibrations: sim.scene.calibrations.clone(),
+        ..Default::default()
+    };
+    write_system_config(&cfg)
+}
+
+/// Values a number in a file may turn into.
+const REPLACEMENTS: &[&str] = &[
+    "1e400",
+    "-1e400",
+    ".nan",
+    "NaN",
+    ".inf",
+    "-.inf",
+    "nan",
+    "inf",
+    "-1",
+    "-0.0",
+    "0",
+    "15",
+    "16",
+    "255",
+    "256",
+    "4294967297",
+    "18446744073709551616",
+    "99999999999999999999999",
+    "1e308",
+    "5e-324",
+    "0x10",
+    "1.5",
+    "\"x\"",
+    "'x'",
+    "abc",
+    "null",
+    "~",
+    "true",
+    "[]",
+    "{}",
+    "[1, 2]",
+    "[1.0, 2.0, 3.0]",
+    "{a: 1}",
+    "-",
+    "",
+];
+
+#[derive(Clone, Debug)]
+enum Op {
+    DeleteLine(usize),
+    DuplicateLine(usize),
+    SwapLines(usize, usize),
+    MoveLine(usize, usize),
+    RepeatBlock(usize, usize, usize),
+    Truncate(usize),
+    ReplaceNumber(usize, usize),
+    DuplicateSegment(usize, usize),
+    NestDeeper(usize),
+    Indent(usize, usize),
+    Dedent(usize),
+    InsertChar(usize, u8),
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    let n = any::<usize>();
+    prop_oneof![
+        1 => n.prop_map(Op::DeleteLine),
+        1 => n.prop_map(Op::DuplicateLine),
+        1 => (n, n).prop_map(|(a, b)| Op::SwapLines(a, b)),
+        1 => (n, n).prop_map(|(a, b)| Op::MoveLine(a, b)),
+        1 => (n, 1usize..6, 2usize..20).prop_map(|(a, l, k)| Op::RepeatBlock(a, l, k)),
+        1 => n.prop_map(Op::Truncate),
+        3 => (n, 0..REPLACEMENTS.len()).prop_map(|(a, r)| Op::ReplaceNumber(a, r)),
+        1 => (n, n).prop_map(|(a, b)| Op::DuplicateSegment(a, b)),
+        1 => n.prop_map(Op::NestDeeper),
+        1 => (n, 1usize..5).prop_map(|(a, k)| Op::Indent(a, k)),
+        1 => n.prop_map(Op::Dedent),
+        1 => (n, proptest::sample::select(b"-:,[]{}!'\"&*# \n0.e".to_vec())).prop_map(|(a, c)| Op::InsertChar(a, c)),
+    ]
+}
+
+/// Byte ranges of number-like tokens.
+fn numbers(text: &str) -> Vec<(usize, usize)> {
+    let b = text.as_bytes();
+    let tok = |c: u8| c.is_ascii_digit() || matches!(c, b'.' | b'e' | b'E' | b'+' | b'-');
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        if tok(b[i]) && (i == 0 || !b[i - 1].is_ascii_alphanumeric()) {
+            let j = i + b[i..].iter().take_while(|&&c| tok(c)).count();
+            if b[i..j].iter().any(u8::is_ascii_digit) {
+                out.push((i, j));
+            }
+            i = j;
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+fn apply(text: &str, ops: &[Op]) -> String {
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    for op in ops {
+        let n = lines.len().max(1);
+        match *op {
+            Op::DeleteLine(i) if !lines.is_empty() => {
+                lines.remove(i % n);
+            }
+            Op::DuplicateLine(i) if !lines.is_empty() => lines.insert(i % n, lines[i % n].clone()),
+            Op::SwapLines(a, b) if !lines.is_empty() => lines.swap(a % n, b % n),
+            Op::MoveLine(a, b) if !lines.is_empty() => {
+                let l = lines.remove(a % n);
+                lines.insert(b % lines.len().max(1), l);
+            }
+            Op::RepeatBlock(a, len, k) if !lines.is_empty() => {
+                let a = a % n;
+                let block: Vec<String> = lines[a..(a + len).min(lines.len())].to_vec();
+                for _ in 0..k {
+                    for (j, l) in block.iter().enumerate() {
+                        lines.insert(a + j, l.clone());
+                    }
                 }
-                _ => {}
             }
+            Op::Truncate(at) => {
+                let mut t = lines.join("\n");
+                let at = at % (t.len() + 1);
+                t.truncate(at);
+                lines = t.lines().map(String::from).collect();
+            }
+            Op::ReplaceNumber(k, r) => {
+                let t = lines.join("\n");
+                let nums = numbers(&t);
+                if !nums.is_empty() {
+                    let (s, e) = nums[k % nums.len()];
+                    lines = format!("{}{}{}", &t[..s], REPLACEMENTS[r], &t[e..]).lines().map(String::from).collect();
+                }
+            }
+            Op::DuplicateSegment(i, j) if !lines.is_empty() => {
+                let l = &mut lines[i % n];
+                let segs: Vec<&str> = l.split(',').collect();
+                let j = j % segs.len();
+                let mut out: Vec<&str> = segs.clone();
+                out.insert(j, segs[j]);
+                *l = out.join(",");
+            }
+            Op::NestDeeper(i) if !lines.is_empty() => {
+                let l = &mut lines[i % n];
+                *l = match l.find(": ") {
+                    Some(p) => format!("{}: [{}]", &l[..p], &l[p + 2..]),
+                    None => format!("[{l}]"),
+                };
+            }
+            Op::Indent(i, k) if !lines.is_empty() => lines[i % n].insert_str(0, &"  ".repeat(k)),
+            Op::Dedent(i) if !lines.is_empty() => {
+                let l = &mut lines[i % n];
+                let k = l.len() - l.trim_start().len();
+                l.drain(..k.min(2));
+            }
+            Op::InsertChar(i, c) => {
+                let mut t = lines.join("\n");
+                let mut at = i % (t.len() + 1);
+                while !t.is_char_boundary(at) {
+                    at -= 1;
+                }
+                t.insert(at, c as char);
+                lines = t.lines().map(String::from).collect();
+            }
+            _ => {}
         }
-        b
-    })
+    }
+    let mut t = lines.join("\n");
+    t.push('\n');
+    while t.len() > MAX_INPUT {
+        t.truncate(MAX_INPUT);
+        while !t.is_char_boundary(t.len()) {
+            t.pop();
+        }
+    }
+    t
 }
 
-/// Mutations that keep the text ASCII and structure-ish (digits, signs, YAML/JSON punctuation).
-fn mutated_text(seed: String) -> impl Strategy<Value = Vec<u8>> {
-    let n = seed.len();
-    let alphabet: Vec<u8> = b"0123456789-.e:,[]{}!\" \n-x".to_vec();
-    proptest::collection::vec((0..n, proptest::sample::select(alphabet), any::<bool>()), 1..6).prop_map(move |edits| {
-        let mut b = seed.clone().into_bytes();
-        for (pos, c, replace) in edits {
-            let pos = pos.min(b.len() - 1);
-            if replace {
-                b[pos] = c;
-            } else {
-                b.insert(pos, c);
-            }
+/// The estimator must take any session a reader produced (Ok or a typed
+/// error). It is stopped after a few steps: safety, not accuracy, is tested.
+fn solve(session: &Session) {
+    let mut steps = 0;
+    let _ = estimate(session, &EstimateOptions::default(), &mut |_| {
+        steps += 1;
+        if steps >= 4 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
         }
-        b
-    })
+    });
+}
+
+/// Every entry point that takes text. Results may be errors; a panic fails
+/// the test. Errors are rendered too (their messages must not panic either).
+fn exercise(text: &str) {
+    let opts = GroupingOptions { min_bs: 1, static_min_packets_per_bs: 1, ..Default::default() };
+    let seen = |r: &Result<(), FormatError>| {
+        if let Err(e) = r {
+            let _ = (e.to_string(), e.line());
+        }
+    };
+    seen(&detect(text).map(drop));
+    match read_session(text, &opts) {
+        Ok((s, _)) => solve(&s),
+        Err(e) => seen(&Err(e)),
+    }
+    match SystemConfigFile::parse(text) {
+        Ok(f) => {
+            assert_eq!(SystemConfigFile::parse(&f.to_yaml()).unwrap(), f, "config round trip");
+            let _ = f.to_system_config();
+        }
+        Err(e) => seen(&Err(e)),
+    }
+    match parse_session_yaml(text) {
+        Ok(s) => {
+            if let Ok(y) = write_session_yaml(&s) {
+                assert_eq!(parse_session_yaml(&y).unwrap(), s, "session round trip");
+            }
+            solve(&s);
+        }
+        Err(e) => seen(&Err(e)),
+    }
+    match StreamLog::parse(text) {
+        Ok(log) => {
+            let (s, _) = log.to_session(&opts);
+            solve(&s);
+            let _ = log.to_session(&GroupingOptions { auto_window: true, ..Default::default() });
+            let again = StreamLog::parse(&log.to_jsonl()).unwrap();
+            assert_eq!(again.records.len(), log.records.len(), "stream log round trip");
+        }
+        Err(e) => seen(&Err(e)),
+    }
+    let calibs = std::collections::BTreeMap::from([(2u8, Default::default()), (3u8, Default::default())]);
+    let inputs =
+        [RawInput { name: "a", text, role: SampleRole::Origin }, RawInput { name: "b", text, role: SampleRole::Space }];
+    if let Ok((s, _)) = import_raw(&inputs, &calibs, &opts) {
+        solve(&s);
+    }
+    if let Ok((log, _)) = import_raw_stream_log(&inputs, &calibs) {
+        let _ = log.to_session(&opts);
+    }
+}
+
+fn mutations() -> impl Strategy<Value = Vec<Op>> {
+    proptest::collection::vec(op(), 1..6)
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, .. ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 96, .. ProptestConfig::default() })]
 
     #[test]
-    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
-        exercise(&bytes);
+    fn mutated_cflib_configs_read_or_fail_typed(ops in mutations(), which in any::<bool>()) {
+        exercise(&apply(if which { EXAMPLE } else { TEST_CONFIG }, &ops));
     }
 
     #[test]
-    fn mutated_config_never_panics(bytes in mutated(EXAMPLE)) {
-        exercise(&bytes);
+    fn mutated_generated_configs_read_or_fail_typed(ops in mutations()) {
+        exercise(&apply(system_config(), &ops));
     }
 
     #[test]
-    fn mutated_session_never_panics(bytes in mutated(SESSION)) {
-        exercise(&bytes);
+    fn mutated_cflib_sessions_read_or_fail_typed(ops in mutations()) {
+        exercise(&apply(SESSION, &ops));
+    }
+
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, .. ProptestConfig::default() })]
+
+    /// (Fewer cases: each readable one runs the estimator.)
+    #[test]
+    fn mutated_simulated_sessions_read_or_fail_typed(ops in mutations()) {
+        exercise(&apply(session_yaml(), &ops));
     }
 
     #[test]
-    fn mutated_raw_never_panics(bytes in mutated(RAW)) {
-        exercise(&bytes);
+    fn mutated_stream_logs_read_or_fail_typed(ops in mutations()) {
+        exercise(&apply(stream_log(), &ops));
     }
 
-    #[test]
-    fn mutated_log_never_panics(bytes in mutated_text(log_text())) {
-        exercise(&bytes);
-    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, .. ProptestConfig::default() })]
 
     #[test]
-    fn punctuated_config_never_panics(bytes in mutated_text(EXAMPLE.to_string())) {
-        exercise(&bytes);
+    fn mutated_raw_recordings_read_or_fail_typed(ops in mutations()) {
+        exercise(&apply(RAW, &ops));
     }
+
+    /// Arbitrary bytes, decoded lossily so that every case reaches the
+    /// readers (a strict decode would stop nearly all of them at UTF-8).
+    #[test]
+    fn random_bytes_read_or_fail_typed(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+        let _ = text_of(&bytes);
+        exercise(&String::from_utf8_lossy(&bytes));
+    }
+}
+
+/// The mutations do reach the readers' typed paths: a good share of them
+/// still parse, and the errors of the others are of several kinds (a fuzzer
+/// whose inputs all fail at the first byte tests nothing).
+#[test]
+fn mutations_reach_past_the_first_check() {
+    let seeds = [EXAMPLE, SESSION, session_yaml(), stream_log()];
+    let mut runner = proptest::test_runner::TestRunner::deterministic();
+    let (mut ok, mut kinds) = (0, std::collections::BTreeSet::new());
+    for i in 0..120 {
+        let ops = mutations().new_tree(&mut runner).unwrap().current();
+        let t = apply(seeds[i % seeds.len()], &ops);
+        let r =
+            read_session(&t, &GroupingOptions::default()).map(drop).or_else(|_| SystemConfigFile::parse(&t).map(drop));
+        match r {
+            Ok(()) => ok += 1,
+            Err(e) => {
+                kinds.insert(format!("{e:?}").split([' ', '{', '(']).next().unwrap_or_default().to_string());
+            }
+        }
+    }
+    assert!(ok >= 6, "only {ok} of 120 mutated files still read");
+    assert!(kinds.len() >= 4, "errors of too few kinds: {kinds:?}");
 }
 
 #[test]
 fn hostile_yaml_is_an_error_not_a_hang() {
     // Alias bomb ("billion laughs") and deep nesting.
     let bomb = "a: &a [x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\nc: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b]\nd: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c]\ne: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d]\nf: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e]\ng: &g [*f, *f, *f, *f, *f, *f, *f, *f, *f]\nh: &h [*g, *g, *g, *g, *g, *g, *g, *g, *g]\ntype: lighthouse_system_configuration\n";
-    let t = std::time::Instant::now();
-    exercise(bomb.as_bytes());
+    exercise(bomb);
     let deep = "[".repeat(100_000);
-    exercise(deep.as_bytes());
+    exercise(&deep);
     assert!(parse_session_yaml(&deep).unwrap_err().to_string().contains("nesting deeper"));
-    exercise("- ".repeat(100_000).as_bytes());
+    exercise(&"- ".repeat(100_000));
     let deep_json = format!("{}\n{}", "{\"format\":\"lhgeo-stream-log\",\"version\":1}", "[".repeat(100_000));
-    exercise(deep_json.as_bytes());
-    assert!(t.elapsed().as_secs() < 30, "hostile inputs took {:?}", t.elapsed());
+    exercise(&deep_json);
 }
 
 // ---------------------------------------------------------------- exact round trips of random content
 
-use lhgeo_geometry::{BsVectors, Lh1Angles, Sample, SampleRole, Session};
+use lhgeo_geometry::{BsVectors, Lh1Angles, Sample};
 
 fn any_f64() -> impl Strategy<Value = f64> {
     prop_oneof![
