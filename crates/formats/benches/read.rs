@@ -6,8 +6,11 @@
 //! ```text
 //! cargo bench -p lhgeo-formats --bench read                 # everything
 //! cargo bench -p lhgeo-formats --bench read -- session log  # only some
-//! cargo bench -p lhgeo-formats --bench read -- file PATH    # one file on disk
+//! cargo bench -p lhgeo-formats --bench read -- file PATH    # read one file on disk
+//! cargo bench -p lhgeo-formats --bench read -- write DIR    # write the `big` inputs there
 //! ```
+//! `file` reads once and exits, for `/usr/bin/time -v` (peak RSS): a session
+//! YAML or system config is parsed, a stream log parsed and grouped.
 //! Filters: `session` (cflib session YAML), `config` (system config YAML),
 //! `log` (stream log, JSON Lines), `grouping` (`StreamLog::to_session`),
 //! `big` (the 22 MB session and 54 MB log only, with `session`/`log`/`grouping`).
@@ -21,7 +24,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use lhgeo_formats::{parse_session_yaml, write_session_yaml, GroupingOptions, StreamLog, SystemConfigFile};
+use lhgeo_formats::{parse_session_yaml, write_session_yaml, FileKind, GroupingOptions, StreamLog, SystemConfigFile};
 use lhgeo_geometry::sim::{simulate, SceneConfig};
 use lhgeo_geometry::{Session, SystemConfig};
 
@@ -108,8 +111,10 @@ fn session(n: usize) -> (Session, SystemConfig) {
 fn main() {
     // cargo bench passes `--bench` first
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
-    if args.first().map(String::as_str) == Some("file") {
-        return file(args.get(1).expect("file PATH"));
+    match args.first().map(String::as_str) {
+        Some("file") => return file(args.get(1).expect("file PATH")),
+        Some("write") => return write(args.get(1).expect("write DIR")),
+        _ => {}
     }
     let on = |k: &str| args.is_empty() || args.iter().any(|a| a == k);
     let big = args.iter().any(|a| a == "big");
@@ -159,12 +164,44 @@ fn main() {
     }
 }
 
-/// One file on disk, read as the CLI reads it (kind from its content).
+/// One file on disk, read once (kind from its content); the time and the
+/// heap peak, for comparison with the process's peak RSS.
 fn file(path: &str) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let text = lhgeo_formats::text_of(&bytes).unwrap();
     let kind = lhgeo_formats::detect(text).unwrap();
-    let opts = GroupingOptions::default();
-    let m = measure(1.0, || lhgeo_formats::read_session(text, &opts).map(|s| s.0.samples.len()));
-    row(&format!("{} ({path})", kind.name()), bytes.len(), m);
+    let t = Instant::now();
+    let before = LIVE.load(Ordering::Relaxed);
+    PEAK.store(before, Ordering::Relaxed);
+    let what = match kind {
+        FileKind::CflibSession => format!("{} samples", parse_session_yaml(text).unwrap().samples.len()),
+        FileKind::StreamLog => {
+            let log = StreamLog::parse(text).unwrap();
+            let parsed = t.elapsed().as_secs_f64();
+            let (s, _) = log.to_session(&GroupingOptions::default());
+            format!("{} records, parsed in {:.1} ms, {} samples", log.records.len(), parsed * 1e3, s.samples.len())
+        }
+        FileKind::SystemConfig => format!("{} stations", SystemConfigFile::parse(text).unwrap().geos.len()),
+        FileKind::RawLh2 => format!("{} rotations", lhgeo_formats::parse_raw_lh2(text).rotations.len()),
+    };
+    let secs = t.elapsed().as_secs_f64();
+    let peak = PEAK.load(Ordering::Relaxed) - before;
+    println!(
+        "{} {path}: {:.2} MB, {what}, {:.1} ms, heap peak {:.1} MB over the {:.1} MB input",
+        kind.name(),
+        bytes.len() as f64 / 1e6,
+        secs * 1e3,
+        peak as f64 / 1e6,
+        bytes.len() as f64 / 1e6
+    );
+}
+
+/// The `big` inputs as files (for `file` under `/usr/bin/time -v`).
+fn write(dir: &str) {
+    let (s, _) = session(22_000);
+    let yaml = format!("{dir}/session-22k.yaml");
+    std::fs::write(&yaml, write_session_yaml(&s).unwrap()).unwrap();
+    let log = format!("{dir}/session-22k.jsonl");
+    std::fs::write(&log, StreamLog::from_session(&s).to_jsonl()).unwrap();
+    println!("wrote {yaml} and {log}");
 }

@@ -13,7 +13,16 @@
 //! [`detect`] recognises a file from its content; [`read_session`] reads a
 //! session from either session format. [`grouping`] turns streamed packets
 //! into samples ([`GroupingOptions`]). All errors are [`FormatError`]; no
-//! input, however malformed, makes a parser panic (tested with proptest).
+//! input, however malformed, makes a parser panic (tested with proptest on
+//! mutated files of every format).
+//!
+//! Reading is bounded and literal: inputs over [`MAX_INPUT_BYTES`] are
+//! refused, so are YAML aliases that expand beyond the file's size and
+//! nesting deeper than 64 levels; a key twice in a YAML mapping or a JSON
+//! object is an error ([`FormatError::DuplicateKey`]); integers (station
+//! ids, uids, versions) are checked against their range at full width, on
+//! every target. Memory while reading stays below the input's size plus
+//! what is kept (`cargo bench -p lhgeo-formats --bench read`).
 #![warn(missing_docs)]
 
 pub mod config;

@@ -72,27 +72,26 @@ fn skip_value(r: &mut Reader<'_>) -> Result<(), FormatError> {
     r.skip(&x)
 }
 
-fn read_vectors<'a>(r: &mut Reader<'a>, v: Item<'a>, field: &str) -> Result<BsVectors, FormatError> {
-    check_tag(&v, "LighthouseBsVectors", &|| field.to_string())?;
-    let pairs =
-        r.list_n::<[f64; 2], 4>(v, &|| field.to_string(), "4 sensors of [horizontal, vertical]", |r, it, i| {
-            // cflib writes a pair; a single `!LighthouseBsVector {lh_v1_angles: [h, v]}` is accepted too.
-            if it.is_map() {
-                let f2 = || format!("{field}[{i}].lh_v1_angles");
-                let mut pair = None;
-                let mut keys = Keys::default();
-                while let Some(k) = r.key(&mut keys, &|| format!("{field}[{i}]"))? {
-                    if k.as_str() == Some("lh_v1_angles") {
-                        pair = Some(r.value(|r, p| read_pair(r, p, &f2))?);
-                    } else {
-                        skip_value(r)?;
-                    }
+fn read_vectors<'a>(r: &mut Reader<'a>, v: Item<'a>, field: &dyn Fn() -> String) -> Result<BsVectors, FormatError> {
+    check_tag(&v, "LighthouseBsVectors", field)?;
+    let pairs = r.list_n::<[f64; 2], 4>(v, field, "4 sensors of [horizontal, vertical]", |r, it, i| {
+        // cflib writes a pair; a single `!LighthouseBsVector {lh_v1_angles: [h, v]}` is accepted too.
+        if it.is_map() {
+            let f2 = || format!("{}[{i}].lh_v1_angles", field());
+            let mut pair = None;
+            let mut keys = Keys::default();
+            while let Some(k) = r.key(&mut keys, &|| format!("{}[{i}]", field()))? {
+                if k.as_str() == Some("lh_v1_angles") {
+                    pair = Some(r.value(|r, p| read_pair(r, p, &f2))?);
+                } else {
+                    skip_value(r)?;
                 }
-                pair.ok_or_else(|| FormatError::missing(f2()))?
-            } else {
-                read_pair(r, it, &|| format!("{field}[{i}]"))
             }
-        })?;
+            pair.ok_or_else(|| FormatError::missing(f2()))?
+        } else {
+            read_pair(r, it, &|| format!("{}[{i}]", field()))
+        }
+    })?;
     Ok(BsVectors(pairs.map(|[horizontal, vertical]| Lh1Angles { horizontal, vertical })))
 }
 
@@ -120,14 +119,15 @@ fn read_sample<'a>(
         let a = r.next()?;
         let mut map = BTreeMap::new();
         if !a.is_null() {
-            let fa = format!("{}.angles_calibrated", field());
+            // Field paths are made only for messages (they would cost more than the numbers).
+            let fa = || format!("{}.angles_calibrated", field());
             if !a.is_map() {
-                return Err(FormatError::invalid(&fa, "a mapping", r.describe(a)?));
+                return Err(FormatError::invalid(fa(), "a mapping", r.describe(a)?));
             }
             let mut ids = Keys::default();
-            while let Some(k) = r.key(&mut ids, &|| fa.clone())? {
-                let fk = format!("{fa}.{}", yaml::key_name(&k));
-                let id = yaml::bs_id(&k, &|| fk.clone())?;
+            while let Some(k) = r.key(&mut ids, &fa)? {
+                let fk = || format!("{}.{}", fa(), yaml::key_name(&k));
+                let id = yaml::bs_id(&k, &fk)?;
                 let vv = r.next()?;
                 map.insert(id, read_vectors(r, vv, &fk)?);
             }

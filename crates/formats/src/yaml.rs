@@ -57,11 +57,39 @@ pub(crate) enum Ev<'a> {
     MapEnd,
 }
 
+/// A node's tag: a local `!name` as written (the block scanner), or as the
+/// parser gives it.
+#[derive(Clone, Debug)]
+pub(crate) enum NodeTag<'a> {
+    Local(&'a str),
+    Parsed(Cow<'a, Tag>),
+}
+
+impl NodeTag<'_> {
+    fn is_local(&self, name: &str) -> bool {
+        match self {
+            NodeTag::Local(n) => *n == name,
+            NodeTag::Parsed(t) => t.handle == "!" && t.suffix == name,
+        }
+    }
+    /// Without the leading `!` of a local tag.
+    fn name(&self) -> String {
+        match self {
+            NodeTag::Local(n) => n.to_string(),
+            NodeTag::Parsed(t) if t.handle == "!" => t.suffix.clone(),
+            NodeTag::Parsed(t) => format!("{}{}", t.handle, t.suffix),
+        }
+    }
+    fn is_core_str(&self) -> bool {
+        matches!(self, NodeTag::Parsed(t) if t.is_yaml_core_schema() && t.suffix == "str")
+    }
+}
+
 /// An event with its tag and where it starts.
 #[derive(Clone, Debug)]
 pub(crate) struct Item<'a> {
     pub ev: Ev<'a>,
-    pub tag: Option<Cow<'a, Tag>>,
+    pub tag: Option<NodeTag<'a>>,
     /// 1-based line.
     pub line: usize,
 }
@@ -82,11 +110,11 @@ impl Item<'_> {
     }
     /// The tag, without the leading `!` of a local tag.
     pub(crate) fn tag_name(&self) -> Option<String> {
-        self.tag.as_ref().map(|t| if t.handle == "!" { t.suffix.clone() } else { format!("{}{}", t.handle, t.suffix) })
+        self.tag.as_ref().map(NodeTag::name)
     }
     /// Whether the node has no tag or exactly the local tag `!name`.
     pub(crate) fn tag_is_absent_or(&self, name: &str) -> bool {
-        self.tag.as_ref().is_none_or(|t| t.handle == "!" && t.suffix == name)
+        self.tag.as_ref().is_none_or(|t| t.is_local(name))
     }
 }
 
@@ -225,12 +253,13 @@ impl<'a> Reader<'a> {
                     continue;
                 }
                 Event::Scalar(text, style, anchor, tag) => {
-                    let kind = resolve(&text, style, tag.as_deref());
+                    let tag = tag.map(NodeTag::Parsed);
+                    let kind = resolve(&text, style, tag.as_ref());
                     (Ev::Scalar { text, kind }, anchor, tag)
                 }
-                Event::SequenceStart(anchor, tag) => (Ev::SeqStart, anchor, tag),
+                Event::SequenceStart(anchor, tag) => (Ev::SeqStart, anchor, tag.map(NodeTag::Parsed)),
                 Event::SequenceEnd => (Ev::SeqEnd, 0, None),
-                Event::MappingStart(anchor, tag) => (Ev::MapStart, anchor, tag),
+                Event::MappingStart(anchor, tag) => (Ev::MapStart, anchor, tag.map(NodeTag::Parsed)),
                 Event::MappingEnd => (Ev::MapEnd, 0, None),
             };
             return Ok(Some((Item { ev, tag, line }, anchor)));
@@ -531,8 +560,8 @@ fn run<'a, T>(
 }
 
 /// Core-schema resolution of a scalar.
-pub(crate) fn resolve(text: &str, style: ScalarStyle, tag: Option<&Tag>) -> Kind {
-    if style != ScalarStyle::Plain || tag.is_some_and(|t| t.is_yaml_core_schema() && t.suffix == "str") {
+pub(crate) fn resolve(text: &str, style: ScalarStyle, tag: Option<&NodeTag<'_>>) -> Kind {
+    if style != ScalarStyle::Plain || tag.is_some_and(NodeTag::is_core_str) {
         return Kind::Str;
     }
     match text.as_bytes().first() {

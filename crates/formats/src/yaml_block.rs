@@ -20,9 +20,9 @@
 
 use std::borrow::Cow;
 
-use saphyr_parser::{ScalarStyle, Tag};
+use saphyr_parser::ScalarStyle;
 
-use crate::yaml::{resolve, Ev, Item};
+use crate::yaml::{resolve, Ev, Item, NodeTag};
 
 /// The scanner gave up: read the text with the general parser.
 #[derive(Debug)]
@@ -136,7 +136,7 @@ impl<'a> BlockScanner<'a> {
         self.peeked = None;
     }
 
-    fn emit(&mut self, ev: Ev<'a>, tag: Option<Cow<'a, Tag>>, line: usize) {
+    fn emit(&mut self, ev: Ev<'a>, tag: Option<NodeTag<'a>>, line: usize) {
         self.pending.push(Item { ev, tag, line });
     }
 
@@ -159,7 +159,7 @@ impl<'a> BlockScanner<'a> {
         s: &'a str,
         col: usize,
         line: usize,
-        tag: Option<Cow<'a, Tag>>,
+        tag: Option<NodeTag<'a>>,
         parent: Option<usize>,
         key: Option<usize>,
     ) -> Result<(), GiveUp> {
@@ -177,7 +177,7 @@ impl<'a> BlockScanner<'a> {
                     self.node(l.content, l.indent, l.number, tag, parent, key)
                 }
                 _ => {
-                    let kind = resolve("", ScalarStyle::Plain, tag.as_deref());
+                    let kind = resolve("", ScalarStyle::Plain, tag.as_ref());
                     self.emit(Ev::Scalar { text: Cow::Borrowed(""), kind }, tag, line);
                     Ok(())
                 }
@@ -199,7 +199,7 @@ impl<'a> BlockScanner<'a> {
                 return Err(GiveUp);
             }
             let (rest, n) = strip_spaces(rest);
-            let tag = Cow::Owned(Tag { handle: "!".into(), suffix: name.into() });
+            let tag = NodeTag::Local(name);
             return self.node(rest, col + 1 + name_len + n, line, Some(tag), parent, key);
         }
         if let Some((k, rest)) = split_key(s)? {
@@ -227,7 +227,7 @@ impl<'a> BlockScanner<'a> {
                 return Err(GiveUp);
             }
             let text = if inner.contains("''") { Cow::Owned(inner.replace("''", "'")) } else { Cow::Borrowed(inner) };
-            let kind = resolve(&text, ScalarStyle::SingleQuoted, tag.as_deref());
+            let kind = resolve(&text, ScalarStyle::SingleQuoted, tag.as_ref());
             self.emit(Ev::Scalar { text, kind }, tag, line);
             return Ok(());
         }
@@ -239,7 +239,7 @@ impl<'a> BlockScanner<'a> {
         {
             return Err(GiveUp);
         }
-        let kind = resolve(s, ScalarStyle::Plain, tag.as_deref());
+        let kind = resolve(s, ScalarStyle::Plain, tag.as_ref());
         self.emit(Ev::Scalar { text: Cow::Borrowed(s), kind }, tag, line);
         Ok(())
     }
