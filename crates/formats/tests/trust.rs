@@ -189,3 +189,17 @@ fn nesting_is_bounded() {
     let block: String = (0..70).map(|i| format!("{}k:\n", "  ".repeat(i))).collect();
     assert!(parse_session_yaml(&block).unwrap_err().to_string().contains("nesting deeper than 64 levels"));
 }
+
+#[test]
+fn syntax_errors_name_the_line_in_either_reader() {
+    // flow style: read by the YAML parser
+    let e = parse_session_yaml("data: !LhGeoInputContainerData\n  origin: [1, 2\nfile_type_version: 1\n").unwrap_err();
+    assert!(matches!(e, FormatError::YamlSyntax { line: Some(_), .. }), "{e}");
+    assert!(e.to_string().starts_with("line "), "{e}");
+    // block layout with a bad indentation: the block scanner gives up, the parser names the line
+    let e = SystemConfigFile::parse("type: lighthouse_system_configuration\n  version: '1'\n").unwrap_err();
+    assert_eq!(e.line(), Some(2), "{e}");
+    // a second document is refused, not ignored
+    let e = SystemConfigFile::parse("type: lighthouse_system_configuration\nversion: '1'\n---\ntype: x\n").unwrap_err();
+    assert!(e.to_string().contains("second YAML document"), "{e}");
+}
