@@ -273,7 +273,11 @@ impl<'a> Reader<'a> {
                 self.root_started = true;
                 return Ok(Item { ev: Ev::Scalar { text: Cow::Borrowed(""), kind: Kind::Null }, tag: None, line: 1 });
             }
-            return Err(syntax(0, "unexpected end of the YAML document".into()));
+            return Err(FormatError::YamlSyntax {
+                line: None,
+                column: None,
+                message: "unexpected end of the YAML document".into(),
+            });
         };
         self.root_started = true;
         if anchor != 0 {
@@ -926,6 +930,30 @@ mod tests {
             ["a: 1\n", "- 1\n- - 2\n  - 3\n", "k:\n- x\nj: 'it''s'\n", "a:\n  b:\n  c: []\nd: {}\n", "x: !T\n  y: 1\n"]
         {
             assert!(assert_same_events(text), "{text}");
+        }
+        // Look-alikes that are errors or mean something else in YAML: the
+        // scanner gives up or agrees (the parser has the last word).
+        for text in [
+            "a: b: c\n",
+            "a: !T b: c\n",
+            "!T a: 1\n",
+            "- !T a: 1\n",
+            "a: !T - b\n",
+            "a: - b\n",
+            "- - a: b\n    c: d\n",
+            "a:\n  b\n",
+            "k: v\n  w\n",
+            "a: 'x'\nb: ''\nc: 'it''s'\n",
+            "a:\n- 1\n  - 2\n",
+            "- a\nb: 1\n",
+            "a: 1\n b: 2\n",
+            "a:\n  - 1\n  b: 2\n",
+            "0: x\n00: y\n",
+            "a: -\n",
+            "- -\n",
+            "a: x:y\n",
+        ] {
+            assert_same_events(text);
         }
         for text in ["a: 1 # c\n", "a: &x 1\nb: *x\n", "a: \"q\"\n", "a: [1, 2]\n", "a:\n  b\n  c\n", "a:\r\n", ""] {
             assert!(!assert_same_events(text), "should give up: {text:?}");

@@ -153,7 +153,10 @@ impl<'a> BlockScanner<'a> {
     /// (empty: on the following lines). `parent` is the column of the dash
     /// or key it belongs to (a node on later lines must be indented
     /// further); `key` is set for the value of a key, which may also be a
-    /// sequence at the key's own column.
+    /// sequence at the key's own column. `after_key` (or after a tag on the
+    /// same line): a block collection cannot start here — in YAML `a: b: c`
+    /// is an error and in `!T a: 1` the tag is the key's.
+    #[allow(clippy::too_many_arguments)]
     fn node(
         &mut self,
         s: &'a str,
@@ -162,19 +165,17 @@ impl<'a> BlockScanner<'a> {
         tag: Option<NodeTag<'a>>,
         parent: Option<usize>,
         key: Option<usize>,
+        after_key: bool,
     ) -> Result<(), GiveUp> {
         if s.is_empty() {
             return match self.peek_line()? {
                 Some(l) if parent.is_none_or(|p| l.indent > p) => {
                     self.consume_line();
-                    if l.content.is_empty() {
-                        return Err(GiveUp);
-                    }
-                    self.node(l.content, l.indent, l.number, tag, parent, key)
+                    self.node(l.content, l.indent, l.number, tag, parent, key, false)
                 }
                 Some(l) if key == Some(l.indent) && is_dash(l.content) => {
                     self.consume_line();
-                    self.node(l.content, l.indent, l.number, tag, parent, key)
+                    self.node(l.content, l.indent, l.number, tag, parent, key, false)
                 }
                 _ => {
                     let kind = resolve("", ScalarStyle::Plain, tag.as_ref());
@@ -184,10 +185,13 @@ impl<'a> BlockScanner<'a> {
             };
         }
         if is_dash(s) {
+            if after_key {
+                return Err(GiveUp);
+            }
             self.emit(Ev::SeqStart, tag, line);
             self.open(Frame::Seq(col))?;
             let (item, n) = strip_spaces(&s[1..]);
-            return self.node(item, col + 1 + n, line, None, Some(col), None);
+            return self.node(item, col + 1 + n, line, None, Some(col), None, false);
         }
         if let Some(t) = s.strip_prefix('!') {
             if tag.is_some() {
@@ -200,9 +204,13 @@ impl<'a> BlockScanner<'a> {
             }
             let (rest, n) = strip_spaces(rest);
             let tag = NodeTag::Local(name);
-            return self.node(rest, col + 1 + name_len + n, line, Some(tag), parent, key);
+            let after_key = after_key || !rest.is_empty();
+            return self.node(rest, col + 1 + name_len + n, line, Some(tag), parent, key, after_key);
         }
         if let Some((k, rest)) = split_key(s)? {
+            if after_key {
+                return Err(GiveUp);
+            }
             self.emit(Ev::MapStart, tag, line);
             self.open(Frame::Map(col))?;
             return self.entry(k, rest, col, line);
@@ -249,10 +257,7 @@ impl<'a> BlockScanner<'a> {
         let kind = resolve(k, ScalarStyle::Plain, None);
         self.emit(Ev::Scalar { text: Cow::Borrowed(k), kind }, None, line);
         let (value, n) = strip_spaces(rest);
-        if is_dash(value) {
-            return Err(GiveUp);
-        }
-        self.node(value, col + k.len() + 1 + n, line, None, Some(col), Some(col))
+        self.node(value, col + k.len() + 1 + n, line, None, Some(col), Some(col), true)
     }
 
     /// The next event; None after the root node.
@@ -268,7 +273,7 @@ impl<'a> BlockScanner<'a> {
                     return Err(GiveUp);
                 }
                 self.consume_line();
-                self.node(l.content, 0, l.number, None, None, None)?;
+                self.node(l.content, 0, l.number, None, None, None, false)?;
                 self.pending.reverse();
                 continue;
             }
@@ -292,7 +297,7 @@ impl<'a> BlockScanner<'a> {
                     Some(l) if l.indent == col && is_dash(l.content) => {
                         self.consume_line();
                         let (item, n) = strip_spaces(&l.content[1..]);
-                        self.node(item, col + 1 + n, l.number, None, Some(col), None)?;
+                        self.node(item, col + 1 + n, l.number, None, Some(col), None, false)?;
                     }
                     Some(l) if l.indent > col => return Err(GiveUp),
                     _ => {
