@@ -931,6 +931,19 @@ mod tests {
         {
             assert!(assert_same_events(text), "{text}");
         }
+        // What this crate writes, with non-finite numbers and an empty origin.
+        let v = |x: f64| lhgeo_geometry::BsVectors([lhgeo_geometry::Lh1Angles { horizontal: x, vertical: -x }; 4]);
+        let sample = |role, x| lhgeo_geometry::Sample::new(role, [(0, v(x)), (15, v(-x))].into(), None);
+        use lhgeo_geometry::SampleRole::*;
+        for origin in [true, false] {
+            let mut samples = vec![sample(XAxis, f64::NAN), sample(Space, f64::INFINITY), sample(Space, 1e-300)];
+            if origin {
+                samples.insert(0, sample(Origin, -0.0));
+            }
+            let text =
+                crate::write_session_yaml(&lhgeo_geometry::Session { deck: Default::default(), samples }).unwrap();
+            assert!(assert_same_events(&text), "{text}");
+        }
         // Look-alikes that are errors or mean something else in YAML: the
         // scanner gives up or agrees (the parser has the last word).
         for text in [
