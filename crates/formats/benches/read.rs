@@ -11,7 +11,8 @@
 //! ```
 //! `file` reads once and exits, for `/usr/bin/time -v` (peak RSS): a session
 //! YAML or system config is parsed, a stream log parsed and grouped.
-//! Filters: `session` (cflib session YAML), `config` (system config YAML),
+//! Filters: `session` (cflib session YAML, also with a comment on top, which
+//! makes the general YAML parser read it), `config` (system config YAML),
 //! `log` (stream log, JSON Lines), `grouping` (`StreamLog::to_session`),
 //! `big` (the 22 MB session and 54 MB log only, with `session`/`log`/`grouping`).
 //!
@@ -133,6 +134,10 @@ fn main() {
             let text = write_session_yaml(&s).unwrap();
             let what = format!("session YAML, {} samples", s.samples.len());
             row(&what, text.len(), measure(1.0, || parse_session_yaml(&text).unwrap()));
+            // A comment puts the text outside PyYAML's block layout: the
+            // general YAML parser reads it (the speed of every other layout).
+            let text = format!("# not written by PyYAML\n{text}");
+            row("  same, via the YAML parser", text.len(), measure(1.0, || parse_session_yaml(&text).unwrap()));
         }
     }
     if on("log") {
