@@ -288,7 +288,7 @@ mod fast {
     use std::fmt;
 
     use lhgeo_geometry::{BsVectors, Lh1Angles, MAX_BASE_STATIONS};
-    use serde::de::{self, Deserialize, Deserializer, IgnoredAny, MapAccess, SeqAccess, Visitor};
+    use serde::de::{self, Deserialize, Deserializer, MapAccess, SeqAccess, Visitor};
 
     use super::{checked_value, parse_record, role_of, AnglePacket, MatchedGroup, SampleMark, StreamRecord};
     use crate::error::FormatError;
@@ -450,7 +450,8 @@ mod fast {
                             if f.duplicate.is_none() {
                                 f.duplicate = Some((k.0.to_string(), "(record)".into()));
                             }
-                            map.next_value::<IgnoredAny>()?;
+                            // read as the generic path would (a bad number is still a JSON error)
+                            map.next_value_seed(Nested(&k.0))?;
                             continue;
                         }
                         seen[slot] = true;
@@ -797,5 +798,98 @@ impl StreamLog {
             }
         }
         StreamLog { header: StreamLogHeader { deck: session.deck, ..Default::default() }, records, skipped_records: 0 }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The typed path takes a line only as the generic path would: for
+    /// mutated record lines both give the same record or both an error.
+    #[test]
+    fn typed_record_path_agrees_with_the_generic_one() {
+        let lines = [
+            r#"{"kind":"angles","t":17.048752,"type":10,"bs":2,"h":[0.0307,0.0319,null,0.0255],"v":[0.0724,0.0714,0.0659,0.0648]}"#,
+            r#"{"kind":"angles","t":17.051,"type":12,"bs":3,"group":5,"count":4,"h":[1,2,3,4],"v":[0.1,0.2,0.3,0.4]}"#,
+            r#"{"kind":"sample","id":3,"role":"origin","start":20.0,"end":21.5}"#,
+            r#"{"kind":"sample","role":"xyz-space","start":20.0,"end":21.5,"id":null}"#,
+            r#"{"kind":"sample-removed","id":3}"#,
+            r#"{"kind":"later-thing","t":"x","h":{}}"#,
+        ];
+        let values = [
+            "0",
+            "1",
+            "15",
+            "16",
+            "-1",
+            "1.0",
+            "1e400",
+            "4294967297",
+            "18446744073709551615",
+            "18446744073709551616",
+            "null",
+            "true",
+            "\"x\"",
+            "\"angles\"",
+            "\"sample\"",
+            "\"origin\"",
+            "[]",
+            "[1,2,3,4]",
+            "[1,2,3]",
+            "[null,null,null,null]",
+            "{}",
+            "\"sample-removed\"",
+            "0.5",
+            "-0.0",
+            "12",
+            "10",
+        ];
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rand = move |n: usize| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % n as u64) as usize
+        };
+        let mut accepted = 0;
+        for round in 0..4000 {
+            let mut line = lines[round % lines.len()].to_string();
+            for _ in 0..1 + rand(3) {
+                // the values of the object: after each `:`
+                let colons: Vec<usize> = line.match_indices(':').map(|(i, _)| i).collect();
+                let at = colons[rand(colons.len())] + 1;
+                let end = at + line[at..].find([',', '}']).map_or(line.len() - at, |e| e);
+                let end = if line[at..].starts_with('[') {
+                    at + line[at..].find(']').map_or(end - at, |e| e + 1)
+                } else {
+                    end
+                };
+                match rand(3) {
+                    0 => line.replace_range(at..end.min(line.len()), values[rand(values.len())]),
+                    1 => {
+                        // drop the key-value pair before this value (not the first: `{` stays)
+                        let start = line[..at].rfind(',').unwrap_or(0);
+                        if start > 0 {
+                            line.replace_range(start..end.min(line.len()), "");
+                        }
+                    }
+                    _ => {
+                        let start = line[..at].rfind([',', '{']).unwrap_or(0) + 1;
+                        let pair = line[start..end.min(line.len())].to_string();
+                        line.insert_str(line.len() - 1, &format!(",{pair}"));
+                    }
+                }
+                if line.matches(':').count() == 0 {
+                    break;
+                }
+            }
+            let fast = fast::record(&line, 7);
+            let generic = checked_value(&line, 7).and_then(|v| parse_record(&v, 7));
+            // (Debug, so that NaN angles compare equal and -0.0 differs from 0.0)
+            assert_eq!(format!("{fast:?}"), format!("{generic:?}"), "{line}");
+            accepted += usize::from(fast.is_ok());
+        }
+        assert!(accepted > 400, "only {accepted} mutated lines were valid records");
     }
 }
