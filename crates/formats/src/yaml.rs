@@ -307,9 +307,14 @@ impl<'a> Reader<'a> {
     }
 
     /// After a start event: skip to its end; the number of direct children.
-    pub(crate) fn skip_rest(&mut self) -> Result<usize, FormatError> {
+    /// Mappings inside are still checked for duplicate keys (a skipped
+    /// value is no excuse for an ambiguous file).
+    pub(crate) fn skip_rest(&mut self, map: bool) -> Result<usize, FormatError> {
         let stop = self.depth - 1;
         let mut children = 0;
+        // Per open collection (the skipped one first): the keys of a mapping
+        // and whether a key comes next.
+        let mut open: Vec<Option<(Keys<'a>, bool)>> = vec![map.then(|| (Keys::default(), true))];
         loop {
             let before = self.depth;
             let it = self.next()?;
@@ -319,13 +324,38 @@ impl<'a> Reader<'a> {
             if before == stop + 1 && !matches!(it.ev, Ev::SeqEnd | Ev::MapEnd) {
                 children += 1;
             }
+            if let Some(Some((keys, key_next))) = open.last_mut() {
+                if !matches!(it.ev, Ev::MapEnd) {
+                    if *key_next {
+                        if let Some(id) = key_id(&it) {
+                            if let Some(first) = keys.insert(id, it.line) {
+                                return Err(FormatError::DuplicateKey {
+                                    key: key_name(&it),
+                                    field: "(a value not otherwise read)".into(),
+                                    line: Some(it.line),
+                                    first_line: Some(first),
+                                });
+                            }
+                        }
+                    }
+                    *key_next = !*key_next;
+                }
+            }
+            match it.ev {
+                Ev::MapStart => open.push(Some((Keys::default(), true))),
+                Ev::SeqStart => open.push(None),
+                Ev::MapEnd | Ev::SeqEnd => {
+                    open.pop();
+                }
+                Ev::Scalar { .. } => {}
+            }
         }
     }
 
     /// Skip the rest of the node that `item` starts.
     pub(crate) fn skip(&mut self, item: &Item<'a>) -> Result<(), FormatError> {
         if matches!(item.ev, Ev::SeqStart | Ev::MapStart) {
-            self.skip_rest()?;
+            self.skip_rest(item.is_map())?;
         }
         Ok(())
     }
@@ -342,8 +372,8 @@ impl<'a> Reader<'a> {
     pub(crate) fn describe(&mut self, item: Item<'a>) -> Result<String, FormatError> {
         Ok(match item.ev {
             Ev::Scalar { text, kind } => describe_scalar(&text, kind),
-            Ev::SeqStart => format!("a list of {} items", self.skip_rest()?),
-            Ev::MapStart => format!("a mapping with {} keys", self.skip_rest()? / 2),
+            Ev::SeqStart => format!("a list of {} items", self.skip_rest(false)?),
+            Ev::MapStart => format!("a mapping with {} keys", self.skip_rest(true)? / 2),
             Ev::SeqEnd | Ev::MapEnd => "nothing".into(),
         })
     }
@@ -375,9 +405,9 @@ impl<'a> Reader<'a> {
         field: &dyn Fn() -> String,
     ) -> Result<Option<Item<'a>>, FormatError> {
         let it = self.next()?;
-        let (text, kind) = match &it.ev {
+        let text = match &it.ev {
             Ev::MapEnd => return Ok(None),
-            Ev::Scalar { text, kind } => (text.clone(), *kind),
+            Ev::Scalar { text, .. } => text.clone(),
             _ => {
                 let line = it.line;
                 let found = self.describe(it)?;
@@ -389,13 +419,7 @@ impl<'a> Reader<'a> {
                 });
             }
         };
-        let id = match kind {
-            Kind::Null => KeyId::Null,
-            Kind::Bool(b) => KeyId::Bool(b),
-            Kind::Int => parse_int(&text).map_or(KeyId::Text(text.clone()), KeyId::Int),
-            Kind::Float(x) => KeyId::Float(x.to_bits()),
-            Kind::Str => KeyId::Text(text.clone()),
-        };
+        let id = key_id(&it).unwrap_or(KeyId::Null);
         if let Some(first) = keys.insert(id, it.line) {
             return Err(FormatError::DuplicateKey {
                 key: text.into_owned(),
@@ -486,6 +510,18 @@ impl<'a> Reader<'a> {
             None => Ok(()),
         }
     }
+}
+
+/// A scalar key by its value (None for a collection).
+fn key_id<'a>(it: &Item<'a>) -> Option<KeyId<'a>> {
+    let Ev::Scalar { text, kind } = &it.ev else { return None };
+    Some(match kind {
+        Kind::Null => KeyId::Null,
+        Kind::Bool(b) => KeyId::Bool(*b),
+        Kind::Int => parse_int(text).map_or(KeyId::Text(text.clone()), KeyId::Int),
+        Kind::Float(x) => KeyId::Float(x.to_bits()),
+        Kind::Str => KeyId::Text(text.clone()),
+    })
 }
 
 /// Keys seen in one mapping (first line of each), for duplicates.
@@ -586,7 +622,12 @@ fn number_kind(t: &str) -> Kind {
         b'+' => (false, &t[1..]),
         _ => (false, t),
     };
-    if is_digits(u) || radix_digits(u).is_some() {
+    if is_digits(u) {
+        // `017` is 15 to PyYAML (YAML 1.1 octal) and 17 under YAML 1.2: not
+        // guessed, it stays a string (as serde_yaml read it before).
+        return if u.len() > 1 && u.starts_with('0') { Kind::Str } else { Kind::Int };
+    }
+    if radix_digits(u).is_some() {
         return Kind::Int;
     }
     match u {

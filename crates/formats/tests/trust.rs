@@ -95,9 +95,26 @@ fn yaml_duplicate_keys_are_refused_naming_key_and_lines() {
     let e = SystemConfigFile::parse(&two).unwrap_err();
     assert_eq!(e.to_string(), "line 17: duplicate key `0` in `geos` (first at line 2)");
     assert!(matches!(e, FormatError::DuplicateKey { .. }));
-    // `00` is the same integer key
+    // `00` is not guessed to be 0 (YAML 1.1 reads leading zeros as octal, 1.2 as decimal)
     let e = SystemConfigFile::parse(&config_with(&format!("geos:\n  0:\n{GEO}  00:\n{GEO}"))).unwrap_err();
-    assert!(matches!(&e, FormatError::DuplicateKey { key, .. } if key == "00"), "{e}");
+    assert_eq!(
+        e.to_string(),
+        "line 17: field `geos.00`: expected a base-station id (integer 0..=15), found string \"00\""
+    );
+    let e = SystemConfigFile::parse(&config_with(&format!("geos:\n  017:\n{GEO}"))).unwrap_err();
+    assert!(e.to_string().contains("string \"017\""), "{e}");
+    // inside values that are otherwise not read, at any depth
+    let e =
+        SystemConfigFile::parse(&format!("extra:\n- a: 1\n  b: [{{c: 1, c: 2}}]\n{}", text(CONFIG_HEAD))).unwrap_err();
+    assert_eq!(e.to_string(), "line 3: duplicate key `c` in `(a value not otherwise read)` (first at line 3)");
+    let e = parse_session_yaml("data:\n  comment:\n    x: 1\n    x: 2\nfile_type_version: 1\n").unwrap_err();
+    assert!(
+        matches!(&e, FormatError::DuplicateKey { key, line: Some(4), first_line: Some(3), .. } if key == "x"),
+        "{e}"
+    );
+    // 1.0 and 1.00 are the same float key
+    let e = SystemConfigFile::parse("a:\n  1.0: x\n  1.00: y\n").unwrap_err();
+    assert!(matches!(&e, FormatError::DuplicateKey { key, .. } if key == "1.00"), "{e}");
     // top level, and inside a station's entry
     let e =
         SystemConfigFile::parse(&format!("{}type: lighthouse_system_configuration\n", text(CONFIG_HEAD))).unwrap_err();
