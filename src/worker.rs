@@ -90,18 +90,27 @@ fn working_on(job: JobId, who: HandlerId) {
 fn install_panic_hook(scope: &WorkerScope<SolverWorker>) {
     LAST_WORDS.with(|w| *w.borrow_mut() = Some((scope.clone(), None)));
     std::panic::set_hook(Box::new(|info| {
-        let message = info.to_string();
-        web_sys::console::error_1(&format!("lhgeo solver worker: {message}").into());
-        // try_borrow: a panic inside `working_on` must not panic again here.
-        LAST_WORDS.with(|w| {
-            if let Ok(words) = w.try_borrow() {
-                if let Some((scope, current)) = words.as_ref() {
-                    // The requester of the current job, else the page's only bridge.
-                    let job = current.map(|(job, _)| job);
-                    if let Some((_, who)) = current {
-                        scope.respond(*who, SolverEvent::Crashed { job, message });
+        // Only the first panic is news: the instance lives on after the trap
+        // with its state half-changed, so anything it did later would fail
+        // again (gloo-worker's own RefCells are still borrowed).
+        static FIRST: std::sync::Once = std::sync::Once::new();
+        FIRST.call_once(|| {
+            let message = info.to_string();
+            web_sys::console::error_1(&format!("lhgeo solver worker: {message}").into());
+            // try_borrow: a panic inside `working_on` must not panic again here.
+            LAST_WORDS.with(|w| {
+                if let Ok(words) = w.try_borrow() {
+                    if let Some((scope, current)) = words.as_ref() {
+                        if let Some((job, who)) = *current {
+                            scope.respond(who, SolverEvent::Crashed { job: Some(job), message });
+                        }
                     }
                 }
+            });
+            // Messages already posted still reach the page; nothing queued
+            // here runs any more.
+            if let Ok(g) = js_sys::global().dyn_into::<web_sys::DedicatedWorkerGlobalScope>() {
+                g.close();
             }
         });
     }));

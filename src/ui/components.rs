@@ -263,7 +263,7 @@ pub fn result_table(p: &ResultProps) -> Html {
             data-usable={r.usable().map_or("none".to_owned(), |u| u.to_string())}>
             <h2>{format!("{} — {status}", r.file_name)}</h2>
             { verdict_view(r) }
-            <p>{format!("{} samples used, {} rejected; {:.0} ms in the {}.", r.samples_used,
+            <p class="counts">{format!("{} samples used, {} rejected; {:.0} ms in the {}.", r.samples_used,
                 r.samples_rejected, w.elapsed_ms, if w.in_worker { "solver worker" } else { "page" })}
                {" Crossing-beam error: "}{mm_pair(r.crossing_beam_m)}
                {if r.verification_m.is_some() { format!("; verification samples: {}", mm_pair(r.verification_m)) } else { String::new() }}

@@ -28,13 +28,15 @@ test('the demo solves in the worker with progress, and the page stays responsive
   const rows = await page.$$eval('#result tbody tr', (trs) => trs.length);
   assert.ok(rows >= 2, `a row per base station (${rows})`);
   assert.equal(rows, Number(await result.getAttribute('data-base-stations')));
+  assert.equal(await result.getAttribute('data-usable'), 'true', await page.textContent('#verdict'));
+  assert.match(await page.textContent('#verdict'), /^Fit to fly on \(position σ ≤ 10 mm per station/);
   const maxGap = await page.evaluate(() => window.__maxGap);
   // Control: the same solve on the main thread blocks it for its whole duration.
   const controlMs = await page.evaluate(async () => {
     const bytes = new Uint8Array(await (await fetch('demo/session.yaml')).arrayBuffer());
     return window.wasmBindings.solve_on_main_thread(bytes);
   });
-  const workerMs = Number((await page.$eval('#result p', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]);
+  const workerMs = Number((await page.$eval('#result p.counts', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]);
   console.log(`demo: ${workerMs} ms in the worker, ${controlMs.toFixed(0)} ms on the main thread (control), largest main-thread gap ${maxGap.toFixed(0)} ms, ${updates} progress events`);
   // wasm side of the wasm/native ratio (native: cargo bench -p lhgeo-app --bench job)
   const runs = await page.evaluate(async () => {
@@ -94,6 +96,7 @@ test('a solver worker that dies is replaced: the page says so, keeps its result 
   assert.ok(workers.length >= 2, `a second worker was started: ${workers.length}`);
   // The panic's own report (the worker logs it) is expected; nothing else.
   assert.deepEqual(problems.filter((p) => !/lhgeo-e2e-panic|unreachable|RuntimeError/.test(p)), []);
+  assert.equal(problems.filter((p) => /panicked/.test(p)).length, 1, `one panic, reported once: ${problems.join('\n')}`);
   await context.close();
 });
 
@@ -106,7 +109,10 @@ test('a one-station session shows the more plausible geometry and offers the oth
   assert.equal(await result.getAttribute('data-base-stations'), '1');
   assert.match(await page.$eval('#result h2', (h) => h.textContent), /one base station: no refinement/);
   // the geometry rests on the origin, x-axis and xy-plane samples
-  assert.match(await page.$eval('#result p', (p) => p.textContent), /^3 samples used/);
+  assert.match(await page.$eval('#result p.counts', (p) => p.textContent), /^3 samples used/);
+  // a guess is not fit to fly on, and the page says why
+  assert.equal(await result.getAttribute('data-usable'), 'false');
+  assert.match(await page.textContent('#verdict'), /Not fit to fly on yet[\s\S]*one station cannot resolve the mirror ambiguity/);
   const notes = await page.$eval('#result td.notes', (td) => td.textContent);
   assert.match(notes, /two candidate geometries/, `the note explains the choice: ${notes}`);
   assert.match(notes, /the other one is [\d.]+ mm away/, notes);

@@ -23,9 +23,14 @@ const AXE = await readFile(createRequire(import.meta.url).resolve('axe-core/axe.
  * violation the page sees, and page/console errors of the page and its
  * workers.
  */
-async function openShipped() {
+async function openShipped(t) {
   const server = await serve(DIST_DIR, { prefix: PREFIX });
   const context = await getBrowser().newContext({ viewport: { width: 1100, height: 900 } });
+  // A failed assertion must not leave the server holding the process open.
+  t.after(async () => {
+    await context.close().catch(() => {});
+    await server.close().catch(() => {});
+  });
   await context.addInitScript({ path: FAKE_USB });
   await context.addInitScript(() => {
     window.__csp = [];
@@ -66,8 +71,8 @@ async function connectSimulated(page) {
   assert.match(await page.textContent('#link-status'), /Connected via Simulated Crazyflie/);
 }
 
-test('after one visit the page, the worker and the demo load with the network off', { timeout: 180_000 }, async () => {
-  const { server, context, page, requests, problems } = await openShipped();
+test('after one visit the page, the worker and the demo load with the network off', { timeout: 180_000 }, async (t) => {
+  const { server, context, page, requests, problems } = await openShipped(t);
   const coldFcp = await firstContentfulPaint(page);
   const sw = await page.evaluate(async () => {
     const reg = await navigator.serviceWorker.ready;
@@ -108,12 +113,12 @@ test('after one visit the page, the worker and the demo load with the network of
   await context.close();
 });
 
-test('nothing leaves the browser: every request stays on the origin, and the CSP reports no violation', { timeout: 180_000 }, async () => {
-  const { server, context, page, requests, problems, workers } = await openShipped();
+test('nothing leaves the browser: every request stays on the origin, and the CSP reports no violation', { timeout: 180_000 }, async (t) => {
+  const { server, context, page, requests, problems, workers } = await openShipped(t);
   const policy = await page.$eval('meta[http-equiv="Content-Security-Policy"]', (m) => m.content);
   const directives = Object.fromEntries(policy.split(';').map((d) => d.trim().split(/\s+/)).map(([k, ...v]) => [k, v]));
   assert.deepEqual(directives['default-src'], ["'none'"], policy);
-  assert.ok(!/unsafe-inline|unsafe-eval'|\*|https?:/.test(policy), `no inline code, eval, wildcard or remote origin: ${policy}`);
+  assert.ok(!/'unsafe-inline'|'unsafe-eval'|\*|https?:/.test(policy), `no inline code, eval, wildcard or remote origin: ${policy}`);
   assert.deepEqual(directives['worker-src'], ["'self'", 'blob:'], policy);
   assert.ok(directives['script-src'].includes("'wasm-unsafe-eval'"), policy);
   await solveDemo(page);
@@ -162,7 +167,15 @@ async function axe(page, label) {
 
 // Every visible control is reached with Tab and shows where the focus is.
 async function keyboardReach(page) {
-  await page.evaluate(() => { document.activeElement?.blur(); window.scrollTo(0, 0); });
+  // Start the Tab order at the top of the document (after a click, blur()
+  // leaves the starting point at the clicked control).
+  await page.evaluate(() => {
+    document.activeElement?.blur();
+    window.scrollTo(0, 0);
+    document.body.setAttribute('tabindex', '-1');
+    document.body.focus();
+    document.body.removeAttribute('tabindex');
+  });
   const controls = await page.$$eval('button, input, select, textarea, a[href], [tabindex]', (els) => els
     .filter((e) => !e.disabled && e.tabIndex >= 0 && (e.getClientRects().length > 0 || e.closest('label')?.getClientRects().length > 0))
     .map((e) => { e.dataset.kbd = e.dataset.kbd ?? String(Math.random()).slice(2); return e.dataset.kbd; }));
@@ -185,8 +198,8 @@ async function keyboardReach(page) {
   return { count: controls.length, missed, unseen: [...new Set(unseen)] };
 }
 
-test('accessibility: no serious or critical axe findings, every control reachable by keyboard with visible focus', { timeout: 180_000 }, async () => {
-  const { server, context, page, problems } = await openShipped();
+test('accessibility: no serious or critical axe findings, every control reachable by keyboard with visible focus', { timeout: 180_000 }, async (t) => {
+  const { server, context, page, problems } = await openShipped(t);
   const findings = [];
   findings.push(...(await axe(page, 'opening')).map((f) => `opening: ${f}`));
   await solveDemo(page);
