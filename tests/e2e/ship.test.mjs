@@ -175,6 +175,8 @@ async function keyboardReach(page) {
     document.body.setAttribute('tabindex', '-1');
     document.body.focus();
     document.body.removeAttribute('tabindex');
+    // Marks of an earlier call name controls that may be disabled by now.
+    for (const e of document.querySelectorAll('[data-kbd]')) delete e.dataset.kbd;
   });
   const controls = await page.$$eval('button, input, select, textarea, a[href], [tabindex]', (els) => els
     .filter((e) => !e.disabled && e.tabIndex >= 0 && (e.getClientRects().length > 0 || e.closest('label')?.getClientRects().length > 0))
@@ -190,7 +192,9 @@ async function keyboardReach(page) {
       return { id: e.dataset.kbd, name: e.id || e.textContent.trim().slice(0, 30) || e.outerHTML.slice(0, 60), visible: ring(s) || ring(l) };
     });
     if (!f) continue;
-    reached.add(f.id);
+    // Focusable elements outside the list (a <summary>, say) still need a
+    // visible focus, but do not count towards reaching the listed controls.
+    if (f.id !== undefined) reached.add(f.id);
     if (!f.visible) unseen.push(f.name);
   }
   const missed = await page.$$eval('[data-kbd]', (els, got) => els.filter((e) => !got.includes(e.dataset.kbd))
