@@ -17,6 +17,7 @@
 //! * [`state`] — `AppState` + `Action` + the one pure `reduce`. Portable: host-tested.
 //! * [`radio::event`] — the radio service's commands, events and errors. Portable.
 //! * `ui`, `worker`, `usb`, `radio::service` — wasm32 only.
+//! * [`view3d`] — the 3D view's camera, picking, clamp and picture as data. Portable: host-tested.
 //! * `testing` — test-only controls, with the `e2e` feature only.
 
 pub mod job;
@@ -25,6 +26,7 @@ pub mod radio;
 pub mod state;
 pub mod storage;
 pub mod usb_error;
+pub mod view3d;
 
 #[cfg(all(target_arch = "wasm32", feature = "e2e"))]
 pub mod testing;
