@@ -4,11 +4,12 @@
 
 use std::rc::Rc;
 
-use lhgeo_geometry::describe::station_number;
+use lhgeo_geometry::describe::{station_label, station_number};
 use lhgeo_geometry::SampleRole;
 use yew::prelude::*;
 
 use crate::state::Shown;
+use crate::view3d::{grid_lines, in_range, ROOM_BOUND_M};
 
 const W: f64 = 640.0;
 const H: f64 = 420.0;
@@ -33,11 +34,17 @@ fn role_class(role: SampleRole) -> &'static str {
 #[function_component(TopView)]
 pub fn top_view(p: &TopViewProps) -> Html {
     let r = &p.result.result;
-    let used: Vec<(SampleRole, [f64; 3])> = r.samples.iter().filter_map(|s| Some((s.role, s.position_m?))).collect();
+    // Only what `in_range` accepts sets the bounds: one absurd position
+    // (1e300 m, NaN) would otherwise ask for a grid line per metre of it.
+    let used: Vec<(SampleRole, [f64; 3])> =
+        r.samples.iter().filter_map(|s| Some((s.role, s.position_m.filter(|q| in_range(*q).is_some())?))).collect();
     let bs: Vec<_> = r.base_stations.iter().filter_map(|b| b.position_m.map(|q| (b, q))).collect();
     if bs.is_empty() {
         return html! {};
     }
+    let out_of_range: Vec<String> =
+        bs.iter().filter(|(_, q)| in_range(*q).is_none()).map(|(b, _)| station_label(b.id)).collect();
+    let bs: Vec<_> = bs.into_iter().filter(|(_, q)| in_range(*q).is_some()).collect();
     // Bounds over everything drawn, with the origin always in view.
     let xs = bs.iter().map(|(_, q)| q[0]).chain(used.iter().map(|s| s.1[0])).chain([0.0]);
     let ys = bs.iter().map(|(_, q)| q[1]).chain(used.iter().map(|s| s.1[1])).chain([0.0]);
@@ -47,14 +54,17 @@ pub fn top_view(p: &TopViewProps) -> Html {
     // World +X points right, +Y up (a map seen from above).
     let sx = |x: f64| PAD + (x - x0) * scale + ((W - 2.0 * PAD) - (x1 - x0) * scale) / 2.0;
     let sy = |y: f64| H - PAD - (y - y0) * scale - ((H - 2.0 * PAD) - (y1 - y0) * scale) / 2.0;
+    let (step, gxs) = grid_lines(x0, x1);
+    let (step_y, gys) = grid_lines(y0, y1);
+    let step = step.max(step_y);
     let grid: Html = {
         let mut lines = vec![];
-        for gx in (x0.floor() as i64)..=(x1.ceil() as i64) {
-            let x = sx(gx as f64);
+        for gx in gxs.iter().filter(|g| (*g / step).round() * step == **g) {
+            let x = sx(*gx);
             lines.push(html! { <line class="grid" x1={x.to_string()} x2={x.to_string()} y1="0" y2={H.to_string()} /> });
         }
-        for gy in (y0.floor() as i64)..=(y1.ceil() as i64) {
-            let y = sy(gy as f64);
+        for gy in gys.iter().filter(|g| (*g / step).round() * step == **g) {
+            let y = sy(*gy);
             lines.push(html! { <line class="grid" y1={y.to_string()} y2={y.to_string()} x1="0" x2={W.to_string()} /> });
         }
         lines.into_iter().collect()
@@ -99,7 +109,11 @@ pub fn top_view(p: &TopViewProps) -> Html {
                 {samples}
                 {stations}
             </svg>
-            <figcaption>{"Seen from above; grid 1 m. Red: +X (1 m), green: +Y. Dots: samples (origin black, x-axis red, floor green). Numbers: base stations, the line shows where each faces; orange = weakly observed."}</figcaption>
+            <figcaption>{format!("Seen from above; grid {step} m.")}{" Red: +X (1 m), green: +Y. Dots: samples (origin black, x-axis red, floor green). Numbers: base stations, the line shows where each faces; orange = weakly observed."}
+                if !out_of_range.is_empty() {
+                    <span class="out-of-range">{format!(" Out of range (non-finite or farther than {ROOM_BOUND_M:.0} m, not drawn): {}.", out_of_range.join(", "))}</span>
+                }
+            </figcaption>
         </figure>
     }
 }
