@@ -424,9 +424,9 @@ pub struct ViewState {
     pub colour_by_error: bool,
     /// Viewport, CSS px.
     pub size: (f64, f64),
-    /// The user moved the camera since the last preset (a new result then
-    /// keeps the camera where the user put it).
-    pub moved: bool,
+    /// The preset the camera is at; `None` once the user moved it. A new
+    /// result or viewport re-frames a preset and keeps a moved camera.
+    pub preset: Option<Preset>,
 }
 
 /// What can happen to the view.
@@ -472,7 +472,7 @@ impl ViewState {
             selected: None,
             colour_by_error: false,
             size: (w, h),
-            moved: false,
+            preset: Some(Preset::Home),
         }
     }
 
@@ -480,8 +480,8 @@ impl ViewState {
         let (w, h) = self.size;
         match a {
             ViewAction::Scene => {
-                if !self.moved {
-                    self.camera = Camera::preset(Preset::Home, scene, w, h);
+                if let Some(p) = self.preset {
+                    self.camera = Camera::preset(p, scene, w, h);
                 }
                 self.selected = self.selected.filter(|s| match *s {
                     Selection::Station(id) => scene.station(id).is_some(),
@@ -490,19 +490,19 @@ impl ViewState {
             }
             ViewAction::Orbit { dx, dy } => {
                 self.camera.orbit(-dx * ORBIT_RAD_PER_PX, dy * ORBIT_RAD_PER_PX);
-                self.moved = true;
+                self.preset = None;
             }
             ViewAction::Pan { dx, dy } => {
                 self.camera.pan(dx, dy, h);
-                self.moved = true;
+                self.preset = None;
             }
             ViewAction::Zoom(f) => {
                 self.camera.zoom(f);
-                self.moved = true;
+                self.preset = None;
             }
             ViewAction::Preset(p) => {
                 self.camera = Camera::preset(p, scene, w, h);
-                self.moved = false;
+                self.preset = Some(p);
             }
             ViewAction::Click { x, y } => self.selected = pick(scene, &Projector::new(&self.camera, w, h), x, y),
             ViewAction::NextStation | ViewAction::PreviousStation => {
@@ -529,7 +529,12 @@ impl ViewState {
                 }
             }
             ViewAction::Clear => self.selected = None,
-            ViewAction::Resize { w, h } => self.size = (w, h),
+            ViewAction::Resize { w, h } => {
+                self.size = (w, h);
+                if let Some(p) = self.preset {
+                    self.camera = Camera::preset(p, scene, w, h);
+                }
+            }
             ViewAction::ColourByError(on) => self.colour_by_error = on,
         }
         self

@@ -240,6 +240,7 @@ pub fn result_table(p: &ResultProps) -> Html {
                 }
                 </p>
             }
+            <super::view3d::View3d result={shown.clone()} />
             <div class="result-grid">
             <table>
                 <thead><tr>

@@ -7,6 +7,7 @@ mod components;
 pub mod connection;
 mod hooks;
 mod plot;
+mod view3d;
 
 use std::rc::Rc;
 

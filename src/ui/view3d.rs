@@ -1,0 +1,403 @@
+//! The 3D view of the solved geometry on a 2D canvas. All the geometry —
+//! camera, projection, picking, what to draw — is in `crate::view3d`; this
+//! component holds the view's own state (camera, selection), turns pointer,
+//! wheel and key events into its actions, and paints the resulting
+//! `Frame` in a `requestAnimationFrame` callback when something changed.
+
+use std::cell::RefCell;
+use std::collections::{BTreeMap, VecDeque};
+use std::f64::consts::TAU;
+use std::rc::Rc;
+
+use lhgeo_geometry::describe::station_number;
+use wasm_bindgen::closure::Closure;
+use wasm_bindgen::{JsCast, JsValue};
+use web_sys::{CanvasRenderingContext2d, HtmlCanvasElement};
+use yew::prelude::*;
+
+use crate::state::Shown;
+use crate::view3d::{
+    caption, frame, frame_stats, station_screen, station_text, Frame, Ink, Preset, Scene, ViewAction, ViewState,
+    ORBIT_RAD_PER_PX,
+};
+
+/// Frame times kept for `data-frame-ms`.
+const FRAME_WINDOW: usize = 120;
+/// A press of an arrow key turns the view by 5°.
+const KEY_ORBIT_PX: f64 = 5.0 * std::f64::consts::PI / 180.0 / ORBIT_RAD_PER_PX;
+const KEY_PAN_PX: f64 = 30.0;
+const KEY_ZOOM: f64 = 1.2;
+/// A pointer that moved less than this between down and up clicked.
+const CLICK_SLOP_PX: f64 = 4.0;
+
+#[derive(Properties, PartialEq)]
+pub struct View3dProps {
+    pub result: Rc<Shown>,
+}
+
+enum Msg {
+    Scene(Rc<Scene>),
+    View(ViewAction),
+}
+
+/// The view's state beside the scene it shows (its reducer needs both).
+struct Store {
+    scene: Rc<Scene>,
+    view: ViewState,
+}
+
+impl Reducible for Store {
+    type Action = Msg;
+    fn reduce(self: Rc<Self>, m: Msg) -> Rc<Self> {
+        let (scene, a) = match m {
+            Msg::Scene(s) => (s, ViewAction::Scene),
+            Msg::View(a) => (self.scene.clone(), a),
+        };
+        let view = self.view.clone().reduce(a, &scene);
+        Rc::new(Store { scene, view })
+    }
+}
+
+/// Pointers down on the canvas: one drags, two pinch.
+#[derive(Default)]
+struct Pointers {
+    /// id → last position, CSS px.
+    down: Vec<(i32, f64, f64)>,
+    travelled: f64,
+    pan: bool,
+    pinch: Option<f64>,
+}
+
+/// The pending animation frame and what the painter keeps between frames.
+#[derive(Default)]
+struct Painter {
+    pending: Option<(i32, Closure<dyn FnMut()>)>,
+    times: VecDeque<f64>,
+    frames: u64,
+}
+
+#[function_component(View3d)]
+pub fn view3d(p: &View3dProps) -> Html {
+    // Rebuilt only for a new result (compared by address: a deep compare of
+    // thousands of samples per render is what the memo is there to avoid).
+    let scene = {
+        let r = p.result.clone();
+        use_memo(Rc::as_ptr(&p.result) as usize, move |_| Scene::from_result(&r.result))
+    };
+    let store = {
+        let scene = scene.clone();
+        use_reducer(move || Store { view: ViewState::new(&scene, 800.0, 500.0), scene })
+    };
+    {
+        let (store, scene) = (store.dispatcher(), scene.clone());
+        use_effect_with(Rc::as_ptr(&scene) as usize, move |_| store.dispatch(Msg::Scene(scene)));
+    }
+    let canvas = use_node_ref();
+    let painter = use_mut_ref(Painter::default);
+    {
+        let (canvas, painter, dispatch) = (canvas.clone(), painter.clone(), store.dispatcher());
+        let (scene, view) = (store.scene.clone(), store.view.clone());
+        use_effect_with((Rc::as_ptr(&store.scene) as usize, store.view.clone()), move |_| {
+            schedule(canvas, painter.clone(), scene, view, dispatch);
+        });
+    }
+    {
+        // The viewport follows the window; a preset view re-frames to it.
+        let (canvas, dispatch) = (canvas.clone(), store.dispatcher());
+        use_effect_with((), move |_| {
+            let on_resize = Closure::<dyn FnMut()>::new(move || {
+                if let Some(c) = canvas.cast::<HtmlCanvasElement>() {
+                    let (w, h) = (f64::from(c.client_width()), f64::from(c.client_height()));
+                    dispatch.dispatch(Msg::View(ViewAction::Resize { w, h }));
+                }
+            });
+            let window = web_sys::window();
+            if let Some(w) = &window {
+                let _ = w.add_event_listener_with_callback("resize", on_resize.as_ref().unchecked_ref());
+            }
+            move || {
+                if let Some(w) = &window {
+                    let _ = w.remove_event_listener_with_callback("resize", on_resize.as_ref().unchecked_ref());
+                }
+                drop(on_resize);
+            }
+        });
+    }
+    {
+        // Cancel a pending frame when the view goes away.
+        let painter = painter.clone();
+        use_effect_with((), move |_| {
+            move || {
+                if let Some((id, _)) = painter.borrow_mut().pending.take() {
+                    if let Some(w) = web_sys::window() {
+                        let _ = w.cancel_animation_frame(id);
+                    }
+                }
+            }
+        });
+    }
+
+    let act = {
+        let d = store.dispatcher();
+        Callback::from(move |a: ViewAction| d.dispatch(Msg::View(a)))
+    };
+    let pointers = use_mut_ref(Pointers::default);
+    let onpointerdown = {
+        let pointers = pointers.clone();
+        Callback::from(move |e: PointerEvent| {
+            let mut p = pointers.borrow_mut();
+            if p.down.is_empty() {
+                p.travelled = 0.0;
+                p.pan = e.button() == 2 || e.shift_key();
+            }
+            p.down.retain(|q| q.0 != e.pointer_id());
+            p.down.push((e.pointer_id(), e.offset_x(), e.offset_y()));
+            p.pinch = None;
+            if let Some(t) = e.target_dyn_into::<web_sys::Element>() {
+                let _ = t.set_pointer_capture(e.pointer_id());
+            }
+        })
+    };
+    let onpointermove = {
+        let (pointers, act) = (pointers.clone(), act.clone());
+        Callback::from(move |e: PointerEvent| {
+            let mut p = pointers.borrow_mut();
+            let (x, y) = (e.offset_x(), e.offset_y());
+            let Some(i) = p.down.iter().position(|q| q.0 == e.pointer_id()) else { return };
+            let (dx, dy) = (x - p.down[i].1, y - p.down[i].2);
+            p.down[i] = (e.pointer_id(), x, y);
+            p.travelled += dx.hypot(dy);
+            match p.down.len() {
+                1 if dx != 0.0 || dy != 0.0 => {
+                    act.emit(if p.pan { ViewAction::Pan { dx, dy } } else { ViewAction::Orbit { dx, dy } })
+                }
+                2 => {
+                    let d = (p.down[0].1 - p.down[1].1).hypot(p.down[0].2 - p.down[1].2);
+                    if let Some(before) = p.pinch.filter(|b| *b > 1.0 && d > 1.0) {
+                        act.emit(ViewAction::Zoom(before / d));
+                    }
+                    p.pinch = Some(d);
+                }
+                _ => {}
+            }
+        })
+    };
+    let pointer_end = |click: bool| {
+        let (pointers, act) = (pointers.clone(), act.clone());
+        Callback::from(move |e: PointerEvent| {
+            let mut p = pointers.borrow_mut();
+            let single = p.down.len() == 1;
+            p.down.retain(|q| q.0 != e.pointer_id());
+            p.pinch = None;
+            if click && single && p.travelled < CLICK_SLOP_PX && e.button() == 0 {
+                act.emit(ViewAction::Click { x: e.offset_x(), y: e.offset_y() });
+            }
+        })
+    };
+    let onpointerup = pointer_end(true);
+    let onpointercancel = pointer_end(false);
+    let onwheel = {
+        let act = act.clone();
+        Callback::from(move |e: WheelEvent| {
+            e.prevent_default();
+            // a mouse notch is about 100 px: 16 % closer or farther
+            let lines = if e.delta_mode() == 1 { 40.0 } else { 1.0 };
+            act.emit(ViewAction::Zoom(1.0015f64.powf((e.delta_y() * lines).clamp(-500.0, 500.0))));
+        })
+    };
+    let oncontextmenu = Callback::from(|e: MouseEvent| e.prevent_default());
+    let onkeydown = {
+        let act = act.clone();
+        Callback::from(move |e: KeyboardEvent| {
+            let shift = e.shift_key();
+            let a = match (e.key().as_str(), shift) {
+                ("ArrowLeft", false) => ViewAction::Orbit { dx: -KEY_ORBIT_PX, dy: 0.0 },
+                ("ArrowRight", false) => ViewAction::Orbit { dx: KEY_ORBIT_PX, dy: 0.0 },
+                ("ArrowUp", false) => ViewAction::Orbit { dx: 0.0, dy: -KEY_ORBIT_PX },
+                ("ArrowDown", false) => ViewAction::Orbit { dx: 0.0, dy: KEY_ORBIT_PX },
+                ("ArrowLeft", true) => ViewAction::Pan { dx: -KEY_PAN_PX, dy: 0.0 },
+                ("ArrowRight", true) => ViewAction::Pan { dx: KEY_PAN_PX, dy: 0.0 },
+                ("ArrowUp", true) => ViewAction::Pan { dx: 0.0, dy: -KEY_PAN_PX },
+                ("ArrowDown", true) => ViewAction::Pan { dx: 0.0, dy: KEY_PAN_PX },
+                ("+" | "=", _) => ViewAction::Zoom(1.0 / KEY_ZOOM),
+                ("-" | "_", _) => ViewAction::Zoom(KEY_ZOOM),
+                ("n" | "N", _) => ViewAction::NextStation,
+                ("p" | "P", _) => ViewAction::PreviousStation,
+                ("Enter", _) => ViewAction::Activate,
+                ("Escape", _) => ViewAction::Clear,
+                ("Home", _) => ViewAction::Preset(Preset::Home),
+                _ => return,
+            };
+            e.prevent_default();
+            act.emit(a);
+        })
+    };
+    let preset = |p: Preset| act.reform(move |_: MouseEvent| ViewAction::Preset(p));
+    let on_colour = act.reform(|e: Event| {
+        let input: web_sys::HtmlInputElement = e.target_unchecked_into();
+        ViewAction::ColourByError(input.checked())
+    });
+
+    let (scene, view) = (&store.scene, &store.view);
+    let screen = station_screen(scene, view);
+    let list = scene.stations.iter().zip(&screen).map(|(m, (_, at))| {
+        let (x, y) = at.map_or((String::new(), String::new()), |[x, y]| (format!("{x:.1}"), format!("{y:.1}")));
+        html! { <li data-station={station_number(m.id).to_string()} data-x={x} data-y={y}>{station_text(m)}</li> }
+    });
+    let pressed = |p: Preset| if view.preset == Some(p) { "true" } else { "false" };
+    html! {
+        <figure class="view3d">
+            <div class="view3d-tools" role="toolbar" aria-label="3D view">
+                <button type="button" onclick={preset(Preset::Home)} aria-pressed={pressed(Preset::Home)}>{"Home"}</button>
+                <button type="button" onclick={preset(Preset::Top)} aria-pressed={pressed(Preset::Top)}>{"Top"}</button>
+                <button type="button" onclick={preset(Preset::Front)} aria-pressed={pressed(Preset::Front)}>{"Front"}</button>
+                <button type="button" onclick={preset(Preset::Side)} aria-pressed={pressed(Preset::Side)}>{"Side"}</button>
+                <label><input type="checkbox" checked={view.colour_by_error} onchange={on_colour} />{"Colour by error"}</label>
+            </div>
+            <canvas id="view3d" ref={canvas} class="view3d-canvas" role="img" tabindex="0"
+                aria-label={scene.summary()} aria-describedby="view3d-caption"
+                data-selected={view.selected_station_number()}
+                {onpointerdown} {onpointermove} {onpointerup} {onpointercancel} {onwheel} {oncontextmenu} {onkeydown} />
+            <ul id="view3d-stations" class="visually-hidden">{ for list }</ul>
+            <figcaption>
+                <p id="view3d-caption" class="view3d-caption" aria-live="polite">{caption(scene, view)}</p>
+                <p class="hint">{"Drag to turn, shift-drag or right-drag to pan, wheel or pinch to zoom; click a base \
+                    station for its links, a sample for its rays. Keys on the focused view: arrows turn, shift+arrows \
+                    pan, + and − zoom, N and P step through the stations, Escape clears. Green: well observed, \
+                    orange: weak, grey: not solved. Dots: origin black, x-axis red, floor green, space grey, \
+                    verification purple; by error: red above 10 mm."}</p>
+            </figcaption>
+        </figure>
+    }
+}
+
+/// Paints on the next animation frame (one paint per frame however many
+/// changes arrive in it).
+fn schedule(
+    canvas: NodeRef,
+    painter: Rc<RefCell<Painter>>,
+    scene: Rc<Scene>,
+    view: ViewState,
+    dispatch: UseReducerDispatcher<Store>,
+) {
+    let Some(window) = web_sys::window() else { return };
+    let mut pt = painter.borrow_mut();
+    if let Some((id, _)) = pt.pending.take() {
+        let _ = window.cancel_animation_frame(id);
+    }
+    let weak = Rc::downgrade(&painter);
+    let cb = Closure::once(move || {
+        let Some(painter) = weak.upgrade() else { return };
+        let Some(c) = canvas.cast::<HtmlCanvasElement>() else { return };
+        let (w, h) = (f64::from(c.client_width()), f64::from(c.client_height()));
+        if w < 1.0 || h < 1.0 {
+            return;
+        }
+        if (w - view.size.0).abs() > 0.5 || (h - view.size.1).abs() > 0.5 {
+            // paint at the real size next frame, the camera re-framed to it
+            dispatch.dispatch(Msg::View(ViewAction::Resize { w, h }));
+            return;
+        }
+        let perf = web_sys::window().and_then(|w| w.performance());
+        let t0 = perf.as_ref().map_or(0.0, |p| p.now());
+        paint(&c, &frame(&scene, &view), w, h);
+        let ms = perf.as_ref().map_or(0.0, |p| p.now()) - t0;
+        let mut pt = painter.borrow_mut();
+        pt.pending = None;
+        pt.frames += 1;
+        pt.times.push_back(ms);
+        if pt.times.len() > FRAME_WINDOW {
+            pt.times.pop_front();
+        }
+        let all: Vec<f64> = pt.times.iter().copied().collect();
+        if let Some((median, p95)) = frame_stats(&all) {
+            let _ = c.set_attribute("data-frame-ms", &format!("{median:.2} {p95:.2}"));
+        }
+        let _ = c.set_attribute("data-frames", &pt.frames.to_string());
+    });
+    if let Ok(id) = window.request_animation_frame(cb.as_ref().unchecked_ref()) {
+        pt.pending = Some((id, cb));
+    }
+}
+
+/// Paints one frame: strokes batched by style, dots by colour, then the
+/// station markers and the axis labels.
+fn paint(c: &HtmlCanvasElement, f: &Frame, w: f64, h: f64) {
+    let dpr = web_sys::window().map_or(1.0, |w| w.device_pixel_ratio()).clamp(1.0, 3.0);
+    let (pw, ph) = ((w * dpr).round() as u32, (h * dpr).round() as u32);
+    if c.width() != pw || c.height() != ph {
+        c.set_width(pw);
+        c.set_height(ph);
+    }
+    let Ok(Some(ctx)) = c.get_context("2d") else { return };
+    let ctx: CanvasRenderingContext2d = ctx.unchecked_into();
+    let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
+    ctx.set_fill_style_str("#fbfcfd");
+    ctx.fill_rect(0.0, 0.0, w, h);
+    ctx.set_line_cap("round");
+    let solid = js_sys::Array::new();
+    let dash = js_sys::Array::of2(&JsValue::from(6.0), &JsValue::from(5.0));
+    let mut i = 0;
+    while i < f.strokes.len() {
+        let s = &f.strokes[i];
+        let mut j = i;
+        ctx.begin_path();
+        while j < f.strokes.len() {
+            let t = &f.strokes[j];
+            if t.ink != s.ink || t.width != s.width || t.dashed != s.dashed {
+                break;
+            }
+            ctx.move_to(t.a[0], t.a[1]);
+            ctx.line_to(t.b[0], t.b[1]);
+            j += 1;
+        }
+        ctx.set_stroke_style_str(s.ink.css());
+        ctx.set_line_width(s.width);
+        let _ = ctx.set_line_dash(if s.dashed { &dash } else { &solid });
+        ctx.stroke();
+        i = j;
+    }
+    let _ = ctx.set_line_dash(&solid);
+    // Highlighted dots over the others.
+    let mut groups: BTreeMap<(bool, Ink, u64), Vec<[f64; 2]>> = BTreeMap::new();
+    for d in &f.dots {
+        groups.entry((d.ink == Ink::Highlight, d.ink, d.radius.to_bits())).or_default().push(d.at);
+    }
+    for ((_, ink, r), pts) in groups {
+        let r = f64::from_bits(r);
+        ctx.begin_path();
+        for [x, y] in pts {
+            ctx.move_to(x + r, y);
+            let _ = ctx.arc(x, y, r, 0.0, TAU);
+        }
+        ctx.set_fill_style_str(ink.css());
+        ctx.fill();
+    }
+    ctx.set_text_align("center");
+    ctx.set_text_baseline("middle");
+    ctx.set_font("bold 12px system-ui, sans-serif");
+    for m in &f.markers {
+        let [x, y] = m.at;
+        if m.selected {
+            ctx.begin_path();
+            let _ = ctx.arc(x, y, 15.0, 0.0, TAU);
+            ctx.set_stroke_style_str(Ink::Highlight.css());
+            ctx.set_line_width(3.0);
+            ctx.stroke();
+        }
+        ctx.begin_path();
+        let _ = ctx.arc(x, y, 11.0, 0.0, TAU);
+        ctx.set_fill_style_str(m.ink.css());
+        ctx.fill();
+        ctx.set_stroke_style_str("#ffffff");
+        ctx.set_line_width(2.0);
+        ctx.stroke();
+        ctx.set_fill_style_str("#ffffff");
+        let _ = ctx.fill_text(&station_number(m.id).to_string(), x, y + 0.5);
+    }
+    ctx.set_font("bold 13px system-ui, sans-serif");
+    for l in &f.labels {
+        ctx.set_fill_style_str(l.ink.css());
+        let _ = ctx.fill_text(l.text, l.at[0], l.at[1]);
+    }
+}
