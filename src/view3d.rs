@@ -1188,6 +1188,17 @@ mod tests {
     }
 
     #[test]
+    fn a_new_viewport_reframes_a_preset_but_not_a_moved_camera() {
+        let s = four();
+        let v = ViewState::new(&s, 800.0, 500.0).reduce(ViewAction::Preset(Preset::Top), &s);
+        let narrow = v.clone().reduce(ViewAction::Resize { w: 300.0, h: 500.0 }, &s);
+        assert!(narrow.camera.distance > v.camera.distance, "a narrower view backs off to keep everything in it");
+        assert_eq!((narrow.camera.yaw, narrow.camera.pitch), (v.camera.yaw, v.camera.pitch), "still the top view");
+        let moved = v.reduce(ViewAction::Zoom(0.5), &s);
+        assert_eq!(moved.clone().reduce(ViewAction::Resize { w: 300.0, h: 500.0 }, &s).camera, moved.camera);
+    }
+
+    #[test]
     fn frame_stats_are_median_and_p95() {
         assert_eq!(frame_stats(&[]), None);
         let v: Vec<f64> = (1..=100).map(f64::from).collect();

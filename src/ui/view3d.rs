@@ -68,10 +68,17 @@ struct Pointers {
     pinch: Option<f64>,
 }
 
-/// The pending animation frame and what the painter keeps between frames.
+/// What the animation-frame callback paints and keeps between frames. The
+/// callback is one closure made on mount and dropped on unmount (after its
+/// pending frame is cancelled), so no closure is dropped while it runs.
 #[derive(Default)]
 struct Painter {
-    pending: Option<(i32, Closure<dyn FnMut()>)>,
+    canvas: NodeRef,
+    dispatch: Option<UseReducerDispatcher<Store>>,
+    /// The newest scene and view, painted by the next frame.
+    latest: Option<(Rc<Scene>, ViewState)>,
+    /// The requested frame, if any.
+    pending: Option<i32>,
     times: VecDeque<f64>,
     frames: u64,
 }
@@ -95,10 +102,24 @@ pub fn view3d(p: &View3dProps) -> Html {
     let canvas = use_node_ref();
     let painter = use_mut_ref(Painter::default);
     {
-        let (canvas, painter, dispatch) = (canvas.clone(), painter.clone(), store.dispatcher());
+        let mut pt = painter.borrow_mut();
+        pt.canvas = canvas.clone();
+        pt.dispatch = Some(store.dispatcher());
+    }
+    let on_frame = {
+        let weak = Rc::downgrade(&painter);
+        use_memo((), move |_| Closure::<dyn FnMut()>::new(move || on_animation_frame(&weak)))
+    };
+    {
+        let (painter, on_frame) = (painter.clone(), on_frame.clone());
         let (scene, view) = (store.scene.clone(), store.view.clone());
         use_effect_with((Rc::as_ptr(&store.scene) as usize, store.view.clone()), move |_| {
-            schedule(canvas, painter.clone(), scene, view, dispatch);
+            let mut pt = painter.borrow_mut();
+            pt.latest = Some((scene, view));
+            if pt.pending.is_none() {
+                pt.pending = web_sys::window()
+                    .and_then(|w| w.request_animation_frame(on_frame.as_ref().as_ref().unchecked_ref()).ok());
+            }
         });
     }
     {
@@ -124,15 +145,16 @@ pub fn view3d(p: &View3dProps) -> Html {
         });
     }
     {
-        // Cancel a pending frame when the view goes away.
-        let painter = painter.clone();
+        // Cancel a pending frame before its callback goes away.
+        let (painter, on_frame) = (painter.clone(), on_frame.clone());
         use_effect_with((), move |_| {
             move || {
-                if let Some((id, _)) = painter.borrow_mut().pending.take() {
+                if let Some(id) = painter.borrow_mut().pending.take() {
                     if let Some(w) = web_sys::window() {
                         let _ = w.cancel_animation_frame(id);
                     }
                 }
+                drop(on_frame);
             }
         });
     }
@@ -271,53 +293,42 @@ pub fn view3d(p: &View3dProps) -> Html {
     }
 }
 
-/// Paints on the next animation frame (one paint per frame however many
-/// changes arrive in it).
-fn schedule(
-    canvas: NodeRef,
-    painter: Rc<RefCell<Painter>>,
-    scene: Rc<Scene>,
-    view: ViewState,
-    dispatch: UseReducerDispatcher<Store>,
-) {
-    let Some(window) = web_sys::window() else { return };
-    let mut pt = painter.borrow_mut();
-    if let Some((id, _)) = pt.pending.take() {
-        let _ = window.cancel_animation_frame(id);
-    }
-    let weak = Rc::downgrade(&painter);
-    let cb = Closure::once(move || {
-        let Some(painter) = weak.upgrade() else { return };
-        let Some(c) = canvas.cast::<HtmlCanvasElement>() else { return };
-        let (w, h) = (f64::from(c.client_width()), f64::from(c.client_height()));
-        if w < 1.0 || h < 1.0 {
-            return;
-        }
-        if (w - view.size.0).abs() > 0.5 || (h - view.size.1).abs() > 0.5 {
-            // paint at the real size next frame, the camera re-framed to it
-            dispatch.dispatch(Msg::View(ViewAction::Resize { w, h }));
-            return;
-        }
-        let perf = web_sys::window().and_then(|w| w.performance());
-        let t0 = perf.as_ref().map_or(0.0, |p| p.now());
-        paint(&c, &frame(&scene, &view), w, h);
-        let ms = perf.as_ref().map_or(0.0, |p| p.now()) - t0;
+/// Paints the newest scene and view. No borrow of the painter is held
+/// across `dispatch`, which may render (and so schedule) at once.
+fn on_animation_frame(painter: &std::rc::Weak<RefCell<Painter>>) {
+    let Some(painter) = painter.upgrade() else { return };
+    let (canvas, dispatch, latest) = {
         let mut pt = painter.borrow_mut();
         pt.pending = None;
-        pt.frames += 1;
-        pt.times.push_back(ms);
-        if pt.times.len() > FRAME_WINDOW {
-            pt.times.pop_front();
-        }
-        let all: Vec<f64> = pt.times.iter().copied().collect();
-        if let Some((median, p95)) = frame_stats(&all) {
-            let _ = c.set_attribute("data-frame-ms", &format!("{median:.2} {p95:.2}"));
-        }
-        let _ = c.set_attribute("data-frames", &pt.frames.to_string());
-    });
-    if let Ok(id) = window.request_animation_frame(cb.as_ref().unchecked_ref()) {
-        pt.pending = Some((id, cb));
+        (pt.canvas.clone(), pt.dispatch.clone(), pt.latest.clone())
+    };
+    let (Some(c), Some((scene, view))) = (canvas.cast::<HtmlCanvasElement>(), latest) else { return };
+    let (w, h) = (f64::from(c.client_width()), f64::from(c.client_height()));
+    if w < 1.0 || h < 1.0 {
+        return;
     }
+    if (w - view.size.0).abs() > 0.5 || (h - view.size.1).abs() > 0.5 {
+        // paint at the real size next frame, the camera re-framed to it
+        if let Some(d) = dispatch {
+            d.dispatch(Msg::View(ViewAction::Resize { w, h }));
+        }
+        return;
+    }
+    let perf = web_sys::window().and_then(|w| w.performance());
+    let t0 = perf.as_ref().map_or(0.0, |p| p.now());
+    paint(&c, &frame(&scene, &view), w, h);
+    let ms = perf.as_ref().map_or(0.0, |p| p.now()) - t0;
+    let mut pt = painter.borrow_mut();
+    pt.frames += 1;
+    pt.times.push_back(ms);
+    if pt.times.len() > FRAME_WINDOW {
+        pt.times.pop_front();
+    }
+    let all: Vec<f64> = pt.times.iter().copied().collect();
+    if let Some((median, p95)) = frame_stats(&all) {
+        let _ = c.set_attribute("data-frame-ms", &format!("{median:.2} {p95:.2}"));
+    }
+    let _ = c.set_attribute("data-frames", &pt.frames.to_string());
 }
 
 /// Paints one frame: strokes batched by style, dots by colour, then the
