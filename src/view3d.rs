@@ -222,6 +222,23 @@ impl Scene {
         v
     }
 
+    /// The floor grid: its spacing (m) and the x and y of its lines, over
+    /// everything drawn with half a metre of margin, at one spacing for both.
+    pub fn grid(&self) -> (Vec<f64>, Vec<f64>) {
+        let step = self.grid_step();
+        let lines = |lo: f64, hi: f64| -> Vec<f64> {
+            ((lo / step).floor() as i64..=(hi / step).ceil() as i64).map(|i| i as f64 * step).collect()
+        };
+        (lines(self.min.x - 0.5, self.max.x + 0.5), lines(self.min.y - 0.5, self.max.y + 0.5))
+    }
+
+    /// Spacing of [`Scene::grid`], m.
+    pub fn grid_step(&self) -> f64 {
+        let (sx, _) = grid_lines(self.min.x - 0.5, self.max.x + 0.5);
+        let (sy, _) = grid_lines(self.min.y - 0.5, self.max.y + 0.5);
+        sx.max(sy)
+    }
+
     /// Centre and radius of a sphere around everything drawn.
     pub fn bounds(&self) -> (Point3<f64>, f64) {
         let c = nalgebra::center(&self.min, &self.max);
@@ -689,8 +706,7 @@ pub fn frame(scene: &Scene, v: &ViewState) -> Frame {
         }
     };
     // Floor grid over the scene, one step of margin.
-    let (_, xs) = grid_lines(scene.min.x - 0.5, scene.max.x + 0.5);
-    let (_, ys) = grid_lines(scene.min.y - 0.5, scene.max.y + 0.5);
+    let (xs, ys) = scene.grid();
     if let (Some(&x0), Some(&x1), Some(&y0), Some(&y1)) = (xs.first(), xs.last(), ys.first(), ys.last()) {
         for &x in &xs {
             line(&mut f, Point3::new(x, y0, 0.0), Point3::new(x, y1, 0.0), 1.0, Ink::Grid, false);
@@ -993,6 +1009,12 @@ mod tests {
         assert!(grid_lines(f64::NAN, 1.0).1.is_empty());
         assert!(grid_lines(0.0, f64::INFINITY).1.is_empty());
         assert!(grid_lines(3.0, 1.0).1.is_empty());
+        // a scene's grid: one spacing for both axes, bounded by the clamp
+        let s = Scene::from_result(&result(vec![row(0, [999.0, 2.0, 2.0]), row(1, [-999.0, -3.0, 1.0])], vec![]));
+        let (xs, ys) = s.grid();
+        assert_eq!(s.grid_step(), 100.0);
+        assert!(xs.len() <= MAX_GRID_LINES + 2 && ys.len() == 3, "{xs:?} {ys:?}");
+        assert_eq!(four().grid_step(), 1.0);
     }
 
     #[test]

@@ -283,7 +283,7 @@ pub fn view3d(p: &View3dProps) -> Html {
             <ul id="view3d-stations" class="visually-hidden">{ for list }</ul>
             <figcaption>
                 <p id="view3d-caption" class="view3d-caption" aria-live="polite">{caption(scene, view)}</p>
-                <p class="hint">{"Drag to turn, shift-drag or right-drag to pan, wheel or pinch to zoom; click a base \
+                <p class="hint">{format!("Floor grid {} m. ", scene.grid_step())}{"Drag to turn, shift-drag or right-drag to pan, wheel or pinch to zoom; click a base \
                     station for its links, a sample for its rays. Keys on the focused view: arrows turn, shift+arrows \
                     pan, + and − zoom, N and P step through the stations, Escape clears. Green: well observed, \
                     orange: weak, grey: not solved. Dots: origin black, x-axis red, floor green, space grey, \

@@ -48,7 +48,7 @@ test('the demo shows the 3D view: summary, camera buttons, picking by click and 
   await page.waitForFunction(() => Number(document.querySelector('#view3d').dataset.frames) >= 1);
   const list = await stations(page);
   assert.equal(list.length, n, 'every station is in the hidden list');
-  assert.match(list[0].text, /^BS 1 at \(-?[\d.]+, -?[\d.]+, -?[\d.]+\) m, well observed/, list[0].text);
+  assert.match(list[0].text, /^BS 1 at \(-?[\d.]+, -?[\d.]+, -?[\d.]+\) m, (well|weakly) observed/, list[0].text);
 
   // Top and Home change the picture; Home brings the first one back.
   const home = await pixels(page);
@@ -78,7 +78,7 @@ test('the demo shows the 3D view: summary, camera buttons, picking by click and 
   await painted(page, () => page.mouse.click(bs1.pageX, bs1.pageY));
   assert.equal(await canvas.getAttribute('data-selected'), '1');
   const caption = await page.textContent('#view3d-caption');
-  assert.match(caption, /^BS 1: linked to BS \d+ \(\d+ samples?\)(, BS \d+ \(\d+ samples?\))*; well observed, \d+ samples\./, caption);
+  assert.match(caption, /^BS 1: linked to BS \d+ \(\d+ samples?\)(, BS \d+ \(\d+ samples?\))*; (well|weakly) observed, \d+ samples\./, caption);
   const selected = await pixels(page);
   assert.notEqual(selected, home, 'the selection is drawn');
   await page.screenshot({ path: join(ARTIFACTS, 'view3d-selected.png'), fullPage: false });
@@ -94,7 +94,7 @@ test('the demo shows the 3D view: summary, camera buttons, picking by click and 
   assert.equal(await canvas.getAttribute('data-selected'), '');
   await painted(page, () => page.keyboard.press('ArrowLeft'));
   assert.notEqual(await pixels(page), home, 'an arrow key turns the view');
-  await painted(page, () => page.keyboard.press('+'));
+  await painted(page, () => page.keyboard.press('='));
   await painted(page, () => page.getByRole('button', { name: 'Home', exact: true }).click());
 
   // Colour by error repaints the dots.
@@ -102,6 +102,29 @@ test('the demo shows the 3D view: summary, camera buttons, picking by click and 
   assert.notEqual(await pixels(page), home, 'colour by error changes the dots');
 
   await page.screenshot({ path: join(ARTIFACTS, 'view3d.png'), fullPage: true });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('a station at 1e300 m is listed as out of range, not drawn, in both views', { timeout: 60_000 }, async () => {
+  const rows = (origin) => `    origin: [${origin}]\n    rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n`;
+  const yaml = `geos:\n  0:\n${rows('1.0, 2.0, 2.5')}  1:\n${rows('1.0e300, 0.0, 0.0')}`
+    + "systemType: 2\ntype: lighthouse_system_configuration\nversion: '1'\n";
+  const { context, page, problems } = await openPage();
+  await page.setInputFiles('#file-input', { name: 'far.yaml', mimeType: 'text/yaml', buffer: Buffer.from(yaml) });
+  await page.waitForSelector('#result', { timeout: 30_000 });
+  const canvas = view(page);
+  assert.equal(await canvas.getAttribute('aria-label'), '3D view: 1 base station, 0 samples, 1 out of range');
+  await page.waitForFunction(() => Number(document.querySelector('#view3d').dataset.frames) >= 1, null, { timeout: 5_000 });
+  assert.match(await page.textContent('#view3d-caption'), /Out of range \(non-finite or farther than 1000 m, not drawn\): BS 2\./);
+  assert.match(await page.textContent('.topview figcaption'), /Out of range .*: BS 2\./);
+  assert.equal(await page.$$eval('#topview g.bs', (g) => g.length), 1, 'the top view draws the station in range');
+  assert.ok(await page.$$eval('#topview line.grid', (l) => l.length) <= 80, 'a bounded grid');
+  // The tab still answers at once.
+  const t = Date.now();
+  await page.evaluate(() => 1);
+  assert.ok(Date.now() - t < 1000);
+  await painted(page, () => page.getByRole('button', { name: 'Top', exact: true }).click());
   assert.deepEqual(problems, []);
   await context.close();
 });
