@@ -307,19 +307,36 @@ pub enum Preset {
 }
 
 impl Camera {
-    /// The `preset` view of a scene, with all of it in a `w`×`h` viewport.
+    /// The `preset` view of a scene, with all of it in a `w`×`h` viewport:
+    /// the nearest distance at which every corner of the scene's box is
+    /// inside the field of view, with a margin for the markers.
     pub fn preset(p: Preset, scene: &Scene, w: f64, h: f64) -> Camera {
-        let (target, r) = scene.bounds();
+        let (target, _) = scene.bounds();
         let (yaw, pitch) = match p {
             Preset::Home => (-120f64.to_radians(), 30f64.to_radians()),
             Preset::Top => (-FRAC_PI_2, FRAC_PI_2),
             Preset::Front => (-FRAC_PI_2, 0.0),
             Preset::Side => (0.0, 0.0),
         };
+        let mut c = Camera { target, yaw, pitch, distance: 1.0 };
         let aspect = if w > 0.0 && h > 0.0 { w / h } else { 1.0 };
-        let half_y = CAMERA_FOV_Y_RAD / 2.0;
-        let half = half_y.min((half_y.tan() * aspect).atan());
-        Camera { target, yaw, pitch, distance: (r / half.sin() * 1.05).clamp(MIN_DISTANCE_M, MAX_DISTANCE_M) }
+        let tan_y = (CAMERA_FOV_Y_RAD / 2.0).tan();
+        let tan_x = tan_y * aspect;
+        let (b, u) = (c.back(), c.up());
+        let r = u.cross(&b);
+        let (lo, hi) = (scene.min, scene.max);
+        let mut d: f64 = 1.0;
+        for i in 0..8 {
+            let q = Point3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            ) - target;
+            let z = q.dot(&b);
+            d = d.max(z + q.dot(&r).abs() / tan_x).max(z + q.dot(&u).abs() / tan_y);
+        }
+        c.distance = (d * 1.12).clamp(MIN_DISTANCE_M, MAX_DISTANCE_M);
+        c
     }
 
     /// Unit vector from the target to the eye.
@@ -621,7 +638,7 @@ impl Ink {
             Ink::XyPlane => "#1b8a3a",
             Ink::Space => "rgba(110,122,145,0.6)",
             Ink::Verification => "#6a3fb5",
-            Ink::Dimmed => "rgba(160,168,182,0.3)",
+            Ink::Dimmed => "rgba(150,158,172,0.45)",
             Ink::ErrorLow => "#2e9d4f",
             Ink::ErrorMid => "#d9a400",
             Ink::ErrorHigh => "#d0342c",
@@ -1056,11 +1073,18 @@ mod tests {
         assert!(x[0] > 10.0 && z[1] < -10.0 && z[0].abs() < 1e-6, "front: {x:?} {z:?}");
         let (_, y, z) = pr(Preset::Side);
         assert!(y[0] > 10.0 && z[1] < -10.0, "side: {y:?} {z:?}");
-        // Home: every station on screen.
-        let v = ViewState::new(&s, 800.0, 600.0);
-        for (_, at) in station_screen(&s, &v) {
-            let [x, y] = at.unwrap();
-            assert!((0.0..=800.0).contains(&x) && (0.0..=600.0).contains(&y), "{x} {y}");
+        // Every preset shows every station, and fills the view (not a far-off speck).
+        for p in [Preset::Home, Preset::Top, Preset::Front, Preset::Side] {
+            let v = ViewState::new(&s, 800.0, 600.0).reduce(ViewAction::Preset(p), &s);
+            let at: Vec<[f64; 2]> = station_screen(&s, &v).into_iter().map(|(_, at)| at.unwrap()).collect();
+            for [x, y] in &at {
+                assert!((0.0..=800.0).contains(x) && (0.0..=600.0).contains(y), "{p:?}: {x} {y}");
+            }
+            let span = |i: usize| {
+                let v = at.iter().map(|a| a[i]);
+                v.clone().fold(f64::MIN, f64::max) - v.fold(f64::MAX, f64::min)
+            };
+            assert!(span(0) > 0.5 * 800.0 || span(1) > 0.5 * 600.0, "{p:?}: {} × {}", span(0), span(1));
         }
     }
 

@@ -156,7 +156,7 @@ test('16 stations and 5000 samples: the view turns, frame times are reported', {
   for (let i = 0; i < 120; i++) await painted(page, () => page.keyboard.press('ArrowLeft'));
   const plain = await canvas.getAttribute('data-frame-ms');
   await painted(page, () => page.keyboard.press('n'));
-  for (let i = 0; i < 120; i++) await painted(page, () => page.keyboard.press(i % 2 ? 'ArrowUp' : 'ArrowRight'));
+  for (let i = 0; i < 120; i++) await painted(page, () => page.keyboard.press('ArrowRight'));
   const selected = await canvas.getAttribute('data-frame-ms');
   const [median, p95] = plain.split(' ').map(Number);
   assert.ok(Number.isFinite(median) && Number.isFinite(p95), plain);
