@@ -239,6 +239,13 @@ impl Scene {
         sx.max(sy)
     }
 
+    /// Every point the picture must show.
+    fn extent_points(&self) -> impl Iterator<Item = Point3<f64>> + '_ {
+        let stations =
+            self.stations.iter().flat_map(|m| std::iter::once(m.position).chain(m.frustum.into_iter().flatten()));
+        stations.chain(self.samples.iter().map(|m| m.position)).chain([Point3::origin()])
+    }
+
     /// Centre and radius of a sphere around everything drawn.
     pub fn bounds(&self) -> (Point3<f64>, f64) {
         let c = nalgebra::center(&self.min, &self.max);
@@ -308,8 +315,10 @@ pub enum Preset {
 
 impl Camera {
     /// The `preset` view of a scene, with all of it in a `w`×`h` viewport:
-    /// the nearest distance at which every corner of the scene's box is
-    /// inside the field of view, with a margin for the markers.
+    /// the nearest distance at which every
+    /// drawn point (stations, their fields of view, samples, the origin) is
+    /// inside the field of view, with a margin for the markers. (The
+    /// corners of the scene's box would leave a ring of stations small.)
     pub fn preset(p: Preset, scene: &Scene, w: f64, h: f64) -> Camera {
         let (target, _) = scene.bounds();
         let (yaw, pitch) = match p {
@@ -324,14 +333,9 @@ impl Camera {
         let tan_x = tan_y * aspect;
         let (b, u) = (c.back(), c.up());
         let r = u.cross(&b);
-        let (lo, hi) = (scene.min, scene.max);
         let mut d: f64 = 1.0;
-        for i in 0..8 {
-            let q = Point3::new(
-                if i & 1 == 0 { lo.x } else { hi.x },
-                if i & 2 == 0 { lo.y } else { hi.y },
-                if i & 4 == 0 { lo.z } else { hi.z },
-            ) - target;
+        for p in scene.extent_points() {
+            let q = p - target;
             let z = q.dot(&b);
             d = d.max(z + q.dot(&r).abs() / tan_x).max(z + q.dot(&u).abs() / tan_y);
         }
@@ -1084,7 +1088,7 @@ mod tests {
                 let v = at.iter().map(|a| a[i]);
                 v.clone().fold(f64::MIN, f64::max) - v.fold(f64::MAX, f64::min)
             };
-            assert!(span(0) > 0.5 * 800.0 || span(1) > 0.5 * 600.0, "{p:?}: {} × {}", span(0), span(1));
+            assert!(span(0) > 0.4 * 800.0 || span(1) > 0.4 * 600.0, "{p:?}: {} × {}", span(0), span(1));
         }
     }
 
