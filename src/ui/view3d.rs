@@ -27,6 +27,12 @@ const FRAME_WINDOW: usize = 120;
 const KEY_ORBIT_PX: f64 = 5.0 * std::f64::consts::PI / 180.0 / ORBIT_RAD_PER_PX;
 const KEY_PAN_PX: f64 = 30.0;
 const KEY_ZOOM: f64 = 1.2;
+/// The top view's label font: each new font size or weight costs a font
+/// lookup that stalls the page's first frame (tens of ms in a sandboxed
+/// Chromium), so the canvas reuses one the page already has.
+const FONT: &str = "bold 11px system-ui, sans-serif";
+/// How long after the result the view appears, ms.
+const MOUNT_DELAY_MS: u32 = 50;
 /// A pointer that moved less than this between down and up clicked.
 const CLICK_SLOP_PX: f64 = 4.0;
 
@@ -99,6 +105,17 @@ pub fn view3d(p: &View3dProps) -> Html {
         let (store, scene) = (store.dispatcher(), scene.clone());
         use_effect_with(Rc::as_ptr(&scene) as usize, move |_| store.dispatch(Msg::Scene(scene)));
     }
+    // The view comes a moment after the result: its layout, font look-ups
+    // and first paint then take a frame of their own instead of lengthening
+    // the one that shows the table.
+    let ready = use_state(|| false);
+    {
+        let ready = ready.clone();
+        use_effect_with((), move |_| {
+            let t = gloo_timers::callback::Timeout::new(MOUNT_DELAY_MS, move || ready.set(true));
+            move || drop(t)
+        });
+    }
     let canvas = use_node_ref();
     let painter = use_mut_ref(Painter::default);
     {
@@ -113,7 +130,7 @@ pub fn view3d(p: &View3dProps) -> Html {
     {
         let (painter, on_frame) = (painter.clone(), on_frame.clone());
         let (scene, view) = (store.scene.clone(), store.view.clone());
-        use_effect_with((Rc::as_ptr(&store.scene) as usize, store.view.clone()), move |_| {
+        use_effect_with((Rc::as_ptr(&store.scene) as usize, store.view.clone(), *ready), move |_| {
             let mut pt = painter.borrow_mut();
             pt.latest = Some((scene, view));
             if pt.pending.is_none() {
@@ -260,6 +277,9 @@ pub fn view3d(p: &View3dProps) -> Html {
         ViewAction::ColourByError(input.checked())
     });
 
+    if !*ready {
+        return html! { <figure class="view3d"><div class="view3d-canvas"></div></figure> };
+    }
     let (scene, view) = (&store.scene, &store.view);
     let screen = station_screen(scene, view);
     let list = scene.stations.iter().zip(&screen).map(|(m, (_, at))| {
@@ -386,7 +406,7 @@ fn paint(c: &HtmlCanvasElement, f: &Frame, w: f64, h: f64) {
     }
     ctx.set_text_align("center");
     ctx.set_text_baseline("middle");
-    ctx.set_font("bold 12px system-ui, sans-serif");
+    ctx.set_font(FONT);
     for m in &f.markers {
         let [x, y] = m.at;
         if m.selected {
@@ -406,7 +426,6 @@ fn paint(c: &HtmlCanvasElement, f: &Frame, w: f64, h: f64) {
         ctx.set_fill_style_str("#ffffff");
         let _ = ctx.fill_text(&station_number(m.id).to_string(), x, y + 0.5);
     }
-    ctx.set_font("bold 13px system-ui, sans-serif");
     for l in &f.labels {
         ctx.set_fill_style_str(l.ink.css());
         let _ = ctx.fill_text(l.text, l.at[0], l.at[1]);
