@@ -975,6 +975,7 @@ mod tests {
             crossing_beam_m: None,
             verification_m: None,
             alternative_config_yaml: None,
+            verdict: None,
         }
     }
 

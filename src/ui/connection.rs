@@ -7,13 +7,16 @@
 use std::collections::BTreeMap;
 
 use lhgeo_geometry::describe::{station_label, station_number};
+use lhgeo_geometry::usable::Verdict;
 use lhgeo_geometry::{BsId, Pose};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
 use lhgeo_crazyflie_link::plan::SlotChange;
 
-use crate::radio::event::{LinkChoice, RadioCommand, WriteProgress};
+use lhgeo_crazyflie_link::ClientError;
+
+use crate::radio::event::{LinkChoice, RadioCommand, RadioError, WriteProgress};
 use crate::state::radio::{Phase, RadioState, StreamState, WriteState};
 
 /// Props of [`ConnectionPanel`].
@@ -25,6 +28,11 @@ pub struct ConnectionPanelProps {
     /// until something is solved or loaded.
     #[prop_or_default]
     pub geometry: Option<BTreeMap<BsId, Pose>>,
+    /// The core's verdict on that geometry (`None`: not judged, e.g. a
+    /// loaded system config). One that is not usable is written only after
+    /// the user confirms with the reasons in front of them.
+    #[prop_or_default]
+    pub verdict: Option<Verdict>,
     /// Commands for the radio service.
     pub on_command: Callback<RadioCommand>,
     /// The URI field changed.
@@ -58,6 +66,13 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     };
     let on_write = with_geometry(RadioCommand::PlanWrite);
     let on_confirm = with_geometry(RadioCommand::WriteGeometry);
+    // "Write it anyway", asked afresh for every preview.
+    let anyway = use_state_eq(|| false);
+    {
+        let anyway = anyway.clone();
+        use_effect_with(st.write_plan.is_some(), move |_| anyway.set(false));
+    }
+    let unfit = p.verdict.as_ref().filter(|v| !v.is_usable());
     let plan = st.write_plan.as_ref().map(|plan| {
         let rows = plan.slots.iter().map(|s| {
             let (class, what) = match s.change {
@@ -84,7 +99,17 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                     <thead><tr><th>{"Base station"}</th><th>{"Change"}</th><th>{"Stored in"}</th></tr></thead>
                     <tbody>{for rows}</tbody>
                 </table>
-                <button id="write-confirm" onclick={on_confirm} disabled={st.writing()}>{"Write to the Crazyflie"}</button>
+                if let Some(v) = unfit {
+                    <div id="write-unfit" class="error" role="alert">
+                        <p>{"This geometry is not fit to fly on:"}</p>
+                        <ul>{ for v.reasons.iter().map(|r| html! { <li>{r.to_string()}</li> }) }</ul>
+                        <label><input type="checkbox" id="write-anyway" checked={*anyway}
+                            onchange={let a = anyway.clone(); move |e: Event| a.set(e.target_unchecked_into::<HtmlInputElement>().checked())} />
+                            {" Write it anyway: I have read why it is not fit to fly"}</label>
+                    </div>
+                }
+                <button id="write-confirm" onclick={on_confirm} disabled={st.writing() || (unfit.is_some() && !*anyway)}>
+                    {"Write to the Crazyflie"}</button>
                 {" "}<button id="write-cancel" onclick={cmd(RadioCommand::CancelWrite)}>{"Cancel"}</button>
             </div>
         }
@@ -190,8 +215,29 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 if *cleared == 0 { String::new() } else { format!(" Cleared: {}.", mask_stations(*cleared)) }
             ),
         ),
-        WriteState::Progress(WriteProgress::Failed(e)) => ("failed", format!("Writing failed, nothing stored: {e}")),
+        // A part-way failure says itself what RAM and flash hold now.
+        WriteState::Progress(WriteProgress::Failed(e @ RadioError::Client(ClientError::PartialWrite { .. }))) => {
+            ("partial", e.to_string())
+        }
+        WriteState::Progress(WriteProgress::Failed(e)) => {
+            ("failed", format!("Writing failed before anything was written; the Crazyflie is unchanged: {e}"))
+        }
+        WriteState::Progress(WriteProgress::Restoring) => {
+            ("restoring", "Putting back what the Crazyflie held before the write…".to_owned())
+        }
+        WriteState::Progress(WriteProgress::Restored(m)) => (
+            "restored",
+            format!(
+                "Restored: the Crazyflie's RAM holds what it had before the write again ({}); the restore stored \
+                 nothing in flash.",
+                if *m == 0 { "nothing needed rewriting".to_owned() } else { format!("rewrote {}", mask_stations(*m)) }
+            ),
+        ),
     };
+    let restorable = matches!(
+        &st.write,
+        WriteState::Progress(WriteProgress::Failed(RadioError::Client(ClientError::PartialWrite { .. })))
+    );
     // The live status matrix: every station id the deck can hear, what the
     // Crazyflie knows of it (from the status log block, twice a second).
     let matrix = st.status.map(|s| {
@@ -279,7 +325,14 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             if let Some(system) = system { <p id="system-type">{format!("System: {system}")}</p> }
             { for matrix }
             {bs_status}
-            if !write_text.is_empty() { <p id="write-status" data-state={write_state}>{write_text}</p> }
+            if !write_text.is_empty() {
+                <p id="write-status" data-state={write_state} role="status">{write_text}
+                    if restorable && connected {
+                        {" "}<button id="write-restore" onclick={cmd(RadioCommand::RestoreGeometry)}>
+                            {"Restore what was on the Crazyflie"}</button>
+                    }
+                </p>
+            }
             {table}
             <details id="usb-help">
                 <summary>{"USB help"}</summary>
