@@ -19,8 +19,10 @@ async function moveTo(page, [x, y, z]) {
     await page.fill(id, String(v));
     await page.dispatchEvent(id, 'change');
   }
-  // the space buffer's newest window must be from the new pose
-  await page.waitForTimeout(450);
+  // The space buffer's newest window must be from the new pose, and packets
+  // the simulator made before the move (still queued behind a loaded page:
+  // one run took the x-axis sample at the origin after 450 ms) must be read.
+  await page.waitForTimeout(1000);
   await page.waitForSelector('#seeing[data-count="2"]', { timeout: 10_000 });
 }
 
