@@ -68,6 +68,10 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
     window.__maxGap = 0; let last = performance.now();
     setInterval(() => { const t = performance.now(); window.__maxGap = Math.max(window.__maxGap, t - last); last = t; }, 10);
   });
+  // Control: the same page connected but not streaming, over the same
+  // one-second window, on the same (possibly loaded) machine.
+  await page.waitForTimeout(1000);
+  const idleGap = await page.evaluate(() => { const g = window.__maxGap; window.__maxGap = 0; return g; });
   await page.click('#angle-stream');
   await page.waitForFunction(() => [...document.querySelectorAll('#bs-status li')].filter((li) => Number(li.dataset.rate) > 5).length >= 2,
     null, { timeout: 30_000 });
@@ -84,8 +88,12 @@ test('Crazyradio over WebUSB: reset sequence, TOC, angle stream, write + verify 
   const startGap = await page.evaluate(() => { const g = window.__maxGap; window.__maxGap = 0; return g; });
   await page.waitForTimeout(1000);
   const maxGap = await page.evaluate(() => window.__maxGap);
-  console.log(`radio stream: largest main-thread gap ${maxGap.toFixed(0)} ms streaming, ${startGap.toFixed(0)} ms at start`);
-  assert.ok(maxGap < 250, `main thread stalled ${maxGap.toFixed(0)} ms while streaming over (fake) WebUSB`);
+  console.log(`radio stream: largest main-thread gap ${maxGap.toFixed(0)} ms streaming, ${startGap.toFixed(0)} ms at start, `
+    + `${idleGap.toFixed(0)} ms connected and idle (control)`);
+  // Streaming may add at most 200 ms to what the idle page already shows
+  // (10–40 ms streaming is usual; a frame is 16 ms).
+  assert.ok(maxGap < idleGap + 200,
+    `main thread stalled ${maxGap.toFixed(0)} ms while streaming over (fake) WebUSB, against ${idleGap.toFixed(0)} ms idle`);
   assert.ok(await page.$$eval('#bs-status li', (lis) => lis.every((li) => Number(li.dataset.rate) > 5)), 'still streaming');
 
   // Write the geometry: RAM write, read-back verify, persist, re-read table.
