@@ -11,9 +11,17 @@ useBrowser();
 const openPage = () => openApp({ readySelector: '#demo', viewport: { width: 1100, height: 800 }, acceptDownloads: true });
 
 // Largest gap between 10 ms timer ticks on the main thread, from now on.
+// Also keeps, apart, the largest gap that ended before #result appeared
+// (`__maxGapBefore`): what the page did while the solve ran, not while it
+// drew the result.
 const startStallMonitor = (page) => page.evaluate(() => {
-  window.__maxGap = 0; let last = performance.now();
-  window.__gapTimer = setInterval(() => { const t = performance.now(); window.__maxGap = Math.max(window.__maxGap, t - last); last = t; }, 10);
+  window.__maxGap = 0; window.__maxGapBefore = 0; let last = performance.now();
+  window.__gapTimer = setInterval(() => {
+    const t = performance.now();
+    window.__maxGap = Math.max(window.__maxGap, t - last);
+    if (!document.querySelector('#result')) window.__maxGapBefore = Math.max(window.__maxGapBefore, t - last);
+    last = t;
+  }, 10);
 });
 
 test('the demo solves in the worker with progress, and the page stays responsive', { timeout: 120_000 }, async () => {
@@ -46,8 +54,12 @@ test('the demo solves in the worker with progress, and the page stays responsive
   assert.equal(runs.length, 10);
   const sorted = [...runs].sort((a, b) => a - b);
   console.log(`demo job in wasm (main thread): 10 runs, first ${runs[0].toFixed(1)} ms, best ${sorted[0].toFixed(1)} ms, median ${sorted[5].toFixed(1)} ms`);
-  assert.ok(maxGap < 250 || maxGap < controlMs / 2,
-    `main thread stalled ${maxGap.toFixed(0)} ms during the worker solve (the same solve on the main thread: ${controlMs.toFixed(0)} ms)`);
+  // The solve itself must not block the page; drawing the result (table,
+  // views) is a separate cost, printed above as the overall largest gap.
+  const solveGap = await page.evaluate(() => window.__maxGapBefore);
+  console.log(`demo: largest main-thread gap while the worker solved ${solveGap.toFixed(0)} ms`);
+  assert.ok(solveGap < 250 || solveGap < controlMs / 2,
+    `main thread stalled ${solveGap.toFixed(0)} ms during the worker solve (the same solve on the main thread: ${controlMs.toFixed(0)} ms)`);
   assert.equal(await result.getAttribute('data-converged'), 'true');
   const drawn = await page.$$eval('#topview g.bs', (g) => g.length);
   assert.equal(drawn, rows, 'every base station is in the top view');
