@@ -70,13 +70,21 @@ pub fn top_view(p: &TopViewProps) -> Html {
         lines.into_iter().collect()
     };
     let (ox, oy) = (sx(0.0), sy(0.0));
-    let samples: Html = used
-        .iter()
-        .map(|(role, q)| {
-            html! { <circle class={role_class(*role)} cx={sx(q[0]).to_string()}
-            cy={sy(q[1]).to_string()} r={if *role == SampleRole::Space { "1.8" } else { "4" }} /> }
-        })
-        .collect();
+    // One path per role, a zero-length round-capped segment per sample: a
+    // few elements instead of one circle each, which kept thousands of
+    // nodes in the page and made drawing a result slow.
+    let samples: Html =
+        [SampleRole::Space, SampleRole::XyPlane, SampleRole::Verification, SampleRole::XAxis, SampleRole::Origin]
+            .into_iter()
+            .filter_map(|role| {
+                let d: String = used
+                    .iter()
+                    .filter(|(r, _)| *r == role)
+                    .map(|(_, q)| format!("M{:.1} {:.1}h0", sx(q[0]), sy(q[1])))
+                    .collect();
+                (!d.is_empty()).then(|| html! { <path class={classes!("samples", role_class(role))} d={d} /> })
+            })
+            .collect();
     let stations: Html = bs
         .iter()
         .map(|(b, q)| {
