@@ -24,7 +24,7 @@ use lhgeo_geometry::{Pose, SampleRole, Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
 use crate::messages::{
-    BsRow, JobError, JobResult, Outcome, Progress, SampleRow, SessionInput, Stage, StationNote, Suggestion,
+    BsRow, CostPoint, JobError, JobResult, Outcome, Progress, SampleRow, SessionInput, Stage, StationNote, Suggestion,
 };
 
 /// What one call of [`Job::step`] produced.
@@ -53,6 +53,8 @@ pub struct Job {
     warm: bool,
     /// The estimator of a finished solve, for [`Job::take_kept`].
     kept: Option<Box<Estimator>>,
+    /// The refinement's cost per LM iteration so far.
+    cost_trace: Vec<CostPoint>,
 }
 
 /// A finished solve, kept by the worker between requests.
@@ -88,14 +90,14 @@ impl Job {
             reference_distance_m: EstimateOptions::default().reference_distance_m,
             sample_ids: Vec::new(),
         };
-        Job { input, phase: Phase::Read(bytes), warm: false, kept: None }
+        Job { input, phase: Phase::Read(bytes), warm: false, kept: None, cost_trace: vec![] }
     }
 
     /// Solves `input`; with `previous` (a solution whose sample indices are
     /// this session's), warm-started from it.
     pub fn solve(input: SessionInput, previous: Option<Solution>) -> Job {
         let warm = previous.is_some();
-        Job { input, phase: Phase::Start(previous.map(Box::new)), warm, kept: None }
+        Job { input, phase: Phase::Start(previous.map(Box::new)), warm, kept: None, cost_trace: vec![] }
     }
 
     /// The solve started from a previous solution.
@@ -155,6 +157,14 @@ impl Job {
                             _ => Stage::Diagnostics,
                         };
                         self.phase = Phase::Solve(est);
+                        if let (Stage::Refine, Some(cost)) = (stage, p.cost) {
+                            let point = CostPoint { iteration: p.iteration as u32, round: p.round as u32, cost };
+                            match self.cost_trace.last_mut() {
+                                // one point per iteration: the last report of it
+                                Some(last) if last.iteration == point.iteration => *last = point,
+                                _ => self.cost_trace.push(point),
+                            }
+                        }
                         StepOutcome::Progress(Progress {
                             stage,
                             fraction: fraction(stage, p.iteration),
@@ -292,6 +302,7 @@ impl Job {
                     position_sigma_m: None,
                     facing: Some((p.rotation * Vector3::x()).into()),
                     notes: vec![],
+                    uncertainty: None,
                 })
                 .collect(),
             world_from_bs: config.geometries.clone(),
@@ -303,6 +314,7 @@ impl Job {
             alternative_config_yaml: None,
             // A system config is shown as it is: nothing to judge it by.
             verdict: None,
+            cost_trace: vec![],
         }
     }
 
@@ -329,6 +341,7 @@ impl Job {
                             .map(|w| StationNote::Weak { weakness: *w, major_axis_to_line_of_sight_rad: axis })
                             .collect()
                     }),
+                    uncertainty: bd.and_then(|b| b.position_uncertainty),
                 }
             })
             .collect();
@@ -377,6 +390,7 @@ impl Job {
             verification_m: d.verification_crossing_beam.map(|e| (e.mean, e.max)),
             alternative_config_yaml: None,
             verdict: Some(assess(s, None, &UsableLimits::default())),
+            cost_trace: self.cost_trace.clone(),
         }
     }
 }

@@ -18,8 +18,10 @@
 //! * [`radio::event`] — the radio service's commands, events and errors. Portable.
 //! * `ui`, `worker`, `usb`, `radio::service` — wasm32 only.
 //! * [`view3d`] — the 3D view's camera, picking, clamp and picture as data. Portable: host-tested.
+//! * [`insight`] — what the insight plots show (error histogram, room coverage). Portable: host-tested.
 //! * `testing` — test-only controls, with the `e2e` feature only.
 
+pub mod insight;
 pub mod job;
 pub mod messages;
 pub mod radio;

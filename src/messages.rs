@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::fmt;
 
-use lhgeo_geometry::diagnostics::Weakness;
+use lhgeo_geometry::diagnostics::{PositionUncertainty, Weakness};
 use lhgeo_geometry::refine::Termination;
 use lhgeo_geometry::usable::Verdict;
 use lhgeo_geometry::{BsId, Pose, Sample, SampleRole, Session, SystemType};
@@ -206,6 +206,22 @@ pub struct JobResult {
     /// (`lhgeo_geometry::usable`); `None` for a system config shown as it is.
     #[serde(default)]
     pub verdict: Option<Verdict>,
+    /// The refinement's cost after each LM iteration, as progress reported
+    /// it (empty for a loaded config).
+    #[serde(default)]
+    pub cost_trace: Vec<CostPoint>,
+}
+
+/// The refinement's cost at one LM iteration.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CostPoint {
+    /// LM iterations so far, over all robust rounds.
+    pub iteration: u32,
+    /// Robust round (0-based): the cost is re-weighted between rounds, so it
+    /// may jump there.
+    pub round: u32,
+    /// Half the weighted sum of squared residuals, rad².
+    pub cost: f64,
 }
 
 impl JobResult {
@@ -259,6 +275,10 @@ pub struct BsRow {
     pub facing: Option<[f64; 3]>,
     /// Why the station is weakly observed (empty: fine).
     pub notes: Vec<StationNote>,
+    /// Principal axes of its position covariance, for the uncertainty
+    /// ellipsoid.
+    #[serde(default)]
+    pub uncertainty: Option<PositionUncertainty>,
 }
 
 /// Something a user should know about one station.

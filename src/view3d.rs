@@ -936,6 +936,7 @@ mod tests {
             position_sigma_m: None,
             facing: None,
             notes: vec![],
+            uncertainty: None,
         }
     }
 
@@ -976,6 +977,7 @@ mod tests {
             verification_m: None,
             alternative_config_yaml: None,
             verdict: None,
+            cost_trace: vec![],
         }
     }
 

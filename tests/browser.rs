@@ -121,6 +121,7 @@ fn worker_messages_round_trip_through_the_codec() {
                 weakness: Weakness::LargePositionSigma { sigma_m: 0.05, max_m: 0.02 },
                 major_axis_to_line_of_sight_rad: Some(0.3),
             }],
+            uncertainty: None,
         }],
         world_from_bs: [(2u8, lhgeo_geometry::Pose::identity())].into_iter().collect(),
         system_type: lhgeo_geometry::SystemType::Lh2,
@@ -130,6 +131,7 @@ fn worker_messages_round_trip_through_the_codec() {
         verification_m: None,
         alternative_config_yaml: None,
         verdict: None,
+        cost_trace: vec![],
     };
     let event = SolverEvent::Done {
         job: 7,

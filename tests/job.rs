@@ -300,3 +300,24 @@ fn a_stream_logs_system_type_reaches_the_config() {
         assert!(yaml.contains(&format!("systemType: {digit}")), "{yaml}");
     }
 }
+
+/// The result carries what the pictures need: the cost after each LM
+/// iteration (never rising within a robust round, one point per iteration)
+/// and each solved station's uncertainty axes, consistent with its σ.
+#[test]
+fn results_carry_the_cost_per_iteration_and_the_uncertainty_axes() {
+    let r = run(&mut Job::start("demo", DEMO.to_vec()), |_| {}).expect("demo solves");
+    assert!(r.cost_trace.len() >= 2, "{:?}", r.cost_trace);
+    assert!(r.cost_trace.windows(2).all(|w| w[0].iteration < w[1].iteration), "{:?}", r.cost_trace);
+    for w in r.cost_trace.windows(2).filter(|w| w[0].round == w[1].round) {
+        assert!(w[1].cost <= w[0].cost * (1.0 + 1e-12), "LM accepts only steps that lower the cost: {w:?}");
+    }
+    for b in &r.base_stations {
+        let (Some(u), Some(sigma)) = (b.uncertainty, b.position_sigma_m) else {
+            panic!("BS {} has no uncertainty", b.id + 1)
+        };
+        let sum: f64 = u.sigmas_m.iter().map(|s| s * s).sum();
+        assert!((sum.sqrt() - sigma).abs() <= 1e-9 + 1e-6 * sigma, "BS {}: {sum} vs {sigma}", b.id + 1);
+        assert!(u.sigmas_m.windows(2).all(|w| w[0] >= w[1]));
+    }
+}

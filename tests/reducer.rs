@@ -26,6 +26,7 @@ fn result(name: &str) -> JobResult {
         verification_m: None,
         alternative_config_yaml: None,
         verdict: None,
+        cost_trace: vec![],
         base_stations: vec![BsRow {
             id: 0,
             samples: 3,
@@ -35,6 +36,7 @@ fn result(name: &str) -> JobResult {
             position_sigma_m: None,
             facing: None,
             notes: vec![],
+            uncertainty: None,
         }],
     }
 }
