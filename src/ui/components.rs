@@ -300,6 +300,7 @@ pub fn result_table(p: &ResultProps) -> Html {
             </table>
             <super::plot::TopView result={shown.clone()} />
             </div>
+            <super::insight::Insight result={shown.clone()} />
         </section>
     }
 }

@@ -6,6 +6,7 @@ mod capture;
 mod components;
 pub mod connection;
 mod hooks;
+mod insight;
 mod plot;
 mod view3d;
 
