@@ -94,6 +94,16 @@ pub enum PlanError {
     /// Nothing to write.
     #[error("no geometry to write")]
     Empty,
+    /// A record in the Crazyflie's RAM is no longer the one the plan was made against
+    /// (another client wrote it, or the Crazyflie rebooted and loaded its flash): nothing was
+    /// written. Plan again to see what the write would change now.
+    #[error("the {what} of BS {} on the Crazyflie changed since the write was planned (another client or a reboot?): nothing was written; plan the write again", u16::from(*slot) + 1)]
+    ChangedSincePlanned {
+        /// "geometry" or "calibration".
+        what: &'static str,
+        /// Slot (0-based; "BS 1" is slot 0).
+        slot: u8,
+    },
     /// The plan was made for a Crazyflie with another slot count (re-plan after reconnecting).
     #[error("the plan covers {planned} slots but this Crazyflie has {slots}")]
     SlotCountChanged {

@@ -11,8 +11,8 @@ use lhgeo_crazyflie_link::proto::{CalibrationRecord, GeometryRecord};
 use lhgeo_crazyflie_link::sim::{CrazyflieOptions, Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::{
-    ClientError, ClientOptions, Crazyflie, GeometryWritePlan, LinkError, LinkOptions, PersistState, RamState,
-    SlotState, VirtualClock,
+    ClientError, ClientOptions, Crazyflie, GeometryWritePlan, LinkError, LinkOptions, PersistState, PlanError,
+    RamState, SlotState, VirtualClock,
 };
 
 const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
@@ -348,7 +348,70 @@ fn a_failure_before_the_first_byte_is_the_plain_error() {
             .await
             .unwrap()
     });
-    let e = ClientError::Plan(lhgeo_crazyflie_link::PlanError::SlotCountChanged { planned: 3, slots: 4 });
+    let e = ClientError::Plan(PlanError::SlotCountChanged { planned: 3, slots: 4 });
     assert_eq!((write, restore), (Err(e.clone()), Err(e)));
     assert_eq!((sim.stats().mem_writes, sim.stats().persists), (0, 0));
+}
+
+#[test]
+fn a_plan_is_refused_before_the_first_byte_when_a_reboot_changed_ram_since() {
+    let clock = VirtualClock::new();
+    let sim = sim(&clock);
+    let c = clock.clone();
+    let plan = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await;
+        run_until(driver, async {
+            earlier_setup(&cf).await;
+            cf.plan_geometry_write(&todays_geometry()).await.unwrap()
+        })
+        .await
+        .unwrap()
+    });
+    // The Crazyflie reboots: slot 3 was in RAM only, so RAM now holds the flash's record there.
+    sim.crazyflie.borrow_mut().reboot();
+    sim.radio.replug();
+    let (ram_before, writes_before) = (ram(&sim), sim.stats().mem_writes);
+    assert_ne!(ram_before[3], plan.slots[3].old.to_bytes().to_vec(), "the reboot changed slot 3");
+    let c = clock.clone();
+    let (stale, replanned) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await;
+        run_until(driver, async {
+            let stale = cf.write_system_geometry(&plan).await;
+            let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
+            (stale, cf.write_system_geometry(&plan).await)
+        })
+        .await
+        .unwrap()
+    });
+    let e = ClientError::Plan(PlanError::ChangedSincePlanned { what: "geometry", slot: 3 });
+    assert_eq!(stale, Err(e.clone()));
+    assert!(e.to_string().contains("the geometry of BS 4 on the Crazyflie changed since the write was planned"), "{e}");
+    assert_eq!(replanned, Ok(0b1111), "a new plan against what RAM holds now is written");
+    let written = sim.stats().mem_writes - writes_before;
+    assert_eq!(written, 4 * 3, "only the new plan's four records, three chunks each");
+    assert_eq!(ram(&sim)[0], todays_geometry()[&0].to_bytes().to_vec());
+}
+
+#[test]
+fn a_plan_is_refused_when_another_client_wrote_a_calibration_since() {
+    let clock = VirtualClock::new();
+    let sim = sim(&clock);
+    let c = clock.clone();
+    let cal_ram = |sim: &Sim| (0..4).map(|s| sim.crazyflie.borrow().calibration_ram(s).unwrap()).collect::<Vec<_>>();
+    let (r, ram_before, cal_before, writes_before) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await;
+        run_until(driver, async {
+            let cals: BTreeMap<u8, CalibrationRecord> = [(0, calibration(0xA0))].into();
+            let plan = cf.plan_system_write(&todays_geometry(), &cals).await.unwrap();
+            // Someone else (cfclient, another tab) writes slot 2's calibration meanwhile.
+            cf.write_calibrations(&[(2, calibration(0xB2))].into()).await.unwrap();
+            let before = (ram(&sim), cal_ram(&sim), sim.stats().mem_writes);
+            (cf.write_system_geometry(&plan).await, before.0, before.1, before.2)
+        })
+        .await
+        .unwrap()
+    });
+    assert_eq!(r, Err(ClientError::Plan(PlanError::ChangedSincePlanned { what: "calibration", slot: 2 })));
+    assert_eq!((ram(&sim), cal_ram(&sim)), (ram_before, cal_before), "nothing written");
+    assert_eq!((sim.stats().mem_writes, sim.stats().persists), (writes_before, 0));
 }

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration, BsGeometry, BsSlot, LighthouseLayout, MEM_TYPE};
 use lhgeo_crazyflie_protocol::localization::{LocPacketType, PersistReply, PersistRequest};
+use lhgeo_crazyflie_protocol::ProtocolError;
 use lhgeo_geometry::SystemType;
 
 use super::mem::MemoryInfo;
@@ -66,30 +67,54 @@ impl Crazyflie {
 
     /// Geometry of every slot (valid or not), index = slot.
     pub async fn read_geometries(&self) -> Result<Vec<GeometryRecord>, ClientError> {
-        let (m, layout) = self.lighthouse_layout().await?;
-        let mut v = Vec::new();
-        for slot in layout.all_slots() {
-            let b = self.mem_read(m.id, slot.geometry_addr(), BsGeometry::SIZE, &mut |_| {}).await?;
-            v.push(
-                BsGeometry::try_from(&b[..])
-                    .map_err(|error| ClientError::Malformed { what: "geometry record", error })?,
-            );
-        }
-        Ok(v)
+        self.read_all(Record::Geometry, |b| BsGeometry::try_from(b)).await
     }
 
     /// Calibration of every slot (valid or not), index = slot.
     pub async fn read_calibrations(&self) -> Result<Vec<CalibrationRecord>, ClientError> {
+        self.read_all(Record::Calibration, |b| BsCalibration::try_from(b)).await
+    }
+
+    /// Every slot's record of `kind`, decoded by the codec.
+    async fn read_all<R>(
+        &self,
+        kind: Record,
+        decode: impl Fn(&[u8]) -> Result<R, ProtocolError>,
+    ) -> Result<Vec<R>, ClientError> {
         let (m, layout) = self.lighthouse_layout().await?;
         let mut v = Vec::new();
         for slot in layout.all_slots() {
-            let b = self.mem_read(m.id, slot.calibration_addr(), BsCalibration::SIZE, &mut |_| {}).await?;
-            v.push(
-                BsCalibration::try_from(&b[..])
-                    .map_err(|error| ClientError::Malformed { what: "calibration record", error })?,
-            );
+            let b = self.read_record(&m, kind, slot).await?;
+            v.push(decode(&b).map_err(|error| ClientError::Malformed { what: kind.record_name(), error })?);
         }
         Ok(v)
+    }
+
+    /// The raw bytes of one record in RAM.
+    async fn read_record(&self, m: &MemoryInfo, kind: Record, slot: BsSlot) -> Result<Vec<u8>, ClientError> {
+        self.mem_read(m.id, kind.addr()(slot), kind.size(), &mut |_| {}).await
+    }
+
+    /// Refuse, before anything is written, when RAM no longer holds the records a plan was
+    /// made against: another client, or a reboot that loaded the flash's records (the
+    /// firmware loads flash into RAM at boot, lighthouse_storage.c
+    /// lighthouseStorageInitializeGeoDataFromStorage()), changed them since. Writing the plan
+    /// then would overwrite a change nobody has seen, and a restore would put back records the
+    /// Crazyflie no longer held. Records compare as the codec encodes them, so a record
+    /// whose bytes encode the same values (e.g. a valid flag of 2) counts as unchanged.
+    async fn check_still_planned(
+        &self,
+        m: &MemoryInfo,
+        kind: Record,
+        planned: &[(BsSlot, Vec<u8>)],
+    ) -> Result<(), ClientError> {
+        for (slot, old) in planned {
+            let now = self.read_record(m, kind, *slot).await?;
+            if &kind.canonical(&now)? != old {
+                return Err(ClientError::Plan(PlanError::ChangedSincePlanned { what: kind.what(), slot: slot.get() }));
+            }
+        }
+        Ok(())
     }
 
     /// Write each record and read it back before writing the next, so that a failure leaves at
@@ -231,6 +256,10 @@ impl Crazyflie {
         let req = PersistRequest::new(geo_mask, plan.calibration_persist_mask(), layout)?;
         let geometry = slot_bytes(&layout, plan, |s| Some(s.record.to_bytes().to_vec()))?;
         let calibration = slot_bytes(&layout, plan, |s| s.calibration.map(|c| c.record.to_bytes().to_vec()))?;
+        let old_geometry = slot_bytes(&layout, plan, |s| Some(s.old.to_bytes().to_vec()))?;
+        let old_calibration = slot_bytes(&layout, plan, |s| s.calibration.map(|c| c.old.to_bytes().to_vec()))?;
+        self.check_still_planned(&m, Record::Geometry, &old_geometry).await?;
+        self.check_still_planned(&m, Record::Calibration, &old_calibration).await?;
         let mut states = WriteStates::new(layout.slots(), plan.writes_calibrations());
         if let Err(cause) = self.write_verified(&m, Record::Geometry, &geometry, &mut states.geometry).await {
             return Err(states.failed(false, PersistState::NotPersisted, cause));
@@ -287,8 +316,8 @@ impl Crazyflie {
     ) -> Result<u16, ClientError> {
         let mut mask = 0u16;
         for (slot, bytes) in records {
-            let now = self.mem_read(m.id, kind.addr()(*slot), bytes.len(), &mut |_| {}).await?;
-            if &now == bytes {
+            let now = self.read_record(m, kind, *slot).await?;
+            if &kind.canonical(&now)? == bytes {
                 states[usize::from(slot.get())] = RamState::Verified;
             } else {
                 mask |= self.write_verified(m, kind, std::slice::from_ref(&(*slot, bytes.clone())), states).await?;
@@ -412,6 +441,29 @@ impl Record {
             Record::Geometry => BsSlot::geometry_addr,
             Record::Calibration => BsSlot::calibration_addr,
         }
+    }
+
+    fn record_name(self) -> &'static str {
+        match self {
+            Record::Geometry => "geometry record",
+            Record::Calibration => "calibration record",
+        }
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Record::Geometry => BsGeometry::SIZE,
+            Record::Calibration => BsCalibration::SIZE,
+        }
+    }
+
+    /// `bytes` decoded and encoded again by the codec: the form records compare in.
+    fn canonical(self, bytes: &[u8]) -> Result<Vec<u8>, ClientError> {
+        let malformed = |error| ClientError::Malformed { what: self.record_name(), error };
+        Ok(match self {
+            Record::Geometry => BsGeometry::try_from(bytes).map_err(malformed)?.to_bytes().to_vec(),
+            Record::Calibration => BsCalibration::try_from(bytes).map_err(malformed)?.to_bytes().to_vec(),
+        })
     }
 }
 
