@@ -241,19 +241,23 @@ impl AnglePacket {
 mod tests {
     use super::*;
 
+    /// The byte layouts are the codec's (its own test vectors); what the link adds is the rule
+    /// that a status with "invalid settings" is not an ack.
     #[test]
-    fn ack_decoding() {
+    fn acks_keep_what_the_codec_decodes_and_invalid_settings_are_not_acked() {
+        use lhgeo_crazyflie_protocol::usb::{Ack as UsbAck, AckStatus, InlineMode};
+        let payload = CrtpPacket::null().to_bytes();
+        let status = AckStatus { received: true, power_detector: true, invalid_settings: false, retry: 3 };
+        let ack = UsbAck { status, rssi_dbm: None, payload: payload.clone() };
+        let expected = Ack { received: true, power_detector: true, retry: 3, rssi_dbm: None, payload };
+        assert_eq!(Ack::from_legacy(&ack.encode_legacy().unwrap()), Some(expected.clone()));
+        let with_rssi = UsbAck { rssi_dbm: Some(-60), ..ack.clone() }.encode_inline(InlineMode::OnWithRssi).unwrap();
+        assert_eq!(Ack::from_inline(&with_rssi, InlineMode::OnWithRssi), Some(Ack { rssi_dbm: Some(-60), ..expected }));
+        let invalid = UsbAck { status: AckStatus { invalid_settings: true, ..status }, ..ack };
         assert_eq!(
-            Ack::from_legacy(&[0x31, 0xF3]).unwrap(),
-            Ack { received: true, power_detector: false, retry: 3, rssi_dbm: None, payload: vec![0xF3] }
+            Ack::from_inline(&invalid.encode_inline(InlineMode::On).unwrap(), InlineMode::On),
+            Some(Ack::default())
         );
-        assert!(!Ack::from_legacy(&[0x00]).unwrap().received);
-        use lhgeo_crazyflie_protocol::usb::InlineMode;
-        let a = Ack::from_inline(&[4, 0x03, 60, 0xF3], InlineMode::OnWithRssi).unwrap();
-        assert_eq!((a.received, a.power_detector, a.rssi_dbm, a.payload), (true, true, Some(-60), vec![0xF3]));
-        assert_eq!(Ack::from_inline(&[5, 0x01, 0xF3], InlineMode::On), None);
-        // Bit 2 (invalid settings) is "not acked".
-        assert!(!Ack::from_inline(&[2, 0x05], InlineMode::On).unwrap().received);
     }
 
     #[test]

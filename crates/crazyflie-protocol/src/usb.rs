@@ -855,9 +855,65 @@ impl CrazyflieUsbRequest {
     }
 }
 
+/// A radio packet the Crazyradio 2.0 received in sniffer mode (firmware ≥ 5.4), as it sends
+/// it on bulk IN without being asked: `[total length, rssi, pipe, timestamp µs (u32 LE),
+/// payload 0..=32]` (crazyradio2-firmware src/legacy_usb.c, the sniffer branch of the USB
+/// loop, and src/esb.h `struct esbSnifferPacket_s`). One with a full payload is 39 bytes,
+/// longer than any inline ack ([`MAX_INLINE_IN`]).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Default)]
+pub struct SnifferPacket {
+    /// RSSI as the radio reports it (dBm, sign dropped).
+    pub rssi: u8,
+    /// Pipe the packet arrived on (0 or 1).
+    pub pipe: u8,
+    /// Receive time on the dongle's clock, µs.
+    pub timestamp_us: u32,
+    /// The ESB payload, 0..=32 bytes.
+    pub payload: Vec<u8>,
+}
+
+impl SnifferPacket {
+    /// Bytes before the payload.
+    pub const HEADER: usize = 7;
+
+    /// Encodes the bulk IN (device side).
+    pub fn encode(&self) -> Result<Vec<u8>> {
+        check_max("sniffer payload", MAX_ESB_PAYLOAD, self.payload.len())?;
+        let mut v = vec![(Self::HEADER + self.payload.len()) as u8, self.rssi, self.pipe];
+        v.extend_from_slice(&self.timestamp_us.to_le_bytes());
+        v.extend_from_slice(&self.payload);
+        Ok(v)
+    }
+
+    /// Decodes a bulk IN in sniffer mode.
+    pub fn decode(data: &[u8]) -> Result<SnifferPacket> {
+        check_max("sniffer packet", Self::HEADER + MAX_ESB_PAYLOAD, data.len())?;
+        let mut r = Reader::new("sniffer packet", data);
+        let len = r.u8()?;
+        if usize::from(len) != data.len() {
+            return Err(ProtocolError::UnexpectedByte { what: "sniffer packet length", offset: 0, found: len });
+        }
+        let (rssi, pipe, timestamp_us) = (r.u8()?, r.u8()?, r.u32()?);
+        Ok(SnifferPacket { rssi, pipe, timestamp_us, payload: r.rest().to_vec() })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sniffer_packets_are_length_rssi_pipe_timestamp_then_payload() {
+        let p = SnifferPacket { rssi: 60, pipe: 1, timestamp_us: 0x0102_0304, payload: vec![0xF3, 0x01] };
+        let b = p.encode().unwrap();
+        assert_eq!(b, vec![9, 60, 1, 0x04, 0x03, 0x02, 0x01, 0xF3, 0x01]);
+        assert_eq!(SnifferPacket::decode(&b).unwrap(), p);
+        let full = SnifferPacket { payload: vec![0; 32], ..p }.encode().unwrap();
+        assert!(full.len() > MAX_INLINE_IN, "a full sniffed packet is longer than any inline ack");
+        assert!(matches!(Ack::decode_inline(&full, InlineMode::OnWithRssi), Err(ProtocolError::TooLong { .. })));
+        assert!(SnifferPacket::decode(&b[..8]).is_err(), "length byte says 9");
+        assert!(SnifferPacket { payload: vec![0; 33], ..Default::default() }.encode().is_err());
+    }
 
     const PA: RadioKind = RadioKind::Pa { bcd_device: 0x0053 };
     const CR2: RadioKind = RadioKind::Cr2 { bcd_device: 0x0504 };

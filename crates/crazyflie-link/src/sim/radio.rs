@@ -14,9 +14,10 @@ use rand_chacha::ChaCha8Rng;
 
 use super::crazyflie::SimCrazyflie;
 use crate::clock::SharedClock;
+use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port, MAX_PAYLOAD};
 use lhgeo_crazyflie_protocol::usb::{
     Ack as ProtoAck, AckStatus, ControlOut, DataRate, InlineMode, InlineSettings, RadioCommand, RadioKind, RadioMode,
-    RadioRequest,
+    RadioRequest, SnifferPacket,
 };
 
 use crate::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
@@ -461,7 +462,7 @@ impl UsbTransport for SimCrazyradio {
                         return Poll::Ready(Err(TransportError::Aborted));
                     }
                     if s.dongle.sniffer {
-                        return Poll::Ready(Ok(Ok(vec![0xAA; 40])));
+                        return Poll::Ready(Ok(Ok(sniffed_packet(self.clock.now()))));
                     }
                     match s.in_queue.front() {
                         Some((t, _)) if *t > self.clock.now() => Poll::Ready(Ok(Err(*t))),
@@ -502,4 +503,13 @@ impl UsbTransport for SimCrazyradio {
         }
         .boxed_local()
     }
+}
+
+/// What a dongle left in sniffer mode keeps sending: another Crazyflie's traffic it hears,
+/// here a full console packet, as the Crazyradio 2.0 frames it (`SnifferPacket`): 38 bytes,
+/// longer than any inline ack, which is how the link recognises a stale sniffer packet.
+fn sniffed_packet(now: Duration) -> Vec<u8> {
+    let console = CrtpPacket::new(Port::CONSOLE, Channel::C0, vec![b'.'; MAX_PAYLOAD]).expect("a full console packet");
+    let packet = SnifferPacket { rssi: 60, pipe: 0, timestamp_us: now.as_micros() as u32, payload: console.to_bytes() };
+    packet.encode().expect("a CRTP packet fits a sniffer packet")
 }
