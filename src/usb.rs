@@ -2,9 +2,8 @@
 //! `web_sys::UsbDevice` (Crazyradio PA, Crazyradio 2.0, Crazyflie USB port).
 //!
 //! This module is the one place where JavaScript errors become typed errors:
-//! every rejected WebUSB promise goes through [`map_js_error`] into a
-//! [`UsbError`], which the transport turns into the link crate's
-//! [`TransportError`].
+//! every rejected WebUSB promise goes through [`map_js_error`] into the link
+//! crate's [`TransportError`].
 //!
 //! WebUSB transfers have no timeout; the link races them with its
 //! [`lhgeo_crazyflie_link::Clock`] and aborts with
@@ -28,6 +27,7 @@ use js_sys::{Reflect, Uint8Array};
 use lhgeo_crazyflie_link::transport::{
     DeviceInfo, TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID, CRAZYRADIO_VID_PID,
 };
+use lhgeo_crazyflie_link::LinkError;
 use wasm_bindgen::closure::Closure;
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_futures::JsFuture;
@@ -41,47 +41,29 @@ pub const CRAZYRADIO_VID: u16 = CRAZYRADIO_VID_PID.0;
 /// Product id of the Crazyradio PA / 2.0.
 pub const CRAZYRADIO_PID: u16 = CRAZYRADIO_VID_PID.1;
 
-pub use crate::usb_error::{UsbError, HELP_REF};
-
-/// Maps a rejected WebUSB promise (a `DOMException`) to a [`UsbError`].
-pub fn map_js_error(err: &JsValue) -> UsbError {
+/// Maps a rejected WebUSB promise (a `DOMException`) to a [`TransportError`].
+pub fn map_js_error(err: &JsValue) -> TransportError {
     let get = |k: &str| Reflect::get(err, &JsValue::from_str(k)).ok().and_then(|v| v.as_string()).unwrap_or_default();
     let (name, message) = (get("name"), get("message"));
     match name.as_str() {
-        "NotFoundError" if message.contains("disconnected") => UsbError::Disconnected,
-        "NotFoundError" => UsbError::NoDeviceChosen,
-        "SecurityError" | "NotAllowedError" => UsbError::AccessDenied,
-        "NetworkError" => UsbError::Disconnected,
-        "AbortError" => UsbError::Aborted,
-        _ => UsbError::Other { name, message },
+        "NotFoundError" if message.contains("disconnected") => TransportError::Disconnected,
+        "NotFoundError" => TransportError::NotFound,
+        "SecurityError" | "NotAllowedError" => TransportError::PermissionDenied,
+        "NetworkError" => TransportError::Disconnected,
+        "AbortError" => TransportError::Aborted,
+        _ => TransportError::Other { name, message },
     }
 }
 
-/// The link crate's view of a [`UsbError`].
-pub fn to_transport_error(e: &UsbError) -> TransportError {
-    match e {
-        UsbError::Unavailable => TransportError::Other("WebUSB unavailable"),
-        UsbError::NoDeviceChosen => TransportError::NotFound,
-        UsbError::AccessDenied => TransportError::PermissionDenied,
-        UsbError::Disconnected => TransportError::Disconnected,
-        UsbError::Busy => TransportError::Busy,
-        UsbError::Stall => TransportError::Stall,
-        UsbError::Babble => TransportError::Babble,
-        UsbError::Aborted => TransportError::Aborted,
-        UsbError::WrongDevice { .. } => TransportError::Other("wrong device"),
-        UsbError::Other { .. } => TransportError::Other("WebUSB error"),
-    }
-}
-
-async fn wait(p: js_sys::Promise) -> Result<JsValue, UsbError> {
+async fn wait(p: js_sys::Promise) -> Result<JsValue, TransportError> {
     JsFuture::from(p).await.map_err(|e| map_js_error(&e))
 }
 
-fn usb() -> Result<web_sys::Usb, UsbError> {
-    let nav = web_sys::window().ok_or(UsbError::Unavailable)?.navigator();
+fn usb() -> Result<web_sys::Usb, TransportError> {
+    let nav = web_sys::window().ok_or(TransportError::Unavailable)?.navigator();
     let has = Reflect::has(&nav, &JsValue::from_str("usb")).unwrap_or(false);
     if !has {
-        return Err(UsbError::Unavailable);
+        return Err(TransportError::Unavailable);
     }
     Ok(nav.usb())
 }
@@ -107,7 +89,7 @@ impl DeviceKind {
 
 /// Shows the browser's device chooser for `kind`. Must be the **first await**
 /// of the future spawned by the click handler (transient user activation).
-pub async fn request_device(kind: DeviceKind) -> Result<UsbDevice, UsbError> {
+pub async fn request_device(kind: DeviceKind) -> Result<UsbDevice, TransportError> {
     let usb = usb()?;
     let (vid, pid) = kind.vid_pid();
     let filter = UsbDeviceFilter::new();
@@ -121,7 +103,7 @@ pub async fn request_device(kind: DeviceKind) -> Result<UsbDevice, UsbError> {
 /// Devices this origin was granted before and that are plugged in
 /// (`navigator.usb.getDevices()`, no user activation needed), with their kind:
 /// used to reconnect without the chooser.
-pub async fn granted_devices() -> Result<Vec<(DeviceKind, UsbDevice)>, UsbError> {
+pub async fn granted_devices() -> Result<Vec<(DeviceKind, UsbDevice)>, TransportError> {
     let usb = usb()?;
     let list: js_sys::Array = wait(usb.get_devices().unchecked_into()).await?.unchecked_into();
     Ok(list
@@ -192,7 +174,7 @@ fn device_info(d: &UsbDevice) -> DeviceInfo {
 }
 
 /// `open()`, `selectConfiguration(1)` if none is selected, `claimInterface(0)`.
-async fn open_and_claim(device: &UsbDevice) -> Result<(), UsbError> {
+async fn open_and_claim(device: &UsbDevice) -> Result<(), TransportError> {
     if !device.opened() {
         wait(device.open().unchecked_into()).await?;
     }
@@ -207,7 +189,7 @@ async fn open_and_claim(device: &UsbDevice) -> Result<(), UsbError> {
         .await
         .map_err(|e| match e {
             // On claimInterface a NetworkError means someone else owns it.
-            UsbError::Disconnected => UsbError::Busy,
+            TransportError::Disconnected => TransportError::Busy,
             e => e,
         })
         .map(|_| ())
@@ -222,14 +204,14 @@ pub struct WebUsbTransport {
 
 impl WebUsbTransport {
     /// Opens and claims `device`, checking it is a `kind`.
-    pub async fn open(device: UsbDevice, kind: DeviceKind) -> Result<Rc<Self>, UsbError> {
+    pub async fn open(device: UsbDevice, kind: DeviceKind) -> Result<Rc<Self>, LinkError> {
         let info = device_info(&device);
         if (info.vendor_id, info.product_id) != kind.vid_pid()
             || (kind == DeviceKind::CrazyflieUsb
                 && !info.manufacturer.is_empty()
                 && !info.manufacturer.starts_with("Bitcraze"))
         {
-            return Err(UsbError::WrongDevice {
+            return Err(LinkError::WrongDevice {
                 vendor_id: info.vendor_id,
                 product_id: info.product_id,
                 product: info.product,
@@ -266,16 +248,16 @@ impl WebUsbTransport {
     }
 }
 
-fn status_error(s: UsbTransferStatus) -> Option<UsbError> {
+fn status_error(s: UsbTransferStatus) -> Option<TransportError> {
     match s {
         UsbTransferStatus::Ok => None,
-        UsbTransferStatus::Stall => Some(UsbError::Stall),
-        UsbTransferStatus::Babble => Some(UsbError::Babble),
-        _ => Some(UsbError::Other { name: "status".into(), message: format!("{s:?}") }),
+        UsbTransferStatus::Stall => Some(TransportError::Stall),
+        UsbTransferStatus::Babble => Some(TransportError::Babble),
+        _ => Some(TransportError::Other { name: "status".into(), message: format!("{s:?}") }),
     }
 }
 
-fn in_result(v: JsValue) -> Result<Vec<u8>, UsbError> {
+fn in_result(v: JsValue) -> Result<Vec<u8>, TransportError> {
     let res: UsbInTransferResult = v.unchecked_into();
     if let Some(e) = status_error(res.status()) {
         return Err(e);
@@ -290,13 +272,9 @@ fn in_result(v: JsValue) -> Result<Vec<u8>, UsbError> {
         .unwrap_or_default())
 }
 
-fn out_result(v: JsValue) -> Result<(), UsbError> {
+fn out_result(v: JsValue) -> Result<(), TransportError> {
     let res: UsbOutTransferResult = v.unchecked_into();
     status_error(res.status()).map_or(Ok(()), Err)
-}
-
-fn t<T>(r: Result<T, UsbError>) -> Result<T, TransportError> {
-    r.map_err(|e| to_transport_error(&e))
 }
 
 impl UsbTransport for WebUsbTransport {
@@ -318,10 +296,12 @@ impl UsbTransport for WebUsbTransport {
             let p = if data.is_empty() {
                 self.device.control_transfer_out(&setup).unchecked_into()
             } else {
-                t(self.device.control_transfer_out_with_u8_slice(&setup, data).map_err(|e| map_js_error(&e)))?
+                self.device
+                    .control_transfer_out_with_u8_slice(&setup, data)
+                    .map_err(|e| map_js_error(&e))?
                     .unchecked_into()
             };
-            t(async { out_result(wait(p).await?) }.await)
+            out_result(wait(p).await?)
         }
         .boxed_local()
     }
@@ -337,7 +317,7 @@ impl UsbTransport for WebUsbTransport {
             self.check_open()?;
             let setup = Self::setup(request, value, index);
             let p = self.device.control_transfer_in(&setup, length).unchecked_into();
-            t(async { in_result(wait(p).await?) }.await)
+            in_result(wait(p).await?)
         }
         .boxed_local()
     }
@@ -345,9 +325,9 @@ impl UsbTransport for WebUsbTransport {
     fn bulk_out<'a>(&'a self, endpoint: u8, data: &'a [u8]) -> LocalBoxFuture<'a, Result<(), TransportError>> {
         async move {
             self.check_open()?;
-            let p = t(self.device.transfer_out_with_u8_slice(endpoint, data).map_err(|e| map_js_error(&e)))?
-                .unchecked_into();
-            t(async { out_result(wait(p).await?) }.await)
+            let p =
+                self.device.transfer_out_with_u8_slice(endpoint, data).map_err(|e| map_js_error(&e))?.unchecked_into();
+            out_result(wait(p).await?)
         }
         .boxed_local()
     }
@@ -356,7 +336,7 @@ impl UsbTransport for WebUsbTransport {
         async move {
             self.check_open()?;
             let p = self.device.transfer_in(endpoint, length as u32).unchecked_into();
-            t(async { in_result(wait(p).await?) }.await)
+            in_result(wait(p).await?)
         }
         .boxed_local()
     }
@@ -365,8 +345,8 @@ impl UsbTransport for WebUsbTransport {
         async move {
             self.check_open()?;
             // close() makes every pending transfer reject with AbortError.
-            t(wait(self.device.close().unchecked_into()).await.map(|_| ()))?;
-            t(open_and_claim(&self.device).await)
+            wait(self.device.close().unchecked_into()).await?;
+            open_and_claim(&self.device).await
         }
         .boxed_local()
     }

@@ -1,7 +1,8 @@
 //! Browser-only code in real headless Chromium (wasm-bindgen-test, main thread).
 #![cfg(target_arch = "wasm32")]
 
-use lhgeo_app::usb::{map_js_error, UsbError};
+use lhgeo_app::usb::map_js_error;
+use lhgeo_crazyflie_link::TransportError;
 use wasm_bindgen::JsValue;
 use wasm_bindgen_test::*;
 
@@ -19,28 +20,29 @@ fn webusb_is_present_on_a_secure_page() {
 
 #[wasm_bindgen_test]
 fn dom_exceptions_map_to_typed_usb_errors() {
-    assert_eq!(map_js_error(&dom_exception("No device selected.", "NotFoundError")), UsbError::NoDeviceChosen);
-    assert_eq!(map_js_error(&dom_exception("The device was disconnected.", "NotFoundError")), UsbError::Disconnected);
-    assert_eq!(map_js_error(&dom_exception("Access denied.", "SecurityError")), UsbError::AccessDenied);
-    assert_eq!(map_js_error(&dom_exception("A transfer error has occurred.", "NetworkError")), UsbError::Disconnected);
+    assert_eq!(map_js_error(&dom_exception("No device selected.", "NotFoundError")), TransportError::NotFound);
+    assert_eq!(
+        map_js_error(&dom_exception("The device was disconnected.", "NotFoundError")),
+        TransportError::Disconnected
+    );
+    assert_eq!(map_js_error(&dom_exception("Access denied.", "SecurityError")), TransportError::PermissionDenied);
+    assert_eq!(
+        map_js_error(&dom_exception("A transfer error has occurred.", "NetworkError")),
+        TransportError::Disconnected
+    );
     assert_eq!(
         map_js_error(&dom_exception("boom", "InvalidStateError")),
-        UsbError::Other { name: "InvalidStateError".into(), message: "boom".into() }
+        TransportError::Other { name: "InvalidStateError".into(), message: "boom".into() }
     );
     // Not an exception at all: still a typed error, never a panic.
-    assert!(matches!(map_js_error(&JsValue::from_f64(3.0)), UsbError::Other { .. }));
+    assert!(matches!(map_js_error(&JsValue::from_f64(3.0)), TransportError::Other { .. }));
 }
 
 #[wasm_bindgen_test]
-fn abort_errors_and_typed_usb_errors_reach_the_link_layer() {
-    use lhgeo_app::usb::to_transport_error;
-    use lhgeo_crazyflie_link::TransportError;
+fn an_abort_is_the_link_layers_abort_and_permission_problems_explain_udev_and_winusb() {
     let aborted = map_js_error(&dom_exception("The transfer was cancelled.", "AbortError"));
-    assert_eq!(aborted, UsbError::Aborted);
-    assert_eq!(to_transport_error(&aborted), TransportError::Aborted);
-    assert_eq!(to_transport_error(&UsbError::AccessDenied), TransportError::PermissionDenied);
-    // Permission problems explain udev and WinUSB.
-    let advice = UsbError::AccessDenied.advice().expect("advice");
+    assert_eq!(aborted, TransportError::Aborted);
+    let advice = lhgeo_app::usb_error::advice(&TransportError::PermissionDenied).expect("advice");
     assert!(advice.contains("udev") && advice.contains("WinUSB"), "{advice}");
 }
 

@@ -8,7 +8,7 @@ use lhgeo_app::messages::{
 use lhgeo_app::radio::event::{LinkChoice, RadioError, RadioEvent, SlotRecord, WriteProgress};
 use lhgeo_app::state::radio::{Phase, StreamState, WriteState};
 use lhgeo_app::state::{Action, AppState, PageError, SolveState};
-use lhgeo_app::usb_error::UsbError;
+use lhgeo_crazyflie_link::TransportError;
 use lhgeo_geometry::{Pose, SystemType};
 
 fn result(name: &str) -> JobResult {
@@ -183,7 +183,7 @@ fn rates_mark_who_is_received_and_stopping_the_stream_clears_them() {
 
 #[test]
 fn a_lost_link_keeps_the_error_and_a_user_disconnect_does_not() {
-    let lost = RadioError::Usb(UsbError::Disconnected);
+    let lost = RadioError::Usb(TransportError::Disconnected);
     let s = connected().reduce(Action::Radio(RadioEvent::Disconnected(Some(lost.clone()))));
     assert_eq!(s.radio.phase, Phase::Idle);
     assert_eq!(s.radio.error, Some(lost));
@@ -221,8 +221,8 @@ fn write_progress_is_shown_and_a_write_in_flight_is_known() {
 
 #[test]
 fn radio_errors_give_advice_where_there_is_a_known_fix() {
-    assert!(RadioError::Usb(UsbError::AccessDenied).advice().unwrap().contains("udev"));
-    assert!(RadioError::Usb(UsbError::Busy).advice().is_some());
+    assert!(RadioError::Usb(TransportError::PermissionDenied).advice().unwrap().contains("udev"));
+    assert!(RadioError::Usb(TransportError::Busy).advice().is_some());
     assert_eq!(RadioError::NoGeometry.advice(), None);
 }
 

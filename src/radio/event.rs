@@ -12,7 +12,7 @@ use lhgeo_crazyflie_link::{ClientError, LinkError};
 use lhgeo_formats::AnglePacket;
 use lhgeo_geometry::{BsId, Pose};
 
-use crate::usb_error::UsbError;
+use crate::usb_error;
 
 /// How to reach the Crazyflie.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -188,9 +188,9 @@ pub enum RadioCommand {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum RadioError {
-    /// WebUSB (chooser, permissions, open/claim).
+    /// WebUSB before there is a link (no WebUSB, the chooser, permissions).
     #[error("{0}")]
-    Usb(#[from] UsbError),
+    Usb(#[from] TransportError),
     /// The link.
     #[error("link: {0}")]
     Link(#[from] LinkError),
@@ -214,19 +214,13 @@ pub enum RadioError {
 impl RadioError {
     /// Advice for the user, when there is a known fix.
     pub fn advice(&self) -> Option<&'static str> {
-        let transport = |t: &TransportError| match t {
-            TransportError::PermissionDenied => UsbError::AccessDenied.advice(),
-            TransportError::Busy => UsbError::Busy.advice(),
-            TransportError::Disconnected => Some("The device went away: check the cable, replug and connect again."),
-            _ => None,
-        };
         if let RadioError::Client(ClientError::PartialWrite { cause, .. }) = self {
             return RadioError::Client((**cause).clone()).advice();
         }
         match self {
-            RadioError::Usb(u) => u.advice(),
-            RadioError::Link(LinkError::Transport(t))
-            | RadioError::Client(ClientError::Link(LinkError::Transport(t))) => transport(t),
+            RadioError::Usb(t)
+            | RadioError::Link(LinkError::Transport(t))
+            | RadioError::Client(ClientError::Link(LinkError::Transport(t))) => usb_error::advice(t),
             RadioError::Link(LinkError::NoCrazyflie(_)) => Some(
                 "Is the Crazyflie switched on? Check channel, data rate and address in the URI (cfclient shows them \
                  under Connect → Configure 2.x).",

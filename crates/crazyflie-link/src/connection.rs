@@ -391,7 +391,11 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
     let info = transport.device_info();
     // 0483:5740 is ST's generic VCP id: also require Bitcraze as manufacturer (as cflib does).
     if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != "Bitcraze AB" {
-        return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
+        return Err(LinkError::WrongDevice {
+            vendor_id: info.vendor_id,
+            product_id: info.product_id,
+            product: info.product.clone(),
+        });
     }
     let route = CrazyflieUsbRoute::Usb.to_control();
     transport.control_out(route.request, route.value, route.index, &route.data).await?;

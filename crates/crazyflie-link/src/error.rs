@@ -10,8 +10,8 @@ use crate::transport::TransportError;
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum LinkError {
-    /// A USB operation failed.
-    #[error("transport: {0}")]
+    /// A USB operation failed (its text says what happened to the device).
+    #[error("{0}")]
     Transport(#[from] TransportError),
     /// A bulk IN did not complete within the transfer timeout (the transfer was aborted).
     #[error("USB transfer timed out after {0:?}")]
@@ -20,12 +20,14 @@ pub enum LinkError {
     #[error("link lost: nothing acked for {0:?}")]
     LinkLost(Duration),
     /// The device is not the expected kind.
-    #[error("unexpected USB device {vendor_id:04x}:{product_id:04x}")]
+    #[error("unexpected USB device {vendor_id:04x}:{product_id:04x} ({product})")]
     WrongDevice {
         /// idVendor.
         vendor_id: u16,
         /// idProduct.
         product_id: u16,
+        /// Product string.
+        product: String,
     },
     /// Crazyradio firmware too old (< 0.5).
     #[error("Crazyradio firmware {0:#06x} too old (need ≥ 0.5)")]
@@ -302,7 +304,7 @@ mod tests {
             cause: Box::new(ClientError::Link(LinkError::Transport(TransportError::Disconnected))),
         };
         let text = e.to_string();
-        assert!(text.starts_with("writing failed part-way (link: transport: "), "{text}");
+        assert!(text.starts_with("writing failed part-way (link: the device was unplugged"), "{text}");
         assert!(
             text.contains(
                 "RAM now: BS 1–2 new record, verified; BS 3 unknown, it was being written when the write failed; \

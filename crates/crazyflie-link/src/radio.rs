@@ -111,7 +111,11 @@ impl Crazyradio {
     ) -> Result<Self, LinkError> {
         let info = transport.device_info();
         if (info.vendor_id, info.product_id) != CRAZYRADIO_VID_PID {
-            return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
+            return Err(LinkError::WrongDevice {
+                vendor_id: info.vendor_id,
+                product_id: info.product_id,
+                product: info.product.clone(),
+            });
         }
         if info.bcd_device < 0x0050 {
             return Err(LinkError::DongleTooOld(info.bcd_device));

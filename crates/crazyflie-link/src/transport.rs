@@ -39,37 +39,48 @@ use std::rc::Rc;
 use futures::future::LocalBoxFuture;
 use futures::FutureExt;
 
-/// Why a USB operation failed. Maps 1:1 onto WebUSB outcomes (see each variant).
+/// Why a USB operation failed: the one USB error of the product, from choosing a device in
+/// the browser to a bulk transfer. Maps 1:1 onto WebUSB outcomes (see each variant); the
+/// texts are what a user reads.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum TransportError {
+    /// No USB access at all (no `navigator.usb`: Firefox, Safari, a page that is not secure).
+    #[error("this browser has no WebUSB: use Chrome or Edge on a secure (https or localhost) page")]
+    Unavailable,
     /// The device went away (WebUSB `NotFoundError` on a transfer, `disconnect` event, unplug).
-    #[error("USB device disconnected")]
+    #[error("the device was unplugged or the link was lost")]
     Disconnected,
     /// The device answered STALL (WebUSB `status == "stall"`): request not supported or refused.
-    #[error("USB request stalled")]
+    #[error("the device refused the request (USB stall)")]
     Stall,
     /// The transport gave up waiting (only transports with their own timeouts; WebUSB has none).
-    #[error("USB transfer timed out")]
+    #[error("the USB transfer timed out")]
     Timeout,
-    /// No matching device (WebUSB `requestDevice` rejected with `NotFoundError`: nothing chosen).
-    #[error("no matching USB device")]
+    /// No device chosen (WebUSB `requestDevice` rejected with `NotFoundError`).
+    #[error("no device chosen (the chooser was closed or no matching device is plugged in)")]
     NotFound,
-    /// The browser/OS refused access (WebUSB `SecurityError`, missing udev rule / WinUSB driver).
-    #[error("USB access denied")]
+    /// The browser/OS refused access (WebUSB `SecurityError` / `NotAllowedError`: a missing
+    /// udev rule or WinUSB driver).
+    #[error("access to the device was denied: on Linux install the udev rule, on Windows the device needs the WinUSB driver")]
     PermissionDenied,
     /// The interface is claimed by another program or tab (WebUSB `claimInterface` `NetworkError`).
-    #[error("USB interface busy")]
+    #[error("the device is in use by another program or tab (close cfclient or the other lhgeo tab); on Windows check the WinUSB driver")]
     Busy,
     /// The transfer was aborted by [`UsbTransport::abort_pending`] (WebUSB `AbortError`).
-    #[error("USB transfer aborted")]
+    #[error("the USB transfer was aborted")]
     Aborted,
     /// The device sent more data than requested (WebUSB `status == "babble"`).
-    #[error("USB babble")]
+    #[error("the device sent more data than expected (USB babble)")]
     Babble,
-    /// Anything else; the static text names the browser error class.
-    #[error("USB error: {0}")]
-    Other(&'static str),
+    /// Anything else, with the browser's error class and message.
+    #[error("USB error {name}: {message}")]
+    Other {
+        /// Error class (a `DOMException` name, or a transfer status).
+        name: String,
+        /// Its message.
+        message: String,
+    },
 }
 
 /// Identification of the opened device (from its descriptors).

@@ -122,7 +122,7 @@ fn wrong_or_too_old_devices_are_refused_before_any_request() {
     let clock = VirtualClock::new();
     let t = Rc::new(ScriptedTransport::new(DeviceInfo { vendor_id: 0x0483, product_id: 0x5740, ..Default::default() }));
     let r = clock.run(Crazyradio::open(t.clone(), clock.shared(), &RadioConfig::default()));
-    assert!(matches!(r, Err(LinkError::WrongDevice { vendor_id: 0x0483, product_id: 0x5740 })));
+    assert!(matches!(r, Err(LinkError::WrongDevice { vendor_id: 0x0483, product_id: 0x5740, .. })));
     let old = Rc::new(ScriptedTransport::new(radio_info(0x0040)));
     let r = clock.run(Crazyradio::open(old.clone(), clock.shared(), &RadioConfig::default()));
     assert!(matches!(r, Err(LinkError::DongleTooOld(0x0040))));
