@@ -181,7 +181,7 @@ fn continuous_mode_keeps_one_sample_per_still_period() {
 fn a_captured_session_solves_to_the_truth() {
     solves_to_the_truth(Room::new());
     // the classroom's room: two stations on a ring
-    let scene = lhgeo_crazyflie_link::sim::crazyflie::Scene::ring(2).room;
+    let scene = lhgeo_crazyflie_sim::crazyflie::Scene::ring(2).room;
     solves_to_the_truth(Room { scene, state: AppState::default(), t: 10.0 });
 }
 

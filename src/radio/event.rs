@@ -4,11 +4,11 @@
 
 use std::collections::BTreeMap;
 
-use lhgeo_crazyflie_link::client::BsStatus;
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::uri::UriError;
 use lhgeo_crazyflie_link::{ClientError, LinkError};
+use lhgeo_crazyflie_protocol::log::LighthouseStatus;
 use lhgeo_formats::AnglePacket;
 use lhgeo_geometry::{BsId, Pose};
 
@@ -120,7 +120,7 @@ pub enum RadioEvent {
     /// Packets per second per base station over the last window.
     Rates(BTreeMap<BsId, f64>),
     /// New Lighthouse status bitmaps.
-    Status(BsStatus),
+    Status(LighthouseStatus),
     /// Link counters.
     Stats {
         /// Radio transactions.

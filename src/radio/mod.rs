@@ -2,6 +2,7 @@
 //! domain events ([`event`]), and never names a UI action.
 //!
 //! * [`event`] — `RadioCommand` in, `RadioEvent` out, `RadioError` (portable);
+//! * [`records`] — the Crazyflie's geometry records as poses and back (portable);
 //! * `service` — runs the link with `spawn_local` over [`crate::usb`] (WebUSB)
 //!   or the in-page simulated Crazyflie;
 //! * `clock` — the browser [`lhgeo_crazyflie_link::Clock`] and a paced
@@ -9,6 +10,7 @@
 //! * `toc_cache` — a `TocCache` over localStorage.
 
 pub mod event;
+pub mod records;
 
 #[cfg(target_arch = "wasm32")]
 pub mod clock;

@@ -13,12 +13,12 @@ use futures::StreamExt;
 use lhgeo_crazyflie_link::client::{Progress, TocCache};
 use lhgeo_crazyflie_link::connection::{self, LinkOptions};
 use lhgeo_crazyflie_link::plan::{GeometryWritePlan, SlotChange};
-use lhgeo_crazyflie_link::proto::{geometry_from_pose, pose_from_geometry, GeometryRecord};
-use lhgeo_crazyflie_link::sim::crazyflie::{DeckPath, Scene};
-use lhgeo_crazyflie_link::sim::{Sim, SimOptions};
+use lhgeo_crazyflie_link::proto::GeometryRecord;
 use lhgeo_crazyflie_link::transport::UsbTransport;
 use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
 use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkError, SharedClock};
+use lhgeo_crazyflie_sim::crazyflie::{DeckPath, Scene};
+use lhgeo_crazyflie_sim::{Sim, SimOptions};
 use lhgeo_formats::AnglePacket;
 use lhgeo_geometry::{BsId, Pose};
 use wasm_bindgen_futures::spawn_local;
@@ -26,6 +26,7 @@ use web_sys::UsbDevice;
 
 use super::clock::{BrowserClock, PacedClock};
 use super::event::{LinkChoice, RadioCommand, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
+use super::records::{geometry_from_pose, pose_from_geometry};
 use super::toc_cache::LocalStorageTocCache;
 use crate::usb::{self, DeviceKind, WebUsbTransport};
 
@@ -402,7 +403,7 @@ impl Link {
                         if l.stream_gen.get() != generation {
                             break;
                         }
-                        e(RadioEvent::Status(st));
+                        e(RadioEvent::Status(st.values));
                     }
                 });
             }
@@ -438,10 +439,9 @@ impl Link {
             loop {
                 match select(angles.next(), &mut tick).await {
                     Either::Left((Some(a), _)) => {
-                        let p = a.packet;
-                        *counts.entry(p.bs).or_default() += 1;
-                        let sensors = std::array::from_fn(|k| (p.angles[0][k], p.angles[1][k]));
-                        batch.push(AnglePacket::from_sensor_angles(a.time.as_secs_f64(), p.bs, sensors, None));
+                        let (bs, sensors) = (a.packet.base_station, a.packet.sensor_angles());
+                        *counts.entry(bs).or_default() += 1;
+                        batch.push(AnglePacket::from_sensor_angles(a.time.as_secs_f64(), bs, sensors, None));
                     }
                     Either::Left((None, _)) => break,
                     Either::Right(((), _)) => {

@@ -3,8 +3,8 @@
 
 use std::collections::BTreeMap;
 
-use lhgeo_crazyflie_link::client::BsStatus;
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
+use lhgeo_crazyflie_protocol::log::LighthouseStatus;
 use lhgeo_geometry::{BsId, Pose};
 
 use crate::radio::event::{LinkChoice, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
@@ -76,7 +76,7 @@ pub struct RadioState {
     /// Base-station slots read (slot → row); empty until read.
     pub slots: BTreeMap<BsId, SlotRow>,
     /// Latest Lighthouse status bitmaps.
-    pub status: Option<BsStatus>,
+    pub status: Option<LighthouseStatus>,
     /// Angle stream.
     pub stream: StreamState,
     /// What a write would change, shown for the user to confirm.

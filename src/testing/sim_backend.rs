@@ -14,9 +14,9 @@ use std::task::{Context, Poll, Waker};
 use std::time::Duration;
 
 use futures::future::LocalBoxFuture;
-use lhgeo_crazyflie_link::sim::{LinkFaults, RadioPersonality, Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::{DeviceInfo, TransportError, UsbTransport};
 use lhgeo_crazyflie_link::{Clock, VirtualClock};
+use lhgeo_crazyflie_sim::{LinkFaults, RadioPersonality, Sim, SimOptions};
 
 /// Which device the backend imitates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -146,16 +146,16 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     let status_of = |slot: BsId| match st.status {
         Some(s) => {
             let mut v = Vec::new();
-            if bit(s.receive, slot) {
+            if bit(s.bs_receive.0, slot) {
                 v.push("receiving");
             }
-            if bit(s.active, slot) {
+            if bit(s.bs_active.0, slot) {
                 v.push("active");
             }
-            if bit(s.cal_valid, slot) {
+            if bit(s.bs_cal_val.0, slot) {
                 v.push("calibrated");
             }
-            if bit(s.geo_valid, slot) {
+            if bit(s.bs_geo_val.0, slot) {
                 v.push("geometry");
             }
             if v.is_empty() {
@@ -241,7 +241,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
     // The live status matrix: every station id the deck can hear, what the
     // Crazyflie knows of it (from the status log block, twice a second).
     let matrix = st.status.map(|s| {
-        let n = if s.available == 0 { 16 } else { 16 - s.available.leading_zeros() as u8 };
+        let n = if s.bs_available.0 == 0 { 16 } else { 16 - s.bs_available.0.leading_zeros() as u8 };
         let row = |label: &'static str, key: &'static str, mask: u16, warn: bool| {
             html! {
                 <tr data-row={key}>
@@ -259,10 +259,10 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             <table id="status-matrix" aria-label="Live status of every base station">
                 <thead><tr><th></th>{ for (0..n).map(|b| html! { <th scope="col">{station_number(b)}</th> }) }</tr></thead>
                 <tbody>
-                    {row("receiving", "receiving", s.receive, false)}
-                    {row("calibration valid", "calibrated", s.cal_valid, false)}
-                    {row("geometry valid", "geometry", s.geo_valid, false)}
-                    {row("calibration changed since the geometry", "changed", s.cal_updated & s.geo_valid, true)}
+                    {row("receiving", "receiving", s.bs_receive.0, false)}
+                    {row("calibration valid", "calibrated", s.bs_cal_val.0, false)}
+                    {row("geometry valid", "geometry", s.bs_geo_val.0, false)}
+                    {row("calibration changed since the geometry", "changed", s.bs_cal_ud.0 & s.bs_geo_val.0, true)}
                 </tbody>
             </table>
         }

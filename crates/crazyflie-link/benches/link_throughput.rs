@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use lhgeo_crazyflie_link::connection::{self, run_until};
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 use lhgeo_crazyflie_link::{ClientOptions, Clock, Crazyflie, LinkOptions, VirtualClock};
+use lhgeo_crazyflie_sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 
 struct Outcome {
     received: u64,

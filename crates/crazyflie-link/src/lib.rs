@@ -2,7 +2,7 @@
 //!
 //! # Layers (STYLE.md §5.8)
 //! * [`transport`]: the USB seam ([`UsbTransport`]) — WebUSB in the app,
-//!   [`ScriptedTransport`] in tests, [`sim`] for the simulator — and
+//!   [`ScriptedTransport`] in tests, the simulator of `lhgeo-crazyflie-sim` — and
 //!   [`clock`]: injectable time ([`Clock`], [`VirtualClock`]).
 //! * [`radio`]: the Crazyradio PA / 2.0 (open/reset sequence, settings cache, inline mode, scan).
 //! * [`connection`]: the CRTP link — radio polling with safelink, retries and
@@ -11,20 +11,20 @@
 //!   ([`client::toc`], [`client::param`], [`client::log`], [`client::mem`],
 //!   [`client::lighthouse`], [`client::streams`]); [`plan`]: the pure full-system
 //!   geometry-write plan.
-//! * [`sim`]: a simulated Crazyradio + Crazyflie behind the same transport trait, behaving
-//!   as the firmware does (each rule cites the upstream file and function), configurable as
-//!   each firmware release ([`sim::FirmwareRelease`]).
 //!
 //! Every byte sent or received — by the client, the dongle driver and the simulator alike —
 //! is built and parsed by `lhgeo-crazyflie-protocol`, the crate the byte-literal and fuzz
-//! tests cover; [`proto`] only re-exports its types and converts records to geometry types.
+//! tests cover; [`proto`] only re-exports its types. The link knows nothing of geometry:
+//! it reads and writes the Crazyflie's records as the codec has them, and the layer that
+//! knows both (the app) converts them.
 //!
 //! Everything is single-threaded (`!Send` futures, `Rc`, `futures` channels),
 //! uses no OS clock and no threads, and so runs in `wasm32-unknown-unknown`.
 //!
 //! # Example (simulator, virtual time)
 //! ```
-//! use lhgeo_crazyflie_link::{connection::run_until, sim::{Sim, SimOptions}};
+//! use lhgeo_crazyflie_link::connection::run_until;
+//! use lhgeo_crazyflie_sim::{Sim, SimOptions};
 //! use lhgeo_crazyflie_link::{client::NoTocCache, ClientOptions, Crazyflie, LinkOptions, VirtualClock};
 //!
 //! let clock = VirtualClock::new();
@@ -55,7 +55,6 @@ pub mod error;
 pub mod plan;
 pub mod proto;
 pub mod radio;
-pub mod sim;
 pub mod transport;
 pub mod uri;
 

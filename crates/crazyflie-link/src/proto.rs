@@ -1,11 +1,6 @@
 //! The link's view of the wire types: re-exports of the protocol crate's codec types under
-//! the names the client uses, the dongle ack as the link sees it, and the conversions
-//! between wire records (f32, as stored in the Crazyflie) and the geometry crate's types.
-//! Nothing here builds or parses bytes itself; that is `lhgeo-crazyflie-protocol`'s job.
-
-use lhgeo_crazyflie_protocol::lighthouse::CalibSweep;
-use lhgeo_crazyflie_protocol::localization::AngleStreamPacket;
-use lhgeo_geometry::{Calibration, CalibrationSweep};
+//! the names the client uses, and the dongle ack as the link sees it. Nothing here builds or
+//! parses bytes itself; that is `lhgeo-crazyflie-protocol`'s job.
 
 pub use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port};
 pub use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration as CalibrationRecord, BsGeometry as GeometryRecord};
@@ -151,92 +146,6 @@ pub mod param_flags {
     pub const READ_ONLY: u8 = 0x40;
 }
 
-/// A valid geometry record from a `world_from_bs` pose.
-pub fn geometry_from_pose(p: &lhgeo_geometry::Pose) -> GeometryRecord {
-    let m = p.rotation.to_rotation_matrix();
-    let m = m.matrix();
-    let mut rotation = [[0f32; 3]; 3];
-    for (r, row) in rotation.iter_mut().enumerate() {
-        for (c, v) in row.iter_mut().enumerate() {
-            *v = m[(r, c)] as f32;
-        }
-    }
-    let t = p.translation.vector;
-    GeometryRecord { origin: [t.x as f32, t.y as f32, t.z as f32], rotation, valid: true }
-}
-
-/// The `world_from_bs` pose of a geometry record (rotation re-orthonormalised).
-pub fn pose_from_geometry(g: &GeometryRecord) -> lhgeo_geometry::Pose {
-    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
-    let r = &g.rotation;
-    let m = Matrix3::from_fn(|i, j| r[i][j] as f64);
-    let rot = Rotation3::from_matrix(&m);
-    lhgeo_geometry::Pose::from_parts(
-        Translation3::new(g.origin[0] as f64, g.origin[1] as f64, g.origin[2] as f64),
-        UnitQuaternion::from_rotation_matrix(&rot),
-    )
-}
-
-/// A calibration record as the geometry crate's type.
-pub fn calibration_to_geometry(c: &CalibrationRecord) -> Calibration {
-    let sw = |s: &CalibSweep| CalibrationSweep {
-        phase: s.phase as f64,
-        tilt: s.tilt as f64,
-        curve: s.curve as f64,
-        gibmag: s.gibmag as f64,
-        gibphase: s.gibphase as f64,
-        ogeemag: s.ogeemag as f64,
-        ogeephase: s.ogeephase as f64,
-    };
-    Calibration { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid }
-}
-
-/// A valid calibration record from the geometry crate's type.
-pub fn calibration_from_geometry(c: &Calibration) -> CalibrationRecord {
-    let sw = |s: &CalibrationSweep| CalibSweep {
-        phase: s.phase as f32,
-        tilt: s.tilt as f32,
-        curve: s.curve as f32,
-        gibmag: s.gibmag as f32,
-        gibphase: s.gibphase as f32,
-        ogeemag: s.ogeemag as f32,
-        ogeephase: s.ogeephase as f32,
-    };
-    CalibrationRecord { sweeps: [sw(&c.sweeps[0]), sw(&c.sweeps[1])], uid: c.uid, valid: true }
-}
-
-/// One decoded angle-stream packet: LH1-equivalent angles of the 4 sensors.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AnglePacket {
-    /// Base-station slot (0-based).
-    pub bs: u8,
-    /// `[sweep][sensor]` angles, rad (sweep 0 horizontal, 1 vertical).
-    pub angles: [[f32; 4]; 2],
-}
-
-impl AnglePacket {
-    /// Decode the 22-byte payload (starting with 0x0A).
-    pub fn decode(b: &[u8]) -> Option<Self> {
-        let p = AngleStreamPacket::decode(b).ok()?;
-        Some(AnglePacket { bs: p.base_station, angles: p.angles() })
-    }
-    /// Encode as the firmware does (fp16 differences).
-    pub fn encode(&self) -> Vec<u8> {
-        AngleStreamPacket::from_angles(self.bs, self.angles).encode()
-    }
-    /// The per-sensor `(horizontal, vertical)` angles.
-    pub fn sensor_angles(&self) -> [(f32, f32); 4] {
-        std::array::from_fn(|k| (self.angles[0][k], self.angles[1][k]))
-    }
-    /// As the geometry crate's per-sensor LH1 angles.
-    pub fn to_vectors(&self) -> lhgeo_geometry::BsVectors {
-        lhgeo_geometry::BsVectors(std::array::from_fn(|k| lhgeo_geometry::Lh1Angles {
-            horizontal: self.angles[0][k] as f64,
-            vertical: self.angles[1][k] as f64,
-        }))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -258,44 +167,5 @@ mod tests {
             Ack::from_inline(&invalid.encode_inline(InlineMode::On).unwrap(), InlineMode::On),
             Some(Ack::default())
         );
-    }
-
-    #[test]
-    fn lighthouse_records_round_trip() {
-        let g = GeometryRecord {
-            origin: [1.0, -2.0, 3.0],
-            rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]],
-            valid: true,
-        };
-        let b = g.to_bytes();
-        assert_eq!(b[48], 1);
-        assert_eq!(&b[12..16], &1.0f32.to_le_bytes());
-        assert_eq!(GeometryRecord::try_from(&b[..]).unwrap(), g);
-        let pose = pose_from_geometry(&g);
-        let g2 = geometry_from_pose(&pose);
-        for i in 0..3 {
-            assert_eq!(g2.origin[i], g.origin[i]);
-            for j in 0..3 {
-                assert!((g2.rotation[i][j] - g.rotation[i][j]).abs() < 1e-6);
-            }
-        }
-        let cal = Calibration { uid: 0xDEADBEEF, ..Default::default() };
-        let c = calibration_from_geometry(&cal);
-        assert_eq!(CalibrationRecord::try_from(&c.to_bytes()[..]).map(|c| calibration_to_geometry(&c)), Ok(cal));
-        assert!(GeometryRecord::try_from(&b[..48]).is_err());
-    }
-
-    #[test]
-    fn angle_packet_round_trip() {
-        let p = AnglePacket { bs: 3, angles: [[0.1, 0.101, 0.099, 0.1005], [-0.2, -0.201, -0.199, -0.2]] };
-        let b = p.encode();
-        assert_eq!(b.len(), 22);
-        let q = AnglePacket::decode(&b).unwrap();
-        assert_eq!(q.bs, 3);
-        for s in 0..2 {
-            for k in 0..4 {
-                assert!((p.angles[s][k] - q.angles[s][k]).abs() < 1e-5);
-            }
-        }
     }
 }

@@ -9,10 +9,8 @@ use lhgeo_crazyflie_link::client::{Feature, NoTocCache};
 use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
 use lhgeo_crazyflie_link::proto::{DataRate, GeometryRecord};
-use lhgeo_crazyflie_link::sim::{
-    CrazyflieOptions, DeckPath, FirmwareRelease, RadioPersonality, Scene, Sim, SimOptions,
-};
 use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkOptions, LinkUri, VirtualClock};
+use lhgeo_crazyflie_sim::{CrazyflieOptions, DeckPath, FirmwareRelease, RadioPersonality, Scene, Sim, SimOptions};
 use lhgeo_geometry::Pose;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -58,7 +56,7 @@ fn every_release_connects_downloads_tocs_streams_and_writes_and_matched_only_fro
         let (v, params, logs, status, angles, mask, back, matched) = out;
         assert_eq!(v.get(), release.protocol(), "{release:?}");
         assert!(params > 10 && logs > 8, "{release:?}: TOCs {params} / {logs}");
-        assert_eq!(status.available, 0x0F, "{release:?}");
+        assert_eq!(status.values.bs_available.0, 0x0F, "{release:?}");
         assert_eq!(angles, Some(3), "{release:?}: angle stream");
         assert_eq!(mask, 0x0F, "{release:?}");
         assert_eq!(back.iter().map(|g| g.valid).collect::<Vec<_>>(), vec![true, false, true, false], "{release:?}");

@@ -10,10 +10,10 @@ use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
 use lhgeo_crazyflie_link::proto::{DataRate, GeometryRecord, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
 use lhgeo_crazyflie_link::{
     ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, SlotChange, VirtualClock,
 };
+use lhgeo_crazyflie_sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -191,9 +191,10 @@ fn writing_a_geometry_leaves_stale_slots_valid_now_every_slot_is_written_and_per
 #[test]
 fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe_is_visible() {
     use lhgeo_crazyflie_link::client::WipeAcknowledged;
-    use lhgeo_crazyflie_link::sim::DeckPath;
     use lhgeo_crazyflie_link::ClientError;
-    use lhgeo_geometry::{Pose, SystemType};
+    use lhgeo_crazyflie_protocol::lighthouse::SystemType;
+    use lhgeo_crazyflie_sim::DeckPath;
+    use lhgeo_geometry::Pose;
     let clock = VirtualClock::new();
     let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
     // The deck is far from every base station: no light, no deck frames.
@@ -229,7 +230,7 @@ fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe
 
 #[test]
 fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_start() {
-    use lhgeo_crazyflie_link::sim::Scene;
+    use lhgeo_crazyflie_sim::Scene;
     let clock = VirtualClock::new();
     // Four stations in view, but the Crazyflie's queue only takes three best-effort packets:
     // the fourth packet of every group is dropped, as the firmware's crtpSendPacket() does.
@@ -346,9 +347,10 @@ fn log_start_v2_answered_enoexec_is_retried_as_v1() {
 #[test]
 fn system_type_written_by_an_earlier_session_without_light_is_not_reported_unchanged() {
     use lhgeo_crazyflie_link::client::WipeAcknowledged;
-    use lhgeo_crazyflie_link::sim::DeckPath;
     use lhgeo_crazyflie_link::ClientError;
-    use lhgeo_geometry::{Pose, SystemType};
+    use lhgeo_crazyflie_protocol::lighthouse::SystemType;
+    use lhgeo_crazyflie_sim::DeckPath;
+    use lhgeo_geometry::Pose;
     let clock = VirtualClock::new();
     let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
     {

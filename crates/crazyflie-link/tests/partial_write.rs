@@ -8,12 +8,12 @@ use std::time::Duration;
 use futures::future::{select, Either, LocalBoxFuture};
 use lhgeo_crazyflie_link::connection::run_until;
 use lhgeo_crazyflie_link::proto::{CalibrationRecord, GeometryRecord};
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::{
     ClientError, ClientOptions, Crazyflie, GeometryWritePlan, LinkError, LinkOptions, PersistState, PlanError,
     RamState, SlotState, VirtualClock,
 };
+use lhgeo_crazyflie_sim::{CrazyflieOptions, Sim, SimOptions};
 
 const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
 

@@ -9,11 +9,11 @@ use futures::StreamExt;
 use lhgeo_crazyflie_link::client::{MemoryTocCache, Progress, ProtocolVersion, SystemTypeChange, WipeAcknowledged};
 use lhgeo_crazyflie_link::connection::{self, run_until, LinkKind};
 use lhgeo_crazyflie_link::proto::{GeometryRecord, Value};
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::{
     ClientError, ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock,
 };
+use lhgeo_crazyflie_sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 use lhgeo_formats::grouping::{average_static, AnglePacket, GroupingOptions};
 use lhgeo_geometry::SampleRole;
 
@@ -191,7 +191,7 @@ fn sixteen_base_stations_at_50_hz_flow_in_real_virtual_time_without_drops() {
             let mut max_lag = Duration::ZERO;
             while c.now() - t0 < Duration::from_secs(secs) {
                 let a = stream.next().await.unwrap();
-                *per_bs.entry(a.packet.bs).or_default() += 1;
+                *per_bs.entry(a.packet.base_station).or_default() += 1;
                 max_lag = max_lag.max(a.time - t0);
             }
             (per_bs, max_lag)
@@ -271,19 +271,21 @@ fn read_calibrations_status_log_and_system_type_wipe_is_acknowledged_and_verifie
             assert_eq!(n, 4);
             let cals = cf.read_calibrations().await.unwrap();
             assert_eq!(cals.iter().map(|c| c.valid).collect::<Vec<_>>(), vec![true, true, false, false]);
-            let truth = lhgeo_crazyflie_link::proto::calibration_from_geometry(
-                &sim.crazyflie.borrow().opts.scene.room.calibrations[&1],
-            );
+            let truth =
+                lhgeo_crazyflie_sim::calibration_record(&sim.crazyflie.borrow().opts.scene.room.calibrations[&1]);
             assert_eq!(cals[1], truth);
             cf.write_geometries(&[(0, geometry(0))].into_iter().collect()).await.unwrap();
             cf.log_reset().await.unwrap();
             let mut status = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();
-            let s = status.next().await.unwrap();
-            assert_eq!((s.available, s.cal_valid, s.geo_valid, s.active), (0x000F, 0b11, 0b01, s.receive & 0b01));
+            let s = status.next().await.unwrap().values;
+            assert_eq!(
+                (s.bs_available.0, s.bs_cal_val.0, s.bs_geo_val.0, s.bs_active.0),
+                (0x000F, 0b11, 0b01, s.bs_receive.0 & 0b01)
+            );
             // Same type: nothing happens.
             assert_eq!(
                 cf.set_system_type(
-                    lhgeo_geometry::SystemType::Lh2,
+                    lhgeo_crazyflie_protocol::lighthouse::SystemType::Lh2,
                     WipeAcknowledged::erases_geometry_and_calibration()
                 )
                 .await,
@@ -292,7 +294,10 @@ fn read_calibrations_status_log_and_system_type_wipe_is_acknowledged_and_verifie
             assert!(cf.read_geometries().await.unwrap()[0].valid);
             // Changing it wipes RAM geometry; the call reports it.
             let r = cf
-                .set_system_type(lhgeo_geometry::SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration())
+                .set_system_type(
+                    lhgeo_crazyflie_protocol::lighthouse::SystemType::Lh1,
+                    WipeAcknowledged::erases_geometry_and_calibration(),
+                )
                 .await;
             assert_eq!(r, Ok(SystemTypeChange::Changed { wiped: true }));
             assert_eq!(cf.system_type().await.unwrap(), 1);
@@ -322,7 +327,7 @@ fn direct_usb_link_runs_the_same_client() {
             let mut stream = cf.angle_stream();
             cf.set_angle_stream(true).await.unwrap();
             let a = stream.next().await.unwrap();
-            assert!(a.packet.bs < 2);
+            assert!(a.packet.base_station < 2);
         })
         .await
         .unwrap();
@@ -376,7 +381,7 @@ fn stale_in_and_sniffer_mode_are_cleared_on_open() {
 fn scanning_finds_the_crazyflie_on_its_channel_and_rate() {
     use lhgeo_crazyflie_link::proto::DataRate;
     use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
-    use lhgeo_crazyflie_link::sim::RadioPersonality;
+    use lhgeo_crazyflie_sim::RadioPersonality;
     for (personality, channel, rate, expect) in [
         (RadioPersonality::Radio2, 80, DataRate::Rate2M, "radio://0/80/2M/E7E7E7E7E7"),
         (RadioPersonality::Pa, 110, DataRate::Rate250K, "radio://0/110/250K/E7E7E7E7E7"),
@@ -406,7 +411,7 @@ fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
     let sim = Sim::new(
         clock.shared(),
         SimOptions {
-            radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa,
+            radio: lhgeo_crazyflie_sim::RadioPersonality::Pa,
             crazyflie: CrazyflieOptions { channel: 110, ..Default::default() },
             ..Default::default()
         },
@@ -472,11 +477,11 @@ fn a_write_that_reads_back_wrong_is_not_persisted() {
 
 #[test]
 fn calibration_is_written_verified_and_persisted_with_its_own_mask() {
-    use lhgeo_crazyflie_link::proto::calibration_from_geometry;
+    use lhgeo_crazyflie_sim::calibration_record;
     let clock = VirtualClock::new();
     let sim = sim_with(0.2, 0.2, CrazyflieOptions::default(), &clock);
     let c = clock.clone();
-    let mut cal = calibration_from_geometry(&lhgeo_geometry::Calibration { uid: 0xCAFE, ..Default::default() });
+    let mut cal = calibration_record(&lhgeo_geometry::Calibration { uid: 0xCAFE, ..Default::default() });
     cal.sweeps[1].tilt = 0.05;
     let r = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
@@ -561,7 +566,7 @@ fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
     assert_eq!(groups.len(), 5);
     for g in &groups {
         assert!(g.angles.len() >= 2 && g.angles.len() <= 4, "{g:?}");
-        assert_eq!(g.to_vectors().len(), g.angles.len());
+        assert!(g.angles.iter().all(|(&bs, p)| p.base_station == bs), "{g:?}");
     }
     let ids: Vec<u8> = groups.iter().map(|g| g.group_id).collect();
     assert_eq!(ids, vec![0, 1, 2, 3, 4]);
@@ -579,10 +584,8 @@ fn a_dongle_left_at_250k_without_acks_by_another_program_is_fully_reconfigured()
     use lhgeo_crazyflie_link::radio::{Crazyradio, RadioConfig};
     use lhgeo_crazyflie_link::UsbTransport;
     let clock = VirtualClock::new();
-    let sim = Sim::new(
-        clock.shared(),
-        SimOptions { radio: lhgeo_crazyflie_link::sim::RadioPersonality::Pa, ..Default::default() },
-    );
+    let sim =
+        Sim::new(clock.shared(), SimOptions { radio: lhgeo_crazyflie_sim::RadioPersonality::Pa, ..Default::default() });
     let c = clock.clone();
     let v = clock.run(async {
         // "cfclient" leaves the dongle on channel 5 at 250K with acks off and ARC 0.
@@ -673,14 +676,14 @@ fn calibration_arrives_over_the_air_after_a_system_type_wipe() {
             c.sleep(Duration::from_secs(3)).await;
             let after: Vec<bool> = cf.read_calibrations().await.unwrap().iter().map(|c| c.valid).collect();
             let mut st = cf.bs_status_stream(Duration::from_millis(200)).await.unwrap();
-            (before, after, st.next().await.unwrap())
+            (before, after, st.next().await.unwrap().values)
         })
         .await
         .unwrap()
     });
     assert_eq!(before, vec![false; 4]);
     assert_eq!(after, vec![true, true, false, false]);
-    assert_eq!((status.cal_valid, status.cal_confirmed, status.cal_updated), (0b11, 0b11, 0));
+    assert_eq!((status.bs_cal_val.0, status.bs_cal_con.0, status.bs_cal_ud.0), (0b11, 0b11, 0));
     assert!(sim.crazyflie.borrow().calibration_flash(0).is_some(), "the firmware stores new calibration itself");
 }
 
@@ -783,7 +786,7 @@ fn safelink_holds_for_many_seeds_and_loss_rates() {
 
 #[test]
 fn averaged_angles_of_a_still_deck_match_the_scene() {
-    use lhgeo_crazyflie_link::sim::DeckPath;
+    use lhgeo_crazyflie_sim::DeckPath;
     let clock = VirtualClock::new();
     let pose = lhgeo_geometry::Pose::translation(0.3, -0.2, 0.0);
     let mut scene = Scene::ring(4);
@@ -798,11 +801,13 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
             let end = lhgeo_crazyflie_link::Clock::now(&c) + Duration::from_millis(500);
             let packets: Vec<AnglePacket> = stream
                 .take_while(|a| futures::future::ready(a.time < end))
-                .map(|a| AnglePacket {
-                    time_s: a.time.as_secs_f64(),
-                    bs: a.packet.bs,
-                    angles: a.packet.to_vectors(),
-                    matched: None,
+                .map(|a| {
+                    AnglePacket::from_sensor_angles(
+                        a.time.as_secs_f64(),
+                        a.packet.base_station,
+                        a.packet.sensor_angles(),
+                        None,
+                    )
                 })
                 .collect()
                 .await;

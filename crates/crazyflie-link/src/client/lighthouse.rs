@@ -5,10 +5,9 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration, BsGeometry, BsSlot, LighthouseLayout, MEM_TYPE};
+use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration, BsGeometry, BsSlot, LighthouseLayout, SystemType, MEM_TYPE};
 use lhgeo_crazyflie_protocol::localization::{LocPacketType, PersistReply, PersistRequest};
 use lhgeo_crazyflie_protocol::ProtocolError;
-use lhgeo_geometry::SystemType;
 
 use super::mem::MemoryInfo;
 use super::Crazyflie;
@@ -41,14 +40,6 @@ pub enum SystemTypeChange {
         /// Every geometry record read back invalid.
         wiped: bool,
     },
-}
-
-/// Wire value of a system type.
-pub fn system_type_value(t: SystemType) -> u8 {
-    match t {
-        SystemType::Lh1 => 1,
-        SystemType::Lh2 => 2,
-    }
 }
 
 impl Crazyflie {
@@ -366,7 +357,7 @@ impl Crazyflie {
         t: SystemType,
         _ack: WipeAcknowledged,
     ) -> Result<SystemTypeChange, ClientError> {
-        let wanted = system_type_value(t);
+        let wanted = t as u8;
         if self.system_type().await? == wanted {
             // The param may have been written by an earlier session that never saw light:
             // only "unchanged" if the firmware also runs that type.

@@ -17,41 +17,17 @@ use super::Crazyflie;
 use crate::connection::Connection;
 use crate::error::ClientError;
 
-/// One data packet of a [`Crazyflie::log_stream`] block.
+/// One data packet of a log block, with its arrival time: the variables' values as
+/// [`Crazyflie::log_stream`] gives them, or decoded into the codec's view of the block (e.g.
+/// `LighthouseStatus` from [`Crazyflie::bs_status_stream`]).
 #[derive(Clone, Debug, PartialEq)]
-pub struct LogRecord {
+pub struct LogRecord<T = Vec<f64>> {
     /// Clock time of arrival.
     pub time: Duration,
     /// Firmware timestamp, ms (24 bits, wraps after about 4.7 h).
     pub timestamp_ms: u32,
     /// The variables' values, in the order asked for.
-    pub values: Vec<f64>,
-}
-
-/// Lighthouse status bitmaps (bit i = slot i), from a log block: the codec's
-/// `LighthouseStatus` with its arrival time, in the page's field names.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct BsStatus {
-    /// Clock time of arrival.
-    pub time: Duration,
-    /// Firmware timestamp, ms.
-    pub timestamp_ms: u32,
-    /// Slots supported.
-    pub available: u16,
-    /// Base stations received.
-    pub receive: u16,
-    /// Used by the estimator.
-    pub active: u16,
-    /// Valid calibration.
-    pub cal_valid: u16,
-    /// Valid geometry.
-    pub geo_valid: u16,
-    /// Calibration confirmed over the air.
-    pub cal_confirmed: u16,
-    /// Calibration updated (differs from stored).
-    pub cal_updated: u16,
-    /// 0 not receiving, 1 missing data, 2 estimating.
-    pub status: u8,
+    pub values: T,
 }
 
 /// Deletes its log block when the stream that owns it is dropped, so finished streams do not
@@ -147,24 +123,16 @@ impl Crazyflie {
     /// The Lighthouse status bitmaps (radio spec §6.6) every `period`, on the same log block
     /// machinery as [`Crazyflie::log_stream`]: the codec's `STATUS_LOG_VARS`, decoded by its
     /// `LighthouseStatus`.
-    pub async fn bs_status_stream(&self, period: Duration) -> Result<LocalBoxStream<'static, BsStatus>, ClientError> {
+    pub async fn bs_status_stream(
+        &self,
+        period: Duration,
+    ) -> Result<LocalBoxStream<'static, LogRecord<LighthouseStatus>>, ClientError> {
         let names: Vec<String> = STATUS_LOG_VARS.iter().map(|(g, n, _)| format!("{g}.{n}")).collect();
         let names: Vec<&str> = names.iter().map(String::as_str).collect();
         let values = self.log_values(&names, period).await?;
         Ok(values
             .filter_map(|(time, timestamp_ms, v)| {
-                let s = LighthouseStatus::from_values(&v).ok().map(|s| BsStatus {
-                    time,
-                    timestamp_ms,
-                    available: s.bs_available.0,
-                    receive: s.bs_receive.0,
-                    active: s.bs_active.0,
-                    cal_valid: s.bs_cal_val.0,
-                    geo_valid: s.bs_geo_val.0,
-                    cal_confirmed: s.bs_cal_con.0,
-                    cal_updated: s.bs_cal_ud.0,
-                    status: s.status,
-                });
+                let s = LighthouseStatus::from_values(&v).ok().map(|values| LogRecord { time, timestamp_ms, values });
                 futures::future::ready(s)
             })
             .boxed_local())

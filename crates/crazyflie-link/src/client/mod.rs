@@ -31,8 +31,8 @@ use lhgeo_crazyflie_protocol::crtp::platform::{self, VersionCommand, VersionRepl
 use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port};
 
 pub use lhgeo_crazyflie_protocol::crtp::{Feature, ProtocolVersion, MIN_PROTOCOL_VERSION};
-pub use lighthouse::{system_type_value, SystemTypeChange, WipeAcknowledged};
-pub use log::{BsStatus, LogRecord};
+pub use lighthouse::{SystemTypeChange, WipeAcknowledged};
+pub use log::LogRecord;
 pub use mem::MemoryInfo;
 pub use param::ParamUpdate;
 pub use streams::{AngleSample, MatchedGroup};

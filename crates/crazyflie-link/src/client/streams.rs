@@ -9,21 +9,21 @@ use futures::stream::LocalBoxStream;
 use futures::StreamExt;
 use lhgeo_crazyflie_protocol::crtp::{Feature, Port};
 use lhgeo_crazyflie_protocol::localization::{
-    LocPacketType, MatchedAngleStreamPacket, GENERIC_CHANNEL, PARAM_ANGLE_STREAM, PARAM_MATCHED_MAX_TIME,
-    PARAM_MATCHED_MIN_BS, PARAM_MATCHED_STREAM,
+    AngleStreamPacket, LocPacketType, MatchedAngleStreamPacket, GENERIC_CHANNEL, PARAM_ANGLE_STREAM,
+    PARAM_MATCHED_MAX_TIME, PARAM_MATCHED_MIN_BS, PARAM_MATCHED_STREAM,
 };
 
 use super::Crazyflie;
 use crate::error::ClientError;
-use crate::proto::{AnglePacket, Value};
+use crate::proto::Value;
 
 /// A decoded angle-stream packet with its receive time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AngleSample {
     /// Clock time when the packet arrived.
     pub time: Duration,
-    /// The packet.
-    pub packet: AnglePacket,
+    /// The packet, as the codec decodes it (`sensor_angles()` gives the LH1-equivalent angles).
+    pub packet: AngleStreamPacket,
 }
 
 /// One matched-stream group: simultaneous angles of several base stations.
@@ -34,14 +34,7 @@ pub struct MatchedGroup {
     /// Firmware group id (wraps mod 16).
     pub group_id: u8,
     /// Angles by base-station slot.
-    pub angles: BTreeMap<u8, AnglePacket>,
-}
-
-impl MatchedGroup {
-    /// As the geometry crate's per-base-station sensor angles (a sample's `angles`).
-    pub fn to_vectors(&self) -> BTreeMap<lhgeo_geometry::BsId, lhgeo_geometry::BsVectors> {
-        self.angles.iter().map(|(&k, p)| (k, p.to_vectors())).collect()
-    }
+    pub angles: BTreeMap<u8, AngleStreamPacket>,
 }
 
 fn name((group, name): (&str, &str)) -> String {
@@ -62,7 +55,8 @@ impl Crazyflie {
         let clock = self.clock.clone();
         self.subscribe(Port::LOCALIZATION, GENERIC_CHANNEL, Some(LocPacketType::AngleStream as u8))
             .filter_map(move |p| {
-                let s = AnglePacket::decode(p.data()).map(|packet| AngleSample { time: clock.now(), packet });
+                let s =
+                    AngleStreamPacket::decode(p.data()).ok().map(|packet| AngleSample { time: clock.now(), packet });
                 futures::future::ready(s)
             })
             .boxed_local()
@@ -90,21 +84,21 @@ impl Crazyflie {
         let clock = self.clock.clone();
         let min_bs = self.opts.matched_min_bs.max(1) as usize;
         // (group id, its packets, already yielded)
-        let mut current: Option<(u8, BTreeMap<u8, AnglePacket>, bool)> = None;
+        let mut current: Option<(u8, BTreeMap<u8, AngleStreamPacket>, bool)> = None;
         self.subscribe(Port::LOCALIZATION, GENERIC_CHANNEL, Some(LocPacketType::MatchedAngleStream as u8))
             .flat_map(move |p| {
                 let mut out = Vec::new();
                 if let Ok(m) = MatchedAngleStreamPacket::decode(p.data()) {
-                    let pkt = AnglePacket { bs: m.angles.base_station, angles: m.angles.angles() };
+                    let pkt = m.angles;
                     let now = clock.now();
-                    let group = |id: u8, angles: &BTreeMap<u8, AnglePacket>| MatchedGroup {
+                    let group = |id: u8, angles: &BTreeMap<u8, AngleStreamPacket>| MatchedGroup {
                         time: now,
                         group_id: id,
                         angles: angles.clone(),
                     };
                     match &mut current {
                         Some((g, map, _)) if *g == m.group_id => {
-                            map.insert(pkt.bs, pkt);
+                            map.insert(pkt.base_station, pkt);
                         }
                         _ => {
                             if let Some((g, map, false)) = &current {
@@ -112,7 +106,7 @@ impl Crazyflie {
                                     out.push(group(*g, map));
                                 }
                             }
-                            current = Some((m.group_id, [(pkt.bs, pkt)].into(), false));
+                            current = Some((m.group_id, [(pkt.base_station, pkt)].into(), false));
                         }
                     }
                     if let Some((g, map, done)) = &mut current {

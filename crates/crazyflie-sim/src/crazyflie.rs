@@ -35,7 +35,9 @@ use lhgeo_crazyflie_protocol::safelink::SafelinkDevice;
 use lhgeo_crazyflie_protocol::toc::toc_crc;
 use lhgeo_crazyflie_protocol::Errno;
 
-use crate::proto::{calibration_from_geometry, param_flags, DataRate, Value};
+use lhgeo_crazyflie_link::proto::{param_flags, DataRate, Value};
+
+use crate::calibration_record;
 
 /// Memory type code of the memory tester (crazyflie-firmware mem.h `MEM_TYPE_TESTER`).
 const MEM_TYPE_TESTER: u8 = 0x15;
@@ -468,7 +470,7 @@ impl SimCrazyflie {
         let slots: Vec<u8> = cf.opts.scene.slots().filter(|&s| (s as usize) < n).collect();
         for s in slots {
             if cf.opts.calibrated_at_boot {
-                let rec = calibration_from_geometry(&cf.opts.scene.room.calibrations[&s]);
+                let rec = calibration_record(&cf.opts.scene.room.calibrations[&s]);
                 cf.cal_ram[s as usize] = rec.to_bytes();
                 cf.cal_flash[s as usize] = Some(rec.to_bytes());
                 cf.cal_confirmed |= 1 << s;
@@ -1206,7 +1208,7 @@ impl SimCrazyflie {
                 let i = s as usize;
                 let seen = *self.light_since.entry(s).or_insert(now);
                 if self.cal_ram[i][60] == 0 && now >= seen + d && self.angles_at(s, now).is_some() {
-                    let rec = calibration_from_geometry(&self.opts.scene.room.calibrations[&s]).to_bytes();
+                    let rec = calibration_record(&self.opts.scene.room.calibrations[&s]).to_bytes();
                     if self.cal_flash[i] != Some(rec) {
                         if self.cal_flash[i].is_some() {
                             self.cal_updated |= 1 << s;

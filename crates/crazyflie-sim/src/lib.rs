@@ -1,8 +1,15 @@
-//! A simulated Crazyflie and Crazyradio behind [`UsbTransport`], for native
+//! Layer: a simulated Crazyflie and Crazyradio behind the link's [`UsbTransport`], for native
 //! tests, the app's "Simulated Crazyflie" connection and browser tests (a
 //! fake `navigator.usb` backed by this code compiled to wasm). No threads, no
-//! OS APIs: all time comes from the injected [`crate::Clock`], all randomness
-//! from seeded ChaCha RNGs.
+//! OS APIs: all time comes from the injected [`lhgeo_crazyflie_link::Clock`], all
+//! randomness from seeded ChaCha RNGs. Pure: no web dependencies.
+//!
+//! It behaves as the firmware does (each rule cites the upstream file and function) and is
+//! configurable as each firmware release ([`FirmwareRelease`]). Every byte it sends or
+//! receives is built and parsed by `lhgeo-crazyflie-protocol`.
+//!
+//! A crate of its own because its room is the geometry crate's simulated scene: the link
+//! needs no geometry, and only what simulates a Crazyflie in a room depends on both.
 //!
 //! ```text
 //! let clock = VirtualClock::new();
@@ -22,8 +29,10 @@ pub use crazyflie::{CrazyflieOptions, CrazyflieStats, DeckPath, FirmwareRelease,
 pub use radio::{LinkFaults, RadioPersonality, RadioStats, SimCrazyradio};
 pub use usb::SimCrazyflieUsb;
 
-use crate::clock::SharedClock;
-use crate::transport::UsbTransport;
+use lhgeo_crazyflie_link::clock::SharedClock;
+use lhgeo_crazyflie_link::transport::UsbTransport;
+use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration, CalibSweep};
+use lhgeo_geometry::{Calibration, CalibrationSweep};
 
 /// Everything configurable about the simulation.
 #[derive(Clone, Debug, PartialEq)]
@@ -75,5 +84,35 @@ impl Sim {
     /// Crazyflie counters.
     pub fn stats(&self) -> CrazyflieStats {
         self.crazyflie.borrow().stats
+    }
+}
+
+/// The calibration record a base station of the simulated room sends over the air (valid,
+/// in the firmware's f32): what the Crazyflie stores once it has decoded the station's OOTX.
+pub fn calibration_record(c: &Calibration) -> BsCalibration {
+    let sweep = |s: &CalibrationSweep| CalibSweep {
+        phase: s.phase as f32,
+        tilt: s.tilt as f32,
+        curve: s.curve as f32,
+        gibmag: s.gibmag as f32,
+        gibphase: s.gibphase as f32,
+        ogeemag: s.ogeemag as f32,
+        ogeephase: s.ogeephase as f32,
+    };
+    BsCalibration { sweeps: [sweep(&c.sweeps[0]), sweep(&c.sweeps[1])], uid: c.uid, valid: true }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_calibration_record_carries_every_parameter_of_both_sweeps() {
+        let mut c = Calibration { uid: 0xDEAD_BEEF, ..Default::default() };
+        c.sweeps[1].ogeephase = 0.25;
+        c.sweeps[0].tilt = -0.5;
+        let r = calibration_record(&c);
+        assert_eq!((r.uid, r.valid, r.sweeps[1].ogeephase, r.sweeps[0].tilt), (0xDEAD_BEEF, true, 0.25, -0.5));
+        assert_eq!(BsCalibration::try_from(&r.to_bytes()[..]), Ok(r), "a record the codec reads back");
     }
 }

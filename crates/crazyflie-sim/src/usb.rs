@@ -11,8 +11,8 @@ use futures::FutureExt;
 use lhgeo_crazyflie_protocol::usb::{ControlOut, CrazyflieUsbRequest, CrazyflieUsbRoute};
 
 use super::crazyflie::SimCrazyflie;
-use crate::clock::SharedClock;
-use crate::transport::{DeviceInfo, TransportError, UsbTransport};
+use lhgeo_crazyflie_link::clock::SharedClock;
+use lhgeo_crazyflie_link::transport::{DeviceInfo, TransportError, UsbTransport};
 
 /// The Crazyflie USB personality over a shared [`SimCrazyflie`].
 #[derive(Clone)]

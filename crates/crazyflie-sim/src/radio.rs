@@ -13,14 +13,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::crazyflie::SimCrazyflie;
-use crate::clock::SharedClock;
+use lhgeo_crazyflie_link::clock::SharedClock;
 use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port, MAX_PAYLOAD};
 use lhgeo_crazyflie_protocol::usb::{
     Ack as ProtoAck, AckStatus, ControlOut, DataRate, InlineMode, InlineSettings, RadioCommand, RadioKind, RadioMode,
     RadioRequest, SnifferPacket,
 };
 
-use crate::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
+use lhgeo_crazyflie_link::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
 
 /// Which dongle to imitate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
