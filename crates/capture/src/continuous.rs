@@ -22,13 +22,14 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
+use lhgeo_formats::grouping::{finite_angles, median_angles, rows_by_bs};
 use lhgeo_formats::AnglePacket;
 use lhgeo_geometry::{BsId, SampleRole};
 use serde::{Deserialize, Serialize};
 
 use crate::outcome::{Captured, Refusal};
 use crate::space::{best_window, captured_of, SpaceOptions};
-use crate::stats::{finite, robust_spread, rows_by_bs};
+use crate::stats::robust_spread;
 
 /// Parameters of continuous mode (module docs). Serde-friendly; missing
 /// fields take the defaults.
@@ -83,16 +84,6 @@ pub struct ContinuousCapture {
     kept: usize,
 }
 
-fn median8(rows: &[[f64; 8]]) -> [f64; 8] {
-    let mut out = [0.0; 8];
-    for (j, o) in out.iter_mut().enumerate() {
-        let mut col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
-        col.sort_by(|a, b| a.total_cmp(b));
-        *o = col[col.len() / 2];
-    }
-    out
-}
-
 impl ContinuousCapture {
     /// Start continuous mode.
     pub fn new(opts: ContinuousOptions) -> Self {
@@ -118,7 +109,7 @@ impl ContinuousCapture {
 
     /// Add an angle packet (receive order; non-finite ones are not kept).
     pub fn push(&mut self, p: &AnglePacket) {
-        if !(p.time_s.is_finite() && finite(&p.angles)) {
+        if !(p.time_s.is_finite() && finite_angles(&p.angles)) {
             return;
         }
         if self.packets.back().is_some_and(|q| p.time_s < q.time_s - self.horizon()) {
@@ -190,7 +181,7 @@ impl ContinuousCapture {
         if spread > self.opts.max_spread_rad || gyro_max > self.opts.still_gyro_deg_s {
             return None;
         }
-        let here: BTreeMap<BsId, [f64; 8]> = judged.iter().map(|(b, r)| (*b, median8(r))).collect();
+        let here: BTreeMap<BsId, [f64; 8]> = judged.iter().map(|(b, r)| (*b, median_angles(r))).collect();
         if !self.armed {
             let shared: Vec<f64> = here
                 .iter()

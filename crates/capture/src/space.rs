@@ -17,13 +17,12 @@
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
-use lhgeo_formats::grouping::group_matched;
+use lhgeo_formats::grouping::{finite_angles, group_matched};
 use lhgeo_formats::{AnglePacket, GroupingOptions};
 use lhgeo_geometry::{BsId, BsVectors, Sample, SampleRole};
 use serde::{Deserialize, Serialize};
 
 use crate::outcome::{check_stations, Captured, Refusal, StationCount};
-use crate::stats::finite;
 
 /// Parameters of space samples. Serde-friendly; missing fields take the defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -148,7 +147,7 @@ impl SpaceBuffer {
     /// `keep_s` older than the newest one means the clock restarted (a new
     /// connection): the buffer starts over.
     pub fn push(&mut self, p: &AnglePacket) {
-        if !(p.time_s.is_finite() && finite(&p.angles)) {
+        if !(p.time_s.is_finite() && finite_angles(&p.angles)) {
             return;
         }
         self.link_lost = false;

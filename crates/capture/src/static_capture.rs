@@ -20,12 +20,13 @@
 
 use std::collections::BTreeMap;
 
+use lhgeo_formats::grouping::rows_by_bs;
 use lhgeo_formats::{AnglePacket, GroupingOptions};
 use lhgeo_geometry::{BsId, SampleRole};
 use serde::{Deserialize, Serialize};
 
 use crate::outcome::{check_stations, Captured, Refusal};
-use crate::stats::{average, robust_spread, rows_by_bs};
+use crate::stats::{average, robust_spread};
 
 /// Parameters of a static capture. Serde-friendly; missing fields take the defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

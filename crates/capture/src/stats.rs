@@ -1,30 +1,15 @@
-//! Small statistics shared by the captures: finiteness, robust spread, and
-//! the robust static average (delegated to `lhgeo_formats::grouping`) turned
-//! into a [`Captured`] with counts and warnings.
+//! What the captures add to `lhgeo_formats::grouping`'s statistics (its median,
+//! finiteness and per-station rows, and the one robust static average): the
+//! robust spread that judges stillness, and the average turned into a
+//! [`Captured`] with counts and warnings.
 
 use std::collections::BTreeMap;
 
-use lhgeo_formats::grouping::average_static;
+use lhgeo_formats::grouping::{average_static, finite_angles, median};
 use lhgeo_formats::{AnglePacket, GroupingOptions};
-use lhgeo_geometry::{BsId, BsVectors, SampleRole};
+use lhgeo_geometry::{BsId, SampleRole};
 
 use crate::outcome::{CaptureWarning, Captured, StationCount};
-
-pub(crate) fn finite(v: &BsVectors) -> bool {
-    v.0.iter().all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
 
 /// Robust spread of one station's packets, rad: over the 8 angles, the
 /// largest `2 · q80(|x − median|)`. The 80th percentile ignores a few
@@ -46,15 +31,6 @@ pub(crate) fn robust_spread(rows: &[[f64; 8]]) -> f64 {
     worst
 }
 
-/// Per station, the finite packets as flat rows.
-pub(crate) fn rows_by_bs<'a>(packets: impl IntoIterator<Item = &'a AnglePacket>) -> BTreeMap<BsId, Vec<[f64; 8]>> {
-    let mut by_bs: BTreeMap<BsId, Vec<[f64; 8]>> = BTreeMap::new();
-    for p in packets.into_iter().filter(|p| finite(&p.angles)) {
-        by_bs.entry(p.bs).or_default().push(p.angles.to_array());
-    }
-    by_bs
-}
-
 /// Robust average of packets of a resting deck (median/MAD rejection, mean
 /// of the inliers: `average_static`), with counts and warnings.
 /// `wanted_per_bs`: packets each station should have delivered (0: no
@@ -73,7 +49,7 @@ pub(crate) fn average(
     for p in &packets {
         let e = received.entry(p.bs).or_default();
         e.0 += 1;
-        if !finite(&p.angles) {
+        if !finite_angles(&p.angles) {
             e.1 += 1;
         }
     }

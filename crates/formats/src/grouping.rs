@@ -196,7 +196,9 @@ pub struct StaticAverage {
     pub per_bs: BTreeMap<BsId, StaticBsStats>,
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// Median of `v` (sorted in place); the mean of the two middle values for an even count, NaN
+/// when empty. The one median of the angle statistics, here and in the live captures.
+pub fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
     if n == 0 {
@@ -208,8 +210,23 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-fn finite(v: &BsVectors) -> bool {
+/// Median of each of the 8 angles (`BsVectors::to_array` order) over `rows`.
+pub fn median_angles(rows: &[[f64; 8]]) -> [f64; 8] {
+    std::array::from_fn(|j| median(&mut rows.iter().map(|r| r[j]).collect::<Vec<f64>>()))
+}
+
+/// All 8 angles finite (a packet the averages can use).
+pub fn finite_angles(v: &BsVectors) -> bool {
     v.0.iter().all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
+}
+
+/// Per base station, its packets with finite angles as rows of 8 angles, in packet order.
+pub fn rows_by_bs<'a>(packets: impl IntoIterator<Item = &'a AnglePacket>) -> BTreeMap<BsId, Vec<[f64; 8]>> {
+    let mut by_bs: BTreeMap<BsId, Vec<[f64; 8]>> = BTreeMap::new();
+    for p in packets.into_iter().filter(|p| finite_angles(&p.angles)) {
+        by_bs.entry(p.bs).or_default().push(p.angles.to_array());
+    }
+    by_bs
 }
 
 /// Robust average of the packets of one static recording (module docs).
@@ -227,21 +244,14 @@ pub fn average_static(packets: &[AnglePacket], role: SampleRole, opts: &Grouping
             }
         }
     }
-    let mut by_bs: BTreeMap<BsId, Vec<[f64; 8]>> = BTreeMap::new();
-    for p in packets[..cut].iter().filter(|p| finite(&p.angles)) {
-        by_bs.entry(p.bs).or_default().push(p.angles.to_array());
-    }
     let mut per_bs = BTreeMap::new();
     let mut angles = BTreeMap::new();
-    for (bs, rows) in by_bs {
-        let mut med = [0.0; 8];
+    for (bs, rows) in rows_by_bs(&packets[..cut]) {
+        let med = median_angles(&rows);
         let mut thr = [0.0; 8];
         for j in 0..8 {
-            let mut col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
-            let m = median(&mut col);
-            let mut dev: Vec<f64> = col.iter().map(|x| (x - m).abs()).collect();
+            let mut dev: Vec<f64> = rows.iter().map(|r| (r[j] - med[j]).abs()).collect();
             let mad = median(&mut dev);
-            med[j] = m;
             // An infinite (or NaN) `outlier_mads` switches rejection off.
             thr[j] = if opts.outlier_mads.is_finite() {
                 (opts.outlier_mads * 1.4826 * mad).max(opts.outlier_floor_rad)
@@ -291,7 +301,7 @@ pub fn group_by_time(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
             }
         }
     };
-    for p in packets.iter().filter(|p| finite(&p.angles) && p.time_s.is_finite()) {
+    for p in packets.iter().filter(|p| finite_angles(&p.angles) && p.time_s.is_finite()) {
         let starts_new = match &cur {
             None => true,
             Some(c) => p.time_s - c.t0 > opts.window_s || p.time_s < c.t0,
@@ -333,7 +343,7 @@ pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
             out.push(Sample { role, angles: c.angles, time_s: Some(c.t0), observations: c.observations });
         }
     };
-    for p in packets.iter().filter(|p| finite(&p.angles)) {
+    for p in packets.iter().filter(|p| finite_angles(&p.angles)) {
         let Some(g) = p.matched else { continue };
         if cur.as_ref().is_some_and(|c| c.id != g.id) {
             if let Some(c) = cur.take() {
@@ -384,6 +394,25 @@ pub fn is_static_role(role: SampleRole) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn medians_are_per_angle_and_mean_the_middle_two_of_an_even_count() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert!(median(&mut []).is_nan());
+        let rows = [[1.0; 8], [3.0; 8], std::array::from_fn(|j| j as f64)];
+        assert_eq!(median_angles(&rows), [1.0, 1.0, 2.0, 3.0, 3.0, 3.0, 3.0, 3.0]);
+    }
+
+    #[test]
+    fn rows_by_bs_keep_packet_order_per_station_and_leave_out_non_finite_packets() {
+        let p = |bs: BsId, x: f64| AnglePacket { time_s: 0.0, bs, angles: vecs(x), matched: None };
+        let rows = rows_by_bs(&[p(1, 0.3), p(0, 0.1), p(1, f64::NAN), p(1, 0.2)]);
+        let firsts: BTreeMap<BsId, Vec<f64>> =
+            rows.iter().map(|(&b, r)| (b, r.iter().map(|r| r[0]).collect())).collect();
+        assert_eq!(firsts, [(0, vec![0.1]), (1, vec![0.3, 0.2])].into());
+        assert!(!finite_angles(&vecs(f64::INFINITY)) && finite_angles(&vecs(0.0)));
+    }
 
     fn vecs(x: f64) -> BsVectors {
         BsVectors([Lh1Angles { horizontal: x, vertical: -x }; 4])
