@@ -21,31 +21,10 @@
 //! Everything is single-threaded (`!Send` futures, `Rc`, `futures` channels),
 //! uses no OS clock and no threads, and so runs in `wasm32-unknown-unknown`.
 //!
-//! # Example (simulator, virtual time)
-//! ```
-//! use lhgeo_crazyflie_link::connection::run_until;
-//! use lhgeo_crazyflie_sim::{Sim, SimOptions};
-//! use lhgeo_crazyflie_link::{client::NoTocCache, ClientOptions, Crazyflie, LinkOptions, VirtualClock};
-//!
-//! let clock = VirtualClock::new();
-//! let sim = Sim::new(clock.shared(), SimOptions::default());
-//! let c = clock.clone();
-//! let geometries = clock.run(async move {
-//!     let uri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
-//!     let (cf, driver) = Crazyflie::connect(&uri, sim.radio_transport(), c.shared(), LinkOptions::default(), ClientOptions::default())
-//!         .await?;
-//!     // The driver runs the link; in the browser: `wasm_bindgen_futures::spawn_local`.
-//!     run_until(driver, async {
-//!         cf.init().await?;
-//!         cf.param_toc(&NoTocCache, &mut |p| println!("TOC {}/{}", p.done, p.total)).await?;
-//!         cf.read_geometries().await
-//!     })
-//!     .await?
-//!     .map_err(Into::into)
-//! });
-//! let geometries: Result<_, lhgeo_crazyflie_link::ClientError> = geometries;
-//! assert_eq!(geometries.unwrap().len(), 4);
-//! ```
+//! # Example
+//! Connecting to a simulated Crazyflie in virtual time, reading its geometry: see the
+//! `lhgeo-crazyflie-sim` crate, which simulates the Crazyflie and both dongles behind
+//! [`UsbTransport`].
 #![warn(missing_docs)]
 
 pub mod client;

@@ -11,12 +11,33 @@
 //! A crate of its own because its room is the geometry crate's simulated scene: the link
 //! needs no geometry, and only what simulates a Crazyflie in a room depends on both.
 //!
-//! ```text
+//! # Example (virtual time)
+//! ```
+//! use lhgeo_crazyflie_link::connection::run_until;
+//! use lhgeo_crazyflie_sim::{Sim, SimOptions};
+//! use lhgeo_crazyflie_link::{client::NoTocCache, ClientOptions, Crazyflie, LinkOptions, VirtualClock};
+//!
 //! let clock = VirtualClock::new();
 //! let sim = Sim::new(clock.shared(), SimOptions::default());
-//! let transport = sim.radio_transport();        // or sim.usb_transport()
-//! // … connection::open(&"radio://0/80/2M/E7E7E7E7E7".parse()?, transport, clock.shared(), …)
+//! let c = clock.clone();
+//! let geometries = clock.run(async move {
+//!     let uri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+//!     let (cf, driver) = Crazyflie::connect(&uri, sim.radio_transport(), c.shared(), LinkOptions::default(), ClientOptions::default())
+//!         .await?;
+//!     // The driver runs the link; in the browser: `wasm_bindgen_futures::spawn_local`.
+//!     run_until(driver, async {
+//!         cf.init().await?;
+//!         cf.param_toc(&NoTocCache, &mut |p| println!("TOC {}/{}", p.done, p.total)).await?;
+//!         cf.read_geometries().await
+//!     })
+//!     .await?
+//!     .map_err(Into::into)
+//! });
+//! let geometries: Result<_, lhgeo_crazyflie_link::ClientError> = geometries;
+//! assert_eq!(geometries.unwrap().len(), 4);
 //! ```
+
+#![warn(missing_docs)]
 
 pub mod crazyflie;
 pub mod radio;

@@ -1,6 +1,6 @@
 //! One regression test per behaviour that differed from the real firmware or
 //! dongle. Each runs the whole stack against the simulator, which follows the
-//! upstream sources cited in `src/sim/*.rs`; each failed before its fix.
+//! upstream sources cited in `lhgeo-crazyflie-sim`; each failed before its fix.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -14,6 +14,9 @@ use lhgeo_crazyflie_link::{
     ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, SlotChange, VirtualClock,
 };
 use lhgeo_crazyflie_sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
+
+mod common;
+use common::geometry;
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -140,14 +143,6 @@ fn log_start_v2_on_old_firmware_status_stream_falls_back_to_v1_with_10ms_units()
         for w in times.windows(2) {
             assert_eq!(w[1] - w[0], 100, "status period on {release:?}: {times:?}");
         }
-    }
-}
-
-fn geometry(x: f32) -> GeometryRecord {
-    GeometryRecord {
-        origin: [x, -2.0, 2.5],
-        rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
-        valid: true,
     }
 }
 

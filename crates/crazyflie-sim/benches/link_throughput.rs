@@ -1,6 +1,6 @@
 //! Packet rate the link sustains, against the simulator.
 //!
-//! `cargo bench -p lhgeo-crazyflie-link --bench link_throughput`
+//! `cargo bench -p lhgeo-crazyflie-sim --bench link_throughput`
 //!
 //! Two numbers per scenario:
 //! * **virtual rate**: downlink CRTP packets per simulated second — what the

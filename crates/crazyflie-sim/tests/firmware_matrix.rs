@@ -14,13 +14,8 @@ use lhgeo_crazyflie_sim::{CrazyflieOptions, DeckPath, FirmwareRelease, RadioPers
 use lhgeo_geometry::Pose;
 use nalgebra::{UnitQuaternion, Vector3};
 
-fn geometry(x: f32) -> GeometryRecord {
-    GeometryRecord {
-        origin: [x, -2.0, 2.5],
-        rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
-        valid: true,
-    }
-}
+mod common;
+use common::geometry;
 
 #[test]
 fn every_release_connects_downloads_tocs_streams_and_writes_and_matched_only_from_2025_09() {

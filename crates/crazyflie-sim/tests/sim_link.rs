@@ -17,15 +17,12 @@ use lhgeo_crazyflie_sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 use lhgeo_formats::grouping::{average_static, AnglePacket, GroupingOptions};
 use lhgeo_geometry::SampleRole;
 
-const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
+mod common;
+use common::{connect, run_to_end, URI};
 
+/// A distinct valid geometry per slot.
 fn geometry(slot: u8) -> GeometryRecord {
-    let s = slot as f32;
-    GeometryRecord {
-        origin: [1.0 + s, -2.0, 2.5],
-        rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
-        valid: true,
-    }
+    common::geometry(1.0 + f32::from(slot))
 }
 
 fn sim_with(uplink_loss: f64, ack_loss: f64, cf: CrazyflieOptions, clock: &VirtualClock) -> Sim {
@@ -37,28 +34,6 @@ fn sim_with(uplink_loss: f64, ack_loss: f64, cf: CrazyflieOptions, clock: &Virtu
             ..Default::default()
         },
     )
-}
-
-/// Run `body` while driving the link, and to its end even when the link ends first (as the
-/// page runs its driver on its own), so the body's error is the one seen.
-async fn run_to_end<T>(
-    driver: futures::future::LocalBoxFuture<'static, LinkError>,
-    body: impl std::future::Future<Output = T>,
-) -> T {
-    futures::pin_mut!(body);
-    match futures::future::select(driver, body).await {
-        futures::future::Either::Left((_, body)) => body.await,
-        futures::future::Either::Right((v, _)) => v,
-    }
-}
-
-async fn connect(
-    sim: &Sim,
-    clock: &VirtualClock,
-) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
-    let uri: LinkUri = URI.parse().unwrap();
-    let parts = connection::open(&uri, sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
-    Ok(Crazyflie::new(parts, clock.shared(), ClientOptions::default()))
 }
 
 #[test]

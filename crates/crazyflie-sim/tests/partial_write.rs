@@ -5,25 +5,16 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use futures::future::{select, Either, LocalBoxFuture};
 use lhgeo_crazyflie_link::connection::run_until;
 use lhgeo_crazyflie_link::proto::{CalibrationRecord, GeometryRecord};
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::{
-    ClientError, ClientOptions, Crazyflie, GeometryWritePlan, LinkError, LinkOptions, PersistState, PlanError,
-    RamState, SlotState, VirtualClock,
+    ClientError, Crazyflie, GeometryWritePlan, LinkError, PersistState, PlanError, RamState, SlotState, VirtualClock,
 };
 use lhgeo_crazyflie_sim::{CrazyflieOptions, Sim, SimOptions};
 
-const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
-
-fn geometry(x: f32) -> GeometryRecord {
-    GeometryRecord {
-        origin: [x, -2.0, 2.5],
-        rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
-        valid: true,
-    }
-}
+mod common;
+use common::{connect, geometry, run_to_end};
 
 fn calibration(uid: u32) -> CalibrationRecord {
     CalibrationRecord { uid, valid: true, ..Default::default() }
@@ -34,22 +25,6 @@ fn calibration(uid: u32) -> CalibrationRecord {
 fn sim(clock: &VirtualClock) -> Sim {
     let crazyflie = CrazyflieOptions { ootx_delay: None, ..Default::default() };
     Sim::new(clock.shared(), SimOptions { crazyflie, ..Default::default() })
-}
-
-async fn connect(sim: &Sim, clock: &VirtualClock) -> (Crazyflie, LocalBoxFuture<'static, LinkError>) {
-    let uri = URI.parse().unwrap();
-    let options = ClientOptions::default();
-    Crazyflie::connect(&uri, sim.radio_transport(), clock.shared(), LinkOptions::default(), options).await.unwrap()
-}
-
-/// Run `body` while driving the link, and to its end even when the link ends first (as the
-/// page does: its driver runs on its own), so the body's error is the one seen.
-async fn run_to_end<T>(driver: LocalBoxFuture<'static, LinkError>, body: impl std::future::Future<Output = T>) -> T {
-    futures::pin_mut!(body);
-    match select(driver, body).await {
-        Either::Left((_, body)) => body.await,
-        Either::Right((v, _)) => v,
-    }
 }
 
 /// An earlier set-up: slots 0–2 persisted, slot 3 then written to RAM only, so RAM and flash
@@ -82,7 +57,7 @@ fn restore_on_a_new_link(sim: &Sim, clock: &VirtualClock, plan: &GeometryWritePl
     sim.radio.replug();
     let c = clock.clone();
     clock.run(async {
-        let (cf, driver) = connect(sim, &c).await;
+        let (cf, driver) = connect(sim, &c).await.unwrap();
         run_until(driver, async { (cf.restore_system(plan).await.unwrap(), cf.read_geometries().await.unwrap()) })
             .await
             .unwrap()
@@ -97,7 +72,7 @@ fn a_link_failure_at_slot_k_reports_earlier_slots_verified_k_unknown_later_untou
         let c = clock.clone();
         let model = sim.crazyflie.clone();
         let (plan, r, ram_before, flash_before, persists_before) = clock.run(async {
-            let (cf, driver) = connect(&sim, &c).await;
+            let (cf, driver) = connect(&sim, &c).await.unwrap();
             run_to_end(driver, async {
                 earlier_setup(&cf).await;
                 let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
@@ -153,7 +128,7 @@ fn a_record_that_reads_back_wrong_is_reported_as_such_and_the_write_stops_there(
     let c = clock.clone();
     let model = sim.crazyflie.clone();
     let (r, restored, ram_before, ram_after) = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             earlier_setup(&cf).await;
             let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
@@ -189,7 +164,7 @@ fn a_failed_persist_is_reported_as_flash_unknown_and_restore_brings_ram_back() {
     let c = clock.clone();
     let model = sim.crazyflie.clone();
     let (plan, r, restored, ram_before, flash_before, ram_after) = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             earlier_setup(&cf).await;
             let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
@@ -227,7 +202,7 @@ fn a_persist_not_answered_in_time_is_reported_as_flash_unknown() {
     let sim = sim(&clock);
     let c = clock.clone();
     let r = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
             // Longer than the client's 5 s persist timeout (a flash defragmentation).
@@ -259,7 +234,7 @@ fn a_system_write_with_calibrations_failing_in_the_calibrations_reports_both_and
     let cal_before = cal_ram(&sim);
     assert!(cal_before[0][60] == 1 && cal_before[1][60] == 1, "calibrated at boot");
     let (plan, r, geo_before) = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_to_end(driver, async {
             earlier_setup(&cf).await;
             let cals: BTreeMap<u8, CalibrationRecord> = [(0, calibration(0xA0)), (1, calibration(0xA1))].into();
@@ -303,7 +278,7 @@ fn a_restore_that_fails_part_way_says_so_and_can_be_repeated_on_a_new_link() {
     let c = clock.clone();
     let model = sim.crazyflie.clone();
     let (plan, first, restore, ram_before) = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_to_end(driver, async {
             earlier_setup(&cf).await;
             let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
@@ -343,7 +318,7 @@ fn a_failure_before_the_first_byte_is_the_plain_error() {
     // A plan made for a Crazyflie with three slots; this one has four.
     let plan = GeometryWritePlan::new(&[GeometryRecord::default(); 3], &[(0, geometry(1.0))].into()).unwrap();
     let (write, restore) = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async { (cf.write_system_geometry(&plan).await, cf.restore_system(&plan).await) })
             .await
             .unwrap()
@@ -359,7 +334,7 @@ fn a_plan_is_refused_before_the_first_byte_when_a_reboot_changed_ram_since() {
     let sim = sim(&clock);
     let c = clock.clone();
     let plan = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             earlier_setup(&cf).await;
             cf.plan_geometry_write(&todays_geometry()).await.unwrap()
@@ -374,7 +349,7 @@ fn a_plan_is_refused_before_the_first_byte_when_a_reboot_changed_ram_since() {
     assert_ne!(ram_before[3], plan.slots[3].old.to_bytes().to_vec(), "the reboot changed slot 3");
     let c = clock.clone();
     let (stale, replanned) = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             let stale = cf.write_system_geometry(&plan).await;
             let plan = cf.plan_geometry_write(&todays_geometry()).await.unwrap();
@@ -399,7 +374,7 @@ fn a_plan_is_refused_when_another_client_wrote_a_calibration_since() {
     let c = clock.clone();
     let cal_ram = |sim: &Sim| (0..4).map(|s| sim.crazyflie.borrow().calibration_ram(s).unwrap()).collect::<Vec<_>>();
     let (r, ram_before, cal_before, writes_before) = clock.run(async {
-        let (cf, driver) = connect(&sim, &c).await;
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             let cals: BTreeMap<u8, CalibrationRecord> = [(0, calibration(0xA0))].into();
             let plan = cf.plan_system_write(&todays_geometry(), &cals).await.unwrap();
