@@ -35,7 +35,7 @@ use lhgeo_crazyflie_protocol::safelink::SafelinkDevice;
 use lhgeo_crazyflie_protocol::toc::toc_crc;
 use lhgeo_crazyflie_protocol::Errno;
 
-use lhgeo_crazyflie_link::proto::{param_flags, DataRate, Value};
+use lhgeo_crazyflie_link::proto::{DataRate, Value};
 
 use crate::calibration_record;
 
@@ -296,17 +296,36 @@ pub struct CrazyflieStats {
     pub matched_groups: u64,
 }
 
+/// A parameter as the firmware declares it: its TOC type (value type and flags, which the
+/// codec encodes) and its value.
 struct Param {
     group: &'static str,
     name: String,
-    type_byte: u8,
+    item_type: ParamItemType,
     value: Value,
+}
+
+impl Param {
+    /// A read-write, non-core parameter of its initial value's type.
+    fn new(group: &'static str, name: impl Into<String>, value: Value) -> Param {
+        Param { group, name: name.into(), item_type: ParamItemType::new(value.param_type()), value }
+    }
+    /// Part of the stable API (param.h `PARAM_CORE`).
+    fn core(mut self) -> Param {
+        self.item_type.core = true;
+        self
+    }
+    /// Read-only (param.h `PARAM_RONLY`).
+    fn read_only(mut self) -> Param {
+        self.item_type.read_only = true;
+        self
+    }
 }
 
 struct LogTocVar {
     group: &'static str,
     name: &'static str,
-    code: u8,
+    item_type: LogItemType,
 }
 
 struct Block {
@@ -364,8 +383,6 @@ pub struct SimCrazyflie {
     pub persist_fails_at_slot: Option<u8>,
 }
 
-const PARAM_U8: u8 = 0x08 | param_flags::CORE;
-
 // Firmware errno values used in log-control replies.
 const ENOENT: u8 = Errno::Enoent as u8;
 const E2BIG: u8 = Errno::E2big as u8;
@@ -377,62 +394,41 @@ impl SimCrazyflie {
     pub fn new(opts: CrazyflieOptions) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
         let n = opts.slots as usize;
-        let mut params =
-            vec![Param { group: "locSrv", name: "enLhAngleStream".into(), type_byte: PARAM_U8, value: Value::U8(0) }];
+        let mut params = vec![Param::new("locSrv", "enLhAngleStream", Value::U8(0)).core()];
         if opts.supports(Feature::MatchedAngleStream) {
             // crtp_localization_service.c: the params and their defaults (25 ms, 2 stations).
             params.extend([
-                Param { group: "locSrv", name: "enLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(0) },
-                Param { group: "locSrv", name: "maxTimeLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(25) },
-                Param { group: "locSrv", name: "minBsLhMtchStm".into(), type_byte: PARAM_U8, value: Value::U8(2) },
+                Param::new("locSrv", "enLhMtchStm", Value::U8(0)).core(),
+                Param::new("locSrv", "maxTimeLhMtchStm", Value::U8(25)).core(),
+                Param::new("locSrv", "minBsLhMtchStm", Value::U8(2)).core(),
             ]);
         }
         params.extend([
-            Param { group: "lighthouse", name: "systemType".into(), type_byte: PARAM_U8, value: Value::U8(2) },
-            Param { group: "lighthouse", name: "bsCalibReset".into(), type_byte: PARAM_U8, value: Value::U8(0) },
-            Param {
-                group: "lighthouse",
-                name: "bsAvailable".into(),
-                type_byte: 0x09 | param_flags::CORE | param_flags::READ_ONLY,
-                value: Value::U16(((1u32 << n) - 1) as u16),
-            },
-            Param {
-                group: "deck",
-                name: "bcLighthouse4".into(),
-                type_byte: PARAM_U8 | param_flags::READ_ONLY,
-                value: Value::U8(opts.lighthouse_deck as u8),
-            },
-            Param {
-                group: "firmware",
-                name: "revision0".into(),
-                type_byte: 0x0A | param_flags::READ_ONLY,
-                value: Value::U32(0x02a1_8fc2),
-            },
-            Param {
-                group: "firmware",
-                name: "revision1".into(),
-                type_byte: 0x09 | param_flags::READ_ONLY,
-                value: Value::U16(0),
-            },
+            Param::new("lighthouse", "systemType", Value::U8(2)).core(),
+            Param::new("lighthouse", "bsCalibReset", Value::U8(0)).core(),
+            Param::new("lighthouse", "bsAvailable", Value::U16(((1u32 << n) - 1) as u16)).core().read_only(),
+            Param::new("deck", "bcLighthouse4", Value::U8(opts.lighthouse_deck as u8)).core().read_only(),
+            Param::new("firmware", "revision0", Value::U32(0x02a1_8fc2)).read_only(),
+            Param::new("firmware", "revision1", Value::U16(0)).read_only(),
         ]);
         for i in 0..opts.filler_params {
-            params.push(Param {
-                group: "sim",
-                name: format!("gain{i:02}"),
-                type_byte: 0x06,
-                value: Value::F32(i as f32 * 0.5),
-            });
+            params.push(Param::new("sim", format!("gain{i:02}"), Value::F32(i as f32 * 0.5)));
         }
+        let log_var = |group, name, value_type, core| LogTocVar {
+            group,
+            name,
+            item_type: LogItemType { value_type, core, by_function: false },
+        };
         let log_vars = ["bsAvailable", "bsReceive", "bsActive", "bsCalVal", "bsGeoVal", "bsCalCon", "bsCalUd"]
             .into_iter()
-            .map(|name| LogTocVar { group: "lighthouse", name, code: 2 | 0x20 })
+            .map(|name| log_var("lighthouse", name, LogType::U16, true))
             .chain([
-                LogTocVar { group: "lighthouse", name: "status", code: 1 | 0x20 },
-                LogTocVar { group: "pm", name: "vbat", code: 7 },
+                log_var("lighthouse", "status", LogType::U8, true),
+                log_var("pm", "vbat", LogType::F32, false),
                 // sensors.c: gyro.x/y/z, float deg/s in the body frame.
-                LogTocVar { group: "gyro", name: "x", code: 7 | 0x20 },
-                LogTocVar { group: "gyro", name: "y", code: 7 | 0x20 },
-                LogTocVar { group: "gyro", name: "z", code: 7 | 0x20 },
+                log_var("gyro", "x", LogType::F32, true),
+                log_var("gyro", "y", LogType::F32, true),
+                log_var("gyro", "z", LogType::F32, true),
             ])
             .collect();
         let mut cf = SimCrazyflie {
@@ -681,7 +677,7 @@ impl SimCrazyflie {
     }
 
     fn param_crc(&self) -> u32 {
-        toc_crc(self.params.iter().map(|p| (p.type_byte, p.group, p.name.as_str())))
+        toc_crc(self.params.iter().map(|p| (p.item_type.to_byte(), p.group, p.name.as_str())))
     }
 
     /// param_logic.c: TOC (paramTOCProcess), read (paramReadProcess), write
@@ -696,15 +692,12 @@ impl SimCrazyflie {
                 }
                 Ok(TocRequest::GetItem(id)) => {
                     let reply = match self.params.get(id as usize) {
-                        Some(p) => match ParamItemType::from_byte(p.type_byte) {
-                            Ok(item_type) => TocReply::Item(ParamTocItem {
-                                id,
-                                item_type,
-                                group: p.group.to_string(),
-                                name: p.name.clone(),
-                            }),
-                            Err(_) => return,
-                        },
+                        Some(p) => TocReply::Item(ParamTocItem {
+                            id,
+                            item_type: p.item_type,
+                            group: p.group.to_string(),
+                            name: p.name.clone(),
+                        }),
                         None => TocReply::ItemOutOfRange,
                     };
                     self.reply_built(reply.to_packet());
@@ -725,7 +718,7 @@ impl SimCrazyflie {
                 let Some(p) = self.params.get(id as usize) else {
                     return self.reply(ParamWrite::not_found_reply(id));
                 };
-                if p.type_byte & param_flags::READ_ONLY != 0 {
+                if p.item_type.read_only {
                     return; // the firmware sends no reply at all
                 }
                 if let Ok(v) = w.value(p.value.param_type()) {
@@ -740,7 +733,7 @@ impl SimCrazyflie {
                 let result = match self.params.iter().position(|p| p.group == req.group() && p.name == req.name()) {
                     None => Errno::Enoent.code(),
                     Some(i) if self.params[i].value.param_type() != req.value().param_type() => Errno::Einval.code(),
-                    Some(i) if self.params[i].type_byte & param_flags::READ_ONLY != 0 => Errno::Eacces.code(),
+                    Some(i) if self.params[i].item_type.read_only => Errno::Eacces.code(),
                     Some(i) => {
                         self.set_param(i, req.value());
                         0
@@ -765,7 +758,7 @@ impl SimCrazyflie {
     }
 
     fn log_crc(&self) -> u32 {
-        toc_crc(self.log_vars.iter().map(|v| (v.code, v.group, v.name)))
+        toc_crc(self.log_vars.iter().map(|v| (v.item_type.to_byte(), v.group, v.name)))
     }
 
     fn handle_log(&mut self, ch: u8, d: &[u8]) {
@@ -783,15 +776,12 @@ impl SimCrazyflie {
                 }
                 Ok(TocRequest::GetItem(id)) => {
                     let reply = match self.log_vars.get(id as usize) {
-                        Some(v) => match LogItemType::from_byte(v.code) {
-                            Ok(item_type) => LogTocReply::Item(LogTocItem {
-                                id,
-                                item_type,
-                                group: v.group.to_string(),
-                                name: v.name.to_string(),
-                            }),
-                            Err(_) => return,
-                        },
+                        Some(v) => LogTocReply::Item(LogTocItem {
+                            id,
+                            item_type: v.item_type,
+                            group: v.group.to_string(),
+                            name: v.name.to_string(),
+                        }),
                         None => LogTocReply::ItemOutOfRange,
                     };
                     self.reply_built(reply.to_packet());

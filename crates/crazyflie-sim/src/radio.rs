@@ -426,7 +426,8 @@ impl UsbTransport for SimCrazyradio {
             self.state.borrow_mut().log.push(UsbOp::ControlIn(r, v, i, l));
             self.check_disconnect()?;
             match r {
-                0x21 => Ok(Vec::new()), // firmware scan: not simulated, "nothing found"
+                // The dongle's own channel scan: not simulated, "nothing found".
+                r if r == RadioRequest::ScanChannels as u8 => Ok(Vec::new()),
                 _ => Err(TransportError::Stall),
             }
         }
