@@ -266,7 +266,7 @@ async fn enable_safelink(
     let mut timeouts = 0;
     while acked + timeouts < SAFELINK_TRIES {
         match radio.send_packet(&SAFELINK_ENABLE).await {
-            Ok(ack) if ack.received => {
+            Ok(ack) if ack.received() => {
                 if ack.payload == SAFELINK_ENABLE {
                     return Ok(true);
                 }
@@ -337,7 +337,7 @@ async fn radio_driver(
             Err(e) => break e,
         };
         let now = clock.now();
-        if !ack.received {
+        if !ack.received() {
             resend = true;
             pending = Some((bytes, is_null));
             if now - last_ack > opts.link_timeout {
@@ -349,7 +349,7 @@ async fn radio_driver(
         last_ack = now;
         update(&shared, |s| {
             s.acked += 1;
-            s.retries += ack.retry as u64;
+            s.retries += u64::from(ack.status.retry);
             if !is_null {
                 s.uplink_packets += 1;
             }

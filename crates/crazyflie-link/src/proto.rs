@@ -1,54 +1,12 @@
 //! The link's view of the wire types: re-exports of the protocol crate's codec types under
-//! the names the client uses, and the dongle ack as the link sees it. Nothing here builds or
-//! parses bytes itself; that is `lhgeo-crazyflie-protocol`'s job.
+//! the names the client uses. Nothing here builds or parses bytes itself; that is
+//! `lhgeo-crazyflie-protocol`'s job.
 
 pub use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port};
 pub use lhgeo_crazyflie_protocol::lighthouse::{BsCalibration as CalibrationRecord, BsGeometry as GeometryRecord};
 pub use lhgeo_crazyflie_protocol::localization::{f16_to_f32, f32_to_f16_firmware};
 
 pub use lhgeo_crazyflie_protocol::usb::DataRate;
-
-/// Outcome of one radio transaction.
-#[derive(Clone, Debug, PartialEq, Eq, Default)]
-pub struct Ack {
-    /// An ack was received.
-    pub received: bool,
-    /// Received power above ≈ −64 dBm.
-    pub power_detector: bool,
-    /// Retransmissions before success (0–15; meaningless when not received).
-    pub retry: u8,
-    /// RSSI of the ack in dBm (inline mode 2 only).
-    pub rssi_dbm: Option<i16>,
-    /// Ack payload (the downlink ESB packet), possibly empty.
-    pub payload: Vec<u8>,
-}
-
-impl Ack {
-    fn from_protocol(a: lhgeo_crazyflie_protocol::usb::Ack) -> Ack {
-        if a.status.invalid_settings {
-            // Crazyradio 2.0 with channel > 100 or 250K: reported as not acked.
-            return Ack::default();
-        }
-        Ack {
-            received: a.status.received,
-            power_detector: a.status.power_detector,
-            retry: a.status.retry,
-            rssi_dbm: a.rssi_dbm,
-            payload: a.payload,
-        }
-    }
-    /// Decode a legacy-mode IN transfer `[status, payload…]` (protocol crate's `usb::Ack`).
-    pub fn from_legacy(b: &[u8]) -> Option<Ack> {
-        lhgeo_crazyflie_protocol::usb::Ack::decode_legacy(b).ok().map(Ack::from_protocol)
-    }
-    /// Decode an inline-mode IN transfer in `mode` (1: `[len, status, payload…]`, 2: `[len,
-    /// status, rssi, payload…]`). `None` if the length byte does not match (or it is a stale
-    /// sniffer packet of more than 35 bytes). Bit 2 (invalid settings: channel > 100 or 250K
-    /// on a Crazyradio 2.0) decodes as "not acked".
-    pub fn from_inline(b: &[u8], mode: lhgeo_crazyflie_protocol::usb::InlineMode) -> Option<Ack> {
-        lhgeo_crazyflie_protocol::usb::Ack::decode_inline(b, mode).ok().map(Ack::from_protocol)
-    }
-}
 
 // ---------------------------------------------------------------- params ---
 
@@ -144,28 +102,4 @@ pub mod param_flags {
     pub const CORE: u8 = 0x20;
     /// Read-only.
     pub const READ_ONLY: u8 = 0x40;
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The byte layouts are the codec's (its own test vectors); what the link adds is the rule
-    /// that a status with "invalid settings" is not an ack.
-    #[test]
-    fn acks_keep_what_the_codec_decodes_and_invalid_settings_are_not_acked() {
-        use lhgeo_crazyflie_protocol::usb::{Ack as UsbAck, AckStatus, InlineMode};
-        let payload = CrtpPacket::null().to_bytes();
-        let status = AckStatus { received: true, power_detector: true, invalid_settings: false, retry: 3 };
-        let ack = UsbAck { status, rssi_dbm: None, payload: payload.clone() };
-        let expected = Ack { received: true, power_detector: true, retry: 3, rssi_dbm: None, payload };
-        assert_eq!(Ack::from_legacy(&ack.encode_legacy().unwrap()), Some(expected.clone()));
-        let with_rssi = UsbAck { rssi_dbm: Some(-60), ..ack.clone() }.encode_inline(InlineMode::OnWithRssi).unwrap();
-        assert_eq!(Ack::from_inline(&with_rssi, InlineMode::OnWithRssi), Some(Ack { rssi_dbm: Some(-60), ..expected }));
-        let invalid = UsbAck { status: AckStatus { invalid_settings: true, ..status }, ..ack };
-        assert_eq!(
-            Ack::from_inline(&invalid.encode_inline(InlineMode::On).unwrap(), InlineMode::On),
-            Some(Ack::default())
-        );
-    }
 }

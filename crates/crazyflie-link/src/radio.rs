@@ -13,13 +13,12 @@ use std::time::Duration;
 use crate::clock::{timeout, SharedClock};
 use crate::error::LinkError;
 use lhgeo_crazyflie_protocol::usb::{
-    Arc, Ard, InlineSettings, Power, RadioAddress, RadioChannel, RadioCommand, RadioKind, RadioMode,
+    Ack, Arc, Ard, InlineSettings, Power, RadioAddress, RadioChannel, RadioCommand, RadioKind, RadioMode, MAX_INLINE_IN,
 };
 pub use lhgeo_crazyflie_protocol::usb::{DataRate, InlineMode};
 
 use lhgeo_crazyflie_protocol::crtp::{NULL_PACKET, URI_PROBE};
 
-use crate::proto::Ack;
 use crate::transport::{TransportError, UsbTransport, CRAZYRADIO_VID_PID};
 use crate::uri::RadioUri;
 
@@ -279,7 +278,8 @@ impl Crazyradio {
         Ok(())
     }
 
-    /// One radio transaction: send `payload` (≤ 32 bytes), return the ack.
+    /// One radio transaction: send `payload` (≤ 32 bytes), return the ack as the codec decodes
+    /// it, except that a status with "invalid settings" is no ack.
     pub async fn send_packet(&self, payload: &[u8]) -> Result<Ack, LinkError> {
         let s = self.settings.borrow().clone();
         let payload = &payload[..payload.len().min(32)];
@@ -305,12 +305,12 @@ impl Crazyradio {
                 }
             };
             let ack = match s.inline {
-                InlineMode::Off => Ack::from_legacy(&data),
+                InlineMode::Off => Ack::decode_legacy(&data),
                 // Longer than any inline reply: a stale sniffer packet; read again.
-                _ if data.len() > 35 => continue,
-                mode => Ack::from_inline(&data, mode),
+                _ if data.len() > MAX_INLINE_IN => continue,
+                mode => Ack::decode_inline(&data, mode),
             };
-            return ack.ok_or(LinkError::MalformedAck(data.len()));
+            return ack.map(no_ack_if_invalid_settings).map_err(|_| LinkError::MalformedAck(data.len()));
         }
         Err(LinkError::MalformedAck(IN_LEN))
     }
@@ -331,7 +331,7 @@ impl Crazyradio {
             self.set_datarate(rate).await?;
             for ch in channels.clone() {
                 self.set_channel(ch).await?;
-                if self.send_packet(&NULL_PACKET).await?.received {
+                if self.send_packet(&NULL_PACKET).await?.received() {
                     found.push(RadioUri { channel: ch, datarate: rate, address, ..RadioUri::default() });
                 }
             }
@@ -348,7 +348,7 @@ impl Crazyradio {
         self.set_address(uri.address).await?;
         self.set_datarate(uri.datarate).await?;
         self.set_channel(uri.channel).await?;
-        Ok(self.send_packet(&URI_PROBE).await?.received)
+        Ok(self.send_packet(&URI_PROBE).await?.received())
     }
 }
 
@@ -386,4 +386,31 @@ pub async fn scan_for_crazyflies(
     let radio = Crazyradio::open(transport, clock, &RadioConfig { address, ..Default::default() }).await?;
     let (rates, max_channel) = radio.scan_plan();
     radio.scan(address, &rates, 0..=max_channel).await
+}
+
+/// A Crazyradio 2.0 asked for a channel above 100 or 250K answers with the "invalid settings"
+/// status bit (inline mode only): nothing was sent, so it is no ack, whatever the other bits say.
+fn no_ack_if_invalid_settings(ack: Ack) -> Ack {
+    if ack.status.invalid_settings {
+        Ack::default()
+    } else {
+        ack
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lhgeo_crazyflie_protocol::crtp::CrtpPacket;
+    use lhgeo_crazyflie_protocol::usb::AckStatus;
+
+    #[test]
+    fn an_ack_with_invalid_settings_is_no_ack_and_any_other_is_kept() {
+        let status = AckStatus { received: true, power_detector: true, invalid_settings: false, retry: 3 };
+        let ack = Ack { status, rssi_dbm: Some(-60), payload: CrtpPacket::null().to_bytes() };
+        assert_eq!(no_ack_if_invalid_settings(ack.clone()), ack);
+        let invalid = Ack { status: AckStatus { invalid_settings: true, ..status }, ..ack };
+        assert_eq!(no_ack_if_invalid_settings(invalid), Ack::default());
+        assert!(!Ack::default().received());
+    }
 }

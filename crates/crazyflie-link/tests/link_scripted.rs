@@ -70,8 +70,8 @@ fn crazyradio_pa_stalls_are_ignored_and_legacy_mode_is_kept() {
     t.push_bulk_in(ScriptedIn::Data(vec![0x23, 0x2C, 0x01]));
     let ack = clock.run(radio.send_packet(&[0xFF])).unwrap();
     assert_eq!(t.log(), vec![UsbOp::BulkOut(1, vec![0xFF]), UsbOp::BulkIn(1, 64)]);
-    assert!(ack.received && ack.power_detector);
-    assert_eq!((ack.retry, ack.payload), (2, vec![0x2C, 0x01]));
+    assert!(ack.received() && ack.status.power_detector);
+    assert_eq!((ack.status.retry, ack.payload), (2, vec![0x2C, 0x01]));
 
     // Settings cache: same channel → nothing; new channel → one request.
     t.clear_log();
@@ -95,7 +95,7 @@ fn inline_mode_1_fallback_carries_settings_in_every_packet() {
         t.log(),
         vec![UsbOp::BulkOut(1, vec![9, 0x12, 42, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]), UsbOp::BulkIn(1, 64)]
     );
-    assert_eq!((ack.received, ack.payload), (true, vec![0xF3]));
+    assert_eq!((ack.received(), ack.payload), (true, vec![0xF3]));
 }
 
 #[test]
