@@ -16,7 +16,7 @@ use lhgeo_crazyflie_link::{
 use lhgeo_crazyflie_sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
 
 mod common;
-use common::geometry;
+use common::{geometry, matched_samples};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -245,7 +245,7 @@ fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_
         run_until(driver, async {
             let stream = cf.matched_stream();
             cf.set_matched_stream(255).await.unwrap();
-            timeout(&c, Duration::from_secs(5), stream.take(5).collect::<Vec<_>>()).await.unwrap_or_default()
+            stream.take_until(c.sleep(Duration::from_secs(1))).collect::<Vec<_>>().await
         })
         .await
         .unwrap()
@@ -254,7 +254,8 @@ fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_
     assert_eq!(cf.param("locSrv", "minBsLhMtchStm"), Some(Value::U8(2)));
     assert_eq!(cf.param("locSrv", "maxTimeLhMtchStm"), Some(Value::U8(25)));
     assert!(cf.stats.downlink_dropped > 0, "the scenario drops packets");
-    assert_eq!(groups.len(), 5, "incomplete groups of 3 of 4 stations are delivered");
+    let groups = matched_samples(&groups);
+    assert!(groups.len() >= 5, "incomplete groups of 3 of 4 stations are delivered: {}", groups.len());
     assert!(
         groups.iter().all(|g| g.angles.len() == 3),
         "{:?}",

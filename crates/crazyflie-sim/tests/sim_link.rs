@@ -18,7 +18,7 @@ use lhgeo_formats::grouping::{average_static, AnglePacket, GroupingOptions};
 use lhgeo_geometry::SampleRole;
 
 mod common;
-use common::{connect, run_to_end, URI};
+use common::{connect, matched_samples, run_to_end, URI};
 
 /// A distinct valid geometry per slot.
 fn geometry(slot: u8) -> GeometryRecord {
@@ -526,25 +526,21 @@ fn matched_stream_delivers_counted_groups_then_value_updated_turns_it_off() {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
         run_until(driver, async {
             let mut updates = cf.param_updates().await.unwrap();
-            let mut stream = cf.matched_stream();
+            let stream = cf.matched_stream();
             cf.set_matched_stream(5).await.unwrap();
-            let mut groups = Vec::new();
-            for _ in 0..5 {
-                groups.push(stream.next().await.unwrap());
-            }
+            let groups: Vec<_> = stream.take_until(c.sleep(Duration::from_secs(2))).collect().await;
             let update = updates.next().await.unwrap();
             (groups, update, cf.param_get("locSrv.enLhMtchStm").await.unwrap())
         })
         .await
         .unwrap()
     });
-    assert_eq!(groups.len(), 5);
-    for g in &groups {
-        assert!(g.angles.len() >= 2 && g.angles.len() <= 4, "{g:?}");
-        assert!(g.angles.iter().all(|(&bs, p)| p.base_station == bs), "{g:?}");
-    }
-    let ids: Vec<u8> = groups.iter().map(|g| g.group_id).collect();
-    assert_eq!(ids, vec![0, 1, 2, 3, 4]);
+    let mut ids: Vec<u8> = groups.iter().map(|m| m.packet.group_id).collect();
+    ids.dedup();
+    assert_eq!(ids, vec![0, 1, 2, 3, 4], "five groups, then the firmware stops the stream");
+    let samples = matched_samples(&groups);
+    assert_eq!(samples.len(), 5);
+    assert!(samples.iter().all(|s| s.angles.len() >= 2 && s.angles.len() <= 4), "{samples:?}");
     assert_eq!(
         update,
         lhgeo_crazyflie_link::client::ParamUpdate { name: "locSrv.enLhMtchStm".into(), value: Value::U8(0) }

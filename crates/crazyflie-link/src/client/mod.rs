@@ -35,7 +35,7 @@ pub use lighthouse::{SystemTypeChange, WipeAcknowledged};
 pub use log::LogRecord;
 pub use mem::MemoryInfo;
 pub use param::ParamUpdate;
-pub use streams::{AngleSample, MatchedGroup};
+pub use streams::{AngleSample, MatchedSample};
 pub use toc::{MemoryTocCache, NoTocCache, Toc, TocCache, TocItem, TocKey, TocKind, TOC_CACHE_VERSION};
 
 use crate::clock::{timeout, SharedClock};
@@ -57,7 +57,7 @@ pub struct ClientOptions {
     /// TOC items requested ahead (1 = strictly one at a time, as cflib).
     pub toc_window: usize,
     /// Matched stream: fewest base stations in a group (`locSrv.minBsLhMtchStm`; firmware
-    /// default 2); also the least an incomplete group must have to be yielded.
+    /// default 2), written at every start of the stream.
     pub matched_min_bs: u8,
     /// Matched stream: group window, ms (`locSrv.maxTimeLhMtchStm`; firmware default 25).
     pub matched_max_time_ms: u8,

@@ -2,7 +2,6 @@
 //! (type 10, `locSrv.enLhAngleStream`) and matched groups (type 12, firmware ≥ 2025.09).
 //! Wire format: `lhgeo_crazyflie_protocol::localization`.
 
-use std::collections::BTreeMap;
 use std::time::Duration;
 
 use futures::stream::LocalBoxStream;
@@ -26,15 +25,14 @@ pub struct AngleSample {
     pub packet: AngleStreamPacket,
 }
 
-/// One matched-stream group: simultaneous angles of several base stations.
-#[derive(Clone, Debug, PartialEq)]
-pub struct MatchedGroup {
-    /// Clock time the group completed.
+/// A decoded matched-stream packet (type 12) with its receive time: one base station's
+/// angles and the firmware group they belong to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MatchedSample {
+    /// Clock time when the packet arrived.
     pub time: Duration,
-    /// Firmware group id (wraps mod 16).
-    pub group_id: u8,
-    /// Angles by base-station slot.
-    pub angles: BTreeMap<u8, AngleStreamPacket>,
+    /// The packet, as the codec decodes it.
+    pub packet: MatchedAngleStreamPacket,
 }
 
 fn name((group, name): (&str, &str)) -> String {
@@ -75,48 +73,21 @@ impl Crazyflie {
         Ok(())
     }
 
-    /// Matched-stream groups (type 12, firmware ≥ 2025.09): angles of ≥ 2 base stations
-    /// captured within a few ms — simultaneous samples for geometry estimation. As cflib's
-    /// sweep-angle reader: a group is yielded when all its `bs_count` packets arrived, or —
-    /// when the next group starts — if it has at least [`super::ClientOptions::matched_min_bs`]
-    /// stations (the firmware drops best-effort packets when its queue is full).
-    pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedGroup> {
+    /// Matched-stream packets (type 12, firmware ≥ 2025.09) from now on: per packet one base
+    /// station's angles and its firmware group (id, station count), the stations of a group
+    /// captured within a few ms. Grouping them into samples is
+    /// `lhgeo_formats::grouping::group_matched`'s job, cflib's sweep-angle reader rule (a
+    /// group counts when all its packets arrived or, when the next group starts, if it has
+    /// enough stations: the firmware drops best-effort packets when its queue is full), one
+    /// grouping for the page, the CLI and the stream logs.
+    pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedSample> {
         let clock = self.clock.clone();
-        let min_bs = self.opts.matched_min_bs.max(1) as usize;
-        // (group id, its packets, already yielded)
-        let mut current: Option<(u8, BTreeMap<u8, AngleStreamPacket>, bool)> = None;
         self.subscribe(Port::LOCALIZATION, GENERIC_CHANNEL, Some(LocPacketType::MatchedAngleStream as u8))
-            .flat_map(move |p| {
-                let mut out = Vec::new();
-                if let Ok(m) = MatchedAngleStreamPacket::decode(p.data()) {
-                    let pkt = m.angles;
-                    let now = clock.now();
-                    let group = |id: u8, angles: &BTreeMap<u8, AngleStreamPacket>| MatchedGroup {
-                        time: now,
-                        group_id: id,
-                        angles: angles.clone(),
-                    };
-                    match &mut current {
-                        Some((g, map, _)) if *g == m.group_id => {
-                            map.insert(pkt.base_station, pkt);
-                        }
-                        _ => {
-                            if let Some((g, map, false)) = &current {
-                                if map.len() >= min_bs {
-                                    out.push(group(*g, map));
-                                }
-                            }
-                            current = Some((m.group_id, [(pkt.base_station, pkt)].into(), false));
-                        }
-                    }
-                    if let Some((g, map, done)) = &mut current {
-                        if !*done && map.len() >= m.bs_count as usize {
-                            out.push(group(*g, map));
-                            *done = true;
-                        }
-                    }
-                }
-                futures::stream::iter(out)
+            .filter_map(move |p| {
+                let s = MatchedAngleStreamPacket::decode(p.data())
+                    .ok()
+                    .map(|packet| MatchedSample { time: clock.now(), packet });
+                futures::future::ready(s)
             })
             .boxed_local()
     }

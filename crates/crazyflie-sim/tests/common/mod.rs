@@ -3,10 +3,13 @@
 #![allow(dead_code)]
 
 use futures::future::{select, Either, LocalBoxFuture};
+use lhgeo_crazyflie_link::client::MatchedSample;
 use lhgeo_crazyflie_link::connection;
 use lhgeo_crazyflie_link::proto::GeometryRecord;
 use lhgeo_crazyflie_link::{ClientOptions, Crazyflie, LinkError, LinkOptions, LinkUri, VirtualClock};
 use lhgeo_crazyflie_sim::Sim;
+use lhgeo_formats::grouping::{group_matched, AnglePacket, GroupingOptions, MatchedGroup};
+use lhgeo_geometry::{Sample, SampleRole};
 
 /// The simulated Crazyflie's default address, channel and rate.
 pub const URI: &str = "radio://0/80/2M/E7E7E7E7E7";
@@ -42,4 +45,18 @@ pub async fn run_to_end<T>(
         Either::Left((_, body)) => body.await,
         Either::Right((v, _)) => v,
     }
+}
+
+/// Matched-stream packets grouped into samples as the page and the CLI group them (the one
+/// grouping, `group_matched`), with its default of at least 2 stations per sample.
+pub fn matched_samples(packets: &[MatchedSample]) -> Vec<Sample> {
+    let packets: Vec<AnglePacket> = packets
+        .iter()
+        .map(|m| {
+            let group = MatchedGroup { id: m.packet.group_id, count: m.packet.bs_count };
+            let p = &m.packet.angles;
+            AnglePacket::from_sensor_angles(m.time.as_secs_f64(), p.base_station, p.sensor_angles(), Some(group))
+        })
+        .collect();
+    group_matched(&packets, SampleRole::Space, &GroupingOptions::default())
 }
