@@ -15,7 +15,7 @@ use lhgeo_geometry::Pose;
 use nalgebra::{UnitQuaternion, Vector3};
 
 mod common;
-use common::geometry;
+use common::{connect_uri, geometry};
 
 #[test]
 fn every_release_connects_downloads_tocs_streams_and_writes_and_matched_only_from_2025_09() {
@@ -26,8 +26,7 @@ fn every_release_connects_downloads_tocs_streams_and_writes_and_matched_only_fro
         let c = clock.clone();
         let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
         let out = clock.run(async {
-            let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+            let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
             run_until(driver, async {
                 let v = cf.init().await.unwrap();
                 cf.log_reset().await.unwrap();
@@ -99,8 +98,7 @@ fn gyro_log_follows_the_deck_path_set_at_run_time() {
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let model = s.crazyflie.clone();
     let (circling, turning, resting) = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             // The default deck circles once per 20 s: 18 deg/s about z.
             let mut gyro = cf.log_stream(&["gyro.x", "gyro.y", "gyro.z"], Duration::from_millis(25)).await.unwrap();
@@ -138,8 +136,7 @@ fn a_dropped_log_stream_deletes_its_block_so_blocks_do_not_run_out() {
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let model = s.crazyflie.clone();
     let counts = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let mut counts = Vec::new();
             // More streams than the firmware's 16 blocks, one after the other (the twist

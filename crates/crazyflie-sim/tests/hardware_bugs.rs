@@ -16,7 +16,7 @@ use lhgeo_crazyflie_link::{
 use lhgeo_crazyflie_sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
 
 mod common;
-use common::{geometry, matched_samples};
+use common::{connect_uri, geometry, matched_samples};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -127,8 +127,7 @@ fn log_start_v2_on_old_firmware_status_stream_falls_back_to_v1_with_10ms_units()
         let c = clock.clone();
         let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
         let (version, times) = clock.run(async {
-            let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+            let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
             run_until(driver, async {
                 let v = cf.init().await.unwrap();
                 let stream = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();
@@ -153,8 +152,7 @@ fn writing_a_geometry_leaves_stale_slots_valid_now_every_slot_is_written_and_per
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let plan = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             // An earlier set-up used channel 4 (slot 3).
             let old: BTreeMap<u8, GeometryRecord> = [(0, geometry(9.0)), (3, geometry(7.0))].into();
@@ -200,8 +198,7 @@ fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let cf_model = s.crazyflie.clone();
     let (switch, early_write, late_write) = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let switch = cf.set_system_type(SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration()).await;
             let early = cf.write_geometries(&[(0, geometry(1.0))].into()).await.map(|_| ());
@@ -240,8 +237,7 @@ fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let groups = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let stream = cf.matched_stream();
             cf.set_matched_stream(255).await.unwrap();
@@ -273,8 +269,7 @@ fn matched_stream_is_offered_only_from_firmware_2025_09() {
         let c = clock.clone();
         let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
         let r = clock.run(async {
-            let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+            let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
             run_until(driver, cf.set_matched_stream(1)).await.unwrap()
         });
         if release.protocol() >= 10 {
@@ -297,8 +292,7 @@ fn simulator_follows_the_firmware_log_blocks_reset_on_link_loss_and_einval_befor
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let (blocks, set_by_name) = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let _status = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();
             // A read-only u16 written as a u8: the firmware checks the type first.
@@ -327,8 +321,7 @@ fn log_start_v2_answered_enoexec_is_retried_as_v1() {
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let times = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let stream = cf.log_stream(&["gyro.z"], Duration::from_millis(30)).await.unwrap();
             stream.take(3).map(|r| r.timestamp_ms).collect::<Vec<_>>().await
@@ -358,8 +351,7 @@ fn system_type_written_by_an_earlier_session_without_light_is_not_reported_uncha
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let r = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, cf.set_system_type(SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration()))
             .await
             .unwrap()

@@ -18,7 +18,7 @@ use lhgeo_formats::grouping::{average_static, AnglePacket, GroupingOptions};
 use lhgeo_geometry::SampleRole;
 
 mod common;
-use common::{connect, matched_samples, run_to_end, URI};
+use common::{connect, connect_uri, matched_samples, run_to_end, URI};
 
 /// A distinct valid geometry per slot.
 fn geometry(slot: u8) -> GeometryRecord {
@@ -393,20 +393,10 @@ fn crazyradio2_refuses_channels_above_100_and_a_pa_connects_there() {
     );
     let c = clock.clone();
     let v = clock.run(async {
-        let (cf, driver) = connect_uri(&sim, &c, "radio://0/110/2M/E7E7E7E7E7").await.unwrap();
+        let (cf, driver) = connect_uri(&sim, &c, &"radio://0/110/2M/E7E7E7E7E7".parse().unwrap()).await.unwrap();
         run_until(driver, cf.init()).await
     });
     assert_eq!(v, Ok(Ok(ProtocolVersion(12))));
-}
-
-async fn connect_uri(
-    sim: &Sim,
-    clock: &VirtualClock,
-    uri: &str,
-) -> Result<(Crazyflie, futures::future::LocalBoxFuture<'static, LinkError>), LinkError> {
-    let parts =
-        connection::open(&uri.parse().unwrap(), sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
-    Ok(Crazyflie::new(parts, clock.shared(), ClientOptions::default()))
 }
 
 #[test]

@@ -29,8 +29,16 @@ pub async fn connect(
     sim: &Sim,
     clock: &VirtualClock,
 ) -> Result<(Crazyflie, LocalBoxFuture<'static, LinkError>), LinkError> {
-    let uri: LinkUri = URI.parse().unwrap();
-    let parts = connection::open(&uri, sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
+    connect_uri(sim, clock, &URI.parse().unwrap()).await
+}
+
+/// Open `uri` on the simulated Crazyradio with default options.
+pub async fn connect_uri(
+    sim: &Sim,
+    clock: &VirtualClock,
+    uri: &LinkUri,
+) -> Result<(Crazyflie, LocalBoxFuture<'static, LinkError>), LinkError> {
+    let parts = connection::open(uri, sim.radio_transport(), clock.shared(), LinkOptions::default()).await?;
     Ok(Crazyflie::new(parts, clock.shared(), ClientOptions::default()))
 }
 
