@@ -266,7 +266,7 @@ async fn enable_safelink(
     let mut timeouts = 0;
     while acked + timeouts < SAFELINK_TRIES {
         match radio.send_packet(&SAFELINK_ENABLE).await {
-            Ok(ack) if ack.received => {
+            Ok(ack) if ack.received() => {
                 if ack.payload == SAFELINK_ENABLE {
                     return Ok(true);
                 }
@@ -337,7 +337,7 @@ async fn radio_driver(
             Err(e) => break e,
         };
         let now = clock.now();
-        if !ack.received {
+        if !ack.received() {
             resend = true;
             pending = Some((bytes, is_null));
             if now - last_ack > opts.link_timeout {
@@ -349,7 +349,7 @@ async fn radio_driver(
         last_ack = now;
         update(&shared, |s| {
             s.acked += 1;
-            s.retries += ack.retry as u64;
+            s.retries += u64::from(ack.status.retry);
             if !is_null {
                 s.uplink_packets += 1;
             }
@@ -391,7 +391,11 @@ pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Re
     let info = transport.device_info();
     // 0483:5740 is ST's generic VCP id: also require Bitcraze as manufacturer (as cflib does).
     if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != "Bitcraze AB" {
-        return Err(LinkError::WrongDevice { vendor_id: info.vendor_id, product_id: info.product_id });
+        return Err(LinkError::WrongDevice {
+            vendor_id: info.vendor_id,
+            product_id: info.product_id,
+            product: info.product.clone(),
+        });
     }
     let route = CrazyflieUsbRoute::Usb.to_control();
     transport.control_out(route.request, route.value, route.index, &route.data).await?;

@@ -2,46 +2,37 @@
 //! (type 10, `locSrv.enLhAngleStream`) and matched groups (type 12, firmware ≥ 2025.09).
 //! Wire format: `lhgeo_crazyflie_protocol::localization`.
 
-use std::collections::BTreeMap;
 use std::time::Duration;
 
 use futures::stream::LocalBoxStream;
 use futures::StreamExt;
 use lhgeo_crazyflie_protocol::crtp::{Feature, Port};
 use lhgeo_crazyflie_protocol::localization::{
-    LocPacketType, MatchedAngleStreamPacket, GENERIC_CHANNEL, PARAM_ANGLE_STREAM, PARAM_MATCHED_MAX_TIME,
-    PARAM_MATCHED_MIN_BS, PARAM_MATCHED_STREAM,
+    AngleStreamPacket, LocPacketType, MatchedAngleStreamPacket, GENERIC_CHANNEL, PARAM_ANGLE_STREAM,
+    PARAM_MATCHED_MAX_TIME, PARAM_MATCHED_MIN_BS, PARAM_MATCHED_STREAM,
 };
 
 use super::Crazyflie;
 use crate::error::ClientError;
-use crate::proto::{AnglePacket, Value};
+use crate::proto::Value;
 
 /// A decoded angle-stream packet with its receive time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AngleSample {
     /// Clock time when the packet arrived.
     pub time: Duration,
-    /// The packet.
-    pub packet: AnglePacket,
+    /// The packet, as the codec decodes it (`sensor_angles()` gives the LH1-equivalent angles).
+    pub packet: AngleStreamPacket,
 }
 
-/// One matched-stream group: simultaneous angles of several base stations.
-#[derive(Clone, Debug, PartialEq)]
-pub struct MatchedGroup {
-    /// Clock time the group completed.
+/// A decoded matched-stream packet (type 12) with its receive time: one base station's
+/// angles and the firmware group they belong to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MatchedSample {
+    /// Clock time when the packet arrived.
     pub time: Duration,
-    /// Firmware group id (wraps mod 16).
-    pub group_id: u8,
-    /// Angles by base-station slot.
-    pub angles: BTreeMap<u8, AnglePacket>,
-}
-
-impl MatchedGroup {
-    /// As the geometry crate's per-base-station sensor angles (a sample's `angles`).
-    pub fn to_vectors(&self) -> BTreeMap<lhgeo_geometry::BsId, lhgeo_geometry::BsVectors> {
-        self.angles.iter().map(|(&k, p)| (k, p.to_vectors())).collect()
-    }
+    /// The packet, as the codec decodes it.
+    pub packet: MatchedAngleStreamPacket,
 }
 
 fn name((group, name): (&str, &str)) -> String {
@@ -62,7 +53,8 @@ impl Crazyflie {
         let clock = self.clock.clone();
         self.subscribe(Port::LOCALIZATION, GENERIC_CHANNEL, Some(LocPacketType::AngleStream as u8))
             .filter_map(move |p| {
-                let s = AnglePacket::decode(p.data()).map(|packet| AngleSample { time: clock.now(), packet });
+                let s =
+                    AngleStreamPacket::decode(p.data()).ok().map(|packet| AngleSample { time: clock.now(), packet });
                 futures::future::ready(s)
             })
             .boxed_local()
@@ -81,48 +73,21 @@ impl Crazyflie {
         Ok(())
     }
 
-    /// Matched-stream groups (type 12, firmware ≥ 2025.09): angles of ≥ 2 base stations
-    /// captured within a few ms — simultaneous samples for geometry estimation. As cflib's
-    /// sweep-angle reader: a group is yielded when all its `bs_count` packets arrived, or —
-    /// when the next group starts — if it has at least [`super::ClientOptions::matched_min_bs`]
-    /// stations (the firmware drops best-effort packets when its queue is full).
-    pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedGroup> {
+    /// Matched-stream packets (type 12, firmware ≥ 2025.09) from now on: per packet one base
+    /// station's angles and its firmware group (id, station count), the stations of a group
+    /// captured within a few ms. Grouping them into samples is
+    /// `lhgeo_formats::grouping::group_matched`'s job, cflib's sweep-angle reader rule (a
+    /// group counts when all its packets arrived or, when the next group starts, if it has
+    /// enough stations: the firmware drops best-effort packets when its queue is full), one
+    /// grouping for the page, the CLI and the stream logs.
+    pub fn matched_stream(&self) -> LocalBoxStream<'static, MatchedSample> {
         let clock = self.clock.clone();
-        let min_bs = self.opts.matched_min_bs.max(1) as usize;
-        // (group id, its packets, already yielded)
-        let mut current: Option<(u8, BTreeMap<u8, AnglePacket>, bool)> = None;
         self.subscribe(Port::LOCALIZATION, GENERIC_CHANNEL, Some(LocPacketType::MatchedAngleStream as u8))
-            .flat_map(move |p| {
-                let mut out = Vec::new();
-                if let Ok(m) = MatchedAngleStreamPacket::decode(p.data()) {
-                    let pkt = AnglePacket { bs: m.angles.base_station, angles: m.angles.angles() };
-                    let now = clock.now();
-                    let group = |id: u8, angles: &BTreeMap<u8, AnglePacket>| MatchedGroup {
-                        time: now,
-                        group_id: id,
-                        angles: angles.clone(),
-                    };
-                    match &mut current {
-                        Some((g, map, _)) if *g == m.group_id => {
-                            map.insert(pkt.bs, pkt);
-                        }
-                        _ => {
-                            if let Some((g, map, false)) = &current {
-                                if map.len() >= min_bs {
-                                    out.push(group(*g, map));
-                                }
-                            }
-                            current = Some((m.group_id, [(pkt.bs, pkt)].into(), false));
-                        }
-                    }
-                    if let Some((g, map, done)) = &mut current {
-                        if !*done && map.len() >= m.bs_count as usize {
-                            out.push(group(*g, map));
-                            *done = true;
-                        }
-                    }
-                }
-                futures::stream::iter(out)
+            .filter_map(move |p| {
+                let s = MatchedAngleStreamPacket::decode(p.data())
+                    .ok()
+                    .map(|packet| MatchedSample { time: clock.now(), packet });
+                futures::future::ready(s)
             })
             .boxed_local()
     }

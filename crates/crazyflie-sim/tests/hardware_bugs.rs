@@ -1,6 +1,6 @@
 //! One regression test per behaviour that differed from the real firmware or
 //! dongle. Each runs the whole stack against the simulator, which follows the
-//! upstream sources cited in `src/sim/*.rs`; each failed before its fix.
+//! upstream sources cited in `lhgeo-crazyflie-sim`; each failed before its fix.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -10,10 +10,13 @@ use lhgeo_crazyflie_link::clock::timeout;
 use lhgeo_crazyflie_link::connection::{self, run_until};
 use lhgeo_crazyflie_link::proto::{DataRate, GeometryRecord, Value};
 use lhgeo_crazyflie_link::radio::scan_for_crazyflies;
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
 use lhgeo_crazyflie_link::{
     ClientOptions, Clock, Crazyflie, LinkError, LinkOptions, LinkUri, SlotChange, VirtualClock,
 };
+use lhgeo_crazyflie_sim::{CrazyflieOptions, FirmwareRelease, LinkFaults, RadioPersonality, Sim, SimOptions};
+
+mod common;
+use common::{connect_uri, geometry, matched_samples};
 
 fn sim(clock: &VirtualClock, radio: RadioPersonality, crazyflie: CrazyflieOptions) -> Sim {
     Sim::new(clock.shared(), SimOptions { radio, crazyflie, ..Default::default() })
@@ -124,8 +127,7 @@ fn log_start_v2_on_old_firmware_status_stream_falls_back_to_v1_with_10ms_units()
         let c = clock.clone();
         let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
         let (version, times) = clock.run(async {
-            let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+            let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
             run_until(driver, async {
                 let v = cf.init().await.unwrap();
                 let stream = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();
@@ -143,14 +145,6 @@ fn log_start_v2_on_old_firmware_status_stream_falls_back_to_v1_with_10ms_units()
     }
 }
 
-fn geometry(x: f32) -> GeometryRecord {
-    GeometryRecord {
-        origin: [x, -2.0, 2.5],
-        rotation: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
-        valid: true,
-    }
-}
-
 #[test]
 fn writing_a_geometry_leaves_stale_slots_valid_now_every_slot_is_written_and_persisted() {
     let clock = VirtualClock::new();
@@ -158,8 +152,7 @@ fn writing_a_geometry_leaves_stale_slots_valid_now_every_slot_is_written_and_per
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let plan = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             // An earlier set-up used channel 4 (slot 3).
             let old: BTreeMap<u8, GeometryRecord> = [(0, geometry(9.0)), (3, geometry(7.0))].into();
@@ -191,9 +184,10 @@ fn writing_a_geometry_leaves_stale_slots_valid_now_every_slot_is_written_and_per
 #[test]
 fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe_is_visible() {
     use lhgeo_crazyflie_link::client::WipeAcknowledged;
-    use lhgeo_crazyflie_link::sim::DeckPath;
     use lhgeo_crazyflie_link::ClientError;
-    use lhgeo_geometry::{Pose, SystemType};
+    use lhgeo_crazyflie_protocol::lighthouse::SystemType;
+    use lhgeo_crazyflie_sim::DeckPath;
+    use lhgeo_geometry::Pose;
     let clock = VirtualClock::new();
     let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
     // The deck is far from every base station: no light, no deck frames.
@@ -204,8 +198,7 @@ fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let cf_model = s.crazyflie.clone();
     let (switch, early_write, late_write) = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let switch = cf.set_system_type(SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration()).await;
             let early = cf.write_geometries(&[(0, geometry(1.0))].into()).await.map(|_| ());
@@ -229,7 +222,7 @@ fn system_type_switch_without_light_is_pending_and_refuses_writes_until_the_wipe
 
 #[test]
 fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_start() {
-    use lhgeo_crazyflie_link::sim::Scene;
+    use lhgeo_crazyflie_sim::Scene;
     let clock = VirtualClock::new();
     // Four stations in view, but the Crazyflie's queue only takes three best-effort packets:
     // the fourth packet of every group is dropped, as the firmware's crtpSendPacket() does.
@@ -244,12 +237,11 @@ fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let groups = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let stream = cf.matched_stream();
             cf.set_matched_stream(255).await.unwrap();
-            timeout(&c, Duration::from_secs(5), stream.take(5).collect::<Vec<_>>()).await.unwrap_or_default()
+            stream.take_until(c.sleep(Duration::from_secs(1))).collect::<Vec<_>>().await
         })
         .await
         .unwrap()
@@ -258,7 +250,8 @@ fn matched_stream_delivers_incomplete_groups_and_rewrites_its_settings_at_every_
     assert_eq!(cf.param("locSrv", "minBsLhMtchStm"), Some(Value::U8(2)));
     assert_eq!(cf.param("locSrv", "maxTimeLhMtchStm"), Some(Value::U8(25)));
     assert!(cf.stats.downlink_dropped > 0, "the scenario drops packets");
-    assert_eq!(groups.len(), 5, "incomplete groups of 3 of 4 stations are delivered");
+    let groups = matched_samples(&groups);
+    assert!(groups.len() >= 5, "incomplete groups of 3 of 4 stations are delivered: {}", groups.len());
     assert!(
         groups.iter().all(|g| g.angles.len() == 3),
         "{:?}",
@@ -276,8 +269,7 @@ fn matched_stream_is_offered_only_from_firmware_2025_09() {
         let c = clock.clone();
         let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
         let r = clock.run(async {
-            let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-            let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+            let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
             run_until(driver, cf.set_matched_stream(1)).await.unwrap()
         });
         if release.protocol() >= 10 {
@@ -300,8 +292,7 @@ fn simulator_follows_the_firmware_log_blocks_reset_on_link_loss_and_einval_befor
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let (blocks, set_by_name) = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let _status = cf.bs_status_stream(Duration::from_millis(100)).await.unwrap();
             // A read-only u16 written as a u8: the firmware checks the type first.
@@ -330,8 +321,7 @@ fn log_start_v2_answered_enoexec_is_retried_as_v1() {
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let times = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, async {
             let stream = cf.log_stream(&["gyro.z"], Duration::from_millis(30)).await.unwrap();
             stream.take(3).map(|r| r.timestamp_ms).collect::<Vec<_>>().await
@@ -346,9 +336,10 @@ fn log_start_v2_answered_enoexec_is_retried_as_v1() {
 #[test]
 fn system_type_written_by_an_earlier_session_without_light_is_not_reported_unchanged() {
     use lhgeo_crazyflie_link::client::WipeAcknowledged;
-    use lhgeo_crazyflie_link::sim::DeckPath;
     use lhgeo_crazyflie_link::ClientError;
-    use lhgeo_geometry::{Pose, SystemType};
+    use lhgeo_crazyflie_protocol::lighthouse::SystemType;
+    use lhgeo_crazyflie_sim::DeckPath;
+    use lhgeo_geometry::Pose;
     let clock = VirtualClock::new();
     let s = sim(&clock, RadioPersonality::Radio2, CrazyflieOptions::default());
     {
@@ -360,8 +351,7 @@ fn system_type_written_by_an_earlier_session_without_light_is_not_reported_uncha
     let c = clock.clone();
     let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
     let r = clock.run(async {
-        let parts = connection::open(&uri, s.radio_transport(), c.shared(), LinkOptions::default()).await.unwrap();
-        let (cf, driver) = Crazyflie::new(parts, c.shared(), ClientOptions::default());
+        let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
         run_until(driver, cf.set_system_type(SystemType::Lh1, WipeAcknowledged::erases_geometry_and_calibration()))
             .await
             .unwrap()

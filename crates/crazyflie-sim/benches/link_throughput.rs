@@ -1,6 +1,6 @@
 //! Packet rate the link sustains, against the simulator.
 //!
-//! `cargo bench -p lhgeo-crazyflie-link --bench link_throughput`
+//! `cargo bench -p lhgeo-crazyflie-sim --bench link_throughput`
 //!
 //! Two numbers per scenario:
 //! * **virtual rate**: downlink CRTP packets per simulated second — what the
@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use lhgeo_crazyflie_link::connection::{self, run_until};
-use lhgeo_crazyflie_link::sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 use lhgeo_crazyflie_link::{ClientOptions, Clock, Crazyflie, LinkOptions, VirtualClock};
+use lhgeo_crazyflie_sim::{CrazyflieOptions, LinkFaults, Scene, Sim, SimOptions};
 
 struct Outcome {
     received: u64,
