@@ -170,6 +170,10 @@ impl Job {
     }
 
     fn read(&mut self, bytes: &[u8]) -> StepOutcome {
+        // binary, so recognised before the bytes are read as text
+        if lhgeo_formats::looks_like_usd_log(bytes) {
+            return self.read_usd_log(bytes);
+        }
         let text = match text_of(bytes) {
             Ok(t) => t,
             Err(e) => return self.unreadable(e),
@@ -199,6 +203,7 @@ impl Job {
                 }
                 Err(e) => self.unreadable(e),
             },
+            FileKind::UsdLog => self.read_usd_log(bytes),
             FileKind::CflibSession => match read_session(text, &GroupingOptions::default()) {
                 Ok((s, _)) => {
                     self.input.session = s;
@@ -206,6 +211,25 @@ impl Job {
                 }
                 Err(e) => self.unreadable(e),
             },
+        }
+    }
+
+    /// A Crazyflie µSD-card event log: its `lhAngle` events as one moving
+    /// recording (lhgeo_formats::usd_log), the system type from its timing.
+    /// Such a log has no origin, x-axis or floor sample, so the estimator
+    /// says so unless a later version of it can fix the frame otherwise.
+    fn read_usd_log(&mut self, bytes: &[u8]) -> StepOutcome {
+        use lhgeo_formats::usd_log::{import_usd_stream_log, UsdAngleSource, UsdInput};
+        let input = UsdInput { name: "the log", bytes, role: SampleRole::Space };
+        match import_usd_stream_log(&[input], None, &UsdAngleSource::Firmware) {
+            Ok((log, _)) => {
+                if let Some(t) = log.header.system_type {
+                    self.input.system_type = t;
+                }
+                self.input.session = log.to_session(&GroupingOptions { auto_window: true, ..Default::default() }).0;
+                self.start_estimator(None)
+            }
+            Err(e) => self.unreadable(e.error),
         }
     }
 

@@ -443,6 +443,14 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Convert { input, output, config_version, grouping } => {
+            // a binary µSD log fails as text: say what reads it instead
+            if std::fs::read(input).is_ok_and(|b| lhgeo_formats::looks_like_usd_log(&b)) {
+                return Err(CliError::Usage(format!(
+                    "{}: µSD-card event logs are imported with roles: use `lhgeo import-usd --space {}` (or --origin, …)",
+                    input.display(),
+                    input.display()
+                )));
+            }
             let text = read_text(input)?;
             let kind = detect(&text).map_err(|source| CliError::Format { path: input.clone(), source })?;
             let out_text = match kind {
@@ -482,6 +490,12 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 FileKind::RawLh2 => {
                     return Err(CliError::Usage(format!(
                         "{}: raw LH2 recordings need calibrations and roles: use `lhgeo import-raw`",
+                        input.display()
+                    )))
+                }
+                FileKind::UsdLog => {
+                    return Err(CliError::Usage(format!(
+                        "{}: use `lhgeo import-usd` for µSD-card logs",
                         input.display()
                     )))
                 }

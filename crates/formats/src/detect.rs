@@ -2,11 +2,12 @@
 //! file that holds one (cflib session YAML or lhgeo stream log).
 
 use crate::config::CONFIG_TYPE;
-use crate::error::{check_input_size, FormatError};
+use crate::error::{check_input_size, text_of, FormatError};
 use crate::grouping::GroupingOptions;
 use crate::raw::looks_like_raw_lh2;
 use crate::session::parse_session_yaml;
 use crate::stream_log::{looks_like_stream_log, StreamLog};
+use crate::usd_log::looks_like_usd_log;
 use crate::yaml::{self, Keys};
 use lhgeo_geometry::Session;
 
@@ -21,6 +22,8 @@ pub enum FileKind {
     StreamLog,
     /// Raw LH2 recording (`full-rotation, …` lines).
     RawLh2,
+    /// Crazyflie µSD-card event log (binary; [`crate::usd_log`]).
+    UsdLog,
 }
 
 impl FileKind {
@@ -31,6 +34,7 @@ impl FileKind {
             FileKind::CflibSession => "cflib session YAML",
             FileKind::StreamLog => "lhgeo stream log",
             FileKind::RawLh2 => "raw LH2 recording",
+            FileKind::UsdLog => "Crazyflie µSD-card event log",
         }
     }
 }
@@ -91,6 +95,17 @@ pub fn detect(text: &str) -> Result<FileKind, FormatError> {
     Err(FormatError::UnknownFormat {
         reason: "neither a cflib session or system-config YAML, an lhgeo stream log nor a raw LH2 recording".into(),
     })
+}
+
+/// Recognise a file from its bytes: a µSD-card event log (binary: magic
+/// byte 0xBC and a header that reads) or, as text, whatever [`detect`]
+/// recognises.
+pub fn detect_bytes(bytes: &[u8]) -> Result<FileKind, FormatError> {
+    check_input_size(bytes.len())?;
+    if looks_like_usd_log(bytes) {
+        return Ok(FileKind::UsdLog);
+    }
+    detect(text_of(bytes)?)
 }
 
 /// Read a session from a cflib session YAML or an lhgeo stream log (the

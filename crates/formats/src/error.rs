@@ -134,6 +134,14 @@ pub enum FormatError {
         /// Why the limit is there.
         why: &'static str,
     },
+    /// Something wrong at a byte offset of a binary file (µSD event logs).
+    #[error("byte {offset}: {message}")]
+    AtByte {
+        /// 0-based byte offset.
+        offset: u64,
+        /// What is wrong there.
+        message: String,
+    },
     /// A value cannot be written in the target format.
     #[error("cannot write {format}: {reason}")]
     Unrepresentable {

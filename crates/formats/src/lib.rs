@@ -8,9 +8,11 @@
 //! | cflib/cfcli system config YAML (`lighthouse_system_configuration`, v1/v2) | [`SystemConfigFile::parse`], [`parse_system_config`] | [`SystemConfigFile::to_yaml`], [`write_system_config`] | [`config`] |
 //! | cflib session YAML (`!LhGeoInputContainerData`) | [`parse_session_yaml`] | [`write_session_yaml`] | [`session`] |
 //! | raw LH2 recordings (`full-rotation, …`) + calibrations | [`parse_raw_lh2`], [`import_raw`] | — | [`raw`] |
+//! | Crazyflie µSD-card event log (`lhAngle` events, binary) | [`UsdLog::parse`], [`import_usd_stream_log`] | — | [`usd_log`] |
 //! | lhgeo stream log (JSON Lines) | [`StreamLog::parse`] | [`StreamLog::to_jsonl`], [`header_line`], [`record_line`] | [`stream_log`] |
 //!
-//! [`detect`] recognises a file from its content; [`read_session`] reads a
+//! [`detect`] recognises a file from its content ([`detect_bytes`] also the
+//! binary µSD-card logs); [`read_session`] reads a
 //! session from either session format. [`grouping`] turns streamed packets
 //! into samples ([`GroupingOptions`]). All errors are [`FormatError`]; no
 //! input, however malformed, makes a parser panic (tested with proptest on
@@ -32,13 +34,15 @@ pub mod grouping;
 pub mod raw;
 pub mod session;
 pub mod stream_log;
+pub mod usd_log;
 mod yaml;
 mod yaml_block;
 
 pub use config::{parse_system_config, write_system_config, ConfigVersion, GeometryEntry, SystemConfigFile};
-pub use detect::{detect, read_session, FileKind};
+pub use detect::{detect, detect_bytes, read_session, FileKind};
 pub use error::{text_of, FormatError, MAX_INPUT_BYTES};
 pub use grouping::{AnglePacket, DuplicatePolicy, GroupingOptions, MatchedGroup};
 pub use raw::{import_raw, import_raw_stream_log, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
 pub use session::{parse_session_yaml, write_session_yaml};
 pub use stream_log::{header_line, record_line, SampleMark, StreamLog, StreamLogHeader, StreamRecord};
+pub use usd_log::{import_usd_stream_log, looks_like_usd_log, UsdInput, UsdLog};

@@ -419,6 +419,137 @@ fn hostile_yaml_is_an_error_not_a_hang() {
     exercise(&deep_json);
 }
 
+// ---------------------------------------------------------------- µSD event logs (binary)
+
+mod usd_builder;
+
+/// How binary logs go wrong: a byte changed, bytes lost, doubled or cut.
+/// `reseal` recomputes the CRC after the damage, so that the case reaches
+/// the structure behind it (else nearly every case stops at the CRC).
+#[derive(Clone, Debug)]
+enum ByteOp {
+    Set(prop::sample::Index, u8),
+    Remove(prop::sample::Index, usize),
+    Double(prop::sample::Index, usize),
+    Cut(prop::sample::Index),
+}
+
+fn byte_op() -> impl Strategy<Value = ByteOp> {
+    prop_oneof![
+        (any::<prop::sample::Index>(), any::<u8>()).prop_map(|(i, b)| ByteOp::Set(i, b)),
+        (any::<prop::sample::Index>(), 1..24usize).prop_map(|(i, n)| ByteOp::Remove(i, n)),
+        (any::<prop::sample::Index>(), 1..48usize).prop_map(|(i, n)| ByteOp::Double(i, n)),
+        any::<prop::sample::Index>().prop_map(ByteOp::Cut),
+    ]
+}
+
+fn damage(log: &[u8], ops: &[ByteOp], reseal: bool) -> Vec<u8> {
+    let mut v = log[..log.len() - 4].to_vec();
+    for op in ops {
+        if v.is_empty() {
+            break;
+        }
+        match op {
+            ByteOp::Set(i, b) => {
+                let k = i.index(v.len());
+                v[k] = *b;
+            }
+            ByteOp::Remove(i, n) => {
+                let k = i.index(v.len());
+                v.drain(k..(k + n).min(v.len()));
+            }
+            ByteOp::Double(i, n) => {
+                let k = i.index(v.len());
+                let part = v[k..(k + n).min(v.len())].to_vec();
+                v.splice(k..k, part);
+            }
+            ByteOp::Cut(i) => v.truncate(i.index(v.len())),
+        }
+    }
+    if reseal {
+        usd_builder::seal(v)
+    } else {
+        v.extend_from_slice(&log[log.len() - 4..]);
+        v
+    }
+}
+
+/// Every entry point that takes a µSD log's bytes; readable angle sets go
+/// on into grouping and the estimator.
+fn exercise_usd(bytes: &[u8]) -> Result<(), FormatError> {
+    let _ = detect_bytes(bytes).map_err(|e| e.to_string());
+    let _ = looks_like_usd_log(bytes);
+    let log = UsdLog::parse(bytes)?;
+    for s in &log.series {
+        for i in 0..s.len() {
+            for k in 0..s.variables.len() {
+                assert!(s.value(i, k).is_some(), "every event has every variable");
+            }
+        }
+    }
+    let a = log.lighthouse_packets()?;
+    let _ = usd_log::infer_system_type(&a.packets);
+    for system in [lhgeo_geometry::SystemType::Lh1, lhgeo_geometry::SystemType::Lh2] {
+        let _ = usd_log::angle_packets(&a, system, &usd_log::UsdAngleSource::Firmware);
+    }
+    let input = UsdInput { name: "log", bytes, role: SampleRole::Space };
+    let (stream, _) =
+        import_usd_stream_log(&[input], Some(lhgeo_geometry::SystemType::Lh2), &usd_log::UsdAngleSource::Firmware)
+            .map_err(|e| e.error)?;
+    let opts = GroupingOptions { min_bs: 1, auto_window: true, ..Default::default() };
+    let (mut s, _) = stream.to_session(&opts);
+    // the estimator needs reference samples: make the first three so
+    for (k, sample) in s.samples.iter_mut().take(3).enumerate() {
+        sample.role = [SampleRole::Origin, SampleRole::XAxis, SampleRole::XyPlane][k];
+    }
+    solve(&s);
+    Ok(())
+}
+
+fn usd_log_seed() -> &'static [u8] {
+    static S: OnceLock<Vec<u8>> = OnceLock::new();
+    S.get_or_init(|| usd_builder::two_station_log(6))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, .. ProptestConfig::default() })]
+
+    #[test]
+    fn mutated_usd_logs_read_or_fail_typed(ops in proptest::collection::vec(byte_op(), 1..5), reseal in any::<bool>()) {
+        if let Err(e) = exercise_usd(&damage(usd_log_seed(), &ops, reseal)) {
+            let _ = (e.to_string(), e.line());
+        }
+    }
+
+    #[test]
+    fn random_bytes_after_the_magic_read_or_fail_typed(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
+        let mut v = vec![0xBC, 2, 0];
+        v.extend_from_slice(&bytes);
+        let _ = exercise_usd(&usd_builder::seal(v));
+    }
+}
+
+/// The byte mutations reach past the CRC and the header: some logs still
+/// read, and the others fail in several different ways.
+#[test]
+fn usd_mutations_reach_the_events() {
+    let mut runner = proptest::test_runner::TestRunner::deterministic();
+    let (mut ok, mut kinds) = (0, std::collections::BTreeSet::new());
+    for _ in 0..200 {
+        let ops = proptest::collection::vec(byte_op(), 1..3).new_tree(&mut runner).unwrap().current();
+        match exercise_usd(&damage(usd_log_seed(), &ops, true)) {
+            Ok(()) => ok += 1,
+            Err(e) => {
+                let msg = e.to_string();
+                let words: Vec<&str> = msg.split_whitespace().skip(2).take(3).collect();
+                kinds.insert(words.join(" "));
+            }
+        }
+    }
+    assert!(ok >= 10, "only {ok} of 200 damaged logs still read");
+    assert!(kinds.len() >= 4, "errors of too few kinds: {kinds:?}");
+}
+
 // ---------------------------------------------------------------- exact round trips of random content
 
 use lhgeo_geometry::{BsVectors, Lh1Angles, Sample};
