@@ -442,6 +442,10 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             progress.note(format!("{} samples → {}", session.samples.len(), out.display()));
             Ok(ExitCode::SUCCESS)
         }
+        Command::ImportUsd { origin, x_axis, xy_plane, space, verification, system, calib, out, grouping } => {
+            let files = crate::usd::UsdFiles { origin: origin.as_deref(), x_axis, xy_plane, space, verification };
+            crate::usd::import_usd(&files, *system, calib.as_deref(), out, &grouping.options(), &progress)
+        }
         Command::Convert { input, output, config_version, grouping } => {
             // a binary µSD log fails as text: say what reads it instead
             if std::fs::read(input).is_ok_and(|b| lhgeo_formats::looks_like_usd_log(&b)) {

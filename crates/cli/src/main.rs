@@ -6,6 +6,7 @@
 //! lhgeo evaluate --config CONFIG.yaml SESSION [--report REPORT.json]
 //! lhgeo simulate [--preset a|b|c|outliers|multi-room|16bs] [scene options] --out SESSION --truth CONFIG.yaml
 //! lhgeo import-raw --calib CALIBS.yaml --origin F --x-axis F --xy-plane F... [--space F...] --out SESSION
+//! lhgeo import-usd [--origin F] [--x-axis F...] [--xy-plane F...] [--space F...] [--system lh1|lh2] [--calib CONFIG.yaml] --out SESSION
 //! lhgeo convert IN OUT
 //! ```
 //!
@@ -27,6 +28,7 @@
 mod commands;
 mod output;
 mod report;
+mod usd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -127,6 +129,15 @@ pub enum MotionArg {
     Static,
     /// Pose + twist for every moving sample that has a station twice.
     Moving,
+}
+
+/// `--system` of `import-usd`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SystemArg {
+    /// Lighthouse V1.
+    Lh1,
+    /// Lighthouse V2.
+    Lh2,
 }
 
 /// Scene presets of the simulator.
@@ -276,6 +287,40 @@ pub enum Command {
         /// Recordings used only for verification.
         #[arg(long, num_args = 1..)]
         verification: Vec<PathBuf>,
+        /// Session to write (`.jsonl` → stream log, else cflib session YAML).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        grouping: GroupingArgs,
+    },
+    /// Import Crazyflie µSD-card event logs (`lhAngle` events of the
+    /// µSD-card deck) into a session: one role per log, static roles
+    /// averaged, moving ones grouped by time.
+    ImportUsd {
+        /// Log at rest at the origin.
+        #[arg(long)]
+        origin: Option<PathBuf>,
+        /// Log(s) at rest on the +X axis.
+        #[arg(long = "x-axis", num_args = 1..)]
+        x_axis: Vec<PathBuf>,
+        /// Logs at rest on the floor plane.
+        #[arg(long = "xy-plane", num_args = 1..)]
+        xy_plane: Vec<PathBuf>,
+        /// Logs of the moving deck.
+        #[arg(long, num_args = 1..)]
+        space: Vec<PathBuf>,
+        /// Logs used only for verification.
+        #[arg(long, num_args = 1..)]
+        verification: Vec<PathBuf>,
+        /// The system the logs were recorded with (the logs do not say;
+        /// default: from --calib, else from the stations' rotation period).
+        #[arg(long, value_enum)]
+        system: Option<SystemArg>,
+        /// System config of the recording: its systemType, and for LH2 the
+        /// calibrations the raw angles are calibrated with (in f64) instead
+        /// of taking the firmware's corrected angles.
+        #[arg(long)]
+        calib: Option<PathBuf>,
         /// Session to write (`.jsonl` → stream log, else cflib session YAML).
         #[arg(long)]
         out: PathBuf,
