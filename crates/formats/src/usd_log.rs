@@ -41,6 +41,12 @@
 //! bit-identical to the station's previous one (the repeat; a new
 //! measurement always differs in some of its eight floats). Its time is the
 //! burst's first event for that station: when the firmware finished it.
+//! In the dataset's logs the repeats are exactly that: with crossing beams
+//! (station 0 is kept until station 1 arrives) every repeated set is
+//! station 0's in a burst where station 1's set is new (1 088 of 5 100
+//! bursts in `lh2_crossingBeam_move/log00`, 448 of 898 in
+//! `lh1_crossingBeam_jitter/log00`, at rest); with the Kalman filter (every
+//! set consumed) there are none (`lh2_kalman_flight/log00`, 7 147 bursts).
 //!
 //! `angle` is the raw sweep angle, `correctedAngle` the firmware's
 //! calibrated one. For LH1 both are LH1 angles (horizontal, vertical). For
@@ -520,8 +526,11 @@ pub enum UsdAngleSource {
     Recalibrate(BTreeMap<BsId, Calibration>),
 }
 
-/// The system type from the stations' rotation period: the median over
-/// stations of the median time between a station's packets. LH2 stations
+/// The system type from the stations' rotation period: the shortest over
+/// stations of the median time between a station's packets (a station the
+/// deck loses for a while only lengthens its own gaps: in the dataset's LH2
+/// `lh2_crossingBeam_jitter/log00` one station's median gap is 39.5 ms, the
+/// other's 19.8 ms). LH2 stations
 /// turn in 19.2–20.0 ms (48 MHz / ~959 000 counts, per channel); LH1 sweeps
 /// each axis at 120 Hz, so one station (mode A) is seen every 16.7 ms and
 /// two (modes B/C, taking turns) every 33.3 ms. None when the period is in
@@ -536,7 +545,7 @@ pub fn infer_system_type(packets: &[UsdAnglePacket]) -> Option<SystemType> {
             }
         }
     }
-    let mut periods: Vec<u64> = gaps
+    let periods: Vec<u64> = gaps
         .into_values()
         .filter(|g| g.len() >= 20)
         .map(|mut g| {
@@ -547,8 +556,7 @@ pub fn infer_system_type(packets: &[UsdAnglePacket]) -> Option<SystemType> {
     if periods.is_empty() {
         return None;
     }
-    periods.sort_unstable();
-    let ms = periods[periods.len() / 2] as f64 / 1000.0;
+    let ms = periods.iter().min().copied().unwrap_or(0) as f64 / 1000.0;
     if (18.5..=21.0).contains(&ms) {
         Some(SystemType::Lh2)
     } else if (15.7..=17.7).contains(&ms) || (31.3..=35.3).contains(&ms) {

@@ -190,3 +190,31 @@ fn text_formats_are_still_recognised_from_bytes() {
     assert_eq!(detect_bytes(b"full-rotation, 0, 1,2,3,4,5,6,7,8, 0.5\n"), Ok(FileKind::RawLh2));
     assert!(matches!(detect_bytes(b"\xBCnot a log"), Err(FormatError::NotUtf8 { offset: 0 })));
 }
+
+#[test]
+fn the_system_type_follows_the_rotation_period_of_the_best_seen_station() {
+    use lhgeo_formats::usd_log::UsdAnglePacket;
+    let packets = |periods_us: &[u64]| -> Vec<UsdAnglePacket> {
+        let mut v: Vec<UsdAnglePacket> = periods_us
+            .iter()
+            .enumerate()
+            .flat_map(|(bs, &p)| {
+                (0..60u64).map(move |k| UsdAnglePacket {
+                    time_us: 1_000_000 + k * p + bs as u64 * 3_000,
+                    bs: bs as u8,
+                    raw: [[0.0; 2]; 4],
+                    corrected: [[0.0; 2]; 4],
+                })
+            })
+            .collect();
+        v.sort_by_key(|p| p.time_us);
+        v
+    };
+    assert_eq!(infer_system_type(&packets(&[19_800, 19_760])), Some(SystemType::Lh2));
+    // a station the deck sees every other rotation does not hide the period
+    assert_eq!(infer_system_type(&packets(&[39_600, 19_760])), Some(SystemType::Lh2));
+    assert_eq!(infer_system_type(&packets(&[33_333, 33_333])), Some(SystemType::Lh1));
+    assert_eq!(infer_system_type(&packets(&[16_667])), Some(SystemType::Lh1));
+    assert_eq!(infer_system_type(&packets(&[100_000, 100_000])), None);
+    assert_eq!(infer_system_type(&packets(&[19_800])[..10]), None, "too few packets to tell");
+}
