@@ -300,3 +300,27 @@ fn a_stream_logs_system_type_reaches_the_config() {
         assert!(yaml.contains(&format!("systemType: {digit}")), "{yaml}");
     }
 }
+
+// the formats crate's hand-made µSD-card logs (firmware byte layout)
+#[path = "../crates/formats/tests/usd_builder/mod.rs"]
+mod usd_builder;
+
+#[test]
+fn a_usd_card_log_is_read_from_its_bytes() {
+    // read (not refused as non-UTF-8 text): a walk alone has no origin sample
+    let mut job = Job::start("log00", usd_builder::two_station_log(40));
+    match run(&mut job, |_| {}) {
+        Err(JobError::Unsolvable { file_name, detail }) => {
+            assert_eq!(file_name, "log00");
+            assert!(detail.contains("origin"), "{detail}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // a log cut short is unreadable, with the byte and why
+    let mut cut = usd_builder::two_station_log(40);
+    cut.truncate(cut.len() - 1);
+    match run(&mut Job::start("log01", cut), |_| {}) {
+        Err(JobError::UnreadableFile { detail, .. }) => assert!(detail.contains("CRC mismatch"), "{detail}"),
+        other => panic!("{other:?}"),
+    }
+}
