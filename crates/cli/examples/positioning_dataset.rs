@@ -29,6 +29,8 @@
 //!   (the sample re-localised with the geometry fixed);
 //! * `static poses`, `static beams`: the same with every sample solved as
 //!   one static pose (`--motion static`, cflib's model);
+//! * `fw-angle beams` (LH2): `lhgeo beams` from the firmware's corrected
+//!   angles (its float calibration) instead of the raw angles calibrated in f64;
 //! * `cfclient beams`: the same with the geometry cfclient estimated
 //!   (the dataset's `system-config.yaml`);
 //! * `firmware`: the firmware's own crossing-beam positions (`lhCrossingBeam`
@@ -188,33 +190,8 @@ fn run(data: &Path, name: &str) -> Result<Rec, String> {
     } else {
         UsdAngleSource::Firmware
     };
-    let packets = angle_packets(&angles, system, &source);
-    let (lo, hi) = (packets.first().ok_or("no angle sets")?.time_s, packets.last().map_or(0.0, |p| p.time_s));
-    let mut records =
-        vec![StreamRecord::Sample(SampleMark { id: None, role: SampleRole::Space, start_s: lo, end_s: hi })];
-    records.extend(packets.iter().map(|p| StreamRecord::Angles(*p)));
-    let stream = StreamLog {
-        header: StreamLogHeader { system_type: Some(system), ..Default::default() },
-        records,
-        skipped_records: 0,
-    };
-    // the CLI's defaults: the window chosen from the data
-    let opts = GroupingOptions { auto_window: true, ..Default::default() };
-    let window = lhgeo_formats::grouping::choose_window(&stream.packets()).unwrap_or(opts.window_s);
-    let (mut session, _) = stream.to_session(&opts);
+    let (session, window, sets) = session_of(&angles, system, &source)?;
     let n = session.samples.len();
-    if n < 10 {
-        return Err(format!("only {n} samples"));
-    }
-    // the gauge (module docs)
-    for (i, role) in [
-        (0, SampleRole::Origin),
-        (n / 3, SampleRole::XAxis),
-        (2 * n / 3, SampleRole::XyPlane),
-        (n - 1, SampleRole::XyPlane),
-    ] {
-        session.samples[i].role = role;
-    }
     let t = Instant::now();
     let solve = |motion: MotionChoice| {
         let mut o = EstimateOptions::default();
@@ -266,7 +243,7 @@ fn run(data: &Path, name: &str) -> Result<Rec, String> {
         "{:<34} {:>3} {:>5} {:>5} {:>6.1} {:>7.2}",
         name,
         if system == SystemType::Lh1 { "LH1" } else { "LH2" },
-        packets.len(),
+        sets,
         n,
         window * 1e3,
         solve_s
@@ -289,6 +266,28 @@ fn run(data: &Path, name: &str) -> Result<Rec, String> {
         add("lhgeo beams", &beams(&raw_bs(&solution)));
         add("static poses", &poses(&static_solution));
         add("static beams", &beams(&raw_bs(&static_solution)));
+        // LH2: the firmware's float calibration instead of the f64 one
+        let firmware_angles = match system {
+            SystemType::Lh2 => session_of(&angles, system, &UsdAngleSource::Firmware).ok(),
+            SystemType::Lh1 => None,
+        };
+        if let Some((fs, _, _)) = firmware_angles {
+            let o = EstimateOptions::default();
+            if let Ok(fsol) = estimate(&fs, &o, &mut |_| std::ops::ControlFlow::Continue(())) {
+                let geo = raw_bs(&fsol);
+                let traj: Vec<(f64, Point3<f64>)> = fsol
+                    .world_from_cf
+                    .keys()
+                    .filter_map(|&i| {
+                        let s = &fs.samples[i];
+                        let t =
+                            s.observations.iter().map(|o| o.time_s).sum::<f64>() / s.observations.len().max(1) as f64;
+                        crossing_beam(&geo, &s.angles).map(|c| (t, c.position))
+                    })
+                    .collect();
+                add("fw-angle beams", &traj);
+            }
+        }
         add("cfclient beams", &beams(&cf_bs));
         add(firmware.0, &firmware.1);
     } else {
@@ -317,6 +316,43 @@ fn run(data: &Path, name: &str) -> Result<Rec, String> {
         mocap,
         clock,
     })
+}
+
+/// The session of a log's angle sets as the CLI groups them, with the
+/// gauge (module docs); the window and the number of sets.
+fn session_of(
+    angles: &lhgeo_formats::usd_log::UsdAngles,
+    system: SystemType,
+    source: &UsdAngleSource,
+) -> Result<(lhgeo_geometry::Session, f64, usize), String> {
+    let packets = angle_packets(angles, system, source);
+    let (lo, hi) = (packets.first().ok_or("no angle sets")?.time_s, packets.last().map_or(0.0, |p| p.time_s));
+    let mut records =
+        vec![StreamRecord::Sample(SampleMark { id: None, role: SampleRole::Space, start_s: lo, end_s: hi })];
+    records.extend(packets.iter().map(|p| StreamRecord::Angles(*p)));
+    let stream = StreamLog {
+        header: StreamLogHeader { system_type: Some(system), ..Default::default() },
+        records,
+        skipped_records: 0,
+    };
+    // the CLI's defaults: the window chosen from the data
+    let opts = GroupingOptions { auto_window: true, ..Default::default() };
+    let window = lhgeo_formats::grouping::choose_window(&stream.packets()).unwrap_or(opts.window_s);
+    let (mut session, _) = stream.to_session(&opts);
+    let n = session.samples.len();
+    if n < 10 {
+        return Err(format!("only {n} samples"));
+    }
+    // the gauge (module docs)
+    for (i, role) in [
+        (0, SampleRole::Origin),
+        (n / 3, SampleRole::XAxis),
+        (2 * n / 3, SampleRole::XyPlane),
+        (n - 1, SampleRole::XyPlane),
+    ] {
+        session.samples[i].role = role;
+    }
+    Ok((session, window, packets.len()))
 }
 
 /// The firmware's positions: crossing beams when logged, else its state estimate.
