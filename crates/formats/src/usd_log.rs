@@ -279,13 +279,17 @@ pub fn looks_like_usd_log(bytes: &[u8]) -> bool {
 fn read_header(r: &mut Reader<'_>) -> Result<Vec<UsdEventSeries>, FormatError> {
     let count = r.u16("the number of event types")?;
     let mut series: Vec<UsdEventSeries> = Vec::with_capacity(usize::from(count).min(1024));
+    let mut seen: BTreeMap<u16, usize> = BTreeMap::new();
     for k in 0..count {
         let id_at = r.pos;
         let id = r.u16(&format!("the id of event type {k}"))?;
         let (_, name) = r.name(&format!("the name of event type {k} (id {id})"))?;
-        if let Some(first) = series.iter().find(|s| s.id == id) {
+        // a map, not a search: a header may declare 65 535 types
+        if let Some(&first) = seen.get(&id) {
+            let first: &UsdEventSeries = &series[first];
             return Err(at(id_at, format!("event type `{name}` has id {id}, already used by `{}`", first.name)));
         }
+        seen.insert(id, series.len());
         let nvars = r.u16(&format!("the variable count of event type `{name}`"))?;
         let mut variables = Vec::with_capacity(usize::from(nvars).min(1024));
         for j in 0..nvars {

@@ -177,6 +177,20 @@ fn malformed_logs_are_errors_naming_the_byte() {
 }
 
 #[test]
+fn a_header_of_65535_event_types_reads_quickly() {
+    let mut v = b"\xBC\x02\x00\xFF\xFF".to_vec();
+    for id in 0..=u16::MAX - 1 {
+        v.extend_from_slice(&id.to_le_bytes());
+        v.extend_from_slice(b"e\x00\x00\x00");
+    }
+    let t = std::time::Instant::now();
+    let log = UsdLog::parse(&seal(v)).expect("reads");
+    assert_eq!(log.series.len(), 65_535);
+    // a search of the types read so far for each id took 58 s here (debug build); the map < 1 s
+    assert!(t.elapsed().as_secs_f64() < 10.0, "{:?}", t.elapsed());
+}
+
+#[test]
 fn version_1_timestamps_are_milliseconds() {
     let mut v = b"\xBC\x01\x00\x01\x00\x00\x00m\x00\x01\x00mode(B)\x00".to_vec();
     v.extend_from_slice(b"\x00\x00\x10\x27\x00\x00\x02"); // id 0, 10 000 ms, mode 2
