@@ -160,6 +160,8 @@ pub struct UsdEventSeries {
     /// Byte offset of each event in the file (for messages).
     pub offsets: Vec<u64>,
     record_size: usize,
+    /// Byte offset of each variable inside a record.
+    var_offsets: Vec<usize>,
     /// The packed variables of all events, `record_size` bytes each.
     data: Vec<u8>,
 }
@@ -184,8 +186,7 @@ impl UsdEventSeries {
     /// None when out of range.
     pub fn value(&self, i: usize, var: usize) -> Option<f64> {
         let kind = self.variables.get(var)?.kind;
-        let at = self.variables[..var].iter().map(|v| v.kind.size()).sum::<usize>();
-        let start = i.checked_mul(self.record_size)?.checked_add(at)?;
+        let start = i.checked_mul(self.record_size)?.checked_add(self.var_offsets[var])?;
         Some(kind.read(self.data.get(start..start + kind.size())?))
     }
 }
@@ -310,6 +311,14 @@ fn read_header(r: &mut Reader<'_>) -> Result<Vec<UsdEventSeries>, FormatError> {
             };
             variables.push(UsdVariable { name: decl[..decl.len() - 3].to_string(), kind });
         }
+        let var_offsets: Vec<usize> = variables
+            .iter()
+            .scan(0, |at, v| {
+                let here = *at;
+                *at += v.kind.size();
+                Some(here)
+            })
+            .collect();
         let record_size = variables.iter().map(|v| v.kind.size()).sum();
         series.push(UsdEventSeries {
             id,
@@ -318,6 +327,7 @@ fn read_header(r: &mut Reader<'_>) -> Result<Vec<UsdEventSeries>, FormatError> {
             times_us: Vec::new(),
             offsets: Vec::new(),
             record_size,
+            var_offsets,
             data: Vec::new(),
         });
     }
