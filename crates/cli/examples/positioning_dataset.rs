@@ -25,6 +25,10 @@
 //! Trajectories compared, on the same samples:
 //! * `lhgeo poses`: the solver's per-sample poses (motion model: the pose
 //!   at the mean time of the sample's packets);
+//!   split into the samples where every station was seen at least twice
+//!   and those where one was seen once (the motion model needs each
+//!   station twice to tell its motion from the geometry: see
+//!   `lhgeo_geometry::estimate::moving_problem_sample`);
 //! * `lhgeo beams`: crossing beams of each sample with lhgeo's geometry
 //!   (the sample re-localised with the geometry fixed);
 //! * `static poses`, `static beams`: the same with every sample solved as
@@ -263,8 +267,25 @@ fn run(data: &Path, name: &str) -> Result<Rec, String> {
         let mut add =
             |label: &str, traj: &[(f64, Point3<f64>)]| rows.push(stats_row(label, compare(traj, &mocap, &clock)));
         add("lhgeo poses", &poses(&solution));
+        // the motion model's poses split by whether every station of the
+        // sample was seen at least twice (module docs)
+        let twice = |i: usize| {
+            let mut c: BTreeMap<BsId, usize> = BTreeMap::new();
+            for o in &session.samples[i].observations {
+                *c.entry(o.bs).or_default() += 1;
+            }
+            c.values().all(|&n| n >= 2)
+        };
+        let split = |sol: &Solution, want: bool| -> Vec<(f64, Point3<f64>)> {
+            let all = poses(sol);
+            sol.world_from_cf.keys().zip(all).filter(|(i, _)| twice(**i) == want).map(|(_, p)| p).collect()
+        };
+        add("  stations ≥ 2×", &split(&solution, true));
+        add("  a station 1×", &split(&solution, false));
         add("lhgeo beams", &beams(&raw_bs(&solution)));
         add("static poses", &poses(&static_solution));
+        add("  stations ≥ 2×", &split(&static_solution, true));
+        add("  a station 1×", &split(&static_solution, false));
         add("static beams", &beams(&raw_bs(&static_solution)));
         // LH2: the firmware's float calibration instead of the f64 one
         let firmware_angles = match system {
