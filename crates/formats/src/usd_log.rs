@@ -39,9 +39,11 @@
 //! burst ends where the loop order starts again), keeps a station's angles
 //! when all four sensors have both sweeps, and drops a set that is
 //! bit-identical to the station's previous one (the repeat; a new
-//! measurement always differs in some of its eight floats). Its time is the
+//! measurement differs in some of its sixteen floats). Its time is the
 //! burst's first event for that station: when the firmware finished it.
-//! In the dataset's logs the repeats are exactly that: with crossing beams
+//! In the logs of Bitcraze's positioning_dataset
+//! (github.com/bitcraze/positioning_dataset, not in this repository; see
+//! tools/positioning-dataset) the repeats are exactly that: with crossing beams
 //! (station 0 is kept until station 1 arrives) every repeated set is
 //! station 0's in a burst where station 1's set is new (1 088 of 5 100
 //! bursts in `lh2_crossingBeam_move/log00`, 448 of 898 in
