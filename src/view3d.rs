@@ -62,6 +62,37 @@ pub fn grid_lines(lo: f64, hi: f64) -> (f64, Vec<f64>) {
     (step, (first..=last).map(|i| i as f64 * step).collect())
 }
 
+/// The largest uncertainty ellipsoid is drawn about this long (its major
+/// semi-axis), m, once scaled.
+pub const ELLIPSOID_SHOWN_M: f64 = 0.25;
+/// Segments of each of an ellipsoid's three principal ellipses.
+const ELLIPSE_SEGMENTS: usize = 32;
+
+/// The factor (1, 2 or 5 × 10ⁿ, at least 1) that brings the largest 1σ
+/// semi-axis among `major_sigmas_m` to about [`ELLIPSOID_SHOWN_M`]: real
+/// uncertainties are millimetres, invisible at room scale.
+pub fn ellipsoid_scale(major_sigmas_m: impl Iterator<Item = f64>) -> f64 {
+    let largest = major_sigmas_m.filter(|v| v.is_finite() && *v > 0.0).fold(0.0, f64::max);
+    if largest == 0.0 {
+        return 1.0;
+    }
+    let want = ELLIPSOID_SHOWN_M / largest;
+    let p = 10f64.powf(want.log10().floor());
+    let k = [5.0, 2.0, 1.0].into_iter().map(|m| m * p).find(|k| *k <= want).unwrap_or(p);
+    k.max(1.0)
+}
+
+/// Points of the principal ellipse of `u` (1σ, m) in the plane of axes
+/// `i` and `j`, around `centre`, scaled by `scale`.
+fn ellipse(centre: Point3<f64>, u: &([f64; 3], [Vector3<f64>; 3]), i: usize, j: usize, scale: f64) -> Vec<Point3<f64>> {
+    (0..=ELLIPSE_SEGMENTS)
+        .map(|k| {
+            let t = 2.0 * PI * k as f64 / ELLIPSE_SEGMENTS as f64;
+            centre + scale * (u.1[i] * (u.0[i] * t.cos()) + u.1[j] * (u.0[j] * t.sin()))
+        })
+        .collect()
+}
+
 /// How well a station is known, which its colour says.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StationState {
@@ -84,6 +115,9 @@ pub struct StationMark {
     pub state: StationState,
     /// Its notes in words (empty: none).
     pub notes: String,
+    /// Its 1σ position uncertainty: standard deviations, m, along world
+    /// axes (unit vectors), largest first.
+    pub uncertainty: Option<([f64; 3], [Vector3<f64>; 3])>,
 }
 
 /// A used sample the view draws.
@@ -120,6 +154,9 @@ pub struct Scene {
     /// Box around everything drawn, the origin included.
     pub min: Point3<f64>,
     pub max: Point3<f64>,
+    /// Uncertainty ellipsoids are drawn this many times their 1σ size, so
+    /// that the largest is visible beside the room ([`ellipsoid_scale`]).
+    pub ellipsoid_scale: f64,
 }
 
 fn rotation_ok(p: &Isometry3<f64>) -> bool {
@@ -157,9 +194,14 @@ impl Scene {
                 StationState::Weak
             };
             let notes = b.notes.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ");
-            s.stations.push(StationMark { id: b.id, position, frustum, state, notes });
+            let uncertainty = b
+                .uncertainty
+                .filter(|u| u.sigmas_m.iter().chain(u.axes.iter().flatten()).all(|v| v.is_finite()))
+                .map(|u| (u.sigmas_m, u.axes.map(Vector3::from)));
+            s.stations.push(StationMark { id: b.id, position, frustum, state, notes, uncertainty });
         }
         s.stations.sort_by_key(|m| m.id);
+        s.ellipsoid_scale = ellipsoid_scale(s.stations.iter().filter_map(|m| m.uncertainty.map(|u| u.0[0])));
         for row in &r.samples {
             let Some(p) = row.position_m else { continue };
             let Some(position) = in_range(p) else {
@@ -625,6 +667,7 @@ pub enum Ink {
     Link,
     Ray,
     RejectedRay,
+    Ellipsoid,
 }
 
 impl Ink {
@@ -651,6 +694,7 @@ impl Ink {
             Ink::Link => "rgba(10,108,255,0.75)",
             Ink::Ray => "rgba(106,63,181,0.85)",
             Ink::RejectedRay => "#d0342c",
+            Ink::Ellipsoid => "rgba(180,40,140,0.8)",
         }
     }
 }
@@ -753,6 +797,17 @@ pub fn frame(scene: &Scene, v: &ViewState) -> Frame {
             for i in 0..4 {
                 line(&mut f, m.position, c[i], 1.0, ink, false);
                 line(&mut f, c[i], c[(i + 1) % 4], 1.0, ink, false);
+            }
+        }
+    }
+    // Uncertainty ellipsoids: the three principal ellipses of each.
+    for m in &scene.stations {
+        if let Some(u) = &m.uncertainty {
+            for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+                let pts = ellipse(m.position, u, i, j, scene.ellipsoid_scale);
+                for w in pts.windows(2) {
+                    line(&mut f, w[0], w[1], 1.2, Ink::Ellipsoid, false);
+                }
             }
         }
     }
@@ -905,6 +960,9 @@ pub fn caption(scene: &Scene, v: &ViewState) -> String {
     let out = scene.out_of_range_text();
     if !out.is_empty() {
         parts.push(out);
+    }
+    if scene.stations.iter().any(|m| m.uncertainty.is_some()) {
+        parts.push(format!("Ellipsoids: each station's 1σ position uncertainty, drawn ×{}.", scene.ellipsoid_scale));
     }
     parts.join(" ")
 }
@@ -1196,6 +1254,47 @@ mod tests {
             "Sample #42 (space) at (1.00, 1.00, 1.00) m: seen by BS 1, BS 5; rejected as outliers: BS 2; \
              crossing-beam error 2.0 mm. Not solved (no position): BS 5."
         );
+    }
+
+    #[test]
+    fn ellipsoid_scale_brings_the_largest_to_room_size() {
+        assert_eq!(ellipsoid_scale([0.002, 0.001].into_iter()), 100.0, "0.25 m / 2 mm = 125 → 100");
+        assert_eq!(ellipsoid_scale([0.0004].into_iter()), 500.0);
+        assert_eq!(ellipsoid_scale([0.5].into_iter()), 1.0, "never shrunk");
+        assert_eq!(ellipsoid_scale([f64::NAN].into_iter()), 1.0);
+        assert_eq!(ellipsoid_scale(std::iter::empty()), 1.0);
+        for sigma in [3e-4, 7e-3, 0.04] {
+            let k = ellipsoid_scale([sigma].into_iter());
+            assert!(k * sigma <= ELLIPSOID_SHOWN_M && k * sigma > ELLIPSOID_SHOWN_M / 5.0, "{sigma}: ×{k}");
+        }
+    }
+
+    #[test]
+    fn ellipsoids_are_drawn_on_the_uncertainty_surface_with_the_scale_stated() {
+        use lhgeo_geometry::diagnostics::PositionUncertainty;
+        let mut stations = vec![row(0, [-2.0, -2.0, 2.5]), row(1, [2.0, 2.0, 2.5])];
+        let axes = [[0.0, 0.0, 1.0], [0.6, 0.8, 0.0], [0.8, -0.6, 0.0]];
+        stations[0].uncertainty =
+            Some(PositionUncertainty { sigmas_m: [0.004, 0.002, 0.001], axes, major_axis_to_line_of_sight_rad: None });
+        let scene = Scene::from_result(&result(stations, vec![]));
+        assert_eq!(scene.ellipsoid_scale, 50.0);
+        let m = &scene.stations[0];
+        let u = m.uncertainty.unwrap();
+        for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+            for p in ellipse(m.position, &u, i, j, scene.ellipsoid_scale) {
+                let d = p - m.position;
+                let q: f64 = (0..3).map(|k| (d.dot(&u.1[k]) / (50.0 * u.0[k])).powi(2)).sum();
+                assert!((q - 1.0).abs() < 1e-9, "on the 1σ ellipsoid ×50: {q}");
+            }
+        }
+        let v = ViewState::new(&scene, 800.0, 600.0);
+        let drawn = frame(&scene, &v).strokes.iter().filter(|s| s.ink == Ink::Ellipsoid).count();
+        assert_eq!(drawn, 3 * ELLIPSE_SEGMENTS, "three ellipses for the one station with an uncertainty");
+        assert!(caption(&scene, &v).ends_with("Ellipsoids: each station's 1σ position uncertainty, drawn ×50."));
+        // no uncertainty, no ellipsoid and no sentence about them
+        let plain = Scene::from_result(&result(vec![row(0, [-2.0, -2.0, 2.5]), row(1, [2.0, 2.0, 2.5])], vec![]));
+        assert!(frame(&plain, &ViewState::new(&plain, 800.0, 600.0)).strokes.iter().all(|s| s.ink != Ink::Ellipsoid));
+        assert!(!caption(&plain, &ViewState::new(&plain, 800.0, 600.0)).contains("Ellipsoids"));
     }
 
     #[test]
