@@ -14,7 +14,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
+use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
 use lhgeo_formats::{GroupingOptions, StreamLog};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
@@ -39,7 +39,12 @@ pub enum StepOutcome {
 }
 
 enum Phase {
+    /// The file as it came: its text and kind are checked first.
     Read(Vec<u8>),
+    /// Its kind is known; parsing is the next step.
+    Parse(Vec<u8>, FileKind),
+    /// A parsed stream log, to be grouped into samples.
+    Group(Box<StreamLog>),
     /// The session is known; the estimator starts on the next step.
     Start(Option<Box<Solution>>),
     Solve(Box<Estimator>),
@@ -62,16 +67,27 @@ pub struct Kept {
     estimator: Box<Estimator>,
 }
 
-/// A rough, monotone completion estimate for the progress bar.
-fn fraction(stage: Stage, iteration: usize) -> f32 {
+/// A rough, monotone completion estimate for the progress bar; `within`:
+/// how far the stage is, for the stages stepped in pieces (crate docs of
+/// `lhgeo_geometry::checkpoint`), 0..=1.
+fn fraction(stage: Stage, iteration: usize, within: f32) -> f32 {
     match stage {
-        Stage::Read => 0.02,
-        Stage::Validate => 0.05,
-        Stage::InitialEstimate => 0.1,
+        Stage::Read => 0.01 + 0.02 * within,
+        Stage::Validate => 0.04,
+        Stage::InitialEstimate => 0.05 + 0.05 * within,
         Stage::Refine => 0.1 + 0.75 * (1.0 - (-(iteration as f32) / 12.0).exp()),
-        Stage::Align => 0.9,
-        Stage::Diagnostics => 0.97,
+        Stage::Align => 0.88,
+        Stage::Diagnostics => 0.9 + 0.1 * within,
     }
+}
+
+fn read_progress(within: f32) -> StepOutcome {
+    StepOutcome::Progress(Progress {
+        stage: Stage::Read,
+        fraction: fraction(Stage::Read, 0, within),
+        iteration: None,
+        cost: None,
+    })
 }
 
 fn options(input: &SessionInput) -> EstimateOptions {
@@ -111,16 +127,14 @@ impl Job {
         StepOutcome::Failed(JobError::Unsolvable { file_name: self.input.name.clone(), detail: e.to_string() })
     }
 
-    /// Requests a stop. While solving, the refinement ends at its next step
-    /// and the best state so far is still aligned and reported (returns
-    /// true: keep stepping to get it); otherwise there is nothing worth
-    /// finishing (returns false: drop the job).
+    /// Requests a stop. While refining, the refinement ends at its next
+    /// step and the best state so far is still aligned and reported (returns
+    /// true: keep stepping to get it); anywhere else — reading, the initial
+    /// estimate, the diagnostics — there is nothing worth finishing (returns
+    /// false: drop the job; the worker's previous solution stays).
     pub fn cancel(&mut self) -> bool {
         match &mut self.phase {
-            Phase::Solve(est) => {
-                est.cancel();
-                true
-            }
+            Phase::Solve(est) => est.cancel(),
             _ => false,
         }
     }
@@ -135,7 +149,13 @@ impl Job {
     /// Does one bounded unit of work.
     pub fn step(&mut self) -> StepOutcome {
         match std::mem::replace(&mut self.phase, Phase::Finished) {
-            Phase::Read(bytes) => self.read(&bytes),
+            Phase::Read(bytes) => self.read(bytes),
+            Phase::Parse(bytes, kind) => self.parse(&bytes, kind),
+            Phase::Group(log) => {
+                self.input.session = log.to_session(&GroupingOptions::default()).0;
+                self.phase = Phase::Start(None);
+                read_progress(1.0)
+            }
             Phase::Start(previous) => self.start_estimator(previous.as_deref()),
             Phase::Solve(mut est) => {
                 if est.is_done() {
@@ -155,9 +175,11 @@ impl Job {
                             _ => Stage::Diagnostics,
                         };
                         self.phase = Phase::Solve(est);
+                        // a stepped stage without a checkpoint has just finished
+                        let within = p.checkpoint.map_or(1.0, |c| c.fraction() as f32);
                         StepOutcome::Progress(Progress {
                             stage,
-                            fraction: fraction(stage, p.iteration),
+                            fraction: fraction(stage, p.iteration, within),
                             iteration: Some(p.iteration as u32),
                             cost: p.cost,
                         })
@@ -169,13 +191,21 @@ impl Job {
         }
     }
 
-    fn read(&mut self, bytes: &[u8]) -> StepOutcome {
+    /// The first step of a file: its size, encoding and kind. Parsing and
+    /// grouping are steps of their own, so that a Cancel between them lands.
+    fn read(&mut self, bytes: Vec<u8>) -> StepOutcome {
+        match text_of(&bytes).and_then(detect) {
+            Ok(kind) => {
+                self.phase = Phase::Parse(bytes, kind);
+                read_progress(0.0)
+            }
+            Err(e) => self.unreadable(e),
+        }
+    }
+
+    fn parse(&mut self, bytes: &[u8], kind: FileKind) -> StepOutcome {
         let text = match text_of(bytes) {
             Ok(t) => t,
-            Err(e) => return self.unreadable(e),
-        };
-        let kind = match detect(text) {
-            Ok(k) => k,
             Err(e) => return self.unreadable(e),
         };
         match kind {
@@ -194,15 +224,16 @@ impl Job {
                     if let Some(t) = log.header.system_type {
                         self.input.system_type = t;
                     }
-                    self.input.session = log.to_session(&GroupingOptions::default()).0;
-                    self.start_estimator(None)
+                    self.phase = Phase::Group(Box::new(log));
+                    read_progress(0.5)
                 }
                 Err(e) => self.unreadable(e),
             },
-            FileKind::CflibSession => match read_session(text, &GroupingOptions::default()) {
-                Ok((s, _)) => {
+            FileKind::CflibSession => match parse_session_yaml(text) {
+                Ok(s) => {
                     self.input.session = s;
-                    self.start_estimator(None)
+                    self.phase = Phase::Start(None);
+                    read_progress(1.0)
                 }
                 Err(e) => self.unreadable(e),
             },
@@ -220,7 +251,7 @@ impl Job {
                 self.phase = Phase::Solve(Box::new(est));
                 StepOutcome::Progress(Progress {
                     stage: Stage::Validate,
-                    fraction: fraction(Stage::Validate, 0),
+                    fraction: fraction(Stage::Validate, 0, 1.0),
                     iteration: None,
                     cost: None,
                 })

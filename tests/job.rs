@@ -27,8 +27,13 @@ fn demo_solves_to_its_truth_with_monotone_progress() {
     let mut seen = vec![];
     let result = run(&mut job, |p| seen.push((p.stage, p.fraction))).expect("demo solves");
     assert!(seen.windows(2).all(|w| w[0].1 <= w[1].1), "progress never goes back: {seen:?}");
-    for stage in [Stage::Validate, Stage::InitialEstimate, Stage::Refine, Stage::Align] {
+    for stage in [Stage::Read, Stage::Validate, Stage::InitialEstimate, Stage::Refine, Stage::Align] {
         assert!(seen.iter().any(|(s, _)| *s == stage), "no {stage:?} progress");
+    }
+    // the initial estimate and the diagnostics report how far they are
+    for stage in [Stage::InitialEstimate, Stage::Diagnostics] {
+        let within: Vec<f32> = seen.iter().filter(|(s, _)| *s == stage).map(|(_, f)| *f).collect();
+        assert!(within.len() >= 2 && within.first() < within.last(), "{stage:?}: {within:?}");
     }
     assert_eq!(result.converged(), Some(true), "{}", result.outcome);
     let truth = lhgeo_formats::parse_system_config(DEMO_TRUTH).expect("truth");
@@ -69,6 +74,29 @@ fn cancel_while_refining_still_gives_the_best_solution_so_far() {
 fn a_job_that_has_not_started_solving_cannot_be_wound_down() {
     let mut job = Job::start("demo", DEMO.to_vec());
     assert!(!job.cancel());
+}
+
+/// Steps the demo until `at` a progress report, then cancels: whether the
+/// job keeps going to a result (it must not, there).
+fn cancel_at(at: impl Fn(&lhgeo_app::messages::Progress) -> bool) -> bool {
+    let mut job = Job::start("demo", DEMO.to_vec());
+    for _ in 0..10_000 {
+        match job.step() {
+            StepOutcome::Progress(p) if at(&p) => return job.cancel(),
+            StepOutcome::Progress(_) => {}
+            other => panic!("finished before the cancel point: {other:?}"),
+        }
+    }
+    panic!("the job never finished");
+}
+
+#[test]
+fn cancel_lands_while_reading_inside_the_initial_estimate_and_inside_the_diagnostics() {
+    // Each of them is reported in several steps: the worker sees a Cancel
+    // between any two, and then drops the job.
+    assert!(!cancel_at(|p| p.stage == Stage::Read));
+    assert!(!cancel_at(|p| p.stage == Stage::InitialEstimate && p.fraction < 0.1));
+    assert!(!cancel_at(|p| p.stage == Stage::Diagnostics && p.fraction < 1.0));
 }
 
 #[test]

@@ -11,7 +11,7 @@ use std::sync::OnceLock;
 
 use lhgeo_formats::*;
 use lhgeo_geometry::sim::{simulate, SceneConfig};
-use lhgeo_geometry::{estimate, EstimateOptions, SampleRole, Session};
+use lhgeo_geometry::{estimate, EstimateOptions, SampleRole, Session, Stage};
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 
@@ -261,12 +261,17 @@ fn apply(text: &str, ops: &[Op]) -> String {
 }
 
 /// The estimator must take any session a reader produced (Ok or a typed
-/// error). It is stopped after a few steps: safety, not accuracy, is tested.
+/// error). It is cancelled once, after a few refinement steps (the best
+/// state so far is still aligned and diagnosed): safety, not accuracy, is
+/// tested. The initial estimate runs to its end first: it is reported in
+/// pieces, and a cancel there would end the pipeline.
 fn solve(session: &Session) {
     let mut steps = 0;
-    let _ = estimate(session, &EstimateOptions::default(), &mut |_| {
-        steps += 1;
-        if steps >= 4 {
+    let _ = estimate(session, &EstimateOptions::default(), &mut |p| {
+        if p.stage != Stage::InitialEstimate {
+            steps += 1;
+        }
+        if steps == 3 {
             ControlFlow::Break(())
         } else {
             ControlFlow::Continue(())

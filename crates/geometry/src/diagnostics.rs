@@ -24,11 +24,14 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > t)` deliberately also rejects NaN
 
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 
 use nalgebra::{DMatrix, Matrix6, Point3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 use crate::align::{AlignError, Alignment, ReferenceSamples};
+use crate::checkpoint::{Cancelled, Checkpoint, UNITS_PER_STEP};
+use crate::estimate::Stage;
 use crate::model::ray_of_lh1;
 use crate::problem::{Problem, State};
 use crate::refine::{covariance, initial_cf_pose, known_stations, refine_cf_pose, RefineError};
@@ -427,6 +430,18 @@ pub fn diagnose(
     diagnose_with_covariance(problem, state, session, world_from_bs, reference_distance_m, options, cov)
 }
 
+/// What the diagnostics of a refined raw state are computed from (see
+/// [`diagnose`]): `world_from_bs` is the aligned geometry.
+#[derive(Clone, Copy, Debug)]
+pub struct DiagnosticsInput<'a> {
+    pub problem: &'a Problem,
+    pub state: &'a State,
+    pub session: &'a Session,
+    pub world_from_bs: &'a BTreeMap<BsId, Pose>,
+    pub reference_distance_m: f64,
+    pub options: &'a DiagnosticsOptions,
+}
+
 /// [`diagnose`] with the raw covariance already computed (with
 /// [`covariance_samples`] selected; `None` when `options.covariance` is off).
 #[allow(clippy::too_many_arguments)]
@@ -439,48 +454,216 @@ pub fn diagnose_with_covariance(
     options: &DiagnosticsOptions,
     raw_covariance: Option<Result<crate::refine::Covariance, RefineError>>,
 ) -> Diagnostics {
-    let stats = problem.observation_stats(state);
-    let nb = problem.bs_ids().len();
-    let mut bs_ss = vec![0.0; nb];
-    let mut bs_n = vec![0usize; nb];
-    let mut sample_ss = vec![0.0; problem.sample_count()];
-    let mut sample_n = vec![0usize; problem.sample_count()];
-    let mut total_ss = 0.0;
-    let mut total_raw_ss = 0.0;
-    for s in &stats {
-        let ss = s.rms_rad * s.rms_rad * 8.0;
-        bs_ss[s.bs] += ss;
-        bs_n[s.bs] += 8;
-        sample_ss[s.sample] += ss;
-        sample_n[s.sample] += 8;
-        total_ss += s.sum_sq_whitened;
-        total_raw_ss += ss;
-    }
-    let m = problem.residual_count();
-    let dof = m.saturating_sub(problem.parameter_count()).max(1);
-    let sigma = (total_ss / dof as f64).sqrt();
-    let mut links: Vec<BTreeMap<BsId, usize>> = vec![BTreeMap::new(); nb];
-    for j in 0..problem.sample_count() {
-        let seen: Vec<usize> = problem.observations_of(j).map(|(b, _)| b).collect();
-        for &a in &seen {
-            for &b in &seen {
-                if a != b {
-                    *links[a].entry(problem.bs_ids()[b]).or_default() += 1;
-                }
-            }
+    let input = DiagnosticsInput { problem, state, session, world_from_bs, reference_distance_m, options };
+    let mut steps = DiagnosticsSteps::new(&input, raw_covariance);
+    loop {
+        if let Some(d) = steps.step(&input) {
+            return d;
         }
     }
-    let cov = raw_covariance
-        .and_then(Result::ok)
-        .and_then(|c| world_bs_covariance_from(&c, problem, state, session, reference_distance_m).ok());
-    let rms: Vec<f64> = (0..nb).map(|b| (bs_ss[b] / bs_n[b].max(1) as f64).sqrt()).collect();
-    let mut sorted = rms.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
-    let mut base_stations = BTreeMap::new();
-    for b in 0..nb {
-        let sample_count = bs_n[b] / 8;
-        let (rot_sigma, pos_sigma) = match &cov {
+}
+
+/// [`diagnose_with_covariance`] with a hook called at every [`Checkpoint`]
+/// (after each bounded piece of work, [`DiagnosticsSteps`]); `Break` stops
+/// it with [`Cancelled`] and nothing of it is kept.
+pub fn diagnose_with(
+    input: &DiagnosticsInput<'_>,
+    raw_covariance: Option<Result<crate::refine::Covariance, RefineError>>,
+    hook: &mut dyn FnMut(&Checkpoint) -> ControlFlow<()>,
+) -> Result<Diagnostics, Cancelled> {
+    let mut steps = DiagnosticsSteps::new(input, raw_covariance);
+    loop {
+        if let Some(d) = steps.step(input) {
+            return Ok(d);
+        }
+        if hook(&steps.checkpoint()).is_break() {
+            return Err(Cancelled);
+        }
+    }
+}
+
+/// The diagnostics as a resumable computation. [`DiagnosticsSteps::new`]
+/// does the passes over all observations at once (as long as one
+/// refinement iteration's residuals) and the world-frame covariance; each
+/// [`DiagnosticsSteps::step`] then does a bounded piece of the per-sample
+/// and per-station work (links, lines of sight, crossing beams, verification
+/// samples), the last one returns the [`Diagnostics`]. Every step takes the
+/// same [`DiagnosticsInput`] as `new`.
+#[derive(Debug)]
+pub struct DiagnosticsSteps {
+    bs_n: Vec<usize>,
+    sample_ss: Vec<f64>,
+    sample_n: Vec<usize>,
+    total_raw_ss: f64,
+    sigma: f64,
+    /// World-frame 6×6 blocks per problem station (unscaled).
+    cov: Option<Vec<Matrix6<f64>>>,
+    /// Station residual RMS, and their median.
+    rms: Vec<f64>,
+    median_rms: f64,
+    links: Vec<BTreeMap<BsId, usize>>,
+    base_stations: BTreeMap<BsId, BsDiagnostics>,
+    samples: Vec<SampleDiagnostics>,
+    cb: Vec<f64>,
+    verification: Vec<SampleDiagnostics>,
+    vcb: Vec<f64>,
+    vss: f64,
+    vn: usize,
+    /// Next item of the current part.
+    part: DiagnosticsPart,
+    next: usize,
+    done: usize,
+    total: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum DiagnosticsPart {
+    /// Per problem sample: which stations it links.
+    Links,
+    /// Per problem station: its line of sight, σ and weaknesses.
+    Stations,
+    /// Per problem sample: its crossing-beam error.
+    Samples,
+    /// Per session sample: the verification samples, against the stations.
+    Verification,
+    Finished,
+}
+
+impl DiagnosticsSteps {
+    /// The passes over all observations and the covariance (see the type's docs).
+    pub fn new(
+        input: &DiagnosticsInput<'_>,
+        raw_covariance: Option<Result<crate::refine::Covariance, RefineError>>,
+    ) -> Self {
+        let DiagnosticsInput { problem, state, session, reference_distance_m, .. } = *input;
+        let stats = problem.observation_stats(state);
+        let nb = problem.bs_ids().len();
+        let mut bs_ss = vec![0.0; nb];
+        let mut bs_n = vec![0usize; nb];
+        let mut sample_ss = vec![0.0; problem.sample_count()];
+        let mut sample_n = vec![0usize; problem.sample_count()];
+        let mut total_ss = 0.0;
+        let mut total_raw_ss = 0.0;
+        for s in &stats {
+            let ss = s.rms_rad * s.rms_rad * 8.0;
+            bs_ss[s.bs] += ss;
+            bs_n[s.bs] += 8;
+            sample_ss[s.sample] += ss;
+            sample_n[s.sample] += 8;
+            total_ss += s.sum_sq_whitened;
+            total_raw_ss += ss;
+        }
+        let m = problem.residual_count();
+        let dof = m.saturating_sub(problem.parameter_count()).max(1);
+        let sigma = (total_ss / dof as f64).sqrt();
+        let cov = raw_covariance
+            .and_then(Result::ok)
+            .and_then(|c| world_bs_covariance_from(&c, problem, state, session, reference_distance_m).ok());
+        let rms: Vec<f64> = (0..nb).map(|b| (bs_ss[b] / bs_n[b].max(1) as f64).sqrt()).collect();
+        let mut sorted = rms.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median_rms = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+        let ns = problem.sample_count();
+        // a station's line of sight visits every problem sample
+        let total = ns + nb * ns.max(1) + ns + session.samples.len();
+        DiagnosticsSteps {
+            bs_n,
+            sample_ss,
+            sample_n,
+            total_raw_ss,
+            sigma,
+            cov,
+            rms,
+            median_rms,
+            links: vec![BTreeMap::new(); nb],
+            base_stations: BTreeMap::new(),
+            samples: Vec::with_capacity(ns),
+            cb: Vec::new(),
+            verification: Vec::new(),
+            vcb: Vec::new(),
+            vss: 0.0,
+            vn: 0,
+            part: DiagnosticsPart::Links,
+            next: 0,
+            done: 0,
+            total,
+        }
+    }
+
+    /// How far it is.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint { stage: Stage::Diagnostics, done: self.done.min(self.total), total: self.total }
+    }
+
+    /// One bounded piece of the work; the diagnostics once they are complete
+    /// (then `None` again: nothing is left to do).
+    pub fn step(&mut self, input: &DiagnosticsInput<'_>) -> Option<Diagnostics> {
+        let problem = input.problem;
+        let ns = problem.sample_count();
+        match self.part {
+            DiagnosticsPart::Links => {
+                let end = (self.next + UNITS_PER_STEP).min(ns);
+                for j in self.next..end {
+                    let seen: Vec<usize> = problem.observations_of(j).map(|(b, _)| b).collect();
+                    for &a in &seen {
+                        for &b in &seen {
+                            if a != b {
+                                *self.links[a].entry(problem.bs_ids()[b]).or_default() += 1;
+                            }
+                        }
+                    }
+                }
+                self.advance(end, ns, DiagnosticsPart::Stations, end - self.next);
+            }
+            DiagnosticsPart::Stations => {
+                let nb = problem.bs_ids().len();
+                let mut units = 0;
+                let mut b = self.next;
+                while b < nb && units < UNITS_PER_STEP {
+                    self.station(input, b);
+                    units += ns.max(1);
+                    b += 1;
+                }
+                self.advance(b, nb, DiagnosticsPart::Samples, units);
+            }
+            DiagnosticsPart::Samples => {
+                let end = (self.next + UNITS_PER_STEP).min(ns);
+                for j in self.next..end {
+                    self.sample(input, j);
+                }
+                self.advance(end, ns, DiagnosticsPart::Verification, end - self.next);
+            }
+            DiagnosticsPart::Verification => {
+                let n = input.session.samples.len();
+                let end = (self.next + UNITS_PER_STEP).min(n);
+                for si in self.next..end {
+                    self.verification_sample(input, si);
+                }
+                self.advance(end, n, DiagnosticsPart::Finished, end - self.next);
+                if self.part == DiagnosticsPart::Finished {
+                    return Some(self.finish(input));
+                }
+            }
+            DiagnosticsPart::Finished => {}
+        }
+        None
+    }
+
+    /// `next` = `reached` of `len` items; on to `then` when all are done.
+    fn advance(&mut self, reached: usize, len: usize, then: DiagnosticsPart, units: usize) {
+        self.done += units;
+        self.next = reached;
+        if reached >= len {
+            self.part = then;
+            self.next = 0;
+        }
+    }
+
+    fn station(&mut self, input: &DiagnosticsInput<'_>, b: usize) {
+        let DiagnosticsInput { problem, state, world_from_bs, options, .. } = *input;
+        let sigma = self.sigma;
+        let sample_count = self.bs_n[b] / 8;
+        let (rot_sigma, pos_sigma) = match &self.cov {
             Some(c) => {
                 let (r, p) = sigmas(&c[b]);
                 (Some(r * sigma), Some(p * sigma))
@@ -498,19 +681,20 @@ pub fn diagnose_with_covariance(
         } else if options.covariance {
             weak.push(Weakness::Unobservable);
         }
-        if nb > 2 && rms[b] > options.weak_residual_ratio * median {
-            weak.push(Weakness::LargeResidual { rms_rad: rms[b], median_rms_rad: median });
+        let nb = problem.bs_ids().len();
+        if nb > 2 && self.rms[b] > options.weak_residual_ratio * self.median_rms {
+            weak.push(Weakness::LargeResidual { rms_rad: self.rms[b], median_rms_rad: self.median_rms });
         }
-        let position_uncertainty = cov.as_ref().and_then(|c| {
+        let position_uncertainty = self.cov.as_ref().and_then(|c| {
             let pos: nalgebra::Matrix3<f64> = c[b].fixed_view::<3, 3>(3, 3).into_owned() * (sigma * sigma);
             PositionUncertainty::of(&pos, line_of_sight(problem, state, world_from_bs, b))
         });
-        base_stations.insert(
+        self.base_stations.insert(
             problem.bs_ids()[b],
             BsDiagnostics {
                 sample_count,
-                links: std::mem::take(&mut links[b]),
-                residual_rms_rad: rms[b],
+                links: std::mem::take(&mut self.links[b]),
+                residual_rms_rad: self.rms[b],
                 position_sigma_m: pos_sigma,
                 rotation_sigma_rad: rot_sigma,
                 position_uncertainty,
@@ -518,43 +702,43 @@ pub fn diagnose_with_covariance(
             },
         );
     }
-    let mut samples = Vec::with_capacity(problem.sample_count());
-    let mut cb = Vec::new();
-    for (j, &si) in problem.sample_session_indices().iter().enumerate() {
-        let Some(smp) = session.samples.get(si) else { continue };
+
+    fn sample(&mut self, input: &DiagnosticsInput<'_>, j: usize) {
+        let DiagnosticsInput { problem, session, world_from_bs, .. } = *input;
+        let si = problem.sample_session_indices()[j];
+        let Some(smp) = session.samples.get(si) else { return };
         // only the observations the solution used (rejected outliers excluded)
         let used: BTreeMap<BsId, BsVectors> =
             problem.observations_of(j).map(|(b, a)| (problem.bs_ids()[b], BsVectors(*a))).collect();
         let e = crossing_beam(world_from_bs, &used).map(|c| c.error_m);
         if let Some(e) = e {
-            cb.push(e);
+            self.cb.push(e);
         }
-        samples.push(SampleDiagnostics {
+        self.samples.push(SampleDiagnostics {
             session_index: si,
             role: smp.role,
             crossing_beam_error_m: e,
-            residual_rms_rad: Some((sample_ss[j] / sample_n[j].max(1) as f64).sqrt()),
+            residual_rms_rad: Some((self.sample_ss[j] / self.sample_n[j].max(1) as f64).sqrt()),
             speed_m_s: None,
             motion_delta_chi2: None,
             motion_needed: None,
         });
     }
-    let mut verification = Vec::new();
-    let mut vcb = Vec::new();
-    let (mut vss, mut vn) = (0.0, 0usize);
-    for (si, smp) in session.samples.iter().enumerate() {
+
+    fn verification_sample(&mut self, input: &DiagnosticsInput<'_>, si: usize) {
+        let smp = &input.session.samples[si];
         if smp.role != SampleRole::Verification {
-            continue;
+            return;
         }
-        let ev = evaluate_sample(world_from_bs, session, si, smp);
+        let ev = evaluate_sample(input.world_from_bs, input.session, si, smp);
         if let Some(e) = ev.crossing_beam_error_m {
-            vcb.push(e);
+            self.vcb.push(e);
         }
         if let Some(r) = ev.residual_rms_rad {
-            vss += r * r * ev.base_stations.len() as f64;
-            vn += ev.base_stations.len();
+            self.vss += r * r * ev.base_stations.len() as f64;
+            self.vn += ev.base_stations.len();
         }
-        verification.push(SampleDiagnostics {
+        self.verification.push(SampleDiagnostics {
             session_index: si,
             role: smp.role,
             crossing_beam_error_m: ev.crossing_beam_error_m,
@@ -564,15 +748,23 @@ pub fn diagnose_with_covariance(
             motion_needed: None,
         });
     }
-    Diagnostics {
-        samples,
-        verification,
-        base_stations,
-        crossing_beam: ErrorStats::of(&cb),
-        verification_crossing_beam: ErrorStats::of(&vcb),
-        verification_residual_rms_rad: (vn > 0).then(|| (vss / vn as f64).sqrt()),
-        residual_rms_rad: (total_raw_ss / m.max(1) as f64).sqrt(),
-        sigma_rad: sigma,
+
+    /// What has been computed so far, as [`Diagnostics`] (all of it once
+    /// every step is done).
+    fn finish(&mut self, input: &DiagnosticsInput<'_>) -> Diagnostics {
+        let m = input.problem.residual_count();
+        self.part = DiagnosticsPart::Finished;
+        self.done = self.total;
+        Diagnostics {
+            samples: std::mem::take(&mut self.samples),
+            verification: std::mem::take(&mut self.verification),
+            base_stations: std::mem::take(&mut self.base_stations),
+            crossing_beam: ErrorStats::of(&self.cb),
+            verification_crossing_beam: ErrorStats::of(&self.vcb),
+            verification_residual_rms_rad: (self.vn > 0).then(|| (self.vss / self.vn as f64).sqrt()),
+            residual_rms_rad: (self.total_raw_ss / m.max(1) as f64).sqrt(),
+            sigma_rad: self.sigma,
+        }
     }
 }
 

@@ -5,8 +5,10 @@
 //! ## API
 //! * One call: [`estimate`]`(&session, &options, &mut progress) -> Result<Solution, EstimateError>`;
 //!   `progress` gets a [`Progress`] after every step and may return
-//!   `ControlFlow::Break(())` to cancel (the refinement stops, the best
-//!   state so far is still aligned and reported with `Termination::Cancelled`).
+//!   `ControlFlow::Break(())` to cancel: during the refinement it stops and
+//!   the best state so far is still aligned and reported with
+//!   `Termination::Cancelled`; during the initial estimate or the
+//!   diagnostics the result is [`EstimateError::Cancelled`].
 //! * Stepwise (for the web worker, which interleaves cancel messages):
 //!   ```text
 //!   let mut est = Estimator::new(session, options)?;     // validates, typed errors
@@ -17,8 +19,12 @@
 //!   }
 //!   let solution = est.into_solution()?;
 //!   ```
-//!   One `step()` is one LM iteration while refining and one whole stage
-//!   otherwise.
+//!   One `step()` is one LM iteration while refining, a bounded piece of
+//!   the initial estimate or of the diagnostics (crate::checkpoint: a chunk
+//!   of samples, a few station pairs; `Progress::checkpoint` says how far)
+//!   and the alignment in one. Cancel lands within one step: while refining
+//!   it keeps the best state so far, elsewhere it ends the pipeline without
+//!   a solution ([`Estimator::cancel`]).
 //! * Warm start when samples were appended: [`Estimator::warm_start`] reuses
 //!   a previous [`Solution`]'s station and deck poses and initialises the new
 //!   samples' poses from the stations (ray triangulation + rigid fit); it
@@ -67,10 +73,12 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::align::{align_state, AlignError, Alignment};
+use crate::checkpoint::Checkpoint;
 use crate::diagnostics::{
-    alignment_jacobian, covariance_samples, diagnose_with_covariance, world_bs_blocks, Diagnostics, DiagnosticsOptions,
+    alignment_jacobian, covariance_samples, world_bs_blocks, Diagnostics, DiagnosticsInput, DiagnosticsOptions,
+    DiagnosticsSteps,
 };
-use crate::initial::{initial_estimate, InitialError, InitialOptions};
+use crate::initial::{InitialError, InitialOptions, InitialSteps};
 use crate::motion::Twist;
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
 use crate::refine::{
@@ -126,6 +134,10 @@ pub enum EstimateError {
     /// `into_solution` called before the pipeline finished.
     #[error("the estimation has not finished")]
     NotFinished,
+    /// Cancelled before the refinement or during the diagnostics
+    /// ([`Estimator::cancel`]): there is no solution.
+    #[error("the estimation was cancelled")]
+    Cancelled,
 }
 
 /// The kind of robust loss (its scale is tied to the noise estimate).
@@ -453,6 +465,9 @@ pub struct Progress {
     pub cost: Option<f64>,
     /// Current noise estimate σ̂, rad (None before the refinement).
     pub sigma_rad: Option<f64>,
+    /// How far the initial estimate or the diagnostics are, while they run
+    /// (they are stepped in bounded pieces, crate::checkpoint).
+    pub checkpoint: Option<Checkpoint>,
 }
 
 /// Wall-clock seconds per stage (None where no clock exists, e.g. wasm).
@@ -694,6 +709,20 @@ pub struct Estimator {
     motion_delta_chi2: BTreeMap<usize, f64>,
     /// The speed weighting has been tried.
     speed_weighted: bool,
+    /// The initial estimate in progress (no guess given).
+    initial_steps: Option<Box<InitialSteps>>,
+    /// The diagnostics in progress.
+    diagnosing: Option<Box<Diagnosing>>,
+    /// [`Estimator::cancel`] ended the pipeline without a solution.
+    cancelled: bool,
+}
+
+/// The diagnostics in progress, with the aligned poses they describe.
+#[derive(Debug)]
+struct Diagnosing {
+    world_from_bs: BTreeMap<BsId, Pose>,
+    world_from_cf: BTreeMap<usize, Pose>,
+    steps: DiagnosticsSteps,
 }
 
 fn loss_of(kind: LossKind, scale: f64) -> RobustLoss {
@@ -822,6 +851,9 @@ impl Estimator {
             motion: MotionReport::default(),
             motion_delta_chi2: BTreeMap::new(),
             speed_weighted: false,
+            initial_steps: None,
+            diagnosing: None,
+            cancelled: false,
         })
     }
 
@@ -869,12 +901,28 @@ impl Estimator {
         matches!(self.phase, Phase::Done)
     }
 
-    /// Cancel: the refinement stops, the best state is aligned and reported.
-    pub fn cancel(&mut self) {
-        if let Some(r) = self.refiner.as_mut() {
+    /// Cancel. While refining, the refinement stops and the best state so
+    /// far is still aligned and diagnosed (returns true: step on to get it,
+    /// its termination says "cancelled"). During the initial estimate, the
+    /// alignment or the diagnostics the pipeline ends at once without a
+    /// solution (returns false; [`Estimator::into_solution`] gives
+    /// [`EstimateError::Cancelled`]): nothing half-computed is kept. Once
+    /// done, returns whether there is a solution.
+    pub fn cancel(&mut self) -> bool {
+        if let (Phase::Refine, Some(r)) = (&self.phase, self.refiner.as_mut()) {
             r.cancel();
             self.final_round = true;
+            return true;
         }
+        if matches!(self.phase, Phase::Done) {
+            return self.solution.is_some();
+        }
+        self.initial_steps = None;
+        self.diagnosing = None;
+        self.solution = None;
+        self.cancelled = true;
+        self.phase = Phase::Done;
+        false
     }
 
     fn progress(&self, stage: Stage) -> Progress {
@@ -884,6 +932,11 @@ impl Estimator {
             round: self.round,
             cost: self.refiner.as_ref().map(|r| r.cost()),
             sigma_rad: self.sigma,
+            checkpoint: match self.phase {
+                Phase::Initial => self.initial_steps.as_ref().map(|s| s.checkpoint()),
+                Phase::Diagnose => self.diagnosing.as_ref().map(|d| d.steps.checkpoint()),
+                _ => None,
+            },
         }
     }
 
@@ -892,8 +945,22 @@ impl Estimator {
         match self.phase {
             Phase::Initial => {
                 let t = Clock::now();
+                if self.guess.is_none() {
+                    let steps = match self.initial_steps.as_mut() {
+                        Some(s) => s,
+                        None => self
+                            .initial_steps
+                            .insert(Box::new(InitialSteps::new(&self.session, &self.options.initial)?)),
+                    };
+                    let estimate = steps.step(&self.session, &self.options.initial)?;
+                    self.timings.initial_s = add(self.timings.initial_s, t.seconds());
+                    let Some(estimate) = estimate else { return Ok(self.progress(Stage::InitialEstimate)) };
+                    self.initial_steps = None;
+                    self.guess = Some(estimate.into());
+                }
+                let t = Clock::now();
                 self.start_refinement()?;
-                self.timings.initial_s = t.seconds();
+                self.timings.initial_s = add(self.timings.initial_s, t.seconds());
                 self.phase = Phase::Refine;
                 Ok(self.progress(Stage::InitialEstimate))
             }
@@ -914,9 +981,12 @@ impl Estimator {
             }
             Phase::Diagnose => {
                 let t = Clock::now();
-                self.finish()?;
+                let finished = self.diagnose_step()?;
+                self.timings.diagnostics_s = add(self.timings.diagnostics_s, t.seconds());
+                if !finished {
+                    return Ok(self.progress(Stage::Diagnostics));
+                }
                 self.phase = Phase::Done;
-                self.timings.diagnostics_s = t.seconds();
                 if let Some(s) = self.solution.as_mut() {
                     s.timings = self.timings;
                     s.timings.total_s = self.started.seconds();
@@ -929,7 +999,8 @@ impl Estimator {
 
     /// The solution, once [`Estimator::is_done`].
     pub fn into_solution(self) -> Result<Solution, EstimateError> {
-        self.solution.ok_or(EstimateError::NotFinished)
+        let missing = if self.cancelled { EstimateError::Cancelled } else { EstimateError::NotFinished };
+        self.solution.ok_or(missing)
     }
 
     /// What one more sample at each candidate deck pose (world frame)
@@ -1000,10 +1071,8 @@ impl Estimator {
     }
 
     fn start_refinement(&mut self) -> Result<(), EstimateError> {
-        let guess = match self.guess.take() {
-            Some(g) => g,
-            None => initial_estimate(&self.session, &self.options.initial)?.into(),
-        };
+        // given, or made by the initial estimate's steps
+        let guess = self.guess.take().ok_or(EstimateError::NotFinished)?;
         // An observation whose IPPE pose disagreed with its sample's
         // consensus enters the robust round: its angles are compared with
         // the sample's pose there, and the rejection after that round
@@ -1577,28 +1646,66 @@ impl Estimator {
         true
     }
 
-    fn finish(&mut self) -> Result<(), EstimateError> {
+    /// One piece of the diagnostics (the first: the covariance and the
+    /// passes over all observations); true once the solution is complete.
+    fn diagnose_step(&mut self) -> Result<bool, EstimateError> {
         let r = self.refiner.as_mut().ok_or(EstimateError::NotFinished)?;
         let al = self.alignment.ok_or(EstimateError::NotFinished)?;
-        // in the refiner's buffers (no second set of normal equations)
-        let raw_cov =
-            self.options.diagnostics.covariance.then(|| r.covariance(&covariance_samples(r.problem(), &self.session)));
-        let r = &*r;
+        let Some(mut d) = self.diagnosing.take() else {
+            // in the refiner's buffers (no second set of normal equations)
+            let raw_cov = self
+                .options
+                .diagnostics
+                .covariance
+                .then(|| r.covariance(&covariance_samples(r.problem(), &self.session)));
+            let (problem, state) = (r.problem(), r.state());
+            let world_from_bs: BTreeMap<BsId, Pose> =
+                problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, al.pose(p))).collect();
+            let world_from_cf: BTreeMap<usize, Pose> = problem
+                .sample_session_indices()
+                .iter()
+                .zip(&state.world_from_cf)
+                .map(|(i, p)| (*i, al.pose(p)))
+                .collect();
+            let input = DiagnosticsInput {
+                problem,
+                state,
+                session: &self.session,
+                world_from_bs: &world_from_bs,
+                reference_distance_m: self.options.reference_distance_m,
+                options: &self.options.diagnostics,
+            };
+            let steps = DiagnosticsSteps::new(&input, raw_cov);
+            self.diagnosing = Some(Box::new(Diagnosing { world_from_bs, world_from_cf, steps }));
+            return Ok(false);
+        };
+        let input = DiagnosticsInput {
+            problem: r.problem(),
+            state: r.state(),
+            session: &self.session,
+            world_from_bs: &d.world_from_bs,
+            reference_distance_m: self.options.reference_distance_m,
+            options: &self.options.diagnostics,
+        };
+        let Some(diagnostics) = d.steps.step(&input) else {
+            self.diagnosing = Some(d);
+            return Ok(false);
+        };
+        let Diagnosing { world_from_bs, world_from_cf, .. } = *d;
+        self.finish(world_from_bs, world_from_cf, diagnostics)?;
+        Ok(true)
+    }
+
+    fn finish(
+        &mut self,
+        world_from_bs: BTreeMap<BsId, Pose>,
+        world_from_cf: BTreeMap<usize, Pose>,
+        diagnostics: Diagnostics,
+    ) -> Result<(), EstimateError> {
+        let r = self.refiner.as_ref().ok_or(EstimateError::NotFinished)?;
+        let al = self.alignment.ok_or(EstimateError::NotFinished)?;
         let problem = r.problem();
         let state = r.state();
-        let world_from_bs: BTreeMap<BsId, Pose> =
-            problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, al.pose(p))).collect();
-        let world_from_cf: BTreeMap<usize, Pose> =
-            problem.sample_session_indices().iter().zip(&state.world_from_cf).map(|(i, p)| (*i, al.pose(p))).collect();
-        let diagnostics = diagnose_with_covariance(
-            problem,
-            state,
-            &self.session,
-            &world_from_bs,
-            self.options.reference_distance_m,
-            &self.options.diagnostics,
-            raw_cov,
-        );
         let mut report = r.report();
         report.iterations += self.iterations_before;
         if let Some(c) = self.first_cost {
@@ -1693,7 +1800,8 @@ fn reference_weight_estimate(problem: &Problem, state: &State, session: &Session
 }
 
 /// Run the whole pipeline. `progress` is called after every step; returning
-/// `Break` cancels (the best state so far is still aligned and returned).
+/// `Break` cancels ([`Estimator::cancel`]: while refining the best state so
+/// far is still aligned and returned, elsewhere [`EstimateError::Cancelled`]).
 pub fn estimate(
     session: &Session,
     options: &EstimateOptions,

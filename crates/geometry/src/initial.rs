@@ -5,8 +5,13 @@
 //! ## API (stable; the solver builds on it)
 //! ```text
 //! initial_estimate(&Session, &InitialOptions) -> Result<InitialEstimate, InitialError>
+//! initial_estimate_with(&Session, &InitialOptions, &mut hook) -> …   // hook may cancel
+//! InitialSteps::new(&Session, &InitialOptions)?.step(&Session, &InitialOptions)  // resumable
 //! single_bs_candidates(&Session) -> Result<Vec<SingleBsCandidate>, InitialError>
 //! ```
+//! * The stepwise form ([`InitialSteps`], crate::checkpoint) does the same
+//!   work in bounded pieces, for a caller that must react between them
+//!   (the web worker's Cancel).
 //! * **Frame**: `world` is the *raw* solver frame = the cf frame of the
 //!   first origin sample, so `world_from_cf[origin] == identity` exactly.
 //!   Metres, radians; nothing is aligned or scaled here.
@@ -78,11 +83,14 @@
 //!   50 packets) and is a gauge choice the refinement keeps, not a shape error.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::ops::ControlFlow;
 
 use nalgebra::{Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::checkpoint::{Checkpoint, UNITS_PER_STEP};
+use crate::estimate::Stage;
 use crate::ippe::{ippe, IppeCandidate, IppeDeck};
 use crate::residual::atan2_small;
 use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
@@ -357,6 +365,12 @@ pub enum InitialError {
         /// Why.
         reason: RejectReason,
     },
+    /// The hook of [`initial_estimate_with`] stopped it.
+    #[error("the initial estimate was cancelled")]
+    Cancelled,
+    /// [`InitialSteps::step`] was called after it had returned its result.
+    #[error("the initial estimate has already finished")]
+    AlreadyFinished,
 }
 
 /// "BS 1, BS 2": the numbers users know the stations by (crate::describe).
@@ -612,14 +626,22 @@ fn validate(session: &Session, opts: &InitialOptions) -> Result<usize, InitialEr
     Ok(origin)
 }
 
-/// Step 2: IPPE blocks per sample, with block rejections; returns σ too.
-fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rejection>) -> (Vec<Vec<Block>>, f64) {
-    let rho = deck_radius(&session.deck);
-    let mut raw: Vec<Vec<(BsId, Vec<IppeCandidate>)>> = Vec::with_capacity(session.samples.len());
-    let mut rms_all = Vec::new();
-    // The deck's plane frame once (exactly what every `ippe` call computes).
+/// IPPE candidates of every (sample, BS) measurement of one sample.
+type RawBlocks = Vec<(BsId, Vec<IppeCandidate>)>;
+
+/// Step 2a, for the samples `range` (appended to `raw`): IPPE per block,
+/// degenerate blocks rejected.
+fn ippe_samples(
+    session: &Session,
+    range: std::ops::Range<usize>,
+    raw: &mut Vec<RawBlocks>,
+    rms_all: &mut Vec<f64>,
+    rejected: &mut Vec<Rejection>,
+) {
+    // The deck's plane frame once per chunk (exactly what every `ippe` call computes).
     let prepared = IppeDeck::new(&session.deck);
-    for (i, s) in session.samples.iter().enumerate() {
+    for i in range {
+        let s = &session.samples[i];
         let mut v = Vec::new();
         if s.role == SampleRole::Verification {
             raw.push(v);
@@ -636,6 +658,18 @@ fn build_blocks(session: &Session, opts: &InitialOptions, rejected: &mut Vec<Rej
         }
         raw.push(v);
     }
+}
+
+/// Step 2b: σ from the IPPE residuals, and the blocks that reproject well
+/// enough (the others rejected).
+fn finish_blocks(
+    raw: Vec<RawBlocks>,
+    mut rms_all: Vec<f64>,
+    opts: &InitialOptions,
+    session: &Session,
+    rejected: &mut Vec<Rejection>,
+) -> (Vec<Vec<Block>>, f64) {
+    let rho = deck_radius(&session.deck);
     let sigma = opts.angle_noise.unwrap_or_else(|| {
         rms_all.sort_by(f64::total_cmp);
         let med = rms_all.get(rms_all.len() / 2).copied().unwrap_or(0.0);
@@ -734,117 +768,120 @@ impl Prefilter {
     }
 }
 
-/// Step 3: consensus relative pose of every co-visible pair.
-fn pair_consensus(ctx: &Ctx, blocks: &[Vec<Block>]) -> BTreeMap<(BsId, BsId), (Pose, PairLink)> {
-    // Co-visible (sample, block, block) per pair, in sample order; the
-    // hypotheses are built one pair at a time (bounded memory).
-    type Members = Vec<(u32, u16, u16)>;
-    let mut members_of: BTreeMap<(BsId, BsId), Members> = BTreeMap::new();
-    for (si, sample) in blocks.iter().enumerate() {
+/// A base-station pair `(low id, high id)`.
+type PairKey = (BsId, BsId);
+/// Co-visible (sample, block, block) of one pair, in sample order.
+type Members = Vec<(u32, u16, u16)>;
+/// Consensus relative pose and link of every pair that has one.
+type PairMap = BTreeMap<PairKey, (Pose, PairLink)>;
+
+/// Step 3a, for the samples `range`: the co-visible blocks of every pair
+/// (the hypotheses are built one pair at a time: bounded memory).
+fn add_members(blocks: &[Vec<Block>], range: std::ops::Range<usize>, members_of: &mut BTreeMap<PairKey, Members>) {
+    for si in range {
+        let sample = &blocks[si];
         for (a, bi) in sample.iter().enumerate() {
             for (b, bj) in sample.iter().enumerate().skip(a + 1) {
                 members_of.entry((bi.bs, bj.bs)).or_default().push((si as u32, a as u16, b as u16));
             }
         }
     }
-    let mut out = BTreeMap::new();
-    let mut list: Vec<PairObs> = Vec::new();
-    for (key, idx) in members_of {
-        list.clear();
-        list.extend(idx.iter().map(|&(si, a, b)| {
-            let bi = &blocks[si as usize][a as usize];
-            let bj = &blocks[si as usize][b as usize];
-            let mut o = PairObs { hyps: [Pose::identity(); 4], upright: [0.0; 4], n: 0, sr2: 0.0, sp2: 0.0 };
-            for (ci, ui) in bi.cf_from_bs.iter().zip(bi.upright.iter()) {
-                for (cj, uj) in bj.cf_from_bs.iter().zip(bj.upright.iter()) {
-                    o.hyps[o.n] = ci.inverse() * cj;
-                    o.upright[o.n] = ui + uj;
-                    o.n += 1;
-                }
-            }
-            let l = o.hyps[0].translation.vector.norm();
-            o.sr2 = bi.sigma_rot.powi(2) + bj.sigma_rot.powi(2);
-            o.sp2 = bi.sigma_pos.powi(2) + bj.sigma_pos.powi(2) + (bi.sigma_rot * l).powi(2);
-            o
-        }));
-        let mut order: Vec<usize> = (0..list.len()).collect();
-        order.sort_by(|&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)));
-        // Score every seed hypothesis in one pass over the samples (the
-        // per-hypothesis sums accumulate in sample order, as one pass per
-        // hypothesis would): (count, upright votes, cost).
-        let seeds: Vec<usize> = order.iter().take(ctx.opts.max_seeds.max(1)).copied().collect();
-        let mut score: Vec<[(usize, f64, f64); 4]> = vec![[(0, 0.0, 0.0); 4]; seeds.len()];
-        // The vote runs on at most `max_voters` samples spread evenly over
-        // the list (all of them when fewer).
-        let stride = list.len().div_ceil(ctx.opts.max_voters.max(1)).max(1);
-        for o in list.iter().step_by(stride) {
-            for (&s, sc) in seeds.iter().zip(score.iter_mut()) {
-                let seed = &list[s];
-                let tol = ctx.tol(o.sr2 + seed.sr2, o.sp2 + seed.sp2);
-                let pre = Prefilter::new(tol);
-                for (h, acc) in seed.hyps().iter().zip(sc.iter_mut()) {
-                    // Closest combination of `o` (first on ties); only one
-                    // within the tolerance counts, so skip the rest cheaply.
-                    let (mut z, mut u) = (f64::INFINITY, 0.0);
-                    for (g, &ug) in o.hyps().iter().zip(&o.upright) {
-                        if pre.rejects(h, g) {
-                            continue;
-                        }
-                        let zg = ndist(h, g, tol);
-                        if zg < z {
-                            (z, u) = (zg, ug);
-                        }
-                    }
-                    if z <= 1.0 {
-                        acc.0 += 1;
-                        acc.2 += z;
-                        acc.1 += u;
-                    }
-                }
+}
+
+/// Step 3b: consensus relative pose of one co-visible pair (`list`: scratch
+/// space kept between pairs).
+fn pair_pose(ctx: &Ctx, blocks: &[Vec<Block>], idx: &Members, list: &mut Vec<PairObs>) -> Option<(Pose, PairLink)> {
+    list.clear();
+    list.extend(idx.iter().map(|&(si, a, b)| {
+        let bi = &blocks[si as usize][a as usize];
+        let bj = &blocks[si as usize][b as usize];
+        let mut o = PairObs { hyps: [Pose::identity(); 4], upright: [0.0; 4], n: 0, sr2: 0.0, sp2: 0.0 };
+        for (ci, ui) in bi.cf_from_bs.iter().zip(bi.upright.iter()) {
+            for (cj, uj) in bj.cf_from_bs.iter().zip(bj.upright.iter()) {
+                o.hyps[o.n] = ci.inverse() * cj;
+                o.upright[o.n] = ui + uj;
+                o.n += 1;
             }
         }
-        // Most agreeing samples; on a tie the more upright explanation;
-        // then the tighter one (first in seed order on a full tie).
-        let mut best: Option<(usize, f64, f64, Pose, f64, f64)> = None;
-        for (&s, sc) in seeds.iter().zip(&score) {
-            for (h, &(count, up, cost)) in list[s].hyps().iter().zip(sc) {
-                let better = match &best {
-                    None => true,
-                    Some((c, u, k, ..)) => {
-                        count > *c || (count == *c && (up > *u + 1e-9 || ((up - *u).abs() <= 1e-9 && cost < *k)))
+        let l = o.hyps[0].translation.vector.norm();
+        o.sr2 = bi.sigma_rot.powi(2) + bj.sigma_rot.powi(2);
+        o.sp2 = bi.sigma_pos.powi(2) + bj.sigma_pos.powi(2) + (bi.sigma_rot * l).powi(2);
+        o
+    }));
+    let mut order: Vec<usize> = (0..list.len()).collect();
+    order.sort_by(|&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)));
+    // Score every seed hypothesis in one pass over the samples (the
+    // per-hypothesis sums accumulate in sample order, as one pass per
+    // hypothesis would): (count, upright votes, cost).
+    let seeds: Vec<usize> = order.iter().take(ctx.opts.max_seeds.max(1)).copied().collect();
+    let mut score: Vec<[(usize, f64, f64); 4]> = vec![[(0, 0.0, 0.0); 4]; seeds.len()];
+    // The vote runs on at most `max_voters` samples spread evenly over
+    // the list (all of them when fewer).
+    let stride = list.len().div_ceil(ctx.opts.max_voters.max(1)).max(1);
+    for o in list.iter().step_by(stride) {
+        for (&s, sc) in seeds.iter().zip(score.iter_mut()) {
+            let seed = &list[s];
+            let tol = ctx.tol(o.sr2 + seed.sr2, o.sp2 + seed.sp2);
+            let pre = Prefilter::new(tol);
+            for (h, acc) in seed.hyps().iter().zip(sc.iter_mut()) {
+                // Closest combination of `o` (first on ties); only one
+                // within the tolerance counts, so skip the rest cheaply.
+                let (mut z, mut u) = (f64::INFINITY, 0.0);
+                for (g, &ug) in o.hyps().iter().zip(&o.upright) {
+                    if pre.rejects(h, g) {
+                        continue;
                     }
-                };
-                if better {
-                    best = Some((count, up, cost, *h, list[s].sr2, list[s].sp2));
+                    let zg = ndist(h, g, tol);
+                    if zg < z {
+                        (z, u) = (zg, ug);
+                    }
                 }
-            }
-        }
-        let Some((_, _, _, seed, ssr2, ssp2)) = best else { continue };
-        let mut members = Vec::new();
-        for o in &list {
-            let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
-            // First closest combination (as `Iterator::min_by`).
-            // (A combination that certainly cannot beat the closest so far is skipped.)
-            let mut closest: Option<(f64, &Pose)> = None;
-            for g in o.hyps() {
-                let bound = closest.map_or(f64::INFINITY, |c| c.0);
-                let Some(z) = ndist_below(&seed, g, tol, bound) else { continue };
-                if closest.is_none_or(|(c, _)| z.total_cmp(&c).is_lt()) {
-                    closest = Some((z, g));
-                }
-            }
-            if let Some((z, g)) = closest {
                 if z <= 1.0 {
-                    members.push((*g, 1.0 / o.sr2.max(1e-18), 1.0 / o.sp2.max(1e-18)));
+                    acc.0 += 1;
+                    acc.2 += z;
+                    acc.1 += u;
                 }
             }
-        }
-        let agreeing = members.len();
-        if let Some(mean) = robust_mean(&members) {
-            out.insert(key, (mean, PairLink { samples: list.len(), agreeing }));
         }
     }
-    out
+    // Most agreeing samples; on a tie the more upright explanation;
+    // then the tighter one (first in seed order on a full tie).
+    let mut best: Option<(usize, f64, f64, Pose, f64, f64)> = None;
+    for (&s, sc) in seeds.iter().zip(&score) {
+        for (h, &(count, up, cost)) in list[s].hyps().iter().zip(sc) {
+            let better = match &best {
+                None => true,
+                Some((c, u, k, ..)) => {
+                    count > *c || (count == *c && (up > *u + 1e-9 || ((up - *u).abs() <= 1e-9 && cost < *k)))
+                }
+            };
+            if better {
+                best = Some((count, up, cost, *h, list[s].sr2, list[s].sp2));
+            }
+        }
+    }
+    let (_, _, _, seed, ssr2, ssp2) = best?;
+    let mut members = Vec::new();
+    for o in list.iter() {
+        let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);
+        // First closest combination (as `Iterator::min_by`).
+        // (A combination that certainly cannot beat the closest so far is skipped.)
+        let mut closest: Option<(f64, &Pose)> = None;
+        for g in o.hyps() {
+            let bound = closest.map_or(f64::INFINITY, |c| c.0);
+            let Some(z) = ndist_below(&seed, g, tol, bound) else { continue };
+            if closest.is_none_or(|(c, _)| z.total_cmp(&c).is_lt()) {
+                closest = Some((z, g));
+            }
+        }
+        if let Some((z, g)) = closest {
+            if z <= 1.0 {
+                members.push((*g, 1.0 / o.sr2.max(1e-18), 1.0 / o.sp2.max(1e-18)));
+            }
+        }
+    }
+    let agreeing = members.len();
+    robust_mean(&members).map(|mean| (mean, PairLink { samples: list.len(), agreeing }))
 }
 
 /// Step 4: maximum spanning tree from `root`; returns `root_from_bs` of the
@@ -1069,73 +1106,128 @@ fn resolve(
     Ok(Resolved { world_from_cf, used, outliers, closest })
 }
 
+/// The initial estimate of the base-station and sample poses. See the module docs.
+pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<InitialEstimate, InitialError> {
+    initial_estimate_with(session, opts, &mut |_| ControlFlow::Continue(()))
+}
+
+/// [`initial_estimate`] with a hook called at every [`Checkpoint`] (after
+/// each bounded piece of work, [`InitialSteps`]); `Break` stops it with
+/// [`InitialError::Cancelled`] and nothing of the estimate is kept.
+pub fn initial_estimate_with(
+    session: &Session,
+    opts: &InitialOptions,
+    hook: &mut dyn FnMut(&Checkpoint) -> ControlFlow<()>,
+) -> Result<InitialEstimate, InitialError> {
+    let mut steps = InitialSteps::new(session, opts)?;
+    loop {
+        if let Some(estimate) = steps.step(session, opts)? {
+            return Ok(estimate);
+        }
+        if hook(&steps.checkpoint()).is_break() {
+            return Err(InitialError::Cancelled);
+        }
+    }
+}
+
 /// Steps 3–5 with the given tolerances.
 struct Chained {
     world_from_bs: BTreeMap<BsId, Pose>,
     resolved: Vec<Option<Result<Resolved, RejectReason>>>,
-    pairs: BTreeMap<(BsId, BsId), (Pose, PairLink)>,
+    pairs: PairMap,
     single_sample_bs: Vec<BsId>,
 }
 
-fn chain(
-    session: &Session,
-    blocks: &[Vec<Block>],
-    origin: usize,
-    ctx: &Ctx,
-    ref_ctx: &Ctx,
-) -> Result<Chained, InitialError> {
-    let opts = ctx.opts;
-    let pairs = pair_consensus(ctx, blocks);
+/// Where one run of steps 3–5 is.
+enum ChainWork {
+    /// Step 3a: the co-visible blocks of every pair, for samples `next..`.
+    Members { next: usize, members_of: BTreeMap<PairKey, Members> },
+    /// Step 3b: the pairs still to agree on, and those done.
+    Pairs { todo: std::collections::btree_map::IntoIter<PairKey, Members>, pairs: PairMap, list: Vec<PairObs> },
+    /// Step 5, after the tree of step 4.
+    Resolve(Box<ResolveWork>),
+}
 
-    // Root: the origin's station with the most agreeing links.
-    let weight =
-        |b: BsId| pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>();
-    let root = blocks[origin].iter().map(|b| b.bs).max_by_key(|&b| (weight(b), std::cmp::Reverse(b))).unwrap_or(0);
-    let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
-    let mut world_from_bs = spanning_tree(root, &all, &pairs)?;
+impl ChainWork {
+    fn start() -> Self {
+        ChainWork::Members { next: 0, members_of: BTreeMap::new() }
+    }
+}
 
-    // Per sample: its stations that share no *other* sample with another
-    // station (their pose can only come from this sample).
-    let mut cooccur: BTreeMap<BsId, Vec<usize>> = BTreeMap::new();
-    for (i, b) in blocks.iter().enumerate() {
-        if b.len() >= 2 {
-            for blk in b {
-                cooccur.entry(blk.bs).or_default().push(i);
+/// Step 5 in progress: pass `pass`, samples `resolved.len()..` still to resolve.
+#[derive(Default)]
+struct ResolveWork {
+    pairs: PairMap,
+    world_from_bs: BTreeMap<BsId, Pose>,
+    /// Per sample: its stations that share no *other* sample with another
+    /// station (their pose can only come from this sample).
+    unsupported: Vec<BTreeSet<BsId>>,
+    single_sample_bs: Vec<BsId>,
+    pass: usize,
+    resolved: Vec<Option<Result<Resolved, RejectReason>>>,
+}
+
+impl ResolveWork {
+    /// Step 4 and the set-up of step 5.
+    fn new(blocks: &[Vec<Block>], origin: usize, pairs: PairMap) -> Result<Self, InitialError> {
+        // Root: the origin's station with the most agreeing links.
+        let weight = |b: BsId| {
+            pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>()
+        };
+        let root = blocks[origin].iter().map(|b| b.bs).max_by_key(|&b| (weight(b), std::cmp::Reverse(b))).unwrap_or(0);
+        let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
+        let world_from_bs = spanning_tree(root, &all, &pairs)?;
+        let mut cooccur: BTreeMap<BsId, Vec<usize>> = BTreeMap::new();
+        for (i, b) in blocks.iter().enumerate() {
+            if b.len() >= 2 {
+                for blk in b {
+                    cooccur.entry(blk.bs).or_default().push(i);
+                }
             }
         }
-    }
-    let unsupported: Vec<BTreeSet<BsId>> = blocks
-        .iter()
-        .enumerate()
-        .map(|(i, b)| {
-            b.iter().map(|k| k.bs).filter(|bs| cooccur.get(bs).is_none_or(|v| v.iter().all(|&j| j == i))).collect()
-        })
-        .collect();
-    let single_sample_bs: Vec<BsId> = cooccur.iter().filter(|(_, v)| v.len() == 1).map(|(&b, _)| b).collect();
-
-    // Step 5: alternate sample resolution and base-station averaging.
-    let mut resolved: Vec<Option<Result<Resolved, RejectReason>>> = Vec::new();
-    for pass in 0..=opts.refinement_passes {
-        resolved = blocks
+        let unsupported: Vec<BTreeSet<BsId>> = blocks
             .iter()
             .enumerate()
             .map(|(i, b)| {
-                let uns = &unsupported[i];
-                match session.samples[i].role {
-                    SampleRole::Verification => None,
-                    SampleRole::Space => Some(resolve(ctx, b, &world_from_bs, uns)),
-                    // Mandatory samples: retry with wider tolerances before giving up.
-                    _ => {
-                        Some(resolve(ctx, b, &world_from_bs, uns).or_else(|_| resolve(ref_ctx, b, &world_from_bs, uns)))
-                    }
-                }
+                b.iter().map(|k| k.bs).filter(|bs| cooccur.get(bs).is_none_or(|v| v.iter().all(|&j| j == i))).collect()
             })
             .collect();
-        if pass == opts.refinement_passes {
-            break;
+        let single_sample_bs: Vec<BsId> = cooccur.iter().filter(|(_, v)| v.len() == 1).map(|(&b, _)| b).collect();
+        Ok(ResolveWork {
+            pairs,
+            world_from_bs,
+            unsupported,
+            single_sample_bs,
+            pass: 0,
+            resolved: Vec::with_capacity(blocks.len()),
+        })
+    }
+
+    /// Step 5a for sample `i`.
+    fn resolve_sample(
+        &self,
+        ctx: &Ctx,
+        ref_ctx: &Ctx,
+        session: &Session,
+        blocks: &[Vec<Block>],
+        i: usize,
+    ) -> Option<Result<Resolved, RejectReason>> {
+        let (b, uns) = (&blocks[i], &self.unsupported[i]);
+        match session.samples[i].role {
+            SampleRole::Verification => None,
+            SampleRole::Space => Some(resolve(ctx, b, &self.world_from_bs, uns)),
+            // Mandatory samples: retry with wider tolerances before giving up.
+            _ => Some(
+                resolve(ctx, b, &self.world_from_bs, uns).or_else(|_| resolve(ref_ctx, b, &self.world_from_bs, uns)),
+            ),
         }
+    }
+
+    /// Step 5b: per BS, the average of `world_from_cf · cf_from_bs` over its
+    /// resolved samples (this closes loops, unlike one-pass chaining).
+    fn average_stations(&mut self, blocks: &[Vec<Block>]) {
         let mut per_bs: BTreeMap<BsId, Vec<(Pose, f64, f64)>> = BTreeMap::new();
-        for (i, r) in resolved.iter().enumerate() {
+        for (i, r) in self.resolved.iter().enumerate() {
             let Some(Ok(r)) = r else { continue };
             for &(bi, k) in &r.used {
                 let b = &blocks[i][bi];
@@ -1148,59 +1240,251 @@ fn chain(
         }
         for (bs, items) in per_bs {
             if let Some(m) = robust_mean(&items) {
-                world_from_bs.insert(bs, m);
+                self.world_from_bs.insert(bs, m);
             }
         }
     }
-
-    Ok(Chained { world_from_bs, resolved, pairs, single_sample_bs })
 }
 
-/// The initial estimate of the base-station and sample poses. See the module docs.
-pub fn initial_estimate(session: &Session, opts: &InitialOptions) -> Result<InitialEstimate, InitialError> {
-    let origin = validate(session, opts)?;
-    let mut rejected = Vec::new();
-    for (i, s) in session.samples.iter().enumerate() {
-        if s.role == SampleRole::Verification {
-            rejected.push(Rejection { sample: i, bs: None, reason: RejectReason::Verification });
-        }
-    }
-    let (blocks, sigma) = build_blocks(session, opts, &mut rejected);
-    let ctx = Ctx { opts, scale: 1.0 };
-    let ref_ctx = Ctx { opts, scale: opts.reference_tolerance_factor.max(1.0) };
-    if blocks[origin].len() < 2 {
-        let reason = RejectReason::TooFewBaseStations { usable: blocks[origin].len() };
-        return Err(InitialError::ReferenceSampleRejected { sample: origin, role: SampleRole::Origin, reason });
-    }
-    // Steps 3–5, then again with tolerances widened by the measured
-    // consistency scale if the data is less consistent than the noise model.
-    let mut chained = chain(session, &blocks, origin, &ctx, &ref_ctx)?;
-    let mut consistency_scale = 1.0;
-    if opts.adaptive_tolerance {
-        let mut z: Vec<f64> = chained
-            .resolved
-            .iter()
-            .filter_map(|r| match r {
-                Some(Ok(r)) => Some(r.closest),
-                Some(Err(RejectReason::Inconsistent { best_normalised_distance })) => Some(*best_normalised_distance),
-                _ => None,
-            })
-            .filter(|z| z.is_finite())
-            .collect();
-        z.sort_by(f64::total_cmp);
-        if let Some(&median) = z.get(z.len() / 2) {
-            let scale = (median / EXPECTED_MEDIAN_CLOSEST).clamp(1.0, opts.max_tolerance_scale.max(1.0));
-            if scale > 1.05 {
-                consistency_scale = scale;
-                let ctx = Ctx { opts, scale };
-                let ref_ctx = Ctx { opts, scale: scale * opts.reference_tolerance_factor.max(1.0) };
-                chained = chain(session, &blocks, origin, &ctx, &ref_ctx)?;
+/// One run of steps 3–5 on the blocks, with the tolerances scaled by `scale`.
+struct ChainRun {
+    blocks: Vec<Vec<Block>>,
+    sigma: f64,
+    /// 1 for the first run; the consistency scale for the widened one.
+    scale: f64,
+    widened: bool,
+    work: ChainWork,
+}
+
+/// Work units of one run of steps 3–5 ([`Checkpoint`]): the samples of
+/// step 3a, the (sample, pair) hypotheses of step 3b, the samples of every
+/// pass of step 5.
+fn chain_units(samples: usize, sample_pairs: usize, opts: &InitialOptions) -> usize {
+    samples + sample_pairs + samples * (opts.refinement_passes + 1)
+}
+
+/// Station pairs of a sample that sees `n` stations.
+fn pairs_of(n: usize) -> usize {
+    n * n.saturating_sub(1) / 2
+}
+
+impl ChainRun {
+    /// One bounded piece of the run; the result once it is complete.
+    fn step(
+        &mut self,
+        session: &Session,
+        origin: usize,
+        opts: &InitialOptions,
+        done: &mut usize,
+    ) -> Result<Option<Chained>, InitialError> {
+        let ctx = Ctx { opts, scale: self.scale };
+        let ref_ctx = Ctx { opts, scale: self.scale * opts.reference_tolerance_factor.max(1.0) };
+        let blocks = &self.blocks;
+        let n = blocks.len();
+        match &mut self.work {
+            ChainWork::Members { next, members_of } => {
+                let end = (*next + UNITS_PER_STEP).min(n);
+                add_members(blocks, *next..end, members_of);
+                *done += end - *next;
+                *next = end;
+                if end == n {
+                    let todo = std::mem::take(members_of).into_iter();
+                    self.work = ChainWork::Pairs { todo, pairs: BTreeMap::new(), list: Vec::new() };
+                }
+                Ok(None)
+            }
+            ChainWork::Pairs { todo, pairs, list } => {
+                // whole pairs, at least one, until the step's share is used
+                let mut units = 0;
+                while units < UNITS_PER_STEP {
+                    let Some((key, idx)) = todo.next() else { break };
+                    units += idx.len();
+                    if let Some(p) = pair_pose(&ctx, blocks, &idx, list) {
+                        pairs.insert(key, p);
+                    }
+                }
+                *done += units;
+                if todo.len() == 0 {
+                    let pairs = std::mem::take(pairs);
+                    self.work = ChainWork::Resolve(Box::new(ResolveWork::new(blocks, origin, pairs)?));
+                }
+                Ok(None)
+            }
+            ChainWork::Resolve(w) => {
+                let start = w.resolved.len();
+                let end = (start + UNITS_PER_STEP).min(n);
+                for i in start..end {
+                    let r = w.resolve_sample(&ctx, &ref_ctx, session, blocks, i);
+                    w.resolved.push(r);
+                }
+                *done += end - start;
+                if end < n {
+                    return Ok(None);
+                }
+                if w.pass < opts.refinement_passes {
+                    w.average_stations(blocks);
+                    w.pass += 1;
+                    w.resolved.clear();
+                    return Ok(None);
+                }
+                let ResolveWork { world_from_bs, resolved, pairs, single_sample_bs, .. } = std::mem::take(w.as_mut());
+                Ok(Some(Chained { world_from_bs, resolved, pairs, single_sample_bs }))
             }
         }
     }
-    let Chained { world_from_bs, resolved, pairs, single_sample_bs } = chained;
+}
 
-    // Step 6: the origin sample's cf frame becomes the world frame.
+/// The initial estimate as a resumable computation: each
+/// [`InitialSteps::step`] does a bounded piece of it (IPPE of a chunk of
+/// samples, a few station pairs' consensus, the resolution of a chunk of
+/// samples) and the last one returns the [`InitialEstimate`] — the same, to
+/// the bit, as [`initial_estimate`]. For callers that must stay responsive
+/// (the web worker) or be able to stop it; [`initial_estimate_with`] steps
+/// it with a hook.
+pub struct InitialSteps {
+    origin: usize,
+    rejected: Vec<Rejection>,
+    work: InitialWork,
+    done: usize,
+    total: usize,
+}
+
+enum InitialWork {
+    /// Step 2a: IPPE of samples `raw.len()..`.
+    Ippe { raw: Vec<RawBlocks>, rms_all: Vec<f64> },
+    /// Steps 3–5, the first run or the widened one.
+    Chain(Box<ChainRun>),
+    /// The result (or the error) has been returned.
+    Finished,
+}
+
+impl std::fmt::Debug for InitialSteps {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InitialSteps").field("checkpoint", &self.checkpoint()).finish_non_exhaustive()
+    }
+}
+
+impl InitialSteps {
+    /// Step 1 (the typed errors about the mandatory samples); the work
+    /// starts with the first [`InitialSteps::step`].
+    pub fn new(session: &Session, opts: &InitialOptions) -> Result<Self, InitialError> {
+        let origin = validate(session, opts)?;
+        let mut rejected = Vec::new();
+        for (i, s) in session.samples.iter().enumerate() {
+            if s.role == SampleRole::Verification {
+                rejected.push(Rejection { sample: i, bs: None, reason: RejectReason::Verification });
+            }
+        }
+        let n = session.samples.len();
+        let sample_pairs: usize = session
+            .samples
+            .iter()
+            .filter(|s| s.role != SampleRole::Verification)
+            .map(|s| pairs_of(s.angles.len()))
+            .sum();
+        let runs = if opts.adaptive_tolerance { 2 } else { 1 };
+        let total = n + runs * chain_units(n, sample_pairs, opts);
+        let work = InitialWork::Ippe { raw: Vec::with_capacity(n), rms_all: Vec::new() };
+        Ok(InitialSteps { origin, rejected, work, done: 0, total })
+    }
+
+    /// How far it is (a widening run that turns out not to be needed is
+    /// skipped: the fraction then jumps to the end).
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint { stage: Stage::InitialEstimate, done: self.done.min(self.total), total: self.total }
+    }
+
+    /// One bounded piece of the work: `Ok(None)` while there is more, then
+    /// the estimate (or the error) once. `session` and `opts` must be the
+    /// ones given to [`InitialSteps::new`]. Stepping on after that returns
+    /// [`InitialError::AlreadyFinished`].
+    pub fn step(&mut self, session: &Session, opts: &InitialOptions) -> Result<Option<InitialEstimate>, InitialError> {
+        let n = session.samples.len();
+        match std::mem::replace(&mut self.work, InitialWork::Finished) {
+            InitialWork::Ippe { mut raw, mut rms_all } => {
+                let start = raw.len().min(n);
+                let end = (start + UNITS_PER_STEP).min(n);
+                ippe_samples(session, start..end, &mut raw, &mut rms_all, &mut self.rejected);
+                self.done += end - start;
+                if end < n {
+                    self.work = InitialWork::Ippe { raw, rms_all };
+                    return Ok(None);
+                }
+                let (blocks, sigma) = finish_blocks(raw, rms_all, opts, session, &mut self.rejected);
+                if blocks[self.origin].len() < 2 {
+                    let reason = RejectReason::TooFewBaseStations { usable: blocks[self.origin].len() };
+                    return Err(InitialError::ReferenceSampleRejected {
+                        sample: self.origin,
+                        role: SampleRole::Origin,
+                        reason,
+                    });
+                }
+                // the blocks are known now: fewer hypotheses than the angles promised
+                let sample_pairs: usize = blocks.iter().map(|b| pairs_of(b.len())).sum();
+                let runs = if opts.adaptive_tolerance { 2 } else { 1 };
+                self.total = self.total.min(self.done + runs * chain_units(n, sample_pairs, opts));
+                let run = ChainRun { blocks, sigma, scale: 1.0, widened: false, work: ChainWork::start() };
+                self.work = InitialWork::Chain(Box::new(run));
+                Ok(None)
+            }
+            InitialWork::Chain(mut run) => {
+                let Some(chained) = run.step(session, self.origin, opts, &mut self.done)? else {
+                    self.work = InitialWork::Chain(run);
+                    return Ok(None);
+                };
+                // Steps 3–5 again with tolerances widened by the measured
+                // consistency scale if the data is less consistent than the
+                // noise model.
+                if opts.adaptive_tolerance && !run.widened {
+                    if let Some(scale) = consistency_scale(&chained, opts) {
+                        run.scale = scale;
+                        run.widened = true;
+                        run.work = ChainWork::start();
+                        self.work = InitialWork::Chain(run);
+                        return Ok(None);
+                    }
+                }
+                self.total = self.done;
+                let rejected = std::mem::take(&mut self.rejected);
+                finish(session, self.origin, opts, *run, chained, rejected).map(Some)
+            }
+            InitialWork::Finished => Err(InitialError::AlreadyFinished),
+        }
+    }
+}
+
+/// The factor (> 1.05) by which the tolerances are widened when the
+/// stations agree less well than the noise model predicts; None if they
+/// agree as predicted.
+fn consistency_scale(chained: &Chained, opts: &InitialOptions) -> Option<f64> {
+    let mut z: Vec<f64> = chained
+        .resolved
+        .iter()
+        .filter_map(|r| match r {
+            Some(Ok(r)) => Some(r.closest),
+            Some(Err(RejectReason::Inconsistent { best_normalised_distance })) => Some(*best_normalised_distance),
+            _ => None,
+        })
+        .filter(|z| z.is_finite())
+        .collect();
+    z.sort_by(f64::total_cmp);
+    let median = *z.get(z.len() / 2)?;
+    let scale = (median / EXPECTED_MEDIAN_CLOSEST).clamp(1.0, opts.max_tolerance_scale.max(1.0));
+    (scale > 1.05).then_some(scale)
+}
+
+/// Step 6: the origin sample's cf frame becomes the world frame; the
+/// rejections are collected.
+fn finish(
+    session: &Session,
+    origin: usize,
+    opts: &InitialOptions,
+    run: ChainRun,
+    chained: Chained,
+    mut rejected: Vec<Rejection>,
+) -> Result<InitialEstimate, InitialError> {
+    let ChainRun { blocks, sigma, scale: consistency_scale, .. } = run;
+    let Chained { world_from_bs, resolved, pairs, single_sample_bs } = chained;
     let origin_pose = match &resolved[origin] {
         Some(Ok(r)) => r.world_from_cf,
         Some(Err(reason)) => {

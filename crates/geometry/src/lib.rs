@@ -18,6 +18,7 @@
 //! Crazyflie stores as `rotation_matrix` (rows of R) and `origin`.
 
 pub mod calibration;
+pub mod checkpoint;
 pub mod describe;
 pub mod initial;
 pub mod ippe;
