@@ -4,27 +4,12 @@
 
 use std::collections::BTreeMap;
 
-use lhgeo_formats::grouping::average_static;
+pub(crate) use lhgeo_formats::grouping::finite;
+use lhgeo_formats::grouping::{average_static, median};
 use lhgeo_formats::{AnglePacket, GroupingOptions};
-use lhgeo_geometry::{BsId, BsVectors, SampleRole};
+use lhgeo_geometry::{BsId, SampleRole};
 
 use crate::outcome::{CaptureWarning, Captured, StationCount};
-
-pub(crate) fn finite(v: &BsVectors) -> bool {
-    v.0.iter().all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
 
 /// Robust spread of one station's packets, rad: over the 8 angles, the
 /// largest `2 · q80(|x − median|)`. The 80th percentile ignores a few

@@ -381,14 +381,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
                 // a stream log keeps every packet with its time: the reader groups them
                 let (result, _) = progress
                     .step("importing raw recordings", true, || lhgeo_formats::import_raw_stream_log(&inputs, &calibs));
-                let (mut log, reports) = result.map_err(|source| {
-                    let path = files
-                        .iter()
-                        .zip(&names)
-                        .find(|(_, n)| source.to_string().contains(n.as_str()))
-                        .map_or_else(|| out.clone(), |((p, _), _)| p.to_path_buf());
-                    CliError::Format { path, source }
-                })?;
+                let (mut log, reports) = result.map_err(|e| raw_error(&files, &names, out, e))?;
                 for r in &reports {
                     progress.note(format!(
                         "{}: {} rotations, {} other lines skipped",
@@ -411,15 +404,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             // samples get the static model's window unless one is given
             let opts = lhgeo_formats::GroupingOptions { auto_window: false, ..opts };
             let (result, _) = progress.step("importing raw recordings", true, || import_raw(&inputs, &calibs, &opts));
-            let (session, reports) = result.map_err(|source| {
-                // The message names the file; point the error at it too.
-                let path = files
-                    .iter()
-                    .zip(&names)
-                    .find(|(_, n)| source.to_string().contains(n.as_str()))
-                    .map_or_else(|| out.clone(), |((p, _), _)| p.to_path_buf());
-                CliError::Format { path, source }
-            })?;
+            let (session, reports) = result.map_err(|e| raw_error(&files, &names, out, e))?;
             for r in &reports {
                 let mut msg = format!(
                     "{}: {} rotations, {} other lines skipped, {} sample(s)",
@@ -491,6 +476,22 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// An import error, pointed at the raw file its message names (else at `out`).
+fn raw_error(
+    files: &[(&Path, SampleRole)],
+    names: &[String],
+    out: &Path,
+    source: lhgeo_formats::FormatError,
+) -> CliError {
+    let message = source.to_string();
+    let path = files
+        .iter()
+        .zip(names)
+        .find(|(_, n)| message.contains(n.as_str()))
+        .map_or_else(|| out.to_path_buf(), |((p, _), _)| p.to_path_buf());
+    CliError::Format { path, source }
 }
 
 fn is_jsonl(p: &Path) -> bool {

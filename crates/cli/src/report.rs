@@ -184,14 +184,14 @@ pub struct Millis {
     pub total: f64,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Default, Serialize)]
 pub struct Timings {
     pub total: f64,
     pub parse: f64,
     pub stages: BTreeMap<String, f64>,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Default, Serialize)]
 pub struct SampleCounts {
     pub total: usize,
     pub used: usize,
@@ -301,6 +301,47 @@ fn ms(s: Option<f64>) -> Option<f64> {
 /// The version of the report schema (docs/report-schema.md).
 pub const SCHEMA_VERSION: u32 = 2;
 
+impl Report {
+    /// A report of `command` on `input` that states nothing yet: each
+    /// command fills in what it found.
+    fn new(command: &'static str, input: InputInfo) -> Report {
+        Report {
+            schema: "lhgeo-report",
+            schema_version: SCHEMA_VERSION,
+            command,
+            lhgeo_version: env!("CARGO_PKG_VERSION"),
+            input,
+            converged: None,
+            usable: false,
+            verdict: None,
+            system: None,
+            single_station: None,
+            termination: String::new(),
+            timings_ms: Timings::default(),
+            samples: SampleCounts::default(),
+            base_stations: BTreeMap::new(),
+            refinement: None,
+            residual_rms_rad: None,
+            sample_residual_median_rad: None,
+            crossing_beam_m: None,
+            verification: None,
+            motion: None,
+            warnings: Vec::new(),
+        }
+    }
+}
+
+/// What a report says about its input files.
+fn input_info(session: &Session, session_path: &str, config_path: Option<&str>, kind: &str) -> InputInfo {
+    InputInfo {
+        session: session_path.to_string(),
+        config: config_path.map(str::to_string),
+        kind: kind.to_string(),
+        samples: session.samples.len(),
+        base_stations: base_station_ids(session),
+    }
+}
+
 /// Report of `solve`.
 pub fn of_solution(
     session: &Session,
@@ -357,22 +398,10 @@ pub fn of_solution(
     .collect();
     let verification_count = session.samples.iter().filter(|s| s.role == SampleRole::Verification).count();
     Report {
-        schema: "lhgeo-report",
-        schema_version: SCHEMA_VERSION,
-        command: "solve",
-        lhgeo_version: env!("CARGO_PKG_VERSION"),
-        input: InputInfo {
-            session: session_path.to_string(),
-            config: None,
-            kind: kind.to_string(),
-            samples: session.samples.len(),
-            base_stations: base_station_ids(session),
-        },
         converged: Some(term.is_some_and(|t| t.is_converged())),
         usable: verdict.is_usable(),
         verdict: Some(VerdictReport::of(verdict)),
         system: Some(system),
-        single_station: None,
         termination: termination_text(term),
         timings_ms: Timings { total: millis.total, parse: millis.parse, stages },
         samples: SampleCounts {
@@ -402,7 +431,6 @@ pub fn of_solution(
             scale: sol.alignment.scale,
         }),
         residual_rms_rad: Some(d.residual_rms_rad),
-        sample_residual_median_rad: None,
         crossing_beam_m: stats(&d.crossing_beam),
         verification: (!d.verification.is_empty()).then(|| Verification {
             samples: d.verification.len(),
@@ -411,6 +439,7 @@ pub fn of_solution(
         }),
         motion: Some(motion_info(sol)),
         warnings,
+        ..Report::new("solve", input_info(session, session_path, None, kind))
     }
 }
 
@@ -487,22 +516,7 @@ pub fn of_evaluation(
     let ver_cb: Vec<f64> = ver.iter().filter_map(|e| e.crossing_beam_error_m).collect();
     let ver_rms: Vec<f64> = ver.iter().filter_map(|e| e.residual_rms_rad).collect();
     Report {
-        schema: "lhgeo-report",
-        schema_version: SCHEMA_VERSION,
-        command: "evaluate",
-        lhgeo_version: env!("CARGO_PKG_VERSION"),
-        input: InputInfo {
-            session: session_path.to_string(),
-            config: Some(config_path.to_string()),
-            kind: kind.to_string(),
-            samples: session.samples.len(),
-            base_stations: base_station_ids(session),
-        },
-        converged: None,
         usable: ev.residual_rms_rad.is_some(),
-        verdict: None,
-        system: None,
-        single_station: None,
         termination: "evaluation only (no refinement)".into(),
         timings_ms: Timings { total: millis.total, parse: millis.parse, stages: BTreeMap::new() },
         samples: SampleCounts {
@@ -513,7 +527,6 @@ pub fn of_evaluation(
             rejected_observations: None,
         },
         base_stations,
-        refinement: None,
         residual_rms_rad: ev.residual_rms_rad,
         sample_residual_median_rad: median(ev.samples.iter().filter_map(|e| e.residual_rms_rad).collect()),
         crossing_beam_m: stats(&ev.crossing_beam),
@@ -523,8 +536,8 @@ pub fn of_evaluation(
             residual_rms_rad: (!ver_rms.is_empty())
                 .then(|| (ver_rms.iter().map(|r| r * r).sum::<f64>() / ver_rms.len() as f64).sqrt()),
         }),
-        motion: None,
         warnings,
+        ..Report::new("evaluate", input_info(session, session_path, Some(config_path), kind))
     }
 }
 
@@ -570,18 +583,6 @@ pub fn of_single_station(
         .into_iter()
         .collect();
     Report {
-        schema: "lhgeo-report",
-        schema_version: SCHEMA_VERSION,
-        command: "solve",
-        lhgeo_version: env!("CARGO_PKG_VERSION"),
-        input: InputInfo {
-            session: session_path.to_string(),
-            config: None,
-            kind: kind.to_string(),
-            samples: session.samples.len(),
-            base_stations: base_station_ids(session),
-        },
-        converged: None,
         usable: verdict.is_usable(),
         verdict: Some(VerdictReport::of(verdict)),
         system: Some(system),
@@ -601,22 +602,11 @@ pub fn of_single_station(
             rejected_observations: None,
         },
         base_stations,
-        refinement: None,
-        residual_rms_rad: None,
-        sample_residual_median_rad: None,
-        crossing_beam_m: None,
-        verification: None,
-        motion: None,
-        warnings: Vec::new(),
+        ..Report::new("solve", input_info(session, session_path, None, kind))
     }
 }
 
+/// The median, None of nothing.
 fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(v[n / 2]),
-        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
-    }
+    (!v.is_empty()).then(|| lhgeo_formats::grouping::median(&mut v))
 }

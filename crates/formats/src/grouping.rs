@@ -196,7 +196,10 @@ pub struct StaticAverage {
     pub per_bs: BTreeMap<BsId, StaticBsStats>,
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// Median of `v`, which is sorted in place: the middle value, the mean of
+/// the two middle ones for an even count, NaN when empty. NaNs sort last
+/// (`total_cmp`), so a few of them move the median by at most as many places.
+pub fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
     if n == 0 {
@@ -208,7 +211,8 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-fn finite(v: &BsVectors) -> bool {
+/// Every angle of `v` is finite (a packet worth averaging).
+pub fn finite(v: &BsVectors) -> bool {
     v.0.iter().all(|a| a.horizontal.is_finite() && a.vertical.is_finite())
 }
 
@@ -384,6 +388,20 @@ pub fn is_static_role(role: SampleRole) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn median_of_odd_even_unsorted_and_empty_inputs() {
+        assert_eq!(median(&mut [3.0, -1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&mut [7.0]), 7.0);
+        assert!(median(&mut []).is_nan());
+        // sorted in place: the caller's percentiles read the same slice
+        let mut v = [5.0, 1.0, 4.0];
+        median(&mut v);
+        assert_eq!(v, [1.0, 4.0, 5.0]);
+        // a NaN sorts last: it shifts the middle by one place only
+        assert_eq!(median(&mut [f64::NAN, 1.0, 2.0, 3.0, 4.0]), 3.0);
+    }
 
     fn vecs(x: f64) -> BsVectors {
         BsVectors([Lh1Angles { horizontal: x, vertical: -x }; 4])
