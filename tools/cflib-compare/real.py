@@ -99,8 +99,10 @@ def one(args, seed, session):
     fit, held = d / 'fit.yaml', d / 'held.yaml'
     n_fit, n_held = split(session, seed, fit, held)
     res = {'seed': seed, 'fit_space_samples': n_fit, 'held_samples': n_held}
+    # --force: the held-back comparison needs our geometry whatever the verdict
+    # (recorded as 'usable'); without it an unusable solve writes none
     p, _ = run([args.lhgeo, '-q', 'solve', fit, '--out', d / 'ours.yaml', '--report', d / 'ours.json',
-                '--reference-weight', args.reference_weight])
+                '--reference-weight', args.reference_weight, '--force'])
     check(p, 'lhgeo solve')
     r = json.loads((d / 'ours.json').read_text())
     res['ours'] = {'converged': r['converged'], 'usable': r['usable'], 'time_s': r['timings_ms']['total'] / 1e3,

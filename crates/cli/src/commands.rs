@@ -25,6 +25,84 @@ use crate::report;
 use crate::{Cli, CliError, Command, NoiseDomainArg, Preset};
 
 pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
+    let result = run_command(cli);
+    if let (Err(e), Command::Solve { session, out, report, .. }) = (&result, &cli.command) {
+        after_failed_solve(session, out, report.as_deref(), e);
+    }
+    result
+}
+
+/// A `solve` that failed (exit status 2) leaves nothing an earlier run
+/// wrote at its output paths to be taken for its own: a script that goes on
+/// to use `--out` after a failure must not fly an old geometry. The earlier
+/// configuration is removed and the report replaced by one that says why
+/// (what a script reading `usable` expects: false, with the error); each on
+/// stderr.
+fn after_failed_solve(session: &Path, out: &Path, report: Option<&Path>, error: &CliError) {
+    remove_stale_configs(session, &[out, &candidate_path(out)]);
+    let Some(r) = report else { return };
+    if let Some(why) = not_ours(r, session, |t| {
+        serde_json::from_str::<serde_json::Value>(t).is_ok_and(|v| v["schema"] == "lhgeo-report")
+    }) {
+        eprintln!("lhgeo: {} left as it was: {why}", r.display());
+        return;
+    }
+    let message = error.to_string().replace(['\n', '\r'], " ");
+    let rep = report::of_failure("solve", &session.display().to_string(), message);
+    match write_atomic(r, &(serde_json::to_string_pretty(&rep).unwrap_or_default() + "\n")) {
+        Ok(()) => eprintln!("lhgeo: {}: the report of this failed run (usable: false, and the error)", r.display()),
+        Err(e) => eprintln!("lhgeo: the report of this failed run could not be written: {e}"),
+    }
+}
+
+/// Why the file at `path` (if there is one) is not an output of an earlier
+/// run that this run may replace: it is `input`, or `is_ours` does not
+/// recognise its content. `None`: absent, or ours to replace.
+fn not_ours(path: &Path, input: &Path, is_ours: impl Fn(&str) -> bool) -> Option<&'static str> {
+    if !path.exists() {
+        return None;
+    }
+    let same = |a: &Path, b: &Path| a.canonicalize().ok().is_some_and(|a| b.canonicalize().ok() == Some(a));
+    if same(path, input) {
+        return Some("it is the input");
+    }
+    let text = std::fs::read(path).ok().and_then(|b| lhgeo_formats::text_of(&b).ok().map(str::to_string));
+    if text.as_deref().is_some_and(is_ours) {
+        None
+    } else {
+        Some("it is not what `lhgeo solve` writes there")
+    }
+}
+
+/// Removes the system configurations an earlier run left at `outs` when
+/// this run writes none there; anything else (the input, a file that is not
+/// a configuration) stays. Says what it did on stderr.
+fn remove_stale_configs(input: &Path, outs: &[&Path]) {
+    for p in outs.iter().filter(|p| p.exists()) {
+        if let Some(why) = not_ours(p, input, |t| detect(t).is_ok_and(|k| k == FileKind::SystemConfig)) {
+            eprintln!("lhgeo: {} left as it was: {why}", p.display());
+            continue;
+        }
+        match std::fs::remove_file(p) {
+            Ok(()) => eprintln!(
+                "lhgeo: removed {}: a configuration from an earlier run, not a result of this one",
+                p.display()
+            ),
+            Err(e) => eprintln!("lhgeo: {}: an earlier run's configuration could not be removed: {e}", p.display()),
+        }
+    }
+}
+
+/// Where the second candidate of a one-station session goes, beside `out`.
+fn candidate_path(out: &Path) -> std::path::PathBuf {
+    out.with_file_name(format!(
+        "{}.candidate-2.{}",
+        out.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default(),
+        out.extension().map(|s| s.to_string_lossy()).unwrap_or("yaml".into())
+    ))
+}
+
+fn run_command(cli: &Cli) -> Result<ExitCode, CliError> {
     let progress = Progress::new(cli.quiet);
     match &cli.command {
         Command::Solve { session, out, report, calib, reference_weight, force, limits, grouping } => {
@@ -137,7 +215,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             for w in &rep.warnings {
                 progress.note(format!("warning: {w}"));
             }
-            Ok(verdict_exit(&verdict, out, *force))
+            Ok(verdict_exit(&verdict, session, &[out], *force))
         }
         Command::Suggest { session, spacing, height, top, reference_weight, grouping } => {
             if !(spacing.is_finite() && *spacing >= 0.05) {
@@ -258,7 +336,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             for w in &rep.warnings {
                 progress.note(format!("warning: {w}"));
             }
-            Ok(if rep.usable { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            // `usable` is not evaluate's to judge (report docs): exit 0 when something was evaluated
+            Ok(if rep.samples.used > 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
         Command::Simulate {
             preset,
@@ -535,11 +614,7 @@ fn solve_single_station(
     let out = run.out;
     let geos = single_bs_geometries(sess, options.reference_distance_m)
         .map_err(|e| CliError::Usage(format!("{}: single base station: {e}", run.session.display())))?;
-    let second = out.with_file_name(format!(
-        "{}.candidate-2.{}",
-        out.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default(),
-        out.extension().map(|s| s.to_string_lossy()).unwrap_or("yaml".into())
-    ));
+    let second = candidate_path(out);
     let texts: Vec<String> = geos
         .iter()
         .map(|g| {
@@ -590,23 +665,28 @@ fn solve_single_station(
             p.display()
         ));
     }
-    Ok(verdict_exit(&verdict, out, run.force))
+    Ok(verdict_exit(&verdict, run.session, &paths, run.force))
 }
 
 /// Exit 0 when usable; else one `lhgeo: not usable: …` line per reason,
-/// what became of `out`, and exit 1 (also with `--force`: the status says
-/// whether the result is usable, `--force` only whether it is written).
-fn verdict_exit(verdict: &Verdict, out: &Path, force: bool) -> ExitCode {
+/// what became of the configurations `outs` (the first is `--out`), and
+/// exit 1 (also with `--force`: the status says whether the result is
+/// usable, `--force` only whether it is written). Not written, a
+/// configuration an earlier run left there is removed: it would pass for
+/// this run's.
+fn verdict_exit(verdict: &Verdict, session: &Path, outs: &[&Path], force: bool) -> ExitCode {
     if verdict.is_usable() {
         return ExitCode::SUCCESS;
     }
     for r in &verdict.reasons {
         eprintln!("lhgeo: not usable: {r}");
     }
+    let out = outs.first().map_or_else(String::new, |o| o.display().to_string());
     if force {
-        eprintln!("lhgeo: --force: {} written although the result is not usable", out.display());
+        eprintln!("lhgeo: --force: {out} written although the result is not usable");
     } else {
-        eprintln!("lhgeo: {} not written (use --force to write it anyway)", out.display());
+        eprintln!("lhgeo: {out} not written (use --force to write it anyway)");
+        remove_stale_configs(session, outs);
     }
     ExitCode::from(1)
 }

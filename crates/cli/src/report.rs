@@ -21,7 +21,10 @@ pub struct Report {
     /// Whether the refinement met a convergence test; `None` (null) when
     /// nothing was refined (`evaluate`, a one-station session).
     pub converged: Option<bool>,
-    pub usable: bool,
+    /// `solve`: the core's verdict (`verdict.usable`). `None` (null) for
+    /// `evaluate`: it has no uncertainty to judge a geometry by, so it
+    /// cannot say one is usable (`samples.used` says what it evaluated).
+    pub usable: Option<bool>,
     /// `solve` only: why the result is (not) usable, as the core judges it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub verdict: Option<VerdictReport>,
@@ -299,7 +302,7 @@ fn ms(s: Option<f64>) -> Option<f64> {
 }
 
 /// The version of the report schema (docs/report-schema.md).
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 impl Report {
     /// A report of `command` on `input` that states nothing yet: each
@@ -312,7 +315,7 @@ impl Report {
             lhgeo_version: env!("CARGO_PKG_VERSION"),
             input,
             converged: None,
-            usable: false,
+            usable: None,
             verdict: None,
             system: None,
             single_station: None,
@@ -399,7 +402,7 @@ pub fn of_solution(
     let verification_count = session.samples.iter().filter(|s| s.role == SampleRole::Verification).count();
     Report {
         converged: Some(term.is_some_and(|t| t.is_converged())),
-        usable: verdict.is_usable(),
+        usable: Some(verdict.is_usable()),
         verdict: Some(VerdictReport::of(verdict)),
         system: Some(system),
         termination: termination_text(term),
@@ -516,7 +519,6 @@ pub fn of_evaluation(
     let ver_cb: Vec<f64> = ver.iter().filter_map(|e| e.crossing_beam_error_m).collect();
     let ver_rms: Vec<f64> = ver.iter().filter_map(|e| e.residual_rms_rad).collect();
     Report {
-        usable: ev.residual_rms_rad.is_some(),
         termination: "evaluation only (no refinement)".into(),
         timings_ms: Timings { total: millis.total, parse: millis.parse, stages: BTreeMap::new() },
         samples: SampleCounts {
@@ -583,7 +585,7 @@ pub fn of_single_station(
         .into_iter()
         .collect();
     Report {
-        usable: verdict.is_usable(),
+        usable: Some(verdict.is_usable()),
         verdict: Some(VerdictReport::of(verdict)),
         system: Some(system),
         single_station: geos.first().map(|(g, _)| SingleStation { base_station: g.bs, candidates }),
@@ -607,6 +609,39 @@ pub fn of_single_station(
 }
 
 /// The median, None of nothing.
+/// The report of a run that failed on its input (exit status 2): it says
+/// why, and that there is nothing to fly with, in place of a report an
+/// earlier run left at the same path.
+#[derive(Debug, Serialize)]
+pub struct FailureReport {
+    pub schema: &'static str,
+    pub schema_version: u32,
+    pub command: &'static str,
+    pub lhgeo_version: &'static str,
+    pub input: FailedInput,
+    pub usable: bool,
+    /// The one-line error `lhgeo` printed.
+    pub error: String,
+}
+
+#[derive(Debug, Serialize)]
+pub struct FailedInput {
+    pub session: String,
+}
+
+/// Report of a `command` on `session_path` that failed with `error`.
+pub fn of_failure(command: &'static str, session_path: &str, error: String) -> FailureReport {
+    FailureReport {
+        schema: "lhgeo-report",
+        schema_version: SCHEMA_VERSION,
+        command,
+        lhgeo_version: env!("CARGO_PKG_VERSION"),
+        input: FailedInput { session: session_path.to_string() },
+        usable: false,
+        error,
+    }
+}
+
 fn median(mut v: Vec<f64>) -> Option<f64> {
     (!v.is_empty()).then(|| lhgeo_formats::grouping::median(&mut v))
 }

@@ -335,9 +335,10 @@ fn report_json(p: &Path) -> serde_json::Value {
 /// The documented report keys (docs/report-schema.md).
 fn check_report_schema(r: &serde_json::Value, command: &str) {
     assert_eq!(r["schema"], "lhgeo-report");
-    assert_eq!(r["schema_version"], 2);
+    assert_eq!(r["schema_version"], 3);
     assert_eq!(r["command"], command);
-    assert!(r["usable"].is_boolean());
+    // the core's verdict, which `evaluate` does not give
+    assert_eq!(r["usable"].is_boolean(), command == "solve", "{}", r["usable"]);
     // a one-station solve refines nothing
     let refined = command == "solve" && r.get("single_station").is_none();
     if command == "solve" {
@@ -353,8 +354,9 @@ fn check_report_schema(r: &serde_json::Value, command: &str) {
         assert!(v["limits"]["max_position_sigma_m"].as_f64().unwrap() > 0.0);
         assert!(["LH1", "LH2"].contains(&r["system"]["system_type"].as_str().unwrap()));
     } else {
-        // nothing was refined: neither converged nor not
+        // nothing was refined: neither converged nor not, and no verdict
         assert!(r["converged"].is_null(), "{}", r["converged"]);
+        assert!(r.get("usable").is_some_and(serde_json::Value::is_null), "{r}");
         assert!(r.get("verdict").is_none());
     }
     assert!(r["timings_ms"]["total"].as_f64().unwrap() > 0.0);
@@ -557,10 +559,14 @@ fn solve_survives_extreme_angles() {
                 assert!(err.contains("not written (use --force"), "trial {trial}: {err}");
                 assert!(!out.exists(), "trial {trial}: config written although not usable");
             }
-            // bad input: one error line naming the file, nothing written
+            // bad input: one error line naming the file, no config, a report that says why
             Some(2) => {
-                assert!(error_line(&o).contains("m.yaml"), "trial {trial}: {err}");
-                assert!(!out.exists() && !rep.exists(), "trial {trial}");
+                let line = error_line(&o);
+                assert!(line.contains("m.yaml"), "trial {trial}: {err}");
+                assert!(!out.exists(), "trial {trial}");
+                let r = report_json(&rep);
+                let said = r["error"].as_str().map(|e| format!("lhgeo: error: {e}"));
+                assert_eq!((r["usable"].as_bool(), said), (Some(false), Some(line)), "trial {trial}");
             }
             other => panic!("trial {trial}: {other:?} {err}"),
         }
@@ -708,8 +714,13 @@ fn a_noisy_solve_is_not_usable_and_says_why() {
     let cfg = SystemConfigFile::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(cfg.geos.len(), 4);
 
+    // without --force again: what the forced run wrote would pass for this run's result, so it goes
+    let o = lhgeo(&["solve", "-q", s(&sim), "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(!out.exists());
+    assert!(stderr(&o).contains(&format!("removed {}", out.display())), "{}", stderr(&o));
+
     // limits loose enough for this noise make it usable; nonsense limits are usage errors
-    std::fs::remove_file(&out).unwrap();
     let o = lhgeo(&[
         "solve",
         "-q",
@@ -842,4 +853,54 @@ fn evaluating_an_empty_session_fails() {
     let line = error_line(&o);
     assert!(line.contains("empty.yaml") && line.contains("no samples"), "{line}");
     assert!(!rep.exists());
+}
+
+/// A `solve` that fails on bad input (exit 2) leaves nothing of an earlier
+/// run to pass for its own: the earlier configuration is removed, the
+/// earlier report replaced by one with the error and `usable: false`, each
+/// said on stderr; a file that is not what `solve` writes, and the input
+/// itself, stay as they were.
+#[test]
+fn a_failed_solve_removes_the_earlier_runs_outputs_and_says_why() {
+    let t = tempfile::tempdir().unwrap();
+    let (sim, _) = simulated(t.path(), "sim.yaml", 60, 0);
+    let (out, rep) = (t.path().join("geo.yaml"), t.path().join("rep.json"));
+    let o = lhgeo(&["solve", "-q", s(&sim), "--out", s(&out), "--report", s(&rep), "--max-sigma-mm", "1000"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(out.exists() && report_json(&rep)["usable"] == true);
+
+    let bad = t.path().join("bad.yaml");
+    std::fs::write(&bad, SESSION.replacen("- - -0.0247737956", "- - nonsense", 1)).unwrap();
+    let o = lhgeo(&["solve", "-q", s(&bad), "--out", s(&out), "--report", s(&rep)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let line = error_line(&o);
+    let err = stderr(&o);
+    assert!(!out.exists(), "the earlier configuration is gone");
+    assert!(err.contains(&format!("removed {}", out.display())), "{err}");
+    let r = report_json(&rep);
+    assert_eq!((r["schema"].as_str(), r["schema_version"].as_u64()), (Some("lhgeo-report"), Some(3)));
+    assert_eq!((r["command"].as_str(), r["usable"].as_bool()), (Some("solve"), Some(false)));
+    assert_eq!(format!("lhgeo: error: {}", r["error"].as_str().unwrap()), line);
+    assert!(err.contains(&format!("{}: the report of this failed run", rep.display())), "{err}");
+
+    // not a configuration, not a report: left alone, and said so
+    std::fs::write(&out, "my notes\n").unwrap();
+    std::fs::write(&rep, "my other notes\n").unwrap();
+    let o = lhgeo(&["solve", "-q", s(&bad), "--out", s(&out), "--report", s(&rep)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "my notes\n");
+    assert_eq!(std::fs::read_to_string(&rep).unwrap(), "my other notes\n");
+    assert_eq!(
+        stderr(&o).matches("left as it was: it is not what `lhgeo solve` writes there").count(),
+        2,
+        "{}",
+        stderr(&o)
+    );
+
+    // an input named as an output is never touched
+    let before = std::fs::read_to_string(&bad).unwrap();
+    let o = lhgeo(&["solve", "-q", s(&bad), "--out", s(&bad), "--report", s(&bad)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&bad).unwrap(), before);
+    assert!(stderr(&o).contains("left as it was: it is the input"), "{}", stderr(&o));
 }
