@@ -303,13 +303,15 @@ fn ms(s: Option<f64>) -> Option<f64> {
 
 /// The version of the report schema (docs/report-schema.md).
 pub const SCHEMA_VERSION: u32 = 3;
+/// The report's `schema`.
+const SCHEMA: &str = "lhgeo-report";
 
 impl Report {
     /// A report of `command` on `input` that states nothing yet: each
     /// command fills in what it found.
     fn new(command: &'static str, input: InputInfo) -> Report {
         Report {
-            schema: "lhgeo-report",
+            schema: SCHEMA,
             schema_version: SCHEMA_VERSION,
             command,
             lhgeo_version: env!("CARGO_PKG_VERSION"),
@@ -608,40 +610,23 @@ pub fn of_single_station(
     }
 }
 
+/// The report of a `command` on `session_path` that failed on its input
+/// (exit status 2) with `error`: it says why, and that there is nothing to
+/// fly with, in place of a report an earlier run left at the same path.
+/// The header of [`Report`], the input file, `usable: false` and `error`.
+pub fn of_failure(command: &'static str, session_path: &str, error: String) -> serde_json::Value {
+    serde_json::json!({
+        "schema": SCHEMA,
+        "schema_version": SCHEMA_VERSION,
+        "command": command,
+        "lhgeo_version": env!("CARGO_PKG_VERSION"),
+        "input": { "session": session_path },
+        "usable": false,
+        "error": error,
+    })
+}
+
 /// The median, None of nothing.
-/// The report of a run that failed on its input (exit status 2): it says
-/// why, and that there is nothing to fly with, in place of a report an
-/// earlier run left at the same path.
-#[derive(Debug, Serialize)]
-pub struct FailureReport {
-    pub schema: &'static str,
-    pub schema_version: u32,
-    pub command: &'static str,
-    pub lhgeo_version: &'static str,
-    pub input: FailedInput,
-    pub usable: bool,
-    /// The one-line error `lhgeo` printed.
-    pub error: String,
-}
-
-#[derive(Debug, Serialize)]
-pub struct FailedInput {
-    pub session: String,
-}
-
-/// Report of a `command` on `session_path` that failed with `error`.
-pub fn of_failure(command: &'static str, session_path: &str, error: String) -> FailureReport {
-    FailureReport {
-        schema: "lhgeo-report",
-        schema_version: SCHEMA_VERSION,
-        command,
-        lhgeo_version: env!("CARGO_PKG_VERSION"),
-        input: FailedInput { session: session_path.to_string() },
-        usable: false,
-        error,
-    }
-}
-
 fn median(mut v: Vec<f64>) -> Option<f64> {
     (!v.is_empty()).then(|| lhgeo_formats::grouping::median(&mut v))
 }
