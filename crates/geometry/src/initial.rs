@@ -1337,10 +1337,12 @@ impl ChainRun {
 /// The initial estimate as a resumable computation: each
 /// [`InitialSteps::step`] does a bounded piece of it (IPPE of a chunk of
 /// samples, a few station pairs' consensus, the resolution of a chunk of
-/// samples) and the last one returns the [`InitialEstimate`] — the same, to
-/// the bit, as [`initial_estimate`]. For callers that must stay responsive
-/// (the web worker) or be able to stop it; [`initial_estimate_with`] steps
-/// it with a hook.
+/// samples) and the last one returns the [`InitialEstimate`], with the
+/// same work in the same order as one uninterrupted run: the pieces change
+/// when the caller may act, not the result. For callers that must stay
+/// responsive (the web worker) or be able to stop it;
+/// [`initial_estimate`] runs it to its end, [`initial_estimate_with`] with
+/// a hook.
 pub struct InitialSteps {
     origin: usize,
     rejected: Vec<Rejection>,
