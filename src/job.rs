@@ -15,7 +15,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
-use lhgeo_formats::{GroupingOptions, StreamLog};
+use lhgeo_formats::{GroupingOptions, StreamLog, StreamLogReader};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::single::single_bs_geometries;
@@ -41,8 +41,10 @@ pub enum StepOutcome {
 enum Phase {
     /// The file as it came: its text and kind are checked first.
     Read(Vec<u8>),
-    /// Its kind is known; parsing is the next step.
-    Parse(Vec<u8>, FileKind),
+    /// Its text and kind are known; parsing is the next step.
+    Parse(String, FileKind),
+    /// A stream log being read, some lines per step.
+    ReadLog(String, Box<StreamLogReader>),
     /// A parsed stream log, to be grouped into samples.
     Group(Box<StreamLog>),
     /// The session is known; the estimator starts on the next step.
@@ -66,6 +68,9 @@ pub struct Kept {
     pub input: SessionInput,
     estimator: Box<Estimator>,
 }
+
+/// Stream-log lines read per step: about 1.5 MB, some 20 ms natively.
+const LOG_LINES_PER_STEP: usize = 10_000;
 
 /// A rough, monotone completion estimate for the progress bar; `within`:
 /// how far the stage is, for the stages stepped in pieces (crate docs of
@@ -150,7 +155,24 @@ impl Job {
     pub fn step(&mut self) -> StepOutcome {
         match std::mem::replace(&mut self.phase, Phase::Finished) {
             Phase::Read(bytes) => self.read(bytes),
-            Phase::Parse(bytes, kind) => self.parse(&bytes, kind),
+            Phase::Parse(text, kind) => self.parse(text, kind),
+            Phase::ReadLog(text, mut reader) => match reader.read(&text, LOG_LINES_PER_STEP) {
+                Ok(None) => {
+                    let within = 0.8 * reader.bytes_read() as f32 / text.len().max(1) as f32;
+                    self.phase = Phase::ReadLog(text, reader);
+                    read_progress(within)
+                }
+                Ok(Some(log)) => {
+                    // A stream log says which system recorded it; a cflib
+                    // session does not (LH2 then, as cfclient assumes).
+                    if let Some(t) = log.header.system_type {
+                        self.input.system_type = t;
+                    }
+                    self.phase = Phase::Group(Box::new(log));
+                    read_progress(0.8)
+                }
+                Err(e) => self.unreadable(e),
+            },
             Phase::Group(log) => {
                 self.input.session = log.to_session(&GroupingOptions::default()).0;
                 self.phase = Phase::Start(None);
@@ -193,23 +215,27 @@ impl Job {
 
     /// The first step of a file: its size, encoding and kind. Parsing and
     /// grouping are steps of their own, so that a Cancel between them lands.
-    fn read(&mut self, bytes: Vec<u8>) -> StepOutcome {
-        match text_of(&bytes).and_then(detect) {
-            Ok(kind) => {
-                self.phase = Phase::Parse(bytes, kind);
+    fn read(&mut self, mut bytes: Vec<u8>) -> StepOutcome {
+        let kind = match text_of(&bytes).and_then(detect) {
+            Ok(kind) => kind,
+            Err(e) => return self.unreadable(e),
+        };
+        // the text, once, without copying the bytes (text_of has accepted them)
+        if bytes.starts_with(b"\xEF\xBB\xBF") {
+            bytes.drain(..3);
+        }
+        match String::from_utf8(bytes) {
+            Ok(text) => {
+                self.phase = Phase::Parse(text, kind);
                 read_progress(0.0)
             }
             Err(e) => self.unreadable(e),
         }
     }
 
-    fn parse(&mut self, bytes: &[u8], kind: FileKind) -> StepOutcome {
-        let text = match text_of(bytes) {
-            Ok(t) => t,
-            Err(e) => return self.unreadable(e),
-        };
+    fn parse(&mut self, text: String, kind: FileKind) -> StepOutcome {
         match kind {
-            FileKind::SystemConfig => match parse_system_config(text) {
+            FileKind::SystemConfig => match parse_system_config(&text) {
                 Ok(config) => StepOutcome::Done(Box::new(self.config_result(&config, Outcome::Loaded))),
                 Err(e) => self.unreadable(e),
             },
@@ -217,19 +243,16 @@ impl Job {
                 "this is a raw LH2 recording, which needs its calibration file: convert it with \
                  `lhgeo import-raw --calib CALIBS.yaml …` and open the session it writes",
             ),
-            // A stream log says which system recorded it; a cflib session does
-            // not (LH2 then, as cfclient assumes).
-            FileKind::StreamLog => match StreamLog::parse(text) {
-                Ok(log) => {
-                    if let Some(t) = log.header.system_type {
-                        self.input.system_type = t;
-                    }
-                    self.phase = Phase::Group(Box::new(log));
-                    read_progress(0.5)
+            FileKind::StreamLog => match StreamLogReader::new(&text) {
+                Ok(reader) => {
+                    self.phase = Phase::ReadLog(text, Box::new(reader));
+                    read_progress(0.0)
                 }
                 Err(e) => self.unreadable(e),
             },
-            FileKind::CflibSession => match parse_session_yaml(text) {
+            // one step: the YAML reader has no resumable form (its events
+            // come from saphyr-parser)
+            FileKind::CflibSession => match parse_session_yaml(&text) {
                 Ok(s) => {
                     self.input.session = s;
                     self.phase = Phase::Start(None);

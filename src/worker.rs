@@ -5,10 +5,11 @@
 //! for at most [`SLICE_MS`], responds with the latest progress, and
 //! schedules the next slice through a `setTimeout(0)` macrotask — so the
 //! worker's event loop delivers `Cancel` (or a newer request) between slices.
-//! Every step is bounded — reading is three (size and kind, parsing,
-//! grouping), the initial estimate and the diagnostics come in pieces of a
-//! few hundred samples or a few station pairs, the refinement is one LM
-//! iteration — so a `Cancel` waits for one step at most, not for a stage.
+//! Every step is bounded — a file's size and kind are one, a stream log is
+//! read 10 000 lines per step and then grouped, the initial estimate and the
+//! diagnostics come in pieces of a few hundred samples or a few station
+//! pairs, the refinement is one LM iteration — so a `Cancel` waits for one
+//! step, not for a stage. A cflib session YAML is still parsed in one step.
 //! Adding samples, editing and suggesting work on the kept session, so a
 //! re-solve warm-starts from the previous solution.
 //!

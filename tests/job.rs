@@ -328,3 +328,26 @@ fn a_stream_logs_system_type_reaches_the_config() {
         assert!(yaml.contains(&format!("systemType: {digit}")), "{yaml}");
     }
 }
+
+#[test]
+fn a_large_stream_log_is_read_in_steps_a_cancel_can_land_between() {
+    let sim = lhgeo_geometry::sim::simulate(&lhgeo_geometry::sim::SceneConfig::preset_16_bs(2000));
+    let text = lhgeo_formats::StreamLog::from_session(&sim.session).to_jsonl();
+    assert!(text.lines().count() > 20_000, "{} lines", text.lines().count());
+    let mut job = Job::start("big.jsonl", text.clone().into_bytes());
+    let mut reads = vec![];
+    loop {
+        match job.step() {
+            StepOutcome::Progress(p) if p.stage == Stage::Read => reads.push(p.fraction),
+            StepOutcome::Progress(_) => break,
+            other => panic!("{other:?}"),
+        }
+    }
+    // the kind, three or more pieces of lines, the grouping
+    assert!(reads.len() >= 5 && reads.windows(2).all(|w| w[0] <= w[1]), "{reads:?}");
+    let mut job = Job::start("big.jsonl", text.into_bytes());
+    for _ in 0..3 {
+        assert!(matches!(job.step(), StepOutcome::Progress(p) if p.stage == Stage::Read));
+    }
+    assert!(!job.cancel(), "a job that is reading is dropped at once");
+}

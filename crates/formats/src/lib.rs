@@ -41,4 +41,4 @@ pub use error::{text_of, FormatError, MAX_INPUT_BYTES};
 pub use grouping::{AnglePacket, DuplicatePolicy, GroupingOptions, MatchedGroup};
 pub use raw::{import_raw, import_raw_stream_log, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
 pub use session::{parse_session_yaml, write_session_yaml};
-pub use stream_log::{header_line, record_line, SampleMark, StreamLog, StreamLogHeader, StreamRecord};
+pub use stream_log::{header_line, record_line, SampleMark, StreamLog, StreamLogHeader, StreamLogReader, StreamRecord};

@@ -626,32 +626,76 @@ pub fn looks_like_stream_log(text: &str) -> bool {
         .is_some_and(|l| l.starts_with('{') && l.contains(STREAM_LOG_FORMAT))
 }
 
+/// [`StreamLog::parse`] a number of lines at a time, for a caller that
+/// must stay responsive between them (the web worker sees a Cancel only
+/// between its steps). The log it gives at the end is the one `parse` gives.
+#[derive(Debug)]
+pub struct StreamLogReader {
+    header: Option<StreamLogHeader>,
+    records: Vec<StreamRecord>,
+    skipped_records: usize,
+    /// Bytes of the text read so far, and the lines among them.
+    offset: usize,
+    lines: usize,
+}
+
+impl StreamLogReader {
+    /// Checks the size of `text`; reading starts with [`StreamLogReader::read`].
+    pub fn new(text: &str) -> Result<Self, FormatError> {
+        check_input_size(text.len())?;
+        Ok(StreamLogReader { header: None, records: Vec::new(), skipped_records: 0, offset: 0, lines: 0 })
+    }
+
+    /// Reads up to `lines` more lines of `text` (the text given to `new`):
+    /// `None` while there is more, then the log (its records handed over).
+    pub fn read(&mut self, text: &str, lines: usize) -> Result<Option<StreamLog>, FormatError> {
+        let rest = text.get(self.offset..).unwrap_or_default();
+        // the lines of `str::lines`, each with its line ending (trimmed below)
+        for line in rest.split_inclusive('\n').take(lines.max(1)) {
+            self.offset += line.len();
+            self.lines += 1;
+            let lineno = self.lines;
+            let t = line.trim();
+            if t.is_empty() {
+                continue;
+            }
+            if self.header.is_none() {
+                self.header = Some(parse_header(&checked_value(t, lineno)?, lineno)?);
+                continue;
+            }
+            match fast::record(t, lineno)? {
+                Some(r) => self.records.push(r),
+                None => self.skipped_records += 1,
+            }
+        }
+        if self.offset < text.len() {
+            return Ok(None);
+        }
+        let header = self
+            .header
+            .take()
+            .ok_or_else(|| FormatError::NoData { what: "empty stream log (no header line)".into() })?;
+        let records = std::mem::take(&mut self.records);
+        Ok(Some(StreamLog { header, records, skipped_records: self.skipped_records }))
+    }
+
+    /// Bytes of the text read so far.
+    pub fn bytes_read(&self) -> usize {
+        self.offset
+    }
+}
+
 impl StreamLog {
     /// Parse a stream log. Blank lines are allowed; records of unknown
     /// `kind` are skipped and counted; anything else wrong is an error
     /// naming the line.
     pub fn parse(text: &str) -> Result<Self, FormatError> {
-        check_input_size(text.len())?;
-        let mut header = None;
-        let mut records = Vec::new();
-        let mut skipped_records = 0;
-        for (i, line) in text.lines().enumerate() {
-            let lineno = i + 1;
-            let t = line.trim();
-            if t.is_empty() {
-                continue;
-            }
-            if header.is_none() {
-                header = Some(parse_header(&checked_value(t, lineno)?, lineno)?);
-                continue;
-            }
-            match fast::record(t, lineno)? {
-                Some(r) => records.push(r),
-                None => skipped_records += 1,
+        let mut reader = StreamLogReader::new(text)?;
+        loop {
+            if let Some(log) = reader.read(text, usize::MAX)? {
+                return Ok(log);
             }
         }
-        let header = header.ok_or_else(|| FormatError::NoData { what: "empty stream log (no header line)".into() })?;
-        Ok(StreamLog { header, records, skipped_records })
     }
 
     /// The whole log as text (header, then one line per record, each ending in `\n`).
