@@ -14,8 +14,8 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use lhgeo_formats::{detect, parse_system_config, read_session, text_of, write_system_config, FileKind};
-use lhgeo_formats::{GroupingOptions, StreamLog};
+use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
+use lhgeo_formats::{GroupingOptions, StreamLog, StreamLogReader};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::single::single_bs_geometries;
@@ -39,7 +39,14 @@ pub enum StepOutcome {
 }
 
 enum Phase {
+    /// The file as it came: its text and kind are checked first.
     Read(Vec<u8>),
+    /// Its text and kind are known; parsing is the next step.
+    Parse(String, FileKind),
+    /// A stream log being read, some lines per step.
+    ReadLog(String, Box<StreamLogReader>),
+    /// A parsed stream log, to be grouped into samples.
+    Group(Box<StreamLog>),
     /// The session is known; the estimator starts on the next step.
     Start(Option<Box<Solution>>),
     Solve(Box<Estimator>),
@@ -64,16 +71,30 @@ pub struct Kept {
     estimator: Box<Estimator>,
 }
 
-/// A rough, monotone completion estimate for the progress bar.
-fn fraction(stage: Stage, iteration: usize) -> f32 {
+/// Stream-log lines read per step: about 1.5 MB, some 20 ms natively.
+const LOG_LINES_PER_STEP: usize = 10_000;
+
+/// A rough, monotone completion estimate for the progress bar; `within`:
+/// how far the stage is, for the stages stepped in pieces (crate docs of
+/// `lhgeo_geometry::checkpoint`), 0..=1.
+fn fraction(stage: Stage, iteration: usize, within: f32) -> f32 {
     match stage {
-        Stage::Read => 0.02,
-        Stage::Validate => 0.05,
-        Stage::InitialEstimate => 0.1,
+        Stage::Read => 0.01 + 0.02 * within,
+        Stage::Validate => 0.04,
+        Stage::InitialEstimate => 0.05 + 0.05 * within,
         Stage::Refine => 0.1 + 0.75 * (1.0 - (-(iteration as f32) / 12.0).exp()),
-        Stage::Align => 0.9,
-        Stage::Diagnostics => 0.97,
+        Stage::Align => 0.88,
+        Stage::Diagnostics => 0.9 + 0.1 * within,
     }
+}
+
+fn read_progress(within: f32) -> StepOutcome {
+    StepOutcome::Progress(Progress {
+        stage: Stage::Read,
+        fraction: fraction(Stage::Read, 0, within),
+        iteration: None,
+        cost: None,
+    })
 }
 
 fn options(input: &SessionInput) -> EstimateOptions {
@@ -113,16 +134,14 @@ impl Job {
         StepOutcome::Failed(JobError::Unsolvable { file_name: self.input.name.clone(), detail: e.to_string() })
     }
 
-    /// Requests a stop. While solving, the refinement ends at its next step
-    /// and the best state so far is still aligned and reported (returns
-    /// true: keep stepping to get it); otherwise there is nothing worth
-    /// finishing (returns false: drop the job).
+    /// Requests a stop. While refining, the refinement ends at its next
+    /// step and the best state so far is still aligned and reported (returns
+    /// true: keep stepping to get it); anywhere else — reading, the initial
+    /// estimate, the diagnostics — there is nothing worth finishing (returns
+    /// false: drop the job; the worker's previous solution stays).
     pub fn cancel(&mut self) -> bool {
         match &mut self.phase {
-            Phase::Solve(est) => {
-                est.cancel();
-                true
-            }
+            Phase::Solve(est) => est.cancel(),
             _ => false,
         }
     }
@@ -137,7 +156,30 @@ impl Job {
     /// Does one bounded unit of work.
     pub fn step(&mut self) -> StepOutcome {
         match std::mem::replace(&mut self.phase, Phase::Finished) {
-            Phase::Read(bytes) => self.read(&bytes),
+            Phase::Read(bytes) => self.read(bytes),
+            Phase::Parse(text, kind) => self.parse(text, kind),
+            Phase::ReadLog(text, mut reader) => match reader.read(&text, LOG_LINES_PER_STEP) {
+                Ok(None) => {
+                    let within = 0.8 * reader.bytes_read() as f32 / text.len().max(1) as f32;
+                    self.phase = Phase::ReadLog(text, reader);
+                    read_progress(within)
+                }
+                Ok(Some(log)) => {
+                    // A stream log says which system recorded it; a cflib
+                    // session does not (LH2 then, as cfclient assumes).
+                    if let Some(t) = log.header.system_type {
+                        self.input.system_type = t;
+                    }
+                    self.phase = Phase::Group(Box::new(log));
+                    read_progress(0.8)
+                }
+                Err(e) => self.unreadable(e),
+            },
+            Phase::Group(log) => {
+                self.input.session = log.to_session(&GroupingOptions::default()).0;
+                self.phase = Phase::Start(None);
+                read_progress(1.0)
+            }
             Phase::Start(previous) => self.start_estimator(previous.as_deref()),
             Phase::Solve(mut est) => {
                 if est.is_done() {
@@ -165,9 +207,11 @@ impl Job {
                                 _ => self.cost_trace.push(point),
                             }
                         }
+                        // a stepped stage without a checkpoint has just finished
+                        let within = p.checkpoint.map_or(1.0, |c| c.fraction() as f32);
                         StepOutcome::Progress(Progress {
                             stage,
-                            fraction: fraction(stage, p.iteration),
+                            fraction: fraction(stage, p.iteration, within),
                             iteration: Some(p.iteration as u32),
                             cost: p.cost,
                         })
@@ -179,21 +223,33 @@ impl Job {
         }
     }
 
-    fn read(&mut self, bytes: &[u8]) -> StepOutcome {
+    /// The first step of a file: its size, encoding and kind. Parsing and
+    /// grouping are steps of their own, so that a Cancel between them lands.
+    fn read(&mut self, mut bytes: Vec<u8>) -> StepOutcome {
         // binary, so recognised before the bytes are read as text
-        if lhgeo_formats::looks_like_usd_log(bytes) {
-            return self.read_usd_log(bytes);
+        if lhgeo_formats::looks_like_usd_log(&bytes) {
+            return self.read_usd_log(&bytes);
         }
-        let text = match text_of(bytes) {
-            Ok(t) => t,
+        let kind = match text_of(&bytes).and_then(detect) {
+            Ok(kind) => kind,
             Err(e) => return self.unreadable(e),
         };
-        let kind = match detect(text) {
-            Ok(k) => k,
-            Err(e) => return self.unreadable(e),
-        };
+        // the text, once, without copying the bytes (text_of has accepted them)
+        if bytes.starts_with(b"\xEF\xBB\xBF") {
+            bytes.drain(..3);
+        }
+        match String::from_utf8(bytes) {
+            Ok(text) => {
+                self.phase = Phase::Parse(text, kind);
+                read_progress(0.0)
+            }
+            Err(e) => self.unreadable(e),
+        }
+    }
+
+    fn parse(&mut self, text: String, kind: FileKind) -> StepOutcome {
         match kind {
-            FileKind::SystemConfig => match parse_system_config(text) {
+            FileKind::SystemConfig => match parse_system_config(&text) {
                 Ok(config) => StepOutcome::Done(Box::new(self.config_result(&config, Outcome::Loaded))),
                 Err(e) => self.unreadable(e),
             },
@@ -201,23 +257,21 @@ impl Job {
                 "this is a raw LH2 recording, which needs its calibration file: convert it with \
                  `lhgeo import-raw --calib CALIBS.yaml …` and open the session it writes",
             ),
-            // A stream log says which system recorded it; a cflib session does
-            // not (LH2 then, as cfclient assumes).
-            FileKind::StreamLog => match StreamLog::parse(text) {
-                Ok(log) => {
-                    if let Some(t) = log.header.system_type {
-                        self.input.system_type = t;
-                    }
-                    self.input.session = log.to_session(&GroupingOptions::default()).0;
-                    self.start_estimator(None)
+            FileKind::StreamLog => match StreamLogReader::new(&text) {
+                Ok(reader) => {
+                    self.phase = Phase::ReadLog(text, Box::new(reader));
+                    read_progress(0.0)
                 }
                 Err(e) => self.unreadable(e),
             },
-            FileKind::UsdLog => self.read_usd_log(bytes),
-            FileKind::CflibSession => match read_session(text, &GroupingOptions::default()) {
-                Ok((s, _)) => {
+            FileKind::UsdLog => self.read_usd_log(text.as_bytes()),
+            // one step: the YAML reader has no resumable form (its events
+            // come from saphyr-parser)
+            FileKind::CflibSession => match parse_session_yaml(&text) {
+                Ok(s) => {
                     self.input.session = s;
-                    self.start_estimator(None)
+                    self.phase = Phase::Start(None);
+                    read_progress(1.0)
                 }
                 Err(e) => self.unreadable(e),
             },
@@ -254,7 +308,7 @@ impl Job {
                 self.phase = Phase::Solve(Box::new(est));
                 StepOutcome::Progress(Progress {
                     stage: Stage::Validate,
-                    fraction: fraction(Stage::Validate, 0),
+                    fraction: fraction(Stage::Validate, 0, 1.0),
                     iteration: None,
                     cost: None,
                 })

@@ -106,6 +106,45 @@ test('the demo shows the 3D view: summary, camera buttons, picking by click and 
   await context.close();
 });
 
+test('the demo\'s insight plots: error histogram with the 10 mm line, residual per station, cost per iteration, coverage', { timeout: 120_000 }, async () => {
+  const { context, page, problems } = await openPage();
+  await page.click('#demo');
+  const result = await page.waitForSelector('#result', { timeout: 90_000 });
+  const n = Number(await result.getAttribute('data-base-stations'));
+  const insight = page.getByRole('region', { name: 'Insight plots' });
+  await insight.waitFor();
+
+  const hist = page.getByRole('img', { name: /^Crossing-beam error histogram: \d+ samples, \d+ at or above 10 mm$/ });
+  const h = await hist.evaluate((svg) => ({
+    bins: Number(svg.dataset.bins), total: Number(svg.dataset.total), over: Number(svg.dataset.overLimit),
+    bars: svg.querySelectorAll('rect.bar').length, red: svg.querySelectorAll('rect.bar.bad').length,
+    limit: svg.querySelectorAll('line.limit').length,
+  }));
+  assert.ok(h.total > 50, JSON.stringify(h));
+  assert.equal(h.bars, h.bins, 'a bar per bin');
+  assert.equal(h.limit, 1, "cfclient's 10 mm line is drawn");
+  assert.ok(h.red >= 1 && h.red < h.bins, `bins past 10 mm are red: ${JSON.stringify(h)}`);
+  assert.ok(h.over < h.total / 2, `the demo is mostly under 10 mm: ${JSON.stringify(h)}`);
+
+  const bars = page.getByRole('img', { name: `Residual RMS per base station, ${n} stations` });
+  const stationsDrawn = await bars.evaluate((svg) => [...svg.querySelectorAll('g[data-station]')].map((g) => g.dataset.station));
+  assert.deepEqual(stationsDrawn, Array.from({ length: n }, (_, i) => String(i + 1)), 'one bar per station, numbered from 1');
+
+  const cost = page.getByRole('img', { name: /^Solver cost per iteration: \d+ iterations, \d+ robust rounds$/ });
+  const points = await cost.evaluate((svg) => [...svg.querySelectorAll('circle.cost')].map((c) => Number(c.getAttribute('cy'))));
+  assert.ok(points.length >= 2, `${points.length} iterations drawn`);
+  assert.ok(points[points.length - 1] >= points[0], 'the cost ends lower than it starts (larger y is lower on screen)');
+
+  const cover = page.getByRole('img', { name: /^Room coverage at 1\.0 m: \d+ % of the area is seen by at least 2 base stations$/ });
+  const c = await cover.evaluate((svg) => ({ cells: Number(svg.dataset.cells), rects: svg.querySelectorAll('rect').length, two: Number(svg.dataset.shareTwo) }));
+  assert.equal(c.rects, c.cells);
+  assert.ok(c.cells >= 100 && c.two > 50, JSON.stringify(c));
+  console.log(`insight: histogram ${h.total} samples in ${h.bins} bins (${h.over} at or above 10 mm), ${points.length} LM iterations, coverage ${c.two} % of ${c.cells} cells by ≥ 2 stations`);
+  await insight.screenshot({ path: join(ARTIFACTS, 'insight.png') });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
 test('a station at 1e300 m is listed as out of range, not drawn, in both views', { timeout: 60_000 }, async () => {
   const rows = (origin) => `    origin: [${origin}]\n    rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n`;
   const yaml = `geos:\n  0:\n${rows('1.0, 2.0, 2.5')}  1:\n${rows('1.0e300, 0.0, 0.0')}`

@@ -414,6 +414,20 @@ mod tests {
         assert!(!finite_angles(&vecs(f64::INFINITY)) && finite_angles(&vecs(0.0)));
     }
 
+    #[test]
+    fn median_of_odd_even_unsorted_and_empty_inputs() {
+        assert_eq!(median(&mut [3.0, -1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&mut [7.0]), 7.0);
+        assert!(median(&mut []).is_nan());
+        // sorted in place: the caller's percentiles read the same slice
+        let mut v = [5.0, 1.0, 4.0];
+        median(&mut v);
+        assert_eq!(v, [1.0, 4.0, 5.0]);
+        // a NaN sorts last: it shifts the middle by one place only
+        assert_eq!(median(&mut [f64::NAN, 1.0, 2.0, 3.0, 4.0]), 3.0);
+    }
+
     fn vecs(x: f64) -> BsVectors {
         BsVectors([Lh1Angles { horizontal: x, vertical: -x }; 4])
     }
