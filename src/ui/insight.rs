@@ -15,7 +15,7 @@ use crate::state::Shown;
 const W: f64 = 320.0;
 const H: f64 = 170.0;
 // Left, right, top and bottom margins of a plot, px.
-const L: f64 = 38.0;
+const L: f64 = 46.0;
 const R: f64 = 8.0;
 const T: f64 = 8.0;
 const B: f64 = 26.0;
@@ -31,14 +31,14 @@ fn px(v: f64) -> String {
     format!("{v:.1}")
 }
 
-/// Axis frame with a y label and tick labels at the ends.
-fn frame(y_top: &str, x_left: &str, x_right: &str, x_label: &str) -> Html {
+/// Axis frame with tick labels at the ends of both axes.
+fn frame(y_top: &str, y_bottom: &str, x_left: &str, x_right: &str, x_label: &str) -> Html {
     html! {
         <>
             <line class="axis" x1={px(L)} y1={px(H - B)} x2={px(W - R)} y2={px(H - B)} />
             <line class="axis" x1={px(L)} y1={px(T)} x2={px(L)} y2={px(H - B)} />
             <text class="tick" x={px(L - 4.0)} y={px(T + 8.0)} text-anchor="end">{y_top.to_owned()}</text>
-            <text class="tick" x={px(L - 4.0)} y={px(H - B)} text-anchor="end">{"0"}</text>
+            <text class="tick" x={px(L - 4.0)} y={px(H - B)} text-anchor="end">{y_bottom.to_owned()}</text>
             <text class="tick" x={px(L)} y={px(H - B + 12.0)} text-anchor="middle">{x_left.to_owned()}</text>
             <text class="tick" x={px(W - R)} y={px(H - B + 12.0)} text-anchor="end">{x_right.to_owned()}</text>
             <text class="tick" x={px((L + W - R) / 2.0)} y={px(H - 2.0)} text-anchor="middle">{x_label.to_owned()}</text>
@@ -76,7 +76,7 @@ fn histogram(shown: &Shown) -> Option<Html> {
                 data-bins={h.counts.len().to_string()} data-total={h.total.to_string()} data-over-limit={h.over_limit.to_string()}>
                 {bars}
                 <line class="limit" x1={px(x_limit)} x2={px(x_limit)} y1={px(T)} y2={px(H - B)} />
-                {frame(&format!("{top:.0}"), "0", &format!("{:.0}", h.bin_mm * n), "crossing-beam error, mm")}
+                {frame(&format!("{top:.0}"), "0", "0", &format!("{:.0}", h.bin_mm * n), "crossing-beam error, mm")}
             </svg>
             <figcaption>{format!("Samples per {} mm of crossing-beam error; the red line is cfclient's {:.0} mm. {} of {} samples at or above it{}.",
                 h.bin_mm, BEAM_LIMIT_M * 1e3, h.over_limit, h.total,
@@ -139,7 +139,9 @@ fn cost_trace(shown: &Shown) -> Option<Html> {
         return None;
     }
     let (lo, hi) = t.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.cost.log10()), b.max(p.cost.log10())));
-    let (lo, hi) = (lo.floor(), hi.ceil().max(lo.floor() + 1.0));
+    // a warm re-solve changes the cost by a few per cent: keep that visible
+    let pad = (0.05 - (hi - lo) / 2.0).max(0.0) + 0.02;
+    let (lo, hi) = (lo - pad, hi + pad);
     let last = t.last().map_or(1, |p| p.iteration).max(1) as f64;
     let (pw, ph) = (W - L - R, H - T - B);
     let xy = |i: u32, c: f64| (L + pw * i as f64 / last, H - B - ph * (c.log10() - lo) / (hi - lo));
@@ -168,8 +170,7 @@ fn cost_trace(shown: &Shown) -> Option<Html> {
         <figure>
             <svg id="cost-trace" viewBox={format!("0 0 {W} {H}")} role="img" aria-label={label} data-points={t.len().to_string()}>
                 {lines}{dots}
-                {frame(&format!("1e{hi:.0}"), "0", &format!("{last:.0}"), "LM iteration")}
-                <text class="tick" x={px(L - 4.0)} y={px(H - B - 10.0)} text-anchor="end">{format!("1e{lo:.0}")}</text>
+                {frame(&format!("{:.1e}", 10f64.powf(hi)), &format!("{:.1e}", 10f64.powf(lo)), "0", &format!("{last:.0}"), "LM iteration")}
             </svg>
             <figcaption>{format!("The solver's cost after each iteration (log scale), {rounds} robust round(s): outliers are re-weighted between rounds, so the cost may jump there.")}</figcaption>
         </figure>
@@ -199,7 +200,7 @@ fn coverage_map(shown: &Shown) -> Option<Html> {
     );
     Some(html! {
         <figure>
-            <svg id="coverage" viewBox={format!("0 0 {W} {H}")} role="img" aria-label={label}
+            <svg id="coverage" viewBox={format!("0 0 {W} {H}")} role="img" aria-label={label} shape-rendering="crispEdges"
                 data-cells={c.counts.len().to_string()} data-share-two={format!("{two:.1}")}>
                 {cells}
             </svg>
