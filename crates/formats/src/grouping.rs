@@ -105,7 +105,23 @@ pub struct GroupingOptions {
     /// `window_s` ([`choose_window`]). Default false (the library keeps a
     /// fixed window; the CLI turns this on unless `--window-ms` is given).
     pub auto_window: bool,
+    /// Rotation periods per window when it is chosen from the data
+    /// ([`choose_window_periods`]). Default 2; readers of packets whose
+    /// every sweep is timed use 1 ([`SWEEP_TIMED_WINDOW_PERIODS`]).
+    pub window_periods: f64,
 }
+
+/// Window in rotation periods for packets whose sweeps are timed
+/// (`TimedObservation::sweep_offsets_s`): one revolution of every station.
+/// Each packet then measures the motion by itself (its two sweeps are a
+/// third of a revolution apart), so a second packet of the same station is
+/// not needed, and a shorter window keeps the constant twist of the motion
+/// model closer to the deck's path. On the `lighthouse16` hall (LH2, one
+/// revolution 19.7 ms) the moving samples' residual RMS is 4.0e-5 rad at
+/// one period against 1.24e-4 at two (the sweeps fitted at their own time
+/// in both), and the static reference samples, hardly used by the fit,
+/// agree better with the stations it gives (1.2–3.6e-4 against 4.4–7.6e-4).
+pub const SWEEP_TIMED_WINDOW_PERIODS: f64 = 1.0;
 
 /// The grouping window for a moving recording, from its packet times: two
 /// rotation periods of the stations (the median over stations of the
@@ -118,6 +134,11 @@ pub struct GroupingOptions {
 /// On the `lighthouse16` hall (LH2, 19.7 ms per station) this gives 39 ms:
 /// 5.3 packets per sample, median speed 0.71 m/s (a walk).
 pub fn choose_window(packets: &[AnglePacket]) -> Option<f64> {
+    choose_window_periods(packets, 2.0)
+}
+
+/// [`choose_window`] with `n_periods` rotation periods (clamped to 10–60 ms).
+pub fn choose_window_periods(packets: &[AnglePacket], n_periods: f64) -> Option<f64> {
     let mut last: BTreeMap<BsId, f64> = BTreeMap::new();
     let mut gaps: BTreeMap<BsId, Vec<f64>> = BTreeMap::new();
     for p in packets.iter().filter(|p| p.time_s.is_finite()) {
@@ -132,14 +153,14 @@ pub fn choose_window(packets: &[AnglePacket]) -> Option<f64> {
     if periods.is_empty() {
         return None;
     }
-    Some((2.0 * median(&mut periods)).clamp(0.010, 0.060))
+    Some((n_periods * median(&mut periods)).clamp(0.010, 0.060))
 }
 
 /// `opts` with the window chosen from `packets` when `auto_window` is set.
 pub fn with_window_for(packets: &[AnglePacket], opts: &GroupingOptions) -> GroupingOptions {
     let mut o = opts.clone();
     if opts.auto_window {
-        if let Some(w) = choose_window(packets) {
+        if let Some(w) = choose_window_periods(packets, opts.window_periods) {
             o.window_s = w;
         }
     }
@@ -158,6 +179,7 @@ impl Default for GroupingOptions {
             outlier_mads: 4.0,
             outlier_floor_rad: 2e-4,
             auto_window: false,
+            window_periods: 2.0,
         }
     }
 }
@@ -309,7 +331,12 @@ pub fn group_by_time(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
                     c.angles.entry(p.bs).or_insert(p.angles);
                 }
             }
-            c.observations.push(TimedObservation { bs: p.bs, time_s: p.time_s, angles: p.angles });
+            c.observations.push(TimedObservation {
+                bs: p.bs,
+                time_s: p.time_s,
+                angles: p.angles,
+                sweep_offsets_s: None,
+            });
         }
     }
     flush(cur, &mut out);
@@ -350,7 +377,12 @@ pub fn group_matched(packets: &[AnglePacket], role: SampleRole, opts: &GroupingO
         if let std::collections::btree_map::Entry::Vacant(e) = c.angles.entry(p.bs) {
             e.insert(p.angles);
             // the arrival time: the firmware's own timestamp is not in the packet
-            c.observations.push(TimedObservation { bs: p.bs, time_s: p.time_s, angles: p.angles });
+            c.observations.push(TimedObservation {
+                bs: p.bs,
+                time_s: p.time_s,
+                angles: p.angles,
+                sweep_offsets_s: None,
+            });
         }
         if c.angles.len() >= usize::from(c.count.max(1)) {
             if let Some(c) = cur.take() {

@@ -138,6 +138,30 @@ pub fn calibrate_recording(
     (out, missing)
 }
 
+/// Time every sweep of the moving samples' packets (`TimedObservation::
+/// sweep_offsets_s`) from the raw angles, which the calibrations give back
+/// exactly from the calibrated ones (the forward model of
+/// `lhgeo_geometry::calibration`): a packet's time is taken as the instant
+/// its second sweep crossed the deck (`lhgeo_geometry::model::
+/// lh2_sweep_offsets_s`). Packets of stations without a calibration are
+/// left untimed (their sample then stays one instant per packet).
+///
+/// Why the raw angles: the rotor's phase at a crossing is the raw angle; a
+/// station's calibration corrects where its planes are, up to ±0.1 rad on
+/// the real hall's stations (the tilt terms), i.e. ±0.36 ms of the 6.5 ms
+/// between the sweeps.
+pub fn add_lh2_sweep_offsets(session: &mut Session, calibs: &BTreeMap<BsId, Calibration>) {
+    for s in &mut session.samples {
+        for o in &mut s.observations {
+            let (Some(c), Some(period)) = (calibs.get(&o.bs), lhgeo_geometry::model::lh2_rotor_period_s(o.bs)) else {
+                continue;
+            };
+            let raw = lhgeo_geometry::calibration::raw_of_bs_vectors(c, &o.angles);
+            o.sweep_offsets_s = Some(lhgeo_geometry::model::lh2_sweep_offsets_s(&raw, period));
+        }
+    }
+}
+
 /// One input file of [`import_raw`].
 #[derive(Clone, Copy, Debug)]
 pub struct RawInput<'a> {
@@ -222,9 +246,12 @@ pub fn import_raw(
             report.static_stats = avg.per_bs;
             session.samples.push(avg.sample);
         } else {
-            let samples = group_by_time(&packets, inp.role, &with_window_for(&packets, opts));
+            let timed = GroupingOptions { window_periods: crate::grouping::SWEEP_TIMED_WINDOW_PERIODS, ..opts.clone() };
+            let samples = group_by_time(&packets, inp.role, &with_window_for(&packets, &timed));
             report.samples = samples.len();
-            session.samples.extend(samples);
+            let mut moving = Session { deck: session.deck, samples };
+            add_lh2_sweep_offsets(&mut moving, calibs);
+            session.samples.extend(moving.samples);
         }
         reports.push(report);
     }
@@ -284,6 +311,10 @@ pub fn import_raw_stream_log(
             static_stats: BTreeMap::new(),
         });
     }
-    let header = StreamLogHeader { source: Some("raw LH2 recordings".into()), ..Default::default() };
+    // the calibrations go along: with them the reader times every sweep
+    let used: BTreeSet<BsId> =
+        records.iter().filter_map(|r| if let StreamRecord::Angles(p) = r { Some(p.bs) } else { None }).collect();
+    let calibrations = calibs.iter().filter(|(b, _)| used.contains(b)).map(|(b, c)| (*b, *c)).collect();
+    let header = StreamLogHeader { source: Some("raw LH2 recordings".into()), calibrations, ..Default::default() };
     Ok((StreamLog { header, records, skipped_records: 0 }, reports))
 }

@@ -5,9 +5,11 @@
 //! The full description is in `docs/stream-log.md` (included below).
 #![doc = include_str!("../docs/stream-log.md")]
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
-use lhgeo_geometry::{BsId, BsVectors, DeckGeometry, Lh1Angles, SampleRole, Session, SystemType, MAX_BASE_STATIONS};
+use lhgeo_geometry::{
+    BsId, BsVectors, Calibration, DeckGeometry, Lh1Angles, SampleRole, Session, SystemType, MAX_BASE_STATIONS,
+};
 use nalgebra::Point3;
 use serde::Serialize;
 use serde_json::{Map, Value};
@@ -39,6 +41,12 @@ pub struct StreamLogHeader {
     pub system_type: Option<SystemType>,
     /// Deck sensor positions.
     pub deck: DeckGeometry,
+    /// LH2 calibrations the angles were calibrated with, when the recording
+    /// knows them (raw imports). With them the raw angles, and so when each
+    /// sweep crossed each sensor, follow exactly from the calibrated ones:
+    /// [`StreamLog::to_session`] then times every sweep
+    /// (crate::raw::add_lh2_sweep_offsets).
+    pub calibrations: BTreeMap<BsId, Calibration>,
 }
 
 /// A sample boundary the user set: packets received in `start_s..=end_s`
@@ -210,7 +218,18 @@ fn parse_header(v: &Value, line: usize) -> Result<StreamLogHeader, FormatError> 
             DeckGeometry { sensors }
         }
     };
-    Ok(StreamLogHeader { created: text("created"), source: text("source"), system_type, deck })
+    let calibrations = match m.get("calibs") {
+        None | Some(Value::Null) => BTreeMap::new(),
+        Some(v) => {
+            let c: BTreeMap<BsId, Calibration> = serde_json::from_value(v.clone())
+                .map_err(|_| invalid("calibs", "calibrations by base-station id 0..=15", v, line))?;
+            if c.keys().any(|b| usize::from(*b) >= MAX_BASE_STATIONS) {
+                return Err(invalid("calibs", "calibrations by base-station id 0..=15", v, line));
+            }
+            c
+        }
+    };
+    Ok(StreamLogHeader { created: text("created"), source: text("source"), system_type, deck, calibrations })
 }
 
 /// Parse one record line; `Ok(None)` for an unknown `kind`.
@@ -543,6 +562,8 @@ struct HeaderOut<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     system_type: Option<u8>,
     deck: [[Option<f64>; 3]; 4],
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    calibs: &'a BTreeMap<BsId, Calibration>,
 }
 
 #[derive(Serialize)]
@@ -590,6 +611,7 @@ pub fn header_line(h: &StreamLogHeader) -> String {
         source: h.source.as_deref(),
         system_type: h.system_type.map(|t| if t == SystemType::Lh1 { 1 } else { 2 }),
         deck: h.deck.sensors.map(|p| [num(p.x), num(p.y), num(p.z)]),
+        calibs: &h.calibrations,
     })
 }
 
@@ -707,6 +729,15 @@ impl StreamLog {
     /// report, since overlapping marks would otherwise copy the log without
     /// bound.
     pub fn to_session(&self, opts: &GroupingOptions) -> (Session, Vec<MarkReport>) {
+        let sweep_timed = self.header.system_type != Some(SystemType::Lh1) && !self.header.calibrations.is_empty();
+        let timed_opts;
+        let opts = if sweep_timed {
+            timed_opts =
+                GroupingOptions { window_periods: crate::grouping::SWEEP_TIMED_WINDOW_PERIODS, ..opts.clone() };
+            &timed_opts
+        } else {
+            opts
+        };
         let packets = self.packets();
         let in_time_order = packets.windows(2).all(|w| w[0].time_s <= w[1].time_s);
         // When the file is not in time order (a clock reset, or records
@@ -771,6 +802,9 @@ impl StreamLog {
                 session.samples.extend(samples);
             }
             reports.push(report);
+        }
+        if sweep_timed {
+            crate::raw::add_lh2_sweep_offsets(&mut session, &self.header.calibrations);
         }
         (session, reports)
     }

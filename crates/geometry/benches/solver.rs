@@ -205,6 +205,7 @@ fn iteration_cost(name: &str, c: SceneConfig, reps: usize) {
             session_index: i,
             observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect(),
             times: Vec::new(),
+            sweep_offsets: Vec::new(),
         })
         .collect();
     let ids: Vec<BsId> = s.world_from_bs.keys().copied().collect();

@@ -610,10 +610,13 @@ pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) ->
         return None;
     }
 
+    // sweep by sweep only when every packet has its sweep times
+    let sweep_offsets = obs.iter().map(|o| o.sweep_offsets_s).collect::<Option<Vec<_>>>().unwrap_or_default();
     Some(ProblemSample {
         session_index: i,
         observations: obs.iter().map(|o| (o.bs, o.angles)).collect(),
         times: obs.iter().map(|o| o.time_s).collect(),
+        sweep_offsets,
     })
 }
 
@@ -1347,10 +1350,18 @@ impl Estimator {
                     keep[n - 1]
                 });
             }
+            if !ps.sweep_offsets.is_empty() {
+                let mut n = 0;
+                ps.sweep_offsets.retain(|_| {
+                    n += 1;
+                    keep[n - 1]
+                });
+            }
             let readd = readd_obs.remove(&j).unwrap_or_default();
             if !readd.is_empty() {
                 // a re-admitted observation has no time here: the sample goes static
                 ps.times.clear();
+                ps.sweep_offsets.clear();
                 ps.observations.extend(readd);
             }
             let stations: BTreeSet<BsId> = ps.observations.iter().map(|(b, _)| *b).collect();

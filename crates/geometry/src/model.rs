@@ -54,6 +54,72 @@ pub fn lh1_of_lh2(s: &Lh2Sweeps) -> Lh1Angles {
     }
 }
 
+/// LH2 rotor periods of channels 0..=15 in counts of a 48 MHz clock, as the
+/// stations announce them (the firmware's `CYCLE_PERIODS`,
+/// `pulse_processor_v2.c`, which halves them for its 24 MHz clock).
+const LH2_CYCLE_48MHZ: [u32; 16] = [
+    959000, 957000, 953000, 949000, 947000, 943000, 941000, 939000, 937000, 929000, 919000, 911000, 907000, 901000,
+    893000, 887000,
+];
+
+/// Rotor period of the LH2 station on channel `bs` (0-based), s (≈ 18.5–20 ms).
+pub fn lh2_rotor_period_s(bs: u8) -> Option<f64> {
+    LH2_CYCLE_48MHZ.get(usize::from(bs)).map(|&c| f64::from(c) / 48e6)
+}
+
+/// Sweep `k` (0 first, 1 second) of an LH2 rotor reaches raw angle `a` at
+/// rotor phase `(a + PHASE[k]) / 2π` of the revolution: the firmware's
+/// angle of a sweep is `offset · 2π / period − π ± π/3`
+/// (`calculateAngles`, `pulse_processor_v2.c`), i.e. the first plane is at
+/// angle 0 a third of a revolution after the rotor's start, the second two
+/// thirds after it.
+const LH2_SWEEP_PHASE: [f64; 2] = [2.0 * std::f64::consts::FRAC_PI_3, 4.0 * std::f64::consts::FRAC_PI_3];
+
+/// When each sweep crossed each sensor, s, relative to the packet's time
+/// taken as the instant the second sweep crossed the deck (the mean of the
+/// four sensors' second-sweep instants): `[sensor][sweep]`.
+///
+/// `raw` are the angles as measured, before calibration (the rotor phase at
+/// the crossing *is* the raw angle; a station's calibration moves the
+/// plane, not the clock). An LH2 packet is complete, and the firmware
+/// computes its angles, when the second sweep has passed, so a packet's
+/// recording or receive time is that instant plus a latency common to all
+/// packets, which a moving sample's reference time absorbs.
+///
+/// The first sweep is ≈ a third of a revolution (6.5 ms) earlier: a deck at
+/// 1 m/s moves 6.5 mm between the two planes, 2 mrad at 3 m, fifty times
+/// the angle noise, so the two sweeps of one packet are two measurements at
+/// two poses, not one.
+pub fn lh2_sweep_offsets_s(raw: &[Lh2Sweeps; 4], period_s: f64) -> [[f64; 2]; 4] {
+    let mean_second = raw.iter().map(|s| s.second).sum::<f64>() / 4.0;
+    let to_s = period_s / (2.0 * std::f64::consts::PI);
+    let ref_phase = mean_second + LH2_SWEEP_PHASE[1];
+    raw.map(|s| [(s.first + LH2_SWEEP_PHASE[0] - ref_phase) * to_s, (s.second + LH2_SWEEP_PHASE[1] - ref_phase) * to_s])
+}
+
+/// Ideal LH2 sweep angle of a point in the base-station frame for sweep `k`
+/// (0: plane tilted −30°, 1: +30°): `atan2(y, x) + asin(z·tan(t_k)/√(x²+y²))`
+/// (the forward half of [`lh2_of_lh1`]), and its gradient in the point,
+/// `∂a/∂q` (1×3, rad/m):
+/// ```text
+/// ρ² = x² + y²,  u = z·T/ρ,  c = 1/√(1 − u²)
+/// ∂a/∂q = (−y/ρ² − c·u·x/ρ², x/ρ² − c·u·y/ρ², c·T/ρ)
+/// ```
+#[inline]
+pub fn lh2_sweep_of_point(q: &Vector3<f64>, k: usize) -> (f64, Vector3<f64>) {
+    let t = if k == 0 { -LH2_TILT_TAN } else { LH2_TILT_TAN };
+    let rho2 = (q.x * q.x + q.y * q.y).max(1e-300);
+    let rho = rho2.sqrt();
+    let u = (q.z * t / rho).clamp(-1.0, 1.0);
+    let c = 1.0 / (1.0 - u * u).max(1e-300).sqrt();
+    let a = q.y.atan2(q.x) + u.asin();
+    let cu = c * u / rho2;
+    (a, Vector3::new(-q.y / rho2 - cu * q.x, q.x / rho2 - cu * q.y, c * t / rho))
+}
+
+/// `tan(30°)`.
+const LH2_TILT_TAN: f64 = 0.577_350_269_189_625_8;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -35,6 +35,21 @@
 //! and the station's block is the static one, `[g·d̂, −g]`, `d = p − t_b`.
 //! `tests/motion_jacobians.rs` checks all of them by finite differences.
 //!
+//! ## Sweeps at their own time (LH2)
+//! An LH2 packet holds two sweeps per sensor, the planes crossing ≈ a third
+//! of a revolution (6.5 ms) apart (crate::model::lh2_sweep_offsets_s).
+//! Such an observation is fitted in the sweep domain, each sweep at its own
+//! time: the rotation at the sweep's mean time over the four sensors
+//! `τ_k`, the translation at each sensor's own `τ_k + δτ_{s,k}`:
+//! ```text
+//! p_{s,k} = exp(τ_k ω̂) R_c s + t_c + (τ_k + δτ_{s,k}) v
+//! r_{s,k} = a_meas − a_k(ᵇˢT_w · p_{s,k})       (crate::model::lh2_sweep_of_point)
+//! ```
+//! (the sensors' own times differ by ≤ 0.1 ms, over which the rotation
+//! moves a 15 mm lever by < 0.01 µm at 5 rad/s, but the translation by
+//! 0.1 mm at 1 m/s). The Jacobian rows are those above with `g` the sweep's
+//! 1×3 point gradient and `∂p/∂δv = (τ_k + δτ_{s,k}) I`.
+//!
 //! ## Weak prior
 //! A sample whose packets come from two instants only fixes its twist
 //! through its two poses; one with a single instant not at all. A weak
@@ -157,6 +172,56 @@ impl ObservationMotion {
         d.fixed_view_mut::<2, 3>(0, 6).copy_from(&(-(gs * self.jl) * self.tau));
         d.fixed_view_mut::<2, 3>(0, 9).copy_from(&(g * self.tau));
         MovingSensorResidual { residual: p.residual, d_r_d_bs, d_r_d_motion: d }
+    }
+}
+
+/// One LH2 sweep of one sensor of a moving sample, at the sweep's own time
+/// (module docs, "Sweeps at their own time"): residual and gradients as
+/// columns (`∂r/∂[ω_b, ν_b]` 6, `∂r/∂[δω_c, δt_c, δω, δv]` 12).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MovingSweepResidual {
+    /// Measured minus predicted sweep angle, rad.
+    pub residual: f64,
+    /// `∂r/∂[ω_b, ν_b]` of `world_from_bs`.
+    pub d_r_d_bs: Vector6<f64>,
+    /// `∂r/∂[δω_c, δt_c, δω, δv]`.
+    pub d_r_d_motion: Vector12,
+}
+
+impl ObservationMotion {
+    /// Time of this motion from the sample's reference time, s.
+    #[inline]
+    pub fn tau(&self) -> f64 {
+        self.tau
+    }
+
+    /// Sweep `k` of sensor `s` crossing `dtau` seconds after this motion's
+    /// time, with `velocity` the sample's `v` (`pg` built from
+    /// [`ObservationMotion::pose`]): the sensor at
+    /// `p = R(τ)·s + t(τ) + δτ·v` (module docs).
+    #[inline]
+    pub fn sweep_in(
+        &self,
+        pg: &PairGeometry,
+        velocity: &Vector3<f64>,
+        s: &Point3<f64>,
+        k: usize,
+        dtau: f64,
+        measured: f64,
+    ) -> MovingSweepResidual {
+        let p = pg.sweep_residual_and_gradient(s, &(velocity * dtau), k, measured);
+        let g = p.g;
+        // rows gᵀX written as columns Xᵀg: (gᵀâ)ᵀ = −âg = g × a
+        let a = g.cross(&p.s_w); // (gᵀŝ)ᵀ
+        let mut d_r_d_bs = Vector6::zeros();
+        d_r_d_bs.fixed_rows_mut::<3>(0).copy_from(&g.cross(&p.d));
+        d_r_d_bs.fixed_rows_mut::<3>(3).copy_from(&(-g));
+        let mut d = Vector12::zeros();
+        d.fixed_rows_mut::<3>(0).copy_from(&(-(self.e.transpose() * a)));
+        d.fixed_rows_mut::<3>(3).copy_from(&g);
+        d.fixed_rows_mut::<3>(6).copy_from(&(-(self.jl.transpose() * a) * self.tau));
+        d.fixed_rows_mut::<3>(9).copy_from(&(g * (self.tau + dtau)));
+        MovingSweepResidual { residual: p.residual, d_r_d_bs, d_r_d_motion: d }
     }
 }
 

@@ -85,12 +85,17 @@ pub struct ProblemSample {
     /// order as `observations`, which may then repeat a station): a moving
     /// sample (module docs). Times spanning less than 1 µs count as static.
     pub times: Vec<f64>,
+    /// Empty, or (a moving sample only) per observation when each LH2 sweep
+    /// crossed each sensor, `[sensor][first, second]`, s relative to the
+    /// observation's time: such a sample is fitted in the sweep domain, each
+    /// sweep at its own time (crate::motion).
+    pub sweep_offsets: Vec<[[f64; 2]; 4]>,
 }
 
 impl ProblemSample {
     /// A static sample.
     pub fn new(session_index: usize, observations: Vec<(BsId, BsVectors)>) -> Self {
-        ProblemSample { session_index, observations, times: Vec::new() }
+        ProblemSample { session_index, observations, times: Vec::new(), sweep_offsets: Vec::new() }
     }
 }
 
@@ -138,6 +143,35 @@ pub struct Problem {
     pub(crate) obs_tau: Vec<f64>,
     /// Reference time of sample `j` (mean packet time), s; 0 when static.
     pub(crate) sample_time: Vec<f64>,
+    /// Observation `o` of a moving sample with sweep times: fitted in the
+    /// LH2 sweep domain (crate::motion).
+    pub(crate) obs_sweep: Vec<Option<SweepObservation>>,
+}
+
+/// An observation fitted sweep by sweep (crate::motion, "Sweeps at their
+/// own time").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct SweepObservation {
+    /// Measured (calibrated) sweep angles `[sensor][first, second]`, rad.
+    pub(crate) measured: [[f64; 2]; 4],
+    /// Per sweep, its mean time over the sensors from the sample's reference time, s.
+    pub(crate) tau: [f64; 2],
+    /// Per sensor and sweep, its time after `tau[k]`, s.
+    pub(crate) dtau: [[f64; 2]; 4],
+    /// The offsets as given (relative to the observation's time).
+    pub(crate) offsets: [[f64; 2]; 4],
+}
+
+impl SweepObservation {
+    fn new(angles: &[Lh1Angles; 4], tau_obs: f64, offsets: [[f64; 2]; 4]) -> Self {
+        let measured = angles.map(|a| {
+            let s = crate::model::lh2_of_lh1(&a);
+            [s.first, s.second]
+        });
+        let tau = [0, 1].map(|k| tau_obs + offsets.iter().map(|o| o[k]).sum::<f64>() / 4.0);
+        let dtau = offsets.map(|o| [0, 1].map(|k| tau_obs + o[k] - tau[k]));
+        SweepObservation { measured, tau, dtau, offsets }
+    }
 }
 
 impl Problem {
@@ -159,6 +193,7 @@ impl Problem {
         let mut obs_bs = Vec::new();
         let mut obs_angles = Vec::new();
         let mut obs_tau = Vec::new();
+        let mut obs_sweep = Vec::new();
         let mut sample_obs = Vec::with_capacity(samples.len());
         let mut sample_moving = Vec::with_capacity(samples.len());
         let mut sample_time = Vec::with_capacity(samples.len());
@@ -166,11 +201,17 @@ impl Problem {
         for s in samples {
             let start = obs_bs.len();
             let timed = s.times.len() == s.observations.len() && !s.times.is_empty();
-            let mut these: Vec<(usize, f64, [Lh1Angles; 4])> = s
+            let swept = timed && s.sweep_offsets.len() == s.observations.len();
+            type Obs = (usize, f64, [Lh1Angles; 4], Option<[[f64; 2]; 4]>);
+            let mut these: Vec<Obs> = s
                 .observations
                 .iter()
                 .enumerate()
-                .filter_map(|(n, (b, v))| index_of.get(b).map(|&i| (i, if timed { s.times[n] } else { 0.0 }, v.0)))
+                .filter_map(|(n, (b, v))| {
+                    index_of
+                        .get(b)
+                        .map(|&i| (i, if timed { s.times[n] } else { 0.0 }, v.0, swept.then(|| s.sweep_offsets[n])))
+                })
                 .collect();
             // by station, then time (the refinement relies on station order)
             these.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
@@ -183,14 +224,18 @@ impl Problem {
                 return Err(ProblemError::SampleUnobserved { session_index: s.session_index });
             }
             let t_ref = if moving { these.iter().map(|x| x.1).sum::<f64>() / these.len() as f64 } else { 0.0 };
-            for (i, t, a) in these {
-                if a.iter().any(|x| !x.horizontal.is_finite() || !x.vertical.is_finite()) {
+            for (i, t, a, off) in these {
+                if a.iter().any(|x| !x.horizontal.is_finite() || !x.vertical.is_finite())
+                    || off.is_some_and(|o| o.iter().flatten().any(|x| !x.is_finite()))
+                {
                     return Err(ProblemError::NonFiniteAngle { session_index: s.session_index, bs: ids[i] });
                 }
                 seen[i] = true;
                 obs_bs.push(i);
                 obs_angles.push(a);
-                obs_tau.push(if moving { t - t_ref } else { 0.0 });
+                let tau = if moving { t - t_ref } else { 0.0 };
+                obs_tau.push(tau);
+                obs_sweep.push(off.filter(|_| moving).map(|o| SweepObservation::new(&a, tau, o)));
             }
             sample_obs.push((start, obs_bs.len()));
             sample_moving.push(moving);
@@ -217,6 +262,7 @@ impl Problem {
             sample_moving,
             obs_tau,
             sample_time,
+            obs_sweep,
         })
     }
 
@@ -287,7 +333,9 @@ impl Problem {
         } else {
             Vec::new()
         };
-        ProblemSample { session_index: self.sample_session_index[j], observations, times }
+        let sweep_offsets: Vec<[[f64; 2]; 4]> = (a..b).filter_map(|o| self.obs_sweep[o].map(|s| s.offsets)).collect();
+        let sweep_offsets = if sweep_offsets.len() == b - a { sweep_offsets } else { Vec::new() };
+        ProblemSample { session_index: self.sample_session_index[j], observations, times, sweep_offsets }
     }
 
     /// Time of observation `o` from its sample's reference time, s.
@@ -370,9 +418,18 @@ impl Problem {
         Ok(())
     }
 
-    /// The 8 whitened residuals `√w·[h₀, v₀, …, h₃, v₃]` of observation `o`.
+    /// Whether observation `o` is fitted in the LH2 sweep domain.
+    pub fn is_sweep_observation(&self, o: usize) -> bool {
+        self.obs_sweep.get(o).is_some_and(Option::is_some)
+    }
+
+    /// The 8 whitened residuals `√w·[h₀, v₀, …, h₃, v₃]` of observation `o`
+    /// (`√w·[a₁, a₂]` per sensor for a sweep-domain observation).
     #[inline]
     pub(crate) fn observation_residuals(&self, state: &State, sample: usize, o: usize) -> [f64; 8] {
+        if let Some(sw) = &self.obs_sweep[o] {
+            return self.sweep_residuals(state, sample, o, sw);
+        }
         let cf = if self.sample_moving[sample] {
             pose_at(&state.world_from_cf[sample], &state.twist[sample], self.obs_tau[o])
         } else {
@@ -385,6 +442,23 @@ impl Problem {
             let r = pg.residual_fast(&self.deck.sensors[k], &self.obs_trig[o][k]);
             out[2 * k] = sw * r.x;
             out[2 * k + 1] = sw * r.y;
+        }
+        out
+    }
+
+    fn sweep_residuals(&self, state: &State, sample: usize, o: usize, sw: &SweepObservation) -> [f64; 8] {
+        let twist = &state.twist[sample];
+        let v = nalgebra::Vector3::new(twist[3], twist[4], twist[5]);
+        let bs = &state.world_from_bs[self.obs_bs[o]];
+        let w = self.sample_sqrt_weight[sample];
+        let mut out = [0.0; 8];
+        for k in 0..2 {
+            let pg = PairGeometry::new(bs, &pose_at(&state.world_from_cf[sample], twist, sw.tau[k]));
+            for s in 0..4 {
+                let shift = v * sw.dtau[s][k];
+                out[2 * s + k] =
+                    w * pg.sweep_residual_and_gradient(&self.deck.sensors[s], &shift, k, sw.measured[s][k]).residual;
+            }
         }
         out
     }

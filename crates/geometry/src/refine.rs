@@ -417,11 +417,47 @@ impl NormalEquations {
                 wi += 1;
             }
             let bs_free = !problem.bs_fixed[bi];
-            let om = ObservationMotion::new(&state.world_from_cf[j], &state.twist[j], problem.obs_tau[o]);
-            let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
             let mut u = Matrix6::zeros();
             let mut gb = Vector6::zeros();
             let mut w = Matrix6x12::zeros();
+            if let Some(swo) = &problem.obs_sweep[o] {
+                // sweep domain, each sweep at its own time (crate::motion)
+                let tw = &state.twist[j];
+                let vel = Vector3::new(tw[3], tw[4], tw[5]);
+                for k in 0..2 {
+                    let om = ObservationMotion::new(&state.world_from_cf[j], tw, swo.tau[k]);
+                    let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
+                    for s in 0..4 {
+                        let sr =
+                            om.sweep_in(&pg, &vel, &problem.deck.sensors[s], k, swo.dtau[s][k], swo.measured[s][k]);
+                        let r = sr.residual * sw;
+                        cost += loss.rho(r);
+                        let wt = loss.weight(r);
+                        let jm = sr.d_r_d_motion * sw;
+                        let jb = sr.d_r_d_bs * sw;
+                        if cf_free {
+                            v.ger(wt, &jm, &jm, 1.0);
+                            g -= jm * (wt * r);
+                        }
+                        if bs_free {
+                            u.ger(wt, &jb, &jb, 1.0);
+                            gb -= jb * (wt * r);
+                            if cf_free {
+                                w.ger(wt, &jb, &jm, 1.0);
+                            }
+                        }
+                    }
+                }
+                if bs_free {
+                    self.u[bi] += u;
+                    self.g_bs[bi] += gb;
+                    self.mw[wi] += w;
+                }
+                self.w[o] = Matrix6::zeros();
+                continue;
+            }
+            let om = ObservationMotion::new(&state.world_from_cf[j], &state.twist[j], problem.obs_tau[o]);
+            let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
             for k in 0..4 {
                 let sr = om.sensor_in(&pg, &problem.deck.sensors[k], &problem.obs_trig[o][k]);
                 for row in 0..2 {

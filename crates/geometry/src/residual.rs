@@ -197,6 +197,44 @@ impl PairGeometry {
     }
 }
 
+impl PairGeometry {
+    /// One LH2 sweep of one sensor, the deck's origin shifted by `shift`
+    /// (world, m): `r = a_meas − a_k(ᵇˢT_w · (ʷT_cf · s + shift))` with
+    /// `a_k` of crate::model::lh2_sweep_of_point, and its gradient in the
+    /// sensor's world position `g = ∂r/∂p_w = −R_b·∂a_k/∂q` (a row, as a
+    /// 3-vector). The lever arms are those of
+    /// [`PairGeometry::residual_and_point_gradient_fast`], so the pose
+    /// Jacobians are `[gᵀd̂, −gᵀ]` (station) and `[−gᵀŝ, gᵀ]` (deck).
+    #[inline]
+    pub fn sweep_residual_and_gradient(
+        &self,
+        sensor_in_cf: &Point3<f64>,
+        shift: &Vector3<f64>,
+        sweep: usize,
+        measured: f64,
+    ) -> SweepGradient {
+        let s_w = self.world_from_cf_rot * sensor_in_cf.coords;
+        let d = s_w + self.cf_in_world + shift - self.bs_in_world;
+        let q = self.bs_from_world_rot * d;
+        let (a, da) = crate::model::lh2_sweep_of_point(&q, sweep);
+        SweepGradient { residual: wrap_angle(measured - a), g: -(self.bs_from_world_rot.transpose() * da), s_w, d }
+    }
+}
+
+/// One sweep's residual with its point gradient
+/// ([`PairGeometry::sweep_residual_and_gradient`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SweepGradient {
+    /// Measured minus predicted sweep angle, rad.
+    pub residual: f64,
+    /// `∂r/∂p_w` (the 1×3 row as a vector), rad/m.
+    pub g: Vector3<f64>,
+    /// `R_c·s`, m.
+    pub s_w: Vector3<f64>,
+    /// The sensor relative to the station in world axes, m.
+    pub d: Vector3<f64>,
+}
+
 /// Residual of one sensor with its gradient in the sensor's world position
 /// ([`PairGeometry::residual_and_point_gradient_fast`]).
 #[derive(Clone, Copy, Debug, PartialEq)]

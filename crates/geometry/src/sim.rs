@@ -855,6 +855,13 @@ pub struct MotionConfig {
     pub window_s: f64,
     /// Minimum number of stations in a sample.
     pub min_bs: usize,
+    /// LH2 rotor timing: every station turns at its channel's period
+    /// (crate::model::lh2_rotor_period_s, instead of `sweep_rate_hz`), each
+    /// sweep measures the deck at the instant its plane crosses each sensor,
+    /// the noise is on the sweep angles, a packet's time is its second
+    /// sweep's (the mean over the sensors) and it carries its sweep offsets.
+    /// Off: every packet is one instant, as before.
+    pub lh2_sweep_timing: bool,
 }
 
 impl Default for MotionConfig {
@@ -867,6 +874,7 @@ impl Default for MotionConfig {
             rate_spread: 0.02,
             window_s: 0.010,
             min_bs: 2,
+            lh2_sweep_timing: false,
         }
     }
 }
@@ -953,6 +961,53 @@ impl Trajectory {
     }
 }
 
+/// One LH2 revolution of station `b` starting at `t0` seen by the moving
+/// deck ([`MotionConfig::lh2_sweep_timing`]): sweep `k` crosses a sensor
+/// when the rotor phase equals the sensor's sweep angle (crate::model),
+/// found by fixed-point iteration on the trajectory (converges to < 1e-12 s
+/// in a few steps: the angle changes by ~1e-3 rad per ms).
+fn swept_packet(
+    scene: &Scene,
+    traj: &Trajectory,
+    b: BsId,
+    t0: f64,
+    sigma: f64,
+    rng: &mut ChaCha8Rng,
+) -> crate::types::TimedObservation {
+    let period = crate::model::lh2_rotor_period_s(b).unwrap_or(0.02);
+    let bs_from_world = scene.world_from_bs[&b].inverse();
+    let phase = [2.0 * std::f64::consts::FRAC_PI_3, 4.0 * std::f64::consts::FRAC_PI_3];
+    let normal = Normal::new(0.0, sigma.max(0.0)).ok();
+    let mut sweeps = [Lh2Sweeps { first: 0.0, second: 0.0 }; 4];
+    for (s, sensor) in scene.deck.sensors.iter().enumerate() {
+        for k in 0..2 {
+            let mut t = t0 + period * phase[k] / (2.0 * std::f64::consts::PI);
+            let mut a = 0.0;
+            for _ in 0..8 {
+                let q = bs_from_world * (traj.pose(t) * sensor);
+                let l = lh2_of_lh1(&crate::model::lh1_of_point(&q));
+                a = if k == 0 { l.first } else { l.second };
+                t = t0 + period * (a + phase[k]) / (2.0 * std::f64::consts::PI);
+            }
+            let n = normal.map_or(0.0, |d| d.sample(rng));
+            if k == 0 {
+                sweeps[s].first = a + n;
+            } else {
+                sweeps[s].second = a + n;
+            }
+        }
+    }
+    // the packet's time is the mean second-sweep instant (model::lh2_sweep_offsets_s)
+    let mean_second = sweeps.iter().map(|x| x.second).sum::<f64>() / 4.0;
+    let time_s = t0 + period * (mean_second + phase[1]) / (2.0 * std::f64::consts::PI);
+    crate::types::TimedObservation {
+        bs: b,
+        time_s,
+        angles: BsVectors(sweeps.map(|x| lh1_of_lh2(&x))),
+        sweep_offsets_s: Some(crate::model::lh2_sweep_offsets_s(&sweeps, period)),
+    }
+}
+
 /// Simulate a moving capture (see [`MotionConfig`]): the reference samples
 /// of `config` (static, averaged over `reference_averaging` packets), then
 /// `motion.duration_s` of streamed reports grouped into space samples.
@@ -971,7 +1026,10 @@ pub fn simulate_moving(config: &SceneConfig, motion: &MotionConfig) -> MovingSim
     let mut schedule: Vec<(f64, BsId)> = Vec::new();
     for &b in &ids {
         let rate = motion.sweep_rate_hz * (1.0 + rng.random_range(-1.0..=1.0) * motion.rate_spread);
-        let period = 1.0 / rate.max(1e-3);
+        let period = match crate::model::lh2_rotor_period_s(b) {
+            Some(p) if motion.lh2_sweep_timing => p,
+            _ => 1.0 / rate.max(1e-3),
+        };
         let mut t = rng.random_range(0.0..period);
         while t < motion.duration_s {
             schedule.push((t, b));
@@ -988,9 +1046,14 @@ pub fn simulate_moving(config: &SceneConfig, motion: &MotionConfig) -> MovingSim
         if config.dropout > 0.0 && rng.random_bool(config.dropout.clamp(0.0, 1.0)) {
             continue;
         }
+        if motion.lh2_sweep_timing {
+            // `t` is the rotor's start of this revolution
+            packets.push(swept_packet(&sim.scene, &traj, b, t, noise.sigma, &mut rng));
+            continue;
+        }
         let exact = angles_of(&sim.scene.deck, &(bs.inverse() * pose));
         let angles = BsVectors(exact.0.map(|a| add_noise(&a, &noise, &mut rng)));
-        packets.push(crate::types::TimedObservation { bs: b, time_s: t, angles });
+        packets.push(crate::types::TimedObservation { bs: b, time_s: t, angles, sweep_offsets_s: None });
     }
     // the time-window rule (formats::grouping::group_by_time, keep last)
     let mut start = 0;

@@ -73,6 +73,12 @@ pub struct TimedObservation {
     pub time_s: f64,
     /// Calibrated angles of the four sensors.
     pub angles: BsVectors,
+    /// LH2: when each sweep crossed each sensor, `[sensor][first, second]`,
+    /// s relative to `time_s` (crate::model::lh2_sweep_offsets_s): the two
+    /// sweeps of a packet are ≈ 6.5 ms apart. None when unknown (LH1,
+    /// sources without the rotor timing); the packet is then one instant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep_offsets_s: Option<[[f64; 2]; 4]>,
 }
 
 /// One physical position of the deck: per base station, the four sensors'

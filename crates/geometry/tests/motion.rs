@@ -198,3 +198,114 @@ fn a_deck_at_rest_keeps_the_static_model() {
     let (_, _, moving) = errors(&sim, MotionChoice::Auto);
     assert!(!moving, "2 mm/s must not select the motion model");
 }
+
+/// The sweep-domain residual of one sensor at its own time, from the
+/// definition (pose at τ_k, translation moved on by δτ·v, the plane angle
+/// of crate::model) — the reference the analytic rows are checked against.
+fn sweep_residual(bs: &Pose, cf: &Pose, tw: &Twist, tau: f64, dtau: f64, s: &Point3<f64>, k: usize, m: f64) -> f64 {
+    let p = pose_at(cf, tw, tau) * s + Vector3::new(tw[3], tw[4], tw[5]) * dtau;
+    let q = bs.inverse() * p;
+    let a = lhgeo_geometry::model::lh2_of_lh1(&lhgeo_geometry::model::lh1_of_point(&q));
+    m - if k == 0 { a.first } else { a.second }
+}
+
+#[test]
+fn sweep_jacobians_match_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let deck = DeckGeometry::default();
+    let mut worst: f64 = 0.0;
+    for case in 0..400 {
+        let cf_pos = Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.0..2.0));
+        // stations above and below the deck, so both signs of the plane term occur
+        let bs_pos = Vector3::new(rng.random_range(3.0..5.0), rng.random_range(-3.0..3.0), rng.random_range(-1.0..3.0));
+        let bs = aimed(&Point3::from(bs_pos), &Point3::from(cf_pos));
+        let w = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-3.0..3.0));
+        let cf = Pose::from_parts(Translation3::from(cf_pos), UnitQuaternion::from_rotation_matrix(&so3::exp(&w)));
+        let tw = Twist::from_fn(|i, _| if i < 3 { rng.random_range(-5.0..5.0) } else { rng.random_range(-1.0..1.0) });
+        let tau = if case % 10 == 0 { 0.0 } else { rng.random_range(-0.05..0.05) };
+        let dtau = if case % 7 == 0 { 0.0 } else { rng.random_range(-2e-4..2e-4) };
+        let s = deck.sensors[case % 4];
+        let k = (case / 4) % 2;
+        let m = rng.random_range(-0.3..0.3);
+        let om = ObservationMotion::new(&cf, &tw, tau);
+        let pg = PairGeometry::new(&bs, om.pose());
+        let v = Vector3::new(tw[3], tw[4], tw[5]);
+        let a = om.sweep_in(&pg, &v, &s, k, dtau, m);
+        let r0 = sweep_residual(&bs, &cf, &tw, tau, dtau, &s, k, m);
+        assert!((a.residual - r0).abs() < 1e-12, "case {case}: {} vs {r0}", a.residual);
+        let h = 1e-6;
+        for i in 0..12 {
+            let mut d = Vector12::zeros();
+            d[i] = h;
+            let (p1, t1) = oplus(&cf, &tw, &d);
+            let (p2, t2) = oplus(&cf, &tw, &(-d));
+            let n = (sweep_residual(&bs, &p1, &t1, tau, dtau, &s, k, m)
+                - sweep_residual(&bs, &p2, &t2, tau, dtau, &s, k, m))
+                / (2.0 * h);
+            let an = a.d_r_d_motion[i];
+            let err = (an - n).abs() / n.abs().max(1e-3);
+            worst = worst.max(err);
+            assert!(err < 1e-5, "case {case} motion column {i}: analytic {an} numeric {n}");
+        }
+        for i in 0..6 {
+            let mut d = Vector6::zeros();
+            d[i] = h;
+            let n = (sweep_residual(&so3::oplus(&bs, &d), &cf, &tw, tau, dtau, &s, k, m)
+                - sweep_residual(&so3::oplus(&bs, &(-d)), &cf, &tw, tau, dtau, &s, k, m))
+                / (2.0 * h);
+            let an = a.d_r_d_bs[i];
+            let err = (an - n).abs() / n.abs().max(1e-3);
+            assert!(err < 1e-5, "case {case} station column {i}: analytic {an} numeric {n}");
+        }
+    }
+    assert!(worst > 0.0);
+}
+
+#[test]
+fn sweep_offsets_follow_the_rotor() {
+    // a sensor straight ahead is crossed a third and two thirds into the revolution
+    let straight = lhgeo_geometry::model::Lh2Sweeps { first: 0.0, second: 0.0 };
+    let p = lhgeo_geometry::model::lh2_rotor_period_s(0).expect("channel 0");
+    assert!((p - 959000.0 / 48e6).abs() < 1e-15);
+    assert!(lhgeo_geometry::model::lh2_rotor_period_s(16).is_none());
+    let off = lhgeo_geometry::model::lh2_sweep_offsets_s(&[straight; 4], p);
+    for o in off {
+        assert!(o[1].abs() < 1e-15);
+        assert!((o[0] + p / 3.0).abs() < 1e-15);
+    }
+    // a sensor further along the second sweep is crossed later by that sweep
+    let mut raw = [straight; 4];
+    raw[3].second = 0.1;
+    let off = lhgeo_geometry::model::lh2_sweep_offsets_s(&raw, p);
+    let mean = 0.1 / 4.0;
+    assert!((off[3][1] - (0.1 - mean) * p / std::f64::consts::TAU).abs() < 1e-15);
+    assert!((off[0][1] + mean * p / std::f64::consts::TAU).abs() < 1e-15);
+}
+
+/// A capture with LH2 rotor timing (each sweep at its own instant, ≈ 6.5 ms
+/// apart): fitted sweep by sweep the stations are at their σ; the same
+/// packets taken as one instant each (their sweep times dropped) leave a
+/// bias far beyond it.
+#[test]
+fn sweeps_at_their_own_time_remove_the_bias_of_one_instant_per_packet() {
+    let mut c = SceneConfig::preset_b();
+    c.seed = 6;
+    c.reference_averaging = 50;
+    c.xy_plane_samples = 2;
+    let m = MotionConfig { duration_s: 8.0, window_s: 0.04, lh2_sweep_timing: true, ..Default::default() };
+    let sim = simulate_moving(&c, &m);
+    let space: Vec<_> = sim.sim.session.samples.iter().filter(|s| s.role == SampleRole::Space).collect();
+    assert!(space.len() > 100 && space.iter().all(|s| s.observations.iter().all(|o| o.sweep_offsets_s.is_some())));
+    let (e_sweep, s_sweep, moving) = errors(&sim, MotionChoice::Moving);
+    assert!(moving);
+    let mut untimed = sim.clone();
+    for s in &mut untimed.sim.session.samples {
+        for o in &mut s.observations {
+            o.sweep_offsets_s = None;
+        }
+    }
+    let (e_packet, _, _) = errors(&untimed, MotionChoice::Moving);
+    println!("sweeps at their time: error {e_sweep:.5} σ {s_sweep:.5}; one instant per packet: error {e_packet:.5}");
+    assert!(e_sweep < 2.0 * s_sweep, "sweep model: error {e_sweep} vs σ {s_sweep}");
+    assert!(e_packet > 3.0 * s_sweep, "one instant per packet: error {e_packet} vs σ {s_sweep}");
+}

@@ -26,6 +26,7 @@ fn schur_covariance_equals_dense_inverse() {
             session_index: i,
             observations: sim.session.samples[i].angles.iter().map(|(b, v)| (*b, *v)).collect(),
             times: Vec::new(),
+            sweep_offsets: Vec::new(),
         })
         .collect();
     let ids: Vec<BsId> = raw_bs.keys().copied().collect();

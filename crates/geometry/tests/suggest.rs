@@ -39,6 +39,7 @@ fn direct_sigmas(sim: &SimulatedSession, s: &Solution, fixed: &[BsId], extra: Op
                     session_index: order[j],
                     observations: problem.observations_of(j).map(|(b, a)| (ids[b], BsVectors(*a))).collect(),
                     times: Vec::new(),
+                    sweep_offsets: Vec::new(),
                 })
                 .collect();
             let obs: Vec<(BsId, BsVectors)> = s
