@@ -216,9 +216,13 @@ pub struct EstimateOptions {
     /// moved by more than this in the last step (m, and rad at a 1 m lever)
     /// while the cost fell by less than 1e-5 relative
     /// (refine::ConvergenceCriterion::AlignedGeometryTolerance); 0 = off.
-    /// Default 1e-7: far below any error that matters, and what stops the
-    /// slow drift of the raw frame's scale that high noise leaves
-    /// (σ ≳ 5e-4 rad: 100+ iterations without it).
+    /// Default 1e-5 (10 µm): a hundredth of the smallest station σ of any
+    /// real or simulated scene here, and what stops the slow drift of the
+    /// raw frame's scale that high noise leaves (σ ≳ 5e-4 rad: 100+
+    /// iterations without it) and the creep of the moving samples' weakly
+    /// observed twists: on the `lighthouse16` hall with the sweeps timed,
+    /// 1e-7 took 58 iterations, 1e-5 takes 37 and leaves the stations within
+    /// 2.7 µm of the former's.
     pub aligned_step_tolerance: f64,
     /// Robust scheme.
     pub robust: RobustOptions,
@@ -328,7 +332,7 @@ impl Default for EstimateOptions {
             reference_sample_weight: 1.0,
             reference_sample_weight_auto: false,
             refine: RefineOptions::default(),
-            aligned_step_tolerance: 1e-7,
+            aligned_step_tolerance: 1e-5,
             robust: RobustOptions::default(),
             fixed_base_stations: Vec::new(),
             diagnostics: DiagnosticsOptions::default(),

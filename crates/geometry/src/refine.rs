@@ -209,16 +209,18 @@ struct NormalEquations {
     motion_index: Vec<Option<usize>>,
     mv: Vec<Matrix12>,
     mg: Vec<Vector12>,
-    mv_inv: Vec<Matrix12>,
+    /// Cholesky factor `L` of each moving sample's damped 12×12 block.
+    mv_chol: Vec<Matrix12>,
     mdelta: Vec<Vector12>,
     /// Per moving sample, its range of `(station index, W)` entries (one per station).
     mw_range: Vec<(usize, usize)>,
     mw_bs: Vec<usize>,
     mw: Vec<Matrix6x12>,
-    scratch_mwv: Vec<Matrix6x12>,
+    scratch_y: Vec<Matrix12x6>,
 }
 
 type Matrix6x12 = nalgebra::SMatrix<f64, 6, 12>;
+type Matrix12x6 = nalgebra::SMatrix<f64, 12, 6>;
 
 impl NormalEquations {
     fn new(problem: &Problem) -> Self {
@@ -258,12 +260,12 @@ impl NormalEquations {
             motion_index,
             mv: vec![Matrix12::zeros(); nm],
             mg: vec![Vector12::zeros(); nm],
-            mv_inv: vec![Matrix12::zeros(); nm],
+            mv_chol: vec![Matrix12::zeros(); nm],
             mdelta: vec![Vector12::zeros(); nm],
             mw: vec![Matrix6x12::zeros(); mw_bs.len()],
             mw_range,
             mw_bs,
-            scratch_mwv: Vec::with_capacity(16),
+            scratch_y: Vec::with_capacity(16),
             bs_free,
             n_free_bs: n,
             u: vec![Matrix6::zeros(); nb],
@@ -500,39 +502,60 @@ impl NormalEquations {
     }
 
     /// Schur elimination of moving sample `j` (motion index `m`) into `S`
-    /// and the reduced right-hand side; None if its block is not positive definite.
+    /// and the reduced right-hand side; None if its block is not positive
+    /// definite. With the damped block `V = L Lᵀ` and `Y_i = L⁻¹ W_iᵀ`
+    /// (12×6 per station), `W_i V⁻¹ W_kᵀ = Y_iᵀ Y_k` and `W_i V⁻¹ g =
+    /// Y_iᵀ (L⁻¹ g)`: triangular solves instead of the inverse, and half
+    /// the products of `(W V⁻¹) Wᵀ`.
     fn eliminate_moving(&mut self, lambda: f64, m: usize) -> Option<()> {
         let mut vd = self.mv[m];
         for d in 0..12 {
             vd[(d, d)] += lambda * damping_diag(self.mv[m][(d, d)]);
         }
-        let v_inv = vd.cholesky()?.inverse();
-        self.mv_inv[m] = v_inv;
+        let l = vd.cholesky()?.unpack();
+        self.mv_chol[m] = l;
         if self.n_free_bs == 0 {
             return Some(());
         }
         let (wa, wb) = self.mw_range[m];
-        self.scratch_mwv.clear();
+        self.scratch_y.clear();
         for i in wa..wb {
-            self.scratch_mwv.push(self.mw[i] * v_inv);
+            self.scratch_y.push(l.solve_lower_triangular(&self.mw[i].transpose())?);
         }
-        let g = self.mg[m];
+        let z = l.solve_lower_triangular(&self.mg[m])?;
         for i1 in wa..wb {
             let Some(f1) = self.bs_free[self.mw_bs[i1]] else { continue };
-            let wv1 = self.scratch_mwv[i1 - wa];
+            let y1 = self.scratch_y[i1 - wa];
             {
                 let mut r = self.rhs.fixed_rows_mut::<6>(6 * f1);
-                r -= wv1 * g;
+                r -= y1.transpose() * z;
             }
             // one entry per station, ascending: the lower block triangle
             for i2 in i1..wb {
                 let Some(f2) = self.bs_free[self.mw_bs[i2]] else { continue };
-                let prod = self.scratch_mwv[i2 - wa] * self.mw[i1].transpose();
+                let prod = self.scratch_y[i2 - wa].transpose() * y1;
                 let mut blk = self.s.fixed_view_mut::<6, 6>(6 * f2, 6 * f1);
                 blk -= prod;
             }
         }
         Some(())
+    }
+
+    /// `V⁻¹ x` of moving sample `m` from its factor (after [`Self::eliminate_moving`]).
+    fn moving_solve(&self, m: usize, x: &Vector12) -> Vector12 {
+        let l = &self.mv_chol[m];
+        l.solve_lower_triangular(x).and_then(|y| l.tr_solve_lower_triangular(&y)).unwrap_or_else(Vector12::zeros)
+    }
+
+    /// `V⁻¹` of moving sample `m` (covariances only).
+    fn moving_inverse(&self, m: usize) -> Matrix12 {
+        let mut inv = Matrix12::zeros();
+        for c in 0..12 {
+            let mut e = Vector12::zeros();
+            e[c] = 1.0;
+            inv.set_column(c, &self.moving_solve(m, &e));
+        }
+        inv
     }
 
     /// Back-substitution of moving sample `m`: its step and predicted decrease.
@@ -544,7 +567,7 @@ impl NormalEquations {
                 rhs -= self.mw[i].transpose() * self.delta_bs.fixed_rows::<6>(6 * f);
             }
         }
-        let d = self.mv_inv[m] * rhs;
+        let d = self.moving_solve(m, &rhs);
         let mut ld = Vector12::zeros();
         for k in 0..12 {
             ld[k] = lambda * damping_diag(self.mv[m][(k, k)]) * d[k];
@@ -1138,7 +1161,7 @@ fn covariance_from_s(
             let (wa, wb) = ne.mw_range[m];
             for i in wa..wb {
                 if let Some(f) = ne.bs_free[ne.mw_bs[i]] {
-                    let wv = ne.mw[i] * ne.mv_inv[m];
+                    let wv = ne.mw[i] * ne.moving_inverse(m);
                     bc.fixed_view_mut::<6, 6>(6 * f, 0).copy_from(&wv.fixed_view::<6, 6>(0, 0));
                 }
             }
@@ -1162,7 +1185,7 @@ fn covariance_from_s(
             let mut blk = cross[x].transpose() * &s_inv * &cross[y];
             if j == j2 {
                 let vi: Matrix6<f64> = match ne.motion_index[j] {
-                    Some(m) => ne.mv_inv[m].fixed_view::<6, 6>(0, 0).into_owned(),
+                    Some(m) => ne.moving_inverse(m).fixed_view::<6, 6>(0, 0).into_owned(),
                     None => ne.v_inv[j],
                 };
                 for r in 0..6 {
