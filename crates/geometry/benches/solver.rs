@@ -497,6 +497,58 @@ fn moving(seeds: u64) {
     }
 }
 
+/// The capture of [`moving`] with LH2 rotor timing (each station at its
+/// channel's period, every sweep measured at the instant it crosses each
+/// sensor, noise on the sweep angles, one revolution per sample): the
+/// motion model fitted sweep by sweep against the same packets taken as
+/// one instant each (their sweep times dropped), beside the predicted σ.
+fn moving_sweeps(seeds: u64) {
+    use lhgeo_geometry::estimate::{MotionChoice, MotionOptions};
+    use lhgeo_geometry::sim::{simulate_moving, MotionConfig};
+    let mut sums = [(0.0f64, 0.0f64, 0usize); 2];
+    let mut t_sum = [0.0f64; 2];
+    for seed in 1..=seeds {
+        let mut c = SceneConfig::preset_b();
+        c.seed = seed;
+        c.reference_averaging = 50;
+        c.xy_plane_samples = 2;
+        let m = MotionConfig { duration_s: 8.0, window_s: 0.02, lh2_sweep_timing: true, ..Default::default() };
+        let timed = simulate_moving(&c, &m).sim;
+        let mut untimed = timed.clone();
+        for s in &mut untimed.session.samples {
+            for o in &mut s.observations {
+                o.sweep_offsets_s = None;
+            }
+        }
+        for (k, sim) in [&timed, &untimed].into_iter().enumerate() {
+            let opts = EstimateOptions {
+                reference_sample_weight: 50.0,
+                motion: MotionOptions { model: MotionChoice::Auto, ..Default::default() },
+                ..Default::default()
+            };
+            let t = Instant::now();
+            let Ok(sol) = estimate(&sim.session, &opts, &mut |_| ControlFlow::Continue(())) else { continue };
+            t_sum[k] += t.elapsed().as_secs_f64();
+            for (b, p) in &sol.world_from_bs {
+                sums[k].0 += (p.translation.vector - sim.scene.world_from_bs[b].translation.vector).norm_squared();
+                sums[k].1 += sol.diagnostics.base_stations[b].position_sigma_m.unwrap_or(f64::NAN).powi(2);
+                sums[k].2 += 1;
+            }
+        }
+    }
+    for (k, name) in ["sweeps at their own time", "one instant per packet"].iter().enumerate() {
+        let (e, s, n) = sums[k];
+        let (e, s) = ((e / n as f64).sqrt(), (s / n as f64).sqrt());
+        println!(
+            "moving 8 BS 0.5 m/s LH2 sweep timing 20 ms, {seeds} seeds, {name}: RMS position error {:.3} mm, predicted σ {:.3} mm, ratio {:.2}, {:.0} ms/solve",
+            1e3 * e,
+            1e3 * s,
+            e / s,
+            1e3 * t_sum[k] / seeds as f64
+        );
+    }
+}
+
 fn main() {
     let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
@@ -559,6 +611,7 @@ fn main() {
     }
     if filters.iter().any(|f| f == "moving") {
         moving(10);
+        moving_sweeps(10);
     }
     if want("big10k") {
         report("16x10000", &averaged(SceneConfig::preset_16_bs(10_000)), 1);
