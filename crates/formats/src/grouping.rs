@@ -117,10 +117,12 @@ pub struct GroupingOptions {
 /// third of a revolution apart), so a second packet of the same station is
 /// not needed, and a shorter window keeps the constant twist of the motion
 /// model closer to the deck's path. On the `lighthouse16` hall (LH2, one
-/// revolution 19.7 ms) the moving samples' residual RMS is 4.0e-5 rad at
-/// one period against 1.24e-4 at two (the sweeps fitted at their own time
-/// in both), and the static reference samples, hardly used by the fit,
-/// agree better with the stations it gives (1.2–3.6e-4 against 4.4–7.6e-4).
+/// revolution 19.7 ms) the moving samples' residual RMS is 5.1e-5 rad at
+/// one period against 1.3e-4 at two (the sweeps fitted at their own time
+/// in both), and the static reference samples, which the fit hardly uses
+/// (weight 1 against ~1 700 moving samples), agree better with the stations
+/// it gives: RMS by role 2.3–3.1e-4 against 4.5–7.5e-4 (the static model:
+/// 0.9–2.0e-3).
 pub const SWEEP_TIMED_WINDOW_PERIODS: f64 = 1.0;
 
 /// The grouping window for a moving recording, from its packet times: two
