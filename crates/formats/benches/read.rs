@@ -188,6 +188,7 @@ fn file(path: &str) {
         }
         FileKind::SystemConfig => format!("{} stations", SystemConfigFile::parse(text).unwrap().geos.len()),
         FileKind::RawLh2 => format!("{} rotations", lhgeo_formats::parse_raw_lh2(text).rotations.len()),
+        FileKind::UsdLog => "a µSD-card log, not measured by this bench".to_owned(),
     };
     let secs = t.elapsed().as_secs_f64();
     let peak = PEAK.load(Ordering::Relaxed) - before;
