@@ -225,7 +225,8 @@ test('pulling the Crazyradio mid-stream ends the link with a typed "disconnected
   await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
   assert.equal(await page.$('#reconnect'), null, 'the disconnect event withdraws Reconnect for the unplugged dongle');
   const text = await page.textContent('#radio-error');
-  assert.match(text, /disconnected/i);
+  // the link's TransportError::Disconnected, in its words, and its advice
+  assert.match(text, /the device was unplugged or the link was lost/);
   assert.match(text, /replug/);
   assert.equal(await page.$('#bs-status'), null, 'no stale rates after the link ended');
   // The panel can connect again (the chooser opens again).
