@@ -204,7 +204,12 @@ fn coverage_map(shown: &Shown) -> Option<Html> {
                 data-cells={c.counts.len().to_string()} data-share-two={format!("{two:.1}")}>
                 {cells}
             </svg>
-            <figcaption>{format!("Base stations that see each {:.2} m cell at {COVERAGE_HEIGHT_M:.1} m height, over the area the stations span (field of view {fov}; range not modelled). White: none, darker blue: 1 to {DECK_MAX_STATIONS}+; the deck uses at most {DECK_MAX_STATIONS} at a time, and a position needs at least 1, crossing beams 2. {two:.0} % of the area sees at least 2.", c.cell_m)}</figcaption>
+            <figcaption>
+                <span class="legend" aria-hidden="true">{ for (0..=DECK_MAX_STATIONS).map(|n| html! {
+                    <span><span class={format!("swatch cover-{n}")}></span>{if n == DECK_MAX_STATIONS { format!(" {n}+") } else { format!(" {n}") }}</span>
+                }) }</span>
+                {format!("Base stations that see each {:.2} m cell at {COVERAGE_HEIGHT_M:.1} m height, over the area the stations span (field of view {fov}; range not modelled); the deck uses at most {DECK_MAX_STATIONS} at a time, crossing beams need 2. {two:.0} % of the area sees at least 2.", c.cell_m)}
+            </figcaption>
         </figure>
     })
 }
