@@ -12,7 +12,7 @@ use lhgeo_geometry::describe::{station_label, station_number};
 use lhgeo_geometry::{BsId, SampleRole, SystemType};
 use nalgebra::{Isometry3, Perspective3, Point3, Vector3};
 
-use crate::messages::{JobResult, Outcome};
+use crate::messages::{JobResult, Outcome, Suggestion};
 
 /// Farther than this from the origin (on any axis) is not a room: such a
 /// position is listed as out of range instead of drawn.
@@ -157,13 +157,26 @@ pub struct Scene {
     /// Uncertainty ellipsoids are drawn this many times their 1σ size, so
     /// that the largest is visible beside the room ([`ellipsoid_scale`]).
     pub ellipsoid_scale: f64,
+    /// Where one more sample would help the weakest station most (the
+    /// suggest engine's answer for a live session), world metres.
+    pub suggestions: Vec<Point3<f64>>,
 }
+
+/// Radius of the ring that marks a suggested sample position, m.
+pub const SUGGESTION_RING_M: f64 = 0.15;
 
 fn rotation_ok(p: &Isometry3<f64>) -> bool {
     p.rotation.coords.iter().all(|v| v.is_finite())
 }
 
 impl Scene {
+    /// The scene with `suggestions` drawn where the user should sample next
+    /// (those out of range are left out).
+    pub fn with_suggestions(mut self, suggestions: &[Suggestion]) -> Scene {
+        self.suggestions = suggestions.iter().filter_map(|s| in_range(s.position_m)).collect();
+        self
+    }
+
     pub fn from_result(r: &JobResult) -> Scene {
         let loaded = matches!(r.outcome, Outcome::Loaded);
         let (h, v) = match r.system_type {
@@ -668,6 +681,7 @@ pub enum Ink {
     Ray,
     RejectedRay,
     Ellipsoid,
+    Suggestion,
 }
 
 impl Ink {
@@ -695,6 +709,7 @@ impl Ink {
             Ink::Ray => "rgba(106,63,181,0.85)",
             Ink::RejectedRay => "#d0342c",
             Ink::Ellipsoid => "rgba(180,40,140,0.8)",
+            Ink::Suggestion => "#0a8f8f",
         }
     }
 }
@@ -809,6 +824,22 @@ pub fn frame(scene: &Scene, v: &ViewState) -> Frame {
                     line(&mut f, w[0], w[1], 1.2, Ink::Ellipsoid, false);
                 }
             }
+        }
+    }
+    // Suggested positions: a horizontal ring, dashed down to the floor.
+    for q in &scene.suggestions {
+        let ring: Vec<Point3<f64>> = (0..=24)
+            .map(|k| {
+                let t = 2.0 * PI * k as f64 / 24.0;
+                q + Vector3::new(t.cos(), t.sin(), 0.0) * SUGGESTION_RING_M
+            })
+            .collect();
+        for w in ring.windows(2) {
+            line(&mut f, w[0], w[1], 2.5, Ink::Suggestion, false);
+        }
+        line(&mut f, *q, Point3::new(q.x, q.y, 0.0), 1.2, Ink::Suggestion, true);
+        if let Some(at) = pr.project(&(q + Vector3::new(0.0, 0.0, 0.12))) {
+            f.labels.push(Label { at, text: "next", ink: Ink::Suggestion });
         }
     }
     // The selection's links or rays.
@@ -960,6 +991,13 @@ pub fn caption(scene: &Scene, v: &ViewState) -> String {
     let out = scene.out_of_range_text();
     if !out.is_empty() {
         parts.push(out);
+    }
+    if !scene.suggestions.is_empty() {
+        let n = scene.suggestions.len();
+        parts.push(format!(
+            "Rings marked next: {n} place{} where one more sample helps the weakest station most.",
+            plural(n)
+        ));
     }
     if scene.stations.iter().any(|m| m.uncertainty.is_some()) {
         parts.push(format!("Ellipsoids: each station's 1σ position uncertainty, drawn ×{}.", scene.ellipsoid_scale));
@@ -1295,6 +1333,24 @@ mod tests {
         let plain = Scene::from_result(&result(vec![row(0, [-2.0, -2.0, 2.5]), row(1, [2.0, 2.0, 2.5])], vec![]));
         assert!(frame(&plain, &ViewState::new(&plain, 800.0, 600.0)).strokes.iter().all(|s| s.ink != Ink::Ellipsoid));
         assert!(!caption(&plain, &ViewState::new(&plain, 800.0, 600.0)).contains("Ellipsoids"));
+    }
+
+    #[test]
+    fn suggestions_are_ringed_where_to_sample_next() {
+        let s = |p: [f64; 3]| Suggestion { position_m: p, visible: vec![0, 1], worst_now_m: 0.02, worst_after_m: 0.01 };
+        let scene = four().with_suggestions(&[s([0.5, -0.5, 1.0]), s([1e300, 0.0, 0.0]), s([-1.0, 1.0, 1.5])]);
+        assert_eq!(
+            scene.suggestions,
+            vec![Point3::new(0.5, -0.5, 1.0), Point3::new(-1.0, 1.0, 1.5)],
+            "out of range left out"
+        );
+        let v = ViewState::new(&scene, 800.0, 600.0);
+        let f = frame(&scene, &v);
+        assert_eq!(f.labels.iter().filter(|l| l.ink == Ink::Suggestion).count(), 2);
+        assert_eq!(f.strokes.iter().filter(|s| s.ink == Ink::Suggestion && s.dashed).count(), 2, "one drop line each");
+        assert!(caption(&scene, &v).contains("Rings marked next: 2 places"), "{}", caption(&scene, &v));
+        let none = four();
+        assert!(frame(&none, &ViewState::new(&none, 800.0, 600.0)).strokes.iter().all(|s| s.ink != Ink::Suggestion));
     }
 
     #[test]

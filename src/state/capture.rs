@@ -17,6 +17,9 @@ use lhgeo_geometry::{BsId, SampleRole};
 use crate::messages::{SessionInput, Suggestion};
 
 /// What the user asks of the capture.
+/// The name a live session's job and result carry.
+pub const LIVE_NAME: &str = "live capture";
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum CaptureAction {
     /// Capture a sample of `role` now: origin, x-axis and xy-plane average
@@ -125,7 +128,7 @@ impl CaptureState {
     pub fn input(&self) -> SessionInput {
         let g = self.doc.to_geometry_input();
         SessionInput {
-            name: "live capture".to_owned(),
+            name: LIVE_NAME.to_owned(),
             session: g.session,
             system_type: self.doc.system_type(),
             reference_distance_m: g.reference_distance_m,

@@ -226,7 +226,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
         }
     });
     let truth = match (&p.sim_room, &p.result) {
-        (Some(room), Some(shown)) if shown.result.file_name == "live capture" => {
+        (Some(room), Some(shown)) if shown.result.file_name == crate::state::capture::LIVE_NAME => {
             let rows = shown.result.world_from_bs.iter().filter_map(|(b, got)| {
                 let t = room.get(b)?;
                 let d = (got.translation.vector - t.translation.vector).norm() * 1e3;

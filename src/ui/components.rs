@@ -178,6 +178,9 @@ pub struct ResultProps {
     pub result: Option<Rc<Shown>>,
     /// Progress events the page received for this result's job.
     pub progress_updates: u32,
+    /// Where to sample next, when the result is the live session's.
+    #[prop_or_default]
+    pub suggestions: Vec<crate::messages::Suggestion>,
 }
 
 fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
@@ -276,7 +279,7 @@ pub fn result_table(p: &ResultProps) -> Html {
                 }
                 </p>
             }
-            <super::view3d::View3d result={shown.clone()} />
+            <super::view3d::View3d result={shown.clone()} suggestions={p.suggestions.clone()} />
             <div class="result-grid">
             <table>
                 <thead><tr>

@@ -103,6 +103,11 @@ fn page() -> Html {
             if *choice == crate::radio::event::LinkChoice::Sim);
     let geometry = state.result.as_ref().map(|s| s.result.world_from_bs.clone()).filter(|g| !g.is_empty());
     let verdict = state.result.as_ref().and_then(|s| s.result.verdict.clone());
+    // the suggestions are for the live session: drawn only on its result
+    let live_suggestions = match &state.result {
+        Some(s) if s.result.file_name == crate::state::capture::LIVE_NAME => state.capture.suggestions.clone(),
+        _ => vec![],
+    };
     html! {
         <>
             <Header />
@@ -113,7 +118,7 @@ fn page() -> Html {
                 </section>
                 <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)}
                     quiet_s={state.solver_quiet_s} on_restart={d.reform(|_| Action::RestartSolver)} />
-                <ResultTable result={state.result.clone()} progress_updates={updates} />
+                <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions} />
                 <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict}
                     on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
                     on_sim_stations={d.reform(Action::SetSimStations)}

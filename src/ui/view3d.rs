@@ -15,6 +15,7 @@ use wasm_bindgen::{JsCast, JsValue};
 use web_sys::{CanvasRenderingContext2d, HtmlCanvasElement};
 use yew::prelude::*;
 
+use crate::messages::Suggestion;
 use crate::state::Shown;
 use crate::view3d::{
     caption, frame, frame_stats, station_screen, station_text, Frame, Ink, Preset, Scene, ViewAction, ViewState,
@@ -39,6 +40,9 @@ const CLICK_SLOP_PX: f64 = 4.0;
 #[derive(Properties, PartialEq)]
 pub struct View3dProps {
     pub result: Rc<Shown>,
+    /// Where to sample next (a live session), drawn as rings.
+    #[prop_or_default]
+    pub suggestions: Vec<Suggestion>,
 }
 
 enum Msg {
@@ -95,7 +99,9 @@ pub fn view3d(p: &View3dProps) -> Html {
     // thousands of samples per render is what the memo is there to avoid).
     let scene = {
         let r = p.result.clone();
-        use_memo(Rc::as_ptr(&p.result) as usize, move |_| Scene::from_result(&r.result))
+        use_memo((Rc::as_ptr(&p.result) as usize, p.suggestions.clone()), move |(_, s)| {
+            Scene::from_result(&r.result).with_suggestions(s)
+        })
     };
     let store = {
         let scene = scene.clone();

@@ -115,6 +115,10 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   console.log(`classroom calibration: ${n} samples, station errors ${errors.map((e) => e.toFixed(2)).join(', ')} mm`);
   assert.ok(errors.every((e) => e < 5), `every station within 5 mm: ${errors}`);
   assert.ok(await page.$('#suggestions li'), 'where to sample next');
+  // the same places are ringed in the 3D view, and its caption says how many
+  const suggested = await page.$$eval('#suggestions li', (li) => li.length);
+  await page.waitForFunction((k) => document.querySelector('#view3d-caption')?.textContent
+    .includes(`Rings marked next: ${k} place`), suggested, { timeout: 10_000 });
   await page.screenshot({ path: join(ARTIFACTS, 'capture.png'), fullPage: true });
 
   // Delete a sample, then undo it.
