@@ -215,6 +215,9 @@ fn run_command(cli: &Cli) -> Result<ExitCode, CliError> {
             for w in &rep.warnings {
                 progress.note(format!("warning: {w}"));
             }
+            // a solve of several stations has no second candidate: one an
+            // earlier one-station run left beside --out would pass for this run's
+            remove_stale_configs(session, &[&candidate_path(out)]);
             Ok(verdict_exit(&verdict, session, &[out], *force))
         }
         Command::Suggest { session, spacing, height, top, reference_weight, grouping } => {

@@ -648,6 +648,14 @@ fn solve_single_station_writes_both_candidates() {
         let d = (cfg.geometries[&bs].translation.vector - truth).norm();
         assert!(d < tol, "{name}: {d} m from the truth");
     }
+    // a later solve of every station at the same --out writes no second
+    // candidate: the one left from the one-station run goes, it is not this run's
+    let all = t.path().join("all.yaml");
+    std::fs::write(&all, lhgeo_formats::write_session_yaml(&sim.session).unwrap()).unwrap();
+    let o = lhgeo(&["solve", s(&all), "--out", s(&out), "--force"]);
+    assert!(o.status.code().is_some_and(|c| c < 2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("removed ") && stderr(&o).contains("geo.candidate-2.yaml"), "{}", stderr(&o));
+    assert_eq!(only_file(t.path()), ["all.yaml", "geo.yaml", "one.yaml", "rep.json"]);
 }
 
 /// `suggest` names the weakest station and ranks positions: the first one
