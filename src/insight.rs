@@ -10,10 +10,11 @@ use lhgeo_geometry::{BsId, Pose, SystemType};
 use nalgebra::Point3;
 
 use crate::messages::JobResult;
-use crate::view3d::in_range;
+use crate::view3d::{half_fov, in_range};
 
-/// cfclient marks a sample's crossing-beam error red above this, m.
-pub const BEAM_LIMIT_M: f64 = 0.010;
+/// cfclient marks a sample's crossing-beam error red above this, m (the
+/// 3D view colours by the same line).
+pub use crate::view3d::BAD_BEAM_M as BEAM_LIMIT_M;
 /// The deck uses at most this many stations at once.
 pub const DECK_MAX_STATIONS: usize = 4;
 /// Coverage is evaluated on a grid of at most this many cells per side.
@@ -89,15 +90,6 @@ impl Coverage {
     /// Share of the cells that at least `k` stations see.
     pub fn share_seen_by(&self, k: u8) -> f64 {
         self.counts.iter().filter(|c| **c >= k).count() as f64 / self.counts.len().max(1) as f64
-    }
-}
-
-/// Half the field of view across and along the sweep, rad (LH2 150°×110°,
-/// LH1 120°×120°).
-fn half_fov(system: SystemType) -> (f64, f64) {
-    match system {
-        SystemType::Lh1 => (60f64.to_radians(), 60f64.to_radians()),
-        _ => (75f64.to_radians(), 55f64.to_radians()),
     }
 }
 

@@ -62,6 +62,15 @@ pub fn grid_lines(lo: f64, hi: f64) -> (f64, Vec<f64>) {
     (step, (first..=last).map(|i| i as f64 * step).collect())
 }
 
+/// Half a station's field of view across and along the sweep (+Y and +Z
+/// of its frame), rad: LH2 150°×110°, LH1 120°×120°.
+pub fn half_fov(system: SystemType) -> (f64, f64) {
+    match system {
+        SystemType::Lh1 => (60f64.to_radians(), 60f64.to_radians()),
+        _ => (75f64.to_radians(), 55f64.to_radians()),
+    }
+}
+
 /// The largest uncertainty ellipsoid is drawn about this long (its major
 /// semi-axis), m, once scaled.
 pub const ELLIPSOID_SHOWN_M: f64 = 0.25;
@@ -179,11 +188,8 @@ impl Scene {
 
     pub fn from_result(r: &JobResult) -> Scene {
         let loaded = matches!(r.outcome, Outcome::Loaded);
-        let (h, v) = match r.system_type {
-            SystemType::Lh1 => (120f64, 120f64),
-            _ => (150.0, 110.0),
-        };
-        let (ty, tz) = ((h / 2.0).to_radians().tan(), (v / 2.0).to_radians().tan());
+        let (h, v) = half_fov(r.system_type);
+        let (ty, tz) = (h.tan(), v.tan());
         let mut s = Scene::default();
         for b in &r.base_stations {
             let Some(p) = b.position_m else {

@@ -157,7 +157,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
         // cfclient marks a crossing-beam error above 10 mm red
         let beam = solved.and_then(|r| r.crossing_beam_m);
         let beam_cell = html! {
-            <td class={classes!("beam", beam.is_some_and(|b| b > 0.010).then_some("bad"))}>
+            <td class={classes!("beam", beam.is_some_and(|b| b > crate::view3d::BAD_BEAM_M).then_some("bad"))}>
                 {beam.map_or("—".to_owned(), |b| format!("{:.1}", b * 1e3))}</td>
         };
         let on_role = p.on_action.reform(move |e: Event| {
