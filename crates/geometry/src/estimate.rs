@@ -233,8 +233,10 @@ pub struct EstimateOptions {
     /// raw frame's scale that high noise leaves (σ ≳ 5e-4 rad: 100+
     /// iterations without it) and the creep of the moving samples' weakly
     /// observed twists: on the `lighthouse16` hall with the sweeps timed,
-    /// 1e-7 took 58 iterations, 1e-5 takes 37 and leaves the stations within
-    /// 2.7 µm of the former's.
+    /// 1e-7 takes 21 iterations (it ends on the function tolerance), 1e-5
+    /// takes 18 and leaves the stations within 0.9 µm of the former's (before
+    /// the refinement settled and froze failing moving samples,
+    /// crate::refine: 58 and 37 iterations, 2.7 µm).
     pub aligned_step_tolerance: f64,
     /// Robust scheme.
     pub robust: RobustOptions,

@@ -117,6 +117,28 @@ pub fn lh2_sweep_of_point(q: &Vector3<f64>, k: usize) -> (f64, Vector3<f64>) {
     (a, Vector3::new(-q.y / rho2 - cu * q.x, q.x / rho2 - cu * q.y, c * t / rho))
 }
 
+/// `wrap(m − a_k(q))` for a measured sweep angle `m` given as `(cos m,
+/// sin m)`, and `∂a_k/∂q` (both as in [`lh2_sweep_of_point`]). The cosine
+/// and sine of the predicted angle `atan2(y, x) + asin(u)` follow from those
+/// of its two terms, `(x, y)/ρ` and `(√(1 − u²), u)`, so only the small
+/// difference from the measurement needs an arctangent
+/// (crate::residual::atan2_small): no `atan2` or `asin` call for an inlier,
+/// the same value to rounding.
+#[inline]
+pub fn lh2_sweep_residual(q: &Vector3<f64>, k: usize, cos_m: f64, sin_m: f64) -> (f64, Vector3<f64>) {
+    let t = if k == 0 { -LH2_TILT_TAN } else { LH2_TILT_TAN };
+    let rho2 = (q.x * q.x + q.y * q.y).max(1e-300);
+    let rho = rho2.sqrt();
+    let u = (q.z * t / rho).clamp(-1.0, 1.0);
+    let cos_b = (1.0 - u * u).max(1e-300).sqrt();
+    let c = 1.0 / cos_b;
+    // ρ·(cos a, sin a) of the predicted angle a, then the angle of m − a
+    let (ca, sa) = (q.x * cos_b - q.y * u, q.y * cos_b + q.x * u);
+    let r = crate::residual::atan2_small(sin_m * ca - cos_m * sa, cos_m * ca + sin_m * sa);
+    let cu = c * u / rho2;
+    (r, Vector3::new(-q.y / rho2 - cu * q.x, q.x / rho2 - cu * q.y, c * t / rho))
+}
+
 /// `tan(30°)`.
 const LH2_TILT_TAN: f64 = 0.577_350_269_189_625_8;
 
@@ -132,6 +154,25 @@ mod tests {
             assert!((a.horizontal - b.horizontal).abs() < 1e-12, "{a:?} {b:?}");
             assert!((a.vertical - b.vertical).abs() < 1e-12, "{a:?} {b:?}");
         }
+    }
+
+    #[test]
+    fn sweep_residual_matches_the_angle_difference() {
+        let mut n = 0;
+        for i in 0..2000 {
+            let f = i as f64;
+            let q = Vector3::new(1.0 + 3.0 * (0.37 * f).sin().abs(), 2.0 * (0.71 * f).cos(), 1.5 * (0.53 * f).sin());
+            let k = i % 2;
+            let (a, da) = lh2_sweep_of_point(&q, k);
+            // measurements near the prediction (inliers) and far from it
+            let m = a + if i % 3 == 0 { 2.5 * (1.3 * f).sin() } else { 1e-3 * (1.7 * f).cos() };
+            let (r, dr) = lh2_sweep_residual(&q, k, m.cos(), m.sin());
+            let want = crate::residual::wrap_angle(m - a);
+            assert!((r - want).abs() < 1e-14, "{q:?} {k}: {r} vs {want}");
+            assert_eq!(dr, da);
+            n += 1;
+        }
+        assert_eq!(n, 2000);
     }
 
     #[test]

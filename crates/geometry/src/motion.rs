@@ -59,9 +59,9 @@
 //! σ_ω = [`PRIOR_SIGMA_OMEGA`], σ_v = [`PRIOR_SIGMA_VELOCITY`] — a hand-held or
 //! flying deck stays well inside them.
 
-use nalgebra::{Matrix2x6, Matrix3, Point3, SMatrix, Vector2, Vector3, Vector6};
+use nalgebra::{Matrix2x6, Matrix3, Point3, SMatrix, UnitQuaternion, Vector2, Vector3, Vector6};
 
-use crate::residual::{MeasuredAngles, PairGeometry, RobustLoss};
+use crate::residual::{MeasuredAngles, MeasuredSweep, PairGeometry, RobustLoss};
 use crate::so3::{self, hat};
 use crate::types::{BsVectors, DeckGeometry, Pose};
 
@@ -90,8 +90,31 @@ pub fn pose_at(world_from_cf: &Pose, twist: &Twist, tau: f64) -> Pose {
     }
     let w = Vector3::new(twist[0], twist[1], twist[2]) * tau;
     let v = Vector3::new(twist[3], twist[4], twist[5]);
-    let rot = nalgebra::UnitQuaternion::from_rotation_matrix(&so3::exp(&w)) * world_from_cf.rotation;
+    // the quaternion of exp(τω̂) directly (one sine and cosine of θ/2)
+    let rot = UnitQuaternion::from_scaled_axis(w) * world_from_cf.rotation;
     Pose::from_parts((world_from_cf.translation.vector + v * tau).into(), rot)
+}
+
+/// `exp(φ̂)` as a unit quaternion and as a matrix, and the left Jacobian
+/// `J_l(φ)` ([`left_jacobian`]), from one sine and cosine of θ/2: with
+/// `s, c = sin, cos(θ/2)`, `sin θ = 2sc` and `1 − cos θ = 2s²` (Taylor below
+/// θ = 1e-4, as [`so3::exp`] and [`left_jacobian`]).
+#[inline]
+fn exp_and_left_jacobian(phi: &Vector3<f64>) -> (UnitQuaternion<f64>, Matrix3<f64>, Matrix3<f64>) {
+    let t2 = phi.norm_squared();
+    // q = (cos θ/2, sin(θ/2)/θ · φ); exp = I + a φ̂ + b φ̂²; J_l = I + b φ̂ + e φ̂²
+    let (qw, qs, a, b, e) = if t2 < 1e-8 {
+        (1.0 - t2 / 8.0, 0.5 - t2 / 48.0, 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        let t = t2.sqrt();
+        let (s, c) = (0.5 * t).sin_cos();
+        let sin_t = 2.0 * s * c;
+        (c, s / t, sin_t / t, 2.0 * s * s / t2, (t - sin_t) / (t2 * t))
+    };
+    let q = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(qw, qs * phi.x, qs * phi.y, qs * phi.z));
+    let k = hat(phi);
+    let k2 = k * k;
+    (q, Matrix3::identity() + k * a + k2 * b, Matrix3::identity() + k * b + k2 * e)
 }
 
 /// Left Jacobian of SO(3): `exp(φ + δ) ≈ exp((J_l(φ) δ)^) exp(φ)`,
@@ -134,12 +157,14 @@ impl ObservationMotion {
     #[inline]
     pub fn new(world_from_cf: &Pose, twist: &Twist, tau: f64) -> Self {
         let phi = Vector3::new(twist[0], twist[1], twist[2]) * tau;
-        ObservationMotion {
-            tau,
-            pose: pose_at(world_from_cf, twist, tau),
-            e: so3::exp(&phi).into_inner(),
-            jl: left_jacobian(&phi),
-        }
+        let (q, e, jl) = exp_and_left_jacobian(&phi);
+        let v = Vector3::new(twist[3], twist[4], twist[5]);
+        let pose = if tau == 0.0 {
+            *world_from_cf
+        } else {
+            Pose::from_parts((world_from_cf.translation.vector + v * tau).into(), q * world_from_cf.rotation)
+        };
+        ObservationMotion { tau, pose, e, jl }
     }
 
     /// `world_from_cf` at the observation's time.
@@ -207,7 +232,7 @@ impl ObservationMotion {
         s: &Point3<f64>,
         k: usize,
         dtau: f64,
-        measured: f64,
+        measured: impl Into<MeasuredSweep>,
     ) -> MovingSweepResidual {
         let p = pg.sweep_residual_and_gradient(s, &(velocity * dtau), k, measured);
         let g = p.g;
@@ -265,13 +290,20 @@ pub struct MovingCfFit {
     pub rms_rad: f64,
 }
 
-fn moving_cost(obs: &[TimedStation], deck: &DeckGeometry, pose: &Pose, twist: &Twist, loss: &RobustLoss) -> (f64, f64) {
+fn moving_cost(
+    obs: &[TimedStation],
+    trig: &[[MeasuredAngles; 4]],
+    deck: &DeckGeometry,
+    pose: &Pose,
+    twist: &Twist,
+    loss: &RobustLoss,
+) -> (f64, f64) {
     let mut c = 0.0;
     let mut ss = 0.0;
-    for o in obs {
+    for (o, m) in obs.iter().zip(trig) {
         let pg = PairGeometry::new(&o.world_from_bs, &pose_at(pose, twist, o.tau));
         for k in 0..4 {
-            let r = pg.residual(&deck.sensors[k], &o.angles.0[k]);
+            let r = pg.residual_fast(&deck.sensors[k], &m[k]);
             c += loss.rho(r.x) + loss.rho(r.y);
             ss += r.norm_squared();
         }
@@ -289,26 +321,30 @@ fn prior_cost(twist: &Twist) -> f64 {
 pub fn refine_moving_cf(obs: &[TimedStation], deck: &DeckGeometry, initial: &Pose, loss: &RobustLoss) -> MovingCfFit {
     let mut pose = *initial;
     let mut twist = Twist::zeros();
-    let total = |p: &Pose, t: &Twist| moving_cost(obs, deck, p, t, loss).0 + prior_cost(t);
+    // the measured angles' cosines and sines once, not at every evaluation
+    let trig: Vec<[MeasuredAngles; 4]> = obs.iter().map(|o| o.angles.0.map(|a| MeasuredAngles::from(&a))).collect();
+    let total = |p: &Pose, t: &Twist| moving_cost(obs, &trig, deck, p, t, loss).0 + prior_cost(t);
     let mut cost = total(&pose, &twist);
     let mut lambda = 1e-6;
     let sc = prior_scales();
     for _ in 0..50 {
         let mut h = Matrix12::zeros();
         let mut g = Vector12::zeros();
-        for o in obs {
+        for (o, m) in obs.iter().zip(&trig) {
             let om = ObservationMotion::new(&pose, &twist, o.tau);
+            let pg = PairGeometry::new(&o.world_from_bs, om.pose());
             for k in 0..4 {
-                let sr = om.sensor(&o.world_from_bs, &deck.sensors[k], &MeasuredAngles::from(&o.angles.0[k]));
+                let sr = om.sensor_in(&pg, &deck.sensors[k], &m[k]);
                 for row in 0..2 {
                     let r = sr.residual[row];
                     let w = loss.weight(r);
-                    let j = sr.d_r_d_motion.row(row);
-                    h += j.transpose() * j * w;
-                    g -= j.transpose() * (w * r);
+                    let j = sr.d_r_d_motion.row(row).transpose();
+                    add_outer_lower(&mut h, w, &j);
+                    g -= j * (w * r);
                 }
             }
         }
+        fill_upper(&mut h);
         for i in 0..6 {
             h[(6 + i, 6 + i)] += sc[i] * sc[i];
             g[6 + i] -= sc[i] * sc[i] * twist[i];
@@ -342,7 +378,29 @@ pub fn refine_moving_cf(obs: &[TimedStation], deck: &DeckGeometry, initial: &Pos
             break;
         }
     }
-    let (c, ss) = moving_cost(obs, deck, &pose, &twist, loss);
+    let (c, ss) = moving_cost(obs, &trig, deck, &pose, &twist, loss);
     let n = (8 * obs.len()).max(1) as f64;
     MovingCfFit { world_from_cf: pose, twist, cost: c, rms_rad: (ss / n).sqrt() }
+}
+
+/// `m += a·x xᵀ` on the lower triangle of a symmetric `m` (the normal
+/// equations' rank-one updates; [`fill_upper`] completes the matrix).
+#[inline(always)]
+pub(crate) fn add_outer_lower<const N: usize>(m: &mut SMatrix<f64, N, N>, a: f64, x: &SMatrix<f64, N, 1>) {
+    for c in 0..N {
+        let ax = a * x[c];
+        for r in c..N {
+            m[(r, c)] += ax * x[r];
+        }
+    }
+}
+
+/// Copy the lower triangle of `m` onto its upper one.
+#[inline]
+pub(crate) fn fill_upper<const N: usize>(m: &mut SMatrix<f64, N, N>) {
+    for c in 1..N {
+        for r in 0..c {
+            m[(r, c)] = m[(c, r)];
+        }
+    }
 }

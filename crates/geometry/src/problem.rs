@@ -43,7 +43,7 @@ use thiserror::Error;
 use nalgebra::Vector6;
 
 use crate::motion::{pose_at, prior_scales, Twist};
-use crate::residual::{MeasuredAngles, PairGeometry, RobustLoss};
+use crate::residual::{MeasuredAngles, MeasuredSweep, PairGeometry, RobustLoss};
 use crate::types::{BsId, BsVectors, DeckGeometry, Lh1Angles, Pose, Session};
 
 /// Bad problem layout.
@@ -154,6 +154,8 @@ pub struct Problem {
 pub(crate) struct SweepObservation {
     /// Measured (calibrated) sweep angles `[sensor][first, second]`, rad.
     pub(crate) measured: [[f64; 2]; 4],
+    /// The same as cosines and sines (the residuals' hot loops).
+    pub(crate) measured_trig: [[MeasuredSweep; 2]; 4],
     /// Per sweep, its mean time over the sensors from the sample's reference time, s.
     pub(crate) tau: [f64; 2],
     /// Per sensor and sweep, its time after `tau[k]`, s.
@@ -170,7 +172,8 @@ impl SweepObservation {
         });
         let tau = [0, 1].map(|k| tau_obs + offsets.iter().map(|o| o[k]).sum::<f64>() / 4.0);
         let dtau = offsets.map(|o| [0, 1].map(|k| tau_obs + o[k] - tau[k]));
-        SweepObservation { measured, tau, dtau, offsets }
+        let measured_trig = measured.map(|m| m.map(MeasuredSweep::from));
+        SweepObservation { measured, measured_trig, tau, dtau, offsets }
     }
 }
 
@@ -456,8 +459,9 @@ impl Problem {
             let pg = PairGeometry::new(bs, &pose_at(&state.world_from_cf[sample], twist, sw.tau[k]));
             for s in 0..4 {
                 let shift = v * sw.dtau[s][k];
-                out[2 * s + k] =
-                    w * pg.sweep_residual_and_gradient(&self.deck.sensors[s], &shift, k, sw.measured[s][k]).residual;
+                out[2 * s + k] = w * pg
+                    .sweep_residual_and_gradient(&self.deck.sensors[s], &shift, k, sw.measured_trig[s][k])
+                    .residual;
             }
         }
         out
@@ -465,16 +469,21 @@ impl Problem {
 
     /// Robust cost Σ ρ(rᵢ) at `state` (state must fit, see [`Problem::check_state`]).
     pub fn cost(&self, state: &State, loss: &RobustLoss) -> f64 {
+        (0..self.sample_count()).map(|j| self.sample_cost(state, loss, j)).sum()
+    }
+
+    /// Sample `j`'s share of [`Problem::cost`]: its residuals, and its twist prior if moving.
+    #[inline]
+    pub(crate) fn sample_cost(&self, state: &State, loss: &RobustLoss, j: usize) -> f64 {
+        let (a, b) = self.sample_obs[j];
         let mut cost = 0.0;
-        for (j, &(a, b)) in self.sample_obs.iter().enumerate() {
-            for o in a..b {
-                for r in self.observation_residuals(state, j, o) {
-                    cost += loss.rho(r);
-                }
+        for o in a..b {
+            for r in self.observation_residuals(state, j, o) {
+                cost += loss.rho(r);
             }
-            if self.sample_moving[j] {
-                cost += self.prior_cost(state, j);
-            }
+        }
+        if self.sample_moving[j] {
+            cost += self.prior_cost(state, j);
         }
         cost
     }

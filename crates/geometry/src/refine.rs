@@ -29,6 +29,17 @@
 //! eigenvalues ~1e-9 of the largest, and Marquardt damping above that level
 //! makes LM creep along them.
 //!
+//! Moving samples whose twist the data barely fixes make the joint step
+//! nonlinear in their own 12 unknowns. Two measures keep that local: a trial
+//! step *settles* each moving sample whose decrease fell well short of its
+//! share of the predicted one (a few local LM iterations on that sample, the
+//! stations held; [`settle_moving_sample`]), and after a rejected trial the
+//! samples that caused most of the shortfall are *frozen*: held out of the
+//! joint step and moved only by settling, for the rest of the round. Both
+//! only lower the same cost, and a fixed point still has a zero gradient in
+//! every parameter. On the lighthouse16 hall they take the refinement from 37
+//! to 18 iterations, the stations closer to a full convergence than before.
+//!
 //! ## Stepwise use
 //! ```text
 //! let mut refiner = Refiner::new(problem, initial_state, RefineOptions::default())?;
@@ -48,9 +59,9 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::model::ray_of_lh1;
-use crate::motion::{self, Matrix12, ObservationMotion, Vector12};
+use crate::motion::{self, add_outer_lower, fill_upper, Matrix12, ObservationMotion, Vector12};
 use crate::problem::{Problem, ProblemError, State};
-use crate::residual::{PairGeometry, RobustLoss};
+use crate::residual::{MeasuredAngles, PairGeometry, RobustLoss};
 use crate::so3;
 use crate::types::{BsId, BsVectors, DeckGeometry, Pose};
 
@@ -209,6 +220,10 @@ struct NormalEquations {
     motion_index: Vec<Option<usize>>,
     mv: Vec<Matrix12>,
     mg: Vec<Vector12>,
+    /// Each moving sample's share `½δᵀ(g + λDδ)` of the predicted decrease of the last solve.
+    moving_predicted: Vec<f64>,
+    /// Cost of each moving sample at the linearisation point.
+    moving_cost: Vec<f64>,
     /// Cholesky factor `L` of each moving sample's damped 12×12 block.
     mv_chol: Vec<Matrix12>,
     mdelta: Vec<Vector12>,
@@ -260,6 +275,8 @@ impl NormalEquations {
             motion_index,
             mv: vec![Matrix12::zeros(); nm],
             mg: vec![Vector12::zeros(); nm],
+            moving_cost: vec![0.0; nm],
+            moving_predicted: vec![0.0; nm],
             mv_chol: vec![Matrix12::zeros(); nm],
             mdelta: vec![Vector12::zeros(); nm],
             mw: vec![Matrix6x12::zeros(); mw_bs.len()],
@@ -313,7 +330,9 @@ impl NormalEquations {
         let mut cost = 0.0;
         for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
             if let Some(m) = self.motion_index[j] {
-                cost += self.linearize_moving(problem, state, loss, j, m);
+                let c = self.linearize_moving(problem, state, loss, j, m);
+                self.moving_cost[m] = c;
+                cost += c;
                 continue;
             }
             let cf_free = !problem.cf_fixed[j];
@@ -402,100 +421,26 @@ impl NormalEquations {
     /// The blocks of moving sample `j` (motion index `m`) from the dense
     /// 2×6 / 2×12 sensor Jacobians (crate::motion); returns its cost.
     fn linearize_moving(&mut self, problem: &Problem, state: &State, loss: &RobustLoss, j: usize, m: usize) -> f64 {
-        let (a, b) = problem.sample_obs[j];
-        let cf_free = !problem.cf_fixed[j];
-        let sw = problem.sample_sqrt_weight[j];
         let (wa, wb) = self.mw_range[m];
         for w in &mut self.mw[wa..wb] {
             *w = Matrix6x12::zeros();
         }
-        let mut v = Matrix12::zeros();
-        let mut g = Vector12::zeros();
-        let mut cost = 0.0;
-        let mut wi = wa;
+        let (a, b) = problem.sample_obs[j];
         for o in a..b {
-            let bi = problem.obs_bs[o];
-            while self.mw_bs[wi] != bi {
-                wi += 1;
-            }
-            let bs_free = !problem.bs_fixed[bi];
-            let mut u = Matrix6::zeros();
-            let mut gb = Vector6::zeros();
-            let mut w = Matrix6x12::zeros();
-            if let Some(swo) = &problem.obs_sweep[o] {
-                // sweep domain, each sweep at its own time (crate::motion)
-                let tw = &state.twist[j];
-                let vel = Vector3::new(tw[3], tw[4], tw[5]);
-                for k in 0..2 {
-                    let om = ObservationMotion::new(&state.world_from_cf[j], tw, swo.tau[k]);
-                    let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
-                    for s in 0..4 {
-                        let sr =
-                            om.sweep_in(&pg, &vel, &problem.deck.sensors[s], k, swo.dtau[s][k], swo.measured[s][k]);
-                        let r = sr.residual * sw;
-                        cost += loss.rho(r);
-                        let wt = loss.weight(r);
-                        let jm = sr.d_r_d_motion * sw;
-                        let jb = sr.d_r_d_bs * sw;
-                        if cf_free {
-                            v.ger(wt, &jm, &jm, 1.0);
-                            g -= jm * (wt * r);
-                        }
-                        if bs_free {
-                            u.ger(wt, &jb, &jb, 1.0);
-                            gb -= jb * (wt * r);
-                            if cf_free {
-                                w.ger(wt, &jb, &jm, 1.0);
-                            }
-                        }
-                    }
-                }
-                if bs_free {
-                    self.u[bi] += u;
-                    self.g_bs[bi] += gb;
-                    self.mw[wi] += w;
-                }
-                self.w[o] = Matrix6::zeros();
-                continue;
-            }
-            let om = ObservationMotion::new(&state.world_from_cf[j], &state.twist[j], problem.obs_tau[o]);
-            let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
-            for k in 0..4 {
-                let sr = om.sensor_in(&pg, &problem.deck.sensors[k], &problem.obs_trig[o][k]);
-                for row in 0..2 {
-                    let r = sr.residual[row] * sw;
-                    cost += loss.rho(r);
-                    let wt = loss.weight(r);
-                    let jm = sr.d_r_d_motion.row(row).transpose() * sw;
-                    let jb = sr.d_r_d_bs.row(row).transpose() * sw;
-                    if cf_free {
-                        v.ger(wt, &jm, &jm, 1.0);
-                        g -= jm * (wt * r);
-                    }
-                    if bs_free {
-                        u.ger(wt, &jb, &jb, 1.0);
-                        gb -= jb * (wt * r);
-                        if cf_free {
-                            w.ger(wt, &jb, &jm, 1.0);
-                        }
-                    }
-                }
-            }
-            if bs_free {
-                self.u[bi] += u;
-                self.g_bs[bi] += gb;
-                self.mw[wi] += w;
-            }
             self.w[o] = Matrix6::zeros();
         }
-        if cf_free {
-            let sc = motion::prior_scales();
-            for i in 0..6 {
-                v[(6 + i, 6 + i)] += sc[i] * sc[i];
-                g[6 + i] -= sc[i] * sc[i] * state.twist[j][i];
+        let mut wi = wa;
+        let (u, g_bs, mw, mw_bs) = (&mut self.u, &mut self.g_bs, &mut self.mw, &self.mw_bs);
+        let (v, g, cost) = moving_sample_system(problem, state, loss, j, true, &mut |bi, rows| {
+            while mw_bs[wi] != bi {
+                wi += 1;
             }
-        }
-        cost += problem.prior_cost(state, j);
+            let mut ub = rows.u;
+            fill_upper(&mut ub);
+            u[bi] += ub;
+            g_bs[bi] += rows.gb;
+            mw[wi] += rows.w;
+        });
         self.mv[m] = v;
         self.mg[m] = g;
         cost
@@ -512,7 +457,7 @@ impl NormalEquations {
         for d in 0..12 {
             vd[(d, d)] += lambda * damping_diag(self.mv[m][(d, d)]);
         }
-        let l = vd.cholesky()?.unpack();
+        let l = cholesky12(&vd)?;
         self.mv_chol[m] = l;
         if self.n_free_bs == 0 {
             return Some(());
@@ -520,9 +465,9 @@ impl NormalEquations {
         let (wa, wb) = self.mw_range[m];
         self.scratch_y.clear();
         for i in wa..wb {
-            self.scratch_y.push(l.solve_lower_triangular(&self.mw[i].transpose())?);
+            self.scratch_y.push(forward_substitute(&l, &self.mw[i].transpose()));
         }
-        let z = l.solve_lower_triangular(&self.mg[m])?;
+        let z = forward_substitute(&l, &self.mg[m]);
         for i1 in wa..wb {
             let Some(f1) = self.bs_free[self.mw_bs[i1]] else { continue };
             let y1 = self.scratch_y[i1 - wa];
@@ -544,7 +489,7 @@ impl NormalEquations {
     /// `V⁻¹ x` of moving sample `m` from its factor (after [`Self::eliminate_moving`]).
     fn moving_solve(&self, m: usize, x: &Vector12) -> Vector12 {
         let l = &self.mv_chol[m];
-        l.solve_lower_triangular(x).and_then(|y| l.tr_solve_lower_triangular(&y)).unwrap_or_else(Vector12::zeros)
+        back_substitute_transposed(l, &forward_substitute(l, x))
     }
 
     /// `V⁻¹` of moving sample `m` (covariances only).
@@ -578,7 +523,10 @@ impl NormalEquations {
 
     /// Solve the damped system for δ. Returns the predicted cost decrease,
     /// or None if a block or S is not positive definite.
-    fn solve(&mut self, problem: &Problem, lambda: f64) -> Option<f64> {
+    ///
+    /// A sample with `frozen[j]` is held for this step, like a fixed one
+    /// (see [`Refiner::step`]); `frozen` may be empty.
+    fn solve(&mut self, problem: &Problem, lambda: f64, frozen: &[bool]) -> Option<f64> {
         let nf = self.n_free_bs;
         self.s.fill(0.0);
         self.rhs.fill(0.0);
@@ -593,7 +541,7 @@ impl NormalEquations {
             }
         }
         for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
-            if problem.cf_fixed[j] {
+            if problem.cf_fixed[j] || frozen.get(j) == Some(&true) {
                 continue;
             }
             if let Some(m) = self.motion_index[j] {
@@ -647,7 +595,7 @@ impl NormalEquations {
             }
         }
         for (j, &(a, b)) in problem.sample_obs.iter().enumerate() {
-            if problem.cf_fixed[j] {
+            if problem.cf_fixed[j] || frozen.get(j) == Some(&true) {
                 self.delta_cf[j] = Vector6::zeros();
                 if let Some(m) = self.motion_index[j] {
                     self.mdelta[m] = Vector12::zeros();
@@ -655,7 +603,9 @@ impl NormalEquations {
                 continue;
             }
             if let Some(m) = self.motion_index[j] {
-                predicted += self.back_substitute_moving(lambda, m);
+                let pj = self.back_substitute_moving(lambda, m);
+                self.moving_predicted[m] = pj;
+                predicted += pj;
                 continue;
             }
             let mut rhs = self.g_cf[j];
@@ -715,6 +665,254 @@ impl NormalEquations {
     }
 }
 
+/// The normal equations of moving sample `j` at `state`: its 12×12 block
+/// `V` and gradient `g` (with the twist prior of crate::motion) and its cost
+/// (residuals and prior). With `stations`, each observation of a free station
+/// also hands its station sums to `station_sums(station index, rows)`; without,
+/// the stations are treated as fixed (no station sums are formed).
+fn moving_sample_system(
+    problem: &Problem,
+    state: &State,
+    loss: &RobustLoss,
+    j: usize,
+    stations: bool,
+    station_sums: &mut dyn FnMut(usize, &MovingRows),
+) -> (Matrix12, Vector12, f64) {
+    let (a, b) = problem.sample_obs[j];
+    let cf_free = !problem.cf_fixed[j];
+    let sw = problem.sample_sqrt_weight[j];
+    let mut rows = MovingRows::new(cf_free);
+    let mut cost = 0.0;
+    for o in a..b {
+        let bi = problem.obs_bs[o];
+        rows.start_observation(stations && !problem.bs_fixed[bi]);
+        if let Some(swo) = &problem.obs_sweep[o] {
+            // sweep domain, each sweep at its own time (crate::motion)
+            let tw = &state.twist[j];
+            let vel = Vector3::new(tw[3], tw[4], tw[5]);
+            for k in 0..2 {
+                let om = ObservationMotion::new(&state.world_from_cf[j], tw, swo.tau[k]);
+                let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
+                for s in 0..4 {
+                    let sr =
+                        om.sweep_in(&pg, &vel, &problem.deck.sensors[s], k, swo.dtau[s][k], swo.measured_trig[s][k]);
+                    cost += rows.add(loss, sr.residual * sw, &(sr.d_r_d_motion * sw), &(sr.d_r_d_bs * sw));
+                }
+            }
+        } else {
+            let om = ObservationMotion::new(&state.world_from_cf[j], &state.twist[j], problem.obs_tau[o]);
+            let pg = PairGeometry::new(&state.world_from_bs[bi], om.pose());
+            for k in 0..4 {
+                let sr = om.sensor_in(&pg, &problem.deck.sensors[k], &problem.obs_trig[o][k]);
+                for row in 0..2 {
+                    let jm = sr.d_r_d_motion.row(row).transpose() * sw;
+                    let jb = sr.d_r_d_bs.row(row).transpose() * sw;
+                    cost += rows.add(loss, sr.residual[row] * sw, &jm, &jb);
+                }
+            }
+        }
+        if rows.bs_free {
+            station_sums(bi, &rows);
+        }
+    }
+    let (mut v, mut g) = (rows.v, rows.g);
+    fill_upper(&mut v);
+    if cf_free {
+        let sc = motion::prior_scales();
+        for i in 0..6 {
+            v[(6 + i, 6 + i)] += sc[i] * sc[i];
+            g[6 + i] -= sc[i] * sc[i] * state.twist[j][i];
+        }
+    }
+    cost += problem.prior_cost(state, j);
+    (v, g, cost)
+}
+
+/// Local Levenberg–Marquardt iterations on moving sample `j` alone, the
+/// stations held at their poses in `state`; returns the sample's new cost
+/// (`cost` is its cost now).
+///
+/// Why: a moving sample whose twist the data barely fixes (two packets, one
+/// per station: its twist absorbs the inter-station geometry, see
+/// crate::estimate::moving_problem_sample) lies in a curved valley of its 12
+/// unknowns. The joint step overshoots across it, so its cost rises while the
+/// stations' part of the step is good: on the lighthouse16 hall a handful of
+/// such samples made whole steps fail (λ raised from 2e-11 to 1.5 before one
+/// passed) or zig-zag for ten iterations. Settling them against the trial
+/// stations is cheap (a 12×12 system each) and only lowers the cost, so the
+/// joint step stays a descent step of the same cost function.
+fn settle_moving_sample(
+    problem: &Problem,
+    state: &mut State,
+    loss: &RobustLoss,
+    j: usize,
+    mut cost: f64,
+    lambda: f64,
+) -> f64 {
+    let mut lambda = lambda;
+    for _ in 0..SETTLE_ITERATIONS {
+        let (v, g, _) = moving_sample_system(problem, state, loss, j, false, &mut |_, _| {});
+        let (mut accepted, mut converged) = (false, false);
+        for _ in 0..4 {
+            let mut vd = v;
+            for d in 0..12 {
+                vd[(d, d)] += lambda * damping_diag(v[(d, d)]);
+            }
+            let Some(ch) = vd.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let (pose, twist) = (state.world_from_cf[j], state.twist[j]);
+            let (p, t) = motion::oplus(&pose, &twist, &ch.solve(&g));
+            state.world_from_cf[j] = p;
+            state.twist[j] = t;
+            let c = problem.sample_cost(state, loss, j);
+            if c < cost {
+                converged = cost - c <= SETTLE_TOLERANCE * cost;
+                cost = c;
+                lambda = (lambda * 0.1).max(1e-15);
+                accepted = true;
+                break;
+            }
+            state.world_from_cf[j] = pose;
+            state.twist[j] = twist;
+            lambda *= 10.0;
+        }
+        if !accepted || converged {
+            break;
+        }
+    }
+    cost
+}
+
+/// At most this many local iterations in [`settle_moving_sample`].
+const SETTLE_ITERATIONS: usize = 20;
+/// See [`Refiner::candidate_cost`].
+const SETTLE_SHARE: f64 = 0.01;
+/// [`settle_moving_sample`] stops when an iteration lowers the sample's
+/// cost by less than this fraction.
+const SETTLE_TOLERANCE: f64 = 1e-6;
+
+/// The weighted residual rows of one moving sample, summed: the sample's
+/// 12×12 block `V` and gradient `g` over all its observations, and the
+/// current observation's station block `U`, gradient `g_b` and coupling `W`.
+/// Sweep-domain and angle-domain rows go through the same [`MovingRows::add`].
+/// `V` and `U` are summed on their lower triangle only ([`fill_upper`] completes them).
+struct MovingRows {
+    cf_free: bool,
+    bs_free: bool,
+    v: Matrix12,
+    g: Vector12,
+    u: Matrix6<f64>,
+    gb: Vector6<f64>,
+    w: Matrix6x12,
+}
+
+impl MovingRows {
+    fn new(cf_free: bool) -> Self {
+        MovingRows {
+            cf_free,
+            bs_free: false,
+            v: Matrix12::zeros(),
+            g: Vector12::zeros(),
+            u: Matrix6::zeros(),
+            gb: Vector6::zeros(),
+            w: Matrix6x12::zeros(),
+        }
+    }
+
+    /// A new observation (station free or not): clears its station sums.
+    #[inline]
+    fn start_observation(&mut self, bs_free: bool) {
+        self.bs_free = bs_free;
+        self.u = Matrix6::zeros();
+        self.gb = Vector6::zeros();
+        self.w = Matrix6x12::zeros();
+    }
+
+    /// One whitened residual `r` with its rows `jm = ∂r/∂[pose, twist]` and
+    /// `jb = ∂r/∂[ω_b, ν_b]` (both as columns): adds `w·jjᵀ` and `−w·r·j`
+    /// with the loss's IRLS weight `w`; returns `ρ(r)`.
+    #[inline(always)]
+    fn add(&mut self, loss: &RobustLoss, r: f64, jm: &Vector12, jb: &Vector6<f64>) -> f64 {
+        let wt = loss.weight(r);
+        if self.cf_free {
+            add_outer_lower(&mut self.v, wt, jm);
+            self.g -= jm * (wt * r);
+        }
+        if self.bs_free {
+            add_outer_lower(&mut self.u, wt, jb);
+            self.gb -= jb * (wt * r);
+            if self.cf_free {
+                self.w.ger(wt, jb, jm, 1.0);
+            }
+        }
+        loss.rho(r)
+    }
+}
+
+/// Cholesky factor `L` (lower, `A = L Lᵀ`) of a symmetric 12×12 `A`, read
+/// from its lower triangle; None unless positive definite. Written out for
+/// the fixed size: a moving sample's block is factored at every trial step,
+/// and nalgebra's generic factorisation and triangular solves (dynamic
+/// views, per-column bookkeeping) cost several times the arithmetic.
+#[inline]
+fn cholesky12(a: &Matrix12) -> Option<Matrix12> {
+    let mut l = Matrix12::zeros();
+    for j in 0..12 {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if !(d > 0.0) {
+            return None;
+        }
+        let ljj = d.sqrt();
+        l[(j, j)] = ljj;
+        for i in j + 1..12 {
+            let mut v = a[(i, j)];
+            for k in 0..j {
+                v -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = v / ljj;
+        }
+    }
+    Some(l)
+}
+
+/// `L⁻¹ B` for a factor of [`cholesky12`] (forward substitution, column by column).
+#[inline]
+fn forward_substitute<const C: usize>(
+    l: &Matrix12,
+    b: &nalgebra::SMatrix<f64, 12, C>,
+) -> nalgebra::SMatrix<f64, 12, C> {
+    let mut x = *b;
+    for c in 0..C {
+        for i in 0..12 {
+            let mut v = x[(i, c)];
+            for k in 0..i {
+                v -= l[(i, k)] * x[(k, c)];
+            }
+            x[(i, c)] = v / l[(i, i)];
+        }
+    }
+    x
+}
+
+/// `L⁻ᵀ y` for a factor of [`cholesky12`] (back substitution).
+#[inline]
+fn back_substitute_transposed(l: &Matrix12, y: &Vector12) -> Vector12 {
+    let mut x = *y;
+    for i in (0..12).rev() {
+        let mut v = x[i];
+        for k in i + 1..12 {
+            v -= l[(k, i)] * x[k];
+        }
+        x[i] = v / l[(i, i)];
+    }
+    x
+}
+
 /// `m += x yᵀ` on the upper triangle `[00, 01, 02, 11, 12, 22]` of a
 /// symmetric 3×3 (x = w·y for the rank-one terms of the normal equations).
 #[inline]
@@ -749,6 +947,14 @@ pub struct Refiner {
     cost: f64,
     last_step_max: f64,
     termination: Option<Termination>,
+    /// Each moving sample's cost at the last candidate.
+    candidate_moving_cost: Vec<f64>,
+    /// Samples held out of the joint step (empty: none), see
+    /// [`Refiner::freeze_failed_samples`]: their poses and twists only move
+    /// by [`settle_moving_sample`], at every trial, so a fixed point of the
+    /// iteration is still a stationary point of the whole cost. Cleared when
+    /// the cost function changes.
+    frozen: Vec<bool>,
 }
 
 impl Refiner {
@@ -762,6 +968,7 @@ impl Refiner {
         if !cost.is_finite() {
             return Err(RefineError::NonFiniteInitialCost);
         }
+        let moving = normal.moving_cost.len();
         Ok(Refiner {
             candidate: initial.clone(),
             state: initial,
@@ -774,6 +981,8 @@ impl Refiner {
             cost,
             last_step_max: 0.0,
             termination: None,
+            candidate_moving_cost: vec![0.0; moving],
+            frozen: Vec::new(),
             options,
             problem,
         })
@@ -814,6 +1023,7 @@ impl Refiner {
         self.termination = None;
         self.lambda = self.options.initial_lambda;
         self.nu = 2.0;
+        self.frozen.clear();
     }
 
     /// Re-weight problem sample `j` (see [`Problem::set_sample_weight`]) and
@@ -825,6 +1035,7 @@ impl Refiner {
         self.termination = None;
         self.lambda = self.options.initial_lambda;
         self.nu = 2.0;
+        self.frozen.clear();
     }
 
     /// Re-weight several samples at once (see [`Refiner::set_sample_weight`]):
@@ -838,6 +1049,7 @@ impl Refiner {
         self.termination = None;
         self.lambda = self.options.initial_lambda;
         self.nu = 2.0;
+        self.frozen.clear();
     }
 
     /// Linearise at the current state (after a change of the cost function).
@@ -906,7 +1118,7 @@ impl Refiner {
                 return self.info(false);
             }
             self.iteration += 1;
-            let Some(predicted) = self.normal.solve(&self.problem, self.lambda) else {
+            let Some(predicted) = self.normal.solve(&self.problem, self.lambda, &self.frozen) else {
                 self.lambda *= self.nu;
                 self.nu *= 2.0;
                 if !self.lambda.is_finite() || self.lambda > 1e30 {
@@ -916,7 +1128,7 @@ impl Refiner {
                 continue;
             };
             let step_max = self.normal.apply(&self.problem, &self.state, &mut self.candidate);
-            let new_cost = self.problem.cost(&self.candidate, &self.options.loss);
+            let new_cost = self.candidate_cost(predicted);
             let actual = self.cost - new_cost;
             let rho = if predicted > 0.0 { actual / predicted } else { -1.0 };
             if new_cost.is_finite() && actual > 0.0 && rho > 0.0 {
@@ -949,6 +1161,10 @@ impl Refiner {
                 }
                 return self.info(true);
             }
+            // rejected because a few moving samples' own models failed: hold them and retry at this λ
+            if new_cost.is_finite() && self.freeze_failed_samples(predicted, actual) {
+                continue;
+            }
             // rejected: a tiny step that does not decrease the cost means we are at the minimum
             if step_max < self.options.parameter_tolerance {
                 self.termination = Some(Termination::Converged {
@@ -967,6 +1183,57 @@ impl Refiner {
             }
         }
         self.info(false)
+    }
+
+    /// Cost of the candidate state, after settling (see
+    /// [`settle_moving_sample`]) the frozen samples and every moving sample
+    /// whose own decrease fell short of its share of the `predicted` one by
+    /// more than [`SETTLE_SHARE`] of the whole: the samples that can decide
+    /// whether the trial passes. Each moving sample's cost is kept in
+    /// `candidate_moving_cost`.
+    fn candidate_cost(&mut self, predicted: f64) -> f64 {
+        let (problem, loss, ne) = (&self.problem, &self.options.loss, &self.normal);
+        let mut total = 0.0;
+        for j in 0..problem.sample_count() {
+            let mut c = problem.sample_cost(&self.candidate, loss, j);
+            if let (Some(m), false) = (ne.motion_index[j], problem.cf_fixed[j]) {
+                let shortfall = ne.moving_predicted[m] - (ne.moving_cost[m] - c);
+                let settle = self.frozen.get(j) == Some(&true) || shortfall > SETTLE_SHARE * predicted.abs();
+                if settle && c.is_finite() {
+                    c = settle_moving_sample(problem, &mut self.candidate, loss, j, c, self.options.initial_lambda);
+                }
+                self.candidate_moving_cost[m] = c;
+            }
+            total += c;
+        }
+        total
+    }
+
+    /// After a rejected trial: freeze the moving samples whose own model
+    /// failed — each accounts for more than a tenth of the shortfall
+    /// `predicted − actual` — and say whether any was newly frozen.
+    fn freeze_failed_samples(&mut self, predicted: f64, actual: f64) -> bool {
+        let ne = &self.normal;
+        let shortfall = predicted - actual;
+        if !(shortfall > 0.0) {
+            return false;
+        }
+        if self.frozen.is_empty() {
+            self.frozen = vec![false; self.problem.sample_count()];
+        }
+        let mut any = false;
+        for j in 0..self.problem.sample_count() {
+            let Some(m) = ne.motion_index[j] else { continue };
+            if self.frozen[j] || self.problem.cf_fixed[j] {
+                continue;
+            }
+            let own = ne.moving_predicted[m] - (ne.moving_cost[m] - self.candidate_moving_cost[m]);
+            if own > 0.1 * shortfall {
+                self.frozen[j] = true;
+                any = true;
+            }
+        }
+        any
     }
 
     /// Step until done; `progress` returning `Break` cancels.
@@ -1124,7 +1391,7 @@ fn covariance_in(
     samples: &[usize],
 ) -> Result<Covariance, RefineError> {
     ne.linearize(problem, state, loss);
-    ne.solve(problem, 0.0).ok_or(RefineError::Singular)?;
+    ne.solve(problem, 0.0, &[]).ok_or(RefineError::Singular)?;
     covariance_from_s(ne, problem, samples, &ne.s)
 }
 
@@ -1279,12 +1546,15 @@ pub fn refine_cf_pose(
     initial: &Pose,
     loss: &RobustLoss,
 ) -> CfPoseFit {
+    // the measured angles' cosines and sines once, not at every evaluation
+    let trig: Vec<[MeasuredAngles; 4]> =
+        world_from_bs.iter().map(|(_, v)| v.0.map(|a| MeasuredAngles::from(&a))).collect();
     let eval = |cf: &Pose| -> f64 {
         let mut c = 0.0;
-        for (b, v) in world_from_bs {
+        for ((b, _), m) in world_from_bs.iter().zip(&trig) {
             let pg = PairGeometry::new(b, cf);
             for k in 0..4 {
-                let r = pg.residual(&deck.sensors[k], &v.0[k]);
+                let r = pg.residual_fast(&deck.sensors[k], &m[k]);
                 c += loss.rho(r.x) + loss.rho(r.y);
             }
         }
@@ -1299,10 +1569,10 @@ pub fn refine_cf_pose(
         it += 1;
         let mut h = Matrix6::zeros();
         let mut g = Vector6::zeros();
-        for (b, v) in world_from_bs {
+        for ((b, _), m) in world_from_bs.iter().zip(&trig) {
             let pg = PairGeometry::new(b, &pose);
             for k in 0..4 {
-                let sr = pg.residual_and_jacobians(&deck.sensors[k], &v.0[k]);
+                let sr = pg.residual_and_jacobians_fast(&deck.sensors[k], &m[k]);
                 let mut jw = sr.d_r_d_cf;
                 jw.row_mut(0).scale_mut(loss.weight(sr.residual.x));
                 jw.row_mut(1).scale_mut(loss.weight(sr.residual.y));
@@ -1401,6 +1671,27 @@ mod tests {
 
     fn max_rel(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> f64 {
         a.iter().zip(b).map(|(x, y)| (x - y).amax() / y.amax().max(1e-300)).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn fixed_size_cholesky_matches_nalgebra() {
+        for seed in 0..50u32 {
+            let f = |i: usize, j: usize| ((seed as f64 + 1.0) * (i as f64 * 0.37 + j as f64 * 1.13)).sin();
+            let b = Matrix12::from_fn(f);
+            let a = b * b.transpose() + Matrix12::identity() * 1e-3;
+            let l = cholesky12(&a).expect("positive definite");
+            let reference = a.cholesky().expect("positive definite").unpack();
+            assert!((l - reference).amax() <= 1e-12 * reference.amax(), "seed {seed}");
+            let w = Matrix12x6::from_fn(|i, j| f(j, i + 3));
+            let y = forward_substitute(&l, &w);
+            assert!((l * y - w).amax() <= 1e-10 * w.amax(), "seed {seed}");
+            let g = Vector12::from_fn(|i, _| f(i, 7));
+            let x = back_substitute_transposed(&l, &forward_substitute(&l, &g));
+            assert!((a * x - g).amax() <= 1e-8 * g.amax() * a.amax(), "seed {seed}");
+        }
+        let mut singular = Matrix12::identity();
+        singular[(5, 5)] = -1.0;
+        assert!(cholesky12(&singular).is_none());
     }
 
     #[test]

@@ -83,6 +83,22 @@ impl From<&Lh1Angles> for MeasuredAngles {
     }
 }
 
+/// A measured LH2 sweep angle as its cosine and sine, so its residual needs
+/// no `atan2`/`asin` in the common case (crate::model::lh2_sweep_residual).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeasuredSweep {
+    pub cos: f64,
+    pub sin: f64,
+}
+
+impl From<f64> for MeasuredSweep {
+    #[inline]
+    fn from(a: f64) -> Self {
+        let (sin, cos) = a.sin_cos();
+        MeasuredSweep { cos, sin }
+    }
+}
+
 /// `wrap(m − atan2(y, x))` for a measured angle `m` given as `(cos m, sin m)`:
 /// rotate `(x, y)` by `−m` and take the angle of the result. For
 /// |tan| < 0.02 (every inlier) an odd Taylor series of atan to t⁷ is used
@@ -211,13 +227,14 @@ impl PairGeometry {
         sensor_in_cf: &Point3<f64>,
         shift: &Vector3<f64>,
         sweep: usize,
-        measured: f64,
+        measured: impl Into<MeasuredSweep>,
     ) -> SweepGradient {
+        let m = measured.into();
         let s_w = self.world_from_cf_rot * sensor_in_cf.coords;
         let d = s_w + self.cf_in_world + shift - self.bs_in_world;
         let q = self.bs_from_world_rot * d;
-        let (a, da) = crate::model::lh2_sweep_of_point(&q, sweep);
-        SweepGradient { residual: wrap_angle(measured - a), g: -(self.bs_from_world_rot.transpose() * da), s_w, d }
+        let (residual, da) = crate::model::lh2_sweep_residual(&q, sweep, m.cos, m.sin);
+        SweepGradient { residual, g: -(self.bs_from_world_rot.transpose() * da), s_w, d }
     }
 }
 
