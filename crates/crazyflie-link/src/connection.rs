@@ -20,7 +20,7 @@ use crate::radio::{Crazyradio, RadioConfig};
 use crate::transport::{TransportError, UsbTransport, CRAZYFLIE_USB_VID_PID};
 use crate::uri::{LinkUri, RadioUri};
 use lhgeo_crazyflie_protocol::crtp::{CrtpPacket, NULL_PACKET};
-use lhgeo_crazyflie_protocol::usb::CrazyflieUsbRoute;
+use lhgeo_crazyflie_protocol::usb::{CrazyflieUsbRoute, CRAZYFLIE_MANUFACTURER};
 
 pub use lhgeo_crazyflie_protocol::safelink::{Downlink, SafelinkHost};
 
@@ -390,7 +390,7 @@ async fn radio_driver(
 pub async fn open_usb(transport: Rc<dyn UsbTransport>, clock: SharedClock) -> Result<LinkParts, LinkError> {
     let info = transport.device_info();
     // 0483:5740 is ST's generic VCP id: also require Bitcraze as manufacturer (as cflib does).
-    if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != "Bitcraze AB" {
+    if (info.vendor_id, info.product_id) != CRAZYFLIE_USB_VID_PID || info.manufacturer != CRAZYFLIE_MANUFACTURER {
         return Err(LinkError::WrongDevice {
             vendor_id: info.vendor_id,
             product_id: info.product_id,

@@ -34,6 +34,7 @@ pub mod error;
 pub mod plan;
 pub mod proto;
 pub mod radio;
+pub mod swarm;
 pub mod transport;
 pub mod uri;
 

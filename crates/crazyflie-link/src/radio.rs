@@ -13,7 +13,8 @@ use std::time::Duration;
 use crate::clock::{timeout, SharedClock};
 use crate::error::LinkError;
 use lhgeo_crazyflie_protocol::usb::{
-    Ack, Arc, Ard, InlineSettings, Power, RadioAddress, RadioChannel, RadioCommand, RadioKind, RadioMode, MAX_INLINE_IN,
+    Ack, Arc, Ard, InlineSettings, Power, RadioAddress, RadioChannel, RadioCommand, RadioKind, RadioMode, ENDPOINT,
+    MAX_INLINE_IN, MAX_USB_PACKET, MIN_CRAZYRADIO_BCD,
 };
 pub use lhgeo_crazyflie_protocol::usb::{DataRate, InlineMode};
 
@@ -56,9 +57,9 @@ pub struct RadioConfig {
 impl Default for RadioConfig {
     fn default() -> Self {
         RadioConfig {
-            channel: 80,
+            channel: RadioChannel::CRAZYFLIE_DEFAULT.get(),
             datarate: DataRate::Rate2M,
-            address: [0xE7; 5],
+            address: RadioAddress::DEFAULT.0,
             power: Power::ZeroDbm,
             arc: Arc::default(),
             ard: Ard::default(),
@@ -98,8 +99,8 @@ pub struct Crazyradio {
     drain_wait: Duration,
 }
 
-const EP: u8 = 1;
-const IN_LEN: usize = 64;
+const EP: u8 = ENDPOINT;
+const IN_LEN: usize = MAX_USB_PACKET;
 
 impl Crazyradio {
     /// Check the device, drain it and apply `config` (the §1.7 sequence).
@@ -116,7 +117,7 @@ impl Crazyradio {
                 product: info.product.clone(),
             });
         }
-        if info.bcd_device < 0x0050 {
+        if info.bcd_device < MIN_CRAZYRADIO_BCD {
             return Err(LinkError::DongleTooOld(info.bcd_device));
         }
         let radio = Crazyradio {
@@ -136,7 +137,8 @@ impl Crazyradio {
         };
         radio.drain().await?;
         // Leave sniffer mode; a PA or an older 2.0 STALLs, which is fine.
-        radio.command_ignoring_stall(RadioCommand::SetRadioMode(RadioMode::Normal)).await?;
+        let left_sniffer_mode = radio.command_ignoring_stall(RadioCommand::SetRadioMode(RadioMode::Normal)).await?
+            && radio.kind().supports_sniffer_mode();
         let channel = RadioChannel::new(config.channel)?;
         for c in [
             RadioCommand::SetDataRate(config.datarate),
@@ -166,7 +168,59 @@ impl Crazyradio {
             radio.settings.borrow_mut().inline = mode;
         }
         radio.drain().await?;
+        if left_sniffer_mode {
+            radio.sync_answers().await?;
+        }
         Ok(radio)
+    }
+
+    /// After SET_RADIO_MODE 0: make sure every later IN answers one of our OUTs. A sniffed
+    /// packet can still arrive after the request (and after a drain that was too early): the
+    /// 2.0's USB thread handles the request, then in the same pass of its sniffer loop still
+    /// writes a packet from its sniffer queue, which leaving sniffer mode does not purge
+    /// (crazyradio2-firmware src/legacy_usb.c usb_thread() and handle_vendor_command(),
+    /// SET_RADIO_MODE). A sniffed packet with ≤ 28 payload bytes frames like an inline ack (or
+    /// a legacy one), so no decoder can refuse it. But the dongle answers OUTs in order, and an
+    /// OUT on a channel it never transmits on gets a "not sent" answer shorter than any sniffed
+    /// packet (`Ack::not_transmitted`): what comes before that answer is stale.
+    async fn sync_answers(&self) -> Result<(), LinkError> {
+        let s = self.settings.borrow().clone();
+        let nowhere = RadioChannel::NOT_TRANSMITTED_CR2;
+        let out = match s.inline {
+            InlineMode::Off => {
+                self.command(RadioCommand::SetChannel(nowhere)).await?;
+                NULL_PACKET.to_vec()
+            }
+            _ => InlineSettings {
+                datarate: s.datarate,
+                ack_enable: s.ack,
+                channel: nowhere,
+                address: RadioAddress(s.address),
+            }
+            .encode_out(&NULL_PACKET)?,
+        };
+        let marker = Ack::not_transmitted(s.inline);
+        self.transport.bulk_out(EP, &out).await?;
+        for _ in 0..64 {
+            match timeout(&*self.clock, self.transfer_timeout, self.transport.bulk_in(EP, IN_LEN)).await {
+                Some(Ok(data)) if data == marker => break,
+                Some(Ok(_stale)) => continue,
+                Some(Err(e)) => return Err(LinkError::Transport(e)),
+                // No answer: handled as a timed-out transaction is (the answer, if it still
+                // comes, is dropped), and a dongle that answers nothing at all is then reported
+                // by the link's bounded safelink handshake (`LinkError::DongleNotAnswering`).
+                None => {
+                    self.transport.abort_pending().await?;
+                    self.drop_late_answer().await?;
+                    break;
+                }
+            }
+        }
+        if s.inline == InlineMode::Off {
+            // Only the request changed the channel; inline OUTs carry their own.
+            self.command(RadioCommand::SetChannel(RadioChannel::new(s.channel)?)).await?;
+        }
+        Ok(())
     }
 
     /// The inline mode the dongle ended up in.
@@ -306,7 +360,8 @@ impl Crazyradio {
             };
             let ack = match s.inline {
                 InlineMode::Off => Ack::decode_legacy(&data),
-                // Longer than any inline reply: a stale sniffer packet; read again.
+                // Longer than any inline reply: a sniffed packet; read again. (Shorter ones
+                // cannot come after `Crazyradio::open`'s sync.)
                 _ if data.len() > MAX_INLINE_IN => continue,
                 mode => Ack::decode_inline(&data, mode),
             };
@@ -353,10 +408,12 @@ impl Crazyradio {
 }
 
 impl Crazyradio {
-    /// Which dongle this is (PA or 2.0), from its descriptors.
+    /// Which dongle this is (PA or 2.0), from its descriptors; by bcdDevice alone when the
+    /// product string is missing (WebUSB's `productName` can be empty).
     pub fn kind(&self) -> RadioKind {
         let info = self.transport.device_info();
-        RadioKind::from_descriptors(Some(&info.product), info.bcd_device)
+        let name = Some(info.product.as_str()).filter(|p| !p.is_empty());
+        RadioKind::from_descriptors(name, info.bcd_device)
     }
 
     /// Data rates and highest channel this dongle can use for scanning.

@@ -38,6 +38,7 @@ use std::rc::Rc;
 
 use futures::future::LocalBoxFuture;
 use futures::FutureExt;
+use lhgeo_crazyflie_protocol::usb;
 
 /// Why a USB operation failed: the one USB error of the product, from choosing a device in
 /// the browser to a bulk transfer. Maps 1:1 onto WebUSB outcomes (see each variant); the
@@ -101,9 +102,9 @@ pub struct DeviceInfo {
 }
 
 /// Vendor id / product id of the Crazyradio PA and 2.0 (legacy protocol).
-pub const CRAZYRADIO_VID_PID: (u16, u16) = (0x1915, 0x7777);
+pub const CRAZYRADIO_VID_PID: (u16, u16) = (usb::CRAZYRADIO_VID, usb::CRAZYRADIO_PID);
 /// Vendor id / product id of the Crazyflie's own USB port (also check manufacturer "Bitcraze AB").
-pub const CRAZYFLIE_USB_VID_PID: (u16, u16) = (0x0483, 0x5740);
+pub const CRAZYFLIE_USB_VID_PID: (u16, u16) = (usb::CRAZYFLIE_VID, usb::CRAZYFLIE_PID);
 
 /// The USB verbs of an opened, configured device whose interface 0 is claimed.
 ///

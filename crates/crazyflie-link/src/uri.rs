@@ -5,6 +5,7 @@ use std::fmt;
 use std::time::Duration;
 
 use crate::proto::DataRate;
+use lhgeo_crazyflie_protocol::usb::{RadioAddress, RadioChannel};
 
 /// A parsed link URI.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -50,9 +51,9 @@ impl Default for RadioUri {
     fn default() -> Self {
         RadioUri {
             dongle: DeviceSelector::Index(0),
-            channel: 80,
+            channel: RadioChannel::CRAZYFLIE_DEFAULT.get(),
             datarate: DataRate::Rate2M,
-            address: [0xE7; 5],
+            address: RadioAddress::DEFAULT.0,
             safelink: true,
             ack_filter: true,
             timeout: Duration::from_millis(1000),

@@ -38,17 +38,70 @@ fn configure(channel: u16) -> Vec<UsbOp> {
 fn crazyradio2_open_drains_configures_and_enables_inline_rssi() {
     let clock = VirtualClock::new();
     let t = Rc::new(ScriptedTransport::new(radio_info(0x0504)));
-    // A stale ack left by a previous program, then silence.
+    // A stale ack left by a previous program, then silence through both drains, then the
+    // "not sent" answer to the sync OUT on channel 101.
     t.push_bulk_in(ScriptedIn::Data(vec![0x01, 0xF3]));
+    t.push_bulk_in(ScriptedIn::Pending);
+    t.push_bulk_in(ScriptedIn::Pending);
+    t.push_bulk_in(ScriptedIn::Data(vec![3, 0x04, 0x00]));
     let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &RadioConfig::default())).unwrap();
     let mut want = vec![UsbOp::BulkIn(1, 64), UsbOp::BulkIn(1, 64), UsbOp::Abort];
     want.extend(configure(80));
     want.extend([co(0x23, 2, &[]), UsbOp::BulkIn(1, 64), UsbOp::Abort]);
+    // 5.4 has sniffer mode: one inline OUT on channel 101 (0x65), read until its answer.
+    want.extend([UsbOp::BulkOut(1, vec![9, 0x12, 0x65, 0xE7, 0xE7, 0xE7, 0xE7, 0xE7, 0xFF]), UsbOp::BulkIn(1, 64)]);
     assert_eq!(t.log(), want);
     assert_eq!(radio.inline_mode(), InlineMode::OnWithRssi);
     // Both drains waited 20 ms of virtual time.
     use lhgeo_crazyflie_link::Clock;
     assert_eq!(clock.now(), Duration::from_millis(40));
+}
+
+/// A Crazyradio 2.0 left sniffing by another program can still send a sniffed packet after
+/// SET_RADIO_MODE 0 and after the drains (crazyradio2-firmware src/legacy_usb.c usb_thread():
+/// the pass that handles the request still writes one from its sniffer queue). A short one
+/// frames like an inline ack; without the sync it was taken as the first packet's ack.
+#[test]
+fn a_short_sniffed_packet_after_leaving_sniffer_mode_is_not_taken_for_an_ack() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(radio_info(0x0504)));
+    t.push_bulk_in(ScriptedIn::Pending); // first drain: nothing
+    t.push_bulk_in(ScriptedIn::Pending); // second drain: nothing yet
+                                         // A sniffed null packet: [len 8, rssi 60, pipe 0, timestamp, 0xFF].
+    t.push_bulk_in(ScriptedIn::Data(vec![8, 60, 0, 0x01, 0x02, 0x03, 0x04, 0xFF]));
+    t.push_bulk_in(ScriptedIn::Data(vec![3, 0x04, 0x00])); // "not sent": the sync OUT's answer
+    t.push_bulk_in(ScriptedIn::Data(vec![4, 0x11, 45, 0xF3])); // the first packet's ack
+    let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &RadioConfig::default())).unwrap();
+    let ack = clock.run(radio.send_packet(&[0xFF])).unwrap();
+    assert!(ack.received(), "{ack:?}");
+    assert_eq!((ack.rssi_dbm, ack.status.retry, ack.payload), (Some(-45), 1, vec![0xF3]));
+}
+
+/// The same sync in legacy framing (a 2.0 at 1M): SET_RADIO_CHANNEL 101, one OUT, read up to
+/// its `[0x00]`, then the channel back.
+#[test]
+fn the_sniffer_sync_in_legacy_framing_moves_to_channel_101_and_back() {
+    let clock = VirtualClock::new();
+    let t = Rc::new(ScriptedTransport::new(radio_info(0x0504)));
+    t.push_bulk_in(ScriptedIn::Pending);
+    t.push_bulk_in(ScriptedIn::Pending);
+    t.push_bulk_in(ScriptedIn::Data(vec![8, 60, 0, 0x01, 0x02, 0x03, 0x04, 0xFF]));
+    t.push_bulk_in(ScriptedIn::Data(vec![0x00]));
+    let cfg = RadioConfig { datarate: lhgeo_crazyflie_link::proto::DataRate::Rate1M, ..Default::default() };
+    let radio = clock.run(Crazyradio::open(t.clone(), clock.shared(), &cfg)).unwrap();
+    assert_eq!(radio.inline_mode(), InlineMode::Off);
+    let log = t.log();
+    let tail = &log[log.len() - 5..];
+    assert_eq!(
+        tail,
+        [
+            co(0x01, 101, &[]),
+            UsbOp::BulkOut(1, vec![0xFF]),
+            UsbOp::BulkIn(1, 64),
+            UsbOp::BulkIn(1, 64),
+            co(0x01, 80, &[])
+        ]
+    );
 }
 
 #[test]

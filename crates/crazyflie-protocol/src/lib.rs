@@ -36,7 +36,9 @@
 //! 2026.08 12: `CRTP_PROTOCOL_VERSION` in src/modules/interface/crtp.h at each tag.) The
 //! Crazyradio side has its own gates in [`usb::RadioKind`]: inline mode on the 2.0 from 5.1
 //! (with RSSI from 5.3), and inline framing is only correct at 2M there (the 2.0 firmware
-//! passes the inline rate byte to its radio unmapped).
+//! passes the inline rate byte to its radio unmapped); sniffer mode (SET_RADIO_MODE) from
+//! 5.4, after which the host syncs on [`usb::Ack::not_transmitted`] (a sniffed packet can
+//! frame like an ack).
 //!
 //! Invariants: decoders never panic on any input (fuzzed with proptest); requests that
 //! would halt or reflash the Crazyflie cannot be built (see [`usb::CrazyflieUsbRoute`]).

@@ -26,11 +26,11 @@
 //! geometry crate; the link crate converts to `Pose` / `Calibration`.
 
 use crate::error::{ProtocolError, Result};
-use crate::mem::{read_chunks, write_chunks, MemId, MemRequest};
+use crate::mem::{read_chunks, write_chunks, MemId, MemRequest, MemType};
 use crate::wire::Reader;
 
-/// Memory type code of the Lighthouse memory.
-pub const MEM_TYPE: u8 = 0x14;
+/// Memory type code of the Lighthouse memory ([`MemType::Lighthouse`]).
+pub const MEM_TYPE: u8 = MemType::Lighthouse as u8;
 /// Base address of the geometry pages.
 pub const GEOMETRY_BASE: u32 = 0x0000;
 /// Base address of the calibration pages.

@@ -97,6 +97,25 @@ impl LogType {
     }
 }
 
+/// The param type of the same size, signedness and float-ness: the log and param TOCs
+/// number the same C types differently (log 1..=8, param `0x00..=0x0B`), and a client that
+/// keeps one value type per TOC entry maps log entries through this.
+impl From<LogType> for crate::param::ParamType {
+    fn from(t: LogType) -> Self {
+        use crate::param::ParamType as P;
+        match t {
+            LogType::U8 => P::U8,
+            LogType::U16 => P::U16,
+            LogType::U32 => P::U32,
+            LogType::I8 => P::I8,
+            LogType::I16 => P::I16,
+            LogType::I32 => P::I32,
+            LogType::F32 => P::F32,
+            LogType::F16 => P::F16,
+        }
+    }
+}
+
 /// The log TOC type byte.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct LogItemType {
@@ -834,6 +853,21 @@ impl LighthouseStatus {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn log_type_codes_map_to_the_param_type_of_the_same_c_type() {
+        use crate::param::ParamType as P;
+        let want =
+            [(1, P::U8), (2, P::U16), (3, P::U32), (4, P::I8), (5, P::I16), (6, P::I32), (7, P::F32), (8, P::F16)];
+        for (code, param) in want {
+            let t = LogType::from_code(code).unwrap();
+            assert_eq!(P::from(t), param, "log code {code}");
+            assert_eq!(t.size(), param.size());
+        }
+        assert!(LogType::from_code(0).is_err() && LogType::from_code(9).is_err());
+        // The TOC type byte's flags do not change the value type.
+        assert_eq!(LogItemType::from_byte(0x68).unwrap().value_type, LogType::F16);
+    }
 
     #[test]
     fn start_request_follows_the_protocol_version() {

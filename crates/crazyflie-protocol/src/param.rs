@@ -253,6 +253,25 @@ impl ParamValue {
         }
     }
 
+    /// The value converted to `ty` numerically (Rust `as` rules: saturating, fractions
+    /// truncated), to write a user's value in the param's own type.
+    pub fn cast(&self, ty: ParamType) -> ParamValue {
+        let f = self.as_f64();
+        match ty {
+            ParamType::U8 => ParamValue::U8(f as u8),
+            ParamType::U16 => ParamValue::U16(f as u16),
+            ParamType::U32 => ParamValue::U32(f as u32),
+            ParamType::U64 => ParamValue::U64(f as u64),
+            ParamType::I8 => ParamValue::I8(f as i8),
+            ParamType::I16 => ParamValue::I16(f as i16),
+            ParamType::I32 => ParamValue::I32(f as i32),
+            ParamType::I64 => ParamValue::I64(f as i64),
+            ParamType::F16 => ParamValue::F16(f as f32),
+            ParamType::F32 => ParamValue::F32(f as f32),
+            ParamType::F64 => ParamValue::F64(f),
+        }
+    }
+
     /// Parses a decimal (or float) string as a value of `ty` (e.g. from a CLI/UI field).
     pub fn parse(ty: ParamType, s: &str) -> Result<ParamValue> {
         let s = s.trim();
@@ -848,6 +867,17 @@ impl ValueUpdated {
         Ok(ValueUpdated { id, value: r.rest().to_vec() })
     }
 
+    /// The value, for an item of type `ty` (from the param TOC): the first `ty.size()` value
+    /// bytes; `Err` if there are fewer.
+    pub fn value(&self, ty: ParamType) -> Result<ParamValue> {
+        let bytes = self.value.get(..ty.size()).ok_or(ProtocolError::Truncated {
+            what: "VALUE_UPDATED value",
+            expected: ty.size(),
+            got: self.value.len(),
+        })?;
+        ParamValue::from_le_bytes(ty, bytes)
+    }
+
     /// Device side: for a param changed by the firmware itself.
     pub fn new(id: u16, value: &ParamValue) -> ValueUpdated {
         ValueUpdated { id, value: value.to_le_bytes() }
@@ -1068,6 +1098,19 @@ mod tests {
                 assert_eq!(t.size(), size);
             }
         }
+    }
+
+    #[test]
+    fn value_updated_is_decoded_with_the_toc_type_and_casts_follow_as_rules() {
+        // [0x01, id 0x0102, u16 0x0304] on 2:3.
+        let u = ValueUpdated::decode(&[0x01, 0x02, 0x01, 0x04, 0x03]).unwrap();
+        assert_eq!(u.id, 0x0102);
+        assert_eq!(u.value(ParamType::U16).unwrap(), ParamValue::U16(0x0304));
+        assert_eq!(u.value(ParamType::U8).unwrap(), ParamValue::U8(0x04), "prefix of the value bytes");
+        assert!(u.value(ParamType::U32).is_err(), "too few bytes for a u32");
+        assert_eq!(ParamValue::F32(2.7).cast(ParamType::U8), ParamValue::U8(2));
+        assert_eq!(ParamValue::I32(-1).cast(ParamType::U8), ParamValue::U8(0));
+        assert_eq!(ParamValue::U8(1).cast(ParamType::F32), ParamValue::F32(1.0));
     }
 
     #[test]

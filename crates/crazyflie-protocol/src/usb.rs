@@ -28,6 +28,8 @@
 use crate::error::{ProtocolError, Result};
 use crate::wire::{check_max, Reader};
 
+/// The oldest Crazyradio firmware the link drives, as bcdDevice (0.50).
+pub const MIN_CRAZYRADIO_BCD: u16 = 0x0050;
 /// Crazyradio (PA and 2.0) USB vendor id.
 pub const CRAZYRADIO_VID: u16 = 0x1915;
 /// Crazyradio (PA and 2.0) USB product id.
@@ -139,6 +141,11 @@ impl RadioChannel {
     pub const CRAZYFLIE_DEFAULT: RadioChannel = RadioChannel(80);
     /// Dongle power-on default channel 2.
     pub const DONGLE_DEFAULT: RadioChannel = RadioChannel(2);
+    /// A channel the Crazyradio 2.0 accepts but never transmits on (above [`Self::MAX_CR2`]):
+    /// an OUT there gets the "not sent" answer of [`Ack::not_transmitted`] at once
+    /// (crazyradio2-firmware src/esb.c esb_set_channel() ignores it, src/legacy_usb.c
+    /// usb_thread() does not send).
+    pub const NOT_TRANSMITTED_CR2: RadioChannel = RadioChannel(Self::MAX_CR2 + 1);
 
     /// A channel; `Err` above 125.
     pub fn new(n: u8) -> Result<RadioChannel> {
@@ -434,6 +441,12 @@ impl RadioKind {
             InlineMode::On => self.cr2_at_least(5, 1),
             InlineMode::OnWithRssi => self.cr2_at_least(5, 3),
         }
+    }
+
+    /// `true` if SET_RADIO_MODE, and so sniffer mode, exists (2.0 ≥ 5.4): only such a dongle
+    /// can have been left sniffing by another program.
+    pub fn supports_sniffer_mode(self) -> bool {
+        self.cr2_at_least(5, 4)
     }
 
     /// `true` if SET_PACKET_LOSS_SIMULATION exists (2.0 ≥ 5.0). On a PA the same code is a
@@ -743,6 +756,23 @@ impl Ack {
         Ok(Ack { status, rssi_dbm: rssi.filter(|_| status.received).map(|d| -i16::from(d)), payload: payload.to_vec() })
     }
 
+    /// The bulk IN a Crazyradio 2.0 gives for an OUT it did not transmit because of its
+    /// settings (channel > 100, or rate 0): legacy `[0x00]`, inline `[2, 0x04]`, inline with
+    /// RSSI `[3, 0x04, 0x00]` (crazyradio2-firmware src/legacy_usb.c usb_thread(), the branch
+    /// for settings it does not handle). A sniffed packet is never this short
+    /// ([`SnifferPacket::HEADER`] bytes at least), although one with ≤ 28 payload bytes frames
+    /// like an inline ack; so after an OUT on [`RadioChannel::NOT_TRANSMITTED_CR2`], these
+    /// bytes mark where the answers to the host's own OUTs begin.
+    pub fn not_transmitted(mode: InlineMode) -> Vec<u8> {
+        let ack =
+            Ack { status: AckStatus { invalid_settings: mode.is_on(), ..AckStatus::default() }, ..Ack::default() };
+        match mode {
+            InlineMode::Off => ack.encode_legacy(),
+            mode => ack.encode_inline(mode),
+        }
+        .unwrap_or_default()
+    }
+
     /// Encodes an inline-mode bulk IN (device side).
     pub fn encode_inline(&self, mode: InlineMode) -> Result<Vec<u8>> {
         check_max("ack payload", MAX_ESB_PAYLOAD, self.payload.len())?;
@@ -913,6 +943,26 @@ mod tests {
         assert!(matches!(Ack::decode_inline(&full, InlineMode::OnWithRssi), Err(ProtocolError::TooLong { .. })));
         assert!(SnifferPacket::decode(&b[..8]).is_err(), "length byte says 9");
         assert!(SnifferPacket { payload: vec![0; 33], ..Default::default() }.encode().is_err());
+    }
+
+    #[test]
+    fn a_short_sniffed_packet_frames_like_an_inline_ack_but_never_like_the_not_sent_answer() {
+        // A sniffed null packet: [len 8, rssi 60, pipe 0, timestamp 0x04030201, 0xFF].
+        let sniffed = [8, 60, 0, 0x01, 0x02, 0x03, 0x04, 0xFF];
+        assert!(SnifferPacket::decode(&sniffed).is_ok());
+        // The hazard: its length byte fits, so the inline codec cannot refuse it.
+        assert!(Ack::decode_inline(&sniffed, InlineMode::OnWithRssi).is_ok());
+        assert!(Ack::decode_inline(&sniffed, InlineMode::On).is_ok());
+        // The guard: the "not sent" answers are shorter than any sniffed packet.
+        assert_eq!(Ack::not_transmitted(InlineMode::OnWithRssi), vec![3, 0x04, 0x00]);
+        assert_eq!(Ack::not_transmitted(InlineMode::On), vec![2, 0x04]);
+        assert_eq!(Ack::not_transmitted(InlineMode::Off), vec![0x00]);
+        for mode in [InlineMode::Off, InlineMode::On, InlineMode::OnWithRssi] {
+            assert!(Ack::not_transmitted(mode).len() < SnifferPacket::HEADER);
+        }
+        assert_eq!(RadioChannel::NOT_TRANSMITTED_CR2.get(), 101);
+        assert!(CR2.supports_sniffer_mode());
+        assert!(!RadioKind::Cr2 { bcd_device: 0x0503 }.supports_sniffer_mode() && !PA.supports_sniffer_mode());
     }
 
     const PA: RadioKind = RadioKind::Pa { bcd_device: 0x0053 };

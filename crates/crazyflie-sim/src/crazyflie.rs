@@ -20,12 +20,12 @@ use lhgeo_crazyflie_protocol::param::ValueUpdated;
 
 use lhgeo_crazyflie_protocol::crtp::{is_null_header, Channel, CrtpPacket, Port, HEADER_MASK, SAFELINK_ENABLE};
 use lhgeo_crazyflie_protocol::lighthouse::{
-    BsCalibration, BsGeometry, CALIBRATION_BASE, MEM_TYPE as LH_MEM_TYPE, PAGE_SIZE,
+    BsCalibration, BsGeometry, SystemType, CALIBRATION_BASE, MEM_TYPE as LH_MEM_TYPE, PAGE_SIZE,
 };
 use lhgeo_crazyflie_protocol::localization::{PersistReply, PersistRequest};
 use lhgeo_crazyflie_protocol::log::{LogItemType, LogTocInfo, LogTocItem, LogTocReply};
 use lhgeo_crazyflie_protocol::mem::{
-    MemCount, MemInfo, MemReply, MemRequest, ReadReply as MemReadReply, WriteReply as MemWriteReply,
+    MemCount, MemInfo, MemReply, MemRequest, MemType, ReadReply as MemReadReply, WriteReply as MemWriteReply,
 };
 use lhgeo_crazyflie_protocol::param::{
     self as param_codec, ParamItemType, ParamTocItem, ParamWrite, ReadReply as ParamReadReply, SetByName,
@@ -33,6 +33,7 @@ use lhgeo_crazyflie_protocol::param::{
 };
 use lhgeo_crazyflie_protocol::safelink::SafelinkDevice;
 use lhgeo_crazyflie_protocol::toc::toc_crc;
+use lhgeo_crazyflie_protocol::usb::{RadioAddress, RadioChannel};
 use lhgeo_crazyflie_protocol::Errno;
 
 use lhgeo_crazyflie_link::proto::{DataRate, Value};
@@ -40,10 +41,12 @@ use lhgeo_crazyflie_link::proto::{DataRate, Value};
 use crate::calibration_record;
 
 /// Memory type code of the memory tester (crazyflie-firmware mem.h `MEM_TYPE_TESTER`).
-const MEM_TYPE_TESTER: u8 = 0x15;
+const MEM_TYPE_TESTER: u8 = MemType::MemoryTester as u8;
 /// Bytes of the padded geometry C struct the firmware reads from (lighthouse_geometry.h).
 const LH_GEO_STRUCT: usize = BsGeometry::STRUCT_SIZE;
 const LH_CALIB_SIZE: usize = BsCalibration::SIZE;
+const GEO_VALID: usize = BsGeometry::VALID_OFFSET;
+const CAL_VALID: usize = BsCalibration::VALID_OFFSET;
 const LH_CALIB_BASE: u32 = CALIBRATION_BASE;
 const LH_PAGE: u32 = PAGE_SIZE;
 
@@ -252,9 +255,9 @@ pub struct CrazyflieOptions {
 impl Default for CrazyflieOptions {
     fn default() -> Self {
         CrazyflieOptions {
-            channel: 80,
+            channel: RadioChannel::CRAZYFLIE_DEFAULT.get(),
             datarate: DataRate::Rate2M,
-            address: [0xE7; 5],
+            address: RadioAddress::DEFAULT.0,
             protocol_version: 12,
             firmware_version: "2026.08".to_string(),
             log_start_v2: None,
@@ -404,7 +407,7 @@ impl SimCrazyflie {
             ]);
         }
         params.extend([
-            Param::new("lighthouse", "systemType", Value::U8(2)).core(),
+            Param::new("lighthouse", "systemType", Value::U8(SystemType::default() as u8)).core(),
             Param::new("lighthouse", "bsCalibReset", Value::U8(0)).core(),
             Param::new("lighthouse", "bsAvailable", Value::U16(((1u32 << n) - 1) as u16)).core().read_only(),
             Param::new("deck", "bcLighthouse4", Value::U8(opts.lighthouse_deck as u8)).core().read_only(),
@@ -451,7 +454,7 @@ impl SimCrazyflie {
             matched_end: Duration::ZERO,
             matched_group_id: 0,
             light_since: BTreeMap::new(),
-            applied_system_type: 2,
+            applied_system_type: SystemType::default() as u8,
             last_packet: None,
             on_usb: false,
             now: Duration::ZERO,
@@ -963,10 +966,10 @@ impl SimCrazyflie {
         let data = &data[..];
         // Any write first clears the record's valid flag, then copies.
         if cal {
-            self.cal_ram[slot][60] = 0;
+            self.cal_ram[slot][CAL_VALID] = 0;
             self.cal_ram[slot][off..off + data.len()].copy_from_slice(data);
         } else {
-            self.geo_ram[slot][48] = 0;
+            self.geo_ram[slot][GEO_VALID] = 0;
             self.geo_ram[slot][off..off + data.len()].copy_from_slice(data);
         }
         true
@@ -988,7 +991,7 @@ impl SimCrazyflie {
     /// happens, however long ago the param was written.
     fn apply_system_type(&mut self, now: Duration) {
         let wanted = self.param_u8("lighthouse", "systemType");
-        if wanted == self.applied_system_type || !matches!(wanted, 1 | 2) || !self.light_at(now) {
+        if wanted == self.applied_system_type || SystemType::try_from(wanted).is_err() || !self.light_at(now) {
             return;
         }
         self.applied_system_type = wanted;
@@ -1009,7 +1012,7 @@ impl SimCrazyflie {
     /// `bsAvailable` for the applied system type (lighthouse_core.c
     /// lighthouseUpdateSystemType(): 3 for LH1, every slot for LH2).
     fn available_map(&self) -> u16 {
-        if self.applied_system_type == 1 {
+        if self.applied_system_type == SystemType::Lh1 as u8 {
             0b11
         } else {
             ((1u32 << self.opts.slots) - 1) as u16
@@ -1029,14 +1032,14 @@ impl SimCrazyflie {
 
     fn valid_mask(&self, cal: bool) -> u16 {
         (0..self.opts.slots as usize)
-            .filter(|&i| if cal { self.cal_ram[i][60] != 0 } else { self.geo_ram[i][48] != 0 })
+            .filter(|&i| if cal { self.cal_ram[i][CAL_VALID] != 0 } else { self.geo_ram[i][GEO_VALID] != 0 })
             .fold(0, |m, i| m | (1 << i))
     }
 
     /// Angles of the deck's sensors from base station `slot` at time `t`, if in view. The
     /// scene's stations are LH2: in LH1 mode the pulse processor decodes none of them.
     pub fn angles_at(&self, slot: u8, t: Duration) -> Option<[[f32; 4]; 2]> {
-        if self.applied_system_type != 2 {
+        if self.applied_system_type != SystemType::Lh2 as u8 {
             return None;
         }
         let room = &self.opts.scene.room;
@@ -1171,7 +1174,7 @@ impl SimCrazyflie {
             self.now = t;
             let matched =
                 self.opts.lighthouse_deck && self.param("locSrv", "enLhMtchStm").is_some_and(|v| v.as_f64() != 0.0);
-            if !(streaming || matched) || self.cal_ram.get(slot as usize).is_none_or(|c| c[60] == 0) {
+            if !(streaming || matched) || self.cal_ram.get(slot as usize).is_none_or(|c| c[CAL_VALID] == 0) {
                 continue;
             }
             if let Some(mut angles) = self.angles_at(slot, t) {
@@ -1197,7 +1200,7 @@ impl SimCrazyflie {
             for s in slots {
                 let i = s as usize;
                 let seen = *self.light_since.entry(s).or_insert(now);
-                if self.cal_ram[i][60] == 0 && now >= seen + d && self.angles_at(s, now).is_some() {
+                if self.cal_ram[i][CAL_VALID] == 0 && now >= seen + d && self.angles_at(s, now).is_some() {
                     let rec = calibration_record(&self.opts.scene.room.calibrations[&s]).to_bytes();
                     if self.cal_flash[i] != Some(rec) {
                         if self.cal_flash[i].is_some() {

@@ -94,6 +94,14 @@ impl Sim {
         let usb = SimCrazyflieUsb::new(clock, crazyflie.clone());
         Sim { radio, usb, crazyflie }
     }
+    /// Another simulated Crazyflie that the same dongle reaches (set `opts`' channel, data
+    /// rate or address apart from the first one's); its model, for inspection. The
+    /// [`Sim::usb`] port stays the first Crazyflie's.
+    pub fn add_crazyflie(&self, opts: CrazyflieOptions) -> Rc<RefCell<SimCrazyflie>> {
+        let cf = Rc::new(RefCell::new(SimCrazyflie::new(opts)));
+        self.radio.add_crazyflie(cf.clone());
+        cf
+    }
     /// The Crazyradio as a transport.
     pub fn radio_transport(&self) -> Rc<dyn UsbTransport> {
         Rc::new(self.radio.clone())

@@ -14,10 +14,10 @@ use rand_chacha::ChaCha8Rng;
 
 use super::crazyflie::SimCrazyflie;
 use lhgeo_crazyflie_link::clock::SharedClock;
-use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port, MAX_PAYLOAD};
+use lhgeo_crazyflie_protocol::crtp::{Channel, CrtpPacket, Port, MAX_PAYLOAD, NULL_PACKET};
 use lhgeo_crazyflie_protocol::usb::{
-    Ack as ProtoAck, AckStatus, ControlOut, DataRate, InlineMode, InlineSettings, RadioCommand, RadioKind, RadioMode,
-    RadioRequest, SnifferPacket,
+    Ack as ProtoAck, AckStatus, Arc, Ard, ControlOut, DataRate, InlineMode, InlineSettings, Power, RadioAddress,
+    RadioChannel, RadioCommand, RadioKind, RadioMode, RadioRequest, SnifferPacket, CRAZYRADIO_PID, CRAZYRADIO_VID,
 };
 
 use lhgeo_crazyflie_link::transport::{DeviceInfo, TransportError, UsbOp, UsbTransport};
@@ -30,6 +30,11 @@ pub enum RadioPersonality {
     /// Crazyradio 2.0, firmware 5.4: inline modes 1–2, radio mode, 0–100 channels, no 250K.
     Radio2,
 }
+
+/// bcdDevice of the simulated PA: firmware 0.53.
+pub const PA_BCD_DEVICE: u16 = 0x0053;
+/// bcdDevice of the simulated Crazyradio 2.0: firmware 5.4.
+pub const RADIO2_BCD_DEVICE: u16 = 0x0504;
 
 /// Faults and timing of the simulated radio link.
 ///
@@ -106,9 +111,9 @@ struct Dongle {
     /// follows `datarate`; the 2.0 does not in inline mode (see `transaction`).
     air_rate: u8,
     address: [u8; 5],
-    power: u8,
-    arc: u8,
-    ard: u8,
+    power: Power,
+    arc: Arc,
+    ard: Ard,
     ack: bool,
     carrier: bool,
     inline: u8,
@@ -116,15 +121,16 @@ struct Dongle {
 }
 
 impl Default for Dongle {
+    /// Power-on settings, the same on both dongles: the codec's defaults.
     fn default() -> Self {
         Dongle {
-            channel: 2,
-            datarate: 2,
-            air_rate: 2,
-            address: [0xE7; 5],
-            power: 3,
-            arc: 3,
-            ard: 0xA0,
+            channel: RadioChannel::DONGLE_DEFAULT.get(),
+            datarate: DataRate::default() as u8,
+            air_rate: DataRate::default() as u8,
+            address: RadioAddress::DEFAULT.0,
+            power: Power::default(),
+            arc: Arc::default(),
+            ard: Ard::default(),
             ack: true,
             carrier: false,
             inline: 0,
@@ -202,6 +208,14 @@ impl SimCrazyradio {
         s.dongle = Dongle::default();
         s.in_queue.clear();
     }
+    /// One more Crazyflie in range. A real dongle reaches whichever Crazyflie listens on
+    /// the channel, data rate and address it is set to (crazyflie2-nrf-firmware src/esb.c
+    /// accepts only packets for its configured address and channel); `transaction` picks
+    /// the one whose options match, so several at different addresses or channels share a
+    /// dongle as a swarm does.
+    pub fn add_crazyflie(&self, crazyflie: Rc<RefCell<SimCrazyflie>>) {
+        self.state.borrow_mut().crazyflies.push(crazyflie);
+    }
     /// Counters.
     pub fn stats(&self) -> RadioStats {
         self.state.borrow().stats
@@ -256,6 +270,7 @@ impl SimCrazyradio {
     /// (crazyradio2-firmware src/legacy_usb.c, the control handler).
     fn control(&self, r: u8, v: u16, data: &[u8]) -> Result<(), TransportError> {
         let kind = self.kind();
+        let now = self.clock.now();
         let mut s = self.state.borrow_mut();
         s.stats.control_requests += 1;
         if r == RadioRequest::LaunchBootloader as u8 {
@@ -278,13 +293,22 @@ impl SimCrazyradio {
                     d.air_rate = rate as u8;
                 }
             }
-            RadioCommand::SetPower(p) => d.power = p as u8,
-            RadioCommand::SetArd(_) => d.ard = v as u8,
-            RadioCommand::SetArc(a) => d.arc = a.get(),
+            RadioCommand::SetPower(p) => d.power = p,
+            RadioCommand::SetArd(a) => d.ard = a,
+            RadioCommand::SetArc(a) => d.arc = a,
             RadioCommand::SetAckEnable(on) => d.ack = on,
             RadioCommand::SetContCarrier(on) => d.carrier = on,
             RadioCommand::SetInlineMode(m) => d.inline = m as u8,
-            RadioCommand::SetRadioMode(m) => d.sniffer = m == RadioMode::Sniffer,
+            RadioCommand::SetRadioMode(m) => {
+                // Leaving sniffer mode, the firmware's USB thread still writes one packet from
+                // its sniffer queue in the same pass, about 1 ms later (crazyradio2-firmware
+                // src/legacy_usb.c usb_thread(), its k_msgq_get(&sniffer_queue, .., K_MSEC(1))).
+                let last = (d.sniffer && m == RadioMode::Normal).then(|| sniffed_null_packet(now));
+                d.sniffer = m == RadioMode::Sniffer;
+                if let Some(p) = last {
+                    s.in_queue.push_back((now + Duration::from_millis(1), p));
+                }
+            }
             RadioCommand::SetPacketLossSimulation { packet_loss_percent, ack_loss_percent } => {
                 s.faults.uplink_loss = f64::from(packet_loss_percent) / 100.0;
                 s.faults.ack_loss = f64::from(ack_loss_percent) / 100.0;
@@ -356,7 +380,7 @@ impl SimCrazyradio {
                 }
             }
         }
-        let retry = if ack.is_some() { s.rng.random_range(0..=d.arc.min(2)) } else { 0 };
+        let retry = if ack.is_some() { s.rng.random_range(0..=d.arc.get().min(2)) } else { 0 };
         let answer = ProtoAck {
             status: AckStatus {
                 received: ack.is_some(),
@@ -388,17 +412,17 @@ impl UsbTransport for SimCrazyradio {
     fn device_info(&self) -> DeviceInfo {
         match self.state.borrow().personality {
             RadioPersonality::Pa => DeviceInfo {
-                vendor_id: 0x1915,
-                product_id: 0x7777,
-                bcd_device: 0x0053,
+                vendor_id: CRAZYRADIO_VID,
+                product_id: CRAZYRADIO_PID,
+                bcd_device: PA_BCD_DEVICE,
                 product: "Crazyradio PA USB Dongle".into(),
                 manufacturer: "Bitcraze".into(),
                 serial: "E7E7E7E701".into(),
             },
             RadioPersonality::Radio2 => DeviceInfo {
-                vendor_id: 0x1915,
-                product_id: 0x7777,
-                bcd_device: 0x0504,
+                vendor_id: CRAZYRADIO_VID,
+                product_id: CRAZYRADIO_PID,
+                bcd_device: RADIO2_BCD_DEVICE,
                 product: "Crazyradio 2.0".into(),
                 manufacturer: "Bitcraze AB".into(),
                 serial: "CR2SIM0001".into(),
@@ -504,6 +528,13 @@ impl UsbTransport for SimCrazyradio {
         }
         .boxed_local()
     }
+}
+
+/// A sniffed null packet, 8 bytes: as short as an inline ack, and framed like one.
+fn sniffed_null_packet(now: Duration) -> Vec<u8> {
+    let packet =
+        SnifferPacket { rssi: 60, pipe: 0, timestamp_us: now.as_micros() as u32, payload: NULL_PACKET.to_vec() };
+    packet.encode().expect("a null packet fits a sniffer packet")
 }
 
 /// What a dongle left in sniffer mode keeps sending: another Crazyflie's traffic it hears,

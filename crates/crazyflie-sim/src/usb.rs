@@ -8,7 +8,9 @@ use std::time::Duration;
 use futures::future::LocalBoxFuture;
 use futures::FutureExt;
 
-use lhgeo_crazyflie_protocol::usb::{ControlOut, CrazyflieUsbRequest, CrazyflieUsbRoute};
+use lhgeo_crazyflie_protocol::usb::{
+    ControlOut, CrazyflieUsbRequest, CrazyflieUsbRoute, CRAZYFLIE_MANUFACTURER, CRAZYFLIE_PID, CRAZYFLIE_VID,
+};
 
 use super::crazyflie::SimCrazyflie;
 use lhgeo_crazyflie_link::clock::SharedClock;
@@ -84,11 +86,11 @@ impl SimCrazyflieUsb {
 impl UsbTransport for SimCrazyflieUsb {
     fn device_info(&self) -> DeviceInfo {
         DeviceInfo {
-            vendor_id: 0x0483,
-            product_id: 0x5740,
+            vendor_id: CRAZYFLIE_VID,
+            product_id: CRAZYFLIE_PID,
             bcd_device: 0x0200,
             product: "Crazyflie 2.x".into(),
-            manufacturer: "Bitcraze AB".into(),
+            manufacturer: CRAZYFLIE_MANUFACTURER.into(),
             serial: "SIM000000000000000000001".into(),
         }
     }

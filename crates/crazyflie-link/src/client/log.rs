@@ -8,7 +8,7 @@ use futures::StreamExt;
 use lhgeo_crazyflie_protocol::crtp::Port;
 use lhgeo_crazyflie_protocol::lighthouse::STATUS_LOG_VARS;
 use lhgeo_crazyflie_protocol::log::{
-    LighthouseStatus, LogBlock, LogControl, LogControlReply, LogData, LogType, LogValue, LogVar, DATA_CHANNEL,
+    LighthouseStatus, LogBlock, LogControl, LogControlReply, LogData, LogItemType, LogValue, LogVar, DATA_CHANNEL,
 };
 use lhgeo_crazyflie_protocol::Errno;
 
@@ -84,7 +84,7 @@ impl Crazyflie {
         let mut block_vars = Vec::with_capacity(vars.len());
         for &name in vars {
             let it = toc.get(name).ok_or_else(|| ClientError::NotFound(name.to_string()))?;
-            block_vars.push(LogVar { id: it.id, ty: LogType::from_code(it.type_byte & 0x0F)? });
+            block_vars.push(LogVar { id: it.id, ty: LogItemType::from_byte(it.type_byte)?.value_type });
         }
         let id = self.next_block.get().wrapping_add(1).max(1);
         self.next_block.set(id);

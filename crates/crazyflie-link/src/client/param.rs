@@ -15,7 +15,7 @@ use lhgeo_crazyflie_protocol::Errno;
 use super::toc::{NoTocCache, TocItem};
 use super::Crazyflie;
 use crate::error::ClientError;
-use crate::proto::{Value, ValueExt, ValueType};
+use crate::proto::{Value, ValueType};
 
 /// A param the firmware changed by itself.
 #[derive(Clone, Debug, PartialEq)]
@@ -94,7 +94,7 @@ impl Crazyflie {
             .filter_map(move |p| {
                 let u = ValueUpdated::decode(p.data()).ok().and_then(|u| {
                     let (name, t) = by_id.get(&u.id)?;
-                    Some(ParamUpdate { name: name.clone(), value: Value::decode_prefix(*t, &u.value)? })
+                    Some(ParamUpdate { name: name.clone(), value: u.value(*t).ok()? })
                 });
                 futures::future::ready(u)
             })

@@ -60,7 +60,11 @@ impl Crazyflie {
             .boxed_local()
     }
 
-    /// but before the enable, so the first group already uses them. Needs firmware 2025.09
+    /// Turn the matched stream on for `groups` groups (`locSrv.enLhMtchStm`), or off with 0.
+    /// As cflib does, every start first writes `locSrv.minBsLhMtchStm` and
+    /// `locSrv.maxTimeLhMtchStm` from [`crate::ClientOptions`] (firmware defaults 2 and 25 ms),
+    /// so an earlier session's settings cannot linger, and it writes them before the enable,
+    /// so the first group already uses them. Needs firmware 2025.09
     /// (protocol 10): else [`ClientError::Unsupported`]. Polls at full rate while on.
     pub async fn set_matched_stream(&self, groups: u8) -> Result<(), ClientError> {
         self.require(Feature::MatchedAngleStream).await?;

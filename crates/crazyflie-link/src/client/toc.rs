@@ -8,12 +8,12 @@ use std::rc::Rc;
 
 use futures::StreamExt;
 use lhgeo_crazyflie_protocol::crtp::Port;
-use lhgeo_crazyflie_protocol::log::LogTocReply;
-use lhgeo_crazyflie_protocol::param::{TocReply, TocRequest};
+use lhgeo_crazyflie_protocol::log::{LogItemType, LogTocReply};
+use lhgeo_crazyflie_protocol::param::{ParamItemType, TocReply, TocRequest};
 
 use super::{Crazyflie, Progress};
 use crate::error::ClientError;
-use crate::proto::{param_flags, ValueType, ValueTypeExt};
+use crate::proto::ValueType;
 
 /// One entry of a TOC.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -27,9 +27,20 @@ pub struct TocItem {
 }
 
 impl TocItem {
-    /// Read-only param?
+    /// Read-only param? (Only meaningful in the param TOC: the log TOC's bit 6 means "by
+    /// function".)
     pub fn read_only(&self) -> bool {
-        self.type_byte & param_flags::READ_ONLY != 0
+        ParamItemType::from_byte(self.type_byte).is_ok_and(|t| t.read_only)
+    }
+}
+
+/// The value type a TOC type byte says, decoded by the protocol crate's param or log TOC
+/// codec; `None` for a byte that codec refuses.
+fn value_type(type_byte: u8, log: bool) -> Option<ValueType> {
+    if log {
+        LogItemType::from_byte(type_byte).ok().map(|t| t.value_type.into())
+    } else {
+        ParamItemType::from_byte(type_byte).ok().map(|t| t.value_type)
     }
 }
 
@@ -77,8 +88,7 @@ impl Toc {
             let type_byte = *rest.get(2)?;
             let end = rest.get(3..)?.iter().position(|&c| c == 0)? + 3;
             let name = std::str::from_utf8(&rest[3..end]).ok()?.to_string();
-            let value_type =
-                if log { ValueType::from_log_code(type_byte)? } else { ValueType::from_param_code(type_byte)? };
+            let value_type = value_type(type_byte, log)?;
             items.insert(name, TocItem { id, type_byte, value_type });
             rest = rest.get(end + 1..)?;
         }
@@ -167,12 +177,11 @@ fn decode_reply(kind: TocKind, data: &[u8]) -> Result<Reply, ClientError> {
         },
         TocKind::Log => match LogTocReply::decode(data).map_err(malformed)? {
             LogTocReply::Info(i) => Ok(Reply::Info { count: i.count, crc: i.crc }),
-            LogTocReply::Item(it) => {
-                let type_byte = it.item_type.to_byte();
-                let value_type =
-                    ValueType::from_log_code(type_byte).ok_or(ClientError::UnexpectedReply("log TOC item type"))?;
-                Ok(Reply::Item { name: format!("{}.{}", it.group, it.name), type_byte, value_type })
-            }
+            LogTocReply::Item(it) => Ok(Reply::Item {
+                name: format!("{}.{}", it.group, it.name),
+                type_byte: it.item_type.to_byte(),
+                value_type: it.item_type.value_type.into(),
+            }),
             LogTocReply::ItemOutOfRange => Err(ClientError::UnexpectedReply("TOC item out of range")),
         },
     }
