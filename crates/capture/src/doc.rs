@@ -345,6 +345,16 @@ impl CalibrationDoc {
         self.system_type
     }
 
+    /// Take samples in `t` from now on, if there are none yet: samples of
+    /// one system cannot be solved with another's model. Returns whether
+    /// the session is (now) in `t`.
+    pub fn adopt_system_type(&mut self, t: SystemType) -> bool {
+        if self.samples.is_empty() {
+            self.system_type = t;
+        }
+        self.system_type == t
+    }
+
     /// Distance of the x-axis sample from the origin, m.
     pub fn x_axis_distance_m(&self) -> f64 {
         self.x_axis_distance_m

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use lhgeo_formats::AnglePacket;
-use lhgeo_geometry::{BsId, BsVectors, Sample, SampleRole};
+use lhgeo_geometry::{BsId, BsVectors, Sample, SampleRole, SystemType};
 use serde::{Deserialize, Serialize};
 
 /// The number a user reads for a base station: the 0-based channel + 1, as
@@ -24,6 +24,13 @@ pub fn role_label(role: SampleRole) -> &'static str {
         SampleRole::XyPlane => "xy-plane",
         SampleRole::Space => "space",
         SampleRole::Verification => "verification",
+    }
+}
+
+fn system_label(t: SystemType) -> &'static str {
+    match t {
+        SystemType::Lh1 => "Lighthouse 1",
+        SystemType::Lh2 => "Lighthouse 2",
     }
 }
 
@@ -83,6 +90,16 @@ pub enum Refusal {
         /// The limit, rad.
         limit_rad: f64,
     },
+    /// The Crazyflie runs another Lighthouse system than the session's
+    /// samples were taken in: one model cannot solve both.
+    OtherSystem {
+        /// Role of the refused sample.
+        role: SampleRole,
+        /// The session's system.
+        session: SystemType,
+        /// The Crazyflie's.
+        drone: SystemType,
+    },
 }
 
 impl Refusal {
@@ -92,7 +109,8 @@ impl Refusal {
             Refusal::TooFewStations { role, .. }
             | Refusal::NothingReceived { role, .. }
             | Refusal::LinkLost { role }
-            | Refusal::Moved { role, .. } => *role,
+            | Refusal::Moved { role, .. }
+            | Refusal::OtherSystem { role, .. } => *role,
             Refusal::XAxisNotLinked { .. } => SampleRole::XAxis,
         }
     }
@@ -153,6 +171,14 @@ impl fmt::Display for Refusal {
                 station_label(*bs),
                 spread_rad * 1e3,
                 limit_rad * 1e3
+            ),
+            Refusal::OtherSystem { role, session, drone } => write!(
+                f,
+                "The {} sample was not taken: the Crazyflie runs {} now, but this session's samples are of {}. \
+                 Start a new session, or switch the Crazyflie's system back.",
+                role_label(*role),
+                system_label(*drone),
+                system_label(*session)
             ),
         }
     }

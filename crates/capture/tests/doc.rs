@@ -317,16 +317,28 @@ fn edits_refusals_and_errors_cross_a_json_boundary() {
         Refusal::NothingReceived { role: SampleRole::Origin, waited_s: 2.0 },
         Refusal::LinkLost { role: SampleRole::Space },
         Refusal::Moved { role: SampleRole::XyPlane, bs: 1, spread_rad: 3e-3, limit_rad: 2e-3 },
+        Refusal::OtherSystem { role: SampleRole::Space, session: SystemType::Lh2, drone: SystemType::Lh1 },
     ];
     let back: Vec<Refusal> = serde_json::from_str(&serde_json::to_string(&refusals).unwrap()).unwrap();
     assert_eq!(back, refusals);
     // Every refusal's text names what to do.
     for r in &refusals {
         let t = r.to_string();
-        assert!(["again", "Capture", "Reconnect"].iter().any(|w| t.contains(w)), "{t}");
+        assert!(["again", "Capture", "Reconnect", "Start a new session"].iter().any(|w| t.contains(w)), "{t}");
     }
     let e = EditError::RoleTaken { role: SampleRole::Origin, by: SampleId(3) };
     let back: EditError = serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap();
     assert_eq!(back, e);
     assert_eq!(e.to_string(), "sample #3 is already the origin sample; delete it or change its role first");
+}
+
+#[test]
+fn an_empty_session_takes_the_drones_system_type_and_one_with_samples_keeps_its_own() {
+    let mut doc = CalibrationDoc::new(SystemType::Lh2, DeckGeometry::default());
+    assert!(doc.adopt_system_type(SystemType::Lh1));
+    assert_eq!(doc.system_type(), SystemType::Lh1);
+    doc.apply(Edit::AddSample(bare(SampleRole::Origin, &[0, 1], 0.1))).unwrap();
+    assert!(!doc.adopt_system_type(SystemType::Lh2), "samples of LH1 stay LH1");
+    assert_eq!(doc.system_type(), SystemType::Lh1);
+    assert!(doc.adopt_system_type(SystemType::Lh1));
 }

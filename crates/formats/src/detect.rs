@@ -39,33 +39,43 @@ impl FileKind {
     }
 }
 
-/// Recognise a file from its content: a first line naming
-/// `lhgeo-stream-log` → stream log; `full-rotation` lines → raw LH2; a YAML
-/// mapping with `type: lighthouse_system_configuration` → system config; a
-/// YAML mapping with `file_type_version` or `data` → cflib session.
-pub fn detect(text: &str) -> Result<FileKind, FormatError> {
-    check_input_size(text.len())?;
+/// What [`detect`] can tell without parsing YAML: a stream log's first
+/// line, raw LH2 lines, or the top-level keys of block-style YAML (what
+/// cflib and cfclient write). `None`: only a parse can tell. For callers
+/// that must not carry the YAML reader (the page; the worker reads files).
+pub fn detect_without_parsing(text: &str) -> Option<FileKind> {
     if looks_like_stream_log(text) {
-        return Ok(FileKind::StreamLog);
+        return Some(FileKind::StreamLog);
     }
     if looks_like_raw_lh2(text) {
-        return Ok(FileKind::RawLh2);
+        return Some(FileKind::RawLh2);
     }
-    if text.trim().is_empty() {
-        return Err(FormatError::UnknownFormat { reason: "the file is empty".into() });
-    }
-    // Cheap look at the top-level keys of block-style YAML first (what cflib
-    // writes), so big files are not parsed twice; anything else is parsed.
+    // big files are not parsed twice
     for line in text.lines().filter(|l| !l.starts_with([' ', '\t', '#', '-'])) {
         let Some((key, value)) = line.split_once(':') else {
             continue;
         };
         let value = value.trim().trim_matches(['\'', '"']);
         match key.trim_matches(['\'', '"']) {
-            "type" if value == CONFIG_TYPE => return Ok(FileKind::SystemConfig),
-            "file_type_version" | "data" => return Ok(FileKind::CflibSession),
+            "type" if value == CONFIG_TYPE => return Some(FileKind::SystemConfig),
+            "file_type_version" | "data" => return Some(FileKind::CflibSession),
             _ => {}
         }
+    }
+    None
+}
+
+/// Recognise a file from its content: a first line naming
+/// `lhgeo-stream-log` → stream log; `full-rotation` lines → raw LH2; a YAML
+/// mapping with `type: lighthouse_system_configuration` → system config; a
+/// YAML mapping with `file_type_version` or `data` → cflib session.
+pub fn detect(text: &str) -> Result<FileKind, FormatError> {
+    check_input_size(text.len())?;
+    if let Some(kind) = detect_without_parsing(text) {
+        return Ok(kind);
+    }
+    if text.trim().is_empty() {
+        return Err(FormatError::UnknownFormat { reason: "the file is empty".into() });
     }
     // Anything else: the top-level keys of the document (values skipped).
     let (config, session) = yaml::read(text, |r, top| {

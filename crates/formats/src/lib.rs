@@ -39,7 +39,7 @@ mod yaml;
 mod yaml_block;
 
 pub use config::{parse_system_config, write_system_config, ConfigVersion, GeometryEntry, SystemConfigFile};
-pub use detect::{detect, detect_bytes, read_session, FileKind};
+pub use detect::{detect, detect_bytes, detect_without_parsing, read_session, FileKind};
 pub use error::{text_of, FormatError, MAX_INPUT_BYTES};
 pub use grouping::{AnglePacket, DuplicatePolicy, GroupingOptions, MatchedGroup};
 pub use raw::{import_raw, import_raw_stream_log, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
