@@ -5,15 +5,22 @@
 //! ```text
 //! cargo bench -p lhgeo-app --bench job            # static/demo/session.yaml, 10 runs
 //! cargo bench -p lhgeo-app --bench job -- FILE N
+//! cargo bench -p lhgeo-app --bench job -- resolve   # re-solve after one more sample, warm
 //! ```
 
 use std::time::Instant;
 
 use lhgeo_app::job::{Job, StepOutcome};
 
+#[path = "../tests/common/resolve.rs"]
+mod resolve;
+
 fn main() {
     // cargo bench passes `--bench` first
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    if args.first().map(String::as_str) == Some("resolve") {
+        return resolve_bench();
+    }
     let path = args
         .first()
         .cloned()
@@ -42,4 +49,16 @@ fn main() {
         ms[0],
         ms[ms.len() / 2]
     );
+}
+
+/// The live re-solve (tests/common/resolve.rs), natively; tests/in_worker.rs
+/// prints the same in a Chromium worker.
+fn resolve_bench() {
+    let t0 = Instant::now();
+    let now = || t0.elapsed().as_secs_f64() * 1e3;
+    for (stations, samples) in [(8, 400), (16, 2000)] {
+        let (cold, warm) = resolve::resolve_after_one_more(&resolve::room(stations, samples), 5, now);
+        let w: Vec<String> = warm.iter().map(|m| format!("{m:.1}")).collect();
+        println!("re-solve {stations} stations × {samples} samples (native): cold {cold:.1} ms, after one more sample, warm: {} ms", w.join(" / "));
+    }
 }

@@ -151,15 +151,8 @@ mod tests {
 
     fn result(stations: Vec<(BsId, Pose)>, beams_mm: &[f64]) -> JobResult {
         JobResult {
-            file_name: "t".into(),
-            sample_ids: vec![],
-            outcome: Outcome::Solved { termination: None },
             samples_used: beams_mm.len(),
-            samples_rejected: 0,
-            base_stations: vec![],
             world_from_bs: stations.into_iter().collect(),
-            system_type: SystemType::Lh2,
-            config_yaml: None,
             samples: beams_mm
                 .iter()
                 .enumerate()
@@ -174,11 +167,7 @@ mod tests {
                     residual_rms_rad: None,
                 })
                 .collect(),
-            crossing_beam_m: None,
-            verification_m: None,
-            alternative_config_yaml: None,
-            verdict: None,
-            cost_trace: vec![],
+            ..JobResult::empty("t", Outcome::Solved { termination: None })
         }
     }
 

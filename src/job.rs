@@ -5,26 +5,29 @@
 //! step reports [`Progress`]. Portable: runs (and is tested) natively too.
 //!
 //! A job either reads a file (cflib session YAML, lhgeo stream log, or a
-//! system config, which is shown without solving) or takes a session as
-//! data (the live capture), then runs the geometry crate's stepwise
+//! system config, which is shown without solving), imports a raw LH2
+//! recording (its `-rots.txt` files with their roles and the calibration
+//! YAML, as `lhgeo import-raw`), or takes a session as data (the live
+//! capture), then runs the geometry crate's stepwise
 //! [`Estimator`] (one LM iteration per step while refining). When it is done
 //! the estimator is kept ([`Kept`]) so that the next solve of the same
 //! session, with samples added or edited, warm-starts, and so that
 //! suggestions come from the same linearisation.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
-use lhgeo_formats::{GroupingOptions, StreamLog, StreamLogReader};
+use lhgeo_formats::{import_raw, GroupingOptions, RawInput, StreamLog, StreamLogReader, SystemConfigFile};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::single::single_bs_geometries;
 use lhgeo_geometry::usable::{assess, assess_single_station, UsableLimits};
-use lhgeo_geometry::{Pose, SampleRole, Session, SystemConfig, SystemType};
+use lhgeo_geometry::{BsId, Calibration, Pose, SampleRole, Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
 use crate::messages::{
-    BsRow, CostPoint, JobError, JobResult, Outcome, Progress, SampleRow, SessionInput, Stage, StationNote, Suggestion,
+    BsRow, Candidate, CostPoint, JobError, JobResult, Outcome, Progress, RawFile, RawFileNote, SampleRow, SessionInput,
+    Stage, StationNote, Suggestion,
 };
 
 /// What one call of [`Job::step`] produced.
@@ -47,6 +50,9 @@ enum Phase {
     ReadLog(String, Box<StreamLogReader>),
     /// A parsed stream log, to be grouped into samples.
     Group(Box<StreamLog>),
+    /// A raw LH2 recording being imported: the calibration file, then one
+    /// recording per step.
+    ReadRaw(Box<RawRead>),
     /// The session is known; the estimator starts on the next step.
     Start(Option<Box<Solution>>),
     Solve(Box<Estimator>),
@@ -62,6 +68,8 @@ pub struct Job {
     kept: Option<Box<Estimator>>,
     /// The refinement's cost per LM iteration so far.
     cost_trace: Vec<CostPoint>,
+    /// What a raw import found in each file, for [`Job::take_raw_notes`].
+    raw_notes: Vec<RawFileNote>,
 }
 
 /// A finished solve, kept by the worker between requests.
@@ -69,6 +77,19 @@ pub struct Kept {
     /// What was solved.
     pub input: SessionInput,
     estimator: Box<Estimator>,
+}
+
+/// A raw LH2 recording on its way into a session.
+struct RawRead {
+    calib_name: String,
+    /// The calibration file, until it is read.
+    calib: Option<Vec<u8>>,
+    calibs: BTreeMap<BsId, Calibration>,
+    /// Recordings not read yet, in the order they become samples.
+    files: VecDeque<RawFile>,
+    total_bytes: usize,
+    done_bytes: usize,
+    session: Session,
 }
 
 /// Stream-log lines read per step: about 1.5 MB, some 20 ms natively.
@@ -111,14 +132,39 @@ impl Job {
             reference_distance_m: EstimateOptions::default().reference_distance_m,
             sample_ids: Vec::new(),
         };
-        Job { input, phase: Phase::Read(bytes), warm: false, kept: None, cost_trace: vec![] }
+        Job { input, phase: Phase::Read(bytes), warm: false, kept: None, cost_trace: vec![], raw_notes: vec![] }
+    }
+
+    /// Queues a raw LH2 recording: `files` (in the order their samples are
+    /// to be in the session) with the system-config YAML `calib` that holds
+    /// their stations' calibrations. The result is shown under `name`.
+    pub fn open_raw(name: &str, files: Vec<RawFile>, calib_name: &str, calib: Vec<u8>) -> Job {
+        let mut job = Job::start(name, Vec::new());
+        let total_bytes = files.iter().map(|f| f.bytes.len()).sum();
+        job.phase = Phase::ReadRaw(Box::new(RawRead {
+            calib_name: calib_name.to_owned(),
+            calib: Some(calib),
+            calibs: BTreeMap::new(),
+            files: files.into(),
+            total_bytes,
+            done_bytes: 0,
+            session: Session::default(),
+        }));
+        job
     }
 
     /// Solves `input`; with `previous` (a solution whose sample indices are
     /// this session's), warm-started from it.
     pub fn solve(input: SessionInput, previous: Option<Solution>) -> Job {
         let warm = previous.is_some();
-        Job { input, phase: Phase::Start(previous.map(Box::new)), warm, kept: None, cost_trace: vec![] }
+        Job {
+            input,
+            phase: Phase::Start(previous.map(Box::new)),
+            warm,
+            kept: None,
+            cost_trace: vec![],
+            raw_notes: vec![],
+        }
     }
 
     /// The solve started from a previous solution.
@@ -128,6 +174,11 @@ impl Job {
 
     fn unreadable(&self, detail: impl ToString) -> StepOutcome {
         StepOutcome::Failed(JobError::UnreadableFile { file_name: self.input.name.clone(), detail: detail.to_string() })
+    }
+
+    /// `file_name` (one file of several) cannot be read.
+    fn unreadable_file(file_name: &str, detail: impl ToString) -> StepOutcome {
+        StepOutcome::Failed(JobError::UnreadableFile { file_name: file_name.to_owned(), detail: detail.to_string() })
     }
 
     fn unsolvable(&self, e: impl ToString) -> StepOutcome {
@@ -144,6 +195,11 @@ impl Job {
             Phase::Solve(est) => est.cancel(),
             _ => false,
         }
+    }
+
+    /// What the raw import found in each of its files (empty for other jobs).
+    pub fn take_raw_notes(&mut self) -> Vec<RawFileNote> {
+        std::mem::take(&mut self.raw_notes)
     }
 
     /// After [`StepOutcome::Done`] of a solve: the session and its
@@ -180,6 +236,7 @@ impl Job {
                 self.phase = Phase::Start(None);
                 read_progress(1.0)
             }
+            Phase::ReadRaw(raw) => self.read_raw(raw),
             Phase::Start(previous) => self.start_estimator(previous.as_deref()),
             Phase::Solve(mut est) => {
                 if est.is_done() {
@@ -254,8 +311,8 @@ impl Job {
                 Err(e) => self.unreadable(e),
             },
             FileKind::RawLh2 => self.unreadable(
-                "this is a raw LH2 recording, which needs its calibration file: convert it with \
-                 `lhgeo import-raw --calib CALIBS.yaml …` and open the session it writes",
+                "this is a raw LH2 recording, which needs its calibration file and the session's other \
+                 recordings: pick or drop them all together",
             ),
             FileKind::StreamLog => match StreamLogReader::new(&text) {
                 Ok(reader) => {
@@ -276,6 +333,80 @@ impl Job {
                 Err(e) => self.unreadable(e),
             },
         }
+    }
+
+    /// One step of a raw import: the calibrations first, then one recording
+    /// through `lhgeo_formats::import_raw` with the default grouping — what
+    /// `lhgeo import-raw` does with the same files (one recording at a time
+    /// gives the same session: the import treats each file on its own), so
+    /// the static samples are averaged and the moving ones grouped and
+    /// timed per sweep as the CLI's are.
+    fn read_raw(&mut self, mut raw: Box<RawRead>) -> StepOutcome {
+        if let Some(bytes) = raw.calib.take() {
+            let calibs = text_of(&bytes).and_then(SystemConfigFile::parse).map(|f| f.calibs);
+            match calibs {
+                Ok(c) if c.is_empty() => {
+                    return Self::unreadable_file(
+                        &raw.calib_name,
+                        "it holds no calibrations (`calibs`): the recordings need the file the \
+                         stations' calibration data was saved in",
+                    )
+                }
+                Ok(c) => raw.calibs = c,
+                Err(e) => return Self::unreadable_file(&raw.calib_name, e),
+            }
+            self.phase = Phase::ReadRaw(raw);
+            return read_progress(0.0);
+        }
+        let Some(file) = raw.files.pop_front() else {
+            if raw.session.samples.is_empty() {
+                return self.unreadable("no recordings to import");
+            }
+            self.input.session = std::mem::take(&mut raw.session);
+            // raw `full-rotation` recordings are LH2 sweeps by definition
+            self.input.system_type = SystemType::Lh2;
+            self.phase = Phase::Start(None);
+            return read_progress(1.0);
+        };
+        let text = match text_of(&file.bytes) {
+            Ok(t) => t,
+            Err(e) => return Self::unreadable_file(&file.name, e),
+        };
+        if !lhgeo_formats::raw::looks_like_raw_lh2(text) {
+            return Self::unreadable_file(
+                &file.name,
+                "no `full-rotation, …` data line in the first 50 lines: not a raw LH2 recording",
+            );
+        }
+        let input = RawInput { name: &file.name, text, role: file.role };
+        match import_raw(&[input], &raw.calibs, &GroupingOptions::default()) {
+            Ok((s, reports)) => {
+                if raw.session.samples.is_empty() {
+                    raw.session.deck = s.deck;
+                }
+                raw.session.samples.extend(s.samples);
+                self.raw_notes.extend(reports.into_iter().map(|r| RawFileNote {
+                    name: r.name,
+                    role: r.role,
+                    rotations: r.rotations,
+                    skipped_lines: r.skipped_lines,
+                    malformed: r.malformed.len(),
+                    first_malformed: r.malformed.into_iter().next(),
+                    uncalibrated: r.uncalibrated_bs.into_iter().collect(),
+                    samples: r.samples,
+                }));
+            }
+            // the import names the input in what it found missing; the name is said once
+            Err(lhgeo_formats::FormatError::NoData { what }) => {
+                let prefix = format!("{}: ", file.name);
+                return Self::unreadable_file(&file.name, what.strip_prefix(&prefix).unwrap_or(&what));
+            }
+            Err(e) => return Self::unreadable_file(&file.name, e),
+        }
+        raw.done_bytes += file.bytes.len();
+        let within = raw.done_bytes as f32 / raw.total_bytes.max(1) as f32;
+        self.phase = Phase::ReadRaw(raw);
+        read_progress(within)
     }
 
     /// A Crazyflie µSD-card event log: its `lhAngle` events as one moving
@@ -346,10 +477,10 @@ impl Job {
         r.samples_used = used;
         r.verdict = Some(verdict);
         if let Some(alt) = geos.get(1) {
-            r.alternative_config_yaml = Some(write_system_config(&SystemConfig {
-                geometries: [(alt.bs, alt.world_from_bs)].into_iter().collect(),
-                ..config.clone()
-            }));
+            let world_from_bs: BTreeMap<_, _> = [(alt.bs, alt.world_from_bs)].into_iter().collect();
+            r.alternative_config_yaml =
+                Some(write_system_config(&SystemConfig { geometries: world_from_bs.clone(), ..config.clone() }));
+            r.alternative = Some(Candidate { world_from_bs, floor_tilt_rad: alt.floor_tilt_rad });
         }
         let other = geos.get(1).map(|alt| {
             ((alt.world_from_bs.translation.vector - best.world_from_bs.translation.vector).norm(), alt.floor_tilt_rad)
@@ -362,12 +493,10 @@ impl Job {
     }
 
     fn config_result(&self, config: &SystemConfig, outcome: Outcome) -> JobResult {
+        // A system config is shown as it is: nothing to judge it by (no
+        // verdict, no samples, no cost trace).
         JobResult {
-            file_name: self.input.name.clone(),
             sample_ids: self.input.sample_ids.clone(),
-            outcome,
-            samples_used: 0,
-            samples_rejected: 0,
             base_stations: config
                 .geometries
                 .iter()
@@ -386,13 +515,7 @@ impl Job {
             world_from_bs: config.geometries.clone(),
             system_type: config.system_type,
             config_yaml: Some(write_system_config(config)),
-            samples: vec![],
-            crossing_beam_m: None,
-            verification_m: None,
-            alternative_config_yaml: None,
-            // A system config is shown as it is: nothing to judge it by.
-            verdict: None,
-            cost_trace: vec![],
+            ..JobResult::empty(self.input.name.clone(), outcome)
         }
     }
 
@@ -467,6 +590,8 @@ impl Job {
             crossing_beam_m: d.crossing_beam.map(|e| (e.mean, e.max)),
             verification_m: d.verification_crossing_beam.map(|e| (e.mean, e.max)),
             alternative_config_yaml: None,
+            alternative: None,
+            picked_alternative: false,
             verdict: Some(assess(s, None, &UsableLimits::default())),
             cost_trace: self.cost_trace.clone(),
         }
@@ -546,4 +671,29 @@ impl Kept {
             })
             .collect())
     }
+}
+
+/// Largest system config read for comparing: a 16-station config is a few
+/// kilobytes, so anything this large is not one.
+pub const MAX_COMPARE_BYTES: usize = 1 << 20;
+
+/// A cfclient system config's geometry, to compare a result with
+/// ([`crate::messages::SolverRequest::ReadGeometry`]); the error names the
+/// file and what is wrong.
+pub fn read_geometry(file_name: &str, bytes: &[u8]) -> Result<BTreeMap<BsId, Pose>, JobError> {
+    let bad = |detail: String| JobError::UnreadableFile { file_name: file_name.to_owned(), detail };
+    if bytes.len() > MAX_COMPARE_BYTES {
+        return Err(bad(format!(
+            "{} KB is too large for a system config (at most {} KB); pick the geometry file cfclient wrote",
+            bytes.len() / 1024,
+            MAX_COMPARE_BYTES / 1024
+        )));
+    }
+    let text = std::str::from_utf8(bytes).map_err(|e| bad(format!("not text ({e})")))?;
+    let config = parse_system_config(text)
+        .map_err(|e| bad(format!("cannot compare with it, it is not a readable system config: {e}")))?;
+    if config.geometries.is_empty() {
+        return Err(bad("the system config holds no geometry to compare with".to_owned()));
+    }
+    Ok(config.geometries)
 }

@@ -17,18 +17,24 @@
 //! * [`state`] — `AppState` + `Action` + the one pure `reduce`. Portable: host-tested.
 //! * [`radio::event`] — the radio service's commands, events and errors. Portable.
 //! * `ui`, `worker`, `usb`, `radio::service` — wasm32 only.
+//! * [`tour`] — the classroom's guided tour: its stops and when to go on. Portable: host-tested.
 //! * [`view3d`] — the 3D view's camera, picking, clamp and picture as data. Portable: host-tested.
+//! * [`compare`] — two geometries station by station (position and rotation deltas). Portable: host-tested.
 //! * [`insight`] — what the insight plots show (error histogram, room coverage). Portable: host-tested.
+//! * [`warmup`] — the solver worker's warm-up job, so a user's first solve runs on optimised code. Portable: host-tested.
 //! * `testing` — test-only controls, with the `e2e` feature only.
 
+pub mod compare;
 pub mod insight;
 pub mod job;
 pub mod messages;
 pub mod radio;
 pub mod state;
 pub mod storage;
+pub mod tour;
 pub mod usb_error;
 pub mod view3d;
+pub mod warmup;
 
 #[cfg(all(target_arch = "wasm32", feature = "e2e"))]
 pub mod testing;

@@ -42,6 +42,11 @@ pub enum SolverRequest {
     /// Read `bytes` (an uploaded file or the embedded demo) and solve it, or
     /// show it as it is when it is a system config. Forgets the kept session.
     OpenFile { job: JobId, file_name: String, bytes: Vec<u8> },
+    /// Import a raw LH2 recording as `lhgeo import-raw` does (`files` with
+    /// their roles, `calib` the system-config YAML with the stations'
+    /// calibrations) and solve it; the result is shown under `name`.
+    /// Forgets the kept session.
+    OpenRaw { job: JobId, name: String, files: Vec<RawFile>, calib_name: String, calib: Vec<u8> },
     /// Solve `input`. With `previous`, start from the worker's last solution
     /// (a warm start: the stations it knows start where they were).
     SolveSession { job: JobId, input: Box<SessionInput>, previous: bool },
@@ -55,6 +60,10 @@ pub enum SolverRequest {
     /// Where one more sample would help the weakest station most, at deck
     /// height `height_m`, from the kept solution.
     Suggest { job: JobId, height_m: f64 },
+    /// Read `bytes` as a cfclient system config, to compare the shown
+    /// result with (answered by [`SolverEvent::Geometry`]); the worker
+    /// reads it because it holds the YAML reader, which the page does not.
+    ReadGeometry { job: JobId, file_name: String, bytes: Vec<u8> },
     /// Stop the job as soon as the current step ends.
     Cancel { job: JobId },
 }
@@ -64,12 +73,68 @@ impl SolverRequest {
     pub fn job(&self) -> JobId {
         match self {
             SolverRequest::OpenFile { job, .. }
+            | SolverRequest::OpenRaw { job, .. }
             | SolverRequest::SolveSession { job, .. }
             | SolverRequest::AddSamples { job, .. }
             | SolverRequest::Edit { job, .. }
             | SolverRequest::Suggest { job, .. }
+            | SolverRequest::ReadGeometry { job, .. }
             | SolverRequest::Cancel { job } => *job,
         }
+    }
+}
+
+/// One recording of [`SolverRequest::OpenRaw`]: a `-rots.txt` file and
+/// the role of its samples (the CLI's `--origin`, `--x-axis`, … flag).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RawFile {
+    pub name: String,
+    pub role: SampleRole,
+    pub bytes: Vec<u8>,
+}
+
+/// What the import of one raw recording found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RawFileNote {
+    pub name: String,
+    pub role: SampleRole,
+    /// Data lines read.
+    pub rotations: usize,
+    /// Lines that are not data (headers, statistics, lost-sync notes).
+    pub skipped_lines: usize,
+    /// Data lines that did not parse: how many, and the first (line, reason).
+    pub malformed: usize,
+    pub first_malformed: Option<(usize, String)>,
+    /// Stations without a calibration in the calibration file: their lines are unused.
+    pub uncalibrated: Vec<BsId>,
+    /// Samples the file gave.
+    pub samples: usize,
+}
+
+impl RawFileNote {
+    /// Something in the file was not used.
+    pub fn has_warning(&self) -> bool {
+        self.malformed > 0 || !self.uncalibrated.is_empty()
+    }
+}
+
+impl fmt::Display for RawFileNote {
+    /// The line `lhgeo import-raw` prints for the file.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{}: {} rotations, {} other lines skipped, {} sample(s)",
+            self.name, self.rotations, self.skipped_lines, self.samples
+        )?;
+        if let Some((line, reason)) = &self.first_malformed {
+            write!(f, ", {} malformed lines skipped (first: line {line}: {reason})", self.malformed)?;
+        }
+        if !self.uncalibrated.is_empty() {
+            let ids: Vec<String> =
+                self.uncalibrated.iter().map(|b| lhgeo_geometry::describe::station_label(*b)).collect();
+            write!(f, ", no calibration for {} (unused)", ids.join(", "))?;
+        }
+        Ok(())
     }
 }
 
@@ -84,8 +149,14 @@ pub enum SolverEvent {
     Failed { job: JobId, error: JobError },
     /// The job stopped on request.
     Cancelled { job: JobId },
+    /// What the import of a raw LH2 recording ([`SolverRequest::OpenRaw`])
+    /// found in each file, as `lhgeo import-raw` reports it; sent just
+    /// before the job's `Done`.
+    Imported { job: JobId, files: Vec<RawFileNote> },
     /// Answer to [`SolverRequest::Suggest`], best first.
     Suggestions { job: JobId, suggestions: Vec<Suggestion> },
+    /// Answer to [`SolverRequest::ReadGeometry`]: the file's geometry.
+    Geometry { job: JobId, file_name: String, world_from_bs: BTreeMap<BsId, Pose> },
     /// The worker hit a bug and stopped for good (a Rust panic aborts the
     /// whole wasm instance); `job` is what it was working on, if anything.
     /// The page starts a new worker.
@@ -202,6 +273,14 @@ pub struct JobResult {
     /// A one-station session's other candidate geometry (system-config
     /// YAML), for the user to pick if the shown one is wrong.
     pub alternative_config_yaml: Option<String>,
+    /// That candidate's geometry, for the picture and for picking it
+    /// ([`JobResult::pick_other_candidate`]).
+    #[serde(default)]
+    pub alternative: Option<Candidate>,
+    /// The user picked the candidate the solver did not prefer: it is what
+    /// is shown, downloaded and written now.
+    #[serde(default)]
+    pub picked_alternative: bool,
     /// Whether the geometry is fit to fly on, by the core's one definition
     /// (`lhgeo_geometry::usable`); `None` for a system config shown as it is.
     #[serde(default)]
@@ -210,6 +289,16 @@ pub struct JobResult {
     /// it (empty for a loaded config).
     #[serde(default)]
     pub cost_trace: Vec<CostPoint>,
+}
+
+/// One of a one-station session's two candidate geometries (the mirror
+/// images that its reference samples cannot tell apart).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// `world_from_bs` of the station.
+    pub world_from_bs: BTreeMap<BsId, Pose>,
+    /// Largest tilt of the reference decks off the floor with it, rad.
+    pub floor_tilt_rad: f64,
 }
 
 /// The refinement's cost at one LM iteration.
@@ -225,6 +314,30 @@ pub struct CostPoint {
 }
 
 impl JobResult {
+    /// A result of `file_name` with nothing in it yet: no stations, samples,
+    /// geometry, files or verdict (LH2).
+    pub fn empty(file_name: impl Into<String>, outcome: Outcome) -> JobResult {
+        JobResult {
+            file_name: file_name.into(),
+            sample_ids: vec![],
+            outcome,
+            samples_used: 0,
+            samples_rejected: 0,
+            base_stations: vec![],
+            world_from_bs: BTreeMap::new(),
+            system_type: SystemType::Lh2,
+            config_yaml: None,
+            samples: vec![],
+            crossing_beam_m: None,
+            verification_m: None,
+            alternative_config_yaml: None,
+            alternative: None,
+            picked_alternative: false,
+            verdict: None,
+            cost_trace: vec![],
+        }
+    }
+
     /// A refinement converged (`None`: no refinement ran).
     pub fn converged(&self) -> Option<bool> {
         self.outcome.converged()
@@ -233,6 +346,39 @@ impl JobResult {
     /// Fit to fly on (`None`: not judged, a loaded system config).
     pub fn usable(&self) -> Option<bool> {
         self.verdict.as_ref().map(Verdict::is_usable)
+    }
+
+    /// One station: make the other candidate the one shown, downloaded and
+    /// written (the table's position and facing, the note's tilts and the
+    /// YAML follow); calling it again goes back. Returns false when there
+    /// is no other candidate.
+    pub fn pick_other_candidate(&mut self) -> bool {
+        let (Some(alt), Some(alt_yaml)) = (self.alternative.as_mut(), self.alternative_config_yaml.as_mut()) else {
+            return false;
+        };
+        std::mem::swap(&mut self.world_from_bs, &mut alt.world_from_bs);
+        if let Some(yaml) = self.config_yaml.as_mut() {
+            std::mem::swap(yaml, alt_yaml);
+        }
+        let old_tilt = alt.floor_tilt_rad;
+        for row in &mut self.base_stations {
+            let Some(q) = self.world_from_bs.get(&row.id) else { continue };
+            let t = q.translation.vector;
+            row.position_m = Some([t.x, t.y, t.z]);
+            let x = q.rotation * nalgebra::Vector3::x();
+            row.facing = Some([x.x, x.y, x.z]);
+            for note in &mut row.notes {
+                if let StationNote::SingleStation { floor_tilt_rad, other } = note {
+                    alt.floor_tilt_rad = *floor_tilt_rad;
+                    *floor_tilt_rad = old_tilt;
+                    if let Some((_, tilt)) = other {
+                        *tilt = alt.floor_tilt_rad;
+                    }
+                }
+            }
+        }
+        self.picked_alternative = !self.picked_alternative;
+        true
     }
 }
 
@@ -316,8 +462,8 @@ impl fmt::Display for StationNote {
             StationNote::SingleStation { floor_tilt_rad, other } => {
                 write!(
                     f,
-                    "only one station: of its two candidate geometries this one lays the reference decks flat \
-                     on the floor (within {:.2}°)",
+                    "only one station: with this one of its two candidate geometries the reference decks lie \
+                     within {:.2}° of the floor",
                     floor_tilt_rad.to_degrees()
                 )?;
                 if let Some((d, tilt)) = other {

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use lhgeo_geometry::describe::{station_label, station_number};
-use lhgeo_geometry::{BsId, SampleRole, SystemType};
+use lhgeo_geometry::{BsId, Pose, SampleRole, SystemType};
 use nalgebra::{Isometry3, Perspective3, Point3, Vector3};
 
 use crate::messages::{JobResult, Outcome, Suggestion};
@@ -169,6 +169,12 @@ pub struct Scene {
     /// Where one more sample would help the weakest station most (the
     /// suggest engine's answer for a live session), world metres.
     pub suggestions: Vec<Point3<f64>>,
+    /// One station: the other candidate geometry, drawn dashed beside the
+    /// picked one (position and field-of-view corners).
+    pub other_candidate: Vec<(BsId, Point3<f64>, Option<[Point3<f64>; 4]>)>,
+    /// A geometry compared with this one (crate::compare): its name and
+    /// stations, drawn dashed, each joined to its counterpart here.
+    pub compared: Option<(String, Vec<(BsId, Point3<f64>)>)>,
 }
 
 /// Radius of the ring that marks a suggested sample position, m.
@@ -186,11 +192,43 @@ impl Scene {
         self
     }
 
+    /// The scene with `c`'s stations drawn beside this one's (those out of
+    /// range are left out; the box grows to hold the rest).
+    pub fn with_comparison(mut self, c: &crate::compare::Comparison) -> Scene {
+        let stations: Vec<(BsId, Point3<f64>)> = c
+            .world_from_bs
+            .iter()
+            .filter_map(|(&id, q)| {
+                let t = q.translation.vector;
+                in_range([t.x, t.y, t.z]).map(|p| (id, p))
+            })
+            .collect();
+        for (_, p) in &stations {
+            self.min = self.min.inf(p);
+            self.max = self.max.sup(p);
+        }
+        self.compared = Some((c.name.clone(), stations));
+        self
+    }
+
     pub fn from_result(r: &JobResult) -> Scene {
         let loaded = matches!(r.outcome, Outcome::Loaded);
         let (h, v) = half_fov(r.system_type);
         let (ty, tz) = (h.tan(), v.tan());
+        let corners = |q: &Pose, position: Point3<f64>| {
+            let l = FRUSTUM_LENGTH_M;
+            [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
+                .map(|(sy, sz)| position + q.rotation * Vector3::new(l, sy * l * ty, sz * l * tz))
+        };
         let mut s = Scene::default();
+        if let Some(alt) = &r.alternative {
+            for (&id, q) in &alt.world_from_bs {
+                let t = q.translation.vector;
+                if let Some(position) = in_range([t.x, t.y, t.z]) {
+                    s.other_candidate.push((id, position, rotation_ok(q).then(|| corners(q, position))));
+                }
+            }
+        }
         for b in &r.base_stations {
             let Some(p) = b.position_m else {
                 s.unsolved.push(b.id);
@@ -200,11 +238,7 @@ impl Scene {
                 s.out_of_range_stations.push(b.id);
                 continue;
             };
-            let frustum = r.world_from_bs.get(&b.id).filter(|q| rotation_ok(q)).map(|q| {
-                let l = FRUSTUM_LENGTH_M;
-                [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
-                    .map(|(sy, sz)| position + q.rotation * Vector3::new(l, sy * l * ty, sz * l * tz))
-            });
+            let frustum = r.world_from_bs.get(&b.id).filter(|q| rotation_ok(q)).map(|q| corners(q, position));
             let state = if loaded {
                 StationState::NotSolved
             } else if b.notes.is_empty() {
@@ -249,7 +283,12 @@ impl Scene {
             });
         }
         s.unsolved.sort_unstable();
-        let pts = s.stations.iter().map(|m| m.position).chain(s.samples.iter().map(|m| m.position));
+        let pts = s
+            .stations
+            .iter()
+            .map(|m| m.position)
+            .chain(s.samples.iter().map(|m| m.position))
+            .chain(s.other_candidate.iter().map(|c| c.1));
         let (mut min, mut max) = (Point3::origin(), Point3::origin());
         for p in pts {
             min = min.inf(&p);
@@ -688,6 +727,7 @@ pub enum Ink {
     RejectedRay,
     Ellipsoid,
     Suggestion,
+    Compared,
 }
 
 impl Ink {
@@ -716,6 +756,7 @@ impl Ink {
             Ink::RejectedRay => "#d0342c",
             Ink::Ellipsoid => "rgba(180,40,140,0.8)",
             Ink::Suggestion => "#0a8f8f",
+            Ink::Compared => "#9a5b00",
         }
     }
 }
@@ -818,6 +859,31 @@ pub fn frame(scene: &Scene, v: &ViewState) -> Frame {
             for i in 0..4 {
                 line(&mut f, m.position, c[i], 1.0, ink, false);
                 line(&mut f, c[i], c[(i + 1) % 4], 1.0, ink, false);
+            }
+        }
+    }
+    // One station's other candidate: dashed, labelled.
+    for (_, position, frustum) in &scene.other_candidate {
+        if let Some(c) = frustum {
+            for i in 0..4 {
+                line(&mut f, *position, c[i], 1.0, Ink::NotSolved, true);
+                line(&mut f, c[i], c[(i + 1) % 4], 1.0, Ink::NotSolved, true);
+            }
+        }
+        if let Some(at) = pr.project(position) {
+            f.labels.push(Label { at, text: "other candidate", ink: Ink::NotSolved });
+        }
+    }
+    // A compared geometry: a dashed cross per station, joined to its
+    // counterpart here by a dashed line (the move).
+    if let Some((_, stations)) = &scene.compared {
+        for (id, p) in stations {
+            let arm = 0.15;
+            for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
+                line(&mut f, p - axis * arm, p + axis * arm, 2.0, Ink::Compared, false);
+            }
+            if let Some(here) = scene.station(*id) {
+                line(&mut f, here.position, *p, 1.5, Ink::Compared, true);
             }
         }
     }
@@ -998,6 +1064,19 @@ pub fn caption(scene: &Scene, v: &ViewState) -> String {
     if !out.is_empty() {
         parts.push(out);
     }
+    if let Some((name, stations)) = &scene.compared {
+        parts.push(format!(
+            "Brown crosses: {name} ({} station{}), each joined by a dashed line to the same station here.",
+            stations.len(),
+            plural(stations.len())
+        ));
+    }
+    if !scene.other_candidate.is_empty() {
+        parts.push(
+            "Dashed: the other candidate geometry (its mirror image); pick it above if the drawn one is wrong."
+                .to_owned(),
+        );
+    }
     if !scene.suggestions.is_empty() {
         let n = scene.suggestions.len();
         parts.push(format!(
@@ -1065,21 +1144,11 @@ mod tests {
             })
             .collect();
         JobResult {
-            file_name: "t".into(),
-            sample_ids: vec![],
-            outcome: Outcome::Solved { termination: None },
             samples_used: samples.len(),
-            samples_rejected: 0,
             base_stations: stations,
             world_from_bs,
-            system_type: SystemType::Lh2,
-            config_yaml: None,
             samples,
-            crossing_beam_m: None,
-            verification_m: None,
-            alternative_config_yaml: None,
-            verdict: None,
-            cost_trace: vec![],
+            ..JobResult::empty("t", Outcome::Solved { termination: None })
         }
     }
 
@@ -1418,5 +1487,52 @@ mod tests {
         let v: Vec<f64> = (1..=100).map(f64::from).collect();
         assert_eq!(frame_stats(&v), Some((51.0, 95.0)));
         assert_eq!(frame_stats(&[3.0]), Some((3.0, 3.0)));
+    }
+
+    #[test]
+    fn one_stations_other_candidate_is_drawn_dashed_and_named_in_the_caption() {
+        let mut r = result(vec![row(0, [1.0, 2.0, 2.5])], vec![sample(0, [0.0, 0.0, 0.0], &[0])]);
+        let plain = Scene::from_result(&r);
+        assert!(plain.other_candidate.is_empty());
+        let mirror = Isometry3::from_parts(Translation3::new(-1.0, 2.0, 2.5), UnitQuaternion::identity());
+        r.alternative = Some(crate::messages::Candidate {
+            world_from_bs: [(0, mirror)].into_iter().collect(),
+            floor_tilt_rad: 0.1,
+        });
+        let s = Scene::from_result(&r);
+        assert_eq!(s.other_candidate.len(), 1);
+        assert_eq!(s.other_candidate[0].1, Point3::new(-1.0, 2.0, 2.5));
+        assert!(s.min.x <= -1.0, "the box holds the other candidate too");
+        let v = ViewState::new(&s, 800.0, 600.0);
+        let f = frame(&s, &v);
+        let dashed_plain =
+            frame(&plain, &ViewState::new(&plain, 800.0, 600.0)).strokes.iter().filter(|k| k.dashed).count();
+        assert_eq!(f.strokes.iter().filter(|k| k.dashed).count(), dashed_plain + 8, "its field of view, dashed");
+        assert!(f.labels.iter().any(|l| l.text == "other candidate"));
+        assert!(caption(&s, &v).contains("the other candidate geometry"));
+    }
+
+    #[test]
+    fn a_compared_geometry_is_drawn_beside_with_a_line_to_each_counterpart() {
+        let s = four();
+        let moved = Isometry3::from_parts(Translation3::new(-2.0, -2.0, 2.6), UnitQuaternion::identity());
+        let far = Isometry3::from_parts(Translation3::new(9.0, 0.0, 2.5), UnitQuaternion::identity());
+        let c = crate::compare::Comparison {
+            name: "drone".into(),
+            world_from_bs: [(0, moved), (7, far), (8, Isometry3::translation(1e300, 0.0, 0.0))].into_iter().collect(),
+        };
+        let with = s.clone().with_comparison(&c);
+        let (name, stations) = with.compared.clone().unwrap();
+        assert_eq!((name.as_str(), stations.len()), ("drone", 2), "the one out of range is left out");
+        assert!(with.max.x >= 9.0, "the box holds the compared stations");
+        let v = ViewState::new(&with, 800.0, 600.0);
+        let f = frame(&with, &v);
+        let base = frame(&s, &v);
+        let brown = |f: &Frame| f.strokes.iter().filter(|k| k.ink == Ink::Compared).count();
+        assert_eq!(brown(&base), 0);
+        // three arms per station, plus one dashed line for station 0 (7 is not in the result)
+        assert_eq!(brown(&f), 2 * 3 + 1);
+        assert_eq!(f.strokes.iter().filter(|k| k.ink == Ink::Compared && k.dashed).count(), 1);
+        assert!(caption(&with, &v).contains("Brown crosses: drone (2 stations)"));
     }
 }

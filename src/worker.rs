@@ -6,7 +6,8 @@
 //! schedules the next slice through a `setTimeout(0)` macrotask — so the
 //! worker's event loop delivers `Cancel` (or a newer request) between slices.
 //! Every step is bounded — a file's size and kind are one, a stream log is
-//! read 10 000 lines per step and then grouped, the initial estimate and the
+//! read 10 000 lines per step and then grouped, a raw LH2 recording one file
+//! per step, the initial estimate and the
 //! diagnostics come in pieces of a few hundred samples or a few station
 //! pairs, the refinement is one LM iteration — so a `Cancel` waits for one
 //! step, not for a stage. A cflib session YAML is still parsed in one step.
@@ -125,12 +126,24 @@ fn install_panic_hook(scope: &WorkerScope<SolverWorker>) {
 pub struct SolverWorker {
     running: Option<Running>,
     kept: Option<Kept>,
+    /// The warm-up job (crate::warmup), run in slices while nothing else
+    /// runs, dropped at the first request.
+    warmup: Option<Job>,
 }
 
 /// Internal messages of the worker.
 pub enum Tick {
     /// Run the next slice of `job`.
     Slice(JobId),
+    /// Run the next slice of the warm-up.
+    Warm,
+}
+
+fn schedule_warmup(scope: &WorkerScope<SolverWorker>) {
+    scope.send_future(async move {
+        gloo_timers::future::TimeoutFuture::new(0).await;
+        Tick::Warm
+    });
 }
 
 fn now_ms() -> f64 {
@@ -171,11 +184,24 @@ impl Worker for SolverWorker {
 
     fn create(scope: &WorkerScope<Self>) -> Self {
         install_panic_hook(scope);
-        SolverWorker { running: None, kept: None }
+        schedule_warmup(scope);
+        SolverWorker { running: None, kept: None, warmup: Some(crate::warmup::warmup_job()) }
     }
 
     fn update(&mut self, scope: &WorkerScope<Self>, msg: Tick) {
-        let Tick::Slice(id) = msg;
+        let id = match msg {
+            Tick::Slice(id) => id,
+            Tick::Warm => {
+                if let Some(job) = self.warmup.as_mut() {
+                    if crate::warmup::warm_for(job, SLICE_MS, now_ms) {
+                        self.warmup = None;
+                    } else {
+                        schedule_warmup(scope);
+                    }
+                }
+                return;
+            }
+        };
         let Some(run) = self.running.as_mut().filter(|r| r.job_id == id) else {
             return; // cancelled or replaced
         };
@@ -191,6 +217,10 @@ impl Worker for SolverWorker {
                         warm_start: run.job.is_warm(),
                     };
                     self.kept = run.job.take_kept();
+                    let files = run.job.take_raw_notes();
+                    if !files.is_empty() {
+                        scope.respond(run.requester, SolverEvent::Imported { job: id, files });
+                    }
                     scope.respond(run.requester, SolverEvent::Done { job: id, result, worker });
                     self.running = None;
                     return;
@@ -210,12 +240,18 @@ impl Worker for SolverWorker {
 
     fn received(&mut self, scope: &WorkerScope<Self>, msg: SolverRequest, who: HandlerId) {
         working_on(msg.job(), who);
+        // The user's work goes first; whatever the warm-up did has tiered up.
+        self.warmup = None;
         match msg {
             SolverRequest::OpenFile { job, file_name, bytes } => {
                 #[cfg(all(target_arch = "wasm32", feature = "e2e"))]
                 crate::testing::worker_controls(&file_name);
                 self.kept = None;
                 self.run(scope, job, Job::start(&file_name, bytes), who);
+            }
+            SolverRequest::OpenRaw { job, name, files, calib_name, calib } => {
+                self.kept = None;
+                self.run(scope, job, Job::open_raw(&name, files, &calib_name, calib), who);
             }
             SolverRequest::SolveSession { job, input, previous } => {
                 let warm = if previous { self.warm(&input) } else { None };
@@ -246,6 +282,12 @@ impl Worker for SolverWorker {
                 },
                 None => Self::nothing_solved(scope, who, job, "a suggestion"),
             },
+            SolverRequest::ReadGeometry { job, file_name, bytes } => {
+                match crate::job::read_geometry(&file_name, &bytes) {
+                    Ok(world_from_bs) => scope.respond(who, SolverEvent::Geometry { job, file_name, world_from_bs }),
+                    Err(error) => scope.respond(who, SolverEvent::Failed { job, error }),
+                }
+            }
             SolverRequest::Cancel { job } => {
                 let Some(run) = self.running.as_mut().filter(|r| r.job_id == job) else { return };
                 // While refining, cancelling still yields the best solution so

@@ -101,16 +101,14 @@ fn worker_messages_round_trip_through_the_codec() {
     use lhgeo_app::worker::WorkerCodec;
     use lhgeo_geometry::diagnostics::Weakness;
     use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
+    let outcome = Outcome::Solved {
+        termination: Some(Termination::Converged {
+            criterion: ConvergenceCriterion::FunctionTolerance { relative_decrease: 1e-9, threshold: 1e-8 },
+        }),
+    };
     let result = JobResult {
-        file_name: "live capture".into(),
         sample_ids: vec![3, 1, 4],
-        outcome: Outcome::Solved {
-            termination: Some(Termination::Converged {
-                criterion: ConvergenceCriterion::FunctionTolerance { relative_decrease: 1e-9, threshold: 1e-8 },
-            }),
-        },
         samples_used: 3,
-        samples_rejected: 0,
         base_stations: vec![BsRow {
             id: 2,
             samples: 3,
@@ -126,14 +124,8 @@ fn worker_messages_round_trip_through_the_codec() {
             uncertainty: None,
         }],
         world_from_bs: [(2u8, lhgeo_geometry::Pose::identity())].into_iter().collect(),
-        system_type: lhgeo_geometry::SystemType::Lh2,
-        config_yaml: None,
-        samples: vec![],
         crossing_beam_m: Some((0.001, 0.002)),
-        verification_m: None,
-        alternative_config_yaml: None,
-        verdict: None,
-        cost_trace: vec![],
+        ..JobResult::empty("live capture", outcome)
     };
     let event = SolverEvent::Done {
         job: 7,

@@ -8,7 +8,7 @@ use lhgeo_app::state::capture::Note;
 use lhgeo_app::state::{Action, AppState, CaptureAction};
 use lhgeo_capture::{AnglePacket, Edit, Refusal};
 use lhgeo_geometry::sim::{Scene, SceneConfig};
-use lhgeo_geometry::{Pose, SampleRole};
+use lhgeo_geometry::{Pose, SampleRole, SystemType};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
 fn pose(x: f64, y: f64, z: f64) -> Pose {
@@ -210,4 +210,26 @@ fn solves_to_the_truth(mut r: Room) {
         let d = (p.translation.vector - r.scene.world_from_bs[id].translation.vector).norm();
         assert!(d < 1e-3, "BS {id} is {d} m off");
     }
+}
+
+#[test]
+fn a_sample_of_another_system_than_the_sessions_is_refused_and_a_new_session_takes_the_drones() {
+    let mut r = Room::new();
+    r.state = std::mem::take(&mut r.state).reduce(Action::Radio(RadioEvent::SystemType(2)));
+    r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));
+    assert_eq!(r.state.capture.doc.samples().len(), 1);
+    // the drone is switched to LH1 under a session of LH2 samples
+    r.state = std::mem::take(&mut r.state).reduce(Action::Radio(RadioEvent::SystemType(1)));
+    assert_eq!(r.state.capture.system_mismatch(), Some((SystemType::Lh2, SystemType::Lh1)));
+    r.capture(SampleRole::XAxis, pose(1.0, 0.0, 0.0));
+    match &r.state.capture.note {
+        Some(Note::Refused(refusal @ Refusal::OtherSystem { role: SampleRole::XAxis, .. })) => {
+            assert!(refusal.to_string().contains("Start a new session"), "{refusal}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(r.state.capture.doc.samples().len(), 1, "nothing added, nothing lost");
+    r.act(CaptureAction::New);
+    assert_eq!(r.state.capture.doc.system_type(), SystemType::Lh1);
+    assert_eq!(r.state.capture.system_mismatch(), None);
 }

@@ -165,6 +165,48 @@ fn a_single_station_session_shows_its_more_plausible_geometry() {
     let (got, want) = (alt.geometries[&bs], want[1].world_from_bs);
     assert!((got.translation.vector - want.translation.vector).norm() < 1e-6);
     assert!(got.rotation.angle_to(&want.rotation) < 1e-6);
+
+    // The user picks the other one: it is what is shown, downloaded and
+    // written now, and the note's tilts follow; picking again goes back.
+    let want = lhgeo_geometry::single::single_bs_geometries(&session, 1.0).unwrap();
+    let mut picked = result.clone();
+    assert!(picked.pick_other_candidate());
+    assert!(picked.picked_alternative);
+    assert_eq!(picked.world_from_bs[&bs], want[1].world_from_bs);
+    assert_eq!(picked.config_yaml, result.alternative_config_yaml);
+    assert_eq!(picked.alternative_config_yaml, result.config_yaml);
+    let t = want[1].world_from_bs.translation.vector;
+    assert_eq!(picked.base_stations[0].position_m, Some([t.x, t.y, t.z]));
+    let tilt = |r: &lhgeo_app::messages::JobResult| {
+        r.base_stations[0].notes.iter().find_map(|n| match n {
+            StationNote::SingleStation { floor_tilt_rad, other } => Some((*floor_tilt_rad, other.map(|o| o.1))),
+            _ => None,
+        })
+    };
+    assert_eq!(tilt(&picked), Some((want[1].floor_tilt_rad, Some(want[0].floor_tilt_rad))));
+    assert!(picked.pick_other_candidate());
+    assert_eq!(picked, result, "picking twice is where it started");
+    let mut none = result.clone();
+    none.alternative = None;
+    assert!(!none.pick_other_candidate(), "nothing to pick without a second candidate");
+}
+
+/// A file to compare with: a system config's geometry, or a message naming
+/// the file and what is wrong with it.
+#[test]
+fn a_geometry_to_compare_with_is_read_from_a_system_config_and_anything_else_is_named() {
+    use lhgeo_app::job::{read_geometry, MAX_COMPARE_BYTES};
+    let yaml = lhgeo_formats::write_system_config(&lhgeo_geometry::SystemConfig {
+        system_type: SystemType::Lh2,
+        geometries: [(3, lhgeo_geometry::Pose::identity())].into_iter().collect(),
+        calibrations: Default::default(),
+    });
+    let g = read_geometry("old.yaml", yaml.as_bytes()).expect("a system config");
+    assert_eq!(g.keys().copied().collect::<Vec<_>>(), [3]);
+    let message = |bytes: &[u8]| read_geometry("notes.txt", bytes).unwrap_err().to_string();
+    assert!(message(b"hello").starts_with("cannot read notes.txt: cannot compare with it"), "{}", message(b"hello"));
+    assert!(message(&[0xFF, 0xFE]).contains("not text"));
+    assert!(message(&vec![b' '; MAX_COMPARE_BYTES + 1]).contains("too large"));
 }
 
 /// A large position σ says which way it points: along the line of sight

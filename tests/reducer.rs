@@ -5,28 +5,17 @@ use std::rc::Rc;
 use lhgeo_app::messages::{
     BsRow, JobError, JobResult, Outcome, Progress, SolverEvent, SolverRequest, Stage, WorkerInfo,
 };
-use lhgeo_app::radio::event::{LinkChoice, RadioError, RadioEvent, SlotRecord, WriteProgress};
-use lhgeo_app::state::radio::{Phase, StreamState, WriteState};
+use lhgeo_app::radio::event::{
+    LinkChoice, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, WriteProgress,
+};
+use lhgeo_app::state::radio::{Phase, StreamState, SwarmRow, WriteState};
 use lhgeo_app::state::{Action, AppState, PageError, SolveState};
-use lhgeo_crazyflie_link::TransportError;
+use lhgeo_crazyflie_link::{LinkError, TransportError};
 use lhgeo_geometry::{Pose, SystemType};
 
 fn result(name: &str) -> JobResult {
     JobResult {
-        file_name: name.into(),
-        sample_ids: vec![],
-        outcome: Outcome::Loaded,
         samples_used: 3,
-        samples_rejected: 0,
-        world_from_bs: Default::default(),
-        system_type: SystemType::Lh2,
-        config_yaml: None,
-        samples: vec![],
-        crossing_beam_m: None,
-        verification_m: None,
-        alternative_config_yaml: None,
-        verdict: None,
-        cost_trace: vec![],
         base_stations: vec![BsRow {
             id: 0,
             samples: 3,
@@ -38,6 +27,7 @@ fn result(name: &str) -> JobResult {
             notes: vec![],
             uncertainty: None,
         }],
+        ..JobResult::empty(name, Outcome::Loaded)
     }
 }
 const W: WorkerInfo = WorkerInfo { in_worker: true, elapsed_ms: 5.0, warm_start: false };
@@ -247,6 +237,96 @@ fn re_reading_the_slots_after_a_write_keeps_the_rates() {
 }
 
 #[test]
+fn a_system_switch_names_what_it_erases_and_blocks_writing_until_applied() {
+    let s = connected().reduce(Action::Radio(RadioEvent::SystemType(2)));
+    assert_eq!(s.radio.system(), Some(SystemType::Lh2));
+    assert_eq!(s.capture.doc.system_type(), SystemType::Lh2);
+    let w = s.radio.switch_warning(SystemType::Lh1);
+    assert!(
+        w.contains("Lighthouse 1") && w.contains("geometry now: BS 1;") && w.contains("calibration now: BS 1)"),
+        "{w}"
+    );
+    assert_eq!(s.radio.write_blocked(), None);
+    let s = s.reduce(Action::Radio(RadioEvent::SystemSwitch(SystemSwitch::Switching(SystemType::Lh1))));
+    assert!(s.radio.write_blocked().is_some_and(|r| r.contains("switching to Lighthouse 1")));
+    let s = s
+        .reduce(Action::Radio(RadioEvent::SystemType(1)))
+        .reduce(Action::Radio(RadioEvent::SystemSwitch(SystemSwitch::Pending(SystemType::Lh1))));
+    assert!(s.radio.write_blocked().is_some_and(|r| r.contains("not applied yet")), "a late wipe would erase a write");
+    assert_eq!(s.capture.doc.system_type(), SystemType::Lh1, "the empty session follows the drone");
+    let s =
+        s.reduce(Action::Radio(RadioEvent::SystemSwitch(SystemSwitch::Done { to: SystemType::Lh1, changed: true })));
+    assert_eq!(s.radio.write_blocked(), None);
+    assert_eq!(s.radio.system(), Some(SystemType::Lh1));
+    // an unknown value is shown as unknown, not taken for a system
+    let s = s.reduce(Action::Radio(RadioEvent::SystemType(7)));
+    assert_eq!(s.radio.system(), None);
+    // a new connection forgets the switch
+    let s = s.reduce(Action::Radio(RadioEvent::Connecting(LinkChoice::Sim)));
+    assert_eq!(s.radio.system_switch, None);
+}
+
+#[test]
+fn a_result_is_compared_with_the_drones_geometry_or_a_file_and_a_bad_file_changes_nothing() {
+    let s = connected().reduce(Action::CompareWithDrone);
+    let c = s.compare.clone().expect("slot 0 holds a geometry");
+    assert_eq!(c.name, "the Crazyflie's geometry");
+    assert_eq!(c.world_from_bs.keys().copied().collect::<Vec<_>>(), [0], "only the valid slot");
+    // A file is read by the worker (it has the YAML reader); its answer sets the comparison.
+    let s = s.reduce(Action::CompareWithFile { file_name: "old.yaml".into(), bytes: Rc::new(b"yaml".to_vec()) });
+    let Some((_, req)) = s.outbox.pending.last().cloned() else { panic!("a request for the worker") };
+    let SolverRequest::ReadGeometry { job, ref file_name, .. } = *req else { panic!("{req:?}") };
+    assert_eq!(file_name, "old.yaml");
+    let answer = SolverEvent::Geometry {
+        job,
+        file_name: "old.yaml".into(),
+        world_from_bs: [(3, Pose::identity())].into_iter().collect(),
+    };
+    let s = s.reduce(Action::Solver(answer));
+    assert_eq!(s.compare.as_ref().map(|c| c.name.as_str()), Some("old.yaml"));
+    assert_eq!(s.compare_job, None);
+    // a file the worker cannot read: its message is shown, the comparison stays
+    let s = s.reduce(Action::CompareWithFile { file_name: "notes.txt".into(), bytes: Rc::new(b"hello".to_vec()) });
+    let job = s.compare_job.expect("asked");
+    let error = JobError::UnreadableFile { file_name: "notes.txt".into(), detail: "not a system config".into() };
+    let s = s.reduce(Action::Solver(SolverEvent::Failed { job, error: error.clone() }));
+    assert_eq!(s.error, Some(PageError::Job(error)));
+    assert_eq!(s.compare.as_ref().map(|c| c.name.as_str()), Some("old.yaml"));
+    assert_eq!(s.solve, SolveState::Idle, "reading a file to compare is not a solve");
+    let s = s.reduce(Action::StopComparing);
+    assert_eq!(s.compare, None);
+    // no valid slot: said so, nothing to compare
+    let empty = AppState::default()
+        .reduce(Action::Radio(RadioEvent::Records(vec![SlotRecord::default()])))
+        .reduce(Action::CompareWithDrone);
+    assert_eq!(empty.compare, None);
+    assert!(matches!(&empty.error, Some(PageError::File(m)) if m.contains("no valid geometry")));
+}
+
+#[test]
+fn the_status_bitmaps_say_which_station_was_replaced_and_which_has_no_geometry() {
+    use lhgeo_crazyflie_protocol::lighthouse::BsBitmap;
+    use lhgeo_crazyflie_protocol::log::LighthouseStatus;
+    let status = LighthouseStatus {
+        bs_available: BsBitmap(0b1111),
+        bs_receive: BsBitmap(0b1011),
+        bs_active: BsBitmap(0b0011),
+        bs_cal_val: BsBitmap(0b1011),
+        bs_geo_val: BsBitmap(0b0011),
+        bs_cal_con: BsBitmap(0b1011),
+        bs_cal_ud: BsBitmap(0b0010),
+        status: 2,
+    };
+    let s = connected();
+    assert!(s.radio.health().is_empty(), "nothing known before the first status");
+    let s = s.reduce(Action::Radio(RadioEvent::Status(status)));
+    let health = s.radio.health();
+    assert_eq!(health.iter().map(|h| h.0).collect::<Vec<_>>(), [1, 3]);
+    assert!(health[0].1.starts_with("BS 2: its calibration changed") && health[0].1.contains("replaced"));
+    assert!(health[1].1.starts_with("BS 4: received, but the Crazyflie has no geometry"));
+}
+
+#[test]
 fn a_crashed_worker_is_replaced_and_nothing_shown_is_lost() {
     let s = open(AppState::default(), "a.yaml");
     let a = s.running_job().unwrap();
@@ -286,4 +366,64 @@ fn a_quiet_worker_is_reported_and_restarted_only_when_the_user_asks() {
     assert_eq!(s.solver_generation, 1);
     assert_eq!(s.solver_quiet_s, None);
     assert!(matches!(&s.error, Some(PageError::Solver(m)) if m.contains("restarted")));
+}
+
+// ---- writing to several Crazyflies ----
+
+#[test]
+fn the_other_crazyflies_field_lists_one_uri_per_non_empty_line() {
+    let s = AppState::default()
+        .reduce(Action::SetSwarmUris(" radio://0/80/2M/E7E7E7E7E8 \n\n\tradio://0/90/2M/E7E7E7E7E9\n".into()));
+    assert_eq!(s.radio.swarm_uri_list(), ["radio://0/80/2M/E7E7E7E7E8", "radio://0/90/2M/E7E7E7E7E9"]);
+    assert_eq!(s.radio.swarm_uris, " radio://0/80/2M/E7E7E7E7E8 \n\n\tradio://0/90/2M/E7E7E7E7E9\n", "kept as typed");
+}
+
+#[test]
+fn a_write_to_several_is_folded_per_uri_and_one_failure_leaves_the_others_their_outcome() {
+    let uris: Vec<String> = ["radio://0/80/2M/E7E7E7E7E7", "radio://0/80/2M/E7E7E7E7E9", "radio://0/80/2M/E7E7E7E7E8"]
+        .map(String::from)
+        .into();
+    let nobody = RadioError::Link(LinkError::NoCrazyflie(uris[1].clone()));
+    let ev = |index, status| Action::Radio(RadioEvent::Swarm { index, status });
+    let s = connected()
+        .reduce(Action::Radio(RadioEvent::Disconnecting))
+        .reduce(Action::Radio(RadioEvent::Disconnected(None)))
+        .reduce(Action::Radio(RadioEvent::SwarmStarted(uris.clone())));
+    assert!(s.radio.swarm_running && s.radio.busy(), "the dongle is in use: no connecting meanwhile");
+    assert!(s.radio.swarm.iter().all(|r| r.status == SwarmStatus::Waiting));
+    let s = s
+        .reduce(ev(0, SwarmStatus::Connecting))
+        .reduce(ev(0, SwarmStatus::Skipped))
+        .reduce(ev(1, SwarmStatus::Connecting))
+        .reduce(ev(1, SwarmStatus::Failed(nobody.clone())))
+        .reduce(ev(2, SwarmStatus::Connecting))
+        .reduce(ev(2, SwarmStatus::Written { written: 3, cleared: 4 }))
+        .reduce(ev(7, SwarmStatus::Skipped))
+        .reduce(Action::Radio(RadioEvent::SwarmDone));
+    assert_eq!(
+        s.radio.swarm,
+        vec![
+            SwarmRow { uri: uris[0].clone(), status: SwarmStatus::Skipped },
+            SwarmRow { uri: uris[1].clone(), status: SwarmStatus::Failed(nobody) },
+            SwarmRow { uri: uris[2].clone(), status: SwarmStatus::Written { written: 3, cleared: 4 } },
+        ],
+        "an index outside the list changes nothing"
+    );
+    assert!(!s.radio.swarm_running && !s.radio.busy());
+    assert_eq!(s.radio.error, None, "a drone's failure is its row's, not the connection's");
+}
+
+#[test]
+fn a_cancelled_write_to_several_marks_the_rest_and_a_new_connection_keeps_the_list() {
+    let uris: Vec<String> = ["radio://0/80/2M/E7E7E7E7E8", "radio://0/80/2M/E7E7E7E7E9"].map(String::from).into();
+    let s = AppState::default()
+        .reduce(Action::SetSwarmUris(uris.join("\n")))
+        .reduce(Action::Radio(RadioEvent::SwarmStarted(uris.clone())))
+        .reduce(Action::Radio(RadioEvent::Swarm { index: 0, status: SwarmStatus::Written { written: 1, cleared: 0 } }))
+        .reduce(Action::Radio(RadioEvent::Swarm { index: 1, status: SwarmStatus::Cancelled }))
+        .reduce(Action::Radio(RadioEvent::SwarmDone))
+        .reduce(Action::Radio(RadioEvent::Connecting(LinkChoice::Radio)));
+    assert_eq!(s.radio.swarm_uri_list(), uris);
+    assert_eq!(s.radio.swarm[1].status, SwarmStatus::Cancelled);
+    assert!(!s.radio.swarm_running);
 }

@@ -168,6 +168,20 @@ mod sim_usb_backend {
         pub fn corrupt_after_mem_writes(&self, n: u32) {
             self.dev.sim().crazyflie.borrow_mut().corrupt_after_mem_writes = Some(n);
         }
+        /// Test set-up: one more simulated Crazyflie that the simulated
+        /// Crazyradio reaches on `uri` (a swarm sharing one dongle).
+        #[wasm_bindgen(js_name = addCrazyflie)]
+        pub fn add_crazyflie(&self, uri: String) -> Result<(), JsError> {
+            self.dev.add_crazyflie(&uri).map_err(|e| JsError::new(&e))
+        }
+        /// Persist commands executed by the simulated Crazyflie on `uri`.
+        #[wasm_bindgen(js_name = persistsOn)]
+        pub fn persists_on(&self, uri: String) -> Result<f64, JsError> {
+            self.dev
+                .persists_on(&uri)
+                .map(|n| n as f64)
+                .ok_or_else(|| JsError::new(&format!("no simulated Crazyflie on {uri}")))
+        }
         /// Is slot `slot`'s geometry in the simulated flash?
         #[wasm_bindgen(js_name = geometryInFlash)]
         pub fn geometry_in_flash(&self, slot: u8) -> bool {

@@ -5,12 +5,13 @@
 use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
+use lhgeo_crazyflie_link::swarm::SwarmError;
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::uri::UriError;
 use lhgeo_crazyflie_link::{ClientError, LinkError};
 use lhgeo_crazyflie_protocol::log::LighthouseStatus;
 use lhgeo_formats::AnglePacket;
-use lhgeo_geometry::{BsId, Pose};
+use lhgeo_geometry::{BsId, Pose, SystemType};
 
 use crate::usb_error;
 
@@ -80,6 +81,45 @@ pub enum WriteProgress {
     Restored(u32),
 }
 
+/// Where a switch of `lighthouse.systemType` is.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SystemSwitch {
+    /// Written; waiting for the firmware to apply it (it does when the deck
+    /// next sees a base station).
+    Switching(SystemType),
+    /// Not applied yet: no base station was in view. Writing a geometry is
+    /// refused until it is, because the late wipe would erase it.
+    Pending(SystemType),
+    /// The Crazyflie runs `to` now; `changed` is false when it already did
+    /// (nothing was erased).
+    Done { to: SystemType, changed: bool },
+    /// The switch could not be made or checked (the link stays up).
+    Failed(RadioError),
+}
+
+/// Where writing to one Crazyflie of [`RadioCommand::WriteToMany`] is.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SwarmStatus {
+    /// Not reached yet.
+    Waiting,
+    /// Connecting, reading its slots and, if they differ, writing.
+    Connecting,
+    /// Its read-back already matched every slot: nothing written.
+    Skipped,
+    /// Written, verified by read-back and stored in flash (slot masks as
+    /// [`WriteProgress::Persisted`]).
+    Written {
+        /// Slots that now hold a geometry.
+        written: u32,
+        /// Slots whose earlier geometry was cleared.
+        cleared: u32,
+    },
+    /// This one failed; the others are still tried.
+    Failed(RadioError),
+    /// Not tried: the user stopped the sequence before it was reached.
+    Cancelled,
+}
+
 /// Everything the radio service reports, in the order it happens.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RadioEvent {
@@ -102,6 +142,8 @@ pub enum RadioEvent {
     Ready,
     /// `lighthouse.systemType` as the Crazyflie has it (1 LH1, 2 LH2).
     SystemType(u8),
+    /// A system-type switch asked for by the user, and how it went.
+    SystemSwitch(SystemSwitch),
     /// Geometry and calibration of every slot, as read from the Crazyflie.
     Records(Vec<SlotRecord>),
     /// The angle stream is being switched.
@@ -133,6 +175,19 @@ pub enum RadioEvent {
     WritePlan(Option<GeometryWritePlan>),
     /// Geometry write progress.
     Write(WriteProgress),
+    /// Writing to several Crazyflies started, with these URIs in this order
+    /// (all [`SwarmStatus::Waiting`]).
+    SwarmStarted(Vec<String>),
+    /// The URI at `index` of the list is at `status`.
+    Swarm {
+        /// Position in the list of [`RadioEvent::SwarmStarted`].
+        index: usize,
+        /// Where it is.
+        status: SwarmStatus,
+    },
+    /// Every URI of the list has its outcome (or was cancelled); the dongle
+    /// is closed.
+    SwarmDone,
     /// A device this page may use without the chooser (or none any more).
     KnownDevice(Option<(LinkChoice, String)>),
     /// An operation failed while the link stays up.
@@ -171,6 +226,11 @@ pub enum RadioCommand {
     Disconnect,
     /// Switch the angle stream on or off.
     SetStream(bool),
+    /// Make the Crazyflie run this Lighthouse system. Changing it erases
+    /// every geometry and calibration in its RAM: the page asks the user
+    /// first. Waits until the firmware has applied it (see
+    /// [`SystemSwitch`]); asking again re-checks a pending switch.
+    SetSystemType(SystemType),
     /// Show what writing this geometry would change on the Crazyflie.
     PlanWrite(BTreeMap<BsId, Pose>),
     /// Withdraw the preview.
@@ -181,6 +241,22 @@ pub enum RadioCommand {
     /// Write the geometry as the whole system (slots it lacks are cleared,
     /// as cflib does), verify by read-back, persist, re-read.
     WriteGeometry(BTreeMap<BsId, Pose>),
+    /// Write the geometry to each of these Crazyflies over the Crazyradio,
+    /// in order (what cfcli's `swarm lh write/check` does): the link open
+    /// now is closed first; each URI is connected, skipped when its slots
+    /// already hold the geometry, else written, verified and persisted, then
+    /// closed. A failure on one does not stop the others.
+    WriteToMany {
+        /// `radio://` URIs, one per Crazyflie.
+        uris: Vec<String>,
+        /// `world_from_bs` by id.
+        geometry: BTreeMap<BsId, Pose>,
+        /// The system the geometry was solved for: a Crazyflie running the
+        /// other one is not written.
+        system: Option<SystemType>,
+    },
+    /// Stop [`RadioCommand::WriteToMany`] after the Crazyflie it is at.
+    CancelWriteToMany,
 }
 
 /// Why a radio operation failed. `Display` is what the page shows;
@@ -206,9 +282,27 @@ pub enum RadioError {
     /// A command that needs a link arrived without one.
     #[error("not connected to a Crazyflie")]
     NotConnected,
+    /// The Crazyflie runs the other Lighthouse system than the geometry's.
+    #[error("this Crazyflie runs lighthouse.systemType {found}, the geometry was solved for {wanted}: not written")]
+    WrongSystem {
+        /// `lighthouse.systemType` of the geometry (1 LH1, 2 LH2).
+        wanted: u8,
+        /// That of the Crazyflie.
+        found: u8,
+    },
     /// Restore asked for, but no write has failed part-way since the page opened.
     #[error("nothing to restore: no write failed part-way")]
     NothingToRestore,
+}
+
+impl From<SwarmError> for RadioError {
+    fn from(e: SwarmError) -> Self {
+        match e {
+            SwarmError::Link(e) => RadioError::Link(e),
+            SwarmError::Client(e) => RadioError::Client(e),
+            SwarmError::WrongSystem { wanted, found } => RadioError::WrongSystem { wanted, found },
+        }
+    }
 }
 
 impl RadioError {

@@ -2,8 +2,8 @@
 //! them) as the geometry crate's poses, and back: the app is the layer that knows both, so
 //! the conversion lives here and the link carries records only.
 
-use lhgeo_crazyflie_protocol::lighthouse::BsGeometry;
-use lhgeo_geometry::Pose;
+use lhgeo_crazyflie_protocol::lighthouse::{self as wire, BsGeometry};
+use lhgeo_geometry::{Pose, SystemType};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
 
 /// A valid geometry record from a `world_from_bs` pose.
@@ -24,6 +24,22 @@ pub fn pose_from_geometry(g: &BsGeometry) -> Pose {
         Translation3::new(f64::from(g.origin[0]), f64::from(g.origin[1]), f64::from(g.origin[2])),
         UnitQuaternion::from_rotation_matrix(&rot),
     )
+}
+
+/// The `lighthouse.systemType` value the firmware uses for `t`.
+pub fn wire_system_type(t: SystemType) -> wire::SystemType {
+    match t {
+        SystemType::Lh1 => wire::SystemType::Lh1,
+        SystemType::Lh2 => wire::SystemType::Lh2,
+    }
+}
+
+/// The system of a `lighthouse.systemType` value, if it is one.
+pub fn system_type_of(value: u8) -> Option<SystemType> {
+    match wire::SystemType::try_from(value).ok()? {
+        wire::SystemType::Lh1 => Some(SystemType::Lh1),
+        wire::SystemType::Lh2 => Some(SystemType::Lh2),
+    }
 }
 
 #[cfg(test)]
@@ -48,5 +64,15 @@ mod tests {
                 assert!((back.rotation[i][j] - g.rotation[i][j]).abs() < 1e-6, "{back:?}");
             }
         }
+    }
+
+    #[test]
+    fn system_types_map_to_the_firmware_values_and_unknown_values_are_none() {
+        for (t, v) in [(SystemType::Lh1, 1u8), (SystemType::Lh2, 2)] {
+            assert_eq!(wire_system_type(t) as u8, v);
+            assert_eq!(system_type_of(v), Some(t));
+        }
+        assert_eq!(system_type_of(0), None);
+        assert_eq!(system_type_of(3), None);
     }
 }

@@ -10,23 +10,26 @@ use std::time::Duration;
 
 use futures::future::{select, Either};
 use futures::StreamExt;
-use lhgeo_crazyflie_link::client::{Progress, TocCache};
+use lhgeo_crazyflie_link::client::{Progress, SystemTypeChange, TocCache, WipeAcknowledged};
 use lhgeo_crazyflie_link::connection::{self, LinkOptions};
 use lhgeo_crazyflie_link::plan::{GeometryWritePlan, SlotChange};
 use lhgeo_crazyflie_link::proto::GeometryRecord;
+use lhgeo_crazyflie_link::swarm::{self, SwarmOutcome};
 use lhgeo_crazyflie_link::transport::UsbTransport;
 use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
 use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkError, SharedClock};
 use lhgeo_crazyflie_sim::crazyflie::{DeckPath, Scene};
 use lhgeo_crazyflie_sim::{Sim, SimOptions};
 use lhgeo_formats::AnglePacket;
-use lhgeo_geometry::{BsId, Pose};
+use lhgeo_geometry::{BsId, Pose, SystemType};
 use wasm_bindgen_futures::spawn_local;
 use web_sys::UsbDevice;
 
 use super::clock::{BrowserClock, PacedClock};
-use super::event::{LinkChoice, RadioCommand, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
-use super::records::{geometry_from_pose, pose_from_geometry};
+use super::event::{
+    LinkChoice, RadioCommand, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, TocProgress, WriteProgress,
+};
+use super::records::{geometry_from_pose, pose_from_geometry, wire_system_type};
 use super::toc_cache::LocalStorageTocCache;
 use crate::usb::{self, DeviceKind, WebUsbTransport};
 
@@ -51,6 +54,9 @@ struct Link {
     sim: Option<Sim>,
     stream_gen: Cell<u32>,
     closing: Cell<bool>,
+    /// The driver has ended and the USB device is closed (another link
+    /// may open it now).
+    ended: Cell<bool>,
 }
 
 /// The page's radio: one per page.
@@ -63,6 +69,10 @@ pub struct RadioService {
     /// slot had before, for [`RadioCommand::RestoreGeometry`] (also after a
     /// reconnect, since the drone keeps its RAM while powered).
     failed_write: Rc<RefCell<Option<GeometryWritePlan>>>,
+    /// A [`RadioCommand::WriteToMany`] is running.
+    swarm_running: Cell<bool>,
+    /// The user asked it to stop after the current Crazyflie.
+    swarm_cancel: Cell<bool>,
 }
 
 fn choice_of(kind: DeviceKind) -> LinkChoice {
@@ -83,6 +93,8 @@ impl RadioService {
             known: RefCell::new(None),
             hotplug: RefCell::new(None),
             failed_write: Rc::new(RefCell::new(None)),
+            swarm_running: Cell::new(false),
+            swarm_cancel: Cell::new(false),
         });
         {
             let s = s.clone();
@@ -143,6 +155,13 @@ impl RadioService {
                     }
                 });
             }
+            RadioCommand::SetSystemType(t) => {
+                let Some(l) = self.link.borrow().clone() else {
+                    return (self.emit)(RadioEvent::Error(RadioError::NotConnected));
+                };
+                let emit = self.emit.clone();
+                spawn_local(async move { l.switch_system(t, &emit).await });
+            }
             RadioCommand::PlanWrite(geometry) => {
                 let Some(l) = self.link.borrow().clone() else {
                     return (self.emit)(RadioEvent::Error(RadioError::NotConnected));
@@ -172,6 +191,8 @@ impl RadioService {
                     }
                 });
             }
+            RadioCommand::WriteToMany { uris, geometry, system } => self.write_to_many(uris, geometry, system),
+            RadioCommand::CancelWriteToMany => self.swarm_cancel.set(true),
             RadioCommand::RestoreGeometry => {
                 let Some(l) = self.link.borrow().clone() else {
                     return (self.emit)(RadioEvent::Write(WriteProgress::Failed(RadioError::NotConnected)));
@@ -274,6 +295,7 @@ impl RadioService {
             sim,
             stream_gen: Cell::new(0),
             closing: Cell::new(false),
+            ended: Cell::new(false),
         });
         {
             let (l, emit) = (link.clone(), self.emit.clone());
@@ -283,6 +305,7 @@ impl RadioService {
                 if let Some(u) = &l.usb {
                     u.close().await;
                 }
+                l.ended.set(true);
                 let user = l.closing.get() || end == LinkError::Closed;
                 emit(RadioEvent::Disconnected((!user).then(|| end.into())));
             });
@@ -299,6 +322,110 @@ impl RadioService {
             link.close();
         }
         r
+    }
+}
+
+impl RadioService {
+    /// [`RadioCommand::WriteToMany`]. The link open now is closed first
+    /// (also when it is one of the URIs: every Crazyflie then gets the same
+    /// connect–check–write–close), and not reopened afterwards.
+    fn write_to_many(self: &Rc<Self>, uris: Vec<String>, geometry: BTreeMap<BsId, Pose>, system: Option<SystemType>) {
+        if self.swarm_running.get() {
+            return;
+        }
+        if geometry.is_empty() {
+            return (self.emit)(RadioEvent::Error(RadioError::NoGeometry));
+        }
+        self.swarm_running.set(true);
+        self.swarm_cancel.set(false);
+        (self.emit)(RadioEvent::SwarmStarted(uris.clone()));
+        // The Crazyradio granted earlier; else the chooser, which must be
+        // the first await (it needs the click's user activation).
+        let known = self.known.borrow().clone().filter(|(c, _)| *c == LinkChoice::Radio).map(|(_, d)| d);
+        let s = self.clone();
+        spawn_local(async move {
+            s.run_swarm(&uris, &geometry, system, known).await;
+            s.swarm_running.set(false);
+            (s.emit)(RadioEvent::SwarmDone);
+        });
+    }
+
+    async fn run_swarm(
+        self: &Rc<Self>,
+        uris: &[String],
+        geometry: &BTreeMap<BsId, Pose>,
+        system: Option<SystemType>,
+        known: Option<UsbDevice>,
+    ) {
+        let emit = &self.emit;
+        let fail_all = |from: usize, e: RadioError| {
+            for index in from..uris.len() {
+                emit(RadioEvent::Swarm { index, status: SwarmStatus::Failed(e.clone()) });
+            }
+        };
+        let device = match known {
+            Some(d) => d,
+            None => match usb::request_device(DeviceKind::Crazyradio).await {
+                Ok(d) => d,
+                Err(e) => return fail_all(0, e.into()),
+            },
+        };
+        let clock = BrowserClock::shared();
+        let open = self.link.borrow_mut().take();
+        if let Some(l) = open {
+            emit(RadioEvent::Disconnecting);
+            l.close();
+            // The dongle is free once the old link's driver has closed it
+            // (bounded: opening an open WebUSB device is harmless).
+            for _ in 0..500 {
+                if l.ended.get() {
+                    break;
+                }
+                clock.sleep(Duration::from_millis(10)).await;
+            }
+        }
+        let transport = match WebUsbTransport::open(device.clone(), DeviceKind::Crazyradio).await {
+            Ok(t) => t,
+            Err(e) => return fail_all(0, e.into()),
+        };
+        self.set_known(Some((LinkChoice::Radio, device)));
+        let records = records(geometry);
+        let cache = LocalStorageTocCache::new();
+        for (index, text) in uris.iter().enumerate() {
+            if self.swarm_cancel.get() {
+                for index in index..uris.len() {
+                    emit(RadioEvent::Swarm { index, status: SwarmStatus::Cancelled });
+                }
+                break;
+            }
+            emit(RadioEvent::Swarm { index, status: SwarmStatus::Connecting });
+            let status = match text.parse::<LinkUri>() {
+                Err(e) => SwarmStatus::Failed(e.into()),
+                Ok(uri @ LinkUri::Radio(_)) => {
+                    let r = swarm::write_one(
+                        &uri,
+                        transport.clone(),
+                        clock.clone(),
+                        LinkOptions::default(),
+                        ClientOptions::default(),
+                        &records,
+                        system.map(|t| (wire_system_type(t) as u8, &cache as &dyn TocCache)),
+                    )
+                    .await;
+                    match r {
+                        Ok(SwarmOutcome::AlreadyMatching) => SwarmStatus::Skipped,
+                        Ok(SwarmOutcome::Written { written, cleared }) => {
+                            SwarmStatus::Written { written: u32::from(written), cleared: u32::from(cleared) }
+                        }
+                        Err(e) => SwarmStatus::Failed(e.into()),
+                    }
+                }
+                // Only a Crazyradio reaches several Crazyflies.
+                Ok(_) => SwarmStatus::Failed(UriError::UnknownScheme(text.clone()).into()),
+            };
+            emit(RadioEvent::Swarm { index, status });
+        }
+        transport.close().await;
     }
 }
 
@@ -363,6 +490,32 @@ impl Link {
             Err(e) => emit(RadioEvent::Error(e.into())),
         }
         self.read_records(emit).await
+    }
+
+    /// Switch `lighthouse.systemType` to `t` (the user was told what it
+    /// erases) and report the outcome; after a change, the slots (which the
+    /// firmware has wiped) are re-read before the switch is reported done.
+    async fn switch_system(&self, t: lhgeo_geometry::SystemType, emit: &Emit) {
+        emit(RadioEvent::SystemSwitch(SystemSwitch::Switching(t)));
+        let ack = WipeAcknowledged::erases_geometry_and_calibration();
+        match self.cf.set_system_type(wire_system_type(t), ack).await {
+            Ok(change) => {
+                let changed = change != SystemTypeChange::Unchanged;
+                emit(RadioEvent::SystemType(wire_system_type(t) as u8));
+                // the slots as the wipe left them, before "done" is said
+                if changed {
+                    if let Err(e) = self.read_records(emit).await {
+                        emit(RadioEvent::Error(e));
+                    }
+                }
+                emit(RadioEvent::SystemSwitch(SystemSwitch::Done { to: t, changed }));
+            }
+            Err(ClientError::SystemTypePending { .. }) => {
+                emit(RadioEvent::SystemType(wire_system_type(t) as u8));
+                emit(RadioEvent::SystemSwitch(SystemSwitch::Pending(t)));
+            }
+            Err(e) => emit(RadioEvent::SystemSwitch(SystemSwitch::Failed(e.into()))),
+        }
     }
 
     /// Read geometry and calibration of every slot.

@@ -12,7 +12,7 @@ use lhgeo_capture::{
     GestureDetector, NewSample, Refusal, SampleId, SpaceBuffer, SpaceOptions, StaticCapture, StaticOptions,
 };
 use lhgeo_formats::AnglePacket;
-use lhgeo_geometry::{BsId, SampleRole};
+use lhgeo_geometry::{BsId, SampleRole, SystemType};
 
 use crate::messages::{SessionInput, Suggestion};
 
@@ -94,6 +94,8 @@ pub struct CaptureState {
     /// Samples taken by a trigger since the page started (a counter for
     /// the flash / sound feedback of hands-free captures).
     pub triggered: u32,
+    /// The Lighthouse system the connected Crazyflie runs, when known.
+    pub drone_system: Option<SystemType>,
 }
 
 impl Default for CaptureState {
@@ -110,6 +112,7 @@ impl Default for CaptureState {
             suggestions: Vec::new(),
             solved_revision: None,
             triggered: 0,
+            drone_system: None,
         }
     }
 }
@@ -143,7 +146,13 @@ impl CaptureState {
 
     fn add(&mut self, result: Result<Captured, Refusal>, source: CaptureSource) {
         let c = match result {
-            Ok(c) => c,
+            Ok(c) => match self.system_mismatch() {
+                Some((session, drone)) => {
+                    self.note = Some(Note::Refused(Refusal::OtherSystem { role: c.sample.role, session, drone }));
+                    return;
+                }
+                None => c,
+            },
             Err(r) => {
                 self.note = Some(Note::Refused(r));
                 return;
@@ -209,6 +218,24 @@ impl CaptureState {
         }
     }
 
+    /// The Crazyflie runs `t`: an empty session takes it (one with samples
+    /// keeps its own; [`CaptureState::system_mismatch`] tells).
+    pub fn drone_system(&mut self, t: Option<SystemType>) {
+        self.drone_system = t;
+        if let Some(t) = t {
+            if self.doc.system_type() != t && self.doc.samples().is_empty() {
+                Rc::make_mut(&mut self.doc).adopt_system_type(t);
+            }
+        }
+    }
+
+    /// The session's samples are of another system than the Crazyflie runs
+    /// now: `(session's, drone's)`.
+    pub fn system_mismatch(&self) -> Option<(SystemType, SystemType)> {
+        let d = self.drone_system?;
+        (d != self.doc.system_type()).then(|| (self.doc.system_type(), d))
+    }
+
     /// The link went away: a capture in progress is refused with the reason.
     pub fn link_lost(&mut self) {
         if let Some(mut a) = self.active.take() {
@@ -255,7 +282,10 @@ impl CaptureState {
                 Rc::make_mut(&mut self.doc).redo();
             }
             CaptureAction::New => {
-                *self = CaptureState { space: std::mem::take(&mut self.space), now_s: self.now_s, ..Default::default() }
+                let drone = self.drone_system;
+                *self =
+                    CaptureState { space: std::mem::take(&mut self.space), now_s: self.now_s, ..Default::default() };
+                self.drone_system(drone);
             }
             CaptureAction::Restore(doc) => {
                 self.doc = doc;

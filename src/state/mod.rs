@@ -6,15 +6,21 @@
 
 pub mod capture;
 pub mod radio;
+pub mod raw_import;
 
+use std::collections::BTreeMap;
 use std::fmt;
 use std::rc::Rc;
 
-use crate::messages::{JobError, JobId, JobResult, Progress, SolverEvent, SolverRequest, WorkerInfo};
+use crate::compare::Comparison;
+
+use crate::messages::{JobError, JobId, JobResult, Progress, RawFileNote, SolverEvent, SolverRequest, WorkerInfo};
 use crate::radio::event::RadioEvent;
+use crate::radio::records::system_type_of;
 use crate::storage::{SavedMeta, StorageError};
 pub use capture::{CaptureAction, CaptureState};
 pub use radio::RadioState;
+pub use raw_import::{RawImport, RawImportAction};
 
 /// State of the solver as the page sees it.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -43,6 +49,8 @@ pub enum SolveState {
 pub struct Shown {
     pub result: JobResult,
     pub worker: WorkerInfo,
+    /// The job that computed it.
+    pub job: JobId,
 }
 
 /// What went wrong, as the page's banner shows it.
@@ -114,6 +122,17 @@ pub struct AppState {
     pub solver_generation: u32,
     /// The running job has not been heard from for this many seconds.
     pub solver_quiet_s: Option<u32>,
+    /// A raw LH2 recording picked or dropped, its roles to confirm.
+    pub raw_import: Option<RawImport>,
+    /// What the import of the raw recording found in each file, with the
+    /// job it belongs to: shown with that job's result, dropped when another
+    /// result replaces it.
+    pub raw_notes: Option<(JobId, Vec<RawFileNote>)>,
+    /// A geometry the shown result is compared with (kept across results,
+    /// so a live re-solve stays compared with what the drone holds).
+    pub compare: Option<Rc<Comparison>>,
+    /// The worker is reading a file to compare with.
+    pub compare_job: Option<JobId>,
 }
 
 /// The browser's saved sessions as the page knows them.
@@ -148,8 +167,26 @@ pub enum Action {
         file_name: String,
         bytes: Rc<Vec<u8>>,
     },
+    /// The user picked or dropped files: one is opened as
+    /// [`Action::OpenFile`]; several with a raw LH2 recording among them
+    /// start a raw import ([`AppState::raw_import`]).
+    OpenFiles(Vec<(String, Rc<Vec<u8>>)>),
+    /// The raw import step.
+    RawImport(RawImportAction),
     /// The user asked to stop the running job.
     CancelSolve,
+    /// One station: show, download and write the other candidate geometry
+    /// (again: back to the first).
+    PickOtherCandidate,
+    /// Compare the shown result with the geometry the Crazyflie holds now.
+    CompareWithDrone,
+    /// Compare the shown result with a cfclient system config file.
+    CompareWithFile {
+        file_name: String,
+        bytes: Rc<Vec<u8>>,
+    },
+    /// Stop comparing.
+    StopComparing,
     /// An event from the worker, unchanged.
     Solver(SolverEvent),
     /// The solver hook sent the outbox up to this number.
@@ -164,6 +201,8 @@ pub enum Action {
     DismissRadioError,
     /// Base stations of the simulated room for the next connection.
     SetSimStations(u8),
+    /// The "other Crazyflies" URI list was edited.
+    SetSwarmUris(String),
     /// The live calibration.
     Capture(CaptureAction),
     /// The storage hook.
@@ -199,13 +238,21 @@ impl AppState {
         let job = self.last_job;
         self.error = None;
         self.solve = SolveState::Running { job, name, progress: None, updates: 0 };
+        // a new job replaces the running one in the worker: a raw import it
+        // was solving is the user's to confirm again
+        if let Some(r) = &mut self.raw_import {
+            r.job = None;
+        }
         job
     }
 
     /// Pure state transition.
     pub fn reduce(mut self, action: Action) -> AppState {
         match action {
+            Action::OpenFiles(files) => return self.open_files(files),
+            Action::RawImport(a) => self.raw_import_action(a),
             Action::OpenFile { file_name, bytes } => {
+                self.raw_import = None;
                 self.live_job = None;
                 let job = self.mint_job(file_name.clone());
                 self.outbox.push(SolverRequest::OpenFile { job, file_name, bytes: bytes.as_ref().clone() });
@@ -219,11 +266,42 @@ impl AppState {
             Action::Sent(n) => self.outbox.pending.retain(|(k, _)| *k > n),
             Action::FileFailed(message) => self.error = Some(PageError::File(message)),
             Action::DismissError => self.error = None,
+            Action::CompareWithDrone => {
+                let world_from_bs: BTreeMap<_, _> =
+                    self.radio.slots.iter().filter_map(|(&id, row)| Some((id, row.record.geometry?))).collect();
+                if world_from_bs.is_empty() {
+                    self.error = Some(PageError::File(
+                        "The Crazyflie holds no valid geometry to compare with (every slot read invalid).".to_owned(),
+                    ));
+                } else {
+                    self.compare =
+                        Some(Rc::new(Comparison { name: "the Crazyflie's geometry".to_owned(), world_from_bs }));
+                }
+            }
+            Action::CompareWithFile { file_name, bytes } => {
+                self.last_job = self.last_job.wrapping_add(1);
+                self.compare_job = Some(self.last_job);
+                self.outbox.push(SolverRequest::ReadGeometry {
+                    job: self.last_job,
+                    file_name,
+                    bytes: bytes.as_ref().clone(),
+                });
+            }
+            Action::StopComparing => self.compare = None,
+            Action::PickOtherCandidate => {
+                if let Some(shown) = self.result.as_mut() {
+                    let mut r = shown.as_ref().clone();
+                    if r.result.pick_other_candidate() {
+                        *shown = Rc::new(r);
+                    }
+                }
+            }
             Action::SetUri(u) => self.radio.uri = u,
             Action::Radio(e) => {
                 match &e {
                     RadioEvent::Angles(batch) => self.capture.angles(batch),
                     RadioEvent::Gyro(batch) => self.capture.gyro(batch),
+                    RadioEvent::SystemType(v) => self.capture.drone_system(system_type_of(*v)),
                     RadioEvent::Disconnected(_) | RadioEvent::Failed(_) => self.capture.link_lost(),
                     _ => {}
                 }
@@ -232,6 +310,7 @@ impl AppState {
             }
             Action::DismissRadioError => self.radio.error = None,
             Action::SetSimStations(n) => self.radio.sim_stations = n,
+            Action::SetSwarmUris(text) => self.radio.swarm_uris = text,
             Action::Capture(CaptureAction::Suggest(height_m)) => self.suggest(height_m),
             Action::Capture(a) => {
                 if a == CaptureAction::New {
@@ -261,6 +340,58 @@ impl AppState {
             ),
         }
         self
+    }
+
+    fn open_files(mut self, mut files: Vec<(String, Rc<Vec<u8>>)>) -> AppState {
+        if files.len() == 1 {
+            let (file_name, bytes) = files.remove(0);
+            if raw_import::classify(&bytes) == raw_import::FileContent::RawRecording {
+                self.error = Some(PageError::File(raw_import::alone_message(&file_name)));
+                return self;
+            }
+            return self.reduce(Action::OpenFile { file_name, bytes });
+        }
+        if files.is_empty() {
+            return self;
+        }
+        if !raw_import::has_recording(&files) {
+            let names: Vec<&str> = files.iter().map(|(n, _)| n.as_str()).collect();
+            self.error = Some(PageError::File(format!(
+                "{} files picked ({}): the page opens one session or config file at a time; several files \
+                 only as a raw LH2 recording (its -rots.txt files with their calibration YAML). Pick one.",
+                files.len(),
+                names.join(", ")
+            )));
+            return self;
+        }
+        self.error = None;
+        self.raw_import = Some(RawImport::new(files));
+        self
+    }
+
+    fn raw_import_action(&mut self, action: RawImportAction) {
+        let Some(import) = self.raw_import.as_mut().filter(|r| r.job.is_none()) else {
+            return; // nothing pending, or its solve is running
+        };
+        match action {
+            RawImportAction::Cancel => self.raw_import = None,
+            RawImportAction::Solve => {
+                let name = import.display_name();
+                // the job id is only spent on a request that can go out
+                if import.request(0).is_none() {
+                    return;
+                }
+                self.live_job = None;
+                let job = self.mint_job(name);
+                if let Some(import) = self.raw_import.as_mut() {
+                    import.job = Some(job);
+                    if let Some(request) = import.request(job) {
+                        self.outbox.push(request);
+                    }
+                }
+            }
+            a => import.apply(a),
+        }
     }
 
     /// A changed capture session is re-solved, warm-started from the last
@@ -299,9 +430,21 @@ impl AppState {
         }
         self.live_job = None;
         self.suggest_job = None;
+        self.compare_job = None;
         self.solver_quiet_s = None;
+        if let Some(r) = &mut self.raw_import {
+            r.job = None;
+        }
         self.solver_generation = self.solver_generation.wrapping_add(1);
         self.error = Some(PageError::Solver(message));
+    }
+
+    /// A raw import's solve that failed or was cancelled gives the user the
+    /// same files and roles back, to change and try again.
+    fn reopen_raw_import(&mut self, job: JobId) {
+        if let Some(r) = self.raw_import.as_mut().filter(|r| r.job == Some(job)) {
+            r.job = None;
+        }
     }
 
     fn apply_event(&mut self, event: SolverEvent) {
@@ -330,16 +473,24 @@ impl AppState {
                     SolveState::Running { updates, .. } => *updates,
                     _ => 0,
                 };
-                self.result = Some(Rc::new(Shown { result: *result, worker }));
+                self.result = Some(Rc::new(Shown { result: *result, worker, job }));
                 self.solve = SolveState::Done { updates };
+                if self.raw_notes.as_ref().is_some_and(|(j, _)| *j != job) {
+                    self.raw_notes = None;
+                }
+                if self.raw_import.as_ref().is_some_and(|r| r.job == Some(job)) {
+                    self.raw_import = None;
+                }
                 if self.live_job == Some(job) {
                     // where to go next, from this solution
                     self.suggest(1.0);
                 }
             }
+            SolverEvent::Imported { job, files } if is_current(job) => self.raw_notes = Some((job, files)),
             SolverEvent::Failed { job, error } if is_current(job) => {
                 self.error = Some(PageError::Job(error));
                 self.solve = SolveState::Idle;
+                self.reopen_raw_import(job);
             }
             SolverEvent::Cancelled { job } if is_current(job) => {
                 let name = match &self.solve {
@@ -347,6 +498,16 @@ impl AppState {
                     _ => String::new(),
                 };
                 self.solve = SolveState::Cancelled { name };
+                self.reopen_raw_import(job);
+            }
+            SolverEvent::Geometry { job, file_name, world_from_bs } if self.compare_job == Some(job) => {
+                self.compare_job = None;
+                self.compare = Some(Rc::new(Comparison { name: file_name, world_from_bs }));
+            }
+            // what was compared before stays
+            SolverEvent::Failed { job, error } if self.compare_job == Some(job) => {
+                self.compare_job = None;
+                self.error = Some(PageError::Job(error));
             }
             SolverEvent::Suggestions { job, suggestions } if self.suggest_job == Some(job) => {
                 self.capture.suggestions = suggestions;

@@ -5,9 +5,13 @@ use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
 use lhgeo_crazyflie_protocol::log::LighthouseStatus;
-use lhgeo_geometry::{BsId, Pose};
+use lhgeo_geometry::describe::station_label;
+use lhgeo_geometry::{BsId, Pose, SystemType};
 
-use crate::radio::event::{LinkChoice, RadioError, RadioEvent, SlotRecord, TocProgress, WriteProgress};
+use crate::radio::event::{
+    LinkChoice, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, TocProgress, WriteProgress,
+};
+use crate::radio::records::system_type_of;
 
 /// Where the connection is.
 #[derive(Clone, Debug, PartialEq)]
@@ -58,6 +62,15 @@ pub enum WriteState {
     Progress(WriteProgress),
 }
 
+/// One Crazyflie of a write to several.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SwarmRow {
+    /// Its URI, as listed.
+    pub uri: String,
+    /// Where it is.
+    pub status: SwarmStatus,
+}
+
 /// Everything the connection panel shows.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RadioState {
@@ -73,6 +86,8 @@ pub struct RadioState {
     pub ready: bool,
     /// `lighthouse.systemType` (1 LH1, 2 LH2), once read.
     pub system_type: Option<u8>,
+    /// The last system-type switch the user asked for.
+    pub system_switch: Option<SystemSwitch>,
     /// Base-station slots read (slot → row); empty until read.
     pub slots: BTreeMap<BsId, SlotRow>,
     /// Latest Lighthouse status bitmaps.
@@ -93,6 +108,12 @@ pub struct RadioState {
     pub known_device: Option<(LinkChoice, String)>,
     /// The last error (connection-level), shown with advice.
     pub error: Option<RadioError>,
+    /// The "other Crazyflies" field: one URI per line, as typed.
+    pub swarm_uris: String,
+    /// The last write to several Crazyflies, one row per URI in order.
+    pub swarm: Vec<SwarmRow>,
+    /// That write is running (the dongle is in use).
+    pub swarm_running: bool,
 }
 
 /// The default radio URI.
@@ -107,6 +128,7 @@ impl Default for RadioState {
             toc: None,
             ready: false,
             system_type: None,
+            system_switch: None,
             slots: BTreeMap::new(),
             status: None,
             stream: StreamState::Off,
@@ -117,14 +139,24 @@ impl Default for RadioState {
             sim_room: None,
             known_device: None,
             error: None,
+            swarm_uris: String::new(),
+            swarm: Vec::new(),
+            swarm_running: false,
         }
     }
 }
 
 impl RadioState {
-    /// Is a link up (or coming up)?
+    /// Is a link up (or coming up), or the dongle in use by a write to
+    /// several Crazyflies?
     pub fn busy(&self) -> bool {
-        !matches!(self.phase, Phase::Idle)
+        !matches!(self.phase, Phase::Idle) || self.swarm_running
+    }
+
+    /// The URIs of the "other Crazyflies" field: one per non-empty line,
+    /// trimmed, in order.
+    pub fn swarm_uri_list(&self) -> Vec<String> {
+        self.swarm_uris.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_owned).collect()
     }
 
     /// Is the link up?
@@ -147,10 +179,14 @@ impl RadioState {
                 let uri = std::mem::take(&mut self.uri);
                 let known_device = self.known_device.take();
                 let sim_stations = self.sim_stations;
+                let swarm_uris = std::mem::take(&mut self.swarm_uris);
+                let swarm = std::mem::take(&mut self.swarm);
                 *self = RadioState {
                     uri,
                     known_device,
                     sim_stations,
+                    swarm_uris,
+                    swarm,
                     phase: Phase::Connecting(c),
                     ..RadioState::default()
                 };
@@ -160,6 +196,7 @@ impl RadioState {
             RadioEvent::Toc(p) => self.toc = Some(p),
             RadioEvent::Ready => self.ready = true,
             RadioEvent::SystemType(t) => self.system_type = Some(t),
+            RadioEvent::SystemSwitch(s) => self.system_switch = Some(s),
             RadioEvent::Records(records) => {
                 let old = std::mem::take(&mut self.slots);
                 self.slots = records
@@ -194,6 +231,16 @@ impl RadioState {
             RadioEvent::Stats { transactions, acked } => self.stats = (transactions, acked),
             RadioEvent::WritePlan(p) => self.write_plan = p,
             RadioEvent::Write(w) => self.write = WriteState::Progress(w),
+            RadioEvent::SwarmStarted(uris) => {
+                self.swarm = uris.into_iter().map(|uri| SwarmRow { uri, status: SwarmStatus::Waiting }).collect();
+                self.swarm_running = true;
+            }
+            RadioEvent::Swarm { index, status } => {
+                if let Some(row) = self.swarm.get_mut(index) {
+                    row.status = status;
+                }
+            }
+            RadioEvent::SwarmDone => self.swarm_running = false,
             RadioEvent::KnownDevice(d) => self.known_device = d,
             RadioEvent::Error(e) => self.error = Some(e),
             RadioEvent::Disconnecting => self.phase = Phase::Disconnecting,
@@ -214,8 +261,95 @@ impl RadioState {
         }
     }
 
+    /// The Lighthouse system the Crazyflie is set to, when known.
+    pub fn system(&self) -> Option<SystemType> {
+        self.system_type.and_then(system_type_of)
+    }
+
+    /// Why a geometry cannot be written now because of the system type:
+    /// a switch not yet applied by the firmware would wipe it later.
+    pub fn write_blocked(&self) -> Option<String> {
+        match &self.system_switch {
+            Some(SystemSwitch::Switching(t)) => Some(format!("switching to {} first", system_name(*t))),
+            Some(SystemSwitch::Pending(t)) => Some(format!(
+                "the switch to {} is not applied yet: put the Crazyflie where its deck sees a base station, \
+                 then check again",
+                system_name(*t)
+            )),
+            _ => None,
+        }
+    }
+
+    /// What switching to `to` erases, for the user to read before saying
+    /// yes: every geometry and calibration in the Crazyflie's RAM (the
+    /// firmware's wipe, crazyflie-firmware lighthouse_core.c
+    /// lighthouseUpdateSystemType()), named slot by slot as read.
+    pub fn switch_warning(&self, to: SystemType) -> String {
+        let list = |f: &dyn Fn(&SlotRecord) -> bool| {
+            let v: Vec<String> =
+                self.slots.iter().filter(|(_, r)| f(&r.record)).map(|(&s, _)| station_label(s)).collect();
+            if v.is_empty() {
+                "none".to_owned()
+            } else {
+                v.join(", ")
+            }
+        };
+        format!(
+            "Switching to {} erases every base-station geometry and calibration in the Crazyflie's RAM \
+             (geometry now: {}; calibration now: {}). Copies stored in flash come back at the next restart \
+             unless a new geometry is written. The firmware makes the switch when the deck next sees a base \
+             station; writing is refused until it has.",
+            system_name(to),
+            list(&|r| r.geometry.is_some()),
+            list(&|r| r.calibration_uid.is_some()),
+        )
+    }
+
+    /// What is wrong with the geometry on the Crazyflie, station by station,
+    /// from the latest status bitmaps (the firmware's own bookkeeping,
+    /// crazyflie-firmware lighthouse_core.c): a station whose calibration
+    /// changed since its geometry was stored was replaced or re-mounted
+    /// (cfclient shows it orange); a station received but without geometry
+    /// is not used for positioning.
+    pub fn health(&self) -> Vec<(BsId, String)> {
+        let Some(s) = self.status else { return vec![] };
+        let bit = |m: u16, b: BsId| b < 16 && m & (1 << b) != 0;
+        let mut notes = vec![];
+        for b in 0..16u8 {
+            if bit(s.bs_geo_val.0, b) && bit(s.bs_cal_ud.0, b) {
+                notes.push((
+                    b,
+                    format!(
+                        "{}: its calibration changed since its geometry was stored — the station was probably \
+                         replaced or re-mounted, so its geometry may be wrong. Capture new samples where it is seen \
+                         and write the new solution.",
+                        station_label(b)
+                    ),
+                ));
+            } else if bit(s.bs_receive.0, b) && !bit(s.bs_geo_val.0, b) {
+                notes.push((
+                    b,
+                    format!(
+                        "{}: received, but the Crazyflie has no geometry for it, so positioning does not use it. \
+                         Include it in a solution and write that.",
+                        station_label(b)
+                    ),
+                ));
+            }
+        }
+        notes
+    }
+
     /// Stations whose angles arrive now (packets in the last rate window).
     pub fn receiving(&self) -> impl Iterator<Item = BsId> + '_ {
         self.slots.iter().filter(|(_, r)| r.rate_hz.is_some_and(|h| h > 0.0)).map(|(&s, _)| s)
+    }
+}
+
+/// The system's name as the page writes it.
+pub fn system_name(t: SystemType) -> &'static str {
+    match t {
+        SystemType::Lh1 => "Lighthouse 1 (V1 base stations)",
+        SystemType::Lh2 => "Lighthouse 2 (V2 base stations)",
     }
 }

@@ -10,13 +10,15 @@
 
 use std::cell::{Cell, RefCell};
 use std::future::Future;
+use std::rc::Rc;
 use std::task::{Context, Poll, Waker};
 use std::time::Duration;
 
 use futures::future::LocalBoxFuture;
 use lhgeo_crazyflie_link::transport::{DeviceInfo, TransportError, UsbTransport};
+use lhgeo_crazyflie_link::LinkUri;
 use lhgeo_crazyflie_link::{Clock, VirtualClock};
-use lhgeo_crazyflie_sim::{LinkFaults, RadioPersonality, Sim, SimOptions};
+use lhgeo_crazyflie_sim::{LinkFaults, RadioPersonality, Sim, SimCrazyflie, SimOptions};
 
 /// Which device the backend imitates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -61,6 +63,8 @@ pub struct SimUsbDevice {
     page_now: Box<dyn Fn() -> Duration>,
     pending_in: RefCell<Option<InFuture>>,
     crtp_on_usb: Cell<bool>,
+    /// Crazyflies added with [`SimUsbDevice::add_crazyflie`], by URI.
+    others: RefCell<Vec<(String, Rc<RefCell<SimCrazyflie>>)>>,
 }
 
 impl SimUsbDevice {
@@ -83,7 +87,35 @@ impl SimUsbDevice {
             page_now,
             pending_in: RefCell::new(None),
             crtp_on_usb: Cell::new(false),
+            others: RefCell::new(Vec::new()),
         }
+    }
+
+    /// One more simulated Crazyflie in the same room, which the simulated
+    /// Crazyradio reaches on `uri`'s channel, data rate and address (a
+    /// swarm). It is the first one's model otherwise.
+    pub fn add_crazyflie(&self, uri: &str) -> Result<(), String> {
+        let Ok(LinkUri::Radio(r)) = uri.parse::<LinkUri>() else {
+            return Err(format!("not a radio:// URI: {uri:?}"));
+        };
+        let mut opts = self.sim.crazyflie.borrow().opts.clone();
+        let n = self.others.borrow().len() as u64;
+        (opts.channel, opts.datarate, opts.address, opts.seed) = (r.channel, r.datarate, r.address, opts.seed + 1 + n);
+        let cf = self.sim.add_crazyflie(opts);
+        self.others.borrow_mut().push((LinkUri::Radio(r).to_string(), cf));
+        Ok(())
+    }
+
+    /// Persist commands executed by the Crazyflie on `uri` (the first one or
+    /// an added one), `None` when none is there.
+    pub fn persists_on(&self, uri: &str) -> Option<u64> {
+        let Ok(LinkUri::Radio(r)) = uri.parse::<LinkUri>() else { return None };
+        let first = self.sim.crazyflie.borrow().opts.clone();
+        if (r.channel, r.datarate, r.address) == (first.channel, first.datarate, first.address) {
+            return Some(self.sim.stats().persists);
+        }
+        let key = LinkUri::Radio(r).to_string();
+        self.others.borrow().iter().find(|(k, _)| *k == key).map(|(_, cf)| cf.borrow().stats.persists)
     }
 
     /// The simulation (true scene, Crazyflie state).

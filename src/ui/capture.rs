@@ -16,7 +16,9 @@ use yew::prelude::*;
 use super::hooks::StorageCommand;
 use crate::radio::event::RadioCommand;
 use crate::state::capture::{CaptureAction, CaptureState, Note};
+use crate::state::radio::system_name;
 use crate::state::{Shown, StorageState};
+use crate::tour::{advance, stops, TourState};
 
 /// Props of [`CapturePanel`].
 #[derive(Properties, PartialEq, Clone)]
@@ -263,6 +265,14 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
                 {step_picture(next)}
                 <p id="step" data-role={role_label(next)}>{instruction(next, doc.x_axis_distance_m())}</p>
             </div>
+            <p id="session-system" data-system={format!("{:?}", doc.system_type())}>
+                {format!("Samples of {}.", system_name(doc.system_type()))}
+                if let Some((_, drone)) = c.system_mismatch() {
+                    <span class="error" role="alert">{format!(
+                        " The Crazyflie runs {} now: samples are refused, since one model cannot solve both. Start a \
+                         new session, or switch the system back in the connection panel.", system_name(drone))}</span>
+                }
+            </p>
             <p id="seeing" data-count={c.seeing.len().to_string()}>{format!("The drone sees now: {}", stations(c.seeing.iter().copied()))}</p>
             <p class="take">
                 {take(SampleRole::Origin, "take-origin", "Capture origin")}
@@ -302,22 +312,108 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
 pub struct ClassroomDroneProps {
     /// Radio commands.
     pub on_radio: Callback<RadioCommand>,
+    /// The live calibration (the guided tour watches it).
+    pub capture: CaptureState,
+    /// Capture actions (the guided tour takes its samples with them).
+    pub on_capture: Callback<CaptureAction>,
+    /// The angle stream is on.
+    pub streaming: bool,
+}
+
+/// How long the tour lets the stream settle at a new place before it takes
+/// the sample, ms (the radio hands packets on every 100 ms).
+const TOUR_SETTLE_MS: u32 = 1500;
+/// Pause after a stop's sample before the drone moves on, ms.
+const TOUR_PAUSE_MS: u32 = 400;
+
+fn pose_of(q: [f64; 4]) -> Pose {
+    Pose::from_parts(
+        nalgebra::Translation3::new(q[0], q[1], q[2]),
+        nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), q[3].to_radians()),
+    )
+}
+
+/// The guided tour's side effects (crate::tour has the script): at each stop
+/// it moves the drone, waits for the stream from there, takes the stop's
+/// sample, and goes on when the capture has answered.
+#[hook]
+fn use_tour(
+    tour: UseStateHandle<Option<(TourState, Option<Note>)>>,
+    pose: UseStateHandle<[f64; 4]>,
+    capture: &CaptureState,
+    on_radio: Callback<RadioCommand>,
+    on_capture: Callback<CaptureAction>,
+) {
+    let state = tour.as_ref().map(|t| t.0);
+    let (doc, note) = (capture.doc.clone(), capture.note.clone());
+    use_effect_with((state, doc.revision(), note.clone()), move |_| {
+        let mut timer = None;
+        match *tour {
+            Some((TourState::Moving(i), _)) => {
+                let stop = stops()[i];
+                pose.set(stop.at);
+                on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: pose_of(stop.at), twist: false });
+                let tour = tour.clone();
+                timer = Some(gloo_timers::callback::Timeout::new(TOUR_SETTLE_MS, move || {
+                    let after = doc.samples().last().map(|s| s.id);
+                    tour.set(Some((TourState::Taking { stop: i, after }, note)));
+                    on_capture.emit(CaptureAction::Take(stop.role));
+                }));
+            }
+            Some((taking @ TourState::Taking { .. }, ref before)) => {
+                // a refusal (or a failed edit) that came after the take, not
+                // one shown before it; a static capture clears the note while
+                // it runs, which is no answer yet
+                let refused = note != *before && matches!(note, Some(Note::Refused(_) | Note::EditFailed(_)));
+                let next = advance(taking, &doc, refused);
+                if next != taking {
+                    let tour = tour.clone();
+                    timer = Some(gloo_timers::callback::Timeout::new(TOUR_PAUSE_MS, move || {
+                        tour.set(Some((next, None)));
+                    }));
+                }
+            }
+            _ => {}
+        }
+        move || drop(timer)
+    });
 }
 
 /// Classroom mode: move the simulated drone (x, y, z, yaw), or twist it.
 #[function_component(ClassroomDrone)]
 pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
     let pose = use_state(|| [0.0f64, 0.0, 0.0, 0.0]);
+    let tour = use_state(|| None::<(TourState, Option<Note>)>);
+    use_tour(tour.clone(), pose.clone(), &p.capture, p.on_radio.clone(), p.on_capture.clone());
     let send = {
         let on_radio = p.on_radio.clone();
-        move |q: [f64; 4], twist: bool| {
-            let world_from_cf = Pose::from_parts(
-                nalgebra::Translation3::new(q[0], q[1], q[2]),
-                nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), q[3].to_radians()),
-            );
-            on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf, twist });
-        }
+        move |q: [f64; 4], twist: bool| on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: pose_of(q), twist })
     };
+    let touring = matches!(*tour, Some((TourState::Moving(_) | TourState::Taking { .. }, _)));
+    let on_tour = {
+        let (tour, on_capture, on_radio, streaming) =
+            (tour.clone(), p.on_capture.clone(), p.on_radio.clone(), p.streaming);
+        Callback::from(move |_: MouseEvent| {
+            if touring {
+                return tour.set(None);
+            }
+            // a session of its own (the one open stays saved), with the stream on
+            on_capture.emit(CaptureAction::New);
+            if !streaming {
+                on_radio.emit(RadioCommand::SetStream(true));
+            }
+            tour.set(Some((TourState::Moving(0), None)));
+        })
+    };
+    let tour_text = tour.as_ref().map(|(t, _)| match t {
+        TourState::Moving(i) | TourState::Taking { stop: i, .. } => {
+            let n = stops().len();
+            format!("Tour, stop {} of {n} ({}): {}", i + 1, role_label(stops()[*i].role), stops()[*i].why)
+        }
+        TourState::Done => "Tour done: every step of a calibration, from the origin to a verification sample. \
+                            The table and the 3D view show the result; the truth of the room is below."
+            .to_owned(),
+    });
     let field = |k: usize, id: &'static str, label: &'static str, step: &'static str| {
         let value = format!("{}", pose[k]);
         let (pose, send) = (pose.clone(), send.clone());
@@ -362,7 +458,12 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
             {field(1, "drone-y", " y (m) ", "0.1")}
             {field(2, "drone-z", " z (m) ", "0.1")}
             {field(3, "drone-yaw", " yaw (°) ", "5")}
-            {" "}<button id="drone-twist" onclick={on_twist}>{"Twist (gesture)"}</button>
+            {" "}<button id="drone-twist" onclick={on_twist} disabled={touring}>{"Twist (gesture)"}</button>
+            {" "}<button id="tour-start" onclick={on_tour}
+                title="Starts a new session (the open one stays saved) and walks through a whole capture">{if touring { "Stop the tour" } else { "Guided tour" }}</button>
+            if let Some(text) = tour_text {
+                <p id="tour" role="status" data-done={matches!(*tour, Some((TourState::Done, _))).to_string()}>{text}</p>
+            }
         </div>
     }
 }

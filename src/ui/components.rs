@@ -3,13 +3,14 @@
 use js_sys::Uint8Array;
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::{spawn_local, JsFuture};
-use web_sys::{DragEvent, File, HtmlInputElement};
+use web_sys::{DragEvent, File, FileList, HtmlInputElement};
 use yew::prelude::*;
 
 use std::rc::Rc;
 
 use lhgeo_geometry::describe::station_number;
 
+use crate::messages::StationNote;
 use crate::state::{Shown, SolveState};
 
 /// Reads a `File` chosen or dropped by the user.
@@ -62,18 +63,33 @@ pub fn error_banner(p: &ErrorBannerProps) -> Html {
 
 #[derive(Properties, PartialEq)]
 pub struct FileOpenProps {
-    /// (file name, bytes)
-    pub on_file: Callback<(String, Vec<u8>)>,
+    /// (file name, bytes) of every file picked or dropped at once
+    pub on_files: Callback<Vec<(String, Vec<u8>)>>,
     pub on_error: Callback<String>,
     pub on_demo: Callback<()>,
 }
 
-fn emit_file(file: File, on_file: Callback<(String, Vec<u8>)>, on_error: Callback<String>) {
+/// The files of a picker's or a drop's list.
+pub fn files_of(list: Option<FileList>) -> Vec<File> {
+    list.map(|l| (0..l.length()).filter_map(|i| l.get(i)).collect()).unwrap_or_default()
+}
+
+/// Reads `files` and emits them together, once all are read (a raw LH2
+/// recording is several files that only make sense together). A file that
+/// cannot be read is reported by name and nothing is emitted.
+pub fn emit_files(files: Vec<File>, on_files: Callback<Vec<(String, Vec<u8>)>>, on_error: Callback<String>) {
+    if files.is_empty() {
+        return;
+    }
     spawn_local(async move {
-        match read_file(&file).await {
-            Ok(bytes) => on_file.emit((file.name(), bytes)),
-            Err(e) => on_error.emit(format!("could not read {}: {e}", file.name())),
+        let mut read = Vec::with_capacity(files.len());
+        for file in &files {
+            match read_file(file).await {
+                Ok(bytes) => read.push((file.name(), bytes)),
+                Err(e) => return on_error.emit(format!("could not read {}: {e}", file.name())),
+            }
         }
+        on_files.emit(read);
     });
 }
 
@@ -82,12 +98,10 @@ fn emit_file(file: File, on_file: Callback<(String, Vec<u8>)>, on_error: Callbac
 pub fn file_open(p: &FileOpenProps) -> Html {
     let dragging = use_state(|| false);
     let onchange = {
-        let (on_file, on_error) = (p.on_file.clone(), p.on_error.clone());
+        let (on_files, on_error) = (p.on_files.clone(), p.on_error.clone());
         Callback::from(move |e: Event| {
             let input: HtmlInputElement = e.target_unchecked_into();
-            if let Some(file) = input.files().and_then(|l| l.get(0)) {
-                emit_file(file, on_file.clone(), on_error.clone());
-            }
+            emit_files(files_of(input.files()), on_files.clone(), on_error.clone());
             input.set_value("");
         })
     };
@@ -103,13 +117,11 @@ pub fn file_open(p: &FileOpenProps) -> Html {
         Callback::from(move |_: DragEvent| dragging.set(false))
     };
     let ondrop = {
-        let (on_file, on_error, dragging) = (p.on_file.clone(), p.on_error.clone(), dragging.clone());
+        let (on_files, on_error, dragging) = (p.on_files.clone(), p.on_error.clone(), dragging.clone());
         Callback::from(move |e: DragEvent| {
             e.prevent_default();
             dragging.set(false);
-            if let Some(file) = e.data_transfer().and_then(|d| d.files()).and_then(|l| l.get(0)) {
-                emit_file(file, on_file.clone(), on_error.clone());
-            }
+            emit_files(files_of(e.data_transfer().and_then(|d| d.files())), on_files.clone(), on_error.clone());
         })
     };
     let on_demo = p.on_demo.reform(|_: MouseEvent| ());
@@ -118,10 +130,11 @@ pub fn file_open(p: &FileOpenProps) -> Html {
         <div {class} {ondragover} {ondragleave} {ondrop}>
             <label class="button">
                 {"Open file…"}
-                <input id="file-input" type="file" accept=".yaml,.yml,.jsonl,.json,.txt" {onchange} />
+                <input id="file-input" type="file" multiple=true accept=".yaml,.yml,.jsonl,.json,.txt" {onchange} />
             </label>
             <button id="demo" onclick={on_demo}>{"Run the demo"}</button>
-            <p class="hint">{"or drop a cfclient session / config YAML or an lhgeo stream log here"}</p>
+            <p class="hint">{"or drop a cfclient session / config YAML or an lhgeo stream log here — or a raw \
+                LH2 recording: its -rots.txt files and their calibration YAML, all together"}</p>
         </div>
     }
 }
@@ -181,6 +194,12 @@ pub struct ResultProps {
     /// Where to sample next, when the result is the live session's.
     #[prop_or_default]
     pub suggestions: Vec<crate::messages::Suggestion>,
+    /// One station: the user picks the other candidate geometry.
+    #[prop_or_default]
+    pub on_pick_candidate: Callback<()>,
+    /// A geometry the 3D view draws beside the result's.
+    #[prop_or_default]
+    pub compare: Option<Rc<crate::compare::Comparison>>,
 }
 
 fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
@@ -256,10 +275,50 @@ pub fn result_table(p: &ResultProps) -> Html {
         })
     };
     let on_download = offer(r.config_yaml.clone(), format!("{stem}-geometry.yaml"));
-    let on_download_alt = offer(r.alternative_config_yaml.clone(), format!("{stem}-geometry-candidate-2.yaml"));
+    let on_download_alt = offer(
+        r.alternative_config_yaml.clone(),
+        format!("{stem}-geometry-candidate-{}.yaml", if r.picked_alternative { 1 } else { 2 }),
+    );
+    // One station: both mirror-image candidates side by side, the shown
+    // one checked; picking the other makes it what is drawn and written.
+    let candidates = r.alternative.as_ref().map(|alt| {
+        let shown_tilt = r.base_stations.iter().flat_map(|b| &b.notes).find_map(|n| match n {
+            StationNote::SingleStation { floor_tilt_rad, .. } => Some(*floor_tilt_rad),
+            _ => None,
+        });
+        let describe = |g: &std::collections::BTreeMap<lhgeo_geometry::BsId, lhgeo_geometry::Pose>, tilt: Option<f64>| {
+            let at = g.values().next().map(|q| q.translation.vector).map_or_else(String::new, |t| {
+                format!("at ({:.2}, {:.2}, {:.2}) m", t.x, t.y, t.z)
+            });
+            let tilt = tilt.map_or_else(String::new, |t| format!(", reference decks within {:.2}° of the floor", t.to_degrees()));
+            format!("{at}{tilt}")
+        };
+        let (first, second) = if r.picked_alternative {
+            (describe(&alt.world_from_bs, Some(alt.floor_tilt_rad)), describe(&r.world_from_bs, shown_tilt))
+        } else {
+            (describe(&r.world_from_bs, shown_tilt), describe(&alt.world_from_bs, Some(alt.floor_tilt_rad)))
+        };
+        let pick = |want_alt: bool| {
+            let (cb, now) = (p.on_pick_candidate.clone(), r.picked_alternative);
+            Callback::from(move |_: Event| {
+                if want_alt != now {
+                    cb.emit(())
+                }
+            })
+        };
+        html! {
+            <fieldset id="candidates" data-picked={if r.picked_alternative { "2" } else { "1" }}>
+                <legend>{"One station: two mirror-image geometries fit the samples. Which is right? The picked one is drawn (the other dashed), downloaded and written."}</legend>
+                <label><input type="radio" name="candidate" id="candidate-1" checked={!r.picked_alternative} onchange={pick(false)} />
+                    {format!(" Candidate 1 (the solver's pick) {first}")}</label><br />
+                <label><input type="radio" name="candidate" id="candidate-2" checked={r.picked_alternative} onchange={pick(true)} />
+                    {format!(" Candidate 2 {second}")}</label>
+            </fieldset>
+        }
+    });
     let weak = r.base_stations.iter().filter(|b| !b.notes.is_empty()).count();
     html! {
-        <section class="panel" id="result" data-in-worker={w.in_worker.to_string()}
+        <section class="panel" id="result" data-in-worker={w.in_worker.to_string()} data-job={shown.job.to_string()}
             data-base-stations={r.base_stations.len().to_string()}
             data-converged={r.converged().map_or("none".to_owned(), |c| c.to_string())}
             data-progress-updates={p.progress_updates.to_string()}
@@ -279,7 +338,8 @@ pub fn result_table(p: &ResultProps) -> Html {
                 }
                 </p>
             }
-            <super::view3d::View3d result={shown.clone()} suggestions={p.suggestions.clone()} />
+            { for candidates }
+            <super::view3d::View3d result={shown.clone()} suggestions={p.suggestions.clone()} compare={p.compare.clone()} />
             <div class="result-grid">
             <table>
                 <thead><tr>

@@ -1,14 +1,15 @@
 //! The connection panel (a leaf): connect over a Crazyradio, the USB cable
 //! or the simulated Crazyflie; TOC progress; angle stream with per-station
 //! rates and status; the slots' geometry and calibration; write + verify +
-//! persist the solved geometry; disconnect. Data and callbacks only: what a
+//! persist the solved geometry, also to a list of other Crazyflies in turn;
+//! disconnect. Data and callbacks only: what a
 //! button does is a [`RadioCommand`] for the radio service.
 
 use std::collections::BTreeMap;
 
 use lhgeo_geometry::describe::{station_label, station_number};
 use lhgeo_geometry::usable::Verdict;
-use lhgeo_geometry::{BsId, Pose};
+use lhgeo_geometry::{BsId, Pose, SystemType};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
@@ -16,8 +17,8 @@ use lhgeo_crazyflie_link::plan::SlotChange;
 
 use lhgeo_crazyflie_link::ClientError;
 
-use crate::radio::event::{LinkChoice, RadioCommand, RadioError, WriteProgress};
-use crate::state::radio::{Phase, RadioState, StreamState, WriteState};
+use crate::radio::event::{LinkChoice, RadioCommand, RadioError, SwarmStatus, SystemSwitch, WriteProgress};
+use crate::state::radio::{system_name, Phase, RadioState, StreamState, WriteState};
 
 /// Props of [`ConnectionPanel`].
 #[derive(Properties, PartialEq, Clone)]
@@ -33,6 +34,9 @@ pub struct ConnectionPanelProps {
     /// the user confirms with the reasons in front of them.
     #[prop_or_default]
     pub verdict: Option<Verdict>,
+    /// The Lighthouse system that geometry was solved for.
+    #[prop_or_default]
+    pub geometry_system: Option<SystemType>,
     /// Commands for the radio service.
     pub on_command: Callback<RadioCommand>,
     /// The URI field changed.
@@ -41,6 +45,8 @@ pub struct ConnectionPanelProps {
     pub on_sim_stations: Callback<u8>,
     /// The error was dismissed.
     pub on_dismiss: Callback<()>,
+    /// The "other Crazyflies" URI list changed.
+    pub on_swarm_uris: Callback<String>,
 }
 
 fn mask_stations(mask: u32) -> String {
@@ -65,6 +71,8 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         })
     };
     let on_write = with_geometry(RadioCommand::PlanWrite);
+    // The system switch the user is being asked to confirm.
+    let asking = use_state_eq(|| None::<SystemType>);
     let on_confirm = with_geometry(RadioCommand::WriteGeometry);
     // "Write it anyway", asked afresh for every preview.
     let anyway = use_state_eq(|| false);
@@ -72,7 +80,25 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         let anyway = anyway.clone();
         use_effect_with(st.write_plan.is_some(), move |_| anyway.set(false));
     }
+    // The same two steps for writing to the other Crazyflies.
+    let swarm_asking = use_state_eq(|| false);
+    let swarm_anyway = use_state_eq(|| false);
+    {
+        let swarm_anyway = swarm_anyway.clone();
+        use_effect_with(*swarm_asking, move |_| swarm_anyway.set(false));
+    }
     let unfit = p.verdict.as_ref().filter(|v| !v.is_usable());
+    // A geometry of the other system would be used with the wrong model:
+    // never written, whatever the user says.
+    let wrong_system = match (p.geometry_system, st.system()) {
+        (Some(g), Some(d)) if g != d => Some(format!(
+            "This geometry was solved for {}, but the Crazyflie runs {}: switch the system first (above), or solve \
+             a session of this system.",
+            system_name(g),
+            system_name(d)
+        )),
+        _ => None,
+    };
     let plan = st.write_plan.as_ref().map(|plan| {
         let rows = plan.slots.iter().map(|s| {
             let (class, what) = match s.change {
@@ -108,13 +134,17 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                             {" Write it anyway: I have read why it is not fit to fly"}</label>
                     </div>
                 }
-                <button id="write-confirm" onclick={on_confirm} disabled={st.writing() || (unfit.is_some() && !*anyway)}>
+                if let Some(w) = &wrong_system { <p id="write-wrong-system" class="error" role="alert">{w.clone()}</p> }
+                if let Some(w) = st.write_blocked() { <p id="write-blocked" class="error" role="alert">{format!("Not now: {w}.")}</p> }
+                <button id="write-confirm" onclick={on_confirm}
+                    disabled={st.writing() || (unfit.is_some() && !*anyway) || wrong_system.is_some() || st.write_blocked().is_some()}>
                     {"Write to the Crazyflie"}</button>
                 {" "}<button id="write-cancel" onclick={cmd(RadioCommand::CancelWrite)}>{"Cancel"}</button>
             </div>
         }
     });
     let on_dismiss = p.on_dismiss.reform(|_: MouseEvent| ());
+    let swarm = swarm_section(p, unfit, &swarm_asking, &swarm_anyway);
 
     let connected = st.connected();
     let (link_state, link_text) = match &st.phase {
@@ -267,10 +297,71 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             </table>
         }
     });
-    let system = st.system_type.map(|t| match t {
-        1 => "Lighthouse 1 (V1 base stations)".to_owned(),
-        2 => "Lighthouse 2 (V2 base stations)".to_owned(),
-        t => format!("unknown system type {t}"),
+    let system = st.system_type.map(|v| match st.system() {
+        Some(t) => system_name(t).to_owned(),
+        None => format!("unknown system type {v}"),
+    });
+    let other = |t: SystemType| if t == SystemType::Lh1 { SystemType::Lh2 } else { SystemType::Lh1 };
+    let switching = matches!(st.system_switch, Some(SystemSwitch::Switching(_)));
+    let on_ask = {
+        let (asking, to) = (asking.clone(), st.system().map(other));
+        Callback::from(move |_: MouseEvent| asking.set(to))
+    };
+    let confirm_switch = asking.map(|to| {
+        let yes = {
+            let (asking, on_command) = (asking.clone(), p.on_command.clone());
+            Callback::from(move |_: MouseEvent| {
+                asking.set(None);
+                on_command.emit(RadioCommand::SetSystemType(to));
+            })
+        };
+        let no = {
+            let asking = asking.clone();
+            Callback::from(move |_: MouseEvent| asking.set(None))
+        };
+        html! {
+            <div id="system-switch-confirm" role="alertdialog" aria-label="Switch the Lighthouse system" class="warn">
+                <p>{st.switch_warning(to)}</p>
+                <button id="system-switch-yes" onclick={yes}>{format!("Switch to {} and erase", system_name(to))}</button>
+                {" "}<button id="system-switch-no" onclick={no}>{"Keep the current system"}</button>
+            </div>
+        }
+    });
+    let switch_status = st.system_switch.as_ref().map(|s| {
+        let (state, text, again) = match s {
+            SystemSwitch::Switching(t) => {
+                ("switching", format!("Switching to {}: waiting for the deck to see a base station…", system_name(*t)), None)
+            }
+            SystemSwitch::Pending(t) => (
+                "pending",
+                format!(
+                    "Not switched yet: the Crazyflie applies {} when its deck sees a base station, and it sees none \
+                     now. Writing is refused until then, because the switch would erase what was written.",
+                    system_name(*t)
+                ),
+                Some(*t),
+            ),
+            SystemSwitch::Done { to, changed: true } => (
+                "done",
+                format!(
+                    "The Crazyflie runs {} now; its geometry and calibration in RAM were erased. Capture and write a \
+                     geometry of this system.",
+                    system_name(*to)
+                ),
+                None,
+            ),
+            SystemSwitch::Done { to, changed: false } => {
+                ("unchanged", format!("The Crazyflie already ran {}: nothing was erased.", system_name(*to)), None)
+            }
+            SystemSwitch::Failed(e) => ("failed", format!("The system could not be switched: {e}"), None),
+        };
+        html! {
+            <p id="system-switch-status" data-state={state} role="status">{text}
+                if let Some(t) = again {
+                    {" "}<button id="system-switch-again" onclick={cmd(RadioCommand::SetSystemType(t))}>{"Check again"}</button>
+                }
+            </p>
+        }
     });
     let error = match &st.error {
         Some(e) => html! {
@@ -315,15 +406,36 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                     <button id="angle-stream" onclick={cmd(RadioCommand::SetStream(!streaming))} disabled={st.stream == StreamState::Switching}>
                         {if streaming { "Stop angle stream" } else { "Start angle stream" }}
                     </button>
-                    <button id="write-geometry" onclick={on_write} disabled={st.writing() || p.geometry.is_none()}
-                        title={if p.geometry.is_none() { "Solve a session first" } else { "Shows what changes on the Crazyflie, then writes, verifies by read-back and stores in flash" }}>
+                    <button id="write-geometry" onclick={on_write} disabled={st.writing() || p.geometry.is_none() || st.write_blocked().is_some()}
+                        title={match (p.geometry.is_none(), st.write_blocked()) {
+                            (true, _) => "Solve a session first".to_owned(),
+                            (false, Some(why)) => format!("Not now: {why}"),
+                            (false, None) => "Shows what changes on the Crazyflie, then writes, verifies by read-back and stores in flash".to_owned(),
+                        }}>
                         {"Write solved geometry…"}
                     </button>
                 </p>
             }
             { for plan }
-            if let Some(system) = system { <p id="system-type">{format!("System: {system}")}</p> }
+            if let Some(system) = system {
+                <p id="system-type">{format!("System: {system}")}
+                    if let (true, Some(t)) = (connected && st.ready, st.system()) {
+                        {" "}<button id="switch-system" onclick={on_ask} disabled={switching || st.writing() || asking.is_some()}>
+                            {format!("Switch to {}…", system_name(other(t)))}</button>
+                    }
+                </p>
+            }
+            { for confirm_switch }
+            { for switch_status }
             { for matrix }
+            {{
+                let health = st.health();
+                if health.is_empty() { html! {} } else { html! {
+                    <ul id="drone-health" aria-label="What is wrong with the geometry on the Crazyflie">
+                        { for health.into_iter().map(|(b, text)| html! { <li data-bs={b.to_string()}>{text}</li> }) }
+                    </ul>
+                } }
+            }}
             {bs_status}
             if !write_text.is_empty() {
                 <p id="write-status" data-state={write_state} role="status">{write_text}
@@ -334,6 +446,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 </p>
             }
             {table}
+            {swarm}
             <details id="usb-help">
                 <summary>{"USB help"}</summary>
                 <ul>
@@ -346,5 +459,122 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 </ul>
             </details>
         </section>
+    }
+}
+
+/// "Write to another Crazyflie": the URI list, the confirmation (with the
+/// single write's "not fit to fly" rule), and each URI's outcome.
+fn swarm_section(
+    p: &ConnectionPanelProps,
+    unfit: Option<&Verdict>,
+    asking: &UseStateHandle<bool>,
+    anyway: &UseStateHandle<bool>,
+) -> Html {
+    let st = &p.radio;
+    let uris = st.swarm_uri_list();
+    let running = st.swarm_running;
+    let on_input =
+        p.on_swarm_uris.reform(|e: InputEvent| e.target_unchecked_into::<web_sys::HtmlTextAreaElement>().value());
+    // Not while a link is being opened or closed: the dongle is being handed over.
+    let settled = matches!(st.phase, Phase::Idle | Phase::Connected { .. });
+    let can_start = p.geometry.is_some() && !uris.is_empty() && !running && settled;
+    let on_ask = {
+        let asking = asking.clone();
+        Callback::from(move |_: MouseEvent| asking.set(true))
+    };
+    let on_no = {
+        let asking = asking.clone();
+        Callback::from(move |_: MouseEvent| asking.set(false))
+    };
+    let on_yes = {
+        let (asking, on_command, geometry, system, uris) =
+            (asking.clone(), p.on_command.clone(), p.geometry.clone(), p.geometry_system, uris.clone());
+        Callback::from(move |_: MouseEvent| {
+            asking.set(false);
+            if let Some(g) = &geometry {
+                on_command.emit(RadioCommand::WriteToMany { uris: uris.clone(), geometry: g.clone(), system });
+            }
+        })
+    };
+    let on_stop = p.on_command.reform(|_: MouseEvent| RadioCommand::CancelWriteToMany);
+    let n = uris.len();
+    let title = match (p.geometry.is_none(), uris.is_empty(), running) {
+        (true, _, _) => "Solve a session first",
+        (_, true, _) => "List the Crazyflies' URIs first, one per line",
+        (_, _, true) => "Writing to the listed Crazyflies now",
+        _ => "Connects to each in turn; one whose slots already hold this geometry is skipped, the others are written, verified and stored in flash",
+    };
+    let confirm = (**asking && can_start).then(|| html! {
+        <div id="swarm-confirm" role="region" aria-label="Write to the other Crazyflies">
+            <p>{format!(
+                "Writes this geometry to {n} Crazyfl{} over the Crazyradio, one after the other, replacing the whole \
+                 system on each as the single write does. The link open now is closed first. A Crazyflie that already \
+                 holds exactly this geometry is skipped; one of the other Lighthouse system is not written.",
+                if n == 1 { "ie" } else { "ies" }
+            )}</p>
+            if let Some(v) = unfit {
+                <div id="swarm-unfit" class="error" role="alert">
+                    <p>{"This geometry is not fit to fly on:"}</p>
+                    <ul>{ for v.reasons.iter().map(|r| html! { <li>{r.to_string()}</li> }) }</ul>
+                    <label><input type="checkbox" id="swarm-anyway" checked={**anyway}
+                        onchange={let a = anyway.clone(); move |e: Event| a.set(e.target_unchecked_into::<HtmlInputElement>().checked())} />
+                        {" Write it anyway: I have read why it is not fit to fly"}</label>
+                </div>
+            }
+            <button id="swarm-confirm-yes" onclick={on_yes} disabled={unfit.is_some() && !**anyway}>
+                {format!("Write to {n} Crazyfl{}", if n == 1 { "ie" } else { "ies" })}</button>
+            {" "}<button id="swarm-confirm-no" onclick={on_no}>{"Cancel"}</button>
+        </div>
+    });
+    let rows = st.swarm.iter().map(|r| {
+        let (state, text, advice) = match &r.status {
+            SwarmStatus::Waiting => ("waiting", "waiting".to_owned(), None),
+            SwarmStatus::Connecting => {
+                ("connecting", "connecting and reading its base-station slots…".to_owned(), None)
+            }
+            SwarmStatus::Skipped => {
+                ("skipped", "already up to date, skipped: every slot read back matches".to_owned(), None)
+            }
+            SwarmStatus::Written { written, cleared } => (
+                "written",
+                format!(
+                    "written, verified and stored in flash ({}){}",
+                    mask_stations(*written),
+                    if *cleared == 0 { String::new() } else { format!("; cleared: {}", mask_stations(*cleared)) }
+                ),
+                None,
+            ),
+            SwarmStatus::Failed(e) => ("failed", format!("failed: {e}"), e.advice()),
+            SwarmStatus::Cancelled => ("cancelled", "not tried: stopped before it".to_owned(), None),
+        };
+        html! {
+            <li data-uri={r.uri.clone()} data-state={state}>{format!("{}: {text}", r.uri)}
+                if let Some(a) = advice { {" — "}<span class="advice">{a}</span> }
+            </li>
+        }
+    });
+    html! {
+        <div id="swarm">
+            <h3>{"Write to other Crazyflies"}</h3>
+            <p>
+                <label for="swarm-uris">{"Other Crazyflies (one URI per line)"}</label><br />
+                <textarea id="swarm-uris" rows="4" cols="34" value={st.swarm_uris.clone()} oninput={on_input}
+                    disabled={running} placeholder={"radio://0/80/2M/E7E7E7E7E8"} />
+            </p>
+            <p class="actions">
+                <button id="write-to-many" onclick={on_ask} disabled={!can_start || **asking} {title}>{"Write to each…"}</button>
+                if running {
+                    {" "}<button id="swarm-cancel" onclick={on_stop}>{"Stop after this Crazyflie"}</button>
+                }
+            </p>
+            { for confirm }
+            if !st.swarm.is_empty() {
+                // The live region wraps the list: a role on the <ul> itself would
+                // take away its list semantics.
+                <div id="swarm-status" role="status" aria-label="Writing to each Crazyflie" data-running={running.to_string()}>
+                    <ul>{ for rows }</ul>
+                </div>
+            }
+        </div>
     }
 }

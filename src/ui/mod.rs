@@ -3,11 +3,13 @@
 //! components that take data and callbacks.
 
 mod capture;
+mod compare;
 mod components;
 pub mod connection;
 mod hooks;
 mod insight;
 mod plot;
+mod raw_import;
 mod view3d;
 
 use std::rc::Rc;
@@ -81,6 +83,9 @@ fn page() -> Html {
     let d = ctx.dispatch.clone();
     let submit =
         d.reform(|(file_name, bytes): (String, Vec<u8>)| Action::OpenFile { file_name, bytes: Rc::new(bytes) });
+    let on_files = d.reform(|files: Vec<(String, Vec<u8>)>| {
+        Action::OpenFiles(files.into_iter().map(|(n, b)| (n, Rc::new(b))).collect())
+    });
     let on_file_error = d.reform(Action::FileFailed);
     let on_demo = {
         let (submit, on_err) = (submit.clone(), on_file_error.clone());
@@ -103,6 +108,7 @@ fn page() -> Html {
             if *choice == crate::radio::event::LinkChoice::Sim);
     let geometry = state.result.as_ref().map(|s| s.result.world_from_bs.clone()).filter(|g| !g.is_empty());
     let verdict = state.result.as_ref().and_then(|s| s.result.verdict.clone());
+    let geometry_system = state.result.as_ref().map(|s| s.result.system_type);
     // the suggestions are for the live session: drawn only on its result
     let live_suggestions = match &state.result {
         Some(s) if s.result.file_name == crate::state::capture::LIVE_NAME => state.capture.suggestions.clone(),
@@ -114,17 +120,34 @@ fn page() -> Html {
             <main>
                 <ErrorBanner message={state.error.as_ref().map(ToString::to_string)} on_dismiss={d.reform(|_| Action::DismissError)} />
                 <section class="panel">
-                    <FileOpen on_file={submit} on_error={on_file_error} on_demo={on_demo} />
+                    <FileOpen {on_files} on_error={on_file_error.clone()} on_demo={on_demo} />
                 </section>
+                if let Some(import) = state.raw_import.as_ref().filter(|r| r.job.is_none()) {
+                    <raw_import::RawImportPanel import={import.clone()} on_action={d.reform(Action::RawImport)}
+                        on_error={on_file_error} />
+                }
                 <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)}
                     quiet_s={state.solver_quiet_s} on_restart={d.reform(|_| Action::RestartSolver)} />
-                <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions} />
-                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict}
+                <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions}
+                    compare={state.compare.clone()} on_pick_candidate={d.reform(|_| Action::PickOtherCandidate)} />
+                if let Some(shown) = state.result.clone() {
+                    <compare::ComparePanel {shown} compare={state.compare.clone()}
+                        drone_has_geometry={state.radio.connected() && state.radio.slots.values().any(|r| r.record.geometry.is_some())}
+                        on_drone={d.reform(|_| Action::CompareWithDrone)}
+                        on_file={d.reform(|(file_name, bytes)| Action::CompareWithFile { file_name, bytes })}
+                        on_stop={d.reform(|_| Action::StopComparing)} on_error={d.reform(Action::FileFailed)} />
+                }
+                if let Some((_, notes)) = state.raw_notes.as_ref().filter(|_| state.result.is_some()) {
+                    <raw_import::RawNotes notes={notes.clone()} />
+                }
+                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict} geometry_system={geometry_system}
                     on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
                     on_sim_stations={d.reform(Action::SetSimStations)}
-                    on_dismiss={d.reform(|_| Action::DismissRadioError)} />
+                    on_dismiss={d.reform(|_| Action::DismissRadioError)}
+                    on_swarm_uris={d.reform(Action::SetSwarmUris)} />
                 if connected_sim {
-                    <section class="panel"><capture::ClassroomDrone on_radio={ctx.radio.clone()} /></section>
+                    <section class="panel"><capture::ClassroomDrone on_radio={ctx.radio.clone()} capture={state.capture.clone()}
+                        on_capture={d.reform(Action::Capture)} streaming={state.radio.stream == crate::state::radio::StreamState::On} /></section>
                 }
                 <capture::CapturePanel capture={state.capture.clone()} result={state.result.clone()}
                     connected={state.radio.connected() && state.radio.ready}

@@ -43,6 +43,9 @@ pub struct View3dProps {
     /// Where to sample next (a live session), drawn as rings.
     #[prop_or_default]
     pub suggestions: Vec<Suggestion>,
+    /// A geometry to draw beside the result's.
+    #[prop_or_default]
+    pub compare: Option<Rc<crate::compare::Comparison>>,
 }
 
 enum Msg {
@@ -99,8 +102,12 @@ pub fn view3d(p: &View3dProps) -> Html {
     // thousands of samples per render is what the memo is there to avoid).
     let scene = {
         let r = p.result.clone();
-        use_memo((Rc::as_ptr(&p.result) as usize, p.suggestions.clone()), move |(_, s)| {
-            Scene::from_result(&r.result).with_suggestions(s)
+        use_memo((Rc::as_ptr(&p.result) as usize, p.suggestions.clone(), p.compare.clone()), move |(_, s, c)| {
+            let scene = Scene::from_result(&r.result).with_suggestions(s);
+            match c {
+                Some(c) => scene.with_comparison(c),
+                None => scene,
+            }
         })
     };
     let store = {

@@ -46,6 +46,19 @@ test('the demo solves in the worker with progress, and the page stays responsive
   });
   const workerMs = Number((await page.$eval('#result p.counts', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]);
   console.log(`demo: ${workerMs} ms in the worker, ${controlMs.toFixed(0)} ms on the main thread (control), largest main-thread gap ${maxGap.toFixed(0)} ms, ${updates} progress events`);
+  // The worker's first solve against repeats of the same file in the same
+  // worker (V8 runs wasm on baseline code until it tiers a function up; the
+  // worker warms up on a small synthetic session while idle). Printed, not
+  // asserted: the ratio is load-dependent.
+  const repeats = [];
+  for (let k = 0; k < 3; k++) {
+    const job = await result.getAttribute('data-job');
+    await page.click('#demo');
+    await page.waitForFunction((j) => { const r = document.querySelector('#result'); return r && r.dataset.job !== j; }, job, { timeout: 60_000 });
+    repeats.push(Number((await page.$eval('#result p.counts', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]));
+  }
+  const warmMs = Math.min(...repeats);
+  console.log(`demo in the worker: first solve ${workerMs} ms, repeats ${repeats.join(' / ')} ms: first = ${(workerMs / warmMs).toFixed(2)}× the best repeat (goal ≤ 1.5×)`);
   // wasm side of the wasm/native ratio (native: cargo bench -p lhgeo-app --bench job)
   const runs = await page.evaluate(async () => {
     const bytes = new Uint8Array(await (await fetch('demo/session.yaml')).arrayBuffer());
@@ -67,6 +80,17 @@ test('the demo solves in the worker with progress, and the page stays responsive
   const yaml = await readFile(await download.path(), 'utf8');
   assert.match(yaml, /^type: lighthouse_system_configuration$/m, 'the download is a cfclient system config');
   assert.match(yaml, /^version: '1'$/m);
+  // Compared with a file: the geometry just downloaded is the same to its printed digits;
+  // a file that is not a system config is named and changes nothing.
+  await page.setInputFiles('#compare-file', { name: 'saved.yaml', mimeType: 'text/yaml', buffer: Buffer.from(yaml) });
+  await page.waitForSelector('#compare-table tbody tr');
+  const deltas = await page.$$eval('#compare-table tbody tr', (trs) => trs.map((t) => [t.className, Number(t.children[1].textContent)]));
+  assert.equal(deltas.length, rows);
+  assert.ok(deltas.every(([c, mm]) => c === 'both' && mm < 0.01), JSON.stringify(deltas));
+  assert.match(await page.textContent('#compare-summary'), /against saved\.yaml: Largest position change: 0\.0 mm/);
+  await page.setInputFiles('#compare-file', { name: 'notes.txt', mimeType: 'text/plain', buffer: Buffer.from('hello') });
+  await page.waitForFunction(() => /notes\.txt: /.test(document.body.textContent));
+  assert.match(await page.textContent('#compare-summary'), /saved\.yaml/, 'the comparison stays');
   await page.screenshot({ path: join(ARTIFACTS, 'demo.png'), fullPage: true });
   assert.deepEqual(problems, []);
   await context.close();
@@ -138,7 +162,18 @@ test('a one-station session shows the more plausible geometry and offers the oth
   assert.equal(other.name, 'single-station-geometry-candidate-2.yaml');
   for (const d of [best, other]) assert.match(d.yaml, /^type: lighthouse_system_configuration$/m, d.name);
   assert.notEqual(best.yaml, other.yaml, 'the two candidates are different geometries');
+  // Both side by side; the user picks the other: it is drawn, downloaded (and written) now.
+  assert.equal(await page.getByRole('radio', { name: /Candidate 1 \(the solver's pick\)/ }).isChecked(), true);
+  assert.match(await page.textContent('#view3d-caption'), /Dashed: the other candidate geometry/);
+  await page.getByRole('radio', { name: /Candidate 2/ }).check();
+  await page.waitForSelector('#candidates[data-picked="2"]');
+  const picked = await save('#download-geometry');
+  assert.equal(picked.yaml, other.yaml, 'the picked candidate is the geometry now');
+  assert.equal((await save('#download-alternative')).yaml, best.yaml, 'and the solver\'s pick is the other one');
   await page.screenshot({ path: join(ARTIFACTS, 'single-station.png'), fullPage: true });
+  await page.getByRole('radio', { name: /Candidate 1/ }).check();
+  await page.waitForSelector('#candidates[data-picked="1"]');
+  assert.equal((await save('#download-geometry')).yaml, best.yaml);
   assert.deepEqual(problems, []);
   await context.close();
 });
@@ -168,6 +203,44 @@ test('the Simulated Crazyflie button connects in the page: TOC, angle stream, ge
   assert.equal(await page.getAttribute('#toc-progress', 'data-cached'), 'true');
   await page.click('#disconnect');
   await page.waitForSelector('#link-status[data-state="idle"]');
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+// A stream log of `lines` angle packets (8 stations at 50 Hz each), with
+// reference marks at its start and space marks over the rest.
+function bigStreamLog(lines) {
+  const out = ['{"format":"lhgeo-stream-log","version":1,"system_type":2}'];
+  for (let i = 0; i < lines; i++) {
+    const t = (i * 0.0025).toFixed(4), a = (0.01 * (i % 97)).toFixed(4);
+    out.push(`{"kind":"angles","t":${t},"type":10,"bs":${i % 8},"h":[${a},${a},${a},${a}],"v":[0.1,0.1,0.1,0.1]}`);
+  }
+  out.push('{"kind":"sample","role":"origin","start":0,"end":1}');
+  out.push(`{"kind":"sample","role":"space","start":1,"end":${(lines * 0.0025).toFixed(1)}}`);
+  return Buffer.from(out.join('\n') + '\n');
+}
+
+test('Cancel lands while a large stream log is being read: the job stops, the previous result stays', { timeout: 180_000 }, async () => {
+  const { context, page, problems } = await openPage();
+  await page.click('#demo');
+  await page.waitForSelector('#result');
+  const before = await page.$eval('#result h2', (h) => h.textContent);
+  const log = bigStreamLog(250_000);
+  await page.setInputFiles('#file-input', { name: 'long-walk.jsonl', mimeType: 'application/jsonl', buffer: log });
+  await page.waitForFunction(() => /Reading file/.test(document.querySelector('#progress-panel')?.textContent ?? ''), null, { timeout: 60_000 });
+  const fraction = Number(await page.getAttribute('#progress', 'value'));
+  const t0 = Date.now();
+  await page.getByRole('button', { name: 'Cancel' }).click();
+  await page.waitForSelector('#cancelled', { timeout: 30_000 });
+  const ms = Date.now() - t0;
+  console.log(`cancel while reading a ${(log.length / 1e6).toFixed(0)} MB stream log: cancelled ${ms} ms after the click, at ${(fraction * 100).toFixed(0)} % read`);
+  assert.ok(fraction < 1, 'cancelled before the read was done');
+  assert.equal(await page.$eval('#result h2', (h) => h.textContent), before, 'the previous result stays');
+  // and the worker still works
+  const job = await page.getAttribute('#result', 'data-job');
+  await page.click('#demo');
+  await page.waitForFunction((j) => document.querySelector('#result')?.dataset.job !== j, job, { timeout: 60_000 });
+  assert.equal(await page.$eval('#result h2', (h) => h.textContent), before);
   assert.deepEqual(problems, []);
   await context.close();
 });

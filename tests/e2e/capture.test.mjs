@@ -129,6 +129,9 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   await page.waitForFunction((k) => Number(document.querySelector('#capture-panel').dataset.samples) === k, n);
   assert.equal(await page.$eval('#samples tbody tr:last-child', (tr) => tr.dataset.id), lastId, 'the same sample is back');
 
+  // The drone has no geometry yet, and the page says what that means.
+  await page.waitForSelector('#drone-health li[data-bs="0"]', { timeout: 15_000 });
+  assert.match(await page.textContent('#drone-health'), /BS 1: received, but the Crazyflie has no geometry for it/);
   // Write, verify, persist: first what changes, then confirm.
   await page.waitForSelector('#write-geometry:not([disabled])');
   await page.click('#write-geometry');
@@ -136,6 +139,15 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   await page.click('#write-confirm');
   await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
   await page.waitForFunction(() => document.querySelectorAll('#bs-table tr[data-geometry-valid="true"]').length >= 2);
+  await page.waitForFunction(() => !document.querySelector('#drone-health'), null, { timeout: 15_000 });
+  // Compared with what the drone holds now: the same, to the firmware's f32.
+  await page.click('#compare-drone');
+  await page.waitForSelector('#compare-table tbody tr');
+  const deltas = await page.$$eval('#compare-table tbody tr', (trs) => trs.map((t) => [t.className, Number(t.children[1].textContent)]));
+  assert.ok(deltas.length >= 2 && deltas.every(([c, mm]) => c === 'both' && mm < 0.1), JSON.stringify(deltas));
+  assert.match(await page.textContent('#view3d-caption'), /Brown crosses: the Crazyflie's geometry/);
+  await page.click('#compare-stop');
+  assert.equal(await page.$('#compare-table'), null);
 
   // A disconnect during a capture refuses the sample with the reason, and loses nothing.
   await page.click('#take-xy-plane');
@@ -155,6 +167,117 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   await page.waitForFunction(() => document.querySelector('#result')?.dataset.converged === 'true', null, { timeout: 60_000 });
   assert.deepEqual(await positions(), before, 'the restored session solves to the same result');
   assert.ok(await page.$('#saved-list li.current'), 'listed as the open saved session');
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('classroom: switching the Lighthouse system says what it erases, asks first, and the LH2 room goes dark in LH1 mode', { timeout: 300_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  await connect(page);
+  await page.waitForSelector('#seeing[data-count="2"]', { timeout: 30_000 });
+  assert.match(await page.textContent('#system-type'), /Lighthouse 2/);
+  const heard = () => page.$$eval('#bs-status li', (l) => l.length);
+
+  // Asked first, with what it erases; saying no changes nothing.
+  await page.getByRole('button', { name: /Switch to Lighthouse 1/ }).click();
+  const dialog = page.getByRole('alertdialog', { name: 'Switch the Lighthouse system' });
+  assert.match(await dialog.textContent(), /erases every base-station geometry and calibration in the Crazyflie's RAM/);
+  await page.getByRole('button', { name: 'Keep the current system' }).click();
+  assert.equal(await page.$('#system-switch-confirm'), null);
+  assert.match(await page.textContent('#system-type'), /Lighthouse 2/);
+
+  // Yes: the firmware applies it while the deck sees light; RAM is wiped,
+  // and LH2 stations decode to nothing in LH1 mode.
+  await page.getByRole('button', { name: /Switch to Lighthouse 1/ }).click();
+  await page.getByRole('button', { name: /Switch to Lighthouse 1 .* and erase/ }).click();
+  await page.waitForSelector('#system-switch-status[data-state="done"]', { timeout: 30_000 });
+  assert.match(await page.textContent('#system-type'), /Lighthouse 1/);
+  const records = await page.$$eval('#bs-table tbody tr', (trs) => trs.map((t) => [t.dataset.geometryValid, t.dataset.calibrationValid]));
+  assert.ok(records.length > 0 && records.every(([g, c]) => g === 'false' && c === 'false'), JSON.stringify(records));
+  await page.waitForFunction(() => document.querySelectorAll('#bs-status li').length === 0, null, { timeout: 15_000 });
+  assert.match(await page.textContent('#capture-panel'), /Lighthouse 1/, 'the empty session follows the drone');
+
+  // And back: the angles return.
+  await page.getByRole('button', { name: /Switch to Lighthouse 2/ }).click();
+  await page.getByRole('button', { name: /Switch to Lighthouse 2 .* and erase/ }).click();
+  await page.waitForSelector('#system-switch-status[data-state="done"]', { timeout: 30_000 });
+  await page.waitForFunction(() => document.querySelectorAll('#bs-status li').length > 0, null, { timeout: 15_000 });
+  assert.ok(await heard() > 0);
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('saved sessions: a damaged record is named and the rest still opens; a full disk says so and keeps the session in the page', { timeout: 300_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  await connect(page);
+  const saved = () => page.$$eval('#saved-list li', (l) => l.map((li) => ({ id: li.dataset.id, current: li.classList.contains('current') })));
+  await moveTo(page, [0, 0, 0]);
+  await take(page, '#take-origin');
+  await page.waitForFunction(() => document.querySelectorAll('#saved-list li').length === 1, null, { timeout: 15_000 });
+  await page.click('#new-session');
+  await moveTo(page, [0.5, 0.5, 0]);
+  await take(page, '#take-origin');
+  await page.waitForFunction(() => document.querySelectorAll('#saved-list li').length === 2, null, { timeout: 15_000 });
+  const older = (await saved()).find((s) => !s.current);
+  assert.ok(older, JSON.stringify(await saved()));
+
+  // Damage the older session's stored text, as a crash mid-write or a disk error would.
+  await page.evaluate((id) => new Promise((ok, fail) => {
+    const open = indexedDB.open('lhgeo-sessions');
+    open.onerror = () => fail(open.error);
+    open.onsuccess = () => {
+      const tx = open.result.transaction('data', 'readwrite');
+      tx.objectStore('data').put({ schema: 1, json: '{"samples": [ broken' }, id);
+      tx.oncomplete = () => { open.result.close(); ok(); };
+      tx.onerror = () => fail(tx.error);
+    };
+  }), older.id);
+  await page.click(`#saved-list li[data-id="${older.id}"] button:text("Open")`);
+  await page.waitForSelector('#storage-error');
+  const damaged = await page.textContent('#storage-error');
+  assert.match(damaged, new RegExp(`Saved session .${older.id}. is damaged and cannot be opened`), damaged);
+  assert.match(damaged, /other saved sessions are not affected/);
+  assert.equal(await samples(page), 1, 'the open session is untouched');
+  assert.ok((await saved()).some((s) => s.current && s.id !== older.id));
+  await page.click('#storage-error button');
+
+  // A full disk: the next autosave fails, the page says so, the sample stays.
+  await page.evaluate(() => {
+    const orig = IDBObjectStore.prototype.put;
+    window.__restorePut = () => { IDBObjectStore.prototype.put = orig; };
+    IDBObjectStore.prototype.put = function (...args) {
+      if (this.transaction.db.name === 'lhgeo-sessions') throw new DOMException('The quota has been exceeded.', 'QuotaExceededError');
+      return orig.apply(this, args);
+    };
+  });
+  await moveTo(page, [1, 0.5, 0]);
+  await take(page, '#take-space');
+  await page.waitForSelector('#storage-error', { timeout: 15_000 });
+  assert.match(await page.textContent('#storage-error'), /Browser storage is full: session .* could not be saved\. It is still open in this page/);
+  assert.equal(await samples(page), 2, 'the new sample is kept in the page');
+  await page.evaluate(() => window.__restorePut());
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('classroom: the guided tour walks through a whole capture by itself, step by step, to a solution near the room\'s truth', { timeout: 300_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  await page.click('#connect-sim');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  await page.waitForSelector('#classroom-drone');
+  await page.getByRole('button', { name: 'Guided tour' }).click();
+  await page.waitForFunction(() => /Tour, stop 1 of \d+ \(origin\)/.test(document.querySelector('#tour')?.textContent ?? ''));
+  await page.waitForFunction(() => /Tour, stop 2 of \d+ \(x-axis\): The x-axis/.test(document.querySelector('#tour')?.textContent ?? ''), null, { timeout: 30_000 });
+  assert.equal(await page.inputValue('#drone-x'), '1', 'the drone went where the stop says');
+  await page.waitForSelector('#tour[data-done="true"]', { timeout: 240_000 });
+  const stops = await samples(page);
+  assert.equal(stops, 13, 'every stop took its sample');
+  await page.waitForFunction(() => document.querySelector('#result')?.dataset.converged === 'true'
+    && document.querySelectorAll('#truth tbody tr').length >= 2, null, { timeout: 60_000 });
+  const errors = await page.$$eval('#truth tbody tr', (trs) => trs.map((t) => Number(t.dataset.errorMm)));
+  console.log(`guided tour: ${stops} samples, station errors against the room's truth ${errors.map((e) => e.toFixed(1)).join(' / ')} mm`);
+  assert.ok(errors.every((e) => e < 5), JSON.stringify(errors));
+  await page.screenshot({ path: join(ARTIFACTS, 'tour.png'), fullPage: true });
   assert.deepEqual(problems, []);
   await context.close();
 });

@@ -4,10 +4,24 @@
 // wasmBindings.SimUsbBackend, behind the fake navigator.usb (fake-usb.js).
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
+import { readFile } from 'node:fs/promises';
+import { createRequire } from 'node:module';
 import { join } from 'node:path';
 import { ARTIFACTS, openApp, useBrowser } from './harness.mjs';
 
 useBrowser();
+
+const AXE = await readFile(createRequire(import.meta.url).resolve('axe-core/axe.min.js'), 'utf8');
+
+// axe's serious and critical findings inside `selector` (labels, names, contrast).
+async function axeFindings(page, selector) {
+  if (!(await page.evaluate(() => 'axe' in window))) await page.evaluate(AXE);
+  const r = await page.evaluate((sel) => window.axe.run(sel, {
+    runOnly: { type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21a', 'wcag21aa', 'best-practice'] },
+  }), selector);
+  return r.violations.filter((v) => v.impact === 'serious' || v.impact === 'critical')
+    .map((v) => `${v.id}: ${v.nodes.map((n) => n.target.join(' ')).join(', ')}`);
+}
 
 // A page whose fake navigator.usb is backed by the simulator (`kind`: radio-pa, radio2, usb).
 async function openPage(kind) {
@@ -167,6 +181,76 @@ test('a write that fails part-way says what the drone holds now, and Restore put
   assert.equal(await page.$('#write-restore'), null, 'nothing left to restore');
   await page.click('#disconnect');
   await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('write to other Crazyflies: each URI in turn, one already matching skipped, an unreachable one fails alone, the other written', { timeout: 240_000 }, async () => {
+  const { context, page, problems } = await openPage('radio-pa');
+  const [first, nobody, second] = ['radio://0/80/2M/E7E7E7E7E7', 'radio://0/80/2M/E7E7E7E7E9', 'radio://0/80/2M/E7E7E7E7E8'];
+  // A second simulated Crazyflie the same dongle reaches, at another address.
+  await page.evaluate((u) => window.__fakeUsbBackend.addCrazyflie(u), second);
+  // The connected one gets the geometry the usual way first.
+  await page.click('#connect-radio');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 90_000 });
+  await page.click('#write-geometry');
+  await page.waitForSelector('#write-plan', { timeout: 30_000 });
+  await page.click('#write-confirm');
+  await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
+
+  const field = page.getByRole('textbox', { name: 'Other Crazyflies (one URI per line)' });
+  await field.fill(`${first}\n${nobody}\n\n  ${second}  \n`);
+  const start = page.getByRole('button', { name: 'Write to each…' });
+  assert.equal(await start.isEnabled(), true);
+  // Keyboard: the button is reached and pressed like any other.
+  await start.focus();
+  await page.keyboard.press('Enter');
+  await page.waitForSelector('#swarm-confirm');
+  assert.match(await page.textContent('#swarm-confirm'), /to 3 Crazyflies/);
+  assert.deepEqual(await axeFindings(page, '#swarm'), [], 'the list, the button and the confirmation');
+  assert.equal(await page.$('#swarm-unfit'), null, 'a loaded system config has no verdict to confirm');
+  await page.click('#swarm-confirm-yes');
+  await page.waitForSelector('#swarm-status[data-running="false"]', { timeout: 120_000 });
+  const rows = await page.$$eval('#swarm-status li', (lis) => lis.map((li) => [li.dataset.uri, li.dataset.state, li.textContent]));
+  assert.deepEqual(rows.map((r) => [r[0], r[1]]), [[first, 'skipped'], [nobody, 'failed'], [second, 'written']], JSON.stringify(rows));
+  assert.match(rows[0][2], /already up to date, skipped/);
+  assert.match(rows[1][2], /no Crazyflie answers on radio:\/\/0\/80\/2M\/E7E7E7E7E9/, 'the failure says what and where');
+  assert.match(rows[1][2], /Is the Crazyflie switched on/, 'with the advice');
+  assert.match(rows[2][2], /written, verified and stored in flash \(BS 1, BS 2\)/);
+  assert.equal(await page.getAttribute('#swarm-status', 'role'), 'status');
+  const persists = await page.evaluate((us) => us.map((u) => window.__fakeUsbBackend.persistsOn(u)), [first, second]);
+  assert.deepEqual(persists, [1, 1], 'the matching drone was not written again; the other was written once');
+  // The link that was open was closed first and is not reopened; no second chooser.
+  assert.equal(await page.getAttribute('#link-status', 'data-state'), 'idle');
+  const { ops } = await usbLog(page);
+  assert.equal(ops.filter((e) => e.op === 'requestDevice').length, 1);
+  assert.deepEqual(ops.slice(-2).map((e) => e.op), ['releaseInterface', 'close'], 'the dongle is released at the end');
+  assert.equal(await page.$('#radio-error'), null, 'a drone that failed is its row, not a page error');
+  assert.deepEqual(await axeFindings(page, '#swarm'), [], 'the outcome list');
+  await page.screenshot({ path: join(ARTIFACTS, 'radio-swarm.png'), fullPage: true });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('stopping a write to other Crazyflies leaves the ones not reached untouched and says so', { timeout: 120_000 }, async () => {
+  const { context, page, problems } = await openPage('radio-pa');
+  const [nobody, second] = ['radio://0/80/2M/E7E7E7E7E9', 'radio://0/80/2M/E7E7E7E7E8'];
+  await page.evaluate((u) => window.__fakeUsbBackend.addCrazyflie(u), second);
+  // Not connected and no dongle granted yet: the button's click opens the chooser.
+  await page.fill('#swarm-uris', `${nobody}\n${second}`);
+  await page.click('#write-to-many');
+  await page.click('#swarm-confirm-yes');
+  // Nobody answers the first for a second: stop meanwhile.
+  await page.getByRole('button', { name: 'Stop after this Crazyflie' }).click();
+  await page.waitForSelector('#swarm-status[data-running="false"]', { timeout: 60_000 });
+  const rows = await page.$$eval('#swarm-status li', (lis) => lis.map((li) => [li.dataset.state, li.textContent]));
+  assert.equal(rows[1][0], 'cancelled', JSON.stringify(rows));
+  assert.match(rows[1][1], /not tried: stopped before it/);
+  assert.ok(['failed', 'cancelled'].includes(rows[0][0]), JSON.stringify(rows));
+  assert.equal(await page.evaluate((u) => window.__fakeUsbBackend.persistsOn(u), second), 0, 'the drone not reached is untouched');
+  const { ops } = await usbLog(page);
+  assert.deepEqual(ops[0], { op: 'requestDevice', filters: [{ vendorId: 0x1915, productId: 0x7777 }] }, 'the chooser, for a Crazyradio');
+  assert.equal(await page.isEnabled('#write-to-many'), true, 'it can be started again');
   assert.deepEqual(problems, []);
   await context.close();
 });
