@@ -605,8 +605,9 @@ pub fn simulate(config: &SceneConfig) -> SimulatedSession {
     }
 }
 
-/// One sensor's angles with Gaussian noise in the given domain.
-fn add_noise<R: Rng>(a: &Lh1Angles, noise: &NoiseModel, rng: &mut R) -> Lh1Angles {
+/// One sensor's angles with Gaussian noise in the given domain (the noise of
+/// every simulated measurement; the simulated Crazyflie's room uses it too).
+pub fn add_noise<R: Rng>(a: &Lh1Angles, noise: &NoiseModel, rng: &mut R) -> Lh1Angles {
     let Ok(normal) = Normal::new(0.0, noise.sigma) else {
         return *a;
     };
