@@ -6,8 +6,9 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 
-use lhgeo_geometry::sim::{angles_of, BsLayout, SceneConfig};
-use lhgeo_geometry::Pose;
+use lhgeo_geometry::model::{lh1_of_lh2, lh2_of_lh1};
+use lhgeo_geometry::sim::{add_noise, angles_of, BsLayout, SceneConfig};
+use lhgeo_geometry::{BsVectors, Pose};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -39,6 +40,7 @@ use lhgeo_crazyflie_protocol::Errno;
 use lhgeo_crazyflie_link::proto::{DataRate, Value};
 
 use crate::calibration_record;
+use crate::room::RoomEffects;
 
 /// Memory type code of the memory tester (crazyflie-firmware mem.h `MEM_TYPE_TESTER`).
 const MEM_TYPE_TESTER: u8 = MemType::MemoryTester as u8;
@@ -234,8 +236,9 @@ pub struct CrazyflieOptions {
     pub persist_fails: bool,
     /// Angle packets per second per visible, calibrated base station.
     pub stream_rate_hz: f64,
-    /// Uniform angle noise amplitude, rad.
-    pub angle_noise: f64,
+    /// What the room does to the angles: noise, dropouts, reflections, stations at once
+    /// (default [`RoomEffects::none`], a perfect room).
+    pub room: RoomEffects,
     /// The room.
     pub scene: Scene,
     /// Scene base stations arrive calibrated at boot (as if OOTX was decoded).
@@ -267,7 +270,7 @@ impl Default for CrazyflieOptions {
             persist_delay: Duration::from_millis(80),
             persist_fails: false,
             stream_rate_hz: 50.0,
-            angle_noise: 0.0,
+            room: RoomEffects::none(),
             scene: Scene::ring(2),
             calibrated_at_boot: true,
             ootx_delay: Some(Duration::from_secs(2)),
@@ -297,6 +300,13 @@ pub struct CrazyflieStats {
     pub persists: u64,
     /// Matched-stream groups sent.
     pub matched_groups: u64,
+    /// Rotations of a station in view not received: occluded ([`RoomEffects::occlusion`])
+    /// or crowded out ([`RoomEffects::max_stations`]).
+    pub angles_not_received: u64,
+    /// Received rotations the deck decoded nothing of ([`RoomEffects::packet_loss`]).
+    pub angles_lost: u64,
+    /// Packets sent with a reflected sweep angle ([`RoomEffects::reflection_rate`]).
+    pub angles_reflected: u64,
 }
 
 /// A parameter as the firmware declares it: its TOC type (value type and flags, which the
@@ -344,6 +354,11 @@ pub struct SimCrazyflie {
     /// Counters.
     pub stats: CrazyflieStats,
     rng: ChaCha8Rng,
+    /// Loss, noise and reflections of the room, a stream of its own so that a perfect room
+    /// draws nothing and the other draws stay as they were.
+    room_rng: ChaCha8Rng,
+    /// When the deck last received each station (the places of [`RoomEffects::max_stations`]).
+    received_at: BTreeMap<u8, Duration>,
     params: Vec<Param>,
     log_vars: Vec<LogTocVar>,
     blocks: BTreeMap<u8, Block>,
@@ -464,6 +479,12 @@ impl SimCrazyflie {
             corrupt_after_mem_writes: None,
             persist_fails_at_slot: None,
             rng: ChaCha8Rng::seed_from_u64(0),
+            room_rng: {
+                let mut r = ChaCha8Rng::seed_from_u64(opts.seed);
+                r.set_stream(3);
+                r
+            },
+            received_at: BTreeMap::new(),
             opts,
         };
         let slots: Vec<u8> = cf.opts.scene.slots().filter(|&s| (s as usize) < n).collect();
@@ -1036,9 +1057,17 @@ impl SimCrazyflie {
             .fold(0, |m, i| m | (1 << i))
     }
 
-    /// Angles of the deck's sensors from base station `slot` at time `t`, if in view. The
-    /// scene's stations are LH2: in LH1 mode the pulse processor decodes none of them.
+    /// Exact angles of the deck's sensors from base station `slot` at time `t`, if in view
+    /// (field of view, range and incidence: the geometry crate's [`Visibility`]), before the
+    /// room's effects. The scene's stations are LH2: in LH1 mode the pulse processor decodes
+    /// none of them.
+    ///
+    /// [`Visibility`]: lhgeo_geometry::sim::Visibility
     pub fn angles_at(&self, slot: u8, t: Duration) -> Option<[[f32; 4]; 2]> {
+        self.exact_angles(slot, t).map(|v| [v.0.map(|a| a.horizontal as f32), v.0.map(|a| a.vertical as f32)])
+    }
+
+    fn exact_angles(&self, slot: u8, t: Duration) -> Option<BsVectors> {
         if self.applied_system_type != SystemType::Lh2 as u8 {
             return None;
         }
@@ -1048,16 +1077,102 @@ impl SimCrazyflie {
         if !room.is_visible(world_from_bs, &world_from_cf) {
             return None;
         }
-        let v = angles_of(&room.deck, &(world_from_bs.inverse() * world_from_cf));
-        Some([v.0.map(|a| a.horizontal as f32), v.0.map(|a| a.vertical as f32)])
+        Some(angles_of(&room.deck, &(world_from_bs.inverse() * world_from_cf)))
+    }
+
+    /// The stations the deck would receive at `t` without hand-over delays: in view, not
+    /// occluded, and among the [`RoomEffects::max_stations`] strongest, strongest first.
+    pub fn strongest_at(&self, t: Duration) -> Vec<u8> {
+        let fx = &self.opts.room;
+        let mut seen: Vec<u8> = self
+            .opts
+            .scene
+            .slots()
+            .filter(|&s| s < self.opts.slots && self.exact_angles(s, t).is_some() && !fx.occluded(self.opts.seed, s, t))
+            .collect();
+        if let Some(k) = fx.max_stations {
+            let strength = |s: &u8| self.strength(*s, t);
+            seen.sort_by(|a, b| strength(b).total_cmp(&strength(a)).then(a.cmp(b)));
+            seen.truncate(k);
+        }
+        seen
+    }
+
+    /// How strong station `slot`'s light is at the deck at `t`: cos(incidence) / range²
+    /// (the irradiance of a beam on the deck's sensor plane, up to the station's power).
+    fn strength(&self, slot: u8, t: Duration) -> f64 {
+        let Some(bs) = self.opts.scene.room.world_from_bs.get(&slot) else { return f64::NEG_INFINITY };
+        let cf = self.opts.scene.deck.pose_at(t);
+        let to_bs = bs.translation.vector - cf.translation.vector;
+        let r2 = to_bs.norm_squared();
+        (cf.rotation * Vector3::z()).dot(&to_bs) / (r2 * r2.sqrt())
+    }
+
+    /// Does the deck receive station `slot`'s rotation at `t` (in view, not occluded, and
+    /// with a place among [`RoomEffects::max_stations`])? A station keeps its place while it
+    /// was received within [`RoomEffects::handover`]; a newly strongest one waits for a free
+    /// place. Not a firmware rule: the product's "at most 4 stations per sample" as a
+    /// receiver that tracks that many (the matched stream's own cap is
+    /// crtp_localization_service.c `LH_MATCHED_STREAM_MAX_BS_COUNT`, see `matched_add`).
+    fn receive(&mut self, slot: u8, t: Duration) -> bool {
+        if self.exact_angles(slot, t).is_none() {
+            return false;
+        }
+        let fx = self.opts.room;
+        let refused = if fx.occluded(self.opts.seed, slot, t) {
+            true
+        } else if let Some(k) = fx.max_stations {
+            let held = |s: &u8, r: &Duration| *s != slot && *r + fx.handover > t;
+            let holds = self.received_at.get(&slot).is_some_and(|&r| r + fx.handover > t);
+            let others = self.received_at.iter().filter(|(s, r)| held(s, r)).count();
+            let refused = !self.strongest_at(t).contains(&slot) || (!holds && others >= k);
+            if !refused {
+                self.received_at.insert(slot, t);
+            }
+            refused
+        } else {
+            false
+        };
+        if refused {
+            self.stats.angles_not_received += 1;
+        }
+        !refused
+    }
+
+    /// The packet the room makes of a received rotation's exact angles: `None` when lost,
+    /// else with noise and possibly a reflection ([`RoomEffects`]).
+    fn room_angles(&mut self, exact: BsVectors) -> Option<[[f32; 4]; 2]> {
+        let fx = self.opts.room;
+        let rng = &mut self.room_rng;
+        if fx.packet_loss > 0.0 && rng.random_bool(fx.packet_loss.clamp(0.0, 1.0)) {
+            self.stats.angles_lost += 1;
+            return None;
+        }
+        let mut v = exact.0;
+        if fx.noise.sigma > 0.0 {
+            v = v.map(|a| add_noise(&a, &fx.noise, rng));
+        }
+        if fx.reflection_rate > 0.0 && rng.random_bool(fx.reflection_rate.clamp(0.0, 1.0)) {
+            // A reflected beam reaches one sensor at the wrong instant of one sweep: that one
+            // sweep angle is off, the sensor's other sweep and the other sensors are not.
+            let [lo, hi] = fx.reflection_offset;
+            let size = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+            let offset = if rng.random_bool(0.5) { size } else { -size };
+            let k = rng.random_range(0..4);
+            let mut sweeps = lh2_of_lh1(&v[k]);
+            if rng.random_bool(0.5) {
+                sweeps.first += offset;
+            } else {
+                sweeps.second += offset;
+            }
+            v[k] = lh1_of_lh2(&sweeps);
+            self.stats.angles_reflected += 1;
+        }
+        Some([v.map(|a| a.horizontal as f32), v.map(|a| a.vertical as f32)])
     }
 
     fn receive_mask(&self, t: Duration) -> u16 {
-        self.opts
-            .scene
-            .slots()
-            .filter(|&s| s < self.opts.slots && self.angles_at(s, t).is_some())
-            .fold(0, |m, s| m | (1 << s))
+        self.strongest_at(t).into_iter().fold(0, |m, s| m | (1 << s))
     }
 
     /// The value of log variable `id` now, in the variable's type.
@@ -1174,16 +1289,13 @@ impl SimCrazyflie {
             self.now = t;
             let matched =
                 self.opts.lighthouse_deck && self.param("locSrv", "enLhMtchStm").is_some_and(|v| v.as_f64() != 0.0);
+            // The deck receives light whether or not anything is streamed.
+            let received = self.receive(slot, t);
             if !(streaming || matched) || self.cal_ram.get(slot as usize).is_none_or(|c| c[CAL_VALID] == 0) {
                 continue;
             }
-            if let Some(mut angles) = self.angles_at(slot, t) {
-                let amp = self.opts.angle_noise;
-                if amp > 0.0 {
-                    for a in angles.iter_mut().flatten() {
-                        *a += (self.rng.random::<f64>() * 2.0 - 1.0) as f32 * amp as f32;
-                    }
-                }
+            let exact = if received { self.exact_angles(slot, t) } else { None };
+            if let Some(angles) = exact.and_then(|v| self.room_angles(v)) {
                 if streaming {
                     self.stats.angles_generated += 1;
                     // crtp_localization_service.c locSrvSendLighthouseAngleSingleBs(): best effort.

@@ -41,6 +41,7 @@
 
 pub mod crazyflie;
 pub mod radio;
+pub mod room;
 pub mod usb;
 
 use std::cell::RefCell;
@@ -48,6 +49,7 @@ use std::rc::Rc;
 
 pub use crazyflie::{CrazyflieOptions, CrazyflieStats, DeckPath, FirmwareRelease, Scene, SimCrazyflie};
 pub use radio::{LinkFaults, RadioPersonality, RadioStats, SimCrazyradio};
+pub use room::RoomEffects;
 pub use usb::SimCrazyflieUsb;
 
 use lhgeo_crazyflie_link::clock::SharedClock;

@@ -752,7 +752,10 @@ fn averaged_angles_of_a_still_deck_match_the_scene() {
     let pose = lhgeo_geometry::Pose::translation(0.3, -0.2, 0.0);
     let mut scene = Scene::ring(4);
     scene.deck = DeckPath::Fixed(pose);
-    let sim = sim_with(0.1, 0.1, CrazyflieOptions { scene, angle_noise: 2e-3, ..Default::default() }, &clock);
+    // Noisy angles (σ 1e-3 rad per sweep angle, 25 times the real room's), nothing missing.
+    let noise = lhgeo_geometry::sim::NoiseModel { sigma: 1e-3, domain: lhgeo_geometry::sim::NoiseDomain::Lh2 };
+    let room = lhgeo_crazyflie_sim::RoomEffects { noise, ..lhgeo_crazyflie_sim::RoomEffects::none() };
+    let sim = sim_with(0.1, 0.1, CrazyflieOptions { scene, room, ..Default::default() }, &clock);
     let c = clock.clone();
     let avg = clock.run(async {
         let (cf, driver) = connect(&sim, &c).await.unwrap();
