@@ -430,11 +430,15 @@ impl RadioService {
 }
 
 /// The classroom's simulated room: `stations` base stations on a ring
-/// (2 when unset), every slot the firmware has for them.
+/// (2 when unset), every slot the firmware has for them, and a room as real
+/// ones are (`RoomEffects::classroom`: LH2 sweep noise, lost rotations, short
+/// occlusions, rare reflections, at most 4 stations received at once; field
+/// of view and range from the scene).
 fn classroom(stations: u8) -> SimOptions {
     let n = if stations == 0 { 2 } else { stations.min(16) };
     let mut opts = SimOptions::default();
     opts.crazyflie.scene = Scene::ring(n);
+    opts.crazyflie.room = lhgeo_crazyflie_sim::RoomEffects::classroom();
     opts.crazyflie.slots = opts.crazyflie.slots.max(n);
     opts
 }
