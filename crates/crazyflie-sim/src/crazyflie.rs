@@ -1068,16 +1068,19 @@ impl SimCrazyflie {
     }
 
     fn exact_angles(&self, slot: u8, t: Duration) -> Option<BsVectors> {
+        let (world_from_bs, world_from_cf) = self.in_view(slot, t)?;
+        Some(angles_of(&self.opts.scene.room.deck, &(world_from_bs.inverse() * world_from_cf)))
+    }
+
+    /// `(world_from_bs, world_from_cf)` when station `slot` is in view of the deck at `t`.
+    fn in_view(&self, slot: u8, t: Duration) -> Option<(Pose, Pose)> {
         if self.applied_system_type != SystemType::Lh2 as u8 {
             return None;
         }
         let room = &self.opts.scene.room;
         let world_from_bs = room.world_from_bs.get(&slot)?;
         let world_from_cf = self.opts.scene.deck.pose_at(t);
-        if !room.is_visible(world_from_bs, &world_from_cf) {
-            return None;
-        }
-        Some(angles_of(&room.deck, &(world_from_bs.inverse() * world_from_cf)))
+        room.is_visible(world_from_bs, &world_from_cf).then_some((*world_from_bs, world_from_cf))
     }
 
     /// The stations the deck would receive at `t` without hand-over delays: in view, not
@@ -1088,7 +1091,7 @@ impl SimCrazyflie {
             .opts
             .scene
             .slots()
-            .filter(|&s| s < self.opts.slots && self.exact_angles(s, t).is_some() && !fx.occluded(self.opts.seed, s, t))
+            .filter(|&s| s < self.opts.slots && self.in_view(s, t).is_some() && !fx.occluded(self.opts.seed, s, t))
             .collect();
         if let Some(k) = fx.max_stations {
             let strength = |s: &u8| self.strength(*s, t);
@@ -1115,7 +1118,7 @@ impl SimCrazyflie {
     /// receiver that tracks that many (the matched stream's own cap is
     /// crtp_localization_service.c `LH_MATCHED_STREAM_MAX_BS_COUNT`, see `matched_add`).
     fn receive(&mut self, slot: u8, t: Duration) -> bool {
-        if self.exact_angles(slot, t).is_none() {
+        if self.in_view(slot, t).is_none() {
             return false;
         }
         let fx = self.opts.room;

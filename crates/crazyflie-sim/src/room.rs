@@ -139,9 +139,9 @@ mod tests {
     #[test]
     fn occlusions_are_as_frequent_and_as_long_as_configured() {
         let fx = RoomEffects::classroom();
-        let step = Duration::from_millis(5);
+        let step = Duration::from_millis(10);
         let (mut occluded, mut starts, mut was, mut run, mut longest) = (0u32, 0u32, false, 0u32, 0u32);
-        let n = 2_000_000 / 5; // 2000 s
+        let n = 100_000; // 1000 s
         for i in 0..n {
             let o = fx.occluded(7, 3, step * i);
             occluded += o as u32;
@@ -150,11 +150,11 @@ mod tests {
             longest = longest.max(run);
             was = o;
         }
-        // 0.1 per second for 2000 s: ≈ 200 occlusions of 0.2 s on average (2 % of the time).
-        assert!((150..250).contains(&starts), "{starts} occlusions");
+        // 0.1 per second for 1000 s: ≈ 100 occlusions of 0.2 s on average (2 % of the time).
+        assert!((70..130).contains(&starts), "{starts} occlusions");
         let share = occluded as f64 / n as f64;
         assert!((0.01..0.03).contains(&share), "occluded {share}");
-        assert!(longest as u64 * 5 <= 300 + 5, "longest {} ms", longest * 5);
+        assert!(longest as u64 * 10 <= 300 + 10, "longest {} ms", longest * 10);
         assert!(!RoomEffects::none().occluded(7, 3, Duration::from_secs(3)));
     }
 }

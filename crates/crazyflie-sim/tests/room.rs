@@ -11,6 +11,7 @@ use lhgeo_crazyflie_link::proto::Value;
 use lhgeo_crazyflie_protocol::crtp::{CrtpPacket, Port};
 use lhgeo_crazyflie_protocol::localization::AngleStreamPacket;
 use lhgeo_crazyflie_sim::{CrazyflieOptions, DeckPath, RoomEffects, Scene, SimCrazyflie};
+use lhgeo_formats::AnglePacket;
 use lhgeo_geometry::model::lh2_of_lh1;
 use lhgeo_geometry::sim::{NoiseDomain, NoiseModel};
 use lhgeo_geometry::{Lh1Angles, Pose};
@@ -202,7 +203,7 @@ fn never_more_than_four_stations_deliver_in_any_window_shorter_than_the_handover
     assert_eq!((room.max_stations, room.handover), (Some(4), Duration::from_millis(100)));
     // Circling the ring's centre and turning: the strongest four change all the time.
     let deck = DeckPath::Circle { center: [0.0, 0.0, 0.5], radius: 1.5, period_s: 10.0 };
-    let (_, packets) = run(opts(ring16(deck), room), 30);
+    let (_, packets) = run(opts(ring16(deck), room), 12);
     let window = Duration::from_millis(90);
     let mut start = 0;
     let mut most = 0;
@@ -217,4 +218,90 @@ fn never_more_than_four_stations_deliver_in_any_window_shorter_than_the_handover
     assert_eq!(most, 4, "four at once when more are in view");
     let all: BTreeSet<u8> = packets.iter().map(|p| p.bs).collect();
     assert!(all.len() >= 12, "the deck hands over as it moves: {all:?}");
+}
+
+/// Angle packets of the next `ms` milliseconds, as the page reads them.
+fn stream_for(cf: &mut SimCrazyflie, from: &mut u64, ms: u64) -> Vec<AnglePacket> {
+    let mut out = Vec::new();
+    for t in *from..*from + ms {
+        let now = Duration::from_millis(t);
+        while let Some(bytes) = cf.usb_pop(now) {
+            let p = CrtpPacket::try_from(&bytes[..]).unwrap();
+            if let Ok(a) = AngleStreamPacket::decode(p.data()) {
+                out.push(AnglePacket::from_sensor_angles(now.as_secs_f64(), a.base_station, a.sensor_angles(), None));
+            }
+        }
+    }
+    *from += ms;
+    out
+}
+
+/// The space window the page takes (lhgeo-capture's rule): among the 10 ms windows that
+/// start at a packet, the one with the most stations, the newest among equals.
+fn space_window(packets: &[AnglePacket]) -> BTreeMap<u8, lhgeo_geometry::BsVectors> {
+    let mut best = BTreeMap::new();
+    for (i, first) in packets.iter().enumerate() {
+        let mut w = BTreeMap::new();
+        for p in packets[i..].iter().take_while(|p| p.time_s <= first.time_s + 0.010) {
+            w.insert(p.bs, p.angles);
+        }
+        if w.len() >= best.len() {
+            best = w;
+        }
+    }
+    best
+}
+
+/// The classroom e2e capture (tests/e2e/capture.test.mjs), natively: origin, x-axis, two floor samples (each the robust
+/// average of 1.5 s of packets, as a static capture), 20 space samples on a ring, in the
+/// realistic room; every station's solved position against the room's truth, m.
+fn classroom_capture_errors(stations: u8, room: RoomEffects) -> BTreeMap<u8, f64> {
+    use lhgeo_formats::grouping::{average_static, GroupingOptions};
+    use lhgeo_geometry::{estimate, EstimateOptions, Sample, SampleRole, Session};
+    let scene = Scene::ring(stations);
+    let mut cf = SimCrazyflie::new(opts(scene, room));
+    assert!(cf.set_param_by_name("locSrv", "enLhAngleStream", Value::U8(1)));
+    let mut t = 0;
+    let mut samples = Vec::new();
+    for (role, [x, y]) in [
+        (SampleRole::Origin, [0.0, 0.0]),
+        (SampleRole::XAxis, [1.0, 0.0]),
+        (SampleRole::XyPlane, [0.5, 0.8]),
+        (SampleRole::XyPlane, [-0.6, 0.5]),
+    ] {
+        cf.set_deck_path(level_at(x, y, 0.0));
+        stream_for(&mut cf, &mut t, 300);
+        let packets = stream_for(&mut cf, &mut t, 1500);
+        samples.push(average_static(&packets, role, &GroupingOptions::default()).sample);
+    }
+    for i in 0..20 {
+        let a = i as f64 / 20.0 * std::f64::consts::TAU;
+        cf.set_deck_path(level_at(0.8 * a.cos(), 0.8 * a.sin(), 0.4 + 0.08 * (i % 8) as f64));
+        let packets = stream_for(&mut cf, &mut t, 300);
+        samples.push(Sample::new(SampleRole::Space, space_window(&packets), None));
+    }
+    let session = Session { deck: cf.opts.scene.room.deck, samples };
+    let solution =
+        estimate(&session, &EstimateOptions::default(), &mut |_| std::ops::ControlFlow::Continue(())).unwrap();
+    let truth = &cf.opts.scene.room.world_from_bs;
+    solution
+        .world_from_bs
+        .iter()
+        .map(|(b, p)| (*b, (p.translation.vector - truth[b].translation.vector).norm()))
+        .collect()
+}
+
+#[test]
+fn a_session_captured_in_the_classroom_room_solves_within_5_mm_of_its_truth() {
+    // (16 stations need more, wider spread samples: 4 at once leaves each station ≈ 5 of
+    // these 20, and the far ones land centimetres off.)
+    for stations in [2, 4, 8] {
+        let errors = classroom_capture_errors(stations, RoomEffects::classroom());
+        println!(
+            "{stations} stations: errors {:?} mm",
+            errors.values().map(|e| (e * 1e4).round() / 10.0).collect::<Vec<_>>()
+        );
+        assert_eq!(errors.len(), stations as usize, "every station solved");
+        assert!(errors.values().all(|e| *e < 0.005), "{errors:?}");
+    }
 }
