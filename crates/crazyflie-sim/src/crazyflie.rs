@@ -251,7 +251,7 @@ pub struct CrazyflieOptions {
     pub safelink_supported: bool,
     /// Extra filler params (makes the TOC realistic in size).
     pub filler_params: usize,
-    /// RNG seed (noise, stream phases).
+    /// RNG seed (stream phases, the room's occlusions, loss, noise and reflections).
     pub seed: u64,
 }
 
@@ -353,10 +353,9 @@ pub struct SimCrazyflie {
     pub opts: CrazyflieOptions,
     /// Counters.
     pub stats: CrazyflieStats,
+    /// After the stream phases at boot: the room's loss, noise and reflections (a perfect
+    /// room draws nothing).
     rng: ChaCha8Rng,
-    /// Loss, noise and reflections of the room, a stream of its own so that a perfect room
-    /// draws nothing and the other draws stay as they were.
-    room_rng: ChaCha8Rng,
     /// When the deck last received each station (the places of [`RoomEffects::max_stations`]).
     received_at: BTreeMap<u8, Duration>,
     params: Vec<Param>,
@@ -479,11 +478,6 @@ impl SimCrazyflie {
             corrupt_after_mem_writes: None,
             persist_fails_at_slot: None,
             rng: ChaCha8Rng::seed_from_u64(0),
-            room_rng: {
-                let mut r = ChaCha8Rng::seed_from_u64(opts.seed);
-                r.set_stream(3);
-                r
-            },
             received_at: BTreeMap::new(),
             opts,
         };
@@ -1146,7 +1140,7 @@ impl SimCrazyflie {
     /// else with noise and possibly a reflection ([`RoomEffects`]).
     fn room_angles(&mut self, exact: BsVectors) -> Option<[[f32; 4]; 2]> {
         let fx = self.opts.room;
-        let rng = &mut self.room_rng;
+        let rng = &mut self.rng;
         if fx.packet_loss > 0.0 && rng.random_bool(fx.packet_loss.clamp(0.0, 1.0)) {
             self.stats.angles_lost += 1;
             return None;
