@@ -9,7 +9,9 @@
 //! receives is built and parsed by `lhgeo-crazyflie-protocol`.
 //!
 //! A crate of its own because its room is the geometry crate's simulated scene: the link
-//! needs no geometry, and only what simulates a Crazyflie in a room depends on both.
+//! needs no geometry, and only what simulates a Crazyflie in a room depends on both. The
+//! room is perfect by default; [`RoomEffects::classroom`] makes it a real one (LH2 sweep
+//! noise, lost rotations, occlusions, reflections, at most 4 stations received at once).
 //!
 //! # Example (virtual time)
 //! ```
