@@ -263,6 +263,16 @@ pub struct InitialEstimate {
     pub consistency_scale: f64,
     /// Per base-station pair `(low id, high id)`.
     pub links: BTreeMap<(BsId, BsId), PairLink>,
+    /// The order in which step 4 placed the stations: `(bs, from)`, where
+    /// `from` is the already-placed station whose link (the heaviest by
+    /// agreeing samples to any placed station) gave its first pose; `None`
+    /// only for the first entry, the root (the origin sample's station with
+    /// the most agreeing links). Covers every station of `world_from_bs`
+    /// once. Those first poses are then re-averaged over the samples (step
+    /// 5), so `world_from_bs` is not the product along the chain. Empty in
+    /// estimates serialised before it existed.
+    #[serde(default)]
+    pub chain: Vec<(BsId, Option<BsId>)>,
     /// Base stations seen together with another station in only one sample:
     /// their mirror ambiguity cannot be resolved by consensus (their pose
     /// follows that sample's best-matching IPPE candidate and may be the
@@ -885,39 +895,42 @@ fn pair_pose(ctx: &Ctx, blocks: &[Vec<Block>], idx: &Members, list: &mut Vec<Pai
 }
 
 /// Step 4: maximum spanning tree from `root`; returns `root_from_bs` of the
-/// reachable stations, or the islands.
+/// reachable stations and the order they were placed in (see
+/// [`InitialEstimate::chain`]), or the islands.
 fn spanning_tree(
     root: BsId,
     all: &BTreeSet<BsId>,
     pairs: &BTreeMap<(BsId, BsId), (Pose, PairLink)>,
-) -> Result<BTreeMap<BsId, Pose>, InitialError> {
+) -> Result<(BTreeMap<BsId, Pose>, Vec<(BsId, Option<BsId>)>), InitialError> {
     let mut known: BTreeMap<BsId, Pose> = BTreeMap::new();
     known.insert(root, Pose::identity());
+    let mut chain = vec![(root, None)];
     loop {
         // Heaviest edge from a known to an unknown station (Prim).
-        let mut best: Option<(usize, BsId, Pose)> = None;
+        let mut best: Option<(usize, BsId, BsId, Pose)> = None;
         for (&(i, j), (i_from_j, link)) in pairs {
             let cand = match (known.get(&i), known.get(&j)) {
-                (Some(r_from_i), None) => Some((j, r_from_i * i_from_j)),
-                (None, Some(r_from_j)) => Some((i, r_from_j * i_from_j.inverse())),
+                (Some(r_from_i), None) => Some((j, i, r_from_i * i_from_j)),
+                (None, Some(r_from_j)) => Some((i, j, r_from_j * i_from_j.inverse())),
                 _ => None,
             };
-            if let Some((id, pose)) = cand {
+            if let Some((id, from, pose)) = cand {
                 if best.as_ref().is_none_or(|(w, ..)| link.agreeing > *w) {
-                    best = Some((link.agreeing, id, pose));
+                    best = Some((link.agreeing, id, from, pose));
                 }
             }
         }
         match best {
-            Some((_, id, pose)) => {
+            Some((_, id, from, pose)) => {
                 known.insert(id, pose);
+                chain.push((id, Some(from)));
             }
             None => break,
         }
     }
     let missing: BTreeSet<BsId> = all.iter().copied().filter(|b| !known.contains_key(b)).collect();
     if missing.is_empty() {
-        return Ok(known);
+        return Ok((known, chain));
     }
     // Group the missing stations into connected components.
     let mut islands = Vec::new();
@@ -1135,6 +1148,7 @@ struct Chained {
     world_from_bs: BTreeMap<BsId, Pose>,
     resolved: Vec<Option<Result<Resolved, RejectReason>>>,
     pairs: PairMap,
+    chain: Vec<(BsId, Option<BsId>)>,
     single_sample_bs: Vec<BsId>,
 }
 
@@ -1158,6 +1172,8 @@ impl ChainWork {
 #[derive(Default)]
 struct ResolveWork {
     pairs: PairMap,
+    /// The spanning tree's placement order (step 4).
+    chain: Vec<(BsId, Option<BsId>)>,
     world_from_bs: BTreeMap<BsId, Pose>,
     /// Per sample: its stations that share no *other* sample with another
     /// station (their pose can only come from this sample).
@@ -1176,7 +1192,7 @@ impl ResolveWork {
         };
         let root = blocks[origin].iter().map(|b| b.bs).max_by_key(|&b| (weight(b), std::cmp::Reverse(b))).unwrap_or(0);
         let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
-        let world_from_bs = spanning_tree(root, &all, &pairs)?;
+        let (world_from_bs, chain) = spanning_tree(root, &all, &pairs)?;
         let mut cooccur: BTreeMap<BsId, Vec<usize>> = BTreeMap::new();
         for (i, b) in blocks.iter().enumerate() {
             if b.len() >= 2 {
@@ -1195,6 +1211,7 @@ impl ResolveWork {
         let single_sample_bs: Vec<BsId> = cooccur.iter().filter(|(_, v)| v.len() == 1).map(|(&b, _)| b).collect();
         Ok(ResolveWork {
             pairs,
+            chain,
             world_from_bs,
             unsupported,
             single_sample_bs,
@@ -1327,8 +1344,9 @@ impl ChainRun {
                     w.resolved.clear();
                     return Ok(None);
                 }
-                let ResolveWork { world_from_bs, resolved, pairs, single_sample_bs, .. } = std::mem::take(w.as_mut());
-                Ok(Some(Chained { world_from_bs, resolved, pairs, single_sample_bs }))
+                let ResolveWork { world_from_bs, resolved, pairs, chain, single_sample_bs, .. } =
+                    std::mem::take(w.as_mut());
+                Ok(Some(Chained { world_from_bs, resolved, pairs, chain, single_sample_bs }))
             }
         }
     }
@@ -1486,7 +1504,7 @@ fn finish(
     mut rejected: Vec<Rejection>,
 ) -> Result<InitialEstimate, InitialError> {
     let ChainRun { blocks, sigma, scale: consistency_scale, .. } = run;
-    let Chained { world_from_bs, resolved, pairs, single_sample_bs } = chained;
+    let Chained { world_from_bs, resolved, pairs, chain, single_sample_bs } = chained;
     let origin_pose = match &resolved[origin] {
         Some(Ok(r)) => r.world_from_cf,
         Some(Err(reason)) => {
@@ -1539,6 +1557,7 @@ fn finish(
         angle_noise: sigma,
         consistency_scale,
         links,
+        chain,
         single_sample_bs,
     })
 }
