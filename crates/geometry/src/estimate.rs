@@ -82,7 +82,7 @@ use crate::initial::{InitialError, InitialOptions, InitialSteps};
 use crate::motion::Twist;
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
 use crate::refine::{
-    initial_cf_pose, refine_cf_pose, ConvergenceCriterion, RefineError, RefineOptions, RefineReport, Refiner,
+    initial_cf_pose, refine_cf_pose, ConvergenceCriterion, RefineError, RefineOptions, RefineReport, Refiner, StepInfo,
     Termination,
 };
 use crate::residual::RobustLoss;
@@ -724,6 +724,8 @@ pub struct Estimator {
     diagnosing: Option<Box<Diagnosing>>,
     /// [`Estimator::cancel`] ended the pipeline without a solution.
     cancelled: bool,
+    /// The LM iteration of the last [`Estimator::step`], if it ran one.
+    last_step: Option<StepInfo>,
 }
 
 /// The diagnostics in progress, with the aligned poses they describe.
@@ -863,6 +865,7 @@ impl Estimator {
             initial_steps: None,
             diagnosing: None,
             cancelled: false,
+            last_step: None,
         })
     }
 
@@ -951,6 +954,7 @@ impl Estimator {
 
     /// Run one step (one LM iteration while refining, a whole stage otherwise).
     pub fn step(&mut self) -> Result<Progress, EstimateError> {
+        self.last_step = None;
         match self.phase {
             Phase::Initial => {
                 let t = Clock::now();
@@ -1077,6 +1081,20 @@ impl Estimator {
     /// The solution so far, once done.
     pub fn solution(&self) -> Option<&Solution> {
         self.solution.as_ref()
+    }
+
+    /// What the LM iteration of the last [`Estimator::step`] did (damping,
+    /// largest step component, accepted); None when that step ran none (a
+    /// piece of another stage, or the end of a refinement round, where the
+    /// pipeline changes the loss, the observations or the weights).
+    pub fn last_step(&self) -> Option<StepInfo> {
+        self.last_step
+    }
+
+    /// The refiner, from the start of the refinement on: its problem and
+    /// its raw-frame state (read-only; for observers such as crate::lesson).
+    pub fn refiner(&self) -> Option<&Refiner> {
+        self.refiner.as_ref()
     }
 
     fn start_refinement(&mut self) -> Result<(), EstimateError> {
@@ -1221,6 +1239,7 @@ impl Estimator {
         if r.termination().is_none() {
             let before = r.cost();
             let info = r.step();
+            self.last_step = Some(info);
             let tol = self.options.aligned_step_tolerance;
             if info.accepted && info.termination.is_none() && tol > 0.0 {
                 // the world-frame geometry the caller gets (see ConvergenceCriterion::AlignedGeometryTolerance)
