@@ -38,6 +38,8 @@ pub use types::*;
 pub mod align;
 pub mod diagnostics;
 pub mod estimate;
+// One solve recorded step by step for the page's teaching mode.
+pub mod lesson;
 pub mod problem;
 pub mod refine;
 pub mod residual;
