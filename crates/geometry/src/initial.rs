@@ -784,6 +784,8 @@ type PairKey = (BsId, BsId);
 type Members = Vec<(u32, u16, u16)>;
 /// Consensus relative pose and link of every pair that has one.
 type PairMap = BTreeMap<PairKey, (Pose, PairLink)>;
+/// `(bs, from)` in placement order ([`InitialEstimate::chain`]).
+type PlacementOrder = Vec<(BsId, Option<BsId>)>;
 
 /// Step 3a, for the samples `range`: the co-visible blocks of every pair
 /// (the hypotheses are built one pair at a time: bounded memory).
@@ -901,7 +903,7 @@ fn spanning_tree(
     root: BsId,
     all: &BTreeSet<BsId>,
     pairs: &BTreeMap<(BsId, BsId), (Pose, PairLink)>,
-) -> Result<(BTreeMap<BsId, Pose>, Vec<(BsId, Option<BsId>)>), InitialError> {
+) -> Result<(BTreeMap<BsId, Pose>, PlacementOrder), InitialError> {
     let mut known: BTreeMap<BsId, Pose> = BTreeMap::new();
     known.insert(root, Pose::identity());
     let mut chain = vec![(root, None)];
@@ -1148,7 +1150,7 @@ struct Chained {
     world_from_bs: BTreeMap<BsId, Pose>,
     resolved: Vec<Option<Result<Resolved, RejectReason>>>,
     pairs: PairMap,
-    chain: Vec<(BsId, Option<BsId>)>,
+    chain: PlacementOrder,
     single_sample_bs: Vec<BsId>,
 }
 
@@ -1173,7 +1175,7 @@ impl ChainWork {
 struct ResolveWork {
     pairs: PairMap,
     /// The spanning tree's placement order (step 4).
-    chain: Vec<(BsId, Option<BsId>)>,
+    chain: PlacementOrder,
     world_from_bs: BTreeMap<BsId, Pose>,
     /// Per sample: its stations that share no *other* sample with another
     /// station (their pose can only come from this sample).
