@@ -38,9 +38,10 @@ use crate::types::{BsId, Pose, Session};
 /// At most this many [`LmIteration`]s are kept by [`record`]: the first
 /// `MAX_ITERATIONS − 1` and the last one (the final state, which always
 /// matches the solution); [`Lesson::omitted_iterations`] counts those left
-/// out between. Default options stop each round at 100 iterations and the
-/// simulator's scenes take a few tens in all; a lesson stays bounded for
-/// the page either way ([`record_bounded`] for another bound).
+/// out between. Default options stop each round at 100 iterations, and the
+/// simulator's scene A takes 7 in all (10 records); the bound keeps a
+/// lesson small for the page whatever the options ([`record_bounded`] for
+/// another bound).
 pub const MAX_ITERATIONS: usize = 200;
 
 /// One recorded solve (module docs).
