@@ -20,6 +20,7 @@
 //! log and reads back unchanged. A still period that no window with enough
 //! stations covers gives a [`Refusal::TooFewStations`] instead, once.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, VecDeque};
 
 use lhgeo_formats::grouping::{finite_angles, median_angles, rows_by_bs};
@@ -168,8 +169,11 @@ impl ContinuousCapture {
         let window: Vec<AnglePacket> =
             self.packets.iter().filter(|p| p.time_s >= from && p.time_s <= now_s).copied().collect();
         let rows = rows_by_bs(&window);
-        let judged: BTreeMap<BsId, &Vec<[f64; 8]>> =
-            rows.iter().filter(|(_, r)| r.len() >= self.opts.min_packets_per_bs).map(|(b, r)| (*b, r)).collect();
+        let judged: BTreeMap<BsId, &Vec<[f64; 8]>> = rows
+            .iter()
+            .filter(|(_, r)| r.len() >= self.opts.min_packets_per_bs)
+            .map(|(b, r)| (*b, r))
+            .collect_by_insert();
         if judged.is_empty() {
             return None;
         }
@@ -181,7 +185,7 @@ impl ContinuousCapture {
         if spread > self.opts.max_spread_rad || gyro_max > self.opts.still_gyro_deg_s {
             return None;
         }
-        let here: BTreeMap<BsId, [f64; 8]> = judged.iter().map(|(b, r)| (*b, median_angles(r))).collect();
+        let here: BTreeMap<BsId, [f64; 8]> = judged.iter().map(|(b, r)| (*b, median_angles(r))).collect_by_insert();
         if !self.armed {
             let shared: Vec<f64> = here
                 .iter()

@@ -24,7 +24,7 @@ pub(crate) fn robust_spread(rows: &[[f64; 8]]) -> f64 {
         let mut col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
         let m = median(&mut col);
         let mut dev: Vec<f64> = col.iter().map(|x| (x - m).abs()).collect();
-        dev.sort_by(|a, b| a.total_cmp(b));
+        dev.sort_unstable_by(f64::total_cmp);
         let k = ((dev.len() as f64 * 0.8).ceil() as usize).clamp(1, dev.len()) - 1;
         worst = worst.max(2.0 * dev[k]);
     }

@@ -40,6 +40,7 @@
 //!   Since [`Pose`] stores a unit quaternion, `SystemConfig` → text → `SystemConfig`
 //!   reproduces rotations to ~1e-16, not bit for bit; origins are exact.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use crate::error::FormatError;
@@ -425,7 +426,7 @@ impl SystemConfigFile {
     pub fn to_system_config(&self) -> SystemConfig {
         SystemConfig {
             system_type: self.system_type,
-            geometries: self.geos.iter().map(|(&id, g)| (id, g.to_pose())).collect(),
+            geometries: self.geos.iter().map(|(&id, g)| (id, g.to_pose())).collect_by_insert(),
             calibrations: self.calibs.clone(),
         }
     }
@@ -435,7 +436,7 @@ impl SystemConfigFile {
         SystemConfigFile {
             version,
             system_type: config.system_type,
-            geos: config.geometries.iter().map(|(&id, p)| (id, GeometryEntry::from_pose(p))).collect(),
+            geos: config.geometries.iter().map(|(&id, p)| (id, GeometryEntry::from_pose(p))).collect_by_insert(),
             calibs: config.calibrations.clone(),
         }
     }

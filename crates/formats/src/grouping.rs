@@ -223,7 +223,7 @@ pub struct StaticAverage {
 /// Median of `v` (sorted in place); the mean of the two middle values for an even count, NaN
 /// when empty. The one median of the angle statistics, here and in the live captures.
 pub fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
+    v.sort_unstable_by(f64::total_cmp);
     let n = v.len();
     if n == 0 {
         f64::NAN

@@ -18,6 +18,7 @@
 //! [`crate::grouping`]. [`import_raw`] does the whole job for a set of files:
 //! static files averaged into one sample each, moving files grouped by time.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_geometry::calibration::{calibrated_bs_vectors, InversionOptions};
@@ -312,8 +313,10 @@ pub fn import_raw_stream_log(
         });
     }
     // the calibrations go along: with them the reader times every sweep
-    let used: BTreeSet<BsId> =
-        records.iter().filter_map(|r| if let StreamRecord::Angles(p) = r { Some(p.bs) } else { None }).collect();
+    let used: BTreeSet<BsId> = records
+        .iter()
+        .filter_map(|r| if let StreamRecord::Angles(p) = r { Some(p.bs) } else { None })
+        .collect_by_insert();
     let calibrations = calibs.iter().filter(|(b, _)| used.contains(b)).map(|(b, c)| (*b, *c)).collect();
     let header = StreamLogHeader { source: Some("raw LH2 recordings".into()), calibrations, ..Default::default() };
     Ok((StreamLog { header, records, skipped_records: 0 }, reports))

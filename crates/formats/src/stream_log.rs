@@ -5,6 +5,7 @@
 //! The full description is in `docs/stream-log.md` (included below).
 #![doc = include_str!("../docs/stream-log.md")]
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_geometry::{
@@ -740,7 +741,7 @@ impl StreamLog {
                 StreamRecord::SampleRemoved { id } => Some(*id),
                 _ => None,
             })
-            .collect();
+            .collect_by_insert();
         self.records
             .iter()
             .filter_map(|r| match r {
@@ -790,7 +791,7 @@ impl StreamLog {
             Vec::new()
         } else {
             let mut idx: Vec<usize> = (0..packets.len()).filter(|&i| !packets[i].time_s.is_nan()).collect();
-            idx.sort_by(|&a, &b| packets[a].time_s.total_cmp(&packets[b].time_s).then(a.cmp(&b)));
+            idx.sort_unstable_by(|&a, &b| packets[a].time_s.total_cmp(&packets[b].time_s).then(a.cmp(&b)));
             idx
         };
         let budget = packets.len().saturating_mul(MAX_GROUPED_PACKETS_PER_PACKET).max(1 << 20);

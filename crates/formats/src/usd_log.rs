@@ -64,6 +64,7 @@
 //! or 33.3 ms), which is what the page uses; the CLI takes it from the user
 //! or a system config first.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_geometry::calibration::{calibrated_bs_vectors, InversionOptions};
@@ -375,7 +376,7 @@ impl UsdLog {
             });
         }
         let mut series = read_header(&mut r)?;
-        let index: BTreeMap<u16, usize> = series.iter().enumerate().map(|(i, s)| (s.id, i)).collect();
+        let index: BTreeMap<u16, usize> = series.iter().enumerate().map(|(i, s)| (s.id, i)).collect_by_insert();
         while r.pos < r.end {
             let ev_at = r.pos;
             let id = r.u16("an event id")?;
@@ -645,7 +646,7 @@ pub fn system_of(reports: &[UsdFileReport], given: Option<SystemType>) -> Result
     if let Some(t) = given {
         return Ok(t);
     }
-    let seen: BTreeSet<_> = reports.iter().map(|r| r.inferred.map(|t| t == SystemType::Lh1)).collect();
+    let seen: BTreeSet<_> = reports.iter().map(|r| r.inferred.map(|t| t == SystemType::Lh1)).collect_by_insert();
     match (seen.len(), reports.first().and_then(|r| r.inferred)) {
         (1, Some(t)) => Ok(t),
         _ => Err(FormatError::NoData {

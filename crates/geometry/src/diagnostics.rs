@@ -23,6 +23,7 @@
 
 #![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > t)` deliberately also rejects NaN
 
+use crate::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 
@@ -561,7 +562,7 @@ impl DiagnosticsSteps {
             .and_then(|c| world_bs_covariance_from(&c, problem, state, session, reference_distance_m).ok());
         let rms: Vec<f64> = (0..nb).map(|b| (bs_ss[b] / bs_n[b].max(1) as f64).sqrt()).collect();
         let mut sorted = rms.clone();
-        sorted.sort_by(f64::total_cmp);
+        sorted.sort_unstable_by(f64::total_cmp);
         let median_rms = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
         let ns = problem.sample_count();
         // a station's line of sight visits every problem sample
@@ -709,7 +710,7 @@ impl DiagnosticsSteps {
         let Some(smp) = session.samples.get(si) else { return };
         // only the observations the solution used (rejected outliers excluded)
         let used: BTreeMap<BsId, BsVectors> =
-            problem.observations_of(j).map(|(b, a)| (problem.bs_ids()[b], BsVectors(*a))).collect();
+            problem.observations_of(j).map(|(b, a)| (problem.bs_ids()[b], BsVectors(*a))).collect_by_insert();
         let e = crossing_beam(world_from_bs, &used).map(|c| c.error_m);
         if let Some(e) = e {
             self.cb.push(e);

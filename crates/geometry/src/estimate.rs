@@ -66,6 +66,7 @@
 //! the gauge, held at the identity). [`Solution::alignment`] maps raw to
 //! world (crate::align); all poses in the [`Solution`] are world-frame.
 
+use crate::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::ControlFlow;
 
@@ -536,7 +537,7 @@ impl Solution {
     /// sample (for [`Solution::raw_state`]).
     pub fn problem(&self, session: &Session) -> Result<(Problem, Vec<usize>), ProblemError> {
         let rejected: BTreeSet<(usize, BsId)> =
-            self.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect();
+            self.rejected_observations.iter().map(|r| (r.session_index, r.bs)).collect_by_insert();
         let origin = session.samples.iter().position(|x| x.role == SampleRole::Origin);
         let mut order: Vec<usize> = self.world_from_cf.keys().copied().filter(|&i| Some(i) != origin).collect();
         if let Some(o) = origin.filter(|o| self.world_from_cf.contains_key(o)) {
@@ -887,7 +888,8 @@ impl Estimator {
     pub fn warm_start(session: Session, options: EstimateOptions, previous: &Solution) -> Result<Self, EstimateError> {
         let mut e = Estimator::new(session, options)?;
         let al = previous.alignment;
-        let raw_bs: BTreeMap<BsId, Pose> = previous.world_from_bs.iter().map(|(b, p)| (*b, al.raw_pose(p))).collect();
+        let raw_bs: BTreeMap<BsId, Pose> =
+            previous.world_from_bs.iter().map(|(b, p)| (*b, al.raw_pose(p))).collect_by_insert();
         let all_known =
             e.candidates.iter().all(|&i| e.session.samples[i].angles.keys().all(|b| raw_bs.contains_key(b)));
         if !all_known {
@@ -1122,9 +1124,13 @@ impl Estimator {
                     }
                 )
         };
-        let dropped: BTreeSet<(usize, BsId)> =
-            guess.rejected_observations.iter().filter(|r| !refit(r)).map(|r| (r.session_index, r.bs)).collect();
-        let is_candidate: BTreeSet<usize> = self.candidates.iter().copied().collect();
+        let dropped: BTreeSet<(usize, BsId)> = guess
+            .rejected_observations
+            .iter()
+            .filter(|r| !refit(r))
+            .map(|r| (r.session_index, r.bs))
+            .collect_by_insert();
+        let is_candidate: BTreeSet<usize> = self.candidates.iter().copied().collect_by_insert();
         self.rejected_obs.extend(
             guess
                 .rejected_observations
@@ -1133,7 +1139,7 @@ impl Estimator {
                 .cloned(),
         );
         let n = self.session.samples.len();
-        let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect();
+        let rejected_by_initial: BTreeSet<usize> = guess.rejected.iter().map(|r| r.session_index).collect_by_insert();
         self.rejected.extend(guess.rejected.iter().filter(|r| is_candidate.contains(&r.session_index)).cloned());
         let need = self.options.min_base_stations.max(2);
         let mut samples = Vec::new();
@@ -1183,7 +1189,7 @@ impl Estimator {
             }
             let moving = (self.options.motion.model == MotionChoice::Moving && s.role == SampleRole::Space)
                 .then(|| {
-                    let stations: BTreeSet<BsId> = obs.iter().map(|(b, _)| *b).collect();
+                    let stations: BTreeSet<BsId> = obs.iter().map(|(b, _)| *b).collect_by_insert();
                     moving_problem_sample(&self.session, i, |b| stations.contains(&b))
                 })
                 .flatten();
@@ -1194,7 +1200,8 @@ impl Estimator {
             // the origin (gauge, problem sample 0) is held at its guess pose
             poses.push(pose);
         }
-        let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
+        let seen: BTreeSet<BsId> =
+            samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect_by_insert();
         let ids: Vec<BsId> = seen.iter().copied().collect();
         self.unestimated = unestimated.into_iter().collect();
         self.motion.from_data = self.options.motion.model == MotionChoice::Auto;
@@ -1369,9 +1376,9 @@ impl Estimator {
             let (problem, state) = (r.problem(), r.state());
             let deck = &self.session.deck;
             let raw_bs: BTreeMap<BsId, Pose> =
-                problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
+                problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect_by_insert();
             let in_problem: BTreeMap<usize, usize> =
-                problem.sample_session_indices().iter().enumerate().map(|(j, &si)| (si, j)).collect();
+                problem.sample_session_indices().iter().enumerate().map(|(j, &si)| (si, j)).collect_by_insert();
             self.rejected_obs.retain(|ro| {
                 if !matches!(ro.reason, ObservationRejectReason::Initial { .. }) {
                     return true;
@@ -1458,7 +1465,7 @@ impl Estimator {
                 ps.sweep_offsets.clear();
                 ps.observations.extend(readd);
             }
-            let stations: BTreeSet<BsId> = ps.observations.iter().map(|(b, _)| *b).collect();
+            let stations: BTreeSet<BsId> = ps.observations.iter().map(|(b, _)| *b).collect_by_insert();
             let mandatory = self.session.samples[si].role != SampleRole::Space;
             if !mandatory && stations.len() < need {
                 self.rejected.push(RejectedSample {
@@ -1478,7 +1485,8 @@ impl Estimator {
             twists.push(Twist::zeros());
             weights.push(1.0);
         }
-        let seen: BTreeSet<BsId> = samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect();
+        let seen: BTreeSet<BsId> =
+            samples.iter().flat_map(|s| s.observations.iter().map(|(b, _)| *b)).collect_by_insert();
         let ids: Vec<BsId> = seen.into_iter().collect();
         let mut new_problem = Problem::new(self.session.deck, &ids, &samples)?;
         for (j, w) in weights.iter().enumerate() {
@@ -1521,7 +1529,8 @@ impl Estimator {
         let (problem, state) = (r.problem(), r.state());
         let deck = self.session.deck;
         let ids = problem.bs_ids();
-        let raw_bs: BTreeMap<BsId, Pose> = ids.iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect();
+        let raw_bs: BTreeMap<BsId, Pose> =
+            ids.iter().zip(&state.world_from_bs).map(|(b, p)| (*b, *p)).collect_by_insert();
         struct Tested {
             j: usize,
             sample: ProblemSample,
@@ -1535,7 +1544,7 @@ impl Estimator {
             if self.session.samples[si].role != SampleRole::Space || problem.is_moving(j) {
                 continue;
             }
-            let stations: BTreeSet<BsId> = problem.observations_of(j).map(|(b, _)| ids[b]).collect();
+            let stations: BTreeSet<BsId> = problem.observations_of(j).map(|(b, _)| ids[b]).collect_by_insert();
             let Some(ps) = moving_problem_sample(&self.session, si, |b| stations.contains(&b)) else { continue };
             let t_ref = ps.times.iter().sum::<f64>() / ps.times.len() as f64;
             let timed: Vec<crate::motion::TimedStation> = ps
@@ -1573,7 +1582,7 @@ impl Estimator {
         let needed = chi.iter().filter(|d| **d > self.options.motion.sample_chi2).count();
         self.motion.samples_needing_motion = needed;
         let mut sorted = chi.clone();
-        sorted.sort_by(|a, b| a.total_cmp(b));
+        sorted.sort_unstable_by(f64::total_cmp);
         self.motion.median_delta_chi2 = sorted.get(sorted.len() / 2).copied();
         let moving = needed as f64 > self.options.motion.min_fraction * tested.len() as f64;
         self.motion.moving = moving;
@@ -1647,7 +1656,7 @@ impl Estimator {
         sorted.sort_by(|x, y| x.1.total_cmp(&y.1));
         let bins = 5;
         let med = |v: &mut Vec<f64>| {
-            v.sort_by(|x, y| x.total_cmp(y));
+            v.sort_unstable_by(f64::total_cmp);
             v[v.len() / 2]
         };
         let q: Vec<(f64, f64)> = (0..bins)
@@ -1696,13 +1705,13 @@ impl Estimator {
                 .then(|| r.covariance(&covariance_samples(r.problem(), &self.session)));
             let (problem, state) = (r.problem(), r.state());
             let world_from_bs: BTreeMap<BsId, Pose> =
-                problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, al.pose(p))).collect();
+                problem.bs_ids().iter().zip(&state.world_from_bs).map(|(b, p)| (*b, al.pose(p))).collect_by_insert();
             let world_from_cf: BTreeMap<usize, Pose> = problem
                 .sample_session_indices()
                 .iter()
                 .zip(&state.world_from_cf)
                 .map(|(i, p)| (*i, al.pose(p)))
-                .collect();
+                .collect_by_insert();
             let input = DiagnosticsInput {
                 problem,
                 state,
@@ -1758,12 +1767,12 @@ impl Estimator {
         }
         let mut motion = self.motion.clone();
         motion.moving_samples = sample_twist.len();
-        spans.sort_by(|a, b| a.total_cmp(b));
+        spans.sort_unstable_by(f64::total_cmp);
         motion.median_window_s = spans.get(spans.len() / 2).copied();
         let mut diagnostics = diagnostics;
         let packets: BTreeMap<usize, usize> = (0..problem.sample_count())
             .map(|j| (problem.sample_session_indices()[j], problem.observations_of(j).count()))
-            .collect();
+            .collect_by_insert();
         for d in diagnostics.samples.iter_mut() {
             // two packets fit any twist: no speed to report
             d.speed_m_s = sample_twist

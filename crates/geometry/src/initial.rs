@@ -82,6 +82,7 @@
 //!   (≈ σ·d/ρ rad). It shrinks with averaged reference samples (17 mm at
 //!   50 packets) and is a gauge choice the refinement keeps, not a shape error.
 
+use crate::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::ControlFlow;
 
@@ -681,7 +682,7 @@ fn finish_blocks(
 ) -> (Vec<Vec<Block>>, f64) {
     let rho = deck_radius(&session.deck);
     let sigma = opts.angle_noise.unwrap_or_else(|| {
-        rms_all.sort_by(f64::total_cmp);
+        rms_all.sort_unstable_by(f64::total_cmp);
         let med = rms_all.get(rms_all.len() / 2).copied().unwrap_or(0.0);
         (med / 0.42).max(opts.min_angle_noise)
     });
@@ -930,7 +931,7 @@ fn spanning_tree(
             None => break,
         }
     }
-    let missing: BTreeSet<BsId> = all.iter().copied().filter(|b| !known.contains_key(b)).collect();
+    let missing: BTreeSet<BsId> = all.iter().copied().filter(|b| !known.contains_key(b)).collect_by_insert();
     if missing.is_empty() {
         return Ok((known, chain));
     }
@@ -938,7 +939,7 @@ fn spanning_tree(
     let mut islands = Vec::new();
     let mut left = missing;
     while let Some(&start) = left.iter().next() {
-        let mut comp = BTreeSet::from([start]);
+        let mut comp: BTreeSet<BsId> = [start].into_iter().collect_by_insert();
         let mut grew = true;
         while grew {
             grew = false;
@@ -1099,7 +1100,7 @@ fn resolve(
     } else {
         matches
     };
-    let used_blocks: BTreeSet<usize> = used.iter().map(|m| m.0).collect();
+    let used_blocks: BTreeSet<usize> = used.iter().map(|m| m.0).collect_by_insert();
     let outliers = checked.iter().filter(|c| !used_blocks.contains(&c.0)).map(|c| (c.0, c.2)).collect();
     // Non-voters follow the sample (this updates their pose in step 5b):
     // nothing else can tell their mirror apart, so the upright prior
@@ -1193,7 +1194,7 @@ impl ResolveWork {
             pairs.iter().filter(|((i, j), _)| *i == b || *j == b).map(|(_, (_, l))| l.agreeing).sum::<usize>()
         };
         let root = blocks[origin].iter().map(|b| b.bs).max_by_key(|&b| (weight(b), std::cmp::Reverse(b))).unwrap_or(0);
-        let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect();
+        let all: BTreeSet<BsId> = blocks.iter().flatten().map(|b| b.bs).collect_by_insert();
         let (world_from_bs, chain) = spanning_tree(root, &all, &pairs)?;
         let mut cooccur: BTreeMap<BsId, Vec<usize>> = BTreeMap::new();
         for (i, b) in blocks.iter().enumerate() {
@@ -1489,7 +1490,7 @@ fn consistency_scale(chained: &Chained, opts: &InitialOptions) -> Option<f64> {
         })
         .filter(|z| z.is_finite())
         .collect();
-    z.sort_by(f64::total_cmp);
+    z.sort_unstable_by(f64::total_cmp);
     let median = *z.get(z.len() / 2)?;
     let scale = (median / EXPECTED_MEDIAN_CLOSEST).clamp(1.0, opts.max_tolerance_scale.max(1.0));
     (scale > 1.05).then_some(scale)
@@ -1519,7 +1520,8 @@ fn finish(
         None => return Err(InitialError::NoOriginSample),
     };
     let cf0_from_world = origin_pose.inverse();
-    let world_from_bs: BTreeMap<BsId, Pose> = world_from_bs.into_iter().map(|(b, p)| (b, cf0_from_world * p)).collect();
+    let world_from_bs: BTreeMap<BsId, Pose> =
+        world_from_bs.into_iter().map(|(b, p)| (b, cf0_from_world * p)).collect_by_insert();
     let mut world_from_cf = vec![None; session.samples.len()];
     for (i, r) in resolved.into_iter().enumerate() {
         match r {

@@ -27,6 +27,7 @@
 //! path the estimator takes itself after its own initial estimate, and it
 //! keeps the chaining order that the guess does not carry.
 
+use crate::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
@@ -282,7 +283,7 @@ pub fn record_bounded(
         });
     }
     kept.extend(last);
-    let raw_from_bs: BTreeMap<BsId, Pose> = raw_stations(&e).into_iter().collect();
+    let raw_from_bs: BTreeMap<BsId, Pose> = raw_stations(&e).into_iter().collect_by_insert();
     let solution = e.into_solution()?;
     let al = solution.alignment;
 
@@ -296,7 +297,7 @@ pub fn record_bounded(
             lambda: r.lambda,
             step_max: r.step_max,
             accepted: r.accepted,
-            world_from_bs: r.raw_from_bs.iter().map(|(b, p)| (*b, al.pose(p))).collect(),
+            world_from_bs: r.raw_from_bs.iter().map(|(b, p)| (*b, al.pose(p))).collect_by_insert(),
         })
         .collect();
     let chain = chain_steps(&initial, &solution);

@@ -24,6 +24,7 @@ pub mod initial;
 pub mod ippe;
 pub mod model;
 pub mod motion;
+pub mod ordered;
 pub mod sim;
 pub mod single;
 pub mod types;

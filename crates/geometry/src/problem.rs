@@ -36,6 +36,7 @@
 //! `V` block, so the Schur elimination (and the O(samples) iteration) is
 //! unchanged. A weak prior on the twist (crate::motion) enters the cost.
 
+use crate::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use thiserror::Error;
@@ -192,7 +193,7 @@ impl Problem {
                 return Err(ProblemError::DuplicateBaseStation(w[0]));
             }
         }
-        let index_of: BTreeMap<BsId, usize> = ids.iter().enumerate().map(|(i, &b)| (b, i)).collect();
+        let index_of: BTreeMap<BsId, usize> = ids.iter().enumerate().map(|(i, &b)| (b, i)).collect_by_insert();
         let mut obs_bs = Vec::new();
         let mut obs_angles = Vec::new();
         let mut obs_tau = Vec::new();

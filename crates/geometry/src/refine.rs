@@ -154,6 +154,19 @@ pub enum Termination {
 }
 
 impl Termination {
+    /// The ending's name as its JSON form spells it (`kind`, kebab-case).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Termination::Converged { .. } => "converged",
+            Termination::MaxIterations { .. } => "max-iterations",
+            Termination::Cancelled => "cancelled",
+            Termination::Stalled { .. } => "stalled",
+            Termination::NumericalFailure => "numerical-failure",
+        }
+    }
+}
+
+impl Termination {
     /// The state is a usable estimate (everything but a numerical failure).
     pub fn is_usable(&self) -> bool {
         !matches!(self, Termination::NumericalFailure)

@@ -121,6 +121,34 @@ pub enum NotUsable {
     },
 }
 
+impl NotUsable {
+    /// The reason's name as its JSON form spells it (`kind`, kebab-case),
+    /// e.g. `station-sigma-too-large`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            NotUsable::NotRefined => "not-refined",
+            NotUsable::NotConverged { .. } => "not-converged",
+            NotUsable::NoBaseStations => "no-base-stations",
+            NotUsable::StationNotSolved { .. } => "station-not-solved",
+            NotUsable::StationSigmaUnknown { .. } => "station-sigma-unknown",
+            NotUsable::StationSigmaTooLarge { .. } => "station-sigma-too-large",
+            NotUsable::VerificationErrorTooLarge { .. } => "verification-error-too-large",
+            NotUsable::OneStationGuess { .. } => "one-station-guess",
+        }
+    }
+
+    /// The base station the reason is about, if it is about one.
+    pub fn station(&self) -> Option<BsId> {
+        match self {
+            NotUsable::StationNotSolved { bs }
+            | NotUsable::StationSigmaUnknown { bs }
+            | NotUsable::StationSigmaTooLarge { bs, .. }
+            | NotUsable::OneStationGuess { bs, .. } => Some(*bs),
+            _ => None,
+        }
+    }
+}
+
 impl fmt::Display for NotUsable {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let mm = |m: f64| m * 1e3;

@@ -273,3 +273,35 @@ fn the_verdict_travels_as_tagged_json() {
     let l: UsableLimits = serde_json::from_str(r#"{"max_position_sigma_m":0.02}"#).unwrap();
     assert_eq!(l, UsableLimits { max_position_sigma_m: 0.02, ..Default::default() });
 }
+
+#[test]
+fn each_reason_and_ending_names_its_kind_as_its_json_does() {
+    // kind() is what a reader that does not decode the whole reason (the
+    // page) keys on: it must be the tag the JSON form carries
+    let reasons = [
+        NotUsable::NotRefined,
+        NotUsable::NotConverged { termination: Termination::Cancelled },
+        NotUsable::NoBaseStations,
+        NotUsable::StationNotSolved { bs: 4 },
+        NotUsable::StationSigmaUnknown { bs: 5 },
+        NotUsable::StationSigmaTooLarge { bs: 6, sigma_m: 0.02, limit_m: 0.01 },
+        NotUsable::VerificationErrorTooLarge { worst_sample: 3, error_m: 0.02, above: 1, judged: 2, limit_m: 0.01 },
+        NotUsable::OneStationGuess { bs: 7, candidates: 2 },
+    ];
+    for r in &reasons {
+        let json = serde_json::to_value(r).unwrap();
+        assert_eq!(json["kind"], r.kind(), "{r:?}");
+        assert_eq!(json.get("bs").and_then(|b| b.as_u64()), r.station().map(u64::from), "{r:?}");
+    }
+    use lhgeo_geometry::refine::ConvergenceCriterion;
+    let endings = [
+        Termination::Converged { criterion: ConvergenceCriterion::ZeroCost { cost: 0.0 } },
+        Termination::MaxIterations { max: 3 },
+        Termination::Cancelled,
+        Termination::Stalled { lambda: 1.0 },
+        Termination::NumericalFailure,
+    ];
+    for t in &endings {
+        assert_eq!(serde_json::to_value(t).unwrap()["kind"], t.kind(), "{t:?}");
+    }
+}
