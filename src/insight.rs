@@ -53,7 +53,7 @@ pub fn beam_histogram(r: &JobResult) -> Option<Histogram> {
     if mm.is_empty() {
         return None;
     }
-    mm.sort_by(f64::total_cmp);
+    mm.sort_unstable_by(f64::total_cmp);
     let p95 = mm[(mm.len() - 1) * 95 / 100];
     let top = p95.max(1.5 * BEAM_LIMIT_M * 1e3);
     let bin_mm = nice(top / 20.0);

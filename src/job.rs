@@ -14,20 +14,22 @@
 //! session, with samples added or edited, warm-starts, and so that
 //! suggestions come from the same linearisation.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
 use lhgeo_formats::{import_raw, GroupingOptions, RawInput, StreamLog, StreamLogReader, SystemConfigFile};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
+use lhgeo_geometry::lesson::Lesson;
 use lhgeo_geometry::single::single_bs_geometries;
 use lhgeo_geometry::usable::{assess, assess_single_station, UsableLimits};
 use lhgeo_geometry::{BsId, Calibration, Pose, SampleRole, Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
 use crate::messages::{
-    BsRow, Candidate, CostPoint, JobError, JobResult, Outcome, Progress, RawFile, RawFileNote, SampleRow, SessionInput,
-    Stage, StationNote, Suggestion,
+    BsRow, Candidate, CostPoint, Ending, JobError, JobResult, Outcome, Progress, RawFile, RawFileNote, SampleRow,
+    SessionInput, Stage, StationNote, Suggestion,
 };
 
 /// What one call of [`Job::step`] produced.
@@ -462,7 +464,7 @@ impl Job {
         let best = &geos[0];
         let config = SystemConfig {
             system_type: self.input.system_type,
-            geometries: [(best.bs, best.world_from_bs)].into_iter().collect(),
+            geometries: [(best.bs, best.world_from_bs)].into_iter().collect_by_insert(),
             calibrations: BTreeMap::new(),
         };
         // the geometry rests on the reference samples that see the station
@@ -475,9 +477,9 @@ impl Job {
             .count();
         let mut r = self.config_result(&config, Outcome::SingleStation { reference_samples: used });
         r.samples_used = used;
-        r.verdict = Some(verdict);
+        r.verdict = Some((&verdict).into());
         if let Some(alt) = geos.get(1) {
-            let world_from_bs: BTreeMap<_, _> = [(alt.bs, alt.world_from_bs)].into_iter().collect();
+            let world_from_bs: BTreeMap<_, _> = [(alt.bs, alt.world_from_bs)].into_iter().collect_by_insert();
             r.alternative_config_yaml =
                 Some(write_system_config(&SystemConfig { geometries: world_from_bs.clone(), ..config.clone() }));
             r.alternative = Some(Candidate { world_from_bs, floor_tilt_rad: alt.floor_tilt_rad });
@@ -552,13 +554,13 @@ impl Job {
             calibrations: BTreeMap::new(),
         };
         let rejected: BTreeMap<usize, String> =
-            s.rejected_samples.iter().map(|r| (r.session_index, r.reason.to_string())).collect();
+            s.rejected_samples.iter().map(|r| (r.session_index, r.reason.to_string())).collect_by_insert();
         let mut outliers: BTreeMap<usize, BTreeSet<u8>> = BTreeMap::new();
         for o in &s.rejected_observations {
             outliers.entry(o.session_index).or_default().insert(o.bs);
         }
         let per_sample: BTreeMap<usize, &lhgeo_geometry::diagnostics::SampleDiagnostics> =
-            d.samples.iter().chain(&d.verification).map(|x| (x.session_index, x)).collect();
+            d.samples.iter().chain(&d.verification).map(|x| (x.session_index, x)).collect_by_insert();
         let samples = self
             .input
             .session
@@ -579,7 +581,7 @@ impl Job {
         JobResult {
             file_name: self.input.name.clone(),
             sample_ids: self.input.sample_ids.clone(),
-            outcome: Outcome::Solved { termination: s.termination() },
+            outcome: Outcome::Solved { termination: s.termination().as_ref().map(Ending::from) },
             samples_used: s.world_from_cf.len(),
             samples_rejected: s.rejected_samples.len(),
             base_stations,
@@ -592,13 +594,22 @@ impl Job {
             alternative_config_yaml: None,
             alternative: None,
             picked_alternative: false,
-            verdict: Some(assess(s, None, &UsableLimits::default())),
+            verdict: Some((&assess(s, None, &UsableLimits::default())).into()),
             cost_trace: self.cost_trace.clone(),
         }
     }
 }
 
 impl Kept {
+    /// The kept session solved again, step by step, for teaching mode
+    /// (lhgeo_geometry::lesson; the same cold pipeline as a first solve, so
+    /// its end is the shown geometry to the solver's tolerance).
+    pub fn lesson(&self) -> Result<Lesson, JobError> {
+        lhgeo_geometry::lesson::record(&self.input.session, &options(&self.input))
+            .map(|(_, lesson)| lesson)
+            .map_err(|e| JobError::Unsolvable { file_name: self.input.name.clone(), detail: e.to_string() })
+    }
+
     /// The kept solution.
     pub fn solution(&self) -> Option<&Solution> {
         self.estimator.solution()
@@ -613,7 +624,8 @@ impl Kept {
             && input.sample_ids.len() == n
             && old.sample_ids.len() == old.session.samples.len();
         let map: Vec<Option<usize>> = if by_id {
-            let index: BTreeMap<u64, usize> = old.sample_ids.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+            let index: BTreeMap<u64, usize> =
+                old.sample_ids.iter().enumerate().map(|(i, id)| (*id, i)).collect_by_insert();
             input.sample_ids.iter().map(|id| index.get(id).copied()).collect()
         } else {
             let kept = old.session.samples.len();

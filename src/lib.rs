@@ -17,6 +17,7 @@
 //! * [`state`] — `AppState` + `Action` + the one pure `reduce`. Portable: host-tested.
 //! * [`radio::event`] — the radio service's commands, events and errors. Portable.
 //! * `ui`, `worker`, `usb`, `radio::service` — wasm32 only.
+//! * [`teach`] — teaching mode: a recorded solve as steps, their words and their 3D scenes. Portable: host-tested.
 //! * [`tour`] — the classroom's guided tour: its stops and when to go on. Portable: host-tested.
 //! * [`view3d`] — the 3D view's camera, picking, clamp and picture as data. Portable: host-tested.
 //! * [`compare`] — two geometries station by station (position and rotation deltas). Portable: host-tested.
@@ -31,6 +32,7 @@ pub mod messages;
 pub mod radio;
 pub mod state;
 pub mod storage;
+pub mod teach;
 pub mod tour;
 pub mod usb_error;
 pub mod view3d;

@@ -1,16 +1,19 @@
 //! The worker boundary: [`SolverRequest`] goes from the page to the solver
 //! worker, [`SolverEvent`] comes back. Nothing else crosses it. Both are
-//! serde types (gloo-worker's bincode codec) in domain terms: sessions,
-//! samples, terminations and weaknesses as data. The words a user reads are
-//! written once, as `Display` impls (the core's in `lhgeo_geometry::describe`,
-//! the page's own below).
+//! serde types (crossing as JavaScript values, crate::worker::WorkerCodec)
+//! in domain terms: sessions, samples, weaknesses and lessons as data. The
+//! words a user reads are written once, as `Display` impls (the core's in
+//! `lhgeo_geometry::describe`, the page's own below); a termination and a
+//! verdict's reasons cross as the core's kind and words ([`Ending`],
+//! [`Reason`]), which is all the page reads of them.
 
 use std::collections::BTreeMap;
 use std::fmt;
 
 use lhgeo_geometry::diagnostics::{PositionUncertainty, Weakness};
+use lhgeo_geometry::lesson::Lesson;
 use lhgeo_geometry::refine::Termination;
-use lhgeo_geometry::usable::Verdict;
+use lhgeo_geometry::usable::{UsableLimits, Verdict};
 use lhgeo_geometry::{BsId, Pose, Sample, SampleRole, Session, SystemType};
 use serde::{Deserialize, Serialize};
 
@@ -64,6 +67,10 @@ pub enum SolverRequest {
     /// result with (answered by [`SolverEvent::Geometry`]); the worker
     /// reads it because it holds the YAML reader, which the page does not.
     ReadGeometry { job: JobId, file_name: String, bytes: Vec<u8> },
+    /// Record the kept session's solve step by step for teaching mode
+    /// (lhgeo_geometry::lesson); answered by [`SolverEvent::Lesson`]. It runs
+    /// as one step, which suits the classroom-sized sessions it is for.
+    Teach { job: JobId },
     /// Stop the job as soon as the current step ends.
     Cancel { job: JobId },
 }
@@ -79,6 +86,7 @@ impl SolverRequest {
             | SolverRequest::Edit { job, .. }
             | SolverRequest::Suggest { job, .. }
             | SolverRequest::ReadGeometry { job, .. }
+            | SolverRequest::Teach { job }
             | SolverRequest::Cancel { job } => *job,
         }
     }
@@ -157,6 +165,9 @@ pub enum SolverEvent {
     Suggestions { job: JobId, suggestions: Vec<Suggestion> },
     /// Answer to [`SolverRequest::ReadGeometry`]: the file's geometry.
     Geometry { job: JobId, file_name: String, world_from_bs: BTreeMap<BsId, Pose> },
+    /// Answer to [`SolverRequest::Teach`]: the kept session's solve, step by
+    /// step, in the shown result's world frame.
+    Lesson { job: JobId, lesson: Box<Lesson> },
     /// The worker hit a bug and stopped for good (a Rust panic aborts the
     /// whole wasm instance); `job` is what it was working on, if anything.
     /// The page starts a new worker.
@@ -214,7 +225,7 @@ pub struct WorkerInfo {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Outcome {
     /// The estimator ran; how its refinement ended.
-    Solved { termination: Option<Termination> },
+    Solved { termination: Option<Ending> },
     /// A system config, shown as it is (nothing solved).
     Loaded,
     /// One base station: no refinement, the more plausible of its two
@@ -226,7 +237,7 @@ impl Outcome {
     /// A refinement converged (`None`: no refinement ran).
     pub fn converged(&self) -> Option<bool> {
         match self {
-            Outcome::Solved { termination } => Some(termination.is_some_and(|t| t.is_converged())),
+            Outcome::Solved { termination } => Some(termination.as_ref().is_some_and(|t| t.converged)),
             _ => None,
         }
     }
@@ -244,6 +255,84 @@ impl fmt::Display for Outcome {
                  {reference_samples} reference samples"
             ),
         }
+    }
+}
+
+/// How a refinement ended, as the page needs it: the core's
+/// [`Termination`] by its kind (as its JSON form and the CLI's report name
+/// it), whether it converged, and its words (the core's `Display`). The
+/// page never reads the termination's figures apart from its words, and a
+/// tagged enum's decoder is among the largest code the page would carry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Ending {
+    pub kind: String,
+    pub converged: bool,
+    pub text: String,
+}
+
+impl From<&Termination> for Ending {
+    fn from(t: &Termination) -> Ending {
+        Ending { kind: t.kind().to_owned(), converged: t.is_converged(), text: t.to_string() }
+    }
+}
+
+impl fmt::Display for Ending {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.text)
+    }
+}
+
+/// One reason a result is not fit to fly on (the core's
+/// `lhgeo_geometry::usable::NotUsable`), as the CLI's report carries it:
+/// its kind, the station it is about, and the core's words.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reason {
+    pub kind: String,
+    pub bs: Option<BsId>,
+    pub text: String,
+}
+
+impl fmt::Display for Reason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.text)
+    }
+}
+
+/// The core's verdict on a result (`lhgeo_geometry::usable::Verdict`):
+/// usable exactly when `reasons` is empty.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Judgement {
+    pub reasons: Vec<Reason>,
+    /// The limits it was judged by.
+    pub limits: UsableLimits,
+}
+
+impl Judgement {
+    /// No reason against flying it.
+    pub fn is_usable(&self) -> bool {
+        self.reasons.is_empty()
+    }
+}
+
+impl From<&Verdict> for Judgement {
+    fn from(v: &Verdict) -> Judgement {
+        let reasons = v
+            .reasons
+            .iter()
+            .map(|r| Reason { kind: r.kind().to_owned(), bs: r.station(), text: r.to_string() })
+            .collect();
+        Judgement { reasons, limits: v.limits }
+    }
+}
+
+impl fmt::Display for Judgement {
+    /// As the core's verdict reads: "usable", or the reasons separated by "; ".
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.reasons.is_empty() {
+            return f.write_str("usable");
+        }
+        let texts: Vec<&str> = self.reasons.iter().map(|r| r.text.as_str()).collect();
+        f.write_str(&texts.join("; "))
     }
 }
 
@@ -284,7 +373,7 @@ pub struct JobResult {
     /// Whether the geometry is fit to fly on, by the core's one definition
     /// (`lhgeo_geometry::usable`); `None` for a system config shown as it is.
     #[serde(default)]
-    pub verdict: Option<Verdict>,
+    pub verdict: Option<Judgement>,
     /// The refinement's cost after each LM iteration, as progress reported
     /// it (empty for a loaded config).
     #[serde(default)]
@@ -345,7 +434,7 @@ impl JobResult {
 
     /// Fit to fly on (`None`: not judged, a loaded system config).
     pub fn usable(&self) -> Option<bool> {
-        self.verdict.as_ref().map(Verdict::is_usable)
+        self.verdict.as_ref().map(Judgement::is_usable)
     }
 
     /// One station: make the other candidate the one shown, downloaded and

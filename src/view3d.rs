@@ -175,6 +175,31 @@ pub struct Scene {
     /// A geometry compared with this one (crate::compare): its name and
     /// stations, drawn dashed, each joined to its counterpart here.
     pub compared: Option<(String, Vec<(BsId, Point3<f64>)>)>,
+    /// Lines a teaching step draws (crate::teach): a sample's rays to both
+    /// of its mirror poses, the chain's joins.
+    pub guides: Vec<(Point3<f64>, Point3<f64>)>,
+    /// What a teaching step's dashed poses and guide lines are, in words
+    /// (replaces the one-station candidate's sentence in the caption).
+    pub legend: Option<String>,
+    /// The simulated drone (classroom mode): its centre and the ends of its
+    /// four arms, the first along its +x (where it points).
+    pub drone: Option<(Point3<f64>, [Point3<f64>; 4])>,
+}
+
+/// Half the span of the drawn drone, m: a Crazyflie is some 10 cm across
+/// its motors; drawn twice that, so it stands out in a room.
+pub const DRONE_ARM_M: f64 = 0.1;
+
+/// The far corners of the field of view of a station at `world_from_bs`,
+/// [`FRUSTUM_LENGTH_M`] along its optical axis (+X of its frame), in ring
+/// order.
+pub fn station_frustum(world_from_bs: &Pose, system: SystemType) -> [Point3<f64>; 4] {
+    let (h, v) = half_fov(system);
+    let (ty, tz) = (h.tan(), v.tan());
+    let l = FRUSTUM_LENGTH_M;
+    let position = Point3::from(world_from_bs.translation.vector);
+    [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
+        .map(|(sy, sz)| position + world_from_bs.rotation * Vector3::new(l, sy * l * ty, sz * l * tz))
 }
 
 /// Radius of the ring that marks a suggested sample position, m.
@@ -189,6 +214,21 @@ impl Scene {
     /// (those out of range are left out).
     pub fn with_suggestions(mut self, suggestions: &[Suggestion]) -> Scene {
         self.suggestions = suggestions.iter().filter_map(|s| in_range(s.position_m)).collect();
+        self
+    }
+
+    /// The scene with the simulated drone at `world_from_cf` (left out when
+    /// out of range).
+    pub fn with_drone(mut self, world_from_cf: &Pose) -> Scene {
+        let t = world_from_cf.translation.vector;
+        self.drone = in_range([t.x, t.y, t.z]).filter(|_| rotation_ok(world_from_cf)).map(|c| {
+            let arm = |x: f64, y: f64| c + world_from_cf.rotation * Vector3::new(x, y, 0.0) * DRONE_ARM_M;
+            (c, [arm(1.0, 0.0), arm(0.0, 1.0), arm(-1.0, 0.0), arm(0.0, -1.0)])
+        });
+        if let Some((c, _)) = self.drone {
+            self.min = self.min.inf(&c);
+            self.max = self.max.sup(&c);
+        }
         self
     }
 
@@ -213,12 +253,10 @@ impl Scene {
 
     pub fn from_result(r: &JobResult) -> Scene {
         let loaded = matches!(r.outcome, Outcome::Loaded);
-        let (h, v) = half_fov(r.system_type);
-        let (ty, tz) = (h.tan(), v.tan());
+        // the corners at the drawn position (the pose's own, unless that is out of range)
         let corners = |q: &Pose, position: Point3<f64>| {
-            let l = FRUSTUM_LENGTH_M;
-            [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
-                .map(|(sy, sz)| position + q.rotation * Vector3::new(l, sy * l * ty, sz * l * tz))
+            let origin = Point3::from(q.translation.vector);
+            station_frustum(q, r.system_type).map(|c| position + (c - origin))
         };
         let mut s = Scene::default();
         if let Some(alt) = &r.alternative {
@@ -299,6 +337,11 @@ impl Scene {
         s
     }
 
+    /// Where station `id` is drawn.
+    pub fn position_of(&self, id: BsId) -> Option<Point3<f64>> {
+        self.station(id).map(|m| m.position)
+    }
+
     fn station(&self, id: BsId) -> Option<&StationMark> {
         self.stations.iter().find(|m| m.id == id)
     }
@@ -318,7 +361,7 @@ impl Scene {
                 _ => None,
             })
             .collect();
-        v.sort_by(|x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
+        v.sort_unstable_by(|x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
         v
     }
 
@@ -728,12 +771,14 @@ pub enum Ink {
     Ellipsoid,
     Suggestion,
     Compared,
+    Drone,
 }
 
 impl Ink {
     pub fn css(self) -> &'static str {
         match self {
             Ink::Grid => "#dde2e9",
+            Ink::Drone => "#222222",
             Ink::AxisX => "#d0342c",
             Ink::AxisY => "#1b8a3a",
             Ink::AxisZ => "#1f5fd6",
@@ -886,6 +931,19 @@ pub fn frame(scene: &Scene, v: &ViewState) -> Frame {
                 line(&mut f, here.position, *p, 1.5, Ink::Compared, true);
             }
         }
+    }
+    // The simulated drone: four arms, the one it points along in the x axis' red.
+    if let Some((c, arms)) = &scene.drone {
+        for (i, a) in arms.iter().enumerate() {
+            line(&mut f, *c, *a, 3.0, if i == 0 { Ink::AxisX } else { Ink::Drone }, false);
+        }
+        if let Some(at) = pr.project(&(c + Vector3::new(0.0, 0.0, 0.12))) {
+            f.labels.push(Label { at, text: "drone", ink: Ink::Drone });
+        }
+    }
+    // A teaching step's guide lines.
+    for (a, b) in &scene.guides {
+        line(&mut f, *a, *b, 2.0, Ink::Ray, false);
     }
     // Uncertainty ellipsoids: the three principal ellipses of each.
     for m in &scene.stations {
@@ -1071,7 +1129,15 @@ pub fn caption(scene: &Scene, v: &ViewState) -> String {
             plural(stations.len())
         ));
     }
-    if !scene.other_candidate.is_empty() {
+    if let Some((c, _)) = &scene.drone {
+        parts.push(format!(
+            "The simulated drone at ({:.2}, {:.2}, {:.2}) m, pointing along its red arm.",
+            c.x, c.y, c.z
+        ));
+    }
+    if let Some(l) = &scene.legend {
+        parts.push(l.clone());
+    } else if !scene.other_candidate.is_empty() {
         parts.push(
             "Dashed: the other candidate geometry (its mirror image); pick it above if the drawn one is wrong."
                 .to_owned(),
@@ -1096,7 +1162,7 @@ pub fn frame_stats(ms: &[f64]) -> Option<(f64, f64)> {
     if v.is_empty() {
         return None;
     }
-    v.sort_by(f64::total_cmp);
+    v.sort_unstable_by(f64::total_cmp);
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
     Some((at(0.5), at(0.95)))
 }
@@ -1510,6 +1576,29 @@ mod tests {
         assert_eq!(f.strokes.iter().filter(|k| k.dashed).count(), dashed_plain + 8, "its field of view, dashed");
         assert!(f.labels.iter().any(|l| l.text == "other candidate"));
         assert!(caption(&s, &v).contains("the other candidate geometry"));
+    }
+
+    #[test]
+    fn the_simulated_drone_is_drawn_where_it_is_pointing_where_it_points() {
+        let s = four();
+        let yaw90 = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2);
+        let at = Isometry3::from_parts(Translation3::new(1.0, 2.0, 0.5), yaw90);
+        let with = s.clone().with_drone(&at);
+        let (c, arms) = with.drone.unwrap();
+        assert_eq!(c, Point3::new(1.0, 2.0, 0.5));
+        assert!(
+            (arms[0] - Point3::new(1.0, 2.0 + DRONE_ARM_M, 0.5)).norm() < 1e-12,
+            "its +x arm points along +y at 90° yaw"
+        );
+        let v = ViewState::new(&with, 800.0, 600.0);
+        let f = frame(&with, &v);
+        let arms_drawn = f.strokes.iter().filter(|k| k.ink == Ink::Drone).count();
+        let red = |f: &Frame| f.strokes.iter().filter(|k| k.ink == Ink::AxisX).count();
+        assert_eq!((arms_drawn, red(&f) - red(&frame(&s, &v))), (3, 1), "three arms, the heading in red");
+        assert!(f.labels.iter().any(|l| l.text == "drone"));
+        assert!(caption(&with, &v).contains("The simulated drone at (1.00, 2.00, 0.50) m"), "{}", caption(&with, &v));
+        // a drone out of range is not drawn
+        assert!(s.with_drone(&Isometry3::translation(1e300, 0.0, 0.0)).drone.is_none());
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! that tier up; file parsing is not warmed (it is a small part of a
 //! solve).
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use lhgeo_geometry::sim::{aimed, angles_of};
@@ -72,7 +73,7 @@ fn warmup_session() -> Session {
                     }
                     (id as u8, a)
                 })
-                .collect();
+                .collect_by_insert();
             Sample::new(role, angles, None)
         })
         .collect();

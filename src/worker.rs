@@ -59,8 +59,8 @@ impl Running {
 
 /// How requests and events cross the worker boundary: as structured-clone
 /// JavaScript values (serde-wasm-bindgen). gloo-worker's default, bincode,
-/// cannot read internally tagged enums back — the core's `Termination` and
-/// `Weakness`, whose JSON form the CLI's report documents — so a result
+/// cannot read internally tagged enums back — the core's `Weakness`, whose
+/// JSON form the CLI's report documents — so a result
 /// carrying them would never arrive.
 pub struct WorkerCodec;
 
@@ -288,6 +288,13 @@ impl Worker for SolverWorker {
                     Err(error) => scope.respond(who, SolverEvent::Failed { job, error }),
                 }
             }
+            SolverRequest::Teach { job } => match self.kept.as_ref() {
+                Some(kept) => match kept.lesson() {
+                    Ok(lesson) => scope.respond(who, SolverEvent::Lesson { job, lesson: Box::new(lesson) }),
+                    Err(error) => scope.respond(who, SolverEvent::Failed { job, error }),
+                },
+                None => Self::nothing_solved(scope, who, job, "teaching mode"),
+            },
             SolverRequest::Cancel { job } => {
                 let Some(run) = self.running.as_mut().filter(|r| r.job_id == job) else { return };
                 // While refining, cancelling still yields the best solution so

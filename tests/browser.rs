@@ -102,9 +102,12 @@ fn worker_messages_round_trip_through_the_codec() {
     use lhgeo_geometry::diagnostics::Weakness;
     use lhgeo_geometry::refine::{ConvergenceCriterion, Termination};
     let outcome = Outcome::Solved {
-        termination: Some(Termination::Converged {
-            criterion: ConvergenceCriterion::FunctionTolerance { relative_decrease: 1e-9, threshold: 1e-8 },
-        }),
+        termination: Some(
+            (&Termination::Converged {
+                criterion: ConvergenceCriterion::FunctionTolerance { relative_decrease: 1e-9, threshold: 1e-8 },
+            })
+                .into(),
+        ),
     };
     let result = JobResult {
         sample_ids: vec![3, 1, 4],

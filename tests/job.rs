@@ -66,7 +66,8 @@ fn cancel_while_refining_still_gives_the_best_solution_so_far() {
     };
     assert!(cancelled);
     assert_eq!(result.converged(), Some(false));
-    assert_eq!(result.outcome, Outcome::Solved { termination: Some(Termination::Cancelled) });
+    assert_eq!(result.outcome, Outcome::Solved { termination: Some((&Termination::Cancelled).into()) });
+    assert_eq!(result.outcome.to_string(), Termination::Cancelled.to_string());
     assert!(result.outcome.to_string().contains("cancelled"), "{}", result.outcome);
 }
 
@@ -349,7 +350,7 @@ fn results_carry_the_cores_verdict() {
     let verdict = guess.verdict.as_ref().expect("judged");
     assert!(!verdict.is_usable());
     assert!(
-        verdict.reasons.iter().any(|r| matches!(r, lhgeo_geometry::usable::NotUsable::OneStationGuess { .. })),
+        verdict.reasons.iter().any(|r| r.kind == "one-station-guess" && r.bs.is_some() && r.text.contains("guess")),
         "{verdict}"
     );
 

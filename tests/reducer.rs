@@ -427,3 +427,14 @@ fn a_cancelled_write_to_several_marks_the_rest_and_a_new_connection_keeps_the_li
     assert_eq!(s.radio.swarm[1].status, SwarmStatus::Cancelled);
     assert!(!s.radio.swarm_running);
 }
+
+#[test]
+fn the_simulated_drone_is_where_the_service_put_it_until_the_link_goes() {
+    let s = AppState::default();
+    assert_eq!(s.radio.sim_drone, None);
+    let at = Pose::translation(0.5, -0.3, 1.0);
+    let s = s.reduce(Action::Radio(RadioEvent::SimDrone(at)));
+    assert_eq!(s.radio.sim_drone, Some(at));
+    let s = s.reduce(Action::Radio(RadioEvent::Disconnected(None)));
+    assert_eq!(s.radio.sim_drone, None);
+}

@@ -159,6 +159,9 @@ pub enum RadioEvent {
     /// The simulated room's true geometry (the in-page simulator only), to
     /// compare a solution with.
     SimRoom(BTreeMap<BsId, Pose>),
+    /// Where the simulated drone was put (the in-page simulator only):
+    /// `world_from_cf`, room frame.
+    SimDrone(Pose),
     /// Packets per second per base station over the last window.
     Rates(BTreeMap<BsId, f64>),
     /// New Lighthouse status bitmaps.

@@ -126,8 +126,9 @@ impl RadioService {
         match cmd {
             RadioCommand::Connect { choice, uri, sim_stations } => self.connect(choice, uri, sim_stations, None),
             RadioCommand::MoveSimDrone { world_from_cf, twist } => {
-                if let Some(l) = self.link.borrow().as_ref() {
-                    l.move_sim_drone(world_from_cf, twist);
+                let moved = self.link.borrow().as_ref().is_some_and(|l| l.move_sim_drone(world_from_cf, twist));
+                if moved {
+                    (self.emit)(RadioEvent::SimDrone(world_from_cf));
                 }
             }
             RadioCommand::Reconnect => {
@@ -446,8 +447,9 @@ fn classroom(stations: u8) -> SimOptions {
 impl Link {
     /// Classroom mode: the simulated drone goes to `to`; a twist flicks it
     /// ±40° about z over 0.2 s first (≈ 400 °/s, the gesture's trigger).
-    fn move_sim_drone(&self, to: Pose, twist: bool) {
-        let Some(sim) = &self.sim else { return };
+    /// Whether there is a simulated drone to move.
+    fn move_sim_drone(&self, to: Pose, twist: bool) -> bool {
+        let Some(sim) = &self.sim else { return false };
         let now = self.clock.now();
         let path = if twist {
             let turn = |deg: f64| {
@@ -462,6 +464,7 @@ impl Link {
             DeckPath::Fixed(to)
         };
         sim.crazyflie.borrow_mut().set_deck_path(path);
+        true
     }
 
     fn close(&self) {

@@ -8,11 +8,14 @@ pub mod capture;
 pub mod radio;
 pub mod raw_import;
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::rc::Rc;
 
 use crate::compare::Comparison;
+use crate::teach::Step;
+use lhgeo_geometry::lesson::Lesson;
 
 use crate::messages::{JobError, JobId, JobResult, Progress, RawFileNote, SolverEvent, SolverRequest, WorkerInfo};
 use crate::radio::event::RadioEvent;
@@ -51,6 +54,24 @@ pub struct Shown {
     pub worker: WorkerInfo,
     /// The job that computed it.
     pub job: JobId,
+}
+
+/// Teaching mode: the shown result's solve, step by step (crate::teach).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Teaching {
+    /// The result's job it teaches (a new result ends it).
+    pub job: JobId,
+    pub lesson: Rc<Lesson>,
+    pub steps: Vec<Step>,
+    /// Index into `steps`.
+    pub at: usize,
+}
+
+impl Teaching {
+    /// The step shown.
+    pub fn step(&self) -> Step {
+        self.steps[self.at.min(self.steps.len() - 1)]
+    }
 }
 
 /// What went wrong, as the page's banner shows it.
@@ -133,6 +154,10 @@ pub struct AppState {
     pub compare: Option<Rc<Comparison>>,
     /// The worker is reading a file to compare with.
     pub compare_job: Option<JobId>,
+    /// Teaching mode, on the shown result.
+    pub teaching: Option<Teaching>,
+    /// The worker is recording the lesson for teaching mode.
+    pub teach_job: Option<JobId>,
 }
 
 /// The browser's saved sessions as the page knows them.
@@ -187,6 +212,12 @@ pub enum Action {
     },
     /// Stop comparing.
     StopComparing,
+    /// Teaching mode on the shown result: ask the worker for its lesson.
+    Teach,
+    /// Go this many steps forward (negative: back), within the lesson.
+    TeachStep(isize),
+    /// Leave teaching mode.
+    StopTeaching,
     /// An event from the worker, unchanged.
     Solver(SolverEvent),
     /// The solver hook sent the outbox up to this number.
@@ -267,8 +298,12 @@ impl AppState {
             Action::FileFailed(message) => self.error = Some(PageError::File(message)),
             Action::DismissError => self.error = None,
             Action::CompareWithDrone => {
-                let world_from_bs: BTreeMap<_, _> =
-                    self.radio.slots.iter().filter_map(|(&id, row)| Some((id, row.record.geometry?))).collect();
+                let world_from_bs: BTreeMap<_, _> = self
+                    .radio
+                    .slots
+                    .iter()
+                    .filter_map(|(&id, row)| Some((id, row.record.geometry?)))
+                    .collect_by_insert();
                 if world_from_bs.is_empty() {
                     self.error = Some(PageError::File(
                         "The Crazyflie holds no valid geometry to compare with (every slot read invalid).".to_owned(),
@@ -288,6 +323,19 @@ impl AppState {
                 });
             }
             Action::StopComparing => self.compare = None,
+            Action::Teach => {
+                if self.result.is_some() && self.teach_job.is_none() {
+                    self.last_job = self.last_job.wrapping_add(1);
+                    self.teach_job = Some(self.last_job);
+                    self.outbox.push(SolverRequest::Teach { job: self.last_job });
+                }
+            }
+            Action::TeachStep(by) => {
+                if let Some(t) = self.teaching.as_mut() {
+                    t.at = t.at.saturating_add_signed(by).min(t.steps.len() - 1);
+                }
+            }
+            Action::StopTeaching => self.teaching = None,
             Action::PickOtherCandidate => {
                 if let Some(shown) = self.result.as_mut() {
                     let mut r = shown.as_ref().clone();
@@ -431,6 +479,7 @@ impl AppState {
         self.live_job = None;
         self.suggest_job = None;
         self.compare_job = None;
+        self.teach_job = None;
         self.solver_quiet_s = None;
         if let Some(r) = &mut self.raw_import {
             r.job = None;
@@ -481,6 +530,9 @@ impl AppState {
                 if self.raw_import.as_ref().is_some_and(|r| r.job == Some(job)) {
                     self.raw_import = None;
                 }
+                if self.teaching.as_ref().is_some_and(|t| t.job != job) {
+                    self.teaching = None;
+                }
                 if self.live_job == Some(job) {
                     // where to go next, from this solution
                     self.suggest(1.0);
@@ -507,6 +559,17 @@ impl AppState {
             // what was compared before stays
             SolverEvent::Failed { job, error } if self.compare_job == Some(job) => {
                 self.compare_job = None;
+                self.error = Some(PageError::Job(error));
+            }
+            SolverEvent::Lesson { job, lesson } if self.teach_job == Some(job) => {
+                self.teach_job = None;
+                let steps = crate::teach::steps(&lesson);
+                if let Some(shown) = &self.result {
+                    self.teaching = Some(Teaching { job: shown.job, lesson: Rc::from(lesson), steps, at: 0 });
+                }
+            }
+            SolverEvent::Failed { job, error } if self.teach_job == Some(job) => {
+                self.teach_job = None;
                 self.error = Some(PageError::Job(error));
             }
             SolverEvent::Suggestions { job, suggestions } if self.suggest_job == Some(job) => {

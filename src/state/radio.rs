@@ -104,6 +104,8 @@ pub struct RadioState {
     pub sim_stations: u8,
     /// The simulated room's truth, while connected to the simulator.
     pub sim_room: Option<BTreeMap<BsId, Pose>>,
+    /// Where the simulated drone is (classroom mode), while connected to it.
+    pub sim_drone: Option<Pose>,
     /// A device granted earlier: reconnect without the chooser.
     pub known_device: Option<(LinkChoice, String)>,
     /// The last error (connection-level), shown with advice.
@@ -137,6 +139,7 @@ impl Default for RadioState {
             stats: (0, 0),
             sim_stations: 2,
             sim_room: None,
+            sim_drone: None,
             known_device: None,
             error: None,
             swarm_uris: String::new(),
@@ -219,6 +222,7 @@ impl RadioState {
             // Samples are the capture's business; the panel shows rates.
             RadioEvent::Angles(_) | RadioEvent::Gyro(_) => {}
             RadioEvent::SimRoom(room) => self.sim_room = Some(room),
+            RadioEvent::SimDrone(p) => self.sim_drone = Some(p),
             RadioEvent::Rates(rates) => {
                 for (slot, row) in self.slots.iter_mut() {
                     row.rate_hz = Some(rates.get(slot).copied().unwrap_or(0.0));
@@ -256,6 +260,7 @@ impl RadioState {
                 self.phase = Phase::Idle;
                 self.stream = StreamState::Off;
                 self.write_plan = None;
+                self.sim_drone = None;
                 self.slots.values_mut().for_each(|r| r.rate_hz = None);
             }
         }

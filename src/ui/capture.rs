@@ -4,6 +4,7 @@
 //! sample next, and, in the classroom, the simulated drone's controls and
 //! the solution against the room's truth. Data and callbacks only.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::rc::Rc;
 
@@ -196,7 +197,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
     });
     let counts = doc.station_sample_counts();
     let excluded: BTreeSet<BsId> = doc.excluded_stations().clone();
-    let station_rows = counts.keys().chain(excluded.iter()).copied().collect::<BTreeSet<_>>().into_iter().map(|b| {
+    let station_rows = counts.keys().chain(excluded.iter()).copied().collect_by_insert::<BTreeSet<_>>().into_iter().map(|b| {
         let n = counts.get(&b).copied().unwrap_or(0);
         // a station is well observed from about 10 samples (green), weak below 4 (red)
         let cover = if n >= 10 { "good" } else if n >= 4 { "fair" } else { "weak" };

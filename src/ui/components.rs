@@ -200,6 +200,12 @@ pub struct ResultProps {
     /// A geometry the 3D view draws beside the result's.
     #[prop_or_default]
     pub compare: Option<Rc<crate::compare::Comparison>>,
+    /// Teaching mode: the 3D view draws its step.
+    #[prop_or_default]
+    pub teaching: Option<crate::state::Teaching>,
+    /// The simulated drone's pose (classroom mode), drawn in the 3D view.
+    #[prop_or_default]
+    pub drone: Option<lhgeo_geometry::Pose>,
 }
 
 fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
@@ -339,7 +345,8 @@ pub fn result_table(p: &ResultProps) -> Html {
                 </p>
             }
             { for candidates }
-            <super::view3d::View3d result={shown.clone()} suggestions={p.suggestions.clone()} compare={p.compare.clone()} />
+            <super::view3d::View3d result={shown.clone()} suggestions={p.suggestions.clone()} compare={p.compare.clone()}
+                teaching={p.teaching.clone()} drone={p.drone} />
             <div class="result-grid">
             <table>
                 <thead><tr>

@@ -7,8 +7,8 @@
 
 use std::collections::BTreeMap;
 
+use crate::messages::Judgement;
 use lhgeo_geometry::describe::{station_label, station_number};
-use lhgeo_geometry::usable::Verdict;
 use lhgeo_geometry::{BsId, Pose, SystemType};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
@@ -33,7 +33,7 @@ pub struct ConnectionPanelProps {
     /// loaded system config). One that is not usable is written only after
     /// the user confirms with the reasons in front of them.
     #[prop_or_default]
-    pub verdict: Option<Verdict>,
+    pub verdict: Option<Judgement>,
     /// The Lighthouse system that geometry was solved for.
     #[prop_or_default]
     pub geometry_system: Option<SystemType>,
@@ -466,7 +466,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
 /// single write's "not fit to fly" rule), and each URI's outcome.
 fn swarm_section(
     p: &ConnectionPanelProps,
-    unfit: Option<&Verdict>,
+    unfit: Option<&Judgement>,
     asking: &UseStateHandle<bool>,
     anyway: &UseStateHandle<bool>,
 ) -> Html {

@@ -10,6 +10,7 @@ mod hooks;
 mod insight;
 mod plot;
 mod raw_import;
+mod teach;
 mod view3d;
 
 use std::rc::Rc;
@@ -128,8 +129,16 @@ fn page() -> Html {
                 }
                 <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)}
                     quiet_s={state.solver_quiet_s} on_restart={d.reform(|_| Action::RestartSolver)} />
+                if let Some(shown) = state.result.as_ref() {
+                    <teach::TeachPanel teaching={state.teaching.clone()} busy={state.teach_job.is_some()}
+                        can_teach={matches!(shown.result.outcome, crate::messages::Outcome::Solved { .. })}
+                        sample_names={sample_names(&shown.result)}
+                        on_start={d.reform(|_| Action::Teach)} on_step={d.reform(Action::TeachStep)}
+                        on_stop={d.reform(|_| Action::StopTeaching)} />
+                }
                 <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions}
-                    compare={state.compare.clone()} on_pick_candidate={d.reform(|_| Action::PickOtherCandidate)} />
+                    compare={state.compare.clone()} teaching={state.teaching.clone()}
+                    drone={state.radio.sim_drone.filter(|_| connected_sim)} on_pick_candidate={d.reform(|_| Action::PickOtherCandidate)} />
                 if let Some(shown) = state.result.clone() {
                     <compare::ComparePanel {shown} compare={state.compare.clone()}
                         drone_has_geometry={state.radio.connected() && state.radio.slots.values().any(|r| r.record.geometry.is_some())}
@@ -159,4 +168,12 @@ fn page() -> Html {
             </main>
         </>
     }
+}
+
+/// What the user knows each solved sample by, by session index: the
+/// capture document's id, else its 1-based place in the file (as the 3D
+/// view and the table name them).
+fn sample_names(r: &crate::messages::JobResult) -> Vec<String> {
+    let n = r.samples.iter().map(|s| s.index + 1).max().unwrap_or(0);
+    (0..n).map(|i| r.sample_ids.get(i).map_or_else(|| format!("{}", i + 1), |id| format!("#{id}"))).collect()
 }

@@ -46,6 +46,12 @@ pub struct View3dProps {
     /// A geometry to draw beside the result's.
     #[prop_or_default]
     pub compare: Option<Rc<crate::compare::Comparison>>,
+    /// Teaching mode: its step is drawn instead of the result as it is.
+    #[prop_or_default]
+    pub teaching: Option<crate::state::Teaching>,
+    /// The simulated drone's pose (classroom mode).
+    #[prop_or_default]
+    pub drone: Option<lhgeo_geometry::Pose>,
 }
 
 enum Msg {
@@ -102,10 +108,21 @@ pub fn view3d(p: &View3dProps) -> Html {
     // thousands of samples per render is what the memo is there to avoid).
     let scene = {
         let r = p.result.clone();
-        use_memo((Rc::as_ptr(&p.result) as usize, p.suggestions.clone(), p.compare.clone()), move |(_, s, c)| {
+        let lesson = p.teaching.as_ref().map(|t| (t.lesson.clone(), t.step()));
+        let key = (Rc::as_ptr(&p.result) as usize, p.suggestions.clone(), p.compare.clone(), p.drone);
+        let lesson_key = lesson.as_ref().map(|(l, s)| (Rc::as_ptr(l) as usize, *s));
+        use_memo((key, lesson_key), move |((_, s, c, drone), _)| {
             let scene = Scene::from_result(&r.result).with_suggestions(s);
-            match c {
+            let scene = match drone {
+                Some(d) => scene.with_drone(d),
+                None => scene,
+            };
+            let scene = match c {
                 Some(c) => scene.with_comparison(c),
+                None => scene,
+            };
+            match lesson {
+                Some((l, step)) => crate::teach::scene(&scene, &l, step, r.result.system_type),
                 None => scene,
             }
         })

@@ -148,6 +148,11 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   assert.match(await page.textContent('#view3d-caption'), /Brown crosses: the Crazyflie's geometry/);
   await page.click('#compare-stop');
   assert.equal(await page.$('#compare-table'), null);
+  // The 3D view draws the simulated drone where its fields put it.
+  const at = await Promise.all(['#drone-x', '#drone-y', '#drone-z'].map((id) => page.inputValue(id)));
+  const drone = (await page.textContent('#view3d-caption')).match(/The simulated drone at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\) m/);
+  assert.ok(drone, await page.textContent('#view3d-caption'));
+  assert.deepEqual(drone.slice(1).map(Number), at.map(Number), 'drawn where the drone is');
 
   // A disconnect during a capture refuses the sample with the reason, and loses nothing.
   await page.click('#take-xy-plane');
