@@ -26,6 +26,7 @@
 //! ([`CalibrationDoc::to_stream_log`]); imports from a parsed session or a
 //! stream log.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 
@@ -96,7 +97,7 @@ impl DocSample {
             .iter()
             .filter(|(bs, _)| !self.excluded.contains(bs) && !excluded_stations.contains(bs))
             .map(|(&bs, v)| (bs, *v))
-            .collect()
+            .collect_by_insert()
     }
 }
 

@@ -15,6 +15,7 @@
 //! are used instead (`lhgeo_formats::grouping::group_matched`): the firmware
 //! grouped them from its own clock, which radio jitter cannot blur.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use lhgeo_formats::grouping::{finite_angles, group_matched};
@@ -183,7 +184,7 @@ impl SpaceBuffer {
     /// Stations received in the last `lookback_s` before `now_s`: what the
     /// drone sees right now, for the live view.
     pub fn stations_now(&self, now_s: f64) -> BTreeSet<BsId> {
-        self.recent(now_s).iter().map(|p| p.bs).collect()
+        self.recent(now_s).iter().map(|p| p.bs).collect_by_insert()
     }
 
     fn recent(&self, now_s: f64) -> Vec<AnglePacket> {

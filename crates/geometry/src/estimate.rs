@@ -1350,7 +1350,7 @@ impl Estimator {
                     // a reference sample defines the frame or the scale: it
                     // loses its worst stations only while `need` remain
                     let spare = r.problem().observations_of(j).count().saturating_sub(need);
-                    bad.sort_by(|a, b| b.1.total_cmp(&a.1));
+                    bad.sort_unstable_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
                     bad.truncate(spare);
                 }
                 let sw = r.problem().sample_weight(j).sqrt();
@@ -1653,7 +1653,7 @@ impl Estimator {
         // per-sample variances have a heavy tail (reflections) a plain fit
         // follows; a common scale of the medians cancels in the weights
         let mut sorted = pts.clone();
-        sorted.sort_by(|x, y| x.1.total_cmp(&y.1));
+        sorted.sort_unstable_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)));
         let bins = 5;
         let med = |v: &mut Vec<f64>| {
             v.sort_unstable_by(f64::total_cmp);
