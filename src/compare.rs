@@ -9,6 +9,7 @@
 //! origin sample) shows as every station having moved, which is what the
 //! drone would see.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use lhgeo_geometry::{BsId, Pose};
@@ -35,7 +36,7 @@ pub enum StationDelta {
 
 /// Every station of either geometry, by id.
 pub fn compare(shown: &BTreeMap<BsId, Pose>, other: &BTreeMap<BsId, Pose>) -> Vec<(BsId, StationDelta)> {
-    let ids: std::collections::BTreeSet<BsId> = shown.keys().chain(other.keys()).copied().collect();
+    let ids: std::collections::BTreeSet<BsId> = shown.keys().chain(other.keys()).copied().collect_by_insert();
     ids.into_iter()
         .map(|id| {
             let d = match (shown.get(&id), other.get(&id)) {

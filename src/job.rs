@@ -24,12 +24,12 @@ use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::lesson::Lesson;
 use lhgeo_geometry::single::single_bs_geometries;
 use lhgeo_geometry::usable::{assess, assess_single_station, UsableLimits};
-use lhgeo_geometry::{BsId, Calibration, Pose, SampleRole, Session, SystemConfig, SystemType};
+use lhgeo_geometry::{BsId, Calibration, DeckGeometry, Pose, Sample, SampleRole, Session, SystemConfig, SystemType};
 use nalgebra::Vector3;
 
 use crate::messages::{
     BsRow, Candidate, CostPoint, Ending, JobError, JobResult, Outcome, Progress, RawFile, RawFileNote, SampleRow,
-    SessionInput, Stage, StationNote, Suggestion,
+    SessionInput, Stage, StationCheck, StationNote, Suggestion,
 };
 
 /// What one call of [`Job::step`] produced.
@@ -688,6 +688,54 @@ impl Kept {
 /// Largest system config read for comparing: a 16-station config is a few
 /// kilobytes, so anything this large is not one.
 pub const MAX_COMPARE_BYTES: usize = 1 << 20;
+
+/// How `samples` fit `world_from_bs`, per station they saw: the median over
+/// the samples of each station's angle residual RMS at the deck pose the
+/// stations agree on (for crate::health; the median, so that one reflected
+/// sweep in one sample does not look like a moved station). With three or more stations in a sample, that pose
+/// is fitted without the station that fits worst — the one that leaves the
+/// others fitting best — so that one moved station does not drag the pose
+/// and spread its misfit over the others; with two, it is fitted to both.
+pub fn check(deck: DeckGeometry, world_from_bs: &BTreeMap<BsId, Pose>, samples: Vec<Sample>) -> Vec<StationCheck> {
+    // the deck pose (and residual RMS) of one sample against `geometry`
+    let fit = |sample: &Sample, geometry: &BTreeMap<BsId, Pose>| {
+        let one = Session { deck, samples: vec![sample.clone()] };
+        let e = lhgeo_geometry::diagnostics::evaluate(&one, geometry).samples.pop()?;
+        e.world_from_cf.zip(e.residual_rms_rad)
+    };
+    let mut per: BTreeMap<BsId, (Vec<f64>, bool)> = BTreeMap::new();
+    for sample in &samples {
+        let known: Vec<BsId> = sample.angles.keys().copied().filter(|b| world_from_bs.contains_key(b)).collect();
+        let pose = if known.len() >= 3 {
+            known
+                .iter()
+                .filter_map(|left_out| {
+                    let rest: BTreeMap<BsId, Pose> =
+                        world_from_bs.iter().filter(|(b, _)| *b != left_out).map(|(b, p)| (*b, *p)).collect_by_insert();
+                    fit(sample, &rest)
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        } else {
+            fit(sample, world_from_bs)
+        };
+        let Some((world_from_cf, _)) = pose else { continue };
+        let singled_out = known.len() >= 3;
+        for &b in &known {
+            let pg = lhgeo_geometry::residual::PairGeometry::new(&world_from_bs[&b], &world_from_cf);
+            let v = &sample.angles[&b];
+            let ss: f64 = (0..4).map(|k| pg.residual(&deck.sensors[k], &v.0[k]).norm_squared()).sum();
+            let e = per.entry(b).or_default();
+            e.0.push((ss / 8.0).sqrt());
+            e.1 |= singled_out;
+        }
+    }
+    per.into_iter()
+        .map(|(bs, (mut rms, singled_out))| {
+            rms.sort_unstable_by(f64::total_cmp);
+            StationCheck { bs, samples: rms.len(), residual_rms_rad: rms[rms.len() / 2], singled_out }
+        })
+        .collect()
+}
 
 /// A cfclient system config's geometry, to compare a result with
 /// ([`crate::messages::SolverRequest::ReadGeometry`]); the error names the

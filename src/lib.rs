@@ -17,6 +17,7 @@
 //! * [`state`] — `AppState` + `Action` + the one pure `reduce`. Portable: host-tested.
 //! * [`radio::event`] — the radio service's commands, events and errors. Portable.
 //! * `ui`, `worker`, `usb`, `radio::service` — wasm32 only.
+//! * [`health`] — "station N may have moved": how new samples fit a written geometry. Portable: host-tested.
 //! * [`teach`] — teaching mode: a recorded solve as steps, their words and their 3D scenes. Portable: host-tested.
 //! * [`tour`] — the classroom's guided tour: its stops and when to go on. Portable: host-tested.
 //! * [`view3d`] — the 3D view's camera, picking, clamp and picture as data. Portable: host-tested.
@@ -26,6 +27,7 @@
 //! * `testing` — test-only controls, with the `e2e` feature only.
 
 pub mod compare;
+pub mod health;
 pub mod insight;
 pub mod job;
 pub mod messages;

@@ -14,7 +14,7 @@ use lhgeo_geometry::diagnostics::{PositionUncertainty, Weakness};
 use lhgeo_geometry::lesson::Lesson;
 use lhgeo_geometry::refine::Termination;
 use lhgeo_geometry::usable::{UsableLimits, Verdict};
-use lhgeo_geometry::{BsId, Pose, Sample, SampleRole, Session, SystemType};
+use lhgeo_geometry::{BsId, DeckGeometry, Pose, Sample, SampleRole, Session, SystemType};
 use serde::{Deserialize, Serialize};
 
 /// Identifies one request so that late events of a replaced or cancelled
@@ -71,6 +71,10 @@ pub enum SolverRequest {
     /// (lhgeo_geometry::lesson); answered by [`SolverEvent::Lesson`]. It runs
     /// as one step, which suits the classroom-sized sessions it is for.
     Teach { job: JobId },
+    /// How well new samples, taken while the Crazyflie flies on a written
+    /// geometry, fit that geometry, per station (crate::health); answered
+    /// by [`SolverEvent::Checked`].
+    Check { job: JobId, deck: DeckGeometry, world_from_bs: BTreeMap<BsId, Pose>, samples: Vec<Sample> },
     /// Stop the job as soon as the current step ends.
     Cancel { job: JobId },
 }
@@ -87,6 +91,7 @@ impl SolverRequest {
             | SolverRequest::Suggest { job, .. }
             | SolverRequest::ReadGeometry { job, .. }
             | SolverRequest::Teach { job }
+            | SolverRequest::Check { job, .. }
             | SolverRequest::Cancel { job } => *job,
         }
     }
@@ -168,6 +173,8 @@ pub enum SolverEvent {
     /// Answer to [`SolverRequest::Teach`]: the kept session's solve, step by
     /// step, in the shown result's world frame.
     Lesson { job: JobId, lesson: Box<Lesson> },
+    /// Answer to [`SolverRequest::Check`]: each station the samples saw.
+    Checked { job: JobId, stations: Vec<StationCheck> },
     /// The worker hit a bug and stopped for good (a Rust panic aborts the
     /// whole wasm instance); `job` is what it was working on, if anything.
     /// The page starts a new worker.
@@ -334,6 +341,19 @@ impl fmt::Display for Judgement {
         let texts: Vec<&str> = self.reasons.iter().map(|r| r.text.as_str()).collect();
         f.write_str(&texts.join("; "))
     }
+}
+
+/// How new samples fit a geometry at one station.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StationCheck {
+    pub bs: BsId,
+    /// Samples whose deck pose could be fitted that saw it.
+    pub samples: usize,
+    /// Median over them of its angle residual RMS in each, rad.
+    pub residual_rms_rad: f64,
+    /// Some of them saw three or more stations, so a misfit could be told
+    /// apart from the other stations' (with two, either may be the one).
+    pub singled_out: bool,
 }
 
 /// What a finished job shows.

@@ -295,6 +295,10 @@ impl Worker for SolverWorker {
                 },
                 None => Self::nothing_solved(scope, who, job, "teaching mode"),
             },
+            SolverRequest::Check { job, deck, world_from_bs, samples } => {
+                let stations = crate::job::check(deck, &world_from_bs, samples);
+                scope.respond(who, SolverEvent::Checked { job, stations });
+            }
             SolverRequest::Cancel { job } => {
                 let Some(run) = self.running.as_mut().filter(|r| r.job_id == job) else { return };
                 // While refining, cancelling still yields the best solution so

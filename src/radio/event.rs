@@ -203,6 +203,11 @@ pub enum RadioEvent {
     Disconnected(Option<RadioError>),
 }
 
+/// How far [`RadioCommand::KnockSimStation`] moves a station, m.
+pub const KNOCK_M: f64 = 0.05;
+/// How far it turns it, °.
+pub const KNOCK_DEG: f64 = 1.0;
+
 /// What the radio service is asked to do.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RadioCommand {
@@ -223,6 +228,10 @@ pub enum RadioCommand {
         /// Twist it first.
         twist: bool,
     },
+    /// Classroom mode: knock the simulated room's station `bs` — shift it
+    /// [`KNOCK_M`] along its own +y and turn it [`KNOCK_DEG`] about z — as a
+    /// bumped tripod would; the room's truth (`RadioEvent::SimRoom`) follows.
+    KnockSimStation(BsId),
     /// Connect to the device granted earlier, without the chooser.
     Reconnect,
     /// Close the link.

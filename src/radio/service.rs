@@ -3,6 +3,7 @@
 //! with `spawn_local`, and reports everything as [`RadioEvent`]s through one
 //! callback. It knows nothing of the page's state or actions.
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use std::cell::{Cell, RefCell};
 use std::collections::BTreeMap;
 use std::rc::Rc;
@@ -34,7 +35,7 @@ use super::toc_cache::LocalStorageTocCache;
 use crate::usb::{self, DeviceKind, WebUsbTransport};
 
 fn records(geometry: &BTreeMap<BsId, Pose>) -> BTreeMap<u8, GeometryRecord> {
-    geometry.iter().map(|(&k, p)| (k, geometry_from_pose(p))).collect()
+    geometry.iter().map(|(&k, p)| (k, geometry_from_pose(p))).collect_by_insert()
 }
 
 /// Where events go.
@@ -129,6 +130,12 @@ impl RadioService {
                 let moved = self.link.borrow().as_ref().is_some_and(|l| l.move_sim_drone(world_from_cf, twist));
                 if moved {
                     (self.emit)(RadioEvent::SimDrone(world_from_cf));
+                }
+            }
+            RadioCommand::KnockSimStation(bs) => {
+                let room = self.link.borrow().as_ref().and_then(|l| l.knock_sim_station(bs));
+                if let Some(room) = room {
+                    (self.emit)(RadioEvent::SimRoom(room));
                 }
             }
             RadioCommand::Reconnect => {
@@ -447,6 +454,22 @@ fn classroom(stations: u8) -> SimOptions {
 impl Link {
     /// Classroom mode: the simulated drone goes to `to`; a twist flicks it
     /// ±40° about z over 0.2 s first (≈ 400 °/s, the gesture's trigger).
+    /// Classroom mode: `bs` knocked (RadioCommand::KnockSimStation); the
+    /// room's geometry after it, if there is a simulated room with `bs`.
+    fn knock_sim_station(&self, bs: BsId) -> Option<BTreeMap<BsId, Pose>> {
+        let sim = self.sim.as_ref()?;
+        let mut cf = sim.crazyflie.borrow_mut();
+        let room = &mut cf.opts.scene.room.world_from_bs;
+        let q = room.get_mut(&bs)?;
+        let shift = q.rotation * nalgebra::Vector3::y() * super::event::KNOCK_M;
+        q.translation.vector += shift;
+        q.rotation = nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::z_axis(),
+            super::event::KNOCK_DEG.to_radians(),
+        ) * q.rotation;
+        Some(room.clone())
+    }
+
     /// Whether there is a simulated drone to move.
     fn move_sim_drone(&self, to: Pose, twist: bool) -> bool {
         let Some(sim) = &self.sim else { return false };

@@ -17,11 +17,14 @@ use crate::compare::Comparison;
 use crate::teach::Step;
 use lhgeo_geometry::lesson::Lesson;
 
-use crate::messages::{JobError, JobId, JobResult, Progress, RawFileNote, SolverEvent, SolverRequest, WorkerInfo};
+use crate::messages::{
+    JobError, JobId, JobResult, Progress, RawFileNote, SolverEvent, SolverRequest, StationCheck, WorkerInfo,
+};
 use crate::radio::event::RadioEvent;
 use crate::radio::records::system_type_of;
 use crate::storage::{SavedMeta, StorageError};
 pub use capture::{CaptureAction, CaptureState};
+use lhgeo_geometry::{Sample, SampleRole};
 pub use radio::RadioState;
 pub use raw_import::{RawImport, RawImportAction};
 
@@ -72,6 +75,25 @@ impl Teaching {
     pub fn step(&self) -> Step {
         self.steps[self.at.min(self.steps.len() - 1)]
     }
+}
+
+/// Watching the geometry the Crazyflie holds for stations that moved
+/// (crate::health): samples taken from the angle stream while it flies on
+/// the shown result's geometry.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Watch {
+    /// The shown result's job, whose geometry the samples are checked against.
+    pub job: JobId,
+    /// The newest samples (at most `health::WINDOW`).
+    pub samples: Vec<Sample>,
+    /// Samples taken since the last check was asked for.
+    pub new_samples: usize,
+    /// When the last sample was taken, s (capture clock).
+    pub last_s: Option<f64>,
+    /// The check the worker is working on.
+    pub pending: Option<JobId>,
+    /// The last answer.
+    pub checks: Vec<StationCheck>,
 }
 
 /// What went wrong, as the page's banner shows it.
@@ -158,6 +180,9 @@ pub struct AppState {
     pub teaching: Option<Teaching>,
     /// The worker is recording the lesson for teaching mode.
     pub teach_job: Option<JobId>,
+    /// Watching the written geometry (while the Crazyflie holds the shown
+    /// result's geometry and streams angles).
+    pub watch: Option<Watch>,
 }
 
 /// The browser's saved sessions as the page knows them.
@@ -364,8 +389,12 @@ impl AppState {
                 if a == CaptureAction::New {
                     self.storage.session_id = None;
                 }
+                let tick = matches!(a, CaptureAction::Tick(_));
                 self.capture.apply(a);
                 self.resolve_live();
+                if tick {
+                    self.watch_tick();
+                }
             }
             Action::Storage(e) => match e {
                 StorageEvent::Listed(saved) => self.storage.saved = saved,
@@ -468,6 +497,58 @@ impl AppState {
         self.outbox.push(SolverRequest::Suggest { job: self.last_job, height_m });
     }
 
+    /// Whether the connected Crazyflie holds `r`'s geometry: every station
+    /// of it, to a millimetre (what was read back after a write, or found
+    /// on connecting).
+    fn drone_holds(&self, r: &JobResult) -> bool {
+        !r.world_from_bs.is_empty()
+            && r.world_from_bs.iter().all(|(id, p)| {
+                self.radio
+                    .slots
+                    .get(id)
+                    .and_then(|row| row.record.geometry)
+                    .is_some_and(|g| (g.translation.vector - p.translation.vector).norm() < 1e-3)
+            })
+    }
+
+    /// One capture clock tick of the watch (crate::health): while the
+    /// Crazyflie streams angles and holds the shown geometry, a sample every
+    /// `health::EVERY_S`, and a check of the newest ones every
+    /// `health::CHECK_AFTER` samples; otherwise the watch ends.
+    fn watch_tick(&mut self) {
+        let streaming = self.radio.connected() && self.radio.stream == radio::StreamState::On;
+        let held = self.result.as_ref().filter(|s| streaming && self.drone_holds(&s.result)).map(|s| s.job);
+        let Some(job) = held else {
+            self.watch = None;
+            return;
+        };
+        let now = self.capture.now_s;
+        let w = match &mut self.watch {
+            Some(w) if w.job == job => w,
+            other => other.insert(Watch { job, ..Watch::default() }),
+        };
+        if w.last_s.is_some_and(|t| now - t < crate::health::EVERY_S) {
+            return;
+        }
+        w.last_s = Some(now);
+        if let Ok(c) = self.capture.space.take(now, SampleRole::Space) {
+            w.samples.push(c.sample);
+            let extra = w.samples.len().saturating_sub(crate::health::WINDOW);
+            w.samples.drain(..extra);
+            w.new_samples += 1;
+        }
+        if w.new_samples < crate::health::CHECK_AFTER || w.pending.is_some() {
+            return;
+        }
+        w.new_samples = 0;
+        self.last_job = self.last_job.wrapping_add(1);
+        w.pending = Some(self.last_job);
+        let samples = w.samples.clone();
+        let world_from_bs = self.result.as_ref().map(|s| s.result.world_from_bs.clone()).unwrap_or_default();
+        let deck = *self.capture.doc.deck();
+        self.outbox.push(SolverRequest::Check { job: self.last_job, deck, world_from_bs, samples });
+    }
+
     /// The worker is gone (or given up on): every job it had is dropped, a
     /// new worker is started, and what the page shows is kept. The live
     /// capture is solved again (cold) on its next change, not at once: the
@@ -480,6 +561,7 @@ impl AppState {
         self.suggest_job = None;
         self.compare_job = None;
         self.teach_job = None;
+        self.watch = None;
         self.solver_quiet_s = None;
         if let Some(r) = &mut self.raw_import {
             r.job = None;
@@ -571,6 +653,18 @@ impl AppState {
             SolverEvent::Failed { job, error } if self.teach_job == Some(job) => {
                 self.teach_job = None;
                 self.error = Some(PageError::Job(error));
+            }
+            SolverEvent::Checked { job, stations } if self.watch.as_ref().is_some_and(|w| w.pending == Some(job)) => {
+                if let Some(w) = self.watch.as_mut() {
+                    w.pending = None;
+                    w.checks = stations;
+                }
+            }
+            // a check that failed is asked again after the next samples
+            SolverEvent::Failed { job, .. } if self.watch.as_ref().is_some_and(|w| w.pending == Some(job)) => {
+                if let Some(w) = self.watch.as_mut() {
+                    w.pending = None;
+                }
             }
             SolverEvent::Suggestions { job, suggestions } if self.suggest_job == Some(job) => {
                 self.capture.suggestions = suggestions;

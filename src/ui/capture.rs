@@ -142,7 +142,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
         .as_ref()
         .map(|s| {
             let r = &s.result;
-            r.samples.iter().filter_map(|row| Some((*r.sample_ids.get(row.index)?, row))).collect()
+            r.samples.iter().filter_map(|row| Some((*r.sample_ids.get(row.index)?, row))).collect_by_insert()
         })
         .unwrap_or_default();
     let rows = doc.samples().iter().map(|s| {
@@ -460,6 +460,12 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
             {field(2, "drone-z", " z (m) ", "0.1")}
             {field(3, "drone-yaw", " yaw (°) ", "5")}
             {" "}<button id="drone-twist" onclick={on_twist} disabled={touring}>{"Twist (gesture)"}</button>
+            {" "}<button id="knock-station" onclick={{
+                    let on_radio = p.on_radio.clone();
+                    move |_: MouseEvent| on_radio.emit(RadioCommand::KnockSimStation(0))
+                }} disabled={touring}
+                title="Moves base station 1 of the simulated room by 5 cm and turns it by 1°, as a bumped tripod: \
+                       after a geometry is written, the page notices">{"Knock BS 1"}</button>
             {" "}<button id="tour-start" onclick={on_tour}
                 title="Starts a new session (the open one stays saved) and walks through a whole capture">{if touring { "Stop the tour" } else { "Guided tour" }}</button>
             if let Some(text) = tour_text {

@@ -37,6 +37,10 @@ pub struct ConnectionPanelProps {
     /// The Lighthouse system that geometry was solved for.
     #[prop_or_default]
     pub geometry_system: Option<SystemType>,
+    /// Stations that may have moved since the geometry it holds was solved
+    /// (crate::health), with the words for each.
+    #[prop_or_default]
+    pub moved: Vec<(BsId, String)>,
     /// Commands for the radio service.
     pub on_command: Callback<RadioCommand>,
     /// The URI field changed.
@@ -429,7 +433,8 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             { for switch_status }
             { for matrix }
             {{
-                let health = st.health();
+                let mut health = st.health();
+                health.extend(p.moved.iter().cloned());
                 if health.is_empty() { html! {} } else { html! {
                     <ul id="drone-health" aria-label="What is wrong with the geometry on the Crazyflie">
                         { for health.into_iter().map(|(b, text)| html! { <li data-bs={b.to_string()}>{text}</li> }) }

@@ -93,7 +93,8 @@ pub fn page_seconds() -> f64 {
 }
 
 /// While `running`, tells the capture the time four times a second, so a
-/// static capture ends at its timeout even when no packet arrives.
+/// static capture ends at its timeout even when no packet arrives (and the
+/// watch of a written geometry takes its samples, crate::health).
 #[hook]
 pub fn use_capture_clock(running: bool, dispatch: Callback<Action>) {
     use_effect_with(running, move |&running| {

@@ -63,7 +63,9 @@ pub fn app() -> Html {
     hooks::use_solver(&store.0.outbox, store.0.solver_generation, store.0.running_job(), dispatch.clone());
     let radio = hooks::use_radio(dispatch.clone());
     let c = &store.0.capture;
-    hooks::use_capture_clock(c.active.is_some() || c.continuous.is_some(), dispatch.clone());
+    // the watch of a written geometry (crate::health) samples on the same clock
+    let watching = store.0.radio.stream == crate::state::radio::StreamState::On && store.0.result.is_some();
+    hooks::use_capture_clock(c.active.is_some() || c.continuous.is_some() || watching, dispatch.clone());
     hooks::use_capture_shortcuts(dispatch.clone());
     let storage =
         hooks::use_autosave(store.0.capture.doc.clone(), store.0.storage.session_id.clone(), dispatch.clone());
@@ -110,6 +112,10 @@ fn page() -> Html {
     let geometry = state.result.as_ref().map(|s| s.result.world_from_bs.clone()).filter(|g| !g.is_empty());
     let verdict = state.result.as_ref().and_then(|s| s.result.verdict.clone());
     let geometry_system = state.result.as_ref().map(|s| s.result.system_type);
+    let moved = match (&state.watch, &state.result) {
+        (Some(w), Some(s)) if w.job == s.job => crate::health::moved(&s.result, &w.checks),
+        _ => vec![],
+    };
     // the suggestions are for the live session: drawn only on its result
     let live_suggestions = match &state.result {
         Some(s) if s.result.file_name == crate::state::capture::LIVE_NAME => state.capture.suggestions.clone(),
@@ -149,7 +155,7 @@ fn page() -> Html {
                 if let Some((_, notes)) = state.raw_notes.as_ref().filter(|_| state.result.is_some()) {
                     <raw_import::RawNotes notes={notes.clone()} />
                 }
-                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict} geometry_system={geometry_system}
+                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict} geometry_system={geometry_system} {moved}
                     on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
                     on_sim_stations={d.reform(Action::SetSimStations)}
                     on_dismiss={d.reform(|_| Action::DismissRadioError)}

@@ -153,6 +153,12 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   const drone = (await page.textContent('#view3d-caption')).match(/The simulated drone at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\) m/);
   assert.ok(drone, await page.textContent('#view3d-caption'));
   assert.deepEqual(drone.slice(1).map(Number), at.map(Number), 'drawn where the drone is');
+  // A station of the room knocked after the write: the page, still streaming on the geometry
+  // the drone holds, says it may have moved (a sample a second, checked every five).
+  await page.getByRole('button', { name: 'Knock BS 1' }).click();
+  await page.waitForFunction(() => [...document.querySelectorAll('#drone-health li')]
+    .some((li) => li.dataset.bs === '0' && /^BS 1 (\(or the station seen with it: two alone cannot tell which\) )?may have moved/.test(li.textContent)), null, { timeout: 30_000 });
+  console.log(`knocked: ${await page.textContent('#drone-health')}`);
 
   // A disconnect during a capture refuses the sample with the reason, and loses nothing.
   await page.click('#take-xy-plane');
