@@ -135,13 +135,14 @@ fn page() -> Html {
                 }
                 <ProgressView solve={state.solve.clone()} on_cancel={d.reform(|_| Action::CancelSolve)}
                     quiet_s={state.solver_quiet_s} on_restart={d.reform(|_| Action::RestartSolver)} />
-                if let Some(shown) = state.result.as_ref() {
-                    <teach::TeachPanel teaching={state.teaching.clone()} busy={state.teach_job.is_some()}
-                        can_teach={matches!(shown.result.outcome, crate::messages::Outcome::Solved { .. })}
-                        sample_names={sample_names(&shown.result)}
-                        on_start={d.reform(|_| Action::Teach)} on_step={d.reform(Action::TeachStep)}
-                        on_stop={d.reform(|_| Action::StopTeaching)} />
-                }
+                // always mounted (empty without a result): a panel that comes and goes
+                // beside the result's was placed after the compare panel
+                <teach::TeachPanel teaching={state.teaching.clone()} busy={state.teach_job.is_some()}
+                    shown={state.result.is_some()}
+                    can_teach={state.result.as_ref().is_some_and(|s| matches!(s.result.outcome, crate::messages::Outcome::Solved { .. }))}
+                    sample_names={state.result.as_ref().map(|s| sample_names(&s.result)).unwrap_or_default()}
+                    on_start={d.reform(|_| Action::Teach)} on_step={d.reform(Action::TeachStep)}
+                    on_stop={d.reform(|_| Action::StopTeaching)} />
                 <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions}
                     compare={state.compare.clone()} teaching={state.teaching.clone()}
                     drone={state.radio.sim_drone.filter(|_| connected_sim)} on_pick_candidate={d.reform(|_| Action::PickOtherCandidate)} />

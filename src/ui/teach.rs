@@ -10,6 +10,8 @@ use crate::teach::{caption, title, Step};
 #[derive(Properties, PartialEq)]
 pub struct TeachProps {
     pub teaching: Option<Teaching>,
+    /// A result is shown (without one the panel is empty).
+    pub shown: bool,
     /// The shown result is a solve teaching mode can replay.
     pub can_teach: bool,
     /// The worker is recording the lesson.
@@ -33,6 +35,9 @@ fn kind(s: Step) -> &'static str {
 
 #[function_component(TeachPanel)]
 pub fn teach_panel(p: &TeachProps) -> Html {
+    if !p.shown {
+        return html! {};
+    }
     let body = match &p.teaching {
         None => html! {
             <p>

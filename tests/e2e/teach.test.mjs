@@ -32,6 +32,10 @@ test('teaching mode replays the demo solve: mirror, chain, every iteration, alig
   await view(page).waitFor({ state: 'visible' });
   assert.equal(await stationCount(page), n);
 
+  // the controls sit above the result and its 3D view, which they drive
+  const above = await page.evaluate(() => Boolean(document.querySelector('#teach')
+    .compareDocumentPosition(document.querySelector('#result')) & Node.DOCUMENT_POSITION_FOLLOWING));
+  assert.ok(above, 'the teaching panel comes before the result');
   await page.getByRole('button', { name: 'Step through the solve' }).click();
   await step(page).waitFor({ timeout: 60_000 });
   assert.equal(await kind(page), 'mirror');
