@@ -291,7 +291,7 @@ impl Scene {
                 .map(|u| (u.sigmas_m, u.axes.map(Vector3::from)));
             s.stations.push(StationMark { id: b.id, position, frustum, state, notes, uncertainty });
         }
-        s.stations.sort_by_key(|m| m.id);
+        lhgeo_geometry::ordered::sort_by_key(&mut s.stations, |m| m.id);
         s.ellipsoid_scale = ellipsoid_scale(s.stations.iter().filter_map(|m| m.uncertainty.map(|u| u.0[0])));
         for row in &r.samples {
             let Some(p) = row.position_m else { continue };
@@ -361,7 +361,7 @@ impl Scene {
                 _ => None,
             })
             .collect();
-        v.sort_unstable_by(|x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
+        lhgeo_geometry::ordered::sort_by(&mut v, |x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
         v
     }
 
@@ -1018,7 +1018,7 @@ pub fn frame(scene: &Scene, v: &ViewState) -> Frame {
         .iter()
         .filter_map(|m| pr.project(&m.position).map(|at| (pr.depth(&m.position), m, at)))
         .collect();
-    ms.sort_by(|a, b| b.0.total_cmp(&a.0));
+    lhgeo_geometry::ordered::sort_by(&mut ms, |a, b| b.0.total_cmp(&a.0));
     f.markers = ms
         .into_iter()
         .map(|(_, m, at)| Marker {

@@ -343,7 +343,7 @@ impl RawImport {
         let calib = self.calibration()?;
         let mut files: Vec<&RawEntry> =
             self.files.iter().filter(|f| matches!(f.role, Some(RawRole::Sample(_)))).collect();
-        files.sort_unstable_by(|a, b| (a.role, &a.name).cmp(&(b.role, &b.name)));
+        lhgeo_geometry::ordered::sort_by(&mut files, |a, b| (a.role, &a.name).cmp(&(b.role, &b.name)));
         Some(SolverRequest::OpenRaw {
             job,
             name: self.display_name(),

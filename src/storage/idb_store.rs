@@ -334,7 +334,9 @@ impl SessionStore {
         let values = values.await.map_err(|e| from_idb(e, op))?;
         let mut list: Vec<SavedMeta> =
             keys.into_iter().zip(values).map(|(key, value)| saved_meta(js_text(&key), &value)).collect();
-        list.sort_unstable_by(|a, b| b.updated_ms.total_cmp(&a.updated_ms).then_with(|| a.id.cmp(&b.id)));
+        lhgeo_geometry::ordered::sort_by(&mut list, |a, b| {
+            b.updated_ms.total_cmp(&a.updated_ms).then_with(|| a.id.cmp(&b.id))
+        });
         Ok(list)
     }
 

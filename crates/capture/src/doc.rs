@@ -666,7 +666,7 @@ impl CalibrationDoc {
             packets.extend(mine.into_iter().filter(|p| keep(s, p.bs)));
         }
         // One stream: sorted by time (stable), a packet shared by two samples once.
-        packets.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        lhgeo_geometry::ordered::sort_by(&mut packets, |a, b| a.time_s.total_cmp(&b.time_s));
         packets.dedup();
         let mut records: Vec<StreamRecord> = packets.into_iter().map(StreamRecord::Angles).collect();
         records.extend(marks.into_iter().map(StreamRecord::Sample));

@@ -287,7 +287,7 @@ pub fn import_raw_stream_log(
             });
         }
         let (mut packets, missing) = calibrate_recording(&rec, calibs, &inversion);
-        packets.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        lhgeo_geometry::ordered::sort_by(&mut packets, |a, b| a.time_s.total_cmp(&b.time_s));
         let (lo, hi) = match (packets.first(), packets.last()) {
             (Some(a), Some(b)) => (a.time_s, b.time_s),
             _ => (0.0, 0.0),

@@ -791,7 +791,9 @@ impl StreamLog {
             Vec::new()
         } else {
             let mut idx: Vec<usize> = (0..packets.len()).filter(|&i| !packets[i].time_s.is_nan()).collect();
-            idx.sort_unstable_by(|&a, &b| packets[a].time_s.total_cmp(&packets[b].time_s).then(a.cmp(&b)));
+            lhgeo_geometry::ordered::sort_by(&mut idx, |&a, &b| {
+                packets[a].time_s.total_cmp(&packets[b].time_s).then(a.cmp(&b))
+            });
             idx
         };
         let budget = packets.len().saturating_mul(MAX_GROUPED_PACKETS_PER_PACKET).max(1 << 20);

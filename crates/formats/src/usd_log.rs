@@ -500,7 +500,7 @@ impl UsdLog {
             }
         }
         flush(&mut burst, &mut out);
-        out.packets.sort_by_key(|p| p.time_us);
+        lhgeo_geometry::ordered::sort_by_key(&mut out.packets, |p| p.time_us);
         Ok(out)
     }
 }

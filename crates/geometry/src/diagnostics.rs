@@ -213,7 +213,7 @@ impl PositionUncertainty {
     pub fn of(cov: &nalgebra::Matrix3<f64>, line_of_sight: Option<Vector3<f64>>) -> Option<Self> {
         let e = nalgebra::SymmetricEigen::new(*cov);
         let mut order = [0usize, 1, 2];
-        order.sort_unstable_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]).then(a.cmp(&b)));
+        crate::ordered::sort_by(&mut order, |&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]).then(a.cmp(&b)));
         let sigmas_m = order.map(|i| e.eigenvalues[i].max(0.0).sqrt());
         let axes = order.map(|i| {
             let v = e.eigenvectors.column(i);

@@ -1350,7 +1350,7 @@ impl Estimator {
                     // a reference sample defines the frame or the scale: it
                     // loses its worst stations only while `need` remain
                     let spare = r.problem().observations_of(j).count().saturating_sub(need);
-                    bad.sort_unstable_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+                    crate::ordered::sort_by(&mut bad, |a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
                     bad.truncate(spare);
                 }
                 let sw = r.problem().sample_weight(j).sqrt();
@@ -1653,7 +1653,7 @@ impl Estimator {
         // per-sample variances have a heavy tail (reflections) a plain fit
         // follows; a common scale of the medians cancels in the weights
         let mut sorted = pts.clone();
-        sorted.sort_unstable_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)));
+        crate::ordered::sort_by(&mut sorted, |x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)));
         let bins = 5;
         let med = |v: &mut Vec<f64>| {
             v.sort_unstable_by(f64::total_cmp);
@@ -1783,7 +1783,7 @@ impl Estimator {
             d.motion_needed = d.motion_delta_chi2.map(|c| c > self.options.motion.sample_chi2);
         }
         let mut rejected = self.rejected.clone();
-        rejected.sort_by_key(|r| r.session_index);
+        crate::ordered::sort_by_key(&mut rejected, |r| r.session_index);
         let mut unest = self.unestimated.clone();
         unest.sort_unstable();
         unest.dedup();

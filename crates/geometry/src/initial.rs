@@ -822,8 +822,7 @@ fn pair_pose(ctx: &Ctx, blocks: &[Vec<Block>], idx: &Members, list: &mut Vec<Pai
         o
     }));
     let mut order: Vec<usize> = (0..list.len()).collect();
-    order
-        .sort_unstable_by(|&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)).then(a.cmp(&b)));
+    crate::ordered::sort_by(&mut order, |&a, &b| (list[a].sr2 + list[a].sp2).total_cmp(&(list[b].sr2 + list[b].sp2)));
     // Score every seed hypothesis in one pass over the samples (the
     // per-hypothesis sums accumulate in sample order, as one pass per
     // hypothesis would): (count, upright votes, cost).
@@ -1553,7 +1552,7 @@ fn finish(
             }
         }
     }
-    rejected.sort_by_key(|r| (r.sample, r.bs));
+    crate::ordered::sort_by_key(&mut rejected, |r| (r.sample, r.bs));
     let links = pairs.into_iter().map(|(k, (_, l))| (k, l)).collect();
     Ok(InitialEstimate {
         world_from_bs,
@@ -1620,7 +1619,7 @@ pub fn single_bs_candidates(session: &Session) -> Result<Vec<SingleBsCandidate>,
         out.push(SingleBsCandidate { bs, world_from_bs, world_from_cf, origin_reprojection_rms: c.reprojection_rms });
     }
     let up = |c: &SingleBsCandidate| (c.world_from_bs.rotation * Vector3::z()).z;
-    out.sort_unstable_by(|a, b| {
+    crate::ordered::sort_by(&mut out, |a, b| {
         up(b).total_cmp(&up(a)).then(a.origin_reprojection_rms.total_cmp(&b.origin_reprojection_rms))
     });
     Ok(out)

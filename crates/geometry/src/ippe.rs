@@ -150,7 +150,7 @@ impl IppeDeck {
                 Some(IppeCandidate { bs_from_cf, reprojection_rms: rms })
             })
             .collect();
-        out.sort_unstable_by(|a, b| a.reprojection_rms.total_cmp(&b.reprojection_rms));
+        crate::ordered::sort_by(&mut out, |a, b| a.reprojection_rms.total_cmp(&b.reprojection_rms));
         out
     }
 }
@@ -203,7 +203,7 @@ fn plane_frame(sensors: &[Point3<f64>; 4]) -> Option<(Pose, [Point2<f64>; 4])> {
     });
     let eig = scatter.symmetric_eigen();
     let mut idx = [0usize, 1, 2];
-    idx.sort_unstable_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]).then(a.cmp(&b)));
+    crate::ordered::sort_by(&mut idx, |&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]).then(a.cmp(&b)));
     let (l0, l1, l2) = (eig.eigenvalues[idx[0]], eig.eigenvalues[idx[1]], eig.eigenvalues[idx[2]]);
     if !(l0 > 0.0) || l1 < 1e-6 * l0 || l2 > 1e-6 * l0 {
         return None;

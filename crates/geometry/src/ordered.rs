@@ -1,4 +1,5 @@
-//! Collecting into ordered maps and sets by insertion.
+//! Collecting into ordered maps and sets by insertion, and sorting through
+//! one shared sort.
 //!
 //! `collect()` into a `BTreeMap` or `BTreeSet` (std's `FromIterator`)
 //! buffers the items and sorts them with the stable slice sort before a
@@ -8,6 +9,48 @@
 //! as `FromIterator` does — with code every map already has. The page and
 //! its solver worker are downloaded, so the crates they link collect their
 //! ordered collections through [`CollectByInsert`].
+
+/// Sorts `v` by `cmp`, stably (equal elements keep their order, as
+/// `slice::sort_by`), through one sort of `u32` indices with a dynamic
+/// comparator that every caller shares: std's sorts are monomorphised per
+/// element type and comparator, some 5 KB of wasm each.
+pub fn sort_by<T>(v: &mut [T], cmp: impl Fn(&T, &T) -> std::cmp::Ordering) {
+    let n = v.len();
+    if n < 2 {
+        return;
+    }
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    sort_indices(&mut order, &|a, b| cmp(&v[a as usize], &v[b as usize]));
+    // v[k] ← v[order[k]], in place, cycle by cycle
+    let mut done = vec![false; n];
+    for i in 0..n {
+        if done[i] {
+            continue;
+        }
+        let mut j = i;
+        loop {
+            done[j] = true;
+            let k = order[j] as usize;
+            if k == i {
+                break;
+            }
+            v.swap(j, k);
+            j = k;
+        }
+    }
+}
+
+/// Sorts `v` by the key `key` returns, stably ([`sort_by`]).
+pub fn sort_by_key<T, K: Ord>(v: &mut [T], key: impl Fn(&T) -> K) {
+    sort_by(v, |a, b| key(a).cmp(&key(b)));
+}
+
+/// The one sort behind [`sort_by`]: ties are broken by index, which makes
+/// the unstable sort's order the stable one.
+#[inline(never)]
+fn sort_indices(order: &mut [u32], cmp: &dyn Fn(u32, u32) -> std::cmp::Ordering) {
+    order.sort_unstable_by(|&a, &b| cmp(a, b).then(a.cmp(&b)));
+}
 
 /// `collect` for collections built by [`Extend`] (module docs).
 pub trait CollectByInsert: Iterator + Sized {
@@ -25,7 +68,31 @@ impl<I: Iterator> CollectByInsert for I {}
 mod tests {
     use std::collections::{BTreeMap, BTreeSet};
 
-    use super::CollectByInsert;
+    use super::{sort_by, sort_by_key, CollectByInsert};
+
+    #[test]
+    fn sort_by_gives_the_stable_sorts_order() {
+        // many short vectors with repeated keys, against std's stable sort
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for n in 0..200 {
+            let v: Vec<(u64, usize)> = (0..n).map(|i| (next() % 7, i)).collect();
+            let mut want = v.clone();
+            want.sort_by(|a, b| b.0.cmp(&a.0));
+            let mut got = v.clone();
+            sort_by(&mut got, |a, b| b.0.cmp(&a.0));
+            assert_eq!(got, want, "n = {n}");
+            let mut got = v.clone();
+            sort_by_key(&mut got, |x| x.0);
+            want.sort_by_key(|x| x.0);
+            assert_eq!(got, want, "n = {n}, by key");
+        }
+    }
 
     #[test]
     fn it_builds_what_collect_builds_and_equal_keys_keep_the_last_value() {

@@ -218,7 +218,7 @@ impl Problem {
                 })
                 .collect();
             // by station, then time (the refinement relies on station order)
-            these.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+            crate::ordered::sort_by(&mut these, |a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
             let (lo, hi) = these.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(x.1), h.max(x.1)));
             let moving = timed && hi - lo >= 1e-6 && lo.is_finite() && hi.is_finite();
             if !moving {

@@ -1037,7 +1037,7 @@ pub fn simulate_moving(config: &SceneConfig, motion: &MotionConfig) -> MovingSim
             t += period;
         }
     }
-    schedule.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    crate::ordered::sort_by(&mut schedule, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     for (t, b) in schedule {
         let pose = traj.pose(t);
         let bs = &sim.scene.world_from_bs[&b];

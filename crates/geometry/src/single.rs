@@ -127,6 +127,6 @@ pub fn single_bs_geometries(
             floor_tilt_rad,
         });
     }
-    out.sort_unstable_by(|a, b| a.floor_tilt_rad.total_cmp(&b.floor_tilt_rad));
+    crate::ordered::sort_by(&mut out, |a, b| a.floor_tilt_rad.total_cmp(&b.floor_tilt_rad));
     Ok(out)
 }

@@ -71,7 +71,7 @@ impl SampleSuggestion {
 /// Rank suggestions: the smallest worst-station σ after the sample first,
 /// then the most variance removed.
 pub fn rank(suggestions: &mut [SampleSuggestion]) {
-    suggestions.sort_unstable_by(|a, b| {
+    crate::ordered::sort_by(suggestions, |a, b| {
         a.worst_after_m()
             .total_cmp(&b.worst_after_m())
             .then_with(|| b.variance_removed_m2().total_cmp(&a.variance_removed_m2()))

@@ -259,7 +259,7 @@ pub fn assess(solution: &Solution, verification: Option<&Evaluation>, limits: &U
             _ => station_reasons.push((bs, NotUsable::StationSigmaUnknown { bs })),
         }
     }
-    station_reasons.sort_by_key(|(b, _)| *b);
+    crate::ordered::sort_by_key(&mut station_reasons, |(b, _)| *b);
     reasons.extend(station_reasons.into_iter().map(|(_, r)| r));
     let errors: Vec<(usize, f64)> = match verification {
         None => solution
