@@ -423,6 +423,12 @@ pub struct CostPoint {
 }
 
 impl JobResult {
+    /// What the user knows the session's sample `index` by: the capture
+    /// document's id ("#12"), else its 1-based place in the file.
+    pub fn sample_name(&self, index: usize) -> String {
+        self.sample_ids.get(index).map_or_else(|| format!("{}", index + 1), |id| format!("#{id}"))
+    }
+
     /// A result of `file_name` with nothing in it yet: no stations, samples,
     /// geometry, files or verdict (LH2).
     pub fn empty(file_name: impl Into<String>, outcome: Outcome) -> JobResult {

@@ -309,7 +309,7 @@ impl Scene {
                     s.unsolved.push(a);
                 }
             }
-            let name = r.sample_ids.get(row.index).map_or_else(|| format!("{}", row.index + 1), |id| format!("#{id}"));
+            let name = r.sample_name(row.index);
             s.samples.push(SampleMark {
                 index: row.index,
                 name,

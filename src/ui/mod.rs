@@ -138,9 +138,7 @@ fn page() -> Html {
                 // always mounted (empty without a result): a panel that comes and goes
                 // beside the result's was placed after the compare panel
                 <teach::TeachPanel teaching={state.teaching.clone()} busy={state.teach_job.is_some()}
-                    shown={state.result.is_some()}
-                    can_teach={state.result.as_ref().is_some_and(|s| matches!(s.result.outcome, crate::messages::Outcome::Solved { .. }))}
-                    sample_names={state.result.as_ref().map(|s| sample_names(&s.result)).unwrap_or_default()}
+                    shown={state.result.clone()}
                     on_start={d.reform(|_| Action::Teach)} on_step={d.reform(Action::TeachStep)}
                     on_stop={d.reform(|_| Action::StopTeaching)} />
                 <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions}
@@ -175,12 +173,4 @@ fn page() -> Html {
             </main>
         </>
     }
-}
-
-/// What the user knows each solved sample by, by session index: the
-/// capture document's id, else its 1-based place in the file (as the 3D
-/// view and the table name them).
-fn sample_names(r: &crate::messages::JobResult) -> Vec<String> {
-    let n = r.samples.iter().map(|s| s.index + 1).max().unwrap_or(0);
-    (0..n).map(|i| r.sample_ids.get(i).map_or_else(|| format!("{}", i + 1), |id| format!("#{id}"))).collect()
 }

@@ -3,21 +3,21 @@
 
 use yew::prelude::*;
 
-use crate::state::Teaching;
+use std::rc::Rc;
+
+use crate::messages::Outcome;
+use crate::state::{Shown, Teaching};
 use crate::teach::{caption, title, Step};
 
 /// Props of [`TeachPanel`].
 #[derive(Properties, PartialEq)]
 pub struct TeachProps {
     pub teaching: Option<Teaching>,
-    /// A result is shown (without one the panel is empty).
-    pub shown: bool,
-    /// The shown result is a solve teaching mode can replay.
-    pub can_teach: bool,
+    /// The shown result (without one the panel is empty); teaching mode
+    /// replays it when it is a solve.
+    pub shown: Option<Rc<Shown>>,
     /// The worker is recording the lesson.
     pub busy: bool,
-    /// What the user knows each sample by, by session index.
-    pub sample_names: Vec<String>,
     pub on_start: Callback<()>,
     /// Steps forward (negative: back).
     pub on_step: Callback<isize>,
@@ -35,13 +35,12 @@ fn kind(s: Step) -> &'static str {
 
 #[function_component(TeachPanel)]
 pub fn teach_panel(p: &TeachProps) -> Html {
-    if !p.shown {
-        return html! {};
-    }
+    let Some(shown) = p.shown.clone() else { return html! {} };
+    let can_teach = matches!(shown.result.outcome, Outcome::Solved { .. });
     let body = match &p.teaching {
         None => html! {
             <p>
-                <button id="teach-start" onclick={p.on_start.reform(|_: MouseEvent| ())} disabled={!p.can_teach || p.busy}>
+                <button id="teach-start" onclick={p.on_start.reform(|_: MouseEvent| ())} disabled={!can_teach || p.busy}>
                     {if p.busy { "Recording the solve…" } else { "Step through the solve" }}</button>
                 {" Replays this solve one step at a time: the mirror ambiguity, the chaining of the stations, \
                    every Levenberg–Marquardt iteration, the alignment."}
@@ -49,8 +48,7 @@ pub fn teach_panel(p: &TeachProps) -> Html {
         },
         Some(t) => {
             let step = t.step();
-            let names = p.sample_names.clone();
-            let name = move |i: usize| names.get(i).cloned().unwrap_or_else(|| (i + 1).to_string());
+            let name = move |i: usize| shown.result.sample_name(i);
             let last = t.steps.len() - 1;
             html! {
                 <>
