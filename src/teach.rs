@@ -13,6 +13,7 @@ use lhgeo_geometry::lesson::{IterationKind, Lesson, LmIteration, MirrorResolutio
 use lhgeo_geometry::{BsId, Pose, SystemType};
 use nalgebra::Point3;
 
+use crate::compare::Comparison;
 use crate::view3d::{in_range, station_frustum, Scene};
 
 /// One step of a lesson.
@@ -161,7 +162,7 @@ fn iteration_caption(it: &LmIteration, before: Option<&LmIteration>, omitted: us
     }
 }
 
-fn moved(scene: &mut Scene, system: SystemType, poses: &dyn Fn(BsId) -> Option<Pose>) {
+fn place_stations(scene: &mut Scene, system: SystemType, poses: &dyn Fn(BsId) -> Option<Pose>) {
     scene.stations.retain_mut(|m| {
         let Some(q) = poses(m.id) else { return false };
         let t = q.translation.vector;
@@ -171,16 +172,6 @@ fn moved(scene: &mut Scene, system: SystemType, poses: &dyn Fn(BsId) -> Option<P
         m.uncertainty = None;
         true
     });
-}
-
-fn crosses(name: &str, poses: impl Iterator<Item = (BsId, Pose)>) -> Option<(String, Vec<(BsId, Point3<f64>)>)> {
-    let v: Vec<(BsId, Point3<f64>)> = poses
-        .filter_map(|(id, q)| {
-            let t = q.translation.vector;
-            in_range([t.x, t.y, t.z]).map(|p| (id, p))
-        })
-        .collect();
-    Some((name.to_owned(), v))
 }
 
 /// What the 3D view draws for `step`: the result's scene with the stations
@@ -222,7 +213,7 @@ pub fn scene(base: &Scene, l: &Lesson, step: Step, system: SystemType) -> Scene 
         Step::Chain(n) => {
             s.legend = Some("Lines: each placed station joined to the station it was placed from.".to_owned());
             let placed = &l.chain[..n.min(l.chain.len())];
-            moved(&mut s, system, &|id| placed.iter().find(|c| c.bs == id).map(|c| c.world_from_bs));
+            place_stations(&mut s, system, &|id| placed.iter().find(|c| c.bs == id).map(|c| c.world_from_bs));
             for c in placed {
                 let (Some(a), Some(b)) = (c.from.and_then(|f| s.position_of(f)), s.position_of(c.bs)) else { continue };
                 s.guides.push((a, b));
@@ -230,12 +221,13 @@ pub fn scene(base: &Scene, l: &Lesson, step: Step, system: SystemType) -> Scene 
         }
         Step::Iteration(i) => {
             if let Some(it) = l.iterations.get(i) {
-                moved(&mut s, system, &|id| it.world_from_bs.get(&id).copied());
+                place_stations(&mut s, system, &|id| it.world_from_bs.get(&id).copied());
                 s.compared = Some(("where the stations end up".to_owned(), solved));
             }
         }
         Step::Alignment => {
-            s.compared = crosses("the raw frame", l.alignment.raw_from_bs.iter().map(|(&id, q)| (id, *q)));
+            let raw = Comparison { name: "the raw frame".to_owned(), world_from_bs: l.alignment.raw_from_bs.clone() };
+            s = s.with_comparison(&raw);
         }
     }
     // the box holds every step's stations, so that a Home view stays put
