@@ -19,6 +19,7 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
 use lhgeo_formats::{import_raw, GroupingOptions, RawInput, StreamLog, StreamLogReader, SystemConfigFile};
+use lhgeo_geometry::diagnostics::{evaluate, station_residual_ss};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::lesson::Lesson;
@@ -700,13 +701,14 @@ pub fn check(deck: DeckGeometry, world_from_bs: &BTreeMap<BsId, Pose>, samples: 
     // the deck pose (and residual RMS) of one sample against `geometry`
     let fit = |sample: &Sample, geometry: &BTreeMap<BsId, Pose>| {
         let one = Session { deck, samples: vec![sample.clone()] };
-        let e = lhgeo_geometry::diagnostics::evaluate(&one, geometry).samples.pop()?;
+        let e = evaluate(&one, geometry).samples.pop()?;
         e.world_from_cf.zip(e.residual_rms_rad)
     };
     let mut per: BTreeMap<BsId, (Vec<f64>, bool)> = BTreeMap::new();
     for sample in &samples {
         let known: Vec<BsId> = sample.angles.keys().copied().filter(|b| world_from_bs.contains_key(b)).collect();
-        let pose = if known.len() >= 3 {
+        let singled_out = known.len() >= 3;
+        let pose = if singled_out {
             known
                 .iter()
                 .filter_map(|left_out| {
@@ -719,11 +721,8 @@ pub fn check(deck: DeckGeometry, world_from_bs: &BTreeMap<BsId, Pose>, samples: 
             fit(sample, world_from_bs)
         };
         let Some((world_from_cf, _)) = pose else { continue };
-        let singled_out = known.len() >= 3;
         for &b in &known {
-            let pg = lhgeo_geometry::residual::PairGeometry::new(&world_from_bs[&b], &world_from_cf);
-            let v = &sample.angles[&b];
-            let ss: f64 = (0..4).map(|k| pg.residual(&deck.sensors[k], &v.0[k]).norm_squared()).sum();
+            let ss = station_residual_ss(&deck, &world_from_bs[&b], &world_from_cf, &sample.angles[&b]);
             let e = per.entry(b).or_default();
             e.0.push((ss / 8.0).sqrt());
             e.1 |= singled_out;

@@ -38,7 +38,7 @@ use crate::problem::{Problem, State};
 use crate::refine::{covariance, initial_cf_pose, known_stations, refine_cf_pose, RefineError};
 use crate::residual::RobustLoss;
 use crate::so3;
-use crate::types::{BsId, BsVectors, Pose, Sample, SampleRole, Session};
+use crate::types::{BsId, BsVectors, DeckGeometry, Pose, Sample, SampleRole, Session};
 
 /// mean / max / population std of a set of values.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -788,6 +788,13 @@ pub struct SampleEvaluation {
     pub crossing_beam_error_m: Option<f64>,
 }
 
+/// Σ of the squared angle residuals (8: two sweeps of four sensors, rad²)
+/// of one station's measurement `angles` with the deck at `world_from_cf`.
+pub fn station_residual_ss(deck: &DeckGeometry, world_from_bs: &Pose, world_from_cf: &Pose, angles: &BsVectors) -> f64 {
+    let pg = crate::residual::PairGeometry::new(world_from_bs, world_from_cf);
+    (0..4).map(|k| pg.residual(&deck.sensors[k], &angles.0[k]).norm_squared()).sum()
+}
+
 /// How a geometry explains a session ([`evaluate`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
@@ -839,8 +846,7 @@ pub fn evaluate(session: &Session, geometry: &BTreeMap<BsId, Pose>) -> Evaluatio
         let Some(cf) = e.world_from_cf else { continue };
         for (b, v) in &smp.angles {
             let Some(bs) = geometry.get(b) else { continue };
-            let pg = crate::residual::PairGeometry::new(bs, &cf);
-            let s: f64 = (0..4).map(|k| pg.residual(&session.deck.sensors[k], &v.0[k]).norm_squared()).sum();
+            let s = station_residual_ss(&session.deck, bs, &cf, v);
             let ent = per.entry(*b).or_default();
             ent.0 += 1;
             ent.1 += s;
