@@ -9,9 +9,9 @@
 //! origin sample) shows as every station having moved, which is what the
 //! drone would see.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Pose};
 
 /// A geometry to compare the shown one with.

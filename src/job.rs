@@ -14,7 +14,6 @@
 //! session, with samples added or edited, warm-starts, and so that
 //! suggestions come from the same linearisation.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
@@ -23,6 +22,7 @@ use lhgeo_geometry::diagnostics::{evaluate, station_residual_ss};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
 use lhgeo_geometry::initial::InitialError;
 use lhgeo_geometry::lesson::Lesson;
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::single::single_bs_geometries;
 use lhgeo_geometry::usable::{assess, assess_single_station, UsableLimits};
 use lhgeo_geometry::{BsId, Calibration, DeckGeometry, Pose, Sample, SampleRole, Session, SystemConfig, SystemType};

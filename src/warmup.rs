@@ -11,9 +11,9 @@
 //! that tier up; file parsing is not warmed (it is a small part of a
 //! solve).
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::sim::{aimed, angles_of};
 use lhgeo_geometry::{DeckGeometry, Lh1Angles, Pose, Sample, SampleRole, Session, SystemType};
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};

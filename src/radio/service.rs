@@ -3,7 +3,6 @@
 //! with `spawn_local`, and reports everything as [`RadioEvent`]s through one
 //! callback. It knows nothing of the page's state or actions.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::cell::{Cell, RefCell};
 use std::collections::BTreeMap;
 use std::rc::Rc;
@@ -22,6 +21,7 @@ use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkError, Sha
 use lhgeo_crazyflie_sim::crazyflie::{DeckPath, Scene};
 use lhgeo_crazyflie_sim::{Sim, SimOptions};
 use lhgeo_formats::AnglePacket;
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Pose, SystemType};
 use wasm_bindgen_futures::spawn_local;
 use web_sys::UsbDevice;

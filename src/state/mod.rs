@@ -8,7 +8,6 @@ pub mod capture;
 pub mod radio;
 pub mod raw_import;
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::rc::Rc;
@@ -16,6 +15,7 @@ use std::rc::Rc;
 use crate::compare::Comparison;
 use crate::teach::Step;
 use lhgeo_geometry::lesson::Lesson;
+use lhgeo_geometry::ordered::CollectByInsert;
 
 use crate::messages::{
     JobError, JobId, JobResult, Progress, RawFileNote, SolverEvent, SolverRequest, StationCheck, WorkerInfo,

@@ -4,12 +4,12 @@
 //! sample next, and, in the classroom, the simulated drone's controls and
 //! the solution against the room's truth. Data and callbacks only.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::rc::Rc;
 
 use lhgeo_capture::{role_label, Edit, SampleId};
 use lhgeo_geometry::describe::{station_label, station_number};
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Pose, SampleRole};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;

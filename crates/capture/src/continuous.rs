@@ -20,11 +20,11 @@
 //! log and reads back unchanged. A still period that no window with enough
 //! stations covers gives a [`Refusal::TooFewStations`] instead, once.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, VecDeque};
 
 use lhgeo_formats::grouping::{finite_angles, median_angles, rows_by_bs};
 use lhgeo_formats::AnglePacket;
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, SampleRole};
 use serde::{Deserialize, Serialize};
 

@@ -26,7 +26,6 @@
 //! ([`CalibrationDoc::to_stream_log`]); imports from a parsed session or a
 //! stream log.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 
@@ -35,6 +34,7 @@ use lhgeo_formats::stream_log::MarkReport;
 use lhgeo_formats::{
     write_session_yaml, AnglePacket, FormatError, GroupingOptions, SampleMark, StreamLog, StreamLogHeader, StreamRecord,
 };
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, BsVectors, DeckGeometry, Sample, SampleRole, Session, SystemType};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;

@@ -15,11 +15,11 @@
 //! are used instead (`lhgeo_formats::grouping::group_matched`): the firmware
 //! grouped them from its own clock, which radio jitter cannot blur.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use lhgeo_formats::grouping::{finite_angles, group_matched};
 use lhgeo_formats::{AnglePacket, GroupingOptions};
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, BsVectors, Sample, SampleRole};
 use serde::{Deserialize, Serialize};
 

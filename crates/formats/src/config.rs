@@ -40,11 +40,11 @@
 //!   Since [`Pose`] stores a unit quaternion, `SystemConfig` → text → `SystemConfig`
 //!   reproduces rotations to ~1e-16, not bit for bit; origins are exact.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use crate::error::FormatError;
 use crate::yaml::{self, Ev, Item, Keys, Kind, Node, Reader};
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Calibration, CalibrationSweep, Pose, SystemConfig, SystemType};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
 

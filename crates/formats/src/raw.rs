@@ -18,11 +18,11 @@
 //! [`crate::grouping`]. [`import_raw`] does the whole job for a set of files:
 //! static files averaged into one sample each, moving files grouped by time.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_geometry::calibration::{calibrated_bs_vectors, InversionOptions};
 use lhgeo_geometry::model::Lh2Sweeps;
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Calibration, DeckGeometry, SampleRole, Session, MAX_BASE_STATIONS};
 
 use crate::error::{check_input_size, FormatError};

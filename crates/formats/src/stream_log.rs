@@ -5,9 +5,9 @@
 //! The full description is in `docs/stream-log.md` (included below).
 #![doc = include_str!("../docs/stream-log.md")]
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{
     BsId, BsVectors, Calibration, DeckGeometry, Lh1Angles, SampleRole, Session, SystemType, MAX_BASE_STATIONS,
 };

@@ -64,11 +64,11 @@
 //! or 33.3 ms), which is what the page uses; the CLI takes it from the user
 //! or a system config first.
 
-use lhgeo_geometry::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 
 use lhgeo_geometry::calibration::{calibrated_bs_vectors, InversionOptions};
 use lhgeo_geometry::model::{lh1_of_lh2, Lh2Sweeps};
+use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, BsVectors, Calibration, Lh1Angles, SampleRole, SystemType, MAX_BASE_STATIONS};
 
 use crate::error::{check_input_size, FormatError};

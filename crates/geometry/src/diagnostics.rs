@@ -23,7 +23,6 @@
 
 #![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > t)` deliberately also rejects NaN
 
-use crate::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 
@@ -34,6 +33,7 @@ use crate::align::{AlignError, Alignment, ReferenceSamples};
 use crate::checkpoint::{Cancelled, Checkpoint, UNITS_PER_STEP};
 use crate::estimate::Stage;
 use crate::model::ray_of_lh1;
+use crate::ordered::CollectByInsert;
 use crate::problem::{Problem, State};
 use crate::refine::{covariance, initial_cf_pose, known_stations, refine_cf_pose, RefineError};
 use crate::residual::RobustLoss;

@@ -66,7 +66,6 @@
 //! the gauge, held at the identity). [`Solution::alignment`] maps raw to
 //! world (crate::align); all poses in the [`Solution`] are world-frame.
 
-use crate::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::ControlFlow;
 
@@ -81,6 +80,7 @@ use crate::diagnostics::{
 };
 use crate::initial::{InitialError, InitialOptions, InitialSteps};
 use crate::motion::Twist;
+use crate::ordered::CollectByInsert;
 use crate::problem::{robust_sigma, Problem, ProblemError, ProblemSample, State};
 use crate::refine::{
     initial_cf_pose, refine_cf_pose, ConvergenceCriterion, RefineError, RefineOptions, RefineReport, Refiner, StepInfo,

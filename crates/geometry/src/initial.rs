@@ -82,7 +82,6 @@
 //!   (≈ σ·d/ρ rad). It shrinks with averaged reference samples (17 mm at
 //!   50 packets) and is a gauge choice the refinement keeps, not a shape error.
 
-use crate::ordered::CollectByInsert;
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::ControlFlow;
 
@@ -93,6 +92,7 @@ use thiserror::Error;
 use crate::checkpoint::{Checkpoint, UNITS_PER_STEP};
 use crate::estimate::Stage;
 use crate::ippe::{ippe, IppeCandidate, IppeDeck};
+use crate::ordered::CollectByInsert;
 use crate::residual::atan2_small;
 use crate::types::{BsId, DeckGeometry, Pose, SampleRole, Session};
 

@@ -27,13 +27,13 @@
 //! path the estimator takes itself after its own initial estimate, and it
 //! keeps the chaining order that the guess does not carry.
 
-use crate::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
 use crate::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage};
 use crate::initial::{initial_estimate, InitialEstimate};
+use crate::ordered::CollectByInsert;
 use crate::types::{BsId, Pose, Session};
 
 /// At most this many [`LmIteration`]s are kept by [`record`]: the first

@@ -36,7 +36,6 @@
 //! `V` block, so the Schur elimination (and the O(samples) iteration) is
 //! unchanged. A weak prior on the twist (crate::motion) enters the cost.
 
-use crate::ordered::CollectByInsert;
 use std::collections::BTreeMap;
 
 use thiserror::Error;
@@ -44,6 +43,7 @@ use thiserror::Error;
 use nalgebra::Vector6;
 
 use crate::motion::{pose_at, prior_scales, Twist};
+use crate::ordered::CollectByInsert;
 use crate::residual::{MeasuredAngles, MeasuredSweep, PairGeometry, RobustLoss};
 use crate::types::{BsId, BsVectors, DeckGeometry, Lh1Angles, Pose, Session};
 
