@@ -3,7 +3,7 @@
 // connects the simulated Crazyflie with the network off.
 //
 // VERSION and PRECACHE are written by the build's post-build step
-// (scripts/trunk-post-build.mjs): the list of every file trunk emitted, and a
+// (scripts/post-build.mjs): the list of every file the build emitted, and a
 // digest of their contents. A new build therefore changes this file's bytes,
 // the browser installs the new worker, and the old cache is dropped.
 // Paths are relative to this file, so the app works under any sub-path.

@@ -1,7 +1,7 @@
 //! Entry point of the web app (wasm32 only).
 //!
 //! With the `e2e` feature (the end-to-end tests' build only) it also exports
-//! test controls (trunk puts them on `window.wasmBindings`): `SimUsbBackend`,
+//! test controls (the page's loader puts them on `window.wasmBindings`): `SimUsbBackend`,
 //! the link crate's simulated Crazyradio / Crazyflie USB port with the
 //! synchronous `controlOut/controlIn/bulkOut/bulkIn` verbs that the fake
 //! `navigator.usb` of the browser tests (`tests/e2e/fake-usb.js`) forwards
@@ -197,5 +197,5 @@ fn main() {
 
 #[cfg(not(target_arch = "wasm32"))]
 fn main() {
-    eprintln!("the lhgeo web app runs in the browser; build and serve it with trunk (see README.md)");
+    eprintln!("the lhgeo web app runs in the browser; build and serve it with scripts/serve (see README.md)");
 }

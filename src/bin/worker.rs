@@ -8,5 +8,5 @@ fn main() {
 
 #[cfg(not(target_arch = "wasm32"))]
 fn main() {
-    eprintln!("the solver worker runs in the browser only; build it with trunk (see README.md)");
+    eprintln!("the solver worker runs in the browser only; build it with scripts/build.mjs (see README.md)");
 }

@@ -1,16 +1,17 @@
 #!/usr/bin/env node
-// trunk's post-build hook (Trunk.toml), run on the finished build before trunk
-// moves it into dist/. Two things only the finished build knows:
+// The post-build step of both builds (scripts/build.mjs, and trunk's hook in
+// Trunk.toml), run on the staged build before it replaces dist/. Two things
+// only the finished build knows:
 //
 // 1. The Content-Security-Policy in index.html allows scripts from the app's
-//    own origin only. trunk's loader for the wasm app is an inline module
+//    own origin only. The loader of the wasm app is an inline module
 //    script whose text names the hashed file names, so its SHA-256 is added
 //    to script-src (likewise for any inline style); nothing else inline runs.
 // 2. The service worker (sw.js) gets the list of every emitted file to
 //    precache, and a version that is a digest of their contents, so each new
 //    build installs as a new, complete cache.
 //
-// Usage: with TRUNK_STAGING_DIR set (trunk does), or `node scripts/trunk-post-build.mjs <dist dir>`.
+// Usage: with TRUNK_STAGING_DIR set (trunk does), or `node scripts/post-build.mjs <dist dir>`.
 // It is idempotent, so it can be run again on a built dist/.
 import { createHash } from 'node:crypto';
 import { readdir, readFile, writeFile } from 'node:fs/promises';
@@ -18,11 +19,11 @@ import { join, relative, sep } from 'node:path';
 
 const dir = process.argv[2] ?? process.env.TRUNK_STAGING_DIR;
 if (!dir) {
-  console.error('usage: trunk-post-build.mjs <dist dir> (or run as a trunk hook)');
+  console.error('usage: post-build.mjs <dist dir> (or run as a trunk hook)');
   process.exit(2);
 }
 const fail = (msg) => {
-  console.error(`trunk-post-build: ${msg}`);
+  console.error(`post-build: ${msg}`);
   process.exit(1);
 };
 
@@ -89,5 +90,5 @@ sw = sw.replace(versionRe, `const VERSION = ${JSON.stringify(version)};`)
   .replace(precacheRe, `const PRECACHE = ${JSON.stringify(precache)};`);
 await writeFile(swPath, sw);
 
-console.log(`trunk-post-build: CSP allows ${scriptHashes.length} inline script(s) and ${styleHashes.length} inline style(s) by hash; `
+console.log(`post-build: CSP allows ${scriptHashes.length} inline script(s) and ${styleHashes.length} inline style(s) by hash; `
   + `sw.js precaches ${precache.length} URLs, version ${version}`);
