@@ -382,6 +382,17 @@ impl Scene {
         sx.max(sy)
     }
 
+    /// Where a dragged drone may go: the box of the stations and the origin,
+    /// [`DRAG_MARGIN_M`] wider and higher, from the floor up.
+    pub fn drag_box(&self) -> (Point3<f64>, Point3<f64>) {
+        let (lo, hi) = self
+            .stations
+            .iter()
+            .fold((Point3::origin(), Point3::origin()), |(lo, hi), m| (lo.inf(&m.position), hi.sup(&m.position)));
+        let m = DRAG_MARGIN_M;
+        (Point3::new(lo.x - m, lo.y - m, 0.0), Point3::new(hi.x + m, hi.y + m, hi.z.max(0.0) + m))
+    }
+
     /// Every point the picture must show.
     fn extent_points(&self) -> impl Iterator<Item = Point3<f64>> + '_ {
         let stations =
@@ -568,6 +579,16 @@ impl Projector {
         -(self.view * p).z
     }
 
+    /// The ray from the eye through screen point (`x`, `y`): its origin and
+    /// unit direction in the world frame (the inverse of [`Self::project`]).
+    pub fn ray(&self, x: f64, y: f64) -> (Point3<f64>, Vector3<f64>) {
+        let tan_y = (self.proj.fovy() / 2.0).tan();
+        let (nx, ny) = (2.0 * x / self.w - 1.0, 1.0 - 2.0 * y / self.h);
+        let inv = self.view.inverse();
+        let d = inv * Vector3::new(nx * tan_y * self.proj.aspect(), ny * tan_y, -1.0);
+        (inv * Point3::origin(), d.normalize())
+    }
+
     /// The part of segment `a`–`b` in front of the camera, on screen.
     pub fn segment(&self, a: &Point3<f64>, b: &Point3<f64>) -> Option<([f64; 2], [f64; 2])> {
         let (mut va, mut vb) = (self.view * a, self.view * b);
@@ -742,6 +763,121 @@ pub fn pick(scene: &Scene, pr: &Projector, x: f64, y: f64) -> Option<Selection> 
     nearest(PICK_STATION_PX, &mut scene.stations.iter().map(|m| (Selection::Station(m.id), d2(&m.position)))).or_else(
         || nearest(PICK_SAMPLE_PX, &mut scene.samples.iter().map(|m| (Selection::Sample(m.index), d2(&m.position)))),
     )
+}
+
+/// Screen distance within which a press grabs the simulated drone, px.
+pub const PICK_DRONE_PX: f64 = 14.0;
+/// How far past the box of the stations and the origin a dragged drone may
+/// go, m (a ray that grazes the floor would otherwise send it kilometres off).
+pub const DRAG_MARGIN_M: f64 = 1.0;
+
+/// Where the ray from `origin` along `dir` meets the plane through `p` with
+/// normal `n`; `None` when it runs (nearly) parallel to it or meets it behind.
+pub fn ray_plane(origin: &Point3<f64>, dir: &Vector3<f64>, p: &Point3<f64>, n: &Vector3<f64>) -> Option<Point3<f64>> {
+    let along = dir.dot(n);
+    if along.abs() < 1e-9 * n.norm() * dir.norm() {
+        return None;
+    }
+    let t = (p - origin).dot(n) / along;
+    (t > 0.0 && t.is_finite()).then(|| origin + dir * t)
+}
+
+/// The simulated drone's screen position for `v` (None: not drawn, or behind the camera).
+pub fn drone_screen(scene: &Scene, v: &ViewState) -> Option<[f64; 2]> {
+    let (c, _) = scene.drone.as_ref()?;
+    Projector::new(&v.camera, v.size.0, v.size.1).project(c)
+}
+
+/// A drag of the simulated drone, from the press that grabbed it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DroneDrag {
+    /// The camera and viewport at the press: the drag follows the pointer
+    /// on them even if the view re-frames while the drone moves.
+    camera: Camera,
+    size: (f64, f64),
+    /// The drone's centre at the press.
+    start: Point3<f64>,
+    /// Where the press was: the pointer's position on the drag's plane
+    /// (a horizontal move), or on screen (a height change).
+    grab: Point3<f64>,
+    /// Shift: the drag changes the height instead.
+    pub height: bool,
+}
+
+/// The drag a press at (`x`, `y`) starts: on the drawn drone (within
+/// [`PICK_DRONE_PX`] of its centre), else `None` (the press turns the view).
+/// `height`: the drag changes the drone's height instead of moving it over
+/// the floor.
+pub fn grab_drone(scene: &Scene, v: &ViewState, x: f64, y: f64, height: bool) -> Option<DroneDrag> {
+    let [sx, sy] = drone_screen(scene, v)?;
+    if (sx - x).hypot(sy - y) > PICK_DRONE_PX {
+        return None;
+    }
+    let (start, _) = scene.drone?;
+    DroneDrag::from(v.camera, v.size, start, x, y, height)
+}
+
+impl DroneDrag {
+    fn from(camera: Camera, size: (f64, f64), start: Point3<f64>, x: f64, y: f64, height: bool) -> Option<DroneDrag> {
+        let mut d = DroneDrag { camera, size, start, grab: Point3::new(x, y, 0.0), height };
+        if !height {
+            // a pointer off centre keeps its offset from the drone's centre
+            d.grab = d.on_floor_plane(x, y)?;
+        }
+        Some(d)
+    }
+
+    /// The same drag going on from the drone `at` and the pointer at
+    /// (`x`, `y`), in the other mode when `height` changed (Shift pressed or
+    /// let go mid-drag).
+    pub fn again(&self, at: Point3<f64>, x: f64, y: f64, height: bool) -> Option<DroneDrag> {
+        DroneDrag::from(self.camera, self.size, at, x, y, height)
+    }
+
+    fn projector(&self) -> Projector {
+        Projector::new(&self.camera, self.size.0, self.size.1)
+    }
+
+    /// Where the pointer's ray meets the horizontal plane at the drone's height.
+    fn on_floor_plane(&self, x: f64, y: f64) -> Option<Point3<f64>> {
+        let (o, d) = self.projector().ray(x, y);
+        ray_plane(&o, &d, &self.start, &Vector3::z())
+    }
+
+    /// Where the drone goes with the pointer at (`x`, `y`), clamped to the
+    /// stations' box grown by [`DRAG_MARGIN_M`] (and above the floor), to
+    /// the millimetre; `None` leaves it where it is (a ray that misses the
+    /// plane).
+    ///
+    /// Over the floor: the pointer's ray meets the horizontal plane at the
+    /// drone's height. Height: the pointer's ray meets the vertical plane
+    /// through the drone that faces the camera; looking (nearly) straight
+    /// down, where that plane is edge-on, a screen pixel is the metres a
+    /// pixel spans at the drone's depth.
+    pub fn to(&self, scene: &Scene, x: f64, y: f64) -> Option<Point3<f64>> {
+        let mut p = self.start;
+        if self.height {
+            let facing = Vector3::new(self.camera.back().x, self.camera.back().y, 0.0);
+            let pr = self.projector();
+            if facing.norm() > 0.2 {
+                let on = |x: f64, y: f64| {
+                    let (o, d) = pr.ray(x, y);
+                    ray_plane(&o, &d, &self.start, &facing)
+                };
+                p.z += on(x, y)?.z - on(self.grab.x, self.grab.y)?.z;
+            } else {
+                let m_per_px = 2.0 * pr.depth(&self.start) * (CAMERA_FOV_Y_RAD / 2.0).tan() / self.size.1.max(1.0);
+                p.z += (self.grab.y - y) * m_per_px;
+            }
+        } else {
+            let hit = self.on_floor_plane(x, y)?;
+            p.x += hit.x - self.grab.x;
+            p.y += hit.y - self.grab.y;
+        }
+        let (lo, hi) = scene.drag_box();
+        let p = p.sup(&lo).inf(&hi).map(|v| (v * 1e3).round() / 1e3);
+        p.iter().all(|v| v.is_finite()).then_some(p)
+    }
 }
 
 /// The colours of the picture (CSS colours, in [`Ink::css`]).
@@ -1131,7 +1267,8 @@ pub fn caption(scene: &Scene, v: &ViewState) -> String {
     }
     if let Some((c, _)) = &scene.drone {
         parts.push(format!(
-            "The simulated drone at ({:.2}, {:.2}, {:.2}) m, pointing along its red arm.",
+            "The simulated drone at ({:.2}, {:.2}, {:.2}) m, pointing along its red arm; drag it to move it over \
+             the floor, shift-drag to change its height.",
             c.x, c.y, c.z
         ));
     }
@@ -1623,5 +1760,80 @@ mod tests {
         assert_eq!(brown(&f), 2 * 3 + 1);
         assert_eq!(f.strokes.iter().filter(|k| k.ink == Ink::Compared && k.dashed).count(), 1);
         assert!(caption(&with, &v).contains("Brown crosses: drone (2 stations)"));
+    }
+
+    #[test]
+    fn a_ray_through_a_known_pixel_meets_the_plane_where_expected() {
+        // From (0, −2, 2), looking down 45° at the origin along +Y.
+        let c = Camera { target: Point3::origin(), yaw: -FRAC_PI_2, pitch: FRAC_PI_2 / 2.0, distance: 8f64.sqrt() };
+        let pr = Projector::new(&c, 800.0, 600.0);
+        let (o, d) = pr.ray(400.0, 300.0);
+        assert!((o - Point3::new(0.0, -2.0, 2.0)).norm() < 1e-12, "{o:?}");
+        let floor = |x: f64, y: f64| {
+            let (o, d) = pr.ray(x, y);
+            ray_plane(&o, &d, &Point3::origin(), &Vector3::z()).unwrap()
+        };
+        assert!((o + d * 8f64.sqrt() - Point3::origin()).norm() < 1e-12);
+        assert!(floor(400.0, 300.0).coords.norm() < 1e-12);
+        // (1, 0, 0) is 2√2 m deep: f/(2√2) px right of the centre, f = (h/2)/tan(fov/2)
+        let f = 300.0 / (CAMERA_FOV_Y_RAD / 2.0).tan();
+        let hit = floor(400.0 + f / 8f64.sqrt(), 300.0);
+        assert!((hit - Point3::new(1.0, 0.0, 0.0)).norm() < 1e-9, "{hit:?}");
+        // and back: any point's pixel casts a ray through it
+        let c = Camera { target: Point3::new(0.3, -0.2, 1.0), yaw: 0.7, pitch: 0.4, distance: 6.0 };
+        let pr = Projector::new(&c, 1000.0, 500.0);
+        let p = Point3::new(-1.2, 0.8, 0.6);
+        let [x, y] = pr.project(&p).unwrap();
+        let (o, d) = pr.ray(x, y);
+        let hit = ray_plane(&o, &d, &p, &Vector3::z()).unwrap();
+        assert!((hit - p).norm() < 1e-9, "{hit:?}");
+        // no hit along the plane or behind the eye
+        assert_eq!(ray_plane(&o, &Vector3::x(), &p, &Vector3::z()), None);
+        assert_eq!(ray_plane(&Point3::new(0.0, 0.0, 1.0), &Vector3::z(), &Point3::origin(), &Vector3::z()), None);
+    }
+
+    #[test]
+    fn a_press_on_the_drone_drags_it_over_the_floor_or_up_and_down_inside_the_room() {
+        let s = four();
+        let at = Point3::new(0.5, 0.5, 1.0);
+        let with = s.clone().with_drone(&Isometry3::translation(at.x, at.y, at.z));
+        let v = ViewState::new(&with, 800.0, 600.0);
+        let pr = Projector::new(&v.camera, 800.0, 600.0);
+        let [sx, sy] = drone_screen(&with, &v).unwrap();
+        assert_eq!(pr.project(&at), Some([sx, sy]));
+        assert!(grab_drone(&with, &v, sx + PICK_DRONE_PX + 1.0, sy, false).is_none(), "beside it: the view turns");
+        assert!(grab_drone(&s, &v, sx, sy, false).is_none(), "no drone, nothing to grab");
+        let near = |a: Option<Point3<f64>>, b: Point3<f64>| a.is_some_and(|a| (a - b).norm() < 2e-3);
+        // grabbed 5 px off centre: the offset stays, the drone does not jump
+        let g = grab_drone(&with, &v, sx + 5.0, sy, false).unwrap();
+        assert!(near(g.to(&with, sx + 5.0, sy), at));
+        let to = Point3::new(1.2, -0.3, 1.0);
+        let [tx, ty] = pr.project(&(to + (g.grab - at))).unwrap();
+        let got = g.to(&with, tx, ty);
+        assert!(near(got, to), "{got:?}");
+        let got = got.unwrap();
+        assert_eq!(got, got.map(|v| (v * 1e3).round() / 1e3), "to the millimetre");
+        // towards the horizon: kept in the room
+        let (lo, hi) = with.drag_box();
+        assert_eq!((lo, hi), (Point3::new(-3.0, -3.0, 0.0), Point3::new(3.0, 3.0, 3.5)));
+        for y in [0.0, 100.0, sy - 1.0] {
+            if let Some(p) = g.to(&with, sx, y) {
+                assert!(p == p.sup(&lo).inf(&hi), "{p:?}");
+            }
+        }
+        // shift: up the screen is up in the room, x and y stay
+        let g = grab_drone(&with, &v, sx, sy, true).unwrap();
+        let up = Point3::new(at.x, at.y, 1.6);
+        let [ux, uy] = pr.project(&up).unwrap();
+        let got = g.to(&with, ux, uy);
+        assert!(near(got, up), "{got:?}");
+        let [dx, dy] = pr.project(&Point3::new(at.x, at.y, -1.0)).unwrap();
+        assert!(g.to(&with, dx, dy).is_some_and(|p| p.z == 0.0), "not below the floor");
+        // looking straight down, height still follows the pointer's rows
+        let top = v.clone().reduce(ViewAction::Preset(Preset::Top), &with);
+        let [sx, sy] = drone_screen(&with, &top).unwrap();
+        let g = grab_drone(&with, &top, sx, sy, true).unwrap();
+        let got = g.to(&with, sx, sy - 20.0).unwrap();
+        assert!(got.z > at.z && (got.x, got.y) == (at.x, at.y), "{got:?}");
     }
 }
