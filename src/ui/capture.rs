@@ -319,6 +319,9 @@ pub struct ClassroomDroneProps {
     pub on_capture: Callback<CaptureAction>,
     /// The angle stream is on.
     pub streaming: bool,
+    /// Where the simulator put the drone (also when it was dragged in the 3D view).
+    #[prop_or_default]
+    pub at: Option<Pose>,
 }
 
 /// How long the tour lets the stream settle at a new place before it takes
@@ -332,6 +335,10 @@ fn pose_of(q: [f64; 4]) -> Pose {
         nalgebra::Translation3::new(q[0], q[1], q[2]),
         nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), q[3].to_radians()),
     )
+}
+
+fn same_pose(a: &Pose, b: &Pose) -> bool {
+    (a.translation.vector - b.translation.vector).norm() < 1e-9 && a.rotation.angle_to(&b.rotation) < 1e-9
 }
 
 /// The guided tour's side effects (crate::tour has the script): at each stop
@@ -386,6 +393,23 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
     let pose = use_state(|| [0.0f64, 0.0, 0.0, 0.0]);
     let tour = use_state(|| None::<(TourState, Option<Note>)>);
     use_tour(tour.clone(), pose.clone(), &p.capture, p.on_radio.clone(), p.on_capture.clone());
+    {
+        // The fields follow a move made elsewhere (a drag in the 3D view);
+        // their own moves come back equal and leave them as typed.
+        let pose = pose.clone();
+        use_effect_with(p.at, move |at| {
+            if let Some(at) = at.filter(|at| !same_pose(at, &pose_of(*pose))) {
+                let t = at.translation.vector;
+                let yaw = at.rotation.euler_angles().2.to_degrees();
+                let yaw = if (yaw - pose[3]).rem_euclid(360.0).min((pose[3] - yaw).rem_euclid(360.0)) < 1e-6 {
+                    pose[3]
+                } else {
+                    (yaw * 1e3).round() / 1e3
+                };
+                pose.set([t.x, t.y, t.z, yaw]);
+            }
+        });
+    }
     let send = {
         let on_radio = p.on_radio.clone();
         move |q: [f64; 4], twist: bool| on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: pose_of(q), twist })

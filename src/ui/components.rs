@@ -206,6 +206,9 @@ pub struct ResultProps {
     /// The simulated drone's pose (classroom mode), drawn in the 3D view.
     #[prop_or_default]
     pub drone: Option<lhgeo_geometry::Pose>,
+    /// The drone was dragged in the 3D view to this pose.
+    #[prop_or_default]
+    pub on_move_drone: Callback<lhgeo_geometry::Pose>,
 }
 
 fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
@@ -346,7 +349,7 @@ pub fn result_table(p: &ResultProps) -> Html {
             }
             { for candidates }
             <super::view3d::View3d result={shown.clone()} suggestions={p.suggestions.clone()} compare={p.compare.clone()}
-                teaching={p.teaching.clone()} drone={p.drone} />
+                teaching={p.teaching.clone()} drone={p.drone} on_move_drone={p.on_move_drone.clone()} />
             <div class="result-grid">
             <table>
                 <thead><tr>

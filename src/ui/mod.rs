@@ -143,7 +143,9 @@ fn page() -> Html {
                     on_stop={d.reform(|_| Action::StopTeaching)} />
                 <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions}
                     compare={state.compare.clone()} teaching={state.teaching.clone()}
-                    drone={state.radio.sim_drone.filter(|_| connected_sim)} on_pick_candidate={d.reform(|_| Action::PickOtherCandidate)} />
+                    drone={state.radio.sim_drone.filter(|_| connected_sim)}
+                    on_move_drone={ctx.radio.reform(|world_from_cf| RadioCommand::MoveSimDrone { world_from_cf, twist: false })}
+                    on_pick_candidate={d.reform(|_| Action::PickOtherCandidate)} />
                 if let Some(shown) = state.result.clone() {
                     <compare::ComparePanel {shown} compare={state.compare.clone()}
                         drone_has_geometry={state.radio.connected() && state.radio.slots.values().any(|r| r.record.geometry.is_some())}
@@ -161,6 +163,7 @@ fn page() -> Html {
                     on_swarm_uris={d.reform(Action::SetSwarmUris)} />
                 if connected_sim {
                     <section class="panel"><capture::ClassroomDrone on_radio={ctx.radio.clone()} capture={state.capture.clone()}
+                        at={state.radio.sim_drone}
                         on_capture={d.reform(Action::Capture)} streaming={state.radio.stream == crate::state::radio::StreamState::On} /></section>
                 }
                 <capture::CapturePanel capture={state.capture.clone()} result={state.result.clone()}

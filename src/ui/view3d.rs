@@ -18,8 +18,8 @@ use yew::prelude::*;
 use crate::messages::Suggestion;
 use crate::state::Shown;
 use crate::view3d::{
-    caption, frame, frame_stats, station_screen, station_text, Frame, Ink, Preset, Scene, ViewAction, ViewState,
-    ORBIT_RAD_PER_PX,
+    caption, drone_screen, frame, frame_stats, grab_drone, station_screen, station_text, DroneDrag, Frame, Ink, Preset,
+    Scene, ViewAction, ViewState, ORBIT_RAD_PER_PX,
 };
 
 /// Frame times kept for `data-frame-ms`.
@@ -52,6 +52,9 @@ pub struct View3dProps {
     /// The simulated drone's pose (classroom mode).
     #[prop_or_default]
     pub drone: Option<lhgeo_geometry::Pose>,
+    /// The drone was dragged here (the command its x/y/z fields send).
+    #[prop_or_default]
+    pub on_move_drone: Callback<lhgeo_geometry::Pose>,
 }
 
 enum Msg {
@@ -85,6 +88,16 @@ struct Pointers {
     travelled: f64,
     pan: bool,
     pinch: Option<f64>,
+    /// A press on the simulated drone drags it instead of turning the view.
+    drone: Option<DroneDrag>,
+}
+
+/// The cursor over the canvas, as its class says.
+#[derive(Clone, Copy, PartialEq)]
+enum DroneCursor {
+    Off,
+    Over,
+    Dragging,
 }
 
 /// What the animation-frame callback paints and keeps between frames. The
@@ -211,13 +224,25 @@ pub fn view3d(p: &View3dProps) -> Html {
         Callback::from(move |a: ViewAction| d.dispatch(Msg::View(a)))
     };
     let pointers = use_mut_ref(Pointers::default);
+    // The cursor says what a press does: "move" over the drone, "grabbing" while it is dragged.
+    let on_drone = use_state_eq(|| DroneCursor::Off);
     let onpointerdown = {
-        let pointers = pointers.clone();
+        let (pointers, scene, view, on_drone) =
+            (pointers.clone(), store.scene.clone(), store.view.clone(), on_drone.clone());
         Callback::from(move |e: PointerEvent| {
             let mut p = pointers.borrow_mut();
             if p.down.is_empty() {
                 p.travelled = 0.0;
                 p.pan = e.button() == 2 || e.shift_key();
+                p.drone = (e.button() == 0)
+                    .then(|| grab_drone(&scene, &view, e.offset_x(), e.offset_y(), e.shift_key()))
+                    .flatten();
+                if p.drone.is_some() {
+                    on_drone.set(DroneCursor::Dragging);
+                }
+            } else {
+                // a second finger: pinch, not drag
+                p.drone = None;
             }
             p.down.retain(|q| q.0 != e.pointer_id());
             p.down.push((e.pointer_id(), e.offset_x(), e.offset_y()));
@@ -229,13 +254,32 @@ pub fn view3d(p: &View3dProps) -> Html {
     };
     let onpointermove = {
         let (pointers, act) = (pointers.clone(), act.clone());
+        let (scene, view, on_drone, drone, on_move) =
+            (store.scene.clone(), store.view.clone(), on_drone.clone(), p.drone, p.on_move_drone.clone());
         Callback::from(move |e: PointerEvent| {
             let mut p = pointers.borrow_mut();
             let (x, y) = (e.offset_x(), e.offset_y());
-            let Some(i) = p.down.iter().position(|q| q.0 == e.pointer_id()) else { return };
+            let Some(i) = p.down.iter().position(|q| q.0 == e.pointer_id()) else {
+                if p.down.is_empty() {
+                    let over = grab_drone(&scene, &view, x, y, false).is_some();
+                    on_drone.set(if over { DroneCursor::Over } else { DroneCursor::Off });
+                }
+                return;
+            };
             let (dx, dy) = (x - p.down[i].1, y - p.down[i].2);
             p.down[i] = (e.pointer_id(), x, y);
             p.travelled += dx.hypot(dy);
+            if let (Some(g), Some(pose)) = (p.drone, drone) {
+                // Shift pressed or let go mid-drag: go on from here in the other mode.
+                let at = pose.translation.vector.into();
+                let g = if g.height != e.shift_key() { g.again(at, x, y, e.shift_key()).unwrap_or(g) } else { g };
+                p.drone = Some(g);
+                // Chrome sends at most one pointermove a frame, so this is at most one command a frame.
+                if let Some(to) = g.to(&scene, x, y).filter(|to| *to != at) {
+                    on_move.emit(lhgeo_geometry::Pose::from_parts(to.coords.into(), pose.rotation));
+                }
+                return;
+            }
             match p.down.len() {
                 1 if dx != 0.0 || dy != 0.0 => {
                     act.emit(if p.pan { ViewAction::Pan { dx, dy } } else { ViewAction::Orbit { dx, dy } })
@@ -252,12 +296,16 @@ pub fn view3d(p: &View3dProps) -> Html {
         })
     };
     let pointer_end = |click: bool| {
-        let (pointers, act) = (pointers.clone(), act.clone());
+        let (pointers, act, on_drone) = (pointers.clone(), act.clone(), on_drone.clone());
         Callback::from(move |e: PointerEvent| {
             let mut p = pointers.borrow_mut();
             let single = p.down.len() == 1;
             p.down.retain(|q| q.0 != e.pointer_id());
             p.pinch = None;
+            if p.drone.take().is_some() {
+                on_drone.set(DroneCursor::Over);
+                return;
+            }
             if click && single && p.travelled < CLICK_SLOP_PX && e.button() == 0 {
                 act.emit(ViewAction::Click { x: e.offset_x(), y: e.offset_y() });
             }
@@ -317,6 +365,14 @@ pub fn view3d(p: &View3dProps) -> Html {
         html! { <li data-station={station_number(m.id).to_string()} data-x={x} data-y={y}>{station_text(m)}</li> }
     });
     let pressed = |p: Preset| if view.preset == Some(p) { "true" } else { "false" };
+    // where the drone is drawn, for the tests (as the stations' data-x/data-y)
+    let (drone_x, drone_y) =
+        drone_screen(scene, view).map_or((None, None), |[x, y]| (Some(format!("{x:.1}")), Some(format!("{y:.1}"))));
+    let cursor = match *on_drone {
+        DroneCursor::Over if scene.drone.is_some() => Some("over-drone"),
+        DroneCursor::Dragging => Some("dragging-drone"),
+        _ => None,
+    };
     html! {
         <figure class="view3d">
             <div class="view3d-tools" role="toolbar" aria-label="3D view">
@@ -326,9 +382,9 @@ pub fn view3d(p: &View3dProps) -> Html {
                 <button type="button" onclick={preset(Preset::Side)} aria-pressed={pressed(Preset::Side)}>{"Side"}</button>
                 <label><input type="checkbox" checked={view.colour_by_error} onchange={on_colour} />{"Colour by error"}</label>
             </div>
-            <canvas id="view3d" ref={canvas} class="view3d-canvas" role="img" tabindex="0"
+            <canvas id="view3d" ref={canvas} class={classes!("view3d-canvas", cursor)} role="img" tabindex="0"
                 aria-label={scene.summary()} aria-describedby="view3d-caption"
-                data-selected={view.selected_station_number()}
+                data-selected={view.selected_station_number()} data-drone-x={drone_x} data-drone-y={drone_y}
                 {onpointerdown} {onpointermove} {onpointerup} {onpointercancel} {onwheel} {oncontextmenu} {onkeydown} />
             <ul id="view3d-stations" class="visually-hidden">{ for list }</ul>
             <figcaption>
@@ -337,7 +393,11 @@ pub fn view3d(p: &View3dProps) -> Html {
                     station for its links, a sample for its rays. Keys on the focused view: arrows turn, shift+arrows \
                     pan, + and − zoom, N and P step through the stations, Escape clears. Green: well observed, \
                     orange: weak, grey: not solved. Dots: origin black, x-axis red, floor green, space grey, \
-                    verification purple; by error: red above 10 mm."}</p>
+                    verification purple; by error: red above 10 mm."}
+                    if scene.drone.is_some() {
+                        {" The simulated drone: drag it to move it over the floor, shift-drag it to change its height \
+                          (its x, y, z fields and arrow keys do the same)."}
+                    }</p>
             </figcaption>
         </figure>
     }
