@@ -3,7 +3,8 @@
 // would: connect, stream, move the drone, capture origin, x-axis, two floor
 // samples and space samples (button, keyboard, gesture, continuous), the
 // live re-solve against the room's truth, delete + undo, reload restores the
-// session, write + verify + persist, and a disconnect during a capture.
+// session, write + verify + persist, a disconnect during a capture, and the
+// drone dragged in the 3D view.
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { join } from 'node:path';
@@ -289,6 +290,81 @@ test('classroom: the guided tour walks through a whole capture by itself, step b
   console.log(`guided tour: ${stops} samples, station errors against the room's truth ${errors.map((e) => e.toFixed(1)).join(' / ')} mm`);
   assert.ok(errors.every((e) => e < 5), JSON.stringify(errors));
   await page.screenshot({ path: join(ARTIFACTS, 'tour.png'), fullPage: true });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
+test('classroom: dragging the drone in the 3D view moves it over the floor, shift-drag changes its height, and its fields follow', { timeout: 240_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#demo', fakeUsb: false });
+  await page.click('#demo');
+  await page.waitForSelector('#result', { timeout: 90_000 });
+  await page.click('#connect-sim');
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  await page.waitForSelector('#classroom-drone');
+  const fields = ['x (m)', 'y (m)', 'z (m)'].map((name) => page.getByLabel(name, { exact: true }));
+  for (const [f, v] of fields.map((f, i) => [f, [0, 0, 1][i]])) {
+    await f.fill(String(v));
+    await f.dispatchEvent('change');
+  }
+  const canvas = page.getByRole('img', { name: /^3D view:/ });
+  const at = async () => Promise.all(fields.map(async (f) => Number(await f.inputValue())));
+  const drawn = async () => {
+    const [x, y] = await Promise.all(['data-drone-x', 'data-drone-y'].map((a) => canvas.getAttribute(a)));
+    const b = await canvas.boundingBox();
+    // the canvas' 1 px border: offsetX is from inside it
+    return { x: Number(x), y: Number(y), pageX: b.x + 1 + Number(x), pageY: b.y + 1 + Number(y) };
+  };
+  const captioned = async () => (await page.textContent('#view3d-caption'))
+    .match(/The simulated drone at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\) m/).slice(1).map(Number);
+  const close = (a, b, tol) => a.every((v, i) => Math.abs(v - b[i]) <= tol);
+  await page.waitForFunction(() => document.querySelector('#view3d')?.dataset.droneX);
+  assert.match(await page.textContent('.view3d .hint'), /drag it to move it over the floor, shift-drag it to change its height/);
+  assert.match(await page.textContent('#view3d-caption'), /drag it to move it over the floor, shift-drag to change its height/);
+
+  // From above (+x right, +y up on screen): a drag right and up moves it to +x, +y at the same height.
+  await page.getByRole('button', { name: 'Top', exact: true }).click();
+  await page.waitForFunction(() => document.querySelector('.view3d-tools [aria-pressed="true"]')?.textContent === 'Top');
+  let from = await drawn();
+  await page.mouse.move(from.pageX, from.pageY);
+  await page.mouse.down();
+  await page.mouse.move(from.pageX + 80, from.pageY - 40, { steps: 8 });
+  await page.mouse.up();
+  await page.waitForFunction(() => Number(document.querySelector('#drone-x').value) > 0.05);
+  let now = await at();
+  console.log(`dragged 80 px right, 40 px up from above: the drone's fields now ${now.join(', ')}`);
+  assert.ok(now[0] > 0.05 && now[1] > 0.02 && now[1] < now[0], `to +x and less +y: ${now}`);
+  assert.equal(now[2], 1, 'the same height');
+  assert.ok(close(await captioned(), now, 0.005), 'the caption says where the fields put it');
+  let to = await drawn();
+  assert.ok(Math.abs(to.x - from.x - 80) < 2 && Math.abs(to.y - from.y + 40) < 2, `drawn under the pointer: ${JSON.stringify([from, to])}`);
+
+  // From the front (+x right, +z up): shift-drag up raises it, x and y stay.
+  await page.getByRole('button', { name: 'Front', exact: true }).click();
+  await page.waitForFunction(() => document.querySelector('.view3d-tools [aria-pressed="true"]')?.textContent === 'Front');
+  const before = await at();
+  from = await drawn();
+  await page.mouse.move(from.pageX, from.pageY);
+  await page.keyboard.down('Shift');
+  await page.mouse.down();
+  await page.mouse.move(from.pageX, from.pageY - 50, { steps: 5 });
+  await page.mouse.up();
+  await page.keyboard.up('Shift');
+  await page.waitForFunction(() => Number(document.querySelector('#drone-z').value) > 1.05);
+  now = await at();
+  console.log(`shift-dragged 50 px up from the front: ${now.join(', ')}`);
+  assert.deepEqual(now.slice(0, 2), before.slice(0, 2), 'x and y stay');
+  assert.ok(close(await captioned(), now, 0.005));
+  to = await drawn();
+  assert.ok(Math.abs(to.y - from.y + 50) < 2 && Math.abs(to.x - from.x) < 1, `drawn under the pointer: ${JSON.stringify([from, to])}`);
+
+  // Pressed beside the drone, a drag turns the view as before and leaves the drone where it is.
+  await page.mouse.move(from.pageX + 60, from.pageY + 60);
+  await page.mouse.down();
+  await page.mouse.move(from.pageX + 120, from.pageY + 80, { steps: 5 });
+  await page.mouse.up();
+  assert.deepEqual(await at(), now, 'the drone stays');
+  assert.equal(await page.getAttribute('.view3d-tools button:has-text("Front")', 'aria-pressed'), 'false', 'the view turned');
+  await canvas.screenshot({ path: join(ARTIFACTS, 'drone-drag.png') });
   assert.deepEqual(problems, []);
   await context.close();
 });
