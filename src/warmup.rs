@@ -8,18 +8,20 @@
 //! baseline code and takes a multiple of a later, identical solve. The
 //! warm-up solves through the worker's own job (initial estimate,
 //! refinement, alignment, diagnostics), so the same functions are the ones
-//! that tier up; file parsing is not warmed (it is a small part of a
-//! solve).
+//! that tier up. It starts from the session written as cflib's session
+//! YAML, so that reading a file (detection, the YAML reader, the session's
+//! fields) is warm too: on a first solve of a file, reading was a large
+//! part of what ran on baseline code.
 
 use std::collections::BTreeMap;
 
+use lhgeo_formats::write_session_yaml;
 use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::sim::{aimed, angles_of};
-use lhgeo_geometry::{DeckGeometry, Lh1Angles, Pose, Sample, SampleRole, Session, SystemType};
+use lhgeo_geometry::{DeckGeometry, Lh1Angles, Pose, Sample, SampleRole, Session};
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::job::{Job, StepOutcome};
-use crate::messages::SessionInput;
 
 /// Space samples of the warm-up session: enough for every hot loop to run
 /// many times, few enough to finish in a fraction of a second on baseline
@@ -80,17 +82,13 @@ fn warmup_session() -> Session {
     Session { deck, samples }
 }
 
-/// The warm-up job: the session above, solved as the page's solves are
-/// (validation, initial estimate, refinement, alignment, diagnostics).
+/// The warm-up job: the session above as a cflib session file, read and
+/// solved as a file the user opens (detection, parsing, validation, initial
+/// estimate, refinement, alignment, diagnostics).
 pub fn warmup_job() -> Job {
-    let input = SessionInput {
-        name: "warm-up".into(),
-        session: warmup_session(),
-        system_type: SystemType::Lh2,
-        reference_distance_m: 1.0,
-        sample_ids: vec![],
-    };
-    Job::solve(input, None)
+    // One origin sample is all the writer asks for, so it does not fail
+    // (were it to, the warm-up would end at once on an empty file).
+    Job::start("warm-up.yaml", write_session_yaml(&warmup_session()).unwrap_or_default().into_bytes())
 }
 
 /// Runs `job` until it ends or `budget_ms` has passed on `now_ms`'s clock;
@@ -122,6 +120,7 @@ mod tests {
                 StepOutcome::Failed(e) => panic!("the warm-up failed: {e}"),
             }
         };
+        assert_eq!(result.file_name, "warm-up.yaml", "read as a file the user opens");
         assert_eq!(result.base_stations.len(), 4);
         assert_eq!(result.converged(), Some(true), "every stage ran, refinement included");
         assert!(result.cost_trace.len() >= 2, "the refinement iterates ({} iterations)", result.cost_trace.len());

@@ -277,8 +277,14 @@ impl RadioService {
                 // The simulator's transfer times yield to the event loop
                 // without setTimeout's 4 ms clamp (see PacedClock).
                 let sim = Sim::new(Rc::new(PacedClock::new()), classroom(sim_stations));
-                let room = sim.crazyflie.borrow().opts.scene.room.world_from_bs.clone();
+                let (room, drone) = {
+                    let cf = sim.crazyflie.borrow();
+                    (cf.opts.scene.room.world_from_bs.clone(), cf.opts.scene.deck.pose_at(std::time::Duration::ZERO))
+                };
                 (self.emit)(RadioEvent::SimRoom(room));
+                // Where the drone starts, so that the 3D view draws it (and it
+                // can be dragged) before it is first moved.
+                (self.emit)(RadioEvent::SimDrone(drone));
                 (sim.radio_transport(), None, Some(sim), super::DEFAULT_URI.parse()?)
             }
         };

@@ -113,6 +113,33 @@ test('after one visit the page, the worker and the demo load with the network of
   await context.close();
 });
 
+// A Chromebook-class machine, emulated: Chrome's CPU throttling (4× slower
+// than this machine) on a first visit. Printed for the record — first
+// contentful paint and the demo's solve — not bounded: the figure depends on
+// this machine's speed and load.
+test('a first visit on a 4× slower CPU (Chromebook-class, emulated): the page paints and solves the demo', { timeout: 300_000 }, async (t) => {
+  const server = await serve(DIST_DIR, { prefix: PREFIX });
+  const context = await getBrowser().newContext({ viewport: { width: 1100, height: 900 } });
+  t.after(async () => {
+    await context.close().catch(() => {});
+    await server.close().catch(() => {});
+  });
+  const page = await context.newPage();
+  const cdp = await context.newCDPSession(page);
+  await cdp.send('Emulation.setCPUThrottlingRate', { rate: 4 });
+  const t0 = Date.now();
+  await page.goto(server.url);
+  await page.waitForSelector('#demo');
+  const fcp = await firstContentfulPaint(page);
+  const readyMs = Date.now() - t0;
+  assert.ok(fcp > 0, 'the page painted');
+  await solveDemo(page);
+  const workerMs = Number((await page.$eval('#result p.counts', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]);
+  assert.ok(workerMs > 0, 'the solve reports its time');
+  console.log(`4× CPU throttling (Chromebook-class): first contentful paint ${fcp.toFixed(0)} ms, `
+    + `demo button after ${readyMs} ms, demo solved in ${workerMs} ms in the worker`);
+});
+
 test('nothing leaves the browser: every request stays on the origin, and the CSP reports no violation', { timeout: 180_000 }, async (t) => {
   const { server, context, page, requests, problems, workers } = await openShipped(t);
   const policy = await page.$eval('meta[http-equiv="Content-Security-Policy"]', (m) => m.content);
