@@ -19,7 +19,7 @@ use crate::radio::event::RadioCommand;
 use crate::state::capture::{CaptureAction, CaptureState, Note};
 use crate::state::radio::system_name;
 use crate::state::{Shown, StorageState};
-use crate::tour::{advance, stops, TourState};
+use crate::tour::{advance, stops, TourState, TourStop};
 
 /// Props of [`CapturePanel`].
 #[derive(Properties, PartialEq, Clone)]
@@ -319,6 +319,8 @@ pub struct ClassroomDroneProps {
     pub on_capture: Callback<CaptureAction>,
     /// The angle stream is on.
     pub streaming: bool,
+    /// The simulated room's truth: the tour spreads its stops over it.
+    pub sim_room: Option<BTreeMap<BsId, Pose>>,
 }
 
 /// How long the tour lets the stream settle at a new place before it takes
@@ -340,6 +342,7 @@ fn pose_of(q: [f64; 4]) -> Pose {
 #[hook]
 fn use_tour(
     tour: UseStateHandle<Option<(TourState, Option<Note>)>>,
+    plan: Rc<Vec<TourStop>>,
     pose: UseStateHandle<[f64; 4]>,
     capture: &CaptureState,
     on_radio: Callback<RadioCommand>,
@@ -351,22 +354,24 @@ fn use_tour(
         let mut timer = None;
         match *tour {
             Some((TourState::Moving(i), _)) => {
-                let stop = stops()[i];
-                pose.set(stop.at);
-                on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: pose_of(stop.at), twist: false });
-                let tour = tour.clone();
-                timer = Some(gloo_timers::callback::Timeout::new(TOUR_SETTLE_MS, move || {
-                    let after = doc.samples().last().map(|s| s.id);
-                    tour.set(Some((TourState::Taking { stop: i, after }, note)));
-                    on_capture.emit(CaptureAction::Take(stop.role));
-                }));
+                if let Some(stop) = plan.get(i) {
+                    let (at, role) = (stop.at, stop.role);
+                    pose.set(at);
+                    on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: pose_of(at), twist: false });
+                    let tour = tour.clone();
+                    timer = Some(gloo_timers::callback::Timeout::new(TOUR_SETTLE_MS, move || {
+                        let after = doc.samples().last().map(|s| s.id);
+                        tour.set(Some((TourState::Taking { stop: i, after }, note)));
+                        on_capture.emit(CaptureAction::Take(role));
+                    }));
+                }
             }
             Some((taking @ TourState::Taking { .. }, ref before)) => {
                 // a refusal (or a failed edit) that came after the take, not
                 // one shown before it; a static capture clears the note while
                 // it runs, which is no answer yet
                 let refused = note != *before && matches!(note, Some(Note::Refused(_) | Note::EditFailed(_)));
-                let next = advance(taking, &doc, refused);
+                let next = advance(taking, &doc, refused, plan.len());
                 if next != taking {
                     let tour = tour.clone();
                     timer = Some(gloo_timers::callback::Timeout::new(TOUR_PAUSE_MS, move || {
@@ -385,19 +390,23 @@ fn use_tour(
 pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
     let pose = use_state(|| [0.0f64, 0.0, 0.0, 0.0]);
     let tour = use_state(|| None::<(TourState, Option<Note>)>);
-    use_tour(tour.clone(), pose.clone(), &p.capture, p.on_radio.clone(), p.on_capture.clone());
+    // the stops of the room the tour started in (a tour keeps its stops)
+    let plan = use_state(|| Rc::new(Vec::<TourStop>::new()));
+    use_tour(tour.clone(), (*plan).clone(), pose.clone(), &p.capture, p.on_radio.clone(), p.on_capture.clone());
     let send = {
         let on_radio = p.on_radio.clone();
         move |q: [f64; 4], twist: bool| on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: pose_of(q), twist })
     };
     let touring = matches!(*tour, Some((TourState::Moving(_) | TourState::Taking { .. }, _)));
     let on_tour = {
-        let (tour, on_capture, on_radio, streaming) =
-            (tour.clone(), p.on_capture.clone(), p.on_radio.clone(), p.streaming);
+        let (tour, plan, on_capture, on_radio, streaming) =
+            (tour.clone(), plan.clone(), p.on_capture.clone(), p.on_radio.clone(), p.streaming);
+        let room = p.sim_room.clone().unwrap_or_default();
         Callback::from(move |_: MouseEvent| {
             if touring {
                 return tour.set(None);
             }
+            plan.set(Rc::new(stops(&room)));
             // a session of its own (the one open stays saved), with the stream on
             on_capture.emit(CaptureAction::New);
             if !streaming {
@@ -407,10 +416,10 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
         })
     };
     let tour_text = tour.as_ref().map(|(t, _)| match t {
-        TourState::Moving(i) | TourState::Taking { stop: i, .. } => {
-            let n = stops().len();
-            format!("Tour, stop {} of {n} ({}): {}", i + 1, role_label(stops()[*i].role), stops()[*i].why)
-        }
+        TourState::Moving(i) | TourState::Taking { stop: i, .. } => match plan.get(*i) {
+            Some(s) => format!("Tour, stop {} of {} ({}): {}", i + 1, plan.len(), role_label(s.role), s.why),
+            None => String::new(),
+        },
         TourState::Done => "Tour done: every step of a calibration, from the origin to a verification sample. \
                             The table and the 3D view show the result; the truth of the room is below."
             .to_owned(),

@@ -161,7 +161,8 @@ fn page() -> Html {
                     on_swarm_uris={d.reform(Action::SetSwarmUris)} />
                 if connected_sim {
                     <section class="panel"><capture::ClassroomDrone on_radio={ctx.radio.clone()} capture={state.capture.clone()}
-                        on_capture={d.reform(Action::Capture)} streaming={state.radio.stream == crate::state::radio::StreamState::On} /></section>
+                        on_capture={d.reform(Action::Capture)} streaming={state.radio.stream == crate::state::radio::StreamState::On}
+                        sim_room={state.radio.sim_room.clone()} /></section>
                 }
                 <capture::CapturePanel capture={state.capture.clone()} result={state.result.clone()}
                     connected={state.radio.connected() && state.radio.ready}

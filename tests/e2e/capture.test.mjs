@@ -278,11 +278,13 @@ test('classroom: the guided tour walks through a whole capture by itself, step b
   await page.waitForSelector('#classroom-drone');
   await page.getByRole('button', { name: 'Guided tour' }).click();
   await page.waitForFunction(() => /Tour, stop 1 of \d+ \(origin\)/.test(document.querySelector('#tour')?.textContent ?? ''));
+  // the stops spread with the room (src/tour.rs): as many as it says
+  const planned = Number((await page.textContent('#tour')).match(/stop 1 of (\d+)/)[1]);
   await page.waitForFunction(() => /Tour, stop 2 of \d+ \(x-axis\): The x-axis/.test(document.querySelector('#tour')?.textContent ?? ''), null, { timeout: 30_000 });
   assert.equal(await page.inputValue('#drone-x'), '1', 'the drone went where the stop says');
   await page.waitForSelector('#tour[data-done="true"]', { timeout: 240_000 });
   const stops = await samples(page);
-  assert.equal(stops, 13, 'every stop took its sample');
+  assert.equal(stops, planned, 'every stop took its sample');
   await page.waitForFunction(() => document.querySelector('#result')?.dataset.converged === 'true'
     && document.querySelectorAll('#truth tbody tr').length >= 2, null, { timeout: 60_000 });
   const errors = await page.$$eval('#truth tbody tr', (trs) => trs.map((t) => Number(t.dataset.errorMm)));
