@@ -164,7 +164,8 @@ fn page() -> Html {
                 if connected_sim {
                     <section class="panel"><capture::ClassroomDrone on_radio={ctx.radio.clone()} capture={state.capture.clone()}
                         at={state.radio.sim_drone}
-                        on_capture={d.reform(Action::Capture)} streaming={state.radio.stream == crate::state::radio::StreamState::On} /></section>
+                        on_capture={d.reform(Action::Capture)} streaming={state.radio.stream == crate::state::radio::StreamState::On}
+                        sim_room={state.radio.sim_room.clone()} /></section>
                 }
                 <capture::CapturePanel capture={state.capture.clone()} result={state.result.clone()}
                     connected={state.radio.connected() && state.radio.ready}
