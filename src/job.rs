@@ -16,7 +16,7 @@
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
-use lhgeo_formats::{detect, parse_session_yaml, parse_system_config, text_of, write_system_config, FileKind};
+use lhgeo_formats::{detect, parse_system_config, text_of, write_system_config, FileKind, SessionYamlReader};
 use lhgeo_formats::{import_raw, GroupingOptions, RawInput, StreamLog, StreamLogReader, SystemConfigFile};
 use lhgeo_geometry::diagnostics::{evaluate, station_residual_ss};
 use lhgeo_geometry::estimate::{EstimateError, EstimateOptions, Estimator, Solution, Stage as EstStage};
@@ -51,6 +51,8 @@ enum Phase {
     Parse(String, FileKind),
     /// A stream log being read, some lines per step.
     ReadLog(String, Box<StreamLogReader>),
+    /// A cflib session being read, some samples per step.
+    ReadSession(Box<SessionYamlReader>),
     /// A parsed stream log, to be grouped into samples.
     Group(Box<StreamLog>),
     /// A raw LH2 recording being imported: the calibration file, then one
@@ -97,6 +99,10 @@ struct RawRead {
 
 /// Stream-log lines read per step: about 1.5 MB, some 20 ms natively.
 const LOG_LINES_PER_STEP: usize = 10_000;
+
+/// Session samples read per step: about 0.3 MB of cflib's YAML for samples
+/// seen by 4 stations, some 10 ms natively.
+const SESSION_SAMPLES_PER_STEP: usize = 300;
 
 /// A rough, monotone completion estimate for the progress bar; `within`:
 /// how far the stage is, for the stages stepped in pieces (crate docs of
@@ -234,6 +240,19 @@ impl Job {
                 }
                 Err(e) => self.unreadable(e),
             },
+            Phase::ReadSession(mut reader) => match reader.read(SESSION_SAMPLES_PER_STEP) {
+                None => {
+                    let within = reader.fraction();
+                    self.phase = Phase::ReadSession(reader);
+                    read_progress(within)
+                }
+                Some(Ok(s)) => {
+                    self.input.session = s;
+                    self.phase = Phase::Start(None);
+                    read_progress(1.0)
+                }
+                Some(Err(e)) => self.unreadable(e),
+            },
             Phase::Group(log) => {
                 self.input.session = log.to_session(&GroupingOptions::default()).0;
                 self.phase = Phase::Start(None);
@@ -325,13 +344,10 @@ impl Job {
                 Err(e) => self.unreadable(e),
             },
             FileKind::UsdLog => self.read_usd_log(text.as_bytes()),
-            // one step: the YAML reader has no resumable form (its events
-            // come from saphyr-parser)
-            FileKind::CflibSession => match parse_session_yaml(&text) {
-                Ok(s) => {
-                    self.input.session = s;
-                    self.phase = Phase::Start(None);
-                    read_progress(1.0)
+            FileKind::CflibSession => match SessionYamlReader::new(text) {
+                Ok(reader) => {
+                    self.phase = Phase::ReadSession(Box::new(reader));
+                    read_progress(0.0)
                 }
                 Err(e) => self.unreadable(e),
             },

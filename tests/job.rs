@@ -30,7 +30,11 @@ fn demo_solves_to_its_truth_with_monotone_progress() {
     for stage in [Stage::Read, Stage::Validate, Stage::InitialEstimate, Stage::Refine, Stage::Align] {
         assert!(seen.iter().any(|(s, _)| *s == stage), "no {stage:?} progress");
     }
-    // the initial estimate and the diagnostics report how far they are
+    // the session is read some samples per step (a Cancel lands between
+    // them), and the initial estimate and the diagnostics report how far they are
+    let samples = result.samples_used + result.samples_rejected;
+    let read: Vec<f32> = seen.iter().filter(|(s, _)| *s == Stage::Read).map(|(_, f)| *f).collect();
+    assert!(read.len() > samples / 300 + 1, "{samples} samples read in {} steps: {read:?}", read.len());
     for stage in [Stage::InitialEstimate, Stage::Diagnostics] {
         let within: Vec<f32> = seen.iter().filter(|(s, _)| *s == stage).map(|(_, f)| *f).collect();
         assert!(within.len() >= 2 && within.first() < within.last(), "{stage:?}: {within:?}");

@@ -43,6 +43,6 @@ pub use detect::{detect, detect_bytes, detect_without_parsing, read_session, Fil
 pub use error::{text_of, FormatError, MAX_INPUT_BYTES};
 pub use grouping::{AnglePacket, DuplicatePolicy, GroupingOptions, MatchedGroup};
 pub use raw::{import_raw, import_raw_stream_log, parse_raw_lh2, RawFileReport, RawInput, RawRecording};
-pub use session::{parse_session_yaml, write_session_yaml};
+pub use session::{parse_session_yaml, write_session_yaml, SessionYamlReader};
 pub use stream_log::{header_line, record_line, SampleMark, StreamLog, StreamLogHeader, StreamLogReader, StreamRecord};
 pub use usd_log::{import_usd_stream_log, looks_like_usd_log, UsdInput, UsdLog};

@@ -36,8 +36,9 @@
 
 use std::collections::BTreeMap;
 
-use crate::error::FormatError;
-use crate::yaml::{self, Ev, Item, Keys, Kind, Node, Reader};
+use crate::error::{check_input_size, FormatError};
+use crate::yaml::{self, is_fatal, Ev, Item, Keys, Kind, Node, Reader};
+use crate::yaml_block::may_be_block_subset;
 use lhgeo_geometry::{BsVectors, DeckGeometry, Lh1Angles, Sample, SampleRole, Session};
 use nalgebra::Point3;
 
@@ -152,25 +153,6 @@ fn read_deck<'a>(r: &mut Reader<'a>, sp: Item<'a>) -> Result<DeckGeometry, Forma
     Ok(DeckGeometry { sensors: rows.map(|[x, y, z]| Point3::new(x, y, z)) })
 }
 
-/// A list of samples of one role (null: none).
-fn read_list<'a>(r: &mut Reader<'a>, list: Item<'a>, key: &str, role: SampleRole) -> Result<Vec<Sample>, FormatError> {
-    let mut out = Vec::new();
-    if list.is_null() {
-        return Ok(out);
-    }
-    if !matches!(list.ev, Ev::SeqStart) {
-        return Err(FormatError::invalid(format!("data.{key}"), "a list", r.describe(list)?));
-    }
-    loop {
-        let s = r.next()?;
-        if matches!(s.ev, Ev::SeqEnd) {
-            return Ok(out);
-        }
-        let i = out.len();
-        out.push(read_sample(r, s, role, &|| format!("data.{key}[{i}]"))?);
-    }
-}
-
 type Field<T> = Option<Result<T, FormatError>>;
 
 /// What `data` holds, each part as read (problems are reported in a fixed
@@ -182,65 +164,205 @@ struct Data {
     lists: [Field<Vec<Sample>>; 4],
 }
 
-fn read_data<'a>(r: &mut Reader<'a>, d: Item<'a>) -> Result<Data, FormatError> {
-    check_tag(&d, "LhGeoInputContainerData", &|| "data".into())?;
-    if !d.is_map() {
-        return Err(FormatError::invalid("data", "a mapping", r.describe(d)?));
+/// Where a [`Stepper`] is in the document. Depths are the reader's before
+/// the value they name, where reading resumes after a field error in it.
+enum At {
+    /// The root node is next.
+    Root,
+    /// A key of the top-level mapping (or its end) is next.
+    Top,
+    /// A key of `data` (or its end) is next.
+    Data { depth: usize },
+    /// A sample of the list `ROLE_KEYS[j]` (or its end) is next.
+    List { data_depth: usize, j: usize, depth: usize, out: Vec<Sample> },
+}
+
+/// The session reader, resumable between samples: [`SessionYamlReader`]
+/// runs it a bounded number of samples per call, [`parse_session_yaml`]
+/// to the end. A field error is kept and reading goes on, so that errors
+/// come in a fixed order and a syntax error anywhere outranks them (as
+/// `yaml::read` does for the other formats).
+struct Stepper<'a> {
+    text: &'a str,
+    r: Reader<'a>,
+    at: At,
+    top_keys: Keys<'a>,
+    data_keys: Keys<'a>,
+    version: Field<()>,
+    data: Field<Data>,
+    /// `data` while its mapping is read.
+    reading: Data,
+    /// Line of the last sample read, for the fraction done.
+    line: usize,
+}
+
+impl<'a> Stepper<'a> {
+    fn new(text: &'a str) -> Self {
+        // PyYAML's block layout (cflib's files) by the fast scanner; should
+        // it give up anywhere, the text is read again by the parser
+        Self::with_reader(text, may_be_block_subset(text))
     }
-    let mut data = Data::default();
-    let mut keys = Keys::default();
-    while let Some(k) = r.key(&mut keys, &|| "data".into())? {
+
+    fn with_reader(text: &'a str, block: bool) -> Self {
+        Stepper {
+            text,
+            r: Reader::new(text, block),
+            at: At::Root,
+            top_keys: Keys::default(),
+            data_keys: Keys::default(),
+            version: None,
+            data: None,
+            reading: Data::default(),
+            line: 0,
+        }
+    }
+
+    /// Reads on for at most `budget` samples: None while the document is
+    /// not read to its end, then the session or why not.
+    fn step(&mut self, budget: usize) -> Option<Result<Session, FormatError>> {
+        match self.advance(budget) {
+            Ok(None) => None,
+            Ok(Some(session)) => Some(Ok(session)),
+            Err(_) if self.r.gave_up() => {
+                *self = Self::with_reader(self.text, false);
+                None
+            }
+            Err(e) => Some(Err(e)),
+        }
+    }
+
+    fn advance(&mut self, budget: usize) -> Result<Option<Session>, FormatError> {
+        let mut samples = 0;
+        loop {
+            match &mut self.at {
+                At::Root => {
+                    let top = self.r.next()?;
+                    if !top.is_map() {
+                        let found = self.r.describe(top)?;
+                        return self.r.end(Err(FormatError::invalid("(top level)", "a mapping", found)));
+                    }
+                    self.at = At::Top;
+                }
+                At::Top => match self.top_key() {
+                    Ok(None) => {}
+                    Ok(Some(())) => {
+                        let out = self.session().map(Some);
+                        return self.r.end(out);
+                    }
+                    Err(e) => return self.r.end(Err(e)),
+                },
+                At::Data { depth } => {
+                    let depth = *depth;
+                    match self.data_key(depth) {
+                        Ok(()) => {}
+                        Err(e) if is_fatal(&e) => return Err(e),
+                        Err(e) => {
+                            self.r.skip_to_depth(depth)?;
+                            self.data = Some(Err(e));
+                            self.at = At::Top;
+                        }
+                    }
+                }
+                At::List { data_depth, j, depth, out } => {
+                    if samples >= budget {
+                        return Ok(None);
+                    }
+                    let (data_depth, j, depth) = (*data_depth, *j, *depth);
+                    let s = self.r.next()?;
+                    if matches!(s.ev, Ev::SeqEnd) {
+                        self.reading.lists[j] = Some(Ok(std::mem::take(out)));
+                        self.at = At::Data { depth: data_depth };
+                        continue;
+                    }
+                    let (i, (key, role)) = (out.len(), ROLE_KEYS[j]);
+                    self.line = s.line;
+                    match read_sample(&mut self.r, s, role, &|| format!("data.{key}[{i}]")) {
+                        Ok(sample) => {
+                            out.push(sample);
+                            samples += 1;
+                        }
+                        Err(e) if is_fatal(&e) => return Err(e),
+                        Err(e) => {
+                            self.r.skip_to_depth(depth)?;
+                            self.reading.lists[j] = Some(Err(e));
+                            self.at = At::Data { depth: data_depth };
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// One key of the top-level mapping and what it starts; Some at its end.
+    fn top_key(&mut self) -> Result<Option<()>, FormatError> {
+        let Some(k) = self.r.key(&mut self.top_keys, &|| "(top level)".into())? else {
+            return Ok(Some(()));
+        };
+        match k.as_str().unwrap_or("") {
+            "file_type_version" => self.version = Some(self.r.value(read_version)?),
+            "data" => {
+                let depth = self.r.depth();
+                let d = self.r.next()?;
+                let bad = match check_tag(&d, "LhGeoInputContainerData", &|| "data".into()) {
+                    Err(e) => Some(e),
+                    Ok(()) if !d.is_map() => Some(FormatError::invalid("data", "a mapping", self.r.describe(d)?)),
+                    Ok(()) => None,
+                };
+                match bad {
+                    Some(e) => {
+                        self.r.skip_to_depth(depth)?;
+                        self.data = Some(Err(e));
+                    }
+                    None => {
+                        self.reading = Data::default();
+                        self.at = At::Data { depth };
+                    }
+                }
+            }
+            _ => skip_value(&mut self.r)?,
+        }
+        Ok(None)
+    }
+
+    /// One key of `data` and its value, or the start of a list of samples.
+    fn data_key(&mut self, depth: usize) -> Result<(), FormatError> {
+        let Some(k) = self.r.key(&mut self.data_keys, &|| "data".into())? else {
+            self.data = Some(Ok(std::mem::take(&mut self.reading)));
+            self.at = At::Top;
+            return Ok(());
+        };
         let name = k.as_str().unwrap_or("");
         if name == "sensor_positions" {
-            data.deck = Some(r.value(read_deck)?);
+            self.reading.deck = Some(self.r.value(read_deck)?);
         } else if name == "origin" {
-            data.origin = Some(r.value(|r, o| {
+            self.reading.origin = Some(self.r.value(|r, o| {
                 if o.is_null() {
                     return Ok(None);
                 }
                 read_sample(r, o, SampleRole::Origin, &|| "data.origin".into()).map(Some)
             })?);
         } else if let Some(j) = ROLE_KEYS.iter().position(|(key, _)| *key == name) {
-            let (key, role) = ROLE_KEYS[j];
-            data.lists[j] = Some(r.value(|r, l| read_list(r, l, key, role))?);
-        } else {
-            skip_value(r)?;
-        }
-    }
-    Ok(data)
-}
-
-/// Parse a cflib session YAML.
-pub fn parse_session_yaml(text: &str) -> Result<Session, FormatError> {
-    yaml::read(text, |r, top| {
-        if !top.is_map() {
-            return Err(FormatError::invalid("(top level)", "a mapping", r.describe(top)?));
-        }
-        let (mut version, mut data) = (None, None);
-        let mut keys = Keys::default();
-        while let Some(k) = r.key(&mut keys, &|| "(top level)".into())? {
-            match k.as_str().unwrap_or("") {
-                "file_type_version" => {
-                    version = Some(r.value(|r, v| {
-                        let found = match &v.ev {
-                            Ev::Scalar { text, kind: Kind::Int } if yaml::parse_int(text) == Some(1) => return Ok(()),
-                            Ev::Scalar { text, kind: Kind::Int | Kind::Float(_) | Kind::Str } => text.to_string(),
-                            _ => r.describe(v)?,
-                        };
-                        Err(FormatError::UnsupportedVersion {
-                            format: "cflib session",
-                            found,
-                            supported: "1",
-                            line: None,
-                        })
-                    })?)
-                }
-                "data" => data = Some(r.value(read_data)?),
-                _ => skip_value(r)?,
+            let list_depth = self.r.depth();
+            let l = self.r.next()?;
+            if l.is_null() {
+                self.reading.lists[j] = Some(Ok(Vec::new()));
+            } else if !matches!(l.ev, Ev::SeqStart) {
+                let e = FormatError::invalid(format!("data.{}", ROLE_KEYS[j].0), "a list", self.r.describe(l)?);
+                self.r.skip_to_depth(list_depth)?;
+                self.reading.lists[j] = Some(Err(e));
+            } else {
+                self.at = At::List { data_depth: depth, j, depth: list_depth, out: Vec::new() };
             }
+        } else {
+            skip_value(&mut self.r)?;
         }
-        version.ok_or_else(|| FormatError::missing("file_type_version"))??;
-        let data = data.ok_or_else(|| FormatError::missing("data"))??;
+        Ok(())
+    }
+
+    /// The session, once the top-level mapping is read.
+    fn session(&mut self) -> Result<Session, FormatError> {
+        self.version.take().ok_or_else(|| FormatError::missing("file_type_version"))??;
+        let data = self.data.take().ok_or_else(|| FormatError::missing("data"))??;
         let deck = data.deck.transpose()?.unwrap_or_default();
         let mut samples = Vec::new();
         if let Some(o) = data.origin.transpose()?.flatten() {
@@ -250,7 +372,66 @@ pub fn parse_session_yaml(text: &str) -> Result<Session, FormatError> {
             samples.extend(list.transpose()?.unwrap_or_default());
         }
         Ok(Session { deck, samples })
-    })
+    }
+}
+
+fn read_version<'a>(r: &mut Reader<'a>, v: Item<'a>) -> Result<(), FormatError> {
+    let found = match &v.ev {
+        Ev::Scalar { text, kind: Kind::Int } if yaml::parse_int(text) == Some(1) => return Ok(()),
+        Ev::Scalar { text, kind: Kind::Int | Kind::Float(_) | Kind::Str } => text.to_string(),
+        _ => r.describe(v)?,
+    };
+    Err(FormatError::UnsupportedVersion { format: "cflib session", found, supported: "1", line: None })
+}
+
+/// Parse a cflib session YAML.
+pub fn parse_session_yaml(text: &str) -> Result<Session, FormatError> {
+    check_input_size(text.len())?;
+    let mut s = Stepper::new(text);
+    loop {
+        if let Some(out) = s.step(usize::MAX) {
+            return out;
+        }
+    }
+}
+
+self_cell::self_cell!(
+    /// The text and the reader borrowing it, kept together between steps.
+    struct OwnedStepper {
+        owner: String,
+        #[not_covariant]
+        dependent: Stepper,
+    }
+);
+
+/// A cflib session YAML read in steps of a bounded number of samples, so
+/// that a reader with an event loop (the web app's solver worker) can stop
+/// between them; the same reader as [`parse_session_yaml`], which reads to
+/// the end at once.
+pub struct SessionYamlReader {
+    cell: OwnedStepper,
+    lines: usize,
+}
+
+impl SessionYamlReader {
+    /// Takes the text (inputs over [`crate::MAX_INPUT_BYTES`] are refused).
+    pub fn new(text: String) -> Result<SessionYamlReader, FormatError> {
+        check_input_size(text.len())?;
+        let lines = text.bytes().filter(|&b| b == b'\n').count().max(1);
+        Ok(SessionYamlReader { cell: OwnedStepper::new(text, |t| Stepper::new(t)), lines })
+    }
+
+    /// Reads on for at most `max_samples` samples: None while there is more
+    /// to read, then the session or why it is refused.
+    pub fn read(&mut self, max_samples: usize) -> Option<Result<Session, FormatError>> {
+        self.cell.with_dependent_mut(|_, s| s.step(max_samples.max(1)))
+    }
+
+    /// How far the reading is, in [0, 1] (by lines).
+    pub fn fraction(&self) -> f32 {
+        let line = self.cell.with_dependent(|_, s| s.line);
+        (line as f32 / self.lines as f32).min(1.0)
+    }
 }
 
 fn sample_node(s: &Sample) -> Node {

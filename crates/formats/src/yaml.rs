@@ -163,7 +163,9 @@ fn syntax(line: usize, message: String) -> FormatError {
 }
 
 impl<'a> Reader<'a> {
-    fn new(text: &'a str, block: bool) -> Self {
+    /// A reader of `text`'s events: from the block scanner (`block`, for
+    /// texts that [`may_be_block_subset`] passes) or from the parser.
+    pub(crate) fn new(text: &'a str, block: bool) -> Self {
         Reader {
             source: if block {
                 Source::Block(BlockScanner::new(text))
@@ -502,6 +504,28 @@ impl<'a> Reader<'a> {
         Err(FormatError::invalid(field(), "a non-negative integer", self.describe(it)?))
     }
 
+    /// The block scanner gave up: the text must be read again with the parser.
+    pub(crate) fn gave_up(&self) -> bool {
+        self.gave_up
+    }
+
+    /// Collections open around the next event.
+    pub(crate) fn depth(&self) -> usize {
+        self.depth
+    }
+
+    /// The end of a document whose root node was read to `out`: unless
+    /// `out` is a fatal error, the rest is read (a syntax error in it
+    /// outranks a field error in `out`).
+    pub(crate) fn end<T>(&mut self, out: Result<T, FormatError>) -> Result<T, FormatError> {
+        if matches!(&out, Err(e) if is_fatal(e)) {
+            return out;
+        }
+        self.skip_to_depth(0)?;
+        self.finish()?;
+        out
+    }
+
     /// Read the rest of the document after its root node.
     fn finish(&mut self) -> Result<(), FormatError> {
         match self.pull()? {
@@ -591,12 +615,7 @@ fn run<'a, T>(
 ) -> Result<T, FormatError> {
     let root = r.next()?;
     let out = f(r, root);
-    if matches!(&out, Err(e) if is_fatal(e)) {
-        return out;
-    }
-    r.skip_to_depth(0)?;
-    r.finish()?;
-    out
+    r.end(out)
 }
 
 /// Core-schema resolution of a scalar.

@@ -300,7 +300,10 @@ fn exercise(text: &str) {
         }
         Err(e) => seen(&Err(e)),
     }
-    match parse_session_yaml(text) {
+    let whole = parse_session_yaml(text);
+    // the web worker's reader, a few samples per step, must read the same
+    assert_eq!(format!("{:?}", in_steps(text, 3)), format!("{whole:?}"), "session read in steps");
+    match whole {
         Ok(s) => {
             if let Ok(y) = write_session_yaml(&s) {
                 assert_eq!(parse_session_yaml(&y).unwrap(), s, "session round trip");
@@ -327,6 +330,16 @@ fn exercise(text: &str) {
     }
     if let Ok((log, _)) = import_raw_stream_log(&inputs, &calibs) {
         let _ = log.to_session(&opts);
+    }
+}
+
+/// `text` read by [`SessionYamlReader`], `samples` per step.
+fn in_steps(text: &str, samples: usize) -> Result<Session, FormatError> {
+    let mut r = SessionYamlReader::new(text.to_owned())?;
+    loop {
+        if let Some(out) = r.read(samples) {
+            return out;
+        }
     }
 }
 
