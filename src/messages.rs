@@ -175,6 +175,10 @@ pub enum SolverEvent {
     Lesson { job: JobId, lesson: Box<Lesson> },
     /// Answer to [`SolverRequest::Check`]: each station the samples saw.
     Checked { job: JobId, stations: Vec<StationCheck> },
+    /// The worker's idle warm-up (`crate::warmup`) ended, `ms` after the
+    /// worker started: a first solve from now on runs on optimised code.
+    /// Not sent when a request came first (the warm-up is then dropped).
+    WarmedUp { ms: f64 },
     /// The worker hit a bug and stopped for good (a Rust panic aborts the
     /// whole wasm instance); `job` is what it was working on, if anything.
     /// The page starts a new worker.

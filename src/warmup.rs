@@ -23,6 +23,13 @@ use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::job::{Job, StepOutcome};
 
+/// The warm-up solves its session again until this long after the worker
+/// started, ms: V8 tiers a function up after it has run for a while and
+/// compiles the optimised code in the background, so one solve of a small
+/// session leaves much of the code on baseline. A user's first click comes
+/// later than this; a request that comes earlier ends the warm-up.
+pub const WARMUP_MS: f64 = 1500.0;
+
 /// Space samples of the warm-up session: enough for every hot loop to run
 /// many times, few enough to finish in a fraction of a second on baseline
 /// code.

@@ -129,6 +129,9 @@ pub struct SolverWorker {
     /// The warm-up job (crate::warmup), run in slices while nothing else
     /// runs, dropped at the first request.
     warmup: Option<Job>,
+    /// The page's bridge, told when the warm-up has ended.
+    page: Option<HandlerId>,
+    started_ms: f64,
 }
 
 /// Internal messages of the worker.
@@ -185,7 +188,17 @@ impl Worker for SolverWorker {
     fn create(scope: &WorkerScope<Self>) -> Self {
         install_panic_hook(scope);
         schedule_warmup(scope);
-        SolverWorker { running: None, kept: None, warmup: Some(crate::warmup::warmup_job()) }
+        SolverWorker {
+            running: None,
+            kept: None,
+            warmup: Some(crate::warmup::warmup_job()),
+            page: None,
+            started_ms: now_ms(),
+        }
+    }
+
+    fn connected(&mut self, _scope: &WorkerScope<Self>, id: HandlerId) {
+        self.page.get_or_insert(id);
     }
 
     fn update(&mut self, scope: &WorkerScope<Self>, msg: Tick) {
@@ -193,10 +206,18 @@ impl Worker for SolverWorker {
             Tick::Slice(id) => id,
             Tick::Warm => {
                 if let Some(job) = self.warmup.as_mut() {
-                    if crate::warmup::warm_for(job, SLICE_MS, now_ms) {
-                        self.warmup = None;
-                    } else {
+                    if !crate::warmup::warm_for(job, SLICE_MS, now_ms) {
                         schedule_warmup(scope);
+                    } else if now_ms() - self.started_ms < crate::warmup::WARMUP_MS {
+                        // again: V8 tiers a function up only after it has run
+                        // for a while, and compiles it in the background
+                        *job = crate::warmup::warmup_job();
+                        schedule_warmup(scope);
+                    } else {
+                        self.warmup = None;
+                        if let Some(page) = self.page {
+                            scope.respond(page, SolverEvent::WarmedUp { ms: now_ms() - self.started_ms });
+                        }
                     }
                 }
                 return;

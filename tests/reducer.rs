@@ -350,6 +350,17 @@ fn a_crashed_worker_is_replaced_and_nothing_shown_is_lost() {
 }
 
 #[test]
+fn the_worker_says_when_its_warm_up_ended_and_a_new_worker_starts_cold() {
+    let s = open(AppState::default(), "a.yaml");
+    let job = s.running_job();
+    let s = s.reduce(Action::Solver(SolverEvent::WarmedUp { ms: 840.0 }));
+    assert_eq!(s.solver_warm_ms, Some(840.0));
+    assert_eq!(s.running_job(), job, "not an event of the running job");
+    let s = s.reduce(Action::Solver(SolverEvent::Crashed { job: None, message: "x".into() }));
+    assert_eq!(s.solver_warm_ms, None, "the new worker warms up again");
+}
+
+#[test]
 fn a_quiet_worker_is_reported_and_restarted_only_when_the_user_asks() {
     let s = open(AppState::default(), "big.yaml");
     let job = s.running_job().unwrap();

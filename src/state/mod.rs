@@ -165,6 +165,9 @@ pub struct AppState {
     pub solver_generation: u32,
     /// The running job has not been heard from for this many seconds.
     pub solver_quiet_s: Option<u32>,
+    /// The solver worker's warm-up ended this many ms after it started
+    /// (None while it runs, or when the user's first request came first).
+    pub solver_warm_ms: Option<f64>,
     /// A raw LH2 recording picked or dropped, its roles to confirm.
     pub raw_import: Option<RawImport>,
     /// What the import of the raw recording found in each file, with the
@@ -567,6 +570,7 @@ impl AppState {
             r.job = None;
         }
         self.solver_generation = self.solver_generation.wrapping_add(1);
+        self.solver_warm_ms = None;
         self.error = Some(PageError::Solver(message));
     }
 
@@ -589,6 +593,10 @@ impl AppState {
                 "The solver stopped with an internal error {what} ({message}). A new solver was started; \
                  nothing you had is lost. Please report this with the file that caused it."
             ));
+        }
+        if let SolverEvent::WarmedUp { ms } = event {
+            self.solver_warm_ms = Some(ms);
+            return;
         }
         let current = self.running_job();
         let is_current = |job: JobId| current == Some(job);

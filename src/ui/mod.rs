@@ -126,7 +126,8 @@ fn page() -> Html {
             <Header />
             <main>
                 <ErrorBanner message={state.error.as_ref().map(ToString::to_string)} on_dismiss={d.reform(|_| Action::DismissError)} />
-                <section class="panel">
+                // (for the end-to-end benchmarks: when the worker's warm-up ended)
+                <section class="panel" id="open-panel" data-solver-warm-ms={state.solver_warm_ms.map(|ms| format!("{ms:.0}"))}>
                     <FileOpen {on_files} on_error={on_file_error.clone()} on_demo={on_demo} />
                 </section>
                 if let Some(import) = state.raw_import.as_ref().filter(|r| r.job.is_none()) {

@@ -26,6 +26,10 @@ const startStallMonitor = (page) => page.evaluate(() => {
 
 test('the demo solves in the worker with progress, and the page stays responsive', { timeout: 120_000 }, async () => {
   const { context, page, problems, workers } = await openPage();
+  // The worker warms up while the page is idle (src/warmup.rs); a user's
+  // first click comes later than a test's, so the first solve is timed after it.
+  const warmMsAttr = await page.waitForSelector('#open-panel[data-solver-warm-ms]', { timeout: 60_000 })
+    .then((e) => e.getAttribute('data-solver-warm-ms'));
   await startStallMonitor(page);
   await page.click('#demo');
   const result = await page.waitForSelector('#result', { timeout: 90_000 });
@@ -48,8 +52,8 @@ test('the demo solves in the worker with progress, and the page stays responsive
   console.log(`demo: ${workerMs} ms in the worker, ${controlMs.toFixed(0)} ms on the main thread (control), largest main-thread gap ${maxGap.toFixed(0)} ms, ${updates} progress events`);
   // The worker's first solve against repeats of the same file in the same
   // worker (V8 runs wasm on baseline code until it tiers a function up; the
-  // worker warms up on a small synthetic session while idle). Printed, not
-  // asserted: the ratio is load-dependent.
+  // worker warms up on a small synthetic session file while idle, here in
+  // `warmMsAttr` ms from its start). Printed, not asserted: the ratio is load-dependent.
   const repeats = [];
   for (let k = 0; k < 3; k++) {
     const job = await result.getAttribute('data-job');
@@ -58,7 +62,8 @@ test('the demo solves in the worker with progress, and the page stays responsive
     repeats.push(Number((await page.$eval('#result p.counts', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]));
   }
   const warmMs = Math.min(...repeats);
-  console.log(`demo in the worker: first solve ${workerMs} ms, repeats ${repeats.join(' / ')} ms: first = ${(workerMs / warmMs).toFixed(2)}× the best repeat (goal ≤ 1.5×)`);
+  console.log(`demo in the worker: first solve ${workerMs} ms (after the worker's warm-up, which ended ${warmMsAttr} ms after it started), `
+    + `repeats ${repeats.join(' / ')} ms: first = ${(workerMs / warmMs).toFixed(2)}× the best repeat (goal ≤ 1.5×)`);
   // wasm side of the wasm/native ratio (native: cargo bench -p lhgeo-app --bench job)
   const runs = await page.evaluate(async () => {
     const bytes = new Uint8Array(await (await fetch('demo/session.yaml')).arrayBuffer());
