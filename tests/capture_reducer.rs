@@ -143,6 +143,28 @@ fn a_sample_that_sees_one_station_is_refused_with_the_reason() {
 }
 
 #[test]
+fn every_capture_answer_goes_to_the_drones_leds_taken_or_refused() {
+    let mut r = Room::new();
+    assert_eq!(r.state.capture.answered, None, "nothing to flash before a capture");
+    // a space sample seeing one station only is refused
+    for b in still(&r.scene, &pose(0.0, 0.0, 0.0), r.t, 0.3) {
+        let one: Vec<AnglePacket> = b.into_iter().filter(|p| p.bs == 0).collect();
+        r.state = std::mem::take(&mut r.state).reduce(Action::Radio(RadioEvent::Angles(one)));
+    }
+    r.t += 0.3;
+    r.act(CaptureAction::Take(SampleRole::Space));
+    assert!(matches!(r.state.capture.note, Some(Note::Refused(_))), "{:?}", r.state.capture.note);
+    assert_eq!(r.state.capture.answered, Some((0, false)));
+    r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));
+    assert_eq!(r.state.capture.answered, Some((1, true)));
+    r.capture(SampleRole::XAxis, pose(1.0, 0.0, 0.0));
+    assert_eq!(r.state.capture.answered, Some((2, true)), "a second alike is a new answer");
+    // an edit is no capture: nothing to flash
+    r.act(CaptureAction::Undo);
+    assert_eq!(r.state.capture.answered, Some((2, true)));
+}
+
+#[test]
 fn a_lost_link_during_a_static_capture_refuses_it_and_keeps_the_session() {
     let mut r = Room::new();
     r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));

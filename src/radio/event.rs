@@ -232,6 +232,10 @@ pub enum RadioCommand {
     /// [`KNOCK_M`] along its own +y and turn it [`KNOCK_DEG`] about z — as a
     /// bumped tripod would; the room's truth (`RadioEvent::SimRoom`) follows.
     KnockSimStation(BsId),
+    /// Ask the Crazyflie to flash its LEDs for a sample taken (`true`) or
+    /// refused, as cflib's geometry estimation does; best effort, and only
+    /// sent to firmware that has it (2025.09 on).
+    NotifyUser(bool),
     /// Connect to the device granted earlier, without the chooser.
     Reconnect,
     /// Close the link.

@@ -138,6 +138,15 @@ impl RadioService {
                     (self.emit)(RadioEvent::SimRoom(room));
                 }
             }
+            RadioCommand::NotifyUser(success) => {
+                // Best effort: a lost link shows itself elsewhere, and a
+                // missing flash costs the user nothing.
+                if let Some(l) = self.link.borrow().clone() {
+                    spawn_local(async move {
+                        let _ = l.cf.notify_user(success).await;
+                    });
+                }
+            }
             RadioCommand::Reconnect => {
                 let known = self.known.borrow().clone();
                 if let Some((choice, d)) = known {

@@ -96,6 +96,9 @@ pub struct CaptureState {
     pub triggered: u32,
     /// The Lighthouse system the connected Crazyflie runs, when known.
     pub drone_system: Option<SystemType>,
+    /// The last capture's answer for the Crazyflie's LEDs: a count of
+    /// answers (so that two alike are two) and whether a sample was taken.
+    pub answered: Option<(u32, bool)>,
 }
 
 impl Default for CaptureState {
@@ -113,6 +116,7 @@ impl Default for CaptureState {
             solved_revision: None,
             triggered: 0,
             drone_system: None,
+            answered: None,
         }
     }
 }
@@ -145,6 +149,13 @@ impl CaptureState {
     }
 
     fn add(&mut self, result: Result<Captured, Refusal>, source: CaptureSource) {
+        self.add_sample(result, source);
+        let taken = matches!(self.note, Some(Note::Added { .. }));
+        let n = self.answered.map_or(0, |(n, _)| n.wrapping_add(1));
+        self.answered = Some((n, taken));
+    }
+
+    fn add_sample(&mut self, result: Result<Captured, Refusal>, source: CaptureSource) {
         let c = match result {
             Ok(c) => match self.system_mismatch() {
                 Some((session, drone)) => {

@@ -107,6 +107,18 @@ pub fn use_capture_clock(running: bool, dispatch: Callback<Action>) {
     });
 }
 
+/// Each capture's answer (`CaptureState::answered`: a sample taken or
+/// refused) also goes to the Crazyflie, which flashes its LEDs for it — the
+/// feedback a user walking the drone around sees without looking at the page.
+#[hook]
+pub fn use_drone_feedback(answered: Option<(u32, bool)>, radio: Callback<RadioCommand>) {
+    use_effect_with(answered, move |answered| {
+        if let Some((_, taken)) = *answered {
+            radio.emit(RadioCommand::NotifyUser(taken));
+        }
+    });
+}
+
 /// Keyboard shortcuts of the capture: S space sample, V verification
 /// sample, Ctrl+Z / Ctrl+Shift+Z undo / redo (not while typing in a field).
 #[hook]

@@ -67,6 +67,7 @@ pub fn app() -> Html {
     let watching = store.0.radio.stream == crate::state::radio::StreamState::On && store.0.result.is_some();
     hooks::use_capture_clock(c.active.is_some() || c.continuous.is_some() || watching, dispatch.clone());
     hooks::use_capture_shortcuts(dispatch.clone());
+    hooks::use_drone_feedback(c.answered, radio.clone());
     let storage =
         hooks::use_autosave(store.0.capture.doc.clone(), store.0.storage.session_id.clone(), dispatch.clone());
     let state = store.0.clone();

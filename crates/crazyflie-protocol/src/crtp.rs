@@ -278,6 +278,7 @@ impl ProtocolVersion {
 /// |---|---|---|---|
 /// | [`Feature::LogStartV2`] | 8 | 2024.10 | `log.c` logControlProcess(), `CONTROL_START_BLOCK_V2` |
 /// | [`Feature::MatchedAngleStream`] | 10 | 2025.09 | `crtp_localization_service.c`, `LH_MATCHED_ANGLE_STREAM` |
+/// | [`Feature::UserNotification`] | 10 | 2025.09 | `platformservice.c` platformCommandProcess(), `userNotification` |
 /// | [`Feature::ParamMiscGetSet`] | 11 | 2026.04 | `param_logic.c`, misc commands 0x07/0x08 |
 ///
 /// Everything else this crate builds works from protocol [`MIN_PROTOCOL_VERSION`] (TOC v2).
@@ -291,6 +292,9 @@ pub enum Feature {
     MatchedAngleStream,
     /// Param misc GET/SET by id with extended types (0x07/0x08).
     ParamMiscGetSet,
+    /// The platform's user notification (13:0 command 3): the Crazyflie flashes its LEDs
+    /// for success or failure. Older firmware ignores the command and echoes the packet.
+    UserNotification,
 }
 
 impl Feature {
@@ -298,7 +302,7 @@ impl Feature {
     pub fn min_protocol(self) -> u8 {
         match self {
             Feature::LogStartV2 => 8,
-            Feature::MatchedAngleStream => 10,
+            Feature::MatchedAngleStream | Feature::UserNotification => 10,
             Feature::ParamMiscGetSet => 11,
         }
     }
@@ -307,7 +311,7 @@ impl Feature {
     pub fn first_release(self) -> &'static str {
         match self {
             Feature::LogStartV2 => "2024.10",
-            Feature::MatchedAngleStream => "2025.09",
+            Feature::MatchedAngleStream | Feature::UserNotification => "2025.09",
             Feature::ParamMiscGetSet => "2026.04",
         }
     }
@@ -318,11 +322,13 @@ impl Feature {
             Feature::LogStartV2 => "log blocks with ms periods",
             Feature::MatchedAngleStream => "the matched angle stream",
             Feature::ParamMiscGetSet => "extended param get/set",
+            Feature::UserNotification => "LED notifications",
         }
     }
 }
 
-/// Platform port (13) version channel (1) requests.
+/// Platform port (13): version channel (1) requests, and the one command of the command
+/// channel (0) this crate sends.
 pub mod platform {
     use super::{Channel, CrtpPacket, Port};
     use crate::error::{ProtocolError, Result};
@@ -330,6 +336,32 @@ pub mod platform {
 
     /// The version channel of the platform port.
     pub const VERSION_CHANNEL: Channel = Channel::C1;
+    /// The command channel of the platform port.
+    pub const COMMAND_CHANNEL: Channel = Channel::C0;
+    /// `userNotification` on 13:0 (crazyflie-firmware platformservice.c; command 0 there
+    /// is `setContinuousWave`, which no client should send by mistake).
+    const USER_NOTIFICATION: u8 = 0x03;
+
+    /// 13:0 `[0x03, success]`: the Crazyflie runs its "success" or "fail" LED sequence
+    /// (platformservice.c runUserNotification(); [`super::Feature::UserNotification`]). It
+    /// replies with an empty 13:0 packet; older firmware echoes the request unchanged.
+    pub fn user_notification(success: bool) -> CrtpPacket {
+        CrtpPacket {
+            header: super::Header::new(Port::PLATFORM, COMMAND_CHANNEL),
+            data: vec![USER_NOTIFICATION, u8::from(success)],
+        }
+    }
+
+    /// The notification a 13:0 payload asks for, if it is one (simulator side).
+    pub fn decode_user_notification(data: &[u8]) -> Result<Option<bool>> {
+        let mut r = Reader::new("platform command", data);
+        if r.u8()? != USER_NOTIFICATION {
+            return Ok(None);
+        }
+        let kind = r.u8()?;
+        r.finish()?;
+        Ok(Some(kind != 0))
+    }
 
     /// Commands on 13:1.
     #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -447,6 +479,21 @@ pub mod platform {
 mod tests {
     use super::platform::*;
     use super::*;
+
+    #[test]
+    fn user_notification_bytes() {
+        // header 0xD0 (port 13, channel 0), command 3, 1 = success / 0 = fail
+        assert_eq!(user_notification(true).to_bytes(), [0xD0, 0x03, 0x01]);
+        assert_eq!(user_notification(false).to_bytes(), [0xD0, 0x03, 0x00]);
+        assert_eq!(decode_user_notification(&[0x03, 0x01]), Ok(Some(true)));
+        assert_eq!(decode_user_notification(&[0x03, 0x00]), Ok(Some(false)));
+        assert_eq!(decode_user_notification(&[0x00, 0x01]), Ok(None), "setContinuousWave is not a notification");
+        assert!(decode_user_notification(&[0x03]).is_err());
+        assert!(decode_user_notification(&[0x03, 0x01, 0x00]).is_err());
+        assert!(
+            Feature::UserNotification.min_protocol() == 10 && !ProtocolVersion(9).supports(Feature::UserNotification)
+        );
+    }
 
     #[test]
     fn header_byte_layout() {

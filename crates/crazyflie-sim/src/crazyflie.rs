@@ -13,7 +13,7 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use lhgeo_crazyflie_protocol::crtp::platform::{VersionCommand, VersionReply};
+use lhgeo_crazyflie_protocol::crtp::platform::{self, VersionCommand, VersionReply};
 use lhgeo_crazyflie_protocol::crtp::{Feature, ProtocolVersion};
 use lhgeo_crazyflie_protocol::localization::{AngleStreamPacket, MatchedAngleStreamPacket};
 use lhgeo_crazyflie_protocol::log::{LogBlock, LogControl, LogControlReply, LogType, LogValue, LogVar};
@@ -307,6 +307,8 @@ pub struct CrazyflieStats {
     pub angles_lost: u64,
     /// Packets sent with a reflected sweep angle ([`RoomEffects::reflection_rate`]).
     pub angles_reflected: u64,
+    /// User notifications run (13:0 command 3): LED sequences for success, for failure.
+    pub notified: [u64; 2],
 }
 
 /// A parameter as the firmware declares it: its TOC type (value type and flags, which the
@@ -661,6 +663,19 @@ impl SimCrazyflie {
                     Err(_) => return,
                 };
                 self.reply(reply.to_packet());
+            }
+            (Port::PLATFORM, 0) => {
+                // platformservice.c platformCommandProcess(): the packet goes back, emptied
+                // for a user notification (2025.09 on, which then runs the LED sequence);
+                // firmware without it leaves an unknown command as it came.
+                let knows = ProtocolVersion(self.opts.protocol_version).supports(Feature::UserNotification);
+                match platform::decode_user_notification(&d) {
+                    Ok(Some(success)) if knows => {
+                        self.stats.notified[usize::from(!success)] += 1;
+                        self.reply_built(CrtpPacket::new(Port::PLATFORM, Channel::C0, vec![]));
+                    }
+                    _ => self.reply_built(CrtpPacket::new(Port::PLATFORM, Channel::C0, d)),
+                }
             }
             // The link echo channel sends the packet back.
             (Port::LINK, 0) => self.reply_built(CrtpPacket::new(Port::LINK, Channel::C0, d)),

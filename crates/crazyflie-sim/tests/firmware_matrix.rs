@@ -64,6 +64,35 @@ fn every_release_connects_downloads_tocs_streams_and_writes_and_matched_only_fro
 }
 
 #[test]
+fn user_notifications_flash_the_leds_from_2025_09_and_are_not_sent_before() {
+    for release in FirmwareRelease::ALL {
+        let clock = VirtualClock::new();
+        let s = Sim::new(
+            clock.shared(),
+            SimOptions { crazyflie: CrazyflieOptions::release(release), ..Default::default() },
+        );
+        let c = clock.clone();
+        let uri: LinkUri = "radio://0/80/2M/E7E7E7E7E7".parse().unwrap();
+        let (v, sent) = clock.run(async {
+            let (cf, driver) = connect_uri(&s, &c, &uri).await.unwrap();
+            run_until(driver, async {
+                let v = cf.init().await.unwrap();
+                let sent = [cf.notify_user(true).await.unwrap(), cf.notify_user(false).await.unwrap()];
+                // the link stays usable after them (the firmware's reply is no request's)
+                cf.firmware_version().await.unwrap();
+                (v, sent)
+            })
+            .await
+            .unwrap()
+        });
+        let knows = v.supports(Feature::UserNotification);
+        assert_eq!(sent, [knows; 2], "{release:?}");
+        let expected = if knows { [1, 1] } else { [0, 0] };
+        assert_eq!(s.crazyflie.borrow().stats.notified, expected, "{release:?}: success, fail");
+    }
+}
+
+#[test]
 fn both_dongles_connect_at_every_rate_they_have() {
     for radio in [RadioPersonality::Pa, RadioPersonality::Radio2] {
         for rate in [DataRate::Rate250K, DataRate::Rate1M, DataRate::Rate2M] {

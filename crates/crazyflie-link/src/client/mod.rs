@@ -304,6 +304,17 @@ impl Crazyflie {
         }
     }
 
+    /// Asks the Crazyflie to flash its LEDs for a success or a failure (a sample taken or
+    /// refused, as cflib's geometry estimation does). Best effort: not waited for, and not
+    /// sent to firmware without [`Feature::UserNotification`] (then `Ok(false)`).
+    pub async fn notify_user(&self, success: bool) -> Result<bool, ClientError> {
+        if !self.protocol().await?.supports(Feature::UserNotification) {
+            return Ok(false);
+        }
+        self.conn.send(platform::user_notification(success))?;
+        Ok(true)
+    }
+
     /// Device type string, e.g. "CF21", "C21B".
     pub async fn device_type(&self) -> Result<String, ClientError> {
         match self.version_request(VersionCommand::GetDeviceType).await? {
