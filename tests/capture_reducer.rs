@@ -7,6 +7,7 @@ use lhgeo_app::radio::event::RadioEvent;
 use lhgeo_app::state::capture::Note;
 use lhgeo_app::state::{Action, AppState, CaptureAction};
 use lhgeo_capture::{AnglePacket, Edit, Refusal};
+use lhgeo_formats::MatchedGroup;
 use lhgeo_geometry::sim::{Scene, SceneConfig};
 use lhgeo_geometry::{Pose, SampleRole, SystemType};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
@@ -162,6 +163,49 @@ fn every_capture_answer_goes_to_the_drones_leds_taken_or_refused() {
     // an edit is no capture: nothing to flash
     r.act(CaptureAction::Undo);
     assert_eq!(r.state.capture.answered, Some((2, true)));
+}
+
+/// `batches` with the firmware's matched stream beside the plain one: each
+/// 20 ms round of stations again, as one group, a little later.
+fn with_matched(batches: Vec<Vec<AnglePacket>>) -> Vec<Vec<AnglePacket>> {
+    let mut group = 0u8;
+    batches
+        .into_iter()
+        .map(|b| {
+            let mut out = b.clone();
+            for round in b.chunk_by(|a, b| (a.time_s / 0.02).floor() == (b.time_s / 0.02).floor()) {
+                let g = MatchedGroup { id: group % 16, count: round.len() as u8 };
+                out.extend(round.iter().map(|p| AnglePacket { time_s: p.time_s + 0.004, matched: Some(g), ..*p }));
+                group = group.wrapping_add(1);
+            }
+            out
+        })
+        .collect()
+}
+
+#[test]
+fn with_the_matched_stream_space_samples_are_its_groups_and_static_ones_count_the_plain_stream() {
+    let mut r = Room::new();
+    let feed = |r: &mut Room, at: Pose, seconds: f64| {
+        for b in with_matched(still(&r.scene, &at, r.t, seconds)) {
+            r.state = std::mem::take(&mut r.state).reduce(Action::Radio(RadioEvent::Angles(b)));
+        }
+        r.t += seconds;
+    };
+    let origin = pose(0.0, 0.0, 0.0);
+    feed(&mut r, origin, 0.3);
+    r.act(CaptureAction::Take(SampleRole::Origin));
+    feed(&mut r, origin, 2.2);
+    r.act(CaptureAction::Tick(r.t));
+    let s = r.state.capture.doc.samples().last().expect("the origin sample").clone();
+    assert!(s.packets.iter().all(|p| p.matched.is_none()), "a static sample averages the plain stream");
+    let per_bs = s.packets.iter().filter(|p| p.bs == s.packets[0].bs).count();
+    assert!(per_bs <= 50, "each rotation once: {per_bs} packets of one station");
+    feed(&mut r, pose(0.3, 0.2, 1.0), 0.3);
+    r.act(CaptureAction::Take(SampleRole::Space));
+    assert!(matches!(r.state.capture.note, Some(Note::Added { .. })), "{:?}", r.state.capture.note);
+    let s = r.state.capture.doc.samples().last().expect("the space sample");
+    assert!(!s.packets.is_empty() && s.packets.iter().all(|p| p.matched.is_some()), "a firmware group");
 }
 
 #[test]

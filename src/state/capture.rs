@@ -200,13 +200,19 @@ impl CaptureState {
     pub fn angles(&mut self, batch: &[AnglePacket]) {
         for p in batch {
             self.space.push(p);
+            self.now_s = self.now_s.max(p.time_s);
+            // the matched stream repeats the plain stream's rotations in
+            // groups: space samples choose between them, the static and
+            // continuous captures count rotations and take the plain ones
+            if p.matched.is_some() {
+                continue;
+            }
             if let Some(a) = self.active.as_mut() {
                 a.push(p);
             }
             if let Some(c) = self.continuous.as_mut() {
                 c.push(p);
             }
-            self.now_s = self.now_s.max(p.time_s);
         }
         self.seeing = self.space.stations_now(self.now_s);
         self.poll();
