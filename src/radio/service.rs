@@ -20,7 +20,7 @@ use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
 use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkError, SharedClock};
 use lhgeo_crazyflie_sim::crazyflie::{DeckPath, Scene};
 use lhgeo_crazyflie_sim::{Sim, SimOptions};
-use lhgeo_formats::AnglePacket;
+use lhgeo_formats::{AnglePacket, MatchedGroup};
 use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Pose, SystemType};
 use wasm_bindgen_futures::spawn_local;
@@ -41,6 +41,9 @@ fn records(geometry: &BTreeMap<BsId, Pose>) -> BTreeMap<u8, GeometryRecord> {
 /// Where events go.
 pub type Emit = Rc<dyn Fn(RadioEvent)>;
 
+/// `locSrv.enLhMtchStm` for a matched stream that runs until it is set to 0
+/// (crazyflie-firmware crtp_localization_service.c: other values count groups down).
+const MATCHED_UNTIL_OFF: u8 = 255;
 /// How often received angle packets are handed on (a batch per event keeps
 /// the page at ≤ 10 renders a second for the stream).
 const ANGLE_BATCH: Duration = Duration::from_millis(100);
@@ -286,14 +289,16 @@ impl RadioService {
                 // The simulator's transfer times yield to the event loop
                 // without setTimeout's 4 ms clamp (see PacedClock).
                 let sim = Sim::new(Rc::new(PacedClock::new()), classroom(sim_stations));
-                let (room, drone) = {
-                    let cf = sim.crazyflie.borrow();
-                    (cf.opts.scene.room.world_from_bs.clone(), cf.opts.scene.deck.pose_at(std::time::Duration::ZERO))
+                // The drone rests at the origin, where the panel's fields
+                // start, and the 3D view draws it (it can be dragged) before
+                // it is first moved.
+                let room = {
+                    let mut cf = sim.crazyflie.borrow_mut();
+                    cf.set_deck_path(DeckPath::Fixed(Pose::identity()));
+                    cf.opts.scene.room.world_from_bs.clone()
                 };
                 (self.emit)(RadioEvent::SimRoom(room));
-                // Where the drone starts, so that the 3D view draws it (and it
-                // can be dragged) before it is first moved.
-                (self.emit)(RadioEvent::SimDrone(drone));
+                (self.emit)(RadioEvent::SimDrone(Pose::identity()));
                 (sim.radio_transport(), None, Some(sim), super::DEFAULT_URI.parse()?)
             }
         };
@@ -589,8 +594,26 @@ impl Link {
         emit(RadioEvent::StreamSwitching);
         let generation = self.stream_gen.get().wrapping_add(1);
         self.stream_gen.set(generation);
-        let mut angles = self.cf.angle_stream();
+        let plain = self.cf.angle_stream().map(|a| {
+            let (bs, sensors) = (a.packet.base_station, a.packet.sensor_angles());
+            (AnglePacket::from_sensor_angles(a.time.as_secs_f64(), bs, sensors, None), true)
+        });
+        // The firmware's own groups of the stations it received within a few
+        // ms (the matched stream, 2025.09 on; 255: until switched off): space
+        // samples take them over the page's grouping of the plain stream
+        // (lhgeo_capture::space), which the firmware's timing makes more complete.
+        let matched = self.cf.matched_stream().map(|m| {
+            let (bs, sensors) = (m.packet.angles.base_station, m.packet.angles.sensor_angles());
+            let group = MatchedGroup { id: m.packet.group_id, count: m.packet.bs_count };
+            (AnglePacket::from_sensor_angles(m.time.as_secs_f64(), bs, sensors, Some(group)), false)
+        });
+        let mut angles = futures::stream::select(plain, matched);
         self.cf.set_angle_stream(true).await?;
+        match self.cf.set_matched_stream(MATCHED_UNTIL_OFF).await {
+            Ok(()) | Err(ClientError::Unsupported { .. }) => {}
+            // the plain stream still gives space samples
+            Err(e) => emit(RadioEvent::Error(e.into())),
+        }
         let status = self.cf.bs_status_stream(Duration::from_millis(500)).await;
         emit(RadioEvent::Stream(true));
         match status {
@@ -636,10 +659,12 @@ impl Link {
             let mut tick = l.clock.sleep(ANGLE_BATCH);
             loop {
                 match select(angles.next(), &mut tick).await {
-                    Either::Left((Some(a), _)) => {
-                        let (bs, sensors) = (a.packet.base_station, a.packet.sensor_angles());
-                        *counts.entry(bs).or_default() += 1;
-                        batch.push(AnglePacket::from_sensor_angles(a.time.as_secs_f64(), bs, sensors, None));
+                    Either::Left((Some((packet, plain)), _)) => {
+                        // the rates are the plain stream's: one packet per rotation
+                        if plain {
+                            *counts.entry(packet.bs).or_default() += 1;
+                        }
+                        batch.push(packet);
                     }
                     Either::Left((None, _)) => break,
                     Either::Right(((), _)) => {
@@ -677,6 +702,10 @@ impl Link {
         emit(RadioEvent::StreamSwitching);
         self.stream_gen.set(self.stream_gen.get().wrapping_add(1));
         self.cf.set_angle_stream(false).await?;
+        match self.cf.set_matched_stream(0).await {
+            Ok(()) | Err(ClientError::Unsupported { .. }) => {}
+            Err(e) => return Err(e.into()),
+        }
         self.cf.log_reset().await?;
         emit(RadioEvent::Stream(false));
         Ok(())
