@@ -395,31 +395,62 @@ fn use_tour(
 /// Classroom mode: move the simulated drone (x, y, z, yaw), or twist it.
 #[function_component(ClassroomDrone)]
 pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
+    // What the fields show (a state, for the render), and the same pose as
+    // every handler must read it: several changes can come before the next
+    // render (a user tabbing through x, y and z quickly, a busy page), and a
+    // handler of the last render would start from its stale pose.
     let pose = use_state(|| [0.0f64, 0.0, 0.0, 0.0]);
+    let current = use_mut_ref(|| [0.0f64, 0.0, 0.0, 0.0]);
+    // Poses this panel sent whose echo (`p.at`) has not come back yet.
+    let sent = use_mut_ref(std::collections::VecDeque::<Pose>::new);
+    let set_pose = {
+        let (pose, current) = (pose.clone(), current.clone());
+        move |q: [f64; 4]| {
+            *current.borrow_mut() = q;
+            pose.set(q);
+        }
+    };
     let tour = use_state(|| None::<(TourState, Option<Note>)>);
     // the stops of the room the tour started in (a tour keeps its stops)
     let plan = use_state(|| Rc::new(Vec::<TourStop>::new()));
     use_tour(tour.clone(), (*plan).clone(), pose.clone(), &p.capture, p.on_radio.clone(), p.on_capture.clone());
     {
-        // The fields follow a move made elsewhere (a drag in the 3D view);
-        // their own moves come back equal and leave them as typed.
-        let pose = pose.clone();
+        // The fields follow a move made elsewhere (a drag in the 3D view, the
+        // tour); the echoes of their own moves leave them as typed.
+        let (current, sent, set_pose) = (current.clone(), sent.clone(), set_pose.clone());
         use_effect_with(p.at, move |at| {
-            if let Some(at) = at.filter(|at| !same_pose(at, &pose_of(*pose))) {
-                let t = at.translation.vector;
-                let yaw = at.rotation.euler_angles().2.to_degrees();
-                let yaw = if (yaw - pose[3]).rem_euclid(360.0).min((pose[3] - yaw).rem_euclid(360.0)) < 1e-6 {
-                    pose[3]
-                } else {
-                    (yaw * 1e3).round() / 1e3
-                };
-                pose.set([t.x, t.y, t.z, yaw]);
+            let Some(at) = *at else { return };
+            let mut sent = sent.borrow_mut();
+            if let Some(i) = sent.iter().position(|q| same_pose(q, &at)) {
+                sent.drain(..=i);
+                return;
             }
+            let now = *current.borrow();
+            if same_pose(&at, &pose_of(now)) {
+                return;
+            }
+            let t = at.translation.vector;
+            let yaw = at.rotation.euler_angles().2.to_degrees();
+            let yaw = if (yaw - now[3]).rem_euclid(360.0).min((now[3] - yaw).rem_euclid(360.0)) < 1e-6 {
+                now[3]
+            } else {
+                (yaw * 1e3).round() / 1e3
+            };
+            set_pose([t.x, t.y, t.z, yaw]);
         });
     }
     let send = {
-        let on_radio = p.on_radio.clone();
-        move |q: [f64; 4], twist: bool| on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: pose_of(q), twist })
+        let (on_radio, sent) = (p.on_radio.clone(), sent.clone());
+        move |q: [f64; 4], twist: bool| {
+            let to = pose_of(q);
+            let mut sent = sent.borrow_mut();
+            // a bound, should echoes not come back (no simulator)
+            if sent.len() >= 32 {
+                sent.pop_front();
+            }
+            sent.push_back(to);
+            on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: to, twist })
+        }
     };
     let touring = matches!(*tour, Some((TourState::Moving(_) | TourState::Taking { .. }, _)));
     let on_tour = {
@@ -450,22 +481,22 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
     });
     let field = |k: usize, id: &'static str, label: &'static str, step: &'static str| {
         let value = format!("{}", pose[k]);
-        let (pose, send) = (pose.clone(), send.clone());
+        let (current, set_pose, send) = (current.clone(), set_pose.clone(), send.clone());
         let onchange = Callback::from(move |e: Event| {
             let v = e.target_unchecked_into::<HtmlInputElement>().value_as_number();
             if v.is_finite() {
-                let mut q = *pose;
+                let mut q = *current.borrow();
                 q[k] = v;
-                pose.set(q);
+                set_pose(q);
                 send(q, false);
             }
         });
         html! { <label>{label}<input {id} type="number" {step} {value} {onchange} /></label> }
     };
     let onkeydown = {
-        let (pose, send) = (pose.clone(), send.clone());
+        let (current, set_pose, send) = (current.clone(), set_pose.clone(), send.clone());
         Callback::from(move |e: KeyboardEvent| {
-            let mut q = *pose;
+            let mut q = *current.borrow();
             match e.key().as_str() {
                 "ArrowRight" => q[0] += 0.1,
                 "ArrowLeft" => q[0] -= 0.1,
@@ -476,13 +507,13 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
                 _ => return,
             }
             e.prevent_default();
-            pose.set(q);
+            set_pose(q);
             send(q, false);
         })
     };
     let on_twist = {
-        let (pose, send) = (pose.clone(), send.clone());
-        Callback::from(move |_: MouseEvent| send(*pose, true))
+        let (current, send) = (current.clone(), send.clone());
+        Callback::from(move |_: MouseEvent| send(*current.borrow(), true))
     };
     html! {
         <div id="classroom-drone" class="classroom" tabindex="0" {onkeydown}

@@ -114,6 +114,14 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   await page.waitForFunction(() => !document.querySelector('#progress-panel'), null, { timeout: 60_000 });
   const errors = await page.$$eval('#truth tbody tr', (trs) => trs.map((t) => Number(t.dataset.errorMm)));
   console.log(`classroom calibration: ${n} samples, station errors ${errors.map((e) => e.toFixed(2)).join(', ')} mm`);
+  if (!errors.every((e) => e < 5)) {
+    // what the page had, for the one who reads the failure
+    await page.screenshot({ path: join(ARTIFACTS, 'capture-off.png'), fullPage: true });
+    const [download] = await Promise.all([page.waitForEvent('download'), page.click('#download-session')]);
+    await download.saveAs(join(ARTIFACTS, 'capture-off-session.yaml'));
+    const rows = await page.$$eval('#samples tbody tr', (trs) => trs.map((t) => t.textContent.replace(/\s+/g, ' ').trim()));
+    console.log(`samples of the failed calibration:\n${rows.join('\n')}`);
+  }
   assert.ok(errors.every((e) => e < 5), `every station within 5 mm: ${errors}`);
   assert.ok(await page.$('#suggestions li'), 'where to sample next');
   // the same places are ringed in the 3D view, and its caption says how many
