@@ -1,6 +1,6 @@
-//! The solver worker's warm-up: a small synthetic session solved once when
-//! the worker starts, while it is idle, and dropped the moment a real
-//! request arrives.
+//! The solver worker's warm-up: a small synthetic session solved again and
+//! again for [`WARMUP_MS`] after the worker starts, while it is idle, and
+//! dropped the moment a real request arrives.
 //!
 //! Why: V8 first runs wasm through its baseline compiler and tiers a
 //! function up to the optimising one only after it has run for a while, in
@@ -10,8 +10,7 @@
 //! refinement, alignment, diagnostics), so the same functions are the ones
 //! that tier up. It starts from the session written as cflib's session
 //! YAML, so that reading a file (detection, the YAML reader, the session's
-//! fields) is warm too: on a first solve of a file, reading was a large
-//! part of what ran on baseline code.
+//! fields) is warm too.
 
 use std::collections::BTreeMap;
 
