@@ -706,6 +706,18 @@ impl Kept {
 /// kilobytes, so anything this large is not one.
 pub const MAX_COMPARE_BYTES: usize = 1 << 20;
 
+/// The deck pose of one `sample` against `world_from_bs` (the live drone of
+/// the 3D view): None unless it saw at least two of the geometry's stations
+/// (one station alone leaves the pose ambiguous) and the fit succeeded.
+pub fn locate(deck: DeckGeometry, world_from_bs: &BTreeMap<BsId, Pose>, sample: Sample) -> Option<Pose> {
+    let known = sample.angles.keys().filter(|b| world_from_bs.contains_key(b)).count();
+    if known < 2 {
+        return None;
+    }
+    let one = Session { deck, samples: vec![sample] };
+    evaluate(&one, world_from_bs).samples.pop()?.world_from_cf
+}
+
 /// How `samples` fit `world_from_bs`, per station they saw: the median over
 /// the samples of each station's angle residual RMS at the deck pose the
 /// stations agree on (for crate::health; the median, so that one reflected

@@ -75,6 +75,11 @@ pub enum SolverRequest {
     /// geometry, fit that geometry, per station (crate::health); answered
     /// by [`SolverEvent::Checked`].
     Check { job: JobId, deck: DeckGeometry, world_from_bs: BTreeMap<BsId, Pose>, samples: Vec<Sample> },
+    /// Where the deck is now: its pose fitted to `sample` (the newest
+    /// window of the live stream) against `world_from_bs`, the geometry the
+    /// page shows; answered by [`SolverEvent::Located`]. The 3D view draws
+    /// the drone there.
+    Locate { job: JobId, deck: DeckGeometry, world_from_bs: BTreeMap<BsId, Pose>, sample: Sample },
     /// Stop the job as soon as the current step ends.
     Cancel { job: JobId },
 }
@@ -92,6 +97,7 @@ impl SolverRequest {
             | SolverRequest::ReadGeometry { job, .. }
             | SolverRequest::Teach { job }
             | SolverRequest::Check { job, .. }
+            | SolverRequest::Locate { job, .. }
             | SolverRequest::Cancel { job } => *job,
         }
     }
@@ -175,6 +181,9 @@ pub enum SolverEvent {
     Lesson { job: JobId, lesson: Box<Lesson> },
     /// Answer to [`SolverRequest::Check`]: each station the samples saw.
     Checked { job: JobId, stations: Vec<StationCheck> },
+    /// Answer to [`SolverRequest::Locate`]: the deck's pose, None when the
+    /// sample saw fewer than two of the geometry's stations or did not fit.
+    Located { job: JobId, world_from_cf: Option<Pose> },
     /// The worker's idle warm-up (`crate::warmup`) ended, `ms` after the
     /// worker started: a first solve from now on runs on optimised code.
     /// Not sent when a request came first (the warm-up is then dropped).

@@ -1266,11 +1266,7 @@ pub fn caption(scene: &Scene, v: &ViewState) -> String {
         ));
     }
     if let Some((c, _)) = &scene.drone {
-        parts.push(format!(
-            "The simulated drone at ({:.2}, {:.2}, {:.2}) m, pointing along its red arm; drag it to move it over \
-             the floor, shift-drag to change its height.",
-            c.x, c.y, c.z
-        ));
+        parts.push(format!("The drone at ({:.2}, {:.2}, {:.2}) m, pointing along its red arm.", c.x, c.y, c.z));
     }
     if let Some(l) = &scene.legend {
         parts.push(l.clone());
@@ -1733,7 +1729,7 @@ mod tests {
         let red = |f: &Frame| f.strokes.iter().filter(|k| k.ink == Ink::AxisX).count();
         assert_eq!((arms_drawn, red(&f) - red(&frame(&s, &v))), (3, 1), "three arms, the heading in red");
         assert!(f.labels.iter().any(|l| l.text == "drone"));
-        assert!(caption(&with, &v).contains("The simulated drone at (1.00, 2.00, 0.50) m"), "{}", caption(&with, &v));
+        assert!(caption(&with, &v).contains("The drone at (1.00, 2.00, 0.50) m"), "{}", caption(&with, &v));
         // a drone out of range is not drawn
         assert!(s.with_drone(&Isometry3::translation(1e300, 0.0, 0.0)).drone.is_none());
     }

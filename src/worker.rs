@@ -320,6 +320,10 @@ impl Worker for SolverWorker {
                 let stations = crate::job::check(deck, &world_from_bs, samples);
                 scope.respond(who, SolverEvent::Checked { job, stations });
             }
+            SolverRequest::Locate { job, deck, world_from_bs, sample } => {
+                let world_from_cf = crate::job::locate(deck, &world_from_bs, sample);
+                scope.respond(who, SolverEvent::Located { job, world_from_cf });
+            }
             SolverRequest::Cancel { job } => {
                 let Some(run) = self.running.as_mut().filter(|r| r.job_id == job) else { return };
                 // While refining, cancelling still yields the best solution so

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::rc::Rc;
 
 use lhgeo_app::health::{moved, CHECK_AFTER, MIN_SAMPLES};
-use lhgeo_app::job::check;
+use lhgeo_app::job::{check, locate};
 use lhgeo_app::messages::{BsRow, JobResult, Outcome, SolverEvent, SolverRequest, StationCheck, WorkerInfo};
 use lhgeo_app::radio::event::{LinkChoice, RadioEvent, SlotRecord};
 use lhgeo_app::state::{Action, AppState, CaptureAction};
@@ -180,4 +180,37 @@ fn while_the_drone_flies_on_the_shown_geometry_the_page_checks_its_newest_sample
         s = second(s, &scene, &at, 10.0 + k as f64);
     }
     assert!(s.watch.is_none() && checks_asked(&s).is_empty());
+}
+
+#[test]
+fn the_live_drone_is_fitted_to_the_newest_window_one_fit_at_a_time_while_streaming() {
+    let scene = Scene::new(&SceneConfig::preset_a());
+    let truth = scene.world_from_bs.clone();
+    let at = pose(0.3, 0.2, 0.8, 30.0);
+    // the worker's fit: the pose the angles were made at
+    let sample = Sample::new(SampleRole::Space, scene.visible_angles(&at), None);
+    let got = locate(DeckGeometry::default(), &truth, sample).expect("a pose");
+    assert!((got.translation.vector - at.translation.vector).norm() < 1e-4, "{got:?}");
+    assert!(got.rotation.angle_to(&at.rotation) < 1e-4, "{got:?}");
+    // one station alone leaves the pose ambiguous: none
+    let one = Sample::new(SampleRole::Space, scene.visible_angles(&at).into_iter().take(1).collect(), None);
+    assert_eq!(locate(DeckGeometry::default(), &truth, one), None);
+
+    // the page asks while it streams with a geometry shown, one fit at a time
+    let locates =
+        |s: &AppState| s.outbox.pending.iter().filter(|(_, r)| matches!(**r, SolverRequest::Locate { .. })).count();
+    let s = second(flying_on(&truth), &scene, &at, 10.0);
+    assert_eq!(locates(&s), 1);
+    let job = s.locating.pending.expect("a fit is pending");
+    let s = second(s, &scene, &at, 11.0);
+    assert_eq!(locates(&s), 1, "one fit at a time");
+    let s = s.reduce(Action::Solver(SolverEvent::Located { job, world_from_cf: Some(at) }));
+    assert_eq!(s.live_drone, Some(at), "drawn where it was fitted");
+    let s = second(s, &scene, &at, 12.0);
+    assert_eq!(locates(&s), 2, "the next fit after the answer");
+    let s = s.reduce(Action::Radio(RadioEvent::Stream(false)));
+    assert_eq!(s.live_drone, None, "no stream, no drone");
+    // the simulator draws its own drone: no fits
+    let s = flying_on(&truth).reduce(Action::Radio(RadioEvent::SimDrone(at)));
+    assert_eq!(locates(&second(s, &scene, &at, 10.0)), 0);
 }

@@ -24,7 +24,7 @@ use crate::radio::event::RadioEvent;
 use crate::radio::records::system_type_of;
 use crate::storage::{SavedMeta, StorageError};
 pub use capture::{CaptureAction, CaptureState};
-use lhgeo_geometry::{Sample, SampleRole};
+use lhgeo_geometry::{Pose, Sample, SampleRole};
 pub use radio::RadioState;
 pub use raw_import::{RawImport, RawImportAction};
 
@@ -96,6 +96,19 @@ pub struct Watch {
     pub checks: Vec<StationCheck>,
 }
 
+/// The live drone's fits (see [`AppState::live_drone`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Locating {
+    /// The fit the worker is working on.
+    pub pending: Option<JobId>,
+    /// When the last one was asked for, s (capture clock).
+    pub last_s: Option<f64>,
+}
+
+/// How often the live drone's pose is fitted, s: twice a second, as each
+/// new pose redraws the 3D view's scene.
+pub const LOCATE_EVERY_S: f64 = 0.5;
+
 /// What went wrong, as the page's banner shows it.
 #[derive(Clone, Debug, PartialEq)]
 pub enum PageError {
@@ -165,6 +178,11 @@ pub struct AppState {
     pub solver_generation: u32,
     /// The running job has not been heard from for this many seconds.
     pub solver_quiet_s: Option<u32>,
+    /// The connected Crazyflie's pose, fitted to the live angle stream
+    /// against the shown geometry (the 3D view's drone for real hardware;
+    /// the simulator draws its own), with the fit being worked on.
+    pub live_drone: Option<Pose>,
+    pub locating: Locating,
     /// The solver worker's warm-up ended this many ms after it started
     /// (None while it runs, or when the user's first request came first).
     pub solver_warm_ms: Option<f64>,
@@ -382,6 +400,10 @@ impl AppState {
                     _ => {}
                 }
                 self.radio.apply(e);
+                if !self.radio.connected() || self.radio.stream != radio::StreamState::On {
+                    self.live_drone = None;
+                    self.locating = Locating::default();
+                }
                 self.resolve_live();
             }
             Action::DismissRadioError => self.radio.error = None,
@@ -397,6 +419,7 @@ impl AppState {
                 self.resolve_live();
                 if tick {
                     self.watch_tick();
+                    self.locate_tick();
                 }
             }
             Action::Storage(e) => match e {
@@ -552,6 +575,37 @@ impl AppState {
         self.outbox.push(SolverRequest::Check { job: self.last_job, deck, world_from_bs, samples });
     }
 
+    /// One capture clock tick of the live drone: while a real Crazyflie
+    /// streams angles and a geometry is shown, its pose from the newest
+    /// window every [`LOCATE_EVERY_S`] (one fit at a time); none while the
+    /// stream sees fewer than two stations.
+    fn locate_tick(&mut self) {
+        let streaming = self.radio.connected() && self.radio.stream == radio::StreamState::On;
+        let geometry = self
+            .result
+            .as_ref()
+            .filter(|s| streaming && self.radio.sim_drone.is_none() && !s.result.world_from_bs.is_empty())
+            .map(|s| s.result.world_from_bs.clone());
+        let Some(world_from_bs) = geometry else {
+            self.live_drone = None;
+            return;
+        };
+        let now = self.capture.now_s;
+        let l = &mut self.locating;
+        if l.pending.is_some() || l.last_s.is_some_and(|t| now - t < LOCATE_EVERY_S) {
+            return;
+        }
+        l.last_s = Some(now);
+        let Ok(c) = self.capture.space.take(now, SampleRole::Space) else {
+            self.live_drone = None;
+            return;
+        };
+        self.last_job = self.last_job.wrapping_add(1);
+        self.locating.pending = Some(self.last_job);
+        let deck = *self.capture.doc.deck();
+        self.outbox.push(SolverRequest::Locate { job: self.last_job, deck, world_from_bs, sample: c.sample });
+    }
+
     /// The worker is gone (or given up on): every job it had is dropped, a
     /// new worker is started, and what the page shows is kept. The live
     /// capture is solved again (cold) on its next change, not at once: the
@@ -565,6 +619,7 @@ impl AppState {
         self.compare_job = None;
         self.teach_job = None;
         self.watch = None;
+        self.locating = Locating::default();
         self.solver_quiet_s = None;
         if let Some(r) = &mut self.raw_import {
             r.job = None;
@@ -673,6 +728,10 @@ impl AppState {
                 if let Some(w) = self.watch.as_mut() {
                     w.pending = None;
                 }
+            }
+            SolverEvent::Located { job, world_from_cf } if self.locating.pending == Some(job) => {
+                self.locating.pending = None;
+                self.live_drone = world_from_cf;
             }
             SolverEvent::Suggestions { job, suggestions } if self.suggest_job == Some(job) => {
                 self.capture.suggestions = suggestions;

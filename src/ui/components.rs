@@ -203,12 +203,16 @@ pub struct ResultProps {
     /// Teaching mode: the 3D view draws its step.
     #[prop_or_default]
     pub teaching: Option<crate::state::Teaching>,
-    /// The simulated drone's pose (classroom mode), drawn in the 3D view.
+    /// The drone's pose, drawn in the 3D view: the simulated one (classroom
+    /// mode), or the Crazyflie's where its live angles put it.
     #[prop_or_default]
     pub drone: Option<lhgeo_geometry::Pose>,
     /// The drone was dragged in the 3D view to this pose.
     #[prop_or_default]
     pub on_move_drone: Callback<lhgeo_geometry::Pose>,
+    /// The drone is the simulated one, which a drag moves.
+    #[prop_or_default]
+    pub drone_draggable: bool,
 }
 
 fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
@@ -349,7 +353,8 @@ pub fn result_table(p: &ResultProps) -> Html {
             }
             { for candidates }
             <super::view3d::View3d result={shown.clone()} suggestions={p.suggestions.clone()} compare={p.compare.clone()}
-                teaching={p.teaching.clone()} drone={p.drone} on_move_drone={p.on_move_drone.clone()} />
+                teaching={p.teaching.clone()} drone={p.drone} on_move_drone={p.on_move_drone.clone()}
+                drone_draggable={p.drone_draggable} />
             <div class="result-grid">
             <table>
                 <thead><tr>

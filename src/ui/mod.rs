@@ -145,7 +145,8 @@ fn page() -> Html {
                     on_stop={d.reform(|_| Action::StopTeaching)} />
                 <ResultTable result={state.result.clone()} progress_updates={updates} suggestions={live_suggestions}
                     compare={state.compare.clone()} teaching={state.teaching.clone()}
-                    drone={state.radio.sim_drone.filter(|_| connected_sim)}
+                    drone={state.radio.sim_drone.filter(|_| connected_sim).or(state.live_drone)}
+                    drone_draggable={connected_sim}
                     on_move_drone={ctx.radio.reform(|world_from_cf| RadioCommand::MoveSimDrone { world_from_cf, twist: false })}
                     on_pick_candidate={d.reform(|_| Action::PickOtherCandidate)} />
                 if let Some(shown) = state.result.clone() {

@@ -49,9 +49,13 @@ pub struct View3dProps {
     /// Teaching mode: its step is drawn instead of the result as it is.
     #[prop_or_default]
     pub teaching: Option<crate::state::Teaching>,
-    /// The simulated drone's pose (classroom mode).
+    /// The drone's pose: the simulated one (classroom mode), or the
+    /// Crazyflie's where its live angles put it.
     #[prop_or_default]
     pub drone: Option<lhgeo_geometry::Pose>,
+    /// The drone is the simulated one, which a drag moves.
+    #[prop_or_default]
+    pub drone_draggable: bool,
     /// The drone was dragged here (the command its x/y/z fields send).
     #[prop_or_default]
     pub on_move_drone: Callback<lhgeo_geometry::Pose>,
@@ -226,6 +230,7 @@ pub fn view3d(p: &View3dProps) -> Html {
     let pointers = use_mut_ref(Pointers::default);
     // The cursor says what a press does: "move" over the drone, "grabbing" while it is dragged.
     let on_drone = use_state_eq(|| DroneCursor::Off);
+    let draggable = p.drone_draggable;
     let onpointerdown = {
         let (pointers, scene, view, on_drone) =
             (pointers.clone(), store.scene.clone(), store.view.clone(), on_drone.clone());
@@ -234,7 +239,7 @@ pub fn view3d(p: &View3dProps) -> Html {
             if p.down.is_empty() {
                 p.travelled = 0.0;
                 p.pan = e.button() == 2 || e.shift_key();
-                p.drone = (e.button() == 0)
+                p.drone = (draggable && e.button() == 0)
                     .then(|| grab_drone(&scene, &view, e.offset_x(), e.offset_y(), e.shift_key()))
                     .flatten();
                 if p.drone.is_some() {
@@ -261,7 +266,7 @@ pub fn view3d(p: &View3dProps) -> Html {
             let (x, y) = (e.offset_x(), e.offset_y());
             let Some(i) = p.down.iter().position(|q| q.0 == e.pointer_id()) else {
                 if p.down.is_empty() {
-                    let over = grab_drone(&scene, &view, x, y, false).is_some();
+                    let over = draggable && grab_drone(&scene, &view, x, y, false).is_some();
                     on_drone.set(if over { DroneCursor::Over } else { DroneCursor::Off });
                 }
                 return;
@@ -383,20 +388,22 @@ pub fn view3d(p: &View3dProps) -> Html {
                 <label><input type="checkbox" checked={view.colour_by_error} onchange={on_colour} />{"Colour by error"}</label>
             </div>
             <canvas id="view3d" ref={canvas} class={classes!("view3d-canvas", cursor)} role="img" tabindex="0"
-                aria-label={scene.summary()} aria-describedby="view3d-caption"
+                aria-label={scene.summary()} aria-describedby="view3d-caption view3d-hint"
                 data-selected={view.selected_station_number()} data-drone-x={drone_x} data-drone-y={drone_y}
                 {onpointerdown} {onpointermove} {onpointerup} {onpointercancel} {onwheel} {oncontextmenu} {onkeydown} />
             <ul id="view3d-stations" class="visually-hidden">{ for list }</ul>
             <figcaption>
                 <p id="view3d-caption" class="view3d-caption" aria-live="polite">{caption(scene, view)}</p>
-                <p class="hint">{format!("Floor grid {} m. ", scene.grid_step())}{"Drag to turn, shift-drag or right-drag to pan, wheel or pinch to zoom; click a base \
+                <p id="view3d-hint" class="hint">{format!("Floor grid {} m. ", scene.grid_step())}{"Drag to turn, shift-drag or right-drag to pan, wheel or pinch to zoom; click a base \
                     station for its links, a sample for its rays. Keys on the focused view: arrows turn, shift+arrows \
                     pan, + and − zoom, N and P step through the stations, Escape clears. Green: well observed, \
                     orange: weak, grey: not solved. Dots: origin black, x-axis red, floor green, space grey, \
                     verification purple; by error: red above 10 mm."}
-                    if scene.drone.is_some() {
+                    if scene.drone.is_some() && draggable {
                         {" The simulated drone: drag it to move it over the floor, shift-drag it to change its height \
                           (its x, y, z fields and arrow keys do the same)."}
+                    } else if scene.drone.is_some() {
+                        {" The drone: where the Crazyflie's live angles put it in this geometry."}
                     }</p>
             </figcaption>
         </figure>

@@ -159,7 +159,7 @@ test('classroom: a whole calibration from the page, within 5 mm of the room, sav
   assert.equal(await page.$('#compare-table'), null);
   // The 3D view draws the simulated drone where its fields put it.
   const at = await Promise.all(['#drone-x', '#drone-y', '#drone-z'].map((id) => page.inputValue(id)));
-  const drone = (await page.textContent('#view3d-caption')).match(/The simulated drone at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\) m/);
+  const drone = (await page.textContent('#view3d-caption')).match(/The drone at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\) m/);
   assert.ok(drone, await page.textContent('#view3d-caption'));
   assert.deepEqual(drone.slice(1).map(Number), at.map(Number), 'drawn where the drone is');
   // A station of the room knocked after the write: the page, still streaming on the geometry
@@ -325,11 +325,12 @@ test('classroom: dragging the drone in the 3D view moves it over the floor, shif
     return { x: Number(x), y: Number(y), pageX: b.x + 1 + Number(x), pageY: b.y + 1 + Number(y) };
   };
   const captioned = async () => (await page.textContent('#view3d-caption'))
-    .match(/The simulated drone at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\) m/).slice(1).map(Number);
+    .match(/The drone at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\) m/).slice(1).map(Number);
   const close = (a, b, tol) => a.every((v, i) => Math.abs(v - b[i]) <= tol);
   await page.waitForFunction(() => document.querySelector('#view3d')?.dataset.droneX);
   assert.match(await page.textContent('.view3d .hint'), /drag it to move it over the floor, shift-drag it to change its height/);
-  assert.match(await page.textContent('#view3d-caption'), /drag it to move it over the floor, shift-drag to change its height/);
+  // the canvas' accessible description includes the hint
+  assert.match(await canvas.getAttribute('aria-describedby'), /\bview3d-hint\b/);
 
   // From above (+x right, +y up on screen): a drag right and up moves it to +x, +y at the same height.
   await page.getByRole('button', { name: 'Top', exact: true }).click();
