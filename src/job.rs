@@ -714,8 +714,14 @@ pub fn locate(deck: DeckGeometry, world_from_bs: &BTreeMap<BsId, Pose>, sample: 
     if known < 2 {
         return None;
     }
-    let one = Session { deck, samples: vec![sample] };
-    evaluate(&one, world_from_bs).samples.pop()?.world_from_cf
+    fit_deck(deck, &sample, world_from_bs).map(|(world_from_cf, _)| world_from_cf)
+}
+
+/// The deck pose of one sample against `geometry`, with its angle residual RMS.
+fn fit_deck(deck: DeckGeometry, sample: &Sample, geometry: &BTreeMap<BsId, Pose>) -> Option<(Pose, f64)> {
+    let one = Session { deck, samples: vec![sample.clone()] };
+    let e = evaluate(&one, geometry).samples.pop()?;
+    e.world_from_cf.zip(e.residual_rms_rad)
 }
 
 /// How `samples` fit `world_from_bs`, per station they saw: the median over
@@ -726,12 +732,7 @@ pub fn locate(deck: DeckGeometry, world_from_bs: &BTreeMap<BsId, Pose>, sample: 
 /// others fitting best — so that one moved station does not drag the pose
 /// and spread its misfit over the others; with two, it is fitted to both.
 pub fn check(deck: DeckGeometry, world_from_bs: &BTreeMap<BsId, Pose>, samples: Vec<Sample>) -> Vec<StationCheck> {
-    // the deck pose (and residual RMS) of one sample against `geometry`
-    let fit = |sample: &Sample, geometry: &BTreeMap<BsId, Pose>| {
-        let one = Session { deck, samples: vec![sample.clone()] };
-        let e = evaluate(&one, geometry).samples.pop()?;
-        e.world_from_cf.zip(e.residual_rms_rad)
-    };
+    let fit = |sample: &Sample, geometry: &BTreeMap<BsId, Pose>| fit_deck(deck, sample, geometry);
     let mut per: BTreeMap<BsId, (Vec<f64>, bool)> = BTreeMap::new();
     for sample in &samples {
         let known: Vec<BsId> = sample.angles.keys().copied().filter(|b| world_from_bs.contains_key(b)).collect();
