@@ -44,12 +44,24 @@ pub struct SessionInput {
 pub enum SolverRequest {
     /// Read `bytes` (an uploaded file or the embedded demo) and solve it, or
     /// show it as it is when it is a system config. Forgets the kept session.
-    OpenFile { job: JobId, file_name: String, bytes: Vec<u8> },
+    OpenFile {
+        job: JobId,
+        file_name: String,
+        #[serde(with = "serde_bytes")]
+        bytes: Vec<u8>,
+    },
     /// Import a raw LH2 recording as `lhgeo import-raw` does (`files` with
     /// their roles, `calib` the system-config YAML with the stations'
     /// calibrations) and solve it; the result is shown under `name`.
     /// Forgets the kept session.
-    OpenRaw { job: JobId, name: String, files: Vec<RawFile>, calib_name: String, calib: Vec<u8> },
+    OpenRaw {
+        job: JobId,
+        name: String,
+        files: Vec<RawFile>,
+        calib_name: String,
+        #[serde(with = "serde_bytes")]
+        calib: Vec<u8>,
+    },
     /// Solve `input`. With `previous`, start from the worker's last solution
     /// (a warm start: the stations it knows start where they were).
     SolveSession { job: JobId, input: Box<SessionInput>, previous: bool },
@@ -66,7 +78,12 @@ pub enum SolverRequest {
     /// Read `bytes` as a cfclient system config, to compare the shown
     /// result with (answered by [`SolverEvent::Geometry`]); the worker
     /// reads it because it holds the YAML reader, which the page does not.
-    ReadGeometry { job: JobId, file_name: String, bytes: Vec<u8> },
+    ReadGeometry {
+        job: JobId,
+        file_name: String,
+        #[serde(with = "serde_bytes")]
+        bytes: Vec<u8>,
+    },
     /// Record the kept session's solve step by step for teaching mode
     /// (lhgeo_geometry::lesson); answered by [`SolverEvent::Lesson`]. It runs
     /// as one step, which suits the classroom-sized sessions it is for.
@@ -109,6 +126,7 @@ impl SolverRequest {
 pub struct RawFile {
     pub name: String,
     pub role: SampleRole,
+    #[serde(with = "serde_bytes")]
     pub bytes: Vec<u8>,
 }
 

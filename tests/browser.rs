@@ -92,6 +92,53 @@ fn simulated_usb_device_answers_the_crazyradio_open_sequence_synchronously() {
     assert_eq!(geo.geometries.len(), 2);
 }
 
+/// A file's bytes cross the worker boundary as one `Uint8Array` (a copy
+/// the structured clone makes at memory speed), not as an array of numbers
+/// built one call per byte, which stalled the page for tens of ms when the
+/// demo was sent; and they read back equal.
+#[wasm_bindgen_test]
+fn file_bytes_cross_the_worker_boundary_as_one_typed_array() {
+    use gloo_worker::Codec;
+    use lhgeo_app::messages::{RawFile, SolverRequest};
+    use lhgeo_app::worker::WorkerCodec;
+    use wasm_bindgen::JsCast;
+    let bytes: Vec<u8> = (0..=255u8).cycle().take(10_000).collect();
+    let requests = [
+        SolverRequest::OpenFile { job: 1, file_name: "a.yaml".into(), bytes: bytes.clone() },
+        SolverRequest::ReadGeometry { job: 2, file_name: "b.yaml".into(), bytes: bytes.clone() },
+        SolverRequest::OpenRaw {
+            job: 3,
+            name: "hall".into(),
+            files: vec![RawFile {
+                name: "1_Origin-rots.txt".into(),
+                role: lhgeo_geometry::SampleRole::Origin,
+                bytes: bytes.clone(),
+            }],
+            calib_name: "calibs.yaml".into(),
+            calib: bytes.clone(),
+        },
+    ];
+    for request in requests {
+        let encoded = WorkerCodec::encode(&request);
+        // externally tagged: { Variant: { …fields } }
+        let variant = js_sys::Object::values(encoded.unchecked_ref()).get(0);
+        let field = |name: &str| js_sys::Reflect::get(&variant, &name.into()).unwrap();
+        let typed = match &request {
+            SolverRequest::OpenRaw { .. } => {
+                let file = js_sys::Array::from(&field("files")).get(0);
+                vec![field("calib"), js_sys::Reflect::get(&file, &"bytes".into()).unwrap()]
+            }
+            _ => vec![field("bytes")],
+        };
+        for t in typed {
+            let array = t.dyn_into::<js_sys::Uint8Array>().expect("the bytes are one Uint8Array");
+            assert_eq!(array.to_vec(), bytes);
+        }
+        let back: SolverRequest = WorkerCodec::decode(encoded);
+        assert_eq!(back, request);
+    }
+}
+
 /// A result with the core's tagged enums (termination, weaknesses) crosses
 /// the worker boundary and reads back equal; bincode could not read them.
 #[wasm_bindgen_test]
