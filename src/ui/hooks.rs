@@ -2,7 +2,8 @@
 //! state's [`crate::state::Outbox`], the radio service turns commands into
 //! events. Both report back as [`Action`]s; neither decides anything.
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
+use std::collections::VecDeque;
 use std::rc::Rc;
 
 use gloo_worker::{Spawnable, WorkerBridge};
@@ -11,7 +12,7 @@ use yew::prelude::*;
 use wasm_bindgen::closure::Closure;
 use wasm_bindgen::JsCast;
 
-use crate::messages::JobId;
+use crate::messages::{JobId, SolverEvent};
 use crate::radio::event::RadioCommand;
 use crate::radio::service::RadioService;
 use crate::state::{Action, CaptureAction, Outbox};
@@ -38,10 +39,22 @@ pub fn use_solver(outbox: &Outbox, generation: u32, running: Option<JobId>, disp
         // (gloo-worker keeps the Worker object to itself, so a worker that is
         // stuck in a step closes when that step ends).
         use_memo(generation, move |_| {
+            // Each event is reduced in a task of its own, after the one that
+            // decoded it: decoding a large result and drawing it would
+            // otherwise hold the main thread in one piece. Events wait in
+            // one queue, so they are reduced in the order they came.
+            let queue: Rc<RefCell<VecDeque<SolverEvent>>> = Rc::default();
             SolverWorker::spawner()
                 .callback(move |event| {
                     heard.set(page_seconds());
-                    dispatch.emit(Action::Solver(event))
+                    queue.borrow_mut().push_back(event);
+                    let (queue, dispatch) = (queue.clone(), dispatch.clone());
+                    gloo_timers::callback::Timeout::new(0, move || {
+                        if let Some(event) = queue.borrow_mut().pop_front() {
+                            dispatch.emit(Action::Solver(event))
+                        }
+                    })
+                    .forget();
                 })
                 .encoding::<WorkerCodec>()
                 .spawn("./worker.js")
@@ -266,4 +279,34 @@ pub fn use_autosave(
             }
         });
     })
+}
+
+/// `value` from the task after the one it came in: a component that draws
+/// a large result from it draws in a task of its own, after the rest of the
+/// page has been updated, so no one task holds the main thread for all of
+/// the drawing. None until then (the first result); after that the last
+/// value drawn, until the next one's task.
+#[hook]
+pub fn use_next_task<T: 'static>(value: &Rc<T>) -> Option<Rc<T>> {
+    let drawn = use_state(|| None::<Rc<T>>);
+    {
+        let drawn = drawn.clone();
+        use_effect_with(ByAddress(value.clone()), move |ByAddress(value)| {
+            let value = value.clone();
+            // dropped (so cancelled) when a newer value comes first
+            let timeout = gloo_timers::callback::Timeout::new(0, move || drawn.set(Some(value)));
+            move || drop(timeout)
+        });
+    }
+    (*drawn).clone()
+}
+
+/// An `Rc` compared by address: a result is a new one when it is another
+/// allocation, without comparing thousands of samples field by field.
+struct ByAddress<T>(Rc<T>);
+
+impl<T> PartialEq for ByAddress<T> {
+    fn eq(&self, other: &Self) -> bool {
+        Rc::ptr_eq(&self.0, &other.0)
+    }
 }

@@ -181,14 +181,33 @@ fn coverage_map(shown: &Shown) -> Option<Html> {
     let c = coverage(&shown.result, COVERAGE_HEIGHT_M)?;
     let side = ((W - 2.0) / c.nx as f64).min((H - 2.0) / c.ny as f64);
     let (ox, oy) = ((W - side * c.nx as f64) / 2.0, (H - side * c.ny as f64) / 2.0);
-    let cells: Html = (0..c.ny)
-        .flat_map(|iy| (0..c.nx).map(move |ix| (ix, iy)))
-        .map(|(ix, iy)| {
+    // One path per count, a rectangle per run of equal cells along a row:
+    // a handful of elements instead of one per cell (over a thousand, each
+    // with four formatted numbers), which made drawing a result stall the
+    // page.
+    let mut runs: Vec<String> = vec![String::new(); DECK_MAX_STATIONS + 1];
+    let mut cells_of = [0usize; DECK_MAX_STATIONS + 1];
+    for iy in 0..c.ny {
+        // world +Y points up the picture, as in the top view
+        let y = oy + (c.ny - 1 - iy) as f64 * side;
+        let mut ix = 0;
+        while ix < c.nx {
             let n = (c.at(ix, iy) as usize).min(DECK_MAX_STATIONS);
-            // world +Y points up the picture, as in the top view
-            html! { <rect class={format!("cover-{n}")} x={px(ox + ix as f64 * side)} y={px(oy + (c.ny - 1 - iy) as f64 * side)}
-                width={px(side + 0.3)} height={px(side + 0.3)} /> }
-        })
+            let start = ix;
+            while ix < c.nx && (c.at(ix, iy) as usize).min(DECK_MAX_STATIONS) == n {
+                ix += 1;
+            }
+            cells_of[n] += ix - start;
+            // 0.3 px of overlap hides the seams between neighbours
+            let (w, h) = (px((ix - start) as f64 * side + 0.3), px(side + 0.3));
+            runs[n].push_str(&format!("M{}{}h{w}v{h}h-{w}z", px(ox + start as f64 * side), px(y)));
+        }
+    }
+    let cells: Html = runs
+        .into_iter()
+        .enumerate()
+        .filter(|(_, d)| !d.is_empty())
+        .map(|(n, d)| html! { <path class={format!("cover-{n}")} d={d} data-cells={cells_of[n].to_string()} /> })
         .collect();
     let two = c.share_seen_by(2) * 100.0;
     let fov = match shown.result.system_type {
@@ -217,7 +236,8 @@ fn coverage_map(shown: &Shown) -> Option<Html> {
 /// The four plots, each shown when the result has what it needs.
 #[function_component(Insight)]
 pub fn insight(p: &InsightProps) -> Html {
-    let shown = &p.result;
+    let Some(shown) = super::hooks::use_next_task(&p.result) else { return html! {} };
+    let shown = &shown;
     let figures: Vec<Html> = [histogram(shown), residual_bars(shown), cost_trace(shown), coverage_map(shown)]
         .into_iter()
         .flatten()

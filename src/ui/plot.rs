@@ -33,7 +33,8 @@ fn role_class(role: SampleRole) -> &'static str {
 /// Top view of base stations and samples.
 #[function_component(TopView)]
 pub fn top_view(p: &TopViewProps) -> Html {
-    let r = &p.result.result;
+    let Some(shown) = super::hooks::use_next_task(&p.result) else { return html! {} };
+    let r = &shown.result;
     // Only what `in_range` accepts sets the bounds: one absurd position
     // (1e300 m, NaN) would otherwise ask for a grid line per metre of it.
     let used: Vec<(SampleRole, [f64; 3])> =

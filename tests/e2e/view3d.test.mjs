@@ -136,8 +136,16 @@ test('the demo\'s insight plots: error histogram with the 10 mm line, residual p
   assert.ok(points[points.length - 1] >= points[0], 'the cost ends lower than it starts (larger y is lower on screen)');
 
   const cover = page.getByRole('img', { name: /^Room coverage at 1\.0 m: \d+ % of the area is seen by at least 2 base stations$/ });
-  const c = await cover.evaluate((svg) => ({ cells: Number(svg.dataset.cells), rects: svg.querySelectorAll('rect').length, two: Number(svg.dataset.shareTwo) }));
-  assert.equal(c.rects, c.cells);
+  const c = await cover.evaluate((svg) => {
+    const paths = [...svg.querySelectorAll('path')];
+    return {
+      cells: Number(svg.dataset.cells), two: Number(svg.dataset.shareTwo), paths: paths.length,
+      drawn: paths.reduce((sum, p) => sum + Number(p.dataset.cells), 0),
+      classes: paths.map((p) => p.getAttribute('class')),
+    };
+  });
+  assert.equal(c.drawn, c.cells, `every cell is drawn once: ${JSON.stringify(c)}`);
+  assert.ok(c.paths <= 5 && new Set(c.classes).size === c.paths, `one path per count of stations: ${JSON.stringify(c)}`);
   assert.ok(c.cells >= 100 && c.two > 50, JSON.stringify(c));
   console.log(`insight: histogram ${h.total} samples in ${h.bins} bins (${h.over} at or above 10 mm), ${points.length} LM iterations, coverage ${c.two} % of ${c.cells} cells by ≥ 2 stations`);
   await insight.screenshot({ path: join(ARTIFACTS, 'insight.png') });
