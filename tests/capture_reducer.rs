@@ -165,6 +165,20 @@ fn every_capture_answer_goes_to_the_drones_leds_taken_or_refused() {
     assert_eq!(r.state.capture.answered, Some((2, true)));
 }
 
+#[test]
+fn the_page_sounds_each_answer_until_the_user_turns_it_off_and_the_answers_go_on() {
+    let mut r = Room::new();
+    assert!(r.state.capture.sound, "on by default: hands-free capture needs it");
+    r.act(CaptureAction::SetSound(false));
+    assert!(!r.state.capture.sound);
+    // the drone's LEDs still get every answer
+    r.capture(SampleRole::Origin, pose(0.0, 0.0, 0.0));
+    assert_eq!(r.state.capture.answered, Some((0, true)));
+    r.act(CaptureAction::SetSound(true));
+    assert!(r.state.capture.sound);
+    assert_eq!(r.state.capture.answered, Some((0, true)), "turning the sound on is no answer");
+}
+
 /// `batches` with the firmware's matched stream beside the plain one: each
 /// 20 ms round of stations again, as one group, a little later.
 fn with_matched(batches: Vec<Vec<AnglePacket>>) -> Vec<Vec<AnglePacket>> {

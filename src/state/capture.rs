@@ -33,6 +33,8 @@ pub enum CaptureAction {
     SetGesture(bool),
     /// Keep a space sample whenever the drone has been still long enough.
     SetContinuous(bool),
+    /// A short tone in the page for each capture's answer (on by default).
+    SetSound(bool),
     /// Change the session.
     Edit(Edit),
     Undo,
@@ -99,6 +101,9 @@ pub struct CaptureState {
     /// The last capture's answer for the Crazyflie's LEDs: a count of
     /// answers (so that two alike are two) and whether a sample was taken.
     pub answered: Option<(u32, bool)>,
+    /// Each answer is also a tone in the page (for hands-free capture,
+    /// where the user watches the drone, not the screen).
+    pub sound: bool,
 }
 
 impl Default for CaptureState {
@@ -117,6 +122,7 @@ impl Default for CaptureState {
             triggered: 0,
             drone_system: None,
             answered: None,
+            sound: true,
         }
     }
 }
@@ -284,6 +290,7 @@ impl CaptureState {
             },
             CaptureAction::Abort => self.active = None,
             CaptureAction::SetGesture(on) => self.gesture = on.then(GestureDetector::default),
+            CaptureAction::SetSound(on) => self.sound = on,
             CaptureAction::SetContinuous(on) => {
                 self.continuous = on.then(|| ContinuousCapture::new(ContinuousOptions::default()))
             }

@@ -285,6 +285,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
             <p class="modes">
                 {toggle("gesture", c.gesture.is_some(), CaptureAction::SetGesture, "Hands-free: twist the drone quickly, then hold it still")}
                 {toggle("continuous", c.continuous.is_some(), CaptureAction::SetContinuous, "Continuous: keep a sample whenever the drone is still")}
+                {toggle("sound", c.sound, CaptureAction::SetSound, "Sound: a high tone for each sample taken, a low one when refused")}
                 <label>{"x-axis distance (m) "}<input id="x-distance" type="number" min="0.1" step="0.05"
                     value={format!("{}", doc.x_axis_distance_m())} onchange={on_distance} /></label>
             </p>

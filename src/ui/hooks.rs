@@ -281,6 +281,44 @@ pub fn use_autosave(
     })
 }
 
+/// Each capture's answer as a short tone in the page, while `on`: high
+/// when a sample was taken, low and longer when it was refused. Best
+/// effort: a page without audio stays silent (a warning in the console).
+#[hook]
+pub fn use_sound_feedback(answered: Option<(u32, bool)>, on: bool) {
+    // One audio context for the page's life; browsers cap how many a page
+    // may open, and one made during a click may play later without one.
+    let audio = use_mut_ref(|| None::<web_sys::AudioContext>);
+    use_effect_with(answered, move |answered| {
+        if let (Some((_, taken)), true) = (*answered, on) {
+            if let Err(e) = tone(&mut audio.borrow_mut(), taken) {
+                web_sys::console::warn_1(&format!("no capture tone: {e:?}").into());
+            }
+        }
+    });
+}
+
+fn tone(audio: &mut Option<web_sys::AudioContext>, taken: bool) -> Result<(), wasm_bindgen::JsValue> {
+    let ctx = match audio {
+        Some(ctx) => ctx,
+        None => audio.insert(web_sys::AudioContext::new()?),
+    };
+    // a context made outside a user gesture starts suspended
+    let _ = ctx.resume()?;
+    let (hz, seconds) = if taken { (880.0, 0.12) } else { (220.0, 0.35) };
+    let oscillator = ctx.create_oscillator()?;
+    oscillator.frequency().set_value(hz);
+    let gain = ctx.create_gain()?;
+    let t = ctx.current_time();
+    // a quick fade instead of a hard stop, which clicks
+    gain.gain().set_value_at_time(0.2, t)?;
+    gain.gain().exponential_ramp_to_value_at_time(0.001, t + seconds)?;
+    oscillator.connect_with_audio_node(&gain)?.connect_with_audio_node(&ctx.destination())?;
+    oscillator.start()?;
+    oscillator.stop_with_when(t + seconds)?;
+    Ok(())
+}
+
 /// `value` from the task after the one it came in: a component that draws
 /// a large result from it draws in a task of its own, after the rest of the
 /// page has been updated, so no one task holds the main thread for all of

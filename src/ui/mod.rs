@@ -68,6 +68,7 @@ pub fn app() -> Html {
     hooks::use_capture_clock(c.active.is_some() || c.continuous.is_some() || watching, dispatch.clone());
     hooks::use_capture_shortcuts(dispatch.clone());
     hooks::use_drone_feedback(c.answered, radio.clone());
+    hooks::use_sound_feedback(c.answered, c.sound);
     let storage =
         hooks::use_autosave(store.0.capture.doc.clone(), store.0.storage.session_id.clone(), dispatch.clone());
     let state = store.0.clone();
