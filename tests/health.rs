@@ -105,8 +105,9 @@ const W: WorkerInfo = WorkerInfo { in_worker: true, elapsed_ms: 5.0, warm_start:
 /// The page connected to a Crazyflie whose slots hold `geometry`, with a
 /// result of that geometry shown and the angle stream on.
 fn flying_on(geometry: &BTreeMap<BsId, Pose>) -> AppState {
-    let records =
-        (0..4u8).map(|id| SlotRecord { geometry: geometry.get(&id).copied(), calibration_uid: Some(1) }).collect();
+    let calibration =
+        Some(lhgeo_crazyflie_link::proto::CalibrationRecord { uid: 1, valid: true, ..Default::default() });
+    let records = (0..4u8).map(|id| SlotRecord { geometry: geometry.get(&id).copied(), calibration }).collect();
     let s = [
         RadioEvent::Connecting(LinkChoice::Sim),
         RadioEvent::Connected {

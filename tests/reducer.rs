@@ -10,6 +10,8 @@ use lhgeo_app::radio::event::{
 };
 use lhgeo_app::state::radio::{Phase, StreamState, SwarmRow, WriteState};
 use lhgeo_app::state::{Action, AppState, PageError, SolveState};
+use lhgeo_crazyflie_link::proto::CalibrationRecord;
+use lhgeo_crazyflie_link::swarm::CalibrationChange;
 use lhgeo_crazyflie_link::{LinkError, TransportError};
 use lhgeo_geometry::{Pose, SystemType};
 
@@ -132,6 +134,10 @@ fn a_file_error_in_the_page_keeps_the_result() {
 
 // ---- the radio part of the state, folded from the service's events ----
 
+fn calibration(uid: u32) -> CalibrationRecord {
+    CalibrationRecord { uid, valid: true, ..Default::default() }
+}
+
 fn connected() -> AppState {
     [
         RadioEvent::Connecting(LinkChoice::Sim),
@@ -143,7 +149,7 @@ fn connected() -> AppState {
         RadioEvent::Protocol(10),
         RadioEvent::Ready,
         RadioEvent::Records(vec![
-            SlotRecord { geometry: Some(Pose::identity()), calibration_uid: Some(7) },
+            SlotRecord { geometry: Some(Pose::identity()), calibration: Some(calibration(7)) },
             SlotRecord::default(),
         ]),
     ]
@@ -157,7 +163,7 @@ fn a_connection_is_folded_from_the_service_events() {
     assert!(s.radio.connected() && s.radio.ready);
     assert_eq!(s.radio.protocol, Some(10));
     assert_eq!(s.radio.slots.len(), 2);
-    assert_eq!(s.radio.slots[&0].record.calibration_uid, Some(7));
+    assert_eq!(s.radio.slots[&0].record.calibration_uid(), Some(7));
     assert!(s.radio.slots[&1].record.geometry.is_none());
 }
 
@@ -389,6 +395,46 @@ fn the_other_crazyflies_field_lists_one_uri_per_non_empty_line() {
     assert_eq!(s.radio.swarm_uris, " radio://0/80/2M/E7E7E7E7E8 \n\n\tradio://0/90/2M/E7E7E7E7E9\n", "kept as typed");
 }
 
+/// A drone written with calibrations (BS 1 and 2 copied, BS 3's cleared).
+fn written() -> SwarmStatus {
+    SwarmStatus::Written {
+        written: 3,
+        cleared: 4,
+        geometry_changed: true,
+        calibration: Some(CalibrationChange { written: 3, cleared: 4 }),
+    }
+}
+
+#[test]
+fn a_write_to_several_copies_the_valid_calibrations_read_last_and_goes_where_the_last_link_went() {
+    let s = AppState::default();
+    assert_eq!(s.radio.swarm_over(), LinkChoice::Radio, "no link yet: the Crazyradio");
+    assert!(s.radio.swarm_calibrations().is_empty(), "nothing read: calibrations are left alone");
+    // The simulated Crazyflie: slot 0 calibrated, slot 1 not.
+    let s = connected();
+    assert_eq!(s.radio.swarm_over(), LinkChoice::Sim);
+    assert_eq!(s.radio.swarm_calibrations(), [(0, calibration(7))].into());
+    // The swarm write closes the link: the classroom and what was read stay.
+    let s = s
+        .reduce(Action::Radio(RadioEvent::Disconnecting))
+        .reduce(Action::Radio(RadioEvent::Disconnected(None)))
+        .reduce(Action::Radio(RadioEvent::SwarmStarted(vec!["radio://0/80/2M/E7E7E7E7E8".into()])))
+        .reduce(Action::Radio(RadioEvent::Swarm { index: 0, status: written() }))
+        .reduce(Action::Radio(RadioEvent::SwarmDone));
+    assert_eq!(s.radio.swarm_over(), LinkChoice::Sim, "a second run goes to the classroom again");
+    assert_eq!(s.radio.swarm_calibrations(), [(0, calibration(7))].into());
+    // Connecting over the Crazyradio: the next write goes there, with what that drone holds.
+    let s = s.reduce(Action::Radio(RadioEvent::Connecting(LinkChoice::Radio)));
+    assert_eq!(s.radio.swarm_over(), LinkChoice::Radio);
+    assert!(s.radio.swarm_calibrations().is_empty(), "not read from the new one yet");
+    let s = s.reduce(Action::Radio(RadioEvent::Records(vec![
+        SlotRecord::default(),
+        SlotRecord { geometry: None, calibration: Some(calibration(9)) },
+    ])));
+    assert_eq!(s.radio.swarm_calibrations(), [(1, calibration(9))].into());
+    assert_eq!(s.radio.swarm[0].status, written(), "the last outcome stays listed");
+}
+
 #[test]
 fn a_write_to_several_is_folded_per_uri_and_one_failure_leaves_the_others_their_outcome() {
     let uris: Vec<String> = ["radio://0/80/2M/E7E7E7E7E7", "radio://0/80/2M/E7E7E7E7E9", "radio://0/80/2M/E7E7E7E7E8"]
@@ -408,7 +454,7 @@ fn a_write_to_several_is_folded_per_uri_and_one_failure_leaves_the_others_their_
         .reduce(ev(1, SwarmStatus::Connecting))
         .reduce(ev(1, SwarmStatus::Failed(nobody.clone())))
         .reduce(ev(2, SwarmStatus::Connecting))
-        .reduce(ev(2, SwarmStatus::Written { written: 3, cleared: 4 }))
+        .reduce(ev(2, written()))
         .reduce(ev(7, SwarmStatus::Skipped))
         .reduce(Action::Radio(RadioEvent::SwarmDone));
     assert_eq!(
@@ -416,7 +462,7 @@ fn a_write_to_several_is_folded_per_uri_and_one_failure_leaves_the_others_their_
         vec![
             SwarmRow { uri: uris[0].clone(), status: SwarmStatus::Skipped },
             SwarmRow { uri: uris[1].clone(), status: SwarmStatus::Failed(nobody) },
-            SwarmRow { uri: uris[2].clone(), status: SwarmStatus::Written { written: 3, cleared: 4 } },
+            SwarmRow { uri: uris[2].clone(), status: written() },
         ],
         "an index outside the list changes nothing"
     );
@@ -430,7 +476,7 @@ fn a_cancelled_write_to_several_marks_the_rest_and_a_new_connection_keeps_the_li
     let s = AppState::default()
         .reduce(Action::SetSwarmUris(uris.join("\n")))
         .reduce(Action::Radio(RadioEvent::SwarmStarted(uris.clone())))
-        .reduce(Action::Radio(RadioEvent::Swarm { index: 0, status: SwarmStatus::Written { written: 1, cleared: 0 } }))
+        .reduce(Action::Radio(RadioEvent::Swarm { index: 0, status: written() }))
         .reduce(Action::Radio(RadioEvent::Swarm { index: 1, status: SwarmStatus::Cancelled }))
         .reduce(Action::Radio(RadioEvent::SwarmDone))
         .reduce(Action::Radio(RadioEvent::Connecting(LinkChoice::Radio)));

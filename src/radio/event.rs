@@ -5,7 +5,8 @@
 use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
-use lhgeo_crazyflie_link::swarm::SwarmError;
+use lhgeo_crazyflie_link::proto::CalibrationRecord;
+use lhgeo_crazyflie_link::swarm::{CalibrationChange, SwarmError};
 use lhgeo_crazyflie_link::transport::TransportError;
 use lhgeo_crazyflie_link::uri::UriError;
 use lhgeo_crazyflie_link::{ClientError, LinkError};
@@ -55,8 +56,16 @@ pub struct TocProgress {
 pub struct SlotRecord {
     /// `world_from_bs` if the geometry record is valid.
     pub geometry: Option<Pose>,
-    /// Calibration uid if the calibration record is valid.
-    pub calibration_uid: Option<u32>,
+    /// The calibration record if it is valid (what a write to other
+    /// Crazyflies copies).
+    pub calibration: Option<CalibrationRecord>,
+}
+
+impl SlotRecord {
+    /// The base station's uid, from its valid calibration.
+    pub fn calibration_uid(&self) -> Option<u32> {
+        self.calibration.map(|c| c.uid)
+    }
 }
 
 /// Where a geometry write is.
@@ -113,6 +122,12 @@ pub enum SwarmStatus {
         written: u32,
         /// Slots whose earlier geometry was cleared.
         cleared: u32,
+        /// Its geometry differed (false: only calibrations did; the geometry
+        /// was written again as it was).
+        geometry_changed: bool,
+        /// What the calibration part did, when calibrations were written
+        /// (`None`: none were given, its calibrations were left alone).
+        calibration: Option<CalibrationChange>,
     },
     /// This one failed; the others are still tried.
     Failed(RadioError),
@@ -257,16 +272,22 @@ pub enum RadioCommand {
     /// Write the geometry as the whole system (slots it lacks are cleared,
     /// as cflib does), verify by read-back, persist, re-read.
     WriteGeometry(BTreeMap<BsId, Pose>),
-    /// Write the geometry to each of these Crazyflies over the Crazyradio,
-    /// in order (what cfcli's `swarm lh write/check` does): the link open
-    /// now is closed first; each URI is connected, skipped when its slots
-    /// already hold the geometry, else written, verified and persisted, then
-    /// closed. A failure on one does not stop the others.
+    /// Write the geometry and calibrations to each of these Crazyflies, in
+    /// order (what cfcli's `swarm lh write/check` does): the link open now
+    /// is closed first; each URI is connected, skipped when its slots
+    /// already hold both, else written, verified and persisted, then closed.
+    /// A failure on one does not stop the others.
     WriteToMany {
         /// `radio://` URIs, one per Crazyflie.
         uris: Vec<String>,
         /// `world_from_bs` by id.
         geometry: BTreeMap<BsId, Pose>,
+        /// Calibrations by slot, written with the geometry (slots not given
+        /// are cleared, as cflib does); empty: calibrations are left alone.
+        calibrations: BTreeMap<BsId, CalibrationRecord>,
+        /// Over the Crazyradio ([`LinkChoice::Radio`]), or to the simulated
+        /// classroom's Crazyflies ([`LinkChoice::Sim`]).
+        over: LinkChoice,
         /// The system the geometry was solved for: a Crazyflie running the
         /// other one is not written.
         system: Option<SystemType>,

@@ -13,13 +13,13 @@ use futures::StreamExt;
 use lhgeo_crazyflie_link::client::{Progress, SystemTypeChange, TocCache, WipeAcknowledged};
 use lhgeo_crazyflie_link::connection::{self, LinkOptions};
 use lhgeo_crazyflie_link::plan::{GeometryWritePlan, SlotChange};
-use lhgeo_crazyflie_link::proto::GeometryRecord;
+use lhgeo_crazyflie_link::proto::{CalibrationRecord, GeometryRecord};
 use lhgeo_crazyflie_link::swarm::{self, SwarmOutcome};
 use lhgeo_crazyflie_link::transport::UsbTransport;
 use lhgeo_crazyflie_link::uri::{LinkUri, UriError};
 use lhgeo_crazyflie_link::{ClientError, ClientOptions, Crazyflie, LinkError, SharedClock};
 use lhgeo_crazyflie_sim::crazyflie::{DeckPath, Scene};
-use lhgeo_crazyflie_sim::{Sim, SimOptions};
+use lhgeo_crazyflie_sim::{Sim, SimCrazyflie, SimOptions};
 use lhgeo_formats::{AnglePacket, MatchedGroup};
 use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Pose, SystemType};
@@ -55,7 +55,7 @@ struct Link {
     cf: Rc<Crazyflie>,
     clock: SharedClock,
     usb: Option<Rc<WebUsbTransport>>,
-    sim: Option<Sim>,
+    sim: Option<Rc<Classroom>>,
     stream_gen: Cell<u32>,
     closing: Cell<bool>,
     /// The driver has ended and the USB device is closed (another link
@@ -77,6 +77,21 @@ pub struct RadioService {
     swarm_running: Cell<bool>,
     /// The user asked it to stop after the current Crazyflie.
     swarm_cancel: Cell<bool>,
+    /// The simulated classroom, once the page has connected to it: kept
+    /// while the page is open (and its room is not changed), so each of its
+    /// Crazyflies keeps what was written to it, as real ones do.
+    classroom: RefCell<Option<Rc<Classroom>>>,
+}
+
+/// The simulated classroom: one room and its Crazyflies, one per
+/// [`super::CLASSROOM_URIS`], all reached by the one simulated Crazyradio.
+struct Classroom {
+    /// Base stations of the room (as asked for; see [`classroom`]).
+    stations: u8,
+    /// The radio and the Crazyflie *Simulated Crazyflie* connects to.
+    sim: Sim,
+    /// Every Crazyflie of the room, that one first: each has its own memory.
+    drones: Vec<Rc<RefCell<SimCrazyflie>>>,
 }
 
 fn choice_of(kind: DeviceKind) -> LinkChoice {
@@ -99,6 +114,7 @@ impl RadioService {
             failed_write: Rc::new(RefCell::new(None)),
             swarm_running: Cell::new(false),
             swarm_cancel: Cell::new(false),
+            classroom: RefCell::new(None),
         });
         {
             let s = s.clone();
@@ -211,7 +227,9 @@ impl RadioService {
                     }
                 });
             }
-            RadioCommand::WriteToMany { uris, geometry, system } => self.write_to_many(uris, geometry, system),
+            RadioCommand::WriteToMany { uris, geometry, calibrations, over, system } => {
+                self.write_to_many(uris, geometry, calibrations, over, system)
+            }
             RadioCommand::CancelWriteToMany => self.swarm_cancel.set(true),
             RadioCommand::RestoreGeometry => {
                 let Some(l) = self.link.borrow().clone() else {
@@ -288,18 +306,18 @@ impl RadioService {
             LinkChoice::Sim => {
                 // The simulator's transfer times yield to the event loop
                 // without setTimeout's 4 ms clamp (see PacedClock).
-                let sim = Sim::new(Rc::new(PacedClock::new()), classroom(sim_stations));
+                let room = self.classroom(Some(sim_stations));
                 // The drone rests at the origin, where the panel's fields
                 // start, and the 3D view draws it (it can be dragged) before
                 // it is first moved.
-                let room = {
-                    let mut cf = sim.crazyflie.borrow_mut();
+                let truth = {
+                    let mut cf = room.sim.crazyflie.borrow_mut();
                     cf.set_deck_path(DeckPath::Fixed(Pose::identity()));
                     cf.opts.scene.room.world_from_bs.clone()
                 };
-                (self.emit)(RadioEvent::SimRoom(room));
+                (self.emit)(RadioEvent::SimRoom(truth));
                 (self.emit)(RadioEvent::SimDrone(Pose::identity()));
-                (sim.radio_transport(), None, Some(sim), super::DEFAULT_URI.parse()?)
+                (room.sim.radio_transport(), None, Some(room), super::DEFAULT_URI.parse()?)
             }
         };
         if let Some(u) = &usb_dev {
@@ -354,10 +372,30 @@ impl RadioService {
 }
 
 impl RadioService {
+    /// The simulated classroom with `stations` base stations (`None`: the
+    /// one there is, whatever its room): the one kept, unless its room has
+    /// another number of stations, when a new room replaces it.
+    fn classroom(&self, stations: Option<u8>) -> Rc<Classroom> {
+        let wanted = stations.map(classroom_stations);
+        if let Some(c) = self.classroom.borrow().as_ref().filter(|c| wanted.is_none_or(|n| n == c.stations)) {
+            return c.clone();
+        }
+        let room = Rc::new(Classroom::new(wanted.unwrap_or(classroom_stations(0))));
+        *self.classroom.borrow_mut() = Some(room.clone());
+        room
+    }
+
     /// [`RadioCommand::WriteToMany`]. The link open now is closed first
     /// (also when it is one of the URIs: every Crazyflie then gets the same
     /// connect–check–write–close), and not reopened afterwards.
-    fn write_to_many(self: &Rc<Self>, uris: Vec<String>, geometry: BTreeMap<BsId, Pose>, system: Option<SystemType>) {
+    fn write_to_many(
+        self: &Rc<Self>,
+        uris: Vec<String>,
+        geometry: BTreeMap<BsId, Pose>,
+        calibrations: BTreeMap<BsId, CalibrationRecord>,
+        over: LinkChoice,
+        system: Option<SystemType>,
+    ) {
         if self.swarm_running.get() {
             return;
         }
@@ -372,7 +410,7 @@ impl RadioService {
         let known = self.known.borrow().clone().filter(|(c, _)| *c == LinkChoice::Radio).map(|(_, d)| d);
         let s = self.clone();
         spawn_local(async move {
-            s.run_swarm(&uris, &geometry, system, known).await;
+            s.run_swarm(&uris, &geometry, &calibrations, system, over, known).await;
             s.swarm_running.set(false);
             (s.emit)(RadioEvent::SwarmDone);
         });
@@ -382,7 +420,9 @@ impl RadioService {
         self: &Rc<Self>,
         uris: &[String],
         geometry: &BTreeMap<BsId, Pose>,
+        calibrations: &BTreeMap<BsId, CalibrationRecord>,
         system: Option<SystemType>,
+        over: LinkChoice,
         known: Option<UsbDevice>,
     ) {
         let emit = &self.emit;
@@ -391,10 +431,13 @@ impl RadioService {
                 emit(RadioEvent::Swarm { index, status: SwarmStatus::Failed(e.clone()) });
             }
         };
-        let device = match known {
-            Some(d) => d,
-            None => match usb::request_device(DeviceKind::Crazyradio).await {
-                Ok(d) => d,
+        // The classroom's Crazyflies need no device; a dongle is asked for
+        // (or the one granted earlier taken) before anything else.
+        let device = match (over, known) {
+            (LinkChoice::Sim, _) => None,
+            (_, Some(d)) => Some(d),
+            (_, None) => match usb::request_device(DeviceKind::Crazyradio).await {
+                Ok(d) => Some(d),
                 Err(e) => return fail_all(0, e.into()),
             },
         };
@@ -412,11 +455,16 @@ impl RadioService {
                 clock.sleep(Duration::from_millis(10)).await;
             }
         }
-        let transport = match WebUsbTransport::open(device.clone(), DeviceKind::Crazyradio).await {
-            Ok(t) => t,
-            Err(e) => return fail_all(0, e.into()),
+        let (transport, dongle): (Rc<dyn UsbTransport>, _) = match device {
+            None => (self.classroom(None).sim.radio_transport(), None),
+            Some(device) => match WebUsbTransport::open(device.clone(), DeviceKind::Crazyradio).await {
+                Ok(t) => {
+                    self.set_known(Some((LinkChoice::Radio, device)));
+                    (t.clone(), Some(t))
+                }
+                Err(e) => return fail_all(0, e.into()),
+            },
         };
-        self.set_known(Some((LinkChoice::Radio, device)));
         let records = records(geometry);
         let cache = LocalStorageTocCache::new();
         for (index, text) in uris.iter().enumerate() {
@@ -437,13 +485,19 @@ impl RadioService {
                         LinkOptions::default(),
                         ClientOptions::default(),
                         &records,
+                        calibrations,
                         system.map(|t| (wire_system_type(t) as u8, &cache as &dyn TocCache)),
                     )
                     .await;
                     match r {
                         Ok(SwarmOutcome::AlreadyMatching) => SwarmStatus::Skipped,
-                        Ok(SwarmOutcome::Written { written, cleared }) => {
-                            SwarmStatus::Written { written: u32::from(written), cleared: u32::from(cleared) }
+                        Ok(SwarmOutcome::Written { written, cleared, geometry_changed, calibration }) => {
+                            SwarmStatus::Written {
+                                written: u32::from(written),
+                                cleared: u32::from(cleared),
+                                geometry_changed: geometry_changed != 0,
+                                calibration,
+                            }
                         }
                         Err(e) => SwarmStatus::Failed(e.into()),
                     }
@@ -453,7 +507,9 @@ impl RadioService {
             };
             emit(RadioEvent::Swarm { index, status });
         }
-        transport.close().await;
+        if let Some(d) = dongle {
+            d.close().await;
+        }
     }
 }
 
@@ -463,7 +519,7 @@ impl RadioService {
 /// occlusions, rare reflections, at most 4 stations received at once; field
 /// of view and range from the scene).
 fn classroom(stations: u8) -> SimOptions {
-    let n = if stations == 0 { 2 } else { stations.min(16) };
+    let n = classroom_stations(stations);
     let mut opts = SimOptions::default();
     opts.crazyflie.scene = Scene::ring(n);
     opts.crazyflie.room = lhgeo_crazyflie_sim::RoomEffects::classroom();
@@ -471,28 +527,77 @@ fn classroom(stations: u8) -> SimOptions {
     opts
 }
 
+/// The classroom's station count for `stations` asked for (2 when unset, at most 16).
+fn classroom_stations(stations: u8) -> u8 {
+    if stations == 0 {
+        2
+    } else {
+        stations.min(16)
+    }
+}
+
+impl Classroom {
+    /// The room of [`classroom`] and a Crazyflie at each of
+    /// [`super::CLASSROOM_URIS`]. The first is the one *Simulated
+    /// Crazyflie* connects to, calibrated as a Crazyflie in the room is; the
+    /// others are as a Crazyflie fresh from the box, resting on the floor:
+    /// no geometry and no calibration, and (a simplification of the
+    /// simulator: none of them is ever flown) they decode none over the air,
+    /// so a write to several Crazyflies is what gives them one.
+    fn new(stations: u8) -> Classroom {
+        // The simulator's transfer times yield to the event loop without
+        // setTimeout's 4 ms clamp (see PacedClock).
+        let opts = classroom(stations);
+        let sim = Sim::new(Rc::new(PacedClock::new()), opts.clone());
+        let mut drones = vec![sim.crazyflie.clone()];
+        for (i, uri) in super::CLASSROOM_URIS.iter().enumerate().skip(1) {
+            let Ok(LinkUri::Radio(r)) = uri.parse::<LinkUri>() else { continue };
+            let rest = nalgebra::Translation3::new(0.3 * i as f64, -0.5, 0.0);
+            let mut scene = opts.crazyflie.scene.clone();
+            scene.deck = DeckPath::Fixed(Pose::from_parts(rest, nalgebra::UnitQuaternion::identity()));
+            drones.push(sim.add_crazyflie(lhgeo_crazyflie_sim::CrazyflieOptions {
+                channel: r.channel,
+                datarate: r.datarate,
+                address: r.address,
+                calibrated_at_boot: false,
+                ootx_delay: None,
+                seed: opts.crazyflie.seed + i as u64,
+                scene,
+                ..opts.crazyflie.clone()
+            }));
+        }
+        Classroom { stations, sim, drones }
+    }
+}
+
 impl Link {
     /// Classroom mode: the simulated drone goes to `to`; a twist flicks it
     /// ±40° about z over 0.2 s first (≈ 400 °/s, the gesture's trigger).
     /// Classroom mode: `bs` knocked (RadioCommand::KnockSimStation); the
     /// room's geometry after it, if there is a simulated room with `bs`.
+    /// Every Crazyflie of the classroom is in the same room: the station
+    /// moves for each of them.
     fn knock_sim_station(&self, bs: BsId) -> Option<BTreeMap<BsId, Pose>> {
-        let sim = self.sim.as_ref()?;
-        let mut cf = sim.crazyflie.borrow_mut();
-        let room = &mut cf.opts.scene.room.world_from_bs;
-        let q = room.get_mut(&bs)?;
-        let shift = q.rotation * nalgebra::Vector3::y() * super::event::KNOCK_M;
-        q.translation.vector += shift;
-        q.rotation = nalgebra::UnitQuaternion::from_axis_angle(
-            &nalgebra::Vector3::z_axis(),
-            super::event::KNOCK_DEG.to_radians(),
-        ) * q.rotation;
-        Some(room.clone())
+        let classroom = self.sim.as_ref()?;
+        let mut moved = None;
+        for drone in &classroom.drones {
+            let mut cf = drone.borrow_mut();
+            let room = &mut cf.opts.scene.room.world_from_bs;
+            let Some(q) = room.get_mut(&bs) else { continue };
+            let shift = q.rotation * nalgebra::Vector3::y() * super::event::KNOCK_M;
+            q.translation.vector += shift;
+            q.rotation = nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::z_axis(),
+                super::event::KNOCK_DEG.to_radians(),
+            ) * q.rotation;
+            moved.get_or_insert_with(|| room.clone());
+        }
+        moved
     }
 
     /// Whether there is a simulated drone to move.
     fn move_sim_drone(&self, to: Pose, twist: bool) -> bool {
-        let Some(sim) = &self.sim else { return false };
+        let Some(sim) = self.sim.as_ref().map(|c| &c.sim) else { return false };
         let now = self.clock.now();
         let path = if twist {
             let turn = |deg: f64| {
@@ -575,7 +680,7 @@ impl Link {
         let records = (0..geo.len().max(cal.len()))
             .map(|i| SlotRecord {
                 geometry: geo.get(i).filter(|g| g.valid).map(pose_from_geometry),
-                calibration_uid: cal.get(i).filter(|c| c.valid).map(|c| c.uid),
+                calibration: cal.get(i).filter(|c| c.valid).copied(),
             })
             .collect();
         emit(RadioEvent::Records(records));

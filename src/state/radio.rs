@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
+use lhgeo_crazyflie_link::proto::CalibrationRecord;
 use lhgeo_crazyflie_protocol::log::LighthouseStatus;
 use lhgeo_geometry::describe::station_label;
 use lhgeo_geometry::{BsId, Pose, SystemType};
@@ -116,6 +117,9 @@ pub struct RadioState {
     pub swarm: Vec<SwarmRow>,
     /// That write is running (the dongle is in use).
     pub swarm_running: bool,
+    /// How the page connected last (kept after the link closes): a write to
+    /// several Crazyflies goes where that link went.
+    pub last_link: Option<LinkChoice>,
 }
 
 /// The default radio URI.
@@ -145,6 +149,7 @@ impl Default for RadioState {
             swarm_uris: String::new(),
             swarm: Vec::new(),
             swarm_running: false,
+            last_link: None,
         }
     }
 }
@@ -160,6 +165,26 @@ impl RadioState {
     /// trimmed, in order.
     pub fn swarm_uri_list(&self) -> Vec<String> {
         self.swarm_uris.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_owned).collect()
+    }
+
+    /// Where a write to several Crazyflies goes: to the simulated
+    /// classroom's Crazyflies after the page connected to the simulated one
+    /// (classroom mode, no hardware), else over the Crazyradio.
+    pub fn swarm_over(&self) -> LinkChoice {
+        if self.last_link == Some(LinkChoice::Sim) {
+            LinkChoice::Sim
+        } else {
+            LinkChoice::Radio
+        }
+    }
+
+    /// The calibrations a write to several Crazyflies copies with the
+    /// geometry: every valid one read from the Crazyflie the page connected
+    /// to last (it decoded them from the stations' light), as cfclient saves
+    /// them in a system config beside the geometry. Empty until slots were
+    /// read: the write then leaves calibrations alone.
+    pub fn swarm_calibrations(&self) -> BTreeMap<BsId, CalibrationRecord> {
+        self.slots.iter().filter_map(|(&s, r)| Some((s, r.record.calibration?))).collect()
     }
 
     /// Is the link up?
@@ -191,6 +216,7 @@ impl RadioState {
                     swarm_uris,
                     swarm,
                     phase: Phase::Connecting(c),
+                    last_link: Some(c),
                     ..RadioState::default()
                 };
             }
@@ -306,7 +332,7 @@ impl RadioState {
              station; writing is refused until it has.",
             system_name(to),
             list(&|r| r.geometry.is_some()),
-            list(&|r| r.calibration_uid.is_some()),
+            list(&|r| r.calibration.is_some()),
         )
     }
 

@@ -18,6 +18,7 @@ use lhgeo_crazyflie_link::plan::SlotChange;
 use lhgeo_crazyflie_link::ClientError;
 
 use crate::radio::event::{LinkChoice, RadioCommand, RadioError, SwarmStatus, SystemSwitch, WriteProgress};
+use crate::radio::CLASSROOM_URIS;
 use crate::state::radio::{system_name, Phase, RadioState, StreamState, WriteState};
 
 /// Props of [`ConnectionPanel`].
@@ -205,11 +206,11 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
             let o = g.translation.vector;
             format!("({:.3}, {:.3}, {:.3})", o[0], o[1], o[2])
         });
-        let cal = r.record.calibration_uid.map_or("—".to_owned(), |u| format!("{u:08X}"));
+        let cal = r.record.calibration_uid().map_or("—".to_owned(), |u| format!("{u:08X}"));
         let rate = r.rate_hz.map_or("—".to_owned(), |h| format!("{h:.1}"));
         html! {
             <tr data-slot={slot.to_string()} data-geometry-valid={r.record.geometry.is_some().to_string()}
-                data-calibration-valid={r.record.calibration_uid.is_some().to_string()}>
+                data-calibration-valid={r.record.calibration.is_some().to_string()}>
                 <td>{station_number(slot)}</td><td class="geo">{geo}</td><td>{cal}</td><td class="rate">{rate}</td><td>{status_of(slot)}</td>
             </tr>
         }
@@ -491,13 +492,28 @@ fn swarm_section(
         let asking = asking.clone();
         Callback::from(move |_: MouseEvent| asking.set(false))
     };
+    let over = st.swarm_over();
+    let classroom = over == LinkChoice::Sim;
+    let calibrations = st.swarm_calibrations();
     let on_yes = {
-        let (asking, on_command, geometry, system, uris) =
-            (asking.clone(), p.on_command.clone(), p.geometry.clone(), p.geometry_system, uris.clone());
+        let (asking, on_command, geometry, system, uris, calibrations) = (
+            asking.clone(),
+            p.on_command.clone(),
+            p.geometry.clone(),
+            p.geometry_system,
+            uris.clone(),
+            calibrations.clone(),
+        );
         Callback::from(move |_: MouseEvent| {
             asking.set(false);
             if let Some(g) = &geometry {
-                on_command.emit(RadioCommand::WriteToMany { uris: uris.clone(), geometry: g.clone(), system });
+                on_command.emit(RadioCommand::WriteToMany {
+                    uris: uris.clone(),
+                    geometry: g.clone(),
+                    calibrations: calibrations.clone(),
+                    over,
+                    system,
+                });
             }
         })
     };
@@ -507,16 +523,27 @@ fn swarm_section(
         (true, _, _) => "Solve a session first",
         (_, true, _) => "List the Crazyflies' URIs first, one per line",
         (_, _, true) => "Writing to the listed Crazyflies now",
-        _ => "Connects to each in turn; one whose slots already hold this geometry is skipped, the others are written, verified and stored in flash",
+        _ => "Connects to each in turn; one whose slots already hold this geometry and calibration is skipped, the others are written, verified and stored in flash",
+    };
+    let where_ = if classroom { "in the simulated classroom" } else { "over the Crazyradio" };
+    let calibration_note = if calibrations.is_empty() {
+        "No calibration was read from a Crazyflie, so each one's calibrations are left as they are.".to_owned()
+    } else {
+        format!(
+            "The calibrations of {} read from the Crazyflie go with it, as cfclient writes a system config: a \
+             Crazyflie that has not decoded them from the stations' light yet can use the stations at once.",
+            calibrations.keys().map(|&s| station_label(s)).collect::<Vec<_>>().join(", ")
+        )
     };
     let confirm = (**asking && can_start).then(|| html! {
         <div id="swarm-confirm" role="region" aria-label="Write to the other Crazyflies">
             <p>{format!(
-                "Writes this geometry to {n} Crazyfl{} over the Crazyradio, one after the other, replacing the whole \
+                "Writes this geometry to {n} Crazyfl{} {where_}, one after the other, replacing the whole \
                  system on each as the single write does. The link open now is closed first. A Crazyflie that already \
-                 holds exactly this geometry is skipped; one of the other Lighthouse system is not written.",
+                 holds exactly this geometry and calibration is skipped; one of the other Lighthouse system is not written.",
                 if n == 1 { "ie" } else { "ies" }
             )}</p>
+            <p id="swarm-calibration">{calibration_note}</p>
             if let Some(v) = unfit {
                 <div id="swarm-unfit" class="error" role="alert">
                     <p>{"This geometry is not fit to fly on:"}</p>
@@ -540,20 +567,33 @@ fn swarm_section(
             SwarmStatus::Skipped => {
                 ("skipped", "already up to date, skipped: every slot read back matches".to_owned(), None)
             }
-            SwarmStatus::Written { written, cleared } => (
-                "written",
-                format!(
-                    "written, verified and stored in flash ({}){}",
-                    mask_stations(*written),
-                    if *cleared == 0 { String::new() } else { format!("; cleared: {}", mask_stations(*cleared)) }
-                ),
-                None,
-            ),
+            SwarmStatus::Written { written, cleared, geometry_changed, calibration } => {
+                let mut text = format!("written, verified and stored in flash ({})", mask_stations(*written));
+                if *cleared != 0 {
+                    text += &format!("; cleared: {}", mask_stations(*cleared));
+                }
+                if !geometry_changed {
+                    text += "; its geometry already matched";
+                }
+                match calibration {
+                    None => {}
+                    Some(c) if c.matched() => text += "; calibration already matched",
+                    Some(c) => {
+                        if c.written != 0 {
+                            text += &format!("; calibration written: {}", mask_stations(u32::from(c.written)));
+                        }
+                        if c.cleared != 0 {
+                            text += &format!("; calibration cleared: {}", mask_stations(u32::from(c.cleared)));
+                        }
+                    }
+                }
+                ("written", text, None)
+            }
             SwarmStatus::Failed(e) => ("failed", format!("failed: {e}"), e.advice()),
             SwarmStatus::Cancelled => ("cancelled", "not tried: stopped before it".to_owned(), None),
         };
         html! {
-            <li data-uri={r.uri.clone()} data-state={state}>{format!("{}: {text}", r.uri)}
+            <li data-uri={r.uri.clone()} data-state={state} data-calibration={calibration_state(&r.status)}>{format!("{}: {text}", r.uri)}
                 if let Some(a) = advice { {" — "}<span class="advice">{a}</span> }
             </li>
         }
@@ -564,8 +604,13 @@ fn swarm_section(
             <p>
                 <label for="swarm-uris">{"Other Crazyflies (one URI per line)"}</label><br />
                 <textarea id="swarm-uris" rows="4" cols="34" value={st.swarm_uris.clone()} oninput={on_input}
-                    disabled={running} placeholder={"radio://0/80/2M/E7E7E7E7E8"} />
+                    disabled={running} placeholder={"radio://0/80/2M/E7E7E7E7E8"} aria-describedby="swarm-route" />
             </p>
+            <p id="swarm-route" class="hint">{if classroom {
+                format!("Written {where_} (no hardware): its Crazyflies answer at {}.", CLASSROOM_URIS.join(", "))
+            } else {
+                format!("Written {where_}.")
+            }}</p>
             <p class="actions">
                 <button id="write-to-many" onclick={on_ask} disabled={!can_start || **asking} {title}>{"Write to each…"}</button>
                 if running {
@@ -581,5 +626,16 @@ fn swarm_section(
                 </div>
             }
         </div>
+    }
+}
+
+/// `data-calibration` of a row: what its calibration part did, for tests
+/// and styles ("written", "matched", "none"; empty before the outcome).
+fn calibration_state(status: &SwarmStatus) -> &'static str {
+    match status {
+        SwarmStatus::Written { calibration: Some(c), .. } if c.matched() => "matched",
+        SwarmStatus::Written { calibration: Some(_), .. } => "written",
+        SwarmStatus::Written { calibration: None, .. } => "none",
+        _ => "",
     }
 }

@@ -70,6 +70,14 @@ pub struct CalibrationPlan {
     pub old: CalibrationRecord,
 }
 
+impl CalibrationPlan {
+    /// Writing it would change nothing: the same record, or no valid calibration before and
+    /// after (as a geometry slot that stays [`SlotChange::Empty`]).
+    pub fn unchanged(&self) -> bool {
+        self.record == self.old || (!self.record.valid && !self.old.valid)
+    }
+}
+
 /// Why a plan cannot be made.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
@@ -204,6 +212,29 @@ impl GeometryWritePlan {
         }
     }
 
+    /// Slots whose geometry the write changes (new, changed or cleared): 0 when every slot
+    /// already holds what would be written.
+    pub fn geometry_changes(&self) -> u16 {
+        self.mask(|s| !matches!(s.change, SlotChange::Unchanged | SlotChange::Empty))
+    }
+
+    /// Slots whose calibration the write changes (0 when it writes none, or every slot already
+    /// holds what would be written).
+    pub fn calibration_changes(&self) -> u16 {
+        self.mask(|s| s.calibration.is_some_and(|c| !c.unchanged()))
+    }
+
+    /// The same plan without its calibration part: the geometry alone is written and persisted.
+    pub fn without_calibrations(mut self) -> Self {
+        self.slots.iter_mut().for_each(|s| s.calibration = None);
+        self
+    }
+
+    fn mask(&self, f: impl Fn(&SlotPlan) -> bool) -> u16 {
+        // `new` refuses more than 16 slots, so every slot has its bit.
+        self.slots.iter().filter(|s| f(s)).fold(0, |m, s| m | 1 << s.slot)
+    }
+
     /// Slots whose valid geometry will be invalidated.
     pub fn cleared(&self) -> impl Iterator<Item = u8> + '_ {
         self.slots.iter().filter(|s| s.change == SlotChange::Cleared).map(|s| s.slot)
@@ -323,6 +354,19 @@ mod tests {
             vec![Default::default(), Default::default(), cal(9)]
         );
         assert_eq!(with.calibration_persist_mask(), 0b111);
+        // Slots 0 and 1 lose their calibration, slot 2 gets one.
+        assert_eq!(with.calibration_changes(), 0b111);
+        assert_eq!(with.geometry_changes(), 0b111);
+        assert_eq!(with.clone().without_calibrations(), plan);
+        let same = plan.clone().with_calibrations(&old_cal, &[(0, cal(1)), (1, cal(2))].into()).unwrap();
+        assert_eq!(same.calibration_changes(), 0, "{same:?}");
+        let junk = CalibrationRecord { uid: 5, ..Default::default() };
+        let same = plan.clone().with_calibrations(&[cal(1), cal(2), junk], &[(0, cal(1)), (1, cal(2))].into()).unwrap();
+        assert_eq!(
+            same.calibration_changes(),
+            0,
+            "an invalid record that stays invalid changes nothing, whatever its bytes"
+        );
         assert_eq!(
             plan.clone().with_calibrations(&old_cal, &[(3, cal(9))].into()),
             Err(PlanError::SlotOutOfRange { slot: 3, slots: 3 })

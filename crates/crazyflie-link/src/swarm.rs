@@ -1,9 +1,11 @@
-//! Writing one geometry to several Crazyflies over one dongle, one after the other, as
-//! cfcli's `swarm lh write` / `swarm lh check` do in cflib's terms: for each URI, connect,
-//! plan the full-system write ([`crate::plan`], cflib's
-//! lighthouse_config_manager.py `write_and_store_config`), skip the drone when its RAM
-//! already holds exactly that system (the check), otherwise write, verify by read-back and
-//! persist ([`Crazyflie::write_system_geometry`]); then close the link.
+//! Writing one system — geometry and, when given, calibration — to several Crazyflies over
+//! one dongle, one after the other, as cfcli's `swarm lh write` / `swarm lh check` do in
+//! cflib's terms: for each URI, connect, plan the full-system write ([`crate::plan`], cflib's
+//! lighthouse_config_manager.py `write_and_store_config`, which takes geometries and
+//! calibrations), skip the drone when its RAM already holds exactly that system (the check,
+//! by read-back of every geometry and calibration record), otherwise write, verify by
+//! read-back and persist ([`Crazyflie::write_system_geometry`], the single write's path);
+//! then close the link.
 //!
 //! One URI is one call of [`write_one`], so a caller decides what happens between drones
 //! (the page reports each, and stops when the user cancels); a failure on one drone is that
@@ -19,14 +21,15 @@ use crate::clock::SharedClock;
 use crate::connection::{self, LinkOptions};
 use crate::error::{ClientError, LinkError};
 use crate::plan::SlotChange;
-use crate::proto::GeometryRecord;
+use crate::proto::{CalibrationRecord, GeometryRecord};
 use crate::transport::UsbTransport;
 use crate::uri::LinkUri;
 
 /// What [`write_one`] did to one Crazyflie.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SwarmOutcome {
-    /// Every slot already held what would be written: nothing was written.
+    /// Every slot already held what would be written (geometry, and calibration when given):
+    /// nothing was written.
     AlreadyMatching,
     /// Written, read back and persisted: the slots that now hold a geometry, and those whose
     /// earlier geometry was cleared (masks).
@@ -35,7 +38,30 @@ pub enum SwarmOutcome {
         written: u16,
         /// Slots whose old geometry was invalidated.
         cleared: u16,
+        /// Slots whose geometry differed (new, changed or cleared). 0 when only calibrations
+        /// differed: the geometry was then written again as it was (the full-system write
+        /// always writes it).
+        geometry_changed: u16,
+        /// The calibration part, when calibrations were given.
+        calibration: Option<CalibrationChange>,
     },
+}
+
+/// What a write of [`write_one`] did to the calibrations, when it was given some.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CalibrationChange {
+    /// Slots given a calibration they did not hold.
+    pub written: u16,
+    /// Slots whose valid calibration was invalidated (not among those given, as cflib's
+    /// write_and_store_config clears them).
+    pub cleared: u16,
+}
+
+impl CalibrationChange {
+    /// Every calibration already matched: none was written.
+    pub fn matched(&self) -> bool {
+        self.written == 0 && self.cleared == 0
+    }
 }
 
 /// Why [`write_one`] failed on one Crazyflie.
@@ -60,10 +86,13 @@ pub enum SwarmError {
 }
 
 /// Connect to `uri` over `transport` (the dongle, which stays open for the next URI), and
-/// write `geometries` as the whole system unless the Crazyflie already has exactly it.
-/// With `system` set, the parameter TOC is loaded (through `cache`) and a Crazyflie running
-/// another `lighthouse.systemType` is refused before anything is written. The link is
-/// closed before this returns, also on failure.
+/// write `geometries` — and `calibrations`, unless empty — as the whole system unless the
+/// Crazyflie already has exactly it. Calibrations that already match are left alone (the
+/// plan drops them); the geometry is always written when anything differs, since the
+/// full-system write writes it. With `system` set, the parameter TOC is loaded (through
+/// `cache`) and a Crazyflie running another `lighthouse.systemType` is refused before
+/// anything is written. The link is closed before this returns, also on failure.
+#[allow(clippy::too_many_arguments)] // one drone's whole write: each argument is needed
 pub async fn write_one(
     uri: &LinkUri,
     transport: Rc<dyn UsbTransport>,
@@ -71,6 +100,7 @@ pub async fn write_one(
     link: LinkOptions,
     opts: ClientOptions,
     geometries: &BTreeMap<u8, GeometryRecord>,
+    calibrations: &BTreeMap<u8, CalibrationRecord>,
     system: Option<(u8, &dyn TocCache)>,
 ) -> Result<SwarmOutcome, SwarmError> {
     let parts = connection::open(uri, transport, clock.clone(), link).await?;
@@ -84,22 +114,31 @@ pub async fn write_one(
                 return Err(SwarmError::WrongSystem { wanted, found });
             }
         }
-        let plan = cf.plan_geometry_write(geometries).await?;
-        let mask = |f: fn(&SlotChange) -> bool| {
-            plan.slots
-                .iter()
-                .filter(|s| f(&s.change))
-                .fold(0u16, |m, s| m | 1u16.checked_shl(u32::from(s.slot)).unwrap_or(0))
-        };
-        // Empty slots stay empty either way: only a slot that would change counts.
-        if mask(|c| !matches!(c, SlotChange::Unchanged | SlotChange::Empty)) == 0 {
+        // The single write's plan: every record read back and compared.
+        let plan = cf.plan_system_write(geometries, calibrations).await?;
+        let geometry_changed = plan.geometry_changes();
+        let calibration_changed = plan.calibration_changes();
+        if geometry_changed == 0 && calibration_changed == 0 {
             return Ok(SwarmOutcome::AlreadyMatching);
         }
+        let calibration = plan.writes_calibrations().then(|| {
+            let cleared = plan
+                .slots
+                .iter()
+                .filter(|s| s.calibration.is_some_and(|c| c.old.valid && !c.record.valid))
+                .fold(0u16, |m, s| m | 1 << s.slot);
+            CalibrationChange { written: calibration_changed & !cleared, cleared }
+        });
+        let plan = if calibration_changed == 0 { plan.without_calibrations() } else { plan };
+        let mask =
+            |f: fn(&SlotChange) -> bool| plan.slots.iter().filter(|s| f(&s.change)).fold(0u16, |m, s| m | 1 << s.slot);
         // write_system_geometry reads every record back and fails on a mismatch.
         cf.write_system_geometry(&plan).await?;
         Ok(SwarmOutcome::Written {
             written: mask(|c| !matches!(c, SlotChange::Cleared | SlotChange::Empty)),
             cleared: mask(|c| matches!(c, SlotChange::Cleared)),
+            geometry_changed,
+            calibration,
         })
     };
     futures::pin_mut!(body);
