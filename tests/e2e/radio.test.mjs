@@ -318,3 +318,92 @@ test('pulling the Crazyradio mid-stream ends the link with a typed "disconnected
   assert.deepEqual(problems, []);
   await context.close();
 });
+
+// Two stations, as a cfclient system config: a geometry to write without solving.
+const ROOM_YAML = `geos:
+  0:
+    origin:
+    - -2.0
+    - -2.0
+    - 2.5
+    rotation:
+    - - 1.0
+      - 0.0
+      - 0.0
+    - - 0.0
+      - 1.0
+      - 0.0
+    - - 0.0
+      - 0.0
+      - 1.0
+  1:
+    origin:
+    - 2.0
+    - 2.0
+    - 2.5
+    rotation:
+    - - -1.0
+      - 0.0
+      - 0.0
+    - - 0.0
+      - -1.0
+      - 0.0
+    - - 0.0
+      - 0.0
+      - 1.0
+systemType: 2
+type: lighthouse_system_configuration
+version: '1'
+`;
+
+test('classroom: write to two simulated Crazyflies with the calibration, both verified; a second run skips both', { timeout: 240_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  const [first, second] = ['radio://0/80/2M/E7E7E7E7E7', 'radio://0/80/2M/E7E7E7E7E8'];
+  await page.getByRole('button', { name: 'Simulated Crazyflie', exact: true }).click();
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  // The connected drone decoded both stations' calibrations: they go with the geometry.
+  await page.waitForFunction(() => document.querySelectorAll('#bs-table tr[data-calibration-valid="true"]').length === 2, null, { timeout: 10_000 });
+  await page.setInputFiles('#file-input', { name: 'room.yaml', mimeType: 'text/yaml', buffer: Buffer.from(ROOM_YAML) });
+  await page.waitForFunction(() => document.querySelector('#result')?.dataset.baseStations === '2', null, { timeout: 30_000 });
+
+  const route = await page.textContent('#swarm-route');
+  assert.match(route, /simulated classroom/, route);
+  assert.match(route, /radio:\/\/0\/80\/2M\/E7E7E7E7E8/, 'it says where its Crazyflies answer');
+  await page.getByRole('textbox', { name: 'Other Crazyflies (one URI per line)' }).fill(`${first}\n${second}`);
+  const rows = () => page.$$eval('#swarm-status li', (lis) => lis.map((li) => [li.dataset.uri, li.dataset.state, li.dataset.calibration, li.textContent]));
+  const start = async () => {
+    await page.getByRole('button', { name: 'Write to each…' }).click();
+    const confirm = page.getByRole('region', { name: 'Write to the other Crazyflies' });
+    const said = await confirm.textContent();
+    assert.match(said, /to 2 Crazyflies in the simulated classroom/, said);
+    assert.match(said, /calibrations of BS 1, BS 2 read from the Crazyflie go with it/, said);
+    await confirm.getByRole('button', { name: 'Write to 2 Crazyflies' }).click();
+  };
+
+  await start();
+  await page.waitForSelector('#swarm-status[data-running="false"]', { timeout: 120_000 });
+  const written = await rows();
+  assert.deepEqual(written.map((r) => r.slice(0, 3)), [[first, 'written', 'matched'], [second, 'written', 'written']], JSON.stringify(written));
+  assert.match(written[0][3], /written, verified and stored in flash \(BS 1, BS 2\); calibration already matched/);
+  assert.match(written[1][3], /written, verified and stored in flash \(BS 1, BS 2\); calibration written: BS 1, BS 2/);
+  assert.equal(await page.getAttribute('#link-status', 'data-state'), 'idle', 'the link open before was closed first');
+  assert.deepEqual(await axeFindings(page, '#swarm'), [], 'the outcome list');
+  await page.locator('#swarm').screenshot({ path: join(ARTIFACTS, 'classroom-swarm.png') });
+
+  // Each drone kept what was written: a second run finds it by read-back and writes nothing.
+  await start();
+  await page.waitForFunction(() => [...document.querySelectorAll('#swarm-status li')].every((li) => li.dataset.state === 'skipped'), null, { timeout: 120_000 });
+  await page.waitForSelector('#swarm-status[data-running="false"]', { timeout: 10_000 });
+  const skipped = await rows();
+  assert.deepEqual(skipped.map((r) => r.slice(0, 2)), [[first, 'skipped'], [second, 'skipped']], JSON.stringify(skipped));
+  assert.match(skipped[1][3], /already up to date, skipped/);
+
+  // The classroom is the same room with the same drones: connecting again shows what was written.
+  await page.getByRole('button', { name: 'Simulated Crazyflie', exact: true }).click();
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  await page.waitForFunction(() => document.querySelectorAll('#bs-table tr[data-geometry-valid="true"]').length === 2, null, { timeout: 10_000 });
+  await page.click('#disconnect');
+  await page.waitForSelector('#link-status[data-state="idle"]', { timeout: 10_000 });
+  assert.deepEqual(problems, []);
+  await context.close();
+});
