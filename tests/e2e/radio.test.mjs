@@ -356,9 +356,9 @@ type: lighthouse_system_configuration
 version: '1'
 `;
 
-test('classroom: write to two simulated Crazyflies with the calibration, both verified; a second run skips both', { timeout: 240_000 }, async () => {
+test('classroom: write to two simulated Crazyflies with the calibration, both verified, an absent one failing alone; a second run skips both', { timeout: 240_000 }, async () => {
   const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
-  const [first, second] = ['radio://0/80/2M/E7E7E7E7E7', 'radio://0/80/2M/E7E7E7E7E8'];
+  const [first, absent, second] = ['radio://0/80/2M/E7E7E7E7E7', 'radio://0/80/2M/E7E7E7E7EA', 'radio://0/80/2M/E7E7E7E7E8'];
   await page.getByRole('button', { name: 'Simulated Crazyflie', exact: true }).click();
   await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
   // The connected drone decoded both stations' calibrations: they go with the geometry.
@@ -369,29 +369,34 @@ test('classroom: write to two simulated Crazyflies with the calibration, both ve
   const route = await page.textContent('#swarm-route');
   assert.match(route, /simulated classroom/, route);
   assert.match(route, /radio:\/\/0\/80\/2M\/E7E7E7E7E8/, 'it says where its Crazyflies answer');
-  await page.getByRole('textbox', { name: 'Other Crazyflies (one URI per line)' }).fill(`${first}\n${second}`);
+  const field = page.getByRole('textbox', { name: 'Other Crazyflies (one URI per line)' });
+  // No simulated Crazyflie at …EA: it fails on its own.
+  await field.fill(`${first}\n${absent}\n${second}`);
   const rows = () => page.$$eval('#swarm-status li', (lis) => lis.map((li) => [li.dataset.uri, li.dataset.state, li.dataset.calibration, li.textContent]));
-  const start = async () => {
+  const start = async (n) => {
     await page.getByRole('button', { name: 'Write to each…' }).click();
     const confirm = page.getByRole('region', { name: 'Write to the other Crazyflies' });
     const said = await confirm.textContent();
-    assert.match(said, /to 2 Crazyflies in the simulated classroom/, said);
+    assert.match(said, new RegExp(`to ${n} Crazyflies in the simulated classroom`), said);
     assert.match(said, /calibrations of BS 1, BS 2 read from the Crazyflie go with it/, said);
-    await confirm.getByRole('button', { name: 'Write to 2 Crazyflies' }).click();
+    await confirm.getByRole('button', { name: `Write to ${n} Crazyflies` }).click();
   };
 
-  await start();
+  await start(3);
   await page.waitForSelector('#swarm-status[data-running="false"]', { timeout: 120_000 });
   const written = await rows();
-  assert.deepEqual(written.map((r) => r.slice(0, 3)), [[first, 'written', 'matched'], [second, 'written', 'written']], JSON.stringify(written));
+  assert.deepEqual(written.map((r) => r.slice(0, 3)),
+    [[first, 'written', 'matched'], [absent, 'failed', ''], [second, 'written', 'written']], JSON.stringify(written));
   assert.match(written[0][3], /written, verified and stored in flash \(BS 1, BS 2\); calibration already matched/);
-  assert.match(written[1][3], /written, verified and stored in flash \(BS 1, BS 2\); calibration written: BS 1, BS 2/);
+  assert.match(written[1][3], /no Crazyflie answers on radio:\/\/0\/80\/2M\/E7E7E7E7EA/, 'the absent one says so');
+  assert.match(written[2][3], /written, verified and stored in flash \(BS 1, BS 2\); calibration written: BS 1, BS 2/);
   assert.equal(await page.getAttribute('#link-status', 'data-state'), 'idle', 'the link open before was closed first');
   assert.deepEqual(await axeFindings(page, '#swarm'), [], 'the outcome list');
   await page.locator('#swarm').screenshot({ path: join(ARTIFACTS, 'classroom-swarm.png') });
 
   // Each drone kept what was written: a second run finds it by read-back and writes nothing.
-  await start();
+  await field.fill(`${first}\n${second}`);
+  await start(2);
   await page.waitForFunction(() => [...document.querySelectorAll('#swarm-status li')].every((li) => li.dataset.state === 'skipped'), null, { timeout: 120_000 });
   await page.waitForSelector('#swarm-status[data-running="false"]', { timeout: 10_000 });
   const skipped = await rows();
