@@ -534,6 +534,7 @@ impl Job {
             world_from_bs: config.geometries.clone(),
             system_type: config.system_type,
             config_yaml: Some(write_system_config(config)),
+            calibrations: config.calibrations.clone(),
             ..JobResult::empty(self.input.name.clone(), outcome)
         }
     }
@@ -605,6 +606,8 @@ impl Job {
             world_from_bs: s.world_from_bs.clone(),
             system_type: self.input.system_type,
             config_yaml: Some(write_system_config(&config)),
+            // a solve has none: the drone's own are copied
+            calibrations: BTreeMap::new(),
             samples,
             crossing_beam_m: d.crossing_beam.map(|e| (e.mean, e.max)),
             verification_m: d.verification_crossing_beam.map(|e| (e.mean, e.max)),

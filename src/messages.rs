@@ -14,7 +14,7 @@ use lhgeo_geometry::diagnostics::{PositionUncertainty, Weakness};
 use lhgeo_geometry::lesson::Lesson;
 use lhgeo_geometry::refine::Termination;
 use lhgeo_geometry::usable::{UsableLimits, Verdict};
-use lhgeo_geometry::{BsId, DeckGeometry, Pose, Sample, SampleRole, Session, SystemType};
+use lhgeo_geometry::{BsId, Calibration, DeckGeometry, Pose, Sample, SampleRole, Session, SystemType};
 use serde::{Deserialize, Serialize};
 
 /// Identifies one request so that late events of a replaced or cancelled
@@ -386,6 +386,11 @@ pub struct JobResult {
     pub system_type: SystemType,
     /// The geometry as a cflib system-config YAML, ready to download.
     pub config_yaml: Option<String>,
+    /// The calibrations of a loaded system config (cfclient's `calibs`;
+    /// empty for a solve): what a write to other Crazyflies copies with the
+    /// geometry, as cfcli's `swarm lh write` writes a file's.
+    #[serde(default)]
+    pub calibrations: BTreeMap<BsId, Calibration>,
     /// Per sample of the session (by session index), what the solve made of it.
     pub samples: Vec<SampleRow>,
     /// Crossing-beam error of the used samples (mean, max), metres.
@@ -455,6 +460,7 @@ impl JobResult {
             world_from_bs: BTreeMap::new(),
             system_type: SystemType::Lh2,
             config_yaml: None,
+            calibrations: BTreeMap::new(),
             samples: vec![],
             crossing_beam_m: None,
             verification_m: None,

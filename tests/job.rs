@@ -141,6 +141,16 @@ fn a_system_config_is_shown_without_solving() {
     assert!(r.base_stations.len() >= 2);
 }
 
+#[test]
+fn a_system_config_keeps_its_calibrations_for_a_write_to_other_crazyflies() {
+    let yaml = include_bytes!("../crates/formats/tests/fixtures/cflib_example_config.yaml");
+    let r = run(&mut Job::start("cfclient.yaml", yaml.to_vec()), |_| {}).expect("config reads");
+    assert_eq!(r.outcome, Outcome::Loaded);
+    assert_eq!(r.calibrations.keys().copied().collect::<Vec<_>>(), [0]);
+    assert_eq!(r.calibrations[&0].uid, 305419896);
+    assert!((r.calibrations[&0].sweeps[1].ogeephase - 0.632).abs() < 1e-12);
+}
+
 /// The demo reduced to one station: no solve (cflib refuses), the more
 /// plausible of its two geometries, with a note saying so.
 #[test]

@@ -1,5 +1,6 @@
 //! Host tests of the page's one reducer: sequences of actions → state.
 
+use std::collections::BTreeMap;
 use std::rc::Rc;
 
 use lhgeo_app::messages::{
@@ -8,12 +9,12 @@ use lhgeo_app::messages::{
 use lhgeo_app::radio::event::{
     LinkChoice, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, WriteProgress,
 };
-use lhgeo_app::state::radio::{Phase, StreamState, SwarmRow, WriteState};
+use lhgeo_app::state::radio::{CalibrationSource, Phase, StreamState, SwarmRow, WriteState};
 use lhgeo_app::state::{Action, AppState, PageError, SolveState};
 use lhgeo_crazyflie_link::proto::CalibrationRecord;
 use lhgeo_crazyflie_link::swarm::CalibrationChange;
 use lhgeo_crazyflie_link::{LinkError, TransportError};
-use lhgeo_geometry::{Pose, SystemType};
+use lhgeo_geometry::{BsId, Calibration, Pose, SystemType};
 
 fn result(name: &str) -> JobResult {
     JobResult {
@@ -409,11 +410,16 @@ fn written() -> SwarmStatus {
 fn a_write_to_several_copies_the_valid_calibrations_read_last_and_goes_where_the_last_link_went() {
     let s = AppState::default();
     assert_eq!(s.radio.swarm_over(), LinkChoice::Radio, "no link yet: the Crazyradio");
-    assert!(s.radio.swarm_calibrations().is_empty(), "nothing read: calibrations are left alone");
+    let none = BTreeMap::new();
+    assert_eq!(s.radio.swarm_calibrations(&none), None, "nothing read: calibrations are left alone");
     // The simulated Crazyflie: slot 0 calibrated, slot 1 not.
     let s = connected();
     assert_eq!(s.radio.swarm_over(), LinkChoice::Sim);
-    assert_eq!(s.radio.swarm_calibrations(), [(0, calibration(7))].into());
+    let from_drone = Some((CalibrationSource::Crazyflie, [(0, calibration(7))].into()));
+    assert_eq!(s.radio.swarm_calibrations(&none), from_drone);
+    // A system config's calibrations are the ones written, as cfcli writes a file's.
+    let file: BTreeMap<BsId, Calibration> = [(2, Calibration { uid: 0x1234, ..Default::default() })].into();
+    assert_eq!(s.radio.swarm_calibrations(&file), Some((CalibrationSource::Config, [(2, calibration(0x1234))].into())));
     // The swarm write closes the link: the classroom and what was read stay.
     let s = s
         .reduce(Action::Radio(RadioEvent::Disconnecting))
@@ -422,16 +428,16 @@ fn a_write_to_several_copies_the_valid_calibrations_read_last_and_goes_where_the
         .reduce(Action::Radio(RadioEvent::Swarm { index: 0, status: written() }))
         .reduce(Action::Radio(RadioEvent::SwarmDone));
     assert_eq!(s.radio.swarm_over(), LinkChoice::Sim, "a second run goes to the classroom again");
-    assert_eq!(s.radio.swarm_calibrations(), [(0, calibration(7))].into());
+    assert_eq!(s.radio.swarm_calibrations(&none), from_drone);
     // Connecting over the Crazyradio: the next write goes there, with what that drone holds.
     let s = s.reduce(Action::Radio(RadioEvent::Connecting(LinkChoice::Radio)));
     assert_eq!(s.radio.swarm_over(), LinkChoice::Radio);
-    assert!(s.radio.swarm_calibrations().is_empty(), "not read from the new one yet");
+    assert_eq!(s.radio.swarm_calibrations(&none), None, "not read from the new one yet");
     let s = s.reduce(Action::Radio(RadioEvent::Records(vec![
         SlotRecord::default(),
         SlotRecord { geometry: None, calibration: Some(calibration(9)) },
     ])));
-    assert_eq!(s.radio.swarm_calibrations(), [(1, calibration(9))].into());
+    assert_eq!(s.radio.swarm_calibrations(&none), Some((CalibrationSource::Crazyflie, [(1, calibration(9))].into())));
     assert_eq!(s.radio.swarm[0].status, written(), "the last outcome stays listed");
 }
 

@@ -7,12 +7,12 @@ use lhgeo_crazyflie_link::plan::GeometryWritePlan;
 use lhgeo_crazyflie_link::proto::CalibrationRecord;
 use lhgeo_crazyflie_protocol::log::LighthouseStatus;
 use lhgeo_geometry::describe::station_label;
-use lhgeo_geometry::{BsId, Pose, SystemType};
+use lhgeo_geometry::{BsId, Calibration, Pose, SystemType};
 
 use crate::radio::event::{
     LinkChoice, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, TocProgress, WriteProgress,
 };
-use crate::radio::records::system_type_of;
+use crate::radio::records::{calibration_from, system_type_of};
 
 /// Where the connection is.
 #[derive(Clone, Debug, PartialEq)]
@@ -122,6 +122,16 @@ pub struct RadioState {
     pub last_link: Option<LinkChoice>,
 }
 
+/// Where the calibrations of a write to several Crazyflies come from
+/// ([`RadioState::swarm_calibrations`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CalibrationSource {
+    /// The system config shown.
+    Config,
+    /// The Crazyflie the page connected to last.
+    Crazyflie,
+}
+
 /// The default radio URI.
 pub use crate::radio::DEFAULT_URI;
 
@@ -179,12 +189,21 @@ impl RadioState {
     }
 
     /// The calibrations a write to several Crazyflies copies with the
-    /// geometry: every valid one read from the Crazyflie the page connected
-    /// to last (it decoded them from the stations' light), as cfclient saves
-    /// them in a system config beside the geometry. Empty until slots were
-    /// read: the write then leaves calibrations alone.
-    pub fn swarm_calibrations(&self) -> BTreeMap<BsId, CalibrationRecord> {
-        self.slots.iter().filter_map(|(&s, r)| Some((s, r.record.calibration?))).collect()
+    /// geometry, and where they come from: those of the system config shown
+    /// (`config`, a cfclient file's `calibs`), as cfcli writes a file's;
+    /// else every valid one read from the Crazyflie the page connected to
+    /// last (it decoded them from the stations' light), as cfclient saves
+    /// them beside the geometry. `None` when there are neither: the write
+    /// then leaves calibrations alone.
+    pub fn swarm_calibrations(
+        &self,
+        config: &BTreeMap<BsId, Calibration>,
+    ) -> Option<(CalibrationSource, BTreeMap<BsId, CalibrationRecord>)> {
+        if !config.is_empty() {
+            return Some((CalibrationSource::Config, config.iter().map(|(&s, c)| (s, calibration_from(c))).collect()));
+        }
+        let read: BTreeMap<_, _> = self.slots.iter().filter_map(|(&s, r)| Some((s, r.record.calibration?))).collect();
+        (!read.is_empty()).then_some((CalibrationSource::Crazyflie, read))
     }
 
     /// Is the link up?

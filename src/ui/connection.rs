@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 
 use crate::messages::Judgement;
 use lhgeo_geometry::describe::{station_label, station_number};
-use lhgeo_geometry::{BsId, Pose, SystemType};
+use lhgeo_geometry::{BsId, Calibration, Pose, SystemType};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
@@ -19,7 +19,7 @@ use lhgeo_crazyflie_link::ClientError;
 
 use crate::radio::event::{LinkChoice, RadioCommand, RadioError, SwarmStatus, SystemSwitch, WriteProgress};
 use crate::radio::CLASSROOM_URIS;
-use crate::state::radio::{system_name, Phase, RadioState, StreamState, WriteState};
+use crate::state::radio::{system_name, CalibrationSource, Phase, RadioState, StreamState, WriteState};
 
 /// Props of [`ConnectionPanel`].
 #[derive(Properties, PartialEq, Clone)]
@@ -35,6 +35,10 @@ pub struct ConnectionPanelProps {
     /// the user confirms with the reasons in front of them.
     #[prop_or_default]
     pub verdict: Option<Judgement>,
+    /// The calibrations of that geometry's system config (a loaded cfclient
+    /// file's; empty for a solve).
+    #[prop_or_default]
+    pub calibrations: BTreeMap<BsId, Calibration>,
     /// The Lighthouse system that geometry was solved for.
     #[prop_or_default]
     pub geometry_system: Option<SystemType>,
@@ -494,7 +498,8 @@ fn swarm_section(
     };
     let over = st.swarm_over();
     let classroom = over == LinkChoice::Sim;
-    let calibrations = st.swarm_calibrations();
+    let source = st.swarm_calibrations(&p.calibrations);
+    let calibrations = source.as_ref().map(|(_, c)| c.clone()).unwrap_or_default();
     let on_yes = {
         let (asking, on_command, geometry, system, uris, calibrations) = (
             asking.clone(),
@@ -526,14 +531,19 @@ fn swarm_section(
         _ => "Connects to each in turn; one whose slots already hold this geometry and calibration is skipped, the others are written, verified and stored in flash",
     };
     let where_ = if classroom { "in the simulated classroom" } else { "over the Crazyradio" };
-    let calibration_note = if calibrations.is_empty() {
-        "No calibration was read from a Crazyflie, so each one's calibrations are left as they are.".to_owned()
-    } else {
-        format!(
-            "The calibrations of {} read from the Crazyflie go with it, as cfclient writes a system config: a \
-             Crazyflie that has not decoded them from the stations' light yet can use the stations at once.",
-            calibrations.keys().map(|&s| station_label(s)).collect::<Vec<_>>().join(", ")
-        )
+    let calibration_note = match &source {
+        None => "The system config has no calibrations and none was read from a Crazyflie, so each one's \
+                 calibrations are left as they are."
+            .to_owned(),
+        Some((from, c)) => format!(
+            "The calibrations of {} {} go with it, as cfclient writes a system config: a Crazyflie that has not \
+             decoded them from the stations' light yet can use the stations at once.",
+            c.keys().map(|&s| station_label(s)).collect::<Vec<_>>().join(", "),
+            match from {
+                CalibrationSource::Config => "in the system config",
+                CalibrationSource::Crazyflie => "read from the Crazyflie",
+            }
+        ),
     };
     let confirm = (**asking && can_start).then(|| html! {
         <div id="swarm-confirm" role="region" aria-label="Write to the other Crazyflies">

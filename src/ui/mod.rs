@@ -113,6 +113,7 @@ fn page() -> Html {
     let geometry = state.result.as_ref().map(|s| s.result.world_from_bs.clone()).filter(|g| !g.is_empty());
     let verdict = state.result.as_ref().and_then(|s| s.result.verdict.clone());
     let geometry_system = state.result.as_ref().map(|s| s.result.system_type);
+    let calibrations = state.result.as_ref().map(|s| s.result.calibrations.clone()).unwrap_or_default();
     let moved = match (&state.watch, &state.result) {
         (Some(w), Some(s)) if w.job == s.job => crate::health::moved(&s.result, &w.checks),
         _ => vec![],
@@ -159,7 +160,7 @@ fn page() -> Html {
                 if let Some((_, notes)) = state.raw_notes.as_ref().filter(|_| state.result.is_some()) {
                     <raw_import::RawNotes notes={notes.clone()} />
                 }
-                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict} geometry_system={geometry_system} {moved}
+                <connection::ConnectionPanel radio={state.radio.clone()} geometry={geometry} verdict={verdict} geometry_system={geometry_system} {calibrations} {moved}
                     on_command={ctx.radio.clone()} on_uri={d.reform(Action::SetUri)}
                     on_sim_stations={d.reform(Action::SetSimStations)}
                     on_dismiss={d.reform(|_| Action::DismissRadioError)}

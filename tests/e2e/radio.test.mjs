@@ -412,3 +412,47 @@ test('classroom: write to two simulated Crazyflies with the calibration, both ve
   assert.deepEqual(problems, []);
   await context.close();
 });
+
+// The same room with its stations' calibrations, as cfclient saves a system config.
+const calib = (uid) => `    sweeps:
+    - curve: 0.01
+      gibmag: 0.0
+      gibphase: 0.0
+      ogeemag: 0.0
+      ogeephase: 0.0
+      phase: 0.0
+      tilt: 0.0
+    - curve: 0.02
+      gibmag: 0.0
+      gibphase: 0.0
+      ogeemag: 0.0
+      ogeephase: 0.0
+      phase: 0.0
+      tilt: 0.0
+    uid: ${uid}
+`;
+const ROOM_WITH_CALIBS_YAML = `calibs:\n  0:\n${calib(0xABCD0001)}  1:\n${calib(0xABCD0002)}${ROOM_YAML}`;
+
+// (Only to the classroom's fresh drones: the connected one sees the stations, and a
+// Crazyflie in view takes the calibration a station broadcasts over one that differs —
+// crazyflie-firmware lighthouse_core.c useCalibrationData() — so a file from another room
+// does not stay on it.)
+test('classroom: a system config\'s calibrations are the ones written to other Crazyflies', { timeout: 180_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  const uris = ['radio://0/80/2M/E7E7E7E7E8', 'radio://0/80/2M/E7E7E7E7E9'];
+  await page.getByRole('button', { name: 'Simulated Crazyflie', exact: true }).click();
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  await page.setInputFiles('#file-input', { name: 'room.yaml', mimeType: 'text/yaml', buffer: Buffer.from(ROOM_WITH_CALIBS_YAML) });
+  await page.waitForFunction(() => document.querySelector('#result')?.dataset.baseStations === '2', null, { timeout: 30_000 });
+  await page.getByRole('textbox', { name: 'Other Crazyflies (one URI per line)' }).fill(uris.join('\n'));
+  await page.getByRole('button', { name: 'Write to each…' }).click();
+  const confirm = page.getByRole('region', { name: 'Write to the other Crazyflies' });
+  assert.match(await confirm.textContent(), /calibrations of BS 1, BS 2 in the system config go with it/);
+  await confirm.getByRole('button', { name: 'Write to 2 Crazyflies' }).click();
+  await page.waitForSelector('#swarm-status[data-running="false"]', { timeout: 120_000 });
+  const rows = await page.$$eval('#swarm-status li', (lis) => lis.map((li) => [li.dataset.state, li.dataset.calibration, li.textContent]));
+  assert.deepEqual(rows.map((r) => r.slice(0, 2)), [['written', 'written'], ['written', 'written']], JSON.stringify(rows));
+  assert.ok(rows.every((r) => /calibration written: BS 1, BS 2/.test(r[2])), JSON.stringify(rows));
+  assert.deepEqual(problems, []);
+  await context.close();
+});
