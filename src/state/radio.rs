@@ -4,14 +4,15 @@
 use std::collections::BTreeMap;
 
 use lhgeo_crazyflie_link::plan::GeometryWritePlan;
+use lhgeo_crazyflie_link::proto::CalibrationRecord;
 use lhgeo_crazyflie_protocol::log::LighthouseStatus;
 use lhgeo_geometry::describe::station_label;
-use lhgeo_geometry::{BsId, Pose, SystemType};
+use lhgeo_geometry::{BsId, Calibration, Pose, SystemType};
 
 use crate::radio::event::{
     LinkChoice, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, TocProgress, WriteProgress,
 };
-use crate::radio::records::system_type_of;
+use crate::radio::records::{calibration_from, system_type_of};
 
 /// Where the connection is.
 #[derive(Clone, Debug, PartialEq)]
@@ -116,6 +117,19 @@ pub struct RadioState {
     pub swarm: Vec<SwarmRow>,
     /// That write is running (the dongle is in use).
     pub swarm_running: bool,
+    /// How the page connected last (kept after the link closes): a write to
+    /// several Crazyflies goes where that link went.
+    pub last_link: Option<LinkChoice>,
+}
+
+/// Where the calibrations of a write to several Crazyflies come from
+/// ([`RadioState::swarm_calibrations`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CalibrationSource {
+    /// The system config shown.
+    Config,
+    /// The Crazyflie the page connected to last.
+    Crazyflie,
 }
 
 /// The default radio URI.
@@ -145,6 +159,7 @@ impl Default for RadioState {
             swarm_uris: String::new(),
             swarm: Vec::new(),
             swarm_running: false,
+            last_link: None,
         }
     }
 }
@@ -160,6 +175,35 @@ impl RadioState {
     /// trimmed, in order.
     pub fn swarm_uri_list(&self) -> Vec<String> {
         self.swarm_uris.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_owned).collect()
+    }
+
+    /// Where a write to several Crazyflies goes: to the simulated
+    /// classroom's Crazyflies after the page connected to the simulated one
+    /// (classroom mode, no hardware), else over the Crazyradio.
+    pub fn swarm_over(&self) -> LinkChoice {
+        if self.last_link == Some(LinkChoice::Sim) {
+            LinkChoice::Sim
+        } else {
+            LinkChoice::Radio
+        }
+    }
+
+    /// The calibrations a write to several Crazyflies copies with the
+    /// geometry, and where they come from: those of the system config shown
+    /// (`config`, a cfclient file's `calibs`), as cfcli writes a file's;
+    /// else every valid one read from the Crazyflie the page connected to
+    /// last (it decoded them from the stations' light), as cfclient saves
+    /// them beside the geometry. `None` when there are neither: the write
+    /// then leaves calibrations alone.
+    pub fn swarm_calibrations(
+        &self,
+        config: &BTreeMap<BsId, Calibration>,
+    ) -> Option<(CalibrationSource, BTreeMap<BsId, CalibrationRecord>)> {
+        if !config.is_empty() {
+            return Some((CalibrationSource::Config, config.iter().map(|(&s, c)| (s, calibration_from(c))).collect()));
+        }
+        let read: BTreeMap<_, _> = self.slots.iter().filter_map(|(&s, r)| Some((s, r.record.calibration?))).collect();
+        (!read.is_empty()).then_some((CalibrationSource::Crazyflie, read))
     }
 
     /// Is the link up?
@@ -191,6 +235,7 @@ impl RadioState {
                     swarm_uris,
                     swarm,
                     phase: Phase::Connecting(c),
+                    last_link: Some(c),
                     ..RadioState::default()
                 };
             }
@@ -306,7 +351,7 @@ impl RadioState {
              station; writing is refused until it has.",
             system_name(to),
             list(&|r| r.geometry.is_some()),
-            list(&|r| r.calibration_uid.is_some()),
+            list(&|r| r.calibration.is_some()),
         )
     }
 
