@@ -103,7 +103,9 @@ async function rustApp(a) {
   const bgWasm = join(bindOut, `${bin}_bg.wasm`);
   if (a['data-wasm-opt'] !== undefined && a['data-wasm-opt'] !== '0') {
     const optimised = join(bindOut, `${bin}_opt.wasm`);
-    run('wasm-opt', [`--output=${optimised}`, `-O${a['data-wasm-opt']}`, bgWasm], `wasm-opt -O${a['data-wasm-opt']} ${bin}`);
+    // data-wasm-opt-params: more passes, as trunk passes them on
+    const params = (a['data-wasm-opt-params'] ?? '').split(/\s+/).filter(Boolean);
+    run('wasm-opt', [`--output=${optimised}`, `-O${a['data-wasm-opt']}`, ...params, bgWasm], `wasm-opt -O${a['data-wasm-opt']} ${bin}`);
     await rename(optimised, bgWasm);
   }
   const js = await readFile(join(bindOut, `${bin}.js`));
