@@ -14,7 +14,10 @@
 //! to compare, since one seed is one draw of the gauge noise), `stress` /
 //! `stress-harsh` (only when named: hundreds of random scenes, counts of
 //! typed errors, unconverged and grossly wrong solves), `suggest` (ranking
-//! 100 candidate samples after a solve, crate::suggest).
+//! 100 candidate samples after a solve, crate::suggest), `hall` (the real
+//! 16-station lighthouse16 recording, read at run time as `lhgeo import-raw`
+//! → `lhgeo solve` read it, with the default options; skipped with a message
+//! when the data is absent).
 //! Times are wall clock of `estimate` (best of the repetitions), split by
 //! stage from `Solution::timings`.
 //!
@@ -549,6 +552,71 @@ fn moving_sweeps(seeds: u64) {
     }
 }
 
+/// `hall`: the real 16-station LH2 recording (Bitcraze, 2025-03-12), read at
+/// run time from `LHGEO_DATA_DIR` or `../shared/data/lighthouse16` beside
+/// the repository (GPL data: never copied into it). The session is made as
+/// `lhgeo import-raw … --out session.jsonl` and `lhgeo solve session.jsonl`
+/// make it: a stream log of every calibrated packet, grouped by the reader.
+fn hall(reps: usize) {
+    use lhgeo_formats::grouping::GroupingOptions;
+    use lhgeo_formats::raw::{import_raw_stream_log, RawInput};
+    let dir = std::env::var_os("LHGEO_DATA_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/lighthouse16"));
+    let files = [
+        ("1_Origin_2025-03-12-rots.txt", SampleRole::Origin),
+        ("2_X-axis_2025-03-12-rots.txt", SampleRole::XAxis),
+        ("3_XY-plane_pointA_2025-03-12-rots.txt", SampleRole::XyPlane),
+        ("4_XY-plane_pointB_2025-03-12-rots.txt", SampleRole::XyPlane),
+        ("5_XY-plane_pointC_2025-03-12-rots.txt", SampleRole::XyPlane),
+        ("6_XY-plane_pointD_2025-03-12-rots.txt", SampleRole::XyPlane),
+        ("7_Samples_2025-03-12-rots.txt", SampleRole::Space),
+    ];
+    let read = |n: &str| std::fs::read_to_string(dir.join(n));
+    let (Ok(calib), Ok(texts)) =
+        (read("8_Calibs_2025-03-12.yaml"), files.iter().map(|(n, _)| read(n)).collect::<Result<Vec<_>, _>>())
+    else {
+        println!("hall: SKIPPED, the lighthouse16 recording is not in {} (set LHGEO_DATA_DIR)", dir.display());
+        return;
+    };
+    let calibs = lhgeo_formats::SystemConfigFile::parse(&calib).expect("calibrations").calibs;
+    let inputs: Vec<RawInput> =
+        files.iter().zip(&texts).map(|((name, role), text)| RawInput { name, text, role: *role }).collect();
+    let (log, _) = import_raw_stream_log(&inputs, &calibs).expect("import");
+    // as the CLI reads it without --window-ms: the window from the packet times
+    let (session, _) = log.to_session(&GroupingOptions { auto_window: true, ..Default::default() });
+    let o = EstimateOptions::default();
+    let mut best = f64::INFINITY;
+    let mut sol = None;
+    for _ in 0..reps {
+        let t = Instant::now();
+        let s = black_box(estimate(&session, &o, &mut |_| ControlFlow::Continue(())).expect("estimate"));
+        let t = t.elapsed().as_secs_f64();
+        if t < best {
+            best = t;
+            sol = Some(s);
+        }
+    }
+    let s = sol.expect("reps > 0");
+    let t = s.timings;
+    println!(
+        "hall 16 BS     samples {} used {} | total {:.2} ms (initial {} refine {} align {} diag {}) best of {reps} | \
+         iters {} rounds {} {:?} | residual RMS {:.4e} rad, moving samples {}",
+        session.samples.len(),
+        s.world_from_cf.len(),
+        best * 1e3,
+        ms(t.initial_s),
+        ms(t.refine_s),
+        ms(t.align_s),
+        ms(t.diagnostics_s),
+        s.refine.iterations,
+        s.rounds,
+        s.termination(),
+        s.diagnostics.residual_rms_rad,
+        s.motion.moving_samples,
+    );
+}
+
 fn main() {
     let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |n: &str| filters.is_empty() || filters.iter().any(|f| f == n);
@@ -612,6 +680,9 @@ fn main() {
     if filters.iter().any(|f| f == "moving") {
         moving(10);
         moving_sweeps(10);
+    }
+    if want("hall") {
+        hall(5);
     }
     if want("big10k") {
         report("16x10000", &averaged(SceneConfig::preset_16_bs(10_000)), 1);
