@@ -108,13 +108,15 @@ pub fn lh2_sweep_offsets_s(raw: &[Lh2Sweeps; 4], period_s: f64) -> [[f64; 2]; 4]
 #[inline]
 pub fn lh2_sweep_of_point(q: &Vector3<f64>, k: usize) -> (f64, Vector3<f64>) {
     let t = if k == 0 { -LH2_TILT_TAN } else { LH2_TILT_TAN };
+    // the gradient as [`lh2_sweep_residual`] forms it (one reciprocal of ρ)
     let rho2 = (q.x * q.x + q.y * q.y).max(1e-300);
-    let rho = rho2.sqrt();
-    let u = (q.z * t / rho).clamp(-1.0, 1.0);
+    let inv_rho = 1.0 / rho2.sqrt();
+    let inv_rho2 = inv_rho * inv_rho;
+    let u = (q.z * t * inv_rho).clamp(-1.0, 1.0);
     let c = 1.0 / (1.0 - u * u).max(1e-300).sqrt();
     let a = q.y.atan2(q.x) + u.asin();
-    let cu = c * u / rho2;
-    (a, Vector3::new(-q.y / rho2 - cu * q.x, q.x / rho2 - cu * q.y, c * t / rho))
+    let cu = c * u * inv_rho2;
+    (a, Vector3::new(-q.y * inv_rho2 - cu * q.x, q.x * inv_rho2 - cu * q.y, c * t * inv_rho))
 }
 
 /// `wrap(m − a_k(q))` for a measured sweep angle `m` given as `(cos m,
@@ -123,20 +125,25 @@ pub fn lh2_sweep_of_point(q: &Vector3<f64>, k: usize) -> (f64, Vector3<f64>) {
 /// of its two terms, `(x, y)/ρ` and `(√(1 − u²), u)`, so only the small
 /// difference from the measurement needs an arctangent
 /// (crate::residual::atan2_small): no `atan2` or `asin` call for an inlier,
-/// the same value to rounding.
+/// the same value to rounding. The gradient's `1/ρ²` and `1/ρ` are products
+/// of one reciprocal: this runs for every sweep of every trial step, and a
+/// division costs several multiplications (on the lighthouse16 hall the
+/// seven divisions of the plain formula were a fifth of the moving samples'
+/// linearisation).
 #[inline]
 pub fn lh2_sweep_residual(q: &Vector3<f64>, k: usize, cos_m: f64, sin_m: f64) -> (f64, Vector3<f64>) {
     let t = if k == 0 { -LH2_TILT_TAN } else { LH2_TILT_TAN };
     let rho2 = (q.x * q.x + q.y * q.y).max(1e-300);
-    let rho = rho2.sqrt();
-    let u = (q.z * t / rho).clamp(-1.0, 1.0);
+    let inv_rho = 1.0 / rho2.sqrt();
+    let inv_rho2 = inv_rho * inv_rho;
+    let u = (q.z * t * inv_rho).clamp(-1.0, 1.0);
     let cos_b = (1.0 - u * u).max(1e-300).sqrt();
     let c = 1.0 / cos_b;
     // ρ·(cos a, sin a) of the predicted angle a, then the angle of m − a
     let (ca, sa) = (q.x * cos_b - q.y * u, q.y * cos_b + q.x * u);
     let r = crate::residual::atan2_small(sin_m * ca - cos_m * sa, cos_m * ca + sin_m * sa);
-    let cu = c * u / rho2;
-    (r, Vector3::new(-q.y / rho2 - cu * q.x, q.x / rho2 - cu * q.y, c * t / rho))
+    let cu = c * u * inv_rho2;
+    (r, Vector3::new(-q.y * inv_rho2 - cu * q.x, q.x * inv_rho2 - cu * q.y, c * t * inv_rho))
 }
 
 /// `tan(30°)`.

@@ -316,6 +316,15 @@ fn prior_cost(twist: &Twist) -> f64 {
     (0..6).map(|i| 0.5 * (sc[i] * twist[i]).powi(2)).sum()
 }
 
+/// [`refine_moving_cf`] stops when a step lowers the cost by less than this
+/// fraction. Its fits serve the motion test (a Δχ² per sample, compared
+/// with a threshold of several units: a relative error of 1e-6 in a cost
+/// of a few dozen residuals moves it by ~1e-5) and the start of the joint
+/// refinement, which moves every sample again. On the lighthouse16 hall
+/// (1721 samples) 1e-12 took 9900 local iterations and 1e-6 takes 6200,
+/// with the same joint iterations and the stations within 1 nm.
+const LOCAL_FIT_TOLERANCE: f64 = 1e-6;
+
 /// Solve one moving sample's pose and twist with the stations fixed
 /// (damped Gauss–Newton on the 12×12 system, from `initial` at rest).
 pub fn refine_moving_cf(obs: &[TimedStation], deck: &DeckGeometry, initial: &Pose, loss: &RobustLoss) -> MovingCfFit {
@@ -364,7 +373,7 @@ pub fn refine_moving_cf(obs: &[TimedStation], deck: &DeckGeometry, initial: &Pos
             let (p2, t2) = oplus(&pose, &twist, &delta);
             let c = total(&p2, &t2);
             if c.is_finite() && c <= cost {
-                done = cost - c <= 1e-12 * cost || delta.amax() < 1e-10;
+                done = cost - c <= LOCAL_FIT_TOLERANCE * cost || delta.amax() < 1e-10;
                 pose = p2;
                 twist = t2;
                 cost = c;

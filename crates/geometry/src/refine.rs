@@ -869,6 +869,10 @@ impl MovingRows {
 /// the fixed size: a moving sample's block is factored at every trial step,
 /// and nalgebra's generic factorisation and triangular solves (dynamic
 /// views, per-column bookkeeping) cost several times the arithmetic.
+/// Each column is scaled by one reciprocal of its pivot, and the
+/// substitutions below take the twelve reciprocals once per call: a
+/// division costs several multiplications, and per trial step a moving
+/// sample seeing three stations had about 300 of them here.
 #[inline]
 fn cholesky12(a: &Matrix12) -> Option<Matrix12> {
     let mut l = Matrix12::zeros();
@@ -881,16 +885,23 @@ fn cholesky12(a: &Matrix12) -> Option<Matrix12> {
             return None;
         }
         let ljj = d.sqrt();
+        let inv = 1.0 / ljj;
         l[(j, j)] = ljj;
         for i in j + 1..12 {
             let mut v = a[(i, j)];
             for k in 0..j {
                 v -= l[(i, k)] * l[(j, k)];
             }
-            l[(i, j)] = v / ljj;
+            l[(i, j)] = v * inv;
         }
     }
     Some(l)
+}
+
+/// The reciprocals of the diagonal of a factor of [`cholesky12`].
+#[inline]
+fn inverse_diagonal(l: &Matrix12) -> [f64; 12] {
+    std::array::from_fn(|i| 1.0 / l[(i, i)])
 }
 
 /// `L⁻¹ B` for a factor of [`cholesky12`] (forward substitution, column by column).
@@ -899,6 +910,7 @@ fn forward_substitute<const C: usize>(
     l: &Matrix12,
     b: &nalgebra::SMatrix<f64, 12, C>,
 ) -> nalgebra::SMatrix<f64, 12, C> {
+    let inv = inverse_diagonal(l);
     let mut x = *b;
     for c in 0..C {
         for i in 0..12 {
@@ -906,7 +918,7 @@ fn forward_substitute<const C: usize>(
             for k in 0..i {
                 v -= l[(i, k)] * x[(k, c)];
             }
-            x[(i, c)] = v / l[(i, i)];
+            x[(i, c)] = v * inv[i];
         }
     }
     x
@@ -915,13 +927,14 @@ fn forward_substitute<const C: usize>(
 /// `L⁻ᵀ y` for a factor of [`cholesky12`] (back substitution).
 #[inline]
 fn back_substitute_transposed(l: &Matrix12, y: &Vector12) -> Vector12 {
+    let inv = inverse_diagonal(l);
     let mut x = *y;
     for i in (0..12).rev() {
         let mut v = x[i];
         for k in i + 1..12 {
             v -= l[(k, i)] * x[k];
         }
-        x[i] = v / l[(i, i)];
+        x[i] = v * inv[i];
     }
     x
 }

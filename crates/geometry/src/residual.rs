@@ -203,11 +203,12 @@ impl PairGeometry {
             Vector2::new(angle_residual(q.x, q.y, ma.cos_h, ma.sin_h), angle_residual(q.x, q.z, ma.cos_v, ma.sin_v));
         // A = ∂(atan2(y,x), atan2(z,x))/∂(x,y,z) = [[−y, x, 0]/ρ_h², [−z, 0, x]/ρ_v²]
         // (guarded at the BS centre); g = −A·R_bᵀ row by row.
-        let rh = (q.x * q.x + q.y * q.y).max(1e-300);
-        let rv = (q.x * q.x + q.z * q.z).max(1e-300);
+        // (one reciprocal per row instead of three divisions: the hot loop)
+        let rh = 1.0 / (q.x * q.x + q.y * q.y).max(1e-300);
+        let rv = 1.0 / (q.x * q.x + q.z * q.z).max(1e-300);
         let (r0, r1, r2) = (r.row(0), r.row(1), r.row(2));
-        let g0 = (r0 * q.y - r1 * q.x) / rh;
-        let g1 = (r0 * q.z - r2 * q.x) / rv;
+        let g0 = (r0 * q.y - r1 * q.x) * rh;
+        let g1 = (r0 * q.z - r2 * q.x) * rv;
         let d_r_d_point = Matrix2x3::from_rows(&[g0, g1]);
         PointGradient { residual, d_r_d_point, s_w, d }
     }
