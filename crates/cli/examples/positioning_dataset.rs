@@ -26,9 +26,10 @@
 //! * `lhgeo poses`: the solver's per-sample poses (motion model: the pose
 //!   at the mean time of the sample's packets);
 //!   split into the samples where every station was seen at least twice
-//!   and those where one was seen once (the motion model needs each
-//!   station twice to tell its motion from the geometry: see
-//!   `lhgeo_geometry::estimate::moving_problem_sample`);
+//!   and those where one was seen once (whether the motion model can tell
+//!   such a sample's motion from the geometry: see
+//!   `lhgeo_geometry::estimate::twist_supported`;
+//!   `LHGEO_MIN_PACKETS_PER_STATION=2` gives those samples one static pose);
 //! * `lhgeo beams`: crossing beams of each sample with lhgeo's geometry
 //!   (the sample re-localised with the geometry fixed);
 //! * `static poses`, `static beams`: the same with every sample solved as
@@ -197,9 +198,15 @@ fn run(data: &Path, name: &str) -> Result<Rec, String> {
     let (session, window, sets) = session_of(&angles, system, &source)?;
     let n = session.samples.len();
     let t = Instant::now();
+    // which samples get the twist (lhgeo_geometry::estimate::twist_supported)
+    let min_packets = std::env::var("LHGEO_MIN_PACKETS_PER_STATION")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(EstimateOptions::default().motion.min_packets_per_station);
     let solve = |motion: MotionChoice| {
         let mut o = EstimateOptions::default();
         o.motion.model = motion;
+        o.motion.min_packets_per_station = min_packets;
         estimate(&session, &o, &mut |_| std::ops::ControlFlow::Continue(())).map_err(|e| format!("estimate: {e}"))
     };
     let solution = solve(MotionChoice::Auto)?;

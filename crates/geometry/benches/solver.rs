@@ -14,7 +14,8 @@
 //! to compare, since one seed is one draw of the gauge noise), `stress` /
 //! `stress-harsh` (only when named: hundreds of random scenes, counts of
 //! typed errors, unconverged and grossly wrong solves), `suggest` (ranking
-//! 100 candidate samples after a solve, crate::suggest), `hall` (the real
+//! 100 candidate samples after a solve, crate::suggest), `support` (only
+//! when named: which moving samples get the twist), `hall` (the real
 //! 16-station lighthouse16 recording, read at run time as `lhgeo import-raw`
 //! → `lhgeo solve` read it, with the default options; skipped with a message
 //! when the data is absent).
@@ -552,6 +553,79 @@ fn moving_sweeps(seeds: u64) {
     }
 }
 
+/// `support`: who gets the twist (MotionOptions::min_packets_per_station).
+/// The capture of [`moving_sweeps`] grouped two revolutions at a time, so
+/// that a sample holds most stations twice and some once, solved with the
+/// twist for every timed sample (1, the default) and only where every station reports
+/// at least twice (2): station RMS error against the truth,
+/// and the deck pose error of the samples by kind (median, 90th percentile).
+fn support(seeds: u64) {
+    use lhgeo_geometry::estimate::{MotionChoice, MotionOptions};
+    use lhgeo_geometry::sim::{simulate_moving, MotionConfig};
+    for min in [1usize, 2] {
+        let (mut e_bs, mut n_bs) = (0.0f64, 0usize);
+        let (mut twice, mut once) = (Vec::new(), Vec::new());
+        let mut t_sum = 0.0;
+        for seed in 1..=seeds {
+            let mut c = SceneConfig::preset_b();
+            c.seed = seed;
+            c.reference_averaging = 50;
+            c.xy_plane_samples = 2;
+            let m = MotionConfig { duration_s: 8.0, window_s: 0.04, lh2_sweep_timing: true, ..Default::default() };
+            let sim = simulate_moving(&c, &m).sim;
+            let opts = EstimateOptions {
+                reference_sample_weight: 50.0,
+                motion: MotionOptions { model: MotionChoice::Auto, min_packets_per_station: min, ..Default::default() },
+                ..Default::default()
+            };
+            let t = Instant::now();
+            let sol = match estimate(&sim.session, &opts, &mut |_| ControlFlow::Continue(())) {
+                Ok(s) => s,
+                Err(e) => {
+                    println!("support seed {seed}: {e}");
+                    continue;
+                }
+            };
+            t_sum += t.elapsed().as_secs_f64();
+            for (b, p) in &sol.world_from_bs {
+                e_bs += (p.translation.vector - sim.scene.world_from_bs[b].translation.vector).norm_squared();
+                n_bs += 1;
+            }
+            for (i, p) in &sol.world_from_cf {
+                let s = &sim.session.samples[*i];
+                if s.role != SampleRole::Space {
+                    continue;
+                }
+                let e = (p.translation.vector - sim.true_world_from_cf[*i].translation.vector).norm();
+                let mut n = BTreeMap::new();
+                for o in &s.observations {
+                    *n.entry(o.bs).or_insert(0usize) += 1;
+                }
+                if n.values().all(|&k| k >= 2) {
+                    twice.push(e)
+                } else {
+                    once.push(e)
+                }
+            }
+        }
+        let q = |v: &mut Vec<f64>, f: f64| {
+            v.sort_by(f64::total_cmp);
+            v.get(((v.len() as f64 - 1.0) * f).round() as usize).copied().unwrap_or(f64::NAN) * 1e3
+        };
+        println!(
+            "support min {min} packet(s)/station, 8 BS 0.5 m/s LH2 40 ms, {seeds} seeds: station RMS error {:.3} mm | deck pose error, every station twice ({}): median {:.2} mm, 90 % {:.2} mm; a station once ({}): median {:.2} mm, 90 % {:.2} mm | {:.0} ms/solve",
+            1e3 * (e_bs / n_bs.max(1) as f64).sqrt(),
+            twice.len(),
+            q(&mut twice, 0.5),
+            q(&mut twice, 0.9),
+            once.len(),
+            q(&mut once, 0.5),
+            q(&mut once, 0.9),
+            1e3 * t_sum / seeds as f64
+        );
+    }
+}
+
 /// `hall`: the real 16-station LH2 recording (Bitcraze, 2025-03-12), read at
 /// run time from `LHGEO_DATA_DIR` or `../shared/data/lighthouse16` beside
 /// the repository (GPL data: never copied into it). The session is made as
@@ -680,6 +754,9 @@ fn main() {
     if filters.iter().any(|f| f == "moving") {
         moving(10);
         moving_sweeps(10);
+    }
+    if filters.iter().any(|f| f == "support") {
+        support(10);
     }
     if want("hall") {
         hall(5);

@@ -260,7 +260,8 @@ pub enum MotionChoice {
     Auto,
     /// Every sample is one static pose (cflib's model).
     Static,
-    /// Every space sample with per-packet times gets pose + twist.
+    /// Every space sample with per-packet times gets pose + twist (where
+    /// [`MotionOptions::min_packets_per_station`] allows).
     Moving,
 }
 
@@ -305,11 +306,21 @@ pub struct MotionOptions {
     /// down-weighting helps little; modelling each sweep at its own instant
     /// is the fix the data points to.
     pub speed_weighting: bool,
+    /// A timed sample gets the twist only when every station in it reports
+    /// at least this often ([`twist_supported`], which says why the default
+    /// is 1: every timed sample); the others keep one static pose.
+    pub min_packets_per_station: usize,
 }
 
 impl Default for MotionOptions {
     fn default() -> Self {
-        MotionOptions { model: MotionChoice::Auto, sample_chi2: 22.46, min_fraction: 0.1, speed_weighting: false }
+        MotionOptions {
+            model: MotionChoice::Auto,
+            sample_chi2: 22.46,
+            min_fraction: 0.1,
+            speed_weighting: false,
+            min_packets_per_station: 1,
+        }
     }
 }
 
@@ -640,6 +651,32 @@ pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) ->
         times: obs.iter().map(|o| o.time_s).collect(),
         sweep_offsets,
     })
+}
+
+/// Whether session sample `i` can carry a twist: every station `keep`
+/// accepts reports in it at least `min_packets` times
+/// ([`MotionOptions::min_packets_per_station`]).
+///
+/// Why the default is 1 (every timed sample moving): the rule "every
+/// station twice" was proposed from Bitcraze's positioning_dataset
+/// (tools/positioning-dataset), where the motion model's poses were
+/// 0.24–2.45 cm from the reference in samples with every station twice and
+/// 4–63 cm in the others. Where the sweeps are timed it does harm: on the
+/// lighthouse16 hall (one-revolution window: nearly every sample has a
+/// station once) it leaves 10 samples moving instead of 1699 and the
+/// residual RMS goes from 5.5e-5 to 7.5e-4 rad; on the simulated 8-station LH2 capture of the
+/// bench `support` (two revolutions, a fifth of the samples with a station
+/// once) those samples' pose error goes from 0.10 to 4.4 mm (median) and the
+/// stations' from 0.21 to 0.30 mm RMS, since a packet's two timed sweeps see
+/// the motion by themselves. 2 stays available for recordings like the
+/// dataset's, to be measured there.
+pub fn twist_supported(session: &Session, i: usize, keep: impl Fn(BsId) -> bool, min_packets: usize) -> bool {
+    let Some(s) = session.samples.get(i) else { return false };
+    let mut count: BTreeMap<BsId, usize> = BTreeMap::new();
+    for o in s.observations.iter().filter(|o| keep(o.bs)) {
+        *count.entry(o.bs).or_insert(0) += 1;
+    }
+    !count.is_empty() && count.values().all(|&n| n >= min_packets)
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -1190,7 +1227,11 @@ impl Estimator {
             let moving = (self.options.motion.model == MotionChoice::Moving && s.role == SampleRole::Space)
                 .then(|| {
                     let stations: BTreeSet<BsId> = obs.iter().map(|(b, _)| *b).collect_by_insert();
-                    moving_problem_sample(&self.session, i, |b| stations.contains(&b))
+                    let keep = |b| stations.contains(&b);
+                    let min = self.options.motion.min_packets_per_station;
+                    twist_supported(&self.session, i, keep, min)
+                        .then(|| moving_problem_sample(&self.session, i, keep))
+                        .flatten()
                 })
                 .flatten();
             if s.role == SampleRole::Space && !s.observations.is_empty() {
@@ -1545,7 +1586,11 @@ impl Estimator {
                 continue;
             }
             let stations: BTreeSet<BsId> = problem.observations_of(j).map(|(b, _)| ids[b]).collect_by_insert();
-            let Some(ps) = moving_problem_sample(&self.session, si, |b| stations.contains(&b)) else { continue };
+            let keep = |b| stations.contains(&b);
+            if !twist_supported(&self.session, si, keep, self.options.motion.min_packets_per_station) {
+                continue;
+            }
+            let Some(ps) = moving_problem_sample(&self.session, si, keep) else { continue };
             let t_ref = ps.times.iter().sum::<f64>() / ps.times.len() as f64;
             let timed: Vec<crate::motion::TimedStation> = ps
                 .observations

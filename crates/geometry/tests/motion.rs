@@ -309,3 +309,60 @@ fn sweeps_at_their_own_time_remove_the_bias_of_one_instant_per_packet() {
     assert!(e_sweep < 2.0 * s_sweep, "sweep model: error {e_sweep} vs σ {s_sweep}");
     assert!(e_packet > 3.0 * s_sweep, "one instant per packet: error {e_packet} vs σ {s_sweep}");
 }
+
+/// Who gets the twist (estimate::twist_supported): on an LH2 capture with
+/// timed sweeps grouped two revolutions at a time, a sample in which some
+/// station reports once still follows the deck with the twist, and far
+/// worse with one static pose (0.5 m/s over the window); the stations are
+/// no better for it.
+#[test]
+fn samples_with_a_station_seen_once_keep_the_twist() {
+    let mut c = SceneConfig::preset_b();
+    c.seed = 3;
+    c.reference_averaging = 50;
+    c.xy_plane_samples = 2;
+    let m = MotionConfig { duration_s: 4.0, window_s: 0.04, lh2_sweep_timing: true, ..Default::default() };
+    let sim = simulate_moving(&c, &m).sim;
+    let once: Vec<usize> = (0..sim.session.samples.len())
+        .filter(|&i| sim.session.samples[i].role == SampleRole::Space)
+        .filter(|&i| !lhgeo_geometry::estimate::twist_supported(&sim.session, i, |_| true, 2))
+        .collect();
+    assert!(once.len() > 20, "{} samples with a station once", once.len());
+    let solve = |min_packets_per_station| {
+        let opts = EstimateOptions {
+            motion: lhgeo_geometry::estimate::MotionOptions { min_packets_per_station, ..Default::default() },
+            reference_sample_weight: 50.0,
+            ..Default::default()
+        };
+        let sol = estimate(&sim.session, &opts, &mut |_| std::ops::ControlFlow::Continue(())).expect("solves");
+        let mut e: Vec<f64> = once
+            .iter()
+            .filter_map(|i| {
+                sol.world_from_cf
+                    .get(i)
+                    .map(|p| (p.translation.vector - sim.true_world_from_cf[*i].translation.vector).norm())
+            })
+            .collect();
+        e.sort_by(f64::total_cmp);
+        let bs = (sol
+            .world_from_bs
+            .iter()
+            .map(|(b, p)| (p.translation.vector - sim.scene.world_from_bs[b].translation.vector).norm_squared())
+            .sum::<f64>()
+            / sol.world_from_bs.len() as f64)
+            .sqrt();
+        (e[e.len() / 2], bs, sol.sample_twist.len())
+    };
+    let (pose_twist, bs_twist, moving_twist) = solve(1);
+    let (pose_static, bs_static, moving_static) = solve(2);
+    println!(
+        "station once: pose median {:.2} mm with the twist, {:.2} mm static; stations {:.3} / {:.3} mm; moving {moving_twist} / {moving_static}",
+        pose_twist * 1e3,
+        pose_static * 1e3,
+        bs_twist * 1e3,
+        bs_static * 1e3
+    );
+    assert!(moving_static + once.len() / 2 < moving_twist, "rule 2 must leave those samples static");
+    assert!(pose_twist < 0.2 * pose_static, "pose {pose_twist} with the twist vs {pose_static} static");
+    assert!(bs_twist < 1.2 * bs_static, "stations {bs_twist} with the twist vs {bs_static} static");
+}
