@@ -622,6 +622,18 @@ pub fn raw_twist(al: &Alignment, t: &[f64; 6]) -> Twist {
     Twist::new(w.x, w.y, w.z, v.x, v.y, v.z)
 }
 
+/// See [`Estimator::replace_misplaced_stations`]: a station is suspect when
+/// its median observation residual is this many times the stations' median.
+/// Measured after the first round: the mirrored station of stress-harsh
+/// seed 10431 17×, its nine others 0.6–1.6×; over the other 899 stress and
+/// stress-harsh scenes and the lighthouse16 hall the largest is 10.1× (a
+/// station none of whose candidates explains its angles better: left as it
+/// was), the next 4.2×.
+const MISPLACED_RATIO: f64 = 10.0;
+/// Deck poses (the best-observed samples') whose IPPE candidates seed
+/// [`Estimator::replace_misplaced_stations`].
+const REPLACEMENT_SEEDS: usize = 10;
+
 /// Session sample `i` as a moving problem sample: every packet of a station
 /// `keep` accepts, at its own time. None when the sample has no per-packet
 /// times, or they span less than 1 µs (nothing to move over).
@@ -756,6 +768,8 @@ pub struct Estimator {
     motion_delta_chi2: BTreeMap<usize, f64>,
     /// The speed weighting has been tried.
     speed_weighted: bool,
+    /// [`Estimator::replace_misplaced_stations`] has run.
+    replacement_checked: bool,
     /// The initial estimate in progress (no guess given).
     initial_steps: Option<Box<InitialSteps>>,
     /// The diagnostics in progress.
@@ -900,6 +914,7 @@ impl Estimator {
             motion: MotionReport::default(),
             motion_delta_chi2: BTreeMap::new(),
             speed_weighted: false,
+            replacement_checked: false,
             initial_steps: None,
             diagnosing: None,
             cancelled: false,
@@ -1318,6 +1333,12 @@ impl Estimator {
             self.phase = Phase::Align;
             return Ok(());
         }
+        if !self.replacement_checked && !self.final_round {
+            self.replacement_checked = true;
+            if self.replace_misplaced_stations()? {
+                return Ok(());
+            }
+        }
         if self.motion_pending {
             self.motion_pending = false;
             if self.motion_test()? {
@@ -1560,6 +1581,87 @@ impl Estimator {
         self.refiner = None;
         self.refiner = Some(Refiner::new(new_problem, new_state, ro)?);
         Ok(())
+    }
+
+    /// After the first robust round: a station whose residuals stand far
+    /// above the others' was placed on the wrong branch by the initial
+    /// estimate, and is placed again from the refined deck poses; true when
+    /// one moved (the round continues from there).
+    ///
+    /// Why: at high noise (σ·d/ρ of ten degrees and more per IPPE pose) the
+    /// initial estimate's agreement tolerances are wide enough for a mirrored
+    /// relative pose to gather a consensus, and the refinement cannot leave
+    /// that basin: its observations are then rejected as outliers and the
+    /// station ends metres off (stress-harsh seed 10431: 47 of 47 samples of
+    /// the pair that placed it "agreed", 158° off; tests/estimate_scenes.rs).
+    /// Once the other stations are refined, each sample's deck pose is known
+    /// to their precision, so `world_from_cf · cf_from_bs` of either IPPE
+    /// candidate is a hypothesis for the station; the best of these after a
+    /// station-only refinement (crate::refine::refine_bs_pose) replaces it
+    /// when it explains the station's angles better. A station is suspect
+    /// when the median |residual| of its observations exceeds
+    /// [`MISPLACED_RATIO`] times the median over the stations.
+    fn replace_misplaced_stations(&mut self) -> Result<bool, EstimateError> {
+        let Some(r) = self.refiner.as_ref() else { return Err(EstimateError::NotFinished) };
+        let (problem, state) = (r.problem(), r.state());
+        let nb = problem.bs_ids().len();
+        if nb < 3 {
+            return Ok(false);
+        }
+        let mut per_bs: Vec<Vec<f64>> = vec![Vec::new(); nb];
+        for s in problem.observation_stats(state) {
+            per_bs[s.bs].push(s.rms_rad);
+        }
+        let med = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied()
+        };
+        let mut meds: Vec<f64> = per_bs.iter_mut().filter_map(med).collect();
+        let Some(typical) = med(&mut meds) else { return Ok(false) };
+        let deck = self.session.deck;
+        let loss = r.options().loss;
+        let mut new_state = state.clone();
+        let mut moved = false;
+        for (b, residuals) in per_bs.iter_mut().enumerate() {
+            let Some(m) = med(residuals) else { continue };
+            if problem.is_bs_fixed(b) || m.is_nan() || m <= MISPLACED_RATIO * typical {
+                continue;
+            }
+            // the samples that see b, those with the most other stations first
+            let mut seen: Vec<(usize, Pose, crate::types::BsVectors)> = Vec::new();
+            for j in 0..problem.sample_count() {
+                let obs: Vec<(usize, &[crate::types::Lh1Angles; 4])> = problem.observations_of(j).collect();
+                if let Some((_, a)) = obs.iter().find(|(i, _)| *i == b) {
+                    let others = obs.iter().filter(|(i, _)| *i != b).count();
+                    seen.push((others, state.world_from_cf[j], crate::types::BsVectors(**a)));
+                }
+            }
+            let pairs: Vec<(Pose, crate::types::BsVectors)> = seen.iter().map(|(_, p, v)| (*p, *v)).collect();
+            let (_, mut best_cost) = crate::refine::refine_bs_pose(&pairs, &deck, &state.world_from_bs[b], &loss);
+            let mut best = None;
+            crate::ordered::sort_by(&mut seen, |x, y| y.0.cmp(&x.0));
+            for (_, cf, v) in seen.iter().take(REPLACEMENT_SEEDS) {
+                for c in crate::ippe::ippe(&deck, v) {
+                    let start = cf * c.bs_from_cf.inverse();
+                    let (p, cost) = crate::refine::refine_bs_pose(&pairs, &deck, &start, &loss);
+                    if cost < best_cost {
+                        best_cost = cost;
+                        best = Some(p);
+                    }
+                }
+            }
+            if let Some(p) = best.filter(|p| p.rotation.angle_to(&state.world_from_bs[b].rotation) > 0.1) {
+                new_state.world_from_bs[b] = p;
+                moved = true;
+            }
+        }
+        if !moved {
+            return Ok(false);
+        }
+        let (problem, ro) = (problem.clone(), *r.options());
+        self.iterations_before += r.report().iterations;
+        self.refiner = Some(Refiner::new(problem, new_state, ro)?);
+        Ok(true)
     }
 
     /// The motion test of [`MotionOptions`] on the current (static)

@@ -1644,6 +1644,76 @@ pub fn refine_cf_pose(
     CfPoseFit { world_from_cf: pose, rms_rad: (ss / n.max(1) as f64).sqrt(), iterations: it }
 }
 
+/// Solve one station's `world_from_bs` with the deck poses fixed (damped
+/// Gauss–Newton on the 6×6 system, from `initial`): the counterpart of
+/// [`refine_cf_pose`], over `(world_from_cf, angles)` of every sample that
+/// sees it. Returns the pose and its cost Σρ.
+pub fn refine_bs_pose(
+    samples: &[(Pose, BsVectors)],
+    deck: &DeckGeometry,
+    initial: &Pose,
+    loss: &RobustLoss,
+) -> (Pose, f64) {
+    let trig: Vec<[MeasuredAngles; 4]> = samples.iter().map(|(_, v)| v.0.map(|a| MeasuredAngles::from(&a))).collect();
+    let eval = |bs: &Pose| -> f64 {
+        let mut c = 0.0;
+        for ((cf, _), m) in samples.iter().zip(&trig) {
+            let pg = PairGeometry::new(bs, cf);
+            for (sensor, mk) in deck.sensors.iter().zip(m) {
+                let r = pg.residual_fast(sensor, mk);
+                c += loss.rho(r.x) + loss.rho(r.y);
+            }
+        }
+        c
+    };
+    let mut pose = *initial;
+    let mut cost = eval(&pose);
+    let mut lambda = 1e-6;
+    for _ in 0..50 {
+        let mut h = Matrix6::zeros();
+        let mut g = Vector6::zeros();
+        for ((cf, _), m) in samples.iter().zip(&trig) {
+            let pg = PairGeometry::new(&pose, cf);
+            for (sensor, mk) in deck.sensors.iter().zip(m) {
+                let sr = pg.residual_and_jacobians_fast(sensor, mk);
+                let mut jw = sr.d_r_d_bs;
+                jw.row_mut(0).scale_mut(loss.weight(sr.residual.x));
+                jw.row_mut(1).scale_mut(loss.weight(sr.residual.y));
+                h += jw.transpose() * sr.d_r_d_bs;
+                g -= jw.transpose() * sr.residual;
+            }
+        }
+        let mut accepted = false;
+        let mut done = false;
+        for _ in 0..8 {
+            let mut hd = h;
+            for d in 0..6 {
+                hd[(d, d)] += lambda * damping_diag(h[(d, d)]);
+            }
+            let Some(ch) = hd.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let delta = ch.solve(&g);
+            let cand = so3::oplus(&pose, &delta);
+            let c = eval(&cand);
+            if c.is_finite() && c <= cost {
+                done = cost - c <= 1e-9 * cost || delta.amax() < 1e-10;
+                pose = cand;
+                cost = c;
+                lambda = (lambda * 0.3).max(1e-12);
+                accepted = true;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !accepted || done {
+            break;
+        }
+    }
+    (pose, cost)
+}
+
 /// Look up the known stations of a sample: `(world_from_bs, angles)` pairs.
 pub fn known_stations(
     geometry: &std::collections::BTreeMap<BsId, Pose>,

@@ -408,3 +408,53 @@ fn a_drifting_raw_frame_ends_by_the_aligned_geometry_test() {
         .fold(0.0, f64::max);
     assert!(moved < 1e-4, "the stations differ by {moved} m");
 }
+
+/// stress-harsh seed 10431 (benches/solver.rs): 10 stations on a 7 m ring,
+/// LH2 noise 4.3e-4 rad, 34 % dropouts, 14 % reflections. The initial
+/// estimate puts one station on the mirrored branch (158° off, its pair
+/// link "agreeing" in every sample at that noise); the refinement used to
+/// converge there, that station 15 m off and its observations rejected.
+/// The station is placed again from the refined deck poses after the first
+/// round (Estimator::replace_misplaced_stations).
+#[test]
+fn a_station_the_initial_estimate_mirrored_is_placed_again() {
+    use lhgeo_geometry::sim::{BsLayout, NoiseDomain, NoiseModel, OutlierModel, Ring};
+    let mut c = SceneConfig::preset_a();
+    c.seed = 10431;
+    c.layout = BsLayout::Ring(Ring {
+        count: 10,
+        radius: 7.02574026342473,
+        height: 3.692628209985809,
+        center: [0.0, 0.0],
+        aim_at: [0.0, 0.0, 0.5],
+        jitter_position: 0.2,
+        jitter_angle: 5f64.to_radians(),
+        phase: 0.07613893569030777,
+    });
+    let half = 4.918018184397311;
+    c.volume_min = [-half, -half, 0.0];
+    c.volume_max = [half, half, 2.0];
+    c.space_samples = 238;
+    c.verification_samples = 10;
+    c.xy_plane_samples = 2;
+    c.origin_yaw = -2.6816502398982958;
+    c.noise = NoiseModel { sigma: 0.00042940266122076576, domain: NoiseDomain::Lh2 };
+    c.reference_averaging = 50;
+    c.dropout = 0.3431133563026129;
+    c.outliers = OutlierModel { fraction: 0.14165317468492766, max_offset: 3f64.to_radians() };
+    c.visibility.max_range = 12.0;
+    c.max_bs_per_space_sample = None;
+    let sim = simulate(&c);
+    let s = solve(&sim, &opts(&c));
+    let e = errors(&s.world_from_bs, &sim);
+    let e0 = errors(&initial_only(&sim, &c).world_from_bs, &sim);
+    println!(
+        "initial: max {:.3} m / {:.1}°; solved: max {:.4} m / {:.3}°",
+        e0.pos_max,
+        e0.rot_max.to_degrees(),
+        e.pos_max,
+        e.rot_max.to_degrees()
+    );
+    assert!(s.termination().unwrap().is_converged(), "{:?}", s.refine);
+    assert!(e.pos_max < 0.05 && e.rot_max < 1f64.to_radians(), "max {} m, {}°", e.pos_max, e.rot_max.to_degrees());
+}

@@ -235,3 +235,36 @@ fn singular_point_is_not_a_panic() {
         .iter()
         .all(|x| x.is_finite())));
 }
+
+/// A station solved with the deck poses held (refine::refine_bs_pose, the
+/// re-placement of a misplaced station) comes back from 0.2 rad and 0.3 m
+/// off to the truth on noise-free angles.
+#[test]
+fn station_pose_from_fixed_deck_poses() {
+    use lhgeo_geometry::refine::refine_bs_pose;
+    use lhgeo_geometry::sim::{aimed, angles_of};
+    let deck = DeckGeometry::default();
+    let bs = aimed(&Point3::new(3.0, -2.0, 2.6), &Point3::new(0.0, 0.0, 0.5));
+    let samples: Vec<(Pose, BsVectors)> = (0..12)
+        .map(|i| {
+            let f = i as f64;
+            let cf = Pose::from_parts(
+                Translation3::new((0.7 * f).sin(), (1.3 * f).cos(), 0.3 + 0.1 * f),
+                UnitQuaternion::from_euler_angles(0.1 * (f).sin(), 0.1 * (2.0 * f).cos(), 0.5 * f),
+            );
+            (cf, angles_of(&deck, &(bs.inverse() * cf)))
+        })
+        .collect();
+    let start = Pose::from_parts(
+        (bs.translation.vector + Vector3::new(0.2, -0.1, 0.2)).into(),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.15, 0.08)) * bs.rotation,
+    );
+    let (p, cost) = refine_bs_pose(&samples, &deck, &start, &RobustLoss::Squared);
+    assert!(
+        (p.translation.vector - bs.translation.vector).norm() < 1e-6,
+        "{} m",
+        (p.translation.vector - bs.translation.vector).norm()
+    );
+    assert!(p.rotation.angle_to(&bs.rotation) < 1e-6);
+    assert!(cost < 1e-16, "cost {cost}");
+}
