@@ -1078,6 +1078,16 @@ impl Refiner {
         self.frozen.clear();
     }
 
+    /// Continue from `state` instead of the current one (a move the caller
+    /// made that only lowers the cost, e.g. a change of gauge): keeps the
+    /// damping, the frozen samples and the iteration count.
+    pub fn set_state(&mut self, state: State) -> Result<(), RefineError> {
+        self.problem.check_state(&state)?;
+        self.state = state;
+        self.relinearize();
+        Ok(())
+    }
+
     /// Linearise at the current state (after a change of the cost function).
     fn relinearize(&mut self) {
         self.normal.linearize(&self.problem, &self.state, &self.options.loss);

@@ -409,52 +409,121 @@ fn a_drifting_raw_frame_ends_by_the_aligned_geometry_test() {
     assert!(moved < 1e-4, "the stations differ by {moved} m");
 }
 
-/// stress-harsh seed 10431 (benches/solver.rs): 10 stations on a 7 m ring,
-/// LH2 noise 4.3e-4 rad, 34 % dropouts, 14 % reflections. The initial
-/// estimate puts one station on the mirrored branch (158° off, its pair
-/// link "agreeing" in every sample at that noise); the refinement used to
-/// converge there, that station 15 m off and its observations rejected.
-/// The station is placed again from the refined deck poses after the first
-/// round (Estimator::replace_misplaced_stations).
-#[test]
-fn a_station_the_initial_estimate_mirrored_is_placed_again() {
+/// A scene of the bench's stress-harsh run (benches/solver.rs, `stress`):
+/// stations on a ring aimed at the middle, the volume 0.7 of the radius,
+/// LH2 noise `sigma`, dropouts and 3° reflections as drawn there.
+struct Harsh {
+    seed: u64,
+    count: usize,
+    radius: f64,
+    height: f64,
+    phase: f64,
+    space_samples: usize,
+    xy_plane_samples: usize,
+    origin_yaw: f64,
+    sigma: f64,
+    reference_averaging: usize,
+    dropout: f64,
+    outliers: f64,
+    at_most_four: bool,
+}
+
+fn harsh_scene(h: &Harsh) -> SceneConfig {
     use lhgeo_geometry::sim::{BsLayout, NoiseDomain, NoiseModel, OutlierModel, Ring};
     let mut c = SceneConfig::preset_a();
-    c.seed = 10431;
+    c.seed = h.seed;
     c.layout = BsLayout::Ring(Ring {
-        count: 10,
-        radius: 7.02574026342473,
-        height: 3.692628209985809,
+        count: h.count,
+        radius: h.radius,
+        height: h.height,
         center: [0.0, 0.0],
         aim_at: [0.0, 0.0, 0.5],
         jitter_position: 0.2,
         jitter_angle: 5f64.to_radians(),
-        phase: 0.07613893569030777,
+        phase: h.phase,
     });
-    let half = 4.918018184397311;
+    let half = h.radius * 0.7;
     c.volume_min = [-half, -half, 0.0];
     c.volume_max = [half, half, 2.0];
-    c.space_samples = 238;
+    c.visibility.max_range = (2.0 * h.radius + 2.0).min(12.0);
+    c.noise = NoiseModel { sigma: h.sigma, domain: NoiseDomain::Lh2 };
+    c.dropout = h.dropout;
+    c.outliers = OutlierModel { fraction: h.outliers, max_offset: 3f64.to_radians() };
+    c.space_samples = h.space_samples;
     c.verification_samples = 10;
-    c.xy_plane_samples = 2;
-    c.origin_yaw = -2.6816502398982958;
-    c.noise = NoiseModel { sigma: 0.00042940266122076576, domain: NoiseDomain::Lh2 };
-    c.reference_averaging = 50;
-    c.dropout = 0.3431133563026129;
-    c.outliers = OutlierModel { fraction: 0.14165317468492766, max_offset: 3f64.to_radians() };
-    c.visibility.max_range = 12.0;
-    c.max_bs_per_space_sample = None;
+    c.max_bs_per_space_sample = if h.at_most_four { Some(4) } else { None };
+    c.origin_yaw = h.origin_yaw;
+    c.xy_plane_samples = h.xy_plane_samples;
+    c.reference_averaging = h.reference_averaging;
+    c
+}
+
+/// Solve a [`Harsh`] scene: converged, every station within the stress
+/// run's limits (5 cm, 1°).
+fn check_harsh(h: &Harsh) -> Solution {
+    let c = harsh_scene(h);
     let sim = simulate(&c);
     let s = solve(&sim, &opts(&c));
     let e = errors(&s.world_from_bs, &sim);
-    let e0 = errors(&initial_only(&sim, &c).world_from_bs, &sim);
     println!(
-        "initial: max {:.3} m / {:.1}°; solved: max {:.4} m / {:.3}°",
-        e0.pos_max,
-        e0.rot_max.to_degrees(),
+        "seed {}: {} iterations, max {:.4} m / {:.3}°",
+        h.seed,
+        s.refine.iterations,
         e.pos_max,
         e.rot_max.to_degrees()
     );
     assert!(s.termination().unwrap().is_converged(), "{:?}", s.refine);
     assert!(e.pos_max < 0.05 && e.rot_max < 1f64.to_radians(), "max {} m, {}°", e.pos_max, e.rot_max.to_degrees());
+    s
+}
+
+/// stress-harsh seed 10431: 10 stations on a 7 m ring, LH2 noise 4.3e-4
+/// rad, 34 % dropouts, 14 % reflections. The initial estimate puts one
+/// station on the mirrored branch (157° off, its pair link "agreeing" in
+/// every sample at that noise); the refinement used to converge there, that
+/// station 15 m off and its observations rejected. It is placed again from
+/// the refined deck poses after the first round
+/// (Estimator::replace_misplaced_stations).
+#[test]
+fn a_station_the_initial_estimate_mirrored_is_placed_again() {
+    check_harsh(&Harsh {
+        seed: 10431,
+        count: 10,
+        radius: 7.02574026342473,
+        height: 3.692628209985809,
+        phase: 0.07613893569030777,
+        space_samples: 238,
+        xy_plane_samples: 2,
+        origin_yaw: -2.6816502398982958,
+        sigma: 0.00042940266122076576,
+        reference_averaging: 50,
+        dropout: 0.3431133563026129,
+        outliers: 0.14165317468492766,
+        at_most_four: false,
+    });
+}
+
+/// stress-harsh seed 10341: 7 stations on a 7.6 m ring, LH2 noise 4.5e-4
+/// rad, single-packet reference samples. The scene turned about the origin
+/// sample (the gauge) a few centimetres per iteration, the aligned stations
+/// still, and ran out of iterations (131); the gauge step
+/// (Estimator::regauge) takes it along that valley at once.
+#[test]
+fn a_scene_turning_about_its_origin_sample_converges() {
+    let s = check_harsh(&Harsh {
+        seed: 10341,
+        count: 7,
+        radius: 7.571657689218838,
+        height: 2.37157526368146,
+        phase: 4.058981742863024,
+        space_samples: 481,
+        xy_plane_samples: 4,
+        origin_yaw: 1.9850880077845838,
+        sigma: 0.00045392516964629255,
+        reference_averaging: 1,
+        dropout: 0.37499702041498106,
+        outliers: 0.09423395346214924,
+        at_most_four: true,
+    });
+    assert!(s.refine.iterations < 100, "{} iterations", s.refine.iterations);
 }
