@@ -69,6 +69,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::ControlFlow;
 
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -260,7 +261,8 @@ pub enum MotionChoice {
     Auto,
     /// Every sample is one static pose (cflib's model).
     Static,
-    /// Every space sample with per-packet times gets pose + twist.
+    /// Every space sample with per-packet times gets pose + twist (where
+    /// [`MotionOptions::min_packets_per_station`] allows).
     Moving,
 }
 
@@ -305,11 +307,21 @@ pub struct MotionOptions {
     /// down-weighting helps little; modelling each sweep at its own instant
     /// is the fix the data points to.
     pub speed_weighting: bool,
+    /// A timed sample gets the twist only when every station in it reports
+    /// at least this often ([`twist_supported`], which says why the default
+    /// is 1: every timed sample); the others keep one static pose.
+    pub min_packets_per_station: usize,
 }
 
 impl Default for MotionOptions {
     fn default() -> Self {
-        MotionOptions { model: MotionChoice::Auto, sample_chi2: 22.46, min_fraction: 0.1, speed_weighting: false }
+        MotionOptions {
+            model: MotionChoice::Auto,
+            sample_chi2: 22.46,
+            min_fraction: 0.1,
+            speed_weighting: false,
+            min_packets_per_station: 1,
+        }
     }
 }
 
@@ -611,6 +623,18 @@ pub fn raw_twist(al: &Alignment, t: &[f64; 6]) -> Twist {
     Twist::new(w.x, w.y, w.z, v.x, v.y, v.z)
 }
 
+/// See [`Estimator::replace_misplaced_stations`]: a station is suspect when
+/// its median observation residual is this many times the stations' median.
+/// Measured after the first round: the mirrored station of stress-harsh
+/// seed 10431 17×, its nine others 0.6–1.6×; over the other 899 stress and
+/// stress-harsh scenes and the lighthouse16 hall the largest is 10.1× (a
+/// station none of whose candidates explains its angles better: left as it
+/// was), the next 4.2×.
+const MISPLACED_RATIO: f64 = 10.0;
+/// Deck poses (the best-observed samples') whose IPPE candidates seed
+/// [`Estimator::replace_misplaced_stations`].
+const REPLACEMENT_SEEDS: usize = 10;
+
 /// Session sample `i` as a moving problem sample: every packet of a station
 /// `keep` accepts, at its own time. None when the sample has no per-packet
 /// times, or they span less than 1 µs (nothing to move over).
@@ -640,6 +664,32 @@ pub fn moving_problem_sample(session: &Session, i: usize, keep: impl Fn(BsId) ->
         times: obs.iter().map(|o| o.time_s).collect(),
         sweep_offsets,
     })
+}
+
+/// Whether session sample `i` can carry a twist: every station `keep`
+/// accepts reports in it at least `min_packets` times
+/// ([`MotionOptions::min_packets_per_station`]).
+///
+/// Why the default is 1 (every timed sample moving): the rule "every
+/// station twice" was proposed from Bitcraze's positioning_dataset
+/// (tools/positioning-dataset), where the motion model's poses were
+/// 0.24–2.45 cm from the reference in samples with every station twice and
+/// 4–63 cm in the others. Where the sweeps are timed it does harm: on the
+/// lighthouse16 hall (one-revolution window: nearly every sample has a
+/// station once) it leaves 10 samples moving instead of 1699 and the
+/// residual RMS goes from 5.5e-5 to 7.5e-4 rad; on the simulated 8-station LH2 capture of the
+/// bench `support` (two revolutions, a fifth of the samples with a station
+/// once) those samples' pose error goes from 0.10 to 4.4 mm (median) and the
+/// stations' from 0.21 to 0.30 mm RMS, since a packet's two timed sweeps see
+/// the motion by themselves. 2 stays available for recordings like the
+/// dataset's, to be measured there.
+pub fn twist_supported(session: &Session, i: usize, keep: impl Fn(BsId) -> bool, min_packets: usize) -> bool {
+    let Some(s) = session.samples.get(i) else { return false };
+    let mut count: BTreeMap<BsId, usize> = BTreeMap::new();
+    for o in s.observations.iter().filter(|o| keep(o.bs)) {
+        *count.entry(o.bs).or_insert(0) += 1;
+    }
+    !count.is_empty() && count.values().all(|&n| n >= min_packets)
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -719,6 +769,8 @@ pub struct Estimator {
     motion_delta_chi2: BTreeMap<usize, f64>,
     /// The speed weighting has been tried.
     speed_weighted: bool,
+    /// [`Estimator::replace_misplaced_stations`] has run.
+    replacement_checked: bool,
     /// The initial estimate in progress (no guess given).
     initial_steps: Option<Box<InitialSteps>>,
     /// The diagnostics in progress.
@@ -863,6 +915,7 @@ impl Estimator {
             motion: MotionReport::default(),
             motion_delta_chi2: BTreeMap::new(),
             speed_weighted: false,
+            replacement_checked: false,
             initial_steps: None,
             diagnosing: None,
             cancelled: false,
@@ -1190,7 +1243,11 @@ impl Estimator {
             let moving = (self.options.motion.model == MotionChoice::Moving && s.role == SampleRole::Space)
                 .then(|| {
                     let stations: BTreeSet<BsId> = obs.iter().map(|(b, _)| *b).collect_by_insert();
-                    moving_problem_sample(&self.session, i, |b| stations.contains(&b))
+                    let keep = |b| stations.contains(&b);
+                    let min = self.options.motion.min_packets_per_station;
+                    twist_supported(&self.session, i, keep, min)
+                        .then(|| moving_problem_sample(&self.session, i, keep))
+                        .flatten()
                 })
                 .flatten();
             if s.role == SampleRole::Space && !s.observations.is_empty() {
@@ -1248,6 +1305,7 @@ impl Estimator {
             let info = r.step();
             self.last_step = Some(info);
             let tol = self.options.aligned_step_tolerance;
+            let mut creeping = None;
             if info.accepted && info.termination.is_none() && tol > 0.0 {
                 // the world-frame geometry the caller gets (see ConvergenceCriterion::AlignedGeometryTolerance)
                 let aligned: Option<Vec<Pose>> =
@@ -1264,9 +1322,14 @@ impl Estimator {
                         .fold(0.0, f64::max);
                     if step < tol && (before - info.cost) < 1e-5 * before && now.len() == prev.len() {
                         r.mark_converged(ConvergenceCriterion::AlignedGeometryTolerance { step, threshold: tol });
+                    } else if step < tol {
+                        creeping = Some(before - info.cost);
                     }
                 }
                 self.last_aligned = aligned;
+            }
+            if let Some(gain) = creeping {
+                self.regauge(gain)?;
             }
             return Ok(());
         }
@@ -1276,6 +1339,12 @@ impl Estimator {
         if matches!(r.termination(), Some(Termination::Cancelled | Termination::NumericalFailure)) {
             self.phase = Phase::Align;
             return Ok(());
+        }
+        if !self.replacement_checked && !self.final_round {
+            self.replacement_checked = true;
+            if self.replace_misplaced_stations()? {
+                return Ok(());
+            }
         }
         if self.motion_pending {
             self.motion_pending = false;
@@ -1521,6 +1590,134 @@ impl Estimator {
         Ok(())
     }
 
+    /// Move the gauge to where the origin sample fits best: the origin's
+    /// pose is solved against the stations (crate::refine::refine_cf_pose)
+    /// and every pose is carried rigidly so that it is the identity again;
+    /// the refinement continues from there when that lowers the cost.
+    ///
+    /// Why: the raw frame is the origin sample's deck frame, held fixed, and
+    /// its orientation rests on that one sample. At high noise the rest of
+    /// the scene can turn about it along a weakly observed, curved valley:
+    /// LM's linear steps follow it a few centimetres at a time while the
+    /// aligned stations stand still and the cost keeps falling (stress-harsh
+    /// seed 10341: the raw frame turned 27° over 100 iterations, which ended
+    /// unconverged; with this step it converges in 76). A rigid motion of everything leaves every other
+    /// residual as it is, so this step goes the whole way along the valley
+    /// at once and only lowers the cost. Run when an accepted step left the
+    /// aligned stations within the tolerance while the cost still fell by
+    /// more than the convergence test allows; taken when it lowers the cost
+    /// by more than that step did (`step_gain`), so that it cannot become a
+    /// stream of tiny moves.
+    fn regauge(&mut self, step_gain: f64) -> Result<bool, EstimateError> {
+        let Some(r) = self.refiner.as_mut() else { return Err(EstimateError::NotFinished) };
+        let (problem, state) = (r.problem(), r.state());
+        if problem.is_moving(0) {
+            return Ok(false);
+        }
+        let obs: Vec<(Pose, crate::types::BsVectors)> =
+            problem.observations_of(0).map(|(b, a)| (state.world_from_bs[b], crate::types::BsVectors(*a))).collect();
+        let fit = refine_cf_pose(&obs, &self.session.deck, &state.world_from_cf[0], &RobustLoss::Squared);
+        let t = state.world_from_cf[0] * fit.world_from_cf.inverse();
+        let mut new_state = state.clone();
+        for p in new_state.world_from_bs.iter_mut().chain(new_state.world_from_cf.iter_mut()) {
+            *p = t * *p;
+        }
+        new_state.world_from_cf[0] = state.world_from_cf[0];
+        for tw in new_state.twist.iter_mut() {
+            let w = t.rotation * Vector3::new(tw[0], tw[1], tw[2]);
+            let v = t.rotation * Vector3::new(tw[3], tw[4], tw[5]);
+            *tw = Twist::new(w.x, w.y, w.z, v.x, v.y, v.z);
+        }
+        let cost = problem.cost(&new_state, &r.options().loss);
+        let gain = r.cost() - cost;
+        if gain.is_nan() || gain <= step_gain {
+            return Ok(false);
+        }
+        r.set_state(new_state)?;
+        Ok(true)
+    }
+
+    /// After the first robust round: a station whose residuals stand far
+    /// above the others' was placed on the wrong branch by the initial
+    /// estimate, and is placed again from the refined deck poses; true when
+    /// one moved (the round continues from there).
+    ///
+    /// Why: at high noise (σ·d/ρ of ten degrees and more per IPPE pose) the
+    /// initial estimate's agreement tolerances are wide enough for a mirrored
+    /// relative pose to gather a consensus, and the refinement cannot leave
+    /// that basin: its observations are then rejected as outliers and the
+    /// station ends metres off (stress-harsh seed 10431: 47 of 47 samples of
+    /// the pair that placed it "agreed", 158° off; tests/estimate_scenes.rs).
+    /// Once the other stations are refined, each sample's deck pose is known
+    /// to their precision, so `world_from_cf · cf_from_bs` of either IPPE
+    /// candidate is a hypothesis for the station; the best of these after a
+    /// station-only refinement (crate::refine::refine_bs_pose) replaces it
+    /// when it explains the station's angles better. A station is suspect
+    /// when the median |residual| of its observations exceeds
+    /// [`MISPLACED_RATIO`] times the median over the stations.
+    fn replace_misplaced_stations(&mut self) -> Result<bool, EstimateError> {
+        let Some(r) = self.refiner.as_ref() else { return Err(EstimateError::NotFinished) };
+        let (problem, state) = (r.problem(), r.state());
+        let nb = problem.bs_ids().len();
+        if nb < 3 {
+            return Ok(false);
+        }
+        let mut per_bs: Vec<Vec<f64>> = vec![Vec::new(); nb];
+        for s in problem.observation_stats(state) {
+            per_bs[s.bs].push(s.rms_rad);
+        }
+        let med = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied()
+        };
+        let mut meds: Vec<f64> = per_bs.iter_mut().filter_map(med).collect();
+        let Some(typical) = med(&mut meds) else { return Ok(false) };
+        let deck = self.session.deck;
+        let loss = r.options().loss;
+        let mut new_state = state.clone();
+        let mut moved = false;
+        for (b, residuals) in per_bs.iter_mut().enumerate() {
+            let Some(m) = med(residuals) else { continue };
+            if problem.is_bs_fixed(b) || m.is_nan() || m <= MISPLACED_RATIO * typical {
+                continue;
+            }
+            // the samples that see b, those with the most other stations first
+            let mut seen: Vec<(usize, Pose, crate::types::BsVectors)> = Vec::new();
+            for j in 0..problem.sample_count() {
+                let obs: Vec<(usize, &[crate::types::Lh1Angles; 4])> = problem.observations_of(j).collect();
+                if let Some((_, a)) = obs.iter().find(|(i, _)| *i == b) {
+                    let others = obs.iter().filter(|(i, _)| *i != b).count();
+                    seen.push((others, state.world_from_cf[j], crate::types::BsVectors(**a)));
+                }
+            }
+            let pairs: Vec<(Pose, crate::types::BsVectors)> = seen.iter().map(|(_, p, v)| (*p, *v)).collect();
+            let (_, mut best_cost) = crate::refine::refine_bs_pose(&pairs, &deck, &state.world_from_bs[b], &loss);
+            let mut best = None;
+            crate::ordered::sort_by(&mut seen, |x, y| y.0.cmp(&x.0));
+            for (_, cf, v) in seen.iter().take(REPLACEMENT_SEEDS) {
+                for c in crate::ippe::ippe(&deck, v) {
+                    let start = cf * c.bs_from_cf.inverse();
+                    let (p, cost) = crate::refine::refine_bs_pose(&pairs, &deck, &start, &loss);
+                    if cost < best_cost {
+                        best_cost = cost;
+                        best = Some(p);
+                    }
+                }
+            }
+            if let Some(p) = best.filter(|p| p.rotation.angle_to(&state.world_from_bs[b].rotation) > 0.1) {
+                new_state.world_from_bs[b] = p;
+                moved = true;
+            }
+        }
+        if !moved {
+            return Ok(false);
+        }
+        let (problem, ro) = (problem.clone(), *r.options());
+        self.iterations_before += r.report().iterations;
+        self.refiner = Some(Refiner::new(problem, new_state, ro)?);
+        Ok(true)
+    }
+
     /// The motion test of [`MotionOptions`] on the current (static)
     /// solution; when the recording moves, the refinement continues with
     /// the motion model (true).
@@ -1545,7 +1742,11 @@ impl Estimator {
                 continue;
             }
             let stations: BTreeSet<BsId> = problem.observations_of(j).map(|(b, _)| ids[b]).collect_by_insert();
-            let Some(ps) = moving_problem_sample(&self.session, si, |b| stations.contains(&b)) else { continue };
+            let keep = |b| stations.contains(&b);
+            if !twist_supported(&self.session, si, keep, self.options.motion.min_packets_per_station) {
+                continue;
+            }
+            let Some(ps) = moving_problem_sample(&self.session, si, keep) else { continue };
             let t_ref = ps.times.iter().sum::<f64>() / ps.times.len() as f64;
             let timed: Vec<crate::motion::TimedStation> = ps
                 .observations

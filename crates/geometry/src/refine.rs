@@ -869,6 +869,10 @@ impl MovingRows {
 /// the fixed size: a moving sample's block is factored at every trial step,
 /// and nalgebra's generic factorisation and triangular solves (dynamic
 /// views, per-column bookkeeping) cost several times the arithmetic.
+/// Each column is scaled by one reciprocal of its pivot, and the
+/// substitutions below take the twelve reciprocals once per call: a
+/// division costs several multiplications, and per trial step a moving
+/// sample seeing three stations had about 300 of them here.
 #[inline]
 fn cholesky12(a: &Matrix12) -> Option<Matrix12> {
     let mut l = Matrix12::zeros();
@@ -881,16 +885,23 @@ fn cholesky12(a: &Matrix12) -> Option<Matrix12> {
             return None;
         }
         let ljj = d.sqrt();
+        let inv = 1.0 / ljj;
         l[(j, j)] = ljj;
         for i in j + 1..12 {
             let mut v = a[(i, j)];
             for k in 0..j {
                 v -= l[(i, k)] * l[(j, k)];
             }
-            l[(i, j)] = v / ljj;
+            l[(i, j)] = v * inv;
         }
     }
     Some(l)
+}
+
+/// The reciprocals of the diagonal of a factor of [`cholesky12`].
+#[inline]
+fn inverse_diagonal(l: &Matrix12) -> [f64; 12] {
+    std::array::from_fn(|i| 1.0 / l[(i, i)])
 }
 
 /// `L⁻¹ B` for a factor of [`cholesky12`] (forward substitution, column by column).
@@ -899,6 +910,7 @@ fn forward_substitute<const C: usize>(
     l: &Matrix12,
     b: &nalgebra::SMatrix<f64, 12, C>,
 ) -> nalgebra::SMatrix<f64, 12, C> {
+    let inv = inverse_diagonal(l);
     let mut x = *b;
     for c in 0..C {
         for i in 0..12 {
@@ -906,7 +918,7 @@ fn forward_substitute<const C: usize>(
             for k in 0..i {
                 v -= l[(i, k)] * x[(k, c)];
             }
-            x[(i, c)] = v / l[(i, i)];
+            x[(i, c)] = v * inv[i];
         }
     }
     x
@@ -915,13 +927,14 @@ fn forward_substitute<const C: usize>(
 /// `L⁻ᵀ y` for a factor of [`cholesky12`] (back substitution).
 #[inline]
 fn back_substitute_transposed(l: &Matrix12, y: &Vector12) -> Vector12 {
+    let inv = inverse_diagonal(l);
     let mut x = *y;
     for i in (0..12).rev() {
         let mut v = x[i];
         for k in i + 1..12 {
             v -= l[(k, i)] * x[k];
         }
-        x[i] = v / l[(i, i)];
+        x[i] = v * inv[i];
     }
     x
 }
@@ -1063,6 +1076,16 @@ impl Refiner {
         self.lambda = self.options.initial_lambda;
         self.nu = 2.0;
         self.frozen.clear();
+    }
+
+    /// Continue from `state` instead of the current one (a move the caller
+    /// made that only lowers the cost, e.g. a change of gauge): keeps the
+    /// damping, the frozen samples and the iteration count.
+    pub fn set_state(&mut self, state: State) -> Result<(), RefineError> {
+        self.problem.check_state(&state)?;
+        self.state = state;
+        self.relinearize();
+        Ok(())
     }
 
     /// Linearise at the current state (after a change of the cost function).
@@ -1629,6 +1652,76 @@ pub fn refine_cf_pose(
         })
         .sum();
     CfPoseFit { world_from_cf: pose, rms_rad: (ss / n.max(1) as f64).sqrt(), iterations: it }
+}
+
+/// Solve one station's `world_from_bs` with the deck poses fixed (damped
+/// Gauss–Newton on the 6×6 system, from `initial`): the counterpart of
+/// [`refine_cf_pose`], over `(world_from_cf, angles)` of every sample that
+/// sees it. Returns the pose and its cost Σρ.
+pub fn refine_bs_pose(
+    samples: &[(Pose, BsVectors)],
+    deck: &DeckGeometry,
+    initial: &Pose,
+    loss: &RobustLoss,
+) -> (Pose, f64) {
+    let trig: Vec<[MeasuredAngles; 4]> = samples.iter().map(|(_, v)| v.0.map(|a| MeasuredAngles::from(&a))).collect();
+    let eval = |bs: &Pose| -> f64 {
+        let mut c = 0.0;
+        for ((cf, _), m) in samples.iter().zip(&trig) {
+            let pg = PairGeometry::new(bs, cf);
+            for (sensor, mk) in deck.sensors.iter().zip(m) {
+                let r = pg.residual_fast(sensor, mk);
+                c += loss.rho(r.x) + loss.rho(r.y);
+            }
+        }
+        c
+    };
+    let mut pose = *initial;
+    let mut cost = eval(&pose);
+    let mut lambda = 1e-6;
+    for _ in 0..50 {
+        let mut h = Matrix6::zeros();
+        let mut g = Vector6::zeros();
+        for ((cf, _), m) in samples.iter().zip(&trig) {
+            let pg = PairGeometry::new(&pose, cf);
+            for (sensor, mk) in deck.sensors.iter().zip(m) {
+                let sr = pg.residual_and_jacobians_fast(sensor, mk);
+                let mut jw = sr.d_r_d_bs;
+                jw.row_mut(0).scale_mut(loss.weight(sr.residual.x));
+                jw.row_mut(1).scale_mut(loss.weight(sr.residual.y));
+                h += jw.transpose() * sr.d_r_d_bs;
+                g -= jw.transpose() * sr.residual;
+            }
+        }
+        let mut accepted = false;
+        let mut done = false;
+        for _ in 0..8 {
+            let mut hd = h;
+            for d in 0..6 {
+                hd[(d, d)] += lambda * damping_diag(h[(d, d)]);
+            }
+            let Some(ch) = hd.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let delta = ch.solve(&g);
+            let cand = so3::oplus(&pose, &delta);
+            let c = eval(&cand);
+            if c.is_finite() && c <= cost {
+                done = cost - c <= 1e-9 * cost || delta.amax() < 1e-10;
+                pose = cand;
+                cost = c;
+                lambda = (lambda * 0.3).max(1e-12);
+                accepted = true;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !accepted || done {
+            break;
+        }
+    }
+    (pose, cost)
 }
 
 /// Look up the known stations of a sample: `(world_from_bs, angles)` pairs.
