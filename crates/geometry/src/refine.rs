@@ -54,14 +54,14 @@
 
 use std::ops::ControlFlow;
 
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Point3, Rotation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix2x6, Matrix3, Matrix6, Point3, Rotation3, UnitQuaternion, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::model::ray_of_lh1;
 use crate::motion::{self, add_outer_lower, fill_upper, Matrix12, ObservationMotion, Vector12};
 use crate::problem::{Problem, ProblemError, State};
-use crate::residual::{MeasuredAngles, PairGeometry, RobustLoss};
+use crate::residual::{MeasuredAngles, PairGeometry, RobustLoss, SensorResidual};
 use crate::so3;
 use crate::types::{BsId, BsVectors, DeckGeometry, Pose};
 
@@ -1582,15 +1582,66 @@ pub fn refine_cf_pose(
     initial: &Pose,
     loss: &RobustLoss,
 ) -> CfPoseFit {
+    let (pose, _, iterations) = refine_one_pose(
+        world_from_bs,
+        deck,
+        initial,
+        loss,
+        1e-12,
+        |cf, bs| PairGeometry::new(bs, cf),
+        |sr| sr.d_r_d_cf,
+    );
+    let n = 8 * world_from_bs.len();
+    let ss: f64 = world_from_bs
+        .iter()
+        .flat_map(|(b, v)| {
+            let pg = PairGeometry::new(b, &pose);
+            (0..4).map(move |k| pg.residual(&deck.sensors[k], &v.0[k]).norm_squared())
+        })
+        .sum();
+    CfPoseFit { world_from_cf: pose, rms_rad: (ss / n.max(1) as f64).sqrt(), iterations }
+}
+
+/// Solve one station's `world_from_bs` with the deck poses fixed (damped
+/// Gauss–Newton on the 6×6 system, from `initial`): the counterpart of
+/// [`refine_cf_pose`], over `(world_from_cf, angles)` of every sample that
+/// sees it. Returns the pose and its cost Σρ.
+pub fn refine_bs_pose(
+    samples: &[(Pose, BsVectors)],
+    deck: &DeckGeometry,
+    initial: &Pose,
+    loss: &RobustLoss,
+) -> (Pose, f64) {
+    let (pose, cost, _) =
+        refine_one_pose(samples, deck, initial, loss, 1e-9, |bs, cf| PairGeometry::new(bs, cf), |sr| sr.d_r_d_bs);
+    (pose, cost)
+}
+
+/// The body of [`refine_cf_pose`] and [`refine_bs_pose`]: one pose (deck or
+/// station) against fixed partners, each with its measured angles.
+/// `pair(unknown, partner)` builds the station–deck geometry with the
+/// unknown on its side, and `jacobian` picks the residual's 2×6 Jacobian
+/// with respect to it. Stops after 50 iterations, when no damping (×10, at
+/// most 8 tries) lowers the cost Σρ, or when the cost falls by less than
+/// `relative_tolerance` of itself. Returns the pose, its cost and the
+/// iterations run.
+fn refine_one_pose(
+    partners: &[(Pose, BsVectors)],
+    deck: &DeckGeometry,
+    initial: &Pose,
+    loss: &RobustLoss,
+    relative_tolerance: f64,
+    pair: impl Fn(&Pose, &Pose) -> PairGeometry,
+    jacobian: impl Fn(&SensorResidual) -> Matrix2x6<f64>,
+) -> (Pose, f64, usize) {
     // the measured angles' cosines and sines once, not at every evaluation
-    let trig: Vec<[MeasuredAngles; 4]> =
-        world_from_bs.iter().map(|(_, v)| v.0.map(|a| MeasuredAngles::from(&a))).collect();
-    let eval = |cf: &Pose| -> f64 {
+    let trig: Vec<[MeasuredAngles; 4]> = partners.iter().map(|(_, v)| v.0.map(|a| MeasuredAngles::from(&a))).collect();
+    let eval = |unknown: &Pose| -> f64 {
         let mut c = 0.0;
-        for ((b, _), m) in world_from_bs.iter().zip(&trig) {
-            let pg = PairGeometry::new(b, cf);
-            for k in 0..4 {
-                let r = pg.residual_fast(&deck.sensors[k], &m[k]);
+        for ((other, _), m) in partners.iter().zip(&trig) {
+            let pg = pair(unknown, other);
+            for (sensor, mk) in deck.sensors.iter().zip(m) {
+                let r = pg.residual_fast(sensor, mk);
                 c += loss.rho(r.x) + loss.rho(r.y);
             }
         }
@@ -1605,14 +1656,15 @@ pub fn refine_cf_pose(
         it += 1;
         let mut h = Matrix6::zeros();
         let mut g = Vector6::zeros();
-        for ((b, _), m) in world_from_bs.iter().zip(&trig) {
-            let pg = PairGeometry::new(b, &pose);
-            for k in 0..4 {
-                let sr = pg.residual_and_jacobians_fast(&deck.sensors[k], &m[k]);
-                let mut jw = sr.d_r_d_cf;
+        for ((other, _), m) in partners.iter().zip(&trig) {
+            let pg = pair(&pose, other);
+            for (sensor, mk) in deck.sensors.iter().zip(m) {
+                let sr = pg.residual_and_jacobians_fast(sensor, mk);
+                let j = jacobian(&sr);
+                let mut jw = j;
                 jw.row_mut(0).scale_mut(loss.weight(sr.residual.x));
                 jw.row_mut(1).scale_mut(loss.weight(sr.residual.y));
-                h += jw.transpose() * sr.d_r_d_cf;
+                h += jw.transpose() * j;
                 g -= jw.transpose() * sr.residual;
             }
         }
@@ -1630,7 +1682,7 @@ pub fn refine_cf_pose(
             let cand = so3::oplus(&pose, &delta);
             let c = eval(&cand);
             if c.is_finite() && c <= cost {
-                done = cost - c <= 1e-12 * cost || delta.amax() < 1e-10;
+                done = cost - c <= relative_tolerance * cost || delta.amax() < 1e-10;
                 pose = cand;
                 cost = c;
                 lambda = (lambda * 0.3).max(1e-12);
@@ -1643,85 +1695,7 @@ pub fn refine_cf_pose(
             break;
         }
     }
-    let n = 8 * world_from_bs.len();
-    let ss: f64 = world_from_bs
-        .iter()
-        .flat_map(|(b, v)| {
-            let pg = PairGeometry::new(b, &pose);
-            (0..4).map(move |k| pg.residual(&deck.sensors[k], &v.0[k]).norm_squared())
-        })
-        .sum();
-    CfPoseFit { world_from_cf: pose, rms_rad: (ss / n.max(1) as f64).sqrt(), iterations: it }
-}
-
-/// Solve one station's `world_from_bs` with the deck poses fixed (damped
-/// Gauss–Newton on the 6×6 system, from `initial`): the counterpart of
-/// [`refine_cf_pose`], over `(world_from_cf, angles)` of every sample that
-/// sees it. Returns the pose and its cost Σρ.
-pub fn refine_bs_pose(
-    samples: &[(Pose, BsVectors)],
-    deck: &DeckGeometry,
-    initial: &Pose,
-    loss: &RobustLoss,
-) -> (Pose, f64) {
-    let trig: Vec<[MeasuredAngles; 4]> = samples.iter().map(|(_, v)| v.0.map(|a| MeasuredAngles::from(&a))).collect();
-    let eval = |bs: &Pose| -> f64 {
-        let mut c = 0.0;
-        for ((cf, _), m) in samples.iter().zip(&trig) {
-            let pg = PairGeometry::new(bs, cf);
-            for (sensor, mk) in deck.sensors.iter().zip(m) {
-                let r = pg.residual_fast(sensor, mk);
-                c += loss.rho(r.x) + loss.rho(r.y);
-            }
-        }
-        c
-    };
-    let mut pose = *initial;
-    let mut cost = eval(&pose);
-    let mut lambda = 1e-6;
-    for _ in 0..50 {
-        let mut h = Matrix6::zeros();
-        let mut g = Vector6::zeros();
-        for ((cf, _), m) in samples.iter().zip(&trig) {
-            let pg = PairGeometry::new(&pose, cf);
-            for (sensor, mk) in deck.sensors.iter().zip(m) {
-                let sr = pg.residual_and_jacobians_fast(sensor, mk);
-                let mut jw = sr.d_r_d_bs;
-                jw.row_mut(0).scale_mut(loss.weight(sr.residual.x));
-                jw.row_mut(1).scale_mut(loss.weight(sr.residual.y));
-                h += jw.transpose() * sr.d_r_d_bs;
-                g -= jw.transpose() * sr.residual;
-            }
-        }
-        let mut accepted = false;
-        let mut done = false;
-        for _ in 0..8 {
-            let mut hd = h;
-            for d in 0..6 {
-                hd[(d, d)] += lambda * damping_diag(h[(d, d)]);
-            }
-            let Some(ch) = hd.cholesky() else {
-                lambda *= 10.0;
-                continue;
-            };
-            let delta = ch.solve(&g);
-            let cand = so3::oplus(&pose, &delta);
-            let c = eval(&cand);
-            if c.is_finite() && c <= cost {
-                done = cost - c <= 1e-9 * cost || delta.amax() < 1e-10;
-                pose = cand;
-                cost = c;
-                lambda = (lambda * 0.3).max(1e-12);
-                accepted = true;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !accepted || done {
-            break;
-        }
-    }
-    (pose, cost)
+    (pose, cost, it)
 }
 
 /// Look up the known stations of a sample: `(world_from_bs, angles)` pairs.
