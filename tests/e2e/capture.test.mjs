@@ -22,8 +22,10 @@ async function moveTo(page, [x, y, z]) {
   }
   // The space buffer's newest window must be from the new pose, and packets
   // the simulator made before the move (still queued behind a loaded page:
-  // one run took the x-axis sample at the origin after 450 ms) must be read.
-  await page.waitForTimeout(1000);
+  // one run took the x-axis sample at the origin after 450 ms, a CI run
+  // after 1000 ms — its saved session has the x-axis sample's angles equal
+  // to the origin's within the noise) must be read.
+  await page.waitForTimeout(2500);
   await page.waitForSelector('#seeing[data-count="2"]', { timeout: 10_000 });
 }
 
