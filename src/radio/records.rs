@@ -2,8 +2,8 @@
 //! them) as the geometry crate's poses, and back: the app is the layer that knows both, so
 //! the conversion lives here and the link carries records only.
 
-use lhgeo_crazyflie_protocol::lighthouse::{self as wire, BsCalibration, BsGeometry, CalibSweep};
-use lhgeo_geometry::{Calibration, CalibrationSweep, Pose, SystemType};
+use lhgeo_crazyflie_protocol::lighthouse::{self as wire, BsGeometry};
+use lhgeo_geometry::{Pose, SystemType};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
 
 /// A valid geometry record from a `world_from_bs` pose.
@@ -13,21 +13,6 @@ pub fn geometry_from_pose(p: &Pose) -> BsGeometry {
     let rotation = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)] as f32));
     let t = p.translation.vector;
     BsGeometry { origin: [t.x as f32, t.y as f32, t.z as f32], rotation, valid: true }
-}
-
-/// A valid calibration record (f32, as the firmware stores it) of a base
-/// station's calibration, e.g. one of a cfclient system config's `calibs`.
-pub fn calibration_from(c: &Calibration) -> BsCalibration {
-    let sweep = |s: &CalibrationSweep| CalibSweep {
-        phase: s.phase as f32,
-        tilt: s.tilt as f32,
-        curve: s.curve as f32,
-        gibmag: s.gibmag as f32,
-        gibphase: s.gibphase as f32,
-        ogeemag: s.ogeemag as f32,
-        ogeephase: s.ogeephase as f32,
-    };
-    BsCalibration { sweeps: [sweep(&c.sweeps[0]), sweep(&c.sweeps[1])], uid: c.uid, valid: true }
 }
 
 /// The `world_from_bs` pose of a geometry record (rotation re-orthonormalised: the record's

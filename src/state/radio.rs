@@ -12,7 +12,9 @@ use lhgeo_geometry::{BsId, Calibration, Pose, SystemType};
 use crate::radio::event::{
     LinkChoice, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, TocProgress, WriteProgress,
 };
-use crate::radio::records::{calibration_from, system_type_of};
+use crate::radio::records::system_type_of;
+// the valid f32 record of a calibration, the conversion the simulated room uses for its stations
+use lhgeo_crazyflie_sim::calibration_record;
 
 /// Where the connection is.
 #[derive(Clone, Debug, PartialEq)]
@@ -200,7 +202,10 @@ impl RadioState {
         config: &BTreeMap<BsId, Calibration>,
     ) -> Option<(CalibrationSource, BTreeMap<BsId, CalibrationRecord>)> {
         if !config.is_empty() {
-            return Some((CalibrationSource::Config, config.iter().map(|(&s, c)| (s, calibration_from(c))).collect()));
+            return Some((
+                CalibrationSource::Config,
+                config.iter().map(|(&s, c)| (s, calibration_record(c))).collect(),
+            ));
         }
         let read: BTreeMap<_, _> = self.slots.iter().filter_map(|(&s, r)| Some((s, r.record.calibration?))).collect();
         (!read.is_empty()).then_some((CalibrationSource::Crazyflie, read))
