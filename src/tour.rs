@@ -186,35 +186,47 @@ fn polar(angle: f64, r: f64) -> [f64; 2] {
     [r * angle.cos(), r * angle.sin()]
 }
 
+/// How often the tour tries a stop whose sample is refused (a station
+/// occluded for a moment, a reflection) before it goes on without it.
+pub const ATTEMPTS: u8 = 3;
+
 /// Where the tour is.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum TourState {
-    /// Moving to stop `i` (the drone has been sent there; the sample is taken
-    /// once the stream is from the new place).
-    Moving(usize),
-    /// The sample of stop `i` was asked for while the session held `after`
+    /// Moving to stop `stop` for attempt `attempt` (0-based; the drone has
+    /// been sent there, and the sample is taken once the stream is from the
+    /// new place).
+    Moving { stop: usize, attempt: u8 },
+    /// The sample of stop `stop` was asked for while the session held `after`
     /// as its newest sample; waiting for the capture's answer.
-    Taking { stop: usize, after: Option<SampleId> },
+    Taking { stop: usize, after: Option<SampleId>, attempt: u8 },
     /// Every stop done.
     Done,
 }
 
+impl TourState {
+    /// The first stop.
+    pub const START: TourState = TourState::Moving { stop: 0, attempt: 0 };
+}
+
 /// What comes after `state`, given the session now and whether the last
-/// capture attempt was refused: a new sample (or a refusal, which the page
-/// shows and the tour goes past) ends a `Taking` stop; `stops` is the
-/// number of stops of the tour ([`stops`] of its room).
+/// capture attempt was refused: a new sample ends a `Taking` stop; a
+/// refusal (which the page shows) tries the stop again, up to [`ATTEMPTS`]
+/// in all, and then goes past it; `stops` is the number of stops of the
+/// tour ([`stops`] of its room).
 pub fn advance(state: TourState, doc: &CalibrationDoc, refused: bool, stops: usize) -> TourState {
     match state {
-        TourState::Taking { stop, after } => {
+        TourState::Taking { stop, after, attempt } => {
             let newest = doc.samples().last().map(|s| s.id);
-            if newest != after || refused {
-                if stop + 1 < stops {
-                    TourState::Moving(stop + 1)
-                } else {
-                    TourState::Done
-                }
-            } else {
+            let taken = newest != after;
+            if !taken && !refused {
                 state
+            } else if !taken && attempt + 1 < ATTEMPTS {
+                TourState::Moving { stop, attempt: attempt + 1 }
+            } else if stop + 1 < stops {
+                TourState::Moving { stop: stop + 1, attempt: 0 }
+            } else {
+                TourState::Done
             }
         }
         other => other,
@@ -284,17 +296,27 @@ mod tests {
     }
 
     #[test]
-    fn a_stop_ends_with_a_new_sample_or_a_refusal_and_the_last_one_ends_the_tour() {
+    fn a_stop_ends_with_a_new_sample_or_its_last_refusal_and_the_last_one_ends_the_tour() {
         let mut doc = CalibrationDoc::new(SystemType::Lh2, DeckGeometry::default());
-        let waiting = TourState::Taking { stop: 0, after: None };
+        let waiting = TourState::Taking { stop: 0, after: None, attempt: 0 };
         assert_eq!(advance(waiting, &doc, false, 13), waiting, "nothing happened yet");
         doc.apply(sample(SampleRole::Origin)).unwrap();
-        assert_eq!(advance(waiting, &doc, false, 13), TourState::Moving(1));
+        assert_eq!(advance(waiting, &doc, false, 13), TourState::Moving { stop: 1, attempt: 0 });
         let newest = doc.samples().last().map(|s| s.id);
-        let refused = TourState::Taking { stop: 1, after: newest };
-        assert_eq!(advance(refused, &doc, true, 13), TourState::Moving(2), "a refusal is shown and passed");
-        let last = TourState::Taking { stop: 12, after: None };
+        // a refusal: the same stop again, until the attempts are used up
+        let mut at = TourState::Taking { stop: 1, after: newest, attempt: 0 };
+        for attempt in 1..ATTEMPTS {
+            assert_eq!(advance(at, &doc, true, 13), TourState::Moving { stop: 1, attempt }, "try {attempt}");
+            at = TourState::Taking { stop: 1, after: newest, attempt };
+        }
+        assert_eq!(advance(at, &doc, true, 13), TourState::Moving { stop: 2, attempt: 0 }, "then shown and passed");
+        // a retry that is taken goes on
+        doc.apply(sample(SampleRole::XAxis)).unwrap();
+        let retried = TourState::Taking { stop: 1, after: newest, attempt: 1 };
+        assert_eq!(advance(retried, &doc, false, 13), TourState::Moving { stop: 2, attempt: 0 });
+        let last = TourState::Taking { stop: 12, after: None, attempt: 0 };
         assert_eq!(advance(last, &doc, false, 13), TourState::Done);
-        assert_eq!(advance(TourState::Moving(3), &doc, false, 13), TourState::Moving(3));
+        let moving = TourState::Moving { stop: 3, attempt: 0 };
+        assert_eq!(advance(moving, &doc, false, 13), moving);
     }
 }

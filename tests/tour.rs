@@ -99,8 +99,8 @@ fn tour_errors(n: u8, tour: &[TourStop]) -> (BTreeMap<BsId, f64>, usize) {
             let mut stream = cf.angle_stream();
             cf.set_angle_stream(true).await.unwrap();
             let mut page = Page { state: AppState::default() };
-            let mut at = TourState::Moving(0);
-            while let TourState::Moving(i) = at {
+            let mut at = TourState::START;
+            while let TourState::Moving { stop: i, attempt } = at {
                 sim.crazyflie.borrow_mut().set_deck_path(DeckPath::Fixed(pose_of(tour[i].at)));
                 for _ in 0..SETTLE_MS / 100 {
                     page.batch(&mut stream, &c).await;
@@ -108,7 +108,7 @@ fn tour_errors(n: u8, tour: &[TourStop]) -> (BTreeMap<BsId, f64>, usize) {
                 let after = page.state.capture.doc.samples().last().map(|s| s.id);
                 let before = page.state.capture.note.clone();
                 page.reduce(Action::Capture(CaptureAction::Take(tour[i].role)));
-                at = TourState::Taking { stop: i, after };
+                at = TourState::Taking { stop: i, after, attempt };
                 // a static capture answers within its 2 s timeout
                 for _ in 0..25 {
                     let note = &page.state.capture.note;

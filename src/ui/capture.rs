@@ -14,6 +14,7 @@ use lhgeo_geometry::{BsId, Pose, SampleRole};
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
+use super::components::NumberField;
 use super::hooks::StorageCommand;
 use crate::radio::event::RadioCommand;
 use crate::state::capture::{CaptureAction, CaptureState, Note};
@@ -106,10 +107,7 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
         let cb = p.on_action.reform(move |e: Event| make(e.target_unchecked_into::<HtmlInputElement>().checked()));
         html! { <label class="toggle"><input type="checkbox" {id} checked={on} onchange={cb} disabled={!p.connected} />{label}</label> }
     };
-    let on_distance = p.on_action.reform(|e: Event| {
-        let v = e.target_unchecked_into::<HtmlInputElement>().value_as_number();
-        CaptureAction::Edit(Edit::SetXAxisDistance(v))
-    });
+    let on_distance = p.on_action.reform(|v: f64| CaptureAction::Edit(Edit::SetXAxisDistance(v)));
     let progress = c.active.as_ref().map(|a| {
         let counts = a.counts().iter().map(|(b, n)| format!("{} {n}", station_label(*b))).collect::<Vec<_>>().join(", ");
         html! {
@@ -286,8 +284,8 @@ pub fn capture_panel(p: &CapturePanelProps) -> Html {
                 {toggle("gesture", c.gesture.is_some(), CaptureAction::SetGesture, "Hands-free: twist the drone quickly, then hold it still")}
                 {toggle("continuous", c.continuous.is_some(), CaptureAction::SetContinuous, "Continuous: keep a sample whenever the drone is still")}
                 {toggle("sound", c.sound, CaptureAction::SetSound, "Sound: a high tone for each sample taken, a low one when refused")}
-                <label>{"x-axis distance (m) "}<input id="x-distance" type="number" min="0.1" step="0.05"
-                    value={format!("{}", doc.x_axis_distance_m())} onchange={on_distance} /></label>
+                <NumberField id="x-distance" label="x-axis distance (m) " min="0.1" step="0.05"
+                    value={format!("{}", doc.x_axis_distance_m())} on_commit={on_distance} />
             </p>
             { for progress }
             { for note }
@@ -361,7 +359,7 @@ fn use_tour(
     use_effect_with((state, doc.revision(), note.clone()), move |_| {
         let mut timer = None;
         match *tour {
-            Some((TourState::Moving(i), _)) => {
+            Some((TourState::Moving { stop: i, attempt }, _)) => {
                 if let Some(stop) = plan.get(i) {
                     let (at, role) = (stop.at, stop.role);
                     pose.set(at);
@@ -369,7 +367,7 @@ fn use_tour(
                     let tour = tour.clone();
                     timer = Some(gloo_timers::callback::Timeout::new(TOUR_SETTLE_MS, move || {
                         let after = doc.samples().last().map(|s| s.id);
-                        tour.set(Some((TourState::Taking { stop: i, after }, note)));
+                        tour.set(Some((TourState::Taking { stop: i, after, attempt }, note)));
                         on_capture.emit(CaptureAction::Take(role));
                     }));
                 }
@@ -453,7 +451,7 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
             on_radio.emit(RadioCommand::MoveSimDrone { world_from_cf: to, twist })
         }
     };
-    let touring = matches!(*tour, Some((TourState::Moving(_) | TourState::Taking { .. }, _)));
+    let touring = matches!(*tour, Some((TourState::Moving { .. } | TourState::Taking { .. }, _)));
     let on_tour = {
         let (tour, plan, on_capture, on_radio, streaming) =
             (tour.clone(), plan.clone(), p.on_capture.clone(), p.on_radio.clone(), p.streaming);
@@ -468,12 +466,19 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
             if !streaming {
                 on_radio.emit(RadioCommand::SetStream(true));
             }
-            tour.set(Some((TourState::Moving(0), None)));
+            tour.set(Some((TourState::START, None)));
         })
     };
     let tour_text = tour.as_ref().map(|(t, _)| match t {
-        TourState::Moving(i) | TourState::Taking { stop: i, .. } => match plan.get(*i) {
-            Some(s) => format!("Tour, stop {} of {} ({}): {}", i + 1, plan.len(), role_label(s.role), s.why),
+        TourState::Moving { stop: i, attempt } | TourState::Taking { stop: i, attempt, .. } => match plan.get(*i) {
+            Some(s) => {
+                let again = if *attempt > 0 {
+                    format!(", try {} of {} (the last one was refused)", attempt + 1, crate::tour::ATTEMPTS)
+                } else {
+                    String::new()
+                };
+                format!("Tour, stop {} of {} ({}){again}: {}", i + 1, plan.len(), role_label(s.role), s.why)
+            }
             None => String::new(),
         },
         TourState::Done => "Tour done: every step of a calibration, from the origin to a verification sample. \
@@ -483,8 +488,7 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
     let field = |k: usize, id: &'static str, label: &'static str, step: &'static str| {
         let value = format!("{}", pose[k]);
         let (current, set_pose, send) = (current.clone(), set_pose.clone(), send.clone());
-        let onchange = Callback::from(move |e: Event| {
-            let v = e.target_unchecked_into::<HtmlInputElement>().value_as_number();
+        let on_commit = Callback::from(move |v: f64| {
             if v.is_finite() {
                 let mut q = *current.borrow();
                 q[k] = v;
@@ -492,7 +496,7 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
                 send(q, false);
             }
         });
-        html! { <label>{label}<input {id} type="number" {step} {value} {onchange} /></label> }
+        html! { <NumberField {id} {label} {step} {value} {on_commit} /> }
     };
     let onkeydown = {
         let (current, set_pose, send) = (current.clone(), set_pose.clone(), send.clone());
@@ -516,8 +520,13 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
         let (current, send) = (current.clone(), send.clone());
         Callback::from(move |_: MouseEvent| send(*current.borrow(), true))
     };
+    // where the simulator has the drone (its echo), for a reader of the page's data
+    let at_text = p.at.map(|at| {
+        let t = at.translation.vector;
+        format!("{:.2},{:.2},{:.2}", t.x, t.y, t.z)
+    });
     html! {
-        <div id="classroom-drone" class="classroom" tabindex="0" {onkeydown}
+        <div id="classroom-drone" class="classroom" tabindex="0" {onkeydown} data-at={at_text}
             aria-label="Simulated drone: arrow keys move it 10 cm, Page Up/Down change its height">
             <h3>{"Simulated drone"}</h3>
             {field(0, "drone-x", "x (m) ", "0.1")}

@@ -382,3 +382,53 @@ pub fn result_table(p: &ResultProps) -> Html {
         </section>
     }
 }
+
+/// Props of [`NumberField`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct NumberFieldProps {
+    /// The input's id.
+    pub id: AttrValue,
+    /// Its label, in front of it.
+    pub label: AttrValue,
+    /// The value the page holds, as shown when the user is not typing.
+    pub value: AttrValue,
+    /// The step of the arrows.
+    pub step: AttrValue,
+    /// The smallest value, if any.
+    #[prop_or_default]
+    pub min: Option<AttrValue>,
+    /// The user changed the value (the number as the browser reads it: NaN
+    /// when the text is not one).
+    pub on_commit: Callback<f64>,
+}
+
+/// A number input that keeps what the user is typing. The page re-renders
+/// many times a second while the radio streams, and yew writes a controlled
+/// input's value back to the DOM on every render: without the draft, what
+/// was typed would be replaced before the field reports a change.
+#[function_component(NumberField)]
+pub fn number_field(p: &NumberFieldProps) -> Html {
+    let draft = use_state(|| None::<String>);
+    let oninput = {
+        let draft = draft.clone();
+        Callback::from(move |e: InputEvent| draft.set(Some(e.target_unchecked_into::<HtmlInputElement>().value())))
+    };
+    let onchange = {
+        let (draft, on_commit) = (draft.clone(), p.on_commit.clone());
+        Callback::from(move |e: Event| {
+            let v = e.target_unchecked_into::<HtmlInputElement>().value_as_number();
+            draft.set(None);
+            on_commit.emit(v);
+        })
+    };
+    // Leaving the field without a change shows the page's value again.
+    let onblur = {
+        let draft = draft.clone();
+        Callback::from(move |_: FocusEvent| draft.set(None))
+    };
+    let value = (*draft).clone().map_or_else(|| p.value.clone(), AttrValue::from);
+    html! {
+        <label>{p.label.clone()}<input id={p.id.clone()} type="number" step={p.step.clone()} min={p.min.clone()}
+            {value} {oninput} {onchange} {onblur} /></label>
+    }
+}

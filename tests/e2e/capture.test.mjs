@@ -8,26 +8,11 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { join } from 'node:path';
-import { ARTIFACTS, openApp, useBrowser } from './harness.mjs';
+import { ARTIFACTS, moveTo, openApp, useBrowser } from './harness.mjs';
 
 useBrowser();
 
 const samples = (page) => page.$eval('#capture-panel', (p) => Number(p.dataset.samples));
-
-// Puts the simulated drone at (x, y, z) and waits until both stations see it there.
-async function moveTo(page, [x, y, z]) {
-  for (const [id, v] of [['#drone-x', x], ['#drone-y', y], ['#drone-z', z]]) {
-    await page.fill(id, String(v));
-    await page.dispatchEvent(id, 'change');
-  }
-  // The space buffer's newest window must be from the new pose, and packets
-  // the simulator made before the move (still queued behind a loaded page:
-  // one run took the x-axis sample at the origin after 450 ms, a CI run
-  // after 1000 ms — its saved session has the x-axis sample's angles equal
-  // to the origin's within the noise) must be read.
-  await page.waitForTimeout(2500);
-  await page.waitForSelector('#seeing[data-count="2"]', { timeout: 10_000 });
-}
 
 // Captures a sample of the step `button` takes and waits for it to join the session.
 async function take(page, button) {
@@ -282,11 +267,40 @@ test('saved sessions: a damaged record is named and the rest still opens; a full
   await context.close();
 });
 
+test('classroom: what the user types in a number field stays there while the stream redraws the page, and moves the drone', { timeout: 120_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  await connect(page);
+  // the stream is on: the page renders again with each batch of angles (every 100 ms)
+  await page.waitForSelector('#seeing[data-count="2"]', { timeout: 10_000 });
+  for (const [field, typed] of [['#drone-x', '1.3'], ['#x-distance', '1.25']]) {
+    await page.fill(field, typed); // typing: input events, no change yet
+    await page.waitForTimeout(600);
+    assert.equal(await page.inputValue(field), typed, `${field} keeps what is typed through the redraws`);
+    await page.press(field, 'Tab'); // leaving the field commits it
+    assert.equal(await page.inputValue(field), typed, `${field} shows the committed value`);
+  }
+  await page.waitForSelector('#classroom-drone[data-at="1.30,0.00,0.00"]', { timeout: 10_000 });
+  // the distance is the session's: it is in the downloaded cflib YAML's x-axis… and in the field after a redraw
+  await page.waitForTimeout(300);
+  assert.equal(await page.inputValue('#x-distance'), '1.25');
+  assert.deepEqual(problems, []);
+  await context.close();
+});
+
 test('classroom: the guided tour walks through a whole capture by itself, step by step, to a solution near the room\'s truth', { timeout: 300_000 }, async () => {
   const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
   await page.click('#connect-sim');
   await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
   await page.waitForSelector('#classroom-drone');
+  // every refusal the tour meets, for the message of a failed count
+  await page.evaluate(() => {
+    window.refusals = [];
+    new MutationObserver(() => {
+      const n = document.querySelector('#capture-note');
+      const last = window.refusals[window.refusals.length - 1];
+      if (n && n.dataset.kind !== 'added' && n.textContent !== last) window.refusals.push(n.textContent);
+    }).observe(document.body, { subtree: true, childList: true, characterData: true, attributes: true });
+  });
   await page.getByRole('button', { name: 'Guided tour' }).click();
   await page.waitForFunction(() => /Tour, stop 1 of \d+ \(origin\)/.test(document.querySelector('#tour')?.textContent ?? ''));
   // the stops spread with the room (src/tour.rs): as many as it says
@@ -295,7 +309,7 @@ test('classroom: the guided tour walks through a whole capture by itself, step b
   assert.equal(await page.inputValue('#drone-x'), '1', 'the drone went where the stop says');
   await page.waitForSelector('#tour[data-done="true"]', { timeout: 240_000 });
   const stops = await samples(page);
-  assert.equal(stops, planned, 'every stop took its sample');
+  assert.equal(stops, planned, `every stop took its sample; refused: ${JSON.stringify(await page.evaluate(() => window.refusals))}`);
   await page.waitForFunction(() => document.querySelector('#result')?.dataset.converged === 'true'
     && document.querySelectorAll('#truth tbody tr').length >= 2, null, { timeout: 60_000 });
   const errors = await page.$$eval('#truth tbody tr', (trs) => trs.map((t) => Number(t.dataset.errorMm)));

@@ -5,21 +5,12 @@
 // page loads), so the test needs no sound device.
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { openApp, useBrowser } from './harness.mjs';
+import { moveTo, openApp, useBrowser } from './harness.mjs';
 
 useBrowser();
 
 const samples = (page) => page.$eval('#capture-panel', (p) => Number(p.dataset.samples));
 const tones = (page) => page.evaluate(() => window.__tones.slice());
-
-async function moveTo(page, [x, y, z]) {
-  for (const [id, v] of [['#drone-x', x], ['#drone-y', y], ['#drone-z', z]]) {
-    await page.fill(id, String(v));
-    await page.dispatchEvent(id, 'change');
-  }
-  await page.waitForTimeout(1000); // packets from before the move are read first
-  await page.waitForSelector('#seeing[data-count="2"]', { timeout: 10_000 });
-}
 
 async function take(page, button) {
   const before = await samples(page);

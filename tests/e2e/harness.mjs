@@ -55,3 +55,21 @@ export const getBrowser = () => browser;
 export const DIST_DIR = DIST;
 /** fake-usb.js, for contexts a test opens itself. */
 export const FAKE_USB = join(here, 'fake-usb.js');
+
+/**
+ * Classroom: types (x, y, z) into the simulated drone's fields, as a user
+ * would, waits for the simulator's echo of the move and for the few packets
+ * it queued before the move (its TX queue holds 16) to be read, then until
+ * the drone sees `stations` stations there (`null`: any).
+ */
+export async function moveTo(page, [x, y, z], stations = 2) {
+  for (const [id, v] of [['#drone-x', x], ['#drone-y', y], ['#drone-z', z]]) {
+    await page.fill(id, String(v));
+    await page.dispatchEvent(id, 'change');
+  }
+  const where = [x, y, z].map((v) => v.toFixed(2)).join(',');
+  await page.waitForSelector(`#classroom-drone[data-at="${where}"]`, { timeout: 10_000 });
+  await page.waitForTimeout(500);
+  const seeing = stations === null ? '#seeing:not([data-count="0"])' : `#seeing[data-count="${stations}"]`;
+  await page.waitForSelector(seeing, { timeout: 20_000 });
+}

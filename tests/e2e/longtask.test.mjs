@@ -7,7 +7,7 @@
 // browser reports (> 50 ms). Set-up and environment variables: harness.mjs.
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { openApp, useBrowser } from './harness.mjs';
+import { moveTo, openApp, useBrowser } from './harness.mjs';
 
 useBrowser();
 
@@ -43,11 +43,7 @@ test('main thread while streaming 16 stations and solving, against streaming alo
   await page.click('#capture-stream');
   await page.waitForSelector('#classroom-drone');
   // in the middle of the room, at a height where several stations are seen
-  for (const [id, v] of [['#drone-x', 0.5], ['#drone-y', 0.5], ['#drone-z', 1.0]]) {
-    await page.fill(id, String(v));
-    await page.dispatchEvent(id, 'change');
-  }
-  await page.waitForSelector('#seeing:not([data-count="0"])', { timeout: 20_000 });
+  await moveTo(page, [0.5, 0.5, 1.0], null);
 
   // control: streaming only
   let stop = await monitor(page);
