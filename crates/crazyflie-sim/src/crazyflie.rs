@@ -243,9 +243,11 @@ pub struct CrazyflieOptions {
     pub scene: Scene,
     /// Scene base stations arrive calibrated at boot (as if OOTX was decoded).
     pub calibrated_at_boot: bool,
-    /// Otherwise (or after a system-type wipe) calibration arrives over the
-    /// air this long after light is first seen: stored to flash by the
-    /// firmware itself, `bsCalCon` set, `bsCalUd` set if it differs from flash.
+    /// Each station's OOTX frame is decoded this long after its light is
+    /// first seen, and again every as long while it is in view: a
+    /// calibration whose uid or valid flag differs from RAM's replaces it
+    /// and is stored to flash by the firmware itself (see
+    /// `Crazyflie::ootx_decoded`). `None`: never (what the host wrote stays).
     pub ootx_delay: Option<Duration>,
     /// The nRF51 firmware knows safelink (very old builds do not echo `FF 05 01`).
     pub safelink_supported: bool,
@@ -381,6 +383,8 @@ pub struct SimCrazyflie {
     matched_end: Duration,
     matched_group_id: u8,
     light_since: BTreeMap<u8, Duration>,
+    /// When each station's next OOTX frame is decoded.
+    ootx_next: BTreeMap<u8, Duration>,
     applied_system_type: u8,
     /// When the last radio packet from the host arrived (the firmware's link activity).
     last_packet: Option<Duration>,
@@ -470,6 +474,7 @@ impl SimCrazyflie {
             matched_end: Duration::ZERO,
             matched_group_id: 0,
             light_since: BTreeMap::new(),
+            ootx_next: BTreeMap::new(),
             applied_system_type: SystemType::default() as u8,
             last_packet: None,
             on_usb: false,
@@ -509,6 +514,7 @@ impl SimCrazyflie {
         self.tx.clear();
         self.safelink = SafelinkDevice::new();
         self.light_since.clear();
+        self.ootx_next.clear();
         if let Some(p) = self.param_mut("locSrv", "enLhAngleStream") {
             p.value = Value::U8(0);
         }
@@ -1033,6 +1039,7 @@ impl SimCrazyflie {
         }
         self.cal_confirmed = 0;
         self.light_since.clear();
+        self.ootx_next.clear();
         let available = self.available_map();
         if let Some(p) = self.param_mut("lighthouse", "bsAvailable") {
             p.value = Value::U16(available);
@@ -1055,9 +1062,40 @@ impl SimCrazyflie {
         self.applied_system_type
     }
 
+    /// The room and the deck's path.
+    pub fn scene(&self) -> &Scene {
+        &self.opts.scene
+    }
+
     /// Move the deck along `path` from now on (the page's classroom mode does this).
     pub fn set_deck_path(&mut self, path: DeckPath) {
         self.opts.scene.deck = path;
+    }
+
+    /// A whole OOTX frame of station `slot` was decoded (lighthouse_core.c
+    /// useCalibrationData()): the station's calibration replaces RAM's when its uid or
+    /// valid flag differs, and is then stored to flash in the background
+    /// (lighthouseStoragePersistCalibDataBackground()); `bsCalUd` becomes whether RAM's
+    /// was valid. Every frame confirms (`bsCalCon`). A calibration the host wrote with the
+    /// station's own uid therefore stays; one with another uid is replaced.
+    fn ootx_decoded(&mut self, slot: u8) {
+        let i = slot as usize;
+        let Some(c) = self.opts.scene.room.calibrations.get(&slot) else { return };
+        let new = calibration_record(c);
+        self.cal_confirmed |= 1 << slot;
+        let current = BsCalibration::try_from(&self.cal_ram[i][..]).ok();
+        let was_valid = self.cal_ram[i][CAL_VALID] != 0;
+        if current.is_some_and(|cur| cur.uid == new.uid && cur.valid == new.valid) {
+            return;
+        }
+        let rec = new.to_bytes();
+        self.cal_ram[i] = rec;
+        self.cal_flash[i] = Some(rec);
+        if was_valid {
+            self.cal_updated |= 1 << slot;
+        } else {
+            self.cal_updated &= !(1 << slot);
+        }
     }
 
     fn valid_mask(&self, cal: bool) -> u16 {
@@ -1322,18 +1360,12 @@ impl SimCrazyflie {
         if let Some(d) = self.opts.ootx_delay.filter(|_| self.opts.lighthouse_deck) {
             let slots: Vec<u8> = self.opts.scene.slots().filter(|&s| s < self.opts.slots).collect();
             for s in slots {
-                let i = s as usize;
                 let seen = *self.light_since.entry(s).or_insert(now);
-                if self.cal_ram[i][CAL_VALID] == 0 && now >= seen + d && self.angles_at(s, now).is_some() {
-                    let rec = calibration_record(&self.opts.scene.room.calibrations[&s]).to_bytes();
-                    if self.cal_flash[i] != Some(rec) {
-                        if self.cal_flash[i].is_some() {
-                            self.cal_updated |= 1 << s;
-                        }
-                        self.cal_flash[i] = Some(rec);
-                    }
-                    self.cal_ram[i] = rec;
-                    self.cal_confirmed |= 1 << s;
+                let due = *self.ootx_next.entry(s).or_insert(seen + d);
+                // One OOTX frame per `d` while the station is in view.
+                if now >= due && self.angles_at(s, now).is_some() {
+                    self.ootx_next.insert(s, now + d);
+                    self.ootx_decoded(s);
                 }
             }
         }

@@ -649,6 +649,38 @@ fn calibration_arrives_over_the_air_after_a_system_type_wipe() {
 }
 
 #[test]
+fn an_ootx_frame_replaces_a_written_calibration_of_another_uid_and_keeps_one_of_the_stations_own() {
+    // lighthouse_core.c useCalibrationData(): only uid and valid are compared.
+    let clock = VirtualClock::new();
+    let sim = sim_with(0.0, 0.0, CrazyflieOptions::default(), &clock);
+    let c = clock.clone();
+    let (written, later, status) = clock.run(async {
+        let (cf, driver) = connect(&sim, &c).await.unwrap();
+        run_until(driver, async {
+            let mut cal = cf.read_calibrations().await.unwrap();
+            cal[0].sweeps[0].phase += 0.01; // the station's own uid: kept
+            cal[1].uid ^= 0xFFFF; // another station's: replaced by what the light says
+            let records: BTreeMap<u8, _> = [(0, cal[0]), (1, cal[1])].into_iter().collect();
+            cf.write_calibrations(&records).await.unwrap();
+            let written = cf.read_calibrations().await.unwrap();
+            c.sleep(Duration::from_secs(5)).await;
+            let later = cf.read_calibrations().await.unwrap();
+            let mut st = cf.bs_status_stream(Duration::from_millis(200)).await.unwrap();
+            (written, later, st.next().await.unwrap().values)
+        })
+        .await
+        .unwrap()
+    });
+    let room = |s: u8| lhgeo_crazyflie_sim::calibration_record(&sim.crazyflie.borrow().scene().room.calibrations[&s]);
+    assert_ne!(written[1], room(1), "written as asked");
+    assert_eq!(later[0], written[0], "same uid: the host's record stays");
+    assert_eq!(later[1], room(1), "another uid: the station's own is back");
+    assert_eq!(status.bs_cal_ud.0 & 0b11, 0b10, "updated: RAM held a valid record of another uid");
+    let flash = sim.crazyflie.borrow().calibration_flash(1).unwrap();
+    assert_eq!(flash, room(1).to_bytes(), "and stored by the firmware itself");
+}
+
+#[test]
 fn batched_simulator_sleeps_keep_the_nominal_rate() {
     // As the app's browser demo would run it: transfer time accumulated, slept in 4 ms steps.
     let clock = VirtualClock::new();
