@@ -199,7 +199,7 @@ fn a_new_connection_starts_clean_but_keeps_the_uri_and_the_known_device() {
     let s = connected()
         .reduce(Action::SetUri("radio://0/60/1M/E7E7E7E7E7".into()))
         .reduce(Action::Radio(RadioEvent::KnownDevice(Some((LinkChoice::Radio, "Crazyradio PA".into())))))
-        .reduce(Action::Radio(RadioEvent::Write(WriteProgress::Persisted { written: 3, cleared: 0 })))
+        .reduce(Action::Radio(RadioEvent::Write(WriteProgress::Persisted { written: 3, cleared: 0, calibrations: 0 })))
         .reduce(Action::Radio(RadioEvent::Connecting(LinkChoice::Radio)));
     assert_eq!(s.radio.uri, "radio://0/60/1M/E7E7E7E7E7");
     assert_eq!(s.radio.known_device, Some((LinkChoice::Radio, "Crazyradio PA".into())));

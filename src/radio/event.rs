@@ -75,9 +75,10 @@ pub enum WriteProgress {
     Writing(usize),
     /// Read-back matched (slot mask); storing to flash.
     Verified(u32),
-    /// Stored in flash: the slots that now hold a geometry, and those whose
-    /// earlier geometry was cleared (masks).
-    Persisted { written: u32, cleared: u32 },
+    /// Stored in flash: the slots that now hold a geometry, those whose
+    /// earlier geometry was cleared, and those whose calibration the write
+    /// changed (masks).
+    Persisted { written: u32, cleared: u32, calibrations: u32 },
     /// Failed. A failure before the first byte left the drone as it was; one
     /// part-way is a [`ClientError::PartialWrite`] saying, per slot, what
     /// the drone's RAM holds now and whether flash was touched — the page
@@ -223,6 +224,16 @@ pub const KNOCK_M: f64 = 0.05;
 /// How far it turns it, °.
 pub const KNOCK_DEG: f64 = 1.0;
 
+/// What a write to the connected Crazyflie puts there.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SystemWrite {
+    /// `world_from_bs` by id; slots it lacks are cleared, as cflib does.
+    pub geometry: BTreeMap<BsId, Pose>,
+    /// Calibrations by slot (slots not given are cleared, as cflib does);
+    /// empty: calibrations are left alone.
+    pub calibrations: BTreeMap<BsId, CalibrationRecord>,
+}
+
 /// What the radio service is asked to do.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RadioCommand {
@@ -262,16 +273,18 @@ pub enum RadioCommand {
     /// first. Waits until the firmware has applied it (see
     /// [`SystemSwitch`]); asking again re-checks a pending switch.
     SetSystemType(SystemType),
-    /// Show what writing this geometry would change on the Crazyflie.
-    PlanWrite(BTreeMap<BsId, Pose>),
+    /// Show what writing this geometry (and calibrations) would change on
+    /// the Crazyflie.
+    PlanWrite(SystemWrite),
     /// Withdraw the preview.
     CancelWrite,
     /// After a write that failed part-way: put back what every slot held
     /// before it (read before the write), verify, store nothing.
     RestoreGeometry,
     /// Write the geometry as the whole system (slots it lacks are cleared,
-    /// as cflib does), verify by read-back, persist, re-read.
-    WriteGeometry(BTreeMap<BsId, Pose>),
+    /// as cflib does), and the calibrations if any, verify by read-back,
+    /// persist, re-read.
+    WriteSystem(SystemWrite),
     /// Write the geometry and calibrations to each of these Crazyflies, in
     /// order (what cfcli's `swarm lh write/check` does): the link open now
     /// is closed first; each URI is connected, skipped when its slots

@@ -28,7 +28,8 @@ use web_sys::UsbDevice;
 
 use super::clock::{BrowserClock, PacedClock};
 use super::event::{
-    LinkChoice, RadioCommand, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, TocProgress, WriteProgress,
+    LinkChoice, RadioCommand, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, SystemWrite, TocProgress,
+    WriteProgress,
 };
 use super::records::{geometry_from_pose, pose_from_geometry, wire_system_type};
 use super::toc_cache::LocalStorageTocCache;
@@ -198,20 +199,20 @@ impl RadioService {
                 let emit = self.emit.clone();
                 spawn_local(async move { l.switch_system(t, &emit).await });
             }
-            RadioCommand::PlanWrite(geometry) => {
+            RadioCommand::PlanWrite(w) => {
                 let Some(l) = self.link.borrow().clone() else {
                     return (self.emit)(RadioEvent::Error(RadioError::NotConnected));
                 };
                 let emit = self.emit.clone();
                 spawn_local(async move {
-                    match l.cf.plan_geometry_write(&records(&geometry)).await {
+                    match l.cf.plan_system_write(&records(&w.geometry), &w.calibrations).await {
                         Ok(plan) => emit(RadioEvent::WritePlan(Some(plan))),
                         Err(e) => emit(RadioEvent::Write(WriteProgress::Failed(e.into()))),
                     }
                 });
             }
             RadioCommand::CancelWrite => (self.emit)(RadioEvent::WritePlan(None)),
-            RadioCommand::WriteGeometry(geometry) => {
+            RadioCommand::WriteSystem(w) => {
                 let Some(l) = self.link.borrow().clone() else {
                     return (self.emit)(RadioEvent::Write(WriteProgress::Failed(RadioError::NotConnected)));
                 };
@@ -219,7 +220,7 @@ impl RadioService {
                 let failed = self.failed_write.clone();
                 spawn_local(async move {
                     failed.borrow_mut().take();
-                    if let Err((e, plan)) = l.write_geometry(&geometry, &emit).await {
+                    if let Err((e, plan)) = l.write_system(&w, &emit).await {
                         if matches!(e, RadioError::Client(ClientError::PartialWrite { .. })) {
                             *failed.borrow_mut() = plan;
                         }
@@ -816,23 +817,22 @@ impl Link {
         Ok(())
     }
 
-    /// Write `world_from_bs` as the whole system — every slot, the ones
-    /// `geometry` lacks as invalid, as cflib's lighthouse_config_manager
-    /// does, so a station of an earlier set-up cannot stay valid — verify by
-    /// read-back, persist; finally re-read the slots. The plan validates
-    /// every slot before the first byte is written.
+    /// Write `w.geometry` as the whole system — every slot, the ones it
+    /// lacks as invalid, as cflib's lighthouse_config_manager does, so a
+    /// station of an earlier set-up cannot stay valid — and `w.calibrations`
+    /// when given (the same rule), verify by read-back, persist; finally
+    /// re-read the slots. The plan validates every slot before the first
+    /// byte is written.
     /// A failure comes with the plan when one was made (it knows what every
     /// slot held before).
-    async fn write_geometry(
-        &self,
-        geometry: &BTreeMap<BsId, Pose>,
-        emit: &Emit,
-    ) -> Result<(), (RadioError, Option<GeometryWritePlan>)> {
+    async fn write_system(&self, w: &SystemWrite, emit: &Emit) -> Result<(), (RadioError, Option<GeometryWritePlan>)> {
+        let geometry = &w.geometry;
         if geometry.is_empty() {
             return Err((RadioError::NoGeometry, None));
         }
         emit(RadioEvent::WritePlan(None));
-        let plan = self.cf.plan_geometry_write(&records(geometry)).await.map_err(|e| (e.into(), None))?;
+        let plan =
+            self.cf.plan_system_write(&records(geometry), &w.calibrations).await.map_err(|e| (e.into(), None))?;
         let mask = |f: &dyn Fn(&SlotChange) -> bool| {
             plan.slots
                 .iter()
@@ -841,6 +841,7 @@ impl Link {
         };
         let written = mask(&|c| !matches!(c, SlotChange::Cleared | SlotChange::Empty));
         let cleared = mask(&|c| matches!(c, SlotChange::Cleared));
+        let calibrations = u32::from(plan.calibration_changes());
         emit(RadioEvent::Write(WriteProgress::Writing(geometry.len())));
         // write_system_geometry reads every record back and fails on a mismatch.
         let persisted = match self.cf.write_system_geometry(&plan).await {
@@ -848,7 +849,7 @@ impl Link {
             Err(e) => return Err((e.into(), Some(plan))),
         };
         emit(RadioEvent::Write(WriteProgress::Verified(u32::from(persisted))));
-        emit(RadioEvent::Write(WriteProgress::Persisted { written, cleared }));
+        emit(RadioEvent::Write(WriteProgress::Persisted { written, cleared, calibrations }));
         self.read_records(emit).await.map_err(|e| (e, None))
     }
 }

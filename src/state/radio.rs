@@ -166,6 +166,13 @@ impl Default for RadioState {
     }
 }
 
+/// An opened system config's calibrations as the records a write puts on
+/// the Crazyflie (cfclient writes a loaded config's `calibs` with its
+/// geometry).
+pub fn config_calibrations(config: &BTreeMap<BsId, Calibration>) -> BTreeMap<BsId, CalibrationRecord> {
+    config.iter().map(|(&s, c)| (s, calibration_record(c))).collect()
+}
+
 impl RadioState {
     /// Is a link up (or coming up), or the dongle in use by a write to
     /// several Crazyflies?
@@ -202,10 +209,7 @@ impl RadioState {
         config: &BTreeMap<BsId, Calibration>,
     ) -> Option<(CalibrationSource, BTreeMap<BsId, CalibrationRecord>)> {
         if !config.is_empty() {
-            return Some((
-                CalibrationSource::Config,
-                config.iter().map(|(&s, c)| (s, calibration_record(c))).collect(),
-            ));
+            return Some((CalibrationSource::Config, config_calibrations(config)));
         }
         let read: BTreeMap<_, _> = self.slots.iter().filter_map(|(&s, r)| Some((s, r.record.calibration?))).collect();
         (!read.is_empty()).then_some((CalibrationSource::Crazyflie, read))

@@ -14,12 +14,17 @@ use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
 use lhgeo_crazyflie_link::plan::SlotChange;
+use lhgeo_crazyflie_link::proto::CalibrationRecord;
 
 use lhgeo_crazyflie_link::ClientError;
 
-use crate::radio::event::{LinkChoice, RadioCommand, RadioError, SwarmStatus, SystemSwitch, WriteProgress};
+use crate::radio::event::{
+    LinkChoice, RadioCommand, RadioError, SwarmStatus, SystemSwitch, SystemWrite, WriteProgress,
+};
 use crate::radio::CLASSROOM_URIS;
-use crate::state::radio::{system_name, CalibrationSource, Phase, RadioState, StreamState, WriteState};
+use crate::state::radio::{
+    config_calibrations, system_name, CalibrationSource, Phase, RadioState, StreamState, WriteState,
+};
 
 /// Props of [`ConnectionPanel`].
 #[derive(Properties, PartialEq, Clone)]
@@ -71,18 +76,22 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         |choice: LinkChoice| cmd(RadioCommand::Connect { choice, uri: st.uri.clone(), sim_stations: st.sim_stations });
     let on_uri = p.on_uri.reform(|e: InputEvent| e.target_unchecked_into::<HtmlInputElement>().value());
     let streaming = st.stream == StreamState::On;
-    let with_geometry = |make: fn(BTreeMap<BsId, Pose>) -> RadioCommand| {
-        let (on_command, geometry) = (p.on_command.clone(), p.geometry.clone());
+    // The connected Crazyflie gets an opened config's calibrations with the
+    // geometry (as cfclient writes a loaded config); a solved session has
+    // none, and the drone keeps what it decoded from the stations' light.
+    let calibrations = config_calibrations(&p.calibrations);
+    let with_geometry = |make: fn(SystemWrite) -> RadioCommand| {
+        let (on_command, geometry, calibrations) = (p.on_command.clone(), p.geometry.clone(), calibrations.clone());
         Callback::from(move |_: MouseEvent| {
             if let Some(g) = &geometry {
-                on_command.emit(make(g.clone()));
+                on_command.emit(make(SystemWrite { geometry: g.clone(), calibrations: calibrations.clone() }));
             }
         })
     };
     let on_write = with_geometry(RadioCommand::PlanWrite);
     // The system switch the user is being asked to confirm.
     let asking = use_state_eq(|| None::<SystemType>);
-    let on_confirm = with_geometry(RadioCommand::WriteGeometry);
+    let on_confirm = with_geometry(RadioCommand::WriteSystem);
     // "Write it anyway", asked afresh for every preview.
     let anyway = use_state_eq(|| false);
     {
@@ -120,18 +129,39 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
                 SlotChange::Cleared => ("cleared", "cleared (its old geometry is erased)".to_owned()),
                 SlotChange::Empty => ("empty", "stays empty".to_owned()),
             };
+            let calibration = s.calibration.map(|c| {
+                let uid = |r: &CalibrationRecord| format!("{:08X}", r.uid);
+                let (class, text) = match (c.old.valid, c.record.valid) {
+                    (false, false) => ("same", "stays empty".to_owned()),
+                    _ if c.unchanged() => ("same", "unchanged".to_owned()),
+                    (false, true) => ("new", format!("new (station {})", uid(&c.record))),
+                    (true, true) if c.old.uid == c.record.uid => ("changed", format!("replaced (station {}, new values)", uid(&c.record))),
+                    (true, true) => ("changed", format!("replaced (station {} → {})", uid(&c.old), uid(&c.record))),
+                    (true, false) => ("cleared", format!("cleared (station {} is erased)", uid(&c.old))),
+                };
+                html! { <td class={class} data-calibration={class}>{text}</td> }
+            });
             html! {
                 <tr data-slot={s.slot.to_string()} class={class}>
                     <td>{station_number(s.slot)}</td><td>{what}</td>
+                    { for calibration }
                     <td>{if s.persisted { "RAM and flash" } else { "RAM only (the firmware stores slots 1–10)" }}</td>
                 </tr>
             }
         });
+        let with_calibrations = plan.writes_calibrations();
         html! {
             <div id="write-plan" role="region" aria-label="What writing changes on the Crazyflie">
-                <p>{"Writing replaces the whole system on the Crazyflie, as cfclient does: base stations not in this geometry are cleared."}</p>
+                <p>{"Writing replaces the whole system on the Crazyflie, as cfclient does: base stations not in this geometry are cleared."}
+                    if with_calibrations {
+                        {" The calibrations of the opened system config are written with it, and slots it has none for are cleared. \
+                          The Crazyflie replaces one whose station id differs from the light it receives."}
+                    }
+                </p>
                 <table>
-                    <thead><tr><th>{"Base station"}</th><th>{"Change"}</th><th>{"Stored in"}</th></tr></thead>
+                    <thead><tr><th>{"Base station"}</th><th>{"Geometry"}</th>
+                        if with_calibrations { <th>{"Calibration"}</th> }
+                        <th>{"Stored in"}</th></tr></thead>
                     <tbody>{for rows}</tbody>
                 </table>
                 if let Some(v) = unfit {
@@ -246,12 +276,17 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         WriteState::Progress(WriteProgress::Verified(m)) => {
             ("verified", format!("Read-back verified ({}); storing to flash…", mask_stations(*m)))
         }
-        WriteState::Progress(WriteProgress::Persisted { written, cleared }) => (
+        WriteState::Progress(WriteProgress::Persisted { written, cleared, calibrations }) => (
             "persisted",
             format!(
-                "Geometry written, verified and stored in flash ({}).{}",
+                "Geometry written, verified and stored in flash ({}).{}{}",
                 mask_stations(*written),
-                if *cleared == 0 { String::new() } else { format!(" Cleared: {}.", mask_stations(*cleared)) }
+                if *cleared == 0 { String::new() } else { format!(" Cleared: {}.", mask_stations(*cleared)) },
+                if *calibrations == 0 {
+                    String::new()
+                } else {
+                    format!(" Calibration written: {}.", mask_stations(*calibrations))
+                }
             ),
         ),
         // A part-way failure says itself what RAM and flash hold now.

@@ -456,3 +456,33 @@ test('classroom: a system config\'s calibrations are the ones written to other C
   assert.deepEqual(problems, []);
   await context.close();
 });
+
+test('classroom: writing a system config to the connected Crazyflie shows and writes its calibrations, and the drone then takes the stations\' own back', { timeout: 180_000 }, async () => {
+  const { context, page, problems } = await openApp({ readySelector: '#connect-sim', fakeUsb: false });
+  await page.getByRole('button', { name: 'Simulated Crazyflie', exact: true }).click();
+  await page.waitForSelector('#toc-progress[data-ready="true"]', { timeout: 60_000 });
+  await page.click('#capture-stream');
+  await page.waitForSelector('#status-matrix tr[data-row="calibrated"] td[data-bs="1"].on', { timeout: 20_000 });
+  // a config of another room: its calibrations are not the ones the stations here broadcast
+  await page.setInputFiles('#file-input', { name: 'room.yaml', mimeType: 'text/yaml', buffer: Buffer.from(ROOM_WITH_CALIBS_YAML) });
+  await page.waitForFunction(() => document.querySelector('#result')?.dataset.baseStations === '2', null, { timeout: 30_000 });
+  await page.getByRole('button', { name: 'Write solved geometry…' }).click();
+  const plan = page.getByRole('region', { name: 'What writing changes on the Crazyflie' });
+  await plan.waitFor({ timeout: 30_000 });
+  assert.match(await plan.textContent(), /calibrations of the opened system config are written with it/);
+  const cells = await page.$$eval('#write-plan tbody tr', (trs) => trs.map((t) => [t.dataset.slot, t.querySelector('[data-calibration]')?.dataset.calibration, t.textContent]));
+  assert.deepEqual(cells.slice(0, 2).map((c) => c.slice(0, 2)), [['0', 'changed'], ['1', 'changed']], JSON.stringify(cells));
+  assert.match(cells[0][2], /→ ABCD0001/);
+  assert.match(cells[1][2], /→ ABCD0002/);
+  await plan.screenshot({ path: join(ARTIFACTS, 'write-calibrations.png') });
+  await page.click('#write-confirm');
+  await page.waitForSelector('#write-status[data-state="persisted"]', { timeout: 60_000 });
+  assert.match(await page.textContent('#write-status'), /Calibration written: BS 1, BS 2\./);
+  // The next OOTX frame of each station differs in its id: the firmware takes the
+  // station's own calibration (lighthouse_core.c useCalibrationData()), and the page
+  // shows it as changed since the geometry, as cfclient's orange.
+  await page.waitForSelector('#status-matrix tr[data-row="changed"] td[data-bs="0"].warn', { timeout: 20_000 });
+  await page.waitForSelector('#status-matrix tr[data-row="changed"] td[data-bs="1"].warn', { timeout: 20_000 });
+  assert.deepEqual(problems, []);
+  await context.close();
+});

@@ -243,12 +243,16 @@ pub struct CrazyflieOptions {
     pub scene: Scene,
     /// Scene base stations arrive calibrated at boot (as if OOTX was decoded).
     pub calibrated_at_boot: bool,
-    /// Each station's OOTX frame is decoded this long after its light is
-    /// first seen, and again every as long while it is in view: a
-    /// calibration whose uid or valid flag differs from RAM's replaces it
-    /// and is stored to flash by the firmware itself (see
-    /// `Crazyflie::ootx_decoded`). `None`: never (what the host wrote stays).
+    /// Each station's first OOTX frame is decoded this long after its light
+    /// is first seen, and the next ones every [`CrazyflieOptions::ootx_period`]
+    /// while it is in view: a calibration whose uid or valid flag differs
+    /// from RAM's replaces it and is stored to flash by the firmware itself
+    /// (see `Crazyflie::ootx_decoded`). `None`: never (what the host wrote stays).
     pub ootx_delay: Option<Duration>,
+    /// Time between two OOTX frames of a station in view: the frame is some
+    /// 350 bits (preamble, length, 33-byte payload, CRC, stuffing) at one
+    /// bit per LH2 rotation, about 7 s at 50 Hz.
+    pub ootx_period: Duration,
     /// The nRF51 firmware knows safelink (very old builds do not echo `FF 05 01`).
     pub safelink_supported: bool,
     /// Extra filler params (makes the TOC realistic in size).
@@ -276,6 +280,7 @@ impl Default for CrazyflieOptions {
             scene: Scene::ring(2),
             calibrated_at_boot: true,
             ootx_delay: Some(Duration::from_secs(2)),
+            ootx_period: Duration::from_secs(7),
             safelink_supported: true,
             filler_params: 40,
             seed: 1,
@@ -1362,9 +1367,8 @@ impl SimCrazyflie {
             for s in slots {
                 let seen = *self.light_since.entry(s).or_insert(now);
                 let due = *self.ootx_next.entry(s).or_insert(seen + d);
-                // One OOTX frame per `d` while the station is in view.
                 if now >= due && self.angles_at(s, now).is_some() {
-                    self.ootx_next.insert(s, now + d);
+                    self.ootx_next.insert(s, now + self.opts.ootx_period);
                     self.ootx_decoded(s);
                 }
             }

@@ -663,7 +663,7 @@ fn an_ootx_frame_replaces_a_written_calibration_of_another_uid_and_keeps_one_of_
             let records: BTreeMap<u8, _> = [(0, cal[0]), (1, cal[1])].into_iter().collect();
             cf.write_calibrations(&records).await.unwrap();
             let written = cf.read_calibrations().await.unwrap();
-            c.sleep(Duration::from_secs(5)).await;
+            c.sleep(Duration::from_secs(8)).await;
             let later = cf.read_calibrations().await.unwrap();
             let mut st = cf.bs_status_stream(Duration::from_millis(200)).await.unwrap();
             (written, later, st.next().await.unwrap().values)
