@@ -55,15 +55,18 @@ test('the demo solves in the worker with progress, and the page stays responsive
   // worker warms up on a small synthetic session file while idle, here in
   // `warmMsAttr` ms from its start). Printed, not asserted: the ratio is load-dependent.
   const repeats = [];
-  for (let k = 0; k < 3; k++) {
+  for (let k = 0; k < 5; k++) {
     const job = await result.getAttribute('data-job');
     await page.click('#demo');
     await page.waitForFunction((j) => { const r = document.querySelector('#result'); return r && r.dataset.job !== j; }, job, { timeout: 60_000 });
     repeats.push(Number((await page.$eval('#result p.counts', (p) => p.textContent)).match(/(\d+) ms in the solver worker/)?.[1]));
   }
   const warmMs = Math.min(...repeats);
+  // the repeats themselves spread with the machine's load: the median says more than the best
+  const medianMs = [...repeats].sort((x, y) => x - y)[2];
   console.log(`demo in the worker: first solve ${workerMs} ms (after the worker's warm-up, which ended ${warmMsAttr} ms after it started), `
-    + `repeats ${repeats.join(' / ')} ms: first = ${(workerMs / warmMs).toFixed(2)}× the best repeat (goal ≤ 1.5×)`);
+    + `repeats ${repeats.join(' / ')} ms: first = ${(workerMs / warmMs).toFixed(2)}× the best repeat, `
+    + `${(workerMs / medianMs).toFixed(2)}× the median (goal ≤ 1.5×)`);
   // wasm side of the wasm/native ratio (native: cargo bench -p lhgeo-app --bench job)
   const runs = await page.evaluate(async () => {
     const bytes = new Uint8Array(await (await fetch('demo/session.yaml')).arrayBuffer());
