@@ -11,6 +11,7 @@ use lhgeo_capture::{role_label, Edit, SampleId};
 use lhgeo_geometry::describe::{station_label, station_number};
 use lhgeo_geometry::ordered::CollectByInsert;
 use lhgeo_geometry::{BsId, Pose, SampleRole};
+use wasm_bindgen::JsCast;
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
@@ -501,8 +502,12 @@ pub fn classroom_drone(p: &ClassroomDroneProps) -> Html {
     let onkeydown = {
         let (current, set_pose, send) = (current.clone(), set_pose.clone(), send.clone());
         Callback::from(move |e: KeyboardEvent| {
+            // In a field the arrows step that field (the browser commits
+            // each step with a change) and move the caret: not the drone's x/y.
+            let in_field = e.target().and_then(|t| t.dyn_into::<web_sys::HtmlInputElement>().ok()).is_some();
             let mut q = *current.borrow();
             match e.key().as_str() {
+                k if in_field && k.starts_with("Arrow") => return,
                 "ArrowRight" => q[0] += 0.1,
                 "ArrowLeft" => q[0] -= 0.1,
                 "ArrowUp" => q[1] += 0.1,

@@ -280,6 +280,13 @@ test('classroom: what the user types in a number field stays there while the str
     assert.equal(await page.inputValue(field), typed, `${field} shows the committed value`);
   }
   await page.waitForSelector('#classroom-drone[data-at="1.30,0.00,0.00"]', { timeout: 10_000 });
+  // the up arrow in a field steps that field (x), not the drone's y as it does on the panel
+  await page.focus('#drone-x');
+  await page.keyboard.press('ArrowUp');
+  await page.waitForSelector('#classroom-drone[data-at="1.40,0.00,0.00"]', { timeout: 10_000 });
+  await page.focus('#classroom-drone');
+  await page.keyboard.press('ArrowUp');
+  await page.waitForSelector('#classroom-drone[data-at="1.40,0.10,0.00"]', { timeout: 10_000 });
   // the distance is the session's: it is in the downloaded cflib YAML's x-axis… and in the field after a redraw
   await page.waitForTimeout(300);
   assert.equal(await page.inputValue('#x-distance'), '1.25');
