@@ -49,6 +49,8 @@
 //!    confident samples (smallest predicted error) are seeds; each seed is
 //!    scored by the number of samples having a combination that agrees with
 //!    it. The best seed's agreeing combinations are averaged robustly.
+//!    A vote the tolerances cannot decide (two hypotheses that disagree,
+//!    each agreed by almost every sample) is a tie.
 //! 4. Maximum spanning tree over the pair graph weighted by agreeing-sample
 //!    counts, rooted at a base station of the origin sample; base stations
 //!    outside the root's component are an [`InitialError::Island`].
@@ -60,9 +62,10 @@
 //!    (it would only confirm its own, possibly mirrored, candidate).
 //!
 //! Ties the data cannot decide (a pair seen in one sample only, a
-//! non-voting station) go to the candidate whose station +Z points more
-//! along the deck's +Z ([`InitialOptions::upright_prior`]; base stations are
-//! mounted upright and decks flown level — the rule cflib used before 2022).
+//! contested pair vote, a non-voting station) go to the candidate whose
+//! station +Z points more along the deck's +Z
+//! ([`InitialOptions::upright_prior`]; base stations are mounted upright
+//! and decks flown level — the rule cflib used before 2022).
 //! 6. Re-express everything in the origin sample's cf frame.
 //!
 //! Averages are IRLS with Huber weights on the normalised residual; rotations
@@ -140,8 +143,9 @@ pub struct InitialOptions {
     pub adaptive_tolerance: bool,
     /// Upper bound of that widening.
     pub max_tolerance_scale: f64,
-    /// Break ties the data cannot decide (a pair seen in one sample, a
-    /// station seen with others in one sample only) in favour of the
+    /// Break ties the data cannot decide (a pair seen in one sample, a pair
+    /// vote whose tolerances admit every relative pose, a station seen with
+    /// others in one sample only) in favour of the
     /// candidate whose base station is more upright relative to the deck
     /// (+Z of the station towards +Z of the deck), as base stations are
     /// normally mounted upright and decks flown level. Never overrides a
@@ -801,6 +805,15 @@ fn add_members(blocks: &[Vec<Block>], range: std::ops::Range<usize>, members_of:
     }
 }
 
+/// See [`pair_pose`]: a pair's vote is contested when a hypothesis that
+/// disagrees with the count's winner is agreed by at least this fraction of
+/// the voters, and the winner by as many. Stress-harsh seed 10456 at its
+/// widened tolerances: the right relative pose 27 of 28 samples, a wrong
+/// one (157° from it) 28 of 28. Over the 900 stress and stress-harsh scenes
+/// 30 solve differently, all converged as before, none more than 0.22 mm
+/// farther from the truth; the lighthouse16 hall is unchanged.
+const CONTESTED_FRACTION: f64 = 0.9;
+
 /// Step 3b: consensus relative pose of one co-visible pair (`list`: scratch
 /// space kept between pairs).
 fn pair_pose(ctx: &Ctx, blocks: &[Vec<Block>], idx: &Members, list: &mut Vec<PairObs>) -> Option<(Pose, PairLink)> {
@@ -873,7 +886,39 @@ fn pair_pose(ctx: &Ctx, blocks: &[Vec<Block>], idx: &Members, list: &mut Vec<Pai
             }
         }
     }
-    let (_, _, _, seed, ssr2, ssp2) = best?;
+    let (count, up, _, mut seed, mut ssr2, mut ssp2) = best?;
+    // A vote the tolerances cannot decide: at high noise and long
+    // baselines they reach a radian and metres, each sample's four
+    // combinations then cover most relative poses, and hypotheses that
+    // disagree with each other are agreed by (almost) every sample alike;
+    // which has one more sample is chance (an outlier, a sample at the
+    // tolerance's edge). Then the upright prior decides, as for a tie: the
+    // most upright hypothesis agreed by [`CONTESTED_FRACTION`] of the
+    // voters replaces the winner when it is more upright and outside the
+    // winner's tolerance (inside it, both are the same relative pose).
+    let voters = list.len().div_ceil(stride);
+    // (upright votes, count, cost, hypothesis, its σ²s)
+    let mut contender: Option<(f64, usize, f64, Pose, f64, f64)> = None;
+    for (&s, sc) in seeds.iter().zip(&score) {
+        for (h, &(c, u, k)) in list[s].hyps().iter().zip(sc) {
+            if (c as f64) < CONTESTED_FRACTION * voters as f64 || u <= up + 1e-9 {
+                continue;
+            }
+            let better = contender.as_ref().is_none_or(|(cu, cc, ck, ..)| {
+                u > *cu + 1e-9 || ((u - *cu).abs() <= 1e-9 && (c > *cc || (c == *cc && k < *ck)))
+            });
+            if better {
+                contender = Some((u, c, k, *h, list[s].sr2, list[s].sp2));
+            }
+        }
+    }
+    if let Some((.., h, sr2, sp2)) = contender {
+        let contested = count as f64 >= CONTESTED_FRACTION * voters as f64
+            && ndist(&seed, &h, ctx.tol(ssr2 + sr2, ssp2 + sp2)) > 1.0;
+        if contested {
+            (seed, ssr2, ssp2) = (h, sr2, sp2);
+        }
+    }
     let mut members = Vec::new();
     for o in list.iter() {
         let tol = ctx.tol(o.sr2 + ssr2, o.sp2 + ssp2);

@@ -527,3 +527,39 @@ fn a_scene_turning_about_its_origin_sample_converges() {
     });
     assert!(s.refine.iterations < 100, "{} iterations", s.refine.iterations);
 }
+
+/// stress-harsh seed 10456: 3 stations on a 5.3 m ring, LH2 noise 2.8e-4
+/// rad, 30 % dropouts, single-packet reference samples. At the widened
+/// tolerances of the initial estimate (a radian, metres) a wrong relative
+/// pose of one pair was agreed by all 28 of its samples, the right one by
+/// 27: that station started 144° off and the refinement converged there,
+/// 7.5 m off. Such a contested vote goes to the upright prior
+/// (crate::initial, pair_pose).
+#[test]
+fn a_pair_vote_the_tolerances_cannot_decide_goes_to_the_upright_prior() {
+    let h = Harsh {
+        seed: 10456,
+        count: 3,
+        radius: 5.335307982790777,
+        height: 2.3265283098819167,
+        phase: 1.5310863094829763,
+        space_samples: 77,
+        xy_plane_samples: 1,
+        origin_yaw: 2.884990822979714,
+        sigma: 0.00027729894179088615,
+        reference_averaging: 1,
+        dropout: 0.3013100022150704,
+        outliers: 0.041738686525718285,
+        at_most_four: true,
+    };
+    let c = harsh_scene(&h);
+    let sim = simulate(&c);
+    // the initial estimate in the world frame through the true origin pose
+    // (its raw frame is the origin sample's deck frame): 7.5° (was 144°)
+    let ie = lhgeo_geometry::initial::initial_estimate(&sim.session, &opts(&c).initial).expect("initial estimate");
+    let origin = sim.session.samples.iter().position(|s| s.role == lhgeo_geometry::SampleRole::Origin).unwrap();
+    let world_from_raw = sim.true_world_from_cf[origin];
+    let e0 = errors(&ie.world_from_bs.iter().map(|(b, p)| (*b, world_from_raw * p)).collect(), &sim);
+    assert!(e0.rot_max < 15f64.to_radians(), "initial estimate {}° off", e0.rot_max.to_degrees());
+    check_harsh(&h);
+}
