@@ -807,11 +807,10 @@ fn add_members(blocks: &[Vec<Block>], range: std::ops::Range<usize>, members_of:
 
 /// See [`pair_pose`]: a pair's vote is contested when a hypothesis that
 /// disagrees with the count's winner is agreed by at least this fraction of
-/// the voters, and the winner by as many. Stress-harsh seed 10456 at its
-/// widened tolerances: the right relative pose 27 of 28 samples, a wrong
-/// one (157° from it) 28 of 28. Over the 900 stress and stress-harsh scenes
-/// 30 solve differently, all converged as before, none more than 0.22 mm
-/// farther from the truth; the lighthouse16 hall is unchanged.
+/// the voters, and the winner by as many (the regression scene
+/// `a_pair_vote_the_tolerances_cannot_decide_goes_to_the_upright_prior`: the
+/// right relative pose agreed by all samples but one, a wrong one 157° from
+/// it by all).
 const CONTESTED_FRACTION: f64 = 0.9;
 
 /// Step 3b: consensus relative pose of one co-visible pair (`list`: scratch
