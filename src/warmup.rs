@@ -25,9 +25,11 @@ use crate::job::{Job, StepOutcome};
 /// The warm-up solves its session again until this long after the worker
 /// started, ms: V8 tiers a function up after it has run for a while and
 /// compiles the optimised code in the background, so one solve of a small
-/// session leaves much of the code on baseline. A user's first click comes
-/// later than this; a request that comes earlier ends the warm-up.
-pub const WARMUP_MS: f64 = 1500.0;
+/// session leaves much of the code on baseline, and on a 2-core machine
+/// half of this still left the first real solve visibly slower than later
+/// ones (the e2e demo test prints the ratio). A request that comes earlier
+/// ends the warm-up.
+pub const WARMUP_MS: f64 = 3000.0;
 
 /// Space samples of the warm-up session: enough for every hot loop to run
 /// many times, few enough to finish in a fraction of a second on baseline
