@@ -9,7 +9,7 @@ use lhgeo_app::messages::{
 use lhgeo_app::radio::event::{
     LinkChoice, RadioError, RadioEvent, SlotRecord, SwarmStatus, SystemSwitch, WriteProgress,
 };
-use lhgeo_app::state::radio::{CalibrationSource, Phase, StreamState, SwarmRow, WriteState};
+use lhgeo_app::state::radio::{config_calibrations, CalibrationSource, Phase, StreamState, SwarmRow, WriteState};
 use lhgeo_app::state::{Action, AppState, PageError, SolveState};
 use lhgeo_crazyflie_link::proto::CalibrationRecord;
 use lhgeo_crazyflie_link::swarm::CalibrationChange;
@@ -419,6 +419,7 @@ fn a_write_to_several_copies_the_valid_calibrations_read_last_and_goes_where_the
     assert_eq!(s.radio.swarm_calibrations(&none), from_drone);
     // A system config's calibrations are the ones written, as cfcli writes a file's.
     let file: BTreeMap<BsId, Calibration> = [(2, Calibration { uid: 0x1234, ..Default::default() })].into();
+    let file = config_calibrations(&file);
     assert_eq!(s.radio.swarm_calibrations(&file), Some((CalibrationSource::Config, [(2, calibration(0x1234))].into())));
     // The swarm write closes the link: the classroom and what was read stay.
     let s = s

@@ -12,7 +12,7 @@ use futures::future::{select, Either};
 use futures::StreamExt;
 use lhgeo_crazyflie_link::client::{Progress, SystemTypeChange, TocCache, WipeAcknowledged};
 use lhgeo_crazyflie_link::connection::{self, LinkOptions};
-use lhgeo_crazyflie_link::plan::{GeometryWritePlan, SlotChange};
+use lhgeo_crazyflie_link::plan::GeometryWritePlan;
 use lhgeo_crazyflie_link::proto::{CalibrationRecord, GeometryRecord};
 use lhgeo_crazyflie_link::swarm::{self, SwarmOutcome};
 use lhgeo_crazyflie_link::transport::UsbTransport;
@@ -305,8 +305,6 @@ impl RadioService {
                 (t.clone(), Some(t), None, "usb://0".parse()?)
             }
             LinkChoice::Sim => {
-                // The simulator's transfer times yield to the event loop
-                // without setTimeout's 4 ms clamp (see PacedClock).
                 let room = self.classroom(Some(sim_stations));
                 // The drone rests at the origin, where the panel's fields
                 // start, and the 3D view draws it (it can be dragged) before
@@ -572,8 +570,6 @@ impl Classroom {
 }
 
 impl Link {
-    /// Classroom mode: the simulated drone goes to `to`; a twist flicks it
-    /// ±40° about z over 0.2 s first (≈ 400 °/s, the gesture's trigger).
     /// Classroom mode: `bs` knocked (RadioCommand::KnockSimStation); the
     /// room's geometry after it, if there is a simulated room with `bs`.
     /// Every Crazyflie of the classroom is in the same room: the station
@@ -596,6 +592,8 @@ impl Link {
         moved
     }
 
+    /// Classroom mode: the simulated drone goes to `to`; a twist flicks it
+    /// ±40° about z over 0.2 s first (≈ 400 °/s, the gesture's trigger).
     /// Whether there is a simulated drone to move.
     fn move_sim_drone(&self, to: Pose, twist: bool) -> bool {
         let Some(sim) = self.sim.as_ref().map(|c| &c.sim) else { return false };
@@ -833,14 +831,7 @@ impl Link {
         emit(RadioEvent::WritePlan(None));
         let plan =
             self.cf.plan_system_write(&records(geometry), &w.calibrations).await.map_err(|e| (e.into(), None))?;
-        let mask = |f: &dyn Fn(&SlotChange) -> bool| {
-            plan.slots
-                .iter()
-                .filter(|s| f(&s.change))
-                .fold(0u32, |m, s| m | 1u32.checked_shl(u32::from(s.slot)).unwrap_or(0))
-        };
-        let written = mask(&|c| !matches!(c, SlotChange::Cleared | SlotChange::Empty));
-        let cleared = mask(&|c| matches!(c, SlotChange::Cleared));
+        let (written, cleared) = (u32::from(plan.geometry_held()), u32::from(plan.geometry_cleared()));
         let calibrations = u32::from(plan.calibration_changes());
         emit(RadioEvent::Write(WriteProgress::Writing(geometry.len())));
         // write_system_geometry reads every record back and fails on a mismatch.

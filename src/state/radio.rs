@@ -199,17 +199,18 @@ impl RadioState {
 
     /// The calibrations a write to several Crazyflies copies with the
     /// geometry, and where they come from: those of the system config shown
-    /// (`config`, a cfclient file's `calibs`), as cfcli writes a file's;
+    /// (`config`, a cfclient file's `calibs` as [`config_calibrations`]
+    /// makes them records), as cfcli writes a file's;
     /// else every valid one read from the Crazyflie the page connected to
     /// last (it decoded them from the stations' light), as cfclient saves
     /// them beside the geometry. `None` when there are neither: the write
     /// then leaves calibrations alone.
     pub fn swarm_calibrations(
         &self,
-        config: &BTreeMap<BsId, Calibration>,
+        config: &BTreeMap<BsId, CalibrationRecord>,
     ) -> Option<(CalibrationSource, BTreeMap<BsId, CalibrationRecord>)> {
         if !config.is_empty() {
-            return Some((CalibrationSource::Config, config_calibrations(config)));
+            return Some((CalibrationSource::Config, config.clone()));
         }
         let read: BTreeMap<_, _> = self.slots.iter().filter_map(|(&s, r)| Some((s, r.record.calibration?))).collect();
         (!read.is_empty()).then_some((CalibrationSource::Crazyflie, read))

@@ -183,7 +183,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
         }
     });
     let on_dismiss = p.on_dismiss.reform(|_: MouseEvent| ());
-    let swarm = swarm_section(p, unfit, &swarm_asking, &swarm_anyway);
+    let swarm = swarm_section(p, &calibrations, unfit, &swarm_asking, &swarm_anyway);
 
     let connected = st.connected();
     let (link_state, link_text) = match &st.phase {
@@ -511,6 +511,7 @@ pub fn connection_panel(p: &ConnectionPanelProps) -> Html {
 /// single write's "not fit to fly" rule), and each URI's outcome.
 fn swarm_section(
     p: &ConnectionPanelProps,
+    config_calibrations: &BTreeMap<BsId, CalibrationRecord>,
     unfit: Option<&Judgement>,
     asking: &UseStateHandle<bool>,
     anyway: &UseStateHandle<bool>,
@@ -533,7 +534,7 @@ fn swarm_section(
     };
     let over = st.swarm_over();
     let classroom = over == LinkChoice::Sim;
-    let source = st.swarm_calibrations(&p.calibrations);
+    let source = st.swarm_calibrations(config_calibrations);
     let calibrations = source.as_ref().map(|(_, c)| c.clone()).unwrap_or_default();
     let on_yes = {
         let (asking, on_command, geometry, system, uris, calibrations) = (

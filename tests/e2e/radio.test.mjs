@@ -414,23 +414,15 @@ test('classroom: write to two simulated Crazyflies with the calibration, both ve
 });
 
 // The same room with its stations' calibrations, as cfclient saves a system config.
-const calib = (uid) => `    sweeps:
-    - curve: 0.01
+const sweep = (curve) => `    - curve: ${curve}
       gibmag: 0.0
       gibphase: 0.0
       ogeemag: 0.0
       ogeephase: 0.0
       phase: 0.0
       tilt: 0.0
-    - curve: 0.02
-      gibmag: 0.0
-      gibphase: 0.0
-      ogeemag: 0.0
-      ogeephase: 0.0
-      phase: 0.0
-      tilt: 0.0
-    uid: ${uid}
 `;
+const calib = (uid) => `    sweeps:\n${sweep(0.01)}${sweep(0.02)}    uid: ${uid}\n`;
 const ROOM_WITH_CALIBS_YAML = `calibs:\n  0:\n${calib(0xABCD0001)}  1:\n${calib(0xABCD0002)}${ROOM_YAML}`;
 
 // (Only to the classroom's fresh drones: the connected one sees the stations, and a

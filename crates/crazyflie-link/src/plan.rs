@@ -224,6 +224,21 @@ impl GeometryWritePlan {
         self.mask(|s| s.calibration.is_some_and(|c| !c.unchanged()))
     }
 
+    /// Slots that hold a valid geometry after the write.
+    pub fn geometry_held(&self) -> u16 {
+        self.mask(|s| !matches!(s.change, SlotChange::Cleared | SlotChange::Empty))
+    }
+
+    /// Slots whose valid geometry the write invalidates ([`GeometryWritePlan::cleared`] as a mask).
+    pub fn geometry_cleared(&self) -> u16 {
+        self.mask(|s| s.change == SlotChange::Cleared)
+    }
+
+    /// Slots whose valid calibration the write invalidates.
+    pub fn calibration_cleared(&self) -> u16 {
+        self.mask(|s| s.calibration.is_some_and(|c| c.old.valid && !c.record.valid))
+    }
+
     /// The same plan without its calibration part: the geometry alone is written and persisted.
     pub fn without_calibrations(mut self) -> Self {
         self.slots.iter_mut().for_each(|s| s.calibration = None);
@@ -306,6 +321,7 @@ mod tests {
         assert_eq!(changes[2], SlotChange::New);
         assert_eq!(changes[3], SlotChange::Cleared);
         assert_eq!(plan.cleared().collect::<Vec<_>>(), vec![3]);
+        assert_eq!((plan.geometry_held(), plan.geometry_cleared()), (0b0111, 0b1000));
         assert!(!plan.slots[3].record.valid);
         assert_eq!(plan.persist_mask(), 0b1111);
         assert_eq!(plan.records().len(), 4);
@@ -356,6 +372,7 @@ mod tests {
         assert_eq!(with.calibration_persist_mask(), 0b111);
         // Slots 0 and 1 lose their calibration, slot 2 gets one.
         assert_eq!(with.calibration_changes(), 0b111);
+        assert_eq!(with.calibration_cleared(), 0b011);
         assert_eq!(with.geometry_changes(), 0b111);
         assert_eq!(with.clone().without_calibrations(), plan);
         let same = plan.clone().with_calibrations(&old_cal, &[(0, cal(1)), (1, cal(2))].into()).unwrap();

@@ -20,7 +20,6 @@ use crate::client::{ClientOptions, Crazyflie, TocCache};
 use crate::clock::SharedClock;
 use crate::connection::{self, LinkOptions};
 use crate::error::{ClientError, LinkError};
-use crate::plan::SlotChange;
 use crate::proto::{CalibrationRecord, GeometryRecord};
 use crate::transport::UsbTransport;
 use crate::uri::LinkUri;
@@ -122,21 +121,15 @@ pub async fn write_one(
             return Ok(SwarmOutcome::AlreadyMatching);
         }
         let calibration = plan.writes_calibrations().then(|| {
-            let cleared = plan
-                .slots
-                .iter()
-                .filter(|s| s.calibration.is_some_and(|c| c.old.valid && !c.record.valid))
-                .fold(0u16, |m, s| m | 1 << s.slot);
+            let cleared = plan.calibration_cleared();
             CalibrationChange { written: calibration_changed & !cleared, cleared }
         });
         let plan = if calibration_changed == 0 { plan.without_calibrations() } else { plan };
-        let mask =
-            |f: fn(&SlotChange) -> bool| plan.slots.iter().filter(|s| f(&s.change)).fold(0u16, |m, s| m | 1 << s.slot);
         // write_system_geometry reads every record back and fails on a mismatch.
         cf.write_system_geometry(&plan).await?;
         Ok(SwarmOutcome::Written {
-            written: mask(|c| !matches!(c, SlotChange::Cleared | SlotChange::Empty)),
-            cleared: mask(|c| matches!(c, SlotChange::Cleared)),
+            written: plan.geometry_held(),
+            cleared: plan.geometry_cleared(),
             geometry_changed,
             calibration,
         })
